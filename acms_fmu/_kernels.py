@@ -1,0 +1,401 @@
+"""Compiled (numba) kernels of the coupled Euler-Lagrange model.
+
+The ACMS is a set of rigid bodies: the UAV, the backbone sampled at Gauss-Legendre
+nodes (mass rho A w_i, section inertia rho I_s w_i diag(1, 1, 2)) and the disks (thin
+disks at s = j l / n). Each body's world velocity is v = J xi_dot, its angular velocity
+omega = J_w xi_dot. Then (eqs. 19, 24-26)
+
+    B = sum m J^T J + J_w^T I_w J_w
+    C = sum m J^T J_dot + J_w^T (I_w J_w_dot + skew(omega) I_w J_w)
+
+which is the Kane / Newton-Euler factorization of the Coriolis matrix: C xi_dot equals
+the Christoffel form of eq. 26 and B_dot - 2C is skew-symmetric. All body quantities are
+taken in F_q components; with W = blkdiag(R_q^T, Q, I_2) the local Jacobians are
+L = [I, -skew(p), J_p] and L_w = [0, I, J_o], and J = R_q L W.
+
+The model data is the tuple ``(sigma, mass, inertia_t, inertia_a, uav_inertia, scalars)``
+built by :class:`acms_fmu.dynamics.ACMSModel`: per arm body its s / l, mass (kg) and
+transverse / axial inertia (kg m^2) about its own axes, the UAV's 3x3 inertia, and
+``scalars = [l, base_offset, uav_mass, g, k_el, mu_b]``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kinematics import curvature_functions
+
+
+@njit(cache=True, inline="always")
+def _euler(xi, xid):
+    """R_q, Q, omega^q = Q phi_dot and Q_dot phi_dot, Q_dot."""
+    r, p, y = xi[3], xi[4], xi[5]
+    rd, pd = xid[3], xid[4]
+    cr, sr = math.cos(r), math.sin(r)
+    cp, sp = math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
+    R = np.empty((3, 3))
+    R[0, 0] = cy * cp
+    R[0, 1] = cy * sp * sr - sy * cr
+    R[0, 2] = cy * sp * cr + sy * sr
+    R[1, 0] = sy * cp
+    R[1, 1] = sy * sp * sr + cy * cr
+    R[1, 2] = sy * sp * cr - cy * sr
+    R[2, 0] = -sp
+    R[2, 1] = cp * sr
+    R[2, 2] = cp * cr
+    Q = np.zeros((3, 3))
+    Q[0, 0] = 1.0
+    Q[0, 2] = -sp
+    Q[1, 1] = cr
+    Q[1, 2] = sr * cp
+    Q[2, 1] = -sr
+    Q[2, 2] = cr * cp
+    Qd = np.zeros((3, 3))
+    Qd[0, 2] = -cp * pd
+    Qd[1, 1] = -sr * rd
+    Qd[1, 2] = cr * cp * rd - sr * sp * pd
+    Qd[2, 1] = -cr * rd
+    Qd[2, 2] = -sr * cp * rd - cr * sp * pd
+    return R, Q, Qd
+
+
+@njit(cache=True, inline="always")
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True, inline="always")
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True, inline="always")
+def _axpy(alpha, x, y):
+    """alpha x + y for 3-tuples."""
+    return (alpha * x[0] + y[0], alpha * x[1] + y[1], alpha * x[2] + y[2])
+
+
+@njit(cache=True, inline="always")
+def _add(x, y):
+    return (x[0] + y[0], x[1] + y[1], x[2] + y[2])
+
+
+@njit(cache=True, inline="always")
+def _comb(a, x, b, y):
+    """a x + b y for 2-column combinations such as J u_dot."""
+    return (a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2])
+
+
+@njit(cache=True, inline="always")
+def _inertia_mul(it, di, t, x):
+    """(it I + di t t^T) x: the inertia of an axisymmetric body about its axis t."""
+    return _axpy(di * _dot(t, x), t, (it * x[0], it * x[1], it * x[2]))
+
+
+@njit(cache=True, inline="always")
+def _matvec3(A, x):
+    return (A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
+            A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
+            A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2])
+
+
+@njit(cache=True, inline="always")
+def _section(ux, uy, uxd, uyd, a, length, offset):
+    """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
+    of their time derivatives J_p_dot, J_o_dot (model.md's constant-curvature formulas)."""
+    a2 = a * a
+    w = a2 * (ux * ux + uy * uy)
+    d = ux * uxd + uy * uyd
+    c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
+    wd = 2.0 * a2 * d
+    la2 = length * a2
+    p = (la2 * c1 * ux, la2 * c1 * uy, -length * a * c2 - offset)
+    t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
+    # J_p[i, k] = l a^2 (c1 delta_ik + 2 a^2 c1' u_i u_k),  J_p[2, k] = -2 l a^3 c2' u_k
+    f = 2.0 * a2 * c1p
+    z = -2.0 * length * a * a2 * c2p
+    jp0 = (la2 * (c1 + f * ux * ux), la2 * f * uy * ux, z * ux)
+    jp1 = (la2 * f * ux * uy, la2 * (c1 + f * uy * uy), z * uy)
+    # time derivatives (w_dot = 2 a^2 u.u_dot)
+    g1 = 2.0 * a2 * la2
+    e2 = 2.0 * a2 * c1pp * d
+    zz = -2.0 * length * a * a2
+    jpd0 = (g1 * (c1p * d + e2 * ux * ux + c1p * 2.0 * uxd * ux),
+            g1 * (e2 * uy * ux + c1p * (uyd * ux + uy * uxd)),
+            zz * (2.0 * a2 * c2pp * d * ux + c2p * uxd))
+    jpd1 = (g1 * (e2 * ux * uy + c1p * (uxd * uy + ux * uyd)),
+            g1 * (c1p * d + e2 * uy * uy + c1p * 2.0 * uyd * uy),
+            zz * (2.0 * a2 * c2pp * d * uy + c2p * uyd))
+    # J_o e_k = a (y + c1 v x y + c5 v x (v x y)), y = P e_k, v = a P u
+    v = (a * uy, -a * ux, 0.0)
+    vd = (a * uyd, -a * uxd, 0.0)
+    c1d = c1p * wd
+    c5d = c5p * wd
+    y0 = (0.0, -1.0, 0.0)
+    y1 = (1.0, 0.0, 0.0)
+    jo0, jod0 = _jo_column(a, v, vd, y0, c1, c5, c1d, c5d)
+    jo1, jod1 = _jo_column(a, v, vd, y1, c1, c5, c1d, c5d)
+    return p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1
+
+
+@njit(cache=True, inline="always")
+def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
+    vy = _cross(v, y)
+    vvy = _cross(v, vy)
+    vdy = _cross(vd, y)
+    col = (a * (y[0] + c1 * vy[0] + c5 * vvy[0]),
+           a * (y[1] + c1 * vy[1] + c5 * vvy[1]),
+           a * (y[2] + c1 * vy[2] + c5 * vvy[2]))
+    s1 = _cross(vd, vy)
+    s2 = _cross(v, vdy)
+    cold = (a * (c1d * vy[0] + c1 * vdy[0] + c5d * vvy[0] + c5 * (s1[0] + s2[0])),
+            a * (c1d * vy[1] + c1 * vdy[1] + c5d * vvy[1] + c5 * (s1[1] + s2[1])),
+            a * (c1d * vy[2] + c1 * vdy[2] + c5d * vvy[2] + c5 * (s1[2] + s2[2])))
+    return col, cold
+
+
+@njit(cache=True)
+def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
+    """Sums in F_q components: M_b (8x8, nu coordinates), bias h_nu, gravity G_nu, first moment.
+
+    If ``want_c``, also C_half (8x8) with C = W^T C_half in xi coordinates.
+    """
+    length, offset, m_q, g = sc[0], sc[1], sc[2], sc[3]
+    R, Q, Qd = _euler(xi, xid)
+    phid = (xid[3], xid[4], xid[5])
+    wb = _matvec3(Q, phid)  # body rates omega^q
+    qdp = _matvec3(Qd, phid)
+    ux, uy, uxd, uyd = xi[6], xi[7], xid[6], xid[7]
+    gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])  # R^T (g e3), F_q components
+    M = np.zeros((8, 8))
+    h = np.zeros(8)
+    G = np.zeros(8)
+    C = np.zeros((8, 8))
+    # UAV rigid body
+    for i in range(3):
+        M[i, i] += m_q
+        G[i] += m_q * gb[i]
+        for j in range(3):
+            M[3 + i, 3 + j] += Iq[i, j]
+    hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
+    for i in range(3):
+        h[3 + i] += hq[i]
+    if want_c:
+        # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
+        for j in range(3):
+            e = (Q[0, j], Q[1, j], Q[2, j])
+            ed = (Qd[0, j], Qd[1, j], Qd[2, j])
+            col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
+            for i in range(3):
+                C[3 + i, 3 + j] += col[i]
+    m_arm = 0.0
+    first = (0.0, 0.0, 0.0)
+    for b in range(sig.shape[0]):
+        m = mass[b]
+        ti = it[b]
+        di = ia[b] - ti
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = _section(ux, uy, uxd, uyd, sig[b], length, offset)
+        pd = _comb(uxd, jp0, uyd, jp1)
+        wr = _comb(uxd, jo0, uyd, jo1)
+        ws = _add(wb, wr)
+        # bias accelerations (the J_dot xi_dot terms), F_q components
+        bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
+                  _comb(uxd, jpd0, uyd, jpd1))
+        ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
+        fl = (m * bl[0], m * bl[1], m * bl[2])
+        fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
+        # h += L^T fl + L_w^T fa with L = [I, -skew(p), J_p], L_w = [0, I, J_o]
+        pxf = _cross(p, fl)
+        pxg = _cross(p, gb)
+        for i in range(3):
+            h[i] += fl[i]
+            h[3 + i] += pxf[i] + fa[i]
+            G[3 + i] += m * pxg[i]
+        h[6] += _dot(jp0, fl) + _dot(jo0, fa)
+        h[7] += _dot(jp1, fl) + _dot(jo1, fa)
+        G[6] += m * _dot(jp0, gb)
+        G[7] += m * _dot(jp1, gb)
+        m_arm += m
+        first = _axpy(m, p, first)
+        # mass matrix, upper triangle (mirrored below)
+        pp = _dot(p, p)
+        for i in range(3):
+            for j in range(i, 3):
+                M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
+                    + (ti if i == j else 0.0)
+        ibjo0 = _inertia_mul(ti, di, t, jo0)
+        ibjo1 = _inertia_mul(ti, di, t, jo1)
+        pxj0 = _cross(p, jp0)
+        pxj1 = _cross(p, jp1)
+        for i in range(3):
+            M[i, 6] += m * jp0[i]
+            M[i, 7] += m * jp1[i]
+            M[3 + i, 6] += m * pxj0[i] + ibjo0[i]
+            M[3 + i, 7] += m * pxj1[i] + ibjo1[i]
+        M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
+        M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
+        M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
+        if want_c:
+            _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
+    # linear blocks of the arm: m_arm I and -skew(first moment)
+    for i in range(3):
+        M[i, i] += m_arm
+        G[i] += m_arm * gb[i]
+    M[0, 4] += first[2]
+    M[0, 5] -= first[1]
+    M[1, 3] -= first[2]
+    M[1, 5] += first[0]
+    M[2, 3] += first[1]
+    M[2, 4] -= first[0]
+    for i in range(8):
+        for j in range(i):
+            M[i, j] = M[j, i]
+    return M, h, G, first, C, R, Q
+
+
+@njit(cache=True)
+def _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1):
+    """Adds one arm body's L^T m A + L_w^T (I A_w + skew(ws) I J_w) to C_half, where
+    A = J_dot + skew(wb) J and A_w likewise are the F_q forms of the world J_dot."""
+    for j in range(5):
+        if j < 3:
+            e = (Q[0, j], Q[1, j], Q[2, j])
+            ed = (Qd[0, j], Qd[1, j], Qd[2, j])
+            colA = _add(_add(_cross(e, pd), _cross(ed, p)), _cross(_cross(p, e), wb))
+            colW = _add(ed, _cross(wb, e))
+            jw = e
+        else:
+            jpk, jok = (jp0, jo0) if j == 3 else (jp1, jo1)
+            jpdk, jodk = (jpd0, jod0) if j == 3 else (jpd1, jod1)
+            colA = _add(jpdk, _cross(wb, jpk))
+            colW = _add(jodk, _cross(wb, jok))
+            jw = jok
+        mA = (m * colA[0], m * colA[1], m * colA[2])
+        Y = _add(_inertia_mul(ti, di, t, colW), _cross(ws, _inertia_mul(ti, di, t, jw)))
+        pxa = _cross(p, mA)
+        col = 3 + j
+        for i in range(3):
+            C[i, col] += mA[i]
+            C[3 + i, col] += pxa[i] + Y[i]
+        C[6, col] += _dot(jp0, mA) + _dot(jo0, Y)
+        C[7, col] += _dot(jp1, mA) + _dot(jo1, Y)
+
+
+@njit(cache=True, inline="always")
+def _to_xi_rows(R, Q, v, out):
+    """out = W^T v, W = blkdiag(R_q^T, Q, I_2): from F_q (nu) components to xi rows."""
+    for i in range(3):
+        out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
+        out[3 + i] = Q[0, i] * v[3] + Q[1, i] * v[4] + Q[2, i] * v[5]
+    out[6] = v[6]
+    out[7] = v[7]
+
+
+@njit(cache=True)
+def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
+    """B (eq. 19), C xi_dot (eq. 26), G (eq. 25, incl. elastic term) and U (eq. 20)."""
+    M, h, G, first, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, False)
+    # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
+    T = np.empty((8, 8))
+    for i in range(8):
+        for j in range(3):
+            T[i, j] = M[i, 0] * R[j, 0] + M[i, 1] * R[j, 1] + M[i, 2] * R[j, 2]
+            T[i, 3 + j] = M[i, 3] * Q[0, j] + M[i, 4] * Q[1, j] + M[i, 5] * Q[2, j]
+        T[i, 6] = M[i, 6]
+        T[i, 7] = M[i, 7]
+    B = np.empty((8, 8))
+    col = np.empty(8)
+    for j in range(8):
+        _to_xi_rows(R, Q, T[:, j], col)
+        for i in range(j + 1):
+            B[i, j] = col[i]
+    for i in range(8):  # exact symmetry
+        for j in range(i):
+            B[i, j] = B[j, i]
+    hx = np.empty(8)
+    _to_xi_rows(R, Q, h, hx)
+    Gx = np.empty(8)
+    _to_xi_rows(R, Q, G, Gx)
+    # the translational blocks are exact without the rotation round trip R (m I) R^T
+    m_tot = sc[2] + mass.sum()
+    for i in range(3):
+        for j in range(3):
+            B[i, j] = m_tot if i == j else 0.0
+    Gx[0] = 0.0
+    Gx[1] = 0.0
+    Gx[2] = m_tot * sc[3]
+    k_el = sc[4]
+    Gx[6] += k_el * xi[6]
+    Gx[7] += k_el * xi[7]
+    # U = g e3 . (m_tot p_q + R_q first) + k_el theta^2 / 2
+    U = sc[3] * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2]) \
+        + 0.5 * k_el * (xi[6] ** 2 + xi[7] ** 2)
+    return B, hx, Gx, U
+
+
+@njit(cache=True)
+def coriolis_matrix(xi, xid, sig, mass, it, ia, Iq, sc):
+    """C(xi, xi_dot) with B_dot - 2C skew-symmetric (Kane factorization of eq. 26)."""
+    _, _, _, _, C, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, True)
+    out = np.empty((8, 8))
+    col = np.empty(8)
+    for j in range(8):
+        _to_xi_rows(R, Q, C[:, j], col)
+        out[:, j] = col
+    return out
+
+
+@njit(cache=True)
+def cholesky_solve(B, rhs):
+    """Solve B x = rhs for symmetric positive definite B (small, dense)."""
+    n = B.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = B[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            raise np.linalg.LinAlgError("mass matrix is not positive definite")
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            s = B[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = rhs[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return x
+
+
+@njit(cache=True)
+def acceleration(xi, xid, u, sig, mass, it, ia, Iq, sc):
+    """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - D xi_dot (eq. 12 damping)."""
+    B, h, G, _ = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
+    rhs = u - h - G
+    mu_b = sc[5]
+    rhs[6] -= mu_b * xid[6]
+    rhs[7] -= mu_b * xid[7]
+    return cholesky_solve(B, rhs)
+
+
+@njit(cache=True)
+def state_derivative(y, u, model):
+    """d/dt [xi, xi_dot] for the held generalized force u (8,)."""
+    sig, mass, it, ia, Iq, sc = model
+    out = np.empty(16)
+    out[0:8] = y[8:16]
+    out[8:16] = acceleration(y[0:8], y[8:16], u, sig, mass, it, ia, Iq, sc)
+    return out

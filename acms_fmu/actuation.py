@@ -1,0 +1,108 @@
+"""Actuation model: tilted rotors (eq. 30 corrected), tendons (eqs. 31-35), and the
+generalized forces they produce (eqs. 27-29 with u_att = Q^T tau)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
+from .params import ACMSParams, RotorParams, TendonParams
+
+
+def rotor_angles(rotors: RotorParams) -> np.ndarray:
+    """th_i = i 2 pi / n for rotor i = 1..n (rotor n on +X_q), rad."""
+    n = rotors.count
+    return np.arange(1, n + 1) * (2.0 * math.pi / n)
+
+
+def rotor_positions(rotors: RotorParams) -> np.ndarray:
+    """Rotor hubs r_i in F_q (n, 3), m."""
+    th = rotor_angles(rotors)
+    return rotors.radius * np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)])
+
+
+def rotor_axes(rotors: RotorParams) -> np.ndarray:
+    """Unit thrust directions in F_q (n, 3): tilted tangentially by the cant angle."""
+    th = rotor_angles(rotors)
+    c = math.radians(rotors.cant_deg)
+    gam = np.asarray(rotors.gamma, dtype=float)
+    return np.column_stack([-gam * np.sin(th) * math.sin(c), gam * np.cos(th) * math.sin(c),
+                            np.full_like(th, math.cos(c))])
+
+
+def allocation_matrix(rotors: RotorParams) -> np.ndarray:
+    """A (6 x n) with body wrench [F; tau] = A T (eq. 30 with the lost d restored).
+
+    Column i is [f_i; r_i x f_i + Gamma_i k f_i] for unit thrust.
+    """
+    f = rotor_axes(rotors)
+    r = rotor_positions(rotors)
+    gam = np.asarray(rotors.gamma, dtype=float)[:, None]
+    tau = np.cross(r, f) + gam * rotors.torque_ratio * f
+    return np.vstack([f.T, tau.T])
+
+
+def tendon_matrix(tendons: TendonParams) -> np.ndarray:
+    """D_ten (2 x 3): u_arm = D_ten F_ten in the (ux, uy) chart.
+
+    Tendon i at beta_i shortens by r (ux cos beta_i + uy sin beta_i) (eqs. 31-33), so its
+    column is r [cos beta_i, sin beta_i], constant in this chart.
+    """
+    b = np.radians(np.asarray(tendons.angles_deg, dtype=float))
+    return tendons.offset * np.vstack([np.cos(b), np.sin(b)])
+
+
+def tip_jacobian(params: ACMSParams, xi) -> np.ndarray:
+    """World velocity of the arm tip per xi_dot (3 x 8): [I, -skew(R p) T_q, R J_p]."""
+    xi = np.asarray(xi, dtype=float)
+    arm = params.arm
+    p, _, jp, _ = arm_section(xi[6], xi[7], 1.0, arm.length, arm.base_offset)
+    R = rotation_matrix(*xi[3:6])
+    T = R @ euler_rate_matrix(xi[3], xi[4])
+    rp = R @ p
+    skew = np.array([[0.0, -rp[2], rp[1]], [rp[2], 0.0, -rp[0]], [-rp[1], rp[0], 0.0]])
+    return np.hstack([np.eye(3), -skew @ T, R @ jp])
+
+
+class Actuation:
+    """Maps actuator commands to generalized forces for one set of parameters."""
+
+    def __init__(self, params: ACMSParams | None = None):
+        self.params = params if params is not None else ACMSParams()
+        self.A = allocation_matrix(self.params.rotors)
+        self.D_ten = tendon_matrix(self.params.tendons)
+
+    @property
+    def n_rotors(self) -> int:
+        return self.params.rotors.count
+
+    def body_wrench(self, thrusts) -> np.ndarray:
+        """[F; tau] in F_q (N, N m) for rotor thrusts T (N)."""
+        return self.A @ np.asarray(thrusts, dtype=float)
+
+    def generalized_forces(self, xi, thrusts, tensions) -> np.ndarray:
+        """u (8,) from rotor thrusts (n,) and tendon tensions (3,): eqs. 27-29.
+
+        u_pos = R_q F, u_att = Q^T tau (virtual work tau . omega^q = tau . Q phi_dot;
+        the paper's Q^-1 is wrong off level), u_arm = D_ten F_ten.
+        """
+        xi = np.asarray(xi, dtype=float)
+        w = self.body_wrench(thrusts)
+        u = np.empty(8)
+        u[0:3] = rotation_matrix(*xi[3:6]) @ w[0:3]
+        u[3:6] = euler_rate_matrix(xi[3], xi[4]).T @ w[3:6]
+        u[6:8] = self.D_ten @ np.asarray(tensions, dtype=float)
+        return u
+
+    def external_forces(self, xi, force=(0, 0, 0), torque=(0, 0, 0), tip_force=(0, 0, 0)) -> np.ndarray:
+        """u (8,) of a world force (N) and torque (N m) on the UAV and a world force at the tip."""
+        xi = np.asarray(xi, dtype=float)
+        u = np.zeros(8)
+        u[0:3] = np.asarray(force, dtype=float)
+        T = rotation_matrix(*xi[3:6]) @ euler_rate_matrix(xi[3], xi[4])
+        u[3:6] = T.T @ np.asarray(torque, dtype=float)  # world torque . omega = torque . T_q phi_dot
+        tip_force = np.asarray(tip_force, dtype=float)
+        if np.any(tip_force):
+            u += tip_jacobian(self.params, xi).T @ tip_force
+        return u

@@ -1,0 +1,135 @@
+"""The coupled Euler-Lagrange model of the UAV and its continuum arm (paper secs. 2-4).
+
+Generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] (m, rad); see
+``kinematics`` for the arm chart. The equations of motion are eq. 24,
+
+    B(xi) xi_ddot + C(xi, xi_dot) xi_dot + G(xi) + D xi_dot = u,
+
+with u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
+the compiled kernels of ``_kernels``; this class holds the parameters and gives the
+Pinocchio-style names.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _kernels as K
+from .kinematics import arm_section, rotation_matrix, section_rotation
+from .params import ACMSParams
+
+N_COORDINATES = 8
+COORDINATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
+
+
+class ACMSModel:
+    """Dynamics of the ACMS for one set of parameters.
+
+    >>> model = ACMSModel()
+    >>> xi, xi_dot = np.zeros(8), np.zeros(8)
+    >>> acc = model.acceleration(xi, xi_dot, model.gravity_vector(xi))  # hover: xi_ddot = 0
+    """
+
+    def __init__(self, params: ACMSParams | None = None):
+        self.params = params if params is not None else ACMSParams()
+        arm = self.params.arm
+        # backbone: Gauss-Legendre nodes on [0, l] (backbone integrals of eq. 19)
+        x, wts = np.polynomial.legendre.leggauss(arm.quadrature_nodes)
+        sig_b = 0.5 * (x + 1.0)
+        seg = 0.5 * arm.length * wts  # m of backbone per node
+        lin_density = arm.density * arm.area  # kg/m
+        # section inertia per length: rho I_s (1, 1, 2)
+        rot_density = arm.density * arm.second_moment
+        # disks: point bodies with thin-disk inertia at s = j l / n (eq. 17)
+        nd = arm.disk_count
+        sig_d = np.arange(1, nd + 1) / nd if nd else np.zeros(0)
+        md = np.full(nd, arm.disk_mass)
+        disk_t = 0.25 * arm.disk_mass * arm.disk_radius**2
+        self.body_sigma = np.concatenate([sig_b, sig_d])
+        self.body_mass = np.concatenate([lin_density * seg, md])
+        self.body_inertia_transverse = np.concatenate([rot_density * seg, np.full(nd, disk_t)])
+        self.body_inertia_axial = np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)])
+        self.uav_inertia = np.diag(np.asarray(self.params.uav.inertia, dtype=float))
+        self.scalars = np.array([
+            arm.length, arm.base_offset, self.params.uav.mass, self.params.environment.gravity,
+            arm.bending_stiffness, arm.bending_damping,
+        ])
+        self.data = (self.body_sigma, self.body_mass, self.body_inertia_transverse,
+                     self.body_inertia_axial, self.uav_inertia, self.scalars)
+
+    # --- scalar facts ---------------------------------------------------------------
+    @property
+    def total_mass(self) -> float:
+        """UAV plus backbone (as integrated) plus disks (kg)."""
+        return float(self.params.uav.mass + self.body_mass.sum())
+
+    @property
+    def gravity(self) -> float:
+        return self.params.environment.gravity
+
+    # --- dynamics -------------------------------------------------------------------
+    def mass_matrix(self, xi) -> np.ndarray:
+        """B(xi), eq. 19 (8x8, symmetric positive definite)."""
+        return K.dynamics_terms(_vec(xi), np.zeros(8), *self.data)[0]
+
+    def coriolis_matrix(self, xi, xi_dot) -> np.ndarray:
+        """C(xi, xi_dot), eq. 26 up to a factorization with B_dot - 2C skew-symmetric."""
+        return K.coriolis_matrix(_vec(xi), _vec(xi_dot), *self.data)
+
+    def coriolis_vector(self, xi, xi_dot) -> np.ndarray:
+        """C(xi, xi_dot) xi_dot, computed without forming C."""
+        return K.dynamics_terms(_vec(xi), _vec(xi_dot), *self.data)[1]
+
+    def gravity_vector(self, xi) -> np.ndarray:
+        """G(xi) = dU/dxi, eqs. 20-25 with the corrected elastic term."""
+        return K.dynamics_terms(_vec(xi), np.zeros(8), *self.data)[2]
+
+    def damping_force(self, xi_dot) -> np.ndarray:
+        """dD/dxi_dot for D = mu_b |u_dot|^2 / 2 (eq. 12 corrected)."""
+        out = np.zeros(8)
+        out[6:8] = self.params.arm.bending_damping * _vec(xi_dot)[6:8]
+        return out
+
+    def acceleration(self, xi, xi_dot, u) -> np.ndarray:
+        """xi_ddot solving eq. 24 for the generalized forces u (8,)."""
+        return K.acceleration(_vec(xi), _vec(xi_dot), _vec(u), *self.data)
+
+    def energy(self, xi, xi_dot) -> tuple[float, float]:
+        """(kinetic, potential) energy in J; potential includes gravity and bending."""
+        xi, xi_dot = _vec(xi), _vec(xi_dot)
+        B, _, _, U = K.dynamics_terms(xi, xi_dot, *self.data)
+        return 0.5 * float(xi_dot @ B @ xi_dot), float(U)
+
+    # --- geometry -------------------------------------------------------------------
+    def arm_points(self, xi, s) -> np.ndarray:
+        """World positions of the backbone at arc lengths s (m), shape (len(s), 3)."""
+        xi = _vec(xi)
+        arm = self.params.arm
+        R = rotation_matrix(*xi[3:6])
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        pts = np.empty((s.size, 3))
+        for i, si in enumerate(s):
+            p = arm_section(xi[6], xi[7], si / arm.length, arm.length, arm.base_offset)[0]
+            pts[i] = xi[0:3] + R @ p
+        return pts
+
+    def tip_position(self, xi) -> np.ndarray:
+        """World position of the arm tip (m)."""
+        return self.arm_points(xi, [self.params.arm.length])[0]
+
+    def tip_frame(self, xi) -> np.ndarray:
+        """World orientation of the tip section, R_q R_s^q (columns n, b, t)."""
+        xi = _vec(xi)
+        return rotation_matrix(*xi[3:6]) @ section_rotation(xi[6], xi[7], 1.0)
+
+    def center_of_mass(self, xi) -> np.ndarray:
+        """World position of the whole system's centre of mass (m)."""
+        xi = _vec(xi)
+        pts = self.arm_points(xi, self.body_sigma * self.params.arm.length)
+        return (self.params.uav.mass * xi[0:3] + self.body_mass @ pts) / self.total_mass
+
+
+def _vec(v) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (N_COORDINATES,):
+        raise ValueError(f"expected a vector of {N_COORDINATES} generalized coordinates, got shape {a.shape}")
+    return np.ascontiguousarray(a)

@@ -1,0 +1,290 @@
+"""Physical parameters of the ACMS as typed, validated dataclasses.
+
+Every default cites its source (see ``../shared/reference/model.md``, "Default
+parameters"). Every value can be overridden from a TOML file::
+
+    [uav]
+    mass = 3.5
+    [arm]
+    length = 0.6
+
+Validation happens at construction: a refused value raises :class:`ParameterError`
+whose message names the parameter (``section.name``), its value and the rule.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ParameterError(ValueError):
+    """An invalid parameter value; the message names the parameter and the rule."""
+
+
+def _check(section: str, name: str, value: Any, ok: bool, rule: str) -> None:
+    if not ok:
+        raise ParameterError(f"{section}.{name} = {value!r} is invalid: must be {rule}")
+
+
+def _finite(x: Any) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _positive(section: str, obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        _check(section, n, v, _finite(v) and float(v) > 0.0, "a finite number > 0")
+
+
+def _non_negative(section: str, obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        _check(section, n, v, _finite(v) and float(v) >= 0.0, "a finite number >= 0")
+
+
+def _integer(section: str, name: str, v: Any, minimum: int) -> None:
+    ok = isinstance(v, int) and not isinstance(v, bool) and v >= minimum
+    _check(section, name, v, ok, f"an integer >= {minimum}")
+
+
+@dataclass(frozen=True)
+class UAVParams:
+    """Rigid multirotor body (without the arm)."""
+
+    # paper sec. 6: octarotor 3.2 kg [45] carrying three 91 g Dynamixel MX-28 servos
+    mass: float = 3.2 + 3 * 0.091  # kg
+    # RotorS neo11 (3.42 kg hexarotor), checked from first principles (model.md)
+    inertia: tuple[float, float, float] = (0.06, 0.065, 0.13)  # kg m^2, body principal axes
+
+    def __post_init__(self) -> None:
+        _positive("uav", self, "mass")
+        i = self.inertia
+        ok = len(i) == 3 and all(_finite(v) and v > 0 for v in i)
+        # no triangle-inequality rule: model.md's default (0.06, 0.065, 0.13) is a flat
+        # RotorS estimate that exceeds it by 4 %
+        _check("uav", "inertia", i, ok, "three finite numbers > 0 (Ixx, Iyy, Izz)")
+
+
+@dataclass(frozen=True)
+class RotorParams:
+    """Tilted-rotor layout of eq. 30 (rotor i at angle i*2pi/n, rotor n on +X_q)."""
+
+    count: int = 8  # paper sec. 6: octarotor
+    radius: float = 0.35  # m, d: propeller clearance for 10" props on 8 arms (model.md)
+    cant_deg: float = 25.0  # deg, paper sec. 6
+    torque_ratio: float = 0.016  # m, k: RotorS moment constant for 10" props (model.md)
+    max_thrust: float = 15.0  # N per rotor: typical 10" prop, about 2x hover thrust (model.md)
+    # Gamma_i of eq. 30; empty means the paper's pattern (+1 even, -1 odd rotor number)
+    spin_signs: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        _integer("rotors", "count", self.count, 4)
+        _positive("rotors", self, "radius", "max_thrust")
+        _non_negative("rotors", self, "torque_ratio")
+        c = self.cant_deg
+        _check("rotors", "cant_deg", c, _finite(c) and 0.0 <= c < 90.0, "in [0, 90) degrees")
+        s = self.spin_signs
+        ok = len(s) == 0 or (len(s) == self.count and all(v in (-1, 1) for v in s))
+        _check("rotors", "spin_signs", s, ok, f"empty or {self.count} values of +1/-1")
+
+    @property
+    def gamma(self) -> tuple[int, ...]:
+        """Spin sign Gamma_i of rotor i = 1..n (eq. 30)."""
+        if self.spin_signs:
+            return tuple(self.spin_signs)
+        return tuple(1 if i % 2 == 0 else -1 for i in range(1, self.count + 1))
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Constant-curvature tendon-driven continuum arm hanging below the UAV."""
+
+    length: float = 0.5  # m, Till, Aloi, Rucker, IJRR 2019
+    youngs_modulus: float = 207e9  # Pa, spring steel backbone, same source
+    backbone_radius: float = 0.675e-3  # m, same source
+    density: float = 8000.0  # kg/m^3, spring steel, same source
+    disk_count: int = 8  # equally spaced at s = j l / n, same source
+    disk_mass: float = 2.5e-3  # kg, same source (total arm about 24 g)
+    disk_radius: float = 0.02  # m, same source (thin-disk inertia)
+    bending_damping: float = 1e-3  # N m s/rad, mu_b (Kelvin-Voigt 5e-4 N m^2 s over l)
+    # multiplies the Euler-Bernoulli energy E I theta^2 / (2 l); 4 reproduces eq. 22
+    elastic_factor: float = 1.0
+    base_offset: float = 0.0  # m, arm base below the UAV centre of mass along -Z_q
+    quadrature_nodes: int = 8  # Gauss-Legendre nodes for the backbone integrals (model.md)
+
+    def __post_init__(self) -> None:
+        _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
+        _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset")
+        _integer("arm", "disk_count", self.disk_count, 0)
+        _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1)
+        _check("arm", "density", self.density, self.density > 0 or (self.disk_count > 0 and self.disk_mass > 0),
+               "> 0 unless the disks carry mass (the arm needs inertia)")
+
+    @property
+    def area(self) -> float:
+        """Backbone cross-section area A_s (m^2)."""
+        return math.pi * self.backbone_radius**2
+
+    @property
+    def second_moment(self) -> float:
+        """Backbone area moment I_s = pi r^4 / 4 (m^4)."""
+        return math.pi * self.backbone_radius**4 / 4.0
+
+    @property
+    def bending_stiffness(self) -> float:
+        """k_el = elastic_factor E I / l (N m/rad): U_el = k_el theta^2 / 2 (eq. 22 corrected)."""
+        return self.elastic_factor * self.youngs_modulus * self.second_moment / self.length
+
+    @property
+    def mass(self) -> float:
+        """Backbone plus disks (kg)."""
+        return self.density * self.area * self.length + self.disk_count * self.disk_mass
+
+
+@dataclass(frozen=True)
+class TendonParams:
+    """Three tendons at distance r from the backbone (eqs. 31-35)."""
+
+    offset: float = 0.015  # m, r: Till, Aloi, Rucker, IJRR 2019
+    angles_deg: tuple[float, float, float] = (0.0, 120.0, -120.0)  # deg from X_q, paper sec. 4
+    # N: MX-28 stall torque 2.5 N m on a 25 mm spool is 100 N; half of it for margin
+    max_tension: float = 50.0
+
+    def __post_init__(self) -> None:
+        _positive("tendons", self, "offset", "max_tension")
+        a = self.angles_deg
+        ok = len(a) == 3 and all(_finite(v) for v in a)
+        _check("tendons", "angles_deg", a, ok, "three finite angles in degrees")
+        if ok:
+            # any direction in the bending plane must be reachable with F >= 0:
+            # the three tendon directions must not all lie in one half plane
+            gaps = sorted(math.radians(v) % (2 * math.pi) for v in a)
+            spacing = [gaps[1] - gaps[0], gaps[2] - gaps[1], 2 * math.pi - gaps[2] + gaps[0]]
+            _check("tendons", "angles_deg", a, max(spacing) < math.pi,
+                   "spread so that no gap between neighbours reaches 180 degrees")
+
+
+@dataclass(frozen=True)
+class EnvironmentParams:
+    """Surroundings."""
+
+    gravity: float = 9.80665  # m/s^2, standard gravity (model.md: gravity is -g e3)
+
+    def __post_init__(self) -> None:
+        _non_negative("environment", self, "gravity")
+
+
+_SECTIONS = {
+    "uav": UAVParams,
+    "rotors": RotorParams,
+    "arm": ArmParams,
+    "tendons": TendonParams,
+    "environment": EnvironmentParams,
+}
+
+
+@dataclass(frozen=True)
+class ACMSParams:
+    """All physical parameters of the aerial continuum manipulation system."""
+
+    uav: UAVParams = field(default_factory=UAVParams)
+    rotors: RotorParams = field(default_factory=RotorParams)
+    arm: ArmParams = field(default_factory=ArmParams)
+    tendons: TendonParams = field(default_factory=TendonParams)
+    environment: EnvironmentParams = field(default_factory=EnvironmentParams)
+
+    @property
+    def total_mass(self) -> float:
+        """UAV plus arm (kg)."""
+        return self.uav.mass + self.arm.mass
+
+    # --- dictionaries and files -------------------------------------------------
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for name in _SECTIONS:
+            sec = getattr(self, name)
+            out[name] = {f.name: _plain(getattr(sec, f.name)) for f in dataclasses.fields(sec)}
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "ACMSParams":
+        """Build from nested ``{section: {name: value}}``; unknown names are refused."""
+        sections = {}
+        for key, values in data.items():
+            if key not in _SECTIONS:
+                raise ParameterError(f"unknown parameter section {key!r}; known: {', '.join(_SECTIONS)}")
+            if not isinstance(values, dict):
+                raise ParameterError(f"section {key!r} must be a table of name = value")
+            sections[key] = _build_section(key, values)
+        return cls(**sections)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "ACMSParams":
+        with open(path, "rb") as fh:
+            return cls.from_dict(tomllib.load(fh))
+
+    def to_toml(self, path: str | Path | None = None) -> str:
+        text = dumps_toml(self.to_dict())
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    def replace(self, **dotted: Any) -> "ACMSParams":
+        """Copy with values changed by dotted name, e.g. ``replace(**{"arm.length": 0.6})``."""
+        data = self.to_dict()
+        for key, value in dotted.items():
+            section, _, name = key.partition(".")
+            if section not in data or name not in data[section]:
+                raise ParameterError(f"unknown parameter {key!r}")
+            data[section][name] = value
+        return ACMSParams.from_dict(data)
+
+
+def _build_section(key: str, values: dict[str, Any]):
+    cls = _SECTIONS[key]
+    types = {f.name: f.type for f in dataclasses.fields(cls)}
+    unknown = set(values) - set(types)
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) {', '.join(f'{key}.{u}' for u in sorted(unknown))}; "
+                             f"known in [{key}]: {', '.join(types)}")
+    kwargs = {}
+    for name, value in values.items():
+        if isinstance(value, list):
+            value = tuple(value)
+        if types[name] in ("float",) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _plain(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(data: dict[str, dict[str, Any]]) -> str:
+    """Write a two-level ``{table: {key: scalar or list}}`` dictionary as TOML."""
+    lines = []
+    for table, values in data.items():
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,106 @@
+"""The simulated vehicle: state, clock and an integrator over the coupled model.
+
+A :class:`Plant` advances (xi, xi_dot) by a communication step under generalized forces
+held over that step (zero-order hold, as an FMU's inputs are). It is the one object the
+scenario runner, the FMUs and the MAVLink bridge step.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dynamics import ACMSModel
+from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance
+from .params import ParameterError
+
+
+@dataclass(frozen=True)
+class IntegratorSettings:
+    """How the plant integrates one communication step."""
+
+    method: str = "rk4"  # "rk4" or "dopri5"
+    max_step: float = 0.01  # s, longest internal step (RK4 sub-step length)
+    rtol: float = 1e-8  # dopri5 only
+    atol: float = 1e-10  # dopri5 only
+
+    def __post_init__(self) -> None:
+        if self.method not in INTEGRATORS:
+            raise ParameterError(f"integrator.method = {self.method!r} is invalid: must be one of {INTEGRATORS}")
+        for name in ("max_step", "rtol", "atol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
+
+
+class Plant:
+    """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`."""
+
+    def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
+                 integrator: IntegratorSettings | None = None):
+        self.model = model if model is not None else ACMSModel()
+        self.integrator = integrator if integrator is not None else IntegratorSettings()
+        self.time = 0.0
+        self._y = np.zeros(16)
+        self._h = 0.0  # dopri5's step suggestion carried between calls
+        self.reset(xi0, xi_dot0)
+
+    def reset(self, xi0=None, xi_dot0=None, time: float = 0.0) -> None:
+        y = np.zeros(16)
+        if xi0 is not None:
+            y[0:8] = np.asarray(xi0, dtype=float)
+        if xi_dot0 is not None:
+            y[8:16] = np.asarray(xi_dot0, dtype=float)
+        if not np.all(np.isfinite(y)):
+            raise ValueError("initial state must be finite")
+        self._y = y
+        self._h = 0.0
+        self.time = float(time)
+
+    @property
+    def xi(self) -> np.ndarray:
+        return self._y[0:8].copy()
+
+    @property
+    def xi_dot(self) -> np.ndarray:
+        return self._y[8:16].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """[xi, xi_dot] (16,), a copy."""
+        return self._y.copy()
+
+    @state.setter
+    def state(self, y) -> None:
+        y = np.array(y, dtype=float)
+        if y.shape != (16,) or not np.all(np.isfinite(y)):
+            raise ValueError("state must be 16 finite numbers [xi, xi_dot]")
+        self._y = y
+
+    def step(self, dt: float, u) -> np.ndarray:
+        """Advance by dt (s) with the generalized forces u (8,) held; returns the new state.
+
+        On failure (non-finite result, integrator underflow) raises IntegrationError and
+        leaves the state and time as they were.
+        """
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        if u.shape != (8,) or not np.all(np.isfinite(u)):
+            raise ValueError("generalized forces u must be 8 finite numbers")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
+        s = self.integrator
+        try:
+            if s.method == "rk4":
+                y = rk4_advance(self._y, u, dt, s.max_step, self.model.data)
+                h = self._h
+            else:
+                y, h, _ = dopri5_advance(self._y, u, dt, s.max_step, s.rtol, s.atol, self._h, self.model.data)
+        except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
+            raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
+        if not np.all(np.isfinite(y)):
+            raise IntegrationError(f"state became non-finite at t = {self.time:.6f} s")
+        self._y = y
+        self._h = h
+        self.time += dt
+        return y.copy()

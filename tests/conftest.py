@@ -1,0 +1,35 @@
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import settings, strategies as st
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from acms_fmu import ACMSModel  # noqa: E402
+
+settings.register_profile("acms", max_examples=30, deadline=None, derandomize=True)
+settings.load_profile("acms")
+
+# bending angles the checks must cover: exactly straight, nearly straight, ordinary, nearly pi
+BENDING = st.one_of(st.just(0.0), st.just(1e-9), st.floats(1e-6, 1e-2), st.floats(0.01, 2.5),
+                    st.floats(3.0, 3.14159))
+
+
+@st.composite
+def states(draw):
+    """(xi, xi_dot): random pose incl. large roll/pitch, random arm bending."""
+    pos = [draw(st.floats(-5, 5)) for _ in range(3)]
+    att = [draw(st.floats(-1.3, 1.3)), draw(st.floats(-1.3, 1.3)), draw(st.floats(-math.pi, math.pi))]
+    theta = draw(BENDING)
+    phi = draw(st.floats(-math.pi, math.pi))
+    xi = np.array(pos + att + [theta * math.cos(phi), theta * math.sin(phi)])
+    xi_dot = np.array([draw(st.floats(-2, 2)) for _ in range(8)])
+    return xi, xi_dot
+
+
+@pytest.fixture(scope="session")
+def model():
+    return ACMSModel()
