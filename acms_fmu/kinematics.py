@@ -28,6 +28,9 @@ from numba import njit
 #: Largest bending angle theta (rad) for which the series are accurate to ~1e-13.
 MAX_BENDING = 3.0 * math.pi
 
+#: Bending angle (rad) below which the arm counts as straight and q2 is reported as 0.
+STRAIGHT = 1e-9
+
 _N_TERMS = 30  # enough for w = (3 pi)^2: the last term is below 1e-19
 
 
@@ -168,11 +171,12 @@ def bending_from_angles(q1, q2, q1_dot=0.0, q2_dot=0.0, q1_ddot=0.0, q2_ddot=0.0
 def angles_from_bending(ux, uy, ux_dot=0.0, uy_dot=0.0):
     """(ux, uy) and rates -> (q1, q2, q1_dot, q2_dot); q2 in (-pi, pi].
 
-    At the straight arm q2 is undefined: it is reported as 0 and q2_dot as 0.
+    At the straight arm q2 is undefined: below ``STRAIGHT`` rad of bending (round-off
+    level) it is reported as 0 and q2_dot as 0.
     """
     q1 = math.hypot(ux, uy)
-    if q1 == 0.0:
-        return 0.0, 0.0, math.hypot(ux_dot, uy_dot), 0.0
+    if q1 < STRAIGHT:
+        return q1, 0.0, math.hypot(ux_dot, uy_dot), 0.0
     q2 = math.atan2(uy, ux)
     q1_dot = (ux * ux_dot + uy * uy_dot) / q1
     q2_dot = (ux * uy_dot - uy * ux_dot) / (q1 * q1)

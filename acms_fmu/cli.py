@@ -1,0 +1,90 @@
+"""The ``acms`` command line."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .params import ACMSParams, ParameterError
+
+EXAMPLES = """\
+examples:
+  acms demo                         open-loop run, outputs in out/demo
+  acms demo --duration 10 --tension 6 --out /tmp/run
+  acms params                       print the default parameters as TOML
+  acms params --check my.toml       validate a parameter file
+  acms demo --params my.toml        run with parameters from a file
+"""
+
+
+def _load_params(path: str | None) -> ACMSParams:
+    return ACMSParams.from_toml(path) if path else ACMSParams()
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_open_loop
+    from .dynamics import ACMSModel
+
+    model = ACMSModel(_load_params(args.params))
+    out = Path(args.out)
+    m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model)
+    print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
+          f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
+    for name in ("timeseries.csv", "metrics.json", "openloop.png"):
+        print(f"  wrote {out / name}")
+    return 0
+
+
+def _cmd_params(args) -> int:
+    if args.check:
+        p = ACMSParams.from_toml(args.check)
+        print(f"{args.check}: valid (total mass {p.total_mass:.4f} kg)")
+        return 0
+    text = ACMSParams().to_toml()
+    if args.write:
+        Path(args.write).write_text(text)
+        print(f"wrote {args.write}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="acms", description="Aerial continuum manipulation system: coupled model, simulation and tools.",
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("demo", help="open-loop simulation: hover thrust, one tendon pulled",
+                       epilog="example:\n  acms demo --duration 3 --tension 4 --out out/demo",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="out/demo", help="output directory (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=3.0, help="simulated time in s (default: %(default)s)")
+    p.add_argument("--tension", type=float, default=4.0, help="tension on tendon 1 in N (default: %(default)s)")
+    p.add_argument("--params", help="TOML parameter file (defaults: acms params)")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
+                       epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--write", metavar="FILE", help="write the defaults to FILE")
+    g.add_argument("--check", metavar="FILE", help="validate FILE and report")
+    p.set_defaults(func=_cmd_params)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ParameterError as exc:
+        print(f"acms: invalid parameter: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"acms: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""Speed of the coupled model, measured side by side in one run.
+
+    python benchmarks/bench_model.py            # or: make bench
+    python benchmarks/bench_model.py --quick    # fewer repetitions
+
+Prints microseconds per ``acceleration()`` call (compiled, and the same kernel run by the
+Python interpreter for the ratio), microseconds per 0.01 s plant step with each
+integrator, the real-time factor, and the warm start-up cost (import + construct + first
+call in a fresh process). With PyElastica installed (``pip install -e '.[bench]'``) it also
+simulates the same bare backbone as a Cosserat rod on a fixed base under gravity with a
+small tip load, and prints both tip deflections and the speed ratio.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant
+
+XI = np.array([0.3, -0.2, 1.0, 0.1, -0.05, 0.4, 1.1, 0.6])
+XI_DOT = np.array([0.5, 0.2, -0.1, 0.3, -0.2, 0.1, 0.8, -0.5])
+
+
+def per_call(fn, n: int) -> float:
+    """Best of 5 repetitions of n calls, in microseconds per call."""
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best * 1e6
+
+
+def bench_model(quick: bool) -> dict:
+    model = ACMSModel()
+    u = model.gravity_vector(XI)
+    n = 2000 if quick else 20000
+    acc_us = per_call(lambda: model.acceleration(XI, XI_DOT, u), n)
+    out = {"acceleration_us": acc_us, "acceleration_interpreted_us": interpreted_acceleration_us()}
+    for method in ("rk4", "dopri5"):
+        plant = Plant(model, XI, XI_DOT, IntegratorSettings(method))
+        step_us = per_call(lambda: plant.step(0.01, u), 500 if quick else 3000)
+        out[f"step_{method}_us"] = step_us
+        out[f"realtime_factor_{method}"] = 0.01 / (step_us * 1e-6)
+    return out
+
+
+def interpreted_acceleration_us() -> float:
+    """The same kernels run by the Python interpreter (NUMBA_DISABLE_JIT=1), us per call."""
+    code = ("import time, numpy as np; from acms_fmu import ACMSModel; m = ACMSModel(); "
+            f"xi = np.array({XI.tolist()}); xd = np.array({XI_DOT.tolist()}); u = m.gravity_vector(xi); "
+            "m.acceleration(xi, xd, u); t0 = time.perf_counter(); [m.acceleration(xi, xd, u) for _ in range(20)]; "
+            "print((time.perf_counter() - t0) / 20 * 1e6)")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
+    return float(r.stdout.strip())
+
+
+def warm_startup() -> float:
+    """Seconds for import + ACMSModel() + first acceleration in a fresh process (cache warm)."""
+    code = ("import time; t0 = time.perf_counter(); import numpy as np; from acms_fmu import ACMSModel; "
+            "m = ACMSModel(); m.acceleration(np.zeros(8), np.zeros(8), np.zeros(8)); "
+            "print(time.perf_counter() - t0)")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache
+    r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return float(r.stdout.strip())
+
+
+# --- comparison with a Cosserat rod (PyElastica) -----------------------------------------
+
+TIP_FORCE = 0.005  # N, along +x: a small lateral tip load applied at t = 0
+SIM_TIME = 0.2  # s: past the first peak of the undamped step response (period about 0.26 s)
+COSSERAT_DT = 1.5e-7  # s: a 0.675 mm steel rod's shear-rotation mode (2/r sqrt(G/rho) ~ 9e6 rad/s) needs it
+
+
+def bare_backbone() -> ACMSParams:
+    """The default backbone without disks or damping, on a practically fixed base."""
+    return ACMSParams().replace(**{"arm.disk_count": 0, "arm.bending_damping": 0.0,
+                                   "uav.mass": 1e9, "uav.inertia": [1e9, 1e9, 1e9]})
+
+
+def coupled_peak_deflection(params: ACMSParams) -> tuple[float, float]:
+    """Peak lateral tip deflection (m) of the step response, and the wall time (s)."""
+    model = ACMSModel(params)
+    act = Actuation(params)
+    plant = Plant(model)
+    hold = np.zeros(8)
+    hold[2] = model.total_mass * model.gravity  # the base carries the weight
+    peak = 0.0
+    t0 = time.perf_counter()
+    for _ in range(int(round(SIM_TIME / 0.01))):
+        u = hold + act.external_forces(plant.xi, tip_force=(TIP_FORCE, 0.0, 0.0))
+        plant.step(0.01, u)
+        peak = max(peak, model.tip_position(plant.xi)[0] - plant.xi[0])
+    return peak, time.perf_counter() - t0
+
+
+def cosserat_peak_deflection(params: ACMSParams, n_elem: int = 20) -> tuple[float, float]:
+    import elastica as ea
+
+    arm = params.arm
+
+    class Rod(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.CallBacks):
+        pass
+
+    class TipPeak(ea.CallBackBaseClass):
+        def __init__(self, store, step_skip):
+            super().__init__()
+            self.store = store
+            self.every = step_skip
+
+        def make_callback(self, system, time, current_step):
+            if current_step % self.every == 0:
+                self.store.append(float(system.position_collection[0, -1]))
+
+    sim = Rod()
+    rod = ea.CosseratRod.straight_rod(
+        n_elem, np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]), arm.length,
+        arm.backbone_radius, arm.density, youngs_modulus=arm.youngs_modulus,
+        shear_modulus=arm.youngs_modulus / (2 * 1.3))  # Poisson ratio 0.3
+    sim.append(rod)
+    sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
+    sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=np.array([0.0, 0.0, -params.environment.gravity]))
+    sim.add_forcing_to(rod).using(ea.EndpointForces, start_force=np.zeros(3),
+                                  end_force=np.array([TIP_FORCE, 0.0, 0.0]), ramp_up_time=1e-4)
+    tips: list[float] = []
+    sim.collect_diagnostics(rod).using(TipPeak, store=tips, step_skip=int(1e-4 / COSSERAT_DT))
+    sim.finalize()
+    t0 = time.perf_counter()
+    ea.integrate(ea.PositionVerlet(), sim, SIM_TIME, int(round(SIM_TIME / COSSERAT_DT)), progress_bar=False)
+    return max(tips), time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = ap.parse_args(argv)
+
+    r = bench_model(args.quick)
+    print("coupled ACMS model (8 quadrature nodes, 8 disks), one process, best of 5")
+    print(f"  acceleration():                 {r['acceleration_us']:9.2f} us/call   "
+          f"(same code interpreted, NUMBA_DISABLE_JIT=1: "
+          f"{r['acceleration_interpreted_us']:.0f} us, x{r['acceleration_interpreted_us'] / r['acceleration_us']:.0f})")
+    for method in ("rk4", "dopri5"):
+        print(f"  0.01 s plant step, {method:<7}      {r[f'step_{method}_us']:9.2f} us/step  "
+              f"real-time factor {r[f'realtime_factor_{method}']:8.0f}")
+    print(f"  paper's MATLAB code:                               real-time factor      0.5")
+    print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
+
+    try:
+        import elastica  # noqa: F401
+    except ImportError:
+        print("PyElastica not installed (pip install -e '.[bench]'): Cosserat comparison skipped")
+        return 0
+    params = bare_backbone()
+    arm = params.arm
+    static = TIP_FORCE * arm.length**3 / (3 * arm.youngs_modulus * arm.second_moment)
+    ours, our_wall = coupled_peak_deflection(params)
+    print(f"bare backbone, fixed base, gravity, undamped step of {TIP_FORCE * 1e3:g} mN at the tip, "
+          f"{SIM_TIME:g} s simulated (Cosserat run takes a minute)", flush=True)
+    theirs, their_wall = cosserat_peak_deflection(params)
+    print(f"  coupled model (constant curvature, RK4 0.01 s):  peak tip deflection {ours * 1e3:6.2f} mm   "
+          f"wall {our_wall:8.3f} s")
+    print(f"  Cosserat rod (PyElastica, 20 elements, dt {COSSERAT_DT:.1e} s): peak {theirs * 1e3:6.2f} mm   "
+          f"wall {their_wall:8.3f} s")
+    print(f"  (linear cantilever: static {static * 1e3:.2f} mm, undamped step peak {2 * static * 1e3:.2f} mm)")
+    print(f"  speed ratio Cosserat / coupled: x{their_wall / our_wall:.0f} "
+          f"(the paper claims x10 against its Cosserat predecessor)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,46 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from acms_fmu.cli import main
+from acms_fmu.output import read_csv
+
+
+def test_help_lists_commands_with_examples(capsys):
+    try:
+        main(["--help"])
+    except SystemExit as e:
+        assert e.code == 0
+    out = capsys.readouterr().out
+    assert "demo" in out and "params" in out and "examples:" in out
+
+
+def test_demo_writes_outputs(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--duration", "1.0"]) == 0
+    printed = capsys.readouterr().out
+    assert str(tmp_path / "timeseries.csv") in printed
+    cols = read_csv(tmp_path / "timeseries.csv")
+    assert len(cols["t"]) == 101 and cols["t"][-1] == 1.0
+    # tendon 1 pulled from 0.5 s bends the arm toward +X_q; before, the arm hangs straight
+    assert cols["q1"][-1] > 0.1 and np.all(cols["q1"][cols["t"] < 0.5] < 1e-9)
+    assert np.all(cols["q2"][cols["t"] < 0.5] == 0.0)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["duration_s"] == 1.0 and m["realtime_factor"] > 0
+    png = (tmp_path / "openloop.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
+
+
+def test_params_round_trip_and_bad_file(tmp_path, capsys):
+    path = tmp_path / "p.toml"
+    assert main(["params", "--write", str(path)]) == 0
+    assert main(["params", "--check", str(path)]) == 0
+    path.write_text(path.read_text().replace("count = 8\nradius", "count = 2\nradius"))
+    assert main(["params", "--check", str(path)]) == 2
+    assert "rotors.count = 2" in capsys.readouterr().err
+
+
+def test_console_script_runs():
+    r = subprocess.run([sys.executable, "-m", "acms_fmu.cli", "params"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "[arm]" in r.stdout
