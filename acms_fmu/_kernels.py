@@ -391,11 +391,50 @@ def acceleration(xi, xid, u, sig, mass, it, ia, Iq, sc):
     return cholesky_solve(B, rhs)
 
 
+#: Layout of the held input vector of :func:`state_derivative`.
+INPUT_SIZE = 20  # u_gen (8) | body force F (3) | body torque tau (3) | world torque (3) | world tip force (3)
+
+
 @njit(cache=True)
-def state_derivative(y, u, model):
-    """d/dt [xi, xi_dot] for the held generalized force u (8,)."""
+def input_forces(xi, inp, sc):
+    """Generalized forces of the held inputs at the state xi.
+
+    ``inp`` = [u_gen (8, generalized, e.g. tendons and world forces on the UAV),
+    body force F and torque tau of the rotors (F_q), a world torque on the UAV,
+    a world force at the arm tip]. Eqs. 27-28: u_pos = R_q F, u_att = Q^T tau; a world
+    torque enters as T_q^T tau_w, a tip force as J_tip^T f.
+    """
+    R, Q, _ = _euler(xi, np.zeros(8))
+    u = inp[0:8].copy()
+    F = (inp[8], inp[9], inp[10])
+    tw = (inp[14], inp[15], inp[16])
+    ft = (inp[17], inp[18], inp[19])
+    # world vectors to F_q: R^T x
+    twb = (R[0, 0] * tw[0] + R[1, 0] * tw[1] + R[2, 0] * tw[2],
+           R[0, 1] * tw[0] + R[1, 1] * tw[1] + R[2, 1] * tw[2],
+           R[0, 2] * tw[0] + R[1, 2] * tw[1] + R[2, 2] * tw[2])
+    tau = (inp[11] + twb[0], inp[12] + twb[1], inp[13] + twb[2])
+    if ft[0] != 0.0 or ft[1] != 0.0 or ft[2] != 0.0:
+        ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
+               R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
+               R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
+        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, sc[0], sc[1])
+        F = _add(F, ftb)
+        tau = _add(tau, _cross(p, ftb))
+        u[6] += _dot(jp0, ftb)
+        u[7] += _dot(jp1, ftb)
+    for i in range(3):
+        u[i] += R[i, 0] * F[0] + R[i, 1] * F[1] + R[i, 2] * F[2]
+        u[3 + i] += Q[0, i] * tau[0] + Q[1, i] * tau[1] + Q[2, i] * tau[2]
+    return u
+
+
+@njit(cache=True)
+def state_derivative(y, inp, model):
+    """d/dt [xi, xi_dot] for the held inputs ``inp`` (see :func:`input_forces`)."""
     sig, mass, it, ia, Iq, sc = model
+    xi = y[0:8]
     out = np.empty(16)
     out[0:8] = y[8:16]
-    out[8:16] = acceleration(y[0:8], y[8:16], u, sig, mass, it, ia, Iq, sc)
+    out[8:16] = acceleration(xi, y[8:16], input_forces(xi, inp, sc), sig, mass, it, ia, Iq, sc)
     return out

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ._kernels import INPUT_SIZE, input_forces
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, RotorParams, TendonParams
 
@@ -66,12 +67,19 @@ def tip_jacobian(params: ACMSParams, xi) -> np.ndarray:
 
 
 class Actuation:
-    """Maps actuator commands to generalized forces for one set of parameters."""
+    """Maps actuator commands and external loads to generalized forces.
+
+    The mapping itself is the compiled ``_kernels.input_forces`` (the plant's integrator
+    calls it at every stage, so that body-fixed thrusts turn with the UAV within a
+    step); this class packs the held input vector and evaluates it at a state.
+    """
 
     def __init__(self, params: ACMSParams | None = None):
         self.params = params if params is not None else ACMSParams()
         self.A = allocation_matrix(self.params.rotors)
         self.D_ten = tendon_matrix(self.params.tendons)
+        arm = self.params.arm
+        self._scalars = np.array([arm.length, arm.base_offset])
 
     @property
     def n_rotors(self) -> int:
@@ -81,28 +89,49 @@ class Actuation:
         """[F; tau] in F_q (N, N m) for rotor thrusts T (N)."""
         return self.A @ np.asarray(thrusts, dtype=float)
 
+    def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
+                     tip_force=None) -> np.ndarray:
+        """Held inputs in the layout of ``_kernels.input_forces``.
+
+        u: generalized forces (8,); thrusts: rotor thrusts (N, n); tensions: tendon
+        tensions (N, 3); force, torque: on the UAV in the world frame (N, N m);
+        tip_force: at the arm tip in the world frame (N). Omitted ones are zero.
+        Raises ValueError for a wrong size or a non-finite value, naming the input.
+        """
+        inp = np.zeros(INPUT_SIZE)
+        if u is not None:
+            inp[0:8] = _finite("u", u, 8)
+        if thrusts is not None:
+            inp[8:14] = self.A @ _finite("thrusts", thrusts, self.n_rotors)
+        if tensions is not None:
+            inp[6:8] += self.D_ten @ _finite("tensions", tensions, 3)
+        if force is not None:
+            inp[0:3] += _finite("force", force, 3)
+        if torque is not None:
+            inp[14:17] = _finite("torque", torque, 3)
+        if tip_force is not None:
+            inp[17:20] = _finite("tip_force", tip_force, 3)
+        return inp
+
+    def forces(self, xi, inp) -> np.ndarray:
+        """Generalized forces (8,) of the held inputs at the state xi."""
+        return input_forces(np.ascontiguousarray(xi, dtype=np.float64), inp, self._scalars)
+
     def generalized_forces(self, xi, thrusts, tensions) -> np.ndarray:
         """u (8,) from rotor thrusts (n,) and tendon tensions (3,): eqs. 27-29.
 
         u_pos = R_q F, u_att = Q^T tau (virtual work tau . omega^q = tau . Q phi_dot;
         the paper's Q^-1 is wrong off level), u_arm = D_ten F_ten.
         """
-        xi = np.asarray(xi, dtype=float)
-        w = self.body_wrench(thrusts)
-        u = np.empty(8)
-        u[0:3] = rotation_matrix(*xi[3:6]) @ w[0:3]
-        u[3:6] = euler_rate_matrix(xi[3], xi[4]).T @ w[3:6]
-        u[6:8] = self.D_ten @ np.asarray(tensions, dtype=float)
-        return u
+        return self.forces(xi, self.input_vector(thrusts=thrusts, tensions=tensions))
 
     def external_forces(self, xi, force=(0, 0, 0), torque=(0, 0, 0), tip_force=(0, 0, 0)) -> np.ndarray:
         """u (8,) of a world force (N) and torque (N m) on the UAV and a world force at the tip."""
-        xi = np.asarray(xi, dtype=float)
-        u = np.zeros(8)
-        u[0:3] = np.asarray(force, dtype=float)
-        T = rotation_matrix(*xi[3:6]) @ euler_rate_matrix(xi[3], xi[4])
-        u[3:6] = T.T @ np.asarray(torque, dtype=float)  # world torque . omega = torque . T_q phi_dot
-        tip_force = np.asarray(tip_force, dtype=float)
-        if np.any(tip_force):
-            u += tip_jacobian(self.params, xi).T @ tip_force
-        return u
+        return self.forces(xi, self.input_vector(force=force, torque=torque, tip_force=tip_force))
+
+
+def _finite(name: str, v, n: int) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
+    return a

@@ -1,4 +1,8 @@
-"""Time integration of the ACMS state y = [xi, xi_dot] under held generalized forces.
+"""Time integration of the ACMS state y = [xi, xi_dot] under held inputs.
+
+The inputs ``inp`` are held over a step; their layout is that of
+``_kernels.input_forces`` (generalized forces, body-fixed rotor wrench, world torque,
+tip force), so rotor thrusts turn with the UAV within a step.
 
 Two compiled integrators:
 
@@ -25,16 +29,16 @@ class IntegrationError(RuntimeError):
 
 
 @njit(cache=True)
-def rk4_advance(y, u, dt, max_step, model):
+def rk4_advance(y, inp, dt, max_step, model):
     """Advance y by dt with RK4 sub-steps no longer than max_step. Returns the new y."""
     n = max(1, int(math.ceil(dt / max_step - 1e-9)))
     h = dt / n
     y = y.copy()
     for _ in range(n):
-        k1 = state_derivative(y, u, model)
-        k2 = state_derivative(y + 0.5 * h * k1, u, model)
-        k3 = state_derivative(y + 0.5 * h * k2, u, model)
-        k4 = state_derivative(y + h * k3, u, model)
+        k1 = state_derivative(y, inp, model)
+        k2 = state_derivative(y + 0.5 * h * k1, inp, model)
+        k3 = state_derivative(y + 0.5 * h * k2, inp, model)
+        k4 = state_derivative(y + h * k3, inp, model)
         y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return y
 
@@ -52,7 +56,7 @@ _E1, _E3, _E4, _E5, _E6, _E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0,
 
 
 @njit(cache=True)
-def dopri5_advance(y, u, dt, max_step, rtol, atol, h0, model):
+def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, model):
     """Advance y by dt adaptively. Returns (y, suggested next step, accepted steps).
 
     Raises if the step size underflows (the state is then not changed by the caller).
@@ -60,20 +64,20 @@ def dopri5_advance(y, u, dt, max_step, rtol, atol, h0, model):
     t = 0.0
     y = y.copy()
     h = min(h0 if h0 > 0.0 else max_step, max_step, dt)
-    k1 = state_derivative(y, u, model)
+    k1 = state_derivative(y, inp, model)
     accepted = 0
     while t < dt * (1.0 - 1e-12):
         last = False
         if t + h >= dt * (1.0 - 1e-12):
             h = dt - t
             last = True
-        k2 = state_derivative(y + h * (_A21 * k1), u, model)
-        k3 = state_derivative(y + h * (_A31 * k1 + _A32 * k2), u, model)
-        k4 = state_derivative(y + h * (_A41 * k1 + _A42 * k2 + _A43 * k3), u, model)
-        k5 = state_derivative(y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4), u, model)
-        k6 = state_derivative(y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4 + _A65 * k5), u, model)
+        k2 = state_derivative(y + h * (_A21 * k1), inp, model)
+        k3 = state_derivative(y + h * (_A31 * k1 + _A32 * k2), inp, model)
+        k4 = state_derivative(y + h * (_A41 * k1 + _A42 * k2 + _A43 * k3), inp, model)
+        k5 = state_derivative(y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4), inp, model)
+        k6 = state_derivative(y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4 + _A65 * k5), inp, model)
         y5 = y + h * (_B1 * k1 + _B3 * k3 + _B4 * k4 + _B5 * k5 + _B6 * k6)
-        k7 = state_derivative(y5, u, model)
+        k7 = state_derivative(y5, inp, model)
         err_vec = h * (_E1 * k1 + _E3 * k3 + _E4 * k4 + _E5 * k5 + _E6 * k6 + _E7 * k7)
         err = 0.0
         for i in range(y.shape[0]):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance
 from .params import ParameterError
@@ -41,6 +42,7 @@ class Plant:
                  integrator: IntegratorSettings | None = None):
         self.model = model if model is not None else ACMSModel()
         self.integrator = integrator if integrator is not None else IntegratorSettings()
+        self.actuation = Actuation(self.model.params)
         self.time = 0.0
         self._y = np.zeros(16)
         self._h = 0.0  # dopri5's step suggestion carried between calls
@@ -78,24 +80,26 @@ class Plant:
             raise ValueError("state must be 16 finite numbers [xi, xi_dot]")
         self._y = y
 
-    def step(self, dt: float, u) -> np.ndarray:
-        """Advance by dt (s) with the generalized forces u (8,) held; returns the new state.
+    def step(self, dt: float, u=None, **actuators) -> np.ndarray:
+        """Advance by dt (s) with inputs held (zero-order hold); returns the new state.
 
-        On failure (non-finite result, integrator underflow) raises IntegrationError and
-        leaves the state and time as they were.
+        Takes the arguments of ``Actuation.input_vector``: generalized forces u and/or
+        thrusts, tensions, force, torque, tip_force. On failure (non-finite result, integrator
+        underflow) raises IntegrationError and leaves the state and time as they were.
         """
-        u = np.ascontiguousarray(u, dtype=np.float64)
-        if u.shape != (8,) or not np.all(np.isfinite(u)):
-            raise ValueError("generalized forces u must be 8 finite numbers")
-        if not (dt > 0 and math.isfinite(dt)):
+        return self.step_inputs(dt, self.actuation.input_vector(u, **actuators))
+
+    def step_inputs(self, dt: float, inp: np.ndarray) -> np.ndarray:
+        """:meth:`step` for a prepared input vector."""
+        if not (isinstance(dt, (int, float)) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
         s = self.integrator
         try:
             if s.method == "rk4":
-                y = rk4_advance(self._y, u, dt, s.max_step, self.model.data)
+                y = rk4_advance(self._y, inp, dt, s.max_step, self.model.data)
                 h = self._h
             else:
-                y, h, _ = dopri5_advance(self._y, u, dt, s.max_step, s.rtol, s.atol, self._h, self.model.data)
+                y, h, _ = dopri5_advance(self._y, inp, dt, s.max_step, s.rtol, s.atol, self._h, self.model.data)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if not np.all(np.isfinite(y)):
@@ -104,3 +108,4 @@ class Plant:
         self._h = h
         self.time += dt
         return y.copy()
+

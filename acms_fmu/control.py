@@ -1,0 +1,150 @@
+"""Adaptive sliding mode control of the coupled ACMS (paper sec. 5, eqs. 36-40).
+
+    e = xi - xi_d                                         (36)
+    xi_r_dot = xi_d_dot - Lambda e                        (37, corrected)
+    S = xi_dot - xi_r_dot = e_dot + Lambda e              (38)
+    u = B^ xi_r_ddot + C^ xi_r_dot + G^ + D^ xi_r_dot - k_v e_dot - k_p e + Delta^   (39)
+    Delta^_dot = -k_Pi S                                  (40)
+
+B^, C^, G^ and the damping D^ come from an ``ACMSModel`` built with the controller's own
+(nominal) parameters. The nominal damping term is an addition to eq. 39: it is part of
+the known model, and it keeps the Lyapunov argument of eqs. 42-45 intact.
+
+Gains. With a perfect model each axis i of the closed loop, adaptation included, is
+b_i s^3 + (b_i Lambda + k_v) s^2 + (k_p + k_Pi) s + k_Pi Lambda = 0, b_i the axis'
+generalized inertia. Placing a triple pole at -omega_i gives
+
+    Lambda = omega,  k_v = 2 b omega,  k_p = 2 b omega^2,  k_Pi = b omega^2
+
+with b_i the diagonal of the nominal B at the level UAV with a straight arm. The default
+bandwidths omega are 4 rad/s for position (well inside the thrust margin), 12 rad/s for
+attitude and 6 rad/s for the arm (below its 10 rad/s bending mode, far below the
+100 Hz control rate).
+
+Adaptation is bounded: Delta^ is clamped to +-``delta_max`` and is frozen on the UAV
+axes while the thrust allocation saturates and on the arm axes while a tension is
+clipped (no wind-up).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .actuation import Actuation
+from .allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
+from .dynamics import ACMSModel
+from .kinematics import angles_from_bending
+from .params import ACMSParams, ParameterError
+
+#: Default closed-loop bandwidths (rad/s) per generalized coordinate.
+DEFAULT_BANDWIDTH = (4.0, 4.0, 4.0, 12.0, 12.0, 12.0, 6.0, 6.0)
+#: Default adaptation bounds: about half the weight (N), 2 N m, 0.1 N m on the arm.
+DEFAULT_DELTA_MAX = (17.0, 17.0, 17.0, 2.0, 2.0, 2.0, 0.1, 0.1)
+
+
+def _eight(name: str, v) -> tuple[float, ...]:
+    t = tuple(float(x) for x in v)
+    if len(t) != 8 or not all(math.isfinite(x) and x > 0 for x in t):
+        raise ParameterError(f"controller.{name} = {v!r} is invalid: must be 8 finite numbers > 0")
+    return t
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Per-axis gains; the empty ones are derived from ``bandwidth`` (see the module doc)."""
+
+    bandwidth: tuple[float, ...] = DEFAULT_BANDWIDTH  # rad/s
+    lam: tuple[float, ...] = ()  # 1/s, Lambda of eq. 37
+    kp: tuple[float, ...] = ()  # N/m, N m/rad
+    kv: tuple[float, ...] = ()  # N s/m, N m s/rad
+    k_pi: tuple[float, ...] = ()  # adaptation gain of eq. 40
+    delta_max: tuple[float, ...] = DEFAULT_DELTA_MAX  # N, N m
+    adaptation: bool = True
+
+    def __post_init__(self):
+        _eight("bandwidth", self.bandwidth)
+        _eight("delta_max", self.delta_max)
+        for name in ("lam", "kp", "kv", "k_pi"):
+            if getattr(self, name):
+                _eight(name, getattr(self, name))
+
+    def resolve(self, model: ACMSModel) -> dict[str, np.ndarray]:
+        """Numeric gain vectors for a nominal model."""
+        b = np.diag(model.mass_matrix(np.zeros(8)))
+        w = np.asarray(self.bandwidth)
+        derived = {"lam": w, "kv": 2 * b * w, "kp": 2 * b * w**2, "k_pi": b * w**2}
+        out = {k: np.asarray(getattr(self, k)) if getattr(self, k) else v for k, v in derived.items()}
+        out["delta_max"] = np.asarray(self.delta_max)
+        return out
+
+
+@dataclass
+class ControlOutput:
+    """What the controller commands, and what it could not deliver."""
+
+    thrusts: np.ndarray  # N (n,)
+    tensions: np.ndarray  # N (3,)
+    u_command: np.ndarray  # generalized force asked by eq. 39 (8,)
+    u_delivered: np.ndarray  # generalized force the allocated actuators produce (8,)
+    delta: np.ndarray  # adaptation estimate used in this step (8,)
+    error: np.ndarray  # e = xi - xi_d, angles wrapped (8,)
+    sliding: np.ndarray  # S (8,)
+    thrust_saturated: bool = False
+    tension_clipped: bool = False
+    thrust_shortfall: float = 0.0  # weighted wrench residual when saturated
+
+
+def wrap_angle(a):
+    """Wrap to (-pi, pi]."""
+    return -((-np.asarray(a) + math.pi) % (2 * math.pi) - math.pi)
+
+
+class AdaptiveSlidingModeController:
+    """Eqs. 36-40 with allocation to rotor thrusts and tendon tensions."""
+
+    def __init__(self, nominal: ACMSParams | None = None, gains: ControllerGains | None = None,
+                 tendon_rule: str = "force-sector"):
+        self.params = nominal if nominal is not None else ACMSParams()
+        self.model = ACMSModel(self.params)
+        self.gains = gains if gains is not None else ControllerGains()
+        g = self.gains.resolve(self.model)
+        self.lam, self.kp, self.kv, self.k_pi, self.delta_max = (g[k] for k in ("lam", "kp", "kv", "k_pi",
+                                                                                  "delta_max"))
+        self.actuation = Actuation(self.params)
+        self.rotors = RotorAllocator(self.params)
+        self.tendons = TendonAllocator(self.params, tendon_rule)
+        self.delta = np.zeros(8)
+
+    def reset(self) -> None:
+        self.delta = np.zeros(8)
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float) -> ControlOutput:
+        """One control step at the sampled state; advances the adaptation by dt (s)."""
+        xi, xi_dot = np.asarray(xi, float), np.asarray(xi_dot, float)
+        xi_d, xi_d_dot, xi_d_ddot = (np.asarray(v, float) for v in (xi_d, xi_d_dot, xi_d_ddot))
+        e = xi - xi_d
+        e[3:6] = wrap_angle(e[3:6])
+        e_dot = xi_dot - xi_d_dot
+        xr_dot = xi_d_dot - self.lam * e  # eq. 37 (corrected)
+        xr_ddot = xi_d_ddot - self.lam * e_dot
+        S = e_dot + self.lam * e  # eq. 38
+        m = self.model
+        u = (m.mass_matrix(xi) @ xr_ddot + m.coriolis_matrix(xi, xi_dot) @ xr_dot + m.gravity_vector(xi)
+             + m.damping_force(xr_dot) - self.kv * e_dot - self.kp * e + self.delta)  # eq. 39
+        # allocation
+        rot = self.rotors.solve(body_wrench_from_generalized(xi, u))
+        q2 = angles_from_bending(xi[6], xi[7])[1]
+        ten = self.tendons.solve(u[6:8], q2)
+        delivered = self.actuation.generalized_forces(xi, rot.thrusts, ten.tensions)
+        out = ControlOutput(rot.thrusts, ten.tensions, u, delivered, self.delta.copy(), e, S,
+                            not rot.feasible, ten.clipped, rot.shortfall)
+        if self.gains.adaptation:
+            step = -self.k_pi * S * dt  # eq. 40, forward Euler
+            if not rot.feasible:
+                step[0:6] = 0.0
+            if ten.clipped:
+                step[6:8] = 0.0
+            self.delta = np.clip(self.delta + step, -self.delta_max, self.delta_max)
+        return out

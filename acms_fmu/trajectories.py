@@ -1,0 +1,102 @@
+"""Reference trajectories in the generalized coordinates (paper sec. 6, model.md).
+
+Each trajectory returns (xi_d, xi_d_dot, xi_d_ddot), all analytic. Arm references are
+given as the paper's (q1, q2) and converted to the (ux, uy) chart with their derivatives.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kinematics import bending_from_angles
+from .params import ParameterError
+
+Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _pack(p, pd, pdd, q, qd, qdd) -> Reference:
+    """Zero Euler angles (the fully actuated UAV holds its attitude) plus the arm."""
+    u, ud, udd = bending_from_angles(q[0], q[1], qd[0], qd[1], qdd[0], qdd[1])
+    xi = np.concatenate([p, np.zeros(3), u])
+    xid = np.concatenate([pd, np.zeros(3), ud])
+    xidd = np.concatenate([pdd, np.zeros(3), udd])
+    return xi, xid, xidd
+
+
+@dataclass(frozen=True)
+class Hover:
+    """Hold a position with a fixed arm shape."""
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
+    q1: float = 0.0  # rad, bending
+    q2: float = 0.0  # rad, bending direction
+
+    def __call__(self, t: float) -> Reference:
+        z = np.zeros(3)
+        return _pack(np.asarray(self.position, float), z, z, (self.q1, self.q2), (0, 0), (0, 0))
+
+
+@dataclass(frozen=True)
+class Helix:
+    """p_d = [r cos(2 pi t / T) - r, r sin(2 pi t / T), c t]; arm fixed (paper's first case)."""
+
+    radius: float = 4.0  # m
+    period: float = 15.0  # s
+    climb_rate: float = 0.2  # m/s
+    q1: float = math.pi / 2  # rad
+    q2: float = math.pi / 4  # rad
+
+    def __post_init__(self):
+        if not self.period > 0:
+            raise ParameterError(f"trajectory.period = {self.period!r} is invalid: must be > 0")
+
+    def __call__(self, t: float) -> Reference:
+        w = 2 * math.pi / self.period
+        r = self.radius
+        c, s = math.cos(w * t), math.sin(w * t)
+        p = np.array([r * c - r, r * s, self.climb_rate * t])
+        pd = np.array([-r * w * s, r * w * c, self.climb_rate])
+        pdd = np.array([-r * w * w * c, -r * w * w * s, 0.0])
+        return _pack(p, pd, pdd, (self.q1, self.q2), (0, 0), (0, 0))
+
+
+@dataclass(frozen=True)
+class Infinity:
+    """p_d = [a sin(t / 4), a sin(t / 2), h]; arm circling at q1, q2 = 2 pi t / T_arm (second case)."""
+
+    amplitude: float = 2.5  # m
+    height: float = 2.0  # m
+    rate: float = 0.25  # rad/s of the x term; the y term runs at twice it
+    q1: float = math.pi / 2  # rad
+    arm_period: float = 17.0  # s per revolution of q2
+
+    def __post_init__(self):
+        if not self.arm_period > 0:
+            raise ParameterError(f"trajectory.arm_period = {self.arm_period!r} is invalid: must be > 0")
+
+    def __call__(self, t: float) -> Reference:
+        a, w = self.amplitude, self.rate
+        p = np.array([a * math.sin(w * t), a * math.sin(2 * w * t), self.height])
+        pd = np.array([a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0])
+        pdd = np.array([-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0])
+        wq = 2 * math.pi / self.arm_period
+        return _pack(p, pd, pdd, (self.q1, wq * t), (0.0, wq), (0.0, 0.0))
+
+
+TRAJECTORIES = {"hover": Hover, "helix": Helix, "infinity": Infinity}
+
+
+def make_trajectory(kind: str, **kwargs):
+    """Build a trajectory by name; unknown names and fields are refused by name."""
+    if kind not in TRAJECTORIES:
+        raise ParameterError(f"trajectory.kind = {kind!r} is invalid: must be one of {tuple(TRAJECTORIES)}")
+    cls = TRAJECTORIES[kind]
+    fields = cls.__dataclass_fields__
+    unknown = set(kwargs) - set(fields)
+    if unknown:
+        raise ParameterError(f"unknown trajectory parameter(s) for {kind}: {', '.join(sorted(unknown))}; "
+                             f"known: {', '.join(fields)}")
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
+    return cls(**kwargs)
