@@ -9,6 +9,10 @@ from .params import ACMSParams, ParameterError
 
 EXAMPLES = """\
 examples:
+  acms simulate helix               the paper's helix, closed loop, outputs in out/helix
+  acms simulate infinity --duration 20 --set controller.adaptation=false
+  acms simulate helix --set uncertainty.uav_mass_scale=1.2 --out out/helix-heavy
+  acms reproduce                    both flights, robustness and adaptation runs, summary table
   acms demo                         open-loop run, outputs in out/demo
   acms demo --duration 10 --tension 6 --out /tmp/run
   acms params                       print the default parameters as TOML
@@ -32,6 +36,39 @@ def _cmd_demo(args) -> int:
           f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
     for name in ("timeseries.csv", "metrics.json", "openloop.png"):
         print(f"  wrote {out / name}")
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    sets = list(args.set or [])
+    if args.duration is not None:
+        sets.append(f"duration={args.duration}")
+    scenario = load_scenario(args.scenario, sets)
+    out = Path(args.out or f"out/{scenario.name}")
+    metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False)
+    print(summary_line(metrics))
+    for p in paths:
+        print(f"  wrote {p}")
+    return 0
+
+
+def summary_line(m: dict) -> str:
+    pr = ", ".join(f"{v * 1e3:.3g}" for v in m["position_rms_m"])
+    return (f"{m['scenario']}: position RMS [{pr}] mm, attitude RMS {max(m['attitude_rms_rad']):.2g} rad, "
+            f"arm RMS [{', '.join(f'{v:.2g}' for v in m['arm_rms_rad'])}] rad, "
+            f"thrust {m['thrust_range_n'][0]:.2f}..{m['thrust_range_n'][1]:.2f} N, "
+            f"real-time factor {m['realtime_factor']:.0f}")
+
+
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    table = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False)
+    print(table)
+    print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
     return 0
 
 
@@ -63,6 +100,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tension", type=float, default=4.0, help="tension on tendon 1 in N (default: %(default)s)")
     p.add_argument("--params", help="TOML parameter file (defaults: acms params)")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("simulate", help="closed-loop flight of a scenario, in process",
+                       epilog="examples:\n  acms simulate helix\n  acms simulate infinity --out /tmp/inf "
+                              "--set controller.tendon_rule=table2\n  acms simulate my_scenario.toml "
+                              "--set plant.arm.length=0.6",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
+    p.add_argument("--out", help="output directory (default: out/NAME)")
+    p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
+                       epilog="example:\n  acms reproduce --out docs/results",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
+    p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
                        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml",

@@ -1,0 +1,162 @@
+"""Closed-loop run records: the time-series columns, the metrics and the plots that
+mirror the paper's Figures 4-12. Shared by the in-process runner and the FMU master."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .dynamics import COORDINATE_NAMES
+from .kinematics import STRAIGHT
+from .output import new_figure, save, write_csv, write_json
+
+STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
+
+
+def columns(n_rotors: int) -> list[str]:
+    """Header of ``timeseries.csv`` (SI units: m, rad, N, N m)."""
+    return (["t"] + list(STATE) + [f"{n}_dot" for n in STATE] + ["q1", "q2"]
+            + [f"{n}_ref" for n in STATE] + ["q1_ref", "q2_ref"] + [f"e_{n}" for n in STATE]
+            + ["tip_x", "tip_y", "tip_z"] + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
+            + [f"tension_{i}" for i in range(1, 4)] + [f"delta_{n}" for n in STATE]
+            + ["thrust_saturated", "tension_clipped"])
+
+
+def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q1, q2) of bending vectors u (..., 2); q2 = 0 on a straight arm."""
+    q1 = np.hypot(u[..., 0], u[..., 1])
+    q2 = np.where(q1 < STRAIGHT, 0.0, np.arctan2(u[..., 1], u[..., 0]))
+    return q1, q2
+
+
+def wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+class Recorder:
+    """Rows of one closed-loop run, appended per communication step."""
+
+    def __init__(self, n_rotors: int, steps: int):
+        self.names = columns(n_rotors)
+        self.rows = np.full((steps + 1, len(self.names)), np.nan)
+        self.k = 0
+
+    def add(self, t, xi, xi_dot, xi_d, error, tip, thrusts, tensions, delta, saturated, clipped):
+        q1, q2 = arm_angles(np.asarray(xi[6:8]))
+        q1r, q2r = arm_angles(np.asarray(xi_d[6:8]))
+        self.rows[self.k] = np.concatenate([[t], xi, xi_dot, [q1, q2], xi_d, [q1r, q2r], error, tip, thrusts,
+                                            tensions, delta, [float(saturated), float(clipped)]])
+        self.k += 1
+
+    def table(self) -> dict[str, np.ndarray]:
+        rows = self.rows[: self.k]
+        return {n: rows[:, i] for i, n in enumerate(self.names)}
+
+    def write(self, path: Path) -> Path:
+        return write_csv(path, self.names, self.rows[: self.k])
+
+
+def compute_metrics(tab: dict[str, np.ndarray], transient: float, step: float, t_max: float,
+                    wall_time: float, duration: float) -> dict:
+    """Tracking and actuation figures over the window t >= transient."""
+    t = tab["t"]
+    w = t >= transient - 1e-9
+    pos_err = np.column_stack([tab[f"e_{n}"][w] for n in "xyz"])
+    att_err = np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ("roll", "pitch", "yaw")])
+    arm_err = np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])])
+    thrusts = np.column_stack([tab[n] for n in tab if n.startswith("thrust_") and n[7:].isdigit()])
+    tensions = np.column_stack([tab[f"tension_{i}"] for i in range(1, 4)])
+    rms = lambda a: np.sqrt(np.mean(a**2, axis=0))
+    active = np.max(tensions[w], axis=0) > 1e-6 if np.any(w) else np.zeros(3, bool)
+    return {
+        "window_s": [float(transient), float(t[-1])],
+        "position_rms_m": rms(pos_err).tolist(),
+        "position_max_m": np.max(np.abs(pos_err), axis=0).tolist(),
+        "attitude_rms_rad": rms(att_err).tolist(),
+        "attitude_max_rad": np.max(np.abs(att_err), axis=0).tolist(),
+        "arm_rms_rad": rms(arm_err).tolist(),
+        "arm_max_rad": np.max(np.abs(arm_err), axis=0).tolist(),
+        "thrust_range_n": [float(thrusts.min()), float(thrusts.max())],
+        "thrust_limit_n": float(t_max),
+        "tension_range_n": [float(tensions.min()), float(tensions.max())],
+        "tendons_active": [bool(a) for a in active],
+        "thrust_saturation_time_s": float(np.sum(tab["thrust_saturated"][:-1]) * step),
+        "tension_clip_time_s": float(np.sum(tab["tension_clipped"][:-1]) * step),
+        "wall_time_s": float(wall_time),
+        "realtime_factor": float(duration / wall_time) if wall_time > 0 else None,
+    }
+
+
+def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str) -> list[Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tab = recorder.table()
+    paths = [recorder.write(out_dir / "timeseries.csv"), write_json(out_dir / "metrics.json", metrics)]
+    paths += plot_all(tab, out_dir, title)
+    return paths
+
+
+def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
+    t = tab["t"]
+    out = []
+    # Fig. 4: 3-D path
+    fig = new_figure(figsize=(7, 6), layout="constrained")
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(tab["x_ref"], tab["y_ref"], tab["z_ref"], "r--", lw=1.2, label="reference")
+    ax.plot(tab["x"], tab["y"], tab["z"], "b", lw=1.2, label="UAV")
+    ax.plot(tab["tip_x"], tab["tip_y"], tab["tip_z"], "g", lw=0.8, alpha=0.7, label="arm tip")
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title=f"{title}: path")
+    ax.legend(loc="upper left")
+    out.append(save(fig, out_dir / "path3d.png"))
+    # Fig. 5 / 9: states vs reference
+    fig = new_figure(figsize=(12, 8), layout="constrained")
+    axes = fig.subplots(4, 2, sharex=True)
+    names = [("x", "m"), ("y", "m"), ("z", "m"), ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"),
+             ("q1", "rad"), ("q2", "rad")]
+    for ax, (n, unit) in zip(axes.T.flat, names):
+        ref = tab[f"{n}_ref"] if n != "q2" else wrap(tab["q2_ref"])
+        val = tab[n] if n != "q2" else wrap(tab["q2"])
+        ax.plot(t, ref, "r", lw=1.5, label="reference")
+        ax.plot(t, val, "b", lw=1.0, label="state")
+        ax.set_ylabel(f"{n} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(f"{title}: states (reference red)")
+    out.append(save(fig, out_dir / "states.png"))
+    # Fig. 6 / 10: errors
+    fig = new_figure(figsize=(12, 6), layout="constrained")
+    axes = fig.subplots(1, 3)
+    for n in "xyz":
+        axes[0].plot(t, tab[f"e_{n}"], label=n)
+    for n in ("roll", "pitch", "yaw"):
+        axes[1].plot(t, wrap(tab[f"e_{n}"]), label=n)
+    axes[2].plot(t, tab["q1"] - tab["q1_ref"], label="q1")
+    axes[2].plot(t, wrap(tab["q2"] - tab["q2_ref"]), label="q2")
+    for ax, (lab, unit) in zip(axes, [("position error", "m"), ("attitude error", "rad"), ("arm error", "rad")]):
+        ax.set(title=lab, xlabel="t [s]", ylabel=unit)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{title}: tracking errors")
+    out.append(save(fig, out_dir / "errors.png"))
+    # Fig. 7 / 11: thrusts
+    fig = new_figure(figsize=(10, 5), layout="constrained")
+    ax = fig.add_subplot()
+    for n in [c for c in tab if c.startswith("thrust_") and c[7:].isdigit()]:
+        ax.plot(t, tab[n], lw=0.9, label=f"rotor {n[7:]}")
+    ax.set(title=f"{title}: rotor thrusts", xlabel="t [s]", ylabel="N")
+    ax.grid(True, alpha=0.3)
+    ax.legend(ncol=4, fontsize=8)
+    out.append(save(fig, out_dir / "thrusts.png"))
+    # Fig. 8 / 12: tensions
+    fig = new_figure(figsize=(10, 4), layout="constrained")
+    ax = fig.add_subplot()
+    for i in range(1, 4):
+        ax.plot(t, tab[f"tension_{i}"], label=f"tendon {i}")
+    ax.set(title=f"{title}: tendon tensions", xlabel="t [s]", ylabel="N")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    out.append(save(fig, out_dir / "tensions.png"))
+    return out

@@ -1,0 +1,55 @@
+"""The paper's section 6, reproduced: both flights nominal, with the controller's model
+off (+20 % UAV mass, -20 % UAV inertia, +50 % arm mass), and that again without the
+adaptation. Writes one output folder per run and a Markdown summary table."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .output import write_json
+from .scenario import load_scenario
+from .simulate import simulate
+
+UNCERTAIN = ["uncertainty.uav_mass_scale=1.2", "uncertainty.uav_inertia_scale=0.8",
+             "uncertainty.arm_mass_scale=1.5"]
+RUNS = {
+    "nominal": [],
+    "uncertain": UNCERTAIN,
+    "uncertain-no-adaptation": UNCERTAIN + ["controller.adaptation=false"],
+}
+# what the paper reports (sec. 6): position error (m) per axis, attitude error
+PAPER = {"helix": "about 0.1 m (x, y, z); attitude about 0",
+         "infinity": "about 0.1 m (x), 0.2 m (y), 0 (z); attitude about 0"}
+
+
+def reproduce(out: Path, duration: float | None = None, progress: bool | None = None) -> str:
+    out = Path(out)
+    results = {}
+    for scenario in ("helix", "infinity"):
+        for run, sets in RUNS.items():
+            sets = list(sets) + ([f"duration={duration}"] if duration else [])
+            sc = load_scenario(scenario, sets)
+            metrics, _ = simulate(sc, out / f"{scenario}-{run}", progress=progress)
+            results[f"{scenario}-{run}"] = metrics
+    write_json(out / "summary.json", results)
+    table = summary_table(results)
+    (out / "summary.md").write_text(table + "\n")
+    return table
+
+
+def _mm(v):
+    return ", ".join(f"{x * 1e3:.3g}" for x in v)
+
+
+def summary_table(results: dict) -> str:
+    lines = ["| run | position RMS (mm) x, y, z | position max (mm) | attitude RMS (rad) | arm RMS q1, q2 (rad) "
+             "| thrust (N) | tension (N) | tendons active |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, m in results.items():
+        active = ", ".join(str(i + 1) for i, a in enumerate(m["tendons_active"]) if a)
+        lines.append(f"| {name} | {_mm(m['position_rms_m'])} | {_mm(m['position_max_m'])} | "
+                     f"{max(m['attitude_rms_rad']):.2g} | {m['arm_rms_rad'][0]:.2g}, {m['arm_rms_rad'][1]:.2g} | "
+                     f"{m['thrust_range_n'][0]:.2f} .. {m['thrust_range_n'][1]:.2f} | "
+                     f"{m['tension_range_n'][0]:.2f} .. {m['tension_range_n'][1]:.2f} | {active} |")
+    lines.append("")
+    lines.append("Paper (sec. 6): helix " + PAPER["helix"] + "; infinity " + PAPER["infinity"] + ".")
+    return "\n".join(lines)

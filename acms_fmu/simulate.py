@@ -1,0 +1,61 @@
+"""The closed loop in one process: reference -> controller -> plant, every step.
+
+Ordering (the same as the FMU master's Gauss-Seidel default): at t_k the reference is
+evaluated, the controller reads the plant's state at t_k and commands thrusts and
+tensions, and the plant integrates to t_k+1 with them held.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .control import AdaptiveSlidingModeController
+from .dynamics import ACMSModel
+from .output import Progress
+from .plant import Plant
+from .report import Recorder, compute_metrics, write_outputs
+from .scenario import Scenario
+
+
+def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[Recorder, dict]:
+    """Simulate the scenario; returns the recorded rows and the metrics."""
+    model = ACMSModel(scenario.plant)
+    plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
+    ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
+    traj = scenario.make_trajectory()
+    dt, steps = scenario.step, scenario.steps
+    rec = Recorder(model.params.rotors.count, steps)
+    bar = Progress(scenario.duration, scenario.name, enabled=progress)
+    wall = time.perf_counter()
+    for k in range(steps + 1):
+        t = k * dt
+        xi_d, xi_d_dot, xi_d_ddot = traj(t)
+        xi, xi_dot = plant.xi, plant.xi_dot
+        out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        rec.add(t, xi, xi_dot, xi_d, out.error, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
+                out.thrust_saturated, out.tension_clipped)
+        if k == steps:
+            break
+        plant.step(dt, thrusts=out.thrusts, tensions=out.tensions)
+        bar.update(t + dt)
+    bar.close()
+    wall = time.perf_counter() - wall
+    metrics = compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
+                              scenario.duration)
+    metrics = {"scenario": scenario.name, "mode": "in-process", **metrics}
+    return rec, metrics
+
+
+def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None) -> tuple[dict, list[Path]]:
+    rec, metrics = run_closed_loop(scenario, progress)
+    paths = write_outputs(Path(out_dir), rec, metrics, scenario.name)
+    return metrics, paths
+
+
+def state_history(rec: Recorder) -> np.ndarray:
+    """[xi, xi_dot] per recorded step (for comparisons between runners)."""
+    tab = rec.table()
+    from .report import STATE
+    return np.column_stack([tab[n] for n in STATE] + [tab[f"{n}_dot"] for n in STATE])

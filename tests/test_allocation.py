@@ -1,0 +1,112 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+from scipy.optimize import lsq_linear, minimize
+
+from acms_fmu import ACMSParams
+from acms_fmu.actuation import allocation_matrix, tendon_matrix
+from acms_fmu.allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
+
+PARAMS = ACMSParams()
+ALLOC = RotorAllocator(PARAMS)
+A = allocation_matrix(PARAMS.rotors)
+TMAX = PARAMS.rotors.max_thrust
+
+
+@given(st.lists(st.floats(0.0, TMAX), min_size=8, max_size=8))
+def test_feasible_wrench_is_met_exactly_within_bounds(thrusts):
+    w = A @ np.asarray(thrusts)
+    r = ALLOC.solve(w)
+    assert r.feasible and r.shortfall == 0.0
+    assert np.all(r.thrusts >= 0) and np.all(r.thrusts <= TMAX)
+    np.testing.assert_allclose(A @ r.thrusts, w, atol=1e-9 * max(1, np.abs(w).max()))
+    # least 2-norm among the feasible solutions: no better one exists
+    assert r.thrusts @ r.thrusts <= np.dot(thrusts, thrusts) + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_least_norm_matches_a_general_solver(seed):
+    rng = np.random.default_rng(seed)
+    w = A @ rng.uniform(0, TMAX, 8)
+    r = ALLOC.solve(w)
+    ref = minimize(lambda t: t @ t, np.full(8, TMAX / 2), jac=lambda t: 2 * t, method="SLSQP",
+                   bounds=[(0, TMAX)] * 8, constraints=[{"type": "eq", "fun": lambda t: A @ t - w}],
+                   options={"ftol": 1e-14, "maxiter": 500})
+    assert ref.success
+    np.testing.assert_allclose(r.thrusts, ref.x, atol=1e-5)
+
+
+def test_hover_wrench_gives_equal_thrusts():
+    w = np.array([0, 0, 3.5 * 9.80665, 0, 0, 0])
+    r = ALLOC.solve(w)
+    np.testing.assert_allclose(r.thrusts, r.thrusts[0], rtol=1e-12)
+    assert r.thrusts[0] == pytest.approx(w[2] / (8 * math.cos(math.radians(25))))
+
+
+@pytest.mark.parametrize("w", [
+    [0, 0, 200.0, 0, 0, 0],          # more than 8 x 15 N can lift
+    [0, 0, -10.0, 0, 0, 0],          # pulling down: thrust is one-sided
+    [30.0, 0, 35.0, 0, 0, 0],        # too much side force
+    [0, 0, 35.0, 0, 0, 8.0],         # too much yaw torque
+])
+def test_infeasible_wrench_degrades_gracefully(w):
+    w = np.asarray(w)
+    r = ALLOC.solve(w)
+    assert not r.feasible and r.shortfall > 0
+    assert np.all(r.thrusts >= 0) and np.all(r.thrusts <= TMAX)
+    # the weighted bounded least-squares optimum, checked against an independent solve
+    W = np.array([1, 1, 1, *(3 * [1 / PARAMS.rotors.radius])])
+    ref = lsq_linear(W[:, None] * A, W * w, bounds=(0, TMAX), method="trf", tol=1e-12)
+    assert r.shortfall <= np.linalg.norm(W * (A @ ref.x - w)) + 1e-6
+    again = ALLOC.solve(w)
+    np.testing.assert_array_equal(again.thrusts, r.thrusts)  # deterministic
+
+
+@given(st.floats(-math.pi, math.pi), st.floats(1e-3, 0.5))  # 0.5 N m needs at most 50 N
+def test_force_sector_rule_is_exact_and_non_negative(direction, size):
+    tend = TendonAllocator(PARAMS)
+    u_arm = size * np.array([math.cos(direction), math.sin(direction)])
+    r = tend.solve(u_arm)
+    assert np.all(r.tensions >= 0) and not r.clipped
+    np.testing.assert_allclose(tendon_matrix(PARAMS.tendons) @ r.tensions, u_arm, atol=1e-12)
+    assert np.count_nonzero(r.tensions) <= 2
+
+
+def test_force_sector_picks_the_enclosing_pair():
+    tend = TendonAllocator(PARAMS)
+    for deg, active in [(45, {0, 1}), (170, {1, 2}), (-60, {0, 2}), (0, {0}), (120, {1})]:
+        u = np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))]) * 0.1
+        r = tend.solve(u)
+        assert set(np.flatnonzero(r.tensions > 1e-12)) == active, deg
+
+
+def test_table2_rule_follows_q2_and_clips():
+    tend = TendonAllocator(PARAMS, "table2")
+    u = 0.1 * np.array([math.cos(math.radians(45)), math.sin(math.radians(45))])
+    r = tend.solve(u, q2=math.radians(60))
+    assert set(np.flatnonzero(r.tensions > 0)) == {0, 1} and not r.clipped
+    np.testing.assert_allclose(tendon_matrix(PARAMS.tendons) @ r.tensions, u, atol=1e-12)
+    # a force pointing away from the pair's sector needs a negative tension: clipped, reported
+    r = tend.solve(-u, q2=math.radians(60))
+    assert r.clipped and np.all(r.tensions >= 0) and r.tensions[2] == 0
+    assert set(TendonAllocator(PARAMS, "table2")._table2_pair(math.radians(d)) for d in (10, 130, 250)) == \
+        {(0, 1), (1, 2), (0, 2)}
+
+
+def test_tension_above_maximum_is_clipped():
+    tend = TendonAllocator(PARAMS)
+    r = tend.solve(np.array([10.0, 0.0]))  # needs 667 N on tendon 1
+    assert r.clipped and r.tensions[0] == PARAMS.tendons.max_tension
+
+
+def test_body_wrench_inverts_generalized_forces():
+    from acms_fmu import Actuation
+    rng = np.random.default_rng(3)
+    act = Actuation(PARAMS)
+    for _ in range(10):
+        xi = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3), rng.normal(size=2)])
+        T = rng.uniform(0, TMAX, 8)
+        u = act.generalized_forces(xi, T, [0, 0, 0])
+        np.testing.assert_allclose(body_wrench_from_generalized(xi, u), A @ T, atol=1e-10)
