@@ -42,14 +42,18 @@ def _mm(v):
 
 def summary_table(results: dict) -> str:
     lines = ["| run | position RMS (mm) x, y, z | position max (mm) | attitude RMS (rad) | arm RMS q1, q2 (rad) "
-             "| thrust (N) | tension (N) | tendons active |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| thrust (N) | tension (N) | tendons active | saturated (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, m in results.items():
         active = ", ".join(str(i + 1) for i, a in enumerate(m["tendons_active"]) if a)
         lines.append(f"| {name} | {_mm(m['position_rms_m'])} | {_mm(m['position_max_m'])} | "
                      f"{max(m['attitude_rms_rad']):.2g} | {m['arm_rms_rad'][0]:.2g}, {m['arm_rms_rad'][1]:.2g} | "
-                     f"{m['thrust_range_n'][0]:.2f} .. {m['thrust_range_n'][1]:.2f} | "
-                     f"{m['tension_range_n'][0]:.2f} .. {m['tension_range_n'][1]:.2f} | {active} |")
+                     f"{m['thrust_range_window_n'][0]:.2f} .. {m['thrust_range_window_n'][1]:.2f} | "
+                     f"{m['tension_range_window_n'][0]:.2f} .. {m['tension_range_window_n'][1]:.2f} | {active} | "
+                     f"{m['thrust_saturation_time_s']:.2f} |")
+    lines.append("")
+    lines.append("Errors, ranges and active tendons are over t >= 5 s (after the transient); 'saturated' is "
+                 "the time the rotor allocation spent saturated, all of it in the initial transient.")
     lines.append("")
     lines.append("Paper (sec. 6): helix " + PAPER["helix"] + "; infinity " + PAPER["infinity"] + ".")
     return "\n".join(lines)

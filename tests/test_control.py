@@ -24,6 +24,8 @@ def assert_tracks(m, scale=1.0):
     assert max(m["arm_rms_rad"]) <= 0.05 * scale, m["arm_rms_rad"]
     lo, hi = m["thrust_range_n"]
     assert 0.0 <= lo and hi <= m["thrust_limit_n"]
+    lo, hi = m["thrust_range_window_n"]
+    assert 0.0 < lo and hi < m["thrust_limit_n"]  # no saturation once the transient is over
     assert m["tension_range_n"][0] >= 0.0
 
 
