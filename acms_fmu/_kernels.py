@@ -438,3 +438,60 @@ def state_derivative(y, inp, model):
     out[0:8] = y[8:16]
     out[8:16] = acceleration(xi, y[8:16], input_forces(xi, inp, sc), sig, mass, it, ia, Iq, sc)
     return out
+
+
+@njit(cache=True)
+def model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc):
+    """B xr_ddot + C(xi, xi_dot) xr_dot + G + D xr_dot in one pass (eq. 39's model terms).
+
+    Uses B = W^T M_b W and C = W^T C_half without forming either in xi coordinates.
+    """
+    M, _, G, _, C, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, True)
+    # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
+    v = np.empty(8)
+    for i in range(3):
+        v[i] = R[0, i] * xr_ddot[0] + R[1, i] * xr_ddot[1] + R[2, i] * xr_ddot[2]
+        v[3 + i] = Q[i, 0] * xr_ddot[3] + Q[i, 1] * xr_ddot[4] + Q[i, 2] * xr_ddot[5]
+    v[6] = xr_ddot[6]
+    v[7] = xr_ddot[7]
+    f = M @ v + C @ xr_dot + G
+    out = np.empty(8)
+    _to_xi_rows(R, Q, f, out)
+    out[6] += sc[4] * xi[6] + sc[5] * xr_dot[6]
+    out[7] += sc[4] * xi[7] + sc[5] * xr_dot[7]
+    return out
+
+
+@njit(cache=True)
+def body_wrench(xi, u):
+    """Invert eqs. 27-28: [F; tau] = [R_q^T u_pos; Q^-T u_att] (Q singular at pitch = +-90 deg)."""
+    R, _, _ = _euler(xi, np.zeros(8))
+    cr, sr = math.cos(xi[3]), math.sin(xi[3])
+    cp, sp = math.cos(xi[4]), math.sin(xi[4])
+    w = np.empty(6)
+    for i in range(3):
+        w[i] = R[0, i] * u[0] + R[1, i] * u[1] + R[2, i] * u[2]
+    # Q^T tau = u_att, Q^T = [[1, 0, 0], [0, cr, -sr], [-sp, sr cp, cr cp]]
+    tx = u[3]
+    b = (u[5] + sp * tx) / cp  # sr ty + cr tz
+    w[3] = tx
+    w[4] = cr * u[4] + sr * b
+    w[5] = -sr * u[4] + cr * b
+    return w
+
+
+@njit(cache=True)
+def sliding_mode_force(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia, Iq, sc):
+    """Eqs. 36-39 (eq. 37 corrected): returns u, the body wrench it asks for, e and S.
+
+    Euler-angle errors are wrapped to (-pi, pi].
+    """
+    e = xi - xi_d
+    for i in range(3, 6):
+        e[i] = -((-e[i] + math.pi) % (2.0 * math.pi) - math.pi)
+    e_dot = xid - xi_d_dot
+    xr_dot = xi_d_dot - lam * e  # eq. 37
+    xr_ddot = xi_d_ddot - lam * e_dot
+    S = e_dot + lam * e  # eq. 38
+    u = model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc) - kv * e_dot - kp * e + delta  # eq. 39
+    return u, body_wrench(xi, u), e, S

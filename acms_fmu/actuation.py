@@ -132,6 +132,6 @@ class Actuation:
 
 def _finite(name: str, v, n: int) -> np.ndarray:
     a = np.asarray(v, dtype=np.float64).reshape(-1)
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
+    if a.shape != (n,) or not np.isfinite(a).all():
         raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
     return a

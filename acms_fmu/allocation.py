@@ -26,7 +26,7 @@ import numpy as np
 from scipy.optimize import lsq_linear, nnls
 
 from .actuation import allocation_matrix, tendon_matrix
-from .kinematics import euler_rate_matrix, rotation_matrix
+from ._kernels import body_wrench
 from .params import ACMSParams, ParameterError
 
 TENDON_RULES = ("force-sector", "table2")
@@ -65,6 +65,8 @@ class RotorAllocator:
     def solve(self, wrench) -> RotorAllocationResult:
         w = np.asarray(wrench, dtype=float)
         t_part = self.pinv @ w
+        if t_part.min() >= 0.0 and t_part.max() <= self.t_max:  # the common case: least norm is inside
+            return RotorAllocationResult(t_part, self.A @ t_part, True, 0.0)
         t = self._least_norm_in_bounds(t_part)
         if t is not None:
             return RotorAllocationResult(t, self.A @ t, True, 0.0)
@@ -111,6 +113,7 @@ class TendonAllocator:
             raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")
         self.rule = rule
         self.D = tendon_matrix(params.tendons)
+        self._columns = [tuple(self.D[:, k]) for k in range(3)]
         self.f_max = params.tendons.max_tension
         self.angles = np.radians(np.asarray(params.tendons.angles_deg, dtype=float)) % (2 * math.pi)
         self.order = np.argsort(self.angles)  # tendons counter-clockwise from X_q
@@ -128,20 +131,21 @@ class TendonAllocator:
 
     def solve(self, u_arm, q2: float = 0.0) -> TendonAllocationResult:
         """Tensions for u_arm (2,); q2 (rad) is the arm's bending direction (Table 2 rule)."""
-        u_arm = np.asarray(u_arm, dtype=float)
+        ux, uy = float(u_arm[0]), float(u_arm[1])
         if self.rule == "force-sector":
-            if not np.any(u_arm):
+            if ux == 0.0 and uy == 0.0:
                 return TendonAllocationResult(np.zeros(3), np.zeros(2), False)
-            pair = self._pair_by_direction(math.atan2(u_arm[1], u_arm[0]))
+            i, j = self._pair_by_direction(math.atan2(uy, ux))
         else:
-            pair = self._table2_pair(q2)
-        i, j = pair
-        sub = self.D[:, [i, j]]
-        f_pair = np.linalg.solve(sub, u_arm)
+            i, j = self._table2_pair(q2)
+        (a, b), (c, d) = self._columns[i], self._columns[j]
+        det = a * d - b * c  # nonzero: validated tendon angles never make a parallel pair
+        fi = (d * ux - c * uy) / det
+        fj = (a * uy - b * ux) / det
+        clipped = fi < -1e-12 or fj < -1e-12 or fi > self.f_max or fj > self.f_max
         f = np.zeros(3)
-        f[i], f[j] = f_pair
-        clipped = bool(np.any(f < -1e-12) or np.any(f > self.f_max))
-        f = np.clip(f, 0.0, self.f_max)
+        f[i] = min(max(fi, 0.0), self.f_max)
+        f[j] = min(max(fj, 0.0), self.f_max)
         return TendonAllocationResult(f, self.D @ f, clipped)
 
     def _table2_pair(self, q2: float) -> tuple[int, int]:
@@ -156,8 +160,4 @@ class TendonAllocator:
 
 def body_wrench_from_generalized(xi, u) -> np.ndarray:
     """Invert eqs. 27-28: F = R_q^T u_pos, tau = Q^-T u_att (Q singular only at pitch = +-90 deg)."""
-    xi = np.asarray(xi, dtype=float)
-    u = np.asarray(u, dtype=float)
-    R = rotation_matrix(*xi[3:6])
-    Q = euler_rate_matrix(xi[3], xi[4])
-    return np.concatenate([R.T @ u[0:3], np.linalg.solve(Q.T, u[3:6])])
+    return body_wrench(np.ascontiguousarray(xi, dtype=np.float64), np.ascontiguousarray(u, dtype=np.float64))

@@ -28,12 +28,12 @@ clipped (no wind-up).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from .actuation import Actuation
-from .allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
+from ._kernels import INPUT_SIZE, input_forces, sliding_mode_force
+from .allocation import RotorAllocator, TendonAllocator
 from .dynamics import ACMSModel
 from .kinematics import angles_from_bending
 from .params import ACMSParams, ParameterError
@@ -96,11 +96,6 @@ class ControlOutput:
     thrust_shortfall: float = 0.0  # weighted wrench residual when saturated
 
 
-def wrap_angle(a):
-    """Wrap to (-pi, pi]."""
-    return -((-np.asarray(a) + math.pi) % (2 * math.pi) - math.pi)
-
-
 class AdaptiveSlidingModeController:
     """Eqs. 36-40 with allocation to rotor thrusts and tendon tensions."""
 
@@ -112,7 +107,6 @@ class AdaptiveSlidingModeController:
         g = self.gains.resolve(self.model)
         self.lam, self.kp, self.kv, self.k_pi, self.delta_max = (g[k] for k in ("lam", "kp", "kv", "k_pi",
                                                                                   "delta_max"))
-        self.actuation = Actuation(self.params)
         self.rotors = RotorAllocator(self.params)
         self.tendons = TendonAllocator(self.params, tendon_rule)
         self.delta = np.zeros(8)
@@ -122,22 +116,19 @@ class AdaptiveSlidingModeController:
 
     def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float) -> ControlOutput:
         """One control step at the sampled state; advances the adaptation by dt (s)."""
-        xi, xi_dot = np.asarray(xi, float), np.asarray(xi_dot, float)
-        xi_d, xi_d_dot, xi_d_ddot = (np.asarray(v, float) for v in (xi_d, xi_d_dot, xi_d_ddot))
-        e = xi - xi_d
-        e[3:6] = wrap_angle(e[3:6])
-        e_dot = xi_dot - xi_d_dot
-        xr_dot = xi_d_dot - self.lam * e  # eq. 37 (corrected)
-        xr_ddot = xi_d_ddot - self.lam * e_dot
-        S = e_dot + self.lam * e  # eq. 38
-        m = self.model
-        u = (m.mass_matrix(xi) @ xr_ddot + m.coriolis_matrix(xi, xi_dot) @ xr_dot + m.gravity_vector(xi)
-             + m.damping_force(xr_dot) - self.kv * e_dot - self.kp * e + self.delta)  # eq. 39
+        c = np.ascontiguousarray
+        xi, xi_dot = c(xi, dtype=np.float64), c(xi_dot, dtype=np.float64)
+        u, wrench, e, S = sliding_mode_force(xi, xi_dot, c(xi_d, dtype=np.float64), c(xi_d_dot, dtype=np.float64),
+                                             c(xi_d_ddot, dtype=np.float64), self.lam, self.kp, self.kv,
+                                             self.delta, *self.model.data)
         # allocation
-        rot = self.rotors.solve(body_wrench_from_generalized(xi, u))
+        rot = self.rotors.solve(wrench)
         q2 = angles_from_bending(xi[6], xi[7])[1]
         ten = self.tendons.solve(u[6:8], q2)
-        delivered = self.actuation.generalized_forces(xi, rot.thrusts, ten.tensions)
+        inp = np.zeros(INPUT_SIZE)
+        inp[6:8] = ten.generalized_force
+        inp[8:14] = rot.wrench
+        delivered = input_forces(xi, inp, self.model.scalars)
         out = ControlOutput(rot.thrusts, ten.tensions, u, delivered, self.delta.copy(), e, S,
                             not rot.feasible, ten.clipped, rot.shortfall)
         if self.gains.adaptation:
@@ -146,5 +137,5 @@ class AdaptiveSlidingModeController:
                 step[0:6] = 0.0
             if ten.clipped:
                 step[6:8] = 0.0
-            self.delta = np.clip(self.delta + step, -self.delta_max, self.delta_max)
+            self.delta = np.minimum(np.maximum(self.delta + step, -self.delta_max), self.delta_max)
         return out
