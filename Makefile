@@ -5,7 +5,10 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 
-.PHONY: demo test bench install clean
+FMUS   := fmus/ACMSPlant.fmu fmus/ACMSController.fmu fmus/ACMSReference.fmu fmus/ACMS.ssp
+SOURCES := $(shell find acms_fmu -name '*.py' -o -name '*.toml')
+
+.PHONY: demo test bench fmus install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -14,14 +17,21 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-demo: $(STAMP)
-	$(BIN)/acms demo --out $(OUT)/demo
+$(FMUS) &: $(STAMP) $(SOURCES)
+	$(BIN)/acms build-fmus --out fmus
+
+fmus: $(FMUS)
+
+# the paper's helix through the three FMUs under the fmpy master
+demo: $(FMUS)
+	$(BIN)/acms cosim helix --fmus fmus --out $(OUT)/helix
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_model.py
+	$(BIN)/python benchmarks/bench_cosim.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -495,3 +495,65 @@ def sliding_mode_force(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, s
     S = e_dot + lam * e  # eq. 38
     u = model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc) - kv * e_dot - kp * e + delta  # eq. 39
     return u, body_wrench(xi, u), e, S
+
+
+#: Layout of :func:`plant_outputs`.
+OUTPUT_SLICES = {"acceleration": (0, 8), "kinetic": (8, 9), "potential": (9, 10), "body_rate": (10, 13),
+                 "quaternion": (13, 17), "tip_position": (17, 20), "tip_velocity": (20, 23),
+                 "specific_force": (23, 26)}
+OUTPUT_SIZE = 26
+
+
+@njit(cache=True)
+def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
+    """Everything an FMU or a sensor reads off the state y under the held inputs inp.
+
+    See ``OUTPUT_SLICES``: xi_ddot, kinetic and potential energy (J), body rates
+    omega^q (rad/s), attitude quaternion [w, x, y, z] (body to world), tip position and
+    velocity (world, m, m/s), and the specific force of the UAV body in F_q (m/s^2,
+    what an accelerometer at the centre of mass reads: R^T (a + g e3)).
+    """
+    xi = y[0:8]
+    xid = y[8:16]
+    B, h, G, U = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
+    rhs = input_forces(xi, inp, sc) - h - G
+    rhs[6] -= sc[5] * xid[6]
+    rhs[7] -= sc[5] * xid[7]
+    acc = cholesky_solve(B, rhs)
+    out = np.empty(OUTPUT_SIZE)
+    out[0:8] = acc
+    k = 0.0
+    for i in range(8):
+        for j in range(8):
+            k += xid[i] * B[i, j] * xid[j]
+    out[8] = 0.5 * k
+    out[9] = U
+    R, Q, _ = _euler(xi, xid)
+    wb = _matvec3(Q, (xid[3], xid[4], xid[5]))
+    out[10], out[11], out[12] = wb
+    # rotation matrix -> quaternion (Shepperd's method, w >= 0)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        qw, qx, qy, qz = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        qw, qx, qy, qz = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        qw, qx, qy, qz = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        qw, qx, qy, qz = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if qw < 0.0:
+        qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    out[13], out[14], out[15], out[16] = qw, qx, qy, qz
+    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, sc[0], sc[1])
+    vrel = _add(_cross(wb, p), _comb(xid[6], jp0, xid[7], jp1))  # F_q components
+    for i in range(3):
+        out[17 + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
+        out[20 + i] = xid[i] + R[i, 0] * vrel[0] + R[i, 1] * vrel[1] + R[i, 2] * vrel[2]
+    a = (acc[0], acc[1], acc[2] + sc[3])
+    for i in range(3):
+        out[23 + i] = R[0, i] * a[0] + R[1, i] * a[1] + R[2, i] * a[2]
+    return out

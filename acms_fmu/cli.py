@@ -13,6 +13,10 @@ examples:
   acms simulate infinity --duration 20 --set controller.adaptation=false
   acms simulate helix --set uncertainty.uav_mass_scale=1.2 --out out/helix-heavy
   acms reproduce                    both flights, robustness and adaptation runs, summary table
+  acms build-fmus                   fmus/ACMSPlant.fmu, ACMSController.fmu, ACMSReference.fmu, ACMS.ssp
+  acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
+  acms cosim fmus/ACMS.ssp --ordering jacobi
+  acms fmu-env                      environment a non-Python FMI tool needs to load the FMUs
   acms demo                         open-loop run, outputs in out/demo
   acms demo --duration 10 --tension 6 --out /tmp/run
   acms params                       print the default parameters as TOML
@@ -72,6 +76,40 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_build_fmus(args) -> int:
+    from .cosim import build_fmus
+
+    for p in build_fmus(Path(args.out)):
+        print(f"  wrote {p}")
+    return 0
+
+
+def _cmd_cosim(args) -> int:
+    from .cosim import cosim
+
+    sets = list(args.set or [])
+    fmu_dir = Path(args.fmus)
+    if not args.target.endswith(".ssp") and not all((fmu_dir / f"{n}.fmu").is_file()
+                                                     for n in ("ACMSPlant", "ACMSController", "ACMSReference")):
+        print(f"FMUs missing in {fmu_dir}: building them")
+        _cmd_build_fmus(argparse.Namespace(out=str(fmu_dir)))
+    stem = Path(args.target).stem
+    out = Path(args.out or f"out/cosim-{stem}")
+    metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
+                           progress=None if not args.quiet else False)
+    print(summary_line(metrics) + f" [{metrics['mode']}]")
+    for p in paths:
+        print(f"  wrote {p}")
+    return 0
+
+
+def _cmd_fmu_env(args) -> int:
+    from .fmu_env import describe
+
+    print(describe(shell=args.shell))
+    return 0
+
+
 def _cmd_params(args) -> int:
     if args.check:
         p = ACMSParams.from_toml(args.check)
@@ -121,6 +159,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("build-fmus", help="build the plant, controller and reference FMUs and ACMS.ssp",
+                       epilog="example:\n  acms build-fmus --out fmus", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="fmus", help="output directory (default: %(default)s)")
+    p.set_defaults(func=_cmd_build_fmus)
+
+    p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",
+                       epilog="examples:\n  acms cosim helix\n  acms cosim infinity --ordering jacobi --duration 20\n"
+                              "  acms cosim fmus/ACMS.ssp --out /tmp/ssp-run",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
+    p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
+    p.add_argument("--fmus", default="fmus", help="directory of the FMUs for a scenario (default: %(default)s; "
+                                                   "built if missing)")
+    p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                   help="exchange order of one communication step (default: %(default)s)")
+    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's, 0.01 for an SSP)")
+    p.add_argument("--transient", type=float, help="seconds left out of the metrics (default: the scenario's, 5)")
+    p.add_argument("--duration", type=float, help="simulated time in s (default: the scenario's or the SSP's)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_cosim)
+
+    p = sub.add_parser("fmu-env", help="print the environment a non-Python FMI tool needs for these FMUs",
+                       epilog="example:\n  eval \"$(acms fmu-env --shell)\" && fmusim fmus/ACMSPlant.fmu",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--shell", action="store_true", help="as export lines for a POSIX shell")
+    p.set_defaults(func=_cmd_fmu_env)
 
     p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
                        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml",

@@ -115,13 +115,22 @@ class AdaptiveSlidingModeController:
         self.delta = np.zeros(8)
 
     def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float) -> ControlOutput:
-        """One control step at the sampled state; advances the adaptation by dt (s)."""
+        """One control step at the sampled state: :meth:`command`, then :meth:`adapt` by dt (s)."""
+        out = self.command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)
+        self.adapt(out, dt)
+        return out
+
+    def command(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot) -> ControlOutput:
+        """Actuator commands for the sampled state with the current adaptation estimate.
+
+        Pure in the controller's state: calling it again with the same inputs gives the
+        same output (a direct-feedthrough FMU output).
+        """
         c = np.ascontiguousarray
         xi, xi_dot = c(xi, dtype=np.float64), c(xi_dot, dtype=np.float64)
         u, wrench, e, S = sliding_mode_force(xi, xi_dot, c(xi_d, dtype=np.float64), c(xi_d_dot, dtype=np.float64),
                                              c(xi_d_ddot, dtype=np.float64), self.lam, self.kp, self.kv,
                                              self.delta, *self.model.data)
-        # allocation
         rot = self.rotors.solve(wrench)
         q2 = angles_from_bending(xi[6], xi[7])[1]
         ten = self.tendons.solve(u[6:8], q2)
@@ -129,13 +138,16 @@ class AdaptiveSlidingModeController:
         inp[6:8] = ten.generalized_force
         inp[8:14] = rot.wrench
         delivered = input_forces(xi, inp, self.model.scalars)
-        out = ControlOutput(rot.thrusts, ten.tensions, u, delivered, self.delta.copy(), e, S,
-                            not rot.feasible, ten.clipped, rot.shortfall)
-        if self.gains.adaptation:
-            step = -self.k_pi * S * dt  # eq. 40, forward Euler
-            if not rot.feasible:
-                step[0:6] = 0.0
-            if ten.clipped:
-                step[6:8] = 0.0
-            self.delta = np.minimum(np.maximum(self.delta + step, -self.delta_max), self.delta_max)
-        return out
+        return ControlOutput(rot.thrusts, ten.tensions, u, delivered, self.delta.copy(), e, S,
+                             not rot.feasible, ten.clipped, rot.shortfall)
+
+    def adapt(self, out: ControlOutput, dt: float) -> None:
+        """Eq. 40 over dt (forward Euler), bounded and frozen on saturated axes."""
+        if not self.gains.adaptation:
+            return
+        step = -self.k_pi * out.sliding * dt
+        if out.thrust_saturated:
+            step[0:6] = 0.0
+        if out.tension_clipped:
+            step[6:8] = 0.0
+        self.delta = np.minimum(np.maximum(self.delta + step, -self.delta_max), self.delta_max)

@@ -80,6 +80,15 @@ class Plant:
             raise ValueError("state must be 16 finite numbers [xi, xi_dot]")
         self._y = y
 
+    def snapshot(self) -> tuple[np.ndarray, float, float]:
+        """Everything that determines the rest of a run: state, time, integrator memory."""
+        return self._y.copy(), self.time, self._h
+
+    def restore(self, snap: tuple[np.ndarray, float, float]) -> None:
+        y, t, h = snap
+        self.state = y
+        self.time, self._h = float(t), float(h)
+
     def step(self, dt: float, u=None, **actuators) -> np.ndarray:
         """Advance by dt (s) with inputs held (zero-order hold); returns the new state.
 

@@ -1,0 +1,346 @@
+"""The co-simulation master: the three FMUs stepped by fmpy's ``FMU2Slave``.
+
+Ordering of one communication step from t_k to t_k+1 (``ordering``):
+
+- ``"gauss-seidel"`` (default): inputs are set component by component in the order
+  reference -> controller -> plant, each from the outputs its sources have at t_k (the
+  controller's outputs are a direct feedthrough, so the thrusts applied over
+  [t_k, t_k+1] already see the plant's state at t_k); then every FMU steps. This is the
+  ordering of the in-process loop (``acms simulate``), which it reproduces.
+- ``"jacobi"``: every connected output is read first, then every input is set, then
+  every FMU steps: a feedthrough output reaches its destination one step later. This is
+  what libcosim's fixed-step algorithm does.
+
+Values cross with preallocated ctypes arrays (one fmi2GetReal / fmi2SetReal per
+component pair and step).
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .output import Progress
+from .report import Recorder, compute_metrics, write_outputs
+from .scenario import Scenario
+from .ssp import COMPONENTS, System, closed_loop_connections, read_ssp, write_ssp
+
+ORDERINGS = ("gauss-seidel", "jacobi")
+DEFAULT_ORDER = ("reference", "controller", "plant")
+KIND = {"hover": 0, "helix": 1, "infinity": 2}
+
+
+# fmi2 callback structures handed to FMUs. pythonfmu's library keeps using the logger of an
+# instance after fmi2FreeInstance (seen as crashes in the next fmi2Instantiate), so they
+# live as long as the process.
+_CALLBACKS: list = []
+
+
+class CosimError(RuntimeError):
+    """An FMU refused a call; the message names the component, the call and the time."""
+
+
+def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
+    """FMU parameter values {component: {variable: value}} for a scenario."""
+    def physical(params, prefix=""):
+        out = {}
+        for section, values in params.to_dict().items():
+            for name, v in values.items():
+                key = f"{section}.{name}"
+                if key in ("rotors.count", "rotors.spin_signs"):
+                    continue
+                if isinstance(v, list):
+                    out.update({f"{prefix}{key}[{i + 1}]": float(x) for i, x in enumerate(v)})
+                else:
+                    out[prefix + key] = v if isinstance(v, int) and not isinstance(v, bool) else float(v)
+        return out
+
+    s = scenario.integrator
+    plant = physical(scenario.plant)
+    plant.update({f"initial.xi[{i + 1}]": float(x) for i, x in enumerate(scenario.initial_xi)})
+    plant.update({"integrator.method": 0 if s.method == "rk4" else 1, "integrator.max_step": s.max_step,
+                  "integrator.rtol": s.rtol, "integrator.atol": s.atol})
+    ctrl = physical(scenario.nominal_params(), "nominal.")
+    g = scenario.gains
+    if g.lam or g.kp or g.kv or g.k_pi:
+        raise ValueError("the controller FMU takes gains as bandwidths: explicit lam/kp/kv/k_pi are in-process only")
+    ctrl.update({f"gains.bandwidth[{i + 1}]": float(x) for i, x in enumerate(g.bandwidth)})
+    ctrl.update({f"gains.delta_max[{i + 1}]": float(x) for i, x in enumerate(g.delta_max)})
+    ctrl["gains.adaptation"] = bool(g.adaptation)
+    ctrl["tendon_rule"] = 0 if scenario.tendon_rule == "force-sector" else 1
+    traj = dict(scenario.trajectory)
+    kind = traj.pop("kind")
+    ref = {"kind": KIND[kind]}
+    for k, v in traj.items():
+        if isinstance(v, (list, tuple)):
+            ref.update({f"{kind}.{k}[{i + 1}]": float(x) for i, x in enumerate(v)})
+        else:
+            ref[f"{kind}.{k}"] = float(v)
+    return {"reference": ref, "controller": ctrl, "plant": plant}
+
+
+def scenario_system(scenario: Scenario, fmu_dir: Path) -> System:
+    fmu_dir = Path(fmu_dir)
+    comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()}
+    missing = [str(p) for p in comps.values() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus)")
+    return System(comps, closed_loop_connections(scenario.plant.rotors.count), scenario_parameters(scenario),
+                  0.0, scenario.duration, scenario.name)
+
+
+def build_fmus(dest: Path) -> list[Path]:
+    """The three FMUs and ACMS.ssp (the helix scenario's parameters) in dest."""
+    from .fmu.build import build_all
+    from .scenario import load_scenario
+
+    dest = Path(dest)
+    paths = build_all(dest)
+    system = scenario_system(load_scenario("helix"), dest)
+    paths.append(write_ssp(dest / "ACMS.ssp", system))
+    return paths
+
+
+class _Port:
+    """A batch of real variables of one FMU, read or written with one call.
+
+    Calls the FMU's fmi2GetReal / fmi2SetReal directly (fmpy's checked wrappers cost
+    about 5 us a call, as much as the transfer) and checks the status itself.
+    """
+
+    def __init__(self, name: str, fmu, vrs):
+        n = len(vrs)
+        self.name, self.n = name, n
+        self.component = fmu.component
+        self._get, self._set = fmu.dll.fmi2GetReal, fmu.dll.fmi2SetReal
+        self.vrs = (ctypes.c_uint * n)(*vrs)
+        self.buf = (ctypes.c_double * n)()
+
+    def get(self) -> ctypes.Array:
+        status = self._get(self.component, self.vrs, self.n, self.buf)
+        if status > 1:
+            raise CosimError(f"{self.name}: fmi2GetReal returned status {status}")
+        return self.buf
+
+    def set(self, values) -> None:
+        self.buf[:] = values
+        status = self._set(self.component, self.vrs, self.n, self.buf)
+        if status > 1:
+            raise CosimError(f"{self.name}: fmi2SetReal returned status {status}")
+
+    def array(self) -> np.ndarray:
+        return np.frombuffer(self.get(), dtype=np.float64).copy()
+
+
+class Master:
+    """Loads a :class:`System`, initializes its FMUs and steps them at a fixed step."""
+
+    def __init__(self, system: System, step: float, ordering: str = "gauss-seidel",
+                 order: tuple[str, ...] = DEFAULT_ORDER):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        if ordering not in ORDERINGS:
+            raise ValueError(f"ordering = {ordering!r} is invalid: must be one of {ORDERINGS}")
+        if not (step > 0 and math.isfinite(step)):
+            raise ValueError(f"step = {step!r} must be a finite number > 0")
+        self.system, self.step, self.ordering = system, float(step), ordering
+        self.order = [c for c in order if c in system.components] + \
+            [c for c in system.components if c not in order]
+        self._tmp = tempfile.mkdtemp(prefix="acms_cosim_")
+        self.md, self.fmus, self.vr = {}, {}, {}
+        self.messages: list[str] = []
+        for name, path in system.components.items():
+            md = read_model_description(str(path))
+            unzip = extract(str(path), unzipdir=str(Path(self._tmp) / name))
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName=name)
+            self.md[name], self.fmus[name] = md, fmu
+            self.vr[name] = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+        self.time = system.start_time
+        # batched transfers: for each destination, per source the connected (from, to) pairs
+        self.links: dict[str, list[tuple[_Port, _Port]]] = {name: [] for name in self.order}
+        by_pair: dict[tuple[str, str], list[tuple[int, int]]] = {}
+        for a, ca, b, cb in system.connections:
+            by_pair.setdefault((a, b), []).append((self._ref(a, ca), self._ref(b, cb)))
+        self._pairs = by_pair
+        self._initialize()
+        self._steppers = [(n, self.fmus[n].dll.fmi2DoStep, self.fmus[n].component) for n in self.order]
+
+    def _ref(self, comp: str, var: str) -> int:
+        try:
+            return self.vr[comp][var][0]
+        except KeyError:
+            raise ValueError(f"{comp} has no variable {var!r}") from None
+
+    def _log(self, env, instance, status, category, message):
+        text = lambda b: b.decode(errors="replace") if isinstance(b, bytes) else str(b)
+        self.messages.append(f"[{text(instance)}] {text(message)}")
+
+    def _callbacks(self):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        _CALLBACKS.append(cb)
+        return cb
+
+    def _initialize(self) -> None:
+        self._cb = self._callbacks()  # kept alive as long as the FMUs
+        for name in self.order:
+            fmu = self.fmus[name]
+            self._call(name, "instantiate", fmu.instantiate, loggingOn=True, callbacks=self._cb)
+            self._call(name, "setupExperiment", fmu.setupExperiment, startTime=self.time)
+            for var, value in self.system.parameters.get(name, {}).items():
+                vr, typ = self.vr[name].get(var, (None, None))
+                if vr is None:
+                    raise ValueError(f"{name} has no parameter {var!r}")
+                setter = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[typ]
+                self._call(name, f"set {var}", setter, [vr], [value])
+            self._call(name, "enterInitializationMode", fmu.enterInitializationMode)
+        # the components exist now: wire the ports, then propagate initial values in
+        # Initialization Mode (reference -> controller -> plant, twice for chains)
+        for (a, b), pairs in self._pairs.items():
+            src = _Port(a, self.fmus[a], [p[0] for p in pairs])
+            dst = _Port(b, self.fmus[b], [p[1] for p in pairs])
+            self.links[b].append((src, dst))
+        for _ in range(2):
+            for dest in self.order:
+                for src, dst in self.links[dest]:
+                    dst.set(src.get())
+        for name in self.order:
+            self._call(name, "exitInitializationMode", self.fmus[name].exitInitializationMode)
+        refused = [m for m in self.messages if "initialization refused" in m]
+        if refused:
+            raise CosimError("\n".join(refused))
+
+    def _call(self, comp, what, fn, *args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:
+            raise CosimError(f"{comp}: {what} failed at t = {self.time:g} s: {exc}{self._last_messages(comp)}") from exc
+
+    def _last_messages(self, comp: str) -> str:
+        mine = [m for m in self.messages if m.startswith(f"[{comp}]")][-3:]
+        return "".join(f"\n  {m}" for m in mine)
+
+    def port(self, comp: str, names: list[str]) -> _Port:
+        """A batched reader/writer of named real variables of one component."""
+        return _Port(comp, self.fmus[comp], [self._ref(comp, n) for n in names])
+
+    def exchange(self) -> None:
+        """Propagate connected values at the current communication point."""
+        if self.ordering == "gauss-seidel":
+            for dest in self.order:
+                for src, dst in self.links[dest]:
+                    dst.set(src.get())
+        else:
+            staged = [(dst, list(src.get())) for dest in self.order for src, dst in self.links[dest]]
+            for dst, values in staged:
+                dst.set(values)
+
+    def do_step(self) -> None:
+        t, h = self.time, self.step
+        for name, do_step, component in self._steppers:
+            status = do_step(component, t, h, 1)
+            if status != 0:
+                raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){self._last_messages(name)}")
+        self.time = t + h
+
+    def get_state(self) -> dict:
+        return {name: fmu.getFMUstate() for name, fmu in self.fmus.items()} | {"time": self.time}
+
+    def set_state(self, state: dict) -> None:
+        for name, fmu in self.fmus.items():
+            fmu.setFMUstate(state[name])
+        self.time = state["time"]
+
+    def close(self) -> None:
+        for fmu in self.fmus.values():
+            try:
+                fmu.terminate()
+                fmu.freeInstance()
+            except Exception:
+                pass
+        from .fmu.build import forget_import_paths
+        shutil.rmtree(self._tmp, ignore_errors=True)
+        forget_import_paths(Path(self._tmp))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
+              progress: bool | None = None, duration: float | None = None) -> tuple[Recorder, dict]:
+    """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``)."""
+    stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
+    steps = int(round((stop - system.start_time) / step))
+    n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
+    names8 = range(1, 9)
+    with Master(system, step, ordering) as m:
+        plant = m.port("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
+                       + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
+        ref = m.port("reference", [f"xi_d[{i}]" for i in names8])
+        ctrl = m.port("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
+                      + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
+                      + ["thrust_saturated", "tension_clipped"])
+        t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", 15.0))
+        rec = Recorder(n_rotors, steps)
+        bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
+        wall = time.perf_counter()
+        for k in range(steps + 1):
+            m.exchange()
+            p, r, c = plant.array(), ref.array(), ctrl.array()
+            xi, xid = p[0:8], p[8:16]
+            e = xi - r
+            e[3:6] = -((-e[3:6] + math.pi) % (2 * math.pi) - math.pi)
+            n = n_rotors
+            rec.add(system.start_time + k * step, xi, xid, r, e, p[16:19], c[0:n], c[n:n + 3], c[n + 3:n + 11],
+                    c[n + 11] > 0.5, c[n + 12] > 0.5)
+            if k == steps:
+                break
+            m.do_step()
+            bar.update(m.time - system.start_time)
+        bar.close()
+        wall = time.perf_counter() - wall
+    metrics = compute_metrics(rec.table(), transient, step, t_max, wall, stop - system.start_time)
+    return rec, {"scenario": system.name, "mode": f"fmu-{ordering}", **metrics}
+
+
+def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
+          ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
+          duration: float | None = None, progress: bool | None = None) -> tuple[dict, list[Path]]:
+    """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file."""
+    from .scenario import load_scenario
+
+    tmp = None
+    try:
+        if str(target).endswith(".ssp"):
+            if assignments:
+                raise ValueError("--set applies to scenarios; an SSP carries its own parameter values")
+            tmp = tempfile.mkdtemp(prefix="acms_ssp_")
+            system = read_ssp(Path(target), Path(tmp))
+            step = step or 0.01
+            transient = 5.0 if transient is None else transient
+        else:
+            scenario = load_scenario(target, assignments)
+            system = scenario_system(scenario, fmu_dir)
+            step = step or scenario.step
+            transient = scenario.transient if transient is None else transient
+        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration)
+        paths = write_outputs(Path(out_dir), rec, metrics, f"{system.name} (FMUs)")
+        return metrics, paths
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)

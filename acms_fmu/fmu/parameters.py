@@ -1,0 +1,74 @@
+"""ACMSParams as FMU parameters: every physical parameter becomes a variable named
+``<prefix><section>.<name>`` (arrays as ``name[i]``) with its unit.
+
+``rotors.count`` and ``rotors.spin_signs`` are structural (they fix the number of thrust
+inputs) and stay as built; everything else is a fixed parameter.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from ..params import ACMSParams
+
+UNITS = {
+    "uav.mass": "kg", "uav.inertia": "kg.m2",
+    "rotors.radius": "m", "rotors.cant_deg": "deg", "rotors.torque_ratio": "m", "rotors.max_thrust": "N",
+    "arm.length": "m", "arm.youngs_modulus": "Pa", "arm.backbone_radius": "m", "arm.density": "kg/m3",
+    "arm.disk_mass": "kg", "arm.disk_radius": "m", "arm.bending_damping": "N.m.s/rad",
+    "arm.elastic_factor": "1", "arm.base_offset": "m",
+    "tendons.offset": "m", "tendons.angles_deg": "deg", "tendons.max_tension": "N",
+    "environment.gravity": "m/s2",
+}
+STRUCTURAL = {"rotors.count", "rotors.spin_signs"}
+DESCRIPTIONS = {
+    "uav.mass": "UAV mass without the arm", "uav.inertia": "UAV principal inertia",
+    "rotors.radius": "rotor distance d from the centre", "rotors.cant_deg": "rotor cant angle",
+    "rotors.torque_ratio": "rotor torque/thrust ratio k", "rotors.max_thrust": "maximum thrust per rotor",
+    "arm.length": "arm length l", "arm.youngs_modulus": "backbone Young's modulus E",
+    "arm.backbone_radius": "backbone radius", "arm.density": "backbone density",
+    "arm.disk_count": "number of spacer disks", "arm.disk_mass": "mass of one disk",
+    "arm.disk_radius": "disk radius", "arm.bending_damping": "bending damping mu_b",
+    "arm.elastic_factor": "factor on E I theta^2 / (2 l) (4 = paper eq. 22)",
+    "arm.base_offset": "arm base below the UAV centre of mass", "arm.quadrature_nodes": "Gauss-Legendre nodes",
+    "tendons.offset": "tendon distance r from the backbone", "tendons.angles_deg": "tendon angles from X_q",
+    "tendons.max_tension": "maximum tendon tension", "environment.gravity": "gravitational acceleration",
+}
+
+
+def register_parameters(slave, params: ACMSParams, prefix: str = "") -> dict:
+    """Declare every parameter of ``params`` on the slave; returns {dotted: vr or [vrs]}."""
+    refs = {}
+    for section, values in params.to_dict().items():
+        for name, value in values.items():
+            key = f"{section}.{name}"
+            if key in STRUCTURAL:
+                continue
+            full = prefix + key
+            desc = DESCRIPTIONS.get(key, key)
+            if isinstance(value, list):
+                refs[key] = slave.reals(full, value, "parameter", "fixed", UNITS.get(key), desc)
+            elif isinstance(value, int) and not isinstance(value, bool):
+                refs[key] = slave.integer(full, value, "parameter", "fixed", desc)
+            else:
+                refs[key] = slave.real(full, value, "parameter", "fixed", UNITS.get(key), desc)
+    return refs
+
+
+def read_parameters(slave, refs: dict, built: ACMSParams) -> ACMSParams:
+    """The parameters as currently set on the slave (validated: raises ParameterError by name)."""
+    data = built.to_dict()
+    for key, ref in refs.items():
+        section, name = key.split(".")
+        if isinstance(ref, slice):
+            data[section][name] = slave.r[ref].tolist()
+        elif isinstance(data[section][name], int):
+            value = float(slave.r[ref])
+            data[section][name] = int(value) if value.is_integer() else value  # non-integers refused by name
+        else:
+            data[section][name] = float(slave.r[ref])
+    return ACMSParams.from_dict(data)
+
+
+def field_names() -> list[str]:
+    return [f"{s}.{f.name}" for s, cls in ACMSParams.__dataclass_fields__.items()
+            for f in dataclasses.fields(cls.default_factory())]

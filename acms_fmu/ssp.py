@@ -1,0 +1,134 @@
+"""SSP 1.0 system structure of the closed loop: the three FMUs, their connections and
+parameter values (inline ParameterBindings), read and written without extra packages."""
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+for _p, _u in NS.items():
+    ET.register_namespace(_p, _u)
+
+COMPONENTS = {"reference": "ACMSReference", "controller": "ACMSController", "plant": "ACMSPlant"}
+
+
+@dataclass
+class System:
+    """Components (name -> FMU file), connections and parameter values of a closed loop."""
+
+    components: dict[str, Path]
+    connections: list[tuple[str, str, str, str]]  # (from element, from connector, to element, to connector)
+    parameters: dict[str, dict[str, float | int | bool]] = field(default_factory=dict)
+    start_time: float = 0.0
+    stop_time: float = 30.0
+    name: str = "ACMS"
+
+
+def closed_loop_connections(n_rotors: int = 8) -> list[tuple[str, str, str, str]]:
+    """reference -> controller <- plant, controller -> plant, element by element."""
+    c = []
+    for sig in ("xi_d", "xi_d_dot", "xi_d_ddot"):
+        c += [("reference", f"{sig}[{i}]", "controller", f"{sig}[{i}]") for i in range(1, 9)]
+    for sig in ("xi", "xi_dot"):
+        c += [("plant", f"{sig}[{i}]", "controller", f"{sig}[{i}]") for i in range(1, 9)]
+    c += [("controller", f"thrust[{i}]", "plant", f"thrust[{i}]") for i in range(1, n_rotors + 1)]
+    c += [("controller", f"tension[{i}]", "plant", f"tension[{i}]") for i in range(1, 4)]
+    return c
+
+
+def _q(tag: str) -> str:
+    p, t = tag.split(":")
+    return f"{{{NS[p]}}}{t}"
+
+
+def _value_element(v) -> ET.Element:
+    if isinstance(v, bool):
+        return ET.Element(_q("ssv:Boolean"), value="true" if v else "false")
+    if isinstance(v, int):
+        return ET.Element(_q("ssv:Integer"), value=str(v))
+    return ET.Element(_q("ssv:Real"), value=repr(float(v)))
+
+
+def system_structure(system: System) -> bytes:
+    root = ET.Element(_q("ssd:SystemStructureDescription"), version="1.0", name=system.name)
+    sysel = ET.SubElement(root, _q("ssd:System"), name=system.name)
+    elements = ET.SubElement(sysel, _q("ssd:Elements"))
+    kinds: dict[tuple[str, str], str] = {}
+    for a, ca, b, cb in system.connections:
+        kinds[(a, ca)] = "output"
+        kinds[(b, cb)] = "input"
+    for name, fmu in system.components.items():
+        comp = ET.SubElement(elements, _q("ssd:Component"), name=name, type="application/x-fmu-sharedlibrary",
+                             source=f"resources/{Path(fmu).name}")
+        conns = ET.SubElement(comp, _q("ssd:Connectors"))
+        params = system.parameters.get(name, {})
+        for conn_name, value in params.items():
+            c = ET.SubElement(conns, _q("ssd:Connector"), name=conn_name, kind="parameter")
+            tag = "ssc:Boolean" if isinstance(value, bool) else "ssc:Integer" if isinstance(value, int) else "ssc:Real"
+            ET.SubElement(c, _q(tag))
+        for (el, conn_name), kind in kinds.items():
+            if el == name:
+                c = ET.SubElement(conns, _q("ssd:Connector"), name=conn_name, kind=kind)
+                ET.SubElement(c, _q("ssc:Real"))
+        if params:
+            binding = ET.SubElement(ET.SubElement(comp, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
+            values = ET.SubElement(binding, _q("ssd:ParameterValues"))
+            pset = ET.SubElement(values, _q("ssv:ParameterSet"), version="1.0", name=f"{name}-parameters")
+            plist = ET.SubElement(pset, _q("ssv:Parameters"))
+            for pname, value in params.items():
+                p = ET.SubElement(plist, _q("ssv:Parameter"), name=pname)
+                p.append(_value_element(value))
+    conns = ET.SubElement(sysel, _q("ssd:Connections"))
+    for a, ca, b, cb in system.connections:
+        ET.SubElement(conns, _q("ssd:Connection"), startElement=a, startConnector=ca, endElement=b, endConnector=cb)
+    ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(system.start_time),
+                  stopTime=repr(system.stop_time))
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+
+
+def write_ssp(path: Path, system: System) -> Path:
+    """SystemStructure.ssd plus resources/*.fmu, with fixed timestamps (reproducible)."""
+    path = Path(path)
+    entries = {"SystemStructure.ssd": system_structure(system)}
+    for fmu in system.components.values():
+        entries[f"resources/{Path(fmu).name}"] = Path(fmu).read_bytes()
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_STORED if name.endswith(".fmu") else zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            z.writestr(info, entries[name])
+    return path
+
+
+def read_ssp(path: Path, extract_to: Path) -> System:
+    """Unpack an SSP and read its system (inline parameter values only)."""
+    extract_to = Path(extract_to)
+    with zipfile.ZipFile(path) as z:
+        z.extractall(extract_to)
+    root = ET.parse(extract_to / "SystemStructure.ssd").getroot()
+    sysel = root.find("ssd:System", NS)
+    components, parameters = {}, {}
+    for comp in sysel.find("ssd:Elements", NS).findall("ssd:Component", NS):
+        name = comp.get("name")
+        components[name] = extract_to / comp.get("source")
+        values = {}
+        for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
+                               "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
+            v = list(p)[0]
+            tag = v.tag.split("}")[1]
+            raw = v.get("value")
+            values[p.get("name")] = (raw == "true" if tag == "Boolean" else int(raw) if tag == "Integer"
+                                     else float(raw))
+        parameters[name] = values
+    connections = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+                   for c in sysel.find("ssd:Connections", NS).findall("ssd:Connection", NS)]
+    exp = root.find("ssd:DefaultExperiment", NS)
+    start = float(exp.get("startTime", 0.0)) if exp is not None else 0.0
+    stop = float(exp.get("stopTime", 30.0)) if exp is not None else 30.0
+    return System(components, connections, parameters, start, stop, root.get("name", "ACMS"))

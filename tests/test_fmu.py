@@ -1,0 +1,271 @@
+"""The FMUs through real importers: fmpy (validation, simulate_fmu, FMU2Slave) and libcosim."""
+import ctypes
+import math
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+from acms_fmu import ACMSModel, IntegratorSettings, Plant
+from acms_fmu.cosim import Master, build_fmus, run_cosim, scenario_system
+from acms_fmu.scenario import load_scenario
+from acms_fmu.simulate import run_closed_loop, state_history
+from acms_fmu.ssp import read_ssp
+
+NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fmus")
+    build_fmus(d)
+    return d
+
+
+class Slave:
+    """One FMU instance driven through fmpy's FMU2Slave, with raw status codes and logs."""
+
+    def __init__(self, path, name="x", params=None):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.dir = extract(str(path))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.messages = []
+        m = Master.__new__(Master)  # reuse the master's logger callbacks
+        m.messages = self.messages
+        self._cb = m._callbacks()
+        self.fmu.instantiate(loggingOn=True, callbacks=self._cb)
+        self.fmu.setupExperiment(startTime=0.0)
+        for k, v in (params or {}).items():
+            if isinstance(v, bool):
+                self.fmu.setBoolean([self.vr[k]], [v])
+            elif isinstance(v, int):
+                self.fmu.setInteger([self.vr[k]], [v])
+            else:
+                self.fmu.setReal([self.vr[k]], [v])
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def set(self, **values):
+        for k, v in values.items():
+            names = [f"{k}[{i + 1}]" for i in range(len(v))] if isinstance(v, (list, tuple, np.ndarray)) else [k]
+            vals = list(v) if isinstance(v, (list, tuple, np.ndarray)) else [v]
+            self.fmu.setReal([self.vr[n] for n in names], vals)
+
+    def get(self, name, n=None):
+        names = [f"{name}[{i + 1}]" for i in range(n)] if n else [name]
+        return np.array(self.fmu.getReal([self.vr[x] for x in names]))
+
+    def step(self, h=0.01) -> int:
+        status = self.fmu.dll.fmi2DoStep(self.fmu.component, self.t, h, 1)
+        if status == 0:
+            self.t += h
+        return status
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def test_fmus_validate_clean_and_carry_what_users_expect(fmus):
+    from fmpy.validation import validate_fmu
+    for name in NAMES:
+        path = fmus / f"{name}.fmu"
+        assert validate_fmu(str(path)) == []
+        with zipfile.ZipFile(path) as z:
+            files = set(z.namelist())
+            root = ET.fromstring(z.read("modelDescription.xml"))
+        assert {"model.png", "documentation/index.html", "modelDescription.xml"} <= files
+        assert root.get("variableNamingConvention") == "structured"
+        cs = root.find("CoSimulation")
+        assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+        assert root.find("DefaultExperiment") is not None
+        units = {u.get("name") for u in root.iter("Unit")}
+        for sv in root.iter("ScalarVariable"):
+            assert sv.get("description"), sv.get("name")
+            real = sv.find("Real")
+            if real is not None:
+                assert real.get("unit") in units, sv.get("name")  # every physical variable has a unit
+            if sv.get("causality") in ("input", "parameter"):
+                assert list(sv)[0].get("start") is not None, sv.get("name")
+
+
+def test_build_is_reproducible(fmus, tmp_path):
+    build_fmus(tmp_path)
+    for name in NAMES + ("ACMS",):
+        ext = ".ssp" if name == "ACMS" else ".fmu"
+        assert (tmp_path / f"{name}{ext}").read_bytes() == (fmus / f"{name}{ext}").read_bytes(), name
+
+
+def test_simulate_fmu_with_input_table_matches_the_plant(fmus):
+    from fmpy import simulate_fmu
+    n = 8
+    hover = ACMSModel().total_mass * 9.80665 / (n * math.cos(math.radians(25)))
+    dtype = [("time", float)] + [(f"thrust[{i}]", float) for i in range(1, n + 1)] + [("tension[1]", float)]
+    # a step of tendon 1 at 0.5 s: fmpy's input tables mark a discontinuity by a repeated time
+    rows = [(tt, *([hover] * n), f) for tt, f in ((0.0, 0.0), (0.5, 0.0), (0.5, 3.0), (1.0, 3.0))]
+    signals = np.array(rows, dtype=dtype)
+    res = simulate_fmu(str(fmus / "ACMSPlant.fmu"), stop_time=1.0, output_interval=0.01, input=signals,
+                       output=["position[3]", "arm.q1", "xi[7]", "energy"])
+    assert abs(res["position[3]"][-1]) < 1e-3  # hover thrust holds the altitude
+    assert res["arm.q1"][-1] > 0.1  # tendon 1 bends the arm from 0.5 s
+    # the same inputs held on the in-process plant
+    plant = Plant(ACMSModel(), integrator=IntegratorSettings())
+    ux = [plant.xi[6]]
+    for k in range(100):
+        tension = 3.0 if k * 0.01 >= 0.5 - 1e-12 else 0.0
+        plant.step(0.01, thrusts=[hover] * n, tensions=[tension, 0, 0])
+        ux.append(plant.xi[6])
+    np.testing.assert_allclose(res["xi[7]"], ux, atol=1e-12)
+
+
+def test_example_script_runs(fmus, tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / "simulate_plant.py"), str(fmus / "ACMSPlant.fmu"),
+                        "--out", str(tmp_path / "plant.png")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "final altitude" in r.stdout
+    assert (tmp_path / "plant.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_closed_loop_of_fmus_equals_in_process(fmus):
+    sc = load_scenario("helix", ["duration=8"])
+    rec_fmu, m_fmu = run_cosim(scenario_system(sc, fmus), 0.01, 5.0)
+    rec, m = run_closed_loop(sc, progress=False)
+    assert np.max(np.abs(state_history(rec_fmu) - state_history(rec))) < 1e-6
+    assert m_fmu["mode"] == "fmu-gauss-seidel"
+    assert max(m_fmu["position_rms_m"]) < 0.05
+
+
+def test_libcosim_runs_the_ssp_like_the_fmpy_master(fmus, tmp_path):
+    """libcosim (OSP, C++) reads the SSP, applies its parameter bindings and steps Jacobi-style."""
+    steps = 200
+    out = tmp_path / "lc.npy"
+    r = subprocess.run([sys.executable, "-m", "acms_fmu.libcosim_run", str(fmus / "ACMS.ssp"), "--steps", str(steps),
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    lc = np.load(out)
+    with tempfile.TemporaryDirectory() as d:
+        system = read_ssp(fmus / "ACMS.ssp", Path(d))
+        fm = state_history(run_cosim(system, 0.01, 0.0, ordering="jacobi", duration=steps * 0.01)[0])
+    assert np.max(np.abs(lc - fm[1:steps + 1])) < 1e-6
+    # the SSP's parameter bindings were applied: the arm starts at q1 = q2 = pi/18, not straight
+    assert lc[0, 6] == pytest.approx(math.pi / 18 * math.cos(math.pi / 18), abs=0.02)
+
+
+def test_two_plant_instances_stay_independent(fmus):
+    a = Slave(fmus / "ACMSPlant.fmu", "a", {"initial.xi[7]": 0.4})
+    b = Slave(fmus / "ACMSPlant.fmu", "b", {"initial.xi[3]": 5.0})
+    ref_a = Plant(ACMSModel(), np.array([0, 0, 0, 0, 0, 0, 0.4, 0]))
+    ref_b = Plant(ACMSModel(), np.array([0, 0, 5.0, 0, 0, 0, 0, 0]))
+    a.set(thrust=[5.0] * 8, tension=[1.0, 0, 0])
+    b.set(thrust=[4.0] * 8)
+    for _ in range(50):
+        assert a.step() == 0 and b.step() == 0
+        ref_a.step(0.01, thrusts=[5.0] * 8, tensions=[1.0, 0, 0])
+        ref_b.step(0.01, thrusts=[4.0] * 8, tensions=[0, 0, 0])
+    np.testing.assert_allclose(a.get("xi", 8), ref_a.xi, atol=1e-12)
+    np.testing.assert_allclose(b.get("xi", 8), ref_b.xi, atol=1e-12)
+    a.close()
+    b.close()
+
+
+def test_fmu_state_restores_the_run_exactly(fmus):
+    s = Slave(fmus / "ACMSPlant.fmu", "s", {"initial.xi[7]": 0.3, "integrator.method": 1})
+    s.set(thrust=[5.2] * 8, tension=[2.0, 0.5, 0])
+    for _ in range(30):
+        s.step()
+    state = s.fmu.getFMUstate()
+    blob = s.fmu.serializeFMUstate(state)
+    t_mid = s.t
+    for _ in range(40):
+        s.step()
+    first = s.get("xi", 8), s.get("xi_dot", 8), s.get("energy")
+    s.fmu.setFMUstate(state)
+    s.t = t_mid
+    for _ in range(40):
+        s.step()
+    np.testing.assert_array_equal(s.get("xi", 8), first[0])
+    np.testing.assert_array_equal(s.get("xi_dot", 8), first[1])
+    # serialized into a fresh instance
+    other = Slave(fmus / "ACMSPlant.fmu", "o")
+    other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
+    other.t = t_mid
+    for _ in range(40):
+        other.step()
+    np.testing.assert_array_equal(other.get("xi", 8), first[0])
+    s.close()
+    other.close()
+
+
+def test_controller_state_restores_adaptation(fmus):
+    c = Slave(fmus / "ACMSController.fmu", "c")
+    xi = np.array([0.1, -0.2, 0.3, 0.05, 0, 0, 0.2, 0.1])
+    c.set(xi=xi, xi_d=np.zeros(8))
+    for _ in range(20):
+        c.step()
+    state = c.fmu.getFMUstate()
+    for _ in range(20):
+        c.step()
+    after = c.get("delta", 8)
+    c.fmu.setFMUstate(state)
+    for _ in range(20):
+        c.step()
+    np.testing.assert_array_equal(c.get("delta", 8), after)
+    assert np.any(after != 0)
+    c.close()
+
+
+@pytest.mark.parametrize("bad", [{"thrust": [math.nan] + [5.0] * 7}, {"thrust": [20.0] * 8},
+                                 {"tension": [-1.0, 0, 0]}, {"tip_force": [math.inf, 0, 0]}])
+def test_bad_plant_input_is_refused_and_state_kept(fmus, bad):
+    s = Slave(fmus / "ACMSPlant.fmu", "bad")
+    s.set(thrust=[5.0] * 8)
+    assert s.step() == 0
+    before = s.get("xi_dot", 8)
+    s.set(**bad)
+    assert s.step() == 2  # fmi2Discard
+    np.testing.assert_array_equal(s.get("xi_dot", 8), before)
+    name = next(iter(bad))
+    assert any(name in m and "refused" in m for m in s.messages), s.messages
+    s.set(thrust=[5.0] * 8, tension=[0, 0, 0], tip_force=[0, 0, 0])
+    assert s.step() == 0  # recovers
+    s.close()
+
+
+def test_bad_controller_input_is_refused(fmus):
+    c = Slave(fmus / "ACMSController.fmu", "cbad")
+    c.set(xi=[math.nan] + [0.0] * 7)
+    assert c.step() == 2
+    assert any("xi" in m and "non-finite" in m for m in c.messages)
+    c.close()
+
+
+@pytest.mark.parametrize("fmu, params, name", [
+    ("ACMSPlant", {"uav.mass": -1.0}, "uav.mass"),
+    ("ACMSPlant", {"rotors.cant_deg": 95.0}, "rotors.cant_deg"),
+    ("ACMSPlant", {"integrator.method": 7}, "integrator.method"),
+    ("ACMSController", {"nominal.arm.length": 0.0}, "arm.length"),
+    ("ACMSReference", {"kind": 9}, "kind"),
+])
+def test_invalid_parameters_are_refused_at_initialization(fmus, fmu, params, name):
+    s = Slave(fmus / f"{fmu}.fmu", "p", params)  # no exception reaches the host
+    assert any("initialization refused" in m and name in m for m in s.messages), s.messages
+    assert s.step() != 0  # and it never steps
+    s.close()
+
+
+def test_cosim_cli_runs_the_ssp(fmus, tmp_path, capsys):
+    from acms_fmu.cli import main
+    assert main(["cosim", str(fmus / "ACMS.ssp"), "--duration", "6", "--out", str(tmp_path), "--quiet"]) == 0
+    assert "fmu-gauss-seidel" in capsys.readouterr().out
+    assert (tmp_path / "metrics.json").is_file() and (tmp_path / "states.png").is_file()
