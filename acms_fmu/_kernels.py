@@ -557,3 +557,125 @@ def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
     for i in range(3):
         out[23 + i] = R[0, i] * a[0] + R[1, i] * a[1] + R[2, i] * a[2]
     return out
+
+
+#: Order of the plant FMU's output block (see :func:`plant_output_block`).
+OUTPUT_BLOCK = (("position", 3), ("euler", 3), ("quaternion", 4), ("velocity", 3), ("body_rate", 3),
+                ("xi", 8), ("xi_dot", 8), ("arm.q1", 1), ("arm.q2", 1), ("arm.tip_position", 3),
+                ("arm.tip_velocity", 3), ("imu.specific_force", 3), ("energy", 1), ("kinetic_energy", 1),
+                ("potential_energy", 1))
+OUTPUT_BLOCK_SIZE = 46
+STRAIGHT_ARM = 1e-9  # rad, as kinematics.STRAIGHT
+
+
+@njit(cache=True)
+def plant_output_block(y, inp, sig, mass, it, ia, Iq, sc):
+    """Every plant output in the order of ``OUTPUT_BLOCK`` (one array for the FMU)."""
+    o = plant_outputs(y, inp, sig, mass, it, ia, Iq, sc)
+    b = np.empty(OUTPUT_BLOCK_SIZE)
+    b[0:6] = y[0:6]
+    b[6:10] = o[13:17]
+    b[10:13] = y[8:11]
+    b[13:16] = o[10:13]
+    b[16:24] = y[0:8]
+    b[24:32] = y[8:16]
+    q1 = math.hypot(y[6], y[7])
+    b[32] = q1
+    b[33] = math.atan2(y[7], y[6]) if q1 >= STRAIGHT_ARM else 0.0
+    b[34:37] = o[17:20]
+    b[37:40] = o[20:23]
+    b[40:43] = o[23:26]
+    b[43] = o[8] + o[9]
+    b[44] = o[8]
+    b[45] = o[9]
+    return b
+
+
+@njit(cache=True)
+def pack_inputs(block, A, D, t_max, f_max):
+    """Held input vector from the plant FMU's input block [thrust (n), tension (3), force (3),
+    torque (3), tip force (3)]; returns (inp, 0) or (inp, index of the first bad value + 1)."""
+    n = A.shape[1]
+    for i in range(block.shape[0]):
+        v = block[i]
+        if not math.isfinite(v):
+            return np.zeros(INPUT_SIZE), i + 1
+        if i < n and (v < 0.0 or v > t_max):
+            return np.zeros(INPUT_SIZE), i + 1
+        if n <= i < n + 3 and (v < 0.0 or v > f_max):
+            return np.zeros(INPUT_SIZE), i + 1
+    inp = np.zeros(INPUT_SIZE)
+    for r in range(6):
+        s = 0.0
+        for j in range(n):
+            s += A[r, j] * block[j]
+        inp[8 + r] = s
+    for r in range(2):
+        inp[6 + r] = D[r, 0] * block[n] + D[r, 1] * block[n + 1] + D[r, 2] * block[n + 2]
+    inp[0:3] = block[n + 3:n + 6]
+    inp[14:17] = block[n + 6:n + 9]
+    inp[17:20] = block[n + 9:n + 12]
+    return inp, 0
+
+
+@njit(cache=True)
+def tendon_tensions(ux, uy, q2, rule, D, order, angles, f_max):
+    """Tensions >= 0 for the arm force (ux, uy): rule 0 = force-sector, 1 = Table 2 by q2.
+
+    ``order`` lists the tendons counter-clockwise, ``angles`` their directions in [0, 2 pi).
+    Returns (tensions (3,), clipped).
+    """
+    f = np.zeros(3)
+    if rule == 0:
+        if ux == 0.0 and uy == 0.0:
+            return f, False
+        a = math.atan2(uy, ux) % (2.0 * math.pi)
+        i, j = order[0], order[1]
+        for k in range(3):
+            lo, hi = angles[order[k]], angles[order[(k + 1) % 3]]
+            if (a - lo) % (2.0 * math.pi) <= (hi - lo) % (2.0 * math.pi):
+                i, j = order[k], order[(k + 1) % 3]
+                break
+    else:
+        deg = math.degrees(q2) % 360.0
+        if deg < 120.0:
+            i, j = 0, 1
+        elif deg < 240.0:
+            i, j = 1, 2
+        else:
+            i, j = 0, 2
+    a0, b0, c0, d0 = D[0, i], D[1, i], D[0, j], D[1, j]
+    det = a0 * d0 - b0 * c0
+    fi = (d0 * ux - c0 * uy) / det
+    fj = (a0 * uy - b0 * ux) / det
+    clipped = fi < -1e-12 or fj < -1e-12 or fi > f_max or fj > f_max
+    f[i] = min(max(fi, 0.0), f_max)
+    f[j] = min(max(fj, 0.0), f_max)
+    return f, clipped
+
+
+@njit(cache=True)
+def asmc_command(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia, Iq, sc,
+                 pinv, t_max, rule, D, order, angles, f_max):
+    """Eqs. 36-39 and the allocation's common case in one pass.
+
+    Returns (u, wrench, e, S, thrusts, inside, tensions, clipped): ``thrusts`` is the least-norm
+    solution A^+ w and ``inside`` tells whether it respects 0 <= T <= T_max (if not, the
+    caller solves the bounded problem).
+    """
+    u, w, e, S = sliding_mode_force(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia,
+                                    Iq, sc)
+    n = pinv.shape[0]
+    t = np.empty(n)
+    inside = True
+    for r in range(n):
+        s = 0.0
+        for k in range(6):
+            s += pinv[r, k] * w[k]
+        t[r] = s
+        if s < 0.0 or s > t_max:
+            inside = False
+    q1 = math.hypot(xi[6], xi[7])
+    q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
+    f, clipped = tendon_tensions(u[6], u[7], q2, rule, D, order, angles, f_max)
+    return u, w, e, S, t, inside, f, clipped

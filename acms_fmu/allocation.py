@@ -26,7 +26,7 @@ import numpy as np
 from scipy.optimize import lsq_linear, nnls
 
 from .actuation import allocation_matrix, tendon_matrix
-from ._kernels import body_wrench
+from ._kernels import body_wrench, tendon_tensions
 from .params import ACMSParams, ParameterError
 
 TENDON_RULES = ("force-sector", "table2")
@@ -112,50 +112,17 @@ class TendonAllocator:
         if rule not in TENDON_RULES:
             raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")
         self.rule = rule
+        self.rule_index = TENDON_RULES.index(rule)
         self.D = tendon_matrix(params.tendons)
-        self._columns = [tuple(self.D[:, k]) for k in range(3)]
         self.f_max = params.tendons.max_tension
         self.angles = np.radians(np.asarray(params.tendons.angles_deg, dtype=float)) % (2 * math.pi)
         self.order = np.argsort(self.angles)  # tendons counter-clockwise from X_q
 
-    def _pair_by_direction(self, direction: float) -> tuple[int, int]:
-        """The two angularly adjacent tendons whose sector holds ``direction`` (rad)."""
-        a = direction % (2 * math.pi)
-        o = self.order
-        for j in range(3):
-            lo, hi = self.angles[o[j]], self.angles[o[(j + 1) % 3]]
-            span = (hi - lo) % (2 * math.pi)
-            if (a - lo) % (2 * math.pi) <= span:
-                return int(o[j]), int(o[(j + 1) % 3])
-        return int(o[0]), int(o[1])
-
     def solve(self, u_arm, q2: float = 0.0) -> TendonAllocationResult:
         """Tensions for u_arm (2,); q2 (rad) is the arm's bending direction (Table 2 rule)."""
-        ux, uy = float(u_arm[0]), float(u_arm[1])
-        if self.rule == "force-sector":
-            if ux == 0.0 and uy == 0.0:
-                return TendonAllocationResult(np.zeros(3), np.zeros(2), False)
-            i, j = self._pair_by_direction(math.atan2(uy, ux))
-        else:
-            i, j = self._table2_pair(q2)
-        (a, b), (c, d) = self._columns[i], self._columns[j]
-        det = a * d - b * c  # nonzero: validated tendon angles never make a parallel pair
-        fi = (d * ux - c * uy) / det
-        fj = (a * uy - b * ux) / det
-        clipped = fi < -1e-12 or fj < -1e-12 or fi > self.f_max or fj > self.f_max
-        f = np.zeros(3)
-        f[i] = min(max(fi, 0.0), self.f_max)
-        f[j] = min(max(fj, 0.0), self.f_max)
-        return TendonAllocationResult(f, self.D @ f, clipped)
-
-    def _table2_pair(self, q2: float) -> tuple[int, int]:
-        """Paper's Table 2: [0, 120) deg -> I, II; [120, 240) -> II, III; [240, 360) -> I, III."""
-        deg = math.degrees(q2) % 360.0
-        if deg < 120.0:
-            return 0, 1
-        if deg < 240.0:
-            return 1, 2
-        return 0, 2
+        f, clipped = tendon_tensions(float(u_arm[0]), float(u_arm[1]), float(q2), self.rule_index, self.D,
+                                     self.order, self.angles, self.f_max)
+        return TendonAllocationResult(f, self.D @ f, bool(clipped))
 
 
 def body_wrench_from_generalized(xi, u) -> np.ndarray:

@@ -32,10 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import INPUT_SIZE, input_forces, sliding_mode_force
+from ._kernels import INPUT_SIZE, asmc_command, input_forces
 from .allocation import RotorAllocator, TendonAllocator
 from .dynamics import ACMSModel
-from .kinematics import angles_from_bending
 from .params import ACMSParams, ParameterError
 
 #: Default closed-loop bandwidths (rad/s) per generalized coordinate.
@@ -127,19 +126,23 @@ class AdaptiveSlidingModeController:
         same output (a direct-feedthrough FMU output).
         """
         c = np.ascontiguousarray
-        xi, xi_dot = c(xi, dtype=np.float64), c(xi_dot, dtype=np.float64)
-        u, wrench, e, S = sliding_mode_force(xi, xi_dot, c(xi_d, dtype=np.float64), c(xi_d_dot, dtype=np.float64),
-                                             c(xi_d_ddot, dtype=np.float64), self.lam, self.kp, self.kv,
-                                             self.delta, *self.model.data)
-        rot = self.rotors.solve(wrench)
-        q2 = angles_from_bending(xi[6], xi[7])[1]
-        ten = self.tendons.solve(u[6:8], q2)
+        xi = c(xi, dtype=np.float64)
+        r, t = self.rotors, self.tendons
+        u, wrench, e, S, thrusts, inside, tensions, clipped = asmc_command(
+            xi, c(xi_dot, dtype=np.float64), c(xi_d, dtype=np.float64), c(xi_d_dot, dtype=np.float64),
+            c(xi_d_ddot, dtype=np.float64), self.lam, self.kp, self.kv, self.delta, *self.model.data,
+            r.pinv, r.t_max, t.rule_index, t.D, t.order, t.angles, t.f_max)
+        if inside:
+            feasible, shortfall = True, 0.0
+        else:  # the bounded problem: exact when feasible, least squares when not
+            rot = r.solve(wrench)
+            thrusts, feasible, shortfall = rot.thrusts, rot.feasible, rot.shortfall
         inp = np.zeros(INPUT_SIZE)
-        inp[6:8] = ten.generalized_force
-        inp[8:14] = rot.wrench
+        inp[6:8] = t.D @ tensions
+        inp[8:14] = r.A @ thrusts
         delivered = input_forces(xi, inp, self.model.scalars)
-        return ControlOutput(rot.thrusts, ten.tensions, u, delivered, self.delta.copy(), e, S,
-                             not rot.feasible, ten.clipped, rot.shortfall)
+        return ControlOutput(thrusts, tensions, u, delivered, self.delta.copy(), e, S, not feasible, clipped,
+                             shortfall)
 
     def adapt(self, out: ControlOutput, dt: float) -> None:
         """Eq. 40 over dt (forward Euler), bounded and frozen on saturated axes."""

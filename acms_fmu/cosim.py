@@ -129,9 +129,16 @@ class _Port:
 
     def set(self, values) -> None:
         self.buf[:] = values
+        self.push()
+
+    def push(self) -> None:
+        """fmi2SetReal of the buffer as it is."""
         status = self._set(self.component, self.vrs, self.n, self.buf)
         if status > 1:
             raise CosimError(f"{self.name}: fmi2SetReal returned status {status}")
+
+    def copy_from(self, src: "_Port") -> None:
+        ctypes.memmove(self.buf, src.buf, 8 * self.n)
 
     def array(self) -> np.ndarray:
         return np.frombuffer(self.get(), dtype=np.float64).copy()
@@ -212,10 +219,12 @@ class Master:
             src = _Port(a, self.fmus[a], [p[0] for p in pairs])
             dst = _Port(b, self.fmus[b], [p[1] for p in pairs])
             self.links[b].append((src, dst))
+        self._link_list = [link for dest in self.order for link in self.links[dest]]
         for _ in range(2):
-            for dest in self.order:
-                for src, dst in self.links[dest]:
-                    dst.set(src.get())
+            for src, dst in self._link_list:
+                src.get()
+                dst.copy_from(src)
+                dst.push()
         for name in self.order:
             self._call(name, "exitInitializationMode", self.fmus[name].exitInitializationMode)
         refused = [m for m in self.messages if "initialization refused" in m]
@@ -239,13 +248,16 @@ class Master:
     def exchange(self) -> None:
         """Propagate connected values at the current communication point."""
         if self.ordering == "gauss-seidel":
-            for dest in self.order:
-                for src, dst in self.links[dest]:
-                    dst.set(src.get())
-        else:
-            staged = [(dst, list(src.get())) for dest in self.order for src, dst in self.links[dest]]
-            for dst, values in staged:
-                dst.set(values)
+            for src, dst in self._link_list:
+                src.get()
+                dst.copy_from(src)
+                dst.push()
+        else:  # every source is read before any destination is written
+            for src, _ in self._link_list:
+                src.get()
+            for src, dst in self._link_list:
+                dst.copy_from(src)
+                dst.push()
 
     def do_step(self) -> None:
         t, h = self.time, self.step

@@ -10,19 +10,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import bending_from_angles
 from .params import ParameterError
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _pack(p, pd, pdd, q, qd, qdd) -> Reference:
-    """Zero Euler angles (the fully actuated UAV holds its attitude) plus the arm."""
-    u, ud, udd = bending_from_angles(q[0], q[1], qd[0], qd[1], qdd[0], qdd[1])
-    xi = np.concatenate([p, np.zeros(3), u])
-    xid = np.concatenate([pd, np.zeros(3), ud])
-    xidd = np.concatenate([pdd, np.zeros(3), udd])
-    return xi, xid, xidd
+    """Zero Euler angles (the fully actuated UAV holds its attitude) plus the arm in (ux, uy)."""
+    out = np.zeros((3, 8))
+    out[0, 0:3], out[1, 0:3], out[2, 0:3] = p, pd, pdd
+    # (q1, q2) -> (ux, uy) with derivatives, as kinematics.bending_from_angles
+    c, s = math.cos(q[1]), math.sin(q[1])
+    q1, q1d, q2d = q[0], qd[0], qd[1]
+    out[0, 6:8] = q1 * c, q1 * s
+    out[1, 6:8] = q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c
+    r = qdd[0] - q1 * q2d**2
+    n = 2.0 * q1d * q2d + q1 * qdd[1]
+    out[2, 6:8] = r * c - n * s, r * s + n * c
+    return out[0], out[1], out[2]
 
 
 @dataclass(frozen=True)

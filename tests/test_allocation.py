@@ -91,8 +91,11 @@ def test_table2_rule_follows_q2_and_clips():
     # a force pointing away from the pair's sector needs a negative tension: clipped, reported
     r = tend.solve(-u, q2=math.radians(60))
     assert r.clipped and np.all(r.tensions >= 0) and r.tensions[2] == 0
-    assert set(TendonAllocator(PARAMS, "table2")._table2_pair(math.radians(d)) for d in (10, 130, 250)) == \
-        {(0, 1), (1, 2), (0, 2)}
+    # the pair follows q2 alone: [0, 120) -> I, II; [120, 240) -> II, III; [240, 360) -> I, III
+    small = 1e-3 * np.array([1.0, 0.0])
+    for deg, pair in ((10, {0, 1}), (130, {1, 2}), (250, {0, 2})):
+        r = tend.solve(u if deg == 10 else small, q2=math.radians(deg))
+        assert set(np.flatnonzero(r.tensions > 0)) <= pair
 
 
 def test_tension_above_maximum_is_clipped():

@@ -233,32 +233,3 @@ class VectorSlave(Fmi2Slave):
             failed = bytes(z["failed"]).decode() or None
             arrays = {k[2:]: np.array(z[k]) for k in z.files if k.startswith("a_")}
             return {"values": vals, "time": float(z["time"][0]), "failed": failed, "arrays": arrays}
-
-
-class InputCheck:
-    """Validates a block of inputs in one vectorized test; names the offender on failure.
-
-    ``fields`` = [(name, slice, lo, hi)], the slices contiguous and in order.
-    """
-
-    def __init__(self, fields):
-        self.fields = fields
-        self.span = slice(fields[0][1].start, fields[-1][1].stop)
-        lo, hi = [], []
-        for _, sl, a, b in fields:
-            n = sl.stop - sl.start
-            lo += [a] * n
-            hi += [b] * n
-        self.lo, self.hi = np.array(lo), np.array(hi)
-
-    def __call__(self, r: np.ndarray) -> str | None:
-        v = r[self.span]
-        if ((v >= self.lo) & (v <= self.hi)).all() and np.isfinite(v).all():  # NaN fails the comparisons
-            return None
-        for name, sl, a, b in self.fields:
-            x = r[sl]
-            if not np.isfinite(x).all():
-                return f"{name} has a non-finite value {x.tolist()}"
-            if x.min() < a or x.max() > b:
-                return f"{name} = {x.tolist()} is outside [{a}, {b}]"
-        return "input out of range"

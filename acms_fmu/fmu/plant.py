@@ -12,13 +12,12 @@ import math
 
 import numpy as np
 
-from .._kernels import plant_outputs
+from .._kernels import OUTPUT_BLOCK, pack_inputs, plant_output_block
 from ..dynamics import ACMSModel
 from ..integrators import INTEGRATORS, IntegrationError
-from ..kinematics import angles_from_bending
 from ..params import ACMSParams, ParameterError
 from ..plant import IntegratorSettings, Plant
-from .base import InputCheck, VectorSlave
+from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 
 XI_UNITS = ("m", "m", "m", "rad", "rad", "rad", "rad", "rad")
@@ -62,25 +61,33 @@ class ACMSPlant(VectorSlave):
                                     "external torque on the UAV, world")
         self.vr_tip_force = self.reals("tip_force", [0.0] * 3, "input", "continuous", "N",
                                        "external force at the arm tip, world")
-        out = lambda name, unit, desc, n=1: (self.reals(name, [0.0] * n, "output", None, unit, desc) if n > 1
-                                             else self.real(name, 0.0, "output", None, unit, desc))
-        self.vr_pos = out("position", "m", "UAV position, world ENU", 3)
-        self.vr_euler = out("euler", "rad", "roll, pitch, yaw (R = Rz Ry Rx)", 3)
-        self.vr_quat = out("quaternion", "1", "attitude quaternion w, x, y, z (body FLU to world ENU)", 4)
-        self.vr_vel = out("velocity", "m/s", "UAV velocity, world", 3)
-        self.vr_rate = out("body_rate", "rad/s", "UAV angular rate, body FLU (gyroscope)", 3)
-        self.vr_xi = self.reals("xi", [0.0] * 8, "output", units=XI_UNITS,
-                                descriptions=[f"generalized coordinate {n}" for n in XI_NAMES])
-        self.vr_xid = self.reals("xi_dot", [0.0] * 8, "output", units=XI_DOT_UNITS,
-                                 descriptions=[f"generalized velocity {n}_dot" for n in XI_NAMES])
-        self.vr_q1 = out("arm.q1", "rad", "arm bending angle theta")
-        self.vr_q2 = out("arm.q2", "rad", "arm bending direction phi from X_q (0 when straight)")
-        self.vr_tip = out("arm.tip_position", "m", "arm tip position, world", 3)
-        self.vr_tipv = out("arm.tip_velocity", "m/s", "arm tip velocity, world", 3)
-        self.vr_sf = out("imu.specific_force", "m/s2", "specific force at the UAV centre of mass, body FLU", 3)
-        self.vr_energy = out("energy", "J", "total energy (kinetic + gravity + bending)")
-        self.vr_kinetic = out("kinetic_energy", "J", "kinetic energy")
-        self.vr_potential = out("potential_energy", "J", "potential energy")
+        # outputs, registered in the order of the compiled output block (one assignment per step)
+        first = self.n_values
+        descriptions = {
+            "position": ("m", "UAV position, world ENU"), "euler": ("rad", "roll, pitch, yaw (R = Rz Ry Rx)"),
+            "quaternion": ("1", "attitude quaternion w, x, y, z (body FLU to world ENU)"),
+            "velocity": ("m/s", "UAV velocity, world"), "body_rate": ("rad/s", "UAV angular rate, body FLU (gyroscope)"),
+            "arm.q1": ("rad", "arm bending angle theta"),
+            "arm.q2": ("rad", "arm bending direction phi from X_q (0 when straight)"),
+            "arm.tip_position": ("m", "arm tip position, world"), "arm.tip_velocity": ("m/s", "arm tip velocity, world"),
+            "imu.specific_force": ("m/s2", "specific force at the UAV centre of mass, body FLU"),
+            "energy": ("J", "total energy (kinetic + gravity + bending)"), "kinetic_energy": ("J", "kinetic energy"),
+            "potential_energy": ("J", "potential energy")}
+        for name, size in OUTPUT_BLOCK:
+            if name == "xi":
+                self.reals("xi", [0.0] * 8, "output", units=XI_UNITS,
+                           descriptions=[f"generalized coordinate {n}" for n in XI_NAMES])
+            elif name == "xi_dot":
+                self.reals("xi_dot", [0.0] * 8, "output", units=XI_DOT_UNITS,
+                           descriptions=[f"generalized velocity {n}_dot" for n in XI_NAMES])
+            elif size > 1:
+                self.reals(name, [0.0] * size, "output", None, *descriptions[name])
+            else:
+                self.real(name, 0.0, "output", None, *descriptions[name])
+        self.outputs = slice(first, self.n_values)
+        self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
+        self.input_names = ([f"thrust[{i + 1}]" for i in range(n)] + [f"tension[{i + 1}]" for i in range(3)]
+                            + [f"{k}[{i + 1}]" for k in ("force", "torque", "tip_force") for i in range(3)])
         self.plant: Plant | None = None
         self.inp = np.zeros(20)
         self._build(p, np.zeros(8), np.zeros(8), IntegratorSettings())
@@ -90,12 +97,8 @@ class ACMSPlant(VectorSlave):
     def _build(self, params, xi0, xid0, settings):
         self.model = ACMSModel(params)
         self.plant = Plant(self.model, xi0, xid0, settings)
-        inf = math.inf
-        self.check = InputCheck([("thrust", self.vr_thrust, 0.0, params.rotors.max_thrust),
-                                 ("tension", self.vr_tension, 0.0, params.tendons.max_tension),
-                                 ("force", self.vr_force, -inf, inf), ("torque", self.vr_torque, -inf, inf),
-                                 ("tip_force", self.vr_tip_force, -inf, inf)])
-        self.inp = self._inputs()
+        self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
+        self.inp, _ = self._inputs()
 
     def initialize(self) -> None:
         params = read_parameters(self, self.p_refs, self.built)
@@ -117,25 +120,24 @@ class ACMSPlant(VectorSlave):
         self._publish()
 
     # --- stepping -----------------------------------------------------------------------
-    def _check_inputs(self) -> str | None:
-        return self.check(self.r)
+    def _inputs(self):
+        """(held input vector, problem or None) from the input block, checked in one pass."""
+        act = self.plant.actuation
+        inp, bad = pack_inputs(self.r[self.inputs], act.A, act.D_ten, *self.limits)
+        if bad:
+            name, value = self.input_names[bad - 1], self.r[self.inputs][bad - 1]
+            limit = {"thrust": f"[0, {self.limits[0]}]", "tension": f"[0, {self.limits[1]}]"}.get(
+                name.split("[")[0], "finite")
+            return inp, f"input {name} = {value!r} is outside {limit}"
+        return inp, None
 
-    def _inputs(self) -> np.ndarray:
-        """The held input vector (layout of ``_kernels.input_forces``) from the input values."""
-        r, act = self.r, self.plant.actuation
-        inp = np.zeros(20)
-        inp[0:3] = r[self.vr_force]
-        inp[6:8] = act.D_ten @ r[self.vr_tension]
-        inp[8:14] = act.A @ r[self.vr_thrust]
-        inp[14:17] = r[self.vr_torque]
-        inp[17:20] = r[self.vr_tip_force]
-        return inp
+    def _check_inputs(self) -> str | None:
+        return self._inputs()[1]
 
     def step(self, t: float, dt: float) -> str | None:
-        problem = self._check_inputs()
+        inp, problem = self._inputs()
         if problem:
             return problem
-        inp = self._inputs()
         try:
             self.plant.step_inputs(dt, inp)
         except IntegrationError as exc:
@@ -145,24 +147,8 @@ class ACMSPlant(VectorSlave):
         return None
 
     def _publish(self) -> None:
-        """Write every output from the plant's state (one compiled call)."""
-        y = self.plant.state
-        o = plant_outputs(y, self.inp, *self.model.data)
-        r = self.r
-        xi, xid = y[0:8], y[8:16]
-        r[self.vr_xi] = xi
-        r[self.vr_xid] = xid
-        r[self.vr_pos] = xi[0:3]
-        r[self.vr_euler] = xi[3:6]
-        r[self.vr_vel] = xid[0:3]
-        r[self.vr_rate] = o[10:13]
-        r[self.vr_quat] = o[13:17]
-        r[self.vr_tip] = o[17:20]
-        r[self.vr_tipv] = o[20:23]
-        r[self.vr_sf] = o[23:26]
-        q1, q2, _, _ = angles_from_bending(xi[6], xi[7])
-        r[self.vr_q1], r[self.vr_q2] = q1, q2
-        r[self.vr_kinetic], r[self.vr_potential], r[self.vr_energy] = o[8], o[9], o[8] + o[9]
+        """Every output from the plant's state: one compiled call, one assignment."""
+        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data)
 
     # --- state --------------------------------------------------------------------------
     def state_arrays(self):

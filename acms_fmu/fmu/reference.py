@@ -2,6 +2,8 @@
 co-simulation slave; outputs xi_d, xi_d_dot, xi_d_ddot at the slave's current time."""
 from __future__ import annotations
 
+import numpy as np
+
 from ..params import ParameterError
 from ..trajectories import Helix, Hover, Infinity
 from .base import VectorSlave
@@ -40,6 +42,7 @@ class ACMSReference(VectorSlave):
         self.vr_xi = mk("xi_d", XI_UNITS, "reference")
         self.vr_xid = mk("xi_d_dot", XI_DOT_UNITS, "reference rate of")
         self.vr_xidd = mk("xi_d_ddot", XI_DDOT_UNITS, "reference acceleration of")
+        self.outputs = slice(self.vr_xi.start, self.vr_xidd.stop)
         self.traj = Helix()
         self._publish(0.0)
 
@@ -59,10 +62,7 @@ class ACMSReference(VectorSlave):
         self._publish(self.time)
 
     def _publish(self, t: float) -> None:
-        xi, xid, xidd = self.traj(t)
-        self.r[self.vr_xi] = xi
-        self.r[self.vr_xid] = xid
-        self.r[self.vr_xidd] = xidd
+        self.r[self.outputs] = np.concatenate(self.traj(t))
 
     def step(self, t: float, dt: float) -> str | None:
         self._publish(t + dt)

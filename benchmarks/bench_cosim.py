@@ -1,0 +1,97 @@
+"""Speed of the FMUs, measured side by side in one run.
+
+    python benchmarks/bench_cosim.py [--fmus fmus] [--duration 30]
+
+Prints the real-time factor of: the plant FMU alone stepped by fmpy at 0.01 s with held
+inputs; the three-FMU closed loop (helix) under the fmpy master; the same closed loop in
+process; and the warm instantiation time of each FMU (extract + instantiate + initialize,
+in a fresh process whose numba cache is warm).
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
+
+
+def plant_alone(fmu: Path, seconds: float) -> float:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu))
+    d = extract(str(fmu))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="plant")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    thrust = [vr[f"thrust[{i}]"] for i in range(1, 9)]
+    out = [vr[f"xi[{i}]"] for i in range(1, 9)]
+    vin = (ctypes.c_uint * 8)(*thrust)
+    vout = (ctypes.c_uint * 8)(*out)
+    bin_, bout = (ctypes.c_double * 8)(*[4.9] * 8), (ctypes.c_double * 8)()
+    n = int(seconds / 0.01)
+    t0 = time.perf_counter()
+    t = 0.0
+    for _ in range(n):  # what a master does per step: set the inputs, step, read the outputs
+        s.dll.fmi2SetReal(s.component, vin, 8, bin_)
+        s.dll.fmi2DoStep(s.component, t, 0.01, 1)
+        s.dll.fmi2GetReal(s.component, vout, 8, bout)
+        t += 0.01
+    wall = time.perf_counter() - t0
+    s.terminate()
+    s.freeInstance()
+    return seconds / wall
+
+
+def warm_instantiation(fmu: Path) -> float:
+    code = ("import time, sys; t0 = time.perf_counter(); from fmpy import extract, read_model_description; "
+            "from fmpy.fmi2 import FMU2Slave; p = sys.argv[1]; md = read_model_description(p); d = extract(p); "
+            "s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, "
+            "instanceName='x'); s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); "
+            "s.exitInitializationMode(); print(time.perf_counter() - t0)")
+    subprocess.run([sys.executable, "-c", code, str(fmu)], check=True, capture_output=True)  # warms the cache
+    r = subprocess.run([sys.executable, "-c", code, str(fmu)], check=True, capture_output=True, text=True)
+    return float(r.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--fmus", default="fmus", help="directory of the built FMUs (default: %(default)s)")
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run (default: %(default)s)")
+    args = ap.parse_args(argv)
+    fmus = Path(args.fmus)
+    if not all((fmus / f"{n}.fmu").is_file() for n in NAMES):
+        print(f"FMUs missing in {fmus}: run make fmus")
+        return 1
+
+    from acms_fmu.cosim import run_cosim, scenario_system
+    from acms_fmu.scenario import load_scenario
+    from acms_fmu.simulate import run_closed_loop
+
+    scenario = load_scenario("helix", [f"duration={args.duration}"])
+    rtf_plant = plant_alone(fmus / "ACMSPlant.fmu", args.duration)
+    _, m_fmu = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient)
+    _, m_jac = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient, ordering="jacobi")
+    _, m_in = run_closed_loop(scenario, progress=False)
+    print(f"real-time factors, {args.duration:g} s simulated at 0.01 s, one process")
+    print(f"  plant FMU alone (fmpy FMU2Slave, held inputs)      {rtf_plant:7.0f}   target >= 200")
+    print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {m_fmu['realtime_factor']:7.0f}   target >= 100")
+    print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {m_jac['realtime_factor']:7.0f}")
+    print(f"  the same closed loop in process (acms simulate)    {m_in['realtime_factor']:7.0f}")
+    print(f"  FMU overhead on the closed loop: x{m_in['realtime_factor'] / m_fmu['realtime_factor']:.2f}")
+    print("warm instantiation in a fresh process (extract + instantiate + initialize), target < 2 s")
+    for n in NAMES:
+        print(f"  {n:<15} {warm_instantiation(fmus / f'{n}.fmu'):.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
