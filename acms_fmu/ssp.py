@@ -77,7 +77,9 @@ def system_structure(system: System) -> bytes:
         if params:
             binding = ET.SubElement(ET.SubElement(comp, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
             values = ET.SubElement(binding, _q("ssd:ParameterValues"))
-            pset = ET.SubElement(values, _q("ssv:ParameterSet"), version="1.0", name=f"{name}-parameters")
+            # one name for every component's set: importers that apply sets by name
+            # (ecos: init(parameter_set=...)) then apply all of them at once
+            pset = ET.SubElement(values, _q("ssv:ParameterSet"), version="1.0", name=system.name)
             plist = ET.SubElement(pset, _q("ssv:Parameters"))
             for pname, value in params.items():
                 p = ET.SubElement(plist, _q("ssv:Parameter"), name=pname)

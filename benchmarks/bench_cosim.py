@@ -5,7 +5,8 @@
 Prints the real-time factor of: the plant FMU alone stepped by fmpy at 0.01 s with held
 inputs; the three-FMU closed loop (helix) under the fmpy master; the same closed loop in
 process; and the warm instantiation time of each FMU (extract + instantiate + initialize,
-in a fresh process whose numba cache is warm).
+in a fresh process whose numba cache is warm). Each figure is the best of --repeat runs:
+on a shared 2-core machine single runs vary by 30 % and more.
 """
 from __future__ import annotations
 
@@ -66,6 +67,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--fmus", default="fmus", help="directory of the built FMUs (default: %(default)s)")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run (default: %(default)s)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per figure, best kept (default: %(default)s)")
     args = ap.parse_args(argv)
     fmus = Path(args.fmus)
     if not all((fmus / f"{n}.fmu").is_file() for n in NAMES):
@@ -77,16 +79,18 @@ def main(argv=None) -> int:
     from acms_fmu.simulate import run_closed_loop
 
     scenario = load_scenario("helix", [f"duration={args.duration}"])
-    rtf_plant = plant_alone(fmus / "ACMSPlant.fmu", args.duration)
-    _, m_fmu = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient)
-    _, m_jac = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient, ordering="jacobi")
-    _, m_in = run_closed_loop(scenario, progress=False)
-    print(f"real-time factors, {args.duration:g} s simulated at 0.01 s, one process")
+    best = lambda f: max(f() for _ in range(args.repeat))
+    system = scenario_system(scenario, fmus)
+    rtf_plant = best(lambda: plant_alone(fmus / "ACMSPlant.fmu", args.duration))
+    rtf_gs = best(lambda: run_cosim(system, scenario.step, scenario.transient)[1]["realtime_factor"])
+    rtf_jac = best(lambda: run_cosim(system, scenario.step, scenario.transient, ordering="jacobi")[1]["realtime_factor"])
+    rtf_in = best(lambda: run_closed_loop(scenario, progress=False)[1]["realtime_factor"])
+    print(f"real-time factors, {args.duration:g} s simulated at 0.01 s, one process, best of {args.repeat}")
     print(f"  plant FMU alone (fmpy FMU2Slave, held inputs)      {rtf_plant:7.0f}   target >= 200")
-    print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {m_fmu['realtime_factor']:7.0f}   target >= 100")
-    print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {m_jac['realtime_factor']:7.0f}")
-    print(f"  the same closed loop in process (acms simulate)    {m_in['realtime_factor']:7.0f}")
-    print(f"  FMU overhead on the closed loop: x{m_in['realtime_factor'] / m_fmu['realtime_factor']:.2f}")
+    print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {rtf_gs:7.0f}   target >= 100")
+    print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {rtf_jac:7.0f}")
+    print(f"  the same closed loop in process (acms simulate)    {rtf_in:7.0f}")
+    print(f"  FMU overhead on the closed loop: x{rtf_in / rtf_gs:.2f}")
     print("warm instantiation in a fresh process (extract + instantiate + initialize), target < 2 s")
     for n in NAMES:
         print(f"  {n:<15} {warm_instantiation(fmus / f'{n}.fmu'):.2f} s")

@@ -146,20 +146,29 @@ def test_closed_loop_of_fmus_equals_in_process(fmus):
     assert max(m_fmu["position_rms_m"]) < 0.05
 
 
-def test_libcosim_runs_the_ssp_like_the_fmpy_master(fmus, tmp_path):
-    """libcosim (OSP, C++) reads the SSP, applies its parameter bindings and steps Jacobi-style."""
+def _importer_available(name: str) -> bool:
+    probe = {"libcosim": "import libcosimpy.CosimExecution", "ecospy": "import ecospy; ecospy.EcosLib"}[name]
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=60).returncode == 0
+
+
+@pytest.mark.parametrize("importer", ["libcosim", "ecospy"])
+def test_other_importers_run_the_ssp_like_the_fmpy_master(fmus, tmp_path, importer):
+    """libcosim (OSP) and ecos are C++ engines: they read the SSP, apply its parameter
+    bindings and step Jacobi-style; the fmpy master's Jacobi ordering must agree."""
+    if importer == "ecospy" and not _importer_available("ecospy"):
+        pytest.skip("ecospy needs the Debian package libtbb12")
     steps = 200
-    out = tmp_path / "lc.npy"
-    r = subprocess.run([sys.executable, "-m", "acms_fmu.libcosim_run", str(fmus / "ACMS.ssp"), "--steps", str(steps),
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    out = tmp_path / "states.npy"
+    r = subprocess.run([sys.executable, "-m", "acms_fmu.importers", importer, str(fmus / "ACMS.ssp"),
+                        "--steps", str(steps), "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    lc = np.load(out)
+    other = np.load(out)
     with tempfile.TemporaryDirectory() as d:
         system = read_ssp(fmus / "ACMS.ssp", Path(d))
         fm = state_history(run_cosim(system, 0.01, 0.0, ordering="jacobi", duration=steps * 0.01)[0])
-    assert np.max(np.abs(lc - fm[1:steps + 1])) < 1e-6
+    assert np.max(np.abs(other - fm[1:steps + 1])) < 1e-6
     # the SSP's parameter bindings were applied: the arm starts at q1 = q2 = pi/18, not straight
-    assert lc[0, 6] == pytest.approx(math.pi / 18 * math.cos(math.pi / 18), abs=0.02)
+    assert other[0, 6] == pytest.approx(math.pi / 18 * math.cos(math.pi / 18), abs=0.02)
 
 
 def test_two_plant_instances_stay_independent(fmus):
