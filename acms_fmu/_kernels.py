@@ -16,7 +16,8 @@ L = [I, -skew(p), J_p] and L_w = [0, I, J_o], and J = R_q L W.
 The model data is the tuple ``(sigma, mass, inertia_t, inertia_a, uav_inertia, scalars)``
 built by :class:`acms_fmu.dynamics.ACMSModel`: per arm body its s / l, mass (kg) and
 transverse / axial inertia (kg m^2) about its own axes, the UAV's 3x3 inertia, and
-``scalars = [l, base_offset, uav_mass, g, k_el, mu_b]``.
+``scalars = [l, base_offset, uav_mass, g, k_el, mu_b, ground_on, ground_z, k_ground, c_ground,
+mu_ground, v_slip, gear_height, gear_radius]``.
 """
 from __future__ import annotations
 
@@ -25,8 +26,115 @@ import math
 import numpy as np
 from numba import njit
 
-from .kinematics import curvature_functions
 
+
+#: Bending angle (rad) below which the arm counts as straight and q2 is reported as 0.
+STRAIGHT_ARM = 1e-9
+
+# --- constant-curvature arm (see kinematics for the formulas) ---------------------------
+
+#: Largest bending angle theta (rad) for which the series are accurate to ~1e-13.
+MAX_BENDING = 3.0 * math.pi
+
+_N_TERMS = 30  # enough for w = (3 pi)^2: the last term is below 1e-19
+
+
+def _series(offset: int) -> np.ndarray:
+    """Coefficients of sum_k (-1)^k w^k / (2k + offset)!."""
+    return np.array([(-1.0) ** k / math.factorial(2 * k + offset) for k in range(_N_TERMS)])
+
+
+_C1 = _series(2)  # (1 - cos x) / x^2
+_C2 = _series(1)  # sin x / x
+_C5 = _series(3)  # (x - sin x) / x^3
+
+
+@njit(cache=True, inline="always")
+def _horner2(c, w):
+    """Value, first and second derivative in w of sum_k c[k] w^k."""
+    n = c.shape[0]
+    f = c[n - 1]
+    d1 = 0.0
+    d2 = 0.0
+    for k in range(n - 2, -1, -1):
+        d2 = d2 * w + d1
+        d1 = d1 * w + f
+        f = f * w + c[k]
+    return f, d1, 2.0 * d2
+
+
+@njit(cache=True)
+def curvature_functions(w):
+    """(c1, c1', c1'', c2, c2', c2'', c5, c5', c5'') at w = x^2; primes are d/dw."""
+    c1, c1p, c1pp = _horner2(_C1, w)
+    c2, c2p, c2pp = _horner2(_C2, w)
+    c5, c5p, c5pp = _horner2(_C5, w)
+    return c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, c5pp
+
+
+@njit(cache=True)
+def arm_section(ux, uy, sigma, length, offset):
+    """Position p (3), tangent t (3), J_p (3x2) and J_o (3x2) of the section s = sigma l, in F_q.
+
+    ``offset`` moves the arm base down along -Z_q (m).
+    """
+    a = sigma
+    a2 = a * a
+    w = a2 * (ux * ux + uy * uy)
+    c1, c1p, _, c2, c2p, _, c5, _, _ = curvature_functions(w)
+    p = np.empty(3)
+    p[0] = length * a2 * c1 * ux
+    p[1] = length * a2 * c1 * uy
+    p[2] = -length * a * c2 - offset
+    t = np.empty(3)
+    t[0] = a * c2 * ux
+    t[1] = a * c2 * uy
+    t[2] = -(1.0 - w * c1)
+    u = (ux, uy)
+    jp = np.empty((3, 2))
+    for k in range(2):
+        for i in range(2):
+            jp[i, k] = length * a2 * ((c1 if i == k else 0.0) + 2.0 * a2 * c1p * u[i] * u[k])
+        jp[2, k] = -2.0 * length * a * a2 * c2p * u[k]
+    jo = _orientation_jacobian(ux, uy, a, c1, c5)
+    return p, t, jp, jo
+
+
+@njit(cache=True, inline="always")
+def _cross6(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True)
+def _orientation_jacobian(ux, uy, a, c1, c5):
+    # J_o e_k = a (y + c1 v x y + c5 v x (v x y)) with y = P e_k, v = a (uy, -ux, 0)
+    v0, v1, v2 = a * uy, -a * ux, 0.0
+    jo = np.empty((3, 2))
+    for k in range(2):
+        y0, y1, y2 = (0.0, -1.0, 0.0) if k == 0 else (1.0, 0.0, 0.0)
+        q0, q1, q2 = _cross6(v0, v1, v2, y0, y1, y2)
+        r0, r1, r2 = _cross6(v0, v1, v2, q0, q1, q2)
+        jo[0, k] = a * (y0 + c1 * q0 + c5 * r0)
+        jo[1, k] = a * (y1 + c1 * q1 + c5 * r1)
+        jo[2, k] = a * (y2 + c1 * q2 + c5 * r2)
+    return jo
+
+
+@njit(cache=True)
+def section_rotation(ux, uy, sigma):
+    """R_s^q = expm(skew(v)) R0 of the section s = sigma l (columns n_s, b_s, t_s; eq. 7)."""
+    w = sigma * sigma * (ux * ux + uy * uy)
+    c1, _, _, c2, _, _, _, _, _ = curvature_functions(w)
+    v = np.array([sigma * uy, -sigma * ux, 0.0])
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2], k[1, 2] = -v[2], v[1], -v[0]
+    k[1, 0], k[2, 0], k[2, 1] = v[2], -v[1], v[0]
+    e = np.eye(3) + c2 * k + c1 * (k @ k)
+    r0 = np.diag(np.array([1.0, -1.0, -1.0]))
+    return e @ r0
+
+
+# --- the multirotor and the coupled system --------------------------------------------------
 
 @njit(cache=True, inline="always")
 def _euler(xi, xid):
@@ -430,13 +538,57 @@ def input_forces(xi, inp, sc):
 
 
 @njit(cache=True)
+def ground_forces(xi, xid, sc):
+    """Generalized forces of the ground plane on the four landing-gear feet (zero if off).
+
+    Per foot in contact (penetration d > 0): normal force N = max(k d - c v_z, 0) and
+    regularized Coulomb friction -mu N v_t / sqrt(|v_t|^2 + v_slip^2) against the foot's
+    horizontal velocity. Each force enters as J_foot^T F.
+    """
+    u = np.zeros(8)
+    if sc[6] == 0.0:
+        return u
+    z0, k, c, mu, vs, h, rg = sc[7], sc[8], sc[9], sc[10], sc[11], sc[12], sc[13]
+    R, Q, _ = _euler(xi, xid)
+    wb = _matvec3(Q, (xid[3], xid[4], xid[5]))
+    a = rg / math.sqrt(2.0)
+    for sx, sy in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
+        b = (sx * a, sy * a, -h)
+        rb = _matvec3(R, b)
+        pz = xi[2] + rb[2]
+        d = z0 - pz
+        if d <= 0.0:
+            continue
+        vb = _matvec3(R, _cross(wb, b))
+        vx, vy, vz = xid[0] + vb[0], xid[1] + vb[1], xid[2] + vb[2]
+        n = k * d - c * vz
+        if n <= 0.0:
+            continue
+        s = mu * n / math.sqrt(vx * vx + vy * vy + vs * vs)
+        F = (-s * vx, -s * vy, n)
+        u[0] += F[0]
+        u[1] += F[1]
+        u[2] += F[2]
+        # body torque b x (R^T F), generalized by Q^T
+        Fb = (R[0, 0] * F[0] + R[1, 0] * F[1] + R[2, 0] * F[2],
+              R[0, 1] * F[0] + R[1, 1] * F[1] + R[2, 1] * F[2],
+              R[0, 2] * F[0] + R[1, 2] * F[1] + R[2, 2] * F[2])
+        tq = _cross(b, Fb)
+        for i in range(3):
+            u[3 + i] += Q[0, i] * tq[0] + Q[1, i] * tq[1] + Q[2, i] * tq[2]
+    return u
+
+
+@njit(cache=True)
 def state_derivative(y, inp, model):
-    """d/dt [xi, xi_dot] for the held inputs ``inp`` (see :func:`input_forces`)."""
+    """d/dt [xi, xi_dot] for the held inputs ``inp`` (see :func:`input_forces`) and the ground."""
     sig, mass, it, ia, Iq, sc = model
     xi = y[0:8]
+    xid = y[8:16]
     out = np.empty(16)
-    out[0:8] = y[8:16]
-    out[8:16] = acceleration(xi, y[8:16], input_forces(xi, inp, sc), sig, mass, it, ia, Iq, sc)
+    out[0:8] = xid
+    u = input_forces(xi, inp, sc) + ground_forces(xi, xid, sc)
+    out[8:16] = acceleration(xi, xid, u, sig, mass, it, ia, Iq, sc)
     return out
 
 
@@ -516,7 +668,7 @@ def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
     xi = y[0:8]
     xid = y[8:16]
     B, h, G, U = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
-    rhs = input_forces(xi, inp, sc) - h - G
+    rhs = input_forces(xi, inp, sc) + ground_forces(xi, xid, sc) - h - G
     rhs[6] -= sc[5] * xid[6]
     rhs[7] -= sc[5] * xid[7]
     acc = cholesky_solve(B, rhs)
@@ -565,7 +717,6 @@ OUTPUT_BLOCK = (("position", 3), ("euler", 3), ("quaternion", 4), ("velocity", 3
                 ("arm.tip_velocity", 3), ("imu.specific_force", 3), ("energy", 1), ("kinetic_energy", 1),
                 ("potential_energy", 1))
 OUTPUT_BLOCK_SIZE = 46
-STRAIGHT_ARM = 1e-9  # rad, as kinematics.STRAIGHT
 
 
 @njit(cache=True)
@@ -679,3 +830,77 @@ def asmc_command(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, ma
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
     f, clipped = tendon_tensions(u[6], u[7], q2, rule, D, order, angles, f_max)
     return u, w, e, S, t, inside, f, clipped
+
+
+# --- integrators (see integrators.py) -----------------------------------------------------
+
+@njit(cache=True)
+def rk4_advance(y, inp, dt, max_step, model):
+    """Advance y by dt with RK4 sub-steps no longer than max_step. Returns the new y."""
+    n = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    h = dt / n
+    y = y.copy()
+    for _ in range(n):
+        k1 = state_derivative(y, inp, model)
+        k2 = state_derivative(y + 0.5 * h * k1, inp, model)
+        k3 = state_derivative(y + 0.5 * h * k2, inp, model)
+        k4 = state_derivative(y + h * k3, inp, model)
+        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return y
+
+
+# Dormand-Prince 5(4) tableau (Hairer, Norsett, Wanner, "Solving ODEs I", table 5.2)
+_A21 = 1.0 / 5.0
+_A31, _A32 = 3.0 / 40.0, 9.0 / 40.0
+_A41, _A42, _A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+_A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+_A61, _A62, _A63, _A64, _A65 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0
+_B1, _B3, _B4, _B5, _B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+# difference between the 5th- and 4th-order weights
+_E1, _E3, _E4, _E5, _E6, _E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0,
+                                -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0)
+
+
+@njit(cache=True)
+def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, model):
+    """Advance y by dt adaptively. Returns (y, suggested next step, accepted steps).
+
+    Raises if the step size underflows (the state is then not changed by the caller).
+    """
+    t = 0.0
+    y = y.copy()
+    h = min(h0 if h0 > 0.0 else max_step, max_step, dt)
+    k1 = state_derivative(y, inp, model)
+    accepted = 0
+    while t < dt * (1.0 - 1e-12):
+        last = False
+        if t + h >= dt * (1.0 - 1e-12):
+            h = dt - t
+            last = True
+        k2 = state_derivative(y + h * (_A21 * k1), inp, model)
+        k3 = state_derivative(y + h * (_A31 * k1 + _A32 * k2), inp, model)
+        k4 = state_derivative(y + h * (_A41 * k1 + _A42 * k2 + _A43 * k3), inp, model)
+        k5 = state_derivative(y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4), inp, model)
+        k6 = state_derivative(y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4 + _A65 * k5), inp, model)
+        y5 = y + h * (_B1 * k1 + _B3 * k3 + _B4 * k4 + _B5 * k5 + _B6 * k6)
+        k7 = state_derivative(y5, inp, model)
+        err_vec = h * (_E1 * k1 + _E3 * k3 + _E4 * k4 + _E5 * k5 + _E6 * k6 + _E7 * k7)
+        err = 0.0
+        for i in range(y.shape[0]):
+            sc = atol + rtol * max(abs(y[i]), abs(y5[i]))
+            err += (err_vec[i] / sc) ** 2
+        err = math.sqrt(err / y.shape[0])
+        if not math.isfinite(err):
+            err = 1e10
+        if err <= 1.0:
+            t = dt if last else t + h
+            y = y5
+            k1 = k7
+            accepted += 1
+            fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+        else:
+            fac = max(0.2, 0.9 * err ** -0.2)
+        h = min(h * fac, max_step)
+        if h < 1e-14 * max(dt, 1.0):
+            raise ValueError("dopri5: step size underflow")
+    return y, h, accepted

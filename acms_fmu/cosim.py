@@ -57,7 +57,7 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
                 if isinstance(v, list):
                     out.update({f"{prefix}{key}[{i + 1}]": float(x) for i, x in enumerate(v)})
                 else:
-                    out[prefix + key] = v if isinstance(v, int) and not isinstance(v, bool) else float(v)
+                    out[prefix + key] = v if isinstance(v, (bool, int)) else float(v)
         return out
 
     s = scenario.integrator

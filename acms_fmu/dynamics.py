@@ -49,9 +49,11 @@ class ACMSModel:
         self.body_inertia_transverse = np.concatenate([rot_density * seg, np.full(nd, disk_t)])
         self.body_inertia_axial = np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)])
         self.uav_inertia = np.diag(np.asarray(self.params.uav.inertia, dtype=float))
+        env, uav = self.params.environment, self.params.uav
         self.scalars = np.array([
-            arm.length, arm.base_offset, self.params.uav.mass, self.params.environment.gravity,
-            arm.bending_stiffness, arm.bending_damping,
+            arm.length, arm.base_offset, uav.mass, env.gravity, arm.bending_stiffness, arm.bending_damping,
+            1.0 if env.ground else 0.0, env.ground_height, env.ground_stiffness, env.ground_damping,
+            env.ground_friction, env.ground_slip_speed, uav.gear_height, uav.gear_radius,
         ])
         self.data = (self.body_sigma, self.body_mass, self.body_inertia_transverse,
                      self.body_inertia_axial, self.uav_inertia, self.scalars)
@@ -88,6 +90,10 @@ class ACMSModel:
         out = np.zeros(8)
         out[6:8] = self.params.arm.bending_damping * _vec(xi_dot)[6:8]
         return out
+
+    def ground_force(self, xi, xi_dot) -> np.ndarray:
+        """Generalized force of the ground on the landing gear (zero when the ground is off)."""
+        return K.ground_forces(_vec(xi), _vec(xi_dot), self.scalars)
 
     def acceleration(self, xi, xi_dot, u) -> np.ndarray:
         """xi_ddot solving eq. 24 for the generalized forces u (8,)."""

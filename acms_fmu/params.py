@@ -62,9 +62,13 @@ class UAVParams:
     mass: float = 3.2 + 3 * 0.091  # kg
     # RotorS neo11 (3.42 kg hexarotor), checked from first principles (model.md)
     inertia: tuple[float, float, float] = (0.06, 0.065, 0.13)  # kg m^2, body principal axes
+    # landing gear: four feet at this depth below the centre of mass, on the diagonals at
+    # gear_radius from the z axis; 0.6 m clears the 0.5 m arm hanging straight
+    gear_height: float = 0.6  # m
+    gear_radius: float = 0.3  # m
 
     def __post_init__(self) -> None:
-        _positive("uav", self, "mass")
+        _positive("uav", self, "mass", "gear_height", "gear_radius")
         i = self.inertia
         ok = len(i) == 3 and all(_finite(v) and v > 0 for v in i)
         # no triangle-inequality rule: model.md's default (0.06, 0.065, 0.13) is a flat
@@ -176,9 +180,22 @@ class EnvironmentParams:
     """Surroundings."""
 
     gravity: float = 9.80665  # m/s^2, standard gravity (model.md: gravity is -g e3)
+    # ground plane z = ground_height under the landing-gear feet (off: the paper's free flight)
+    ground: bool = False
+    ground_height: float = 0.0  # m
+    # per foot: 2 mm static deflection under a quarter of the 34 N weight
+    ground_stiffness: float = 4300.0  # N/m
+    ground_damping: float = 120.0  # N s/m, about critical for a quarter of the mass
+    ground_friction: float = 0.5  # Coulomb coefficient
+    # slip speed below which friction is regularized: friction at the feet, 0.6 m below the
+    # centre of mass, damps pitch and roll at about 1000 1/s with this value
+    ground_slip_speed: float = 0.1  # m/s
 
     def __post_init__(self) -> None:
-        _non_negative("environment", self, "gravity")
+        _non_negative("environment", self, "gravity", "ground_damping", "ground_friction")
+        _positive("environment", self, "ground_stiffness", "ground_slip_speed")
+        _check("environment", "ground", self.ground, isinstance(self.ground, bool), "true or false")
+        _check("environment", "ground_height", self.ground_height, _finite(self.ground_height), "a finite number")
 
 
 _SECTIONS = {

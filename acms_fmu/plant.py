@@ -35,13 +35,24 @@ class IntegratorSettings:
                 raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
 
 
+#: Longest internal step (s) while the ground plane is on: contact and friction modes reach
+#: about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
+GROUND_MAX_STEP = 1e-3
+
+
 class Plant:
-    """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`."""
+    """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
+
+    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``.
+    """
 
     def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
                  integrator: IntegratorSettings | None = None):
         self.model = model if model is not None else ACMSModel()
         self.integrator = integrator if integrator is not None else IntegratorSettings()
+        self.max_step = self.integrator.max_step
+        if self.model.params.environment.ground:
+            self.max_step = min(self.max_step, GROUND_MAX_STEP)
         self.actuation = Actuation(self.model.params)
         self.time = 0.0
         self._y = np.zeros(16)
@@ -105,10 +116,10 @@ class Plant:
         s = self.integrator
         try:
             if s.method == "rk4":
-                y = rk4_advance(self._y, inp, dt, s.max_step, self.model.data)
+                y = rk4_advance(self._y, inp, dt, self.max_step, self.model.data)
                 h = self._h
             else:
-                y, h, _ = dopri5_advance(self._y, inp, dt, s.max_step, s.rtol, s.atol, self._h, self.model.data)
+                y, h, _ = dopri5_advance(self._y, inp, dt, self.max_step, s.rtol, s.atol, self._h, self.model.data)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if not np.all(np.isfinite(y)):

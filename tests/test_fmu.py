@@ -278,3 +278,14 @@ def test_cosim_cli_runs_the_ssp(fmus, tmp_path, capsys):
     assert main(["cosim", str(fmus / "ACMS.ssp"), "--duration", "6", "--out", str(tmp_path), "--quiet"]) == 0
     assert "fmu-gauss-seidel" in capsys.readouterr().out
     assert (tmp_path / "metrics.json").is_file() and (tmp_path / "states.png").is_file()
+
+
+def test_plant_fmu_ground_parameter(fmus):
+    """With environment.ground on, the plant FMU rests on its gear and its IMU reads g."""
+    s = Slave(fmus / "ACMSPlant.fmu", "g", {"environment.ground": True, "initial.xi[3]": 0.6})
+    s.set(thrust=[0.0] * 8)
+    for _ in range(200):
+        assert s.step() == 0
+    assert s.get("imu.specific_force", 3)[2] == pytest.approx(9.80665, abs=1e-3)  # FLU: up
+    assert abs(s.get("velocity", 3)[2]) < 1e-4
+    s.close()

@@ -17,7 +17,9 @@ UNITS = {
     "arm.disk_mass": "kg", "arm.disk_radius": "m", "arm.bending_damping": "N.m.s/rad",
     "arm.elastic_factor": "1", "arm.base_offset": "m",
     "tendons.offset": "m", "tendons.angles_deg": "deg", "tendons.max_tension": "N",
-    "environment.gravity": "m/s2",
+    "environment.gravity": "m/s2", "environment.ground_height": "m", "environment.ground_stiffness": "N/m",
+    "environment.ground_damping": "N.s/m", "environment.ground_friction": "1", "environment.ground_slip_speed": "m/s",
+    "uav.gear_height": "m", "uav.gear_radius": "m",
 }
 STRUCTURAL = {"rotors.count", "rotors.spin_signs"}
 DESCRIPTIONS = {
@@ -32,6 +34,11 @@ DESCRIPTIONS = {
     "arm.base_offset": "arm base below the UAV centre of mass", "arm.quadrature_nodes": "Gauss-Legendre nodes",
     "tendons.offset": "tendon distance r from the backbone", "tendons.angles_deg": "tendon angles from X_q",
     "tendons.max_tension": "maximum tendon tension", "environment.gravity": "gravitational acceleration",
+    "environment.ground": "ground plane under the landing gear on (off for free flight)",
+    "environment.ground_height": "height of the ground plane", "environment.ground_stiffness": "contact stiffness per foot",
+    "environment.ground_damping": "contact damping per foot", "environment.ground_friction": "Coulomb friction coefficient",
+    "environment.ground_slip_speed": "slip speed below which friction is regularized",
+    "uav.gear_height": "landing-gear feet below the centre of mass", "uav.gear_radius": "feet distance from the z axis",
 }
 
 
@@ -47,7 +54,9 @@ def register_parameters(slave, params: ACMSParams, prefix: str = "") -> dict:
             desc = DESCRIPTIONS.get(key, key)
             if isinstance(value, list):
                 refs[key] = slave.reals(full, value, "parameter", "fixed", UNITS.get(key), desc)
-            elif isinstance(value, int) and not isinstance(value, bool):
+            elif isinstance(value, bool):
+                refs[key] = slave.boolean(full, value, "parameter", "fixed", desc)
+            elif isinstance(value, int):
                 refs[key] = slave.integer(full, value, "parameter", "fixed", desc)
             else:
                 refs[key] = slave.real(full, value, "parameter", "fixed", UNITS.get(key), desc)
@@ -61,6 +70,8 @@ def read_parameters(slave, refs: dict, built: ACMSParams) -> ACMSParams:
         section, name = key.split(".")
         if isinstance(ref, slice):
             data[section][name] = slave.r[ref].tolist()
+        elif isinstance(data[section][name], bool):
+            data[section][name] = bool(slave.r[ref])
         elif isinstance(data[section][name], int):
             value = float(slave.r[ref])
             data[section][name] = int(value) if value.is_integer() else value  # non-integers refused by name
