@@ -17,6 +17,7 @@ examples:
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
   acms cosim fmus/ACMS.ssp --ordering jacobi
   acms fmu-env                      environment a non-Python FMI tool needs to load the FMUs
+  acms bridge px4                   PX4 simulator API on 127.0.0.1:4560 (lockstep), the plant FMU as vehicle
   acms demo                         open-loop run, outputs in out/demo
   acms demo --duration 10 --tension 6 --out /tmp/run
   acms params                       print the default parameters as TOML
@@ -103,6 +104,31 @@ def _cmd_cosim(args) -> int:
     return 0
 
 
+def _cmd_bridge_px4(args) -> int:
+    import logging
+    import threading
+
+    from bridge.px4 import PX4Bridge
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    fmu = Path(args.fmu)
+    if not fmu.is_file():
+        print(f"{fmu} missing: building the FMUs")
+        _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host,
+                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground)
+    stop = threading.Event()
+    try:
+        b.serve(stop)
+    except KeyboardInterrupt:
+        stop.set()
+    finally:
+        b.close()
+        print(f"steps {b.stats.steps}, actuator messages {b.stats.actuator_messages}, "
+              f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}")
+    return 0
+
+
 def _cmd_fmu_env(args) -> int:
     from .fmu_env import describe
 
@@ -181,6 +207,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_cosim)
+
+    p = sub.add_parser("bridge", help="MAVLink bridge: the plant FMU as a vehicle for PX4 (simulator API)",
+                       epilog="examples:\n  acms bridge px4                  # then start PX4 SITL (PX4_SIM_HOSTNAME=127.0.0.1)\n"
+                              "  acms bridge px4 --instance 1     # port 4561 for a second PX4 instance",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    bsub = p.add_subparsers(dest="link", metavar="LINK", required=True)
+    q = bsub.add_parser("px4", help="PX4's simulator API: TCP server, lockstep",
+                        epilog="example:\n  acms bridge px4 --port 4560 --fmu fmus/ACMSPlant.fmu",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    q.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
+    q.add_argument("--port", type=int, default=4560, help="TCP port (default: %(default)s)")
+    q.add_argument("--instance", type=int, default=0, help="PX4 instance, added to the port (default: %(default)s)")
+    q.add_argument("--fmu", default="fmus/ACMSPlant.fmu", help="plant FMU (default: %(default)s; built if missing)")
+    q.add_argument("--continue-on-reconnect", action="store_true",
+                   help="keep the vehicle's state when PX4 reconnects (default: reset)")
+    q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
+    q.set_defaults(func=_cmd_bridge_px4)
 
     p = sub.add_parser("fmu-env", help="print the environment a non-Python FMI tool needs for these FMUs",
                        epilog="example:\n  eval \"$(acms fmu-env --shell)\" && fmusim fmus/ACMSPlant.fmu",

@@ -33,3 +33,12 @@ def states(draw):
 @pytest.fixture(scope="session")
 def model():
     return ACMSModel()
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    """The three FMUs and the SSP, built once per test session."""
+    from acms_fmu.cosim import build_fmus
+    d = tmp_path_factory.mktemp("fmus")
+    build_fmus(d)
+    return d

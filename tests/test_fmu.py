@@ -21,13 +21,6 @@ NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="session")
-def fmus(tmp_path_factory):
-    d = tmp_path_factory.mktemp("fmus")
-    build_fmus(d)
-    return d
-
-
 class Slave:
     """One FMU instance driven through fmpy's FMU2Slave, with raw status codes and logs."""
 

@@ -1,0 +1,62 @@
+"""The plant FMU hosted through fmpy, as the bridge flies it: the very FMU users ship.
+
+A thin wrapper over the co-simulation master with one component and no connections:
+set thrusts and tensions, step, read the outputs the sensors need.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from acms_fmu.cosim import Master
+from acms_fmu.ssp import System
+
+OUTPUTS = (["position[1]", "position[2]", "position[3]", "velocity[1]", "velocity[2]", "velocity[3]"]
+           + [f"quaternion[{i}]" for i in range(1, 5)] + [f"body_rate[{i}]" for i in (1, 2, 3)]
+           + [f"imu.specific_force[{i}]" for i in (1, 2, 3)] + [f"xi[{i}]" for i in range(1, 9)]
+           + ["arm.q1", "arm.q2"] + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
+
+
+class FMUPlant:
+    """The ACMSPlant FMU with held actuator inputs, stepped by a fixed step."""
+
+    def __init__(self, fmu: Path, step: float, parameters: dict | None = None, n_rotors: int = 8):
+        self.fmu, self.step_size, self.n_rotors = Path(fmu), float(step), n_rotors
+        self.parameters = dict(parameters or {})
+        self._open()
+
+    def _open(self) -> None:
+        system = System({"plant": self.fmu}, [], {"plant": self.parameters}, 0.0, 1e9, "bridge")
+        self.master = Master(system, self.step_size)
+        names = [f"thrust[{i}]" for i in range(1, self.n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
+        self._inputs = self.master.port("plant", names)
+        self._outputs = self.master.port("plant", OUTPUTS)
+        self.read()
+
+    def reset(self) -> None:
+        self.master.close()
+        self._open()
+
+    @property
+    def time(self) -> float:
+        return self.master.time
+
+    def step(self, thrusts, tensions) -> None:
+        self._inputs.set(list(thrusts) + list(tensions))
+        self.master.do_step()
+        self.read()
+
+    def read(self) -> None:
+        o = self._outputs.array()
+        self.position, self.velocity = o[0:3], o[3:6]
+        self.quaternion, self.body_rate, self.specific_force = o[6:10], o[10:13], o[13:16]
+        self.xi = o[16:24]
+        self.q1, self.q2, self.tip = o[24], o[25], o[26:29]
+
+    def close(self) -> None:
+        self.master.close()
+
+
+def hover_thrust(total_mass: float, gravity: float, n_rotors: int, cant_deg: float) -> float:
+    return total_mass * gravity / (n_rotors * np.cos(np.radians(cant_deg)))

@@ -1,0 +1,249 @@
+"""PX4's simulator API over TCP, in lockstep, with the plant FMU as the vehicle.
+
+PX4 (the client) connects to 127.0.0.1:4560 + instance. The bridge sends HIL_SENSOR every
+4 ms of simulated time, HIL_GPS at 10 Hz and HIL_STATE_QUATERNION at the interval PX4 asks
+for (MAV_CMD_SET_MESSAGE_INTERVAL). Until the first HIL_ACTUATOR_CONTROLS arrives it
+free-runs at wall-clock pace with zero inputs; from then on it advances exactly one step
+per actuator message and never on its own (it warns when actuators are late). A dropped
+client is survived: the bridge waits for the next connection and resets the plant (or
+continues, by flag). Malformed bytes and unknown messages are ignored and counted.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from acms_fmu.frames import enu_to_ned, flu_to_frd, geodetic_from_enu, quat_enu_flu_to_ned_frd
+from acms_fmu.params import ACMSParams
+from acms_fmu.sensors import RateGate, SensorParams, SensorSuite
+
+from .mapping import ActuatorMapping
+from .plant_host import FMUPlant
+
+log = logging.getLogger("acms.bridge.px4")
+
+ALL_FIELDS = 0x1FFF
+IMU_FIELDS = 0x3F  # acc 0-2, gyro 3-5
+MAG_FIELDS = 0x1C0  # 6-8
+BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs_pressure, pressure_alt, temperature
+
+
+@dataclass
+class BridgeStats:
+    connections: int = 0
+    steps: int = 0
+    actuator_messages: int = 0
+    bad_data: int = 0
+    unknown_messages: int = 0
+    late_actuator_warnings: int = 0
+    sent: dict = field(default_factory=dict)
+
+
+class PX4Bridge:
+    """One simulated vehicle for one PX4 instance."""
+
+    def __init__(self, fmu: Path, port: int = 4560, instance: int = 0, host: str = "127.0.0.1",
+                 params: ACMSParams | None = None, sensors: SensorParams | None = None,
+                 mapping: ActuatorMapping | None = None, step_us: int = 4000, gps_rate_hz: float = 10.0,
+                 reset_on_reconnect: bool = True, actuator_timeout_s: float = 1.0, ground: bool = True):
+        self.params = params or ACMSParams()
+        p = self.params
+        self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
+        self.sensor_params = sensors or SensorParams()
+        self.fmu, self.host, self.port = Path(fmu), host, port + instance
+        self.step_us, self.gps_rate_hz = int(step_us), gps_rate_hz
+        self.reset_on_reconnect, self.actuator_timeout_s = reset_on_reconnect, actuator_timeout_s
+        fmu_params = {"environment.ground": bool(ground), "integrator.max_step": 1e-3}
+        if ground:
+            fmu_params["initial.xi[3]"] = p.environment.ground_height + p.uav.gear_height
+        self.plant = FMUPlant(self.fmu, self.step_us * 1e-6, fmu_params, p.rotors.count)
+        self.stats = BridgeStats()
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
+        self.mav.robust_parsing = True
+        self.listener: socket.socket | None = None
+        self.bound = threading.Event()
+        self._new_run()
+
+    # --- the simulation ---------------------------------------------------------------
+    def _new_run(self) -> None:
+        self.time_us = 0
+        self.lockstep = False
+        self.armed = False
+        self.thrusts = np.zeros(self.mapping.n_rotors)
+        self.tensions = np.zeros(3)
+        self.sensors = SensorSuite(self.sensor_params)
+        self.gates = {"mag": RateGate(self.sensor_params.mag_rate_hz), "baro": RateGate(self.sensor_params.baro_rate_hz),
+                      "gps": RateGate(self.gps_rate_hz)}
+        self.state_interval_us = 0
+        self.state_gate: RateGate | None = None
+
+    def advance(self) -> None:
+        """One simulation step with the current actuator inputs."""
+        self.plant.step(self.thrusts, self.tensions)
+        self.time_us += self.step_us
+        self.stats.steps += 1
+
+    def sensor_messages(self) -> list:
+        pl, s, t = self.plant, self.sensors, self.time_us
+        acc = s.accelerometer(pl.specific_force)
+        gyro = s.gyroscope(pl.body_rate)
+        fields = IMU_FIELDS
+        mag = np.zeros(3)
+        if self.gates["mag"].due(t):
+            mag = s.magnetometer(pl.quaternion)
+            fields |= MAG_FIELDS
+        pressure, palt, temp = 0.0, 0.0, 0.0
+        if self.gates["baro"].due(t):
+            pressure, palt, temp = s.barometer(pl.position)
+            fields |= BARO_FIELDS
+        msgs = [self.mav.hil_sensor_encode(t, *acc, *gyro, *mag, pressure, 0.0, palt, temp, fields, 0)]
+        if self.gates["gps"].due(t):
+            fix = s.gps(pl.position, pl.velocity)
+            v = fix["vel_ned"]
+            msgs.append(self.mav.hil_gps_encode(
+                t, 3, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)),
+                30, 40, int(round(fix["ground_speed"] * 100)), *(int(round(x * 100)) for x in v),
+                int(round(fix["course_deg"] * 100)) % 36000, 12, 0, 0))
+        if self.state_gate is not None and self.state_gate.due(t):
+            msgs.append(self.state_message())
+        return msgs
+
+    def state_message(self):
+        pl, p = self.plant, self.sensor_params
+        q = quat_enu_flu_to_ned_frd(pl.quaternion)
+        rates = flu_to_frd(pl.body_rate)
+        lat, lon, alt = geodetic_from_enu(*pl.position, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
+        v = enu_to_ned(pl.velocity) * 100.0  # cm/s
+        acc_mg = flu_to_frd(pl.specific_force) / 9.80665 * 1000.0
+        return self.mav.hil_state_quaternion_encode(
+            self.time_us, list(q), *rates, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
+            *(int(round(x)) for x in v), 0, 0, *(int(round(a)) for a in acc_mg))
+
+    # --- messages in ------------------------------------------------------------------
+    def handle(self, msg) -> bool:
+        """Returns True when the message was an actuator message (a lockstep tick)."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats.bad_data += 1
+        elif kind == "HIL_ACTUATOR_CONTROLS":
+            self.stats.actuator_messages += 1
+            self.armed = bool(msg.mode & 128)
+            self.thrusts, self.tensions = self.mapping.apply(list(msg.controls), msg.mode)
+            self.lockstep = True
+            return True
+        elif kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if int(msg.param1) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                interval = int(msg.param2)
+                self.state_interval_us = interval
+                self.state_gate = RateGate(1e6 / interval) if interval > 0 else None
+        elif kind != "HEARTBEAT":
+            self.stats.unknown_messages += 1
+        return False
+
+    # --- the connection ---------------------------------------------------------------
+    def serve(self, stop: threading.Event, max_connections: int | None = None) -> None:
+        """Accept PX4 connections one after the other until ``stop`` is set."""
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listener.bind((self.host, self.port))
+        self.port = self.listener.getsockname()[1]
+        self.listener.listen(1)
+        self.bound.set()
+        log.info("waiting for PX4 on %s:%d", self.host, self.port)
+        served = 0
+        try:
+            while not stop.is_set() and (max_connections is None or served < max_connections):
+                r, _, _ = select.select([self.listener], [], [], 0.1)
+                if not r:
+                    continue
+                conn, addr = self.listener.accept()
+                served += 1
+                self.stats.connections += 1
+                log.info("PX4 connected from %s:%d", *addr)
+                try:
+                    self._run_connection(conn, stop)
+                finally:
+                    conn.close()
+                log.info("PX4 disconnected after %d steps", self.stats.steps)
+                if self.reset_on_reconnect:
+                    self.plant.reset()
+                    self._new_run()
+                else:
+                    self.lockstep = False  # free-run again until the next actuator message
+        finally:
+            self.listener.close()
+
+    def _send(self, conn, msgs) -> bool:
+        try:
+            conn.sendall(b"".join(m.pack(self.mav) for m in msgs))
+        except OSError:
+            return False
+        for m in msgs:
+            self.stats.sent[m.get_type()] = self.stats.sent.get(m.get_type(), 0) + 1
+        return True
+
+    def _receive(self, conn, timeout: float):
+        """Messages that arrived within timeout; None if the peer is gone."""
+        r, _, _ = select.select([conn], [], [], timeout)
+        if not r:
+            return []
+        try:
+            data = conn.recv(65536)
+        except OSError:
+            return None
+        if not data:
+            return None
+        return self.mav.parse_buffer(data) or []
+
+    def _run_connection(self, conn: socket.socket, stop: threading.Event) -> None:
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if not self._send(conn, self.sensor_messages()):
+            return
+        next_wall = time.monotonic()
+        waiting_since = time.monotonic()
+        while not stop.is_set():
+            if not self.lockstep:
+                # free-run at wall-clock pace until PX4's first actuator message
+                next_wall += self.step_us * 1e-6
+                msgs = self._receive(conn, max(0.0, next_wall - time.monotonic()))
+                if msgs is None:
+                    return
+                for m in msgs:
+                    self.handle(m)  # the first actuator message switches to lockstep
+                self.advance()
+                if not self._send(conn, self.sensor_messages()):
+                    return
+                waiting_since = time.monotonic()
+                continue
+            msgs = self._receive(conn, 0.05)
+            if msgs is None:
+                return
+            for m in msgs:
+                if self.handle(m):  # one step per actuator message
+                    self.advance()
+                    if not self._send(conn, self.sensor_messages()):
+                        return
+                    waiting_since = time.monotonic()
+            if time.monotonic() - waiting_since > self.actuator_timeout_s:
+                self.stats.late_actuator_warnings += 1
+                log.warning("no HIL_ACTUATOR_CONTROLS for %.1f s at t = %.3f s: waiting (lockstep)",
+                            time.monotonic() - waiting_since, self.time_us * 1e-6)
+                waiting_since = time.monotonic()
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+def hover_control(params: ACMSParams, mapping: ActuatorMapping) -> float:
+    """The normalized control that holds the vehicle's weight."""
+    hover = params.total_mass * params.environment.gravity / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg)))
+    return mapping.control_for_thrust(hover)
