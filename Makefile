@@ -32,6 +32,7 @@ test: $(STAMP)
 bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_cosim.py
+	$(BIN)/python benchmarks/bench_bridge.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

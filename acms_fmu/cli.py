@@ -129,6 +129,18 @@ def _cmd_bridge_px4(args) -> int:
     return 0
 
 
+def _cmd_bridge_airframe(args) -> int:
+    from bridge.airframe import px4_airframe
+
+    text = px4_airframe(_load_params(args.params))
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def _cmd_fmu_env(args) -> int:
     from .fmu_env import describe
 
@@ -224,6 +236,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep the vehicle's state when PX4 reconnects (default: reset)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
     q.set_defaults(func=_cmd_bridge_px4)
+    q = bsub.add_parser("airframe", help="PX4 airframe snippet (CA_ROTOR* geometry, output functions)",
+                        epilog="example:\n  acms bridge airframe --out 22000_acms_octa  # for ROMFS/.../init.d-posix/airframes",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    q.add_argument("--params", help="TOML parameter file (default: the defaults)")
+    q.add_argument("--out", help="file to write (default: standard output)")
+    q.set_defaults(func=_cmd_bridge_airframe)
 
     p = sub.add_parser("fmu-env", help="print the environment a non-Python FMI tool needs for these FMUs",
                        epilog="example:\n  eval \"$(acms fmu-env --shell)\" && fmusim fmus/ACMSPlant.fmu",

@@ -1,0 +1,82 @@
+"""Lockstep speed of the PX4 bridge with the plant FMU stepping, on 127.0.0.1.
+
+    python benchmarks/bench_bridge.py [--fmu fmus/ACMSPlant.fmu] [--steps 3000]
+
+A PX4 stand-in sends one HIL_ACTUATOR_CONTROLS per HIL_SENSOR, as PX4 does; the bridge
+steps the plant FMU by 4 ms per message. Prints round trips per second (target >= 1000,
+four times PX4's 250 Hz) and the latency of a round trip (median, 99th percentile).
+"""
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bridge.px4 import PX4Bridge, hover_control  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--fmu", default="fmus/ACMSPlant.fmu")
+    ap.add_argument("--steps", type=int, default=3000)
+    args = ap.parse_args(argv)
+    b = PX4Bridge(Path(args.fmu), port=0)
+    stop = threading.Event()
+    th = threading.Thread(target=b.serve, args=(stop,), daemon=True)
+    th.start()
+    b.bound.wait(10)
+    sock = socket.create_connection(("127.0.0.1", b.port), timeout=5)
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.robust_parsing = True
+    queue: list = []
+
+    def next_sensor():
+        while True:
+            for i, m in enumerate(queue):
+                if m.get_type() == "HIL_SENSOR":
+                    return queue.pop(i)
+            queue.extend(mav.parse_buffer(sock.recv(65536)) or [])
+
+    next_sensor()
+    u = hover_control(b.params, b.mapping)
+    msg = mav.hil_actuator_controls_encode(0, [u] * 8 + [0.0] * 8, 128, 1).pack(mav)
+    sock.sendall(msg)  # enter lockstep, drain the free-run
+    time.sleep(0.2)
+    sock.settimeout(0.05)
+    try:
+        while True:
+            sock.recv(65536)
+    except socket.timeout:
+        pass
+    sock.settimeout(5)
+    queue.clear()
+    lat = np.empty(args.steps)
+    t0 = time.perf_counter()
+    for k in range(args.steps):
+        s = time.perf_counter()
+        sock.sendall(msg)
+        next_sensor()
+        lat[k] = time.perf_counter() - s
+    wall = time.perf_counter() - t0
+    stop.set()
+    sock.close()
+    th.join(5)
+    b.close()
+    print(f"PX4 lockstep over TCP with the plant FMU stepping 4 ms per message, {args.steps} round trips")
+    print(f"  round trips per second  {args.steps / wall:8.0f}   target >= 1000 (PX4 runs 250)")
+    print(f"  latency median          {np.median(lat) * 1e6:8.0f} us")
+    print(f"  latency 99th percentile {np.percentile(lat, 99) * 1e6:8.0f} us")
+    print(f"  simulated {args.steps * 0.004:.1f} s in {wall:.2f} s: real-time factor {args.steps * 0.004 / wall:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
