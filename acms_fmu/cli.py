@@ -115,8 +115,12 @@ def _cmd_bridge_px4(args) -> int:
     if not fmu.is_file():
         print(f"{fmu} missing: building the FMUs")
         _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    initial = None
+    if args.scenario_start:
+        from .scenario import load_scenario
+        initial = load_scenario(args.scenario_start).initial_xi
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host,
-                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground)
+                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial)
     stop = threading.Event()
     try:
         b.serve(stop)
@@ -138,6 +142,22 @@ def _cmd_bridge_airframe(args) -> int:
         print(f"wrote {args.out}")
     else:
         sys.stdout.write(text)
+    return 0
+
+
+def _cmd_autopilot(args) -> int:
+    from bridge.autopilot import MAVLinkAutopilot
+    from .report import write_outputs
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, list(args.set or []))
+    ap = MAVLinkAutopilot(scenario, host=args.host, port=args.port + args.instance)
+    rec, metrics = ap.fly(args.duration, progress=None if not args.quiet else False)
+    out = Path(args.out or f"out/autopilot-{scenario.name}")
+    paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
+    print(summary_line(metrics) + " [mavlink-autopilot]")
+    for p in paths:
+        print(f"  wrote {p}")
     return 0
 
 
@@ -235,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--continue-on-reconnect", action="store_true",
                    help="keep the vehicle's state when PX4 reconnects (default: reset)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
+    q.add_argument("--scenario-start", metavar="SCENARIO",
+                   help="start from a scenario's initial state (e.g. helix, with --no-ground)")
     q.set_defaults(func=_cmd_bridge_px4)
     q = bsub.add_parser("airframe", help="PX4 airframe snippet (CA_ROTOR* geometry, output functions)",
                         epilog="example:\n  acms bridge airframe --out 22000_acms_octa  # for ROMFS/.../init.d-posix/airframes",
@@ -242,6 +264,20 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--params", help="TOML parameter file (default: the defaults)")
     q.add_argument("--out", help="file to write (default: standard output)")
     q.set_defaults(func=_cmd_bridge_airframe)
+
+    p = sub.add_parser("autopilot", help="our controller as an external autopilot of the PX4 simulator API",
+                       epilog="example (two terminals):\n  acms bridge px4 --no-ground --scenario-start helix\n"
+                              "  acms autopilot helix --duration 30",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="helix, infinity, or a scenario TOML file (reference, gains, model)")
+    p.add_argument("--host", default="127.0.0.1", help="bridge address (default: %(default)s)")
+    p.add_argument("--port", type=int, default=4560, help="bridge TCP port (default: %(default)s)")
+    p.add_argument("--instance", type=int, default=0, help="added to the port (default: %(default)s)")
+    p.add_argument("--duration", type=float, help="seconds to fly (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default: out/autopilot-NAME)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_autopilot)
 
     p = sub.add_parser("fmu-env", help="print the environment a non-Python FMI tool needs for these FMUs",
                        epilog="example:\n  eval \"$(acms fmu-env --shell)\" && fmusim fmus/ACMSPlant.fmu",

@@ -15,7 +15,8 @@ from acms_fmu.ssp import System
 OUTPUTS = (["position[1]", "position[2]", "position[3]", "velocity[1]", "velocity[2]", "velocity[3]"]
            + [f"quaternion[{i}]" for i in range(1, 5)] + [f"body_rate[{i}]" for i in (1, 2, 3)]
            + [f"imu.specific_force[{i}]" for i in (1, 2, 3)] + [f"xi[{i}]" for i in range(1, 9)]
-           + ["arm.q1", "arm.q2"] + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
+           + ["arm.q1", "arm.q2"] + [f"arm.tip_position[{i}]" for i in (1, 2, 3)]
+           + [f"xi_dot[{i}]" for i in range(1, 9)])
 
 
 class FMUPlant:
@@ -53,6 +54,7 @@ class FMUPlant:
         self.quaternion, self.body_rate, self.specific_force = o[6:10], o[10:13], o[13:16]
         self.xi = o[16:24]
         self.q1, self.q2, self.tip = o[24], o[25], o[26:29]
+        self.xi_dot = o[29:37]
 
     def close(self) -> None:
         self.master.close()

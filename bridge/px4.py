@@ -54,7 +54,8 @@ class PX4Bridge:
     def __init__(self, fmu: Path, port: int = 4560, instance: int = 0, host: str = "127.0.0.1",
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None, step_us: int = 4000, gps_rate_hz: float = 10.0,
-                 reset_on_reconnect: bool = True, actuator_timeout_s: float = 1.0, ground: bool = True):
+                 reset_on_reconnect: bool = True, actuator_timeout_s: float = 1.0, ground: bool = True,
+                 initial_xi=None, state_vectors: bool = True):
         self.params = params or ACMSParams()
         p = self.params
         self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
@@ -63,8 +64,11 @@ class PX4Bridge:
         self.step_us, self.gps_rate_hz = int(step_us), gps_rate_hz
         self.reset_on_reconnect, self.actuator_timeout_s = reset_on_reconnect, actuator_timeout_s
         fmu_params = {"environment.ground": bool(ground), "integrator.max_step": 1e-3}
-        if ground:
+        if initial_xi is not None:
+            fmu_params.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi)})
+        elif ground:
             fmu_params["initial.xi[3]"] = p.environment.ground_height + p.uav.gear_height
+        self.state_vectors = state_vectors
         self.plant = FMUPlant(self.fmu, self.step_us * 1e-6, fmu_params, p.rotors.count)
         self.stats = BridgeStats()
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
@@ -115,7 +119,17 @@ class PX4Bridge:
                 int(round(fix["course_deg"] * 100)) % 36000, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
+        if self.state_vectors:
+            msgs += self.state_vector_messages()
         return msgs
+
+    def state_vector_messages(self) -> list:
+        """The generalized state [xi, xi_dot] (ENU/FLU, as the model) in six DEBUG_VECT, float32:
+        for an external autopilot that controls the arm (PX4 ignores them)."""
+        t, xi, xd = self.time_us, self.plant.xi, self.plant.xi_dot
+        return [self.mav.debug_vect_encode(name.encode(), t, *v) for name, v in (
+            ("XI_POS", xi[0:3]), ("XI_ATT", xi[3:6]), ("XI_ARM", (xi[6], xi[7], self.plant.q1)),
+            ("XD_POS", xd[0:3]), ("XD_ATT", xd[3:6]), ("XD_ARM", (xd[6], xd[7], self.plant.q2)))]
 
     def state_message(self):
         pl, p = self.plant, self.sensor_params
@@ -145,7 +159,7 @@ class PX4Bridge:
                 interval = int(msg.param2)
                 self.state_interval_us = interval
                 self.state_gate = RateGate(1e6 / interval) if interval > 0 else None
-        elif kind != "HEARTBEAT":
+        elif kind not in ("HEARTBEAT", "COMMAND_LONG"):
             self.stats.unknown_messages += 1
         return False
 

@@ -1,0 +1,101 @@
+"""Our adaptive sliding mode controller as an external autopilot of PX4's simulator API.
+
+It connects to the bridge as PX4 does (TCP client, heartbeat), reads the vehicle's state
+after every HIL_SENSOR (the bridge's float32 DEBUG_VECT state vectors, which carry the
+arm; HIL_STATE_QUATERNION is quantized to 1 cm and 1 cm/s) and answers each step with
+HIL_ACTUATOR_CONTROLS: rotor controls through the inverse motor curve u = sqrt(T / T_max),
+tendon controls F / F_max on the bridge's tendon channels, armed. The helix of the paper
+thus flies over MAVLink, bridge and FMU.
+"""
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from acms_fmu.control import AdaptiveSlidingModeController
+from acms_fmu.output import Progress
+from acms_fmu.report import Recorder, compute_metrics
+from acms_fmu.scenario import Scenario
+
+from .mapping import ARMED, ActuatorMapping
+
+STATE_NAMES = ("XI_POS", "XI_ATT", "XI_ARM", "XD_POS", "XD_ATT", "XD_ARM")
+
+
+class MAVLinkAutopilot:
+    def __init__(self, scenario: Scenario, host: str = "127.0.0.1", port: int = 4560,
+                 mapping: ActuatorMapping | None = None, step_s: float = 0.004):
+        self.scenario = scenario
+        p = scenario.plant
+        self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
+        self.ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
+        self.traj = scenario.make_trajectory()
+        self.host, self.port, self.step_s = host, port, step_s
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.queue: list = []
+
+    def _collect_step(self, sock) -> tuple[int, np.ndarray, np.ndarray]:
+        """Block until one HIL_SENSOR and the six state vectors of the same time arrived."""
+        got: dict[str, tuple] = {}
+        t_us = None
+        deadline = time.monotonic() + 10.0
+        while True:
+            while self.queue:
+                m = self.queue.pop(0)
+                kind = m.get_type()
+                if kind == "HIL_SENSOR":
+                    t_us = m.time_usec
+                elif kind == "DEBUG_VECT":
+                    got[m.name] = (m.time_usec, (m.x, m.y, m.z))
+            if t_us is not None and all(n in got and got[n][0] == t_us for n in STATE_NAMES):
+                v = [got[n][1] for n in STATE_NAMES]
+                xi = np.array([*v[0], *v[1], v[2][0], v[2][1]])
+                xd = np.array([*v[3], *v[4], v[5][0], v[5][1]])
+                return t_us, xi, xd
+            if time.monotonic() > deadline:
+                raise TimeoutError("no state from the bridge for 10 s")
+            data = sock.recv(65536)
+            if not data:
+                raise ConnectionError("the bridge closed the connection")
+            self.queue += self.mav.parse_buffer(data) or []
+
+    def fly(self, duration: float | None = None, progress: bool | None = False) -> tuple[Recorder, dict]:
+        sc = self.scenario
+        duration = sc.duration if duration is None else duration
+        steps = int(round(duration / self.step_s))
+        sock = socket.create_connection((self.host, self.port), timeout=10)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.sendall(self.mav.heartbeat_encode(2, 12, ARMED, 0, 4).pack(self.mav))
+        rec = Recorder(sc.plant.rotors.count, steps)
+        bar = Progress(duration, "autopilot", enabled=progress)
+        t0_us = None
+        wall = time.perf_counter()
+        try:
+            for k in range(steps + 1):
+                t_us, xi, xd = self._collect_step(sock)
+                if t0_us is None:
+                    t0_us = t_us  # the flight starts at the first state it sees
+                t = (t_us - t0_us) * 1e-6
+                ref = self.traj(t)
+                out = self.ctrl.command(xi, xd, *ref)
+                rec.add(t, xi, xd, ref[0], out.error, np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
+                        out.thrust_saturated, out.tension_clipped)
+                if k == steps:
+                    break
+                self.ctrl.adapt(out, self.step_s)
+                controls = np.zeros(16)
+                controls[: self.mapping.n_rotors] = [self.mapping.control_for_thrust(T) for T in out.thrusts]
+                controls[list(self.mapping.tendon_channels)] = np.clip(out.tensions / self.mapping.max_tension, 0, 1)
+                sock.sendall(self.mav.hil_actuator_controls_encode(t_us, controls.tolist(), ARMED, 1).pack(self.mav))
+                bar.update(t)
+        finally:
+            bar.close()
+            sock.close()
+        wall = time.perf_counter() - wall
+        metrics = compute_metrics(rec.table(), sc.transient, self.step_s, sc.plant.rotors.max_thrust, wall, duration)
+        return rec, {"scenario": sc.name, "mode": "mavlink-autopilot", **metrics}
+

@@ -1,0 +1,50 @@
+"""The paper's helix over MAVLink: our controller as an external autopilot of the bridge's
+PX4 simulator API, the plant FMU flying. All on 127.0.0.1, bounded in time."""
+import threading
+
+import numpy as np
+import pytest
+
+from acms_fmu.cosim import run_cosim, scenario_system
+from acms_fmu.scenario import load_scenario
+from bridge.autopilot import MAVLinkAutopilot
+from bridge.px4 import PX4Bridge
+
+# the state crosses MAVLink as float32 (DEBUG_VECT): a floor for comparing micrometre errors
+TRANSPORT_FLOOR_M = 1e-5
+TRANSPORT_FLOOR_RAD = 1e-4
+
+
+@pytest.fixture(scope="module")
+def flights(fmus):
+    sc = load_scenario("helix", ["duration=9"])
+    b = PX4Bridge(fmus / "ACMSPlant.fmu", port=0, ground=False, initial_xi=sc.initial_xi)
+    stop = threading.Event()
+    th = threading.Thread(target=b.serve, args=(stop,), daemon=True)
+    th.start()
+    assert b.bound.wait(10)
+    try:
+        _, flown = MAVLinkAutopilot(sc, port=b.port).fly()
+    finally:
+        stop.set()
+        th.join(5)
+        b.close()
+    _, cosim = run_cosim(scenario_system(sc, fmus), sc.step, sc.transient)
+    return flown, cosim, b.stats
+
+
+def test_helix_over_mavlink_meets_the_bounds(flights):
+    m, _, stats = flights
+    assert max(m["position_rms_m"]) <= 0.05 and max(m["position_max_m"]) <= 0.1
+    assert max(m["attitude_rms_rad"]) <= 0.01 and max(m["arm_rms_rad"]) <= 0.05
+    assert m["tendons_active"] == [True, True, False]
+    assert stats.actuator_messages == int(round(9 / 0.004))  # one per step, lockstep
+
+
+def test_tracking_within_twice_the_fmu_cosimulation(flights):
+    m, c, _ = flights
+    for i in range(3):
+        assert m["position_rms_m"][i] <= 2 * c["position_rms_m"][i] + TRANSPORT_FLOOR_M
+    for i in range(2):
+        assert m["arm_rms_rad"][i] <= 2 * c["arm_rms_rad"][i] + TRANSPORT_FLOOR_RAD
+    assert max(m["attitude_rms_rad"]) <= 2 * max(c["attitude_rms_rad"]) + TRANSPORT_FLOOR_RAD
