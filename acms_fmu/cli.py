@@ -133,6 +133,33 @@ def _cmd_bridge_px4(args) -> int:
     return 0
 
 
+def _cmd_bridge_gcs(args) -> int:
+    import logging
+    import threading
+
+    from bridge.gcs import GCSLink
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    host, _, port = args.udp.rpartition(":")
+    fmu = Path(args.fmu)
+    if not fmu.is_file():
+        print(f"{fmu} missing: building the FMUs")
+        _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
+                   setpoint_timeout_s=args.setpoint_timeout)
+    print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
+    stop = threading.Event()
+    try:
+        link.run(stop, args.duration)
+    except KeyboardInterrupt:
+        stop.set()
+    finally:
+        link.close()
+        print(f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
+              f"bad data {link.stats.bad_data}")
+    return 0
+
+
 def _cmd_bridge_airframe(args) -> int:
     from bridge.airframe import px4_airframe
 
@@ -258,6 +285,19 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--scenario-start", metavar="SCENARIO",
                    help="start from a scenario's initial state (e.g. helix, with --no-ground)")
     q.set_defaults(func=_cmd_bridge_px4)
+    q = bsub.add_parser("gcs", help="ground-station / external-controller link on UDP (QGroundControl, MAVSDK)",
+                        epilog="examples:\n  acms bridge gcs                       # QGroundControl on 14550\n"
+                               "  acms bridge gcs --udp 127.0.0.1:14540  # a MAVSDK app (udpin://127.0.0.1:14540)\n"
+                               "  acms bridge gcs --speed 0 --duration 60",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    q.add_argument("--udp", default="127.0.0.1:14550", help="where telemetry goes, HOST:PORT (default: %(default)s)")
+    q.add_argument("--fmu", default="fmus/ACMSPlant.fmu", help="plant FMU (default: %(default)s; built if missing)")
+    q.add_argument("--speed", type=float, default=1.0, help="times wall-clock time; 0 = as fast as possible")
+    q.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    q.add_argument("--setpoint-timeout", type=float, default=0.5,
+                   help="seconds after which a rotor setpoint falls back to zero thrust (default: %(default)s)")
+    q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
+    q.set_defaults(func=_cmd_bridge_gcs)
     q = bsub.add_parser("airframe", help="PX4 airframe snippet (CA_ROTOR* geometry, output functions)",
                         epilog="example:\n  acms bridge airframe --out 22000_acms_octa  # for ROMFS/.../init.d-posix/airframes",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
