@@ -38,8 +38,14 @@ class MAVLinkAutopilot:
         self.mav.robust_parsing = True
         self.queue: list = []
 
-    def _collect_step(self, sock) -> tuple[int, np.ndarray, np.ndarray]:
-        """Block until one HIL_SENSOR and the six state vectors of the same time arrived."""
+    def _collect_step(self, sock, settle: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
+        """Block until one HIL_SENSOR and the six state vectors of the same time arrived.
+
+        With ``settle`` > 0, keep reading until the link is quiet for that long and return
+        the newest complete state: sensor sets sent while the bridge free-ran before our
+        first actuator message must not be answered one by one (that would leave the
+        loop steps behind the vehicle for the whole flight).
+        """
         got: dict[str, tuple] = {}
         t_us = None
         deadline = time.monotonic() + 10.0
@@ -51,7 +57,19 @@ class MAVLinkAutopilot:
                     t_us = m.time_usec
                 elif kind == "DEBUG_VECT":
                     got[m.name] = (m.time_usec, (m.x, m.y, m.z))
-            if t_us is not None and all(n in got and got[n][0] == t_us for n in STATE_NAMES):
+            complete = t_us is not None and all(n in got and got[n][0] == t_us for n in STATE_NAMES)
+            if complete and settle > 0:
+                sock.settimeout(settle)
+                try:
+                    data = sock.recv(65536)
+                except socket.timeout:
+                    data = None
+                finally:
+                    sock.settimeout(10)
+                if data:
+                    self.queue += self.mav.parse_buffer(data) or []
+                    continue
+            if complete:
                 v = [got[n][1] for n in STATE_NAMES]
                 xi = np.array([*v[0], *v[1], v[2][0], v[2][1]])
                 xd = np.array([*v[3], *v[4], v[5][0], v[5][1]])
@@ -76,7 +94,7 @@ class MAVLinkAutopilot:
         wall = time.perf_counter()
         try:
             for k in range(steps + 1):
-                t_us, xi, xd = self._collect_step(sock)
+                t_us, xi, xd = self._collect_step(sock, settle=0.1 if k == 1 else 0.0)
                 if t0_us is None:
                     t0_us = t_us  # the flight starts at the first state it sees
                 t = (t_us - t0_us) * 1e-6

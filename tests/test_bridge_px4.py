@@ -173,3 +173,42 @@ def test_malformed_bytes_and_unknown_messages_are_ignored(bridge):
     assert np.all(np.diff([m.time_usec for m in sensors]) == 4000)
     assert bridge.stats.bad_data > 0 and bridge.stats.unknown_messages >= 1
     px4.close()
+
+
+def test_floods_foreign_ids_and_bad_controls(bridge):
+    px4 = StandIn(bridge.port)
+    px4.start_lockstep()
+    stranger = mavlink.MAVLink(None, srcSystem=42, srcComponent=9)
+    flood = b"".join(stranger.heartbeat_encode(1, 3, 0, 0, 0).pack(stranger) for _ in range(2000))
+    px4.sock.sendall(flood)  # another system id, two thousand times
+    sensors = px4.lockstep(float("nan"), 5)  # NaN controls count as zero
+    assert np.all(bridge.thrusts == 0)
+    px4.lockstep(7.0, 1)  # out of range: clipped to full thrust
+    assert np.allclose(bridge.thrusts, bridge.params.rotors.max_thrust)
+    more = px4.lockstep(0.0, 5)
+    assert np.all(np.diff([m.time_usec for m in sensors + more[-5:]]) > 0)
+    px4.close()
+
+
+def test_continue_on_reconnect_keeps_the_vehicle(fmus):
+    b = PX4Bridge(fmus / "ACMSPlant.fmu", port=0, reset_on_reconnect=False)
+    stop = threading.Event()
+    th = threading.Thread(target=b.serve, args=(stop,), daemon=True)
+    th.start()
+    assert b.bound.wait(10)
+    try:
+        px4 = StandIn(b.port)
+        px4.start_lockstep()
+        last = px4.lockstep(0.0, 10)[-1].time_usec
+        px4.close()
+        deadline = time.monotonic() + 5
+        while b.lockstep and time.monotonic() < deadline:
+            time.sleep(0.01)
+        again = StandIn(b.port)
+        first = again.next()
+        assert first.time_usec == last > 0  # no reset, and no step without actuators
+        again.close()
+    finally:
+        stop.set()
+        th.join(5)
+        b.close()
