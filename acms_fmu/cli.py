@@ -104,12 +104,27 @@ def _cmd_cosim(args) -> int:
     return 0
 
 
+def _bridge_options(args):
+    """(mapping, sensors) from --tendon-channels and --home."""
+    from bridge.mapping import ActuatorMapping
+    from .sensors import SensorParams
+
+    p = ACMSParams()
+    channels = tuple(int(c) for c in args.tendon_channels.split(","))
+    if len(channels) != 3:
+        raise ParameterError(f"--tendon-channels {args.tendon_channels!r}: three channel numbers, e.g. 8,9,10")
+    mapping = ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension, channels)
+    lat, lon, alt = (float(v) for v in args.home.split(","))
+    return mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+
+
 def _cmd_bridge_px4(args) -> int:
     import logging
     import threading
 
     from bridge.px4 import PX4Bridge
 
+    mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     fmu = Path(args.fmu)
     if not fmu.is_file():
@@ -119,7 +134,7 @@ def _cmd_bridge_px4(args) -> int:
     if args.scenario_start:
         from .scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
-    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host,
+    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
                   reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial)
     stop = threading.Event()
     try:
@@ -139,6 +154,7 @@ def _cmd_bridge_gcs(args) -> int:
 
     from bridge.gcs import GCSLink
 
+    mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     host, _, port = args.udp.rpartition(":")
     fmu = Path(args.fmu)
@@ -146,7 +162,7 @@ def _cmd_bridge_gcs(args) -> int:
         print(f"{fmu} missing: building the FMUs")
         _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
     link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
-                   setpoint_timeout_s=args.setpoint_timeout)
+                   setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
     print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
     stop = threading.Event()
     try:
@@ -282,6 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--continue-on-reconnect", action="store_true",
                    help="keep the vehicle's state when PX4 reconnects (default: reset)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
+    q.add_argument("--tendon-channels", default="8,9,10", help="actuator channels of tendons 1-3 (default: %(default)s)")
+    q.add_argument("--home", default="47.397742,8.545594,488.0", help="home LAT,LON,ALT (deg, deg, m MSL; default: %(default)s)")
     q.add_argument("--scenario-start", metavar="SCENARIO",
                    help="start from a scenario's initial state (e.g. helix, with --no-ground)")
     q.set_defaults(func=_cmd_bridge_px4)
@@ -294,6 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--fmu", default="fmus/ACMSPlant.fmu", help="plant FMU (default: %(default)s; built if missing)")
     q.add_argument("--speed", type=float, default=1.0, help="times wall-clock time; 0 = as fast as possible")
     q.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    q.add_argument("--tendon-channels", default="8,9,10", help="actuator channels of tendons 1-3 (default: %(default)s)")
+    q.add_argument("--home", default="47.397742,8.545594,488.0", help="home LAT,LON,ALT (deg, deg, m MSL; default: %(default)s)")
     q.add_argument("--setpoint-timeout", type=float, default=0.5,
                    help="seconds after which a rotor setpoint falls back to zero thrust (default: %(default)s)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")

@@ -10,9 +10,10 @@ from acms_fmu.scenario import load_scenario
 from bridge.autopilot import MAVLinkAutopilot
 from bridge.px4 import PX4Bridge
 
-# the state crosses MAVLink as float32 (DEBUG_VECT): a floor for comparing micrometre errors
-TRANSPORT_FLOOR_M = 1e-5
-TRANSPORT_FLOOR_RAD = 1e-4
+# the state crosses MAVLink as float32 (DEBUG_VECT): at 8 m that resolves 0.5 um, so errors
+# of a few hundredths of a micrometre (the co-simulation's z) are compared above this floor
+TRANSPORT_FLOOR_M = 1e-6
+TRANSPORT_FLOOR_RAD = 1e-6
 
 
 @pytest.fixture(scope="module")

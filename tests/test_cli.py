@@ -44,3 +44,10 @@ def test_params_round_trip_and_bad_file(tmp_path, capsys):
 def test_console_script_runs():
     r = subprocess.run([sys.executable, "-m", "acms_fmu.cli", "params"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "[arm]" in r.stdout
+
+
+def test_bridge_options_are_validated(capsys):
+    assert main(["bridge", "px4", "--tendon-channels", "8,9", "--fmu", "/nonexistent/x.fmu"]) == 2
+    assert "--tendon-channels" in capsys.readouterr().err
+    assert main(["bridge", "gcs", "--tendon-channels", "1,9,10", "--fmu", "/nonexistent/x.fmu"]) == 1
+    assert "tendon channels" in capsys.readouterr().err
