@@ -104,6 +104,15 @@ def _cmd_cosim(args) -> int:
     return 0
 
 
+def _plant_fmu(path: str) -> Path:
+    """The plant FMU at path, built (with the others) if it is missing."""
+    fmu = Path(path)
+    if not fmu.is_file():
+        print(f"{fmu} missing: building the FMUs")
+        _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    return fmu
+
+
 def _bridge_options(args):
     """(mapping, sensors) from --tendon-channels and --home."""
     from bridge.mapping import ActuatorMapping
@@ -126,10 +135,7 @@ def _cmd_bridge_px4(args) -> int:
 
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    fmu = Path(args.fmu)
-    if not fmu.is_file():
-        print(f"{fmu} missing: building the FMUs")
-        _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    fmu = _plant_fmu(args.fmu)
     initial = None
     if args.scenario_start:
         from .scenario import load_scenario
@@ -157,10 +163,7 @@ def _cmd_bridge_gcs(args) -> int:
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     host, _, port = args.udp.rpartition(":")
-    fmu = Path(args.fmu)
-    if not fmu.is_file():
-        print(f"{fmu} missing: building the FMUs")
-        _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    fmu = _plant_fmu(args.fmu)
     link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
                    setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
     print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")

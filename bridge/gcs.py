@@ -30,7 +30,7 @@ from acms_fmu.params import ACMSParams
 from acms_fmu.sensors import RateGate, SensorParams, SensorSuite
 
 from .mapping import ARMED, ActuatorMapping
-from .plant_host import FMUPlant
+from .plant_host import FMUPlant, bridge_plant_parameters
 
 log = logging.getLogger("acms.bridge.gcs")
 
@@ -60,11 +60,7 @@ class GCSLink:
         self.sensor_params = sensors or SensorParams()
         self.target, self.speed, self.step_s = target, float(speed), float(step_s)
         self.setpoint_timeout_s = setpoint_timeout_s
-        fmu_params = {"environment.ground": bool(ground), "integrator.max_step": 1e-3}
-        if initial_xi is not None:
-            fmu_params.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi)})
-        elif ground:
-            fmu_params["initial.xi[3]"] = p.environment.ground_height + p.uav.gear_height
+        fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.plant = FMUPlant(Path(fmu), self.step_s, fmu_params, p.rotors.count)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)

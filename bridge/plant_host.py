@@ -7,8 +7,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from acms_fmu.cosim import Master
 from acms_fmu.ssp import System
 
@@ -60,5 +58,12 @@ class FMUPlant:
         self.master.close()
 
 
-def hover_thrust(total_mass: float, gravity: float, n_rotors: int, cant_deg: float) -> float:
-    return total_mass * gravity / (n_rotors * np.cos(np.radians(cant_deg)))
+def bridge_plant_parameters(params, ground: bool, initial_xi=None) -> dict:
+    """Plant FMU parameters for a bridge: ground on or off, resting on the gear unless an
+    initial state is given, and the 1 ms internal step the ground needs."""
+    out = {"environment.ground": bool(ground), "integrator.max_step": 1e-3}
+    if initial_xi is not None:
+        out.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi)})
+    elif ground:
+        out["initial.xi[3]"] = params.environment.ground_height + params.uav.gear_height
+    return out

@@ -27,7 +27,7 @@ from acms_fmu.params import ACMSParams
 from acms_fmu.sensors import RateGate, SensorParams, SensorSuite
 
 from .mapping import ActuatorMapping
-from .plant_host import FMUPlant
+from .plant_host import FMUPlant, bridge_plant_parameters
 
 log = logging.getLogger("acms.bridge.px4")
 
@@ -63,11 +63,7 @@ class PX4Bridge:
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.step_us, self.gps_rate_hz = int(step_us), gps_rate_hz
         self.reset_on_reconnect, self.actuator_timeout_s = reset_on_reconnect, actuator_timeout_s
-        fmu_params = {"environment.ground": bool(ground), "integrator.max_step": 1e-3}
-        if initial_xi is not None:
-            fmu_params.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi)})
-        elif ground:
-            fmu_params["initial.xi[3]"] = p.environment.ground_height + p.uav.gear_height
+        fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.state_vectors = state_vectors
         self.plant = FMUPlant(self.fmu, self.step_us * 1e-6, fmu_params, p.rotors.count)
         self.stats = BridgeStats()

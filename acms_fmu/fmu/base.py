@@ -41,8 +41,15 @@ class VectorSlave(Fmi2Slave):
     :meth:`real` / :meth:`integer` / :meth:`boolean` and implement :meth:`initialize`,
     :meth:`step`, :meth:`state_arrays` and :meth:`restore_arrays`."""
 
+    author = "acms-fmu"
+    version = "0.1.0"
+    license = "MIT"
+    stop_time = 10.0  # s, the DefaultExperiment's; a 0.01 s communication step
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        from pythonfmu import DefaultExperiment
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=self.stop_time, step_size=0.01)
         entry = sys.modules.get(type(self).__name__)  # the FMU's entry script, named as the model
         if entry is not None:
             _ENTRY_DICT_PINS.append(vars(entry))

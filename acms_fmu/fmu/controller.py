@@ -22,15 +22,10 @@ U_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m")
 
 
 class ACMSController(VectorSlave):
-    author = "acms-fmu"
     description = "Adaptive sliding mode controller of the ACMS with rotor and tendon allocation (paper sec. 5)"
-    version = "0.1.0"
-    license = "MIT"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from pythonfmu import DefaultExperiment
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
         p = ACMSParams()
         self.built = p
         self.p_refs = register_parameters(self, p, prefix="nominal.")

@@ -26,16 +26,11 @@ XI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
 
 
 class ACMSPlant(VectorSlave):
-    author = "acms-fmu"
     description = ("Aerial continuum manipulation system: tilted-rotor multirotor with a tendon-driven "
                    "continuum arm, coupled Euler-Lagrange model (Samadikhoshkho et al. 2021, corrected)")
-    version = "0.1.0"
-    license = "MIT"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from pythonfmu import DefaultExperiment
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
         p = ACMSParams()
         self.built = p
         n = p.rotors.count

@@ -14,15 +14,11 @@ KINDS = ("hover", "helix", "infinity")
 
 
 class ACMSReference(VectorSlave):
-    author = "acms-fmu"
     description = "Reference trajectories of the ACMS (paper sec. 6): hover, helix, infinity"
-    version = "0.1.0"
-    license = "MIT"
+    stop_time = 30.0  # the helix
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from pythonfmu import DefaultExperiment
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=30.0, step_size=0.01)
         self.vr_kind = self.integer("kind", 1, description="0 = hover, 1 = helix, 2 = infinity")
         h, hx, inf = Hover(), Helix(), Infinity()
         par = lambda name, v, unit, desc: self.real(name, v, "parameter", "fixed", unit, desc)
