@@ -50,9 +50,19 @@ _C5 = _series(3)  # (x - sin x) / x^3
 
 
 @njit(cache=True, inline="always")
-def _horner2(c, w):
-    """Value, first and second derivative in w of sum_k c[k] w^k."""
-    n = c.shape[0]
+def _terms(w):
+    """Series terms that reach machine precision at w (the tail is below 1e-25 relative):
+    16 up to bending 2.5 rad, 24 up to 6.3 rad, all 30 beyond."""
+    if w < 6.5:
+        return 16
+    if w < 40.0:
+        return 24
+    return _N_TERMS
+
+
+@njit(cache=True, inline="always")
+def _horner2(c, w, n):
+    """Value, first and second derivative in w of sum_{k < n} c[k] w^k."""
     f = c[n - 1]
     d1 = 0.0
     d2 = 0.0
@@ -66,9 +76,10 @@ def _horner2(c, w):
 @njit(cache=True)
 def curvature_functions(w):
     """(c1, c1', c1'', c2, c2', c2'', c5, c5', c5'') at w = x^2; primes are d/dw."""
-    c1, c1p, c1pp = _horner2(_C1, w)
-    c2, c2p, c2pp = _horner2(_C2, w)
-    c5, c5p, c5pp = _horner2(_C5, w)
+    n = _terms(w)
+    c1, c1p, c1pp = _horner2(_C1, w, n)
+    c2, c2p, c2pp = _horner2(_C2, w, n)
+    c5, c5p, c5pp = _horner2(_C5, w, n)
     return c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, c5pp
 
 
