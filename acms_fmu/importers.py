@@ -12,6 +12,7 @@ step (t = (k + 1) dt).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import numpy as np
@@ -56,8 +57,7 @@ def run_ecospy(ssp: str, steps: int, step: float) -> np.ndarray:
         sim.step()
         rows.append([sim.get_real(n) for n in names])
     sim.terminate()
-    sim.free()
-    return np.array(rows)
+    return np.array(rows)  # not sim.free(): see main()
 
 
 IMPORTERS = {"libcosim": run_libcosim, "ecospy": run_ecospy}
@@ -72,7 +72,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     np.save(args.out, IMPORTERS[args.importer](args.ssp, args.steps, args.step))
-    return 0
+    # The engines free their FMU instances, pythonfmu's Python objects among them, in C++
+    # destructors that can run while the interpreter shuts down; with ecos that corrupted
+    # the heap in about one run of five. The results are saved: leave without them.
+    sys.stdout.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":
