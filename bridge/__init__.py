@@ -1,5 +1,9 @@
-"""MAVLink bridge (PX4 simulator API and ground-station link) over the plant FMU.
+"""MAVLink bridge over the plant FMU (MAVLink 2, pymavlink).
 
-Not built yet: see the open issue "The MAVLink bridge". The package exists so that the
-project layout is the one users and the README describe.
+- ``px4``: PX4's simulator API, TCP server, lockstep (``acms bridge px4``)
+- ``gcs``: ground-station / external-controller link on UDP (``acms bridge gcs``)
+- ``autopilot``: our controller as an external autopilot of the simulator API (``acms autopilot``)
+- ``airframe``: PX4 airframe snippet from the rotor geometry (``acms bridge airframe``)
+- ``mapping``: normalized actuator controls to thrusts and tensions
+- ``plant_host``: the plant FMU hosted through fmpy
 """
