@@ -57,7 +57,7 @@ class RotorAllocator:
         if np.linalg.matrix_rank(self.A) < 6:
             raise ParameterError(f"rotors: the {self.n}-rotor layout (cant_deg = {params.rotors.cant_deg}) "
                                  "is not fully actuated (allocation matrix rank < 6)")
-        u, s, vt = np.linalg.svd(self.A)
+        vt = np.linalg.svd(self.A)[2]
         self.pinv = np.linalg.pinv(self.A)
         self.null = vt[6:].T  # (n, n - 6), orthonormal columns
         self.weights = np.array([1, 1, 1, *(3 * [1.0 / params.rotors.radius])])
@@ -111,7 +111,6 @@ class TendonAllocator:
     def __init__(self, params: ACMSParams, rule: str = "force-sector"):
         if rule not in TENDON_RULES:
             raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")
-        self.rule = rule
         self.rule_index = TENDON_RULES.index(rule)
         self.D = tendon_matrix(params.tendons)
         self.f_max = params.tendons.max_tension

@@ -267,14 +267,6 @@ class Master:
                 raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){self._last_messages(name)}")
         self.time = t + h
 
-    def get_state(self) -> dict:
-        return {name: fmu.getFMUstate() for name, fmu in self.fmus.items()} | {"time": self.time}
-
-    def set_state(self, state: dict) -> None:
-        for name, fmu in self.fmus.items():
-            fmu.setFMUstate(state[name])
-        self.time = state["time"]
-
     def close(self) -> None:
         for fmu in self.fmus.values():
             try:

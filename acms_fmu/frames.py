@@ -36,8 +36,6 @@ def flu_to_frd(v) -> np.ndarray:
     return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
 
 
-frd_to_flu = flu_to_frd
-
 
 def quat_multiply(a, b) -> np.ndarray:
     """Hamilton product of quaternions [w, x, y, z]."""

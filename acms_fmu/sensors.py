@@ -51,10 +51,10 @@ class SensorParams:
     home_alt_m: float = 488.0  # m above mean sea level
     # earth magnetic field at home, NED, gauss (PX4 SITL / jMAVSim value for Zurich)
     mag_field_ned_gauss: tuple[float, float, float] = (0.21523, 0.00771, -0.42741)
-    imu_rate_hz: float = 250.0  # HIL_SENSOR every 4 ms (PX4's IMU_INTEG_RATE)
+    imu_rate_hz: float = 250.0  # the PX4 bridge's HIL_SENSOR and step rate (PX4's IMU_INTEG_RATE)
     mag_rate_hz: float = 100.0
     baro_rate_hz: float = 50.0
-    gps_rate_hz: float = 10.0
+    gps_rate_hz: float = 10.0  # HIL_GPS
     accel_noise: float = 0.0  # m/s^2, white noise standard deviation per sample
     gyro_noise: float = 0.0  # rad/s
     mag_noise: float = 0.0  # gauss

@@ -135,7 +135,7 @@ class GCSLink:
             self.stats.sent[m.get_type()] = self.stats.sent.get(m.get_type(), 0) + 1
 
     def telemetry(self) -> list:
-        t, pl, sp = self.time_us, self.plant, self.sensor_params
+        t, pl = self.time_us, self.plant
         ms = t // 1000
         out = []
         g = self.gates

@@ -31,7 +31,6 @@ from .plant_host import FMUPlant, bridge_plant_parameters
 
 log = logging.getLogger("acms.bridge.px4")
 
-ALL_FIELDS = 0x1FFF
 IMU_FIELDS = 0x3F  # acc 0-2, gyro 3-5
 MAG_FIELDS = 0x1C0  # 6-8
 BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs_pressure, pressure_alt, temperature
@@ -53,7 +52,7 @@ class PX4Bridge:
 
     def __init__(self, fmu: Path, port: int = 4560, instance: int = 0, host: str = "127.0.0.1",
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
-                 mapping: ActuatorMapping | None = None, step_us: int = 4000, gps_rate_hz: float = 10.0,
+                 mapping: ActuatorMapping | None = None,
                  reset_on_reconnect: bool = True, actuator_timeout_s: float = 1.0, ground: bool = True,
                  initial_xi=None, state_vectors: bool = True):
         self.params = params or ACMSParams()
@@ -61,7 +60,8 @@ class PX4Bridge:
         self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
         self.sensor_params = sensors or SensorParams()
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
-        self.step_us, self.gps_rate_hz = int(step_us), gps_rate_hz
+        # one HIL_SENSOR per IMU sample (250 Hz: PX4's 4 ms) is one simulation step
+        self.step_us = int(round(1e6 / self.sensor_params.imu_rate_hz))
         self.reset_on_reconnect, self.actuator_timeout_s = reset_on_reconnect, actuator_timeout_s
         fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.state_vectors = state_vectors
@@ -77,13 +77,11 @@ class PX4Bridge:
     def _new_run(self) -> None:
         self.time_us = 0
         self.lockstep = False
-        self.armed = False
         self.thrusts = np.zeros(self.mapping.n_rotors)
         self.tensions = np.zeros(3)
         self.sensors = SensorSuite(self.sensor_params)
         self.gates = {"mag": RateGate(self.sensor_params.mag_rate_hz), "baro": RateGate(self.sensor_params.baro_rate_hz),
-                      "gps": RateGate(self.gps_rate_hz)}
-        self.state_interval_us = 0
+                      "gps": RateGate(self.sensor_params.gps_rate_hz)}
         self.state_gate: RateGate | None = None
 
     def advance(self) -> None:
@@ -146,14 +144,12 @@ class PX4Bridge:
             self.stats.bad_data += 1
         elif kind == "HIL_ACTUATOR_CONTROLS":
             self.stats.actuator_messages += 1
-            self.armed = bool(msg.mode & 128)
             self.thrusts, self.tensions = self.mapping.apply(list(msg.controls), msg.mode)
             self.lockstep = True
             return True
         elif kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             if int(msg.param1) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
                 interval = int(msg.param2)
-                self.state_interval_us = interval
                 self.state_gate = RateGate(1e6 / interval) if interval > 0 else None
         elif kind not in ("HEARTBEAT", "COMMAND_LONG"):
             self.stats.unknown_messages += 1

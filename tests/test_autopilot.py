@@ -2,7 +2,6 @@
 PX4 simulator API, the plant FMU flying. All on 127.0.0.1, bounded in time."""
 import threading
 
-import numpy as np
 import pytest
 
 from acms_fmu.cosim import run_cosim, scenario_system

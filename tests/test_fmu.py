@@ -1,5 +1,4 @@
-"""The FMUs through real importers: fmpy (validation, simulate_fmu, FMU2Slave) and libcosim."""
-import ctypes
+"""The FMUs through real importers: fmpy (validation, simulate_fmu, FMU2Slave), libcosim and ecospy."""
 import math
 import subprocess
 import sys

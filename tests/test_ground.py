@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from acms_fmu import ACMSModel, ACMSParams, IntegratorSettings, Plant
+from acms_fmu import ACMSModel, ACMSParams, Plant
 from acms_fmu._kernels import plant_outputs
 from acms_fmu.sensors import SensorSuite
 

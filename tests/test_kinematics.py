@@ -114,3 +114,12 @@ def test_straight_arm_conversion_is_defined():
     assert angles_from_bending(0.0, 0.0, 0.3, -0.4) == (0.0, 0.0, 0.5, 0.0)
     q1, q2, _, _ = angles_from_bending(1e-17, 3e-17)  # round-off, not a direction
     assert q2 == 0.0 and q1 < 1e-16
+
+
+@given(BENDING, st.floats(-math.pi, math.pi), st.floats(-1.2, 1.2), st.floats(-1.2, 1.2), st.floats(-3, 3))
+def test_tip_frame_is_the_uav_rotation_times_the_section_frame(theta, phi, roll, pitch, yaw):
+    from acms_fmu import ACMSModel
+    model = ACMSModel()
+    xi = np.array([0, 0, 0, roll, pitch, yaw, theta * math.cos(phi), theta * math.sin(phi)])
+    expected = ref.uav_rotation(xi) @ ref.cc_rotation(theta, phi, 0.5, 0.5)
+    np.testing.assert_allclose(model.tip_frame(xi), expected, atol=1e-13)

@@ -31,6 +31,16 @@ VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunabl
                "continuous": Fmi2Variability.continuous, "discrete": Fmi2Variability.discrete}
 
 
+def _run(vrs) -> slice | None:
+    """A slice if the value references are consecutive and increasing (the usual request,
+    served faster than fancy indexing), else None."""
+    n = len(vrs)
+    if n == 0:
+        return None
+    first = vrs[0]
+    return slice(first, first + n) if list(vrs) == list(range(first, first + n)) else None
+
+
 # References to the FMU entry modules' dicts: pythonfmu 0.7's findClass drops one reference
 # it does not own per instantiation, so every instance adds one (see build.ENTRY).
 _ENTRY_DICT_PINS: list = []
@@ -109,10 +119,12 @@ class VectorSlave(Fmi2Slave):
     # --- fast access -----------------------------------------------------------------
     def get_real(self, vrs):
         self._before_get()
-        return self.r[vrs].tolist()
+        sl = _run(vrs)
+        return self.r[sl if sl is not None else vrs].tolist()
 
     def set_real(self, vrs, values):
-        self.r[vrs] = values
+        sl = _run(vrs)
+        self.r[sl if sl is not None else vrs] = values
         self._after_set()
 
     def get_integer(self, vrs):

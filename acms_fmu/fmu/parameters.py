@@ -6,8 +6,6 @@ inputs) and stay as built; everything else is a fixed parameter.
 """
 from __future__ import annotations
 
-import dataclasses
-
 from ..params import ACMSParams
 
 UNITS = {
@@ -79,7 +77,3 @@ def read_parameters(slave, refs: dict, built: ACMSParams) -> ACMSParams:
             data[section][name] = float(slave.r[ref])
     return ACMSParams.from_dict(data)
 
-
-def field_names() -> list[str]:
-    return [f"{s}.{f.name}" for s, cls in ACMSParams.__dataclass_fields__.items()
-            for f in dataclasses.fields(cls.default_factory())]

@@ -10,9 +10,6 @@ from .base import VectorSlave
 from .controller import XI_DDOT_UNITS
 from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS
 
-KINDS = ("hover", "helix", "infinity")
-
-
 class ACMSReference(VectorSlave):
     description = "Reference trajectories of the ACMS (paper sec. 6): hover, helix, infinity"
     stop_time = 30.0  # the helix
