@@ -39,10 +39,13 @@ def main(argv=None) -> int:
     queue: list = []
 
     def next_sensor():
+        # PX4 reads what it needs and drops the rest (GPS, state vectors): so do we, or the
+        # queue grows by seven messages a step and rescanning it dominates
         while True:
-            for i, m in enumerate(queue):
+            while queue:
+                m = queue.pop(0)
                 if m.get_type() == "HIL_SENSOR":
-                    return queue.pop(i)
+                    return m
             queue.extend(mav.parse_buffer(sock.recv(65536)) or [])
 
     next_sensor()
