@@ -818,29 +818,24 @@ def tendon_tensions(ux, uy, q2, rule, D, order, angles, f_max):
 
 @njit(cache=True)
 def asmc_command(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia, Iq, sc,
-                 pinv, t_max, rule, D, order, angles, f_max):
-    """Eqs. 36-39 and the allocation's common case in one pass.
+                 A, pinv, null, WA, weights, t_max, rule, D, order, angles, f_max):
+    """Eqs. 36-39 and the allocation in one pass.
 
-    Returns (u, wrench, e, S, thrusts, inside, tensions, clipped): ``thrusts`` is the least-norm
-    solution A^+ w and ``inside`` tells whether it respects 0 <= T <= T_max (if not, the
-    caller solves the bounded problem).
+    Returns (u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped): u is the
+    generalized force asked for, ``delivered`` the one the allocated thrusts and tensions
+    produce (eqs. 27-30).
     """
     u, w, e, S = sliding_mode_force(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia,
                                     Iq, sc)
-    n = pinv.shape[0]
-    t = np.empty(n)
-    inside = True
-    for r in range(n):
-        s = 0.0
-        for k in range(6):
-            s += pinv[r, k] * w[k]
-        t[r] = s
-        if s < 0.0 or s > t_max:
-            inside = False
+    thrusts, feasible, shortfall = allocate_thrusts(w, A, pinv, null, WA, weights, t_max)
     q1 = math.hypot(xi[6], xi[7])
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
     f, clipped = tendon_tensions(u[6], u[7], q2, rule, D, order, angles, f_max)
-    return u, w, e, S, t, inside, f, clipped
+    inp = np.zeros(INPUT_SIZE)
+    inp[6:8] = D @ f
+    inp[8:14] = A @ thrusts
+    delivered = input_forces(xi, inp, sc)
+    return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
 
 
 # --- integrators (see integrators.py) -----------------------------------------------------
@@ -915,3 +910,191 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, model):
         if h < 1e-14 * max(dt, 1.0):
             raise ValueError("dopri5: step size underflow")
     return y, h, accepted
+
+
+# --- bounded thrust allocation (see allocation.py) -----------------------------------------
+
+_EPS = 2.220446049250313e-16
+
+
+@njit(cache=True)
+def _lstsq_columns(A, b, cols, k):
+    """Least-squares solution (least-norm if rank deficient) over the columns cols[:k] of A."""
+    if k == 0:
+        return np.zeros(0)
+    m = A.shape[0]
+    As = np.empty((m, k))
+    for i in range(m):
+        for j in range(k):
+            As[i, j] = A[i, cols[j]]
+    return np.linalg.lstsq(As, b.copy(), rcond=1e-12)[0]
+
+
+@njit(cache=True, inline="always")
+def _index(cols, k, j):
+    for i in range(k):
+        if cols[i] == j:
+            return i
+    return -1
+
+
+@njit(cache=True)
+def nnls(A, b):
+    """min |A x - b| subject to x >= 0 (Lawson & Hanson, "Solving Least Squares Problems",
+    1974, ch. 23, algorithm NNLS). Returns x."""
+    m, n = A.shape
+    x = np.zeros(n)
+    passive = np.zeros(n, dtype=np.bool_)
+    blocked = np.zeros(n, dtype=np.bool_)
+    cols = np.empty(n, dtype=np.int64)
+    tol = 10.0 * _EPS * max(m, n) * max(1.0, np.abs(A).max()) * max(1.0, np.abs(b).max())
+    for _ in range(3 * n):
+        w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
+        j_new, w_max = -1, tol
+        for j in range(n):
+            if not passive[j] and not blocked[j] and w[j] > w_max:
+                j_new, w_max = j, w[j]
+        if j_new < 0:
+            break
+        passive[j_new] = True
+        for it in range(n + 1):
+            k = 0
+            for j in range(n):
+                if passive[j]:
+                    cols[k] = j
+                    k += 1
+            z = _lstsq_columns(A, b, cols, k)
+            if it == 0 and z[_index(cols, k, j_new)] <= 0.0:
+                passive[j_new] = False  # round-off: the new variable would not grow; skip it
+                blocked[j_new] = True
+                break
+            if z.min() > 0.0:
+                for i in range(k):
+                    x[cols[i]] = z[i]
+                blocked[:] = False
+                break
+            # step from x towards z until the first passive variable reaches 0; it leaves
+            alpha, hit = 2.0, -1
+            for i in range(k):
+                if z[i] <= 0.0:
+                    xj = x[cols[i]]
+                    a = xj / (xj - z[i])
+                    if a < alpha:
+                        alpha, hit = a, cols[i]
+            for i in range(k):
+                j = cols[i]
+                x[j] += alpha * (z[i] - x[j])
+                if j == hit or x[j] <= tol:
+                    x[j] = 0.0
+                    passive[j] = False
+    return x
+
+
+@njit(cache=True)
+def bvls(A, b, lo, hi):
+    """min |A x - b| subject to lo <= x <= hi (Stark & Parker, "Bounded-variable least
+    squares: an algorithm and applications", Computational Statistics 10, 1995).
+
+    Starts with every variable at its lower bound. Each pass frees the bound variable whose
+    gradient most wants it inside, solves the free set exactly and, where that solution
+    crosses bounds, steps back to the first bound crossed and binds that variable. Ends
+    when the Kuhn-Tucker conditions hold. Returns x.
+    """
+    m, n = A.shape
+    x = lo.copy()
+    state = -np.ones(n, dtype=np.int64)  # -1 at lo, +1 at hi, 0 free
+    blocked = np.zeros(n, dtype=np.bool_)
+    cols = np.empty(n, dtype=np.int64)
+    tol = 10.0 * _EPS * max(m, n) * max(1.0, np.abs(A).max()) * max(1.0, np.abs(b).max())
+    for _ in range(4 * n + 10):
+        w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
+        j_new, w_max = -1, tol
+        for j in range(n):
+            if not blocked[j] and ((state[j] == -1 and w[j] > w_max) or (state[j] == 1 and -w[j] > w_max)):
+                j_new, w_max = j, abs(w[j])
+        if j_new < 0:
+            break
+        came_from = state[j_new]
+        state[j_new] = 0
+        for it in range(n + 1):
+            k = 0
+            rhs = b.copy()
+            for j in range(n):
+                if state[j] == 0:
+                    cols[k] = j
+                    k += 1
+                else:
+                    for i in range(m):
+                        rhs[i] -= A[i, j] * x[j]
+            z = _lstsq_columns(A, rhs, cols, k)
+            if it == 0:
+                zj = z[_index(cols, k, j_new)]
+                if (came_from == -1 and zj <= lo[j_new]) or (came_from == 1 and zj >= hi[j_new]):
+                    state[j_new] = came_from  # round-off: it would not move inwards; skip it
+                    blocked[j_new] = True
+                    break
+            alpha, hit, side = 1.0, -1, 0
+            for i in range(k):
+                j = cols[i]
+                if z[i] < lo[j]:
+                    a = (lo[j] - x[j]) / (z[i] - x[j])
+                    if a < alpha:
+                        alpha, hit, side = a, j, -1
+                elif z[i] > hi[j]:
+                    a = (hi[j] - x[j]) / (z[i] - x[j])
+                    if a < alpha:
+                        alpha, hit, side = a, j, 1
+            for i in range(k):
+                j = cols[i]
+                x[j] += alpha * (z[i] - x[j])
+            if hit < 0:  # the free set's solution is inside the bounds
+                blocked[:] = False
+                break
+            x[hit], state[hit] = (lo[hit], -1) if side == -1 else (hi[hit], 1)
+            for i in range(k):  # others that landed on a bound (ties)
+                j = cols[i]
+                if state[j] == 0:
+                    if x[j] <= lo[j]:
+                        x[j], state[j] = lo[j], -1
+                    elif x[j] >= hi[j]:
+                        x[j], state[j] = hi[j], 1
+    return x
+
+
+@njit(cache=True)
+def allocate_thrusts(w, A, pinv, null, WA, weights, t_max):
+    """Thrusts 0 <= T <= t_max for the body wrench w (see allocation.py).
+
+    Returns (T, feasible, shortfall): the least-norm exact solution when one exists within
+    the bounds, else the weighted bounded least-squares compromise and its residual.
+    """
+    n = A.shape[1]
+    t = pinv @ w
+    if t.min() >= 0.0 and t.max() <= t_max:  # the common case: the least-norm solution is inside
+        return t, True, 0.0
+    tol = 1e-9 * t_max
+    k = null.shape[1]
+    if k == 0:
+        if t.min() >= -tol and t.max() <= t_max + tol:
+            return np.minimum(np.maximum(t, 0.0), t_max), True, 0.0
+    else:
+        # t is orthogonal to the null space, so |T|^2 = |t|^2 + |z|^2 over T = t + N z:
+        # least-distance programming min |z| s.t. G z >= h, G = [N; -N], h = [-t; t - t_max],
+        # solved by NNLS on E = [G^T; h^T], f = e_{k+1} (Lawson & Hanson ch. 23)
+        E = np.zeros((k + 1, 2 * n))
+        for j in range(n):
+            for i in range(k):
+                E[i, j] = null[j, i]
+                E[i, n + j] = -null[j, i]
+            E[k, j] = -t[j]
+            E[k, n + j] = t[j] - t_max
+        f = np.zeros(k + 1)
+        f[k] = 1.0
+        r = E @ nnls(E, f) - f
+        if abs(r[k]) >= 1e-12:
+            T = t - null @ (r[:k] / r[k])
+            if T.min() >= -1e-6 * t_max and T.max() <= t_max * (1.0 + 1e-6):
+                return np.minimum(np.maximum(T, 0.0), t_max), True, 0.0
+    # infeasible: min |W (A T - w)| over the box
+    T = np.minimum(np.maximum(bvls(WA, weights * w, np.zeros(n), np.full(n, t_max)), 0.0), t_max)
+    return T, False, np.sqrt(np.sum((WA @ T - weights * w) ** 2))

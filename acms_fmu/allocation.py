@@ -7,10 +7,14 @@ Rotors. The body wrench w = [F; tau] comes from (u_pos, u_att) by inverting eqs.
   With A of rank 6 the solutions are T = A^+ w + N z (N spans the null space of A); the
   bounds cut a polytope in z, and the least-norm point of it is a least-distance
   problem solved exactly by NNLS (Lawson & Hanson, "Solving Least Squares Problems",
-  ch. 23). Deterministic, no iteration count to tune.
-- infeasible wrench: the bounded least-squares compromise min |W (A T - w)| (scipy's
-  BVLS), with torques weighted by 1/d so that a newton and a newton-metre at the rotor
-  radius count alike. The shortfall is reported.
+  ch. 23).
+- infeasible wrench: the bounded least-squares compromise min |W (A T - w)| (BVLS,
+  Stark & Parker 1995), with torques weighted by 1/d so that a newton and a newton-metre
+  at the rotor radius count alike. The shortfall is reported.
+
+Both are finite active-set methods that end on the Kuhn-Tucker conditions: exact to
+round-off, deterministic, compiled (``_kernels.allocate_thrusts``, a few to tens of
+microseconds), no iteration count or tolerance to tune.
 
 Tendons. Tensions F >= 0 with D_ten F = u_arm. The default force-sector rule picks the
 two tendons whose directions enclose the direction of u_arm, so both tensions come out
@@ -23,10 +27,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import lsq_linear, nnls
 
 from .actuation import allocation_matrix, tendon_matrix
-from ._kernels import body_wrench, tendon_tensions
+from ._kernels import allocate_thrusts, body_wrench, tendon_tensions
 from .params import ACMSParams, ParameterError
 
 TENDON_RULES = ("force-sector", "table2")
@@ -59,50 +62,15 @@ class RotorAllocator:
                                  "is not fully actuated (allocation matrix rank < 6)")
         vt = np.linalg.svd(self.A)[2]
         self.pinv = np.linalg.pinv(self.A)
-        self.null = vt[6:].T  # (n, n - 6), orthonormal columns
+        self.null = np.ascontiguousarray(vt[6:].T)  # (n, n - 6), orthonormal columns
         self.weights = np.array([1, 1, 1, *(3 * [1.0 / params.rotors.radius])])
+        self.weighted_A = self.weights[:, None] * self.A
 
     def solve(self, wrench) -> RotorAllocationResult:
-        w = np.asarray(wrench, dtype=float)
-        t_part = self.pinv @ w
-        if t_part.min() >= 0.0 and t_part.max() <= self.t_max:  # the common case: least norm is inside
-            return RotorAllocationResult(t_part, self.A @ t_part, True, 0.0)
-        t = self._least_norm_in_bounds(t_part)
-        if t is not None:
-            return RotorAllocationResult(t, self.A @ t, True, 0.0)
-        W = self.weights[:, None]
-        sol = lsq_linear(W * self.A, self.weights * w, bounds=(0.0, self.t_max), method="bvls")
-        t = np.clip(sol.x, 0.0, self.t_max)
-        delivered = self.A @ t
-        return RotorAllocationResult(t, delivered, False, float(np.linalg.norm(self.weights * (delivered - w))))
-
-    def _least_norm_in_bounds(self, t_part: np.ndarray):
-        """min |T| over T = t_part + N z, 0 <= T <= t_max; None if there is no such T."""
-        tol = 1e-9 * self.t_max
-        if self.null.shape[1] == 0:
-            inside = np.all(t_part >= -tol) and np.all(t_part <= self.t_max + tol)
-            return np.clip(t_part, 0.0, self.t_max) if inside else None
-        # t_part is already orthogonal to the null space, so |T|^2 = |t_part|^2 + |z|^2:
-        # least-distance programming min |z| s.t. G z >= h
-        N = self.null
-        G = np.vstack([N, -N])
-        h = np.concatenate([-t_part, t_part - self.t_max])
-        if np.all(h <= tol):
-            return np.clip(t_part, 0.0, self.t_max)
-        # Lawson-Hanson: NNLS on E = [G^T; h^T], f = e_{k+1}
-        k = N.shape[1]
-        E = np.vstack([G.T, h[None, :]])
-        f = np.zeros(k + 1)
-        f[-1] = 1.0
-        y, _ = nnls(E, f)
-        r = E @ y - f
-        if abs(r[-1]) < 1e-12:
-            return None
-        z = -r[:k] / r[-1]
-        t = t_part + N @ z
-        if np.any(t < -1e-6 * self.t_max) or np.any(t > self.t_max * (1 + 1e-6)):
-            return None
-        return np.clip(t, 0.0, self.t_max)
+        w = np.ascontiguousarray(wrench, dtype=np.float64)
+        t, feasible, shortfall = allocate_thrusts(w, self.A, self.pinv, self.null, self.weighted_A, self.weights,
+                                                  self.t_max)
+        return RotorAllocationResult(t, self.A @ t, bool(feasible), float(shortfall))
 
 
 class TendonAllocator:

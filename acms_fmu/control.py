@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import INPUT_SIZE, asmc_command, input_forces
+from ._kernels import asmc_command
 from .allocation import RotorAllocator, TendonAllocator
 from .dynamics import ACMSModel
 from .params import ACMSParams, ParameterError
@@ -126,21 +126,12 @@ class AdaptiveSlidingModeController:
         same output (a direct-feedthrough FMU output).
         """
         c = np.ascontiguousarray
-        xi = c(xi, dtype=np.float64)
         r, t = self.rotors, self.tendons
-        u, wrench, e, S, thrusts, inside, tensions, clipped = asmc_command(
+        xi = c(xi, dtype=np.float64)
+        u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
             xi, c(xi_dot, dtype=np.float64), c(xi_d, dtype=np.float64), c(xi_d_dot, dtype=np.float64),
             c(xi_d_ddot, dtype=np.float64), self.lam, self.kp, self.kv, self.delta, *self.model.data,
-            r.pinv, r.t_max, t.rule_index, t.D, t.order, t.angles, t.f_max)
-        if inside:
-            feasible, shortfall = True, 0.0
-        else:  # the bounded problem: exact when feasible, least squares when not
-            rot = r.solve(wrench)
-            thrusts, feasible, shortfall = rot.thrusts, rot.feasible, rot.shortfall
-        inp = np.zeros(INPUT_SIZE)
-        inp[6:8] = t.D @ tensions
-        inp[8:14] = r.A @ thrusts
-        delivered = input_forces(xi, inp, self.model.scalars)
+            r.A, r.pinv, r.null, r.weighted_A, r.weights, r.t_max, t.rule_index, t.D, t.order, t.angles, t.f_max)
         return ControlOutput(thrusts, tensions, u, delivered, self.delta.copy(), e, S, not feasible, clipped,
                              shortfall)
 

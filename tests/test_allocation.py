@@ -113,3 +113,53 @@ def test_body_wrench_inverts_generalized_forces():
         T = rng.uniform(0, TMAX, 8)
         u = act.generalized_forces(xi, T, [0, 0, 0])
         np.testing.assert_allclose(body_wrench_from_generalized(xi, u), A @ T, atol=1e-10)
+
+
+def _kkt_violation(A, b, x, lo, hi):
+    """Largest violation of the bounded least-squares optimality conditions at x: the
+    negative gradient g = A^T (b - A x) must vanish on free variables, be <= 0 at lower
+    and >= 0 at upper bounds."""
+    g = A.T @ (b - A @ x)
+    tol = 1e-12 * max(1.0, np.abs(x).max())
+    at_lo, at_hi = x <= lo + tol, x >= hi - tol
+    v = np.where(at_lo, np.maximum(g, 0), np.where(at_hi, np.maximum(-g, 0), np.abs(g)))
+    return v.max() / max(1.0, np.abs(A.T @ b).max())
+
+
+@given(st.integers(0, 2**32 - 1))
+def test_bounded_least_squares_kernels_match_scipy(seed):
+    # the compiled active-set solvers against scipy's, on random (also rank-deficient) problems
+    from scipy.optimize import nnls as scipy_nnls
+    from acms_fmu._kernels import bvls, nnls
+    rng = np.random.default_rng(seed)
+    m, n = int(rng.integers(2, 9)), int(rng.integers(2, 12))
+    M = rng.normal(size=(m, n))
+    if seed % 3 == 0:
+        M[:, -1] = M[:, 0]
+    b = 3 * rng.normal(size=m)
+    lo, hi = -rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    x = bvls(M, b, lo, hi)
+    ref = lsq_linear(M, b, bounds=(lo, hi), method="bvls", tol=1e-14).x
+    assert np.all(x >= lo) and np.all(x <= hi)
+    cost = lambda v: np.sum((M @ v - b) ** 2)
+    assert cost(x) <= cost(ref) * (1 + 1e-12) + 1e-12
+    assert _kkt_violation(M, b, x, lo, hi) < 1e-9
+    y = nnls(M, b)
+    assert np.all(y >= 0) and cost(y) <= cost(scipy_nnls(M, b)[0]) * (1 + 1e-12) + 1e-12
+    assert _kkt_violation(M, b, y, np.zeros(n), np.full(n, np.inf)) < 1e-9
+
+
+@given(st.lists(st.floats(-60.0, 60.0), min_size=6, max_size=6))
+def test_any_wrench_gets_the_bounded_optimum(wrench):
+    w = np.asarray(wrench)
+    r = ALLOC.solve(w)
+    assert np.all(r.thrusts >= 0) and np.all(r.thrusts <= TMAX)
+    W = np.array([1, 1, 1, *(3 * [1 / PARAMS.rotors.radius])])
+    ref = lsq_linear(W[:, None] * A, W * w, bounds=(0, TMAX), method="bvls", tol=1e-14).x
+    best = np.linalg.norm(W * (A @ ref - w))
+    if r.feasible:
+        np.testing.assert_allclose(A @ r.thrusts, w, atol=1e-8 * max(1, np.abs(w).max()))
+        assert best < 1e-6
+    else:
+        assert r.shortfall <= best + 1e-9 and r.shortfall > 0
+        assert _kkt_violation(W[:, None] * A, W * w, r.thrusts, np.zeros(8), np.full(8, TMAX)) < 1e-9
