@@ -220,6 +220,7 @@ class Master:
             dst = _Port(b, self.fmus[b], [p[1] for p in pairs])
             self.links[b].append((src, dst))
         self._link_list = [link for dest in self.order for link in self.links[dest]]
+        self._watch_only: list[_Port] = []
         for _ in range(2):
             for src, dst in self._link_list:
                 src.get()
@@ -245,6 +246,25 @@ class Master:
         """A batched reader/writer of named real variables of one component."""
         return _Port(comp, self.fmus[comp], [self._ref(comp, n) for n in names])
 
+    def watch(self, comp: str, names: list[str]) -> np.ndarray:
+        """A view of named real variables of ``comp`` as :meth:`exchange` leaves them.
+
+        The variables ride along with the first transfer that reads ``comp``'s outputs (one
+        fmi2GetReal for both, at the moment the ordering reads them); a component that feeds
+        nobody gets a read of its own at the end of the exchange. The view's contents change
+        in place at every exchange.
+        """
+        vrs = [self._ref(comp, n) for n in names]
+        for i, (src, dst) in enumerate(self._link_list):
+            if src.name == comp:
+                start = src.n
+                grown = _Port(comp, self.fmus[comp], list(src.vrs) + vrs)
+                self._link_list[i] = (grown, dst)
+                return np.frombuffer(grown.buf, dtype=np.float64)[start:]
+        port = _Port(comp, self.fmus[comp], vrs)
+        self._watch_only.append(port)
+        return np.frombuffer(port.buf, dtype=np.float64)
+
     def exchange(self) -> None:
         """Propagate connected values at the current communication point."""
         if self.ordering == "gauss-seidel":
@@ -258,6 +278,8 @@ class Master:
             for src, dst in self._link_list:
                 dst.copy_from(src)
                 dst.push()
+        for port in self._watch_only:
+            port.get()
 
     def do_step(self) -> None:
         t, h = self.time, self.step
@@ -293,31 +315,25 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
     names8 = range(1, 9)
     with Master(system, step, ordering) as m:
-        plant = m.port("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
-                       + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
-        ref = m.port("reference", [f"xi_d[{i}]" for i in names8])
-        ctrl = m.port("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
-                      + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
-                      + ["thrust_saturated", "tension_clipped"])
-        t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", 15.0))
         rec = Recorder(n_rotors, steps)
+        plant = m.watch("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
+                        + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
+        ref = m.watch("reference", [f"xi_d[{i}]" for i in names8])
+        ctrl = m.watch("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
+                       + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
+                       + ["thrust_saturated", "tension_clipped"])
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
         wall = time.perf_counter()
         for k in range(steps + 1):
             m.exchange()
-            p, r, c = plant.array(), ref.array(), ctrl.array()
-            xi, xid = p[0:8], p[8:16]
-            e = xi - r
-            e[3:6] = -((-e[3:6] + math.pi) % (2 * math.pi) - math.pi)
-            n = n_rotors
-            rec.add(system.start_time + k * step, xi, xid, r, e, p[16:19], c[0:n], c[n:n + 3], c[n + 3:n + 11],
-                    c[n + 11] > 0.5, c[n + 12] > 0.5)
+            rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
             if k == steps:
                 break
             m.do_step()
             bar.update(m.time - system.start_time)
         bar.close()
         wall = time.perf_counter() - wall
+    t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", 15.0))
     metrics = compute_metrics(rec.table(), transient, step, t_max, wall, stop - system.start_time)
     return rec, {"scenario": system.name, "mode": f"fmu-{ordering}", **metrics}
 

@@ -34,27 +34,63 @@ def wrap(a):
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
+def raw_columns(n_rotors: int) -> list[str]:
+    """What a runner records per step (the rest of :func:`columns` is derived at the end)."""
+    return (["t"] + list(STATE) + [f"{n}_dot" for n in STATE] + ["tip_x", "tip_y", "tip_z"]
+            + [f"{n}_ref" for n in STATE] + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
+            + [f"tension_{i}" for i in range(1, 4)] + [f"delta_{n}" for n in STATE]
+            + ["thrust_saturated", "tension_clipped"])
+
+
 class Recorder:
-    """Rows of one closed-loop run, appended per communication step."""
+    """Rows of one closed-loop run, one per communication step.
+
+    A step stores only what the runner measured (:func:`raw_columns`, in that order) into a
+    preallocated array; the arm angles and the tracking errors are computed for all rows
+    at once by :meth:`table`, off the stepping loop.
+    """
 
     def __init__(self, n_rotors: int, steps: int):
         self.names = columns(n_rotors)
-        self.rows = np.full((steps + 1, len(self.names)), np.nan)
+        self.raw_names = raw_columns(n_rotors)
+        self.raw = np.full((steps + 1, len(self.raw_names)), np.nan)
         self.k = 0
+        n = n_rotors
+        #: slices of a raw row: time, plant (xi, xi_dot, tip), reference xi_d, controller
+        #: (thrusts, tensions, delta, saturated, clipped)
+        self.plant_block, self.reference_block = slice(1, 20), slice(20, 28)
+        self.controller_block = slice(28, 28 + n + 13)
 
-    def add(self, t, xi, xi_dot, xi_d, error, tip, thrusts, tensions, delta, saturated, clipped):
-        q1, q2 = arm_angles(np.asarray(xi[6:8]))
-        q1r, q2r = arm_angles(np.asarray(xi_d[6:8]))
-        self.rows[self.k] = np.concatenate([[t], xi, xi_dot, [q1, q2], xi_d, [q1r, q2r], error, tip, thrusts,
-                                            tensions, delta, [float(saturated), float(clipped)]])
+    def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
+        row = self.raw[self.k]
+        row[0] = t
+        row[1:9], row[9:17], row[17:20], row[20:28] = xi, xi_dot, tip, xi_d
+        n = len(thrusts)
+        row[28:28 + n], row[28 + n:31 + n], row[31 + n:39 + n] = thrusts, tensions, delta
+        row[39 + n], row[40 + n] = float(saturated), float(clipped)
+        self.k += 1
+
+    def add_blocks(self, t, plant, reference, controller):
+        """One step from three blocks laid out as :attr:`plant_block`, :attr:`reference_block`
+        and :attr:`controller_block` (the FMU master's transfer buffers)."""
+        row = self.raw[self.k]
+        row[0] = t
+        row[self.plant_block], row[self.reference_block], row[self.controller_block] = plant, reference, controller
         self.k += 1
 
     def table(self) -> dict[str, np.ndarray]:
-        rows = self.rows[: self.k]
-        return {n: rows[:, i] for i, n in enumerate(self.names)}
+        raw = {n: self.raw[: self.k, i] for i, n in enumerate(self.raw_names)}
+        q1, q2 = arm_angles(np.column_stack([raw["ux"], raw["uy"]]))
+        q1r, q2r = arm_angles(np.column_stack([raw["ux_ref"], raw["uy_ref"]]))
+        tab = dict(raw, q1=q1, q2=q2, q1_ref=q1r, q2_ref=q2r)
+        for n in STATE:  # e = xi - xi_d, Euler angles wrapped to (-pi, pi] as the controller does
+            e = raw[n] - raw[f"{n}_ref"]
+            tab[f"e_{n}"] = -((-e + math.pi) % (2 * math.pi) - math.pi) if n in ("roll", "pitch", "yaw") else e
+        return {n: tab[n] for n in self.names}
 
     def write(self, path: Path) -> Path:
-        return write_csv(path, self.names, self.rows[: self.k])
+        tab = self.table()
+        return write_csv(path, self.names, np.column_stack([tab[n] for n in self.names]))
 
 
 def compute_metrics(tab: dict[str, np.ndarray], transient: float, step: float, t_max: float,
@@ -62,6 +98,9 @@ def compute_metrics(tab: dict[str, np.ndarray], transient: float, step: float, t
     """Tracking and actuation figures over the window t >= transient."""
     t = tab["t"]
     w = t >= transient - 1e-9
+    if not np.any(w):  # a run shorter than the transient: the whole run is the window
+        w[:] = True
+        transient = float(t[0])
     pos_err = np.column_stack([tab[f"e_{n}"][w] for n in "xyz"])
     att_err = np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ("roll", "pitch", "yaw")])
     arm_err = np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])])

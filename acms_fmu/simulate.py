@@ -34,7 +34,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[R
         xi_d, xi_d_dot, xi_d_ddot = traj(t)
         xi, xi_dot = plant.xi, plant.xi_dot
         out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
-        rec.add(t, xi, xi_dot, xi_d, out.error, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
+        rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
                 out.thrust_saturated, out.tension_clipped)
         if k == steps:
             break

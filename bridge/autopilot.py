@@ -103,7 +103,7 @@ class MAVLinkAutopilot:
                 t = (t_us - t0_us) * 1e-6
                 ref = self.traj(t)
                 out = self.ctrl.command(xi, xd, *ref)
-                rec.add(t, xi, xd, ref[0], out.error, np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
+                rec.add(t, xi, xd, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
                         out.thrust_saturated, out.tension_clipped)
                 if k == steps:
                     break
