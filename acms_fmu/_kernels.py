@@ -754,6 +754,15 @@ def plant_output_block(y, inp, sig, mass, it, ia, Iq, sc):
 
 
 @njit(cache=True)
+def all_finite(v):
+    """True if no element of v is NaN or infinite (numpy's isfinite + all costs ~4 us here)."""
+    for x in v.flat:
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@njit(cache=True)
 def pack_inputs(block, A, D, t_max, f_max):
     """Held input vector from the plant FMU's input block [thrust (n), tension (3), force (3),
     torque (3), tip force (3)]; returns (inp, 0) or (inp, index of the first bad value + 1)."""
@@ -836,6 +845,18 @@ def asmc_command(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, ma
     inp[8:14] = A @ thrusts
     delivered = input_forces(xi, inp, sc)
     return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
+
+
+@njit(cache=True)
+def adapt_estimate(delta, k_pi, S, dt, freeze_uav, freeze_arm, delta_max):
+    """Eq. 40 over dt (forward Euler): delta - k_Pi S dt, clamped to +-delta_max, with the
+    UAV axes (0-5) or the arm axes (6, 7) frozen on request. Returns the new estimate."""
+    out = np.empty(8)
+    for i in range(8):
+        frozen = freeze_uav if i < 6 else freeze_arm
+        d = delta[i] if frozen else delta[i] - k_pi[i] * S[i] * dt
+        out[i] = min(max(d, -delta_max[i]), delta_max[i])
+    return out
 
 
 # --- integrators (see integrators.py) -----------------------------------------------------

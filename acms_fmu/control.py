@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import asmc_command
+from ._kernels import adapt_estimate, asmc_command
 from .allocation import RotorAllocator, TendonAllocator
 from .dynamics import ACMSModel
 from .params import ACMSParams, ParameterError
@@ -139,9 +139,5 @@ class AdaptiveSlidingModeController:
         """Eq. 40 over dt (forward Euler), bounded and frozen on saturated axes."""
         if not self.gains.adaptation:
             return
-        step = -self.k_pi * out.sliding * dt
-        if out.thrust_saturated:
-            step[0:6] = 0.0
-        if out.tension_clipped:
-            step[6:8] = 0.0
-        self.delta = np.minimum(np.maximum(self.delta + step, -self.delta_max), self.delta_max)
+        self.delta = adapt_estimate(self.delta, self.k_pi, out.sliding, float(dt), out.thrust_saturated,
+                                    out.tension_clipped, self.delta_max)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._kernels import all_finite
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance
@@ -122,7 +123,7 @@ class Plant:
                 y, h, _ = dopri5_advance(self._y, inp, dt, self.max_step, s.rtol, s.atol, self._h, self.model.data)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
-        if not np.all(np.isfinite(y)):
+        if not all_finite(y):
             raise IntegrationError(f"state became non-finite at t = {self.time:.6f} s")
         self._y = y
         self._h = h

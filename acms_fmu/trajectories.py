@@ -15,36 +15,45 @@ from .params import ParameterError
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
-def _pack(p, pd, pdd, q, qd, qdd) -> Reference:
-    """Zero Euler angles (the fully actuated UAV holds its attitude) plus the arm in (ux, uy)."""
-    out = np.zeros((3, 8))
-    out[0, 0:3], out[1, 0:3], out[2, 0:3] = p, pd, pdd
+def _pack(p, pd, pdd, q, qd, qdd) -> np.ndarray:
+    """Rows xi_d, xi_d_dot, xi_d_ddot (3, 8) from position and arm-angle triples (floats):
+    zero Euler angles (the fully actuated UAV holds its attitude), the arm in (ux, uy)."""
     # (q1, q2) -> (ux, uy) with derivatives, as kinematics.bending_from_angles
     c, s = math.cos(q[1]), math.sin(q[1])
     q1, q1d, q2d = q[0], qd[0], qd[1]
-    out[0, 6:8] = q1 * c, q1 * s
-    out[1, 6:8] = q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c
     r = qdd[0] - q1 * q2d**2
     n = 2.0 * q1d * q2d + q1 * qdd[1]
-    out[2, 6:8] = r * c - n * s, r * s + n * c
-    return out[0], out[1], out[2]
+    return np.array([[p[0], p[1], p[2], 0.0, 0.0, 0.0, q1 * c, q1 * s],
+                     [pd[0], pd[1], pd[2], 0.0, 0.0, 0.0, q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c],
+                     [pdd[0], pdd[1], pdd[2], 0.0, 0.0, 0.0, r * c - n * s, r * s + n * c]])
+
+
+class _Trajectory:
+    def table(self, t: float) -> np.ndarray:
+        """[xi_d; xi_d_dot; xi_d_ddot] at t (s), shape (3, 8)."""
+        raise NotImplementedError
+
+    def __call__(self, t: float) -> Reference:
+        """(xi_d, xi_d_dot, xi_d_ddot) at t (s)."""
+        rows = self.table(t)
+        return rows[0], rows[1], rows[2]
 
 
 @dataclass(frozen=True)
-class Hover:
+class Hover(_Trajectory):
     """Hold a position with a fixed arm shape."""
 
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
     q1: float = 0.0  # rad, bending
     q2: float = 0.0  # rad, bending direction
 
-    def __call__(self, t: float) -> Reference:
-        z = np.zeros(3)
-        return _pack(np.asarray(self.position, float), z, z, (self.q1, self.q2), (0, 0), (0, 0))
+    def table(self, t: float) -> np.ndarray:
+        z = (0.0, 0.0, 0.0)
+        return _pack(self.position, z, z, (self.q1, self.q2), (0.0, 0.0), (0.0, 0.0))
 
 
 @dataclass(frozen=True)
-class Helix:
+class Helix(_Trajectory):
     """p_d = [r cos(2 pi t / T) - r, r sin(2 pi t / T), c t]; arm fixed (paper's first case)."""
 
     radius: float = 4.0  # m
@@ -57,18 +66,18 @@ class Helix:
         if not self.period > 0:
             raise ParameterError(f"trajectory.period = {self.period!r} is invalid: must be > 0")
 
-    def __call__(self, t: float) -> Reference:
+    def table(self, t: float) -> np.ndarray:
         w = 2 * math.pi / self.period
         r = self.radius
         c, s = math.cos(w * t), math.sin(w * t)
-        p = np.array([r * c - r, r * s, self.climb_rate * t])
-        pd = np.array([-r * w * s, r * w * c, self.climb_rate])
-        pdd = np.array([-r * w * w * c, -r * w * w * s, 0.0])
-        return _pack(p, pd, pdd, (self.q1, self.q2), (0, 0), (0, 0))
+        p = (r * c - r, r * s, self.climb_rate * t)
+        pd = (-r * w * s, r * w * c, self.climb_rate)
+        pdd = (-r * w * w * c, -r * w * w * s, 0.0)
+        return _pack(p, pd, pdd, (self.q1, self.q2), (0.0, 0.0), (0.0, 0.0))
 
 
 @dataclass(frozen=True)
-class Infinity:
+class Infinity(_Trajectory):
     """p_d = [a sin(t / 4), a sin(t / 2), h]; arm circling at q1, q2 = 2 pi t / T_arm (second case)."""
 
     amplitude: float = 2.5  # m
@@ -81,11 +90,11 @@ class Infinity:
         if not self.arm_period > 0:
             raise ParameterError(f"trajectory.arm_period = {self.arm_period!r} is invalid: must be > 0")
 
-    def __call__(self, t: float) -> Reference:
+    def table(self, t: float) -> np.ndarray:
         a, w = self.amplitude, self.rate
-        p = np.array([a * math.sin(w * t), a * math.sin(2 * w * t), self.height])
-        pd = np.array([a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0])
-        pdd = np.array([-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0])
+        p = (a * math.sin(w * t), a * math.sin(2 * w * t), self.height)
+        pd = (a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0)
+        pdd = (-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0)
         wq = 2 * math.pi / self.arm_period
         return _pack(p, pd, pdd, (self.q1, wq * t), (0.0, wq), (0.0, 0.0))
 

@@ -67,6 +67,7 @@ class VectorSlave(Fmi2Slave):
         self.n_values = 0
         self.units: dict[str, str] = {}  # variable name -> unit
         self.vr: dict[str, int] = {}  # variable name -> value reference
+        self._indices: dict[tuple[int, int], tuple[list, Any]] = {}  # see _index
         self.failed: str | None = None  # reason the instance refuses to step
         self.time = 0.0
         self.in_init = False  # in Initialization Mode
@@ -117,14 +118,27 @@ class VectorSlave(Fmi2Slave):
         return self._register(Boolean, name, bool(start), causality, variability, None, description)
 
     # --- fast access -----------------------------------------------------------------
+    def _index(self, vrs):
+        """An index of ``self.r`` for a list of value references: a slice for a consecutive
+        run. A master asks for the same few lists every step, so they are remembered."""
+        if not vrs:
+            return slice(0, 0)
+        key = (vrs[0], len(vrs))
+        known = self._indices.get(key)
+        if known is not None and known[0] == vrs:
+            return known[1]
+        sl = _run(vrs)
+        index = sl if sl is not None else np.array(vrs, dtype=np.intp)
+        if len(self._indices) < 256:
+            self._indices[key] = (list(vrs), index)
+        return index
+
     def get_real(self, vrs):
         self._before_get()
-        sl = _run(vrs)
-        return self.r[sl if sl is not None else vrs].tolist()
+        return self.r[self._index(vrs)].tolist()
 
     def set_real(self, vrs, values):
-        sl = _run(vrs)
-        self.r[sl if sl is not None else vrs] = values
+        self.r[self._index(vrs)] = values
         self._after_set()
 
     def get_integer(self, vrs):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._kernels import all_finite
 from ..control import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX, AdaptiveSlidingModeController, ControllerGains
 from ..params import ACMSParams, ParameterError
 from ..allocation import TENDON_RULES
@@ -80,7 +81,7 @@ class ACMSController(VectorSlave):
     def _refresh(self) -> str | None:
         """Recompute the commands from the current inputs; refuse non-finite inputs by name."""
         v = self.r[self.inputs]
-        if not np.isfinite(v).all():
+        if not all_finite(v):
             for name, sl in (("xi", self.vr_xi), ("xi_dot", self.vr_xid), ("xi_d", self.vr_ref),
                              ("xi_d_dot", self.vr_refd), ("xi_d_ddot", self.vr_refdd)):
                 if not np.isfinite(self.r[sl]).all():

@@ -2,13 +2,12 @@
 co-simulation slave; outputs xi_d, xi_d_dot, xi_d_ddot at the slave's current time."""
 from __future__ import annotations
 
-import numpy as np
-
 from ..params import ParameterError
 from ..trajectories import Helix, Hover, Infinity
 from .base import VectorSlave
 from .controller import XI_DDOT_UNITS
 from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS
+
 
 class ACMSReference(VectorSlave):
     description = "Reference trajectories of the ACMS (paper sec. 6): hover, helix, infinity"
@@ -55,7 +54,7 @@ class ACMSReference(VectorSlave):
         self._publish(self.time)
 
     def _publish(self, t: float) -> None:
-        self.r[self.outputs] = np.concatenate(self.traj(t))
+        self.r[self.outputs] = self.traj.table(t).reshape(-1)
 
     def step(self, t: float, dt: float) -> str | None:
         self._publish(t + dt)
