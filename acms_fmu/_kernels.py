@@ -277,10 +277,12 @@ def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
 
 
 @njit(cache=True)
-def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
+def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
     """Sums in F_q components: M_b (8x8, nu coordinates), bias h_nu, gravity G_nu, first moment.
 
-    If ``want_c``, also C_half (8x8) with C = W^T C_half in xi coordinates.
+    ``want_c`` 1: also C_half (8x8) with C = W^T C_half in xi coordinates; 2: only the
+    product C_half v (8,), for a vector v in xi coordinates (eq. 39 needs C xr_dot, and the
+    product costs a fifth of the matrix). The unused one is returned as zeros.
     """
     length, offset, m_q, g = sc[0], sc[1], sc[2], sc[3]
     R, Q, Qd = _euler(xi, xid)
@@ -293,6 +295,10 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
     h = np.zeros(8)
     G = np.zeros(8)
     C = np.zeros((8, 8))
+    cv = np.zeros(8)
+    # the attitude part of v as its F_q images Q v_att, Q_dot v_att
+    v_att = (v[3], v[4], v[5])
+    e_v, ed_v = _matvec3(Q, v_att), _matvec3(Qd, v_att)
     # UAV rigid body
     for i in range(3):
         M[i, i] += m_q
@@ -302,7 +308,7 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
     hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
     for i in range(3):
         h[3 + i] += hq[i]
-    if want_c:
+    if want_c == 1:
         # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
         for j in range(3):
             e = (Q[0, j], Q[1, j], Q[2, j])
@@ -310,6 +316,10 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
             col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
             for i in range(3):
                 C[3 + i, 3 + j] += col[i]
+    elif want_c == 2:
+        col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
+        for i in range(3):
+            cv[3 + i] += col[i]
     m_arm = 0.0
     first = (0.0, 0.0, 0.0)
     for b in range(sig.shape[0]):
@@ -357,8 +367,11 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
         M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
         M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
         M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
-        if want_c:
+        if want_c == 1:
             _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
+        elif want_c == 2:
+            _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
+                                 jpd1, jod0, jod1)
     # linear blocks of the arm: m_arm I and -skew(first moment)
     for i in range(3):
         M[i, i] += m_arm
@@ -372,7 +385,7 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c):
     for i in range(8):
         for j in range(i):
             M[i, j] = M[j, i]
-    return M, h, G, first, C, R, Q
+    return M, h, G, first, C, cv, R, Q
 
 
 @njit(cache=True)
@@ -403,6 +416,28 @@ def _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jp
         C[7, col] += _dot(jp1, mA) + _dot(jo1, Y)
 
 
+@njit(cache=True)
+def _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0,
+                         jod1):
+    """Adds one arm body's C_half v to cv: :func:`_coriolis_body`'s columns are linear in
+    the column's direction, so their combination with the weights v is one column built
+    from the combined directions (e_v = Q v_att, ed_v = Q_dot v_att and v6, v7 on the arm)."""
+    jp_v, jo_v = _comb(v6, jp0, v7, jp1), _comb(v6, jo0, v7, jo1)
+    jpd_v, jod_v = _comb(v6, jpd0, v7, jpd1), _comb(v6, jod0, v7, jod1)
+    colA = _add(_add(_add(_cross(e_v, pd), _cross(ed_v, p)), _cross(_cross(p, e_v), wb)),
+                _add(jpd_v, _cross(wb, jp_v)))
+    colW = _add(_add(ed_v, _cross(wb, e_v)), _add(jod_v, _cross(wb, jo_v)))
+    jw = _add(e_v, jo_v)
+    mA = (m * colA[0], m * colA[1], m * colA[2])
+    Y = _add(_inertia_mul(ti, di, t, colW), _cross(ws, _inertia_mul(ti, di, t, jw)))
+    pxa = _cross(p, mA)
+    for i in range(3):
+        cv[i] += mA[i]
+        cv[3 + i] += pxa[i] + Y[i]
+    cv[6] += _dot(jp0, mA) + _dot(jo0, Y)
+    cv[7] += _dot(jp1, mA) + _dot(jo1, Y)
+
+
 @njit(cache=True, inline="always")
 def _to_xi_rows(R, Q, v, out):
     """out = W^T v, W = blkdiag(R_q^T, Q, I_2): from F_q (nu) components to xi rows."""
@@ -416,7 +451,7 @@ def _to_xi_rows(R, Q, v, out):
 @njit(cache=True)
 def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
     """B (eq. 19), C xi_dot (eq. 26), G (eq. 25, incl. elastic term) and U (eq. 20)."""
-    M, h, G, first, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, False)
+    M, h, G, first, _, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, 0, xid)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
     for i in range(8):
@@ -458,7 +493,7 @@ def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
 @njit(cache=True)
 def coriolis_matrix(xi, xid, sig, mass, it, ia, Iq, sc):
     """C(xi, xi_dot) with B_dot - 2C skew-symmetric (Kane factorization of eq. 26)."""
-    _, _, _, _, C, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, True)
+    _, _, _, _, C, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, 1, xid)
     out = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
@@ -607,9 +642,10 @@ def state_derivative(y, inp, model):
 def model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc):
     """B xr_ddot + C(xi, xi_dot) xr_dot + G + D xr_dot in one pass (eq. 39's model terms).
 
-    Uses B = W^T M_b W and C = W^T C_half without forming either in xi coordinates.
+    Uses B = W^T M_b W and C = W^T C_half without forming either in xi coordinates, and
+    C_half xr_dot without forming C_half.
     """
-    M, _, G, _, C, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, True)
+    M, _, G, _, _, cv, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, 2, xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
     for i in range(3):
@@ -617,7 +653,7 @@ def model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc):
         v[3 + i] = Q[i, 0] * xr_ddot[3] + Q[i, 1] * xr_ddot[4] + Q[i, 2] * xr_ddot[5]
     v[6] = xr_ddot[6]
     v[7] = xr_ddot[7]
-    f = M @ v + C @ xr_dot + G
+    f = M @ v + cv + G
     out = np.empty(8)
     _to_xi_rows(R, Q, f, out)
     out[6] += sc[4] * xi[6] + sc[5] * xr_dot[6]
@@ -668,29 +704,9 @@ OUTPUT_SIZE = 26
 
 
 @njit(cache=True)
-def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
-    """Everything an FMU or a sensor reads off the state y under the held inputs inp.
-
-    See ``OUTPUT_SLICES``: xi_ddot, kinetic and potential energy (J), body rates
-    omega^q (rad/s), attitude quaternion [w, x, y, z] (body to world), tip position and
-    velocity (world, m, m/s), and the specific force of the UAV body in F_q (m/s^2,
-    what an accelerometer at the centre of mass reads: R^T (a + g e3)).
-    """
-    xi = y[0:8]
-    xid = y[8:16]
-    B, h, G, U = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
-    rhs = input_forces(xi, inp, sc) + ground_forces(xi, xid, sc) - h - G
-    rhs[6] -= sc[5] * xid[6]
-    rhs[7] -= sc[5] * xid[7]
-    acc = cholesky_solve(B, rhs)
-    out = np.empty(OUTPUT_SIZE)
-    out[0:8] = acc
-    k = 0.0
-    for i in range(8):
-        for j in range(8):
-            k += xid[i] * B[i, j] * xid[j]
-    out[8] = 0.5 * k
-    out[9] = U
+def _kinematic_outputs(xi, xid, sc, out):
+    """The outputs that need no model evaluation: body rates, quaternion, tip position and
+    velocity into out[10:23] (see ``OUTPUT_SLICES``). Returns R_q."""
     R, Q, _ = _euler(xi, xid)
     wb = _matvec3(Q, (xid[3], xid[4], xid[5]))
     out[10], out[11], out[12] = wb
@@ -716,6 +732,34 @@ def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
     for i in range(3):
         out[17 + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         out[20 + i] = xid[i] + R[i, 0] * vrel[0] + R[i, 1] * vrel[1] + R[i, 2] * vrel[2]
+    return R
+
+
+@njit(cache=True)
+def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
+    """Everything an FMU or a sensor reads off the state y under the held inputs inp.
+
+    See ``OUTPUT_SLICES``: xi_ddot, kinetic and potential energy (J), body rates
+    omega^q (rad/s), attitude quaternion [w, x, y, z] (body to world), tip position and
+    velocity (world, m, m/s), and the specific force of the UAV body in F_q (m/s^2,
+    what an accelerometer at the centre of mass reads: R^T (a + g e3)).
+    """
+    xi = y[0:8]
+    xid = y[8:16]
+    B, h, G, U = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
+    rhs = input_forces(xi, inp, sc) + ground_forces(xi, xid, sc) - h - G
+    rhs[6] -= sc[5] * xid[6]
+    rhs[7] -= sc[5] * xid[7]
+    acc = cholesky_solve(B, rhs)
+    out = np.empty(OUTPUT_SIZE)
+    out[0:8] = acc
+    k = 0.0
+    for i in range(8):
+        for j in range(8):
+            k += xid[i] * B[i, j] * xid[j]
+    out[8] = 0.5 * k
+    out[9] = U
+    R = _kinematic_outputs(xi, xid, sc, out)
     a = (acc[0], acc[1], acc[2] + sc[3])
     for i in range(3):
         out[23 + i] = R[0, i] * a[0] + R[1, i] * a[1] + R[2, i] * a[2]
@@ -728,12 +772,21 @@ OUTPUT_BLOCK = (("position", 3), ("euler", 3), ("quaternion", 4), ("velocity", 3
                 ("arm.tip_velocity", 3), ("imu.specific_force", 3), ("energy", 1), ("kinetic_energy", 1),
                 ("potential_energy", 1))
 OUTPUT_BLOCK_SIZE = 46
+#: The part of the block that needs a model evaluation (IMU specific force and energies).
+OUTPUT_BLOCK_DYNAMIC = (40, 46)
 
 
 @njit(cache=True)
-def plant_output_block(y, inp, sig, mass, it, ia, Iq, sc):
-    """Every plant output in the order of ``OUTPUT_BLOCK`` (one array for the FMU)."""
-    o = plant_outputs(y, inp, sig, mass, it, ia, Iq, sc)
+def plant_output_block(y, inp, sig, mass, it, ia, Iq, sc, dynamic):
+    """Every plant output in the order of ``OUTPUT_BLOCK`` (one array for the FMU).
+
+    With ``dynamic`` False the ``OUTPUT_BLOCK_DYNAMIC`` part is left NaN and the model is
+    not evaluated (the kinematic outputs cost a tenth of it)."""
+    if dynamic:
+        o = plant_outputs(y, inp, sig, mass, it, ia, Iq, sc)
+    else:
+        o = np.full(OUTPUT_SIZE, np.nan)
+        _kinematic_outputs(y[0:8], y[8:16], sc, o)
     b = np.empty(OUTPUT_BLOCK_SIZE)
     b[0:6] = y[0:6]
     b[6:10] = o[13:17]

@@ -105,3 +105,21 @@ def test_bad_settings_are_refused_by_name(capsys):
     assert main(["simulate", "helix", "--set", "uncertainty.mass=2", "--quiet"]) == 2
     assert "uncertainty" in capsys.readouterr().err
     assert main(["simulate", "nowhere.toml", "--quiet"]) == 1
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_model_terms_of_eq39_equal_the_model_matrices(seed):
+    # model_force computes B xr_ddot + C xr_dot + G + D xr_dot without forming B or C;
+    # compare with the model's own mass_matrix, coriolis_matrix, gravity_vector, damping
+    from acms_fmu._kernels import model_force
+    from acms_fmu.dynamics import ACMSModel
+    model = ACMSModel()
+    rng = np.random.default_rng(seed)
+    xi = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3), rng.uniform(-2, 2, 2)])
+    if seed == 0:
+        xi[6:8] = 0.0  # straight arm
+    xid, xr_dot, xr_ddot = rng.normal(size=8), rng.normal(size=8), rng.normal(size=8)
+    expected = (model.mass_matrix(xi) @ xr_ddot + model.coriolis_matrix(xi, xid) @ xr_dot
+                + model.gravity_vector(xi) + model.damping_force(xr_dot))
+    got = model_force(xi, xid, xr_dot, xr_ddot, *model.data)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())

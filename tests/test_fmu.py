@@ -185,6 +185,9 @@ def test_fmu_state_restores_the_run_exactly(fmus):
     s.set(thrust=[5.2] * 8, tension=[2.0, 0.5, 0])
     for _ in range(30):
         s.step()
+    outputs = lambda sl: np.concatenate([sl.get("xi", 8), sl.get("arm.tip_position", 3),
+                                         sl.get("imu.specific_force", 3), sl.get("energy")])
+    at_save = outputs(s)
     state = s.fmu.getFMUstate()
     blob = s.fmu.serializeFMUstate(state)
     t_mid = s.t
@@ -192,14 +195,17 @@ def test_fmu_state_restores_the_run_exactly(fmus):
         s.step()
     first = s.get("xi", 8), s.get("xi_dot", 8), s.get("energy")
     s.fmu.setFMUstate(state)
+    np.testing.assert_array_equal(outputs(s), at_save)  # the outputs are those of the restored state
     s.t = t_mid
     for _ in range(40):
         s.step()
     np.testing.assert_array_equal(s.get("xi", 8), first[0])
     np.testing.assert_array_equal(s.get("xi_dot", 8), first[1])
+    np.testing.assert_array_equal(s.get("energy"), first[2])
     # serialized into a fresh instance
     other = Slave(fmus / "ACMSPlant.fmu", "o")
     other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
+    np.testing.assert_array_equal(outputs(other), at_save)
     other.t = t_mid
     for _ in range(40):
         other.step()

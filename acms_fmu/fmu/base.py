@@ -134,15 +134,16 @@ class VectorSlave(Fmi2Slave):
         return index
 
     def get_real(self, vrs):
-        self._before_get()
-        return self.r[self._index(vrs)].tolist()
+        index = self._index(vrs)
+        self._before_get(index)
+        return self.r[index].tolist()
 
     def set_real(self, vrs, values):
         self.r[self._index(vrs)] = values
         self._after_set()
 
     def get_integer(self, vrs):
-        self._before_get()
+        self._before_get(vrs)
         return [int(self.r[v]) for v in vrs]
 
     def set_integer(self, vrs, values):
@@ -150,7 +151,7 @@ class VectorSlave(Fmi2Slave):
         self._after_set()
 
     def get_boolean(self, vrs):
-        self._before_get()
+        self._before_get(vrs)
         return [bool(self.r[v]) for v in vrs]
 
     def set_boolean(self, vrs, values):
@@ -162,15 +163,16 @@ class VectorSlave(Fmi2Slave):
             self.stale = True
         self.after_set()
 
-    def _before_get(self) -> None:
+    def _before_get(self, index) -> None:
         # in Initialization Mode outputs follow the parameters set so far (an importer
         # such as libcosim propagates initial values before exitInitializationMode)
         if self.in_init and self.stale:
             self._initialize_safely()
-        self.before_get()
+        self.before_get(index)
 
-    def before_get(self) -> None:
-        """Hook: refresh outputs that depend on inputs (direct feedthrough)."""
+    def before_get(self, index) -> None:
+        """Hook: refresh the outputs about to be read, ``self.r[index]`` (a slice or a list
+        of value references), that depend on inputs or are computed on demand."""
 
     def after_set(self) -> None:
         """Hook: inputs or parameters changed."""

@@ -74,7 +74,7 @@ class ACMSController(VectorSlave):
     def after_set(self) -> None:
         self.dirty = True
 
-    def before_get(self) -> None:
+    def before_get(self, index) -> None:
         if self.dirty:
             self._refresh()
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .._kernels import OUTPUT_BLOCK, pack_inputs, plant_output_block
+from .._kernels import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
 from ..dynamics import ACMSModel
 from ..integrators import INTEGRATORS, IntegrationError
 from ..params import ACMSParams, ParameterError
@@ -80,6 +80,9 @@ class ACMSPlant(VectorSlave):
             else:
                 self.real(name, 0.0, "output", None, *descriptions[name])
         self.outputs = slice(first, self.n_values)
+        # outputs that need a model evaluation: computed when first read after a step
+        self.dynamic_outputs = (first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1])
+        self.dynamic_stale = False
         self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
         self.input_names = ([f"thrust[{i + 1}]" for i in range(n)] + [f"tension[{i + 1}]" for i in range(3)]
                             + [f"{k}[{i + 1}]" for k in ("force", "torque", "tip_force") for i in range(3)])
@@ -142,8 +145,22 @@ class ACMSPlant(VectorSlave):
         return None
 
     def _publish(self) -> None:
-        """Every output from the plant's state: one compiled call, one assignment."""
-        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data)
+        """The outputs from the plant's state: one compiled call, one assignment. The IMU's
+        specific force and the energies wait until they are read (:meth:`before_get`)."""
+        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, False)
+        self.dynamic_stale = True
+
+    def before_get(self, index) -> None:
+        if not self.dynamic_stale:
+            return
+        lo, hi = self.dynamic_outputs
+        if isinstance(index, slice):
+            wanted = index.start < hi and index.stop > lo
+        else:
+            wanted = any(lo <= v < hi for v in index)
+        if wanted:
+            self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, True)
+            self.dynamic_stale = False
 
     # --- state --------------------------------------------------------------------------
     def state_arrays(self):
@@ -153,3 +170,4 @@ class ACMSPlant(VectorSlave):
     def restore_arrays(self, a):
         self.plant.restore((a["y"], a["t"][0], a["t"][1]))
         self.inp = a["inp"].copy()
+        self._publish()
