@@ -282,7 +282,7 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
 
     ``want_c`` 1: also C_half (8x8) with C = W^T C_half in xi coordinates; 2: only the
     product C_half v (8,), for a vector v in xi coordinates (eq. 39 needs C xr_dot, and the
-    product costs a fifth of the matrix). The unused one is returned as zeros.
+    product costs a fifth of the matrix), and h is skipped. What is not computed is zeros.
     """
     length, offset, m_q, g = sc[0], sc[1], sc[2], sc[3]
     R, Q, Qd = _euler(xi, xid)
@@ -330,21 +330,23 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
         pd = _comb(uxd, jp0, uyd, jp1)
         wr = _comb(uxd, jo0, uyd, jo1)
         ws = _add(wb, wr)
-        # bias accelerations (the J_dot xi_dot terms), F_q components
-        bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
-                  _comb(uxd, jpd0, uyd, jpd1))
-        ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
-        fl = (m * bl[0], m * bl[1], m * bl[2])
-        fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
-        # h += L^T fl + L_w^T fa with L = [I, -skew(p), J_p], L_w = [0, I, J_o]
-        pxf = _cross(p, fl)
+        if want_c != 2:  # the bias h (eq. 39 takes C xr_dot instead)
+            # bias accelerations (the J_dot xi_dot terms), F_q components
+            bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
+                      _comb(uxd, jpd0, uyd, jpd1))
+            ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
+            fl = (m * bl[0], m * bl[1], m * bl[2])
+            fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
+            # h += L^T fl + L_w^T fa with L = [I, -skew(p), J_p], L_w = [0, I, J_o]
+            pxf = _cross(p, fl)
+            for i in range(3):
+                h[i] += fl[i]
+                h[3 + i] += pxf[i] + fa[i]
+            h[6] += _dot(jp0, fl) + _dot(jo0, fa)
+            h[7] += _dot(jp1, fl) + _dot(jo1, fa)
         pxg = _cross(p, gb)
         for i in range(3):
-            h[i] += fl[i]
-            h[3 + i] += pxf[i] + fa[i]
             G[3 + i] += m * pxg[i]
-        h[6] += _dot(jp0, fl) + _dot(jo0, fa)
-        h[7] += _dot(jp1, fl) + _dot(jo1, fa)
         G[6] += m * _dot(jp0, gb)
         G[7] += m * _dot(jp1, gb)
         m_arm += m

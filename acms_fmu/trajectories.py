@@ -23,9 +23,10 @@ def _pack(p, pd, pdd, q, qd, qdd) -> np.ndarray:
     q1, q1d, q2d = q[0], qd[0], qd[1]
     r = qdd[0] - q1 * q2d**2
     n = 2.0 * q1d * q2d + q1 * qdd[1]
-    return np.array([[p[0], p[1], p[2], 0.0, 0.0, 0.0, q1 * c, q1 * s],
-                     [pd[0], pd[1], pd[2], 0.0, 0.0, 0.0, q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c],
-                     [pdd[0], pdd[1], pdd[2], 0.0, 0.0, 0.0, r * c - n * s, r * s + n * c]])
+    # one flat list: numpy builds it in half the time of the nested (3, 8) one
+    return np.array([p[0], p[1], p[2], 0.0, 0.0, 0.0, q1 * c, q1 * s,
+                     pd[0], pd[1], pd[2], 0.0, 0.0, 0.0, q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c,
+                     pdd[0], pdd[1], pdd[2], 0.0, 0.0, 0.0, r * c - n * s, r * s + n * c]).reshape(3, 8)
 
 
 class _Trajectory:

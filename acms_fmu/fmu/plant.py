@@ -83,6 +83,7 @@ class ACMSPlant(VectorSlave):
         # outputs that need a model evaluation: computed when first read after a step
         self.dynamic_outputs = (first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1])
         self.dynamic_stale = False
+        self._wants: dict[int, tuple] = {}  # id(index) -> (index, whether it reads dynamic outputs)
         self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
         self.input_names = ([f"thrust[{i + 1}]" for i in range(n)] + [f"tension[{i + 1}]" for i in range(3)]
                             + [f"{k}[{i + 1}]" for k in ("force", "torque", "tip_force") for i in range(3)])
@@ -156,8 +157,14 @@ class ACMSPlant(VectorSlave):
         lo, hi = self.dynamic_outputs
         if isinstance(index, slice):
             wanted = index.start < hi and index.stop > lo
-        else:
-            wanted = any(lo <= v < hi for v in index)
+        else:  # a list of references; a master asks with the same few every step
+            known = self._wants.get(id(index))
+            if known is not None and known[0] is index:
+                wanted = known[1]
+            else:
+                wanted = any(lo <= v < hi for v in index)
+                if len(self._wants) < 256:
+                    self._wants[id(index)] = (index, wanted)  # keeps index alive: its id stays unique
         if wanted:
             self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, True)
             self.dynamic_stale = False
