@@ -276,6 +276,18 @@ def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
     return col, cold
 
 
+@njit(cache=True, inline="always")
+def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
+    """out += L^T f + L_w^T tau (nu coordinates) for a force f and torque tau on an arm body
+    at p, with L = [I, -skew(p), J_p] and L_w = [0, I, J_o] (F_q components)."""
+    pxf = _cross(p, f)
+    for i in range(3):
+        out[i] += f[i]
+        out[3 + i] += pxf[i] + tau[i]
+    out[6] += _dot(jp0, f) + _dot(jo0, tau)
+    out[7] += _dot(jp1, f) + _dot(jo1, tau)
+
+
 @njit(cache=True)
 def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
     """Sums in F_q components: M_b (8x8, nu coordinates), bias h_nu, gravity G_nu, first moment.
@@ -337,13 +349,7 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
             ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
             fl = (m * bl[0], m * bl[1], m * bl[2])
             fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
-            # h += L^T fl + L_w^T fa with L = [I, -skew(p), J_p], L_w = [0, I, J_o]
-            pxf = _cross(p, fl)
-            for i in range(3):
-                h[i] += fl[i]
-                h[3 + i] += pxf[i] + fa[i]
-            h[6] += _dot(jp0, fl) + _dot(jo0, fa)
-            h[7] += _dot(jp1, fl) + _dot(jo1, fa)
+            _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
         pxg = _cross(p, gb)
         for i in range(3):
             G[3 + i] += m * pxg[i]
@@ -432,12 +438,7 @@ def _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0
     jw = _add(e_v, jo_v)
     mA = (m * colA[0], m * colA[1], m * colA[2])
     Y = _add(_inertia_mul(ti, di, t, colW), _cross(ws, _inertia_mul(ti, di, t, jw)))
-    pxa = _cross(p, mA)
-    for i in range(3):
-        cv[i] += mA[i]
-        cv[3 + i] += pxa[i] + Y[i]
-    cv[6] += _dot(jp0, mA) + _dot(jo0, Y)
-    cv[7] += _dot(jp1, mA) + _dot(jo1, Y)
+    _add_body_force(cv, p, jp0, jp1, jo0, jo1, mA, Y)
 
 
 @njit(cache=True, inline="always")
