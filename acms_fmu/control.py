@@ -79,7 +79,7 @@ class ControllerGains:
         return out
 
 
-@dataclass
+@dataclass(slots=True)
 class ControlOutput:
     """What the controller commands, and what it could not deliver."""
 
@@ -109,6 +109,11 @@ class AdaptiveSlidingModeController:
         self.rotors = RotorAllocator(self.params)
         self.tendons = TendonAllocator(self.params, tendon_rule)
         self.delta = np.zeros(8)
+        r, t = self.rotors, self.tendons
+        # asmc_command's constant arguments around delta, bound once (it runs every step)
+        self._gains = (self.lam, self.kp, self.kv)
+        self._model_and_allocation = (*self.model.data, r.A, r.pinv, r.null, r.weighted_A, r.weights, r.t_max,
+                                      t.rule_index, t.D, t.order, t.angles, t.f_max)
 
     def reset(self) -> None:
         self.delta = np.zeros(8)
@@ -126,12 +131,10 @@ class AdaptiveSlidingModeController:
         same output (a direct-feedthrough FMU output).
         """
         c = np.ascontiguousarray
-        r, t = self.rotors, self.tendons
-        xi = c(xi, dtype=np.float64)
         u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
-            xi, c(xi_dot, dtype=np.float64), c(xi_d, dtype=np.float64), c(xi_d_dot, dtype=np.float64),
-            c(xi_d_ddot, dtype=np.float64), self.lam, self.kp, self.kv, self.delta, *self.model.data,
-            r.A, r.pinv, r.null, r.weighted_A, r.weights, r.t_max, t.rule_index, t.D, t.order, t.angles, t.f_max)
+            c(xi, dtype=np.float64), c(xi_dot, dtype=np.float64), c(xi_d, dtype=np.float64),
+            c(xi_d_dot, dtype=np.float64), c(xi_d_ddot, dtype=np.float64), *self._gains, self.delta,
+            *self._model_and_allocation)
         return ControlOutput(thrusts, tensions, u, delivered, self.delta.copy(), e, S, not feasible, clipped,
                              shortfall)
 

@@ -221,6 +221,7 @@ class Master:
             self.links[b].append((src, dst))
         self._link_list = [link for dest in self.order for link in self.links[dest]]
         self._watch_only: list[_Port] = []
+        self._plan()
         for _ in range(2):
             for src, dst in self._link_list:
                 src.get()
@@ -260,24 +261,35 @@ class Master:
                 start = src.n
                 grown = _Port(comp, self.fmus[comp], list(src.vrs) + vrs)
                 self._link_list[i] = (grown, dst)
+                self._plan()
                 return np.frombuffer(grown.buf, dtype=np.float64)[start:]
         port = _Port(comp, self.fmus[comp], vrs)
         self._watch_only.append(port)
         return np.frombuffer(port.buf, dtype=np.float64)
 
+    def _plan(self) -> None:
+        """The exchange as flat tuples: one step of the loop touches no attribute."""
+        self._transfers = [(s._get, s.component, s.vrs, s.n, s.buf, d._set, d.component, d.vrs, d.n, d.buf, 8 * d.n,
+                            s.name, d.name) for s, d in self._link_list]
+
     def exchange(self) -> None:
         """Propagate connected values at the current communication point."""
+        memmove = ctypes.memmove
         if self.ordering == "gauss-seidel":
-            for src, dst in self._link_list:
-                src.get()
-                dst.copy_from(src)
-                dst.push()
+            for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
+                if get(sc, svr, sn, sbuf) > 1:
+                    raise CosimError(f"{sname}: fmi2GetReal failed at t = {self.time:g} s{self._last_messages(sname)}")
+                memmove(dbuf, sbuf, nbytes)
+                if put(dc, dvr, dn, dbuf) > 1:
+                    raise CosimError(f"{dname}: fmi2SetReal failed at t = {self.time:g} s{self._last_messages(dname)}")
         else:  # every source is read before any destination is written
-            for src, _ in self._link_list:
-                src.get()
-            for src, dst in self._link_list:
-                dst.copy_from(src)
-                dst.push()
+            for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
+                if get(sc, svr, sn, sbuf) > 1:
+                    raise CosimError(f"{sname}: fmi2GetReal failed at t = {self.time:g} s{self._last_messages(sname)}")
+            for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
+                memmove(dbuf, sbuf, nbytes)
+                if put(dc, dvr, dn, dbuf) > 1:
+                    raise CosimError(f"{dname}: fmi2SetReal failed at t = {self.time:g} s{self._last_messages(dname)}")
         for port in self._watch_only:
             port.get()
 
