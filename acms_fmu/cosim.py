@@ -321,7 +321,12 @@ class Master:
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
               progress: bool | None = None, duration: float | None = None) -> tuple[Recorder, dict]:
-    """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``)."""
+    """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
+
+    Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
+    and tensions are those the plant integrates over [t_k, t_k+1], computed from the
+    controller's inputs of t_k-1.
+    """
     stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
     steps = int(round((stop - system.start_time) / step))
     n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))

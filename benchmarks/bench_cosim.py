@@ -5,8 +5,9 @@
 Prints the real-time factor of: the plant FMU alone stepped by fmpy at 0.01 s with held
 inputs; the three-FMU closed loop (helix) under the fmpy master; the same closed loop in
 process; and the warm instantiation time of each FMU (extract + instantiate + initialize,
-in a fresh process whose numba cache is warm). Each figure is the best of --repeat runs:
-on a shared 2-core machine single runs vary by 30 % and more.
+in a fresh process whose numba cache is warm). The four runs go round by round and each
+figure is the best of --repeat rounds, with the range of the runs beside it: on this
+shared 2-core machine the same run varies by a factor of up to 1.5 from minute to minute.
 """
 from __future__ import annotations
 
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--fmus", default="fmus", help="directory of the built FMUs (default: %(default)s)")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run (default: %(default)s)")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per figure, best kept (default: %(default)s)")
+    ap.add_argument("--repeat", type=int, default=5, help="rounds, best kept (default: %(default)s)")
     args = ap.parse_args(argv)
     fmus = Path(args.fmus)
     if not all((fmus / f"{n}.fmu").is_file() for n in NAMES):
@@ -79,18 +80,30 @@ def main(argv=None) -> int:
     from acms_fmu.simulate import run_closed_loop
 
     scenario = load_scenario("helix", [f"duration={args.duration}"])
-    best = lambda f: max(f() for _ in range(args.repeat))
     system = scenario_system(scenario, fmus)
-    rtf_plant = best(lambda: plant_alone(fmus / "ACMSPlant.fmu", args.duration))
-    rtf_gs = best(lambda: run_cosim(system, scenario.step, scenario.transient)[1]["realtime_factor"])
-    rtf_jac = best(lambda: run_cosim(system, scenario.step, scenario.transient, ordering="jacobi")[1]["realtime_factor"])
-    rtf_in = best(lambda: run_closed_loop(scenario, progress=False)[1]["realtime_factor"])
+    runs = {
+        "plant": lambda: plant_alone(fmus / "ACMSPlant.fmu", args.duration),
+        "gs": lambda: run_cosim(system, scenario.step, scenario.transient)[1]["realtime_factor"],
+        "jacobi": lambda: run_cosim(system, scenario.step, scenario.transient, ordering="jacobi")[1]["realtime_factor"],
+        "in-process": lambda: run_closed_loop(scenario, progress=False)[1]["realtime_factor"],
+    }
+    # rounds of all four, so that a slow spell of the machine hits every figure alike
+    seen: dict[str, list[float]] = {k: [] for k in runs}
+    for r in range(args.repeat):
+        for k, f in runs.items():
+            seen[k].append(f())
+        print(f"  round {r + 1}/{args.repeat}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in seen.items()),
+              file=sys.stderr)
+    best = {k: max(v) for k, v in seen.items()}
+    spread = lambda k: f"(runs {min(seen[k]):.0f}..{max(seen[k]):.0f})"
     print(f"real-time factors, {args.duration:g} s simulated at 0.01 s, one process, best of {args.repeat}")
-    print(f"  plant FMU alone (fmpy FMU2Slave, held inputs)      {rtf_plant:7.0f}   target >= 200")
-    print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {rtf_gs:7.0f}   target >= 100")
-    print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {rtf_jac:7.0f}")
-    print(f"  the same closed loop in process (acms simulate)    {rtf_in:7.0f}")
-    print(f"  FMU overhead on the closed loop: x{rtf_in / rtf_gs:.2f}")
+    print(f"  plant FMU alone (fmpy FMU2Slave, held inputs)      {best['plant']:7.0f}   target >= 200  {spread('plant')}")
+    print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {best['gs']:7.0f}   target >= 100  {spread('gs')}")
+    print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {best['jacobi']:7.0f}                  "
+          f"{spread('jacobi')}")
+    print(f"  the same closed loop in process (acms simulate)    {best['in-process']:7.0f}                  "
+          f"{spread('in-process')}")
+    print(f"  FMU overhead on the closed loop: x{best['in-process'] / best['gs']:.2f}")
     print("warm instantiation in a fresh process (extract + instantiate + initialize), target < 2 s")
     for n in NAMES:
         print(f"  {n:<15} {warm_instantiation(fmus / f'{n}.fmu'):.2f} s")

@@ -12,7 +12,7 @@ Each FMU bundles the ``acms_fmu`` package (``resources/acms_fmu_bundle``). Its e
 script uses an ``acms_fmu`` already imported in the host process if there is one, and
 otherwise stages the bundle once per source hash under ``$ACMS_FMU_CACHE`` (default
 ``~/.cache/acms-fmu``), so that numba's compiled-code cache survives fresh extractions of
-the FMU. The host's Python must provide numpy, scipy and numba (pythonfmu FMUs never
+the FMU. The host's Python must provide numpy and numba (pythonfmu FMUs never
 bundle third-party packages).
 """
 from __future__ import annotations
@@ -211,7 +211,7 @@ parameters are refused at initialization (logged by name, every step then fails)
 non-finite or out-of-range input is refused (fmi2Discard) and leaves the state as it was. FMU state
 can be saved, restored and serialized.</p>
 <h2>Running it</h2>
-<p>The FMU runs Python: the host process must find a CPython 3.11 with numpy, scipy and numba.
+<p>The FMU runs Python: the host process must find a CPython 3.11 with numpy and numba.
 Python hosts (fmpy, libcosimpy, ecospy) reuse their interpreter. Other tools need, for example on
 Linux: <code>LD_PRELOAD=/path/to/libpython3.11.so PYTHONHOME=/path/to/prefix
 PYTHONPATH=/path/to/site-packages</code>; <code>acms fmu-env</code> prints these for an installation.</p>
