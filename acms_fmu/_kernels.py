@@ -1113,12 +1113,14 @@ def bvls(A, b, lo, hi):
             alpha, hit, side = 1.0, -1, 0
             for i in range(k):
                 j = cols[i]
+                # max(.., 0): a free variable a rounding error left just outside its bound
+                # must not send the step backwards
                 if z[i] < lo[j]:
-                    a = (lo[j] - x[j]) / (z[i] - x[j])
+                    a = max((lo[j] - x[j]) / (z[i] - x[j]), 0.0)
                     if a < alpha:
                         alpha, hit, side = a, j, -1
                 elif z[i] > hi[j]:
-                    a = (hi[j] - x[j]) / (z[i] - x[j])
+                    a = max((hi[j] - x[j]) / (z[i] - x[j]), 0.0)
                     if a < alpha:
                         alpha, hit, side = a, j, 1
             for i in range(k):
