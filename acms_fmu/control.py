@@ -118,6 +118,12 @@ class AdaptiveSlidingModeController:
     def reset(self) -> None:
         self.delta = np.zeros(8)
 
+    def warm_up(self) -> None:
+        """Load the compiled command and adaptation now rather than in the first control
+        step. Changes nothing: the adaptation runs over dt = 0."""
+        z = np.zeros(8)
+        self.adapt(self.command(z, z, z, z, z), 0.0)
+
     def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float) -> ControlOutput:
         """One control step at the sampled state: :meth:`command`, then :meth:`adapt` by dt (s)."""
         out = self.command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import all_finite
+from ._kernels import INPUT_SIZE, all_finite
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance
@@ -100,6 +100,17 @@ class Plant:
         y, t, h = snap
         self.state = y
         self.time, self._h = float(t), float(h)
+
+    def warm_up(self) -> None:
+        """Load the compiled integrator now (on a cold cache: compile it, seconds) rather
+        than in the first step; the state, time and integrator memory are left as they were."""
+        snap = self.snapshot()
+        try:
+            self.step_inputs(1e-3, np.zeros(INPUT_SIZE))
+        except IntegrationError:
+            pass
+        finally:
+            self.restore(snap)
 
     def step(self, dt: float, u=None, **actuators) -> np.ndarray:
         """Advance by dt (s) with inputs held (zero-order hold); returns the new state.

@@ -27,6 +27,8 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[R
     traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
     rec = Recorder(model.params.rotors.count, steps)
+    plant.warm_up()  # compiled code loads before the clock starts
+    ctrl.warm_up()
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
     wall = time.perf_counter()
     for k in range(steps + 1):

@@ -87,7 +87,7 @@ class MAVLinkAutopilot:
         steps = int(round(duration / self.step_s))
         # compiled code loads from disk on its first call (tens of ms): do that before
         # connecting, or the bridge free-runs the vehicle without thrust meanwhile
-        self.ctrl.adapt(self.ctrl.command(sc.initial_xi, np.zeros(8), *self.traj(0.0)), 0.0)  # dt = 0: no change
+        self.ctrl.warm_up()
         sock = socket.create_connection((self.host, self.port), timeout=10)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.sendall(self.mav.heartbeat_encode(2, 12, ARMED, 0, 4).pack(self.mav))

@@ -123,3 +123,12 @@ def test_model_terms_of_eq39_equal_the_model_matrices(seed):
                 + model.gravity_vector(xi) + model.damping_force(xr_dot))
     got = model_force(xi, xid, xr_dot, xr_ddot, *model.data)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+
+
+def test_warm_up_leaves_the_adaptation_estimate_alone():
+    from acms_fmu.control import AdaptiveSlidingModeController
+    ctrl = AdaptiveSlidingModeController()
+    ctrl.delta = np.linspace(-0.05, 0.05, 8)
+    before = ctrl.delta.copy()
+    ctrl.warm_up()
+    np.testing.assert_array_equal(ctrl.delta, before)

@@ -70,3 +70,15 @@ def test_integrator_settings_are_validated():
     with pytest.raises(ParameterError, match="integrator.max_step"):
         IntegratorSettings(max_step=0.0)
 
+
+
+def test_warm_up_changes_nothing(model):
+    for method in ("rk4", "dopri5"):
+        plant = Plant(model, xi0=[0.1, 0.2, 0.3, 0.1, -0.1, 0.2, 0.5, -0.3],
+                      integrator=IntegratorSettings(method))
+        plant.step(0.01, thrusts=[5.0] * 8)
+        before = plant.snapshot()
+        plant.warm_up()
+        after = plant.snapshot()
+        np.testing.assert_array_equal(after[0], before[0])
+        assert after[1:] == before[1:]
