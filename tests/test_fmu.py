@@ -287,3 +287,28 @@ def test_plant_fmu_ground_parameter(fmus):
     assert s.get("imu.specific_force", 3)[2] == pytest.approx(9.80665, abs=1e-3)  # FLU: up
     assert abs(s.get("velocity", 3)[2]) < 1e-4
     s.close()
+
+
+def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
+    # an FMU loaded by a host without acms_fmu stages its bundle under ACMS_FMU_CACHE and
+    # removes other versions' bundles unused for 30 days; anything else there is left alone
+    import os
+    import time
+    cache = tmp_path / "cache"
+    old, recent, foreign = cache / "0123456789abcdef", cache / "fedcba9876543210", cache / "notes"
+    for d in (old, recent, foreign):
+        (d / "acms_fmu").mkdir(parents=True)
+    long_ago = time.time() - 40 * 86400
+    for d in (old, foreign):
+        os.utime(d, (long_ago, long_ago))
+    probe = ("import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
+             "p = sys.argv[1]; md = read_model_description(p); "
+             "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
+             "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
+             "s.instantiate(); s.freeInstance(); print('ok')")
+    r = subprocess.run([sys.executable, "-c", probe, str(fmus / "ACMSReference.fmu")], capture_output=True,
+                       text=True, timeout=120, env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    assert not old.exists() and recent.exists() and foreign.exists()
+    staged = [d for d in cache.iterdir() if d not in (recent, foreign)]
+    assert len(staged) == 1 and (staged[0] / "acms_fmu" / "__init__.py").is_file()

@@ -12,7 +12,8 @@ Each FMU bundles the ``acms_fmu`` package (``resources/acms_fmu_bundle``). Its e
 script uses an ``acms_fmu`` already imported in the host process if there is one, and
 otherwise stages the bundle once per source hash under ``$ACMS_FMU_CACHE`` (default
 ``~/.cache/acms-fmu``), so that numba's compiled-code cache survives fresh extractions of
-the FMU. The host's Python must provide numpy and numba (pythonfmu FMUs never
+the FMU; bundles of other source versions unused for 30 days are removed when an FMU
+stages or uses its own. The host's Python must provide numpy and numba (pythonfmu FMUs never
 bundle third-party packages).
 """
 from __future__ import annotations
@@ -49,8 +50,22 @@ UNIT_DEFINITIONS = {
 ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit)."""
 import os
 import shutil
+import string
 import sys
+import time
 from pathlib import Path
+
+UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are removed
+
+
+def _prune(cache, current):
+    """Remove other versions' bundles (a few MB each) not used for UNUSED_DAYS."""
+    cutoff = time.time() - UNUSED_DAYS * 86400
+    for d in cache.iterdir():
+        stem = d.name.split(".")[0]  # a digest, or a digest.tmpPID left by an interrupted staging
+        ours = len(stem) == 16 and set(stem) <= set(string.hexdigits) and d.is_dir()
+        if ours and d.name != current and d.stat().st_mtime < cutoff:
+            shutil.rmtree(d, ignore_errors=True)
 
 
 def _acms_fmu():
@@ -73,6 +88,11 @@ def _acms_fmu():
                 shutil.rmtree(tmp, ignore_errors=True)
     except OSError:
         root = bundle  # read-only home: import in place (numba then compiles per extraction)
+    try:
+        os.utime(root)  # marks it used
+        _prune(cache, digest)
+    except OSError:
+        pass  # a shared, read-only cache: it is not ours to tidy
     sys.path.insert(0, str(root))
 
 
