@@ -132,3 +132,9 @@ def test_warm_up_leaves_the_adaptation_estimate_alone():
     before = ctrl.delta.copy()
     ctrl.warm_up()
     np.testing.assert_array_equal(ctrl.delta, before)
+
+
+def test_a_run_shorter_than_the_transient_reports_the_whole_run():
+    _, m = run_closed_loop(load_scenario("helix", ["duration=1"]), progress=False)
+    assert m["window_s"] == [0.0, 1.0]
+    assert all(np.isfinite(m["position_rms_m"])) and max(m["position_max_m"]) > 0
