@@ -2,7 +2,7 @@
 
 The FMUs' binaries do not link libpython: inside a Python host they reuse the running
 interpreter; a plain C host must preload libpython and point PYTHONHOME and PYTHONPATH
-at an installation that has numpy and numba.
+at an installation that has numpy, scipy and numba.
 """
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ script uses an ``acms_fmu`` already imported in the host process if there is one
 otherwise stages the bundle once per source hash under ``$ACMS_FMU_CACHE`` (default
 ``~/.cache/acms-fmu``), so that numba's compiled-code cache survives fresh extractions of
 the FMU; bundles of other source versions unused for 30 days are removed when an FMU
-stages or uses its own. The host's Python must provide numpy and numba (pythonfmu FMUs never
+stages or uses its own. The host's Python must provide numpy, scipy and numba (pythonfmu FMUs never
 bundle third-party packages).
 """
 from __future__ import annotations
@@ -231,7 +231,7 @@ parameters are refused at initialization (logged by name, every step then fails)
 non-finite or out-of-range input is refused (fmi2Discard) and leaves the state as it was. FMU state
 can be saved, restored and serialized.</p>
 <h2>Running it</h2>
-<p>The FMU runs Python: the host process must find a CPython 3.11 with numpy and numba.
+<p>The FMU runs Python: the host process must find a CPython 3.11 with numpy, scipy and numba.
 Python hosts (fmpy, libcosimpy, ecospy) reuse their interpreter. Other tools need, for example on
 Linux: <code>LD_PRELOAD=/path/to/libpython3.11.so PYTHONHOME=/path/to/prefix
 PYTHONPATH=/path/to/site-packages</code>; <code>acms fmu-env</code> prints these for an installation.</p>
