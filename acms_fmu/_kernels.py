@@ -317,9 +317,10 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
         G[i] += m_q * gb[i]
         for j in range(3):
             M[3 + i, 3 + j] += Iq[i, j]
-    hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
-    for i in range(3):
-        h[3 + i] += hq[i]
+    if want_c != 2:
+        hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
+        for i in range(3):
+            h[3 + i] += hq[i]
     if want_c == 1:
         # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
         for j in range(3):
@@ -1024,7 +1025,8 @@ def nnls(A, b):
     passive = np.zeros(n, dtype=np.bool_)
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
-    tol = 10.0 * _EPS * max(m, n) * max(1.0, np.abs(A).max()) * max(1.0, np.abs(b).max())
+    # round-off level of the gradient A^T (b - A x), in its own units (scale-free)
+    tol = 10.0 * _EPS * max(m, n) * np.abs(A).max() * np.abs(b).max()
     for _ in range(3 * n):
         w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
         j_new, w_max = -1, tol
@@ -1040,6 +1042,8 @@ def nnls(A, b):
                 if passive[j]:
                     cols[k] = j
                     k += 1
+            if k == 0:
+                break
             z = _lstsq_columns(A, b, cols, k)
             if it == 0 and z[_index(cols, k, j_new)] <= 0.0:
                 passive[j_new] = False  # round-off: the new variable would not grow; skip it
@@ -1061,7 +1065,7 @@ def nnls(A, b):
             for i in range(k):
                 j = cols[i]
                 x[j] += alpha * (z[i] - x[j])
-                if j == hit or x[j] <= tol:
+                if j == hit or x[j] <= 0.0:
                     x[j] = 0.0
                     passive[j] = False
     return x
@@ -1082,7 +1086,14 @@ def bvls(A, b, lo, hi):
     state = -np.ones(n, dtype=np.int64)  # -1 at lo, +1 at hi, 0 free
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
-    tol = 10.0 * _EPS * max(m, n) * max(1.0, np.abs(A).max()) * max(1.0, np.abs(b).max())
+    # round-off level of the gradient A^T (b - A x) over the box, in its own units
+    a_max = np.abs(A).max()
+    x_max = 0.0  # over the finite bounds
+    for j in range(n):
+        for v in (lo[j], hi[j]):
+            if math.isfinite(v):
+                x_max = max(x_max, abs(v))
+    tol = 10.0 * _EPS * max(m, n) * a_max * (np.abs(b).max() + a_max * x_max)
     for _ in range(4 * n + 10):
         w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
         j_new, w_max = -1, tol
@@ -1113,22 +1124,24 @@ def bvls(A, b, lo, hi):
             alpha, hit, side = 1.0, -1, 0
             for i in range(k):
                 j = cols[i]
-                # max(.., 0): a free variable a rounding error left just outside its bound
-                # must not send the step backwards
+                # a free variable that a rounding error left on or past its bound gives
+                # a = 0 (no step backwards, no division by z - x = 0)
                 if z[i] < lo[j]:
-                    a = max((lo[j] - x[j]) / (z[i] - x[j]), 0.0)
+                    a = (lo[j] - x[j]) / (z[i] - x[j]) if x[j] > lo[j] else 0.0
                     if a < alpha:
                         alpha, hit, side = a, j, -1
                 elif z[i] > hi[j]:
-                    a = max((hi[j] - x[j]) / (z[i] - x[j]), 0.0)
+                    a = (hi[j] - x[j]) / (z[i] - x[j]) if x[j] < hi[j] else 0.0
                     if a < alpha:
                         alpha, hit, side = a, j, 1
+            if hit < 0:  # the free set's solution is inside the bounds: take it as it is
+                for i in range(k):
+                    x[cols[i]] = z[i]
+                blocked[:] = False
+                break
             for i in range(k):
                 j = cols[i]
                 x[j] += alpha * (z[i] - x[j])
-            if hit < 0:  # the free set's solution is inside the bounds
-                blocked[:] = False
-                break
             x[hit], state[hit] = (lo[hit], -1) if side == -1 else (hi[hit], 1)
             for i in range(k):  # others that landed on a bound (ties)
                 j = cols[i]
@@ -1137,7 +1150,37 @@ def bvls(A, b, lo, hi):
                         x[j], state[j] = lo[j], -1
                     elif x[j] >= hi[j]:
                         x[j], state[j] = hi[j], 1
-    return x
+    return np.minimum(np.maximum(x, lo), hi)  # steps land on bounds up to round-off
+
+
+@njit(cache=True)
+def _least_norm_in_box(t, null, t_max):
+    """min |T| over T = t + N z with 0 <= T <= t_max, for t orthogonal to the null space
+    N of A (so every such T has A T = A t). Returns (T, found)."""
+    n, k = null.shape
+    tol = 1e-9 * t_max
+    if k == 0:
+        if t.min() >= -tol and t.max() <= t_max + tol:
+            return np.minimum(np.maximum(t, 0.0), t_max), True
+        return t, False
+    # |T|^2 = |t|^2 + |z|^2: least-distance programming min |z| s.t. G z >= h with
+    # G = [N; -N], h = [-t; t - t_max], solved by NNLS on E = [G^T; h^T], f = e_{k+1}
+    # (Lawson & Hanson ch. 23)
+    E = np.zeros((k + 1, 2 * n))
+    for j in range(n):
+        for i in range(k):
+            E[i, j] = null[j, i]
+            E[i, n + j] = -null[j, i]
+        E[k, j] = -t[j]
+        E[k, n + j] = t[j] - t_max
+    f = np.zeros(k + 1)
+    f[k] = 1.0
+    r = E @ nnls(E, f) - f
+    if abs(r[k]) >= 1e-12:
+        T = t - null @ (r[:k] / r[k])
+        if T.min() >= -1e-6 * t_max and T.max() <= t_max * (1.0 + 1e-6):
+            return np.minimum(np.maximum(T, 0.0), t_max), True
+    return t, False
 
 
 @njit(cache=True)
@@ -1145,35 +1188,23 @@ def allocate_thrusts(w, A, pinv, null, WA, weights, t_max):
     """Thrusts 0 <= T <= t_max for the body wrench w (see allocation.py).
 
     Returns (T, feasible, shortfall): the least-norm exact solution when one exists within
-    the bounds, else the weighted bounded least-squares compromise and its residual.
+    the bounds; else the least-norm one among the weighted bounded least-squares optima
+    (they all deliver the same wrench, the projection of w on the reachable set, so the
+    second stage makes the split unique and continuous in w) and its residual.
+    A non-finite wrench gives NaN thrusts (which the plant refuses).
     """
     n = A.shape[1]
+    if not all_finite(w):
+        return np.full(n, np.nan), False, np.inf
     t = pinv @ w
     if t.min() >= 0.0 and t.max() <= t_max:  # the common case: the least-norm solution is inside
         return t, True, 0.0
-    tol = 1e-9 * t_max
-    k = null.shape[1]
-    if k == 0:
-        if t.min() >= -tol and t.max() <= t_max + tol:
-            return np.minimum(np.maximum(t, 0.0), t_max), True, 0.0
-    else:
-        # t is orthogonal to the null space, so |T|^2 = |t|^2 + |z|^2 over T = t + N z:
-        # least-distance programming min |z| s.t. G z >= h, G = [N; -N], h = [-t; t - t_max],
-        # solved by NNLS on E = [G^T; h^T], f = e_{k+1} (Lawson & Hanson ch. 23)
-        E = np.zeros((k + 1, 2 * n))
-        for j in range(n):
-            for i in range(k):
-                E[i, j] = null[j, i]
-                E[i, n + j] = -null[j, i]
-            E[k, j] = -t[j]
-            E[k, n + j] = t[j] - t_max
-        f = np.zeros(k + 1)
-        f[k] = 1.0
-        r = E @ nnls(E, f) - f
-        if abs(r[k]) >= 1e-12:
-            T = t - null @ (r[:k] / r[k])
-            if T.min() >= -1e-6 * t_max and T.max() <= t_max * (1.0 + 1e-6):
-                return np.minimum(np.maximum(T, 0.0), t_max), True, 0.0
-    # infeasible: min |W (A T - w)| over the box
+    T, found = _least_norm_in_box(t, null, t_max)
+    if found:
+        return T, True, 0.0
+    # infeasible: min |W (A T - w)| over the box, then the least-norm T delivering the same
     T = np.minimum(np.maximum(bvls(WA, weights * w, np.zeros(n), np.full(n, t_max)), 0.0), t_max)
+    unique, found = _least_norm_in_box(pinv @ (A @ T), null, t_max)
+    if found:
+        T = unique
     return T, False, np.sqrt(np.sum((WA @ T - weights * w) ** 2))

@@ -10,11 +10,15 @@ Rotors. The body wrench w = [F; tau] comes from (u_pos, u_att) by inverting eqs.
   ch. 23).
 - infeasible wrench: the bounded least-squares compromise min |W (A T - w)| (BVLS,
   Stark & Parker 1995), with torques weighted by 1/d so that a newton and a newton-metre
-  at the rotor radius count alike. The shortfall is reported.
+  at the rotor radius count alike. With more rotors than six the optimum is a set, all
+  delivering the same wrench; of those the least-norm one is taken (the feasible
+  problem again), so the split is unique and does not jump with round-off. The
+  shortfall is reported.
 
 Both are finite active-set methods that end on the Kuhn-Tucker conditions: exact to
 round-off, deterministic, compiled (``_kernels.allocate_thrusts``, a few to tens of
-microseconds), no iteration count or tolerance to tune.
+microseconds). Their pass limits (3n and 4n + 10) are far above what these problems
+take; a limit reached returns the feasible point reached so far.
 
 Tendons. Tensions F >= 0 with D_ten F = u_arm. The default force-sector rule picks the
 two tendons whose directions enclose the direction of u_arm, so both tensions come out

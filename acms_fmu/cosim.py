@@ -221,6 +221,7 @@ class Master:
             self.links[b].append((src, dst))
         self._link_list = [link for dest in self.order for link in self.links[dest]]
         self._watch_only: list[_Port] = []
+        self._watched: set[str] = set()
         self._plan()
         for _ in range(2):
             for src, dst in self._link_list:
@@ -255,6 +256,9 @@ class Master:
         nobody gets a read of its own at the end of the exchange. The view's contents change
         in place at every exchange.
         """
+        if comp in self._watched:  # a second call would leave the first view unrefreshed
+            raise ValueError(f"{comp} is already watched: watch all its variables in one call")
+        self._watched.add(comp)
         vrs = [self._ref(comp, n) for n in names]
         for i, (src, dst) in enumerate(self._link_list):
             if src.name == comp:

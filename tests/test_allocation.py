@@ -163,3 +163,51 @@ def test_any_wrench_gets_the_bounded_optimum(wrench):
     else:
         assert r.shortfall <= best + 1e-9 and r.shortfall > 0
         assert _kkt_violation(W[:, None] * A, W * w, r.thrusts, np.zeros(8), np.full(8, TMAX)) < 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_saturated_split_is_the_least_norm_optimum_and_continuous(seed):
+    # with 8 rotors the bounded least-squares optima form a set, all delivering one wrench;
+    # the allocator takes the least-norm one, so the split is unique and does not jump
+    rng = np.random.default_rng(seed)
+    W = np.array([1, 1, 1, *(3 * [1 / PARAMS.rotors.radius])])
+    for _ in range(10):
+        w = rng.normal(size=6) * 20
+        w[2] += 40
+        r = ALLOC.solve(w)
+        if r.feasible:
+            continue
+        best = lsq_linear(W[:, None] * A, W * w, bounds=(0, TMAX), method="bvls", tol=1e-14).x
+        target = A @ best  # the wrench every optimum delivers
+        np.testing.assert_allclose(A @ r.thrusts, target, atol=1e-8)
+        ref = minimize(lambda t: t @ t, best, jac=lambda t: 2 * t, method="SLSQP", bounds=[(0, TMAX)] * 8,
+                       constraints=[{"type": "eq", "fun": lambda t: A @ t - target}],
+                       options={"ftol": 1e-15, "maxiter": 500})
+        assert r.thrusts @ r.thrusts <= ref.x @ ref.x + 1e-6
+        nudged = ALLOC.solve(w * (1 + 1e-12 * rng.normal(size=6)))
+        assert np.abs(nudged.thrusts - r.thrusts).max() < 1e-8
+
+
+def test_bounded_solvers_are_scale_free_and_handle_degenerate_boxes():
+    from scipy.optimize import nnls as scipy_nnls
+    from acms_fmu._kernels import bvls, nnls
+    # a variable that starts on its bound with z - x = 0 (once a division by zero)
+    M = 0.1 * np.eye(2)
+    b = np.array([0.3 / 7, -0.1 / 7])
+    lo, hi = np.array([-0.3, -0.3]), np.array([3 / 7, -1 / 7])
+    np.testing.assert_allclose(bvls(M, b, lo, hi), lsq_linear(M, b, bounds=(lo, hi), method="bvls").x, atol=1e-15)
+    rng = np.random.default_rng(5)
+    for scale_a in (1e-8, 1.0, 1e8):
+        for scale_b in (1e-6, 1e6):
+            M = rng.normal(size=(5, 7)) * scale_a
+            b = rng.normal(size=5) * scale_b
+            cost = lambda v: np.linalg.norm(M @ v - b)
+            assert cost(nnls(M, b)) <= cost(scipy_nnls(M, b)[0]) + 1e-9 * np.linalg.norm(b)
+            lo, hi = np.zeros(7), np.full(7, 15.0 * scale_b / scale_a)
+            ref = lsq_linear(M, b, bounds=(lo, hi), method="bvls", tol=1e-15).x
+            assert cost(bvls(M, b, lo, hi)) <= cost(ref) + 1e-9 * np.linalg.norm(b)
+
+
+def test_non_finite_wrench_gives_non_finite_thrusts():
+    r = ALLOC.solve(np.array([0, 0, np.nan, 0, 0, 0]))
+    assert not r.feasible and np.all(np.isnan(r.thrusts))

@@ -312,3 +312,16 @@ def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
     assert not old.exists() and recent.exists() and foreign.exists()
     staged = [d for d in cache.iterdir() if d not in (recent, foreign)]
     assert len(staged) == 1 and (staged[0] / "acms_fmu" / "__init__.py").is_file()
+
+
+def test_watched_variables_follow_every_exchange(fmus):
+    sc = load_scenario("helix", ["duration=1"])
+    with Master(scenario_system(sc, fmus), 0.01) as m:
+        view = m.watch("plant", ["xi[3]", "energy"])  # rides with plant -> controller
+        own = m.port("plant", ["xi[3]", "energy"])
+        for _ in range(5):
+            m.exchange()
+            np.testing.assert_array_equal(view, own.array())
+            m.do_step()
+        with pytest.raises(ValueError, match="already watched"):
+            m.watch("plant", ["xi[1]"])

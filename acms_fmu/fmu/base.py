@@ -143,16 +143,18 @@ class VectorSlave(Fmi2Slave):
         self._after_set()
 
     def get_integer(self, vrs):
-        self._before_get(vrs)
-        return [int(self.r[v]) for v in vrs]
+        index = self._index(vrs)
+        self._before_get(index)
+        return [int(v) for v in self.r[index]]
 
     def set_integer(self, vrs, values):
         self.r[vrs] = values
         self._after_set()
 
     def get_boolean(self, vrs):
-        self._before_get(vrs)
-        return [bool(self.r[v]) for v in vrs]
+        index = self._index(vrs)
+        self._before_get(index)
+        return [bool(v) for v in self.r[index]]
 
     def set_boolean(self, vrs, values):
         self.r[vrs] = [1.0 if v else 0.0 for v in values]
@@ -171,8 +173,9 @@ class VectorSlave(Fmi2Slave):
         self.before_get(index)
 
     def before_get(self, index) -> None:
-        """Hook: refresh the outputs about to be read, ``self.r[index]`` (a slice or a list
-        of value references), that depend on inputs or are computed on demand."""
+        """Hook: refresh the outputs about to be read, ``self.r[index]`` (a slice or an
+        array of value references, see :meth:`_index`), that depend on inputs or are
+        computed on demand."""
 
     def after_set(self) -> None:
         """Hook: inputs or parameters changed."""
