@@ -276,24 +276,27 @@ class Master:
         self._transfers = [(s._get, s.component, s.vrs, s.n, s.buf, d._set, d.component, d.vrs, d.n, d.buf, 8 * d.n,
                             s.name, d.name) for s, d in self._link_list]
 
+    def _failed(self, call: str, comp: str) -> CosimError:
+        return CosimError(f"{comp}: {call} failed at t = {self.time:g} s{self._last_messages(comp)}")
+
     def exchange(self) -> None:
         """Propagate connected values at the current communication point."""
         memmove = ctypes.memmove
         if self.ordering == "gauss-seidel":
             for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
                 if get(sc, svr, sn, sbuf) > 1:
-                    raise CosimError(f"{sname}: fmi2GetReal failed at t = {self.time:g} s{self._last_messages(sname)}")
+                    raise self._failed("fmi2GetReal", sname)
                 memmove(dbuf, sbuf, nbytes)
                 if put(dc, dvr, dn, dbuf) > 1:
-                    raise CosimError(f"{dname}: fmi2SetReal failed at t = {self.time:g} s{self._last_messages(dname)}")
+                    raise self._failed("fmi2SetReal", dname)
         else:  # every source is read before any destination is written
             for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
                 if get(sc, svr, sn, sbuf) > 1:
-                    raise CosimError(f"{sname}: fmi2GetReal failed at t = {self.time:g} s{self._last_messages(sname)}")
+                    raise self._failed("fmi2GetReal", sname)
             for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
                 memmove(dbuf, sbuf, nbytes)
                 if put(dc, dvr, dn, dbuf) > 1:
-                    raise CosimError(f"{dname}: fmi2SetReal failed at t = {self.time:g} s{self._last_messages(dname)}")
+                    raise self._failed("fmi2SetReal", dname)
         for port in self._watch_only:
             port.get()
 
