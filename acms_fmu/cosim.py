@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .output import Progress
+from .params import ACMSParams
 from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 from .ssp import COMPONENTS, System, closed_loop_connections, read_ssp, write_ssp
@@ -357,7 +358,8 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
             bar.update(m.time - system.start_time)
         bar.close()
         wall = time.perf_counter() - wall
-    t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", 15.0))
+    # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
+    t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
     metrics = compute_metrics(rec.table(), transient, step, t_max, wall, stop - system.start_time)
     return rec, {"scenario": system.name, "mode": f"fmu-{ordering}", **metrics}
 
