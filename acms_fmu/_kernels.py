@@ -1019,7 +1019,8 @@ def _index(cols, k, j):
 @njit(cache=True)
 def nnls(A, b):
     """min |A x - b| subject to x >= 0 (Lawson & Hanson, "Solving Least Squares Problems",
-    1974, ch. 23, algorithm NNLS). Returns x."""
+    1974, ch. 23, algorithm NNLS). The columns of A should be of comparable scale (rank
+    decisions use a relative 1e-12 cut-off). Returns x."""
     m, n = A.shape
     x = np.zeros(n)
     passive = np.zeros(n, dtype=np.bool_)
@@ -1079,7 +1080,9 @@ def bvls(A, b, lo, hi):
     Starts with every variable at its lower bound. Each pass frees the bound variable whose
     gradient most wants it inside, solves the free set exactly and, where that solution
     crosses bounds, steps back to the first bound crossed and binds that variable. Ends
-    when the Kuhn-Tucker conditions hold. Returns x.
+    when the Kuhn-Tucker conditions hold. The bounds must be finite (it starts on them) and
+    the columns of A of comparable scale (rank decisions use a relative 1e-12 cut-off).
+    Returns x.
     """
     m, n = A.shape
     x = lo.copy()
@@ -1088,11 +1091,7 @@ def bvls(A, b, lo, hi):
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x) over the box, in its own units
     a_max = np.abs(A).max()
-    x_max = 0.0  # over the finite bounds
-    for j in range(n):
-        for v in (lo[j], hi[j]):
-            if math.isfinite(v):
-                x_max = max(x_max, abs(v))
+    x_max = max(np.abs(lo).max(), np.abs(hi).max())
     tol = 10.0 * _EPS * max(m, n) * a_max * (np.abs(b).max() + a_max * x_max)
     for _ in range(4 * n + 10):
         w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
