@@ -4,10 +4,12 @@
 
 Prints the real-time factor of: the plant FMU alone stepped by fmpy at 0.01 s with held
 inputs; the three-FMU closed loop (helix) under the fmpy master; the same closed loop in
-process; and the warm instantiation time of each FMU (extract + instantiate + initialize,
-in a fresh process whose numba cache is warm). The four runs go round by round and each
-figure is the best of --repeat rounds, with the range of the runs beside it: on this
-shared 2-core machine the same run varies by a factor of up to 1.5 from minute to minute.
+process. The four runs go round by round and each figure is the best of --repeat rounds,
+with the range of the runs beside it: on this shared 2-core machine the same run varies by
+a factor of up to 1.7 from minute to minute. Then: where a step of the Gauss-Seidel loop
+goes, per FMI call; the compiled thrust allocation when the rotors saturate; and the warm
+instantiation time of each FMU (extract + instantiate + initialize, in a fresh process
+whose numba cache is warm).
 """
 from __future__ import annotations
 
@@ -64,6 +66,60 @@ def warm_instantiation(fmu: Path) -> float:
     return float(r.stdout.strip().splitlines()[-1])
 
 
+def step_breakdown(system, step: float, steps: int, skip: int = 300) -> list[tuple[str, float]]:
+    """Median time (us) of each FMI call of a Gauss-Seidel step, over the steps after the
+    first ``skip`` (the helix's saturated start). A transfer's get includes what the
+    source computes on demand (the controller's command)."""
+    import numpy as np
+    from acms_fmu.cosim import Master
+
+    clock = time.perf_counter
+    with Master(system, step) as m:
+        names = [f"get {s.name} -> {d.name}" for s, d in m._link_list] + \
+                [f"set {s.name} -> {d.name}" for s, d in m._link_list] + [f"doStep {n}" for n, _, _ in m._steppers]
+        t = np.empty((steps, len(names)))
+        for k in range(steps):
+            row = t[k]
+            for i, (src, dst) in enumerate(m._link_list):
+                t0 = clock()
+                src.get()
+                t1 = clock()
+                dst.copy_from(src)
+                dst.push()
+                row[i], row[len(m._link_list) + i] = t1 - t0, clock() - t1
+            for i, (name, do_step, component) in enumerate(m._steppers):
+                t0 = clock()
+                if do_step(component, m.time, m.step, 1) != 0:
+                    raise RuntimeError(f"{name}: doStep refused at t = {m.time}")
+                row[2 * len(m._link_list) + i] = clock() - t0
+            m.time += m.step
+    return list(zip(names, 1e6 * np.median(t[skip:], axis=0)))
+
+
+def saturated_allocation_us(count: int = 2000) -> tuple[float, float]:
+    """Median and maximum time (us) of one compiled thrust allocation on random wrenches
+    the rotors cannot deliver (the bounded least-squares path)."""
+    import numpy as np
+    from acms_fmu._kernels import allocate_thrusts
+    from acms_fmu.allocation import RotorAllocator
+    from acms_fmu.params import ACMSParams
+
+    r = RotorAllocator(ACMSParams())
+    rng = np.random.default_rng(0)
+    args = (r.A, r.pinv, r.null, r.weighted_A, r.weights, r.t_max)
+    times = []
+    while len(times) < count:
+        w = rng.normal(size=6) * 20
+        w[2] += 40
+        t0 = time.perf_counter()
+        _, feasible, _ = allocate_thrusts(w, *args)
+        dt = time.perf_counter() - t0
+        if not feasible:
+            times.append(dt)
+    times = 1e6 * np.array(times[10:])  # the first calls load the compiled code
+    return float(np.median(times)), float(times.max())
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--fmus", default="fmus", help="directory of the built FMUs (default: %(default)s)")
@@ -104,6 +160,12 @@ def main(argv=None) -> int:
     print(f"  the same closed loop in process (acms simulate)    {best['in-process']:7.0f}                  "
           f"{spread('in-process')}")
     print(f"  FMU overhead on the closed loop: x{best['in-process'] / best['gs']:.2f}")
+    parts = step_breakdown(system, scenario.step, int(round(args.duration / scenario.step)))
+    print(f"per step of the Gauss-Seidel loop after the first 3 s, median us (sum {sum(v for _, v in parts):.0f})")
+    for name, v in parts:
+        print(f"  {name:<40} {v:6.1f}")
+    med, worst = saturated_allocation_us()
+    print(f"thrust allocation on wrenches the rotors cannot deliver: median {med:.1f} us, max {worst:.1f} us")
     print("warm instantiation in a fresh process (extract + instantiate + initialize), target < 2 s")
     for n in NAMES:
         print(f"  {n:<15} {warm_instantiation(fmus / f'{n}.fmu'):.2f} s")
