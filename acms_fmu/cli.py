@@ -127,9 +127,22 @@ def _bridge_options(args):
     return mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
 
 
+def _serve_until_interrupted(serve, close, summary) -> None:
+    """Run serve(stop_event) until it returns or Ctrl-C, then close and print summary()."""
+    import threading
+
+    stop = threading.Event()
+    try:
+        serve(stop)
+    except KeyboardInterrupt:
+        stop.set()
+    finally:
+        close()
+        print(summary())
+
+
 def _cmd_bridge_px4(args) -> int:
     import logging
-    import threading
 
     from bridge.px4 import PX4Bridge
 
@@ -142,21 +155,14 @@ def _cmd_bridge_px4(args) -> int:
         initial = load_scenario(args.scenario_start).initial_xi
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
                   reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial)
-    stop = threading.Event()
-    try:
-        b.serve(stop)
-    except KeyboardInterrupt:
-        stop.set()
-    finally:
-        b.close()
-        print(f"steps {b.stats.steps}, actuator messages {b.stats.actuator_messages}, "
-              f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}")
+    _serve_until_interrupted(b.serve, b.close, lambda: (
+        f"steps {b.stats.steps}, actuator messages {b.stats.actuator_messages}, "
+        f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}"))
     return 0
 
 
 def _cmd_bridge_gcs(args) -> int:
     import logging
-    import threading
 
     from bridge.gcs import GCSLink
 
@@ -167,15 +173,9 @@ def _cmd_bridge_gcs(args) -> int:
     link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
                    setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
     print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
-    stop = threading.Event()
-    try:
-        link.run(stop, args.duration)
-    except KeyboardInterrupt:
-        stop.set()
-    finally:
-        link.close()
-        print(f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
-              f"bad data {link.stats.bad_data}")
+    _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (
+        f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
+        f"bad data {link.stats.bad_data}"))
     return 0
 
 
