@@ -158,7 +158,7 @@ class ACMSPlant(VectorSlave):
         lo, hi = self.dynamic_outputs
         if isinstance(index, slice):
             wanted = index.start < hi and index.stop > lo
-        else:  # a list of references; a master asks with the same few every step
+        else:  # an array of references (see VectorSlave._index); the same few every step
             known = self._wants.get(id(index))
             if known is not None and known[0] is index:
                 wanted = known[1]
