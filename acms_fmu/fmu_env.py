@@ -1,8 +1,8 @@
-"""What a non-Python FMI tool needs in its environment to run these (pythonfmu) FMUs.
+"""An explicit environment for a non-Python FMI tool that runs these (pythonfmu) FMUs.
 
-The FMUs' binaries do not link libpython: inside a Python host they reuse the running
-interpreter; a plain C host must preload libpython and point PYTHONHOME and PYTHONPATH
-at an installation that has numpy, scipy and numba.
+The FMUs find the Python that built them by themselves (``fmu/bootstrap.py``). This is
+the fallback for pointing a host at another installation: preload its libpython and
+set PYTHONHOME and PYTHONPATH to an installation that has numpy, scipy and numba.
 """
 from __future__ import annotations
 

@@ -311,7 +311,7 @@ def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
     assert not old.exists() and recent.exists() and foreign.exists()
     staged = [d for d in cache.iterdir() if d not in (recent, foreign)]
-    assert len(staged) == 1 and (staged[0] / "acms_fmu" / "__init__.py").is_file()
+    assert len(staged) == 1 and (staged[0] / f"acms_fmu_{staged[0].name}" / "__init__.py").is_file()
 
 
 def test_watched_variables_follow_every_exchange(fmus):
@@ -325,3 +325,24 @@ def test_watched_variables_follow_every_exchange(fmus):
             m.do_step()
         with pytest.raises(ValueError, match="already watched"):
             m.watch("plant", ["xi[1]"])
+
+
+def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, tmp_path):
+    import shutil
+    import zipfile
+    from acms_fmu.fmu import bootstrap
+    from acms_fmu.fmu.build import PACKAGE_DIR, source_hash
+    digest = source_hash()
+    package = bootstrap.bundle_package(digest)
+    with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
+        bundled = sorted(n.split(f"resources/{package}/", 1)[1] for n in z.namelist()
+                         if n.startswith(f"resources/{package}/"))
+    assert bundled == sorted(bootstrap.RUNTIME_FILES)
+    assert not {"cli.py", "cosim.py", "report.py", "fmu/build.py", "ssp.py"} & set(bundled)
+    copy = tmp_path / "acms_fmu"
+    shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / "cli.py").write_text("# not part of the runtime\n")
+    assert bootstrap.runtime_hash(copy) == digest
+    with open(copy / "params.py", "a") as f:
+        f.write("# part of the runtime\n")
+    assert bootstrap.runtime_hash(copy) != digest

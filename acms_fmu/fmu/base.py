@@ -17,7 +17,9 @@ from __future__ import annotations
 import io
 import math
 import sys
+import time
 import traceback
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -72,6 +74,10 @@ class VectorSlave(Fmi2Slave):
         self.time = 0.0
         self.in_init = False  # in Initialization Mode
         self.stale = True  # parameters changed since the last initialize()
+        # which Python and which sources run this FMU (set by the FMU's entry script)
+        report = getattr(type(self), "startup_report", None)
+        if report:
+            self.log(report, Fmi2Status.ok)
 
     # --- registration ----------------------------------------------------------------
     def _register(self, cls, name: str, start, causality: str, variability: str | None, unit: str | None,
@@ -221,6 +227,23 @@ class VectorSlave(Fmi2Slave):
             return False
         self.time = current_time + step_size
         return True
+
+    def load_compiled(self, warm_up, what: str) -> None:
+        """Run ``warm_up`` (which loads compiled code) and log how long it took: on the
+        first use of these sources on a machine numba compiles the kernels (seconds),
+        afterwards it loads them from its cache (``__pycache__`` of the staged bundle)."""
+        from .. import _kernels
+
+        cache = Path(_kernels.__file__).parent / "__pycache__"
+        cold = not any(cache.glob("_kernels.*.nbi"))
+        if cold:
+            self.log(f"{self.instance_name}: compiling {what} for this machine (once per source version; "
+                     f"cached in {cache})", Fmi2Status.ok)
+        t0 = time.perf_counter()
+        warm_up()
+        elapsed = time.perf_counter() - t0
+        verb = "compiled" if cold or elapsed > 1.0 else "loaded"
+        self.log(f"{self.instance_name}: {what} {verb} in {elapsed:.1f} s", Fmi2Status.ok)
 
     # subclasses
     def initialize(self) -> None:

@@ -5,33 +5,37 @@ pythonfmu builds each FMU; this module then rewrites it:
 - modelDescription.xml gets units (``unit=`` plus ``UnitDefinitions``), a GUID derived
   from the sources, and no build timestamp;
 - ``model.png`` and ``documentation/index.html`` are added;
+- the Linux binary gets libpython as a dependency, with the build's library directory
+  as its search path (patchelf), so that a C host can load it;
 - the archive is written with sorted entries and fixed timestamps, so the same sources
   give byte-identical FMUs.
 
-Each FMU bundles the ``acms_fmu`` package (``resources/acms_fmu_bundle``). Its entry
-script uses an ``acms_fmu`` already imported in the host process if there is one, and
-otherwise stages the bundle once per source hash under ``$ACMS_FMU_CACHE`` (default
-``~/.cache/acms-fmu``), so that numba's compiled-code cache survives fresh extractions of
-the FMU; bundles of other source versions unused for 30 days are removed when an FMU
-stages or uses its own. The host's Python must provide numpy, scipy and numba (pythonfmu FMUs never
-bundle third-party packages).
+Each FMU bundles the runtime part of ``acms_fmu`` (``bootstrap.RUNTIME_FILES``) as the
+package ``acms_fmu_<digest>`` in its resources, with ``bootstrap.py`` (as
+``acms_fmu_bootstrap_<digest>.py``) and ``python_env.json``, the build's Python. The
+entry script runs the bootstrap (see its docstring: how the FMU finds a Python in any
+host, stages the bundle so that numba's cache outlives the extraction, and refuses a
+host that lacks numpy, scipy or numba) and imports the slave from the bundle.
 """
 from __future__ import annotations
 
-import hashlib
 import html
 import io
 import math
 import shutil
+import subprocess
+import sys
+import sysconfig
 import tempfile
 import uuid
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import bootstrap
+
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
-_CLASSES = {"ACMSPlant": "acms_fmu.fmu.plant", "ACMSController": "acms_fmu.fmu.controller",
-            "ACMSReference": "acms_fmu.fmu.reference"}
+_CLASSES = {"ACMSPlant": "fmu.plant", "ACMSController": "fmu.controller", "ACMSReference": "fmu.reference"}
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 
@@ -47,76 +51,26 @@ UNIT_DEFINITIONS = {
     "N/m": ({"kg": 1, "s": -2}, 1.0), "N.s/m": ({"kg": 1, "s": -1}, 1.0),
 }
 
-ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit)."""
-import os
-import shutil
-import string
-import sys
-import time
-from pathlib import Path
+ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit).
 
-UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are removed
+pythonfmu imports this module and then runs it once more for its classes: every line is
+cheap the second time."""
+import importlib
 
-
-def _prune(cache, current):
-    """Remove other versions' bundles (a few MB each) not used for UNUSED_DAYS."""
-    cutoff = time.time() - UNUSED_DAYS * 86400
-    for d in cache.iterdir():
-        stem = d.name.split(".")[0]  # a digest, or a digest.tmpPID left by an interrupted staging
-        ours = len(stem) == 16 and set(stem) <= set(string.hexdigits) and d.is_dir()
-        if ours and d.name != current and d.stat().st_mtime < cutoff:
-            shutil.rmtree(d, ignore_errors=True)
-
-
-def _acms_fmu():
-    """The acms_fmu package: the host's if already imported, else this FMU's bundle,
-    staged once per source hash so that numba's cache outlives the FMU's extraction."""
-    if "acms_fmu" in sys.modules:
-        return
-    bundle = Path(__file__).resolve().parent / "acms_fmu_bundle"
-    digest = (bundle / "SOURCE_HASH").read_text().strip()
-    cache = Path(os.environ.get("ACMS_FMU_CACHE", Path.home() / ".cache" / "acms-fmu"))
-    root = cache / digest
-    try:
-        if not (root / "acms_fmu" / "__init__.py").is_file():
-            tmp = cache / f"{{digest}}.tmp{{os.getpid()}}"
-            shutil.rmtree(tmp, ignore_errors=True)
-            shutil.copytree(bundle / "acms_fmu", tmp / "acms_fmu")
-            try:
-                tmp.rename(root)
-            except OSError:  # another process staged it first
-                shutil.rmtree(tmp, ignore_errors=True)
-    except OSError:
-        root = bundle  # read-only home: import in place (numba then compiles per extraction)
-    try:
-        os.utime(root)  # marks it used
-        _prune(cache, digest)
-    except OSError:
-        pass  # a shared, read-only cache: it is not ours to tidy
-    sys.path.insert(0, str(root))
-
-
+_boot = importlib.import_module("acms_fmu_bootstrap_{digest}")
+_package, _report = _boot.start(__file__, "{name}", "{digest}")
+{name} = importlib.import_module(_package + ".{module}").{name}
+{name}.startup_report = _report
 # pythonfmu 0.7 releases a borrowed reference to this module's dict once per instantiation
 # (Py_DECREF after PyModule_GetDict in findClass); each slave instance takes one back
 # (VectorSlave.__init__) and this cushion covers the moment before it does.
 _PINS = [globals() for _ in range(8)]
-_acms_fmu()
-from {module} import {name}  # noqa: E402,F401
 '''
 
 
-def source_files() -> list[Path]:
-    """The package files an FMU bundles (Python sources and scenario files)."""
-    files = [p for p in PACKAGE_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts
-             and p.suffix in (".py", ".toml")]
-    return sorted(files, key=lambda p: p.relative_to(PACKAGE_DIR).as_posix())
-
-
 def source_hash() -> str:
-    h = hashlib.sha256()
-    for p in source_files():
-        h.update(p.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
+    """16 hex digits over the files an FMU bundles: the same runtime, the same hash."""
+    return bootstrap.runtime_hash(PACKAGE_DIR)
 
 
 def build_fmu(name: str, dest: Path, digest: str | None = None) -> Path:
@@ -129,25 +83,53 @@ def build_fmu(name: str, dest: Path, digest: str | None = None) -> Path:
     with tempfile.TemporaryDirectory(prefix="acms_fmu_build_") as tmp:
         tmp = Path(tmp)
         script = tmp / f"{name}.py"
-        script.write_text(ENTRY.format(name=name, module=_CLASSES[name]))
-        bundle = tmp / "acms_fmu_bundle"
-        for p in source_files():
-            target = bundle / "acms_fmu" / p.relative_to(PACKAGE_DIR)
+        script.write_text(ENTRY.format(name=name, module=_CLASSES[name], digest=digest))
+        package = tmp / bootstrap.bundle_package(digest)
+        for rel in bootstrap.RUNTIME_FILES:
+            target = package / rel
             target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(p, target)
-        (bundle / "SOURCE_HASH").write_text(digest + "\n")
+            shutil.copyfile(PACKAGE_DIR / rel, target)
+        boot = tmp / f"acms_fmu_bootstrap_{digest}.py"
+        shutil.copyfile(PACKAGE_DIR / "fmu" / "bootstrap.py", boot)
+        env = tmp / bootstrap.PYTHON_ENV_FILE
+        env.write_text(bootstrap.format_record(bootstrap.record_build_python()))
         slave = _slave(name)
         doc = tmp / "documentation"
         doc.mkdir()
         (doc / "index.html").write_text(documentation_html(name, slave, digest))
         try:
-            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw", project_files=[bundle], documentation_folder=doc,
-                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw", project_files=[package, boot, env],
+                                       documentation_folder=doc, canGetAndSetFMUstate=True,
+                                       canSerializeFMUstate=True)
             out = dest / f"{name}.fmu"
             _repackage(Path(raw), out, slave, name, digest)
         finally:
             forget_import_paths(tmp, [name])
     return out
+
+
+def link_libpython(binary: bytes) -> bytes:
+    """The Linux FMU binary with libpython as a dependency (DT_NEEDED, the build's
+    ``INSTSONAME``) and the build's library directory as its RUNPATH: pythonfmu's binary
+    leaves the Python C API unresolved, which only a Python host provides. A machine
+    without that directory finds libpython by the usual search (ld.so.cache)."""
+    soname = sysconfig.get_config_var("INSTSONAME") or f"libpython{sys.version_info.major}.{sys.version_info.minor}.so.1.0"
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    with tempfile.TemporaryDirectory(prefix="acms_fmu_elf_") as tmp:
+        so = Path(tmp) / "binary.so"
+        so.write_bytes(binary)
+        subprocess.run([_patchelf(), "--add-needed", soname, "--set-rpath", libdir, str(so)],
+                       check=True, capture_output=True, text=True)
+        return so.read_bytes()
+
+
+def _patchelf() -> str:
+    """The patchelf program: the PyPI wheel's, beside this Python, or one on PATH."""
+    beside = Path(sys.executable).parent / "patchelf"
+    found = str(beside) if beside.exists() else shutil.which("patchelf")
+    if not found:
+        raise RuntimeError("patchelf not found: pip install patchelf (a dependency of acms-fmu on Linux)")
+    return found
 
 
 def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
@@ -168,7 +150,7 @@ def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
 
 def _slave(name: str):
     import importlib
-    cls = getattr(importlib.import_module(_CLASSES[name]), name)
+    cls = getattr(importlib.import_module(f"acms_fmu.{_CLASSES[name]}"), name)
     return cls(instance_name="build")
 
 
@@ -176,6 +158,8 @@ def _repackage(raw: Path, out: Path, slave, name: str, digest: str) -> None:
     with zipfile.ZipFile(raw) as z:
         entries = {i.filename: z.read(i.filename) for i in z.infolist() if not i.is_dir()}
     entries["modelDescription.xml"] = _model_description(entries["modelDescription.xml"], slave, name, digest)
+    linux = f"binaries/linux64/{name}.so"
+    entries[linux] = link_libpython(entries[linux])
     entries["model.png"] = model_png(name)
     tmp = out.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -231,10 +215,15 @@ parameters are refused at initialization (logged by name, every step then fails)
 non-finite or out-of-range input is refused (fmi2Discard) and leaves the state as it was. FMU state
 can be saved, restored and serialized.</p>
 <h2>Running it</h2>
-<p>The FMU runs Python: the host process must find a CPython 3.11 with numpy, scipy and numba.
-Python hosts (fmpy, libcosimpy, ecospy) reuse their interpreter. Other tools need, for example on
-Linux: <code>LD_PRELOAD=/path/to/libpython3.11.so PYTHONHOME=/path/to/prefix
-PYTHONPATH=/path/to/site-packages</code>; <code>acms fmu-env</code> prints these for an installation.</p>
+<p>The FMU runs Python (CPython 3.11 with numpy, scipy and numba). Python hosts (fmpy,
+libcosimpy, ecospy) reuse their interpreter. Other tools on Linux need nothing set on the
+machine that built the FMU: the binary is linked to that Python's libpython and the FMU
+finds its standard library and site-packages (recorded in
+<code>resources/python_env.txt</code>). Elsewhere it needs a shared libpython3.11 and
+those packages; a missing package makes fmi2Instantiate return NULL with a log line that
+names it. The FMI log says which Python and which sources run the FMU. On Windows, put
+the directory of a CPython 3.11 x64 (python3.dll) on PATH. <code>acms fmu-env</code>
+prints an explicit environment (LD_PRELOAD, PYTHONHOME, PYTHONPATH) as a fallback.</p>
 <h2>Variables</h2>
 <table><tr><th>name</th><th>causality</th><th>variability</th><th>unit</th><th>start</th><th>description</th></tr>
 {chr(10).join(rows)}

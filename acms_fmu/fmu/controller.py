@@ -68,7 +68,7 @@ class ACMSController(VectorSlave):
         gains = ControllerGains(bandwidth=tuple(self.r[self.vr_bw].tolist()),
                                 delta_max=tuple(self.r[self.vr_dmax].tolist()), adaptation=bool(self.r[self.vr_adapt]))
         self.ctrl = AdaptiveSlidingModeController(nominal, gains, TENDON_RULES[rule])
-        self.ctrl.warm_up()  # the compiled command loads here, not in the first step
+        self.load_compiled(self.ctrl.warm_up, "the controller's kernels")  # here, not in the first step
         self.dirty = True
         self._refresh()
 

@@ -112,7 +112,7 @@ class ACMSPlant(VectorSlave):
             if not np.isfinite(v).all():
                 raise ParameterError(f"{name} = {v.tolist()} is invalid: must be finite")
         self._build(params, xi0, xid0, settings)
-        self.plant.warm_up()  # the integrator loads here, not in the first doStep
+        self.load_compiled(self.plant.warm_up, "the model's kernels")  # here, not in the first doStep
         problem = self._check_inputs()
         if problem:
             raise ParameterError(f"start values of the inputs: {problem}")

@@ -1,0 +1,109 @@
+"""The package as a user installs it: ``pip install .`` (not editable) into a fresh virtual
+environment, used from a directory outside the source tree.
+
+The installed copy carries one changed comment in a runtime module, so that its FMUs'
+bundled sources differ from this checkout's: an FMU built there and loaded in this
+checkout's Python (which has its own acms_fmu imported) must run its own bundle.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from acms_fmu.fmu.build import source_hash
+
+REPO = Path(__file__).resolve().parents[1]
+MARK = "\n# built by tests/test_packaging.py: the installed sources differ from the checkout's\n"
+
+
+def clean_env(**extra) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    return env | extra
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """(the fresh environment's bin directory, a working directory outside the tree, the cache)."""
+    root = tmp_path_factory.mktemp("fresh")
+    src = root / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv*", "out", "fmus", "docs", "tests", "benchmarks", "examples", "build", "*.egg-info",
+        "__pycache__", ".pytest_cache", ".hypothesis"))
+    with open(src / "acms_fmu" / "params.py", "a") as f:
+        f.write(MARK)
+    venv = root / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
+    r = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
+                        str(src)], capture_output=True, text=True, timeout=900, env=clean_env())
+    assert r.returncode == 0, r.stdout + r.stderr
+    shutil.rmtree(src)  # nothing can come from the sources any more
+    work = root / "work"
+    work.mkdir()
+    return venv / "bin", work, root / "cache"
+
+
+def test_the_wheel_holds_every_subpackage(installed):
+    bin_dir, work, _ = installed
+    probe = ("import json, acms_fmu, acms_fmu.fmu.build, acms_fmu.fmu.bootstrap, bridge.px4, bridge.gcs, pathlib; "
+             "print(json.dumps([acms_fmu.__file__, sorted(p.name for p in "
+             "pathlib.Path(acms_fmu.__file__).parent.joinpath('scenarios').glob('*.toml'))]))")
+    r = subprocess.run([str(bin_dir / "python"), "-c", probe], cwd=work, capture_output=True, text=True,
+                       timeout=120, env=clean_env())
+    assert r.returncode == 0, r.stderr
+    where, scenarios = json.loads(r.stdout)
+    assert "site-packages" in where and str(REPO) not in where
+    assert scenarios == ["helix.toml", "infinity.toml"]
+
+
+def test_acms_builds_the_fmus_and_flies_the_helix_outside_the_tree(installed):
+    bin_dir, work, cache = installed
+    env = clean_env(ACMS_FMU_CACHE=str(cache))
+    r = subprocess.run([str(bin_dir / "acms"), "build-fmus", "--out", "fmus"], cwd=work, capture_output=True,
+                       text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert {p.name for p in (work / "fmus").iterdir()} >= {"ACMSPlant.fmu", "ACMSController.fmu",
+                                                          "ACMSReference.fmu", "ACMS.ssp"}
+    r = subprocess.run([str(bin_dir / "acms"), "cosim", "helix", "--fmus", "fmus", "--duration", "1",
+                        "--out", "out"], cwd=work, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    metrics = json.loads((work / "out" / "metrics.json").read_text())
+    assert metrics  # the run wrote its results
+
+
+def test_an_fmu_built_there_runs_its_own_bundle_beside_this_checkouts_acms_fmu(installed):
+    bin_dir, work, cache = installed
+    fmu = work / "fmus" / "ACMSReference.fmu"
+    if not fmu.exists():
+        r = subprocess.run([str(bin_dir / "acms"), "build-fmus", "--out", "fmus"], cwd=work, capture_output=True,
+                           text=True, timeout=300, env=clean_env(ACMS_FMU_CACHE=str(cache)))
+        assert r.returncode == 0, r.stderr
+    # this checkout's Python, with this checkout's acms_fmu imported, hosts the FMU
+    probe = f"""
+import json, sys
+import acms_fmu
+from acms_fmu.cosim import Master
+from acms_fmu.ssp import System
+m = Master(System({{"ref": {str(fmu)!r}}}, [], {{}}, 0.0, 1.0, "probe"), 0.01)
+for _ in range(10):
+    m.do_step()
+out = m.port("ref", ["xi_d[1]", "xi_d[3]"]).array().tolist()
+m.close()
+print(json.dumps({{"log": m.messages, "out": out, "host": acms_fmu.__file__,
+                  "bundles": [k for k in sys.modules if k.startswith("acms_fmu_") and "." not in k and "bootstrap" not in k]}}))
+"""
+    r = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       env=clean_env(ACMS_FMU_CACHE=str(cache)))
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.splitlines()[-1])
+    ours = source_hash()
+    theirs = [b.removeprefix("acms_fmu_") for b in result["bundles"]]
+    assert len(theirs) == 1 and theirs[0] != ours, result
+    assert str(REPO) in result["host"]
+    assert any(f"sources {theirs[0]}: this FMU's bundle" in line for line in result["log"]), result["log"]
+    assert all(x == x for x in result["out"])  # finite reference outputs from the bundle's code
