@@ -33,6 +33,7 @@ bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_cosim.py
 	$(BIN)/python benchmarks/bench_bridge.py
+	$(BIN)/python benchmarks/bench_startup.py --fmus fmus
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -452,10 +452,12 @@ def _to_xi_rows(R, Q, v, out):
     out[7] = v[7]
 
 
+# _local_terms' mode is passed as np.int64(...), not a bare constant: numba would compile
+# one specialization per literal mode (seconds each on a cold cache) instead of one.
 @njit(cache=True)
 def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
     """B (eq. 19), C xi_dot (eq. 26), G (eq. 25, incl. elastic term) and U (eq. 20)."""
-    M, h, G, first, _, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, 0, xid)
+    M, h, G, first, _, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, np.int64(0), xid)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
     for i in range(8):
@@ -497,7 +499,7 @@ def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
 @njit(cache=True)
 def coriolis_matrix(xi, xid, sig, mass, it, ia, Iq, sc):
     """C(xi, xi_dot) with B_dot - 2C skew-symmetric (Kane factorization of eq. 26)."""
-    _, _, _, _, C, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, 1, xid)
+    _, _, _, _, C, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, np.int64(1), xid)
     out = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
@@ -649,7 +651,7 @@ def model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc):
     Uses B = W^T M_b W and C = W^T C_half without forming either in xi coordinates, and
     C_half xr_dot without forming C_half.
     """
-    M, _, G, _, _, cv, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, 2, xr_dot)
+    M, _, G, _, _, cv, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, np.int64(2), xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
     for i in range(3):
@@ -1038,7 +1040,7 @@ def nnls(A, b):
             break
         passive[j_new] = True
         for it in range(n + 1):
-            k = 0
+            k = np.int64(0)  # not a literal: one compiled _lstsq_columns, not two
             for j in range(n):
                 if passive[j]:
                     cols[k] = j
@@ -1104,7 +1106,7 @@ def bvls(A, b, lo, hi):
         came_from = state[j_new]
         state[j_new] = 0
         for it in range(n + 1):
-            k = 0
+            k = np.int64(0)  # not a literal: one compiled _lstsq_columns, not two
             rhs = b.copy()
             for j in range(n):
                 if state[j] == 0:

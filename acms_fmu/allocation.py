@@ -65,10 +65,12 @@ class RotorAllocator:
             raise ParameterError(f"rotors: the {self.n}-rotor layout (cant_deg = {params.rotors.cant_deg}) "
                                  "is not fully actuated (allocation matrix rank < 6)")
         vt = np.linalg.svd(self.A)[2]
-        self.pinv = np.linalg.pinv(self.A)
+        # every matrix C-contiguous: the compiled allocator is then compiled for one layout
+        self.A = np.ascontiguousarray(self.A)
+        self.pinv = np.ascontiguousarray(np.linalg.pinv(self.A))
         self.null = np.ascontiguousarray(vt[6:].T)  # (n, n - 6), orthonormal columns
         self.weights = np.array([1, 1, 1, *(3 * [1.0 / params.rotors.radius])])
-        self.weighted_A = self.weights[:, None] * self.A
+        self.weighted_A = np.ascontiguousarray(self.weights[:, None] * self.A)
 
     def solve(self, wrench) -> RotorAllocationResult:
         w = np.ascontiguousarray(wrench, dtype=np.float64)
