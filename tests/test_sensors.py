@@ -7,7 +7,8 @@ from scipy.spatial.transform import Rotation
 from acms_fmu import ACMSModel, Plant
 from acms_fmu._kernels import plant_outputs
 from acms_fmu.params import ParameterError
-from acms_fmu.sensors import RateGate, SensorParams, SensorSuite, isa, pressure_altitude
+from acms_fmu.geomagnetic import earth_field
+from acms_fmu.sensors import NO_NOISE, RateGate, SensorNoise, SensorParams, SensorSuite, isa, pressure_altitude
 
 
 def outputs(plant):
@@ -35,8 +36,9 @@ def test_free_fall_reads_zero():
 def test_magnetometer_follows_heading(yaw_enu, heading):
     """Facing north (ENU yaw 90 deg) the body x axis reads the field's north component."""
     q = Rotation.from_euler("ZYX", [yaw_enu, 0, 0]).as_quat()[[3, 0, 1, 2]]
-    m = SensorSuite().magnetometer(q)
-    field = np.array(SensorParams().mag_field_ned_gauss)
+    suite = SensorSuite()
+    m = suite.magnetometer(q)
+    field = suite.mag_field_ned
     h = math.radians(heading)
     R_ned_frd = Rotation.from_euler("ZYX", [h, 0, 0]).as_matrix()  # independent: FRD heading in NED
     np.testing.assert_allclose(m, R_ned_frd.T @ field, atol=1e-12)
@@ -64,13 +66,68 @@ def test_barometer_and_gps_are_consistent_with_home():
 
 
 def test_noise_is_seeded_and_has_the_configured_size():
-    p = SensorParams(accel_noise=0.05, gyro_bias=(0.01, 0.0, 0.0), seed=7)
+    p = SensorParams(noise=SensorNoise(), gyro_bias=(0.01, 0.0, 0.0), seed=7)
     a, b = SensorSuite(p), SensorSuite(p)
     ra = np.array([a.accelerometer([0, 0, 9.8]) for _ in range(4000)])
     rb = np.array([b.accelerometer([0, 0, 9.8]) for _ in range(4000)])
     np.testing.assert_array_equal(ra, rb)
-    assert ra.std(axis=0) == pytest.approx([0.05] * 3, rel=0.05)
-    assert SensorSuite(p).gyroscope([0, 0, 0])[0] == 0.01
+    # Gazebo-classic's 0.00637 m/s^2/sqrt(Hz) sampled at 250 Hz: 0.1007 m/s^2 per sample
+    assert ra.std(axis=0) == pytest.approx([0.00637 * math.sqrt(250.0)] * 3, rel=0.05)
+    gyro = np.array([a.gyroscope([0, 0, 0]) for _ in range(4000)])
+    assert gyro.mean(axis=0) == pytest.approx([0.01, 0, 0], abs=0.002)
+    assert SensorSuite(SensorParams(gyro_bias=(0.01, 0.0, 0.0))).gyroscope([0, 0, 0])[0] == 0.01  # no noise
+    c = SensorSuite(SensorParams(noise=SensorNoise(), seed=8))
+    assert not np.array_equal(c.accelerometer([0, 0, 9.8]), SensorSuite(p).accelerometer([0, 0, 9.8]))
+
+
+def test_noise_scale_and_validation():
+    half = SensorNoise().scaled(0.5)
+    assert half.accel_density == pytest.approx(0.00637 / 2) and half.gps_velocity_ms[2] == pytest.approx(0.079)
+    assert SensorNoise().scaled(0.0) == NO_NOISE and NO_NOISE.is_off and not SensorNoise().is_off
+    assert SensorParams().noise.is_off  # plain sensor models are exact; the PX4 bridge turns noise on
+    with pytest.raises(ParameterError, match="noise scale"):
+        SensorNoise().scaled(-1.0)
+    with pytest.raises(ParameterError, match="sensors.noise.baro_hpa"):
+        SensorNoise(baro_hpa=float("nan"))
+
+
+@pytest.mark.parametrize("lat, lon", [(47.397742, 8.545594), (-33.8688, 151.2093), (64.1466, -21.9426)])
+def test_magnetometer_reads_the_world_magnetic_model_at_home(lat, lon):
+    """The NED field from declination, inclination and strength equals the model's own
+    north, east and down components; down is positive north of the magnetic equator."""
+    from wmm import wmm_calc
+
+    suite = SensorSuite(SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=100.0, magnetic_model_year=2026.5))
+    model = wmm_calc()
+    model.setup_env(lat, lon, 100.0, unit="m", msl=True)
+    model.setup_time(dyear=2026.5)
+    xyz = np.array([model.get_Bx()[0], model.get_By()[0], model.get_Bz()[0]]) * 1e-5  # nT -> gauss
+    np.testing.assert_allclose(suite.mag_field_ned, xyz, atol=1e-9)
+    assert np.sign(suite.mag_field_ned[2]) == np.sign(lat)
+    level_north = Rotation.from_euler("ZYX", [math.pi / 2, 0, 0]).as_quat()[[3, 0, 1, 2]]
+    np.testing.assert_allclose(suite.magnetometer(level_north), xyz, atol=1e-9)  # FRD facing north = NED
+
+
+def test_earth_field_at_px4s_default_home():
+    """Zurich: inclination about +63.5 deg, declination about +3.7 deg east, 0.48 gauss."""
+    f = earth_field(47.397742, 8.545594, 488.0, 2026.0)
+    assert f.inclination_deg == pytest.approx(63.5, abs=0.3)
+    assert f.declination_deg == pytest.approx(3.6, abs=0.4)
+    assert f.strength_gauss == pytest.approx(0.484, abs=0.005)
+    n, e, d = f.ned_gauss
+    assert math.degrees(math.atan2(e, n)) == pytest.approx(f.declination_deg)
+    assert math.hypot(n, e, d) == pytest.approx(f.strength_gauss)
+
+
+def test_gps_course_unknown_when_stationary():
+    noisy = SensorSuite(SensorParams(noise=SensorNoise()))
+    assert not noisy.gps([0, 0, 0], [0, 0, 0])["course_known"]  # velocity noise alone is no course
+    moving = noisy.gps([0, 0, 0], [0.0, 2.0, 0.0])  # 2 m/s north
+    assert moving["course_known"] and min(moving["course_deg"], 360 - moving["course_deg"]) < 10
+    exact = SensorSuite()
+    assert not exact.gps([0, 0, 0], [1e-9, 0, 0])["course_known"]  # below HIL_GPS's 1 cm/s
+    assert exact.gps([0, 0, 0], [0.05, 0, 0])["course_known"]
+    assert noisy.gps([0, 0, 0], [0, 0, 0])["eph_m"] == 0.2 and exact.gps([0, 0, 0], [0, 0, 0])["epv_m"] == 0.01
 
 
 def test_rate_gate():
