@@ -4,7 +4,7 @@ It connects to the bridge as PX4 does (TCP client, heartbeat), reads the vehicle
 after every HIL_SENSOR (the bridge's float32 DEBUG_VECT state vectors, which carry the
 arm; HIL_STATE_QUATERNION is quantized to 1 cm and 1 cm/s) and answers each step with
 HIL_ACTUATOR_CONTROLS: rotor controls through the inverse motor curve u = sqrt(T / T_max),
-tendon controls F / F_max on the bridge's tendon channels, armed. The helix of the paper
+tendon controls 2 F / F_max - 1 on the bridge's tendon channels, armed. The helix of the paper
 thus flies over MAVLink, bridge and FMU.
 """
 from __future__ import annotations
@@ -110,7 +110,7 @@ class MAVLinkAutopilot:
                 self.ctrl.adapt(out, self.step_s)
                 controls = np.zeros(16)
                 controls[: self.mapping.n_rotors] = [self.mapping.control_for_thrust(T) for T in out.thrusts]
-                controls[list(self.mapping.tendon_channels)] = np.clip(out.tensions / self.mapping.max_tension, 0, 1)
+                controls[list(self.mapping.tendon_channels)] = [self.mapping.control_for_tension(F) for F in out.tensions]
                 sock.sendall(self.mav.hil_actuator_controls_encode(t_us, controls.tolist(), ARMED, 1).pack(self.mav))
                 bar.update(t)
         finally:

@@ -1,10 +1,20 @@
-"""From PX4's normalized actuator controls to plant inputs.
+"""From PX4's normalized actuator outputs (HIL_ACTUATOR_CONTROLS) to plant inputs.
 
-Channels 0 .. n-1 drive the rotors through a motor curve T = T_max u^2 (u in [0, 1], the
-thrust model PX4's CA_ROTORn_CT describes); three configurable channels drive the tendons,
-F = F_max u. Everything is zero while the vehicle is disarmed (HIL_ACTUATOR_CONTROLS.mode
-without bit 128), and a NaN or out-of-range control counts as its nearest valid value
-(NaN as 0).
+What a channel carries is set by PX4's output function of that output
+(``PWM_MAIN_FUNCn`` in SITL); PX4's pwm_out_sim scales motors to [0, 1] and every other
+function to [-1, 1] (``src/modules/simulation/pwm_out_sim/PWMSim.cpp``).
+
+- Channels 0 .. n-1 (Motor1..n) drive the rotors through the motor curve T = T_max u^2,
+  u in [0, 1]. PX4 allocates thrust linearly and inverts this curve when the airframe
+  sets ``THR_MDL_FAC 1`` (``src/lib/mixer_module/functions/FunctionMotors.hpp``), so PX4's
+  normalized thrust command c arrives as u = sqrt(c) and the rotor gives T_max c.
+- Three configurable channels (Offboard Actuator Set 1-3, which MAV_CMD_DO_SET_ACTUATOR
+  drives) pull the tendons over PX4's full servo range: F = F_max (u + 1) / 2, so
+  u = -1 is a slack tendon, 0 half tension (three equal tensions do not bend the arm) and
+  +1 the maximum.
+
+Everything is zero while the vehicle is disarmed (mode without bit 128); a NaN control
+counts as 0 and an out-of-range one as its nearest valid value.
 """
 from __future__ import annotations
 
@@ -14,31 +24,36 @@ from dataclasses import dataclass
 import numpy as np
 
 ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls
 
 
 @dataclass(frozen=True)
 class ActuatorMapping:
     n_rotors: int = 8
     max_thrust: float = 15.0  # N at u = 1
-    max_tension: float = 50.0  # N at u = 1
+    max_tension: float = 50.0  # N at u = +1
     tendon_channels: tuple[int, int, int] = (8, 9, 10)
 
     def __post_init__(self):
         used = list(range(self.n_rotors)) + list(self.tendon_channels)
-        if len(set(used)) != len(used) or max(used) > 15 or min(used) < 0:
+        if len(set(used)) != len(used) or max(used) >= N_CONTROLS or min(used) < 0:
             raise ValueError(f"bridge mapping: tendon channels {self.tendon_channels} must be distinct, "
-                             f"in 0..15 and not among the rotor channels 0..{self.n_rotors - 1}")
+                             f"in 0..{N_CONTROLS - 1} and not among the rotor channels 0..{self.n_rotors - 1}")
 
     def apply(self, controls, mode: int) -> tuple[np.ndarray, np.ndarray]:
         """(thrusts (n,), tensions (3,)) in N for 16 controls and the message's mode."""
         if not mode & ARMED:
             return np.zeros(self.n_rotors), np.zeros(3)
-        u = np.array([0.0 if not math.isfinite(c) else c for c in controls[:16]], dtype=float)
-        u = np.clip(np.pad(u, (0, 16 - u.size)), 0.0, 1.0)
-        thrusts = self.max_thrust * u[: self.n_rotors] ** 2
-        tensions = self.max_tension * u[list(self.tendon_channels)]
+        u = np.array([0.0 if not math.isfinite(c) else c for c in controls[:N_CONTROLS]], dtype=float)
+        u = np.pad(u, (0, N_CONTROLS - u.size))
+        thrusts = self.max_thrust * np.clip(u[: self.n_rotors], 0.0, 1.0) ** 2
+        tensions = self.max_tension * (np.clip(u[list(self.tendon_channels)], -1.0, 1.0) + 1.0) / 2.0
         return thrusts, tensions
 
     def control_for_thrust(self, thrust: float) -> float:
-        """The normalized control giving this thrust (inverse motor curve)."""
+        """The motor control in [0, 1] giving this thrust in N (inverse motor curve)."""
         return math.sqrt(min(max(thrust / self.max_thrust, 0.0), 1.0))
+
+    def control_for_tension(self, tension: float) -> float:
+        """The tendon control in [-1, 1] giving this tension in N."""
+        return 2.0 * min(max(tension / self.max_tension, 0.0), 1.0) - 1.0
