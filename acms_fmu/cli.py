@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -146,7 +147,10 @@ def _cmd_bridge_px4(args) -> int:
 
     from bridge.px4 import PX4Bridge
 
+    from .sensors import SensorNoise
+
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    sensors = dataclasses.replace(sensors, noise=SensorNoise().scaled(args.sensor_noise))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     fmu = _plant_fmu(args.fmu)
     initial = None
@@ -154,9 +158,11 @@ def _cmd_bridge_px4(args) -> int:
         from .scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
-                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial)
+                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
+                  **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
     _serve_until_interrupted(b.serve, b.close, lambda: (
-        f"steps {b.stats.steps}, actuator messages {b.stats.actuator_messages}, "
+        f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
+        f"{b.stats.actuator_messages} ({b.stats.stale_actuator_messages} for steps already taken), "
         f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}"))
     return 0
 
@@ -305,6 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--home", default="47.397742,8.545594,488.0", help="home LAT,LON,ALT (deg, deg, m MSL; default: %(default)s)")
     q.add_argument("--scenario-start", metavar="SCENARIO",
                    help="start from a scenario's initial state (e.g. helix, with --no-ground)")
+    q.add_argument("--sensor-noise", type=float, default=1.0, metavar="SCALE",
+                   help="sensor noise times the realistic levels (Gazebo-classic's); 0 = off, which PX4 rejects as "
+                        "stale sensors (default: %(default)s)")
+    q.add_argument("--lockstep-timeout", type=float, metavar="S",
+                   help="seconds to wait for PX4's actuators before stepping with the held inputs (default: 0.1)")
     q.set_defaults(func=_cmd_bridge_px4)
     q = bsub.add_parser("gcs", help="ground-station / external-controller link on UDP (QGroundControl, MAVSDK)",
                         epilog="examples:\n  acms bridge gcs                       # QGroundControl on 14550\n"
@@ -321,8 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds after which a rotor setpoint falls back to zero thrust (default: %(default)s)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
     q.set_defaults(func=_cmd_bridge_gcs)
-    q = bsub.add_parser("airframe", help="PX4 airframe snippet (CA_ROTOR* geometry, output functions)",
-                        epilog="example:\n  acms bridge airframe --out 22000_acms_octa  # for ROMFS/.../init.d-posix/airframes",
+    q = bsub.add_parser("airframe", help="PX4 SITL airframe file (geometry, thrust curve, hover, output functions)",
+                        epilog="example:\n  acms bridge airframe --out 22001_none_acms_octa  # for ROMFS/.../init.d-posix/airframes",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     q.add_argument("--params", help="TOML parameter file (default: the defaults)")
     q.add_argument("--out", help="file to write (default: standard output)")

@@ -2,9 +2,10 @@
 
     python benchmarks/bench_bridge.py [--fmu fmus/ACMSPlant.fmu] [--steps 3000]
 
-A PX4 stand-in sends one HIL_ACTUATOR_CONTROLS per HIL_SENSOR, as PX4 does; the bridge
-steps the plant FMU by 4 ms per message. Prints round trips per second (target >= 1000,
-four times PX4's 250 Hz) and the latency of a round trip (median, 99th percentile).
+A PX4 stand-in sends one HIL_ACTUATOR_CONTROLS per HIL_SENSOR, stamped with that sensor's
+time as PX4 does; the bridge steps the plant FMU by 4 ms per message with its default,
+realistic sensor noise on. Prints round trips per second (target >= 1000, four times PX4's
+250 Hz) and the latency of a round trip (median, 99th percentile).
 """
 from __future__ import annotations
 
@@ -48,32 +49,39 @@ def main(argv=None) -> int:
                     return m
             queue.extend(mav.parse_buffer(sock.recv(65536)) or [])
 
-    next_sensor()
-    u = hover_control(b.params, b.mapping)
-    msg = mav.hil_actuator_controls_encode(0, [u] * 8 + [0.0] * 8, 128, 1).pack(mav)
-    sock.sendall(msg)  # enter lockstep, drain the free-run
+    assert not b.sensor_params.noise.is_off
+    first = next_sensor()
+    controls = [hover_control(b.params, b.mapping)] * 8 + [0.0] * 8
+
+    def actuators(t_us: int) -> bytes:
+        return mav.hil_actuator_controls_encode(t_us, controls, 128 | 1, 1).pack(mav)
+
+    sock.sendall(actuators(first.time_usec))  # enter lockstep, drain the free-run
     time.sleep(0.2)
     sock.settimeout(0.05)
     try:
         while True:
-            sock.recv(65536)
+            queue.extend(mav.parse_buffer(sock.recv(65536)) or [])
     except socket.timeout:
         pass
     sock.settimeout(5)
+    t_us = [m for m in queue if m.get_type() == "HIL_SENSOR"][-1].time_usec  # the newest: lockstep waits on it
     queue.clear()
+    held = b.stats.held_steps  # the drain above outlasts the lockstep timeout
     lat = np.empty(args.steps)
     t0 = time.perf_counter()
     for k in range(args.steps):
         s = time.perf_counter()
-        sock.sendall(msg)
-        next_sensor()
+        sock.sendall(actuators(t_us))
+        t_us = next_sensor().time_usec
         lat[k] = time.perf_counter() - s
     wall = time.perf_counter() - t0
     stop.set()
     sock.close()
     th.join(5)
     b.close()
-    print(f"PX4 lockstep over TCP with the plant FMU stepping 4 ms per message, {args.steps} round trips")
+    print(f"PX4 lockstep over TCP with the plant FMU stepping 4 ms per message, sensor noise on, "
+          f"{args.steps} round trips ({b.stats.held_steps - held} held steps)")
     print(f"  round trips per second  {args.steps / wall:8.0f}   target >= 1000 (PX4 runs 250)")
     print(f"  latency median          {np.median(lat) * 1e6:8.0f} us")
     print(f"  latency 99th percentile {np.percentile(lat, 99) * 1e6:8.0f} us")

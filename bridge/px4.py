@@ -2,11 +2,25 @@
 
 PX4 (the client) connects to 127.0.0.1:4560 + instance. The bridge sends HIL_SENSOR every
 4 ms of simulated time, HIL_GPS at 10 Hz and HIL_STATE_QUATERNION at the interval PX4 asks
-for (MAV_CMD_SET_MESSAGE_INTERVAL). Until the first HIL_ACTUATOR_CONTROLS arrives it
-free-runs at wall-clock pace with zero inputs; from then on it advances exactly one step
-per actuator message and never on its own (it warns when actuators are late). A dropped
-client is survived: the bridge waits for the next connection and resets the plant (or
-continues, by flag). Malformed bytes and unknown messages are ignored and counted.
+for (MAV_CMD_SET_MESSAGE_INTERVAL), with realistic seeded sensor noise unless told
+otherwise (PX4 rejects noiseless sensors as stale). ``time_usec`` is the simulation time
+plus one step, never 0: PX4 sets its clock from it and sends no actuator output stamped 0
+(SimulatorMavlink::send_controls).
+
+Until the first HIL_ACTUATOR_CONTROLS arrives the bridge free-runs at wall-clock pace with
+zero inputs. From then on it advances one step per actuator message that answers the
+newest HIL_SENSOR: PX4 stamps HIL_ACTUATOR_CONTROLS with its clock, i.e. the time of the
+last HIL_SENSOR it read, so a message stamped earlier (a duplicate, or one that arrives
+after its step was taken) only updates the held inputs and never advances the clock twice.
+If no answer comes within ``lockstep_timeout_s`` (one lost message would otherwise stall
+PX4 and the bridge forever) it steps with the held inputs and counts a held step.
+Gazebo-classic waits 10 ms while armed (``src/mavlink_interface.cpp`` since 00ac441; 1000 ms
+before, PX4's own receive timeout in SimulatorMavlink::run), jMAVSim waits without bound
+(one step per actuator message); the default 0.1 s keeps a slow autopilot cycle in lockstep
+and costs a tenth of a second per lost message.
+
+A dropped client is survived: the bridge waits for the next connection and resets the
+plant (or continues, by flag). Malformed bytes and unknown messages are ignored and counted.
 """
 from __future__ import annotations
 
@@ -24,7 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from acms_fmu.frames import enu_to_ned, flu_to_frd, geodetic_from_enu, quat_enu_flu_to_ned_frd
 from acms_fmu.params import ACMSParams
-from acms_fmu.sensors import RateGate, SensorParams, SensorSuite
+from acms_fmu.sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
 
 from .mapping import ActuatorMapping
 from .plant_host import FMUPlant, bridge_plant_parameters
@@ -34,6 +48,10 @@ log = logging.getLogger("acms.bridge.px4")
 IMU_FIELDS = 0x3F  # acc 0-2, gyro 3-5
 MAG_FIELDS = 0x1C0  # 6-8
 BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs_pressure, pressure_alt, temperature
+COG_UNKNOWN = 65535  # HIL_GPS.cog: PX4 reads it as NaN (SimulatorMavlink::handle_message_hil_gps)
+INT16_MAX = 32767  # HIL_STATE_QUATERNION accelerations are int16
+DEFAULT_LOCKSTEP_TIMEOUT_S = 0.1  # see the module docstring for the sources' choices
+WARNING_INTERVAL_S = 1.0  # at most one held-step warning per second of wall-clock time
 
 
 @dataclass
@@ -43,7 +61,8 @@ class BridgeStats:
     actuator_messages: int = 0
     bad_data: int = 0
     unknown_messages: int = 0
-    late_actuator_warnings: int = 0
+    held_steps: int = 0  # steps taken with the held inputs after lockstep_timeout_s
+    stale_actuator_messages: int = 0  # for a step already taken: inputs updated, no step
     sent: dict = field(default_factory=dict)
 
 
@@ -53,16 +72,23 @@ class PX4Bridge:
     def __init__(self, fmu: Path, port: int = 4560, instance: int = 0, host: str = "127.0.0.1",
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None,
-                 reset_on_reconnect: bool = True, actuator_timeout_s: float = 1.0, ground: bool = True,
-                 initial_xi=None, state_vectors: bool = True):
+                 reset_on_reconnect: bool = True, lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
+                 ground: bool = True, initial_xi=None, state_vectors: bool = True):
+        """sensors: None gives the realistic noise (:class:`SensorNoise`) at PX4's default home;
+        lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0)."""
+        if not (math.isfinite(lockstep_timeout_s) and lockstep_timeout_s > 0):
+            raise ValueError(f"lockstep timeout {lockstep_timeout_s!r} s is invalid: must be a finite number > 0")
         self.params = params or ACMSParams()
         p = self.params
         self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
-        self.sensor_params = sensors or SensorParams()
+        self.sensor_params = sensors or SensorParams(noise=SensorNoise())
+        if self.sensor_params.noise.is_off:
+            log.warning("sensor noise is off: PX4's DataValidator flags readings that repeat more than 100 times "
+                        "as stale and its preflight checks will refuse to arm")
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         # one HIL_SENSOR per IMU sample (250 Hz: PX4's 4 ms) is one simulation step
         self.step_us = int(round(1e6 / self.sensor_params.imu_rate_hz))
-        self.reset_on_reconnect, self.actuator_timeout_s = reset_on_reconnect, actuator_timeout_s
+        self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
         fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.state_vectors = state_vectors
         self.plant = FMUPlant(self.fmu, self.step_us * 1e-6, fmu_params, p.rotors.count)
@@ -71,11 +97,12 @@ class PX4Bridge:
         self.mav.robust_parsing = True
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
+        self._last_warning = -math.inf
         self._new_run()
 
     # --- the simulation ---------------------------------------------------------------
     def _new_run(self) -> None:
-        self.time_us = 0
+        self.time_us = self.step_us  # the time of the newest HIL_SENSOR: simulation time + one step
         self.lockstep = False
         self.thrusts = np.zeros(self.mapping.n_rotors)
         self.tensions = np.zeros(3)
@@ -107,10 +134,11 @@ class PX4Bridge:
         if self.gates["gps"].due(t):
             fix = s.gps(pl.position, pl.velocity)
             v = fix["vel_ned"]
+            cog = int(round(fix["course_deg"] * 100)) % 36000 if fix["course_known"] else COG_UNKNOWN
             msgs.append(self.mav.hil_gps_encode(
                 t, 3, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)),
-                30, 40, int(round(fix["ground_speed"] * 100)), *(int(round(x * 100)) for x in v),
-                int(round(fix["course_deg"] * 100)) % 36000, 12, 0, 0))
+                int(round(fix["eph_m"] * 100)), int(round(fix["epv_m"] * 100)), int(round(fix["ground_speed"] * 100)),
+                *(int(round(x * 100)) for x in v), cog, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
         if self.state_vectors:
@@ -126,19 +154,26 @@ class PX4Bridge:
             ("XD_POS", xd[0:3]), ("XD_ATT", xd[3:6]), ("XD_ARM", (xd[6], xd[7], self.plant.q2)))]
 
     def state_message(self):
+        """Ground truth. PX4 reads xacc..zacc / 1000 as the local position's acceleration, NED
+        in m/s^2 (SimulatorMavlink::handle_message_hil_state_quaternion), as Gazebo-classic
+        sends it (accel_true_ned * 1000): the kinematic acceleration R f + g, not the IMU's."""
         pl, p = self.plant, self.sensor_params
         q = quat_enu_flu_to_ned_frd(pl.quaternion)
         rates = flu_to_frd(pl.body_rate)
         lat, lon, alt = geodetic_from_enu(*pl.position, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
         v = enu_to_ned(pl.velocity) * 100.0  # cm/s
-        acc_mg = flu_to_frd(pl.specific_force) / 9.80665 * 1000.0
+        gravity_enu = np.array([0.0, 0.0, -self.params.environment.gravity])
+        acc_ned = enu_to_ned(quat_to_matrix(pl.quaternion) @ pl.specific_force + gravity_enu)
+        acc = np.clip(np.round(acc_ned * 1000.0), -INT16_MAX, INT16_MAX).astype(int)  # mm/s^2
         return self.mav.hil_state_quaternion_encode(
             self.time_us, list(q), *rates, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
-            *(int(round(x)) for x in v), 0, 0, *(int(round(a)) for a in acc_mg))
+            *(int(round(x)) for x in v), 0, 0, *acc)
 
     # --- messages in ------------------------------------------------------------------
     def handle(self, msg) -> bool:
-        """Returns True when the message was an actuator message (a lockstep tick)."""
+        """Returns True when the message is an actuator message for the newest HIL_SENSOR (a
+        lockstep tick). One stamped earlier updates the held inputs and is counted as stale;
+        an unstamped one (time_usec 0, never a time of ours) counts as current."""
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.stats.bad_data += 1
@@ -146,6 +181,9 @@ class PX4Bridge:
             self.stats.actuator_messages += 1
             self.thrusts, self.tensions = self.mapping.apply(list(msg.controls), msg.mode)
             self.lockstep = True
+            if 0 < msg.time_usec < self.time_us:
+                self.stats.stale_actuator_messages += 1
+                return False
             return True
         elif kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             if int(msg.param1) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
@@ -230,20 +268,30 @@ class PX4Bridge:
                     return
                 waiting_since = time.monotonic()
                 continue
-            msgs = self._receive(conn, 0.05)
+            msgs = self._receive(conn, max(0.0, waiting_since + self.lockstep_timeout_s - time.monotonic()))
             if msgs is None:
                 return
             for m in msgs:
-                if self.handle(m):  # one step per actuator message
+                if self.handle(m):  # one step per actuator message for the newest HIL_SENSOR
                     self.advance()
                     if not self._send(conn, self.sensor_messages()):
                         return
                     waiting_since = time.monotonic()
-            if time.monotonic() - waiting_since > self.actuator_timeout_s:
-                self.stats.late_actuator_warnings += 1
-                log.warning("no HIL_ACTUATOR_CONTROLS for %.1f s at t = %.3f s: waiting (lockstep)",
-                            time.monotonic() - waiting_since, self.time_us * 1e-6)
+            if time.monotonic() - waiting_since >= self.lockstep_timeout_s:
+                self._held_step()
+                if not self._send(conn, self.sensor_messages()):
+                    return
                 waiting_since = time.monotonic()
+
+    def _held_step(self) -> None:
+        """A step with the held inputs when PX4's answer is late or lost."""
+        self.stats.held_steps += 1
+        now = time.monotonic()
+        if now - self._last_warning >= WARNING_INTERVAL_S:
+            self._last_warning = now
+            log.warning("no HIL_ACTUATOR_CONTROLS for t = %.3f s within %.3f s: stepped with the held inputs "
+                        "(%d held steps so far)", self.time_us * 1e-6, self.lockstep_timeout_s, self.stats.held_steps)
+        self.advance()
 
     def close(self) -> None:
         self.plant.close()
