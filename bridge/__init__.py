@@ -3,7 +3,7 @@
 - ``px4``: PX4's simulator API, TCP server, lockstep (``acms bridge px4``)
 - ``gcs``: ground-station / external-controller link on UDP (``acms bridge gcs``)
 - ``autopilot``: our controller as an external autopilot of the simulator API (``acms autopilot``)
-- ``airframe``: PX4 airframe snippet from the rotor geometry (``acms bridge airframe``)
+- ``airframe``: PX4 SITL airframe file from the parameters (``acms bridge airframe``)
 - ``mapping``: normalized actuator controls to thrusts and tensions
 - ``plant_host``: the plant FMU hosted through fmpy
 """
