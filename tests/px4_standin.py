@@ -11,7 +11,7 @@ from the PX4-Autopilot file named beside it (never from our own idea of PX4):
   is sent only once an actuator output has a non-zero timestamp;
 - the outputs (control allocator, mixer module, pwm_out_sim): :func:`px4_controls`;
 - the stale-sensor rule (``src/modules/sensors/data_validator/DataValidator.cpp``):
-  :class:`DataValidator`;
+  :class:`DataValidator`, on the values PX4 holds (:func:`fifo` for the IMU);
 - the magnetic field EKF2 expects (``src/lib/world_magnetic_model``): :func:`px4_wmm`.
 """
 from __future__ import annotations
@@ -121,7 +121,18 @@ def px4_controls(p: dict, thrust_z: float, torque=(0.0, 0.0, 0.0), actuator_set=
     return out
 
 
-# --- DataValidator ----------------------------------------------------------------------
+# --- what PX4 makes of HIL_SENSOR, and DataValidator -----------------------------------
+ONE_G = 9.80665  # CONSTANTS_ONE_G
+# SimulatorMavlink::update_sensors: accelerometer and gyroscope 0 go through an int16 FIFO
+ACCEL_FIFO_SCALE = ONE_G / 2048.0  # m/s^2 per count
+GYRO_FIFO_SCALE = math.radians(2000.0 / 32768.0)  # rad/s per count
+
+
+def fifo(values, scale: float) -> np.ndarray:
+    """The value PX4 holds after the int16 FIFO (C's float to integer conversion truncates)."""
+    return np.trunc(np.asarray(values, dtype=np.float32) / np.float32(scale)) * scale
+
+
 VALUE_EQUAL_COUNT_DEFAULT = 100  # DataValidator.hpp (accelerometer, gyroscope, barometer)
 MAG_EQUAL_COUNT = 1000  # vehicle_magnetometer/VehicleMagnetometer.cpp: set_equal_value_threshold(1000)
 EQUAL_EPSILON = 1e-6  # DataValidator.cpp: fabsf(_value[i] - val[i]) < 0.000001f

@@ -18,7 +18,8 @@ from acms_fmu.geomagnetic import earth_field
 from acms_fmu.sensors import SensorNoise, SensorParams, isa, quat_to_matrix
 from bridge.airframe import px4_airframe
 from bridge.px4 import COG_UNKNOWN, PX4Bridge
-from px4_standin import MAG_EQUAL_COUNT, N_SIM_OUTPUTS, DataValidator, PX4StandIn, parse_airframe, px4_wmm
+from px4_standin import (ACCEL_FIFO_SCALE, GYRO_FIFO_SCALE, MAG_EQUAL_COUNT, N_SIM_OUTPUTS, DataValidator,
+                         PX4StandIn, fifo, parse_airframe, px4_wmm)
 
 AIRFRAME = parse_airframe(px4_airframe())
 HOVER = AIRFRAME["MPC_THR_HOVER"]
@@ -158,8 +159,9 @@ def test_ground_truth_acceleration_is_ned_in_mm_per_s2(fmus):
 @pytest.mark.parametrize("ground", [True, False], ids=["at rest", "in hover"])
 def test_every_sensor_axis_passes_px4s_stale_rule(fmus, ground):
     """DataValidator at rest on the ground and in hover (PX4's hover command from the
-    airframe): never more than 100 equal consecutive values (1000 for the magnetometer)
-    with the default noise, while noiseless sensors fail it."""
+    airframe), on the values PX4 holds (the IMU through its int16 FIFO): never more than 100
+    equal consecutive values (1000 for the magnetometer) with the default noise, while
+    noiseless sensors fail it."""
     def validators(bridge_kwargs, cycles):
         r = Running(fmus, ground=ground, **bridge_kwargs)
         try:
@@ -169,14 +171,14 @@ def test_every_sensor_axis_passes_px4s_stale_rule(fmus, ground):
             px4.close()
         finally:
             r.close()
-        checks = {"accel": (ACC_FIELDS, ("xacc", "yacc", "zacc"), DataValidator()),
-                  "gyro": (GYRO_FIELDS, ("xgyro", "ygyro", "zgyro"), DataValidator()),
-                  "mag": (MAG_FIELDS, ("xmag", "ymag", "zmag"), DataValidator(MAG_EQUAL_COUNT)),
-                  "baro": (BARO_FIELDS, ("abs_pressure",), DataValidator())}
-        for bits, names, v in checks.values():
+        checks = {"accel": (ACC_FIELDS, ("xacc", "yacc", "zacc"), ACCEL_FIFO_SCALE, DataValidator()),
+                  "gyro": (GYRO_FIELDS, ("xgyro", "ygyro", "zgyro"), GYRO_FIFO_SCALE, DataValidator()),
+                  "mag": (MAG_FIELDS, ("xmag", "ymag", "zmag"), None, DataValidator(MAG_EQUAL_COUNT)),
+                  "baro": (BARO_FIELDS, ("abs_pressure",), None, DataValidator())}
+        for bits, names, scale, v in checks.values():
             for row in axes(sensors, bits, *names):
-                v.put(row)
-        return {k: c[2] for k, c in checks.items()}
+                v.put(row if scale is None else fifo(row, scale))
+        return {k: c[3] for k, c in checks.items()}
 
     noisy = validators({}, 900)  # 3.6 s: 360 magnetometer samples
     assert not any(v.stale for v in noisy.values()), {k: v.max_count for k, v in noisy.items()}
