@@ -21,10 +21,14 @@ M_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 Q_FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
 
 
+_NED_ORDER = [1, 0, 2]  # (north, east, down) = (y, x, -z)
+_NED_SIGNS = np.array([1.0, 1.0, -1.0])
+_FRD_SIGNS = np.array([1.0, -1.0, -1.0])  # FRD = (x, -y, -z)
+
+
 def enu_to_ned(v) -> np.ndarray:
     """World vector(s) ENU -> NED (also NED -> ENU); works on (..., 3)."""
-    v = np.asarray(v, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+    return np.asarray(v, dtype=float)[..., _NED_ORDER] * _NED_SIGNS
 
 
 ned_to_enu = enu_to_ned
@@ -32,9 +36,7 @@ ned_to_enu = enu_to_ned
 
 def flu_to_frd(v) -> np.ndarray:
     """Body vector(s) FLU -> FRD (also FRD -> FLU); works on (..., 3)."""
-    v = np.asarray(v, dtype=float)
-    return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
-
+    return np.asarray(v, dtype=float) * _FRD_SIGNS
 
 
 def quat_multiply(a, b) -> np.ndarray:

@@ -28,6 +28,7 @@ _EXP = G0 / (R_AIR * LAPSE)  # 5.2559
 # HIL_GPS carries eph, epv in cm and velocities in cm/s
 GPS_POSITION_RESOLUTION = 0.01  # m
 GPS_VELOCITY_RESOLUTION = 0.01  # m/s
+NORMAL_BLOCK = 3000  # standard normals drawn at a time (a few hundred steps' noise)
 
 
 def isa(altitude_m: float) -> tuple[float, float]:
@@ -149,6 +150,7 @@ class SensorSuite:
     def __post_init__(self):
         p, n = self.params, self.params.noise
         self.rng = np.random.default_rng(p.seed)
+        self._normals, self._cursor = np.empty(0), 0
         self.accel_std = n.accel_density * math.sqrt(p.imu_rate_hz)
         self.gyro_std = n.gyro_density * math.sqrt(p.imu_rate_hz)
         self.mag_std = n.mag_density * math.sqrt(p.mag_rate_hz)
@@ -164,7 +166,13 @@ class SensorSuite:
             self.mag_field_ned = np.asarray(self.earth_field.ned_gauss)
 
     def _noise(self, std, n: int = 3):
-        return self.rng.normal(0.0, std, n) if np.any(std) else np.zeros(n)
+        """n samples of zero-mean white noise of standard deviation std (scalar or (n,))."""
+        if not np.any(std):
+            return np.zeros(n)
+        if self._cursor + n > self._normals.size:  # drawn in blocks: one generator call per block
+            self._normals, self._cursor = self.rng.standard_normal(NORMAL_BLOCK), 0
+        self._cursor += n
+        return self._normals[self._cursor - n:self._cursor] * std
 
     def accelerometer(self, specific_force_flu) -> np.ndarray:
         """m/s^2, body FRD; a level vehicle at rest reads z = -g."""
