@@ -33,6 +33,13 @@ def test_every_parameter_is_one_px4_sitl_has():
     assert "HIL_ACT_FUNC1" not in TEXT  # HITL only: SITL's outputs are pwm_out_sim's PWM_MAIN_FUNCn
 
 
+def test_rotor_values_are_in_px4s_ranges():
+    """control_allocator/module.yaml: positions and axes in [-100, 100], CT in [0, 100], KM in [-1, 1]."""
+    for i in range(int(AIRFRAME["CA_ROTOR_COUNT"])):
+        assert all(-100 <= AIRFRAME[f"CA_ROTOR{i}_{k}"] <= 100 for k in ("PX", "PY", "PZ", "AX", "AY", "AZ"))
+        assert 0 < AIRFRAME[f"CA_ROTOR{i}_CT"] <= 100 and -1 <= AIRFRAME[f"CA_ROTOR{i}_KM"] <= 1
+
+
 def test_file_is_complete_as_px4s_sitl_airframes():
     lines = TEXT.splitlines()
     assert lines[0] == "#!/bin/sh" and any(line.startswith("# @name ") for line in lines)

@@ -259,6 +259,15 @@ def test_noise_off_is_warned_about(fmus, caplog):
         PX4Bridge(fmus / "ACMSPlant.fmu", port=0, lockstep_timeout_s=0.0)
 
 
+def test_cli_sets_noise_and_lockstep_timeout():
+    from acms_fmu.cli import build_parser
+
+    args = build_parser().parse_args(["bridge", "px4", "--sensor-noise", "0", "--lockstep-timeout", "0.05"])
+    assert (args.sensor_noise, args.lockstep_timeout) == (0.0, 0.05)
+    defaults = build_parser().parse_args(["bridge", "px4"])
+    assert defaults.sensor_noise == 1.0 and defaults.lockstep_timeout is None  # None: the bridge's 0.1 s
+
+
 def test_reconnect_resets_and_locksteps_again(running):
     b = running.bridge
     px4 = running.px4()
