@@ -53,13 +53,13 @@ def parse_airframe(text: str) -> dict[str, float]:
 
 def effectiveness(p: dict) -> np.ndarray:
     """ActuatorEffectivenessRotors::computeEffectivenessMatrix: rows moment (3), thrust (3)."""
+    defaults = {"PX": 0.0, "PY": 0.0, "PZ": 0.0, "AX": 0.0, "AY": 0.0, "AZ": -1.0, "CT": 6.5, "KM": 0.05}  # module.yaml
     cols = []
     for i in range(int(p["CA_ROTOR_COUNT"])):
-        g = lambda k, d=0.0: p.get(f"CA_ROTOR{i}_{k}", d)  # noqa: E731 (module.yaml defaults)
-        axis = np.array([g("AX"), g("AY"), g("AZ", -1.0)])
+        r = {k: p.get(f"CA_ROTOR{i}_{k}", d) for k, d in defaults.items()}
+        axis = np.array([r["AX"], r["AY"], r["AZ"]])
         axis /= np.linalg.norm(axis)
-        pos = np.array([g("PX"), g("PY"), g("PZ")])
-        ct, km = g("CT", 6.5), g("KM", 0.05)
+        pos, ct, km = np.array([r["PX"], r["PY"], r["PZ"]]), r["CT"], r["KM"]
         cols.append(np.concatenate([ct * np.cross(pos, axis) - ct * km * axis, ct * axis]))
     return np.array(cols).T
 
