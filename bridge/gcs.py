@@ -1,15 +1,26 @@
 """Ground-station and external-controller link: the simulated vehicle as a MAVLink system
 on UDP, seen by QGroundControl, MAVSDK or MAVProxy.
 
-Out (system 1, component 1, MAV_AUTOPILOT_GENERIC): HEARTBEAT 1 Hz, SYS_STATUS 1 Hz,
-ATTITUDE and ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, GLOBAL_POSITION_INT
-10 Hz, GPS_RAW_INT 5 Hz, and the arm as NAMED_VALUE_FLOAT (ARM_Q1, ARM_Q2) and DEBUG_VECT
-(ARM_TIP, world NED) at 10 Hz; PARAM_REQUEST_LIST is answered with the vehicle's key
-parameters. In: HIL_ACTUATOR_CONTROLS and SET_ACTUATOR_CONTROL_TARGET for the rotors
-(the same mapping as the PX4 link: T = T_max u^2), MAV_CMD_DO_SET_ACTUATOR for the tendons
-(param1-3 in [0, 1] of F_max, NaN = unchanged; acknowledged with COMMAND_ACK). Rotor
-setpoints older than ``setpoint_timeout_s`` fall back to zero thrust. The simulation is
-paced to wall-clock time times ``speed`` (0 = as fast as possible).
+Out (system 1, component 1, MAV_AUTOPILOT_GENERIC, MAV_TYPE_OCTOROTOR), at the default
+rates of ``STREAM_RATES_HZ`` and changeable by MAV_CMD_SET_MESSAGE_INTERVAL: HEARTBEAT,
+SYS_STATUS, EXTENDED_SYS_STATE, ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
+GLOBAL_POSITION_INT, GPS_RAW_INT, the arm as NAMED_VALUE_FLOAT (ARM_Q1, ARM_Q2) and
+DEBUG_VECT (ARM_TIP, world NED). Every datagram carries at least one message: a step
+with nothing due sends nothing.
+
+Answered: the connect sequence of QGroundControl and MAVSDK (AUTOPILOT_VERSION,
+PROTOCOL_VERSION, HOME_POSITION and every streamed message by MAV_CMD_REQUEST_MESSAGE;
+the older request commands), the parameter protocol (``PARAMETERS``), the mission
+protocol for mission, fence and rally (plans are always empty: the vehicle has no
+mission executor, so an upload of items is refused with MAV_MISSION_NO_SPACE), TIMESYNC,
+MAV_CMD_COMPONENT_ARM_DISARM, and MAVLink FTP with a NAK (no file server). Any other
+command gets MAV_RESULT_UNSUPPORTED at once.
+
+Setpoints act only while armed: HIL_ACTUATOR_CONTROLS and SET_ACTUATOR_CONTROL_TARGET for
+the rotors (the PX4 link's mapping), MAV_CMD_DO_SET_ACTUATOR for the tendons (param1-3
+in [0, 1] of F_max, NaN = unchanged). Disarming zeroes all of them. Rotor setpoints older
+than ``setpoint_timeout_s`` fall back to zero thrust. The simulation is paced to
+wall-clock time times ``speed`` (0 = as fast as possible).
 """
 from __future__ import annotations
 
@@ -17,10 +28,13 @@ import logging
 import math
 import select
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
+from importlib.metadata import version
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -34,18 +48,97 @@ from .plant_host import FMUPlant, bridge_plant_parameters
 
 log = logging.getLogger("acms.bridge.gcs")
 
-RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
-            "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 10.0, "GPS_RAW_INT": 5.0, "ARM": 10.0}
+SYSTEM_ID, COMPONENT_ID = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
+BROADCAST = 0  # target_system / target_component 0: every system or component
+
+# default stream rates (Hz); 0 = sent only on request (MAV_CMD_REQUEST_MESSAGE) or after
+# MAV_CMD_SET_MESSAGE_INTERVAL
+STREAM_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 50.0,
+                   "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 10.0,
+                   "GPS_RAW_INT": 5.0, "NAMED_VALUE_FLOAT": 10.0, "DEBUG_VECT": 10.0, "HOME_POSITION": 0.0,
+                   "AUTOPILOT_VERSION": 0.0, "PROTOCOL_VERSION": 0.0}
+
+# What the vehicle does, for AUTOPILOT_VERSION.capabilities: MAVLink 2, COMMAND_INT, the
+# mission protocol with MISSION_ITEM_INT for mission, fence and rally, float parameters.
+# Not FTP (answered with a NAK), not attitude or position targets, not terrain.
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+
+# SYS_STATUS: the attitude and position the link reports (AHRS, GPS) and the motor outputs
+# exist and are healthy; motor outputs are enabled while armed. No battery is modelled.
+SENSORS_PRESENT = mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_GPS | \
+    mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+UNKNOWN_U16 = 65535  # voltage_battery, GPS eph/epv etc.: "not known"
+
+# landed state: on the ground plane when the gear is within this height of it and the
+# vertical speed below this (the ground contact settles to millimetres at rest)
+LANDED_HEIGHT_TOLERANCE_M = 0.05
+LANDED_SPEED_TOLERANCE_MS = 0.1
+
+# MAVLink FTP (https://mavlink.io/en/services/ftp.html): header fields and the NAK answer
+FTP_HEADER = struct.Struct("<HBBBBBxI")  # seq, session, opcode, size, req_opcode, burst_complete, pad, offset
+FTP_OPCODE_NAK = 129
+FTP_ERROR_UNKNOWN_COMMAND = 7
+FTP_PAYLOAD_BYTES = 251
+
+ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
+
+
+class ProtocolVersionMessage(mavlink.MAVLink_message):
+    """PROTOCOL_VERSION (300), which QGroundControl requests on connect
+    (src/Vehicle/InitialConnectStateMachine.cc) but common.xml deprecated (2025-11) and
+    pymavlink no longer generates: version, min_version, max_version (100 x MAVLink
+    major version), spec and library version hashes (8 bytes each, zero: unknown)."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    crc_extra = 217  # from the field list, as mavgen computes it (tests recompute it)
+    payload = struct.Struct("<HHH8s8s")
+
+    def __init__(self, version_: int, min_version: int, max_version: int):
+        super().__init__(self.id, self.msgname)
+        self.version, self.min_version, self.max_version = version_, min_version, max_version
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        body = self.payload.pack(self.version, self.min_version, self.max_version, bytes(8), bytes(8))
+        return self._pack(mav, self.crc_extra, body, force_mavlink1=force_mavlink1)
+
+
+MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None) for name in STREAM_RATES_HZ}
+MESSAGE_IDS["PROTOCOL_VERSION"] = ProtocolVersionMessage.id
+MESSAGE_NAMES = {i: name for name, i in MESSAGE_IDS.items()}
+
+
+def software_version() -> int:
+    """AUTOPILOT_VERSION.flight_sw_version: major, minor, patch of this package and the
+    FIRMWARE_VERSION_TYPE byte (development)."""
+    major, minor, patch = (int(v) for v in (version("acms-fmu").split(".") + ["0", "0"])[:3])
+    return (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+
+
+@dataclass
+class Parameter:
+    """One vehicle parameter (REAL32). ``write`` None: read-only; a PARAM_SET of it, or of
+    a value outside [low, high], is answered with the unchanged value."""
+
+    name: str
+    read: Callable[[], float]
+    write: Callable[[float], None] | None = None
+    low: float = -math.inf
+    high: float = math.inf
 
 
 @dataclass
 class GCSStats:
     steps: int = 0
     setpoints: int = 0
+    setpoints_disarmed: int = 0  # setpoints ignored because the vehicle was disarmed
     commands: int = 0
     bad_data: int = 0
     unknown_messages: int = 0
     timeouts: int = 0
+    datagrams: int = 0
     sent: dict = field(default_factory=dict)
 
 
@@ -58,57 +151,248 @@ class GCSLink:
         p = self.params
         self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
         self.sensor_params = sensors or SensorParams()
-        self.target, self.speed, self.step_s = target, float(speed), float(step_s)
+        self.target, self.step_s = target, float(step_s)
+        self.speed = float(speed)
         self.setpoint_timeout_s = setpoint_timeout_s
+        self.ground = ground
         fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.plant = FMUPlant(Path(fmu), self.step_s, fmu_params, p.rotors.count)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
-        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
         self.mav.robust_parsing = True
         self.stats = GCSStats()
-        self.gates = {k: RateGate(v) for k, v in RATES_HZ.items()}
+        self.gates = {name: RateGate(hz) for name, hz in STREAM_RATES_HZ.items() if hz > 0}
         self.sensors = SensorSuite(self.sensor_params)
         self.thrusts = np.zeros(p.rotors.count)
         self.tensions = np.zeros(3)
         self.armed = False
         self.last_setpoint = -math.inf  # simulation time of the last rotor setpoint
         self.time_us = 0
-        self.param_table = [("ACMS_MASS", p.total_mass), ("ACMS_ARM_LEN", p.arm.length),
-                            ("ACMS_T_MAX", p.rotors.max_thrust), ("ACMS_F_MAX", p.tendons.max_tension)]
+        self._wall0 = time.monotonic()  # wall-clock time of simulation time 0 (pacing)
+        self._busy_s = 0.0  # wall time spent stepping and sending since the last SYS_STATUS
+        self._busy_since = time.monotonic()
+        self.parameters = [
+            # the plant FMU's physical parameters are fixed when it is instantiated
+            Parameter("ACMS_MASS", lambda: p.total_mass),  # kg, UAV and arm
+            Parameter("ACMS_ARM_LEN", lambda: p.arm.length),  # m
+            Parameter("ACMS_T_MAX", lambda: self.mapping.max_thrust),  # N per rotor at control 1
+            Parameter("ACMS_F_MAX", lambda: self.mapping.max_tension),  # N per tendon at control 1
+            # s: rotor setpoints older than this fall back to zero thrust
+            Parameter("ACMS_SP_TIMEOUT", lambda: self.setpoint_timeout_s, self._set_setpoint_timeout, 0.01, 60.0),
+            # times wall-clock time, 0 = as fast as possible
+            Parameter("ACMS_SPEED", lambda: self.speed, self._set_speed, 0.0, 100.0),
+        ]
+        self.builders = {"HEARTBEAT": self._heartbeat, "SYS_STATUS": self._sys_status,
+                         "EXTENDED_SYS_STATE": self._extended_sys_state, "ATTITUDE": self._attitude,
+                         "ATTITUDE_QUATERNION": self._attitude_quaternion,
+                         "LOCAL_POSITION_NED": self._local_position, "GLOBAL_POSITION_INT": self._global_position,
+                         "GPS_RAW_INT": self._gps_raw, "NAMED_VALUE_FLOAT": self._arm_angles,
+                         "DEBUG_VECT": self._arm_tip, "HOME_POSITION": self._home_position,
+                         "AUTOPILOT_VERSION": self._autopilot_version, "PROTOCOL_VERSION": self._protocol_version}
+
+    # --- parameters -------------------------------------------------------------------
+    def _set_setpoint_timeout(self, value: float) -> None:
+        self.setpoint_timeout_s = value
+
+    def _set_speed(self, value: float) -> None:
+        self.speed = value
+        if value > 0:  # keep the current simulation time at the current wall-clock time
+            self._wall0 = time.monotonic() - self.time_us * 1e-6 / value
+
+    def _param_value(self, index: int):
+        prm = self.parameters[index]
+        return self.mav.param_value_encode(prm.name.encode(), float(prm.read()), mavlink.MAV_PARAM_TYPE_REAL32,
+                                           len(self.parameters), index)
+
+    def _param_index(self, name) -> int | None:
+        name = name.decode(errors="replace") if isinstance(name, bytes) else name
+        return next((i for i, prm in enumerate(self.parameters) if prm.name == name.rstrip("\0")), None)
+
+    def _param_set(self, msg) -> list:
+        i = self._param_index(msg.param_id)
+        if i is None:
+            log.warning("PARAM_SET of unknown parameter %r ignored", msg.param_id)
+            return []
+        prm, value = self.parameters[i], float(msg.param_value)
+        if prm.write is None or not (prm.low <= value <= prm.high):
+            log.warning("PARAM_SET %s = %g refused (%s)", prm.name, value,
+                        "read-only" if prm.write is None else f"outside [{prm.low:g}, {prm.high:g}]")
+        else:
+            prm.write(value)
+        return [self._param_value(i)]
 
     # --- messages in ------------------------------------------------------------------
     def handle(self, msg, sender) -> None:
         kind = msg.get_type()
-        t = self.time_us * 1e-6
         if kind == "BAD_DATA":
             self.stats.bad_data += 1
-        elif kind == "HIL_ACTUATOR_CONTROLS":
-            self.thrusts, _ = self.mapping.apply(list(msg.controls), msg.mode)
-            self.armed = bool(msg.mode & ARMED)
-            self.last_setpoint = t
-            self.stats.setpoints += 1
-        elif kind == "SET_ACTUATOR_CONTROL_TARGET" and msg.group_mlx == 0:
-            self.thrusts, _ = self.mapping.apply(list(msg.controls) + [0.0] * 8, ARMED)
-            self.armed = True
-            self.last_setpoint = t
-            self.stats.setpoints += 1
-        elif kind == "COMMAND_LONG":
-            self.stats.commands += 1
-            result = mavlink.MAV_RESULT_UNSUPPORTED
-            if msg.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
-                for i, v in enumerate((msg.param1, msg.param2, msg.param3)):
-                    if math.isfinite(v):
-                        self.tensions[i] = self.mapping.max_tension * min(max(v, 0.0), 1.0)
-                result = mavlink.MAV_RESULT_ACCEPTED
-            self._send([self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
-                                                    msg.get_srcComponent())])
-        elif kind == "PARAM_REQUEST_LIST":
-            n = len(self.param_table)
-            self._send([self.mav.param_value_encode(name.encode(), float(v), mavlink.MAV_PARAM_TYPE_REAL32, n, i)
-                        for i, (name, v) in enumerate(self.param_table)])
-        elif kind not in ("HEARTBEAT", "PARAM_REQUEST_READ", "REQUEST_DATA_STREAM", "SYSTEM_TIME", "TIMESYNC"):
-            self.stats.unknown_messages += 1
+            return
+        if getattr(msg, "target_system", BROADCAST) not in (BROADCAST, SYSTEM_ID) or \
+                getattr(msg, "target_component", BROADCAST) not in (BROADCAST, COMPONENT_ID):
+            return  # addressed to another system or component
+        handler = self.HANDLERS.get(kind)
+        if handler is None:
+            if kind not in self.IGNORED:
+                self.stats.unknown_messages += 1
+            return
+        replies = handler(self, msg)
+        if replies:
+            self._send(replies, sender)
+
+    def _rotor_setpoint(self, controls, mode: int) -> None:
+        self.last_setpoint = self.time_us * 1e-6
+        self.stats.setpoints += 1
+        if not self.armed:
+            self.stats.setpoints_disarmed += 1
+            return
+        self.thrusts, _ = self.mapping.apply(controls, mode)
+
+    def _on_hil_actuator_controls(self, msg) -> list:
+        self._rotor_setpoint(list(msg.controls), msg.mode)
+        return []
+
+    def _on_set_actuator_control_target(self, msg) -> list:
+        if msg.group_mlx == 0:  # group 0: the flight-control outputs, our rotors
+            self._rotor_setpoint(list(msg.controls) + [0.0] * 8, ARMED)
+        return []
+
+    def _on_command(self, msg) -> list:
+        """COMMAND_LONG and COMMAND_INT (whose param5, param6 are x, y): COMMAND_ACK first,
+        then what was requested."""
+        self.stats.commands += 1
+        params = [msg.param1, msg.param2, msg.param3, msg.param4,
+                  getattr(msg, "param5", getattr(msg, "x", 0)), getattr(msg, "param6", getattr(msg, "y", 0)),
+                  getattr(msg, "param7", getattr(msg, "z", 0))]
+        result, extra = self._command(msg.command, params)
+        ack = self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        return [ack] + extra
+
+    def _command(self, command: int, p: list) -> tuple[int, list]:
+        m = mavlink
+        if command == m.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._arm(p[0] == 1.0, p[1] == ARM_FORCE_MAGIC)
+            return m.MAV_RESULT_ACCEPTED, []
+        if command == m.MAV_CMD_DO_SET_ACTUATOR:
+            if not self.armed:
+                return m.MAV_RESULT_TEMPORARILY_REJECTED, []  # setpoints act only while armed
+            for i, v in enumerate(p[:3]):
+                if math.isfinite(v):
+                    self.tensions[i] = self.mapping.max_tension * min(max(v, 0.0), 1.0)
+            return m.MAV_RESULT_ACCEPTED, []
+        if command == m.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int(p[0]), p[1])
+        if command == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._request_message(m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0)
+        if command == m.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return self._request_message(ProtocolVersionMessage.id, 0)
+        if command == m.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(m.MAVLINK_MSG_ID_HOME_POSITION, 0)
+        if command == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_message_interval(int(p[0]), p[1]), []
+        if command == m.MAV_CMD_GET_MESSAGE_INTERVAL:
+            return self._request_message(m.MAVLINK_MSG_ID_MESSAGE_INTERVAL, p[0])
+        return m.MAV_RESULT_UNSUPPORTED, []
+
+    def _arm(self, arm: bool, forced: bool) -> None:
+        if arm != self.armed:
+            log.info("%s%s", "armed" if arm else "disarmed", " (forced)" if forced else "")
+        self.armed = arm
+        if not arm:  # every output off, and no old setpoint comes back on re-arming
+            self.thrusts = np.zeros_like(self.thrusts)
+            self.tensions = np.zeros(3)
+
+    def _request_message(self, msg_id: int, param2: float) -> tuple[int, list]:
+        """ACCEPTED and the message, or DENIED for one this vehicle cannot produce (as PX4's
+        MavlinkReceiver::handle_request_message_command answers)."""
+        if msg_id == mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            name = MESSAGE_NAMES.get(int(param2))
+            gate = self.gates.get(name)
+            interval = -1 if name is None or gate is None else gate.period_us  # -1: not sent
+            return mavlink.MAV_RESULT_ACCEPTED, [self.mav.message_interval_encode(int(param2), interval)]
+        name = MESSAGE_NAMES.get(msg_id)
+        if name is None:
+            return mavlink.MAV_RESULT_DENIED, []
+        return mavlink.MAV_RESULT_ACCEPTED, self.builders[name]()
+
+    def _set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        """param2: interval in us, -1 = stop, 0 = the default rate. Faster than one step
+        is sent once per step."""
+        name = MESSAGE_NAMES.get(msg_id)
+        if name is None:
+            return mavlink.MAV_RESULT_DENIED
+        if interval_us == 0:
+            hz = STREAM_RATES_HZ[name]
+        elif interval_us < 0:
+            hz = 0.0
+        else:
+            hz = 1e6 / interval_us
+        if hz > 0:
+            self.gates[name] = RateGate(hz)
+        else:
+            self.gates.pop(name, None)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _on_param_request_list(self, msg) -> list:
+        return [self._param_value(i) for i in range(len(self.parameters))]
+
+    def _on_param_request_read(self, msg) -> list:
+        # param_index -1: by name (MAVLink parameter protocol)
+        i = self._param_index(msg.param_id) if msg.param_index < 0 else msg.param_index
+        if i is None or not 0 <= i < len(self.parameters):
+            log.warning("PARAM_REQUEST_READ of unknown parameter %r / index %d", msg.param_id, msg.param_index)
+            return []
+        return [self._param_value(i)]
+
+    def _on_param_set(self, msg) -> list:
+        return self._param_set(msg)
+
+    def _mission_ack(self, msg, result: int):
+        return self.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                           getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION))
+
+    def _on_mission_request_list(self, msg) -> list:
+        # every plan (mission, fence, rally) is empty
+        return [self.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)]
+
+    def _on_mission_upload(self, msg) -> list:
+        """MISSION_COUNT starts an upload; an empty one clears the plan (accepted), items are
+        refused: the vehicle stores none (no mission executor)."""
+        empty = msg.get_type() == "MISSION_COUNT" and msg.count == 0
+        return [self._mission_ack(msg, mavlink.MAV_MISSION_ACCEPTED if empty else mavlink.MAV_MISSION_NO_SPACE)]
+
+    def _on_mission_clear_all(self, msg) -> list:
+        return [self._mission_ack(msg, mavlink.MAV_MISSION_ACCEPTED)]
+
+    def _on_mission_request(self, msg) -> list:
+        return [self._mission_ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)]  # no item exists
+
+    def _on_timesync(self, msg) -> list:
+        if msg.tc1 != 0:
+            return []  # a reply to someone else's request
+        # tc1: the vehicle's clock (simulation time, as in time_boot_ms) in ns; never 0,
+        # which would mark the answer as a request
+        return [self.mav.timesync_encode(max(self.time_us * 1000, 1), msg.ts1)]
+
+    def _on_file_transfer(self, msg) -> list:
+        seq, session, opcode, *_ = FTP_HEADER.unpack(bytes(msg.payload[:FTP_HEADER.size]))
+        body = FTP_HEADER.pack((seq + 1) & 0xFFFF, session, FTP_OPCODE_NAK, 1, opcode, 0, 0)
+        body += bytes([FTP_ERROR_UNKNOWN_COMMAND])
+        return [self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                       list(body.ljust(FTP_PAYLOAD_BYTES, b"\0")))]
+
+    HANDLERS = {"HIL_ACTUATOR_CONTROLS": _on_hil_actuator_controls,
+                "SET_ACTUATOR_CONTROL_TARGET": _on_set_actuator_control_target,
+                "COMMAND_LONG": _on_command, "COMMAND_INT": _on_command,
+                "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
+                "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
+                "MISSION_COUNT": _on_mission_upload, "MISSION_ITEM": _on_mission_upload,
+                "MISSION_ITEM_INT": _on_mission_upload, "MISSION_CLEAR_ALL": _on_mission_clear_all,
+                "MISSION_REQUEST": _on_mission_request, "MISSION_REQUEST_INT": _on_mission_request,
+                "TIMESYNC": _on_timesync, "FILE_TRANSFER_PROTOCOL": _on_file_transfer}
+    # known and needing no answer: the ground station's own heartbeat and clock, the end of
+    # a mission download, the deprecated stream request (rates: MAV_CMD_SET_MESSAGE_INTERVAL)
+    IGNORED = frozenset({"HEARTBEAT", "SYSTEM_TIME", "MISSION_ACK", "REQUEST_DATA_STREAM"})
 
     def _poll(self, timeout: float) -> None:
         end = time.monotonic() + max(timeout, 0.0)
@@ -126,53 +410,108 @@ class GCSLink:
                 return
 
     # --- messages out -----------------------------------------------------------------
-    def _send(self, msgs) -> None:
+    def _send(self, msgs, to: tuple[str, int] | None = None) -> None:
+        """One datagram with these messages, to ``to`` or the telemetry target; nothing
+        when there are none (an empty datagram makes MAVProxy sleep 0.1 s)."""
+        if not msgs:
+            return
         try:
-            self.sock.sendto(b"".join(m.pack(self.mav) for m in msgs), self.target)
+            self.sock.sendto(b"".join(m.pack(self.mav) for m in msgs), to or self.target)
         except OSError:
             return  # nobody listening yet: telemetry is fire-and-forget
+        self.stats.datagrams += 1
         for m in msgs:
             self.stats.sent[m.get_type()] = self.stats.sent.get(m.get_type(), 0) + 1
 
     def telemetry(self) -> list:
-        t, pl = self.time_us, self.plant
-        ms = t // 1000
         out = []
-        g = self.gates
-        if g["HEARTBEAT"].due(t):
-            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0)
-            out.append(self.mav.heartbeat_encode(mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, 0,
-                                                 mavlink.MAV_STATE_ACTIVE))
-        if g["SYS_STATUS"].due(t):
-            out.append(self.mav.sys_status_encode(0, 0, 0, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0))
-        roll, pitch, yaw = euler_enu_flu_to_ned_frd(*pl.xi[3:6])
-        rates = flu_to_frd(pl.body_rate)
-        if g["ATTITUDE"].due(t):
-            out.append(self.mav.attitude_encode(ms, roll, pitch, yaw, *rates))
-        if g["ATTITUDE_QUATERNION"].due(t):
-            q = quat_enu_flu_to_ned_frd(pl.quaternion)
-            out.append(self.mav.attitude_quaternion_encode(ms, *q, *rates, [1.0, 0.0, 0.0, 0.0]))
-        pos, vel = enu_to_ned(pl.position), enu_to_ned(pl.velocity)
-        if g["LOCAL_POSITION_NED"].due(t):
-            out.append(self.mav.local_position_ned_encode(ms, *pos, *vel))
-        fix = None
-        if g["GLOBAL_POSITION_INT"].due(t):
-            fix = self.sensors.gps(pl.position, pl.velocity)
-            heading = int(round(math.degrees(yaw) % 360.0 * 100))
-            out.append(self.mav.global_position_int_encode(
-                ms, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)),
-                int(round(pl.position[2] * 1e3)), *(int(round(v * 100)) for v in vel), heading))
-        if g["GPS_RAW_INT"].due(t):
-            fix = fix or self.sensors.gps(pl.position, pl.velocity)
-            out.append(self.mav.gps_raw_int_encode(
-                t, 3, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)),
-                30, 40, int(round(fix["ground_speed"] * 100)), int(round(fix["course_deg"] * 100)) % 36000, 12))
-        if g["ARM"].due(t):
-            tip = enu_to_ned(pl.tip)
-            out += [self.mav.named_value_float_encode(ms, b"ARM_Q1", float(pl.q1)),
-                    self.mav.named_value_float_encode(ms, b"ARM_Q2", float(pl.q2)),
-                    self.mav.debug_vect_encode(b"ARM_TIP", t, *tip)]
+        for name, gate in list(self.gates.items()):
+            if gate.due(self.time_us):
+                out += self.builders[name]()
         return out
+
+    @property
+    def _ms(self) -> int:
+        return self.time_us // 1000
+
+    def _heartbeat(self) -> list:
+        base = ARMED if self.armed else 0
+        state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        return [self.mav.heartbeat_encode(mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, 0, state)]
+
+    def _sys_status(self) -> list:
+        now = time.monotonic()
+        load = int(min(1000, round(1000 * self._busy_s / max(now - self._busy_since, 1e-9))))  # per mille
+        self._busy_s, self._busy_since = 0.0, now
+        enabled = SENSORS_PRESENT if self.armed else SENSORS_PRESENT & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        return [self.mav.sys_status_encode(SENSORS_PRESENT, enabled, SENSORS_PRESENT, load, UNKNOWN_U16, -1, -1,
+                                           0, 0, 0, 0, 0, 0)]
+
+    def landed(self) -> bool:
+        """On the ground plane: the gear within a tolerance of it, at rest vertically."""
+        if not self.ground:
+            return False
+        env, pl = self.params, self.plant
+        rest_z = env.environment.ground_height + env.uav.gear_height
+        return bool(pl.position[2] - rest_z < LANDED_HEIGHT_TOLERANCE_M
+                    and abs(pl.velocity[2]) < LANDED_SPEED_TOLERANCE_MS)
+
+    def _extended_sys_state(self) -> list:
+        landed = mavlink.MAV_LANDED_STATE_ON_GROUND if self.landed() else mavlink.MAV_LANDED_STATE_IN_AIR
+        return [self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)]
+
+    def _attitude(self) -> list:
+        roll, pitch, yaw = euler_enu_flu_to_ned_frd(*self.plant.xi[3:6])
+        return [self.mav.attitude_encode(self._ms, roll, pitch, yaw, *flu_to_frd(self.plant.body_rate))]
+
+    def _attitude_quaternion(self) -> list:
+        q = quat_enu_flu_to_ned_frd(self.plant.quaternion)
+        return [self.mav.attitude_quaternion_encode(self._ms, *q, *flu_to_frd(self.plant.body_rate),
+                                                    [1.0, 0.0, 0.0, 0.0])]
+
+    def _local_position(self) -> list:
+        pos, vel = enu_to_ned(self.plant.position), enu_to_ned(self.plant.velocity)
+        return [self.mav.local_position_ned_encode(self._ms, *pos, *vel)]
+
+    def _global_position(self) -> list:
+        pl = self.plant
+        fix = self.sensors.gps(pl.position, pl.velocity)
+        yaw = euler_enu_flu_to_ned_frd(*pl.xi[3:6])[2]
+        heading = int(round(math.degrees(yaw) % 360.0 * 100))
+        return [self.mav.global_position_int_encode(
+            self._ms, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)),
+            int(round(fix["alt_m"] * 1e3)), int(round(pl.position[2] * 1e3)),
+            *(int(round(v * 100)) for v in enu_to_ned(pl.velocity)), heading)]
+
+    def _gps_raw(self) -> list:
+        pl = self.plant
+        fix = self.sensors.gps(pl.position, pl.velocity)
+        return [self.mav.gps_raw_int_encode(
+            self.time_us, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(fix["lat_deg"] * 1e7)),
+            int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)), 30, 40,
+            int(round(fix["ground_speed"] * 100)), int(round(fix["course_deg"] * 100)) % 36000, 12)]
+
+    def _arm_angles(self) -> list:
+        return [self.mav.named_value_float_encode(self._ms, b"ARM_Q1", float(self.plant.q1)),
+                self.mav.named_value_float_encode(self._ms, b"ARM_Q2", float(self.plant.q2))]
+
+    def _arm_tip(self) -> list:
+        return [self.mav.debug_vect_encode(b"ARM_TIP", self.time_us, *enu_to_ned(self.plant.tip))]
+
+    def _home_position(self) -> list:
+        """Home is the origin of the local frame, at ``--home`` (LOCAL_POSITION_NED and
+        GLOBAL_POSITION_INT.relative_alt are relative to it)."""
+        s = self.sensor_params
+        return [self.mav.home_position_encode(int(round(s.home_lat_deg * 1e7)), int(round(s.home_lon_deg * 1e7)),
+                                              int(round(s.home_alt_m * 1e3)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                              0.0, 0.0, 0.0, self.time_us)]
+
+    def _autopilot_version(self) -> list:
+        return [self.mav.autopilot_version_encode(CAPABILITIES, software_version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                  0, 0, 0)]
+
+    def _protocol_version(self) -> list:
+        return [ProtocolVersionMessage(200, 200, 200)]  # it speaks MAVLink 2 only
 
     # --- the loop ---------------------------------------------------------------------
     def advance(self) -> None:
@@ -186,16 +525,17 @@ class GCSLink:
         self.stats.steps += 1
 
     def run(self, stop: threading.Event, duration: float | None = None) -> None:
-        wall0 = time.monotonic()
+        self._wall0 = time.monotonic() - (self.time_us * 1e-6 / self.speed if self.speed > 0 else 0.0)
         self._send(self.telemetry())
         while not stop.is_set() and (duration is None or self.time_us * 1e-6 < duration):
             if self.speed > 0:
-                due = wall0 + self.time_us * 1e-6 / self.speed
-                self._poll(due - time.monotonic())
+                self._poll(self._wall0 + self.time_us * 1e-6 / self.speed - time.monotonic())
             else:
                 self._poll(0.0)
+            busy0 = time.monotonic()
             self.advance()
             self._send(self.telemetry())
+            self._busy_s += time.monotonic() - busy0
 
     def close(self) -> None:
         self.sock.close()

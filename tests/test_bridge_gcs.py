@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from acms_fmu.frames import euler_enu_flu_to_ned_frd
 from acms_fmu.sensors import SensorParams
-from bridge.gcs import GCSLink
+from bridge.gcs import STREAM_RATES_HZ, GCSLink
 
 
 def free_udp_port():
@@ -35,6 +35,8 @@ class Running:
         self.link.close()
 
 
+# requested by QGroundControl on connect (src/Vehicle/StandardModes.cc); not in pymavlink's common
+AVAILABLE_MODES = 435
 XI0 = np.array([3.0, -2.0, 50.0, 0.1, -0.05, 0.3, 0.0, 0.0])  # falls freely: attitude stays
 
 
@@ -69,7 +71,7 @@ def test_mavsdk_reads_position_and_attitude(fmus):
 
 
 class Peer:
-    """A raw MAVLink ground station on UDP."""
+    """A raw MAVLink ground station on UDP (system 255, component 190, as QGroundControl)."""
 
     def __init__(self):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -78,22 +80,40 @@ class Peer:
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.mav.robust_parsing = True
         self.remote = None
+        self.datagrams = 0
+        self.empty_datagrams = 0
+        self.pending = []
 
-    def wait(self, kind, timeout=5.0):
+    def messages(self, timeout):
+        """Every message received until ``timeout`` s have passed (those of a datagram
+        left over by the last call first)."""
         end = time.monotonic() + timeout
+        while self.pending:
+            yield self.pending.pop(0)
         while time.monotonic() < end:
-            self.sock.settimeout(max(0.01, end - time.monotonic()))
+            self.sock.settimeout(max(0.001, end - time.monotonic()))
             try:
                 data, self.remote = self.sock.recvfrom(65536)
             except socket.timeout:
-                return None
-            for m in self.mav.parse_buffer(data) or []:
-                if m.get_type() == kind:
-                    return m
-        return None
+                return
+            self.datagrams += 1
+            self.empty_datagrams += not data
+            self.pending += self.mav.parse_buffer(data) or []
+            while self.pending:
+                yield self.pending.pop(0)
+
+    def wait(self, kind, timeout=5.0, where=lambda m: True):
+        return next((m for m in self.messages(timeout) if m.get_type() == kind and where(m)), None)
 
     def send(self, msg):
         self.sock.sendto(msg.pack(self.mav), self.remote)
+
+    def command(self, command, *params, timeout=2.0):
+        """COMMAND_LONG to the vehicle; its COMMAND_ACK (or None) and the seconds it took."""
+        t0 = time.monotonic()
+        self.send(self.mav.command_long_encode(1, 1, command, 0, *(list(params) + [0.0] * 7)[:7]))
+        ack = self.wait("COMMAND_ACK", timeout, lambda m: m.command == command)
+        return ack, time.monotonic() - t0
 
     def raw(self, data):
         self.sock.sendto(data, self.remote)
@@ -114,7 +134,7 @@ def test_heartbeat_params_and_arm_telemetry(linked):
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC and hb.get_srcComponent() == 1
     peer.send(peer.mav.param_request_list_encode(1, 1))
     first = peer.wait("PARAM_VALUE")
-    assert first is not None and first.param_count == 4
+    assert first is not None and first.param_count == len(link.parameters)
     q1 = peer.wait("NAMED_VALUE_FLOAT")
     assert q1 is not None and q1.name in ("ARM_Q1", "ARM_Q2")
     tip = peer.wait("DEBUG_VECT")
@@ -123,6 +143,8 @@ def test_heartbeat_params_and_arm_telemetry(linked):
 
 def test_setpoints_commands_and_timeout(linked):
     link, peer = linked
+    ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.armed
     u = 0.9
     peer.send(peer.mav.hil_actuator_controls_encode(0, [u] * 8 + [0.0] * 8, 128, 0))
     deadline = time.monotonic() + 3
@@ -163,3 +185,144 @@ def test_garbage_floods_and_foreign_ids_do_not_stop_the_link(linked):
     time.sleep(0.2)
     assert link.stats.steps > steps  # still simulating
     assert link.stats.bad_data > 0 and link.stats.unknown_messages >= 1
+
+
+def test_no_empty_datagrams_and_the_advertised_rates(linked):
+    """Issue 9 item 8: every datagram carries a message (MAVProxy's process_master sleeps
+    0.1 s on an empty read, MAVProxy/mavproxy.py), and the streams come at their rates."""
+    link, peer = linked
+    window = 3.0
+    counts = {}
+    for m in peer.messages(window):
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    assert peer.datagrams > 0 and peer.empty_datagrams == 0
+    for kind in ("HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
+        assert counts[kind] == pytest.approx(STREAM_RATES_HZ[kind] * window, rel=0.2, abs=1), kind
+
+
+def test_arming_gates_setpoints_and_shows_in_the_heartbeat(linked):
+    link, peer = linked
+    hb = peer.wait("HEARTBEAT")
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == mavlink.MAV_STATE_STANDBY
+    # disarmed: rotor setpoints and tendon commands do nothing
+    peer.send(peer.mav.hil_actuator_controls_encode(0, [0.9] * 8 + [0.0] * 8, 128, 0))
+    ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), float("nan"))
+    assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert link.stats.setpoints_disarmed == 1 and not np.any(link.thrusts) and not np.any(link.tensions)
+    ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    hb = peer.wait("HEARTBEAT", 2.0)
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == mavlink.MAV_STATE_ACTIVE
+    status = peer.wait("SYS_STATUS", 2.0)
+    assert status.onboard_control_sensors_enabled & mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), float("nan"))
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.tensions[0] == pytest.approx(25.0)
+    # disarming zeroes every output
+    ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and not link.armed and not np.any(link.tensions)
+    hb = peer.wait("HEARTBEAT", 2.0)
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_unsupported_commands_are_answered_at_once(linked):
+    link, peer = linked
+    for command in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_PREFLIGHT_CALIBRATION):
+        ack, dt = peer.command(command)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_UNSUPPORTED and dt < 0.1
+    # COMMAND_INT goes through the same commands
+    peer.send(peer.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 1, 0, 0, 0, 0, 0, 0))
+    ack = peer.wait("COMMAND_ACK", 2.0)
+    assert ack.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert link.armed
+    # a message id the vehicle cannot produce is denied (as PX4's mavlink_receiver.cpp does)
+    ack, _ = peer.command(mavlink.MAV_CMD_REQUEST_MESSAGE, AVAILABLE_MODES)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+
+
+def test_set_message_interval_is_honoured(linked):
+    link, peer = linked
+    msg_id = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100_000)  # 10 Hz
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    list(peer.messages(0.3))  # let the old rate drain
+    n = sum(m.get_type() == "LOCAL_POSITION_NED" for m in peer.messages(2.0))
+    assert n == pytest.approx(20, abs=3)
+    ack, _ = peer.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, msg_id)
+    interval = peer.wait("MESSAGE_INTERVAL", 2.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and interval.interval_us == 100_000
+    ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1)  # off
+    list(peer.messages(0.2))
+    assert not any(m.get_type() == "LOCAL_POSITION_NED" for m in peer.messages(1.0))
+    ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0)  # back to the default
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.gates["LOCAL_POSITION_NED"].period_us == round(1e6 / 30)
+    ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_SENSOR, 1000)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+
+
+def test_parameters_read_by_index_and_name_and_written(linked):
+    link, peer = linked
+    names = [prm.name for prm in link.parameters]
+    peer.send(peer.mav.param_request_read_encode(1, 1, b"", names.index("ACMS_T_MAX")))
+    v = peer.wait("PARAM_VALUE", 2.0)
+    assert v.param_id == "ACMS_T_MAX" and v.param_value == pytest.approx(link.mapping.max_thrust)
+    peer.send(peer.mav.param_request_read_encode(1, 1, b"ACMS_F_MAX", -1))
+    v = peer.wait("PARAM_VALUE", 2.0)
+    assert v.param_index == names.index("ACMS_F_MAX") and v.param_value == pytest.approx(link.mapping.max_tension)
+    # a writable parameter changes what the link does
+    peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SP_TIMEOUT", 2.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    v = peer.wait("PARAM_VALUE", 2.0)
+    assert v.param_id == "ACMS_SP_TIMEOUT" and v.param_value == 2.0 and link.setpoint_timeout_s == 2.0
+    # read-only and out-of-range writes are answered with the unchanged value
+    mass = link.params.total_mass
+    peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_MASS", 99.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    v = peer.wait("PARAM_VALUE", 2.0)
+    assert v.param_id == "ACMS_MASS" and v.param_value == pytest.approx(mass, rel=1e-6)
+    peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", -3.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    v = peer.wait("PARAM_VALUE", 2.0)
+    assert v.param_id == "ACMS_SPEED" and v.param_value == 1.0 and link.speed == 1.0
+
+
+def test_plans_are_empty_and_uploads_refused(linked):
+    link, peer = linked
+    for plan in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
+        peer.send(peer.mav.mission_request_list_encode(1, 1, plan))
+        count = peer.wait("MISSION_COUNT", 2.0)
+        assert count.count == 0 and count.mission_type == plan and count.target_system == 255
+        peer.send(peer.mav.mission_count_encode(1, 1, 3, plan))
+        ack = peer.wait("MISSION_ACK", 2.0)
+        assert ack.type == mavlink.MAV_MISSION_NO_SPACE and ack.mission_type == plan
+        peer.send(peer.mav.mission_count_encode(1, 1, 0, plan))  # an empty upload clears: accepted
+        assert peer.wait("MISSION_ACK", 2.0).type == mavlink.MAV_MISSION_ACCEPTED
+        peer.send(peer.mav.mission_clear_all_encode(1, 1, plan))
+        assert peer.wait("MISSION_ACK", 2.0).type == mavlink.MAV_MISSION_ACCEPTED
+        peer.send(peer.mav.mission_request_int_encode(1, 1, 0, plan))
+        assert peer.wait("MISSION_ACK", 2.0).type == mavlink.MAV_MISSION_INVALID_SEQUENCE
+
+
+def test_timesync_ftp_and_landed_state(linked):
+    link, peer = linked
+    peer.send(peer.mav.timesync_encode(0, 123456789))
+    ts = peer.wait("TIMESYNC", 2.0)
+    assert ts.ts1 == 123456789 and ts.tc1 > 0
+    assert abs(ts.tc1 * 1e-9 - link.time_us * 1e-6) < 0.5  # the vehicle's clock, as in time_boot_ms
+    # MAVLink FTP: a NAK, so a client falls back at once (MAVProxy's param and wp modules try FTP first)
+    request = bytearray(251)
+    request[0:2], request[2], request[3] = (7).to_bytes(2, "little"), 0, 4  # seq 7, OpenFileRO
+    peer.send(peer.mav.file_transfer_protocol_encode(0, 1, 1, list(request)))
+    nak = bytes(peer.wait("FILE_TRANSFER_PROTOCOL", 2.0).payload)
+    assert int.from_bytes(nak[0:2], "little") == 8 and nak[3] == 129 and nak[5] == 4 and nak[12] == 7
+    state = peer.wait("EXTENDED_SYS_STATE", 2.0)
+    assert state.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND  # resting on its gear
+    home = peer.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) and \
+        peer.wait("HOME_POSITION", 2.0)
+    assert home is not None and home.latitude == round(SensorParams().home_lat_deg * 1e7)
+
+
+def test_a_falling_vehicle_is_in_the_air(fmus):
+    peer = Peer()
+    run = Running(GCSLink(fmus / "ACMSPlant.fmu", target=("127.0.0.1", peer.port), ground=False, initial_xi=XI0))
+    try:
+        state = peer.wait("EXTENDED_SYS_STATE", 3.0)
+        assert state.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+    finally:
+        run.close()
