@@ -17,6 +17,14 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# MAVProxy for tests/test_mavproxy.py, in an environment of its own (see the requirements file)
+MAVPROXY_VENV  := .venv-mavproxy
+MAVPROXY_STAMP := $(MAVPROXY_VENV)/.installed-stamp
+$(MAVPROXY_STAMP): tests/mavproxy-requirements.txt
+	test -x $(MAVPROXY_VENV)/bin/python || $(PYTHON) -m venv $(MAVPROXY_VENV)
+	timeout 300 $(MAVPROXY_VENV)/bin/python -m pip install --quiet --disable-pip-version-check -r tests/mavproxy-requirements.txt
+	touch $@
+
 $(FMUS) &: $(STAMP) $(SOURCES)
 	$(BIN)/acms build-fmus --out fmus
 
@@ -26,7 +34,7 @@ fmus: $(FMUS)
 demo: $(FMUS)
 	$(BIN)/acms cosim helix --fmus fmus --out $(OUT)/helix
 
-test: $(STAMP)
+test: $(STAMP) $(MAVPROXY_STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(FMUS)
