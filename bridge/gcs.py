@@ -82,6 +82,7 @@ FTP_OPCODE_NAK = 129
 FTP_ERROR_UNKNOWN_COMMAND = 7
 FTP_PAYLOAD_BYTES = 251
 
+TENDON_ACTUATOR_SET = 0  # DO_SET_ACTUATOR param7: the tendons are outputs 1-3 of set 0
 ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
 
 
@@ -274,6 +275,8 @@ class GCSLink:
             self._arm(p[0] == 1.0, p[1] == ARM_FORCE_MAGIC)
             return m.MAV_RESULT_ACCEPTED, []
         if command == m.MAV_CMD_DO_SET_ACTUATOR:
+            if p[6] != TENDON_ACTUATOR_SET:
+                return m.MAV_RESULT_DENIED, []  # no such actuator set
             if not self.armed:
                 return m.MAV_RESULT_TEMPORARILY_REJECTED, []  # setpoints act only while armed
             for i, v in enumerate(p[:3]):

@@ -217,6 +217,8 @@ def test_arming_gates_setpoints_and_shows_in_the_heartbeat(linked):
     assert status.onboard_control_sensors_enabled & mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), float("nan"))
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.tensions[0] == pytest.approx(25.0)
+    ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.9, 0, 0, 0, 0, 0, 1)  # actuator set 1: none
+    assert ack.result == mavlink.MAV_RESULT_DENIED and link.tensions[0] == pytest.approx(25.0)
     # disarming zeroes every output
     ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and not link.armed and not np.any(link.tensions)
@@ -326,3 +328,46 @@ def test_a_falling_vehicle_is_in_the_air(fmus):
         assert state.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
     finally:
         run.close()
+
+
+def test_mavsdk_arms_reads_parameters_plans_and_pulls_a_tendon(fmus):
+    """MAVSDK's own plugins (Info, Param, MissionRaw, Action) against the link."""
+    mavsdk = pytest.importorskip("mavsdk.asyncio")
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.info import InfoAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
+    port = free_udp_port()
+
+    async def session(link):
+        drone = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+        await drone.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await drone.first_autopilot(timeout_s=10.0)
+        assert system is not None
+        version = await InfoAsync(system).get_version()  # AUTOPILOT_VERSION
+        param = ParamAsync(system)
+        mass = await param.get_param_float("ACMS_MASS")
+        await param.set_param_float("ACMS_SP_TIMEOUT", 0.8)
+        plans = MissionRawAsync(system)
+        mission = await plans.download_mission()
+        fence = await plans.download_geofence()
+        action = ActionAsync(system)
+        await action.arm()
+        armed = link.armed
+        await action.set_actuator(2, 0.4)  # output 2 of set 0: tendon 2
+        tensions = link.tensions.copy()
+        await action.disarm()
+        return version, mass, mission, fence, armed, tensions
+
+    link = GCSLink(fmus / "ACMSPlant.fmu", target=("127.0.0.1", port))
+    run = Running(link)
+    try:
+        version, mass, mission, fence, armed, tensions = asyncio.run(asyncio.wait_for(session(link), 60))
+    finally:
+        run.close()
+    assert version.flight_sw_major == 0 and version.flight_sw_minor == 1
+    assert mass == pytest.approx(link.params.total_mass, rel=1e-6)
+    assert link.setpoint_timeout_s == pytest.approx(0.8)
+    assert list(mission) == [] and list(fence) == []
+    assert armed and not link.armed
+    np.testing.assert_allclose(tensions, [0.0, 0.4 * link.mapping.max_tension, 0.0])

@@ -33,6 +33,16 @@ WINDOW_S = 10.0
 SETTLE_S = 3.0  # the window starts this long after the first heartbeat
 
 
+def stop(process, timeout=10.0) -> str:
+    """Ctrl-C, as a user stops either program, then its output; killed if it hangs."""
+    process.send_signal(signal.SIGINT)
+    try:
+        return process.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.communicate()[0]
+
+
 @pytest.fixture(scope="module")
 def mavproxy_run(fmus, tmp_path_factory):
     if not MAVPROXY.is_file():
@@ -53,18 +63,7 @@ def mavproxy_run(fmus, tmp_path_factory):
     try:
         time.sleep(RUN_S)
     finally:
-        proxy.send_signal(signal.SIGINT)
-        try:
-            out, _ = proxy.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proxy.kill()
-            out, _ = proxy.communicate()
-        bridge.send_signal(signal.SIGINT)
-        try:
-            bridge_out, _ = bridge.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            bridge.kill()
-            bridge_out, _ = bridge.communicate()
+        out, bridge_out = stop(proxy), stop(bridge)
     return state, out, bridge_out
 
 
