@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import select
 import socket
 import struct
@@ -106,15 +107,14 @@ class ProtocolVersionMessage(mavlink.MAVLink_message):
         return self._pack(mav, self.crc_extra, body, force_mavlink1=force_mavlink1)
 
 
-MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None) for name in STREAM_RATES_HZ}
-MESSAGE_IDS["PROTOCOL_VERSION"] = ProtocolVersionMessage.id
-MESSAGE_NAMES = {i: name for name, i in MESSAGE_IDS.items()}
+MESSAGE_NAMES = {ProtocolVersionMessage.id if name == ProtocolVersionMessage.msgname
+                 else getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in STREAM_RATES_HZ}  # id -> name
 
 
 def software_version() -> int:
     """AUTOPILOT_VERSION.flight_sw_version: major, minor, patch of this package and the
     FIRMWARE_VERSION_TYPE byte (development)."""
-    major, minor, patch = (int(v) for v in (version("acms-fmu").split(".") + ["0", "0"])[:3])
+    major, minor, patch = (int(v or 0) for v in re.match(r"(\d+)\.?(\d*)\.?(\d*)", version("acms-fmu")).groups())
     return (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
 
 
@@ -210,7 +210,7 @@ class GCSLink:
         name = name.decode(errors="replace") if isinstance(name, bytes) else name
         return next((i for i, prm in enumerate(self.parameters) if prm.name == name.rstrip("\0")), None)
 
-    def _param_set(self, msg) -> list:
+    def _on_param_set(self, msg) -> list:
         i = self._param_index(msg.param_id)
         if i is None:
             log.warning("PARAM_SET of unknown parameter %r ignored", msg.param_id)
@@ -262,9 +262,10 @@ class GCSLink:
         """COMMAND_LONG and COMMAND_INT (whose param5, param6 are x, y): COMMAND_ACK first,
         then what was requested."""
         self.stats.commands += 1
-        params = [msg.param1, msg.param2, msg.param3, msg.param4,
-                  getattr(msg, "param5", getattr(msg, "x", 0)), getattr(msg, "param6", getattr(msg, "y", 0)),
-                  getattr(msg, "param7", getattr(msg, "z", 0))]
+        if msg.get_type() == "COMMAND_INT":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        else:
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         result, extra = self._command(msg.command, params)
         ack = self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         return [ack] + extra
@@ -346,9 +347,6 @@ class GCSLink:
             log.warning("PARAM_REQUEST_READ of unknown parameter %r / index %d", msg.param_id, msg.param_index)
             return []
         return [self._param_value(i)]
-
-    def _on_param_set(self, msg) -> list:
-        return self._param_set(msg)
 
     def _mission_ack(self, msg, result: int):
         return self.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
@@ -454,8 +452,8 @@ class GCSLink:
         """On the ground plane: the gear within a tolerance of it, at rest vertically."""
         if not self.ground:
             return False
-        env, pl = self.params, self.plant
-        rest_z = env.environment.ground_height + env.uav.gear_height
+        p, pl = self.params, self.plant
+        rest_z = p.environment.ground_height + p.uav.gear_height
         return bool(pl.position[2] - rest_z < LANDED_HEIGHT_TOLERANCE_M
                     and abs(pl.velocity[2]) < LANDED_SPEED_TOLERANCE_MS)
 

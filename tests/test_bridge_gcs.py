@@ -239,6 +239,8 @@ def test_unsupported_commands_are_answered_at_once(linked):
     # a message id the vehicle cannot produce is denied (as PX4's mavlink_receiver.cpp does)
     ack, _ = peer.command(mavlink.MAV_CMD_REQUEST_MESSAGE, AVAILABLE_MODES)
     assert ack.result == mavlink.MAV_RESULT_DENIED
+    ack, _ = peer.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT)  # id 0
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and peer.wait("HEARTBEAT", 0.5) is not None
 
 
 def test_set_message_interval_is_honoured(linked):
@@ -282,6 +284,13 @@ def test_parameters_read_by_index_and_name_and_written(linked):
     peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", -3.0, mavlink.MAV_PARAM_TYPE_REAL32))
     v = peer.wait("PARAM_VALUE", 2.0)
     assert v.param_id == "ACMS_SPEED" and v.param_value == 1.0 and link.speed == 1.0
+    # ACMS_SPEED paces the simulation: twice wall-clock time
+    peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", 2.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert peer.wait("PARAM_VALUE", 2.0).param_value == 2.0
+    t0, wall0 = link.time_us, time.monotonic()
+    time.sleep(1.0)
+    rate = (link.time_us - t0) * 1e-6 / (time.monotonic() - wall0)
+    assert rate == pytest.approx(2.0, rel=0.1)
 
 
 def test_plans_are_empty_and_uploads_refused(linked):
