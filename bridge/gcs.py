@@ -70,7 +70,7 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_
 # exist and are healthy; motor outputs are enabled while armed. No battery is modelled.
 SENSORS_PRESENT = mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_GPS | \
     mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-UNKNOWN_U16 = 65535  # voltage_battery, GPS eph/epv etc.: "not known"
+UINT16_MAX = 65535  # also voltage_battery's "not known"
 
 # landed state: on the ground plane when the gear is within this height of it and the
 # vertical speed below this (the ground contact settles to millimetres at rest)
@@ -84,7 +84,8 @@ FTP_ERROR_UNKNOWN_COMMAND = 7
 FTP_PAYLOAD_BYTES = 251
 
 TENDON_ACTUATOR_SET = 0  # DO_SET_ACTUATOR param7: the tendons are outputs 1-3 of set 0
-ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
+ARM_FORCE_MAGIC = 21196
+MAX_MESSAGE_ID = 2**24 - 1  # MAVLink 2's message id has 24 bits  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
 
 
 class ProtocolVersionMessage(mavlink.MAVLink_message):
@@ -109,6 +110,12 @@ class ProtocolVersionMessage(mavlink.MAVLink_message):
 
 MESSAGE_NAMES = {ProtocolVersionMessage.id if name == ProtocolVersionMessage.msgname
                  else getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in STREAM_RATES_HZ}  # id -> name
+
+
+def message_id(value: float) -> int | None:
+    """The message id a command parameter (a float) holds, None if it holds none."""
+    valid = math.isfinite(value) and value == int(value) and 0 <= value <= MAX_MESSAGE_ID
+    return int(value) if valid else None
 
 
 def software_version() -> int:
@@ -285,7 +292,7 @@ class GCSLink:
                     self.tensions[i] = self.mapping.max_tension * min(max(v, 0.0), 1.0)
             return m.MAV_RESULT_ACCEPTED, []
         if command == m.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int(p[0]), p[1])
+            return self._request_message(p[0], p[1])
         if command == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request_message(m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0)
         if command == m.MAV_CMD_REQUEST_PROTOCOL_VERSION:
@@ -293,7 +300,7 @@ class GCSLink:
         if command == m.MAV_CMD_GET_HOME_POSITION:
             return self._request_message(m.MAVLINK_MSG_ID_HOME_POSITION, 0)
         if command == m.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_message_interval(int(p[0]), p[1]), []
+            return self._set_message_interval(p[0], p[1]), []
         if command == m.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self._request_message(m.MAVLINK_MSG_ID_MESSAGE_INTERVAL, p[0])
         return m.MAV_RESULT_UNSUPPORTED, []
@@ -306,31 +313,34 @@ class GCSLink:
             self.thrusts = np.zeros_like(self.thrusts)
             self.tensions = np.zeros(3)
 
-    def _request_message(self, msg_id: int, param2: float) -> tuple[int, list]:
+    def _request_message(self, msg_id: float, param2: float) -> tuple[int, list]:
         """ACCEPTED and the message, or DENIED for one this vehicle cannot produce (as PX4's
-        MavlinkReceiver::handle_request_message_command answers)."""
+        MavlinkReceiver::handle_request_message_command answers). MESSAGE_INTERVAL: of the
+        message param2 names, -1 if it is not sent."""
         if msg_id == mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
-            name = MESSAGE_NAMES.get(int(param2))
-            gate = self.gates.get(name)
-            interval = -1 if name is None or gate is None else gate.period_us  # -1: not sent
-            return mavlink.MAV_RESULT_ACCEPTED, [self.mav.message_interval_encode(int(param2), interval)]
-        name = MESSAGE_NAMES.get(msg_id)
+            about = message_id(param2)
+            if about is None or about > UINT16_MAX:  # MESSAGE_INTERVAL.message_id is a uint16
+                return mavlink.MAV_RESULT_DENIED, []
+            gate = self.gates.get(MESSAGE_NAMES.get(about))
+            interval = -1 if gate is None else gate.period_us
+            return mavlink.MAV_RESULT_ACCEPTED, [self.mav.message_interval_encode(about, interval)]
+        name = MESSAGE_NAMES.get(message_id(msg_id))
         if name is None:
             return mavlink.MAV_RESULT_DENIED, []
         return mavlink.MAV_RESULT_ACCEPTED, self.builders[name]()
 
-    def _set_message_interval(self, msg_id: int, interval_us: float) -> int:
+    def _set_message_interval(self, msg_id: float, interval_us: float) -> int:
         """param2: interval in us, -1 = stop, 0 = the default rate. Faster than one step
         is sent once per step."""
-        name = MESSAGE_NAMES.get(msg_id)
-        if name is None:
+        name = MESSAGE_NAMES.get(message_id(msg_id))
+        if name is None or math.isnan(interval_us):
             return mavlink.MAV_RESULT_DENIED
         if interval_us == 0:
             hz = STREAM_RATES_HZ[name]
         elif interval_us < 0:
             hz = 0.0
         else:
-            hz = 1e6 / interval_us
+            hz = min(1e6 / interval_us, 1.0 / self.step_s)
         if hz > 0:
             self.gates[name] = RateGate(hz)
         else:
@@ -445,7 +455,7 @@ class GCSLink:
         load = int(min(1000, round(1000 * self._busy_s / max(now - self._busy_since, 1e-9))))  # per mille
         self._busy_s, self._busy_since = 0.0, now
         enabled = SENSORS_PRESENT if self.armed else SENSORS_PRESENT & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        return [self.mav.sys_status_encode(SENSORS_PRESENT, enabled, SENSORS_PRESENT, load, UNKNOWN_U16, -1, -1,
+        return [self.mav.sys_status_encode(SENSORS_PRESENT, enabled, SENSORS_PRESENT, load, UINT16_MAX, -1, -1,
                                            0, 0, 0, 0, 0, 0)]
 
     def landed(self) -> bool:

@@ -380,3 +380,20 @@ def test_mavsdk_arms_reads_parameters_plans_and_pulls_a_tendon(fmus):
     assert list(mission) == [] and list(fence) == []
     assert armed and not link.armed
     np.testing.assert_allclose(tensions, [0.0, 0.4 * link.mapping.max_tension, 0.0])
+
+
+def test_commands_with_odd_parameters_are_answered_and_do_not_stop_the_link(linked):
+    link, peer = linked
+    odd = (float("nan"), float("inf"), -float("inf"), 1e-30, 1e30, -1.0, 0.5, 70000.0)
+    commands = (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                mavlink.MAV_CMD_DO_SET_ACTUATOR)
+    for command in commands:
+        for a in odd:
+            for b in (float("nan"), 1e-9, 30.0):
+                ack, _ = peer.command(command, a, b, a, b, a, b, a)
+                assert ack is not None, (command, a, b)
+    steps = link.stats.steps
+    time.sleep(0.1)
+    assert link.stats.steps > steps  # still simulating
+    assert all(gate.period_us >= link.step_s * 1e6 for gate in link.gates.values())

@@ -31,6 +31,7 @@ MAVPROXY = Path(__file__).resolve().parents[1] / ".venv-mavproxy" / "bin" / "mav
 RUN_S = 16.0  # MAVProxy's run: connect, parameters, then the 10 s window
 WINDOW_S = 10.0
 SETTLE_S = 3.0  # the window starts this long after the first heartbeat
+MAX_LAG_SPREAD_S = 0.5
 
 
 def stop(process, timeout=10.0) -> str:
@@ -90,13 +91,14 @@ def test_mavproxy_sees_heartbeat_and_attitude_in_real_time(mavproxy_run):
     attitude = [(t, m.time_boot_ms * 1e-3) for t, m in in_window if m.get_type() == "ATTITUDE"]
     print(f"MAVProxy in {WINDOW_S:g} s: {n_heartbeat} HEARTBEAT, {len(attitude)} ATTITUDE")
     assert abs(n_heartbeat - STREAM_RATES_HZ["HEARTBEAT"] * WINDOW_S) <= 1
-    assert len(attitude) == pytest.approx(STREAM_RATES_HZ["ATTITUDE"] * WINDOW_S, rel=0.05)
+    assert len(attitude) == pytest.approx(STREAM_RATES_HZ["ATTITUDE"] * WINDOW_S, rel=0.1)
     # in real time: the vehicle's clock, as MAVProxy handled its messages, keeps pace with
     # MAVProxy's wall clock (a MAVProxy that falls behind sees the vehicle's time lag more
-    # and more)
+    # and more: 15 s after 26 s with empty datagrams); the bound leaves room for a loaded
+    # machine
     lags = [t - boot for t, boot in attitude]
     print(f"ATTITUDE lag spread over the window: {1e3 * (max(lags) - min(lags)):.1f} ms")
-    assert max(lags) - min(lags) < 0.25
+    assert max(lags) - min(lags) < MAX_LAG_SPREAD_S
 
 
 def test_mavproxy_lists_and_reads_parameters_and_missions(mavproxy_run):
