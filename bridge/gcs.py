@@ -10,7 +10,7 @@ with nothing due sends nothing.
 
 Answered: the connect sequence of QGroundControl and MAVSDK (AUTOPILOT_VERSION,
 PROTOCOL_VERSION, HOME_POSITION and every streamed message by MAV_CMD_REQUEST_MESSAGE;
-the older request commands), the parameter protocol (``PARAMETERS``), the mission
+the older request commands), the parameter protocol (``GCSLink.parameters``), the mission
 protocol for mission, fence and rally (plans are always empty: the vehicle has no
 mission executor, so an upload of items is refused with MAV_MISSION_NO_SPACE), TIMESYNC,
 MAV_CMD_COMPONENT_ARM_DISARM, and MAVLink FTP with a NAK (no file server). Any other
@@ -84,8 +84,8 @@ FTP_ERROR_UNKNOWN_COMMAND = 7
 FTP_PAYLOAD_BYTES = 251
 
 TENDON_ACTUATOR_SET = 0  # DO_SET_ACTUATOR param7: the tendons are outputs 1-3 of set 0
-ARM_FORCE_MAGIC = 21196
-MAX_MESSAGE_ID = 2**24 - 1  # MAVLink 2's message id has 24 bits  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
+ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
+MAX_MESSAGE_ID = 2**24 - 1  # MAVLink 2's message id has 24 bits
 
 
 class ProtocolVersionMessage(mavlink.MAVLink_message):
@@ -244,9 +244,7 @@ class GCSLink:
             if kind not in self.IGNORED:
                 self.stats.unknown_messages += 1
             return
-        replies = handler(self, msg)
-        if replies:
-            self._send(replies, sender)
+        self._send(handler(self, msg), sender)
 
     def _rotor_setpoint(self, controls, mode: int) -> None:
         self.last_setpoint = self.time_us * 1e-6
