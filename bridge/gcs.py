@@ -18,7 +18,8 @@ command gets MAV_RESULT_UNSUPPORTED at once.
 
 Setpoints act only while armed: HIL_ACTUATOR_CONTROLS and SET_ACTUATOR_CONTROL_TARGET for
 the rotors (the PX4 link's mapping), MAV_CMD_DO_SET_ACTUATOR for the tendons (param1-3
-in [0, 1] of F_max, NaN = unchanged). Disarming zeroes all of them. Rotor setpoints older
+in [-1, 1] as common.xml defines them, the PX4 link's F = F_max (u + 1) / 2, so -1 is
+slack; NaN = unchanged). Disarming zeroes all of them. Rotor setpoints older
 than ``setpoint_timeout_s`` fall back to zero thrust. The simulation is paced to
 wall-clock time times ``speed`` (0 = as fast as possible).
 """
@@ -287,7 +288,7 @@ class GCSLink:
                 return m.MAV_RESULT_TEMPORARILY_REJECTED, []  # setpoints act only while armed
             for i, v in enumerate(p[:3]):
                 if math.isfinite(v):
-                    self.tensions[i] = self.mapping.max_tension * min(max(v, 0.0), 1.0)
+                    self.tensions[i] = self.mapping.tension_for_control(v)  # as on the PX4 link
             return m.MAV_RESULT_ACCEPTED, []
         if command == m.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(p[0], p[1])

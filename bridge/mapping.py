@@ -47,8 +47,12 @@ class ActuatorMapping:
         u = np.array([0.0 if not math.isfinite(c) else c for c in controls[:N_CONTROLS]], dtype=float)
         u = np.pad(u, (0, N_CONTROLS - u.size))
         thrusts = self.max_thrust * np.clip(u[: self.n_rotors], 0.0, 1.0) ** 2
-        tensions = self.max_tension * (np.clip(u[list(self.tendon_channels)], -1.0, 1.0) + 1.0) / 2.0
+        tensions = np.array([self.tension_for_control(u[c]) for c in self.tendon_channels])
         return thrusts, tensions
+
+    def tension_for_control(self, control: float) -> float:
+        """The tension in N for a tendon control in [-1, 1] (clipped): F_max (u + 1) / 2."""
+        return self.max_tension * (min(max(control, -1.0), 1.0) + 1.0) / 2.0
 
     def control_for_thrust(self, thrust: float) -> float:
         """The motor control in [0, 1] giving this thrust in N (inverse motor curve)."""
