@@ -10,6 +10,7 @@ with that cache (warm). Targets: first <= 15 s, warm <= 1 s (2 cores).
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import tempfile
@@ -35,13 +36,18 @@ fmu.freeInstance()
 """
 
 
-def instantiation_seconds(fmu: Path, cache: Path) -> float:
+def instantiation_seconds(fmu: Path, cache: Path) -> tuple[float, float]:
+    """(wall-clock seconds of instantiation + initialization, CPU seconds of the whole
+    process): on this shared machine the CPU time varies less than the wall time."""
     env = {"ACMS_FMU_CACHE": str(cache), "PATH": "/usr/bin:/bin"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = subprocess.run([sys.executable, "-c", PROBE, str(fmu)], capture_output=True, text=True, timeout=600,
                        env=env)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"{fmu.name}: {r.stderr}")
-    return float(r.stdout.split()[-1])
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return float(r.stdout.split()[-1]), cpu
 
 
 def main() -> None:
@@ -52,10 +58,11 @@ def main() -> None:
     for name in ("ACMSPlant", "ACMSController", "ACMSReference"):
         with tempfile.TemporaryDirectory(prefix="acms_bench_cache_") as cache:
             t = time.perf_counter()
-            first = instantiation_seconds(args.fmus / f"{name}.fmu", Path(cache))
-            warm = min(instantiation_seconds(args.fmus / f"{name}.fmu", Path(cache)) for _ in range(3))
+            first, first_cpu = instantiation_seconds(args.fmus / f"{name}.fmu", Path(cache))
+            warm = min(instantiation_seconds(args.fmus / f"{name}.fmu", Path(cache))[0] for _ in range(3))
             wall = time.perf_counter() - t
-        print(f"  {name:15s} first {first:6.1f}   target <= 15     warm {warm:5.2f}   target <= 1   ({wall:.0f} s wall)")
+        print(f"  {name:15s} first {first:6.1f} (process CPU {first_cpu:5.1f})  target <= 15    "
+              f"warm {warm:5.2f}  target <= 1   ({wall:.0f} s in all)")
 
 
 if __name__ == "__main__":
