@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
+import math
+import socket
 import sys
 from pathlib import Path
 
@@ -37,12 +40,39 @@ def _cmd_demo(args) -> int:
 
     model = ACMSModel(_load_params(args.params))
     out = Path(args.out)
-    m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model)
-    print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
-          f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
-    for name in ("timeseries.csv", "metrics.json", "openloop.png"):
-        print(f"  wrote {out / name}")
-    return 0
+    m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
+                      progress=None if not args.quiet else False)
+    if m["final_q1_rad"] is not None and m["status"] == "completed":
+        print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
+              f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
+    names = ["timeseries.csv", "metrics.json", "params.toml"] + (["openloop.png"] if m["final_q1_rad"] is not None else [])
+    return _finish(m, [out / n for n in names], "demo", out)
+
+
+def _finish(metrics: dict, paths, label: str, out: Path) -> int:
+    """List what was written; a run that did not complete gets one line on stderr and a
+    non-zero status (130 SIGINT, 143 SIGTERM, 3 diverged)."""
+    for p in paths:
+        print(f"  wrote {p}")
+    status = metrics.get("status", "completed")
+    if status == "completed":
+        return 0
+    reason = metrics.get("reason", "")
+    print(f"acms: {label} {status} at t = {metrics['time_reached_s']:g} s of {metrics['duration_s']:g} s"
+          f"{f' ({reason})' if reason else ''}; what was simulated is in {out}", file=sys.stderr)
+    if status == "interrupted":
+        return 143 if reason == "SIGTERM" else 130
+    return 3
+
+
+def _run_title(name: str, out: Path, sets: list[str], params: str | None) -> tuple[str, str]:
+    """Figure title (the run: its output folder's name, else the scenario's) and subtitle
+    (what was changed)."""
+    title = out.name if out.name and out.name != name else name
+    if title != name:
+        title = f"{title} ({name})"
+    changed = list(sets) + ([f"params {params}"] if params else [])
+    return title, ", ".join(changed)
 
 
 def _cmd_simulate(args) -> int:
@@ -52,13 +82,16 @@ def _cmd_simulate(args) -> int:
     sets = list(args.set or [])
     if args.duration is not None:
         sets.append(f"duration={args.duration}")
-    scenario = load_scenario(args.scenario, sets)
+    scenario = load_scenario(args.scenario, sets, args.params)
     out = Path(args.out or f"out/{scenario.name}")
-    metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False)
-    print(summary_line(metrics))
-    for p in paths:
-        print(f"  wrote {p}")
-    return 0
+    title, subtitle = _run_title(scenario.name, out, sets, args.params)
+    if not args.quiet:
+        print(f"acms: simulating {scenario.name}, {scenario.duration:g} s", file=sys.stderr, flush=True)
+    metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False, title=title,
+                              subtitle=subtitle)
+    if "position_rms_m" in metrics:
+        print(summary_line(metrics))
+    return _finish(metrics, paths, scenario.name, out)
 
 
 def summary_line(m: dict) -> str:
@@ -72,10 +105,17 @@ def summary_line(m: dict) -> str:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    table = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ParameterError(f"--duration {args.duration!r} is invalid: must be a finite number > 0 (s)")
+    table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
+                               params=args.params)
     print(table)
     print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
-    return 0
+    ended = [(n, m) for n, m in results.items() if m.get("status", "completed") != "completed"]
+    if not ended:
+        return 0
+    codes = [_finish(m, [], n, Path(args.out) / n) for n, m in ended[-1:]]
+    return codes[0]
 
 
 def _cmd_build_fmus(args) -> int:
@@ -91,27 +131,74 @@ def _cmd_cosim(args) -> int:
 
     sets = list(args.set or [])
     fmu_dir = Path(args.fmus)
-    if not args.target.endswith(".ssp") and not all((fmu_dir / f"{n}.fmu").is_file()
-                                                     for n in ("ACMSPlant", "ACMSController", "ACMSReference")):
-        print(f"FMUs missing in {fmu_dir}: building them")
+    names = ("ACMSPlant", "ACMSController", "ACMSReference")
+    if args.target.endswith(".ssp"):
+        if not Path(args.target).is_file():
+            raise FileNotFoundError(f"{args.target}: no such SSP file (acms build-fmus writes fmus/ACMS.ssp)")
+    elif not all((fmu_dir / f"{n}.fmu").is_file() for n in names):
+        if args.fmus != FMU_DIR:  # a directory given by hand: a typo must not build four FMUs there
+            raise FileNotFoundError(f"--fmus {args.fmus}: no {', '.join(n + '.fmu' for n in names)} there "
+                                    f"(build them: acms build-fmus --out {args.fmus})")
+        print(f"FMUs missing in {fmu_dir}: building them", file=sys.stderr)
         _cmd_build_fmus(argparse.Namespace(out=str(fmu_dir)))
     stem = Path(args.target).stem
     out = Path(args.out or f"out/cosim-{stem}")
+    title, subtitle = _run_title(stem, out, sets, args.params)
+    if not args.quiet:
+        print(f"acms: co-simulating {args.target} ({args.ordering})", file=sys.stderr, flush=True)
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
-                           progress=None if not args.quiet else False)
-    print(summary_line(metrics) + f" [{metrics['mode']}]")
-    for p in paths:
-        print(f"  wrote {p}")
-    return 0
+                           progress=None if not args.quiet else False, params=args.params,
+                           title=f"{title} (FMUs)")
+    if "position_rms_m" in metrics:
+        print(summary_line(metrics) + f" [{metrics['mode']}]")
+    return _finish(metrics, paths, f"cosim {stem}", out)
+
+
+FMU_DIR = "fmus"
+PLANT_FMU = "fmus/ACMSPlant.fmu"
 
 
 def _plant_fmu(path: str) -> Path:
-    """The plant FMU at path, built (with the others) if it is missing."""
+    """The plant FMU at path; only the default one is built (with the others) if missing,
+    so a mistyped --fmu is an error rather than four FMUs built somewhere."""
     fmu = Path(path)
     if not fmu.is_file():
-        print(f"{fmu} missing: building the FMUs")
+        if path != PLANT_FMU:
+            raise FileNotFoundError(f"--fmu {path}: no such FMU (build the FMUs: acms build-fmus --out DIR, "
+                                    f"or omit --fmu for {PLANT_FMU})")
+        print(f"{fmu} missing: building the FMUs", file=sys.stderr)
         _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
+    from .cosim import check_fmu
+    check_fmu(fmu)
     return fmu
+
+
+def _port(value: str) -> int:
+    """argparse type of a TCP/UDP port."""
+    try:
+        port = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a port number (an integer in 1..65535)") from None
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is outside 1..65535")
+    return port
+
+
+def _instance(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not an integer >= 0") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n} is not an integer >= 0")
+    return n
+
+
+def _port_plus_instance(args) -> int:
+    port = args.port + args.instance
+    if port > 65535:
+        raise ParameterError(f"--port {args.port} + --instance {args.instance} = {port} is outside 1..65535")
+    return port
 
 
 def _bridge_options(args):
@@ -157,9 +244,18 @@ def _cmd_bridge_px4(args) -> int:
     if args.scenario_start:
         from .scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
-    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
-                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
-                  **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
+    port = _port_plus_instance(args)
+    try:
+        b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
+                      reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
+                      **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise OSError(f"TCP port {port} on {args.host} is in use (another bridge?): choose another with "
+                          f"--instance N (port {args.port} + N) or --port") from None
+        if exc.errno in (errno.EADDRNOTAVAIL, errno.EACCES):
+            raise OSError(f"cannot listen on {args.host}:{port}: {exc.strerror}") from None
+        raise
     _serve_until_interrupted(b.serve, b.close, lambda: (
         f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
         f"{b.stats.actuator_messages} ({b.stats.stale_actuator_messages} for steps already taken), "
@@ -175,6 +271,10 @@ def _cmd_bridge_gcs(args) -> int:
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     host, _, port = args.udp.rpartition(":")
+    try:
+        port = _port(port)
+    except argparse.ArgumentTypeError as exc:
+        raise ParameterError(f"--udp {args.udp}: port {exc} (expected HOST:PORT, e.g. 127.0.0.1:14550)") from None
     fmu = _plant_fmu(args.fmu)
     link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
                    setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
@@ -203,8 +303,16 @@ def _cmd_autopilot(args) -> int:
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario, list(args.set or []))
-    ap = MAVLinkAutopilot(scenario, host=args.host, port=args.port + args.instance)
-    rec, metrics = ap.fly(args.duration, progress=None if not args.quiet else False)
+    port = _port_plus_instance(args)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ParameterError(f"--duration {args.duration!r} is invalid: must be a finite number > 0 (s)")
+    ap = MAVLinkAutopilot(scenario, host=args.host, port=port)
+    try:
+        rec, metrics = ap.fly(args.duration, progress=None if not args.quiet else False)
+    except (ConnectionRefusedError, socket.timeout, TimeoutError) as exc:
+        raise OSError(f"no bridge at {args.host}:{port} ({exc.strerror or exc or 'timed out'}): start one first, "
+                      f"e.g. acms bridge px4 --no-ground --scenario-start {args.scenario}"
+                      + (f" --instance {args.instance}" if args.instance else "")) from None
     out = Path(args.out or f"out/autopilot-{scenario.name}")
     paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
     print(summary_line(metrics) + " [mavlink-autopilot]")
@@ -217,6 +325,13 @@ def _cmd_fmu_env(args) -> int:
     from .fmu_env import describe
 
     print(describe(shell=args.shell))
+    return 0
+
+
+def _cmd_scenario(args) -> int:
+    from .scenario import load_scenario
+
+    sys.stdout.write(load_scenario(args.scenario, list(args.set or []), args.params).to_toml())
     return 0
 
 
@@ -247,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=3.0, help="simulated time in s (default: %(default)s)")
     p.add_argument("--tension", type=float, default=4.0, help="tension on tendon 1 in N (default: %(default)s)")
     p.add_argument("--params", help="TOML parameter file (defaults: acms params)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("simulate", help="closed-loop flight of a scenario, in process",
@@ -258,7 +374,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default: out/NAME)")
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable)")
+                   help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable; keys: "
+                        "acms scenario --help)")
+    p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file (acms params > FILE), "
+                                                    "replacing the scenario's [plant]; --set plant.* still applies")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_simulate)
 
@@ -267,6 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
+    p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file (acms params > FILE), "
+                                                    "replacing the scenario's [plant]; --set plant.* still applies")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_reproduce)
 
@@ -281,14 +402,16 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
     p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
-    p.add_argument("--fmus", default="fmus", help="directory of the FMUs for a scenario (default: %(default)s; "
-                                                   "built if missing)")
+    p.add_argument("--fmus", default=FMU_DIR, help="directory of the FMUs for a scenario (default: %(default)s, "
+                                                    "built if missing; any other directory must hold them)")
     p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
                    help="exchange order of one communication step (default: %(default)s)")
     p.add_argument("--step", type=float, help="communication step in s (default: the scenario's, 0.01 for an SSP)")
     p.add_argument("--transient", type=float, help="seconds left out of the metrics (default: the scenario's, 5)")
     p.add_argument("--duration", type=float, help="simulated time in s (default: the scenario's or the SSP's)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
+    p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file (acms params > FILE), "
+                                                    "replacing the scenario's [plant]; --set plant.* still applies")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_cosim)
 
@@ -301,9 +424,10 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog="example:\n  acms bridge px4 --port 4560 --fmu fmus/ACMSPlant.fmu",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     q.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
-    q.add_argument("--port", type=int, default=4560, help="TCP port (default: %(default)s)")
-    q.add_argument("--instance", type=int, default=0, help="PX4 instance, added to the port (default: %(default)s)")
-    q.add_argument("--fmu", default="fmus/ACMSPlant.fmu", help="plant FMU (default: %(default)s; built if missing)")
+    q.add_argument("--port", type=_port, default=4560, help="TCP port, 1..65535 (default: %(default)s)")
+    q.add_argument("--instance", type=_instance, default=0,
+                   help="PX4 instance, added to the port (default: %(default)s)")
+    q.add_argument("--fmu", default=PLANT_FMU, help="plant FMU (default: %(default)s, built if missing)")
     q.add_argument("--continue-on-reconnect", action="store_true",
                    help="keep the vehicle's state when PX4 reconnects (default: reset)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
@@ -323,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
                                "  acms bridge gcs --speed 0 --duration 60",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     q.add_argument("--udp", default="127.0.0.1:14550", help="where telemetry goes, HOST:PORT (default: %(default)s)")
-    q.add_argument("--fmu", default="fmus/ACMSPlant.fmu", help="plant FMU (default: %(default)s; built if missing)")
+    q.add_argument("--fmu", default=PLANT_FMU, help="plant FMU (default: %(default)s, built if missing)")
     q.add_argument("--speed", type=float, default=1.0, help="times wall-clock time; 0 = as fast as possible")
     q.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     q.add_argument("--tendon-channels", default="8,9,10", help="actuator channels of tendons 1-3 (default: %(default)s)")
@@ -345,8 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file (reference, gains, model)")
     p.add_argument("--host", default="127.0.0.1", help="bridge address (default: %(default)s)")
-    p.add_argument("--port", type=int, default=4560, help="bridge TCP port (default: %(default)s)")
-    p.add_argument("--instance", type=int, default=0, help="added to the port (default: %(default)s)")
+    p.add_argument("--port", type=_port, default=4560, help="bridge TCP port, 1..65535 (default: %(default)s)")
+    p.add_argument("--instance", type=_instance, default=0, help="added to the port (default: %(default)s)")
     p.add_argument("--duration", type=float, help="seconds to fly (default: the scenario's)")
     p.add_argument("--out", help="output directory (default: out/autopilot-NAME)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
@@ -359,6 +483,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shell", action="store_true", help="as export lines for a POSIX shell")
     p.set_defaults(func=_cmd_fmu_env)
 
+    from .scenario import keys_text
+    p = sub.add_parser("scenario", help="print a scenario as it would run (every key, after --set); the file format",
+                       description="Print a scenario with every setting resolved (defaults filled in, --set and "
+                                   "--params applied), as TOML that acms simulate accepts.",
+                       epilog="scenario file keys (TOML; --set KEY=VALUE with the same dotted keys):\n" + keys_text()
+                              + "\n\nexamples:\n  acms scenario helix > my.toml\n"
+                              "  acms scenario helix --set controller.adaptation=false\n"
+                              "  acms simulate my.toml",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a setting (repeatable)")
+    p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file")
+    p.set_defaults(func=_cmd_scenario)
+
     p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
                        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -370,15 +508,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a command; a user error is one line on stderr (no traceback) and a non-zero status."""
+    import zipfile
+
+    from .output import Terminated, terminate_as_interrupt
+
+    import signal
+
     args = build_parser().parse_args(argv)
+    try:
+        previous = terminate_as_interrupt()  # SIGTERM stops a run as Ctrl-C does: partial outputs are written
+    except ValueError:  # not the main thread (a test calling main from a thread)
+        previous = None
     try:
         return args.func(args)
     except ParameterError as exc:
         print(f"acms: invalid parameter: {exc}", file=sys.stderr)
         return 2
-    except (OSError, ValueError) as exc:
-        print(f"acms: {exc}", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"acms: interrupted ({'SIGTERM' if isinstance(exc, Terminated) else 'Ctrl-C'})", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        print(f"acms: {_one_line(exc)}", file=sys.stderr)
         return 1
+    except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call)
+        from .cosim import CosimError
+        if not isinstance(exc, CosimError):
+            raise
+        print(f"acms: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}"
+    return " | ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
 if __name__ == "__main__":

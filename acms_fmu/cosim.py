@@ -19,14 +19,15 @@ from __future__ import annotations
 import ctypes
 import math
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .output import Progress
-from .params import ACMSParams
+from .output import COMPLETED, Progress, RunEnd, run_status
+from .params import ACMSParams, ParameterError
 from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 from .ssp import COMPONENTS, System, closed_loop_connections, read_ssp, write_ssp
@@ -90,9 +91,36 @@ def scenario_system(scenario: Scenario, fmu_dir: Path) -> System:
     comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()}
     missing = [str(p) for p in comps.values() if not p.is_file()]
     if missing:
-        raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus)")
+        raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus --out {fmu_dir})")
+    for p in comps.values():
+        check_fmu(p)
     return System(comps, closed_loop_connections(scenario.plant.rotors.count), scenario_parameters(scenario),
                   0.0, scenario.duration, scenario.name)
+
+
+def check_fmu(path: Path, label: str | None = None) -> None:
+    """Refuse, in one line naming it, a file that is not a readable FMU (corrupt, truncated,
+    not a zip, no modelDescription.xml, or a description fmpy cannot read)."""
+    import zipfile
+
+    from fmpy import read_model_description
+
+    label = label or str(path)
+    if not zipfile.is_zipfile(path):
+        raise CosimError(f"{label}: not an FMU (not a zip archive: corrupt or truncated?)")
+    try:
+        with zipfile.ZipFile(path) as z:
+            if "modelDescription.xml" not in z.namelist():
+                raise CosimError(f"{label}: not an FMU (no modelDescription.xml)")
+            bad = z.testzip()
+        if bad is not None:
+            raise CosimError(f"{label}: corrupt FMU ({bad} fails its checksum)")
+        read_model_description(str(path))
+    except CosimError:
+        raise
+    except Exception as exc:  # zlib errors, XML errors, fmpy's validation
+        raise CosimError(f"{label}: unreadable FMU: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") \
+            from None
 
 
 def build_fmus(dest: Path) -> list[Path]:
@@ -347,45 +375,71 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
         ctrl = m.watch("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
                        + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
                        + ["thrust_saturated", "tension_clipped"])
+        for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
+            if " compiled in " in line:
+                print(f"acms: {line}", file=sys.stderr)
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
         wall = time.perf_counter()
-        for k in range(steps + 1):
-            m.exchange()
-            rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
-            if k == steps:
-                break
-            m.do_step()
-            bar.update(m.time - system.start_time)
-        bar.close()
+        with RunEnd(bar, diverge=(CosimError,)) as end:  # an FMU refused a step: the run diverged
+            for k in range(steps + 1):
+                m.exchange()
+                rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
+                if k == steps:
+                    break
+                m.do_step()
+                bar.update(m.time - system.start_time)
+        status, reason = end.status, end.reason
         wall = time.perf_counter() - wall
     # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
     t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
-    metrics = compute_metrics(rec.table(), transient, step, t_max, wall, stop - system.start_time)
-    return rec, {"scenario": system.name, "mode": f"fmu-{ordering}", **metrics}
+    reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
+    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason),
+               "duration_s": stop - system.start_time}
+    if rec.k:
+        metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
+                                       stop - system.start_time if status == COMPLETED else reached))
+    return rec, metrics
 
 
 def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
           ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
-          duration: float | None = None, progress: bool | None = None) -> tuple[dict, list[Path]]:
-    """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file."""
+          duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
+          title: str | None = None) -> tuple[dict, list[Path]]:
+    """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
+    interrupted or diverged run writes what it reached (``metrics["status"]``)."""
     from .scenario import load_scenario
 
     tmp = None
+    scenario = None
+    for name, v, positive in (("--step", step, True), ("--duration", duration, True),
+                              ("--transient", transient, False)):
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+    if ordering not in ORDERINGS:
+        raise ParameterError(f"--ordering {ordering!r} is invalid: must be one of {', '.join(ORDERINGS)}")
     try:
         if str(target).endswith(".ssp"):
-            if assignments:
-                raise ValueError("--set applies to scenarios; an SSP carries its own parameter values")
+            if assignments or params:
+                raise ParameterError("--set and --params apply to scenarios; an SSP carries its own parameter values")
             tmp = tempfile.mkdtemp(prefix="acms_ssp_")
             system = read_ssp(Path(target), Path(tmp))
-            step = step or 0.01
+            for comp, fmu in system.components.items():
+                check_fmu(fmu, f"{target}: component {comp!r} ({Path(fmu).relative_to(tmp)})")
+            step = 0.01 if step is None else step
             transient = 5.0 if transient is None else transient
         else:
-            scenario = load_scenario(target, assignments)
+            scenario = load_scenario(target, assignments, params)
             system = scenario_system(scenario, fmu_dir)
-            step = step or scenario.step
+            step = scenario.step if step is None else step
             transient = scenario.transient if transient is None else transient
+        length = duration if duration is not None else system.stop_time - system.start_time
+        if not (math.isfinite(length) and length > 0):
+            raise ParameterError(f"{target}: stopTime - startTime = {length!r} is invalid: must be > 0 (s)")
+        if step > length:
+            raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
         rec, metrics = run_cosim(system, step, transient, ordering, progress, duration)
-        paths = write_outputs(Path(out_dir), rec, metrics, f"{system.name} (FMUs)")
+        paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
+                              scenario=scenario)
         return metrics, paths
     finally:
         if tmp:

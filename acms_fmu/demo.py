@@ -16,53 +16,84 @@ import numpy as np
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .kinematics import angles_from_bending
-from .output import Progress, new_figure, save, write_csv, write_json
+from .output import (COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_figure, package_version, run_status,
+                     save, write_csv, write_json)
+from .params import ParameterError
 from .plant import Plant
 
 COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "q1", "q2",
            "tip_x", "tip_y", "tip_z", "kinetic", "potential")
 
 
+def check_options(duration: float, dt: float, tension: float, model: ACMSModel) -> None:
+    """Refuse, naming the option, what ``acms simulate`` would refuse in a scenario."""
+    for name, v in (("--duration", duration), ("--step", dt)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number > 0 (s)")
+    if dt > duration:
+        raise ParameterError(f"--step {dt:g} is invalid: must not exceed --duration {duration:g} s")
+    limit = model.params.tendons.max_tension
+    if isinstance(tension, bool) or not isinstance(tension, (int, float)) or not (math.isfinite(tension)
+                                                                                  and 0 <= tension <= limit):
+        raise ParameterError(f"--tension {tension!r} is invalid: must be in [0, {limit:g}] N "
+                             "(tendons.max_tension of the parameters)")
+
+
 def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tension: float = 4.0,
                   model: ACMSModel | None = None, progress: bool | None = None) -> dict:
-    """Simulate and write ``timeseries.csv``, ``metrics.json`` and ``openloop.png`` to out_dir."""
+    """Simulate and write ``timeseries.csv``, ``metrics.json`` and ``openloop.png`` to out_dir.
+
+    Ctrl-C, SIGTERM (see :func:`acms_fmu.output.terminate_as_interrupt`) or a failed step end
+    the run early; what was simulated is written and ``metrics["status"]`` says why."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     model = model or ACMSModel()
+    check_options(duration, dt, tension, model)
+    out_dir.mkdir(parents=True, exist_ok=True)
     act = Actuation(model.params)
     cant = math.radians(model.params.rotors.cant_deg)
     hover = model.total_mass * model.gravity / (act.n_rotors * math.cos(cant))
     thrusts = np.full(act.n_rotors, hover)
     plant = Plant(model)
     steps = int(round(duration / dt))
-    rows = np.empty((steps + 1, len(COLUMNS)))
+    rows = Rows(len(COLUMNS), steps + 1)
+    compiling_notice(plant.warm_up)
     bar = Progress(duration, "open loop", enabled=progress)
     wall = time.perf_counter()
-    for k in range(steps + 1):
-        xi, xd = plant.xi, plant.xi_dot
-        q1, q2, _, _ = angles_from_bending(xi[6], xi[7])
-        t = k * dt  # exact sample times (summing dt drifts by round-off)
-        rows[k] = [t, *xi, q1, q2, *model.tip_position(xi), *model.energy(xi, xd)]
-        if k == steps:
-            break
-        tensions = [tension if t >= 0.5 else 0.0, 0.0, 0.0]
-        plant.step(dt, act.generalized_forces(xi, thrusts, tensions))
-        bar.update(plant.time)
-    bar.close()
+    with RunEnd(bar) as end:
+        for k in range(steps + 1):
+            xi, xd = plant.xi, plant.xi_dot
+            q1, q2, _, _ = angles_from_bending(xi[6], xi[7])
+            t = k * dt  # exact sample times (summing dt drifts by round-off)
+            rows.next_row()[:] = [t, *xi, q1, q2, *model.tip_position(xi), *model.energy(xi, xd)]
+            if k == steps:
+                break
+            tensions = [tension if t >= 0.5 else 0.0, 0.0, 0.0]
+            plant.step(dt, act.generalized_forces(xi, thrusts, tensions))
+            bar.update(plant.time)
+    status, reason = end.status, end.reason
     wall = time.perf_counter() - wall
+    rows = rows.array
     write_csv(out_dir / "timeseries.csv", COLUMNS, rows)
+    reached = float(rows[-1, 0]) if len(rows) else 0.0
     metrics = {
+        **run_status(status, reached, reason), "acms_version": package_version(),
         "duration_s": duration, "step_s": dt, "hover_thrust_n": hover, "tension_n": tension,
-        "final_q1_rad": rows[-1, 9], "final_pitch_rad": rows[-1, 5],
-        "final_position_m": rows[-1, 1:4].tolist(), "wall_time_s": wall,
-        "realtime_factor": duration / wall if wall > 0 else None,
+        "final_q1_rad": rows[-1, 9] if len(rows) else None, "final_pitch_rad": rows[-1, 5] if len(rows) else None,
+        "final_position_m": rows[-1, 1:4].tolist() if len(rows) else None, "wall_time_s": wall,
+        "realtime_factor": (duration if status == COMPLETED else reached) / wall if wall > 0 else None,
+        "params": model.params.to_dict(),
     }
     write_json(out_dir / "metrics.json", metrics)
-    _plot(rows, out_dir / "openloop.png")
+    (out_dir / "params.toml").write_text(f"# parameters of this run (acms {metrics['acms_version']})\n"
+                                         + model.params.to_toml())
+    if len(rows):
+        note = "" if status == COMPLETED else f" ({status} at t = {reached:g} s)"
+        _plot(rows, out_dir / "openloop.png", f"Open loop: hover thrust, tendon 1 pulled at {tension:g} N "
+                                              f"from t = 0.5 s{note}")
     return metrics
 
 
-def _plot(rows: np.ndarray, path: Path) -> Path:
+def _plot(rows: np.ndarray, path: Path, title: str) -> Path:
     t = rows[:, 0]
     fig = new_figure(figsize=(11, 7), layout="constrained")
     axes = fig.subplots(2, 2)
@@ -81,5 +112,5 @@ def _plot(rows: np.ndarray, path: Path) -> Path:
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    fig.suptitle("Open loop: hover thrust, tendon 1 pulled at t = 0.5 s")
+    fig.suptitle(title)
     return save(fig, path)

@@ -81,3 +81,131 @@ def new_figure(**kwargs):
 def save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     return path
+
+
+class Rows:
+    """A 2-D float array that grows by chunks as rows are added (nothing is allocated for
+    rows a run never reaches: 1e6 s at 0.01 s used to ask for 36.5 GiB up front)."""
+
+    CHUNK = 4096  # rows of the first allocation; later chunks double, up to MAX_CHUNK rows
+    MAX_CHUNK = 1 << 18
+
+    def __init__(self, width: int, expected: int | None = None):
+        first = self.CHUNK if expected is None else max(1, min(int(expected), self.CHUNK))
+        self._a = np.full((first, width), np.nan)
+        self.n = 0
+
+    @property
+    def capacity(self) -> int:
+        return len(self._a)
+
+    def next_row(self) -> np.ndarray:
+        """The next row (a view to fill in); the array grows when it is full."""
+        if self.n == len(self._a):
+            grow = min(max(len(self._a), self.CHUNK), self.MAX_CHUNK)
+            self._a = np.concatenate([self._a, np.full((grow, self._a.shape[1]), np.nan)])
+        row = self._a[self.n]
+        self.n += 1
+        return row
+
+    @property
+    def array(self) -> np.ndarray:
+        """The rows added so far (a view)."""
+        return self._a[: self.n]
+
+
+# --- how a run ended -------------------------------------------------------------------
+
+#: metrics["status"] of a run: it reached its end, it was stopped (Ctrl-C, SIGTERM), or
+#: the simulation failed (non-finite state, a step refused)
+COMPLETED, INTERRUPTED, DIVERGED = "completed", "interrupted", "diverged"
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, delivered as an interruption (handled where Ctrl-C is)."""
+
+
+def terminate_as_interrupt():
+    """From now on SIGTERM interrupts the main thread as Ctrl-C does (main thread only);
+    returns the previous handler (for signal.signal to restore)."""
+    import signal
+
+    def handler(signum, frame):
+        raise Terminated(f"signal {signal.Signals(signum).name}")
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
+def interruption_name(exc: BaseException) -> str:
+    return "SIGTERM" if isinstance(exc, Terminated) else "SIGINT (Ctrl-C)"
+
+
+class RunEnd:
+    """How the stepping loop in its ``with`` block ended: ``status`` and ``reason``.
+
+    Ctrl-C / SIGTERM make it ``interrupted``, an exception of ``diverge`` (a failed step)
+    ``diverged``; both are swallowed so that the caller writes what was simulated. The
+    progress bar, if given, is closed in every case.
+    """
+
+    def __init__(self, bar: "Progress | None" = None, diverge: tuple = ()):
+        from .integrators import IntegrationError
+        self.bar = bar
+        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError)
+        self.status, self.reason = COMPLETED, ""
+
+    def __enter__(self) -> "RunEnd":
+        return self
+
+    def __exit__(self, typ, exc, tb) -> bool:
+        if self.bar is not None:
+            self.bar.close()
+        if typ is None:
+            return False
+        if issubclass(typ, KeyboardInterrupt):
+            self.status, self.reason = INTERRUPTED, interruption_name(exc)
+            return True
+        if issubclass(typ, self.diverge):
+            self.status, self.reason = DIVERGED, (str(exc).splitlines() or [typ.__name__])[0]
+            return True
+        return False
+
+
+def run_status(status: str, time_reached: float, reason: str = "") -> dict:
+    """The metrics' record of how a run ended."""
+    return {"status": status, "time_reached_s": float(time_reached), **({"reason": reason} if reason else {})}
+
+
+def package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("acms-fmu")
+    except PackageNotFoundError:  # a source tree that is not installed
+        from . import __version__
+        return __version__
+
+
+# --- first run: numba compiles the kernels ------------------------------------------------
+
+def kernels_cached() -> bool:
+    """Whether numba's on-disk cache holds compiled kernels (the first run compiles them)."""
+    from . import _kernels
+    cache = Path(_kernels.__file__).parent / "__pycache__"
+    return any(cache.glob("_kernels.*.nbi"))
+
+
+def compiling_notice(warm_up, stream=None) -> None:
+    """Run warm_up(); on a cold cache say first that the model is being compiled, and how
+    long it took (once: later runs load the cache)."""
+    stream = sys.stderr if stream is None else stream
+    if kernels_cached():
+        warm_up()
+        return
+    stream.write("acms: compiling the model's kernels (first run only; cached for later runs) ...")
+    stream.flush()
+    t0 = time.perf_counter()
+    try:
+        warm_up()
+    finally:
+        stream.write(f" {time.perf_counter() - t0:.0f} s\n")
+        stream.flush()

@@ -231,21 +231,34 @@ class ACMSParams:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "ACMSParams":
-        """Build from nested ``{section: {name: value}}``; unknown names are refused."""
+    def from_dict(cls, data: dict[str, Any], prefix: str = "") -> "ACMSParams":
+        """Build from nested ``{section: {name: value}}``; unknown names and values of the
+        wrong type (a boolean for a number, a string for a boolean) are refused by name.
+        ``prefix`` goes before the names in messages (``plant.`` in a scenario)."""
+        if not isinstance(data, dict):
+            raise ParameterError(f"{prefix.rstrip('.') or 'parameters'} must be a table of [section] tables")
         sections = {}
         for key, values in data.items():
             if key not in _SECTIONS:
-                raise ParameterError(f"unknown parameter section {key!r}; known: {', '.join(_SECTIONS)}")
+                raise ParameterError(f"unknown parameter section {prefix}{key!r}; known: {', '.join(_SECTIONS)}")
             if not isinstance(values, dict):
-                raise ParameterError(f"section {key!r} must be a table of name = value")
-            sections[key] = _build_section(key, values)
+                raise ParameterError(f"section {prefix}{key} must be a table of name = value ([{prefix}{key}])")
+            sections[key] = _build_section(key, values, prefix)
         return cls(**sections)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "ACMSParams":
-        with open(path, "rb") as fh:
-            return cls.from_dict(tomllib.load(fh))
+        """A parameter file; a TOML syntax error names the file."""
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ParameterError(f"{path}: TOML syntax error: {exc}") from None
+        except UnicodeDecodeError:
+            raise ParameterError(f"{path}: not a TOML file (not UTF-8 text)") from None
+        except (FileNotFoundError, IsADirectoryError):
+            raise ParameterError(f"{path}: no such parameter file") from None
+        return cls.from_dict(data)
 
     def to_toml(self, path: str | Path | None = None) -> str:
         text = dumps_toml(self.to_dict())
@@ -264,21 +277,56 @@ class ACMSParams:
         return ACMSParams.from_dict(data)
 
 
-def _build_section(key: str, values: dict[str, Any]):
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _typed(name: str, annotation: str, value: Any) -> Any:
+    """value checked against a field's annotation (float, int, bool, tuple[...] of them):
+    booleans are never numbers, numbers never booleans, strings neither."""
+    def refuse(rule: str):
+        shown = _toml_value(value) if isinstance(value, (bool, int, float, str, list, tuple)) else repr(value)
+        raise ParameterError(f"{name} = {shown} is invalid: must be {rule}")
+
+    if annotation == "bool":
+        if not isinstance(value, bool):
+            refuse("true or false (TOML booleans, lower case)")
+        return value
+    if annotation == "int":
+        if not _is_int(value):
+            refuse("an integer")
+        return value
+    if annotation == "float":
+        if not _is_number(value):
+            refuse("a number")
+        return float(value)
+    if annotation.startswith("tuple["):
+        inner = "int" if annotation.startswith("tuple[int") else "float"
+        ok = _is_int if inner == "int" else _is_number
+        if not isinstance(value, (list, tuple)) or not all(ok(v) for v in value):
+            refuse(f"a list of {'integers' if inner == 'int' else 'numbers'}")
+        return tuple(value)
+    return value
+
+
+def _build_section(key: str, values: dict[str, Any], prefix: str = ""):
     cls = _SECTIONS[key]
     types = {f.name: f.type for f in dataclasses.fields(cls)}
     unknown = set(values) - set(types)
     if unknown:
-        raise ParameterError(f"unknown parameter(s) {', '.join(f'{key}.{u}' for u in sorted(unknown))}; "
-                             f"known in [{key}]: {', '.join(types)}")
-    kwargs = {}
-    for name, value in values.items():
-        if isinstance(value, list):
-            value = tuple(value)
-        if types[name] in ("float",) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        kwargs[name] = value
-    return cls(**kwargs)
+        raise ParameterError(f"unknown parameter(s) {', '.join(f'{prefix}{key}.{u}' for u in sorted(unknown))}; "
+                             f"known in [{prefix}{key}]: {', '.join(types)}")
+    kwargs = {name: _typed(f"{prefix}{key}.{name}", str(types[name]), value) for name, value in values.items()}
+    try:
+        return cls(**kwargs)
+    except ParameterError as exc:
+        if prefix:
+            raise ParameterError(f"{prefix}{exc}") from None
+        raise
 
 
 def _plain(v: Any) -> Any:

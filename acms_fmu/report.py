@@ -9,7 +9,7 @@ import numpy as np
 
 from .dynamics import COORDINATE_NAMES
 from .kinematics import STRAIGHT
-from .output import new_figure, save, write_csv, write_json
+from .output import Rows, new_figure, save, write_csv, write_json
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
 
@@ -45,16 +45,16 @@ def raw_columns(n_rotors: int) -> list[str]:
 class Recorder:
     """Rows of one closed-loop run, one per communication step.
 
-    A step stores only what the runner measured (:func:`raw_columns`, in that order) into a
-    preallocated array; the arm angles and the tracking errors are computed for all rows
+    A step stores only what the runner measured (:func:`raw_columns`, in that order) into an
+    array that grows by chunks (:class:`~acms_fmu.output.Rows`; ``steps`` only sizes the
+    first chunk, so a long or interrupted run holds only the rows it reached); the arm angles and the tracking errors are computed for all rows
     at once by :meth:`table`, off the stepping loop.
     """
 
-    def __init__(self, n_rotors: int, steps: int):
+    def __init__(self, n_rotors: int, steps: int | None = None):
         self.names = columns(n_rotors)
         self.raw_names = raw_columns(n_rotors)
-        self.raw = np.full((steps + 1, len(self.raw_names)), np.nan)
-        self.k = 0
+        self._rows = Rows(len(self.raw_names), None if steps is None else steps + 1)
         n = n_rotors
         #: slices of a raw row: time, plant (xi, xi_dot, tip), reference xi_d, controller
         #: (thrusts, tensions, delta, saturated, clipped)
@@ -62,24 +62,32 @@ class Recorder:
         self.controller_block = slice(28, 28 + n + 13)
 
     def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
-        row = self.raw[self.k]
+        row = self._rows.next_row()
         row[0] = t
         row[1:9], row[9:17], row[17:20], row[20:28] = xi, xi_dot, tip, xi_d
         n = len(thrusts)
         row[28:28 + n], row[28 + n:31 + n], row[31 + n:39 + n] = thrusts, tensions, delta
         row[39 + n], row[40 + n] = float(saturated), float(clipped)
-        self.k += 1
 
     def add_blocks(self, t, plant, reference, controller):
         """One step from three blocks laid out as :attr:`plant_block`, :attr:`reference_block`
         and :attr:`controller_block` (the FMU master's transfer buffers)."""
-        row = self.raw[self.k]
+        row = self._rows.next_row()
         row[0] = t
         row[self.plant_block], row[self.reference_block], row[self.controller_block] = plant, reference, controller
-        self.k += 1
+
+    @property
+    def k(self) -> int:
+        """Rows recorded."""
+        return self._rows.n
+
+    @property
+    def raw(self) -> np.ndarray:
+        """The recorded rows, :func:`raw_columns` in order."""
+        return self._rows.array
 
     def table(self) -> dict[str, np.ndarray]:
-        raw = {n: self.raw[: self.k, i] for i, n in enumerate(self.raw_names)}
+        raw = {n: self.raw[:, i] for i, n in enumerate(self.raw_names)}
         q1, q2 = arm_angles(np.column_stack([raw["ux"], raw["uy"]]))
         q1r, q2r = arm_angles(np.column_stack([raw["ux_ref"], raw["uy_ref"]]))
         tab = dict(raw, q1=q1, q2=q2, q1_ref=q1r, q2_ref=q2r)
@@ -129,26 +137,63 @@ def compute_metrics(tab: dict[str, np.ndarray], transient: float, step: float, t
     }
 
 
-def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str) -> list[Path]:
+def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None = None,
+                  scenario=None, subtitle: str = "") -> list[Path]:
+    """timeseries.csv, metrics.json (with the package version), the resolved scenario.toml
+    (when a scenario is given) and the figures; a run that recorded no row gets its CSV
+    header and metrics only."""
+    from .output import package_version
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tab = recorder.table()
+    metrics.setdefault("acms_version", package_version())
     paths = [recorder.write(out_dir / "timeseries.csv"), write_json(out_dir / "metrics.json", metrics)]
-    paths += plot_all(tab, out_dir, title)
+    if scenario is not None:
+        path = out_dir / "scenario.toml"
+        path.write_text(f"# {scenario.name} as run (acms {metrics['acms_version']}): every setting, after --set\n"
+                        + scenario.to_toml())
+        paths.append(path)
+    if recorder.k:
+        if metrics.get("status", "completed") != "completed":
+            note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
+            subtitle = f"{subtitle}; {note}" if subtitle else note
+        window = metrics.get("window_s", [0.0])[0] if transient is None else transient
+        paths += plot_all(recorder.table(), out_dir, title, transient=window, subtitle=subtitle)
     return paths
 
 
-def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
+def _suptitle(fig, title: str, what: str, subtitle: str) -> None:
+    fig.suptitle(f"{title}: {what}" + (f"\n{subtitle}" if subtitle else ""), fontsize=11)
+
+
+def _mark_transient(ax, transient: float) -> None:
+    if transient > 0:
+        ax.axvspan(0.0, transient, color="0.85", alpha=0.6, lw=0, zorder=0,
+                   label=f"transient (t < {transient:g} s)")
+
+
+def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
+             subtitle: str = "") -> list[Path]:
     t = tab["t"]
     out = []
-    # Fig. 4: 3-D path
+    # Fig. 4: 3-D path, axes to scale (1 m is as long on every axis)
     fig = new_figure(figsize=(7, 6), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     ax.plot(tab["x_ref"], tab["y_ref"], tab["z_ref"], "r--", lw=1.2, label="reference")
     ax.plot(tab["x"], tab["y"], tab["z"], "b", lw=1.2, label="UAV")
     ax.plot(tab["tip_x"], tab["tip_y"], tab["tip_z"], "g", lw=0.8, alpha=0.7, label="arm tip")
-    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title=f"{title}: path")
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
+    pts = np.column_stack([np.r_[tab[f"{a}_ref"], tab[a], tab[f"tip_{a}"]] for a in "xyz"])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts):
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        span = np.maximum(hi - lo, 0.05 * max(float(np.max(hi - lo)), 1e-3))
+        mid = (lo + hi) / 2
+        ax.set(xlim=(mid[0] - span[0] / 2, mid[0] + span[0] / 2), ylim=(mid[1] - span[1] / 2, mid[1] + span[1] / 2),
+               zlim=(mid[2] - span[2] / 2, mid[2] + span[2] / 2))
+        ax.set_box_aspect(tuple(span))
     ax.legend(loc="upper left")
+    _suptitle(fig, title, "path (axes to scale)", subtitle)
     out.append(save(fig, out_dir / "path3d.png"))
     # Fig. 5 / 9: states vs reference
     fig = new_figure(figsize=(12, 8), layout="constrained")
@@ -156,39 +201,56 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str) -> list[Path
     names = [("x", "m"), ("y", "m"), ("z", "m"), ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"),
              ("q1", "rad"), ("q2", "rad")]
     for ax, (n, unit) in zip(axes.T.flat, names):
-        ref = tab[f"{n}_ref"] if n != "q2" else wrap(tab["q2_ref"])
-        val = tab[n] if n != "q2" else wrap(tab["q2"])
+        ref = tab[f"{n}_ref"] if n != "q2" else np.unwrap(tab["q2_ref"])
+        val = tab[n] if n != "q2" else np.unwrap(tab["q2"])  # direction of bending, unwrapped
         ax.plot(t, ref, "r", lw=1.5, label="reference")
         ax.plot(t, val, "b", lw=1.0, label="state")
         ax.set_ylabel(f"{n} [{unit}]")
         ax.grid(True, alpha=0.3)
+        _mark_transient(ax, transient)
     axes[0, 0].legend(fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    fig.suptitle(f"{title}: states (reference red)")
+    _suptitle(fig, title, "states (reference red, q2 unwrapped)", subtitle)
     out.append(save(fig, out_dir / "states.png"))
-    # Fig. 6 / 10: errors
-    fig = new_figure(figsize=(12, 6), layout="constrained")
-    axes = fig.subplots(1, 3)
-    for n in "xyz":
-        axes[0].plot(t, tab[f"e_{n}"], label=n)
-    for n in ("roll", "pitch", "yaw"):
-        axes[1].plot(t, wrap(tab[f"e_{n}"]), label=n)
-    axes[2].plot(t, tab["q1"] - tab["q1_ref"], label="q1")
-    axes[2].plot(t, wrap(tab["q2"] - tab["q2_ref"]), label="q2")
-    for ax, (lab, unit) in zip(axes, [("position error", "m"), ("attitude error", "rad"), ("arm error", "rad")]):
-        ax.set(title=lab, xlabel="t [s]", ylabel=unit)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{title}: tracking errors")
+    # Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
+    # transient shaded); bottom: |error| on a log scale over the whole run
+    errs = [[(n, tab[f"e_{n}"]) for n in "xyz"],
+            [(n, wrap(tab[f"e_{n}"])) for n in ("roll", "pitch", "yaw")],
+            [("q1", tab["q1"] - tab["q1_ref"]), ("q2", wrap(tab["q2"] - tab["q2_ref"]))]]
+    after = t >= transient - 1e-9
+    if not np.any(after):
+        after = np.ones_like(t, bool)
+    fig = new_figure(figsize=(13, 7.5), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True)
+    for col, (series, (lab, unit)) in enumerate(zip(errs, [("position error", "m"), ("attitude error", "rad"),
+                                                           ("arm error", "rad")])):
+        top, bottom = axes[0, col], axes[1, col]
+        peak = 0.0
+        for n, e in series:
+            top.plot(t, e, lw=1.0, label=n)
+            bottom.semilogy(t, np.maximum(np.abs(e), 1e-12), lw=0.9, label=n)
+            w = e[after][np.isfinite(e[after])]
+            peak = max(peak, float(np.max(np.abs(w))) if len(w) else 0.0)
+        if peak > 0:
+            top.set_ylim(-1.15 * peak, 1.15 * peak)
+        top.set(title=f"{lab} (scaled to t >= {t[after][0]:g} s)", ylabel=unit)
+        bottom.set(title=f"|{lab}|, log scale", xlabel="t [s]", ylabel=unit)
+        for ax in (top, bottom):
+            _mark_transient(ax, transient)
+            ax.grid(True, alpha=0.3)
+        top.legend(fontsize=8, loc="upper right")
+    _suptitle(fig, title, "tracking errors", subtitle)
     out.append(save(fig, out_dir / "errors.png"))
     # Fig. 7 / 11: thrusts
     fig = new_figure(figsize=(10, 5), layout="constrained")
     ax = fig.add_subplot()
     for n in [c for c in tab if c.startswith("thrust_") and c[7:].isdigit()]:
         ax.plot(t, tab[n], lw=0.9, label=f"rotor {n[7:]}")
-    ax.set(title=f"{title}: rotor thrusts", xlabel="t [s]", ylabel="N")
+    ax.set(xlabel="t [s]", ylabel="N")
+    _mark_transient(ax, transient)
     ax.grid(True, alpha=0.3)
+    _suptitle(fig, title, "rotor thrusts", subtitle)
     ax.legend(ncol=4, fontsize=8)
     out.append(save(fig, out_dir / "thrusts.png"))
     # Fig. 8 / 12: tensions
@@ -196,8 +258,10 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str) -> list[Path
     ax = fig.add_subplot()
     for i in range(1, 4):
         ax.plot(t, tab[f"tension_{i}"], label=f"tendon {i}")
-    ax.set(title=f"{title}: tendon tensions", xlabel="t [s]", ylabel="N")
+    ax.set(xlabel="t [s]", ylabel="N")
+    _mark_transient(ax, transient)
     ax.grid(True, alpha=0.3)
+    _suptitle(fig, title, "tendon tensions", subtitle)
     ax.legend(fontsize=8)
     out.append(save(fig, out_dir / "tensions.png"))
     return out

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .output import write_json
+from .output import COMPLETED, INTERRUPTED, write_json
 from .scenario import load_scenario
 from .simulate import simulate
 
@@ -21,15 +21,34 @@ PAPER = {"helix": "about 0.1 m (x, y, z); attitude about 0",
          "infinity": "about 0.1 m (x), 0.2 m (y), 0 (z); attitude about 0"}
 
 
-def reproduce(out: Path, duration: float | None = None, progress: bool | None = None) -> str:
+def reproduce(out: Path, duration: float | None = None, progress: bool | None = None,
+              params: str | Path | None = None) -> tuple[str, dict]:
+    """Every run, then summary.md / summary.json; returns (table, results by run).
+
+    An interrupted run (Ctrl-C, SIGTERM) ends the series: its partial outputs and the
+    summary of the runs so far are written. A diverged run is recorded and the series goes on.
+    """
     out = Path(out)
     results = {}
-    for scenario in ("helix", "infinity"):
-        for run, sets in RUNS.items():
-            sets = list(sets) + ([f"duration={duration}"] if duration else [])
-            sc = load_scenario(scenario, sets)
-            metrics, _ = simulate(sc, out / f"{scenario}-{run}", progress=progress)
-            results[f"{scenario}-{run}"] = metrics
+    try:
+        for scenario in ("helix", "infinity"):
+            for run, sets in RUNS.items():
+                sets = list(sets) + ([f"duration={duration}"] if duration is not None else [])
+                sc = load_scenario(scenario, sets, params)
+                name = f"{scenario}-{run}"
+                subtitle = ", ".join(s for s in sets if not s.startswith("duration=")) or "nominal model"
+                metrics, _ = simulate(sc, out / name, progress=progress, title=name, subtitle=subtitle)
+                results[name] = metrics
+                if metrics.get("status") == INTERRUPTED:
+                    return _summarize(out, results), results
+        return _summarize(out, results), results
+    except KeyboardInterrupt:  # between runs (writing outputs): keep the summary of those done
+        _summarize(out, results)
+        raise
+
+
+def _summarize(out: Path, results: dict) -> str:
+    out.mkdir(parents=True, exist_ok=True)
     write_json(out / "summary.json", results)
     table = summary_table(results)
     (out / "summary.md").write_text(table + "\n")
@@ -44,13 +63,21 @@ def summary_table(results: dict) -> str:
     lines = ["| run | position RMS (mm) x, y, z | position max (mm) | attitude RMS (rad) | arm RMS q1, q2 (rad) "
              "| thrust (N) | tension (N) | tendons active | saturated (s) |",
              "|---|---|---|---|---|---|---|---|---|"]
+    ended = []
     for name, m in results.items():
+        if m.get("status", COMPLETED) != COMPLETED:
+            ended.append(f"{name} {m['status']} at t = {m['time_reached_s']:g} s"
+                         + (f" ({m['reason']})" if m.get("reason") else ""))
+            if "position_rms_m" not in m:
+                continue
         active = ", ".join(str(i + 1) for i, a in enumerate(m["tendons_active"]) if a)
         lines.append(f"| {name} | {_mm(m['position_rms_m'])} | {_mm(m['position_max_m'])} | "
                      f"{max(m['attitude_rms_rad']):.2g} | {m['arm_rms_rad'][0]:.2g}, {m['arm_rms_rad'][1]:.2g} | "
                      f"{m['thrust_range_window_n'][0]:.2f} .. {m['thrust_range_window_n'][1]:.2f} | "
                      f"{m['tension_range_window_n'][0]:.2f} .. {m['tension_range_window_n'][1]:.2f} | {active} | "
                      f"{m['thrust_saturation_time_s']:.2f} |")
+    if ended:
+        lines += ["", "Not completed: " + "; ".join(ended) + "."]
     lines.append("")
     lines.append("Errors, ranges and active tendons are over t >= 5 s (after the transient); 'saturated' is "
                  "the time the rotor allocation spent saturated, all of it in the initial transient.")

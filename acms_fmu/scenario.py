@@ -8,22 +8,27 @@ A scenario file looks like::
     duration = 30.0     # s
     step = 0.01         # s, control and communication step
     transient = 5.0     # s left out of the metrics
+    plant = "my-params.toml"   # optional: physical parameters from a file (acms params)
     [trajectory]        # kind = hover | helix | infinity, and its parameters
     [initial]           # position (m), attitude (rad), q1, q2 (rad); at rest
-    [plant]             # overrides of the physical parameters, by section
+    [plant]             # or: overrides of the physical parameters, by section
     [integrator]        # method = rk4 | dopri5, max_step, rtol, atol
     [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule
     [uncertainty]       # the controller's model relative to the plant:
                         # uav_mass_scale, uav_inertia_scale, arm_mass_scale
 
+Every key, its unit and default: :data:`KEYS` (``acms scenario --help``, README).
 Any value can be changed from the command line with ``--set key=value`` (dotted keys,
 TOML values): ``--set duration=10 --set uncertainty.uav_mass_scale=1.2
---set plant.arm.length=0.6 --set controller.adaptation=false``.
+--set plant.arm.length=0.6 --set controller.adaptation=false``. Booleans are TOML's
+``true`` and ``false`` exactly; numbers are never booleans.
 """
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -34,15 +39,72 @@ import numpy as np
 
 from .allocation import TENDON_RULES
 from .control import ControllerGains
-from .params import ACMSParams, ParameterError
+from .params import ACMSParams, ParameterError, _toml_value
 from .plant import IntegratorSettings
 from .trajectories import make_trajectory
 
 SCENARIOS = ("helix", "infinity")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
         "controller", "uncertainty"}
+_TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+_EIGHT = "8 numbers, one per coordinate x y z roll pitch yaw ux uy"
+#: Every scenario key: (key, unit, default, meaning). The README's table is this one.
+KEYS: list[tuple[str, str, str, str]] = [
+    ("name", "", '"scenario"', "names the run and its default output directory out/NAME; letters, digits, . _ -"),
+    ("description", "", '""', "free text"),
+    ("duration", "s", "10.0", "simulated time, > 0"),
+    ("step", "s", "0.01", "control and communication step, > 0 and <= duration"),
+    ("transient", "s", "0.0", "start of the run left out of the metrics, >= 0"),
+    ("plant", "", "{} (the defaults of acms params)",
+     "physical parameters: a parameter file (path relative to the scenario file) or a table "
+     "[plant.SECTION] of overrides, e.g. plant.arm.length = 0.6 (m)"),
+    ("trajectory.kind", "", '"hover"', "hover | helix | infinity"),
+    ("trajectory.position", "m", "[0, 0, 0]", "hover: position held"),
+    ("trajectory.q1, trajectory.q2", "rad", "0, 0", "hover: arm bending angle and direction held"),
+    ("trajectory.radius", "m", "4.0", "helix: p_d = [r cos(2 pi t/T) - r, r sin(2 pi t/T), c t]"),
+    ("trajectory.period", "s", "15.0", "helix: T, > 0"),
+    ("trajectory.climb_rate", "m/s", "0.2", "helix: c"),
+    ("trajectory.q1, trajectory.q2", "rad", "pi/2, pi/4", "helix: arm held"),
+    ("trajectory.amplitude", "m", "2.5", "infinity: p_d = [a sin(w t), a sin(2 w t), h]"),
+    ("trajectory.height", "m", "2.0", "infinity: h"),
+    ("trajectory.rate", "rad/s", "0.25", "infinity: w"),
+    ("trajectory.q1", "rad", "pi/2", "infinity: arm bending held"),
+    ("trajectory.arm_period", "s", "17.0", "infinity: q2 = 2 pi t / arm_period, > 0"),
+    ("initial.position", "m", "[0, 0, 0]", "UAV position at t = 0 (at rest)"),
+    ("initial.attitude", "rad", "[0, 0, 0]", "roll, pitch, yaw at t = 0"),
+    ("initial.q1, initial.q2", "rad", "0, 0", "arm bending angle and direction at t = 0"),
+    ("integrator.method", "", '"rk4"', "rk4 | dopri5"),
+    ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
+    ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
+    ("controller.bandwidth", "rad/s", "[4, 4, 4, 12, 12, 12, 6, 6]", f"closed-loop bandwidths, {_EIGHT}, > 0"),
+    ("controller.lam", "1/s", "[] (from bandwidth)", f"Lambda of eq. 37, {_EIGHT}, > 0, or []"),
+    ("controller.kp", "N/m, N m/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
+    ("controller.kv", "N s/m, N m s/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
+    ("controller.k_pi", "", "[] (from bandwidth)", f"adaptation gain of eq. 40, {_EIGHT}, > 0, or []"),
+    ("controller.delta_max", "N, N m", "[17, 17, 17, 2, 2, 2, 0.1, 0.1]", f"adaptation bounds, {_EIGHT}, > 0"),
+    ("controller.adaptation", "", "true", "true | false (TOML booleans exactly)"),
+    ("controller.tendon_rule", "", '"force-sector"', "force-sector | table2"),
+    ("uncertainty.uav_mass_scale", "", "1.0", "controller's UAV mass / the plant's, > 0"),
+    ("uncertainty.uav_inertia_scale", "", "1.0", "controller's UAV inertia / the plant's, > 0"),
+    ("uncertainty.arm_mass_scale", "", "1.0", "controller's arm mass / the plant's, > 0"),
+]
+
+
+def keys_table() -> str:
+    """:data:`KEYS` as a Markdown table."""
+    rows = ["| key | unit | default | meaning |", "|---|---|---|---|"]
+    rows += [f"| `{k}` | {u} | {d} | {m} |" for k, u, d, m in KEYS]
+    return "\n".join(rows)
+
+
+def keys_text() -> str:
+    """:data:`KEYS` as plain text (``acms scenario --help``)."""
+    w = max(len(k) for k, *_ in KEYS)
+    return "\n".join(f"  {k:<{w}}  {(u + '; ') if u else ''}default {d}: {m}" for k, u, d, m in KEYS)
 
 
 @dataclass(frozen=True)
@@ -60,6 +122,7 @@ class Scenario:
     uncertainty: dict = field(default_factory=dict)
     description: str = ""
     source: dict = field(default_factory=dict)  # the settings as loaded, for records
+    initial: dict = field(default_factory=dict)  # position, attitude, q1, q2 as given
 
     @property
     def steps(self) -> int:
@@ -80,6 +143,42 @@ class Scenario:
             "arm.disk_mass": p.arm.disk_mass * u["arm_mass_scale"],
         })
 
+    def resolved(self) -> dict:
+        """Every setting as run, defaults included: loading this gives the same scenario."""
+        traj = dict(self.make_trajectory().__dict__, kind=self.trajectory["kind"])
+        gains = dataclasses.asdict(self.gains)
+        return {
+            "name": self.name, "description": self.description, "duration": self.duration, "step": self.step,
+            "transient": self.transient,
+            "trajectory": {"kind": traj.pop("kind"), **traj},
+            "initial": dict(self.initial),
+            "integrator": dataclasses.asdict(self.integrator),
+            "controller": {**gains, "tendon_rule": self.tendon_rule},
+            "uncertainty": {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0,
+                            **self.uncertainty},
+            "plant": self.plant.to_dict(),
+        }
+
+    def to_toml(self) -> str:
+        return dumps_nested(self.resolved())
+
+
+def dumps_nested(data: dict) -> str:
+    """TOML of nested tables of scalars and lists (scalars first, then sub-tables)."""
+    lines: list[str] = []
+
+    def emit(prefix: str, table: dict) -> None:
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        subs = {k: v for k, v in table.items() if isinstance(v, dict)}
+        if prefix and (scalars or not subs):
+            lines.append(f"\n[{prefix}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in subs.items():
+            emit(f"{prefix}.{k}" if prefix else k, v)
+
+    emit("", data)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
 
 def scenario_path(name_or_path: str) -> Path:
     """A packaged scenario by name, or a file."""
@@ -91,8 +190,23 @@ def scenario_path(name_or_path: str) -> Path:
     return path
 
 
+def read_toml(path: Path, what: str = "") -> dict:
+    """A TOML file; a syntax error or an unreadable file is a one-line error naming it."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: TOML syntax error: {exc}") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"{path}: not a TOML file (not UTF-8 text)") from None
+    except IsADirectoryError:
+        raise ParameterError(f"{path}: is a directory, not a {what or 'TOML'} file") from None
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: no such {what or 'TOML'} file") from None
+
+
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``key=value`` with a TOML value (strings may be bare)."""
+    """``key=value`` with a TOML value (strings may be bare: ``tendon_rule=table2``)."""
     key, sep, value = text.partition("=")
     key = key.strip()
     if not sep or not key:
@@ -119,11 +233,30 @@ def apply_settings(data: dict, assignments: list[str]) -> dict:
     return data
 
 
-def load_scenario(name_or_path: str, assignments: list[str] | None = None) -> Scenario:
+def _plant_file(value: str, base: Path | None) -> dict:
+    path = Path(value).expanduser()
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    return read_toml(path, "parameter")
+
+
+def load_scenario(name_or_path: str, assignments: list[str] | None = None, params: str | Path | None = None) -> Scenario:
+    """A scenario by name or file, then ``params`` (a parameter file replacing the plant
+    settings, as ``plant = "FILE"`` does), then the ``--set`` assignments."""
     path = scenario_path(name_or_path)
-    with open(path, "rb") as fh:
-        data = tomllib.load(fh)
-    return build_scenario(apply_settings(data, assignments or []))
+    data = read_toml(path, "scenario")
+    base = path.parent
+    if isinstance(data.get("plant"), str):  # plant = "file.toml", relative to the scenario
+        data["plant"] = _plant_file(data["plant"], base)
+    if params is not None:
+        data["plant"] = _plant_file(str(params), None)
+    sets = list(assignments or [])
+    for i, text in enumerate(sets):  # --set plant=FILE: the same, relative to the working directory
+        key, value = parse_assignment(text)
+        if key == "plant" and isinstance(value, str):
+            data["plant"] = _plant_file(value, None)
+            sets[i] = None
+    return build_scenario(apply_settings(data, [s for s in sets if s is not None]))
 
 
 def _number(name: str, v, positive: bool = True) -> float:
@@ -133,36 +266,92 @@ def _number(name: str, v, positive: bool = True) -> float:
     return float(v)
 
 
+def _real(name: str, v) -> float:
+    """A finite number (not a boolean, not a string)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a finite number")
+    return float(v)
+
+
+def _reals(name: str, v, n: int | None, allow_empty: bool = False) -> tuple[float, ...]:
+    count = f"{n} numbers" if n else "numbers"
+    if not isinstance(v, (list, tuple)) or (n is not None and len(v) != n and not (allow_empty and len(v) == 0)):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a list of {count}"
+                             + (" (or [] for the default)" if allow_empty else ""))
+    return tuple(_real(f"{name}[{i + 1}]", x) for i, x in enumerate(v))
+
+
+def _boolean(name: str, v) -> bool:
+    if not isinstance(v, bool):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: must be true or false (TOML booleans, lower case)")
+    return v
+
+
+def _string(name: str, v) -> str:
+    if not isinstance(v, str):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a string")
+    return v
+
+
+def _show(v) -> str:
+    return _toml_value(v) if isinstance(v, (bool, int, float, str, list, tuple)) else repr(v)
+
+
+def _table(data: dict, name: str) -> dict:
+    v = data.get(name, {})
+    if not isinstance(v, dict):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a table ([{name}] with key = value lines)")
+    return dict(v)
+
+
 def build_scenario(data: dict) -> Scenario:
     unknown = set(data) - _TOP
     if unknown:
         raise ParameterError(f"unknown scenario setting(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP))}")
+    name = _string("name", data.get("name", "scenario"))
+    if not _NAME.fullmatch(name):
+        raise ParameterError(f"name = {name!r} is invalid: it names the output directory, so letters, digits, "
+                             "'.', '_' and '-' only, not starting with '.' or '-'")
+    description = _string("description", data.get("description", ""))
     duration = _number("duration", data.get("duration", 10.0))
     step = _number("step", data.get("step", 0.01))
     transient = _number("transient", data.get("transient", 0.0), positive=False)
     if step > duration:
         raise ParameterError(f"step = {step} is invalid: must not exceed duration = {duration}")
-    traj = dict(data.get("trajectory", {"kind": "hover"}))
+    tables = {t: _table(data, t) for t in _TABLES}
+    traj = tables["trajectory"] or {"kind": "hover"}
     traj.setdefault("kind", "hover")
+    _string("trajectory.kind", traj["kind"])
+    for k, v in traj.items():
+        if k != "kind":
+            traj[k] = list(_reals(f"trajectory.{k}", v, 3)) if isinstance(v, list) else _real(f"trajectory.{k}", v)
     make_trajectory(traj["kind"], **{k: v for k, v in traj.items() if k != "kind"})  # validates
-    init = data.get("initial", {})
+    init = tables["initial"]
     bad = set(init) - _INITIAL
     if bad:
         raise ParameterError(f"unknown initial setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_INITIAL))}")
-    pos = np.asarray(init.get("position", [0.0, 0.0, 0.0]), float)
-    att = np.asarray(init.get("attitude", [0.0, 0.0, 0.0]), float)
-    q1, q2 = float(init.get("q1", 0.0)), float(init.get("q2", 0.0))
-    if pos.shape != (3,) or att.shape != (3,) or not np.all(np.isfinite(np.r_[pos, att, q1, q2])):
-        raise ParameterError("initial.position and initial.attitude must be 3 finite numbers each")
+    pos = _reals("initial.position", init.get("position", [0.0, 0.0, 0.0]), 3)
+    att = _reals("initial.attitude", init.get("attitude", [0.0, 0.0, 0.0]), 3)
+    q1, q2 = _real("initial.q1", init.get("q1", 0.0)), _real("initial.q2", init.get("q2", 0.0))
     xi0 = np.concatenate([pos, att, [q1 * math.cos(q2), q1 * math.sin(q2)]])
-    plant = ACMSParams.from_dict(data.get("plant", {}))
-    integ = dict(data.get("integrator", {}))
+    plant_data = data.get("plant", {})
+    if not isinstance(plant_data, dict):
+        raise ParameterError(f"plant = {_show(plant_data)} is invalid: must be a parameter file name or a table "
+                             "[plant.SECTION] of parameters")
+    plant = ACMSParams.from_dict(plant_data, prefix="plant.")
+    integ = tables["integrator"]
     bad = set(integ) - {"method", "max_step", "rtol", "atol"}
     if bad:
-        raise ParameterError(f"unknown integrator setting(s) {', '.join(sorted(bad))}")
+        raise ParameterError(f"unknown integrator setting(s) {', '.join(sorted(bad))}; known: atol, max_step, "
+                             "method, rtol")
+    if "method" in integ:
+        _string("integrator.method", integ["method"])
+    for k in ("max_step", "rtol", "atol"):
+        if k in integ:
+            _real(f"integrator.{k}", integ[k])
     integrator = IntegratorSettings(**integ)
-    ctrl = dict(data.get("controller", {}))
-    rule = ctrl.pop("tendon_rule", "force-sector")
+    ctrl = tables["controller"]
+    rule = _string("controller.tendon_rule", ctrl.pop("tendon_rule", "force-sector"))
     if rule not in TENDON_RULES:
         raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")
     known = set(ControllerGains.__dataclass_fields__)
@@ -170,14 +359,17 @@ def build_scenario(data: dict) -> Scenario:
     if bad:
         raise ParameterError(f"unknown controller setting(s) {', '.join(sorted(bad))}; known: "
                              f"{', '.join(sorted(known | {'tendon_rule'}))}")
-    gains = ControllerGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in ctrl.items()})
-    unc = dict(data.get("uncertainty", {}))
+    for k, v in ctrl.items():
+        ctrl[k] = _boolean(f"controller.{k}", v) if k == "adaptation" else \
+            _reals(f"controller.{k}", v, 8, allow_empty=k in ("lam", "kp", "kv", "k_pi"))
+    gains = ControllerGains(**ctrl)
+    unc = tables["uncertainty"]
     bad = set(unc) - _UNCERTAINTY
     if bad:
         raise ParameterError(f"unknown uncertainty setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_UNCERTAINTY))}")
     for k, v in unc.items():
-        _number(f"uncertainty.{k}", v)
-    return Scenario(name=str(data.get("name", "scenario")), duration=duration, step=step, transient=transient,
+        unc[k] = _number(f"uncertainty.{k}", v)
+    return Scenario(name=name, duration=duration, step=step, transient=transient,
                     trajectory=traj, initial_xi=xi0, plant=plant, integrator=integrator, gains=gains,
-                    tendon_rule=rule, uncertainty=unc, description=str(data.get("description", "")),
-                    source=data)
+                    tendon_rule=rule, uncertainty=unc, description=description,
+                    source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2})

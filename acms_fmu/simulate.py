@@ -13,46 +13,63 @@ import numpy as np
 
 from .control import AdaptiveSlidingModeController
 from .dynamics import ACMSModel
-from .output import Progress
+from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from .plant import Plant
 from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 
 
 def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[Recorder, dict]:
-    """Simulate the scenario; returns the recorded rows and the metrics."""
+    """Simulate the scenario; returns the recorded rows and the metrics.
+
+    Ctrl-C (or SIGTERM, see :func:`acms_fmu.output.terminate_as_interrupt`) and a failed
+    step end the run early: the rows up to then are kept and ``metrics["status"]`` says
+    ``"interrupted"`` or ``"diverged"`` with the time reached (``"completed"`` otherwise).
+    """
     model = ACMSModel(scenario.plant)
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
     ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
     traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
     rec = Recorder(model.params.rotors.count, steps)
-    plant.warm_up()  # compiled code loads before the clock starts
-    ctrl.warm_up()
+
+    def warm_up():  # compiled code loads before the clock starts
+        plant.warm_up()
+        ctrl.warm_up()
+
+    compiling_notice(warm_up)
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
     wall = time.perf_counter()
-    for k in range(steps + 1):
-        t = k * dt
-        xi_d, xi_d_dot, xi_d_ddot = traj(t)
-        xi, xi_dot = plant.xi, plant.xi_dot
-        out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
-        rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
-                out.thrust_saturated, out.tension_clipped)
-        if k == steps:
-            break
-        plant.step(dt, thrusts=out.thrusts, tensions=out.tensions)
-        bar.update(t + dt)
-    bar.close()
+    with RunEnd(bar) as end:
+        for k in range(steps + 1):
+            t = k * dt
+            xi_d, xi_d_dot, xi_d_ddot = traj(t)
+            xi, xi_dot = plant.xi, plant.xi_dot
+            out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+            rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
+                    out.thrust_saturated, out.tension_clipped)
+            if k == steps:
+                break
+            plant.step(dt, thrusts=out.thrusts, tensions=out.tensions)
+            bar.update(t + dt)
+    status, reason = end.status, end.reason
     wall = time.perf_counter() - wall
-    metrics = compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
-                              scenario.duration)
-    metrics = {"scenario": scenario.name, "mode": "in-process", **metrics}
+    reached = float(rec.raw[-1, 0]) if rec.k else 0.0
+    metrics = {"scenario": scenario.name, "mode": "in-process", **run_status(status, reached, reason),
+               "duration_s": scenario.duration}
+    if rec.k:
+        metrics.update(compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
+                                       scenario.duration if status == COMPLETED else reached))
     return rec, metrics
 
 
-def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None) -> tuple[dict, list[Path]]:
+def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None,
+             title: str | None = None, subtitle: str = "") -> tuple[dict, list[Path]]:
+    """Run the scenario and write its outputs to out_dir (also when interrupted or diverged);
+    figures are titled ``title`` (default: the scenario's name) with ``subtitle`` below."""
     rec, metrics = run_closed_loop(scenario, progress)
-    paths = write_outputs(Path(out_dir), rec, metrics, scenario.name)
+    paths = write_outputs(Path(out_dir), rec, metrics, title or scenario.name, transient=scenario.transient,
+                          scenario=scenario, subtitle=subtitle)
     return metrics, paths
 
 

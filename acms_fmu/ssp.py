@@ -3,6 +3,7 @@ parameter values (inline ParameterBindings), read and written without extra pack
 from __future__ import annotations
 
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -108,29 +109,80 @@ def write_ssp(path: Path, system: System) -> Path:
     return path
 
 
+class SSPError(ValueError):
+    """An SSP file that cannot be read; the message names the file and what is wrong."""
+
+
 def read_ssp(path: Path, extract_to: Path) -> System:
-    """Unpack an SSP and read its system (inline parameter values only)."""
-    extract_to = Path(extract_to)
-    with zipfile.ZipFile(path) as z:
-        z.extractall(extract_to)
-    root = ET.parse(extract_to / "SystemStructure.ssd").getroot()
+    """Unpack an SSP and read its system (inline parameter values only). Anything
+    unreadable is an :class:`SSPError` naming the SSP file (never the unpacked copy)."""
+    path, extract_to = Path(path), Path(extract_to)
+    if not path.is_file():
+        raise SSPError(f"{path}: no such SSP file")
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            if "SystemStructure.ssd" not in names:
+                raise SSPError(f"{path}: not an SSP (no SystemStructure.ssd in the archive)")
+            for name in names:  # nothing may land outside the extraction directory
+                if name.startswith("/") or ".." in Path(name).parts:
+                    raise SSPError(f"{path}: refused entry {name!r} (outside the archive)")
+            z.extractall(extract_to)
+    except zipfile.BadZipFile as exc:
+        raise SSPError(f"{path}: not an SSP (not a zip archive: corrupt or truncated? {exc})") from None
+    except (EOFError, zlib.error) as exc:
+        raise SSPError(f"{path}: corrupt SSP archive ({exc})") from None
+    try:
+        root = ET.parse(extract_to / "SystemStructure.ssd").getroot()
+    except ET.ParseError as exc:
+        raise SSPError(f"{path}: SystemStructure.ssd is not valid XML ({exc})") from None
+    try:
+        return _system(root, extract_to, path)
+    except SSPError:
+        raise
+    except (AttributeError, IndexError, TypeError, ValueError) as exc:
+        raise SSPError(f"{path}: SystemStructure.ssd is not an SSP 1.0 system of this tool ({type(exc).__name__}: "
+                       f"{exc})") from None
+
+
+def _system(root, extract_to: Path, path: Path) -> System:
     sysel = root.find("ssd:System", NS)
+    if sysel is None or sysel.find("ssd:Elements", NS) is None:
+        raise SSPError(f"{path}: SystemStructure.ssd has no ssd:System with ssd:Elements")
     components, parameters = {}, {}
     for comp in sysel.find("ssd:Elements", NS).findall("ssd:Component", NS):
         name = comp.get("name")
-        components[name] = extract_to / comp.get("source")
+        source = comp.get("source")
+        if not name or not source:
+            raise SSPError(f"{path}: a component lacks its name or source attribute")
+        fmu = extract_to / source
+        if not fmu.is_file():
+            raise SSPError(f"{path}: component {name!r} refers to {source!r}, which the SSP does not contain")
+        components[name] = fmu
         values = {}
         for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
                                "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
             v = list(p)[0]
             tag = v.tag.split("}")[1]
             raw = v.get("value")
-            values[p.get("name")] = (raw == "true" if tag == "Boolean" else int(raw) if tag == "Integer"
-                                     else float(raw))
+            if tag == "Boolean" and raw not in ("true", "false"):
+                raise SSPError(f"{path}: {name}.{p.get('name')} = {raw!r} is invalid: a Boolean is true or false")
+            try:
+                values[p.get("name")] = (raw == "true" if tag == "Boolean" else int(raw) if tag == "Integer"
+                                         else float(raw))
+            except (TypeError, ValueError):
+                raise SSPError(f"{path}: {name}.{p.get('name')} = {raw!r} is not a valid {tag}") from None
         parameters[name] = values
+    conns = sysel.find("ssd:Connections", NS)
     connections = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
-                   for c in sysel.find("ssd:Connections", NS).findall("ssd:Connection", NS)]
+                   for c in (conns.findall("ssd:Connection", NS) if conns is not None else [])]
+    for c in connections:
+        if c[0] not in components or c[2] not in components:
+            raise SSPError(f"{path}: connection {c[0]}.{c[1]} -> {c[2]}.{c[3]} names a component the SSP lacks")
     exp = root.find("ssd:DefaultExperiment", NS)
-    start = float(exp.get("startTime", 0.0)) if exp is not None else 0.0
-    stop = float(exp.get("stopTime", 30.0)) if exp is not None else 30.0
+    try:
+        start = float(exp.get("startTime", 0.0)) if exp is not None else 0.0
+        stop = float(exp.get("stopTime", 30.0)) if exp is not None else 30.0
+    except ValueError as exc:
+        raise SSPError(f"{path}: DefaultExperiment: {exc}") from None
     return System(components, connections, parameters, start, stop, root.get("name", "ACMS"))
