@@ -41,7 +41,8 @@ def _cmd_demo(args) -> int:
     model = ACMSModel(_load_params(args.params))
     out = Path(args.out)
     m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
-                      progress=None if not args.quiet else False)
+                      progress=None if not args.quiet else False,
+                      started=_announce(args, f"open loop, {args.duration:g} s"))
     if m["final_q1_rad"] is not None and m["status"] == "completed":
         print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
               f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
@@ -65,6 +66,13 @@ def _finish(metrics: dict, paths, label: str, out: Path) -> int:
     return 3
 
 
+def _announce(args, what: str):
+    """A callback printing, when stepping starts, what runs (not with --quiet)."""
+    if args.quiet:
+        return None
+    return lambda: print(f"acms: running {what} (Ctrl-C stops and keeps the outputs)", file=sys.stderr, flush=True)
+
+
 def _run_title(name: str, out: Path, sets: list[str], params: str | None) -> tuple[str, str]:
     """Figure title (the run: its output folder's name, else the scenario's) and subtitle
     (what was changed)."""
@@ -85,10 +93,8 @@ def _cmd_simulate(args) -> int:
     scenario = load_scenario(args.scenario, sets, args.params)
     out = Path(args.out or f"out/{scenario.name}")
     title, subtitle = _run_title(scenario.name, out, sets, args.params)
-    if not args.quiet:
-        print(f"acms: simulating {scenario.name}, {scenario.duration:g} s", file=sys.stderr, flush=True)
     metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False, title=title,
-                              subtitle=subtitle)
+                              subtitle=subtitle, started=_announce(args, f"{scenario.name}, {scenario.duration:g} s"))
     if "position_rms_m" in metrics:
         print(summary_line(metrics))
     return _finish(metrics, paths, scenario.name, out)
@@ -108,7 +114,8 @@ def _cmd_reproduce(args) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ParameterError(f"--duration {args.duration!r} is invalid: must be a finite number > 0 (s)")
     table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
-                               params=args.params)
+                               params=args.params, started=None if args.quiet else
+                               lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
     print(table)
     print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
     ended = [(n, m) for n, m in results.items() if m.get("status", "completed") != "completed"]
@@ -144,11 +151,9 @@ def _cmd_cosim(args) -> int:
     stem = Path(args.target).stem
     out = Path(args.out or f"out/cosim-{stem}")
     title, subtitle = _run_title(stem, out, sets, args.params)
-    if not args.quiet:
-        print(f"acms: co-simulating {args.target} ({args.ordering})", file=sys.stderr, flush=True)
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
                            progress=None if not args.quiet else False, params=args.params,
-                           title=f"{title} (FMUs)")
+                           title=f"{title} (FMUs)", started=_announce(args, f"{args.target} through the FMUs"))
     if "position_rms_m" in metrics:
         print(summary_line(metrics) + f" [{metrics['mode']}]")
     return _finish(metrics, paths, f"cosim {stem}", out)
@@ -173,31 +178,16 @@ def _plant_fmu(path: str) -> Path:
     return fmu
 
 
-def _port(value: str) -> int:
-    """argparse type of a TCP/UDP port."""
-    try:
-        port = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value!r} is not a port number (an integer in 1..65535)") from None
-    if not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"{port} is outside 1..65535")
-    return port
-
-
-def _instance(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value!r} is not an integer >= 0") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{n} is not an integer >= 0")
-    return n
-
-
 def _port_plus_instance(args) -> int:
+    """--port + --instance, refused in one line unless a port 1..65535."""
+    if not 1 <= args.port <= 65535:
+        raise ParameterError(f"--port {args.port} is invalid: must be a port number in 1..65535")
+    if args.instance < 0:
+        raise ParameterError(f"--instance {args.instance} is invalid: must be an integer >= 0")
     port = args.port + args.instance
     if port > 65535:
-        raise ParameterError(f"--port {args.port} + --instance {args.instance} = {port} is outside 1..65535")
+        raise ParameterError(f"--port {args.port} + --instance {args.instance} = {port} is invalid: "
+                             "must be a port number in 1..65535")
     return port
 
 
@@ -237,6 +227,8 @@ def _cmd_bridge_px4(args) -> int:
     from .sensors import SensorNoise
 
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    port = _port_plus_instance(args)
+    _check_port_free(args, port)
     sensors = dataclasses.replace(sensors, noise=SensorNoise().scaled(args.sensor_noise))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     fmu = _plant_fmu(args.fmu)
@@ -244,23 +236,42 @@ def _cmd_bridge_px4(args) -> int:
     if args.scenario_start:
         from .scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
-    port = _port_plus_instance(args)
+    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
+                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
+                  **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
     try:
-        b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
-                      reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
-                      **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
+        _serve_until_interrupted(b.serve, b.close, lambda: (
+            f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
+            f"{b.stats.actuator_messages} ({b.stats.stale_actuator_messages} for steps already taken), "
+            f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}"))
     except OSError as exc:
-        if exc.errno == errno.EADDRINUSE:
-            raise OSError(f"TCP port {port} on {args.host} is in use (another bridge?): choose another with "
-                          f"--instance N (port {args.port} + N) or --port") from None
-        if exc.errno in (errno.EADDRNOTAVAIL, errno.EACCES):
-            raise OSError(f"cannot listen on {args.host}:{port}: {exc.strerror}") from None
+        _listen_error(exc, args, port)
         raise
-    _serve_until_interrupted(b.serve, b.close, lambda: (
-        f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
-        f"{b.stats.actuator_messages} ({b.stats.stale_actuator_messages} for steps already taken), "
-        f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}"))
     return 0
+
+
+def _listen_error(exc: OSError, args, port: int) -> None:
+    """Raise the one-line form of a failed listen on --host:--port (+ --instance)."""
+    if exc.errno == errno.EADDRINUSE:
+        raise OSError(f"TCP port {port} on {args.host} is in use (another bridge or PX4 instance?): use "
+                      f"--instance N for port {args.port} + N, or another --port") from None
+    if exc.errno in (errno.EADDRNOTAVAIL, errno.EACCES, errno.EPERM):
+        raise OSError(f"cannot listen on {args.host}:{port}: {exc.strerror}") from None
+
+
+def _check_port_free(args, port: int) -> None:
+    """Refuse a port already in use before the FMU loads (the bridge binds it later)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind((args.host, port))
+    except socket.gaierror as exc:
+        raise OSError(f"--host {args.host}: {exc.strerror}") from None
+    except OSError as exc:
+        _listen_error(exc, args, port)
+        raise
+    finally:
+        probe.close()
 
 
 def _cmd_bridge_gcs(args) -> int:
@@ -271,10 +282,10 @@ def _cmd_bridge_gcs(args) -> int:
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     host, _, port = args.udp.rpartition(":")
-    try:
-        port = _port(port)
-    except argparse.ArgumentTypeError as exc:
-        raise ParameterError(f"--udp {args.udp}: port {exc} (expected HOST:PORT, e.g. 127.0.0.1:14550)") from None
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ParameterError(f"--udp {args.udp} is invalid: expected HOST:PORT with a port in 1..65535, "
+                             "e.g. 127.0.0.1:14550")
+    port = int(port)
     fmu = _plant_fmu(args.fmu)
     link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
                    setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
@@ -424,8 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog="example:\n  acms bridge px4 --port 4560 --fmu fmus/ACMSPlant.fmu",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     q.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
-    q.add_argument("--port", type=_port, default=4560, help="TCP port, 1..65535 (default: %(default)s)")
-    q.add_argument("--instance", type=_instance, default=0,
+    q.add_argument("--port", type=int, default=4560, help="TCP port, 1..65535 (default: %(default)s)")
+    q.add_argument("--instance", type=int, default=0,
                    help="PX4 instance, added to the port (default: %(default)s)")
     q.add_argument("--fmu", default=PLANT_FMU, help="plant FMU (default: %(default)s, built if missing)")
     q.add_argument("--continue-on-reconnect", action="store_true",
@@ -469,8 +480,8 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file (reference, gains, model)")
     p.add_argument("--host", default="127.0.0.1", help="bridge address (default: %(default)s)")
-    p.add_argument("--port", type=_port, default=4560, help="bridge TCP port, 1..65535 (default: %(default)s)")
-    p.add_argument("--instance", type=_instance, default=0, help="added to the port (default: %(default)s)")
+    p.add_argument("--port", type=int, default=4560, help="bridge TCP port, 1..65535 (default: %(default)s)")
+    p.add_argument("--instance", type=int, default=0, help="added to the port (default: %(default)s)")
     p.add_argument("--duration", type=float, help="seconds to fly (default: the scenario's)")
     p.add_argument("--out", help="output directory (default: out/autopilot-NAME)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")

@@ -356,7 +356,7 @@ class Master:
 
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
-              progress: bool | None = None, duration: float | None = None) -> tuple[Recorder, dict]:
+              progress: bool | None = None, duration: float | None = None, started=None) -> tuple[Recorder, dict]:
     """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
 
     Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
@@ -378,10 +378,14 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
         for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
             if " compiled in " in line:
                 print(f"acms: {line}", file=sys.stderr)
+        if started:
+            started()
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
         wall = time.perf_counter()
         with RunEnd(bar, diverge=(CosimError,)) as end:  # an FMU refused a step: the run diverged
             for k in range(steps + 1):
+                if end.stop:
+                    break
                 m.exchange()
                 rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
                 if k == steps:
@@ -404,7 +408,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
 def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
           ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
           duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
-          title: str | None = None) -> tuple[dict, list[Path]]:
+          title: str | None = None, started=None) -> tuple[dict, list[Path]]:
     """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
     interrupted or diverged run writes what it reached (``metrics["status"]``)."""
     from .scenario import load_scenario
@@ -437,7 +441,7 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             raise ParameterError(f"{target}: stopTime - startTime = {length!r} is invalid: must be > 0 (s)")
         if step > length:
             raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
-        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration)
+        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started)
         paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
                               scenario=scenario)
         return metrics, paths

@@ -40,7 +40,7 @@ def check_options(duration: float, dt: float, tension: float, model: ACMSModel) 
 
 
 def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tension: float = 4.0,
-                  model: ACMSModel | None = None, progress: bool | None = None) -> dict:
+                  model: ACMSModel | None = None, progress: bool | None = None, started=None) -> dict:
     """Simulate and write ``timeseries.csv``, ``metrics.json`` and ``openloop.png`` to out_dir.
 
     Ctrl-C, SIGTERM (see :func:`acms_fmu.output.terminate_as_interrupt`) or a failed step end
@@ -56,11 +56,20 @@ def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tensio
     plant = Plant(model)
     steps = int(round(duration / dt))
     rows = Rows(len(COLUMNS), steps + 1)
-    compiling_notice(plant.warm_up)
+    def warm_up():  # everything the loop calls, compiled before the clock starts
+        plant.warm_up()
+        model.tip_position(plant.xi)
+        model.energy(plant.xi, plant.xi_dot)
+
+    compiling_notice(warm_up)
+    if started:
+        started()
     bar = Progress(duration, "open loop", enabled=progress)
     wall = time.perf_counter()
     with RunEnd(bar) as end:
         for k in range(steps + 1):
+            if end.stop:
+                break
             xi, xd = plant.xi, plant.xi_dot
             q1, q2, _, _ = angles_from_bending(xi[6], xi[7])
             t = k * dt  # exact sample times (summing dt drifts by round-off)

@@ -79,7 +79,9 @@ def new_figure(**kwargs):
 
 
 def save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    """PNG of fig; its title (the suptitle) is also the PNG's Title text chunk."""
+    title = fig._suptitle.get_text() if fig._suptitle is not None else ""
+    fig.savefig(path, dpi=110, bbox_inches="tight", metadata={"Title": title} if title else None)
     return path
 
 
@@ -143,9 +145,13 @@ def interruption_name(exc: BaseException) -> str:
 class RunEnd:
     """How the stepping loop in its ``with`` block ended: ``status`` and ``reason``.
 
-    Ctrl-C / SIGTERM make it ``interrupted``, an exception of ``diverge`` (a failed step)
-    ``diverged``; both are swallowed so that the caller writes what was simulated. The
-    progress bar, if given, is closed in every case.
+    While the block runs (in the main thread), SIGINT and SIGTERM only set :attr:`signal`
+    (a handler that raised could do so inside an FMU's Python code, which the FMU would
+    report as fatal): the loop polls :attr:`stop` once a step and breaks, and the run is
+    ``interrupted``. A KeyboardInterrupt raised anyway (another thread's signal setup) is
+    treated alike, and an exception of ``diverge`` (a failed step) makes it ``diverged``;
+    both are swallowed so that the caller writes what was simulated. The progress bar, if
+    given, is closed in every case.
     """
 
     def __init__(self, bar: "Progress | None" = None, diverge: tuple = ()):
@@ -153,14 +159,36 @@ class RunEnd:
         self.bar = bar
         self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError)
         self.status, self.reason = COMPLETED, ""
+        self.signal: int | None = None
+        self._previous: dict = {}
+
+    @property
+    def stop(self) -> bool:
+        """A stop was requested (SIGINT, SIGTERM)."""
+        return self.signal is not None
+
+    def _handler(self, signum, frame) -> None:
+        self.signal = signum
 
     def __enter__(self) -> "RunEnd":
+        import signal
+        try:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handler)
+        except ValueError:  # not the main thread: signals stay as they are
+            pass
         return self
 
     def __exit__(self, typ, exc, tb) -> bool:
+        import signal
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
         if self.bar is not None:
             self.bar.close()
         if typ is None:
+            if self.signal is not None:
+                self.status = INTERRUPTED
+                self.reason = "SIGTERM" if self.signal == signal.SIGTERM else "SIGINT (Ctrl-C)"
             return False
         if issubclass(typ, KeyboardInterrupt):
             self.status, self.reason = INTERRUPTED, interruption_name(exc)
@@ -188,8 +216,14 @@ def package_version() -> str:
 # --- first run: numba compiles the kernels ------------------------------------------------
 
 def kernels_cached() -> bool:
-    """Whether numba's on-disk cache holds compiled kernels (the first run compiles them)."""
+    """Whether numba's on-disk cache holds compiled kernels (the first run compiles them):
+    ``__pycache__`` beside the sources, or under ``NUMBA_CACHE_DIR`` when that is set."""
+    import os
+
     from . import _kernels
+    custom = os.environ.get("NUMBA_CACHE_DIR")
+    if custom:
+        return any(Path(custom).rglob("_kernels.*.nbi"))
     cache = Path(_kernels.__file__).parent / "__pycache__"
     return any(cache.glob("_kernels.*.nbi"))
 

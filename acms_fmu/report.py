@@ -174,8 +174,15 @@ def _mark_transient(ax, transient: float) -> None:
 
 def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
              subtitle: str = "") -> list[Path]:
+    """The figures of :func:`figures` as out_dir/NAME.png."""
+    return [save(fig, Path(out_dir) / f"{name}.png") for name, fig in figures(tab, title, transient, subtitle).items()]
+
+
+def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "") -> dict:
+    """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
+    Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded."""
     t = tab["t"]
-    out = []
+    out = {}
     # Fig. 4: 3-D path, axes to scale (1 m is as long on every axis)
     fig = new_figure(figsize=(7, 6), layout="constrained")
     ax = fig.add_subplot(projection="3d")
@@ -194,7 +201,7 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: f
         ax.set_box_aspect(tuple(span))
     ax.legend(loc="upper left")
     _suptitle(fig, title, "path (axes to scale)", subtitle)
-    out.append(save(fig, out_dir / "path3d.png"))
+    out["path3d"] = fig
     # Fig. 5 / 9: states vs reference
     fig = new_figure(figsize=(12, 8), layout="constrained")
     axes = fig.subplots(4, 2, sharex=True)
@@ -212,7 +219,7 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: f
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     _suptitle(fig, title, "states (reference red, q2 unwrapped)", subtitle)
-    out.append(save(fig, out_dir / "states.png"))
+    out["states"] = fig
     # Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
     # transient shaded); bottom: |error| on a log scale over the whole run
     errs = [[(n, tab[f"e_{n}"]) for n in "xyz"],
@@ -241,7 +248,7 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: f
             ax.grid(True, alpha=0.3)
         top.legend(fontsize=8, loc="upper right")
     _suptitle(fig, title, "tracking errors", subtitle)
-    out.append(save(fig, out_dir / "errors.png"))
+    out["errors"] = fig
     # Fig. 7 / 11: thrusts
     fig = new_figure(figsize=(10, 5), layout="constrained")
     ax = fig.add_subplot()
@@ -252,7 +259,7 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: f
     ax.grid(True, alpha=0.3)
     _suptitle(fig, title, "rotor thrusts", subtitle)
     ax.legend(ncol=4, fontsize=8)
-    out.append(save(fig, out_dir / "thrusts.png"))
+    out["thrusts"] = fig
     # Fig. 8 / 12: tensions
     fig = new_figure(figsize=(10, 4), layout="constrained")
     ax = fig.add_subplot()
@@ -263,5 +270,5 @@ def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: f
     ax.grid(True, alpha=0.3)
     _suptitle(fig, title, "tendon tensions", subtitle)
     ax.legend(fontsize=8)
-    out.append(save(fig, out_dir / "tensions.png"))
+    out["tensions"] = fig
     return out

@@ -22,7 +22,7 @@ PAPER = {"helix": "about 0.1 m (x, y, z); attitude about 0",
 
 
 def reproduce(out: Path, duration: float | None = None, progress: bool | None = None,
-              params: str | Path | None = None) -> tuple[str, dict]:
+              params: str | Path | None = None, started=None) -> tuple[str, dict]:
     """Every run, then summary.md / summary.json; returns (table, results by run).
 
     An interrupted run (Ctrl-C, SIGTERM) ends the series: its partial outputs and the
@@ -37,7 +37,8 @@ def reproduce(out: Path, duration: float | None = None, progress: bool | None = 
                 sc = load_scenario(scenario, sets, params)
                 name = f"{scenario}-{run}"
                 subtitle = ", ".join(s for s in sets if not s.startswith("duration=")) or "nominal model"
-                metrics, _ = simulate(sc, out / name, progress=progress, title=name, subtitle=subtitle)
+                metrics, _ = simulate(sc, out / name, progress=progress, title=name, subtitle=subtitle,
+                                      started=started and (lambda name=name: started(name)))
                 results[name] = metrics
                 if metrics.get("status") == INTERRUPTED:
                     return _summarize(out, results), results

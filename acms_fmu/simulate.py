@@ -19,8 +19,9 @@ from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 
 
-def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[Recorder, dict]:
-    """Simulate the scenario; returns the recorded rows and the metrics.
+def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=None) -> tuple[Recorder, dict]:
+    """Simulate the scenario; returns the recorded rows and the metrics. ``started()``, if
+    given, is called when the compiled code is loaded and stepping begins.
 
     Ctrl-C (or SIGTERM, see :func:`acms_fmu.output.terminate_as_interrupt`) and a failed
     step end the run early: the rows up to then are kept and ``metrics["status"]`` says
@@ -38,10 +39,14 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[R
         ctrl.warm_up()
 
     compiling_notice(warm_up)
+    if started:
+        started()
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
     wall = time.perf_counter()
     with RunEnd(bar) as end:
         for k in range(steps + 1):
+            if end.stop:
+                break
             t = k * dt
             xi_d, xi_d_dot, xi_d_ddot = traj(t)
             xi, xi_dot = plant.xi, plant.xi_dot
@@ -64,10 +69,10 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None) -> tuple[R
 
 
 def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None,
-             title: str | None = None, subtitle: str = "") -> tuple[dict, list[Path]]:
+             title: str | None = None, subtitle: str = "", started=None) -> tuple[dict, list[Path]]:
     """Run the scenario and write its outputs to out_dir (also when interrupted or diverged);
     figures are titled ``title`` (default: the scenario's name) with ``subtitle`` below."""
-    rec, metrics = run_closed_loop(scenario, progress)
+    rec, metrics = run_closed_loop(scenario, progress, started)
     paths = write_outputs(Path(out_dir), rec, metrics, title or scenario.name, transient=scenario.transient,
                           scenario=scenario, subtitle=subtitle)
     return metrics, paths
