@@ -111,6 +111,8 @@ def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
     t = read_csv(out / "timeseries.csv")["t"]
     assert t[-1] == m["time_reached_s"] and len(t) == round(m["time_reached_s"] / 0.5) + 1
     assert all((out / f).is_file() for f in FIGURES)
+    from PIL import Image
+    assert f"diverged at t = {m['time_reached_s']:g} s" in Image.open(out / "errors.png").text["Title"]
 
 
 def test_reproduce_summary_names_a_diverged_run():
