@@ -199,6 +199,8 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
         ax.set(xlim=(mid[0] - span[0] / 2, mid[0] + span[0] / 2), ylim=(mid[1] - span[1] / 2, mid[1] + span[1] / 2),
                zlim=(mid[2] - span[2] / 2, mid[2] + span[2] / 2))
         ax.set_box_aspect(tuple(span))
+        for axis, n in zip("xyz", span):  # short axes get fewer ticks (no overlapping labels)
+            ax.locator_params(axis=axis, nbins=max(2, int(round(6 * n / span.max()))))
     ax.legend(loc="upper left")
     _suptitle(fig, title, "path (axes to scale)", subtitle)
     out["path3d"] = fig
@@ -241,7 +243,8 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
             peak = max(peak, float(np.max(np.abs(w))) if len(w) else 0.0)
         if peak > 0:
             top.set_ylim(-1.15 * peak, 1.15 * peak)
-        top.set(title=f"{lab} (scaled to t >= {t[after][0]:g} s)", ylabel=unit)
+        top.set_title(f"{lab} (scaled to t >= {t[after][0]:g} s)", pad=12)  # pad: room for the 1e-5 offset
+        top.set_ylabel(unit)
         bottom.set(title=f"|{lab}|, log scale", xlabel="t [s]", ylabel=unit)
         for ax in (top, bottom):
             _mark_transient(ax, transient)
