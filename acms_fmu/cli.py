@@ -16,6 +16,8 @@ examples:
   acms simulate helix               the paper's helix, closed loop, outputs in out/helix
   acms simulate infinity --duration 20 --set controller.adaptation=false
   acms simulate helix --set uncertainty.uav_mass_scale=1.2 --out out/helix-heavy
+  acms simulate helix --params my.toml  physical parameters from a file (also cosim, reproduce)
+  acms scenario helix               the scenario as it would run, every key; --help lists the keys
   acms reproduce                    both flights, robustness and adaptation runs, summary table
   acms build-fmus                   fmus/ACMSPlant.fmu, ACMSController.fmu, ACMSReference.fmu, ACMS.ssp
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix

@@ -228,13 +228,7 @@ def test_cosim_params_file(tmp_path, fmus, capsys):
     assert 0.58 < tab["z"][0] - tab["tip_z"][0] < 0.6
 
 
-def test_reproduce_params_file(tmp_path, capsys):
-    out = tmp_path / "r"
-    assert main(["reproduce", "--duration", "0.05", "--params", str(_params_file(tmp_path)), "--out", str(out),
-                 "--quiet"]) == 0
-    for run in ("helix-nominal", "infinity-uncertain-no-adaptation"):
-        assert _resolved(out / run)["plant"]["arm"]["length"] == 0.6
-    assert _resolved(out / "infinity-uncertain-no-adaptation")["controller"]["adaptation"] is False
+# reproduce --params: tests/test_outputs.py::test_reproduce_titles_name_each_run
 
 
 def test_every_scenario_key_is_documented():

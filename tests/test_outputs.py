@@ -40,7 +40,12 @@ def test_resolved_scenario_and_version_beside_the_results(tmp_path, capsys):
 
 
 def test_reproduce_titles_name_each_run(tmp_path, capsys):
-    assert main(["reproduce", "--duration", "0.05", "--out", str(tmp_path), "--quiet"]) == 0
+    params = tmp_path / "long-arm.toml"
+    params.write_text("[arm]\nlength = 0.6\n")
+    assert main(["reproduce", "--duration", "0.05", "--out", str(tmp_path), "--quiet", "--params", str(params)]) == 0
+    for run in ("helix-nominal", "infinity-uncertain-no-adaptation"):  # --params reaches every run
+        assert load_scenario(str(tmp_path / run / "scenario.toml")).plant.arm.length == 0.6
+    assert load_scenario(str(tmp_path / "infinity-uncertain-no-adaptation" / "scenario.toml")).gains.adaptation is False
     assert _title(tmp_path / "helix-uncertain" / "errors.png").startswith("helix-uncertain: tracking errors")
     assert "controller.adaptation=false" in _title(tmp_path / "infinity-uncertain-no-adaptation" / "states.png")
 

@@ -24,7 +24,7 @@ ACMS = [sys.executable, "-m", "acms_fmu.cli"]
 FIGURES = ("path3d.png", "states.png", "errors.png", "thrusts.png", "tensions.png")
 
 
-def _interrupt(args, sig, out: Path, after: float = 1.5, timeout: float = 240):
+def _interrupt(args, sig, out: Path, after: float = 0.5, timeout: float = 240):
     """Run acms with args, send sig `after` seconds after it reports that stepping began."""
     proc = subprocess.Popen(ACMS + args + ["--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
