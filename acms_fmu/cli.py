@@ -17,6 +17,7 @@ examples:
   acms build-fmus                   fmus/ACMSPlant.fmu, ACMSController.fmu, ACMSReference.fmu, ACMS.ssp
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
   acms cosim fmus/ACMS.ssp --ordering jacobi
+  acms view out/helix               3-D replay of a run: out/helix/replay.html (one file, opens offline)
   acms fmu-env                      environment a non-Python FMI tool needs to load the FMUs
   acms bridge px4                   PX4 simulator API on 127.0.0.1:4560 (lockstep), the plant FMU as vehicle
   acms demo                         open-loop run, outputs in out/demo
@@ -55,6 +56,7 @@ def _cmd_simulate(args) -> int:
     scenario = load_scenario(args.scenario, sets)
     out = Path(args.out or f"out/{scenario.name}")
     metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False)
+    paths += _replays(args, out, params=scenario.plant)
     print(summary_line(metrics))
     for p in paths:
         print(f"  wrote {p}")
@@ -73,6 +75,7 @@ def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
     table = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False)
+    _replays(args, *sorted(p.parent for p in Path(args.out).glob("*/timeseries.csv")))
     print(table)
     print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
     return 0
@@ -99,9 +102,26 @@ def _cmd_cosim(args) -> int:
     out = Path(args.out or f"out/cosim-{stem}")
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
                            progress=None if not args.quiet else False)
+    paths += _replays(args, out)
     print(summary_line(metrics) + f" [{metrics['mode']}]")
     for p in paths:
         print(f"  wrote {p}")
+    return 0
+
+
+def _replays(args, *run_dirs, params=None) -> list[Path]:
+    """replay.html in each run directory unless --no-replay."""
+    from .viewer import write_replay
+
+    return [] if args.no_replay else [write_replay(d, params) for d in run_dirs]
+
+
+def _cmd_view(args) -> int:
+    from .viewer import write_replay
+
+    path = write_replay(Path(args.run_dir), _load_params(args.params) if args.params else None,
+                        Path(args.out) if args.out else None, open_browser=args.open)
+    print(f"  wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
@@ -260,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-replay", action="store_true", help="no replay.html (3-D replay, see acms view)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
@@ -268,6 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-replay", action="store_true", help="no replay.html (3-D replay, see acms view)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("build-fmus", help="build the plant, controller and reference FMUs and ACMS.ssp",
@@ -290,7 +312,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="simulated time in s (default: the scenario's or the SSP's)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-replay", action="store_true", help="no replay.html (3-D replay, see acms view)")
     p.set_defaults(func=_cmd_cosim)
+
+    p = sub.add_parser("view", help="3-D replay of a run as one self-contained HTML file",
+                       epilog="examples:\n  acms view out/helix                     # out/helix/replay.html\n"
+                              "  acms view out/helix --out /tmp/h.html --open\n"
+                              "  acms view /tmp/run --params my.toml       # a run with changed geometry\n"
+                              "  (in the page: drag to turn, wheel to zoom; file.html#t=12.5 opens at 12.5 s)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", help="run directory with timeseries.csv (and metrics.json)")
+    p.add_argument("--out", help="HTML file to write (default: RUN_DIR/replay.html)")
+    p.add_argument("--open", action="store_true", help="open it in the default web browser")
+    p.add_argument("--params", help="TOML parameter file of the run (default: its scenario's, from metrics.json)")
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("bridge", help="MAVLink bridge: the plant FMU as a vehicle for PX4 (simulator API)",
                        epilog="examples:\n  acms bridge px4                  # then start PX4 SITL (PX4_SIM_HOSTNAME=127.0.0.1)\n"

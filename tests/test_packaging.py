@@ -74,6 +74,8 @@ def test_acms_builds_the_fmus_and_flies_the_helix_outside_the_tree(installed):
     assert r.returncode == 0, r.stdout + r.stderr
     metrics = json.loads((work / "out" / "metrics.json").read_text())
     assert metrics  # the run wrote its results
+    # the replay page's template and vendored three.js came with the wheel (package data)
+    assert "three.js authors" in (work / "out" / "replay.html").read_text().lower()
 
 
 def test_an_fmu_built_there_runs_its_own_bundle_beside_this_checkouts_acms_fmu(installed):

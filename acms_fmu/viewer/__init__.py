@@ -1,0 +1,150 @@
+"""3-D replay of a run in one self-contained HTML file (``acms view``).
+
+An adapter: it reads a run's ``timeseries.csv``, evaluates the model's own kinematics
+(:func:`acms_fmu.kinematics.arm_section`, :func:`~acms_fmu.kinematics.section_rotation`,
+the rotor geometry of :mod:`acms_fmu.actuation`) at the display rate, and embeds the
+result with the vendored three.js into ``replay.html``. The page draws what Python
+computed (the backbone sampled along s, the disks, the tendons through them); it only
+places the arm with the UAV's pose, so what it shows is the model's curve, not a
+re-implementation of it.
+
+Embedded arrays are little-endian base64: poses and times in float64 (the attitude
+check needs 1e-6 rad), everything else in float32 (0.1 micrometre at 1 m).
+"""
+from __future__ import annotations
+
+import base64
+import json
+import webbrowser
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..actuation import rotor_axes, rotor_positions
+from ..kinematics import arm_section, section_rotation
+from ..output import read_csv
+from ..params import ACMSParams
+
+__all__ = ["DISPLAY_RATE_HZ", "replay_data", "replay_html", "write_replay"]
+
+#: frames per second of simulated time kept in the file (a browser animates at about 60)
+DISPLAY_RATE_HZ = 30.0
+#: backbone samples per disk spacing: 33 points for 8 disks, under 6 degrees of bending
+#: per segment even at theta = pi
+SAMPLES_PER_DISK = 4
+#: backbone samples of an arm without disks
+SAMPLES_WITHOUT_DISKS = 33
+#: R0 = diag(1, -1, -1) maps F_q to the base section's frame (kinematics.py); R_s R0 is
+#: the rotation that carries F_q's directions along the arm
+BASE_SECTION = np.diag([1.0, -1.0, -1.0])
+REPLAY_NAME = "replay.html"
+
+
+def _b64(a: np.ndarray, dtype) -> str:
+    return base64.b64encode(np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<")).tobytes()).decode()
+
+
+def frame_rows(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices of the rows kept at rate_hz (s^-1): a regular stride, plus the last row."""
+    step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    stride = max(1, int(round(1.0 / (rate_hz * step))))
+    rows = np.arange(0, t.size, stride)
+    return rows if rows[-1] == t.size - 1 else np.append(rows, t.size - 1)
+
+
+def arm_geometry(params: ACMSParams, ux: float, uy: float) -> tuple[np.ndarray, np.ndarray]:
+    """Backbone samples (S, 3) and tendon points (3, D + 1, 3) in F_q (m).
+
+    Backbone at s = j l / (S - 1); tendon i at the base and at each disk, offset r along
+    the F_q direction beta_i carried by the section rotation (where it passes the disk).
+    """
+    arm, tendons = params.arm, params.tendons
+    samples = arm.disk_count * SAMPLES_PER_DISK + 1 if arm.disk_count else SAMPLES_WITHOUT_DISKS
+    backbone = np.array([arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
+                         for s in np.linspace(0.0, 1.0, samples)])
+    beta = np.radians(np.asarray(tendons.angles_deg, dtype=float))
+    holes = tendons.offset * np.column_stack([np.cos(beta), np.sin(beta), np.zeros(3)])  # (3, 3) in F_q
+    stations = np.arange(arm.disk_count + 1) / max(arm.disk_count, 1)
+    routed = np.empty((3, stations.size, 3))
+    for j, s in enumerate(stations):
+        p = arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
+        routed[:, j] = p + holes @ (section_rotation(ux, uy, s) @ BASE_SECTION).T
+    return backbone, routed
+
+
+def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
+                rate_hz: float = DISPLAY_RATE_HZ) -> dict:
+    """What the page replays: the rows at rate_hz, the arm's geometry at each, and the vehicle."""
+    rows = frame_rows(tab["t"], rate_hz)
+    n_rotors = params.rotors.count
+    geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k]) for k in rows]
+    backbone = np.stack([g[0] for g in geometry])
+    tendons = np.stack([g[1] for g in geometry])
+    pick = lambda *names: np.column_stack([tab[n][rows] for n in names])
+    e_pos = np.linalg.norm(pick("e_x", "e_y", "e_z"), axis=1)
+    theta = np.hypot(tab["ux"][rows], tab["uy"][rows])
+    return {
+        "title": title,
+        "frames": int(rows.size),
+        "backbone_samples": int(backbone.shape[1]),
+        "tendon_stations": int(tendons.shape[2]),
+        "rotors": {"count": n_rotors, "positions": rotor_positions(params.rotors).tolist(),
+                   "axes": rotor_axes(params.rotors).tolist(), "max_thrust": params.rotors.max_thrust,
+                   "radius": params.rotors.radius},
+        "arm": {"length": params.arm.length, "disk_count": params.arm.disk_count,
+                "disk_radius": params.arm.disk_radius, "max_tension": params.tendons.max_tension},
+        "float64": {"t": _b64(tab["t"][rows], np.float64),
+                    "pose": _b64(pick("x", "y", "z", "roll", "pitch", "yaw"), np.float64)},
+        "float32": {"backbone": _b64(backbone, np.float32), "tendons": _b64(tendons, np.float32),
+                    "tip": _b64(pick("tip_x", "tip_y", "tip_z"), np.float32),
+                    "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),
+                    "thrust": _b64(pick(*[f"thrust_{i}" for i in range(1, n_rotors + 1)]), np.float32),
+                    "tension": _b64(pick("tension_1", "tension_2", "tension_3"), np.float32),
+                    "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32)},
+    }
+
+
+def _asset(name: str) -> str:
+    return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
+
+
+def replay_html(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
+                rate_hz: float = DISPLAY_RATE_HZ) -> str:
+    """The page: template, three.js and the data, inlined."""
+    three = _asset("three.module.min.js")
+    if "</script" in three.lower() or "<!--" in three:  # would end or confuse the inline script element
+        raise ValueError("three.module.min.js cannot be inlined in a script element")
+    data = json.dumps(replay_data(tab, params, title, rate_hz), separators=(",", ":")).replace("</", "<\\/")
+    page = _asset("replay.html")
+    return (page.replace("{{TITLE}}", _html_text(title or "ACMS replay"))
+            .replace("{{THREE_JS}}", three).replace("{{REPLAY_DATA}}", data))
+
+
+def _html_text(s: str) -> str:
+    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def scenario_params(run_dir: Path) -> ACMSParams:
+    """The plant parameters of the scenario named in the run's metrics.json, else the defaults."""
+    from ..scenario import load_scenario
+
+    metrics = Path(run_dir) / "metrics.json"
+    name = json.loads(metrics.read_text()).get("scenario") if metrics.is_file() else None
+    try:
+        return load_scenario(name).plant if name else ACMSParams()
+    except (FileNotFoundError, ValueError):
+        return ACMSParams()
+
+
+def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | None = None,
+                 title: str | None = None, open_browser: bool = False) -> Path:
+    """Write ``replay.html`` (or out) for the run in run_dir; returns its path."""
+    run_dir = Path(run_dir)
+    tab = read_csv(run_dir / "timeseries.csv")
+    params = params if params is not None else scenario_params(run_dir)
+    out = Path(out) if out is not None else run_dir / REPLAY_NAME
+    out.write_text(replay_html(tab, params, title if title is not None else run_dir.name), encoding="utf-8")
+    if open_browser:
+        webbrowser.open(out.resolve().as_uri())
+    return out

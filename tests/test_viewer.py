@@ -1,0 +1,151 @@
+"""The 3-D replay (acms_fmu.viewer): its data against the model, and the page in a real
+headless Chromium (the Debian package; .ci/run installs it as root)."""
+import json
+import math
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from acms_fmu import ACMSModel
+from acms_fmu.cli import main
+from acms_fmu.kinematics import arm_section, rotation_matrix
+from acms_fmu.output import read_csv
+from acms_fmu.scenario import load_scenario
+from acms_fmu.simulate import simulate
+from acms_fmu.viewer import DISPLAY_RATE_HZ, REPLAY_NAME, arm_geometry, frame_rows, replay_html, write_replay
+from acms_fmu.viewer.browser import find_chromium, screenshot, viewer_state
+
+TIP_TOLERANCE_M = 1e-3  # the issue's bound; float32 storage gives about 1e-7 m
+ATTITUDE_TOLERANCE_RAD = 1e-6
+MAX_50S_REPLAY_BYTES = 3_000_000  # "reasonable" for the paper's 50 s runs, see README
+
+
+def _run(tmp_path_factory, name, *sets):
+    out = tmp_path_factory.mktemp(name)
+    simulate(load_scenario("helix", list(sets)), out, progress=False)
+    write_replay(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def helix_run(tmp_path_factory):
+    return _run(tmp_path_factory, "helix", "duration=3")
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    exe = find_chromium()
+    if exe is None:
+        pytest.skip("Chromium is not installed (Debian: apt-get install chromium; .ci/run does it when run as root)")
+    return exe
+
+
+def _row(tab, t):
+    k = int(np.argmin(np.abs(tab["t"] - t)))
+    assert abs(tab["t"][k] - t) < 1e-9, "the viewer's frame is a row of the CSV"
+    return k
+
+
+def _wrapped(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+def _assert_state_matches_csv(run_dir, state):
+    tab = read_csv(run_dir / "timeseries.csv")
+    k = _row(tab, state["t"])
+    tip = np.array([tab[f"tip_{a}"][k] for a in "xyz"])
+    assert np.max(np.abs(np.array(state["tip"]) - tip)) < TIP_TOLERANCE_M
+    rpy = np.array([tab[n][k] for n in ("roll", "pitch", "yaw")])
+    assert np.max(np.abs(_wrapped(np.array(state["attitude_rpy"]) - rpy))) < ATTITUDE_TOLERANCE_RAD
+    assert np.allclose(state["uav_position"], [tab[a][k] for a in "xyz"], rtol=0, atol=1e-9)
+
+
+# --- the embedded data is the model's -----------------------------------------------
+
+def test_arm_geometry_is_the_models_curve(model):
+    """Backbone end + pose = the model's tip; tendons at offset r from the backbone."""
+    p = model.params
+    for theta in (0.0, 1e-9, 1.0, 3.1):
+        xi = np.array([0.3, -0.2, 1.0, 0.2, -0.3, 1.1, theta * math.cos(0.7), theta * math.sin(0.7)])
+        backbone, tendons = arm_geometry(p, xi[6], xi[7])
+        assert backbone.shape == (p.arm.disk_count * 4 + 1, 3)
+        world = xi[:3] + rotation_matrix(*xi[3:6]) @ backbone[-1]
+        assert np.allclose(world, model.tip_position(xi), atol=1e-12)
+        stations = backbone[:: 4]  # disks at s = j l / n, every 4th sample
+        assert np.allclose(np.linalg.norm(tendons - stations[None], axis=2), p.tendons.offset)
+        # the holes of one disk lie in the plane normal to the backbone's tangent
+        for j in range(tendons.shape[1]):
+            s = j / p.arm.disk_count
+            tangent = arm_section(xi[6], xi[7], s, p.arm.length, p.arm.base_offset)[1]
+            assert np.allclose((tendons[:, j] - stations[j]) @ tangent, 0.0, atol=1e-12)
+
+
+def test_frames_are_rows_at_the_display_rate():
+    t = np.arange(0, 50.0 + 1e-9, 0.01)
+    rows = frame_rows(t, DISPLAY_RATE_HZ)
+    assert rows[0] == 0 and rows[-1] == t.size - 1
+    assert abs(np.median(np.diff(t[rows])) - 1 / DISPLAY_RATE_HZ) < 0.01
+
+
+def test_a_50_s_replay_stays_small(helix_run):
+    """The paper's 50 s runs: size set by the frame count (display rate), not by the step."""
+    tab = read_csv(helix_run / "timeseries.csv")
+    n = int(round(50.0 / 0.01)) + 1
+    long = {k: np.resize(v, n) for k, v in tab.items()}
+    long["t"] = np.arange(n) * 0.01
+    size = len(replay_html(long, ACMSModel().params, "50 s").encode())
+    assert size < MAX_50S_REPLAY_BYTES, size
+
+
+# --- in the browser ----------------------------------------------------------------
+
+@pytest.mark.parametrize("t", [1.0, 2.5])
+def test_viewer_state_matches_the_run(chromium, helix_run, t):
+    state = viewer_state(helix_run / REPLAY_NAME, chromium=chromium, t=t)
+    assert state["rendered"] and abs(state["t"] - t) < 1.0 / DISPLAY_RATE_HZ
+    _assert_state_matches_csv(helix_run, state)
+
+
+def _picture(path):
+    return imread(path)[..., :3]
+
+
+def test_scene_renders_and_moves(chromium, helix_run, tmp_path):
+    a = _picture(screenshot(helix_run / REPLAY_NAME, tmp_path / "a.png", chromium=chromium, t=0.5))
+    b = _picture(screenshot(helix_run / REPLAY_NAME, tmp_path / "b.png", chromium=chromium, t=2.5))
+    scene_rows = slice(0, a.shape[0] * 2 // 3)  # above the controls and the plot
+    for img in (a, b):
+        colours = np.unique((img[scene_rows] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+        assert len(colours) > 200, "a blank or flat scene"
+    assert np.mean(np.abs(a[scene_rows] - b[scene_rows])) > 1e-3, "the scene did not change between two times"
+
+
+@pytest.mark.parametrize("q1", [0.0, 3.1], ids=["straight", "theta-near-pi"])
+def test_extreme_bending_renders(chromium, tmp_path_factory, q1):
+    run = _run(tmp_path_factory, f"q1-{q1}", "duration=0.5", f"trajectory.q1={q1}", f"initial.q1={q1}")
+    state = viewer_state(run / REPLAY_NAME, chromium=chromium, t=0.5, camera="orbit")
+    _assert_state_matches_csv(run, state)
+    img = _picture(screenshot(run / REPLAY_NAME, run / "shot.png", chromium=chromium, t=0.5))
+    assert img.std() > 0.02
+
+
+# --- the command line ----------------------------------------------------------------
+
+def test_cli_view_writes_the_file(helix_run, tmp_path, capsys):
+    out = tmp_path / "r.html"
+    assert main(["view", str(helix_run), "--out", str(out)]) == 0
+    page = out.read_text()
+    assert "http://" not in page.split('<script id="three-src"')[0]  # nothing fetched
+    data = json.loads(page.split('<script id="replay-data" type="application/json">')[1].split("</script>")[0])
+    assert data["frames"] == frame_rows(read_csv(helix_run / "timeseries.csv")["t"], DISPLAY_RATE_HZ).size
+    assert str(out) in capsys.readouterr().out
+    assert main(["view", str(tmp_path / "missing")]) == 1
+
+
+def test_cli_simulate_writes_the_replay_unless_told_not_to(tmp_path, capsys):
+    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "on"), "--quiet"]) == 0
+    assert f"wrote {tmp_path / 'on' / REPLAY_NAME}" in capsys.readouterr().out
+    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "off"), "--quiet",
+                 "--no-replay"]) == 0
+    assert not (tmp_path / "off" / REPLAY_NAME).exists() and (tmp_path / "off" / "timeseries.csv").is_file()
