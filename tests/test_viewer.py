@@ -2,6 +2,7 @@
 headless Chromium (the Debian package; .ci/run installs it as root)."""
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -136,7 +137,8 @@ def test_cli_view_writes_the_file(helix_run, tmp_path, capsys):
     out = tmp_path / "r.html"
     assert main(["view", str(helix_run), "--out", str(out)]) == 0
     page = out.read_text()
-    assert "http://" not in page.split('<script id="three-src"')[0]  # nothing fetched
+    own = page.split('<script id="three-src"')[0] + page.split("</script>", 2)[2]  # the page without three.js
+    assert not re.search(r"\b(src|href)\s*=|fetch\(|XMLHttpRequest|WebSocket", own), "the page loads nothing"
     data = json.loads(page.split('<script id="replay-data" type="application/json">')[1].split("</script>")[0])
     assert data["frames"] == frame_rows(read_csv(helix_run / "timeseries.csv")["t"], DISPLAY_RATE_HZ).size
     assert str(out) in capsys.readouterr().out
