@@ -316,9 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_cosim)
 
     p = sub.add_parser("view", help="3-D replay of a run as one self-contained HTML file",
-                       epilog="examples:\n  acms view out/helix                     # out/helix/replay.html\n"
+                       epilog="examples:\n  acms view out/helix                   # out/helix/replay.html\n"
                               "  acms view out/helix --out /tmp/h.html --open\n"
-                              "  acms view /tmp/run --params my.toml       # a run with changed geometry\n"
+                              "  acms view /tmp/run --params my.toml   # a run with changed geometry\n"
                               "  (in the page: drag to turn, wheel to zoom; file.html#t=12.5 opens at 12.5 s)",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", help="run directory with timeseries.csv (and metrics.json)")
