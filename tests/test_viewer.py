@@ -143,6 +143,10 @@ def test_cli_view_writes_the_file(helix_run, tmp_path, capsys):
     assert data["frames"] == frame_rows(read_csv(helix_run / "timeseries.csv")["t"], DISPLAY_RATE_HZ).size
     assert str(out) in capsys.readouterr().out
     assert main(["view", str(tmp_path / "missing")]) == 1
+    six_rotors = tmp_path / "six.toml"
+    six_rotors.write_text("[rotors]\ncount = 6\n")
+    assert main(["view", str(helix_run), "--out", str(out), "--params", str(six_rotors)]) == 1
+    assert "8 rotor thrusts, the parameters 6 rotors" in capsys.readouterr().err
 
 
 def test_cli_simulate_writes_the_replay_unless_told_not_to(tmp_path, capsys):

@@ -26,7 +26,8 @@ from ..kinematics import arm_section, section_rotation
 from ..output import read_csv
 from ..params import ACMSParams
 
-__all__ = ["DISPLAY_RATE_HZ", "replay_data", "replay_html", "write_replay"]
+__all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "frame_rows", "replay_data", "replay_html",
+           "write_replay"]
 
 #: frames per second of simulated time kept in the file (a browser animates at about 60)
 DISPLAY_RATE_HZ = 30.0
@@ -76,8 +77,12 @@ def arm_geometry(params: ACMSParams, ux: float, uy: float) -> tuple[np.ndarray, 
 def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
                 rate_hz: float = DISPLAY_RATE_HZ) -> dict:
     """What the page replays: the rows at rate_hz, the arm's geometry at each, and the vehicle."""
-    rows = frame_rows(tab["t"], rate_hz)
     n_rotors = params.rotors.count
+    recorded = sum(1 for name in tab if name.startswith("thrust_") and name[7:].isdigit())
+    if recorded != n_rotors:
+        raise ValueError(f"the run has {recorded} rotor thrusts, the parameters {n_rotors} rotors: "
+                         "give the run's parameters (acms view --params)")
+    rows = frame_rows(tab["t"], rate_hz)
     geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k]) for k in rows]
     backbone = np.stack([g[0] for g in geometry])
     tendons = np.stack([g[1] for g in geometry])
