@@ -155,3 +155,14 @@ def test_cli_simulate_writes_the_replay_unless_told_not_to(tmp_path, capsys):
     assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "off"), "--quiet",
                  "--no-replay"]) == 0
     assert not (tmp_path / "off" / REPLAY_NAME).exists() and (tmp_path / "off" / "timeseries.csv").is_file()
+
+
+def test_acms_view_takes_the_geometry_the_run_used(tmp_path):
+    # the run's scenario.toml (after --set) gives the arm length; no --params needed
+    run = tmp_path / "long-arm"
+    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(run), "--quiet", "--no-replay",
+                 "--set", "plant.arm.length=0.7"]) == 0
+    assert main(["view", str(run), "--out", str(tmp_path / "r.html")]) == 0
+    page = (tmp_path / "r.html").read_text()
+    data = json.loads(page.split('<script id="replay-data" type="application/json">')[1].split("</script>")[0])
+    assert data["arm"]["length"] == pytest.approx(0.7)

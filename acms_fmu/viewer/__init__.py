@@ -131,9 +131,13 @@ def _html_text(s: str) -> str:
 
 
 def scenario_params(run_dir: Path) -> ACMSParams:
-    """The plant parameters of the scenario named in the run's metrics.json, else the defaults."""
+    """The plant parameters the run used: its scenario.toml (the scenario as run, after
+    --set and --params), else the scenario named in its metrics.json, else the defaults."""
     from ..scenario import load_scenario
 
+    resolved = Path(run_dir) / "scenario.toml"
+    if resolved.is_file():
+        return load_scenario(str(resolved)).plant
     metrics = Path(run_dir) / "metrics.json"
     name = json.loads(metrics.read_text()).get("scenario") if metrics.is_file() else None
     try:
