@@ -17,6 +17,8 @@ component pair and step).
 from __future__ import annotations
 
 import ctypes
+import functools
+import itertools
 import math
 import shutil
 import tempfile
@@ -38,12 +40,34 @@ KIND = {"hover": 0, "helix": 1, "infinity": 2}
 
 # fmi2 callback structures handed to FMUs. pythonfmu's library keeps using the logger of an
 # instance after fmi2FreeInstance (seen as crashes in the next fmi2Instantiate), so they
-# live as long as the process.
+# live as long as the process: one per Master (a reset reuses it), each naming its Master's
+# message list by a number in componentEnvironment, and one logger function for all that
+# holds no Master (a bound method would keep every Master and its FMUs alive for ever).
 _CALLBACKS: list = []
+_SINKS: dict[int, list] = {}  # componentEnvironment -> messages, until the Master closes
+_SINK_KEYS = itertools.count(1)  # 0 would be a NULL componentEnvironment
 
 
 class CosimError(RuntimeError):
     """An FMU refused a call; the message names the component, the call and the time."""
+
+
+def _log(env, instance, status, category, message) -> None:
+    """The fmi2 logger of every Master: appends to the messages registered under ``env``; a
+    message from an instance whose Master is closed is dropped."""
+    sink = _SINKS.get(env)
+    if sink is not None:
+        text = lambda b: b.decode(errors="replace") if isinstance(b, bytes) else str(b)
+        sink.append(f"[{text(instance)}] {text(message)}")
+
+
+@functools.lru_cache(maxsize=None)
+def _functions() -> tuple:
+    """The logger, allocator and deallocator as C function pointers, made once."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE
+    return (fmi2CallbackLoggerTYPE(_log), fmi2CallbackAllocateMemoryTYPE(calloc),
+            fmi2CallbackFreeMemoryTYPE(free))
 
 
 def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
@@ -151,7 +175,6 @@ class Master:
     def __init__(self, system: System, step: float, ordering: str = "gauss-seidel",
                  order: tuple[str, ...] = DEFAULT_ORDER):
         from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
 
         if ordering not in ORDERINGS:
             raise ValueError(f"ordering = {ordering!r} is invalid: must be one of {ORDERINGS}")
@@ -161,20 +184,33 @@ class Master:
         self.order = [c for c in order if c in system.components] + \
             [c for c in system.components if c not in order]
         self._tmp = tempfile.mkdtemp(prefix="acms_cosim_")
-        self.md, self.fmus, self.vr = {}, {}, {}
+        self.md, self.fmus, self.vr, self._unzipped = {}, {}, {}, {}
+        self._live: dict = {}  # instantiated and not yet freed: what close() frees, once
         self.messages: list[str] = []
-        for name, path in system.components.items():
-            md = read_model_description(str(path))
-            unzip = extract(str(path), unzipdir=str(Path(self._tmp) / name))
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                            instanceName=name)
-            self.md[name], self.fmus[name] = md, fmu
-            self.vr[name] = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
-        self.time = system.start_time
+        self._cb = None
+        try:
+            for name, path in system.components.items():
+                md = read_model_description(str(path))
+                self._unzipped[name] = extract(str(path), unzipdir=str(Path(self._tmp) / name))
+                self.md[name] = md
+                self.vr[name] = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+            self._start()
+        except BaseException:
+            self.close()  # a half-made Master frees what it instantiated and its extraction
+            raise
+
+    def _start(self) -> None:
+        """Instantiate and initialize every FMU from its extracted directory at the start time."""
+        from fmpy.fmi2 import FMU2Slave
+
+        for name, md in self.md.items():
+            self.fmus[name] = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[name],
+                                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.time = self.system.start_time
         # batched transfers: for each destination, per source the connected (from, to) pairs
         self.links: dict[str, list[tuple[_Port, _Port]]] = {name: [] for name in self.order}
         by_pair: dict[tuple[str, str], list[tuple[int, int]]] = {}
-        for a, ca, b, cb in system.connections:
+        for a, ca, b, cb in self.system.connections:
             by_pair.setdefault((a, b), []).append((self._ref(a, ca), self._ref(b, cb)))
         self._pairs = by_pair
         self._initialize()
@@ -186,26 +222,22 @@ class Master:
         except KeyError:
             raise ValueError(f"{comp} has no variable {var!r}") from None
 
-    def _log(self, env, instance, status, category, message):
-        text = lambda b: b.decode(errors="replace") if isinstance(b, bytes) else str(b)
-        self.messages.append(f"[{text(instance)}] {text(message)}")
-
     def _callbacks(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import fmi2CallbackFunctions
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb.logger, cb.allocateMemory, cb.freeMemory = _functions()
+        cb.componentEnvironment = next(_SINK_KEYS)
+        _SINKS[cb.componentEnvironment] = self.messages
         _CALLBACKS.append(cb)
         return cb
 
     def _initialize(self) -> None:
-        self._cb = self._callbacks()  # kept alive as long as the FMUs
+        if self._cb is None:  # one per Master: a reset reuses it
+            self._cb = self._callbacks()
         for name in self.order:
             fmu = self.fmus[name]
             self._call(name, "instantiate", fmu.instantiate, loggingOn=True, callbacks=self._cb)
+            self._live[name] = fmu
             self._call(name, "setupExperiment", fmu.setupExperiment, startTime=self.time)
             for var, value in self.system.parameters.get(name, {}).items():
                 vr, typ = self.vr[name].get(var, (None, None))
@@ -309,16 +341,42 @@ class Master:
                 raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){self._last_messages(name)}")
         self.time = t + h
 
-    def close(self) -> None:
-        for fmu in self.fmus.values():
+    def _free(self) -> None:
+        """Terminate and free every live instance, each once (a second fmi2FreeInstance of
+        one instance is a use after free: a segfault)."""
+        from .fmu.build import forget_import_paths
+
+        if not self._live:
+            return
+        while self._live:
+            _, fmu = self._live.popitem()
             try:
                 fmu.terminate()
-                fmu.freeInstance()
             except Exception:
-                pass
-        from .fmu.build import forget_import_paths
-        shutil.rmtree(self._tmp, ignore_errors=True)
+                pass  # an instance that never initialized, or refused a step, is freed all the same
+            fmu.freeInstance()
         forget_import_paths(Path(self._tmp))
+
+    def reset(self) -> None:
+        """Fresh instances at the start time, from the FMUs extracted at construction: an
+        FMU binary stays mapped for the process's life (the bootstrap pins it), so
+        extracting again would map one more copy per reset. Ports and watches made before
+        belong to the freed instances: make them again."""
+        if self._tmp is None:
+            raise CosimError("reset of a closed Master: its FMUs' extraction is gone")
+        self._free()
+        self.messages.clear()
+        self._start()
+
+    def close(self) -> None:
+        """Free the instances and the extraction; idempotent, and safe on a Master whose
+        construction failed half-way."""
+        self._free()
+        if self._cb is not None:
+            _SINKS.pop(self._cb.componentEnvironment, None)
+        if self._tmp:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
 
     def __enter__(self):
         return self

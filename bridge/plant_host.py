@@ -23,19 +23,20 @@ class FMUPlant:
     def __init__(self, fmu: Path, step: float, parameters: dict | None = None, n_rotors: int = 8):
         self.fmu, self.step_size, self.n_rotors = Path(fmu), float(step), n_rotors
         self.parameters = dict(parameters or {})
-        self._open()
-
-    def _open(self) -> None:
         system = System({"plant": self.fmu}, [], {"plant": self.parameters}, 0.0, 1e9, "bridge")
         self.master = Master(system, self.step_size)
+        self._ports()
+
+    def _ports(self) -> None:
         names = [f"thrust[{i}]" for i in range(1, self.n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
         self._inputs = self.master.port("plant", names)
         self._outputs = self.master.port("plant", OUTPUTS)
         self.read()
 
     def reset(self) -> None:
-        self.master.close()
-        self._open()
+        """The plant at its initial state, in new instances of the FMU extracted once."""
+        self.master.reset()
+        self._ports()
 
     @property
     def time(self) -> float:
