@@ -22,6 +22,11 @@ in [-1, 1] as common.xml defines them, the PX4 link's F = F_max (u + 1) / 2, so 
 slack; NaN = unchanged). Disarming zeroes all of them. Rotor setpoints older
 than ``setpoint_timeout_s`` fall back to zero thrust. The simulation is paced to
 wall-clock time times ``speed`` (0 = as fast as possible).
+
+Every datagram is parsed on its own and every field sent is saturated to its MAVLink type
+(``bridge.wire``). A step the plant refuses holds the vehicle at its last state (HEARTBEAT
+says MAV_STATE_EMERGENCY, one STATUSTEXT says why) until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+with param1 = 1 resets the plant (disarmed, every setpoint off).
 """
 from __future__ import annotations
 
@@ -47,11 +52,12 @@ from acms_fmu.sensors import RateGate, SensorParams, SensorSuite
 
 from .mapping import ARMED, ActuatorMapping
 from .plant_host import FMUPlant, bridge_plant_parameters
+from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id, pack, parse_datagram
 
 log = logging.getLogger("acms.bridge.gcs")
 
 SYSTEM_ID, COMPONENT_ID = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
-BROADCAST = 0  # target_system / target_component 0: every system or component
+REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1: reboot (here: reset the plant)
 
 # default stream rates (Hz); 0 = sent only on request (MAV_CMD_REQUEST_MESSAGE) or after
 # MAV_CMD_SET_MESSAGE_INTERVAL
@@ -72,6 +78,7 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_
 SENSORS_PRESENT = mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_GPS | \
     mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 UINT16_MAX = 65535  # also voltage_battery's "not known"
+STATUSTEXT_BYTES = 50  # STATUSTEXT.text is char[50]
 
 # landed state: on the ground plane when the gear is within this height of it and the
 # vertical speed below this (the ground contact settles to millimetres at rest)
@@ -86,7 +93,6 @@ FTP_PAYLOAD_BYTES = 251
 
 TENDON_ACTUATOR_SET = 0  # DO_SET_ACTUATOR param7: the tendons are outputs 1-3 of set 0
 ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: arm/disarm regardless of checks
-MAX_MESSAGE_ID = 2**24 - 1  # MAVLink 2's message id has 24 bits
 
 
 class ProtocolVersionMessage(mavlink.MAVLink_message):
@@ -111,12 +117,6 @@ class ProtocolVersionMessage(mavlink.MAVLink_message):
 
 MESSAGE_NAMES = {ProtocolVersionMessage.id if name == ProtocolVersionMessage.msgname
                  else getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in STREAM_RATES_HZ}  # id -> name
-
-
-def message_id(value: float) -> int | None:
-    """The message id a command parameter (a float) holds, None if it holds none."""
-    valid = math.isfinite(value) and value == int(value) and 0 <= value <= MAX_MESSAGE_ID
-    return int(value) if valid else None
 
 
 def software_version() -> int:
@@ -148,6 +148,8 @@ class GCSStats:
     unknown_messages: int = 0
     timeouts: int = 0
     datagrams: int = 0
+    refused_steps: int = 0  # steps the plant refused or that it was held for
+    handler_errors: int = 0  # messages whose handling raised (a bug: logged, the link goes on)
     sent: dict = field(default_factory=dict)
 
 
@@ -167,6 +169,7 @@ class GCSLink:
         fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.plant = FMUPlant(Path(fmu), self.step_s, fmu_params, p.rotors.count)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.settimeout(SEND_TIMEOUT_S)  # for sends: every receive waits in select first
         self.sock.bind(bind)
         self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
         self.mav.robust_parsing = True
@@ -176,6 +179,7 @@ class GCSLink:
         self.thrusts = np.zeros(p.rotors.count)
         self.tensions = np.zeros(3)
         self.armed = False
+        self._refusal_reported = False  # the STATUSTEXT of a refused step, once a refusal
         self.last_setpoint = -math.inf  # simulation time of the last rotor setpoint
         self.time_us = 0
         self._wall0 = time.monotonic()  # wall-clock time of simulation time 0 (pacing)
@@ -237,15 +241,20 @@ class GCSLink:
         if kind == "BAD_DATA":
             self.stats.bad_data += 1
             return
-        if getattr(msg, "target_system", BROADCAST) not in (BROADCAST, SYSTEM_ID) or \
-                getattr(msg, "target_component", BROADCAST) not in (BROADCAST, COMPONENT_ID):
-            return  # addressed to another system or component
+        if not addressed_to(msg, SYSTEM_ID, COMPONENT_ID):
+            return
         handler = self.HANDLERS.get(kind)
         if handler is None:
             if kind not in self.IGNORED:
                 self.stats.unknown_messages += 1
             return
-        self._send(handler(self, msg), sender)
+        try:
+            answer = handler(self, msg)
+        except Exception:  # a bug of ours: logged and counted, never the end of the link
+            self.stats.handler_errors += 1
+            log.exception("%s not handled", kind)
+            return
+        self._send(answer, sender)
 
     def _rotor_setpoint(self, controls, mode: int) -> None:
         self.last_setpoint = self.time_us * 1e-6
@@ -302,7 +311,17 @@ class GCSLink:
             return self._set_message_interval(p[0], p[1]), []
         if command == m.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self._request_message(m.MAVLINK_MSG_ID_MESSAGE_INTERVAL, p[0])
+        if command == m.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and p[0] == REBOOT_AUTOPILOT:
+            self._reboot()
+            return m.MAV_RESULT_ACCEPTED, []
         return m.MAV_RESULT_UNSUPPORTED, []
+
+    def _reboot(self) -> None:
+        """The plant from its initial state, disarmed (the link's clock goes on)."""
+        log.info("reboot requested: the plant restarts from its initial state")
+        self._arm(False, False)
+        self.plant.reset()
+        self._refusal_reported = False
 
     def _arm(self, arm: bool, forced: bool) -> None:
         if arm != self.armed:
@@ -414,7 +433,7 @@ class GCSLink:
                 data, sender = self.sock.recvfrom(65536)
             except OSError:
                 return
-            for m in self.mav.parse_buffer(data) or []:
+            for m in parse_datagram(data):
                 self.handle(m, sender)
             if time.monotonic() >= end:
                 return
@@ -426,7 +445,7 @@ class GCSLink:
         if not msgs:
             return
         try:
-            self.sock.sendto(b"".join(m.pack(self.mav) for m in msgs), to or self.target)
+            self.sock.sendto(pack(self.mav, msgs), to or self.target)
         except OSError:
             return  # nobody listening yet: telemetry is fire-and-forget
         self.stats.datagrams += 1
@@ -435,6 +454,10 @@ class GCSLink:
 
     def telemetry(self) -> list:
         out = []
+        if self.plant.refusal is not None and not self._refusal_reported:
+            self._refusal_reported = True
+            text = f"plant refused a step at t={self.plant.time:.3f} s: held; reboot resets"
+            out.append(self.mav.statustext_encode(mavlink.MAV_SEVERITY_ERROR, text.encode()[:STATUSTEXT_BYTES]))
         for name, gate in list(self.gates.items()):
             if gate.due(self.time_us):
                 out += self.builders[name]()
@@ -447,6 +470,8 @@ class GCSLink:
     def _heartbeat(self) -> list:
         base = ARMED if self.armed else 0
         state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        if self.plant.refusal is not None:
+            state = mavlink.MAV_STATE_EMERGENCY  # the vehicle is held: it no longer flies
         return [self.mav.heartbeat_encode(mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_AUTOPILOT_GENERIC, base, 0, state)]
 
     def _sys_status(self) -> list:
@@ -487,19 +512,17 @@ class GCSLink:
         pl = self.plant
         fix = self.sensors.gps(pl.position, pl.velocity)
         yaw = euler_enu_flu_to_ned_frd(*pl.xi[3:6])[2]
-        heading = int(round(math.degrees(yaw) % 360.0 * 100))
+        # degE7, mm, cm/s (int16: saturated beyond 327 m/s), cdeg
         return [self.mav.global_position_int_encode(
-            self._ms, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)),
-            int(round(fix["alt_m"] * 1e3)), int(round(pl.position[2] * 1e3)),
-            *(int(round(v * 100)) for v in enu_to_ned(pl.velocity)), heading)]
+            self._ms, fix["lat_deg"] * 1e7, fix["lon_deg"] * 1e7, fix["alt_m"] * 1e3, pl.position[2] * 1e3,
+            *(enu_to_ned(pl.velocity) * 100), centidegrees(math.degrees(yaw)))]
 
     def _gps_raw(self) -> list:
         pl = self.plant
         fix = self.sensors.gps(pl.position, pl.velocity)
         return [self.mav.gps_raw_int_encode(
-            self.time_us, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(fix["lat_deg"] * 1e7)),
-            int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)), 30, 40,
-            int(round(fix["ground_speed"] * 100)), int(round(fix["course_deg"] * 100)) % 36000, 12)]
+            self.time_us, mavlink.GPS_FIX_TYPE_3D_FIX, fix["lat_deg"] * 1e7, fix["lon_deg"] * 1e7, fix["alt_m"] * 1e3,
+            30, 40, fix["ground_speed"] * 100, centidegrees(fix["course_deg"]), 12)]
 
     def _arm_angles(self) -> list:
         return [self.mav.named_value_float_encode(self._ms, b"ARM_Q1", float(self.plant.q1)),
@@ -512,9 +535,8 @@ class GCSLink:
         """Home is the origin of the local frame, at ``--home`` (LOCAL_POSITION_NED and
         GLOBAL_POSITION_INT.relative_alt are relative to it)."""
         s = self.sensor_params
-        return [self.mav.home_position_encode(int(round(s.home_lat_deg * 1e7)), int(round(s.home_lon_deg * 1e7)),
-                                              int(round(s.home_alt_m * 1e3)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                              0.0, 0.0, 0.0, self.time_us)]
+        return [self.mav.home_position_encode(s.home_lat_deg * 1e7, s.home_lon_deg * 1e7, s.home_alt_m * 1e3,
+                                              0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_us)]
 
     def _autopilot_version(self) -> list:
         return [self.mav.autopilot_version_encode(CAPABILITIES, software_version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
@@ -530,7 +552,8 @@ class GCSLink:
             self.thrusts = np.zeros_like(self.thrusts)  # stale setpoint: fall back to zero thrust
             self.stats.timeouts += 1
             log.warning("rotor setpoint older than %.2f s at t = %.3f s: zero thrust", self.setpoint_timeout_s, t)
-        self.plant.step(self.thrusts, self.tensions)
+        if not self.plant.step(self.thrusts, self.tensions):
+            self.stats.refused_steps += 1
         self.time_us += int(round(self.step_s * 1e6))
         self.stats.steps += 1
 

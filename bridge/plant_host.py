@@ -2,13 +2,21 @@
 
 A thin wrapper over the co-simulation master with one component and no connections:
 set thrusts and tensions, step, read the outputs the sensors need.
+
+A step the plant refuses (or one whose outputs are not finite) does not end a bridge: it
+is logged, and the vehicle is held at its last accepted state until :meth:`FMUPlant.reset`.
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
-from acms_fmu.cosim import Master
+import numpy as np
+
+from acms_fmu.cosim import CosimError, Master
 from acms_fmu.ssp import System
+
+log = logging.getLogger("acms.bridge.plant")
 
 OUTPUTS = (["position[1]", "position[2]", "position[3]", "velocity[1]", "velocity[2]", "velocity[3]"]
            + [f"quaternion[{i}]" for i in range(1, 5)] + [f"body_rate[{i}]" for i in (1, 2, 3)]
@@ -31,6 +39,7 @@ class FMUPlant:
         names = [f"thrust[{i}]" for i in range(1, self.n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
         self._inputs = self.master.port("plant", names)
         self._outputs = self.master.port("plant", OUTPUTS)
+        self.refusal: str | None = None  # why the plant is held, None while it steps
         self.read()
 
     def reset(self) -> None:
@@ -42,13 +51,26 @@ class FMUPlant:
     def time(self) -> float:
         return self.master.time
 
-    def step(self, thrusts, tensions) -> None:
-        self._inputs.set(list(thrusts) + list(tensions))
-        self.master.do_step()
-        self.read()
+    def step(self, thrusts, tensions) -> bool:
+        """One step with these thrusts and tensions (N); False, and nothing changes, when
+        the plant refuses it or has refused one since the last reset."""
+        if self.refusal is not None:
+            return False
+        try:
+            self._inputs.set(list(thrusts) + list(tensions))
+            self.master.do_step()
+            self.read()
+        except CosimError as exc:
+            self.refusal = str(exc)
+            log.error("the plant refused a step: held at t = %.3f s until a reset\n%s", self.time, exc)
+            return False
+        return True
 
     def read(self) -> None:
         o = self._outputs.array()
+        if not np.all(np.isfinite(o)):  # keeps the last finite outputs
+            raise CosimError(f"plant: outputs not finite at t = {self.time:g} s: "
+                             + ", ".join(n for n, v in zip(OUTPUTS, o) if not np.isfinite(v)))
         self.position, self.velocity = o[0:3], o[3:6]
         self.quaternion, self.body_rate, self.specific_force = o[6:10], o[10:13], o[13:16]
         self.xi = o[16:24]

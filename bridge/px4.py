@@ -20,7 +20,13 @@ before, PX4's own receive timeout in SimulatorMavlink::run), jMAVSim waits witho
 and costs a tenth of a second per lost message.
 
 A dropped client is survived: the bridge waits for the next connection and resets the
-plant (or continues, by flag). Malformed bytes and unknown messages are ignored and counted.
+plant (or continues, by flag). So is one that stops reading: a send that cannot complete
+within ``SEND_TIMEOUT_S`` drops the connection. Malformed bytes and unknown messages are
+ignored and counted, command parameters are checked (a message interval must name a
+message id and be a number), and every field sent is saturated to its MAVLink type
+(``bridge.wire``). A step the plant refuses holds the vehicle at its last state while the
+clock and the lockstep go on; a new connection or MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+(param1 = 1) resets it.
 """
 from __future__ import annotations
 
@@ -42,6 +48,7 @@ from acms_fmu.sensors import RateGate, SensorNoise, SensorParams, SensorSuite, q
 
 from .mapping import ActuatorMapping
 from .plant_host import FMUPlant, bridge_plant_parameters
+from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id, pack
 
 log = logging.getLogger("acms.bridge.px4")
 
@@ -49,7 +56,8 @@ IMU_FIELDS = 0x3F  # acc 0-2, gyro 3-5
 MAG_FIELDS = 0x1C0  # 6-8
 BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs_pressure, pressure_alt, temperature
 COG_UNKNOWN = 65535  # HIL_GPS.cog: PX4 reads it as NaN (SimulatorMavlink::handle_message_hil_gps)
-INT16_MAX = 32767  # HIL_STATE_QUATERNION accelerations are int16
+SYSTEM_ID, COMPONENT_ID = 1, 51  # the simulator's own MAVLink address
+REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1: reboot (here: reset the plant)
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.1  # see the module docstring for the sources' choices
 WARNING_INTERVAL_S = 1.0  # at most one held-step warning per second of wall-clock time
 
@@ -63,6 +71,8 @@ class BridgeStats:
     unknown_messages: int = 0
     held_steps: int = 0  # steps taken with the held inputs after lockstep_timeout_s
     stale_actuator_messages: int = 0  # for a step already taken: inputs updated, no step
+    refused_steps: int = 0  # steps the plant refused or that it was held for
+    handler_errors: int = 0  # messages whose handling raised (a bug: logged, the link goes on)
     sent: dict = field(default_factory=dict)
 
 
@@ -93,7 +103,7 @@ class PX4Bridge:
         self.state_vectors = state_vectors
         self.plant = FMUPlant(self.fmu, self.step_us * 1e-6, fmu_params, p.rotors.count)
         self.stats = BridgeStats()
-        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
+        self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
         self.mav.robust_parsing = True
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
@@ -112,8 +122,10 @@ class PX4Bridge:
         self.state_gate: RateGate | None = None
 
     def advance(self) -> None:
-        """One simulation step with the current actuator inputs."""
-        self.plant.step(self.thrusts, self.tensions)
+        """One simulation step with the current actuator inputs (the clock advances also
+        while the plant is held)."""
+        if not self.plant.step(self.thrusts, self.tensions):
+            self.stats.refused_steps += 1
         self.time_us += self.step_us
         self.stats.steps += 1
 
@@ -133,12 +145,11 @@ class PX4Bridge:
         msgs = [self.mav.hil_sensor_encode(t, *acc, *gyro, *mag, pressure, 0.0, palt, temp, fields, 0)]
         if self.gates["gps"].due(t):
             fix = s.gps(pl.position, pl.velocity)
-            v = fix["vel_ned"]
-            cog = int(round(fix["course_deg"] * 100)) % 36000 if fix["course_known"] else COG_UNKNOWN
+            cog = centidegrees(fix["course_deg"]) if fix["course_known"] else COG_UNKNOWN
+            # degE7, mm, cm, cm/s: rounded and saturated to their integer types when sent
             msgs.append(self.mav.hil_gps_encode(
-                t, 3, int(round(fix["lat_deg"] * 1e7)), int(round(fix["lon_deg"] * 1e7)), int(round(fix["alt_m"] * 1e3)),
-                int(round(fix["eph_m"] * 100)), int(round(fix["epv_m"] * 100)), int(round(fix["ground_speed"] * 100)),
-                *(int(round(x * 100)) for x in v), cog, 12, 0, 0))
+                t, 3, fix["lat_deg"] * 1e7, fix["lon_deg"] * 1e7, fix["alt_m"] * 1e3, fix["eph_m"] * 100,
+                fix["epv_m"] * 100, fix["ground_speed"] * 100, *(fix["vel_ned"] * 100), cog, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
         if self.state_vectors:
@@ -164,16 +175,24 @@ class PX4Bridge:
         v = enu_to_ned(pl.velocity) * 100.0  # cm/s
         gravity_enu = np.array([0.0, 0.0, -self.params.environment.gravity])
         acc_ned = enu_to_ned(quat_to_matrix(pl.quaternion) @ pl.specific_force + gravity_enu)
-        acc = np.clip(np.round(acc_ned * 1000.0), -INT16_MAX, INT16_MAX).astype(int)  # mm/s^2
+        # degE7, mm, cm/s, mm/s^2 (int16: saturated beyond 32.767 m/s^2, when sent)
         return self.mav.hil_state_quaternion_encode(
-            self.time_us, list(q), *rates, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
-            *(int(round(x)) for x in v), 0, 0, *acc)
+            self.time_us, list(q), *rates, lat * 1e7, lon * 1e7, alt * 1e3, *v, 0, 0, *(acc_ned * 1000.0))
 
     # --- messages in ------------------------------------------------------------------
     def handle(self, msg) -> bool:
         """Returns True when the message is an actuator message for the newest HIL_SENSOR (a
         lockstep tick). One stamped earlier updates the held inputs and is counted as stale;
-        an unstamped one (time_usec 0, never a time of ours) counts as current."""
+        an unstamped one (time_usec 0, never a time of ours) counts as current. A message
+        whose handling fails is logged and counted, never the end of the link."""
+        try:
+            return self._handle(msg)
+        except Exception:
+            self.stats.handler_errors += 1
+            log.exception("%s not handled", msg.get_type())
+            return False
+
+    def _handle(self, msg) -> bool:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.stats.bad_data += 1
@@ -185,13 +204,30 @@ class PX4Bridge:
                 self.stats.stale_actuator_messages += 1
                 return False
             return True
-        elif kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            if int(msg.param1) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-                interval = int(msg.param2)
-                self.state_gate = RateGate(1e6 / interval) if interval > 0 else None
-        elif kind not in ("HEARTBEAT", "COMMAND_LONG"):
+        elif kind == "COMMAND_LONG":
+            if addressed_to(msg, SYSTEM_ID, COMPONENT_ID):
+                self._command(msg)
+        elif kind != "HEARTBEAT":
             self.stats.unknown_messages += 1
         return False
+
+    def _command(self, msg) -> None:
+        if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if message_id(msg.param1) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                self._set_state_interval(msg.param2)
+        elif msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.param1 == REBOOT_AUTOPILOT:
+            log.info("reboot requested: the plant restarts from its initial state (the clock goes on)")
+            self.plant.reset()
+
+    def _set_state_interval(self, interval_us: float) -> None:
+        """HIL_STATE_QUATERNION every interval_us (at most once a step); 0, negative or
+        infinite: not sent; NaN: ignored."""
+        if math.isnan(interval_us):
+            log.warning("SET_MESSAGE_INTERVAL with a NaN interval ignored")
+        elif 0 < interval_us < math.inf:
+            self.state_gate = RateGate(min(1e6 / interval_us, self.sensor_params.imu_rate_hz))
+        else:
+            self.state_gate = None
 
     # --- the connection ---------------------------------------------------------------
     def serve(self, stop: threading.Event, max_connections: int | None = None) -> None:
@@ -210,6 +246,7 @@ class PX4Bridge:
                 if not r:
                     continue
                 conn, addr = self.listener.accept()
+                conn.settimeout(SEND_TIMEOUT_S)  # for sends: every receive waits in select first
                 served += 1
                 self.stats.connections += 1
                 log.info("PX4 connected from %s:%d", *addr)
@@ -228,7 +265,10 @@ class PX4Bridge:
 
     def _send(self, conn, msgs) -> bool:
         try:
-            conn.sendall(b"".join(m.pack(self.mav) for m in msgs))
+            conn.sendall(pack(self.mav, msgs))
+        except socket.timeout:
+            log.warning("PX4 has read nothing for %.1f s: connection dropped", SEND_TIMEOUT_S)
+            return False
         except OSError:
             return False
         for m in msgs:
