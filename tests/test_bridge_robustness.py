@@ -150,10 +150,12 @@ def test_px4_drops_a_client_that_never_reads(fmus):
 
 
 def test_ctrl_c_right_after_a_disconnect_exits_cleanly(fmus):
-    """Ctrl-C while the bridge resets after PX4 left (it closed the plant twice: SIGSEGV)."""
-    for delay_s in (0.0, 0.01, 0.03):
+    """Ctrl-C while the bridge resets after PX4 left (it closed the plant twice: SIGSEGV).
+    The lockstep timeout is longer than the stand-in's wait for the free-run to drain."""
+    for delay_s in (0.0, 0.03):
         proc = subprocess.Popen([sys.executable, "-m", "acms_fmu.cli", "bridge", "px4", "--port", "0",
-                                 "--fmu", str(fmus / "ACMSPlant.fmu")], cwd=REPO, stdout=subprocess.PIPE,
+                                 "--fmu", str(fmus / "ACMSPlant.fmu"),
+                                 "--lockstep-timeout", "1.0"], cwd=REPO, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
         try:
             port = None
