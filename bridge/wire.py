@@ -50,13 +50,17 @@ def _fit(x, low, high, integer):
 
 
 def saturate(msg):
-    """The message with every numeric field (and array element) within its MAVLink type."""
+    """The message with every numeric field (and array element) within its MAVLink type.
+    Fields already within it are left as they are (this runs for every message sent)."""
     for name, low, high, integer in _limits(type(msg)):
         v = getattr(msg, name)
         if isinstance(v, (list, tuple, np.ndarray)):
             setattr(msg, name, [_fit(x, low, high, integer) for x in v])
-        else:
-            setattr(msg, name, _fit(v, low, high, integer))
+        elif integer:
+            if type(v) is not int or not low <= v <= high:
+                setattr(msg, name, _fit(v, low, high, True))
+        elif not low <= v <= high and v == v:  # beyond float32 (NaN compares False both ways)
+            setattr(msg, name, _fit(v, low, high, False))
     return msg
 
 
