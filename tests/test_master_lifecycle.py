@@ -12,9 +12,11 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 RESETS = 1000
 WARM_UP = 100  # resets before the baseline: allocator pools and import caches fill first
-# RSS may grow by this much over RESETS resets (1 kB a reset, measured, is pythonfmu's own);
-# a reset that extracts the FMU again maps another copy of its binary (~400 kB a reset)
-RSS_GROWTH_BOUND_KB = 5000
+# RSS may grow by this much over RESETS resets. Measured: 1.2-3.7 MB, the FMU's Python
+# slave objects that outlive fmi2FreeInstance (pythonfmu's, 1-4 kB a reset). Before: 580 MB,
+# a reset extracted the FMU again and mapped another copy of its binary, and every Master
+# stayed alive through its logger callback.
+RSS_GROWTH_BOUND_KB = 10_000
 
 
 def run_python(code: str, timeout: float = 300) -> subprocess.CompletedProcess:
