@@ -202,10 +202,13 @@ def _plant_fmu(path: str) -> Path:
     return fmu
 
 
-def _port_plus_instance(args) -> int:
-    """--port + --instance, refused in one line unless a port 1..65535."""
-    if not 1 <= args.port <= 65535:
-        raise ParameterError(f"--port {args.port} is invalid: must be a port number in 1..65535")
+def _port_plus_instance(args, listening: bool = False) -> int:
+    """--port + --instance, refused in one line unless a port 1..65535 (or 0 for a bridge
+    that listens: the system picks a free port and the log names it)."""
+    lowest = 0 if listening else 1
+    if not lowest <= args.port <= 65535:
+        raise ParameterError(f"--port {args.port} is invalid: must be a port number in {lowest}..65535"
+                             + (" (0: any free port)" if listening else ""))
     if args.instance < 0:
         raise ParameterError(f"--instance {args.instance} is invalid: must be an integer >= 0")
     port = args.port + args.instance
@@ -230,15 +233,20 @@ def _bridge_options(args):
 
 
 def _serve_until_interrupted(serve, close, summary) -> None:
-    """Run serve(stop_event) until it returns or Ctrl-C, then close and print summary()."""
+    """Run serve(stop_event) until it returns or Ctrl-C / SIGTERM, then close and print
+    summary(). The signals only set the event, which the serve loops poll: an interruption
+    raised wherever the main thread is could land inside an FMU's Python code (a reset
+    re-instantiates the plant) and fail that call."""
+    import signal
     import threading
 
     stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         serve(stop)
-    except KeyboardInterrupt:
-        stop.set()
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         close()
         print(summary())
 
@@ -251,8 +259,9 @@ def _cmd_bridge_px4(args) -> int:
     from .sensors import SensorNoise
 
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
-    port = _port_plus_instance(args)
-    _check_port_free(args, port)
+    port = _port_plus_instance(args, listening=True)
+    if port:
+        _check_port_free(args, port)
     sensors = dataclasses.replace(sensors, noise=SensorNoise().scaled(args.sensor_noise))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     fmu = _plant_fmu(args.fmu)
@@ -267,7 +276,8 @@ def _cmd_bridge_px4(args) -> int:
         _serve_until_interrupted(b.serve, b.close, lambda: (
             f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
             f"{b.stats.actuator_messages} ({b.stats.stale_actuator_messages} for steps already taken), "
-            f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}"))
+            f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}, "
+            f"refused steps {b.stats.refused_steps}, handler errors {b.stats.handler_errors}"))
     except OSError as exc:
         _listen_error(exc, args, port)
         raise
@@ -316,7 +326,8 @@ def _cmd_bridge_gcs(args) -> int:
     print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
     _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (
         f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
-        f"bad data {link.stats.bad_data}"))
+        f"bad data {link.stats.bad_data}, refused steps {link.stats.refused_steps}, "
+        f"handler errors {link.stats.handler_errors}"))
     return 0
 
 
