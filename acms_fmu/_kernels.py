@@ -948,17 +948,22 @@ _E1, _E3, _E4, _E5, _E6, _E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0,
 
 
 @njit(cache=True)
-def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, model):
+def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
     """Advance y by dt adaptively. Returns (y, suggested next step, accepted steps).
 
-    Raises if the step size underflows (the state is then not changed by the caller).
+    Raises if the step size underflows or more than max_tries steps (accepted or rejected)
+    are tried (the state is then not changed by the caller).
     """
     t = 0.0
     y = y.copy()
     h = min(h0 if h0 > 0.0 else max_step, max_step, dt)
     k1 = state_derivative(y, inp, model)
     accepted = 0
+    tries = 0
     while t < dt * (1.0 - 1e-12):
+        tries += 1
+        if tries > max_tries:
+            raise ValueError("dopri5: more internal steps than integrator.max_substeps")
         last = False
         if t + h >= dt * (1.0 - 1e-12):
             h = dt - t

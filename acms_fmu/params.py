@@ -122,9 +122,18 @@ class ArmParams:
     elastic_factor: float = 1.0
     base_offset: float = 0.0  # m, arm base below the UAV centre of mass along -Z_q
     quadrature_nodes: int = 8  # Gauss-Legendre nodes for the backbone integrals (model.md)
+    # rad, the bending angle theta the plant refuses to pass: at theta = pi the constant-
+    # curvature arm's tip comes up level with its base, 2 l / pi = 0.32 m out, where the
+    # rotors' 10" propellers sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m,
+    # model.md). The backbone's bending stress there, E r_b theta / l = 0.88 GPa, is still
+    # below spring steel's yield (above 1 GPa), so the elastic model holds up to the limit.
+    max_bending: float = math.pi
 
     def __post_init__(self) -> None:
         _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
+        m = self.max_bending
+        _check("arm", "max_bending", m, _finite(m) and 0.0 < m <= 2.0 * math.pi,
+               "in (0, 2 pi] rad (past 2 pi the constant-curvature arm closes on itself)")
         _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset")
         _integer("arm", "disk_count", self.disk_count, 0)
         _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1)
@@ -158,8 +167,11 @@ class TendonParams:
 
     offset: float = 0.015  # m, r: Till, Aloi, Rucker, IJRR 2019
     angles_deg: tuple[float, float, float] = (0.0, 120.0, -120.0)  # deg from X_q, paper sec. 4
-    # N: MX-28 stall torque 2.5 N m on a 25 mm spool is 100 N; half of it for margin
-    max_tension: float = 50.0
+    # N: what holds the default arm at arm.max_bending = pi, F r = k_el theta with
+    # k_el = E I / l = 0.0675 N m/rad: 0.0675 pi / 0.015 = 14.1 N (the MX-28's 2.5 N m stall
+    # torque on a 25 mm spool could pull 100 N, which would bend this arm to 22 rad). The
+    # paper's flights use at most 10.5 N (docs/results/summary.md).
+    max_tension: float = 14.0
 
     def __post_init__(self) -> None:
         _positive("tendons", self, "offset", "max_tension")

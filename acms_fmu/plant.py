@@ -26,6 +26,10 @@ class IntegratorSettings:
     max_step: float = 0.01  # s, longest internal step (RK4 sub-step length)
     rtol: float = 1e-8  # dopri5 only
     atol: float = 1e-10  # dopri5 only
+    # internal steps one call may take: the plant FMU's doStep of one RK4 sub-step takes
+    # about 20 us (benchmarks/bench_cosim.py), so a call is refused rather than run past
+    # about two seconds
+    max_substeps: int = 100_000
 
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
@@ -34,6 +38,9 @@ class IntegratorSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
+        n = self.max_substeps
+        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+            raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")
 
 
 #: Longest internal step (s) while the ground plane is on: contact and friction modes reach
@@ -44,7 +51,9 @@ GROUND_MAX_STEP = 1e-3
 class Plant:
     """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
 
-    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``.
+    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``. A step
+    that would need more than ``max_substeps`` internal steps, or that would bend the arm
+    past ``arm.max_bending``, is refused (IntegrationError, state kept).
     """
 
     def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
@@ -68,6 +77,10 @@ class Plant:
             y[8:16] = np.asarray(xi_dot0, dtype=float)
         if not np.all(np.isfinite(y)):
             raise ValueError("initial state must be finite")
+        limit = self.model.params.arm.max_bending
+        if math.hypot(y[6], y[7]) > limit:
+            raise ValueError(f"initial arm bending {math.hypot(y[6], y[7]):.6g} rad is past arm.max_bending = "
+                             f"{limit:.6g} rad")
         self._y = y
         self._h = 0.0
         self.time = float(time)
@@ -126,16 +139,25 @@ class Plant:
         if not (isinstance(dt, (int, float)) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
         s = self.integrator
+        if dt / self.max_step > s.max_substeps:  # in floating point: no integer overflow
+            raise IntegrationError(f"a step of {dt!r} s at internal steps of at most {self.max_step!r} s needs more "
+                                   f"than integrator.max_substeps = {s.max_substeps} of them: shorten the step "
+                                   f"or lengthen integrator.max_step")
         try:
             if s.method == "rk4":
                 y = rk4_advance(self._y, inp, dt, self.max_step, self.model.data)
                 h = self._h
             else:
-                y, h, _ = dopri5_advance(self._y, inp, dt, self.max_step, s.rtol, s.atol, self._h, self.model.data)
+                y, h, _ = dopri5_advance(self._y, inp, dt, self.max_step, s.rtol, s.atol, self._h, s.max_substeps,
+                                         self.model.data)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if not all_finite(y):
             raise IntegrationError(f"state became non-finite at t = {self.time:.6f} s")
+        bending, limit = math.hypot(y[6], y[7]), self.model.params.arm.max_bending
+        if bending > limit:
+            raise IntegrationError(f"the arm would bend to {bending:.4g} rad by t = {self.time + dt:.6f} s, past "
+                                   f"arm.max_bending = {limit:.4g} rad (the step is refused)")
         self._y = y
         self._h = h
         self.time += dt

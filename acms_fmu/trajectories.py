@@ -30,6 +30,12 @@ def _pack(p, pd, pdd, q, qd, qdd) -> np.ndarray:
 
 
 class _Trajectory:
+    def __post_init__(self):
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in np.atleast_1d(v).tolist()):
+                raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be finite")
+
     def table(self, t: float) -> np.ndarray:
         """[xi_d; xi_d_dot; xi_d_ddot] at t (s), shape (3, 8)."""
         raise NotImplementedError
@@ -64,6 +70,7 @@ class Helix(_Trajectory):
     q2: float = math.pi / 4  # rad
 
     def __post_init__(self):
+        super().__post_init__()
         if not self.period > 0:
             raise ParameterError(f"trajectory.period = {self.period!r} is invalid: must be > 0")
 
@@ -88,6 +95,7 @@ class Infinity(_Trajectory):
     arm_period: float = 17.0  # s per revolution of q2
 
     def __post_init__(self):
+        super().__post_init__()
         if not self.arm_period > 0:
             raise ParameterError(f"trajectory.arm_period = {self.arm_period!r} is invalid: must be > 0")
 

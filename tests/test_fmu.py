@@ -18,6 +18,7 @@ from acms_fmu.ssp import read_ssp
 
 NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 ROOT = Path(__file__).resolve().parents[1]
+FMI2_FATAL = 4
 
 
 class Slave:
@@ -45,7 +46,8 @@ class Slave:
             else:
                 self.fmu.setReal([self.vr[k]], [v])
         self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
+        # raw status: fmi2Fatal (4) when the parameters are refused, see fmu/base.py
+        self.init_status = self.fmu.dll.fmi2ExitInitializationMode(self.fmu.component)
         self.t = 0.0
 
     def set(self, **values):
@@ -219,14 +221,15 @@ def test_controller_state_restores_adaptation(fmus):
     xi = np.array([0.1, -0.2, 0.3, 0.05, 0, 0, 0.2, 0.1])
     c.set(xi=xi, xi_d=np.zeros(8))
     for _ in range(20):
-        c.step()
-    state = c.fmu.getFMUstate()
+        assert c.step() == 0
+    state, t_saved = c.fmu.getFMUstate(), c.t
     for _ in range(20):
-        c.step()
+        assert c.step() == 0
     after = c.get("delta", 8)
     c.fmu.setFMUstate(state)
+    c.t = t_saved  # the state's time: the next step starts there
     for _ in range(20):
-        c.step()
+        assert c.step() == 0
     np.testing.assert_array_equal(c.get("delta", 8), after)
     assert np.any(after != 0)
     c.close()
@@ -265,7 +268,8 @@ def test_bad_controller_input_is_refused(fmus):
     ("ACMSReference", {"kind": 9}, "kind"),
 ])
 def test_invalid_parameters_are_refused_at_initialization(fmus, fmu, params, name):
-    s = Slave(fmus / f"{fmu}.fmu", "p", params)  # no exception reaches the host
+    s = Slave(fmus / f"{fmu}.fmu", "p", params)
+    assert s.init_status == FMI2_FATAL  # pythonfmu 0.7's only status other than OK here (fmu/base.py)
     assert any("initialization refused" in m and name in m for m in s.messages), s.messages
     assert s.step() != 0  # and it never steps
     s.close()

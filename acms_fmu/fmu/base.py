@@ -6,19 +6,36 @@ directly. It also
 
 - records a unit, a declared type and a description per variable (``build`` writes
   them into modelDescription.xml, which pythonfmu does not);
-- turns every exception in a callback into a logged error: ``do_step`` then returns
-  False (fmi2Discard) and nothing escapes into the host;
+- checks every call against the model (value references, their types and causality,
+  the FMI 2.0 state machine) and never lets an exception reach pythonfmu (see below);
 - validates parameters at ``exit_initialization_mode``; invalid ones are logged by name
   and the instance refuses every step;
-- saves, restores and serializes its state (arrays copied, no JSON of numpy).
+- saves, restores and serializes its state (arrays copied, no JSON of numpy); a state
+  that does not fit is refused and the instance left as it was.
+
+What pythonfmu 0.7 can report (its ``PySlaveInstance.cpp`` and ``fmi2.cpp``): ``do_step``
+returning False is fmi2Discard; every other callback returns fmi2OK unless it raises, and
+a raised exception becomes fmi2Fatal after pythonfmu has released the instance, its class
+and its log queue, references it still uses (a few such calls later the host segfaults).
+So a refused get, set or state call logs an fmi2Error line naming the call and the
+reason, returns safe values (NaN, 0, False), and puts the instance in FMI's error state:
+every ``doStep`` is then refused with that reason until ``setFMUstate`` restores a valid
+state or the host resets the instance. The one deliberate exception is a refused
+initialization: ``exitInitializationMode`` must not return fmi2OK then, and fmi2Fatal is
+the only other status pythonfmu gives it; the three references pythonfmu releases are
+taken first (:func:`_raise_to_host`), so the instance stays valid for the host's
+terminate and free.
 """
 from __future__ import annotations
 
+import ctypes
+import functools
 import io
 import math
 import sys
 import time
 import traceback
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +48,13 @@ CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
              "local": Fmi2Causality.local}
 VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunable,
                "continuous": Fmi2Variability.continuous, "discrete": Fmi2Variability.discrete}
+
+# FMI 2.0 co-simulation states (standard, sec. 4.2.4) this base class tells apart
+INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initialization mode", "stepping", "terminated"
+
+#: Relative tolerance on a doStep's currentCommunicationPoint against the FMU's time: the
+#: master's t + h and the FMU's may differ by a rounding of the sum, nothing more.
+TIME_TOLERANCE = 1e-9
 
 
 def _run(vrs) -> slice | None:
@@ -46,6 +70,41 @@ def _run(vrs) -> slice | None:
 # References to the FMU entry modules' dicts: pythonfmu 0.7's findClass drops one reference
 # it does not own per instantiation, so every instance adds one (see build.ENTRY).
 _ENTRY_DICT_PINS: list = []
+
+
+class CallRefused(Exception):
+    """A host call the FMU refuses; the message says why (logged, never raised to the host)."""
+
+
+def _guarded(fallback):
+    """Make a callback safe for pythonfmu: an exception is logged at fmi2Error by call name,
+    puts the instance in the error state and the callback returns ``fallback(*args)``."""
+    def wrap(fn):
+        @functools.wraps(fn)
+        def call(self, *args):
+            if self.startup_pending:
+                self.log(self.startup_pending, Fmi2Status.ok)
+                self.startup_pending = None
+            try:
+                return fn(self, *args)
+            except Exception as exc:  # noqa: BLE001 - nothing may reach pythonfmu (module docstring)
+                self.refuse_call(FMI_NAMES[fn.__name__], exc)
+                return fallback(*args)
+        return call
+    return wrap
+
+
+FMI_NAMES = {"get_real": "fmi2GetReal", "set_real": "fmi2SetReal", "get_integer": "fmi2GetInteger",
+             "set_integer": "fmi2SetInteger", "get_boolean": "fmi2GetBoolean", "set_boolean": "fmi2SetBoolean",
+             "get_string": "fmi2GetString", "set_string": "fmi2SetString", "setup_experiment": "fmi2SetupExperiment",
+             "enter_initialization_mode": "fmi2EnterInitializationMode",
+             "exit_initialization_mode": "fmi2ExitInitializationMode", "terminate": "fmi2Terminate",
+             "_get_fmu_state": "fmi2GetFMUstate", "_set_fmu_state": "fmi2SetFMUstate"}
+_none = lambda *args: None
+_nan_list = lambda vrs, *rest: [math.nan] * len(vrs)
+_zero_list = lambda vrs, *rest: [0] * len(vrs)
+_false_list = lambda vrs, *rest: [False] * len(vrs)
+_empty_list = lambda vrs, *rest: [""] * len(vrs)
 
 
 class VectorSlave(Fmi2Slave):
@@ -69,15 +128,20 @@ class VectorSlave(Fmi2Slave):
         self.n_values = 0
         self.units: dict[str, str] = {}  # variable name -> unit
         self.vr: dict[str, int] = {}  # variable name -> value reference
-        self._indices: dict[tuple[int, int], tuple[list, Any]] = {}  # see _index
-        self.failed: str | None = None  # reason the instance refuses to step
+        self.kinds: list[type] = []  # per value reference: Real, Integer or Boolean
+        self.names: list[str] = []  # per value reference
+        self.settable: list[str | None] = []  # per value reference: None, "input" or "fixed" (before init only)
+        self._indices: dict[tuple, tuple[list, Any, bool]] = {}  # see _index
+        self.failed: str | None = None  # reason the instance refuses to step (its parameters)
+        self.error: str | None = None  # an earlier call was refused: FMI's error state
+        self.mode = INSTANTIATED
         self.time = 0.0
         self.in_init = False  # in Initialization Mode
         self.stale = True  # parameters changed since the last initialize()
-        # which Python and which sources run this FMU (set by the FMU's entry script)
-        report = getattr(type(self), "startup_report", None)
-        if report:
-            self.log(report, Fmi2Status.ok)
+        # which Python and which sources run this FMU (set by the FMU's entry script), logged
+        # at the first call: pythonfmu flushes messages queued in the constructor only at
+        # fmi2FreeInstance, after it has deleted the logger (Fmi2Component's member order)
+        self.startup_pending = getattr(type(self), "startup_report", None)
 
     # --- registration ----------------------------------------------------------------
     def _register(self, cls, name: str, start, causality: str, variability: str | None, unit: str | None,
@@ -97,6 +161,9 @@ class VectorSlave(Fmi2Slave):
         self.register_variable(var, nested=False)
         assert var.value_reference == vr
         self.vr[name] = vr
+        self.kinds.append(cls)
+        self.names.append(name)
+        self.settable.append({"input": "input", "parameter": "fixed"}.get(causality))
         if unit:
             self.units[name] = unit
         return vr
@@ -123,48 +190,98 @@ class VectorSlave(Fmi2Slave):
     def boolean(self, name, start=False, causality="parameter", variability="fixed", description="") -> int:
         return self._register(Boolean, name, bool(start), causality, variability, None, description)
 
-    # --- fast access -----------------------------------------------------------------
-    def _index(self, vrs):
-        """An index of ``self.r`` for a list of value references: a slice for a consecutive
-        run. A master asks for the same few lists every step, so they are remembered."""
-        if not vrs:
-            return slice(0, 0)
-        key = (vrs[0], len(vrs))
+    # --- checked, fast access ----------------------------------------------------------
+    def _index(self, vrs, kind: type, setting: bool):
+        """(index of ``self.r``, whether it sets fixed parameters) for a list of value
+        references of type ``kind``, read or set: a slice for a consecutive run. Raises
+        CallRefused for a reference outside the model, of another type, or (setting) not an
+        input or parameter. A master asks for the same few lists every step, so checked
+        lists are remembered."""
+        key = (kind, setting, vrs[0] if vrs else -1, len(vrs))
         known = self._indices.get(key)
         if known is not None and known[0] == vrs:
-            return known[1]
+            return known[1], known[2]
+        vrs = list(vrs)
+        for vr in vrs:
+            if not (isinstance(vr, int) and 0 <= vr < self.n_values):
+                raise CallRefused(f"value reference {vr!r} is not a variable of {type(self).__name__}")
+            if self.kinds[vr] is not kind:
+                raise CallRefused(f"value reference {vr} ({self.names[vr]}) is {self.kinds[vr].__name__}, "
+                                  f"not {kind.__name__}")
+            if setting and self.settable[vr] is None:
+                raise CallRefused(f"{self.names[vr]} (value reference {vr}) is not an input or a parameter")
+        fixed = setting and any(self.settable[vr] == "fixed" for vr in vrs)
         sl = _run(vrs)
         index = sl if sl is not None else np.array(vrs, dtype=np.intp)
         if len(self._indices) < 256:
-            self._indices[key] = (list(vrs), index)
+            self._indices[key] = (vrs, index, fixed)
+        return index, fixed
+
+    def _set_index(self, vrs, kind: type, values):
+        index, fixed = self._index(vrs, kind, True)
+        if fixed and self.mode not in (INSTANTIATED, INITIALIZATION):
+            raise CallRefused(f"fixed parameters cannot change after initialization ({self.mode})")
+        if len(values) != len(vrs):
+            raise CallRefused(f"{len(vrs)} value references but {len(values)} values")
         return index
 
+    @_guarded(_nan_list)
     def get_real(self, vrs):
-        index = self._index(vrs)
+        index, _ = self._index(vrs, Real, False)
         self._before_get(index)
         return self.r[index].tolist()
 
+    @_guarded(_none)
     def set_real(self, vrs, values):
-        self.r[self._index(vrs)] = values
+        self.r[self._set_index(vrs, Real, values)] = values
         self._after_set()
 
+    @_guarded(_zero_list)
     def get_integer(self, vrs):
-        index = self._index(vrs)
+        index, _ = self._index(vrs, Integer, False)
         self._before_get(index)
         return [int(v) for v in self.r[index]]
 
+    @_guarded(_none)
     def set_integer(self, vrs, values):
-        self.r[vrs] = values
+        index = self._set_index(vrs, Integer, values)
+        bad = [v for v in values if not isinstance(v, (int, np.integer)) or isinstance(v, bool)]
+        if bad:
+            raise CallRefused(f"{bad[0]!r} is not an integer")
+        self.r[index] = values
         self._after_set()
 
+    @_guarded(_false_list)
     def get_boolean(self, vrs):
-        index = self._index(vrs)
+        index, _ = self._index(vrs, Boolean, False)
         self._before_get(index)
         return [bool(v) for v in self.r[index]]
 
+    @_guarded(_none)
     def set_boolean(self, vrs, values):
-        self.r[vrs] = [1.0 if v else 0.0 for v in values]
+        index = self._set_index(vrs, Boolean, values)
+        bad = [v for v in values if not isinstance(v, (bool, np.bool_))]
+        if bad:
+            raise CallRefused(f"{bad[0]!r} is not a boolean")
+        self.r[index] = [1.0 if v else 0.0 for v in values]
         self._after_set()
+
+    @_guarded(_empty_list)
+    def get_string(self, vrs):
+        if vrs:
+            raise CallRefused(f"{type(self).__name__} has no String variables")
+        return []
+
+    @_guarded(_none)
+    def set_string(self, vrs, values):
+        if vrs:
+            raise CallRefused(f"{type(self).__name__} has no String variables")
+
+    def refuse_call(self, call: str, exc: Exception) -> None:
+        """Log a refused call at fmi2Error and enter the error state (see the module docstring)."""
+        detail = str(exc) if isinstance(exc, CallRefused) else f"{exc!r}\n{traceback.format_exc(limit=3)}"
+        self.error = f"{self.instance_name}: {call} refused: {detail}"
+        self.log(self.error, Fmi2Status.error)
 
     def _after_set(self) -> None:
         if self.in_init:
@@ -187,19 +304,42 @@ class VectorSlave(Fmi2Slave):
         """Hook: inputs or parameters changed."""
 
     # --- lifecycle ---------------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.time = float(start_time or 0.0)
+    def _expect(self, *modes: str) -> None:
+        if self.mode not in modes:
+            raise CallRefused(f"not allowed in {self.mode}")
 
+    @_guarded(_none)
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._expect(INSTANTIATED)
+        start = float(start_time or 0.0)
+        if not math.isfinite(start):
+            raise CallRefused(f"start time {start_time!r} is not finite")
+        self.time = start
+
+    @_guarded(_none)
     def enter_initialization_mode(self):
+        self._expect(INSTANTIATED)
+        self.mode = INITIALIZATION
         self.in_init = True
         self.stale = True
 
     def exit_initialization_mode(self):
-        self.in_init = False
-        if self.stale or self.failed:
-            self._initialize_safely()
+        try:
+            self._expect(INITIALIZATION)
+            self.in_init = False
+            self.mode = STEPPING
+            if self.stale or self.failed:
+                self._initialize_safely()
+        except Exception as exc:  # noqa: BLE001 - nothing but a refused initialization reaches pythonfmu
+            self.refuse_call(FMI_NAMES["exit_initialization_mode"], exc)
+            return
         if self.failed:
             self.log(self.failed, Fmi2Status.error)
+            _raise_to_host(self, self.failed)
+
+    @_guarded(_none)
+    def terminate(self):
+        self.mode = TERMINATED
 
     def _initialize_safely(self) -> None:
         try:
@@ -210,18 +350,30 @@ class VectorSlave(Fmi2Slave):
         self.stale = False
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.failed is not None:
-            self.log(f"{self.failed} (step at t = {current_time} refused)", Fmi2Status.error)
-            return False
-        if not (math.isfinite(step_size) and step_size > 0):
-            self.log(f"{self.instance_name}: step size {step_size!r} refused", Fmi2Status.discard)
-            return False
         try:
-            problem = self.step(current_time, step_size)
-        except Exception as exc:  # never into the host: log and discard the step
+            return self._do_step(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 - never into the host: log and discard the step
             self.log(f"{self.instance_name}: step at t = {current_time} failed: {exc!r}\n"
                      f"{traceback.format_exc(limit=3)}", Fmi2Status.discard)
             return False
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
+        refuse = None
+        if self.mode != STEPPING:
+            refuse = f"not allowed in {self.mode}", Fmi2Status.error
+        elif self.failed is not None:
+            refuse = self.failed, Fmi2Status.error
+        elif self.error is not None:
+            refuse = f"the instance is in the error state after: {self.error}", Fmi2Status.error
+        elif not (math.isfinite(step_size) and step_size > 0):
+            refuse = f"step size {step_size!r} refused", Fmi2Status.discard
+        elif not math.isclose(current_time, self.time, rel_tol=TIME_TOLERANCE, abs_tol=TIME_TOLERANCE):
+            refuse = (f"currentCommunicationPoint {current_time!r} s is not the FMU's time {self.time!r} s "
+                      f"(the previous step's end, or the time of the state set last)"), Fmi2Status.discard
+        if refuse is not None:
+            self.log(f"{self.instance_name}: step at t = {current_time} refused: {refuse[0]}", refuse[1])
+            return False
+        problem = self.step(current_time, step_size)
         if problem:
             self.log(f"{self.instance_name}: step at t = {current_time} refused: {problem}", Fmi2Status.discard)
             return False
@@ -261,36 +413,109 @@ class VectorSlave(Fmi2Slave):
         pass
 
     # --- FMU state -----------------------------------------------------------------------
+    @property
+    def identity(self) -> str:
+        """Which FMU a state belongs to: the model name and a checksum of its variables."""
+        return f"{type(self).__name__}:{zlib.crc32(chr(0).join(self.names).encode()):08x}"
+
+    @_guarded(_none)
     def _get_fmu_state(self):
-        return {"values": self.r.copy(), "time": self.time, "failed": self.failed,
+        return self._state()
+
+    def _state(self):
+        return {"model": self.identity, "mode": self.mode, "values": self.r.copy(), "time": self.time,
+                "failed": self.failed,
                 "arrays": {k: np.array(v, copy=True) for k, v in self.state_arrays().items()}}
 
+    @_guarded(_none)
     def _set_fmu_state(self, state):
+        """Restore a state from getFMUstate or deserializeFMUstate, all or nothing: a state
+        that does not fit this model or whose parameters are refused leaves the instance
+        as it was (and in the error state)."""
+        self._check_state(state)
+        before = self._state()
+        try:
+            self._apply_state(state)
+        except Exception as exc:
+            self._apply_state(before)
+            raise CallRefused(f"the state's parameters are refused: {exc}") from exc
+        self.error = None  # a valid state is the way out of the error state (FMI 2.0)
+
+    def _check_state(self, state) -> None:
+        if not isinstance(state, dict) or not {"model", "mode", "values", "time", "failed", "arrays"} <= set(state):
+            reason = state.get("invalid") if isinstance(state, dict) else None
+            raise CallRefused(reason or f"not a state of {type(self).__name__}")
+        if state["model"] != self.identity:
+            raise CallRefused(f"a state of {state['model']}, not of this {self.identity}")
+        if state["mode"] not in (INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED):
+            raise CallRefused(f"unknown mode {state['mode']!r}")
+        values, arrays = state["values"], state["arrays"]
+        mine = self.state_arrays()
+        if not (isinstance(values, np.ndarray) and values.shape == self.r.shape):
+            raise CallRefused(f"the variable values are not {self.r.size} numbers")
+        # parameters must be finite; inputs are checked at each step, outputs are rebuilt
+        bad = [self.names[vr] for vr, k in enumerate(self.settable) if k == "fixed" and not math.isfinite(values[vr])]
+        if bad:
+            raise CallRefused(f"parameter {bad[0]} = {float(values[self.vr[bad[0]]])!r} is not finite")
+        if not (isinstance(state["time"], float) and math.isfinite(state["time"])):
+            raise CallRefused(f"time {state['time']!r} is not finite")
+        if not (state["failed"] is None or isinstance(state["failed"], str)):
+            raise CallRefused("its refusal reason is not a string")
+        if not isinstance(arrays, dict) or set(arrays) != set(mine):
+            raise CallRefused(f"its internal arrays are not {sorted(mine)}")
+        for k, v in arrays.items():
+            if not (isinstance(v, np.ndarray) and v.shape == mine[k].shape and np.isfinite(v).all()):
+                raise CallRefused(f"internal array {k} is not {mine[k].size} finite numbers")
+
+    def _apply_state(self, state) -> None:
         self.r = np.array(state["values"], dtype=np.float64)
         self.time = state["time"]
+        self.mode = state["mode"]
+        self.in_init = self.mode == INITIALIZATION
         failed = state["failed"]
-        if failed is None:
+        if failed is None and self.mode in (STEPPING, TERMINATED):
             # the parameters are part of the state: rebuild from them (an instance may
             # receive a state serialized by another), then restore the internals
             self.initialize()
-            self.stale = False
             self.restore_arrays({k: np.array(v, copy=True) for k, v in state["arrays"].items()})
+        self.stale = self.mode in (INSTANTIATED, INITIALIZATION)
         self.failed = failed
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        """Plain numeric arrays in an .npz container: no pickle, exact float64."""
+        """Plain numeric arrays in an .npz container: no pickle, exact float64. Anything but
+        a state of :meth:`_get_fmu_state` serializes to a state setFMUstate refuses."""
         buf = io.BytesIO()
-        arrays = {"values": state["values"], "time": np.array([state["time"]]),
-                  "failed": np.frombuffer((state["failed"] or "").encode(), dtype=np.uint8)}
-        arrays.update({f"a_{k}": v for k, v in state["arrays"].items()})
-        np.savez(buf, **arrays)
+        text = lambda s: np.frombuffer(s.encode(), dtype=np.uint8)
+        try:
+            arrays = {"model": text(state["model"]), "mode": text(state["mode"]), "values": state["values"],
+                      "time": np.array([state["time"]]), "failed": text(state["failed"] or "")}
+            arrays.update({f"a_{k}": v for k, v in state["arrays"].items()})
+            np.savez(buf, **arrays)
+        except Exception:  # noqa: BLE001 - a static callback: no instance to log to (see setFMUstate)
+            buf = io.BytesIO()
+            np.savez(buf, invalid=text("serialized from something that is not an FMU state"))
         return buf.getvalue()
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
-        with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as z:
-            vals = np.array(z["values"])
-            failed = bytes(z["failed"]).decode() or None
-            arrays = {k[2:]: np.array(z[k]) for k in z.files if k.startswith("a_")}
-            return {"values": vals, "time": float(z["time"][0]), "failed": failed, "arrays": arrays}
+        """The state in ``data``, or a marker that setFMUstate refuses with the reason."""
+        try:
+            with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as z:
+                text = lambda k: bytes(z[k]).decode()
+                if "invalid" in z.files:
+                    return {"invalid": text("invalid")}
+                return {"model": text("model"), "mode": text("mode"), "values": np.array(z["values"]),
+                        "time": float(z["time"][0]), "failed": text("failed") or None,
+                        "arrays": {k[2:]: np.array(z[k]) for k in z.files if k.startswith("a_")}}
+        except Exception as exc:  # noqa: BLE001 - a static callback: refused at setFMUstate
+            return {"invalid": f"the serialized state cannot be read: {exc!r}"}
+
+
+def _raise_to_host(slave: VectorSlave, message: str):
+    """Raise to pythonfmu, which reports fmi2Fatal: first take one reference to each object
+    its error path releases but keeps using (instance, class, log queue; PySlaveInstance.cpp
+    ``cleanPyObject``), so they stay alive for the host's later calls."""
+    for obj in (slave, type(slave), slave._get_log_queue()):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+    raise RuntimeError(message)

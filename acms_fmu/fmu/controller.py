@@ -8,7 +8,10 @@ inputs it was given.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from pythonfmu.enums import Fmi2Status
 
 from .._kernels import all_finite
 from ..control import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX, AdaptiveSlidingModeController, ControllerGains
@@ -55,9 +58,11 @@ class ACMSController(VectorSlave):
                                    descriptions=[f"adaptation estimate, {a}" for a in axes])
         self.vr_sat = self.real("thrust_saturated", 0.0, "output", None, "1", "1 when the thrust allocation saturates")
         self.vr_clip = self.real("tension_clipped", 0.0, "output", None, "1", "1 when a tension was clipped")
+        self.outputs = slice(self.vr_thrust.start, self.vr_clip + 1)
         self.ctrl = AdaptiveSlidingModeController(p)
         self.last = None
         self.dirty = True
+        self.problem: str | None = None  # why the current inputs give no commands
         self._refresh()
 
     def initialize(self) -> None:
@@ -76,18 +81,30 @@ class ACMSController(VectorSlave):
         self.dirty = True
 
     def before_get(self, index) -> None:
-        if self.dirty:
-            self._refresh()
+        if self.dirty and self._refresh():
+            self.log(f"{self.instance_name}: outputs are NaN: {self.problem}", Fmi2Status.error)
 
     def _refresh(self) -> str | None:
-        """Recompute the commands from the current inputs; refuse non-finite inputs by name."""
+        """Recompute the commands from the current inputs; refuse non-finite inputs by name
+        and commands that come out non-finite (``self.problem``, also returned)."""
+        self.dirty = False
+        self.problem = self._command()
+        if self.problem:
+            # pythonfmu 0.7's getReal can only say fmi2OK (fmu/base.py): the outputs
+            # read NaN rather than stale numbers, the log says why, doStep refuses
+            self.r[self.outputs] = math.nan
+        return self.problem
+
+    def _command(self) -> str | None:
         v = self.r[self.inputs]
         if not all_finite(v):
             for name, sl in (("xi", self.vr_xi), ("xi_dot", self.vr_xid), ("xi_d", self.vr_ref),
                              ("xi_d_dot", self.vr_refd), ("xi_d_ddot", self.vr_refdd)):
                 if not np.isfinite(self.r[sl]).all():
-                    return f"input {name} has a non-finite value {self.r[sl].tolist()}"  # outputs keep their values
+                    return f"input {name} has a non-finite value {self.r[sl].tolist()}"
         out = self.ctrl.command(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40])
+        if not all_finite(np.concatenate([out.thrusts, out.tensions, out.u_command, out.delta])):
+            return "the commands for these inputs are not finite"
         self.last = out
         r = self.r
         r[self.vr_thrust] = out.thrusts
@@ -96,14 +113,13 @@ class ACMSController(VectorSlave):
         r[self.vr_delta] = out.delta
         r[self.vr_sat] = float(out.thrust_saturated)
         r[self.vr_clip] = float(out.tension_clipped)
-        self.dirty = False
         return None
 
     def step(self, t: float, dt: float) -> str | None:
         if self.dirty:
-            problem = self._refresh()
-            if problem:
-                return problem
+            self._refresh()
+        if self.problem:
+            return self.problem
         self.ctrl.adapt(self.last, dt)
         self.dirty = True  # outputs now reflect the new adaptation estimate on next read
         return None

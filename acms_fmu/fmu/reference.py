@@ -2,6 +2,7 @@
 co-simulation slave; outputs xi_d, xi_d_dot, xi_d_ddot at the slave's current time."""
 from __future__ import annotations
 
+from .._kernels import all_finite
 from ..params import ParameterError
 from ..trajectories import Helix, Hover, Infinity
 from .base import VectorSlave
@@ -51,11 +52,18 @@ class ACMSReference(VectorSlave):
 
     def initialize(self) -> None:
         self.traj = self.trajectory()
-        self._publish(self.time)
+        problem = self._publish(self.time)
+        if problem:
+            raise ParameterError(problem)
 
-    def _publish(self, t: float) -> None:
-        self.r[self.outputs] = self.traj.table(t).reshape(-1)
+    def _publish(self, t: float) -> str | None:
+        """The outputs at t (s); None, or why they cannot be (outputs then unchanged)."""
+        table = self.traj.table(t).reshape(-1)
+        if not all_finite(table):
+            return (f"the reference at t = {t!r} s is not finite (a parameter too large or a period too short "
+                    f"for this time)")
+        self.r[self.outputs] = table
+        return None
 
     def step(self, t: float, dt: float) -> str | None:
-        self._publish(t + dt)
-        return None
+        return self._publish(t + dt)
