@@ -64,7 +64,11 @@ def test_infeasible_wrench_degrades_gracefully(w):
     np.testing.assert_array_equal(again.thrusts, r.thrusts)  # deterministic
 
 
-@given(st.floats(-math.pi, math.pi), st.floats(1e-3, 0.5))  # 0.5 N m needs at most 50 N
+# the most a tendon carries for |u| is |u| / (r sin 120 deg), midway in a pair's sector
+LARGEST_UNCLIPPED = 0.99 * PARAMS.tendons.max_tension * PARAMS.tendons.offset * math.sin(2 * math.pi / 3)  # N m
+
+
+@given(st.floats(-math.pi, math.pi), st.floats(1e-3, LARGEST_UNCLIPPED))
 def test_force_sector_rule_is_exact_and_non_negative(direction, size):
     tend = TendonAllocator(PARAMS)
     u_arm = size * np.array([math.cos(direction), math.sin(direction)])

@@ -160,7 +160,8 @@ def test_setpoints_commands_and_timeout(linked):
     peer.send(peer.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, 0.2, float("nan"), 0.5, 0, 0, 0, 0))
     ack = peer.wait("COMMAND_ACK")
     assert ack.command == mavlink.MAV_CMD_DO_SET_ACTUATOR and ack.result == mavlink.MAV_RESULT_ACCEPTED
-    np.testing.assert_allclose(link.tensions, [(0.2 + 1) / 2 * 50.0, 0.0, (0.5 + 1) / 2 * 50.0])  # [-1, 1]
+    f_max = link.mapping.max_tension
+    np.testing.assert_allclose(link.tensions, [(0.2 + 1) / 2 * f_max, 0.0, (0.5 + 1) / 2 * f_max])  # [-1, 1]
     # the legacy SET_ACTUATOR_CONTROL_TARGET drives the rotors too
     peer.send(peer.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0.5] * 8))
     deadline = time.monotonic() + 3
@@ -216,9 +217,9 @@ def test_arming_gates_setpoints_and_shows_in_the_heartbeat(linked):
     status = peer.wait("SYS_STATUS", 2.0)
     assert status.onboard_control_sensors_enabled & mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), float("nan"))
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.tensions[0] == pytest.approx(37.5)  # (0.5 + 1) / 2 F_max
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.tensions[0] == pytest.approx(0.75 * link.mapping.max_tension)  # (0.5 + 1) / 2 F_max
     ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.9, 0, 0, 0, 0, 0, 1)  # actuator set 1: none
-    assert ack.result == mavlink.MAV_RESULT_DENIED and link.tensions[0] == pytest.approx(37.5)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and link.tensions[0] == pytest.approx(0.75 * link.mapping.max_tension)
     # disarming zeroes every output
     ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and not link.armed and not np.any(link.tensions)

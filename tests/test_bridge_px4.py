@@ -236,14 +236,15 @@ def test_px4s_hover_command_holds_altitude_and_disarm_drops_thrust(running):
 
 
 def test_a_px4_user_pulls_a_tendon_with_do_set_actuator(fmus):
-    """MAV_CMD_DO_SET_ACTUATOR param1 = +1 (tendon 1 fully pulled), param2-3 = -1 (slack),
-    through pwm_out_sim's Offboard Actuator Set outputs: the arm bends towards tendon 1."""
+    """MAV_CMD_DO_SET_ACTUATOR param1 = 0.2 (tendon 1 at 60 % of F_max), param2-3 = -1 (slack),
+    through pwm_out_sim's Offboard Actuator Set outputs: the arm bends towards tendon 1.
+    (A full pull from rest overshoots past arm.max_bending, and the plant refuses that step.)"""
     r = Running(fmus, ground=False)
     try:
         px4 = r.px4()
         px4.start_lockstep()
-        px4.fly(100, HOVER, actuator_set=(1.0, -1.0, -1.0, math.nan, math.nan, math.nan))
-        np.testing.assert_allclose(r.bridge.tensions, [r.bridge.params.tendons.max_tension, 0, 0], atol=0.01)
+        px4.fly(100, HOVER, actuator_set=(0.2, -1.0, -1.0, math.nan, math.nan, math.nan))
+        np.testing.assert_allclose(r.bridge.tensions, [0.6 * r.bridge.params.tendons.max_tension, 0, 0], atol=0.01)
         ux, uy = r.bridge.plant.xi[6:8]
         assert ux > 1e-3 and abs(uy) < 0.1 * ux  # tendon 1 lies at beta = 0 (the ux direction)
         px4.close()
