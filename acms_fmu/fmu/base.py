@@ -136,7 +136,6 @@ class VectorSlave(Fmi2Slave):
         self.error: str | None = None  # an earlier call was refused: FMI's error state
         self.mode = INSTANTIATED
         self.time = 0.0
-        self.in_init = False  # in Initialization Mode
         self.stale = True  # parameters changed since the last initialize()
         # which Python and which sources run this FMU (set by the FMU's entry script), logged
         # at the first call: pythonfmu flushes messages queued in the constructor only at
@@ -284,14 +283,14 @@ class VectorSlave(Fmi2Slave):
         self.log(self.error, Fmi2Status.error)
 
     def _after_set(self) -> None:
-        if self.in_init:
+        if self.mode == INITIALIZATION:
             self.stale = True
         self.after_set()
 
     def _before_get(self, index) -> None:
         # in Initialization Mode outputs follow the parameters set so far (an importer
         # such as libcosim propagates initial values before exitInitializationMode)
-        if self.in_init and self.stale:
+        if self.stale and self.mode == INITIALIZATION:
             self._initialize_safely()
         self.before_get(index)
 
@@ -320,13 +319,11 @@ class VectorSlave(Fmi2Slave):
     def enter_initialization_mode(self):
         self._expect(INSTANTIATED)
         self.mode = INITIALIZATION
-        self.in_init = True
         self.stale = True
 
     def exit_initialization_mode(self):
         try:
             self._expect(INITIALIZATION)
-            self.in_init = False
             self.mode = STEPPING
             if self.stale or self.failed:
                 self._initialize_safely()
@@ -471,7 +468,6 @@ class VectorSlave(Fmi2Slave):
         self.r = np.array(state["values"], dtype=np.float64)
         self.time = state["time"]
         self.mode = state["mode"]
-        self.in_init = self.mode == INITIALIZATION
         failed = state["failed"]
         if failed is None and self.mode in (STEPPING, TERMINATED):
             # the parameters are part of the state: rebuild from them (an instance may
