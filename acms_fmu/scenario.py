@@ -12,7 +12,7 @@ A scenario file looks like::
     [trajectory]        # kind = hover | helix | infinity, and its parameters
     [initial]           # position (m), attitude (rad), q1, q2 (rad); at rest
     [plant]             # or: overrides of the physical parameters, by section
-    [integrator]        # method = rk4 | dopri5, max_step, rtol, atol
+    [integrator]        # method = rk4 | dopri5, max_step, rtol, atol, max_substeps
     [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule
     [uncertainty]       # the controller's model relative to the plant:
                         # uav_mass_scale, uav_inertia_scale, arm_mass_scale
@@ -80,6 +80,7 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("integrator.method", "", '"rk4"', "rk4 | dopri5"),
     ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
     ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
+    ("integrator.max_substeps", "", "100000", "internal steps one communication step may take (more: refused), >= 1"),
     ("controller.bandwidth", "rad/s", "[4, 4, 4, 12, 12, 12, 6, 6]", f"closed-loop bandwidths, {_EIGHT}, > 0"),
     ("controller.lam", "1/s", "[] (from bandwidth)", f"Lambda of eq. 37, {_EIGHT}, > 0, or []"),
     ("controller.kp", "N/m, N m/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
@@ -340,10 +341,10 @@ def build_scenario(data: dict) -> Scenario:
                              "[plant.SECTION] of parameters")
     plant = ACMSParams.from_dict(plant_data, prefix="plant.")
     integ = tables["integrator"]
-    bad = set(integ) - {"method", "max_step", "rtol", "atol"}
+    known = sorted(f.name for f in dataclasses.fields(IntegratorSettings))
+    bad = set(integ) - set(known)
     if bad:
-        raise ParameterError(f"unknown integrator setting(s) {', '.join(sorted(bad))}; known: atol, max_step, "
-                             "method, rtol")
+        raise ParameterError(f"unknown integrator setting(s) {', '.join(sorted(bad))}; known: {', '.join(known)}")
     if "method" in integ:
         _string("integrator.method", integ["method"])
     for k in ("max_step", "rtol", "atol"):

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from acms_fmu.params import RotorParams, TendonParams
+
 ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls
 
@@ -30,8 +32,8 @@ N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls
 @dataclass(frozen=True)
 class ActuatorMapping:
     n_rotors: int = 8
-    max_thrust: float = 15.0  # N at u = 1
-    max_tension: float = 50.0  # N at u = +1
+    max_thrust: float = RotorParams.max_thrust  # N at u = 1
+    max_tension: float = TendonParams.max_tension  # N at u = +1
     tendon_channels: tuple[int, int, int] = (8, 9, 10)
 
     def __post_init__(self):

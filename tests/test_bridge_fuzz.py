@@ -189,8 +189,14 @@ def test_gcs_link_survives_fuzz_and_reports_the_plant(fmus):
         assert run.thread.is_alive(), "the ground-station link stopped"
         assert link.stats.handler_errors == 0
         # recover from whatever the fuzz set: real time, default streams, the plant reset
-        peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
-        assert peer.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "ACMS_SPEED" and m.param_value == 1.0)
+        # the link may still be draining the fuzz from its socket, whose full buffer drops
+        # datagrams: retry as QGroundControl does (ParameterManager: 3 s, then again)
+        for _ in range(5):
+            peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
+            speed = peer.wait("PARAM_VALUE", 1.0, lambda m: m.param_id == "ACMS_SPEED" and m.param_value == 1.0)
+            if speed is not None:
+                break
+        assert speed is not None, "PARAM_SET unanswered after the fuzz"
         for msg_id in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                        mavlink.MAVLINK_MSG_ID_ATTITUDE):
             ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0)  # 0: the default rate

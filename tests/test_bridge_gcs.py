@@ -98,7 +98,11 @@ class Peer:
                 return
             self.datagrams += 1
             self.empty_datagrams += not data
-            self.pending += self.mav.parse_buffer(data) or []
+            # each datagram on its own, as the link parses ours: a frame this pymavlink cannot
+            # decode (PROTOCOL_VERSION, dropped from its dialect) must not eat the next datagram
+            parser = mavlink.MAVLink(None)
+            parser.robust_parsing = True
+            self.pending += parser.parse_buffer(data) or []
             while self.pending:
                 yield self.pending.pop(0)
 

@@ -107,7 +107,7 @@ def test_toml_syntax_errors_name_the_file(tmp_path, capsys):
     (["cosim", "helix", "--step", "5", "--duration", "1"], "--step 5 is invalid: must not exceed"),
     (["demo", "--duration", "0"], "--duration 0.0 is invalid"),
     (["demo", "--duration", "inf"], "--duration inf is invalid"),
-    (["demo", "--tension", "60"], "--tension 60.0 is invalid: must be in [0, 50] N"),
+    (["demo", "--tension", "60"], f"--tension 60.0 is invalid: must be in [0, {ACMSParams().tendons.max_tension:g}] N"),
     (["demo", "--tension", "-1"], "--tension -1.0 is invalid"),
     (["reproduce", "--duration", "0"], "--duration 0.0 is invalid"),
 ])
@@ -128,7 +128,7 @@ def test_mistyped_fmu_paths_are_errors_not_builds(capsys, tmp_path, monkeypatch)
 
 def test_ports_are_checked(capsys, fmus):
     plant = str(fmus / "ACMSPlant.fmu")
-    _one_line_error(capsys, ["bridge", "px4", "--port", "70000", "--fmu", plant], 2, "--port 70000", "1..65535")
+    _one_line_error(capsys, ["bridge", "px4", "--port", "70000", "--fmu", plant], 2, "--port 70000", "0..65535")
     _one_line_error(capsys, ["bridge", "px4", "--port", "65535", "--instance", "1", "--fmu", plant], 2,
                     "65536", "1..65535")
     _one_line_error(capsys, ["bridge", "gcs", "--udp", "127.0.0.1:99999", "--fmu", plant], 2, "--udp 127.0.0.1:99999")

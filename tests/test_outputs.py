@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from acms_fmu import ACMSParams
 from acms_fmu.cli import main
 from acms_fmu.output import compiling_notice, package_version
 from acms_fmu.report import figures
@@ -58,7 +59,7 @@ def test_cosim_and_demo_write_version_and_settings(tmp_path, fmus, capsys):
     assert "(FMUs)" in _title(tmp_path / "c" / "states.png")
     assert main(["demo", "--duration", "0.6", "--tension", "3", "--out", str(tmp_path / "d"), "--quiet"]) == 0
     m = json.loads((tmp_path / "d" / "metrics.json").read_text())
-    assert m["acms_version"] == package_version() and m["params"]["tendons"]["max_tension"] == 50.0
+    assert m["acms_version"] == package_version() and m["params"]["tendons"]["max_tension"] == ACMSParams().tendons.max_tension
     assert "[arm]" in (tmp_path / "d" / "params.toml").read_text()
     assert "3 N" in _title(tmp_path / "d" / "openloop.png")
 

@@ -98,7 +98,7 @@ def test_reproduce_interrupted_keeps_the_runs_so_far(tmp_path):
     assert not (tmp_path / "rep" / "helix-uncertain").exists()  # the series stops at an interruption
 
 
-DIVERGING = ["--set", "step=0.5", "--set", "integrator.max_step=0.5", "--duration", "20"]  # RK4 unstable
+DIVERGING = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--duration", "20"]  # RK4 unstable
 
 
 def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
@@ -109,7 +109,7 @@ def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "diverged" and 0 < m["time_reached_s"] < 20 and m["reason"]
     t = read_csv(out / "timeseries.csv")["t"]
-    assert t[-1] == m["time_reached_s"] and len(t) == round(m["time_reached_s"] / 0.5) + 1
+    assert t[-1] == m["time_reached_s"] and len(t) == round(m["time_reached_s"] / 0.1) + 1
     assert all((out / f).is_file() for f in FIGURES)
     from PIL import Image
     assert f"diverged at t = {m['time_reached_s']:g} s" in Image.open(out / "errors.png").text["Title"]
