@@ -224,7 +224,7 @@ def _matvec3(A, x):
 @njit(cache=True, inline="always")
 def _section(ux, uy, uxd, uyd, a, length, offset):
     """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
-    of their time derivatives J_p_dot, J_o_dot (model.md's constant-curvature formulas)."""
+    of their time derivatives J_p_dot, J_o_dot (the constant-curvature formulas)."""
     a2 = a * a
     w = a2 * (ux * ux + uy * uy)
     d = ux * uxd + uy * uyd

@@ -1,6 +1,6 @@
 """Kinematics of the UAV (Euler angles) and of the constant-curvature arm.
 
-Conventions (``../shared/reference/model.md``): world ENU, body FLU,
+Conventions (README, "Conventions"): world ENU, body FLU,
 R_q = Rz(yaw) Ry(pitch) Rx(roll); body rates omega^q = Q phi_dot (eq. 3).
 
 The arm is described in the bending-vector chart u = (ux, uy) = theta (cos phi, sin phi),
@@ -15,7 +15,7 @@ so there is no branch and no division at theta = 0:
     R_s   = expm(skew(v)) R0,  v = sigma (uy, -ux, 0),  R0 = diag(1, -1, -1)
     J_p   = dp/du,  J_o = sigma (I + c1 K + c5 K^2) P,  K = skew(v),  P = [[0,1],[-1,0],[0,0]]
 
-(model.md's c3 and c4 are 2 dc1/dw and 2 dc2/dw). The series are summed to machine
+(the functions often called c3 and c4 are 2 dc1/dw and 2 dc2/dw). The series are summed to machine
 precision for bending angles up to ``MAX_BENDING`` (3 pi).
 """
 from __future__ import annotations

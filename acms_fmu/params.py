@@ -1,7 +1,7 @@
 """Physical parameters of the ACMS as typed, validated dataclasses.
 
-Every default cites its source (see ``../shared/reference/model.md``, "Default
-parameters"). Every value can be overridden from a TOML file::
+Every default cites its source in a comment (the README's "Parameters" table
+lists them). Every value can be overridden from a TOML file::
 
     [uav]
     mass = 3.5
@@ -60,7 +60,7 @@ class UAVParams:
 
     # paper sec. 6: octarotor 3.2 kg [45] carrying three 91 g Dynamixel MX-28 servos
     mass: float = 3.2 + 3 * 0.091  # kg
-    # RotorS neo11 (3.42 kg hexarotor), checked from first principles (model.md)
+    # RotorS neo11 (3.42 kg hexarotor), checked from first principles
     inertia: tuple[float, float, float] = (0.06, 0.065, 0.13)  # kg m^2, body principal axes
     # landing gear: four feet at this depth below the centre of mass, on the diagonals at
     # gear_radius from the z axis; 0.6 m clears the 0.5 m arm hanging straight
@@ -71,7 +71,7 @@ class UAVParams:
         _positive("uav", self, "mass", "gear_height", "gear_radius")
         i = self.inertia
         ok = len(i) == 3 and all(_finite(v) and v > 0 for v in i)
-        # no triangle-inequality rule: model.md's default (0.06, 0.065, 0.13) is a flat
+        # no triangle-inequality rule: the default (0.06, 0.065, 0.13) is a flat
         # RotorS estimate that exceeds it by 4 %
         _check("uav", "inertia", i, ok, "three finite numbers > 0 (Ixx, Iyy, Izz)")
 
@@ -81,10 +81,10 @@ class RotorParams:
     """Tilted-rotor layout of eq. 30 (rotor i at angle i*2pi/n, rotor n on +X_q)."""
 
     count: int = 8  # paper sec. 6: octarotor
-    radius: float = 0.35  # m, d: propeller clearance for 10" props on 8 arms (model.md)
+    radius: float = 0.35  # m, d: propeller clearance for 10" props on 8 arms
     cant_deg: float = 25.0  # deg, paper sec. 6
-    torque_ratio: float = 0.016  # m, k: RotorS moment constant for 10" props (model.md)
-    max_thrust: float = 15.0  # N per rotor: typical 10" prop, about 2x hover thrust (model.md)
+    torque_ratio: float = 0.016  # m, k: RotorS moment constant for 10" props
+    max_thrust: float = 15.0  # N per rotor: typical 10" prop, about 2x hover thrust
     # Gamma_i of eq. 30; empty means the paper's pattern (+1 even, -1 odd rotor number)
     spin_signs: tuple[int, ...] = ()
 
@@ -121,11 +121,10 @@ class ArmParams:
     # multiplies the Euler-Bernoulli energy E I theta^2 / (2 l); 4 reproduces eq. 22
     elastic_factor: float = 1.0
     base_offset: float = 0.0  # m, arm base below the UAV centre of mass along -Z_q
-    quadrature_nodes: int = 8  # Gauss-Legendre nodes for the backbone integrals (model.md)
+    quadrature_nodes: int = 8  # Gauss-Legendre nodes for the backbone integrals (B to about 1e-11 up to theta = pi)
     # rad, the bending angle theta the plant refuses to pass: at theta = pi the constant-
     # curvature arm's tip comes up level with its base, 2 l / pi = 0.32 m out, where the
-    # rotors' 10" propellers sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m,
-    # model.md). The backbone's bending stress there, E r_b theta / l = 0.88 GPa, is still
+    # rotors' 10" propellers sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m). The backbone's bending stress there, E r_b theta / l = 0.88 GPa, is still
     # below spring steel's yield (above 1 GPa), so the elastic model holds up to the limit.
     max_bending: float = math.pi
 
@@ -191,7 +190,7 @@ class TendonParams:
 class EnvironmentParams:
     """Surroundings."""
 
-    gravity: float = 9.80665  # m/s^2, standard gravity (model.md: gravity is -g e3)
+    gravity: float = 9.80665  # m/s^2, standard gravity (world ENU: gravity is -g e3)
     # ground plane z = ground_height under the landing-gear feet (off: the paper's free flight)
     ground: bool = False
     ground_height: float = 0.0  # m

@@ -1,4 +1,4 @@
-"""Reference trajectories in the generalized coordinates (paper sec. 6, model.md).
+"""Reference trajectories in the generalized coordinates (paper sec. 6).
 
 Each trajectory returns (xi_d, xi_d_dot, xi_d_ddot), all analytic. Arm references are
 given as the paper's (q1, q2) and converted to the (ux, uy) chart with their derivatives.

@@ -17,11 +17,11 @@ def test_series_match_closed_forms(x):
     assert c1 == pytest.approx((1 - math.cos(x)) / x**2, rel=1e-10, abs=1e-15)
     assert c2 == pytest.approx(math.sin(x) / x, rel=1e-10, abs=1e-14)
     assert c5 == pytest.approx((x - math.sin(x)) / x**3, rel=1e-10, abs=1e-15)
-    # model.md's c3 and c4 are 2 dc1/dw and 2 dc2/dw
+    # the c3 and c4 of the literature are 2 dc1/dw and 2 dc2/dw
     if x >= 0.1:
         c3 = (x * math.sin(x) - 2 * (1 - math.cos(x))) / x**4
         c4 = (x * math.cos(x) - math.sin(x)) / x**3
-    else:  # the closed forms cancel catastrophically here: model.md's Taylor series
+    else:  # the closed forms cancel catastrophically here: Taylor series
         c3 = -1 / 12 + x**2 / 180 - x**4 / 6720
         c4 = -1 / 3 + x**2 / 30 - x**4 / 840
     assert 2 * c1p == pytest.approx(c3, rel=1e-6, abs=1e-12)

@@ -1,6 +1,6 @@
-"""The checks a correct model passes (model.md, "What a correct implementation satisfies").
+"""The checks a correct model passes (the README's "Verification" table).
 
-Numbers in comments are the check numbers of model.md.
+Numbers in comments are the check numbers of that table.
 """
 import math
 
