@@ -230,10 +230,9 @@ def start(entry_file: str, model: str, digest: str) -> tuple[str, str]:
     ``fmi2Instantiate`` return NULL and logs the message.
     """
     resources = os.path.dirname(os.path.realpath(entry_file))
-    defuse = defuse_exit_crash  # every binary of this digest (plant, controller, ...) needs it
     state = _state()
     if digest in state:
-        defuse(model)
+        defuse_exit_crash(model)  # every binary of this digest (plant, controller, ...) needs it
         return state[digest]
     notes = []
     if embedded_by_fmu():
@@ -247,7 +246,7 @@ def start(entry_file: str, model: str, digest: str) -> tuple[str, str]:
 
     resources = Path(resources)
     check_packages(model, notes[0])
-    if defuse(model):
+    if defuse_exit_crash(model):
         notes.append("exit handler registered")
     host = sys.modules.get("acms_fmu")
     host_dir = Path(host.__file__).parent if host is not None and getattr(host, "__file__", None) else None
