@@ -9,7 +9,7 @@ import socket
 import sys
 from pathlib import Path
 
-from .params import ACMSParams, ParameterError
+from .model.params import ACMSParams, ParameterError
 
 EXAMPLES = """\
 examples:
@@ -38,8 +38,8 @@ def _load_params(path: str | None) -> ACMSParams:
 
 
 def _cmd_demo(args) -> int:
-    from .demo import run_open_loop
-    from .dynamics import ACMSModel
+    from .sim.demo import run_open_loop
+    from .model.dynamics import ACMSModel
 
     model = ACMSModel(_load_params(args.params))
     out = Path(args.out)
@@ -87,8 +87,8 @@ def _run_title(name: str, out: Path, sets: list[str], params: str | None) -> tup
 
 
 def _cmd_simulate(args) -> int:
-    from .scenario import load_scenario
-    from .simulate import simulate
+    from .sim.scenario import load_scenario
+    from .sim.simulate import simulate
 
     sets = list(args.set or [])
     if args.duration is not None:
@@ -114,7 +114,7 @@ def summary_line(m: dict) -> str:
 
 
 def _cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from .sim.reproduce import reproduce
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ParameterError(f"--duration {args.duration!r} is invalid: must be a finite number > 0 (s)")
@@ -132,7 +132,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_build_fmus(args) -> int:
-    from .cosim import build_fmus
+    from .cosim.master import build_fmus
 
     for p in build_fmus(Path(args.out)):
         print(f"  wrote {p}")
@@ -140,7 +140,7 @@ def _cmd_build_fmus(args) -> int:
 
 
 def _cmd_cosim(args) -> int:
-    from .cosim import cosim
+    from .cosim.master import cosim
 
     sets = list(args.set or [])
     fmu_dir = Path(args.fmus)
@@ -197,7 +197,7 @@ def _plant_fmu(path: str) -> Path:
                                     f"or omit --fmu for {PLANT_FMU})")
         print(f"{fmu} missing: building the FMUs", file=sys.stderr)
         _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
-    from .cosim import check_fmu
+    from .cosim.master import check_fmu
     check_fmu(fmu)
     return fmu
 
@@ -220,8 +220,8 @@ def _port_plus_instance(args, listening: bool = False) -> int:
 
 def _bridge_options(args):
     """(mapping, sensors) from --tendon-channels and --home."""
-    from bridge.mapping import ActuatorMapping
-    from .sensors import SensorParams
+    from acms_fmu.bridge.mapping import ActuatorMapping
+    from .bridge.sensors import SensorParams
 
     p = ACMSParams()
     channels = tuple(int(c) for c in args.tendon_channels.split(","))
@@ -254,9 +254,9 @@ def _serve_until_interrupted(serve, close, summary) -> None:
 def _cmd_bridge_px4(args) -> int:
     import logging
 
-    from bridge.px4 import PX4Bridge
+    from acms_fmu.bridge.px4 import PX4Bridge
 
-    from .sensors import SensorNoise
+    from .bridge.sensors import SensorNoise
 
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     port = _port_plus_instance(args, listening=True)
@@ -267,7 +267,7 @@ def _cmd_bridge_px4(args) -> int:
     fmu = _plant_fmu(args.fmu)
     initial = None
     if args.scenario_start:
-        from .scenario import load_scenario
+        from .sim.scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
                   reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
@@ -311,7 +311,7 @@ def _check_port_free(args, port: int) -> None:
 def _cmd_bridge_gcs(args) -> int:
     import logging
 
-    from bridge.gcs import GCSLink
+    from acms_fmu.bridge.gcs import GCSLink
 
     mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
@@ -332,7 +332,7 @@ def _cmd_bridge_gcs(args) -> int:
 
 
 def _cmd_bridge_airframe(args) -> int:
-    from bridge.airframe import px4_airframe
+    from acms_fmu.bridge.airframe import px4_airframe
 
     text = px4_airframe(_load_params(args.params))
     if args.out:
@@ -344,9 +344,9 @@ def _cmd_bridge_airframe(args) -> int:
 
 
 def _cmd_autopilot(args) -> int:
-    from bridge.autopilot import MAVLinkAutopilot
-    from .report import write_outputs
-    from .scenario import load_scenario
+    from acms_fmu.bridge.autopilot import MAVLinkAutopilot
+    from .sim.report import write_outputs
+    from .sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, list(args.set or []))
     port = _port_plus_instance(args)
@@ -368,14 +368,14 @@ def _cmd_autopilot(args) -> int:
 
 
 def _cmd_fmu_env(args) -> int:
-    from .fmu_env import describe
+    from .fmu.env import describe
 
     print(describe(shell=args.shell))
     return 0
 
 
 def _cmd_scenario(args) -> int:
-    from .scenario import load_scenario
+    from .sim.scenario import load_scenario
 
     sys.stdout.write(load_scenario(args.scenario, list(args.set or []), args.params).to_toml())
     return 0
@@ -544,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shell", action="store_true", help="as export lines for a POSIX shell")
     p.set_defaults(func=_cmd_fmu_env)
 
-    from .scenario import keys_text
+    from .sim.scenario import keys_text
     p = sub.add_parser("scenario", help="print a scenario as it would run (every key, after --set); the file format",
                        description="Print a scenario with every setting resolved (defaults filled in, --set and "
                                    "--params applied), as TOML that acms simulate accepts.",
@@ -572,7 +572,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run a command; a user error is one line on stderr (no traceback) and a non-zero status."""
     import zipfile
 
-    from .output import Terminated, terminate_as_interrupt
+    from .sim.output import Terminated, terminate_as_interrupt
 
     import signal
 
@@ -593,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
         return 1
     except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call)
-        from .cosim import CosimError
+        from .cosim.master import CosimError
         if not isinstance(exc, CosimError):
             raise
         print(f"acms: {_one_line(exc)}", file=sys.stderr)

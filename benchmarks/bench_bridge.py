@@ -21,7 +21,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bridge.px4 import PX4Bridge, hover_control  # noqa: E402
+from acms_fmu.bridge.px4 import PX4Bridge, hover_control  # noqa: E402
 
 
 def main(argv=None) -> int:

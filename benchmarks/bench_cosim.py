@@ -71,7 +71,7 @@ def step_breakdown(system, step: float, steps: int, skip: int = 300) -> list[tup
     first ``skip`` (the helix's saturated start). A transfer's get includes what the
     source computes on demand (the controller's command)."""
     import numpy as np
-    from acms_fmu.cosim import Master
+    from acms_fmu.cosim.master import Master
 
     clock = time.perf_counter
     with Master(system, step) as m:
@@ -100,9 +100,9 @@ def saturated_allocation_us(count: int = 2000) -> tuple[float, float]:
     """Median and maximum time (us) of one compiled thrust allocation on random wrenches
     the rotors cannot deliver (the bounded least-squares path)."""
     import numpy as np
-    from acms_fmu._kernels import allocate_thrusts
-    from acms_fmu.allocation import RotorAllocator
-    from acms_fmu.params import ACMSParams
+    from acms_fmu.model.kernels import allocate_thrusts
+    from acms_fmu.control.allocation import RotorAllocator
+    from acms_fmu.model.params import ACMSParams
 
     r = RotorAllocator(ACMSParams())
     rng = np.random.default_rng(0)
@@ -131,9 +131,9 @@ def main(argv=None) -> int:
         print(f"FMUs missing in {fmus}: run make fmus")
         return 1
 
-    from acms_fmu.cosim import run_cosim, scenario_system
-    from acms_fmu.scenario import load_scenario
-    from acms_fmu.simulate import run_closed_loop
+    from acms_fmu.cosim.master import run_cosim, scenario_system
+    from acms_fmu.sim.scenario import load_scenario
+    from acms_fmu.sim.simulate import run_closed_loop
 
     scenario = load_scenario("helix", [f"duration={args.duration}"])
     system = scenario_system(scenario, fmus)

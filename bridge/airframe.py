@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from acms_fmu.actuation import allocation_matrix, rotor_positions
-from acms_fmu.frames import flu_to_frd
-from acms_fmu.params import ACMSParams
+from acms_fmu.model.actuation import allocation_matrix, rotor_positions
+from acms_fmu.bridge.frames import flu_to_frd
+from acms_fmu.model.params import ACMSParams
 
 from .mapping import ActuatorMapping
 

@@ -15,10 +15,10 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.control import AdaptiveSlidingModeController
-from acms_fmu.output import Progress
-from acms_fmu.report import Recorder, compute_metrics
-from acms_fmu.scenario import Scenario
+from acms_fmu.control.asmc import AdaptiveSlidingModeController
+from acms_fmu.sim.output import Progress
+from acms_fmu.sim.report import Recorder, compute_metrics
+from acms_fmu.sim.scenario import Scenario
 
 from .mapping import ARMED, ActuatorMapping
 

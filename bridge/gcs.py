@@ -46,9 +46,9 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.frames import enu_to_ned, euler_enu_flu_to_ned_frd, flu_to_frd, quat_enu_flu_to_ned_frd
-from acms_fmu.params import ACMSParams
-from acms_fmu.sensors import RateGate, SensorParams, SensorSuite
+from acms_fmu.bridge.frames import enu_to_ned, euler_enu_flu_to_ned_frd, flu_to_frd, quat_enu_flu_to_ned_frd
+from acms_fmu.model.params import ACMSParams
+from acms_fmu.bridge.sensors import RateGate, SensorParams, SensorSuite
 
 from .mapping import ARMED, ActuatorMapping
 from .plant_host import FMUPlant, bridge_plant_parameters

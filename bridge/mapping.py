@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from acms_fmu.params import RotorParams, TendonParams
+from acms_fmu.model.params import RotorParams, TendonParams
 
 ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls

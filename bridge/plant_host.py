@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from acms_fmu.cosim import CosimError, Master
-from acms_fmu.ssp import System
+from acms_fmu.cosim.master import CosimError, Master
+from acms_fmu.cosim.ssp import System
 
 log = logging.getLogger("acms.bridge.plant")
 

@@ -42,9 +42,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.frames import enu_to_ned, flu_to_frd, geodetic_from_enu, quat_enu_flu_to_ned_frd
-from acms_fmu.params import ACMSParams
-from acms_fmu.sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
+from acms_fmu.bridge.frames import enu_to_ned, flu_to_frd, geodetic_from_enu, quat_enu_flu_to_ned_frd
+from acms_fmu.model.params import ACMSParams
+from acms_fmu.bridge.sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
 
 from .mapping import ActuatorMapping
 from .plant_host import FMUPlant, bridge_plant_parameters

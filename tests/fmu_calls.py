@@ -22,7 +22,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2FMUstate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acms_fmu.cosim import Master  # noqa: E402 - the master's logger callbacks
+from acms_fmu.cosim.master import Master  # noqa: E402 - the master's logger callbacks
 
 
 class Instance:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from acms_fmu.params import ACMSParams
+from acms_fmu.model.params import ACMSParams
 
 R0 = np.diag([1.0, -1.0, -1.0])
 

@@ -6,7 +6,7 @@ from hypothesis import given, strategies as st
 import reference as ref
 from conftest import states
 from acms_fmu import ACMSParams, Actuation, IntegratorSettings, Plant
-from acms_fmu.actuation import tip_jacobian
+from acms_fmu.model.actuation import tip_jacobian
 
 
 def tip_world(params, xi):

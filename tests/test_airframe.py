@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSParams
-from acms_fmu.actuation import allocation_matrix
-from acms_fmu.frames import flu_to_frd
-from bridge.airframe import AIRFRAME_ID, AIRFRAME_NAME, effectiveness as airframe_effectiveness, px4_airframe
-from bridge.mapping import ActuatorMapping
+from acms_fmu.model.actuation import allocation_matrix
+from acms_fmu.bridge.frames import flu_to_frd
+from acms_fmu.bridge.airframe import AIRFRAME_ID, AIRFRAME_NAME, effectiveness as airframe_effectiveness, px4_airframe
+from acms_fmu.bridge.mapping import ActuatorMapping
 from px4_standin import (CA_AIRFRAME_MULTIROTOR, FUNCTION_ACTUATOR_SET1, FUNCTION_MOTOR1, MAV_TYPE_OCTOROTOR,
                          MPC_THR_HOVER_RANGE, PX4_SITL_PARAMETERS, allocation, effectiveness, parse_airframe,
                          px4_controls)

@@ -4,10 +4,10 @@ import threading
 
 import pytest
 
-from acms_fmu.cosim import run_cosim, scenario_system
-from acms_fmu.scenario import load_scenario
-from bridge.autopilot import MAVLinkAutopilot
-from bridge.px4 import PX4Bridge
+from acms_fmu.cosim.master import run_cosim, scenario_system
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.bridge.autopilot import MAVLinkAutopilot
+from acms_fmu.bridge.px4 import PX4Bridge
 
 # the state crosses MAVLink as float32 (DEBUG_VECT): at 8 m that resolves 0.5 um, so errors
 # of a few hundredths of a micrometre (the co-simulation's z) are compared above this floor

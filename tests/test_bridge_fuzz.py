@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.frames import enu_to_ned, geodetic_from_enu, quat_enu_flu_to_ned_frd
-from acms_fmu.params import ACMSParams
-from acms_fmu.sensors import SensorParams
-from bridge.gcs import GCSLink
-from bridge.wire import INTEGER_RANGES
+from acms_fmu.bridge.frames import enu_to_ned, geodetic_from_enu, quat_enu_flu_to_ned_frd
+from acms_fmu.model.params import ACMSParams
+from acms_fmu.bridge.sensors import SensorParams
+from acms_fmu.bridge.gcs import GCSLink
+from acms_fmu.bridge.wire import INTEGER_RANGES
 from px4_standin import N_SIM_OUTPUTS, PX4StandIn
 from test_bridge_gcs import Peer, Running as RunningLink
 from test_bridge_px4 import AIRFRAME, STEP_US, Running

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.frames import euler_enu_flu_to_ned_frd
-from acms_fmu.sensors import SensorParams
-from bridge.gcs import STREAM_RATES_HZ, GCSLink
+from acms_fmu.bridge.frames import euler_enu_flu_to_ned_frd
+from acms_fmu.bridge.sensors import SensorParams
+from acms_fmu.bridge.gcs import STREAM_RATES_HZ, GCSLink
 
 
 def free_udp_port():

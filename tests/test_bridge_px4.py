@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.frames import quat_ned_frd_to_enu_flu
-from acms_fmu.geomagnetic import earth_field
-from acms_fmu.sensors import SensorNoise, SensorParams, isa, quat_to_matrix
-from bridge.airframe import px4_airframe
-from bridge.px4 import COG_UNKNOWN, PX4Bridge
+from acms_fmu.bridge.frames import quat_ned_frd_to_enu_flu
+from acms_fmu.bridge.geomagnetic import earth_field
+from acms_fmu.bridge.sensors import SensorNoise, SensorParams, isa, quat_to_matrix
+from acms_fmu.bridge.airframe import px4_airframe
+from acms_fmu.bridge.px4 import COG_UNKNOWN, PX4Bridge
 from px4_standin import (ACCEL_FIFO_SCALE, GYRO_FIFO_SCALE, MAG_EQUAL_COUNT, N_SIM_OUTPUTS, DataValidator,
                          PX4StandIn, fifo, parse_airframe, px4_wmm)
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from bridge.gcs import GCSLink
-from bridge.wire import FLOAT32_MAX, INTEGER_RANGES, parse_datagram, saturate
+from acms_fmu.bridge.gcs import GCSLink
+from acms_fmu.bridge.wire import FLOAT32_MAX, INTEGER_RANGES, parse_datagram, saturate
 from px4_standin import N_SIM_OUTPUTS, PX4StandIn
 from test_bridge_gcs import Peer, Running as RunningLink
 from test_bridge_px4 import AIRFRAME, STEP_US, Running

@@ -5,7 +5,7 @@ import sys
 import numpy as np
 
 from acms_fmu.cli import main
-from acms_fmu.output import read_csv
+from acms_fmu.sim.output import read_csv
 
 
 def test_help_lists_commands_with_examples(capsys):

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from acms_fmu.cli import main
-from acms_fmu.output import read_csv
-from acms_fmu.reproduce import UNCERTAIN
-from acms_fmu.scenario import load_scenario
-from acms_fmu.simulate import run_closed_loop
+from acms_fmu.sim.output import read_csv
+from acms_fmu.sim.reproduce import UNCERTAIN
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop
 
 SHORT = ["duration=12"]  # 5 s transient + 7 s measured
 
@@ -111,8 +111,8 @@ def test_bad_settings_are_refused_by_name(capsys):
 def test_model_terms_of_eq39_equal_the_model_matrices(seed):
     # model_force computes B xr_ddot + C xr_dot + G + D xr_dot without forming B or C;
     # compare with the model's own mass_matrix, coriolis_matrix, gravity_vector, damping
-    from acms_fmu._kernels import model_force
-    from acms_fmu.dynamics import ACMSModel
+    from acms_fmu.model.kernels import model_force
+    from acms_fmu.model.dynamics import ACMSModel
     model = ACMSModel()
     rng = np.random.default_rng(seed)
     xi = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3), rng.uniform(-2, 2, 2)])
@@ -126,7 +126,7 @@ def test_model_terms_of_eq39_equal_the_model_matrices(seed):
 
 
 def test_warm_up_leaves_the_adaptation_estimate_alone():
-    from acms_fmu.control import AdaptiveSlidingModeController
+    from acms_fmu.control.asmc import AdaptiveSlidingModeController
     ctrl = AdaptiveSlidingModeController()
     ctrl.delta = np.linspace(-0.05, 0.05, 8)
     before = ctrl.delta.copy()

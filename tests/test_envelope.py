@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, IntegratorSettings, Plant
-from acms_fmu.integrators import IntegrationError
-from acms_fmu.params import ParameterError
+from acms_fmu.model.integrators import IntegrationError
+from acms_fmu.model.params import ParameterError
 
 P = ACMSParams()
 HOVER = P.total_mass * P.environment.gravity / (P.rotors.count * math.cos(math.radians(P.rotors.cant_deg)))

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, IntegratorSettings, Plant
-from acms_fmu.cosim import Master, build_fmus, run_cosim, scenario_system
-from acms_fmu.scenario import load_scenario
-from acms_fmu.simulate import run_closed_loop, state_history
-from acms_fmu.ssp import read_ssp
+from acms_fmu.cosim.master import Master, build_fmus, run_cosim, scenario_system
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop, state_history
+from acms_fmu.cosim.ssp import read_ssp
 
 NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,7 +153,7 @@ def test_other_importers_run_the_ssp_like_the_fmpy_master(fmus, tmp_path, import
         pytest.skip("ecospy needs the Debian package libtbb12")
     steps = 200
     out = tmp_path / "states.npy"
-    r = subprocess.run([sys.executable, "-m", "acms_fmu.importers", importer, str(fmus / "ACMS.ssp"),
+    r = subprocess.run([sys.executable, str(Path(__file__).parent / "importers.py"), importer, str(fmus / "ACMS.ssp"),
                         "--steps", str(steps), "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     other = np.load(out)
@@ -342,11 +342,11 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
         bundled = sorted(n.split(f"resources/{package}/", 1)[1] for n in z.namelist()
                          if n.startswith(f"resources/{package}/"))
     assert bundled == sorted(bootstrap.RUNTIME_FILES)
-    assert not {"cli.py", "cosim.py", "report.py", "fmu/build.py", "ssp.py"} & set(bundled)
+    assert not {"cli.py", "cosim/master.py", "sim/report.py", "fmu/build.py", "cosim/ssp.py"} & set(bundled)
     copy = tmp_path / "acms_fmu"
     shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "cli.py").write_text("# not part of the runtime\n")
     assert bootstrap.runtime_hash(copy) == digest
-    with open(copy / "params.py", "a") as f:
+    with open(copy / "model" / "params.py", "a") as f:
         f.write("# part of the runtime\n")
     assert bootstrap.runtime_hash(copy) != digest

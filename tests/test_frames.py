@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given, strategies as st
 from scipy.spatial.transform import Rotation
 
-from acms_fmu.frames import (M_FRD_FLU, M_NED_ENU, enu_to_ned, euler_enu_flu_to_ned_frd, flu_to_frd,
+from acms_fmu.bridge.frames import (M_FRD_FLU, M_NED_ENU, enu_to_ned, euler_enu_flu_to_ned_frd, flu_to_frd,
                              geodetic_from_enu, ned_to_enu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu)
 
 angles = st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi))

@@ -28,7 +28,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator import mavgen
 
-from bridge.gcs import GCSLink
+from acms_fmu.bridge.gcs import GCSLink
 from test_bridge_gcs import AVAILABLE_MODES, Peer, Running
 
 COMMAND_ACK_TIMEOUT_S = 3.0  # Vehicle.h _mavCommandAckTimeoutMSecs
@@ -217,7 +217,7 @@ def test_qgroundcontrol_connect_sequence(fmus, protocol_version_dialect):
 
 def test_protocol_version_encoder_matches_the_mavlink_definition(protocol_version_dialect):
     """The bridge's hand-written PROTOCOL_VERSION frame decodes with mavgen's dialect."""
-    from bridge.gcs import ProtocolVersionMessage
+    from acms_fmu.bridge.gcs import ProtocolVersionMessage
     generated = protocol_version_dialect.MAVLink_protocol_version_message
     assert ProtocolVersionMessage.crc_extra == generated.crc_extra
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, Plant
-from acms_fmu._kernels import plant_outputs
-from acms_fmu.sensors import SensorSuite
+from acms_fmu.model.kernels import plant_outputs
+from acms_fmu.bridge.sensors import SensorSuite
 
 GROUNDED = ACMSParams().replace(**{"environment.ground": True})
 

@@ -9,7 +9,7 @@ import pytest
 
 from acms_fmu import ACMSParams, ParameterError
 from acms_fmu.cli import main
-from acms_fmu.scenario import KEYS, build_scenario, load_scenario
+from acms_fmu.sim.scenario import KEYS, build_scenario, load_scenario
 
 
 def _one_line_error(capsys, argv, code=None, *needles):
@@ -223,7 +223,7 @@ def test_cosim_params_file(tmp_path, fmus, capsys):
                  str(_params_file(tmp_path)), "--out", str(out), "--quiet"]) == 0
     assert _resolved(out)["plant"]["arm"]["length"] == 0.6
     # the FMUs ran with it: the tip, bent 10 degrees, hangs about 0.6 m below the UAV (0.5 m by default)
-    from acms_fmu.output import read_csv
+    from acms_fmu.sim.output import read_csv
     tab = read_csv(out / "timeseries.csv")
     assert 0.58 < tab["z"][0] - tab["tip_z"][0] < 0.6
 

@@ -6,7 +6,7 @@ from hypothesis import given, strategies as st
 
 import reference as ref
 from conftest import BENDING
-from acms_fmu.kinematics import (MAX_BENDING, angles_from_bending, arm_section, bending_from_angles,
+from acms_fmu.model.kinematics import (MAX_BENDING, angles_from_bending, arm_section, bending_from_angles,
                                  curvature_functions, euler_rate_matrix, rotation_matrix, section_rotation,
                                  world_rate_matrix)
 

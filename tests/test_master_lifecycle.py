@@ -26,7 +26,7 @@ def run_python(code: str, timeout: float = 300) -> subprocess.CompletedProcess:
 
 def test_close_twice_and_after_a_step_does_not_crash(fmus):
     r = run_python(f"""
-        from bridge.plant_host import FMUPlant
+        from acms_fmu.bridge.plant_host import FMUPlant
         p = FMUPlant({str(fmus / "ACMSPlant.fmu")!r}, 0.004)
         p.step([1.0] * 8, [0.0] * 3)
         p.close()
@@ -42,8 +42,8 @@ def test_failed_construction_frees_its_instances_and_extraction(fmus, tmp_path):
     r = run_python(f"""
         import tempfile
         tempfile.tempdir = {str(tmp_path)!r}
-        from acms_fmu.cosim import Master
-        from acms_fmu.ssp import System
+        from acms_fmu.cosim.master import Master
+        from acms_fmu.cosim.ssp import System
         system = System({{"plant": {str(fmus / "ACMSPlant.fmu")!r}}}, [], {{"plant": {{"no.such": 1.0}}}},
                         0.0, 1.0, "t")
         try:
@@ -59,7 +59,7 @@ def test_failed_construction_frees_its_instances_and_extraction(fmus, tmp_path):
 
 def test_memory_is_flat_over_a_thousand_resets(fmus):
     r = run_python(f"""
-        from bridge.plant_host import FMUPlant
+        from acms_fmu.bridge.plant_host import FMUPlant
 
         def rss_kb():
             with open("/proc/self/status") as f:
@@ -86,8 +86,8 @@ def test_reset_reuses_the_extraction(fmus, tmp_path, calls):
     r = run_python(f"""
         import tempfile
         tempfile.tempdir = {str(tmp_path)!r}
-        from acms_fmu.cosim import Master
-        from acms_fmu.ssp import System
+        from acms_fmu.cosim.master import Master
+        from acms_fmu.cosim.ssp import System
         m = Master(System({{"plant": {str(fmus / "ACMSPlant.fmu")!r}}}, [], {{}}, 0.0, 1.0, "t"), 0.01)
         extracted = sorted(p.name for p in __import__("pathlib").Path(tempfile.tempdir).iterdir())
         try:

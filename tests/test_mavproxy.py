@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from bridge.gcs import STREAM_RATES_HZ
+from acms_fmu.bridge.gcs import STREAM_RATES_HZ
 from test_bridge_gcs import free_udp_port
 
 MAVPROXY = Path(__file__).resolve().parents[1] / ".venv-mavproxy" / "bin" / "mavproxy.py"

@@ -10,10 +10,10 @@ from PIL import Image
 
 from acms_fmu import ACMSParams
 from acms_fmu.cli import main
-from acms_fmu.output import compiling_notice, package_version
-from acms_fmu.report import figures
-from acms_fmu.scenario import load_scenario
-from acms_fmu.simulate import run_closed_loop
+from acms_fmu.sim.output import compiling_notice, package_version
+from acms_fmu.sim.report import figures
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop
 
 SETS = ["--set", "uncertainty.uav_mass_scale=1.2", "--set", "controller.adaptation=false", "--set",
         "plant.arm.length=0.55"]
@@ -114,7 +114,7 @@ def test_cold_start_says_it_compiles(tmp_path, monkeypatch):
     assert calls == [1] and "compiling the model's kernels (first run only" in err.getvalue()
     assert err.getvalue().rstrip().endswith(" s")
     (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "_kernels.rk4_advance-1.py311.nbi").write_bytes(b"")  # what numba leaves
+    (tmp_path / "sub" / "kernels.rk4_advance-1.py311.nbi").write_bytes(b"")  # what numba leaves
     err = io.StringIO()
     compiling_notice(lambda: calls.append(2), stream=err)
     assert calls == [1, 2] and err.getvalue() == ""  # once: a warm cache says nothing

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, ParameterError
-from acms_fmu.params import ArmParams, RotorParams, TendonParams, UAVParams
+from acms_fmu.model.params import ArmParams, RotorParams, TendonParams, UAVParams
 
 
 def test_defaults_are_model_md():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from acms_fmu import IntegratorSettings, ParameterError, Plant
-from acms_fmu.integrators import IntegrationError
+from acms_fmu.model.integrators import IntegrationError
 
 
 def test_rk4_and_dopri5_agree(model):

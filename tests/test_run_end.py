@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from acms_fmu.cli import main
-from acms_fmu.output import Rows, read_csv
-from acms_fmu.report import Recorder
+from acms_fmu.sim.output import Rows, read_csv
+from acms_fmu.sim.report import Recorder
 
 ACMS = [sys.executable, "-m", "acms_fmu.cli"]
 FIGURES = ("path3d.png", "states.png", "errors.png", "thrusts.png", "tensions.png")
@@ -116,7 +116,7 @@ def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
 
 
 def test_reproduce_summary_names_a_diverged_run():
-    from acms_fmu.reproduce import summary_table
+    from acms_fmu.sim.reproduce import summary_table
     table = summary_table({"helix-nominal": {"status": "diverged", "time_reached_s": 1.5, "reason": "boom"}})
     assert "Not completed: helix-nominal diverged at t = 1.5 s (boom)" in table
 

@@ -5,10 +5,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from acms_fmu import ACMSModel, Plant
-from acms_fmu._kernels import plant_outputs
-from acms_fmu.params import ParameterError
-from acms_fmu.geomagnetic import earth_field
-from acms_fmu.sensors import NO_NOISE, RateGate, SensorNoise, SensorParams, SensorSuite, isa, pressure_altitude
+from acms_fmu.model.kernels import plant_outputs
+from acms_fmu.model.params import ParameterError
+from acms_fmu.bridge.geomagnetic import earth_field
+from acms_fmu.bridge.sensors import NO_NOISE, RateGate, SensorNoise, SensorParams, SensorSuite, isa, pressure_altitude
 
 
 def outputs(plant):

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import reference as ref
-from acms_fmu.report import arm_angles
-from acms_fmu.trajectories import Helix, Hover, Infinity, make_trajectory
-from acms_fmu.params import ParameterError
+from acms_fmu.sim.report import arm_angles
+from acms_fmu.control.trajectories import Helix, Hover, Infinity, make_trajectory
+from acms_fmu.model.params import ParameterError
 
 
 @pytest.mark.parametrize("traj", [Hover((1, 2, 3), 0.4, -1.0), Helix(), Infinity(), Infinity(q1=0.0)])

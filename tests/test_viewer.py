@@ -10,10 +10,10 @@ from matplotlib.image import imread
 
 from acms_fmu import ACMSModel
 from acms_fmu.cli import main
-from acms_fmu.kinematics import arm_section, rotation_matrix
-from acms_fmu.output import read_csv
-from acms_fmu.scenario import load_scenario
-from acms_fmu.simulate import simulate
+from acms_fmu.model.kinematics import arm_section, rotation_matrix
+from acms_fmu.sim.output import read_csv
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import simulate
 from acms_fmu.viewer import DISPLAY_RATE_HZ, REPLAY_NAME, arm_geometry, frame_rows, replay_html, write_replay
 from acms_fmu.viewer.browser import find_chromium, screenshot, viewer_state
 

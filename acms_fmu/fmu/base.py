@@ -381,10 +381,10 @@ class VectorSlave(Fmi2Slave):
         """Run ``warm_up`` (which loads compiled code) and log how long it took: on the
         first use of these sources on a machine numba compiles the kernels (seconds),
         afterwards it loads them from its cache (``__pycache__`` of the staged bundle)."""
-        from .. import _kernels
+        from ..model import kernels
 
-        cache = Path(_kernels.__file__).parent / "__pycache__"
-        cold = not any(cache.glob("_kernels.*.nbi"))
+        cache = Path(kernels.__file__).parent / "__pycache__"
+        cold = not any(cache.glob("kernels.*.nbi"))
         if cold:
             self.log(f"{self.instance_name}: compiling {what} for this machine (once per source version; "
                      f"cached in {cache})", Fmi2Status.ok)

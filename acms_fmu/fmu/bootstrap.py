@@ -35,8 +35,10 @@ UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are
 # The package files an FMU bundles: the model, actuation, control, trajectories and the
 # slaves. The CLI, master, reporting and build code stay out (they need matplotlib, fmpy).
 RUNTIME_FILES = (
-    "__init__.py", "_kernels.py", "params.py", "kinematics.py", "dynamics.py", "actuation.py",
-    "integrators.py", "plant.py", "allocation.py", "control.py", "trajectories.py",
+    "__init__.py",
+    "model/__init__.py", "model/kernels.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
+    "model/actuation.py", "model/integrators.py", "model/plant.py",
+    "control/__init__.py", "control/allocation.py", "control/asmc.py", "control/trajectories.py",
     "fmu/__init__.py", "fmu/base.py", "fmu/parameters.py", "fmu/plant.py", "fmu/controller.py",
     "fmu/reference.py", "fmu/bootstrap.py",
 )

@@ -13,10 +13,10 @@ import math
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-from .._kernels import all_finite
-from ..control import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX, AdaptiveSlidingModeController, ControllerGains
-from ..params import ACMSParams, ParameterError
-from ..allocation import TENDON_RULES
+from ..model.kernels import all_finite
+from ..control.asmc import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX, AdaptiveSlidingModeController, ControllerGains
+from ..model.params import ACMSParams, ParameterError
+from ..control.allocation import TENDON_RULES
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS

@@ -6,7 +6,7 @@ inputs) and stay as built; everything else is a fixed parameter.
 """
 from __future__ import annotations
 
-from ..params import ACMSParams
+from ..model.params import ACMSParams
 
 UNITS = {
     "uav.mass": "kg", "uav.inertia": "kg.m2",

@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 
-from .._kernels import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
-from ..dynamics import ACMSModel
-from ..integrators import INTEGRATORS, IntegrationError
-from ..params import ACMSParams, ParameterError
-from ..plant import IntegratorSettings, Plant
+from ..model.kernels import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
+from ..model.dynamics import ACMSModel
+from ..model.integrators import INTEGRATORS, IntegrationError
+from ..model.params import ACMSParams, ParameterError
+from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 

@@ -2,9 +2,9 @@
 co-simulation slave; outputs xi_d, xi_d_dot, xi_d_ddot at the slave's current time."""
 from __future__ import annotations
 
-from .._kernels import all_finite
-from ..params import ParameterError
-from ..trajectories import Helix, Hover, Infinity
+from ..model.kernels import all_finite
+from ..model.params import ParameterError
+from ..control.trajectories import Helix, Hover, Infinity
 from .base import VectorSlave
 from .controller import XI_DDOT_UNITS
 from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..actuation import rotor_axes, rotor_positions
-from ..kinematics import arm_section, section_rotation
-from ..output import read_csv
-from ..params import ACMSParams
+from ..model.actuation import rotor_axes, rotor_positions
+from ..model.kinematics import arm_section, section_rotation
+from ..sim.output import read_csv
+from ..model.params import ACMSParams
 
 __all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "frame_rows", "replay_data", "replay_html",
            "write_replay"]
@@ -133,7 +133,7 @@ def _html_text(s: str) -> str:
 def scenario_params(run_dir: Path) -> ACMSParams:
     """The plant parameters the run used: its scenario.toml (the scenario as run, after
     --set and --params), else the scenario named in its metrics.json, else the defaults."""
-    from ..scenario import load_scenario
+    from ..sim.scenario import load_scenario
 
     resolved = Path(run_dir) / "scenario.toml"
     if resolved.is_file():

@@ -32,10 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import adapt_estimate, asmc_command
+from ..model.kernels import adapt_estimate, asmc_command
 from .allocation import RotorAllocator, TendonAllocator
-from .dynamics import ACMSModel
-from .params import ACMSParams, ParameterError
+from ..model.dynamics import ACMSModel
+from ..model.params import ACMSParams, ParameterError
 
 #: Default closed-loop bandwidths (rad/s) per generalized coordinate.
 DEFAULT_BANDWIDTH = (4.0, 4.0, 4.0, 12.0, 12.0, 12.0, 6.0, 6.0)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels import INPUT_SIZE, all_finite
+from .kernels import INPUT_SIZE, all_finite
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance

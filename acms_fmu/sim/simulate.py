@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import AdaptiveSlidingModeController
-from .dynamics import ACMSModel
+from ..control.asmc import AdaptiveSlidingModeController
+from ..model.dynamics import ACMSModel
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
-from .plant import Plant
+from ..model.plant import Plant
 from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 

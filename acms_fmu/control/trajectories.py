@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError
+from ..model.params import ParameterError
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ._kernels import INPUT_SIZE, input_forces
+from .kernels import INPUT_SIZE, input_forces
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, RotorParams, TendonParams
 
@@ -69,7 +69,7 @@ def tip_jacobian(params: ACMSParams, xi) -> np.ndarray:
 class Actuation:
     """Maps actuator commands and external loads to generalized forces.
 
-    The mapping itself is the compiled ``_kernels.input_forces`` (the plant's integrator
+    The mapping itself is the compiled ``kernels.input_forces`` (the plant's integrator
     calls it at every stage, so that body-fixed thrusts turn with the UAV within a
     step); this class packs the held input vector and evaluates it at a state.
     """
@@ -91,7 +91,7 @@ class Actuation:
 
     def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
                      tip_force=None) -> np.ndarray:
-        """Held inputs in the layout of ``_kernels.input_forces``.
+        """Held inputs in the layout of ``kernels.input_forces``.
 
         u: generalized forces (8,); thrusts: rotor thrusts (N, n); tensions: tendon
         tensions (N, 3); force, torque: on the UAV in the world frame (N, N m);

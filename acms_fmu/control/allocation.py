@@ -16,7 +16,7 @@ Rotors. The body wrench w = [F; tau] comes from (u_pos, u_att) by inverting eqs.
   shortfall is reported.
 
 Both are finite active-set methods that end on the Kuhn-Tucker conditions: exact to
-round-off, deterministic, compiled (``_kernels.allocate_thrusts``, a few to tens of
+round-off, deterministic, compiled (``kernels.allocate_thrusts``, a few to tens of
 microseconds). Their pass limits (3n and 4n + 10) are far above what these problems
 take; a limit reached returns the feasible point reached so far.
 
@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actuation import allocation_matrix, tendon_matrix
-from ._kernels import allocate_thrusts, body_wrench, tendon_tensions
-from .params import ACMSParams, ParameterError
+from ..model.actuation import allocation_matrix, tendon_matrix
+from ..model.kernels import allocate_thrusts, body_wrench, tendon_tensions
+from ..model.params import ACMSParams, ParameterError
 
 TENDON_RULES = ("force-sector", "table2")
 

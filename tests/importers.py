@@ -1,7 +1,7 @@
 """Run an SSP with another FMI importer and save the plant's states.
 
-    python -m acms_fmu.importers libcosim fmus/ACMS.ssp --steps 300 --out states.npy
-    python -m acms_fmu.importers ecospy fmus/ACMS.ssp --steps 300 --out states.npy
+    python tests/importers.py libcosim fmus/ACMS.ssp --steps 300 --out states.npy
+    python tests/importers.py ecospy fmus/ACMS.ssp --steps 300 --out states.npy
 
 libcosim (Open Simulation Platform, libcosimpy) and ecos (ecospy, needs the Debian package
 libtbb12) are independent C++ co-simulation engines; the tests use them to show that
@@ -44,7 +44,7 @@ def run_ecospy(ssp: str, steps: int, step: float) -> np.ndarray:
     import zipfile
     from xml.etree import ElementTree as ET
 
-    from .ssp import NS
+    from acms_fmu.cosim.ssp import NS
 
     with zipfile.ZipFile(ssp) as z:  # ecos applies parameter sets by name
         root = ET.fromstring(z.read("SystemStructure.ssd"))

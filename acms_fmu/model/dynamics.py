@@ -6,14 +6,14 @@ Generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] (m, rad); see
     B(xi) xi_ddot + C(xi, xi_dot) xi_dot + G(xi) + D xi_dot = u,
 
 with u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
-the compiled kernels of ``_kernels``; this class holds the parameters and gives the
+the compiled kernels of ``kernels``; this class holds the parameters and gives the
 Pinocchio-style names.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels as K
+from . import kernels as K
 from .kinematics import arm_section, rotation_matrix, section_rotation
 from .params import ACMSParams
 

@@ -155,7 +155,7 @@ class RunEnd:
     """
 
     def __init__(self, bar: "Progress | None" = None, diverge: tuple = ()):
-        from .integrators import IntegrationError
+        from ..model.integrators import IntegrationError
         self.bar = bar
         self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError)
         self.status, self.reason = COMPLETED, ""
@@ -220,12 +220,12 @@ def kernels_cached() -> bool:
     ``__pycache__`` beside the sources, or under ``NUMBA_CACHE_DIR`` when that is set."""
     import os
 
-    from . import _kernels
+    from ..model import kernels
     custom = os.environ.get("NUMBA_CACHE_DIR")
     if custom:
-        return any(Path(custom).rglob("_kernels.*.nbi"))
-    cache = Path(_kernels.__file__).parent / "__pycache__"
-    return any(cache.glob("_kernels.*.nbi"))
+        return any(Path(custom).rglob("kernels.*.nbi"))
+    cache = Path(kernels.__file__).parent / "__pycache__"
+    return any(cache.glob("kernels.*.nbi"))
 
 
 def compiling_notice(warm_up, stream=None) -> None:

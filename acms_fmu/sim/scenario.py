@@ -37,11 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from .allocation import TENDON_RULES
-from .control import ControllerGains
-from .params import ACMSParams, ParameterError, _toml_value
-from .plant import IntegratorSettings
-from .trajectories import make_trajectory
+from ..control.allocation import TENDON_RULES
+from ..control.asmc import ControllerGains
+from ..model.params import ACMSParams, ParameterError, _toml_value
+from ..model.plant import IntegratorSettings
+from ..control.trajectories import make_trajectory
 
 SCENARIOS = ("helix", "infinity")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
@@ -184,7 +184,7 @@ def dumps_nested(data: dict) -> str:
 def scenario_path(name_or_path: str) -> Path:
     """A packaged scenario by name, or a file."""
     if name_or_path in SCENARIOS:
-        return Path(str(resources.files("acms_fmu") / "scenarios" / f"{name_or_path}.toml"))
+        return Path(str(resources.files("acms_fmu.sim") / "scenarios" / f"{name_or_path}.toml"))
     path = Path(name_or_path)
     if not path.is_file():
         raise FileNotFoundError(f"no scenario {name_or_path!r}: give one of {', '.join(SCENARIOS)} or a TOML file")

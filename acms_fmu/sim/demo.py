@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .actuation import Actuation
-from .dynamics import ACMSModel
-from .kinematics import angles_from_bending
+from ..model.actuation import Actuation
+from ..model.dynamics import ACMSModel
+from ..model.kinematics import angles_from_bending
 from .output import (COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_figure, package_version, run_status,
                      save, write_csv, write_json)
-from .params import ParameterError
-from .plant import Plant
+from ..model.params import ParameterError
+from ..model.plant import Plant
 
 COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "q1", "q2",
            "tip_x", "tip_y", "tip_z", "kinetic", "potential")

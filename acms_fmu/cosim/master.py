@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .output import COMPLETED, Progress, RunEnd, run_status
-from .params import ACMSParams, ParameterError
-from .report import Recorder, compute_metrics, write_outputs
-from .scenario import Scenario
+from ..sim.output import COMPLETED, Progress, RunEnd, run_status
+from ..model.params import ACMSParams, ParameterError
+from ..sim.report import Recorder, compute_metrics, write_outputs
+from ..sim.scenario import Scenario
 from .ssp import COMPONENTS, System, closed_loop_connections, read_ssp, write_ssp
 
 ORDERINGS = ("gauss-seidel", "jacobi")
@@ -149,8 +149,8 @@ def check_fmu(path: Path, label: str | None = None) -> None:
 
 def build_fmus(dest: Path) -> list[Path]:
     """The three FMUs and ACMS.ssp (the helix scenario's parameters) in dest."""
-    from .fmu.build import build_all
-    from .scenario import load_scenario
+    from ..fmu.build import build_all
+    from ..sim.scenario import load_scenario
 
     dest = Path(dest)
     paths = build_all(dest)
@@ -372,7 +372,7 @@ class Master:
     def _free(self) -> None:
         """Terminate and free every live instance, each once (a second fmi2FreeInstance of
         one instance is a use after free: a segfault)."""
-        from .fmu.build import forget_import_paths
+        from ..fmu.build import forget_import_paths
 
         if not self._live:
             return
@@ -469,7 +469,7 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
           title: str | None = None, started=None) -> tuple[dict, list[Path]]:
     """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
     interrupted or diverged run writes what it reached (``metrics["status"]``)."""
-    from .scenario import load_scenario
+    from ..sim.scenario import load_scenario
 
     tmp = None
     scenario = None

@@ -15,7 +15,7 @@ import numpy as np
 
 from .frames import enu_to_ned, flu_to_frd, geodetic_from_enu, quat_enu_flu_to_ned_frd
 from .geomagnetic import earth_field
-from .params import ParameterError
+from acms_fmu.model.params import ParameterError
 
 # International Standard Atmosphere, troposphere (ICAO Doc 7488)
 P0 = 101325.0  # Pa at sea level

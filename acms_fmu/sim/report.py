@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .dynamics import COORDINATE_NAMES
-from .kinematics import STRAIGHT
+from ..model.dynamics import COORDINATE_NAMES
+from ..model.kinematics import STRAIGHT
 from .output import Rows, new_figure, save, write_csv, write_json
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy

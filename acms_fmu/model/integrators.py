@@ -1,7 +1,7 @@
 """Time integration of the ACMS state y = [xi, xi_dot] under held inputs.
 
 The inputs ``inp`` are held over a step; their layout is that of
-``_kernels.input_forces`` (generalized forces, body-fixed rotor wrench, world torque,
+``kernels.input_forces`` (generalized forces, body-fixed rotor wrench, world torque,
 tip force), so rotor thrusts turn with the UAV within a step.
 
 Two compiled integrators:
@@ -12,13 +12,13 @@ Two compiled integrators:
   0.01 s) with per-component error control ``atol + rtol |y|``, first-same-as-last, and
   a maximum internal step. It lands exactly on the end of the communication step.
 
-Both are compiled in ``_kernels`` with the model itself: numba's on-disk cache is
+Both are compiled in ``kernels`` with the model itself: numba's on-disk cache is
 invalidated per source file, so compiled code that calls compiled code must live in one
 file or a change to the callee leaves a stale caller.
 """
 from __future__ import annotations
 
-from ._kernels import dopri5_advance, rk4_advance
+from .kernels import dopri5_advance, rk4_advance
 
 __all__ = ["INTEGRATORS", "IntegrationError", "dopri5_advance", "rk4_advance"]
 
