@@ -35,7 +35,7 @@ def installed(tmp_path_factory):
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
         ".git", ".venv*", "out", "fmus", "docs", "tests", "benchmarks", "examples", "build", "*.egg-info",
         "__pycache__", ".pytest_cache", ".hypothesis"))
-    with open(src / "acms_fmu" / "params.py", "a") as f:
+    with open(src / "acms_fmu" / "model" / "params.py", "a") as f:
         f.write(MARK)
     venv = root / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
@@ -48,16 +48,29 @@ def installed(tmp_path_factory):
     return venv / "bin", work, root / "cache"
 
 
+def source_packages() -> list[str]:
+    """Every package of the checkout, by import name (bridge/ is acms_fmu.bridge)."""
+    names = []
+    for init in sorted((REPO / "acms_fmu").rglob("__init__.py")) + sorted((REPO / "bridge").rglob("__init__.py")):
+        rel = init.parent.relative_to(REPO).parts
+        names.append(".".join(("acms_fmu",) + rel if rel[0] == "bridge" else rel))
+    return sorted(names)
+
+
 def test_the_wheel_holds_every_subpackage(installed):
     bin_dir, work, _ = installed
-    probe = ("import json, acms_fmu, acms_fmu.fmu.build, acms_fmu.fmu.bootstrap, bridge.px4, bridge.gcs, pathlib; "
-             "print(json.dumps([acms_fmu.__file__, sorted(p.name for p in "
-             "pathlib.Path(acms_fmu.__file__).parent.joinpath('scenarios').glob('*.toml'))]))")
-    r = subprocess.run([str(bin_dir / "python"), "-c", probe], cwd=work, capture_output=True, text=True,
-                       timeout=120, env=clean_env())
+    probe = ("import importlib, json, sys, pathlib, acms_fmu; "
+             "names = json.loads(sys.argv[1]); mods = [importlib.import_module(n) for n in names]; "
+             "import acms_fmu.fmu.build, acms_fmu.fmu.bootstrap, acms_fmu.bridge.px4, acms_fmu.bridge.gcs; "
+             "print(json.dumps([[m.__file__ for m in mods], sorted(p.name for p in "
+             "pathlib.Path(acms_fmu.__file__).parent.joinpath('sim', 'scenarios').glob('*.toml'))]))")
+    packages = source_packages()
+    assert {"acms_fmu.model", "acms_fmu.bridge", "acms_fmu.fmu"} <= set(packages)
+    r = subprocess.run([str(bin_dir / "python"), "-c", probe, json.dumps(packages)], cwd=work, capture_output=True,
+                       text=True, timeout=120, env=clean_env())
     assert r.returncode == 0, r.stderr
     where, scenarios = json.loads(r.stdout)
-    assert "site-packages" in where and str(REPO) not in where
+    assert all("site-packages" in w and str(REPO) not in w for w in where), where
     assert scenarios == ["helix.toml", "infinity.toml"]
 
 
