@@ -38,12 +38,15 @@ Point loads: a disk's weight m_d g (at the backbone, no moment); a tip force and
   moment at the termination, M = (R d_i) x (-F t), of magnitude F r: without gravity the
   rod bends into a circular arc of curvature F r / (E I).
 
-Solution: the rod is cut at the disks into segments, each mapped onto [0, 1] and all
-stacked into one boundary value problem for ``scipy.integrate.solve_bvp`` (4th-order
-collocation with mesh refinement). Continuity of p and R and the jumps of n and m at the
-disks are its boundary conditions, so the shape-dependent tendon loads are part of the
-same Newton solve. The rotation is carried as 9 components; its departure from
-orthogonality is a measure of the solution's error (``RodShape.orthogonality_error``).
+Solution: multiple shooting. The rod is cut at the disks, and between them into
+intervals of at most l / 16; the unknowns are the 18 states (p, R, n, m) at the start of
+every interval. Each interval is integrated with the classical Runge-Kutta method in
+``steps`` equal steps (error of order steps^-4), all intervals at once. Newton's method
+(Jacobian by finite differences, interval by interval, with backtracking) solves the
+clamp, the continuity of p and R and the jumps of n and m at the nodes, and the free tip;
+the shape-dependent tendon loads are part of that same solve. The rotation is carried as
+9 components; its departure from orthogonality measures the integration error
+(``RodShape.orthogonality_error``).
 """
 from __future__ import annotations
 
@@ -52,15 +55,23 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.integrate import solve_bvp
 from scipy.optimize import root
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import spsolve
 from scipy.spatial.transform import Rotation
 
-from acms_fmu.model.params import ACMSParams
+from acms_fmu.model.params import ACMSParams, EnvironmentParams
 
 R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm hangs along -Z_q
+STANDARD_GRAVITY = EnvironmentParams().gravity  # m/s^2
 E3 = np.array([0.0, 0.0, 1.0])
-STATE = 18  # per segment: p (3), R (9, row major), n (3), m (3)
+STATE = 18  # p (3), R (9, row major), n (3), m (3)
+BASE_STATE = np.concatenate([np.zeros(3), R0.ravel()])  # clamped: p(0) = 0, R(0) = R0
+MAX_INTERVAL = 1.0 / 16  # longest shooting interval, in arm lengths (Newton's reach)
+DEFAULT_STEPS = 16  # RK4 steps per interval, h = l / 256: relative error 1e-10 on the elastica at P l^2 / E I = 5
+FINITE_DIFFERENCE = 1e-7  # Jacobian columns: relative perturbation of each state
+NEWTON_ITERATIONS = 40
+NEWTON_TOLERANCE = 1e-11  # max scaled residual (positions / l, forces / (E I / l^2), ...)
 ROUTINGS = ("disks", "continuous")
 # spring steel: G J = E (2 I) / (2 (1 + nu)); only matters when the arm twists
 STEEL_POISSON_RATIO = 0.3
@@ -102,7 +113,8 @@ class RodArm:
     def hole_offsets(self) -> np.ndarray:
         """d_i (n_tendons, 3): hole of tendon i from the backbone, in the section frame."""
         b = np.asarray(self.tendon_angles)
-        return (R0.T @ np.column_stack([np.cos(b), np.sin(b), np.zeros_like(b)]).T).T * self.tendon_offset
+        in_base_frame = self.tendon_offset * np.column_stack([np.cos(b), np.sin(b), np.zeros_like(b)])
+        return in_base_frame @ R0  # rows R0^T h
 
 
 @dataclass
@@ -115,11 +127,11 @@ class RodShape:
     rotations: np.ndarray  # (N, 3, 3) R(s), columns (n, b, t)
     forces: np.ndarray  # (N, 3) internal force n(s), N
     moments: np.ndarray  # (N, 3) internal moment m(s), N m
-    evaluate: Callable[[np.ndarray], np.ndarray]  # s -> (len(s), 18) states
-    mesh_nodes: int
+    evaluate: Callable[..., np.ndarray]  # s -> (len(s), 18) states
 
     @property
     def tip_position(self) -> np.ndarray:
+        """p(l) in F_q, m."""
         return self.positions[-1]
 
     @property
@@ -159,7 +171,10 @@ def _breakpoints(arm: RodArm) -> np.ndarray:
     return np.unique(np.concatenate([[0.0], arm.disk_positions, [arm.length]]))
 
 
-def _check_inputs(arm: RodArm, tensions, routing: str) -> np.ndarray:
+def _check_inputs(arm: RodArm, tensions, routing: str, steps, samples) -> np.ndarray:
+    for name, value, minimum in (("steps", steps, 1), ("samples", samples, 2)):
+        if not isinstance(value, int) or value < minimum:
+            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if routing not in ROUTINGS:
         raise ValueError(f"routing must be one of {ROUTINGS}, got {routing!r}")
     d = np.asarray(arm.disk_positions, dtype=float)
@@ -173,60 +188,51 @@ def _check_inputs(arm: RodArm, tensions, routing: str) -> np.ndarray:
     return tensions
 
 
-def solve_rod(arm: RodArm, *, gravity=(0.0, 0.0, -9.80665), tip_force=(0.0, 0.0, 0.0),
+def solve_rod(arm: RodArm, *, gravity=(0.0, 0.0, -STANDARD_GRAVITY), tip_force=(0.0, 0.0, 0.0),
               tip_moment=(0.0, 0.0, 0.0), tensions=None, routing: str = "disks",
-              samples: int = 101, tol: float = 1e-6, initial: RodShape | None = None,
-              mesh: int = 9) -> RodShape:
+              samples: int = 101, steps: int = DEFAULT_STEPS, initial: RodShape | None = None) -> RodShape:
     """Static equilibrium of the clamped rod.
 
     gravity: the gravity vector in F_q (m/s^2; (0, 0, -g) for a level base);
     tip_force (N) and tip_moment (N m) in F_q at s = l; tensions (N, one per tendon) routed
     as ``routing`` says (module docstring); samples: number of equally spaced output points;
-    tol: solve_bvp's relative collocation residual; initial: a solved shape to start from
-    (continuation); mesh: initial nodes per segment.
+    steps: RK4 steps per shooting interval (the discretisation; error of order steps^-4);
+    initial: a solved shape to start Newton from (continuation).
     """
-    tensions = _check_inputs(arm, tensions, routing)
+    tensions = _check_inputs(arm, tensions, routing, steps, samples)
     g = np.asarray(gravity, dtype=float)
     f_tip, m_tip = np.asarray(tip_force, dtype=float), np.asarray(tip_moment, dtype=float)
-    edges = _breakpoints(arm)
-    lengths = np.diff(edges)
-    nseg = lengths.size
-    disk_at = np.searchsorted(edges, arm.disk_positions)  # breakpoint index of each disk
+    nodes = _shooting_nodes(arm)
+    spans = np.diff(nodes)
+    count = spans.size  # shooting intervals; node i (0..count) sits at nodes[i]
+    disk_at = np.searchsorted(nodes, arm.disk_positions)  # node index of each disk
+    last_disk = int(disk_at[-1]) if disk_at.size else count
     holes = arm.hole_offsets()
     stiff = np.array([arm.bending_stiffness, arm.bending_stiffness, arm.torsional_stiffness])
-    weight = arm.line_density * g  # N/m
-    last_disk = int(disk_at[-1]) if disk_at.size else nseg
+    rhs = _rod_equations(stiff, arm.line_density * g)
+    # residual scales: position l, rotation 1, force E I / l^2, moment E I / l
+    force_scale, moment_scale = arm.bending_stiffness / arm.length**2, arm.bending_stiffness / arm.length
+    scale = np.concatenate([np.full(3, arm.length), np.ones(9), np.full(3, force_scale), np.full(3, moment_scale)])
 
-    def fun(tau, y):
-        Y = y.reshape(nseg, STATE, -1)
-        R = Y[:, 3:12].reshape(nseg, 3, 3, -1)
-        n, m = Y[:, 12:15], Y[:, 15:18]
-        u = np.einsum("kjin,kjn->kin", R, m) / stiff[None, :, None]  # K^-1 R^T m
-        c0, c1, c2 = R[:, :, 0], R[:, :, 1], R[:, :, 2]
-        u1, u2, u3 = u[:, 0:1], u[:, 1:2], u[:, 2:3]
-        dR = np.stack([u3 * c1 - u2 * c2, u1 * c2 - u3 * c0, u2 * c0 - u1 * c1], axis=2)  # R skew(u)
-        dp = c2
-        dn = np.broadcast_to(-weight[None, :, None], n.shape)
-        dm = -np.cross(dp, n, axis=1)
-        out = np.concatenate([dp, dR.reshape(nseg, 9, -1), dn, dm], axis=1)
-        return (out * lengths[:, None, None]).reshape(y.shape)
-
-    def point_loads(frames_p, frames_R):
-        """Force and moment (about the backbone) at every breakpoint 0..nseg, F_q."""
-        F = np.zeros((nseg + 1, 3))
-        M = np.zeros((nseg + 1, 3))
+    def point_loads(ends):
+        """Force and moment (about the backbone) at every node 0..count, F_q; node i > 0
+        takes its frame from the end of interval i - 1."""
+        frame_p, frame_R = ends[:, 0:3], ends[:, 3:12].reshape(-1, 3, 3)
+        at = disk_at - 1  # interval ending at each disk
+        F = np.zeros((count + 1, 3))
+        M = np.zeros((count + 1, 3))
         F[disk_at] += arm.disk_mass * g
-        F[nseg] += f_tip
-        M[nseg] += m_tip
+        F[count] += f_tip
+        M[count] += m_tip
         for d, tension in zip(holes, tensions):
             if tension == 0.0:
                 continue
             if routing == "continuous":
-                arm_d = frames_R[last_disk] @ d
-                M[last_disk] += _cross(arm_d, -tension * frames_R[last_disk][:, 2])
+                R = frame_R[last_disk - 1]
+                M[last_disk] += _cross(R @ d, -tension * R[:, 2])
                 continue
-            arm_d = frames_R[disk_at] @ d  # (n_disks, 3): hole minus backbone
-            h = np.vstack([R0 @ d, frames_p[disk_at] + arm_d])
+            arm_d = frame_R[at] @ d  # (n_disks, 3): hole minus backbone
+            h = np.vstack([R0 @ d, frame_p[at] + arm_d])
             e = np.diff(h, axis=0)
             e /= np.sqrt((e * e).sum(axis=1))[:, None]
             fj = tension * (np.vstack([e[1:], np.zeros(3)]) - e)
@@ -234,45 +240,128 @@ def solve_rod(arm: RodArm, *, gravity=(0.0, 0.0, -9.80665), tip_force=(0.0, 0.0,
             M[disk_at] += _cross(arm_d, fj)
         return F, M
 
-    def bc(ya, yb):
-        A = ya.reshape(nseg, STATE)
-        B = yb.reshape(nseg, STATE)
-        # breakpoint k (1..nseg) is the end of segment k-1
-        frames_p = np.vstack([np.zeros(3), B[:, 0:3]])
-        frames_R = np.concatenate([R0[None], B[:, 3:12].reshape(nseg, 3, 3)])
-        F, M = point_loads(frames_p, frames_R)
-        res = [A[0, 0:3], A[0, 3:12] - R0.ravel()]
-        for k in range(1, nseg):
-            res += [A[k, 0:12] - B[k - 1, 0:12], B[k - 1, 12:15] - A[k, 12:15] - F[k],
-                    B[k - 1, 15:18] - A[k, 15:18] - M[k]]
-        res += [B[-1, 12:15] - F[nseg], B[-1, 15:18] - M[nseg]]
-        return np.concatenate(res)
+    def residual(z, ends):
+        """Base clamp, continuity of p and R, jumps of n and m, free tip; scaled, (count * 18,)."""
+        F, M = point_loads(ends)
+        jump = np.hstack([F[1:], M[1:]])
+        r = np.empty((count, STATE))
+        r[0, 0:12] = z[0, 0:12] - BASE_STATE
+        r[1:, 0:12] = z[1:, 0:12] - ends[:-1, 0:12]
+        r[:-1, 12:18] = ends[:-1, 12:18] - z[1:, 12:18] - jump[:-1]
+        r[-1, 12:18] = ends[-1, 12:18] - jump[-1]
+        return (r / scale).ravel()
 
-    tau = np.linspace(0.0, 1.0, mesh)
-    s_grid = edges[:-1, None] + lengths[:, None] * tau[None, :]  # (nseg, mesh)
     if initial is not None:
-        guess = initial.evaluate(s_grid.ravel()).reshape(nseg, mesh, STATE)
-        # the value at a disk belongs to the segment it ends or starts
-        guess[:, 0] = initial.evaluate(edges[:-1], side="right")
-        guess[:, -1] = initial.evaluate(edges[1:], side="left")
+        z = initial.evaluate(nodes[:-1])
     else:
-        guess = _initial_guess(arm, s_grid, g, f_tip, m_tip, tensions, holes, stiff)
-    y0 = guess.transpose(0, 2, 1).reshape(nseg * STATE, mesh)
-    sol = solve_bvp(fun, bc, tau, y0, tol=tol, bc_tol=tol * 1e-2, max_nodes=100000)
-    if sol.status != 0:
-        raise RuntimeError(f"rod solve did not converge: {sol.message}")
+        z = _initial_guess(arm, nodes[:-1], g, f_tip, m_tip, tensions, holes, stiff)
+    delta = FINITE_DIFFERENCE * scale
+    # intervals whose end frame the loads depend on: when a tendon pulls, those ending at the
+    # disks it runs through, or at its termination
+    routed = disk_at if routing == "disks" else np.array([last_disk])
+    loaded = routed - 1 if tensions.any() else np.zeros(0, dtype=int)
+
+    def sweep(z):
+        """Every interval from its start and from its start perturbed in each state, at once."""
+        starts = np.concatenate([z[:, None, :], z[:, None, :] + np.diag(delta)[None]], axis=1)
+        swept = _integrate(rhs, starts, spans[:, None, None], steps)
+        return swept, residual(z, swept[:, 0])
+
+    swept, r = sweep(z)
+    for _ in range(NEWTON_ITERATIONS):
+        if np.abs(r).max() < NEWTON_TOLERANCE:
+            break
+        jac = _newton_jacobian(lambda e: residual(z, e), r, swept[:, 0], swept, delta, scale, loaded)
+        # sparse (each interval touches its own and its neighbours' conditions): SuperLU is
+        # quicker than dense LAPACK here and spawns no threads
+        step = spsolve(csc_matrix(jac), -r).reshape(count, STATE)
+        damping = 1.0
+        while True:  # backtracking: the first step that lowers |r|
+            trial = z + damping * step
+            swept_trial, r_trial = sweep(trial)
+            if np.linalg.norm(r_trial) < np.linalg.norm(r) or damping < 1e-6:
+                break
+            damping *= 0.5
+        z, swept, r = trial, swept_trial, r_trial
+    else:
+        raise RuntimeError(f"rod solve did not converge in {NEWTON_ITERATIONS} Newton steps "
+                           f"(scaled residual {np.abs(r).max():.2e})")
 
     def evaluate(s, side="right"):
+        """States (len(s), 18) at arc lengths s; at a disk, just beyond it (side="right") or
+        just before it ("left")."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
-        k = np.clip(np.searchsorted(edges, s, side=side) - 1, 0, nseg - 1)
-        t = (s - edges[k]) / lengths[k]
-        Y = sol.sol(t).reshape(nseg, STATE, -1)
-        return Y[k, :, np.arange(s.size)]
+        k = np.clip(np.searchsorted(nodes, s, side=side) - 1, 0, count - 1)
+        return _integrate(rhs, z[k], (s - nodes[k])[:, None], steps)
 
     s = np.linspace(0.0, arm.length, samples)
     Y = evaluate(s)
     return RodShape(arm=arm, s=s, positions=Y[:, 0:3], rotations=Y[:, 3:12].reshape(-1, 3, 3),
-                    forces=Y[:, 12:15], moments=Y[:, 15:18], evaluate=evaluate, mesh_nodes=sol.x.size)
+                    forces=Y[:, 12:15], moments=Y[:, 15:18], evaluate=evaluate)
+
+
+def _newton_jacobian(residual_of_ends, r, ends, swept, delta, scale, loaded):
+    """d residual / d z (dense, (count 18)^2) for r = residual(z, ends(z)).
+
+    The residual is linear in z and in the ends' continuity and jump terms (coefficients
+    +-1 / scale); only the point loads depend nonlinearly on the frames (p, R) at the end of
+    the ``loaded`` intervals, whose columns are taken by finite differences. Chained with
+    each interval's d ends / d start from the perturbed sweep.
+    """
+    count = ends.shape[0]
+    size = count * STATE
+    idx = np.arange(size).reshape(count, STATE)
+    d_start = np.zeros((size, size))  # d r / d z at fixed ends
+    d_end = np.zeros((size, size))  # d r / d ends at fixed z
+    pose, wrench = slice(0, 12), slice(12, 18)
+    d_start[idx[:, pose], idx[:, pose]] = 1.0 / scale[pose]  # clamp and continuity
+    d_end[idx[1:, pose], idx[:-1, pose]] = -1.0 / scale[pose]
+    d_start[idx[:-1, wrench], idx[1:, wrench]] = -1.0 / scale[wrench]  # jumps and free tip
+    d_end[idx[:, wrench], idx[:, wrench]] = 1.0 / scale[wrench]
+    for i in loaded:
+        for c in range(12):
+            shifted = ends.copy()
+            shifted[i, c] += delta[c]
+            d_end[:, idx[i, c]] = (residual_of_ends(shifted) - r) / delta[c]
+    flow = (swept[:, 1:] - swept[:, :1]) / delta[None, :, None]  # (count, c, 18): d end / d start_c
+    jac = d_start
+    for i in range(count):
+        jac[:, idx[i]] += d_end[:, idx[i]] @ flow[i].T
+    return jac
+
+
+def _shooting_nodes(arm: RodArm) -> np.ndarray:
+    """0, the disks, l, and enough nodes between them that no interval exceeds l / 16."""
+    edges = _breakpoints(arm)
+    parts = [np.linspace(a, b, max(1, math.ceil((b - a) / (arm.length * MAX_INTERVAL) - 1e-9)) + 1)[:-1]
+             for a, b in zip(edges[:-1], edges[1:])]
+    return np.concatenate(parts + [[arm.length]])
+
+
+def _rod_equations(stiff, weight):
+    """d/ds of the states (..., 18): the Kirchhoff rod of the module docstring."""
+    def rhs(y):
+        R = y[..., 3:12].reshape(y.shape[:-1] + (3, 3))
+        n, m = y[..., 12:15], y[..., 15:18]
+        u = np.einsum("...ji,...j->...i", R, m) / stiff  # K^-1 R^T m
+        c0, c1, c2 = R[..., 0], R[..., 1], R[..., 2]
+        u1, u2, u3 = u[..., 0:1], u[..., 1:2], u[..., 2:3]
+        dR = np.stack([u3 * c1 - u2 * c2, u1 * c2 - u3 * c0, u2 * c0 - u1 * c1], axis=-1)  # R skew(u)
+        return np.concatenate([c2, dR.reshape(y.shape[:-1] + (9,)), np.broadcast_to(-weight, n.shape),
+                               -_cross(c2, n)], axis=-1)
+    return rhs
+
+
+def _integrate(rhs, y, span, steps):
+    """Classical Runge-Kutta, ``steps`` equal steps over ``span`` (broadcast against y[..., :1])."""
+    h = np.asarray(span, dtype=float) / steps
+    for _ in range(steps):
+        k1 = rhs(y)
+        k2 = rhs(y + 0.5 * h * k1)
+        k3 = rhs(y + 0.5 * h * k2)
+        k4 = rhs(y + h * k3)
+        y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return y
 
 
 def _cross(a, b):
@@ -281,15 +370,13 @@ def _cross(a, b):
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
-def _initial_guess(arm, s_grid, g, f_tip, m_tip, tensions, holes, stiff):
-    """A circular arc bent by the tip moment and the continuous-tendon moments (gravity
-    and the tip force ignored), with the straight arm's internal force: (nseg, mesh, 18)."""
-    moment_body = R0.T @ m_tip - sum(t * np.cross(d, E3) for d, t in zip(holes, tensions))
+def _initial_guess(arm, s, g, f_tip, m_tip, tensions, holes, stiff):
+    """States (len(s), 18): a circular arc bent by the tip moment and the continuous-tendon
+    moments (gravity and the tip force ignored), with the straight arm's internal force."""
+    moment_body = R0.T @ m_tip - sum(t * _cross(d, E3) for d, t in zip(holes, tensions))
     u0 = moment_body / stiff
-    s = s_grid.ravel()
     fine = np.linspace(0.0, arm.length, 2001)
-    R_fine = R0 @ Rotation.from_rotvec(np.outer(fine, u0)).as_matrix()
-    t_fine = R_fine[:, :, 2]
+    t_fine = (R0 @ Rotation.from_rotvec(np.outer(fine, u0)).as_matrix())[:, :, 2]
     p_fine = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (t_fine[1:] + t_fine[:-1]) * np.diff(fine)[:, None],
                                                          axis=0)])
     p = np.column_stack([np.interp(s, fine, p_fine[:, i]) for i in range(3)])
@@ -298,24 +385,25 @@ def _initial_guess(arm, s_grid, g, f_tip, m_tip, tensions, holes, stiff):
     distal_disks = (disks[None, :] > s[:, None] + 1e-12).sum(axis=1)
     n = f_tip + arm.line_density * np.outer(arm.length - s, g) + np.outer(distal_disks * arm.disk_mass, g)
     m = np.einsum("nij,j->ni", R, stiff * u0)
-    y = np.concatenate([p, R.reshape(-1, 9), n, m], axis=1)
-    return y.reshape(s_grid.shape + (STATE,))
+    return np.concatenate([p, R.reshape(-1, 9), n, m], axis=1)
 
 
-def hover_equilibrium(arm: RodArm, *, tensions, routing: str = "disks", gravity: float = 9.80665,
-                      tol: float = 1e-8):
-    """Base attitude of a hovering vehicle that exerts no torque (the arm's centre of mass
-    hangs straight below the base): returns (roll, pitch, shape), the shape in F_q.
+def hover_equilibrium(arm: RodArm, *, tensions, routing: str = "disks", gravity: float = STANDARD_GRAVITY,
+                      steps: int = DEFAULT_STEPS):
+    """Attitude of a hovering vehicle that exerts no torque: returns (roll, pitch, shape),
+    the shape in F_q.
 
-    The thrust balances the total weight; with zero torque about the base, the arm's weight
-    must have no moment about it. The base frame is R_q = Ry(pitch) Rx(roll) (yaw is free).
+    The thrust balances the total weight and passes through the vehicle's centre of mass,
+    where the arm's base is (the model's default base_offset = 0); the tendons pull between
+    the vehicle and the arm. So the arm's weight must have no moment about the base: its
+    centre of mass hangs straight below. R_q = Ry(pitch) Rx(roll) (yaw is free).
     """
-    state = {"shape": solve_rod(arm, tensions=tensions, routing=routing, tol=tol)}
+    state = {"shape": solve_rod(arm, tensions=tensions, routing=routing, steps=steps)}
 
     def residual(angles):
         Rq = Rotation.from_euler("ZYX", [0.0, angles[1], angles[0]]).as_matrix()
         shape = solve_rod(arm, gravity=Rq.T @ np.array([0.0, 0.0, -gravity]), tensions=tensions,
-                          routing=routing, tol=tol, initial=state["shape"])
+                          routing=routing, steps=steps, initial=state["shape"])
         state["shape"] = shape
         return (Rq @ shape.center_of_mass())[0:2]
 

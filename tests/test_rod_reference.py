@@ -2,32 +2,36 @@
 the default arm's reference figures and today's single constant-curvature (CC) section.
 
 What the rod is checked against, independently of the package: Euler-Bernoulli's
-P l^3 / (3 E I) (small tip force, 0.016 % off); the elastica of a cantilever under a large
-transverse tip load, from its first integral by quadrature (PL^2/EI = 1 gives the classic
-tip deflection 0.30172 l, shortening 0.05643 l, tip angle 0.46135 rad, Bisshopp and
-Drucker 1945); an end moment and a continuous tendon without gravity (circular arcs of
-curvature M / (E I) and F r / (E I)); and its own convergence in tolerance and mesh.
-Routed through the disks, a tendon's bending converges to the continuous tendon's as the
-disks get denser, at second order (8.3, 1.9 and 0.48 % more for 4, 8 and 16 disks).
+P l^3 / (3 E I) (small tip force: 0.016 % below it, the elastica's own stiffening); the
+elastica of a cantilever under a large transverse tip load, from its first integral by
+quadrature (P l^2 / E I = 1 gives the classic tip deflection 0.30172 l, shortening
+0.05643 l, tip angle 0.46135 rad of Bisshopp and Drucker 1945); an end moment and a
+continuous tendon without gravity (circular arcs of curvature M / (E I) and F r / (E I));
+its own convergence (fourth order in the Runge-Kutta step). Routed through the disks, a
+tendon's bending converges to the continuous tendon's as the disks get denser, at second
+order (8.3, 1.9 and 0.48 % more for 4, 8 and 16 disks, no gravity).
 
 Findings on the default arm (steel backbone l = 0.5 m, E I = 0.03375 N m^2, 8 disks of
-2.5 g at s = j l / 8, tendons at r = 15 mm, g = 9.80665), static, base level and clamped,
-tip force along +X_q, tendon 1 at +X_q; reference figures of issue #14 in brackets:
+2.5 g at s = j l / 8, tendons at r = 15 mm, g = 9.80665 m/s^2): static, base level and
+clamped, tip force along +X_q, tendon 1 at +X_q; issue #14's figures in brackets.
 
-| case                                  | rod reference       | one CC section (model) |
-| bare backbone, 5 mN, tip deflection   | 5.867 mm (5.87)     | 4.474 mm (4.47)        |
-| 8 disks, 5 mN, tip deflection         | 4.858 mm (4.86)     | 3.897 mm (3.90)        |
-| 2 N on tendon 1, fixed base, bending  | 0.38528 rad (0.3853)| 0.37475 rad (0.3748)   |
-| same, hovering: bending / pitch       | 0.4266 / 0.1478 rad (0.4270 / 0.148) | 0.4185 / 0.1463 (0.4185 / 0.146) |
+    case                                    rod reference            one CC section
+    bare backbone, 5 mN, tip deflection     5.867 mm (5.87)          4.474 mm (4.47), x 0.762
+    8 disks, 5 mN, tip deflection           4.858 mm (4.86)          3.897 mm (3.90), x 0.802
+    2 N on tendon 1, fixed base, bending    0.3853 rad (0.3853)      0.3748 rad (0.3748), -2.7 %
+    same, torque-free hover: bending        0.4266 rad (0.4270)      0.4185 rad (0.4185), -1.9 %
+                             pitch          0.1478 rad (0.148)       0.1463 rad (0.146)
 
 The issue's figures are reproduced with: gravity on (it stiffens the hanging arm: without
-it the bare backbone deflects 6.17 mm), the disks as point weights on the backbone, and
-the tendon routed through the disks in straight segments (the "disks" routing). The
-continuous-tendon idealisation bends the arm less, 0.3789 rad (-1.6 %), so it is not what
-the issue measured. "Hovering" is the torque-free vehicle: the thrust balances the
-weight, the base pitches until the arm's centre of mass hangs below it (the issue's
-bending 0.4270 is 0.1 % above the rod's 0.4266). The issue's peak (dynamic) values are
-outside this static reference.
+it the backbone deflects 6.172 mm, bare or with disks), the disks as point weights on the
+backbone, and the tendon routed through the disks in straight segments (the "disks"
+routing). The continuous-tendon idealisation bends the arm less, 0.3789 rad (-1.6 %;
+hovering 0.4189), so it is not what the issue measured. Through the disks the bending also
+grows with the total tension, not only with the net moment: 2 N on each of tendons 1 and
+2 bend the arm 0.3920 rad, against 0.3853 for 2 N on one (the same moment). "Hovering" is
+the vehicle exerting no torque: the base pitches until the arm's centre of mass hangs below
+it (the issue's 0.4270 is 0.1 % above the rod's 0.4266). The issue's peak (dynamic) values
+are outside this static reference.
 """
 from __future__ import annotations
 
@@ -131,12 +135,38 @@ def test_continuous_tendon_without_gravity_gives_curvature_f_r_over_ei():
     assert np.abs(shape.positions - arc(shape.s, theta, math.radians(120.0))).max() < 1e-7 * L
 
 
-def test_solution_converges_in_tolerance_and_mesh():
-    coarse = solve_rod(ARM, gravity=GRAVITY, tensions=TENDON_PULL, tol=1e-6, mesh=5)
-    fine = solve_rod(ARM, gravity=GRAVITY, tensions=TENDON_PULL, tol=1e-9, mesh=13)
-    assert coarse.bending_angle == pytest.approx(fine.bending_angle, rel=1e-6)
-    assert np.abs(coarse.positions - fine.positions).max() < 1e-7 * L
-    assert fine.orthogonality_error < 1e-9
+def test_two_tendons_bend_the_arm_between_them():
+    """3-D: 2 N on tendons 1 (0 deg) and 2 (120 deg) make the moment of 2 N at 60 deg."""
+    pair = (2.0, 2.0, 0.0)
+    for routing in ("continuous", "disks"):
+        shape = solve_rod(ARM, gravity=GRAVITY, tensions=pair, routing=routing)
+        tip = shape.tip_position
+        assert math.atan2(tip[1], tip[0]) == pytest.approx(math.radians(60.0), abs=1e-9)
+    single = solve_rod(ARM, gravity=GRAVITY, tensions=TENDON_PULL, routing="continuous")
+    pair_continuous = solve_rod(ARM, gravity=GRAVITY, tensions=pair, routing="continuous")
+    assert pair_continuous.bending_angle == pytest.approx(single.bending_angle, rel=1e-9)
+    # through the disks the bending also grows with the total tension (4 N against 2 N)
+    assert shape.bending_angle > 1.01 * solve_rod(ARM, gravity=GRAVITY, tensions=TENDON_PULL).bending_angle
+
+
+def test_discretisation_converges_at_fourth_order():
+    alpha = 5.0
+    exact = np.array(elastica(alpha))
+
+    def error(steps):
+        shape = solve_rod(BARE, gravity=NO_GRAVITY, tip_force=(alpha * EI / L**2, 0.0, 0.0), steps=steps)
+        found = [shape.tip_displacement[0] / L, shape.tip_displacement[2] / L, lateral_tip_angle(shape)]
+        return np.abs(np.array(found) - exact).max()
+
+    coarse, medium, fine = error(4), error(8), error(16)
+    assert coarse / medium > 13 and medium / fine > 13  # RK4: 16 per halving of the step
+    assert fine < 1e-10  # the default (16 steps per interval)
+    # the default arm under a tendon: half the default steps changes nothing visible
+    coarse = solve_rod(ARM, gravity=GRAVITY, tensions=TENDON_PULL, steps=8)
+    fine = solve_rod(ARM, gravity=GRAVITY, tensions=TENDON_PULL)
+    assert coarse.bending_angle == pytest.approx(fine.bending_angle, rel=1e-8)
+    assert np.abs(coarse.positions - fine.positions).max() < 1e-8 * L
+    assert fine.orthogonality_error < 1e-10
 
 
 def test_disk_routing_converges_to_the_continuous_tendon_as_disks_get_denser():
@@ -144,7 +174,7 @@ def test_disk_routing_converges_to_the_continuous_tendon_as_disks_get_denser():
     excess = []
     for count in (4, 8, 16):
         arm = dataclasses.replace(BARE, disk_positions=tuple(j * L / count for j in range(1, count + 1)))
-        shape = solve_rod(arm, gravity=NO_GRAVITY, tensions=TENDON_PULL, tol=1e-6)
+        shape = solve_rod(arm, gravity=NO_GRAVITY, tensions=TENDON_PULL)
         excess.append(shape.bending_angle / continuous - 1.0)
     # straight segments inside the arc: more bending, second order in the disk spacing
     assert 0.0 < excess[2] < excess[1] < excess[0]
@@ -159,6 +189,8 @@ def test_bad_input_is_refused_by_name():
         solve_rod(ARM, tensions=(-1.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="disks"):
         solve_rod(BARE, tensions=TENDON_PULL, routing="disks")
+    with pytest.raises(ValueError, match="steps"):
+        solve_rod(ARM, steps=0)
 
 
 # --- the default arm: the issue's reference figures -------------------------------------
@@ -184,7 +216,7 @@ def test_rod_reproduces_the_reference_tendon_bending_with_disk_routing():
 
 
 def test_rod_reproduces_the_reference_hover_equilibrium():
-    roll, pitch, shape = hover_equilibrium(ARM, tensions=TENDON_PULL, gravity=PARAMS.environment.gravity, tol=1e-6)
+    roll, pitch, shape = hover_equilibrium(ARM, tensions=TENDON_PULL, gravity=PARAMS.environment.gravity)
     assert shape.bending_angle == pytest.approx(0.4270, rel=3e-3)
     assert pitch == pytest.approx(0.148, rel=3e-3)
     assert abs(roll) < 1e-9
