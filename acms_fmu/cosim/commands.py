@@ -1,0 +1,97 @@
+"""The ``acms`` commands of the FMU and co-simulation layers: ``build-fmus``, ``cosim`` and
+``fmu-env``.
+
+Registering a command imports nothing heavy: fmpy, pythonfmu and the master load inside
+the handlers, when a command runs. The registrations add to subparsers of
+``acms_fmu.cli.CommandParser`` (epilogs printed as written).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..sim.commands import NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, replays, run_title, summary_line
+
+FMU_DIR = "fmus"  # where build-fmus writes and cosim looks by default
+FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
+
+
+def build_fmus_into(out: Path) -> None:
+    """The three FMUs and ACMS.ssp in out, each file written listed."""
+    from .master import build_fmus
+
+    for p in build_fmus(Path(out)):
+        print(f"  wrote {p}")
+
+
+def _cmd_build_fmus(args) -> int:
+    build_fmus_into(Path(args.out))
+    return 0
+
+
+def _cmd_cosim(args) -> int:
+    from .master import cosim
+
+    sets = list(args.set or [])
+    fmu_dir = Path(args.fmus)
+    if args.target.endswith(".ssp"):
+        if not Path(args.target).is_file():
+            raise FileNotFoundError(f"{args.target}: no such SSP file (acms build-fmus writes fmus/ACMS.ssp)")
+    elif not all((fmu_dir / f"{n}.fmu").is_file() for n in FMU_NAMES):
+        if args.fmus != FMU_DIR:  # a directory given by hand: a typo must not build four FMUs there
+            raise FileNotFoundError(f"--fmus {args.fmus}: no {', '.join(n + '.fmu' for n in FMU_NAMES)} there "
+                                    f"(build them: acms build-fmus --out {args.fmus})")
+        print(f"FMUs missing in {fmu_dir}: building them", file=sys.stderr)
+        build_fmus_into(fmu_dir)
+    stem = Path(args.target).stem
+    out = Path(args.out or f"out/cosim-{stem}")
+    title, subtitle = run_title(stem, out, sets, args.params)
+    metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
+                           progress=None if not args.quiet else False, params=args.params,
+                           title=f"{title} (FMUs)", started=announce(args, f"{args.target} through the FMUs"))
+    if metrics.get("status", "completed") == "completed":
+        paths += replays(args, out)
+    if "position_rms_m" in metrics:
+        print(summary_line(metrics) + f" [{metrics['mode']}]")
+    return finish(metrics, paths, f"cosim {stem}", out)
+
+
+def register_runs(sub) -> None:
+    """``build-fmus``, ``cosim``."""
+    p = sub.add_parser("build-fmus", help="build the plant, controller and reference FMUs and ACMS.ssp",
+                       epilog="example:\n  acms build-fmus --out fmus")
+    p.add_argument("--out", default=FMU_DIR, help="output directory (default: %(default)s)")
+    p.set_defaults(func=_cmd_build_fmus)
+
+    p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",
+                       epilog="examples:\n  acms cosim helix\n  acms cosim infinity --ordering jacobi --duration 20\n"
+                              "  acms cosim fmus/ACMS.ssp --out /tmp/ssp-run")
+    p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
+    p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
+    p.add_argument("--fmus", default=FMU_DIR, help="directory of the FMUs for a scenario (default: %(default)s, "
+                                                    "built if missing; any other directory must hold them)")
+    p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
+                   help="exchange order of one communication step (default: %(default)s)")
+    p.add_argument("--step", type=float, help="communication step in s (default: the scenario's, 0.01 for an SSP)")
+    p.add_argument("--transient", type=float, help="seconds left out of the metrics (default: the scenario's, 5)")
+    p.add_argument("--duration", type=float, help="simulated time in s (default: the scenario's or the SSP's)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
+    p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+    p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)
+    p.set_defaults(func=_cmd_cosim)
+
+
+def _cmd_fmu_env(args) -> int:
+    from ..fmu.env import describe
+
+    print(describe(shell=args.shell))
+    return 0
+
+
+def register_fmu_env(sub) -> None:
+    """``fmu-env``."""
+    p = sub.add_parser("fmu-env", help="print the environment a non-Python FMI tool needs for these FMUs",
+                       epilog="example:\n  eval \"$(acms fmu-env --shell)\" && fmusim fmus/ACMSPlant.fmu")
+    p.add_argument("--shell", action="store_true", help="as export lines for a POSIX shell")
+    p.set_defaults(func=_cmd_fmu_env)

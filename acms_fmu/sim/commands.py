@@ -1,0 +1,251 @@
+"""The ``acms`` commands of the simulation layer, and the helpers every command that runs a
+flight shares (the end-of-run report, the start notice, titles, the replay).
+
+- runs: ``demo``, ``simulate``, ``reproduce``
+- the replay: ``view``
+- settings files: ``scenario``, ``params``
+
+Registering a command imports nothing heavy: models, numba and the viewer load inside the
+handlers, when a command runs. The registrations add to subparsers of
+``acms_fmu.cli.CommandParser`` (epilogs printed as written, or computed on --help).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+from ..model.params import ACMSParams, ParameterError
+
+PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), replacing the scenario's [plant]; "
+               "--set plant.* still applies")
+QUIET_HELP = "no progress bar"
+NO_REPLAY_HELP = "no replay.html (3-D replay, see acms view)"
+
+
+# --- shared by the commands that run a flight ----------------------------------------
+def load_params(path: str | None) -> ACMSParams:
+    return ACMSParams.from_toml(path) if path else ACMSParams()
+
+
+def finish(metrics: dict, paths, label: str, out: Path) -> int:
+    """List what was written; a run that did not complete gets one line on stderr and a
+    non-zero status (130 SIGINT, 143 SIGTERM, 3 diverged)."""
+    for p in paths:
+        print(f"  wrote {p}")
+    status = metrics.get("status", "completed")
+    if status == "completed":
+        return 0
+    reason = metrics.get("reason", "")
+    print(f"acms: {label} {status} at t = {metrics['time_reached_s']:g} s of {metrics['duration_s']:g} s"
+          f"{f' ({reason})' if reason else ''}; what was simulated is in {out}", file=sys.stderr)
+    if status == "interrupted":
+        return 143 if reason == "SIGTERM" else 130
+    return 3
+
+
+def announce(args, what: str):
+    """A callback printing, when stepping starts, what runs (not with --quiet)."""
+    if args.quiet:
+        return None
+    return lambda: print(f"acms: running {what} (Ctrl-C stops and keeps the outputs)", file=sys.stderr, flush=True)
+
+
+def run_title(name: str, out: Path, sets: list[str], params: str | None) -> tuple[str, str]:
+    """Figure title (the run: its output folder's name, else the scenario's) and subtitle
+    (what was changed)."""
+    title = out.name if out.name and out.name != name else name
+    if title != name:
+        title = f"{title} ({name})"
+    changed = list(sets) + ([f"params {params}"] if params else [])
+    return title, ", ".join(changed)
+
+
+def summary_line(m: dict) -> str:
+    pr = ", ".join(f"{v * 1e3:.3g}" for v in m["position_rms_m"])
+    return (f"{m['scenario']}: position RMS [{pr}] mm, attitude RMS {max(m['attitude_rms_rad']):.2g} rad, "
+            f"arm RMS [{', '.join(f'{v:.2g}' for v in m['arm_rms_rad'])}] rad, "
+            f"thrust {m['thrust_range_n'][0]:.2f}..{m['thrust_range_n'][1]:.2f} N, "
+            f"real-time factor {m['realtime_factor']:.0f}")
+
+
+def replays(args, *run_dirs, params=None) -> list[Path]:
+    """replay.html in each run directory unless --no-replay."""
+    from ..viewer import write_replay
+
+    return [] if args.no_replay else [write_replay(d, params) for d in run_dirs]
+
+
+def write_or_print(text: str, path: str | None) -> int:
+    """text into the file path (and a line saying so), or on standard output if None."""
+    if path:
+        Path(path).write_text(text)
+        print(f"wrote {path}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def check_duration(duration: float | None) -> None:
+    """Refuse a --duration that is given but not a finite number > 0."""
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ParameterError(f"--duration {duration!r} is invalid: must be a finite number > 0 (s)")
+
+
+# --- runs -----------------------------------------------------------------------------
+def _cmd_demo(args) -> int:
+    from .demo import run_open_loop
+    from ..model.dynamics import ACMSModel
+
+    model = ACMSModel(load_params(args.params))
+    out = Path(args.out)
+    m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
+                      progress=None if not args.quiet else False,
+                      started=announce(args, f"open loop, {args.duration:g} s"))
+    if m["final_q1_rad"] is not None and m["status"] == "completed":
+        print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
+              f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
+    names = ["timeseries.csv", "metrics.json", "params.toml"] + (["openloop.png"] if m["final_q1_rad"] is not None else [])
+    return finish(m, [out / n for n in names], "demo", out)
+
+
+def _cmd_simulate(args) -> int:
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    sets = list(args.set or [])
+    if args.duration is not None:
+        sets.append(f"duration={args.duration}")
+    scenario = load_scenario(args.scenario, sets, args.params)
+    out = Path(args.out or f"out/{scenario.name}")
+    title, subtitle = run_title(scenario.name, out, sets, args.params)
+    metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False, title=title,
+                              subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
+    if metrics.get("status", "completed") == "completed":
+        paths += replays(args, out, params=scenario.plant)
+    if "position_rms_m" in metrics:
+        print(summary_line(metrics))
+    return finish(metrics, paths, scenario.name, out)
+
+
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    check_duration(args.duration)
+    table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
+                               params=args.params, started=None if args.quiet else
+                               lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
+    replays(args, *sorted(p.parent for p in Path(args.out).glob("*/timeseries.csv")))
+    print(table)
+    print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
+    ended = [(n, m) for n, m in results.items() if m.get("status", "completed") != "completed"]
+    if not ended:
+        return 0
+    codes = [finish(m, [], n, Path(args.out) / n) for n, m in ended[-1:]]
+    return codes[0]
+
+
+def register_runs(sub) -> None:
+    """``demo``, ``simulate``, ``reproduce``."""
+    p = sub.add_parser("demo", help="open-loop simulation: hover thrust, one tendon pulled",
+                       epilog="example:\n  acms demo --duration 3 --tension 4 --out out/demo")
+    p.add_argument("--out", default="out/demo", help="output directory (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=3.0, help="simulated time in s (default: %(default)s)")
+    p.add_argument("--tension", type=float, default=4.0, help="tension on tendon 1 in N (default: %(default)s)")
+    p.add_argument("--params", help="TOML parameter file (defaults: acms params)")
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("simulate", help="closed-loop flight of a scenario, in process",
+                       epilog="examples:\n  acms simulate helix\n  acms simulate infinity --out /tmp/inf "
+                              "--set controller.tendon_rule=table2\n  acms simulate my_scenario.toml "
+                              "--set plant.arm.length=0.6")
+    p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
+    p.add_argument("--out", help="output directory (default: out/NAME)")
+    p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable; keys: "
+                        "acms scenario --help)")
+    p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+    p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
+                       epilog="example:\n  acms reproduce --out docs/results")
+    p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
+    p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
+    p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+    p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)
+    p.set_defaults(func=_cmd_reproduce)
+
+
+# --- the replay -----------------------------------------------------------------------
+def _cmd_view(args) -> int:
+    from ..viewer import write_replay
+
+    path = write_replay(Path(args.run_dir), load_params(args.params) if args.params else None,
+                        Path(args.out) if args.out else None, open_browser=args.open)
+    print(f"  wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
+def register_view(sub) -> None:
+    """``view``."""
+    p = sub.add_parser("view", help="3-D replay of a run as one self-contained HTML file",
+                       epilog="examples:\n  acms view out/helix                   # out/helix/replay.html\n"
+                              "  acms view out/helix --out /tmp/h.html --open\n"
+                              "  acms view /tmp/run --params my.toml   # a run with changed geometry\n"
+                              "  (in the page: drag to turn, wheel to zoom; file.html#t=12.5 opens at 12.5 s)")
+    p.add_argument("run_dir", help="run directory with timeseries.csv (and metrics.json)")
+    p.add_argument("--out", help="HTML file to write (default: RUN_DIR/replay.html)")
+    p.add_argument("--open", action="store_true", help="open it in the default web browser")
+    p.add_argument("--params", help="TOML parameter file of the run (default: its scenario's, from metrics.json)")
+    p.set_defaults(func=_cmd_view)
+
+
+# --- settings files -------------------------------------------------------------------
+def _cmd_scenario(args) -> int:
+    from .scenario import load_scenario
+
+    sys.stdout.write(load_scenario(args.scenario, list(args.set or []), args.params).to_toml())
+    return 0
+
+
+def _cmd_params(args) -> int:
+    if args.check:
+        p = ACMSParams.from_toml(args.check)
+        print(f"{args.check}: valid (total mass {p.total_mass:.4f} kg)")
+        return 0
+    return write_or_print(ACMSParams().to_toml(), args.write)
+
+
+def _scenario_epilog() -> str:
+    """The scenario keys (the scenario module loads the controller and so numba: called
+    only when the help is printed)."""
+    from .scenario import keys_text
+
+    return ("scenario file keys (TOML; --set KEY=VALUE with the same dotted keys):\n" + keys_text()
+            + "\n\nexamples:\n  acms scenario helix > my.toml\n"
+            "  acms scenario helix --set controller.adaptation=false\n"
+            "  acms simulate my.toml")
+
+
+def register_settings(sub) -> None:
+    """``scenario`` (its epilog a function: the keys need the scenario module), ``params``."""
+    p = sub.add_parser("scenario", help="print a scenario as it would run (every key, after --set); the file format",
+                       description="Print a scenario with every setting resolved (defaults filled in, --set and "
+                                   "--params applied), as TOML that acms simulate accepts.",
+                       epilog=_scenario_epilog)
+    p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a setting (repeatable)")
+    p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file")
+    p.set_defaults(func=_cmd_scenario)
+
+    p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
+                       epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--write", metavar="FILE", help="write the defaults to FILE")
+    g.add_argument("--check", metavar="FILE", help="validate FILE and report")
+    p.set_defaults(func=_cmd_params)

@@ -1,0 +1,263 @@
+"""The bridge's ``acms`` commands: ``bridge px4``, ``bridge gcs``, ``bridge airframe`` and
+``autopilot``.
+
+Registering them imports nothing heavy (no fmpy, no numba, no pymavlink): the links load
+inside the handlers, when a command runs. The registration adds to subparsers of
+``acms_fmu.cli.CommandParser`` (epilogs printed as written); nothing here imports
+``acms_fmu.cli``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import errno
+import socket
+import sys
+from pathlib import Path
+
+from acms_fmu.cosim.commands import FMU_DIR, build_fmus_into
+from acms_fmu.model.params import ACMSParams, ParameterError
+from acms_fmu.sim.commands import QUIET_HELP, check_duration, load_params, summary_line, write_or_print
+
+PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
+DEFAULT_HOME = "47.397742,8.545594,488.0"  # PX4's default SITL home (Zurich)
+DEFAULT_TENDON_CHANNELS = "8,9,10"
+
+
+def _plant_fmu(path: str) -> Path:
+    """The plant FMU at path; only the default one is built (with the others) if missing,
+    so a mistyped --fmu is an error rather than four FMUs built somewhere."""
+    fmu = Path(path)
+    if not fmu.is_file():
+        if path != PLANT_FMU:
+            raise FileNotFoundError(f"--fmu {path}: no such FMU (build the FMUs: acms build-fmus --out DIR, "
+                                    f"or omit --fmu for {PLANT_FMU})")
+        print(f"{fmu} missing: building the FMUs", file=sys.stderr)
+        build_fmus_into(fmu.parent)
+    from acms_fmu.cosim.master import check_fmu
+    check_fmu(fmu)
+    return fmu
+
+
+def _port_plus_instance(args, listening: bool = False) -> int:
+    """--port + --instance, refused in one line unless a port 1..65535 (or 0 for a bridge
+    that listens: the system picks a free port and the log names it)."""
+    lowest = 0 if listening else 1
+    if not lowest <= args.port <= 65535:
+        raise ParameterError(f"--port {args.port} is invalid: must be a port number in {lowest}..65535"
+                             + (" (0: any free port)" if listening else ""))
+    if args.instance < 0:
+        raise ParameterError(f"--instance {args.instance} is invalid: must be an integer >= 0")
+    port = args.port + args.instance
+    if port > 65535:
+        raise ParameterError(f"--port {args.port} + --instance {args.instance} = {port} is invalid: "
+                             "must be a port number in 1..65535")
+    return port
+
+
+def _bridge_options(args):
+    """(mapping, sensors) from --tendon-channels and --home."""
+    from .mapping import ActuatorMapping
+    from .sensors import SensorParams
+
+    p = ACMSParams()
+    channels = tuple(int(c) for c in args.tendon_channels.split(","))
+    if len(channels) != 3:
+        raise ParameterError(f"--tendon-channels {args.tendon_channels!r}: three channel numbers, e.g. 8,9,10")
+    mapping = ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension, channels)
+    lat, lon, alt = (float(v) for v in args.home.split(","))
+    return mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+
+
+def _serve_until_interrupted(serve, close, summary) -> None:
+    """Run serve(stop_event) until it returns or Ctrl-C / SIGTERM, then close and print
+    summary(). The signals only set the event, which the serve loops poll: an interruption
+    raised wherever the main thread is could land inside an FMU's Python code (a reset
+    re-instantiates the plant) and fail that call."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        serve(stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        close()
+        print(summary())
+
+
+def _log_to_stderr() -> None:
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+
+
+def _cmd_bridge_px4(args) -> int:
+    from .px4 import PX4Bridge
+    from .sensors import SensorNoise
+
+    mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    port = _port_plus_instance(args, listening=True)
+    if port:
+        _check_port_free(args, port)
+    sensors = dataclasses.replace(sensors, noise=SensorNoise().scaled(args.sensor_noise))
+    _log_to_stderr()
+    fmu = _plant_fmu(args.fmu)
+    initial = None
+    if args.scenario_start:
+        from acms_fmu.sim.scenario import load_scenario
+        initial = load_scenario(args.scenario_start).initial_xi
+    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
+                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
+                  **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
+    try:
+        _serve_until_interrupted(b.serve, b.close, lambda: (
+            f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
+            f"{b.stats.actuator_messages} ({b.stats.stale_actuator_messages} for steps already taken), "
+            f"bad data {b.stats.bad_data}, unknown messages {b.stats.unknown_messages}, "
+            f"refused steps {b.stats.refused_steps}, handler errors {b.stats.handler_errors}"))
+    except OSError as exc:
+        _listen_error(exc, args, port)
+        raise
+    return 0
+
+
+def _listen_error(exc: OSError, args, port: int) -> None:
+    """Raise the one-line form of a failed listen on --host:--port (+ --instance)."""
+    if exc.errno == errno.EADDRINUSE:
+        raise OSError(f"TCP port {port} on {args.host} is in use (another bridge or PX4 instance?): use "
+                      f"--instance N for port {args.port} + N, or another --port") from None
+    if exc.errno in (errno.EADDRNOTAVAIL, errno.EACCES, errno.EPERM):
+        raise OSError(f"cannot listen on {args.host}:{port}: {exc.strerror}") from None
+
+
+def _check_port_free(args, port: int) -> None:
+    """Refuse a port already in use before the FMU loads (the bridge binds it later)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind((args.host, port))
+    except socket.gaierror as exc:
+        raise OSError(f"--host {args.host}: {exc.strerror}") from None
+    except OSError as exc:
+        _listen_error(exc, args, port)
+        raise
+    finally:
+        probe.close()
+
+
+def _cmd_bridge_gcs(args) -> int:
+    from .gcs import GCSLink
+
+    mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    _log_to_stderr()
+    host, _, port = args.udp.rpartition(":")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ParameterError(f"--udp {args.udp} is invalid: expected HOST:PORT with a port in 1..65535, "
+                             "e.g. 127.0.0.1:14550")
+    port = int(port)
+    fmu = _plant_fmu(args.fmu)
+    link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
+                   setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
+    print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
+    _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (
+        f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
+        f"bad data {link.stats.bad_data}, refused steps {link.stats.refused_steps}, "
+        f"handler errors {link.stats.handler_errors}"))
+    return 0
+
+
+def _cmd_bridge_airframe(args) -> int:
+    from .airframe import px4_airframe
+
+    return write_or_print(px4_airframe(load_params(args.params)), args.out)
+
+
+def _cmd_autopilot(args) -> int:
+    from acms_fmu.sim.report import write_outputs
+    from acms_fmu.sim.scenario import load_scenario
+
+    from .autopilot import MAVLinkAutopilot
+
+    scenario = load_scenario(args.scenario, list(args.set or []))
+    port = _port_plus_instance(args)
+    check_duration(args.duration)
+    ap = MAVLinkAutopilot(scenario, host=args.host, port=port)
+    try:
+        rec, metrics = ap.fly(args.duration, progress=None if not args.quiet else False)
+    except (ConnectionRefusedError, socket.timeout, TimeoutError) as exc:
+        raise OSError(f"no bridge at {args.host}:{port} ({exc.strerror or exc or 'timed out'}): start one first, "
+                      f"e.g. acms bridge px4 --no-ground --scenario-start {args.scenario}"
+                      + (f" --instance {args.instance}" if args.instance else "")) from None
+    out = Path(args.out or f"out/autopilot-{scenario.name}")
+    paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
+    print(summary_line(metrics) + " [mavlink-autopilot]")
+    for p in paths:
+        print(f"  wrote {p}")
+    return 0
+
+
+def _add_channels_and_home(q) -> None:
+    """--tendon-channels and --home, which both links take."""
+    q.add_argument("--tendon-channels", default=DEFAULT_TENDON_CHANNELS,
+                   help="actuator channels of tendons 1-3 (default: %(default)s)")
+    q.add_argument("--home", default=DEFAULT_HOME, help="home LAT,LON,ALT (deg, deg, m MSL; default: %(default)s)")
+
+
+def register(sub) -> None:
+    """``bridge`` (with ``px4``, ``gcs``, ``airframe``) and ``autopilot``."""
+    p = sub.add_parser("bridge", help="MAVLink bridge: the plant FMU as a vehicle for PX4 (simulator API)",
+                       epilog="examples:\n  acms bridge px4                  # then start PX4 SITL (PX4_SIM_HOSTNAME=127.0.0.1)\n"
+                              "  acms bridge px4 --instance 1     # port 4561 for a second PX4 instance")
+    bsub = p.add_subparsers(dest="link", metavar="LINK", required=True)
+    q = bsub.add_parser("px4", help="PX4's simulator API: TCP server, lockstep",
+                        epilog="example:\n  acms bridge px4 --port 4560 --fmu fmus/ACMSPlant.fmu")
+    q.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
+    q.add_argument("--port", type=int, default=4560, help="TCP port, 1..65535 (default: %(default)s)")
+    q.add_argument("--instance", type=int, default=0,
+                   help="PX4 instance, added to the port (default: %(default)s)")
+    q.add_argument("--fmu", default=PLANT_FMU, help="plant FMU (default: %(default)s, built if missing)")
+    q.add_argument("--continue-on-reconnect", action="store_true",
+                   help="keep the vehicle's state when PX4 reconnects (default: reset)")
+    q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
+    _add_channels_and_home(q)
+    q.add_argument("--scenario-start", metavar="SCENARIO",
+                   help="start from a scenario's initial state (e.g. helix, with --no-ground)")
+    q.add_argument("--sensor-noise", type=float, default=1.0, metavar="SCALE",
+                   help="sensor noise times the realistic levels (Gazebo-classic's); 0 = off, which PX4 rejects as "
+                        "stale sensors (default: %(default)s)")
+    q.add_argument("--lockstep-timeout", type=float, metavar="S",
+                   help="seconds to wait for PX4's actuators before stepping with the held inputs (default: 0.1)")
+    q.set_defaults(func=_cmd_bridge_px4)
+    q = bsub.add_parser("gcs", help="ground-station / external-controller link on UDP (QGroundControl, MAVSDK)",
+                        epilog="examples:\n  acms bridge gcs                       # QGroundControl on 14550\n"
+                               "  acms bridge gcs --udp 127.0.0.1:14540  # a MAVSDK app (udpin://127.0.0.1:14540)\n"
+                               "  acms bridge gcs --speed 0 --duration 60")
+    q.add_argument("--udp", default="127.0.0.1:14550", help="where telemetry goes, HOST:PORT (default: %(default)s)")
+    q.add_argument("--fmu", default=PLANT_FMU, help="plant FMU (default: %(default)s, built if missing)")
+    q.add_argument("--speed", type=float, default=1.0, help="times wall-clock time; 0 = as fast as possible")
+    q.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    _add_channels_and_home(q)
+    q.add_argument("--setpoint-timeout", type=float, default=0.5,
+                   help="seconds after which a rotor setpoint falls back to zero thrust (default: %(default)s)")
+    q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
+    q.set_defaults(func=_cmd_bridge_gcs)
+    q = bsub.add_parser("airframe", help="PX4 SITL airframe file (geometry, thrust curve, hover, output functions)",
+                        epilog="example:\n  acms bridge airframe --out 22001_none_acms_octa  # for ROMFS/.../init.d-posix/airframes")
+    q.add_argument("--params", help="TOML parameter file (default: the defaults)")
+    q.add_argument("--out", help="file to write (default: standard output)")
+    q.set_defaults(func=_cmd_bridge_airframe)
+
+    p = sub.add_parser("autopilot", help="our controller as an external autopilot of the PX4 simulator API",
+                       epilog="example (two terminals):\n  acms bridge px4 --no-ground --scenario-start helix\n"
+                              "  acms autopilot helix --duration 30")
+    p.add_argument("scenario", help="helix, infinity, or a scenario TOML file (reference, gains, model)")
+    p.add_argument("--host", default="127.0.0.1", help="bridge address (default: %(default)s)")
+    p.add_argument("--port", type=int, default=4560, help="bridge TCP port, 1..65535 (default: %(default)s)")
+    p.add_argument("--instance", type=int, default=0, help="added to the port (default: %(default)s)")
+    p.add_argument("--duration", type=float, help="seconds to fly (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default: out/autopilot-NAME)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
+    p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
+    p.set_defaults(func=_cmd_autopilot)
