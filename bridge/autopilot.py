@@ -13,29 +13,28 @@ import socket
 import time
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from acms_fmu.control.asmc import AdaptiveSlidingModeController
 from acms_fmu.sim.output import Progress
 from acms_fmu.sim.report import Recorder, compute_metrics
 from acms_fmu.sim.scenario import Scenario
 
+from .encoding import STATE_VECTOR_NAMES, Outbox, endpoint, state_from_vectors
 from .mapping import ARMED, ActuatorMapping
 
-STATE_NAMES = ("XI_POS", "XI_ATT", "XI_ARM", "XD_POS", "XD_ATT", "XD_ARM")
+SYSTEM_ID, COMPONENT_ID = 1, 1  # PX4's address on the simulator link: the autopilot takes its place
 
 
 class MAVLinkAutopilot:
     def __init__(self, scenario: Scenario, host: str = "127.0.0.1", port: int = 4560,
                  mapping: ActuatorMapping | None = None, step_s: float = 0.004):
         self.scenario = scenario
-        p = scenario.plant
-        self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
+        self.mapping = mapping or ActuatorMapping.from_params(scenario.plant)
         self.ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
         self.traj = scenario.make_trajectory()
         self.host, self.port, self.step_s = host, port, step_s
-        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        self.mav.robust_parsing = True
+        self.mav = endpoint(SYSTEM_ID, COMPONENT_ID)
+        self.outbox = Outbox(self.mav)
         self.queue: list = []
 
     def _collect_step(self, sock, settle: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
@@ -57,7 +56,7 @@ class MAVLinkAutopilot:
                     t_us = m.time_usec
                 elif kind == "DEBUG_VECT":
                     got[m.name] = (m.time_usec, (m.x, m.y, m.z))
-            complete = t_us is not None and all(n in got and got[n][0] == t_us for n in STATE_NAMES)
+            complete = t_us is not None and all(n in got and got[n][0] == t_us for n in STATE_VECTOR_NAMES)
             if complete and settle > 0:
                 sock.settimeout(settle)
                 try:
@@ -70,10 +69,7 @@ class MAVLinkAutopilot:
                     self.queue += self.mav.parse_buffer(data) or []
                     continue
             if complete:
-                v = [got[n][1] for n in STATE_NAMES]
-                xi = np.array([*v[0], *v[1], v[2][0], v[2][1]])
-                xd = np.array([*v[3], *v[4], v[5][0], v[5][1]])
-                return t_us, xi, xd
+                return t_us, *state_from_vectors({n: got[n][1] for n in STATE_VECTOR_NAMES})
             if time.monotonic() > deadline:
                 raise TimeoutError("no state from the bridge for 10 s")
             data = sock.recv(65536)
@@ -90,7 +86,7 @@ class MAVLinkAutopilot:
         self.ctrl.warm_up()
         sock = socket.create_connection((self.host, self.port), timeout=10)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.sendall(self.mav.heartbeat_encode(2, 12, ARMED, 0, 4).pack(self.mav))
+        self.outbox.send(sock.sendall, [self.mav.heartbeat_encode(2, 12, ARMED, 0, 4)])
         rec = Recorder(sc.plant.rotors.count, steps)
         bar = Progress(duration, "autopilot", enabled=progress)
         t0_us = None
@@ -108,10 +104,8 @@ class MAVLinkAutopilot:
                 if k == steps:
                     break
                 self.ctrl.adapt(out, self.step_s)
-                controls = np.zeros(16)
-                controls[: self.mapping.n_rotors] = [self.mapping.control_for_thrust(T) for T in out.thrusts]
-                controls[list(self.mapping.tendon_channels)] = [self.mapping.control_for_tension(F) for F in out.tensions]
-                sock.sendall(self.mav.hil_actuator_controls_encode(t_us, controls.tolist(), ARMED, 1).pack(self.mav))
+                controls = self.mapping.controls(out.thrusts, out.tensions)
+                self.outbox.send(sock.sendall, [self.mav.hil_actuator_controls_encode(t_us, controls, ARMED, 1)])
                 bar.update(t)
         finally:
             bar.close()

@@ -59,11 +59,10 @@ def _bridge_options(args):
     from .mapping import ActuatorMapping
     from .sensors import SensorParams
 
-    p = ACMSParams()
     channels = tuple(int(c) for c in args.tendon_channels.split(","))
     if len(channels) != 3:
         raise ParameterError(f"--tendon-channels {args.tendon_channels!r}: three channel numbers, e.g. 8,9,10")
-    mapping = ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension, channels)
+    mapping = ActuatorMapping.from_params(ACMSParams(), channels)
     lat, lon, alt = (float(v) for v in args.home.split(","))
     return mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
 

@@ -38,7 +38,7 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
 from typing import Callable
@@ -46,18 +46,18 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.bridge.frames import enu_to_ned, euler_enu_flu_to_ned_frd, flu_to_frd, quat_enu_flu_to_ned_frd
 from acms_fmu.model.params import ACMSParams
-from acms_fmu.bridge.sensors import RateGate, SensorParams, SensorSuite
 
+from .encoding import REBOOT_AUTOPILOT, fix_global_int, global_int, velocity_ned_cm_s
+from .frames import enu_to_ned, euler_enu_flu_to_ned_frd
 from .mapping import ARMED, ActuatorMapping
-from .plant_host import FMUPlant, bridge_plant_parameters
-from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id, pack, parse_datagram
+from .sensors import RateGate, SensorParams
+from .vehicle import HostStats, VehicleHost
+from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id, parse_datagram
 
 log = logging.getLogger("acms.bridge.gcs")
 
 SYSTEM_ID, COMPONENT_ID = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
-REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1: reboot (here: reset the plant)
 
 # default stream rates (Hz); 0 = sent only on request (MAV_CMD_REQUEST_MESSAGE) or after
 # MAV_CMD_SET_MESSAGE_INTERVAL
@@ -139,49 +139,35 @@ class Parameter:
 
 
 @dataclass
-class GCSStats:
-    steps: int = 0
+class GCSStats(HostStats):
     setpoints: int = 0
     setpoints_disarmed: int = 0  # setpoints ignored because the vehicle was disarmed
     commands: int = 0
-    bad_data: int = 0
-    unknown_messages: int = 0
-    timeouts: int = 0
+    timeouts: int = 0  # rotor setpoints that fell back to zero thrust
     datagrams: int = 0
-    refused_steps: int = 0  # steps the plant refused or that it was held for
-    handler_errors: int = 0  # messages whose handling raised (a bug: logged, the link goes on)
-    sent: dict = field(default_factory=dict)
 
 
-class GCSLink:
+class GCSLink(VehicleHost):
+    log = log  # the module's logger, for what the host logs
+
     def __init__(self, fmu: Path, target: tuple[str, int] = ("127.0.0.1", 14550), bind: tuple[str, int] = ("127.0.0.1", 0),
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None, step_s: float = 0.004, speed: float = 1.0,
                  setpoint_timeout_s: float = 0.5, ground: bool = True, initial_xi=None):
-        self.params = params or ACMSParams()
+        super().__init__(fmu, float(step_s), GCSStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping, ground,
+                         initial_xi)
         p = self.params
-        self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
-        self.sensor_params = sensors or SensorParams()
         self.target, self.step_s = target, float(step_s)
         self.speed = float(speed)
         self.setpoint_timeout_s = setpoint_timeout_s
         self.ground = ground
-        fmu_params = bridge_plant_parameters(p, ground, initial_xi)
-        self.plant = FMUPlant(Path(fmu), self.step_s, fmu_params, p.rotors.count)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.settimeout(SEND_TIMEOUT_S)  # for sends: every receive waits in select first
         self.sock.bind(bind)
-        self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
-        self.mav.robust_parsing = True
-        self.stats = GCSStats()
         self.gates = {name: RateGate(hz) for name, hz in STREAM_RATES_HZ.items() if hz > 0}
-        self.sensors = SensorSuite(self.sensor_params)
-        self.thrusts = np.zeros(p.rotors.count)
-        self.tensions = np.zeros(3)
         self.armed = False
         self._refusal_reported = False  # the STATUSTEXT of a refused step, once a refusal
         self.last_setpoint = -math.inf  # simulation time of the last rotor setpoint
-        self.time_us = 0
         self._wall0 = time.monotonic()  # wall-clock time of simulation time 0 (pacing)
         self._busy_s = 0.0  # wall time spent stepping and sending since the last SYS_STATUS
         self._busy_since = time.monotonic()
@@ -237,10 +223,9 @@ class GCSLink:
 
     # --- messages in ------------------------------------------------------------------
     def handle(self, msg, sender) -> None:
-        kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.stats.bad_data += 1
+        if self.is_bad_data(msg):
             return
+        kind = msg.get_type()
         if not addressed_to(msg, SYSTEM_ID, COMPONENT_ID):
             return
         handler = self.HANDLERS.get(kind)
@@ -248,13 +233,7 @@ class GCSLink:
             if kind not in self.IGNORED:
                 self.stats.unknown_messages += 1
             return
-        try:
-            answer = handler(self, msg)
-        except Exception:  # a bug of ours: logged and counted, never the end of the link
-            self.stats.handler_errors += 1
-            log.exception("%s not handled", kind)
-            return
-        self._send(answer, sender)
+        self._send(self.guarded(kind, lambda: handler(self, msg), []), sender)
 
     def _rotor_setpoint(self, controls, mode: int) -> None:
         self.last_setpoint = self.time_us * 1e-6
@@ -262,7 +241,7 @@ class GCSLink:
         if not self.armed:
             self.stats.setpoints_disarmed += 1
             return
-        self.thrusts, _ = self.mapping.apply(controls, mode)
+        self.apply_controls(controls, mode, tendons=False)  # the tendons: MAV_CMD_DO_SET_ACTUATOR
 
     def _on_hil_actuator_controls(self, msg) -> list:
         self._rotor_setpoint(list(msg.controls), msg.mode)
@@ -295,9 +274,7 @@ class GCSLink:
                 return m.MAV_RESULT_DENIED, []  # no such actuator set
             if not self.armed:
                 return m.MAV_RESULT_TEMPORARILY_REJECTED, []  # setpoints act only while armed
-            for i, v in enumerate(p[:3]):
-                if math.isfinite(v):
-                    self.tensions[i] = self.mapping.tension_for_control(v)  # as on the PX4 link
+            self.apply_tendon_controls(p[:3])  # as on the PX4 link
             return m.MAV_RESULT_ACCEPTED, []
         if command == m.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(p[0], p[1])
@@ -328,8 +305,7 @@ class GCSLink:
             log.info("%s%s", "armed" if arm else "disarmed", " (forced)" if forced else "")
         self.armed = arm
         if not arm:  # every output off, and no old setpoint comes back on re-arming
-            self.thrusts = np.zeros_like(self.thrusts)
-            self.tensions = np.zeros(3)
+            self.actuators_off()
 
     def _request_message(self, msg_id: float, param2: float) -> tuple[int, list]:
         """ACCEPTED and the message, or DENIED for one this vehicle cannot produce (as PX4's
@@ -445,12 +421,10 @@ class GCSLink:
         if not msgs:
             return
         try:
-            self.sock.sendto(pack(self.mav, msgs), to or self.target)
+            self.outbox.send(lambda frame: self.sock.sendto(frame, to or self.target), msgs)
         except OSError:
             return  # nobody listening yet: telemetry is fire-and-forget
         self.stats.datagrams += 1
-        for m in msgs:
-            self.stats.sent[m.get_type()] = self.stats.sent.get(m.get_type(), 0) + 1
 
     def telemetry(self) -> list:
         out = []
@@ -497,31 +471,28 @@ class GCSLink:
 
     def _attitude(self) -> list:
         roll, pitch, yaw = euler_enu_flu_to_ned_frd(*self.plant.xi[3:6])
-        return [self.mav.attitude_encode(self._ms, roll, pitch, yaw, *flu_to_frd(self.plant.body_rate))]
+        return [self.mav.attitude_encode(self._ms, roll, pitch, yaw, *self.body_rate_frd)]
 
     def _attitude_quaternion(self) -> list:
-        q = quat_enu_flu_to_ned_frd(self.plant.quaternion)
-        return [self.mav.attitude_quaternion_encode(self._ms, *q, *flu_to_frd(self.plant.body_rate),
+        return [self.mav.attitude_quaternion_encode(self._ms, *self.quaternion_ned_frd, *self.body_rate_frd,
                                                     [1.0, 0.0, 0.0, 0.0])]
 
     def _local_position(self) -> list:
-        pos, vel = enu_to_ned(self.plant.position), enu_to_ned(self.plant.velocity)
-        return [self.mav.local_position_ned_encode(self._ms, *pos, *vel)]
+        return [self.mav.local_position_ned_encode(self._ms, *enu_to_ned(self.plant.position), *self.velocity_ned)]
 
     def _global_position(self) -> list:
         pl = self.plant
-        fix = self.sensors.gps(pl.position, pl.velocity)
+        fix = self.gps_fix()
         yaw = euler_enu_flu_to_ned_frd(*pl.xi[3:6])[2]
         # degE7, mm, cm/s (int16: saturated beyond 327 m/s), cdeg
         return [self.mav.global_position_int_encode(
-            self._ms, fix["lat_deg"] * 1e7, fix["lon_deg"] * 1e7, fix["alt_m"] * 1e3, pl.position[2] * 1e3,
-            *(enu_to_ned(pl.velocity) * 100), centidegrees(math.degrees(yaw)))]
+            self._ms, *fix_global_int(fix), pl.position[2] * 1e3, *velocity_ned_cm_s(pl.velocity),
+            centidegrees(math.degrees(yaw)))]
 
     def _gps_raw(self) -> list:
-        pl = self.plant
-        fix = self.sensors.gps(pl.position, pl.velocity)
+        fix = self.gps_fix()
         return [self.mav.gps_raw_int_encode(
-            self.time_us, mavlink.GPS_FIX_TYPE_3D_FIX, fix["lat_deg"] * 1e7, fix["lon_deg"] * 1e7, fix["alt_m"] * 1e3,
+            self.time_us, mavlink.GPS_FIX_TYPE_3D_FIX, *fix_global_int(fix),
             30, 40, fix["ground_speed"] * 100, centidegrees(fix["course_deg"]), 12)]
 
     def _arm_angles(self) -> list:
@@ -535,7 +506,7 @@ class GCSLink:
         """Home is the origin of the local frame, at ``--home`` (LOCAL_POSITION_NED and
         GLOBAL_POSITION_INT.relative_alt are relative to it)."""
         s = self.sensor_params
-        return [self.mav.home_position_encode(s.home_lat_deg * 1e7, s.home_lon_deg * 1e7, s.home_alt_m * 1e3,
+        return [self.mav.home_position_encode(*global_int(s.home_lat_deg, s.home_lon_deg, s.home_alt_m),
                                               0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_us)]
 
     def _autopilot_version(self) -> list:
@@ -552,10 +523,7 @@ class GCSLink:
             self.thrusts = np.zeros_like(self.thrusts)  # stale setpoint: fall back to zero thrust
             self.stats.timeouts += 1
             log.warning("rotor setpoint older than %.2f s at t = %.3f s: zero thrust", self.setpoint_timeout_s, t)
-        if not self.plant.step(self.thrusts, self.tensions):
-            self.stats.refused_steps += 1
-        self.time_us += int(round(self.step_s * 1e6))
-        self.stats.steps += 1
+        super().advance()
 
     def run(self, stop: threading.Event, duration: float | None = None) -> None:
         self._wall0 = time.monotonic() - (self.time_us * 1e-6 / self.speed if self.speed > 0 else 0.0)
@@ -572,4 +540,4 @@ class GCSLink:
 
     def close(self) -> None:
         self.sock.close()
-        self.plant.close()
+        super().close()

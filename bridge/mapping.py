@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from acms_fmu.model.params import RotorParams, TendonParams
+from acms_fmu.model.params import ACMSParams, RotorParams, TendonParams
 
 ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 N_CONTROLS = 16  # HIL_ACTUATOR_CONTROLS.controls
@@ -41,6 +41,12 @@ class ActuatorMapping:
         if len(set(used)) != len(used) or max(used) >= N_CONTROLS or min(used) < 0:
             raise ValueError(f"bridge mapping: tendon channels {self.tendon_channels} must be distinct, "
                              f"in 0..{N_CONTROLS - 1} and not among the rotor channels 0..{self.n_rotors - 1}")
+
+    @classmethod
+    def from_params(cls, params: ACMSParams, tendon_channels: tuple[int, int, int] | None = None) -> "ActuatorMapping":
+        """The mapping of a vehicle with these parameters (rotor count, T_max, F_max)."""
+        channels = {} if tendon_channels is None else {"tendon_channels": tuple(tendon_channels)}
+        return cls(params.rotors.count, params.rotors.max_thrust, params.tendons.max_tension, **channels)
 
     def apply(self, controls, mode: int) -> tuple[np.ndarray, np.ndarray]:
         """(thrusts (n,), tensions (3,)) in N for 16 controls and the message's mode."""
@@ -63,3 +69,11 @@ class ActuatorMapping:
     def control_for_tension(self, tension: float) -> float:
         """The tendon control in [-1, 1] giving this tension in N."""
         return 2.0 * min(max(tension / self.max_tension, 0.0), 1.0) - 1.0
+
+    def controls(self, thrusts, tensions) -> list[float]:
+        """The 16 controls of HIL_ACTUATOR_CONTROLS giving these thrusts and tensions (N):
+        the inverse of :meth:`apply` for an armed vehicle, other channels 0."""
+        u = np.zeros(N_CONTROLS)
+        u[: self.n_rotors] = [self.control_for_thrust(T) for T in thrusts]
+        u[list(self.tendon_channels)] = [self.control_for_tension(F) for F in tensions]
+        return u.tolist()

@@ -36,19 +36,20 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.bridge.frames import enu_to_ned, flu_to_frd, geodetic_from_enu, quat_enu_flu_to_ned_frd
 from acms_fmu.model.params import ACMSParams
-from acms_fmu.bridge.sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
 
+from .encoding import REBOOT_AUTOPILOT, fix_global_int, global_int, state_vector_messages, velocity_ned_cm_s
+from .frames import enu_to_ned, geodetic_from_enu
 from .mapping import ActuatorMapping
-from .plant_host import FMUPlant, bridge_plant_parameters
-from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id, pack
+from .sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
+from .vehicle import HostStats, VehicleHost
+from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id
 
 log = logging.getLogger("acms.bridge.px4")
 
@@ -57,27 +58,22 @@ MAG_FIELDS = 0x1C0  # 6-8
 BARO_FIELDS = (1 << 9) | (1 << 11) | (1 << 12)  # abs_pressure, pressure_alt, temperature
 COG_UNKNOWN = 65535  # HIL_GPS.cog: PX4 reads it as NaN (SimulatorMavlink::handle_message_hil_gps)
 SYSTEM_ID, COMPONENT_ID = 1, 51  # the simulator's own MAVLink address
-REBOOT_AUTOPILOT = 1  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN param1: reboot (here: reset the plant)
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.1  # see the module docstring for the sources' choices
 WARNING_INTERVAL_S = 1.0  # at most one held-step warning per second of wall-clock time
 
 
 @dataclass
-class BridgeStats:
+class BridgeStats(HostStats):
     connections: int = 0
-    steps: int = 0
     actuator_messages: int = 0
-    bad_data: int = 0
-    unknown_messages: int = 0
     held_steps: int = 0  # steps taken with the held inputs after lockstep_timeout_s
     stale_actuator_messages: int = 0  # for a step already taken: inputs updated, no step
-    refused_steps: int = 0  # steps the plant refused or that it was held for
-    handler_errors: int = 0  # messages whose handling raised (a bug: logged, the link goes on)
-    sent: dict = field(default_factory=dict)
 
 
-class PX4Bridge:
+class PX4Bridge(VehicleHost):
     """One simulated vehicle for one PX4 instance."""
+
+    log = log  # the module's logger, for what the host logs
 
     def __init__(self, fmu: Path, port: int = 4560, instance: int = 0, host: str = "127.0.0.1",
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
@@ -88,23 +84,17 @@ class PX4Bridge:
         lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0)."""
         if not (math.isfinite(lockstep_timeout_s) and lockstep_timeout_s > 0):
             raise ValueError(f"lockstep timeout {lockstep_timeout_s!r} s is invalid: must be a finite number > 0")
-        self.params = params or ACMSParams()
-        p = self.params
-        self.mapping = mapping or ActuatorMapping(p.rotors.count, p.rotors.max_thrust, p.tendons.max_tension)
-        self.sensor_params = sensors or SensorParams(noise=SensorNoise())
-        if self.sensor_params.noise.is_off:
+        sensors = sensors or SensorParams(noise=SensorNoise())
+        if sensors.noise.is_off:
             log.warning("sensor noise is off: PX4's DataValidator flags readings that repeat more than 100 times "
                         "as stale and its preflight checks will refuse to arm")
-        self.fmu, self.host, self.port = Path(fmu), host, port + instance
         # one HIL_SENSOR per IMU sample (250 Hz: PX4's 4 ms) is one simulation step
-        self.step_us = int(round(1e6 / self.sensor_params.imu_rate_hz))
+        step_us = int(round(1e6 / sensors.imu_rate_hz))
+        super().__init__(fmu, step_us * 1e-6, BridgeStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping,
+                         ground, initial_xi)
+        self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
-        fmu_params = bridge_plant_parameters(p, ground, initial_xi)
         self.state_vectors = state_vectors
-        self.plant = FMUPlant(self.fmu, self.step_us * 1e-6, fmu_params, p.rotors.count)
-        self.stats = BridgeStats()
-        self.mav = mavlink.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=COMPONENT_ID)
-        self.mav.robust_parsing = True
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
@@ -114,20 +104,11 @@ class PX4Bridge:
     def _new_run(self) -> None:
         self.time_us = self.step_us  # the time of the newest HIL_SENSOR: simulation time + one step
         self.lockstep = False
-        self.thrusts = np.zeros(self.mapping.n_rotors)
-        self.tensions = np.zeros(3)
+        self.actuators_off()
         self.sensors = SensorSuite(self.sensor_params)
         self.gates = {"mag": RateGate(self.sensor_params.mag_rate_hz), "baro": RateGate(self.sensor_params.baro_rate_hz),
                       "gps": RateGate(self.sensor_params.gps_rate_hz)}
         self.state_gate: RateGate | None = None
-
-    def advance(self) -> None:
-        """One simulation step with the current actuator inputs (the clock advances also
-        while the plant is held)."""
-        if not self.plant.step(self.thrusts, self.tensions):
-            self.stats.refused_steps += 1
-        self.time_us += self.step_us
-        self.stats.steps += 1
 
     def sensor_messages(self) -> list:
         pl, s, t = self.plant, self.sensors, self.time_us
@@ -144,12 +125,12 @@ class PX4Bridge:
             fields |= BARO_FIELDS
         msgs = [self.mav.hil_sensor_encode(t, *acc, *gyro, *mag, pressure, 0.0, palt, temp, fields, 0)]
         if self.gates["gps"].due(t):
-            fix = s.gps(pl.position, pl.velocity)
+            fix = self.gps_fix()
             cog = centidegrees(fix["course_deg"]) if fix["course_known"] else COG_UNKNOWN
             # degE7, mm, cm, cm/s: rounded and saturated to their integer types when sent
             msgs.append(self.mav.hil_gps_encode(
-                t, 3, fix["lat_deg"] * 1e7, fix["lon_deg"] * 1e7, fix["alt_m"] * 1e3, fix["eph_m"] * 100,
-                fix["epv_m"] * 100, fix["ground_speed"] * 100, *(fix["vel_ned"] * 100), cog, 12, 0, 0))
+                t, 3, *fix_global_int(fix), fix["eph_m"] * 100, fix["epv_m"] * 100, fix["ground_speed"] * 100,
+                *(fix["vel_ned"] * 100), cog, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
         if self.state_vectors:
@@ -159,25 +140,21 @@ class PX4Bridge:
     def state_vector_messages(self) -> list:
         """The generalized state [xi, xi_dot] (ENU/FLU, as the model) in six DEBUG_VECT, float32:
         for an external autopilot that controls the arm (PX4 ignores them)."""
-        t, xi, xd = self.time_us, self.plant.xi, self.plant.xi_dot
-        return [self.mav.debug_vect_encode(name.encode(), t, *v) for name, v in (
-            ("XI_POS", xi[0:3]), ("XI_ATT", xi[3:6]), ("XI_ARM", (xi[6], xi[7], self.plant.q1)),
-            ("XD_POS", xd[0:3]), ("XD_ATT", xd[3:6]), ("XD_ARM", (xd[6], xd[7], self.plant.q2)))]
+        pl = self.plant
+        return state_vector_messages(self.mav, self.time_us, pl.xi, pl.xi_dot, pl.q1, pl.q2)
 
     def state_message(self):
         """Ground truth. PX4 reads xacc..zacc / 1000 as the local position's acceleration, NED
         in m/s^2 (SimulatorMavlink::handle_message_hil_state_quaternion), as Gazebo-classic
         sends it (accel_true_ned * 1000): the kinematic acceleration R f + g, not the IMU's."""
         pl, p = self.plant, self.sensor_params
-        q = quat_enu_flu_to_ned_frd(pl.quaternion)
-        rates = flu_to_frd(pl.body_rate)
-        lat, lon, alt = geodetic_from_enu(*pl.position, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
-        v = enu_to_ned(pl.velocity) * 100.0  # cm/s
+        geodetic = geodetic_from_enu(*pl.position, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
         gravity_enu = np.array([0.0, 0.0, -self.params.environment.gravity])
         acc_ned = enu_to_ned(quat_to_matrix(pl.quaternion) @ pl.specific_force + gravity_enu)
         # degE7, mm, cm/s, mm/s^2 (int16: saturated beyond 32.767 m/s^2, when sent)
         return self.mav.hil_state_quaternion_encode(
-            self.time_us, list(q), *rates, lat * 1e7, lon * 1e7, alt * 1e3, *v, 0, 0, *(acc_ned * 1000.0))
+            self.time_us, list(self.quaternion_ned_frd), *self.body_rate_frd, *global_int(*geodetic),
+            *velocity_ned_cm_s(pl.velocity), 0, 0, *(acc_ned * 1000.0))
 
     # --- messages in ------------------------------------------------------------------
     def handle(self, msg) -> bool:
@@ -185,20 +162,15 @@ class PX4Bridge:
         lockstep tick). One stamped earlier updates the held inputs and is counted as stale;
         an unstamped one (time_usec 0, never a time of ours) counts as current. A message
         whose handling fails is logged and counted, never the end of the link."""
-        try:
-            return self._handle(msg)
-        except Exception:
-            self.stats.handler_errors += 1
-            log.exception("%s not handled", msg.get_type())
-            return False
+        return self.guarded(msg.get_type(), lambda: self._handle(msg), False)
 
     def _handle(self, msg) -> bool:
         kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.stats.bad_data += 1
-        elif kind == "HIL_ACTUATOR_CONTROLS":
+        if self.is_bad_data(msg):
+            return False
+        if kind == "HIL_ACTUATOR_CONTROLS":
             self.stats.actuator_messages += 1
-            self.thrusts, self.tensions = self.mapping.apply(list(msg.controls), msg.mode)
+            self.apply_controls(list(msg.controls), msg.mode)
             self.lockstep = True
             if 0 < msg.time_usec < self.time_us:
                 self.stats.stale_actuator_messages += 1
@@ -265,14 +237,12 @@ class PX4Bridge:
 
     def _send(self, conn, msgs) -> bool:
         try:
-            conn.sendall(pack(self.mav, msgs))
+            self.outbox.send(conn.sendall, msgs)
         except socket.timeout:
             log.warning("PX4 has read nothing for %.1f s: connection dropped", SEND_TIMEOUT_S)
             return False
         except OSError:
             return False
-        for m in msgs:
-            self.stats.sent[m.get_type()] = self.stats.sent.get(m.get_type(), 0) + 1
         return True
 
     def _receive(self, conn, timeout: float):
@@ -332,9 +302,6 @@ class PX4Bridge:
             log.warning("no HIL_ACTUATOR_CONTROLS for t = %.3f s within %.3f s: stepped with the held inputs "
                         "(%d held steps so far)", self.time_us * 1e-6, self.lockstep_timeout_s, self.stats.held_steps)
         self.advance()
-
-    def close(self) -> None:
-        self.plant.close()
 
 
 def hover_control(params: ACMSParams, mapping: ActuatorMapping) -> float:
