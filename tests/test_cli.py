@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -51,3 +52,45 @@ def test_bridge_options_are_validated(capsys):
     assert "--tendon-channels" in capsys.readouterr().err
     assert main(["bridge", "gcs", "--tendon-channels", "1,9,10", "--fmu", "/nonexistent/x.fmu"]) == 1
     assert "tendon channels" in capsys.readouterr().err
+
+
+def test_parser_builds_without_heavy_imports():
+    """Each layer registers its commands without loading numba, fmpy, pythonfmu or
+    pymavlink (they load in the handlers); the scenario keys still reach the help."""
+    code = ("import sys; from acms_fmu.cli import build_parser; p = build_parser(); "
+            "print(sorted(m for m in ('numba', 'fmpy', 'pythonfmu', 'pymavlink', 'acms_fmu.sim.scenario') "
+            "if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
+    r = subprocess.run([sys.executable, "-m", "acms_fmu.cli", "scenario", "--help"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and "scenario file keys" in r.stdout and "uncertainty.uav_mass_scale" in r.stdout
+
+
+def _imported_modules(path: Path, package: str) -> set[str]:
+    """Absolute names of the modules a source file imports (relative imports resolved
+    against package, the file's own package)."""
+    import ast
+
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+            module = ".".join(base + ([node.module] if node.module else []))
+            names |= {module} | {f"{module}.{a.name}" for a in node.names}
+    return names
+
+
+def test_layers_import_no_cycle():
+    """The bridge never imports the command line (which imports the bridge's
+    registration); model, control and the FMU runtime never import the bridge."""
+    root = Path(__file__).resolve().parents[1]
+    for path in (root / "bridge").glob("*.py"):
+        imported = _imported_modules(path, "acms_fmu.bridge")
+        assert not {m for m in imported if m == "acms_fmu.cli" or m.startswith("acms_fmu.cli.")}, path
+    for layer in ("model", "control", "fmu"):
+        for path in (root / "acms_fmu" / layer).glob("*.py"):
+            imported = _imported_modules(path, f"acms_fmu.{layer}")
+            assert not {m for m in imported if m.startswith("acms_fmu.bridge") or m.split(".")[0] == "bridge"}, path
