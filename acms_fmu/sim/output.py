@@ -101,14 +101,24 @@ class Rows:
     def capacity(self) -> int:
         return len(self._a)
 
-    def next_row(self) -> np.ndarray:
-        """The next row (a view to fill in); the array grows when it is full."""
-        if self.n == len(self._a):
+    def _make_room(self, m: int) -> None:
+        while self.n + m > len(self._a):
             grow = min(max(len(self._a), self.CHUNK), self.MAX_CHUNK)
             self._a = np.concatenate([self._a, np.full((grow, self._a.shape[1]), np.nan)])
+
+    def next_row(self) -> np.ndarray:
+        """The next row (a view to fill in); the array grows when it is full."""
+        self._make_room(1)
         row = self._a[self.n]
         self.n += 1
         return row
+
+    def extend(self, block: np.ndarray) -> None:
+        """Append the rows of block (m, width)."""
+        m = len(block)
+        self._make_room(m)
+        self._a[self.n:self.n + m] = block
+        self.n += m
 
     @property
     def array(self) -> np.ndarray:

@@ -69,6 +69,10 @@ class Recorder:
         row[28:28 + n], row[28 + n:31 + n], row[31 + n:39 + n] = thrusts, tensions, delta
         row[39 + n], row[40 + n] = float(saturated), float(clipped)
 
+    def add_rows(self, block: np.ndarray) -> None:
+        """Rows already laid out as :func:`raw_columns` (the compiled loop's chunks)."""
+        self._rows.extend(block)
+
     def add_blocks(self, t, plant, reference, controller):
         """One step from three blocks laid out as :attr:`plant_block`, :attr:`reference_block`
         and :attr:`controller_block` (the FMU master's transfer buffers)."""

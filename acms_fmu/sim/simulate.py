@@ -13,16 +13,22 @@ import numpy as np
 
 from ..control.asmc import AdaptiveSlidingModeController
 from ..model.dynamics import ACMSModel
+from ..model.integrators import IntegrationError
+from . import closed_loop
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..model.plant import Plant
 from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 
 
-def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=None) -> tuple[Recorder, dict]:
+def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=None,
+                    python_loop: bool = False) -> tuple[Recorder, dict]:
     """Simulate the scenario; returns the recorded rows and the metrics. ``started()``, if
     given, is called when the compiled code is loaded and stepping begins.
 
+    The built-in controller and trajectories step in the compiled loop
+    (:mod:`acms_fmu.sim.closed_loop`), anything else (or everything, with ``python_loop``:
+    comparisons and benchmarks) in the Python loop below.
     Ctrl-C (or SIGTERM, see :func:`acms_fmu.output.terminate_as_interrupt`) and a failed
     step end the run early: the rows up to then are kept and ``metrics["status"]`` says
     ``"interrupted"`` or ``"diverged"`` with the time reached (``"completed"`` otherwise).
@@ -30,13 +36,16 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     model = ACMSModel(scenario.plant)
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
     ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
-    traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
     rec = Recorder(model.params.rotors.count, steps)
+    compiled = closed_loop.supports(scenario) and not python_loop
 
     def warm_up():  # compiled code loads before the clock starts
-        plant.warm_up()
-        ctrl.warm_up()
+        if compiled:
+            closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
+        else:
+            plant.warm_up()
+            ctrl.warm_up()
 
     compiling_notice(warm_up)
     if started:
@@ -44,19 +53,10 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
     wall = time.perf_counter()
     with RunEnd(bar) as end:
-        for k in range(steps + 1):
-            if end.stop:
-                break
-            t = k * dt
-            xi_d, xi_d_dot, xi_d_ddot = traj(t)
-            xi, xi_dot = plant.xi, plant.xi_dot
-            out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
-            rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
-                    out.thrust_saturated, out.tension_clipped)
-            if k == steps:
-                break
-            plant.step(dt, thrusts=out.thrusts, tensions=out.tensions)
-            bar.update(t + dt)
+        if compiled:
+            _compiled_loop(closed_loop.CompiledLoop(scenario, plant, ctrl), rec, bar, end)
+        else:
+            _python_loop(scenario, model, plant, ctrl, rec, bar, end)
     status, reason = end.status, end.reason
     wall = time.perf_counter() - wall
     reached = float(rec.raw[-1, 0]) if rec.k else 0.0
@@ -66,6 +66,40 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
         metrics.update(compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
                                        scenario.duration if status == COMPLETED else reached))
     return rec, metrics
+
+
+def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress, end: RunEnd) -> None:
+    """Chunks of the compiled loop into rec until the end, a stop request or a failed step."""
+    rows = np.empty((min(closed_loop.CHUNK_STEPS, loop.steps + 1), len(rec.raw_names)))
+    while not loop.done and not end.stop:
+        before = int(loop.count[0])
+        try:
+            code = loop.advance(rows, len(rows))
+        finally:  # also when the integrator raised: keep the rows it recorded
+            rec.add_rows(rows[:int(loop.count[0]) - before])
+        if code != closed_loop.RUNNING:
+            raise IntegrationError(loop.failure(code))
+        bar.update(loop.time())
+
+
+def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: Recorder, bar: Progress,
+                 end: RunEnd) -> None:
+    """The closed loop stepped from Python (controllers and trajectories not compiled)."""
+    traj = scenario.make_trajectory()
+    dt, steps = scenario.step, scenario.steps
+    for k in range(steps + 1):
+        if end.stop:
+            break
+        t = k * dt
+        xi_d, xi_d_dot, xi_d_ddot = traj(t)
+        xi, xi_dot = plant.xi, plant.xi_dot
+        out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
+                out.thrust_saturated, out.tension_clipped)
+        if k == steps:
+            break
+        plant.step(dt, thrusts=out.thrusts, tensions=out.tensions)
+        bar.update(t + dt)
 
 
 def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None,

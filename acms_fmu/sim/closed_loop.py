@@ -1,0 +1,246 @@
+"""The built-in closed loop compiled: reference, controller and plant stepped inside one
+numba function that records into a preallocated array.
+
+It is the loop of :func:`acms_fmu.sim.simulate.run_python_loop` (same ordering: at t_k the
+reference is evaluated, the controller reads the state at t_k, the plant integrates to
+t_k+1 with the commands held) without the Python between the kernels, so ``acms
+simulate`` and every campaign run use it for the built-in controller and trajectories;
+the Python loop stays for controllers and trajectories it does not know.
+
+The loop runs in chunks of steps (state, adaptation estimate and integrator memory carried
+in arrays between chunks), so a long run shows progress and stops on Ctrl-C between two
+chunks; the chunk length does not change the result.
+
+Numba's on-disk cache is checked per source file: a cached loop compiled against an older
+``kernels.py`` would be stale. :func:`_invalidate_stale_cache` keeps a hash of the kernel
+source beside the cache and clears this module's cache when it changes.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ..model import kernels
+from ..model.kernels import INPUT_SIZE, adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, \
+    rk4_advance
+
+#: trajectory kinds the compiled loop evaluates, and their parameters in order
+TRAJECTORY_CODES = {"hover": 0, "helix": 1, "infinity": 2}
+TRAJECTORY_FIELDS = {"hover": ("position", "q1", "q2"),
+                     "helix": ("radius", "period", "climb_rate", "q1", "q2"),
+                     "infinity": ("amplitude", "height", "rate", "q1", "arm_period")}
+METHOD_CODES = {"rk4": 0, "dopri5": 1}
+
+#: what a chunk returns besides the rows: still running (or done), or why it stopped
+RUNNING, NON_FINITE, BENT_TOO_FAR, TOO_MANY_SUBSTEPS = 0, 1, 2, 3
+
+#: steps per compiled call: about 50 ms of wall time for the helix (progress, Ctrl-C)
+CHUNK_STEPS = 2000
+
+
+@njit(cache=True)
+def _pack(out, p0, p1, p2, pd0, pd1, pd2, pdd0, pdd1, pdd2, q, qd, qdd):
+    """Rows xi_d, xi_d_dot, xi_d_ddot into out (3, 8), as trajectories._pack."""
+    c, s = math.cos(q[1]), math.sin(q[1])
+    q1, q1d, q2d = q[0], qd[0], qd[1]
+    r = qdd[0] - q1 * q2d**2
+    n = 2.0 * q1d * q2d + q1 * qdd[1]
+    out[:] = 0.0
+    out[0, 0], out[0, 1], out[0, 2], out[0, 6], out[0, 7] = p0, p1, p2, q1 * c, q1 * s
+    out[1, 0], out[1, 1], out[1, 2] = pd0, pd1, pd2
+    out[1, 6], out[1, 7] = q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c
+    out[2, 0], out[2, 1], out[2, 2] = pdd0, pdd1, pdd2
+    out[2, 6], out[2, 7] = r * c - n * s, r * s + n * c
+
+
+@njit(cache=True)
+def reference_table(kind, prm, t, out):
+    """[xi_d; xi_d_dot; xi_d_ddot] at t (s) into out (3, 8): the formulas of
+    acms_fmu.control.trajectories (Hover, Helix, Infinity), parameters prm in the order of
+    :data:`TRAJECTORY_FIELDS`."""
+    z2 = (0.0, 0.0)
+    if kind == 0:
+        _pack(out, prm[0], prm[1], prm[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (prm[3], prm[4]), z2, z2)
+    elif kind == 1:
+        r, period, climb = prm[0], prm[1], prm[2]
+        w = 2 * math.pi / period
+        c, s = math.cos(w * t), math.sin(w * t)
+        _pack(out, r * c - r, r * s, climb * t, -r * w * s, r * w * c, climb, -r * w * w * c, -r * w * w * s, 0.0,
+              (prm[3], prm[4]), z2, z2)
+    else:
+        a, h, w = prm[0], prm[1], prm[2]
+        wq = 2 * math.pi / prm[4]
+        _pack(out, a * math.sin(w * t), a * math.sin(2 * w * t), h,
+              a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0,
+              -a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0,
+              (prm[3], wq * t), (0.0, wq), z2)
+
+
+@njit(cache=True)
+def run_chunk(k0, k1, steps, dt, y, delta, h, rows, count, kind, prm, gains, adaptation, controller, plant_model,
+              A, D_ten, method, max_step, rtol, atol, max_substeps, max_bending, arm):
+    """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
+    integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
+    counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
+    updated in place. Returns RUNNING, or the code of the check that stopped the run (the
+    state is then the last one accepted). A failing integrator (dopri5's ValueError)
+    propagates with count[0] telling the rows recorded.
+
+    gains = (lam, kp, kv, k_pi, delta_max); controller = asmc_command's model and
+    allocation arguments; arm = (length, base_offset) in m.
+    """
+    lam, kp, kv, k_pi, delta_max = gains
+    n = A.shape[1]
+    ref = np.empty((3, 8))
+    inp = np.zeros(INPUT_SIZE)
+    for k in range(k0, k1):
+        t = k * dt
+        reference_table(kind, prm, t, ref)
+        xi = y[0:8].copy()
+        xid = y[8:16].copy()
+        # --- kernel calls (see the module's report): eq. 36-40 and the plant step
+        u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
+            xi, xid, ref[0], ref[1], ref[2], lam, kp, kv, delta, *controller)
+        row = rows[k - k0]
+        row[0] = t
+        row[1:17] = y
+        p = arm_section(xi[6], xi[7], 1.0, arm[0], arm[1])[0]
+        R = kernels._euler(xi, xid)[0]
+        for i in range(3):
+            row[17 + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
+        row[20:28] = ref[0]
+        row[28:28 + n] = thrusts
+        row[28 + n:31 + n] = tensions
+        row[31 + n:39 + n] = delta
+        row[39 + n] = 0.0 if feasible else 1.0
+        row[40 + n] = 1.0 if clipped else 0.0
+        count[0] += 1
+        if adaptation:
+            delta[:] = adapt_estimate(delta, k_pi, S, dt, not feasible, clipped, delta_max)
+        if k == steps:
+            break
+        # the held inputs of Actuation.input_vector(thrusts=..., tensions=...)
+        inp[:] = 0.0
+        for j in range(6):
+            acc = 0.0
+            for i in range(n):
+                acc += A[j, i] * thrusts[i]
+            inp[8 + j] = acc
+        for j in range(2):
+            inp[6 + j] += D_ten[j, 0] * tensions[0] + D_ten[j, 1] * tensions[1] + D_ten[j, 2] * tensions[2]
+        if dt / max_step > max_substeps:
+            return TOO_MANY_SUBSTEPS
+        if method == 0:
+            y_new = rk4_advance(y, inp, dt, max_step, plant_model)
+            h_new = h[0]
+        else:
+            y_new, h_new, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h[0], max_substeps, plant_model)
+        if not all_finite(y_new):
+            return NON_FINITE
+        if math.hypot(y_new[6], y_new[7]) > max_bending:
+            return BENT_TOO_FAR
+        y[:] = y_new
+        h[0] = h_new
+    return RUNNING
+
+
+def supports(scenario) -> bool:
+    """Whether the compiled loop runs this scenario (its trajectory kind is one it knows)."""
+    return scenario.trajectory.get("kind") in TRAJECTORY_CODES
+
+
+def trajectory_parameters(scenario) -> tuple[int, np.ndarray]:
+    """(kind code, parameters) of the scenario's trajectory, defaults filled in."""
+    traj = scenario.make_trajectory()
+    kind = scenario.trajectory["kind"]
+    values: list[float] = []
+    for name in TRAJECTORY_FIELDS[kind]:
+        v = getattr(traj, name)
+        values.extend(float(x) for x in np.atleast_1d(v))
+    return TRAJECTORY_CODES[kind], np.array(values)
+
+
+class CompiledLoop:
+    """One scenario's closed loop, ready to step in chunks (:meth:`advance`)."""
+
+    def __init__(self, scenario, plant, controller):
+        """plant: a :class:`~acms_fmu.model.plant.Plant` at the initial state; controller:
+        the :class:`~acms_fmu.control.asmc.AdaptiveSlidingModeController` (its gains, model
+        and allocation are used; its state is not)."""
+        from ..model.actuation import Actuation
+
+        self.dt, self.steps = float(scenario.step), int(scenario.steps)
+        self.kind, self.prm = trajectory_parameters(scenario)
+        c = controller
+        self.gains = (c.lam, c.kp, c.kv, c.k_pi, c.delta_max)
+        self.adaptation = bool(c.gains.adaptation)
+        self.controller_args = c._model_and_allocation
+        act = Actuation(plant.model.params)
+        self.A, self.D_ten = np.ascontiguousarray(act.A), np.ascontiguousarray(act.D_ten)
+        s = plant.integrator
+        self.integrator = (METHOD_CODES[s.method], float(plant.max_step), float(s.rtol), float(s.atol),
+                           int(s.max_substeps))
+        arm = plant.model.params.arm
+        self.max_bending, self.arm = float(arm.max_bending), (float(arm.length), float(arm.base_offset))
+        self.plant_model = plant.model.data
+        self.y = plant.state
+        self.delta = c.delta.copy()
+        self.h = np.zeros(1)
+        self.count = np.zeros(1, dtype=np.int64)
+        self.k = 0  # next step
+
+    @property
+    def done(self) -> bool:
+        return self.k > self.steps
+
+    def advance(self, rows: np.ndarray, max_steps: int) -> int:
+        """Run up to max_steps steps into rows (at least that many rows of raw_columns);
+        returns a stop code (RUNNING or why the run stopped). Rows recorded: ``self.count``
+        grows by them (also when the integrator raises)."""
+        k1 = min(self.k + max_steps, self.steps + 1)
+        code = run_chunk(self.k, k1, self.steps, self.dt, self.y, self.delta, self.h, rows, self.count, self.kind,
+                         self.prm, self.gains, self.adaptation, self.controller_args, self.plant_model, self.A,
+                         self.D_ten, *self.integrator, self.max_bending, self.arm)
+        self.k = k1
+        return code
+
+    def time(self) -> float:
+        return (self.count[0] - 1) * self.dt if self.count[0] else 0.0
+
+    def failure(self, code: int) -> str:
+        """The reason of a stop code, worded as the Plant's IntegrationError."""
+        t = self.time()
+        if code == TOO_MANY_SUBSTEPS:
+            return (f"a step of {self.dt!r} s at internal steps of at most {self.integrator[1]!r} s needs more than "
+                    f"integrator.max_substeps = {self.integrator[4]} of them: shorten the step or lengthen "
+                    f"integrator.max_step")
+        if code == BENT_TOO_FAR:
+            return (f"the arm would bend past arm.max_bending = {self.max_bending:.4g} rad by t = {t + self.dt:.6f} s "
+                    f"(the step is refused)")
+        return f"state became non-finite at t = {t:.6f} s"
+
+
+def _invalidate_stale_cache() -> None:
+    """Clear this module's numba cache when kernels.py changed since it was compiled."""
+    stamp = hashlib.sha256(Path(kernels.__file__).read_bytes()).hexdigest()
+    try:
+        cache_dir = Path(run_chunk._cache._cache_path)
+    except AttributeError:  # numba's internals moved: the cache is then only per source file
+        return
+    marker = cache_dir / "closed_loop.kernels-sha256"
+    try:
+        if marker.is_file() and marker.read_text() == stamp:
+            return
+        for fn in (run_chunk, reference_table, _pack):
+            fn._cache.flush()
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        marker.write_text(stamp)
+    except OSError:  # a read-only installation: numba then does not cache either
+        pass
+
+
+_invalidate_stale_cache()
