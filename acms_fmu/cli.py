@@ -22,6 +22,7 @@ examples:
   acms build-fmus                   fmus/ACMSPlant.fmu, ACMSController.fmu, ACMSReference.fmu, ACMS.ssp
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
   acms cosim fmus/ACMS.ssp --ordering jacobi
+  acms campaign robustness.toml     many runs over grids and random samples on Dask; --help shows two specs
   acms view out/helix               3-D replay of a run: out/helix/replay.html (one file, opens offline)
   acms fmu-env                      environment a non-Python FMI tool needs to load the FMUs
   acms bridge px4                   PX4 simulator API on 127.0.0.1:4560 (lockstep), the plant FMU as vehicle
@@ -395,6 +396,11 @@ def _cmd_params(args) -> int:
     return 0
 
 
+def _campaign_parser(sub) -> None:
+    from .sim.campaign import add_parser  # imports no numba: acms --help stays fast
+    add_parser(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="acms", description="Aerial continuum manipulation system: coupled model, simulation and tools.",
@@ -557,6 +563,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a setting (repeatable)")
     p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file")
     p.set_defaults(func=_cmd_scenario)
+
+    _campaign_parser(sub)
 
     p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
                        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml",

@@ -16,6 +16,7 @@ component pair and step).
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import itertools
@@ -414,8 +415,12 @@ class Master:
 
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
-              progress: bool | None = None, duration: float | None = None, started=None) -> tuple[Recorder, dict]:
+              progress: bool | None = None, duration: float | None = None, started=None,
+              master: Master | None = None) -> tuple[Recorder, dict]:
     """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
+
+    ``master``: a Master of the same FMUs to reuse (campaigns: no extraction per run); it is
+    reset with this system's parameters and left open.
 
     Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
     and tensions are those the plant integrates over [t_k, t_k+1], computed from the
@@ -425,7 +430,10 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     steps = int(round((stop - system.start_time) / step))
     n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
     names8 = range(1, 9)
-    with Master(system, step, ordering) as m:
+    if master is not None:
+        master.system, master.step, master.ordering = system, float(step), ordering
+        master.reset()
+    with contextlib.nullcontext(master) if master is not None else Master(system, step, ordering) as m:
         rec = Recorder(n_rotors, steps)
         plant = m.watch("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
                         + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])

@@ -81,13 +81,13 @@ def reference_table(kind, prm, t, out):
 
 
 @njit(cache=True)
-def run_chunk(k0, k1, steps, dt, y, delta, h, rows, count, kind, prm, gains, adaptation, controller, plant_model,
+def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller, plant_model,
               A, D_ten, method, max_step, rtol, atol, max_substeps, max_bending, arm):
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
     updated in place. Returns RUNNING, or the code of the check that stopped the run (the
-    state is then the last one accepted). A failing integrator (dopri5's ValueError)
+    state is then the last one accepted, the refused one in rejected (16,)). A failing integrator (dopri5's ValueError)
     propagates with count[0] telling the rows recorded.
 
     gains = (lam, kp, kv, k_pi, delta_max); controller = asmc_command's model and
@@ -140,8 +140,10 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rows, count, kind, prm, gains, ada
         else:
             y_new, h_new, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h[0], max_substeps, plant_model)
         if not all_finite(y_new):
+            rejected[:] = y_new
             return NON_FINITE
         if math.hypot(y_new[6], y_new[7]) > max_bending:
+            rejected[:] = y_new
             return BENT_TOO_FAR
         y[:] = y_new
         h[0] = h_new
@@ -190,6 +192,7 @@ class CompiledLoop:
         self.y = plant.state
         self.delta = c.delta.copy()
         self.h = np.zeros(1)
+        self.rejected = np.zeros(16)
         self.count = np.zeros(1, dtype=np.int64)
         self.k = 0  # next step
 
@@ -202,9 +205,9 @@ class CompiledLoop:
         returns a stop code (RUNNING or why the run stopped). Rows recorded: ``self.count``
         grows by them (also when the integrator raises)."""
         k1 = min(self.k + max_steps, self.steps + 1)
-        code = run_chunk(self.k, k1, self.steps, self.dt, self.y, self.delta, self.h, rows, self.count, self.kind,
-                         self.prm, self.gains, self.adaptation, self.controller_args, self.plant_model, self.A,
-                         self.D_ten, *self.integrator, self.max_bending, self.arm)
+        code = run_chunk(self.k, k1, self.steps, self.dt, self.y, self.delta, self.h, self.rejected, rows,
+                         self.count, self.kind, self.prm, self.gains, self.adaptation, self.controller_args,
+                         self.plant_model, self.A, self.D_ten, *self.integrator, self.max_bending, self.arm)
         self.k = k1
         return code
 
@@ -219,8 +222,9 @@ class CompiledLoop:
                     f"integrator.max_substeps = {self.integrator[4]} of them: shorten the step or lengthen "
                     f"integrator.max_step")
         if code == BENT_TOO_FAR:
-            return (f"the arm would bend past arm.max_bending = {self.max_bending:.4g} rad by t = {t + self.dt:.6f} s "
-                    f"(the step is refused)")
+            bending = math.hypot(self.rejected[6], self.rejected[7])
+            return (f"the arm would bend to {bending:.4g} rad by t = {t + self.dt:.6f} s, past arm.max_bending = "
+                    f"{self.max_bending:.4g} rad (the step is refused)")
         return f"state became non-finite at t = {t:.6f} s"
 
 

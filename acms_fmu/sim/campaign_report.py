@@ -1,0 +1,184 @@
+"""A campaign's summary beside its table: ``summary.md`` (percentiles 50, 90, 99 and max of
+each error metric, over all runs and per level of each grid factor) and PNG figures:
+histogram and empirical CDF per metric, each metric against each factor, and a heat map
+of the median when the grid has two numeric factors."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..model.params import _toml_value
+from .output import new_figure, save
+
+PERCENTILES = (50, 90, 99)
+#: (column, label with unit) of the metrics summarised
+METRICS = [("position_rms_norm_m", "position RMS error (m)"),
+           ("position_max_norm_m", "position max error (m)"),
+           ("attitude_rms_norm_rad", "attitude RMS error (rad)"),
+           ("arm_rms_norm_rad", "arm RMS error (rad)"),
+           ("thrust_saturation_time_s", "thrust saturation time (s)")]
+#: levels up to which a factor's values are groups (colours, per-level percentiles)
+MAX_LEVELS = 6
+
+
+def _numeric(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _values(rows: list[dict], key: str) -> np.ndarray:
+    return np.array([r[key] if _numeric(r.get(key)) else np.nan for r in rows], dtype=float)
+
+
+def _label(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return f"{v:g}" if _numeric(v) else str(v)
+
+
+def _levels(rows: list[dict], key: str) -> list:
+    out: list = []
+    for r in rows:
+        v = r.get(key)
+        if not any(v == w and type(v) is type(w) for w in out):
+            out.append(v)
+    return out
+
+
+def percentile_table(rows: list[dict]) -> list[str]:
+    lines = ["| metric | runs | p50 | p90 | p99 | max |", "|---|---|---|---|---|---|"]
+    for col, label in METRICS:
+        v = _values(rows, col)
+        v = v[np.isfinite(v)]
+        if not v.size:
+            continue
+        p = [np.percentile(v, q) for q in PERCENTILES]
+        lines.append(f"| {label} | {v.size} | " + " | ".join(f"{x:.4g}" for x in (*p, v.max())) + " |")
+    return lines
+
+
+def write_report(out_dir: Path, rows: list[dict], spec) -> list[Path]:
+    """summary.md and the figures in out_dir; returns their paths."""
+    out_dir = Path(out_dir)
+    completed = [r for r in rows if r.get("status") == "completed"]
+    grid = [f.key for f in spec.factors if f.grid]
+    factors = [f.key for f in spec.factors]
+    lines = [f"# Campaign {spec.name}", ""]
+    if spec.description:
+        lines += [spec.description, ""]
+    by_status: dict[str, int] = {}
+    for r in rows:
+        by_status[str(r.get("status"))] = by_status.get(str(r.get("status")), 0) + 1
+    lines += [f"Base scenario `{Path(spec.scenario).name}`, mode {spec.mode}; {len(rows)} runs: "
+              + ", ".join(f"{n} {s}" for s, n in sorted(by_status.items())) + ".", "",
+              "Factors: " + (", ".join(f"`{f.key}` ({f.distribution} {_toml_value(list(f.args))})" for f in spec.factors)
+                             or "none") + (f"; {spec.samples} random samples, seed {spec.seed}" if spec.samples
+                                           else "") + ".", "",
+              "Percentiles over the completed runs (error norms over x y z, roll pitch yaw, q1 q2; metric "
+              "window after the scenario's transient):", ""]
+    lines += percentile_table(completed)
+    for key in grid:
+        levels = _levels(rows, key)
+        if len(levels) > MAX_LEVELS:
+            continue
+        for level in levels:
+            sub = [r for r in completed if r.get(key) == level and type(r.get(key)) is type(level)]
+            lines += ["", f"`{key}` = {_label(level)}:", ""] + percentile_table(sub)
+    failed = [r for r in rows if r.get("status") != "completed"]
+    if failed:
+        lines += ["", f"Runs not completed ({len(failed)}; the first 10):", "", "| run | status | reason | factors |",
+                  "|---|---|---|---|"]
+        for r in failed[:10]:
+            lines.append(f"| {r['run_id']} | {r.get('status')} | {r.get('reason') or ''} | "
+                         + ", ".join(f"{k} = {_label(r.get(k))}" for k in factors) + " |")
+    paths = [out_dir / "summary.md"]
+    figures = _figures(out_dir, completed, spec, grid, factors)
+    lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figures), ""]
+    paths[0].write_text("\n".join(lines))
+    return paths + figures
+
+
+def _group_key(rows, grid) -> str | None:
+    """A grid factor with few levels to colour by (the first one)."""
+    for key in grid:
+        if 1 < len(_levels(rows, key)) <= MAX_LEVELS:
+            return key
+    return None
+
+
+def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: list[str]) -> list[Path]:
+    if not rows:
+        return []
+    paths = []
+    group = _group_key(rows, grid)
+    groups = [(f"{group} = {_label(v)}", [r for r in rows if r.get(group) == v and type(r.get(group)) is type(v)])
+              for v in _levels(rows, group)] if group else [("all runs", rows)]
+    metrics = [(c, l) for c, l in METRICS if np.isfinite(_values(rows, c)).any()]
+    # distributions: histogram and empirical CDF per metric
+    fig = new_figure(figsize=(10, 2.6 * len(metrics)))
+    axes = fig.subplots(len(metrics), 2, squeeze=False)
+    for (col, label), (ax_h, ax_c) in zip(metrics, axes):
+        for name, sub in groups:
+            v = _values(sub, col)
+            v = np.sort(v[np.isfinite(v)])
+            if not v.size:
+                continue
+            ax_h.hist(v, bins=40, alpha=0.6, label=name)
+            ax_c.step(v, np.arange(1, v.size + 1) / v.size, where="post", label=name)
+        ax_h.set_xlabel(label)
+        ax_h.set_ylabel("runs")
+        ax_c.set_xlabel(label)
+        ax_c.set_ylabel("fraction of runs <=")
+        ax_c.grid(True, alpha=0.3)
+    axes[0][1].legend(fontsize=8)
+    fig.suptitle(f"campaign {spec.name}: distributions of the error metrics")
+    paths.append(save(fig, out_dir / "distributions.png"))
+    # each metric against each factor
+    shown = [k for k in factors if k != group or len(factors) == 1]
+    if shown:
+        fig = new_figure(figsize=(3.4 * len(shown), 2.6 * len(metrics)))
+        axes = fig.subplots(len(metrics), len(shown), squeeze=False)
+        for i, (col, label) in enumerate(metrics):
+            for j, key in enumerate(shown):
+                ax = axes[i][j]
+                for name, sub in groups:
+                    x = [r.get(key) for r in sub]
+                    numeric = all(_numeric(v) for v in x)
+                    levels = _levels(rows, key)
+                    xs = np.array(x, dtype=float) if numeric else np.array([levels.index(v) for v in x], float)
+                    ax.plot(xs, _values(sub, col), ".", ms=3, alpha=0.6, label=name)
+                    if not numeric:
+                        ax.set_xticks(range(len(levels)), [_label(v)[:12] for v in levels], fontsize=7)
+                if i == len(metrics) - 1:
+                    ax.set_xlabel(key, fontsize=8)
+                if j == 0:
+                    ax.set_ylabel(label, fontsize=8)
+        if group:
+            axes[0][-1].legend(fontsize=7)
+        fig.suptitle(f"campaign {spec.name}: each error metric against each factor")
+        paths.append(save(fig, out_dir / "metrics_vs_factors.png"))
+    # two numeric grid factors: the median of each metric on the grid
+    numeric_grid = [k for k in grid if all(_numeric(r.get(k)) for r in rows)]
+    if len(grid) == 2 and len(numeric_grid) == 2:
+        kx, ky = numeric_grid
+        lx, ly = sorted(_levels(rows, kx)), sorted(_levels(rows, ky))
+        fig = new_figure(figsize=(4.2 * len(metrics), 3.6))
+        axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+        for ax, (col, label) in zip(axes, metrics):
+            z = np.full((len(ly), len(lx)), np.nan)
+            for a, vx in enumerate(lx):
+                for b, vy in enumerate(ly):
+                    v = _values([r for r in rows if r.get(kx) == vx and r.get(ky) == vy], col)
+                    v = v[np.isfinite(v)]
+                    z[b, a] = np.median(v) if v.size else math.nan
+            im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(lx)), [_label(v) for v in lx], fontsize=7)
+            ax.set_yticks(range(len(ly)), [_label(v) for v in ly], fontsize=7)
+            ax.set_xlabel(kx, fontsize=8)
+            ax.set_ylabel(ky, fontsize=8)
+            ax.set_title(f"median {label}", fontsize=8)
+            fig.colorbar(im, ax=ax)
+        fig.suptitle(f"campaign {spec.name}: median error over the two-factor grid")
+        paths.append(save(fig, out_dir / "heatmap.png"))
+    return paths

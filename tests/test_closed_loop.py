@@ -1,0 +1,55 @@
+"""The compiled closed loop (acms_fmu.sim.closed_loop) against the Python loop it replaces
+for the built-in controller: same rows, to round-off.
+
+Measured on the scenarios below: state histories agree to 1.6e-13 (m, rad, m/s, rad/s)
+and every recorded column (thrusts and tensions in N included) to 1.7e-12; the bounds
+asserted leave a thousandfold margin for other CPUs and libm versions.
+"""
+import numpy as np
+import pytest
+
+from acms_fmu.sim.closed_loop import CHUNK_STEPS
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop, state_history
+
+STATE_TOL = 1e-10
+ROW_TOL = 1e-9
+
+CASES = [
+    ("helix", ["duration=8", "uncertainty.uav_mass_scale=1.3", "uncertainty.arm_mass_scale=0.6"]),
+    ("infinity", ["duration=4", 'integrator.method="dopri5"', "uncertainty.uav_inertia_scale=1.4"]),
+    ("helix", ["duration=2", "plant.environment.ground=true", "controller.adaptation=false"]),  # diverges
+]
+
+
+@pytest.mark.parametrize("name,sets", CASES)
+def test_compiled_loop_matches_python_loop(name, sets):
+    scenario = load_scenario(name, sets)
+    rc, mc = run_closed_loop(scenario, progress=False)
+    rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
+    assert rc.raw.shape == rp.raw.shape
+    assert (mc["status"], mc["time_reached_s"], mc.get("reason")) == (mp["status"], mp["time_reached_s"],
+                                                                       mp.get("reason"))
+    assert np.max(np.abs(state_history(rc) - state_history(rp))) < STATE_TOL
+    assert np.max(np.abs(rc.raw - rp.raw)) < ROW_TOL
+    assert np.array_equal(rc.raw[:, -2:], rp.raw[:, -2:])  # saturation and clipping flags exactly
+
+
+def test_diverging_gain_diverges_in_both_loops_at_the_same_step():
+    scenario = load_scenario("helix", ["duration=1.0", "controller.bandwidth=[4,4,4,1000,1000,1000,6,6]"])
+    rc, mc = run_closed_loop(scenario, progress=False)
+    rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
+    assert mc["status"] == mp["status"] == "diverged"
+    assert mc["reason"] == mp["reason"] and "max_bending" in mc["reason"]
+    assert rc.k == rp.k < scenario.steps + 1
+
+
+def test_chunks_do_not_change_the_result(monkeypatch):
+    """A run longer than a chunk steps in several calls carrying the state: bit for bit the
+    same rows as in one call."""
+    scenario = load_scenario("helix", ["duration=3"])
+    one, _ = run_closed_loop(scenario, progress=False)
+    assert scenario.steps + 1 <= CHUNK_STEPS
+    monkeypatch.setattr("acms_fmu.sim.closed_loop.CHUNK_STEPS", 37)
+    many, _ = run_closed_loop(scenario, progress=False)
+    assert np.array_equal(one.raw, many.raw)
