@@ -433,14 +433,18 @@ class ResultTable:
     def _read(self) -> None:
         if not self.csv_path.is_file():
             return
+        cut = False
         with open(self.csv_path, newline="") as fh:
             reader = csv.DictReader(fh)
             header = reader.fieldnames or []
             for rec in reader:
                 if None in rec or any(v is None for v in rec.values()):  # a line cut by an interruption
+                    cut = True
                     continue
                 self.rows[rec["run_id"]] = {k: _parse(v) for k, v in rec.items()}
-        if header != self.columns:  # another spec or version wrote it: rewrite with these columns
+        # another spec or version wrote it, or an interruption cut its last line: rewrite
+        # it with the complete rows and these columns, so that appending starts a new line
+        if header != self.columns or cut:
             self._rewrite()
 
     def _rewrite(self) -> None:

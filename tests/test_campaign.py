@@ -1,0 +1,234 @@
+"""acms campaign: spec checks, the Dask driver on a LocalCluster of 2 workers and on a
+separately started dask scheduler + worker, failed runs as rows, resume, and agreement
+bit for bit with acms simulate."""
+import csv
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acms_fmu.cli import main
+from acms_fmu.model.params import ParameterError
+from acms_fmu.sim.campaign import (FINAL_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, assignments, expand,
+                                   flatten_metrics, load_spec, run_campaign, warm_up_worker)
+from acms_fmu.sim.output import read_csv
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop
+
+pytest.importorskip("distributed")
+
+SMALL = """\
+scenario = "helix"
+seed = 7
+samples = 6
+keep = "worst:2"
+[set]
+duration = 1.0
+transient = 0.2
+[factors]
+"controller.adaptation" = { values = [true, false] }
+"uncertainty.uav_mass_scale" = { values = [0.8, 1.2] }
+"uncertainty.arm_mass_scale" = { uniform = [0.5, 1.5] }
+"uncertainty.uav_inertia_scale" = { loguniform = [0.5, 2.0] }
+"""
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """A LocalCluster of 2 single-threaded worker processes on 127.0.0.1, no dashboard."""
+    from distributed import LocalCluster
+
+    warm_up_worker("in-process")  # the compiled loop in the cache before the workers load it
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None)
+    try:
+        yield cluster.scheduler_address
+    finally:
+        cluster.close(timeout=30)
+
+
+def write(tmp_path, text, name="spec.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def table(out: Path) -> list[dict]:
+    from acms_fmu.sim.campaign import _parse
+    with open(out / "runs.csv", newline="") as fh:
+        return [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def comparable(d: dict) -> dict:
+    return {k: d[k] for k in METRIC_COLUMNS + FINAL_COLUMNS if k not in TIMING_COLUMNS}
+
+
+def simulated(metrics, rec) -> dict:
+    row = flatten_metrics(metrics)
+    row.update(zip(FINAL_COLUMNS, (float(v) for v in rec.raw[-1, 1:17])))
+    return comparable(row)
+
+
+def test_small_campaign_matches_simulate_bit_for_bit(tmp_path, scheduler):
+    spec_path = write(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert main(["campaign", str(spec_path), "--out", str(out), "--scheduler", scheduler, "--quiet"]) == 0
+    spec = load_spec(spec_path)
+    runs = expand(spec)
+    assert len(runs) == 2 * 2 * 6
+    rows = {r["run_id"]: r for r in table(out)}
+    assert set(rows) == {r.run_id for r in runs}
+    for run in runs:
+        row = rows[run.run_id]
+        assert row["status"] == "completed"
+        for k, v in run.values.items():
+            assert row[k] == v and type(row[k]) is type(v)
+        rec, metrics = run_closed_loop(load_scenario("helix", assignments(spec, run.values)), progress=False)
+        assert comparable(row) == simulated(metrics, rec), run.values
+    for run in runs[:2]:  # and through the acms simulate command itself
+        d = tmp_path / f"sim-{run.index}"
+        sets = [a for s in assignments(spec, run.values) for a in ("--set", s)]
+        assert main(["simulate", "helix", *sets, "--out", str(d), "--quiet", "--no-replay"]) == 0
+        m = json.loads((d / "metrics.json").read_text())
+        row = flatten_metrics(m)
+        assert {k: row[k] for k in METRIC_COLUMNS if k not in TIMING_COLUMNS} == \
+            {k: rows[run.run_id][k] for k in METRIC_COLUMNS if k not in TIMING_COLUMNS}
+    # the two worst by position error kept their time series, equal to the simulated ones
+    worst = sorted(rows.values(), key=lambda r: r["position_rms_norm_m"], reverse=True)[:2]
+    kept = sorted(p.name for p in (out / "runs").iterdir())
+    assert kept == sorted(r["run_id"] for r in worst)
+    run = next(r for r in runs if r.run_id == worst[0]["run_id"])
+    rec, _ = run_closed_loop(load_scenario("helix", assignments(spec, run.values)), progress=False)
+    series = read_csv(out / "runs" / run.run_id / "timeseries.csv")
+    for name, col in rec.table().items():
+        assert np.array_equal(series[name], col), name
+    # the Parquet table holds the same rows; the summary and figures are there
+    import pyarrow.parquet as pq
+    pt = pq.read_table(out / "runs.parquet").to_pylist()
+    assert {r["run_id"]: r["position_rms_norm_m"] for r in pt} == \
+        {k: r["position_rms_norm_m"] for k, r in rows.items()}
+    summary = (out / "summary.md").read_text()
+    assert "| metric | runs | p50 | p90 | p99 | max |" in summary and "`controller.adaptation` = false" in summary
+    for png in ("distributions.png", "metrics_vs_factors.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_a_diverging_run_is_a_row_and_the_rest_complete(tmp_path, scheduler):
+    spec = load_spec(write(tmp_path, """\
+scenario = "helix"
+[set]
+duration = 1.0
+[factors]
+"controller.bandwidth" = { values = [[4, 4, 4, 12, 12, 12, 6, 6], [4, 4, 4, 1000, 1000, 1000, 6, 6]] }
+"transient" = { linspace = [0.0, 0.5, 2] }
+"""))
+    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None)
+    rows = table(tmp_path / "out")
+    assert result["runs"] == len(rows) == 4 and result["failed"] == 2
+    for r in rows:
+        diverging = r["controller.bandwidth"][3] == 1000
+        assert r["status"] == ("diverged" if diverging else "completed")
+        assert ("max_bending" in r["reason"]) if diverging else r["reason"] is None
+        assert r["time_reached_s"] == (0.65 if diverging else 1.0)
+    assert "Runs not completed (2" in (tmp_path / "out" / "summary.md").read_text()
+
+
+def test_a_run_that_raises_is_a_failed_row(tmp_path, scheduler):
+    spec = load_spec(write(tmp_path, """\
+scenario = "helix"
+mode = "fmu"
+fmus = "no-such-dir"
+[set]
+duration = 0.1
+[factors]
+"uncertainty.uav_mass_scale" = { values = [0.9, 1.1] }
+"""))
+    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None)
+    rows = table(tmp_path / "out")
+    assert result["failed"] == len(rows) == 2
+    assert all(r["status"] == "failed" and "FMUs not built" in r["reason"] for r in rows)
+
+
+def test_an_interrupted_campaign_resumes_with_the_missing_runs_only(tmp_path, scheduler):
+    spec = load_spec(write(tmp_path, SMALL.replace("samples = 6", "samples = 2").replace('"worst:2"', '"none"')))
+    out = tmp_path / "out"
+    first = run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None)
+    assert first["ran"] == 8
+    full = {r["run_id"]: comparable(r) for r in table(out)}
+    # an interruption: three rows written, the fourth cut mid-line
+    lines = (out / "runs.csv").read_text().splitlines(keepends=True)
+    (out / "runs.csv").write_text("".join(lines[:4]) + lines[4][:40])
+    again = run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None)
+    assert again["ran"] == 5
+    rows = table(out)
+    assert len(rows) == 8 and {r["run_id"]: comparable(r) for r in rows} == full
+    assert run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None)["ran"] == 0
+
+
+@pytest.mark.parametrize("text,named", [
+    ('scenario = "helix"\n[factors]\n"controller.gain" = { values = [1.0] }', "controller.gain"),
+    ('scenario = "helix"\n[factors]\n"trajectory.radius" = { gaussian = [1.0, 0.1] }', "gaussian"),
+    ('scenario = "helix"\nsamples = 3\n[factors]\n"uncertainty.uav_mass_scale" = { uniform = [1.5, 0.5] }',
+     "factors.uncertainty.uav_mass_scale.uniform"),
+    ('scenario = "helix"\nsamples = 3\n[factors]\n"uncertainty.arm_mass_scale" = { loguniform = [0.0, 2.0] }',
+     "factors.uncertainty.arm_mass_scale.loguniform"),
+    ('scenario = "helix"\n[factors]\n"uncertainty.uav_mass_scale" = { values = [1.0, -1.0] }',
+     "uncertainty.uav_mass_scale"),
+    ('scenario = "helix"\n[factors]\n"uncertainty.uav_mass_scale" = { uniform = [0.5, 1.5] }', "samples"),
+    ('scenario = "helix"\nworkers = 3', "workers"),
+    ('scenario = "helix"\nkeep = "best:3"', "keep"),
+    ('scenario = "helix"\nmode = "gpu"', "mode"),
+    ('scenario = "helix"\n[set]\n"controller.adaptation" = "maybe"', "controller.adaptation"),
+])
+def test_bad_specs_are_refused_naming_the_key(tmp_path, text, named, capsys):
+    path = write(tmp_path, text)
+    with pytest.raises(ParameterError, match=named.replace(".", r"\.")):
+        expand(load_spec(path))
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert named in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+def _dask(*args) -> list[str]:
+    exe = Path(sys.executable).with_name("dask")
+    return [str(exe), *args] if exe.is_file() else [sys.executable, "-m", "dask", *args]
+
+
+def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
+    warm_up_worker("in-process")
+    info = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(subprocess.Popen(_dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                            "--scheduler-file", str(info)),
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not info.is_file() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen(_dask("worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                            "--nworkers", "1", "--no-dashboard"),
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+        with Client(address, timeout=60) as c:
+            c.wait_for_workers(1, timeout=60)
+        spec = load_spec(write(tmp_path, 'scenario = "helix"\n[set]\nduration = 0.5\n[factors]\n'
+                                         '"uncertainty.uav_mass_scale" = { values = [0.8, 1.0, 1.2] }\n'))
+        result = run_campaign(spec, tmp_path / "out", scheduler=address, progress=False, log=lambda *a: None)
+        rows = table(tmp_path / "out")
+        assert result["ran"] == len(rows) == 3 and all(r["status"] == "completed" for r in rows)
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
