@@ -127,7 +127,7 @@ duration = 1.0
 "controller.bandwidth" = { values = [[4, 4, 4, 12, 12, 12, 6, 6], [4, 4, 4, 1000, 1000, 1000, 6, 6]] }
 "transient" = { linspace = [0.0, 0.5, 2] }
 """))
-    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None)
+    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)
     rows = table(tmp_path / "out")
     assert result["runs"] == len(rows) == 4 and result["failed"] == 2
     for r in rows:
@@ -148,7 +148,7 @@ duration = 0.1
 [factors]
 "uncertainty.uav_mass_scale" = { values = [0.9, 1.1] }
 """))
-    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None)
+    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)
     rows = table(tmp_path / "out")
     assert result["failed"] == len(rows) == 2
     assert all(r["status"] == "failed" and "FMUs not built" in r["reason"] for r in rows)
@@ -157,17 +157,17 @@ duration = 0.1
 def test_an_interrupted_campaign_resumes_with_the_missing_runs_only(tmp_path, scheduler):
     spec = load_spec(write(tmp_path, SMALL.replace("samples = 6", "samples = 2").replace('"worst:2"', '"none"')))
     out = tmp_path / "out"
-    first = run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None)
+    first = run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)
     assert first["ran"] == 8
     full = {r["run_id"]: comparable(r) for r in table(out)}
     # an interruption: three rows written, the fourth cut mid-line
     lines = (out / "runs.csv").read_text().splitlines(keepends=True)
     (out / "runs.csv").write_text("".join(lines[:4]) + lines[4][:40])
-    again = run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None)
+    again = run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)
     assert again["ran"] == 5
     rows = table(out)
     assert len(rows) == 8 and {r["run_id"]: comparable(r) for r in rows} == full
-    assert run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None)["ran"] == 0
+    assert run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)["ran"] == 0
 
 
 @pytest.mark.parametrize("text,named", [
@@ -213,14 +213,14 @@ def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
         address = json.loads(info.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         procs.append(subprocess.Popen(_dask("worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                            "--nworkers", "1", "--no-dashboard"),
+                                            "--nworkers", "1", "--no-nanny", "--no-dashboard"),
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from distributed import Client
         with Client(address, timeout=60) as c:
             c.wait_for_workers(1, timeout=60)
         spec = load_spec(write(tmp_path, 'scenario = "helix"\n[set]\nduration = 0.5\n[factors]\n'
                                          '"uncertainty.uav_mass_scale" = { values = [0.8, 1.0, 1.2] }\n'))
-        result = run_campaign(spec, tmp_path / "out", scheduler=address, progress=False, log=lambda *a: None)
+        result = run_campaign(spec, tmp_path / "out", scheduler=address, progress=False, log=lambda *a: None, figures=False)
         rows = table(tmp_path / "out")
         assert result["ran"] == len(rows) == 3 and all(r["status"] == "completed" for r in rows)
     finally:

@@ -584,8 +584,9 @@ def batch_size(n_runs: int, n_workers: int, requested: int = 0) -> int:
 
 
 def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, scheduler: str | None = None,
-                 progress: bool | None = None, dashboard: bool = True, log=print) -> dict:
-    """Run what is missing of the spec into out_dir; returns a summary (counts, paths)."""
+                 progress: bool | None = None, dashboard: bool = True, log=print, figures: bool = True) -> dict:
+    """Run what is missing of the spec into out_dir; returns a summary (counts, paths).
+    ``figures``: the summary's PNGs too (summary.md always)."""
     from .campaign_report import write_report
 
     out_dir = Path(out_dir)
@@ -620,7 +621,7 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
                 cluster.close()
     table.write_parquet()
     rows = [dict(table.rows[r.run_id], **r.values) for r in runs if r.run_id in table.rows]
-    report = write_report(out_dir, rows, spec)
+    report = write_report(out_dir, rows, spec, figures)
     failed = sum(1 for r in rows if r.get("status") != "completed")
     return {"runs": len(runs), "ran": len(todo), "failed": failed, "elapsed_s": elapsed,
             "table": [table.csv_path, table.parquet_path], "report": report}

@@ -58,8 +58,8 @@ def percentile_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def write_report(out_dir: Path, rows: list[dict], spec) -> list[Path]:
-    """summary.md and the figures in out_dir; returns their paths."""
+def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) -> list[Path]:
+    """summary.md and (with ``figures``) the figures in out_dir; returns their paths."""
     out_dir = Path(out_dir)
     completed = [r for r in rows if r.get("status") == "completed"]
     grid = [f.key for f in spec.factors if f.grid]
@@ -93,10 +93,11 @@ def write_report(out_dir: Path, rows: list[dict], spec) -> list[Path]:
             lines.append(f"| {r['run_id']} | {r.get('status')} | {r.get('reason') or ''} | "
                          + ", ".join(f"{k} = {_label(r.get(k))}" for k in factors) + " |")
     paths = [out_dir / "summary.md"]
-    figures = _figures(out_dir, completed, spec, grid, factors)
-    lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figures), ""]
-    paths[0].write_text("\n".join(lines))
-    return paths + figures
+    pngs = _figures(out_dir, completed, spec, grid, factors) if figures else []
+    if pngs:
+        lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in pngs)]
+    paths[0].write_text("\n".join(lines) + "\n")
+    return paths + pngs
 
 
 def _group_key(rows, grid) -> str | None:
