@@ -46,6 +46,14 @@ def _levels(rows: list[dict], key: str) -> list:
     return out
 
 
+def _counts(rows: list[dict]) -> str:
+    """"N runs: a completed, b diverged"."""
+    by_status: dict[str, int] = {}
+    for r in rows:
+        by_status[str(r.get("status"))] = by_status.get(str(r.get("status")), 0) + 1
+    return f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in sorted(by_status.items()))
+
+
 def percentile_table(rows: list[dict]) -> list[str]:
     lines = ["| metric | runs | p50 | p90 | p99 | max |", "|---|---|---|---|---|---|"]
     for col, label in METRICS:
@@ -67,11 +75,7 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
     lines = [f"# Campaign {spec.name}", ""]
     if spec.description:
         lines += [spec.description, ""]
-    by_status: dict[str, int] = {}
-    for r in rows:
-        by_status[str(r.get("status"))] = by_status.get(str(r.get("status")), 0) + 1
-    lines += [f"Base scenario `{Path(spec.scenario).name}`, mode {spec.mode}; {len(rows)} runs: "
-              + ", ".join(f"{n} {s}" for s, n in sorted(by_status.items())) + ".", "",
+    lines += [f"Base scenario `{Path(spec.scenario).name}`, mode {spec.mode}; {_counts(rows)}.", "",
               "Factors: " + (", ".join(f"`{f.key}` ({f.distribution} {_toml_value(list(f.args))})" for f in spec.factors)
                              or "none") + (f"; {spec.samples} random samples, seed {spec.seed}" if spec.samples
                                            else "") + ".", "",
@@ -83,8 +87,9 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
         if len(levels) > MAX_LEVELS:
             continue
         for level in levels:
-            sub = [r for r in completed if r.get(key) == level and type(r.get(key)) is type(level)]
-            lines += ["", f"`{key}` = {_label(level)}:", ""] + percentile_table(sub)
+            sub = [r for r in rows if r.get(key) == level and type(r.get(key)) is type(level)]
+            lines += ["", f"`{key}` = {_label(level)}: {_counts(sub)}", ""]
+            lines += percentile_table([r for r in sub if r.get("status") == "completed"])
     failed = [r for r in rows if r.get("status") != "completed"]
     if failed:
         lines += ["", f"Runs not completed ({len(failed)}; the first 10):", "", "| run | status | reason | factors |",
