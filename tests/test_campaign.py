@@ -232,3 +232,17 @@ def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=10)
+
+
+def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
+    from acms_fmu.sim.campaign import EXAMPLE_GAINS, EXAMPLE_ROBUSTNESS, design
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    with pytest.raises(SystemExit):
+        main(["campaign", "--help"])
+    shown = capsys.readouterr().out
+    for text in (EXAMPLE_ROBUSTNESS, EXAMPLE_GAINS):
+        assert text in readme and text in shown
+    robustness = load_spec(write(tmp_path, EXAMPLE_ROBUSTNESS, "robustness.toml"))
+    assert len(design(robustness)) == 1000
+    gains = expand(load_spec(write(tmp_path, EXAMPLE_GAINS, "gains.toml")))
+    assert len(gains) == 6 and gains[0].scenario.uncertainty["uav_mass_scale"] == 1.2

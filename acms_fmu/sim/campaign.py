@@ -4,6 +4,7 @@ or on any Dask cluster by address, into one table with a row per run.
 
 A spec (TOML) names a base scenario and the factors::
 
+    name = "robustness"         # names the campaign (default: the spec's file name)
     scenario = "helix"          # a packaged scenario or a scenario file (relative to the spec)
     mode = "in-process"         # or "fmu": every run through the three FMUs (fmus = DIR)
     seed = 2026                 # random samples: numpy's default_rng(seed)
@@ -49,7 +50,7 @@ GRID = ("values", "linspace")
 RANDOM = ("uniform", "normal", "loguniform", "choice")
 DISTRIBUTIONS = GRID + RANDOM
 MODES = ("in-process", "fmu")
-_SPEC_KEYS = {"scenario", "mode", "fmus", "seed", "samples", "keep", "rank", "batch", "set", "factors",
+_SPEC_KEYS = {"name", "scenario", "mode", "fmus", "seed", "samples", "keep", "rank", "batch", "set", "factors",
               "description"}
 
 #: the first columns of the table; then the factors, then :data:`METRIC_COLUMNS`, then the final state
@@ -157,10 +158,11 @@ class CampaignSpec:
     sets: tuple[tuple[str, Any], ...] = ()
     factors: tuple[Factor, ...] = ()
     description: str = ""
+    title: str = ""  # the spec's name; default: its file name
 
     @property
     def name(self) -> str:
-        return self.path.stem
+        return self.title or self.path.stem
 
     def keep_count(self) -> int | None:
         """How many runs keep their time series: None for all."""
@@ -273,12 +275,15 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raise _bad("samples", f"random factors ({', '.join(f.key for f in random)}) need samples >= 1")
     if samples and not random:
         raise _bad("samples", "is set but no factor is random (uniform, normal, loguniform, choice)")
+    title = data.get("name", "")
+    if not isinstance(title, str):
+        raise _bad("name", f"{title!r} is invalid: must be a string")
     fmus = Path(data.get("fmus", "fmus")).expanduser()
     return CampaignSpec(path=path, scenario=scenario, mode=mode,
                         fmus=fmus if fmus.is_absolute() else path.parent / fmus, seed=data.get("seed", 0),
                         samples=samples, keep=keep, rank=rank, batch=data.get("batch", 0),
                         sets=tuple(sets.items()), factors=spec_factors,
-                        description=str(data.get("description", "")))
+                        description=str(data.get("description", "")), title=title)
 
 
 # --- the runs --------------------------------------------------------------------------
@@ -722,7 +727,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "accepts), each run a row of runs.csv / runs.parquet in --out, with summary.md and "
                     "figures. Runs in an embedded Dask LocalCluster on 127.0.0.1 (--workers) or on a Dask "
                     "cluster by address (--scheduler). Running again resumes: only missing runs run.",
-        epilog="spec keys: scenario, mode (in-process | fmu), fmus, seed, samples, keep (none | all | worst:N), "
+        epilog="spec keys: name, description, scenario, mode (in-process | fmu), fmus, seed, samples, keep (none | all | worst:N), "
                "rank, batch, [set], [factors] with one of: values = [...], linspace = [start, stop, count], "
                "uniform = [lo, hi], normal = [mean, std], loguniform = [lo, hi], choice = [...]\n\n"
                "example spec 1, robustness.toml:\n" + EXAMPLE_ROBUSTNESS + "\nexample spec 2, gains.toml:\n"
