@@ -246,3 +246,30 @@ def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
     assert len(design(robustness)) == 1000
     gains = expand(load_spec(write(tmp_path, EXAMPLE_GAINS, "gains.toml")))
     assert len(gains) == 6 and gains[0].scenario.uncertainty["uav_mass_scale"] == 1.2
+
+
+def test_fmu_mode_reuses_one_master_per_worker_and_matches_cosim(tmp_path, scheduler, fmus):
+    from distributed import Client
+
+    from acms_fmu.cosim.master import run_cosim, scenario_system
+    spec = load_spec(write(tmp_path, f"""\
+scenario = "helix"
+mode = "fmu"
+fmus = "{fmus}"
+batch = 3
+[set]
+duration = 0.2
+[factors]
+"uncertainty.uav_mass_scale" = {{ values = [0.8, 1.0, 1.2] }}
+"""))
+    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None,
+                          figures=False)
+    rows = {r["run_id"]: r for r in table(tmp_path / "out")}
+    assert result["ran"] == 3 and all(r["status"] == "completed" for r in rows.values())
+    with Client(scheduler) as client:  # three runs, one task: one Master, extracted once, reset per run
+        counts = client.run(lambda: len(__import__("acms_fmu.sim.campaign", fromlist=["_MASTERS"])._MASTERS))
+    assert sorted(counts.values()) == [0, 1]
+    for run in expand(spec):  # a fresh master per run (acms cosim) gives the same rows
+        rec, metrics = run_cosim(scenario_system(run.scenario, fmus), run.scenario.step, run.scenario.transient,
+                                 progress=False)
+        assert comparable(rows[run.run_id]) == simulated(metrics, rec)

@@ -99,10 +99,17 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
                          + ", ".join(f"{k} = {_label(r.get(k))}" for k in factors) + " |")
     paths = [out_dir / "summary.md"]
     pngs = _figures(out_dir, completed, spec, grid, factors) if figures else []
+    if figures and failed:
+        pngs += _failures(out_dir, rows, spec, factors)
     if pngs:
         lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in pngs)]
     paths[0].write_text("\n".join(lines) + "\n")
     return paths + pngs
+
+
+def _log_scale(v: np.ndarray) -> bool:
+    """Errors spread over more than two decades read on a log scale."""
+    return bool(v.size and v.min() > 0 and v.max() > 100 * v.min())
 
 
 def _group_key(rows, grid) -> str | None:
@@ -122,16 +129,23 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
               for v in _levels(rows, group)] if group else [("all runs", rows)]
     metrics = [(c, l) for c, l in METRICS if np.isfinite(_values(rows, c)).any()]
     # distributions: histogram and empirical CDF per metric
-    fig = new_figure(figsize=(10, 2.6 * len(metrics)))
+    fig = new_figure(figsize=(10, 2.6 * len(metrics)), layout="constrained")
     axes = fig.subplots(len(metrics), 2, squeeze=False)
     for (col, label), (ax_h, ax_c) in zip(metrics, axes):
+        every = _values(rows, col)
+        every = every[np.isfinite(every)]
+        log = _log_scale(every)
+        bins = np.geomspace(every.min(), every.max(), 41) if log else 40
         for name, sub in groups:
             v = _values(sub, col)
             v = np.sort(v[np.isfinite(v)])
             if not v.size:
                 continue
-            ax_h.hist(v, bins=40, alpha=0.6, label=name)
+            ax_h.hist(v, bins=bins, alpha=0.6, label=name)
             ax_c.step(v, np.arange(1, v.size + 1) / v.size, where="post", label=name)
+        if log:
+            ax_h.set_xscale("log")
+            ax_c.set_xscale("log")
         ax_h.set_xlabel(label)
         ax_h.set_ylabel("runs")
         ax_c.set_xlabel(label)
@@ -143,11 +157,14 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
     # each metric against each factor
     shown = [k for k in factors if k != group or len(factors) == 1]
     if shown:
-        fig = new_figure(figsize=(3.4 * len(shown), 2.6 * len(metrics)))
+        fig = new_figure(figsize=(3.4 * len(shown), 2.6 * len(metrics)), layout="constrained")
         axes = fig.subplots(len(metrics), len(shown), squeeze=False)
         for i, (col, label) in enumerate(metrics):
+            log = _log_scale(_values(rows, col)[np.isfinite(_values(rows, col))])
             for j, key in enumerate(shown):
                 ax = axes[i][j]
+                if log:
+                    ax.set_yscale("log")
                 for name, sub in groups:
                     x = [r.get(key) for r in sub]
                     numeric = all(_numeric(v) for v in x)
@@ -169,7 +186,7 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
     if len(grid) == 2 and len(numeric_grid) == 2:
         kx, ky = numeric_grid
         lx, ly = sorted(_levels(rows, kx)), sorted(_levels(rows, ky))
-        fig = new_figure(figsize=(4.2 * len(metrics), 3.6))
+        fig = new_figure(figsize=(4.2 * len(metrics), 3.6), layout="constrained")
         axes = fig.subplots(1, len(metrics), squeeze=False)[0]
         for ax, (col, label) in zip(axes, metrics):
             z = np.full((len(ly), len(lx)), np.nan)
@@ -188,3 +205,24 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
         fig.suptitle(f"campaign {spec.name}: median error over the two-factor grid")
         paths.append(save(fig, out_dir / "heatmap.png"))
     return paths
+
+
+def _failures(out_dir: Path, rows: list[dict], spec, factors: list[str]) -> list[Path]:
+    """failures.png: the fraction of runs that did not complete, per bin of each numeric factor."""
+    numeric = [k for k in factors if all(_numeric(r.get(k)) for r in rows) and len(_levels(rows, k)) > 1]
+    if not numeric:
+        return []
+    fig = new_figure(figsize=(3.6 * len(numeric), 3.0), layout="constrained")
+    axes = fig.subplots(1, len(numeric), squeeze=False)[0]
+    bad = np.array([r.get("status") != "completed" for r in rows])
+    for ax, key in zip(axes, numeric):
+        x = _values(rows, key)
+        edges = np.linspace(np.nanmin(x), np.nanmax(x), min(11, len(_levels(rows, key)) + 1))
+        idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+        frac = [bad[idx == b].mean() if np.any(idx == b) else 0.0 for b in range(len(edges) - 1)]
+        ax.bar(edges[:-1], frac, width=np.diff(edges), align="edge", edgecolor="k", alpha=0.7)
+        ax.set_xlabel(key, fontsize=8)
+        ax.set_ylim(0, 1)
+    axes[0].set_ylabel("fraction not completed")
+    fig.suptitle(f"campaign {spec.name}: where runs diverged or failed")
+    return [save(fig, out_dir / "failures.png")]

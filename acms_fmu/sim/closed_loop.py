@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from ..model import kernels
-from ..model.kernels import INPUT_SIZE, adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, \
+from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
     rk4_advance
 
 #: trajectory kinds the compiled loop evaluates, and their parameters in order
@@ -36,7 +36,7 @@ TRAJECTORY_FIELDS = {"hover": ("position", "q1", "q2"),
 METHOD_CODES = {"rk4": 0, "dopri5": 1}
 
 #: what a chunk returns besides the rows: still running (or done), or why it stopped
-RUNNING, NON_FINITE, BENT_TOO_FAR, TOO_MANY_SUBSTEPS = 0, 1, 2, 3
+RUNNING, NON_FINITE, BENT_TOO_FAR, TOO_MANY_SUBSTEPS, NON_FINITE_COMMAND = 0, 1, 2, 3, 4
 
 #: steps per compiled call: about 50 ms of wall time for the helix (progress, Ctrl-C)
 CHUNK_STEPS = 2000
@@ -96,7 +96,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     lam, kp, kv, k_pi, delta_max = gains
     n = A.shape[1]
     ref = np.empty((3, 8))
-    inp = np.zeros(INPUT_SIZE)
+    block = np.zeros(n + 12)  # thrusts, tensions, world force, torque, tip force
     for k in range(k0, k1):
         t = k * dt
         reference_table(kind, prm, t, ref)
@@ -123,15 +123,12 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
             delta[:] = adapt_estimate(delta, k_pi, S, dt, not feasible, clipped, delta_max)
         if k == steps:
             break
-        # the held inputs of Actuation.input_vector(thrusts=..., tensions=...)
-        inp[:] = 0.0
-        for j in range(6):
-            acc = 0.0
-            for i in range(n):
-                acc += A[j, i] * thrusts[i]
-            inp[8 + j] = acc
-        for j in range(2):
-            inp[6 + j] += D_ten[j, 0] * tensions[0] + D_ten[j, 1] * tensions[1] + D_ten[j, 2] * tensions[2]
+        # the held inputs (as the plant FMU packs its input block; no external loads)
+        block[0:n] = thrusts
+        block[n:n + 3] = tensions
+        inp, bad = pack_inputs(block, A, D_ten, math.inf, math.inf)
+        if bad:
+            return NON_FINITE_COMMAND
         if dt / max_step > max_substeps:
             return TOO_MANY_SUBSTEPS
         if method == 0:
@@ -225,6 +222,8 @@ class CompiledLoop:
             bending = math.hypot(self.rejected[6], self.rejected[7])
             return (f"the arm would bend to {bending:.4g} rad by t = {t + self.dt:.6f} s, past arm.max_bending = "
                     f"{self.max_bending:.4g} rad (the step is refused)")
+        if code == NON_FINITE_COMMAND:
+            return f"the controller commanded a non-finite thrust or tension at t = {t:.6f} s"
         return f"state became non-finite at t = {t:.6f} s"
 
 
