@@ -42,6 +42,7 @@ bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_cosim.py
 	$(BIN)/python benchmarks/bench_bridge.py
 	$(BIN)/python benchmarks/bench_startup.py --fmus fmus
+	$(BIN)/python benchmarks/bench_campaign.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache
