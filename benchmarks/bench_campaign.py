@@ -66,7 +66,7 @@ def campaign(workers: int, spec_path: Path, out: Path) -> tuple[float, float, in
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None) as cluster, Client(cluster) as client:
-        client.run(warm_up_worker, "in-process")
+        client.run(warm_up_worker)
         n = 400
         t0 = time.perf_counter()
         client.gather([client.submit(noop, i, pure=False) for i in range(n)])

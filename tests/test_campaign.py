@@ -43,7 +43,7 @@ def scheduler():
     """A LocalCluster of 2 single-threaded worker processes on 127.0.0.1, no dashboard."""
     from distributed import LocalCluster
 
-    warm_up_worker("in-process")  # the compiled loop in the cache before the workers load it
+    warm_up_worker()  # the compiled loop in the cache before the workers load it
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address=None)
     try:
@@ -200,7 +200,7 @@ def _dask(*args) -> list[str]:
 
 
 def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
-    warm_up_worker("in-process")
+    warm_up_worker()
     info = tmp_path / "scheduler.json"
     procs = []
     try:
@@ -273,3 +273,40 @@ duration = 0.2
         rec, metrics = run_cosim(scenario_system(run.scenario, fmus), run.scenario.step, run.scenario.transient,
                                  progress=False)
         assert comparable(rows[run.run_id]) == simulated(metrics, rec)
+
+
+def test_ctrl_c_keeps_the_finished_runs_and_the_next_call_runs_the_rest(tmp_path, scheduler):
+    import os
+    import signal
+    spec_path = write(tmp_path, """\
+scenario = "helix"
+seed = 1
+samples = 40
+batch = 1
+[set]
+duration = 20.0
+[factors]
+"uncertainty.uav_mass_scale" = { uniform = [0.8, 1.2] }
+""")
+    out = tmp_path / "out"
+    acms = Path(sys.executable).with_name("acms")
+    proc = subprocess.Popen([str(acms), "campaign", str(spec_path), "--out", str(out), "--scheduler", scheduler,
+                             "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "runs.csv").is_file() and len((out / "runs.csv").read_text().splitlines()) >= 4:
+                break
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    done = len(table(out))
+    assert proc.returncode == 130, err
+    assert 3 <= done < 40
+    again = run_campaign(load_spec(spec_path), out, scheduler=scheduler, progress=False, log=lambda *a: None,
+                         figures=False)
+    assert again["ran"] == 40 - done and len(table(out)) == 40

@@ -53,3 +53,37 @@ def test_chunks_do_not_change_the_result(monkeypatch):
     monkeypatch.setattr("acms_fmu.sim.closed_loop.CHUNK_STEPS", 37)
     many, _ = run_closed_loop(scenario, progress=False)
     assert np.array_equal(one.raw, many.raw)
+
+
+HOVER = """\
+name = "hover"
+duration = 2.0
+[trajectory]
+kind = "hover"
+position = [1.0, -2.0, 3.0]
+q1 = 0.7
+q2 = -1.1
+"""
+
+
+@pytest.mark.parametrize("name,sets", [("hover", []),
+                                       ("helix", ["trajectory.radius=2.5", "trajectory.climb_rate=-0.3"]),
+                                       ("infinity", ["trajectory.arm_period=9.0", "trajectory.rate=0.4"])])
+def test_compiled_references_are_the_trajectories(tmp_path, name, sets):
+    """The compiled loop's copy of each trajectory's formulas (acms_fmu.control.trajectories),
+    and the hover flown in both loops."""
+    from acms_fmu.sim.closed_loop import reference_table, trajectory_parameters
+    if name == "hover":
+        (tmp_path / "hover.toml").write_text(HOVER)
+        name = str(tmp_path / "hover.toml")
+    scenario = load_scenario(name, sets)
+    kind, prm = trajectory_parameters(scenario)
+    traj = scenario.make_trajectory()
+    out = np.empty((3, 8))
+    for t in np.linspace(0.0, 40.0, 97):
+        reference_table(kind, prm, t, out)
+        assert np.allclose(out, traj.table(t), rtol=1e-15, atol=1e-15), t
+    if kind == 0:
+        rc, _ = run_closed_loop(scenario, progress=False)
+        rp, _ = run_closed_loop(scenario, progress=False, python_loop=True)
+        assert np.max(np.abs(rc.raw - rp.raw)) < ROW_TOL

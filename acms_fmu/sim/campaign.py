@@ -365,9 +365,9 @@ def _fmu_master(fmu_dir: str, system):
     return m
 
 
-def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> tuple[dict, np.ndarray | None]:
-    """One run: (metrics as acms simulate writes them, final state [xi, xi_dot] or None),
-    and the recorder (its rows are the time series)."""
+def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> tuple[dict, Any]:
+    """One run of a resolved scenario: (metrics as acms simulate writes them, the
+    recorder: its rows are the time series)."""
     from .scenario import build_scenario
 
     scenario = build_scenario(resolved)
@@ -413,7 +413,7 @@ def run_batch(batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str) -> l
     return out
 
 
-def warm_up_worker(mode: str) -> str:
+def warm_up_worker() -> str:
     """Load (on a cold cache: compile) the compiled loop in this process; returns the pid."""
     from .simulate import run_closed_loop
 
@@ -564,11 +564,15 @@ class CampaignProgress:
 
 def start_client(workers: int | None = None, scheduler: str | None = None, dashboard: bool = True):
     """A Dask client: to the scheduler at an address, or to an embedded LocalCluster of
-    ``workers`` single-threaded processes (default: the cores), bound to 127.0.0.1."""
+    ``workers`` single-threaded processes (default: the cores), bound to 127.0.0.1, with
+    the dashboard on a free port when bokeh (which serves it) is installed."""
+    import importlib.util
+
     from distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler), None
+    dashboard = dashboard and importlib.util.find_spec("bokeh") is not None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address="127.0.0.1:0" if dashboard else None)
@@ -608,11 +612,11 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
     elapsed = 0.0
     if todo or keep_n:
         if scheduler is None and spec.mode == "in-process":
-            warm_up_worker(spec.mode)  # compile once here: the workers load the cache
+            warm_up_worker()  # compile once here: the workers load the cache
         client, cluster = start_client(workers, scheduler, dashboard)
         try:
             n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-            if dashboard and client.dashboard_link:
+            if dashboard and client.scheduler_info().get("services", {}).get("dashboard"):
                 log(f"Dask dashboard: {client.dashboard_link}")
             t0 = time.perf_counter()
             _run_tasks(client, todo, by_id, spec, table, out_dir, keep_n is None,

@@ -102,7 +102,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         reference_table(kind, prm, t, ref)
         xi = y[0:8].copy()
         xid = y[8:16].copy()
-        # --- kernel calls (see the module's report): eq. 36-40 and the plant step
+        # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
         u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
             xi, xid, ref[0], ref[1], ref[2], lam, kp, kv, delta, *controller)
         row = rows[k - k0]
