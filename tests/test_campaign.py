@@ -114,7 +114,7 @@ def test_small_campaign_matches_simulate_bit_for_bit(tmp_path, scheduler):
         {k: r["position_rms_norm_m"] for k, r in rows.items()}
     summary = (out / "summary.md").read_text()
     assert "| metric | runs | p50 | p90 | p99 | max |" in summary and "`controller.adaptation` = false" in summary
-    for png in ("distributions.png", "metrics_vs_factors.png"):
+    for png in ("distributions.png", "metrics_vs_factors.png", "heatmap.png"):  # a 2-factor grid
         assert (out / png).stat().st_size > 1000
 
 

@@ -1,7 +1,7 @@
 """A campaign's summary beside its table: ``summary.md`` (percentiles 50, 90, 99 and max of
 each error metric, over all runs and per level of each grid factor) and PNG figures:
 histogram and empirical CDF per metric, each metric against each factor, and a heat map
-of the median when the grid has two numeric factors."""
+of the median per cell when the grid has two factors."""
 from __future__ import annotations
 
 import math
@@ -37,11 +37,21 @@ def _label(v) -> str:
     return f"{v:g}" if _numeric(v) else str(v)
 
 
+def _same(a, b) -> bool:
+    """Equal and of one type (True is not 1)."""
+    return a == b and type(a) is type(b)
+
+
+def _ordered(levels: list) -> list:
+    """Numeric levels ascending, others as they came."""
+    return sorted(levels) if all(_numeric(v) for v in levels) else levels
+
+
 def _levels(rows: list[dict], key: str) -> list:
     out: list = []
     for r in rows:
         v = r.get(key)
-        if not any(v == w and type(v) is type(w) for w in out):
+        if not any(_same(v, w) for w in out):
             out.append(v)
     return out
 
@@ -87,7 +97,7 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
         if len(levels) > MAX_LEVELS:
             continue
         for level in levels:
-            sub = [r for r in rows if r.get(key) == level and type(r.get(key)) is type(level)]
+            sub = [r for r in rows if _same(r.get(key), level)]
             lines += ["", f"`{key}` = {_label(level)}: {_counts(sub)}", ""]
             lines += percentile_table([r for r in sub if r.get("status") == "completed"])
     failed = [r for r in rows if r.get("status") != "completed"]
@@ -125,7 +135,7 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
         return []
     paths = []
     group = _group_key(rows, grid)
-    groups = [(f"{group} = {_label(v)}", [r for r in rows if r.get(group) == v and type(r.get(group)) is type(v)])
+    groups = [(f"{group} = {_label(v)}", [r for r in rows if _same(r.get(group), v)])
               for v in _levels(rows, group)] if group else [("all runs", rows)]
     metrics = [(c, l) for c, l in METRICS if np.isfinite(_values(rows, c)).any()]
     # distributions: histogram and empirical CDF per metric
@@ -181,23 +191,22 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
             axes[0][-1].legend(fontsize=7)
         fig.suptitle(f"campaign {spec.name}: each error metric against each factor")
         paths.append(save(fig, out_dir / "metrics_vs_factors.png"))
-    # two numeric grid factors: the median of each metric on the grid
-    numeric_grid = [k for k in grid if all(_numeric(r.get(k)) for r in rows)]
-    if len(grid) == 2 and len(numeric_grid) == 2:
-        kx, ky = numeric_grid
-        lx, ly = sorted(_levels(rows, kx)), sorted(_levels(rows, ky))
+    # a two-factor grid: the median of each metric per cell
+    if len(grid) == 2:
+        kx, ky = grid
+        lx, ly = (_ordered(_levels(rows, k)) for k in grid)
         fig = new_figure(figsize=(4.2 * len(metrics), 3.6), layout="constrained")
         axes = fig.subplots(1, len(metrics), squeeze=False)[0]
         for ax, (col, label) in zip(axes, metrics):
             z = np.full((len(ly), len(lx)), np.nan)
             for a, vx in enumerate(lx):
                 for b, vy in enumerate(ly):
-                    v = _values([r for r in rows if r.get(kx) == vx and r.get(ky) == vy], col)
+                    v = _values([r for r in rows if _same(r.get(kx), vx) and _same(r.get(ky), vy)], col)
                     v = v[np.isfinite(v)]
                     z[b, a] = np.median(v) if v.size else math.nan
             im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
-            ax.set_xticks(range(len(lx)), [_label(v) for v in lx], fontsize=7)
-            ax.set_yticks(range(len(ly)), [_label(v) for v in ly], fontsize=7)
+            ax.set_xticks(range(len(lx)), [_label(v)[:12] for v in lx], fontsize=7)
+            ax.set_yticks(range(len(ly)), [_label(v)[:12] for v in ly], fontsize=7)
             ax.set_xlabel(kx, fontsize=8)
             ax.set_ylabel(ky, fontsize=8)
             ax.set_title(f"median {label}", fontsize=8)
