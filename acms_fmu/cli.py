@@ -26,6 +26,7 @@ examples:
   acms build-fmus                   fmus/ACMSPlant.fmu, ACMSController.fmu, ACMSReference.fmu, ACMS.ssp
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
   acms cosim fmus/ACMS.ssp --ordering jacobi
+  acms campaign robustness.toml     many runs over grids and random samples on Dask; --help shows two specs
   acms view out/helix               3-D replay of a run: out/helix/replay.html (one file, opens offline)
   acms fmu-env                      environment a non-Python FMI tool needs to load the FMUs
   acms bridge px4                   PX4 simulator API on 127.0.0.1:4560 (lockstep), the plant FMU as vehicle
@@ -58,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CommandParser)
     # each layer adds its own commands; acms --help lists them in this order
-    for register in (sim.register_runs, cosim.register_runs, sim.register_view, bridge.register,
+    for register in (sim.register_runs, cosim.register_runs, sim.register_campaign, sim.register_view, bridge.register,
                      cosim.register_fmu_env, sim.register_settings):
         register(sub)
     return parser

@@ -249,3 +249,9 @@ def register_settings(sub) -> None:
     g.add_argument("--write", metavar="FILE", help="write the defaults to FILE")
     g.add_argument("--check", metavar="FILE", help="validate FILE and report")
     p.set_defaults(func=_cmd_params)
+
+
+def register_campaign(sub) -> None:
+    """``acms campaign`` (its parser lives with the campaign; it imports no numba or dask)."""
+    from .campaign import add_parser
+    add_parser(sub)
