@@ -93,6 +93,10 @@ def _cmd_simulate(args) -> int:
     sets = list(args.set or [])
     if args.duration is not None:
         sets.append(f"duration={args.duration}")
+    if args.controller:
+        from .control.interfaces import load_controller_class
+        load_controller_class(args.controller, "--controller")  # refused here by the option's name
+        sets.append(f"controller.class={args.controller}")
     scenario = load_scenario(args.scenario, sets, args.params)
     out = Path(args.out or f"out/{scenario.name}")
     title, subtitle = _run_title(scenario.name, out, sets, args.params)
@@ -139,6 +143,13 @@ def _cmd_build_fmus(args) -> int:
     return 0
 
 
+def _cmd_build_controller_fmu(args) -> int:
+    from .fmu.plugin_build import build_controller_fmu
+
+    print(f"  wrote {build_controller_fmu(args.controller, Path(args.out), args.name)}")
+    return 0
+
+
 def _cmd_cosim(args) -> int:
     from .cosim.master import cosim
 
@@ -159,7 +170,8 @@ def _cmd_cosim(args) -> int:
     title, subtitle = _run_title(stem, out, sets, args.params)
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
                            progress=None if not args.quiet else False, params=args.params,
-                           title=f"{title} (FMUs)", started=_announce(args, f"{args.target} through the FMUs"))
+                           title=f"{title} (FMUs)", started=_announce(args, f"{args.target} through the FMUs"),
+                           controller_fmu=Path(args.controller_fmu) if args.controller_fmu else None)
     if metrics.get("status", "completed") == "completed":
         paths += _replays(args, out)
     if "position_rms_m" in metrics:
@@ -414,11 +426,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="closed-loop flight of a scenario, in process",
                        epilog="examples:\n  acms simulate helix\n  acms simulate infinity --out /tmp/inf "
                               "--set controller.tendon_rule=table2\n  acms simulate my_scenario.toml "
-                              "--set plant.arm.length=0.6",
+                              "--set plant.arm.length=0.6\n"
+                              "  acms simulate helix --controller examples.pd_controller:PDController\n"
+                              "  acms simulate helix --controller my_ctrl:MyController "
+                              "--set controller.options.gain=2.0\n"
+                              "  acms simulate helix --set trajectory.class=my_traj:MyTrajectory\n"
+                              "(your own controller or trajectory: acms_fmu/control/interfaces.py and the templates "
+                              "beside it; the working directory is searched for its module)",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
     p.add_argument("--out", help="output directory (default: out/NAME)")
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+    p.add_argument("--controller", metavar="MODULE:CLASS",
+                   help="your controller class instead of the built-in one (as --set controller.class=...; "
+                        "its options: --set controller.options.KEY=VALUE)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable; keys: "
                         "acms scenario --help)")
@@ -444,9 +465,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="fmus", help="output directory (default: %(default)s)")
     p.set_defaults(func=_cmd_build_fmus)
 
+    p = sub.add_parser("build-controller-fmu", help="your controller class as a controller FMU (for cosim --controller-fmu)",
+                       description="Build an FMI 2.0 co-simulation FMU of a controller class (the interface of "
+                                   "acms_fmu.control.interfaces): its module file is bundled, the FMU has the "
+                                   "variables of ACMSController's interface (docs/fmu-variables.md).",
+                       epilog="examples:\n  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
+                              "  acms cosim helix --controller-fmu pd.fmu",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("controller", metavar="MODULE:CLASS", help="the class, e.g. examples.pd_controller:PDController "
+                                                              "(the working directory is searched first)")
+    p.add_argument("--out", required=True, help="FMU file to write, e.g. pd.fmu")
+    p.add_argument("--name", help="model identifier (default: the class's name)")
+    p.set_defaults(func=_cmd_build_controller_fmu)
+
     p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",
                        epilog="examples:\n  acms cosim helix\n  acms cosim infinity --ordering jacobi --duration 20\n"
-                              "  acms cosim fmus/ACMS.ssp --out /tmp/ssp-run",
+                              "  acms cosim fmus/ACMS.ssp --out /tmp/ssp-run\n"
+                              "  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
+                              "  acms cosim helix --controller-fmu pd.fmu     # your controller FMU; writes "
+                              "out/cosim-helix/ACMS.ssp too\n"
+                              "  acms cosim fmus/ACMS.ssp --controller-fmu pd.fmu\n"
+                              "(a controller FMU's variables: docs/fmu-variables.md)",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
     p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
@@ -460,6 +499,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
     p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file (acms params > FILE), "
                                                     "replacing the scenario's [plant]; --set plant.* still applies")
+    p.add_argument("--controller-fmu", metavar="FMU",
+                   help="a controller FMU of your own in place of ACMSController (checked for the controller "
+                        "interface; acms build-controller-fmu makes one of a class)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-replay", action="store_true", help="no replay.html (3-D replay, see acms view)")
     p.set_defaults(func=_cmd_cosim)

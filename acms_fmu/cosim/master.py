@@ -71,8 +71,10 @@ def _functions() -> tuple:
             fmi2CallbackFreeMemoryTYPE(free))
 
 
-def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
-    """FMU parameter values {component: {variable: value}} for a scenario."""
+def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> dict[str, dict]:
+    """FMU parameter values {component: {variable: value}} for a scenario. The controller's
+    gains are ACMSController's (bandwidths only); ``builtin_controller=False`` does not
+    check them, for a controller FMU of one's own (which takes those it declares)."""
     def physical(params, prefix=""):
         out = {}
         for section, values in params.to_dict().items():
@@ -93,7 +95,7 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
                   "integrator.rtol": s.rtol, "integrator.atol": s.atol})
     ctrl = physical(scenario.nominal_params(), "nominal.")
     g = scenario.gains
-    if g.lam or g.kp or g.kv or g.k_pi:
+    if builtin_controller and (g.lam or g.kp or g.kv or g.k_pi):
         raise ValueError("the controller FMU takes gains as bandwidths: explicit lam/kp/kv/k_pi are in-process only")
     ctrl.update({f"gains.bandwidth[{i + 1}]": float(x) for i, x in enumerate(g.bandwidth)})
     ctrl.update({f"gains.delta_max[{i + 1}]": float(x) for i, x in enumerate(g.delta_max)})
@@ -110,16 +112,41 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
     return {"reference": ref, "controller": ctrl, "plant": plant}
 
 
-def scenario_system(scenario: Scenario, fmu_dir: Path) -> System:
+def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | None = None) -> System:
+    """The closed loop of the scenario from the FMUs in fmu_dir; ``controller_fmu`` (an FMU
+    with the controller interface, see cosim/controller_fmu.py) replaces ACMSController."""
+    if scenario.trajectory_class:
+        raise ParameterError(f"trajectory.class = {scenario.trajectory_class!r} runs in process only (acms simulate): "
+                             "the reference FMU flies trajectory.kind")
+    if scenario.controller_class and controller_fmu is None:
+        raise ParameterError(f"controller.class = {scenario.controller_class!r} runs in process only (acms simulate); "
+                             f"through the FMUs: acms build-controller-fmu {scenario.controller_class} --out c.fmu, "
+                             "then --controller-fmu c.fmu")
     fmu_dir = Path(fmu_dir)
     comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()}
+    if controller_fmu is not None:
+        comps["controller"] = Path(controller_fmu)
+        if not comps["controller"].is_file():
+            raise FileNotFoundError(f"--controller-fmu {controller_fmu}: no such FMU")
     missing = [str(p) for p in comps.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus --out {fmu_dir})")
     for p in comps.values():
         check_fmu(p)
-    return System(comps, closed_loop_connections(scenario.plant.rotors.count), scenario_parameters(scenario),
-                  0.0, scenario.duration, scenario.name)
+    n_rotors = scenario.plant.rotors.count
+    parameters = scenario_parameters(scenario, builtin_controller=controller_fmu is None)
+    if controller_fmu is not None:
+        replace_controller(parameters, controller_fmu, n_rotors)
+    return System(comps, closed_loop_connections(n_rotors), parameters, 0.0, scenario.duration, scenario.name)
+
+
+def replace_controller(parameters: dict, controller_fmu: Path, n_rotors: int) -> None:
+    """Check ``controller_fmu``'s interface (refused naming a missing variable) and keep of
+    the controller's parameter values those it declares."""
+    from .controller_fmu import check_controller_fmu, declared_parameters
+
+    variables = check_controller_fmu(Path(controller_fmu), n_rotors)
+    parameters["controller"] = declared_parameters(parameters.get("controller", {}), variables)
 
 
 def check_fmu(path: Path, label: str | None = None) -> None:
@@ -413,6 +440,11 @@ class Master:
         self.close()
 
 
+def rotor_count(system: System) -> int:
+    """The number of thrusts the controller sends the plant."""
+    return sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
+
+
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
               progress: bool | None = None, duration: float | None = None, started=None) -> tuple[Recorder, dict]:
     """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
@@ -423,16 +455,23 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     """
     stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
     steps = int(round((stop - system.start_time) / step))
-    n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
+    n_rotors = rotor_count(system)
     names8 = range(1, 9)
     with Master(system, step, ordering) as m:
         rec = Recorder(n_rotors, steps)
         plant = m.watch("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
                         + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
         ref = m.watch("reference", [f"xi_d[{i}]" for i in names8])
-        ctrl = m.watch("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
-                       + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
-                       + ["thrust_saturated", "tension_clipped"])
+        recorded = ([f"thrust[{i}]" for i in range(1, n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
+                    + [f"delta[{i}]" for i in names8] + ["thrust_saturated", "tension_clipped"])
+        present = [k for k, name in enumerate(recorded) if name in m.vr["controller"]]
+        ctrl = m.watch("controller", [recorded[k] for k in present])
+        fill = None
+        if len(present) < len(recorded):  # a controller FMU without the optional outputs: zeros
+            watched, ctrl = ctrl, np.zeros(len(recorded))
+
+            def fill():
+                ctrl[present] = watched
         for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
             if " compiled in " in line:
                 print(f"acms: {line}", file=sys.stderr)
@@ -445,6 +484,8 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
                 if end.stop:
                     break
                 m.exchange()
+                if fill:
+                    fill()
                 rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
                 if k == steps:
                     break
@@ -456,7 +497,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
     reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
     metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason),
-               "duration_s": stop - system.start_time}
+               "duration_s": stop - system.start_time, "controller": Path(system.components["controller"]).name}
     if rec.k:
         metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
                                        stop - system.start_time if status == COMPLETED else reached))
@@ -466,9 +507,12 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
 def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
           ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
           duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
-          title: str | None = None, started=None) -> tuple[dict, list[Path]]:
+          title: str | None = None, started=None, controller_fmu: Path | None = None) -> tuple[dict, list[Path]]:
     """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
-    interrupted or diverged run writes what it reached (``metrics["status"]``)."""
+    interrupted or diverged run writes what it reached (``metrics["status"]``).
+
+    ``controller_fmu`` replaces the controller FMU (of the scenario's system or of the
+    SSP's); the system as run is then written to out_dir/ACMS.ssp (a copy for SSP tools)."""
     from ..sim.scenario import load_scenario
 
     tmp = None
@@ -487,11 +531,15 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             system = read_ssp(Path(target), Path(tmp))
             for comp, fmu in system.components.items():
                 check_fmu(fmu, f"{target}: component {comp!r} ({Path(fmu).relative_to(tmp)})")
+            if controller_fmu is not None:
+                check_fmu(Path(controller_fmu))
+                system.components["controller"] = Path(controller_fmu)
+                replace_controller(system.parameters, controller_fmu, rotor_count(system))
             step = 0.01 if step is None else step
             transient = 5.0 if transient is None else transient
         else:
             scenario = load_scenario(target, assignments, params)
-            system = scenario_system(scenario, fmu_dir)
+            system = scenario_system(scenario, fmu_dir, controller_fmu)
             step = scenario.step if step is None else step
             transient = scenario.transient if transient is None else transient
         length = duration if duration is not None else system.stop_time - system.start_time
@@ -502,6 +550,8 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
         rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started)
         paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
                               scenario=scenario)
+        if controller_fmu is not None:
+            paths.append(write_ssp(Path(out_dir) / "ACMS.ssp", system))
         return metrics, paths
     finally:
         if tmp:

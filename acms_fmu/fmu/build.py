@@ -59,7 +59,7 @@ import importlib
 
 _boot = importlib.import_module("acms_fmu_bootstrap_{digest}")
 _package, _report = _boot.start(__file__, "{name}", "{digest}")
-{name} = importlib.import_module(_package + ".{module}").{name}
+{name} = {slave}
 {name}.startup_report = _report
 # pythonfmu 0.7 releases a borrowed reference to this module's dict once per instantiation
 # (Py_DECREF after PyModule_GetDict in findClass); each slave instance takes one back
@@ -73,8 +73,12 @@ def source_hash() -> str:
     return bootstrap.runtime_hash(PACKAGE_DIR)
 
 
-def build_fmu(name: str, dest: Path, digest: str | None = None) -> Path:
-    """Build one FMU into dest; returns its path."""
+def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str | None = None,
+              resources: dict | None = None, slave=None, guid_key: str | None = None, fmu_state: bool = True) -> Path:
+    """Build one FMU into dest; returns its path. A user's controller FMU
+    (``fmu.plugin_build``) gives the expression of its slave class in the entry script,
+    more files for the resources ({path in resources: source file}), a slave instance to
+    document, the key its GUID derives from and whether it can get and set its state."""
     from pythonfmu.builder import FmuBuilder
 
     digest = digest or source_hash()
@@ -83,7 +87,8 @@ def build_fmu(name: str, dest: Path, digest: str | None = None) -> Path:
     with tempfile.TemporaryDirectory(prefix="acms_fmu_build_") as tmp:
         tmp = Path(tmp)
         script = tmp / f"{name}.py"
-        script.write_text(ENTRY.format(name=name, module=_CLASSES[name], digest=digest))
+        slave_class = slave_class or f'importlib.import_module(_package + ".{_CLASSES[name]}").{name}'
+        script.write_text(ENTRY.format(name=name, slave=slave_class, digest=digest))
         package = tmp / bootstrap.bundle_package(digest)
         for rel in bootstrap.RUNTIME_FILES:
             target = package / rel
@@ -93,16 +98,20 @@ def build_fmu(name: str, dest: Path, digest: str | None = None) -> Path:
         shutil.copyfile(PACKAGE_DIR / "fmu" / "bootstrap.py", boot)
         env = tmp / bootstrap.PYTHON_ENV_FILE
         env.write_text(bootstrap.format_record(bootstrap.record_build_python()))
-        slave = _slave(name)
+        for rel, src in (resources or {}).items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, tmp / rel)
+        extra = sorted({tmp / Path(rel).parts[0] for rel in resources or {}})
+        slave = slave or _slave(name)
         doc = tmp / "documentation"
         doc.mkdir()
         (doc / "index.html").write_text(documentation_html(name, slave, digest))
         try:
-            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw", project_files=[package, boot, env],
-                                       documentation_folder=doc, canGetAndSetFMUstate=True,
-                                       canSerializeFMUstate=True)
+            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw", project_files=[package, boot, env, *extra],
+                                       documentation_folder=doc, canGetAndSetFMUstate=fmu_state,
+                                       canSerializeFMUstate=fmu_state)
             out = dest / f"{name}.fmu"
-            _repackage(Path(raw), out, slave, name, digest)
+            _repackage(Path(raw), out, slave, name, guid_key or digest)
         finally:
             forget_import_paths(tmp, [name])
     return out

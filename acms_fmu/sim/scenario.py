@@ -9,11 +9,13 @@ A scenario file looks like::
     step = 0.01         # s, control and communication step
     transient = 5.0     # s left out of the metrics
     plant = "my-params.toml"   # optional: physical parameters from a file (acms params)
-    [trajectory]        # kind = hover | helix | infinity, and its parameters
+    [trajectory]        # kind = hover | helix | infinity, and its parameters;
+                        # or class = "package.module:Class" and [trajectory.options]
     [initial]           # position (m), attitude (rad), q1, q2 (rad); at rest
     [plant]             # or: overrides of the physical parameters, by section
     [integrator]        # method = rk4 | dopri5, max_step, rtol, atol, max_substeps
-    [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule
+    [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule;
+                        # or class = "package.module:Class" and [controller.options]
     [uncertainty]       # the controller's model relative to the plant:
                         # uav_mass_scale, uav_inertia_scale, arm_mass_scale
 
@@ -38,7 +40,8 @@ from typing import Any
 import numpy as np
 
 from ..control.allocation import TENDON_RULES
-from ..control.asmc import ControllerGains
+from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
+from ..control.interfaces import load_controller_class, load_trajectory, make_controller
 from ..model.params import ACMSParams, ParameterError, _toml_value
 from ..model.plant import IntegratorSettings
 from ..control.trajectories import make_trajectory
@@ -89,6 +92,12 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("controller.delta_max", "N, N m", "[17, 17, 17, 2, 2, 2, 0.1, 0.1]", f"adaptation bounds, {_EIGHT}, > 0"),
     ("controller.adaptation", "", "true", "true | false (TOML booleans exactly)"),
     ("controller.tendon_rule", "", '"force-sector"', "force-sector | table2"),
+    ("controller.class", "", '"" (the built-in ASMC)',
+     'your controller, "package.module:Class" (acms_fmu.control.interfaces); the keys above then do not apply'),
+    ("controller.options", "", "{}", "keyword arguments of that class: Class(nominal, **options)"),
+    ("trajectory.class", "", '"" (trajectory.kind)',
+     'your trajectory, "package.module:Class"; trajectory.kind and its keys then do not apply'),
+    ("trajectory.options", "", "{}", "keyword arguments of that class: Class(**options)"),
     ("uncertainty.uav_mass_scale", "", "1.0", "controller's UAV mass / the plant's, > 0"),
     ("uncertainty.uav_inertia_scale", "", "1.0", "controller's UAV inertia / the plant's, > 0"),
     ("uncertainty.arm_mass_scale", "", "1.0", "controller's arm mass / the plant's, > 0"),
@@ -124,14 +133,28 @@ class Scenario:
     description: str = ""
     source: dict = field(default_factory=dict)  # the settings as loaded, for records
     initial: dict = field(default_factory=dict)  # position, attitude, q1, q2 as given
+    controller_class: str = ""  # "package.module:Class" of a user's controller, "" for the ASMC
+    controller_options: dict = field(default_factory=dict)  # its keyword arguments
+    trajectory_class: str = ""  # "package.module:Class" of a user's trajectory, "" for trajectory.kind
+    trajectory_options: dict = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.step))
 
     def make_trajectory(self):
+        if self.trajectory_class:
+            return load_trajectory(self.trajectory_class, self.trajectory_options)
         t = dict(self.trajectory)
         return make_trajectory(t.pop("kind"), **t)
+
+    def make_controller(self):
+        """The built-in ASMC, or ``controller.class`` built from the nominal parameters and
+        ``controller.options`` (its results checked, see interfaces.CheckedController)."""
+        if not self.controller_class:
+            return AdaptiveSlidingModeController(self.nominal_params(), self.gains, self.tendon_rule)
+        cls = load_controller_class(self.controller_class, "controller.class")
+        return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class")
 
     def nominal_params(self) -> ACMSParams:
         """The controller's model: the plant's parameters scaled by the uncertainty."""
@@ -146,15 +169,22 @@ class Scenario:
 
     def resolved(self) -> dict:
         """Every setting as run, defaults included: loading this gives the same scenario."""
-        traj = dict(self.make_trajectory().__dict__, kind=self.trajectory["kind"])
-        gains = dataclasses.asdict(self.gains)
+        if self.trajectory_class:
+            trajectory = {"class": self.trajectory_class, "options": dict(self.trajectory_options)}
+        else:
+            traj = dict(self.make_trajectory().__dict__, kind=self.trajectory["kind"])
+            trajectory = {"kind": traj.pop("kind"), **traj}
+        if self.controller_class:
+            controller = {"class": self.controller_class, "options": dict(self.controller_options)}
+        else:
+            controller = {**dataclasses.asdict(self.gains), "tendon_rule": self.tendon_rule}
         return {
             "name": self.name, "description": self.description, "duration": self.duration, "step": self.step,
             "transient": self.transient,
-            "trajectory": {"kind": traj.pop("kind"), **traj},
+            "trajectory": trajectory,
             "initial": dict(self.initial),
             "integrator": dataclasses.asdict(self.integrator),
-            "controller": {**gains, "tendon_rule": self.tendon_rule},
+            "controller": controller,
             "uncertainty": {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0,
                             **self.uncertainty},
             "plant": self.plant.to_dict(),
@@ -321,6 +351,9 @@ def build_scenario(data: dict) -> Scenario:
         raise ParameterError(f"step = {step} is invalid: must not exceed duration = {duration}")
     tables = {t: _table(data, t) for t in _TABLES}
     traj = tables["trajectory"] or {"kind": "hover"}
+    traj_class, traj_options = _user_class(traj, "trajectory")
+    if traj_class:
+        load_trajectory(traj_class, traj_options)  # a missing module or class, or refused options: now
     traj.setdefault("kind", "hover")
     _string("trajectory.kind", traj["kind"])
     for k, v in traj.items():
@@ -352,6 +385,9 @@ def build_scenario(data: dict) -> Scenario:
             _real(f"integrator.{k}", integ[k])
     integrator = IntegratorSettings(**integ)
     ctrl = tables["controller"]
+    ctrl_class, ctrl_options = _user_class(ctrl, "controller")
+    if ctrl_class:
+        load_controller_class(ctrl_class, "controller.class")  # built at the run, with the nominal parameters
     rule = _string("controller.tendon_rule", ctrl.pop("tendon_rule", "force-sector"))
     if rule not in TENDON_RULES:
         raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")
@@ -373,4 +409,18 @@ def build_scenario(data: dict) -> Scenario:
     return Scenario(name=name, duration=duration, step=step, transient=transient,
                     trajectory=traj, initial_xi=xi0, plant=plant, integrator=integrator, gains=gains,
                     tendon_rule=rule, uncertainty=unc, description=description,
-                    source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2})
+                    source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
+                    controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
+                    trajectory_options=traj_options)
+
+
+def _user_class(table: dict, name: str) -> tuple[str, dict]:
+    """Take ``class`` and ``options`` out of a [controller] or [trajectory] table."""
+    spec = _string(f"{name}.class", table.pop("class", ""))
+    options = table.pop("options", {})
+    if not isinstance(options, dict):
+        raise ParameterError(f"{name}.options = {_show(options)} is invalid: must be a table "
+                             f"([{name}.options] with key = value lines)")
+    if options and not spec:
+        raise ParameterError(f"{name}.options is given without {name}.class: options are for your own class")
+    return spec, dict(options)

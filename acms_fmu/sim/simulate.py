@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.asmc import AdaptiveSlidingModeController
 from ..model.dynamics import ACMSModel
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..model.plant import Plant
@@ -29,7 +28,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     """
     model = ACMSModel(scenario.plant)
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
-    ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
+    ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
     traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
     rec = Recorder(model.params.rotors.count, steps)
@@ -61,7 +60,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     wall = time.perf_counter() - wall
     reached = float(rec.raw[-1, 0]) if rec.k else 0.0
     metrics = {"scenario": scenario.name, "mode": "in-process", **run_status(status, reached, reason),
-               "duration_s": scenario.duration}
+               "duration_s": scenario.duration, "controller": scenario.controller_class or "built-in ASMC"}
     if rec.k:
         metrics.update(compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
                                        scenario.duration if status == COMPLETED else reached))

@@ -1,0 +1,59 @@
+"""A controller FMU of your own in the closed loop: the interface it must have, checked at load.
+
+The interface (the variable names of ACMSController, so either FMU can take the other's
+place; ``acms_fmu.fmu.plugin`` defines it, docs/fmu-variables.md lists it):
+
+- inputs, Real: ``xi[1..8]`` (m, rad), ``xi_dot[1..8]`` (m/s, rad/s), ``xi_d[1..8]``,
+  ``xi_d_dot[1..8]``, ``xi_d_ddot[1..8]`` (m/s2, rad/s2), in the order
+  x y z roll pitch yaw ux uy;
+- outputs, Real: ``thrust[1..n]`` (N, n = the plant's rotors.count), ``tension[1..3]`` (N),
+  computed from the inputs of the same communication point (direct feedthrough);
+- optional outputs, Real: ``delta[1..8]`` (N, N.m), ``thrust_saturated``, ``tension_clipped``
+  (1 or 0), recorded when present and as 0 otherwise;
+- optional parameters: any of the scenario's controller parameters (``nominal.<section>.<name>``:
+  the controller's model of the vehicle; ``gains.*``, ``tendon_rule``: ACMSController's), each
+  set to the scenario's value where the FMU declares it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..fmu.plugin import INPUTS, OPTIONAL_OUTPUTS, OUTPUTS, variable_names
+
+
+class ControllerFMUError(ValueError):
+    """An FMU that lacks the controller interface; the message names the variable."""
+
+
+def check_controller_fmu(path: Path, n_rotors: int, label: str = "--controller-fmu") -> dict:
+    """Refuse, naming the first missing or mistyped variable, an FMU without the controller
+    interface for n_rotors rotors; returns its variables."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(path))
+    if md.coSimulation is None:
+        raise ControllerFMUError(f"{label} {path}: not a co-simulation FMU (no CoSimulation element)")
+    variables = {v.name: v for v in md.modelVariables}
+    for causality, names in (("input", variable_names(INPUTS, n_rotors)), ("output", variable_names(OUTPUTS, n_rotors))):
+        for name in names:
+            v = variables.get(name)
+            if v is None:
+                raise ControllerFMUError(f"{label} {path}: no {causality} variable {name!r} (a controller FMU needs "
+                                         f"{', '.join(_signals(INPUTS if causality == 'input' else OUTPUTS, n_rotors))};"
+                                         " see docs/fmu-variables.md)")
+            if v.causality != causality or v.type != "Real":
+                raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real {causality}")
+    for name in variable_names(OPTIONAL_OUTPUTS, n_rotors):
+        v = variables.get(name)
+        if v is not None and (v.causality != "output" or v.type != "Real"):
+            raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real output")
+    return variables
+
+
+def _signals(signals, n_rotors: int) -> list[str]:
+    return [f"{name}[1..{n_rotors if count is None else count}]" for name, count, *_ in signals]
+
+
+def declared_parameters(values: dict, variables: dict) -> dict:
+    """The parameter values the FMU of ``variables`` declares (the rest are not its own)."""
+    return {k: v for k, v in values.items() if k in variables and variables[k].causality == "parameter"}

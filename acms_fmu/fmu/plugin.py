@@ -1,0 +1,178 @@
+"""A user's controller class (acms_fmu.control.interfaces) as an FMI 2.0 co-simulation slave.
+
+``acms build-controller-fmu package.module:Class --out my.fmu`` bundles the class's module
+file into the FMU's resources and makes a slave of this class around it. The FMU has the
+controller interface of :data:`INPUTS` and :data:`OUTPUTS` (the names of ACMSController,
+so that either FMU can take the other's place in a system) and the nominal physical
+parameters ``nominal.<section>.<name>`` the class is built from.
+
+Timing, as ACMSController's: the outputs are a direct feedthrough of the inputs. The
+first read after inputs are set calls ``update`` with them (dt = the last communication
+step, 0.01 s before the first); ``doStep`` keeps that update as the step's (calling it
+again from the state before the step if the inputs changed since, or the step is not the
+dt assumed), so the controller's state advances exactly once per step, with the inputs
+the step was given. The controller's state is a Python object: this FMU cannot get, set
+or serialize its FMU state.
+"""
+from __future__ import annotations
+
+import copy
+import importlib
+import importlib.util
+import math
+import os
+import sys
+
+import numpy as np
+from pythonfmu.enums import Fmi2Status
+
+from ..control.interfaces import make_controller
+from ..model.kernels import all_finite
+from ..model.params import ACMSParams
+from .base import VectorSlave
+from .controller import XI_DDOT_UNITS
+from .parameters import read_parameters, register_parameters
+from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS
+
+#: The controller FMU interface: (name, elements, unit(s), description). Inputs are Real
+#: with causality input; ``xi`` etc. are 8 elements name[1]..name[8] in the order of XI_NAMES.
+INPUTS = (("xi", 8, XI_UNITS, "measured"), ("xi_dot", 8, XI_DOT_UNITS, "measured rate of"),
+          ("xi_d", 8, XI_UNITS, "reference"), ("xi_d_dot", 8, XI_DOT_UNITS, "reference rate of"),
+          ("xi_d_ddot", 8, XI_DDOT_UNITS, "reference acceleration of"))
+#: Required outputs (Real, causality output); thrust has one element per rotor (rotors.count).
+OUTPUTS = (("thrust", None, "N", "rotor thrust command"), ("tension", 3, "N", "tendon tension command"))
+#: Optional outputs, recorded when present (zero otherwise).
+OPTIONAL_OUTPUTS = (("delta", 8, ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m"), "adaptation estimate"),
+                    ("thrust_saturated", 1, "1", "1 when the thrust allocation saturates"),
+                    ("tension_clipped", 1, "1", "1 when a tension was clipped"))
+#: The communication step assumed for the first update, before any doStep (s).
+FIRST_STEP = 0.01
+
+
+def variable_names(signals, n_rotors: int) -> list[str]:
+    """The scalar variable names of (name, elements, ...) signals: name[i], or name for one."""
+    out = []
+    for name, count, *_ in signals:
+        count = n_rotors if count is None else count
+        out += [name] if count == 1 else [f"{name}[{i}]" for i in range(1, count + 1)]
+    return out
+
+
+class PluginController(VectorSlave):
+    """Base of the slaves :func:`controller_slave` makes; ``controller_class`` and ``spec``
+    are set on the subclass."""
+
+    description = "A user's controller of the ACMS (acms_fmu.control.interfaces), built by acms build-controller-fmu"
+    controller_class = None
+    spec = ""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        p = ACMSParams()
+        self.built = p
+        self.p_refs = register_parameters(self, p, prefix="nominal.")
+        first = self.n_values
+        for name, count, units, desc in INPUTS:
+            self.reals(name, [0.0] * count, "input", "continuous", units=units,
+                       descriptions=[f"{desc} {n}" for n in XI_NAMES])
+        self.inputs = slice(first, self.n_values)
+        n = p.rotors.count
+        self.vr_thrust = self.reals("thrust", [0.0] * n, "output", None, "N", OUTPUTS[0][3])
+        self.vr_tension = self.reals("tension", [0.0] * 3, "output", None, "N", OUTPUTS[1][3])
+        (_, _, units, desc), *flags = OPTIONAL_OUTPUTS
+        self.vr_delta = self.reals("delta", [0.0] * 8, "output", units=units,
+                                   descriptions=[f"{desc}, {a} axis" for a in XI_NAMES])
+        self.vr_flags = [self.real(name, 0.0, "output", None, unit, desc) for name, _, unit, desc in flags]
+        self.outputs = slice(self.vr_thrust.start, self.n_values)
+        self.h = FIRST_STEP
+        self._build(p)
+
+    def _build(self, nominal: ACMSParams) -> None:
+        self.ctrl = make_controller(type(self).controller_class, nominal, {}, self.spec)
+        self.before = None  # the controller before this step's update (None: not updated yet)
+        self.used = None  # (inputs, dt) of that update
+        self.problem: str | None = None
+        self.dirty = True
+
+    def initialize(self) -> None:
+        self._build(read_parameters(self, self.p_refs, self.built))
+        self.load_compiled(self.ctrl.warm_up, f"{self.spec}'s compiled code")
+
+    def after_set(self) -> None:
+        self.dirty = True
+
+    def before_get(self, index) -> None:
+        if self.dirty and self._refresh():
+            self.log(f"{self.instance_name}: outputs are NaN: {self.problem}", Fmi2Status.error)
+
+    def _refresh(self) -> str | None:
+        """This step's update for the current inputs and dt (from the state before the step
+        when it was updated already); outputs NaN and ``self.problem`` set when refused."""
+        self.dirty = False
+        v = self.r[self.inputs].copy()
+        if self.used is not None and self.used[1] == self.h and np.array_equal(self.used[0], v):
+            return self.problem
+        if self.before is None:
+            self.before = copy.deepcopy(self.ctrl)
+        else:
+            self.ctrl = copy.deepcopy(self.before)
+        self.used = (v, self.h)
+        self.problem = self._command(v)
+        if self.problem:
+            self.r[self.outputs] = math.nan
+        return self.problem
+
+    def _command(self, v) -> str | None:
+        if not all_finite(v):
+            for i, (name, *_) in enumerate(INPUTS):
+                if not np.isfinite(v[8 * i:8 * i + 8]).all():
+                    return f"input {name} has a non-finite value {v[8 * i:8 * i + 8].tolist()}"
+        try:
+            out = self.ctrl.update(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40], self.h)
+        except Exception as exc:  # noqa: BLE001 - the user's code: refuse the step, naming it
+            return f"{self.spec}: update raised {type(exc).__name__}: {exc}"
+        values = np.concatenate([out.thrusts, out.tensions, out.delta,
+                                 [float(out.thrust_saturated), float(out.tension_clipped)]])
+        if not all_finite(values):
+            return f"{self.spec}: the commands for these inputs are not finite"
+        self.r[self.outputs] = values
+        return None
+
+    def step(self, t: float, dt: float) -> str | None:
+        self.h = dt
+        if self.dirty or self.used is None or self.used[1] != dt:
+            self._refresh()
+        if self.problem:
+            return self.problem
+        self.before, self.used = None, None  # the update stands: the next step starts from here
+        self.dirty = True
+        return None
+
+
+def controller_slave(name: str, entry_file: str, module_file: str, qualname: str, spec: str) -> type:
+    """The slave class ``name`` around ``qualname`` of the bundled module ``module_file``
+    (relative to the FMU's resources, where the entry script ``entry_file`` is)."""
+    _runtime_as_acms_fmu()
+    path = os.path.join(os.path.dirname(os.path.realpath(entry_file)), module_file)
+    module_name = f"{name}_{os.path.splitext(os.path.basename(module_file))[0]}"
+    module = sys.modules.get(module_name)
+    if module is None or getattr(module, "__file__", None) != path:
+        loader_spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(loader_spec)
+        sys.modules[module_name] = module
+        loader_spec.loader.exec_module(module)
+    cls = module
+    for part in qualname.split("."):
+        cls = getattr(cls, part)
+    return type(name, (PluginController,), {"controller_class": cls, "spec": spec, "__module__": name})
+
+
+def _runtime_as_acms_fmu() -> None:
+    """The user's module imports ``acms_fmu``: where the host has no such package (a C host,
+    a Python without it), that name is given to this FMU's bundled runtime, module by module."""
+    root = __package__.split(".")[0]
+    if root == "acms_fmu" or "acms_fmu" in sys.modules or importlib.util.find_spec("acms_fmu") is not None:
+        return
+    for key, module in list(sys.modules.items()):
+        if key == root or key.startswith(root + "."):
+            sys.modules["acms_fmu" + key[len(root):]] = module
