@@ -115,6 +115,18 @@ def load_controller_class(spec: Any, option: str = "--controller"):
     return cls
 
 
+def check_options(cls, options: dict, option: str, *leading) -> None:
+    """Refuse, naming ``option``, keyword options the constructor of cls does not take
+    (checked against its signature; nothing is built)."""
+    try:
+        inspect.signature(cls).bind(*leading, **options)
+    except TypeError as exc:
+        raise ParameterError(f"{option} = {options!r} is refused by {cls.__module__}.{cls.__qualname__}: {exc}") \
+            from None
+    except ValueError:  # no signature to check (a builtin): the constructor will say
+        pass
+
+
 def make_controller(cls, nominal: ACMSParams, options: dict, option: str) -> "CheckedController":
     """``cls(nominal, **options)``, its results checked; a constructor that refuses the
     options is a ParameterError naming ``option``."""

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..control.allocation import TENDON_RULES
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
-from ..control.interfaces import load_controller_class, load_trajectory, make_controller
+from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
 from ..model.params import ACMSParams, ParameterError, _toml_value
 from ..model.plant import IntegratorSettings
 from ..control.trajectories import make_trajectory
@@ -387,7 +387,8 @@ def build_scenario(data: dict) -> Scenario:
     ctrl = tables["controller"]
     ctrl_class, ctrl_options = _user_class(ctrl, "controller")
     if ctrl_class:
-        load_controller_class(ctrl_class, "controller.class")  # built at the run, with the nominal parameters
+        cls = load_controller_class(ctrl_class, "controller.class")  # built at the run, from the nominal parameters
+        check_options(cls, ctrl_options, "controller.options", None)
     rule = _string("controller.tendon_rule", ctrl.pop("tendon_rule", "force-sector"))
     if rule not in TENDON_RULES:
         raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")

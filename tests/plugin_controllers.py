@@ -1,0 +1,46 @@
+"""Controller classes for tests/test_plugins.py (bundled into FMUs there: one file)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from acms_fmu.control.controller_template import MyController
+
+
+@dataclass
+class CountedCommands:
+    thrusts: np.ndarray
+    tensions: np.ndarray
+    delta: np.ndarray  # [updates so far, their dt summed (s), 0 ...]: shows how often update ran
+
+
+class CountingController(MyController):
+    """The template's gravity compensation with a state: the number of updates and the
+    time they covered, reported as ``delta[1]`` and ``delta[2]``."""
+
+    def __init__(self, nominal, tendon_rule: str = "force-sector"):
+        super().__init__(nominal, tendon_rule)
+        self.updates, self.elapsed = 0, 0.0
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt):
+        out = super().update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        self.updates += 1
+        self.elapsed += dt
+        return CountedCommands(out.thrusts, out.tensions, np.array([self.updates, self.elapsed, 0, 0, 0, 0, 0, 0.0]))
+
+
+class WrongLength(MyController):
+    """Returns one thrust too few."""
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt):
+        out = super().update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        out.thrusts = out.thrusts[:-1]
+        return out
+
+
+class NotAController:
+    """Has no update method."""
+
+    def __init__(self, nominal):
+        self.nominal = nominal
