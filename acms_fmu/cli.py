@@ -468,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build-controller-fmu", help="your controller class as a controller FMU (for cosim --controller-fmu)",
                        description="Build an FMI 2.0 co-simulation FMU of a controller class (the interface of "
                                    "acms_fmu.control.interfaces): its module file is bundled, the FMU has the "
-                                   "variables of ACMSController's interface (docs/fmu-variables.md).",
+                                   "variables of the controller FMU interface (README: Your own controller).",
                        epilog="examples:\n  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
                               "  acms cosim helix --controller-fmu pd.fmu",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -485,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "  acms cosim helix --controller-fmu pd.fmu     # your controller FMU; writes "
                               "out/cosim-helix/ACMS.ssp too\n"
                               "  acms cosim fmus/ACMS.ssp --controller-fmu pd.fmu\n"
-                              "(a controller FMU's variables: docs/fmu-variables.md)",
+                              "(the variables a controller FMU must have: README, Your own controller)",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
     p.add_argument("--out", help="output directory (default: out/cosim-NAME)")

@@ -1,7 +1,7 @@
 """A controller FMU of your own in the closed loop: the interface it must have, checked at load.
 
 The interface (the variable names of ACMSController, so either FMU can take the other's
-place; ``acms_fmu.fmu.plugin`` defines it, docs/fmu-variables.md lists it):
+place; ``acms_fmu.fmu.plugin`` defines it, the README lists it under "Your own controller"):
 
 - inputs, Real: ``xi[1..8]`` (m, rad), ``xi_dot[1..8]`` (m/s, rad/s), ``xi_d[1..8]``,
   ``xi_d_dot[1..8]``, ``xi_d_ddot[1..8]`` (m/s2, rad/s2), in the order
@@ -40,7 +40,7 @@ def check_controller_fmu(path: Path, n_rotors: int, label: str = "--controller-f
             if v is None:
                 raise ControllerFMUError(f"{label} {path}: no {causality} variable {name!r} (a controller FMU needs "
                                          f"{', '.join(_signals(INPUTS if causality == 'input' else OUTPUTS, n_rotors))};"
-                                         " see docs/fmu-variables.md)")
+                                         " see the README, Your own controller)")
             if v.causality != causality or v.type != "Real":
                 raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real {causality}")
     for name in variable_names(OPTIONAL_OUTPUTS, n_rotors):
