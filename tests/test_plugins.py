@@ -146,6 +146,10 @@ def test_pd_flies_the_helix_through_its_fmu(fmus, pd_fmu, pd_in_process, tmp_pat
     out = tmp_path / "cosim"
     assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "10", "--controller-fmu", str(pd_fmu),
                  "--out", str(out), "--quiet", "--no-replay"]) == 0
+    import zipfile
+    with zipfile.ZipFile(pd_fmu) as z:  # the user's module travels in the FMU
+        assert z.read("resources/controller_module/pd_controller.py") == (ROOT / "examples/pd_controller.py").read_bytes()
+        assert 'canGetAndSetFMUstate="false"' in z.read("modelDescription.xml").decode()
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "completed" and m["mode"] == "fmu-gauss-seidel" and m["controller"] == "pd.fmu"
     pos, att, arm = _window_errors(m)
@@ -211,3 +215,27 @@ def test_the_fmu_updates_a_stateful_controller_once_per_step(fmus, tmp_path):
     py = rec.table()
     assert np.array_equal(tab["delta_x"], np.arange(1, 102)) and np.array_equal(py["delta_x"], tab["delta_x"])
     assert np.allclose(tab["delta_y"], 0.01 * np.arange(1, 102), rtol=0, atol=1e-12)
+
+
+def test_our_controller_fmu_swapped_in_by_hand_flies_as_the_default(fmus, tmp_path):
+    """--controller-fmu with ACMSController.fmu itself: its gains.* and nominal.* parameters
+    are set as the scenario says (an FMU gets the parameters it declares), so the run is
+    the default one, row for row."""
+    runs = {}
+    for label, extra in (("default", []), ("swapped", ["--controller-fmu", str(fmus / "ACMSController.fmu")])):
+        out = tmp_path / label
+        assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--set",
+                     "uncertainty.uav_mass_scale=1.2", "--out", str(out), "--quiet", "--no-replay", *extra]) == 0
+        runs[label] = read_csv(out / "timeseries.csv")
+    deltas = [f"delta_{n}" for n in ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")]
+    for name in ("x", "z", "thrust_1", "tension_2", *deltas):
+        assert np.array_equal(runs["default"][name], runs["swapped"][name]), name
+    assert max(np.max(np.abs(runs["default"][n])) for n in deltas) > 0  # the adaptation ran in both
+
+
+def test_build_controller_fmu_refuses_a_class_that_fails(capsys, tmp_path):
+    assert main(["build-controller-fmu", "plugin_controllers:WrongLength", "--out", str(tmp_path / "w.fmu")]) == 2
+    assert "CONTROLLER: update() returned 7 thrusts" in capsys.readouterr().err
+    assert main(["build-controller-fmu", "plugin_controllers:NotAController", "--out", str(tmp_path / "n.fmu")]) == 2
+    assert "CONTROLLER = 'plugin_controllers:NotAController'" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())

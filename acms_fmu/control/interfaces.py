@@ -19,8 +19,9 @@ have ``delta`` (8 generalized forces, N and N m: an adaptation estimate, recorde
 ones are recorded as zero. The built-in
 :class:`~acms_fmu.control.asmc.AdaptiveSlidingModeController` is one
 (``options``: gains, tendon_rule). A state the controller keeps (integrators, estimates)
-lives in the instance; the FMU route copies it with :mod:`copy` and :mod:`pickle`, so it
-must be made of plain Python and numpy values.
+lives in the instance; its FMU (``acms build-controller-fmu``) copies the instance with
+:func:`copy.deepcopy` to redo a step, so it must be copyable. An optional ``warm_up()``
+loads compiled code before a run's clock starts (otherwise one update of a copy does).
 
 A **trajectory** is a callable ``trajectory(t) -> (xi_d, xi_d_dot, xi_d_ddot)`` of time
 (s), each 8 numbers in the units above; a class is built as ``Trajectory(**options)``.
@@ -35,6 +36,7 @@ import copy
 import importlib
 import inspect
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -138,14 +140,15 @@ def make_controller(cls, nominal: ACMSParams, options: dict, option: str) -> "Ch
     return CheckedController(ctrl, nominal.rotors.count, option)
 
 
+@dataclass(slots=True)
 class Commands:
     """One step's commands of a user's controller, completed to what a run records."""
 
-    __slots__ = ("thrusts", "tensions", "delta", "thrust_saturated", "tension_clipped")
-
-    def __init__(self, thrusts, tensions, delta, thrust_saturated, tension_clipped):
-        self.thrusts, self.tensions, self.delta = thrusts, tensions, delta  # N, N, N and N m
-        self.thrust_saturated, self.tension_clipped = thrust_saturated, tension_clipped
+    thrusts: np.ndarray  # N (n,)
+    tensions: np.ndarray  # N (3,)
+    delta: np.ndarray  # N, N m (8,): zero for a controller without an adaptation estimate
+    thrust_saturated: bool
+    tension_clipped: bool
 
 
 class CheckedController:
