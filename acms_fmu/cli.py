@@ -22,6 +22,9 @@ examples:
   acms build-fmus                   fmus/ACMSPlant.fmu, ACMSController.fmu, ACMSReference.fmu, ACMS.ssp
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
   acms cosim fmus/ACMS.ssp --ordering jacobi
+  acms simulate helix --controller examples.pd_controller:PDController   your own controller class
+  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu
+  acms cosim helix --controller-fmu pd.fmu   your controller FMU in place of ACMSController
   acms view out/helix               3-D replay of a run: out/helix/replay.html (one file, opens offline)
   acms fmu-env                      environment a non-Python FMI tool needs to load the FMUs
   acms bridge px4                   PX4 simulator API on 127.0.0.1:4560 (lockstep), the plant FMU as vehicle

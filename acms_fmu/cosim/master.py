@@ -123,30 +123,34 @@ def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | No
                              f"through the FMUs: acms build-controller-fmu {scenario.controller_class} --out c.fmu, "
                              "then --controller-fmu c.fmu")
     fmu_dir = Path(fmu_dir)
-    comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()}
-    if controller_fmu is not None:
-        comps["controller"] = Path(controller_fmu)
-        if not comps["controller"].is_file():
-            raise FileNotFoundError(f"--controller-fmu {controller_fmu}: no such FMU")
+    comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()
+             if controller_fmu is None or name != "controller"}
     missing = [str(p) for p in comps.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus --out {fmu_dir})")
     for p in comps.values():
         check_fmu(p)
-    n_rotors = scenario.plant.rotors.count
-    parameters = scenario_parameters(scenario, builtin_controller=controller_fmu is None)
+    system = System(comps, closed_loop_connections(scenario.plant.rotors.count),
+                    scenario_parameters(scenario, builtin_controller=controller_fmu is None), 0.0, scenario.duration,
+                    scenario.name)
     if controller_fmu is not None:
-        replace_controller(parameters, controller_fmu, n_rotors)
-    return System(comps, closed_loop_connections(n_rotors), parameters, 0.0, scenario.duration, scenario.name)
+        use_controller_fmu(system, controller_fmu)
+    return system
 
 
-def replace_controller(parameters: dict, controller_fmu: Path, n_rotors: int) -> None:
-    """Check ``controller_fmu``'s interface (refused naming a missing variable) and keep of
-    the controller's parameter values those it declares."""
+def use_controller_fmu(system: System, controller_fmu: Path) -> None:
+    """Make ``controller_fmu`` the system's controller, checked for the controller interface
+    (refused naming a missing variable); of the controller's parameter values it keeps
+    those the FMU declares."""
     from .controller_fmu import check_controller_fmu, declared_parameters
 
-    variables = check_controller_fmu(Path(controller_fmu), n_rotors)
-    parameters["controller"] = declared_parameters(parameters.get("controller", {}), variables)
+    path = Path(controller_fmu)
+    if not path.is_file():
+        raise FileNotFoundError(f"--controller-fmu {path}: no such FMU")
+    check_fmu(path, f"--controller-fmu {path}")
+    variables = check_controller_fmu(path, rotor_count(system))
+    system.components["controller"] = path
+    system.parameters["controller"] = declared_parameters(system.parameters.get("controller", {}), variables)
 
 
 def check_fmu(path: Path, label: str | None = None) -> None:
@@ -532,9 +536,7 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             for comp, fmu in system.components.items():
                 check_fmu(fmu, f"{target}: component {comp!r} ({Path(fmu).relative_to(tmp)})")
             if controller_fmu is not None:
-                check_fmu(Path(controller_fmu))
-                system.components["controller"] = Path(controller_fmu)
-                replace_controller(system.parameters, controller_fmu, rotor_count(system))
+                use_controller_fmu(system, controller_fmu)
             step = 0.01 if step is None else step
             transient = 5.0 if transient is None else transient
         else:
