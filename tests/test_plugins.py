@@ -16,6 +16,7 @@ from acms_fmu.model.params import ACMSParams, ParameterError
 from acms_fmu.sim.output import read_csv
 from acms_fmu.sim.scenario import build_scenario, load_scenario
 from acms_fmu.sim.simulate import run_closed_loop
+from test_fmu_c_host import host, run_in_c_host, run_in_fmpy  # noqa: F401 - host: the C host fixture
 
 ROOT = Path(__file__).resolve().parents[1]
 PD = "examples.pd_controller:PDController"
@@ -239,3 +240,22 @@ def test_build_controller_fmu_refuses_a_class_that_fails(capsys, tmp_path):
     assert main(["build-controller-fmu", "plugin_controllers:NotAController", "--out", str(tmp_path / "n.fmu")]) == 2
     assert "CONTROLLER = 'plugin_controllers:NotAController'" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_the_pd_fmu_runs_in_a_c_host_as_in_fmpy(host, pd_fmu, tmp_path):
+    """No Python in the host process (tests/test_fmu_c_host.py's host): the FMU starts its
+    own interpreter and runs the bundled module; its outputs are fmpy's."""
+    import zipfile
+
+    fmu_dir = tmp_path / "pd"
+    with zipfile.ZipFile(pd_fmu) as z:
+        z.extractall(fmu_dir)
+    xi = [0.1, -0.2, 0.9, 0.05, -0.04, 0.3, 0.2, -0.1]
+    sets = {f"xi[{i + 1}]": v for i, v in enumerate(xi)} | {"xi_d[3]": 1.0, "xi_dot[1]": 0.3, "xi_d_ddot[2]": 0.1}
+    gets = [f"thrust[{i}]" for i in range(1, 9)] + [f"tension[{i}]" for i in (1, 2, 3)]
+    r = run_in_c_host(host, fmu_dir, sets, gets, steps=25)
+    assert r.returncode == 0, r.log
+    want = run_in_fmpy(fmu_dir, sets, gets, steps=25)
+    got, want = np.array([r.values[n] for n in gets]), np.array([want[n] for n in gets])
+    assert np.any(np.abs(want) > 1e-3)  # the comparison is not between zeros
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
