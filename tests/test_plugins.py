@@ -259,3 +259,34 @@ def test_the_pd_fmu_runs_in_a_c_host_as_in_fmpy(host, pd_fmu, tmp_path):
     got, want = np.array([r.values[n] for n in gets]), np.array([want[n] for n in gets])
     assert np.any(np.abs(want) > 1e-3)  # the comparison is not between zeros
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_without_acms_fmu_installed_the_module_imports_the_fmus_runtime(host, pd_fmu, tmp_path):
+    """The build's Python minus the installed acms_fmu: the bundled module's
+    ``import acms_fmu...`` resolves to the runtime the FMU carries, and the outputs are
+    those of the FMU with acms_fmu installed."""
+    import zipfile
+
+    from acms_fmu.fmu import bootstrap
+
+    fmu_dir = tmp_path / "pd"
+    with zipfile.ZipFile(pd_fmu) as z:
+        z.extractall(fmu_dir)
+    sets = {"xi[1]": 0.1, "xi[7]": 0.2, "xi_d[3]": 1.0}
+    gets = [f"thrust[{i}]" for i in range(1, 9)] + [f"tension[{i}]" for i in (1, 2, 3)]
+    with_package = run_in_c_host(host, fmu_dir, sets, gets, steps=5)
+    env_file = fmu_dir / "resources" / bootstrap.PYTHON_ENV_FILE
+    record = bootstrap.parse_record(env_file.read_text())
+    # a site directory whose .pth lists the build's site-packages: their packages import,
+    # but their own .pth files (the editable install's finder of acms_fmu) are not run
+    bare = tmp_path / "site-packages"
+    bare.mkdir()
+    (bare / "build-site-packages.pth").write_text("".join(f"{site}\n" for site in record["site_packages"]))
+    record["site_packages"] = [str(bare)]
+    env_file.write_text(bootstrap.format_record(record))
+    without = run_in_c_host(host, fmu_dir, sets, gets, steps=5)
+    assert with_package.returncode == 0 and without.returncode == 0, without.log
+    assert with_package.values == without.values and any(v > 1.0 for v in without.values.values())
+    assert f"its acms_fmu: {ROOT / 'acms_fmu'})" in with_package.log
+    digest = bootstrap.runtime_hash(ROOT / "acms_fmu")
+    assert f"acms_fmu_{digest})" in without.log, without.log  # the FMU's own runtime, under that name

@@ -96,6 +96,10 @@ class PluginController(VectorSlave):
 
     def initialize(self) -> None:
         self._build(read_parameters(self, self.p_refs, self.built))
+        cls = type(self).controller_class
+        runtime = sys.modules.get("acms_fmu")
+        self.log(f"{self.instance_name}: {self.spec} from {sys.modules[cls.__module__].__file__} (its acms_fmu: "
+                 f"{os.path.dirname(runtime.__file__) if runtime else 'not imported'})", Fmi2Status.ok)
         self.load_compiled(self.ctrl.warm_up, f"{self.spec}'s compiled code")
 
     def after_set(self) -> None:
