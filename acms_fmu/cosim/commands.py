@@ -29,6 +29,13 @@ def _cmd_build_fmus(args) -> int:
     return 0
 
 
+def _cmd_build_controller_fmu(args) -> int:
+    from ..fmu.plugin_build import build_controller_fmu
+
+    print(f"  wrote {build_controller_fmu(args.controller, Path(args.out), args.name)}")
+    return 0
+
+
 def _cmd_cosim(args) -> int:
     from .master import cosim
 
@@ -48,7 +55,8 @@ def _cmd_cosim(args) -> int:
     title, subtitle = run_title(stem, out, sets, args.params)
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
                            progress=None if not args.quiet else False, params=args.params,
-                           title=f"{title} (FMUs)", started=announce(args, f"{args.target} through the FMUs"))
+                           title=f"{title} (FMUs)", started=announce(args, f"{args.target} through the FMUs"),
+                           controller_fmu=Path(args.controller_fmu) if args.controller_fmu else None)
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out)
     if "position_rms_m" in metrics:
@@ -63,9 +71,26 @@ def register_runs(sub) -> None:
     p.add_argument("--out", default=FMU_DIR, help="output directory (default: %(default)s)")
     p.set_defaults(func=_cmd_build_fmus)
 
+    p = sub.add_parser("build-controller-fmu", help="your controller class as a controller FMU (for cosim --controller-fmu)",
+                       description="Build an FMI 2.0 co-simulation FMU of a controller class (the interface of "
+                                   "acms_fmu.control.interfaces): its module file is bundled, the FMU has the "
+                                   "variables of the controller FMU interface (README: Your own controller).",
+                       epilog="examples:\n  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
+                              "  acms cosim helix --controller-fmu pd.fmu")
+    p.add_argument("controller", metavar="MODULE:CLASS", help="the class, e.g. examples.pd_controller:PDController "
+                                                              "(the working directory is searched first)")
+    p.add_argument("--out", required=True, help="FMU file to write, e.g. pd.fmu")
+    p.add_argument("--name", help="model identifier (default: the class's name)")
+    p.set_defaults(func=_cmd_build_controller_fmu)
+
     p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",
                        epilog="examples:\n  acms cosim helix\n  acms cosim infinity --ordering jacobi --duration 20\n"
-                              "  acms cosim fmus/ACMS.ssp --out /tmp/ssp-run")
+                              "  acms cosim fmus/ACMS.ssp --out /tmp/ssp-run\n"
+                              "  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
+                              "  acms cosim helix --controller-fmu pd.fmu     # your controller FMU; writes "
+                              "out/cosim-helix/ACMS.ssp too\n"
+                              "  acms cosim fmus/ACMS.ssp --controller-fmu pd.fmu\n"
+                              "(the variables a controller FMU must have: README, Your own controller)")
     p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
     p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
     p.add_argument("--fmus", default=FMU_DIR, help="directory of the FMUs for a scenario (default: %(default)s, "
@@ -77,6 +102,9 @@ def register_runs(sub) -> None:
     p.add_argument("--duration", type=float, help="simulated time in s (default: the scenario's or the SSP's)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
     p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
+    p.add_argument("--controller-fmu", metavar="FMU",
+                   help="a controller FMU of your own in place of ACMSController (checked for the controller "
+                        "interface; acms build-controller-fmu makes one of a class)")
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)
     p.set_defaults(func=_cmd_cosim)

@@ -148,8 +148,10 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
 
 
 def supports(scenario) -> bool:
-    """Whether the compiled loop runs this scenario (its trajectory kind is one it knows)."""
-    return scenario.trajectory.get("kind") in TRAJECTORY_CODES
+    """Whether the compiled loop runs this scenario: the built-in controller and a trajectory
+    kind it knows (a user's controller or trajectory class runs in the Python loop)."""
+    return (not scenario.controller_class and not scenario.trajectory_class
+            and scenario.trajectory.get("kind") in TRAJECTORY_CODES)
 
 
 def trajectory_parameters(scenario) -> tuple[int, np.ndarray]:

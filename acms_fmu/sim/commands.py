@@ -116,6 +116,10 @@ def _cmd_simulate(args) -> int:
     sets = list(args.set or [])
     if args.duration is not None:
         sets.append(f"duration={args.duration}")
+    if args.controller:
+        from ..control.interfaces import load_controller_class
+        load_controller_class(args.controller, "--controller")  # refused here by the option's name
+        sets.append(f"controller.class={args.controller}")
     scenario = load_scenario(args.scenario, sets, args.params)
     out = Path(args.out or f"out/{scenario.name}")
     title, subtitle = run_title(scenario.name, out, sets, args.params)
@@ -159,10 +163,19 @@ def register_runs(sub) -> None:
     p = sub.add_parser("simulate", help="closed-loop flight of a scenario, in process",
                        epilog="examples:\n  acms simulate helix\n  acms simulate infinity --out /tmp/inf "
                               "--set controller.tendon_rule=table2\n  acms simulate my_scenario.toml "
-                              "--set plant.arm.length=0.6")
+                              "--set plant.arm.length=0.6\n"
+                              "  acms simulate helix --controller examples.pd_controller:PDController\n"
+                              "  acms simulate helix --controller my_ctrl:MyController "
+                              "--set controller.options.gain=2.0\n"
+                              "  acms simulate helix --set trajectory.class=my_traj:MyTrajectory\n"
+                              "(your own controller or trajectory: acms_fmu/control/interfaces.py and the templates "
+                              "beside it; the working directory is searched for its module)")
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
     p.add_argument("--out", help="output directory (default: out/NAME)")
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+    p.add_argument("--controller", metavar="MODULE:CLASS",
+                   help="your controller class instead of the built-in one (as --set controller.class=...; "
+                        "its options: --set controller.options.KEY=VALUE)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable; keys: "
                         "acms scenario --help)")
