@@ -132,7 +132,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_build_fmus(args) -> int:
-    from .cosim.master import build_fmus
+    from .fmu.build import build_fmus
 
     for p in build_fmus(Path(args.out)):
         print(f"  wrote {p}")
@@ -140,7 +140,7 @@ def _cmd_build_fmus(args) -> int:
 
 
 def _cmd_cosim(args) -> int:
-    from .cosim.master import cosim
+    from .cosim.run import cosim
 
     sets = list(args.set or [])
     fmu_dir = Path(args.fmus)
@@ -197,7 +197,7 @@ def _plant_fmu(path: str) -> Path:
                                     f"or omit --fmu for {PLANT_FMU})")
         print(f"{fmu} missing: building the FMUs", file=sys.stderr)
         _cmd_build_fmus(argparse.Namespace(out=str(fmu.parent)))
-    from .cosim.master import check_fmu
+    from .cosim.system import check_fmu
     check_fmu(fmu)
     return fmu
 
@@ -593,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
         return 1
     except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call)
-        from .cosim.master import CosimError
+        from .cosim.ports import CosimError
         if not isinstance(exc, CosimError):
             raise
         print(f"acms: {_one_line(exc)}", file=sys.stderr)

@@ -131,7 +131,8 @@ def main(argv=None) -> int:
         print(f"FMUs missing in {fmus}: run make fmus")
         return 1
 
-    from acms_fmu.cosim.master import run_cosim, scenario_system
+    from acms_fmu.cosim.run import run_cosim
+    from acms_fmu.cosim.system import scenario_system
     from acms_fmu.sim.scenario import load_scenario
     from acms_fmu.sim.simulate import run_closed_loop
 

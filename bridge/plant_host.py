@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from acms_fmu.cosim.master import CosimError, Master
-from acms_fmu.cosim.ssp import System
+from acms_fmu.cosim.master import Master
+from acms_fmu.cosim.ports import CosimError
+from acms_fmu.cosim.system import System
 
 log = logging.getLogger("acms.bridge.plant")
 

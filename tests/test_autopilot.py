@@ -4,7 +4,8 @@ import threading
 
 import pytest
 
-from acms_fmu.cosim.master import run_cosim, scenario_system
+from acms_fmu.cosim.run import run_cosim
+from acms_fmu.cosim.system import scenario_system
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.bridge.autopilot import MAVLinkAutopilot
 from acms_fmu.bridge.px4 import PX4Bridge

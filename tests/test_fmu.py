@@ -11,7 +11,10 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, IntegratorSettings, Plant
-from acms_fmu.cosim.master import Master, build_fmus, run_cosim, scenario_system
+from acms_fmu.cosim.master import Master
+from acms_fmu.cosim.run import run_cosim
+from acms_fmu.cosim.system import scenario_system
+from acms_fmu.fmu.build import build_fmus
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop, state_history
 from acms_fmu.cosim.ssp import read_ssp
@@ -342,7 +345,8 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
         bundled = sorted(n.split(f"resources/{package}/", 1)[1] for n in z.namelist()
                          if n.startswith(f"resources/{package}/"))
     assert bundled == sorted(bootstrap.RUNTIME_FILES)
-    assert not {"cli.py", "cosim/master.py", "sim/report.py", "fmu/build.py", "cosim/ssp.py"} & set(bundled)
+    assert not {"cli.py", "cosim/master.py", "cosim/run.py", "cosim/system.py", "cosim/ports.py", "sim/report.py",
+                "fmu/build.py", "cosim/ssp.py"} & set(bundled)
     copy = tmp_path / "acms_fmu"
     shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "cli.py").write_text("# not part of the runtime\n")

@@ -43,7 +43,7 @@ def test_failed_construction_frees_its_instances_and_extraction(fmus, tmp_path):
         import tempfile
         tempfile.tempdir = {str(tmp_path)!r}
         from acms_fmu.cosim.master import Master
-        from acms_fmu.cosim.ssp import System
+        from acms_fmu.cosim.system import System
         system = System({{"plant": {str(fmus / "ACMSPlant.fmu")!r}}}, [], {{"plant": {{"no.such": 1.0}}}},
                         0.0, 1.0, "t")
         try:
@@ -87,7 +87,7 @@ def test_reset_reuses_the_extraction(fmus, tmp_path, calls):
         import tempfile
         tempfile.tempdir = {str(tmp_path)!r}
         from acms_fmu.cosim.master import Master
-        from acms_fmu.cosim.ssp import System
+        from acms_fmu.cosim.system import System
         m = Master(System({{"plant": {str(fmus / "ACMSPlant.fmu")!r}}}, [], {{}}, 0.0, 1.0, "t"), 0.01)
         extracted = sorted(p.name for p in __import__("pathlib").Path(tempfile.tempdir).iterdir())
         try:

@@ -90,7 +90,7 @@ def test_an_fmu_built_there_runs_its_own_bundle_beside_this_checkouts_acms_fmu(i
 import json, sys
 import acms_fmu
 from acms_fmu.cosim.master import Master
-from acms_fmu.cosim.ssp import System
+from acms_fmu.cosim.system import System
 m = Master(System({{"ref": {str(fmu)!r}}}, [], {{}}, 0.0, 1.0, "probe"), 0.01)
 for _ in range(10):
     m.do_step()

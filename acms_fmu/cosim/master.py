@@ -17,184 +17,18 @@ component pair and step).
 from __future__ import annotations
 
 import ctypes
-import functools
-import itertools
 import math
 import shutil
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
-from ..sim.output import COMPLETED, Progress, RunEnd, run_status
-from ..model.params import ACMSParams, ParameterError
-from ..sim.report import Recorder, compute_metrics, write_outputs
-from ..sim.scenario import Scenario
-from .ssp import COMPONENTS, System, closed_loop_connections, read_ssp, write_ssp
+from .ports import CosimError, Port, callback_functions, release_callbacks
+from .system import System
 
 ORDERINGS = ("gauss-seidel", "jacobi")
 DEFAULT_ORDER = ("reference", "controller", "plant")
-KIND = {"hover": 0, "helix": 1, "infinity": 2}
-
-
-# fmi2 callback structures handed to FMUs. pythonfmu's library keeps using the logger of an
-# instance after fmi2FreeInstance (seen as crashes in the next fmi2Instantiate), so they
-# live as long as the process: one per Master (a reset reuses it), each naming its Master's
-# message list by a number in componentEnvironment, and one logger function for all that
-# holds no Master (a bound method would keep every Master and its FMUs alive for ever).
-_CALLBACKS: list = []
-_SINKS: dict[int, list] = {}  # componentEnvironment -> messages, until the Master closes
-_SINK_KEYS = itertools.count(1)  # 0 would be a NULL componentEnvironment
-
-
-class CosimError(RuntimeError):
-    """An FMU refused a call; the message names the component, the call and the time."""
-
-
-def _log(env, instance, status, category, message) -> None:
-    """The fmi2 logger of every Master: appends to the messages registered under ``env``; a
-    message from an instance whose Master is closed is dropped."""
-    sink = _SINKS.get(env)
-    if sink is not None:
-        text = lambda b: b.decode(errors="replace") if isinstance(b, bytes) else str(b)
-        sink.append(f"[{text(instance)}] {text(message)}")
-
-
-@functools.lru_cache(maxsize=None)
-def _functions() -> tuple:
-    """The logger, allocator and deallocator as C function pointers, made once."""
-    from fmpy import calloc, free
-    from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE
-    return (fmi2CallbackLoggerTYPE(_log), fmi2CallbackAllocateMemoryTYPE(calloc),
-            fmi2CallbackFreeMemoryTYPE(free))
-
-
-def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
-    """FMU parameter values {component: {variable: value}} for a scenario."""
-    def physical(params, prefix=""):
-        out = {}
-        for section, values in params.to_dict().items():
-            for name, v in values.items():
-                key = f"{section}.{name}"
-                if key in ("rotors.count", "rotors.spin_signs"):
-                    continue
-                if isinstance(v, list):
-                    out.update({f"{prefix}{key}[{i + 1}]": float(x) for i, x in enumerate(v)})
-                else:
-                    out[prefix + key] = v if isinstance(v, (bool, int)) else float(v)
-        return out
-
-    s = scenario.integrator
-    plant = physical(scenario.plant)
-    plant.update({f"initial.xi[{i + 1}]": float(x) for i, x in enumerate(scenario.initial_xi)})
-    plant.update({"integrator.method": 0 if s.method == "rk4" else 1, "integrator.max_step": s.max_step,
-                  "integrator.rtol": s.rtol, "integrator.atol": s.atol})
-    ctrl = physical(scenario.nominal_params(), "nominal.")
-    g = scenario.gains
-    if g.lam or g.kp or g.kv or g.k_pi:
-        raise ValueError("the controller FMU takes gains as bandwidths: explicit lam/kp/kv/k_pi are in-process only")
-    ctrl.update({f"gains.bandwidth[{i + 1}]": float(x) for i, x in enumerate(g.bandwidth)})
-    ctrl.update({f"gains.delta_max[{i + 1}]": float(x) for i, x in enumerate(g.delta_max)})
-    ctrl["gains.adaptation"] = bool(g.adaptation)
-    ctrl["tendon_rule"] = 0 if scenario.tendon_rule == "force-sector" else 1
-    traj = dict(scenario.trajectory)
-    kind = traj.pop("kind")
-    ref = {"kind": KIND[kind]}
-    for k, v in traj.items():
-        if isinstance(v, (list, tuple)):
-            ref.update({f"{kind}.{k}[{i + 1}]": float(x) for i, x in enumerate(v)})
-        else:
-            ref[f"{kind}.{k}"] = float(v)
-    return {"reference": ref, "controller": ctrl, "plant": plant}
-
-
-def scenario_system(scenario: Scenario, fmu_dir: Path) -> System:
-    fmu_dir = Path(fmu_dir)
-    comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()}
-    missing = [str(p) for p in comps.values() if not p.is_file()]
-    if missing:
-        raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus --out {fmu_dir})")
-    for p in comps.values():
-        check_fmu(p)
-    return System(comps, closed_loop_connections(scenario.plant.rotors.count), scenario_parameters(scenario),
-                  0.0, scenario.duration, scenario.name)
-
-
-def check_fmu(path: Path, label: str | None = None) -> None:
-    """Refuse, in one line naming it, a file that is not a readable FMU (corrupt, truncated,
-    not a zip, no modelDescription.xml, or a description fmpy cannot read)."""
-    import zipfile
-
-    from fmpy import read_model_description
-
-    label = label or str(path)
-    if not zipfile.is_zipfile(path):
-        raise CosimError(f"{label}: not an FMU (not a zip archive: corrupt or truncated?)")
-    try:
-        with zipfile.ZipFile(path) as z:
-            if "modelDescription.xml" not in z.namelist():
-                raise CosimError(f"{label}: not an FMU (no modelDescription.xml)")
-            bad = z.testzip()
-        if bad is not None:
-            raise CosimError(f"{label}: corrupt FMU ({bad} fails its checksum)")
-        read_model_description(str(path))
-    except CosimError:
-        raise
-    except Exception as exc:  # zlib errors, XML errors, fmpy's validation
-        raise CosimError(f"{label}: unreadable FMU: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") \
-            from None
-
-
-def build_fmus(dest: Path) -> list[Path]:
-    """The three FMUs and ACMS.ssp (the helix scenario's parameters) in dest."""
-    from ..fmu.build import build_all
-    from ..sim.scenario import load_scenario
-
-    dest = Path(dest)
-    paths = build_all(dest)
-    system = scenario_system(load_scenario("helix"), dest)
-    paths.append(write_ssp(dest / "ACMS.ssp", system))
-    return paths
-
-
-class _Port:
-    """A batch of real variables of one FMU, read or written with one call.
-
-    Calls the FMU's fmi2GetReal / fmi2SetReal directly (fmpy's checked wrappers cost
-    about 5 us a call, as much as the transfer) and checks the status itself.
-    """
-
-    def __init__(self, name: str, fmu, vrs):
-        n = len(vrs)
-        self.name, self.n = name, n
-        self.component = fmu.component
-        self._get, self._set = fmu.dll.fmi2GetReal, fmu.dll.fmi2SetReal
-        self.vrs = (ctypes.c_uint * n)(*vrs)
-        self.buf = (ctypes.c_double * n)()
-
-    def get(self) -> ctypes.Array:
-        status = self._get(self.component, self.vrs, self.n, self.buf)
-        if status > 1:
-            raise CosimError(f"{self.name}: fmi2GetReal returned status {status}")
-        return self.buf
-
-    def set(self, values) -> None:
-        self.buf[:] = values
-        self.push()
-
-    def push(self) -> None:
-        """fmi2SetReal of the buffer as it is."""
-        status = self._set(self.component, self.vrs, self.n, self.buf)
-        if status > 1:
-            raise CosimError(f"{self.name}: fmi2SetReal returned status {status}")
-
-    def copy_from(self, src: "_Port") -> None:
-        ctypes.memmove(self.buf, src.buf, 8 * self.n)
-
-    def array(self) -> np.ndarray:
-        return np.frombuffer(self.get(), dtype=np.float64).copy()
 
 
 class Master:
@@ -236,7 +70,7 @@ class Master:
                                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.time = self.system.start_time
         # batched transfers: for each destination, per source the connected (from, to) pairs
-        self.links: dict[str, list[tuple[_Port, _Port]]] = {name: [] for name in self.order}
+        self.links: dict[str, list[tuple[Port, Port]]] = {name: [] for name in self.order}
         by_pair: dict[tuple[str, str], list[tuple[int, int]]] = {}
         for a, ca, b, cb in self.system.connections:
             by_pair.setdefault((a, b), []).append((self._ref(a, ca), self._ref(b, cb)))
@@ -251,13 +85,7 @@ class Master:
             raise ValueError(f"{comp} has no variable {var!r}") from None
 
     def _callbacks(self):
-        from fmpy.fmi2 import fmi2CallbackFunctions
-        cb = fmi2CallbackFunctions()
-        cb.logger, cb.allocateMemory, cb.freeMemory = _functions()
-        cb.componentEnvironment = next(_SINK_KEYS)
-        _SINKS[cb.componentEnvironment] = self.messages
-        _CALLBACKS.append(cb)
-        return cb
+        return callback_functions(self.messages)
 
     def _initialize(self) -> None:
         if self._cb is None:  # one per Master: a reset reuses it
@@ -277,11 +105,11 @@ class Master:
         # the components exist now: wire the ports, then propagate initial values in
         # Initialization Mode (reference -> controller -> plant, twice for chains)
         for (a, b), pairs in self._pairs.items():
-            src = _Port(a, self.fmus[a], [p[0] for p in pairs])
-            dst = _Port(b, self.fmus[b], [p[1] for p in pairs])
+            src = Port(a, self.fmus[a], [p[0] for p in pairs])
+            dst = Port(b, self.fmus[b], [p[1] for p in pairs])
             self.links[b].append((src, dst))
         self._link_list = [link for dest in self.order for link in self.links[dest]]
-        self._watch_only: list[_Port] = []
+        self._watch_only: list[Port] = []
         self._watched: set[str] = set()
         self._plan()
         for _ in range(2):
@@ -305,9 +133,9 @@ class Master:
         mine = [m for m in self.messages if m.startswith(f"[{comp}]")][-3:]
         return "".join(f"\n  {m}" for m in mine)
 
-    def port(self, comp: str, names: list[str]) -> _Port:
+    def port(self, comp: str, names: list[str]) -> Port:
         """A batched reader/writer of named real variables of one component."""
-        return _Port(comp, self.fmus[comp], [self._ref(comp, n) for n in names])
+        return Port(comp, self.fmus[comp], [self._ref(comp, n) for n in names])
 
     def watch(self, comp: str, names: list[str]) -> np.ndarray:
         """A view of named real variables of ``comp`` as :meth:`exchange` leaves them.
@@ -324,11 +152,11 @@ class Master:
         for i, (src, dst) in enumerate(self._link_list):
             if src.name == comp:
                 start = src.n
-                grown = _Port(comp, self.fmus[comp], list(src.vrs) + vrs)
+                grown = Port(comp, self.fmus[comp], list(src.vrs) + vrs)
                 self._link_list[i] = (grown, dst)
                 self._plan()
                 return np.frombuffer(grown.buf, dtype=np.float64)[start:]
-        port = _Port(comp, self.fmus[comp], vrs)
+        port = Port(comp, self.fmus[comp], vrs)
         self._watch_only.append(port)
         return np.frombuffer(port.buf, dtype=np.float64)
 
@@ -401,7 +229,7 @@ class Master:
         construction failed half-way."""
         self._free()
         if self._cb is not None:
-            _SINKS.pop(self._cb.componentEnvironment, None)
+            release_callbacks(self._cb)
         if self._tmp:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
@@ -411,98 +239,3 @@ class Master:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
-              progress: bool | None = None, duration: float | None = None, started=None) -> tuple[Recorder, dict]:
-    """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
-
-    Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
-    and tensions are those the plant integrates over [t_k, t_k+1], computed from the
-    controller's inputs of t_k-1.
-    """
-    stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
-    steps = int(round((stop - system.start_time) / step))
-    n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
-    names8 = range(1, 9)
-    with Master(system, step, ordering) as m:
-        rec = Recorder(n_rotors, steps)
-        plant = m.watch("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
-                        + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
-        ref = m.watch("reference", [f"xi_d[{i}]" for i in names8])
-        ctrl = m.watch("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
-                       + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
-                       + ["thrust_saturated", "tension_clipped"])
-        for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
-            if " compiled in " in line:
-                print(f"acms: {line}", file=sys.stderr)
-        if started:
-            started()
-        bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
-        wall = time.perf_counter()
-        with RunEnd(bar, diverge=(CosimError,)) as end:  # an FMU refused a step: the run diverged
-            for k in range(steps + 1):
-                if end.stop:
-                    break
-                m.exchange()
-                rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
-                if k == steps:
-                    break
-                m.do_step()
-                bar.update(m.time - system.start_time)
-        status, reason = end.status, end.reason
-        wall = time.perf_counter() - wall
-    # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
-    t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
-    reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
-    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason),
-               "duration_s": stop - system.start_time}
-    if rec.k:
-        metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
-                                       stop - system.start_time if status == COMPLETED else reached))
-    return rec, metrics
-
-
-def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
-          ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
-          duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
-          title: str | None = None, started=None) -> tuple[dict, list[Path]]:
-    """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
-    interrupted or diverged run writes what it reached (``metrics["status"]``)."""
-    from ..sim.scenario import load_scenario
-
-    tmp = None
-    scenario = None
-    for name, v, positive in (("--step", step, True), ("--duration", duration, True),
-                              ("--transient", transient, False)):
-        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if positive else v >= 0)):
-            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
-    if ordering not in ORDERINGS:
-        raise ParameterError(f"--ordering {ordering!r} is invalid: must be one of {', '.join(ORDERINGS)}")
-    try:
-        if str(target).endswith(".ssp"):
-            if assignments or params:
-                raise ParameterError("--set and --params apply to scenarios; an SSP carries its own parameter values")
-            tmp = tempfile.mkdtemp(prefix="acms_ssp_")
-            system = read_ssp(Path(target), Path(tmp))
-            for comp, fmu in system.components.items():
-                check_fmu(fmu, f"{target}: component {comp!r} ({Path(fmu).relative_to(tmp)})")
-            step = 0.01 if step is None else step
-            transient = 5.0 if transient is None else transient
-        else:
-            scenario = load_scenario(target, assignments, params)
-            system = scenario_system(scenario, fmu_dir)
-            step = scenario.step if step is None else step
-            transient = scenario.transient if transient is None else transient
-        length = duration if duration is not None else system.stop_time - system.start_time
-        if not (math.isfinite(length) and length > 0):
-            raise ParameterError(f"{target}: stopTime - startTime = {length!r} is invalid: must be > 0 (s)")
-        if step > length:
-            raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
-        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started)
-        paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
-                              scenario=scenario)
-        return metrics, paths
-    finally:
-        if tmp:
-            shutil.rmtree(tmp, ignore_errors=True)

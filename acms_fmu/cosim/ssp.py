@@ -4,42 +4,16 @@ from __future__ import annotations
 
 import zipfile
 import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
+
+from .system import System
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
-
-COMPONENTS = {"reference": "ACMSReference", "controller": "ACMSController", "plant": "ACMSPlant"}
-
-
-@dataclass
-class System:
-    """Components (name -> FMU file), connections and parameter values of a closed loop."""
-
-    components: dict[str, Path]
-    connections: list[tuple[str, str, str, str]]  # (from element, from connector, to element, to connector)
-    parameters: dict[str, dict[str, float | int | bool]] = field(default_factory=dict)
-    start_time: float = 0.0
-    stop_time: float = 30.0
-    name: str = "ACMS"
-
-
-def closed_loop_connections(n_rotors: int = 8) -> list[tuple[str, str, str, str]]:
-    """reference -> controller <- plant, controller -> plant, element by element."""
-    c = []
-    for sig in ("xi_d", "xi_d_dot", "xi_d_ddot"):
-        c += [("reference", f"{sig}[{i}]", "controller", f"{sig}[{i}]") for i in range(1, 9)]
-    for sig in ("xi", "xi_dot"):
-        c += [("plant", f"{sig}[{i}]", "controller", f"{sig}[{i}]") for i in range(1, 9)]
-    c += [("controller", f"thrust[{i}]", "plant", f"thrust[{i}]") for i in range(1, n_rotors + 1)]
-    c += [("controller", f"tension[{i}]", "plant", f"tension[{i}]") for i in range(1, 4)]
-    return c
-
 
 def _q(tag: str) -> str:
     p, t = tag.split(":")

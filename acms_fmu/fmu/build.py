@@ -266,3 +266,16 @@ def model_png(name: str) -> bytes:
 def build_all(dest: Path) -> list[Path]:
     digest = source_hash()
     return [build_fmu(n, dest, digest) for n in FMU_NAMES]
+
+
+def build_fmus(dest: Path) -> list[Path]:
+    """The three FMUs and ACMS.ssp (the helix scenario's parameters) in dest."""
+    from ..cosim.ssp import write_ssp
+    from ..cosim.system import scenario_system
+    from ..sim.scenario import load_scenario
+
+    dest = Path(dest)
+    paths = build_all(dest)
+    system = scenario_system(load_scenario("helix"), dest)
+    paths.append(write_ssp(dest / "ACMS.ssp", system))
+    return paths

@@ -25,6 +25,13 @@ class ParameterError(ValueError):
     """An invalid parameter value; the message names the parameter and the rule."""
 
 
+def doc(unit: str, description: str, structural: bool = False) -> dict[str, Any]:
+    """A parameter field's metadata: its unit ("" for counts and switches, "1" for
+    ratios), a one-line description, and whether it is structural (fixed when an FMU is
+    built: it sizes the FMU's variables). The FMU variable table reads these."""
+    return {"unit": unit, "description": description, "structural": structural}
+
+
 def _check(section: str, name: str, value: Any, ok: bool, rule: str) -> None:
     if not ok:
         raise ParameterError(f"{section}.{name} = {value!r} is invalid: must be {rule}")
@@ -59,13 +66,15 @@ class UAVParams:
     """Rigid multirotor body (without the arm)."""
 
     # paper sec. 6: octarotor 3.2 kg [45] carrying three 91 g Dynamixel MX-28 servos
-    mass: float = 3.2 + 3 * 0.091  # kg
+    mass: float = field(default=3.2 + 3 * 0.091, metadata=doc("kg", "UAV mass without the arm"))  # kg
     # RotorS neo11 (3.42 kg hexarotor), checked from first principles
-    inertia: tuple[float, float, float] = (0.06, 0.065, 0.13)  # kg m^2, body principal axes
+    # kg m^2, body principal axes
+    inertia: tuple[float, float, float] = field(default=(0.06, 0.065, 0.13),
+        metadata=doc("kg.m2", "UAV principal inertia"))
     # landing gear: four feet at this depth below the centre of mass, on the diagonals at
     # gear_radius from the z axis; 0.6 m clears the 0.5 m arm hanging straight
-    gear_height: float = 0.6  # m
-    gear_radius: float = 0.3  # m
+    gear_height: float = field(default=0.6, metadata=doc("m", "landing-gear feet below the centre of mass"))  # m
+    gear_radius: float = field(default=0.3, metadata=doc("m", "feet distance from the z axis"))  # m
 
     def __post_init__(self) -> None:
         _positive("uav", self, "mass", "gear_height", "gear_radius")
@@ -80,13 +89,19 @@ class UAVParams:
 class RotorParams:
     """Tilted-rotor layout of eq. 30 (rotor i at angle i*2pi/n, rotor n on +X_q)."""
 
-    count: int = 8  # paper sec. 6: octarotor
-    radius: float = 0.35  # m, d: propeller clearance for 10" props on 8 arms
-    cant_deg: float = 25.0  # deg, paper sec. 6
-    torque_ratio: float = 0.016  # m, k: RotorS moment constant for 10" props
-    max_thrust: float = 15.0  # N per rotor: typical 10" prop, about 2x hover thrust
+    # paper sec. 6: octarotor
+    count: int = field(default=8,
+        metadata=doc("", "number of rotors (structural: fixes the number of thrust variables)", structural=True))
+    # m, d: propeller clearance for 10" props on 8 arms
+    radius: float = field(default=0.35, metadata=doc("m", "rotor distance d from the centre"))
+    cant_deg: float = field(default=25.0, metadata=doc("deg", "rotor cant angle"))  # deg, paper sec. 6
+    # m, k: RotorS moment constant for 10" props
+    torque_ratio: float = field(default=0.016, metadata=doc("m", "rotor torque/thrust ratio k"))
+    # N per rotor: typical 10" prop, about 2x hover thrust
+    max_thrust: float = field(default=15.0, metadata=doc("N", "maximum thrust per rotor"))
     # Gamma_i of eq. 30; empty means the paper's pattern (+1 even, -1 odd rotor number)
-    spin_signs: tuple[int, ...] = ()
+    spin_signs: tuple[int, ...] = field(default=(),
+        metadata=doc("", "rotor spin signs Gamma_i (structural; empty: +1 even, -1 odd rotor number)", structural=True))
 
     def __post_init__(self) -> None:
         _integer("rotors", "count", self.count, 4)
@@ -110,23 +125,31 @@ class RotorParams:
 class ArmParams:
     """Constant-curvature tendon-driven continuum arm hanging below the UAV."""
 
-    length: float = 0.5  # m, Till, Aloi, Rucker, IJRR 2019
-    youngs_modulus: float = 207e9  # Pa, spring steel backbone, same source
-    backbone_radius: float = 0.675e-3  # m, same source
-    density: float = 8000.0  # kg/m^3, spring steel, same source
-    disk_count: int = 8  # equally spaced at s = j l / n, same source
-    disk_mass: float = 2.5e-3  # kg, same source (total arm about 24 g)
-    disk_radius: float = 0.02  # m, same source (thin-disk inertia)
-    bending_damping: float = 1e-3  # N m s/rad, mu_b (Kelvin-Voigt 5e-4 N m^2 s over l)
+    length: float = field(default=0.5, metadata=doc("m", "arm length l"))  # m, Till, Aloi, Rucker, IJRR 2019
+    # Pa, spring steel backbone, same source
+    youngs_modulus: float = field(default=207e9, metadata=doc("Pa", "backbone Young's modulus E"))
+    backbone_radius: float = field(default=0.675e-3, metadata=doc("m", "backbone radius"))  # m, same source
+    # kg/m^3, spring steel, same source
+    density: float = field(default=8000.0, metadata=doc("kg/m3", "backbone density"))
+    # equally spaced at s = j l / n, same source
+    disk_count: int = field(default=8, metadata=doc("", "number of spacer disks"))
+    # kg, same source (total arm about 24 g)
+    disk_mass: float = field(default=2.5e-3, metadata=doc("kg", "mass of one disk"))
+    disk_radius: float = field(default=0.02, metadata=doc("m", "disk radius"))  # m, same source (thin-disk inertia)
+    # N m s/rad, mu_b (Kelvin-Voigt 5e-4 N m^2 s over l)
+    bending_damping: float = field(default=1e-3, metadata=doc("N.m.s/rad", "bending damping mu_b"))
     # multiplies the Euler-Bernoulli energy E I theta^2 / (2 l); 4 reproduces eq. 22
-    elastic_factor: float = 1.0
-    base_offset: float = 0.0  # m, arm base below the UAV centre of mass along -Z_q
-    quadrature_nodes: int = 8  # Gauss-Legendre nodes for the backbone integrals (B to about 1e-11 up to theta = pi)
+    elastic_factor: float = field(default=1.0, metadata=doc("1", "factor on E I theta^2 / (2 l) (4 = paper eq. 22)"))
+    # m, arm base below the UAV centre of mass along -Z_q
+    base_offset: float = field(default=0.0, metadata=doc("m", "arm base below the UAV centre of mass"))
+    # Gauss-Legendre nodes for the backbone integrals (B to about 1e-11 up to theta = pi)
+    quadrature_nodes: int = field(default=8, metadata=doc("", "Gauss-Legendre nodes"))
     # rad, the bending angle theta the plant refuses to pass: at theta = pi the constant-
     # curvature arm's tip comes up level with its base, 2 l / pi = 0.32 m out, where the
     # rotors' 10" propellers sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m). The backbone's bending stress there, E r_b theta / l = 0.88 GPa, is still
     # below spring steel's yield (above 1 GPa), so the elastic model holds up to the limit.
-    max_bending: float = math.pi
+    max_bending: float = field(default=math.pi,
+        metadata=doc("rad", "bending angle theta past which the plant refuses a step"))
 
     def __post_init__(self) -> None:
         _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
@@ -164,13 +187,16 @@ class ArmParams:
 class TendonParams:
     """Three tendons at distance r from the backbone (eqs. 31-35)."""
 
-    offset: float = 0.015  # m, r: Till, Aloi, Rucker, IJRR 2019
-    angles_deg: tuple[float, float, float] = (0.0, 120.0, -120.0)  # deg from X_q, paper sec. 4
+    # m, r: Till, Aloi, Rucker, IJRR 2019
+    offset: float = field(default=0.015, metadata=doc("m", "tendon distance r from the backbone"))
+    # deg from X_q, paper sec. 4
+    angles_deg: tuple[float, float, float] = field(default=(0.0, 120.0, -120.0),
+        metadata=doc("deg", "tendon angles from X_q"))
     # N: what holds the default arm at arm.max_bending = pi, F r = k_el theta with
     # k_el = E I / l = 0.0675 N m/rad: 0.0675 pi / 0.015 = 14.1 N (the MX-28's 2.5 N m stall
     # torque on a 25 mm spool could pull 100 N, which would bend this arm to 22 rad). The
     # paper's flights use at most 10.5 N (docs/results/summary.md).
-    max_tension: float = 14.0
+    max_tension: float = field(default=14.0, metadata=doc("N", "maximum tendon tension"))
 
     def __post_init__(self) -> None:
         _positive("tendons", self, "offset", "max_tension")
@@ -190,17 +216,20 @@ class TendonParams:
 class EnvironmentParams:
     """Surroundings."""
 
-    gravity: float = 9.80665  # m/s^2, standard gravity (world ENU: gravity is -g e3)
+    # m/s^2, standard gravity (world ENU: gravity is -g e3)
+    gravity: float = field(default=9.80665, metadata=doc("m/s2", "gravitational acceleration"))
     # ground plane z = ground_height under the landing-gear feet (off: the paper's free flight)
-    ground: bool = False
-    ground_height: float = 0.0  # m
+    ground: bool = field(default=False,
+        metadata=doc("", "ground plane under the landing gear on (off for free flight)"))
+    ground_height: float = field(default=0.0, metadata=doc("m", "height of the ground plane"))  # m
     # per foot: 2 mm static deflection under a quarter of the 34 N weight
-    ground_stiffness: float = 4300.0  # N/m
-    ground_damping: float = 120.0  # N s/m, about critical for a quarter of the mass
-    ground_friction: float = 0.5  # Coulomb coefficient
+    ground_stiffness: float = field(default=4300.0, metadata=doc("N/m", "contact stiffness per foot"))  # N/m
+    # N s/m, about critical for a quarter of the mass
+    ground_damping: float = field(default=120.0, metadata=doc("N.s/m", "contact damping per foot"))
+    ground_friction: float = field(default=0.5, metadata=doc("1", "Coulomb friction coefficient"))
     # slip speed below which friction is regularized: friction at the feet, 0.6 m below the
     # centre of mass, damps pitch and roll at about 1000 1/s with this value
-    ground_slip_speed: float = 0.1  # m/s
+    ground_slip_speed: float = field(default=0.1, metadata=doc("m/s", "slip speed below which friction is regularized"))
 
     def __post_init__(self) -> None:
         _non_negative("environment", self, "gravity", "ground_damping", "ground_friction")

@@ -41,7 +41,7 @@ from ..control.allocation import TENDON_RULES
 from ..control.asmc import ControllerGains
 from ..model.params import ACMSParams, ParameterError, _toml_value
 from ..model.plant import IntegratorSettings
-from ..control.trajectories import make_trajectory
+from ..control.trajectories import TRAJECTORIES, make_trajectory
 
 SCENARIOS = ("helix", "infinity")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
@@ -50,6 +50,26 @@ _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+
+def _shown(v) -> str:
+    """A default as the key table shows it: pi / k as such (pi/2), else TOML."""
+    if isinstance(v, float) and v > 0:
+        k = math.pi / v
+        if math.isclose(k, round(k)) and 1 <= round(k) <= 8:
+            return "pi" if round(k) == 1 else f"pi/{round(k)}"
+    return _toml_value(v)
+
+
+def trajectory_keys() -> list[tuple[str, str, str, str]]:
+    """The ``trajectory.*`` rows of :data:`KEYS`, from the trajectory registry."""
+    rows = [("trajectory.kind", "", '"hover"', " | ".join(TRAJECTORIES))]
+    for kind, cls in TRAJECTORIES.items():
+        rows += [(f"trajectory.{f.name}", f.metadata["unit"], _shown(f.default), f"{kind}: {f.metadata['description']}")
+                 for f in dataclasses.fields(cls)]
+    return rows
+
 
 _EIGHT = "8 numbers, one per coordinate x y z roll pitch yaw ux uy"
 #: Every scenario key: (key, unit, default, meaning). The README's table is this one.
@@ -62,18 +82,7 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("plant", "", "{} (the defaults of acms params)",
      "physical parameters: a parameter file (path relative to the scenario file) or a table "
      "[plant.SECTION] of overrides, e.g. plant.arm.length = 0.6 (m)"),
-    ("trajectory.kind", "", '"hover"', "hover | helix | infinity"),
-    ("trajectory.position", "m", "[0, 0, 0]", "hover: position held"),
-    ("trajectory.q1, trajectory.q2", "rad", "0, 0", "hover: arm bending angle and direction held"),
-    ("trajectory.radius", "m", "4.0", "helix: p_d = [r cos(2 pi t/T) - r, r sin(2 pi t/T), c t]"),
-    ("trajectory.period", "s", "15.0", "helix: T, > 0"),
-    ("trajectory.climb_rate", "m/s", "0.2", "helix: c"),
-    ("trajectory.q1, trajectory.q2", "rad", "pi/2, pi/4", "helix: arm held"),
-    ("trajectory.amplitude", "m", "2.5", "infinity: p_d = [a sin(w t), a sin(2 w t), h]"),
-    ("trajectory.height", "m", "2.0", "infinity: h"),
-    ("trajectory.rate", "rad/s", "0.25", "infinity: w"),
-    ("trajectory.q1", "rad", "pi/2", "infinity: arm bending held"),
-    ("trajectory.arm_period", "s", "17.0", "infinity: q2 = 2 pi t / arm_period, > 0"),
+    *trajectory_keys(),
     ("initial.position", "m", "[0, 0, 0]", "UAV position at t = 0 (at rest)"),
     ("initial.attitude", "rad", "[0, 0, 0]", "roll, pitch, yaw at t = 0"),
     ("initial.q1, initial.q2", "rad", "0, 0", "arm bending angle and direction at t = 0"),

@@ -1,0 +1,109 @@
+"""``acms cosim``: a scenario or SSP run through the master, recorded and reported."""
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ..model.params import ACMSParams, ParameterError
+from ..sim.output import COMPLETED, Progress, RunEnd, run_status
+from ..sim.report import Recorder, compute_metrics, write_outputs
+from .master import ORDERINGS, Master
+from .ports import CosimError
+from .system import System, scenario_system, ssp_system
+
+
+def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
+              progress: bool | None = None, duration: float | None = None, started=None) -> tuple[Recorder, dict]:
+    """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
+
+    Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
+    and tensions are those the plant integrates over [t_k, t_k+1], computed from the
+    controller's inputs of t_k-1.
+    """
+    stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
+    steps = int(round((stop - system.start_time) / step))
+    n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
+    names8 = range(1, 9)
+    with Master(system, step, ordering) as m:
+        rec = Recorder(n_rotors, steps)
+        plant = m.watch("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
+                        + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
+        ref = m.watch("reference", [f"xi_d[{i}]" for i in names8])
+        ctrl = m.watch("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
+                       + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
+                       + ["thrust_saturated", "tension_clipped"])
+        for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
+            if " compiled in " in line:
+                print(f"acms: {line}", file=sys.stderr)
+        if started:
+            started()
+        bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
+        wall = time.perf_counter()
+        with RunEnd(bar, diverge=(CosimError,)) as end:  # an FMU refused a step: the run diverged
+            for k in range(steps + 1):
+                if end.stop:
+                    break
+                m.exchange()
+                rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
+                if k == steps:
+                    break
+                m.do_step()
+                bar.update(m.time - system.start_time)
+        status, reason = end.status, end.reason
+        wall = time.perf_counter() - wall
+    # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
+    t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
+    reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
+    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason),
+               "duration_s": stop - system.start_time}
+    if rec.k:
+        metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
+                                       stop - system.start_time if status == COMPLETED else reached))
+    return rec, metrics
+
+
+def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
+          ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
+          duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
+          title: str | None = None, started=None) -> tuple[dict, list[Path]]:
+    """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
+    interrupted or diverged run writes what it reached (``metrics["status"]``)."""
+    from ..sim.scenario import load_scenario
+
+    tmp = None
+    scenario = None
+    for name, v, positive in (("--step", step, True), ("--duration", duration, True),
+                              ("--transient", transient, False)):
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+    if ordering not in ORDERINGS:
+        raise ParameterError(f"--ordering {ordering!r} is invalid: must be one of {', '.join(ORDERINGS)}")
+    try:
+        if str(target).endswith(".ssp"):
+            if assignments or params:
+                raise ParameterError("--set and --params apply to scenarios; an SSP carries its own parameter values")
+            tmp = tempfile.mkdtemp(prefix="acms_ssp_")
+            system = ssp_system(Path(target), Path(tmp))
+            step = 0.01 if step is None else step
+            transient = 5.0 if transient is None else transient
+        else:
+            scenario = load_scenario(target, assignments, params)
+            system = scenario_system(scenario, fmu_dir)
+            step = scenario.step if step is None else step
+            transient = scenario.transient if transient is None else transient
+        length = duration if duration is not None else system.stop_time - system.start_time
+        if not (math.isfinite(length) and length > 0):
+            raise ParameterError(f"{target}: stopTime - startTime = {length!r} is invalid: must be > 0 (s)")
+        if step > length:
+            raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
+        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started)
+        paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
+                              scenario=scenario)
+        return metrics, paths
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
