@@ -10,10 +10,30 @@ from pathlib import Path
 
 from ..model.params import ACMSParams, ParameterError
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
-from ..sim.report import Recorder, compute_metrics, write_outputs
+from ..fmu.variables import fmu_variables
+from ..sim.report import STATE, Recorder, compute_metrics, write_outputs
 from .master import ORDERINGS, Master
 from .ports import CosimError
-from .system import System, scenario_system, ssp_system
+from .system import COMPONENTS, System, scenario_system, ssp_system
+
+
+def recorded_variables(n_rotors: int) -> dict[str, tuple[str, str]]:
+    """What a run records: {recorder column (:func:`~acms_fmu.sim.report.raw_columns`, but
+    the time): (component, FMU variable)}, names from the variable table."""
+    params = ACMSParams().replace(**{"rotors.count": n_rotors})
+    plant, ref, ctrl = (fmu_variables(COMPONENTS[c], params) for c in ("plant", "reference", "controller"))
+    out = {}
+    for comp, var, columns in (
+            ("plant", plant["xi"], STATE), ("plant", plant["xi_dot"], [f"{n}_dot" for n in STATE]),
+            ("plant", plant["arm.tip_position"], ("tip_x", "tip_y", "tip_z")),
+            ("reference", ref["xi_d"], [f"{n}_ref" for n in STATE]),
+            ("controller", ctrl["thrust"], [f"thrust_{i}" for i in range(1, n_rotors + 1)]),
+            ("controller", ctrl["tension"], ("tension_1", "tension_2", "tension_3")),
+            ("controller", ctrl["delta"], [f"delta_{n}" for n in STATE]),
+            ("controller", ctrl["thrust_saturated"], ("thrust_saturated",)),
+            ("controller", ctrl["tension_clipped"], ("tension_clipped",))):
+        out.update({col: (comp, name) for col, name in zip(columns, var.names, strict=True)})
+    return out
 
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
@@ -27,15 +47,16 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
     steps = int(round((stop - system.start_time) / step))
     n_rotors = sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
-    names8 = range(1, 9)
+    recorded = recorded_variables(n_rotors)
+    rec = Recorder(n_rotors, steps)
+    if set(recorded) != set(rec.raw_names[1:]):
+        raise RuntimeError(f"recorded variables do not match the recorder's columns: "
+                           f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")
     with Master(system, step, ordering) as m:
-        rec = Recorder(n_rotors, steps)
-        plant = m.watch("plant", [f"xi[{i}]" for i in names8] + [f"xi_dot[{i}]" for i in names8]
-                        + [f"arm.tip_position[{i}]" for i in (1, 2, 3)])
-        ref = m.watch("reference", [f"xi_d[{i}]" for i in names8])
-        ctrl = m.watch("controller", [f"thrust[{i}]" for i in range(1, n_rotors + 1)]
-                       + [f"tension[{i}]" for i in (1, 2, 3)] + [f"delta[{i}]" for i in names8]
-                       + ["thrust_saturated", "tension_clipped"])
+        blocks = []
+        for comp in COMPONENTS:
+            columns = [c for c, (owner, _) in recorded.items() if owner == comp]
+            blocks.append((rec.column_index(columns), m.watch(comp, [recorded[c][1] for c in columns])))
         for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
             if " compiled in " in line:
                 print(f"acms: {line}", file=sys.stderr)
@@ -48,7 +69,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
                 if end.stop:
                     break
                 m.exchange()
-                rec.add_blocks(system.start_time + k * step, plant, ref, ctrl)
+                rec.add_columns(system.start_time + k * step, blocks)
                 if k == steps:
                     break
                 m.do_step()

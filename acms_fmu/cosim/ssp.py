@@ -1,5 +1,6 @@
 """SSP 1.0 system structure of the closed loop: the three FMUs, their connections and
-parameter values (inline ParameterBindings), read and written without extra packages."""
+parameter values (inline ParameterBindings), read and written without extra packages.
+Connector types and units come from the FMU variable table (:mod:`acms_fmu.fmu.variables`)."""
 from __future__ import annotations
 
 import zipfile
@@ -7,7 +8,8 @@ import zlib
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .system import System
+from ..fmu.variables import Variable, fmu_variables
+from .system import COMPONENTS, System
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -28,7 +30,35 @@ def _value_element(v) -> ET.Element:
     return ET.Element(_q("ssv:Real"), value=repr(float(v)))
 
 
+def _declared(system: System) -> dict[str, dict[str, Variable]]:
+    """The variable table of each component that plays one of the three roles."""
+    return {comp: fmu_variables(COMPONENTS[comp]) for comp in system.components if comp in COMPONENTS}
+
+
+def _connector_type(tables: dict, comp: str, connector: str, value=None) -> tuple[str, str]:
+    """(ssc type tag, unit) of a connector: from the variable table, else from the value."""
+    base, _, index = connector.partition("[")
+    var = tables.get(comp, {}).get(base)
+    if var is not None:  # one unit for all elements, or one per element
+        return f"ssc:{var.type}", var.unit if isinstance(var.unit, str) else var.unit[int(index[:-1]) - 1]
+    tag = "ssc:Boolean" if isinstance(value, bool) else "ssc:Integer" if isinstance(value, int) else "ssc:Real"
+    return tag, ""
+
+
 def system_structure(system: System) -> bytes:
+    from ..fmu.build import UNIT_DEFINITIONS
+
+    tables = _declared(system)
+    used_units: set[str] = set()
+
+    def connector(parent, comp: str, name: str, kind: str, value=None) -> None:
+        c = ET.SubElement(parent, _q("ssd:Connector"), name=name, kind=kind)
+        tag, unit = _connector_type(tables, comp, name, value)
+        el = ET.SubElement(c, _q(tag))
+        if unit and tag == "ssc:Real":
+            el.set("unit", unit)
+            used_units.add(unit)
+
     root = ET.Element(_q("ssd:SystemStructureDescription"), version="1.0", name=system.name)
     sysel = ET.SubElement(root, _q("ssd:System"), name=system.name)
     elements = ET.SubElement(sysel, _q("ssd:Elements"))
@@ -42,13 +72,10 @@ def system_structure(system: System) -> bytes:
         conns = ET.SubElement(comp, _q("ssd:Connectors"))
         params = system.parameters.get(name, {})
         for conn_name, value in params.items():
-            c = ET.SubElement(conns, _q("ssd:Connector"), name=conn_name, kind="parameter")
-            tag = "ssc:Boolean" if isinstance(value, bool) else "ssc:Integer" if isinstance(value, int) else "ssc:Real"
-            ET.SubElement(c, _q(tag))
+            connector(conns, name, conn_name, "parameter", value)
         for (el, conn_name), kind in kinds.items():
             if el == name:
-                c = ET.SubElement(conns, _q("ssd:Connector"), name=conn_name, kind=kind)
-                ET.SubElement(c, _q("ssc:Real"))
+                connector(conns, name, conn_name, kind)
         if params:
             binding = ET.SubElement(ET.SubElement(comp, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
             values = ET.SubElement(binding, _q("ssd:ParameterValues"))
@@ -62,6 +89,14 @@ def system_structure(system: System) -> bytes:
     conns = ET.SubElement(sysel, _q("ssd:Connections"))
     for a, ca, b, cb in system.connections:
         ET.SubElement(conns, _q("ssd:Connection"), startElement=a, startConnector=ca, endElement=b, endConnector=cb)
+    if used_units:
+        units = ET.SubElement(root, _q("ssd:Units"))
+        for u in sorted(used_units):
+            exponents, factor = UNIT_DEFINITIONS[u]
+            base = ET.SubElement(ET.SubElement(units, _q("ssc:Unit"), name=u), _q("ssc:BaseUnit"),
+                                 {k: str(v) for k, v in exponents.items()})
+            if factor != 1.0:
+                base.set("factor", repr(factor))
     ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(system.start_time),
                   stopTime=repr(system.stop_time))
     ET.indent(root)

@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..fmu.variables import Variable, fmu_variables, physical_parameters
+from ..model.params import ACMSParams
 from .ports import CosimError
 
 if TYPE_CHECKING:
     from ..sim.scenario import Scenario
-
-KIND = {"hover": 0, "helix": 1, "infinity": 2}
 
 COMPONENTS = {"reference": "ACMSReference", "controller": "ACMSController", "plant": "ACMSPlant"}
 
@@ -29,53 +29,56 @@ class System:
 
 
 def closed_loop_connections(n_rotors: int = 8) -> list[tuple[str, str, str, str]]:
-    """reference -> controller <- plant, controller -> plant, element by element."""
-    c = []
-    for sig in ("xi_d", "xi_d_dot", "xi_d_ddot"):
-        c += [("reference", f"{sig}[{i}]", "controller", f"{sig}[{i}]") for i in range(1, 9)]
-    for sig in ("xi", "xi_dot"):
-        c += [("plant", f"{sig}[{i}]", "controller", f"{sig}[{i}]") for i in range(1, 9)]
-    c += [("controller", f"thrust[{i}]", "plant", f"thrust[{i}]") for i in range(1, n_rotors + 1)]
-    c += [("controller", f"tension[{i}]", "plant", f"tension[{i}]") for i in range(1, 4)]
-    return c
+    """reference -> controller <- plant, controller -> plant, element by element: every
+    controller input from the reference or plant output of its name, every plant input
+    from the controller output of its name (the variable table's names)."""
+    params = ACMSParams().replace(**{"rotors.count": n_rotors})
+    tables = {comp: fmu_variables(model, params) for comp, model in COMPONENTS.items()}
+
+    def feeds(src: str, dst: str) -> list[tuple[str, str, str, str]]:
+        outputs = {v.name for v in tables[src].values() if v.causality == "output"}
+        return [(src, n, dst, n) for v in tables[dst].values() if v.causality == "input" and v.name in outputs
+                for n in v.names]
+
+    return feeds("reference", "controller") + feeds("plant", "controller") + feeds("controller", "plant")
+
+
+def _values(var: Variable, value) -> dict[str, float | int | bool]:
+    """{FMI name: value} of one table variable (an array element by element), typed as it is."""
+    typed = {"Real": float, "Integer": int, "Boolean": bool}[var.type]
+    if var.size:
+        return {f"{var.name}[{i}]": typed(x) for i, x in enumerate(value, 1)}
+    return {var.name: typed(value)}
+
+
+def _starts(variables: list[Variable]) -> dict[str, float | int | bool]:
+    return {k: x for v in variables for k, x in _values(v, v.start).items()}
 
 
 def scenario_parameters(scenario: Scenario) -> dict[str, dict]:
-    """FMU parameter values {component: {variable: value}} for a scenario."""
-    def physical(params, prefix=""):
-        out = {}
-        for section, values in params.to_dict().items():
-            for name, v in values.items():
-                key = f"{section}.{name}"
-                if key in ("rotors.count", "rotors.spin_signs"):
-                    continue
-                if isinstance(v, list):
-                    out.update({f"{prefix}{key}[{i + 1}]": float(x) for i, x in enumerate(v)})
-                else:
-                    out[prefix + key] = v if isinstance(v, (bool, int)) else float(v)
-        return out
-
+    """FMU parameter values {component: {variable: value}} for a scenario, named, typed and
+    coded as the variable table declares them."""
+    plant_vars, ctrl_vars, ref_vars = (fmu_variables(COMPONENTS[c]) for c in ("plant", "controller", "reference"))
     s = scenario.integrator
-    plant = physical(scenario.plant)
-    plant.update({f"initial.xi[{i + 1}]": float(x) for i, x in enumerate(scenario.initial_xi)})
-    plant.update({"integrator.method": 0 if s.method == "rk4" else 1, "integrator.max_step": s.max_step,
-                  "integrator.rtol": s.rtol, "integrator.atol": s.atol})
-    ctrl = physical(scenario.nominal_params(), "nominal.")
+    plant = _starts(physical_parameters(scenario.plant))
+    plant.update(_values(plant_vars["initial.xi"], scenario.initial_xi))
+    method = plant_vars["integrator.method"]
+    plant.update(_values(method, method.code(s.method)))
+    for k in ("max_step", "rtol", "atol"):
+        plant.update(_values(plant_vars[f"integrator.{k}"], getattr(s, k)))
+    ctrl = _starts(physical_parameters(scenario.nominal_params(), "nominal."))
     g = scenario.gains
     if g.lam or g.kp or g.kv or g.k_pi:
         raise ValueError("the controller FMU takes gains as bandwidths: explicit lam/kp/kv/k_pi are in-process only")
-    ctrl.update({f"gains.bandwidth[{i + 1}]": float(x) for i, x in enumerate(g.bandwidth)})
-    ctrl.update({f"gains.delta_max[{i + 1}]": float(x) for i, x in enumerate(g.delta_max)})
-    ctrl["gains.adaptation"] = bool(g.adaptation)
-    ctrl["tendon_rule"] = 0 if scenario.tendon_rule == "force-sector" else 1
+    for k in ("bandwidth", "delta_max", "adaptation"):
+        ctrl.update(_values(ctrl_vars[f"gains.{k}"], getattr(g, k)))
+    rule = ctrl_vars["tendon_rule"]
+    ctrl.update(_values(rule, rule.code(scenario.tendon_rule)))
     traj = dict(scenario.trajectory)
     kind = traj.pop("kind")
-    ref = {"kind": KIND[kind]}
+    ref = _values(ref_vars["kind"], ref_vars["kind"].code(kind))
     for k, v in traj.items():
-        if isinstance(v, (list, tuple)):
-            ref.update({f"{kind}.{k}[{i + 1}]": float(x) for i, x in enumerate(v)})
-        else:
-            ref[f"{kind}.{k}"] = float(v)
+        ref.update(_values(ref_vars[f"{kind}.{k}"], v))
     return {"reference": ref, "controller": ctrl, "plant": plant}
 
 

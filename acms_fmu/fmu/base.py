@@ -183,6 +183,26 @@ class VectorSlave(Fmi2Slave):
                       descriptions[i] if descriptions else f"{description} ({i + 1})")
         return slice(first, self.n_values)
 
+    def register(self, var) -> int | slice:
+        """Declare a variable of the table (:class:`~acms_fmu.fmu.variables.Variable`);
+        returns its value reference, or the slice of ``self.r`` of an array."""
+        if var.type == "Integer":
+            return self.integer(var.name, var.start, var.causality, var.variability, var.description)
+        if var.type == "Boolean":
+            return self.boolean(var.name, var.start, var.causality, var.variability, var.description)
+        if var.size:
+            return self.reals(var.name, var.starts, var.causality, var.variability, units=var.units,
+                              descriptions=var.descriptions)
+        return self.real(var.name, var.start, var.causality, var.variability, var.unit or None, var.description)
+
+    def check_registered(self, table) -> None:
+        """Every variable of the table declared, and nothing else (a slave that leaves one
+        out, or adds one, would differ from its documented interface)."""
+        declared = {n for v in table for n in v.names}
+        if declared != set(self.names):
+            raise RuntimeError(f"{type(self).__name__}: variables differ from the table: missing "
+                               f"{sorted(declared - set(self.names))}, extra {sorted(set(self.names) - declared)}")
+
     def integer(self, name, start=0, causality="parameter", variability="fixed", description="") -> int:
         return self._register(Integer, name, int(start), causality, variability, None, description)
 

@@ -279,3 +279,97 @@ def build_fmus(dest: Path) -> list[Path]:
     system = scenario_system(load_scenario("helix"), dest)
     paths.append(write_ssp(dest / "ACMS.ssp", system))
     return paths
+
+
+def variables_markdown() -> str:
+    """``docs/fmu-variables.md``: every FMU's variables as tables, from the variable table
+    (:mod:`acms_fmu.fmu.variables`); ``tests/test_fmu_variables.py`` checks the committed copy."""
+    from ..cosim.run import recorded_variables
+    from ..cosim.system import closed_loop_connections
+    from .variables import MODELS, XI_NAMES, fmu_variables
+
+    def arrays(names) -> str:  # thrust[1], thrust[2], xi[1] -> `thrust[1..2]`, `xi[1]`
+        sizes: dict[str, int] = {}
+        for n in names:
+            base, _, index = n.partition("[")
+            sizes[base] = max(sizes.get(base, 0), int(index[:-1]) if index else 0)
+        return ", ".join(f"`{b}[1..{k}]`" if k else f"`{b}`" for b, k in sizes.items())
+
+    connections = closed_loop_connections()
+    controller = {"inputs": arrays(c[3] for c in connections if c[2] == "controller"),
+                  "outputs": arrays(c[1] for c in connections if c[0] == "controller"),
+                  "recorded": arrays(v for comp, v in recorded_variables(8).values()
+                                     if comp == "controller" and not any(c[1] == v for c in connections))}
+    lines = [
+        "# FMU variables",
+        "",
+        "Generated from `acms_fmu/fmu/variables.py` (do not edit; regenerate with",
+        "`python -c \"from acms_fmu.fmu.build import write_variables_markdown as w; w()\"`).",
+        "These tables are the variable interface of each FMU. Arrays are FMI structured names",
+        "`name[1]` .. `name[n]`; an Integer enumeration lists its codes in its description.",
+        "Units are SI (`N.m` newton metre, `m/s2` metre per second squared, `1` a ratio); an",
+        "array whose elements differ in unit lists one per element. Parameters are fixed: set",
+        "them before `fmi2ExitInitializationMode`; invalid values are refused then, by name.",
+        "",
+        "The closed loop (`acms cosim`) connects outputs to the inputs of the same name:",
+        f"reference and plant to the controller's {controller['inputs']};",
+        f"the controller's {controller['outputs']} to the plant.",
+        "",
+        "## Controller interface",
+        "",
+        "A controller FMU that replaces ACMSController in the closed loop (the `controller_fmu`",
+        "argument of `acms_fmu.cosim.system.scenario_system`) must declare",
+        "",
+        f"- the inputs {controller['inputs']} (the measured state and the reference, units",
+        "  as in the ACMSController table),",
+        f"- the outputs {controller['outputs']} (rotor thrusts in N, one per rotor, and tendon",
+        "  tensions in N, within the plant's limits `rotors.max_thrust` and",
+        "  `tendons.max_tension`; the plant refuses a step with a value outside them),",
+        f"- the outputs {controller['recorded']} that a run records as well",
+        "  (`timeseries.csv`; a controller without adaptation may output zeros),",
+        "- every parameter of the ACMSController table the scenario sets (`nominal.*`, `gains.*`,",
+        "  `tendon_rule`): the master refuses a component that lacks a parameter it is given.",
+        "",
+        "Its outputs are read after its inputs are set at each communication point (a direct",
+        "feedthrough is allowed: under the default Gauss-Seidel ordering the plant integrates",
+        "the thrusts computed from its own state at the start of the step).",
+    ]
+    for model in MODELS:
+        lines += ["", f"## {model}", "",
+                  "| name | causality | variability | type | unit | start | description |",
+                  "|---|---|---|---|---|---|---|"]
+        for v in fmu_variables(model).values():
+            name = v.name if not v.size else f"{v.name}[1..{v.size}]"
+            units = v.units if len(set(v.units)) > 1 else v.units[:1]
+            starts = v.starts
+            start = _shown(starts[0]) if len(set(starts)) == 1 else "[" + ", ".join(_shown(x) for x in starts) + "]"
+            desc = v.description if isinstance(v.description, str) else _common(v.descriptions, XI_NAMES)
+            lines.append(f"| `{name}` | {v.causality} | {v.variability or 'continuous'} | {v.type} | "
+                         f"{', '.join(units)} | {start} | {desc} |")
+    return "\n".join(lines) + "\n"
+
+
+def _shown(x) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    return repr(x) if isinstance(x, float) else str(x)
+
+
+def _common(descriptions: list[str], axes: tuple[str, ...]) -> str:
+    """``generalized coordinate x`` .. ``uy`` as ``generalized coordinate (x .. uy)``."""
+    heads = {d.rsplit(" ", 1)[0] for d in descriptions}
+    if len(heads) == 1 and [d.rsplit(" ", 1)[1] for d in descriptions] == list(axes):
+        return f"{heads.pop()} (x, y, z, roll, pitch, yaw, ux, uy)"
+    if all(d.startswith("generalized velocity") for d in descriptions):
+        return "generalized velocity (x_dot .. uy_dot)"
+    heads = {d.rsplit(", ", 1)[0] for d in descriptions}
+    if len(heads) == 1:
+        return f"{heads.pop()}, per axis (x .. uy)"
+    return "; ".join(descriptions)
+
+
+def write_variables_markdown(path: Path | None = None) -> Path:
+    """Write :func:`variables_markdown` to ``docs/fmu-variables.md`` of the source tree (or ``path``)."""
+    path = Path(path) if path else PACKAGE_DIR.parent / "docs" / "fmu-variables.md"
+    path.write_text(variables_markdown())
+    return path

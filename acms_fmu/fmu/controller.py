@@ -14,15 +14,11 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from ..model.kernels import all_finite
-from ..control.asmc import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX, AdaptiveSlidingModeController, ControllerGains
-from ..model.params import ACMSParams, ParameterError
-from ..control.allocation import TENDON_RULES
+from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
+from ..model.params import ACMSParams
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
-from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS
-
-XI_DDOT_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2", "rad/s2", "rad/s2", "rad/s2")
-U_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m")
+from .variables import controller_variables
 
 
 class ACMSController(VectorSlave):
@@ -32,33 +28,20 @@ class ACMSController(VectorSlave):
         super().__init__(**kwargs)
         p = ACMSParams()
         self.built = p
+        table = {v.name: v for v in controller_variables(p)}
         self.p_refs = register_parameters(self, p, prefix="nominal.")
-        axes = [f"{n} axis" for n in XI_NAMES]
-        self.vr_bw = self.reals("gains.bandwidth", DEFAULT_BANDWIDTH, "parameter", "fixed", "rad/s",
-                                descriptions=[f"closed-loop bandwidth, {a}" for a in axes])
-        self.vr_dmax = self.reals("gains.delta_max", DEFAULT_DELTA_MAX, "parameter", "fixed", units=U_UNITS,
-                                  descriptions=[f"adaptation bound, {a}" for a in axes])
-        self.vr_adapt = self.boolean("gains.adaptation", True, description="adaptation law eq. 40 on")
-        self.vr_rule = self.integer("tendon_rule", 0, description="0 = force-sector rule, 1 = the paper's Table 2")
-        mk = lambda name, units, desc: self.reals(name, [0.0] * 8, "input", "continuous", units=units,
-                                                  descriptions=[f"{desc} {n}" for n in XI_NAMES])
+        self.vr_bw, self.vr_dmax, self.vr_adapt = (self.register(table[f"gains.{k}"])
+                                                   for k in ("bandwidth", "delta_max", "adaptation"))
+        self.rule = table["tendon_rule"]
+        self.vr_rule = self.register(self.rule)
         # inputs back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
-        self.vr_xi = mk("xi", XI_UNITS, "measured")
-        self.vr_xid = mk("xi_dot", XI_DOT_UNITS, "measured rate of")
-        self.vr_ref = mk("xi_d", XI_UNITS, "reference")
-        self.vr_refd = mk("xi_d_dot", XI_DOT_UNITS, "reference rate of")
-        self.vr_refdd = mk("xi_d_ddot", XI_DDOT_UNITS, "reference acceleration of")
+        self.input_vars = [table[k] for k in ("xi", "xi_dot", "xi_d", "xi_d_dot", "xi_d_ddot")]
+        self.vr_xi, self.vr_xid, self.vr_ref, self.vr_refd, self.vr_refdd = map(self.register, self.input_vars)
         self.inputs = slice(self.vr_xi.start, self.vr_refdd.stop)
-        n = p.rotors.count
-        self.vr_thrust = self.reals("thrust", [0.0] * n, "output", None, "N", "rotor thrust command")
-        self.vr_tension = self.reals("tension", [0.0] * 3, "output", None, "N", "tendon tension command")
-        self.vr_u = self.reals("u", [0.0] * 8, "output", units=U_UNITS,
-                               descriptions=[f"generalized force asked, {a}" for a in axes])
-        self.vr_delta = self.reals("delta", [0.0] * 8, "output", units=U_UNITS,
-                                   descriptions=[f"adaptation estimate, {a}" for a in axes])
-        self.vr_sat = self.real("thrust_saturated", 0.0, "output", None, "1", "1 when the thrust allocation saturates")
-        self.vr_clip = self.real("tension_clipped", 0.0, "output", None, "1", "1 when a tension was clipped")
+        self.vr_thrust, self.vr_tension, self.vr_u, self.vr_delta, self.vr_sat, self.vr_clip = (
+            self.register(table[k]) for k in ("thrust", "tension", "u", "delta", "thrust_saturated", "tension_clipped"))
         self.outputs = slice(self.vr_thrust.start, self.vr_clip + 1)
+        self.check_registered(table.values())
         self.ctrl = AdaptiveSlidingModeController(p)
         self.last = None
         self.dirty = True
@@ -67,12 +50,10 @@ class ACMSController(VectorSlave):
 
     def initialize(self) -> None:
         nominal = read_parameters(self, self.p_refs, self.built)
-        rule = int(self.r[self.vr_rule])
-        if rule not in (0, 1):
-            raise ParameterError(f"tendon_rule = {rule} is invalid: must be 0 (force-sector) or 1 (table2)")
+        rule = self.rule.label(int(self.r[self.vr_rule]))
         gains = ControllerGains(bandwidth=tuple(self.r[self.vr_bw].tolist()),
                                 delta_max=tuple(self.r[self.vr_dmax].tolist()), adaptation=bool(self.r[self.vr_adapt]))
-        self.ctrl = AdaptiveSlidingModeController(nominal, gains, TENDON_RULES[rule])
+        self.ctrl = AdaptiveSlidingModeController(nominal, gains, rule)
         self.load_compiled(self.ctrl.warm_up, "the controller's kernels")  # here, not in the first step
         self.dirty = True
         self._refresh()
@@ -98,10 +79,9 @@ class ACMSController(VectorSlave):
     def _command(self) -> str | None:
         v = self.r[self.inputs]
         if not all_finite(v):
-            for name, sl in (("xi", self.vr_xi), ("xi_dot", self.vr_xid), ("xi_d", self.vr_ref),
-                             ("xi_d_dot", self.vr_refd), ("xi_d_ddot", self.vr_refdd)):
+            for var, sl in zip(self.input_vars, (self.vr_xi, self.vr_xid, self.vr_ref, self.vr_refd, self.vr_refdd)):
                 if not np.isfinite(self.r[sl]).all():
-                    return f"input {name} has a non-finite value {self.r[sl].tolist()}"
+                    return f"input {var.name} has a non-finite value {self.r[sl].tolist()}"
         out = self.ctrl.command(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40])
         if not all_finite(np.concatenate([out.thrusts, out.tensions, out.u_command, out.delta])):
             return "the commands for these inputs are not finite"

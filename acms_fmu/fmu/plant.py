@@ -8,21 +8,16 @@ integrator.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..model.kernels import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
 from ..model.dynamics import ACMSModel
-from ..model.integrators import INTEGRATORS, IntegrationError
+from ..model.integrators import IntegrationError
 from ..model.params import ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
-
-XI_UNITS = ("m", "m", "m", "rad", "rad", "rad", "rad", "rad")
-XI_DOT_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s", "rad/s", "rad/s")
-XI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
+from .variables import plant_variables
 
 
 class ACMSPlant(VectorSlave):
@@ -35,58 +30,31 @@ class ACMSPlant(VectorSlave):
         self.built = p
         n = p.rotors.count
         self.n_rotors = n
+        table = {v.name: v for v in plant_variables(p)}
         self.p_refs = register_parameters(self, p)
-        self.vr_xi0 = self.reals("initial.xi", [0.0] * 8, "parameter", "fixed", units=XI_UNITS,
-                                 descriptions=[f"initial {n}" for n in XI_NAMES])
-        self.vr_xid0 = self.reals("initial.xi_dot", [0.0] * 8, "parameter", "fixed", units=XI_DOT_UNITS,
-                                  descriptions=[f"initial rate of {n}" for n in XI_NAMES])
-        self.vr_method = self.integer("integrator.method", 0, description="0 = RK4 (fixed step), 1 = Dormand-Prince 5(4)")
-        s = IntegratorSettings()
-        self.vr_max_step = self.real("integrator.max_step", s.max_step, "parameter", "fixed", "s",
-                                     "longest internal step (RK4 sub-step)")
-        self.vr_rtol = self.real("integrator.rtol", s.rtol, "parameter", "fixed", "1", "dopri5 relative tolerance")
-        self.vr_atol = self.real("integrator.atol", s.atol, "parameter", "fixed", "1", "dopri5 absolute tolerance")
-        hover = p.total_mass * p.environment.gravity / (n * math.cos(math.radians(p.rotors.cant_deg)))
+        self.vr_xi0 = self.register(table["initial.xi"])
+        self.vr_xid0 = self.register(table["initial.xi_dot"])
+        self.method = table["integrator.method"]
+        self.vr_method = self.register(self.method)
+        self.vr_max_step, self.vr_rtol, self.vr_atol = (self.register(table[f"integrator.{k}"])
+                                                        for k in ("max_step", "rtol", "atol"))
         # inputs, registered back to back: one vectorized check covers them all
-        self.vr_thrust = self.reals("thrust", [hover] * n, "input", "continuous", "N",
-                                    "rotor thrust (start: level hover)")
-        self.vr_tension = self.reals("tension", [0.0] * 3, "input", "continuous", "N", "tendon tension")
-        self.vr_force = self.reals("force", [0.0] * 3, "input", "continuous", "N", "external force on the UAV, world")
-        self.vr_torque = self.reals("torque", [0.0] * 3, "input", "continuous", "N.m",
-                                    "external torque on the UAV, world")
-        self.vr_tip_force = self.reals("tip_force", [0.0] * 3, "input", "continuous", "N",
-                                       "external force at the arm tip, world")
+        inputs = [table[k] for k in ("thrust", "tension", "force", "torque", "tip_force")]
+        self.vr_thrust, self.vr_tension, self.vr_force, self.vr_torque, self.vr_tip_force = map(self.register, inputs)
         # outputs, registered in the order of the compiled output block (one assignment per step)
         first = self.n_values
-        descriptions = {
-            "position": ("m", "UAV position, world ENU"), "euler": ("rad", "roll, pitch, yaw (R = Rz Ry Rx)"),
-            "quaternion": ("1", "attitude quaternion w, x, y, z (body FLU to world ENU)"),
-            "velocity": ("m/s", "UAV velocity, world"), "body_rate": ("rad/s", "UAV angular rate, body FLU (gyroscope)"),
-            "arm.q1": ("rad", "arm bending angle theta"),
-            "arm.q2": ("rad", "arm bending direction phi from X_q (0 when straight)"),
-            "arm.tip_position": ("m", "arm tip position, world"), "arm.tip_velocity": ("m/s", "arm tip velocity, world"),
-            "imu.specific_force": ("m/s2", "specific force at the UAV centre of mass, body FLU"),
-            "energy": ("J", "total energy (kinetic + gravity + bending)"), "kinetic_energy": ("J", "kinetic energy"),
-            "potential_energy": ("J", "potential energy")}
-        for name, size in OUTPUT_BLOCK:
-            if name == "xi":
-                self.reals("xi", [0.0] * 8, "output", units=XI_UNITS,
-                           descriptions=[f"generalized coordinate {n}" for n in XI_NAMES])
-            elif name == "xi_dot":
-                self.reals("xi_dot", [0.0] * 8, "output", units=XI_DOT_UNITS,
-                           descriptions=[f"generalized velocity {n}_dot" for n in XI_NAMES])
-            elif size > 1:
-                self.reals(name, [0.0] * size, "output", None, *descriptions[name])
-            else:
-                self.real(name, 0.0, "output", None, *descriptions[name])
+        for name, size in OUTPUT_BLOCK:  # the table's sizes must be the block's
+            if len(table[name].names) != size:
+                raise RuntimeError(f"output {name}: {len(table[name].names)} variables in the table, {size} in the block")
+            self.register(table[name])
+        self.check_registered(table.values())
         self.outputs = slice(first, self.n_values)
         # outputs that need a model evaluation: computed when first read after a step
         self.dynamic_outputs = (first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1])
         self.dynamic_stale = False
         self._wants: dict[int, tuple] = {}  # id(index) -> (index, whether it reads dynamic outputs)
         self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
-        self.input_names = ([f"thrust[{i + 1}]" for i in range(n)] + [f"tension[{i + 1}]" for i in range(3)]
-                            + [f"{k}[{i + 1}]" for k in ("force", "torque", "tip_force") for i in range(3)])
+        self.input_names = [name for v in inputs for name in v.names]
         self.plant: Plant | None = None
         self.inp = np.zeros(20)
         self._build(p, np.zeros(8), np.zeros(8), IntegratorSettings())
@@ -101,11 +69,9 @@ class ACMSPlant(VectorSlave):
 
     def initialize(self) -> None:
         params = read_parameters(self, self.p_refs, self.built)
-        method = int(self.r[self.vr_method])
-        if method not in (0, 1):
-            raise ParameterError(f"integrator.method = {method} is invalid: must be 0 (rk4) or 1 (dopri5)")
         r = self.r
-        settings = IntegratorSettings(INTEGRATORS[method], float(r[self.vr_max_step]), float(r[self.vr_rtol]),
+        settings = IntegratorSettings(self.method.label(int(r[self.vr_method])), float(r[self.vr_max_step]),
+                                      float(r[self.vr_rtol]),
                                       float(r[self.vr_atol]))
         xi0, xid0 = r[self.vr_xi0].copy(), r[self.vr_xid0].copy()
         for name, v in (("initial.xi", xi0), ("initial.xi_dot", xid0)):

@@ -1,54 +1,40 @@
-"""ACMSReference: the scenario trajectories (hover, helix, infinity) as an FMI 2.0
-co-simulation slave; outputs xi_d, xi_d_dot, xi_d_ddot at the slave's current time."""
+"""ACMSReference: the registered trajectories (hover, helix, infinity, ...:
+:mod:`acms_fmu.control.trajectories`) as an FMI 2.0 co-simulation slave; outputs xi_d,
+xi_d_dot, xi_d_ddot at the slave's current time. ``kind`` selects the trajectory by its
+code; each trajectory's fields are parameters ``<kind>.<field>``."""
 from __future__ import annotations
 
+import dataclasses
+
+from ..control.trajectories import TRAJECTORIES, by_code
 from ..model.kernels import all_finite
 from ..model.params import ParameterError
-from ..control.trajectories import Helix, Hover, Infinity
 from .base import VectorSlave
-from .controller import XI_DDOT_UNITS
-from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS
+from .variables import reference_variables
 
 
 class ACMSReference(VectorSlave):
-    description = "Reference trajectories of the ACMS (paper sec. 6): hover, helix, infinity"
+    description = "Reference trajectories of the ACMS (paper sec. 6): " + ", ".join(TRAJECTORIES)
     stop_time = 30.0  # the helix
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.vr_kind = self.integer("kind", 1, description="0 = hover, 1 = helix, 2 = infinity")
-        h, hx, inf = Hover(), Helix(), Infinity()
-        par = lambda name, v, unit, desc: self.real(name, v, "parameter", "fixed", unit, desc)
-        self.vr_hover_pos = self.reals("hover.position", list(h.position), "parameter", "fixed", "m", "hover position")
-        self.vr_hover_q = [par("hover.q1", h.q1, "rad", "arm bending"), par("hover.q2", h.q2, "rad", "arm direction")]
-        self.vr_helix = [par("helix.radius", hx.radius, "m", "helix radius"),
-                         par("helix.period", hx.period, "s", "time per turn"),
-                         par("helix.climb_rate", hx.climb_rate, "m/s", "climb rate"),
-                         par("helix.q1", hx.q1, "rad", "arm bending"), par("helix.q2", hx.q2, "rad", "arm direction")]
-        self.vr_inf = [par("infinity.amplitude", inf.amplitude, "m", "figure-eight amplitude"),
-                       par("infinity.height", inf.height, "m", "altitude"),
-                       par("infinity.rate", inf.rate, "rad/s", "rate of the x term (y at twice it)"),
-                       par("infinity.q1", inf.q1, "rad", "arm bending"),
-                       par("infinity.arm_period", inf.arm_period, "s", "time per revolution of q2")]
-        mk = lambda name, units, desc: self.reals(name, [0.0] * 8, "output", units=units,
-                                                  descriptions=[f"{desc} {n}" for n in XI_NAMES])
-        self.vr_xi = mk("xi_d", XI_UNITS, "reference")
-        self.vr_xid = mk("xi_d_dot", XI_DOT_UNITS, "reference rate of")
-        self.vr_xidd = mk("xi_d_ddot", XI_DDOT_UNITS, "reference acceleration of")
-        self.outputs = slice(self.vr_xi.start, self.vr_xidd.stop)
-        self.traj = Helix()
+        table = reference_variables()
+        refs = {v.name: self.register(v) for v in table}
+        self.vr_kind = refs["kind"]
+        # per trajectory class: {field: value reference or slice}
+        self.fields = {cls: {f.name: refs[f"{kind}.{f.name}"] for f in dataclasses.fields(cls)}
+                       for kind, cls in TRAJECTORIES.items()}
+        self.outputs = slice(refs["xi_d"].start, refs["xi_d_ddot"].stop)
+        self.check_registered(table)
+        self.traj = TRAJECTORIES["helix"]()
         self._publish(0.0)
 
     def trajectory(self):
-        kind = int(self.r[self.vr_kind])
+        cls = by_code(int(self.r[self.vr_kind]))
         v = self.r.tolist()
-        if kind == 0:
-            return Hover(tuple(v[self.vr_hover_pos]), *(v[i] for i in self.vr_hover_q))
-        if kind == 1:
-            return Helix(*(v[i] for i in self.vr_helix))
-        if kind == 2:
-            return Infinity(*(v[i] for i in self.vr_inf))
-        raise ParameterError(f"kind = {kind} is invalid: must be 0 (hover), 1 (helix) or 2 (infinity)")
+        return cls(**{name: tuple(v[ref]) if isinstance(ref, slice) else v[ref]
+                      for name, ref in self.fields[cls].items()})
 
     def initialize(self) -> None:
         self.traj = self.trajectory()

@@ -55,11 +55,7 @@ class Recorder:
         self.names = columns(n_rotors)
         self.raw_names = raw_columns(n_rotors)
         self._rows = Rows(len(self.raw_names), None if steps is None else steps + 1)
-        n = n_rotors
-        #: slices of a raw row: time, plant (xi, xi_dot, tip), reference xi_d, controller
-        #: (thrusts, tensions, delta, saturated, clipped)
-        self.plant_block, self.reference_block = slice(1, 20), slice(20, 28)
-        self.controller_block = slice(28, 28 + n + 13)
+        self._raw_index = {name: i for i, name in enumerate(self.raw_names)}
 
     def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
         row = self._rows.next_row()
@@ -69,12 +65,20 @@ class Recorder:
         row[28:28 + n], row[28 + n:31 + n], row[31 + n:39 + n] = thrusts, tensions, delta
         row[39 + n], row[40 + n] = float(saturated), float(clipped)
 
-    def add_blocks(self, t, plant, reference, controller):
-        """One step from three blocks laid out as :attr:`plant_block`, :attr:`reference_block`
-        and :attr:`controller_block` (the FMU master's transfer buffers)."""
+    def column_index(self, names: list[str]) -> np.ndarray:
+        """Positions of raw columns (:func:`raw_columns`) by name, for :meth:`add_columns`."""
+        unknown = [n for n in names if n not in self._raw_index]
+        if unknown:
+            raise KeyError(f"not recorded columns: {unknown}")
+        return np.array([self._raw_index[n] for n in names], dtype=np.intp)
+
+    def add_columns(self, t, blocks) -> None:
+        """One step from (column positions, values) pairs (the FMU master's transfer buffers,
+        placed by name: :meth:`column_index`)."""
         row = self._rows.next_row()
         row[0] = t
-        row[self.plant_block], row[self.reference_block], row[self.controller_block] = plant, reference, controller
+        for index, values in blocks:
+            row[index] = values
 
     @property
     def k(self) -> int:
