@@ -108,8 +108,9 @@ _empty_list = lambda vrs, *rest: [""] * len(vrs)
 
 
 class VectorSlave(Fmi2Slave):
-    """Base of the ACMS FMUs. Subclasses register variables in ``__init__`` with
-    :meth:`real` / :meth:`integer` / :meth:`boolean` and implement :meth:`initialize`,
+    """Base of the ACMS FMUs. Subclasses register the variables of their table
+    (:mod:`~acms_fmu.fmu.variables`) in ``__init__`` with :meth:`register` (built on
+    :meth:`real` / :meth:`integer` / :meth:`boolean`) and implement :meth:`initialize`,
     :meth:`step`, :meth:`state_arrays` and :meth:`restore_arrays`."""
 
     author = "acms-fmu"
