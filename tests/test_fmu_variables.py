@@ -147,3 +147,26 @@ def test_registering_a_taken_name_or_code_is_refused(spiral):
     with pytest.raises(ValueError, match="already registered"):
         register("other", 3)(type("Other", (), {}))
     assert math.isfinite(spiral().table(1.0).sum())
+
+
+def test_a_replacement_controller_fmu_takes_the_controllers_place(fmus, tmp_path):
+    """scenario_system's controller_fmu: another file with the controller's interface (here
+    a copy of ACMSController under another name) runs in the loop and goes into the SSP."""
+    import shutil
+    from acms_fmu.cosim.run import run_cosim
+    from acms_fmu.cosim.ssp import read_ssp, write_ssp
+    from acms_fmu.cosim.system import scenario_system
+
+    mine = tmp_path / "MyController.fmu"
+    shutil.copyfile(fmus / "ACMSController.fmu", mine)
+    sc = load_scenario("helix", ["duration=0.5"])
+    system = scenario_system(sc, fmus, controller_fmu=mine)
+    assert system.components["controller"] == mine and system.components["plant"] == fmus / "ACMSPlant.fmu"
+    _, metrics = run_cosim(system, sc.step, 0.0)
+    _, reference = run_cosim(scenario_system(sc, fmus), sc.step, 0.0)
+    assert metrics["status"] == "completed"
+    assert metrics["position_rms_m"] == reference["position_rms_m"]
+    back = read_ssp(write_ssp(tmp_path / "mine.ssp", system), tmp_path / "unpacked")
+    assert back.components["controller"].name == "MyController.fmu"
+    with pytest.raises(FileNotFoundError, match="Nothing.fmu"):
+        scenario_system(sc, fmus, controller_fmu=tmp_path / "Nothing.fmu")
