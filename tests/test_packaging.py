@@ -35,7 +35,7 @@ def installed(tmp_path_factory):
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
         ".git", ".venv*", "out", "fmus", "docs", "tests", "benchmarks", "examples", "build", "*.egg-info",
         "__pycache__", ".pytest_cache", ".hypothesis"))
-    with open(src / "acms_fmu" / "params.py", "a") as f:
+    with open(src / "acms_fmu" / "model" / "params.py", "a") as f:
         f.write(MARK)
     venv = root / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
@@ -50,9 +50,10 @@ def installed(tmp_path_factory):
 
 def test_the_wheel_holds_every_subpackage(installed):
     bin_dir, work, _ = installed
-    probe = ("import json, acms_fmu, acms_fmu.fmu.build, acms_fmu.fmu.bootstrap, bridge.px4, bridge.gcs, pathlib; "
+    probe = ("import json, acms_fmu, acms_fmu.fmu.build, acms_fmu.fmu.bootstrap, acms_fmu.bridge.px4, "
+             "acms_fmu.bridge.gcs, pathlib; "
              "print(json.dumps([acms_fmu.__file__, sorted(p.name for p in "
-             "pathlib.Path(acms_fmu.__file__).parent.joinpath('scenarios').glob('*.toml'))]))")
+             "pathlib.Path(acms_fmu.__file__).parent.joinpath('sim', 'scenarios').glob('*.toml'))]))")
     r = subprocess.run([str(bin_dir / "python"), "-c", probe], cwd=work, capture_output=True, text=True,
                        timeout=120, env=clean_env())
     assert r.returncode == 0, r.stderr

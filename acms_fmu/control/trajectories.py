@@ -46,7 +46,8 @@ def parameter(default, unit: str, description: str):
 
 
 def register(name: str, code: int):
-    """Class decorator: a trajectory under its scenario name and its reference-FMU code."""
+    """Class decorator: a trajectory under its scenario name and its reference-FMU code
+    (codes run 0, 1, 2, ... without gaps: the FMU's ``kind`` is an enumeration)."""
     def add(cls):
         taken = {c.code: n for n, c in TRAJECTORIES.items()}
         if name in TRAJECTORIES or code in taken:

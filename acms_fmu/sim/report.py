@@ -65,12 +65,16 @@ class Recorder:
         row[28:28 + n], row[28 + n:31 + n], row[31 + n:39 + n] = thrusts, tensions, delta
         row[39 + n], row[40 + n] = float(saturated), float(clipped)
 
-    def column_index(self, names: list[str]) -> np.ndarray:
-        """Positions of raw columns (:func:`raw_columns`) by name, for :meth:`add_columns`."""
+    def column_index(self, names: list[str]) -> slice | np.ndarray:
+        """Positions of raw columns (:func:`raw_columns`) by name, for :meth:`add_columns`: a
+        slice when they are consecutive (the usual case, and the faster assignment)."""
         unknown = [n for n in names if n not in self._raw_index]
         if unknown:
             raise KeyError(f"not recorded columns: {unknown}")
-        return np.array([self._raw_index[n] for n in names], dtype=np.intp)
+        index = [self._raw_index[n] for n in names]
+        if index == list(range(index[0], index[0] + len(index))):
+            return slice(index[0], index[0] + len(index))
+        return np.array(index, dtype=np.intp)
 
     def add_columns(self, t, blocks) -> None:
         """One step from (column positions, values) pairs (the FMU master's transfer buffers,
