@@ -45,7 +45,8 @@ class ACMSPlant(VectorSlave):
         first = self.n_values
         for name, size in OUTPUT_BLOCK:  # the table's sizes must be the block's
             if len(table[name].names) != size:
-                raise RuntimeError(f"output {name}: {len(table[name].names)} variables in the table, {size} in the block")
+                raise RuntimeError(f"output {name}: {len(table[name].names)} variables in the table, "
+                                   f"{size} in the block")
             self.register(table[name])
         self.check_registered(table.values())
         self.outputs = slice(first, self.n_values)
@@ -71,8 +72,7 @@ class ACMSPlant(VectorSlave):
         params = read_parameters(self, self.p_refs, self.built)
         r = self.r
         settings = IntegratorSettings(self.method.label(int(r[self.vr_method])), float(r[self.vr_max_step]),
-                                      float(r[self.vr_rtol]),
-                                      float(r[self.vr_atol]))
+                                      float(r[self.vr_rtol]), float(r[self.vr_atol]))
         xi0, xid0 = r[self.vr_xi0].copy(), r[self.vr_xid0].copy()
         for name, v in (("initial.xi", xi0), ("initial.xi_dot", xid0)):
             if not np.isfinite(v).all():
