@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
         return 1
     except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call)
-        from .cosim.master import CosimError
+        from .cosim.ports import CosimError
         if not isinstance(exc, CosimError):
             raise
         print(f"acms: {_one_line(exc)}", file=sys.stderr)

@@ -33,7 +33,7 @@ def _plant_fmu(path: str) -> Path:
                                     f"or omit --fmu for {PLANT_FMU})")
         print(f"{fmu} missing: building the FMUs", file=sys.stderr)
         build_fmus_into(fmu.parent)
-    from acms_fmu.cosim.master import check_fmu
+    from acms_fmu.cosim.system import check_fmu
     check_fmu(fmu)
     return fmu
 

@@ -251,7 +251,8 @@ def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
 def test_fmu_mode_reuses_one_master_per_worker_and_matches_cosim(tmp_path, scheduler, fmus):
     from distributed import Client
 
-    from acms_fmu.cosim.master import run_cosim, scenario_system
+    from acms_fmu.cosim.run import run_cosim
+    from acms_fmu.cosim.system import scenario_system
     spec = load_spec(write(tmp_path, f"""\
 scenario = "helix"
 mode = "fmu"

@@ -18,7 +18,7 @@ FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 
 def build_fmus_into(out: Path) -> None:
     """The three FMUs and ACMS.ssp in out, each file written listed."""
-    from .master import build_fmus
+    from ..fmu.build import build_fmus
 
     for p in build_fmus(Path(out)):
         print(f"  wrote {p}")
@@ -37,7 +37,7 @@ def _cmd_build_controller_fmu(args) -> int:
 
 
 def _cmd_cosim(args) -> int:
-    from .master import cosim
+    from .run import cosim
 
     sets = list(args.set or [])
     fmu_dir = Path(args.fmus)

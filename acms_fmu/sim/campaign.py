@@ -337,7 +337,7 @@ def expand(spec: CampaignSpec) -> list[Run]:
             what = ", ".join(f"{k} = {_toml_value(v)}" for k, v in values.items()) or "the base settings"
             raise ParameterError(f"campaign spec {spec.path}: with {what}: {exc}") from None
         if spec.mode == "fmu":
-            from ..cosim.master import scenario_parameters
+            from ..cosim.system import scenario_parameters
             try:
                 scenario_parameters(scenario)
             except ValueError as exc:
@@ -373,7 +373,8 @@ def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> 
 
     scenario = build_scenario(resolved)
     if mode == "fmu":
-        from ..cosim.master import run_cosim, scenario_system
+        from ..cosim.run import run_cosim
+        from ..cosim.system import scenario_system
         system = scenario_system(scenario, Path(fmu_dir))
         rec, metrics = run_cosim(system, scenario.step, scenario.transient, progress=False,
                                  master=_fmu_master(str(fmu_dir), system))

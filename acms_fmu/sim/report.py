@@ -55,11 +55,7 @@ class Recorder:
         self.names = columns(n_rotors)
         self.raw_names = raw_columns(n_rotors)
         self._rows = Rows(len(self.raw_names), None if steps is None else steps + 1)
-        n = n_rotors
-        #: slices of a raw row: time, plant (xi, xi_dot, tip), reference xi_d, controller
-        #: (thrusts, tensions, delta, saturated, clipped)
-        self.plant_block, self.reference_block = slice(1, 20), slice(20, 28)
-        self.controller_block = slice(28, 28 + n + 13)
+        self._raw_index = {name: i for i, name in enumerate(self.raw_names)}
 
     def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
         row = self._rows.next_row()
@@ -73,12 +69,24 @@ class Recorder:
         """Rows already laid out as :func:`raw_columns` (the compiled loop's chunks)."""
         self._rows.extend(block)
 
-    def add_blocks(self, t, plant, reference, controller):
-        """One step from three blocks laid out as :attr:`plant_block`, :attr:`reference_block`
-        and :attr:`controller_block` (the FMU master's transfer buffers)."""
+    def column_index(self, names: list[str]) -> slice | np.ndarray:
+        """Positions of raw columns (:func:`raw_columns`) by name, for :meth:`add_columns`: a
+        slice when they are consecutive (the usual case, and the faster assignment)."""
+        unknown = [n for n in names if n not in self._raw_index]
+        if unknown:
+            raise KeyError(f"not recorded columns: {unknown}")
+        index = [self._raw_index[n] for n in names]
+        if index == list(range(index[0], index[0] + len(index))):
+            return slice(index[0], index[0] + len(index))
+        return np.array(index, dtype=np.intp)
+
+    def add_columns(self, t, blocks) -> None:
+        """One step from (column positions, values) pairs (the FMU master's transfer buffers,
+        placed by name: :meth:`column_index`)."""
         row = self._rows.next_row()
         row[0] = t
-        row[self.plant_block], row[self.reference_block], row[self.controller_block] = plant, reference, controller
+        for index, values in blocks:
+            row[index] = values
 
     @property
     def k(self) -> int:

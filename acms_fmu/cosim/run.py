@@ -1,0 +1,152 @@
+"""``acms cosim``: a scenario or SSP run through the master, recorded and reported."""
+from __future__ import annotations
+
+import contextlib
+import math
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+from pathlib import Path
+
+from ..model.params import ACMSParams, ParameterError
+from ..sim.output import COMPLETED, Progress, RunEnd, run_status
+from ..fmu.variables import fmu_variables
+from ..sim.report import STATE, Recorder, compute_metrics, write_outputs
+from .master import ORDERINGS, Master
+from .ports import CosimError
+from .system import COMPONENTS, System, rotor_count, scenario_system, ssp_system, use_controller_fmu
+
+
+def recorded_variables(n_rotors: int) -> dict[str, tuple[str, str]]:
+    """What a run records: {recorder column (:func:`~acms_fmu.sim.report.raw_columns`, but
+    the time): (component, FMU variable)}, names from the variable table."""
+    params = ACMSParams().replace(**{"rotors.count": n_rotors})
+    plant, ref, ctrl = (fmu_variables(COMPONENTS[c], params) for c in ("plant", "reference", "controller"))
+    out = {}
+    for comp, var, columns in (
+            ("plant", plant["xi"], STATE), ("plant", plant["xi_dot"], [f"{n}_dot" for n in STATE]),
+            ("plant", plant["arm.tip_position"], ("tip_x", "tip_y", "tip_z")),
+            ("reference", ref["xi_d"], [f"{n}_ref" for n in STATE]),
+            ("controller", ctrl["thrust"], [f"thrust_{i}" for i in range(1, n_rotors + 1)]),
+            ("controller", ctrl["tension"], ("tension_1", "tension_2", "tension_3")),
+            ("controller", ctrl["delta"], [f"delta_{n}" for n in STATE]),
+            ("controller", ctrl["thrust_saturated"], ("thrust_saturated",)),
+            ("controller", ctrl["tension_clipped"], ("tension_clipped",))):
+        out.update({col: (comp, name) for col, name in zip(columns, var.names, strict=True)})
+    return out
+
+
+def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
+              progress: bool | None = None, duration: float | None = None, started=None,
+              master: Master | None = None) -> tuple[Recorder, dict]:
+    """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
+
+    ``master``: a Master of the same FMUs to reuse (campaigns: no extraction per run); it is
+    reset with this system's parameters and left open. A controller FMU without the
+    optional outputs (delta, thrust_saturated, tension_clipped) has them recorded as 0.
+
+    Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
+    and tensions are those the plant integrates over [t_k, t_k+1], computed from the
+    controller's inputs of t_k-1.
+    """
+    stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
+    steps = int(round((stop - system.start_time) / step))
+    n_rotors = rotor_count(system)
+    recorded = recorded_variables(n_rotors)
+    rec = Recorder(n_rotors, steps)
+    if set(recorded) != set(rec.raw_names[1:]):
+        raise RuntimeError(f"recorded variables do not match the recorder's columns: "
+                           f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")
+    if master is not None:
+        master.system, master.step, master.ordering = system, float(step), ordering
+        master.reset()
+    with contextlib.nullcontext(master) if master is not None else Master(system, step, ordering) as m:
+        blocks = []
+        for comp in COMPONENTS:
+            columns = [c for c, (owner, name) in recorded.items() if owner == comp and name in m.vr[comp]]
+            blocks.append((rec.column_index(columns), m.watch(comp, [recorded[c][1] for c in columns])))
+            absent = [c for c, (owner, name) in recorded.items() if owner == comp and name not in m.vr[comp]]
+            if absent:  # optional outputs a controller FMU of one's own does not have
+                blocks.append((rec.column_index(absent), np.zeros(len(absent))))
+        for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
+            if " compiled in " in line:
+                print(f"acms: {line}", file=sys.stderr)
+        if started:
+            started()
+        bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
+        wall = time.perf_counter()
+        with RunEnd(bar, diverge=(CosimError,)) as end:  # an FMU refused a step: the run diverged
+            for k in range(steps + 1):
+                if end.stop:
+                    break
+                m.exchange()
+                rec.add_columns(system.start_time + k * step, blocks)
+                if k == steps:
+                    break
+                m.do_step()
+                bar.update(m.time - system.start_time)
+        status, reason = end.status, end.reason
+        wall = time.perf_counter() - wall
+    # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
+    t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
+    reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
+    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason),
+               "duration_s": stop - system.start_time, "controller": Path(system.components["controller"]).name}
+    if rec.k:
+        metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
+                                       stop - system.start_time if status == COMPLETED else reached))
+    return rec, metrics
+
+
+def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
+          ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
+          duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
+          title: str | None = None, started=None, controller_fmu: Path | None = None) -> tuple[dict, list[Path]]:
+    """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
+    interrupted or diverged run writes what it reached (``metrics["status"]``).
+
+    ``controller_fmu`` replaces the controller FMU (of the scenario's system or of the
+    SSP's); the system as run is then written to out_dir/ACMS.ssp (a copy for SSP tools)."""
+    from ..sim.scenario import load_scenario
+
+    tmp = None
+    scenario = None
+    for name, v, positive in (("--step", step, True), ("--duration", duration, True),
+                              ("--transient", transient, False)):
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+    if ordering not in ORDERINGS:
+        raise ParameterError(f"--ordering {ordering!r} is invalid: must be one of {', '.join(ORDERINGS)}")
+    try:
+        if str(target).endswith(".ssp"):
+            if assignments or params:
+                raise ParameterError("--set and --params apply to scenarios; an SSP carries its own parameter values")
+            tmp = tempfile.mkdtemp(prefix="acms_ssp_")
+            system = ssp_system(Path(target), Path(tmp))
+            if controller_fmu is not None:
+                use_controller_fmu(system, controller_fmu)
+            step = 0.01 if step is None else step
+            transient = 5.0 if transient is None else transient
+        else:
+            scenario = load_scenario(target, assignments, params)
+            system = scenario_system(scenario, fmu_dir, controller_fmu)
+            step = scenario.step if step is None else step
+            transient = scenario.transient if transient is None else transient
+        length = duration if duration is not None else system.stop_time - system.start_time
+        if not (math.isfinite(length) and length > 0):
+            raise ParameterError(f"{target}: stopTime - startTime = {length!r} is invalid: must be > 0 (s)")
+        if step > length:
+            raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
+        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started)
+        paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
+                              scenario=scenario)
+        if controller_fmu is not None:
+            from .ssp import write_ssp
+            paths.append(write_ssp(Path(out_dir) / "ACMS.ssp", system))
+        return metrics, paths
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
