@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..fmu.plugin import INPUTS, OPTIONAL_OUTPUTS, OUTPUTS, variable_names
+from ..fmu.variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables
 
 
 class ControllerFMUError(ValueError):
@@ -34,24 +34,32 @@ def check_controller_fmu(path: Path, n_rotors: int, label: str = "--controller-f
     if md.coSimulation is None:
         raise ControllerFMUError(f"{label} {path}: not a co-simulation FMU (no CoSimulation element)")
     variables = {v.name: v for v in md.modelVariables}
-    for causality, names in (("input", variable_names(INPUTS, n_rotors)), ("output", variable_names(OUTPUTS, n_rotors))):
-        for name in names:
+    table = interface_variables(n_rotors)
+    for causality, signals in (("input", CONTROLLER_INPUTS), ("output", CONTROLLER_OUTPUTS)):
+        for name in (n for signal in signals for n in table[signal].names):
             v = variables.get(name)
             if v is None:
+                needed = ", ".join(_signal(table[x]) for x in signals)
                 raise ControllerFMUError(f"{label} {path}: no {causality} variable {name!r} (a controller FMU needs "
-                                         f"{', '.join(_signals(INPUTS if causality == 'input' else OUTPUTS, n_rotors))};"
-                                         " see the README, Your own controller)")
+                                         f"{needed}; see docs/fmu-variables.md, Controller interface)")
             if v.causality != causality or v.type != "Real":
                 raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real {causality}")
-    for name in variable_names(OPTIONAL_OUTPUTS, n_rotors):
+    for name in (n for signal in CONTROLLER_OPTIONAL_OUTPUTS for n in table[signal].names):
         v = variables.get(name)
         if v is not None and (v.causality != "output" or v.type != "Real"):
             raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real output")
     return variables
 
 
-def _signals(signals, n_rotors: int) -> list[str]:
-    return [f"{name}[1..{n_rotors if count is None else count}]" for name, count, *_ in signals]
+def interface_variables(n_rotors: int) -> dict:
+    """ACMSController's variables (the interface's names, units, sizes) for n_rotors rotors."""
+    from ..model.params import ACMSParams
+
+    return {v.name: v for v in controller_variables(ACMSParams().replace(**{"rotors.count": n_rotors}))}
+
+
+def _signal(v) -> str:
+    return f"{v.name}[1..{v.size}]" if v.size else v.name
 
 
 def declared_parameters(values: dict, variables: dict) -> dict:

@@ -2,9 +2,10 @@
 
 ``acms build-controller-fmu package.module:Class --out my.fmu`` bundles the class's module
 file into the FMU's resources and makes a slave of this class around it. The FMU has the
-controller interface of :data:`INPUTS` and :data:`OUTPUTS` (the names of ACMSController,
-so that either FMU can take the other's place in a system) and the nominal physical
-parameters ``nominal.<section>.<name>`` the class is built from.
+controller interface (``variables.CONTROLLER_INPUTS``, ``CONTROLLER_OUTPUTS`` and the
+optional outputs, declared as ACMSController's, so that either FMU can take the other's
+place in a system) and the nominal physical parameters ``nominal.<section>.<name>`` the
+class is built from.
 
 Timing, as ACMSController's: the outputs are a direct feedthrough of the inputs. The
 first read after inputs are set calls ``update`` with them (dt = the last communication
@@ -30,32 +31,11 @@ from ..control.interfaces import make_controller
 from ..model.kernels import all_finite
 from ..model.params import ACMSParams
 from .base import VectorSlave
-from .controller import XI_DDOT_UNITS
 from .parameters import read_parameters, register_parameters
-from .plant import XI_DOT_UNITS, XI_NAMES, XI_UNITS
+from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables
 
-#: The controller FMU interface: (name, elements, unit(s), description). Inputs are Real
-#: with causality input; ``xi`` etc. are 8 elements name[1]..name[8] in the order of XI_NAMES.
-INPUTS = (("xi", 8, XI_UNITS, "measured"), ("xi_dot", 8, XI_DOT_UNITS, "measured rate of"),
-          ("xi_d", 8, XI_UNITS, "reference"), ("xi_d_dot", 8, XI_DOT_UNITS, "reference rate of"),
-          ("xi_d_ddot", 8, XI_DDOT_UNITS, "reference acceleration of"))
-#: Required outputs (Real, causality output); thrust has one element per rotor (rotors.count).
-OUTPUTS = (("thrust", None, "N", "rotor thrust command"), ("tension", 3, "N", "tendon tension command"))
-#: Optional outputs, recorded when present (zero otherwise).
-OPTIONAL_OUTPUTS = (("delta", 8, ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m"), "adaptation estimate"),
-                    ("thrust_saturated", 1, "1", "1 when the thrust allocation saturates"),
-                    ("tension_clipped", 1, "1", "1 when a tension was clipped"))
 #: The communication step assumed for the first update, before any doStep (s).
 FIRST_STEP = 0.01
-
-
-def variable_names(signals, n_rotors: int) -> list[str]:
-    """The scalar variable names of (name, elements, ...) signals: name[i], or name for one."""
-    out = []
-    for name, count, *_ in signals:
-        count = n_rotors if count is None else count
-        out += [name] if count == 1 else [f"{name}[{i}]" for i in range(1, count + 1)]
-    return out
 
 
 class PluginController(VectorSlave):
@@ -71,19 +51,15 @@ class PluginController(VectorSlave):
         p = ACMSParams()
         self.built = p
         self.p_refs = register_parameters(self, p, prefix="nominal.")
+        table = {v.name: v for v in controller_variables(p)}
         first = self.n_values
-        for name, count, units, desc in INPUTS:
-            self.reals(name, [0.0] * count, "input", "continuous", units=units,
-                       descriptions=[f"{desc} {n}" for n in XI_NAMES])
+        for name in CONTROLLER_INPUTS:  # back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
+            self.register(table[name])
         self.inputs = slice(first, self.n_values)
-        n = p.rotors.count
-        self.vr_thrust = self.reals("thrust", [0.0] * n, "output", None, "N", OUTPUTS[0][3])
-        self.vr_tension = self.reals("tension", [0.0] * 3, "output", None, "N", OUTPUTS[1][3])
-        (_, _, units, desc), *flags = OPTIONAL_OUTPUTS
-        self.vr_delta = self.reals("delta", [0.0] * 8, "output", units=units,
-                                   descriptions=[f"{desc}, {a} axis" for a in XI_NAMES])
-        self.vr_flags = [self.real(name, 0.0, "output", None, unit, desc) for name, _, unit, desc in flags]
-        self.outputs = slice(self.vr_thrust.start, self.n_values)
+        first = self.n_values
+        for name in CONTROLLER_OUTPUTS + CONTROLLER_OPTIONAL_OUTPUTS:  # thrust, tension, delta, flags
+            self.register(table[name])
+        self.outputs = slice(first, self.n_values)
         self.h = FIRST_STEP
         self._build(p)
 
@@ -128,7 +104,7 @@ class PluginController(VectorSlave):
 
     def _command(self, v) -> str | None:
         if not all_finite(v):
-            for i, (name, *_) in enumerate(INPUTS):
+            for i, name in enumerate(CONTROLLER_INPUTS):
                 if not np.isfinite(v[8 * i:8 * i + 8]).all():
                     return f"input {name} has a non-finite value {v[8 * i:8 * i + 8].tolist()}"
         try:

@@ -213,6 +213,14 @@ def controller_variables(params: ACMSParams | None = None) -> list[Variable]:
     ]
 
 
+#: The controller interface: what an FMU must declare to take ACMSController's place in the
+#: closed loop (names, units and sizes as in :func:`controller_variables`); the optional
+#: outputs are recorded when present (as 0 otherwise).
+CONTROLLER_INPUTS = ("xi", "xi_dot", "xi_d", "xi_d_dot", "xi_d_ddot")
+CONTROLLER_OUTPUTS = ("thrust", "tension")
+CONTROLLER_OPTIONAL_OUTPUTS = ("delta", "thrust_saturated", "tension_clipped")
+
+
 def reference_variables() -> list[Variable]:
     """ACMSReference: the trajectory kind and every registered trajectory's parameters;
     xi_d and its two derivatives as outputs."""
