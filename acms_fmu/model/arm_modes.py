@@ -1,0 +1,335 @@
+"""The arm's curvature as a field along the backbone: modal coordinates (issue #14).
+
+The paper's arm is one constant-curvature (CC) section, two bending coordinates. Here the
+bending vector of the CC chart becomes a field along the arc length s in [0, l], expanded in
+shifted Legendre polynomials (the Geometric Variable Strain idea)::
+
+    u(s) = sum_{k < modes} q_k P_k(2 s / l - 1),   q_k = (q[2k], q[2k + 1])   (rad)
+
+so that the local curvature (in the base chart's axes) is u(s) / l. With one mode u is
+constant and q = (ux, uy) is today's CC coordinate exactly. Generalized coordinates of the
+arm are [ux_0, uy_0, ux_1, uy_1, ...] (2 modes of them); the straight arm is q = 0, an
+ordinary state (every formula below is regular there).
+
+Kinematics. The backbone is cut into ``segments`` pieces (the disks always on piece ends);
+piece j carries the constant bending vector b_j = (1 / l) int_{piece j} u ds, the exact mean
+of the field over the piece (linear in q, b_j = C_j q). A piece is a CC section of length
+h_j and bending b_j, whose closed-form position, rotation and Jacobians are today's
+``arm_section`` / ``section_rotation`` (power series, no division by the bending angle).
+Chaining the pieces, with F_j = R_{j-1} R0^T the frame the piece's CC chart is taken in:
+
+    R_j = F_j R_s(b_j),  p_j = p_{j-1} + F_j p_s(b_j)
+    J_o,j = J_o,j-1 + F_j J_o,s C_j,   J_p,j = J_p,j-1 - skew(F_j p_s) J_o,j-1 + F_j J_p,s C_j
+
+exact Jacobians of every backbone point with respect to q. With one mode the chain is the
+CC arc itself (pieces of one curvature compose exactly); with more, the piecewise-constant
+field converges to u(s) at second order in the piece length, and the total rotation of a
+planar bend is exact at any piece count (the mean curvatures sum to the integral).
+
+Energy and forces (all in the arm's base frame F_q, the base clamped):
+
+- elastic: (E I / 2) int |u / l|^2 ds = sum_k k_el |q_k|^2 / (2 (2k + 1)), k_el = E I / l
+  (``ArmParams.bending_stiffness``). Legendre orthogonality makes the stiffness diagonal,
+  K = k_el diag(1 / (2k + 1)); at one mode it is today's k_el theta^2 / 2.
+- gravity: the backbone by Gauss-Legendre quadrature on every piece, the disks as point
+  masses at s = j l / n (as ``ACMSModel``); G = dV/dq = -sum m J_p^T g.
+- tendons: tendon i runs through holes at R(s_j) d_i from the backbone of every disk (and
+  of the base plate, R0 d_i) and ends at the last disk; ``routing="disks"`` takes its
+  length as the sum of the straight segments between successive holes (as built), with
+  dL/dq exact from the hole Jacobians J_p - skew(R d) J_o. ``routing="continuous"`` is the
+  idealisation L_i = l - (r / l) int (ux cos beta_i + uy sin beta_i) ds = l - r (q_0 . e_i),
+  which only the first mode feels (int P_k ds = 0 for k > 0): today's D_ten.
+  Tendon generalized force: Q = -(dL/dq)^T F (virtual work).
+- a tip force f (F_q): Q = J_p(l)^T f.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.polynomial import legendre
+
+from .kinematics import arm_section, section_rotation
+from .params import ACMSParams
+
+MAX_MODES = 4  # what the tests cover; more modes are allowed by the formulas
+# pieces of the backbone chain: with 32 the tip deflection is within 0.01 % of the
+# piece-count limit at 3 modes (benchmarks/bench_arm_modes.py)
+DEFAULT_SEGMENTS = 32
+GAUSS_PER_SEGMENT = 2  # backbone quadrature nodes per piece (exact for cubics in s)
+ROUTINGS = ("disks", "continuous")
+STATIC_TOLERANCE = 1e-11  # largest residual of dU/dq = Q accepted, scaled by 1 / k_el (rad)
+_R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm hangs along -Z_q
+
+
+@njit(cache=True)
+def _chain(q, coef, seg_len, pt_seg, pt_sigma, offset):
+    """Positions (P, 3), rotations (P, 3, 3), J_p and J_o (P, 3, 2 modes) of the points
+    (piece pt_seg[k], fraction pt_sigma[k] of it), which must be sorted by piece."""
+    n2 = q.size
+    modes = n2 // 2
+    pieces = coef.shape[0]
+    npts = pt_seg.size
+    pos = np.zeros((npts, 3))
+    rot = np.zeros((npts, 3, 3))
+    jp = np.zeros((npts, 3, n2))
+    jo = np.zeros((npts, 3, n2))
+    R0 = np.diag(np.array([1.0, -1.0, -1.0]))
+    R = R0.copy()
+    p = np.array([0.0, 0.0, -offset])
+    Jp = np.zeros((3, n2))
+    Jo = np.zeros((3, n2))
+    k = 0
+    for j in range(pieces):
+        bx = 0.0
+        by = 0.0
+        for m in range(modes):
+            bx += coef[j, m] * q[2 * m]
+            by += coef[j, m] * q[2 * m + 1]
+        F = R @ R0  # R0^T = R0
+        while True:
+            last = not (k < npts and pt_seg[k] == j)
+            sg = 1.0 if last else pt_sigma[k]
+            ps, _, jps, jos = arm_section(bx, by, sg, seg_len[j], 0.0)
+            Rs = F @ section_rotation(bx, by, sg)
+            dp = F @ ps
+            fjp = F @ jps
+            fjo = F @ jos
+            P = p + dp
+            # J_p -= skew(dp) J_o (the lever of the piece's base rotation)
+            Jpn = Jp.copy()
+            for c in range(n2):
+                Jpn[0, c] -= dp[1] * Jo[2, c] - dp[2] * Jo[1, c]
+                Jpn[1, c] -= dp[2] * Jo[0, c] - dp[0] * Jo[2, c]
+                Jpn[2, c] -= dp[0] * Jo[1, c] - dp[1] * Jo[0, c]
+            Jon = Jo.copy()
+            for m in range(modes):
+                cm = coef[j, m]
+                for i in range(3):
+                    Jpn[i, 2 * m] += fjp[i, 0] * cm
+                    Jpn[i, 2 * m + 1] += fjp[i, 1] * cm
+                    Jon[i, 2 * m] += fjo[i, 0] * cm
+                    Jon[i, 2 * m + 1] += fjo[i, 1] * cm
+            if last:
+                R, p, Jp, Jo = Rs, P, Jpn, Jon
+                break
+            pos[k] = P
+            rot[k] = Rs
+            jp[k] = Jpn
+            jo[k] = Jon
+            k += 1
+    return pos, rot, jp, jo
+
+
+def _legendre_means(bounds: np.ndarray, length: float, modes: int) -> np.ndarray:
+    """C (pieces, modes): (1 / l) int_{piece} P_k(2 s / l - 1) ds."""
+    x = 2.0 * bounds / length - 1.0
+    coef = np.empty((bounds.size - 1, modes))
+    for k in range(modes):
+        anti = legendre.Legendre.basis(k).integ()  # d s = (l / 2) d x
+        coef[:, k] = 0.5 * np.diff(anti(x))
+    return coef
+
+
+class ModalArm:
+    """The clamped arm in modal coordinates q (2 modes,), everything in its base frame F_q.
+
+    >>> arm = ModalArm(ACMSParams(), modes=3)
+    >>> q = arm.static_equilibrium(tip_force=(5e-3, 0.0, 0.0))
+    >>> tip = arm.tip_position(q)
+    """
+
+    def __init__(self, params: ACMSParams | None = None, modes: int = 1, segments: int = DEFAULT_SEGMENTS,
+                 disks: bool = True):
+        if not isinstance(modes, int) or isinstance(modes, bool) or modes < 1:
+            raise ValueError(f"modes must be an integer >= 1, got {modes!r}")
+        if not isinstance(segments, int) or isinstance(segments, bool) or segments < 1:
+            raise ValueError(f"segments must be an integer >= 1, got {segments!r}")
+        self.params = params if params is not None else ACMSParams()
+        arm, ten = self.params.arm, self.params.tendons
+        self.modes = modes
+        self.length = arm.length
+        self.offset = arm.base_offset
+        self.k_el = arm.bending_stiffness  # N m/rad
+        self.line_density = arm.density * arm.area  # kg/m
+        self.section_inertia = arm.density * arm.second_moment  # kg m per length, transverse
+        nd = arm.disk_count if disks else 0
+        self.disk_positions = np.arange(1, nd + 1) * arm.length / nd if nd else np.zeros(0)
+        self.disk_mass = arm.disk_mass if nd else 0.0
+        self.disk_inertia = 0.25 * arm.disk_mass * arm.disk_radius**2 if nd else 0.0  # thin disk, transverse
+        b = np.radians(np.asarray(ten.angles_deg, dtype=float))
+        # hole of tendon i from the backbone in the section frame: d_i = R0^T r (cos b, sin b, 0)
+        self.hole_offsets = (ten.offset * np.column_stack([np.cos(b), np.sin(b), np.zeros_like(b)])) @ _R0
+        self.tendon_offset = ten.offset
+        self.tendon_angles = b
+        # pieces: equal ones, refined so that every disk sits on a piece end
+        bounds = np.unique(np.round(np.concatenate([np.linspace(0.0, arm.length, segments + 1),
+                                                    self.disk_positions]) / arm.length, 12)) * arm.length
+        self.bounds = bounds
+        self.seg_len = np.diff(bounds)
+        self.coef = _legendre_means(bounds, arm.length, modes)
+        x, w = legendre.leggauss(GAUSS_PER_SEGMENT)
+        self._quad_seg = np.repeat(np.arange(self.seg_len.size), GAUSS_PER_SEGMENT)
+        self._quad_sigma = np.tile(0.5 * (x + 1.0), self.seg_len.size)
+        self.quadrature_weights = np.repeat(0.5 * self.seg_len, GAUSS_PER_SEGMENT) * np.tile(w, self.seg_len.size)
+        self.quadrature_s = bounds[self._quad_seg] + self._quad_sigma * self.seg_len[self._quad_seg]
+        # disks: at the end of their piece
+        d_seg = np.searchsorted(bounds, self.disk_positions - 1e-12 * arm.length) - 1
+        self._disk_seg, self._disk_sigma = d_seg.astype(np.int64), np.ones(nd)
+        # gravity bodies: quadrature nodes then disks, sorted once by piece
+        seg = np.concatenate([self._quad_seg, self._disk_seg])
+        sig = np.concatenate([self._quad_sigma, self._disk_sigma])
+        order = np.lexsort((sig, seg))
+        self._body_seg, self._body_sigma = seg[order].astype(np.int64), sig[order]
+        mass = np.concatenate([self.line_density * self.quadrature_weights, np.full(nd, self.disk_mass)])
+        self._body_mass = mass[order]
+        inertia = np.concatenate([self.section_inertia * self.quadrature_weights, np.full(nd, self.disk_inertia)])
+        self._body_inertia = inertia[order]  # transverse, kg m^2 (axial twice that)
+        self.stiffness_matrix = np.diag(np.repeat(self.k_el / (2.0 * np.arange(modes) + 1.0), 2))  # N m/rad
+
+    @property
+    def n_coordinates(self) -> int:
+        return 2 * self.modes
+
+    def _q(self, q) -> np.ndarray:
+        a = np.ascontiguousarray(q, dtype=np.float64)
+        if a.shape != (self.n_coordinates,):
+            raise ValueError(f"q must hold {self.n_coordinates} modal coordinates (2 per mode), got shape {a.shape}")
+        return a
+
+    # --- kinematics ------------------------------------------------------------------
+    def curvature(self, q, s) -> np.ndarray:
+        """The bending field u(s) (len(s), 2), rad; the curvature is u / l (1/m)."""
+        q = self._q(q).reshape(self.modes, 2)
+        x = 2.0 * np.atleast_1d(np.asarray(s, dtype=float)) / self.length - 1.0
+        return legendre.legvander(x, self.modes - 1) @ q
+
+    def _locate(self, s):
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if s.ndim != 1 or np.any(s < 0.0) or np.any(s > self.length * (1 + 1e-12)) or not np.isfinite(s).all():
+            raise ValueError(f"s must be arc lengths in [0, {self.length}] m, got {s!r}")
+        seg = np.clip(np.searchsorted(self.bounds, s, side="right") - 1, 0, self.seg_len.size - 1)
+        sigma = (s - self.bounds[seg]) / self.seg_len[seg]
+        return seg.astype(np.int64), sigma
+
+    def frames(self, q, s):
+        """(positions (P, 3) m, rotations (P, 3, 3) columns (n, b, t), J_p (P, 3, 2 modes) m/rad,
+        J_o (P, 3, 2 modes) 1) of the backbone at arc lengths s (m), in F_q."""
+        seg, sigma = self._locate(s)
+        order = np.lexsort((sigma, seg))
+        out = _chain(self._q(q), self.coef, self.seg_len, seg[order], sigma[order], self.offset)
+        back = np.empty_like(order)
+        back[order] = np.arange(order.size)
+        return tuple(a[back] for a in out)
+
+    def tip_position(self, q) -> np.ndarray:
+        """p(l) in F_q (m)."""
+        return self.frames(q, [self.length])[0][0]
+
+    def tip_jacobian(self, q) -> np.ndarray:
+        """d p(l) / dq (3, 2 modes), m/rad."""
+        return self.frames(q, [self.length])[2][0]
+
+    def bending_angle(self, q) -> float:
+        """Angle between the base and tip tangents (rad): theta of the CC model."""
+        c = float(self.frames(q, [self.length])[1][0][:, 2] @ _R0[:, 2])
+        return math.acos(max(-1.0, min(1.0, c)))
+
+    # --- energy and generalized forces ---------------------------------------------------
+    def elastic_energy(self, q) -> float:
+        """(E I / 2) int |u / l|^2 ds = q^T K q / 2 (J)."""
+        q = self._q(q)
+        return 0.5 * float(q @ self.stiffness_matrix @ q)
+
+    def _bodies(self, q):
+        return _chain(self._q(q), self.coef, self.seg_len, self._body_seg, self._body_sigma, self.offset)
+
+    def potential_energy(self, q, gravity) -> float:
+        """Elastic plus gravitational energy (J) for the gravity vector in F_q (m/s^2)."""
+        pos = self._bodies(q)[0]
+        return self.elastic_energy(q) - float(self._body_mass @ pos @ np.asarray(gravity, dtype=float))
+
+    def gravity_vector(self, q, gravity) -> np.ndarray:
+        """dU/dq (2 modes,) of elasticity and weight, for the gravity vector in F_q (m/s^2)."""
+        jp = self._bodies(q)[2]
+        weight = -np.einsum("b,bic,i->c", self._body_mass, jp, np.asarray(gravity, dtype=float))
+        return self.stiffness_matrix @ self._q(q) + weight
+
+    def tip_force(self, q, force) -> np.ndarray:
+        """Generalized force (2 modes,) of a force (N, F_q) at the tip: J_p(l)^T f."""
+        return self.tip_jacobian(q).T @ np.asarray(force, dtype=float)
+
+    def tendon_lengths(self, q, routing: str = "disks"):
+        """(L (3,) m, dL/dq (3, 2 modes) m/rad) of the tendons, routed as ``routing`` says."""
+        q = self._q(q)
+        if routing == "continuous":
+            end = self.disk_positions[-1] if self.disk_positions.size else self.length
+            e = np.column_stack([np.cos(self.tendon_angles), np.sin(self.tendon_angles)])
+            # (1 / l) int_0^end u ds: the piece means up to the termination
+            mean = self.coef[self.bounds[1:] <= end * (1 + 1e-12)].sum(axis=0)  # (modes,)
+            dl = -self.tendon_offset * np.einsum("ti,m->tmi", e, mean).reshape(e.shape[0], -1)
+            return end + dl @ q, dl
+        if routing != "disks":
+            raise ValueError(f"routing must be one of {ROUTINGS}, got {routing!r}")
+        if not self.disk_positions.size:
+            raise ValueError("routing='disks' needs disks to route the tendons through")
+        pos, rot, jp, jo = self.frames(q, self.disk_positions)
+        lengths, grads = [], []
+        for d in self.hole_offsets:
+            arm_d = rot @ d  # (n, 3) hole minus backbone
+            holes = np.vstack([_R0 @ d + np.array([0.0, 0.0, -self.offset]), pos + arm_d])
+            # hole Jacobians J_p - skew(R d) J_o = J_p + skew(J_o) ... column-wise: J_o x (R d)
+            jh = jp + np.cross(jo, arm_d[:, :, None], axisa=1, axisb=1, axisc=1)
+            jh = np.concatenate([np.zeros((1,) + jh.shape[1:]), jh])
+            seg = np.diff(holes, axis=0)
+            norm = np.linalg.norm(seg, axis=1)
+            e = seg / norm[:, None]
+            lengths.append(norm.sum())
+            grads.append(np.einsum("ni,nic->c", e, np.diff(jh, axis=0)))
+        return np.array(lengths), np.array(grads)
+
+    def tendon_forces(self, q, tensions, routing: str = "disks") -> np.ndarray:
+        """Generalized force (2 modes,) of tendon tensions (N): -(dL/dq)^T F."""
+        t = np.asarray(tensions, dtype=float)
+        if t.shape != (self.hole_offsets.shape[0],) or not np.isfinite(t).all():
+            raise ValueError(f"tensions must be {self.hole_offsets.shape[0]} finite numbers, got {tensions!r}")
+        return -self.tendon_lengths(q, routing)[1].T @ t
+
+    # --- statics ---------------------------------------------------------------------
+    def static_equilibrium(self, gravity=None, tip_force=(0.0, 0.0, 0.0), tensions=None,
+                           routing: str = "disks", guess=None) -> np.ndarray:
+        """q of the clamped arm at rest: dU/dq = Q_tip + Q_tendons. gravity in F_q (m/s^2;
+        default (0, 0, -g), a level base), tip_force (N, F_q), tensions (N)."""
+        from scipy.optimize import root
+
+        g = np.array([0.0, 0.0, -self.params.environment.gravity]) if gravity is None else np.asarray(gravity, float)
+        f = np.asarray(tip_force, dtype=float)
+        pulled = tensions is not None and np.any(np.asarray(tensions, dtype=float) != 0.0)
+
+        def residual(q):
+            r = self.gravity_vector(q, g) - self.tip_force(q, f)
+            if pulled:
+                r -= self.tendon_forces(q, tensions, routing)
+            return r / self.k_el
+
+        x0 = np.zeros(self.n_coordinates) if guess is None else self._q(guess)
+        sol = root(residual, x0, tol=1e-13)
+        # judged by the residual (rad of bending-moment equivalent): hybr reports "no further
+        # improvement" once at round-off, which is success here
+        if np.abs(residual(sol.x)).max() > STATIC_TOLERANCE:
+            raise RuntimeError(f"static equilibrium not found: {sol.message}")
+        return sol.x
+
+    # --- inertia ---------------------------------------------------------------------
+    def mass_matrix(self, q) -> np.ndarray:
+        """The arm's mass matrix (2 modes)^2 with the base fixed (kg m^2): Kane's sum over the
+        backbone nodes and the disks, sum m J_p^T J_p + J_o^T I J_o with the section (disk)
+        inertia diag(I_t, I_t, 2 I_t) in the section frame."""
+        pos, rot, jp, jo = self._bodies(q)
+        it = self._body_inertia
+        t = rot[:, :, 2]
+        # I = I_t (1 + t t^T) in F_q components (axial inertia 2 I_t)
+        jot = np.einsum("bi,bic->bc", t, jo)
+        return (np.einsum("b,bic,bid->cd", self._body_mass, jp, jp) + np.einsum("b,bic,bid->cd", it, jo, jo)
+                + np.einsum("b,bc,bd->cd", it, jot, jot))
