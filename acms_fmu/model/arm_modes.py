@@ -50,7 +50,7 @@ import numpy as np
 from numba import njit
 from numpy.polynomial import legendre
 
-from .kinematics import arm_section, section_rotation
+from .kinematics import curvature_functions
 from .params import ACMSParams
 
 MAX_MODES = 4  # what the tests cover; more modes are allowed by the formulas
@@ -61,6 +61,46 @@ GAUSS_PER_SEGMENT = 2  # backbone quadrature nodes per piece (exact for cubics i
 ROUTINGS = ("disks", "continuous")
 STATIC_TOLERANCE = 1e-11  # largest residual of dU/dq = Q accepted, scaled by 1 / k_el (rad)
 _R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm hangs along -Z_q
+
+
+@njit(cache=True)
+def _piece(bx, by, a, h, ps, E, jps, jos):
+    """The CC piece of bending (bx, by) and length h at fraction a, in its own chart (the
+    formulas of ``kinematics``, written out in scalars: this is the inner loop): position ps,
+    rotation factor E = expm(skew(v)) (R_s = E R0), J_p and J_o per (bx, by)."""
+    a2 = a * a
+    w = a2 * (bx * bx + by * by)
+    c1, c1p, _, c2, c2p, _, c5, _, _ = curvature_functions(w)
+    ps[0] = h * a2 * c1 * bx
+    ps[1] = h * a2 * c1 * by
+    ps[2] = -h * a * c2
+    f = 2.0 * a2 * c1p
+    z = -2.0 * h * a * a2 * c2p
+    jps[0, 0] = h * a2 * (c1 + f * bx * bx)
+    jps[1, 0] = h * a2 * f * by * bx
+    jps[0, 1] = jps[1, 0]
+    jps[1, 1] = h * a2 * (c1 + f * by * by)
+    jps[2, 0] = z * bx
+    jps[2, 1] = z * by
+    v0, v1 = a * by, -a * bx  # v = a (by, -bx, 0)
+    # E = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v)
+    d = 1.0 - c1 * w
+    E[0, 0] = d + c1 * v0 * v0
+    E[0, 1] = c1 * v0 * v1
+    E[0, 2] = c2 * v1
+    E[1, 0] = E[0, 1]
+    E[1, 1] = d + c1 * v1 * v1
+    E[1, 2] = -c2 * v0
+    E[2, 0] = -c2 * v1
+    E[2, 1] = c2 * v0
+    E[2, 2] = d
+    # J_o e_k = a (y + c1 v x y + c5 v x (v x y)),  y = (0, -1, 0) and (1, 0, 0)
+    for k in range(2):
+        y0, y1 = (0.0, -1.0) if k == 0 else (1.0, 0.0)
+        q2 = v0 * y1 - v1 * y0  # v x y = (0, 0, q2) as v and y lie in the plane
+        jos[0, k] = a * (y0 + c5 * v1 * q2)
+        jos[1, k] = a * (y1 - c5 * v0 * q2)
+        jos[2, k] = a * c1 * q2
 
 
 @njit(cache=True)
@@ -75,11 +115,22 @@ def _chain(q, coef, seg_len, pt_seg, pt_sigma, offset):
     rot = np.zeros((npts, 3, 3))
     jp = np.zeros((npts, 3, n2))
     jo = np.zeros((npts, 3, n2))
-    R0 = np.diag(np.array([1.0, -1.0, -1.0]))
-    R = R0.copy()
+    R = np.zeros((3, 3))  # frame at the piece's start
+    R[0, 0], R[1, 1], R[2, 2] = 1.0, -1.0, -1.0  # R0
     p = np.array([0.0, 0.0, -offset])
     Jp = np.zeros((3, n2))
     Jo = np.zeros((3, n2))
+    F = np.empty((3, 3))
+    E = np.empty((3, 3))
+    ps = np.empty(3)
+    jps = np.empty((3, 2))
+    jos = np.empty((3, 2))
+    dp = np.empty(3)
+    fjp = np.empty((3, 2))
+    fjo = np.empty((3, 2))
+    Rn = np.empty((3, 3))
+    Jpn = np.empty((3, n2))
+    Jon = np.empty((3, n2))
     k = 0
     for j in range(pieces):
         bx = 0.0
@@ -87,23 +138,26 @@ def _chain(q, coef, seg_len, pt_seg, pt_sigma, offset):
         for m in range(modes):
             bx += coef[j, m] * q[2 * m]
             by += coef[j, m] * q[2 * m + 1]
-        F = R @ R0  # R0^T = R0
+        for i in range(3):  # F = R R0
+            F[i, 0], F[i, 1], F[i, 2] = R[i, 0], -R[i, 1], -R[i, 2]
         while True:
             last = not (k < npts and pt_seg[k] == j)
-            sg = 1.0 if last else pt_sigma[k]
-            ps, _, jps, jos = arm_section(bx, by, sg, seg_len[j], 0.0)
-            Rs = F @ section_rotation(bx, by, sg)
-            dp = F @ ps
-            fjp = F @ jps
-            fjo = F @ jos
-            P = p + dp
-            # J_p -= skew(dp) J_o (the lever of the piece's base rotation)
-            Jpn = Jp.copy()
+            _piece(bx, by, 1.0 if last else pt_sigma[k], seg_len[j], ps, E, jps, jos)
+            for i in range(3):
+                dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
+                for c in range(3):  # R_s = F E R0
+                    sgn = 1.0 if c == 0 else -1.0
+                    Rn[i, c] = sgn * (F[i, 0] * E[0, c] + F[i, 1] * E[1, c] + F[i, 2] * E[2, c])
+                for c in range(2):
+                    fjp[i, c] = F[i, 0] * jps[0, c] + F[i, 1] * jps[1, c] + F[i, 2] * jps[2, c]
+                    fjo[i, c] = F[i, 0] * jos[0, c] + F[i, 1] * jos[1, c] + F[i, 2] * jos[2, c]
             for c in range(n2):
-                Jpn[0, c] -= dp[1] * Jo[2, c] - dp[2] * Jo[1, c]
-                Jpn[1, c] -= dp[2] * Jo[0, c] - dp[0] * Jo[2, c]
-                Jpn[2, c] -= dp[0] * Jo[1, c] - dp[1] * Jo[0, c]
-            Jon = Jo.copy()
+                # J_p - skew(dp) J_o: the lever of the piece's base rotation
+                Jpn[0, c] = Jp[0, c] - (dp[1] * Jo[2, c] - dp[2] * Jo[1, c])
+                Jpn[1, c] = Jp[1, c] - (dp[2] * Jo[0, c] - dp[0] * Jo[2, c])
+                Jpn[2, c] = Jp[2, c] - (dp[0] * Jo[1, c] - dp[1] * Jo[0, c])
+                for i in range(3):
+                    Jon[i, c] = Jo[i, c]
             for m in range(modes):
                 cm = coef[j, m]
                 for i in range(3):
@@ -112,14 +166,58 @@ def _chain(q, coef, seg_len, pt_seg, pt_sigma, offset):
                     Jon[i, 2 * m] += fjo[i, 0] * cm
                     Jon[i, 2 * m + 1] += fjo[i, 1] * cm
             if last:
-                R, p, Jp, Jo = Rs, P, Jpn, Jon
+                for i in range(3):
+                    p[i] += dp[i]
+                    for c in range(3):
+                        R[i, c] = Rn[i, c]
+                    for c in range(n2):
+                        Jp[i, c] = Jpn[i, c]
+                        Jo[i, c] = Jon[i, c]
                 break
-            pos[k] = P
-            rot[k] = Rs
-            jp[k] = Jpn
-            jo[k] = Jon
+            for i in range(3):
+                pos[k, i] = p[i] + dp[i]
+                for c in range(3):
+                    rot[k, i, c] = Rn[i, c]
+                for c in range(n2):
+                    jp[k, i, c] = Jpn[i, c]
+                    jo[k, i, c] = Jon[i, c]
             k += 1
     return pos, rot, jp, jo
+
+
+@njit(cache=True)
+def _routed_tendons(pos, rot, jp, jo, holes, base):
+    """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
+    successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
+    nt = holes.shape[0]
+    n2 = jp.shape[2]
+    lengths = np.zeros(nt)
+    grads = np.zeros((nt, n2))
+    prev = np.empty(3)
+    prev_j = np.empty((3, n2))
+    h = np.empty(3)
+    jh = np.empty((3, n2))
+    rd = np.empty(3)
+    for t in range(nt):
+        prev[:] = base[t]
+        prev_j[:, :] = 0.0  # the base plate does not move with q
+        for j in range(pos.shape[0]):
+            for i in range(3):
+                rd[i] = rot[j, i, 0] * holes[t, 0] + rot[j, i, 1] * holes[t, 1] + rot[j, i, 2] * holes[t, 2]
+                h[i] = pos[j, i] + rd[i]
+            for c in range(n2):  # the hole moves with J_p + J_o x (R d)
+                jh[0, c] = jp[j, 0, c] + jo[j, 1, c] * rd[2] - jo[j, 2, c] * rd[1]
+                jh[1, c] = jp[j, 1, c] + jo[j, 2, c] * rd[0] - jo[j, 0, c] * rd[2]
+                jh[2, c] = jp[j, 2, c] + jo[j, 0, c] * rd[1] - jo[j, 1, c] * rd[0]
+            e0, e1, e2 = h[0] - prev[0], h[1] - prev[1], h[2] - prev[2]
+            norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            lengths[t] += norm
+            for c in range(n2):
+                grads[t, c] += (e0 * (jh[0, c] - prev_j[0, c]) + e1 * (jh[1, c] - prev_j[1, c])
+                                + e2 * (jh[2, c] - prev_j[2, c])) / norm
+            prev[:] = h
+            prev_j[:, :] = jh
+    return lengths, grads
 
 
 def _legendre_means(bounds: np.ndarray, length: float, modes: int) -> np.ndarray:
@@ -233,8 +331,8 @@ class ModalArm:
 
     def bending_angle(self, q) -> float:
         """Angle between the base and tip tangents (rad): theta of the CC model."""
-        c = float(self.frames(q, [self.length])[1][0][:, 2] @ _R0[:, 2])
-        return math.acos(max(-1.0, min(1.0, c)))
+        t = self.frames(q, [self.length])[1][0][:, 2]
+        return math.atan2(float(np.linalg.norm(np.cross(_R0[:, 2], t))), float(t @ _R0[:, 2]))
 
     # --- energy and generalized forces ---------------------------------------------------
     def elastic_energy(self, q) -> float:
@@ -275,19 +373,8 @@ class ModalArm:
         if not self.disk_positions.size:
             raise ValueError("routing='disks' needs disks to route the tendons through")
         pos, rot, jp, jo = self.frames(q, self.disk_positions)
-        lengths, grads = [], []
-        for d in self.hole_offsets:
-            arm_d = rot @ d  # (n, 3) hole minus backbone
-            holes = np.vstack([_R0 @ d + np.array([0.0, 0.0, -self.offset]), pos + arm_d])
-            # hole Jacobians J_p - skew(R d) J_o = J_p + skew(J_o) ... column-wise: J_o x (R d)
-            jh = jp + np.cross(jo, arm_d[:, :, None], axisa=1, axisb=1, axisc=1)
-            jh = np.concatenate([np.zeros((1,) + jh.shape[1:]), jh])
-            seg = np.diff(holes, axis=0)
-            norm = np.linalg.norm(seg, axis=1)
-            e = seg / norm[:, None]
-            lengths.append(norm.sum())
-            grads.append(np.einsum("ni,nic->c", e, np.diff(jh, axis=0)))
-        return np.array(lengths), np.array(grads)
+        base = _R0 @ self.hole_offsets.T + np.array([[0.0], [0.0], [-self.offset]])  # (3, tendons) holes in the base
+        return _routed_tendons(pos, rot, jp, jo, self.hole_offsets, np.ascontiguousarray(base.T))
 
     def tendon_forces(self, q, tensions, routing: str = "disks") -> np.ndarray:
         """Generalized force (2 modes,) of tendon tensions (N): -(dL/dq)^T F."""
