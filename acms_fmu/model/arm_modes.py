@@ -54,8 +54,8 @@ from .kinematics import curvature_functions
 from .params import ACMSParams
 
 MAX_MODES = 4  # what the tests cover; more modes are allowed by the formulas
-# pieces of the backbone chain: with 32 the tip deflection is within 0.01 % of the
-# piece-count limit at 3 modes (benchmarks/bench_arm_modes.py)
+# pieces of the backbone chain: their own error (second order) in the static tip deflection
+# is 0.05 % at 32, 0.17 % at 16, 0.6 % at 8 (benchmarks/bench_arm_modes.py)
 DEFAULT_SEGMENTS = 32
 GAUSS_PER_SEGMENT = 2  # backbone quadrature nodes per piece (exact for cubics in s)
 ROUTINGS = ("disks", "continuous")
