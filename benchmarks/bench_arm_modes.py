@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from rod_reference import RodArm, solve_rod  # noqa: E402
 
 PARAMS = ACMSParams()
+BARE = PARAMS.replace(**{"arm.disk_count": 0})  # the backbone without disks
 GRAVITY = (0.0, 0.0, -PARAMS.environment.gravity)
 TIP_STEP = (5e-3, 0.0, 0.0)
 TENDON_PULL = (2.0, 0.0, 0.0)
@@ -48,14 +49,14 @@ def per_call(fn, n: int) -> float:
     return best * 1e6
 
 
-def sections_arm(sections: int, pieces: int, disks: bool) -> arm_modes.ModalArm:
+def sections_arm(params: ACMSParams, sections: int, pieces: int) -> arm_modes.ModalArm:
     """The arm with piecewise constant curvature on ``sections`` equal sections instead of
     Legendre modes: the same chain, with the pieces' bending given by their section's u_j."""
-    arm = arm_modes.ModalArm(PARAMS, sections, segments=pieces, disks=disks)
+    arm = arm_modes.ModalArm(params, sections, pieces=pieces)
     mid = 0.5 * (arm.bounds[1:] + arm.bounds[:-1])
     section = np.minimum((mid / arm.length * sections).astype(int), sections - 1)
     arm.coef = np.zeros((mid.size, sections))
-    arm.coef[np.arange(mid.size), section] = arm.seg_len / arm.length
+    arm.coef[np.arange(mid.size), section] = arm.piece_lengths / arm.length
     arm.stiffness_matrix = np.eye(2 * sections) * arm.k_el / sections
     return arm
 
@@ -88,11 +89,11 @@ def main(argv=None) -> int:
     print("pieces modes coords | tip disks  tip bare   tendon  | chain us  gravity us  tendons us  mass us")
     for pieces in args.pieces:
         for modes in (1, 2, 3, 4):
-            arm = arm_modes.ModalArm(PARAMS, modes, segments=pieces)
-            bare = arm_modes.ModalArm(PARAMS, modes, segments=pieces, disks=False)
+            arm = arm_modes.ModalArm(PARAMS, modes, pieces=pieces)
+            bare = arm_modes.ModalArm(BARE, modes, pieces=pieces)
             ratios = static_ratios(arm, bare, reference)
             q = np.full(2 * modes, 0.1)
-            chain = per_call(lambda: arm._bodies(q), n)
+            chain = per_call(lambda: arm.bodies(q), n)
             gravity = per_call(lambda: arm.gravity_vector(q, GRAVITY), n)
             tendons = per_call(lambda: arm.tendon_forces(q, TENDON_PULL), n)
             mass = per_call(lambda: arm.mass_matrix(q), n)
@@ -102,7 +103,7 @@ def main(argv=None) -> int:
     print(f"alternative: piecewise constant sections ({pieces} pieces), as many coordinates as the modes")
     print("sections coords | tip disks  tip bare   tendon")
     for sections in (1, 2, 3, 4):
-        ratios = static_ratios(sections_arm(sections, pieces, True), sections_arm(sections, pieces, False),
+        ratios = static_ratios(sections_arm(PARAMS, sections, pieces), sections_arm(BARE, sections, pieces),
                                reference)
         print(f"{sections:8d} {2 * sections:6d} | {ratios[0]:.5f}    {ratios[1]:.5f}    {ratios[2]:.5f}")
     return 0

@@ -28,6 +28,7 @@ from rod_reference import RodArm, solve_rod
 from test_rod_reference import cc_static_arm, cc_tip_deflection
 
 PARAMS = ACMSParams()
+BARE = PARAMS.replace(**{"arm.disk_count": 0})  # the backbone without disks
 GRAVITY = (0.0, 0.0, -PARAMS.environment.gravity)  # level base, F_q
 TIP_STEP = (5e-3, 0.0, 0.0)  # N along +X_q, the issue's tip force
 TENDON_PULL = (2.0, 0.0, 0.0)  # N on tendon 1
@@ -197,7 +198,7 @@ def reference_values():
 
 def modal_values(modes: int):
     """(tip deflection with disks, bare, tendon bending through the disks, continuous) (m, rad)."""
-    arm, bare = ModalArm(PARAMS, modes), ModalArm(PARAMS, modes, disks=False)
+    arm, bare = ModalArm(PARAMS, modes), ModalArm(BARE, modes)
     return (arm.tip_position(arm.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0],
             bare.tip_position(bare.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0],
             arm.bending_angle(arm.static_equilibrium(GRAVITY, tensions=TENDON_PULL)),
@@ -221,7 +222,7 @@ def test_one_mode_reproduces_todays_cc_statics(accuracy_table):
     _, table = accuracy_table
     tip_disks, tip_bare, _, continuous = table[1]
     assert tip_disks == pytest.approx(cc_tip_deflection(PARAMS), rel=1e-9)
-    assert tip_bare == pytest.approx(cc_tip_deflection(PARAMS.replace(**{"arm.disk_count": 0})), rel=1e-9)
+    assert tip_bare == pytest.approx(cc_tip_deflection(BARE), rel=1e-9)
     assert (tip_disks, tip_bare) == pytest.approx((3.90e-3, 4.47e-3), rel=3e-3)
     xi = cc_static_arm(PARAMS, lambda xi: tendon_matrix(PARAMS.tendons) @ np.asarray(TENDON_PULL), [0.3, 0.0])
     assert continuous == pytest.approx(math.hypot(xi[6], xi[7]), rel=1e-9)
@@ -252,8 +253,8 @@ def test_pieces_converge_at_second_order():
     bare = RodArm.from_params(PARAMS, disks=False)
     reference = solve_rod(bare, gravity=GRAVITY, tip_force=TIP_STEP).tip_displacement[0]
 
-    def tip(segments):
-        arm = ModalArm(PARAMS, 4, segments=segments, disks=False)
+    def tip(pieces):
+        arm = ModalArm(BARE, 4, pieces=pieces)
         return arm.tip_position(arm.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0]
 
     coarse, medium, fine = tip(8), tip(16), tip(32)
@@ -272,12 +273,12 @@ def test_mass_matrix_is_the_kinetic_energy_of_the_bodies(modes):
     # the point masses' kinetic energy by finite differences of their positions
     qd = sample_q(modes, 1.0, seed=60 + modes)
     eps = 1e-6
-    pos_p, pos_m = arm._bodies(q + eps * qd)[0], arm._bodies(q - eps * qd)[0]
-    translational = 0.5 * arm._body_mass @ (((pos_p - pos_m) / (2 * eps)) ** 2).sum(axis=1)
-    rot, jo = arm._bodies(q)[1], arm._bodies(q)[3]
+    pos_p, pos_m = arm.bodies(q + eps * qd)[0], arm.bodies(q - eps * qd)[0]
+    translational = 0.5 * arm.body_mass @ (((pos_p - pos_m) / (2 * eps)) ** 2).sum(axis=1)
+    rot, jo = arm.bodies(q)[1], arm.bodies(q)[3]
     omega = jo @ qd
     axial = np.einsum("bi,bi->b", rot[:, :, 2], omega)
-    rotational = 0.5 * arm._body_inertia @ ((omega**2).sum(axis=1) + axial**2)
+    rotational = 0.5 * arm.body_inertia @ ((omega**2).sum(axis=1) + axial**2)
     assert 0.5 * qd @ B @ qd == pytest.approx(translational + rotational, rel=1e-8)
 
 
@@ -289,7 +290,7 @@ def test_natural_frequencies_converge_to_euler_bernoulli():
     exact = np.array([1.875104**2, 4.694091**2]) * beam
     ratios = []
     for modes in MODES:
-        arm = ModalArm(PARAMS, modes, disks=False)
+        arm = ModalArm(BARE, modes)
         omega = np.sqrt(eigh(arm.stiffness_matrix, arm.mass_matrix(np.zeros(2 * modes)), eigvals_only=True))
         ratios.append(omega[::2][:2] / exact[: min(modes, 2)])  # each frequency twice: x and y
     first = [r[0] for r in ratios]
@@ -302,8 +303,8 @@ def test_natural_frequencies_converge_to_euler_bernoulli():
 def test_bad_input_is_refused_by_name():
     with pytest.raises(ValueError, match="modes"):
         ModalArm(PARAMS, 0)
-    with pytest.raises(ValueError, match="segments"):
-        ModalArm(PARAMS, 2, segments=0)
+    with pytest.raises(ValueError, match="pieces"):
+        ModalArm(PARAMS, 2, pieces=0)
     arm = ModalArm(PARAMS, 2)
     with pytest.raises(ValueError, match="q must hold 4"):
         arm.frames(np.zeros(2), [0.1])
@@ -312,6 +313,6 @@ def test_bad_input_is_refused_by_name():
     with pytest.raises(ValueError, match="routing"):
         arm.tendon_lengths(np.zeros(4), "pulley")
     with pytest.raises(ValueError, match="disks"):
-        ModalArm(PARAMS, 2, disks=False).tendon_lengths(np.zeros(4), "disks")
+        ModalArm(BARE, 2).tendon_lengths(np.zeros(4), "disks")
     with pytest.raises(ValueError, match="tensions"):
         arm.tendon_forces(np.zeros(4), (1.0, 2.0))

@@ -11,7 +11,7 @@ constant and q = (ux, uy) is today's CC coordinate exactly. Generalized coordina
 arm are [ux_0, uy_0, ux_1, uy_1, ...] (2 modes of them); the straight arm is q = 0, an
 ordinary state (every formula below is regular there).
 
-Kinematics. The backbone is cut into ``segments`` pieces (the disks always on piece ends);
+Kinematics. The backbone is cut into ``pieces`` pieces (the disks always on piece ends);
 piece j carries the constant bending vector b_j = (1 / l) int_{piece j} u ds, the exact mean
 of the field over the piece (linear in q, b_j = C_j q). A piece is a CC section of length
 h_j and bending b_j, whose closed-form position, rotation and Jacobians are today's
@@ -56,8 +56,8 @@ from .params import ACMSParams
 MAX_MODES = 4  # what the tests cover; more modes are allowed by the formulas
 # pieces of the backbone chain: their own error (second order) in the static tip deflection
 # is 0.05 % at 32, 0.17 % at 16, 0.6 % at 8 (benchmarks/bench_arm_modes.py)
-DEFAULT_SEGMENTS = 32
-GAUSS_PER_SEGMENT = 2  # backbone quadrature nodes per piece (exact for cubics in s)
+DEFAULT_PIECES = 32
+GAUSS_PER_PIECE = 2  # backbone quadrature nodes per piece (exact for cubics in s)
 ROUTINGS = ("disks", "continuous")
 STATIC_TOLERANCE = 1e-11  # largest residual of dU/dq = Q accepted, scaled by 1 / k_el (rad)
 _R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm hangs along -Z_q
@@ -104,7 +104,7 @@ def _piece(bx, by, a, h, ps, E, jps, jos):
 
 
 @njit(cache=True)
-def _chain(q, coef, seg_len, pt_seg, pt_sigma, offset):
+def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
     """Positions (P, 3), rotations (P, 3, 3), J_p and J_o (P, 3, 2 modes) of the points
     (piece pt_seg[k], fraction pt_sigma[k] of it), which must be sorted by piece."""
     n2 = q.size
@@ -142,7 +142,7 @@ def _chain(q, coef, seg_len, pt_seg, pt_sigma, offset):
             F[i, 0], F[i, 1], F[i, 2] = R[i, 0], -R[i, 1], -R[i, 2]
         while True:
             last = not (k < npts and pt_seg[k] == j)
-            _piece(bx, by, 1.0 if last else pt_sigma[k], seg_len[j], ps, E, jps, jos)
+            _piece(bx, by, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos)
             for i in range(3):
                 dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
                 for c in range(3):  # R_s = F E R0
@@ -238,12 +238,11 @@ class ModalArm:
     >>> tip = arm.tip_position(q)
     """
 
-    def __init__(self, params: ACMSParams | None = None, modes: int = 1, segments: int = DEFAULT_SEGMENTS,
-                 disks: bool = True):
+    def __init__(self, params: ACMSParams | None = None, modes: int = 1, pieces: int = DEFAULT_PIECES):
         if not isinstance(modes, int) or isinstance(modes, bool) or modes < 1:
             raise ValueError(f"modes must be an integer >= 1, got {modes!r}")
-        if not isinstance(segments, int) or isinstance(segments, bool) or segments < 1:
-            raise ValueError(f"segments must be an integer >= 1, got {segments!r}")
+        if not isinstance(pieces, int) or isinstance(pieces, bool) or pieces < 1:
+            raise ValueError(f"pieces must be an integer >= 1, got {pieces!r}")
         self.params = params if params is not None else ACMSParams()
         arm, ten = self.params.arm, self.params.tendons
         self.modes = modes
@@ -252,7 +251,7 @@ class ModalArm:
         self.k_el = arm.bending_stiffness  # N m/rad
         self.line_density = arm.density * arm.area  # kg/m
         self.section_inertia = arm.density * arm.second_moment  # kg m per length, transverse
-        nd = arm.disk_count if disks else 0
+        nd = arm.disk_count
         self.disk_positions = np.arange(1, nd + 1) * arm.length / nd if nd else np.zeros(0)
         self.disk_mass = arm.disk_mass if nd else 0.0
         self.disk_inertia = 0.25 * arm.disk_mass * arm.disk_radius**2 if nd else 0.0  # thin disk, transverse
@@ -262,16 +261,15 @@ class ModalArm:
         self.tendon_offset = ten.offset
         self.tendon_angles = b
         # pieces: equal ones, refined so that every disk sits on a piece end
-        bounds = np.unique(np.round(np.concatenate([np.linspace(0.0, arm.length, segments + 1),
+        bounds = np.unique(np.round(np.concatenate([np.linspace(0.0, arm.length, pieces + 1),
                                                     self.disk_positions]) / arm.length, 12)) * arm.length
         self.bounds = bounds
-        self.seg_len = np.diff(bounds)
+        self.piece_lengths = np.diff(bounds)
         self.coef = _legendre_means(bounds, arm.length, modes)
-        x, w = legendre.leggauss(GAUSS_PER_SEGMENT)
-        self._quad_seg = np.repeat(np.arange(self.seg_len.size), GAUSS_PER_SEGMENT)
-        self._quad_sigma = np.tile(0.5 * (x + 1.0), self.seg_len.size)
-        self.quadrature_weights = np.repeat(0.5 * self.seg_len, GAUSS_PER_SEGMENT) * np.tile(w, self.seg_len.size)
-        self.quadrature_s = bounds[self._quad_seg] + self._quad_sigma * self.seg_len[self._quad_seg]
+        x, w = legendre.leggauss(GAUSS_PER_PIECE)
+        self._quad_seg = np.repeat(np.arange(self.piece_lengths.size), GAUSS_PER_PIECE)
+        self._quad_sigma = np.tile(0.5 * (x + 1.0), self.piece_lengths.size)
+        self.quadrature_weights = np.repeat(0.5 * self.piece_lengths, GAUSS_PER_PIECE) * np.tile(w, self.piece_lengths.size)
         # disks: at the end of their piece
         d_seg = np.searchsorted(bounds, self.disk_positions - 1e-12 * arm.length) - 1
         self._disk_seg, self._disk_sigma = d_seg.astype(np.int64), np.ones(nd)
@@ -281,9 +279,9 @@ class ModalArm:
         order = np.lexsort((sig, seg))
         self._body_seg, self._body_sigma = seg[order].astype(np.int64), sig[order]
         mass = np.concatenate([self.line_density * self.quadrature_weights, np.full(nd, self.disk_mass)])
-        self._body_mass = mass[order]
+        self.body_mass = mass[order]
         inertia = np.concatenate([self.section_inertia * self.quadrature_weights, np.full(nd, self.disk_inertia)])
-        self._body_inertia = inertia[order]  # transverse, kg m^2 (axial twice that)
+        self.body_inertia = inertia[order]  # transverse, kg m^2 (axial twice that)
         self.stiffness_matrix = np.diag(np.repeat(self.k_el / (2.0 * np.arange(modes) + 1.0), 2))  # N m/rad
 
     @property
@@ -307,8 +305,8 @@ class ModalArm:
         s = np.atleast_1d(np.asarray(s, dtype=float))
         if s.ndim != 1 or np.any(s < 0.0) or np.any(s > self.length * (1 + 1e-12)) or not np.isfinite(s).all():
             raise ValueError(f"s must be arc lengths in [0, {self.length}] m, got {s!r}")
-        seg = np.clip(np.searchsorted(self.bounds, s, side="right") - 1, 0, self.seg_len.size - 1)
-        sigma = (s - self.bounds[seg]) / self.seg_len[seg]
+        seg = np.clip(np.searchsorted(self.bounds, s, side="right") - 1, 0, self.piece_lengths.size - 1)
+        sigma = (s - self.bounds[seg]) / self.piece_lengths[seg]
         return seg.astype(np.int64), sigma
 
     def frames(self, q, s):
@@ -316,7 +314,7 @@ class ModalArm:
         J_o (P, 3, 2 modes) 1) of the backbone at arc lengths s (m), in F_q."""
         seg, sigma = self._locate(s)
         order = np.lexsort((sigma, seg))
-        out = _chain(self._q(q), self.coef, self.seg_len, seg[order], sigma[order], self.offset)
+        out = _chain(self._q(q), self.coef, self.piece_lengths, seg[order], sigma[order], self.offset)
         back = np.empty_like(order)
         back[order] = np.arange(order.size)
         return tuple(a[back] for a in out)
@@ -340,18 +338,21 @@ class ModalArm:
         q = self._q(q)
         return 0.5 * float(q @ self.stiffness_matrix @ q)
 
-    def _bodies(self, q):
-        return _chain(self._q(q), self.coef, self.seg_len, self._body_seg, self._body_sigma, self.offset)
+    def bodies(self, q):
+        """(positions, rotations, J_p, J_o) as ``frames`` of the gravity and inertia bodies:
+        two Gauss nodes per piece (masses rho A w, transverse inertias rho I_s w) and the disks
+        (``body_mass`` kg, ``body_inertia`` kg m^2 transverse; axial twice that)."""
+        return _chain(self._q(q), self.coef, self.piece_lengths, self._body_seg, self._body_sigma, self.offset)
 
     def potential_energy(self, q, gravity) -> float:
         """Elastic plus gravitational energy (J) for the gravity vector in F_q (m/s^2)."""
-        pos = self._bodies(q)[0]
-        return self.elastic_energy(q) - float(self._body_mass @ pos @ np.asarray(gravity, dtype=float))
+        pos = self.bodies(q)[0]
+        return self.elastic_energy(q) - float(self.body_mass @ pos @ np.asarray(gravity, dtype=float))
 
     def gravity_vector(self, q, gravity) -> np.ndarray:
         """dU/dq (2 modes,) of elasticity and weight, for the gravity vector in F_q (m/s^2)."""
-        jp = self._bodies(q)[2]
-        weight = -np.einsum("b,bic,i->c", self._body_mass, jp, np.asarray(gravity, dtype=float))
+        jp = self.bodies(q)[2]
+        weight = -np.einsum("b,bic,i->c", self.body_mass, jp, np.asarray(gravity, dtype=float))
         return self.stiffness_matrix @ self._q(q) + weight
 
     def tip_force(self, q, force) -> np.ndarray:
@@ -413,10 +414,10 @@ class ModalArm:
         """The arm's mass matrix (2 modes)^2 with the base fixed (kg m^2): Kane's sum over the
         backbone nodes and the disks, sum m J_p^T J_p + J_o^T I J_o with the section (disk)
         inertia diag(I_t, I_t, 2 I_t) in the section frame."""
-        pos, rot, jp, jo = self._bodies(q)
-        it = self._body_inertia
+        pos, rot, jp, jo = self.bodies(q)
+        it = self.body_inertia
         t = rot[:, :, 2]
         # I = I_t (1 + t t^T) in F_q components (axial inertia 2 I_t)
         jot = np.einsum("bi,bic->bc", t, jo)
-        return (np.einsum("b,bic,bid->cd", self._body_mass, jp, jp) + np.einsum("b,bic,bid->cd", it, jo, jo)
+        return (np.einsum("b,bic,bid->cd", self.body_mass, jp, jp) + np.einsum("b,bic,bid->cd", it, jo, jo)
                 + np.einsum("b,bc,bd->cd", it, jot, jot))
