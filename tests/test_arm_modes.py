@@ -316,3 +316,37 @@ def test_bad_input_is_refused_by_name():
         ModalArm(BARE, 2).tendon_lengths(np.zeros(4), "disks")
     with pytest.raises(ValueError, match="tensions"):
         arm.tendon_forces(np.zeros(4), (1.0, 2.0))
+
+
+@pytest.mark.parametrize("modes", MODES)
+@pytest.mark.parametrize("scale", [0.0, 0.8])
+def test_jacobian_rates_and_coriolis_are_consistent(modes, scale):
+    """J_dot by finite differences; C q_dot = the Christoffel form of B; B_dot - 2 C skew."""
+    arm = ModalArm(PARAMS, modes)
+    q = sample_q(modes, scale, seed=70 + modes)
+    qd = sample_q(modes, 1.0, seed=80 + modes)
+    s = np.array([0.05, L / 3, L])
+    eps = 1e-6
+    jpd, jod = arm.jacobian_rates(q, qd, s)
+    plus, minus = arm.frames(q + eps * qd, s), arm.frames(q - eps * qd, s)
+    assert np.abs(jpd - (plus[2] - minus[2]) / (2 * eps)).max() < 1e-7 * L
+    assert np.abs(jod - (plus[3] - minus[3]) / (2 * eps)).max() < 1e-7
+    C = arm.coriolis_matrix(q, qd)
+    dB = np.array([(arm.mass_matrix(q + eps * e) - arm.mass_matrix(q - eps * e)) / (2 * eps)
+                   for e in np.eye(q.size)])  # dB[k] = dB / dq_k
+    christoffel = np.einsum("kij,j,k->i", dB, qd, qd) - 0.5 * np.einsum("ijk,j,k->i", dB, qd, qd)
+    scale_c = np.abs(christoffel).max() + np.abs(np.einsum("kij,k->ij", dB, qd)).max() * np.abs(qd).max()
+    assert np.abs(C @ qd - christoffel).max() <= 1e-7 * scale_c  # both vanish at the straight arm (B is even)
+    B_dot = np.einsum("kij,k->ij", dB, qd)
+    N = B_dot - 2 * C
+    assert np.abs(N + N.T).max() < 1e-7 * np.abs(B_dot).max() + 1e-18
+
+
+def test_one_mode_coriolis_matches_the_cc_model():
+    model = ACMSModel(PARAMS)
+    arm = ModalArm(PARAMS, 1)
+    u, ud = np.array([0.8, -0.3]), np.array([1.5, 0.7])
+    xi, xi_dot = np.zeros(8), np.zeros(8)
+    xi[6:8], xi_dot[6:8] = u, ud
+    C = model.coriolis_matrix(xi, xi_dot)[6:8, 6:8]  # the base at rest: the arm block
+    assert np.abs(arm.coriolis_matrix(u, ud) - C).max() < 1e-7 * np.abs(C).max()

@@ -64,25 +64,34 @@ _R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm 
 
 
 @njit(cache=True)
-def _piece(bx, by, a, h, ps, E, jps, jos):
+def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
     """The CC piece of bending (bx, by) and length h at fraction a, in its own chart (the
     formulas of ``kinematics``, written out in scalars: this is the inner loop): position ps,
-    rotation factor E = expm(skew(v)) (R_s = E R0), J_p and J_o per (bx, by)."""
+    rotation factor E = expm(skew(v)) (R_s = E R0), J_p and J_o per (bx, by), and their time
+    derivatives for the bending rate (bxd, byd)."""
     a2 = a * a
     w = a2 * (bx * bx + by * by)
-    c1, c1p, _, c2, c2p, _, c5, _, _ = curvature_functions(w)
+    wd = 2.0 * a2 * (bx * bxd + by * byd)
+    c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
     ps[0] = h * a2 * c1 * bx
     ps[1] = h * a2 * c1 * by
     ps[2] = -h * a * c2
+    # J_p[i, k] = h a^2 (c1 delta_ik + f b_i b_k) (i < 2),  J_p[2, k] = z b_k
     f = 2.0 * a2 * c1p
     z = -2.0 * h * a * a2 * c2p
-    jps[0, 0] = h * a2 * (c1 + f * bx * bx)
-    jps[1, 0] = h * a2 * f * by * bx
-    jps[0, 1] = jps[1, 0]
-    jps[1, 1] = h * a2 * (c1 + f * by * by)
-    jps[2, 0] = z * bx
-    jps[2, 1] = z * by
+    fd = 2.0 * a2 * c1pp * wd
+    zd = -2.0 * h * a * a2 * c2pp * wd
+    c1d = c1p * wd
+    b = (bx, by)
+    bd = (bxd, byd)
+    for k in range(2):
+        for i in range(2):
+            jps[i, k] = h * a2 * ((c1 if i == k else 0.0) + f * b[i] * b[k])
+            jpsd[i, k] = h * a2 * ((c1d if i == k else 0.0) + fd * b[i] * b[k] + f * (bd[i] * b[k] + b[i] * bd[k]))
+        jps[2, k] = z * b[k]
+        jpsd[2, k] = zd * b[k] + z * bd[k]
     v0, v1 = a * by, -a * bx  # v = a (by, -bx, 0)
+    v0d, v1d = a * byd, -a * bxd
     # E = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v)
     d = 1.0 - c1 * w
     E[0, 0] = d + c1 * v0 * v0
@@ -95,18 +104,24 @@ def _piece(bx, by, a, h, ps, E, jps, jos):
     E[2, 1] = c2 * v0
     E[2, 2] = d
     # J_o e_k = a (y + c1 v x y + c5 v x (v x y)),  y = (0, -1, 0) and (1, 0, 0)
+    c5d = c5p * wd
     for k in range(2):
         y0, y1 = (0.0, -1.0) if k == 0 else (1.0, 0.0)
         q2 = v0 * y1 - v1 * y0  # v x y = (0, 0, q2) as v and y lie in the plane
+        q2d = v0d * y1 - v1d * y0
         jos[0, k] = a * (y0 + c5 * v1 * q2)
         jos[1, k] = a * (y1 - c5 * v0 * q2)
         jos[2, k] = a * c1 * q2
+        josd[0, k] = a * (c5d * v1 * q2 + c5 * (v1d * q2 + v1 * q2d))
+        josd[1, k] = -a * (c5d * v0 * q2 + c5 * (v0d * q2 + v0 * q2d))
+        josd[2, k] = a * (c1d * q2 + c1 * q2d)
 
 
 @njit(cache=True)
-def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
-    """Positions (P, 3), rotations (P, 3, 3), J_p and J_o (P, 3, 2 modes) of the points
-    (piece pt_seg[k], fraction pt_sigma[k] of it), which must be sorted by piece."""
+def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
+    """Positions (P, 3), rotations (P, 3, 3), J_p, J_o (P, 3, 2 modes) of the points (piece
+    pt_seg[k], fraction pt_sigma[k] of it; sorted by piece), and J_p_dot, J_o_dot for the
+    rates qd."""
     n2 = q.size
     modes = n2 // 2
     pieces = coef.shape[0]
@@ -115,34 +130,53 @@ def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
     rot = np.zeros((npts, 3, 3))
     jp = np.zeros((npts, 3, n2))
     jo = np.zeros((npts, 3, n2))
+    jpd = np.zeros((npts, 3, n2))
+    jod = np.zeros((npts, 3, n2))
     R = np.zeros((3, 3))  # frame at the piece's start
     R[0, 0], R[1, 1], R[2, 2] = 1.0, -1.0, -1.0  # R0
     p = np.array([0.0, 0.0, -offset])
     Jp = np.zeros((3, n2))
     Jo = np.zeros((3, n2))
+    Jpd = np.zeros((3, n2))
+    Jod = np.zeros((3, n2))
     F = np.empty((3, 3))
     E = np.empty((3, 3))
     ps = np.empty(3)
     jps = np.empty((3, 2))
     jos = np.empty((3, 2))
+    jpsd = np.empty((3, 2))
+    josd = np.empty((3, 2))
     dp = np.empty(3)
+    dpd = np.empty(3)
+    om = np.empty(3)
     fjp = np.empty((3, 2))
     fjo = np.empty((3, 2))
+    fjpd = np.empty((3, 2))  # d/dt (F J_p,s) = omega x (F J_p,s) + F J_p,s_dot, likewise for J_o
+    fjod = np.empty((3, 2))
     Rn = np.empty((3, 3))
     Jpn = np.empty((3, n2))
     Jon = np.empty((3, n2))
+    Jpdn = np.empty((3, n2))
+    Jodn = np.empty((3, n2))
     k = 0
     for j in range(pieces):
         bx = 0.0
         by = 0.0
+        bxd = 0.0
+        byd = 0.0
         for m in range(modes):
             bx += coef[j, m] * q[2 * m]
             by += coef[j, m] * q[2 * m + 1]
-        for i in range(3):  # F = R R0
+            bxd += coef[j, m] * qd[2 * m]
+            byd += coef[j, m] * qd[2 * m + 1]
+        for i in range(3):  # F = R R0;  omega = J_o qd at the piece's start
             F[i, 0], F[i, 1], F[i, 2] = R[i, 0], -R[i, 1], -R[i, 2]
+            om[i] = 0.0
+            for c in range(n2):
+                om[i] += Jo[i, c] * qd[c]
         while True:
             last = not (k < npts and pt_seg[k] == j)
-            _piece(bx, by, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos)
+            _piece(bx, by, bxd, byd, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos, jpsd, josd)
             for i in range(3):
                 dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
                 for c in range(3):  # R_s = F E R0
@@ -151,13 +185,33 @@ def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
                 for c in range(2):
                     fjp[i, c] = F[i, 0] * jps[0, c] + F[i, 1] * jps[1, c] + F[i, 2] * jps[2, c]
                     fjo[i, c] = F[i, 0] * jos[0, c] + F[i, 1] * jos[1, c] + F[i, 2] * jos[2, c]
+                    fjpd[i, c] = F[i, 0] * jpsd[0, c] + F[i, 1] * jpsd[1, c] + F[i, 2] * jpsd[2, c]
+                    fjod[i, c] = F[i, 0] * josd[0, c] + F[i, 1] * josd[1, c] + F[i, 2] * josd[2, c]
+            for c in range(2):
+                x0, x1, x2 = fjp[0, c], fjp[1, c], fjp[2, c]
+                fjpd[0, c] += om[1] * x2 - om[2] * x1
+                fjpd[1, c] += om[2] * x0 - om[0] * x2
+                fjpd[2, c] += om[0] * x1 - om[1] * x0
+                x0, x1, x2 = fjo[0, c], fjo[1, c], fjo[2, c]
+                fjod[0, c] += om[1] * x2 - om[2] * x1
+                fjod[1, c] += om[2] * x0 - om[0] * x2
+                fjod[2, c] += om[0] * x1 - om[1] * x0
+            for i in range(3):  # d/dt dp = omega x dp + F J_p,s b_dot
+                dpd[i] = fjp[i, 0] * bxd + fjp[i, 1] * byd
+            dpd[0] += om[1] * dp[2] - om[2] * dp[1]
+            dpd[1] += om[2] * dp[0] - om[0] * dp[2]
+            dpd[2] += om[0] * dp[1] - om[1] * dp[0]
             for c in range(n2):
-                # J_p - skew(dp) J_o: the lever of the piece's base rotation
+                # J_p - skew(dp) J_o: the lever of the piece's base rotation (and its rate)
                 Jpn[0, c] = Jp[0, c] - (dp[1] * Jo[2, c] - dp[2] * Jo[1, c])
                 Jpn[1, c] = Jp[1, c] - (dp[2] * Jo[0, c] - dp[0] * Jo[2, c])
                 Jpn[2, c] = Jp[2, c] - (dp[0] * Jo[1, c] - dp[1] * Jo[0, c])
+                Jpdn[0, c] = Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
+                Jpdn[1, c] = Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
+                Jpdn[2, c] = Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
                 for i in range(3):
                     Jon[i, c] = Jo[i, c]
+                    Jodn[i, c] = Jod[i, c]
             for m in range(modes):
                 cm = coef[j, m]
                 for i in range(3):
@@ -165,6 +219,10 @@ def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
                     Jpn[i, 2 * m + 1] += fjp[i, 1] * cm
                     Jon[i, 2 * m] += fjo[i, 0] * cm
                     Jon[i, 2 * m + 1] += fjo[i, 1] * cm
+                    Jpdn[i, 2 * m] += fjpd[i, 0] * cm
+                    Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
+                    Jodn[i, 2 * m] += fjod[i, 0] * cm
+                    Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
             if last:
                 for i in range(3):
                     p[i] += dp[i]
@@ -173,6 +231,8 @@ def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
                     for c in range(n2):
                         Jp[i, c] = Jpn[i, c]
                         Jo[i, c] = Jon[i, c]
+                        Jpd[i, c] = Jpdn[i, c]
+                        Jod[i, c] = Jodn[i, c]
                 break
             for i in range(3):
                 pos[k, i] = p[i] + dp[i]
@@ -181,8 +241,10 @@ def _chain(q, coef, piece_lengths, pt_seg, pt_sigma, offset):
                 for c in range(n2):
                     jp[k, i, c] = Jpn[i, c]
                     jo[k, i, c] = Jon[i, c]
+                    jpd[k, i, c] = Jpdn[i, c]
+                    jod[k, i, c] = Jodn[i, c]
             k += 1
-    return pos, rot, jp, jo
+    return pos, rot, jp, jo, jpd, jod
 
 
 @njit(cache=True)
@@ -312,9 +374,17 @@ class ModalArm:
     def frames(self, q, s):
         """(positions (P, 3) m, rotations (P, 3, 3) columns (n, b, t), J_p (P, 3, 2 modes) m/rad,
         J_o (P, 3, 2 modes) 1) of the backbone at arc lengths s (m), in F_q."""
+        return self._frames(q, np.zeros(self.n_coordinates), s)[0:4]
+
+    def jacobian_rates(self, q, q_dot, s):
+        """(J_p_dot, J_o_dot) (P, 3, 2 modes) at arc lengths s for the rates q_dot (rad/s)."""
+        return self._frames(q, q_dot, s)[4:6]
+
+    def _frames(self, q, q_dot, s):
         seg, sigma = self._locate(s)
         order = np.lexsort((sigma, seg))
-        out = _chain(self._q(q), self.coef, self.piece_lengths, seg[order], sigma[order], self.offset)
+        out = _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, seg[order], sigma[order],
+                     self.offset)
         back = np.empty_like(order)
         back[order] = np.arange(order.size)
         return tuple(a[back] for a in out)
@@ -338,11 +408,14 @@ class ModalArm:
         q = self._q(q)
         return 0.5 * float(q @ self.stiffness_matrix @ q)
 
-    def bodies(self, q):
-        """(positions, rotations, J_p, J_o) as ``frames`` of the gravity and inertia bodies:
-        two Gauss nodes per piece (masses rho A w, transverse inertias rho I_s w) and the disks
-        (``body_mass`` kg, ``body_inertia`` kg m^2 transverse; axial twice that)."""
-        return _chain(self._q(q), self.coef, self.piece_lengths, self._body_seg, self._body_sigma, self.offset)
+    def bodies(self, q, q_dot=None):
+        """(positions, rotations, J_p, J_o, J_p_dot, J_o_dot) as ``frames`` and
+        ``jacobian_rates`` of the gravity and inertia bodies: two Gauss nodes per piece (masses
+        rho A w, transverse inertias rho I_s w) and the disks (``body_mass`` kg, ``body_inertia``
+        kg m^2 transverse; axial twice that). The rates are zero without q_dot."""
+        q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
+        return _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma,
+                      self.offset)
 
     def potential_energy(self, q, gravity) -> float:
         """Elastic plus gravitational energy (J) for the gravity vector in F_q (m/s^2)."""
@@ -412,12 +485,23 @@ class ModalArm:
     # --- inertia ---------------------------------------------------------------------
     def mass_matrix(self, q) -> np.ndarray:
         """The arm's mass matrix (2 modes)^2 with the base fixed (kg m^2): Kane's sum over the
-        backbone nodes and the disks, sum m J_p^T J_p + J_o^T I J_o with the section (disk)
-        inertia diag(I_t, I_t, 2 I_t) in the section frame."""
-        pos, rot, jp, jo = self.bodies(q)
-        it = self.body_inertia
+        bodies, sum m J_p^T J_p + J_o^T I J_o, I = I_t (1 + t t^T) in F_q (axial 2 I_t)."""
+        _, rot, jp, jo, _, _ = self.bodies(q)
+        inertia_jo = _body_inertia_times(self.body_inertia, rot[:, :, 2], jo)
+        return np.einsum("b,bic,bid->cd", self.body_mass, jp, jp) + np.einsum("bic,bid->cd", jo, inertia_jo)
+
+    def coriolis_matrix(self, q, q_dot) -> np.ndarray:
+        """C (2 modes)^2 with the base fixed: Kane's sum m J_p^T J_p_dot + J_o^T (I J_o_dot +
+        skew(omega) I J_o), so that C q_dot is the Christoffel form and B_dot - 2 C is skew."""
+        _, rot, jp, jo, jpd, jod = self.bodies(q, q_dot)
         t = rot[:, :, 2]
-        # I = I_t (1 + t t^T) in F_q components (axial inertia 2 I_t)
-        jot = np.einsum("bi,bic->bc", t, jo)
-        return (np.einsum("b,bic,bid->cd", self.body_mass, jp, jp) + np.einsum("b,bic,bid->cd", it, jo, jo)
-                + np.einsum("b,bc,bd->cd", it, jot, jot))
+        omega = jo @ self._q(q_dot)
+        inertia_jo = _body_inertia_times(self.body_inertia, t, jo)
+        spin = np.cross(omega[:, :, None], inertia_jo, axisa=1, axisb=1, axisc=1)
+        return (np.einsum("b,bic,bid->cd", self.body_mass, jp, jpd)
+                + np.einsum("bic,bid->cd", jo, _body_inertia_times(self.body_inertia, t, jod) + spin))
+
+
+def _body_inertia_times(inertia, t, x):
+    """I x per body for I = I_t (1 + t t^T): (bodies, 3, n) from x (bodies, 3, n)."""
+    return inertia[:, None, None] * (x + t[:, :, None] * np.einsum("bi,bic->bc", t, x)[:, None, :])
