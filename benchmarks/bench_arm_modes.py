@@ -68,6 +68,20 @@ def static_ratios(arm, bare, reference):
             arm.bending_angle(arm.static_equilibrium(GRAVITY, tensions=TENDON_PULL)) / reference[2])
 
 
+def linear_dynamics(arm: arm_modes.ModalArm):
+    """Natural frequencies (Hz, one per mode: x and y are alike) of the hanging arm and the
+    largest |eigenvalue| (1/s) with its Kelvin-Voigt damping, linearised at the straight arm."""
+    n = arm.n_coordinates
+    q = np.zeros(n)
+    B = arm.mass_matrix(q)
+    eps = 1e-7
+    K = np.array([(arm.gravity_vector(q + eps * e, GRAVITY) - arm.gravity_vector(q - eps * e, GRAVITY)) / (2 * eps)
+                  for e in np.eye(n)]).T
+    omega = np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(B, K)).real))
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(B, K), -np.linalg.solve(B, arm.damping_matrix)]])
+    return omega[::2] / (2 * math.pi), float(np.abs(np.linalg.eigvals(A)).max())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -99,6 +113,12 @@ def main(argv=None) -> int:
             mass = per_call(lambda: arm.mass_matrix(q), n)
             print(f"{pieces:6d} {modes:5d} {2 * modes:6d} | {ratios[0]:.5f}    {ratios[1]:.5f}    {ratios[2]:.5f} "
                   f"| {chain:8.1f}  {gravity:10.1f}  {tendons:10.1f}  {mass:7.1f}")
+    print("linearised at the straight arm (8 disks, default pieces); RK4 is stable for |lambda| dt < 2.8")
+    for modes in (1, 2, 3, 4):
+        freqs, fastest = linear_dynamics(arm_modes.ModalArm(PARAMS, modes))
+        print(f"  {modes} modes: frequencies {', '.join(f'{x:.2f}' for x in freqs)} Hz; damped |lambda|max "
+              f"{fastest:.0f} 1/s, x 0.01 s = {fastest * 0.01:.2f}; undamped top x 0.01 s = "
+              f"{2 * math.pi * freqs[-1] * 0.01:.2f}")
     pieces = 48  # a multiple of 1..4 sections and of the 8 disks: sections end on pieces' ends
     print(f"alternative: piecewise constant sections ({pieces} pieces), as many coordinates as the modes")
     print("sections coords | tip disks  tip bare   tendon")

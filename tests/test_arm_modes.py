@@ -350,3 +350,41 @@ def test_one_mode_coriolis_matches_the_cc_model():
     xi[6:8], xi_dot[6:8] = u, ud
     C = model.coriolis_matrix(xi, xi_dot)[6:8, 6:8]  # the base at rest: the arm block
     assert np.abs(arm.coriolis_matrix(u, ud) - C).max() < 1e-7 * np.abs(C).max()
+
+
+@pytest.mark.parametrize("modes", (1, 2, 3))
+def test_free_vibration_conserves_energy_at_fourth_order(modes):
+    """The clamped arm released from a bent shape under gravity, undamped: kinetic plus
+    potential energy is conserved; RK4's drift falls about 16 times per halved step."""
+    arm = ModalArm(PARAMS, modes)
+    arm.damping_matrix = np.zeros_like(arm.damping_matrix)
+
+    def energy(y):
+        q, qd = y[: 2 * modes], y[2 * modes:]
+        return 0.5 * qd @ arm.mass_matrix(q) @ qd + arm.potential_energy(q, GRAVITY)
+
+    def drift(dt, duration=0.06):
+        y = np.concatenate([sample_q(modes, 0.5, seed=90 + modes), np.zeros(2 * modes)])
+        e0 = energy(y)
+
+        def f(y):
+            return np.concatenate([y[2 * modes:], arm.acceleration(y[: 2 * modes], y[2 * modes:], GRAVITY)])
+
+        for _ in range(round(duration / dt)):
+            k1 = f(y)
+            k2 = f(y + 0.5 * dt * k1)
+            k3 = f(y + 0.5 * dt * k2)
+            k4 = f(y + dt * k3)
+            y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return abs(energy(y) - e0) / abs(e0)
+
+    coarse, fine = drift(1e-3), drift(5e-4)
+    assert fine < 1e-5
+    assert coarse / fine > 10 or coarse < 1e-12  # one mode (2 Hz): at round-off already
+
+
+def test_damping_is_kelvin_voigt_and_one_mode_is_todays():
+    arm = ModalArm(PARAMS, 3)
+    assert np.allclose(np.diag(arm.damping_matrix) / np.diag(arm.stiffness_matrix),
+                       PARAMS.arm.bending_damping / PARAMS.arm.bending_stiffness)
+    assert ModalArm(PARAMS, 1).damping_matrix[0, 0] == PARAMS.arm.bending_damping

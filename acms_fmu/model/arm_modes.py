@@ -41,6 +41,16 @@ Energy and forces (all in the arm's base frame F_q, the base clamped):
   which only the first mode feels (int P_k ds = 0 for k > 0): today's D_ten.
   Tendon generalized force: Q = -(dL/dq)^T F (virtual work).
 - a tip force f (F_q): Q = J_p(l)^T f.
+- damping: Kelvin-Voigt, D = mu_b diag(1 / (2k + 1)) (at one mode today's mu_b).
+
+Inertia (base fixed): Kane's sums over the bodies (backbone nodes and disks) with the
+Jacobians' time derivatives carried through the same chain, B = sum m J_p^T J_p + J_o^T I J_o,
+C = sum m J_p^T J_p_dot + J_o^T (I J_o_dot + skew(omega) I J_o) (B_dot - 2 C skew).
+
+Stiffness of the modes: the k-th mode's frequency grows about as (2k + 1)^2 and Kelvin-Voigt
+damping grows with K, so the higher modes are fast (3 modes with disks: 46 Hz, and a damped
+eigenvalue of -1180 1/s); an explicit step of 0.01 s needs sub-steps or an implicit
+treatment of the elastic and damping terms (``benchmarks/bench_arm_modes.py`` prints them).
 """
 from __future__ import annotations
 
@@ -344,7 +354,11 @@ class ModalArm:
         self.body_mass = mass[order]
         inertia = np.concatenate([self.section_inertia * self.quadrature_weights, np.full(nd, self.disk_inertia)])
         self.body_inertia = inertia[order]  # transverse, kg m^2 (axial twice that)
-        self.stiffness_matrix = np.diag(np.repeat(self.k_el / (2.0 * np.arange(modes) + 1.0), 2))  # N m/rad
+        weights = np.repeat(1.0 / (2.0 * np.arange(modes) + 1.0), 2)  # (1 / l) int P_k^2 ds
+        self.stiffness_matrix = np.diag(self.k_el * weights)  # N m/rad
+        # Kelvin-Voigt bending damping (c / 2) int |u_dot / l|^2 ds with c = mu_b l, as the CC
+        # model's mu_b |u_dot|^2 / 2 at one mode: proportional to K (N m s/rad)
+        self.damping_matrix = np.diag(arm.bending_damping * weights)
 
     @property
     def n_coordinates(self) -> int:
@@ -500,6 +514,16 @@ class ModalArm:
         spin = np.cross(omega[:, :, None], inertia_jo, axisa=1, axisb=1, axisc=1)
         return (np.einsum("b,bic,bid->cd", self.body_mass, jp, jpd)
                 + np.einsum("bic,bid->cd", jo, _body_inertia_times(self.body_inertia, t, jod) + spin))
+
+
+    def acceleration(self, q, q_dot, gravity, force=None) -> np.ndarray:
+        """q_ddot of the arm on a fixed base: B q_ddot + C q_dot + dU/dq + D q_dot = force
+        (generalized, 2 modes; gravity in F_q, m/s^2)."""
+        q, q_dot = self._q(q), self._q(q_dot)
+        rhs = -self.coriolis_matrix(q, q_dot) @ q_dot - self.gravity_vector(q, gravity) - self.damping_matrix @ q_dot
+        if force is not None:
+            rhs = rhs + force
+        return np.linalg.solve(self.mass_matrix(q), rhs)
 
 
 def _body_inertia_times(inertia, t, x):
