@@ -7,7 +7,8 @@ For each number of modes and of pieces: the static tip deflection under 5 mN (8 
 bare backbone) and the 2 N tendon-1 bending (routed through the disks), as ratios to the
 Kirchhoff rod reference of tests/rod_reference.py; and microseconds per evaluation of the
 backbone kinematics with Jacobians at every gravity body (the compiled chain), of the
-gravity vector, the routed tendon forces and the fixed-base mass matrix (the Python API).
+gravity vector, the routed tendon forces and the fixed-base acceleration (B, C, G summed in
+one compiled pass, then solved: the arm's whole state derivative), through the Python API.
 Today's CC model's gravity_vector (a whole dynamics_terms call) is timed in the same run.
 
 For the design choice it also solves the same cases with the alternative basis, n piecewise
@@ -100,19 +101,21 @@ def main(argv=None) -> int:
     print(f"rod reference: tip {reference[0] * 1e3:.4f} mm (disks), {reference[1] * 1e3:.4f} mm (bare), "
           f"tendon {reference[2]:.5f} rad")
     print(f"CC model gravity_vector (whole dynamics_terms, 8x8): {cc_us:.1f} us")
-    print("pieces modes coords | tip disks  tip bare   tendon  | chain us  gravity us  tendons us  mass us")
+    print("pieces modes coords | tip disks  tip bare   tendon  | chain us  gravity us  tendons us  acceleration us")
     for pieces in args.pieces:
         for modes in (1, 2, 3, 4):
             arm = arm_modes.ModalArm(PARAMS, modes, pieces=pieces)
             bare = arm_modes.ModalArm(BARE, modes, pieces=pieces)
             ratios = static_ratios(arm, bare, reference)
             q = np.full(2 * modes, 0.1)
-            chain = per_call(lambda: arm.bodies(q), n)
+            chain = per_call(lambda: arm_modes._chain(q, q, arm.coef, arm.piece_lengths, arm._body_seg,
+                                                      arm._body_sigma, 0.0), n)
             gravity = per_call(lambda: arm.gravity_vector(q, GRAVITY), n)
             tendons = per_call(lambda: arm.tendon_forces(q, TENDON_PULL), n)
-            mass = per_call(lambda: arm.mass_matrix(q), n)
+            qd = np.full(2 * modes, 0.5)
+            acceleration = per_call(lambda: arm.acceleration(q, qd, GRAVITY), n)
             print(f"{pieces:6d} {modes:5d} {2 * modes:6d} | {ratios[0]:.5f}    {ratios[1]:.5f}    {ratios[2]:.5f} "
-                  f"| {chain:8.1f}  {gravity:10.1f}  {tendons:10.1f}  {mass:7.1f}")
+                  f"| {chain:8.1f}  {gravity:10.1f}  {tendons:10.1f}  {acceleration:15.1f}")
     print("linearised at the straight arm (8 disks, default pieces); RK4 is stable for |lambda| dt < 2.8")
     for modes in (1, 2, 3, 4):
         freqs, fastest = linear_dynamics(arm_modes.ModalArm(PARAMS, modes))

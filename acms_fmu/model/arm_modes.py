@@ -185,7 +185,8 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
             for c in range(n2):
                 om[i] += Jo[i, c] * qd[c]
         while True:
-            last = not (k < npts and pt_seg[k] == j)
+            # points at the piece's end (the disks) take the end's values, computed once
+            last = not (k < npts and pt_seg[k] == j and pt_sigma[k] < 1.0)
             _piece(bx, by, bxd, byd, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos, jpsd, josd)
             for i in range(3):
                 dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
@@ -233,6 +234,19 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
                     Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
                     Jodn[i, 2 * m] += fjod[i, 0] * cm
                     Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
+            while k < npts and pt_seg[k] == j and (last or pt_sigma[k] < 1.0):
+                for i in range(3):
+                    pos[k, i] = p[i] + dp[i]
+                    for c in range(3):
+                        rot[k, i, c] = Rn[i, c]
+                    for c in range(n2):
+                        jp[k, i, c] = Jpn[i, c]
+                        jo[k, i, c] = Jon[i, c]
+                        jpd[k, i, c] = Jpdn[i, c]
+                        jod[k, i, c] = Jodn[i, c]
+                k += 1
+                if not last:
+                    break
             if last:
                 for i in range(3):
                     p[i] += dp[i]
@@ -244,17 +258,45 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
                         Jpd[i, c] = Jpdn[i, c]
                         Jod[i, c] = Jodn[i, c]
                 break
-            for i in range(3):
-                pos[k, i] = p[i] + dp[i]
-                for c in range(3):
-                    rot[k, i, c] = Rn[i, c]
-                for c in range(n2):
-                    jp[k, i, c] = Jpn[i, c]
-                    jo[k, i, c] = Jon[i, c]
-                    jpd[k, i, c] = Jpdn[i, c]
-                    jod[k, i, c] = Jodn[i, c]
-            k += 1
     return pos, rot, jp, jo, jpd, jod
+
+
+@njit(cache=True)
+def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, inertia, gravity):
+    """Kane's sums over the bodies, base fixed: B, C (2 modes)^2, the weight's generalized force
+    dV/dq and its potential V = -sum m g . p. Each body has the inertia I = I_t (1 + t t^T)."""
+    pos, rot, jp, jo, jpd, jod = _chain(q, qd, coef, piece_lengths, body_seg, body_sigma, offset)
+    n2 = q.size
+    B = np.zeros((n2, n2))
+    C = np.zeros((n2, n2))
+    G = np.zeros(n2)
+    V = 0.0
+    ij = np.empty((3, n2))  # I J_o
+    ijd = np.empty((3, n2))  # I J_o_dot + omega x I J_o
+    for b in range(mass.size):
+        m, it = mass[b], inertia[b]
+        t0, t1, t2 = rot[b, 0, 2], rot[b, 1, 2], rot[b, 2, 2]
+        w0 = w1 = w2 = 0.0
+        for c in range(n2):
+            w0 += jo[b, 0, c] * qd[c]
+            w1 += jo[b, 1, c] * qd[c]
+            w2 += jo[b, 2, c] * qd[c]
+        for c in range(n2):
+            a = t0 * jo[b, 0, c] + t1 * jo[b, 1, c] + t2 * jo[b, 2, c]
+            x0, x1, x2 = it * (jo[b, 0, c] + t0 * a), it * (jo[b, 1, c] + t1 * a), it * (jo[b, 2, c] + t2 * a)
+            ij[0, c], ij[1, c], ij[2, c] = x0, x1, x2
+            a = t0 * jod[b, 0, c] + t1 * jod[b, 1, c] + t2 * jod[b, 2, c]
+            ijd[0, c] = it * (jod[b, 0, c] + t0 * a) + w1 * x2 - w2 * x1
+            ijd[1, c] = it * (jod[b, 1, c] + t1 * a) + w2 * x0 - w0 * x2
+            ijd[2, c] = it * (jod[b, 2, c] + t2 * a) + w0 * x1 - w1 * x0
+        for r in range(n2):
+            G[r] -= m * (jp[b, 0, r] * gravity[0] + jp[b, 1, r] * gravity[1] + jp[b, 2, r] * gravity[2])
+            for c in range(n2):
+                for i in range(3):
+                    B[r, c] += m * jp[b, i, r] * jp[b, i, c] + jo[b, i, r] * ij[i, c]
+                    C[r, c] += m * jp[b, i, r] * jpd[b, i, c] + jo[b, i, r] * ijd[i, c]
+        V -= m * (pos[b, 0] * gravity[0] + pos[b, 1] * gravity[1] + pos[b, 2] * gravity[2])
+    return B, C, G, V
 
 
 @njit(cache=True)
@@ -431,16 +473,19 @@ class ModalArm:
         return _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma,
                       self.offset)
 
+    def _terms(self, q, q_dot, gravity):
+        q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
+        g = np.zeros(3) if gravity is None else np.ascontiguousarray(gravity, dtype=np.float64)
+        return _arm_terms(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg,
+                          self._body_sigma, self.offset, self.body_mass, self.body_inertia, g)
+
     def potential_energy(self, q, gravity) -> float:
         """Elastic plus gravitational energy (J) for the gravity vector in F_q (m/s^2)."""
-        pos = self.bodies(q)[0]
-        return self.elastic_energy(q) - float(self.body_mass @ pos @ np.asarray(gravity, dtype=float))
+        return self.elastic_energy(q) + float(self._terms(q, None, gravity)[3])
 
     def gravity_vector(self, q, gravity) -> np.ndarray:
         """dU/dq (2 modes,) of elasticity and weight, for the gravity vector in F_q (m/s^2)."""
-        jp = self.bodies(q)[2]
-        weight = -np.einsum("b,bic,i->c", self.body_mass, jp, np.asarray(gravity, dtype=float))
-        return self.stiffness_matrix @ self._q(q) + weight
+        return self.stiffness_matrix @ self._q(q) + self._terms(q, None, gravity)[2]
 
     def tip_force(self, q, force) -> np.ndarray:
         """Generalized force (2 modes,) of a force (N, F_q) at the tip: J_p(l)^T f."""
@@ -500,32 +545,19 @@ class ModalArm:
     def mass_matrix(self, q) -> np.ndarray:
         """The arm's mass matrix (2 modes)^2 with the base fixed (kg m^2): Kane's sum over the
         bodies, sum m J_p^T J_p + J_o^T I J_o, I = I_t (1 + t t^T) in F_q (axial 2 I_t)."""
-        _, rot, jp, jo, _, _ = self.bodies(q)
-        inertia_jo = _body_inertia_times(self.body_inertia, rot[:, :, 2], jo)
-        return np.einsum("b,bic,bid->cd", self.body_mass, jp, jp) + np.einsum("bic,bid->cd", jo, inertia_jo)
+        return self._terms(q, None, None)[0]
 
     def coriolis_matrix(self, q, q_dot) -> np.ndarray:
         """C (2 modes)^2 with the base fixed: Kane's sum m J_p^T J_p_dot + J_o^T (I J_o_dot +
         skew(omega) I J_o), so that C q_dot is the Christoffel form and B_dot - 2 C is skew."""
-        _, rot, jp, jo, jpd, jod = self.bodies(q, q_dot)
-        t = rot[:, :, 2]
-        omega = jo @ self._q(q_dot)
-        inertia_jo = _body_inertia_times(self.body_inertia, t, jo)
-        spin = np.cross(omega[:, :, None], inertia_jo, axisa=1, axisb=1, axisc=1)
-        return (np.einsum("b,bic,bid->cd", self.body_mass, jp, jpd)
-                + np.einsum("bic,bid->cd", jo, _body_inertia_times(self.body_inertia, t, jod) + spin))
-
+        return self._terms(q, q_dot, None)[1]
 
     def acceleration(self, q, q_dot, gravity, force=None) -> np.ndarray:
         """q_ddot of the arm on a fixed base: B q_ddot + C q_dot + dU/dq + D q_dot = force
         (generalized, 2 modes; gravity in F_q, m/s^2)."""
         q, q_dot = self._q(q), self._q(q_dot)
-        rhs = -self.coriolis_matrix(q, q_dot) @ q_dot - self.gravity_vector(q, gravity) - self.damping_matrix @ q_dot
+        B, C, weight, _ = self._terms(q, q_dot, gravity)
+        rhs = -(C + self.damping_matrix) @ q_dot - self.stiffness_matrix @ q - weight
         if force is not None:
             rhs = rhs + force
-        return np.linalg.solve(self.mass_matrix(q), rhs)
-
-
-def _body_inertia_times(inertia, t, x):
-    """I x per body for I = I_t (1 + t t^T): (bodies, 3, n) from x (bodies, 3, n)."""
-    return inertia[:, None, None] * (x + t[:, :, None] * np.einsum("bi,bic->bc", t, x)[:, None, :])
+        return np.linalg.solve(B, rhs)
