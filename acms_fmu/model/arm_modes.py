@@ -15,7 +15,8 @@ Kinematics. The backbone is cut into ``pieces`` pieces (the disks always on piec
 piece j carries the constant bending vector b_j = (1 / l) int_{piece j} u ds, the exact mean
 of the field over the piece (linear in q, b_j = C_j q). A piece is a CC section of length
 h_j and bending b_j, whose closed-form position, rotation and Jacobians are today's
-``arm_section`` / ``section_rotation`` (power series, no division by the bending angle).
+``arm_section`` / ``section_rotation`` formulas (``kinematics``; power series, no division by
+the bending angle), written out in scalars in ``_piece``.
 Chaining the pieces, with F_j = R_{j-1} R0^T the frame the piece's CC chart is taken in:
 
     R_j = F_j R_s(b_j),  p_j = p_{j-1} + F_j p_s(b_j)
@@ -47,9 +48,8 @@ Inertia (base fixed): Kane's sums over the bodies (backbone nodes and disks) wit
 Jacobians' time derivatives carried through the same chain, B = sum m J_p^T J_p + J_o^T I J_o,
 C = sum m J_p^T J_p_dot + J_o^T (I J_o_dot + skew(omega) I J_o) (B_dot - 2 C skew).
 
-Stiffness of the modes: the k-th mode's frequency grows about as (2k + 1)^2 and Kelvin-Voigt
-damping grows with K, so the higher modes are fast (3 modes with disks: 46 Hz, and a damped
-eigenvalue of -1180 1/s); an explicit step of 0.01 s needs sub-steps or an implicit
+Stiffness of the modes: the basis's highest mode is fast and Kelvin-Voigt damping grows with
+K (3 modes with disks: 1.9, 10.6 and 46 Hz, and a damped eigenvalue of -1180 1/s); an explicit step of 0.01 s needs sub-steps or an implicit
 treatment of the elastic and damping terms (``benchmarks/bench_arm_modes.py`` prints them).
 """
 from __future__ import annotations
@@ -63,7 +63,6 @@ from numpy.polynomial import legendre
 from .kinematics import curvature_functions
 from .params import ACMSParams
 
-MAX_MODES = 4  # what the tests cover; more modes are allowed by the formulas
 # pieces of the backbone chain: their own error (second order) in the static tip deflection
 # is 0.05 % at 32, 0.17 % at 16, 0.6 % at 8 (benchmarks/bench_arm_modes.py)
 DEFAULT_PIECES = 32
