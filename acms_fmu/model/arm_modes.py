@@ -1,0 +1,562 @@
+"""The arm's curvature as a field along the backbone: modal coordinates (issue #14).
+
+The paper's arm is one constant-curvature (CC) section, two bending coordinates. Here the
+bending vector of the CC chart becomes a field along the arc length s in [0, l], expanded in
+shifted Legendre polynomials (the Geometric Variable Strain idea)::
+
+    u(s) = sum_{k < modes} q_k P_k(2 s / l - 1),   q_k = (q[2k], q[2k + 1])   (rad)
+
+so that the local curvature (in the base chart's axes) is u(s) / l. With one mode u is
+constant and q = (ux, uy) is today's CC coordinate exactly. Generalized coordinates of the
+arm are [ux_0, uy_0, ux_1, uy_1, ...] (2 modes of them); the straight arm is q = 0, an
+ordinary state (every formula below is regular there).
+
+Kinematics. The backbone is cut into ``pieces`` pieces (the disks always on piece ends);
+piece j carries the constant bending vector b_j = (1 / l) int_{piece j} u ds, the exact mean
+of the field over the piece (linear in q, b_j = C_j q). A piece is a CC section of length
+h_j and bending b_j, whose closed-form position, rotation and Jacobians are today's
+``arm_section`` / ``section_rotation`` formulas (``kinematics``; power series, no division by
+the bending angle), written out in scalars in ``_piece``.
+Chaining the pieces, with F_j = R_{j-1} R0^T the frame the piece's CC chart is taken in:
+
+    R_j = F_j R_s(b_j),  p_j = p_{j-1} + F_j p_s(b_j)
+    J_o,j = J_o,j-1 + F_j J_o,s C_j,   J_p,j = J_p,j-1 - skew(F_j p_s) J_o,j-1 + F_j J_p,s C_j
+
+exact Jacobians of every backbone point with respect to q. With one mode the chain is the
+CC arc itself (pieces of one curvature compose exactly); with more, the piecewise-constant
+field converges to u(s) at second order in the piece length, and the total rotation of a
+planar bend is exact at any piece count (the mean curvatures sum to the integral).
+
+Energy and forces (all in the arm's base frame F_q, the base clamped):
+
+- elastic: (E I / 2) int |u / l|^2 ds = sum_k k_el |q_k|^2 / (2 (2k + 1)), k_el = E I / l
+  (``ArmParams.bending_stiffness``). Legendre orthogonality makes the stiffness diagonal,
+  K = k_el diag(1 / (2k + 1)); at one mode it is today's k_el theta^2 / 2.
+- gravity: the backbone by Gauss-Legendre quadrature on every piece, the disks as point
+  masses at s = j l / n (as ``ACMSModel``); G = dV/dq = -sum m J_p^T g.
+- tendons: tendon i runs through holes at R(s_j) d_i from the backbone of every disk (and
+  of the base plate, R0 d_i) and ends at the last disk; ``routing="disks"`` takes its
+  length as the sum of the straight segments between successive holes (as built), with
+  dL/dq exact from the hole Jacobians J_p - skew(R d) J_o. ``routing="continuous"`` is the
+  idealisation L_i = l - (r / l) int (ux cos beta_i + uy sin beta_i) ds = l - r (q_0 . e_i),
+  which only the first mode feels (int P_k ds = 0 for k > 0): today's D_ten.
+  Tendon generalized force: Q = -(dL/dq)^T F (virtual work).
+- a tip force f (F_q): Q = J_p(l)^T f.
+- damping: Kelvin-Voigt, D = mu_b diag(1 / (2k + 1)) (at one mode today's mu_b).
+
+Inertia (base fixed): Kane's sums over the bodies (backbone nodes and disks) with the
+Jacobians' time derivatives carried through the same chain, B = sum m J_p^T J_p + J_o^T I J_o,
+C = sum m J_p^T J_p_dot + J_o^T (I J_o_dot + skew(omega) I J_o) (B_dot - 2 C skew).
+
+Stiffness of the modes: the basis's highest mode is fast and Kelvin-Voigt damping grows with
+K (3 modes with disks: 1.9, 10.6 and 46 Hz, and a damped eigenvalue of -1180 1/s); an explicit step of 0.01 s needs sub-steps or an implicit
+treatment of the elastic and damping terms (``benchmarks/bench_arm_modes.py`` prints them).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.polynomial import legendre
+
+from .kinematics import curvature_functions
+from .params import ACMSParams
+
+# pieces of the backbone chain: their own error (second order) in the static tip deflection
+# is 0.05 % at 32, 0.17 % at 16, 0.6 % at 8 (benchmarks/bench_arm_modes.py)
+DEFAULT_PIECES = 32
+GAUSS_PER_PIECE = 2  # backbone quadrature nodes per piece (exact for cubics in s)
+ROUTINGS = ("disks", "continuous")
+STATIC_TOLERANCE = 1e-11  # largest residual of dU/dq = Q accepted, scaled by 1 / k_el (rad)
+_R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm hangs along -Z_q
+
+
+@njit(cache=True)
+def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
+    """The CC piece of bending (bx, by) and length h at fraction a, in its own chart (the
+    formulas of ``kinematics``, written out in scalars: this is the inner loop): position ps,
+    rotation factor E = expm(skew(v)) (R_s = E R0), J_p and J_o per (bx, by), and their time
+    derivatives for the bending rate (bxd, byd)."""
+    a2 = a * a
+    w = a2 * (bx * bx + by * by)
+    wd = 2.0 * a2 * (bx * bxd + by * byd)
+    c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
+    ps[0] = h * a2 * c1 * bx
+    ps[1] = h * a2 * c1 * by
+    ps[2] = -h * a * c2
+    # J_p[i, k] = h a^2 (c1 delta_ik + f b_i b_k) (i < 2),  J_p[2, k] = z b_k
+    f = 2.0 * a2 * c1p
+    z = -2.0 * h * a * a2 * c2p
+    fd = 2.0 * a2 * c1pp * wd
+    zd = -2.0 * h * a * a2 * c2pp * wd
+    c1d = c1p * wd
+    b = (bx, by)
+    bd = (bxd, byd)
+    for k in range(2):
+        for i in range(2):
+            jps[i, k] = h * a2 * ((c1 if i == k else 0.0) + f * b[i] * b[k])
+            jpsd[i, k] = h * a2 * ((c1d if i == k else 0.0) + fd * b[i] * b[k] + f * (bd[i] * b[k] + b[i] * bd[k]))
+        jps[2, k] = z * b[k]
+        jpsd[2, k] = zd * b[k] + z * bd[k]
+    v0, v1 = a * by, -a * bx  # v = a (by, -bx, 0)
+    v0d, v1d = a * byd, -a * bxd
+    # E = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v)
+    d = 1.0 - c1 * w
+    E[0, 0] = d + c1 * v0 * v0
+    E[0, 1] = c1 * v0 * v1
+    E[0, 2] = c2 * v1
+    E[1, 0] = E[0, 1]
+    E[1, 1] = d + c1 * v1 * v1
+    E[1, 2] = -c2 * v0
+    E[2, 0] = -c2 * v1
+    E[2, 1] = c2 * v0
+    E[2, 2] = d
+    # J_o e_k = a (y + c1 v x y + c5 v x (v x y)),  y = (0, -1, 0) and (1, 0, 0)
+    c5d = c5p * wd
+    for k in range(2):
+        y0, y1 = (0.0, -1.0) if k == 0 else (1.0, 0.0)
+        q2 = v0 * y1 - v1 * y0  # v x y = (0, 0, q2) as v and y lie in the plane
+        q2d = v0d * y1 - v1d * y0
+        jos[0, k] = a * (y0 + c5 * v1 * q2)
+        jos[1, k] = a * (y1 - c5 * v0 * q2)
+        jos[2, k] = a * c1 * q2
+        josd[0, k] = a * (c5d * v1 * q2 + c5 * (v1d * q2 + v1 * q2d))
+        josd[1, k] = -a * (c5d * v0 * q2 + c5 * (v0d * q2 + v0 * q2d))
+        josd[2, k] = a * (c1d * q2 + c1 * q2d)
+
+
+@njit(cache=True)
+def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
+    """Positions (P, 3), rotations (P, 3, 3), J_p, J_o (P, 3, 2 modes) of the points (piece
+    pt_seg[k], fraction pt_sigma[k] of it; sorted by piece), and J_p_dot, J_o_dot for the
+    rates qd."""
+    n2 = q.size
+    modes = n2 // 2
+    pieces = coef.shape[0]
+    npts = pt_seg.size
+    pos = np.zeros((npts, 3))
+    rot = np.zeros((npts, 3, 3))
+    jp = np.zeros((npts, 3, n2))
+    jo = np.zeros((npts, 3, n2))
+    jpd = np.zeros((npts, 3, n2))
+    jod = np.zeros((npts, 3, n2))
+    R = np.zeros((3, 3))  # frame at the piece's start
+    R[0, 0], R[1, 1], R[2, 2] = 1.0, -1.0, -1.0  # R0
+    p = np.array([0.0, 0.0, -offset])
+    Jp = np.zeros((3, n2))
+    Jo = np.zeros((3, n2))
+    Jpd = np.zeros((3, n2))
+    Jod = np.zeros((3, n2))
+    F = np.empty((3, 3))
+    E = np.empty((3, 3))
+    ps = np.empty(3)
+    jps = np.empty((3, 2))
+    jos = np.empty((3, 2))
+    jpsd = np.empty((3, 2))
+    josd = np.empty((3, 2))
+    dp = np.empty(3)
+    dpd = np.empty(3)
+    om = np.empty(3)
+    fjp = np.empty((3, 2))
+    fjo = np.empty((3, 2))
+    fjpd = np.empty((3, 2))  # d/dt (F J_p,s) = omega x (F J_p,s) + F J_p,s_dot, likewise for J_o
+    fjod = np.empty((3, 2))
+    Rn = np.empty((3, 3))
+    Jpn = np.empty((3, n2))
+    Jon = np.empty((3, n2))
+    Jpdn = np.empty((3, n2))
+    Jodn = np.empty((3, n2))
+    k = 0
+    for j in range(pieces):
+        bx = 0.0
+        by = 0.0
+        bxd = 0.0
+        byd = 0.0
+        for m in range(modes):
+            bx += coef[j, m] * q[2 * m]
+            by += coef[j, m] * q[2 * m + 1]
+            bxd += coef[j, m] * qd[2 * m]
+            byd += coef[j, m] * qd[2 * m + 1]
+        for i in range(3):  # F = R R0;  omega = J_o qd at the piece's start
+            F[i, 0], F[i, 1], F[i, 2] = R[i, 0], -R[i, 1], -R[i, 2]
+            om[i] = 0.0
+            for c in range(n2):
+                om[i] += Jo[i, c] * qd[c]
+        while True:
+            # points at the piece's end (the disks) take the end's values, computed once
+            last = not (k < npts and pt_seg[k] == j and pt_sigma[k] < 1.0)
+            _piece(bx, by, bxd, byd, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos, jpsd, josd)
+            for i in range(3):
+                dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
+                for c in range(3):  # R_s = F E R0
+                    sgn = 1.0 if c == 0 else -1.0
+                    Rn[i, c] = sgn * (F[i, 0] * E[0, c] + F[i, 1] * E[1, c] + F[i, 2] * E[2, c])
+                for c in range(2):
+                    fjp[i, c] = F[i, 0] * jps[0, c] + F[i, 1] * jps[1, c] + F[i, 2] * jps[2, c]
+                    fjo[i, c] = F[i, 0] * jos[0, c] + F[i, 1] * jos[1, c] + F[i, 2] * jos[2, c]
+                    fjpd[i, c] = F[i, 0] * jpsd[0, c] + F[i, 1] * jpsd[1, c] + F[i, 2] * jpsd[2, c]
+                    fjod[i, c] = F[i, 0] * josd[0, c] + F[i, 1] * josd[1, c] + F[i, 2] * josd[2, c]
+            for c in range(2):
+                x0, x1, x2 = fjp[0, c], fjp[1, c], fjp[2, c]
+                fjpd[0, c] += om[1] * x2 - om[2] * x1
+                fjpd[1, c] += om[2] * x0 - om[0] * x2
+                fjpd[2, c] += om[0] * x1 - om[1] * x0
+                x0, x1, x2 = fjo[0, c], fjo[1, c], fjo[2, c]
+                fjod[0, c] += om[1] * x2 - om[2] * x1
+                fjod[1, c] += om[2] * x0 - om[0] * x2
+                fjod[2, c] += om[0] * x1 - om[1] * x0
+            for i in range(3):  # d/dt dp = omega x dp + F J_p,s b_dot
+                dpd[i] = fjp[i, 0] * bxd + fjp[i, 1] * byd
+            dpd[0] += om[1] * dp[2] - om[2] * dp[1]
+            dpd[1] += om[2] * dp[0] - om[0] * dp[2]
+            dpd[2] += om[0] * dp[1] - om[1] * dp[0]
+            for c in range(n2):
+                # J_p - skew(dp) J_o: the lever of the piece's base rotation (and its rate)
+                Jpn[0, c] = Jp[0, c] - (dp[1] * Jo[2, c] - dp[2] * Jo[1, c])
+                Jpn[1, c] = Jp[1, c] - (dp[2] * Jo[0, c] - dp[0] * Jo[2, c])
+                Jpn[2, c] = Jp[2, c] - (dp[0] * Jo[1, c] - dp[1] * Jo[0, c])
+                Jpdn[0, c] = Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
+                Jpdn[1, c] = Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
+                Jpdn[2, c] = Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
+                for i in range(3):
+                    Jon[i, c] = Jo[i, c]
+                    Jodn[i, c] = Jod[i, c]
+            for m in range(modes):
+                cm = coef[j, m]
+                for i in range(3):
+                    Jpn[i, 2 * m] += fjp[i, 0] * cm
+                    Jpn[i, 2 * m + 1] += fjp[i, 1] * cm
+                    Jon[i, 2 * m] += fjo[i, 0] * cm
+                    Jon[i, 2 * m + 1] += fjo[i, 1] * cm
+                    Jpdn[i, 2 * m] += fjpd[i, 0] * cm
+                    Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
+                    Jodn[i, 2 * m] += fjod[i, 0] * cm
+                    Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
+            while k < npts and pt_seg[k] == j and (last or pt_sigma[k] < 1.0):
+                for i in range(3):
+                    pos[k, i] = p[i] + dp[i]
+                    for c in range(3):
+                        rot[k, i, c] = Rn[i, c]
+                    for c in range(n2):
+                        jp[k, i, c] = Jpn[i, c]
+                        jo[k, i, c] = Jon[i, c]
+                        jpd[k, i, c] = Jpdn[i, c]
+                        jod[k, i, c] = Jodn[i, c]
+                k += 1
+                if not last:
+                    break
+            if last:
+                for i in range(3):
+                    p[i] += dp[i]
+                    for c in range(3):
+                        R[i, c] = Rn[i, c]
+                    for c in range(n2):
+                        Jp[i, c] = Jpn[i, c]
+                        Jo[i, c] = Jon[i, c]
+                        Jpd[i, c] = Jpdn[i, c]
+                        Jod[i, c] = Jodn[i, c]
+                break
+    return pos, rot, jp, jo, jpd, jod
+
+
+@njit(cache=True)
+def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, inertia, gravity):
+    """Kane's sums over the bodies, base fixed: B, C (2 modes)^2, the weight's generalized force
+    dV/dq and its potential V = -sum m g . p. Each body has the inertia I = I_t (1 + t t^T)."""
+    pos, rot, jp, jo, jpd, jod = _chain(q, qd, coef, piece_lengths, body_seg, body_sigma, offset)
+    n2 = q.size
+    B = np.zeros((n2, n2))
+    C = np.zeros((n2, n2))
+    G = np.zeros(n2)
+    V = 0.0
+    ij = np.empty((3, n2))  # I J_o
+    ijd = np.empty((3, n2))  # I J_o_dot + omega x I J_o
+    for b in range(mass.size):
+        m, it = mass[b], inertia[b]
+        t0, t1, t2 = rot[b, 0, 2], rot[b, 1, 2], rot[b, 2, 2]
+        w0 = w1 = w2 = 0.0
+        for c in range(n2):
+            w0 += jo[b, 0, c] * qd[c]
+            w1 += jo[b, 1, c] * qd[c]
+            w2 += jo[b, 2, c] * qd[c]
+        for c in range(n2):
+            a = t0 * jo[b, 0, c] + t1 * jo[b, 1, c] + t2 * jo[b, 2, c]
+            x0, x1, x2 = it * (jo[b, 0, c] + t0 * a), it * (jo[b, 1, c] + t1 * a), it * (jo[b, 2, c] + t2 * a)
+            ij[0, c], ij[1, c], ij[2, c] = x0, x1, x2
+            a = t0 * jod[b, 0, c] + t1 * jod[b, 1, c] + t2 * jod[b, 2, c]
+            ijd[0, c] = it * (jod[b, 0, c] + t0 * a) + w1 * x2 - w2 * x1
+            ijd[1, c] = it * (jod[b, 1, c] + t1 * a) + w2 * x0 - w0 * x2
+            ijd[2, c] = it * (jod[b, 2, c] + t2 * a) + w0 * x1 - w1 * x0
+        for r in range(n2):
+            G[r] -= m * (jp[b, 0, r] * gravity[0] + jp[b, 1, r] * gravity[1] + jp[b, 2, r] * gravity[2])
+            for c in range(n2):
+                for i in range(3):
+                    B[r, c] += m * jp[b, i, r] * jp[b, i, c] + jo[b, i, r] * ij[i, c]
+                    C[r, c] += m * jp[b, i, r] * jpd[b, i, c] + jo[b, i, r] * ijd[i, c]
+        V -= m * (pos[b, 0] * gravity[0] + pos[b, 1] * gravity[1] + pos[b, 2] * gravity[2])
+    return B, C, G, V
+
+
+@njit(cache=True)
+def _routed_tendons(pos, rot, jp, jo, holes, base):
+    """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
+    successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
+    nt = holes.shape[0]
+    n2 = jp.shape[2]
+    lengths = np.zeros(nt)
+    grads = np.zeros((nt, n2))
+    prev = np.empty(3)
+    prev_j = np.empty((3, n2))
+    h = np.empty(3)
+    jh = np.empty((3, n2))
+    rd = np.empty(3)
+    for t in range(nt):
+        prev[:] = base[t]
+        prev_j[:, :] = 0.0  # the base plate does not move with q
+        for j in range(pos.shape[0]):
+            for i in range(3):
+                rd[i] = rot[j, i, 0] * holes[t, 0] + rot[j, i, 1] * holes[t, 1] + rot[j, i, 2] * holes[t, 2]
+                h[i] = pos[j, i] + rd[i]
+            for c in range(n2):  # the hole moves with J_p + J_o x (R d)
+                jh[0, c] = jp[j, 0, c] + jo[j, 1, c] * rd[2] - jo[j, 2, c] * rd[1]
+                jh[1, c] = jp[j, 1, c] + jo[j, 2, c] * rd[0] - jo[j, 0, c] * rd[2]
+                jh[2, c] = jp[j, 2, c] + jo[j, 0, c] * rd[1] - jo[j, 1, c] * rd[0]
+            e0, e1, e2 = h[0] - prev[0], h[1] - prev[1], h[2] - prev[2]
+            norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            lengths[t] += norm
+            for c in range(n2):
+                grads[t, c] += (e0 * (jh[0, c] - prev_j[0, c]) + e1 * (jh[1, c] - prev_j[1, c])
+                                + e2 * (jh[2, c] - prev_j[2, c])) / norm
+            prev[:] = h
+            prev_j[:, :] = jh
+    return lengths, grads
+
+
+def _legendre_means(bounds: np.ndarray, length: float, modes: int) -> np.ndarray:
+    """C (pieces, modes): (1 / l) int_{piece} P_k(2 s / l - 1) ds."""
+    x = 2.0 * bounds / length - 1.0
+    coef = np.empty((bounds.size - 1, modes))
+    for k in range(modes):
+        anti = legendre.Legendre.basis(k).integ()  # d s = (l / 2) d x
+        coef[:, k] = 0.5 * np.diff(anti(x))
+    return coef
+
+
+class ModalArm:
+    """The clamped arm in modal coordinates q (2 modes,), everything in its base frame F_q.
+
+    >>> arm = ModalArm(ACMSParams(), modes=3)
+    >>> q = arm.static_equilibrium(tip_force=(5e-3, 0.0, 0.0))
+    >>> tip = arm.tip_position(q)
+    """
+
+    def __init__(self, params: ACMSParams | None = None, modes: int = 1, pieces: int = DEFAULT_PIECES):
+        if not isinstance(modes, int) or isinstance(modes, bool) or modes < 1:
+            raise ValueError(f"modes must be an integer >= 1, got {modes!r}")
+        if not isinstance(pieces, int) or isinstance(pieces, bool) or pieces < 1:
+            raise ValueError(f"pieces must be an integer >= 1, got {pieces!r}")
+        self.params = params if params is not None else ACMSParams()
+        arm, ten = self.params.arm, self.params.tendons
+        self.modes = modes
+        self.length = arm.length
+        self.offset = arm.base_offset
+        self.k_el = arm.bending_stiffness  # N m/rad
+        self.line_density = arm.density * arm.area  # kg/m
+        self.section_inertia = arm.density * arm.second_moment  # kg m per length, transverse
+        nd = arm.disk_count
+        self.disk_positions = np.arange(1, nd + 1) * arm.length / nd if nd else np.zeros(0)
+        self.disk_mass = arm.disk_mass if nd else 0.0
+        self.disk_inertia = 0.25 * arm.disk_mass * arm.disk_radius**2 if nd else 0.0  # thin disk, transverse
+        b = np.radians(np.asarray(ten.angles_deg, dtype=float))
+        # hole of tendon i from the backbone in the section frame: d_i = R0^T r (cos b, sin b, 0)
+        self.hole_offsets = (ten.offset * np.column_stack([np.cos(b), np.sin(b), np.zeros_like(b)])) @ _R0
+        self.tendon_offset = ten.offset
+        self.tendon_angles = b
+        # pieces: equal ones, refined so that every disk sits on a piece end
+        bounds = np.unique(np.round(np.concatenate([np.linspace(0.0, arm.length, pieces + 1),
+                                                    self.disk_positions]) / arm.length, 12)) * arm.length
+        self.bounds = bounds
+        self.piece_lengths = np.diff(bounds)
+        self.coef = _legendre_means(bounds, arm.length, modes)
+        x, w = legendre.leggauss(GAUSS_PER_PIECE)
+        self._quad_seg = np.repeat(np.arange(self.piece_lengths.size), GAUSS_PER_PIECE)
+        self._quad_sigma = np.tile(0.5 * (x + 1.0), self.piece_lengths.size)
+        self.quadrature_weights = np.repeat(0.5 * self.piece_lengths, GAUSS_PER_PIECE) * np.tile(w, self.piece_lengths.size)
+        # disks: at the end of their piece
+        d_seg = np.searchsorted(bounds, self.disk_positions - 1e-12 * arm.length) - 1
+        self._disk_seg, self._disk_sigma = d_seg.astype(np.int64), np.ones(nd)
+        # gravity bodies: quadrature nodes then disks, sorted once by piece
+        seg = np.concatenate([self._quad_seg, self._disk_seg])
+        sig = np.concatenate([self._quad_sigma, self._disk_sigma])
+        order = np.lexsort((sig, seg))
+        self._body_seg, self._body_sigma = seg[order].astype(np.int64), sig[order]
+        mass = np.concatenate([self.line_density * self.quadrature_weights, np.full(nd, self.disk_mass)])
+        self.body_mass = mass[order]
+        inertia = np.concatenate([self.section_inertia * self.quadrature_weights, np.full(nd, self.disk_inertia)])
+        self.body_inertia = inertia[order]  # transverse, kg m^2 (axial twice that)
+        weights = np.repeat(1.0 / (2.0 * np.arange(modes) + 1.0), 2)  # (1 / l) int P_k^2 ds
+        self.stiffness_matrix = np.diag(self.k_el * weights)  # N m/rad
+        # Kelvin-Voigt bending damping (c / 2) int |u_dot / l|^2 ds with c = mu_b l, as the CC
+        # model's mu_b |u_dot|^2 / 2 at one mode: proportional to K (N m s/rad)
+        self.damping_matrix = np.diag(arm.bending_damping * weights)
+
+    @property
+    def n_coordinates(self) -> int:
+        return 2 * self.modes
+
+    def _q(self, q) -> np.ndarray:
+        a = np.ascontiguousarray(q, dtype=np.float64)
+        if a.shape != (self.n_coordinates,):
+            raise ValueError(f"q must hold {self.n_coordinates} modal coordinates (2 per mode), got shape {a.shape}")
+        return a
+
+    # --- kinematics ------------------------------------------------------------------
+    def curvature(self, q, s) -> np.ndarray:
+        """The bending field u(s) (len(s), 2), rad; the curvature is u / l (1/m)."""
+        q = self._q(q).reshape(self.modes, 2)
+        x = 2.0 * np.atleast_1d(np.asarray(s, dtype=float)) / self.length - 1.0
+        return legendre.legvander(x, self.modes - 1) @ q
+
+    def _locate(self, s):
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if s.ndim != 1 or np.any(s < 0.0) or np.any(s > self.length * (1 + 1e-12)) or not np.isfinite(s).all():
+            raise ValueError(f"s must be arc lengths in [0, {self.length}] m, got {s!r}")
+        seg = np.clip(np.searchsorted(self.bounds, s, side="right") - 1, 0, self.piece_lengths.size - 1)
+        sigma = (s - self.bounds[seg]) / self.piece_lengths[seg]
+        return seg.astype(np.int64), sigma
+
+    def frames(self, q, s):
+        """(positions (P, 3) m, rotations (P, 3, 3) columns (n, b, t), J_p (P, 3, 2 modes) m/rad,
+        J_o (P, 3, 2 modes) 1) of the backbone at arc lengths s (m), in F_q."""
+        return self._frames(q, np.zeros(self.n_coordinates), s)[0:4]
+
+    def jacobian_rates(self, q, q_dot, s):
+        """(J_p_dot, J_o_dot) (P, 3, 2 modes) at arc lengths s for the rates q_dot (rad/s)."""
+        return self._frames(q, q_dot, s)[4:6]
+
+    def _frames(self, q, q_dot, s):
+        seg, sigma = self._locate(s)
+        order = np.lexsort((sigma, seg))
+        out = _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, seg[order], sigma[order],
+                     self.offset)
+        back = np.empty_like(order)
+        back[order] = np.arange(order.size)
+        return tuple(a[back] for a in out)
+
+    def tip_position(self, q) -> np.ndarray:
+        """p(l) in F_q (m)."""
+        return self.frames(q, [self.length])[0][0]
+
+    def tip_jacobian(self, q) -> np.ndarray:
+        """d p(l) / dq (3, 2 modes), m/rad."""
+        return self.frames(q, [self.length])[2][0]
+
+    def bending_angle(self, q) -> float:
+        """Angle between the base and tip tangents (rad): theta of the CC model."""
+        t = self.frames(q, [self.length])[1][0][:, 2]
+        return math.atan2(float(np.linalg.norm(np.cross(_R0[:, 2], t))), float(t @ _R0[:, 2]))
+
+    # --- energy and generalized forces ---------------------------------------------------
+    def elastic_energy(self, q) -> float:
+        """(E I / 2) int |u / l|^2 ds = q^T K q / 2 (J)."""
+        q = self._q(q)
+        return 0.5 * float(q @ self.stiffness_matrix @ q)
+
+    def bodies(self, q, q_dot=None):
+        """(positions, rotations, J_p, J_o, J_p_dot, J_o_dot) as ``frames`` and
+        ``jacobian_rates`` of the gravity and inertia bodies: two Gauss nodes per piece (masses
+        rho A w, transverse inertias rho I_s w) and the disks (``body_mass`` kg, ``body_inertia``
+        kg m^2 transverse; axial twice that). The rates are zero without q_dot."""
+        q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
+        return _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma,
+                      self.offset)
+
+    def _terms(self, q, q_dot, gravity):
+        q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
+        g = np.zeros(3) if gravity is None else np.ascontiguousarray(gravity, dtype=np.float64)
+        return _arm_terms(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg,
+                          self._body_sigma, self.offset, self.body_mass, self.body_inertia, g)
+
+    def potential_energy(self, q, gravity) -> float:
+        """Elastic plus gravitational energy (J) for the gravity vector in F_q (m/s^2)."""
+        return self.elastic_energy(q) + float(self._terms(q, None, gravity)[3])
+
+    def gravity_vector(self, q, gravity) -> np.ndarray:
+        """dU/dq (2 modes,) of elasticity and weight, for the gravity vector in F_q (m/s^2)."""
+        return self.stiffness_matrix @ self._q(q) + self._terms(q, None, gravity)[2]
+
+    def tip_force(self, q, force) -> np.ndarray:
+        """Generalized force (2 modes,) of a force (N, F_q) at the tip: J_p(l)^T f."""
+        return self.tip_jacobian(q).T @ np.asarray(force, dtype=float)
+
+    def tendon_lengths(self, q, routing: str = "disks"):
+        """(L (3,) m, dL/dq (3, 2 modes) m/rad) of the tendons, routed as ``routing`` says."""
+        q = self._q(q)
+        if routing == "continuous":
+            end = self.disk_positions[-1] if self.disk_positions.size else self.length
+            e = np.column_stack([np.cos(self.tendon_angles), np.sin(self.tendon_angles)])
+            # (1 / l) int_0^end u ds: the piece means up to the termination
+            mean = self.coef[self.bounds[1:] <= end * (1 + 1e-12)].sum(axis=0)  # (modes,)
+            dl = -self.tendon_offset * np.einsum("ti,m->tmi", e, mean).reshape(e.shape[0], -1)
+            return end + dl @ q, dl
+        if routing != "disks":
+            raise ValueError(f"routing must be one of {ROUTINGS}, got {routing!r}")
+        if not self.disk_positions.size:
+            raise ValueError("routing='disks' needs disks to route the tendons through")
+        pos, rot, jp, jo = self.frames(q, self.disk_positions)
+        base = _R0 @ self.hole_offsets.T + np.array([[0.0], [0.0], [-self.offset]])  # (3, tendons) holes in the base
+        return _routed_tendons(pos, rot, jp, jo, self.hole_offsets, np.ascontiguousarray(base.T))
+
+    def tendon_forces(self, q, tensions, routing: str = "disks") -> np.ndarray:
+        """Generalized force (2 modes,) of tendon tensions (N): -(dL/dq)^T F."""
+        t = np.asarray(tensions, dtype=float)
+        if t.shape != (self.hole_offsets.shape[0],) or not np.isfinite(t).all():
+            raise ValueError(f"tensions must be {self.hole_offsets.shape[0]} finite numbers, got {tensions!r}")
+        return -self.tendon_lengths(q, routing)[1].T @ t
+
+    # --- statics ---------------------------------------------------------------------
+    def static_equilibrium(self, gravity=None, tip_force=(0.0, 0.0, 0.0), tensions=None,
+                           routing: str = "disks", guess=None) -> np.ndarray:
+        """q of the clamped arm at rest: dU/dq = Q_tip + Q_tendons. gravity in F_q (m/s^2;
+        default (0, 0, -g), a level base), tip_force (N, F_q), tensions (N)."""
+        from scipy.optimize import root
+
+        g = np.array([0.0, 0.0, -self.params.environment.gravity]) if gravity is None else np.asarray(gravity, float)
+        f = np.asarray(tip_force, dtype=float)
+        pulled = tensions is not None and np.any(np.asarray(tensions, dtype=float) != 0.0)
+
+        def residual(q):
+            r = self.gravity_vector(q, g) - self.tip_force(q, f)
+            if pulled:
+                r -= self.tendon_forces(q, tensions, routing)
+            return r / self.k_el
+
+        x0 = np.zeros(self.n_coordinates) if guess is None else self._q(guess)
+        sol = root(residual, x0, tol=1e-13)
+        # judged by the residual (rad of bending-moment equivalent): hybr reports "no further
+        # improvement" once at round-off, which is success here
+        if np.abs(residual(sol.x)).max() > STATIC_TOLERANCE:
+            raise RuntimeError(f"static equilibrium not found: {sol.message}")
+        return sol.x
+
+    # --- inertia ---------------------------------------------------------------------
+    def mass_matrix(self, q) -> np.ndarray:
+        """The arm's mass matrix (2 modes)^2 with the base fixed (kg m^2): Kane's sum over the
+        bodies, sum m J_p^T J_p + J_o^T I J_o, I = I_t (1 + t t^T) in F_q (axial 2 I_t)."""
+        return self._terms(q, None, None)[0]
+
+    def coriolis_matrix(self, q, q_dot) -> np.ndarray:
+        """C (2 modes)^2 with the base fixed: Kane's sum m J_p^T J_p_dot + J_o^T (I J_o_dot +
+        skew(omega) I J_o), so that C q_dot is the Christoffel form and B_dot - 2 C is skew."""
+        return self._terms(q, q_dot, None)[1]
+
+    def acceleration(self, q, q_dot, gravity, force=None) -> np.ndarray:
+        """q_ddot of the arm on a fixed base: B q_ddot + C q_dot + dU/dq + D q_dot = force
+        (generalized, 2 modes; gravity in F_q, m/s^2)."""
+        q, q_dot = self._q(q), self._q(q_dot)
+        B, C, weight, _ = self._terms(q, q_dot, gravity)
+        rhs = -(C + self.damping_matrix) @ q_dot - self.stiffness_matrix @ q - weight
+        if force is not None:
+            rhs = rhs + force
+        return np.linalg.solve(B, rhs)
