@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from acms_fmu.sim.closed_loop import CHUNK_STEPS
+from acms_fmu.sim.report import STATE
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop, state_history
 
@@ -70,20 +71,19 @@ q2 = -1.1
                                        ("helix", ["trajectory.radius=2.5", "trajectory.climb_rate=-0.3"]),
                                        ("infinity", ["trajectory.arm_period=9.0", "trajectory.rate=0.4"])])
 def test_compiled_references_are_the_trajectories(tmp_path, name, sets):
-    """The compiled loop's copy of each trajectory's formulas (acms_fmu.control.trajectories),
-    and the hover flown in both loops."""
-    from acms_fmu.sim.closed_loop import reference_table, trajectory_parameters
+    """The references the compiled loop records are the trajectory's (its parameters reach
+    the compiled formulas in the right order), and the hover flown in both loops."""
     if name == "hover":
         (tmp_path / "hover.toml").write_text(HOVER)
         name = str(tmp_path / "hover.toml")
-    scenario = load_scenario(name, sets)
-    kind, prm = trajectory_parameters(scenario)
+    scenario = load_scenario(name, sets + ["duration=2.0"])
     traj = scenario.make_trajectory()
-    out = np.empty((3, 8))
-    for t in np.linspace(0.0, 40.0, 97):
-        reference_table(kind, prm, t, out)
-        assert np.allclose(out, traj.table(t), rtol=1e-15, atol=1e-15), t
-    if kind == 0:
+    rec, _ = run_closed_loop(scenario, progress=False)
+    tab = rec.table()
+    for k in range(0, len(tab["t"]), 7):
+        xi_d = traj(float(tab["t"][k]))[0]
+        assert np.array_equal([tab[f"{n}_ref"][k] for n in STATE], xi_d), k
+    if traj.code == 0:
         rc, _ = run_closed_loop(scenario, progress=False)
         rp, _ = run_closed_loop(scenario, progress=False, python_loop=True)
         assert np.max(np.abs(rc.raw - rp.raw)) < ROW_TOL

@@ -8,7 +8,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
-from acms_fmu.control.trajectories import TRAJECTORIES, _pack, _Trajectory, parameter, register
+from acms_fmu.control.trajectories import TRAJECTORIES, _Trajectory, parameter, reference_table, register
 from acms_fmu.cosim.ssp import NS, system_structure
 from acms_fmu.cosim.system import closed_loop_connections, scenario_parameters, System
 from acms_fmu.fmu.build import variables_markdown
@@ -104,7 +104,7 @@ def spiral():
 
         def table(self, t):
             z = (0.0, 0.0, 0.0)
-            return _pack((0.0, 0.0, self.rate * t), (0.0, 0.0, self.rate), z, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+            return reference_table((0.0, 0.0, self.rate * t), (0.0, 0.0, self.rate), z)
 
     yield Rise
     del TRAJECTORIES["rise"]

@@ -16,24 +16,71 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from ..model.params import ParameterError, doc
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
-def _pack(p, pd, pdd, q, qd, qdd) -> np.ndarray:
-    """Rows xi_d, xi_d_dot, xi_d_ddot (3, 8) from position and arm-angle triples (floats):
-    zero Euler angles (the fully actuated UAV holds its attitude), the arm in (ux, uy)."""
+@njit(cache=True)
+def _pack(out, p, pd, pdd, q, qd, qdd):
+    """Rows xi_d, xi_d_dot, xi_d_ddot into out (3, 8) from position and arm-angle pairs
+    (tuples of floats): zero Euler angles (the fully actuated UAV holds its attitude), the
+    arm in (ux, uy)."""
     # (q1, q2) -> (ux, uy) with derivatives, as kinematics.bending_from_angles
     c, s = math.cos(q[1]), math.sin(q[1])
     q1, q1d, q2d = q[0], qd[0], qd[1]
     r = qdd[0] - q1 * q2d**2
     n = 2.0 * q1d * q2d + q1 * qdd[1]
-    # one flat list: numpy builds it in half the time of the nested (3, 8) one
-    return np.array([p[0], p[1], p[2], 0.0, 0.0, 0.0, q1 * c, q1 * s,
-                     pd[0], pd[1], pd[2], 0.0, 0.0, 0.0, q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c,
-                     pdd[0], pdd[1], pdd[2], 0.0, 0.0, 0.0, r * c - n * s, r * s + n * c]).reshape(3, 8)
+    out[:] = 0.0
+    out[0, 0], out[0, 1], out[0, 2], out[0, 6], out[0, 7] = p[0], p[1], p[2], q1 * c, q1 * s
+    out[1, 0], out[1, 1], out[1, 2] = pd[0], pd[1], pd[2]
+    out[1, 6], out[1, 7] = q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c
+    out[2, 0], out[2, 1], out[2, 2] = pdd[0], pdd[1], pdd[2]
+    out[2, 6], out[2, 7] = r * c - n * s, r * s + n * c
+
+
+def reference_table(p, pd, pdd, q=(0.0, 0.0), qd=(0.0, 0.0), qdd=(0.0, 0.0)) -> np.ndarray:
+    """[xi_d; xi_d_dot; xi_d_ddot] (3, 8) from the position p, its rate pd and acceleration pdd
+    (m, m/s, m/s2) and the arm's (q1, q2) with rates (rad, rad/s, rad/s2), zero Euler angles:
+    for the ``table`` of a trajectory of one's own."""
+    out = np.empty((3, 8))
+    _pack(out, *(tuple(float(x) for x in v) for v in (p, pd, pdd, q, qd, qdd)))
+    return out
+
+
+# The built-in trajectories' formulas, compiled: the Python classes below and the compiled
+# closed loop (acms_fmu.sim.closed_loop) evaluate the same code. prm holds a trajectory's
+# fields flattened in declaration order (``_Trajectory.flat``).
+HOVER, HELIX, INFINITY = 0, 1, 2  # registry codes (the reference FMU's ``kind``)
+
+
+@njit(cache=True)
+def reference_rows(code, prm, t, out):
+    """[xi_d; xi_d_dot; xi_d_ddot] at t (s) into out (3, 8) for a built-in trajectory code."""
+    z2 = (0.0, 0.0)
+    z3 = (0.0, 0.0, 0.0)
+    if code == HOVER:  # position (3), q1, q2
+        _pack(out, (prm[0], prm[1], prm[2]), z3, z3, (prm[3], prm[4]), z2, z2)
+    elif code == HELIX:  # radius, period, climb_rate, q1, q2
+        r, w, climb = prm[0], 2 * math.pi / prm[1], prm[2]
+        c, s = math.cos(w * t), math.sin(w * t)
+        _pack(out, (r * c - r, r * s, climb * t), (-r * w * s, r * w * c, climb), (-r * w * w * c, -r * w * w * s, 0.0),
+              (prm[3], prm[4]), z2, z2)
+    elif code == INFINITY:  # amplitude, height, rate, q1, arm_period
+        a, h, w = prm[0], prm[1], prm[2]
+        wq = 2 * math.pi / prm[4]
+        _pack(out, (a * math.sin(w * t), a * math.sin(2 * w * t), h),
+              (a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0),
+              (-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0),
+              (prm[3], wq * t), (0.0, wq), z2)
+    else:
+        out[:] = math.nan
+
+
+#: codes :func:`reference_rows` evaluates (a trajectory registered elsewhere has its own table)
+COMPILED_CODES = (HOVER, HELIX, INFINITY)
 
 
 #: name -> trajectory class, in the order of registration
@@ -77,9 +124,23 @@ class _Trajectory:
             if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in np.atleast_1d(v).tolist()):
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be finite")
 
+    @property
+    def flat(self) -> np.ndarray:
+        """The fields, flattened in declaration order (:func:`reference_rows`' prm)."""
+        return np.array([float(x) for name in self.__dataclass_fields__
+                         for x in np.atleast_1d(getattr(self, name)).tolist()])
+
     def table(self, t: float) -> np.ndarray:
-        """[xi_d; xi_d_dot; xi_d_ddot] at t (s), shape (3, 8)."""
-        raise NotImplementedError
+        """[xi_d; xi_d_dot; xi_d_ddot] at t (s), shape (3, 8) (a trajectory registered with
+        a code :func:`reference_rows` does not know overrides this)."""
+        try:
+            prm = self._flat
+        except AttributeError:
+            prm = self.flat
+            object.__setattr__(self, "_flat", prm)  # frozen: fields do not change
+        out = np.empty((3, 8))
+        reference_rows(self.code, prm, float(t), out)
+        return out
 
     def __call__(self, t: float) -> Reference:
         """(xi_d, xi_d_dot, xi_d_ddot) at t (s)."""
@@ -87,7 +148,7 @@ class _Trajectory:
         return rows[0], rows[1], rows[2]
 
 
-@register("hover", 0)
+@register("hover", HOVER)
 @dataclass(frozen=True)
 class Hover(_Trajectory):
     """Hold a position with a fixed arm shape."""
@@ -96,12 +157,8 @@ class Hover(_Trajectory):
     q1: float = parameter(0.0, "rad", "arm bending angle held")
     q2: float = parameter(0.0, "rad", "arm bending direction held")
 
-    def table(self, t: float) -> np.ndarray:
-        z = (0.0, 0.0, 0.0)
-        return _pack(self.position, z, z, (self.q1, self.q2), (0.0, 0.0), (0.0, 0.0))
 
-
-@register("helix", 1)
+@register("helix", HELIX)
 @dataclass(frozen=True)
 class Helix(_Trajectory):
     """p_d = [r cos(2 pi t / T) - r, r sin(2 pi t / T), c t]; arm fixed (paper's first case)."""
@@ -117,17 +174,8 @@ class Helix(_Trajectory):
         if not self.period > 0:
             raise ParameterError(f"trajectory.period = {self.period!r} is invalid: must be > 0")
 
-    def table(self, t: float) -> np.ndarray:
-        w = 2 * math.pi / self.period
-        r = self.radius
-        c, s = math.cos(w * t), math.sin(w * t)
-        p = (r * c - r, r * s, self.climb_rate * t)
-        pd = (-r * w * s, r * w * c, self.climb_rate)
-        pdd = (-r * w * w * c, -r * w * w * s, 0.0)
-        return _pack(p, pd, pdd, (self.q1, self.q2), (0.0, 0.0), (0.0, 0.0))
 
-
-@register("infinity", 2)
+@register("infinity", INFINITY)
 @dataclass(frozen=True)
 class Infinity(_Trajectory):
     """p_d = [a sin(t / 4), a sin(t / 2), h]; arm circling at q1, q2 = 2 pi t / T_arm (second case)."""
@@ -142,14 +190,6 @@ class Infinity(_Trajectory):
         super().__post_init__()
         if not self.arm_period > 0:
             raise ParameterError(f"trajectory.arm_period = {self.arm_period!r} is invalid: must be > 0")
-
-    def table(self, t: float) -> np.ndarray:
-        a, w = self.amplitude, self.rate
-        p = (a * math.sin(w * t), a * math.sin(2 * w * t), self.height)
-        pd = (a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0)
-        pdd = (-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0)
-        wq = 2 * math.pi / self.arm_period
-        return _pack(p, pd, pdd, (self.q1, wq * t), (0.0, wq), (0.0, 0.0))
 
 
 def make_trajectory(kind: str, **kwargs):

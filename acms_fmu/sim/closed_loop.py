@@ -12,8 +12,8 @@ in arrays between chunks), so a long run shows progress and stops on Ctrl-C betw
 chunks; the chunk length does not change the result.
 
 Numba's on-disk cache is checked per source file: a cached loop compiled against an older
-``kernels.py`` would be stale. :func:`_invalidate_stale_cache` keeps a hash of the kernel
-source beside the cache and clears this module's cache when it changes.
+``kernels.py`` or ``trajectories.py`` would be stale. :func:`_invalidate_stale_cache` keeps
+a hash of their sources beside the cache and clears this module's cache when it changes.
 """
 from __future__ import annotations
 
@@ -24,15 +24,11 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..control.trajectories import COMPILED_CODES, reference_rows
 from ..model import kernels
 from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
     rk4_advance
 
-#: trajectory kinds the compiled loop evaluates, and their parameters in order
-TRAJECTORY_CODES = {"hover": 0, "helix": 1, "infinity": 2}
-TRAJECTORY_FIELDS = {"hover": ("position", "q1", "q2"),
-                     "helix": ("radius", "period", "climb_rate", "q1", "q2"),
-                     "infinity": ("amplitude", "height", "rate", "q1", "arm_period")}
 METHOD_CODES = {"rk4": 0, "dopri5": 1}
 
 #: what a chunk returns besides the rows: still running (or done), or why it stopped
@@ -40,44 +36,6 @@ RUNNING, NON_FINITE, BENT_TOO_FAR, TOO_MANY_SUBSTEPS, NON_FINITE_COMMAND = 0, 1,
 
 #: steps per compiled call: about 50 ms of wall time for the helix (progress, Ctrl-C)
 CHUNK_STEPS = 2000
-
-
-@njit(cache=True)
-def _pack(out, p0, p1, p2, pd0, pd1, pd2, pdd0, pdd1, pdd2, q, qd, qdd):
-    """Rows xi_d, xi_d_dot, xi_d_ddot into out (3, 8), as trajectories._pack."""
-    c, s = math.cos(q[1]), math.sin(q[1])
-    q1, q1d, q2d = q[0], qd[0], qd[1]
-    r = qdd[0] - q1 * q2d**2
-    n = 2.0 * q1d * q2d + q1 * qdd[1]
-    out[:] = 0.0
-    out[0, 0], out[0, 1], out[0, 2], out[0, 6], out[0, 7] = p0, p1, p2, q1 * c, q1 * s
-    out[1, 0], out[1, 1], out[1, 2] = pd0, pd1, pd2
-    out[1, 6], out[1, 7] = q1d * c - q1 * q2d * s, q1d * s + q1 * q2d * c
-    out[2, 0], out[2, 1], out[2, 2] = pdd0, pdd1, pdd2
-    out[2, 6], out[2, 7] = r * c - n * s, r * s + n * c
-
-
-@njit(cache=True)
-def reference_table(kind, prm, t, out):
-    """[xi_d; xi_d_dot; xi_d_ddot] at t (s) into out (3, 8): the formulas of
-    acms_fmu.control.trajectories (Hover, Helix, Infinity), parameters prm in the order of
-    :data:`TRAJECTORY_FIELDS`."""
-    z2 = (0.0, 0.0)
-    if kind == 0:
-        _pack(out, prm[0], prm[1], prm[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (prm[3], prm[4]), z2, z2)
-    elif kind == 1:
-        r, period, climb = prm[0], prm[1], prm[2]
-        w = 2 * math.pi / period
-        c, s = math.cos(w * t), math.sin(w * t)
-        _pack(out, r * c - r, r * s, climb * t, -r * w * s, r * w * c, climb, -r * w * w * c, -r * w * w * s, 0.0,
-              (prm[3], prm[4]), z2, z2)
-    else:
-        a, h, w = prm[0], prm[1], prm[2]
-        wq = 2 * math.pi / prm[4]
-        _pack(out, a * math.sin(w * t), a * math.sin(2 * w * t), h,
-              a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0,
-              -a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0,
-              (prm[3], wq * t), (0.0, wq), z2)
 
 
 @njit(cache=True)
@@ -99,7 +57,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     block = np.zeros(n + 12)  # thrusts, tensions, world force, torque, tip force
     for k in range(k0, k1):
         t = k * dt
-        reference_table(kind, prm, t, ref)
+        reference_rows(kind, prm, t, ref)
         xi = y[0:8].copy()
         xid = y[8:16].copy()
         # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
@@ -151,18 +109,13 @@ def supports(scenario) -> bool:
     """Whether the compiled loop runs this scenario: the built-in controller and a trajectory
     kind it knows (a user's controller or trajectory class runs in the Python loop)."""
     return (not scenario.controller_class and not scenario.trajectory_class
-            and scenario.trajectory.get("kind") in TRAJECTORY_CODES)
+            and scenario.make_trajectory().code in COMPILED_CODES)
 
 
 def trajectory_parameters(scenario) -> tuple[int, np.ndarray]:
-    """(kind code, parameters) of the scenario's trajectory, defaults filled in."""
+    """(code, flattened fields) of the scenario's trajectory, defaults filled in."""
     traj = scenario.make_trajectory()
-    kind = scenario.trajectory["kind"]
-    values: list[float] = []
-    for name in TRAJECTORY_FIELDS[kind]:
-        v = getattr(traj, name)
-        values.extend(float(x) for x in np.atleast_1d(v))
-    return TRAJECTORY_CODES[kind], np.array(values)
+    return traj.code, traj.flat
 
 
 class CompiledLoop:
@@ -230,8 +183,10 @@ class CompiledLoop:
 
 
 def _invalidate_stale_cache() -> None:
-    """Clear this module's numba cache when kernels.py changed since it was compiled."""
-    stamp = hashlib.sha256(Path(kernels.__file__).read_bytes()).hexdigest()
+    """Clear this module's numba cache when kernels.py or trajectories.py changed since it was compiled."""
+    from ..control import trajectories
+
+    stamp = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (kernels, trajectories))).hexdigest()
     try:
         cache_dir = Path(run_chunk._cache._cache_path)
     except AttributeError:  # numba's internals moved: the cache is then only per source file
@@ -240,7 +195,7 @@ def _invalidate_stale_cache() -> None:
     try:
         if marker.is_file() and marker.read_text() == stamp:
             return
-        for fn in (run_chunk, reference_table, _pack):
+        for fn in (run_chunk,):
             fn._cache.flush()
         cache_dir.mkdir(parents=True, exist_ok=True)
         marker.write_text(stamp)
