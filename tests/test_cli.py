@@ -94,3 +94,37 @@ def test_layers_import_no_cycle():
         for path in (root / "acms_fmu" / layer).glob("*.py"):
             imported = _imported_modules(path, f"acms_fmu.{layer}")
             assert not {m for m in imported if m.startswith("acms_fmu.bridge") or m.split(".")[0] == "bridge"}, path
+
+
+#: which layers each layer may import (README, Layout): the physics knows nothing above it
+ALLOWED_LAYERS = {
+    "model": {"model"},
+    "control": {"model", "control"},
+    "fmu": {"model", "control", "fmu"},  # the FMU runtime; its build tooling: BUILD_FILES
+    # sim and cosim are peers (a co-simulation writes a simulation's outputs, a campaign runs
+    # either), with the replay written beside their figures
+    "cosim": {"model", "control", "fmu", "cosim", "sim", "viewer"},
+    "sim": {"model", "control", "fmu", "cosim", "sim", "viewer"},
+    "viewer": {"model", "control", "sim", "viewer"},
+    "bridge": {"model", "control", "fmu", "cosim", "sim", "bridge"},
+}
+
+
+#: the FMU build writes the SSP and the variable document too (not bundled into the FMUs)
+BUILD_FILES = {"fmu/build.py", "fmu/plugin_build.py"}
+
+
+def test_each_layer_imports_only_the_layers_below_it():
+    from acms_fmu.fmu.bootstrap import RUNTIME_FILES
+
+    root = Path(__file__).resolve().parents[1]
+    assert not BUILD_FILES & set(RUNTIME_FILES)
+    for layer, allowed in ALLOWED_LAYERS.items():
+        folder = root / "bridge" if layer == "bridge" else root / "acms_fmu" / layer
+        for path in folder.glob("*.py"):
+            may = ALLOWED_LAYERS["cosim"] if f"{layer}/{path.name}" in BUILD_FILES else allowed
+            package = f"acms_fmu.{layer}"
+            used = {m.split(".")[1] for m in _imported_modules(path, package)
+                    if m.startswith("acms_fmu.") and m.count(".") >= 1}
+            used &= set(ALLOWED_LAYERS) | {"cli"}
+            assert used <= may, f"{path.relative_to(root)} imports {sorted(used - may)}"
