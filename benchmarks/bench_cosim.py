@@ -106,13 +106,12 @@ def saturated_allocation_us(count: int = 2000) -> tuple[float, float]:
 
     r = RotorAllocator(ACMSParams())
     rng = np.random.default_rng(0)
-    args = (r.A, r.pinv, r.null, r.weighted_A, r.weights, r.t_max)
     times = []
     while len(times) < count:
         w = rng.normal(size=6) * 20
         w[2] += 40
         t0 = time.perf_counter()
-        _, feasible, _ = allocate_thrusts(w, *args)
+        _, feasible, _ = allocate_thrusts(w, r.constants)
         dt = time.perf_counter() - t0
         if not feasible:
             times.append(dt)

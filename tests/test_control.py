@@ -118,10 +118,10 @@ def test_model_terms_of_eq39_equal_the_model_matrices(seed):
     xi = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3), rng.uniform(-2, 2, 2)])
     if seed == 0:
         xi[6:8] = 0.0  # straight arm
-    xid, xr_dot, xr_ddot = rng.normal(size=8), rng.normal(size=8), rng.normal(size=8)
-    expected = (model.mass_matrix(xi) @ xr_ddot + model.coriolis_matrix(xi, xid) @ xr_dot
+    xi_dot, xr_dot, xr_ddot = rng.normal(size=8), rng.normal(size=8), rng.normal(size=8)
+    expected = (model.mass_matrix(xi) @ xr_ddot + model.coriolis_matrix(xi, xi_dot) @ xr_dot
                 + model.gravity_vector(xi) + model.damping_force(xr_dot))
-    got = model_force(xi, xid, xr_dot, xr_ddot, *model.data)
+    got = model_force(xi, xi_dot, xr_dot, xr_ddot, model.constants)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
 

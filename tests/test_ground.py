@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, Plant
-from acms_fmu.model.kernels import plant_outputs
+from acms_fmu.model.kernels import OUT_SPECIFIC_FORCE, plant_outputs
 from acms_fmu.bridge.sensors import SensorSuite
 
 GROUNDED = ACMSParams().replace(**{"environment.ground": True})
@@ -38,8 +38,8 @@ def test_vehicle_rests_still_and_reads_minus_g():
     assert plant.xi[2] == pytest.approx(expected_z, abs=1e-5)
     assert np.max(np.abs(plant.xi_dot)) < 1e-5
     np.testing.assert_allclose(plant.xi[3:6], 0, atol=1e-9)
-    o = plant_outputs(plant.state, plant.actuation.input_vector(thrusts=[0] * 8), *model.data)
-    acc = SensorSuite().accelerometer(o[23:26])
+    o = plant_outputs(plant.state, plant.actuation.input_vector(thrusts=[0] * 8), model.constants)
+    acc = SensorSuite().accelerometer(o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3])
     assert acc[2] == pytest.approx(-9.80665, abs=1e-4)
     np.testing.assert_allclose(acc[0:2], 0, atol=1e-6)
 
@@ -69,6 +69,6 @@ def test_ground_force_does_work_only_against_motion():
     """Contact dissipates: moving into the ground with damping, the power is negative."""
     model = ACMSModel(GROUNDED)
     xi = np.array([0, 0, GROUNDED.uav.gear_height - 0.01, 0.1, -0.05, 0, 0, 0])
-    xd = np.array([0.2, 0, -0.3, 0, 0, 0, 0, 0])
-    u = model.ground_force(xi, xd)
-    assert u[2] > 0 and u @ xd < 0
+    xi_dot = np.array([0.2, 0, -0.3, 0, 0, 0, 0, 0])
+    u = model.ground_force(xi, xi_dot)
+    assert u[2] > 0 and u @ xi_dot < 0

@@ -5,15 +5,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from acms_fmu import ACMSModel, Plant
-from acms_fmu.model.kernels import plant_outputs
+from acms_fmu.model.kernels import OUT_BODY_RATE, OUT_QUATERNION, OUT_SPECIFIC_FORCE, plant_outputs
 from acms_fmu.model.params import ParameterError
 from acms_fmu.bridge.geomagnetic import earth_field
 from acms_fmu.bridge.sensors import NO_NOISE, RateGate, SensorNoise, SensorParams, SensorSuite, isa, pressure_altitude
 
 
 def outputs(plant):
-    o = plant_outputs(plant.state, plant.actuation.input_vector(thrusts=[0] * 8), *plant.model.data)
-    return {"quaternion": o[13:17], "body_rate": o[10:13], "specific_force": o[23:26]}
+    o = plant_outputs(plant.state, plant.actuation.input_vector(thrusts=[0] * 8), plant.model.constants)
+    return {"quaternion": o[OUT_QUATERNION:OUT_QUATERNION + 4], "body_rate": o[OUT_BODY_RATE:OUT_BODY_RATE + 3],
+            "specific_force": o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3]}
 
 
 def test_level_vehicle_at_rest_reads_minus_g_on_z():
@@ -21,10 +22,10 @@ def test_level_vehicle_at_rest_reads_minus_g_on_z():
     model = ACMSModel()
     plant = Plant(model)
     inp = plant.actuation.input_vector(force=[0, 0, model.total_mass * model.gravity])
-    o = plant_outputs(plant.state, inp, *model.data)
-    acc = SensorSuite().accelerometer(o[23:26])
+    o = plant_outputs(plant.state, inp, model.constants)
+    acc = SensorSuite().accelerometer(o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3])
     np.testing.assert_allclose(acc, [0, 0, -9.80665], atol=1e-12)
-    assert np.allclose(SensorSuite().gyroscope(o[10:13]), 0)
+    assert np.allclose(SensorSuite().gyroscope(o[OUT_BODY_RATE:OUT_BODY_RATE + 3]), 0)
 
 
 def test_free_fall_reads_zero():

@@ -71,11 +71,12 @@ class RotorAllocator:
         self.null = np.ascontiguousarray(vt[6:].T)  # (n, n - 6), orthonormal columns
         self.weights = np.array([1, 1, 1, *(3 * [1.0 / params.rotors.radius])])
         self.weighted_A = np.ascontiguousarray(self.weights[:, None] * self.A)
+        #: What :func:`kernels.allocate_thrusts` takes, in the order of ``kernels.ROTOR_*``.
+        self.constants = (self.A, self.pinv, self.null, self.weighted_A, self.weights, float(self.t_max))
 
     def solve(self, wrench) -> RotorAllocationResult:
         w = np.ascontiguousarray(wrench, dtype=np.float64)
-        t, feasible, shortfall = allocate_thrusts(w, self.A, self.pinv, self.null, self.weighted_A, self.weights,
-                                                  self.t_max)
+        t, feasible, shortfall = allocate_thrusts(w, self.constants)
         return RotorAllocationResult(t, self.A @ t, bool(feasible), float(shortfall))
 
 
@@ -86,16 +87,17 @@ class TendonAllocator:
         if rule not in TENDON_RULES:
             raise ParameterError(f"controller.tendon_rule = {rule!r} is invalid: must be one of {TENDON_RULES}")
         self.rule_index = TENDON_RULES.index(rule)
-        self.D = tendon_matrix(params.tendons)
+        self.D_ten = tendon_matrix(params.tendons)
         self.f_max = params.tendons.max_tension
         self.angles = np.radians(np.asarray(params.tendons.angles_deg, dtype=float)) % (2 * math.pi)
         self.order = np.argsort(self.angles)  # tendons counter-clockwise from X_q
+        #: What :func:`kernels.tendon_tensions` takes, in the order of ``kernels.TENDON_*``.
+        self.constants = (self.rule_index, self.D_ten, self.order, self.angles, float(self.f_max))
 
     def solve(self, u_arm, q2: float = 0.0) -> TendonAllocationResult:
         """Tensions for u_arm (2,); q2 (rad) is the arm's bending direction (Table 2 rule)."""
-        f, clipped = tendon_tensions(float(u_arm[0]), float(u_arm[1]), float(q2), self.rule_index, self.D,
-                                     self.order, self.angles, self.f_max)
-        return TendonAllocationResult(f, self.D @ f, bool(clipped))
+        f, clipped = tendon_tensions(float(u_arm[0]), float(u_arm[1]), float(q2), self.constants)
+        return TendonAllocationResult(f, self.D_ten @ f, bool(clipped))
 
 
 def body_wrench_from_generalized(xi, u) -> np.ndarray:

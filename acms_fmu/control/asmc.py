@@ -3,11 +3,11 @@
     e = xi - xi_d                                         (36)
     xi_r_dot = xi_d_dot - Lambda e                        (37, corrected)
     S = xi_dot - xi_r_dot = e_dot + Lambda e              (38)
-    u = B^ xi_r_ddot + C^ xi_r_dot + G^ + D^ xi_r_dot - k_v e_dot - k_p e + Delta^   (39)
+    u = B^ xi_r_ddot + C^ xi_r_dot + G^ + damping^(xi_r_dot) - k_v e_dot - k_p e + Delta^   (39)
     Delta^_dot = -k_Pi S                                  (40)
 
-B^, C^, G^ and the damping D^ come from an ``ACMSModel`` built with the controller's own
-(nominal) parameters. The nominal damping term is an addition to eq. 39: it is part of
+B^, C^, G^ and the damping (eq. 12's dD/dxi_dot) come from an ``ACMSModel`` built with
+the controller's own (nominal) parameters. The nominal damping term is an addition to eq. 39: it is part of
 the known model, and it keeps the Lyapunov argument of eqs. 42-45 intact.
 
 Gains. With a perfect model each axis i of the closed loop, adaptation included, is
@@ -109,11 +109,7 @@ class AdaptiveSlidingModeController:
         self.rotors = RotorAllocator(self.params)
         self.tendons = TendonAllocator(self.params, tendon_rule)
         self.delta = np.zeros(8)
-        r, t = self.rotors, self.tendons
-        # asmc_command's constant arguments around delta, bound once (it runs every step)
-        self._gains = (self.lam, self.kp, self.kv)
-        self._model_and_allocation = (*self.model.data, r.A, r.pinv, r.null, r.weighted_A, r.weights, r.t_max,
-                                      t.rule_index, t.D, t.order, t.angles, t.f_max)
+        self._gains = (self.lam, self.kp, self.kv)  # asmc_command's gains tuple
 
     def reset(self) -> None:
         self.delta = np.zeros(8)
@@ -139,8 +135,8 @@ class AdaptiveSlidingModeController:
         c = np.ascontiguousarray
         u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
             c(xi, dtype=np.float64), c(xi_dot, dtype=np.float64), c(xi_d, dtype=np.float64),
-            c(xi_d_dot, dtype=np.float64), c(xi_d_ddot, dtype=np.float64), *self._gains, self.delta,
-            *self._model_and_allocation)
+            c(xi_d_dot, dtype=np.float64), c(xi_d_ddot, dtype=np.float64), self._gains, self.delta,
+            self.model.constants, self.rotors.constants, self.tendons.constants)
         return ControlOutput(thrusts, tensions, u, delivered, self.delta.copy(), e, S, not feasible, clipped,
                              shortfall)
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..model.kernels import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
+from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
 from ..model.dynamics import ACMSModel
 from ..model.integrators import INTEGRATORS, IntegrationError
 from ..model.params import ACMSParams, ParameterError
@@ -23,6 +23,9 @@ from .parameters import read_parameters, register_parameters
 XI_UNITS = ("m", "m", "m", "rad", "rad", "rad", "rad", "rad")
 XI_DOT_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s", "rad/s", "rad/s")
 XI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
+#: FMU variable of each quantity of the kernels' output block that is not named alike.
+OUTPUT_VARIABLES = {"q1": "arm.q1", "q2": "arm.q2", "tip_position": "arm.tip_position",
+                    "tip_velocity": "arm.tip_velocity", "specific_force": "imu.specific_force"}
 
 
 class ACMSPlant(VectorSlave):
@@ -38,7 +41,7 @@ class ACMSPlant(VectorSlave):
         self.p_refs = register_parameters(self, p)
         self.vr_xi0 = self.reals("initial.xi", [0.0] * 8, "parameter", "fixed", units=XI_UNITS,
                                  descriptions=[f"initial {n}" for n in XI_NAMES])
-        self.vr_xid0 = self.reals("initial.xi_dot", [0.0] * 8, "parameter", "fixed", units=XI_DOT_UNITS,
+        self.vr_xi_dot0 = self.reals("initial.xi_dot", [0.0] * 8, "parameter", "fixed", units=XI_DOT_UNITS,
                                   descriptions=[f"initial rate of {n}" for n in XI_NAMES])
         self.vr_method = self.integer("integrator.method", 0, description="0 = RK4 (fixed step), 1 = Dormand-Prince 5(4)")
         s = IntegratorSettings()
@@ -68,7 +71,8 @@ class ACMSPlant(VectorSlave):
             "imu.specific_force": ("m/s2", "specific force at the UAV centre of mass, body FLU"),
             "energy": ("J", "total energy (kinetic + gravity + bending)"), "kinetic_energy": ("J", "kinetic energy"),
             "potential_energy": ("J", "potential energy")}
-        for name, size in OUTPUT_BLOCK:
+        for quantity, size in OUTPUT_BLOCK:
+            name = OUTPUT_VARIABLES.get(quantity, quantity)
             if name == "xi":
                 self.reals("xi", [0.0] * 8, "output", units=XI_UNITS,
                            descriptions=[f"generalized coordinate {n}" for n in XI_NAMES])
@@ -88,14 +92,14 @@ class ACMSPlant(VectorSlave):
         self.input_names = ([f"thrust[{i + 1}]" for i in range(n)] + [f"tension[{i + 1}]" for i in range(3)]
                             + [f"{k}[{i + 1}]" for k in ("force", "torque", "tip_force") for i in range(3)])
         self.plant: Plant | None = None
-        self.inp = np.zeros(20)
+        self.inp = np.zeros(INPUT_SIZE)
         self._build(p, np.zeros(8), np.zeros(8), IntegratorSettings())
         self._publish()
 
     # --- setup --------------------------------------------------------------------------
-    def _build(self, params, xi0, xid0, settings):
+    def _build(self, params, xi0, xi_dot0, settings):
         self.model = ACMSModel(params)
-        self.plant = Plant(self.model, xi0, xid0, settings)
+        self.plant = Plant(self.model, xi0, xi_dot0, settings)
         self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
         self.inp, _ = self._inputs()
 
@@ -107,11 +111,11 @@ class ACMSPlant(VectorSlave):
         r = self.r
         settings = IntegratorSettings(INTEGRATORS[method], float(r[self.vr_max_step]), float(r[self.vr_rtol]),
                                       float(r[self.vr_atol]))
-        xi0, xid0 = r[self.vr_xi0].copy(), r[self.vr_xid0].copy()
-        for name, v in (("initial.xi", xi0), ("initial.xi_dot", xid0)):
+        xi0, xi_dot0 = r[self.vr_xi0].copy(), r[self.vr_xi_dot0].copy()
+        for name, v in (("initial.xi", xi0), ("initial.xi_dot", xi_dot0)):
             if not np.isfinite(v).all():
                 raise ParameterError(f"{name} = {v.tolist()} is invalid: must be finite")
-        self._build(params, xi0, xid0, settings)
+        self._build(params, xi0, xi_dot0, settings)
         self.load_compiled(self.plant.warm_up, "the model's kernels")  # here, not in the first doStep
         problem = self._check_inputs()
         if problem:
@@ -149,7 +153,7 @@ class ACMSPlant(VectorSlave):
     def _publish(self) -> None:
         """The outputs from the plant's state: one compiled call, one assignment. The IMU's
         specific force and the energies wait until they are read (:meth:`before_get`)."""
-        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, False)
+        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, self.model.constants, False)
         self.dynamic_stale = True
 
     def before_get(self, index) -> None:
@@ -167,7 +171,7 @@ class ACMSPlant(VectorSlave):
                 if len(self._wants) < 256:
                     self._wants[id(index)] = (index, wanted)  # keeps index alive: its id stays unique
         if wanted:
-            self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, True)
+            self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, self.model.constants, True)
             self.dynamic_stale = False
 
     # --- state --------------------------------------------------------------------------

@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 
-from .kernels import INPUT_SIZE, input_forces
+from .dynamics import model_constants
+from .kernels import (INPUT_BODY_FORCE, INPUT_SIZE, INPUT_TIP_FORCE, INPUT_U, INPUT_U_ARM, INPUT_WORLD_TORQUE,
+                      input_forces)
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, RotorParams, TendonParams
 
@@ -78,8 +80,7 @@ class Actuation:
         self.params = params if params is not None else ACMSParams()
         self.A = allocation_matrix(self.params.rotors)
         self.D_ten = tendon_matrix(self.params.tendons)
-        arm = self.params.arm
-        self._scalars = np.array([arm.length, arm.base_offset])
+        self._model = model_constants(self.params)  # input_forces reads the arm's length and base offset
 
     @property
     def n_rotors(self) -> int:
@@ -100,22 +101,22 @@ class Actuation:
         """
         inp = np.zeros(INPUT_SIZE)
         if u is not None:
-            inp[0:8] = _finite("u", u, 8)
-        if thrusts is not None:
-            inp[8:14] = self.A @ _finite("thrusts", thrusts, self.n_rotors)
+            inp[INPUT_U:INPUT_U + 8] = _finite("u", u, 8)
+        if thrusts is not None:  # the body force, then the body torque
+            inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = self.A @ _finite("thrusts", thrusts, self.n_rotors)
         if tensions is not None:
-            inp[6:8] += self.D_ten @ _finite("tensions", tensions, 3)
-        if force is not None:
-            inp[0:3] += _finite("force", force, 3)
+            inp[INPUT_U_ARM:INPUT_U_ARM + 2] += self.D_ten @ _finite("tensions", tensions, 3)
+        if force is not None:  # a world force on the UAV is its generalized force u_pos
+            inp[INPUT_U:INPUT_U + 3] += _finite("force", force, 3)
         if torque is not None:
-            inp[14:17] = _finite("torque", torque, 3)
+            inp[INPUT_WORLD_TORQUE:INPUT_WORLD_TORQUE + 3] = _finite("torque", torque, 3)
         if tip_force is not None:
-            inp[17:20] = _finite("tip_force", tip_force, 3)
+            inp[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = _finite("tip_force", tip_force, 3)
         return inp
 
     def forces(self, xi, inp) -> np.ndarray:
         """Generalized forces (8,) of the held inputs at the state xi."""
-        return input_forces(np.ascontiguousarray(xi, dtype=np.float64), inp, self._scalars)
+        return input_forces(np.ascontiguousarray(xi, dtype=np.float64), inp, self._model)
 
     def generalized_forces(self, xi, thrusts, tensions) -> np.ndarray:
         """u (8,) from rotor thrusts (n,) and tendon tensions (3,): eqs. 27-29.

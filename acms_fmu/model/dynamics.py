@@ -3,9 +3,10 @@
 Generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] (m, rad); see
 ``kinematics`` for the arm chart. The equations of motion are eq. 24,
 
-    B(xi) xi_ddot + C(xi, xi_dot) xi_dot + G(xi) + D xi_dot = u,
+    B(xi) xi_ddot + C(xi, xi_dot) xi_dot + G(xi) + damping(xi_dot) = u,
 
-with u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
+with damping(xi_dot) = dD/dxi_dot of the Rayleigh damping D = mu_b |u_dot|^2 / 2 (eq. 12
+corrected) and u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
 the compiled kernels of ``kernels``; this class holds the parameters and gives the
 Pinocchio-style names.
 """
@@ -21,6 +22,42 @@ N_COORDINATES = 8
 COORDINATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
 
 
+def model_constants(params: ACMSParams) -> tuple:
+    """The model constants every kernel takes, laid out as ``kernels.MODEL_*`` say.
+
+    The arm's bodies: the backbone at Gauss-Legendre nodes on [0, l] (the backbone integrals
+    of eq. 19), mass rho A w_i and section inertia rho I_s w_i diag(1, 1, 2), then the disks,
+    thin disks at s = j l / n (eq. 17). Every number is a float64 (arrays C-contiguous), so
+    that the kernels are compiled for one tuple type.
+    """
+    arm, env, uav = params.arm, params.environment, params.uav
+    x, wts = np.polynomial.legendre.leggauss(arm.quadrature_nodes)
+    seg = 0.5 * arm.length * wts  # m of backbone per node
+    lin_density = arm.density * arm.area  # kg/m
+    rot_density = arm.density * arm.second_moment  # section inertia per length, kg m
+    nd = arm.disk_count
+    disk_t = 0.25 * arm.disk_mass * arm.disk_radius**2
+    c = [None] * K.MODEL_SIZE
+    c[K.MODEL_BODY_SIGMA] = np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)])
+    c[K.MODEL_BODY_MASS] = np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)])
+    c[K.MODEL_BODY_INERTIA_TRANSVERSE] = np.concatenate([rot_density * seg, np.full(nd, disk_t)])
+    c[K.MODEL_BODY_INERTIA_AXIAL] = np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)])
+    c[K.MODEL_UAV_INERTIA] = np.diag(np.asarray(uav.inertia, dtype=float))
+    for index, value in ((K.MODEL_ARM_LENGTH, arm.length), (K.MODEL_BASE_OFFSET, arm.base_offset),
+                         (K.MODEL_UAV_MASS, uav.mass), (K.MODEL_GRAVITY, env.gravity),
+                         (K.MODEL_BENDING_STIFFNESS, arm.bending_stiffness),
+                         (K.MODEL_BENDING_DAMPING, arm.bending_damping), (K.MODEL_GROUND_HEIGHT, env.ground_height),
+                         (K.MODEL_GROUND_STIFFNESS, env.ground_stiffness),
+                         (K.MODEL_GROUND_DAMPING, env.ground_damping), (K.MODEL_GROUND_FRICTION, env.ground_friction),
+                         (K.MODEL_GROUND_SLIP_SPEED, env.ground_slip_speed), (K.MODEL_GEAR_HEIGHT, uav.gear_height),
+                         (K.MODEL_GEAR_RADIUS, uav.gear_radius)):
+        c[index] = float(value)
+    c[K.MODEL_GROUND_ON] = bool(env.ground)
+    for index in range(K.MODEL_UAV_INERTIA + 1):
+        c[index] = np.ascontiguousarray(c[index], dtype=np.float64)
+    return tuple(c)
+
+
 class ACMSModel:
     """Dynamics of the ACMS for one set of parameters.
 
@@ -31,32 +68,11 @@ class ACMSModel:
 
     def __init__(self, params: ACMSParams | None = None):
         self.params = params if params is not None else ACMSParams()
-        arm = self.params.arm
-        # backbone: Gauss-Legendre nodes on [0, l] (backbone integrals of eq. 19)
-        x, wts = np.polynomial.legendre.leggauss(arm.quadrature_nodes)
-        sig_b = 0.5 * (x + 1.0)
-        seg = 0.5 * arm.length * wts  # m of backbone per node
-        lin_density = arm.density * arm.area  # kg/m
-        # section inertia per length: rho I_s (1, 1, 2)
-        rot_density = arm.density * arm.second_moment
-        # disks: point bodies with thin-disk inertia at s = j l / n (eq. 17)
-        nd = arm.disk_count
-        sig_d = np.arange(1, nd + 1) / nd if nd else np.zeros(0)
-        md = np.full(nd, arm.disk_mass)
-        disk_t = 0.25 * arm.disk_mass * arm.disk_radius**2
-        self.body_sigma = np.concatenate([sig_b, sig_d])
-        self.body_mass = np.concatenate([lin_density * seg, md])
-        self.body_inertia_transverse = np.concatenate([rot_density * seg, np.full(nd, disk_t)])
-        self.body_inertia_axial = np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)])
-        self.uav_inertia = np.diag(np.asarray(self.params.uav.inertia, dtype=float))
-        env, uav = self.params.environment, self.params.uav
-        self.scalars = np.array([
-            arm.length, arm.base_offset, uav.mass, env.gravity, arm.bending_stiffness, arm.bending_damping,
-            1.0 if env.ground else 0.0, env.ground_height, env.ground_stiffness, env.ground_damping,
-            env.ground_friction, env.ground_slip_speed, uav.gear_height, uav.gear_radius,
-        ])
-        self.data = (self.body_sigma, self.body_mass, self.body_inertia_transverse,
-                     self.body_inertia_axial, self.uav_inertia, self.scalars)
+        #: What the kernels take (see :func:`model_constants`); Pinocchio's "Model" part:
+        #: constant, while the kernels' workspace is their own.
+        self.constants = model_constants(self.params)
+        self.body_sigma = self.constants[K.MODEL_BODY_SIGMA]
+        self.body_mass = self.constants[K.MODEL_BODY_MASS]
 
     # --- scalar facts ---------------------------------------------------------------
     @property
@@ -71,19 +87,19 @@ class ACMSModel:
     # --- dynamics -------------------------------------------------------------------
     def mass_matrix(self, xi) -> np.ndarray:
         """B(xi), eq. 19 (8x8, symmetric positive definite)."""
-        return K.dynamics_terms(_vec(xi), np.zeros(8), *self.data)[0]
+        return K.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[0]
 
     def coriolis_matrix(self, xi, xi_dot) -> np.ndarray:
         """C(xi, xi_dot), eq. 26 up to a factorization with B_dot - 2C skew-symmetric."""
-        return K.coriolis_matrix(_vec(xi), _vec(xi_dot), *self.data)
+        return K.coriolis_matrix(_vec(xi), _vec(xi_dot), self.constants)
 
     def coriolis_vector(self, xi, xi_dot) -> np.ndarray:
         """C(xi, xi_dot) xi_dot, computed without forming C."""
-        return K.dynamics_terms(_vec(xi), _vec(xi_dot), *self.data)[1]
+        return K.dynamics_terms(_vec(xi), _vec(xi_dot), self.constants)[1]
 
     def gravity_vector(self, xi) -> np.ndarray:
         """G(xi) = dU/dxi, eqs. 20-25 with the corrected elastic term."""
-        return K.dynamics_terms(_vec(xi), np.zeros(8), *self.data)[2]
+        return K.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[2]
 
     def damping_force(self, xi_dot) -> np.ndarray:
         """dD/dxi_dot for D = mu_b |u_dot|^2 / 2 (eq. 12 corrected)."""
@@ -93,16 +109,16 @@ class ACMSModel:
 
     def ground_force(self, xi, xi_dot) -> np.ndarray:
         """Generalized force of the ground on the landing gear (zero when the ground is off)."""
-        return K.ground_forces(_vec(xi), _vec(xi_dot), self.scalars)
+        return K.ground_forces(_vec(xi), _vec(xi_dot), self.constants)
 
     def acceleration(self, xi, xi_dot, u) -> np.ndarray:
         """xi_ddot solving eq. 24 for the generalized forces u (8,)."""
-        return K.acceleration(_vec(xi), _vec(xi_dot), _vec(u), *self.data)
+        return K.acceleration(_vec(xi), _vec(xi_dot), _vec(u), self.constants)
 
     def energy(self, xi, xi_dot) -> tuple[float, float]:
         """(kinetic, potential) energy in J; potential includes gravity and bending."""
         xi, xi_dot = _vec(xi), _vec(xi_dot)
-        B, _, _, U = K.dynamics_terms(xi, xi_dot, *self.data)
+        B, _, _, U = K.dynamics_terms(xi, xi_dot, self.constants)
         return 0.5 * float(xi_dot @ B @ xi_dot), float(U)
 
     # --- geometry -------------------------------------------------------------------

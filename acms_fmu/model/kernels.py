@@ -13,11 +13,13 @@ the Christoffel form of eq. 26 and B_dot - 2C is skew-symmetric. All body quanti
 taken in F_q components; with W = blkdiag(R_q^T, Q, I_2) the local Jacobians are
 L = [I, -skew(p), J_p] and L_w = [0, I, J_o], and J = R_q L W.
 
-The model data is the tuple ``(sigma, mass, inertia_t, inertia_a, uav_inertia, scalars)``
-built by :class:`acms_fmu.dynamics.ACMSModel`: per arm body its s / l, mass (kg) and
-transverse / axial inertia (kg m^2) about its own axes, the UAV's 3x3 inertia, and
-``scalars = [l, base_offset, uav_mass, g, k_el, mu_b, ground_on, ground_z, k_ground, c_ground,
-mu_ground, v_slip, gear_height, gear_radius]``.
+Every model kernel takes the model constants as one argument ``model``: a plain tuple
+laid out as the ``MODEL_*`` index constants below say, built once per parameter set by
+:func:`acms_fmu.model.dynamics.model_constants`. (Not a ``typing.NamedTuple``: numba
+types a NamedTuple argument in Python at every call from Python, about 3 us, a plain
+tuple in C.) The held inputs (``INPUT_*``), the outputs of :func:`plant_outputs`
+(``OUT_*``) and the plant's output block (``BLOCK_*``) are laid out by index constants
+too; numba compiles module-level integers in as constants.
 """
 from __future__ import annotations
 
@@ -26,12 +28,44 @@ import math
 import numpy as np
 from numba import njit
 
+# --- layouts: the model constants, the held inputs, the allocation constants --------------
 
+#: Positions in the model-constants tuple (see :func:`acms_fmu.model.dynamics.model_constants`).
+#: Per arm body (backbone quadrature nodes, then disks): its s / l, mass (kg), transverse
+#: and axial inertia (kg m^2) about its own axes; then the UAV's 3x3 inertia (kg m^2, F_q).
+MODEL_BODY_SIGMA, MODEL_BODY_MASS, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_INERTIA_AXIAL, MODEL_UAV_INERTIA = range(5)
+#: Scalars: arm length l (m), arm base below the UAV centre (m), UAV mass (kg), gravity (m/s^2),
+#: bending stiffness k_el (N m/rad, eq. 22 corrected), bending damping mu_b (N m s/rad, eq. 12
+#: corrected), ground plane on (bool), its height (m), stiffness (N/m), damping (N s/m), friction
+#: coefficient (-), slip speed (m/s), landing-gear height and radius (m).
+(MODEL_ARM_LENGTH, MODEL_BASE_OFFSET, MODEL_UAV_MASS, MODEL_GRAVITY, MODEL_BENDING_STIFFNESS,
+ MODEL_BENDING_DAMPING, MODEL_GROUND_ON, MODEL_GROUND_HEIGHT, MODEL_GROUND_STIFFNESS, MODEL_GROUND_DAMPING,
+ MODEL_GROUND_FRICTION, MODEL_GROUND_SLIP_SPEED, MODEL_GEAR_HEIGHT, MODEL_GEAR_RADIUS) = range(5, 19)
+MODEL_SIZE = 19
+
+#: Offsets in the held input vector of :func:`input_forces` (sizes in the comments):
+#: generalized forces u_gen (8; its arm part, 2, from INPUT_U_ARM), the rotors' body force F (3)
+#: and torque tau (3) in F_q, a world torque on the UAV (3) and a world force at the arm tip (3).
+INPUT_U, INPUT_BODY_FORCE, INPUT_BODY_TORQUE, INPUT_WORLD_TORQUE, INPUT_TIP_FORCE = 0, 8, 11, 14, 17
+INPUT_U_ARM = 6
+INPUT_SIZE = 20
+
+#: Positions in the rotor-allocation tuple of :func:`allocate_thrusts` (``RotorAllocator.constants``):
+#: A (6 x n, eq. 30), its pseudo-inverse, its null space (n x (n - 6), orthonormal columns), the
+#: row-weighted A, the row weights (6,) and the largest thrust t_max (N).
+ROTOR_A, ROTOR_PINV, ROTOR_NULL, ROTOR_WEIGHTED_A, ROTOR_WEIGHTS, ROTOR_T_MAX = range(6)
+#: Positions in the tendon-allocation tuple of :func:`tendon_tensions` (``TendonAllocator.constants``):
+#: the rule (0 force-sector, 1 Table 2), D_ten (2 x 3, eq. 35), the tendons in counter-clockwise
+#: order, their directions (rad, in [0, 2 pi)) and the largest tension f_max (N).
+TENDON_RULE, TENDON_D_TEN, TENDON_ORDER, TENDON_ANGLES, TENDON_F_MAX = range(5)
+
+
+# --- constant-curvature arm kinematics (eqs. 6-8; eq. 8 corrected: the exact J_o) --------
 
 #: Bending angle (rad) below which the arm counts as straight and q2 is reported as 0.
 STRAIGHT_ARM = 1e-9
 
-# --- constant-curvature arm (see kinematics for the formulas) ---------------------------
+# (see kinematics for the formulas)
 
 #: Largest bending angle theta (rad) for which the series are accurate to ~1e-13.
 MAX_BENDING = 3.0 * math.pi
@@ -145,13 +179,13 @@ def section_rotation(ux, uy, sigma):
     return e @ r0
 
 
-# --- the multirotor and the coupled system --------------------------------------------------
+# --- multirotor attitude (eqs. 1-3) --------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def _euler(xi, xid):
+def _euler(xi, xi_dot):
     """R_q, Q, omega^q = Q phi_dot and Q_dot phi_dot, Q_dot."""
     r, p, y = xi[3], xi[4], xi[5]
-    rd, pd = xid[3], xid[4]
+    rd, pd = xi_dot[3], xi_dot[4]
     cr, sr = math.cos(r), math.sin(r)
     cp, sp = math.cos(p), math.sin(p)
     cy, sy = math.cos(y), math.sin(y)
@@ -221,6 +255,8 @@ def _matvec3(A, x):
             A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2])
 
 
+# --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
+
 @njit(cache=True, inline="always")
 def _section(ux, uy, uxd, uyd, a, length, offset):
     """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
@@ -288,20 +324,35 @@ def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
     out[7] += _dot(jp1, f) + _dot(jo1, tau)
 
 
+# --- eq. 19: mass matrix by the Kane sum over the bodies (UAV, backbone nodes, disks; the
+# --- kinetic energy of eqs. 13-18 discretized), with eq. 26's Coriolis terms (Kane
+# --- factorization) and the gravity part of G (eqs. 20-23, 25) -------------------------------
+
+#: What :func:`_local_terms` adds to M_b, G: the bias h = C xi_dot, the matrix C_half, or
+#: only the product C_half v. Passed as np.int64(...), not as the bare constant: numba would
+#: compile one specialization per literal mode (seconds each on a cold cache) instead of one.
+WANT_BIAS, WANT_CORIOLIS_MATRIX, WANT_CORIOLIS_TIMES = 0, 1, 2
+
+
 @njit(cache=True)
-def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
+def _local_terms(xi, xi_dot, model, want_c, v):
     """Sums in F_q components: M_b (8x8, nu coordinates), bias h_nu, gravity G_nu, first moment.
 
-    ``want_c`` 1: also C_half (8x8) with C = W^T C_half in xi coordinates; 2: only the
-    product C_half v (8,), for a vector v in xi coordinates (eq. 39 needs C xr_dot, and the
-    product costs a fifth of the matrix), and h is skipped. What is not computed is zeros.
+    ``want_c`` WANT_CORIOLIS_MATRIX: also C_half (8x8) with C = W^T C_half in xi
+    coordinates; WANT_CORIOLIS_TIMES: only the product C_half v (8,), for a vector v in xi
+    coordinates (eq. 39 needs C xr_dot, and the product costs a fifth of the matrix), and h
+    is skipped. What is not computed is zeros.
     """
-    length, offset, m_q, g = sc[0], sc[1], sc[2], sc[3]
-    R, Q, Qd = _euler(xi, xid)
-    phid = (xid[3], xid[4], xid[5])
+    length, offset, m_q, g = model[MODEL_ARM_LENGTH], model[MODEL_BASE_OFFSET], model[MODEL_UAV_MASS], \
+        model[MODEL_GRAVITY]
+    sig, mass, it, ia = model[MODEL_BODY_SIGMA], model[MODEL_BODY_MASS], model[MODEL_BODY_INERTIA_TRANSVERSE], \
+        model[MODEL_BODY_INERTIA_AXIAL]
+    Iq = model[MODEL_UAV_INERTIA]
+    R, Q, Qd = _euler(xi, xi_dot)
+    phid = (xi_dot[3], xi_dot[4], xi_dot[5])
     wb = _matvec3(Q, phid)  # body rates omega^q
     qdp = _matvec3(Qd, phid)
-    ux, uy, uxd, uyd = xi[6], xi[7], xid[6], xid[7]
+    ux, uy, uxd, uyd = xi[6], xi[7], xi_dot[6], xi_dot[7]
     gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])  # R^T (g e3), F_q components
     M = np.zeros((8, 8))
     h = np.zeros(8)
@@ -317,11 +368,11 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
         G[i] += m_q * gb[i]
         for j in range(3):
             M[3 + i, 3 + j] += Iq[i, j]
-    if want_c != 2:
+    if want_c != WANT_CORIOLIS_TIMES:
         hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
         for i in range(3):
             h[3 + i] += hq[i]
-    if want_c == 1:
+    if want_c == WANT_CORIOLIS_MATRIX:
         # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
         for j in range(3):
             e = (Q[0, j], Q[1, j], Q[2, j])
@@ -329,7 +380,7 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
             col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
             for i in range(3):
                 C[3 + i, 3 + j] += col[i]
-    elif want_c == 2:
+    elif want_c == WANT_CORIOLIS_TIMES:
         col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
         for i in range(3):
             cv[3 + i] += col[i]
@@ -343,7 +394,7 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
         pd = _comb(uxd, jp0, uyd, jp1)
         wr = _comb(uxd, jo0, uyd, jo1)
         ws = _add(wb, wr)
-        if want_c != 2:  # the bias h (eq. 39 takes C xr_dot instead)
+        if want_c != WANT_CORIOLIS_TIMES:  # the bias h (eq. 39 takes C xr_dot instead)
             # bias accelerations (the J_dot xi_dot terms), F_q components
             bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
                       _comb(uxd, jpd0, uyd, jpd1))
@@ -376,9 +427,9 @@ def _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, want_c, v):
         M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
         M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
         M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
-        if want_c == 1:
+        if want_c == WANT_CORIOLIS_MATRIX:
             _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
-        elif want_c == 2:
+        elif want_c == WANT_CORIOLIS_TIMES:
             _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
                                  jpd1, jod0, jod1)
     # linear blocks of the arm: m_arm I and -skew(first moment)
@@ -452,12 +503,11 @@ def _to_xi_rows(R, Q, v, out):
     out[7] = v[7]
 
 
-# _local_terms' mode is passed as np.int64(...), not a bare constant: numba would compile
-# one specialization per literal mode (seconds each on a cold cache) instead of one.
 @njit(cache=True)
-def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
-    """B (eq. 19), C xi_dot (eq. 26), G (eq. 25, incl. elastic term) and U (eq. 20)."""
-    M, h, G, first, _, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, np.int64(0), xid)
+def dynamics_terms(xi, xi_dot, model):
+    """B (eq. 19), C xi_dot (eq. 26), G (eq. 25 with eq. 22's elastic term corrected:
+    k_el u) and U (eq. 20)."""
+    M, h, G, first, _, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_BIAS), xi_dot)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
     for i in range(8):
@@ -480,26 +530,27 @@ def dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc):
     Gx = np.empty(8)
     _to_xi_rows(R, Q, G, Gx)
     # the translational blocks are exact without the rotation round trip R (m I) R^T
-    m_tot = sc[2] + mass.sum()
+    m_tot = model[MODEL_UAV_MASS] + model[MODEL_BODY_MASS].sum()
     for i in range(3):
         for j in range(3):
             B[i, j] = m_tot if i == j else 0.0
     Gx[0] = 0.0
     Gx[1] = 0.0
-    Gx[2] = m_tot * sc[3]
-    k_el = sc[4]
+    g = model[MODEL_GRAVITY]
+    Gx[2] = m_tot * g
+    k_el = model[MODEL_BENDING_STIFFNESS]
     Gx[6] += k_el * xi[6]
     Gx[7] += k_el * xi[7]
     # U = g e3 . (m_tot p_q + R_q first) + k_el theta^2 / 2
-    U = sc[3] * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2]) \
+    U = g * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2]) \
         + 0.5 * k_el * (xi[6] ** 2 + xi[7] ** 2)
     return B, hx, Gx, U
 
 
 @njit(cache=True)
-def coriolis_matrix(xi, xid, sig, mass, it, ia, Iq, sc):
+def coriolis_matrix(xi, xi_dot, model):
     """C(xi, xi_dot) with B_dot - 2C skew-symmetric (Kane factorization of eq. 26)."""
-    _, _, _, _, C, _, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, np.int64(1), xid)
+    _, _, _, _, C, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_MATRIX), xi_dot)
     out = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
@@ -507,6 +558,8 @@ def coriolis_matrix(xi, xid, sig, mass, it, ia, Iq, sc):
         out[:, j] = col
     return out
 
+
+# --- equations of motion: eq. 24 with eq. 12's damping (corrected: D = mu_b |u_dot|^2 / 2) ---
 
 @njit(cache=True)
 def cholesky_solve(B, rhs):
@@ -541,44 +594,44 @@ def cholesky_solve(B, rhs):
 
 
 @njit(cache=True)
-def acceleration(xi, xid, u, sig, mass, it, ia, Iq, sc):
-    """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - D xi_dot (eq. 12 damping)."""
-    B, h, G, _ = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
+def acceleration(xi, xi_dot, u, model):
+    """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - dD/dxi_dot (eq. 12 damping)."""
+    B, h, G, _ = dynamics_terms(xi, xi_dot, model)
     rhs = u - h - G
-    mu_b = sc[5]
-    rhs[6] -= mu_b * xid[6]
-    rhs[7] -= mu_b * xid[7]
+    mu_b = model[MODEL_BENDING_DAMPING]
+    rhs[6] -= mu_b * xi_dot[6]
+    rhs[7] -= mu_b * xi_dot[7]
     return cholesky_solve(B, rhs)
 
 
-#: Layout of the held input vector of :func:`state_derivative`.
-INPUT_SIZE = 20  # u_gen (8) | body force F (3) | body torque tau (3) | world torque (3) | world tip force (3)
-
+# --- generalized forces of the inputs (eqs. 27-29; eq. 28 corrected: u_att = Q^T tau) -------
 
 @njit(cache=True)
-def input_forces(xi, inp, sc):
+def input_forces(xi, inp, model):
     """Generalized forces of the held inputs at the state xi.
 
-    ``inp`` = [u_gen (8, generalized, e.g. tendons and world forces on the UAV),
-    body force F and torque tau of the rotors (F_q), a world torque on the UAV,
-    a world force at the arm tip]. Eqs. 27-28: u_pos = R_q F, u_att = Q^T tau; a world
-    torque enters as T_q^T tau_w, a tip force as J_tip^T f.
+    ``inp`` is laid out as the ``INPUT_*`` offsets say: u_gen (8, generalized, e.g. the
+    tendons' D_ten F_ten of eq. 29 and world forces on the UAV), body force F and torque
+    tau of the rotors (F_q), a world torque on the UAV, a world force at the arm tip.
+    Eqs. 27-28: u_pos = R_q F, u_att = Q^T tau; a world torque enters as T_q^T tau_w, a
+    tip force as J_tip^T f.
     """
     R, Q, _ = _euler(xi, np.zeros(8))
-    u = inp[0:8].copy()
-    F = (inp[8], inp[9], inp[10])
-    tw = (inp[14], inp[15], inp[16])
-    ft = (inp[17], inp[18], inp[19])
+    u = inp[INPUT_U:INPUT_U + 8].copy()
+    F = (inp[INPUT_BODY_FORCE], inp[INPUT_BODY_FORCE + 1], inp[INPUT_BODY_FORCE + 2])
+    tw = (inp[INPUT_WORLD_TORQUE], inp[INPUT_WORLD_TORQUE + 1], inp[INPUT_WORLD_TORQUE + 2])
+    ft = (inp[INPUT_TIP_FORCE], inp[INPUT_TIP_FORCE + 1], inp[INPUT_TIP_FORCE + 2])
     # world vectors to F_q: R^T x
     twb = (R[0, 0] * tw[0] + R[1, 0] * tw[1] + R[2, 0] * tw[2],
            R[0, 1] * tw[0] + R[1, 1] * tw[1] + R[2, 1] * tw[2],
            R[0, 2] * tw[0] + R[1, 2] * tw[1] + R[2, 2] * tw[2])
-    tau = (inp[11] + twb[0], inp[12] + twb[1], inp[13] + twb[2])
+    tau = (inp[INPUT_BODY_TORQUE] + twb[0], inp[INPUT_BODY_TORQUE + 1] + twb[1], inp[INPUT_BODY_TORQUE + 2] + twb[2])
     if ft[0] != 0.0 or ft[1] != 0.0 or ft[2] != 0.0:
         ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
                R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
                R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
-        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, sc[0], sc[1])
+        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, model[MODEL_ARM_LENGTH],
+                                                    model[MODEL_BASE_OFFSET])
         F = _add(F, ftb)
         tau = _add(tau, _cross(p, ftb))
         u[6] += _dot(jp0, ftb)
@@ -590,19 +643,21 @@ def input_forces(xi, inp, sc):
 
 
 @njit(cache=True)
-def ground_forces(xi, xid, sc):
+def ground_forces(xi, xi_dot, model):
     """Generalized forces of the ground plane on the four landing-gear feet (zero if off).
 
     Per foot in contact (penetration d > 0): normal force N = max(k d - c v_z, 0) and
     regularized Coulomb friction -mu N v_t / sqrt(|v_t|^2 + v_slip^2) against the foot's
-    horizontal velocity. Each force enters as J_foot^T F.
+    horizontal velocity. Each force enters as J_foot^T F. (An addition to the paper.)
     """
     u = np.zeros(8)
-    if sc[6] == 0.0:
+    if not model[MODEL_GROUND_ON]:
         return u
-    z0, k, c, mu, vs, h, rg = sc[7], sc[8], sc[9], sc[10], sc[11], sc[12], sc[13]
-    R, Q, _ = _euler(xi, xid)
-    wb = _matvec3(Q, (xid[3], xid[4], xid[5]))
+    z0, k, c = model[MODEL_GROUND_HEIGHT], model[MODEL_GROUND_STIFFNESS], model[MODEL_GROUND_DAMPING]
+    mu, vs = model[MODEL_GROUND_FRICTION], model[MODEL_GROUND_SLIP_SPEED]
+    h, rg = model[MODEL_GEAR_HEIGHT], model[MODEL_GEAR_RADIUS]
+    R, Q, _ = _euler(xi, xi_dot)
+    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     a = rg / math.sqrt(2.0)
     for sx, sy in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
         b = (sx * a, sy * a, -h)
@@ -612,7 +667,7 @@ def ground_forces(xi, xid, sc):
         if d <= 0.0:
             continue
         vb = _matvec3(R, _cross(wb, b))
-        vx, vy, vz = xid[0] + vb[0], xid[1] + vb[1], xid[2] + vb[2]
+        vx, vy, vz = xi_dot[0] + vb[0], xi_dot[1] + vb[1], xi_dot[2] + vb[2]
         n = k * d - c * vz
         if n <= 0.0:
             continue
@@ -633,25 +688,35 @@ def ground_forces(xi, xid, sc):
 
 @njit(cache=True)
 def state_derivative(y, inp, model):
-    """d/dt [xi, xi_dot] for the held inputs ``inp`` (see :func:`input_forces`) and the ground."""
-    sig, mass, it, ia, Iq, sc = model
+    """d/dt [xi, xi_dot] (eq. 24 as a first-order system) for the held inputs ``inp`` (see
+    :func:`input_forces`) and the ground."""
     xi = y[0:8]
-    xid = y[8:16]
+    xi_dot = y[8:16]
     out = np.empty(16)
-    out[0:8] = xid
-    u = input_forces(xi, inp, sc) + ground_forces(xi, xid, sc)
-    out[8:16] = acceleration(xi, xid, u, sig, mass, it, ia, Iq, sc)
+    out[0:8] = xi_dot
+    u = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model)
+    out[8:16] = acceleration(xi, xi_dot, u, model)
     return out
 
 
+# --- adaptive sliding mode control (eqs. 36-40; eq. 37 corrected) ----------------------------
+
 @njit(cache=True)
-def model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc):
-    """B xr_ddot + C(xi, xi_dot) xr_dot + G + D xr_dot in one pass (eq. 39's model terms).
+def wrap_angle(a):
+    """An angle (rad; a float or an array) wrapped to (-pi, pi], the range of atan2: the one
+    wrapping convention of the package (controller errors, reports)."""
+    return -((-a + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+@njit(cache=True)
+def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
+    """B xr_ddot + C(xi, xi_dot) xr_dot + G + dD/dxi_dot(xr_dot) in one pass (eq. 39's model
+    terms; the damping term, eq. 12, is an addition).
 
     Uses B = W^T M_b W and C = W^T C_half without forming either in xi coordinates, and
     C_half xr_dot without forming C_half.
     """
-    M, _, G, _, _, cv, R, Q = _local_terms(xi, xid, sig, mass, it, ia, Iq, sc, np.int64(2), xr_dot)
+    M, _, G, _, _, cv, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_TIMES), xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
     for i in range(3):
@@ -662,8 +727,9 @@ def model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc):
     f = M @ v + cv + G
     out = np.empty(8)
     _to_xi_rows(R, Q, f, out)
-    out[6] += sc[4] * xi[6] + sc[5] * xr_dot[6]
-    out[7] += sc[4] * xi[7] + sc[5] * xr_dot[7]
+    k_el, mu_b = model[MODEL_BENDING_STIFFNESS], model[MODEL_BENDING_DAMPING]
+    out[6] += k_el * xi[6] + mu_b * xr_dot[6]
+    out[7] += k_el * xi[7] + mu_b * xr_dot[7]
     return out
 
 
@@ -686,36 +752,42 @@ def body_wrench(xi, u):
 
 
 @njit(cache=True)
-def sliding_mode_force(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia, Iq, sc):
+def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model):
     """Eqs. 36-39 (eq. 37 corrected): returns u, the body wrench it asks for, e and S.
 
-    Euler-angle errors are wrapped to (-pi, pi].
+    ``gains`` = (lam, kp, kv), each (8,) (eqs. 37, 39); ``delta`` the adaptation estimate
+    (8,). Euler-angle errors are wrapped by :func:`wrap_angle`.
     """
+    lam, kp, kv = gains
     e = xi - xi_d
     for i in range(3, 6):
-        e[i] = -((-e[i] + math.pi) % (2.0 * math.pi) - math.pi)
-    e_dot = xid - xi_d_dot
+        e[i] = wrap_angle(e[i])
+    e_dot = xi_dot - xi_d_dot
     xr_dot = xi_d_dot - lam * e  # eq. 37
     xr_ddot = xi_d_ddot - lam * e_dot
     S = e_dot + lam * e  # eq. 38
-    u = model_force(xi, xid, xr_dot, xr_ddot, sig, mass, it, ia, Iq, sc) - kv * e_dot - kp * e + delta  # eq. 39
+    u = model_force(xi, xi_dot, xr_dot, xr_ddot, model) - kv * e_dot - kp * e + delta  # eq. 39
     return u, body_wrench(xi, u), e, S
 
 
-#: Layout of :func:`plant_outputs`.
-OUTPUT_SLICES = {"acceleration": (0, 8), "kinetic": (8, 9), "potential": (9, 10), "body_rate": (10, 13),
-                 "quaternion": (13, 17), "tip_position": (17, 20), "tip_velocity": (20, 23),
-                 "specific_force": (23, 26)}
+# --- outputs: eq. 24's xi_ddot, the energies (K of eq. 19, U of eq. 20), the body rates (eq. 3),
+# --- the tip position (eq. 5) and velocity (eq. 9) ---------------------------------------------
+
+#: Offsets in the output vector of :func:`plant_outputs` (sizes in the comments): xi_ddot (8),
+#: kinetic and potential energy (1 each), body rates (3), quaternion (4), tip position (3) and
+#: velocity (3), specific force (3).
+(OUT_XI_DDOT, OUT_KINETIC, OUT_POTENTIAL, OUT_BODY_RATE, OUT_QUATERNION, OUT_TIP_POSITION, OUT_TIP_VELOCITY,
+ OUT_SPECIFIC_FORCE) = 0, 8, 9, 10, 13, 17, 20, 23
 OUTPUT_SIZE = 26
 
 
 @njit(cache=True)
-def _kinematic_outputs(xi, xid, sc, out):
+def _kinematic_outputs(xi, xi_dot, model, out):
     """The outputs that need no model evaluation: body rates, quaternion, tip position and
-    velocity into out[10:23] (see ``OUTPUT_SLICES``). Returns R_q."""
-    R, Q, _ = _euler(xi, xid)
-    wb = _matvec3(Q, (xid[3], xid[4], xid[5]))
-    out[10], out[11], out[12] = wb
+    velocity into out (at their ``OUT_*`` offsets). Returns R_q."""
+    R, Q, _ = _euler(xi, xi_dot)
+    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    out[OUT_BODY_RATE], out[OUT_BODY_RATE + 1], out[OUT_BODY_RATE + 2] = wb
     # rotation matrix -> quaternion (Shepperd's method, w >= 0)
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     if tr > 0.0:
@@ -732,83 +804,91 @@ def _kinematic_outputs(xi, xid, sc, out):
         qw, qx, qy, qz = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
     if qw < 0.0:
         qw, qx, qy, qz = -qw, -qx, -qy, -qz
-    out[13], out[14], out[15], out[16] = qw, qx, qy, qz
-    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, sc[0], sc[1])
-    vrel = _add(_cross(wb, p), _comb(xid[6], jp0, xid[7], jp1))  # F_q components
+    out[OUT_QUATERNION], out[OUT_QUATERNION + 1], out[OUT_QUATERNION + 2], out[OUT_QUATERNION + 3] = qw, qx, qy, qz
+    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, model[MODEL_ARM_LENGTH],
+                                                model[MODEL_BASE_OFFSET])
+    vrel = _add(_cross(wb, p), _comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
     for i in range(3):
-        out[17 + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
-        out[20 + i] = xid[i] + R[i, 0] * vrel[0] + R[i, 1] * vrel[1] + R[i, 2] * vrel[2]
+        out[OUT_TIP_POSITION + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
+        out[OUT_TIP_VELOCITY + i] = xi_dot[i] + R[i, 0] * vrel[0] + R[i, 1] * vrel[1] + R[i, 2] * vrel[2]
     return R
 
 
 @njit(cache=True)
-def plant_outputs(y, inp, sig, mass, it, ia, Iq, sc):
+def plant_outputs(y, inp, model):
     """Everything an FMU or a sensor reads off the state y under the held inputs inp.
 
-    See ``OUTPUT_SLICES``: xi_ddot, kinetic and potential energy (J), body rates
+    At the ``OUT_*`` offsets: xi_ddot, kinetic and potential energy (J), body rates
     omega^q (rad/s), attitude quaternion [w, x, y, z] (body to world), tip position and
     velocity (world, m, m/s), and the specific force of the UAV body in F_q (m/s^2,
     what an accelerometer at the centre of mass reads: R^T (a + g e3)).
     """
     xi = y[0:8]
-    xid = y[8:16]
-    B, h, G, U = dynamics_terms(xi, xid, sig, mass, it, ia, Iq, sc)
-    rhs = input_forces(xi, inp, sc) + ground_forces(xi, xid, sc) - h - G
-    rhs[6] -= sc[5] * xid[6]
-    rhs[7] -= sc[5] * xid[7]
+    xi_dot = y[8:16]
+    B, h, G, U = dynamics_terms(xi, xi_dot, model)
+    rhs = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model) - h - G
+    mu_b = model[MODEL_BENDING_DAMPING]
+    rhs[6] -= mu_b * xi_dot[6]
+    rhs[7] -= mu_b * xi_dot[7]
     acc = cholesky_solve(B, rhs)
     out = np.empty(OUTPUT_SIZE)
-    out[0:8] = acc
+    out[OUT_XI_DDOT:OUT_XI_DDOT + 8] = acc
     k = 0.0
     for i in range(8):
         for j in range(8):
-            k += xid[i] * B[i, j] * xid[j]
-    out[8] = 0.5 * k
-    out[9] = U
-    R = _kinematic_outputs(xi, xid, sc, out)
-    a = (acc[0], acc[1], acc[2] + sc[3])
+            k += xi_dot[i] * B[i, j] * xi_dot[j]
+    out[OUT_KINETIC] = 0.5 * k
+    out[OUT_POTENTIAL] = U
+    R = _kinematic_outputs(xi, xi_dot, model, out)
+    a = (acc[0], acc[1], acc[2] + model[MODEL_GRAVITY])
     for i in range(3):
-        out[23 + i] = R[0, i] * a[0] + R[1, i] * a[1] + R[2, i] * a[2]
+        out[OUT_SPECIFIC_FORCE + i] = R[0, i] * a[0] + R[1, i] * a[1] + R[2, i] * a[2]
     return out
 
 
-#: Order of the plant FMU's output block (see :func:`plant_output_block`).
+#: The plant's output block (:func:`plant_output_block`): (physical quantity, size) in order.
+#: Which FMU variable shows which quantity is the FMU layer's business, not the kernels'.
 OUTPUT_BLOCK = (("position", 3), ("euler", 3), ("quaternion", 4), ("velocity", 3), ("body_rate", 3),
-                ("xi", 8), ("xi_dot", 8), ("arm.q1", 1), ("arm.q2", 1), ("arm.tip_position", 3),
-                ("arm.tip_velocity", 3), ("imu.specific_force", 3), ("energy", 1), ("kinetic_energy", 1),
-                ("potential_energy", 1))
+                ("xi", 8), ("xi_dot", 8), ("q1", 1), ("q2", 1), ("tip_position", 3), ("tip_velocity", 3),
+                ("specific_force", 3), ("energy", 1), ("kinetic_energy", 1), ("potential_energy", 1))
+#: Offsets of those quantities in the block.
+(BLOCK_POSITION, BLOCK_EULER, BLOCK_QUATERNION, BLOCK_VELOCITY, BLOCK_BODY_RATE, BLOCK_XI, BLOCK_XI_DOT, BLOCK_Q1,
+ BLOCK_Q2, BLOCK_TIP_POSITION, BLOCK_TIP_VELOCITY, BLOCK_SPECIFIC_FORCE, BLOCK_ENERGY, BLOCK_KINETIC_ENERGY,
+ BLOCK_POTENTIAL_ENERGY) = 0, 3, 6, 10, 13, 16, 24, 32, 33, 34, 37, 40, 43, 44, 45
 OUTPUT_BLOCK_SIZE = 46
-#: The part of the block that needs a model evaluation (IMU specific force and energies).
-OUTPUT_BLOCK_DYNAMIC = (40, 46)
+#: The part of the block that needs a model evaluation (specific force and energies), [start, stop).
+OUTPUT_BLOCK_DYNAMIC = (BLOCK_SPECIFIC_FORCE, OUTPUT_BLOCK_SIZE)
 
 
 @njit(cache=True)
-def plant_output_block(y, inp, sig, mass, it, ia, Iq, sc, dynamic):
-    """Every plant output in the order of ``OUTPUT_BLOCK`` (one array for the FMU).
+def plant_output_block(y, inp, model, dynamic):
+    """Every plant output in the order of ``OUTPUT_BLOCK`` (one array for the FMU); q1 =
+    hypot(ux, uy) and q2 = atan2(uy, ux) are eq. 4's arm angles (q2 = 0 when straight).
 
     With ``dynamic`` False the ``OUTPUT_BLOCK_DYNAMIC`` part is left NaN and the model is
     not evaluated (the kinematic outputs cost a tenth of it)."""
     if dynamic:
-        o = plant_outputs(y, inp, sig, mass, it, ia, Iq, sc)
+        o = plant_outputs(y, inp, model)
     else:
         o = np.full(OUTPUT_SIZE, np.nan)
-        _kinematic_outputs(y[0:8], y[8:16], sc, o)
+        _kinematic_outputs(y[0:8], y[8:16], model, o)
     b = np.empty(OUTPUT_BLOCK_SIZE)
-    b[0:6] = y[0:6]
-    b[6:10] = o[13:17]
-    b[10:13] = y[8:11]
-    b[13:16] = o[10:13]
-    b[16:24] = y[0:8]
-    b[24:32] = y[8:16]
+    b[BLOCK_POSITION:BLOCK_POSITION + 3] = y[0:3]
+    b[BLOCK_EULER:BLOCK_EULER + 3] = y[3:6]
+    b[BLOCK_QUATERNION:BLOCK_QUATERNION + 4] = o[OUT_QUATERNION:OUT_QUATERNION + 4]
+    b[BLOCK_VELOCITY:BLOCK_VELOCITY + 3] = y[8:11]
+    b[BLOCK_BODY_RATE:BLOCK_BODY_RATE + 3] = o[OUT_BODY_RATE:OUT_BODY_RATE + 3]
+    b[BLOCK_XI:BLOCK_XI + 8] = y[0:8]
+    b[BLOCK_XI_DOT:BLOCK_XI_DOT + 8] = y[8:16]
     q1 = math.hypot(y[6], y[7])
-    b[32] = q1
-    b[33] = math.atan2(y[7], y[6]) if q1 >= STRAIGHT_ARM else 0.0
-    b[34:37] = o[17:20]
-    b[37:40] = o[20:23]
-    b[40:43] = o[23:26]
-    b[43] = o[8] + o[9]
-    b[44] = o[8]
-    b[45] = o[9]
+    b[BLOCK_Q1] = q1
+    b[BLOCK_Q2] = math.atan2(y[7], y[6]) if q1 >= STRAIGHT_ARM else 0.0
+    b[BLOCK_TIP_POSITION:BLOCK_TIP_POSITION + 3] = o[OUT_TIP_POSITION:OUT_TIP_POSITION + 3]
+    b[BLOCK_TIP_VELOCITY:BLOCK_TIP_VELOCITY + 3] = o[OUT_TIP_VELOCITY:OUT_TIP_VELOCITY + 3]
+    b[BLOCK_SPECIFIC_FORCE:BLOCK_SPECIFIC_FORCE + 3] = o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3]
+    b[BLOCK_ENERGY] = o[OUT_KINETIC] + o[OUT_POTENTIAL]
+    b[BLOCK_KINETIC_ENERGY] = o[OUT_KINETIC]
+    b[BLOCK_POTENTIAL_ENERGY] = o[OUT_POTENTIAL]
     return b
 
 
@@ -821,40 +901,47 @@ def all_finite(v):
     return True
 
 
+# --- actuator inputs and tendon allocation (eqs. 29-35, Table 2) ------------------------------
+
 @njit(cache=True)
-def pack_inputs(block, A, D, t_max, f_max):
+def pack_inputs(block, A, D_ten, t_max, f_max):
     """Held input vector from the plant FMU's input block [thrust (n), tension (3), force (3),
-    torque (3), tip force (3)]; returns (inp, 0) or (inp, index of the first bad value + 1)."""
+    torque (3), tip force (3)]: body wrench A T (eq. 30), u_arm = D_ten F_ten (eqs. 29, 35).
+    Returns (inp, 0) or (inp, index of the first bad value + 1)."""
     n = A.shape[1]
+    tension, force, torque, tip_force = n, n + 3, n + 6, n + 9  # offsets in the block
     for i in range(block.shape[0]):
         v = block[i]
         if not math.isfinite(v):
             return np.zeros(INPUT_SIZE), i + 1
-        if i < n and (v < 0.0 or v > t_max):
+        if i < tension and (v < 0.0 or v > t_max):
             return np.zeros(INPUT_SIZE), i + 1
-        if n <= i < n + 3 and (v < 0.0 or v > f_max):
+        if tension <= i < force and (v < 0.0 or v > f_max):
             return np.zeros(INPUT_SIZE), i + 1
     inp = np.zeros(INPUT_SIZE)
     for r in range(6):
         s = 0.0
         for j in range(n):
             s += A[r, j] * block[j]
-        inp[8 + r] = s
+        inp[INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
     for r in range(2):
-        inp[6 + r] = D[r, 0] * block[n] + D[r, 1] * block[n + 1] + D[r, 2] * block[n + 2]
-    inp[0:3] = block[n + 3:n + 6]
-    inp[14:17] = block[n + 6:n + 9]
-    inp[17:20] = block[n + 9:n + 12]
+        inp[INPUT_U_ARM + r] = (D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1]
+                                + D_ten[r, 2] * block[tension + 2])
+    inp[INPUT_U:INPUT_U + 3] = block[force:force + 3]
+    inp[INPUT_WORLD_TORQUE:INPUT_WORLD_TORQUE + 3] = block[torque:torque + 3]
+    inp[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = block[tip_force:tip_force + 3]
     return inp, 0
 
 
 @njit(cache=True)
-def tendon_tensions(ux, uy, q2, rule, D, order, angles, f_max):
-    """Tensions >= 0 for the arm force (ux, uy): rule 0 = force-sector, 1 = Table 2 by q2.
+def tendon_tensions(ux, uy, q2, tendons):
+    """Tensions >= 0 for the arm force (ux, uy), inverting eq. 35 (D_ten F = u_arm): rule 0 =
+    force-sector, 1 = Table 2 by q2.
 
-    ``order`` lists the tendons counter-clockwise, ``angles`` their directions in [0, 2 pi).
-    Returns (tensions (3,), clipped).
+    ``tendons`` is laid out as the ``TENDON_*`` positions say. Returns (tensions (3,), clipped).
     """
+    rule, D_ten, order = tendons[TENDON_RULE], tendons[TENDON_D_TEN], tendons[TENDON_ORDER]
+    angles, f_max = tendons[TENDON_ANGLES], tendons[TENDON_F_MAX]
     f = np.zeros(3)
     if rule == 0:
         if ux == 0.0 and uy == 0.0:
@@ -874,7 +961,7 @@ def tendon_tensions(ux, uy, q2, rule, D, order, angles, f_max):
             i, j = 1, 2
         else:
             i, j = 0, 2
-    a0, b0, c0, d0 = D[0, i], D[1, i], D[0, j], D[1, j]
+    a0, b0, c0, d0 = D_ten[0, i], D_ten[1, i], D_ten[0, j], D_ten[1, j]
     det = a0 * d0 - b0 * c0
     fi = (d0 * ux - c0 * uy) / det
     fj = (a0 * uy - b0 * ux) / det
@@ -884,25 +971,28 @@ def tendon_tensions(ux, uy, q2, rule, D, order, angles, f_max):
     return f, clipped
 
 
-@njit(cache=True)
-def asmc_command(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia, Iq, sc,
-                 A, pinv, null, WA, weights, t_max, rule, D, order, angles, f_max):
-    """Eqs. 36-39 and the allocation in one pass.
+# --- the controller's step: eqs. 36-39 with the allocation (inverses of eqs. 30 and 35), eq. 40
 
+@njit(cache=True)
+def asmc_command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model, rotors, tendons):
+    """Eqs. 36-39 and the allocation (inverse of eqs. 30 and 35) in one pass.
+
+    ``gains`` = (lam, kp, kv) (see :func:`sliding_mode_force`), ``delta`` the adaptation
+    estimate, ``model`` the model constants, ``rotors`` and ``tendons`` the allocation
+    constants of :func:`allocate_thrusts` and :func:`tendon_tensions`.
     Returns (u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped): u is the
     generalized force asked for, ``delivered`` the one the allocated thrusts and tensions
     produce (eqs. 27-30).
     """
-    u, w, e, S = sliding_mode_force(xi, xid, xi_d, xi_d_dot, xi_d_ddot, lam, kp, kv, delta, sig, mass, it, ia,
-                                    Iq, sc)
-    thrusts, feasible, shortfall = allocate_thrusts(w, A, pinv, null, WA, weights, t_max)
+    u, w, e, S = sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model)
+    thrusts, feasible, shortfall = allocate_thrusts(w, rotors)
     q1 = math.hypot(xi[6], xi[7])
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
-    f, clipped = tendon_tensions(u[6], u[7], q2, rule, D, order, angles, f_max)
+    f, clipped = tendon_tensions(u[6], u[7], q2, tendons)
     inp = np.zeros(INPUT_SIZE)
-    inp[6:8] = D @ f
-    inp[8:14] = A @ thrusts
-    delivered = input_forces(xi, inp, sc)
+    inp[INPUT_U_ARM:INPUT_U_ARM + 2] = tendons[TENDON_D_TEN] @ f
+    inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = rotors[ROTOR_A] @ thrusts  # body force, then torque
+    delivered = input_forces(xi, inp, model)
     return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
 
 
@@ -918,7 +1008,7 @@ def adapt_estimate(delta, k_pi, S, dt, freeze_uav, freeze_arm, delta_max):
     return out
 
 
-# --- integrators (see integrators.py) -----------------------------------------------------
+# --- integrators of eq. 24 (see integrators.py; the paper's sec. 6 used a 5th-order RK at 0.01 s)
 
 @njit(cache=True)
 def rk4_advance(y, inp, dt, max_step, model):
@@ -997,7 +1087,7 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
     return y, h, accepted
 
 
-# --- bounded thrust allocation (see allocation.py) -----------------------------------------
+# --- bounded thrust allocation: the inverse of eq. 30 (see allocation.py) -------------------
 
 _EPS = 2.220446049250313e-16
 
@@ -1190,8 +1280,10 @@ def _least_norm_in_box(t, null, t_max):
 
 
 @njit(cache=True)
-def allocate_thrusts(w, A, pinv, null, WA, weights, t_max):
-    """Thrusts 0 <= T <= t_max for the body wrench w (see allocation.py).
+def allocate_thrusts(w, rotors):
+    """Thrusts 0 <= T <= t_max for the body wrench w, A T = w (eq. 30; see allocation.py).
+
+    ``rotors`` is laid out as the ``ROTOR_*`` positions say.
 
     Returns (T, feasible, shortfall): the least-norm exact solution when one exists within
     the bounds; else the least-norm one among the weighted bounded least-squares optima
@@ -1199,6 +1291,8 @@ def allocate_thrusts(w, A, pinv, null, WA, weights, t_max):
     second stage makes the split unique and continuous in w) and its residual.
     A non-finite wrench gives NaN thrusts (which the plant refuses).
     """
+    A, pinv, null, WA = rotors[ROTOR_A], rotors[ROTOR_PINV], rotors[ROTOR_NULL], rotors[ROTOR_WEIGHTED_A]
+    weights, t_max = rotors[ROTOR_WEIGHTS], rotors[ROTOR_T_MAX]
     n = A.shape[1]
     if not all_finite(w):
         return np.full(n, np.nan), False, np.inf

@@ -145,11 +145,11 @@ class Plant:
                                    f"or lengthen integrator.max_step")
         try:
             if s.method == "rk4":
-                y = rk4_advance(self._y, inp, dt, self.max_step, self.model.data)
+                y = rk4_advance(self._y, inp, dt, self.max_step, self.model.constants)
                 h = self._h
             else:
                 y, h, _ = dopri5_advance(self._y, inp, dt, self.max_step, s.rtol, s.atol, self._h, s.max_substeps,
-                                         self.model.data)
+                                         self.model.constants)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if not all_finite(y):
