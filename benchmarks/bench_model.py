@@ -55,8 +55,9 @@ def bench_model(quick: bool) -> dict:
 def interpreted_acceleration_us() -> float:
     """The same kernels run by the Python interpreter (NUMBA_DISABLE_JIT=1), us per call."""
     code = ("import time, numpy as np; from acms_fmu import ACMSModel; m = ACMSModel(); "
-            f"xi = np.array({XI.tolist()}); xd = np.array({XI_DOT.tolist()}); u = m.gravity_vector(xi); "
-            "m.acceleration(xi, xd, u); t0 = time.perf_counter(); [m.acceleration(xi, xd, u) for _ in range(20)]; "
+            f"xi = np.array({XI.tolist()}); xi_dot = np.array({XI_DOT.tolist()}); u = m.gravity_vector(xi); "
+            "m.acceleration(xi, xi_dot, u); t0 = time.perf_counter(); "
+            "[m.acceleration(xi, xi_dot, u) for _ in range(20)]; "
             "print((time.perf_counter() - t0) / 20 * 1e6)")
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)

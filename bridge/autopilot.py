@@ -72,8 +72,8 @@ class MAVLinkAutopilot:
             if complete:
                 v = [got[n][1] for n in STATE_NAMES]
                 xi = np.array([*v[0], *v[1], v[2][0], v[2][1]])
-                xd = np.array([*v[3], *v[4], v[5][0], v[5][1]])
-                return t_us, xi, xd
+                xi_dot = np.array([*v[3], *v[4], v[5][0], v[5][1]])
+                return t_us, xi, xi_dot
             if time.monotonic() > deadline:
                 raise TimeoutError("no state from the bridge for 10 s")
             data = sock.recv(65536)
@@ -97,13 +97,13 @@ class MAVLinkAutopilot:
         wall = time.perf_counter()
         try:
             for k in range(steps + 1):
-                t_us, xi, xd = self._collect_step(sock, settle=0.1 if k == 1 else 0.0)
+                t_us, xi, xi_dot = self._collect_step(sock, settle=0.1 if k == 1 else 0.0)
                 if t0_us is None:
                     t0_us = t_us  # the flight starts at the first state it sees
                 t = (t_us - t0_us) * 1e-6
                 ref = self.traj(t)
-                out = self.ctrl.command(xi, xd, *ref)
-                rec.add(t, xi, xd, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
+                out = self.ctrl.command(xi, xi_dot, *ref)
+                rec.add(t, xi, xi_dot, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
                         out.thrust_saturated, out.tension_clipped)
                 if k == steps:
                     break

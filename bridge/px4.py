@@ -159,10 +159,10 @@ class PX4Bridge:
     def state_vector_messages(self) -> list:
         """The generalized state [xi, xi_dot] (ENU/FLU, as the model) in six DEBUG_VECT, float32:
         for an external autopilot that controls the arm (PX4 ignores them)."""
-        t, xi, xd = self.time_us, self.plant.xi, self.plant.xi_dot
+        t, xi, xi_dot = self.time_us, self.plant.xi, self.plant.xi_dot
         return [self.mav.debug_vect_encode(name.encode(), t, *v) for name, v in (
             ("XI_POS", xi[0:3]), ("XI_ATT", xi[3:6]), ("XI_ARM", (xi[6], xi[7], self.plant.q1)),
-            ("XD_POS", xd[0:3]), ("XD_ATT", xd[3:6]), ("XD_ARM", (xd[6], xd[7], self.plant.q2)))]
+            ("XD_POS", xi_dot[0:3]), ("XD_ATT", xi_dot[3:6]), ("XD_ARM", (xi_dot[6], xi_dot[7], self.plant.q2)))]
 
     def state_message(self):
         """Ground truth. PX4 reads xacc..zacc / 1000 as the local position's acceleration, NED

@@ -12,9 +12,9 @@ from acms_fmu.model.params import ParameterError
 @pytest.mark.parametrize("traj", [Hover((1, 2, 3), 0.4, -1.0), Helix(), Infinity(), Infinity(q1=0.0)])
 @pytest.mark.parametrize("t", [0.0, 1.3, 7.7, 29.0])
 def test_derivatives_match_finite_differences(traj, t):
-    xi, xid, xidd = traj(t)
-    np.testing.assert_allclose(ref.fd4(lambda h: traj(t + h)[0], 1e-3), xid, atol=1e-9)
-    np.testing.assert_allclose(ref.fd4(lambda h: traj(t + h)[1], 1e-3), xidd, atol=1e-9)
+    xi, xi_dot, xi_ddot = traj(t)
+    np.testing.assert_allclose(ref.fd4(lambda h: traj(t + h)[0], 1e-3), xi_dot, atol=1e-9)
+    np.testing.assert_allclose(ref.fd4(lambda h: traj(t + h)[1], 1e-3), xi_ddot, atol=1e-9)
 
 
 def test_paper_references():

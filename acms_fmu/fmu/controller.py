@@ -44,7 +44,7 @@ class ACMSController(VectorSlave):
                                                   descriptions=[f"{desc} {n}" for n in XI_NAMES])
         # inputs back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
         self.vr_xi = mk("xi", XI_UNITS, "measured")
-        self.vr_xid = mk("xi_dot", XI_DOT_UNITS, "measured rate of")
+        self.vr_xi_dot = mk("xi_dot", XI_DOT_UNITS, "measured rate of")
         self.vr_ref = mk("xi_d", XI_UNITS, "reference")
         self.vr_refd = mk("xi_d_dot", XI_DOT_UNITS, "reference rate of")
         self.vr_refdd = mk("xi_d_ddot", XI_DDOT_UNITS, "reference acceleration of")
@@ -98,7 +98,7 @@ class ACMSController(VectorSlave):
     def _command(self) -> str | None:
         v = self.r[self.inputs]
         if not all_finite(v):
-            for name, sl in (("xi", self.vr_xi), ("xi_dot", self.vr_xid), ("xi_d", self.vr_ref),
+            for name, sl in (("xi", self.vr_xi), ("xi_dot", self.vr_xi_dot), ("xi_d", self.vr_ref),
                              ("xi_d_dot", self.vr_refd), ("xi_d_ddot", self.vr_refdd)):
                 if not np.isfinite(self.r[sl]).all():
                     return f"input {name} has a non-finite value {self.r[sl].tolist()}"

@@ -33,9 +33,9 @@ class ACMSReference(VectorSlave):
         mk = lambda name, units, desc: self.reals(name, [0.0] * 8, "output", units=units,
                                                   descriptions=[f"{desc} {n}" for n in XI_NAMES])
         self.vr_xi = mk("xi_d", XI_UNITS, "reference")
-        self.vr_xid = mk("xi_d_dot", XI_DOT_UNITS, "reference rate of")
-        self.vr_xidd = mk("xi_d_ddot", XI_DDOT_UNITS, "reference acceleration of")
-        self.outputs = slice(self.vr_xi.start, self.vr_xidd.stop)
+        self.vr_xi_d_dot = mk("xi_d_dot", XI_DOT_UNITS, "reference rate of")
+        self.vr_xi_d_ddot = mk("xi_d_ddot", XI_DDOT_UNITS, "reference acceleration of")
+        self.outputs = slice(self.vr_xi.start, self.vr_xi_d_ddot.stop)
         self.traj = Helix()
         self._publish(0.0)
 

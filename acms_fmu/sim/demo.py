@@ -70,10 +70,10 @@ def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tensio
         for k in range(steps + 1):
             if end.stop:
                 break
-            xi, xd = plant.xi, plant.xi_dot
+            xi, xi_dot = plant.xi, plant.xi_dot
             q1, q2, _, _ = angles_from_bending(xi[6], xi[7])
             t = k * dt  # exact sample times (summing dt drifts by round-off)
-            rows.next_row()[:] = [t, *xi, q1, q2, *model.tip_position(xi), *model.energy(xi, xd)]
+            rows.next_row()[:] = [t, *xi, q1, q2, *model.tip_position(xi), *model.energy(xi, xi_dot)]
             if k == steps:
                 break
             tensions = [tension if t >= 0.5 else 0.0, 0.0, 0.0]

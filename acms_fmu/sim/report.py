@@ -2,12 +2,12 @@
 mirror the paper's Figures 4-12. Shared by the in-process runner and the FMU master."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 from ..model.dynamics import COORDINATE_NAMES
+from ..model.kernels import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
 from .output import Rows, new_figure, save, write_csv, write_json
 
@@ -28,10 +28,6 @@ def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     q1 = np.hypot(u[..., 0], u[..., 1])
     q2 = np.where(q1 < STRAIGHT, 0.0, np.arctan2(u[..., 1], u[..., 0]))
     return q1, q2
-
-
-def wrap(a):
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 def raw_columns(n_rotors: int) -> list[str]:
@@ -93,7 +89,7 @@ class Recorder:
         tab = dict(raw, q1=q1, q2=q2, q1_ref=q1r, q2_ref=q2r)
         for n in STATE:  # e = xi - xi_d, Euler angles wrapped to (-pi, pi] as the controller does
             e = raw[n] - raw[f"{n}_ref"]
-            tab[f"e_{n}"] = -((-e + math.pi) % (2 * math.pi) - math.pi) if n in ("roll", "pitch", "yaw") else e
+            tab[f"e_{n}"] = wrap(e) if n in ("roll", "pitch", "yaw") else e
         return {n: tab[n] for n in self.names}
 
     def write(self, path: Path) -> Path:
