@@ -255,6 +255,26 @@ def _matvec3(A, x):
             A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2])
 
 
+@njit(cache=True)
+def _matvec(A, x):
+    """A x for a small dense matrix. Loops rather than numba's BLAS-backed ``@``, which costs
+    far more to compile (per operand layout) and, at these sizes, more per call."""
+    m, n = A.shape
+    y = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for j in range(n):
+            s += A[i, j] * x[j]
+        y[i] = s
+    return y
+
+
+@njit(cache=True, inline="always")
+def _gradient(A, b, x):
+    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (see :func:`_matvec`)."""
+    return _matvec(A.T, b - _matvec(A, x))
+
+
 # --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
 
 @njit(cache=True, inline="always")
@@ -724,7 +744,7 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
         v[3 + i] = Q[i, 0] * xr_ddot[3] + Q[i, 1] * xr_ddot[4] + Q[i, 2] * xr_ddot[5]
     v[6] = xr_ddot[6]
     v[7] = xr_ddot[7]
-    f = M @ v + cv + G
+    f = _matvec(M, v) + cv + G
     out = np.empty(8)
     _to_xi_rows(R, Q, f, out)
     k_el, mu_b = model[MODEL_BENDING_STIFFNESS], model[MODEL_BENDING_DAMPING]
@@ -990,8 +1010,8 @@ def asmc_command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model, rot
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
     f, clipped = tendon_tensions(u[6], u[7], q2, tendons)
     inp = np.zeros(INPUT_SIZE)
-    inp[INPUT_U_ARM:INPUT_U_ARM + 2] = tendons[TENDON_D_TEN] @ f
-    inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = rotors[ROTOR_A] @ thrusts  # body force, then torque
+    inp[INPUT_U_ARM:INPUT_U_ARM + 2] = _matvec(tendons[TENDON_D_TEN], f)
+    inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = _matvec(rotors[ROTOR_A], thrusts)  # body force, then torque
     delivered = input_forces(xi, inp, model)
     return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
 
@@ -1090,19 +1110,72 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
 # --- bounded thrust allocation: the inverse of eq. 30 (see allocation.py) -------------------
 
 _EPS = 2.220446049250313e-16
+#: Sweeps of the Jacobi SVD in _lstsq_columns: it converges quadratically, in under 10 for these sizes.
+_JACOBI_SWEEPS = 60
 
 
 @njit(cache=True)
 def _lstsq_columns(A, b, cols, k):
-    """Least-squares solution (least-norm if rank deficient) over the columns cols[:k] of A."""
+    """Least-squares solution (least-norm if rank deficient) over the columns cols[:k] of A.
+
+    x = V S^+ U^T b from a one-sided Jacobi SVD (Hestenes 1958; Demmel & Veselic, SIAM J.
+    Matrix Anal. Appl. 13, 1992) of those columns: plane rotations V orthogonalize the
+    columns in place, their norms are the singular values, and those below 1e-12 of the
+    largest count as zero (LAPACK gelsd's rcond). For the small problems here (6 or fewer
+    rows, 16 or fewer columns) it is as accurate as np.linalg.lstsq and compiles in a
+    fraction of its time (the FMUs compile the kernels on first use).
+    """
     if k == 0:
         return np.zeros(0)
     m = A.shape[0]
-    As = np.empty((m, k))
+    U = np.empty((m, k))
     for i in range(m):
         for j in range(k):
-            As[i, j] = A[i, cols[j]]
-    return np.linalg.lstsq(As, b.copy(), rcond=1e-12)[0]
+            U[i, j] = A[i, cols[j]]
+    V = np.eye(k)
+    tol = m * _EPS
+    for _ in range(_JACOBI_SWEEPS):
+        rotated = False
+        for p in range(k - 1):
+            for q in range(p + 1, k):
+                alpha, beta, gamma = 0.0, 0.0, 0.0
+                for i in range(m):
+                    alpha += U[i, p] * U[i, p]
+                    beta += U[i, q] * U[i, q]
+                    gamma += U[i, p] * U[i, q]
+                if abs(gamma) <= tol * math.sqrt(alpha * beta):
+                    continue  # already orthogonal to working precision (or a zero column)
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(m):
+                    up, uq = U[i, p], U[i, q]
+                    U[i, p], U[i, q] = c * up - s * uq, s * up + c * uq
+                for i in range(k):
+                    vp, vq = V[i, p], V[i, q]
+                    V[i, p], V[i, q] = c * vp - s * vq, s * vp + c * vq
+        if not rotated:
+            break
+    norms = np.empty(k)
+    for j in range(k):
+        sq = 0.0
+        for i in range(m):
+            sq += U[i, j] * U[i, j]
+        norms[j] = math.sqrt(sq)
+    cut = 1e-12 * norms.max()
+    x = np.zeros(k)
+    for j in range(k):
+        if norms[j] > cut:
+            # column j of U is s_j u_j: its share of x is V_j (u_j . b) / s_j = V_j (U_j . b) / s_j^2
+            ub = 0.0
+            for i in range(m):
+                ub += U[i, j] * b[i]
+            f = ub / (norms[j] * norms[j])
+            for i in range(k):
+                x[i] += f * V[i, j]
+    return x
 
 
 @njit(cache=True, inline="always")
@@ -1126,7 +1199,7 @@ def nnls(A, b):
     # round-off level of the gradient A^T (b - A x), in its own units (scale-free)
     tol = 10.0 * _EPS * max(m, n) * np.abs(A).max() * np.abs(b).max()
     for _ in range(3 * n):
-        w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
+        w = _gradient(A, b, x)
         j_new, w_max = -1, tol
         for j in range(n):
             if not passive[j] and not blocked[j] and w[j] > w_max:
@@ -1191,7 +1264,7 @@ def bvls(A, b, lo, hi):
     x_max = max(np.abs(lo).max(), np.abs(hi).max())
     tol = 10.0 * _EPS * max(m, n) * a_max * (np.abs(b).max() + a_max * x_max)
     for _ in range(4 * n + 10):
-        w = A.T @ (b - A @ x)  # minus the gradient of |A x - b|^2 / 2
+        w = _gradient(A, b, x)
         j_new, w_max = -1, tol
         for j in range(n):
             if not blocked[j] and ((state[j] == -1 and w[j] > w_max) or (state[j] == 1 and -w[j] > w_max)):
@@ -1271,9 +1344,9 @@ def _least_norm_in_box(t, null, t_max):
         E[k, n + j] = t[j] - t_max
     f = np.zeros(k + 1)
     f[k] = 1.0
-    r = E @ nnls(E, f) - f
+    r = _matvec(E, nnls(E, f)) - f
     if abs(r[k]) >= 1e-12:
-        T = t - null @ (r[:k] / r[k])
+        T = t - _matvec(null, r[:k] / r[k])
         if T.min() >= -1e-6 * t_max and T.max() <= t_max * (1.0 + 1e-6):
             return np.minimum(np.maximum(T, 0.0), t_max), True
     return t, False
@@ -1296,7 +1369,7 @@ def allocate_thrusts(w, rotors):
     n = A.shape[1]
     if not all_finite(w):
         return np.full(n, np.nan), False, np.inf
-    t = pinv @ w
+    t = _matvec(pinv, w)
     if t.min() >= 0.0 and t.max() <= t_max:  # the common case: the least-norm solution is inside
         return t, True, 0.0
     T, found = _least_norm_in_box(t, null, t_max)
@@ -1304,7 +1377,7 @@ def allocate_thrusts(w, rotors):
         return T, True, 0.0
     # infeasible: min |W (A T - w)| over the box, then the least-norm T delivering the same
     T = np.minimum(np.maximum(bvls(WA, weights * w, np.zeros(n), np.full(n, t_max)), 0.0), t_max)
-    unique, found = _least_norm_in_box(pinv @ (A @ T), null, t_max)
+    unique, found = _least_norm_in_box(_matvec(pinv, _matvec(A, T)), null, t_max)
     if found:
         T = unique
-    return T, False, np.sqrt(np.sum((WA @ T - weights * w) ** 2))
+    return T, False, np.sqrt(np.sum((_matvec(WA, T) - weights * w) ** 2))
