@@ -27,8 +27,8 @@ def model_constants(params: ACMSParams) -> tuple:
 
     The arm's bodies: the backbone at Gauss-Legendre nodes on [0, l] (the backbone integrals
     of eq. 19), mass rho A w_i and section inertia rho I_s w_i diag(1, 1, 2), then the disks,
-    thin disks at s = j l / n (eq. 17). Every number is a float64 (arrays C-contiguous), so
-    that the kernels are compiled for one tuple type.
+    thin disks at s = j l / n (eq. 17); the scalars at their ``kernels.SCALAR_*`` positions.
+    Six C-contiguous float64 arrays, so that the kernels are compiled for one tuple type.
     """
     arm, env, uav = params.arm, params.environment, params.uav
     x, wts = np.polynomial.legendre.leggauss(arm.quadrature_nodes)
@@ -37,25 +37,24 @@ def model_constants(params: ACMSParams) -> tuple:
     rot_density = arm.density * arm.second_moment  # section inertia per length, kg m
     nd = arm.disk_count
     disk_t = 0.25 * arm.disk_mass * arm.disk_radius**2
-    c = [None] * K.MODEL_SIZE
+    scalars = np.zeros(K.SCALAR_COUNT)
+    for index, value in ((K.SCALAR_ARM_LENGTH, arm.length), (K.SCALAR_BASE_OFFSET, arm.base_offset),
+                         (K.SCALAR_UAV_MASS, uav.mass), (K.SCALAR_GRAVITY, env.gravity),
+                         (K.SCALAR_BENDING_STIFFNESS, arm.bending_stiffness),
+                         (K.SCALAR_BENDING_DAMPING, arm.bending_damping),
+                         (K.SCALAR_GROUND_ON, 1.0 if env.ground else 0.0), (K.SCALAR_GROUND_HEIGHT, env.ground_height),
+                         (K.SCALAR_GROUND_STIFFNESS, env.ground_stiffness),
+                         (K.SCALAR_GROUND_DAMPING, env.ground_damping), (K.SCALAR_GROUND_FRICTION, env.ground_friction),
+                         (K.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed), (K.SCALAR_GEAR_HEIGHT, uav.gear_height),
+                         (K.SCALAR_GEAR_RADIUS, uav.gear_radius)):
+        scalars[index] = value
+    c = [scalars] * (K.MODEL_SCALARS + 1)
     c[K.MODEL_BODY_SIGMA] = np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)])
     c[K.MODEL_BODY_MASS] = np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)])
     c[K.MODEL_BODY_INERTIA_TRANSVERSE] = np.concatenate([rot_density * seg, np.full(nd, disk_t)])
     c[K.MODEL_BODY_INERTIA_AXIAL] = np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)])
     c[K.MODEL_UAV_INERTIA] = np.diag(np.asarray(uav.inertia, dtype=float))
-    for index, value in ((K.MODEL_ARM_LENGTH, arm.length), (K.MODEL_BASE_OFFSET, arm.base_offset),
-                         (K.MODEL_UAV_MASS, uav.mass), (K.MODEL_GRAVITY, env.gravity),
-                         (K.MODEL_BENDING_STIFFNESS, arm.bending_stiffness),
-                         (K.MODEL_BENDING_DAMPING, arm.bending_damping), (K.MODEL_GROUND_HEIGHT, env.ground_height),
-                         (K.MODEL_GROUND_STIFFNESS, env.ground_stiffness),
-                         (K.MODEL_GROUND_DAMPING, env.ground_damping), (K.MODEL_GROUND_FRICTION, env.ground_friction),
-                         (K.MODEL_GROUND_SLIP_SPEED, env.ground_slip_speed), (K.MODEL_GEAR_HEIGHT, uav.gear_height),
-                         (K.MODEL_GEAR_RADIUS, uav.gear_radius)):
-        c[index] = float(value)
-    c[K.MODEL_GROUND_ON] = bool(env.ground)
-    for index in range(K.MODEL_UAV_INERTIA + 1):
-        c[index] = np.ascontiguousarray(c[index], dtype=np.float64)
-    return tuple(c)
+    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
 
 
 class ACMSModel:

@@ -14,7 +14,7 @@ taken in F_q components; with W = blkdiag(R_q^T, Q, I_2) the local Jacobians are
 L = [I, -skew(p), J_p] and L_w = [0, I, J_o], and J = R_q L W.
 
 Every model kernel takes the model constants as one argument ``model``: a plain tuple
-laid out as the ``MODEL_*`` index constants below say, built once per parameter set by
+laid out as the ``MODEL_*`` and ``SCALAR_*`` index constants below say, built once per parameter set by
 :func:`acms_fmu.model.dynamics.model_constants`. (Not a ``typing.NamedTuple``: numba
 types a NamedTuple argument in Python at every call from Python, about 3 us, a plain
 tuple in C.) The held inputs (``INPUT_*``), the outputs of :func:`plant_outputs`
@@ -32,16 +32,19 @@ from numba import njit
 
 #: Positions in the model-constants tuple (see :func:`acms_fmu.model.dynamics.model_constants`).
 #: Per arm body (backbone quadrature nodes, then disks): its s / l, mass (kg), transverse
-#: and axial inertia (kg m^2) about its own axes; then the UAV's 3x3 inertia (kg m^2, F_q).
-MODEL_BODY_SIGMA, MODEL_BODY_MASS, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_INERTIA_AXIAL, MODEL_UAV_INERTIA = range(5)
-#: Scalars: arm length l (m), arm base below the UAV centre (m), UAV mass (kg), gravity (m/s^2),
-#: bending stiffness k_el (N m/rad, eq. 22 corrected), bending damping mu_b (N m s/rad, eq. 12
-#: corrected), ground plane on (bool), its height (m), stiffness (N/m), damping (N s/m), friction
-#: coefficient (-), slip speed (m/s), landing-gear height and radius (m).
-(MODEL_ARM_LENGTH, MODEL_BASE_OFFSET, MODEL_UAV_MASS, MODEL_GRAVITY, MODEL_BENDING_STIFFNESS,
- MODEL_BENDING_DAMPING, MODEL_GROUND_ON, MODEL_GROUND_HEIGHT, MODEL_GROUND_STIFFNESS, MODEL_GROUND_DAMPING,
- MODEL_GROUND_FRICTION, MODEL_GROUND_SLIP_SPEED, MODEL_GEAR_HEIGHT, MODEL_GEAR_RADIUS) = range(5, 19)
-MODEL_SIZE = 19
+#: and axial inertia (kg m^2) about its own axes; then the UAV's 3x3 inertia (kg m^2, F_q)
+#: and the scalars (one float64 array: numba passes six arrays in a tuple faster than 19 items).
+(MODEL_BODY_SIGMA, MODEL_BODY_MASS, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_INERTIA_AXIAL, MODEL_UAV_INERTIA,
+ MODEL_SCALARS) = range(6)
+#: Positions in model[MODEL_SCALARS]: arm length l (m), arm base below the UAV centre (m), UAV
+#: mass (kg), gravity (m/s^2), bending stiffness k_el (N m/rad, eq. 22 corrected), bending
+#: damping mu_b (N m s/rad, eq. 12 corrected), ground plane on (1) or off (0), its height (m),
+#: stiffness (N/m), damping (N s/m), friction coefficient (-), slip speed (m/s), landing-gear
+#: height and radius (m).
+(SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_UAV_MASS, SCALAR_GRAVITY, SCALAR_BENDING_STIFFNESS,
+ SCALAR_BENDING_DAMPING, SCALAR_GROUND_ON, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_STIFFNESS, SCALAR_GROUND_DAMPING,
+ SCALAR_GROUND_FRICTION, SCALAR_GROUND_SLIP_SPEED, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS) = range(14)
+SCALAR_COUNT = 14
 
 #: Offsets in the held input vector of :func:`input_forces` (sizes in the comments):
 #: generalized forces u_gen (8; its arm part, 2, from INPUT_U_ARM), the rotors' body force F (3)
@@ -363,8 +366,9 @@ def _local_terms(xi, xi_dot, model, want_c, v):
     coordinates (eq. 39 needs C xr_dot, and the product costs a fifth of the matrix), and h
     is skipped. What is not computed is zeros.
     """
-    length, offset, m_q, g = model[MODEL_ARM_LENGTH], model[MODEL_BASE_OFFSET], model[MODEL_UAV_MASS], \
-        model[MODEL_GRAVITY]
+    scalars = model[MODEL_SCALARS]
+    length, offset = scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
+    m_q, g = scalars[SCALAR_UAV_MASS], scalars[SCALAR_GRAVITY]
     sig, mass, it, ia = model[MODEL_BODY_SIGMA], model[MODEL_BODY_MASS], model[MODEL_BODY_INERTIA_TRANSVERSE], \
         model[MODEL_BODY_INERTIA_AXIAL]
     Iq = model[MODEL_UAV_INERTIA]
@@ -527,6 +531,7 @@ def _to_xi_rows(R, Q, v, out):
 def dynamics_terms(xi, xi_dot, model):
     """B (eq. 19), C xi_dot (eq. 26), G (eq. 25 with eq. 22's elastic term corrected:
     k_el u) and U (eq. 20)."""
+    scalars = model[MODEL_SCALARS]
     M, h, G, first, _, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_BIAS), xi_dot)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
@@ -550,15 +555,15 @@ def dynamics_terms(xi, xi_dot, model):
     Gx = np.empty(8)
     _to_xi_rows(R, Q, G, Gx)
     # the translational blocks are exact without the rotation round trip R (m I) R^T
-    m_tot = model[MODEL_UAV_MASS] + model[MODEL_BODY_MASS].sum()
+    m_tot = scalars[SCALAR_UAV_MASS] + model[MODEL_BODY_MASS].sum()
     for i in range(3):
         for j in range(3):
             B[i, j] = m_tot if i == j else 0.0
     Gx[0] = 0.0
     Gx[1] = 0.0
-    g = model[MODEL_GRAVITY]
+    g = scalars[SCALAR_GRAVITY]
     Gx[2] = m_tot * g
-    k_el = model[MODEL_BENDING_STIFFNESS]
+    k_el = scalars[SCALAR_BENDING_STIFFNESS]
     Gx[6] += k_el * xi[6]
     Gx[7] += k_el * xi[7]
     # U = g e3 . (m_tot p_q + R_q first) + k_el theta^2 / 2
@@ -616,9 +621,10 @@ def cholesky_solve(B, rhs):
 @njit(cache=True)
 def acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - dD/dxi_dot (eq. 12 damping)."""
+    scalars = model[MODEL_SCALARS]
     B, h, G, _ = dynamics_terms(xi, xi_dot, model)
     rhs = u - h - G
-    mu_b = model[MODEL_BENDING_DAMPING]
+    mu_b = scalars[SCALAR_BENDING_DAMPING]
     rhs[6] -= mu_b * xi_dot[6]
     rhs[7] -= mu_b * xi_dot[7]
     return cholesky_solve(B, rhs)
@@ -636,6 +642,7 @@ def input_forces(xi, inp, model):
     Eqs. 27-28: u_pos = R_q F, u_att = Q^T tau; a world torque enters as T_q^T tau_w, a
     tip force as J_tip^T f.
     """
+    scalars = model[MODEL_SCALARS]
     R, Q, _ = _euler(xi, np.zeros(8))
     u = inp[INPUT_U:INPUT_U + 8].copy()
     F = (inp[INPUT_BODY_FORCE], inp[INPUT_BODY_FORCE + 1], inp[INPUT_BODY_FORCE + 2])
@@ -650,8 +657,8 @@ def input_forces(xi, inp, model):
         ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
                R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
                R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
-        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, model[MODEL_ARM_LENGTH],
-                                                    model[MODEL_BASE_OFFSET])
+        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, scalars[SCALAR_ARM_LENGTH],
+                                                    scalars[SCALAR_BASE_OFFSET])
         F = _add(F, ftb)
         tau = _add(tau, _cross(p, ftb))
         u[6] += _dot(jp0, ftb)
@@ -670,12 +677,13 @@ def ground_forces(xi, xi_dot, model):
     regularized Coulomb friction -mu N v_t / sqrt(|v_t|^2 + v_slip^2) against the foot's
     horizontal velocity. Each force enters as J_foot^T F. (An addition to the paper.)
     """
+    scalars = model[MODEL_SCALARS]
     u = np.zeros(8)
-    if not model[MODEL_GROUND_ON]:
+    if scalars[SCALAR_GROUND_ON] == 0.0:
         return u
-    z0, k, c = model[MODEL_GROUND_HEIGHT], model[MODEL_GROUND_STIFFNESS], model[MODEL_GROUND_DAMPING]
-    mu, vs = model[MODEL_GROUND_FRICTION], model[MODEL_GROUND_SLIP_SPEED]
-    h, rg = model[MODEL_GEAR_HEIGHT], model[MODEL_GEAR_RADIUS]
+    z0, k, c = scalars[SCALAR_GROUND_HEIGHT], scalars[SCALAR_GROUND_STIFFNESS], scalars[SCALAR_GROUND_DAMPING]
+    mu, vs = scalars[SCALAR_GROUND_FRICTION], scalars[SCALAR_GROUND_SLIP_SPEED]
+    h, rg = scalars[SCALAR_GEAR_HEIGHT], scalars[SCALAR_GEAR_RADIUS]
     R, Q, _ = _euler(xi, xi_dot)
     wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     a = rg / math.sqrt(2.0)
@@ -736,6 +744,7 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
     Uses B = W^T M_b W and C = W^T C_half without forming either in xi coordinates, and
     C_half xr_dot without forming C_half.
     """
+    scalars = model[MODEL_SCALARS]
     M, _, G, _, _, cv, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_TIMES), xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
@@ -747,7 +756,7 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
     f = _matvec(M, v) + cv + G
     out = np.empty(8)
     _to_xi_rows(R, Q, f, out)
-    k_el, mu_b = model[MODEL_BENDING_STIFFNESS], model[MODEL_BENDING_DAMPING]
+    k_el, mu_b = scalars[SCALAR_BENDING_STIFFNESS], scalars[SCALAR_BENDING_DAMPING]
     out[6] += k_el * xi[6] + mu_b * xr_dot[6]
     out[7] += k_el * xi[7] + mu_b * xr_dot[7]
     return out
@@ -805,6 +814,7 @@ OUTPUT_SIZE = 26
 def _kinematic_outputs(xi, xi_dot, model, out):
     """The outputs that need no model evaluation: body rates, quaternion, tip position and
     velocity into out (at their ``OUT_*`` offsets). Returns R_q."""
+    scalars = model[MODEL_SCALARS]
     R, Q, _ = _euler(xi, xi_dot)
     wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     out[OUT_BODY_RATE], out[OUT_BODY_RATE + 1], out[OUT_BODY_RATE + 2] = wb
@@ -825,8 +835,8 @@ def _kinematic_outputs(xi, xi_dot, model, out):
     if qw < 0.0:
         qw, qx, qy, qz = -qw, -qx, -qy, -qz
     out[OUT_QUATERNION], out[OUT_QUATERNION + 1], out[OUT_QUATERNION + 2], out[OUT_QUATERNION + 3] = qw, qx, qy, qz
-    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, model[MODEL_ARM_LENGTH],
-                                                model[MODEL_BASE_OFFSET])
+    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, scalars[SCALAR_ARM_LENGTH],
+                                                scalars[SCALAR_BASE_OFFSET])
     vrel = _add(_cross(wb, p), _comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
     for i in range(3):
         out[OUT_TIP_POSITION + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
@@ -843,11 +853,12 @@ def plant_outputs(y, inp, model):
     velocity (world, m, m/s), and the specific force of the UAV body in F_q (m/s^2,
     what an accelerometer at the centre of mass reads: R^T (a + g e3)).
     """
+    scalars = model[MODEL_SCALARS]
     xi = y[0:8]
     xi_dot = y[8:16]
     B, h, G, U = dynamics_terms(xi, xi_dot, model)
     rhs = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model) - h - G
-    mu_b = model[MODEL_BENDING_DAMPING]
+    mu_b = scalars[SCALAR_BENDING_DAMPING]
     rhs[6] -= mu_b * xi_dot[6]
     rhs[7] -= mu_b * xi_dot[7]
     acc = cholesky_solve(B, rhs)
@@ -860,7 +871,7 @@ def plant_outputs(y, inp, model):
     out[OUT_KINETIC] = 0.5 * k
     out[OUT_POTENTIAL] = U
     R = _kinematic_outputs(xi, xi_dot, model, out)
-    a = (acc[0], acc[1], acc[2] + model[MODEL_GRAVITY])
+    a = (acc[0], acc[1], acc[2] + scalars[SCALAR_GRAVITY])
     for i in range(3):
         out[OUT_SPECIFIC_FORCE + i] = R[0, i] * a[0] + R[1, i] * a[1] + R[2, i] * a[2]
     return out
