@@ -13,11 +13,11 @@ the Christoffel form of eq. 26 and B_dot - 2C is skew-symmetric. All body quanti
 taken in F_q components; with W = blkdiag(R_q^T, Q, I_2) the local Jacobians are
 L = [I, -skew(p), J_p] and L_w = [0, I, J_o], and J = R_q L W.
 
-Every model kernel takes the model constants as one argument ``model``: a plain tuple
-laid out as the ``MODEL_*`` and ``SCALAR_*`` index constants below say, built once per parameter set by
-:func:`acms_fmu.model.dynamics.model_constants`. (Not a ``typing.NamedTuple``: numba
-types a NamedTuple argument in Python at every call from Python, about 3 us, a plain
-tuple in C.) The held inputs (``INPUT_*``), the outputs of :func:`plant_outputs`
+Every model kernel takes the model constants as one argument ``model``: a plain tuple of
+six arrays laid out as the ``MODEL_*`` and ``SCALAR_*`` index constants below say, built
+once per parameter set by :func:`acms_fmu.model.dynamics.model_constants`. (Not a
+``typing.NamedTuple``: numba types a NamedTuple argument in Python at every call from
+Python, about 3 us, a plain tuple in C.) The held inputs (``INPUT_*``), the outputs of :func:`plant_outputs`
 (``OUT_*``) and the plant's output block (``BLOCK_*``) are laid out by index constants
 too; numba compiles module-level integers in as constants.
 """
@@ -63,12 +63,11 @@ ROTOR_A, ROTOR_PINV, ROTOR_NULL, ROTOR_WEIGHTED_A, ROTOR_WEIGHTS, ROTOR_T_MAX = 
 TENDON_RULE, TENDON_D_TEN, TENDON_ORDER, TENDON_ANGLES, TENDON_F_MAX = range(5)
 
 
-# --- constant-curvature arm kinematics (eqs. 6-8; eq. 8 corrected: the exact J_o) --------
+# --- constant-curvature arm kinematics (eqs. 6-8; eq. 8 corrected: the exact J_o; see
+# --- kinematics for the formulas) ---------------------------------------------------------
 
 #: Bending angle (rad) below which the arm counts as straight and q2 is reported as 0.
 STRAIGHT_ARM = 1e-9
-
-# (see kinematics for the formulas)
 
 #: Largest bending angle theta (rad) for which the series are accurate to ~1e-13.
 MAX_BENDING = 3.0 * math.pi
