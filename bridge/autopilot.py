@@ -93,13 +93,13 @@ class MAVLinkAutopilot:
         wall = time.perf_counter()
         try:
             for k in range(steps + 1):
-                t_us, xi, xd = self._collect_step(sock, settle=0.1 if k == 1 else 0.0)
+                t_us, xi, xi_dot = self._collect_step(sock, settle=0.1 if k == 1 else 0.0)
                 if t0_us is None:
                     t0_us = t_us  # the flight starts at the first state it sees
                 t = (t_us - t0_us) * 1e-6
                 ref = self.traj(t)
-                out = self.ctrl.command(xi, xd, *ref)
-                rec.add(t, xi, xd, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
+                out = self.ctrl.command(xi, xi_dot, *ref)
+                rec.add(t, xi, xi_dot, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
                         out.thrust_saturated, out.tension_clipped)
                 if k == steps:
                     break

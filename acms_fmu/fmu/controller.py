@@ -36,7 +36,7 @@ class ACMSController(VectorSlave):
         self.vr_rule = self.register(self.rule)
         # inputs back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
         self.input_vars = [table[k] for k in ("xi", "xi_dot", "xi_d", "xi_d_dot", "xi_d_ddot")]
-        self.vr_xi, self.vr_xid, self.vr_ref, self.vr_refd, self.vr_refdd = map(self.register, self.input_vars)
+        self.vr_xi, self.vr_xi_dot, self.vr_ref, self.vr_refd, self.vr_refdd = map(self.register, self.input_vars)
         self.inputs = slice(self.vr_xi.start, self.vr_refdd.stop)
         self.vr_thrust, self.vr_tension, self.vr_u, self.vr_delta, self.vr_sat, self.vr_clip = (
             self.register(table[k]) for k in ("thrust", "tension", "u", "delta", "thrust_saturated", "tension_clipped"))
@@ -79,7 +79,7 @@ class ACMSController(VectorSlave):
     def _command(self) -> str | None:
         v = self.r[self.inputs]
         if not all_finite(v):
-            for var, sl in zip(self.input_vars, (self.vr_xi, self.vr_xid, self.vr_ref, self.vr_refd, self.vr_refdd)):
+            for var, sl in zip(self.input_vars, (self.vr_xi, self.vr_xi_dot, self.vr_ref, self.vr_refd, self.vr_refdd)):
                 if not np.isfinite(self.r[sl]).all():
                     return f"input {var.name} has a non-finite value {self.r[sl].tolist()}"
         out = self.ctrl.command(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40])

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.kernels import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
+from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
 from ..model.dynamics import ACMSModel
 from ..model.integrators import IntegrationError
 from ..model.params import ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
-from .variables import plant_variables
+from .variables import OUTPUT_BLOCK_VARIABLES, plant_variables
 
 
 class ACMSPlant(VectorSlave):
@@ -33,7 +33,7 @@ class ACMSPlant(VectorSlave):
         table = {v.name: v for v in plant_variables(p)}
         self.p_refs = register_parameters(self, p)
         self.vr_xi0 = self.register(table["initial.xi"])
-        self.vr_xid0 = self.register(table["initial.xi_dot"])
+        self.vr_xi_dot0 = self.register(table["initial.xi_dot"])
         self.method = table["integrator.method"]
         self.vr_method = self.register(self.method)
         self.vr_max_step, self.vr_rtol, self.vr_atol = (self.register(table[f"integrator.{k}"])
@@ -43,7 +43,8 @@ class ACMSPlant(VectorSlave):
         self.vr_thrust, self.vr_tension, self.vr_force, self.vr_torque, self.vr_tip_force = map(self.register, inputs)
         # outputs, registered in the order of the compiled output block (one assignment per step)
         first = self.n_values
-        for name, size in OUTPUT_BLOCK:  # the table's sizes must be the block's
+        for quantity, size in OUTPUT_BLOCK:  # the table's sizes must be the block's
+            name = OUTPUT_BLOCK_VARIABLES.get(quantity, quantity)
             if len(table[name].names) != size:
                 raise RuntimeError(f"output {name}: {len(table[name].names)} variables in the table, "
                                    f"{size} in the block")
@@ -57,14 +58,14 @@ class ACMSPlant(VectorSlave):
         self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
         self.input_names = [name for v in inputs for name in v.names]
         self.plant: Plant | None = None
-        self.inp = np.zeros(20)
+        self.inp = np.zeros(INPUT_SIZE)
         self._build(p, np.zeros(8), np.zeros(8), IntegratorSettings())
         self._publish()
 
     # --- setup --------------------------------------------------------------------------
-    def _build(self, params, xi0, xid0, settings):
+    def _build(self, params, xi0, xi_dot0, settings):
         self.model = ACMSModel(params)
-        self.plant = Plant(self.model, xi0, xid0, settings)
+        self.plant = Plant(self.model, xi0, xi_dot0, settings)
         self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
         self.inp, _ = self._inputs()
 
@@ -73,11 +74,11 @@ class ACMSPlant(VectorSlave):
         r = self.r
         settings = IntegratorSettings(self.method.label(int(r[self.vr_method])), float(r[self.vr_max_step]),
                                       float(r[self.vr_rtol]), float(r[self.vr_atol]))
-        xi0, xid0 = r[self.vr_xi0].copy(), r[self.vr_xid0].copy()
-        for name, v in (("initial.xi", xi0), ("initial.xi_dot", xid0)):
+        xi0, xi_dot0 = r[self.vr_xi0].copy(), r[self.vr_xi_dot0].copy()
+        for name, v in (("initial.xi", xi0), ("initial.xi_dot", xi_dot0)):
             if not np.isfinite(v).all():
                 raise ParameterError(f"{name} = {v.tolist()} is invalid: must be finite")
-        self._build(params, xi0, xid0, settings)
+        self._build(params, xi0, xi_dot0, settings)
         self.load_compiled(self.plant.warm_up, "the model's kernels")  # here, not in the first doStep
         problem = self._check_inputs()
         if problem:
@@ -115,7 +116,7 @@ class ACMSPlant(VectorSlave):
     def _publish(self) -> None:
         """The outputs from the plant's state: one compiled call, one assignment. The IMU's
         specific force and the energies wait until they are read (:meth:`before_get`)."""
-        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, False)
+        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, self.model.constants, False)
         self.dynamic_stale = True
 
     def before_get(self, index) -> None:
@@ -133,7 +134,7 @@ class ACMSPlant(VectorSlave):
                 if len(self._wants) < 256:
                     self._wants[id(index)] = (index, wanted)  # keeps index alive: its id stays unique
         if wanted:
-            self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, *self.model.data, True)
+            self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, self.model.constants, True)
             self.dynamic_stale = False
 
     # --- state --------------------------------------------------------------------------

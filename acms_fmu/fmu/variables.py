@@ -34,6 +34,11 @@ U_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m")
 
 MODELS = ("ACMSPlant", "ACMSController", "ACMSReference")
 
+#: The plant FMU's output of each quantity of the kernels' output block (kernels.OUTPUT_BLOCK,
+#: physical names) that is not named alike: the kernels know no FMU variable names.
+OUTPUT_BLOCK_VARIABLES = {"q1": "arm.q1", "q2": "arm.q2", "tip_position": "arm.tip_position",
+                          "tip_velocity": "arm.tip_velocity", "specific_force": "imu.specific_force"}
+
 
 @dataclass(frozen=True)
 class Variable:

@@ -48,10 +48,11 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     state is then the last one accepted, the refused one in rejected (16,)). A failing integrator (dopri5's ValueError)
     propagates with count[0] telling the rows recorded.
 
-    gains = (lam, kp, kv, k_pi, delta_max); controller = asmc_command's model and
-    allocation arguments; arm = (length, base_offset) in m.
+    gains = ((lam, kp, kv), k_pi, delta_max); controller = asmc_command's (model, rotors,
+    tendons) constants; arm = (length, base_offset) in m.
     """
-    lam, kp, kv, k_pi, delta_max = gains
+    sliding_gains, k_pi, delta_max = gains
+    model, rotors, tendons = controller
     n = A.shape[1]
     ref = np.empty((3, 8))
     block = np.zeros(n + 12)  # thrusts, tensions, world force, torque, tip force
@@ -59,15 +60,15 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         t = k * dt
         reference_rows(kind, prm, t, ref)
         xi = y[0:8].copy()
-        xid = y[8:16].copy()
+        xi_dot = y[8:16].copy()
         # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
         u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
-            xi, xid, ref[0], ref[1], ref[2], lam, kp, kv, delta, *controller)
+            xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
         row = rows[k - k0]
         row[0] = t
         row[1:17] = y
         p = arm_section(xi[6], xi[7], 1.0, arm[0], arm[1])[0]
-        R = kernels._euler(xi, xid)[0]
+        R = kernels._euler(xi, xi_dot)[0]
         for i in range(3):
             row[17 + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         row[20:28] = ref[0]
@@ -130,9 +131,9 @@ class CompiledLoop:
         self.dt, self.steps = float(scenario.step), int(scenario.steps)
         self.kind, self.prm = trajectory_parameters(scenario)
         c = controller
-        self.gains = (c.lam, c.kp, c.kv, c.k_pi, c.delta_max)
+        self.gains = ((c.lam, c.kp, c.kv), c.k_pi, c.delta_max)
         self.adaptation = bool(c.gains.adaptation)
-        self.controller_args = c._model_and_allocation
+        self.controller_args = (c.model.constants, c.rotors.constants, c.tendons.constants)
         act = Actuation(plant.model.params)
         self.A, self.D_ten = np.ascontiguousarray(act.A), np.ascontiguousarray(act.D_ten)
         s = plant.integrator
@@ -140,7 +141,7 @@ class CompiledLoop:
                            int(s.max_substeps))
         arm = plant.model.params.arm
         self.max_bending, self.arm = float(arm.max_bending), (float(arm.length), float(arm.base_offset))
-        self.plant_model = plant.model.data
+        self.plant_model = plant.model.constants
         self.y = plant.state
         self.delta = c.delta.copy()
         self.h = np.zeros(1)
