@@ -1,0 +1,94 @@
+"""The benchmarks of this checkout beside those of another revision, in one run.
+
+    python benchmarks/compare.py 9ea341e                 # every benchmark, 2 rounds each
+    python benchmarks/compare.py HEAD~3 --only model cosim --rounds 3
+
+The other revision is checked out into a temporary git worktree and run from there with
+this checkout's virtual environment (PYTHONPATH first, so its own ``acms_fmu`` is the one
+imported); each side builds its own FMUs. The benchmarks run alternately (other, this,
+other, this, ...) so that both see the same machine. For every output line both sides
+print alike (the same text once the numbers are taken out), each number of this checkout
+is divided by the other's (the best round of each: the smallest value on a line that
+measures a time, the largest otherwise): below 1 on a time is faster, above 1 on a rate.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BENCHMARKS = {"model": ["bench_model.py", "--quick"], "cosim": ["bench_cosim.py", "--fmus", "{fmus}", "--repeat", "3"],
+              "bridge": ["bench_bridge.py", "--fmu", "{fmus}/ACMSPlant.fmu", "--repeat", "3"],
+              "startup": ["bench_startup.py", "--fmus", "{fmus}"]}
+NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+TIME_UNITS = re.compile(r"\b(us|µs|ms|s|ns)\b|per call|per step|wall|time")
+
+
+def run(tree: Path, env: dict, args: list[str], timeout: float) -> str:
+    r = subprocess.run([sys.executable, *args], cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} in {tree} failed:\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
+    return r.stdout
+
+
+def parse(text: str) -> dict[str, list[float]]:
+    """{line with its numbers as '#': the numbers} for the lines that hold numbers."""
+    out = {}
+    for line in text.splitlines():
+        values = [float(x) for x in NUMBER.findall(line)]
+        if values:
+            out.setdefault(NUMBER.sub("#", line).strip(), values)
+    return out
+
+
+def best(rounds: list[dict[str, list[float]]], key: str) -> list[float]:
+    smaller_is_better = bool(TIME_UNITS.search(key))
+    columns = zip(*[r[key] for r in rounds if key in r and len(r[key]) == len(rounds[0][key])])
+    return [min(c) if smaller_is_better else max(c) for c in columns]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("revision", help="the other revision (a commit, tag or branch of this repository)")
+    ap.add_argument("--only", nargs="+", choices=sorted(BENCHMARKS), default=sorted(BENCHMARKS),
+                    help="benchmarks to run (default: all)")
+    ap.add_argument("--rounds", type=int, default=2, help="alternating rounds per benchmark (default: %(default)s)")
+    args = ap.parse_args()
+    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    with tempfile.TemporaryDirectory(prefix="acms_compare_") as tmp:
+        other = Path(tmp) / "other"
+        subprocess.run(["git", "worktree", "add", "--detach", str(other), args.revision], cwd=REPO, check=True,
+                       capture_output=True)
+        try:
+            sides = {"other": (other, base_env | {"PYTHONPATH": str(other)}, Path(tmp) / "fmus-other"),
+                     "this": (REPO, base_env, Path(tmp) / "fmus-this")}
+            for name, (tree, env, fmus) in sides.items():
+                print(f"building the FMUs of {name} ({tree})", file=sys.stderr, flush=True)
+                run(tree, env, ["-c", f"from acms_fmu.cli import main; raise SystemExit(main(['build-fmus', '--out', "
+                                      f"{str(fmus)!r}]))"], 900)
+            for bench in args.only:
+                outputs: dict[str, list] = {"other": [], "this": []}
+                for k in range(args.rounds):
+                    for name, (tree, env, fmus) in sides.items():
+                        print(f"{bench}: round {k + 1}, {name}", file=sys.stderr, flush=True)
+                        cmd = [a.format(fmus=fmus) for a in BENCHMARKS[bench]]
+                        outputs[name].append(parse(run(tree, env, [f"benchmarks/{cmd[0]}", *cmd[1:]], 1800)))
+                print(f"\n== {bench} ({args.rounds} rounds each; this / {args.revision})")
+                for key in outputs["this"][0]:
+                    if key not in outputs["other"][0]:
+                        continue
+                    new, old = best(outputs["this"], key), best(outputs["other"], key)
+                    ratios = ", ".join(f"{n / o:.3f}" if o else "-" for n, o in zip(new, old))
+                    print(f"  {key[:90]:90s}  {ratios}")
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(other)], cwd=REPO, capture_output=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
