@@ -8,8 +8,9 @@ this checkout's virtual environment (PYTHONPATH first, so its own ``acms_fmu`` i
 imported); each side builds its own FMUs. The benchmarks run alternately (other, this,
 other, this, ...) so that both see the same machine. For every output line both sides
 print alike (the same text once the numbers are taken out), each number of this checkout
-is divided by the other's (the best round of each: the smallest value on a line that
-measures a time, the largest otherwise): below 1 on a time is faster, above 1 on a rate.
+is shown as this/other = ratio (the best round of each: the smallest value on a line that
+measures a time, the largest otherwise; numbers equal on both sides are left out): below
+1 on a time is faster, above 1 on a rate.
 """
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ BENCHMARKS = {"model": ["bench_model.py", "--quick"], "cosim": ["bench_cosim.py"
               "bridge": ["bench_bridge.py", "--fmu", "{fmus}/ACMSPlant.fmu", "--repeat", "3"],
               "startup": ["bench_startup.py", "--fmus", "{fmus}"]}
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
-TIME_UNITS = re.compile(r"\b(us|µs|ms|s|ns)\b|per call|per step|wall|time")
+#: a number followed by one of these is a time (best = smallest); any other number is best largest
+TIME_UNIT = re.compile(r"\s*(us|µs|ms|ns|s)\b")
 
 
 def run(tree: Path, env: dict, args: list[str], timeout: float) -> str:
@@ -36,20 +38,21 @@ def run(tree: Path, env: dict, args: list[str], timeout: float) -> str:
     return r.stdout
 
 
-def parse(text: str) -> dict[str, list[float]]:
-    """{line with its numbers as '#': the numbers} for the lines that hold numbers."""
+def parse(text: str) -> dict[str, list[tuple[float, bool]]]:
+    """{line with its numbers as '#': [(number, whether it is a time)]} for the lines that
+    hold numbers."""
     out = {}
     for line in text.splitlines():
-        values = [float(x) for x in NUMBER.findall(line)]
+        values = [(float(m.group()), bool(TIME_UNIT.match(line, m.end()))) for m in NUMBER.finditer(line)]
         if values:
             out.setdefault(NUMBER.sub("#", line).strip(), values)
     return out
 
 
-def best(rounds: list[dict[str, list[float]]], key: str) -> list[float]:
-    smaller_is_better = bool(TIME_UNITS.search(key))
+def best(rounds: list[dict], key: str) -> list[float]:
+    """Per number of the line, the best over the rounds (smallest time, largest otherwise)."""
     columns = zip(*[r[key] for r in rounds if key in r and len(r[key]) == len(rounds[0][key])])
-    return [min(c) if smaller_is_better else max(c) for c in columns]
+    return [(min if c[0][1] else max)(v for v, _ in c) for c in columns]
 
 
 def main() -> int:
@@ -83,8 +86,10 @@ def main() -> int:
                     if key not in outputs["other"][0]:
                         continue
                     new, old = best(outputs["this"], key), best(outputs["other"], key)
-                    ratios = ", ".join(f"{n / o:.3f}" if o else "-" for n, o in zip(new, old))
-                    print(f"  {key[:90]:90s}  {ratios}")
+                    changed = [(n, o) for n, o in zip(new, old) if n != o]  # the line's constants drop out
+                    if changed:
+                        shown = ", ".join(f"{n:g}/{o:g} = {n / o:.3f}" if o else f"{n:g}/0" for n, o in changed)
+                        print(f"  {key[:80]:80s}  {shown}")
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(other)], cwd=REPO, capture_output=True)
     return 0

@@ -26,6 +26,7 @@ from numba import njit
 
 from ..control.trajectories import COMPILED_CODES, reference_rows
 from ..model import kernels
+from .report import raw_layout
 from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
     rk4_advance
 
@@ -40,7 +41,7 @@ CHUNK_STEPS = 2000
 
 @njit(cache=True)
 def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller, plant_model,
-              A, D_ten, method, max_step, rtol, atol, max_substeps, max_bending, arm):
+              A, D_ten, method, max_step, rtol, atol, max_substeps, max_bending, arm, layout):
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
@@ -49,8 +50,10 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     propagates with count[0] telling the rows recorded.
 
     gains = ((lam, kp, kv), k_pi, delta_max); controller = asmc_command's (model, rotors,
-    tendons) constants; arm = (length, base_offset) in m.
+    tendons) constants; arm = (length, base_offset) in m; layout = the row's offsets
+    (tuple(report.raw_layout(n)): t, xi, xi_dot, tip, xi_d, thrust, tension, delta, flags).
     """
+    o_t, o_xi, o_xi_dot, o_tip, o_xi_d, o_thrust, o_tension, o_delta, o_saturated, o_clipped = layout
     sliding_gains, k_pi, delta_max = gains
     model, rotors, tendons = controller
     n = A.shape[1]
@@ -65,18 +68,19 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
             xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
         row = rows[k - k0]
-        row[0] = t
-        row[1:17] = y
+        row[o_t] = t
+        row[o_xi:o_xi + 8] = xi
+        row[o_xi_dot:o_xi_dot + 8] = xi_dot
         p = arm_section(xi[6], xi[7], 1.0, arm[0], arm[1])[0]
         R = kernels._euler(xi, xi_dot)[0]
         for i in range(3):
-            row[17 + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
-        row[20:28] = ref[0]
-        row[28:28 + n] = thrusts
-        row[28 + n:31 + n] = tensions
-        row[31 + n:39 + n] = delta
-        row[39 + n] = 0.0 if feasible else 1.0
-        row[40 + n] = 1.0 if clipped else 0.0
+            row[o_tip + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
+        row[o_xi_d:o_xi_d + 8] = ref[0]
+        row[o_thrust:o_thrust + n] = thrusts
+        row[o_tension:o_tension + 3] = tensions
+        row[o_delta:o_delta + 8] = delta
+        row[o_saturated] = 0.0 if feasible else 1.0
+        row[o_clipped] = 1.0 if clipped else 0.0
         count[0] += 1
         if adaptation:
             delta[:] = adapt_estimate(delta, k_pi, S, dt, not feasible, clipped, delta_max)
@@ -147,6 +151,7 @@ class CompiledLoop:
         self.h = np.zeros(1)
         self.rejected = np.zeros(16)
         self.count = np.zeros(1, dtype=np.int64)
+        self.layout = tuple(raw_layout(self.A.shape[1]))
         self.k = 0  # next step
 
     @property
@@ -160,7 +165,7 @@ class CompiledLoop:
         k1 = min(self.k + max_steps, self.steps + 1)
         code = run_chunk(self.k, k1, self.steps, self.dt, self.y, self.delta, self.h, self.rejected, rows,
                          self.count, self.kind, self.prm, self.gains, self.adaptation, self.controller_args,
-                         self.plant_model, self.A, self.D_ten, *self.integrator, self.max_bending, self.arm)
+                         self.plant_model, self.A, self.D_ten, *self.integrator, self.max_bending, self.arm, self.layout)
         self.k = k1
         return code
 

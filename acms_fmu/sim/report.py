@@ -3,6 +3,7 @@ mirror the paper's Figures 4-12. Shared by the in-process runner and the FMU mas
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,6 +39,29 @@ def raw_columns(n_rotors: int) -> list[str]:
             + ["thrust_saturated", "tension_clipped"])
 
 
+class RawLayout(NamedTuple):
+    """Where each recorded quantity starts in a row of :func:`raw_columns` (its first column)."""
+
+    t: int
+    xi: int
+    xi_dot: int
+    tip: int
+    xi_d: int
+    thrust: int
+    tension: int
+    delta: int
+    thrust_saturated: int
+    tension_clipped: int
+
+
+def raw_layout(n_rotors: int) -> RawLayout:
+    """The offsets of :func:`raw_columns` by quantity (read off the names: one layout)."""
+    names = raw_columns(n_rotors)
+    first = ("t", "x", "x_dot", "tip_x", "x_ref", "thrust_1", "tension_1", "delta_x", "thrust_saturated",
+             "tension_clipped")
+    return RawLayout(*(names.index(n) for n in first))
+
+
 class Recorder:
     """Rows of one closed-loop run, one per communication step.
 
@@ -52,14 +76,16 @@ class Recorder:
         self.raw_names = raw_columns(n_rotors)
         self._rows = Rows(len(self.raw_names), None if steps is None else steps + 1)
         self._raw_index = {name: i for i, name in enumerate(self.raw_names)}
+        self.layout = raw_layout(n_rotors)
 
     def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
         row = self._rows.next_row()
-        row[0] = t
-        row[1:9], row[9:17], row[17:20], row[20:28] = xi, xi_dot, tip, xi_d
-        n = len(thrusts)
-        row[28:28 + n], row[28 + n:31 + n], row[31 + n:39 + n] = thrusts, tensions, delta
-        row[39 + n], row[40 + n] = float(saturated), float(clipped)
+        o = self.layout
+        row[o.t] = t
+        row[o.xi:o.xi + 8], row[o.xi_dot:o.xi_dot + 8], row[o.tip:o.tip + 3], row[o.xi_d:o.xi_d + 8] = \
+            xi, xi_dot, tip, xi_d
+        row[o.thrust:o.tension], row[o.tension:o.delta], row[o.delta:o.thrust_saturated] = thrusts, tensions, delta
+        row[o.thrust_saturated], row[o.tension_clipped] = float(saturated), float(clipped)
 
     def add_rows(self, block: np.ndarray) -> None:
         """Rows already laid out as :func:`raw_columns` (the compiled loop's chunks)."""
