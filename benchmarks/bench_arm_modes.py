@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,22 +31,13 @@ from acms_fmu.model import arm_modes
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from rod_reference import RodArm, solve_rod  # noqa: E402
 
+from bench_model import per_call  # noqa: E402  (this folder is on the path of a script run from it)
+
 PARAMS = ACMSParams()
 BARE = PARAMS.replace(**{"arm.disk_count": 0})  # the backbone without disks
 GRAVITY = (0.0, 0.0, -PARAMS.environment.gravity)
 TIP_STEP = (5e-3, 0.0, 0.0)
 TENDON_PULL = (2.0, 0.0, 0.0)
-
-
-def per_call(fn, n: int) -> float:
-    """Best of 5 repetitions of n calls, in microseconds per call."""
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best * 1e6
 
 
 def sections_arm(params: ACMSParams, sections: int, pieces: int) -> arm_modes.ModalArm:

@@ -67,6 +67,13 @@ def test_parser_builds_without_heavy_imports():
     assert r.returncode == 0 and "scenario file keys" in r.stdout and "uncertainty.uav_mass_scale" in r.stdout
 
 
+def test_import_acms_fmu_loads_nothing_heavy_until_a_name_is_used():
+    code = ("import sys, acms_fmu; before = 'numba' in sys.modules; acms_fmu.ACMSModel; "
+            "print(before, 'numba' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.split() == ["False", "True"], r.stdout + r.stderr
+
+
 def _imported_modules(path: Path, package: str) -> set[str]:
     """Absolute names of the modules a source file imports (relative imports resolved
     against package, the file's own package)."""

@@ -87,9 +87,10 @@ COMPILED_CODES = (HOVER, HELIX, INFINITY)
 TRAJECTORIES: dict[str, type] = {}
 
 
-def parameter(default, unit: str, description: str):
-    """A trajectory field: its default, unit and description (the reference FMU's parameter)."""
-    return field(default=default, metadata=doc(unit, description))
+def parameter(default, unit: str, description: str, positive: bool = False):
+    """A trajectory field: its default, unit and description (the reference FMU's
+    parameter); ``positive``: values <= 0 are refused (a period, say)."""
+    return field(default=default, metadata=doc(unit, description) | {"positive": positive})
 
 
 def register(name: str, code: int):
@@ -119,10 +120,12 @@ class _Trajectory:
     code: int
 
     def __post_init__(self):
-        for name in self.__dataclass_fields__:
+        for name, f in self.__dataclass_fields__.items():
             v = getattr(self, name)
             if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in np.atleast_1d(v).tolist()):
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be finite")
+            if f.metadata.get("positive") and not v > 0:
+                raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be > 0")
 
     @property
     def flat(self) -> np.ndarray:
@@ -164,15 +167,10 @@ class Helix(_Trajectory):
     """p_d = [r cos(2 pi t / T) - r, r sin(2 pi t / T), c t]; arm fixed (paper's first case)."""
 
     radius: float = parameter(4.0, "m", "radius r of p_d = [r cos(2 pi t/T) - r, r sin(2 pi t/T), c t]")
-    period: float = parameter(15.0, "s", "time per turn T, > 0")
+    period: float = parameter(15.0, "s", "time per turn T, > 0", positive=True)
     climb_rate: float = parameter(0.2, "m/s", "climb rate c")
     q1: float = parameter(math.pi / 2, "rad", "arm bending angle held")
     q2: float = parameter(math.pi / 4, "rad", "arm bending direction held")
-
-    def __post_init__(self):
-        super().__post_init__()
-        if not self.period > 0:
-            raise ParameterError(f"trajectory.period = {self.period!r} is invalid: must be > 0")
 
 
 @register("infinity", INFINITY)
@@ -184,12 +182,8 @@ class Infinity(_Trajectory):
     height: float = parameter(2.0, "m", "altitude h")
     rate: float = parameter(0.25, "rad/s", "rate w of the x term (y at twice it)")
     q1: float = parameter(math.pi / 2, "rad", "arm bending angle held")
-    arm_period: float = parameter(17.0, "s", "time per revolution of q2 (q2 = 2 pi t / arm_period), > 0")
-
-    def __post_init__(self):
-        super().__post_init__()
-        if not self.arm_period > 0:
-            raise ParameterError(f"trajectory.arm_period = {self.arm_period!r} is invalid: must be > 0")
+    arm_period: float = parameter(17.0, "s", "time per revolution of q2 (q2 = 2 pi t / arm_period), > 0",
+                                  positive=True)
 
 
 def make_trajectory(kind: str, **kwargs):

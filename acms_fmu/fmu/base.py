@@ -536,3 +536,22 @@ def _raise_to_host(slave: VectorSlave, message: str):
     for obj in (slave, type(slave), slave._get_log_queue()):
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
     raise RuntimeError(message)
+
+
+class FeedthroughSlave(VectorSlave):
+    """A slave whose outputs are a direct feedthrough of its inputs (the controllers): a
+    set marks the outputs stale, the next read recomputes them by :meth:`_refresh`, which
+    returns why they could not be computed (they then read NaN and the log says why)."""
+
+    dirty = True
+
+    def after_set(self) -> None:
+        self.dirty = True
+
+    def before_get(self, index) -> None:
+        if self.dirty and self._refresh():
+            self.log(f"{self.instance_name}: outputs are NaN: {self.problem}", Fmi2Status.error)
+
+    def _refresh(self) -> str | None:
+        """Recompute the outputs from the current inputs; the reason they are NaN, or None."""
+        raise NotImplementedError

@@ -11,17 +11,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pythonfmu.enums import Fmi2Status
 
 from ..model.kernels import all_finite
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..model.params import ACMSParams
-from .base import VectorSlave
+from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
 from .variables import controller_variables
 
 
-class ACMSController(VectorSlave):
+class ACMSController(FeedthroughSlave):
     description = "Adaptive sliding mode controller of the ACMS with rotor and tendon allocation (paper sec. 5)"
 
     def __init__(self, **kwargs):
@@ -57,13 +56,6 @@ class ACMSController(VectorSlave):
         self.load_compiled(self.ctrl.warm_up, "the controller's kernels")  # here, not in the first step
         self.dirty = True
         self._refresh()
-
-    def after_set(self) -> None:
-        self.dirty = True
-
-    def before_get(self, index) -> None:
-        if self.dirty and self._refresh():
-            self.log(f"{self.instance_name}: outputs are NaN: {self.problem}", Fmi2Status.error)
 
     def _refresh(self) -> str | None:
         """Recompute the commands from the current inputs; refuse non-finite inputs by name

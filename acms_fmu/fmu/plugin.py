@@ -30,7 +30,7 @@ from pythonfmu.enums import Fmi2Status
 from ..control.interfaces import make_controller
 from ..model.kernels import all_finite
 from ..model.params import ACMSParams
-from .base import VectorSlave
+from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
 from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables
 
@@ -38,7 +38,7 @@ from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLE
 FIRST_STEP = 0.01
 
 
-class PluginController(VectorSlave):
+class PluginController(FeedthroughSlave):
     """Base of the slaves :func:`controller_slave` makes; ``controller_class`` and ``spec``
     are set on the subclass."""
 
@@ -77,13 +77,6 @@ class PluginController(VectorSlave):
         self.log(f"{self.instance_name}: {self.spec} from {sys.modules[cls.__module__].__file__} (its acms_fmu: "
                  f"{os.path.dirname(runtime.__file__) if runtime else 'not imported'})", Fmi2Status.ok)
         self.load_compiled(self.ctrl.warm_up, f"{self.spec}'s compiled code")
-
-    def after_set(self) -> None:
-        self.dirty = True
-
-    def before_get(self, index) -> None:
-        if self.dirty and self._refresh():
-            self.log(f"{self.instance_name}: outputs are NaN: {self.problem}", Fmi2Status.error)
 
     def _refresh(self) -> str | None:
         """This step's update for the current inputs and dt (from the state before the step
