@@ -157,7 +157,7 @@ class GCSLink(VehicleHost):
         super().__init__(fmu, float(step_s), GCSStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping, ground,
                          initial_xi)
         p = self.params
-        self.target, self.step_s = target, float(step_s)
+        self.target = target
         self.speed = float(speed)
         self.setpoint_timeout_s = setpoint_timeout_s
         self.ground = ground
@@ -334,7 +334,7 @@ class GCSLink(VehicleHost):
         elif interval_us < 0:
             hz = 0.0
         else:
-            hz = min(1e6 / interval_us, 1.0 / self.step_s)
+            hz = min(1e6 / interval_us, 1e6 / self.step_us)
         if hz > 0:
             self.gates[name] = RateGate(hz)
         else:

@@ -133,15 +133,10 @@ class PX4Bridge(VehicleHost):
                 *(fix["vel_ned"] * 100), cog, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
-        if self.state_vectors:
-            msgs += self.state_vector_messages()
+        if self.state_vectors:  # [xi, xi_dot] for an external autopilot that flies the arm (PX4 ignores them)
+            pl = self.plant
+            msgs += state_vector_messages(self.mav, t, pl.xi, pl.xi_dot, pl.q1, pl.q2)
         return msgs
-
-    def state_vector_messages(self) -> list:
-        """The generalized state [xi, xi_dot] (ENU/FLU, as the model) in six DEBUG_VECT, float32:
-        for an external autopilot that controls the arm (PX4 ignores them)."""
-        pl = self.plant
-        return state_vector_messages(self.mav, self.time_us, pl.xi, pl.xi_dot, pl.q1, pl.q2)
 
     def state_message(self):
         """Ground truth. PX4 reads xacc..zacc / 1000 as the local position's acceleration, NED

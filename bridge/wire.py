@@ -65,8 +65,13 @@ def saturate(msg):
 
 
 def pack(mav, msgs) -> bytes:
-    """The messages, saturated, as one byte string."""
-    return b"".join(saturate(m).pack(mav) for m in msgs)
+    """The messages, saturated, as one byte string; each takes the next sequence number, as
+    pymavlink's MAVLink.send numbers them (receivers count gaps in seq as lost packets)."""
+    frames = []
+    for m in msgs:
+        frames.append(saturate(m).pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+    return b"".join(frames)
 
 
 def centidegrees(deg: float) -> float:

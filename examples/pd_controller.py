@@ -34,7 +34,8 @@ import numpy as np
 
 from acms_fmu.control.allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
 from acms_fmu.model.dynamics import ACMSModel
-from acms_fmu.model.kinematics import STRAIGHT
+from acms_fmu.model.kernels import wrap_angle
+from acms_fmu.model.kinematics import angles_from_bending
 from acms_fmu.model.params import ACMSParams, ParameterError
 
 #: Closed-loop bandwidths (rad/s) of x y z roll pitch yaw ux uy: those of the built-in
@@ -74,12 +75,11 @@ class PDController:
         the law has no memory)."""
         xi, xi_dot = np.asarray(xi, dtype=float), np.asarray(xi_dot, dtype=float)
         e = xi - xi_d
-        e[ANGLES] = (e[ANGLES] + math.pi) % (2 * math.pi) - math.pi
+        e[ANGLES] = wrap_angle(e[ANGLES])
         u = self.model.gravity_vector(xi) - self.kp * e - self.kd * (xi_dot - xi_d_dot)
         if self.feedforward:
             u += self.model.mass_matrix(xi) @ np.asarray(xi_d_ddot, dtype=float)
         rotors = self.rotors.solve(body_wrench_from_generalized(xi, u))
-        q1 = math.hypot(xi[6], xi[7])
-        q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT else 0.0  # bending direction (table2 rule)
+        q2 = angles_from_bending(xi[6], xi[7])[1]  # bending direction (table2 rule)
         tendons = self.tendons.solve(u[6:8], q2)
         return PDCommands(rotors.thrusts, tendons.tensions, not rotors.feasible, tendons.clipped)

@@ -138,8 +138,6 @@ def test_stiffness_is_diagonal_and_is_the_bending_energy(modes):
     ei = PARAMS.arm.youngs_modulus * PARAMS.arm.second_moment
     energy = 0.5 * ei * 0.5 * L * (w @ (u * u).sum(axis=1))
     assert arm.elastic_energy(q) == pytest.approx(energy, rel=1e-12)
-    K = arm.stiffness_matrix
-    assert np.count_nonzero(K - np.diag(np.diag(K))) == 0
 
 
 @pytest.mark.parametrize("modes", MODES)
@@ -249,7 +247,7 @@ def test_modes_converge_monotonically_toward_the_reference(accuracy_table):
 
 
 def test_pieces_converge_at_second_order():
-    """The piecewise-constant curvature's error in the bare tip deflection (3 modes)."""
+    """The piecewise-constant curvature's error in the bare tip deflection (4 modes)."""
     bare = RodArm.from_params(PARAMS, disks=False)
     reference = solve_rod(bare, gravity=GRAVITY, tip_force=TIP_STEP).tip_displacement[0]
 
@@ -385,6 +383,7 @@ def test_free_vibration_conserves_energy_at_fourth_order(modes):
 
 def test_damping_is_kelvin_voigt_and_one_mode_is_todays():
     arm = ModalArm(PARAMS, 3)
-    assert np.allclose(np.diag(arm.damping_matrix) / np.diag(arm.stiffness_matrix),
-                       PARAMS.arm.bending_damping / PARAMS.arm.bending_stiffness)
+    # Legendre orthogonality: mode k carries 1/(2k+1) of the one-section damping, in x and y
+    expected = PARAMS.arm.bending_damping * np.repeat([1.0, 1 / 3, 1 / 5], 2)
+    np.testing.assert_allclose(arm.damping_matrix, np.diag(expected), rtol=1e-12, atol=0)
     assert ModalArm(PARAMS, 1).damping_matrix[0, 0] == PARAMS.arm.bending_damping

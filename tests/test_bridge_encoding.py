@@ -23,6 +23,18 @@ def test_state_vectors_cross_the_wire_as_float32():
     assert (msgs[2].z, msgs[5].z) == (np.float32(q1), np.float32(q2))
 
 
+def test_every_message_sent_takes_the_next_sequence_number():
+    """MAVLink receivers (pymavlink's packet-loss count, MAVProxy's link stats) read a gap in
+    seq as lost packets: an endpoint numbers its messages 0, 1, 2, ... and wraps at 256."""
+    mav = endpoint(1, 1)
+    box, frames = Outbox(mav), []
+    for _ in range(100):  # 300 messages: past the wrap
+        box.send(frames.append, [mav.heartbeat_encode(2, 12, 0, 0, 4), mav.system_time_encode(1, 2),
+                                 mav.heartbeat_encode(2, 12, 0, 0, 4)])
+    seqs = [m.get_seq() for frame in frames for m in parse_datagram(frame)]
+    assert seqs == [k % 256 for k in range(300)]
+
+
 def test_outbox_counts_only_what_the_transport_took():
     mav = endpoint(1, 1)
     box = Outbox(mav)

@@ -401,4 +401,4 @@ def test_commands_with_odd_parameters_are_answered_and_do_not_stop_the_link(link
     steps = link.stats.steps
     time.sleep(0.1)
     assert link.stats.steps > steps  # still simulating
-    assert all(gate.period_us >= link.step_s * 1e6 for gate in link.gates.values())
+    assert all(gate.period_us >= link.step_us for gate in link.gates.values())

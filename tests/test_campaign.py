@@ -70,7 +70,7 @@ def comparable(d: dict) -> dict:
 
 def simulated(metrics, rec) -> dict:
     row = flatten_metrics(metrics)
-    row.update(zip(FINAL_COLUMNS, (float(v) for v in rec.raw[-1, 1:17])))
+    row.update(zip(FINAL_COLUMNS, (float(v) for v in rec.raw[-1, rec.layout.xi:rec.layout.xi_dot + 8])))
     return comparable(row)
 
 
@@ -311,3 +311,9 @@ duration = 20.0
     again = run_campaign(load_spec(spec_path), out, scheduler=scheduler, progress=False, log=lambda *a: None,
                          figures=False)
     assert again["ran"] == 40 - done and len(table(out)) == 40
+
+
+def test_the_final_state_columns_follow_the_recorders_state_names():
+    from acms_fmu.sim.campaign import STATE_NAMES
+    from acms_fmu.sim.report import STATE
+    assert tuple(STATE_NAMES) == tuple(STATE)

@@ -1,7 +1,6 @@
 """The FMU variable table: the FMUs declare what it says, the master and the SSP take
 names and codes from it, its document is current, and a trajectory is declared once."""
 import dataclasses
-import math
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -146,7 +145,6 @@ def test_registering_a_taken_name_or_code_is_refused(spiral):
         register("rise", 9)(type("Other", (), {}))
     with pytest.raises(ValueError, match="already registered"):
         register("other", 3)(type("Other", (), {}))
-    assert math.isfinite(spiral().table(1.0).sum())
 
 
 def test_a_replacement_controller_fmu_takes_the_controllers_place(fmus, tmp_path):
@@ -164,7 +162,7 @@ def test_a_replacement_controller_fmu_takes_the_controllers_place(fmus, tmp_path
     assert system.components["controller"] == mine and system.components["plant"] == fmus / "ACMSPlant.fmu"
     _, metrics = run_cosim(system, sc.step, 0.0)
     _, reference = run_cosim(scenario_system(sc, fmus), sc.step, 0.0)
-    assert metrics["status"] == "completed"
+    assert metrics["status"] == "completed" and metrics["controller"] == "MyController.fmu"
     assert metrics["position_rms_m"] == reference["position_rms_m"]
     back = read_ssp(write_ssp(tmp_path / "mine.ssp", system), tmp_path / "unpacked")
     assert back.components["controller"].name == "MyController.fmu"

@@ -222,12 +222,20 @@ def test_our_controller_fmu_swapped_in_by_hand_flies_as_the_default(fmus, tmp_pa
     """--controller-fmu with ACMSController.fmu itself: its gains.* and nominal.* parameters
     are set as the scenario says (an FMU gets the parameters it declares), so the run is
     the default one, row for row."""
-    runs = {}
-    for label, extra in (("default", []), ("swapped", ["--controller-fmu", str(fmus / "ACMSController.fmu")])):
+    import json
+    import shutil
+
+    mine = tmp_path / "Mine.fmu"  # the same FMU under another name: the run must say it flew that file
+    shutil.copyfile(fmus / "ACMSController.fmu", mine)
+    runs, flown = {}, {}
+    for label, extra in (("default", []), ("swapped", ["--controller-fmu", str(mine)])):
         out = tmp_path / label
         assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--set",
                      "uncertainty.uav_mass_scale=1.2", "--out", str(out), "--quiet", "--no-replay", *extra]) == 0
         runs[label] = read_csv(out / "timeseries.csv")
+        flown[label] = json.loads((out / "metrics.json").read_text())["controller"]
+    assert flown == {"default": "ACMSController.fmu", "swapped": "Mine.fmu"}
+    assert (tmp_path / "swapped" / "ACMS.ssp").is_file() and not (tmp_path / "default" / "ACMS.ssp").exists()
     deltas = [f"delta_{n}" for n in ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")]
     for name in ("x", "z", "thrust_1", "tension_2", *deltas):
         assert np.array_equal(runs["default"][name], runs["swapped"][name]), name

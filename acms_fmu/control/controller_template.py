@@ -11,14 +11,13 @@ your law. The contract (units, what ``update`` returns, which fields are optiona
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from acms_fmu.control.allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
 from acms_fmu.model.dynamics import ACMSModel
-from acms_fmu.model.kinematics import STRAIGHT
+from acms_fmu.model.kinematics import angles_from_bending
 from acms_fmu.model.params import ACMSParams
 
 
@@ -44,6 +43,6 @@ class MyController:
         """Commands held over the next dt (s), for the state and the reference at this step."""
         u = self.model.gravity_vector(xi)  # generalized force (8,): N on x y z, N m on the angles and the arm
         rotors = self.rotors.solve(body_wrench_from_generalized(xi, u))
-        bend = math.hypot(xi[6], xi[7])  # q1 (rad); its direction q2 picks the tendon pair (table2 rule)
-        tendons = self.tendons.solve(u[6:8], math.atan2(xi[7], xi[6]) if bend >= STRAIGHT else 0.0)
+        q2 = angles_from_bending(xi[6], xi[7])[1]  # bending direction (rad): it picks the tendon pair (table2 rule)
+        tendons = self.tendons.solve(u[6:8], q2)
         return Commands(rotors.thrusts, tendons.tensions, not rotors.feasible, tendons.clipped)

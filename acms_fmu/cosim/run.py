@@ -60,9 +60,10 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     if set(recorded) != set(rec.raw_names[1:]):
         raise RuntimeError(f"recorded variables do not match the recorder's columns: "
                            f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")
-    if master is not None:
+    if master is not None and (master.system is not system or master.time != system.start_time
+                               or (master.step, master.ordering) != (float(step), ordering)):
         master.system, master.step, master.ordering = system, float(step), ordering
-        master.reset()
+        master.reset()  # (a master just built for this system starts as reset would make it)
     with contextlib.nullcontext(master) if master is not None else Master(system, step, ordering) as m:
         blocks = []
         for comp in COMPONENTS:

@@ -84,11 +84,13 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     return {"reference": ref, "controller": ctrl, "plant": plant}
 
 
-def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | None = None) -> System:
+def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | None = None,
+                    check: bool = True) -> System:
     """The closed loop of a scenario: the three FMUs of ``fmu_dir`` (each checked), their
     connections and the scenario's parameter values. ``controller_fmu`` (an FMU with the
     controller's variable interface, docs/fmu-variables.md) replaces ACMSController:
-    :func:`use_controller_fmu`."""
+    :func:`use_controller_fmu`. ``check=False`` skips :func:`check_fmu` on files this
+    process has checked and loaded before."""
     if scenario.trajectory_class:
         raise ParameterError(f"trajectory.class = {scenario.trajectory_class!r} runs in process only (acms simulate): "
                              "the reference FMU flies trajectory.kind")
@@ -102,7 +104,7 @@ def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | No
     missing = [str(p) for p in comps.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus --out {fmu_dir})")
-    for p in comps.values():
+    for p in comps.values() if check else ():  # check=False: files checked already (a campaign worker)
         check_fmu(p)
     system = System(comps, closed_loop_connections(scenario.plant.rotors.count),
                     scenario_parameters(scenario, builtin_controller=controller_fmu is None), 0.0, scenario.duration,

@@ -555,3 +555,14 @@ class FeedthroughSlave(VectorSlave):
     def _refresh(self) -> str | None:
         """Recompute the outputs from the current inputs; the reason they are NaN, or None."""
         raise NotImplementedError
+
+    @staticmethod
+    def input_problem(v: np.ndarray, names) -> str | None:
+        """The first input of ``v`` (blocks of 8 values, one per name) that is not finite, named."""
+        if np.isfinite(v).all():
+            return None
+        for i, name in enumerate(names):
+            block = v[8 * i:8 * i + 8]
+            if not np.isfinite(block).all():
+                return f"input {name} has a non-finite value {block.tolist()}"
+        return None

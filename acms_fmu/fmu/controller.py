@@ -70,10 +70,9 @@ class ACMSController(FeedthroughSlave):
 
     def _command(self) -> str | None:
         v = self.r[self.inputs]
-        if not all_finite(v):
-            for var, sl in zip(self.input_vars, (self.vr_xi, self.vr_xi_dot, self.vr_ref, self.vr_refd, self.vr_refdd)):
-                if not np.isfinite(self.r[sl]).all():
-                    return f"input {var.name} has a non-finite value {self.r[sl].tolist()}"
+        problem = self.input_problem(v, [var.name for var in self.input_vars])
+        if problem:
+            return problem
         out = self.ctrl.command(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40])
         if not all_finite(np.concatenate([out.thrusts, out.tensions, out.u_command, out.delta])):
             return "the commands for these inputs are not finite"

@@ -96,10 +96,9 @@ class PluginController(FeedthroughSlave):
         return self.problem
 
     def _command(self, v) -> str | None:
-        if not all_finite(v):
-            for i, name in enumerate(CONTROLLER_INPUTS):
-                if not np.isfinite(v[8 * i:8 * i + 8]).all():
-                    return f"input {name} has a non-finite value {v[8 * i:8 * i + 8].tolist()}"
+        problem = self.input_problem(v, CONTROLLER_INPUTS)
+        if problem:
+            return problem
         try:
             out = self.ctrl.update(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40], self.h)
         except Exception as exc:  # noqa: BLE001 - the user's code: refuse the step, naming it

@@ -48,12 +48,12 @@ def model_constants(params: ACMSParams) -> tuple:
                          (K.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed), (K.SCALAR_GEAR_HEIGHT, uav.gear_height),
                          (K.SCALAR_GEAR_RADIUS, uav.gear_radius)):
         scalars[index] = value
-    c = [scalars] * (K.MODEL_SCALARS + 1)
-    c[K.MODEL_BODY_SIGMA] = np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)])
-    c[K.MODEL_BODY_MASS] = np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)])
-    c[K.MODEL_BODY_INERTIA_TRANSVERSE] = np.concatenate([rot_density * seg, np.full(nd, disk_t)])
-    c[K.MODEL_BODY_INERTIA_AXIAL] = np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)])
-    c[K.MODEL_UAV_INERTIA] = np.diag(np.asarray(uav.inertia, dtype=float))
+    c = (np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
+         np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)]),
+         np.concatenate([rot_density * seg, np.full(nd, disk_t)]),
+         np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)]),
+         np.diag(np.asarray(uav.inertia, dtype=float)),
+         scalars)
     return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
 
 

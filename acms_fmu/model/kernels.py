@@ -23,6 +23,7 @@ too; numba compiles module-level integers in as constants.
 """
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -44,14 +45,14 @@ from numba import njit
 (SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_UAV_MASS, SCALAR_GRAVITY, SCALAR_BENDING_STIFFNESS,
  SCALAR_BENDING_DAMPING, SCALAR_GROUND_ON, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_STIFFNESS, SCALAR_GROUND_DAMPING,
  SCALAR_GROUND_FRICTION, SCALAR_GROUND_SLIP_SPEED, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS) = range(14)
-SCALAR_COUNT = 14
+SCALAR_COUNT = SCALAR_GEAR_RADIUS + 1
 
 #: Offsets in the held input vector of :func:`input_forces` (sizes in the comments):
 #: generalized forces u_gen (8; its arm part, 2, from INPUT_U_ARM), the rotors' body force F (3)
 #: and torque tau (3) in F_q, a world torque on the UAV (3) and a world force at the arm tip (3).
 INPUT_U, INPUT_BODY_FORCE, INPUT_BODY_TORQUE, INPUT_WORLD_TORQUE, INPUT_TIP_FORCE = 0, 8, 11, 14, 17
 INPUT_U_ARM = 6
-INPUT_SIZE = 20
+INPUT_SIZE = INPUT_TIP_FORCE + 3
 
 #: Positions in the rotor-allocation tuple of :func:`allocate_thrusts` (``RotorAllocator.constants``):
 #: A (6 x n, eq. 30), its pseudo-inverse, its null space (n x (n - 6), orthonormal columns), the
@@ -806,7 +807,7 @@ def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, mode
 #: velocity (3), specific force (3).
 (OUT_XI_DDOT, OUT_KINETIC, OUT_POTENTIAL, OUT_BODY_RATE, OUT_QUATERNION, OUT_TIP_POSITION, OUT_TIP_VELOCITY,
  OUT_SPECIFIC_FORCE) = 0, 8, 9, 10, 13, 17, 20, 23
-OUTPUT_SIZE = 26
+OUTPUT_SIZE = OUT_SPECIFIC_FORCE + 3
 
 
 @njit(cache=True)
@@ -881,11 +882,12 @@ def plant_outputs(y, inp, model):
 OUTPUT_BLOCK = (("position", 3), ("euler", 3), ("quaternion", 4), ("velocity", 3), ("body_rate", 3),
                 ("xi", 8), ("xi_dot", 8), ("q1", 1), ("q2", 1), ("tip_position", 3), ("tip_velocity", 3),
                 ("specific_force", 3), ("energy", 1), ("kinetic_energy", 1), ("potential_energy", 1))
-#: Offsets of those quantities in the block.
+#: Offsets of those quantities in the block (running sums of the sizes above).
+_BLOCK_OFFSETS = tuple(itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))
 (BLOCK_POSITION, BLOCK_EULER, BLOCK_QUATERNION, BLOCK_VELOCITY, BLOCK_BODY_RATE, BLOCK_XI, BLOCK_XI_DOT, BLOCK_Q1,
  BLOCK_Q2, BLOCK_TIP_POSITION, BLOCK_TIP_VELOCITY, BLOCK_SPECIFIC_FORCE, BLOCK_ENERGY, BLOCK_KINETIC_ENERGY,
- BLOCK_POTENTIAL_ENERGY) = 0, 3, 6, 10, 13, 16, 24, 32, 33, 34, 37, 40, 43, 44, 45
-OUTPUT_BLOCK_SIZE = 46
+ BLOCK_POTENTIAL_ENERGY) = _BLOCK_OFFSETS[:-1]
+OUTPUT_BLOCK_SIZE = _BLOCK_OFFSETS[-1]
 #: The part of the block that needs a model evaluation (specific force and energies), [start, stop).
 OUTPUT_BLOCK_DYNAMIC = (BLOCK_SPECIFIC_FORCE, OUTPUT_BLOCK_SIZE)
 

@@ -60,11 +60,9 @@ _METRIC_KEYS = ["position_rms_m", "position_max_m", "attitude_rms_rad", "attitud
                 "tension_clip_time_s", "wall_time_s", "realtime_factor"]
 _NORMS = {"position_rms_norm_m": "position_rms_m", "position_max_norm_m": "position_max_m",
           "attitude_rms_norm_rad": "attitude_rms_rad", "arm_rms_norm_rad": "arm_rms_rad"}
+# report.STATE, written out: importing report loads numba, and acms --help builds this parser
 STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
 FINAL_COLUMNS = [f"final_{n}" for n in STATE_NAMES] + [f"final_{n}_dot" for n in STATE_NAMES]
-#: the metrics the summary reports (percentiles, figures)
-ERROR_METRICS = ["position_rms_norm_m", "position_max_norm_m", "attitude_rms_norm_rad", "arm_rms_norm_rad",
-                 "thrust_saturation_time_s"]
 #: timings: they differ between runs of the same scenario (not part of a run's result)
 TIMING_COLUMNS = ("wall_time_s", "realtime_factor", "worker")
 
@@ -375,7 +373,7 @@ def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> 
     if mode == "fmu":
         from ..cosim.run import run_cosim
         from ..cosim.system import scenario_system
-        system = scenario_system(scenario, Path(fmu_dir))
+        system = scenario_system(scenario, Path(fmu_dir), check=str(fmu_dir) not in _MASTERS)
         rec, metrics = run_cosim(system, scenario.step, scenario.transient, progress=False,
                                  master=_fmu_master(str(fmu_dir), system))
     else:
@@ -389,7 +387,8 @@ def result_row(run_id: str, metrics: dict, rec) -> dict[str, Any]:
     row: dict[str, Any] = {"run_id": run_id, "status": metrics.get("status"), "reason": metrics.get("reason", ""),
                            "time_reached_s": metrics.get("time_reached_s")}
     row.update(flatten_metrics(metrics))
-    final = rec.raw[-1, 1:17] if rec is not None and rec.k else [None] * 16
+    o = rec.layout if rec is not None else None
+    final = rec.raw[-1, o.xi:o.xi_dot + 8] if rec is not None and rec.k else [None] * 16
     row.update(zip(FINAL_COLUMNS, (None if v is None else float(v) for v in final)))
     return row
 

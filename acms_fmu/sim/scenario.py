@@ -113,13 +113,6 @@ KEYS: list[tuple[str, str, str, str]] = [
 ]
 
 
-def keys_table() -> str:
-    """:data:`KEYS` as a Markdown table."""
-    rows = ["| key | unit | default | meaning |", "|---|---|---|---|"]
-    rows += [f"| `{k}` | {u} | {d} | {m} |" for k, u, d, m in KEYS]
-    return "\n".join(rows)
-
-
 def keys_text() -> str:
     """:data:`KEYS` as plain text (``acms scenario --help``)."""
     w = max(len(k) for k, *_ in KEYS)
