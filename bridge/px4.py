@@ -49,7 +49,7 @@ from .frames import enu_to_ned, geodetic_from_enu
 from .mapping import ActuatorMapping
 from .sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
 from .vehicle import HostStats, VehicleHost
-from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id
+from .wire import SEND_BUFFER_BYTES, SEND_TIMEOUT_S, addressed_to, centidegrees, message_id
 
 log = logging.getLogger("acms.bridge.px4")
 
@@ -214,6 +214,7 @@ class PX4Bridge(VehicleHost):
                     continue
                 conn, addr = self.listener.accept()
                 conn.settimeout(SEND_TIMEOUT_S)  # for sends: every receive waits in select first
+                conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
                 served += 1
                 self.stats.connections += 1
                 log.info("PX4 connected from %s:%d", *addr)

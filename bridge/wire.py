@@ -25,6 +25,11 @@ CENTIDEGREES = 36000  # headings and courses in cdeg: 0 .. 35999
 # every cycle, 4 ms; its own receive timeout is 1 s, SimulatorMavlink::run): drop it
 # rather than block the simulation for ever.
 SEND_TIMEOUT_S = 1.0
+# Kernel send buffer of a PX4 connection (Linux doubles it). A lockstep step sends well under
+# 1 kB, so this holds many steps; without it TCP autotuning lets hundreds of kB (tens of
+# seconds of sensor data) queue for a peer that stopped reading before SEND_TIMEOUT_S can
+# notice, all of it stale by the time it is read.
+SEND_BUFFER_BYTES = 16384
 
 
 @functools.lru_cache(maxsize=None)

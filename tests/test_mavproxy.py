@@ -28,9 +28,10 @@ from acms_fmu.bridge.gcs import STREAM_RATES_HZ
 from test_bridge_gcs import free_udp_port
 
 MAVPROXY = Path(__file__).resolve().parents[1] / ".venv-mavproxy" / "bin" / "mavproxy.py"
-RUN_S = 16.0  # MAVProxy's run: connect, parameters, then the 10 s window
 WINDOW_S = 10.0
 SETTLE_S = 3.0  # the window starts this long after the first heartbeat
+TAIL_S = 1.0  # MAVProxy runs on this long after the window
+CONNECT_TIMEOUT_S = 60.0  # both programs start and MAVProxy logs a first heartbeat (a loaded machine is slow)
 MAX_LAG_SPREAD_S = 0.5
 
 
@@ -54,7 +55,7 @@ def mavproxy_run(fmus, tmp_path_factory):
     state = tmp_path_factory.mktemp("mavproxy")
     port = free_udp_port()
     bridge = subprocess.Popen([sys.executable, "-m", "acms_fmu.cli", "bridge", "gcs", "--udp", f"127.0.0.1:{port}",
-                               "--fmu", str(fmus / "ACMSPlant.fmu"), "--duration", str(RUN_S + 10)],
+                               "--fmu", str(fmus / "ACMSPlant.fmu"), "--duration", str(CONNECT_TIMEOUT_S + SETTLE_S + WINDOW_S + 10)],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     commands = "repeat add 2 wp list;repeat add 2 param fetch ACMS_MASS"
     proxy = subprocess.Popen([str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}", "--non-interactive",
@@ -62,10 +63,21 @@ def mavproxy_run(fmus, tmp_path_factory):
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
-        time.sleep(RUN_S)
+        # the window is timed from MAVProxy's first heartbeat, however long the start took
+        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        while not first_heartbeat(state / "mav.tlog") and time.monotonic() < deadline \
+                and proxy.poll() is None and bridge.poll() is None:
+            time.sleep(0.2)
+        time.sleep(SETTLE_S + WINDOW_S + TAIL_S)
     finally:
         out, bridge_out = stop(proxy), stop(bridge)
     return state, out, bridge_out
+
+
+def first_heartbeat(path) -> bool:
+    """Whether the (growing) tlog already holds a heartbeat of vehicle 1."""
+    # (mavutil takes a path that does not exist for a serial port)
+    return path.is_file() and any(m.get_type() == "HEARTBEAT" for _, m in tlog_messages(path))
 
 
 def tlog_messages(path):

@@ -39,8 +39,10 @@ def installed(tmp_path_factory):
         f.write(MARK)
     venv = root / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
+    # --no-compile: byte-compiling scipy and numba's sources took half the install's time;
+    # Python compiles what it imports anyway
     r = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
-                        str(src)], capture_output=True, text=True, timeout=900, env=clean_env())
+                        "--no-compile", str(src)], capture_output=True, text=True, timeout=900, env=clean_env())
     assert r.returncode == 0, r.stdout + r.stderr
     shutil.rmtree(src)  # nothing can come from the sources any more
     work = root / "work"

@@ -81,7 +81,7 @@ def new_figure(**kwargs):
 def save(fig, path: Path) -> Path:
     """PNG of fig; its title (the suptitle) is also the PNG's Title text chunk."""
     title = fig._suptitle.get_text() if fig._suptitle is not None else ""
-    fig.savefig(path, dpi=110, bbox_inches="tight", metadata={"Title": title} if title else None)
+    fig.savefig(path, dpi=110, metadata={"Title": title} if title else None)
     return path
 
 
