@@ -267,7 +267,9 @@ def test_bad_controller_input_is_refused(fmus):
     ("ACMSPlant", {"uav.mass": -1.0}, "uav.mass"),
     ("ACMSPlant", {"rotors.cant_deg": 95.0}, "rotors.cant_deg"),
     ("ACMSPlant", {"integrator.method": 7}, "integrator.method"),
+    ("ACMSPlant", {"uav.inertia[3]": 0.2}, "uav.inertia"),  # Izz > Ixx + Iyy: not a rigid body
     ("ACMSController", {"nominal.arm.length": 0.0}, "arm.length"),
+    ("ACMSController", {"nominal.uav.inertia[1]": 0.3}, "uav.inertia"),
     ("ACMSReference", {"kind": 9}, "kind"),
 ])
 def test_invalid_parameters_are_refused_at_initialization(fmus, fmu, params, name):

@@ -61,15 +61,23 @@ def _integer(section: str, name: str, v: Any, minimum: int) -> None:
     _check(section, name, v, ok, f"an integer >= {minimum}")
 
 
+#: relative tolerance of the inertia triangle inequality (a flat body meets it with equality)
+INERTIA_RTOL = 1e-12
+
+
 @dataclass(frozen=True)
 class UAVParams:
     """Rigid multirotor body (without the arm)."""
 
     # paper sec. 6: octarotor 3.2 kg [45] carrying three 91 g Dynamixel MX-28 servos
     mass: float = field(default=3.2 + 3 * 0.091, metadata=doc("kg", "UAV mass without the arm"))  # kg
-    # RotorS neo11 (3.42 kg hexarotor), checked from first principles
-    # kg m^2, body principal axes
-    inertia: tuple[float, float, float] = field(default=(0.06, 0.065, 0.13),
+    # kg m^2, body principal axes: a first-principles estimate of the paper's 3.473 kg
+    # octarotor (docs/model.md sec. 8 lists the parts): 8 rotor units (motor, 10" prop,
+    # ESC) of 0.11 kg at rotors.radius 0.35 m give Izz 0.108 and Ixx = Iyy 0.054; 8 arm
+    # tubes of 30 g, a 0.75 kg battery 40 mm above and the servos below the centre of mass
+    # and a 1.33 kg hub add the rest. Izz = 0.93 (Ixx + Iyy): nearly flat. RotorS' neo11
+    # (0.06, 0.065, 0.13), used before, breaks the triangle inequality (0.13 > 0.125).
+    inertia: tuple[float, float, float] = field(default=(0.069, 0.070, 0.13),
         metadata=doc("kg.m2", "UAV principal inertia"))
     # landing gear: four feet at this depth below the centre of mass, on the diagonals at
     # gear_radius from the z axis; 0.6 m clears the 0.5 m arm hanging straight
@@ -80,9 +88,17 @@ class UAVParams:
         _positive("uav", self, "mass", "gear_height", "gear_radius")
         i = self.inertia
         ok = len(i) == 3 and all(_finite(v) and v > 0 for v in i)
-        # no triangle-inequality rule: the default (0.06, 0.065, 0.13) is a flat
-        # RotorS estimate that exceeds it by 4 %
         _check("uav", "inertia", i, ok, "three finite numbers > 0 (Ixx, Iyy, Izz)")
+        # a rigid body's principal moments obey the triangle inequality (Izz = sum of
+        # m (x^2 + y^2) <= Ixx + Iyy, and so on); equality is a flat body, allowed to
+        # INERTIA_RTOL. A physics engine (MuJoCo) refuses a body that breaks it.
+        axes = ("Ixx", "Iyy", "Izz")
+        for k in range(3):
+            rest = sum(i) - i[k]
+            others = " + ".join(a for j, a in enumerate(axes) if j != k)
+            _check("uav", "inertia", i, i[k] <= rest * (1.0 + INERTIA_RTOL),
+                   f"physical: each principal moment <= the sum of the other two (triangle inequality), "
+                   f"but {axes[k]} = {i[k]:g} > {others} = {rest:g}")
 
 
 @dataclass(frozen=True)
