@@ -134,7 +134,8 @@ duration = 1.0
         diverging = r["controller.bandwidth"][3] == 1000
         assert r["status"] == ("diverged" if diverging else "completed")
         assert ("max_bending" in r["reason"]) if diverging else r["reason"] is None
-        assert r["time_reached_s"] == (0.65 if diverging else 1.0)
+        # 0.77 s with the default inertia (0.069, 0.070, 0.13); 0.65 s with Ixx, Iyy = 0.06, 0.065
+        assert r["time_reached_s"] == (0.77 if diverging else 1.0)
     assert "Runs not completed (2" in (tmp_path / "out" / "summary.md").read_text()
 
 
