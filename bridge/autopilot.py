@@ -1,4 +1,6 @@
-"""Our adaptive sliding mode controller as an external autopilot of PX4's simulator API.
+"""The scenario's controller as an external autopilot of PX4's simulator API: our adaptive
+sliding mode controller, or ``controller.class`` (a user's controller, as ``acms simulate``
+flies it).
 
 It connects to the bridge as PX4 does (TCP client, heartbeat), reads the vehicle's state
 after every HIL_SENSOR (the bridge's float32 DEBUG_VECT state vectors, which carry the
@@ -14,7 +16,6 @@ import time
 
 import numpy as np
 
-from acms_fmu.control.asmc import AdaptiveSlidingModeController
 from acms_fmu.sim.output import Progress
 from acms_fmu.sim.report import Recorder, compute_metrics
 from acms_fmu.sim.scenario import Scenario
@@ -30,7 +31,7 @@ class MAVLinkAutopilot:
                  mapping: ActuatorMapping | None = None, step_s: float = 0.004):
         self.scenario = scenario
         self.mapping = mapping or ActuatorMapping.from_params(scenario.plant)
-        self.ctrl = AdaptiveSlidingModeController(scenario.nominal_params(), scenario.gains, scenario.tendon_rule)
+        self.ctrl = scenario.make_controller()  # the ASMC, or controller.class (its results checked)
         self.traj = scenario.make_trajectory()
         self.host, self.port, self.step_s = host, port, step_s
         self.mav = endpoint(SYSTEM_ID, COMPONENT_ID)
@@ -98,12 +99,11 @@ class MAVLinkAutopilot:
                     t0_us = t_us  # the flight starts at the first state it sees
                 t = (t_us - t0_us) * 1e-6
                 ref = self.traj(t)
-                out = self.ctrl.command(xi, xi_dot, *ref)
+                out = self.ctrl.update(xi, xi_dot, *ref, self.step_s)  # commands, then the adaptation step
                 rec.add(t, xi, xi_dot, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
                         out.thrust_saturated, out.tension_clipped)
                 if k == steps:
                     break
-                self.ctrl.adapt(out, self.step_s)
                 controls = self.mapping.controls(out.thrusts, out.tensions)
                 self.outbox.send(sock.sendall, [self.mav.hil_actuator_controls_encode(t_us, controls, ARMED, 1)])
                 bar.update(t)

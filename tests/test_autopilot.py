@@ -2,6 +2,7 @@
 PX4 simulator API, the plant FMU flying. All on 127.0.0.1, bounded in time."""
 import threading
 
+import numpy as np
 import pytest
 
 from acms_fmu.cosim.run import run_cosim
@@ -49,3 +50,25 @@ def test_tracking_within_twice_the_fmu_cosimulation(flights):
     for i in range(2):
         assert m["arm_rms_rad"][i] <= 2 * c["arm_rms_rad"][i] + TRANSPORT_FLOOR_RAD
     assert max(m["attitude_rms_rad"]) <= 2 * max(c["attitude_rms_rad"]) + TRANSPORT_FLOOR_RAD
+
+
+def test_the_autopilot_flies_the_scenarios_controller_class(fmus):
+    """controller.class reaches the autopilot as it reaches acms simulate: the counting
+    controller's delta shows one update per lockstep step, each of the bridge's step."""
+    sc = load_scenario("helix", ["duration=0.4", "controller.class=plugin_controllers:CountingController"])
+    b = PX4Bridge(fmus / "ACMSPlant.fmu", port=0, ground=False, initial_xi=sc.initial_xi)
+    stop = threading.Event()
+    th = threading.Thread(target=b.serve, args=(stop,), daemon=True)
+    th.start()
+    assert b.bound.wait(10)
+    try:
+        rec, _ = MAVLinkAutopilot(sc, port=b.port).fly()
+    finally:
+        stop.set()
+        th.join(5)
+        b.close()
+    tab = rec.table()
+    steps = np.arange(1, len(tab["t"]) + 1)
+    assert len(steps) == int(round(0.4 / 0.004)) + 1
+    np.testing.assert_array_equal(tab["delta_x"], steps)  # updates so far
+    np.testing.assert_allclose(tab["delta_y"], 0.004 * steps, rtol=1e-12)  # the time they covered
