@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 from acms_fmu.cosim.commands import FMU_DIR, build_fmus_into
-from acms_fmu.model.params import ACMSParams, ParameterError
-from acms_fmu.sim.commands import QUIET_HELP, check_duration, load_params, summary_line, write_or_print
+from acms_fmu.model.params import ACMSParams, ParameterError, check_seconds
+from acms_fmu.sim.commands import QUIET_HELP, load_params, summary_line, write_or_print
 
 PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
 DEFAULT_HOME = "47.397742,8.545594,488.0"  # PX4's default SITL home (Zurich)
@@ -181,7 +181,7 @@ def _cmd_autopilot(args) -> int:
 
     scenario = load_scenario(args.scenario, list(args.set or []))
     port = _port_plus_instance(args)
-    check_duration(args.duration)
+    check_seconds("--duration", args.duration)
     ap = MAVLinkAutopilot(scenario, host=args.host, port=port)
     try:
         rec, metrics = ap.fly(args.duration, progress=None if not args.quiet else False)

@@ -11,7 +11,7 @@ import time
 import numpy as np
 from pathlib import Path
 
-from ..model.params import ACMSParams, ParameterError
+from ..model.params import ACMSParams, ParameterError, check_seconds
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
 from ..sim.report import STATE, Recorder, compute_metrics, write_outputs
@@ -115,10 +115,9 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
 
     tmp = None
     scenario = None
-    for name, v, positive in (("--step", step, True), ("--duration", duration, True),
-                              ("--transient", transient, False)):
-        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if positive else v >= 0)):
-            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+    check_seconds("--step", step)
+    check_seconds("--duration", duration)
+    check_seconds("--transient", transient, positive=False)
     if ordering not in ORDERINGS:
         raise ParameterError(f"--ordering {ordering!r} is invalid: must be one of {', '.join(ORDERINGS)}")
     try:

@@ -32,6 +32,17 @@ def doc(unit: str, description: str, structural: bool = False) -> dict[str, Any]
     return {"unit": unit, "description": description, "structural": structural}
 
 
+def check_seconds(option: str, value: Any, positive: bool = True) -> None:
+    """Refuse a time option (``--duration``, ``--step``, ...) that is given (not None) but
+    is not a finite number > 0 (or >= 0 with ``positive`` False), naming the option."""
+    if value is None:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+        and (value > 0 if positive else value >= 0)
+    if not ok:
+        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+
+
 def _check(section: str, name: str, value: Any, ok: bool, rule: str) -> None:
     if not ok:
         raise ParameterError(f"{section}.{name} = {value!r} is invalid: must be {rule}")

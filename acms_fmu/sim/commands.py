@@ -11,11 +11,10 @@ handlers, when a command runs. The registrations add to subparsers of
 """
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
-from ..model.params import ACMSParams, ParameterError
+from ..model.params import ACMSParams, check_seconds
 
 PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), replacing the scenario's [plant]; "
                "--set plant.* still applies")
@@ -86,12 +85,6 @@ def write_or_print(text: str, path: str | None) -> int:
     return 0
 
 
-def check_duration(duration: float | None) -> None:
-    """Refuse a --duration that is given but not a finite number > 0."""
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise ParameterError(f"--duration {duration!r} is invalid: must be a finite number > 0 (s)")
-
-
 # --- runs -----------------------------------------------------------------------------
 def _cmd_demo(args) -> int:
     from .demo import run_open_loop
@@ -135,7 +128,7 @@ def _cmd_simulate(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    check_duration(args.duration)
+    check_seconds("--duration", args.duration)
     table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
                                params=args.params, started=None if args.quiet else
                                lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
