@@ -218,6 +218,31 @@ def test_the_fmu_updates_a_stateful_controller_once_per_step(fmus, tmp_path):
     assert np.allclose(tab["delta_y"], 0.01 * np.arange(1, 102), rtol=0, atol=1e-12)
 
 
+def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_in_process, tmp_path, in_repo, capsys):
+    """--option damping_ratio=0.5: the FMU builds the class with it (resources'
+    options.json), and flies as acms simulate with controller.options.damping_ratio = 0.5."""
+    import zipfile
+
+    fmu = tmp_path / "pd-soft.fmu"
+    assert main(["build-controller-fmu", PD, "--out", str(fmu), "--option", "damping_ratio=0.5"]) == 0
+    with zipfile.ZipFile(fmu) as z:
+        assert json.loads(z.read("resources/controller_module/options.json")) == {"damping_ratio": 0.5}
+    out = tmp_path / "cosim"
+    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(fmu),
+                 "--out", str(out), "--quiet", "--no-replay"]) == 0
+    rec, _ = run_closed_loop(load_scenario("helix", ["duration=1", f"controller.class={PD}",
+                                                     "controller.options.damping_ratio=0.5"]), progress=False)
+    fmu_tab, py_tab, default = read_csv(out / "timeseries.csv"), rec.table(), read_csv(pd_in_process / "timeseries.csv")
+    for name in ("x", "z", "pitch", "ux", "thrust_1", "tension_1"):
+        assert np.max(np.abs(fmu_tab[name] - py_tab[name])) < 1e-9, name
+    assert np.max(np.abs(fmu_tab["thrust_1"] - default["thrust_1"][:101])) > 1e-3  # the option changed the law
+    capsys.readouterr()
+    assert main(["build-controller-fmu", PD, "--out", str(tmp_path / "bad.fmu"), "--option", "bogus=1"]) == 2
+    assert "--option" in capsys.readouterr().err and not (tmp_path / "bad.fmu").exists()
+    assert main(["build-controller-fmu", PD, "--out", str(tmp_path / "bad.fmu"), "--option", "damping_ratio"]) == 2
+    assert "--option 'damping_ratio': expected key=value" in capsys.readouterr().err
+
+
 def test_our_controller_fmu_swapped_in_by_hand_flies_as_the_default(fmus, tmp_path):
     """--controller-fmu with ACMSController.fmu itself: its gains.* and nominal.* parameters
     are set as the scenario says (an FMU gets the parameters it declares), so the run is

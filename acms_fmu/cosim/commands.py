@@ -32,7 +32,10 @@ def _cmd_build_fmus(args) -> int:
 def _cmd_build_controller_fmu(args) -> int:
     from ..fmu.plugin_build import build_controller_fmu
 
-    print(f"  wrote {build_controller_fmu(args.controller, Path(args.out), args.name)}")
+    from ..sim.scenario import parse_assignment
+
+    options = dict(parse_assignment(text, "--option") for text in args.option or [])
+    print(f"  wrote {build_controller_fmu(args.controller, Path(args.out), args.name, options=options)}")
     return 0
 
 
@@ -76,11 +79,16 @@ def register_runs(sub) -> None:
                                    "acms_fmu.control.interfaces): its module file is bundled, the FMU has the "
                                    "variables of the controller FMU interface (README: Your own controller).",
                        epilog="examples:\n  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
+                              "  acms build-controller-fmu examples.pd_controller:PDController --out pd-soft.fmu "
+                              "--option damping_ratio=0.7\n"
                               "  acms cosim helix --controller-fmu pd.fmu")
     p.add_argument("controller", metavar="MODULE:CLASS", help="the class, e.g. examples.pd_controller:PDController "
                                                               "(the working directory is searched first)")
     p.add_argument("--out", required=True, help="FMU file to write, e.g. pd.fmu")
     p.add_argument("--name", help="model identifier (default: the class's name)")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="a keyword option of the class, as controller.options.KEY in a scenario (TOML value; "
+                        "repeatable); the FMU builds the class with them")
     p.set_defaults(func=_cmd_build_controller_fmu)
 
     p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import importlib
 import importlib.util
+import json
 import math
 import os
 import sys
@@ -39,12 +40,13 @@ FIRST_STEP = 0.01
 
 
 class PluginController(FeedthroughSlave):
-    """Base of the slaves :func:`controller_slave` makes; ``controller_class`` and ``spec``
-    are set on the subclass."""
+    """Base of the slaves :func:`controller_slave` makes; ``controller_class``, ``spec``
+    and ``options`` (the class's keyword options) are set on the subclass."""
 
     description = "A user's controller of the ACMS (acms_fmu.control.interfaces), built by acms build-controller-fmu"
     controller_class = None
     spec = ""
+    options: dict = {}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -64,7 +66,7 @@ class PluginController(FeedthroughSlave):
         self._build(p)
 
     def _build(self, nominal: ACMSParams) -> None:
-        self.ctrl = make_controller(type(self).controller_class, nominal, {}, self.spec)
+        self.ctrl = make_controller(type(self).controller_class, nominal, dict(type(self).options), self.spec)
         self.before = None  # the controller before this step's update (None: not updated yet)
         self.used = None  # (inputs, dt) of that update
         self.problem: str | None = None
@@ -121,11 +123,17 @@ class PluginController(FeedthroughSlave):
         return None
 
 
-def controller_slave(name: str, entry_file: str, module_file: str, qualname: str, spec: str) -> type:
+def controller_slave(name: str, entry_file: str, module_file: str, qualname: str, spec: str,
+                     options: dict | str | None = None) -> type:
     """The slave class ``name`` around ``qualname`` of the bundled module ``module_file``
-    (relative to the FMU's resources, where the entry script ``entry_file`` is)."""
+    (relative to the FMU's resources, where the entry script ``entry_file`` is), built with
+    the keyword ``options``: a dict, or the resources' JSON file of them."""
     _runtime_as_acms_fmu()
-    path = os.path.join(os.path.dirname(os.path.realpath(entry_file)), module_file)
+    resources = os.path.dirname(os.path.realpath(entry_file))
+    path = os.path.join(resources, module_file)
+    if isinstance(options, str):
+        with open(os.path.join(resources, options)) as f:
+            options = json.load(f)
     module_name = f"{name}_{os.path.splitext(os.path.basename(module_file))[0]}"
     module = sys.modules.get(module_name)
     if module is None or getattr(module, "__file__", None) != path:
@@ -136,7 +144,8 @@ def controller_slave(name: str, entry_file: str, module_file: str, qualname: str
     cls = module
     for part in qualname.split("."):
         cls = getattr(cls, part)
-    return type(name, (PluginController,), {"controller_class": cls, "spec": spec, "__module__": name})
+    return type(name, (PluginController,), {"controller_class": cls, "spec": spec, "options": dict(options or {}),
+                                            "__module__": name})
 
 
 def _runtime_as_acms_fmu() -> None:

@@ -1,7 +1,8 @@
 """``acms build-controller-fmu``: a user's controller class as a controller FMU.
 
 The class's module file is bundled into the FMU's resources (``controller_module/``)
-beside the package runtime every ACMS FMU carries; the FMU's slave is
+beside the package runtime every ACMS FMU carries, with the class's keyword options
+(``--option``) as ``controller_module/options.json``; the FMU's slave is
 :class:`~acms_fmu.fmu.plugin.PluginController` around the class. Only that one file is
 bundled: what it imports (numpy, ``acms_fmu``, your own packages) must be importable
 where the FMU runs; ``acms_fmu`` falls back to the FMU's bundled runtime.
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import json
 import shutil
 import sys
 import tempfile
@@ -22,17 +24,25 @@ from ..model.params import ACMSParams, ParameterError
 from .build import build_fmu, source_hash
 
 MODULE_DIR = "controller_module"  # in the FMU's resources
+OPTIONS_FILE = f"{MODULE_DIR}/options.json"  # the class's keyword options, as built
 
 
-def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: str = "CONTROLLER") -> Path:
-    """Build the controller FMU of class ``spec`` ("package.module:Class") as file ``out``.
+def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: str = "CONTROLLER",
+                         options: dict | None = None) -> Path:
+    """Build the controller FMU of class ``spec`` ("package.module:Class") as file ``out``;
+    every instance builds the class as ``cls(nominal, **options)``.
 
     The class is built from the default parameters and its update run once on the level
     vehicle at rest, so that a class that fails, fails here (a ParameterError naming
-    ``option``). ``name`` (default: the class's name) is the FMU's model identifier."""
+    ``option``, or ``--option`` for options it refuses). ``name`` (default: the class's
+    name) is the FMU's model identifier."""
     cls = load_controller_class(spec, option)
+    options = dict(options or {})
+    options_json = json.dumps(options, sort_keys=True)
+    if json.loads(options_json) != options:
+        raise ParameterError(f"--option: {options!r} does not survive JSON (numbers, strings, booleans, lists)")
     z = np.zeros(8)
-    make_controller(cls, ACMSParams(), {}, option).update(z, z, z, z, z, 0.01)
+    make_controller(cls, ACMSParams(), options, "--option" if options else option).update(z, z, z, z, z, 0.01)
     name = name or cls.__name__
     if not name.isidentifier():
         raise ParameterError(f"--name {name!r} is invalid: the model identifier must be a Python identifier")
@@ -40,14 +50,18 @@ def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: 
     qualname = cls.__qualname__
     digest = source_hash()
     module_file = f"{MODULE_DIR}/{source.name}"
-    guid_key = hashlib.sha256(f"{digest}\0{spec}\0".encode() + source.read_bytes()).hexdigest()[:16]
+    guid_key = hashlib.sha256(f"{digest}\0{spec}\0{options_json}\0".encode() + source.read_bytes()).hexdigest()[:16]
     from .plugin import controller_slave
-    slave = controller_slave(name, str(source.parent / "_"), source.name, qualname, spec)(instance_name="build")
     out = Path(out)
     with tempfile.TemporaryDirectory(prefix="acms_ctrl_fmu_") as tmp:
+        options_path = Path(tmp) / "options.json"
+        options_path.write_text(options_json + "\n")
+        slave = controller_slave(name, str(source.parent / "_"), source.name, qualname, spec,
+                                 options)(instance_name="build")
         expression = (f'importlib.import_module(_package + ".fmu.plugin").controller_slave('
-                      f'"{name}", __file__, "{module_file}", "{qualname}", "{spec}")')
-        built = build_fmu(name, Path(tmp), digest, slave_class=expression, resources={module_file: source},
+                      f'"{name}", __file__, "{module_file}", "{qualname}", "{spec}", "{OPTIONS_FILE}")')
+        built = build_fmu(name, Path(tmp) / "build", digest, slave_class=expression,
+                          resources={module_file: source, OPTIONS_FILE: options_path},
                           slave=slave, guid_key=guid_key, fmu_state=False)
         out.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(built), out)

@@ -238,12 +238,12 @@ def read_toml(path: Path, what: str = "") -> dict:
         raise ParameterError(f"{path}: no such {what or 'TOML'} file") from None
 
 
-def parse_assignment(text: str) -> tuple[str, Any]:
+def parse_assignment(text: str, option: str = "--set") -> tuple[str, Any]:
     """``key=value`` with a TOML value (strings may be bare: ``tendon_rule=table2``)."""
     key, sep, value = text.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ParameterError(f"--set {text!r}: expected key=value")
+        raise ParameterError(f"{option} {text!r}: expected key=value")
     try:
         return key, tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
