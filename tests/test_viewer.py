@@ -125,9 +125,9 @@ def test_scene_renders_and_moves(chromium, helix_run, tmp_path):
 @pytest.mark.parametrize("q1", [0.0, 3.1], ids=["straight", "theta-near-pi"])
 def test_extreme_bending_renders(chromium, tmp_path_factory, q1):
     run = _run(tmp_path_factory, f"q1-{q1}", "duration=0.5", f"trajectory.q1={q1}", f"initial.q1={q1}")
-    state = viewer_state(run / REPLAY_NAME, chromium=chromium, t=0.5, camera="orbit")
+    state = viewer_state(run / REPLAY_NAME, chromium=chromium, png=run / "shot.png", t=0.5, camera="orbit")
     _assert_state_matches_csv(run, state)
-    img = _picture(screenshot(run / REPLAY_NAME, run / "shot.png", chromium=chromium, t=0.5))
+    img = _picture(run / "shot.png")
     assert img.std() > 0.02
 
 

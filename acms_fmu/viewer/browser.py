@@ -75,9 +75,14 @@ def screenshot(path: Path, png: Path, size: tuple[int, int] = (1280, 800), chrom
     return png
 
 
-def viewer_state(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None, **fragment) -> dict:
-    """The viewer's state (JSON of <pre id="viewer-state">) after it drew the frame at fragment's t."""
-    dom = _run(page_url(path, **fragment), ["--dump-dom"], size, chromium)
+def viewer_state(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None,
+                 png: Path | None = None, **fragment) -> dict:
+    """The viewer's state (JSON of <pre id="viewer-state">) after it drew the frame at
+    fragment's t; with ``png``, the same page's screenshot too (one browser run)."""
+    mode = ["--dump-dom"] + ([f"--screenshot={Path(png).resolve()}"] if png is not None else [])
+    dom = _run(page_url(path, **fragment), mode, size, chromium)
+    if png is not None and not Path(png).is_file():
+        raise BrowserError(f"Chromium wrote no screenshot {png}")
     error = _ERROR.search(dom)
     if error and error.group(1).strip():
         raise BrowserError(f"the page reported: {html.unescape(error.group(1))}")
