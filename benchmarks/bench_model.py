@@ -6,7 +6,11 @@
 Prints microseconds per ``acceleration()`` call (compiled, and the same kernel run by the
 Python interpreter for the ratio), microseconds per 0.01 s plant step with each
 integrator, the real-time factor, and the warm start-up cost (import + construct + first
-call in a fresh process). With PyElastica installed (``pip install -e '.[bench]'``) it also
+call in a fresh process). Then, for the arm in 1 to 4 curvature modes (``arm.modes``, tendons
+through the disks), the plant model's static accuracy against the Kirchhoff rod reference of
+tests/rod_reference.py (tip deflection under 5 mN with the disks, bending under 2 N on
+tendon 1, the base level and held) and its real-time factor at 0.01 s with each integrator
+(``--modes-only``: that table alone). With PyElastica installed (``pip install -e '.[bench]'``) it also
 simulates the same bare backbone as a Cosserat rod on a fixed base under gravity with a
 small tip load, and prints both tip deflections and the speed ratio.
 """
@@ -139,10 +143,92 @@ def cosserat_peak_deflection(params: ACMSParams, n_elem: int = 20) -> tuple[floa
     return max(tips), time.perf_counter() - t0
 
 
+# --- curvature modes: accuracy against the rod and speed, side by side ----------------------
+
+MODE_TIP_FORCE = (5e-3, 0.0, 0.0)  # N along +X, the issue's tip step
+MODE_TENSIONS = (2.0, 0.0, 0.0)  # N on tendon 1
+
+
+def static_arm(model, act, inp, guess: float):
+    """The arm's coordinates at rest with the base level and held, G(xi)[arm] = Q(xi)[arm],
+    from the first mode bent by ``guess`` rad."""
+    from scipy.optimize import root
+
+    def residual(q):
+        xi = np.concatenate([np.zeros(6), q])
+        return (model.gravity_vector(xi) - act.forces(xi, inp))[6:] / model.params.arm.bending_stiffness
+
+    start = np.zeros(model.n_coordinates - 6)
+    start[0] = guess
+    sol = root(residual, start, tol=1e-13)
+    if not sol.success:
+        raise RuntimeError(sol.message)
+    return np.concatenate([np.zeros(6), sol.x])
+
+
+def mode_accuracy(params: ACMSParams) -> tuple[float, float]:
+    """(tip deflection (m) under MODE_TIP_FORCE, bending angle (rad) under MODE_TENSIONS)."""
+    model = ACMSModel(params)
+    act = Plant(model, integrator=IntegratorSettings("ros2" if model.modal else "rk4")).actuation
+    tip = model.tip_position(static_arm(model, act, act.input_vector(tip_force=MODE_TIP_FORCE), 0.0))[0]
+    xi = static_arm(model, act, act.input_vector(tensions=MODE_TENSIONS), 0.3)
+    return tip, model.bending_angle(xi) if model.modal else math.hypot(xi[6], xi[7])
+
+
+def mode_speed(params: ACMSParams, method: str, quick: bool) -> tuple[float, float]:
+    """(real-time factor, internal step in s) of the plant at 0.01 s, hovering with 2 N on tendon 1."""
+    model = ACMSModel(params)
+    plant = Plant(model, integrator=IntegratorSettings(method))
+    hover = np.full(params.rotors.count, model.total_mass * model.gravity
+                    / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg))))
+    plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
+    snap = plant.snapshot()
+
+    def step():
+        plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
+
+    us = per_call(step, 50 if quick else 300)
+    plant.restore(snap)
+    return 0.01 / (us * 1e-6), plant.max_step
+
+
+def bench_modes(quick: bool) -> None:
+    import pathlib
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    from rod_reference import RodArm, solve_rod
+
+    base = ACMSParams()
+    g = (0.0, 0.0, -base.environment.gravity)
+    rod = RodArm.from_params(base)
+    ref_tip = solve_rod(rod, gravity=g, tip_force=MODE_TIP_FORCE).tip_displacement[0]
+    ref_bend = solve_rod(rod, gravity=g, tensions=MODE_TENSIONS).bending_angle
+    print(f"arm in curvature modes (plant model: 16 pieces, bodies lumped at their ends), base level and held; "
+          f"rod reference: tip {ref_tip * 1e3:.4f} mm under {MODE_TIP_FORCE[0] * 1e3:g} mN, "
+          f"bending {ref_bend:.5f} rad under {MODE_TENSIONS[0]:g} N on tendon 1")
+    print("  model                      tip mm (ratio)      bending rad (ratio) | real-time factor at 0.01 s "
+          "(internal step)")
+    rows = [("1 section, continuous (paper)", base, ("rk4",))]
+    rows += [(f"{m} mode{'s' if m > 1 else ''}, disks", base.replace(**{"arm.modes": m, "arm.routing": "disks"}),
+              ("ros2", "rk4")) for m in (1, 2, 3, 4)]
+    for label, params, methods in rows:
+        tip, bend = mode_accuracy(params)
+        speeds = []
+        for method in methods:
+            rtf, h = mode_speed(params, method, quick)
+            speeds.append(f"{method} {rtf:6.0f} ({h * 1e3:.2g} ms)")
+        print(f"  {label:<28} {tip * 1e3:.4f} ({tip / ref_tip:.4f})   {bend:.5f} ({bend / ref_bend:.4f})  | "
+              + ", ".join(speeds), flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--modes-only", action="store_true", help="only the curvature-mode table")
     args = ap.parse_args(argv)
+    if args.modes_only:
+        bench_modes(args.quick)
+        return 0
 
     r = bench_model(args.quick)
     print("coupled ACMS model (8 quadrature nodes, 8 disks), one process, best of 5")
@@ -154,6 +240,7 @@ def main(argv=None) -> int:
               f"real-time factor {r[f'realtime_factor_{method}']:8.0f}")
     print(f"  paper's MATLAB code:                               real-time factor      0.5")
     print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
+    bench_modes(args.quick)
 
     try:
         import elastica  # noqa: F401

@@ -8,7 +8,9 @@ Generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] (m, rad); see
 with damping(xi_dot) = dD/dxi_dot of the Rayleigh damping D = mu_b |u_dot|^2 / 2 (eq. 12
 corrected) and u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
 the compiled kernels of ``kernels``; this class holds the parameters and gives the
-Pinocchio-style names.
+Pinocchio-style names. With ``arm.modes > 1`` (or ``arm.routing = "disks"``) ``ACMSModel(params)``
+is a :class:`~acms_fmu.model.modal_dynamics.ModalACMSModel`: the arm in curvature modes, with
+``n_coordinates`` = 6 + 2 modes.
 """
 from __future__ import annotations
 
@@ -64,6 +66,20 @@ class ACMSModel:
     >>> xi, xi_dot = np.zeros(8), np.zeros(8)
     >>> acc = model.acceleration(xi, xi_dot, model.gravity_vector(xi))  # hover: xi_ddot = 0
     """
+
+    #: Generalized coordinates (6 + 2 arm.modes; the modal model sets its own).
+    n_coordinates = N_COORDINATES
+    coordinate_names = COORDINATE_NAMES
+    #: True for the modal model (its kernels, input layout and integrators are ``modal_kernels``').
+    modal = False
+
+    def __new__(cls, params: ACMSParams | None = None, *args, **kwargs):
+        # arm.modes > 1 (or tendons through the disks) is the modal model; imported only then,
+        # so that a one-section process never loads (or compiles) its kernels
+        if cls is ACMSModel and params is not None and (params.arm.modes > 1 or params.arm.routing == "disks"):
+            from .modal_dynamics import ModalACMSModel
+            return super().__new__(ModalACMSModel)
+        return super().__new__(cls)
 
     def __init__(self, params: ACMSParams | None = None):
         self.params = params if params is not None else ACMSParams()

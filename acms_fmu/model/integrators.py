@@ -12,7 +12,12 @@ Two compiled integrators:
   0.01 s) with per-component error control ``atol + rtol |y|``, first-same-as-last, and
   a maximum internal step. It lands exactly on the end of the communication step.
 
-Both are compiled in ``kernels`` with the model itself: numba's on-disk cache is
+- ``ros2``: the linearly implicit Rosenbrock W-method of ``modal_kernels`` (second order,
+  implicit in the stiff elastic and damping forces of the curvature modes), for the modal
+  model (``arm.modes > 1`` or disk routing) only; there ``rk4`` runs too, with its sub-steps
+  also capped at the stable step of the stiffest mode.
+
+The first two are compiled in ``kernels`` with the model itself: numba's on-disk cache is
 invalidated per source file, so compiled code that calls compiled code must live in one
 file or a change to the callee leaves a stale caller.
 """
@@ -22,7 +27,7 @@ from .kernels import dopri5_advance, rk4_advance
 
 __all__ = ["INTEGRATORS", "IntegrationError", "dopri5_advance", "rk4_advance"]
 
-INTEGRATORS = ("rk4", "dopri5")
+INTEGRATORS = ("rk4", "dopri5", "ros2")
 
 
 class IntegrationError(RuntimeError):

@@ -121,6 +121,13 @@ class RotorParams:
         return tuple(1 if i % 2 == 0 else -1 for i in range(1, self.count + 1))
 
 
+#: Most curvature modes per bending direction (``ArmParams.modes``): 4 modes already
+#: converge to the rod reference within its pieces' error (benchmarks/bench_arm_modes.py).
+MAX_MODES = 4
+#: Tendon routings (``ArmParams.routing``).
+ROUTINGS = ("continuous", "disks")
+
+
 @dataclass(frozen=True)
 class ArmParams:
     """Constant-curvature tendon-driven continuum arm hanging below the UAV."""
@@ -150,6 +157,18 @@ class ArmParams:
     # below spring steel's yield (above 1 GPa), so the elastic model holds up to the limit.
     max_bending: float = field(default=math.pi,
         metadata=doc("rad", "bending angle theta past which the plant refuses a step"))
+    # curvature modes per bending direction (Legendre polynomials in s, issue #14): 1 is the
+    # paper's single constant-curvature section; 2 already meets the Kirchhoff rod reference
+    # within 0.1 % statically (tests/test_arm_modes.py), each mode adds two coordinates
+    modes: int = field(default=1, metadata=doc("", "curvature modes per bending direction (1 = the paper's "
+                                                   "constant-curvature section; structural: sizes the state)",
+                                               structural=True))
+    # how the tendons pull: "continuous" is the paper's idealisation (eqs. 31-35, today's
+    # D_ten, felt by the first mode only); "disks" runs them in straight segments between the
+    # disk holes, as built (1.6 % more bending at 2 N, tests/test_rod_reference.py)
+    routing: str = field(default="continuous", metadata=doc("", "tendon routing: \"continuous\" (paper) or "
+                                                               "\"disks\" (straight between disk holes; structural)",
+                                                            structural=True))
 
     def __post_init__(self) -> None:
         _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
@@ -159,6 +178,11 @@ class ArmParams:
         _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset")
         _integer("arm", "disk_count", self.disk_count, 0)
         _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1)
+        ok = isinstance(self.modes, int) and not isinstance(self.modes, bool) and 1 <= self.modes <= MAX_MODES
+        _check("arm", "modes", self.modes, ok, f"an integer in 1..{MAX_MODES}")
+        _check("arm", "routing", self.routing, self.routing in ROUTINGS, f"one of {', '.join(map(repr, ROUTINGS))}")
+        _check("arm", "routing", self.routing, self.routing != "disks" or self.disk_count > 0,
+               "\"continuous\" when the arm has no disks (arm.disk_count = 0) to route the tendons through")
         _check("arm", "density", self.density, self.density > 0 or (self.disk_count > 0 and self.disk_mass > 0),
                "> 0 unless the disks carry mass (the arm needs inertia)")
 
@@ -344,6 +368,10 @@ def _typed(name: str, annotation: str, value: Any) -> Any:
         if not _is_number(value):
             refuse("a number")
         return float(value)
+    if annotation == "str":
+        if not isinstance(value, str):
+            refuse("a string")
+        return value
     if annotation.startswith("tuple["):
         inner = "int" if annotation.startswith("tuple[int") else "float"
         ok = _is_int if inner == "int" else _is_number

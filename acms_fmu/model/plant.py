@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import INPUT_SIZE, all_finite
+from .kernels import all_finite
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance
@@ -22,7 +22,7 @@ from .params import ParameterError
 class IntegratorSettings:
     """How the plant integrates one communication step."""
 
-    method: str = "rk4"  # "rk4" or "dopri5"
+    method: str = "rk4"  # "rk4", "dopri5" or (the modal model only) "ros2"
     max_step: float = 0.01  # s, longest internal step (RK4 sub-step length)
     rtol: float = 1e-8  # dopri5 only
     atol: float = 1e-10  # dopri5 only
@@ -63,46 +63,77 @@ class Plant:
         self.max_step = self.integrator.max_step
         if self.model.params.environment.ground:
             self.max_step = min(self.max_step, GROUND_MAX_STEP)
-        self.actuation = Actuation(self.model.params)
+        self._n = self.model.n_coordinates
+        self._modal = self.model.modal
+        if self._modal:
+            self._setup_modal()
+        elif self.integrator.method == "ros2":
+            raise ParameterError("integrator.method = 'ros2' is for the modal arm (arm.modes > 1 or "
+                                 "arm.routing = \"disks\"): use rk4 or dopri5")
+        else:
+            self.actuation = Actuation(self.model.params)
         self.time = 0.0
-        self._y = np.zeros(16)
+        self._y = np.zeros(2 * self._n)
         self._h = 0.0  # dopri5's step suggestion carried between calls
         self.reset(xi0, xi_dot0)
 
+    def _setup_modal(self) -> None:
+        """The modal model's actuation and advance (imported only for it: issue #10's cold start)."""
+        from . import modal_kernels
+        from .modal_dynamics import ModalActuation
+
+        method = self.integrator.method
+        if method == "dopri5":
+            raise ParameterError("integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
+                                 "arm.routing = \"disks\"): use ros2 (implicit in the stiff modes) or rk4")
+        self.actuation = ModalActuation(self.model)
+        if method == "rk4":  # sub-steps within the stiffest mode's stability limit
+            self.max_step = min(self.max_step, self.model.stable_rk4_step())
+            self._advance = modal_kernels.modal_rk4_advance
+        else:
+            self._advance = modal_kernels.modal_ros2_advance
+
+    def bending(self, y) -> float:
+        """The arm's bending angle (rad) in the state y: |u| of the one section, else the
+        angle between the base and tip tangents."""
+        if self._modal:
+            return self.model.bending_angle(y[:self._n])
+        return math.hypot(y[6], y[7])
+
     def reset(self, xi0=None, xi_dot0=None, time: float = 0.0) -> None:
-        y = np.zeros(16)
+        n = self._n
+        y = np.zeros(2 * n)
         if xi0 is not None:
-            y[0:8] = np.asarray(xi0, dtype=float)
+            y[0:n] = np.asarray(xi0, dtype=float)
         if xi_dot0 is not None:
-            y[8:16] = np.asarray(xi_dot0, dtype=float)
+            y[n:2 * n] = np.asarray(xi_dot0, dtype=float)
         if not np.all(np.isfinite(y)):
             raise ValueError("initial state must be finite")
-        limit = self.model.params.arm.max_bending
-        if math.hypot(y[6], y[7]) > limit:
-            raise ValueError(f"initial arm bending {math.hypot(y[6], y[7]):.6g} rad is past arm.max_bending = "
-                             f"{limit:.6g} rad")
+        limit, bending = self.model.params.arm.max_bending, self.bending(y)
+        if bending > limit:
+            raise ValueError(f"initial arm bending {bending:.6g} rad is past arm.max_bending = {limit:.6g} rad")
         self._y = y
         self._h = 0.0
         self.time = float(time)
 
     @property
     def xi(self) -> np.ndarray:
-        return self._y[0:8].copy()
+        return self._y[0:self._n].copy()
 
     @property
     def xi_dot(self) -> np.ndarray:
-        return self._y[8:16].copy()
+        return self._y[self._n:].copy()
 
     @property
     def state(self) -> np.ndarray:
-        """[xi, xi_dot] (16,), a copy."""
+        """[xi, xi_dot] (2 n: 16 for the one-section arm), a copy."""
         return self._y.copy()
 
     @state.setter
     def state(self, y) -> None:
         y = np.array(y, dtype=float)
-        if y.shape != (16,) or not np.all(np.isfinite(y)):
-            raise ValueError("state must be 16 finite numbers [xi, xi_dot]")
+        if y.shape != (2 * self._n,) or not np.all(np.isfinite(y)):
+            raise ValueError(f"state must be {2 * self._n} finite numbers [xi, xi_dot]")
         self._y = y
 
     def snapshot(self) -> tuple[np.ndarray, float, float]:
@@ -119,7 +150,7 @@ class Plant:
         than in the first step; the state, time and integrator memory are left as they were."""
         snap = self.snapshot()
         try:
-            self.step_inputs(1e-3, np.zeros(INPUT_SIZE))
+            self.step_inputs(1e-3, self.actuation.input_vector())
         except IntegrationError:
             pass
         finally:
@@ -144,7 +175,10 @@ class Plant:
                                    f"than integrator.max_substeps = {s.max_substeps} of them: shorten the step "
                                    f"or lengthen integrator.max_step")
         try:
-            if s.method == "rk4":
+            if self._modal:
+                y = self._advance(self._y, inp, dt, self.max_step, self.model.constants)
+                h = self._h
+            elif s.method == "rk4":
                 y = rk4_advance(self._y, inp, dt, self.max_step, self.model.constants)
                 h = self._h
             else:
@@ -154,7 +188,7 @@ class Plant:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if not all_finite(y):
             raise IntegrationError(f"state became non-finite at t = {self.time:.6f} s")
-        bending, limit = math.hypot(y[6], y[7]), self.model.params.arm.max_bending
+        bending, limit = self.bending(y), self.model.params.arm.max_bending
         if bending > limit:
             raise IntegrationError(f"the arm would bend to {bending:.4g} rad by t = {self.time + dt:.6f} s, past "
                                    f"arm.max_bending = {limit:.4g} rad (the step is refused)")

@@ -1,0 +1,864 @@
+"""Compiled (numba) kernels of the coupled model with the arm in curvature modes (issue #14).
+
+Generalized coordinates xi = [x, y, z, roll, pitch, yaw, q] with q = [ux_0, uy_0, ux_1,
+uy_1, ...] the arm's modal coordinates (``arm_modes``: shifted-Legendre curvature modes on a
+chain of constant-curvature pieces), n = 6 + 2 modes of them. The model is the one of
+``kernels`` (eqs. 19, 24-26) with the arm's bodies carried through the modal chain: each body
+b (backbone nodes, disks) at p_b in F_q with the chain's exact J_p, J_o (3 x 2 modes) and
+their rates, the local Jacobians L = [I, -skew(p), J_p], L_w = [0, I, J_o] in the local
+velocities nu = W xi_dot, W = blkdiag(R_q^T, Q, I), and
+
+    B = W^T M_nu W,  M_nu = sum m L^T L + L_w^T I_b L_w (+ the UAV),
+    C = W^T (A W + M_nu W_dot),  A = sum m L^T (skew(w) L + L_dot)
+                                      + L_w^T (I_b (skew(w) L_w + L_w_dot) + skew(w_b) I_b L_w),
+
+the Kane factorization (C xi_dot is the Christoffel form, B_dot - 2 C is skew), w = Q phi_dot
+the UAV's body rates, w_b the body's. C xi_dot (the bias) is summed per body without forming
+C, as ``kernels`` does. G adds the weight's W^T sum m L^T g_q to the elastic K q of the
+modes (diagonal, ``ModalArm.stiffness_matrix``); the damping is Kelvin-Voigt, D q_dot with D
+diagonal (``ModalArm.damping_matrix``). Every formula is regular at the straight arm q = 0.
+
+The model constants are one plain tuple laid out as the ``MODAL_*`` positions say (built by
+:func:`acms_fmu.model.modal_dynamics.modal_constants`); the held inputs as the
+``MODAL_INPUT_*`` offsets say. Compiled code calling compiled code lives in this one file
+(numba's cache is invalidated per file), except the public kernels ``curvature_functions``,
+``cholesky_solve`` and ``ground_forces`` of ``kernels``, called as they are: a change to
+their bodies needs this file's cache cleared (touch it).
+
+Integration: the modes make the state stiff (3 modes with disks: 1.9, 10.6 and 46 Hz, and
+Kelvin-Voigt damping over-damps the top mode into an eigenvalue of about -1180 1/s). Classical
+RK4 (:func:`modal_rk4_advance`) is stable only for sub-steps below 2.8 / 1180 s = 2.4 ms.
+:func:`modal_ros2_advance` is the linearly implicit two-stage Rosenbrock W-method ROS2
+(Verwer, Spee, Blom, Hundsdorfer, SIAM J. Sci. Comput. 20, 1999): second order for any
+approximation of the Jacobian, and L-stable in the part it treats implicitly. Its matrix is
+the exact Jacobian of the elastic and damping forces, which are linear in the state
+(K q, D q_dot), with the mass matrix frozen over the step, so the stiff modes are damped
+as they physically are and the step is set by accuracy alone: it runs at the plant's 0.01 s
+(two model evaluations and two n x n solves a step). Everything non-stiff (the UAV, gravity,
+Coriolis, inputs) is integrated as by Heun's second-order method.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kernels import cholesky_solve, curvature_functions, ground_forces
+
+# --- layouts: the model constants and the held inputs ---------------------------------------
+
+#: Positions in the modal model-constants tuple. Chain: coefficients C_j of the piece means
+#: (pieces, modes) and the pieces' lengths (m). Bodies (sorted by piece, then fraction): their
+#: piece (int64) and fraction of it, mass (kg) and transverse inertia (kg m^2; axial twice that,
+#: I_b = I_t (1 + t t^T)). Tendons: the body index of each disk (int64, in order), the holes'
+#: offsets d_i in the section frame (tendons, 3), the holes in the base plate in F_q
+#: (tendons, 3), the continuous-routing generalized force per tension (2 modes, tendons).
+#: The modes' stiffness and damping diagonals (2 modes,), the UAV's inertia (3x3, F_q), the
+#: scalars (``MODAL_SCALAR_*``), and the constant-curvature model's own constants tuple (for
+#: ``kernels.ground_forces``, which reads the pose only).
+(MODAL_COEF, MODAL_PIECE_LENGTHS, MODAL_BODY_SEG, MODAL_BODY_SIGMA, MODAL_BODY_MASS, MODAL_BODY_INERTIA,
+ MODAL_DISK_BODY, MODAL_HOLES, MODAL_BASE_HOLES, MODAL_CONTINUOUS_TENDONS, MODAL_STIFFNESS, MODAL_DAMPING,
+ MODAL_UAV_INERTIA, MODAL_SCALARS, MODAL_GROUND) = range(15)
+#: Positions in model[MODAL_SCALARS]: UAV mass (kg), gravity (m/s^2), arm base below the UAV
+#: centre (m), routing (0 continuous, 1 through the disks), the tip's body index.
+(MODAL_SCALAR_UAV_MASS, MODAL_SCALAR_GRAVITY, MODAL_SCALAR_BASE_OFFSET, MODAL_SCALAR_ROUTING,
+ MODAL_SCALAR_TIP_BODY) = range(5)
+MODAL_SCALAR_COUNT = MODAL_SCALAR_TIP_BODY + 1
+ROUTING_CONTINUOUS, ROUTING_DISKS = 0.0, 1.0
+
+#: Offsets in the modal held-input vector (sizes in the comments): the rotors' body force (3)
+#: and torque (3) in F_q, a world torque on the UAV (3), a world force at the arm tip (3), the
+#: three tendon tensions (3, N: with disk routing their generalized force depends on the shape,
+#: so the tensions themselves are held), then generalized forces u_gen (n = 6 + 2 modes).
+(MODAL_INPUT_BODY_FORCE, MODAL_INPUT_BODY_TORQUE, MODAL_INPUT_WORLD_TORQUE, MODAL_INPUT_TIP_FORCE,
+ MODAL_INPUT_TENSIONS, MODAL_INPUT_U) = 0, 3, 6, 9, 12, 15
+
+
+def modal_input_size(n: int) -> int:
+    """Length of the held-input vector for n generalized coordinates."""
+    return MODAL_INPUT_U + n
+
+
+#: ROS2's gamma = 1 + 1 / sqrt(2): the L-stable choice (Verwer et al. 1999).
+ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+
+# --- the modal chain (arm_modes): pieces of constant curvature with exact Jacobians ----------
+
+@njit(cache=True)
+def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
+    """The CC piece of bending (bx, by) and length h at fraction a, in its own chart (the
+    formulas of ``kinematics``, written out in scalars: this is the inner loop): position ps,
+    rotation factor E = expm(skew(v)) (R_s = E R0), J_p and J_o per (bx, by), and their time
+    derivatives for the bending rate (bxd, byd)."""
+    a2 = a * a
+    w = a2 * (bx * bx + by * by)
+    wd = 2.0 * a2 * (bx * bxd + by * byd)
+    c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
+    ps[0] = h * a2 * c1 * bx
+    ps[1] = h * a2 * c1 * by
+    ps[2] = -h * a * c2
+    # J_p[i, k] = h a^2 (c1 delta_ik + f b_i b_k) (i < 2),  J_p[2, k] = z b_k
+    f = 2.0 * a2 * c1p
+    z = -2.0 * h * a * a2 * c2p
+    fd = 2.0 * a2 * c1pp * wd
+    zd = -2.0 * h * a * a2 * c2pp * wd
+    c1d = c1p * wd
+    b = (bx, by)
+    bd = (bxd, byd)
+    for k in range(2):
+        for i in range(2):
+            jps[i, k] = h * a2 * ((c1 if i == k else 0.0) + f * b[i] * b[k])
+            jpsd[i, k] = h * a2 * ((c1d if i == k else 0.0) + fd * b[i] * b[k] + f * (bd[i] * b[k] + b[i] * bd[k]))
+        jps[2, k] = z * b[k]
+        jpsd[2, k] = zd * b[k] + z * bd[k]
+    v0, v1 = a * by, -a * bx  # v = a (by, -bx, 0)
+    v0d, v1d = a * byd, -a * bxd
+    # E = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v)
+    d = 1.0 - c1 * w
+    E[0, 0] = d + c1 * v0 * v0
+    E[0, 1] = c1 * v0 * v1
+    E[0, 2] = c2 * v1
+    E[1, 0] = E[0, 1]
+    E[1, 1] = d + c1 * v1 * v1
+    E[1, 2] = -c2 * v0
+    E[2, 0] = -c2 * v1
+    E[2, 1] = c2 * v0
+    E[2, 2] = d
+    # J_o e_k = a (y + c1 v x y + c5 v x (v x y)),  y = (0, -1, 0) and (1, 0, 0)
+    c5d = c5p * wd
+    for k in range(2):
+        y0, y1 = (0.0, -1.0) if k == 0 else (1.0, 0.0)
+        q2 = v0 * y1 - v1 * y0  # v x y = (0, 0, q2) as v and y lie in the plane
+        q2d = v0d * y1 - v1d * y0
+        jos[0, k] = a * (y0 + c5 * v1 * q2)
+        jos[1, k] = a * (y1 - c5 * v0 * q2)
+        jos[2, k] = a * c1 * q2
+        josd[0, k] = a * (c5d * v1 * q2 + c5 * (v1d * q2 + v1 * q2d))
+        josd[1, k] = -a * (c5d * v0 * q2 + c5 * (v0d * q2 + v0 * q2d))
+        josd[2, k] = a * (c1d * q2 + c1 * q2d)
+
+
+@njit(cache=True)
+def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
+    """Positions (P, 3), rotations (P, 3, 3), J_p, J_o (P, 3, 2 modes) of the points (piece
+    pt_seg[k], fraction pt_sigma[k] of it; sorted by piece), and J_p_dot, J_o_dot for the
+    rates qd."""
+    n2 = q.size
+    modes = n2 // 2
+    pieces = coef.shape[0]
+    npts = pt_seg.size
+    pos = np.zeros((npts, 3))
+    rot = np.zeros((npts, 3, 3))
+    jp = np.zeros((npts, 3, n2))
+    jo = np.zeros((npts, 3, n2))
+    jpd = np.zeros((npts, 3, n2))
+    jod = np.zeros((npts, 3, n2))
+    R = np.zeros((3, 3))  # frame at the piece's start
+    R[0, 0], R[1, 1], R[2, 2] = 1.0, -1.0, -1.0  # R0
+    p = np.array([0.0, 0.0, -offset])
+    Jp = np.zeros((3, n2))
+    Jo = np.zeros((3, n2))
+    Jpd = np.zeros((3, n2))
+    Jod = np.zeros((3, n2))
+    F = np.empty((3, 3))
+    E = np.empty((3, 3))
+    ps = np.empty(3)
+    jps = np.empty((3, 2))
+    jos = np.empty((3, 2))
+    jpsd = np.empty((3, 2))
+    josd = np.empty((3, 2))
+    dp = np.empty(3)
+    dpd = np.empty(3)
+    om = np.empty(3)
+    fjp = np.empty((3, 2))
+    fjo = np.empty((3, 2))
+    fjpd = np.empty((3, 2))  # d/dt (F J_p,s) = omega x (F J_p,s) + F J_p,s_dot, likewise for J_o
+    fjod = np.empty((3, 2))
+    Rn = np.empty((3, 3))
+    Jpn = np.empty((3, n2))
+    Jon = np.empty((3, n2))
+    Jpdn = np.empty((3, n2))
+    Jodn = np.empty((3, n2))
+    k = 0
+    for j in range(pieces):
+        bx = 0.0
+        by = 0.0
+        bxd = 0.0
+        byd = 0.0
+        for m in range(modes):
+            bx += coef[j, m] * q[2 * m]
+            by += coef[j, m] * q[2 * m + 1]
+            bxd += coef[j, m] * qd[2 * m]
+            byd += coef[j, m] * qd[2 * m + 1]
+        for i in range(3):  # F = R R0;  omega = J_o qd at the piece's start
+            F[i, 0], F[i, 1], F[i, 2] = R[i, 0], -R[i, 1], -R[i, 2]
+            om[i] = 0.0
+            for c in range(n2):
+                om[i] += Jo[i, c] * qd[c]
+        while True:
+            # points at the piece's end (the disks) take the end's values, computed once
+            last = not (k < npts and pt_seg[k] == j and pt_sigma[k] < 1.0)
+            _piece(bx, by, bxd, byd, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos, jpsd, josd)
+            for i in range(3):
+                dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
+                for c in range(3):  # R_s = F E R0
+                    sgn = 1.0 if c == 0 else -1.0
+                    Rn[i, c] = sgn * (F[i, 0] * E[0, c] + F[i, 1] * E[1, c] + F[i, 2] * E[2, c])
+                for c in range(2):
+                    fjp[i, c] = F[i, 0] * jps[0, c] + F[i, 1] * jps[1, c] + F[i, 2] * jps[2, c]
+                    fjo[i, c] = F[i, 0] * jos[0, c] + F[i, 1] * jos[1, c] + F[i, 2] * jos[2, c]
+                    fjpd[i, c] = F[i, 0] * jpsd[0, c] + F[i, 1] * jpsd[1, c] + F[i, 2] * jpsd[2, c]
+                    fjod[i, c] = F[i, 0] * josd[0, c] + F[i, 1] * josd[1, c] + F[i, 2] * josd[2, c]
+            for c in range(2):
+                x0, x1, x2 = fjp[0, c], fjp[1, c], fjp[2, c]
+                fjpd[0, c] += om[1] * x2 - om[2] * x1
+                fjpd[1, c] += om[2] * x0 - om[0] * x2
+                fjpd[2, c] += om[0] * x1 - om[1] * x0
+                x0, x1, x2 = fjo[0, c], fjo[1, c], fjo[2, c]
+                fjod[0, c] += om[1] * x2 - om[2] * x1
+                fjod[1, c] += om[2] * x0 - om[0] * x2
+                fjod[2, c] += om[0] * x1 - om[1] * x0
+            for i in range(3):  # d/dt dp = omega x dp + F J_p,s b_dot
+                dpd[i] = fjp[i, 0] * bxd + fjp[i, 1] * byd
+            dpd[0] += om[1] * dp[2] - om[2] * dp[1]
+            dpd[1] += om[2] * dp[0] - om[0] * dp[2]
+            dpd[2] += om[0] * dp[1] - om[1] * dp[0]
+            for c in range(n2):
+                # J_p - skew(dp) J_o: the lever of the piece's base rotation (and its rate)
+                Jpn[0, c] = Jp[0, c] - (dp[1] * Jo[2, c] - dp[2] * Jo[1, c])
+                Jpn[1, c] = Jp[1, c] - (dp[2] * Jo[0, c] - dp[0] * Jo[2, c])
+                Jpn[2, c] = Jp[2, c] - (dp[0] * Jo[1, c] - dp[1] * Jo[0, c])
+                Jpdn[0, c] = Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
+                Jpdn[1, c] = Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
+                Jpdn[2, c] = Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
+                for i in range(3):
+                    Jon[i, c] = Jo[i, c]
+                    Jodn[i, c] = Jod[i, c]
+            for m in range(modes):
+                cm = coef[j, m]
+                for i in range(3):
+                    Jpn[i, 2 * m] += fjp[i, 0] * cm
+                    Jpn[i, 2 * m + 1] += fjp[i, 1] * cm
+                    Jon[i, 2 * m] += fjo[i, 0] * cm
+                    Jon[i, 2 * m + 1] += fjo[i, 1] * cm
+                    Jpdn[i, 2 * m] += fjpd[i, 0] * cm
+                    Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
+                    Jodn[i, 2 * m] += fjod[i, 0] * cm
+                    Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
+            while k < npts and pt_seg[k] == j and (last or pt_sigma[k] < 1.0):
+                for i in range(3):
+                    pos[k, i] = p[i] + dp[i]
+                    for c in range(3):
+                        rot[k, i, c] = Rn[i, c]
+                    for c in range(n2):
+                        jp[k, i, c] = Jpn[i, c]
+                        jo[k, i, c] = Jon[i, c]
+                        jpd[k, i, c] = Jpdn[i, c]
+                        jod[k, i, c] = Jodn[i, c]
+                k += 1
+                if not last:
+                    break
+            if last:
+                for i in range(3):
+                    p[i] += dp[i]
+                    for c in range(3):
+                        R[i, c] = Rn[i, c]
+                    for c in range(n2):
+                        Jp[i, c] = Jpn[i, c]
+                        Jo[i, c] = Jon[i, c]
+                        Jpd[i, c] = Jpdn[i, c]
+                        Jod[i, c] = Jodn[i, c]
+                break
+    return pos, rot, jp, jo, jpd, jod
+
+
+@njit(cache=True)
+def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, inertia, gravity):
+    """Kane's sums over the bodies, base fixed: B, C (2 modes)^2, the weight's generalized force
+    dV/dq and its potential V = -sum m g . p. Each body has the inertia I = I_t (1 + t t^T)."""
+    pos, rot, jp, jo, jpd, jod = _chain(q, qd, coef, piece_lengths, body_seg, body_sigma, offset)
+    n2 = q.size
+    B = np.zeros((n2, n2))
+    C = np.zeros((n2, n2))
+    G = np.zeros(n2)
+    V = 0.0
+    ij = np.empty((3, n2))  # I J_o
+    ijd = np.empty((3, n2))  # I J_o_dot + omega x I J_o
+    for b in range(mass.size):
+        m, it = mass[b], inertia[b]
+        t0, t1, t2 = rot[b, 0, 2], rot[b, 1, 2], rot[b, 2, 2]
+        w0 = w1 = w2 = 0.0
+        for c in range(n2):
+            w0 += jo[b, 0, c] * qd[c]
+            w1 += jo[b, 1, c] * qd[c]
+            w2 += jo[b, 2, c] * qd[c]
+        for c in range(n2):
+            a = t0 * jo[b, 0, c] + t1 * jo[b, 1, c] + t2 * jo[b, 2, c]
+            x0, x1, x2 = it * (jo[b, 0, c] + t0 * a), it * (jo[b, 1, c] + t1 * a), it * (jo[b, 2, c] + t2 * a)
+            ij[0, c], ij[1, c], ij[2, c] = x0, x1, x2
+            a = t0 * jod[b, 0, c] + t1 * jod[b, 1, c] + t2 * jod[b, 2, c]
+            ijd[0, c] = it * (jod[b, 0, c] + t0 * a) + w1 * x2 - w2 * x1
+            ijd[1, c] = it * (jod[b, 1, c] + t1 * a) + w2 * x0 - w0 * x2
+            ijd[2, c] = it * (jod[b, 2, c] + t2 * a) + w0 * x1 - w1 * x0
+        for r in range(n2):
+            G[r] -= m * (jp[b, 0, r] * gravity[0] + jp[b, 1, r] * gravity[1] + jp[b, 2, r] * gravity[2])
+            for c in range(n2):
+                for i in range(3):
+                    B[r, c] += m * jp[b, i, r] * jp[b, i, c] + jo[b, i, r] * ij[i, c]
+                    C[r, c] += m * jp[b, i, r] * jpd[b, i, c] + jo[b, i, r] * ijd[i, c]
+        V -= m * (pos[b, 0] * gravity[0] + pos[b, 1] * gravity[1] + pos[b, 2] * gravity[2])
+    return B, C, G, V
+
+
+@njit(cache=True)
+def _routed_tendons(pos, rot, jp, jo, holes, base):
+    """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
+    successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
+    nt = holes.shape[0]
+    n2 = jp.shape[2]
+    lengths = np.zeros(nt)
+    grads = np.zeros((nt, n2))
+    prev = np.empty(3)
+    prev_j = np.empty((3, n2))
+    h = np.empty(3)
+    jh = np.empty((3, n2))
+    rd = np.empty(3)
+    for t in range(nt):
+        prev[:] = base[t]
+        prev_j[:, :] = 0.0  # the base plate does not move with q
+        for j in range(pos.shape[0]):
+            for i in range(3):
+                rd[i] = rot[j, i, 0] * holes[t, 0] + rot[j, i, 1] * holes[t, 1] + rot[j, i, 2] * holes[t, 2]
+                h[i] = pos[j, i] + rd[i]
+            for c in range(n2):  # the hole moves with J_p + J_o x (R d)
+                jh[0, c] = jp[j, 0, c] + jo[j, 1, c] * rd[2] - jo[j, 2, c] * rd[1]
+                jh[1, c] = jp[j, 1, c] + jo[j, 2, c] * rd[0] - jo[j, 0, c] * rd[2]
+                jh[2, c] = jp[j, 2, c] + jo[j, 0, c] * rd[1] - jo[j, 1, c] * rd[0]
+            e0, e1, e2 = h[0] - prev[0], h[1] - prev[1], h[2] - prev[2]
+            norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            lengths[t] += norm
+            for c in range(n2):
+                grads[t, c] += (e0 * (jh[0, c] - prev_j[0, c]) + e1 * (jh[1, c] - prev_j[1, c])
+                                + e2 * (jh[2, c] - prev_j[2, c])) / norm
+            prev[:] = h
+            prev_j[:, :] = jh
+    return lengths, grads
+
+
+# --- attitude and small vector helpers ----------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _attitude(xi, xi_dot):
+    """R_q (eq. 1), Q (eq. 3) and Q_dot for the Euler angles xi[3:6] and their rates."""
+    cr, sr = math.cos(xi[3]), math.sin(xi[3])
+    cp, sp = math.cos(xi[4]), math.sin(xi[4])
+    cy, sy = math.cos(xi[5]), math.sin(xi[5])
+    rd, pd = xi_dot[3], xi_dot[4]
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    R[1, 0], R[1, 1], R[1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    R[2, 0], R[2, 1], R[2, 2] = -sp, cp * sr, cp * cr
+    Q = np.zeros((3, 3))
+    Q[0, 0], Q[0, 2] = 1.0, -sp
+    Q[1, 1], Q[1, 2] = cr, sr * cp
+    Q[2, 1], Q[2, 2] = -sr, cr * cp
+    Qd = np.zeros((3, 3))
+    Qd[0, 2] = -cp * pd
+    Qd[1, 1], Qd[1, 2] = -sr * rd, cr * cp * rd - sr * sp * pd
+    Qd[2, 1], Qd[2, 2] = -cr * rd, -sr * cp * rd - cr * sp * pd
+    return R, Q, Qd
+
+
+@njit(cache=True)
+def _mv(A, x, transpose):
+    """A x (or A^T x) for small dense A: loops, not numba's BLAS-backed ``@`` (slower to
+    compile and, at these sizes, to call)."""
+    rows, cols = A.shape
+    y = np.zeros(cols if transpose else rows)
+    for i in range(rows):
+        for j in range(cols):
+            if transpose:
+                y[j] += A[i, j] * x[i]
+            else:
+                y[i] += A[i, j] * x[j]
+    return y
+
+
+@njit(cache=True, inline="always")
+def _cross3(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True, inline="always")
+def _inertia_times(it, t, x, out):
+    """I_b x = it (x + t (t . x)): an axisymmetric body of axial inertia 2 it about t."""
+    a = t[0] * x[0] + t[1] * x[1] + t[2] * x[2]
+    for i in range(3):
+        out[i] = it * (x[i] + t[i] * a)
+
+
+@njit(cache=True)
+def _to_xi_matrix(M, R, Q, right):
+    """W^T M (and W^T M W if ``right``), W = blkdiag(R^T, Q, I)."""
+    n = M.shape[0]
+    T = M.copy()
+    if right:
+        for i in range(n):
+            a = (M[i, 0], M[i, 1], M[i, 2])
+            b = (M[i, 3], M[i, 4], M[i, 5])
+            for j in range(3):
+                T[i, j] = a[0] * R[j, 0] + a[1] * R[j, 1] + a[2] * R[j, 2]
+                T[i, 3 + j] = b[0] * Q[0, j] + b[1] * Q[1, j] + b[2] * Q[2, j]
+    out = T.copy()
+    for j in range(n):
+        for i in range(3):
+            out[i, j] = R[i, 0] * T[0, j] + R[i, 1] * T[1, j] + R[i, 2] * T[2, j]
+            out[3 + i, j] = Q[0, i] * T[3, j] + Q[1, i] * T[4, j] + Q[2, i] * T[5, j]
+    return out
+
+
+@njit(cache=True)
+def _to_xi_vector(v, R, Q):
+    """W^T v: from local (nu) rows to xi rows."""
+    out = v.copy()
+    for i in range(3):
+        out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
+        out[3 + i] = Q[0, i] * v[3] + Q[1, i] * v[4] + Q[2, i] * v[5]
+    return out
+
+
+@njit(cache=True)
+def _body_chain(xi, xi_dot, model):
+    """The chain at every body: positions, rotations, J_p, J_o, J_p_dot, J_o_dot (F_q)."""
+    scalars = model[MODAL_SCALARS]
+    return _chain(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], model[MODAL_BODY_SEG],
+                  model[MODAL_BODY_SIGMA], scalars[MODAL_SCALAR_BASE_OFFSET])
+
+
+# --- eq. 19 and eq. 26 over the modal chain's bodies ------------------------------------------
+
+@njit(cache=True)
+def _local_terms(xi, xi_dot, model, chain, want_c):
+    """In local (nu) rows: M_nu (n x n), the bias h_nu = C xi_dot (W^T h_nu in xi rows), the
+    weight's G_nu, the arm's first moment (kg m, F_q); and with ``want_c`` the matrix A of the
+    module docstring (zeros otherwise). Also R_q, Q, Q_dot."""
+    pos, rot, jp, jo, jpd, jod = chain
+    n = xi.size
+    n2 = n - 6
+    scalars = model[MODAL_SCALARS]
+    m_q, g = scalars[MODAL_SCALAR_UAV_MASS], scalars[MODAL_SCALAR_GRAVITY]
+    mass, inertia, Iq = model[MODAL_BODY_MASS], model[MODAL_BODY_INERTIA], model[MODAL_UAV_INERTIA]
+    qd = xi_dot[6:]
+    R, Q, Qd = _attitude(xi, xi_dot)
+    phid = xi_dot[3:6]
+    wb = _mv(Q, phid, False)  # the UAV's body rates omega^q
+    qdp = _mv(Qd, phid, False)  # its bias angular acceleration
+    gb = np.array([g * R[2, 0], g * R[2, 1], g * R[2, 2]])  # R^T (g e3)
+    M = np.zeros((n, n))
+    h = np.zeros(n)
+    G = np.zeros(n)
+    A = np.zeros((n, n))
+    for i in range(3):
+        M[i, i] = m_q
+        G[i] = m_q * gb[i]
+        for j in range(3):
+            M[3 + i, 3 + j] = Iq[i, j]
+    iw = _mv(Iq, wb, False)
+    hq = _mv(Iq, qdp, False)
+    x = np.empty(3)
+    _cross3(wb, iw, x)
+    for i in range(3):
+        h[3 + i] = hq[i] + x[i]
+    if want_c:  # the UAV's m skew(w) and I skew(w) + skew(w) I
+        for i in range(3):
+            A[i, (i + 1) % 3] = -m_q * wb[(i + 2) % 3]
+            A[i, (i + 2) % 3] = m_q * wb[(i + 1) % 3]
+        e = np.zeros(3)
+        for j in range(3):
+            e[:] = 0.0
+            e[j] = 1.0
+            _cross3(wb, e, x)
+            y = _mv(Iq, x, False)
+            z = np.empty(3)
+            _cross3(wb, _mv(Iq, e, False), z)
+            for i in range(3):
+                A[3 + i, 3 + j] += y[i] + z[i]
+    m_arm = 0.0
+    first = np.zeros(3)
+    work = np.empty((12, 3))  # 3-vectors: position, axis, rates, bias accelerations, forces, scratch
+    p, t, pd, wr, ws, bl, ba, fl, fa, tmp, tmp2, col = (work[0], work[1], work[2], work[3], work[4], work[5],
+                                                         work[6], work[7], work[8], work[9], work[10], work[11])
+    ijo = np.empty((3, n2))
+    X = np.empty((3, n))
+    Y = np.empty((3, n))
+    for b in range(mass.size):
+        m, it = mass[b], inertia[b]
+        if m == 0.0 and it == 0.0:
+            continue  # a point of interest (the tip) without mass
+        for i in range(3):
+            p[i] = pos[b, i]
+            t[i] = rot[b, i, 2]
+            pd[i] = 0.0
+            wr[i] = 0.0
+            bl[i] = 0.0
+            ba[i] = qdp[i]
+            for c in range(n2):
+                pd[i] += jp[b, i, c] * qd[c]
+                wr[i] += jo[b, i, c] * qd[c]
+                bl[i] += jpd[b, i, c] * qd[c]
+                ba[i] += jod[b, i, c] * qd[c]
+            ws[i] = wb[i] + wr[i]
+        # bias accelerations (J_dot xi_dot, F_q): w x (w x p) + 2 w x p_dot + Q_dot phi_dot x p + J_p_dot q_dot
+        _cross3(wb, p, tmp)
+        _cross3(wb, tmp, tmp2)
+        _cross3(wb, pd, tmp)
+        for i in range(3):
+            bl[i] += tmp2[i] + 2.0 * tmp[i]
+        _cross3(qdp, p, tmp)
+        for i in range(3):
+            bl[i] += tmp[i]
+            fl[i] = m * bl[i]
+        _cross3(wb, wr, tmp)
+        for i in range(3):
+            ba[i] += tmp[i]
+        _inertia_times(it, t, ba, fa)
+        _inertia_times(it, t, ws, tmp)
+        _cross3(ws, tmp, tmp2)
+        for i in range(3):
+            fa[i] += tmp2[i]
+        # h += L^T fl + L_w^T fa, G += L^T m g_q
+        _cross3(p, fl, tmp)
+        _cross3(p, gb, tmp2)
+        for i in range(3):
+            h[i] += fl[i]
+            h[3 + i] += tmp[i] + fa[i]
+            G[i] += m * gb[i]
+            G[3 + i] += m * tmp2[i]
+        for c in range(n2):
+            s_h = 0.0
+            s_g = 0.0
+            for i in range(3):
+                s_h += jp[b, i, c] * fl[i] + jo[b, i, c] * fa[i]
+                s_g += jp[b, i, c] * gb[i]
+            h[6 + c] += s_h
+            G[6 + c] += m * s_g
+        m_arm += m
+        for i in range(3):
+            first[i] += m * p[i]
+        # M_nu: the attitude block, the couplings and the arm block (upper triangle)
+        pp = p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+        for i in range(3):
+            for j in range(3):
+                M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + it * ((1.0 if i == j else 0.0)
+                                                                                      + t[i] * t[j])
+        for c in range(n2):
+            for i in range(3):
+                tmp[i] = jo[b, i, c]
+                col[i] = jp[b, i, c]
+            _inertia_times(it, t, tmp, tmp2)
+            _cross3(p, col, tmp)
+            for i in range(3):
+                ijo[i, c] = tmp2[i]
+                M[i, 6 + c] += m * col[i]
+                M[3 + i, 6 + c] += m * tmp[i] + tmp2[i]
+        for r in range(n2):
+            for c in range(r, n2):
+                s = 0.0
+                for i in range(3):
+                    s += m * jp[b, i, r] * jp[b, i, c] + jo[b, i, r] * ijo[i, c]
+                M[6 + r, 6 + c] += s
+        if want_c:
+            # X = skew(w) L + L_dot, Y = I_b (skew(w) L_w + L_w_dot) + skew(w_b) I_b L_w
+            for j in range(n):
+                for i in range(3):
+                    col[i] = 0.0
+                if j < 3:
+                    col[j] = 1.0
+                    _cross3(wb, col, tmp)
+                    for i in range(3):
+                        X[i, j] = tmp[i]
+                        Y[i, j] = 0.0
+                elif j < 6:
+                    col[j - 3] = 1.0
+                    _cross3(p, col, tmp)
+                    _cross3(wb, tmp, tmp2)
+                    _cross3(pd, col, tmp)
+                    for i in range(3):
+                        X[i, j] = -tmp2[i] - tmp[i]
+                    _cross3(wb, col, tmp)
+                    _inertia_times(it, t, tmp, tmp2)
+                    _inertia_times(it, t, col, tmp)
+                    _cross3(ws, tmp, fa)
+                    for i in range(3):
+                        Y[i, j] = tmp2[i] + fa[i]
+                else:
+                    c = j - 6
+                    for i in range(3):
+                        col[i] = jp[b, i, c]
+                    _cross3(wb, col, tmp)
+                    for i in range(3):
+                        X[i, j] = tmp[i] + jpd[b, i, c]
+                        col[i] = jo[b, i, c]
+                    _cross3(wb, col, tmp)
+                    for i in range(3):
+                        tmp[i] += jod[b, i, c]
+                    _inertia_times(it, t, tmp, tmp2)
+                    for i in range(3):
+                        tmp[i] = ijo[i, c]
+                    _cross3(ws, tmp, fa)
+                    for i in range(3):
+                        Y[i, j] = tmp2[i] + fa[i]
+            for j in range(n):
+                for i in range(3):
+                    tmp[i] = X[i, j]
+                _cross3(p, tmp, tmp2)
+                for i in range(3):
+                    A[i, j] += m * X[i, j]
+                    A[3 + i, j] += m * tmp2[i] + Y[i, j]
+                for c in range(n2):
+                    s = 0.0
+                    for i in range(3):
+                        s += m * jp[b, i, c] * X[i, j] + jo[b, i, c] * Y[i, j]
+                    A[6 + c, j] += s
+    # the arm's linear blocks: m_arm I and -skew(first moment)
+    for i in range(3):
+        M[i, i] += m_arm
+        M[i, 3 + (i + 1) % 3] += first[(i + 2) % 3]
+        M[i, 3 + (i + 2) % 3] -= first[(i + 1) % 3]
+    for i in range(n):
+        for j in range(i):
+            M[i, j] = M[j, i]
+    return M, h, G, first, A, R, Q, Qd
+
+
+@njit(cache=True)
+def _xi_terms(xi, xi_dot, model, chain):
+    """B (eq. 19), C xi_dot (eq. 26), G (weight and the modes' K q) and U in xi rows."""
+    M, h, Gl, first, _, R, Q, _ = _local_terms(xi, xi_dot, model, chain, False)
+    scalars = model[MODAL_SCALARS]
+    g = scalars[MODAL_SCALAR_GRAVITY]
+    B = _to_xi_matrix(M, R, Q, True)
+    n = xi.size
+    for i in range(n):  # exact symmetry
+        for j in range(i):
+            B[i, j] = B[j, i]
+    m_tot = scalars[MODAL_SCALAR_UAV_MASS] + model[MODAL_BODY_MASS].sum()
+    for i in range(3):  # the translational block is exact without the round trip R (m I) R^T
+        for j in range(3):
+            B[i, j] = m_tot if i == j else 0.0
+    G = _to_xi_vector(Gl, R, Q)
+    G[0] = 0.0
+    G[1] = 0.0
+    G[2] = m_tot * g
+    K = model[MODAL_STIFFNESS]
+    U = g * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2])
+    for c in range(n - 6):
+        G[6 + c] += K[c] * xi[6 + c]
+        U += 0.5 * K[c] * xi[6 + c] ** 2
+    return B, _to_xi_vector(h, R, Q), G, U
+
+
+@njit(cache=True)
+def modal_dynamics_terms(xi, xi_dot, model):
+    """(B, C xi_dot, G, U) at (xi, xi_dot): eqs. 19, 26, 25 and 20 over the modal chain."""
+    return _xi_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model))
+
+
+@njit(cache=True)
+def modal_coriolis_matrix(xi, xi_dot, model):
+    """C(xi, xi_dot) = W^T (A W + M_nu W_dot) (Kane factorization: B_dot - 2 C skew)."""
+    M, _, _, _, A, R, Q, Qd = _local_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model), True)
+    n = xi.size
+    wb = _mv(Q, xi_dot[3:6], False)
+    # W_dot = blkdiag(-skew(w) R^T, Q_dot, 0)
+    Wd = np.zeros((n, n))
+    for i in range(3):
+        for j in range(3):
+            Wd[i, j] = -(wb[(i + 1) % 3] * R[j, (i + 2) % 3] - wb[(i + 2) % 3] * R[j, (i + 1) % 3])
+            Wd[3 + i, 3 + j] = Qd[i, j]
+    MWd = np.zeros((n, n))
+    for i in range(n):
+        for j in range(6):
+            for k in range(6):
+                MWd[i, j] += M[i, k] * Wd[k, j]
+    return _to_xi_matrix(A, R, Q, True) + _to_xi_matrix(MWd, R, Q, False)
+
+
+# --- generalized forces of the inputs (eqs. 27-29), the tendons, the ground ------------------
+
+@njit(cache=True)
+def _tendon_forces(tensions, model, chain):
+    """Generalized arm forces (2 modes,) of the tendon tensions (N) as routed."""
+    n2 = model[MODAL_STIFFNESS].size
+    out = np.zeros(n2)
+    if tensions[0] == 0.0 and tensions[1] == 0.0 and tensions[2] == 0.0:
+        return out
+    if model[MODAL_SCALARS][MODAL_SCALAR_ROUTING] == ROUTING_CONTINUOUS:
+        Dc = model[MODAL_CONTINUOUS_TENDONS]
+        for c in range(n2):
+            out[c] = Dc[c, 0] * tensions[0] + Dc[c, 1] * tensions[1] + Dc[c, 2] * tensions[2]
+        return out
+    pos, rot, jp, jo = chain[0], chain[1], chain[2], chain[3]
+    d = model[MODAL_DISK_BODY]
+    _, grads = _routed_tendons(pos[d], rot[d], jp[d], jo[d], model[MODAL_HOLES], model[MODAL_BASE_HOLES])
+    for c in range(n2):
+        out[c] = -(grads[0, c] * tensions[0] + grads[1, c] * tensions[1] + grads[2, c] * tensions[2])
+    return out
+
+
+@njit(cache=True)
+def _input_forces(xi, inp, model, chain):
+    n = xi.size
+    R, Q, _ = _attitude(xi, np.zeros(n))
+    u = inp[MODAL_INPUT_U:MODAL_INPUT_U + n].copy()
+    F = inp[MODAL_INPUT_BODY_FORCE:MODAL_INPUT_BODY_FORCE + 3].copy()
+    tw = inp[MODAL_INPUT_WORLD_TORQUE:MODAL_INPUT_WORLD_TORQUE + 3]
+    tau = inp[MODAL_INPUT_BODY_TORQUE:MODAL_INPUT_BODY_TORQUE + 3] + _mv(R, tw, True)
+    ft = inp[MODAL_INPUT_TIP_FORCE:MODAL_INPUT_TIP_FORCE + 3]
+    if ft[0] != 0.0 or ft[1] != 0.0 or ft[2] != 0.0:  # J_tip^T f through the exact tip Jacobian
+        tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
+        ftb = _mv(R, ft, True)
+        p = chain[0][tip].copy()
+        x = np.empty(3)
+        _cross3(p, ftb, x)
+        for i in range(3):
+            F[i] += ftb[i]
+            tau[i] += x[i]
+        for c in range(n - 6):
+            u[6 + c] += chain[2][tip, 0, c] * ftb[0] + chain[2][tip, 1, c] * ftb[1] + chain[2][tip, 2, c] * ftb[2]
+    u[0:3] += _mv(R, F, False)  # eq. 27
+    u[3:6] += _mv(Q, tau, True)  # eq. 28 corrected
+    u[6:] += _tendon_forces(inp[MODAL_INPUT_TENSIONS:MODAL_INPUT_TENSIONS + 3], model, chain)
+    return u
+
+
+@njit(cache=True)
+def modal_input_forces(xi, inp, model):
+    """Generalized forces (n,) of the held inputs (``MODAL_INPUT_*`` layout) at xi: u_gen, R_q F,
+    Q^T tau (body and world torques), J_tip^T f at the tip, the tendons as routed."""
+    return _input_forces(xi, inp, model, _body_chain(xi, np.zeros(xi.size), model))
+
+
+@njit(cache=True)
+def modal_ground_forces(xi, xi_dot, model):
+    """The landing gear on the ground: ``kernels.ground_forces`` on the pose (the feet are on
+    the UAV; the arm does not touch the ground there either)."""
+    u = np.zeros(xi.size)
+    g = ground_forces(xi[0:8], xi_dot[0:8], model[MODAL_GROUND])
+    u[0:6] = g[0:6]
+    return u
+
+
+# --- equations of motion and integrators --------------------------------------------------
+
+@njit(cache=True)
+def _forces(y, inp, model):
+    """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
+    n = y.size // 2
+    xi, xi_dot = y[:n], y[n:]
+    chain = _body_chain(xi, xi_dot, model)
+    B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
+    rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
+    D = model[MODAL_DAMPING]
+    for c in range(n - 6):
+        rhs[6 + c] -= D[c] * xi_dot[6 + c]
+    return B, rhs
+
+
+@njit(cache=True)
+def modal_acceleration(xi, xi_dot, u, model):
+    """xi_ddot from eq. 24 for generalized forces u: B xi_ddot = u - C xi_dot - G - D q_dot."""
+    chain = _body_chain(xi, xi_dot, model)
+    B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
+    rhs = u - h - G
+    D = model[MODAL_DAMPING]
+    for c in range(xi.size - 6):
+        rhs[6 + c] -= D[c] * xi_dot[6 + c]
+    return cholesky_solve(B, rhs)
+
+
+@njit(cache=True)
+def modal_state_derivative(y, inp, model):
+    """d/dt [xi, xi_dot] for the held inputs and the ground."""
+    n = y.size // 2
+    B, rhs = _forces(y, inp, model)
+    out = np.empty(2 * n)
+    out[:n] = y[n:]
+    out[n:] = cholesky_solve(B, rhs)
+    return out
+
+
+@njit(cache=True)
+def modal_rk4_advance(y, inp, dt, max_step, model):
+    """Advance y by dt with classical RK4 sub-steps no longer than max_step (stable for the
+    modes only below about 2.8 / |lambda|max: see the module docstring)."""
+    steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    h = dt / steps
+    y = y.copy()
+    for _ in range(steps):
+        k = modal_state_derivative(y, inp, model)
+        total = k.copy()
+        for node, weight in ((0.5, 2.0), (0.5, 2.0), (1.0, 1.0)):  # the classical tableau's stages 2-4
+            k = modal_state_derivative(y + node * h * k, inp, model)
+            total += weight * k
+        y = y + (h / 6.0) * total
+    return y
+
+
+@njit(cache=True)
+def _ros2_solve(S, B0, r_x, Br_v, gh, K):
+    """(I - gamma h J) k = r for J = [[0, I], [-B0^-1 K, -B0^-1 D]] (K, D on the modes), given
+    r_x and B0 r_v, with S = B0 + gamma h D + (gamma h)^2 K: k_v from S k_v = B0 r_v - gamma h K r_x,
+    then k_x = r_x + gamma h k_v."""
+    n = r_x.size
+    rhs = Br_v.copy()
+    for c in range(n - 6):
+        rhs[6 + c] -= gh * K[c] * r_x[6 + c]
+    k_v = cholesky_solve(S, rhs)
+    return r_x + gh * k_v, k_v
+
+
+@njit(cache=True)
+def modal_ros2_advance(y, inp, dt, max_step, model):
+    """Advance y by dt with ROS2 steps no longer than max_step (module docstring):
+
+        (I - gamma h J) k1 = f(y),  (I - gamma h J) k2 = f(y + h k1) - 2 k1,
+        y+ = y + h (3 k1 + k2) / 2,
+
+    J the Jacobian of the modes' elastic and damping forces with B frozen at the step's start."""
+    steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    h = dt / steps
+    n = y.size // 2
+    K, D = model[MODAL_STIFFNESS], model[MODAL_DAMPING]
+    gh = ROS2_GAMMA * h
+    y = y.copy()
+    for _ in range(steps):
+        B0, F0 = _forces(y, inp, model)
+        S = B0.copy()
+        for c in range(n - 6):
+            S[6 + c, 6 + c] += gh * D[c] + gh * gh * K[c]
+        k1x, k1v = _ros2_solve(S, B0, y[n:], F0, gh, K)
+        y2 = y.copy()
+        y2[:n] += h * k1x
+        y2[n:] += h * k1v
+        B2, F2 = _forces(y2, inp, model)
+        a2 = cholesky_solve(B2, F2)
+        k2x, k2v = _ros2_solve(S, B0, y2[n:] - 2.0 * k1x, _mv(B0, a2 - 2.0 * k1v, False), gh, K)
+        y[:n] += h * (1.5 * k1x + 0.5 * k2x)
+        y[n:] += h * (1.5 * k1v + 0.5 * k2v)
+    return y
+
+
+@njit(cache=True)
+def modal_bending_angle(q, model):
+    """Angle between the base and tip tangents (rad), theta of the CC model."""
+    tip = np.array([model[MODAL_PIECE_LENGTHS].size - 1], dtype=np.int64)
+    _, rot, _, _, _, _ = _chain(q, np.zeros(q.size), model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], tip,
+                                np.ones(1), 0.0)
+    c = -rot[0, 2, 2]  # t(0) = -e3
+    s = math.hypot(rot[0, 0, 2], rot[0, 1, 2])
+    return math.atan2(s, c)
