@@ -184,7 +184,9 @@ def mode_speed(params: ACMSParams, method: str, quick: bool) -> tuple[float, flo
     plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
     snap = plant.snapshot()
 
-    def step():
+    def step():  # within the first second: uncontrolled, the vehicle later tips over
+        if plant.time > 1.0:
+            plant.restore(snap)
         plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
 
     us = per_call(step, 50 if quick else 300)

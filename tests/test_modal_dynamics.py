@@ -10,6 +10,8 @@ Christoffel form from finite differences of B, the rod of tests/rod_reference.py
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -120,6 +122,14 @@ def test_modes_and_routing_parameters():
         model.mass_matrix(np.zeros(8))
 
 
+def test_a_one_section_process_never_loads_the_modal_kernels():
+    """Issue #10's cold start: ACMSModel and Plant at arm.modes = 1 import nothing modal."""
+    code = ("import sys, numpy as np; from acms_fmu import ACMSModel, Plant; Plant(ACMSModel()).step(0.01); "
+            "print(sorted(m for m in sys.modules if 'modal' in m or 'arm_modes' in m))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300)
+    assert out.stdout.strip() == "[]"
+
+
 def test_modes_load_from_toml(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text('[arm]\nmodes = 3\nrouting = "disks"\n')
@@ -147,6 +157,9 @@ def test_mass_matrix_is_the_kinetic_energy_and_regular_when_straight(model):
         assert all(np.isfinite(t).all() for t in terms)
         assert np.linalg.eigvalsh(terms[0]).min() > 0.5 * np.linalg.eigvalsh(model.mass_matrix(random_state(
             model, 3)[0])).min()
+        assert model.bending_angle(xi) == pytest.approx(model.arm.bending_angle(xi[6:]), abs=1e-15)
+    xi, _ = random_state(model, 3, bend=1.0)
+    assert model.bending_angle(xi) == pytest.approx(model.arm.bending_angle(xi[6:]), rel=1e-13)
 
 
 def test_kane_coriolis_is_the_christoffel_form_and_skew(model):
@@ -279,6 +292,7 @@ def test_locked_arm_is_a_composite_rigid_body(model):
     np.testing.assert_allclose(B[0:3, 0:3], M * np.eye(3), rtol=1e-13)
     np.testing.assert_allclose(B[0:3, 3:6], -skew @ T, atol=1e-12 * M)
     np.testing.assert_allclose(B[3:6, 3:6], T.T @ Ic @ T, atol=1e-12 * np.abs(Ic).max())
+    np.testing.assert_allclose(model.center_of_mass(xi), pq + S / M, atol=1e-15)
 
 
 # --- one mode is today's model ------------------------------------------------------------

@@ -89,6 +89,9 @@ class ACMSModel:
         self.body_sigma = self.constants[K.MODEL_BODY_SIGMA]
         self.body_mass = self.constants[K.MODEL_BODY_MASS]
 
+    def _vec(self, v) -> np.ndarray:
+        return _vec(v)
+
     # --- scalar facts ---------------------------------------------------------------
     @property
     def total_mass(self) -> float:
@@ -160,7 +163,7 @@ class ACMSModel:
 
     def center_of_mass(self, xi) -> np.ndarray:
         """World position of the whole system's centre of mass (m)."""
-        xi = _vec(xi)
+        xi = self._vec(xi)
         pts = self.arm_points(xi, self.body_sigma * self.params.arm.length)
         return (self.params.uav.mass * xi[0:3] + self.body_mass @ pts) / self.total_mass
 

@@ -181,7 +181,7 @@ class ModalACMSModel(ACMSModel):
     # --- geometry -------------------------------------------------------------------
     def bending_angle(self, xi) -> float:
         """Angle between the arm's base and tip tangents (rad): theta of the CC model."""
-        return float(MK.modal_bending_angle(self._vec(xi)[6:].copy(), self.constants))
+        return float(MK.modal_bending_angle(self._vec(xi)[6:], self.constants[MK.MODAL_COEF]))
 
     def arm_points(self, xi, s) -> np.ndarray:
         """World positions of the backbone at arc lengths s (m), shape (len(s), 3)."""

@@ -86,6 +86,22 @@ ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 # --- the modal chain (arm_modes): pieces of constant curvature with exact Jacobians ----------
 
+@njit(cache=True, inline="always")
+def _rotation_factor(v0, v1, w, c1, c2, E):
+    """E = expm(skew(v)) = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v) for
+    v = (v0, v1, 0), w = |v|^2."""
+    d = 1.0 - c1 * w
+    E[0, 0] = d + c1 * v0 * v0
+    E[0, 1] = c1 * v0 * v1
+    E[0, 2] = c2 * v1
+    E[1, 0] = E[0, 1]
+    E[1, 1] = d + c1 * v1 * v1
+    E[1, 2] = -c2 * v0
+    E[2, 0] = -c2 * v1
+    E[2, 1] = c2 * v0
+    E[2, 2] = d
+
+
 @njit(cache=True)
 def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
     """The CC piece of bending (bx, by) and length h at fraction a, in its own chart (the
@@ -115,17 +131,7 @@ def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
         jpsd[2, k] = zd * b[k] + z * bd[k]
     v0, v1 = a * by, -a * bx  # v = a (by, -bx, 0)
     v0d, v1d = a * byd, -a * bxd
-    # E = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v)
-    d = 1.0 - c1 * w
-    E[0, 0] = d + c1 * v0 * v0
-    E[0, 1] = c1 * v0 * v1
-    E[0, 2] = c2 * v1
-    E[1, 0] = E[0, 1]
-    E[1, 1] = d + c1 * v1 * v1
-    E[1, 2] = -c2 * v0
-    E[2, 0] = -c2 * v1
-    E[2, 1] = c2 * v0
-    E[2, 2] = d
+    _rotation_factor(v0, v1, w, c1, c2, E)
     # J_o e_k = a (y + c1 v x y + c5 v x (v x y)),  y = (0, -1, 0) and (1, 0, 0)
     c5d = c5p * wd
     for k in range(2):
@@ -854,11 +860,22 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
 
 
 @njit(cache=True)
-def modal_bending_angle(q, model):
-    """Angle between the base and tip tangents (rad), theta of the CC model."""
-    tip = np.array([model[MODAL_PIECE_LENGTHS].size - 1], dtype=np.int64)
-    _, rot, _, _, _, _ = _chain(q, np.zeros(q.size), model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], tip,
-                                np.ones(1), 0.0)
-    c = -rot[0, 2, 2]  # t(0) = -e3
-    s = math.hypot(rot[0, 0, 2], rot[0, 1, 2])
-    return math.atan2(s, c)
+def modal_bending_angle(q, coef):
+    """Angle between the base and tip tangents (rad), theta of the CC model, for the modal
+    coordinates q and the pieces' mean coefficients ``model[MODAL_COEF]``. The tip's chart is
+    F = E_1 ... E_P (each piece's factor of the chain) and t = -F e3, so only F e3 is formed."""
+    modes = coef.shape[1]
+    f0, f1, f2 = 0.0, 0.0, 1.0
+    E = np.empty((3, 3))
+    for j in range(coef.shape[0] - 1, -1, -1):
+        bx = 0.0
+        by = 0.0
+        for m in range(modes):
+            bx += coef[j, m] * q[2 * m]
+            by += coef[j, m] * q[2 * m + 1]
+        w = bx * bx + by * by
+        c1, _, _, c2, _, _, _, _, _ = curvature_functions(w)
+        _rotation_factor(by, -bx, w, c1, c2, E)
+        f0, f1, f2 = (E[0, 0] * f0 + E[0, 1] * f1 + E[0, 2] * f2, E[1, 0] * f0 + E[1, 1] * f1 + E[1, 2] * f2,
+                      E[2, 0] * f0 + E[2, 1] * f1 + E[2, 2] * f2)
+    return math.atan2(math.hypot(f0, f1), f2)

@@ -87,6 +87,8 @@ class Plant:
             raise ParameterError("integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
                                  "arm.routing = \"disks\"): use ros2 (implicit in the stiff modes) or rk4")
         self.actuation = ModalActuation(self.model)
+        self._bending_angle, self._coef = modal_kernels.modal_bending_angle, \
+            self.model.constants[modal_kernels.MODAL_COEF]
         if method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
             self._advance = modal_kernels.modal_rk4_advance
@@ -97,7 +99,7 @@ class Plant:
         """The arm's bending angle (rad) in the state y: |u| of the one section, else the
         angle between the base and tip tangents."""
         if self._modal:
-            return self.model.bending_angle(y[:self._n])
+            return self._bending_angle(y[6:self._n], self._coef)
         return math.hypot(y[6], y[7])
 
     def reset(self, xi0=None, xi_dot0=None, time: float = 0.0) -> None:
