@@ -218,10 +218,11 @@ def test_power_balance_with_every_input(model):
     assert np.abs(d[model.n_coordinates:] - acc).max() < 1e-10 * np.abs(acc).max()
 
 
-def test_energy_is_conserved_without_damping_or_inputs():
+@pytest.mark.parametrize("modes", MODES)
+def test_energy_is_conserved_without_damping_or_inputs(modes):
     """Released bent and spinning, under gravity, undamped: RK4 conserves the energy to its
     order (fourth: 16 times less drift per halved step)."""
-    model = ModalACMSModel(modal_params(3, **{"arm.bending_damping": 0.0}))
+    model = ModalACMSModel(modal_params(modes, **{"arm.bending_damping": 0.0}))
     xi, xi_dot = random_state(model, 8, bend=0.3)
     xi_dot[6:] *= 0.3
     inp = ModalActuation(model).input_vector()
@@ -236,7 +237,9 @@ def test_energy_is_conserved_without_damping_or_inputs():
     coarse, fine = drift(2e-3), drift(1e-3)
     print(f"\nenergy drift over 0.04 s: {coarse:.3g} (h = 2 ms), {fine:.3g} (1 ms)")
     assert fine < 1e-7
-    assert 10 < coarse / fine < 40  # fourth order, or fifth: RK4's amplitude error on an oscillation
+    # fourth order at least (RK4's amplitude error on an oscillation is of fifth order: 32),
+    # or at round-off already (one mode: 6e-14)
+    assert coarse / fine > 12 or coarse < 1e-12
 
 
 def test_momentum_is_conserved_without_gravity(model):
@@ -254,8 +257,9 @@ def test_momentum_is_conserved_without_gravity(model):
     np.testing.assert_allclose(H1, H0, atol=1e-7 * np.linalg.norm(H0))
 
 
-def test_massless_arm_leaves_the_rigid_uav():
-    params = modal_params(3, **{"arm.density": 1e-12, "arm.disk_mass": 0.0})
+@pytest.mark.parametrize("modes", MODES)
+def test_massless_arm_leaves_the_rigid_uav(modes):
+    params = modal_params(modes, **{"arm.density": 1e-12, "arm.disk_mass": 0.0})
     model = ModalACMSModel(params)
     xi, xi_dot = random_state(model, 10)
     act = ModalActuation(model)
