@@ -299,6 +299,20 @@ def test_locked_arm_is_a_composite_rigid_body(model):
     np.testing.assert_allclose(model.center_of_mass(xi), pq + S / M, atol=1e-15)
 
 
+def test_landing_gear_on_the_ground_as_today(model):
+    """The feet are on the UAV: the ground's generalized force is today's on the pose, none on the modes."""
+    params = model.params.replace(**{"environment.ground": True})
+    grounded, cc = ModalACMSModel(params), ACMSModel(params.replace(**{"arm.modes": 1, "arm.routing": "continuous"}))
+    xi, xi_dot = random_state(grounded, 14)
+    xi[2], xi[3:6] = 0.59, (0.05, -0.03, 0.4)  # feet 0.6 m below the centre: some touch
+    xi_dot[0:6] *= 0.1  # slow enough that they press
+    u = grounded.ground_force(xi, xi_dot)
+    expected = cc.ground_force(np.concatenate([xi[0:6], [0.0, 0.0]]), np.concatenate([xi_dot[0:6], [0.0, 0.0]]))
+    assert np.abs(u[0:3]).max() > 1.0
+    np.testing.assert_array_equal(u[0:6], expected[0:6])
+    assert not u[6:].any()
+
+
 # --- one mode is today's model ------------------------------------------------------------
 
 def test_one_mode_with_continuous_tendons_is_todays_model():
