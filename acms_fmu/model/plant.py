@@ -51,6 +51,11 @@ GROUND_MAX_STEP = 1e-3
 class Plant:
     """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
 
+    With the arm in curvature modes (a ``ModalACMSModel``: ``arm.modes > 1`` or disk routing)
+    the state has 2 n = 2 (6 + 2 modes) entries, the held inputs are ``ModalActuation``'s, and
+    the integrator is ``ros2`` (linearly implicit in the stiff modes, stable at 0.01 s) or
+    ``rk4`` on sub-steps also capped at ``model.stable_rk4_step()``; ``dopri5`` is refused.
+
     With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``. A step
     that would need more than ``max_substeps`` internal steps, or that would bend the arm
     past ``arm.max_bending``, is refused (IntegrationError, state kept).
