@@ -151,7 +151,18 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
     """Positions (P, 3), rotations (P, 3, 3), J_p, J_o (P, 3, 2 modes) of the points (piece
     pt_seg[k], fraction pt_sigma[k] of it; sorted by piece), and J_p_dot, J_o_dot for the
     rates qd."""
+    return _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, True)[:6]
+
+
+@njit(cache=True)
+def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rates):
+    """:func:`_chain`'s (positions, rotations, J_p, J_o, J_p_dot, J_o_dot) and the bias
+    accelerations a_p = J_p_dot qd, a_o = J_o_dot qd (P, 3), carried through the chain as
+    vectors: a_p+ = a_p - p_dot_s x omega - p_s x a_o + (F J_s)_dot b_dot. Without
+    ``full_rates`` the J_dot matrices are not formed (no columns): the equations of motion
+    need only the biases, the Coriolis matrix the matrices."""
     n2 = q.size
+    nr = n2 if full_rates else 0
     modes = n2 // 2
     pieces = coef.shape[0]
     npts = pt_seg.size
@@ -159,15 +170,21 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
     rot = np.zeros((npts, 3, 3))
     jp = np.zeros((npts, 3, n2))
     jo = np.zeros((npts, 3, n2))
-    jpd = np.zeros((npts, 3, n2))
-    jod = np.zeros((npts, 3, n2))
+    jpd = np.zeros((npts, 3, nr))
+    jod = np.zeros((npts, 3, nr))
+    ap = np.zeros((npts, 3))
+    ao = np.zeros((npts, 3))
+    ap_run = np.zeros(3)  # at the piece's start
+    ao_run = np.zeros(3)
+    apn = np.empty(3)
+    aon = np.empty(3)
     R = np.zeros((3, 3))  # frame at the piece's start
     R[0, 0], R[1, 1], R[2, 2] = 1.0, -1.0, -1.0  # R0
     p = np.array([0.0, 0.0, -offset])
     Jp = np.zeros((3, n2))
     Jo = np.zeros((3, n2))
-    Jpd = np.zeros((3, n2))
-    Jod = np.zeros((3, n2))
+    Jpd = np.zeros((3, nr))
+    Jod = np.zeros((3, nr))
     F = np.empty((3, 3))
     E = np.empty((3, 3))
     ps = np.empty(3)
@@ -185,8 +202,8 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
     Rn = np.empty((3, 3))
     Jpn = np.empty((3, n2))
     Jon = np.empty((3, n2))
-    Jpdn = np.empty((3, n2))
-    Jodn = np.empty((3, n2))
+    Jpdn = np.empty((3, nr))
+    Jodn = np.empty((3, nr))
     k = 0
     for j in range(pieces):
         bx = 0.0
@@ -231,16 +248,24 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
             dpd[0] += om[1] * dp[2] - om[2] * dp[1]
             dpd[1] += om[2] * dp[0] - om[0] * dp[2]
             dpd[2] += om[0] * dp[1] - om[1] * dp[0]
+            for i in range(3):
+                apn[i] = ap_run[i] + fjpd[i, 0] * bxd + fjpd[i, 1] * byd
+                aon[i] = ao_run[i] + fjod[i, 0] * bxd + fjod[i, 1] * byd
+            apn[0] -= (dpd[1] * om[2] - dpd[2] * om[1]) + (dp[1] * ao_run[2] - dp[2] * ao_run[1])
+            apn[1] -= (dpd[2] * om[0] - dpd[0] * om[2]) + (dp[2] * ao_run[0] - dp[0] * ao_run[2])
+            apn[2] -= (dpd[0] * om[1] - dpd[1] * om[0]) + (dp[0] * ao_run[1] - dp[1] * ao_run[0])
             for c in range(n2):
                 # J_p - skew(dp) J_o: the lever of the piece's base rotation (and its rate)
                 Jpn[0, c] = Jp[0, c] - (dp[1] * Jo[2, c] - dp[2] * Jo[1, c])
                 Jpn[1, c] = Jp[1, c] - (dp[2] * Jo[0, c] - dp[0] * Jo[2, c])
                 Jpn[2, c] = Jp[2, c] - (dp[0] * Jo[1, c] - dp[1] * Jo[0, c])
+                for i in range(3):
+                    Jon[i, c] = Jo[i, c]
+            for c in range(nr):
                 Jpdn[0, c] = Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
                 Jpdn[1, c] = Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
                 Jpdn[2, c] = Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
                 for i in range(3):
-                    Jon[i, c] = Jo[i, c]
                     Jodn[i, c] = Jod[i, c]
             for m in range(modes):
                 cm = coef[j, m]
@@ -249,18 +274,22 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
                     Jpn[i, 2 * m + 1] += fjp[i, 1] * cm
                     Jon[i, 2 * m] += fjo[i, 0] * cm
                     Jon[i, 2 * m + 1] += fjo[i, 1] * cm
-                    Jpdn[i, 2 * m] += fjpd[i, 0] * cm
-                    Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
-                    Jodn[i, 2 * m] += fjod[i, 0] * cm
-                    Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
+                    if full_rates:
+                        Jpdn[i, 2 * m] += fjpd[i, 0] * cm
+                        Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
+                        Jodn[i, 2 * m] += fjod[i, 0] * cm
+                        Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
             while k < npts and pt_seg[k] == j and (last or pt_sigma[k] < 1.0):
                 for i in range(3):
                     pos[k, i] = p[i] + dp[i]
+                    ap[k, i] = apn[i]
+                    ao[k, i] = aon[i]
                     for c in range(3):
                         rot[k, i, c] = Rn[i, c]
                     for c in range(n2):
                         jp[k, i, c] = Jpn[i, c]
                         jo[k, i, c] = Jon[i, c]
+                    for c in range(nr):
                         jpd[k, i, c] = Jpdn[i, c]
                         jod[k, i, c] = Jodn[i, c]
                 k += 1
@@ -269,15 +298,18 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
             if last:
                 for i in range(3):
                     p[i] += dp[i]
+                    ap_run[i] = apn[i]
+                    ao_run[i] = aon[i]
                     for c in range(3):
                         R[i, c] = Rn[i, c]
                     for c in range(n2):
                         Jp[i, c] = Jpn[i, c]
                         Jo[i, c] = Jon[i, c]
+                    for c in range(nr):
                         Jpd[i, c] = Jpdn[i, c]
                         Jod[i, c] = Jodn[i, c]
                 break
-    return pos, rot, jp, jo, jpd, jod
+    return pos, rot, jp, jo, jpd, jod, ap, ao
 
 
 @njit(cache=True)
@@ -438,11 +470,11 @@ def _to_xi_vector(v, R, Q):
 
 
 @njit(cache=True)
-def _body_chain(xi, xi_dot, model):
-    """The chain at every body: positions, rotations, J_p, J_o, J_p_dot, J_o_dot (F_q)."""
+def _body_chain(xi, xi_dot, model, full_rates):
+    """The chain at every body (:func:`_chain_rates`, F_q)."""
     scalars = model[MODAL_SCALARS]
-    return _chain(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], model[MODAL_BODY_SEG],
-                  model[MODAL_BODY_SIGMA], scalars[MODAL_SCALAR_BASE_OFFSET])
+    return _chain_rates(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], model[MODAL_BODY_SEG],
+                        model[MODAL_BODY_SIGMA], scalars[MODAL_SCALAR_BASE_OFFSET], full_rates)
 
 
 # --- eq. 19 and eq. 26 over the modal chain's bodies ------------------------------------------
@@ -452,7 +484,7 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
     """In local (nu) rows: M_nu (n x n), the bias h_nu = C xi_dot (W^T h_nu in xi rows), the
     weight's G_nu, the arm's first moment (kg m, F_q); and with ``want_c`` the matrix A of the
     module docstring (zeros otherwise). Also R_q, Q, Q_dot."""
-    pos, rot, jp, jo, jpd, jod = chain
+    pos, rot, jp, jo, jpd, jod, ap, ao = chain
     n = xi.size
     n2 = n - 6
     scalars = model[MODAL_SCALARS]
@@ -510,13 +542,11 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
             t[i] = rot[b, i, 2]
             pd[i] = 0.0
             wr[i] = 0.0
-            bl[i] = 0.0
-            ba[i] = qdp[i]
+            bl[i] = ap[b, i]
+            ba[i] = qdp[i] + ao[b, i]
             for c in range(n2):
                 pd[i] += jp[b, i, c] * qd[c]
                 wr[i] += jo[b, i, c] * qd[c]
-                bl[i] += jpd[b, i, c] * qd[c]
-                ba[i] += jod[b, i, c] * qd[c]
             ws[i] = wb[i] + wr[i]
         # bias accelerations (J_dot xi_dot, F_q): w x (w x p) + 2 w x p_dot + Q_dot phi_dot x p + J_p_dot q_dot
         _cross3(wb, p, tmp)
@@ -671,13 +701,13 @@ def _xi_terms(xi, xi_dot, model, chain):
 @njit(cache=True)
 def modal_dynamics_terms(xi, xi_dot, model):
     """(B, C xi_dot, G, U) at (xi, xi_dot): eqs. 19, 26, 25 and 20 over the modal chain."""
-    return _xi_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model))
+    return _xi_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model, False))
 
 
 @njit(cache=True)
 def modal_coriolis_matrix(xi, xi_dot, model):
     """C(xi, xi_dot) = W^T (A W + M_nu W_dot) (Kane factorization: B_dot - 2 C skew)."""
-    M, _, _, _, A, R, Q, Qd = _local_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model), True)
+    M, _, _, _, A, R, Q, Qd = _local_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model, True), True)
     n = xi.size
     wb = _mv(Q, xi_dot[3:6], False)
     # W_dot = blkdiag(-skew(w) R^T, Q_dot, 0)
@@ -746,7 +776,7 @@ def _input_forces(xi, inp, model, chain):
 def modal_input_forces(xi, inp, model):
     """Generalized forces (n,) of the held inputs (``MODAL_INPUT_*`` layout) at xi: u_gen, R_q F,
     Q^T tau (body and world torques), J_tip^T f at the tip, the tendons as routed."""
-    return _input_forces(xi, inp, model, _body_chain(xi, np.zeros(xi.size), model))
+    return _input_forces(xi, inp, model, _body_chain(xi, np.zeros(xi.size), model, False))
 
 
 @njit(cache=True)
@@ -766,7 +796,7 @@ def _forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
-    chain = _body_chain(xi, xi_dot, model)
+    chain = _body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
     D = model[MODAL_DAMPING]
@@ -778,7 +808,7 @@ def _forces(y, inp, model):
 @njit(cache=True)
 def modal_acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24 for generalized forces u: B xi_ddot = u - C xi_dot - G - D q_dot."""
-    chain = _body_chain(xi, xi_dot, model)
+    chain = _body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
     rhs = u - h - G
     D = model[MODAL_DAMPING]
