@@ -32,10 +32,12 @@ RK4 (:func:`modal_rk4_advance`) is stable only for sub-steps below 2.8 / 1180 s 
 (Verwer, Spee, Blom, Hundsdorfer, SIAM J. Sci. Comput. 20, 1999): second order for any
 approximation of the Jacobian, and L-stable in the part it treats implicitly. Its matrix is
 the exact Jacobian of the elastic and damping forces, which are linear in the state
-(K q, D q_dot), with the mass matrix frozen over the step, so the stiff modes are damped
-as they physically are and the step is set by accuracy alone: it runs at the plant's 0.01 s
-(two model evaluations and two n x n solves a step). Everything non-stiff (the UAV, gravity,
-Coriolis, inputs) is integrated as by Heun's second-order method.
+(K q, D q_dot), with the mass matrix frozen over the step. Modes too fast for the step are
+damped rather than resolved (the top one is over-damped physically anyway); the step is set
+by the accuracy of the slow motion: it runs at the plant's 0.01 s, two model evaluations and
+three n x n solves a step, and converges at second order (tests/test_modal_dynamics.py: 8e-3
+rad in the second mode after 0.3 s at 0.01 s, 1.8e-3 at 5 ms). Everything non-stiff (the UAV,
+gravity, Coriolis, inputs) is integrated as by Heun's second-order method.
 """
 from __future__ import annotations
 
