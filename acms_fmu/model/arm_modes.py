@@ -49,288 +49,30 @@ Jacobians' time derivatives carried through the same chain, B = sum m J_p^T J_p 
 C = sum m J_p^T J_p_dot + J_o^T (I J_o_dot + skew(omega) I J_o) (B_dot - 2 C skew).
 
 Stiffness of the modes: the basis's highest mode is fast and Kelvin-Voigt damping grows with
-K (3 modes with disks: 1.9, 10.6 and 46 Hz, and a damped eigenvalue of -1180 1/s); an explicit step of 0.01 s needs sub-steps or an implicit
-treatment of the elastic and damping terms (``benchmarks/bench_arm_modes.py`` prints them).
+K (3 modes with disks: 1.9, 10.6 and 46 Hz, and a damped eigenvalue of -1180 1/s); an explicit
+step of 0.01 s needs sub-steps, or an implicit treatment of the elastic and damping terms as the
+coupled model's ROS2 integrator does (``modal_kernels``; ``benchmarks/bench_arm_modes.py``
+prints the eigenvalues).
+
+The compiled chain lives in ``modal_kernels`` with the coupled model that calls it (numba's
+cache is invalidated per file).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit
 from numpy.polynomial import legendre
 
-from .kinematics import curvature_functions
-from .params import ACMSParams
+from .modal_kernels import _arm_terms, _chain, _routed_tendons
+from .params import ROUTINGS, ACMSParams
 
 # pieces of the backbone chain: their own error (second order) in the static tip deflection
 # is 0.05 % at 32, 0.17 % at 16, 0.6 % at 8 (benchmarks/bench_arm_modes.py)
 DEFAULT_PIECES = 32
 GAUSS_PER_PIECE = 2  # backbone quadrature nodes per piece (exact for cubics in s)
-ROUTINGS = ("disks", "continuous")
 STATIC_TOLERANCE = 1e-11  # largest residual of dU/dq = Q accepted, scaled by 1 / k_el (rad)
 _R0 = np.diag([1.0, -1.0, -1.0])  # base section frame in F_q: the straight arm hangs along -Z_q
-
-
-@njit(cache=True)
-def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
-    """The CC piece of bending (bx, by) and length h at fraction a, in its own chart (the
-    formulas of ``kinematics``, written out in scalars: this is the inner loop): position ps,
-    rotation factor E = expm(skew(v)) (R_s = E R0), J_p and J_o per (bx, by), and their time
-    derivatives for the bending rate (bxd, byd)."""
-    a2 = a * a
-    w = a2 * (bx * bx + by * by)
-    wd = 2.0 * a2 * (bx * bxd + by * byd)
-    c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
-    ps[0] = h * a2 * c1 * bx
-    ps[1] = h * a2 * c1 * by
-    ps[2] = -h * a * c2
-    # J_p[i, k] = h a^2 (c1 delta_ik + f b_i b_k) (i < 2),  J_p[2, k] = z b_k
-    f = 2.0 * a2 * c1p
-    z = -2.0 * h * a * a2 * c2p
-    fd = 2.0 * a2 * c1pp * wd
-    zd = -2.0 * h * a * a2 * c2pp * wd
-    c1d = c1p * wd
-    b = (bx, by)
-    bd = (bxd, byd)
-    for k in range(2):
-        for i in range(2):
-            jps[i, k] = h * a2 * ((c1 if i == k else 0.0) + f * b[i] * b[k])
-            jpsd[i, k] = h * a2 * ((c1d if i == k else 0.0) + fd * b[i] * b[k] + f * (bd[i] * b[k] + b[i] * bd[k]))
-        jps[2, k] = z * b[k]
-        jpsd[2, k] = zd * b[k] + z * bd[k]
-    v0, v1 = a * by, -a * bx  # v = a (by, -bx, 0)
-    v0d, v1d = a * byd, -a * bxd
-    # E = I + c2 K + c1 K^2 = (1 - c1 w) I + c1 v v^T + c2 skew(v)
-    d = 1.0 - c1 * w
-    E[0, 0] = d + c1 * v0 * v0
-    E[0, 1] = c1 * v0 * v1
-    E[0, 2] = c2 * v1
-    E[1, 0] = E[0, 1]
-    E[1, 1] = d + c1 * v1 * v1
-    E[1, 2] = -c2 * v0
-    E[2, 0] = -c2 * v1
-    E[2, 1] = c2 * v0
-    E[2, 2] = d
-    # J_o e_k = a (y + c1 v x y + c5 v x (v x y)),  y = (0, -1, 0) and (1, 0, 0)
-    c5d = c5p * wd
-    for k in range(2):
-        y0, y1 = (0.0, -1.0) if k == 0 else (1.0, 0.0)
-        q2 = v0 * y1 - v1 * y0  # v x y = (0, 0, q2) as v and y lie in the plane
-        q2d = v0d * y1 - v1d * y0
-        jos[0, k] = a * (y0 + c5 * v1 * q2)
-        jos[1, k] = a * (y1 - c5 * v0 * q2)
-        jos[2, k] = a * c1 * q2
-        josd[0, k] = a * (c5d * v1 * q2 + c5 * (v1d * q2 + v1 * q2d))
-        josd[1, k] = -a * (c5d * v0 * q2 + c5 * (v0d * q2 + v0 * q2d))
-        josd[2, k] = a * (c1d * q2 + c1 * q2d)
-
-
-@njit(cache=True)
-def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
-    """Positions (P, 3), rotations (P, 3, 3), J_p, J_o (P, 3, 2 modes) of the points (piece
-    pt_seg[k], fraction pt_sigma[k] of it; sorted by piece), and J_p_dot, J_o_dot for the
-    rates qd."""
-    n2 = q.size
-    modes = n2 // 2
-    pieces = coef.shape[0]
-    npts = pt_seg.size
-    pos = np.zeros((npts, 3))
-    rot = np.zeros((npts, 3, 3))
-    jp = np.zeros((npts, 3, n2))
-    jo = np.zeros((npts, 3, n2))
-    jpd = np.zeros((npts, 3, n2))
-    jod = np.zeros((npts, 3, n2))
-    R = np.zeros((3, 3))  # frame at the piece's start
-    R[0, 0], R[1, 1], R[2, 2] = 1.0, -1.0, -1.0  # R0
-    p = np.array([0.0, 0.0, -offset])
-    Jp = np.zeros((3, n2))
-    Jo = np.zeros((3, n2))
-    Jpd = np.zeros((3, n2))
-    Jod = np.zeros((3, n2))
-    F = np.empty((3, 3))
-    E = np.empty((3, 3))
-    ps = np.empty(3)
-    jps = np.empty((3, 2))
-    jos = np.empty((3, 2))
-    jpsd = np.empty((3, 2))
-    josd = np.empty((3, 2))
-    dp = np.empty(3)
-    dpd = np.empty(3)
-    om = np.empty(3)
-    fjp = np.empty((3, 2))
-    fjo = np.empty((3, 2))
-    fjpd = np.empty((3, 2))  # d/dt (F J_p,s) = omega x (F J_p,s) + F J_p,s_dot, likewise for J_o
-    fjod = np.empty((3, 2))
-    Rn = np.empty((3, 3))
-    Jpn = np.empty((3, n2))
-    Jon = np.empty((3, n2))
-    Jpdn = np.empty((3, n2))
-    Jodn = np.empty((3, n2))
-    k = 0
-    for j in range(pieces):
-        bx = 0.0
-        by = 0.0
-        bxd = 0.0
-        byd = 0.0
-        for m in range(modes):
-            bx += coef[j, m] * q[2 * m]
-            by += coef[j, m] * q[2 * m + 1]
-            bxd += coef[j, m] * qd[2 * m]
-            byd += coef[j, m] * qd[2 * m + 1]
-        for i in range(3):  # F = R R0;  omega = J_o qd at the piece's start
-            F[i, 0], F[i, 1], F[i, 2] = R[i, 0], -R[i, 1], -R[i, 2]
-            om[i] = 0.0
-            for c in range(n2):
-                om[i] += Jo[i, c] * qd[c]
-        while True:
-            # points at the piece's end (the disks) take the end's values, computed once
-            last = not (k < npts and pt_seg[k] == j and pt_sigma[k] < 1.0)
-            _piece(bx, by, bxd, byd, 1.0 if last else pt_sigma[k], piece_lengths[j], ps, E, jps, jos, jpsd, josd)
-            for i in range(3):
-                dp[i] = F[i, 0] * ps[0] + F[i, 1] * ps[1] + F[i, 2] * ps[2]
-                for c in range(3):  # R_s = F E R0
-                    sgn = 1.0 if c == 0 else -1.0
-                    Rn[i, c] = sgn * (F[i, 0] * E[0, c] + F[i, 1] * E[1, c] + F[i, 2] * E[2, c])
-                for c in range(2):
-                    fjp[i, c] = F[i, 0] * jps[0, c] + F[i, 1] * jps[1, c] + F[i, 2] * jps[2, c]
-                    fjo[i, c] = F[i, 0] * jos[0, c] + F[i, 1] * jos[1, c] + F[i, 2] * jos[2, c]
-                    fjpd[i, c] = F[i, 0] * jpsd[0, c] + F[i, 1] * jpsd[1, c] + F[i, 2] * jpsd[2, c]
-                    fjod[i, c] = F[i, 0] * josd[0, c] + F[i, 1] * josd[1, c] + F[i, 2] * josd[2, c]
-            for c in range(2):
-                x0, x1, x2 = fjp[0, c], fjp[1, c], fjp[2, c]
-                fjpd[0, c] += om[1] * x2 - om[2] * x1
-                fjpd[1, c] += om[2] * x0 - om[0] * x2
-                fjpd[2, c] += om[0] * x1 - om[1] * x0
-                x0, x1, x2 = fjo[0, c], fjo[1, c], fjo[2, c]
-                fjod[0, c] += om[1] * x2 - om[2] * x1
-                fjod[1, c] += om[2] * x0 - om[0] * x2
-                fjod[2, c] += om[0] * x1 - om[1] * x0
-            for i in range(3):  # d/dt dp = omega x dp + F J_p,s b_dot
-                dpd[i] = fjp[i, 0] * bxd + fjp[i, 1] * byd
-            dpd[0] += om[1] * dp[2] - om[2] * dp[1]
-            dpd[1] += om[2] * dp[0] - om[0] * dp[2]
-            dpd[2] += om[0] * dp[1] - om[1] * dp[0]
-            for c in range(n2):
-                # J_p - skew(dp) J_o: the lever of the piece's base rotation (and its rate)
-                Jpn[0, c] = Jp[0, c] - (dp[1] * Jo[2, c] - dp[2] * Jo[1, c])
-                Jpn[1, c] = Jp[1, c] - (dp[2] * Jo[0, c] - dp[0] * Jo[2, c])
-                Jpn[2, c] = Jp[2, c] - (dp[0] * Jo[1, c] - dp[1] * Jo[0, c])
-                Jpdn[0, c] = Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
-                Jpdn[1, c] = Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
-                Jpdn[2, c] = Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
-                for i in range(3):
-                    Jon[i, c] = Jo[i, c]
-                    Jodn[i, c] = Jod[i, c]
-            for m in range(modes):
-                cm = coef[j, m]
-                for i in range(3):
-                    Jpn[i, 2 * m] += fjp[i, 0] * cm
-                    Jpn[i, 2 * m + 1] += fjp[i, 1] * cm
-                    Jon[i, 2 * m] += fjo[i, 0] * cm
-                    Jon[i, 2 * m + 1] += fjo[i, 1] * cm
-                    Jpdn[i, 2 * m] += fjpd[i, 0] * cm
-                    Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
-                    Jodn[i, 2 * m] += fjod[i, 0] * cm
-                    Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
-            while k < npts and pt_seg[k] == j and (last or pt_sigma[k] < 1.0):
-                for i in range(3):
-                    pos[k, i] = p[i] + dp[i]
-                    for c in range(3):
-                        rot[k, i, c] = Rn[i, c]
-                    for c in range(n2):
-                        jp[k, i, c] = Jpn[i, c]
-                        jo[k, i, c] = Jon[i, c]
-                        jpd[k, i, c] = Jpdn[i, c]
-                        jod[k, i, c] = Jodn[i, c]
-                k += 1
-                if not last:
-                    break
-            if last:
-                for i in range(3):
-                    p[i] += dp[i]
-                    for c in range(3):
-                        R[i, c] = Rn[i, c]
-                    for c in range(n2):
-                        Jp[i, c] = Jpn[i, c]
-                        Jo[i, c] = Jon[i, c]
-                        Jpd[i, c] = Jpdn[i, c]
-                        Jod[i, c] = Jodn[i, c]
-                break
-    return pos, rot, jp, jo, jpd, jod
-
-
-@njit(cache=True)
-def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, inertia, gravity):
-    """Kane's sums over the bodies, base fixed: B, C (2 modes)^2, the weight's generalized force
-    dV/dq and its potential V = -sum m g . p. Each body has the inertia I = I_t (1 + t t^T)."""
-    pos, rot, jp, jo, jpd, jod = _chain(q, qd, coef, piece_lengths, body_seg, body_sigma, offset)
-    n2 = q.size
-    B = np.zeros((n2, n2))
-    C = np.zeros((n2, n2))
-    G = np.zeros(n2)
-    V = 0.0
-    ij = np.empty((3, n2))  # I J_o
-    ijd = np.empty((3, n2))  # I J_o_dot + omega x I J_o
-    for b in range(mass.size):
-        m, it = mass[b], inertia[b]
-        t0, t1, t2 = rot[b, 0, 2], rot[b, 1, 2], rot[b, 2, 2]
-        w0 = w1 = w2 = 0.0
-        for c in range(n2):
-            w0 += jo[b, 0, c] * qd[c]
-            w1 += jo[b, 1, c] * qd[c]
-            w2 += jo[b, 2, c] * qd[c]
-        for c in range(n2):
-            a = t0 * jo[b, 0, c] + t1 * jo[b, 1, c] + t2 * jo[b, 2, c]
-            x0, x1, x2 = it * (jo[b, 0, c] + t0 * a), it * (jo[b, 1, c] + t1 * a), it * (jo[b, 2, c] + t2 * a)
-            ij[0, c], ij[1, c], ij[2, c] = x0, x1, x2
-            a = t0 * jod[b, 0, c] + t1 * jod[b, 1, c] + t2 * jod[b, 2, c]
-            ijd[0, c] = it * (jod[b, 0, c] + t0 * a) + w1 * x2 - w2 * x1
-            ijd[1, c] = it * (jod[b, 1, c] + t1 * a) + w2 * x0 - w0 * x2
-            ijd[2, c] = it * (jod[b, 2, c] + t2 * a) + w0 * x1 - w1 * x0
-        for r in range(n2):
-            G[r] -= m * (jp[b, 0, r] * gravity[0] + jp[b, 1, r] * gravity[1] + jp[b, 2, r] * gravity[2])
-            for c in range(n2):
-                for i in range(3):
-                    B[r, c] += m * jp[b, i, r] * jp[b, i, c] + jo[b, i, r] * ij[i, c]
-                    C[r, c] += m * jp[b, i, r] * jpd[b, i, c] + jo[b, i, r] * ijd[i, c]
-        V -= m * (pos[b, 0] * gravity[0] + pos[b, 1] * gravity[1] + pos[b, 2] * gravity[2])
-    return B, C, G, V
-
-
-@njit(cache=True)
-def _routed_tendons(pos, rot, jp, jo, holes, base):
-    """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
-    successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
-    nt = holes.shape[0]
-    n2 = jp.shape[2]
-    lengths = np.zeros(nt)
-    grads = np.zeros((nt, n2))
-    prev = np.empty(3)
-    prev_j = np.empty((3, n2))
-    h = np.empty(3)
-    jh = np.empty((3, n2))
-    rd = np.empty(3)
-    for t in range(nt):
-        prev[:] = base[t]
-        prev_j[:, :] = 0.0  # the base plate does not move with q
-        for j in range(pos.shape[0]):
-            for i in range(3):
-                rd[i] = rot[j, i, 0] * holes[t, 0] + rot[j, i, 1] * holes[t, 1] + rot[j, i, 2] * holes[t, 2]
-                h[i] = pos[j, i] + rd[i]
-            for c in range(n2):  # the hole moves with J_p + J_o x (R d)
-                jh[0, c] = jp[j, 0, c] + jo[j, 1, c] * rd[2] - jo[j, 2, c] * rd[1]
-                jh[1, c] = jp[j, 1, c] + jo[j, 2, c] * rd[0] - jo[j, 0, c] * rd[2]
-                jh[2, c] = jp[j, 2, c] + jo[j, 0, c] * rd[1] - jo[j, 1, c] * rd[0]
-            e0, e1, e2 = h[0] - prev[0], h[1] - prev[1], h[2] - prev[2]
-            norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            lengths[t] += norm
-            for c in range(n2):
-                grads[t, c] += (e0 * (jh[0, c] - prev_j[0, c]) + e1 * (jh[1, c] - prev_j[1, c])
-                                + e2 * (jh[2, c] - prev_j[2, c])) / norm
-            prev[:] = h
-            prev_j[:, :] = jh
-    return lengths, grads
 
 
 def _legendre_means(bounds: np.ndarray, length: float, modes: int) -> np.ndarray:
