@@ -911,3 +911,18 @@ def modal_bending_angle(q, coef):
         f0, f1, f2 = (E[0, 0] * f0 + E[0, 1] * f1 + E[0, 2] * f2, E[1, 0] * f0 + E[1, 1] * f1 + E[1, 2] * f2,
                       E[2, 0] * f0 + E[2, 1] * f1 + E[2, 2] * f2)
     return math.atan2(math.hypot(f0, f1), f2)
+
+
+def _flush_stale_cache() -> None:
+    """These kernels link in compiled code of ``kernels`` (curvature_functions,
+    cholesky_solve, ground_forces)."""
+    from numba.core.registry import CPUDispatcher
+
+    from . import kernels
+    from .compiled_cache import flush_when_changed
+
+    own = [v for v in globals().values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == __name__]
+    flush_when_changed(own, [kernels], "modal_kernels")
+
+
+_flush_stale_cache()

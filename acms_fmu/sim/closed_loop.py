@@ -17,15 +17,14 @@ a hash of their sources beside the cache and clears this module's cache when it 
 """
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 
 import numpy as np
 from numba import njit
 
 from ..control.trajectories import COMPILED_CODES, reference_rows
 from ..model import kernels
+from ..model.compiled_cache import flush_when_changed
 from .report import raw_layout
 from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
     rk4_advance
@@ -188,25 +187,11 @@ class CompiledLoop:
         return f"state became non-finite at t = {t:.6f} s"
 
 
-def _invalidate_stale_cache() -> None:
-    """Clear this module's numba cache when kernels.py or trajectories.py changed since it was compiled."""
+def _flush_stale_cache() -> None:
+    """The compiled loop links in the kernels and the trajectories' formulas."""
     from ..control import trajectories
 
-    stamp = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (kernels, trajectories))).hexdigest()
-    try:
-        cache_dir = Path(run_chunk._cache._cache_path)
-    except AttributeError:  # numba's internals moved: the cache is then only per source file
-        return
-    marker = cache_dir / "closed_loop.kernels-sha256"
-    try:
-        if marker.is_file() and marker.read_text() == stamp:
-            return
-        for fn in (run_chunk,):
-            fn._cache.flush()
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        marker.write_text(stamp)
-    except OSError:  # a read-only installation: numba then does not cache either
-        pass
+    flush_when_changed([run_chunk], [kernels, trajectories], "closed_loop")
 
 
-_invalidate_stale_cache()
+_flush_stale_cache()
