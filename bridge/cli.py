@@ -248,9 +248,11 @@ def register(sub) -> None:
     q.add_argument("--out", help="file to write (default: standard output)")
     q.set_defaults(func=_cmd_bridge_airframe)
 
-    p = sub.add_parser("autopilot", help="our controller as an external autopilot of the PX4 simulator API",
+    p = sub.add_parser("autopilot", help="the scenario's controller as an external autopilot of the PX4 simulator API",
                        epilog="example (two terminals):\n  acms bridge px4 --no-ground --scenario-start helix\n"
-                              "  acms autopilot helix --duration 30")
+                              "  acms autopilot helix --duration 30\n"
+                              "  acms autopilot helix --set controller.class=examples.pd_controller:PDController  "
+                              "# your controller")
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file (reference, gains, model)")
     p.add_argument("--host", default="127.0.0.1", help="bridge address (default: %(default)s)")
     p.add_argument("--port", type=int, default=4560, help="bridge TCP port, 1..65535 (default: %(default)s)")
