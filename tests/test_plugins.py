@@ -218,15 +218,12 @@ def test_the_fmu_updates_a_stateful_controller_once_per_step(fmus, tmp_path):
     assert np.allclose(tab["delta_y"], 0.01 * np.arange(1, 102), rtol=0, atol=1e-12)
 
 
-def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_in_process, tmp_path, in_repo, capsys):
-    """--option damping_ratio=0.5: the FMU builds the class with it (resources'
-    options.json), and flies as acms simulate with controller.options.damping_ratio = 0.5."""
-    import zipfile
-
+def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_fmu, pd_in_process, tmp_path, in_repo,
+                                                               capsys):
+    """--option damping_ratio=0.5: the FMU builds the class with it and flies as acms
+    simulate with controller.options.damping_ratio = 0.5."""
     fmu = tmp_path / "pd-soft.fmu"
     assert main(["build-controller-fmu", PD, "--out", str(fmu), "--option", "damping_ratio=0.5"]) == 0
-    with zipfile.ZipFile(fmu) as z:
-        assert json.loads(z.read("resources/controller_module/options.json")) == {"damping_ratio": 0.5}
     out = tmp_path / "cosim"
     assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(fmu),
                  "--out", str(out), "--quiet", "--no-replay"]) == 0
@@ -236,6 +233,12 @@ def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_in_proce
     for name in ("x", "z", "pitch", "ux", "thrust_1", "tension_1"):
         assert np.max(np.abs(fmu_tab[name] - py_tab[name])) < 1e-9, name
     assert np.max(np.abs(fmu_tab["thrust_1"] - default["thrust_1"][:101])) > 1e-3  # the option changed the law
+    # the default-options FMU of the same model identifier, in this same process after it:
+    # it runs its own entry module and options (Python would serve the first one's by name)
+    again = tmp_path / "again"
+    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(pd_fmu),
+                 "--out", str(again), "--quiet", "--no-replay"]) == 0
+    assert np.max(np.abs(read_csv(again / "timeseries.csv")["thrust_1"] - default["thrust_1"][:101])) < 1e-9
     capsys.readouterr()
     assert main(["build-controller-fmu", PD, "--out", str(tmp_path / "bad.fmu"), "--option", "bogus=1"]) == 2
     assert "--option" in capsys.readouterr().err and not (tmp_path / "bad.fmu").exists()

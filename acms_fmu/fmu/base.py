@@ -122,7 +122,7 @@ class VectorSlave(Fmi2Slave):
         super().__init__(**kwargs)
         from pythonfmu import DefaultExperiment
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=self.stop_time, step_size=0.01)
-        entry = sys.modules.get(type(self).__name__)  # the FMU's entry script, named as the model
+        entry = sys.modules.get(getattr(type(self), "entry_module", ""))  # the FMU's entry script (build.ENTRY)
         if entry is not None:
             _ENTRY_DICT_PINS.append(vars(entry))
         self.r = np.zeros(64)  # every value by value reference (integers and booleans too)

@@ -54,13 +54,16 @@ UNIT_DEFINITIONS = {
 ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit).
 
 pythonfmu imports this module and then runs it once more for its classes: every line is
-cheap the second time."""
+cheap the second time. Its name carries this build's key, because Python serves a module
+already imported under the same name: another FMU named {name} loaded earlier in the
+process (other sources, other options) would otherwise lend this one its classes."""
 import importlib
 
 _boot = importlib.import_module("acms_fmu_bootstrap_{digest}")
 _package, _report = _boot.start(__file__, "{name}", "{digest}")
 {name} = {slave}
 {name}.startup_report = _report
+{name}.entry_module = __name__
 # pythonfmu 0.7 releases a borrowed reference to this module's dict once per instantiation
 # (Py_DECREF after PyModule_GetDict in findClass); each slave instance takes one back
 # (VectorSlave.__init__) and this cushion covers the moment before it does.
@@ -86,7 +89,8 @@ def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="acms_fmu_build_") as tmp:
         tmp = Path(tmp)
-        script = tmp / f"{name}.py"
+        key = guid_key or digest
+        script = tmp / entry_module_name(name, key)
         slave_class = slave_class or f'importlib.import_module(_package + ".{_CLASSES[name]}").{name}'
         script.write_text(ENTRY.format(name=name, slave=slave_class, digest=digest))
         package = tmp / bootstrap.bundle_package(digest)
@@ -111,10 +115,16 @@ def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str
                                        documentation_folder=doc, canGetAndSetFMUstate=fmu_state,
                                        canSerializeFMUstate=fmu_state)
             out = dest / f"{name}.fmu"
-            _repackage(Path(raw), out, slave, name, guid_key or digest)
+            _repackage(Path(raw), out, slave, name, key)
         finally:
-            forget_import_paths(tmp, [name])
+            forget_import_paths(tmp, [script.stem])
     return out
+
+
+def entry_module_name(name: str, key: str) -> str:
+    """File name of an FMU's entry script (pythonfmu's slavemodule.txt names it): the model
+    and its build key (GUID key), one module name per distinct FMU."""
+    return f"{name}_{key}.py"
 
 
 def link_libpython(binary: bytes) -> bytes:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import copy
 import importlib
 import importlib.util
-import json
 import math
 import os
 import sys
@@ -124,17 +123,16 @@ class PluginController(FeedthroughSlave):
 
 
 def controller_slave(name: str, entry_file: str, module_file: str, qualname: str, spec: str,
-                     options: dict | str | None = None) -> type:
+                     options: dict | None = None) -> type:
     """The slave class ``name`` around ``qualname`` of the bundled module ``module_file``
     (relative to the FMU's resources, where the entry script ``entry_file`` is), built with
-    the keyword ``options``: a dict, or the resources' JSON file of them."""
+    the keyword ``options``."""
     _runtime_as_acms_fmu()
-    resources = os.path.dirname(os.path.realpath(entry_file))
-    path = os.path.join(resources, module_file)
-    if isinstance(options, str):
-        with open(os.path.join(resources, options)) as f:
-            options = json.load(f)
-    module_name = f"{name}_{os.path.splitext(os.path.basename(module_file))[0]}"
+    path = os.path.join(os.path.dirname(os.path.realpath(entry_file)), module_file)
+    # keyed by the entry script's name (model and build key): stable over extractions of one
+    # FMU, distinct between FMUs of one class built with other sources or options
+    entry = os.path.splitext(os.path.basename(entry_file))[0]
+    module_name = f"{entry}_{os.path.splitext(os.path.basename(module_file))[0]}"
     module = sys.modules.get(module_name)
     if module is None or getattr(module, "__file__", None) != path:
         loader_spec = importlib.util.spec_from_file_location(module_name, path)

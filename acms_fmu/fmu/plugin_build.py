@@ -1,8 +1,8 @@
 """``acms build-controller-fmu``: a user's controller class as a controller FMU.
 
 The class's module file is bundled into the FMU's resources (``controller_module/``)
-beside the package runtime every ACMS FMU carries, with the class's keyword options
-(``--option``) as ``controller_module/options.json``; the FMU's slave is
+beside the package runtime every ACMS FMU carries; the class's keyword options
+(``--option``) are written into the FMU's entry script; the FMU's slave is
 :class:`~acms_fmu.fmu.plugin.PluginController` around the class. Only that one file is
 bundled: what it imports (numpy, ``acms_fmu``, your own packages) must be importable
 where the FMU runs; ``acms_fmu`` falls back to the FMU's bundled runtime.
@@ -24,7 +24,6 @@ from ..model.params import ACMSParams, ParameterError
 from .build import build_fmu, source_hash
 
 MODULE_DIR = "controller_module"  # in the FMU's resources
-OPTIONS_FILE = f"{MODULE_DIR}/options.json"  # the class's keyword options, as built
 
 
 def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: str = "CONTROLLER",
@@ -53,15 +52,14 @@ def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: 
     guid_key = hashlib.sha256(f"{digest}\0{spec}\0{options_json}\0".encode() + source.read_bytes()).hexdigest()[:16]
     from .plugin import controller_slave
     out = Path(out)
+    slave = controller_slave(name, str(source.parent / "_"), source.name, qualname, spec, options)(instance_name="build")
     with tempfile.TemporaryDirectory(prefix="acms_ctrl_fmu_") as tmp:
-        options_path = Path(tmp) / "options.json"
-        options_path.write_text(options_json + "\n")
-        slave = controller_slave(name, str(source.parent / "_"), source.name, qualname, spec,
-                                 options)(instance_name="build")
+        # options inline, not a file: pythonfmu re-runs the entry script per instantiation with
+        # the __file__ of its first import, whose folder a host may have deleted since
         expression = (f'importlib.import_module(_package + ".fmu.plugin").controller_slave('
-                      f'"{name}", __file__, "{module_file}", "{qualname}", "{spec}", "{OPTIONS_FILE}")')
-        built = build_fmu(name, Path(tmp) / "build", digest, slave_class=expression,
-                          resources={module_file: source, OPTIONS_FILE: options_path},
+                      f'"{name}", __file__, "{module_file}", "{qualname}", "{spec}", '
+                      f'importlib.import_module("json").loads({options_json!r}))')
+        built = build_fmu(name, Path(tmp), digest, slave_class=expression, resources={module_file: source},
                           slave=slave, guid_key=guid_key, fmu_state=False)
         out.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(built), out)
