@@ -25,7 +25,7 @@ from numba import njit
 from ..control.trajectories import COMPILED_CODES, reference_rows
 from ..model import kernels
 from ..model.compiled_cache import flush_when_changed
-from .report import raw_layout
+from .report import raw_columns, raw_layout
 from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
     rk4_advance
 
@@ -36,6 +36,39 @@ RUNNING, NON_FINITE, BENT_TOO_FAR, TOO_MANY_SUBSTEPS, NON_FINITE_COMMAND = 0, 1,
 
 #: steps per compiled call: about 50 ms of wall time for the helix (progress, Ctrl-C)
 CHUNK_STEPS = 2000
+
+
+@njit(cache=True)
+def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation, controller, layout, ref):
+    """Step k's reference, ASMC command and record (every column of the row but the tip's),
+    then the adaptation of delta (in place). The controller's model has one section: it reads
+    xi = y[0:8], xi_dot = y[n:n+8] of the state y (2 n; a modal plant's pose and mode 0).
+    Returns (thrusts, tensions, row)."""
+    o_t, o_xi, o_xi_dot, o_tip, o_xi_d, o_thrust, o_tension, o_delta, o_saturated, o_clipped = layout
+    sliding_gains, k_pi, delta_max = gains
+    model, rotors, tendons = controller
+    n = y.size // 2
+    t = k * dt
+    reference_rows(kind, prm, t, ref)
+    xi = y[0:8].copy()
+    xi_dot = y[n:n + 8].copy()
+    # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
+    u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
+        xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
+    row = rows[k - k0]
+    row[o_t] = t
+    row[o_xi:o_xi + 8] = xi
+    row[o_xi_dot:o_xi_dot + 8] = xi_dot
+    row[o_xi_d:o_xi_d + 8] = ref[0]
+    row[o_thrust:o_thrust + thrusts.size] = thrusts
+    row[o_tension:o_tension + 3] = tensions
+    row[o_delta:o_delta + 8] = delta
+    row[o_saturated] = 0.0 if feasible else 1.0
+    row[o_clipped] = 1.0 if clipped else 0.0
+    count[0] += 1
+    if adaptation:
+        delta[:] = adapt_estimate(delta, k_pi, S, dt, not feasible, clipped, delta_max)
+    return thrusts, tensions, row
 
 
 @njit(cache=True)
@@ -52,37 +85,17 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     tendons) constants; arm = (length, base_offset) in m; layout = the row's offsets
     (tuple(report.raw_layout(n)): t, xi, xi_dot, tip, xi_d, thrust, tension, delta, flags).
     """
-    o_t, o_xi, o_xi_dot, o_tip, o_xi_d, o_thrust, o_tension, o_delta, o_saturated, o_clipped = layout
-    sliding_gains, k_pi, delta_max = gains
-    model, rotors, tendons = controller
+    o_tip = layout[3]
     n = A.shape[1]
     ref = np.empty((3, 8))
     block = np.zeros(n + 12)  # thrusts, tensions, world force, torque, tip force
     for k in range(k0, k1):
-        t = k * dt
-        reference_rows(kind, prm, t, ref)
-        xi = y[0:8].copy()
-        xi_dot = y[8:16].copy()
-        # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
-        u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
-            xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
-        row = rows[k - k0]
-        row[o_t] = t
-        row[o_xi:o_xi + 8] = xi
-        row[o_xi_dot:o_xi_dot + 8] = xi_dot
-        p = arm_section(xi[6], xi[7], 1.0, arm[0], arm[1])[0]
-        R = kernels._euler(xi, xi_dot)[0]
+        thrusts, tensions, row = control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
+                                              controller, layout, ref)
+        p = arm_section(y[6], y[7], 1.0, arm[0], arm[1])[0]
+        R = kernels._euler(y, y[8:16])[0]
         for i in range(3):
-            row[o_tip + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
-        row[o_xi_d:o_xi_d + 8] = ref[0]
-        row[o_thrust:o_thrust + n] = thrusts
-        row[o_tension:o_tension + 3] = tensions
-        row[o_delta:o_delta + 8] = delta
-        row[o_saturated] = 0.0 if feasible else 1.0
-        row[o_clipped] = 1.0 if clipped else 0.0
-        count[0] += 1
-        if adaptation:
-            delta[:] = adapt_estimate(delta, k_pi, S, dt, not feasible, clipped, delta_max)
+            row[o_tip + i] = y[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         if k == steps:
             break
         # the held inputs (as the plant FMU packs its input block; no external loads)
@@ -138,20 +151,35 @@ class CompiledLoop:
         self.adaptation = bool(c.gains.adaptation)
         self.controller_args = (c.model.constants, c.rotors.constants, c.tendons.constants)
         act = Actuation(plant.model.params)
-        self.A, self.D_ten = np.ascontiguousarray(act.A), np.ascontiguousarray(act.D_ten)
+        self.A = np.ascontiguousarray(act.A)
         s = plant.integrator
-        self.integrator = (METHOD_CODES[s.method], float(plant.max_step), float(s.rtol), float(s.atol),
-                           int(s.max_substeps))
-        arm = plant.model.params.arm
-        self.max_bending, self.arm = float(arm.max_bending), (float(arm.length), float(arm.base_offset))
+        self.max_step, self.max_substeps = float(plant.max_step), int(s.max_substeps)
+        self.max_bending = float(plant.model.params.arm.max_bending)
         self.plant_model = plant.model.constants
         self.y = plant.state
         self.delta = c.delta.copy()
-        self.h = np.zeros(1)
-        self.rejected = np.zeros(16)
+        self.rejected = np.zeros_like(self.y)
         self.count = np.zeros(1, dtype=np.int64)
         self.layout = tuple(raw_layout(self.A.shape[1]))
         self.k = 0  # next step
+        self._bending = plant.bending  # of a refused state, for the failure's message
+        common = (self.steps, self.dt, self.y, self.delta)
+        controls = (self.kind, self.prm, self.gains, self.adaptation, self.controller_args, self.plant_model, self.A)
+        if plant.model.modal:  # its own compiled loop, imported only for it (issue #10's cold start)
+            from . import modal_loop
+
+            tail = (modal_loop.METHOD_CODES[s.method], self.max_step, self.max_substeps, self.max_bending,
+                    self.layout, len(raw_columns(self.A.shape[1])))
+            self._run = lambda k0, k1, rows: modal_loop.run_modal_chunk(
+                k0, k1, *common, self.rejected, rows, self.count, *controls, *tail)
+        else:
+            arm = plant.model.params.arm
+            h = np.zeros(1)  # dopri5's step suggestion, carried between chunks
+            tail = (np.ascontiguousarray(act.D_ten), METHOD_CODES[s.method], self.max_step, float(s.rtol),
+                    float(s.atol), self.max_substeps, self.max_bending, (float(arm.length), float(arm.base_offset)),
+                    self.layout)
+            self._run = lambda k0, k1, rows: run_chunk(k0, k1, *common, h, self.rejected, rows, self.count,
+                                                       *controls, *tail)
 
     @property
     def done(self) -> bool:
@@ -162,9 +190,7 @@ class CompiledLoop:
         returns a stop code (RUNNING or why the run stopped). Rows recorded: ``self.count``
         grows by them (also when the integrator raises)."""
         k1 = min(self.k + max_steps, self.steps + 1)
-        code = run_chunk(self.k, k1, self.steps, self.dt, self.y, self.delta, self.h, self.rejected, rows,
-                         self.count, self.kind, self.prm, self.gains, self.adaptation, self.controller_args,
-                         self.plant_model, self.A, self.D_ten, *self.integrator, self.max_bending, self.arm, self.layout)
+        code = self._run(self.k, k1, rows)
         self.k = k1
         return code
 
@@ -175,11 +201,11 @@ class CompiledLoop:
         """The reason of a stop code, worded as the Plant's IntegrationError."""
         t = self.time()
         if code == TOO_MANY_SUBSTEPS:
-            return (f"a step of {self.dt!r} s at internal steps of at most {self.integrator[1]!r} s needs more than "
-                    f"integrator.max_substeps = {self.integrator[4]} of them: shorten the step or lengthen "
+            return (f"a step of {self.dt!r} s at internal steps of at most {self.max_step!r} s needs more than "
+                    f"integrator.max_substeps = {self.max_substeps} of them: shorten the step or lengthen "
                     f"integrator.max_step")
         if code == BENT_TOO_FAR:
-            bending = math.hypot(self.rejected[6], self.rejected[7])
+            bending = self._bending(self.rejected)
             return (f"the arm would bend to {bending:.4g} rad by t = {t + self.dt:.6f} s, past arm.max_bending = "
                     f"{self.max_bending:.4g} rad (the step is refused)")
         if code == NON_FINITE_COMMAND:
@@ -191,7 +217,7 @@ def _flush_stale_cache() -> None:
     """The compiled loop links in the kernels and the trajectories' formulas."""
     from ..control import trajectories
 
-    flush_when_changed([run_chunk], [kernels, trajectories], "closed_loop")
+    flush_when_changed([control_step, run_chunk], [kernels, trajectories], "closed_loop")
 
 
 _flush_stale_cache()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..model.params import ACMSParams, check_seconds
+from ..model.params import MAX_MODES, ACMSParams, ParameterError, check_seconds
 
 PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), replacing the scenario's [plant]; "
                "--set plant.* still applies")
@@ -129,8 +129,10 @@ def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
     check_seconds("--duration", args.duration)
+    if args.plant_modes is not None and not 2 <= args.plant_modes <= MAX_MODES:
+        raise ParameterError(f"--plant-modes {args.plant_modes} is invalid: must be an integer in 2..{MAX_MODES}")
     table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
-                               params=args.params, started=None if args.quiet else
+                               params=args.params, plant_modes=args.plant_modes, started=None if args.quiet else
                                lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
     replays(args, *sorted(p.parent for p in Path(args.out).glob("*/timeseries.csv")))
     print(table)
@@ -178,9 +180,14 @@ def register_runs(sub) -> None:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
-                       epilog="example:\n  acms reproduce --out docs/results")
+                       epilog="examples:\n  acms reproduce --out docs/results\n"
+                              "  acms reproduce --plant-modes 3 --out out/reproduce-modes   (each run also with "
+                              "a 3-mode plant)")
     p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
+    p.add_argument("--plant-modes", type=int, metavar="N",
+                   help=f"fly every run a second time with the plant's arm in N curvature modes (2..{MAX_MODES}), "
+                        "tendons through the disks, the controller unchanged (one section); rows NAME-Nmodes")
     p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)

@@ -15,13 +15,21 @@ from .output import Rows, new_figure, save, write_csv, write_json
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
 
 
-def columns(n_rotors: int) -> list[str]:
-    """Header of ``timeseries.csv`` (SI units: m, rad, N, N m)."""
+def higher_modes(modes: int) -> list[str]:
+    """Columns of a modal plant's higher modes: ux1, uy1, ... then their rates ux1_dot, ...
+    (mode 0 is ux, uy; none for the one-section arm)."""
+    names = [f"{axis}{k}" for k in range(1, modes) for axis in ("ux", "uy")]
+    return names + [f"{n}_dot" for n in names]
+
+
+def columns(n_rotors: int, modes: int = 1) -> list[str]:
+    """Header of ``timeseries.csv`` (SI units: m, rad, N, N m); a modal plant's higher modes
+    (:func:`higher_modes`) at the end."""
     return (["t"] + list(STATE) + [f"{n}_dot" for n in STATE] + ["q1", "q2"]
             + [f"{n}_ref" for n in STATE] + ["q1_ref", "q2_ref"] + [f"e_{n}" for n in STATE]
             + ["tip_x", "tip_y", "tip_z"] + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
             + [f"tension_{i}" for i in range(1, 4)] + [f"delta_{n}" for n in STATE]
-            + ["thrust_saturated", "tension_clipped"])
+            + ["thrust_saturated", "tension_clipped"] + higher_modes(modes))
 
 
 def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -31,12 +39,13 @@ def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q1, q2
 
 
-def raw_columns(n_rotors: int) -> list[str]:
-    """What a runner records per step (the rest of :func:`columns` is derived at the end)."""
+def raw_columns(n_rotors: int, modes: int = 1) -> list[str]:
+    """What a runner records per step (the rest of :func:`columns` is derived at the end); a
+    modal plant's higher modes at the end, from ``len(raw_columns(n_rotors))`` on."""
     return (["t"] + list(STATE) + [f"{n}_dot" for n in STATE] + ["tip_x", "tip_y", "tip_z"]
             + [f"{n}_ref" for n in STATE] + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
             + [f"tension_{i}" for i in range(1, 4)] + [f"delta_{n}" for n in STATE]
-            + ["thrust_saturated", "tension_clipped"])
+            + ["thrust_saturated", "tension_clipped"] + higher_modes(modes))
 
 
 class RawLayout(NamedTuple):
@@ -68,22 +77,28 @@ class Recorder:
     A step stores only what the runner measured (:func:`raw_columns`, in that order) into an
     array that grows by chunks (:class:`~acms_fmu.output.Rows`; ``steps`` only sizes the
     first chunk, so a long or interrupted run holds only the rows it reached); the arm angles and the tracking errors are computed for all rows
-    at once by :meth:`table`, off the stepping loop.
+    at once by :meth:`table`, off the stepping loop. ``modes`` > 1: a modal plant's run, its
+    higher modes recorded too (:func:`higher_modes`).
     """
 
-    def __init__(self, n_rotors: int, steps: int | None = None):
-        self.names = columns(n_rotors)
-        self.raw_names = raw_columns(n_rotors)
+    def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1):
+        self.names = columns(n_rotors, modes)
+        self.raw_names = raw_columns(n_rotors, modes)
         self._rows = Rows(len(self.raw_names), None if steps is None else steps + 1)
         self._raw_index = {name: i for i, name in enumerate(self.raw_names)}
         self.layout = raw_layout(n_rotors)
+        self.higher_modes = len(raw_columns(n_rotors))  # where they start in a raw row
 
     def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
+        """One step; xi, xi_dot: the plant's (8, or 6 + 2 modes for a modal plant)."""
         row = self._rows.next_row()
         o = self.layout
         row[o.t] = t
         row[o.xi:o.xi + 8], row[o.xi_dot:o.xi_dot + 8], row[o.tip:o.tip + 3], row[o.xi_d:o.xi_d + 8] = \
-            xi, xi_dot, tip, xi_d
+            xi[:8], xi_dot[:8], tip, xi_d
+        extra = len(xi) - 8
+        row[self.higher_modes:self.higher_modes + extra] = xi[8:]
+        row[self.higher_modes + extra:self.higher_modes + 2 * extra] = xi_dot[8:]
         row[o.thrust:o.tension], row[o.tension:o.delta], row[o.delta:o.thrust_saturated] = thrusts, tensions, delta
         row[o.thrust_saturated], row[o.tension_clipped] = float(saturated), float(clipped)
 

@@ -13,7 +13,7 @@ A scenario file looks like::
                         # or class = "package.module:Class" and [trajectory.options]
     [initial]           # position (m), attitude (rad), q1, q2 (rad); at rest
     [plant]             # or: overrides of the physical parameters, by section
-    [integrator]        # method = rk4 | dopri5, max_step, rtol, atol, max_substeps
+    [integrator]        # method = rk4 | dopri5 | ros2, max_step, rtol, atol, max_substeps
     [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule;
                         # or class = "package.module:Class" and [controller.options]
     [uncertainty]       # the controller's model relative to the plant:
@@ -89,7 +89,9 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("initial.position", "m", "[0, 0, 0]", "UAV position at t = 0 (at rest)"),
     ("initial.attitude", "rad", "[0, 0, 0]", "roll, pitch, yaw at t = 0"),
     ("initial.q1, initial.q2", "rad", "0, 0", "arm bending angle and direction at t = 0"),
-    ("integrator.method", "", '"rk4"', "rk4 | dopri5"),
+    ("integrator.method", "", '"rk4"; "ros2" for a modal plant',
+     "rk4 | dopri5 (one-section plant) | ros2 | rk4 (modal plant: plant.arm.modes > 1 or plant.arm.routing = "
+     "\"disks\")"),
     ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
     ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
     ("integrator.max_substeps", "", "100000", "internal steps one communication step may take (more: refused), >= 1"),
@@ -159,10 +161,14 @@ class Scenario:
         return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class")
 
     def nominal_params(self) -> ACMSParams:
-        """The controller's model: the plant's parameters scaled by the uncertainty."""
+        """The controller's model: the plant's parameters scaled by the uncertainty, with the
+        paper's one-section arm whatever the plant's (``arm.modes`` 1, continuous tendons): a
+        modal plant is of higher fidelity than the controller's model, as a real arm is."""
         u = {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0, **self.uncertainty}
         p = self.plant
         return p.replace(**{
+            "arm.modes": 1,
+            "arm.routing": "continuous",
             "uav.mass": p.uav.mass * u["uav_mass_scale"],
             "uav.inertia": [i * u["uav_inertia_scale"] for i in p.uav.inertia],
             "arm.density": p.arm.density * u["arm_mass_scale"],
@@ -369,12 +375,14 @@ def build_scenario(data: dict) -> Scenario:
     pos = _reals("initial.position", init.get("position", [0.0, 0.0, 0.0]), 3)
     att = _reals("initial.attitude", init.get("attitude", [0.0, 0.0, 0.0]), 3)
     q1, q2 = _real("initial.q1", init.get("q1", 0.0)), _real("initial.q2", init.get("q2", 0.0))
-    xi0 = np.concatenate([pos, att, [q1 * math.cos(q2), q1 * math.sin(q2)]])
     plant_data = data.get("plant", {})
     if not isinstance(plant_data, dict):
         raise ParameterError(f"plant = {_show(plant_data)} is invalid: must be a parameter file name or a table "
                              "[plant.SECTION] of parameters")
     plant = ACMSParams.from_dict(plant_data, prefix="plant.")
+    # q1, q2 set mode 0 (the arm's mean curvature times its length: the tip angle of a planar
+    # bend, as in the one-section model); a modal plant's higher modes start at zero
+    xi0 = np.concatenate([pos, att, [q1 * math.cos(q2), q1 * math.sin(q2)], np.zeros(2 * plant.arm.modes - 2)])
     integ = tables["integrator"]
     known = sorted(f.name for f in dataclasses.fields(IntegratorSettings))
     bad = set(integ) - set(known)
@@ -385,7 +393,8 @@ def build_scenario(data: dict) -> Scenario:
     for k in ("max_step", "rtol", "atol"):
         if k in integ:
             _real(f"integrator.{k}", integ[k])
-    integrator = IntegratorSettings(**integ)
+    integrator = IntegratorSettings(**{"method": "ros2" if modal_plant(plant) else "rk4", **integ})
+    _check_method(integrator.method, plant)
     ctrl = tables["controller"]
     ctrl_class, ctrl_options = _user_class(ctrl, "controller")
     if ctrl_class:
@@ -415,6 +424,25 @@ def build_scenario(data: dict) -> Scenario:
                     source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
                     controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
                     trajectory_options=traj_options)
+
+
+def modal_plant(params: ACMSParams) -> bool:
+    """Whether the plant's arm is in curvature modes (``plant.arm.modes > 1`` or tendons
+    through the disks): the rule of ``ACMSModel(params)``, read off the parameters so that a
+    one-section scenario never imports the modal model."""
+    return params.arm.modes > 1 or params.arm.routing == "disks"
+
+
+def _check_method(method: str, plant: ACMSParams) -> None:
+    """ros2 only for a modal plant, dopri5 only for a one-section one (as the Plant refuses
+    them, but when the scenario is loaded)."""
+    if method == "ros2" and not modal_plant(plant):
+        raise ParameterError("integrator.method = 'ros2' is for a modal plant (plant.arm.modes > 1 or "
+                             "plant.arm.routing = \"disks\"); this plant has one section: use rk4 or dopri5")
+    if method == "dopri5" and modal_plant(plant):
+        raise ParameterError(f"integrator.method = 'dopri5' is not available for a modal plant (plant.arm.modes = "
+                             f"{plant.arm.modes}, plant.arm.routing = {plant.arm.routing!r}): use ros2 (the default) "
+                             "or rk4")
 
 
 def _user_class(table: dict, name: str) -> tuple[str, dict]:

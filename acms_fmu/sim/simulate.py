@@ -36,7 +36,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
     ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
     dt, steps = scenario.step, scenario.steps
-    rec = Recorder(model.params.rotors.count, steps)
+    rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2)
     compiled = closed_loop.supports(scenario) and not python_loop
 
     def warm_up():  # compiled code loads before the clock starts
@@ -83,7 +83,9 @@ def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress,
 
 def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: Recorder, bar: Progress,
                  end: RunEnd) -> None:
-    """The closed loop stepped from Python (controllers and trajectories not compiled)."""
+    """The closed loop stepped from Python (controllers and trajectories not compiled). The
+    controller's model has one section: it measures xi[:8], xi_dot[:8] of a modal plant (the
+    pose and mode 0, see ``Scenario.nominal_params``)."""
     traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
     for k in range(steps + 1):
@@ -92,7 +94,7 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
         t = k * dt
         xi_d, xi_d_dot, xi_d_ddot = traj(t)
         xi, xi_dot = plant.xi, plant.xi_dot
-        out = ctrl.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        out = ctrl.update(xi[:8], xi_dot[:8], xi_d, xi_d_dot, xi_d_ddot, dt)
         rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
                 out.thrust_saturated, out.tension_clipped)
         if k == steps:

@@ -1,0 +1,98 @@
+"""The compiled closed loop (:mod:`acms_fmu.sim.closed_loop`) over a modal plant (the arm in
+curvature modes: ``plant.arm.modes > 1`` or tendons through the disks).
+
+The reference and the controller are the one-section loop's (``closed_loop.control_step``:
+the controller's model has one section and reads the pose and mode 0 of the modal state);
+the plant is the modal model's (``modal_kernels``: the tensions themselves held, ros2 or
+rk4), the arm tip is the modal chain's, and the higher modes are recorded. It is a module of
+its own so that a one-section run neither imports nor compiles the modal kernels (the
+plant's cold start, issue #10).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..model import kernels, modal_kernels as MK
+from ..model.compiled_cache import flush_when_changed
+from .closed_loop import BENT_TOO_FAR, NON_FINITE, NON_FINITE_COMMAND, RUNNING, TOO_MANY_SUBSTEPS, control_step
+
+#: integrator.method of a modal plant -> the code run_modal_chunk takes
+METHOD_CODES = {"ros2": 0, "rk4": 1}
+
+
+@njit(cache=True)
+def tip_position(y, model):
+    """World position (m) of the arm tip of the modal state y = [xi, xi_dot] (2 n): the
+    chain's point at the tip body, placed by the UAV's pose."""
+    n = y.size // 2
+    tip = int(model[MK.MODAL_SCALARS][MK.MODAL_SCALAR_TIP_BODY])
+    seg = model[MK.MODAL_BODY_SEG][tip:tip + 1]
+    sigma = model[MK.MODAL_BODY_SIGMA][tip:tip + 1]
+    p = MK._chain_rates(y[6:n], y[n + 6:], model[MK.MODAL_COEF], model[MK.MODAL_PIECE_LENGTHS], seg, sigma,
+                        model[MK.MODAL_SCALARS][MK.MODAL_SCALAR_BASE_OFFSET], False)[0][0]
+    R = kernels._euler(y[0:n], y[n:])[0]
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = y[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
+    return out
+
+
+@njit(cache=True)
+def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
+                    plant_model, A, method, max_step, max_substeps, max_bending, layout, higher_modes):
+    """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
+    (2 n) in place, method 0 ros2 or 1 rk4 (max_step already within rk4's stability limit),
+    the bending checked as ``Plant.bending`` does (the angle between the base and tip
+    tangents); the higher modes ux1, uy1, ... and their rates recorded from column
+    higher_modes of each row (report.raw_columns(n_rotors, modes))."""
+    o_tip = layout[3]
+    n = y.size // 2
+    extra = n - 8
+    inp = np.zeros(MK.MODAL_INPUT_U + n)  # MK.modal_input_size(n)
+    ref = np.empty((3, 8))
+    for k in range(k0, k1):
+        thrusts, tensions, row = control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
+                                              controller, layout, ref)
+        row[o_tip:o_tip + 3] = tip_position(y, plant_model)
+        row[higher_modes:higher_modes + extra] = y[8:n]
+        row[higher_modes + extra:higher_modes + 2 * extra] = y[n + 8:]
+        if k == steps:
+            break
+        # the held inputs (ModalActuation.input_vector: the rotors' body wrench, the tensions)
+        if not (kernels.all_finite(thrusts) and kernels.all_finite(tensions)):
+            return NON_FINITE_COMMAND
+        for r in range(6):
+            s = 0.0
+            for j in range(thrusts.size):
+                s += A[r, j] * thrusts[j]
+            inp[MK.MODAL_INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
+        inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
+        if dt / max_step > max_substeps:
+            return TOO_MANY_SUBSTEPS
+        if method == 0:
+            y_new = MK.modal_ros2_advance(y, inp, dt, max_step, plant_model)
+        else:
+            y_new = MK.modal_rk4_advance(y, inp, dt, max_step, plant_model)
+        if not kernels.all_finite(y_new):
+            rejected[:] = y_new
+            return NON_FINITE
+        if MK.modal_bending_angle(y_new[6:n], plant_model[MK.MODAL_COEF]) > max_bending:
+            rejected[:] = y_new
+            return BENT_TOO_FAR
+        y[:] = y_new
+    return RUNNING
+
+
+def _flush_stale_cache() -> None:
+    """The modal loop links in the kernels, the modal kernels, the trajectories' formulas and
+    the one-section loop's control step."""
+    from ..control import trajectories
+    from . import closed_loop
+
+    flush_when_changed([tip_position, run_modal_chunk], [kernels, MK, trajectories, closed_loop], "modal_loop")
+
+
+_flush_stale_cache()

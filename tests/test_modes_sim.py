@@ -1,0 +1,150 @@
+"""Scenarios over a modal plant (issue #14): the plant's arm in curvature modes, the
+controller's model one section (it measures the pose and mode 0).
+
+One process compiles the modal loop once (about 40 s on a cold numba cache); the runs are
+short. Measured here: the 3-mode helix (disks) at a 2 ms control step tracks to 1.6e-6 m,
+4.8e-7 rad and (mode 0) 7e-4 rad RMS over t >= 5 s, its higher modes reaching 0.53 rad; the
+compiled and the Python loop agree to 1e-10 (bounds below leave margin).
+"""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from acms_fmu.control.controller_template import MyController
+from acms_fmu.model.params import ParameterError
+from acms_fmu.sim.report import STATE, columns
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop
+
+MODAL = ["plant.arm.modes=3", 'plant.arm.routing="disks"']
+#: the 3-mode helix at a 2 ms control step (at the paper's 10 ms the one-section controller
+#: excites the fast modes: README, "Curvature modes in flight")
+FLIGHT = ["duration=6", "step=0.002"] + MODAL  # the metrics over t >= 5 s (the transient)
+
+
+@pytest.fixture(scope="module")
+def modal_runs():
+    """The same short modal helix in the compiled and in the Python loop."""
+    scenario = load_scenario("helix", FLIGHT)
+    compiled = run_closed_loop(scenario, progress=False)
+    python = run_closed_loop(scenario, progress=False, python_loop=True)
+    return scenario, compiled, python
+
+
+def test_modal_scenario_settings():
+    scenario = load_scenario("helix", MODAL)
+    assert scenario.integrator.method == "ros2"  # the default for a modal plant
+    assert scenario.initial_xi.shape == (12,)
+    assert np.array_equal(scenario.initial_xi[8:], np.zeros(4))  # the higher modes start straight
+    nominal = scenario.nominal_params()
+    assert (nominal.arm.modes, nominal.arm.routing) == (1, "continuous")  # the controller's model
+    assert (scenario.plant.arm.modes, scenario.plant.arm.routing) == (3, "disks")
+    assert load_scenario("helix").integrator.method == "rk4"  # the paper's plant: unchanged
+    rk4 = load_scenario("helix", MODAL + ['integrator.method="rk4"'])
+    assert rk4.integrator.method == "rk4"  # asked for: kept (the plant caps its sub-steps)
+
+
+@pytest.mark.parametrize("modes", [0, 5, 2.5, "three"])
+def test_modes_out_of_range_refused_by_name(modes):
+    value = f'"{modes}"' if isinstance(modes, str) else modes
+    with pytest.raises(ParameterError, match=r"plant\.arm\.modes"):
+        load_scenario("helix", [f"plant.arm.modes={value}"])
+
+
+def test_ros2_refused_for_a_one_section_plant_and_dopri5_for_a_modal_one():
+    with pytest.raises(ParameterError, match=r"integrator\.method = 'ros2' is for a modal plant"):
+        load_scenario("helix", ['integrator.method="ros2"'])
+    with pytest.raises(ParameterError, match=r"integrator\.method = 'dopri5' is not available for a modal plant"):
+        load_scenario("helix", MODAL + ['integrator.method="dopri5"'])
+
+
+def test_modal_helix_tracks(modal_runs):
+    scenario, (rec, metrics), _ = modal_runs
+    assert metrics["status"] == "completed"
+    assert max(metrics["position_rms_m"]) < 1e-4  # m (measured 1.6e-6)
+    assert max(metrics["attitude_rms_rad"]) < 1e-3
+    assert max(metrics["arm_rms_rad"]) < 0.01  # mode 0 against the reference (measured 7e-4)
+    assert metrics["tension_clip_time_s"] == 0.0
+    tab = rec.table()
+    higher = np.abs(np.column_stack([tab[n] for n in ("ux1", "uy1", "ux2", "uy2")]))
+    assert higher.max() > 0.1  # the plant's higher modes did move (the arm is not one section)
+
+
+def test_compiled_loop_matches_python_loop_for_a_modal_plant(modal_runs):
+    _, (rc, mc), (rp, mp) = modal_runs
+    assert rc.raw_names == rp.raw_names and rc.raw.shape == rp.raw.shape
+    assert mc["status"] == mp["status"] == "completed"
+    assert np.max(np.abs(rc.raw - rp.raw)) < 1e-7
+
+
+def test_modal_csv_columns_and_true_tip(modal_runs, tmp_path):
+    scenario, (rec, _), _ = modal_runs
+    higher = ["ux1", "uy1", "ux2", "uy2", "ux1_dot", "uy1_dot", "ux2_dot", "uy2_dot"]
+    assert rec.names == columns(8) + higher  # today's columns first, unchanged
+    assert "ux1" not in columns(8)
+    header = rec.write(tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[-8:] == higher
+    # the tip column is the modal chain's tip (compiled), checked against the model's own
+    # backbone (arm_modes, in Python) for the full modal state
+    from acms_fmu.model.dynamics import ACMSModel
+
+    model = ACMSModel(scenario.plant)
+    tab = rec.table()
+    for k in (0, len(tab["t"]) // 2, len(tab["t"]) - 1):
+        xi = np.array([tab[n][k] for n in STATE] + [tab[n][k] for n in higher[:4]])
+        tip = np.array([tab[f"tip_{a}"][k] for a in "xyz"])
+        assert np.max(np.abs(tip - model.tip_position(xi))) < 1e-9
+        one_section = ACMSModel(scenario.nominal_params()).tip_position(xi[:8])
+        if k:  # once the arm has a shape, the one-section tip of mode 0 is not the tip
+            assert np.max(np.abs(tip - one_section)) > 1e-4
+
+
+class ShapeRecordingController(MyController):
+    """The template controller, noting the length of every state it is given and the
+    arm.modes of its nominal model (class attributes: the run builds the instance)."""
+
+    seen: set = set()
+    nominal_modes: list = []
+
+    def __init__(self, nominal, tendon_rule: str = "force-sector"):
+        super().__init__(nominal, tendon_rule)
+        ShapeRecordingController.nominal_modes.append(nominal.arm.modes)
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt):
+        ShapeRecordingController.seen.add((len(xi), len(xi_dot)))
+        return super().update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+
+
+def test_controller_gets_the_pose_and_mode_0():
+    scenario = load_scenario("helix", ["duration=0.1", "controller.class=test_modes_sim:ShapeRecordingController"]
+                             + MODAL)
+    _, metrics = run_closed_loop(scenario, progress=False)
+    assert metrics["status"] == "completed"
+    assert ShapeRecordingController.seen == {(8, 8)}
+    assert ShapeRecordingController.nominal_modes == [1]
+
+
+ONE_SECTION_RUN = """
+import sys
+from acms_fmu.sim.scenario import load_scenario
+from acms_fmu.sim.simulate import run_closed_loop
+for python_loop in (False, True):
+    _, metrics = run_closed_loop(load_scenario("helix", ["duration=0.2"]), progress=False, python_loop=python_loop)
+    assert metrics["status"] == "completed", metrics
+modal = sorted(m for m in sys.modules if m.startswith("acms_fmu") and ("modal" in m or "arm_modes" in m))
+print(modal)
+"""
+
+
+def test_one_section_run_imports_nothing_modal():
+    out = subprocess.run([sys.executable, "-c", ONE_SECTION_RUN], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_reproduce_refuses_a_one_mode_plant_option():
+    from acms_fmu.cli import main
+
+    assert main(["reproduce", "--plant-modes", "1", "--out", "unused"]) != 0
