@@ -148,3 +148,16 @@ def test_reproduce_refuses_a_one_mode_plant_option():
     from acms_fmu.cli import main
 
     assert main(["reproduce", "--plant-modes", "1", "--out", "unused"]) != 0
+
+
+def test_reproduce_summary_puts_the_modal_rows_beside_the_one_section_ones(modal_runs):
+    from acms_fmu.sim.reproduce import modal_plant_settings, summary_table
+
+    _, (_, modal), _ = modal_runs
+    _, one = run_closed_loop(load_scenario("helix", ["duration=6", "step=0.002"]), progress=False)
+    table = summary_table({"helix-nominal": one, "helix-nominal-3modes": modal}, plant_modes=3)
+    rows = [line.split(" | ")[0] for line in table.splitlines() if line.startswith("| helix")]
+    assert rows == ["| helix-nominal", "| helix-nominal-3modes"]
+    assert "helix-nominal-3modes 0.0" in table  # its tension-clip time, in the note
+    assert "NAME-3modes" not in summary_table({"helix-nominal": one})  # the default table: no note
+    assert load_scenario("helix", modal_plant_settings(3)).plant.arm.modes == 3

@@ -102,7 +102,10 @@ def summary_table(results: dict, plant_modes: int | None = None) -> str:
         lines.append("")
         lines.append(f"Rows NAME-{plant_modes}modes: the same run with the plant's arm in {plant_modes} curvature "
                      "modes, tendons through the disks; the controller's model keeps one section (it measures the "
-                     "pose and mode 0, the arm's mean curvature times its length). q1, q2 are mode 0's.")
+                     "pose and mode 0, the arm's mean curvature times its length). q1, q2 are mode 0's. "
+                     "Time the tendon tensions spent clipped to their limits (s): "
+                     + ", ".join(f"{name} {m['tension_clip_time_s']:.1f}" for name, m in results.items()
+                                 if name.endswith(f"-{plant_modes}modes") and "tension_clip_time_s" in m) + ".")
     lines.append("")
     lines.append("Paper (sec. 6): helix " + PAPER["helix"] + "; infinity " + PAPER["infinity"] + ".")
     return "\n".join(lines)

@@ -90,8 +90,8 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("initial.attitude", "rad", "[0, 0, 0]", "roll, pitch, yaw at t = 0"),
     ("initial.q1, initial.q2", "rad", "0, 0", "arm bending angle and direction at t = 0"),
     ("integrator.method", "", '"rk4"; "ros2" for a modal plant',
-     "rk4 | dopri5 (one-section plant) | ros2 | rk4 (modal plant: plant.arm.modes > 1 or plant.arm.routing = "
-     "\"disks\")"),
+     "rk4 | dopri5 | ros2; ros2 only for a modal plant (plant.arm.modes > 1 or plant.arm.routing = \"disks\"), "
+     "dopri5 only for a one-section plant"),
     ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
     ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
     ("integrator.max_substeps", "", "100000", "internal steps one communication step may take (more: refused), >= 1"),
