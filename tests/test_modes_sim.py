@@ -161,3 +161,19 @@ def test_reproduce_summary_puts_the_modal_rows_beside_the_one_section_ones(modal
     assert "helix-nominal-3modes 0.0" in table  # its tension-clip time, in the note
     assert "NAME-3modes" not in summary_table({"helix-nominal": one})  # the default table: no note
     assert load_scenario("helix", modal_plant_settings(3)).plant.arm.modes == 3
+
+
+def test_modal_scenario_round_trips_and_a_campaign_keeps_its_series(modal_runs, tmp_path):
+    import tomllib
+
+    from acms_fmu.sim.campaign import Run, _write_series
+    from acms_fmu.sim.scenario import build_scenario
+
+    scenario, (rec, _), _ = modal_runs
+    again = build_scenario(tomllib.loads(scenario.to_toml()))
+    assert again.plant == scenario.plant and again.integrator == scenario.integrator
+    assert np.array_equal(again.initial_xi, scenario.initial_xi)
+    # a campaign's kept time series (runs/RUN_ID/timeseries.csv) of a modal run: its columns
+    d = _write_series(tmp_path, Run(0, {}, scenario.resolved(), "modal"), {}, rec.raw)
+    header = (d / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header == rec.names

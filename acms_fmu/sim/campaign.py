@@ -670,8 +670,8 @@ def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
 
     d = out_dir / "runs" / run.run_id
     d.mkdir(parents=True, exist_ok=True)
-    n_rotors = raw.shape[1] - 41
-    rec = Recorder(n_rotors, len(raw))
+    plant = run.resolved["plant"]
+    rec = Recorder(plant["rotors"]["count"], len(raw), modes=plant["arm"]["modes"])
     rec.add_rows(raw)
     rec.write(d / "timeseries.csv")
     write_json(d / "metrics.json", {k: v for k, v in row.items()})
