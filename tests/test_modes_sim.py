@@ -177,3 +177,14 @@ def test_modal_scenario_round_trips_and_a_campaign_keeps_its_series(modal_runs, 
     d = _write_series(tmp_path, Run(0, {}, scenario.resolved(), "modal"), {}, rec.raw)
     header = (d / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert header == rec.names
+
+
+def test_max_bending_refuses_the_same_modal_step_in_both_loops():
+    """The compiled modal loop checks arm.max_bending as Plant.bending does (the angle between
+    the base and tip tangents), and words the stop as the Plant's IntegrationError."""
+    scenario = load_scenario("helix", ["duration=1", "plant.arm.max_bending=0.6"] + MODAL)
+    rc, mc = run_closed_loop(scenario, progress=False)
+    rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
+    assert mc["status"] == mp["status"] == "diverged"
+    assert mc["reason"] == mp["reason"] and "arm.max_bending = 0.6" in mc["reason"]
+    assert rc.k == rp.k < scenario.steps + 1
