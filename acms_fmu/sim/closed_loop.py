@@ -12,7 +12,7 @@ in arrays between chunks), so a long run shows progress and stops on Ctrl-C betw
 chunks; the chunk length does not change the result.
 
 Numba's on-disk cache is checked per source file: a cached loop compiled against an older
-``kernels.py`` or ``trajectories.py`` would be stale. :func:`_invalidate_stale_cache` keeps
+``kernels.py`` or ``trajectories.py`` would be stale. :func:`_flush_stale_cache` keeps
 a hash of their sources beside the cache and clears this module's cache when it changes.
 """
 from __future__ import annotations
