@@ -54,17 +54,35 @@ def _port_plus_instance(args, listening: bool = False) -> int:
     return port
 
 
+def _plant_params(args) -> ACMSParams:
+    """The plant's parameters: --params FILE (default: the defaults), then each
+    --set plant.SECTION.NAME=VALUE (refused by name when unknown or invalid)."""
+    from acms_fmu.sim.scenario import parse_assignment
+
+    changes = {}
+    for text in args.set or []:
+        key, value = parse_assignment(text)
+        section, dot, name = key.partition("plant.")[2].partition(".")
+        if not key.startswith("plant.") or not dot:
+            raise ParameterError(f"--set {key}: the bridge takes plant parameters, plant.SECTION.NAME=VALUE "
+                                 "(e.g. plant.arm.modes=3)")
+        changes[f"{section}.{name}"] = value
+    params = load_params(args.params)
+    return params.replace(**changes) if changes else params
+
+
 def _bridge_options(args):
-    """(mapping, sensors) from --tendon-channels and --home."""
+    """(params, mapping, sensors) from --params, --set, --tendon-channels and --home."""
     from .mapping import ActuatorMapping
     from .sensors import SensorParams
 
+    params = _plant_params(args)
     channels = tuple(int(c) for c in args.tendon_channels.split(","))
     if len(channels) != 3:
         raise ParameterError(f"--tendon-channels {args.tendon_channels!r}: three channel numbers, e.g. 8,9,10")
-    mapping = ActuatorMapping.from_params(ACMSParams(), channels)
+    mapping = ActuatorMapping.from_params(params, channels)
     lat, lon, alt = (float(v) for v in args.home.split(","))
-    return mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+    return params, mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
 
 
 def _serve_until_interrupted(serve, close, summary) -> None:
@@ -96,7 +114,7 @@ def _cmd_bridge_px4(args) -> int:
     from .px4 import PX4Bridge
     from .sensors import SensorNoise
 
-    mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    params, mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     port = _port_plus_instance(args, listening=True)
     if port:
         _check_port_free(args, port)
@@ -107,8 +125,9 @@ def _cmd_bridge_px4(args) -> int:
     if args.scenario_start:
         from acms_fmu.sim.scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
-    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, mapping=mapping, sensors=sensors,
-                  reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
+    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, params=params, mapping=mapping,
+                  sensors=sensors, reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground,
+                  initial_xi=initial,
                   **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
     try:
         _serve_until_interrupted(b.serve, b.close, lambda: (
@@ -149,7 +168,7 @@ def _check_port_free(args, port: int) -> None:
 def _cmd_bridge_gcs(args) -> int:
     from .gcs import GCSLink
 
-    mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    params, mapping, sensors = _bridge_options(args)  # refuse bad options before any work
     _log_to_stderr()
     host, _, port = args.udp.rpartition(":")
     if not port.isdigit() or not 1 <= int(port) <= 65535:
@@ -158,7 +177,7 @@ def _cmd_bridge_gcs(args) -> int:
     port = int(port)
     fmu = _plant_fmu(args.fmu)
     link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
-                   setpoint_timeout_s=args.setpoint_timeout, mapping=mapping, sensors=sensors)
+                   setpoint_timeout_s=args.setpoint_timeout, params=params, mapping=mapping, sensors=sensors)
     print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
     _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (
         f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
@@ -198,7 +217,10 @@ def _cmd_autopilot(args) -> int:
 
 
 def _add_channels_and_home(q) -> None:
-    """--tendon-channels and --home, which both links take."""
+    """--params, --set, --tendon-channels and --home, which both links take."""
+    q.add_argument("--params", help="plant parameter TOML file (default: the defaults)")
+    q.add_argument("--set", action="append", metavar="plant.KEY=VALUE",
+                   help="change a plant parameter after --params, e.g. plant.arm.modes=3 (repeatable)")
     q.add_argument("--tendon-channels", default=DEFAULT_TENDON_CHANNELS,
                    help="actuator channels of tendons 1-3 (default: %(default)s)")
     q.add_argument("--home", default=DEFAULT_HOME, help="home LAT,LON,ALT (deg, deg, m MSL; default: %(default)s)")
@@ -211,7 +233,8 @@ def register(sub) -> None:
                               "  acms bridge px4 --instance 1     # port 4561 for a second PX4 instance")
     bsub = p.add_subparsers(dest="link", metavar="LINK", required=True)
     q = bsub.add_parser("px4", help="PX4's simulator API: TCP server, lockstep",
-                        epilog="example:\n  acms bridge px4 --port 4560 --fmu fmus/ACMSPlant.fmu")
+                        epilog="examples:\n  acms bridge px4 --port 4560 --fmu fmus/ACMSPlant.fmu\n"
+                              "  acms bridge px4 --set plant.arm.modes=3 --set plant.arm.routing=disks  # a modal arm")
     q.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
     q.add_argument("--port", type=int, default=4560, help="TCP port, 1..65535 (default: %(default)s)")
     q.add_argument("--instance", type=int, default=0,

@@ -15,7 +15,7 @@ import numpy as np
 
 from acms_fmu.cosim.master import Master
 from acms_fmu.cosim.ports import CosimError
-from acms_fmu.cosim.system import System
+from acms_fmu.cosim.system import System, plant_parameter_values
 
 log = logging.getLogger("acms.bridge.plant")
 
@@ -83,9 +83,11 @@ class FMUPlant:
 
 
 def bridge_plant_parameters(params, ground: bool, initial_xi=None) -> dict:
-    """Plant FMU parameters for a bridge: ground on or off, resting on the gear unless an
-    initial state is given, and the 1 ms internal step the ground needs."""
-    out = {"environment.ground": bool(ground), "integrator.max_step": 1e-3}
+    """Plant FMU parameters for a bridge: the physical parameters of ``params`` (the arm's
+    modes and routing too), ground on or off, resting on the gear unless an initial state
+    is given, and the 1 ms internal step the ground needs."""
+    out = plant_parameter_values(params)
+    out.update({"environment.ground": bool(ground), "integrator.max_step": 1e-3})
     if initial_xi is not None:
         out.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi)})
     elif ground:

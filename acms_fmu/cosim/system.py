@@ -55,6 +55,12 @@ def _starts(variables: list[Variable]) -> dict[str, float | int | bool]:
     return {k: x for v in variables for k, x in _values(v, v.start).items()}
 
 
+def plant_parameter_values(params: ACMSParams) -> dict[str, float | int | bool]:
+    """{FMI name: value} of the plant FMU's physical parameters for ``params`` (arm.modes
+    and arm.routing among them, the routing by its code)."""
+    return _starts(physical_parameters(params))
+
+
 def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> dict[str, dict]:
     """FMU parameter values {component: {variable: value}} for a scenario, named, typed and
     coded as the variable table declares them. The controller's gains are ACMSController's
@@ -62,13 +68,13 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     FMU of one's own (which takes those it declares)."""
     plant_vars, ctrl_vars, ref_vars = (fmu_variables(COMPONENTS[c]) for c in ("plant", "controller", "reference"))
     s = scenario.integrator
-    plant = _starts(physical_parameters(scenario.plant))
+    plant = plant_parameter_values(scenario.plant)
     plant.update(_values(plant_vars["initial.xi"], scenario.initial_xi))
     method = plant_vars["integrator.method"]
     plant.update(_values(method, method.code(s.method)))
     for k in ("max_step", "rtol", "atol"):
         plant.update(_values(plant_vars[f"integrator.{k}"], getattr(s, k)))
-    ctrl = _starts(physical_parameters(scenario.nominal_params(), "nominal."))
+    ctrl = _starts(physical_parameters(scenario.nominal_params(), "nominal.", arm_shape=False))
     g = scenario.gains
     if builtin_controller and (g.lam or g.kp or g.kv or g.k_pi):
         raise ValueError("the controller FMU takes gains as bandwidths: explicit lam/kp/kv/k_pi are in-process only")

@@ -28,7 +28,7 @@ class ACMSController(FeedthroughSlave):
         p = ACMSParams()
         self.built = p
         table = {v.name: v for v in controller_variables(p)}
-        self.p_refs = register_parameters(self, p, prefix="nominal.")
+        self.p_refs = register_parameters(self, p, prefix="nominal.", arm_shape=False)
         self.vr_bw, self.vr_dmax, self.vr_adapt = (self.register(table[f"gains.{k}"])
                                                    for k in ("bandwidth", "delta_max", "adaptation"))
         self.rule = table["tendon_rule"]

@@ -3,21 +3,56 @@
 Inputs (held over a communication step): rotor thrusts, tendon tensions, a world force
 and torque on the UAV, a world force at the arm tip. Outputs: pose (Euler angles and
 quaternion), velocities, generalized coordinates, the arm's q1/q2 and tip, IMU
-quantities, energy. Parameters: every physical parameter, the initial state and the
-integrator.
+quantities, energy, the higher curvature modes and the backbone's shape. Parameters:
+every physical parameter (``arm.modes`` and ``arm.routing`` among them), the initial
+state and the integrator.
+
+With ``arm.modes > 1`` or disk routing the slave steps the modal model
+(:mod:`~acms_fmu.model.modal_dynamics`, imported only then: a one-section plant's cold start
+never compiles it). ``xi`` and ``xi_dot`` stay the pose and mode 0 (what the controller
+reads), the higher modes are ``arm.modes_u`` / ``arm.modes_u_dot``, and the tip outputs
+come from the modal backbone.
 """
 from __future__ import annotations
+
+import itertools
+import math
 
 import numpy as np
 
 from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
 from ..model.dynamics import ACMSModel
 from ..model.integrators import IntegrationError
+from ..model.kinematics import rotation_matrix
 from ..model.params import ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
-from .variables import OUTPUT_BLOCK_VARIABLES, plant_variables
+from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variables
+
+#: What ``integrator.method = auto`` means for the one-section and the modal arm.
+AUTO_METHOD = {False: "rk4", True: "ros2"}
+#: Each quantity's slice of the compiled output block (``kernels.OUTPUT_BLOCK``).
+BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
+         in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
+
+
+def quaternion_from_rotation(R) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] (w >= 0) of the rotation matrix R (Shepperd's method:
+    from the largest of the four squared components, for accuracy at any angle)."""
+    t = np.trace(R)
+    squares = np.array([1.0 + t, 1.0 + 2.0 * R[0, 0] - t, 1.0 + 2.0 * R[1, 1] - t, 1.0 + 2.0 * R[2, 2] - t])
+    k = int(np.argmax(squares))
+    q = np.empty(4)
+    q[k] = 0.5 * math.sqrt(squares[k])
+    f = 0.25 / q[k]
+    pairs = {0: ((1, R[2, 1] - R[1, 2]), (2, R[0, 2] - R[2, 0]), (3, R[1, 0] - R[0, 1])),
+             1: ((0, R[2, 1] - R[1, 2]), (2, R[0, 1] + R[1, 0]), (3, R[0, 2] + R[2, 0])),
+             2: ((0, R[0, 2] - R[2, 0]), (1, R[0, 1] + R[1, 0]), (3, R[1, 2] + R[2, 1])),
+             3: ((0, R[1, 0] - R[0, 1]), (1, R[0, 2] + R[2, 0]), (2, R[1, 2] + R[2, 1]))}[k]
+    for i, v in pairs:
+        q[i] = f * v
+    return q if q[0] >= 0.0 else -q
 
 
 class ACMSPlant(VectorSlave):
@@ -49,36 +84,55 @@ class ACMSPlant(VectorSlave):
                 raise RuntimeError(f"output {name}: {len(table[name].names)} variables in the table, "
                                    f"{size} in the block")
             self.register(table[name])
-        self.check_registered(table.values())
         self.outputs = slice(first, self.n_values)
-        # outputs that need a model evaluation: computed when first read after a step
-        self.dynamic_outputs = (first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1])
-        self.dynamic_stale = False
-        self._wants: dict[int, tuple] = {}  # id(index) -> (index, whether it reads dynamic outputs)
+        self.vr_modes_u, self.vr_modes_u_dot = (self.register(table[k]) for k in ("arm.modes_u", "arm.modes_u_dot"))
+        self.vr_tip_quaternion, self.vr_backbone = (self.register(table[k])
+                                                    for k in ("arm.tip_quaternion", "arm.backbone"))
+        self.check_registered(table.values())
+        # outputs computed when first read after a step: those that need a model evaluation
+        # (specific force, energies) and the backbone's shape
+        self.lazy_outputs = ((first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1], self._publish_dynamic),
+                             (self.vr_tip_quaternion.start, self.vr_backbone.stop, self._publish_shape))
+        self.lazy_stale = [False] * len(self.lazy_outputs)
+        self._wants: dict[int, tuple] = {}  # id(index) -> (index, which lazy outputs it reads)
         self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
         self.input_names = [name for v in inputs for name in v.names]
         self.plant: Plant | None = None
         self.inp = np.zeros(INPUT_SIZE)
-        self._build(p, np.zeros(8), np.zeros(8), IntegratorSettings())
+        self._build(p, np.zeros(8), np.zeros(8), "auto", ())
         self._publish()
 
     # --- setup --------------------------------------------------------------------------
-    def _build(self, params, xi0, xi_dot0, settings):
+    def _build(self, params, xi0, xi_dot0, method, settings):
+        """The model and plant of ``params``; xi0, xi_dot0: pose and mode 0 (8 each), the
+        higher modes start at 0; ``method`` a label of integrator.method (auto resolved here)."""
         self.model = ACMSModel(params)
-        self.plant = Plant(self.model, xi0, xi_dot0, settings)
+        modal = self.model.modal
+        settings = IntegratorSettings(AUTO_METHOD[modal] if method == "auto" else method, *settings)
+        n = self.model.n_coordinates
+        start, start_dot = np.zeros(n), np.zeros(n)
+        start[:8], start_dot[:8] = xi0, xi_dot0
+        self.plant = Plant(self.model, start, start_dot, settings)
         self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
+        self.n_coordinates = n
+        if modal:  # the modal arm only (module docstring)
+            from ..model.modal_kernels import MODAL_GROUND, modal_state_derivative
+            self._modal_derivative = modal_state_derivative
+            self._pose_constants = self.model.constants[MODAL_GROUND]  # one-section constants, same parameters
+        self.r[self.vr_modes_u] = 0.0
+        self.r[self.vr_modes_u_dot] = 0.0
         self.inp, _ = self._inputs()
 
     def initialize(self) -> None:
         params = read_parameters(self, self.p_refs, self.built)
         r = self.r
-        settings = IntegratorSettings(self.method.label(int(r[self.vr_method])), float(r[self.vr_max_step]),
-                                      float(r[self.vr_rtol]), float(r[self.vr_atol]))
+        method = self.method.label(int(r[self.vr_method]))
+        settings = tuple(float(r[vr]) for vr in (self.vr_max_step, self.vr_rtol, self.vr_atol))
         xi0, xi_dot0 = r[self.vr_xi0].copy(), r[self.vr_xi_dot0].copy()
         for name, v in (("initial.xi", xi0), ("initial.xi_dot", xi_dot0)):
             if not np.isfinite(v).all():
                 raise ParameterError(f"{name} = {v.tolist()} is invalid: must be finite")
-        self._build(params, xi0, xi_dot0, settings)
+        self._build(params, xi0, xi_dot0, method, settings)
         self.load_compiled(self.plant.warm_up, "the model's kernels")  # here, not in the first doStep
         problem = self._check_inputs()
         if problem:
@@ -90,12 +144,17 @@ class ACMSPlant(VectorSlave):
     def _inputs(self):
         """(held input vector, problem or None) from the input block, checked in one pass."""
         act = self.plant.actuation
-        inp, bad = pack_inputs(self.r[self.inputs], act.A, act.D_ten, *self.limits)
+        block = self.r[self.inputs]
+        inp, bad = pack_inputs(block, act.A, act.D_ten, *self.limits)
         if bad:
-            name, value = self.input_names[bad - 1], self.r[self.inputs][bad - 1]
+            name, value = self.input_names[bad - 1], block[bad - 1]
             limit = {"thrust": f"[0, {self.limits[0]}]", "tension": f"[0, {self.limits[1]}]"}.get(
                 name.split("[")[0], "finite")
             return inp, f"input {name} = {value!r} is outside {limit}"
+        if self.model.modal:  # the modal layout holds the tensions themselves
+            n = self.n_rotors
+            inp = act.input_vector(thrusts=block[:n], tensions=block[n:n + 3], force=block[n + 3:n + 6],
+                                   torque=block[n + 6:n + 9], tip_force=block[n + 9:n + 12])
         return inp, None
 
     def _check_inputs(self) -> str | None:
@@ -115,27 +174,74 @@ class ACMSPlant(VectorSlave):
 
     def _publish(self) -> None:
         """The outputs from the plant's state: one compiled call, one assignment. The IMU's
-        specific force and the energies wait until they are read (:meth:`before_get`)."""
-        self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, self.model.constants, False)
-        self.dynamic_stale = True
+        specific force, the energies and the backbone's shape wait until they are read
+        (:meth:`before_get`)."""
+        y = self.plant.state
+        if self.model.modal:
+            self._publish_modal(y)
+        else:
+            self.r[self.outputs] = plant_output_block(y, self.inp, self.model.constants, False)
+        self.lazy_stale = [True] * len(self.lazy_outputs)
+
+    def _publish_modal(self, y) -> None:
+        """The modal arm's outputs: the pose's from the block of its pose and mode 0 (the
+        kinematic part reads only those), the tip from the modal backbone, the higher modes."""
+        n, model = self.n_coordinates, self.model
+        xi, xi_dot = y[:n], y[n:]
+        block = plant_output_block(np.concatenate([xi[:8], xi_dot[:8]]), np.zeros(INPUT_SIZE), self._pose_constants,
+                                   False)
+        pos, rot, jp = model.arm.frames(xi[6:], [model.arm.length])[0:3]
+        R = rotation_matrix(*xi[3:6])
+        omega = R @ block[BLOCK["body_rate"]]  # world angular velocity
+        arm_tip = R @ pos[0]
+        block[BLOCK["tip_position"]] = xi[0:3] + arm_tip
+        block[BLOCK["tip_velocity"]] = xi_dot[0:3] + np.cross(omega, arm_tip) + R @ (jp[0] @ xi_dot[6:])
+        self.r[self.outputs] = block
+        self.r[self.vr_modes_u.start:self.vr_modes_u.start + n - 8] = xi[8:]  # the rest stays 0 (_build)
+        self.r[self.vr_modes_u_dot.start:self.vr_modes_u_dot.start + n - 8] = xi_dot[8:]
+
+    def _publish_dynamic(self) -> None:
+        """Specific force and energies (a model evaluation)."""
+        y = self.plant.state
+        if not self.model.modal:
+            self.r[self.outputs] = plant_output_block(y, self.inp, self.model.constants, True)
+            return
+        n = self.n_coordinates
+        xi, xi_dot = y[:n], y[n:]
+        acc = self._modal_derivative(y, self.inp, self.model.constants)[n:n + 3]
+        gravity = self.model.params.environment.gravity
+        R = rotation_matrix(*xi[3:6])
+        kinetic, potential = self.model.energy(xi, xi_dot)
+        out = self.r[self.outputs]
+        out[BLOCK["specific_force"]] = R.T @ (acc + np.array([0.0, 0.0, gravity]))  # R^T (a + g e3)
+        out[BLOCK["energy"]] = kinetic + potential
+        out[BLOCK["kinetic_energy"]] = kinetic
+        out[BLOCK["potential_energy"]] = potential
+
+    def _publish_shape(self) -> None:
+        """Tip orientation and backbone points (world) from the model's arm geometry."""
+        xi = self.plant.xi
+        length = self.model.params.arm.length
+        self.r[self.vr_tip_quaternion] = quaternion_from_rotation(self.model.tip_frame(xi))
+        self.r[self.vr_backbone] = self.model.arm_points(xi, [f * length for f in BACKBONE_FRACTIONS]).ravel()
 
     def before_get(self, index) -> None:
-        if not self.dynamic_stale:
+        if not any(self.lazy_stale):
             return
-        lo, hi = self.dynamic_outputs
         if isinstance(index, slice):
-            wanted = index.start < hi and index.stop > lo
+            wanted = tuple(index.start < hi and index.stop > lo for lo, hi, _ in self.lazy_outputs)
         else:  # an array of references (see VectorSlave._index); the same few every step
             known = self._wants.get(id(index))
             if known is not None and known[0] is index:
                 wanted = known[1]
             else:
-                wanted = any(lo <= v < hi for v in index)
+                wanted = tuple(any(lo <= v < hi for v in index) for lo, hi, _ in self.lazy_outputs)
                 if len(self._wants) < 256:
                     self._wants[id(index)] = (index, wanted)  # keeps index alive: its id stays unique
-        if wanted:
-            self.r[self.outputs] = plant_output_block(self.plant.state, self.inp, self.model.constants, True)
-            self.dynamic_stale = False
+        for i, (_, _, publish) in enumerate(self.lazy_outputs):
+            if wanted[i] and self.lazy_stale[i]:
+                publish()
+                self.lazy_stale[i] = False
 
     # --- state --------------------------------------------------------------------------
     def state_arrays(self):

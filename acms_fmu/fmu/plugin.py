@@ -52,7 +52,7 @@ class PluginController(FeedthroughSlave):
         super().__init__(**kwargs)
         p = ACMSParams()
         self.built = p
-        self.p_refs = register_parameters(self, p, prefix="nominal.")
+        self.p_refs = register_parameters(self, p, prefix="nominal.", arm_shape=False)
         table = {v.name: v for v in controller_variables(p)}
         first = self.n_values
         for name in CONTROLLER_INPUTS:  # back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]

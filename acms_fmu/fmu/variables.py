@@ -23,7 +23,7 @@ from ..control.allocation import TENDON_RULES
 from ..control.asmc import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX
 from ..control.trajectories import TRAJECTORIES
 from ..model.integrators import INTEGRATORS
-from ..model.params import ACMSParams, ParameterError
+from ..model.params import MAX_MODES, ROUTINGS, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings
 
 XI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
@@ -33,6 +33,20 @@ XI_DDOT_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2", "rad/s2", "rad/s2",
 U_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m")
 
 MODELS = ("ACMSPlant", "ACMSController", "ACMSReference")
+
+#: The physical parameters that are strings, as Integer enumerations: code i means codes[i].
+PARAMETER_CODES = {"arm.routing": ROUTINGS}
+#: The arm's discretization: parameters of the plant, not of a controller's nominal model
+#: (the paper's one constant-curvature section whatever the plant has).
+ARM_SHAPE_PARAMETERS = ("arm.modes", "arm.routing")
+#: The integrator.method of the plant FMU: the plant's integrators and "auto" (its start):
+#: rk4 for the one-section arm, ros2 for the modal arm.
+PLANT_METHODS = (*INTEGRATORS, "auto")
+#: Coordinates of the higher curvature modes the plant FMU outputs (arm.modes_u): two per
+#: mode beyond mode 0, for the most modes; zeros beyond arm.modes.
+HIGHER_MODE_NAMES = tuple(f"{axis}{k}" for k in range(1, MAX_MODES) for axis in ("ux", "uy"))
+#: Backbone points the plant FMU outputs (arm.backbone), as fractions of the arm length.
+BACKBONE_FRACTIONS = (0.25, 0.5, 0.75)
 
 #: The plant FMU's output of each quantity of the kernels' output block (kernels.OUTPUT_BLOCK,
 #: physical names) that is not named alike: the kernels know no FMU variable names.
@@ -112,17 +126,26 @@ def _coordinates(name, causality, units, what) -> Variable:
     return Variable(name, causality, "Real", 0.0, units, tuple(f"{what} {n}" for n in XI_NAMES), 8)
 
 
-def physical_parameters(params: ACMSParams, prefix: str = "") -> list[Variable]:
+def physical_parameters(params: ACMSParams, prefix: str = "", arm_shape: bool = True) -> list[Variable]:
     """One parameter per field of ``params`` (the structural ones left out: they are
     fixed when the FMU is built), named ``<prefix><section>.<field>``, with the unit and
-    description of the field's metadata and the value of ``params`` as start."""
+    description of the field's metadata and the value of ``params`` as start; a string
+    field is an Integer enumeration (``PARAMETER_CODES``). ``arm_shape=False`` leaves out
+    ``ARM_SHAPE_PARAMETERS``: a controller's nominal model is the paper's one section."""
     out = []
     for section, values in params.to_dict().items():
         for f in dataclasses.fields(getattr(params, section)):
-            if f.metadata["structural"]:
+            key = f"{section}.{f.name}"
+            if f.metadata["structural"] or (not arm_shape and key in ARM_SHAPE_PARAMETERS):
                 continue
-            out.append(_parameter(f"{prefix}{section}.{f.name}", values[f.name], f.metadata["unit"],
-                                  f.metadata["description"]))
+            name, description = prefix + key, f.metadata["description"]
+            codes = PARAMETER_CODES.get(key)
+            if codes is None:
+                out.append(_parameter(name, values[f.name], f.metadata["unit"], description))
+            else:
+                known = ", ".join(f"{i} = {c}" for i, c in enumerate(codes))
+                out.append(Variable(name, "parameter", "Integer", codes.index(values[f.name]), "",
+                                    f"{description}: {known}", 0, codes))
     return out
 
 
@@ -153,9 +176,11 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("initial.xi", "parameter", "Real", 0.0, XI_UNITS, tuple(f"initial {c}" for c in XI_NAMES), 8),
         Variable("initial.xi_dot", "parameter", "Real", 0.0, XI_DOT_UNITS,
                  tuple(f"initial rate of {c}" for c in XI_NAMES), 8),
-        Variable("integrator.method", "parameter", "Integer", INTEGRATORS.index(s.method), "",
-                 ", ".join(f"{i} = {m}" for i, m in enumerate(INTEGRATORS))
-                 + " (rk4: fixed step; dopri5: Dormand-Prince 5(4))", 0, INTEGRATORS),
+        Variable("integrator.method", "parameter", "Integer", PLANT_METHODS.index("auto"), "",
+                 ", ".join(f"{i} = {m}" for i, m in enumerate(PLANT_METHODS))
+                 + " (rk4: fixed step, on the modes' stable sub-steps for the modal arm; dopri5: Dormand-Prince "
+                   "5(4), one section only; ros2: linearly implicit, the modal arm only; auto: rk4 for one "
+                   "section, ros2 for the modal arm)", 0, PLANT_METHODS),
         _parameter("integrator.max_step", s.max_step, "s", "longest internal step (RK4 sub-step)"),
         _parameter("integrator.rtol", s.rtol, "1", "dopri5 relative tolerance"),
         _parameter("integrator.atol", s.atol, "1", "dopri5 absolute tolerance"),
@@ -175,8 +200,9 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         _coordinates("xi", "output", XI_UNITS, "generalized coordinate"),
         Variable("xi_dot", "output", "Real", 0.0, XI_DOT_UNITS,
                  tuple(f"generalized velocity {c}_dot" for c in XI_NAMES), 8),
-        Variable("arm.q1", "output", "Real", 0.0, "rad", "arm bending angle theta"),
-        Variable("arm.q2", "output", "Real", 0.0, "rad", "arm bending direction phi from X_q (0 when straight)"),
+        Variable("arm.q1", "output", "Real", 0.0, "rad", "arm bending angle theta (modal arm: of mode 0)"),
+        Variable("arm.q2", "output", "Real", 0.0, "rad",
+                 "arm bending direction phi from X_q (0 when straight; modal arm: of mode 0)"),
         Variable("arm.tip_position", "output", "Real", 0.0, "m", "arm tip position, world", 3),
         Variable("arm.tip_velocity", "output", "Real", 0.0, "m/s", "arm tip velocity, world", 3),
         Variable("imu.specific_force", "output", "Real", 0.0, "m/s2",
@@ -184,6 +210,18 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("energy", "output", "Real", 0.0, "J", "total energy (kinetic + gravity + bending)"),
         Variable("kinetic_energy", "output", "Real", 0.0, "J", "kinetic energy"),
         Variable("potential_energy", "output", "Real", 0.0, "J", "potential energy"),
+        # the arm's shape beyond the block above (the modal arm's higher modes; any arm's backbone)
+        Variable("arm.modes_u", "output", "Real", 0.0, "rad",
+                 tuple(f"higher curvature mode coordinate {c} (0 beyond arm.modes)" for c in HIGHER_MODE_NAMES),
+                 len(HIGHER_MODE_NAMES)),
+        Variable("arm.modes_u_dot", "output", "Real", 0.0, "rad/s",
+                 tuple(f"rate of {c}_dot (0 beyond arm.modes)" for c in HIGHER_MODE_NAMES), len(HIGHER_MODE_NAMES)),
+        Variable("arm.tip_quaternion", "output", "Real", 0.0, "1",
+                 tuple(f"arm tip orientation quaternion {c} (tip section frame n, b, t to world ENU)"
+                       for c in "wxyz"), 4),
+        Variable("arm.backbone", "output", "Real", 0.0, "m",
+                 tuple(f"backbone {c} at s = {f:g} l, world" for f in BACKBONE_FRACTIONS for c in "xyz"),
+                 3 * len(BACKBONE_FRACTIONS)),
     ]
     return out
 
@@ -193,7 +231,7 @@ def controller_variables(params: ACMSParams | None = None) -> list[Variable]:
     commands and adaptation outputs."""
     p = params or ACMSParams()
     axes = tuple(f"{c} axis" for c in XI_NAMES)
-    return physical_parameters(p, "nominal.") + [
+    return physical_parameters(p, "nominal.", arm_shape=False) + [
         Variable("gains.bandwidth", "parameter", "Real", DEFAULT_BANDWIDTH, "rad/s",
                  tuple(f"closed-loop bandwidth, {a}" for a in axes), 8),
         Variable("gains.delta_max", "parameter", "Real", DEFAULT_DELTA_MAX, U_UNITS,

@@ -187,15 +187,14 @@ class ArmParams:
     # curvature modes per bending direction (Legendre polynomials in s, issue #14): 1 is the
     # paper's single constant-curvature section; 2 already meets the Kirchhoff rod reference
     # within 0.1 % statically (tests/test_arm_modes.py), each mode adds two coordinates
-    modes: int = field(default=1, metadata=doc("", "curvature modes per bending direction (1 = the paper's "
-                                                   "constant-curvature section; structural: sizes the state)",
-                                               structural=True))
+    # an ordinary plant FMU parameter: the FMU's modal outputs are sized for MAX_MODES
+    modes: int = field(default=1, metadata=doc("", f"curvature modes per bending direction, 1..{MAX_MODES} (1 = the "
+                                                   "paper's constant-curvature section)"))
     # how the tendons pull: "continuous" is the paper's idealisation (eqs. 31-35, today's
     # D_ten, felt by the first mode only); "disks" runs them in straight segments between the
     # disk holes, as built (1.6 % more bending at 2 N, tests/test_rod_reference.py)
     routing: str = field(default="continuous", metadata=doc("", "tendon routing: \"continuous\" (paper) or "
-                                                               "\"disks\" (straight between disk holes; structural)",
-                                                            structural=True))
+                                                               "\"disks\" (straight between disk holes)"))
 
     def __post_init__(self) -> None:
         _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
