@@ -130,6 +130,14 @@ def test_a_modal_fmu_state_round_trips(fmus):
         assert s.step() == 0
     np.testing.assert_array_equal(read(), after)
     s.close()
+    # another instance, initialized one-section, takes the modal state and carries on alike
+    s = Slave(fmus / "ACMSPlant.fmu", "other")
+    s.fmu.setFMUstate(s.fmu.deSerializeFMUstate(blob))
+    s.t = t_save
+    for _ in range(20):
+        assert s.step() == 0
+    np.testing.assert_array_equal(read(), after)
+    s.close()
 
 
 def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):

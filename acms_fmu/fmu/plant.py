@@ -24,7 +24,7 @@ from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack
 from ..model.dynamics import ACMSModel
 from ..model.integrators import IntegrationError
 from ..model.kinematics import rotation_matrix
-from ..model.params import ACMSParams, ParameterError
+from ..model.params import MAX_MODES, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
@@ -32,6 +32,10 @@ from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variabl
 
 #: What ``integrator.method = auto`` means for the one-section and the modal arm.
 AUTO_METHOD = {False: "rk4", True: "ros2"}
+#: Longest plant state (2 n, n = 6 + 2 MAX_MODES) and held-input vector (the modal arm's:
+#: 15 + n) an FMU state holds.
+STATE_MAX = 2 * (6 + 2 * MAX_MODES)
+HELD_INPUTS_MAX = 32
 #: Each quantity's slice of the compiled output block (``kernels.OUTPUT_BLOCK``).
 BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
          in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
@@ -122,6 +126,7 @@ class ACMSPlant(VectorSlave):
         self.r[self.vr_modes_u] = 0.0
         self.r[self.vr_modes_u_dot] = 0.0
         self.inp, _ = self._inputs()
+        assert self.inp.size <= HELD_INPUTS_MAX, "HELD_INPUTS_MAX is too small for the held inputs"
 
     def initialize(self) -> None:
         params = read_parameters(self, self.p_refs, self.built)
@@ -245,10 +250,17 @@ class ACMSPlant(VectorSlave):
 
     # --- state --------------------------------------------------------------------------
     def state_arrays(self):
+        """The plant's state and held inputs, zero-padded to the longest (MAX_MODES): an
+        instance takes a state of any mode count (restoring rebuilds the model from the
+        state's parameters first, VectorSlave._apply_state)."""
         y, t, h = self.plant.snapshot()
-        return {"y": y, "t": np.array([t, h]), "inp": self.inp.copy()}
+        held = np.zeros(HELD_INPUTS_MAX)
+        held[:self.inp.size] = self.inp
+        state = np.zeros(STATE_MAX)
+        state[:y.size] = y
+        return {"y": state, "t": np.array([t, h]), "inp": held}
 
     def restore_arrays(self, a):
-        self.plant.restore((a["y"], a["t"][0], a["t"][1]))
-        self.inp = a["inp"].copy()
+        self.plant.restore((a["y"][:2 * self.n_coordinates], a["t"][0], a["t"][1]))
+        self.inp = a["inp"][:self.inp.size].copy()
         self._publish()
