@@ -47,6 +47,9 @@ def test_the_modal_fmu_steps_as_the_in_process_modal_plant(fmus):
     assert np.abs(s.get("arm.modes_u", 4)).max() > 1e-4  # and the higher modes take part
     np.testing.assert_allclose(s.get("arm.tip_position", 3), model.arm_points(xi, [model.params.arm.length])[0],
                                rtol=0, atol=1e-12)
+    length = model.params.arm.length
+    np.testing.assert_allclose(s.get("arm.backbone", 9).reshape(3, 3),
+                               model.arm_points(xi, [f * length for f in BACKBONE_FRACTIONS]), rtol=0, atol=1e-12)
     kinetic, potential = model.energy(ref.xi, ref.xi_dot)
     assert s.get("energy")[0] == pytest.approx(kinetic + potential, abs=1e-12)
     # the tip velocity: the tip position's time derivative
