@@ -240,7 +240,7 @@ def main(argv=None) -> int:
     for method in ("rk4", "dopri5"):
         print(f"  0.01 s plant step, {method:<7}      {r[f'step_{method}_us']:9.2f} us/step  "
               f"real-time factor {r[f'realtime_factor_{method}']:8.0f}")
-    print(f"  paper's MATLAB code:                               real-time factor      0.5")
+    print("  paper's MATLAB code:                               real-time factor      0.5")
     print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
     bench_modes(args.quick)
 

@@ -89,7 +89,8 @@ def bridge_plant_parameters(params, ground: bool, initial_xi=None) -> dict:
     out = plant_parameter_values(params)
     out.update({"environment.ground": bool(ground), "integrator.max_step": 1e-3})
     if initial_xi is not None:
-        out.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi)})
+        # the pose and mode 0 (a modal plant FMU starts its higher modes straight)
+        out.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi[:8])})
     elif ground:
         out["initial.xi[3]"] = params.environment.ground_height + params.uav.gear_height
     return out

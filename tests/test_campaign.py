@@ -3,7 +3,6 @@ separately started dask scheduler + worker, failed runs as rows, resume, and agr
 bit for bit with acms simulate."""
 import csv
 import json
-import shutil
 import subprocess
 import sys
 import time
@@ -278,7 +277,6 @@ duration = 0.2
 
 
 def test_ctrl_c_keeps_the_finished_runs_and_the_next_call_runs_the_rest(tmp_path, scheduler):
-    import os
     import signal
     spec_path = write(tmp_path, """\
 scenario = "helix"

@@ -1,5 +1,4 @@
 """Inputs are read as written or refused in one line (issue 11, items 11-13)."""
-import json
 import shutil
 import socket
 import zipfile

@@ -200,12 +200,12 @@ def test_cosim_helix_with_a_three_mode_plant_tracks(fmus):
     rec, metrics = run_cosim(system, 0.01, 0.5)
     fmu_run = state_history(rec)
     # in process: the one-section controller on the modal plant, stepped as the master does
-    nominal = sc.nominal_params().replace(**{"arm.modes": 1, "arm.routing": "continuous"})
+    nominal = sc.nominal_params()
+    assert (nominal.arm.modes, nominal.arm.routing) == (1, "continuous")  # the controller's model: one section
     ctrl = AdaptiveSlidingModeController(nominal, sc.gains, sc.tendon_rule)
     model = ACMSModel(sc.plant)
-    xi0 = np.zeros(model.n_coordinates)
-    xi0[:8] = sc.initial_xi
-    plant, traj = Plant(model, xi0, None, sc.integrator), sc.make_trajectory()
+    assert len(sc.initial_xi) == model.n_coordinates and not np.any(sc.initial_xi[8:])  # higher modes straight
+    plant, traj = Plant(model, sc.initial_xi, None, sc.integrator), sc.make_trajectory()
     for k, row in enumerate(fmu_run):
         np.testing.assert_allclose(row, np.r_[plant.xi[:8], plant.xi_dot[:8]], rtol=0, atol=1e-9)
         out = ctrl.update(plant.xi[:8], plant.xi_dot[:8], *traj(k * 0.01), 0.01)

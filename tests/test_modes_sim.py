@@ -54,9 +54,9 @@ def test_modes_out_of_range_refused_by_name(modes):
 
 
 def test_ros2_refused_for_a_one_section_plant_and_dopri5_for_a_modal_one():
-    with pytest.raises(ParameterError, match=r"integrator\.method = 'ros2' is for a modal plant"):
+    with pytest.raises(ParameterError, match=r"integrator\.method = 'ros2' is for the modal arm"):
         load_scenario("helix", ['integrator.method="ros2"'])
-    with pytest.raises(ParameterError, match=r"integrator\.method = 'dopri5' is not available for a modal plant"):
+    with pytest.raises(ParameterError, match=r"integrator\.method = 'dopri5' is not available for the modal arm"):
         load_scenario("helix", MODAL + ['integrator.method="dopri5"'])
 
 

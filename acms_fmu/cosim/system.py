@@ -69,7 +69,8 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     plant_vars, ctrl_vars, ref_vars = (fmu_variables(COMPONENTS[c]) for c in ("plant", "controller", "reference"))
     s = scenario.integrator
     plant = plant_parameter_values(scenario.plant)
-    plant.update(_values(plant_vars["initial.xi"], scenario.initial_xi))
+    # the FMU's initial.xi is the pose and mode 0; a scenario starts the higher modes straight too
+    plant.update(_values(plant_vars["initial.xi"], scenario.initial_xi[:8]))
     method = plant_vars["integrator.method"]
     plant.update(_values(method, method.code(s.method)))
     for k in ("max_step", "rtol", "atol"):

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
 from ..model.dynamics import ACMSModel
-from ..model.integrators import IntegrationError
+from ..model.integrators import IntegrationError, default_method
 from ..model.kinematics import rotation_matrix
 from ..model.params import MAX_MODES, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
@@ -30,8 +30,6 @@ from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variables
 
-#: What ``integrator.method = auto`` means for the one-section and the modal arm.
-AUTO_METHOD = {False: "rk4", True: "ros2"}
 #: Longest plant state (2 n, n = 6 + 2 MAX_MODES) and held-input vector (the modal arm's:
 #: 15 + n) an FMU state holds.
 STATE_MAX = 2 * (6 + 2 * MAX_MODES)
@@ -112,7 +110,7 @@ class ACMSPlant(VectorSlave):
         higher modes start at 0; ``method`` a label of integrator.method (auto resolved here)."""
         self.model = ACMSModel(params)
         modal = self.model.modal
-        settings = IntegratorSettings(AUTO_METHOD[modal] if method == "auto" else method, *settings)
+        settings = IntegratorSettings(default_method(modal) if method == "auto" else method, *settings)
         n = self.model.n_coordinates
         start, start_dot = np.zeros(n), np.zeros(n)
         start[:8], start_dot[:8] = xi0, xi_dot0

@@ -76,7 +76,7 @@ class ACMSModel:
     def __new__(cls, params: ACMSParams | None = None, *args, **kwargs):
         # arm.modes > 1 (or tendons through the disks) is the modal model; imported only then,
         # so that a one-section process never loads (or compiles) its kernels
-        if cls is ACMSModel and params is not None and (params.arm.modes > 1 or params.arm.routing == "disks"):
+        if cls is ACMSModel and params is not None and params.arm.modal:
             from .modal_dynamics import ModalACMSModel
             return super().__new__(ModalACMSModel)
         return super().__new__(cls)

@@ -25,9 +25,28 @@ from __future__ import annotations
 
 from .kernels import dopri5_advance, rk4_advance
 
-__all__ = ["INTEGRATORS", "IntegrationError", "dopri5_advance", "rk4_advance"]
+from .params import ParameterError
+
+__all__ = ["INTEGRATORS", "IntegrationError", "check_method", "default_method", "dopri5_advance", "rk4_advance"]
 
 INTEGRATORS = ("rk4", "dopri5", "ros2")
+
+
+def default_method(modal: bool) -> str:
+    """The integrator a plant gets unless told otherwise: rk4 for the one-section arm, ros2
+    for the modal arm (its stiff modes need no sub-steps there)."""
+    return "ros2" if modal else "rk4"
+
+
+def check_method(method: str, modal: bool) -> None:
+    """Refuse an integrator the arm cannot take: ros2 is the modal arm's, dopri5 the
+    one-section arm's (``arm.modal``)."""
+    if method == "ros2" and not modal:
+        raise ParameterError("integrator.method = 'ros2' is for the modal arm (arm.modes > 1 or "
+                             "arm.routing = \"disks\"); this arm has one section: use rk4 or dopri5")
+    if method == "dopri5" and modal:
+        raise ParameterError("integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
+                             "arm.routing = \"disks\"): use ros2 (implicit in the stiff modes) or rk4")
 
 
 class IntegrationError(RuntimeError):

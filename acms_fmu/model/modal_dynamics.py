@@ -28,11 +28,6 @@ PLANT_PIECES = 16
 RK4_STABILITY = 2.5
 
 
-def is_modal(params: ACMSParams) -> bool:
-    """True when the arm needs the modal model: more than one mode, or tendons through the disks."""
-    return params.arm.modes > 1 or params.arm.routing == "disks"
-
-
 def coordinate_names(modes: int) -> tuple[str, ...]:
     """x .. yaw, then ux, uy (mode 0, today's names) and ux1, uy1, ... for the higher modes."""
     arm = [f"{axis}{k if k else ''}" for k in range(modes) for axis in ("ux", "uy")]

@@ -213,6 +213,12 @@ class ArmParams:
                "> 0 unless the disks carry mass (the arm needs inertia)")
 
     @property
+    def modal(self) -> bool:
+        """Whether the arm is in curvature modes (more than the paper's one section, or the
+        tendons routed through the disks): then ``ACMSModel`` builds the modal model."""
+        return self.modes > 1 or self.routing == "disks"
+
+    @property
     def area(self) -> float:
         """Backbone cross-section area A_s (m^2)."""
         return math.pi * self.backbone_radius**2

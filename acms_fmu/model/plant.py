@@ -14,7 +14,7 @@ import numpy as np
 from .kernels import all_finite
 from .actuation import Actuation
 from .dynamics import ACMSModel
-from .integrators import INTEGRATORS, IntegrationError, dopri5_advance, rk4_advance
+from .integrators import INTEGRATORS, IntegrationError, check_method, dopri5_advance, rk4_advance
 from .params import ParameterError
 
 
@@ -70,11 +70,9 @@ class Plant:
             self.max_step = min(self.max_step, GROUND_MAX_STEP)
         self._n = self.model.n_coordinates
         self._modal = self.model.modal
+        check_method(self.integrator.method, self._modal)
         if self._modal:
             self._setup_modal()
-        elif self.integrator.method == "ros2":
-            raise ParameterError("integrator.method = 'ros2' is for the modal arm (arm.modes > 1 or "
-                                 "arm.routing = \"disks\"): use rk4 or dopri5")
         else:
             self.actuation = Actuation(self.model.params)
         self.time = 0.0
@@ -88,9 +86,6 @@ class Plant:
         from .modal_dynamics import ModalActuation
 
         method = self.integrator.method
-        if method == "dopri5":
-            raise ParameterError("integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
-                                 "arm.routing = \"disks\"): use ros2 (implicit in the stiff modes) or rk4")
         self.actuation = ModalActuation(self.model)
         self._bending_angle, self._coef = modal_kernels.modal_bending_angle, \
             self.model.constants[modal_kernels.MODAL_COEF]

@@ -10,8 +10,6 @@ plant's cold start, issue #10).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 

@@ -43,6 +43,7 @@ from ..control.allocation import TENDON_RULES
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
 from ..model.params import ACMSParams, ParameterError, _toml_value
+from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
 
@@ -393,8 +394,8 @@ def build_scenario(data: dict) -> Scenario:
     for k in ("max_step", "rtol", "atol"):
         if k in integ:
             _real(f"integrator.{k}", integ[k])
-    integrator = IntegratorSettings(**{"method": "ros2" if modal_plant(plant) else "rk4", **integ})
-    _check_method(integrator.method, plant)
+    integrator = IntegratorSettings(**{"method": default_method(plant.arm.modal), **integ})
+    check_method(integrator.method, plant.arm.modal)  # when the scenario loads, not when it runs
     ctrl = tables["controller"]
     ctrl_class, ctrl_options = _user_class(ctrl, "controller")
     if ctrl_class:
@@ -424,25 +425,6 @@ def build_scenario(data: dict) -> Scenario:
                     source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
                     controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
                     trajectory_options=traj_options)
-
-
-def modal_plant(params: ACMSParams) -> bool:
-    """Whether the plant's arm is in curvature modes (``plant.arm.modes > 1`` or tendons
-    through the disks): the rule of ``ACMSModel(params)``, read off the parameters so that a
-    one-section scenario never imports the modal model."""
-    return params.arm.modes > 1 or params.arm.routing == "disks"
-
-
-def _check_method(method: str, plant: ACMSParams) -> None:
-    """ros2 only for a modal plant, dopri5 only for a one-section one (as the Plant refuses
-    them, but when the scenario is loaded)."""
-    if method == "ros2" and not modal_plant(plant):
-        raise ParameterError("integrator.method = 'ros2' is for a modal plant (plant.arm.modes > 1 or "
-                             "plant.arm.routing = \"disks\"); this plant has one section: use rk4 or dopri5")
-    if method == "dopri5" and modal_plant(plant):
-        raise ParameterError(f"integrator.method = 'dopri5' is not available for a modal plant (plant.arm.modes = "
-                             f"{plant.arm.modes}, plant.arm.routing = {plant.arm.routing!r}): use ros2 (the default) "
-                             "or rk4")
 
 
 def _user_class(table: dict, name: str) -> tuple[str, dict]:
