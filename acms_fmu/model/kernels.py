@@ -86,7 +86,7 @@ _C2 = _series(1)  # sin x / x
 _C5 = _series(3)  # (x - sin x) / x^3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _terms(w):
     """Series terms that reach machine precision at w (the tail is below 1e-25 relative):
     16 up to bending 2.5 rad, 24 up to 6.3 rad, all 30 beyond."""
@@ -97,7 +97,7 @@ def _terms(w):
     return _N_TERMS
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _horner2(c, w, n):
     """Value, first and second derivative in w of sum_{k < n} c[k] w^k."""
     f = c[n - 1]
@@ -148,7 +148,7 @@ def arm_section(ux, uy, sigma, length, offset):
     return p, t, jp, jo
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cross6(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
@@ -184,7 +184,7 @@ def section_rotation(ux, uy, sigma):
 
 # --- multirotor attitude (eqs. 1-3) --------------------------------------------------------
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _euler(xi, xi_dot):
     """R_q, Q, omega^q = Q phi_dot and Q_dot phi_dot, Q_dot."""
     r, p, y = xi[3], xi[4], xi[5]
@@ -218,40 +218,40 @@ def _euler(xi, xi_dot):
     return R, Q, Qd
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _axpy(alpha, x, y):
     """alpha x + y for 3-tuples."""
     return (alpha * x[0] + y[0], alpha * x[1] + y[1], alpha * x[2] + y[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add(x, y):
     return (x[0] + y[0], x[1] + y[1], x[2] + y[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _comb(a, x, b, y):
     """a x + b y for 2-column combinations such as J u_dot."""
     return (a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inertia_mul(it, di, t, x):
     """(it I + di t t^T) x: the inertia of an axisymmetric body about its axis t."""
     return _axpy(di * _dot(t, x), t, (it * x[0], it * x[1], it * x[2]))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _matvec3(A, x):
     return (A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
             A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
@@ -272,7 +272,15 @@ def _matvec(A, x):
     return y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
+def _put(dst, at, src, start, n):
+    """dst[at:at + n] = src[start:start + n] as a loop: numba's slice assignment links in the
+    string formatting of its shape-mismatch error, seconds of compiling per caller."""
+    for i in range(n):
+        dst[at + i] = src[start + i]
+
+
+@njit(cache=True)
 def _gradient(A, b, x):
     """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (see :func:`_matvec`)."""
     return _matvec(A.T, b - _matvec(A, x))
@@ -280,7 +288,7 @@ def _gradient(A, b, x):
 
 # --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _section(ux, uy, uxd, uyd, a, length, offset):
     """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
     of their time derivatives J_p_dot, J_o_dot (the constant-curvature formulas)."""
@@ -319,7 +327,7 @@ def _section(ux, uy, uxd, uyd, a, length, offset):
     return p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
     vy = _cross(v, y)
     vvy = _cross(v, vy)
@@ -335,7 +343,7 @@ def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
     return col, cold
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
     """out += L^T f + L_w^T tau (nu coordinates) for a force f and torque tau on an arm body
     at p, with L = [I, -skew(p), J_p] and L_w = [0, I, J_o] (F_q components)."""
@@ -517,7 +525,7 @@ def _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0
     _add_body_force(cv, p, jp0, jp1, jo0, jo1, mA, Y)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _to_xi_rows(R, Q, v, out):
     """out = W^T v, W = blkdiag(R_q^T, Q, I_2): from F_q (nu) components to xi rows."""
     for i in range(3):
@@ -580,7 +588,8 @@ def coriolis_matrix(xi, xi_dot, model):
     col = np.empty(8)
     for j in range(8):
         _to_xi_rows(R, Q, C[:, j], col)
-        out[:, j] = col
+        for i in range(8):
+            out[i, j] = col[i]
     return out
 
 
@@ -721,9 +730,9 @@ def state_derivative(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     out = np.empty(16)
-    out[0:8] = xi_dot
+    _put(out, 0, xi_dot, 0, 8)
     u = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model)
-    out[8:16] = acceleration(xi, xi_dot, u, model)
+    _put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
     return out
 
 
@@ -863,7 +872,7 @@ def plant_outputs(y, inp, model):
     rhs[7] -= mu_b * xi_dot[7]
     acc = cholesky_solve(B, rhs)
     out = np.empty(OUTPUT_SIZE)
-    out[OUT_XI_DDOT:OUT_XI_DDOT + 8] = acc
+    _put(out, OUT_XI_DDOT, acc, 0, 8)
     k = 0.0
     for i in range(8):
         for j in range(8):
@@ -905,19 +914,19 @@ def plant_output_block(y, inp, model, dynamic):
         o = np.full(OUTPUT_SIZE, np.nan)
         _kinematic_outputs(y[0:8], y[8:16], model, o)
     b = np.empty(OUTPUT_BLOCK_SIZE)
-    b[BLOCK_POSITION:BLOCK_POSITION + 3] = y[0:3]
-    b[BLOCK_EULER:BLOCK_EULER + 3] = y[3:6]
-    b[BLOCK_QUATERNION:BLOCK_QUATERNION + 4] = o[OUT_QUATERNION:OUT_QUATERNION + 4]
-    b[BLOCK_VELOCITY:BLOCK_VELOCITY + 3] = y[8:11]
-    b[BLOCK_BODY_RATE:BLOCK_BODY_RATE + 3] = o[OUT_BODY_RATE:OUT_BODY_RATE + 3]
-    b[BLOCK_XI:BLOCK_XI + 8] = y[0:8]
-    b[BLOCK_XI_DOT:BLOCK_XI_DOT + 8] = y[8:16]
+    _put(b, BLOCK_POSITION, y, 0, 3)
+    _put(b, BLOCK_EULER, y, 3, 3)
+    _put(b, BLOCK_QUATERNION, o, OUT_QUATERNION, 4)
+    _put(b, BLOCK_VELOCITY, y, 8, 3)
+    _put(b, BLOCK_BODY_RATE, o, OUT_BODY_RATE, 3)
+    _put(b, BLOCK_XI, y, 0, 8)
+    _put(b, BLOCK_XI_DOT, y, 8, 8)
     q1 = math.hypot(y[6], y[7])
     b[BLOCK_Q1] = q1
     b[BLOCK_Q2] = math.atan2(y[7], y[6]) if q1 >= STRAIGHT_ARM else 0.0
-    b[BLOCK_TIP_POSITION:BLOCK_TIP_POSITION + 3] = o[OUT_TIP_POSITION:OUT_TIP_POSITION + 3]
-    b[BLOCK_TIP_VELOCITY:BLOCK_TIP_VELOCITY + 3] = o[OUT_TIP_VELOCITY:OUT_TIP_VELOCITY + 3]
-    b[BLOCK_SPECIFIC_FORCE:BLOCK_SPECIFIC_FORCE + 3] = o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3]
+    _put(b, BLOCK_TIP_POSITION, o, OUT_TIP_POSITION, 3)
+    _put(b, BLOCK_TIP_VELOCITY, o, OUT_TIP_VELOCITY, 3)
+    _put(b, BLOCK_SPECIFIC_FORCE, o, OUT_SPECIFIC_FORCE, 3)
     b[BLOCK_ENERGY] = o[OUT_KINETIC] + o[OUT_POTENTIAL]
     b[BLOCK_KINETIC_ENERGY] = o[OUT_KINETIC]
     b[BLOCK_POTENTIAL_ENERGY] = o[OUT_POTENTIAL]
@@ -959,9 +968,9 @@ def pack_inputs(block, A, D_ten, t_max, f_max):
     for r in range(2):
         inp[INPUT_U_ARM + r] = (D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1]
                                 + D_ten[r, 2] * block[tension + 2])
-    inp[INPUT_U:INPUT_U + 3] = block[force:force + 3]
-    inp[INPUT_WORLD_TORQUE:INPUT_WORLD_TORQUE + 3] = block[torque:torque + 3]
-    inp[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = block[tip_force:tip_force + 3]
+    _put(inp, INPUT_U, block, force, 3)
+    _put(inp, INPUT_WORLD_TORQUE, block, torque, 3)
+    _put(inp, INPUT_TIP_FORCE, block, tip_force, 3)
     return inp, 0
 
 
@@ -1022,8 +1031,8 @@ def asmc_command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model, rot
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
     f, clipped = tendon_tensions(u[6], u[7], q2, tendons)
     inp = np.zeros(INPUT_SIZE)
-    inp[INPUT_U_ARM:INPUT_U_ARM + 2] = _matvec(tendons[TENDON_D_TEN], f)
-    inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = _matvec(rotors[ROTOR_A], thrusts)  # body force, then torque
+    _put(inp, INPUT_U_ARM, _matvec(tendons[TENDON_D_TEN], f), 0, 2)
+    _put(inp, INPUT_BODY_FORCE, _matvec(rotors[ROTOR_A], thrusts), 0, 6)  # body force, then torque
     delivered = input_forces(xi, inp, model)
     return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
 
@@ -1190,7 +1199,7 @@ def _lstsq_columns(A, b, cols, k):
     return x
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _index(cols, k, j):
     for i in range(k):
         if cols[i] == j:
