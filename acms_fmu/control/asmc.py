@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.kernels import adapt_estimate, asmc_command
+from ..model.kernels import MODEL_SCALARS, SCALAR_GRAVITY, adapt_estimate, asmc_command, model_force
 from .allocation import RotorAllocator, TendonAllocator
 from ..model.dynamics import ACMSModel
 from ..model.params import ACMSParams, ParameterError
@@ -71,12 +71,33 @@ class ControllerGains:
 
     def resolve(self, model: ACMSModel) -> dict[str, np.ndarray]:
         """Numeric gain vectors for a nominal model."""
-        b = np.diag(model.mass_matrix(np.zeros(8)))
+        b = rest_inertia(model)
         w = np.asarray(self.bandwidth)
         derived = {"lam": w, "kv": 2 * b * w, "kp": 2 * b * w**2, "k_pi": b * w**2}
         out = {k: np.asarray(getattr(self, k)) if getattr(self, k) else v for k, v in derived.items()}
         out["delta_max"] = np.asarray(self.delta_max)
         return out
+
+
+def rest_inertia(model: ACMSModel) -> np.ndarray:
+    """The diagonal of B (eq. 19) at xi = 0, the level UAV with a straight arm (kg, kg m^2).
+
+    Taken from the controller's own kernel: at rest and with gravity off, eq. 39's model
+    force for xr_ddot = e_i is B e_i, bit for bit the mass matrix's column (at xi = 0 every
+    rotation is the identity). So the controller compiles no second model kernel for it
+    (seconds on a cold cache).
+    """
+    weightless = list(model.constants)
+    weightless[MODEL_SCALARS] = weightless[MODEL_SCALARS].copy()
+    weightless[MODEL_SCALARS][SCALAR_GRAVITY] = 0.0
+    weightless = tuple(weightless)
+    rest = np.zeros(8)
+    b = np.empty(8)
+    for i in range(8):
+        unit = np.zeros(8)
+        unit[i] = 1.0
+        b[i] = model_force(rest, rest, rest, unit, weightless)[i]
+    return b
 
 
 @dataclass(slots=True)

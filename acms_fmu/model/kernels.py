@@ -184,7 +184,7 @@ def section_rotation(ux, uy, sigma):
 
 # --- multirotor attitude (eqs. 1-3) --------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _euler(xi, xi_dot):
     """R_q, Q, omega^q = Q phi_dot and Q_dot phi_dot, Q_dot."""
     r, p, y = xi[3], xi[4], xi[5]
@@ -288,7 +288,7 @@ def _gradient(A, b, x):
 
 # --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _section(ux, uy, uxd, uyd, a, length, offset):
     """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
     of their time derivatives J_p_dot, J_o_dot (the constant-curvature formulas)."""
@@ -359,112 +359,84 @@ def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
 # --- kinetic energy of eqs. 13-18 discretized), with eq. 26's Coriolis terms (Kane
 # --- factorization) and the gravity part of G (eqs. 20-23, 25) -------------------------------
 
-#: What :func:`_local_terms` adds to M_b, G: the bias h = C xi_dot, the matrix C_half, or
-#: only the product C_half v. Passed as np.int64(...), not as the bare constant: numba would
-#: compile one specialization per literal mode (seconds each on a cold cache) instead of one.
-WANT_BIAS, WANT_CORIOLIS_MATRIX, WANT_CORIOLIS_TIMES = 0, 1, 2
+# Three sums over the same bodies, one per use, so that each FMU compiles only the one it
+# calls (the plant the bias, the controller the product C_half v; each takes seconds to
+# compile on a cold cache): :func:`_mass_bias_gravity`, :func:`_mass_gravity_coriolis_times`
+# and :func:`_coriolis_half`. All sums are in F_q components and nu coordinates.
 
-
-@njit(cache=True)
-def _local_terms(xi, xi_dot, model, want_c, v):
-    """Sums in F_q components: M_b (8x8, nu coordinates), bias h_nu, gravity G_nu, first moment.
-
-    ``want_c`` WANT_CORIOLIS_MATRIX: also C_half (8x8) with C = W^T C_half in xi
-    coordinates; WANT_CORIOLIS_TIMES: only the product C_half v (8,), for a vector v in xi
-    coordinates (eq. 39 needs C xr_dot, and the product costs a fifth of the matrix), and h
-    is skipped. What is not computed is zeros.
-    """
-    scalars = model[MODEL_SCALARS]
-    length, offset = scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
-    m_q, g = scalars[SCALAR_UAV_MASS], scalars[SCALAR_GRAVITY]
-    sig, mass, it, ia = model[MODEL_BODY_SIGMA], model[MODEL_BODY_MASS], model[MODEL_BODY_INERTIA_TRANSVERSE], \
-        model[MODEL_BODY_INERTIA_AXIAL]
-    Iq = model[MODEL_UAV_INERTIA]
+@njit(cache=True, inline="always")
+def _frame_rates(xi, xi_dot, model):
+    """R_q, Q, Q_dot, the body rates omega^q = Q phi_dot, Q_dot phi_dot and gravity in F_q
+    (R_q^T g e3): what every body sum starts from."""
+    g = model[MODEL_SCALARS][SCALAR_GRAVITY]
     R, Q, Qd = _euler(xi, xi_dot)
     phid = (xi_dot[3], xi_dot[4], xi_dot[5])
-    wb = _matvec3(Q, phid)  # body rates omega^q
-    qdp = _matvec3(Qd, phid)
-    ux, uy, uxd, uyd = xi[6], xi[7], xi_dot[6], xi_dot[7]
-    gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])  # R^T (g e3), F_q components
+    gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])
+    return R, Q, Qd, _matvec3(Q, phid), _matvec3(Qd, phid), gb
+
+
+@njit(cache=True, inline="always")
+def _arm_body(model, b, xi, xi_dot, wb):
+    """Arm body b: its mass m, transverse inertia ti, axial minus transverse inertia di, its
+    section (see :func:`_section`) and its velocity pd, arm and total angular velocity wr, ws."""
+    scalars = model[MODEL_SCALARS]
+    m, ti = model[MODEL_BODY_MASS][b], model[MODEL_BODY_INERTIA_TRANSVERSE][b]
+    di = model[MODEL_BODY_INERTIA_AXIAL][b] - ti
+    uxd, uyd = xi_dot[6], xi_dot[7]
+    sec = _section(xi[6], xi[7], uxd, uyd, model[MODEL_BODY_SIGMA][b], scalars[SCALAR_ARM_LENGTH],
+                   scalars[SCALAR_BASE_OFFSET])
+    _, _, jp0, jp1, jo0, jo1, _, _, _, _ = sec
+    pd = _comb(uxd, jp0, uyd, jp1)
+    wr = _comb(uxd, jo0, uyd, jo1)
+    return m, ti, di, sec, pd, wr, _add(wb, wr)
+
+
+@njit(cache=True, inline="always")
+def _uav_mass_gravity(model, gb):
+    """M_b and G_nu of the UAV alone (the arm's bodies are added by :func:`_add_body_mass_gravity`)."""
+    m_q, Iq = model[MODEL_SCALARS][SCALAR_UAV_MASS], model[MODEL_UAV_INERTIA]
     M = np.zeros((8, 8))
-    h = np.zeros(8)
     G = np.zeros(8)
-    C = np.zeros((8, 8))
-    cv = np.zeros(8)
-    # the attitude part of v as its F_q images Q v_att, Q_dot v_att
-    v_att = (v[3], v[4], v[5])
-    e_v, ed_v = _matvec3(Q, v_att), _matvec3(Qd, v_att)
-    # UAV rigid body
     for i in range(3):
         M[i, i] += m_q
         G[i] += m_q * gb[i]
         for j in range(3):
             M[3 + i, 3 + j] += Iq[i, j]
-    if want_c != WANT_CORIOLIS_TIMES:
-        hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
-        for i in range(3):
-            h[3 + i] += hq[i]
-    if want_c == WANT_CORIOLIS_MATRIX:
-        # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
-        for j in range(3):
-            e = (Q[0, j], Q[1, j], Q[2, j])
-            ed = (Qd[0, j], Qd[1, j], Qd[2, j])
-            col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
-            for i in range(3):
-                C[3 + i, 3 + j] += col[i]
-    elif want_c == WANT_CORIOLIS_TIMES:
-        col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
-        for i in range(3):
-            cv[3 + i] += col[i]
-    m_arm = 0.0
-    first = (0.0, 0.0, 0.0)
-    for b in range(sig.shape[0]):
-        m = mass[b]
-        ti = it[b]
-        di = ia[b] - ti
-        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = _section(ux, uy, uxd, uyd, sig[b], length, offset)
-        pd = _comb(uxd, jp0, uyd, jp1)
-        wr = _comb(uxd, jo0, uyd, jo1)
-        ws = _add(wb, wr)
-        if want_c != WANT_CORIOLIS_TIMES:  # the bias h (eq. 39 takes C xr_dot instead)
-            # bias accelerations (the J_dot xi_dot terms), F_q components
-            bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
-                      _comb(uxd, jpd0, uyd, jpd1))
-            ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
-            fl = (m * bl[0], m * bl[1], m * bl[2])
-            fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
-            _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
-        pxg = _cross(p, gb)
-        for i in range(3):
-            G[3 + i] += m * pxg[i]
-        G[6] += m * _dot(jp0, gb)
-        G[7] += m * _dot(jp1, gb)
-        m_arm += m
-        first = _axpy(m, p, first)
-        # mass matrix, upper triangle (mirrored below)
-        pp = _dot(p, p)
-        for i in range(3):
-            for j in range(i, 3):
-                M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
-                    + (ti if i == j else 0.0)
-        ibjo0 = _inertia_mul(ti, di, t, jo0)
-        ibjo1 = _inertia_mul(ti, di, t, jo1)
-        pxj0 = _cross(p, jp0)
-        pxj1 = _cross(p, jp1)
-        for i in range(3):
-            M[i, 6] += m * jp0[i]
-            M[i, 7] += m * jp1[i]
-            M[3 + i, 6] += m * pxj0[i] + ibjo0[i]
-            M[3 + i, 7] += m * pxj1[i] + ibjo1[i]
-        M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
-        M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
-        M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
-        if want_c == WANT_CORIOLIS_MATRIX:
-            _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
-        elif want_c == WANT_CORIOLIS_TIMES:
-            _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
-                                 jpd1, jod0, jod1)
-    # linear blocks of the arm: m_arm I and -skew(first moment)
+    return M, G
+
+
+@njit(cache=True, inline="always")
+def _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb):
+    """Adds one arm body's rotational and arm blocks to M_b (upper triangle) and its gravity
+    moments to G_nu; the translational blocks wait for :func:`_add_arm_translation`."""
+    pxg = _cross(p, gb)
+    for i in range(3):
+        G[3 + i] += m * pxg[i]
+    G[6] += m * _dot(jp0, gb)
+    G[7] += m * _dot(jp1, gb)
+    pp = _dot(p, p)
+    for i in range(3):
+        for j in range(i, 3):
+            M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
+                + (ti if i == j else 0.0)
+    ibjo0 = _inertia_mul(ti, di, t, jo0)
+    ibjo1 = _inertia_mul(ti, di, t, jo1)
+    pxj0 = _cross(p, jp0)
+    pxj1 = _cross(p, jp1)
+    for i in range(3):
+        M[i, 6] += m * jp0[i]
+        M[i, 7] += m * jp1[i]
+        M[3 + i, 6] += m * pxj0[i] + ibjo0[i]
+        M[3 + i, 7] += m * pxj1[i] + ibjo1[i]
+    M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
+    M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
+    M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
+
+
+@njit(cache=True, inline="always")
+def _add_arm_translation(M, G, m_arm, first, gb):
+    """The arm's linear blocks, m_arm I and -skew(first moment), and its weight; then M_b's
+    lower triangle mirrored from the upper."""
     for i in range(3):
         M[i, i] += m_arm
         G[i] += m_arm * gb[i]
@@ -477,7 +449,85 @@ def _local_terms(xi, xi_dot, model, want_c, v):
     for i in range(8):
         for j in range(i):
             M[i, j] = M[j, i]
-    return M, h, G, first, C, cv, R, Q
+
+
+@njit(cache=True)
+def _mass_bias_gravity(xi, xi_dot, model):
+    """M_b (8x8), the bias h_nu = C xi_dot (Kane: the J_dot xi_dot terms), G_nu and the
+    arm's first moment (kg m, F_q); and R_q, Q."""
+    R, Q, Qd, wb, qdp, gb = _frame_rates(xi, xi_dot, model)
+    Iq = model[MODEL_UAV_INERTIA]
+    M, G = _uav_mass_gravity(model, gb)
+    h = np.zeros(8)
+    hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
+    for i in range(3):
+        h[3 + i] += hq[i]
+    uxd, uyd = xi_dot[6], xi_dot[7]
+    m_arm = 0.0
+    first = (0.0, 0.0, 0.0)
+    for b in range(model[MODEL_BODY_SIGMA].shape[0]):
+        m, ti, di, sec, pd, wr, ws = _arm_body(model, b, xi, xi_dot, wb)
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
+        # bias accelerations (the J_dot xi_dot terms), F_q components
+        bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
+                  _comb(uxd, jpd0, uyd, jpd1))
+        ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
+        fl = (m * bl[0], m * bl[1], m * bl[2])
+        fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
+        _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
+        _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
+        m_arm += m
+        first = _axpy(m, p, first)
+    _add_arm_translation(M, G, m_arm, first, gb)
+    return M, h, G, first, R, Q
+
+
+@njit(cache=True)
+def _mass_gravity_coriolis_times(xi, xi_dot, model, v):
+    """M_b (8x8), G_nu and C_half v (8,) for a vector v in xi coordinates, with C = W^T C_half
+    (eq. 39 needs C xr_dot; the product costs a fifth of the matrix); and R_q, Q."""
+    R, Q, Qd, wb, _, gb = _frame_rates(xi, xi_dot, model)
+    Iq = model[MODEL_UAV_INERTIA]
+    M, G = _uav_mass_gravity(model, gb)
+    cv = np.zeros(8)
+    # the attitude part of v as its F_q images Q v_att, Q_dot v_att
+    v_att = (v[3], v[4], v[5])
+    e_v, ed_v = _matvec3(Q, v_att), _matvec3(Qd, v_att)
+    col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
+    for i in range(3):
+        cv[3 + i] += col[i]
+    m_arm = 0.0
+    first = (0.0, 0.0, 0.0)
+    for b in range(model[MODEL_BODY_SIGMA].shape[0]):
+        m, ti, di, sec, pd, _, ws = _arm_body(model, b, xi, xi_dot, wb)
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
+        _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
+        m_arm += m
+        first = _axpy(m, p, first)
+        _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
+                             jpd1, jod0, jod1)
+    _add_arm_translation(M, G, m_arm, first, gb)
+    return M, G, cv, R, Q
+
+
+@njit(cache=True)
+def _coriolis_half(xi, xi_dot, model):
+    """C_half (8x8) with C = W^T C_half in xi coordinates; and R_q, Q."""
+    R, Q, Qd, wb, _, _ = _frame_rates(xi, xi_dot, model)
+    Iq = model[MODEL_UAV_INERTIA]
+    C = np.zeros((8, 8))
+    # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
+    for j in range(3):
+        e = (Q[0, j], Q[1, j], Q[2, j])
+        ed = (Qd[0, j], Qd[1, j], Qd[2, j])
+        col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
+        for i in range(3):
+            C[3 + i, 3 + j] += col[i]
+    for b in range(model[MODEL_BODY_SIGMA].shape[0]):
+        m, ti, di, sec, pd, _, ws = _arm_body(model, b, xi, xi_dot, wb)
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
+        _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
+    return C, R, Q
 
 
 @njit(cache=True)
@@ -540,7 +590,7 @@ def dynamics_terms(xi, xi_dot, model):
     """B (eq. 19), C xi_dot (eq. 26), G (eq. 25 with eq. 22's elastic term corrected:
     k_el u) and U (eq. 20)."""
     scalars = model[MODEL_SCALARS]
-    M, h, G, first, _, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_BIAS), xi_dot)
+    M, h, G, first, R, Q = _mass_bias_gravity(xi, xi_dot, model)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
     for i in range(8):
@@ -583,7 +633,7 @@ def dynamics_terms(xi, xi_dot, model):
 @njit(cache=True)
 def coriolis_matrix(xi, xi_dot, model):
     """C(xi, xi_dot) with B_dot - 2C skew-symmetric (Kane factorization of eq. 26)."""
-    _, _, _, _, C, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_MATRIX), xi_dot)
+    C, R, Q = _coriolis_half(xi, xi_dot, model)
     out = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
@@ -754,7 +804,7 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
     C_half xr_dot without forming C_half.
     """
     scalars = model[MODEL_SCALARS]
-    M, _, G, _, _, cv, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_TIMES), xr_dot)
+    M, G, cv, R, Q = _mass_gravity_coriolis_times(xi, xi_dot, model, xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
     for i in range(3):
