@@ -282,8 +282,62 @@ def _put(dst, at, src, start, n):
 
 @njit(cache=True)
 def _gradient(A, b, x):
-    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (see :func:`_matvec`)."""
-    return _matvec(A.T, b - _matvec(A, x))
+    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (loops, as in :func:`_matvec`:
+    no array arithmetic, no transposed layout to compile)."""
+    m, n = A.shape
+    r = _matvec(A, x)
+    g = np.zeros(n)
+    for i in range(m):
+        r[i] = b[i] - r[i]
+        for j in range(n):
+            g[j] += A[i, j] * r[i]
+    return g
+
+
+# The allocation's array helpers are loops: numpy's reductions and ufuncs (abs, min, max,
+# minimum, maximum) each compile their own machinery into every kernel that uses them,
+# seconds in all on a cold cache.
+
+@njit(cache=True)
+def _abs_max(a):
+    """max |a| over the elements of a (a non-empty array)."""
+    m = 0.0
+    for v in a.flat:
+        m = max(m, abs(v))
+    return m
+
+
+@njit(cache=True)
+def _in_box(x, lo, hi):
+    """True if lo <= x_i <= hi for every element (False for NaN)."""
+    for v in x:
+        if not (v >= lo and v <= hi):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _min(x):
+    """The smallest element of a non-empty vector (NaN if one is NaN, as x.min())."""
+    m = x[0]
+    for v in x:
+        if v < m or v != v:
+            m = v
+    return m
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    """x clipped to [lo, hi] elementwise, a new array (as np.minimum(np.maximum(x, lo), hi))."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        v = x[i]
+        if v < lo:
+            v = lo
+        if v > hi:
+            v = hi
+        out[i] = v
+    return out
 
 
 # --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
@@ -1268,7 +1322,7 @@ def nnls(A, b):
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x), in its own units (scale-free)
-    tol = 10.0 * _EPS * max(m, n) * np.abs(A).max() * np.abs(b).max()
+    tol = 10.0 * _EPS * max(m, n) * _abs_max(A) * _abs_max(b)
     for _ in range(3 * n):
         w = _gradient(A, b, x)
         j_new, w_max = -1, tol
@@ -1291,7 +1345,7 @@ def nnls(A, b):
                 passive[j_new] = False  # round-off: the new variable would not grow; skip it
                 blocked[j_new] = True
                 break
-            if z.min() > 0.0:
+            if _min(z) > 0.0:
                 for i in range(k):
                     x[cols[i]] = z[i]
                 blocked[:] = False
@@ -1327,13 +1381,13 @@ def bvls(A, b, lo, hi):
     """
     m, n = A.shape
     x = lo.copy()
-    state = -np.ones(n, dtype=np.int64)  # -1 at lo, +1 at hi, 0 free
+    state = np.full(n, -1, dtype=np.int64)  # -1 at lo, +1 at hi, 0 free
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x) over the box, in its own units
-    a_max = np.abs(A).max()
-    x_max = max(np.abs(lo).max(), np.abs(hi).max())
-    tol = 10.0 * _EPS * max(m, n) * a_max * (np.abs(b).max() + a_max * x_max)
+    a_max = _abs_max(A)
+    x_max = max(_abs_max(lo), _abs_max(hi))
+    tol = 10.0 * _EPS * max(m, n) * a_max * (_abs_max(b) + a_max * x_max)
     for _ in range(4 * n + 10):
         w = _gradient(A, b, x)
         j_new, w_max = -1, tol
@@ -1390,7 +1444,9 @@ def bvls(A, b, lo, hi):
                         x[j], state[j] = lo[j], -1
                     elif x[j] >= hi[j]:
                         x[j], state[j] = hi[j], 1
-    return np.minimum(np.maximum(x, lo), hi)  # steps land on bounds up to round-off
+    for j in range(n):  # steps land on bounds up to round-off
+        x[j] = min(max(x[j], lo[j]), hi[j])
+    return x
 
 
 @njit(cache=True)
@@ -1400,8 +1456,8 @@ def _least_norm_in_box(t, null, t_max):
     n, k = null.shape
     tol = 1e-9 * t_max
     if k == 0:
-        if t.min() >= -tol and t.max() <= t_max + tol:
-            return np.minimum(np.maximum(t, 0.0), t_max), True
+        if _in_box(t, -tol, t_max + tol):
+            return _clip(t, 0.0, t_max), True
         return t, False
     # |T|^2 = |t|^2 + |z|^2: least-distance programming min |z| s.t. G z >= h with
     # G = [N; -N], h = [-t; t - t_max], solved by NNLS on E = [G^T; h^T], f = e_{k+1}
@@ -1418,8 +1474,8 @@ def _least_norm_in_box(t, null, t_max):
     r = _matvec(E, nnls(E, f)) - f
     if abs(r[k]) >= 1e-12:
         T = t - _matvec(null, r[:k] / r[k])
-        if T.min() >= -1e-6 * t_max and T.max() <= t_max * (1.0 + 1e-6):
-            return np.minimum(np.maximum(T, 0.0), t_max), True
+        if _in_box(T, -1e-6 * t_max, t_max * (1.0 + 1e-6)):
+            return _clip(T, 0.0, t_max), True
     return t, False
 
 
@@ -1441,14 +1497,21 @@ def allocate_thrusts(w, rotors):
     if not all_finite(w):
         return np.full(n, np.nan), False, np.inf
     t = _matvec(pinv, w)
-    if t.min() >= 0.0 and t.max() <= t_max:  # the common case: the least-norm solution is inside
+    if _in_box(t, 0.0, t_max):  # the common case: the least-norm solution is inside
         return t, True, 0.0
     T, found = _least_norm_in_box(t, null, t_max)
     if found:
         return T, True, 0.0
     # infeasible: min |W (A T - w)| over the box, then the least-norm T delivering the same
-    T = np.minimum(np.maximum(bvls(WA, weights * w, np.zeros(n), np.full(n, t_max)), 0.0), t_max)
+    ww = np.empty(6)
+    for i in range(6):
+        ww[i] = weights[i] * w[i]
+    T = _clip(bvls(WA, ww, np.zeros(n), np.full(n, t_max)), 0.0, t_max)
     unique, found = _least_norm_in_box(_matvec(pinv, _matvec(A, T)), null, t_max)
     if found:
         T = unique
-    return T, False, np.sqrt(np.sum((_matvec(WA, T) - weights * w) ** 2))
+    delivered = _matvec(WA, T)
+    square = 0.0
+    for i in range(6):
+        square += (delivered[i] - ww[i]) ** 2
+    return T, False, math.sqrt(square)
