@@ -343,6 +343,29 @@ def _clip(x, lo, hi):
 # --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
 
 @njit(cache=True, inline="always")
+def _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p):
+    """p and the columns of J_p of the section s = a l (F_q, 3-tuples), from the curvature
+    functions c1, c2 and their derivatives at w = a^2 |u|^2."""
+    a2 = a * a
+    la2 = length * a2
+    p = (la2 * c1 * ux, la2 * c1 * uy, -length * a * c2 - offset)
+    # J_p[i, k] = l a^2 (c1 delta_ik + 2 a^2 c1' u_i u_k),  J_p[2, k] = -2 l a^3 c2' u_k
+    f = 2.0 * a2 * c1p
+    z = -2.0 * length * a * a2 * c2p
+    jp0 = (la2 * (c1 + f * ux * ux), la2 * f * uy * ux, z * ux)
+    jp1 = (la2 * f * ux * uy, la2 * (c1 + f * uy * uy), z * uy)
+    return p, jp0, jp1
+
+
+@njit(cache=True)
+def _tip_position(ux, uy, length, offset):
+    """Tip position p and the columns of J_p (the section s = l, F_q 3-tuples): all that the
+    tip force and the tip outputs need of :func:`_section`."""
+    c1, c1p, _, c2, c2p, _, _, _, _ = curvature_functions(ux * ux + uy * uy)
+    return _section_position(ux, uy, 1.0, length, offset, c1, c1p, c2, c2p)
+
+
+@njit(cache=True, inline="always")
 def _section(ux, uy, uxd, uyd, a, length, offset):
     """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
     of their time derivatives J_p_dot, J_o_dot (the constant-curvature formulas)."""
@@ -352,13 +375,8 @@ def _section(ux, uy, uxd, uyd, a, length, offset):
     c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
     wd = 2.0 * a2 * d
     la2 = length * a2
-    p = (la2 * c1 * ux, la2 * c1 * uy, -length * a * c2 - offset)
+    p, jp0, jp1 = _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p)
     t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
-    # J_p[i, k] = l a^2 (c1 delta_ik + 2 a^2 c1' u_i u_k),  J_p[2, k] = -2 l a^3 c2' u_k
-    f = 2.0 * a2 * c1p
-    z = -2.0 * length * a * a2 * c2p
-    jp0 = (la2 * (c1 + f * ux * ux), la2 * f * uy * ux, z * ux)
-    jp1 = (la2 * f * ux * uy, la2 * (c1 + f * uy * uy), z * uy)
     # time derivatives (w_dot = 2 a^2 u.u_dot)
     g1 = 2.0 * a2 * la2
     e2 = 2.0 * a2 * c1pp * d
@@ -770,8 +788,7 @@ def input_forces(xi, inp, model):
         ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
                R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
                R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
-        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, scalars[SCALAR_ARM_LENGTH],
-                                                    scalars[SCALAR_BASE_OFFSET])
+        p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
         F = _add(F, ftb)
         tau = _add(tau, _cross(p, ftb))
         u[6] += _dot(jp0, ftb)
@@ -948,8 +965,7 @@ def _kinematic_outputs(xi, xi_dot, model, out):
     if qw < 0.0:
         qw, qx, qy, qz = -qw, -qx, -qy, -qz
     out[OUT_QUATERNION], out[OUT_QUATERNION + 1], out[OUT_QUATERNION + 2], out[OUT_QUATERNION + 3] = qw, qx, qy, qz
-    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, scalars[SCALAR_ARM_LENGTH],
-                                                scalars[SCALAR_BASE_OFFSET])
+    p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
     vrel = _add(_cross(wb, p), _comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
     for i in range(3):
         out[OUT_TIP_POSITION + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
