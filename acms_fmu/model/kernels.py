@@ -754,7 +754,9 @@ def acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - dD/dxi_dot (eq. 12 damping)."""
     scalars = model[MODEL_SCALARS]
     B, h, G, _ = dynamics_terms(xi, xi_dot, model)
-    rhs = u - h - G
+    rhs = np.empty(8)
+    for i in range(8):
+        rhs[i] = u[i] - h[i] - G[i]
     mu_b = scalars[SCALAR_BENDING_DAMPING]
     rhs[6] -= mu_b * xi_dot[6]
     rhs[7] -= mu_b * xi_dot[7]
@@ -852,7 +854,10 @@ def state_derivative(y, inp, model):
     xi_dot = y[8:16]
     out = np.empty(16)
     _put(out, 0, xi_dot, 0, 8)
-    u = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model)
+    u = input_forces(xi, inp, model)
+    ground = ground_forces(xi, xi_dot, model)
+    for i in range(8):
+        u[i] += ground[i]
     _put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
     return out
 
@@ -918,14 +923,16 @@ def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, mode
     (8,). Euler-angle errors are wrapped by :func:`wrap_angle`.
     """
     lam, kp, kv = gains
-    e = xi - xi_d
-    for i in range(3, 6):
-        e[i] = wrap_angle(e[i])
-    e_dot = xi_dot - xi_d_dot
-    xr_dot = xi_d_dot - lam * e  # eq. 37
-    xr_ddot = xi_d_ddot - lam * e_dot
-    S = e_dot + lam * e  # eq. 38
-    u = model_force(xi, xi_dot, xr_dot, xr_ddot, model) - kv * e_dot - kp * e + delta  # eq. 39
+    e, e_dot, xr_dot, xr_ddot, S = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    for i in range(8):  # loops, not array expressions: numba compiles each of those apart
+        e[i] = wrap_angle(xi[i] - xi_d[i]) if 3 <= i < 6 else xi[i] - xi_d[i]
+        e_dot[i] = xi_dot[i] - xi_d_dot[i]
+        xr_dot[i] = xi_d_dot[i] - lam[i] * e[i]  # eq. 37
+        xr_ddot[i] = xi_d_ddot[i] - lam[i] * e_dot[i]
+        S[i] = e_dot[i] + lam[i] * e[i]  # eq. 38
+    u = model_force(xi, xi_dot, xr_dot, xr_ddot, model)
+    for i in range(8):
+        u[i] = u[i] - kv[i] * e_dot[i] - kp[i] * e[i] + delta[i]  # eq. 39
     return u, body_wrench(xi, u), e, S
 
 
@@ -986,7 +993,10 @@ def plant_outputs(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     B, h, G, U = dynamics_terms(xi, xi_dot, model)
-    rhs = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model) - h - G
+    rhs = input_forces(xi, inp, model)
+    ground = ground_forces(xi, xi_dot, model)
+    for i in range(8):
+        rhs[i] = rhs[i] + ground[i] - h[i] - G[i]
     mu_b = scalars[SCALAR_BENDING_DAMPING]
     rhs[6] -= mu_b * xi_dot[6]
     rhs[7] -= mu_b * xi_dot[7]
@@ -1179,11 +1189,21 @@ def rk4_advance(y, inp, dt, max_step, model):
     y = y.copy()
     for _ in range(n):
         k1 = state_derivative(y, inp, model)
-        k2 = state_derivative(y + 0.5 * h * k1, inp, model)
-        k3 = state_derivative(y + 0.5 * h * k2, inp, model)
-        k4 = state_derivative(y + h * k3, inp, model)
-        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k2 = state_derivative(_stage(y, 0.5 * h, k1), inp, model)
+        k3 = state_derivative(_stage(y, 0.5 * h, k2), inp, model)
+        k4 = state_derivative(_stage(y, h, k3), inp, model)
+        for i in range(y.shape[0]):
+            y[i] = y[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return y
+
+
+@njit(cache=True)
+def _stage(y, h, k):
+    """y + h k, a new array (a loop: numba compiles every array expression apart)."""
+    out = np.empty(y.shape[0])
+    for i in range(y.shape[0]):
+        out[i] = y[i] + h * k[i]
+    return out
 
 
 # Dormand-Prince 5(4) tableau (Hairer, Norsett, Wanner, "Solving ODEs I", table 5.2)
@@ -1305,7 +1325,7 @@ def _lstsq_columns(A, b, cols, k):
         for i in range(m):
             sq += U[i, j] * U[i, j]
         norms[j] = math.sqrt(sq)
-    cut = 1e-12 * norms.max()
+    cut = 1e-12 * _abs_max(norms)
     x = np.zeros(k)
     for j in range(k):
         if norms[j] > cut:
