@@ -218,6 +218,12 @@ def _euler(xi, xi_dot):
     return R, Q, Qd
 
 
+# The small 3-vector helpers are plain compiled functions: LLVM inlines them into every
+# caller anyway, while numba's own inlining (inline="always") typed and lowered them again
+# at every call site, about a third of the plant's compile time. Only the large per-body
+# pieces that LLVM would leave as calls (_euler, _section, _arm_body, ...) are inlined by
+# numba: as calls returning many tuples they made a model evaluation about 40 % slower.
+
 @njit(cache=True)
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
