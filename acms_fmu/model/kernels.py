@@ -1245,18 +1245,33 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
         if t + h >= dt * (1.0 - 1e-12):
             h = dt - t
             last = True
-        k2 = state_derivative(y + h * (_A21 * k1), inp, model)
-        k3 = state_derivative(y + h * (_A31 * k1 + _A32 * k2), inp, model)
-        k4 = state_derivative(y + h * (_A41 * k1 + _A42 * k2 + _A43 * k3), inp, model)
-        k5 = state_derivative(y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4), inp, model)
-        k6 = state_derivative(y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4 + _A65 * k5), inp, model)
-        y5 = y + h * (_B1 * k1 + _B3 * k3 + _B4 * k4 + _B5 * k5 + _B6 * k6)
+        # the stages as loops, as in rk4_advance
+        n = y.shape[0]
+        stage = np.empty(n)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A21 * k1[i])
+        k2 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A31 * k1[i] + _A32 * k2[i])
+        k3 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+        k4 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
+        k5 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
+        k6 = state_derivative(stage, inp, model)
+        y5 = np.empty(n)
+        for i in range(n):
+            y5[i] = y[i] + h * (_B1 * k1[i] + _B3 * k3[i] + _B4 * k4[i] + _B5 * k5[i] + _B6 * k6[i])
         k7 = state_derivative(y5, inp, model)
-        err_vec = h * (_E1 * k1 + _E3 * k3 + _E4 * k4 + _E5 * k5 + _E6 * k6 + _E7 * k7)
         err = 0.0
-        for i in range(y.shape[0]):
+        for i in range(n):
             sc = atol + rtol * max(abs(y[i]), abs(y5[i]))
-            err += (err_vec[i] / sc) ** 2
+            err_i = h * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
+            err += (err_i / sc) ** 2
         err = math.sqrt(err / y.shape[0])
         if not math.isfinite(err):
             err = 1e10
