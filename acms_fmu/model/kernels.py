@@ -691,7 +691,10 @@ def dynamics_terms(xi, xi_dot, model):
     Gx = np.empty(8)
     _to_xi_rows(R, Q, G, Gx)
     # the translational blocks are exact without the rotation round trip R (m I) R^T
-    m_tot = scalars[SCALAR_UAV_MASS] + model[MODEL_BODY_MASS].sum()
+    m_arm = 0.0
+    for m in model[MODEL_BODY_MASS]:  # a loop, as in _mass_bias_gravity (no numpy reduction)
+        m_arm += m
+    m_tot = scalars[SCALAR_UAV_MASS] + m_arm
     for i in range(3):
         for j in range(3):
             B[i, j] = m_tot if i == j else 0.0
