@@ -86,7 +86,7 @@ _C2 = _series(1)  # sin x / x
 _C5 = _series(3)  # (x - sin x) / x^3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _terms(w):
     """Series terms that reach machine precision at w (the tail is below 1e-25 relative):
     16 up to bending 2.5 rad, 24 up to 6.3 rad, all 30 beyond."""
@@ -97,7 +97,7 @@ def _terms(w):
     return _N_TERMS
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _horner2(c, w, n):
     """Value, first and second derivative in w of sum_{k < n} c[k] w^k."""
     f = c[n - 1]
@@ -148,7 +148,7 @@ def arm_section(ux, uy, sigma, length, offset):
     return p, t, jp, jo
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cross6(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
@@ -218,40 +218,46 @@ def _euler(xi, xi_dot):
     return R, Q, Qd
 
 
-@njit(cache=True, inline="always")
+# The small 3-vector helpers are plain compiled functions: LLVM inlines them into every
+# caller anyway, while numba's own inlining (inline="always") typed and lowered them again
+# at every call site, about a third of the plant's compile time. Only the large per-body
+# pieces that LLVM would leave as calls (_euler, _section, _arm_body, ...) are inlined by
+# numba: as calls returning many tuples they made a model evaluation about 40 % slower.
+
+@njit(cache=True)
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _axpy(alpha, x, y):
     """alpha x + y for 3-tuples."""
     return (alpha * x[0] + y[0], alpha * x[1] + y[1], alpha * x[2] + y[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add(x, y):
     return (x[0] + y[0], x[1] + y[1], x[2] + y[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _comb(a, x, b, y):
     """a x + b y for 2-column combinations such as J u_dot."""
     return (a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inertia_mul(it, di, t, x):
     """(it I + di t t^T) x: the inertia of an axisymmetric body about its axis t."""
     return _axpy(di * _dot(t, x), t, (it * x[0], it * x[1], it * x[2]))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _matvec3(A, x):
     return (A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
             A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
@@ -272,13 +278,98 @@ def _matvec(A, x):
     return y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
+def _put(dst, at, src, start, n):
+    """dst[at:at + n] = src[start:start + n] as a loop: numba's slice assignment links in the
+    string formatting of its shape-mismatch error, seconds of compiling per caller."""
+    for i in range(n):
+        dst[at + i] = src[start + i]
+
+
+@njit(cache=True)
 def _gradient(A, b, x):
-    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (see :func:`_matvec`)."""
-    return _matvec(A.T, b - _matvec(A, x))
+    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (loops, as in :func:`_matvec`:
+    no array arithmetic, no transposed layout to compile)."""
+    m, n = A.shape
+    r = _matvec(A, x)
+    g = np.zeros(n)
+    for i in range(m):
+        r[i] = b[i] - r[i]
+        for j in range(n):
+            g[j] += A[i, j] * r[i]
+    return g
+
+
+# The allocation's array helpers are loops: numpy's reductions and ufuncs (abs, min, max,
+# minimum, maximum) each compile their own machinery into every kernel that uses them,
+# seconds in all on a cold cache.
+
+@njit(cache=True)
+def _abs_max(a):
+    """max |a| over the elements of a (a non-empty array)."""
+    m = 0.0
+    for v in a.flat:
+        m = max(m, abs(v))
+    return m
+
+
+@njit(cache=True)
+def _in_box(x, lo, hi):
+    """True if lo <= x_i <= hi for every element (False for NaN)."""
+    for v in x:
+        if not (v >= lo and v <= hi):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _min(x):
+    """The smallest element of a non-empty vector (NaN if one is NaN, as x.min())."""
+    m = x[0]
+    for v in x:
+        if v < m or v != v:
+            m = v
+    return m
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    """x clipped to [lo, hi] elementwise, a new array (as np.minimum(np.maximum(x, lo), hi))."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        v = x[i]
+        if v < lo:
+            v = lo
+        if v > hi:
+            v = hi
+        out[i] = v
+    return out
 
 
 # --- section kinematics with time derivatives (eqs. 6-10; J_p_dot, J_o_dot for eq. 26) ------
+
+@njit(cache=True, inline="always")
+def _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p):
+    """p and the columns of J_p of the section s = a l (F_q, 3-tuples), from the curvature
+    functions c1, c2 and their derivatives at w = a^2 |u|^2."""
+    a2 = a * a
+    la2 = length * a2
+    p = (la2 * c1 * ux, la2 * c1 * uy, -length * a * c2 - offset)
+    # J_p[i, k] = l a^2 (c1 delta_ik + 2 a^2 c1' u_i u_k),  J_p[2, k] = -2 l a^3 c2' u_k
+    f = 2.0 * a2 * c1p
+    z = -2.0 * length * a * a2 * c2p
+    jp0 = (la2 * (c1 + f * ux * ux), la2 * f * uy * ux, z * ux)
+    jp1 = (la2 * f * ux * uy, la2 * (c1 + f * uy * uy), z * uy)
+    return p, jp0, jp1
+
+
+@njit(cache=True)
+def _tip_position(ux, uy, length, offset):
+    """Tip position p and the columns of J_p (the section s = l, F_q 3-tuples): all that the
+    tip force and the tip outputs need of :func:`_section`."""
+    c1, c1p, _, c2, c2p, _, _, _, _ = curvature_functions(ux * ux + uy * uy)
+    return _section_position(ux, uy, 1.0, length, offset, c1, c1p, c2, c2p)
+
 
 @njit(cache=True, inline="always")
 def _section(ux, uy, uxd, uyd, a, length, offset):
@@ -290,13 +381,8 @@ def _section(ux, uy, uxd, uyd, a, length, offset):
     c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
     wd = 2.0 * a2 * d
     la2 = length * a2
-    p = (la2 * c1 * ux, la2 * c1 * uy, -length * a * c2 - offset)
+    p, jp0, jp1 = _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p)
     t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
-    # J_p[i, k] = l a^2 (c1 delta_ik + 2 a^2 c1' u_i u_k),  J_p[2, k] = -2 l a^3 c2' u_k
-    f = 2.0 * a2 * c1p
-    z = -2.0 * length * a * a2 * c2p
-    jp0 = (la2 * (c1 + f * ux * ux), la2 * f * uy * ux, z * ux)
-    jp1 = (la2 * f * ux * uy, la2 * (c1 + f * uy * uy), z * uy)
     # time derivatives (w_dot = 2 a^2 u.u_dot)
     g1 = 2.0 * a2 * la2
     e2 = 2.0 * a2 * c1pp * d
@@ -319,7 +405,7 @@ def _section(ux, uy, uxd, uyd, a, length, offset):
     return p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
     vy = _cross(v, y)
     vvy = _cross(v, vy)
@@ -335,7 +421,7 @@ def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
     return col, cold
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
     """out += L^T f + L_w^T tau (nu coordinates) for a force f and torque tau on an arm body
     at p, with L = [I, -skew(p), J_p] and L_w = [0, I, J_o] (F_q components)."""
@@ -351,112 +437,84 @@ def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
 # --- kinetic energy of eqs. 13-18 discretized), with eq. 26's Coriolis terms (Kane
 # --- factorization) and the gravity part of G (eqs. 20-23, 25) -------------------------------
 
-#: What :func:`_local_terms` adds to M_b, G: the bias h = C xi_dot, the matrix C_half, or
-#: only the product C_half v. Passed as np.int64(...), not as the bare constant: numba would
-#: compile one specialization per literal mode (seconds each on a cold cache) instead of one.
-WANT_BIAS, WANT_CORIOLIS_MATRIX, WANT_CORIOLIS_TIMES = 0, 1, 2
+# Three sums over the same bodies, one per use, so that each FMU compiles only the one it
+# calls (the plant the bias, the controller the product C_half v; each takes seconds to
+# compile on a cold cache): :func:`_mass_bias_gravity`, :func:`_mass_gravity_coriolis_times`
+# and :func:`_coriolis_half`. All sums are in F_q components and nu coordinates.
 
-
-@njit(cache=True)
-def _local_terms(xi, xi_dot, model, want_c, v):
-    """Sums in F_q components: M_b (8x8, nu coordinates), bias h_nu, gravity G_nu, first moment.
-
-    ``want_c`` WANT_CORIOLIS_MATRIX: also C_half (8x8) with C = W^T C_half in xi
-    coordinates; WANT_CORIOLIS_TIMES: only the product C_half v (8,), for a vector v in xi
-    coordinates (eq. 39 needs C xr_dot, and the product costs a fifth of the matrix), and h
-    is skipped. What is not computed is zeros.
-    """
-    scalars = model[MODEL_SCALARS]
-    length, offset = scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
-    m_q, g = scalars[SCALAR_UAV_MASS], scalars[SCALAR_GRAVITY]
-    sig, mass, it, ia = model[MODEL_BODY_SIGMA], model[MODEL_BODY_MASS], model[MODEL_BODY_INERTIA_TRANSVERSE], \
-        model[MODEL_BODY_INERTIA_AXIAL]
-    Iq = model[MODEL_UAV_INERTIA]
+@njit(cache=True, inline="always")
+def _frame_rates(xi, xi_dot, model):
+    """R_q, Q, Q_dot, the body rates omega^q = Q phi_dot, Q_dot phi_dot and gravity in F_q
+    (R_q^T g e3): what every body sum starts from."""
+    g = model[MODEL_SCALARS][SCALAR_GRAVITY]
     R, Q, Qd = _euler(xi, xi_dot)
     phid = (xi_dot[3], xi_dot[4], xi_dot[5])
-    wb = _matvec3(Q, phid)  # body rates omega^q
-    qdp = _matvec3(Qd, phid)
-    ux, uy, uxd, uyd = xi[6], xi[7], xi_dot[6], xi_dot[7]
-    gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])  # R^T (g e3), F_q components
+    gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])
+    return R, Q, Qd, _matvec3(Q, phid), _matvec3(Qd, phid), gb
+
+
+@njit(cache=True, inline="always")
+def _arm_body(model, b, xi, xi_dot, wb):
+    """Arm body b: its mass m, transverse inertia ti, axial minus transverse inertia di, its
+    section (see :func:`_section`) and its velocity pd, arm and total angular velocity wr, ws."""
+    scalars = model[MODEL_SCALARS]
+    m, ti = model[MODEL_BODY_MASS][b], model[MODEL_BODY_INERTIA_TRANSVERSE][b]
+    di = model[MODEL_BODY_INERTIA_AXIAL][b] - ti
+    uxd, uyd = xi_dot[6], xi_dot[7]
+    sec = _section(xi[6], xi[7], uxd, uyd, model[MODEL_BODY_SIGMA][b], scalars[SCALAR_ARM_LENGTH],
+                   scalars[SCALAR_BASE_OFFSET])
+    _, _, jp0, jp1, jo0, jo1, _, _, _, _ = sec
+    pd = _comb(uxd, jp0, uyd, jp1)
+    wr = _comb(uxd, jo0, uyd, jo1)
+    return m, ti, di, sec, pd, wr, _add(wb, wr)
+
+
+@njit(cache=True, inline="always")
+def _uav_mass_gravity(model, gb):
+    """M_b and G_nu of the UAV alone (the arm's bodies are added by :func:`_add_body_mass_gravity`)."""
+    m_q, Iq = model[MODEL_SCALARS][SCALAR_UAV_MASS], model[MODEL_UAV_INERTIA]
     M = np.zeros((8, 8))
-    h = np.zeros(8)
     G = np.zeros(8)
-    C = np.zeros((8, 8))
-    cv = np.zeros(8)
-    # the attitude part of v as its F_q images Q v_att, Q_dot v_att
-    v_att = (v[3], v[4], v[5])
-    e_v, ed_v = _matvec3(Q, v_att), _matvec3(Qd, v_att)
-    # UAV rigid body
     for i in range(3):
         M[i, i] += m_q
         G[i] += m_q * gb[i]
         for j in range(3):
             M[3 + i, 3 + j] += Iq[i, j]
-    if want_c != WANT_CORIOLIS_TIMES:
-        hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
-        for i in range(3):
-            h[3 + i] += hq[i]
-    if want_c == WANT_CORIOLIS_MATRIX:
-        # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
-        for j in range(3):
-            e = (Q[0, j], Q[1, j], Q[2, j])
-            ed = (Qd[0, j], Qd[1, j], Qd[2, j])
-            col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
-            for i in range(3):
-                C[3 + i, 3 + j] += col[i]
-    elif want_c == WANT_CORIOLIS_TIMES:
-        col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
-        for i in range(3):
-            cv[3 + i] += col[i]
-    m_arm = 0.0
-    first = (0.0, 0.0, 0.0)
-    for b in range(sig.shape[0]):
-        m = mass[b]
-        ti = it[b]
-        di = ia[b] - ti
-        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = _section(ux, uy, uxd, uyd, sig[b], length, offset)
-        pd = _comb(uxd, jp0, uyd, jp1)
-        wr = _comb(uxd, jo0, uyd, jo1)
-        ws = _add(wb, wr)
-        if want_c != WANT_CORIOLIS_TIMES:  # the bias h (eq. 39 takes C xr_dot instead)
-            # bias accelerations (the J_dot xi_dot terms), F_q components
-            bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
-                      _comb(uxd, jpd0, uyd, jpd1))
-            ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
-            fl = (m * bl[0], m * bl[1], m * bl[2])
-            fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
-            _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
-        pxg = _cross(p, gb)
-        for i in range(3):
-            G[3 + i] += m * pxg[i]
-        G[6] += m * _dot(jp0, gb)
-        G[7] += m * _dot(jp1, gb)
-        m_arm += m
-        first = _axpy(m, p, first)
-        # mass matrix, upper triangle (mirrored below)
-        pp = _dot(p, p)
-        for i in range(3):
-            for j in range(i, 3):
-                M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
-                    + (ti if i == j else 0.0)
-        ibjo0 = _inertia_mul(ti, di, t, jo0)
-        ibjo1 = _inertia_mul(ti, di, t, jo1)
-        pxj0 = _cross(p, jp0)
-        pxj1 = _cross(p, jp1)
-        for i in range(3):
-            M[i, 6] += m * jp0[i]
-            M[i, 7] += m * jp1[i]
-            M[3 + i, 6] += m * pxj0[i] + ibjo0[i]
-            M[3 + i, 7] += m * pxj1[i] + ibjo1[i]
-        M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
-        M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
-        M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
-        if want_c == WANT_CORIOLIS_MATRIX:
-            _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
-        elif want_c == WANT_CORIOLIS_TIMES:
-            _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
-                                 jpd1, jod0, jod1)
-    # linear blocks of the arm: m_arm I and -skew(first moment)
+    return M, G
+
+
+@njit(cache=True, inline="always")
+def _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb):
+    """Adds one arm body's rotational and arm blocks to M_b (upper triangle) and its gravity
+    moments to G_nu; the translational blocks wait for :func:`_add_arm_translation`."""
+    pxg = _cross(p, gb)
+    for i in range(3):
+        G[3 + i] += m * pxg[i]
+    G[6] += m * _dot(jp0, gb)
+    G[7] += m * _dot(jp1, gb)
+    pp = _dot(p, p)
+    for i in range(3):
+        for j in range(i, 3):
+            M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
+                + (ti if i == j else 0.0)
+    ibjo0 = _inertia_mul(ti, di, t, jo0)
+    ibjo1 = _inertia_mul(ti, di, t, jo1)
+    pxj0 = _cross(p, jp0)
+    pxj1 = _cross(p, jp1)
+    for i in range(3):
+        M[i, 6] += m * jp0[i]
+        M[i, 7] += m * jp1[i]
+        M[3 + i, 6] += m * pxj0[i] + ibjo0[i]
+        M[3 + i, 7] += m * pxj1[i] + ibjo1[i]
+    M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
+    M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
+    M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
+
+
+@njit(cache=True, inline="always")
+def _add_arm_translation(M, G, m_arm, first, gb):
+    """The arm's linear blocks, m_arm I and -skew(first moment), and its weight; then M_b's
+    lower triangle mirrored from the upper."""
     for i in range(3):
         M[i, i] += m_arm
         G[i] += m_arm * gb[i]
@@ -469,7 +527,85 @@ def _local_terms(xi, xi_dot, model, want_c, v):
     for i in range(8):
         for j in range(i):
             M[i, j] = M[j, i]
-    return M, h, G, first, C, cv, R, Q
+
+
+@njit(cache=True)
+def _mass_bias_gravity(xi, xi_dot, model):
+    """M_b (8x8), the bias h_nu = C xi_dot (Kane: the J_dot xi_dot terms), G_nu and the
+    arm's first moment (kg m, F_q); and R_q, Q."""
+    R, Q, Qd, wb, qdp, gb = _frame_rates(xi, xi_dot, model)
+    Iq = model[MODEL_UAV_INERTIA]
+    M, G = _uav_mass_gravity(model, gb)
+    h = np.zeros(8)
+    hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
+    for i in range(3):
+        h[3 + i] += hq[i]
+    uxd, uyd = xi_dot[6], xi_dot[7]
+    m_arm = 0.0
+    first = (0.0, 0.0, 0.0)
+    for b in range(model[MODEL_BODY_SIGMA].shape[0]):
+        m, ti, di, sec, pd, wr, ws = _arm_body(model, b, xi, xi_dot, wb)
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
+        # bias accelerations (the J_dot xi_dot terms), F_q components
+        bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
+                  _comb(uxd, jpd0, uyd, jpd1))
+        ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
+        fl = (m * bl[0], m * bl[1], m * bl[2])
+        fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
+        _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
+        _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
+        m_arm += m
+        first = _axpy(m, p, first)
+    _add_arm_translation(M, G, m_arm, first, gb)
+    return M, h, G, first, R, Q
+
+
+@njit(cache=True)
+def _mass_gravity_coriolis_times(xi, xi_dot, model, v):
+    """M_b (8x8), G_nu and C_half v (8,) for a vector v in xi coordinates, with C = W^T C_half
+    (eq. 39 needs C xr_dot; the product costs a fifth of the matrix); and R_q, Q."""
+    R, Q, Qd, wb, _, gb = _frame_rates(xi, xi_dot, model)
+    Iq = model[MODEL_UAV_INERTIA]
+    M, G = _uav_mass_gravity(model, gb)
+    cv = np.zeros(8)
+    # the attitude part of v as its F_q images Q v_att, Q_dot v_att
+    v_att = (v[3], v[4], v[5])
+    e_v, ed_v = _matvec3(Q, v_att), _matvec3(Qd, v_att)
+    col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
+    for i in range(3):
+        cv[3 + i] += col[i]
+    m_arm = 0.0
+    first = (0.0, 0.0, 0.0)
+    for b in range(model[MODEL_BODY_SIGMA].shape[0]):
+        m, ti, di, sec, pd, _, ws = _arm_body(model, b, xi, xi_dot, wb)
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
+        _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
+        m_arm += m
+        first = _axpy(m, p, first)
+        _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
+                             jpd1, jod0, jod1)
+    _add_arm_translation(M, G, m_arm, first, gb)
+    return M, G, cv, R, Q
+
+
+@njit(cache=True)
+def _coriolis_half(xi, xi_dot, model):
+    """C_half (8x8) with C = W^T C_half in xi coordinates; and R_q, Q."""
+    R, Q, Qd, wb, _, _ = _frame_rates(xi, xi_dot, model)
+    Iq = model[MODEL_UAV_INERTIA]
+    C = np.zeros((8, 8))
+    # I Q_dot + I skew(wb) Q + skew(wb) I Q   (rows 3:6, columns 3:6 in xi)
+    for j in range(3):
+        e = (Q[0, j], Q[1, j], Q[2, j])
+        ed = (Qd[0, j], Qd[1, j], Qd[2, j])
+        col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
+        for i in range(3):
+            C[3 + i, 3 + j] += col[i]
+    for b in range(model[MODEL_BODY_SIGMA].shape[0]):
+        m, ti, di, sec, pd, _, ws = _arm_body(model, b, xi, xi_dot, wb)
+        p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
+        _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1)
+    return C, R, Q
 
 
 @njit(cache=True)
@@ -517,7 +653,7 @@ def _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0
     _add_body_force(cv, p, jp0, jp1, jo0, jo1, mA, Y)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _to_xi_rows(R, Q, v, out):
     """out = W^T v, W = blkdiag(R_q^T, Q, I_2): from F_q (nu) components to xi rows."""
     for i in range(3):
@@ -532,7 +668,7 @@ def dynamics_terms(xi, xi_dot, model):
     """B (eq. 19), C xi_dot (eq. 26), G (eq. 25 with eq. 22's elastic term corrected:
     k_el u) and U (eq. 20)."""
     scalars = model[MODEL_SCALARS]
-    M, h, G, first, _, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_BIAS), xi_dot)
+    M, h, G, first, R, Q = _mass_bias_gravity(xi, xi_dot, model)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
     for i in range(8):
@@ -555,7 +691,10 @@ def dynamics_terms(xi, xi_dot, model):
     Gx = np.empty(8)
     _to_xi_rows(R, Q, G, Gx)
     # the translational blocks are exact without the rotation round trip R (m I) R^T
-    m_tot = scalars[SCALAR_UAV_MASS] + model[MODEL_BODY_MASS].sum()
+    m_arm = 0.0
+    for m in model[MODEL_BODY_MASS]:  # a loop, as in _mass_bias_gravity (no numpy reduction)
+        m_arm += m
+    m_tot = scalars[SCALAR_UAV_MASS] + m_arm
     for i in range(3):
         for j in range(3):
             B[i, j] = m_tot if i == j else 0.0
@@ -575,12 +714,13 @@ def dynamics_terms(xi, xi_dot, model):
 @njit(cache=True)
 def coriolis_matrix(xi, xi_dot, model):
     """C(xi, xi_dot) with B_dot - 2C skew-symmetric (Kane factorization of eq. 26)."""
-    _, _, _, _, C, _, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_MATRIX), xi_dot)
+    C, R, Q = _coriolis_half(xi, xi_dot, model)
     out = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
         _to_xi_rows(R, Q, C[:, j], col)
-        out[:, j] = col
+        for i in range(8):
+            out[i, j] = col[i]
     return out
 
 
@@ -623,7 +763,9 @@ def acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - dD/dxi_dot (eq. 12 damping)."""
     scalars = model[MODEL_SCALARS]
     B, h, G, _ = dynamics_terms(xi, xi_dot, model)
-    rhs = u - h - G
+    rhs = np.empty(8)
+    for i in range(8):
+        rhs[i] = u[i] - h[i] - G[i]
     mu_b = scalars[SCALAR_BENDING_DAMPING]
     rhs[6] -= mu_b * xi_dot[6]
     rhs[7] -= mu_b * xi_dot[7]
@@ -657,8 +799,7 @@ def input_forces(xi, inp, model):
         ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
                R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
                R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
-        p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, scalars[SCALAR_ARM_LENGTH],
-                                                    scalars[SCALAR_BASE_OFFSET])
+        p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
         F = _add(F, ftb)
         tau = _add(tau, _cross(p, ftb))
         u[6] += _dot(jp0, ftb)
@@ -721,9 +862,12 @@ def state_derivative(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     out = np.empty(16)
-    out[0:8] = xi_dot
-    u = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model)
-    out[8:16] = acceleration(xi, xi_dot, u, model)
+    _put(out, 0, xi_dot, 0, 8)
+    u = input_forces(xi, inp, model)
+    ground = ground_forces(xi, xi_dot, model)
+    for i in range(8):
+        u[i] += ground[i]
+    _put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
     return out
 
 
@@ -745,7 +889,7 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
     C_half xr_dot without forming C_half.
     """
     scalars = model[MODEL_SCALARS]
-    M, _, G, _, _, cv, R, Q = _local_terms(xi, xi_dot, model, np.int64(WANT_CORIOLIS_TIMES), xr_dot)
+    M, G, cv, R, Q = _mass_gravity_coriolis_times(xi, xi_dot, model, xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
     for i in range(3):
@@ -788,14 +932,16 @@ def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, mode
     (8,). Euler-angle errors are wrapped by :func:`wrap_angle`.
     """
     lam, kp, kv = gains
-    e = xi - xi_d
-    for i in range(3, 6):
-        e[i] = wrap_angle(e[i])
-    e_dot = xi_dot - xi_d_dot
-    xr_dot = xi_d_dot - lam * e  # eq. 37
-    xr_ddot = xi_d_ddot - lam * e_dot
-    S = e_dot + lam * e  # eq. 38
-    u = model_force(xi, xi_dot, xr_dot, xr_ddot, model) - kv * e_dot - kp * e + delta  # eq. 39
+    e, e_dot, xr_dot, xr_ddot, S = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    for i in range(8):  # loops, not array expressions: numba compiles each of those apart
+        e[i] = wrap_angle(xi[i] - xi_d[i]) if 3 <= i < 6 else xi[i] - xi_d[i]
+        e_dot[i] = xi_dot[i] - xi_d_dot[i]
+        xr_dot[i] = xi_d_dot[i] - lam[i] * e[i]  # eq. 37
+        xr_ddot[i] = xi_d_ddot[i] - lam[i] * e_dot[i]
+        S[i] = e_dot[i] + lam[i] * e[i]  # eq. 38
+    u = model_force(xi, xi_dot, xr_dot, xr_ddot, model)
+    for i in range(8):
+        u[i] = u[i] - kv[i] * e_dot[i] - kp[i] * e[i] + delta[i]  # eq. 39
     return u, body_wrench(xi, u), e, S
 
 
@@ -835,8 +981,7 @@ def _kinematic_outputs(xi, xi_dot, model, out):
     if qw < 0.0:
         qw, qx, qy, qz = -qw, -qx, -qy, -qz
     out[OUT_QUATERNION], out[OUT_QUATERNION + 1], out[OUT_QUATERNION + 2], out[OUT_QUATERNION + 3] = qw, qx, qy, qz
-    p, _, jp0, jp1, _, _, _, _, _, _ = _section(xi[6], xi[7], 0.0, 0.0, 1.0, scalars[SCALAR_ARM_LENGTH],
-                                                scalars[SCALAR_BASE_OFFSET])
+    p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
     vrel = _add(_cross(wb, p), _comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
     for i in range(3):
         out[OUT_TIP_POSITION + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
@@ -857,13 +1002,16 @@ def plant_outputs(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     B, h, G, U = dynamics_terms(xi, xi_dot, model)
-    rhs = input_forces(xi, inp, model) + ground_forces(xi, xi_dot, model) - h - G
+    rhs = input_forces(xi, inp, model)
+    ground = ground_forces(xi, xi_dot, model)
+    for i in range(8):
+        rhs[i] = rhs[i] + ground[i] - h[i] - G[i]
     mu_b = scalars[SCALAR_BENDING_DAMPING]
     rhs[6] -= mu_b * xi_dot[6]
     rhs[7] -= mu_b * xi_dot[7]
     acc = cholesky_solve(B, rhs)
     out = np.empty(OUTPUT_SIZE)
-    out[OUT_XI_DDOT:OUT_XI_DDOT + 8] = acc
+    _put(out, OUT_XI_DDOT, acc, 0, 8)
     k = 0.0
     for i in range(8):
         for j in range(8):
@@ -905,19 +1053,19 @@ def plant_output_block(y, inp, model, dynamic):
         o = np.full(OUTPUT_SIZE, np.nan)
         _kinematic_outputs(y[0:8], y[8:16], model, o)
     b = np.empty(OUTPUT_BLOCK_SIZE)
-    b[BLOCK_POSITION:BLOCK_POSITION + 3] = y[0:3]
-    b[BLOCK_EULER:BLOCK_EULER + 3] = y[3:6]
-    b[BLOCK_QUATERNION:BLOCK_QUATERNION + 4] = o[OUT_QUATERNION:OUT_QUATERNION + 4]
-    b[BLOCK_VELOCITY:BLOCK_VELOCITY + 3] = y[8:11]
-    b[BLOCK_BODY_RATE:BLOCK_BODY_RATE + 3] = o[OUT_BODY_RATE:OUT_BODY_RATE + 3]
-    b[BLOCK_XI:BLOCK_XI + 8] = y[0:8]
-    b[BLOCK_XI_DOT:BLOCK_XI_DOT + 8] = y[8:16]
+    _put(b, BLOCK_POSITION, y, 0, 3)
+    _put(b, BLOCK_EULER, y, 3, 3)
+    _put(b, BLOCK_QUATERNION, o, OUT_QUATERNION, 4)
+    _put(b, BLOCK_VELOCITY, y, 8, 3)
+    _put(b, BLOCK_BODY_RATE, o, OUT_BODY_RATE, 3)
+    _put(b, BLOCK_XI, y, 0, 8)
+    _put(b, BLOCK_XI_DOT, y, 8, 8)
     q1 = math.hypot(y[6], y[7])
     b[BLOCK_Q1] = q1
     b[BLOCK_Q2] = math.atan2(y[7], y[6]) if q1 >= STRAIGHT_ARM else 0.0
-    b[BLOCK_TIP_POSITION:BLOCK_TIP_POSITION + 3] = o[OUT_TIP_POSITION:OUT_TIP_POSITION + 3]
-    b[BLOCK_TIP_VELOCITY:BLOCK_TIP_VELOCITY + 3] = o[OUT_TIP_VELOCITY:OUT_TIP_VELOCITY + 3]
-    b[BLOCK_SPECIFIC_FORCE:BLOCK_SPECIFIC_FORCE + 3] = o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3]
+    _put(b, BLOCK_TIP_POSITION, o, OUT_TIP_POSITION, 3)
+    _put(b, BLOCK_TIP_VELOCITY, o, OUT_TIP_VELOCITY, 3)
+    _put(b, BLOCK_SPECIFIC_FORCE, o, OUT_SPECIFIC_FORCE, 3)
     b[BLOCK_ENERGY] = o[OUT_KINETIC] + o[OUT_POTENTIAL]
     b[BLOCK_KINETIC_ENERGY] = o[OUT_KINETIC]
     b[BLOCK_POTENTIAL_ENERGY] = o[OUT_POTENTIAL]
@@ -959,9 +1107,9 @@ def pack_inputs(block, A, D_ten, t_max, f_max):
     for r in range(2):
         inp[INPUT_U_ARM + r] = (D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1]
                                 + D_ten[r, 2] * block[tension + 2])
-    inp[INPUT_U:INPUT_U + 3] = block[force:force + 3]
-    inp[INPUT_WORLD_TORQUE:INPUT_WORLD_TORQUE + 3] = block[torque:torque + 3]
-    inp[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = block[tip_force:tip_force + 3]
+    _put(inp, INPUT_U, block, force, 3)
+    _put(inp, INPUT_WORLD_TORQUE, block, torque, 3)
+    _put(inp, INPUT_TIP_FORCE, block, tip_force, 3)
     return inp, 0
 
 
@@ -1022,8 +1170,8 @@ def asmc_command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model, rot
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
     f, clipped = tendon_tensions(u[6], u[7], q2, tendons)
     inp = np.zeros(INPUT_SIZE)
-    inp[INPUT_U_ARM:INPUT_U_ARM + 2] = _matvec(tendons[TENDON_D_TEN], f)
-    inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = _matvec(rotors[ROTOR_A], thrusts)  # body force, then torque
+    _put(inp, INPUT_U_ARM, _matvec(tendons[TENDON_D_TEN], f), 0, 2)
+    _put(inp, INPUT_BODY_FORCE, _matvec(rotors[ROTOR_A], thrusts), 0, 6)  # body force, then torque
     delivered = input_forces(xi, inp, model)
     return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
 
@@ -1050,11 +1198,21 @@ def rk4_advance(y, inp, dt, max_step, model):
     y = y.copy()
     for _ in range(n):
         k1 = state_derivative(y, inp, model)
-        k2 = state_derivative(y + 0.5 * h * k1, inp, model)
-        k3 = state_derivative(y + 0.5 * h * k2, inp, model)
-        k4 = state_derivative(y + h * k3, inp, model)
-        y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k2 = state_derivative(_stage(y, 0.5 * h, k1), inp, model)
+        k3 = state_derivative(_stage(y, 0.5 * h, k2), inp, model)
+        k4 = state_derivative(_stage(y, h, k3), inp, model)
+        for i in range(y.shape[0]):
+            y[i] = y[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return y
+
+
+@njit(cache=True)
+def _stage(y, h, k):
+    """y + h k, a new array (a loop: numba compiles every array expression apart)."""
+    out = np.empty(y.shape[0])
+    for i in range(y.shape[0]):
+        out[i] = y[i] + h * k[i]
+    return out
 
 
 # Dormand-Prince 5(4) tableau (Hairer, Norsett, Wanner, "Solving ODEs I", table 5.2)
@@ -1090,18 +1248,33 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
         if t + h >= dt * (1.0 - 1e-12):
             h = dt - t
             last = True
-        k2 = state_derivative(y + h * (_A21 * k1), inp, model)
-        k3 = state_derivative(y + h * (_A31 * k1 + _A32 * k2), inp, model)
-        k4 = state_derivative(y + h * (_A41 * k1 + _A42 * k2 + _A43 * k3), inp, model)
-        k5 = state_derivative(y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4), inp, model)
-        k6 = state_derivative(y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4 + _A65 * k5), inp, model)
-        y5 = y + h * (_B1 * k1 + _B3 * k3 + _B4 * k4 + _B5 * k5 + _B6 * k6)
+        # the stages as loops, as in rk4_advance
+        n = y.shape[0]
+        stage = np.empty(n)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A21 * k1[i])
+        k2 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A31 * k1[i] + _A32 * k2[i])
+        k3 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+        k4 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
+        k5 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
+        k6 = state_derivative(stage, inp, model)
+        y5 = np.empty(n)
+        for i in range(n):
+            y5[i] = y[i] + h * (_B1 * k1[i] + _B3 * k3[i] + _B4 * k4[i] + _B5 * k5[i] + _B6 * k6[i])
         k7 = state_derivative(y5, inp, model)
-        err_vec = h * (_E1 * k1 + _E3 * k3 + _E4 * k4 + _E5 * k5 + _E6 * k6 + _E7 * k7)
         err = 0.0
-        for i in range(y.shape[0]):
+        for i in range(n):
             sc = atol + rtol * max(abs(y[i]), abs(y5[i]))
-            err += (err_vec[i] / sc) ** 2
+            err_i = h * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
+            err += (err_i / sc) ** 2
         err = math.sqrt(err / y.shape[0])
         if not math.isfinite(err):
             err = 1e10
@@ -1176,7 +1349,7 @@ def _lstsq_columns(A, b, cols, k):
         for i in range(m):
             sq += U[i, j] * U[i, j]
         norms[j] = math.sqrt(sq)
-    cut = 1e-12 * norms.max()
+    cut = 1e-12 * _abs_max(norms)
     x = np.zeros(k)
     for j in range(k):
         if norms[j] > cut:
@@ -1190,7 +1363,7 @@ def _lstsq_columns(A, b, cols, k):
     return x
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _index(cols, k, j):
     for i in range(k):
         if cols[i] == j:
@@ -1209,7 +1382,7 @@ def nnls(A, b):
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x), in its own units (scale-free)
-    tol = 10.0 * _EPS * max(m, n) * np.abs(A).max() * np.abs(b).max()
+    tol = 10.0 * _EPS * max(m, n) * _abs_max(A) * _abs_max(b)
     for _ in range(3 * n):
         w = _gradient(A, b, x)
         j_new, w_max = -1, tol
@@ -1232,7 +1405,7 @@ def nnls(A, b):
                 passive[j_new] = False  # round-off: the new variable would not grow; skip it
                 blocked[j_new] = True
                 break
-            if z.min() > 0.0:
+            if _min(z) > 0.0:
                 for i in range(k):
                     x[cols[i]] = z[i]
                 blocked[:] = False
@@ -1268,13 +1441,13 @@ def bvls(A, b, lo, hi):
     """
     m, n = A.shape
     x = lo.copy()
-    state = -np.ones(n, dtype=np.int64)  # -1 at lo, +1 at hi, 0 free
+    state = np.full(n, -1, dtype=np.int64)  # -1 at lo, +1 at hi, 0 free
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x) over the box, in its own units
-    a_max = np.abs(A).max()
-    x_max = max(np.abs(lo).max(), np.abs(hi).max())
-    tol = 10.0 * _EPS * max(m, n) * a_max * (np.abs(b).max() + a_max * x_max)
+    a_max = _abs_max(A)
+    x_max = max(_abs_max(lo), _abs_max(hi))
+    tol = 10.0 * _EPS * max(m, n) * a_max * (_abs_max(b) + a_max * x_max)
     for _ in range(4 * n + 10):
         w = _gradient(A, b, x)
         j_new, w_max = -1, tol
@@ -1331,7 +1504,9 @@ def bvls(A, b, lo, hi):
                         x[j], state[j] = lo[j], -1
                     elif x[j] >= hi[j]:
                         x[j], state[j] = hi[j], 1
-    return np.minimum(np.maximum(x, lo), hi)  # steps land on bounds up to round-off
+    for j in range(n):  # steps land on bounds up to round-off
+        x[j] = min(max(x[j], lo[j]), hi[j])
+    return x
 
 
 @njit(cache=True)
@@ -1341,8 +1516,8 @@ def _least_norm_in_box(t, null, t_max):
     n, k = null.shape
     tol = 1e-9 * t_max
     if k == 0:
-        if t.min() >= -tol and t.max() <= t_max + tol:
-            return np.minimum(np.maximum(t, 0.0), t_max), True
+        if _in_box(t, -tol, t_max + tol):
+            return _clip(t, 0.0, t_max), True
         return t, False
     # |T|^2 = |t|^2 + |z|^2: least-distance programming min |z| s.t. G z >= h with
     # G = [N; -N], h = [-t; t - t_max], solved by NNLS on E = [G^T; h^T], f = e_{k+1}
@@ -1359,8 +1534,8 @@ def _least_norm_in_box(t, null, t_max):
     r = _matvec(E, nnls(E, f)) - f
     if abs(r[k]) >= 1e-12:
         T = t - _matvec(null, r[:k] / r[k])
-        if T.min() >= -1e-6 * t_max and T.max() <= t_max * (1.0 + 1e-6):
-            return np.minimum(np.maximum(T, 0.0), t_max), True
+        if _in_box(T, -1e-6 * t_max, t_max * (1.0 + 1e-6)):
+            return _clip(T, 0.0, t_max), True
     return t, False
 
 
@@ -1382,14 +1557,21 @@ def allocate_thrusts(w, rotors):
     if not all_finite(w):
         return np.full(n, np.nan), False, np.inf
     t = _matvec(pinv, w)
-    if t.min() >= 0.0 and t.max() <= t_max:  # the common case: the least-norm solution is inside
+    if _in_box(t, 0.0, t_max):  # the common case: the least-norm solution is inside
         return t, True, 0.0
     T, found = _least_norm_in_box(t, null, t_max)
     if found:
         return T, True, 0.0
     # infeasible: min |W (A T - w)| over the box, then the least-norm T delivering the same
-    T = np.minimum(np.maximum(bvls(WA, weights * w, np.zeros(n), np.full(n, t_max)), 0.0), t_max)
+    ww = np.empty(6)
+    for i in range(6):
+        ww[i] = weights[i] * w[i]
+    T = _clip(bvls(WA, ww, np.zeros(n), np.full(n, t_max)), 0.0, t_max)
     unique, found = _least_norm_in_box(_matvec(pinv, _matvec(A, T)), null, t_max)
     if found:
         T = unique
-    return T, False, np.sqrt(np.sum((_matvec(WA, T) - weights * w) ** 2))
+    delivered = _matvec(WA, T)
+    square = 0.0
+    for i in range(6):
+        square += (delivered[i] - ww[i]) ** 2
+    return T, False, math.sqrt(square)
