@@ -67,6 +67,10 @@ def main() -> int:
         other = Path(tmp) / "other"
         subprocess.run(["git", "worktree", "add", "--detach", str(other), args.revision], cwd=REPO, check=True,
                        capture_output=True)
+        if (other / "bridge").is_dir() and not (other / "acms_fmu" / "bridge").exists():
+            # acms_fmu.bridge lives in the top-level bridge/ (the install maps it); from PYTHONPATH
+            # the editable install's mapping would import this checkout's bridge instead
+            (other / "acms_fmu" / "bridge").symlink_to(other / "bridge", target_is_directory=True)
         try:
             sides = {"other": (other, base_env | {"PYTHONPATH": str(other)}, Path(tmp) / "fmus-other"),
                      "this": (REPO, base_env, Path(tmp) / "fmus-this")}
