@@ -208,8 +208,14 @@ def test_cosim_helix_with_a_three_mode_plant_tracks(fmus):
     plant, traj = Plant(model, sc.initial_xi, None, sc.integrator), sc.make_trajectory()
     for k, row in enumerate(fmu_run):
         np.testing.assert_allclose(row, np.r_[plant.xi[:8], plant.xi_dot[:8]], rtol=0, atol=1e-9)
+        last = plant.xi, plant.xi_dot  # the state of the last recorded row
         out = ctrl.update(plant.xi[:8], plant.xi_dot[:8], *traj(k * 0.01), 0.01)
         plant.step(0.01, thrusts=out.thrusts, tensions=out.tensions)
+    # the run records the higher modes as acms simulate does (ux1, uy1, ... and their rates)
+    tab = rec.table()
+    np.testing.assert_allclose(tab["ux2"][-1], last[0][10], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tab["uy1_dot"][-1], last[1][9], rtol=0, atol=1e-9)
+    assert np.max(np.abs(tab["ux1"])) > 0 and "ux3" not in tab  # 3 modes: ux1, uy1, ux2, uy2
     one_section = run_cosim(scenario_system(load_scenario("helix", ["duration=2"]), fmus), 0.01, 0.5)[1]
     assert max(metrics["position_rms_m"]) < 0.15
     np.testing.assert_allclose(metrics["position_rms_m"], one_section["position_rms_m"], rtol=0.1)

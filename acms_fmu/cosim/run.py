@@ -14,15 +14,16 @@ from pathlib import Path
 from ..model.params import ACMSParams, ParameterError, check_seconds
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
-from ..sim.report import STATE, Recorder, compute_metrics, write_outputs
+from ..sim.report import STATE, Recorder, compute_metrics, higher_modes, write_outputs
 from .master import ORDERINGS, Master
 from .ports import CosimError
 from .system import COMPONENTS, System, rotor_count, scenario_system, ssp_system, use_controller_fmu
 
 
-def recorded_variables(n_rotors: int) -> dict[str, tuple[str, str]]:
+def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, str]]:
     """What a run records: {recorder column (:func:`~acms_fmu.sim.report.raw_columns`, but
-    the time): (component, FMU variable)}, names from the variable table."""
+    the time): (component, FMU variable)}, names from the variable table; a modal plant's
+    higher modes (``modes`` > 1) from its arm.modes_u and arm.modes_u_dot."""
     params = ACMSParams().replace(**{"rotors.count": n_rotors})
     plant, ref, ctrl = (fmu_variables(COMPONENTS[c], params) for c in ("plant", "reference", "controller"))
     out = {}
@@ -36,6 +37,10 @@ def recorded_variables(n_rotors: int) -> dict[str, tuple[str, str]]:
             ("controller", ctrl["thrust_saturated"], ("thrust_saturated",)),
             ("controller", ctrl["tension_clipped"], ("tension_clipped",))):
         out.update({col: (comp, name) for col, name in zip(columns, var.names, strict=True)})
+    higher = higher_modes(modes)  # ux1, uy1, ..., then their rates
+    half = len(higher) // 2
+    out.update({col: ("plant", name) for col, name in zip(higher[:half], plant["arm.modes_u"].names)})
+    out.update({col: ("plant", name) for col, name in zip(higher[half:], plant["arm.modes_u_dot"].names)})
     return out
 
 
@@ -55,8 +60,9 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
     steps = int(round((stop - system.start_time) / step))
     n_rotors = rotor_count(system)
-    recorded = recorded_variables(n_rotors)
-    rec = Recorder(n_rotors, steps)
+    modes = int(system.parameters.get("plant", {}).get("arm.modes", 1))
+    recorded = recorded_variables(n_rotors, modes)
+    rec = Recorder(n_rotors, steps, modes)
     if set(recorded) != set(rec.raw_names[1:]):
         raise RuntimeError(f"recorded variables do not match the recorder's columns: "
                            f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")
