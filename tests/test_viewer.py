@@ -82,6 +82,26 @@ def test_arm_geometry_is_the_models_curve(model):
             assert np.allclose((tendons[:, j] - stations[j]) @ tangent, 0.0, atol=1e-12)
 
 
+def test_a_modal_arm_is_drawn_as_its_modal_chain():
+    """With 3 curvature modes the replay draws the plant's backbone (its tip is the model's
+    tip, the tendon holes sit at the offset from it), not mode 0 as one section; with the
+    higher modes straight it is the one-section drawing."""
+    from acms_fmu.model.modal_dynamics import ModalACMSModel
+    from acms_fmu.model.params import ACMSParams
+
+    p = ACMSParams().replace(**{"arm.modes": 3, "arm.routing": "disks"})
+    modal = ModalACMSModel(p)
+    xi = np.array([0.3, -0.2, 1.0, 0.2, -0.3, 1.1, 0.5, -0.2, 0.3, 0.1, -0.2, 0.05])
+    backbone, tendons = arm_geometry(p, xi[6], xi[7], xi[8:], modal.arm)
+    world = xi[:3] + rotation_matrix(*xi[3:6]) @ backbone[-1]
+    assert np.allclose(world, modal.tip_position(xi), atol=1e-12)
+    assert np.allclose(np.linalg.norm(tendons - backbone[::4][None], axis=2), p.tendons.offset)
+    one = arm_geometry(p, xi[6], xi[7])
+    straight = arm_geometry(p, xi[6], xi[7], np.zeros(4), modal.arm)
+    assert all(np.allclose(a, b, atol=1e-12) for a, b in zip(one, straight))
+    assert np.max(np.abs(backbone - one[0])) > 0.01  # the higher modes change the drawing
+
+
 def test_frames_are_rows_at_the_display_rate():
     t = np.arange(0, 50.0 + 1e-9, 0.01)
     rows = frame_rows(t, DISPLAY_RATE_HZ)

@@ -54,20 +54,29 @@ def frame_rows(t: np.ndarray, rate_hz: float) -> np.ndarray:
     return rows if rows[-1] == t.size - 1 else np.append(rows, t.size - 1)
 
 
-def arm_geometry(params: ACMSParams, ux: float, uy: float) -> tuple[np.ndarray, np.ndarray]:
+def arm_geometry(params: ACMSParams, ux: float, uy: float, higher=(), modal_arm=None) -> tuple[np.ndarray, np.ndarray]:
     """Backbone samples (S, 3) and tendon points (3, D + 1, 3) in F_q (m).
 
     Backbone at s = j l / (S - 1); tendon i at the base and at each disk, offset r along
     the F_q direction beta_i carried by the section rotation (where it passes the disk).
+    With more curvature modes (``higher``: ux1, uy1, ...) the arm's shape is the modal
+    chain's (``modal_arm``, the plant's ``ModalArm``), not one section.
     """
     arm, tendons = params.arm, params.tendons
     samples = arm.disk_count * SAMPLES_PER_DISK + 1 if arm.disk_count else SAMPLES_WITHOUT_DISKS
-    backbone = np.array([arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
-                         for s in np.linspace(0.0, 1.0, samples)])
+    stations = np.arange(arm.disk_count + 1) / max(arm.disk_count, 1)
     beta = np.radians(np.asarray(tendons.angles_deg, dtype=float))
     holes = tendons.offset * np.column_stack([np.cos(beta), np.sin(beta), np.zeros(3)])  # (3, 3) in F_q
-    stations = np.arange(arm.disk_count + 1) / max(arm.disk_count, 1)
     routed = np.empty((3, stations.size, 3))
+    if len(higher):
+        q = np.r_[ux, uy, higher]
+        backbone = modal_arm.frames(q, np.linspace(0.0, arm.length, samples))[0]
+        points, rotations = modal_arm.frames(q, stations * arm.length)[0:2]
+        for j in range(stations.size):
+            routed[:, j] = points[j] + holes @ (rotations[j] @ BASE_SECTION).T  # as below: relative to the base
+        return backbone, routed
+    backbone = np.array([arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
+                         for s in np.linspace(0.0, 1.0, samples)])
     for j, s in enumerate(stations):
         p = arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
         routed[:, j] = p + holes @ (section_rotation(ux, uy, s) @ BASE_SECTION).T
@@ -83,7 +92,17 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
         raise ValueError(f"the run has {recorded} rotor thrusts, the parameters {n_rotors} rotors: "
                          "give the run's parameters (acms view --params)")
     rows = frame_rows(tab["t"], rate_hz)
-    geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k]) for k in rows]
+    higher = [f"{axis}{m}" for m in range(1, params.arm.modes) for axis in ("ux", "uy")]  # the run's CSV columns
+    missing = [n for n in higher if n not in tab]
+    if missing:
+        raise ValueError(f"the run has no columns {', '.join(missing)} for arm.modes = {params.arm.modes}: "
+                         "give the run's parameters (acms view --params)")
+    modal_arm = None
+    if higher:  # the arm's shape from the plant's modal chain (imported only for it)
+        from ..model.modal_dynamics import ModalACMSModel
+        modal_arm = ModalACMSModel(params).arm
+    geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k], [tab[n][k] for n in higher], modal_arm)
+                for k in rows]
     backbone = np.stack([g[0] for g in geometry])
     tendons = np.stack([g[1] for g in geometry])
     pick = lambda *names: np.column_stack([tab[n][rows] for n in names])
