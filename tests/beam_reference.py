@@ -11,10 +11,10 @@ beam linearized about the hanging equilibrium::
 with the axial tension of the weight below s, T(s) = g (rho A (l - s) + m_d #{disks beyond s}),
 entering as geometric stiffness (a hanging arm is stiffened by it: the default arm's static tip
 deflection is 5 % below the plain cantilever's, 21 % with the disks' weight). The disks are
-point masses m_d with the thin-disk rotary inertia m_d r_d^2 / 4 at s_j = j l / n. Discretisation: ``elements`` equal cubic Hermite elements (the disks on
-nodes), consistent mass including the section's rotary inertia rho I, element matrices by
-4-point Gauss quadrature (exact: the integrands are polynomials of degree <= 6, T linear
-within an element).
+point masses m_d with the thin-disk rotary inertia m_d r_d^2 / 4 at s_j = j l / n.
+Discretisation: ``elements`` equal cubic Hermite elements (the disks on nodes), consistent
+mass including the section's rotary inertia rho I, element matrices by 4-point Gauss
+quadrature (exact: the integrands are polynomials of degree <= 6, T linear within an element).
 
 Damping: the model's Kelvin-Voigt bending damping (``ArmParams.bending_damping`` mu_b,
 N m s/rad, dissipation mu_b |u_dot|^2 / 2 of the CC section, u = l kappa) is a viscous
@@ -24,9 +24,9 @@ proportional damping with the same ratio, on the elastic stiffness only (the mod
 its curvature, not the tension's contribution).
 
 Step response (from rest at the hanging equilibrium, a constant tip force from t = 0):
-exact, by the eigenvectors of the first-order system x' = A x + b (x = (w, w_t)),
-x(t) = V diag((exp(lambda t) - 1) / lambda) V^-1 b; the peak is located on a fine time grid
-and refined by a bounded scalar search.
+exact, by the eigenvectors of the first-order system x' = A x + b (in the undamped modes,
+scaled; ``step_response``), x(t) = V diag((exp(lambda t) - 1) / lambda) V^-1 b; the peak is
+located on a fine time grid and refined by a bounded scalar search.
 """
 from __future__ import annotations
 
