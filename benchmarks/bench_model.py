@@ -10,6 +10,9 @@ call in a fresh process). Then, for the arm in 1 to 4 curvature modes (``arm.mod
 through the disks), the plant model's static accuracy against the Kirchhoff rod reference of
 tests/rod_reference.py (tip deflection under 5 mN with the disks, bending under 2 N on
 tendon 1, the base level and held) and its real-time factor at 0.01 s with each integrator
+and, beside them, the tip step's first peak and static deflection (5 mN from rest, base
+clamped; the bare backbone and the disks undamped as the issue's reference, the disks with the
+default damping) against the FE beam of tests/beam_reference.py
 (``--modes-only``: that table alone). With PyElastica installed (``pip install -e '.[bench]'``) it also
 simulates the same bare backbone as a Cosserat rod on a fixed base under gravity with a
 small tip load, and prints both tip deflections and the speed ratio.
@@ -194,6 +197,47 @@ def mode_speed(params: ACMSParams, method: str, quick: bool) -> tuple[float, flo
     return 0.01 / (us * 1e-6), plant.max_step
 
 
+STEP_ELEMENTS = 160  # beam elements of the tip-step reference (converged to 1e-5 at 40)
+
+
+def tip_step_cases(params: ACMSParams) -> dict:
+    """The tip-step cases of a row's arm: the bare backbone undamped (the issue's reference
+    case), the 8 disks undamped, and the default arm with its Kelvin-Voigt damping. The
+    routing is irrelevant to a tip load; the bare backbone has no disks to route through."""
+    undamped = params.replace(**{"arm.bending_damping": 0.0})
+    return {"bare undamped": undamped.replace(**{"arm.disk_count": 0, "arm.routing": "continuous"}),
+            "disks undamped": undamped, "disks damped": params}
+
+
+def tip_step_reference(base: ACMSParams) -> dict:
+    """case -> (first peak (m), static (m), fundamental period (s)) of the FE beam."""
+    from beam_reference import HangingBeam
+    from test_tip_step import TIP_STEP
+
+    out = {}
+    for case, params in tip_step_cases(base).items():
+        r = HangingBeam.from_params(params, disks=params.arm.disk_count > 0).step_response(TIP_STEP, STEP_ELEMENTS)
+        period = 1.0 / r.frequencies[0]
+        out[case] = (r.peak(period)[0], r.static, period)
+    return out
+
+
+def tip_step_row(params: ACMSParams, reference: dict) -> str:
+    """The modal arm's first peaks (and statics, bare and disks) beside the reference's ratios."""
+    from test_tip_step import modal_static, modal_tip_step
+
+    modes = params.arm.modes
+    cells = []
+    for case, p in tip_step_cases(params).items():
+        peak_ref, static_ref, period = reference[case]
+        peak = modal_tip_step(p, modes, period)[1].max()
+        cells.append(f"{peak * 1e3:.3f} ({peak / peak_ref:.4f})")
+    for case in ("bare undamped", "disks undamped"):
+        static = modal_static(tip_step_cases(params)[case], modes)
+        cells.append(f"{static * 1e3:.4f} ({static / reference[case][1]:.4f})")
+    return "  ".join(cells)
+
+
 def bench_modes(quick: bool) -> None:
     import pathlib
 
@@ -205,11 +249,19 @@ def bench_modes(quick: bool) -> None:
     rod = RodArm.from_params(base)
     ref_tip = solve_rod(rod, gravity=g, tip_force=MODE_TIP_FORCE).tip_displacement[0]
     ref_bend = solve_rod(rod, gravity=g, tensions=MODE_TENSIONS).bending_angle
+    step_ref = tip_step_reference(base)
     print(f"arm in curvature modes (plant model: 16 pieces, bodies lumped at their ends), base level and held; "
           f"rod reference: tip {ref_tip * 1e3:.4f} mm under {MODE_TIP_FORCE[0] * 1e3:g} mN, "
           f"bending {ref_bend:.5f} rad under {MODE_TENSIONS[0]:g} N on tendon 1")
+    print(f"  tip step ({MODE_TIP_FORCE[0] * 1e3:g} mN from rest, base clamped, gravity; ModalArm, 32 pieces, Radau; "
+          f"peak = first maximum) against a {STEP_ELEMENTS}-element beam about the hanging arm "
+          "(tests/beam_reference.py):")
+    print("    reference: peak mm bare undamped / disks undamped / disks damped; static mm bare / disks: "
+          + "  ".join(f"{step_ref[c][0] * 1e3:.3f}" for c in step_ref) + "  "
+          + "  ".join(f"{step_ref[c][1] * 1e3:.4f}" for c in ("bare undamped", "disks undamped")))
     print("  model                      tip mm (ratio)      bending rad (ratio) | real-time factor at 0.01 s "
           "(internal step)")
+    print("    tip step: peak mm (ratio) bare undamped, disks undamped, disks damped; static mm (ratio) bare, disks")
     rows = [("1 section, continuous (paper)", base, ("rk4",))]
     rows += [(f"{m} mode{'s' if m > 1 else ''}, disks", base.replace(**{"arm.modes": m, "arm.routing": "disks"}),
               ("ros2", "rk4")) for m in (1, 2, 3, 4)]
@@ -221,6 +273,7 @@ def bench_modes(quick: bool) -> None:
             speeds.append(f"{method} {rtf:6.0f} ({h * 1e3:.2g} ms)")
         print(f"  {label:<28} {tip * 1e3:.4f} ({tip / ref_tip:.4f})   {bend:.5f} ({bend / ref_bend:.4f})  | "
               + ", ".join(speeds), flush=True)
+        print(f"    tip step: {tip_step_row(params, step_ref)}", flush=True)
 
 
 def main(argv=None) -> int:
