@@ -96,7 +96,7 @@ def test_beam_static_matches_rod(beams):
         rod = solve_rod(RodArm.from_params(disks=disks), gravity=g, tip_force=(TIP_STEP, 0.0, 0.0))
         ref = rod.tip_displacement[0]
         for damped in (False, True):
-            assert beams[disks, damped].static == pytest.approx(ref, rel=2e-3)  # measured 3e-4, 1e-5
+            assert beams[disks, damped].static == pytest.approx(ref, rel=2e-3)  # measured 1.6e-4 bare, 1.7e-4 disks
 
 
 def test_beam_step_settles_to_its_static(beams):
