@@ -129,7 +129,7 @@ def test_beam_reproduces_the_issue_reference(beams):
     """Bare: the first peak, undamped, is the issue's 11.44 mm. With the disks the issue's 8.07 mm
     is the undamped deflection at 0.2 s; the first peak comes later and is higher."""
     bare = beams[False, False]
-    peak, when = bare.peak(1.0 / bare.frequencies[0])
+    peak = bare.peak(1.0 / bare.frequencies[0])[0]
     assert peak == pytest.approx(11.44e-3, abs=0.01e-3)  # measured 11.4426
     assert bare.static == pytest.approx(5.87e-3, abs=0.01e-3)
     disks = beams[True, False]
