@@ -381,6 +381,30 @@ def test_hovering_vehicle_with_a_pulled_tendon_meets_the_rod():
 
 # --- the plant -----------------------------------------------------------------------------
 
+def test_plant_refusals_name_what_is_wrong():
+    """A modal Plant: ros2 unless told otherwise; the bending limit on the total turning (a
+    curl past pi reads more, not less: the angle between the tangents would wrap); states
+    and input vectors of another size refused by name; the controller's model one section."""
+    from acms_fmu.control.asmc import AdaptiveSlidingModeController
+
+    model = ACMSModel(modal_params(2))
+    plant = Plant(model)
+    assert plant.integrator.method == "ros2" and Plant(ACMSModel(PARAMS)).integrator.method == "rk4"
+    xi = np.zeros(model.n_coordinates)
+    xi[6] = 3.0
+    assert plant.bending(np.r_[xi, xi * 0]) == pytest.approx(3.0, rel=1e-12)  # pure mode 0: theta
+    for theta in (3.5, 4.5, 6.0):  # the tangents' angle reads 2.78, 1.78, 0.28 rad here
+        xi[6] = theta
+        with pytest.raises(ValueError, match="past arm.max_bending"):
+            Plant(model, xi)
+    with pytest.raises(ValueError, match="xi0 has 8 values; this plant has n = 10"):
+        Plant(model, np.zeros(8))
+    with pytest.raises(ValueError, match="input vector has 20 values"):
+        plant.step_inputs(0.01, np.zeros(20))
+    with pytest.raises(ParameterError, match="one section"):
+        AdaptiveSlidingModeController(modal_params(2))
+
+
 def test_plant_steps_the_modal_model():
     """Hovering thrusts and 2 N on tendon 1 for 0.3 s: RK4 on sub-steps within the stiffest
     mode's limit, and ROS2 at the plant's 0.01 s, converging to it at second order."""

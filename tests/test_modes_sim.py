@@ -180,8 +180,8 @@ def test_modal_scenario_round_trips_and_a_campaign_keeps_its_series(modal_runs, 
 
 
 def test_max_bending_refuses_the_same_modal_step_in_both_loops():
-    """The compiled modal loop checks arm.max_bending as Plant.bending does (the angle between
-    the base and tip tangents), and words the stop as the Plant's IntegrationError."""
+    """The compiled modal loop checks arm.max_bending as Plant.bending does (the backbone's
+    total turning), and words the stop as the Plant's IntegrationError."""
     scenario = load_scenario("helix", ["duration=1", "plant.arm.max_bending=0.6"] + MODAL)
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)

@@ -122,6 +122,10 @@ class AdaptiveSlidingModeController:
     def __init__(self, nominal: ACMSParams | None = None, gains: ControllerGains | None = None,
                  tendon_rule: str = "force-sector"):
         self.params = nominal if nominal is not None else ACMSParams()
+        if self.params.arm.modal:
+            raise ParameterError(f"the controller's nominal model has arm.modes = {self.params.arm.modes}, "
+                                 f"arm.routing = {self.params.arm.routing!r}: its model is the paper's one section "
+                                 "(arm.modes = 1, arm.routing = \"continuous\"; the plant may have more)")
         self.model = ACMSModel(self.params)
         self.gains = gains if gains is not None else ControllerGains()
         g = self.gains.resolve(self.model)

@@ -11,7 +11,7 @@ import time
 import numpy as np
 from pathlib import Path
 
-from ..model.params import ACMSParams, ParameterError, check_seconds
+from ..model.params import MAX_MODES, ACMSParams, ParameterError, check_seconds
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
 from ..sim.report import STATE, Recorder, compute_metrics, higher_modes, write_outputs
@@ -60,7 +60,9 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     stop = system.start_time + (duration if duration is not None else system.stop_time - system.start_time)
     steps = int(round((stop - system.start_time) / step))
     n_rotors = rotor_count(system)
-    modes = int(system.parameters.get("plant", {}).get("arm.modes", 1))
+    modes = system.parameters.get("plant", {}).get("arm.modes", 1)
+    if not (isinstance(modes, int) and not isinstance(modes, bool) and 1 <= modes <= MAX_MODES):
+        raise ParameterError(f"plant arm.modes = {modes!r} is invalid: must be an integer in 1..{MAX_MODES}")
     recorded = recorded_variables(n_rotors, modes)
     rec = Recorder(n_rotors, steps, modes)
     if set(recorded) != set(rec.raw_names[1:]):

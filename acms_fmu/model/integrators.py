@@ -17,9 +17,9 @@ Two compiled integrators:
   model (``arm.modes > 1`` or disk routing) only; there ``rk4`` runs too, with its sub-steps
   also capped at the stable step of the stiffest mode.
 
-The first two are compiled in ``kernels`` with the model itself: numba's on-disk cache is
-invalidated per source file, so compiled code that calls compiled code must live in one
-file or a change to the callee leaves a stale caller.
+The first two are compiled in ``kernels`` with the model itself (numba keys its on-disk
+cache on each function's own file: compiled code calling another file's compiled code needs
+``compiled_cache.flush_when_changed``, as ``modal_kernels`` does).
 """
 from __future__ import annotations
 

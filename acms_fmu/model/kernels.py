@@ -306,9 +306,11 @@ def _gradient(A, b, x):
 
 @njit(cache=True)
 def _abs_max(a):
-    """max |a| over the elements of a (a non-empty array)."""
+    """max |a| over the elements of a (a non-empty array); NaN if any is NaN (as numpy's)."""
     m = 0.0
     for v in a.flat:
+        if v != v:
+            return v
         m = max(m, abs(v))
     return m
 

@@ -20,10 +20,10 @@ diagonal (``ModalArm.damping_matrix``). Every formula is regular at the straight
 
 The model constants are one plain tuple laid out as the ``MODAL_*`` positions say (built by
 :func:`acms_fmu.model.modal_dynamics.modal_constants`); the held inputs as the
-``MODAL_INPUT_*`` offsets say. Compiled code calling compiled code lives in this one file
-(numba's cache is invalidated per file), except the public kernels ``curvature_functions``,
-``cholesky_solve`` and ``ground_forces`` of ``kernels``, called as they are: a change to
-their bodies needs this file's cache cleared (touch it).
+``MODAL_INPUT_*`` offsets say. Compiled code calling compiled code lives in this one file,
+except the public kernels ``curvature_functions``, ``cholesky_solve`` and ``ground_forces``
+of ``kernels``: numba keys its cache on each function's own file, so this module flushes its
+cache when ``kernels.py`` changes (``compiled_cache.flush_when_changed``, at the end).
 
 Integration: the modes make the state stiff (3 modes with disks: 1.9, 10.6 and 46 Hz, and
 Kelvin-Voigt damping over-damps the top mode into an eigenvalue of about -1180 1/s). Classical
@@ -889,6 +889,25 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
         y[:n] += h * (1.5 * k1x + 0.5 * k2x)
         y[n:] += h * (1.5 * k1v + 0.5 * k2v)
     return y
+
+
+@njit(cache=True)
+def modal_total_turning(q, coef):
+    """The backbone's total turning (rad): the sum over the pieces of their bending angles
+    |b_j|, b_j = sum_m coef[j, m] q_m. What ``arm.max_bending`` limits on the modal arm: it
+    is theta = |u| for a pure mode 0 (the pieces' coefficients of mode 0 sum to 1), bounds
+    the angle between the base and tip tangents, and, unlike that angle, does not wrap past
+    pi (a curled arm reads more, not less)."""
+    modes = coef.shape[1]
+    total = 0.0
+    for j in range(coef.shape[0]):
+        bx = 0.0
+        by = 0.0
+        for m in range(modes):
+            bx += coef[j, m] * q[2 * m]
+            by += coef[j, m] * q[2 * m + 1]
+        total += math.sqrt(bx * bx + by * by)
+    return total
 
 
 @njit(cache=True)

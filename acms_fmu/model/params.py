@@ -183,7 +183,8 @@ class ArmParams:
     # rotors' 10" propellers sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m). The backbone's bending stress there, E r_b theta / l = 0.88 GPa, is still
     # below spring steel's yield (above 1 GPa), so the elastic model holds up to the limit.
     max_bending: float = field(default=math.pi,
-        metadata=doc("rad", "bending angle theta past which the plant refuses a step"))
+        metadata=doc("rad", "bending angle theta (with curvature modes: the backbone's total turning) past which "
+                            "the plant refuses a step"))
     # curvature modes per bending direction (Legendre polynomials in s, issue #14): 1 is the
     # paper's single constant-curvature section; 2 already meets the Kirchhoff rod reference
     # within 0.1 % statically (tests/test_arm_modes.py), each mode adds two coordinates

@@ -14,7 +14,7 @@ import numpy as np
 from .kernels import all_finite
 from .actuation import Actuation
 from .dynamics import ACMSModel
-from .integrators import INTEGRATORS, IntegrationError, check_method, dopri5_advance, rk4_advance
+from .integrators import INTEGRATORS, IntegrationError, check_method, default_method, dopri5_advance, rk4_advance
 from .params import ParameterError
 
 
@@ -64,7 +64,7 @@ class Plant:
     def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
                  integrator: IntegratorSettings | None = None):
         self.model = model if model is not None else ACMSModel()
-        self.integrator = integrator if integrator is not None else IntegratorSettings()
+        self.integrator = integrator if integrator is not None else IntegratorSettings(default_method(self.model.modal))
         self.max_step = self.integrator.max_step
         if self.model.params.environment.ground:
             self.max_step = min(self.max_step, GROUND_MAX_STEP)
@@ -75,6 +75,7 @@ class Plant:
             self._setup_modal()
         else:
             self.actuation = Actuation(self.model.params)
+        self._input_size = self.actuation.input_vector().size
         self.time = 0.0
         self._y = np.zeros(2 * self._n)
         self._h = 0.0  # dopri5's step suggestion carried between calls
@@ -87,7 +88,7 @@ class Plant:
 
         method = self.integrator.method
         self.actuation = ModalActuation(self.model)
-        self._bending_angle, self._coef = modal_kernels.modal_bending_angle, \
+        self._bending_angle, self._coef = modal_kernels.modal_total_turning, \
             self.model.constants[modal_kernels.MODAL_COEF]
         if method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
@@ -96,8 +97,8 @@ class Plant:
             self._advance = modal_kernels.modal_ros2_advance
 
     def bending(self, y) -> float:
-        """The arm's bending angle (rad) in the state y: |u| of the one section, else the
-        angle between the base and tip tangents."""
+        """The arm's bending (rad) in the state y, as ``arm.max_bending`` limits it: |u| of the
+        one section, else the backbone's total turning (``modal_kernels.modal_total_turning``)."""
         if self._modal:
             return self._bending_angle(y[6:self._n], self._coef)
         return math.hypot(y[6], y[7])
@@ -105,10 +106,14 @@ class Plant:
     def reset(self, xi0=None, xi_dot0=None, time: float = 0.0) -> None:
         n = self._n
         y = np.zeros(2 * n)
-        if xi0 is not None:
-            y[0:n] = np.asarray(xi0, dtype=float)
-        if xi_dot0 is not None:
-            y[n:2 * n] = np.asarray(xi_dot0, dtype=float)
+        for name, value, part in (("xi0", xi0, slice(0, n)), ("xi_dot0", xi_dot0, slice(n, 2 * n))):
+            if value is None:
+                continue
+            value = np.asarray(value, dtype=float)
+            if value.shape != (n,):
+                raise ValueError(f"{name} has {value.size} values; this plant has n = {n} coordinates "
+                                 f"(6 + 2 arm.modes, arm.modes = {self.model.params.arm.modes})")
+            y[part] = value
         if not np.all(np.isfinite(y)):
             raise ValueError("initial state must be finite")
         limit, bending = self.model.params.arm.max_bending, self.bending(y)
@@ -168,9 +173,12 @@ class Plant:
         return self.step_inputs(dt, self.actuation.input_vector(u, **actuators))
 
     def step_inputs(self, dt: float, inp: np.ndarray) -> np.ndarray:
-        """:meth:`step` for a prepared input vector."""
+        """:meth:`step` for a prepared input vector (``actuation.input_vector``'s layout)."""
         if not (isinstance(dt, (int, float)) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
+        if len(inp) != self._input_size:  # the kernels do not check bounds
+            raise ValueError(f"the input vector has {len(inp)} values; this plant's layout has {self._input_size} "
+                             f"(arm.modes = {self.model.params.arm.modes})")
         s = self.integrator
         if dt / self.max_step > s.max_substeps:  # in floating point: no integer overflow
             raise IntegrationError(f"a step of {dt!r} s at internal steps of at most {self.max_step!r} s needs more "

@@ -43,8 +43,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
                     plant_model, A, method, max_step, max_substeps, max_bending, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
     (2 n) in place, method 0 ros2 or 1 rk4 (max_step already within rk4's stability limit),
-    the bending checked as ``Plant.bending`` does (the angle between the base and tip
-    tangents); the higher modes ux1, uy1, ... and their rates recorded from column
+    the bending checked as ``Plant.bending`` does (the backbone's total turning); the higher modes ux1, uy1, ... and their rates recorded from column
     higher_modes of each row (report.raw_columns(n_rotors, modes))."""
     o_tip = layout[3]
     n = y.size // 2
@@ -77,7 +76,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
         if not kernels.all_finite(y_new):
             rejected[:] = y_new
             return NON_FINITE
-        if MK.modal_bending_angle(y_new[6:n], plant_model[MK.MODAL_COEF]) > max_bending:
+        if MK.modal_total_turning(y_new[6:n], plant_model[MK.MODAL_COEF]) > max_bending:
             rejected[:] = y_new
             return BENT_TOO_FAR
         y[:] = y_new

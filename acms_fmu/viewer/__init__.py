@@ -97,6 +97,9 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
     if missing:
         raise ValueError(f"the run has no columns {', '.join(missing)} for arm.modes = {params.arm.modes}: "
                          "give the run's parameters (acms view --params)")
+    if f"ux{params.arm.modes}" in tab:  # a modal run drawn with parameters of fewer modes
+        raise ValueError(f"the run has curvature modes beyond arm.modes = {params.arm.modes} (column "
+                         f"ux{params.arm.modes}): give the run's parameters (acms view --params)")
     modal_arm = None
     if higher:  # the arm's shape from the plant's modal chain (imported only for it)
         from ..model.modal_dynamics import ModalACMSModel
