@@ -23,7 +23,7 @@ from ..control.allocation import TENDON_RULES
 from ..control.asmc import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX
 from ..control.trajectories import TRAJECTORIES
 from ..model.integrators import INTEGRATORS
-from ..model.params import MAX_MODES, ROUTINGS, ACMSParams, ParameterError
+from ..model.params import MAX_MODES, ROUTINGS, ACMSParams, ParameterError, higher_mode_names
 from ..model.plant import IntegratorSettings
 
 XI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
@@ -44,7 +44,7 @@ ARM_SHAPE_PARAMETERS = ("arm.modes", "arm.routing")
 PLANT_METHODS = (*INTEGRATORS, "auto")
 #: Coordinates of the higher curvature modes the plant FMU outputs (arm.modes_u): two per
 #: mode beyond mode 0, for the most modes; zeros beyond arm.modes.
-HIGHER_MODE_NAMES = tuple(f"{axis}{k}" for k in range(1, MAX_MODES) for axis in ("ux", "uy"))
+HIGHER_MODE_NAMES = higher_mode_names(MAX_MODES)
 #: Backbone points the plant FMU outputs (arm.backbone), as fractions of the arm length.
 BACKBONE_FRACTIONS = (0.25, 0.5, 0.75)
 

@@ -17,7 +17,7 @@ from .actuation import Actuation, _finite
 from .arm_modes import _R0, ModalArm
 from .dynamics import ACMSModel, model_constants
 from .kinematics import rotation_matrix
-from .params import ACMSParams
+from .params import ACMSParams, higher_mode_names
 
 #: Pieces of the plant's backbone chain. Their own (second-order) error in the static tip
 #: deflection is 0.17 % at 16 (arm_modes), a tenth of issue #14's 2 % bound, at half the cost
@@ -30,8 +30,7 @@ RK4_STABILITY = 2.5
 
 def coordinate_names(modes: int) -> tuple[str, ...]:
     """x .. yaw, then ux, uy (mode 0, today's names) and ux1, uy1, ... for the higher modes."""
-    arm = [f"{axis}{k if k else ''}" for k in range(modes) for axis in ("ux", "uy")]
-    return ("x", "y", "z", "roll", "pitch", "yaw", *arm)
+    return ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", *higher_mode_names(modes))
 
 
 def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None) -> tuple:

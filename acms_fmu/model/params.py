@@ -32,6 +32,12 @@ def doc(unit: str, description: str, structural: bool = False) -> dict[str, Any]
     return {"unit": unit, "description": description, "structural": structural}
 
 
+def higher_mode_names(modes: int) -> tuple[str, ...]:
+    """Names of the curvature modes beyond mode 0 (which keeps the paper's ux, uy): ux1, uy1,
+    ux2, uy2, ... for ``modes`` modes per bending direction (none for one)."""
+    return tuple(f"{axis}{k}" for k in range(1, modes) for axis in ("ux", "uy"))
+
+
 def check_seconds(option: str, value: Any, positive: bool = True) -> None:
     """Refuse a time option (``--duration``, ``--step``, ...) that is given (not None) but
     is not a finite number > 0 (or >= 0 with ``positive`` False), naming the option."""

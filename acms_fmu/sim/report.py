@@ -10,6 +10,7 @@ import numpy as np
 from ..model.dynamics import COORDINATE_NAMES
 from ..model.kernels import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
+from ..model.params import higher_mode_names
 from .output import Rows, new_figure, save, write_csv, write_json
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
@@ -18,7 +19,7 @@ STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
 def higher_modes(modes: int) -> list[str]:
     """Columns of a modal plant's higher modes: ux1, uy1, ... then their rates ux1_dot, ...
     (mode 0 is ux, uy; none for the one-section arm)."""
-    names = [f"{axis}{k}" for k in range(1, modes) for axis in ("ux", "uy")]
+    names = list(higher_mode_names(modes))
     return names + [f"{n}_dot" for n in names]
 
 

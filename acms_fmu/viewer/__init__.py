@@ -24,7 +24,7 @@ import numpy as np
 from ..model.actuation import rotor_axes, rotor_positions
 from ..model.kinematics import arm_section, section_rotation
 from ..sim.output import read_csv
-from ..model.params import ACMSParams
+from ..model.params import ACMSParams, higher_mode_names
 
 __all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "frame_rows", "replay_data", "replay_html",
            "write_replay"]
@@ -92,7 +92,7 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
         raise ValueError(f"the run has {recorded} rotor thrusts, the parameters {n_rotors} rotors: "
                          "give the run's parameters (acms view --params)")
     rows = frame_rows(tab["t"], rate_hz)
-    higher = [f"{axis}{m}" for m in range(1, params.arm.modes) for axis in ("ux", "uy")]  # the run's CSV columns
+    higher = higher_mode_names(params.arm.modes)  # the run's CSV columns
     missing = [n for n in higher if n not in tab]
     if missing:
         raise ValueError(f"the run has no columns {', '.join(missing)} for arm.modes = {params.arm.modes}: "
