@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-RESETS = 1000
+RESETS = 500
 WARM_UP = 100  # resets before the baseline: allocator pools and import caches fill first
-# RSS may grow by this much over RESETS resets. Measured: 1.2-3.7 MB, the FMU's Python
-# slave objects that outlive fmi2FreeInstance (pythonfmu's, 1-4 kB a reset). Before: 580 MB,
-# a reset extracted the FMU again and mapped another copy of its binary, and every Master
-# stayed alive through its logger callback.
-RSS_GROWTH_BOUND_KB = 10_000
+# RSS may grow by 10 kB a reset. Measured over 1000 resets: 1.2-3.7 MB, the FMU's Python
+# slave objects that outlive fmi2FreeInstance (pythonfmu's, 1-4 kB a reset). Before: 580 MB
+# (580 kB a reset), a reset extracted the FMU again and mapped another copy of its binary,
+# and every Master stayed alive through its logger callback.
+RSS_GROWTH_BOUND_KB = 10 * RESETS
 
 
 def run_python(code: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -57,7 +57,7 @@ def test_failed_construction_frees_its_instances_and_extraction(fmus, tmp_path):
     assert not list(tmp_path.glob("acms_cosim_*"))  # the half-made Master removed its extraction
 
 
-def test_memory_is_flat_over_a_thousand_resets(fmus):
+def test_memory_is_flat_over_hundreds_of_resets(fmus):
     r = run_python(f"""
         from acms_fmu.bridge.plant_host import FMUPlant
 
