@@ -15,7 +15,10 @@ clamped; the bare backbone and the disks undamped as the issue's reference, the 
 default damping) against the FE beam of tests/beam_reference.py
 (``--modes-only``: that table alone). With PyElastica installed (``pip install -e '.[bench]'``) it also
 simulates the same bare backbone as a Cosserat rod on a fixed base under gravity with a
-small tip load, and prints both tip deflections and the speed ratio.
+small tip load, and prints both tip deflections and the speed ratio. With MuJoCo 3.x installed
+(the same extra; ``--mujoco``: that table alone) it runs the tip step on the arm as MuJoCo's
+elastic cable (20 and 40 links, bare and with the disks, at the largest stable time step) and
+prints its peak, static deflection and real-time factor beside the beam and the modal plant.
 """
 from __future__ import annotations
 
@@ -276,13 +279,147 @@ def bench_modes(quick: bool) -> None:
         print(f"    tip step: {tip_step_row(params, step_ref)}", flush=True)
 
 
+# --- comparison with MuJoCo's elastic cable ----------------------------------------------
+
+MUJOCO_LINKS = (20, 40)
+# s, tried from the largest down, the first stable one reported: the cable's stiffest link
+# modes (twist and bending of 12.5 .. 25 mm steel links) need a few microseconds
+MUJOCO_STEPS = (1e-4, 5e-5, 2e-5, 1e-5, 5e-6, 2e-6, 1e-6)
+MUJOCO_TIME = 1.0  # s simulated
+MUJOCO_SAMPLE = 1e-3  # s between tip samples (the peak's sampling error is below 1e-4 at a 0.26 s period)
+POISSON_RATIO = 0.3  # spring steel: the twist modulus G = E / (2 (1 + nu))
+
+
+def mujoco_cable_arm(params: ACMSParams, links: int, dt: float):
+    """(model, data, tip body id, tip offset (m) along the tip body's x) of the arm as a MuJoCo
+    elastic cable (the ``mujoco.elasticity.cable`` plugin of MuJoCo 3.x): ``links`` cylinders
+    of the backbone's radius and density hanging along -z from a welded base, bending modulus
+    elastic_factor E, twist modulus G, gravity, contacts off; the disks (if any) as thin
+    cylinders of their mass and radius at s_j = j l / n, in the link holding s_j."""
+    import mujoco
+
+    arm = params.arm
+    dl = arm.length / links
+    # a base body turned +90 deg about y points the cable's x axis down; initial="none" gives the
+    # first link no joint (clamped), the plugin's hinges sit at the interior vertices
+    xml = f"""<mujoco>
+  <option timestep="{dt}" gravity="0 0 {-params.environment.gravity}"><flag contact="disable"/></option>
+  <extension><plugin plugin="mujoco.elasticity.cable"/></extension>
+  <worldbody><body name="base" quat="{math.sqrt(0.5)} 0 {math.sqrt(0.5)} 0">
+    <composite type="cable" prefix="c" count="{links + 1} 1 1" curve="s" size="{arm.length}" initial="none">
+      <plugin plugin="mujoco.elasticity.cable">
+        <config key="bend" value="{arm.elastic_factor * arm.youngs_modulus}"/>
+        <config key="twist" value="{arm.youngs_modulus / (2 * (1 + POISSON_RATIO))}"/>
+        <config key="vmax" value="0"/>
+      </plugin>
+      <geom type="cylinder" size="{arm.backbone_radius}" density="{arm.density}"/>
+    </composite>
+  </body></worldbody>
+</mujoco>"""
+    spec = mujoco.MjSpec.from_string(xml)
+    names = ["cB_first"] + [f"cB_{k}" for k in range(1, links - 1)] + ["cB_last"]
+    for j in range(1, arm.disk_count + 1):
+        s = j * arm.length / arm.disk_count
+        k = min(int(s / dl + 1e-9), links - 1)
+        spec.body(names[k]).add_geom(  # a thin disk: transverse inertia m r^2 / 4 as in the beam
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[arm.disk_radius, 1e-4, 0], pos=[s - k * dl, 0, 0],
+            quat=[math.sqrt(0.5), 0, math.sqrt(0.5), 0], mass=arm.disk_mass)
+    model = spec.compile()
+    return model, mujoco.MjData(model), model.body("cB_last").id, dl
+
+
+def mujoco_tip_step(params: ACMSParams, links: int, dt: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(times (s), tip x (m), wall time (s)) of the tip step (MODE_TIP_FORCE in world x from
+    rest, t = 0 .. MUJOCO_TIME), or None when the run diverges. The force goes on the tip body
+    via xfrc_applied, with the moment that puts it at the tip point (xfrc_applied acts at the
+    body's centre of mass), refreshed at every sample."""
+    import mujoco
+
+    model, data, tip, offset = mujoco_cable_arm(params, links, dt)
+    force = np.array(MODE_TIP_FORCE)
+    per_sample = max(int(round(MUJOCO_SAMPLE / dt)), 1)
+    samples = int(round(MUJOCO_TIME / (per_sample * dt)))
+    times, tips = np.zeros(samples + 1), np.zeros(samples + 1)
+    mujoco.mj_forward(model, data)
+    t0 = time.perf_counter()
+    for i in range(samples + 1):
+        point = data.xpos[tip] + offset * data.xmat[tip].reshape(3, 3)[:, 0]  # the tip vertex
+        times[i], tips[i] = data.time, point[0]
+        if i == samples:
+            break
+        data.xfrc_applied[tip, :3] = force
+        data.xfrc_applied[tip, 3:] = np.cross(point - data.xipos[tip], force)
+        mujoco.mj_step(model, data, per_sample)
+        if not np.all(np.isfinite(data.qpos)) or abs(point[0]) > 0.1:  # 0.1 m: 10 x the undamped peak
+            return None
+    wall = time.perf_counter() - t0
+    if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+        return None
+    return times, tips, wall
+
+
+def bench_mujoco(quick: bool) -> None:
+    import pathlib
+
+    try:
+        import mujoco
+    except ImportError:
+        print("MuJoCo not installed (pip install -e '.[bench]'): elastic-cable comparison skipped")
+        return
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    base = ACMSParams()
+    reference = tip_step_reference(base)
+    modal = base.replace(**{"arm.modes": 3, "arm.routing": "disks"})
+    from test_tip_step import modal_static, modal_tip_step
+
+    plant_rtf, plant_h = mode_speed(modal, "ros2", quick)
+    cases = {"bare": tip_step_cases(base)["bare undamped"], "disks": tip_step_cases(modal)["disks undamped"]}
+    mujoco.set_mju_user_warning(lambda _message: None)  # divergence is detected from data.warning
+    print(f"MuJoCo {mujoco.__version__} elastic cable (plugin mujoco.elasticity.cable; no material damping, so "
+          "against the beam's undamped case), base welded, gravity, "
+          f"{MODE_TIP_FORCE[0] * 1e3:g} mN world-x tip force from rest, {MUJOCO_TIME:g} s, Euler; "
+          "peak = maximum within the beam's first period, static = mean over the last 2 periods")
+    print("  case   model                  step s (larger diverges)  peak mm (ratio)   static mm (ratio)  "
+          "real-time factor  plant RTF / this RTF")
+    for case, params in cases.items():
+        peak_ref, static_ref, period = reference[f"{case} undamped"]
+        print(f"  {case:<6} beam, {STEP_ELEMENTS} elements        {'':<24}  {peak_ref * 1e3:6.3f}            "
+              f"{static_ref * 1e3:6.4f}")
+        peak, static = modal_tip_step(params, 3, period)[1].max(), modal_static(params, 3)
+        print(f"  {case:<6} modal, 3 modes (ModalArm) {'':<24}  {peak * 1e3:6.3f} ({peak / peak_ref:.4f})   "
+              f"{static * 1e3:6.4f} ({static / static_ref:.4f})   plant (ros2, {plant_h * 1e3:.2g} ms step) "
+              f"{plant_rtf:.0f}", flush=True)
+        for links in MUJOCO_LINKS:
+            unstable = []
+            for dt in MUJOCO_STEPS:
+                run = mujoco_tip_step(params, links, dt)
+                if run is not None:
+                    break
+                unstable.append(dt)
+            if run is None:
+                print(f"  {case:<6} MuJoCo cable, {links} links: diverges at every step tried", flush=True)
+                continue
+            t, x, wall = run
+            peak = x[t <= period].max()
+            static = x[t >= t[-1] - 2 * period].mean()
+            rtf = MUJOCO_TIME / wall
+            step = f"{dt:g} ({unstable[-1]:g} diverges)" if unstable else f"{dt:g}"
+            print(f"  {case:<6} MuJoCo cable, {links} links  {step:<24}  "
+                  f"{peak * 1e3:6.3f} ({peak / peak_ref:.4f})   {static * 1e3:6.4f} ({static / static_ref:.4f})   "
+                  f"{rtf:8.3g}          {plant_rtf / rtf:8.0f}", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--modes-only", action="store_true", help="only the curvature-mode table")
+    ap.add_argument("--mujoco", action="store_true", help="only the MuJoCo elastic-cable comparison")
     args = ap.parse_args(argv)
     if args.modes_only:
         bench_modes(args.quick)
+        return 0
+    if args.mujoco:
+        bench_mujoco(args.quick)
         return 0
 
     r = bench_model(args.quick)
@@ -296,12 +433,17 @@ def main(argv=None) -> int:
     print("  paper's MATLAB code:                               real-time factor      0.5")
     print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
     bench_modes(args.quick)
+    bench_cosserat()
+    bench_mujoco(args.quick)
+    return 0
 
+
+def bench_cosserat() -> None:
     try:
         import elastica  # noqa: F401
     except ImportError:
         print("PyElastica not installed (pip install -e '.[bench]'): Cosserat comparison skipped")
-        return 0
+        return
     params = bare_backbone()
     arm = params.arm
     static = TIP_FORCE * arm.length**3 / (3 * arm.youngs_modulus * arm.second_moment)
@@ -316,7 +458,6 @@ def main(argv=None) -> int:
     print(f"  (linear cantilever: static {static * 1e3:.2f} mm, undamped step peak {2 * static * 1e3:.2f} mm)")
     print(f"  speed ratio Cosserat / coupled: x{their_wall / our_wall:.0f} "
           f"(the paper claims x10 against its Cosserat predecessor)")
-    return 0
 
 
 if __name__ == "__main__":
