@@ -2,6 +2,7 @@
 
     python benchmarks/bench_model.py            # or: make bench
     python benchmarks/bench_model.py --quick    # fewer repetitions
+    python benchmarks/bench_model.py --mujoco   # only the MuJoCo elastic-cable table (MuJoCo 3.x)
 
 Prints microseconds per ``acceleration()`` call (compiled, and the same kernel run by the
 Python interpreter for the ratio), microseconds per 0.01 s plant step with each
@@ -279,6 +280,29 @@ def bench_modes(quick: bool) -> None:
         print(f"    tip step: {tip_step_row(params, step_ref)}", flush=True)
 
 
+def bench_cosserat() -> None:
+    try:
+        import elastica  # noqa: F401
+    except ImportError:
+        print("PyElastica not installed (pip install -e '.[bench]'): Cosserat comparison skipped")
+        return
+    params = bare_backbone()
+    arm = params.arm
+    static = TIP_FORCE * arm.length**3 / (3 * arm.youngs_modulus * arm.second_moment)
+    ours, our_wall = coupled_peak_deflection(params)
+    print(f"bare backbone, fixed base, gravity, undamped step of {TIP_FORCE * 1e3:g} mN at the tip, "
+          f"{SIM_TIME:g} s simulated (Cosserat run takes a minute)", flush=True)
+    theirs, their_wall = cosserat_peak_deflection(params)
+    print(f"  coupled model (constant curvature, RK4 0.01 s):  peak tip deflection {ours * 1e3:6.2f} mm   "
+          f"wall {our_wall:8.3f} s")
+    print(f"  Cosserat rod (PyElastica, 20 elements, dt {COSSERAT_DT:.1e} s): peak {theirs * 1e3:6.2f} mm   "
+          f"wall {their_wall:8.3f} s")
+    print(f"  (linear cantilever: static {static * 1e3:.2f} mm, undamped step peak {2 * static * 1e3:.2f} mm)")
+    print(f"  speed ratio Cosserat / coupled: x{their_wall / our_wall:.0f} "
+          f"(the paper claims x10 against its Cosserat predecessor)")
+
+
+
 # --- comparison with MuJoCo's elastic cable ----------------------------------------------
 
 MUJOCO_LINKS = (20, 40)
@@ -350,12 +374,11 @@ def mujoco_tip_step(params: ACMSParams, links: int, dt: float) -> tuple[np.ndarr
         data.xfrc_applied[tip, :3] = force
         data.xfrc_applied[tip, 3:] = np.cross(point - data.xipos[tip], force)
         mujoco.mj_step(model, data, per_sample)
-        if not np.all(np.isfinite(data.qpos)) or abs(point[0]) > 0.1:  # 0.1 m: 10 x the undamped peak
+        # MuJoCo resets the state when an acceleration is bad and counts a warning
+        diverged = data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+        if diverged or not np.all(np.isfinite(data.qpos)) or abs(point[0]) > 0.1:  # 10 x the peak
             return None
-    wall = time.perf_counter() - t0
-    if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
-        return None
-    return times, tips, wall
+    return times, tips, time.perf_counter() - t0
 
 
 def bench_mujoco(quick: bool) -> None:
@@ -436,28 +459,6 @@ def main(argv=None) -> int:
     bench_cosserat()
     bench_mujoco(args.quick)
     return 0
-
-
-def bench_cosserat() -> None:
-    try:
-        import elastica  # noqa: F401
-    except ImportError:
-        print("PyElastica not installed (pip install -e '.[bench]'): Cosserat comparison skipped")
-        return
-    params = bare_backbone()
-    arm = params.arm
-    static = TIP_FORCE * arm.length**3 / (3 * arm.youngs_modulus * arm.second_moment)
-    ours, our_wall = coupled_peak_deflection(params)
-    print(f"bare backbone, fixed base, gravity, undamped step of {TIP_FORCE * 1e3:g} mN at the tip, "
-          f"{SIM_TIME:g} s simulated (Cosserat run takes a minute)", flush=True)
-    theirs, their_wall = cosserat_peak_deflection(params)
-    print(f"  coupled model (constant curvature, RK4 0.01 s):  peak tip deflection {ours * 1e3:6.2f} mm   "
-          f"wall {our_wall:8.3f} s")
-    print(f"  Cosserat rod (PyElastica, 20 elements, dt {COSSERAT_DT:.1e} s): peak {theirs * 1e3:6.2f} mm   "
-          f"wall {their_wall:8.3f} s")
-    print(f"  (linear cantilever: static {static * 1e3:.2f} mm, undamped step peak {2 * static * 1e3:.2f} mm)")
-    print(f"  speed ratio Cosserat / coupled: x{their_wall / our_wall:.0f} "
-          f"(the paper claims x10 against its Cosserat predecessor)")
 
 
 if __name__ == "__main__":
