@@ -306,8 +306,8 @@ def bench_cosserat() -> None:
 # --- comparison with MuJoCo's elastic cable ----------------------------------------------
 
 MUJOCO_LINKS = (20, 40)
-# s, tried from the largest down, the first stable one reported: the cable's stiffest link
-# modes (twist and bending of 12.5 .. 25 mm steel links) need a few microseconds
+# s, tried from the largest down, the first stable one reported: the stiff, light links
+# (12.5 .. 25 mm of a 1.35 mm steel wire) need a few microseconds
 MUJOCO_STEPS = (1e-4, 5e-5, 2e-5, 1e-5, 5e-6, 2e-6, 1e-6)
 MUJOCO_TIME = 1.0  # s simulated
 MUJOCO_SAMPLE = 1e-3  # s between tip samples (the peak's sampling error is below 1e-4 at a 0.26 s period)
@@ -344,7 +344,7 @@ def mujoco_cable_arm(params: ACMSParams, links: int, dt: float):
     names = ["cB_first"] + [f"cB_{k}" for k in range(1, links - 1)] + ["cB_last"]
     for j in range(1, arm.disk_count + 1):
         s = j * arm.length / arm.disk_count
-        k = min(int(s / dl + 1e-9), links - 1)
+        k = min(int(s / dl + 1e-9), links - 1)  # the link starting at or before s_j (1e-9: rounding)
         spec.body(names[k]).add_geom(  # a thin disk: transverse inertia m r^2 / 4 as in the beam
             type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[arm.disk_radius, 1e-4, 0], pos=[s - k * dl, 0, 0],
             quat=[math.sqrt(0.5), 0, math.sqrt(0.5), 0], mass=arm.disk_mass)
