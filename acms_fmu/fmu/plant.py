@@ -30,10 +30,11 @@ from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variables
 
-#: Longest plant state (2 n, n = 6 + 2 MAX_MODES) and held-input vector (the modal arm's:
-#: 15 + n) an FMU state holds.
+#: Longest plant state (2 n, n = 6 + 2 MAX_MODES) and held-input vector an FMU state holds:
+#: the modal arm's, ``modal_kernels.modal_input_size(n)`` = 15 + n (not imported here: a
+#: one-section plant loads nothing modal; the slave checks the size it gets).
 STATE_MAX = 2 * (6 + 2 * MAX_MODES)
-HELD_INPUTS_MAX = 32
+HELD_INPUTS_MAX = 15 + STATE_MAX // 2
 #: Each quantity's slice of the compiled output block (``kernels.OUTPUT_BLOCK``).
 BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
          in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
@@ -124,7 +125,8 @@ class ACMSPlant(VectorSlave):
         self.r[self.vr_modes_u] = 0.0
         self.r[self.vr_modes_u_dot] = 0.0
         self.inp, _ = self._inputs()
-        assert self.inp.size <= HELD_INPUTS_MAX, "HELD_INPUTS_MAX is too small for the held inputs"
+        if self.inp.size > HELD_INPUTS_MAX:  # a layout change the FMU state would truncate
+            raise RuntimeError(f"{self.inp.size} held inputs exceed HELD_INPUTS_MAX = {HELD_INPUTS_MAX}")
 
     def initialize(self) -> None:
         params = read_parameters(self, self.p_refs, self.built)
