@@ -119,8 +119,8 @@ class ACMSPlant(VectorSlave):
         self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
         self.n_coordinates = n
         if modal:  # the modal arm only (module docstring)
-            from ..model.modal_kernels import MODAL_GROUND, modal_state_derivative
-            self._modal_derivative = modal_state_derivative
+            from ..model.modal_kernels import MODAL_GROUND, modal_state_derivative, modal_tip
+            self._modal_derivative, self._modal_tip = modal_state_derivative, modal_tip
             self._pose_constants = self.model.constants[MODAL_GROUND]  # one-section constants, same parameters
         self.r[self.vr_modes_u] = 0.0
         self.r[self.vr_modes_u_dot] = 0.0
@@ -195,12 +195,7 @@ class ACMSPlant(VectorSlave):
         xi, xi_dot = y[:n], y[n:]
         block = plant_output_block(np.concatenate([xi[:8], xi_dot[:8]]), np.zeros(INPUT_SIZE), self._pose_constants,
                                    False)
-        pos, rot, jp = model.arm.frames(xi[6:], [model.arm.length])[0:3]
-        R = rotation_matrix(*xi[3:6])
-        omega = R @ block[BLOCK["body_rate"]]  # world angular velocity
-        arm_tip = R @ pos[0]
-        block[BLOCK["tip_position"]] = xi[0:3] + arm_tip
-        block[BLOCK["tip_velocity"]] = xi_dot[0:3] + np.cross(omega, arm_tip) + R @ (jp[0] @ xi_dot[6:])
+        block[BLOCK["tip_position"]], block[BLOCK["tip_velocity"]] = self._modal_tip(y, model.constants)
         self.r[self.outputs] = block
         self.r[self.vr_modes_u.start:self.vr_modes_u.start + n - 8] = xi[8:]  # the rest stays 0 (_build)
         self.r[self.vr_modes_u_dot.start:self.vr_modes_u_dot.start + n - 8] = xi_dot[8:]

@@ -892,6 +892,27 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
 
 
 @njit(cache=True)
+def modal_tip(y, model):
+    """World position (m) and velocity (m/s) of the arm tip in the modal state y = [xi,
+    xi_dot] (2 n): the chain's point at the tip body, placed and moved by the UAV's pose,
+    v = x_dot + omega x (R p) + R J_p q_dot with omega = R Q phi_dot."""
+    n = y.size // 2
+    xi, xi_dot = y[:n], y[n:]
+    scalars = model[MODAL_SCALARS]
+    tip = int(scalars[MODAL_SCALAR_TIP_BODY])
+    chain = _chain_rates(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS],
+                         model[MODAL_BODY_SEG][tip:tip + 1], model[MODAL_BODY_SIGMA][tip:tip + 1],
+                         scalars[MODAL_SCALAR_BASE_OFFSET], False)
+    R, Q, _ = _attitude(xi, xi_dot)
+    arm = _mv(R, chain[0][0], False)  # R p
+    omega = _mv(R, _mv(Q, xi_dot[3:6], False), False)
+    swing = np.empty(3)
+    _cross3(omega, arm, swing)
+    velocity = xi_dot[0:3] + swing + _mv(R, _mv(chain[2][0], xi_dot[6:], False), False)
+    return xi[0:3] + arm, velocity
+
+
+@njit(cache=True)
 def modal_total_turning(q, coef):
     """The backbone's total turning (rad): the sum over the pieces of their bending angles
     |b_j|, b_j = sum_m coef[j, m] q_m. What ``arm.max_bending`` limits on the modal arm: it

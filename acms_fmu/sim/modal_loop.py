@@ -22,23 +22,6 @@ METHOD_CODES = {"ros2": 0, "rk4": 1}
 
 
 @njit(cache=True)
-def tip_position(y, model):
-    """World position (m) of the arm tip of the modal state y = [xi, xi_dot] (2 n): the
-    chain's point at the tip body, placed by the UAV's pose."""
-    n = y.size // 2
-    tip = int(model[MK.MODAL_SCALARS][MK.MODAL_SCALAR_TIP_BODY])
-    seg = model[MK.MODAL_BODY_SEG][tip:tip + 1]
-    sigma = model[MK.MODAL_BODY_SIGMA][tip:tip + 1]
-    p = MK._chain_rates(y[6:n], y[n + 6:], model[MK.MODAL_COEF], model[MK.MODAL_PIECE_LENGTHS], seg, sigma,
-                        model[MK.MODAL_SCALARS][MK.MODAL_SCALAR_BASE_OFFSET], False)[0][0]
-    R = kernels._euler(y[0:n], y[n:])[0]
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = y[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
-    return out
-
-
-@njit(cache=True)
 def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
                     plant_model, A, method, max_step, max_substeps, max_bending, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
@@ -53,7 +36,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
     for k in range(k0, k1):
         thrusts, tensions, row = control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
                                               controller, layout, ref)
-        row[o_tip:o_tip + 3] = tip_position(y, plant_model)
+        row[o_tip:o_tip + 3] = MK.modal_tip(y, plant_model)[0]
         row[higher_modes:higher_modes + extra] = y[8:n]
         row[higher_modes + extra:higher_modes + 2 * extra] = y[n + 8:]
         if k == steps:
@@ -89,7 +72,7 @@ def _flush_stale_cache() -> None:
     from ..control import trajectories
     from . import closed_loop
 
-    flush_when_changed([tip_position, run_modal_chunk], [kernels, MK, trajectories, closed_loop], "modal_loop")
+    flush_when_changed([run_modal_chunk], [kernels, MK, trajectories, closed_loop], "modal_loop")
 
 
 _flush_stale_cache()
