@@ -17,22 +17,29 @@ TRANSPORT_FLOOR_M = 1e-6
 TRANSPORT_FLOOR_RAD = 1e-6
 
 
-@pytest.fixture(scope="module")
-def flights(fmus):
-    sc = load_scenario("helix", ["duration=9"])
+def fly_over_mavlink(fmus, sc):
+    """The scenario flown by the autopilot against a PX4 bridge on 127.0.0.1: (recorder,
+    metrics, the bridge's stats)."""
     b = PX4Bridge(fmus / "ACMSPlant.fmu", port=0, ground=False, initial_xi=sc.initial_xi)
     stop = threading.Event()
     th = threading.Thread(target=b.serve, args=(stop,), daemon=True)
     th.start()
     assert b.bound.wait(10)
     try:
-        _, flown = MAVLinkAutopilot(sc, port=b.port).fly()
+        rec, flown = MAVLinkAutopilot(sc, port=b.port).fly()
     finally:
         stop.set()
         th.join(5)
         b.close()
+    return rec, flown, b.stats
+
+
+@pytest.fixture(scope="module")
+def flights(fmus):
+    sc = load_scenario("helix", ["duration=9"])
+    _, flown, stats = fly_over_mavlink(fmus, sc)
     _, cosim = run_cosim(scenario_system(sc, fmus), sc.step, sc.transient)
-    return flown, cosim, b.stats
+    return flown, cosim, stats
 
 
 def test_helix_over_mavlink_meets_the_bounds(flights):
@@ -56,18 +63,7 @@ def test_the_autopilot_flies_the_scenarios_controller_class(fmus):
     """controller.class reaches the autopilot as it reaches acms simulate: the counting
     controller's delta shows one update per lockstep step, each of the bridge's step."""
     sc = load_scenario("helix", ["duration=0.4", "controller.class=plugin_controllers:CountingController"])
-    b = PX4Bridge(fmus / "ACMSPlant.fmu", port=0, ground=False, initial_xi=sc.initial_xi)
-    stop = threading.Event()
-    th = threading.Thread(target=b.serve, args=(stop,), daemon=True)
-    th.start()
-    assert b.bound.wait(10)
-    try:
-        rec, _ = MAVLinkAutopilot(sc, port=b.port).fly()
-    finally:
-        stop.set()
-        th.join(5)
-        b.close()
-    tab = rec.table()
+    tab = fly_over_mavlink(fmus, sc)[0].table()
     steps = np.arange(1, len(tab["t"]) + 1)
     assert len(steps) == int(round(0.4 / 0.004)) + 1
     np.testing.assert_array_equal(tab["delta_x"], steps)  # updates so far

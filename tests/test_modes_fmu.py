@@ -114,33 +114,28 @@ def test_a_modal_fmu_state_round_trips(fmus):
     s.set(thrust=[HOVER + 0.3] * 8, tension=[1.5, 0.0, 0.5])
     for _ in range(20):
         assert s.step() == 0
-    read = lambda: np.concatenate([s.get("xi", 8), s.get("arm.modes_u", 6), s.get("arm.modes_u_dot", 6),
-                                   s.get("arm.backbone", 9), s.get("energy")])
+
+    def twenty_steps_from(slave, state, t) -> np.ndarray:
+        """The outputs 20 steps after restoring state (None: from where slave is) at time t."""
+        if state is not None:
+            slave.fmu.setFMUstate(state)
+        slave.t = t
+        for _ in range(20):
+            assert slave.step() == 0
+        return np.concatenate([slave.get("xi", 8), slave.get("arm.modes_u", 6), slave.get("arm.modes_u_dot", 6),
+                               slave.get("arm.backbone", 9), slave.get("energy")])
+
     state = s.fmu.getFMUstate()
     blob = s.fmu.serializeFMUstate(state)
     t_save = s.t
-    for _ in range(20):
-        assert s.step() == 0
-    after = read()
-    s.fmu.setFMUstate(state)
-    s.t = t_save
-    for _ in range(20):
-        assert s.step() == 0
-    np.testing.assert_array_equal(read(), after)
-    s.fmu.setFMUstate(s.fmu.deSerializeFMUstate(blob))
-    s.t = t_save
-    for _ in range(20):
-        assert s.step() == 0
-    np.testing.assert_array_equal(read(), after)
+    after = twenty_steps_from(s, None, t_save)
+    np.testing.assert_array_equal(twenty_steps_from(s, state, t_save), after)
+    np.testing.assert_array_equal(twenty_steps_from(s, s.fmu.deSerializeFMUstate(blob), t_save), after)
     s.close()
     # another instance, initialized one-section, takes the modal state and carries on alike
-    s = Slave(fmus / "ACMSPlant.fmu", "other")
-    s.fmu.setFMUstate(s.fmu.deSerializeFMUstate(blob))
-    s.t = t_save
-    for _ in range(20):
-        assert s.step() == 0
-    np.testing.assert_array_equal(read(), after)
-    s.close()
+    other = Slave(fmus / "ACMSPlant.fmu", "other")
+    np.testing.assert_array_equal(twenty_steps_from(other, other.fmu.deSerializeFMUstate(blob), t_save), after)
+    other.close()
 
 
 def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):
