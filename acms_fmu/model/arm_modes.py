@@ -144,6 +144,11 @@ class ModalArm:
         self.damping_matrix = np.diag(arm.bending_damping * weights)
 
     @property
+    def base_holes(self) -> np.ndarray:
+        """The tendons' holes in the base plate (tendons, 3), F_q (m)."""
+        return np.ascontiguousarray((_R0 @ self.hole_offsets.T).T + np.array([0.0, 0.0, -self.offset]))
+
+    @property
     def n_coordinates(self) -> int:
         return 2 * self.modes
 
@@ -247,8 +252,7 @@ class ModalArm:
         if not self.disk_positions.size:
             raise ValueError("routing='disks' needs disks to route the tendons through")
         pos, rot, jp, jo = self.frames(q, self.disk_positions)
-        base = _R0 @ self.hole_offsets.T + np.array([[0.0], [0.0], [-self.offset]])  # (3, tendons) holes in the base
-        return _routed_tendons(pos, rot, jp, jo, self.hole_offsets, np.ascontiguousarray(base.T))
+        return _routed_tendons(pos, rot, jp, jo, self.hole_offsets, self.base_holes)
 
     def tendon_forces(self, q, tensions, routing: str = "disks") -> np.ndarray:
         """Generalized force (2 modes,) of tendon tensions (N): -(dL/dq)^T F."""

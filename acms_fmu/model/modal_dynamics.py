@@ -14,7 +14,7 @@ import numpy as np
 
 from . import modal_kernels as MK
 from .actuation import Actuation, _finite
-from .arm_modes import _R0, ModalArm
+from .arm_modes import ModalArm
 from .dynamics import ACMSModel, model_constants
 from .kinematics import rotation_matrix
 from .params import ACMSParams, higher_mode_names
@@ -58,7 +58,6 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
     order = np.lexsort((sigma, seg))
     seg, sigma, mass, inertia, s_of = seg[order], sigma[order], mass[order], inertia[order], s_of[order]
     index = [int(np.flatnonzero(np.abs(s_of - w) < 1e-12 * arm.length)[0]) for w in wanted]
-    base_holes = (_R0 @ arm.hole_offsets.T).T + np.array([0.0, 0.0, -arm.offset])
     continuous = -arm.tendon_lengths(np.zeros(arm.n_coordinates), "continuous")[1].T  # (2 modes, tendons)
     scalars = np.zeros(MK.MODAL_SCALAR_COUNT)
     scalars[MK.MODAL_SCALAR_UAV_MASS] = uav.mass
@@ -66,7 +65,7 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
     scalars[MK.MODAL_SCALAR_BASE_OFFSET] = arm_p.base_offset
     scalars[MK.MODAL_SCALAR_ROUTING] = MK.ROUTING_DISKS if arm_p.routing == "disks" else MK.ROUTING_CONTINUOUS
     scalars[MK.MODAL_SCALAR_TIP_BODY] = index[-1]
-    floats = (arm.coef, arm.piece_lengths, None, sigma, mass, inertia, None, arm.hole_offsets, base_holes, continuous,
+    floats = (arm.coef, arm.piece_lengths, None, sigma, mass, inertia, None, arm.hole_offsets, arm.base_holes, continuous,
               np.diag(arm.stiffness_matrix), np.diag(arm.damping_matrix), np.diag(np.asarray(uav.inertia, float)),
               scalars)
     c = [None if a is None else np.ascontiguousarray(a, dtype=np.float64) for a in floats]
