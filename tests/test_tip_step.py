@@ -112,7 +112,12 @@ def test_beam_gravity_stiffens_the_hanging_arm():
     beam = dataclasses.replace(HangingBeam.from_params(disks=False), gravity=0.0)
     arm = PARAMS.arm
     cantilever = TIP_STEP * arm.length**3 / (3 * arm.youngs_modulus * arm.second_moment)
-    assert beam.static_tip_deflection(TIP_STEP, ELEMENTS) == pytest.approx(cantilever, rel=1e-9)
+    # cubic Hermite elements are exact for a tip-loaded cantilever, so what separates the two
+    # is the solve's round-off: its norm-wise bound is eps cond(K), 1.2e-5 at 160 elements
+    # (cond 5e10; the measured error is 1e-9 and depends on the CPU's BLAS kernels)
+    _, K, G = beam.matrices(ELEMENTS)
+    round_off = np.finfo(float).eps * np.linalg.cond(K + G)
+    assert beam.static_tip_deflection(TIP_STEP, ELEMENTS) == pytest.approx(cantilever, rel=round_off)
     hanging = HangingBeam.from_params(disks=False).static_tip_deflection(TIP_STEP, ELEMENTS)
     assert 0.93 * cantilever < hanging < 0.97 * cantilever  # measured 0.951
 
