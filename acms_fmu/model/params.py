@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import toml_writer
+
 
 class ParameterError(ValueError):
     """An invalid parameter value; the message names the parameter and the rule."""
@@ -364,7 +366,7 @@ class ACMSParams:
         return cls.from_dict(data)
 
     def to_toml(self, path: str | Path | None = None) -> str:
-        text = dumps_toml(self.to_dict())
+        text = toml_writer.dumps(self.to_dict())
         if path is not None:
             Path(path).write_text(text)
         return text
@@ -392,8 +394,7 @@ def _typed(name: str, annotation: str, value: Any) -> Any:
     """value checked against a field's annotation (float, int, bool, tuple[...] of them):
     booleans are never numbers, numbers never booleans, strings neither."""
     def refuse(rule: str):
-        shown = _toml_value(value) if isinstance(value, (bool, int, float, str, list, tuple)) else repr(value)
-        raise ParameterError(f"{name} = {shown} is invalid: must be {rule}")
+        raise ParameterError(f"{name} = {toml_writer.shown(value)} is invalid: must be {rule}")
 
     if annotation == "bool":
         if not isinstance(value, bool):
@@ -439,24 +440,3 @@ def _build_section(key: str, values: dict[str, Any], prefix: str = ""):
 def _plain(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def dumps_toml(data: dict[str, dict[str, Any]]) -> str:
-    """Write a two-level ``{table: {key: scalar or list}}`` dictionary as TOML."""
-    lines = []
-    for table, values in data.items():
-        lines.append(f"[{table}]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
-        lines.append("")
-    return "\n".join(lines)

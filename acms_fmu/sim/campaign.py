@@ -43,7 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from ..model.params import ParameterError, _toml_value
+from ..model import toml_writer
+from ..model.params import ParameterError
 
 GRID = ("values", "linspace")
 RANDOM = ("uniform", "normal", "loguniform", "choice")
@@ -297,7 +298,7 @@ class Run:
 
 def assignments(spec: CampaignSpec, values: dict[str, Any]) -> list[str]:
     """The ``--set`` arguments of one run (acms simulate SCENARIO --set ... runs the same)."""
-    return [f"{k}={_toml_value(v)}" for k, v in (*spec.sets, *values.items())]
+    return [f"{k}={toml_writer.toml_value(v)}" for k, v in (*spec.sets, *values.items())]
 
 
 def run_identity(resolved: dict, mode: str) -> str:
@@ -332,7 +333,7 @@ def expand(spec: CampaignSpec) -> list[Run]:
         try:
             scenario = load_scenario(spec.scenario, assignments(spec, values))
         except ParameterError as exc:
-            what = ", ".join(f"{k} = {_toml_value(v)}" for k, v in values.items()) or "the base settings"
+            what = ", ".join(f"{k} = {toml_writer.toml_value(v)}" for k, v in values.items()) or "the base settings"
             raise ParameterError(f"campaign spec {spec.path}: with {what}: {exc}") from None
         if spec.mode == "fmu":
             from ..cosim.system import scenario_parameters
@@ -505,7 +506,7 @@ def _show(v) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, (list, tuple)):
-        return _toml_value(list(v))
+        return toml_writer.toml_value(list(v))
     return str(v)
 
 
@@ -666,7 +667,6 @@ def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     """runs/RUN_ID/: timeseries.csv, the row as metrics.json and the scenario as run."""
     from .output import write_json
     from .report import Recorder
-    from .scenario import dumps_nested
 
     d = out_dir / "runs" / run.run_id
     d.mkdir(parents=True, exist_ok=True)
@@ -675,7 +675,7 @@ def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     rec.add_rows(raw)
     rec.write(d / "timeseries.csv")
     write_json(d / "metrics.json", {k: v for k, v in row.items()})
-    (d / "scenario.toml").write_text(dumps_nested(run.resolved))
+    (d / "scenario.toml").write_text(toml_writer.dumps(run.resolved))
     return d
 
 

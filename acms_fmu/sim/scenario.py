@@ -42,7 +42,8 @@ import numpy as np
 from ..control.allocation import TENDON_RULES
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
-from ..model.params import ACMSParams, ParameterError, _toml_value
+from ..model import toml_writer
+from ..model.params import ACMSParams, ParameterError
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
@@ -63,7 +64,7 @@ def _shown(v) -> str:
         k = math.pi / v
         if math.isclose(k, round(k)) and 1 <= round(k) <= 8:
             return "pi" if round(k) == 1 else f"pi/{round(k)}"
-    return _toml_value(v)
+    return toml_writer.shown(v)
 
 
 def trajectory_keys() -> list[tuple[str, str, str, str]]:
@@ -200,24 +201,7 @@ class Scenario:
         }
 
     def to_toml(self) -> str:
-        return dumps_nested(self.resolved())
-
-
-def dumps_nested(data: dict) -> str:
-    """TOML of nested tables of scalars and lists (scalars first, then sub-tables)."""
-    lines: list[str] = []
-
-    def emit(prefix: str, table: dict) -> None:
-        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
-        subs = {k: v for k, v in table.items() if isinstance(v, dict)}
-        if prefix and (scalars or not subs):
-            lines.append(f"\n[{prefix}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
-        for k, v in subs.items():
-            emit(f"{prefix}.{k}" if prefix else k, v)
-
-    emit("", data)
-    return "\n".join(lines).lstrip("\n") + "\n"
+        return toml_writer.dumps(self.resolved())
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -334,7 +318,7 @@ def _string(name: str, v) -> str:
 
 
 def _show(v) -> str:
-    return _toml_value(v) if isinstance(v, (bool, int, float, str, list, tuple)) else repr(v)
+    return toml_writer.shown(v)
 
 
 def _table(data: dict, name: str) -> dict:
