@@ -138,20 +138,16 @@ duration = 1.0
     assert "Runs not completed (2" in (tmp_path / "out" / "summary.md").read_text()
 
 
-def test_a_run_that_raises_is_a_failed_row(tmp_path, scheduler):
-    spec = load_spec(write(tmp_path, """\
-scenario = "helix"
-mode = "fmu"
-fmus = "no-such-dir"
-[set]
-duration = 0.1
-[factors]
-"uncertainty.uav_mass_scale" = { values = [0.9, 1.1] }
-"""))
-    result = run_campaign(spec, tmp_path / "out", scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)
-    rows = table(tmp_path / "out")
-    assert result["failed"] == len(rows) == 2
-    assert all(r["status"] == "failed" and "FMUs not built" in r["reason"] for r in rows)
+def test_a_run_that_raises_is_a_failed_row_and_the_batch_goes_on():
+    # what a worker does with a run whose scenario raises (here one the driver would have
+    # refused: expand checks every scenario before anything runs, and mode = "fmu" with
+    # missing FMUs is refused before the first run)
+    from acms_fmu.sim.campaign import run_batch
+    good = load_scenario("helix", ["duration=0.05"]).resolved()
+    bad = {**good, "duration": -1.0}
+    (row_bad, _), (row_good, _) = run_batch([("bad", bad, False), ("good", good, False)], "in-process", "fmus")
+    assert row_bad["status"] == "failed" and "duration" in row_bad["reason"]
+    assert row_good["status"] == "completed"
 
 
 def test_an_interrupted_campaign_resumes_with_the_missing_runs_only(tmp_path, scheduler):
@@ -184,6 +180,15 @@ def test_an_interrupted_campaign_resumes_with_the_missing_runs_only(tmp_path, sc
     ('scenario = "helix"\nkeep = "best:3"', "keep"),
     ('scenario = "helix"\nmode = "gpu"', "mode"),
     ('scenario = "helix"\n[set]\n"controller.adaptation" = "maybe"', "controller.adaptation"),
+    # one factor spelled dotted and nested: TOML keeps both, and one would silently win
+    ('scenario = "helix"\n[factors]\n"controller.adaptation" = { values = [true] }\n'
+     '[factors.controller]\nadaptation = { values = [false] }', "factors.controller.adaptation"),
+    ('scenario = "helix"\n[set]\n"trajectory.radius" = 1.0\n[set.trajectory]\nradius = 2.0', "set.trajectory.radius"),
+    ('scenario = "helix"\n[factors]\n"uncertainty.uav_mass_scale" = {}', "factors.uncertainty.uav_mass_scale"),
+    ('name = "x/../../../ESCAPED"\nscenario = "helix"', "name"),
+    # 10^7 runs: refused before any is generated (it grew memory by 10 MB/s and ran nothing)
+    ('scenario = "helix"\n[factors]\n"trajectory.radius" = { linspace = [0.5, 1.5, 10000000] }', "max_runs"),
+    ('scenario = "helix"\nmax_runs = 0', "max_runs"),
 ])
 def test_bad_specs_are_refused_naming_the_key(tmp_path, text, named, capsys):
     path = write(tmp_path, text)
@@ -235,7 +240,7 @@ def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
 
 
 def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
-    from acms_fmu.sim.campaign import EXAMPLE_GAINS, EXAMPLE_ROBUSTNESS, design
+    from acms_fmu.sim.campaign import EXAMPLE_GAINS, EXAMPLE_ROBUSTNESS, design, design_size
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     with pytest.raises(SystemExit):
         main(["campaign", "--help"])
@@ -243,7 +248,7 @@ def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
     for text in (EXAMPLE_ROBUSTNESS, EXAMPLE_GAINS):
         assert text in readme and text in shown
     robustness = load_spec(write(tmp_path, EXAMPLE_ROBUSTNESS, "robustness.toml"))
-    assert len(design(robustness)) == 1000
+    assert design_size(robustness) == len(list(design(robustness))) == 1000
     gains = expand(load_spec(write(tmp_path, EXAMPLE_GAINS, "gains.toml")))
     assert len(gains) == 6 and gains[0].scenario.uncertainty["uav_mass_scale"] == 1.2
 
@@ -316,3 +321,56 @@ def test_the_final_state_columns_follow_the_recorders_state_names():
     from acms_fmu.sim.campaign import STATE_NAMES
     from acms_fmu.sim.report import STATE
     assert tuple(STATE_NAMES) == tuple(STATE)
+
+
+def test_a_large_design_runs_when_max_runs_allows_it():
+    from acms_fmu.sim.campaign import CampaignSpec, Factor, design, design_size
+    spec = CampaignSpec(path=Path("big.toml"), scenario="helix", max_runs=200_000, samples=10, factors=(
+        Factor("trajectory.radius", "linspace", (0.5, 1.5, 20_000)), Factor("uncertainty.uav_mass_scale", "uniform",
+                                                                             (0.5, 1.5))))
+    assert design_size(spec) == 200_000
+    first = next(iter(design(spec)))  # generated lazily: the first run without the other 199,999
+    assert set(first) == {"trajectory.radius", "uncertainty.uav_mass_scale"}
+
+
+def _row(run_id: str) -> dict:
+    return {"run_id": run_id, "index": 0, "status": "completed", "reason": "", "position_rms_norm_m": 0.5}
+
+
+def test_resume_keeps_run_ids_as_text_and_drops_foreign_and_repeated_rows(tmp_path):
+    from acms_fmu.sim.campaign import ResultTable
+    # a hash that reads as a number: 1e51234567890123 parsed as a float is inf, and the run ran again
+    ids = ["1e51234567890123", "00000000000000aa", "0123456789abcdef"]
+    t0 = ResultTable(tmp_path, [], ids, log=lambda *a: None)
+    t0.add([_row(i) for i in ids])
+    with open(tmp_path / "runs.csv", "a") as fh:
+        fh.write(open(tmp_path / "runs.csv").read().splitlines()[1] + "\n")  # a repeated row
+        fh.write("ffffffffffffffff,0,completed" + "," * (len(t0.columns) - 3) + "\n")  # a run of another spec
+        fh.write("garbage,,,\n")  # not a row of this table
+        fh.write("0123456789abcdef,0,compl")  # cut by an interruption: dropped without a word
+    warnings = []
+    t = ResultTable(tmp_path, [], ids, log=warnings.append)
+    assert t.done() == set(ids)
+    assert warnings and "2 row(s) of other runs" in warnings[0] and "1 repeated row(s)" in warnings[0]
+    t.write_parquet()
+    import pyarrow.parquet as pq
+    with open(tmp_path / "runs.csv", newline="") as fh:
+        csv_ids = [r["run_id"] for r in csv.DictReader(fh)]
+    assert sorted(csv_ids) == sorted(ids) == sorted(pq.read_table(tmp_path / "runs.parquet")["run_id"].to_pylist())
+
+
+def test_a_runs_csv_that_cannot_be_read_runs_again_with_a_warning(tmp_path):
+    from acms_fmu.sim.campaign import ResultTable
+    (tmp_path / "runs.csv").write_text("run_id,status\n" + "x" * (2 << 20) + ",completed\n")  # a 2 MB cell
+    warnings = []
+    t = ResultTable(tmp_path, [], ["0123456789abcdef"], log=warnings.append)
+    assert t.done() == set() and "cannot be read" in warnings[0]
+
+
+def test_fmu_mode_with_missing_fmus_is_refused_before_anything_runs(tmp_path, capsys):
+    path = write(tmp_path, 'scenario = "helix"\nmode = "fmu"\nfmus = "nowhere"\n[set]\nduration = 0.1\n')
+    with pytest.raises(ParameterError, match="FMUs not built"):
+        run_campaign(load_spec(path), tmp_path / "out", log=lambda *a: None)
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "FMUs not built" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

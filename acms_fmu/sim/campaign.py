@@ -35,6 +35,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -51,7 +52,17 @@ RANDOM = ("uniform", "normal", "loguniform", "choice")
 DISTRIBUTIONS = GRID + RANDOM
 MODES = ("in-process", "fmu")
 _SPEC_KEYS = {"name", "scenario", "mode", "fmus", "seed", "samples", "keep", "rank", "batch", "set", "factors",
-              "description"}
+              "description", "max_runs"}
+#: the most runs a spec may design unless it raises ``max_runs``: each run is a row and a
+#: resolved scenario held in memory while the campaign runs (about 10 kB), so 10^5 runs
+#: are about 1 GB before the first one starts
+DEFAULT_MAX_RUNS = 100_000
+#: a campaign's name names its output folder (out/campaign-NAME): one path component
+_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: what a run's row may say of it (run_batch, the runs' metrics)
+STATUSES = ("completed", "diverged", "failed")
+#: the largest cell runs.csv is read with (a reason with a traceback stays far below it)
+CSV_CELL_LIMIT = 1 << 20
 
 #: the first columns of the table; then the factors, then :data:`METRIC_COLUMNS`, then the final state
 RUN_COLUMNS = ["run_id", "index", "status", "reason", "time_reached_s"]
@@ -157,6 +168,7 @@ class CampaignSpec:
     factors: tuple[Factor, ...] = ()
     description: str = ""
     title: str = ""  # the spec's name; default: its file name
+    max_runs: int = DEFAULT_MAX_RUNS  # the most runs the design may have
 
     @property
     def name(self) -> str:
@@ -179,16 +191,19 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _flatten(table: dict, prefix: str, is_leaf) -> dict[str, Any]:
+def _flatten(table: dict, prefix: str, is_leaf, where: str) -> dict[str, Any]:
     """Nested TOML tables to dotted keys (``[factors.uncertainty.uav_mass_scale]`` and
-    ``"uncertainty.uav_mass_scale" = {...}`` alike); is_leaf(value) stops the descent."""
+    ``"uncertainty.uav_mass_scale" = {...}`` alike); is_leaf(value) stops the descent, and
+    an empty table is a leaf (the caller refuses it by name). One key spelled both ways is
+    refused: TOML keeps both, and one of them would silently win."""
     out: dict[str, Any] = {}
     for k, v in table.items():
         key = f"{prefix}{k}"
-        if isinstance(v, dict) and not is_leaf(v):
-            out.update(_flatten(v, f"{key}.", is_leaf))
-        else:
-            out[key] = v
+        inner = _flatten(v, f"{key}.", is_leaf, where) if isinstance(v, dict) and v and not is_leaf(v) else {key: v}
+        for name, value in inner.items():
+            if name in out:
+                raise _bad(f"{where}.{name}", "is given twice (dotted and as a nested table): keep one spelling")
+            out[name] = value
     return out
 
 
@@ -258,12 +273,12 @@ def load_spec(path: str | Path) -> CampaignSpec:
     sets = data.get("set", {})
     if not isinstance(sets, dict):
         raise _bad("set", "must be a table of scenario settings ([set] with key = value lines)")
-    sets = _flatten(sets, "", lambda v: False)
+    sets = _flatten(sets, "", lambda v: False, "set")
     factors = data.get("factors", {})
     if not isinstance(factors, dict):
         raise _bad("factors", "must be a table ([factors] with \"key\" = { distribution = [...] } lines)")
     factors = _flatten(factors, "", lambda v: any(k in DISTRIBUTIONS for k in v) or not all(
-        isinstance(x, dict) for x in v.values()))
+        isinstance(x, dict) for x in v.values()), "factors")
     spec_factors = tuple(_factor(k, v) for k, v in factors.items())
     clash = set(sets) & set(factors)
     if clash:
@@ -275,14 +290,18 @@ def load_spec(path: str | Path) -> CampaignSpec:
     if samples and not random:
         raise _bad("samples", "is set but no factor is random (uniform, normal, loguniform, choice)")
     title = data.get("name", "")
-    if not isinstance(title, str):
-        raise _bad("name", f"{title!r} is invalid: must be a string")
+    if not isinstance(title, str) or (title and not _SAFE_NAME.fullmatch(title)):
+        raise _bad("name", f"{title!r} is invalid: must be a name of letters, digits, '.', '_' and '-' (it names "
+                           "the output folder out/campaign-NAME)")
+    max_runs = data.get("max_runs", DEFAULT_MAX_RUNS)
+    if not isinstance(max_runs, int) or isinstance(max_runs, bool) or max_runs < 1:
+        raise _bad("max_runs", f"{max_runs!r} is invalid: must be an integer >= 1")
     fmus = Path(data.get("fmus", "fmus")).expanduser()
     return CampaignSpec(path=path, scenario=scenario, mode=mode,
                         fmus=fmus if fmus.is_absolute() else path.parent / fmus, seed=data.get("seed", 0),
                         samples=samples, keep=keep, rank=rank, batch=data.get("batch", 0),
                         sets=tuple(sets.items()), factors=spec_factors,
-                        description=str(data.get("description", "")), title=title)
+                        description=str(data.get("description", "")), title=title, max_runs=max_runs)
 
 
 # --- the runs --------------------------------------------------------------------------
@@ -308,19 +327,36 @@ def run_identity(resolved: dict, mode: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def design(spec: CampaignSpec) -> list[dict[str, Any]]:
-    """Factor values of every run: the grid crossed with the random samples."""
+def design_size(spec: CampaignSpec) -> int:
+    """How many runs the design has (before identical runs are merged)."""
+    n = max(1, spec.samples) if any(not f.grid for f in spec.factors) else 1
+    for f in spec.factors:
+        if f.grid:
+            n *= len(f.args) if f.distribution == "values" else int(f.args[2])
+    return n
+
+
+def design(spec: CampaignSpec):
+    """Factor values of every run, one at a time: the grid crossed with the random samples.
+    A design larger than the spec's ``max_runs`` is refused before anything is generated."""
     import itertools
 
+    n = design_size(spec)
+    if n > spec.max_runs:
+        raise _bad("max_runs", f"the design has {n} runs, more than max_runs = {spec.max_runs}: give "
+                               f"max_runs = {n} in the spec to run them all (each run holds about 10 kB while the "
+                               "campaign runs)")
     grid = [f for f in spec.factors if f.grid]
     random = [f for f in spec.factors if not f.grid]
-    points = [dict(zip([f.key for f in grid], combo)) for combo in itertools.product(*(f.levels() for f in grid))]
+    keys = [f.key for f in grid]
     if not random:
-        return points
+        yield from (dict(zip(keys, combo)) for combo in itertools.product(*(f.levels() for f in grid)))
+        return
     rng = np.random.default_rng(spec.seed)
     draws = {f.key: f.draw(rng, spec.samples) for f in random}
-    samples = [{k: draws[k][i] for k in draws} for i in range(spec.samples)]
-    return [{**p, **s} for s in samples for p in points]
+    for i in range(spec.samples):
+        sample = {k: draws[k][i] for k in draws}
+        yield from ({**dict(zip(keys, combo)), **sample} for combo in itertools.product(*(f.levels() for f in grid)))
 
 
 def expand(spec: CampaignSpec) -> list[Run]:
@@ -430,29 +466,48 @@ class ResultTable:
     """runs.csv (appended as runs finish, the record resume reads) and runs.parquet
     (rewritten from it, at most every ``parquet_every`` s and at the end)."""
 
-    def __init__(self, out_dir: Path, factor_keys: list[str], parquet_every: float = 2.0):
+    def __init__(self, out_dir: Path, factor_keys: list[str], run_ids=None, parquet_every: float = 2.0,
+                 log=print):
+        """run_ids: the spec's runs; a row of another run found on resume is dropped."""
         self.out_dir = Path(out_dir)
         self.csv_path, self.parquet_path = self.out_dir / "runs.csv", self.out_dir / "runs.parquet"
         self.columns = RUN_COLUMNS + list(factor_keys) + METRIC_COLUMNS + FINAL_COLUMNS + ["worker"]
         self.rows: dict[str, dict] = {}
         self._every, self._written = parquet_every, 0.0
-        self._read()
+        self._read(None if run_ids is None else set(run_ids), log)
 
-    def _read(self) -> None:
+    def _read(self, run_ids: set[str] | None, log) -> None:
         if not self.csv_path.is_file():
             return
-        cut = False
-        with open(self.csv_path, newline="") as fh:
-            reader = csv.DictReader(fh)
-            header = reader.fieldnames or []
-            for rec in reader:
-                if None in rec or any(v is None for v in rec.values()):  # a line cut by an interruption
-                    cut = True
-                    continue
-                self.rows[rec["run_id"]] = {k: _parse(v) for k, v in rec.items()}
-        # another spec or version wrote it, or an interruption cut its last line: rewrite
-        # it with the complete rows and these columns, so that appending starts a new line
-        if header != self.columns or cut:
+        cut, foreign, repeated = False, 0, 0
+        csv.field_size_limit(CSV_CELL_LIMIT)
+        try:
+            with open(self.csv_path, newline="") as fh:
+                reader = csv.DictReader(fh)
+                header = reader.fieldnames or []
+                for rec in reader:
+                    foreign += cut  # a malformed line before this one was not cut by an interruption
+                    cut = None in rec or any(v is None for v in rec.values())
+                    if cut:  # a line cut by an interruption (if it is the last), or not ours
+                        continue
+                    run_id = rec.get("run_id") or ""
+                    if (run_ids is not None and run_id not in run_ids) or rec.get("status") not in STATUSES:
+                        foreign += 1  # another spec's run, or not a row of ours at all
+                        continue
+                    repeated += run_id in self.rows
+                    # the run id stays text: a hash such as "1e50..." is not a number
+                    self.rows[run_id] = {k: v if k == "run_id" else _parse(v) for k, v in rec.items()}
+        except (csv.Error, UnicodeDecodeError) as exc:
+            log(f"warning: {self.csv_path} cannot be read ({exc}); its runs will run again")
+            self.rows.clear()
+            header = []
+        if foreign or repeated:
+            log(f"warning: {self.csv_path}: {foreign} row(s) of other runs or not rows of this table dropped, "
+                f"{repeated} repeated row(s) kept once")
+        # another spec or version wrote it, an interruption cut its last line, or rows were
+        # dropped: rewrite it with the rows kept and these columns, so that appending starts
+        # a new line and the CSV and the Parquet file hold the same rows
+        if header != self.columns or cut or foreign or repeated:
             self._rewrite()
 
     def _rewrite(self) -> None:
@@ -603,9 +658,15 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
 
     out_dir = Path(out_dir)
     runs = expand(spec)  # every scenario checked before anything runs
+    if spec.mode == "fmu" and runs:
+        from ..cosim.system import CosimError, scenario_system
+        try:  # the FMUs exist and load, or nothing runs (not a table of failed rows)
+            scenario_system(runs[0].scenario, spec.fmus)
+        except (FileNotFoundError, ValueError, CosimError) as exc:
+            raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
     out_dir.mkdir(parents=True, exist_ok=True)
     factor_keys = [f.key for f in spec.factors]
-    table = ResultTable(out_dir, factor_keys)
+    table = ResultTable(out_dir, factor_keys, [r.run_id for r in runs], log=log)
     done = table.done()
     todo = [r for r in runs if r.run_id not in done]
     by_id = {r.run_id: r for r in runs}
@@ -734,7 +795,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "figures. Runs in an embedded Dask LocalCluster on 127.0.0.1 (--workers) or on a Dask "
                     "cluster by address (--scheduler). Running again resumes: only missing runs run.",
         epilog="spec keys: name, description, scenario, mode (in-process | fmu), fmus, seed, samples, keep (none | all | worst:N), "
-               "rank, batch, [set], [factors] with one of: values = [...], linspace = [start, stop, count], "
+               "rank, batch, max_runs (default 100000), [set], [factors] with one of: values = [...], linspace = [start, stop, count], "
                "uniform = [lo, hi], normal = [mean, std], loguniform = [lo, hi], choice = [...]\n\n"
                "example spec 1, robustness.toml:\n" + EXAMPLE_ROBUSTNESS + "\nexample spec 2, gains.toml:\n"
                + EXAMPLE_GAINS + "\nexamples:\n  acms campaign robustness.toml --out out/robustness\n"
