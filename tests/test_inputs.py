@@ -256,3 +256,43 @@ def test_scenario_command_prints_what_would_run(capsys):
     assert data["duration"] == 7.0 and data["controller"]["adaptation"] is False
     assert build_scenario(data).resolved() == load_scenario("helix", ["controller.adaptation=false",
                                                                       "duration=7"]).resolved()
+
+
+# --- hostile inputs, round two: a small input must not cost unbounded memory or time -------
+
+@pytest.mark.parametrize("setting, needle", [
+    ("plant.rotors.count=100000", "rotors.count = 100000 is invalid: must be an integer in 4..12"),
+    ("plant.arm.disk_count=2147483648", "arm.disk_count = 2147483648 is invalid: must be an integer in 0..100"),
+    ("plant.arm.quadrature_nodes=100000000", "arm.quadrature_nodes = 100000000 is invalid: must be an integer in 1..64"),
+])
+def test_counts_that_size_memory_are_bounded_by_name(setting, needle):
+    # each ran out of memory (MemoryError traceback) or never ended
+    with pytest.raises(ParameterError, match=needle.replace(".", r"\.")):
+        load_scenario("helix", [setting])
+
+
+def test_a_parameter_file_that_is_a_device_a_pipe_or_huge_is_refused(tmp_path, capsys):
+    import os
+    import threading
+
+    pipe = tmp_path / "pipe.toml"
+    os.mkfifo(pipe)
+    huge = tmp_path / "huge.toml"
+    huge.write_text("# padding\n" * 200_000)  # 2 MB of comments: valid TOML, but no parameter file
+    for path, needle in (("/dev/zero", "not a regular file"), (str(pipe), "not a regular file"),
+                         (str(huge), "larger than 1024 kB")):
+        done = threading.Event()
+        result = {}
+
+        def read(path=path):
+            try:
+                ACMSParams.from_toml(path)
+            except ParameterError as exc:
+                result["error"] = str(exc)
+            done.set()
+
+        threading.Thread(target=read, daemon=True).start()
+        assert done.wait(10), f"{path}: the read did not end (it blocked or read without bound)"
+        assert needle in result.get("error", ""), (path, result)
+        _one_line_error(capsys, ["simulate", "helix", "--params", path, "--out", str(tmp_path / "out")], 2, needle)
+        _one_line_error(capsys, ["simulate", path, "--out", str(tmp_path / "out")], None, path)

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import toml_writer
+from . import toml_format
 
 
 class ParameterError(ValueError):
@@ -75,10 +74,21 @@ def _non_negative(section: str, obj: Any, *names: str) -> None:
         _check(section, n, v, _finite(v) and float(v) >= 0.0, "a finite number >= 0")
 
 
-def _integer(section: str, name: str, v: Any, minimum: int) -> None:
-    ok = isinstance(v, int) and not isinstance(v, bool) and v >= minimum
-    _check(section, name, v, ok, f"an integer >= {minimum}")
+def _integer(section: str, name: str, v: Any, minimum: int, maximum: int) -> None:
+    """An integer count in [minimum, maximum]: every count here sizes memory or work per step."""
+    ok = isinstance(v, int) and not isinstance(v, bool) and minimum <= v <= maximum
+    _check(section, name, v, ok, f"an integer in {minimum}..{maximum}")
 
+
+#: The largest counts (each sizes memory or work per step; a count of 10^5 rotors or 2^31
+#: disks ran out of memory or never ended). Rotors: one HIL_ACTUATOR_CONTROLS carries 16
+#: outputs, and PX4's control allocation takes at most 12 rotors (CA_ROTOR_COUNT).
+MAX_ROTORS = 12
+#: disks: one every 5 mm of the default 0.5 m arm, far more than any built arm carries
+MAX_DISKS = 100
+#: Gauss-Legendre nodes: 8 already integrate B to 1e-11 up to theta = pi; numpy's
+#: leggauss stays accurate to about 100
+MAX_QUADRATURE_NODES = 64
 
 #: relative tolerance of the inertia triangle inequality (a flat body meets it with equality)
 INERTIA_RTOL = 1e-12
@@ -139,7 +149,7 @@ class RotorParams:
         metadata=doc("", "rotor spin signs Gamma_i (structural; empty: +1 even, -1 odd rotor number)", structural=True))
 
     def __post_init__(self) -> None:
-        _integer("rotors", "count", self.count, 4)
+        _integer("rotors", "count", self.count, 4, MAX_ROTORS)
         _positive("rotors", self, "radius", "max_thrust")
         _non_negative("rotors", self, "torque_ratio")
         c = self.cant_deg
@@ -211,8 +221,8 @@ class ArmParams:
         _check("arm", "max_bending", m, _finite(m) and 0.0 < m <= 2.0 * math.pi,
                "in (0, 2 pi] rad (past 2 pi the constant-curvature arm closes on itself)")
         _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset")
-        _integer("arm", "disk_count", self.disk_count, 0)
-        _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1)
+        _integer("arm", "disk_count", self.disk_count, 0, MAX_DISKS)
+        _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1, MAX_QUADRATURE_NODES)
         ok = isinstance(self.modes, int) and not isinstance(self.modes, bool) and 1 <= self.modes <= MAX_MODES
         _check("arm", "modes", self.modes, ok, f"an integer in 1..{MAX_MODES}")
         _check("arm", "routing", self.routing, self.routing in ROUTINGS, f"one of {', '.join(map(repr, ROUTINGS))}")
@@ -354,19 +364,11 @@ class ACMSParams:
     @classmethod
     def from_toml(cls, path: str | Path) -> "ACMSParams":
         """A parameter file; a TOML syntax error names the file."""
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError(f"{path}: TOML syntax error: {exc}") from None
-        except UnicodeDecodeError:
-            raise ParameterError(f"{path}: not a TOML file (not UTF-8 text)") from None
-        except (FileNotFoundError, IsADirectoryError):
-            raise ParameterError(f"{path}: no such parameter file") from None
+        data = toml_format.load_file(path, "parameter")
         return cls.from_dict(data)
 
     def to_toml(self, path: str | Path | None = None) -> str:
-        text = toml_writer.dumps(self.to_dict())
+        text = toml_format.dumps(self.to_dict())
         if path is not None:
             Path(path).write_text(text)
         return text
@@ -394,7 +396,7 @@ def _typed(name: str, annotation: str, value: Any) -> Any:
     """value checked against a field's annotation (float, int, bool, tuple[...] of them):
     booleans are never numbers, numbers never booleans, strings neither."""
     def refuse(rule: str):
-        raise ParameterError(f"{name} = {toml_writer.shown(value)} is invalid: must be {rule}")
+        raise ParameterError(f"{name} = {toml_format.shown(value)} is invalid: must be {rule}")
 
     if annotation == "bool":
         if not isinstance(value, bool):

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model import toml_writer
+from ..model import toml_format
 from ..model.params import ParameterError
 
 GRID = ("values", "linspace")
@@ -317,7 +317,7 @@ class Run:
 
 def assignments(spec: CampaignSpec, values: dict[str, Any]) -> list[str]:
     """The ``--set`` arguments of one run (acms simulate SCENARIO --set ... runs the same)."""
-    return [f"{k}={toml_writer.toml_value(v)}" for k, v in (*spec.sets, *values.items())]
+    return [f"{k}={toml_format.toml_value(v)}" for k, v in (*spec.sets, *values.items())]
 
 
 def run_identity(resolved: dict, mode: str) -> str:
@@ -369,7 +369,7 @@ def expand(spec: CampaignSpec) -> list[Run]:
         try:
             scenario = load_scenario(spec.scenario, assignments(spec, values))
         except ParameterError as exc:
-            what = ", ".join(f"{k} = {toml_writer.toml_value(v)}" for k, v in values.items()) or "the base settings"
+            what = ", ".join(f"{k} = {toml_format.toml_value(v)}" for k, v in values.items()) or "the base settings"
             raise ParameterError(f"campaign spec {spec.path}: with {what}: {exc}") from None
         if spec.mode == "fmu":
             from ..cosim.system import scenario_parameters
@@ -561,7 +561,7 @@ def _show(v) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, (list, tuple)):
-        return toml_writer.toml_value(list(v))
+        return toml_format.toml_value(list(v))
     return str(v)
 
 
@@ -736,7 +736,7 @@ def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     rec.add_rows(raw)
     rec.write(d / "timeseries.csv")
     write_json(d / "metrics.json", {k: v for k, v in row.items()})
-    (d / "scenario.toml").write_text(toml_writer.dumps(run.resolved))
+    (d / "scenario.toml").write_text(toml_format.dumps(run.resolved))
     return d
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import toml_writer
+from ..model import toml_format
 from .output import new_figure, save
 
 PERCENTILES = (50, 90, 99)
@@ -86,7 +86,7 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
     if spec.description:
         lines += [spec.description, ""]
     lines += [f"Base scenario `{Path(spec.scenario).name}`, mode {spec.mode}; {_counts(rows)}.", "",
-              "Factors: " + (", ".join(f"`{f.key}` ({f.distribution} {toml_writer.toml_value(list(f.args))})" for f in spec.factors)
+              "Factors: " + (", ".join(f"`{f.key}` ({f.distribution} {toml_format.toml_value(list(f.args))})" for f in spec.factors)
                              or "none") + (f"; {spec.samples} random samples, seed {spec.seed}" if spec.samples
                                            else "") + ".", "",
               "Percentiles over the completed runs (error norms over x y z, roll pitch yaw, q1 q2; metric "

@@ -42,7 +42,7 @@ import numpy as np
 from ..control.allocation import TENDON_RULES
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
-from ..model import toml_writer
+from ..model import toml_format
 from ..model.params import ACMSParams, ParameterError
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
@@ -64,7 +64,7 @@ def _shown(v) -> str:
         k = math.pi / v
         if math.isclose(k, round(k)) and 1 <= round(k) <= 8:
             return "pi" if round(k) == 1 else f"pi/{round(k)}"
-    return toml_writer.shown(v)
+    return toml_format.shown(v)
 
 
 def trajectory_keys() -> list[tuple[str, str, str, str]]:
@@ -201,7 +201,7 @@ class Scenario:
         }
 
     def to_toml(self) -> str:
-        return toml_writer.dumps(self.resolved())
+        return toml_format.dumps(self.resolved())
 
 
 def scenario_path(name_or_path: str) -> Path:
@@ -215,18 +215,8 @@ def scenario_path(name_or_path: str) -> Path:
 
 
 def read_toml(path: Path, what: str = "") -> dict:
-    """A TOML file; a syntax error or an unreadable file is a one-line error naming it."""
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: TOML syntax error: {exc}") from None
-    except UnicodeDecodeError:
-        raise ParameterError(f"{path}: not a TOML file (not UTF-8 text)") from None
-    except IsADirectoryError:
-        raise ParameterError(f"{path}: is a directory, not a {what or 'TOML'} file") from None
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: no such {what or 'TOML'} file") from None
+    """A TOML file; a syntax error, an unreadable or oversized file is a one-line error naming it."""
+    return toml_format.load_file(path, what or "TOML")
 
 
 def parse_assignment(text: str, option: str = "--set") -> tuple[str, Any]:
@@ -318,7 +308,7 @@ def _string(name: str, v) -> str:
 
 
 def _show(v) -> str:
-    return toml_writer.shown(v)
+    return toml_format.shown(v)
 
 
 def _table(data: dict, name: str) -> dict:

@@ -1,4 +1,9 @@
-"""The one TOML writer: parameters, scenarios and campaign records are written by it.
+"""TOML files and text: the one reader of the project's files (parameters, scenarios,
+campaign specs) and the one writer (parameters, scenarios and campaign records).
+
+Reading: a file is read only if it is a regular file below :data:`MAX_FILE_BYTES` (a
+parameter file named ``/dev/zero`` read to the end of memory, a named pipe blocked); a
+syntax error, a non-UTF-8 file or a missing one is a one-line ``ParameterError`` naming it.
 
 It writes what ``tomllib`` reads back as the same data (TOML 1.0): tables of scalars, lists
 and sub-tables. Strings are basic strings with every character TOML forbids unescaped
@@ -12,8 +17,16 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import os
 import re
+import stat
+import tomllib
+from pathlib import Path
 from typing import Any
+
+#: the largest TOML file read: a scenario or parameter file is a few kB; a campaign spec
+#: with long value lists stays far below a megabyte
+MAX_FILE_BYTES = 1 << 20
 
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 _SHORT_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
@@ -92,3 +105,34 @@ def shown(v: Any) -> str:
         return toml_value(v)
     except (TypeError, ValueError):
         return repr(v)
+
+
+def load_file(path: str | Path, what: str = "TOML") -> dict:
+    """A TOML file as a dict; ``what`` names the kind of file in errors ("scenario", ...)."""
+    from .params import ParameterError  # params imports this module
+
+    path = Path(path)
+    try:
+        # opened without blocking (a named pipe would wait for a writer) and checked as opened
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except (FileNotFoundError, NotADirectoryError):
+        raise ParameterError(f"{path}: no such {what} file") from None
+    except IsADirectoryError:
+        raise ParameterError(f"{path}: is a directory, not a {what} file") from None
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read the {what} file ({exc.strerror})") from None
+    with open(fd, "rb") as fh:
+        info = os.fstat(fh.fileno())
+        if stat.S_ISDIR(info.st_mode):
+            raise ParameterError(f"{path}: is a directory, not a {what} file")
+        if not stat.S_ISREG(info.st_mode):
+            raise ParameterError(f"{path}: not a regular file (a device, pipe or socket): a {what} file must be one")
+        data = fh.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise ParameterError(f"{path}: larger than {MAX_FILE_BYTES // 1024} kB: not a {what} file")
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ParameterError(f"{path}: not a {what} file (not UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: TOML syntax error: {exc}") from None

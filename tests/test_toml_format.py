@@ -1,4 +1,4 @@
-"""The one TOML writer (acms_fmu.model.toml_writer): what it writes, tomllib reads back as the
+"""The one TOML writer (acms_fmu.model.toml_format.dumps): what it writes, tomllib reads back as the
 same data; what TOML cannot hold is refused by key; a scenario whose text has newlines and
 control characters is recorded as a scenario.toml that loads and flies again."""
 from __future__ import annotations
@@ -12,7 +12,7 @@ import tomllib
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from acms_fmu.model import toml_writer
+from acms_fmu.model import toml_format
 from acms_fmu.sim.scenario import load_scenario
 
 # any Unicode text TOML can hold: everything but lone surrogates
@@ -27,21 +27,21 @@ TABLES = st.recursive(st.dictionaries(TEXT, VALUES, max_size=4),
 @settings(max_examples=300)
 @given(TABLES)
 def test_any_nested_table_round_trips(data):
-    assert tomllib.loads(toml_writer.dumps(data)) == data
+    assert tomllib.loads(toml_format.dumps(data)) == data
 
 
 @settings(max_examples=300)
 @given(TEXT)
 def test_any_string_round_trips_as_a_key_and_as_a_value(text):
     data = {text: text, "table": {text: [text]}}
-    assert tomllib.loads(toml_writer.dumps(data)) == data
+    assert tomllib.loads(toml_format.dumps(data)) == data
 
 
 def test_what_tomllib_reads_as_inline_tables_and_specials_round_trips():
     data = {"a": [{"x": 1, "y b": [2.5, "z"]}], "n": {"inf": math.inf, "ninf": -math.inf, "tiny": 5e-324},
             "when": dt.datetime(2026, 12, 22, 3, 45, 0, 123456, tzinfo=dt.timezone.utc)}
-    assert tomllib.loads(toml_writer.dumps(data)) == data
-    assert math.isnan(tomllib.loads(toml_writer.dumps({"v": math.nan}))["v"])
+    assert tomllib.loads(toml_format.dumps(data)) == data
+    assert math.isnan(tomllib.loads(toml_format.dumps({"v": math.nan}))["v"])
 
 
 @pytest.mark.parametrize("value, message", [
@@ -51,7 +51,7 @@ def test_what_tomllib_reads_as_inline_tables_and_specials_round_trips():
 ])
 def test_what_toml_cannot_hold_is_refused_by_key(value, message):
     with pytest.raises((TypeError, ValueError), match=message) as err:
-        toml_writer.dumps({"controller": {"gain": value}})
+        toml_format.dumps({"controller": {"gain": value}})
     assert "controller.gain" in str(err.value)
 
 
@@ -60,7 +60,7 @@ def test_a_description_with_newlines_and_control_characters_records_and_flies_ag
     # could be neither flown again nor viewed
     text = 'line one\nline "two"\ttab \x01\x7f \\ end'
     first, again = tmp_path / "first", tmp_path / "again"
-    sets = ["--set", "duration=0.05", "--set", f"description={toml_writer.toml_string(text)}"]
+    sets = ["--set", "duration=0.05", "--set", f"description={toml_format.toml_string(text)}"]
     for scenario, out in (("helix", first), (str(first / "scenario.toml"), again)):
         r = subprocess.run([sys.executable, "-m", "acms_fmu.cli", "simulate", scenario, *sets, "--out", str(out)],
                            capture_output=True, text=True, timeout=600)
