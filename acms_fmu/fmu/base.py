@@ -44,6 +44,8 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real
 
+from .. import __version__
+
 CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output,
              "local": Fmi2Causality.local}
 VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunable,
@@ -114,7 +116,7 @@ class VectorSlave(Fmi2Slave):
     :meth:`step`, :meth:`state_arrays` and :meth:`restore_arrays`."""
 
     author = "acms-fmu"
-    version = "0.1.0"
+    version = __version__
     license = "MIT"
     stop_time = 10.0  # s, the DefaultExperiment's; a 0.01 s communication step
 

@@ -219,7 +219,7 @@ def package_version() -> str:
     try:
         return version("acms-fmu")
     except PackageNotFoundError:  # a source tree that is not installed
-        from . import __version__
+        from .. import __version__
         return __version__
 
 
