@@ -336,6 +336,34 @@ def test_watched_variables_follow_every_exchange(fmus):
             m.watch("plant", ["xi[1]"])
 
 
+def test_the_runtime_files_hold_every_module_they_import_at_module_level():
+    # a runtime module importing a package module the bundle lacks fails only inside the FMU
+    # (ImportError at fmi2Instantiate), never in the tree: every relative import at module
+    # level must name a runtime file (imports inside functions may reach build-time modules)
+    import ast
+    from acms_fmu.fmu import bootstrap
+    from acms_fmu.fmu.build import PACKAGE_DIR
+    runtime = set(bootstrap.RUNTIME_FILES)
+    missing = {}
+    for rel in runtime:
+        tree = ast.parse((PACKAGE_DIR / rel).read_text())
+        here = Path(rel).parent
+        for node in tree.body:
+            if not (isinstance(node, ast.ImportFrom) and node.level):
+                continue
+            base = here
+            for _ in range(node.level - 1):
+                base = base.parent
+            stem = base / (node.module or "").replace(".", "/") if node.module else base
+            names = [stem] if node.module else [base / a.name for a in node.names]
+            for target in names:
+                candidates = {f"{target}.py".lstrip("./"), f"{target}/__init__.py".lstrip("./")}
+                on_disk = [c for c in candidates if (PACKAGE_DIR / c).is_file()]
+                if on_disk and not set(on_disk) & runtime:
+                    missing.setdefault(rel, []).append(on_disk[0])
+    assert not missing, f"runtime files import modules the FMU bundle lacks: {missing}"
+
+
 def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, tmp_path):
     import shutil
     import zipfile
