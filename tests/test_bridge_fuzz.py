@@ -197,8 +197,8 @@ def test_gcs_link_survives_fuzz_and_reports_the_plant(fmus):
             if speed is not None:
                 break
         assert speed is not None, "PARAM_SET unanswered after the fuzz"
-        for msg_id in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                       mavlink.MAVLINK_MSG_ID_ATTITUDE):
+        # (not HEARTBEAT: no SET_MESSAGE_INTERVAL changes it)
+        for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
             ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0)  # 0: the default rate
             assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
         ack, _ = peer.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)

@@ -40,7 +40,11 @@ AVAILABLE_MODES = 435
 XI0 = np.array([3.0, -2.0, 50.0, 0.1, -0.05, 0.3, 0.0, 0.0])  # falls freely: attitude stays
 
 
-def test_mavsdk_reads_position_and_attitude(fmus):
+def mavsdk_telemetry(fmus, *subscriptions, **link_options):
+    """A value of each of MAVSDK's telemetry subscriptions (names of TelemetryAsync's
+    subscribe_* methods, read in turn) from a link on 127.0.0.1, each within 10 s: the
+    first, or for a (name, condition) pair the first for which condition holds (else the
+    last one read in those 10 s)."""
     mavsdk = pytest.importorskip("mavsdk.asyncio")
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
     port = free_udp_port()
@@ -48,18 +52,33 @@ def test_mavsdk_reads_position_and_attitude(fmus):
     async def read():
         drone = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
         await drone.add_any_connection(f"udpin://127.0.0.1:{port}")
-        run = Running(GCSLink(fmus / "ACMSPlant.fmu", target=("127.0.0.1", port), ground=False, initial_xi=XI0))
+        run = Running(GCSLink(fmus / "ACMSPlant.fmu", target=("127.0.0.1", port), **link_options))
         try:
             system = await drone.first_autopilot(timeout_s=10.0)
             assert system is not None, "MAVSDK did not discover the vehicle"
             tel = TelemetryAsync(system)
-            pos = await asyncio.wait_for(tel.subscribe_position().__anext__(), 10)
-            att = await asyncio.wait_for(tel.subscribe_attitude_euler().__anext__(), 10)
-            return pos, att
+            return [await first_value(tel, *((s, None) if isinstance(s, str) else s)) for s in subscriptions]
         finally:
             run.close()
 
-    pos, att = asyncio.run(read())
+    async def first_value(tel, name, condition):
+        stream, value = getattr(tel, f"subscribe_{name}")(), None
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            try:
+                value = await asyncio.wait_for(stream.__anext__(), end - time.monotonic())
+            except asyncio.TimeoutError:
+                break
+            if condition is None or condition(value):
+                break
+        assert value is not None, f"MAVSDK's {name} gave nothing in 10 s"
+        return value
+
+    return asyncio.run(read())
+
+
+def test_mavsdk_reads_position_and_attitude(fmus):
+    pos, att = mavsdk_telemetry(fmus, "position", "attitude_euler", ground=False, initial_xi=XI0)
     home = SensorParams()
     assert pos.latitude_deg == pytest.approx(home.home_lat_deg + math.degrees(-2.0 / 6371000.0), abs=2e-7)
     assert pos.longitude_deg == pytest.approx(
@@ -402,3 +421,149 @@ def test_commands_with_odd_parameters_are_answered_and_do_not_stop_the_link(link
     time.sleep(0.1)
     assert link.stats.steps > steps  # still simulating
     assert all(gate.period_us >= link.step_us for gate in link.gates.values())
+
+
+# --- the link's bounds, its heartbeat, home and health ("Real PX4 in the loop", items 4, 5) ---
+
+def test_acms_speed_is_bounded_and_a_slow_pace_never_freezes_the_link(linked):
+    """A PARAM_SET of ACMS_SPEED outside 0 or [SPEED_MIN, SPEED_MAX] is answered with the
+    old value (a tiny speed once overflowed select's timeout and killed the link); the
+    slowest pace still answers at once, and a new pace applies at once (1e-4 then 1 froze
+    the link for 40 s)."""
+    link, peer = linked
+    for bad in (4e-13, 1e-4, 0.005, 200.0, math.nan, math.inf, -1.0):
+        peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", bad, mavlink.MAV_PARAM_TYPE_REAL32))
+        v = peer.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "ACMS_SPEED")
+        assert v is not None and v.param_value == 1.0 and link.speed == 1.0, bad
+    from acms_fmu.bridge.gcs import SPEED_MAX, SPEED_MIN
+    peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", SPEED_MIN, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert peer.wait("PARAM_VALUE", 2.0).param_value == pytest.approx(SPEED_MIN)
+    time.sleep(0.5)  # the loop now waits 0.4 s of wall-clock time per step
+    t0 = time.monotonic()
+    peer.send(peer.mav.param_request_read_encode(1, 1, b"ACMS_MASS", -1))
+    assert peer.wait("PARAM_VALUE", 2.0) is not None and time.monotonic() - t0 < 0.5  # answered at once
+    peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert peer.wait("PARAM_VALUE", 2.0).param_value == 1.0
+    time.sleep(0.2)
+    t0, wall0 = link.time_us, time.monotonic()
+    time.sleep(1.0)
+    assert (link.time_us - t0) * 1e-6 / (time.monotonic() - wall0) == pytest.approx(1.0, rel=0.2)
+    assert any(p.name == "ACMS_SPEED" and p.low == SPEED_MIN and p.high == SPEED_MAX for p in link.parameters)
+
+
+def test_message_intervals_are_bounded_and_the_heartbeat_cannot_be_changed(linked):
+    """SET_MESSAGE_INTERVAL outside -1, 0 or (0, MAX_INTERVAL_US] is DENIED, and so is any
+    change of HEARTBEAT (PX4 refuses it too: MavlinkReceiver::set_message_interval,
+    src/modules/mavlink/mavlink_receiver.cpp); the heartbeat goes on at 1 Hz."""
+    link, peer = linked
+    hb = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+    for interval in (-1, 0, 100_000, 1e7):
+        ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, hb, interval)
+        assert ack.result == mavlink.MAV_RESULT_DENIED, interval
+    ack, _ = peer.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, hb)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and peer.wait("MESSAGE_INTERVAL", 2.0).interval_us == 1_000_000
+    list(peer.messages(0.2))
+    beats = sum(m.get_type() == "HEARTBEAT" for m in peer.messages(3.2))
+    assert 2 <= beats <= 4
+    position = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+    period = link.gates["LOCAL_POSITION_NED"].period_us
+    for interval in (-2, -0.5, 1e9, math.inf, -math.inf, math.nan, 1e30):
+        ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, position, interval)
+        assert ack.result == mavlink.MAV_RESULT_DENIED, interval
+    assert link.gates["LOCAL_POSITION_NED"].period_us == period  # unchanged
+    from acms_fmu.bridge.gcs import MAX_INTERVAL_US
+    ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, position, MAX_INTERVAL_US)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_heartbeat_is_on_wall_clock_time_whatever_the_speed(fmus):
+    """QGroundControl declares the link lost after 3.5 s without a heartbeat: at 0.2 times
+    wall-clock time a heartbeat on simulated time came every 5 s; as fast as possible, many
+    times a second."""
+    peer = Peer()
+    run = Running(GCSLink(fmus / "ACMSPlant.fmu", target=("127.0.0.1", peer.port), speed=0.2))
+    try:
+        assert peer.wait("HEARTBEAT", 5.0) is not None
+        times = [time.monotonic() for m in peer.messages(4.5) if m.get_type() == "HEARTBEAT"]
+        assert 3 <= len(times) <= 6 and max(np.diff(times)) < 1.5
+        peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", 0.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        assert peer.wait("PARAM_VALUE", 2.0).param_value == 0.0
+        list(peer.messages(0.5))
+        beats = sum(m.get_type() == "HEARTBEAT" for m in peer.messages(3.0))
+        assert 2 <= beats <= 4
+    finally:
+        run.close()
+
+
+def test_mavsdk_gets_home_and_a_healthy_armable_vehicle(fmus):
+    """MAVSDK requests HOME_POSITION once on connect; telemetry.home() yields only on one
+    streamed after that (PX4 streams it). Its health (TelemetryImpl::process_sys_status,
+    cpp/src/mavsdk/plugins/telemetry/telemetry_impl.cpp): gyro, accelerometer and
+    magnetometer ok when present and healthy in SYS_STATUS, global and local position when
+    GPS is, armable when MAV_SYS_STATUS_PREARM_CHECK is healthy."""
+    home, health, all_ok = mavsdk_telemetry(fmus, "home", ("health", lambda h: h.is_armable),
+                                            ("health_all_ok", bool))
+    s = SensorParams()
+    assert home.latitude_deg == pytest.approx(s.home_lat_deg, abs=1e-7)
+    assert home.absolute_altitude_m == pytest.approx(s.home_alt_m, abs=1e-3)
+    assert health.is_armable and health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
+    assert health.is_magnetometer_calibration_ok and health.is_global_position_ok and health.is_local_position_ok
+    assert all_ok
+
+
+def test_sys_status_and_gps_course_as_the_clients_read_them(linked):
+    link, peer = linked
+    status = peer.wait("SYS_STATUS", 2.0)
+    expected = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS
+                | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+    assert status.onboard_control_sensors_present == expected  # no geofence claimed
+    assert status.onboard_control_sensors_enabled == expected & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    # healthy, and the fence "not breached" (MAVProxy's mavproxy_fence.py reads a clear bit as a breach)
+    assert status.onboard_control_sensors_health == expected | fence
+    # at rest on the ground the course over ground is unknown (common.xml: UINT16_MAX)
+    assert peer.wait("GPS_RAW_INT", 2.0).cog == 65535
+
+
+def test_home_position_streams_and_comes_at_once_when_home_changes(linked):
+    link, peer = linked
+    homes = [m for m in peer.messages(2.2) if m.get_type() == "HOME_POSITION"]
+    assert 1 <= len(homes) <= 3 and homes[0].x == 0.0
+    ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, -33.8, 151.2, 50)  # a given place: no
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+    ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_HOME, 1)
+    home = peer.wait("HOME_POSITION", 0.5)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and home is not None
+    assert home.z == pytest.approx(-link.plant.position[2], abs=0.01)  # where the vehicle is, NED
+    ack, _ = peer.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
+    home = peer.wait("HOME_POSITION", 0.5)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and home is not None and home.z == 0.0
+
+
+def test_send_failures_are_counted_and_logged_once(linked, caplog):
+    """A datagram the system refuses to send (here a broadcast address without
+    SO_BROADCAST: refused on this machine, nothing sent) is not swallowed silently."""
+    link, peer = linked
+    with caplog.at_level("WARNING", logger="acms.bridge.gcs"):
+        link.target = ("255.255.255.255", peer.port)
+        time.sleep(1.0)
+        link.target = ("127.0.0.1", peer.port)
+    failures = [r for r in caplog.records if "send to 255.255.255.255" in r.getMessage()]
+    assert len(failures) == 1 and link.stats.send_errors > 10, (failures, link.stats.send_errors)
+    assert peer.wait("HEARTBEAT", 2.0) is not None  # and the link goes on
+
+
+def test_an_unreachable_or_invalid_target_is_refused_before_the_plant_loads(tmp_path):
+    """open_link_socket checks the route from the bind address (connect on a probe: nothing
+    is sent); the FMU path does not even exist, so any later check would fail differently."""
+    from acms_fmu.bridge.gcs import open_link_socket
+    missing = tmp_path / "none.fmu"
+    with pytest.raises(ValueError, match="not reachable from the bind address 127.0.0.1"):
+        GCSLink(missing, target=("255.255.255.255", 14550))
+    with pytest.raises(ValueError, match="speed"):
+        GCSLink(missing, speed=1e-4)
+    with pytest.raises(ValueError, match="setpoint timeout"):
+        GCSLink(missing, setpoint_timeout_s=math.nan)
+    open_link_socket(("127.0.0.1", 14550), ("127.0.0.1", 0)).close()

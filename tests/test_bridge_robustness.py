@@ -224,10 +224,15 @@ def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
         assert text is not None and "refused" in text.text and text.severity == mavlink.MAV_SEVERITY_ERROR
         assert peer.wait("HEARTBEAT", 3.0, lambda m: m.system_status == mavlink.MAV_STATE_EMERGENCY)
         assert run.thread.is_alive() and link.stats.refused_steps > 0
+        # held, the vehicle reports no healthy sensor and fails its pre-arm check (not armable)
+        status = peer.wait("SYS_STATUS", 3.0)
+        assert status.onboard_control_sensors_health & ~mavlink.MAV_SYS_STATUS_GEOFENCE == 0
         ack, _ = peer.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         assert peer.wait("HEARTBEAT", 3.0, lambda m: m.system_status == mavlink.MAV_STATE_STANDBY)
         assert link.plant.refusal is None and not link.armed
+        status = peer.wait("SYS_STATUS", 3.0)
+        assert status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK  # armable again
     finally:
         run.close()
 

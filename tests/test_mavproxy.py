@@ -123,3 +123,12 @@ def test_mavproxy_lists_and_reads_parameters_and_missions(mavproxy_run):
     read = re.search(r"^ACMS_MASS = ([0-9.]+)$", out, re.MULTILINE)  # PARAM_REQUEST_READ by name, answered
     assert read and float(read.group(1)) == pytest.approx(float(saved["ACMS_MASS"]), rel=1e-6)
     assert "Requesting 0 waypoints" in out  # `wp list`: MISSION_COUNT 0, an empty mission
+
+
+def test_mavproxy_sees_no_fence_breach(mavproxy_run):
+    """MAVProxy 1.8.74's fence module says "fence breach" on the first SYS_STATUS whose
+    geofence health bit is clear, whether a fence is present or not
+    (MAVProxy/modules/mavproxy_fence.py, handle_sys_status: self.healthy starts True). The
+    vehicle has no fence: not present, not enabled, healthy."""
+    _, out, _ = mavproxy_run
+    assert "Received" in out and "fence breach" not in out, out
