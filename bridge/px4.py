@@ -26,7 +26,10 @@ ignored and counted, command parameters are checked (a message interval must nam
 message id and be a number), and every field sent is saturated to its MAVLink type
 (``bridge.wire``). A step the plant refuses holds the vehicle at its last state while the
 clock and the lockstep go on; a new connection or MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
-(param1 = 1) resets it.
+(param1 = 1) resets it. The reboot is acknowledged (COMMAND_ACK) in the same send as the
+first sensor set computed after it: every set before the ACK predates the reset, so a
+client (``acms autopilot``) starts its flight at a state that does not depend on how long
+the bridge free-ran before its first answer.
 """
 from __future__ import annotations
 
@@ -98,6 +101,7 @@ class PX4Bridge(VehicleHost):
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
+        self.replies: list = []  # answers to commands, sent ahead of the next sensor set
         self._new_run()
 
     # --- the simulation ---------------------------------------------------------------
@@ -185,6 +189,8 @@ class PX4Bridge(VehicleHost):
         elif msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.param1 == REBOOT_AUTOPILOT:
             log.info("reboot requested: the plant restarts from its initial state (the clock goes on)")
             self.plant.reset()
+            self.replies.append(self.mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
+                                                            msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _set_state_interval(self, interval_us: float) -> None:
         """HIL_STATE_QUATERNION every interval_us (at most once a step); 0, negative or
@@ -232,6 +238,7 @@ class PX4Bridge(VehicleHost):
             self.listener.close()
 
     def _send(self, conn, msgs) -> bool:
+        msgs, self.replies = self.replies + msgs, []
         try:
             self.outbox.send(conn.sendall, msgs)
         except socket.timeout:
@@ -256,6 +263,7 @@ class PX4Bridge(VehicleHost):
 
     def _run_connection(self, conn: socket.socket, stop: threading.Event) -> None:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.replies = []  # none for an earlier connection
         if not self._send(conn, self.sensor_messages()):
             return
         next_wall = time.monotonic()
