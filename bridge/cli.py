@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import math
+import re
 import socket
 import sys
 from pathlib import Path
@@ -21,6 +23,11 @@ from acms_fmu.sim.commands import QUIET_HELP, load_params, summary_line, write_o
 PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
 DEFAULT_HOME = "47.397742,8.545594,488.0"  # PX4's default SITL home (Zurich)
 DEFAULT_TENDON_CHANNELS = "8,9,10"
+HOME_HELP = ("home LAT,LON,ALT (deg, deg, m MSL), also south or west: --home -33.86,151.21,40 "
+             "(default: %(default)s)")
+# argparse takes an argument that starts with "-" for an option unless it looks like one
+# negative number; these also take a comma-separated list of numbers (--home -33.8,151.2,50)
+NEGATIVE_NUMBERS = re.compile(r"^-\d*\.?\d+([eE][-+]?\d+)?(,[-+]?\d*\.?\d+([eE][-+]?\d+)?)*$")
 
 
 def _plant_fmu(path: str) -> Path:
@@ -71,18 +78,40 @@ def _plant_params(args) -> ACMSParams:
     return params.replace(**changes) if changes else params
 
 
+def _home(text: str) -> tuple[float, float, float]:
+    """--home LAT,LON,ALT: latitude in (-90, 90), longitude in [-180, 180] (deg), a finite
+    altitude (m MSL); refused in one line otherwise."""
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ParameterError(f"--home {text}: expected LAT,LON,ALT (deg, deg, m), e.g. -33.86,151.21,40") from None
+    if not (-90 < lat < 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise ParameterError(f"--home {text} is invalid: latitude in (-90, 90), longitude in [-180, 180] deg, "
+                             "a finite altitude in m")
+    return lat, lon, alt
+
+
 def _bridge_options(args):
     """(params, mapping, sensors) from --params, --set, --tendon-channels and --home."""
     from .mapping import ActuatorMapping
     from .sensors import SensorParams
 
+    lat, lon, alt = _home(args.home)
     params = _plant_params(args)
-    channels = tuple(int(c) for c in args.tendon_channels.split(","))
+    try:
+        channels = tuple(int(c) for c in args.tendon_channels.split(","))
+    except ValueError:
+        channels = ()
     if len(channels) != 3:
         raise ParameterError(f"--tendon-channels {args.tendon_channels!r}: three channel numbers, e.g. 8,9,10")
     mapping = ActuatorMapping.from_params(params, channels)
-    lat, lon, alt = (float(v) for v in args.home.split(","))
     return params, mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+
+
+def _check_number(option: str, value, low: float, high: float, unit: str) -> None:
+    """Refuse a numeric option (when given) that is not finite and in [low, high]."""
+    if value is not None and not (math.isfinite(value) and low <= value <= high):
+        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number in [{low:g}, {high:g}] {unit}")
 
 
 def _serve_until_interrupted(serve, close, summary) -> None:
@@ -114,7 +143,11 @@ def _cmd_bridge_px4(args) -> int:
     from .px4 import PX4Bridge
     from .sensors import SensorNoise
 
-    params, mapping, sensors = _bridge_options(args)  # refuse bad options before any work
+    # refuse bad options before any work (the FMU takes seconds to load)
+    if args.lockstep_timeout is not None:
+        check_seconds("--lockstep-timeout", args.lockstep_timeout)
+    _check_number("--sensor-noise", args.sensor_noise, 0.0, math.inf, "(times the realistic levels)")
+    params, mapping, sensors = _bridge_options(args)
     port = _port_plus_instance(args, listening=True)
     if port:
         _check_port_free(args, port)
@@ -165,24 +198,47 @@ def _check_port_free(args, port: int) -> None:
         probe.close()
 
 
-def _cmd_bridge_gcs(args) -> int:
-    from .gcs import GCSLink
-
-    params, mapping, sensors = _bridge_options(args)  # refuse bad options before any work
-    _log_to_stderr()
-    host, _, port = args.udp.rpartition(":")
+def _udp_target(text: str) -> tuple[str, int]:
+    """--udp HOST:PORT, refused in one line unless a port 1..65535 (HOST default 127.0.0.1)."""
+    host, _, port = text.rpartition(":")
     if not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise ParameterError(f"--udp {args.udp} is invalid: expected HOST:PORT with a port in 1..65535, "
+        raise ParameterError(f"--udp {text} is invalid: expected HOST:PORT with a port in 1..65535, "
                              "e.g. 127.0.0.1:14550")
-    port = int(port)
+    return host or "127.0.0.1", int(port)
+
+
+def _cmd_bridge_gcs(args) -> int:
+    from .gcs import (GCSLink, SETPOINT_TIMEOUT_MAX_S, SETPOINT_TIMEOUT_MIN_S, check_speed, ipv4_endpoint,
+                      open_link_socket)
+
+    # refuse bad options before any work (the FMU takes seconds to load)
+    try:
+        check_speed("--speed", args.speed)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+    _check_number("--setpoint-timeout", args.setpoint_timeout, SETPOINT_TIMEOUT_MIN_S, SETPOINT_TIMEOUT_MAX_S, "s")
+    check_seconds("--duration", args.duration)
+    params, mapping, sensors = _bridge_options(args)
+    host, port = _udp_target(args.udp)
+    try:
+        target = ipv4_endpoint(f"--udp {args.udp}", host, port)
+        bind = ipv4_endpoint(f"--bind {args.bind}", args.bind, 0)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+    try:
+        open_link_socket(target, bind).close()  # the route from --bind to --udp exists
+    except ValueError as exc:
+        raise ParameterError(f"--udp {args.udp} --bind {args.bind}: {exc}") from None
+    _log_to_stderr()
     fmu = _plant_fmu(args.fmu)
-    link = GCSLink(fmu, target=(host or "127.0.0.1", int(port)), speed=args.speed, ground=not args.no_ground,
+    link = GCSLink(fmu, target=target, bind=bind, speed=args.speed, ground=not args.no_ground,
                    setpoint_timeout_s=args.setpoint_timeout, params=params, mapping=mapping, sensors=sensors)
-    print(f"vehicle on UDP, telemetry to {host}:{port} from {link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
+    print(f"vehicle on UDP, telemetry to {target[0]}:{target[1]} from "
+          f"{link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
     _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (
         f"steps {link.stats.steps}, setpoints {link.stats.setpoints}, commands {link.stats.commands}, "
         f"bad data {link.stats.bad_data}, refused steps {link.stats.refused_steps}, "
-        f"handler errors {link.stats.handler_errors}"))
+        f"handler errors {link.stats.handler_errors}, send errors {link.stats.send_errors}"))
     return 0
 
 
@@ -193,27 +249,28 @@ def _cmd_bridge_airframe(args) -> int:
 
 
 def _cmd_autopilot(args) -> int:
+    from acms_fmu.sim.commands import finish
     from acms_fmu.sim.report import write_outputs
     from acms_fmu.sim.scenario import load_scenario
 
+    check_seconds("--duration", args.duration)  # refuse bad options before any work
+    port = _port_plus_instance(args)
+    scenario = load_scenario(args.scenario, list(args.set or []))
+
     from .autopilot import MAVLinkAutopilot
 
-    scenario = load_scenario(args.scenario, list(args.set or []))
-    port = _port_plus_instance(args)
-    check_seconds("--duration", args.duration)
     ap = MAVLinkAutopilot(scenario, host=args.host, port=port)
     try:
         rec, metrics = ap.fly(args.duration, progress=None if not args.quiet else False)
     except (ConnectionRefusedError, socket.timeout, TimeoutError) as exc:
         raise OSError(f"no bridge at {args.host}:{port} ({exc.strerror or exc or 'timed out'}): start one first, "
-                      f"e.g. acms bridge px4 --no-ground --scenario-start {args.scenario}"
+                      f"e.g. acms bridge px4 --no-ground --scenario-start {args.scenario} --lockstep-timeout 10"
                       + (f" --instance {args.instance}" if args.instance else "")) from None
     out = Path(args.out or f"out/autopilot-{scenario.name}")
     paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
-    print(summary_line(metrics) + " [mavlink-autopilot]")
-    for p in paths:
-        print(f"  wrote {p}")
-    return 0
+    if rec.k:
+        print(summary_line(metrics) + " [mavlink-autopilot]")
+    return finish(metrics, paths, "autopilot", out)
 
 
 def _add_channels_and_home(q) -> None:
@@ -223,7 +280,8 @@ def _add_channels_and_home(q) -> None:
                    help="change a plant parameter after --params, e.g. plant.arm.modes=3 (repeatable)")
     q.add_argument("--tendon-channels", default=DEFAULT_TENDON_CHANNELS,
                    help="actuator channels of tendons 1-3 (default: %(default)s)")
-    q.add_argument("--home", default=DEFAULT_HOME, help="home LAT,LON,ALT (deg, deg, m MSL; default: %(default)s)")
+    q.add_argument("--home", default=DEFAULT_HOME, help=HOME_HELP)
+    q._negative_number_matcher = NEGATIVE_NUMBERS  # --home -33.8,151.2,50 is a value, not an option
 
 
 def register(sub) -> None:
@@ -250,19 +308,28 @@ def register(sub) -> None:
                    help="sensor noise times the realistic levels (Gazebo-classic's); 0 = off, which PX4 rejects as "
                         "stale sensors (default: %(default)s)")
     q.add_argument("--lockstep-timeout", type=float, metavar="S",
-                   help="seconds to wait for PX4's actuators before stepping with the held inputs (default: 0.1)")
+                   help="seconds to wait for PX4's actuators before stepping with the held inputs, > 0 "
+                        "(default: 0.1)")
     q.set_defaults(func=_cmd_bridge_px4)
     q = bsub.add_parser("gcs", help="ground-station / external-controller link on UDP (QGroundControl, MAVSDK)",
                         epilog="examples:\n  acms bridge gcs                       # QGroundControl on 14550\n"
                                "  acms bridge gcs --udp 127.0.0.1:14540  # a MAVSDK app (udpin://127.0.0.1:14540)\n"
-                               "  acms bridge gcs --speed 0 --duration 60")
-    q.add_argument("--udp", default="127.0.0.1:14550", help="where telemetry goes, HOST:PORT (default: %(default)s)")
+                               "  acms bridge gcs --speed 0 --duration 60\n"
+                               "  acms bridge gcs --home -33.86,151.21,40   # home in Sydney (south, east)\n"
+                               "  acms bridge gcs --bind 0.0.0.0 --udp 192.168.1.20:14550  # a ground station on the LAN")
+    q.add_argument("--udp", default="127.0.0.1:14550",
+                   help="where telemetry goes, HOST:PORT, IPv4 (default: %(default)s)")
+    q.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="local IPv4 address of the link's socket; the --udp host must be reachable from it "
+                        "(0.0.0.0: any interface; default: %(default)s, this machine only)")
     q.add_argument("--fmu", default=PLANT_FMU, help="plant FMU (default: %(default)s, built if missing)")
-    q.add_argument("--speed", type=float, default=1.0, help="times wall-clock time; 0 = as fast as possible")
-    q.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    q.add_argument("--speed", type=float, default=1.0,
+                   help="times wall-clock time, 0.01..100, or 0 = as fast as possible (default: %(default)s)")
+    q.add_argument("--duration", type=float, help="stop after this many simulated seconds (> 0)")
     _add_channels_and_home(q)
     q.add_argument("--setpoint-timeout", type=float, default=0.5,
-                   help="seconds after which a rotor setpoint falls back to zero thrust (default: %(default)s)")
+                   help="seconds after which a rotor setpoint falls back to zero thrust, 0.01..60 "
+                        "(default: %(default)s)")
     q.add_argument("--no-ground", action="store_true", help="free flight, no ground plane")
     q.set_defaults(func=_cmd_bridge_gcs)
     q = bsub.add_parser("airframe", help="PX4 SITL airframe file (geometry, thrust curve, hover, output functions)",
@@ -272,7 +339,8 @@ def register(sub) -> None:
     q.set_defaults(func=_cmd_bridge_airframe)
 
     p = sub.add_parser("autopilot", help="the scenario's controller as an external autopilot of the PX4 simulator API",
-                       epilog="example (two terminals):\n  acms bridge px4 --no-ground --scenario-start helix\n"
+                       epilog="example (two terminals):\n"
+                              "  acms bridge px4 --no-ground --scenario-start helix --lockstep-timeout 10\n"
                               "  acms autopilot helix --duration 30\n"
                               "  acms autopilot helix --set controller.class=examples.pd_controller:PDController  "
                               "# your controller")
@@ -280,8 +348,9 @@ def register(sub) -> None:
     p.add_argument("--host", default="127.0.0.1", help="bridge address (default: %(default)s)")
     p.add_argument("--port", type=int, default=4560, help="bridge TCP port, 1..65535 (default: %(default)s)")
     p.add_argument("--instance", type=int, default=0, help="added to the port (default: %(default)s)")
-    p.add_argument("--duration", type=float, help="seconds to fly (default: the scenario's)")
-    p.add_argument("--out", help="output directory (default: out/autopilot-NAME)")
+    p.add_argument("--duration", type=float, help="seconds to fly, > 0 (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default: out/autopilot-NAME; written also when the run "
+                                 "ends early)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.set_defaults(func=_cmd_autopilot)
