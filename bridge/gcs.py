@@ -393,7 +393,12 @@ class GCSLink(VehicleHost):
     def _command(self, command: int, p: list) -> tuple[int, list]:
         m = mavlink
         if command == m.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._arm(p[0] == 1.0, p[1] == ARM_FORCE_MAGIC)
+            arm, forced = p[0] == 1.0, p[1] == ARM_FORCE_MAGIC
+            if arm and not forced and self.plant.refusal is not None:
+                # the pre-arm check SYS_STATUS reports fails: refused as PX4's Commander refuses
+                # an arming its checks deny (TEMPORARILY_REJECTED, src/modules/commander/Commander.cpp)
+                return m.MAV_RESULT_TEMPORARILY_REJECTED, []
+            self._arm(arm, forced)
             return m.MAV_RESULT_ACCEPTED, []
         if command == m.MAV_CMD_DO_SET_ACTUATOR:
             if p[6] != TENDON_ACTUATOR_SET:

@@ -227,6 +227,10 @@ def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
         # held, the vehicle reports no healthy sensor and fails its pre-arm check (not armable)
         status = peer.wait("SYS_STATUS", 3.0)
         assert status.onboard_control_sensors_health & ~mavlink.MAV_SYS_STATUS_GEOFENCE == 0
+        ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED and not link.armed
+        ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # as the pre-arm check says
+        assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and not link.armed
         ack, _ = peer.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         assert peer.wait("HEARTBEAT", 3.0, lambda m: m.system_status == mavlink.MAV_STATE_STANDBY)
