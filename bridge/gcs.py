@@ -479,14 +479,14 @@ class GCSLink(VehicleHost):
     def _set_message_interval(self, msg_id: float, interval_us: float) -> int:
         """param2: interval in us, -1 = stop, 0 = the default rate, else at most
         MAX_INTERVAL_US (faster than one step is sent once per step); any other value is
-        DENIED. So is any change of HEARTBEAT: PX4 refuses it too (MavlinkReceiver::
+        DENIED. Any change of HEARTBEAT is FAILED, as PX4 answers it (MavlinkReceiver::
         set_message_interval returns PX4_ERROR for MAVLINK_MSG_ID_HEARTBEAT, and the command
-        is answered VEHICLE_CMD_RESULT_FAILED, src/modules/mavlink/mavlink_receiver.cpp);
-        here DENIED, common.xml's answer for a command whose parameters are not acceptable
-        ("retrying with the same parameters will not work"), as for every other refusal."""
+        is answered VEHICLE_CMD_RESULT_FAILED, src/modules/mavlink/mavlink_receiver.cpp)."""
         name = MESSAGE_NAMES.get(message_id(msg_id))
+        if name == "HEARTBEAT":
+            return mavlink.MAV_RESULT_FAILED
         valid = interval_us in (STOP_STREAM_US, DEFAULT_INTERVAL_US) or 0 < interval_us <= MAX_INTERVAL_US
-        if name is None or name == "HEARTBEAT" or not valid:
+        if name is None or not valid:
             return mavlink.MAV_RESULT_DENIED
         if interval_us == DEFAULT_INTERVAL_US:
             hz = STREAM_RATES_HZ[name]

@@ -452,14 +452,14 @@ def test_acms_speed_is_bounded_and_a_slow_pace_never_freezes_the_link(linked):
 
 
 def test_message_intervals_are_bounded_and_the_heartbeat_cannot_be_changed(linked):
-    """SET_MESSAGE_INTERVAL outside -1, 0 or (0, MAX_INTERVAL_US] is DENIED, and so is any
-    change of HEARTBEAT (PX4 refuses it too: MavlinkReceiver::set_message_interval,
+    """SET_MESSAGE_INTERVAL outside -1, 0 or (0, MAX_INTERVAL_US] is DENIED; any change of
+    HEARTBEAT is FAILED, as PX4 answers it (MavlinkReceiver::set_message_interval,
     src/modules/mavlink/mavlink_receiver.cpp); the heartbeat goes on at 1 Hz."""
     link, peer = linked
     hb = mavlink.MAVLINK_MSG_ID_HEARTBEAT
     for interval in (-1, 0, 100_000, 1e7):
         ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, hb, interval)
-        assert ack.result == mavlink.MAV_RESULT_DENIED, interval
+        assert ack.result == mavlink.MAV_RESULT_FAILED, interval
     ack, _ = peer.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, hb)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and peer.wait("MESSAGE_INTERVAL", 2.0).interval_us == 1_000_000
     list(peer.messages(0.2))
