@@ -122,6 +122,8 @@ def test_a_diverging_run_is_a_row_and_the_rest_complete(tmp_path, scheduler):
 scenario = "helix"
 [set]
 duration = 1.0
+"plant.arm.stop_stiffness" = 0.0
+"plant.arm.max_bending" = 2.0
 [factors]
 "controller.bandwidth" = { values = [[4, 4, 4, 12, 12, 12, 6, 6], [4, 4, 4, 1000, 1000, 1000, 6, 6]] }
 "transient" = { linspace = [0.0, 0.5, 2] }

@@ -37,7 +37,9 @@ def test_compiled_loop_matches_python_loop(name, sets):
 
 
 def test_diverging_gain_diverges_in_both_loops_at_the_same_step():
-    scenario = load_scenario("helix", ["duration=1.0", "controller.bandwidth=[4,4,4,1000,1000,1000,6,6]"])
+    # the end stop off, so that the flailing arm passes the bending guard (1 rad past 2 rad)
+    scenario = load_scenario("helix", ["duration=1.0", "controller.bandwidth=[4,4,4,1000,1000,1000,6,6]",
+                                       "plant.arm.stop_stiffness=0", "plant.arm.max_bending=2"])
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
     assert mc["status"] == mp["status"] == "diverged"

@@ -1,5 +1,5 @@
-"""The plant's operating envelope: the arm's bending limit, the default maximum tension
-that fits it, and a bounded amount of work per step (issue 11, items 6 and 7)."""
+"""The plant's operating envelope: the arm's bending limit (its end stop), the default maximum
+tension that fits it, and a bounded amount of work per step (issue 11, items 6 and 7)."""
 from __future__ import annotations
 
 import math
@@ -27,10 +27,13 @@ def test_the_default_maximum_tension_holds_the_arm_within_its_limit():
 
 
 @pytest.mark.parametrize("thrusts", [[HOVER] * 8, [P.rotors.max_thrust] * 4 + [HOVER] * 4])
-def test_in_range_inputs_never_bend_the_arm_past_its_limit_unnoticed(thrusts):
+def test_in_range_inputs_never_bend_the_arm_past_its_stop_unnoticed(thrusts):
     """Held at the input limits (the issue's case: tension at its maximum, half the rotors
-    at T_max), the arm either stays within arm.max_bending or the step is refused by name
-    with the state kept; the mass matrix never gets to fail."""
+    at T_max), the arm overshoots into its end stop, which holds it within 0.2 rad of
+    arm.max_bending (tests/test_bending_stop.py sizes the overshoot) while the vehicle
+    hovers. Half the rotors at T_max spin the uncontrolled vehicle up until the arm is flung
+    1 rad past the stop (by 1.73 s): that step is refused by name with the state kept; the
+    mass matrix never gets to fail."""
     plant = Plant(ACMSModel(P))
     refused = None
     for _ in range(300):  # 3 s
@@ -41,14 +44,17 @@ def test_in_range_inputs_never_bend_the_arm_past_its_limit_unnoticed(thrusts):
             refused = str(exc)
             np.testing.assert_array_equal(plant.snapshot()[0], before[0])
             break
-        assert bending(plant) <= P.arm.max_bending
-    assert refused is None or "arm.max_bending" in refused
-    assert bending(plant) <= P.arm.max_bending
+        assert bending(plant) <= plant.bending_limit
+        if thrusts == [HOVER] * 8:
+            assert bending(plant) <= P.arm.max_bending + 0.2
+    assert (refused is None) == (thrusts == [HOVER] * 8)
+    assert refused is None or "1 rad past its end stop at arm.max_bending" in refused
 
 
-def test_a_start_past_the_limit_and_an_invalid_limit_are_refused():
-    with pytest.raises(ValueError, match="max_bending"):
-        Plant(ACMSModel(P), np.array([0, 0, 0, 0, 0, 0, 3.0, 1.5]))
+def test_a_start_far_past_the_limit_and_an_invalid_limit_are_refused():
+    Plant(ACMSModel(P), np.array([0, 0, 0, 0, 0, 0, 3.0, 1.5]))  # 3.35 rad: into the stop, which pushes back
+    with pytest.raises(ValueError, match="1 rad past arm.max_bending"):
+        Plant(ACMSModel(P), np.array([0, 0, 0, 0, 0, 0, 4.0, 1.5]))  # 4.27 rad
     for bad in (0.0, -1.0, 7.0, math.nan):
         with pytest.raises(ParameterError, match="arm.max_bending"):
             ACMSParams.from_dict({"arm": {"max_bending": bad}})

@@ -39,10 +39,11 @@ def logged(messages: list[str], *words: str) -> bool:
 
 
 def test_the_reported_segfault_sequence_is_survived(fmus):
-    """Hover plus tension[1] at the old 50 N maximum: the step is refused, then energy is
-    read twice and an input set (this segfaulted), then the host carries on."""
+    """Hover plus tension[1] at the old 50 N maximum with the end stop off: the step that bends
+    the arm 1 rad past its limit is refused, then energy is read twice and an input set (this
+    segfaulted), then the host carries on."""
     hover = ACMSParams().total_mass * 9.80665 / (8 * math.cos(math.radians(25)))
-    calls = [["p", "new", "ACMSPlant", {"tendons.max_tension": 50.0}],
+    calls = [["p", "new", "ACMSPlant", {"tendons.max_tension": 50.0, "arm.stop_stiffness": 0.0}],
              ["p", "setReal", [f"thrust[{i}]" for i in range(1, 9)] + ["tension[1]"], [hover] * 8 + [50.0]]]
     calls += [["p", "doStep", k * H, H] for k in range(300)]
     calls += [["p", "getReal", ["energy"]], ["p", "getReal", ["energy"]], ["p", "setReal", ["tension[1]"], [0.0]],
@@ -115,7 +116,7 @@ def test_state_machine_and_fixed_parameters(fmus):
 @pytest.mark.parametrize("model, params, name", [
     ("ACMSPlant", {"uav.mass": -1.0}, "uav.mass"),
     ("ACMSPlant", {"arm.max_bending": 7.0}, "arm.max_bending"),
-    ("ACMSPlant", {"initial.xi[7]": 3.5}, "max_bending"),  # starts bent past the limit
+    ("ACMSPlant", {"initial.xi[7]": 4.5}, "max_bending"),  # starts bent 1 rad past the end stop
     ("ACMSController", {"nominal.arm.length": math.nan}, "arm.length"),
     ("ACMSReference", {"helix.radius": math.inf}, "radius"),
     ("ACMSReference", {"helix.period": 0.0}, "period"),

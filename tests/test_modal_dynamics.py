@@ -393,7 +393,9 @@ def test_plant_refusals_name_what_is_wrong():
     xi = np.zeros(model.n_coordinates)
     xi[6] = 3.0
     assert plant.bending(np.r_[xi, xi * 0]) == pytest.approx(3.0, rel=1e-12)  # pure mode 0: theta
-    for theta in (3.5, 4.5, 6.0):  # the tangents' angle reads 2.78, 1.78, 0.28 rad here
+    xi[6] = 3.5  # past the end stop (pushed back from there), within the guard
+    assert Plant(model, xi).bending(np.r_[xi, xi * 0]) == pytest.approx(3.5, rel=1e-12)
+    for theta in (4.5, 6.0):  # the tangents' angle reads 1.78, 0.28 rad here
         xi[6] = theta
         with pytest.raises(ValueError, match="past arm.max_bending"):
             Plant(model, xi)

@@ -179,12 +179,15 @@ def test_modal_scenario_round_trips_and_a_campaign_keeps_its_series(modal_runs, 
     assert header == rec.names
 
 
-def test_max_bending_refuses_the_same_modal_step_in_both_loops():
-    """The compiled modal loop checks arm.max_bending as Plant.bending does (the backbone's
-    total turning), and words the stop as the Plant's IntegrationError."""
-    scenario = load_scenario("helix", ["duration=1", "plant.arm.max_bending=0.6"] + MODAL)
+def test_the_bending_guard_refuses_the_same_modal_step_in_both_loops():
+    """The compiled modal loop checks Plant.bending_limit (1 rad past arm.max_bending) as
+    Plant.bending measures it (the backbone's total turning), and words the refusal as the
+    Plant's IntegrationError. With the end stop off (stiffness 0) the helix, which bends the
+    arm to 1.33 rad, passes 0.2 + 1 rad."""
+    scenario = load_scenario("helix", ["duration=1", "plant.arm.max_bending=0.2", "plant.arm.stop_stiffness=0"]
+                             + MODAL)
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
     assert mc["status"] == mp["status"] == "diverged"
-    assert mc["reason"] == mp["reason"] and "arm.max_bending = 0.6" in mc["reason"]
+    assert mc["reason"] == mp["reason"] and "arm.max_bending = 0.2" in mc["reason"]
     assert rc.k == rp.k < scenario.steps + 1

@@ -22,6 +22,22 @@ from .params import ACMSParams
 
 N_COORDINATES = 8
 COORDINATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
+#: RK4 is stable for |lambda h| below 2.78 on the negative real axis and 2.83 on the imaginary
+#: axis; sub-steps are sized for |lambda|max h = 2.5 (a 10 % margin: B changes with the shape).
+RK4_STABILITY = 2.5
+
+
+def stop_dynamics(arm, B, direction) -> tuple[float, float]:
+    """(c_s, rate) of the bending end stop (``arm.stop_stiffness`` k_s) meeting the effective
+    inertia m = 1 / (g^T B^-1 g) (kg m^2) that the mass matrix B at the limit shows along the
+    stop's direction g (d theta / d xi): the damping c_s = zeta 2 sqrt(k_s m) (N m s/rad,
+    zeta = ``arm.stop_damping_ratio``) and the largest rate |lambda| (1/s) of m d'' + c_s d' +
+    k_s d = 0, sqrt(k_s / m) (zeta + sqrt(zeta^2 - 1) when over-damped), which sizes RK4 steps."""
+    g = np.asarray(direction, dtype=float)
+    m = 1.0 / float(g @ np.linalg.solve(B, g))
+    k, zeta = arm.stop_stiffness, arm.stop_damping_ratio
+    omega = np.sqrt(k / m)
+    return float(2.0 * zeta * np.sqrt(k * m)), float(omega * (zeta + np.sqrt(max(zeta * zeta - 1.0, 0.0))))
 
 
 def model_constants(params: ACMSParams) -> tuple:
@@ -48,7 +64,8 @@ def model_constants(params: ACMSParams) -> tuple:
                          (K.SCALAR_GROUND_STIFFNESS, env.ground_stiffness),
                          (K.SCALAR_GROUND_DAMPING, env.ground_damping), (K.SCALAR_GROUND_FRICTION, env.ground_friction),
                          (K.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed), (K.SCALAR_GEAR_HEIGHT, uav.gear_height),
-                         (K.SCALAR_GEAR_RADIUS, uav.gear_radius)):
+                         (K.SCALAR_GEAR_RADIUS, uav.gear_radius), (K.SCALAR_STOP_ANGLE, arm.max_bending),
+                         (K.SCALAR_STOP_STIFFNESS, arm.stop_stiffness)):
         scalars[index] = value
     c = (np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
          np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)]),
@@ -56,7 +73,18 @@ def model_constants(params: ACMSParams) -> tuple:
          np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)]),
          np.diag(np.asarray(uav.inertia, dtype=float)),
          scalars)
-    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
+    constants = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
+    scalars = constants[K.MODEL_SCALARS]
+    scalars[K.SCALAR_STOP_DAMPING] = stop_dynamics(arm, *_stop_inertia(constants))[0]
+    return constants
+
+
+def _stop_inertia(constants) -> tuple[np.ndarray, np.ndarray]:
+    """(B, g): the mass matrix with the arm at its end stop (bent in x, the UAV level) and the
+    stop's direction there, e_ux."""
+    xi = np.zeros(N_COORDINATES)
+    xi[6] = constants[K.MODEL_SCALARS][K.SCALAR_STOP_ANGLE]
+    return K.dynamics_terms(xi, np.zeros(N_COORDINATES), constants)[0], np.eye(N_COORDINATES)[6]
 
 
 class ACMSModel:
@@ -134,10 +162,18 @@ class ACMSModel:
         return K.acceleration(_vec(xi), _vec(xi_dot), _vec(u), self.constants)
 
     def energy(self, xi, xi_dot) -> tuple[float, float]:
-        """(kinetic, potential) energy in J; potential includes gravity and bending."""
+        """(kinetic, potential) energy in J; potential includes gravity, bending and the end
+        stop's spring past arm.max_bending."""
         xi, xi_dot = _vec(xi), _vec(xi_dot)
         B, _, _, U = K.dynamics_terms(xi, xi_dot, self.constants)
         return 0.5 * float(xi_dot @ B @ xi_dot), float(U)
+
+    def stable_rk4_step(self) -> float:
+        """Longest RK4 step (s) stable for the bending end stop (its rate at the limit,
+        :func:`stop_dynamics`; ``RK4_STABILITY``); infinite without a stop. The rigid-body and
+        elastic rates of the one section are far slower."""
+        rate = stop_dynamics(self.params.arm, *_stop_inertia(self.constants))[1]
+        return RK4_STABILITY / rate if rate > 0.0 else np.inf
 
     # --- geometry -------------------------------------------------------------------
     def arm_points(self, xi, s) -> np.ndarray:

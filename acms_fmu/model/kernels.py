@@ -41,11 +41,13 @@ from numba import njit
 #: mass (kg), gravity (m/s^2), bending stiffness k_el (N m/rad, eq. 22 corrected), bending
 #: damping mu_b (N m s/rad, eq. 12 corrected), ground plane on (1) or off (0), its height (m),
 #: stiffness (N/m), damping (N s/m), friction coefficient (-), slip speed (m/s), landing-gear
-#: height and radius (m).
+#: height and radius (m), the bending end stop's angle (rad), stiffness (N m/rad) and damping
+#: (N m s/rad: critical times arm.stop_damping_ratio, see ``dynamics.stop_damping``).
 (SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_UAV_MASS, SCALAR_GRAVITY, SCALAR_BENDING_STIFFNESS,
  SCALAR_BENDING_DAMPING, SCALAR_GROUND_ON, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_STIFFNESS, SCALAR_GROUND_DAMPING,
- SCALAR_GROUND_FRICTION, SCALAR_GROUND_SLIP_SPEED, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS) = range(14)
-SCALAR_COUNT = SCALAR_GEAR_RADIUS + 1
+ SCALAR_GROUND_FRICTION, SCALAR_GROUND_SLIP_SPEED, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS, SCALAR_STOP_ANGLE,
+ SCALAR_STOP_STIFFNESS, SCALAR_STOP_DAMPING) = range(17)
+SCALAR_COUNT = SCALAR_STOP_DAMPING + 1
 
 #: Offsets in the held input vector of :func:`input_forces` (sizes in the comments):
 #: generalized forces u_gen (8; its arm part, 2, from INPUT_U_ARM), the rotors' body force F (3)
@@ -710,6 +712,12 @@ def dynamics_terms(xi, xi_dot, model):
     # U = g e3 . (m_tot p_q + R_q first) + k_el theta^2 / 2
     U = g * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2]) \
         + 0.5 * k_el * (xi[6] ** 2 + xi[7] ** 2)
+    d, nx, ny = stop_penetration(xi[6], xi[7], scalars[SCALAR_STOP_ANGLE])
+    if d > 0.0:  # the end stop's spring, k_s d^2 / 2 past the limit (nothing below it)
+        k_s = scalars[SCALAR_STOP_STIFFNESS]
+        Gx[6] += k_s * d * nx
+        Gx[7] += k_s * d * ny
+        U += 0.5 * k_s * d * d
     return B, hx, Gx, U
 
 
@@ -761,6 +769,44 @@ def cholesky_solve(B, rhs):
 
 
 @njit(cache=True)
+def stop_penetration(ux, uy, stop_angle):
+    """(d, nx, ny): how far (rad) the bending theta = |u| is past the end stop at
+    ``stop_angle``, d = theta - stop_angle (<= 0 short of it), and the bending direction
+    n = u / theta = d theta / du along which the stop pushes back (0 for the straight arm)."""
+    theta = math.hypot(ux, uy)
+    if theta == 0.0:
+        return -stop_angle, 0.0, 0.0
+    return theta - stop_angle, ux / theta, uy / theta
+
+
+@njit(cache=True)
+def stop_dissipation(d, rate, k_s, c_s):
+    """The end stop's dissipative force (N m, along +theta; to subtract) at penetration d > 0
+    (rad) and penetration rate (rad/s): the damper c_s rate, except that the stop only ever
+    pushes (as the ground's feet: a tendon against its spool cannot pull the arm back in), so
+    the spring k_s d and the damper together never go below zero."""
+    f = c_s * rate
+    if k_s * d + f < 0.0:
+        f = -k_s * d
+    return f
+
+
+@njit(cache=True, inline="always")
+def _subtract_damping(xi, xi_dot, scalars, rhs):
+    """rhs[6:8] -= dD/du_dot (eq. 12 corrected: mu_b u_dot) and the end stop's dissipative
+    part (its spring is in G); the stop adds nothing short of the limit."""
+    mu_b = scalars[SCALAR_BENDING_DAMPING]
+    rhs[6] -= mu_b * xi_dot[6]
+    rhs[7] -= mu_b * xi_dot[7]
+    d, nx, ny = stop_penetration(xi[6], xi[7], scalars[SCALAR_STOP_ANGLE])
+    if d > 0.0:
+        f = stop_dissipation(d, nx * xi_dot[6] + ny * xi_dot[7], scalars[SCALAR_STOP_STIFFNESS],
+                             scalars[SCALAR_STOP_DAMPING])
+        rhs[6] -= f * nx
+        rhs[7] -= f * ny
+
+
+@njit(cache=True)
 def acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - dD/dxi_dot (eq. 12 damping)."""
     scalars = model[MODEL_SCALARS]
@@ -768,9 +814,7 @@ def acceleration(xi, xi_dot, u, model):
     rhs = np.empty(8)
     for i in range(8):
         rhs[i] = u[i] - h[i] - G[i]
-    mu_b = scalars[SCALAR_BENDING_DAMPING]
-    rhs[6] -= mu_b * xi_dot[6]
-    rhs[7] -= mu_b * xi_dot[7]
+    _subtract_damping(xi, xi_dot, scalars, rhs)
     return cholesky_solve(B, rhs)
 
 
@@ -1008,9 +1052,7 @@ def plant_outputs(y, inp, model):
     ground = ground_forces(xi, xi_dot, model)
     for i in range(8):
         rhs[i] = rhs[i] + ground[i] - h[i] - G[i]
-    mu_b = scalars[SCALAR_BENDING_DAMPING]
-    rhs[6] -= mu_b * xi_dot[6]
-    rhs[7] -= mu_b * xi_dot[7]
+    _subtract_damping(xi, xi_dot, scalars, rhs)
     acc = cholesky_solve(B, rhs)
     out = np.empty(OUTPUT_SIZE)
     _put(out, OUT_XI_DDOT, acc, 0, 8)

@@ -15,7 +15,7 @@ import numpy as np
 from . import modal_kernels as MK
 from .actuation import Actuation, _finite
 from .arm_modes import ModalArm
-from .dynamics import ACMSModel, model_constants
+from .dynamics import RK4_STABILITY, ACMSModel, model_constants, stop_dynamics
 from .kinematics import rotation_matrix
 from .params import ACMSParams, higher_mode_names
 
@@ -23,9 +23,6 @@ from .params import ACMSParams, higher_mode_names
 #: deflection is 0.17 % at 16 (arm_modes), a tenth of issue #14's 2 % bound, at half the cost
 #: of 32 per evaluation.
 PLANT_PIECES = 16
-#: RK4 is stable for |lambda h| below 2.78 on the negative real axis and 2.83 on the imaginary
-#: axis; sub-steps are sized for |lambda|max h = 2.5 (a 10 % margin: B changes with the shape).
-RK4_STABILITY = 2.5
 
 
 def coordinate_names(modes: int) -> tuple[str, ...]:
@@ -65,6 +62,8 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
     scalars[MK.MODAL_SCALAR_BASE_OFFSET] = arm_p.base_offset
     scalars[MK.MODAL_SCALAR_ROUTING] = MK.ROUTING_DISKS if arm_p.routing == "disks" else MK.ROUTING_CONTINUOUS
     scalars[MK.MODAL_SCALAR_TIP_BODY] = index[-1]
+    scalars[MK.MODAL_SCALAR_STOP_ANGLE] = arm_p.max_bending
+    scalars[MK.MODAL_SCALAR_STOP_STIFFNESS] = arm_p.stop_stiffness
     floats = (arm.coef, arm.piece_lengths, None, sigma, mass, inertia, None, arm.hole_offsets, arm.base_holes, continuous,
               np.diag(arm.stiffness_matrix), np.diag(arm.damping_matrix), np.diag(np.asarray(uav.inertia, float)),
               scalars)
@@ -72,7 +71,21 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
     c[MK.MODAL_BODY_SEG] = np.ascontiguousarray(seg, dtype=np.int64)
     c[MK.MODAL_DISK_BODY] = np.array(index[:-1], dtype=np.int64)
     c.append(model_constants(params))  # MODAL_GROUND
-    return tuple(c)
+    c = tuple(c)
+    c[MK.MODAL_SCALARS][MK.MODAL_SCALAR_STOP_DAMPING] = stop_dynamics(arm_p, *_stop_inertia(c))[0]
+    return c
+
+
+def _stop_inertia(constants) -> tuple[np.ndarray, np.ndarray]:
+    """(B, g): the mass matrix with the arm at its end stop (mode 0 bent in x to the stop's
+    total turning, the higher modes straight, the UAV level) and the stop's direction there,
+    the gradient of the total turning (``modal_kernels.modal_total_turning_gradient``)."""
+    n = 6 + constants[MK.MODAL_STIFFNESS].size
+    xi = np.zeros(n)
+    xi[6] = constants[MK.MODAL_SCALARS][MK.MODAL_SCALAR_STOP_ANGLE]
+    g = np.zeros(n)
+    g[6:] = MK.modal_total_turning_gradient(xi[6:], constants[MK.MODAL_COEF])[1]
+    return MK.modal_dynamics_terms(xi, np.zeros(n), constants)[0], g
 
 
 def lumped_bodies(arm: ModalArm):
@@ -159,7 +172,8 @@ class ModalACMSModel(ACMSModel):
 
     def stable_rk4_step(self) -> float:
         """Longest RK4 step (s) stable for the arm's modes, from the linearisation about the
-        hovering straight arm (B, the Hessian of U and the damping; ``RK4_STABILITY``)."""
+        hovering straight arm (B, the Hessian of U and the damping; ``RK4_STABILITY``), and for
+        the end stop at its limit (``dynamics.stop_dynamics``)."""
         n = self.n_coordinates
         xi = np.zeros(n)
         B = self.mass_matrix(xi)
@@ -169,7 +183,9 @@ class ModalACMSModel(ACMSModel):
         damping = np.diag(np.concatenate([np.zeros(6), self.constants[MK.MODAL_DAMPING]]))
         A = np.block([[np.zeros((n, n)), np.eye(n)],
                       [-np.linalg.solve(B, stiffness), -np.linalg.solve(B, damping)]])
-        return RK4_STABILITY / float(np.abs(np.linalg.eigvals(A)).max())
+        stop_rate = stop_dynamics(self.params.arm, *_stop_inertia(self.constants))[1]
+        fastest = max(float(np.abs(np.linalg.eigvals(A)).max()), stop_rate)
+        return RK4_STABILITY / fastest
 
     # --- geometry -------------------------------------------------------------------
     def bending_angle(self, xi) -> float:

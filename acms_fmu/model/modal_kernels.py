@@ -46,7 +46,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernels import cholesky_solve, curvature_functions, ground_forces
+from .kernels import cholesky_solve, curvature_functions, ground_forces, stop_dissipation
 
 # --- layouts: the model constants and the held inputs ---------------------------------------
 
@@ -63,10 +63,11 @@ from .kernels import cholesky_solve, curvature_functions, ground_forces
  MODAL_DISK_BODY, MODAL_HOLES, MODAL_BASE_HOLES, MODAL_CONTINUOUS_TENDONS, MODAL_STIFFNESS, MODAL_DAMPING,
  MODAL_UAV_INERTIA, MODAL_SCALARS, MODAL_GROUND) = range(15)
 #: Positions in model[MODAL_SCALARS]: UAV mass (kg), gravity (m/s^2), arm base below the UAV
-#: centre (m), routing (0 continuous, 1 through the disks), the tip's body index.
+#: centre (m), routing (0 continuous, 1 through the disks), the tip's body index, the bending
+#: end stop's total turning (rad), stiffness (N m/rad) and damping (N m s/rad).
 (MODAL_SCALAR_UAV_MASS, MODAL_SCALAR_GRAVITY, MODAL_SCALAR_BASE_OFFSET, MODAL_SCALAR_ROUTING,
- MODAL_SCALAR_TIP_BODY) = range(5)
-MODAL_SCALAR_COUNT = MODAL_SCALAR_TIP_BODY + 1
+ MODAL_SCALAR_TIP_BODY, MODAL_SCALAR_STOP_ANGLE, MODAL_SCALAR_STOP_STIFFNESS, MODAL_SCALAR_STOP_DAMPING) = range(8)
+MODAL_SCALAR_COUNT = MODAL_SCALAR_STOP_DAMPING + 1
 ROUTING_CONTINUOUS, ROUTING_DISKS = 0.0, 1.0
 
 #: Offsets in the modal held-input vector (sizes in the comments): the rotors' body force (3)
@@ -697,6 +698,12 @@ def _xi_terms(xi, xi_dot, model, chain):
     for c in range(n - 6):
         G[6 + c] += K[c] * xi[6 + c]
         U += 0.5 * K[c] * xi[6 + c] ** 2
+    d, grad = _stop_penetration(xi, model)
+    if d > 0.0:  # the end stop's spring, k_s d^2 / 2 past the limit, its gradient k_s d grad
+        k_s = scalars[MODAL_SCALAR_STOP_STIFFNESS]
+        for c in range(n - 6):
+            G[6 + c] += k_s * d * grad[c]
+        U += 0.5 * k_s * d * d
     return B, _to_xi_vector(h, R, Q), G, U
 
 
@@ -794,6 +801,32 @@ def modal_ground_forces(xi, xi_dot, model):
 # --- equations of motion and integrators --------------------------------------------------
 
 @njit(cache=True)
+def _stop_penetration(xi, model):
+    """(d, grad): how far (rad) the backbone's total turning is past the end stop (<= 0 short
+    of it) and its gradient over the modes (2 modes,): the direction the stop pushes back."""
+    theta, grad = modal_total_turning_gradient(xi[6:], model[MODAL_COEF])
+    return theta - model[MODAL_SCALARS][MODAL_SCALAR_STOP_ANGLE], grad
+
+
+@njit(cache=True)
+def _subtract_damping(xi, xi_dot, model, rhs):
+    """rhs[6:] -= the Kelvin-Voigt D q_dot and the end stop's dissipative part
+    (``kernels.stop_dissipation``; its spring is in G); nothing from the stop short of it."""
+    D = model[MODAL_DAMPING]
+    for c in range(xi.size - 6):
+        rhs[6 + c] -= D[c] * xi_dot[6 + c]
+    d, grad = _stop_penetration(xi, model)
+    if d > 0.0:
+        rate = 0.0
+        for c in range(xi.size - 6):
+            rate += grad[c] * xi_dot[6 + c]
+        scalars = model[MODAL_SCALARS]
+        f = stop_dissipation(d, rate, scalars[MODAL_SCALAR_STOP_STIFFNESS], scalars[MODAL_SCALAR_STOP_DAMPING])
+        for c in range(xi.size - 6):
+            rhs[6 + c] -= f * grad[c]
+
+
+@njit(cache=True)
 def _forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
     n = y.size // 2
@@ -801,9 +834,7 @@ def _forces(y, inp, model):
     chain = _body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
-    D = model[MODAL_DAMPING]
-    for c in range(n - 6):
-        rhs[6 + c] -= D[c] * xi_dot[6 + c]
+    _subtract_damping(xi, xi_dot, model, rhs)
     return B, rhs
 
 
@@ -813,9 +844,7 @@ def modal_acceleration(xi, xi_dot, u, model):
     chain = _body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
     rhs = u - h - G
-    D = model[MODAL_DAMPING]
-    for c in range(xi.size - 6):
-        rhs[6 + c] -= D[c] * xi_dot[6 + c]
+    _subtract_damping(xi, xi_dot, model, rhs)
     return cholesky_solve(B, rhs)
 
 
@@ -848,14 +877,21 @@ def modal_rk4_advance(y, inp, dt, max_step, model):
 
 
 @njit(cache=True)
-def _ros2_solve(S, B0, r_x, Br_v, gh, K):
-    """(I - gamma h J) k = r for J = [[0, I], [-B0^-1 K, -B0^-1 D]] (K, D on the modes), given
-    r_x and B0 r_v, with S = B0 + gamma h D + (gamma h)^2 K: k_v from S k_v = B0 r_v - gamma h K r_x,
-    then k_x = r_x + gamma h k_v."""
+def _ros2_solve(S, B0, r_x, Br_v, gh, K, k_s, g):
+    """(I - gamma h J) k = r for J = [[0, I], [-B0^-1 K, -B0^-1 D]] (K, D on the modes, plus the
+    end stop's rank-one k_s g g^T, c_s g g^T when it is in J: k_s != 0), given r_x and B0 r_v,
+    with S = B0 + gamma h D + (gamma h)^2 K: k_v from S k_v = B0 r_v - gamma h K r_x, then
+    k_x = r_x + gamma h k_v."""
     n = r_x.size
     rhs = Br_v.copy()
     for c in range(n - 6):
         rhs[6 + c] -= gh * K[c] * r_x[6 + c]
+    if k_s != 0.0:
+        along = 0.0
+        for c in range(n - 6):
+            along += g[c] * r_x[6 + c]
+        for c in range(n - 6):
+            rhs[6 + c] -= gh * k_s * g[c] * along
     k_v = cholesky_solve(S, rhs)
     return r_x + gh * k_v, k_v
 
@@ -867,11 +903,16 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
         (I - gamma h J) k1 = f(y),  (I - gamma h J) k2 = f(y + h k1) - 2 k1,
         y+ = y + h (3 k1 + k2) / 2,
 
-    J the Jacobian of the modes' elastic and damping forces with B frozen at the step's start."""
+    J the Jacobian of the modes' elastic and damping forces with B frozen at the step's start,
+    plus the end stop's spring and damper along its direction g when the arm is past the stop
+    or could reach it within the step (total turning + 2 h its rate): the stop is far stiffer
+    than the modes (``dynamics.stop_dynamics``), and the W-method stays second order for any J,
+    so short of the stop J (and every result) is what it was without one."""
     steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
     h = dt / steps
     n = y.size // 2
     K, D = model[MODAL_STIFFNESS], model[MODAL_DAMPING]
+    scalars = model[MODAL_SCALARS]
     gh = ROS2_GAMMA * h
     y = y.copy()
     for _ in range(steps):
@@ -879,13 +920,24 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
         S = B0.copy()
         for c in range(n - 6):
             S[6 + c, 6 + c] += gh * D[c] + gh * gh * K[c]
-        k1x, k1v = _ros2_solve(S, B0, y[n:], F0, gh, K)
+        d, g = _stop_penetration(y[:n], model)
+        rate = 0.0
+        for c in range(n - 6):
+            rate += g[c] * y[n + 6 + c]
+        k_s = 0.0
+        if d + 2.0 * h * max(rate, 0.0) > 0.0:
+            k_s = scalars[MODAL_SCALAR_STOP_STIFFNESS]
+            w = gh * scalars[MODAL_SCALAR_STOP_DAMPING] + gh * gh * k_s
+            for a in range(n - 6):
+                for b in range(n - 6):
+                    S[6 + a, 6 + b] += w * g[a] * g[b]
+        k1x, k1v = _ros2_solve(S, B0, y[n:], F0, gh, K, k_s, g)
         y2 = y.copy()
         y2[:n] += h * k1x
         y2[n:] += h * k1v
         B2, F2 = _forces(y2, inp, model)
         a2 = cholesky_solve(B2, F2)
-        k2x, k2v = _ros2_solve(S, B0, y2[n:] - 2.0 * k1x, _mv(B0, a2 - 2.0 * k1v, False), gh, K)
+        k2x, k2v = _ros2_solve(S, B0, y2[n:] - 2.0 * k1x, _mv(B0, a2 - 2.0 * k1v, False), gh, K, k_s, g)
         y[:n] += h * (1.5 * k1x + 0.5 * k2x)
         y[n:] += h * (1.5 * k1v + 0.5 * k2v)
     return y
@@ -913,22 +965,35 @@ def modal_tip(y, model):
 
 
 @njit(cache=True)
-def modal_total_turning(q, coef):
-    """The backbone's total turning (rad): the sum over the pieces of their bending angles
-    |b_j|, b_j = sum_m coef[j, m] q_m. What ``arm.max_bending`` limits on the modal arm: it
-    is theta = |u| for a pure mode 0 (the pieces' coefficients of mode 0 sum to 1), bounds
-    the angle between the base and tip tangents, and, unlike that angle, does not wrap past
-    pi (a curled arm reads more, not less)."""
+def modal_total_turning_gradient(q, coef):
+    """The backbone's total turning (rad, :func:`modal_total_turning`) and its gradient over
+    q (1/rad per modal coordinate): sum_j coef[j, m] b_j / |b_j| (0 for a straight piece)."""
     modes = coef.shape[1]
     total = 0.0
+    grad = np.zeros(2 * modes)
     for j in range(coef.shape[0]):
         bx = 0.0
         by = 0.0
         for m in range(modes):
             bx += coef[j, m] * q[2 * m]
             by += coef[j, m] * q[2 * m + 1]
-        total += math.sqrt(bx * bx + by * by)
-    return total
+        b = math.sqrt(bx * bx + by * by)
+        total += b
+        if b > 0.0:
+            for m in range(modes):
+                grad[2 * m] += coef[j, m] * bx / b
+                grad[2 * m + 1] += coef[j, m] * by / b
+    return total, grad
+
+
+@njit(cache=True)
+def modal_total_turning(q, coef):
+    """The backbone's total turning (rad): the sum over the pieces of their bending angles
+    |b_j|, b_j = sum_m coef[j, m] q_m. What ``arm.max_bending`` limits on the modal arm (the
+    end stop's measure): it is theta = |u| for a pure mode 0 (the pieces' coefficients of mode
+    0 sum to 1), bounds the angle between the base and tip tangents, and, unlike that angle,
+    does not wrap past pi (a curled arm reads more, not less)."""
+    return modal_total_turning_gradient(q, coef)[0]
 
 
 @njit(cache=True)

@@ -184,13 +184,27 @@ class ArmParams:
     base_offset: float = field(default=0.0, metadata=doc("m", "arm base below the UAV centre of mass"))
     # Gauss-Legendre nodes for the backbone integrals (B to about 1e-11 up to theta = pi)
     quadrature_nodes: int = field(default=8, metadata=doc("", "Gauss-Legendre nodes"))
-    # rad, the bending angle theta the plant refuses to pass: at theta = pi the constant-
-    # curvature arm's tip comes up level with its base, 2 l / pi = 0.32 m out, where the
-    # rotors' 10" propellers sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m). The backbone's bending stress there, E r_b theta / l = 0.88 GPa, is still
-    # below spring steel's yield (above 1 GPa), so the elastic model holds up to the limit.
+    # rad, where the bending end stop engages: at theta = pi the constant-curvature arm's tip
+    # comes up level with its base, 2 l / pi = 0.32 m out, where the rotors' 10" propellers
+    # sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m). The backbone's bending
+    # stress there, E r_b theta / l = 0.88 GPa, is still below spring steel's yield (above
+    # 1 GPa), so the elastic model holds up to the limit (and a little past it).
     max_bending: float = field(default=math.pi,
-        metadata=doc("rad", "bending angle theta (with curvature modes: the backbone's total turning) past which "
-                            "the plant refuses a step"))
+        metadata=doc("rad", "bending angle theta (with curvature modes: the backbone's total turning) where the "
+                            "end stop engages"))
+    # N m/rad, the end stop at max_bending: the tendon drive's travel limit (the servo's angle
+    # limit, set where the spool has wound the tendon to theta = max_bending) seen through the
+    # taut tendon, a penalty on theta - max_bending (docs/model.md, "The bending end stop").
+    # Chosen for the integrators, not measured: 2.6 N m/rad is 39 times k_el, so a pull of
+    # 20 N (0.3 N m, 0.088 N m past what holds pi) rests 0.034 rad past the limit, and with
+    # the one-section arm's inertia at the limit (2.6e-4 kg m^2) it rings at 100 rad/s,
+    # omega h = 1 at the plant's 0.01 s RK4 step. 0 turns the stop off.
+    stop_stiffness: float = field(default=2.6, metadata=doc("N.m/rad", "bending end stop stiffness (0: no stop)"))
+    # 1, the stop's damping as a fraction of critical for the arm's effective inertia at the
+    # limit (computed per model): critical, so that the arm meets the stop as a plastic impact
+    # (restitution 0, a tendon against a stopped spool does not throw the arm back)
+    stop_damping_ratio: float = field(default=1.0,
+        metadata=doc("1", "bending end stop damping as a fraction of critical"))
     # curvature modes per bending direction (Legendre polynomials in s, issue #14): 1 is the
     # paper's single constant-curvature section; 2 already meets the Kirchhoff rod reference
     # within 0.1 % statically (tests/test_arm_modes.py), each mode adds two coordinates
@@ -208,7 +222,8 @@ class ArmParams:
         m = self.max_bending
         _check("arm", "max_bending", m, _finite(m) and 0.0 < m <= 2.0 * math.pi,
                "in (0, 2 pi] rad (past 2 pi the constant-curvature arm closes on itself)")
-        _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset")
+        _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset",
+                      "stop_stiffness", "stop_damping_ratio")
         _integer("arm", "disk_count", self.disk_count, 0)
         _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1)
         ok = isinstance(self.modes, int) and not isinstance(self.modes, bool) and 1 <= self.modes <= MAX_MODES

@@ -47,6 +47,20 @@ class IntegratorSettings:
 #: about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
 GROUND_MAX_STEP = 1e-3
 
+#: How far (rad) past arm.max_bending a step is still computed: the end stop holds the arm
+#: within hundredths of a radian of its limit, so a state a whole radian past it means that
+#: something drives the arm harder than any tendon can (the stop then holds 2.6 N m, 12 times
+#: the 14 N tendon's torque), and the backbone there (pi + 1 rad: 1.2 GPa) is past spring
+#: steel's yield, outside the elastic model. Such a step is refused.
+BENDING_GUARD = 1.0
+
+
+def bent_too_far(bending: float, t: float, max_bending: float) -> str:
+    """Why a step that bends the arm past ``Plant.bending_limit`` is refused."""
+    return (f"the arm would bend to {bending:.4g} rad by t = {t:.6f} s, more than {BENDING_GUARD:g} rad past its "
+            f"end stop at arm.max_bending = {max_bending:.4g} rad: its drive overpowers the stop, and the model "
+            f"does not hold there (the step is refused)")
+
 
 class Plant:
     """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
@@ -56,9 +70,12 @@ class Plant:
     the integrator is ``ros2`` (linearly implicit in the stiff modes, stable at 0.01 s) or
     ``rk4`` on sub-steps also capped at ``model.stable_rk4_step()``; ``dopri5`` is refused.
 
-    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``. A step
-    that would need more than ``max_substeps`` internal steps, or that would bend the arm
-    past ``arm.max_bending``, is refused (IntegrationError, state kept).
+    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
+    ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
+    ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``); a step
+    that would need more than ``max_substeps`` internal steps, that ends non-finite, or that
+    would bend the arm ``BENDING_GUARD`` past ``arm.max_bending`` (``bending_limit``) is
+    refused (IntegrationError, state kept).
     """
 
     def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
@@ -75,6 +92,10 @@ class Plant:
             self._setup_modal()
         else:
             self.actuation = Actuation(self.model.params)
+            if self.integrator.method == "rk4":  # sub-steps within the end stop's stability limit
+                self.max_step = min(self.max_step, self.model.stable_rk4_step())
+        #: rad, the bending a step may not pass (the model is not trusted there: ``BENDING_GUARD``)
+        self.bending_limit = self.model.params.arm.max_bending + BENDING_GUARD
         self._input_size = self.actuation.input_vector().size
         self.time = 0.0
         self._y = np.zeros(2 * self._n)
@@ -97,8 +118,9 @@ class Plant:
             self._advance = modal_kernels.modal_ros2_advance
 
     def bending(self, y) -> float:
-        """The arm's bending (rad) in the state y, as ``arm.max_bending`` limits it: |u| of the
-        one section, else the backbone's total turning (``modal_kernels.modal_total_turning``)."""
+        """The arm's bending (rad) in the state y, as the end stop at ``arm.max_bending`` measures
+        it: |u| of the one section, else the backbone's total turning
+        (``modal_kernels.modal_total_turning``)."""
         if self._modal:
             return self._bending_angle(y[6:self._n], self._coef)
         return math.hypot(y[6], y[7])
@@ -116,9 +138,10 @@ class Plant:
             y[part] = value
         if not np.all(np.isfinite(y)):
             raise ValueError("initial state must be finite")
-        limit, bending = self.model.params.arm.max_bending, self.bending(y)
-        if bending > limit:
-            raise ValueError(f"initial arm bending {bending:.6g} rad is past arm.max_bending = {limit:.6g} rad")
+        bending = self.bending(y)
+        if bending > self.bending_limit:
+            raise ValueError(f"initial arm bending {bending:.6g} rad is more than {BENDING_GUARD:g} rad past "
+                             f"arm.max_bending = {self.model.params.arm.max_bending:.6g} rad")
         self._y = y
         self._h = 0.0
         self.time = float(time)
@@ -198,10 +221,9 @@ class Plant:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if not all_finite(y):
             raise IntegrationError(f"state became non-finite at t = {self.time:.6f} s")
-        bending, limit = self.bending(y), self.model.params.arm.max_bending
-        if bending > limit:
-            raise IntegrationError(f"the arm would bend to {bending:.4g} rad by t = {self.time + dt:.6f} s, past "
-                                   f"arm.max_bending = {limit:.4g} rad (the step is refused)")
+        bending = self.bending(y)
+        if bending > self.bending_limit:
+            raise IntegrationError(bent_too_far(bending, self.time + dt, self.model.params.arm.max_bending))
         self._y = y
         self._h = h
         self.time += dt

@@ -25,6 +25,7 @@ from numba import njit
 from ..control.trajectories import COMPILED_CODES, reference_rows
 from ..model import kernels
 from ..model.compiled_cache import flush_when_changed
+from ..model.plant import bent_too_far
 from .report import raw_columns, raw_layout
 from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
     rk4_advance
@@ -73,7 +74,7 @@ def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
 
 @njit(cache=True)
 def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller, plant_model,
-              A, D_ten, method, max_step, rtol, atol, max_substeps, max_bending, arm, layout):
+              A, D_ten, method, max_step, rtol, atol, max_substeps, bending_limit, arm, layout):
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
@@ -114,7 +115,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         if not all_finite(y_new):
             rejected[:] = y_new
             return NON_FINITE
-        if math.hypot(y_new[6], y_new[7]) > max_bending:
+        if math.hypot(y_new[6], y_new[7]) > bending_limit:  # Plant.bending_limit: far past the end stop
             rejected[:] = y_new
             return BENT_TOO_FAR
         y[:] = y_new
@@ -155,6 +156,7 @@ class CompiledLoop:
         s = plant.integrator
         self.max_step, self.max_substeps = float(plant.max_step), int(s.max_substeps)
         self.max_bending = float(plant.model.params.arm.max_bending)
+        self.bending_limit = float(plant.bending_limit)
         self.plant_model = plant.model.constants
         self.y = plant.state
         self.delta = c.delta.copy()
@@ -168,7 +170,7 @@ class CompiledLoop:
         if plant.model.modal:  # its own compiled loop, imported only for it (issue #10's cold start)
             from . import modal_loop
 
-            tail = (modal_loop.METHOD_CODES[s.method], self.max_step, self.max_substeps, self.max_bending,
+            tail = (modal_loop.METHOD_CODES[s.method], self.max_step, self.max_substeps, self.bending_limit,
                     self.layout, len(raw_columns(self.A.shape[1])))
             self._run = lambda k0, k1, rows: modal_loop.run_modal_chunk(
                 k0, k1, *common, self.rejected, rows, self.count, *controls, *tail)
@@ -176,7 +178,7 @@ class CompiledLoop:
             arm = plant.model.params.arm
             h = np.zeros(1)  # dopri5's step suggestion, carried between chunks
             tail = (np.ascontiguousarray(act.D_ten), METHOD_CODES[s.method], self.max_step, float(s.rtol),
-                    float(s.atol), self.max_substeps, self.max_bending, (float(arm.length), float(arm.base_offset)),
+                    float(s.atol), self.max_substeps, self.bending_limit, (float(arm.length), float(arm.base_offset)),
                     self.layout)
             self._run = lambda k0, k1, rows: run_chunk(k0, k1, *common, h, self.rejected, rows, self.count,
                                                        *controls, *tail)
@@ -205,9 +207,7 @@ class CompiledLoop:
                     f"integrator.max_substeps = {self.max_substeps} of them: shorten the step or lengthen "
                     f"integrator.max_step")
         if code == BENT_TOO_FAR:
-            bending = self._bending(self.rejected)
-            return (f"the arm would bend to {bending:.4g} rad by t = {t + self.dt:.6f} s, past arm.max_bending = "
-                    f"{self.max_bending:.4g} rad (the step is refused)")
+            return bent_too_far(self._bending(self.rejected), t + self.dt, self.max_bending)
         if code == NON_FINITE_COMMAND:
             return f"the controller commanded a non-finite thrust or tension at t = {t:.6f} s"
         return f"state became non-finite at t = {t:.6f} s"

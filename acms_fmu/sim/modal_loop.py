@@ -23,10 +23,11 @@ METHOD_CODES = {"ros2": 0, "rk4": 1}
 
 @njit(cache=True)
 def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
-                    plant_model, A, method, max_step, max_substeps, max_bending, layout, higher_modes):
+                    plant_model, A, method, max_step, max_substeps, bending_limit, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
     (2 n) in place, method 0 ros2 or 1 rk4 (max_step already within rk4's stability limit),
-    the bending checked as ``Plant.bending`` does (the backbone's total turning); the higher modes ux1, uy1, ... and their rates recorded from column
+    the bending checked against ``Plant.bending_limit`` as ``Plant.bending`` measures it (the backbone's total
+    turning); the higher modes ux1, uy1, ... and their rates recorded from column
     higher_modes of each row (report.raw_columns(n_rotors, modes))."""
     o_tip = layout[3]
     n = y.size // 2
@@ -59,7 +60,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
         if not kernels.all_finite(y_new):
             rejected[:] = y_new
             return NON_FINITE
-        if MK.modal_total_turning(y_new[6:n], plant_model[MK.MODAL_COEF]) > max_bending:
+        if MK.modal_total_turning(y_new[6:n], plant_model[MK.MODAL_COEF]) > bending_limit:
             rejected[:] = y_new
             return BENT_TOO_FAR
         y[:] = y_new
