@@ -25,7 +25,7 @@ wall-clock time times ``speed`` (0 = as fast as possible).
 
 Every datagram is parsed on its own and every field sent is saturated to its MAVLink type
 (``bridge.wire``). A step the plant refuses holds the vehicle at its last state (HEARTBEAT
-says MAV_STATE_EMERGENCY, one STATUSTEXT says why) until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+says MAV_STATE_EMERGENCY, SYS_STATUS no sensor healthy, one STATUSTEXT says why) until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 with param1 = 1 resets the plant (disarmed, every setpoint off).
 """
 from __future__ import annotations
@@ -453,7 +453,8 @@ class GCSLink(VehicleHost):
         load = int(min(1000, round(1000 * self._busy_s / max(now - self._busy_since, 1e-9))))  # per mille
         self._busy_s, self._busy_since = 0.0, now
         enabled = SENSORS_PRESENT if self.armed else SENSORS_PRESENT & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        return [self.mav.sys_status_encode(SENSORS_PRESENT, enabled, SENSORS_PRESENT, load, UINT16_MAX, -1, -1,
+        healthy = SENSORS_PRESENT if self.plant.refusal is None else 0  # a held vehicle's sensors are dead
+        return [self.mav.sys_status_encode(SENSORS_PRESENT, enabled, healthy, load, UINT16_MAX, -1, -1,
                                            0, 0, 0, 0, 0, 0)]
 
     def landed(self) -> bool:

@@ -4,7 +4,10 @@ A thin wrapper over the co-simulation master with one component and no connectio
 set thrusts and tensions, step, read the outputs the sensors need.
 
 A step the plant refuses (or one whose outputs are not finite) does not end a bridge: it
-is logged, and the vehicle is held at its last accepted state until :meth:`FMUPlant.reset`.
+is logged once with the plant's reason, and the vehicle is held at its last accepted state
+(``refusal`` says why) until :meth:`FMUPlant.reset`. What a link sends for a held vehicle is
+the link's: the PX4 link stops the sensors (``bridge.px4``), the ground-station link reports
+an emergency with unhealthy sensors (``bridge.gcs``).
 """
 from __future__ import annotations
 

@@ -24,9 +24,21 @@ plant (or continues, by flag). So is one that stops reading: a send that cannot 
 within ``SEND_TIMEOUT_S`` drops the connection. Malformed bytes and unknown messages are
 ignored and counted, command parameters are checked (a message interval must name a
 message id and be a number), and every field sent is saturated to its MAVLink type
-(``bridge.wire``). A step the plant refuses holds the vehicle at its last state while the
-clock and the lockstep go on; a new connection or MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
-(param1 = 1) resets it.
+(``bridge.wire``).
+
+A step the plant cannot compute (it refuses it: a non-finite state, an integration failure,
+the arm a radian past its end stop) holds the vehicle at its last state, and its sensors
+stop: each step's HIL_SENSOR then carries the clock only (``fields_updated`` 0: no IMU,
+magnetometer or barometer sample), and no HIL_GPS, ground truth or state vector is sent.
+Repeating the last step's readings instead made PX4's estimator integrate a motion that no
+longer happens (the issue "Real PX4 in the loop": 12 m of position error, 70 m/s of vertical
+speed). The clock goes on because in lockstep HIL_SENSOR's time_usec is PX4's clock
+(SimulatorMavlink::handle_message_hil_sensor sets CLOCK_MONOTONIC from it before it looks at
+fields_updated): silence, or a closed connection, would stop PX4's time and with it the
+sensor timeouts that must fire, while clock-only ticks let PX4 see its sensors time out and
+fail safe as it would on a vehicle whose sensors died. The connection stays up, so that
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (param1 = 1) or a new connection resets the plant and the
+sensors resume.
 """
 from __future__ import annotations
 
@@ -98,6 +110,7 @@ class PX4Bridge(VehicleHost):
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
+        self._sensors_stopped = False  # the stop of the sensors after a refusal is logged
         self._new_run()
 
     # --- the simulation ---------------------------------------------------------------
@@ -111,6 +124,11 @@ class PX4Bridge(VehicleHost):
         self.state_gate: RateGate | None = None
 
     def sensor_messages(self) -> list:
+        """This step's messages: the sensors, or only the clock while the plant is held
+        (module docstring)."""
+        if self.plant.refusal is not None:
+            return [self.clock_tick()]
+        self._sensors_stopped = False
         pl, s, t = self.plant, self.sensors, self.time_us
         acc = s.accelerometer(pl.specific_force)
         gyro = s.gyroscope(pl.body_rate)
@@ -137,6 +155,16 @@ class PX4Bridge(VehicleHost):
             pl = self.plant
             msgs += state_vector_messages(self.mav, t, pl.xi, pl.xi_dot, pl.q1, pl.q2)
         return msgs
+
+    def clock_tick(self):
+        """HIL_SENSOR with no field updated: PX4's clock advances, no sensor sample arrives.
+        The first one after a refusal logs that the sensors stopped, and why."""
+        if not self._sensors_stopped:
+            self._sensors_stopped = True
+            log.error("sensors stopped at t = %.3f s (HIL_SENSOR carries the clock only, no HIL_GPS): the plant "
+                      "refused its step (%s); a reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) or a new connection resets "
+                      "it", self.time_us * 1e-6, self.plant.refusal)
+        return self.mav.hil_sensor_encode(self.time_us, *([0.0] * 13), 0, 0)
 
     def state_message(self):
         """Ground truth. PX4 reads xacc..zacc / 1000 as the local position's acceleration, NED

@@ -237,8 +237,7 @@ def test_px4s_hover_command_holds_altitude_and_disarm_drops_thrust(running):
 
 def test_a_px4_user_pulls_a_tendon_with_do_set_actuator(fmus):
     """MAV_CMD_DO_SET_ACTUATOR param1 = 0.2 (tendon 1 at 60 % of F_max), param2-3 = -1 (slack),
-    through pwm_out_sim's Offboard Actuator Set outputs: the arm bends towards tendon 1.
-    (A full pull from rest overshoots past arm.max_bending, and the plant refuses that step.)"""
+    through pwm_out_sim's Offboard Actuator Set outputs: the arm bends towards tendon 1."""
     r = Running(fmus, ground=False)
     try:
         px4 = r.px4()
@@ -247,6 +246,29 @@ def test_a_px4_user_pulls_a_tendon_with_do_set_actuator(fmus):
         np.testing.assert_allclose(r.bridge.tensions, [0.6 * r.bridge.params.tendons.max_tension, 0, 0], atol=0.01)
         ux, uy = r.bridge.plant.xi[6:8]
         assert ux > 1e-3 and abs(uy) < 0.1 * ux  # tendon 1 lies at beta = 0 (the ux direction)
+        px4.close()
+    finally:
+        r.close()
+
+
+def test_a_full_tendon_pull_in_hover_meets_the_end_stop_and_the_sensors_go_on(fmus):
+    """The issue's case, measured with a real PX4: DO_SET_ACTUATOR (1, -1, -1), the README's
+    example (tendon 1 at the full 14 N), in hover. The arm overshoots into its end stop at
+    arm.max_bending and rests just short of it (14 N hold 3.11 rad); no step is refused and
+    every HIL_SENSOR carries the IMU, for 1.5 s."""
+    r = Running(fmus, ground=False)
+    try:
+        px4 = r.px4()
+        px4.start_lockstep()
+        limit = r.bridge.params.arm.max_bending
+        peak = 0.0
+        for _ in range(375):  # 1.5 s
+            sensor = px4.fly(1, HOVER, actuator_set=(1.0, -1.0, -1.0, math.nan, math.nan, math.nan))[0]
+            assert r.bridge.plant.refusal is None and sensor.fields_updated & 0x3F == 0x3F
+            peak = max(peak, math.hypot(*r.bridge.plant.xi[6:8]))
+        np.testing.assert_allclose(r.bridge.tensions, [r.bridge.params.tendons.max_tension, 0, 0])
+        assert limit < peak < limit + 0.2  # into the stop, held
+        assert r.bridge.stats.refused_steps == 0
         px4.close()
     finally:
         r.close()

@@ -3,6 +3,7 @@
 refuses, a client that never reads, a truncated datagram, Ctrl-C right after a disconnect.
 Everything on 127.0.0.1, every wait bounded; where a crash would end the process, the
 bridge runs in one of its own."""
+import logging
 import math
 import signal
 import socket
@@ -16,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from acms_fmu.bridge.gcs import GCSLink
+from acms_fmu.model.params import ACMSParams
 from acms_fmu.bridge.wire import FLOAT32_MAX, INTEGER_RANGES, parse_datagram, saturate
 from px4_standin import N_SIM_OUTPUTS, PX4StandIn
 from test_bridge_gcs import Peer, Running as RunningLink
@@ -23,9 +25,11 @@ from test_bridge_px4 import AIRFRAME, STEP_US, Running
 
 REPO = Path(__file__).resolve().parents[1]
 INT16_MIN, INT16_MAX = INTEGER_RANGES["int16_t"]
-# half the rotors at full thrust and one tendon at its maximum: the arm folds and the
-# plant refuses a step within about 0.1 s (the mass matrix fails; issue 11, item 7)
-FLIP_CONTROLS = [1.0] * 4 + [0.0] * 4 + [1.0, -1.0, -1.0] + [0.0] * 5
+# tendon 1 at its maximum, the others slack, no thrust: with the arm's end stop off
+# (UNSTOPPED) the pull from rest winds the arm 1 rad past arm.max_bending within 0.4 s
+# and the plant refuses that step (its bending guard: acms_fmu/model/plant.py)
+FULL_PULL = [0.0] * 8 + [1.0, -1.0, -1.0] + [0.0] * 5
+UNSTOPPED = ACMSParams().replace(**{"arm.stop_stiffness": 0.0})
 FULL_THROTTLE = [1.0] * 8 + [-1.0] * 3 + [0.0] * 5  # tendons slack
 # at most this many steps of full throttle in free flight pass int16's 327 m/s in cm/s:
 # about 21 m/s^2 up, 4 ms a step (about 3900 steps)
@@ -75,25 +79,40 @@ def test_px4_survives_hostile_message_intervals(fmus, param1, param2):
         run.close()
 
 
-def test_px4_holds_a_refused_step_and_resets_on_reboot(fmus):
-    run = Running(fmus, ground=False)
+def test_px4_stops_the_sensors_of_a_refused_step_and_resumes_them_on_reboot(fmus, caplog):
+    """A step the plant cannot compute stops the sensors: every HIL_SENSOR after it carries
+    PX4's clock only (fields_updated 0, lockstep going on), and no HIL_GPS, ground truth or
+    state vector follows, so PX4 sees its sensors time out instead of integrating the last
+    step's motion; the log says why, once. A reboot resets the plant and the sensors resume
+    from a sane state (at rest, straight arm)."""
+    run = Running(fmus, ground=False, params=UNSTOPPED)
     b = run.bridge
     try:
         px4 = PX4StandIn(b.port, AIRFRAME)
         px4.start_lockstep()
-        for _ in range(200):
-            px4.cycle(FLIP_CONTROLS)
-            if b.plant.refusal is not None:
-                break
-        assert b.plant.refusal is not None and "refused" in b.plant.refusal
-        held = b.plant.xi.copy()
-        times = [px4.cycle(FLIP_CONTROLS).time_usec for _ in range(20)]  # lockstep goes on
-        assert np.all(np.diff(times) == STEP_US) and b.stats.refused_steps >= 20
-        np.testing.assert_array_equal(b.plant.xi, held)  # the vehicle is held
+        with caplog.at_level(logging.ERROR, logger="acms.bridge"):
+            for _ in range(250):  # 1 s
+                sensor = px4.cycle(FULL_PULL)
+                if b.plant.refusal is not None:
+                    break
+            assert b.plant.refusal is not None and "past its end stop" in b.plant.refusal
+            assert sensor.fields_updated == 0  # the refused step's own HIL_SENSOR already
+            px4.queue.clear()
+            ticks = [px4.cycle(FULL_PULL) for _ in range(3 * GPS_PERIOD_STEPS)]  # 0.36 s: GPS was due 3 times
+        assert [m.fields_updated for m in ticks] == [0] * len(ticks)
+        assert np.all(np.diff([m.time_usec for m in ticks]) == STEP_US)  # PX4's clock goes on
+        assert [m.get_type() for m in px4.queue] == []  # no HIL_GPS, HIL_STATE_QUATERNION, DEBUG_VECT
+        stopped = [r for r in caplog.records if "sensors stopped" in r.getMessage()]
+        assert len(stopped) == 1 and "past its end stop" in stopped[0].getMessage()
         px4.send(px4.mav.command_long_encode(0, 0, mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0))
         px4.cycle([0.0] * N_SIM_OUTPUTS, armed=False)
         assert b.plant.refusal is None and b.plant.time <= 2 * STEP_US * 1e-6  # stepping again from the start
-        assert run.thread.is_alive()
+        resumed = [px4.cycle([0.0] * N_SIM_OUTPUTS, armed=False) for _ in range(GPS_PERIOD_STEPS)]
+        assert all(m.fields_updated & 0x3F == 0x3F for m in resumed)  # accelerometer and gyroscope again
+        assert px4.latest("HIL_GPS") is not None
+        gyro = np.array([[m.xgyro, m.ygyro, m.zgyro] for m in resumed])
+        assert np.abs(gyro).max() < 0.05  # noise only: the vehicle is at rest again
+        assert np.all(b.plant.xi[6:8] == 0) and run.thread.is_alive()
         px4.close()
     finally:
         run.close()
@@ -209,7 +228,10 @@ def test_gcs_ignores_commands_addressed_to_others(fmus):
 
 
 def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
-    run, peer = linked(fmus, ground=False, speed=0.0)
+    """The README's tendon command (1, -1, -1) with the arm's end stop off: the step that
+    winds it 1 rad past its limit is refused; the ground station is told (STATUSTEXT, an
+    EMERGENCY heartbeat, no sensor healthy in SYS_STATUS) until a reboot resets it."""
+    run, peer = linked(fmus, ground=False, speed=0.0, params=UNSTOPPED)
     link = run.link
     try:
         ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -219,10 +241,11 @@ def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
         deadline = time.monotonic() + 30
         text = None
         while text is None and time.monotonic() < deadline:
-            peer.send(peer.mav.hil_actuator_controls_encode(0, FLIP_CONTROLS, 128, 0))
+            peer.send(peer.mav.hil_actuator_controls_encode(0, FULL_PULL, 128, 0))
             text = peer.wait("STATUSTEXT", 0.05)
         assert text is not None and "refused" in text.text and text.severity == mavlink.MAV_SEVERITY_ERROR
         assert peer.wait("HEARTBEAT", 3.0, lambda m: m.system_status == mavlink.MAV_STATE_EMERGENCY)
+        assert peer.wait("SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health == 0)
         assert run.thread.is_alive() and link.stats.refused_steps > 0
         ack, _ = peer.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
