@@ -162,6 +162,21 @@ def test_a_full_pull_from_rest_meets_the_stop_and_the_run_goes_on(modes, seconds
     assert np.all(np.diff(budget) < 1e-4) and budget[-1] < budget[0] - 0.1
 
 
+@pytest.mark.parametrize("modes", MODES)
+def test_a_full_pull_in_hover_meets_the_stop_and_the_run_goes_on(modes):
+    """From hover (every rotor at the hover thrust, open loop) tendon 1 at the full 14 N for
+    2 s: the arm swings into the stop (gravity on it now), no step is refused, and it never
+    goes 0.2 rad past the limit while the uncontrolled vehicle tilts under it."""
+    plant = Plant(ACMSModel(params(modes)))
+    hover = plant.model.total_mass * PARAMS.environment.gravity / (8 * math.cos(math.radians(PARAMS.rotors.cant_deg)))
+    peak = 0.0
+    for _ in range(200):
+        plant.step(0.01, thrusts=[hover] * 8, tensions=[PARAMS.tendons.max_tension, 0.0, 0.0])
+        peak = max(peak, plant.bending(plant.state))
+    assert LIMIT < peak < LIMIT + 0.2
+    assert plant.time == pytest.approx(2.0)
+
+
 def test_a_pull_stronger_than_the_stop_holds_rests_just_past_it():
     """20 N (0.3 N m, more than the 0.212 N m that hold pi): the arm rests where the elastic
     moment and the stop's spring together balance it, pi + (F r - k_el pi) / (k_el + k_s) =
