@@ -906,8 +906,9 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
     J the Jacobian of the modes' elastic and damping forces with B frozen at the step's start,
     plus the end stop's spring and damper along its direction g when the arm is past the stop
     or could reach it within the step (total turning + 2 h its rate): the stop is far stiffer
-    than the modes (``dynamics.stop_dynamics``), and the W-method stays second order for any J,
-    so short of the stop J (and every result) is what it was without one."""
+    than the modes (``dynamics.stop_dynamics``), and the W-method stays second order for any J.
+    An arm that cannot reach the stop within the step gets the J, and so every result, that it
+    got without a stop."""
     steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
     h = dt / steps
     n = y.size // 2
