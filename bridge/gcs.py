@@ -34,7 +34,7 @@ a send that fails while running is counted and logged once per kind of error.
 
 Every datagram is parsed on its own and every field sent is saturated to its MAVLink type
 (``bridge.wire``). A step the plant refuses holds the vehicle at its last state (HEARTBEAT
-says MAV_STATE_EMERGENCY, one STATUSTEXT says why) until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+says MAV_STATE_EMERGENCY, SYS_STATUS no sensor healthy, one STATUSTEXT says why) until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 with param1 = 1 resets the plant (disarmed, every setpoint off).
 """
 from __future__ import annotations
