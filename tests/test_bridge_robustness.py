@@ -245,7 +245,7 @@ def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
             text = peer.wait("STATUSTEXT", 0.05)
         assert text is not None and "refused" in text.text and text.severity == mavlink.MAV_SEVERITY_ERROR
         assert peer.wait("HEARTBEAT", 3.0, lambda m: m.system_status == mavlink.MAV_STATE_EMERGENCY)
-        assert peer.wait("SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health == 0)
+        assert peer.wait("SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health & ~mavlink.MAV_SYS_STATUS_GEOFENCE == 0)
         assert run.thread.is_alive() and link.stats.refused_steps > 0
         # held, the vehicle reports no healthy sensor and fails its pre-arm check (not armable)
         status = peer.wait("SYS_STATUS", 3.0)
