@@ -98,7 +98,10 @@ def test_reproduce_interrupted_keeps_the_runs_so_far(tmp_path):
     assert not (tmp_path / "rep" / "helix-uncertain").exists()  # the series stops at an interruption
 
 
-DIVERGING = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--duration", "20"]  # RK4 unstable
+# RK4 at 0.1 s is unstable; with the arm's end stop the plant sub-steps within its rate
+# (Plant: model.stable_rk4_step), so the stop is off here
+DIVERGING = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--set", "plant.arm.stop_stiffness=0",
+             "--duration", "20"]
 
 
 def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
