@@ -5,7 +5,10 @@ PX4 (the client) connects to 127.0.0.1:4560 + instance. The bridge sends HIL_SEN
 for (MAV_CMD_SET_MESSAGE_INTERVAL), with realistic seeded sensor noise unless told
 otherwise (PX4 rejects noiseless sensors as stale). ``time_usec`` is the simulation time
 plus one step, never 0: PX4 sets its clock from it and sends no actuator output stamped 0
-(SimulatorMavlink::send_controls).
+(SimulatorMavlink::send_controls). HIL_GPS's ``time_usec`` is UTC instead (the wall-clock
+time the run started plus the simulation time): PX4 copies it into the GPS report's
+``time_utc_usec`` (SimulatorMavlink::handle_message_hil_gps), the UTC time by which its
+logger dates the flight log and MAVLink's SYSTEM_TIME tells ground stations.
 
 Until the first HIL_ACTUATOR_CONTROLS arrives the bridge free-runs at wall-clock pace with
 zero inputs. From then on it advances one step per actuator message that answers the
@@ -47,6 +50,7 @@ from acms_fmu.model.params import ACMSParams
 from .encoding import REBOOT_AUTOPILOT, fix_global_int, global_int, state_vector_messages, velocity_ned_cm_s
 from .frames import enu_to_ned, geodetic_from_enu
 from .mapping import ActuatorMapping
+from .record import StateRecorder
 from .sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
 from .vehicle import HostStats, VehicleHost
 from .wire import SEND_BUFFER_BYTES, SEND_TIMEOUT_S, addressed_to, centidegrees, message_id
@@ -79,9 +83,10 @@ class PX4Bridge(VehicleHost):
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None,
                  reset_on_reconnect: bool = True, lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
-                 ground: bool = True, initial_xi=None, state_vectors: bool = True):
+                 ground: bool = True, initial_xi=None, state_vectors: bool = True, record: Path | None = None):
         """sensors: None gives the realistic noise (:class:`SensorNoise`) at PX4's default home;
-        lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0)."""
+        lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0);
+        record: a CSV file for the plant's truth, one row per step (:mod:`bridge.record`)."""
         if not (math.isfinite(lockstep_timeout_s) and lockstep_timeout_s > 0):
             raise ValueError(f"lockstep timeout {lockstep_timeout_s!r} s is invalid: must be a finite number > 0")
         sensors = sensors or SensorParams(noise=SensorNoise())
@@ -98,11 +103,13 @@ class PX4Bridge(VehicleHost):
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
+        self.recorder = StateRecorder(record, self.mapping.n_rotors) if record is not None else None
         self._new_run()
 
     # --- the simulation ---------------------------------------------------------------
     def _new_run(self) -> None:
         self.time_us = self.step_us  # the time of the newest HIL_SENSOR: simulation time + one step
+        self.utc_start_us = int(time.time() * 1e6)  # HIL_GPS's time is UTC: this plus time_us
         self.lockstep = False
         self.actuators_off()
         self.sensors = SensorSuite(self.sensor_params)
@@ -129,7 +136,7 @@ class PX4Bridge(VehicleHost):
             cog = centidegrees(fix["course_deg"]) if fix["course_known"] else COG_UNKNOWN
             # degE7, mm, cm, cm/s: rounded and saturated to their integer types when sent
             msgs.append(self.mav.hil_gps_encode(
-                t, 3, *fix_global_int(fix), fix["eph_m"] * 100, fix["epv_m"] * 100, fix["ground_speed"] * 100,
+                self.utc_start_us + t, 3, *fix_global_int(fix), fix["eph_m"] * 100, fix["epv_m"] * 100, fix["ground_speed"] * 100,
                 *(fix["vel_ned"] * 100), cog, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
@@ -288,6 +295,16 @@ class PX4Bridge(VehicleHost):
                 if not self._send(conn, self.sensor_messages()):
                     return
                 waiting_since = time.monotonic()
+
+    def advance(self) -> None:
+        super().advance()
+        if self.recorder is not None:
+            self.recorder.write(self.time_us * 1e-6, self.plant, self.thrusts, self.tensions)
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        super().close()
 
     def _held_step(self) -> None:
         """A step with the held inputs when PX4's answer is late or lost."""

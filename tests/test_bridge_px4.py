@@ -4,6 +4,7 @@ ground-truth interval as SimulatorMavlink does, flies with the outputs PX4 compu
 the generated airframe, applies DataValidator's stale rule to every sensor axis, checks the
 magnetic field against the geomagnetic model, drops and duplicates actuator messages.
 Everything on 127.0.0.1, every wait bounded."""
+import csv
 import logging
 import math
 import threading
@@ -139,6 +140,50 @@ def test_vehicle_at_rest_reads_gravity_baro_gps_and_ground_truth(running):
     assert state.attitude_quaternion[0] == pytest.approx(math.sqrt(0.5), abs=1e-6)  # ENU yaw 0 = facing east
     assert max(abs(state.xacc), abs(state.yacc), abs(state.zacc)) <= 20  # at rest: none (mm/s^2)
     px4.close()
+
+
+def test_gps_time_is_utc_and_sensor_time_simulated(running):
+    """HIL_GPS.time_usec is UTC (PX4 copies it into the GPS report's time_utc_usec,
+    SimulatorMavlink::handle_message_hil_gps); HIL_SENSOR's stays the simulated clock."""
+    before = time.time()
+    px4 = running.px4()
+    px4.start_lockstep()
+    sensors = px4.fly(50, armed=False)
+    gps = px4.latest("HIL_GPS")
+    px4.close()
+    assert sensors[-1].time_usec < 1e6  # 50 steps of 4 ms after the free-run: simulated time
+    assert before - 60 < gps.time_usec * 1e-6 < time.time() + 60  # an epoch time of today, not of 1970
+    # UTC advances with the simulated clock from the run's wall-clock start: the GPS fix is
+    # sent with the HIL_SENSOR of its step
+    assert gps.time_usec - running.bridge.utc_start_us in {m.time_usec for m in sensors}
+
+
+def test_record_writes_the_plants_truth_per_step(fmus, tmp_path):
+    """--record: one CSV row per step with the clock, the pose, the tip and the inputs."""
+    from acms_fmu.bridge.record import columns
+
+    path = tmp_path / "truth.csv"
+    r = Running(fmus, record=path)
+    try:
+        px4 = r.px4()
+        px4.start_lockstep()
+        px4.fly(100, HOVER)
+        # the step that answered the last actuator message (the bridge now waits for the next)
+        steps, position, tip, thrust = (r.bridge.stats.steps, r.bridge.plant.position.copy(),
+                                        r.bridge.plant.tip.copy(), r.bridge.thrusts[0])
+        px4.close()
+    finally:
+        r.close()
+    rows = list(csv.reader(path.open()))
+    assert rows[0] == columns(8)
+    data = np.array(rows[1:], dtype=float)
+    assert len(data) >= steps > 100
+    np.testing.assert_allclose(np.diff(data[:, 0]), STEP_US * 1e-6, atol=1e-9)
+    row = dict(zip(rows[0], data[steps - 1]))
+    np.testing.assert_allclose([row["position_x"], row["position_y"], row["position_z"]], position, atol=1e-5)
+    np.testing.assert_allclose([row["tip_x"], row["tip_y"], row["tip_z"]], tip, atol=1e-5)
+    assert row["tip_z"] < row["position_z"] and row["thrust_1"] == pytest.approx(thrust, abs=1e-4)
+    assert row["refused"] == 0
 
 
 def test_ground_truth_acceleration_is_ned_in_mm_per_s2(fmus):
