@@ -1,0 +1,320 @@
+"""The real PX4 flies the plant through the bridge (tests/px4_sitl.py starts and stops both):
+boot and preflight, takeoff-hover-land, a mission uploaded as QGroundControl does, tendon
+commands through MAV_CMD_DO_SET_ACTUATOR while hovering, and offboard position setpoints.
+Each flight boots its own PX4 instance, checks PX4's own view (its log lines, its shell, its
+flight log) against the plant's truth (the bridge's --record) and stops both processes.
+
+Times are PX4's simulated clock (the lockstep runs as fast as both sides can); wall-clock
+timeouts only bound a hung run. Skipped without the PX4 SITL archive (ACMS_PX4_SITL)."""
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+import px4_sitl
+from acms_fmu import ACMSParams
+from acms_fmu.bridge.airframe import px4_airframe
+from acms_fmu.bridge.frames import geodetic_from_enu
+from acms_fmu.bridge.mapping import ActuatorMapping
+from px4_standin import parse_airframe
+
+pytestmark = pytest.mark.skipif(px4_sitl.archive() is None, reason=px4_sitl.HOW_TO_GET)
+
+PARAMS = ACMSParams()
+HOME = (47.397742, 8.545594, 488.0)  # the bridge's default --home (PX4's SITL home)
+SPEED_FACTOR = "5"  # PX4_SIM_SPEED_FACTOR: the loss timeouts (rcS) in simulated time for our wall-clock heartbeats
+TAKEOFF_HEIGHT = 2.5  # m: PX4's MIS_TAKEOFF_ALT, the default of NAV_TAKEOFF without an altitude
+# m: the true hover height around the takeoff height: PX4 holds its estimate, which is off the
+# truth by EKF2's height wander (ESTIMATE_TOLERANCE), home's included
+HEIGHT_TOLERANCE = 0.4
+HOVER_STD = 0.15  # m: the true height's standard deviation in a hover
+POSITION_HOLD = 0.5  # m: horizontal drift allowed while hovering (tendon commands included)
+# m: PX4's local position vs the plant's truth from arming on, the offset at rest removed; vertical:
+# EKF2's baro/GPS height wanders by about 0.2 m with the sensors' noise even at rest
+ESTIMATE_TOLERANCE = {"x": 0.3, "y": 0.3, "z": 0.5}
+WALL_TIMEOUT = 120.0  # s of wall clock: a phase that takes longer is a hung run
+SETTLE_S = 3.0  # s (simulated) after reaching the takeoff height before the hover is measured
+HOVER_S = 5.0
+ON_GROUND = 0.05  # m: truth height of a landed vehicle
+SETPOINT_PERIOD_S = 0.05  # 20 Hz of simulated time, as an offboard companion computer sends
+SQUARE_SIDE = 1.0  # m
+CORNER_HOLD_S = 5.0  # s (simulated) at each corner of the offboard square
+# m: the truth's distance to a corner at the end of its hold; PX4 flies its estimate, whose
+# horizontal error (the GPS noise, up to ESTIMATE_TOLERANCE) enters at the start and at the corner
+CORNER_TOLERANCE = 0.4
+MISSION_SIDE = 4.0  # m: the mission's square of four waypoints
+ACCEPTANCE_RADIUS = 0.5  # m: each waypoint's (MISSION_ITEM_INT param2)
+MISSION_CROSS_TRACK = 1.0  # m: the base's horizontal distance to the waypoint path
+TENDON_STEP_S = 1.0  # s (simulated) per tendon command
+SWEEP = np.linspace(-1.0, 1.0, 9)
+FULL_PULL = (1.0, -1.0, -1.0)  # tendon 1 pulled fully, 2 and 3 slack
+
+
+@pytest.fixture()
+def sitl(tmp_path, fmus):
+    s = px4_sitl.Sitl(px4_sitl.archive(), tmp_path, fmus / "ACMSPlant.fmu",
+                      px4_env={"PX4_SIM_SPEED_FACTOR": SPEED_FACTOR})
+    yield s
+    s.stop()
+
+
+@pytest.fixture()
+def gcs(sitl):
+    sitl.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
+    link = sitl.gcs()
+    link.wait(lambda l: "HEARTBEAT" in l.newest and l.local_position(), WALL_TIMEOUT, "PX4's telemetry")
+    link.ready_s = link.boot_s  # PX4's time once ready for takeoff: health is checked from then on
+    yield link
+    link.close()
+
+
+# --- helpers ---------------------------------------------------------------------------
+def hold(link, seconds: float) -> None:
+    """Wait for `seconds` of PX4's simulated time."""
+    until = link.boot_s + seconds
+    link.wait(lambda l: l.boot_s >= until, WALL_TIMEOUT, f"{seconds} s of simulated time")
+
+
+def truth_height(sitl) -> tuple[np.ndarray, np.ndarray]:
+    """(time_s, the base's height above where it started, m) from the bridge's record."""
+    t = sitl.truth()
+    return t["time_s"], t["position_z"] - t["position_z"][0]
+
+
+def take_off(sitl, gcs) -> float:
+    """Arm and NAV_TAKEOFF (PX4's default height), retried until the plant climbs; returns
+    PX4's time when the truth first reaches the takeoff height."""
+    assert gcs.arm() == mavlink.MAV_RESULT_ACCEPTED
+    for _ in range(3):  # PX4 may ignore a takeoff sent in the second of arming
+        gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        hold(gcs, 1.0)
+        if truth_height(sitl)[1][-1] > ON_GROUND:
+            break
+    gcs.wait(lambda l: truth_height(sitl)[1][-1] >= TAKEOFF_HEIGHT - HEIGHT_TOLERANCE, WALL_TIMEOUT, "the takeoff")
+    return gcs.boot_s
+
+
+def land(sitl, gcs) -> None:
+    """AUTO.LAND, then PX4 disarms by itself on the ground."""
+    assert gcs.set_mode("AUTO", "LAND") == mavlink.MAV_RESULT_ACCEPTED
+    gcs.wait(lambda l: "HEARTBEAT" in l.newest and not l.armed(), WALL_TIMEOUT, "landing and auto-disarm")
+    assert truth_height(sitl)[1][-1] < ON_GROUND
+
+
+def window(t, values, start: float, end: float):
+    sel = (t >= start) & (t <= end)
+    return values[sel]
+
+
+def px4_topics(sitl, *topics):
+    """PX4's flight log (read after PX4 stopped, so the file is complete): {topic: data}."""
+    from pyulog import ULog
+
+    sitl.stop()
+    logs = sitl.ulogs()
+    assert logs, f"no ULog under {sitl.root}"
+    ulog = ULog(str(logs[-1]), list(topics))
+    return {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
+
+
+def assert_px4_healthy(sitl, topics: dict, since: float) -> None:
+    """From PX4's time `since` (s; before, the estimator is still converging) on: no unsafe
+    failsafe flag and no EKF2 fault in PX4's log, and no fault line on its console."""
+    def after(topic):
+        data = topics[topic]
+        sel = data["timestamp"] * 1e-6 >= since
+        return {k: v[sel] for k, v in data.items()}
+
+    flags = after("failsafe_flags")
+    assert len(flags["timestamp"]), "no failsafe_flags logged"
+    raised = [f for f in px4_sitl.UNSAFE_FAILSAFE_FLAGS if np.any(flags[f])]
+    assert not raised, f"failsafe flags raised: {raised}"
+    status = after("estimator_status_flags")
+    faults = [k for k in status if k.startswith("fs_") and np.any(status[k])]
+    assert not faults, f"EKF2 fault flags: {faults}"
+    assert not np.any(after("estimator_status")["filter_fault_flags"])
+    assert not sitl.fault_lines(), sitl.fault_lines()
+
+
+HEALTH_TOPICS = ("failsafe_flags", "estimator_status_flags", "estimator_status", "vehicle_local_position")
+
+
+def assert_estimate_follows_truth(truth, topics, since: float) -> dict:
+    """PX4's local position (NED) against the plant's (ENU) from PX4's time `since` (s) on,
+    each axis's constant offset (the EKF origin's GPS noise) removed; returns the largest errors."""
+    lp = topics["vehicle_local_position"]
+    t = lp["timestamp"] * 1e-6
+    sel = (t > since) & (t < truth["time_s"][-1])
+    errors = {}
+    for px4_axis, truth_axis, sign in (("x", "position_y", 1), ("y", "position_x", 1), ("z", "position_z", -1)):
+        est = sign * lp[px4_axis][sel]
+        true = np.interp(t[sel], truth["time_s"], truth[truth_axis])
+        diff = est - true
+        errors[px4_axis] = float(np.max(np.abs(diff - np.median(diff))))
+    assert all(errors[a] < ESTIMATE_TOLERANCE[a] for a in errors), errors
+    return errors
+
+
+# --- the flights -------------------------------------------------------------------------
+def test_boot_preflight_and_estimator(sitl, gcs):
+    """Ready for takeoff, `commander check` OK, EKF2 healthy with no fault flag, and the
+    airframe's values in effect in PX4."""
+    assert "Preflight check: OK" in sitl.shell("commander", "check")
+    status = sitl.shell("ekf2", "status")
+    assert "healthy" in status and "attitude: 1, local position: 1, global position: 1" in status, status
+    flags = sitl.shell("listener", "estimator_status_flags")
+    assert "fs_" in flags and not [line for line in flags.splitlines() if line.strip().startswith("fs_")
+                                   and line.strip().endswith("True")], flags
+    airframe = parse_airframe(px4_airframe(PARAMS))
+    for name in ("CA_ROTOR_COUNT", "CA_ROTOR0_PX", "CA_ROTOR0_AX", "CA_ROTOR0_AZ", "CA_ROTOR3_KM", "CA_ROTOR7_CT",
+                 "THR_MDL_FAC", "MPC_THR_HOVER", "PWM_MAIN_FUNC1", "PWM_MAIN_FUNC9", "PWM_MAIN_FUNC11"):
+        assert sitl.param(name) == pytest.approx(airframe[name], abs=1e-4), name
+
+
+def test_hover_height_and_landing(sitl, gcs):
+    """Arm, take off to 2.5 m, hover, land, auto-disarm: the plant's true height, PX4's
+    estimate against it, and PX4's health all along."""
+    reached = take_off(sitl, gcs)
+    hold(gcs, SETTLE_S + HOVER_S)
+    t, height = truth_height(sitl)
+    hover = window(t, height, reached + SETTLE_S, reached + SETTLE_S + HOVER_S)
+    print(f"hover {hover.mean():.3f} +- {hover.std():.3f} m (peak {height.max():.3f} m) over {HOVER_S} s")
+    assert abs(hover.mean() - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE and hover.std() < HOVER_STD
+    assert height.max() < TAKEOFF_HEIGHT + HEIGHT_TOLERANCE + HOVER_STD  # little overshoot
+    land(sitl, gcs)
+    truth = sitl.truth()
+    topics = px4_topics(sitl, *HEALTH_TOPICS)
+    print("PX4 estimate vs truth, largest errors (m):", assert_estimate_follows_truth(truth, topics, gcs.ready_s))
+    assert_px4_healthy(sitl, topics, gcs.ready_s)
+
+
+def test_mission_of_four_waypoints(sitl, gcs):
+    """A mission uploaded with the mission protocol (MISSION_COUNT, MISSION_ITEM_INT per
+    request, MISSION_ACK), flown in AUTO.MISSION: every waypoint reached, the base on the
+    path; the arm's tip error to the path logged."""
+    t0 = sitl.truth()
+    start = np.array([t0["position_x"][0], t0["position_y"][0]])
+    corners = [(MISSION_SIDE, 0.0), (MISSION_SIDE, MISSION_SIDE), (0.0, MISSION_SIDE), (0.0, 0.0)]  # north, east
+    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+    def item(command, north, east, params=(0.0, 0.0, 0.0, math.nan)):
+        lat, lon, _ = geodetic_from_enu(start[0] + east, start[1] + north, 0.0, *HOME)
+        return {"command": command, "frame": rel, "x": round(lat * 1e7), "y": round(lon * 1e7),
+                "z": TAKEOFF_HEIGHT, "params": params}
+
+    items = [item(mavlink.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0)]
+    items += [item(mavlink.MAV_CMD_NAV_WAYPOINT, n, e, (0.0, ACCEPTANCE_RADIUS, 0.0, math.nan)) for n, e in corners]
+    items += [item(mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0)]
+    assert gcs.upload_mission(items) == mavlink.MAV_MISSION_ACCEPTED
+    assert gcs.set_mode("AUTO", "MISSION") == mavlink.MAV_RESULT_ACCEPTED
+    since = len(gcs.received)
+    assert gcs.arm() == mavlink.MAV_RESULT_ACCEPTED
+    reached = {}
+    for seq in range(1, len(corners) + 1):
+        gcs.message("MISSION_ITEM_REACHED", WALL_TIMEOUT, since, lambda m, s=seq: m.seq == s)
+        reached[seq] = gcs.boot_s
+    gcs.wait(lambda l: not l.armed(), WALL_TIMEOUT, "the mission's landing and auto-disarm")
+    truth = sitl.truth()
+    assert truth_height(sitl)[1][-1] < ON_GROUND
+    # the path from the first waypoint to the last, in the plant's ENU around the start
+    path = np.array([(e, n) for n, e in corners]) + start
+    sel = (truth["time_s"] >= reached[1]) & (truth["time_s"] <= reached[len(corners)])
+    base = np.column_stack([truth["position_x"][sel], truth["position_y"][sel]])
+    tip = np.column_stack([truth["tip_x"][sel], truth["tip_y"][sel]])
+    base_error, tip_error = distance_to_path(base, path), distance_to_path(tip, path)
+    print(f"mission: base cross-track max {base_error.max():.3f} m, rms {np.sqrt(np.mean(base_error ** 2)):.3f} m; "
+          f"tip max {tip_error.max():.3f} m, rms {np.sqrt(np.mean(tip_error ** 2)):.3f} m; "
+          f"waypoints reached at {[round(v, 1) for v in reached.values()]} s")
+    for k, (x, y) in enumerate(path):
+        closest = np.min(np.hypot(truth["position_x"] - x, truth["position_y"] - y))
+        assert closest < ACCEPTANCE_RADIUS, f"waypoint {k + 1}: {closest:.2f} m"
+    assert base_error.max() < MISSION_CROSS_TRACK
+    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
+
+
+def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each 2-D point's distance to the polyline through path's rows (m)."""
+    best = np.full(len(points), np.inf)
+    for a, b in zip(path[:-1], path[1:]):
+        ab = b - a
+        s = np.clip((points - a) @ ab / (ab @ ab), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (a + s[:, None] * ab), axis=1))
+    return best
+
+
+def tendon_commands() -> list[tuple[float, float, float]]:
+    """A full pull of tendon 1, then each channel swept over -1..1 with the others slack."""
+    commands = [FULL_PULL]
+    for ch in range(3):
+        for v in SWEEP:
+            c = [-1.0, -1.0, -1.0]
+            c[ch] = float(v)
+            commands.append(tuple(c))
+    return commands + [(-1.0, -1.0, -1.0)]
+
+
+def test_tendon_commands_while_hovering(sitl, gcs):
+    """MAV_CMD_DO_SET_ACTUATOR (param1-3: the tendons, param7 = 0 the set) during a hover:
+    the plant's tensions follow, PX4 stays healthy, the vehicle holds its position, lands."""
+    reached = take_off(sitl, gcs)
+    hold(gcs, SETTLE_S)
+    truth = sitl.truth()
+    hover_at = np.array([truth["position_x"][-1], truth["position_y"][-1]])
+    mapping = ActuatorMapping.from_params(PARAMS)
+    start = gcs.boot_s
+    for command in tendon_commands():
+        assert gcs.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, *command, 0, 0, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
+        hold(gcs, TENDON_STEP_S)
+        truth = sitl.truth()
+        applied = [truth[f"tension_{k}"][-1] for k in (1, 2, 3)]
+        expected = [mapping.tension_for_control(v) for v in command]
+        np.testing.assert_allclose(applied, expected, atol=1e-3, err_msg=f"tendon command {command}")
+        drift = np.hypot(*(np.column_stack([truth["position_x"], truth["position_y"]])[-1] - hover_at))
+        assert drift < POSITION_HOLD, f"{drift:.2f} m from the hover point after {command}"
+    truth = sitl.truth()
+    t, height = truth["time_s"], truth["position_z"] - truth["position_z"][0]
+    assert not np.any(truth["refused"]), "the plant refused a step"
+    during = window(t, height, start, gcs.boot_s)
+    sel = t >= start
+    drift = np.hypot(truth["position_x"][sel] - hover_at[0], truth["position_y"][sel] - hover_at[1])
+    print(f"tendon commands: drift max {drift.max():.3f} m, height {during.min():.2f}..{during.max():.2f} m "
+          f"(takeoff reached at {reached:.1f} s)")
+    assert drift.max() < POSITION_HOLD and np.all(np.abs(during - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE + HOVER_STD)
+    land(sitl, gcs)
+    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
+
+
+def test_offboard_square(sitl, gcs):
+    """SET_POSITION_TARGET_LOCAL_NED at 20 Hz on PX4's offboard link, OFFBOARD mode, a 1 m
+    square: the plant reaches each corner."""
+    take_off(sitl, gcs)
+    hold(gcs, SETTLE_S)
+    offboard = sitl.offboard()
+    try:
+        offboard.wait(lambda l: l.local_position(), WALL_TIMEOUT, "the offboard link's telemetry")
+        x0, y0, z0 = offboard.local_position()
+        truth = sitl.truth()
+        start = np.array([truth["position_y"][-1], truth["position_x"][-1]])  # north, east
+        corners = [(SQUARE_SIDE, 0.0), (SQUARE_SIDE, SQUARE_SIDE), (0.0, SQUARE_SIDE), (0.0, 0.0)]
+        stream = px4_sitl.SetpointStream(offboard, (x0, y0, z0), SETPOINT_PERIOD_S)
+        try:
+            hold(offboard, 1.0)  # PX4 enters OFFBOARD only with setpoints already coming
+            assert offboard.set_mode("OFFBOARD") == mavlink.MAV_RESULT_ACCEPTED
+            offboard.wait(lambda l: l.in_mode("OFFBOARD"), WALL_TIMEOUT, "OFFBOARD mode")
+            errors = []
+            for n, e in corners:
+                stream.target = (x0 + n, y0 + e, z0)
+                hold(offboard, CORNER_HOLD_S)
+                truth = sitl.truth()
+                at = np.array([truth["position_y"][-1], truth["position_x"][-1]]) - start
+                errors.append(float(np.hypot(*(at - (n, e)))))
+            print(f"offboard square: corner errors {[round(v, 3) for v in errors]} m, "
+                  f"setpoints sent {stream.sent}")
+            assert max(errors) < CORNER_TOLERANCE
+            land(sitl, gcs)  # with the setpoints still coming: leaving OFFBOARD is no signal loss
+        finally:
+            stream.stop()
+    finally:
+        offboard.close()
+    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
