@@ -195,13 +195,15 @@ class Sitl:
                              capture_output=True, text=True, timeout=SHELL_TIMEOUT_S)
         return out.stdout + out.stderr
 
-    def param(self, name: str) -> float:
-        """A parameter's value as PX4 holds it (px4-param show)."""
-        out = self.shell("param", "show", name)
-        m = re.search(rf"{name} \[[^\]]*\] : ([-+0-9.eE]+)", out)
-        if not m:
-            raise ValueError(f"px4-param show {name}: {out!r}")
-        return float(m.group(1))
+    def params(self, pattern: str) -> dict[str, float]:
+        """The parameters matching PX4's pattern (e.g. CA_ROTOR*) as PX4 holds them (px4-param show)."""
+        out = self.shell("param", "show", pattern)
+        return {m.group(1): float(m.group(2)) for m in re.finditer(r"(\w+) \[[^\]]*\] : ([-+0-9.eE]+)", out)}
+
+    def listen(self, topic: str) -> dict[str, str]:
+        """One uORB topic's fields (instance 0) as px4-listener prints them, as text."""
+        out = self.shell("listener", topic, "-n", "1")
+        return dict(re.findall(r"^\s+(\w+): (.*)$", out, re.MULTILINE))
 
     def gcs(self) -> "Link":
         return Link(GCS_PORT + self.instance, self.instance + 1)

@@ -7,6 +7,7 @@ flight log) against the plant's truth (the bridge's --record) and stops both pro
 Times are PX4's simulated clock (the lockstep runs as fast as both sides can); wall-clock
 timeouts only bound a hung run. Skipped without the PX4 SITL archive (ACMS_PX4_SITL)."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -49,6 +50,9 @@ MISSION_CROSS_TRACK = 1.0  # m: the base's horizontal distance to the waypoint p
 TENDON_STEP_S = 1.0  # s (simulated) per tendon command
 SWEEP = np.linspace(-1.0, 1.0, 9)
 FULL_PULL = (1.0, -1.0, -1.0)  # tendon 1 pulled fully, 2 and 3 slack
+# s: PX4's UTC against this machine's clock: the run is ahead by its simulated time beyond the
+# wall-clock time it took, a minute at most here
+UTC_TOLERANCE_S = 60.0
 
 
 @pytest.fixture()
@@ -167,9 +171,17 @@ def test_boot_preflight_and_estimator(sitl, gcs):
     assert "fs_" in flags and not [line for line in flags.splitlines() if line.strip().startswith("fs_")
                                    and line.strip().endswith("True")], flags
     airframe = parse_airframe(px4_airframe(PARAMS))
-    for name in ("CA_ROTOR_COUNT", "CA_ROTOR0_PX", "CA_ROTOR0_AX", "CA_ROTOR0_AZ", "CA_ROTOR3_KM", "CA_ROTOR7_CT",
-                 "THR_MDL_FAC", "MPC_THR_HOVER", "PWM_MAIN_FUNC1", "PWM_MAIN_FUNC9", "PWM_MAIN_FUNC11"):
-        assert sitl.param(name) == pytest.approx(airframe[name], abs=1e-4), name
+    held = {**sitl.params("CA_*"), **sitl.params("THR_MDL_FAC"), **sitl.params("MPC_THR_HOVER"),
+            **sitl.params("PWM_MAIN_FUNC*"), **sitl.params("MAV_TYPE")}
+    differ = {k: (v, held.get(k)) for k, v in airframe.items() if held.get(k) != pytest.approx(v, abs=1e-4)}
+    assert not differ, f"airframe value vs PX4's: {differ}"
+
+
+def test_gps_time_is_utc_in_px4(sitl, gcs):
+    """PX4's GPS report carries UTC from HIL_GPS (the bridge's wall-clock start plus the
+    simulated time), not the simulated time since boot."""
+    gps = sitl.listen("sensor_gps")
+    assert abs(int(gps["time_utc_usec"]) * 1e-6 - time.time()) < UTC_TOLERANCE_S, gps["time_utc_usec"]
 
 
 def test_hover_height_and_landing(sitl, gcs):
