@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acms_fmu.model.actuation import allocation_matrix, rotor_positions
+from acms_fmu.model.actuation import allocation_matrix, rotor_axes, rotor_positions
 from acms_fmu.model.params import ACMSParams
 
 from .frames import flu_to_frd
@@ -52,6 +52,14 @@ def rotor_table(params: ACMSParams) -> list[dict]:
         rows.append({"px": m[1] / lift, "py": -m[0] / lift, "pz": hub[2], "ax": 0.0, "ay": 0.0, "az": -1.0,
                      "ct": params.rotors.max_thrust * lift, "km": m[2] / lift})
     return rows
+
+
+def true_rotors(params: ACMSParams) -> list[dict]:
+    """What rotor n (from 0; the paper's rotor n + 1) really is, in body FRD: its hub (m),
+    its canted thrust axis (unit) and its spin sign Gamma (+1 / -1 as in eq. 30)."""
+    r = params.rotors
+    hubs, axes = flu_to_frd(rotor_positions(r)), flu_to_frd(rotor_axes(r))
+    return [{"hub": hub, "axis": axis, "spin": spin} for hub, axis, spin in zip(hubs, axes, r.gamma)]
 
 
 def effectiveness(params: ACMSParams) -> np.ndarray:
@@ -82,6 +90,10 @@ def hover_thrust(params: ACMSParams) -> float:
     return params.total_mass * params.environment.gravity / lift_per_command
 
 
+def _vector(v) -> str:
+    return "(" + ", ".join(f"{round(x, 6) + 0.0:.6f}" for x in v) + ")"  # + 0.0: no "-0"
+
+
 def px4_airframe(params: ACMSParams | None = None, mapping: ActuatorMapping | None = None) -> str:
     """The airframe file's text (for ``ROMFS/px4fmu_common/init.d-posix/airframes/``)."""
     params = params or ACMSParams()
@@ -94,10 +106,16 @@ def px4_airframe(params: ACMSParams | None = None, mapping: ActuatorMapping | No
              "# `acms bridge px4` (PX4's simulator_mavlink connects to it on TCP 4560).", "#", "",
              ". ${R}etc/init.d/rc.mc_defaults", "",
              f"param set-default MAV_TYPE {MAV_TYPE_OCTOROTOR}  # octorotor", "",
-             "# control allocation: rotor geometry in body FRD, tilted thrust axes",
+             "# control allocation in body FRD. The real rotors are canted tangentially (their axes below);",
+             "# PX4's allocator normalizes thrust by each rotor's 3-D thrust row, which with these axes would",
+             "# ask for a hover command above 1, so PX4 gets upright rotors (AZ -1) with the real rotors'",
+             "# vertical thrust (CT = max thrust x cos cant) placed to give their roll, pitch and yaw moments",
+             "# (PX, PY, KM); only their horizontal forces, which cancel at equal thrusts, are left out.",
              f"param set-default CA_AIRFRAME {CA_AIRFRAME_MULTIROTOR}  # Multirotor",
              f"param set-default CA_ROTOR_COUNT {r.count}"]
-    for i, row in enumerate(rotor_table(params)):
+    for i, (row, real) in enumerate(zip(rotor_table(params), true_rotors(params))):
+        lines.append(f"# rotor {i}: hub {_vector(real['hub'])} m, real axis {_vector(real['axis'])}, "
+                     f"spin {real['spin']:+d}")
         for key in ("px", "py", "pz", "ax", "ay", "az", "ct", "km"):
             lines.append(f"param set-default CA_ROTOR{i}_{key.upper()} {round(row[key], 6) + 0.0:.6f}")  # no "-0"
     lines += ["", "# thrust curve: the bridge's rotors give CT u^2, PX4 inverts it; hover from mass and geometry",

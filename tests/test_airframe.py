@@ -2,12 +2,13 @@
 of each): parameter names PX4 SITL has, a complete SITL airframe file, and PX4's own
 allocation and thrust model applied to its hover command giving our plant's hover thrust."""
 import math
+import re
 
 import numpy as np
 import pytest
 
 from acms_fmu import ACMSParams
-from acms_fmu.model.actuation import allocation_matrix
+from acms_fmu.model.actuation import allocation_matrix, rotor_axes, rotor_positions
 from acms_fmu.bridge.frames import flu_to_frd
 from acms_fmu.bridge.airframe import AIRFRAME_ID, AIRFRAME_NAME, effectiveness as airframe_effectiveness, px4_airframe
 from acms_fmu.bridge.mapping import ActuatorMapping
@@ -113,3 +114,38 @@ def test_tendons_follow_px4s_actuator_set_over_the_full_range():
         np.testing.assert_allclose(tensions, fraction * PARAMS.tendons.max_tension, atol=0.1)
     _, tensions = MAPPING.apply(px4_controls(AIRFRAME, hover, actuator_set=(1.0,) * 6, armed=False), 1)
     np.testing.assert_array_equal(tensions, 0.0)  # disarmed: PX4 sends zeros, the bridge slackens
+
+
+def test_each_rotor_against_the_plants_parameters():
+    """Per rotor, from params.rotors and model.actuation: the file's comment names the real
+    hub, canted axis and spin; PX4's upright rotor carries its vertical thrust (CT = T_max
+    cos cant), its yaw moment (KM = -Gamma (d tan cant + k) in FRD: the cant's moment arm
+    and the drag torque, both with the spin sign) and sits at the hub's angle."""
+    r = PARAMS.rotors
+    cant = math.radians(r.cant_deg)
+    hubs, axes = flu_to_frd(rotor_positions(r)), flu_to_frd(rotor_axes(r))
+    comments = re.findall(r"^# rotor (\d+): hub \(([^)]*)\) m, real axis \(([^)]*)\), spin ([+-]1)$", TEXT, re.MULTILINE)
+    assert [int(c[0]) for c in comments] == list(range(r.count))
+    for i, (_, hub, axis, spin) in enumerate(comments):
+        np.testing.assert_allclose([float(v) for v in hub.split(",")], hubs[i], atol=1e-6)
+        np.testing.assert_allclose([float(v) for v in axis.split(",")], axes[i], atol=1e-6)
+        assert axes[i][2] == pytest.approx(-math.cos(cant)) and int(spin) == r.gamma[i]
+        row = {k: AIRFRAME[f"CA_ROTOR{i}_{k}"] for k in ("PX", "PY", "PZ", "AX", "AY", "AZ", "CT", "KM")}
+        assert (row["AX"], row["AY"], row["AZ"]) == (0.0, 0.0, -1.0)
+        assert row["CT"] == pytest.approx(r.max_thrust * math.cos(cant), abs=1e-6)
+        assert row["KM"] == pytest.approx(-r.gamma[i] * (r.radius * math.tan(cant) + r.torque_ratio), abs=1e-6)
+        direction = np.array([row["PX"], row["PY"]]) / math.hypot(row["PX"], row["PY"])
+        np.testing.assert_allclose(direction, hubs[i][:2] / r.radius, atol=1e-5)
+        assert row["PZ"] == pytest.approx(hubs[i][2], abs=1e-6)
+
+
+def test_hover_thrust_and_outputs_from_the_plants_parameters():
+    """MPC_THR_HOVER is the weight over the upright rotors' full lift (PX4 normalizes each
+    equal rotor to 1 per unit thrust command, THR_MDL_FAC 1 makes it linear in the command);
+    PWM_MAIN_FUNC 1-8 are the motors and the tendon channels Offboard Actuator Set 1-3."""
+    r = PARAMS.rotors
+    weight = PARAMS.total_mass * PARAMS.environment.gravity
+    assert AIRFRAME["MPC_THR_HOVER"] == pytest.approx(weight / (r.count * r.max_thrust * math.cos(math.radians(r.cant_deg))), abs=1e-4)
+    assert AIRFRAME["THR_MDL_FAC"] == 1.0
+    assert MAPPING.control_for_thrust(r.max_thrust / 4) == pytest.approx(0.5)  # the bridge's rotors: T ~ u^2
+    assert [AIRFRAME[f"PWM_MAIN_FUNC{ch + 1}"] for ch in MAPPING.tendon_channels] == [301, 302, 303]
