@@ -72,6 +72,11 @@ class BridgeStats(HostStats):
     actuator_messages: int = 0
     held_steps: int = 0  # steps taken with the held inputs after lockstep_timeout_s
     stale_actuator_messages: int = 0  # for a step already taken: inputs updated, no step
+    # wall-clock seconds in lockstep: in the plant's steps (with the record), waiting for PX4's
+    # answers, and sleeping to keep to the speed; the rest is building and sending messages
+    step_s: float = 0.0
+    wait_s: float = 0.0
+    pace_s: float = 0.0
 
 
 class PX4Bridge(VehicleHost):
@@ -83,10 +88,15 @@ class PX4Bridge(VehicleHost):
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None,
                  reset_on_reconnect: bool = True, lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
-                 ground: bool = True, initial_xi=None, state_vectors: bool = True, record: Path | None = None):
+                 ground: bool = True, initial_xi=None, state_vectors: bool = True, record: Path | None = None,
+                 speed: float = 0.0):
         """sensors: None gives the realistic noise (:class:`SensorNoise`) at PX4's default home;
         lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0);
-        record: a CSV file for the plant's truth, one row per step (:mod:`bridge.record`)."""
+        record: a CSV file for the plant's truth, one row per step (:mod:`bridge.record`);
+        speed: simulated time per wall-clock time in lockstep, at most (as Gazebo's real-time
+        factor); 0 = as fast as PX4 answers."""
+        if not (math.isfinite(speed) and speed >= 0):
+            raise ValueError(f"speed {speed!r} is invalid: must be a finite number >= 0 (0: as fast as PX4 answers)")
         if not (math.isfinite(lockstep_timeout_s) and lockstep_timeout_s > 0):
             raise ValueError(f"lockstep timeout {lockstep_timeout_s!r} s is invalid: must be a finite number > 0")
         sensors = sensors or SensorParams(noise=SensorNoise())
@@ -99,7 +109,7 @@ class PX4Bridge(VehicleHost):
                          ground, initial_xi)
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
-        self.state_vectors = state_vectors
+        self.state_vectors, self.speed = state_vectors, speed
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
@@ -111,6 +121,7 @@ class PX4Bridge(VehicleHost):
         self.time_us = self.step_us  # the time of the newest HIL_SENSOR: simulation time + one step
         self.utc_start_us = int(time.time() * 1e6)  # HIL_GPS's time is UTC: this plus time_us
         self.lockstep = False
+        self._pace_origin: tuple[float, int] | None = None  # (wall clock s, time_us) when lockstep began
         self.actuators_off()
         self.sensors = SensorSuite(self.sensor_params)
         self.gates = {"mag": RateGate(self.sensor_params.mag_rate_hz), "baro": RateGate(self.sensor_params.baro_rate_hz),
@@ -229,12 +240,15 @@ class PX4Bridge(VehicleHost):
                     self._run_connection(conn, stop)
                 finally:
                     conn.close()
-                log.info("PX4 disconnected after %d steps", self.stats.steps)
+                st = self.stats
+                log.info("PX4 disconnected after %d steps; in lockstep: %.2f s stepping the plant, %.2f s waiting "
+                         "for PX4, %.2f s pacing", st.steps, st.step_s, st.wait_s, st.pace_s)
                 if self.reset_on_reconnect:
                     self.plant.reset()
                     self._new_run()
                 else:
                     self.lockstep = False  # free-run again until the next actuator message
+                    self._pace_origin = None
         finally:
             self.listener.close()
 
@@ -281,12 +295,15 @@ class PX4Bridge(VehicleHost):
                     return
                 waiting_since = time.monotonic()
                 continue
+            received = time.perf_counter()
             msgs = self._receive(conn, max(0.0, waiting_since + self.lockstep_timeout_s - time.monotonic()))
+            self.stats.wait_s += time.perf_counter() - received
             if msgs is None:
                 return
             for m in msgs:
                 if self.handle(m):  # one step per actuator message for the newest HIL_SENSOR
                     self.advance()
+                    self._pace()
                     if not self._send(conn, self.sensor_messages()):
                         return
                     waiting_since = time.monotonic()
@@ -297,9 +314,24 @@ class PX4Bridge(VehicleHost):
                 waiting_since = time.monotonic()
 
     def advance(self) -> None:
+        started = time.perf_counter()
         super().advance()
         if self.recorder is not None:
             self.recorder.write(self.time_us * 1e-6, self.plant, self.thrusts, self.tensions)
+        if self.lockstep:
+            self.stats.step_s += time.perf_counter() - started
+
+    def _pace(self) -> None:
+        """Sleep until the wall clock has caught up with the simulated time over speed."""
+        if self.speed <= 0:
+            return
+        now = time.monotonic()
+        if self._pace_origin is None:
+            self._pace_origin = (now, self.time_us)
+        due = self._pace_origin[0] + (self.time_us - self._pace_origin[1]) * 1e-6 / self.speed
+        if due > now:
+            time.sleep(due - now)
+            self.stats.pace_s += due - now
 
     def close(self) -> None:
         if self.recorder is not None:

@@ -379,3 +379,30 @@ def test_continue_on_reconnect_keeps_the_vehicle(fmus):
         again.close()
     finally:
         r.close()
+
+
+def test_speed_paces_the_lockstep_and_counts_where_time_goes(fmus):
+    """speed = 1: simulated time never runs ahead of the wall clock (as Gazebo's real-time
+    factor paces PX4); the stats split the wall-clock time into stepping, waiting
+    for PX4 and pacing."""
+    r = Running(fmus, speed=1.0)
+    try:
+        px4 = r.px4()
+        px4.start_lockstep()
+        t0 = px4.fly(10, HOVER)[-1].time_usec  # pacing starts with the lockstep
+        started = time.monotonic()
+        sensors = px4.fly(250, HOVER)
+        elapsed = time.monotonic() - started
+        px4.close()
+    finally:
+        r.close()
+    simulated = (sensors[-1].time_usec - t0) * 1e-6
+    assert simulated == pytest.approx(1.0, abs=0.01) and elapsed >= simulated - 0.01
+    st = r.bridge.stats
+    assert st.step_s > 0 and st.wait_s > 0 and st.pace_s > 0
+
+
+def test_speed_must_be_a_finite_number_not_below_zero(fmus):
+    for speed in (-1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="speed"):
+            PX4Bridge(fmus / "ACMSPlant.fmu", port=0, speed=speed)
