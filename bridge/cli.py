@@ -127,7 +127,7 @@ def _cmd_bridge_px4(args) -> int:
         initial = load_scenario(args.scenario_start).initial_xi
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, params=params, mapping=mapping,
                   sensors=sensors, reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground,
-                  initial_xi=initial, record=args.record, speed=args.speed,
+                  initial_xi=initial, record=args.record, speed=args.speed, state_vectors=not args.no_state_vectors,
                   **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
     try:
         _serve_until_interrupted(b.serve, b.close, lambda: (
@@ -254,6 +254,9 @@ def register(sub) -> None:
     q.add_argument("--speed", type=float, default=0.0,
                    help="at most this many simulated seconds per wall-clock second in lockstep (1 = real time, "
                         "as Gazebo paces PX4); 0 = as fast as PX4 answers (default: %(default)s)")
+    q.add_argument("--no-state-vectors", action="store_true",
+                   help="send no [xi, xi_dot] DEBUG_VECTs (for acms autopilot; PX4 ignores them): six messages "
+                        "fewer per step")
     q.add_argument("--record", metavar="FILE",
                    help="write the plant's truth (pose, tip, thrusts, tensions) to this CSV file, one row per step")
     q.set_defaults(func=_cmd_bridge_px4)

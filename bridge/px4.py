@@ -72,8 +72,9 @@ class BridgeStats(HostStats):
     actuator_messages: int = 0
     held_steps: int = 0  # steps taken with the held inputs after lockstep_timeout_s
     stale_actuator_messages: int = 0  # for a step already taken: inputs updated, no step
-    # wall-clock seconds in lockstep: in the plant's steps (with the record), waiting for PX4's
-    # answers, and sleeping to keep to the speed; the rest is building and sending messages
+    # wall-clock seconds in lockstep (lockstep_s): in the plant's steps (with the record), waiting
+    # for PX4's answers, and sleeping to keep to the speed; the rest is building and sending messages
+    lockstep_s: float = 0.0
     step_s: float = 0.0
     wait_s: float = 0.0
     pace_s: float = 0.0
@@ -121,6 +122,7 @@ class PX4Bridge(VehicleHost):
         self.time_us = self.step_us  # the time of the newest HIL_SENSOR: simulation time + one step
         self.utc_start_us = int(time.time() * 1e6)  # HIL_GPS's time is UTC: this plus time_us
         self.lockstep = False
+        self._lockstep_since = 0.0  # perf_counter() when the lockstep began
         self._pace_origin: tuple[float, int] | None = None  # (wall clock s, time_us) when lockstep began
         self.actuators_off()
         self.sensors = SensorSuite(self.sensor_params)
@@ -184,6 +186,8 @@ class PX4Bridge(VehicleHost):
         if kind == "HIL_ACTUATOR_CONTROLS":
             self.stats.actuator_messages += 1
             self.apply_controls(list(msg.controls), msg.mode)
+            if not self.lockstep:
+                self._lockstep_since = time.perf_counter()
             self.lockstep = True
             if 0 < msg.time_usec < self.time_us:
                 self.stats.stale_actuator_messages += 1
@@ -241,8 +245,10 @@ class PX4Bridge(VehicleHost):
                 finally:
                     conn.close()
                 st = self.stats
-                log.info("PX4 disconnected after %d steps; in lockstep: %.2f s stepping the plant, %.2f s waiting "
-                         "for PX4, %.2f s pacing", st.steps, st.step_s, st.wait_s, st.pace_s)
+                if self.lockstep:
+                    st.lockstep_s += time.perf_counter() - self._lockstep_since
+                log.info("PX4 disconnected after %d steps; %.2f s in lockstep: %.2f s stepping the plant, %.2f s "
+                         "waiting for PX4, %.2f s pacing", st.steps, st.lockstep_s, st.step_s, st.wait_s, st.pace_s)
                 if self.reset_on_reconnect:
                     self.plant.reset()
                     self._new_run()

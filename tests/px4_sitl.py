@@ -42,6 +42,8 @@ INSTANCES = range(5, 10)  # away from the 0 of hand-run sessions
 STOP_TIMEOUT_S = 5.0  # SIGTERM, then SIGKILL of the process group after this
 START_TIMEOUT_S = 60.0  # the bridge loading its FMU (wall clock)
 SHELL_TIMEOUT_S = 10.0
+WALL_TIMEOUT_S = 120.0  # s of wall clock for one phase of a flight: longer is a hung run
+ON_GROUND_M = 0.05  # m: the truth's height above its start for a landed vehicle
 HEARTBEAT_PERIOD_S = 1.0  # a GCS's heartbeat: wall clock, as QGroundControl
 GCS_SYSTEM_ID = 255
 # PX4's custom mode (px4_custom_mode.h): main mode << 16 | sub mode << 24
@@ -176,8 +178,10 @@ class Sitl:
                        timeout=START_TIMEOUT_S)
         self.instance = free_instance() if instance is None else instance
         self.record = self.workdir / "truth.csv"
+        # PX4 ignores the state vectors (they are for acms autopilot)
         self.bridge = Process([acms, "bridge", "px4", "--instance", str(self.instance), "--fmu", str(fmu),
-                               "--record", str(self.record), *bridge_args], self.workdir / "bridge.log")
+                               "--no-state-vectors", "--record", str(self.record),
+                               *bridge_args], self.workdir / "bridge.log")
         self.px4: Process | None = None
         try:
             self.bridge.wait_for(r"waiting for PX4 on", START_TIMEOUT_S)
@@ -231,6 +235,42 @@ class Sitl:
         for p in (self.px4, self.bridge):  # PX4 first: the bridge then closes its record
             if p is not None:
                 p.stop()
+
+
+def hold(link: "Link", seconds: float) -> None:
+    """Wait for `seconds` of PX4's simulated time."""
+    until = link.boot_s + seconds
+    link.wait(lambda l: l.boot_s >= until, WALL_TIMEOUT_S, f"{seconds} s of simulated time")
+
+
+def truth_height(sitl: Sitl) -> tuple:
+    """(time_s, the base's height above where it started, m) from the bridge's record."""
+    t = sitl.truth()
+    return t["time_s"], t["position_z"] - t["position_z"][0]
+
+
+def take_off(sitl: Sitl, link: "Link", reached_m: float) -> float:
+    """Arm and NAV_TAKEOFF (PX4's default height, MIS_TAKEOFF_ALT), retried until the plant
+    climbs; returns PX4's time when the truth first reaches reached_m."""
+    if link.arm() != mavlink.MAV_RESULT_ACCEPTED:
+        raise RuntimeError("PX4 refused to arm")
+    for _ in range(3):  # PX4 may ignore a takeoff sent in the second of arming
+        link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        hold(link, 1.0)
+        if truth_height(sitl)[1][-1] > ON_GROUND_M:
+            break
+    link.wait(lambda l: truth_height(sitl)[1][-1] >= reached_m, WALL_TIMEOUT_S, "the takeoff")
+    return link.boot_s
+
+
+def land(sitl: Sitl, link: "Link") -> None:
+    """AUTO.LAND, then PX4 disarms by itself on the ground, where the truth is."""
+    if link.set_mode("AUTO", "LAND") != mavlink.MAV_RESULT_ACCEPTED:
+        raise RuntimeError("PX4 refused AUTO.LAND")
+    link.wait(lambda l: "HEARTBEAT" in l.newest and not l.armed(), WALL_TIMEOUT_S, "landing and auto-disarm")
+    height = truth_height(sitl)[1][-1]
+    if height >= ON_GROUND_M:
+        raise AssertionError(f"disarmed {height:.2f} m above the ground")
 
 
 class Link:

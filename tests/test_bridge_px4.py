@@ -400,9 +400,23 @@ def test_speed_paces_the_lockstep_and_counts_where_time_goes(fmus):
     assert simulated == pytest.approx(1.0, abs=0.01) and elapsed >= simulated - 0.01
     st = r.bridge.stats
     assert st.step_s > 0 and st.wait_s > 0 and st.pace_s > 0
+    assert st.lockstep_s >= elapsed and st.step_s + st.wait_s + st.pace_s < st.lockstep_s
 
 
 def test_speed_must_be_a_finite_number_not_below_zero(fmus):
     for speed in (-1.0, math.inf, math.nan):
         with pytest.raises(ValueError, match="speed"):
             PX4Bridge(fmus / "ACMSPlant.fmu", port=0, speed=speed)
+
+
+def test_no_state_vectors_sends_only_what_px4_reads(fmus):
+    """state_vectors off (--no-state-vectors): no DEBUG_VECT, six messages fewer a step."""
+    r = Running(fmus, state_vectors=False)
+    try:
+        px4 = r.px4()
+        px4.start_lockstep()
+        px4.fly(50, HOVER)
+        px4.close()
+    finally:
+        r.close()
+    assert "DEBUG_VECT" not in r.bridge.stats.sent and r.bridge.stats.sent["HIL_SENSOR"] > 50

@@ -34,10 +34,8 @@ POSITION_HOLD = 0.5  # m: horizontal drift allowed while hovering (tendon comman
 # m: PX4's local position vs the plant's truth from arming on, the offset at rest removed; vertical:
 # EKF2's baro/GPS height wanders by about 0.2 m with the sensors' noise even at rest
 ESTIMATE_TOLERANCE = {"x": 0.3, "y": 0.3, "z": 0.5}
-WALL_TIMEOUT = 120.0  # s of wall clock: a phase that takes longer is a hung run
 SETTLE_S = 3.0  # s (simulated) after reaching the takeoff height before the hover is measured
 HOVER_S = 5.0
-ON_GROUND = 0.05  # m: truth height of a landed vehicle
 SETPOINT_PERIOD_S = 0.05  # 20 Hz of simulated time, as an offboard companion computer sends
 SQUARE_SIDE = 1.0  # m
 CORNER_HOLD_S = 5.0  # s (simulated) at each corner of the offboard square
@@ -67,45 +65,13 @@ def sitl(tmp_path, fmus):
 def gcs(sitl):
     sitl.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
     link = sitl.gcs()
-    link.wait(lambda l: "HEARTBEAT" in l.newest and l.local_position(), WALL_TIMEOUT, "PX4's telemetry")
+    link.wait(lambda l: "HEARTBEAT" in l.newest and l.local_position(), px4_sitl.WALL_TIMEOUT_S, "PX4's telemetry")
     link.ready_s = link.boot_s  # PX4's time once ready for takeoff: health is checked from then on
     yield link
     link.close()
 
 
 # --- helpers ---------------------------------------------------------------------------
-def hold(link, seconds: float) -> None:
-    """Wait for `seconds` of PX4's simulated time."""
-    until = link.boot_s + seconds
-    link.wait(lambda l: l.boot_s >= until, WALL_TIMEOUT, f"{seconds} s of simulated time")
-
-
-def truth_height(sitl) -> tuple[np.ndarray, np.ndarray]:
-    """(time_s, the base's height above where it started, m) from the bridge's record."""
-    t = sitl.truth()
-    return t["time_s"], t["position_z"] - t["position_z"][0]
-
-
-def take_off(sitl, gcs) -> float:
-    """Arm and NAV_TAKEOFF (PX4's default height), retried until the plant climbs; returns
-    PX4's time when the truth first reaches the takeoff height."""
-    assert gcs.arm() == mavlink.MAV_RESULT_ACCEPTED
-    for _ in range(3):  # PX4 may ignore a takeoff sent in the second of arming
-        gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
-        hold(gcs, 1.0)
-        if truth_height(sitl)[1][-1] > ON_GROUND:
-            break
-    gcs.wait(lambda l: truth_height(sitl)[1][-1] >= TAKEOFF_HEIGHT - HEIGHT_TOLERANCE, WALL_TIMEOUT, "the takeoff")
-    return gcs.boot_s
-
-
-def land(sitl, gcs) -> None:
-    """AUTO.LAND, then PX4 disarms by itself on the ground."""
-    assert gcs.set_mode("AUTO", "LAND") == mavlink.MAV_RESULT_ACCEPTED
-    gcs.wait(lambda l: "HEARTBEAT" in l.newest and not l.armed(), WALL_TIMEOUT, "landing and auto-disarm")
-    assert truth_height(sitl)[1][-1] < ON_GROUND
-
-
 def window(t, values, start: float, end: float):
     sel = (t >= start) & (t <= end)
     return values[sel]
@@ -187,14 +153,14 @@ def test_gps_time_is_utc_in_px4(sitl, gcs):
 def test_hover_height_and_landing(sitl, gcs):
     """Arm, take off to 2.5 m, hover, land, auto-disarm: the plant's true height, PX4's
     estimate against it, and PX4's health all along."""
-    reached = take_off(sitl, gcs)
-    hold(gcs, SETTLE_S + HOVER_S)
-    t, height = truth_height(sitl)
+    reached = px4_sitl.take_off(sitl, gcs, TAKEOFF_HEIGHT - HEIGHT_TOLERANCE)
+    px4_sitl.hold(gcs, SETTLE_S + HOVER_S)
+    t, height = px4_sitl.truth_height(sitl)
     hover = window(t, height, reached + SETTLE_S, reached + SETTLE_S + HOVER_S)
     print(f"hover {hover.mean():.3f} +- {hover.std():.3f} m (peak {height.max():.3f} m) over {HOVER_S} s")
     assert abs(hover.mean() - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE and hover.std() < HOVER_STD
     assert height.max() < TAKEOFF_HEIGHT + HEIGHT_TOLERANCE + HOVER_STD  # little overshoot
-    land(sitl, gcs)
+    px4_sitl.land(sitl, gcs)
     truth = sitl.truth()
     topics = px4_topics(sitl, *HEALTH_TOPICS)
     print("PX4 estimate vs truth, largest errors (m):", assert_estimate_follows_truth(truth, topics, gcs.ready_s))
@@ -224,11 +190,11 @@ def test_mission_of_four_waypoints(sitl, gcs):
     assert gcs.arm() == mavlink.MAV_RESULT_ACCEPTED
     reached = {}
     for seq in range(1, len(corners) + 1):
-        gcs.message("MISSION_ITEM_REACHED", WALL_TIMEOUT, since, lambda m, s=seq: m.seq == s)
+        gcs.message("MISSION_ITEM_REACHED", px4_sitl.WALL_TIMEOUT_S, since, lambda m, s=seq: m.seq == s)
         reached[seq] = gcs.boot_s
-    gcs.wait(lambda l: not l.armed(), WALL_TIMEOUT, "the mission's landing and auto-disarm")
+    gcs.wait(lambda l: not l.armed(), px4_sitl.WALL_TIMEOUT_S, "the mission's landing and auto-disarm")
     truth = sitl.truth()
-    assert truth_height(sitl)[1][-1] < ON_GROUND
+    assert px4_sitl.truth_height(sitl)[1][-1] < px4_sitl.ON_GROUND_M
     # the path from the first waypoint to the last, in the plant's ENU around the start
     path = np.array([(e, n) for n, e in corners]) + start
     sel = (truth["time_s"] >= reached[1]) & (truth["time_s"] <= reached[len(corners)])
@@ -269,15 +235,15 @@ def tendon_commands() -> list[tuple[float, float, float]]:
 def test_tendon_commands_while_hovering(sitl, gcs):
     """MAV_CMD_DO_SET_ACTUATOR (param1-3: the tendons, param7 = 0 the set) during a hover:
     the plant's tensions follow, PX4 stays healthy, the vehicle holds its position, lands."""
-    reached = take_off(sitl, gcs)
-    hold(gcs, SETTLE_S)
+    reached = px4_sitl.take_off(sitl, gcs, TAKEOFF_HEIGHT - HEIGHT_TOLERANCE)
+    px4_sitl.hold(gcs, SETTLE_S)
     truth = sitl.truth()
     hover_at = np.array([truth["position_x"][-1], truth["position_y"][-1]])
     mapping = ActuatorMapping.from_params(PARAMS)
     start = gcs.boot_s
     for command in tendon_commands():
         assert gcs.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, *command, 0, 0, 0, 0) == mavlink.MAV_RESULT_ACCEPTED
-        hold(gcs, TENDON_STEP_S)
+        px4_sitl.hold(gcs, TENDON_STEP_S)
         truth = sitl.truth()
         applied = [truth[f"tension_{k}"][-1] for k in (1, 2, 3)]
         expected = [mapping.tension_for_control(v) for v in command]
@@ -293,38 +259,38 @@ def test_tendon_commands_while_hovering(sitl, gcs):
     print(f"tendon commands: drift max {drift.max():.3f} m, height {during.min():.2f}..{during.max():.2f} m "
           f"(takeoff reached at {reached:.1f} s)")
     assert drift.max() < POSITION_HOLD and np.all(np.abs(during - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE + HOVER_STD)
-    land(sitl, gcs)
+    px4_sitl.land(sitl, gcs)
     assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
 
 
 def test_offboard_square(sitl, gcs):
     """SET_POSITION_TARGET_LOCAL_NED at 20 Hz on PX4's offboard link, OFFBOARD mode, a 1 m
     square: the plant reaches each corner."""
-    take_off(sitl, gcs)
-    hold(gcs, SETTLE_S)
+    px4_sitl.take_off(sitl, gcs, TAKEOFF_HEIGHT - HEIGHT_TOLERANCE)
+    px4_sitl.hold(gcs, SETTLE_S)
     offboard = sitl.offboard()
     try:
-        offboard.wait(lambda l: l.local_position(), WALL_TIMEOUT, "the offboard link's telemetry")
+        offboard.wait(lambda l: l.local_position(), px4_sitl.WALL_TIMEOUT_S, "the offboard link's telemetry")
         x0, y0, z0 = offboard.local_position()
         truth = sitl.truth()
         start = np.array([truth["position_y"][-1], truth["position_x"][-1]])  # north, east
         corners = [(SQUARE_SIDE, 0.0), (SQUARE_SIDE, SQUARE_SIDE), (0.0, SQUARE_SIDE), (0.0, 0.0)]
         stream = px4_sitl.SetpointStream(offboard, (x0, y0, z0), SETPOINT_PERIOD_S)
         try:
-            hold(offboard, 1.0)  # PX4 enters OFFBOARD only with setpoints already coming
+            px4_sitl.hold(offboard, 1.0)  # PX4 enters OFFBOARD only with setpoints already coming
             assert offboard.set_mode("OFFBOARD") == mavlink.MAV_RESULT_ACCEPTED
-            offboard.wait(lambda l: l.in_mode("OFFBOARD"), WALL_TIMEOUT, "OFFBOARD mode")
+            offboard.wait(lambda l: l.in_mode("OFFBOARD"), px4_sitl.WALL_TIMEOUT_S, "OFFBOARD mode")
             errors = []
             for n, e in corners:
                 stream.target = (x0 + n, y0 + e, z0)
-                hold(offboard, CORNER_HOLD_S)
+                px4_sitl.hold(offboard, CORNER_HOLD_S)
                 truth = sitl.truth()
                 at = np.array([truth["position_y"][-1], truth["position_x"][-1]]) - start
                 errors.append(float(np.hypot(*(at - (n, e)))))
             print(f"offboard square: corner errors {[round(v, 3) for v in errors]} m, "
                   f"setpoints sent {stream.sent}")
             assert max(errors) < CORNER_TOLERANCE
-            land(sitl, gcs)  # with the setpoints still coming: leaving OFFBOARD is no signal loss
+            px4_sitl.land(sitl, gcs)  # with the setpoints still coming: leaving OFFBOARD is no signal loss
         finally:
             stream.stop()
     finally:
