@@ -56,8 +56,9 @@ UNSAFE_FAILSAFE_FLAGS = ("angular_velocity_invalid", "attitude_invalid", "local_
                          "fd_critical_failure", "fd_esc_arming_failure", "fd_imbalanced_prop", "fd_motor_failure",
                          "battery_unhealthy", "geofence_breached", "mission_failure", "vtol_fixed_wing_system_failure",
                          "wind_limit_exceeded", "flight_time_limit_exceeded", "navigator_failure")
-# what PX4 prints when it fails safe or finds a fault (commander, failsafe framework, EKF2)
-FAULT_LINE = re.compile(r"\b(failsafe|failure|fault|emergency|critical)\b", re.IGNORECASE)
+# what PX4 prints when it fails safe or finds a fault (commander, failsafe framework, EKF2, the
+# health checks: after "Ready for takeoff" a failed check is a fault, before it the estimator converging)
+FAULT_LINE = re.compile(r"\b(failsafe|failure|fault|emergency|critical|land now)\b|preflight fail", re.IGNORECASE)
 
 
 def archive() -> Path | None:

@@ -63,10 +63,11 @@ def sitl(tmp_path, fmus):
 
 @pytest.fixture()
 def gcs(sitl):
-    sitl.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
+    ready_line = sitl.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
     link = sitl.gcs()
     link.wait(lambda l: "HEARTBEAT" in l.newest and l.local_position(), px4_sitl.WALL_TIMEOUT_S, "PX4's telemetry")
     link.ready_s = link.boot_s  # PX4's time once ready for takeoff: health is checked from then on
+    link.ready_line = ready_line  # and its console from this line on
     yield link
     link.close()
 
@@ -88,12 +89,12 @@ def px4_topics(sitl, *topics):
     return {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
 
 
-def assert_px4_healthy(sitl, topics: dict, since: float) -> None:
-    """From PX4's time `since` (s; before, the estimator is still converging) on: no unsafe
+def assert_px4_healthy(sitl, topics: dict, gcs) -> None:
+    """From ready for takeoff on (before, the estimator is still converging): no unsafe
     failsafe flag and no EKF2 fault in PX4's log, and no fault line on its console."""
     def after(topic):
         data = topics[topic]
-        sel = data["timestamp"] * 1e-6 >= since
+        sel = data["timestamp"] * 1e-6 >= gcs.ready_s
         return {k: v[sel] for k, v in data.items()}
 
     flags = after("failsafe_flags")
@@ -104,7 +105,8 @@ def assert_px4_healthy(sitl, topics: dict, since: float) -> None:
     faults = [k for k in status if k.startswith("fs_") and np.any(status[k])]
     assert not faults, f"EKF2 fault flags: {faults}"
     assert not np.any(after("estimator_status")["filter_fault_flags"])
-    assert not sitl.fault_lines(), sitl.fault_lines()
+    faults = sitl.fault_lines(gcs.ready_line)
+    assert not faults, faults
 
 
 HEALTH_TOPICS = ("failsafe_flags", "estimator_status_flags", "estimator_status", "vehicle_local_position")
@@ -164,7 +166,7 @@ def test_hover_height_and_landing(sitl, gcs):
     truth = sitl.truth()
     topics = px4_topics(sitl, *HEALTH_TOPICS)
     print("PX4 estimate vs truth, largest errors (m):", assert_estimate_follows_truth(truth, topics, gcs.ready_s))
-    assert_px4_healthy(sitl, topics, gcs.ready_s)
+    assert_px4_healthy(sitl, topics, gcs)
 
 
 def test_mission_of_four_waypoints(sitl, gcs):
@@ -208,7 +210,7 @@ def test_mission_of_four_waypoints(sitl, gcs):
         closest = np.min(np.hypot(truth["position_x"] - x, truth["position_y"] - y))
         assert closest < ACCEPTANCE_RADIUS, f"waypoint {k + 1}: {closest:.2f} m"
     assert base_error.max() < MISSION_CROSS_TRACK
-    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
+    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs)
 
 
 def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -250,6 +252,7 @@ def test_tendon_commands_while_hovering(sitl, gcs):
         np.testing.assert_allclose(applied, expected, atol=1e-3, err_msg=f"tendon command {command}")
         drift = np.hypot(*(np.column_stack([truth["position_x"], truth["position_y"]])[-1] - hover_at))
         assert drift < POSITION_HOLD, f"{drift:.2f} m from the hover point after {command}"
+        assert not sitl.fault_lines(gcs.ready_line), f"after {command}: {sitl.fault_lines(gcs.ready_line)}"
     truth = sitl.truth()
     t, height = truth["time_s"], truth["position_z"] - truth["position_z"][0]
     assert not np.any(truth["refused"]), "the plant refused a step"
@@ -260,7 +263,7 @@ def test_tendon_commands_while_hovering(sitl, gcs):
           f"(takeoff reached at {reached:.1f} s)")
     assert drift.max() < POSITION_HOLD and np.all(np.abs(during - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE + HOVER_STD)
     px4_sitl.land(sitl, gcs)
-    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
+    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs)
 
 
 def test_offboard_square(sitl, gcs):
@@ -295,4 +298,4 @@ def test_offboard_square(sitl, gcs):
             stream.stop()
     finally:
         offboard.close()
-    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs.ready_s)
+    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs)
