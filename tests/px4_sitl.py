@@ -67,6 +67,12 @@ def archive() -> Path | None:
     return Path(value) if value and Path(value).is_file() else None
 
 
+def why_no_archive() -> str:
+    """Why archive() is None, and how to get one."""
+    value = os.environ.get(ARCHIVE_ENV)
+    return f"{ARCHIVE_ENV}={value} is no file: " + HOW_TO_GET if value else HOW_TO_GET
+
+
 def _port_free(port: int, kind: int) -> bool:
     with socket.socket(socket.AF_INET, kind) as s:
         try:

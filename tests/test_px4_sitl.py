@@ -20,7 +20,7 @@ from acms_fmu.bridge.frames import geodetic_from_enu
 from acms_fmu.bridge.mapping import ActuatorMapping
 from px4_standin import parse_airframe
 
-pytestmark = pytest.mark.skipif(px4_sitl.archive() is None, reason=px4_sitl.HOW_TO_GET)
+pytestmark = pytest.mark.skipif(px4_sitl.archive() is None, reason=px4_sitl.why_no_archive())
 
 PARAMS = ACMSParams()
 HOME = (47.397742, 8.545594, 488.0)  # the bridge's default --home (PX4's SITL home)
