@@ -206,11 +206,14 @@ def test_mission_of_four_waypoints(sitl, gcs):
     print(f"mission: base cross-track max {base_error.max():.3f} m, rms {np.sqrt(np.mean(base_error ** 2)):.3f} m; "
           f"tip max {tip_error.max():.3f} m, rms {np.sqrt(np.mean(tip_error ** 2)):.3f} m; "
           f"waypoints reached at {[round(v, 1) for v in reached.values()]} s")
-    for k, (x, y) in enumerate(path):
+    for k, (x, y) in enumerate(path):  # PX4 accepts a waypoint by its estimate, off the truth by up to its error
         closest = np.min(np.hypot(truth["position_x"] - x, truth["position_y"] - y))
-        assert closest < ACCEPTANCE_RADIUS, f"waypoint {k + 1}: {closest:.2f} m"
+        assert closest < ACCEPTANCE_RADIUS + ESTIMATE_TOLERANCE["x"], f"waypoint {k + 1}: {closest:.2f} m"
     assert base_error.max() < MISSION_CROSS_TRACK
-    assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs)
+    topics = px4_topics(sitl, *HEALTH_TOPICS)
+    print("PX4 estimate vs truth in the mission, largest errors (m):",
+          assert_estimate_follows_truth(truth, topics, gcs.ready_s))
+    assert_px4_healthy(sitl, topics, gcs)
 
 
 def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
