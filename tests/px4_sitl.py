@@ -117,9 +117,21 @@ def unpack(archive_path: Path, into: Path) -> Path:
     return root
 
 
+PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGKILL when the process that started it dies, so that a
+    killed test run leaves no PX4 or bridge behind (their own process group escapes ^C)."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 class Process:
     """A child in its own process group whose output lines are kept (and written to a
-    file) by a reader thread; stopped with SIGTERM, then SIGKILL, within STOP_TIMEOUT_S."""
+    file) by a reader thread; stopped with SIGTERM, then SIGKILL, within STOP_TIMEOUT_S,
+    and killed with the process that started it."""
 
     def __init__(self, args, log_path: Path, **popen):
         self.log_path = log_path
@@ -127,7 +139,8 @@ class Process:
         self.lines: list[str] = []
         self._new_line = threading.Condition()
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     text=True, errors="replace", start_new_session=True, **popen)
+                                     text=True, errors="replace", start_new_session=True,
+                                     preexec_fn=_die_with_parent if sys.platform == "linux" else None, **popen)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
