@@ -52,9 +52,10 @@ class ActuatorMapping:
         """(thrusts (n,), tensions (3,)) in N for 16 controls and the message's mode."""
         if not mode & ARMED:
             return np.zeros(self.n_rotors), np.zeros(3)
-        u = np.array([0.0 if not math.isfinite(c) else c for c in controls[:N_CONTROLS]], dtype=float)
-        u = np.pad(u, (0, N_CONTROLS - u.size))
-        thrusts = self.max_thrust * np.clip(u[: self.n_rotors], 0.0, 1.0) ** 2
+        # plain floats, not numpy: this runs once per lockstep step on 16 values
+        u = [float(c) if math.isfinite(c) else 0.0 for c in controls[:N_CONTROLS]]
+        u += [0.0] * (N_CONTROLS - len(u))
+        thrusts = np.array([self.max_thrust * min(max(c, 0.0), 1.0) ** 2 for c in u[: self.n_rotors]])
         tensions = np.array([self.tension_for_control(u[c]) for c in self.tendon_channels])
         return thrusts, tensions
 

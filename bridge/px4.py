@@ -111,10 +111,10 @@ class PX4Bridge(VehicleHost):
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
         self.state_vectors, self.speed = state_vectors, speed
+        self.recorder = StateRecorder(record, self.mapping.n_rotors) if record is not None else None
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
-        self.recorder = StateRecorder(record, self.mapping.n_rotors) if record is not None else None
         self._new_run()
 
     # --- the simulation ---------------------------------------------------------------
