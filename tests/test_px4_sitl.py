@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 import px4_sitl
 from acms_fmu import ACMSParams
 from acms_fmu.bridge.airframe import px4_airframe
-from acms_fmu.bridge.frames import geodetic_from_enu
+from acms_fmu.bridge.frames import geodetic_from_enu, quat_enu_flu_to_ned_frd
 from acms_fmu.bridge.mapping import ActuatorMapping
 from px4_standin import parse_airframe
 
@@ -51,6 +51,11 @@ FULL_PULL = (1.0, -1.0, -1.0)  # tendon 1 pulled fully, 2 and 3 slack
 # s: PX4's UTC against this machine's clock: the run is ahead by its simulated time beyond the
 # wall-clock time it took, a minute at most here
 UTC_TOLERANCE_S = 60.0
+# deg: PX4's heading vs the truth. Measured: 0.3-0.6 deg at rest (PX4's declination table and
+# the World Magnetic Model the magnetometer reads differ by 0.4 deg at home), wandering up to
+# 2.1 deg in flight, most while climbing or descending (EKF2's, not the sensors': the gyro
+# integrates to the plant's attitude within 0.05 deg over 4 s of motion)
+HEADING_TOLERANCE_DEG = 3.0
 
 
 @pytest.fixture()
@@ -109,7 +114,8 @@ def assert_px4_healthy(sitl, topics: dict, gcs) -> None:
     assert not faults, faults
 
 
-HEALTH_TOPICS = ("failsafe_flags", "estimator_status_flags", "estimator_status", "vehicle_local_position")
+HEALTH_TOPICS = ("failsafe_flags", "estimator_status_flags", "estimator_status", "vehicle_local_position",
+                 "vehicle_attitude")
 
 
 def assert_estimate_follows_truth(truth, topics, since: float) -> dict:
@@ -126,6 +132,26 @@ def assert_estimate_follows_truth(truth, topics, since: float) -> dict:
         errors[px4_axis] = float(np.max(np.abs(diff - np.median(diff))))
     assert all(errors[a] < ESTIMATE_TOLERANCE[a] for a in errors), errors
     return errors
+
+
+def yaw_deg(w, x, y, z):
+    """Yaw (deg) of quaternions (NED/FRD, arrays)."""
+    return np.degrees(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def assert_heading_follows_truth(truth, topics, since: float) -> float:
+    """PX4's heading (vehicle_attitude) against the plant's from PX4's time `since` (s) on;
+    returns the largest error (deg)."""
+    att = topics["vehicle_attitude"]
+    t = att["timestamp"] * 1e-6
+    sel = (t > since) & (t < truth["time_s"][-1])
+    px4 = yaw_deg(*(att[f"q[{k}]"][sel] for k in range(4)))
+    rows = np.searchsorted(truth["time_s"], t[sel]).clip(0, len(truth["time_s"]) - 1)
+    q = np.array([quat_enu_flu_to_ned_frd(r) for r in np.column_stack([truth[f"quaternion_{c}"][rows] for c in "wxyz"])]).T
+    error = (px4 - yaw_deg(*q) + 180.0) % 360.0 - 180.0
+    largest = float(np.max(np.abs(error)))
+    assert largest < HEADING_TOLERANCE_DEG, f"heading {largest:.2f} deg off the truth"
+    return largest
 
 
 # --- the flights -------------------------------------------------------------------------
@@ -166,6 +192,7 @@ def test_hover_height_and_landing(sitl, gcs):
     truth = sitl.truth()
     topics = px4_topics(sitl, *HEALTH_TOPICS)
     print("PX4 estimate vs truth, largest errors (m):", assert_estimate_follows_truth(truth, topics, gcs.ready_s))
+    print(f"PX4 heading vs truth: {assert_heading_follows_truth(truth, topics, gcs.ready_s):.2f} deg at most")
     assert_px4_healthy(sitl, topics, gcs)
 
 
@@ -213,6 +240,7 @@ def test_mission_of_four_waypoints(sitl, gcs):
     topics = px4_topics(sitl, *HEALTH_TOPICS)
     print("PX4 estimate vs truth in the mission, largest errors (m):",
           assert_estimate_follows_truth(truth, topics, gcs.ready_s))
+    print(f"PX4 heading vs truth in the mission: {assert_heading_follows_truth(truth, topics, gcs.ready_s):.2f} deg at most")
     assert_px4_healthy(sitl, topics, gcs)
 
 
