@@ -100,11 +100,8 @@ def instance_is_free(i: int) -> bool:
             and _port_free(OFFBOARD_PORT + i, socket.SOCK_DGRAM) and _lock_free(f"/tmp/px4_lock-{i}"))
 
 
-def free_instance(candidates=INSTANCES) -> int:
-    for i in candidates:
-        if instance_is_free(i):
-            return i
-    raise RuntimeError(f"no free PX4 instance among {list(candidates)} (ports or /tmp/px4_lock-i in use)")
+class InstanceTaken(Exception):
+    """Another run took the instance between the check and the start."""
 
 
 def unpack(archive_path: Path, into: Path) -> Path:
@@ -196,21 +193,43 @@ class Sitl:
         acms = str(Path(sys.executable).parent / "acms")
         subprocess.run([acms, "bridge", "airframe", "--out", str(self.root / AIRFRAME_FILE)], check=True,
                        timeout=START_TIMEOUT_S)
-        self.instance = free_instance() if instance is None else instance
         self.record = self.workdir / "truth.csv"
-        # PX4 ignores the state vectors (they are for acms autopilot)
-        self.bridge = Process([acms, "bridge", "px4", "--instance", str(self.instance), "--fmu", str(fmu),
-                               "--no-state-vectors", "--record", str(self.record),
-                               *bridge_args], self.workdir / "bridge.log")
+        self.bridge: Process | None = None
         self.px4: Process | None = None
+        candidates = INSTANCES if instance is None else [instance]
+        for i in candidates:
+            if not instance_is_free(i):
+                continue
+            try:
+                self._start(acms, fmu, i, bridge_args, px4_env)
+                return
+            except InstanceTaken:
+                self.stop()  # another run's (the free check and the start are not one step): the next
+            except BaseException:
+                self.stop()
+                raise
+        raise RuntimeError(f"no free PX4 instance among {list(candidates)} (ports or /tmp/px4_lock-i in use)")
+
+    def _start(self, acms: str, fmu: Path, instance: int, bridge_args, px4_env) -> None:
+        self.instance = instance
+        # PX4 ignores the state vectors (they are for acms autopilot)
+        self.bridge = Process([acms, "bridge", "px4", "--instance", str(instance), "--fmu", str(fmu),
+                               "--no-state-vectors", "--record", str(self.record), *bridge_args],
+                              self.workdir / "bridge.log")
+        self.px4 = None
         try:
             self.bridge.wait_for(r"waiting for PX4 on", START_TIMEOUT_S)
-            env = {**os.environ, **AIRFRAME_ENV, **(px4_env or {})}
-            self.px4 = Process(["./bin/px4", "-d", "-i", str(self.instance)], self.workdir / "px4.log",
-                               cwd=self.root, env=env)
+        except TimeoutError:
+            if any("in use" in line for line in self.bridge.lines):
+                raise InstanceTaken from None
+            raise
+        env = {**os.environ, **AIRFRAME_ENV, **(px4_env or {})}
+        self.px4 = Process(["./bin/px4", "-d", "-i", str(instance)], self.workdir / "px4.log", cwd=self.root, env=env)
+        try:
             self.px4.wait_for(r"Simulator connected", START_TIMEOUT_S)
-        except BaseException:
-            self.stop()
+        except TimeoutError:
+            if any("already running" in line for line in self.px4.lines):
+                raise InstanceTaken from None
             raise
 
     def shell(self, command: str, *args: str) -> str:
