@@ -142,11 +142,13 @@ def _log_to_stderr() -> None:
 def _cmd_bridge_px4(args) -> int:
     from .px4 import PX4Bridge
     from .sensors import SensorNoise
+    from .vehicle import check_speed
 
     # refuse bad options before any work (the FMU takes seconds to load)
     if args.lockstep_timeout is not None:
         check_seconds("--lockstep-timeout", args.lockstep_timeout)
     _check_number("--sensor-noise", args.sensor_noise, 0.0, math.inf, "(times the realistic levels)")
+    check_speed("--speed", args.speed)
     params, mapping, sensors = _bridge_options(args)
     port = _port_plus_instance(args, listening=True)
     if port:
@@ -160,7 +162,7 @@ def _cmd_bridge_px4(args) -> int:
         initial = load_scenario(args.scenario_start).initial_xi
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, params=params, mapping=mapping,
                   sensors=sensors, reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground,
-                  initial_xi=initial,
+                  initial_xi=initial, record=args.record, speed=args.speed, state_vectors=not args.no_state_vectors,
                   **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
     try:
         _serve_until_interrupted(b.serve, b.close, lambda: (
@@ -208,14 +210,12 @@ def _udp_target(text: str) -> tuple[str, int]:
 
 
 def _cmd_bridge_gcs(args) -> int:
-    from .gcs import (GCSLink, SETPOINT_TIMEOUT_MAX_S, SETPOINT_TIMEOUT_MIN_S, check_speed, ipv4_endpoint,
+    from .gcs import (GCSLink, SETPOINT_TIMEOUT_MAX_S, SETPOINT_TIMEOUT_MIN_S, ipv4_endpoint,
                       open_link_socket)
+    from .vehicle import check_speed
 
     # refuse bad options before any work (the FMU takes seconds to load)
-    try:
-        check_speed("--speed", args.speed)
-    except ValueError as exc:
-        raise ParameterError(str(exc)) from None
+    check_speed("--speed", args.speed)
     _check_number("--setpoint-timeout", args.setpoint_timeout, SETPOINT_TIMEOUT_MIN_S, SETPOINT_TIMEOUT_MAX_S, "s")
     check_seconds("--duration", args.duration)
     params, mapping, sensors = _bridge_options(args)
@@ -310,6 +310,14 @@ def register(sub) -> None:
     q.add_argument("--lockstep-timeout", type=float, metavar="S",
                    help="seconds to wait for PX4's actuators before stepping with the held inputs, > 0 "
                         "(default: 0.1)")
+    q.add_argument("--speed", type=float, default=0.0,
+                   help="at most this many simulated seconds per wall-clock second in lockstep (1 = real time, "
+                        "as Gazebo paces PX4); 0 = as fast as PX4 answers (default: %(default)s)")
+    q.add_argument("--no-state-vectors", action="store_true",
+                   help="send no [xi, xi_dot] DEBUG_VECTs (for acms autopilot; PX4 ignores them): six messages "
+                        "fewer per step")
+    q.add_argument("--record", metavar="FILE",
+                   help="write the plant's truth (pose, tip, thrusts, tensions) to this CSV file, one row per step")
     q.set_defaults(func=_cmd_bridge_px4)
     q = bsub.add_parser("gcs", help="ground-station / external-controller link on UDP (QGroundControl, MAVSDK)",
                         epilog="examples:\n  acms bridge gcs                       # QGroundControl on 14550\n"

@@ -5,7 +5,10 @@ PX4 (the client) connects to 127.0.0.1:4560 + instance. The bridge sends HIL_SEN
 for (MAV_CMD_SET_MESSAGE_INTERVAL), with realistic seeded sensor noise unless told
 otherwise (PX4 rejects noiseless sensors as stale). ``time_usec`` is the simulation time
 plus one step, never 0: PX4 sets its clock from it and sends no actuator output stamped 0
-(SimulatorMavlink::send_controls).
+(SimulatorMavlink::send_controls). HIL_GPS's ``time_usec`` is UTC instead (the wall-clock
+time the run started plus the simulation time): PX4 copies it into the GPS report's
+``time_utc_usec`` (SimulatorMavlink::handle_message_hil_gps), the UTC time by which its
+logger dates the flight log and MAVLink's SYSTEM_TIME tells ground stations.
 
 Until the first HIL_ACTUATOR_CONTROLS arrives the bridge free-runs at wall-clock pace with
 zero inputs. From then on it advances one step per actuator message that answers the
@@ -62,8 +65,9 @@ from acms_fmu.model.params import ACMSParams
 from .encoding import REBOOT_AUTOPILOT, fix_global_int, global_int, state_vector_messages, velocity_ned_cm_s
 from .frames import enu_to_ned, geodetic_from_enu
 from .mapping import ActuatorMapping
+from .record import StateRecorder
 from .sensors import RateGate, SensorNoise, SensorParams, SensorSuite, quat_to_matrix
-from .vehicle import HostStats, VehicleHost
+from .vehicle import HostStats, VehicleHost, check_speed
 from .wire import SEND_BUFFER_BYTES, SEND_TIMEOUT_S, addressed_to, centidegrees, message_id
 
 log = logging.getLogger("acms.bridge.px4")
@@ -83,6 +87,12 @@ class BridgeStats(HostStats):
     actuator_messages: int = 0
     held_steps: int = 0  # steps taken with the held inputs after lockstep_timeout_s
     stale_actuator_messages: int = 0  # for a step already taken: inputs updated, no step
+    # wall-clock seconds in lockstep (lockstep_s): in the plant's steps (with the record), waiting
+    # for PX4's answers, and sleeping to keep to the speed; the rest is building and sending messages
+    lockstep_s: float = 0.0
+    step_s: float = 0.0
+    wait_s: float = 0.0
+    pace_s: float = 0.0
 
 
 class PX4Bridge(VehicleHost):
@@ -94,9 +104,14 @@ class PX4Bridge(VehicleHost):
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None,
                  reset_on_reconnect: bool = True, lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
-                 ground: bool = True, initial_xi=None, state_vectors: bool = True):
+                 ground: bool = True, initial_xi=None, state_vectors: bool = True, record: Path | None = None,
+                 speed: float = 0.0):
         """sensors: None gives the realistic noise (:class:`SensorNoise`) at PX4's default home;
-        lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0)."""
+        lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0);
+        record: a CSV file for the plant's truth, one row per step (:mod:`bridge.record`);
+        speed: simulated time per wall-clock time in lockstep, at most (as Gazebo's real-time
+        factor); 0 = as fast as PX4 answers."""
+        check_speed("speed", speed)
         if not (math.isfinite(lockstep_timeout_s) and lockstep_timeout_s > 0):
             raise ValueError(f"lockstep timeout {lockstep_timeout_s!r} s is invalid: must be a finite number > 0")
         sensors = sensors or SensorParams(noise=SensorNoise())
@@ -109,7 +124,8 @@ class PX4Bridge(VehicleHost):
                          ground, initial_xi)
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
-        self.state_vectors = state_vectors
+        self.state_vectors, self.speed = state_vectors, speed
+        self.recorder = StateRecorder(record, self.mapping.n_rotors) if record is not None else None
         self.listener: socket.socket | None = None
         self.bound = threading.Event()
         self._last_warning = -math.inf
@@ -120,7 +136,10 @@ class PX4Bridge(VehicleHost):
     # --- the simulation ---------------------------------------------------------------
     def _new_run(self) -> None:
         self.time_us = self.step_us  # the time of the newest HIL_SENSOR: simulation time + one step
+        self.utc_start_us = int(time.time() * 1e6)  # HIL_GPS's time is UTC: this plus time_us
         self.lockstep = False
+        self._lockstep_since = 0.0  # perf_counter() when the lockstep began
+        self._pace_origin: tuple[float, int] | None = None  # (wall clock s, time_us) when lockstep began
         self.actuators_off()
         self.sensors = SensorSuite(self.sensor_params)
         self.gates = {"mag": RateGate(self.sensor_params.mag_rate_hz), "baro": RateGate(self.sensor_params.baro_rate_hz),
@@ -151,7 +170,7 @@ class PX4Bridge(VehicleHost):
             cog = centidegrees(fix["course_deg"]) if fix["course_known"] else COG_UNKNOWN
             # degE7, mm, cm, cm/s: rounded and saturated to their integer types when sent
             msgs.append(self.mav.hil_gps_encode(
-                t, 3, *fix_global_int(fix), fix["eph_m"] * 100, fix["epv_m"] * 100, fix["ground_speed"] * 100,
+                self.utc_start_us + t, 3, *fix_global_int(fix), fix["eph_m"] * 100, fix["epv_m"] * 100, fix["ground_speed"] * 100,
                 *(fix["vel_ned"] * 100), cog, 12, 0, 0))
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
@@ -198,6 +217,8 @@ class PX4Bridge(VehicleHost):
         if kind == "HIL_ACTUATOR_CONTROLS":
             self.stats.actuator_messages += 1
             self.apply_controls(list(msg.controls), msg.mode)
+            if not self.lockstep:
+                self._lockstep_since = time.perf_counter()
             self.lockstep = True
             if 0 < msg.time_usec < self.time_us:
                 self.stats.stale_actuator_messages += 1
@@ -256,12 +277,17 @@ class PX4Bridge(VehicleHost):
                     self._run_connection(conn, stop)
                 finally:
                     conn.close()
-                log.info("PX4 disconnected after %d steps", self.stats.steps)
+                st = self.stats
+                if self.lockstep:
+                    st.lockstep_s += time.perf_counter() - self._lockstep_since
+                log.info("PX4 disconnected after %d steps; %.2f s in lockstep: %.2f s stepping the plant, %.2f s "
+                         "waiting for PX4, %.2f s pacing", st.steps, st.lockstep_s, st.step_s, st.wait_s, st.pace_s)
                 if self.reset_on_reconnect:
                     self.plant.reset()
                     self._new_run()
                 else:
                     self.lockstep = False  # free-run again until the next actuator message
+                    self._pace_origin = None
         finally:
             self.listener.close()
 
@@ -310,12 +336,15 @@ class PX4Bridge(VehicleHost):
                     return
                 waiting_since = time.monotonic()
                 continue
+            received = time.perf_counter()
             msgs = self._receive(conn, max(0.0, waiting_since + self.lockstep_timeout_s - time.monotonic()))
+            self.stats.wait_s += time.perf_counter() - received
             if msgs is None:
                 return
             for m in msgs:
                 if self.handle(m):  # one step per actuator message for the newest HIL_SENSOR
                     self.advance()
+                    self._pace()
                     if not self._send(conn, self.sensor_messages()):
                         return
                     waiting_since = time.monotonic()
@@ -324,6 +353,31 @@ class PX4Bridge(VehicleHost):
                 if not self._send(conn, self.sensor_messages()):
                     return
                 waiting_since = time.monotonic()
+
+    def advance(self) -> None:
+        started = time.perf_counter()
+        super().advance()
+        if self.recorder is not None:
+            self.recorder.write(self.time_us * 1e-6, self.plant, self.thrusts, self.tensions)
+        if self.lockstep:
+            self.stats.step_s += time.perf_counter() - started
+
+    def _pace(self) -> None:
+        """Sleep until the wall clock has caught up with the simulated time over speed."""
+        if self.speed <= 0:
+            return
+        now = time.monotonic()
+        if self._pace_origin is None:
+            self._pace_origin = (now, self.time_us)
+        due = self._pace_origin[0] + (self.time_us - self._pace_origin[1]) * 1e-6 / self.speed
+        if due > now:
+            time.sleep(due - now)
+            self.stats.pace_s += due - now
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        super().close()
 
     def _held_step(self) -> None:
         """A step with the held inputs when PX4's answer is late or lost."""

@@ -14,13 +14,26 @@ from pathlib import Path
 
 import numpy as np
 
-from acms_fmu.model.params import ACMSParams
+from acms_fmu.model.params import ACMSParams, ParameterError
 
 from .encoding import Outbox, endpoint
 from .frames import enu_to_ned, flu_to_frd, quat_enu_flu_to_ned_frd
 from .mapping import ActuatorMapping
 from .plant_host import FMUPlant, bridge_plant_parameters
 from .sensors import SensorParams, SensorSuite
+
+
+#: A link's pace: simulated seconds per wall-clock second, 0 for as fast as possible, else
+#: in [SPEED_MIN, SPEED_MAX] (a smaller pace waits longer per step than a peer's patience)
+SPEED_MIN, SPEED_MAX = 0.01, 100.0
+AS_FAST_AS_POSSIBLE = 0.0
+
+
+def check_speed(option: str, value: float) -> None:
+    """Refuse a pace that is not 0 (as fast as possible) or in [SPEED_MIN, SPEED_MAX]."""
+    if not (value == AS_FAST_AS_POSSIBLE or (math.isfinite(value) and SPEED_MIN <= value <= SPEED_MAX)):
+        raise ParameterError(f"{option} {value!r} is invalid: must be 0 (as fast as possible) or in "
+                         f"[{SPEED_MIN:g}, {SPEED_MAX:g}] (times wall-clock time)")
 
 
 @dataclass
