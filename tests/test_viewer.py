@@ -1,5 +1,7 @@
 """The 3-D replay (acms_fmu.viewer): its data against the model, and the page in a real
 headless Chromium (the Debian package; .ci/run installs it as root)."""
+import base64
+import html
 import json
 import math
 import re
@@ -14,8 +16,10 @@ from acms_fmu.model.kinematics import arm_section, rotation_matrix
 from acms_fmu.sim.output import read_csv
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import simulate
-from acms_fmu.viewer import DISPLAY_RATE_HZ, REPLAY_NAME, arm_geometry, frame_rows, replay_html, write_replay
-from acms_fmu.viewer.browser import find_chromium, screenshot, viewer_state
+from acms_fmu.sim.output import write_csv
+from acms_fmu.viewer import (DISPLAY_RATE_HZ, REPLAY_NAME, arm_geometry, data_block, frame_rows, replay_data,
+                             replay_html, write_replay)
+from acms_fmu.viewer.browser import find_chromium, page_dom, screenshot, viewer_state
 
 TIP_TOLERANCE_M = 1e-3  # the issue's bound; float32 storage gives about 1e-7 m
 ATTITUDE_TOLERANCE_RAD = 1e-6
@@ -186,3 +190,98 @@ def test_acms_view_takes_the_geometry_the_run_used(tmp_path):
     page = (tmp_path / "r.html").read_text()
     data = json.loads(page.split('<script id="replay-data" type="application/json">')[1].split("</script>")[0])
     assert data["arm"]["length"] == pytest.approx(0.7)
+
+
+# --- hostile input: names, descriptions and numbers from files ----------------------------
+
+#: a run folder's name (no "/": a name) and a scenario's description that would run script
+#: if the page put them in as markup; each payload marks <body> with data-pwned
+HOSTILE_NAME = "<img src=x onerror=document.body.dataset.pwned=1>"
+HOSTILE_DESCRIPTION = ('</script><script>document.body.dataset.pwned=2</script> <!--<script> '
+                       '<img src=x onerror="document.body.dataset.pwned=3"> & {{REPLAY_DATA}} {{TITLE}}')
+_PWNED = re.compile(r"<body[^>]*data-pwned", re.I)
+
+
+def _element_text(dom, element_id):
+    found = re.search(rf'id="{element_id}"[^>]*>(.*?)</', dom, re.S)
+    assert found, f"no element {element_id} in the page"
+    return html.unescape(found.group(1))
+
+
+def test_data_in_the_page_cannot_end_its_script_element():
+    block = data_block({"title": HOSTILE_NAME, "description": HOSTILE_DESCRIPTION})
+    assert not re.search(r"[<>&]", block)  # no </script>, no <!-- (the script element's escaped states)
+    assert json.loads(block) == {"title": HOSTILE_NAME, "description": HOSTILE_DESCRIPTION}
+
+
+def test_hostile_folder_name_and_description_show_as_text(chromium, tmp_path):
+    """acms simulate --out <a folder named as markup> with a description of markup: the
+    page shows both literally and runs none of it."""
+    run = tmp_path / HOSTILE_NAME
+    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(run), "--quiet",
+                 "--set", f"description={json.dumps(HOSTILE_DESCRIPTION)}"]) == 0
+    page = (run / REPLAY_NAME).read_text()
+    assert page.count("</script>") == 3  # three.js, the data, the page's script: nothing ended early
+    dom = page_dom(run / REPLAY_NAME, chromium=chromium, t=0.1)
+    assert not _PWNED.search(dom), "the page ran script from the folder name or the description"
+    assert _element_text(dom, "run-title") == HOSTILE_NAME
+    assert _element_text(dom, "run-description") == HOSTILE_DESCRIPTION
+    assert html.unescape(re.search(r"<title>(.*?)</title>", dom, re.S).group(1)) == HOSTILE_NAME
+    assert viewer_state(run / REPLAY_NAME, dom=dom)["rendered"]
+
+
+def test_the_pages_policy_blocks_injected_handlers_and_scripts(chromium, helix_run, tmp_path):
+    """Markup that got into the page anyway (as if an escape were missing): its inline
+    handler and inline script do not run, and the page's own script still does."""
+    page = (helix_run / REPLAY_NAME).read_text()
+    injected = ('<img src=x onerror="document.body.dataset.pwned=\'handler\'">'
+                '<script>document.body.dataset.pwned="script"</script>')
+    assert page.count("<body>") == 1
+    path = tmp_path / "injected.html"
+    path.write_text(page.replace("<body>", "<body>" + injected), encoding="utf-8")
+    dom = page_dom(path, chromium=chromium, t=1.0)
+    assert not _PWNED.search(dom), "an injected inline handler or script ran"
+    assert viewer_state(path, dom=dom)["rendered"]
+
+
+def _with_gaps(helix_run, tmp_path):
+    """The helix run with non-finite rows: 1.0 <= t < 1.5 s the vehicle's values NaN, an
+    infinite tension at 2.0 s, the tip NaN from 2.2 s to 2.4 s."""
+    tab = read_csv(helix_run / "timeseries.csv")
+    names = list(tab)
+    rows = np.column_stack([tab[n] for n in names])
+    t = tab["t"]
+    vehicle = [i for i, n in enumerate(names) if n in ("x", "roll", "ux", "uy", "thrust_3", "e_x")]
+    rows[np.ix_((t >= 1.0) & (t < 1.5), vehicle)] = np.nan
+    rows[np.argmin(np.abs(t - 2.0)), names.index("tension_2")] = np.inf
+    rows[np.ix_((t >= 2.2) & (t < 2.4), [names.index("tip_x")])] = np.nan
+    run = tmp_path / "gaps"
+    run.mkdir()
+    write_csv(run / "timeseries.csv", names, rows)
+    (run / "scenario.toml").write_text((helix_run / "scenario.toml").read_text())
+    return run
+
+
+def test_non_finite_rows_are_gaps_not_nan_geometry(helix_run, tmp_path):
+    run = _with_gaps(helix_run, tmp_path)
+    tab = read_csv(run / "timeseries.csv")
+    data = replay_data(tab, load_scenario(str(run / "scenario.toml")).plant)
+    decode = lambda kind, dtype: np.frombuffer(base64.b64decode(data[kind]), dtype=dtype)
+    valid = decode("valid", np.uint8).astype(bool)
+    t = np.frombuffer(base64.b64decode(data["float64"]["t"]), dtype="<f8")
+    assert not valid[(t >= 1.0) & (t < 1.5)].any() and valid[t < 1.0].all() and valid[t > 2.1].all()
+    for name in ("backbone", "tendons", "thrust", "tension"):  # what three.js draws the vehicle from
+        assert np.isfinite(np.frombuffer(base64.b64decode(data["float32"][name]), "<f4")).all(), name
+    assert np.isfinite(np.frombuffer(base64.b64decode(data["float64"]["pose"]), "<f8")).all()
+
+
+@pytest.mark.parametrize("t", [1.2, 2.3, 2.9])
+def test_non_finite_rows_render_without_errors(chromium, helix_run, tmp_path, t):
+    """In a gap the vehicle is hidden; elsewhere it is drawn where the CSV says, and the
+    page reports no error (three.js's NaN complaints included)."""
+    run = _with_gaps(helix_run, tmp_path)
+    write_replay(run)
+    state = viewer_state(run / REPLAY_NAME, chromium=chromium, t=t)
+    assert state["rendered"] and state["vehicle_shown"] == (not 1.0 <= t < 1.5)
+    if t > 2.5:  # (at 2.3 s the CSV's tip is NaN; the vehicle is drawn from its pose and curvature)
+        _assert_state_matches_csv(run, state)

@@ -222,10 +222,12 @@ def documentation_html(name: str, slave, digest: str) -> str:
             v.name, v.causality.name if v.causality else "", v.variability.name if v.variability else "",
             slave.units.get(v.name, ""), start, v.description or "")) + "</tr>")
     return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{name}</title>
+<html lang="en"><head><meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="default-src 'none'; style-src 'unsafe-inline'">
+<title>{html.escape(name)}</title>
 <style>body{{font-family:sans-serif;max-width:70em;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:2px 6px;font-size:90%}}th{{background:#eee}}</style></head><body>
-<h1>{name}</h1>
+<h1>{html.escape(name)}</h1>
 <p>{html.escape(type(slave).description)}</p>
 <p>FMI 2.0 co-simulation FMU built by acms-fmu with pythonfmu (sources {digest}). Frames: world ENU, body FLU;
 generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] with the arm's bending vector

@@ -10,11 +10,23 @@ re-implementation of it.
 
 Embedded arrays are little-endian base64: poses and times in float64 (the attitude
 check needs 1e-6 rad), everything else in float32 (0.1 micrometre at 1 m).
+
+Everything from a file (the run's folder name as the title, its scenario's description,
+the CSV's numbers) reaches the page as JSON in a data block with ``<``, ``>`` and ``&``
+escaped, so that no string can end the element or start markup, and the page writes it
+with ``textContent`` only. Its Content-Security-Policy lets only its own script (by
+hash) and the three.js it imports from a ``blob:`` URL run: an inline handler or script
+that got in anyway does not run. A row whose vehicle values (pose, curvatures, thrusts,
+tensions) are not finite is a frame without a vehicle, and the paths and the plot have a
+gap there; no NaN reaches three.js.
 """
 from __future__ import annotations
 
 import base64
+import hashlib
+import html
 import json
+import re
 import webbrowser
 from importlib import resources
 from pathlib import Path
@@ -26,8 +38,8 @@ from ..model.kinematics import arm_section, section_rotation
 from ..sim.output import read_csv
 from ..model.params import ACMSParams, higher_mode_names
 
-__all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "frame_rows", "replay_data", "replay_html",
-           "write_replay"]
+__all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
+           "replay_data", "replay_html", "run_scenario", "write_replay"]
 
 #: frames per second of simulated time kept in the file (a browser animates at about 60)
 DISPLAY_RATE_HZ = 30.0
@@ -44,6 +56,11 @@ REPLAY_NAME = "replay.html"
 
 def _b64(a: np.ndarray, dtype) -> str:
     return base64.b64encode(np.ascontiguousarray(a, dtype=np.dtype(dtype).newbyteorder("<")).tobytes()).decode()
+
+
+#: the vehicle's columns besides the rotors' thrusts and higher modes: a row with any of them
+#: not finite has no vehicle to draw
+VEHICLE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "tension_1", "tension_2", "tension_3")
 
 
 def frame_rows(t: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -84,13 +101,19 @@ def arm_geometry(params: ACMSParams, ux: float, uy: float, higher=(), modal_arm=
 
 
 def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float = DISPLAY_RATE_HZ) -> dict:
-    """What the page replays: the rows at rate_hz, the arm's geometry at each, and the vehicle."""
+                rate_hz: float = DISPLAY_RATE_HZ, description: str = "") -> dict:
+    """What the page replays: the rows at rate_hz, the arm's geometry at each, and the
+    vehicle (``valid``: 1 where it has finite values; rows without a finite time are left
+    out, as they have no place on the time axis)."""
     n_rotors = params.rotors.count
     recorded = sum(1 for name in tab if name.startswith("thrust_") and name[7:].isdigit())
     if recorded != n_rotors:
         raise ValueError(f"the run has {recorded} rotor thrusts, the parameters {n_rotors} rotors: "
                          "give the run's parameters (acms view --params)")
+    timed = np.isfinite(tab["t"])
+    if not timed.any():
+        raise ValueError("the run has no row with a finite time t")
+    tab = {k: np.atleast_1d(v)[timed] for k, v in tab.items()}
     rows = frame_rows(tab["t"], rate_hz)
     higher = higher_mode_names(params.arm.modes)  # the run's CSV columns
     missing = [n for n in higher if n not in tab]
@@ -104,16 +127,22 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
     if higher:  # the arm's shape from the plant's modal chain (imported only for it)
         from ..model.modal_dynamics import ModalACMSModel
         modal_arm = ModalACMSModel(params).arm
-    geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k], [tab[n][k] for n in higher], modal_arm)
-                for k in rows]
+    thrusts = [f"thrust_{i}" for i in range(1, n_rotors + 1)]
+    valid = np.all([np.isfinite(tab[n][rows]) for n in (*VEHICLE_COLUMNS, *thrusts, *higher)], axis=0)
+    nothing = [np.zeros_like(g) for g in arm_geometry(params, 0.0, 0.0, np.zeros(len(higher)), modal_arm)]
+    geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k], [tab[n][k] for n in higher], modal_arm) if ok
+                else nothing for k, ok in zip(rows, valid)]
     backbone = np.stack([g[0] for g in geometry])
     tendons = np.stack([g[1] for g in geometry])
     pick = lambda *names: np.column_stack([tab[n][rows] for n in names])
+    vehicle = lambda a: np.where(valid[:, None], a, 0.0)  # (frames, k): zeros where no vehicle, no NaN
     e_pos = np.linalg.norm(pick("e_x", "e_y", "e_z"), axis=1)
     theta = np.hypot(tab["ux"][rows], tab["uy"][rows])
     return {
         "title": title,
+        "description": description,
         "frames": int(rows.size),
+        "valid": base64.b64encode(valid.astype(np.uint8).tobytes()).decode(),
         "backbone_samples": int(backbone.shape[1]),
         "tendon_stations": int(tendons.shape[2]),
         "rotors": {"count": n_rotors, "positions": rotor_positions(params.rotors).tolist(),
@@ -122,12 +151,12 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
         "arm": {"length": params.arm.length, "disk_count": params.arm.disk_count,
                 "disk_radius": params.arm.disk_radius, "max_tension": params.tendons.max_tension},
         "float64": {"t": _b64(tab["t"][rows], np.float64),
-                    "pose": _b64(pick("x", "y", "z", "roll", "pitch", "yaw"), np.float64)},
+                    "pose": _b64(vehicle(pick("x", "y", "z", "roll", "pitch", "yaw")), np.float64)},
         "float32": {"backbone": _b64(backbone, np.float32), "tendons": _b64(tendons, np.float32),
                     "tip": _b64(pick("tip_x", "tip_y", "tip_z"), np.float32),
                     "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),
-                    "thrust": _b64(pick(*[f"thrust_{i}" for i in range(1, n_rotors + 1)]), np.float32),
-                    "tension": _b64(pick("tension_1", "tension_2", "tension_3"), np.float32),
+                    "thrust": _b64(vehicle(pick(*thrusts)), np.float32),
+                    "tension": _b64(vehicle(pick("tension_1", "tension_2", "tension_3")), np.float32),
                     "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32)},
     }
 
@@ -136,36 +165,57 @@ def _asset(name: str) -> str:
     return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
 
 
+#: characters of JSON that HTML would read inside a script element (``</script>``, ``<!--``
+#: entering its escaped states), written as JSON escapes instead
+_JSON_IN_HTML = {ord("<"): "\\u003c", ord(">"): "\\u003e", ord("&"): "\\u0026"}
+_PLACEHOLDER = re.compile(r"\{\{(TITLE|CSP|THREE_JS|REPLAY_DATA)\}\}")
+_MODULE_SCRIPT = re.compile(r'<script type="module">(.*?)</script>', re.S)
+_STYLE = re.compile(r"<style>(.*?)</style>", re.S)
+
+
+def data_block(data: dict) -> str:
+    """JSON for a ``<script type="application/json">`` element: nothing in it can end the
+    element or open a comment (strings from folder names and scenarios included)."""
+    return json.dumps(data, separators=(",", ":"), allow_nan=False).translate(_JSON_IN_HTML)
+
+
+def content_security_policy(page: str) -> str:
+    """The page's policy: its one module script and its style element by their sha256 (an
+    injected script or inline handler does not run), three.js from the blob: URL that
+    script makes, nothing from anywhere else (no network, no forms, no base URL)."""
+    digest = lambda text: "'sha256-" + base64.b64encode(hashlib.sha256(text.encode("utf-8")).digest()).decode() + "'"
+    (script,), (style,) = _MODULE_SCRIPT.findall(page), _STYLE.findall(page)
+    return (f"default-src 'none'; script-src {digest(script)} blob:; style-src {digest(style)}; "
+            "base-uri 'none'; form-action 'none'")
+
+
 def replay_html(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float = DISPLAY_RATE_HZ) -> str:
-    """The page: template, three.js and the data, inlined."""
+                rate_hz: float = DISPLAY_RATE_HZ, description: str = "") -> str:
+    """The page: template, three.js and the data, inlined (in one pass: text put in is
+    not searched for placeholders again)."""
     three = _asset("three.module.min.js")
     if "</script" in three.lower() or "<!--" in three:  # would end or confuse the inline script element
         raise ValueError("three.module.min.js cannot be inlined in a script element")
-    data = json.dumps(replay_data(tab, params, title, rate_hz), separators=(",", ":")).replace("</", "<\\/")
     page = _asset("replay.html")
-    return (page.replace("{{TITLE}}", _html_text(title or "ACMS replay"))
-            .replace("{{THREE_JS}}", three).replace("{{REPLAY_DATA}}", data))
+    values = {"TITLE": html.escape(title or "ACMS replay"), "CSP": content_security_policy(page), "THREE_JS": three,
+              "REPLAY_DATA": data_block(replay_data(tab, params, title, rate_hz, description))}
+    return _PLACEHOLDER.sub(lambda m: values[m.group(1)], page)
 
 
-def _html_text(s: str) -> str:
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-
-
-def scenario_params(run_dir: Path) -> ACMSParams:
-    """The plant parameters the run used: its scenario.toml (the scenario as run, after
-    --set and --params), else the scenario named in its metrics.json, else the defaults."""
+def run_scenario(run_dir: Path):
+    """The scenario the run flew: its scenario.toml (the scenario as run, after --set and
+    --params), else the scenario named in its metrics.json, else None."""
     from ..sim.scenario import load_scenario
 
     resolved = Path(run_dir) / "scenario.toml"
     if resolved.is_file():
-        return load_scenario(str(resolved)).plant
+        return load_scenario(str(resolved))
     metrics = Path(run_dir) / "metrics.json"
     name = json.loads(metrics.read_text()).get("scenario") if metrics.is_file() else None
     try:
-        return load_scenario(name).plant if name else ACMSParams()
+        return load_scenario(name) if name else None
     except (FileNotFoundError, ValueError):
-        return ACMSParams()
+        return None
 
 
 def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | None = None,
@@ -173,9 +223,13 @@ def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | No
     """Write ``replay.html`` (or out) for the run in run_dir; returns its path."""
     run_dir = Path(run_dir)
     tab = read_csv(run_dir / "timeseries.csv")
-    params = params if params is not None else scenario_params(run_dir)
+    scenario = run_scenario(run_dir)
+    if params is None:
+        params = scenario.plant if scenario is not None else ACMSParams()
     out = Path(out) if out is not None else run_dir / REPLAY_NAME
-    out.write_text(replay_html(tab, params, title if title is not None else run_dir.name), encoding="utf-8")
+    page = replay_html(tab, params, title if title is not None else run_dir.name,
+                       description=scenario.description if scenario is not None else "")
+    out.write_text(page, encoding="utf-8")
     if open_browser:
         webbrowser.open(out.resolve().as_uri())
     return out

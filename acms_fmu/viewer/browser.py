@@ -16,7 +16,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-__all__ = ["BrowserError", "find_chromium", "page_url", "screenshot", "viewer_state"]
+__all__ = ["BrowserError", "find_chromium", "page_dom", "page_url", "screenshot", "viewer_state"]
 
 #: the Debian package's names for the binary
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
@@ -75,14 +75,23 @@ def screenshot(path: Path, png: Path, size: tuple[int, int] = (1280, 800), chrom
     return png
 
 
-def viewer_state(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None,
-                 png: Path | None = None, **fragment) -> dict:
-    """The viewer's state (JSON of <pre id="viewer-state">) after it drew the frame at
-    fragment's t; with ``png``, the same page's screenshot too (one browser run)."""
+def page_dom(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None,
+             png: Path | None = None, **fragment) -> str:
+    """The page's DOM (HTML) after it ran with fragment (e.g. t=12.5); with ``png``, the
+    same page's screenshot too (one browser run)."""
     mode = ["--dump-dom"] + ([f"--screenshot={Path(png).resolve()}"] if png is not None else [])
     dom = _run(page_url(path, **fragment), mode, size, chromium)
     if png is not None and not Path(png).is_file():
         raise BrowserError(f"Chromium wrote no screenshot {png}")
+    return dom
+
+
+def viewer_state(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None,
+                 png: Path | None = None, dom: str | None = None, **fragment) -> dict:
+    """The viewer's state (JSON of <pre id="viewer-state">) after it drew the frame at
+    fragment's t (or in ``dom``, a :func:`page_dom` of it); with ``png``, the same page's
+    screenshot too (one browser run). An error the page reported is a BrowserError."""
+    dom = page_dom(path, size, chromium, png, **fragment) if dom is None else dom
     error = _ERROR.search(dom)
     if error and error.group(1).strip():
         raise BrowserError(f"the page reported: {html.unescape(error.group(1))}")
