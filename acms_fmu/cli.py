@@ -92,11 +92,14 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
         return 1
-    except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call)
+    except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call); a user's code failed
+        from .control.watchdog import UserCodeError
         from .cosim.ports import CosimError
-        if not isinstance(exc, CosimError):
+        if not isinstance(exc, (CosimError, UserCodeError)):
             raise
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
+        if getattr(exc, "traceback", ""):
+            print(exc.traceback.rstrip(), file=sys.stderr)
         return 1
     finally:
         if previous is not None:

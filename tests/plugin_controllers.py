@@ -1,6 +1,7 @@
 """Controller classes for tests/test_plugins.py (bundled into FMUs there: one file)."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,3 +45,42 @@ class NotAController:
 
     def __init__(self, nominal):
         self.nominal = nominal
+
+
+
+class FailingAfter(MyController):
+    """The template until ``good_updates`` updates have run, then ``fail()`` in each update
+    (a copy for a warm-up counts its own)."""
+
+    def __init__(self, nominal, good_updates: int = 3):
+        super().__init__(nominal)
+        self.good_updates, self.updates = good_updates, 0
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt):
+        self.updates += 1
+        if self.updates > self.good_updates:
+            return self.fail()
+        return super().update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+
+
+class Stalling(FailingAfter):
+    """An update that never returns, after the good ones."""
+
+    def fail(self):
+        while True:
+            time.sleep(3600)
+
+
+class Raising(FailingAfter):
+    """A ZeroDivisionError, after the good updates."""
+
+    def fail(self):
+        return 1.0 / 0.0
+
+
+class StallingConstructor(MyController):
+    """A constructor that never returns."""
+
+    def __init__(self, nominal):
+        while True:
+            time.sleep(3600)

@@ -29,6 +29,11 @@ The built-in ones are in :mod:`acms_fmu.control.trajectories`.
 
 Copy ``controller_template.py`` or ``trajectory_template.py`` (in this package) to start
 one; ``acms simulate helix --controller mypkg.mod:MyController`` flies it.
+
+A controller's code (its constructor, ``update``, ``warm_up`` and copy) runs under a
+per-call time limit (:mod:`acms_fmu.control.watchdog`; the scenario key
+``controller.time_limit``, 10 s by default): one that blocks or raises ends the run at the
+last good step, with its outputs and the reason (the user's exception and traceback).
 """
 from __future__ import annotations
 
@@ -43,6 +48,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..model.params import ACMSParams, ParameterError
+from .watchdog import UserCodeRaised, UserCodeTimedOut, Watchdog
 
 
 @runtime_checkable
@@ -129,15 +135,21 @@ def check_options(cls, options: dict, option: str, *leading) -> None:
         pass
 
 
-def make_controller(cls, nominal: ACMSParams, options: dict, option: str) -> "CheckedController":
-    """``cls(nominal, **options)``, its results checked; a constructor that refuses the
-    options is a ParameterError naming ``option``."""
+def make_controller(cls, nominal: ACMSParams, options: dict, option: str,
+                    watchdog: Watchdog | None = None) -> "CheckedController":
+    """``cls(nominal, **options)`` built, and later called, under ``watchdog`` (default: the
+    default time limit), its results checked. A constructor that refuses the options is a
+    ParameterError naming ``option``; one that raises otherwise or does not return in time
+    is UserCodeRaised or UserCodeTimedOut naming the class."""
+    watchdog = watchdog or Watchdog()
+    built = f"{option}: {cls.__module__}.{cls.__qualname__}(nominal, **{options!r})"
     try:
-        ctrl = cls(nominal, **options)
-    except TypeError as exc:
-        raise ParameterError(f"{option}: {cls.__module__}.{cls.__qualname__}(nominal, **{options!r}) failed: "
-                             f"{exc}") from None
-    return CheckedController(ctrl, nominal.rotors.count, option)
+        ctrl = watchdog.call(built, cls, nominal, **options)
+    except UserCodeRaised as exc:
+        if isinstance(exc.__cause__, TypeError):
+            raise ParameterError(f"{built} failed: {exc.__cause__}") from None
+        raise
+    return CheckedController(ctrl, nominal.rotors.count, option, watchdog)
 
 
 @dataclass(slots=True)
@@ -152,28 +164,49 @@ class Commands:
 
 
 class CheckedController:
-    """A user's controller whose every result is checked (thrusts and tensions: finite
-    numbers, one per rotor and per tendon) and completed (``delta``, the flags: zero and
-    False where the controller gives none). Refusals are ParameterErrors naming ``option``."""
+    """A user's controller whose every call runs under ``watchdog`` and whose every result
+    is checked (thrusts and tensions: finite numbers, one per rotor and per tendon) and
+    completed (``delta``, the flags: zero and False where the controller gives none).
+    Refusals are ParameterErrors naming ``option``; the user's code raising or not
+    returning in time is UserCodeRaised or UserCodeTimedOut (acms_fmu.control.watchdog).
+    A copy (:func:`copy.deepcopy`) copies the user's controller and shares the watchdog."""
 
-    def __init__(self, controller, n_rotors: int, option: str):
-        self.controller, self.n_rotors, self.option = controller, n_rotors, option
+    def __init__(self, controller, n_rotors: int, option: str, watchdog: Watchdog):
+        self.controller, self.n_rotors, self.option, self.watchdog = controller, n_rotors, option, watchdog
+        self.name = f"{option}: {type(controller).__qualname__}"
+        self.unusable: UserCodeTimedOut | None = None  # a warm-up that did not return: every update says so
+
+    def __deepcopy__(self, memo) -> "CheckedController":
+        twin = copy.copy(self)
+        twin.controller = self.watchdog.call(f"{self.name}: copying it (copy.deepcopy)", copy.deepcopy,
+                                             self.controller, memo)
+        return twin
 
     def warm_up(self) -> None:
         """Load compiled code before the clock starts: the controller's own ``warm_up()``,
-        or else one update of a copy of it (the controller itself is left as it was)."""
+        or else one update of a copy of it (the controller itself is left as it was). A
+        warm-up that does not return in time makes the first update fail with that reason
+        (the run then ends at its start, with its outputs)."""
         warm_up = getattr(self.controller, "warm_up", None)
-        if callable(warm_up):
-            warm_up()
-            return
         z = np.zeros(8)
         try:
-            copy.deepcopy(self.controller).update(z, z, z, z, z, 0.0)
-        except Exception:  # noqa: BLE001 - only a warm-up: the run's first step reports a failing update
-            pass
+            if callable(warm_up):
+                self.watchdog.call(f"{self.name}.warm_up()", warm_up)
+            else:
+                self.watchdog.call(f"{self.name}.update() of a copy, as a warm-up",
+                                   lambda: copy.deepcopy(self.controller).update(z, z, z, z, z, 0.0))
+        except UserCodeTimedOut as exc:
+            self.unusable = exc
+        except UserCodeRaised:
+            if callable(warm_up):
+                raise
+            # only a warm-up of a copy: the run's first step reports a failing update
 
     def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float) -> Commands:
-        result = self.controller.update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        if self.unusable is not None:
+            raise self.unusable
+        result = self.watchdog.call(f"{self.name}.update()", self.controller.update, xi, xi_dot, xi_d, xi_d_dot,
+                                    xi_d_ddot, dt)
         try:
             thrusts = np.asarray(result.thrusts, dtype=float).reshape(-1)
             tensions = np.asarray(result.tensions, dtype=float).reshape(-1)

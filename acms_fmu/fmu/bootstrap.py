@@ -40,7 +40,7 @@ RUNTIME_FILES = (
     "model/actuation.py", "model/integrators.py", "model/plant.py",
     "model/arm_modes.py", "model/modal_kernels.py", "model/modal_dynamics.py", "model/compiled_cache.py",
     "control/__init__.py", "control/allocation.py", "control/asmc.py", "control/trajectories.py",
-    "control/interfaces.py",
+    "control/interfaces.py", "control/watchdog.py",
     "fmu/__init__.py", "fmu/base.py", "fmu/variables.py", "fmu/parameters.py", "fmu/plant.py", "fmu/controller.py",
     "fmu/reference.py", "fmu/bootstrap.py", "fmu/plugin.py",
 )

@@ -38,8 +38,10 @@ def finish(metrics: dict, paths, label: str, out: Path) -> int:
     reason = metrics.get("reason", "")
     print(f"acms: {label} {status} at t = {metrics['time_reached_s']:g} s of {metrics['duration_s']:g} s"
           f"{f' ({reason})' if reason else ''}; what was simulated is in {out}", file=sys.stderr)
+    if metrics.get("traceback"):  # the user's code failed: its traceback (also in metrics.json)
+        print(metrics["traceback"].rstrip(), file=sys.stderr)
     if status == "interrupted":
-        return 143 if reason == "SIGTERM" else 130
+        return 143 if reason.startswith("SIGTERM") else 130
     return 3
 
 

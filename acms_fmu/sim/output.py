@@ -158,17 +158,22 @@ class RunEnd:
     While the block runs (in the main thread), SIGINT and SIGTERM only set :attr:`signal`
     (a handler that raised could do so inside an FMU's Python code, which the FMU would
     report as fatal): the loop polls :attr:`stop` once a step and breaks, and the run is
-    ``interrupted``. A KeyboardInterrupt raised anyway (another thread's signal setup) is
-    treated alike, and an exception of ``diverge`` (a failed step) makes it ``diverged``;
-    both are swallowed so that the caller writes what was simulated. The progress bar, if
-    given, is closed in every case.
+    ``interrupted``. A KeyboardInterrupt raised anyway (another thread's signal setup, a
+    watchdog that gave up a user's call on a stop: control.watchdog) is treated alike, and
+    an exception of ``diverge`` (a failed step; by default also a user's controller code
+    that raised or did not return in time) makes it ``diverged``; both are swallowed so
+    that the caller writes what was simulated. ``reason`` is the exception's first line,
+    ``traceback`` the user's traceback when the exception carries one (UserCodeError,
+    CosimError). The progress bar, if given, is closed in every case.
     """
 
     def __init__(self, bar: "Progress | None" = None, diverge: tuple = ()):
+        from ..control.watchdog import UserCodeError
         from ..model.integrators import IntegrationError
         self.bar = bar
-        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError)
-        self.status, self.reason = COMPLETED, ""
+        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError,
+                                   UserCodeError)
+        self.status, self.reason, self.traceback = COMPLETED, "", ""
         self.signal: int | None = None
         self._previous: dict = {}
 
@@ -197,21 +202,29 @@ class RunEnd:
             self.bar.close()
         if typ is None:
             if self.signal is not None:
-                self.status = INTERRUPTED
-                self.reason = "SIGTERM" if self.signal == signal.SIGTERM else "SIGINT (Ctrl-C)"
+                self.status, self.reason = INTERRUPTED, signal_name(self.signal)
             return False
         if issubclass(typ, KeyboardInterrupt):
-            self.status, self.reason = INTERRUPTED, interruption_name(exc)
+            self.status = INTERRUPTED
+            self.reason = signal_name(self.signal) if self.signal is not None else interruption_name(exc)
             return True
         if issubclass(typ, self.diverge):
             self.status, self.reason = DIVERGED, (str(exc).splitlines() or [typ.__name__])[0]
+            self.traceback = getattr(exc, "traceback", "") or ""
             return True
         return False
 
 
-def run_status(status: str, time_reached: float, reason: str = "") -> dict:
-    """The metrics' record of how a run ended."""
-    return {"status": status, "time_reached_s": float(time_reached), **({"reason": reason} if reason else {})}
+def signal_name(signum: int) -> str:
+    """A stop signal as a run's reason: SIGTERM, or SIGINT (Ctrl-C)."""
+    import signal
+    return "SIGTERM" if signum == signal.SIGTERM else "SIGINT (Ctrl-C)"
+
+
+def run_status(status: str, time_reached: float, reason: str = "", traceback: str = "") -> dict:
+    """The metrics' record of how a run ended (``traceback``: the user's code's, if it failed)."""
+    return {"status": status, "time_reached_s": float(time_reached), **({"reason": reason} if reason else {}),
+            **({"traceback": traceback} if traceback else {})}
 
 
 def package_version() -> str:

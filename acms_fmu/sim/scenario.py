@@ -42,6 +42,7 @@ import numpy as np
 from ..control.allocation import TENDON_RULES
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
+from ..control.watchdog import DEFAULT_TIME_LIMIT_S, Watchdog
 from ..model.params import ACMSParams, ParameterError, _toml_value
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
@@ -107,6 +108,9 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("controller.class", "", '"" (the built-in ASMC)',
      'your controller, "package.module:Class" (acms_fmu.control.interfaces); the keys above then do not apply'),
     ("controller.options", "", "{}", "keyword arguments of that class: Class(nominal, **options)"),
+    ("controller.time_limit", "s", _toml_value(DEFAULT_TIME_LIMIT_S),
+     "longest one call of that class's code may take (its constructor, update), in process and in its FMU "
+     "(acms build-controller-fmu); a call that takes longer ends the run at the last good step, > 0"),
     ("trajectory.class", "", '"" (trajectory.kind)',
      'your trajectory, "package.module:Class"; trajectory.kind and its keys then do not apply'),
     ("trajectory.options", "", "{}", "keyword arguments of that class: Class(**options)"),
@@ -142,6 +146,7 @@ class Scenario:
     controller_options: dict = field(default_factory=dict)  # its keyword arguments
     trajectory_class: str = ""  # "package.module:Class" of a user's trajectory, "" for trajectory.kind
     trajectory_options: dict = field(default_factory=dict)
+    controller_time_limit: float = DEFAULT_TIME_LIMIT_S  # s, per call of a user's controller code
 
     @property
     def steps(self) -> int:
@@ -159,7 +164,8 @@ class Scenario:
         if not self.controller_class:
             return AdaptiveSlidingModeController(self.nominal_params(), self.gains, self.tendon_rule)
         cls = load_controller_class(self.controller_class, "controller.class")
-        return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class")
+        return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class",
+                               Watchdog(self.controller_time_limit, "controller.time_limit"))
 
     def nominal_params(self) -> ACMSParams:
         """The controller's model: the plant's parameters scaled by the uncertainty, with the
@@ -187,6 +193,8 @@ class Scenario:
             controller = {"class": self.controller_class, "options": dict(self.controller_options)}
         else:
             controller = {**dataclasses.asdict(self.gains), "tendon_rule": self.tendon_rule}
+        if self.controller_class or self.controller_time_limit != DEFAULT_TIME_LIMIT_S:
+            controller["time_limit"] = self.controller_time_limit  # (the built-in runs no user code)
         return {
             "name": self.name, "description": self.description, "duration": self.duration, "step": self.step,
             "transient": self.transient,
@@ -398,6 +406,7 @@ def build_scenario(data: dict) -> Scenario:
     check_method(integrator.method, plant.arm.modal)  # when the scenario loads, not when it runs
     ctrl = tables["controller"]
     ctrl_class, ctrl_options = _user_class(ctrl, "controller")
+    time_limit = _number("controller.time_limit", ctrl.pop("time_limit", DEFAULT_TIME_LIMIT_S))
     if ctrl_class:
         cls = load_controller_class(ctrl_class, "controller.class")  # built at the run, from the nominal parameters
         check_options(cls, ctrl_options, "controller.options", None)
@@ -408,7 +417,7 @@ def build_scenario(data: dict) -> Scenario:
     bad = set(ctrl) - known
     if bad:
         raise ParameterError(f"unknown controller setting(s) {', '.join(sorted(bad))}; known: "
-                             f"{', '.join(sorted(known | {'tendon_rule'}))}")
+                             f"{', '.join(sorted(known | {'tendon_rule', 'time_limit'}))}")
     for k, v in ctrl.items():
         ctrl[k] = _boolean(f"controller.{k}", v) if k == "adaptation" else \
             _reals(f"controller.{k}", v, 8, allow_empty=k in ("lam", "kp", "kv", "k_pi"))
@@ -424,7 +433,7 @@ def build_scenario(data: dict) -> Scenario:
                     tendon_rule=rule, uncertainty=unc, description=description,
                     source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
                     controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
-                    trajectory_options=traj_options)
+                    trajectory_options=traj_options, controller_time_limit=time_limit)
 
 
 def _user_class(table: dict, name: str) -> tuple[str, dict]:

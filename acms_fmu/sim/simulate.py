@@ -31,6 +31,10 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     Ctrl-C (or SIGTERM, see :func:`acms_fmu.output.terminate_as_interrupt`) and a failed
     step end the run early: the rows up to then are kept and ``metrics["status"]`` says
     ``"interrupted"`` or ``"diverged"`` with the time reached (``"completed"`` otherwise).
+    A user's controller runs under its watchdog (``controller.time_limit``): an update that
+    raises or does not return in time ends the run as diverged, the reason naming it and
+    ``metrics["traceback"]`` holding the user's traceback; a stop while it runs is honoured
+    within :data:`acms_fmu.control.watchdog.POLL_S`.
     """
     model = ACMSModel(scenario.plant)
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
@@ -59,7 +63,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     status, reason = end.status, end.reason
     wall = time.perf_counter() - wall
     reached = float(rec.raw[-1, 0]) if rec.k else 0.0
-    metrics = {"scenario": scenario.name, "mode": "in-process", **run_status(status, reached, reason),
+    metrics = {"scenario": scenario.name, "mode": "in-process", **run_status(status, reached, reason, end.traceback),
                "duration_s": scenario.duration, "controller": scenario.controller_class or "built-in ASMC"}
     if rec.k:
         metrics.update(compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
@@ -88,6 +92,9 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
     pose and mode 0, see ``Scenario.nominal_params``)."""
     traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
+    watchdog = getattr(ctrl, "watchdog", None)  # a user's controller: a stop ends a call it is waiting for
+    if watchdog is not None:
+        watchdog.stop = lambda: end.stop
     for k in range(steps + 1):
         if end.stop:
             break
