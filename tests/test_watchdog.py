@@ -14,6 +14,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from acms_fmu.cli import main
@@ -93,6 +94,26 @@ def test_a_normal_run_says_nothing_new():
     assert s.controller_time_limit == 2.5 and "time_limit = 2.5" in s.to_toml()
 
 
+# --- the watchdog itself -----------------------------------------------------------------------
+
+def test_numbas_compile_time_is_not_counted():
+    """A first call that compiles (a controller on this package's kernels, on a fresh
+    machine) is not a blocked one; sleeping as long is."""
+    import numba
+
+    from acms_fmu.control.watchdog import UserCodeTimedOut, Watchdog
+
+    @numba.njit(cache=False)
+    def fresh(x):  # compiled at its first call: longer than the limit
+        return np.sum(np.sin(np.arange(x)) ** 2)
+
+    watchdog = Watchdog(0.05, "limit")
+    assert watchdog.call("fresh", fresh, 10) == pytest.approx(np.sum(np.sin(np.arange(10)) ** 2))
+    with pytest.raises(UserCodeTimedOut, match="sleep did not return within limit = 0.05 s"):
+        watchdog.call("sleep", time.sleep, 1.0)
+    assert watchdog.call("after", lambda: 1) == 1  # a new worker for the next call
+
+
 # --- in process: acms simulate --------------------------------------------------------------
 
 def test_a_blocking_update_in_process_ends_by_the_time_limit(tmp_path):
@@ -127,3 +148,106 @@ def test_a_signal_stops_a_blocking_update_in_process(tmp_path, sig, code, name):
     m = _outputs(out, GOOD_UPDATES)
     assert m["status"] == "interrupted" and m["reason"].startswith(name)
     assert seconds < 20.0  # the outputs' time; the 600 s limit is not waited for
+
+
+# --- in its FMU: acms build-controller-fmu, acms cosim --controller-fmu ----------------------
+
+@pytest.fixture(scope="module")
+def failing_fmus(tmp_path_factory):
+    """The FMUs of plugin_controllers.Stalling and .Raising (the build's check passes:
+    their first updates are good)."""
+    d = tmp_path_factory.mktemp("failing")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(TESTS)
+        for name in ("Stalling", "Raising"):
+            assert main(["build-controller-fmu", f"plugin_controllers:{name}", "--out", str(d / f"{name}.fmu")]) == 0
+    return d
+
+
+def _cosim(fmus, controller_fmu, out, *sets):
+    args = ["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(controller_fmu),
+            "--out", str(out), "--no-replay"]
+    for s in sets:
+        args += ["--set", s]
+    return args
+
+
+def test_a_raising_update_in_its_fmu_reaches_the_reason(fmus, failing_fmus, tmp_path):
+    out = tmp_path / "run"
+    done, _ = _acms(_cosim(fmus, failing_fmus / "Raising.fmu", out) + ["--quiet"], timeout=STARTUP_S + 30)
+    assert done.returncode == 3, done.stderr
+    # the failed step's row is recorded: the state at t = 0.03 s, the commands NaN
+    m = _outputs(out, GOOD_UPDATES + 1)
+    assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.03)
+    assert m["reason"].startswith("controller: doStep from t = 0.03 s refused (status 2): ")
+    assert m["reason"].endswith("Raising.update() raised ZeroDivisionError: float division by zero")
+    assert "return 1.0 / 0.0" in m["traceback"] and "return 1.0 / 0.0" in done.stderr
+
+
+def test_a_blocking_update_in_its_fmu_ends_by_the_time_limit(fmus, failing_fmus, tmp_path):
+    out = tmp_path / "run"
+    done, seconds = _acms(_cosim(fmus, failing_fmus / "Stalling.fmu", out, "controller.time_limit=1") + ["--quiet"],
+                          timeout=STARTUP_S + 30)
+    assert done.returncode == 3, done.stderr
+    m = _outputs(out, GOOD_UPDATES + 1)
+    assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.03)
+    assert m["reason"].endswith("Stalling.update() did not return within time_limit (controller.time_limit) = 1 s")
+    assert (out / "ACMS.ssp").is_file()
+
+
+def test_a_signal_stops_a_blocking_update_in_its_fmu(fmus, failing_fmus, tmp_path):
+    """The FMU waits out its limit (600 s) in the master's thread: the master's guard
+    writes the outputs GRACE_S after SIGTERM and ends the process."""
+    from acms_fmu.cosim.deadline import GRACE_S
+
+    out = tmp_path / "run"
+    returncode, err, seconds = _stopped_by(signal.SIGTERM, _cosim(fmus, failing_fmus / "Stalling.fmu", out,
+                                                                  "controller.time_limit=600"))
+    assert returncode == 143, err
+    m = _outputs(out, GOOD_UPDATES)  # the exchange at 0.03 s, which read the controller's outputs, did not return
+    assert m["status"] == "interrupted" and m["time_reached_s"] == pytest.approx(0.02)
+    assert m["reason"] == "SIGTERM; the exchange of values from t = 0.03 s had not returned 2 s after it"
+    assert GRACE_S <= seconds < GRACE_S + 20.0
+    assert (out / "ACMS.ssp").is_file()
+
+
+def test_a_blocking_constructor_fails_the_build_by_the_time_limit(tmp_path):
+    fmu = tmp_path / "c.fmu"
+    done, seconds = _acms(["build-controller-fmu", "plugin_controllers:StallingConstructor", "--out", str(fmu),
+                           "--time-limit", "1"], timeout=STARTUP_S + 30)
+    assert done.returncode == 2, done.stderr
+    assert ("CONTROLLER: plugin_controllers.StallingConstructor(nominal, **{}) did not return within "
+            "--time-limit = 1 s") in done.stderr
+    assert not fmu.exists()
+
+
+# --- the master's guard on its own ----------------------------------------------------------
+
+GUARDED = textwrap.dedent('''
+    import sys, time
+    from pathlib import Path
+    from acms_fmu.cosim.deadline import CallGuard
+
+    def rescue(status, reason):
+        Path(sys.argv[1]).write_text(f"{status}: {reason}")
+        return 7
+
+    with CallGuard(float(sys.argv[2]), rescue) as guard:
+        guard.calling("a call", 1.5)
+        time.sleep(float(sys.argv[3]))  # the call
+        guard.returned()
+    print("returned")
+''')
+
+
+@pytest.mark.parametrize("call_s, code", [(60.0, 7), (0.1, 0)], ids=["hangs", "returns"])
+def test_the_guard_gives_up_a_call_past_its_deadline(tmp_path, call_s, code):
+    note = tmp_path / "rescued"
+    done = subprocess.run([sys.executable, "-c", GUARDED, str(note), "0.5", str(call_s)], capture_output=True,
+                          text=True, timeout=30, env={**os.environ, "PYTHONPATH": str(TESTS.parent)})
+    assert done.returncode == code, done.stderr
+    if code:
+        assert note.read_text() == "diverged: a call from t = 1.5 s did not return within 0.5 s"
+        assert "returned" not in done.stdout
+    else:
+        assert not note.exists() and "returned" in done.stdout

@@ -13,6 +13,10 @@ and the caller ends the run at the last good step, writing its outputs; a contro
 FMU refuses the step with the reason instead of blocking its host. A call that raises
 is reported with the user's exception type, message and traceback.
 
+Time spent in numba's compiler (compiling, or loading its cache) does not count against
+the limit: a controller built on this package's kernels compiles them on their first use
+on a machine (minutes), in its constructor or first update, and that is not blocking.
+
 What no watchdog in the process can stop: user code that blocks while holding the GIL
 (a C extension that does not release it) stops every Python thread; only a signal the
 process does not handle (SIGKILL) ends it then. The user's code runs in another thread
@@ -57,6 +61,36 @@ class StopRequested(KeyboardInterrupt):
     """The run was asked to stop (SIGINT, SIGTERM) while the user's code ran."""
 
 
+_compile_clock = None  # the listener, registered at the first compile_seconds()
+
+
+def compile_seconds() -> float:
+    """Seconds any thread has spent in numba's compiler lock (compiling, or loading a
+    cached function) since the first call of this function."""
+    global _compile_clock
+    if _compile_clock is None:
+        from numba.core import event  # (here: registering the commands imports no numba)
+
+        class CompileClock(event.Listener):
+            def __init__(self):
+                self.depth, self.since, self.total = 0, 0.0, 0.0
+
+            def on_start(self, ev) -> None:
+                if self.depth == 0:
+                    self.since = time.monotonic()
+                self.depth += 1
+
+            def on_end(self, ev) -> None:
+                self.depth -= 1
+                if self.depth == 0:
+                    self.total += time.monotonic() - self.since
+
+        _compile_clock = CompileClock()
+        event.register("numba:compiler_lock", _compile_clock)
+    c = _compile_clock
+    return c.total + (time.monotonic() - c.since if c.depth else 0.0)
+
+
 class _Call:
     __slots__ = ("fn", "args", "kwargs", "done", "ok", "value", "traceback")
 
@@ -95,18 +129,19 @@ class Watchdog:
     def call(self, what: str, fn, *args, **kwargs) -> Any:
         """fn(*args, **kwargs) in the worker: its result, or UserCodeRaised ("WHAT raised
         TYPE: MESSAGE", the traceback kept), UserCodeTimedOut ("WHAT did not return within
-        KEY = LIMIT s") or StopRequested."""
+        KEY = LIMIT s", numba's compile time not counted) or StopRequested."""
         if self._calls is None:
             self._calls = queue.SimpleQueue()
             threading.Thread(target=_serve, args=(self._calls,), name="acms-user-code", daemon=True).start()
         call = _Call(fn, args, kwargs)
         self._calls.put(call)
-        deadline = time.monotonic() + self.time_limit
-        while not call.done.acquire(timeout=min(POLL_S, max(deadline - time.monotonic(), 0.0))):
+        started = time.monotonic() - compile_seconds()
+        used = lambda: time.monotonic() - compile_seconds() - started  # s, not counting numba's compiler
+        while not call.done.acquire(timeout=min(POLL_S, max(self.time_limit - used(), 0.0))):
             if self.stop():
                 self._give_up()
                 raise StopRequested(f"stopped while {what} ran")
-            if time.monotonic() >= deadline:
+            if used() >= self.time_limit:
                 self._give_up()
                 raise UserCodeTimedOut(f"{what} did not return within {self.key} = {self.time_limit:g} s")
         if not call.ok:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 from ..sim.commands import NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, replays, run_title, summary_line
 
 FMU_DIR = "fmus"  # where build-fmus writes and cosim looks by default
@@ -35,7 +36,9 @@ def _cmd_build_controller_fmu(args) -> int:
     from ..sim.scenario import parse_assignment
 
     options = dict(parse_assignment(text, "--option") for text in args.option or [])
-    print(f"  wrote {build_controller_fmu(args.controller, Path(args.out), args.name, options=options)}")
+    path = build_controller_fmu(args.controller, Path(args.out), args.name, options=options,
+                                time_limit=args.time_limit)
+    print(f"  wrote {path}")
     return 0
 
 
@@ -59,7 +62,8 @@ def _cmd_cosim(args) -> int:
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
                            progress=None if not args.quiet else False, params=args.params,
                            title=f"{title} (FMUs)", started=announce(args, f"{args.target} through the FMUs"),
-                           controller_fmu=Path(args.controller_fmu) if args.controller_fmu else None)
+                           controller_fmu=Path(args.controller_fmu) if args.controller_fmu else None,
+                           finished=lambda m, written: finish(m, written, f"cosim {stem}", out))
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out)
     if "position_rms_m" in metrics:
@@ -89,6 +93,9 @@ def register_runs(sub) -> None:
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="a keyword option of the class, as controller.options.KEY in a scenario (TOML value; "
                         "repeatable); the FMU builds the class with them")
+    p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT_S, metavar="S",
+                   help="longest the check of the class (its constructor, one update) may take, in s (default: "
+                        "%(default)s; in a run: the scenario's controller.time_limit)")
     p.set_defaults(func=_cmd_build_controller_fmu)
 
     p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",

@@ -194,8 +194,21 @@ class Master:
         for name, do_step, component in self._steppers:
             status = do_step(component, t, h, 1)
             if status != 0:
-                raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){self._last_messages(name)}")
+                why, traceback = self._refusal(name)
+                raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){why}"
+                                 f"{self._last_messages(name)}", traceback)
         self.time = t + h
+
+    def _refusal(self, comp: str) -> tuple[str, str]:
+        """Why comp refused: ": " and the first line of its last log message (a run's reason
+        is one line), and the lines after it (the FMU of a user's class logs the user's
+        traceback there: fmu.plugin)."""
+        tag = f"[{comp}] "
+        mine = [m for m in self.messages if m.startswith(tag)]
+        if not mine:
+            return "", ""
+        first, _, rest = mine[-1][len(tag):].partition("\n")
+        return f": {first}", rest
 
     def _free(self) -> None:
         """Terminate and free every live instance, each once (a second fmi2FreeInstance of
@@ -223,6 +236,14 @@ class Master:
         self._free()
         self.messages.clear()
         self._start()
+
+    def remove_extraction(self) -> None:
+        """Delete the FMUs' extraction without freeing the instances: for a process about to
+        end (os._exit) while a thread is inside an FMU call (cosim.deadline); the loaded
+        binaries stay mapped. The Master is unusable after it."""
+        if self._tmp:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
 
     def close(self) -> None:
         """Free the instances and the extraction; idempotent, and safe on a Master whose

@@ -20,7 +20,13 @@ _SINK_KEYS = itertools.count(1)  # 0 would be a NULL componentEnvironment
 
 
 class CosimError(RuntimeError):
-    """An FMU refused a call; the message names the component, the call and the time."""
+    """An FMU refused a call; the message names the component, the call and the time, and
+    its first line why; ``traceback``: the lines the FMU logged after that (a user's code's
+    traceback), or ""."""
+
+    def __init__(self, message: str, traceback: str = ""):
+        super().__init__(message)
+        self.traceback = traceback
 
 
 def _log(env, instance, status, category, message) -> None:

@@ -15,6 +15,8 @@ from ..model.params import MAX_MODES, ACMSParams, ParameterError, check_seconds
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
 from ..sim.report import STATE, Recorder, compute_metrics, higher_modes, write_outputs
+from ..control.watchdog import DEFAULT_TIME_LIMIT_S
+from .deadline import DEADLINE_MARGIN_S, NO_GUARD, CallGuard
 from .master import ORDERINGS, Master
 from .ports import CosimError
 from .system import COMPONENTS, System, rotor_count, scenario_system, ssp_system, use_controller_fmu
@@ -46,12 +48,20 @@ def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, st
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
               progress: bool | None = None, duration: float | None = None, started=None,
-              master: Master | None = None) -> tuple[Recorder, dict]:
+              master: Master | None = None, rescue=None) -> tuple[Recorder, dict]:
     """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
 
     ``master``: a Master of the same FMUs to reuse (campaigns: no extraction per run); it is
     reset with this system's parameters and left open. A controller FMU without the
     optional outputs (delta, thrust_saturated, tension_clipped) has them recorded as 0.
+
+    ``rescue(rec, metrics) -> int`` (a command's, which may end the process): with it the
+    FMU calls run under a :class:`~acms_fmu.cosim.deadline.CallGuard`, and a call that has
+    not returned :data:`~acms_fmu.cosim.deadline.GRACE_S` after SIGINT or SIGTERM, or
+    within the controller's time limit plus
+    :data:`~acms_fmu.cosim.deadline.DEADLINE_MARGIN_S`, is given up: ``rescue`` gets the
+    rows so far and their metrics (from another thread), and the process ends with the
+    status it returns.
 
     Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
     and tensions are those the plant integrates over [t_k, t_k+1], computed from the
@@ -87,35 +97,63 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
             started()
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
         wall = time.perf_counter()
-        with RunEnd(bar, diverge=(CosimError,)) as end:  # an FMU refused a step: the run diverged
+        ended = lambda status, reason, traceback="": _metrics(system, ordering, rec, status, reason, traceback,
+                                                              transient, step, stop, time.perf_counter() - wall)
+        if rescue is None:
+            guard = contextlib.nullcontext(NO_GUARD)
+        else:
+            def given_up(status, reason):
+                m.remove_extraction()  # (the process ends without closing the master)
+                return rescue(rec, ended(status, reason))
+            limit = system.parameters.get("controller", {}).get("time_limit", DEFAULT_TIME_LIMIT_S)
+            guard = CallGuard(limit + DEADLINE_MARGIN_S, given_up)
+        with RunEnd(bar, diverge=(CosimError,)) as end, guard as calls:  # an FMU refused a step: diverged
             for k in range(steps + 1):
                 if end.stop:
                     break
-                m.exchange()
+                calls.calling("the exchange of values", m.time)
+                try:
+                    m.exchange()
+                finally:
+                    calls.returned()
                 rec.add_columns(system.start_time + k * step, blocks)
                 if k == steps:
                     break
-                m.do_step()
+                calls.calling("a doStep", m.time)
+                try:
+                    m.do_step()
+                finally:
+                    calls.returned()
                 bar.update(m.time - system.start_time)
-        status, reason = end.status, end.reason
-        wall = time.perf_counter() - wall
+        return rec, ended(end.status, end.reason, end.traceback)
+
+
+def _metrics(system: System, ordering: str, rec: Recorder, status: str, reason: str, traceback: str,
+             transient: float, step: float, stop: float, wall: float) -> dict:
+    """A run's metrics.json: how it ended and, if it recorded rows, the tracking metrics."""
     # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
     t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
     reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
-    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason),
+    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason, traceback),
                "duration_s": stop - system.start_time, "controller": Path(system.components["controller"]).name}
     if rec.k:
         metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
                                        stop - system.start_time if status == COMPLETED else reached))
-    return rec, metrics
+    return metrics
 
 
 def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
           ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
           duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
-          title: str | None = None, started=None, controller_fmu: Path | None = None) -> tuple[dict, list[Path]]:
+          title: str | None = None, started=None, controller_fmu: Path | None = None,
+          finished=None) -> tuple[dict, list[Path]]:
     """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
     interrupted or diverged run writes what it reached (``metrics["status"]``).
+
+    ``finished(metrics, paths) -> int`` (the command's report, returning its exit status):
+    with it, an FMU call that does not return after a stop signal or past its deadline is
+    given up (:mod:`acms_fmu.cosim.deadline`): the outputs are written, ``finished``
+    reports them, and the process ends with its status without returning here.
 
     ``controller_fmu`` replaces the controller FMU (of the scenario's system or of the
     SSP's); the system as run is then written to out_dir/ACMS.ssp (a copy for SSP tools)."""
@@ -148,13 +186,24 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             raise ParameterError(f"{target}: stopTime - startTime = {length!r} is invalid: must be > 0 (s)")
         if step > length:
             raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
-        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started)
-        paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
-                              scenario=scenario)
-        if controller_fmu is not None:
-            from .ssp import write_ssp
-            paths.append(write_ssp(Path(out_dir) / "ACMS.ssp", system))
-        return metrics, paths
+
+        def written(rec: Recorder, metrics: dict) -> list[Path]:
+            paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
+                                  scenario=scenario)
+            if controller_fmu is not None:
+                from .ssp import write_ssp
+                paths.append(write_ssp(Path(out_dir) / "ACMS.ssp", system))
+            return paths
+
+        def rescue(rec: Recorder, metrics: dict) -> int:  # a call given up: the process ends after this
+            paths = written(rec, metrics)
+            if tmp:
+                shutil.rmtree(tmp, ignore_errors=True)
+            return finished(metrics, paths)
+
+        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started,
+                                 rescue=rescue if finished is not None else None)
+        return metrics, written(rec, metrics)
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)

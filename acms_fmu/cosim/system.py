@@ -65,7 +65,8 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     """FMU parameter values {component: {variable: value}} for a scenario, named, typed and
     coded as the variable table declares them. The controller's gains are ACMSController's
     (bandwidths only); ``builtin_controller=False`` does not check them, for a controller
-    FMU of one's own (which takes those it declares)."""
+    FMU of one's own (which takes those it declares), and adds ``time_limit`` (s), the
+    scenario's controller.time_limit, which the FMU of a user's class declares."""
     plant_vars, ctrl_vars, ref_vars = (fmu_variables(COMPONENTS[c]) for c in ("plant", "controller", "reference"))
     s = scenario.integrator
     plant = plant_parameter_values(scenario.plant)
@@ -83,6 +84,8 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
         ctrl.update(_values(ctrl_vars[f"gains.{k}"], getattr(g, k)))
     rule = ctrl_vars["tendon_rule"]
     ctrl.update(_values(rule, rule.code(scenario.tendon_rule)))
+    if not builtin_controller:  # the FMU of a user's class runs its code under this limit (fmu.plugin)
+        ctrl["time_limit"] = scenario.controller_time_limit
     traj = dict(scenario.trajectory)
     kind = traj.pop("kind")
     ref = _values(ref_vars["kind"], ref_vars["kind"].code(kind))

@@ -14,6 +14,15 @@ again from the state before the step if the inputs changed since, or the step is
 dt assumed), so the controller's state advances exactly once per step, with the inputs
 the step was given. The controller's state is a Python object: this FMU cannot get, set
 or serialize its FMU state.
+
+The class's code runs under a watchdog (:mod:`acms_fmu.control.watchdog`; the parameter
+``time_limit``, s, which the master sets from the scenario's ``controller.time_limit``):
+pythonfmu calls the slave in the host's thread, and a host blocked in fmi2DoStep cannot
+do anything, so the user's code runs in a worker thread and an update that raises or
+does not return in time refuses the step (fmi2Discard, the outputs NaN). The refusal is
+logged through the FMI logger with the user's exception type and message on its first
+line and the traceback on the lines after: the master (acms_fmu.cosim.master) puts the
+first line in the run's reason and the rest in its metrics.
 """
 from __future__ import annotations
 
@@ -28,11 +37,13 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from ..control.interfaces import make_controller
+from ..control.watchdog import DEFAULT_TIME_LIMIT_S, UserCodeError, Watchdog
 from ..model.kernels import all_finite
 from ..model.params import ACMSParams
 from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
-from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables
+from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables, \
+    plugin_controller_variables
 
 #: The communication step assumed for the first update, before any doStep (s).
 FIRST_STEP = 0.01
@@ -61,18 +72,22 @@ class PluginController(FeedthroughSlave):
         for name in CONTROLLER_OUTPUTS + CONTROLLER_OPTIONAL_OUTPUTS:  # thrust, tension, delta, flags
             self.register(table[name])
         self.outputs = slice(first, self.n_values)
+        (time_limit,) = plugin_controller_variables()
+        self.vr_time_limit = self.register(time_limit)
         self.h = FIRST_STEP
-        self._build(p)
+        self._build(p, DEFAULT_TIME_LIMIT_S)
 
-    def _build(self, nominal: ACMSParams) -> None:
-        self.ctrl = make_controller(type(self).controller_class, nominal, dict(type(self).options), self.spec)
+    def _build(self, nominal: ACMSParams, time_limit: float) -> None:
+        watchdog = Watchdog(time_limit, "time_limit (controller.time_limit)")
+        self.ctrl = make_controller(type(self).controller_class, nominal, dict(type(self).options), self.spec,
+                                    watchdog)
         self.before = None  # the controller before this step's update (None: not updated yet)
         self.used = None  # (inputs, dt) of that update
         self.problem: str | None = None
         self.dirty = True
 
     def initialize(self) -> None:
-        self._build(read_parameters(self, self.p_refs, self.built))
+        self._build(read_parameters(self, self.p_refs, self.built), float(self.r[self.vr_time_limit]))
         cls = type(self).controller_class
         runtime = sys.modules.get("acms_fmu")
         self.log(f"{self.instance_name}: {self.spec} from {sys.modules[cls.__module__].__file__} (its acms_fmu: "
@@ -102,8 +117,10 @@ class PluginController(FeedthroughSlave):
             return problem
         try:
             out = self.ctrl.update(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40], self.h)
-        except Exception as exc:  # noqa: BLE001 - the user's code: refuse the step, naming it
-            return f"{self.spec}: update raised {type(exc).__name__}: {exc}"
+        except UserCodeError as exc:  # raised or did not return in time: the reason, then the user's traceback
+            return f"{exc}\n{exc.traceback}".rstrip()
+        except Exception as exc:  # noqa: BLE001 - a result refused (interfaces.CheckedController names it)
+            return str(exc)
         values = np.concatenate([out.thrusts, out.tensions, out.delta,
                                  [float(out.thrust_saturated), float(out.tension_clipped)]])
         if not all_finite(values):

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control.interfaces import load_controller_class, make_controller
+from ..control.watchdog import DEFAULT_TIME_LIMIT_S, UserCodeError, Watchdog
 from ..model.params import ACMSParams, ParameterError
 from .build import build_fmu, source_hash
 
@@ -27,21 +28,28 @@ MODULE_DIR = "controller_module"  # in the FMU's resources
 
 
 def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: str = "CONTROLLER",
-                         options: dict | None = None) -> Path:
+                         options: dict | None = None, time_limit: float = DEFAULT_TIME_LIMIT_S) -> Path:
     """Build the controller FMU of class ``spec`` ("package.module:Class") as file ``out``;
     every instance builds the class as ``cls(nominal, **options)``.
 
     The class is built from the default parameters and its update run once on the level
-    vehicle at rest, so that a class that fails, fails here (a ParameterError naming
-    ``option``, or ``--option`` for options it refuses). ``name`` (default: the class's
-    name) is the FMU's model identifier."""
+    vehicle at rest, each within ``time_limit`` (s, the option ``--time-limit``), so that a
+    class that fails, fails here (a ParameterError naming ``option``, or ``--option`` for
+    options it refuses; a constructor or update that raises or does not return in time is
+    named with the limit). ``name`` (default: the class's name) is the FMU's model
+    identifier."""
+    watchdog = Watchdog(time_limit, "--time-limit")
     cls = load_controller_class(spec, option)
     options = dict(options or {})
     options_json = json.dumps(options, sort_keys=True)
     if json.loads(options_json) != options:
         raise ParameterError(f"--option: {options!r} does not survive JSON (numbers, strings, booleans, lists)")
     z = np.zeros(8)
-    make_controller(cls, ACMSParams(), options, "--option" if options else option).update(z, z, z, z, z, 0.01)
+    try:
+        make_controller(cls, ACMSParams(), options, "--option" if options else option, watchdog).update(
+            z, z, z, z, z, 0.01)
+    except UserCodeError as exc:  # the class fails its check: refused like a wrong result (one line)
+        raise ParameterError(str(exc)) from None
     name = name or cls.__name__
     if not name.isidentifier():
         raise ParameterError(f"--name {name!r} is invalid: the model identifier must be a Python identifier")

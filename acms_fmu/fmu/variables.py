@@ -256,6 +256,16 @@ def controller_variables(params: ACMSParams | None = None) -> list[Variable]:
     ]
 
 
+def plugin_controller_variables() -> list[Variable]:
+    """What the FMU of a user's controller class (acms build-controller-fmu) declares
+    besides the controller interface and ``nominal.*``: the time limit of its user code."""
+    from ..control.watchdog import DEFAULT_TIME_LIMIT_S
+
+    return [Variable("time_limit", "parameter", "Real", DEFAULT_TIME_LIMIT_S, "s",
+                     "longest one call of the class's code may take (the scenario's controller.time_limit); "
+                     "a call that takes longer refuses the step, naming the limit")]
+
+
 #: The controller interface: what an FMU must declare to take ACMSController's place in the
 #: closed loop (names, units and sizes as in :func:`controller_variables`); the optional
 #: outputs are recorded when present (as 0 otherwise).
