@@ -114,6 +114,23 @@ def test_numbas_compile_time_is_not_counted():
     assert watchdog.call("after", lambda: 1) == 1  # a new worker for the next call
 
 
+def test_an_idle_worker_ends_with_its_watchdog():
+    """A campaign builds a controller per run: no thread is left per run."""
+    import gc
+    import threading
+
+    from acms_fmu.control.watchdog import Watchdog
+
+    before = threading.active_count()
+    for _ in range(20):
+        Watchdog(1.0).call("abs", abs, -1)
+    gc.collect()
+    end = time.monotonic() + 10.0
+    while threading.active_count() > before and time.monotonic() < end:
+        time.sleep(0.05)
+    assert threading.active_count() <= before
+
+
 # --- in process: acms simulate --------------------------------------------------------------
 
 def test_a_blocking_update_in_process_ends_by_the_time_limit(tmp_path):

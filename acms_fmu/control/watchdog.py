@@ -134,9 +134,10 @@ class Watchdog:
             self._calls = queue.SimpleQueue()
             threading.Thread(target=_serve, args=(self._calls,), name="acms-user-code", daemon=True).start()
         call = _Call(fn, args, kwargs)
+        compiled = compile_seconds()  # (before the call starts: its first call imports numba)
+        started = time.monotonic()
         self._calls.put(call)
-        started = time.monotonic() - compile_seconds()
-        used = lambda: time.monotonic() - compile_seconds() - started  # s, not counting numba's compiler
+        used = lambda: time.monotonic() - started - (compile_seconds() - compiled)  # s, not in numba's compiler
         while not call.done.acquire(timeout=min(POLL_S, max(self.time_limit - used(), 0.0))):
             if self.stop():
                 self._give_up()
@@ -153,3 +154,7 @@ class Watchdog:
         """Leave the worker to its call (it ends after it, if it ever returns)."""
         self._calls.put(None)
         self._calls = None
+
+    def __del__(self) -> None:
+        if self._calls is not None:  # an idle worker ends with its watchdog (a campaign makes many)
+            self._calls.put(None)

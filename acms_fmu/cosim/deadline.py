@@ -19,7 +19,8 @@ interrupted from Python, and a blocked Python thread cannot be killed, so:
    while that thread is inside the call (``signal.set_wakeup_fd``: the interpreter's
    C-level handler writes the signal's number to a socket whatever the main thread
    does). After a signal the main thread has :data:`GRACE_S` to leave its call; a call
-   that lasts longer than the deadline is given up. Then the monitor writes the outputs
+   that lasts longer than the deadline (not counting time in numba's compiler: an FMU may
+   compile its kernels in its first step) is given up. Then the monitor writes the outputs
    of the rows recorded so far and ends the process with ``os._exit`` (the instances
    cannot be freed while a thread is inside one of them). The rows are not changing
    meanwhile: the main thread holds a lock at all times but inside its FMU calls, and the
@@ -39,6 +40,8 @@ import sys
 import threading
 import time
 from typing import Callable
+
+from ..control.watchdog import compile_seconds
 
 #: How long the main thread has, after SIGINT or SIGTERM, to leave the FMU call it is in (s).
 GRACE_S = 2.0
@@ -61,13 +64,15 @@ class CallGuard:
     def __init__(self, deadline_s: float, rescue: Callable[[str, str], int]):
         self.deadline_s, self.rescue = float(deadline_s), rescue
         self._lock = threading.Lock()  # held by the main thread but inside its FMU calls
-        self._call: tuple[str, float, float] | None = None  # (what, at t in s, since: monotonic s)
+        # (what, at t in s, since: monotonic s, numba's compile seconds then)
+        self._call: tuple[str, float, float, float] | None = None
         self._done = threading.Event()
         self._signal: tuple[int, float] | None = None  # (signal number, when: monotonic s)
 
     def calling(self, what: str, t: float) -> None:
         """The main thread enters an FMU call (``what`` at simulated time t, s)."""
-        self._call = (what, t, time.monotonic())
+        compiling = compile_seconds()
+        self._call = (what, t, time.monotonic(), compiling)
         self._lock.release()
 
     def returned(self) -> None:
@@ -76,6 +81,7 @@ class CallGuard:
         self._call = None
 
     def __enter__(self) -> "CallGuard":
+        compile_seconds()  # its first call imports numba: not inside a call's time
         self._lock.acquire()
         self._wake, wake_w = socket.socketpair()
         wake_w.setblocking(False)
@@ -106,12 +112,12 @@ class CallGuard:
             call, now = self._call, time.monotonic()
             if call is None:
                 continue
-            what, t, since = call
+            what, t, since, compiling = call
             if self._signal is not None and now - max(self._signal[1], since) >= GRACE_S:
                 name = "SIGTERM" if self._signal[0] == signal.SIGTERM else "SIGINT (Ctrl-C)"
                 self._give_up("interrupted", f"{name}; {what} from t = {t:g} s had not returned {GRACE_S:g} s "
                                              "after it")
-            elif now - since >= self.deadline_s:
+            elif now - since - (compile_seconds() - compiling) >= self.deadline_s:
                 self._give_up("diverged", f"{what} from t = {t:g} s did not return within {self.deadline_s:g} s")
 
     def _give_up(self, status: str, reason: str) -> None:
