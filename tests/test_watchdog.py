@@ -143,6 +143,9 @@ def test_a_blocking_update_in_process_ends_by_the_time_limit(tmp_path):
     assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.02)
     assert m["reason"] == "controller.class: Stalling.update() did not return within controller.time_limit = 1 s"
     assert m["reason"] in done.stderr
+    # where it was stuck: the user's frames
+    assert m["traceback"].startswith("Where it was when given up") and "time.sleep(3600)" in m["traceback"]
+    assert "_serve" not in m["traceback"]
 
 
 def test_a_raising_update_in_process_reports_the_users_exception(tmp_path):
@@ -209,6 +212,7 @@ def test_a_blocking_update_in_its_fmu_ends_by_the_time_limit(fmus, failing_fmus,
     m = _outputs(out, GOOD_UPDATES + 1)
     assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.03)
     assert m["reason"].endswith("Stalling.update() did not return within time_limit (controller.time_limit) = 1 s")
+    assert "time.sleep(3600)" in m["traceback"]  # where it was stuck, from the FMU's log
     assert (out / "ACMS.ssp").is_file()
 
 

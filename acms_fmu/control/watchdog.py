@@ -26,6 +26,7 @@ worker's.
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 import traceback
@@ -54,7 +55,8 @@ class UserCodeRaised(UserCodeError):
 
 
 class UserCodeTimedOut(UserCodeError):
-    """The user's code did not return within the time limit."""
+    """The user's code did not return within the time limit; ``traceback``: where it was
+    then (its worker's stack)."""
 
 
 class StopRequested(KeyboardInterrupt):
@@ -125,6 +127,7 @@ class Watchdog:
         self.time_limit, self.key = float(time_limit), key
         self.stop: Callable[[], bool] = lambda: False
         self._calls: queue.SimpleQueue | None = None
+        self._worker: threading.Thread | None = None
 
     def call(self, what: str, fn, *args, **kwargs) -> Any:
         """fn(*args, **kwargs) in the worker: its result, or UserCodeRaised ("WHAT raised
@@ -132,7 +135,8 @@ class Watchdog:
         KEY = LIMIT s", numba's compile time not counted) or StopRequested."""
         if self._calls is None:
             self._calls = queue.SimpleQueue()
-            threading.Thread(target=_serve, args=(self._calls,), name="acms-user-code", daemon=True).start()
+            self._worker = threading.Thread(target=_serve, args=(self._calls,), name="acms-user-code", daemon=True)
+            self._worker.start()
         call = _Call(fn, args, kwargs)
         compiled = compile_seconds()  # (before the call starts: its first call imports numba)
         started = time.monotonic()
@@ -143,17 +147,25 @@ class Watchdog:
                 self._give_up()
                 raise StopRequested(f"stopped while {what} ran")
             if used() >= self.time_limit:
-                self._give_up()
-                raise UserCodeTimedOut(f"{what} did not return within {self.key} = {self.time_limit:g} s")
+                where = self._give_up()
+                raise UserCodeTimedOut(f"{what} did not return within {self.key} = {self.time_limit:g} s", where)
         if not call.ok:
             exc = call.value
             raise UserCodeRaised(f"{what} raised {type(exc).__name__}: {exc}", call.traceback) from exc
         return call.value
 
-    def _give_up(self) -> None:
-        """Leave the worker to its call (it ends after it, if it ever returns)."""
+    def _give_up(self) -> str:
+        """Leave the worker to its call (it ends after it, if it ever returns); returns
+        where the call is, as a traceback of the user's frames."""
+        frame = sys._current_frames().get(self._worker.ident)
+        stack = traceback.extract_stack(frame) if frame is not None else []
+        ours = [i for i, f in enumerate(stack) if f.name == _serve.__name__ and f.filename == __file__]
+        stack = stack[ours[-1] + 1:] if ours else stack  # the user's frames, below _serve's
         self._calls.put(None)
         self._calls = None
+        if not stack:
+            return ""
+        return "Where it was when given up (most recent call last):\n" + "".join(traceback.format_list(stack))
 
     def __del__(self) -> None:
         if self._calls is not None:  # an idle worker ends with its watchdog (a campaign makes many)

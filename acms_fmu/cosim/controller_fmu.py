@@ -11,8 +11,9 @@ place; ``acms_fmu.fmu.plugin`` defines it, the README lists it under "Your own c
 - optional outputs, Real: ``delta[1..8]`` (N, N.m), ``thrust_saturated``, ``tension_clipped``
   (1 or 0), recorded when present and as 0 otherwise;
 - optional parameters: any of the scenario's controller parameters (``nominal.<section>.<name>``:
-  the controller's model of the vehicle; ``gains.*``, ``tendon_rule``: ACMSController's), each
-  set to the scenario's value where the FMU declares it.
+  the controller's model of the vehicle; ``gains.*``, ``tendon_rule``: ACMSController's;
+  ``time_limit``, s: the scenario's controller.time_limit, which the FMU of a user's class
+  declares), each set to the scenario's value where the FMU declares it.
 """
 from __future__ import annotations
 
