@@ -14,6 +14,9 @@ from pathlib import Path
 import numpy as np
 
 ENU_AXES = ("x", "y", "z")
+#: s of simulated time between flushes: a reader of the live file (a test, ``tail -f``) is
+#: at most this far behind the plant (a killed bridge loses at most this much)
+FLUSH_INTERVAL_S = 0.1
 
 
 def columns(n_rotors: int) -> list[str]:
@@ -24,8 +27,8 @@ def columns(n_rotors: int) -> list[str]:
 
 
 class StateRecorder:
-    """Appends one row per step to a CSV file, flushed when closed (and by the OS's buffer
-    on the way: a killed bridge leaves at most the last buffer unwritten)."""
+    """Appends one row per step to a CSV file, flushed every ``FLUSH_INTERVAL_S`` of
+    simulated time and when closed."""
 
     def __init__(self, path: Path, n_rotors: int):
         self.path = Path(path)
@@ -33,11 +36,15 @@ class StateRecorder:
         self._file = self.path.open("w", newline="")
         self._writer = csv.writer(self._file)
         self._writer.writerow(columns(n_rotors))
+        self._flushed_s = -float("inf")
 
     def write(self, time_s: float, plant, thrusts, tensions) -> None:
         """One row: plant is the hosted plant (``plant_host.FMUPlant``) after its step."""
         values = np.concatenate([plant.position, plant.velocity, plant.quaternion, plant.tip, thrusts, tensions])
         self._writer.writerow([f"{time_s:.3f}"] + [f"{v:.6g}" for v in values] + [int(plant.refusal is not None)])
+        if time_s - self._flushed_s >= FLUSH_INTERVAL_S:
+            self._file.flush()
+            self._flushed_s = time_s
 
     def close(self) -> None:
         self._file.close()

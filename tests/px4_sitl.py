@@ -296,7 +296,9 @@ def take_off(sitl: Sitl, link: "Link", reached_m: float) -> float:
     for _ in range(3):  # PX4 may ignore a takeoff sent in the second of arming
         link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
         hold(link, 1.0)
-        if truth_height(sitl)[1][-1] > ON_GROUND_M:
+        # taken: PX4 is in AUTO.TAKEOFF (the climb starts slowly, so the height alone missed
+        # it, and a second takeoff from the air climbs another MIS_TAKEOFF_ALT)
+        if link.in_mode("AUTO", "TAKEOFF") or truth_height(sitl)[1][-1] > ON_GROUND_M:
             break
     link.wait(lambda l: truth_height(sitl)[1][-1] >= reached_m, WALL_TIMEOUT_S, "the takeoff")
     return link.boot_s

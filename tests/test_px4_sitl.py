@@ -18,6 +18,7 @@ from acms_fmu import ACMSParams
 from acms_fmu.bridge.airframe import px4_airframe
 from acms_fmu.bridge.frames import geodetic_from_enu, quat_enu_flu_to_ned_frd
 from acms_fmu.bridge.mapping import ActuatorMapping
+from acms_fmu.bridge.record import FLUSH_INTERVAL_S
 from px4_standin import parse_airframe
 
 pytestmark = pytest.mark.skipif(px4_sitl.archive() is None, reason=px4_sitl.why_no_archive())
@@ -53,9 +54,10 @@ FULL_PULL = (1.0, -1.0, -1.0)  # tendon 1 pulled fully, 2 and 3 slack
 UTC_TOLERANCE_S = 60.0
 # deg: PX4's heading vs the truth. Measured: 0.3-0.6 deg at rest (PX4's declination table and
 # the World Magnetic Model the magnetometer reads differ by 0.4 deg at home), wandering up to
-# 2.1 deg in flight, most while climbing or descending (EKF2's, not the sensors': the gyro
-# integrates to the plant's attitude within 0.05 deg over 4 s of motion)
-HEADING_TOLERANCE_DEG = 3.0
+# 2.0-3.3 deg in flight over nine hover flights, most while climbing or descending (EKF2's,
+# not the sensors': the gyro integrates to the plant's attitude within 0.05 deg over 4 s of
+# motion); the flights differ because PX4 takes the GCS's commands at wall-clock times
+HEADING_TOLERANCE_DEG = 5.0
 
 
 @pytest.fixture()
@@ -184,6 +186,8 @@ def test_hover_height_and_landing(sitl, gcs):
     reached = px4_sitl.take_off(sitl, gcs, TAKEOFF_HEIGHT - HEIGHT_TOLERANCE)
     px4_sitl.hold(gcs, SETTLE_S + HOVER_S)
     t, height = px4_sitl.truth_height(sitl)
+    # the bridge's record is flushed every FLUSH_INTERVAL_S: it covers the whole window
+    assert t[-1] >= reached + SETTLE_S + HOVER_S - 2 * FLUSH_INTERVAL_S, (t[-1], reached)
     hover = window(t, height, reached + SETTLE_S, reached + SETTLE_S + HOVER_S)
     print(f"hover {hover.mean():.3f} +- {hover.std():.3f} m (peak {height.max():.3f} m) over {HOVER_S} s")
     assert abs(hover.mean() - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE and hover.std() < HOVER_STD
