@@ -8,7 +8,7 @@ OUT    ?= out
 FMUS   := fmus/ACMSPlant.fmu fmus/ACMSController.fmu fmus/ACMSReference.fmu fmus/ACMS.ssp
 SOURCES := $(shell find acms_fmu -name '*.py' -o -name '*.toml')
 
-.PHONY: demo test bench fmus install clean
+.PHONY: demo test check bench fmus install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -34,8 +34,13 @@ fmus: $(FMUS)
 demo: $(FMUS)
 	$(BIN)/acms cosim helix --fmus fmus --out $(OUT)/helix
 
+# the full suite, what CI runs; the slowest tests are listed at the end
 test: $(STAMP) $(MAVPROXY_STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
+
+# the fast tier for the edit-test loop: no slow, real-PX4 or browser tests (tests/conftest.py)
+check: $(STAMP)
+	$(BIN)/python -m pytest -q -x -m "not slow and not px4 and not browser"
 
 bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_model.py

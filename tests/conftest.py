@@ -42,3 +42,23 @@ def fmus(tmp_path_factory):
     d = tmp_path_factory.mktemp("fmus")
     build_fmus(d)
     return d
+
+
+# --- tiers -------------------------------------------------------------------------------
+# `make check` runs the fast tier (-m "not slow and not px4 and not browser"); `make test`
+# runs everything. A module is slow when its tests start processes, environments or real
+# clocks that take tens of seconds (the durations `make test` prints say which).
+SLOW_MODULES = {"test_packaging", "test_fmi_hosts", "test_fmu_c_host", "test_master_lifecycle", "test_mavproxy",
+                "test_run_end", "test_outputs", "test_campaign", "test_autopilot", "test_watchdog", "test_plugins",
+                "test_bridge_robustness", "test_bridge_fuzz", "test_tip_step", "test_modes_sim", "test_gcs_connect"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        if module in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+        if module == "test_px4_sitl":
+            item.add_marker(pytest.mark.px4)
+        if "chromium" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.browser)
