@@ -3,12 +3,18 @@
 Each layer registers its own commands (``acms_fmu.sim.commands``, ``acms_fmu.cosim.commands``,
 ``acms_fmu.bridge.cli``) and holds their bodies; this module assembles the parser from
 those registrations, runs the chosen command and turns a user error into one line on
-stderr and a non-zero status. Building the parser imports no numba, fmpy or pymavlink.
+stderr and a non-zero status. Any other exception is a bug: one line on stderr naming it and
+a file with its traceback (``--debug`` prints the traceback instead), status 70
+(EX_SOFTWARE). Building the parser imports no numba, fmpy or pymavlink.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
+import time
+import traceback
 
 from .bridge import cli as bridge
 from .cosim import commands as cosim
@@ -38,7 +44,10 @@ examples:
   acms params                       print the default parameters as TOML
   acms params --check my.toml       validate a parameter file
   acms demo --params my.toml        run with parameters from a file
+  acms --debug simulate helix       a failure that is a bug prints its traceback
 """
+#: the exit status of a failure that is a bug, not a user's error (sysexits.h EX_SOFTWARE)
+EX_SOFTWARE = 70
 
 
 class CommandParser(argparse.ArgumentParser):
@@ -60,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="acms", description="Aerial continuum manipulation system: coupled model, simulation and tools.",
         epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true",
+                        help="print the traceback of a failure that is not a user's error (else it goes to a file)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CommandParser)
     # each layer adds its own commands; acms --help lists them in this order
     for register in (sim.register_runs, cosim.register_runs, sim.register_campaign, sim.register_view, bridge.register,
@@ -96,14 +107,34 @@ def main(argv: list[str] | None = None) -> int:
         from .control.watchdog import UserCodeError
         from .cosim.ports import CosimError
         if not isinstance(exc, (CosimError, UserCodeError)):
-            raise
+            return _internal_error(exc, args.debug, argv)
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
         if getattr(exc, "traceback", ""):
             print(exc.traceback.rstrip(), file=sys.stderr)
         return 1
+    except Exception as exc:  # a bug: one line, and the traceback where it can be read
+        return _internal_error(exc, args.debug, argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _internal_error(exc: BaseException, debug: bool, argv: list[str] | None) -> int:
+    """A failure that is not a user's error: with --debug the traceback on stderr (raised),
+    else one line naming the error and a log file that holds the traceback."""
+    if debug:
+        raise exc
+    text = "".join(traceback.format_exception(exc))
+    try:
+        fd, path = tempfile.mkstemp(prefix=f"acms-error-{time.strftime('%Y%m%d-%H%M%S')}-", suffix=".log")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"acms {' '.join(sys.argv[1:] if argv is None else argv)}\n{text}")
+        where = f"the traceback is in {path}"
+    except OSError:
+        where = "the traceback could not be written to a file"
+    print(f"acms: internal error: {type(exc).__name__}: {_one_line(exc)} ({where}; acms --debug ... prints it; "
+          "please report it)", file=sys.stderr)
+    return EX_SOFTWARE
 
 
 def _one_line(exc: BaseException) -> str:

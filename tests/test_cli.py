@@ -4,6 +4,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from acms_fmu.cli import main
 from acms_fmu.sim.output import read_csv
@@ -135,3 +136,27 @@ def test_each_layer_imports_only_the_layers_below_it():
                     if m.startswith("acms_fmu.") and m.count(".") >= 1}
             used &= set(ALLOWED_LAYERS) | {"cli"}
             assert used <= may, f"{path.relative_to(root)} imports {sorted(used - may)}"
+
+
+def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_debug_prints_it(monkeypatch, capsys):
+    # a failure that is not a user's error (here injected into acms params) used to end in a
+    # bare traceback, or (a RuntimeError) escape main
+    import re
+
+    import acms_fmu.sim.commands as commands
+
+    def broken(*args, **kwargs):
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(commands, "write_or_print", broken)
+    assert main(["params"]) == 70
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error: KeyError: 'a bug'" in err[0] and "--debug" in err[0], err
+    log = Path(re.search(r"the traceback is in (\S+);", err[0]).group(1))
+    try:
+        text = log.read_text()
+        assert "Traceback (most recent call last)" in text and "KeyError: 'a bug'" in text and "acms params" in text
+    finally:
+        log.unlink()
+    with pytest.raises(KeyError, match="a bug"):
+        main(["--debug", "params"])

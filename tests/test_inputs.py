@@ -296,3 +296,22 @@ def test_a_parameter_file_that_is_a_device_a_pipe_or_huge_is_refused(tmp_path, c
         assert needle in result.get("error", ""), (path, result)
         _one_line_error(capsys, ["simulate", "helix", "--params", path, "--out", str(tmp_path / "out")], 2, needle)
         _one_line_error(capsys, ["simulate", path, "--out", str(tmp_path / "out")], None, path)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--duration", "1e300"], "more than 1e+09"),  # numba: "Int value is too large"
+    (["--set", "step=5e-324"], "more than 1e+09"),  # OverflowError: float infinity to integer
+    (["--set", "initial.position=[1e308, 0, 0]"], "initial.position"),  # matplotlib OverflowError
+    (["--set", "controller.class=plugin_controllers:CountingController", "--set",
+      "controller.options.when=1979-05-27"], "controller.options.when = 1979-05-27"),  # TypeError mid-write
+    (["--set", "trajectory.center=" + "[" * 1000 + "]" * 1000], "nested too deeply"),  # RecursionError
+])
+def test_values_that_raised_tracebacks_are_one_line_refusals(capsys, tmp_path, argv, needle):
+    _one_line_error(capsys, ["simulate", "helix", "--quiet", "--out", str(tmp_path / "run"), *argv], 2, needle)
+    assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
+def test_a_scenario_file_nested_too_deeply_is_one_line(capsys, tmp_path):
+    path = tmp_path / "deep.toml"
+    path.write_text("duration = " + "[" * 1000 + "]" * 1000 + "\n")
+    _one_line_error(capsys, ["simulate", str(path), "--out", str(tmp_path / "run")], 2, "nested too deeply")

@@ -136,3 +136,5 @@ def load_file(path: str | Path, what: str = "TOML") -> dict:
         raise ParameterError(f"{path}: not a {what} file (not UTF-8 text)") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:  # tomllib recurses per nesting level
+        raise ParameterError(f"{path}: arrays or tables nested too deeply to be a {what} file") from None

@@ -55,6 +55,12 @@ _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "i
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
+#: the most control steps a run may take: 1e9 steps are 116 days at the paper's 0.01 s; more
+#: overflowed the compiled loop's step counter (duration 1e300 s) or divided by zero (step 5e-324 s)
+MAX_STEPS = 10**9
+#: m, the farthest initial position: the world frame is flat around its origin (the bridge's
+#: geodetic conversion, the plots' axes); 1e308 m overflowed the figures
+MAX_INITIAL_DISTANCE_M = 1e6
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
@@ -237,6 +243,8 @@ def parse_assignment(text: str, option: str = "--set") -> tuple[str, Any]:
         return key, tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         return key, value.strip()
+    except RecursionError:  # tomllib recurses per nesting level
+        raise ParameterError(f"{option} {key}: the value's arrays or tables are nested too deeply") from None
 
 
 def apply_settings(data: dict, assignments: list[str]) -> dict:
@@ -340,6 +348,9 @@ def build_scenario(data: dict) -> Scenario:
     transient = _number("transient", data.get("transient", 0.0), positive=False)
     if step > duration:
         raise ParameterError(f"step = {step} is invalid: must not exceed duration = {duration}")
+    if duration / step > MAX_STEPS:
+        raise ParameterError(f"duration / step = {duration:g} / {step:g} s is {duration / step:.3g} steps, more than "
+                             f"{MAX_STEPS:.0e}: give a shorter duration or a longer step")
     tables = {t: _table(data, t) for t in _TABLES}
     traj = tables["trajectory"] or {"kind": "hover"}
     traj_class, traj_options = _user_class(traj, "trajectory")
@@ -356,6 +367,9 @@ def build_scenario(data: dict) -> Scenario:
     if bad:
         raise ParameterError(f"unknown initial setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_INITIAL))}")
     pos = _reals("initial.position", init.get("position", [0.0, 0.0, 0.0]), 3)
+    if max(map(abs, pos)) > MAX_INITIAL_DISTANCE_M:
+        raise ParameterError(f"initial.position = {_show(list(pos))} is invalid: each coordinate must be within "
+                             f"+-{MAX_INITIAL_DISTANCE_M:.0e} m (the world frame is a flat local tangent plane)")
     att = _reals("initial.attitude", init.get("attitude", [0.0, 0.0, 0.0]), 3)
     q1, q2 = _real("initial.q1", init.get("q1", 0.0)), _real("initial.q2", init.get("q2", 0.0))
     plant_data = data.get("plant", {})
@@ -419,4 +433,21 @@ def _user_class(table: dict, name: str) -> tuple[str, dict]:
                              f"([{name}.options] with key = value lines)")
     if options and not spec:
         raise ParameterError(f"{name}.options is given without {name}.class: options are for your own class")
+    for key, value in options.items():
+        _plain_option(f"{name}.options.{key}", value)
     return spec, dict(options)
+
+
+def _plain_option(name: str, v) -> None:
+    """An option is a boolean, number or string, or a list or table of them: what metrics.json,
+    the record and a controller FMU's parameters can carry (a TOML date failed half-way
+    through writing a run's outputs)."""
+    if isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            _plain_option(f"{name}[{i + 1}]", x)
+    elif isinstance(v, dict):
+        for k, x in v.items():
+            _plain_option(f"{name}.{k}", x)
+    elif not isinstance(v, (bool, int, float, str)):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: an option must be a boolean, a number or a string "
+                             "(or a list or table of them)")
