@@ -232,6 +232,8 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
     """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
     Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded."""
     t = tab["t"]
+    if len(t):  # a transient longer than the run shades the run, not 1e308 s of axis
+        transient = min(transient, float(t[-1]))
     out = {}
     # Fig. 4: 3-D path, axes to scale (1 m is as long on every axis)
     fig = new_figure(figsize=(7, 6), layout="constrained")
