@@ -40,6 +40,22 @@ class WrongLength(MyController):
         return out
 
 
+class ReturnsNaN(MyController):
+    """Returns NaN thrusts (a division by a zero state, say)."""
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt):
+        out = super().update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)
+        out.thrusts = np.full_like(out.thrusts, np.nan)
+        return out
+
+
+class Exits(MyController):
+    """Ends the process from its update."""
+
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt):
+        raise SystemExit(0)
+
+
 class NotAController:
     """Has no update method."""
 

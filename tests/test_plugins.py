@@ -275,6 +275,11 @@ def test_build_controller_fmu_refuses_a_class_that_fails(capsys, tmp_path):
     assert "CONTROLLER: update() returned 7 thrusts" in capsys.readouterr().err
     assert main(["build-controller-fmu", "plugin_controllers:NotAController", "--out", str(tmp_path / "n.fmu")]) == 2
     assert "CONTROLLER = 'plugin_controllers:NotAController'" in capsys.readouterr().err
+    # a NaN result built an FMU; an update that exits built nothing with status 0
+    assert main(["build-controller-fmu", "plugin_controllers:ReturnsNaN", "--out", str(tmp_path / "nan.fmu")]) == 2
+    assert "must be finite numbers" in capsys.readouterr().err
+    assert main(["build-controller-fmu", "plugin_controllers:Exits", "--out", str(tmp_path / "exit.fmu")]) == 2
+    assert "raised SystemExit" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
 
 

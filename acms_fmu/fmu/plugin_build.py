@@ -46,10 +46,14 @@ def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: 
         raise ParameterError(f"--option: {options!r} does not survive JSON (numbers, strings, booleans, lists)")
     z = np.zeros(8)
     try:
-        make_controller(cls, ACMSParams(), options, "--option" if options else option, watchdog).update(
+        probe = make_controller(cls, ACMSParams(), options, "--option" if options else option, watchdog).update(
             z, z, z, z, z, 0.01)
     except UserCodeError as exc:  # the class fails its check: refused like a wrong result (one line)
         raise ParameterError(str(exc)) from None
+    if not (np.all(np.isfinite(probe.thrusts)) and np.all(np.isfinite(probe.tensions))):
+        raise ParameterError(f"{option}: {cls.__module__}.{cls.__qualname__}.update() returned thrusts "
+                             f"{probe.thrusts.tolist()} and tensions {probe.tensions.tolist()} for the level vehicle "
+                             "at rest: they must be finite numbers (N)")
     name = name or cls.__name__
     if not name.isidentifier():
         raise ParameterError(f"--name {name!r} is invalid: the model identifier must be a Python identifier")
