@@ -376,3 +376,23 @@ def test_fmu_mode_with_missing_fmus_is_refused_before_anything_runs(tmp_path, ca
     assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
     assert "FMUs not built" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_finished_campaign_starts_no_cluster(tmp_path, scheduler, monkeypatch):
+    import acms_fmu.sim.campaign as campaign
+    spec = load_spec(write(tmp_path, SMALL.replace("samples = 6", "samples = 1")))
+    out = tmp_path / "out"
+    assert run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)["ran"] == 4
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started for a campaign with nothing left to run")
+
+    monkeypatch.setattr(campaign, "start_client", no_cluster)
+    assert run_campaign(spec, out, progress=False, log=lambda *a: None, figures=False)["ran"] == 0
+    # the worst runs' series are what keep asks for: one missing is run again (on a cluster)
+    kept = sorted((out / "runs").iterdir())
+    assert len(kept) == 2
+    import shutil
+    shutil.rmtree(kept[0])
+    with pytest.raises(AssertionError, match="a cluster was started"):
+        run_campaign(spec, out, progress=False, log=lambda *a: None, figures=False)

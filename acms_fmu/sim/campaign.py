@@ -674,7 +674,8 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
     log(f"campaign {spec.name}: {len(runs)} runs, {len(runs) - len(todo)} already in {table.csv_path}, "
         f"{len(todo)} to run ({spec.mode})")
     elapsed = 0.0
-    if todo or keep_n:
+    # a finished campaign starts no cluster (it took 30 s to say there was nothing to do)
+    if todo or (keep_n and _worst_without_series(spec, table, by_id, out_dir, keep_n)):
         if scheduler is None and spec.mode == "in-process":
             warm_up_worker()  # compile once here: the workers load the cache
         client, cluster = start_client(workers, scheduler, dashboard)
@@ -740,12 +741,16 @@ def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     return d
 
 
-def _keep_worst(client, spec, table, by_id, out_dir, n) -> None:
-    """Time series of the n runs ranking worst by spec.rank (re-run: runs are deterministic)."""
+def _worst_without_series(spec, table, by_id, out_dir, n) -> list[Run]:
+    """The runs among the n ranking worst by spec.rank whose time series is not written yet."""
     ranked = [r for r in table.rows.values() if r.get("run_id") in by_id and r.get(spec.rank) is not None]
     ranked.sort(key=lambda r: r[spec.rank], reverse=True)
-    want = [by_id[r["run_id"]] for r in ranked[:n]
-            if not (out_dir / "runs" / r["run_id"] / "timeseries.csv").is_file()]
+    return [by_id[r["run_id"]] for r in ranked[:n] if not (out_dir / "runs" / r["run_id"] / "timeseries.csv").is_file()]
+
+
+def _keep_worst(client, spec, table, by_id, out_dir, n) -> None:
+    """Time series of the n runs ranking worst by spec.rank (re-run: runs are deterministic)."""
+    want = _worst_without_series(spec, table, by_id, out_dir, n)
     if not want:
         return
     fut = client.submit(run_batch, [(r.run_id, r.resolved, True) for r in want], spec.mode, str(spec.fmus),
