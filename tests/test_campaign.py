@@ -396,3 +396,26 @@ def test_a_finished_campaign_starts_no_cluster(tmp_path, scheduler, monkeypatch)
     shutil.rmtree(kept[0])
     with pytest.raises(AssertionError, match="a cluster was started"):
         run_campaign(spec, out, progress=False, log=lambda *a: None, figures=False)
+
+
+def test_the_heat_map_marks_failed_cells_instead_of_dropping_them(tmp_path):
+    # a grid column where every run diverged vanished from heatmap.png
+    from matplotlib.image import imread
+
+    from acms_fmu.sim.campaign import CampaignSpec, Factor
+    from acms_fmu.sim.campaign_report import write_report
+    spec = CampaignSpec(path=tmp_path / "gains.toml", scenario="helix", factors=(
+        Factor("controller.bandwidth_scale", "values", (0.5, 1.0, 4.0)), Factor("uncertainty.uav_mass_scale", "values",
+                                                                                (1.0, 1.2))))
+    rows = []
+    for i, (a, m) in enumerate((a, m) for a in (0.5, 1.0, 4.0) for m in (1.0, 1.2)):
+        ok = a != 4.0  # the fast column diverges
+        rows.append({"run_id": f"{i:016x}", "status": "completed" if ok else "diverged", "reason": "",
+                     "controller.bandwidth_scale": a, "uncertainty.uav_mass_scale": m,
+                     "position_rms_norm_m": 0.01 * (i + 1) if ok else None})
+    paths = write_report(tmp_path, rows, spec, figures=True)
+    heat = next(p for p in paths if p.name == "heatmap.png")
+    px = imread(heat)[..., :3]
+    grey = np.all(np.abs(px - 0.85) < 0.02, axis=-1)
+    crimson = (px[..., 0] > 0.7) & (px[..., 1] < 0.3) & (px[..., 2] < 0.35)
+    assert grey.sum() > 500 and crimson.sum() > 20  # the failed cells drawn grey and labelled

@@ -108,7 +108,7 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
             lines.append(f"| {r['run_id']} | {r.get('status')} | {r.get('reason') or ''} | "
                          + ", ".join(f"{k} = {_label(r.get(k))}" for k in factors) + " |")
     paths = [out_dir / "summary.md"]
-    pngs = _figures(out_dir, completed, spec, grid, factors) if figures else []
+    pngs = _figures(out_dir, completed, spec, grid, factors, rows) if figures else []
     if figures and failed:
         pngs += _failures(out_dir, rows, spec, factors)
     if pngs:
@@ -130,7 +130,10 @@ def _group_key(rows, grid) -> str | None:
     return None
 
 
-def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: list[str]) -> list[Path]:
+def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: list[str],
+             every_run: list[dict]) -> list[Path]:
+    """The figures of the completed runs (rows); the heat map's cells are every run's
+    (every_run), so that a cell where runs failed is marked, not dropped."""
     if not rows:
         return []
     paths = []
@@ -194,17 +197,25 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
     # a two-factor grid: the median of each metric per cell
     if len(grid) == 2:
         kx, ky = grid
-        lx, ly = (_ordered(_levels(rows, k)) for k in grid)
-        fig = new_figure(figsize=(4.2 * len(metrics), 3.6), layout="constrained")
+        lx, ly = (_ordered(_levels(every_run, k)) for k in grid)
+        fig = new_figure(figsize=(max(6.0, 4.2 * len(metrics)), 3.6), layout="constrained")
         axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+        cells = {(a, b): [r for r in every_run if _same(r.get(kx), vx) and _same(r.get(ky), vy)]
+                 for a, vx in enumerate(lx) for b, vy in enumerate(ly)}
         for ax, (col, label) in zip(axes, metrics):
             z = np.full((len(ly), len(lx)), np.nan)
-            for a, vx in enumerate(lx):
-                for b, vy in enumerate(ly):
-                    v = _values([r for r in rows if _same(r.get(kx), vx) and _same(r.get(ky), vy)], col)
-                    v = v[np.isfinite(v)]
-                    z[b, a] = np.median(v) if v.size else math.nan
-            im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+            for (a, b), cell in cells.items():
+                v = _values([r for r in cell if r.get("status") == "completed"], col)
+                v = v[np.isfinite(v)]
+                z[b, a] = np.median(v) if v.size else math.nan
+            from matplotlib import colormaps
+            cmap = colormaps["viridis"].with_extremes(bad="0.85")  # no completed run: grey, marked below
+            im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", cmap=cmap)
+            for (a, b), cell in cells.items():
+                failed = sum(r.get("status") != "completed" for r in cell)
+                if failed:  # the runs that diverged or failed, in their cell
+                    ax.text(a, b, f"{failed}/{len(cell)}\nfailed", ha="center", va="center", fontsize=6,
+                            color="crimson", fontweight="bold")
             ax.set_xticks(range(len(lx)), [_label(v)[:12] for v in lx], fontsize=7)
             ax.set_yticks(range(len(ly)), [_label(v)[:12] for v in ly], fontsize=7)
             ax.set_xlabel(kx, fontsize=8)
