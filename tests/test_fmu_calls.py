@@ -117,6 +117,8 @@ def test_state_machine_and_fixed_parameters(fmus):
     ("ACMSPlant", {"uav.mass": -1.0}, "uav.mass"),
     ("ACMSPlant", {"arm.max_bending": 7.0}, "arm.max_bending"),
     ("ACMSPlant", {"initial.xi[7]": 4.5}, "max_bending"),  # starts bent 1 rad past the end stop
+    ("ACMSPlant", {"initial.xi_dot[1]": 1e300}, "initial.xi_dot"),  # ran, with an infinite energy
+    ("ACMSPlant", {"initial.xi[2]": -1e308}, "initial.xi[1..3]"),
     ("ACMSController", {"nominal.arm.length": math.nan}, "arm.length"),
     ("ACMSReference", {"helix.radius": math.inf}, "radius"),
     ("ACMSReference", {"helix.period": 0.0}, "period"),

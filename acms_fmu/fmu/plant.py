@@ -24,7 +24,7 @@ from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack
 from ..model.dynamics import ACMSModel
 from ..model.integrators import IntegrationError, default_method
 from ..model.kinematics import rotation_matrix
-from ..model.params import MAX_MODES, ACMSParams, ParameterError
+from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
@@ -137,6 +137,12 @@ class ACMSPlant(VectorSlave):
         for name, v in (("initial.xi", xi0), ("initial.xi_dot", xi_dot0)):
             if not np.isfinite(v).all():
                 raise ParameterError(f"{name} = {v.tolist()} is invalid: must be finite")
+        if np.max(np.abs(xi0[:3])) > MAX_INITIAL_DISTANCE_M:
+            raise ParameterError(f"initial.xi[1..3] = {xi0[:3].tolist()} is invalid: each coordinate must be within "
+                                 f"+-{MAX_INITIAL_DISTANCE_M:.0e} m")
+        if np.max(np.abs(xi_dot0)) > MAX_INITIAL_RATE:
+            raise ParameterError(f"initial.xi_dot = {xi_dot0.tolist()} is invalid: each rate must be within "
+                                 f"+-{MAX_INITIAL_RATE:.0e} (m/s, rad/s)")
         self._build(params, xi0, xi_dot0, method, settings)
         self.load_compiled(self.plant.warm_up, "the model's kernels")  # here, not in the first doStep
         problem = self._check_inputs()

@@ -90,6 +90,13 @@ MAX_DISKS = 100
 #: leggauss stays accurate to about 100
 MAX_QUADRATURE_NODES = 64
 
+#: m, the farthest initial position: the world frame is flat around its origin (the bridge's
+#: geodetic conversion, the plots' axes); 1e308 m overflowed the figures
+MAX_INITIAL_DISTANCE_M = 1e6
+#: m/s and rad/s, the fastest initial rate of any coordinate: far beyond what the vehicle
+#: flies (an initial velocity of 1e300 m/s ran, with an infinite energy)
+MAX_INITIAL_RATE = 1e4
+
 #: relative tolerance of the inertia triangle inequality (a flat body meets it with equality)
 INERTIA_RTOL = 1e-12
 

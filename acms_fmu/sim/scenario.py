@@ -44,7 +44,7 @@ from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S, Watchdog
 from ..model import toml_format
-from ..model.params import ACMSParams, ParameterError
+from ..model.params import MAX_INITIAL_DISTANCE_M, ACMSParams, ParameterError
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
@@ -58,9 +58,6 @@ _INITIAL = {"position", "attitude", "q1", "q2"}
 #: the most control steps a run may take: 1e9 steps are 116 days at the paper's 0.01 s; more
 #: overflowed the compiled loop's step counter (duration 1e300 s) or divided by zero (step 5e-324 s)
 MAX_STEPS = 10**9
-#: m, the farthest initial position: the world frame is flat around its origin (the bridge's
-#: geodetic conversion, the plots' axes); 1e308 m overflowed the figures
-MAX_INITIAL_DISTANCE_M = 1e6
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
