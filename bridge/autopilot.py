@@ -156,11 +156,11 @@ class MAVLinkAutopilot:
         if self.held_steps:
             log.warning("the bridge stepped %d times without this autopilot's answer (its lockstep timeout): "
                         "the result depends on timing; give the bridge a longer --lockstep-timeout", self.held_steps)
-        reached = float(rec.table()["t"][-1]) if rec.k else 0.0
+        reached = float(rec.last[0]) if rec.k else 0.0
         metrics = {"scenario": sc.name, "mode": "mavlink-autopilot", **run_status(status, reached, reason),
                    "duration_s": duration, "held_steps": self.held_steps}
         if rec.k:
-            metrics.update(compute_metrics(rec.table(), sc.transient, self.step_s, sc.plant.rotors.max_thrust, wall,
+            metrics.update(compute_metrics(rec, sc.transient, self.step_s, sc.plant.rotors.max_thrust, wall,
                                            duration if status == COMPLETED else reached))
         return rec, metrics
 

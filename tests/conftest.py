@@ -50,7 +50,8 @@ def fmus(tmp_path_factory):
 # clocks that take tens of seconds (the durations `make test` prints say which).
 SLOW_MODULES = {"test_packaging", "test_fmi_hosts", "test_fmu_c_host", "test_master_lifecycle", "test_mavproxy",
                 "test_run_end", "test_outputs", "test_campaign", "test_autopilot", "test_watchdog", "test_plugins",
-                "test_bridge_robustness", "test_bridge_fuzz", "test_tip_step", "test_modes_sim", "test_gcs_connect"}
+                "test_bridge_robustness", "test_bridge_fuzz", "test_tip_step", "test_modes_sim", "test_gcs_connect",
+                "test_recorder_memory"}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -84,3 +84,10 @@ class StallingConstructor(MyController):
     def __init__(self, nominal):
         while True:
             time.sleep(3600)
+
+
+class RaisingAtOnce(Raising):
+    """A ZeroDivisionError in the first update (a run that records no row)."""
+
+    def __init__(self, nominal):
+        super().__init__(nominal, good_updates=0)

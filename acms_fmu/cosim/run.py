@@ -133,11 +133,11 @@ def _metrics(system: System, ordering: str, rec: Recorder, status: str, reason: 
     """A run's metrics.json: how it ended and, if it recorded rows, the tracking metrics."""
     # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
     t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
-    reached = float(rec.raw[-1, 0]) - system.start_time if rec.k else 0.0
+    reached = float(rec.last[0]) - system.start_time if rec.k else 0.0
     metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason, traceback),
                "duration_s": stop - system.start_time, "controller": Path(system.components["controller"]).name}
     if rec.k:
-        metrics.update(compute_metrics(rec.table(), transient, step, t_max, wall,
+        metrics.update(compute_metrics(rec, transient, step, t_max, wall,
                                        stop - system.start_time if status == COMPLETED else reached))
     return metrics
 

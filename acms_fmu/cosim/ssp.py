@@ -9,6 +9,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from ..fmu.variables import Variable, fmu_variables
+from ..sim.output import replace_atomically
 from .system import COMPONENTS, System
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -109,13 +110,16 @@ def write_ssp(path: Path, system: System) -> Path:
     entries = {"SystemStructure.ssd": system_structure(system)}
     for fmu in system.components.values():
         entries[f"resources/{Path(fmu).name}"] = Path(fmu).read_bytes()
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_STORED if name.endswith(".fmu") else zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            z.writestr(info, entries[name])
-    return path
+
+    def write(tmp: Path) -> None:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            for name in sorted(entries):
+                info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_STORED if name.endswith(".fmu") else zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                z.writestr(info, entries[name])
+
+    return replace_atomically(path, write)  # a reader never sees half an archive
 
 
 class SSPError(ValueError):

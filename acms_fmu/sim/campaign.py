@@ -425,7 +425,7 @@ def result_row(run_id: str, metrics: dict, rec) -> dict[str, Any]:
                            "time_reached_s": metrics.get("time_reached_s")}
     row.update(flatten_metrics(metrics))
     o = rec.layout if rec is not None else None
-    final = rec.raw[-1, o.xi:o.xi_dot + 8] if rec is not None and rec.k else [None] * 16
+    final = rec.last[o.xi:o.xi_dot + 8] if rec is not None and rec.k else [None] * 16
     row.update(zip(FINAL_COLUMNS, (None if v is None else float(v) for v in final)))
     return row
 

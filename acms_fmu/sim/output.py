@@ -3,21 +3,51 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 
-def write_csv(path: Path, names: Sequence[str], rows: np.ndarray) -> Path:
-    """CSV with a header row; one row per sample, full double precision."""
-    rows = np.asarray(rows, dtype=float)
-    if rows.ndim != 2 or rows.shape[1] != len(names):
-        raise ValueError(f"{rows.shape} rows do not match {len(names)} column names")
-    np.savetxt(path, rows, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+def replace_atomically(path: Path, write) -> Path:
+    """``write(tmp)`` to a temporary name beside path, then renamed onto path (os.replace):
+    a reader sees the old file or the whole new one, never half of it. The temporary name
+    keeps path's suffix (matplotlib picks the format by it); it is removed if write fails."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
+
+
+def write_text(path: Path, text: str) -> Path:
+    """text (UTF-8) into path, atomically (:func:`replace_atomically`)."""
+    return replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def write_csv(path: Path, names: Sequence[str], rows) -> Path:
+    """CSV with a header row; one row per sample, full double precision; written atomically.
+    rows: an (n, len(names)) array, or an iterable of such blocks (a long run's chunks, the
+    same text as one array of them all: savetxt formats row by row)."""
+    blocks = rows if isinstance(rows, Iterator) else [rows]
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as f:
+            f.write(",".join(names) + "\n")
+            for block in blocks:
+                block = np.asarray(block, dtype=float)
+                if block.ndim != 2 or block.shape[1] != len(names):
+                    raise ValueError(f"{block.shape} rows do not match {len(names)} column names")
+                np.savetxt(f, block, delimiter=",", fmt="%.17g")
+
+    return replace_atomically(path, write)
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -27,8 +57,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def write_json(path: Path, data: dict) -> Path:
-    path.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
-    return path
+    return write_text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
 
 
 def _jsonable(v):
@@ -81,8 +110,7 @@ def new_figure(**kwargs):
 def save(fig, path: Path) -> Path:
     """PNG of fig; its title (the suptitle) is also the PNG's Title text chunk."""
     title = fig._suptitle.get_text() if fig._suptitle is not None else ""
-    fig.savefig(path, dpi=110, metadata={"Title": title} if title else None)
-    return path
+    return replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, metadata={"Title": title} if title else None))
 
 
 class Rows:
@@ -124,6 +152,11 @@ class Rows:
     def array(self) -> np.ndarray:
         """The rows added so far (a view)."""
         return self._a[: self.n]
+
+    def clear(self) -> None:
+        """Forget the rows (their allocation is kept for the next ones, refilled with NaN)."""
+        self._a[: self.n] = np.nan
+        self.n = 0
 
 
 # --- how a run ended -------------------------------------------------------------------

@@ -11,9 +11,24 @@ from ..model.dynamics import COORDINATE_NAMES
 from ..model.kernels import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
 from ..model.params import higher_mode_names
-from .output import Rows, new_figure, save, write_csv, write_json
+from .output import Rows, new_figure, save, write_csv, write_json, write_text
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
+
+#: the figures of a run (:func:`figures`), each written as NAME.png
+FIGURE_NAMES = ("path3d", "states", "errors", "thrusts", "tensions")
+#: every file a run writes into its output folder (replay.html: the viewer's, ACMS.ssp: a
+#: cosim run with another controller FMU); an earlier run's are removed before a run writes
+RUN_OUTPUTS = ("timeseries.csv", "metrics.json", "scenario.toml", *(f"{n}.png" for n in FIGURE_NAMES),
+               "replay.html", "ACMS.ssp")
+
+
+def clear_outputs(out_dir: Path) -> None:
+    """Remove the files of :data:`RUN_OUTPUTS` an earlier run left in out_dir (and nothing
+    else: the folder may be the user's, ``--out .``), so that a run that writes fewer files
+    (it failed before recording a row) leaves no other run's files beside its own."""
+    for name in RUN_OUTPUTS:
+        (Path(out_dir) / name).unlink(missing_ok=True)
 
 
 def higher_modes(modes: int) -> list[str]:
@@ -73,26 +88,56 @@ def raw_layout(n_rotors: int) -> RawLayout:
 
 
 class Recorder:
-    """Rows of one closed-loop run, one per communication step.
+    """Rows of one closed-loop run, one per communication step, in bounded memory.
 
     A step stores only what the runner measured (:func:`raw_columns`, in that order) into an
     array that grows by chunks (:class:`~acms_fmu.output.Rows`; ``steps`` only sizes the
-    first chunk, so a long or interrupted run holds only the rows it reached); the arm angles and the tracking errors are computed for all rows
-    at once by :meth:`table`, off the stepping loop. ``modes`` > 1: a modal plant's run, its
-    higher modes recorded too (:func:`higher_modes`).
+    first chunk, so a long or interrupted run holds only the rows it reached). At most
+    ``memory_rows`` rows (default :attr:`MEMORY_ROWS`) are held in memory: when they are
+    full they are appended, as raw float64, to an anonymous spool file (in ``spool_dir``,
+    default the system's temporary folder; removed when the recorder goes), so a run of
+    any duration records in the same memory. The arm angles and the tracking errors are
+    computed off the stepping loop, chunk by chunk (:meth:`tables`); :meth:`write`,
+    :func:`compute_metrics` and the figures (:meth:`figure_table`) read the rows that way.
+    ``modes`` > 1: a modal plant's run, its higher modes recorded too (:func:`higher_modes`).
     """
 
-    def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1):
+    #: rows held in memory (8 rotors, one mode: 49 columns, 12.8 MB); the rest is spooled
+    MEMORY_ROWS = 1 << 15
+    #: rows at most in the figures of a spooled run (every k-th row; 1320 px wide figures)
+    FIGURE_ROWS = 20_000
+
+    def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1, memory_rows: int | None = None,
+                 spool_dir: Path | None = None):
         self.names = columns(n_rotors, modes)
         self.raw_names = raw_columns(n_rotors, modes)
-        self._rows = Rows(len(self.raw_names), None if steps is None else steps + 1)
+        self.memory_rows = int(memory_rows or self.MEMORY_ROWS)
+        self._rows = Rows(len(self.raw_names), None if steps is None else min(steps + 1, self.memory_rows))
+        self._spool = None  # the rows before those in self._rows, raw float64 (a temporary file)
+        self._spooled = 0
+        self._spool_dir = spool_dir
         self._raw_index = {name: i for i, name in enumerate(self.raw_names)}
         self.layout = raw_layout(n_rotors)
         self.higher_modes = len(raw_columns(n_rotors))  # where they start in a raw row
 
+    def _spill(self) -> None:
+        """The rows in memory to the end of the spool file."""
+        import tempfile
+        if self._spool is None:
+            self._spool = tempfile.TemporaryFile(prefix="acms_rows_", dir=self._spool_dir)
+        self._spool.seek(0, 2)
+        self._rows.array.tofile(self._spool)
+        self._spooled += self._rows.n
+        self._rows.clear()
+
+    def _next_row(self) -> np.ndarray:
+        if self._rows.n >= self.memory_rows:
+            self._spill()
+        return self._rows.next_row()
+
     def add(self, t, xi, xi_dot, xi_d, tip, thrusts, tensions, delta, saturated, clipped):
         """One step; xi, xi_dot: the plant's (8, or 6 + 2 modes for a modal plant)."""
-        row = self._rows.next_row()
+        row = self._next_row()
         o = self.layout
         row[o.t] = t
         row[o.xi:o.xi + 8], row[o.xi_dot:o.xi_dot + 8], row[o.tip:o.tip + 3], row[o.xi_d:o.xi_d + 8] = \
@@ -105,7 +150,12 @@ class Recorder:
 
     def add_rows(self, block: np.ndarray) -> None:
         """Rows already laid out as :func:`raw_columns` (the compiled loop's chunks)."""
-        self._rows.extend(block)
+        while len(block):
+            if self._rows.n >= self.memory_rows:
+                self._spill()
+            room = self.memory_rows - self._rows.n
+            self._rows.extend(block[:room])
+            block = block[room:]
 
     def column_index(self, names: list[str]) -> slice | np.ndarray:
         """Positions of raw columns (:func:`raw_columns`) by name, for :meth:`add_columns`: a
@@ -121,7 +171,7 @@ class Recorder:
     def add_columns(self, t, blocks) -> None:
         """One step from (column positions, values) pairs (the FMU master's transfer buffers,
         placed by name: :meth:`column_index`)."""
-        row = self._rows.next_row()
+        row = self._next_row()
         row[0] = t
         for index, values in blocks:
             row[index] = values
@@ -129,15 +179,49 @@ class Recorder:
     @property
     def k(self) -> int:
         """Rows recorded."""
-        return self._rows.n
+        return self._spooled + self._rows.n
+
+    @property
+    def spooled(self) -> bool:
+        """Whether rows went to the spool file (the run did not fit in memory)."""
+        return self._spooled > 0
+
+    @property
+    def last(self) -> np.ndarray:
+        """The last recorded row (:func:`raw_columns`; the recorder holds at least one)."""
+        return self._rows.array[-1]
+
+    def raw_blocks(self):
+        """The recorded rows, :func:`raw_columns` in order, in blocks of at most
+        ``memory_rows`` rows (the spooled ones read back one block at a time)."""
+        width = len(self.raw_names)
+        if self._spool is not None:
+            self._spool.flush()
+            for start in range(0, self._spooled, self.memory_rows):
+                m = min(self.memory_rows, self._spooled - start)
+                self._spool.seek(start * width * 8)
+                yield np.fromfile(self._spool, dtype=np.float64, count=m * width).reshape(m, width)
+        if self._rows.n or not self._spooled:
+            yield self._rows.array
 
     @property
     def raw(self) -> np.ndarray:
-        """The recorded rows, :func:`raw_columns` in order."""
-        return self._rows.array
+        """All the recorded rows, :func:`raw_columns` in order (in memory: a long run's
+        users read :meth:`raw_blocks` instead)."""
+        if not self._spooled:
+            return self._rows.array
+        return np.concatenate(list(self.raw_blocks()))
+
+    def tables(self):
+        """:meth:`table` block by block (:meth:`raw_blocks`)."""
+        return (self._table(raw) for raw in self.raw_blocks())
 
     def table(self) -> dict[str, np.ndarray]:
-        raw = {n: self.raw[:, i] for i, n in enumerate(self.raw_names)}
+        """Every column of :func:`columns` over all the rows (in memory)."""
+        return self._table(self.raw)
+
+    def _table(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        raw = {n: rows[:, i] for i, n in enumerate(self.raw_names)}
         q1, q2 = arm_angles(np.column_stack([raw["ux"], raw["uy"]]))
         q1r, q2r = arm_angles(np.column_stack([raw["ux_ref"], raw["uy_ref"]]))
         tab = dict(raw, q1=q1, q2=q2, q1_ref=q1r, q2_ref=q2r)
@@ -146,69 +230,122 @@ class Recorder:
             tab[f"e_{n}"] = wrap(e) if n in ("roll", "pitch", "yaw") else e
         return {n: tab[n] for n in self.names}
 
+    def figure_table(self) -> dict[str, np.ndarray]:
+        """The table the figures are drawn from: every row of a run held in memory, else
+        every k-th row (at most about :attr:`FIGURE_ROWS`, and the last), so that figures of
+        any run take bounded memory."""
+        if not self._spooled:
+            return self.table()
+        stride = -(-self.k // self.FIGURE_ROWS)
+        picked, start = [], 0  # start: index of the block's first row in the run
+        for raw in self.raw_blocks():
+            picked.append(raw[(-start) % stride::stride].copy())  # a copy: a view would keep the block
+            start += len(raw)
+        if (self.k - 1) % stride:
+            picked.append(self.last[None, :])
+        return self._table(np.concatenate(picked))
+
     def write(self, path: Path) -> Path:
-        tab = self.table()
-        return write_csv(path, self.names, np.column_stack([tab[n] for n in self.names]))
+        """timeseries.csv (:func:`columns`), block by block (the same text as at once)."""
+        return write_csv(path, self.names, (np.column_stack([tab[n] for n in self.names]) for tab in self.tables()))
 
 
-def compute_metrics(tab: dict[str, np.ndarray], transient: float, step: float, t_max: float,
-                    wall_time: float, duration: float) -> dict:
-    """Tracking and actuation figures over the window t >= transient."""
-    t = tab["t"]
-    w = t >= transient - 1e-9
-    if not np.any(w):  # a run shorter than the transient: the whole run is the window
-        w[:] = True
-        transient = float(t[0])
-    pos_err = np.column_stack([tab[f"e_{n}"][w] for n in "xyz"])
-    att_err = np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ("roll", "pitch", "yaw")])
-    arm_err = np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])])
-    thrusts = np.column_stack([tab[n] for n in tab if n.startswith("thrust_") and n[7:].isdigit()])
-    tensions = np.column_stack([tab[f"tension_{i}"] for i in range(1, 4)])
-    rms = lambda a: np.sqrt(np.mean(a**2, axis=0))
-    active = np.max(tensions[w], axis=0) > 1e-6 if np.any(w) else np.zeros(3, bool)
+def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time: float, duration: float) -> dict:
+    """Tracking and actuation figures over the window t >= transient. tab: a run's table
+    (:meth:`Recorder.table`) or its :class:`Recorder`, read block by block
+    (:meth:`Recorder.tables`): sums, maxima and ranges add up over the blocks, the same
+    figures bit for bit for a run in one block (np.mean is np.sum / n) and to the last bits
+    for more (the sums' order)."""
+    tables = (lambda: iter([tab])) if isinstance(tab, dict) else tab.tables
+    window = _Window(tables, transient)
+    if not window.n:  # a run shorter than the transient: the whole run is the window
+        transient = float(next(tables())["t"][0])
+        window = _Window(tables, -np.inf)
+    rms = lambda total: np.sqrt(total / window.n)
     return {
-        "window_s": [float(transient), float(t[-1])],
-        "position_rms_m": rms(pos_err).tolist(),
-        "position_max_m": np.max(np.abs(pos_err), axis=0).tolist(),
-        "attitude_rms_rad": rms(att_err).tolist(),
-        "attitude_max_rad": np.max(np.abs(att_err), axis=0).tolist(),
-        "arm_rms_rad": rms(arm_err).tolist(),
-        "arm_max_rad": np.max(np.abs(arm_err), axis=0).tolist(),
-        "thrust_range_n": [float(thrusts.min()), float(thrusts.max())],
-        "thrust_range_window_n": [float(thrusts[w].min()), float(thrusts[w].max())],
+        "window_s": [float(transient), window.t_end],
+        "position_rms_m": rms(window.square["position"]).tolist(),
+        "position_max_m": window.peak["position"].tolist(),
+        "attitude_rms_rad": rms(window.square["attitude"]).tolist(),
+        "attitude_max_rad": window.peak["attitude"].tolist(),
+        "arm_rms_rad": rms(window.square["arm"]).tolist(),
+        "arm_max_rad": window.peak["arm"].tolist(),
+        "thrust_range_n": [float(window.thrust[0]), float(window.thrust[1])],
+        "thrust_range_window_n": [float(window.thrust_window[0]), float(window.thrust_window[1])],
         "thrust_limit_n": float(t_max),
-        "tension_range_n": [float(tensions.min()), float(tensions.max())],
-        "tension_range_window_n": [float(tensions[w].min()), float(tensions[w].max())],
-        "tendons_active": [bool(a) for a in active],
-        "thrust_saturation_time_s": float(np.sum(tab["thrust_saturated"][:-1]) * step),
-        "tension_clip_time_s": float(np.sum(tab["tension_clipped"][:-1]) * step),
+        "tension_range_n": [float(window.tension[0]), float(window.tension[1])],
+        "tension_range_window_n": [float(window.tension_window[0]), float(window.tension_window[1])],
+        "tendons_active": [bool(a) for a in window.tension_peak > 1e-6],
+        "thrust_saturation_time_s": float(window.saturated * step),
+        "tension_clip_time_s": float(window.clipped * step),
         "wall_time_s": float(wall_time),
         "realtime_factor": float(duration / wall_time) if wall_time > 0 else None,
     }
+
+
+class _Window:
+    """What :func:`compute_metrics` reports, summed up over the blocks of a run's table:
+    ``n`` rows in the window t >= transient, per error kind (position, attitude, arm) the
+    sum of squares and the largest magnitude there, the thrust and tension ranges (whole
+    run and window), the largest tensions in the window, and the saturation and clipping
+    step counts (the last row's not counted: it holds for no step)."""
+
+    def __init__(self, tables, transient: float):
+        self.n, self.saturated, self.clipped = 0, 0.0, 0.0
+        self.square, self.peak = {}, {}
+        self.thrust = self.thrust_window = self.tension = self.tension_window = (np.inf, -np.inf)
+        self.tension_peak = np.full(3, -np.inf)
+        for tab in tables():
+            self._add(tab, transient)
+        self.saturated -= self.last_flags[0]  # sums of 0/1 flags: exact
+        self.clipped -= self.last_flags[1]
+
+    def _add(self, tab: dict[str, np.ndarray], transient: float) -> None:
+        t = tab["t"]
+        w = t >= transient - 1e-9
+        errors = {"position": np.column_stack([tab[f"e_{n}"][w] for n in "xyz"]),
+                  "attitude": np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ("roll", "pitch", "yaw")]),
+                  "arm": np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])])}
+        thrusts = np.column_stack([tab[n] for n in tab if n.startswith("thrust_") and n[7:].isdigit()])
+        tensions = np.column_stack([tab[f"tension_{i}"] for i in range(1, 4)])
+        span = lambda old, a: (np.minimum(old[0], a.min()), np.maximum(old[1], a.max()))
+        self.thrust, self.tension = span(self.thrust, thrusts), span(self.tension, tensions)
+        if np.any(w):
+            for kind, e in errors.items():
+                self.square[kind] = self.square.get(kind, 0.0) + np.sum(e**2, axis=0)
+                self.peak[kind] = np.maximum(self.peak.get(kind, -np.inf), np.max(np.abs(e), axis=0))
+            self.thrust_window, self.tension_window = span(self.thrust_window, thrusts[w]), span(self.tension_window,
+                                                                                                 tensions[w])
+            self.tension_peak = np.maximum(self.tension_peak, np.max(tensions[w], axis=0))
+            self.n += int(np.count_nonzero(w))
+        self.saturated += float(np.sum(tab["thrust_saturated"]))
+        self.clipped += float(np.sum(tab["tension_clipped"]))
+        self.last_flags = (float(tab["thrust_saturated"][-1]), float(tab["tension_clipped"][-1]))
+        self.t_end = float(t[-1])
 
 
 def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None = None,
                   scenario=None, subtitle: str = "") -> list[Path]:
     """timeseries.csv, metrics.json (with the package version), the resolved scenario.toml
     (when a scenario is given) and the figures; a run that recorded no row gets its CSV
-    header and metrics only."""
+    header and metrics only. An earlier run's outputs in out_dir are removed first
+    (:func:`clear_outputs`), and each file is written atomically."""
     from .output import package_version
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    clear_outputs(out_dir)
     metrics.setdefault("acms_version", package_version())
     paths = [recorder.write(out_dir / "timeseries.csv"), write_json(out_dir / "metrics.json", metrics)]
     if scenario is not None:
-        path = out_dir / "scenario.toml"
-        path.write_text(f"# {scenario.name} as run (acms {metrics['acms_version']}): every setting, after --set\n"
-                        + scenario.to_toml())
-        paths.append(path)
+        paths.append(write_text(out_dir / "scenario.toml", f"# {scenario.name} as run (acms {metrics['acms_version']}): "
+                                f"every setting, after --set\n" + scenario.to_toml()))
     if recorder.k:
         if metrics.get("status", "completed") != "completed":
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
             subtitle = f"{subtitle}; {note}" if subtitle else note
         window = metrics.get("window_s", [0.0])[0] if transient is None else transient
-        paths += plot_all(recorder.table(), out_dir, title, transient=window, subtitle=subtitle)
+        paths += plot_all(recorder.figure_table(), out_dir, title, transient=window, subtitle=subtitle)
     return paths
 
 

@@ -62,11 +62,11 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
             _python_loop(scenario, model, plant, ctrl, rec, bar, end)
     status, reason = end.status, end.reason
     wall = time.perf_counter() - wall
-    reached = float(rec.raw[-1, 0]) if rec.k else 0.0
+    reached = float(rec.last[0]) if rec.k else 0.0
     metrics = {"scenario": scenario.name, "mode": "in-process", **run_status(status, reached, reason, end.traceback),
                "duration_s": scenario.duration, "controller": scenario.controller_class or "built-in ASMC"}
     if rec.k:
-        metrics.update(compute_metrics(rec.table(), scenario.transient, dt, model.params.rotors.max_thrust, wall,
+        metrics.update(compute_metrics(rec, scenario.transient, dt, model.params.rotors.max_thrust, wall,
                                        scenario.duration if status == COMPLETED else reached))
     return rec, metrics
 

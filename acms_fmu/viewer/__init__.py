@@ -35,7 +35,7 @@ import numpy as np
 
 from ..model.actuation import rotor_axes, rotor_positions
 from ..model.kinematics import arm_section, section_rotation
-from ..sim.output import read_csv
+from ..sim.output import read_csv, write_text
 from ..model.params import ACMSParams, higher_mode_names
 
 __all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
@@ -229,7 +229,7 @@ def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | No
     out = Path(out) if out is not None else run_dir / REPLAY_NAME
     page = replay_html(tab, params, title if title is not None else run_dir.name,
                        description=scenario.description if scenario is not None else "")
-    out.write_text(page, encoding="utf-8")
+    write_text(out, page)  # atomically: a reader never sees half a page
     if open_browser:
         webbrowser.open(out.resolve().as_uri())
     return out
