@@ -1,7 +1,8 @@
 """A long run records in bounded memory (issue "Hostile inputs, round two", item 1): the
 peak RSS of ``acms simulate helix`` for 2000 s (200 001 rows, spooled) is that of a 200 s
-run (20 001 rows, held in memory) within a margin; before the spool, 2000 s held every row
-(about +90 MB over 200 s, and 1.16 GB at 3600 s). Measured by benchmarks/bench_memory.py."""
+run (20 001 rows, held in memory) within a margin (measured: 282 and 292 MB); before the
+spool every row was held (raw rows, their table and the CSV's copy: about 230 MB more at
+2000 s, 1.16 GB in all at 3600 s). Measured by benchmarks/bench_memory.py."""
 import json
 import subprocess
 import sys
