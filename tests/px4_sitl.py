@@ -288,9 +288,16 @@ def truth_height(sitl: Sitl) -> tuple:
     return t["time_s"], t["position_z"] - t["position_z"][0]
 
 
+def truth_until(sitl: Sitl, link: "Link", t_end: float) -> dict:
+    """The bridge's record once it reaches simulated time t_end (s): the file is flushed every
+    record.FLUSH_INTERVAL_S and read whole, so it trails PX4's own messages a little."""
+    return link.wait(lambda l: (lambda t: t if t["time_s"][-1] >= t_end else None)(sitl.truth()), WALL_TIMEOUT_S,
+                     f"the bridge's record to reach t = {t_end:.1f} s")
+
+
 def take_off(sitl: Sitl, link: "Link", reached_m: float) -> float:
     """Arm and NAV_TAKEOFF (PX4's default height, MIS_TAKEOFF_ALT), retried until the plant
-    climbs; returns PX4's time when the truth first reaches reached_m."""
+    climbs; returns the simulated time (s) at which the truth first reached reached_m."""
     if link.arm() != mavlink.MAV_RESULT_ACCEPTED:
         raise RuntimeError("PX4 refused to arm")
     for _ in range(3):  # PX4 may ignore a takeoff sent in the second of arming
@@ -301,7 +308,10 @@ def take_off(sitl: Sitl, link: "Link", reached_m: float) -> float:
         if link.in_mode("AUTO", "TAKEOFF") or truth_height(sitl)[1][-1] > ON_GROUND_M:
             break
     link.wait(lambda l: truth_height(sitl)[1][-1] >= reached_m, WALL_TIMEOUT_S, "the takeoff")
-    return link.boot_s
+    import numpy as np
+
+    t, height = truth_height(sitl)
+    return float(t[np.argmax(height >= reached_m)])  # on the truth's clock, not when it was polled
 
 
 def land(sitl: Sitl, link: "Link") -> None:

@@ -18,7 +18,6 @@ from acms_fmu import ACMSParams
 from acms_fmu.bridge.airframe import px4_airframe
 from acms_fmu.bridge.frames import geodetic_from_enu, quat_enu_flu_to_ned_frd
 from acms_fmu.bridge.mapping import ActuatorMapping
-from acms_fmu.bridge.record import FLUSH_INTERVAL_S
 from px4_standin import parse_airframe
 
 pytestmark = pytest.mark.skipif(px4_sitl.archive() is None, reason=px4_sitl.why_no_archive())
@@ -184,10 +183,8 @@ def test_hover_height_and_landing(sitl, gcs):
     """Arm, take off to 2.5 m, hover, land, auto-disarm: the plant's true height, PX4's
     estimate against it, and PX4's health all along."""
     reached = px4_sitl.take_off(sitl, gcs, TAKEOFF_HEIGHT - HEIGHT_TOLERANCE)
-    px4_sitl.hold(gcs, SETTLE_S + HOVER_S)
-    t, height = px4_sitl.truth_height(sitl)
-    # the bridge's record is flushed every FLUSH_INTERVAL_S: it covers the whole window
-    assert t[-1] >= reached + SETTLE_S + HOVER_S - 2 * FLUSH_INTERVAL_S, (t[-1], reached)
+    truth = px4_sitl.truth_until(sitl, gcs, reached + SETTLE_S + HOVER_S)
+    t, height = truth["time_s"], truth["position_z"] - truth["position_z"][0]
     hover = window(t, height, reached + SETTLE_S, reached + SETTLE_S + HOVER_S)
     print(f"hover {hover.mean():.3f} +- {hover.std():.3f} m (peak {height.max():.3f} m) over {HOVER_S} s")
     assert abs(hover.mean() - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE and hover.std() < HOVER_STD
