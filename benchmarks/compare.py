@@ -15,6 +15,7 @@ measures a time, the largest otherwise; numbers equal on both sides are left out
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import subprocess
@@ -29,6 +30,28 @@ BENCHMARKS = {"model": ["bench_model.py", "--quick"], "cosim": ["bench_cosim.py"
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 #: a number followed by one of these is a time (best = smallest); any other number is best largest
 TIME_UNIT = re.compile(r"\s*(us|µs|ms|ns|s)\b")
+
+
+@contextlib.contextmanager
+def other_checkout(revision: str, tmp: Path):
+    """(tree, environment) of ``revision`` checked out into tmp/other, removed on exit; it runs
+    with this checkout's virtual environment, its own ``acms_fmu`` first on PYTHONPATH."""
+    other = tmp / "other"
+    subprocess.run(["git", "worktree", "add", "--detach", str(other), revision], cwd=REPO, check=True,
+                   capture_output=True)
+    if (other / "bridge").is_dir() and not (other / "acms_fmu" / "bridge").exists():
+        # acms_fmu.bridge lives in the top-level bridge/ (the install maps it); from PYTHONPATH
+        # the editable install's mapping would import this checkout's bridge instead
+        (other / "acms_fmu" / "bridge").symlink_to(other / "bridge", target_is_directory=True)
+    try:
+        yield other, base_env() | {"PYTHONPATH": str(other)}
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(other)], cwd=REPO, capture_output=True)
+
+
+def base_env() -> dict:
+    """This process's environment without PYTHONPATH (this checkout's editable install)."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
 
 
 def run(tree: Path, env: dict, args: list[str], timeout: float) -> str:
@@ -62,40 +85,30 @@ def main() -> int:
                     help="benchmarks to run (default: all)")
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds per benchmark (default: %(default)s)")
     args = ap.parse_args()
-    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    with tempfile.TemporaryDirectory(prefix="acms_compare_") as tmp:
-        other = Path(tmp) / "other"
-        subprocess.run(["git", "worktree", "add", "--detach", str(other), args.revision], cwd=REPO, check=True,
-                       capture_output=True)
-        if (other / "bridge").is_dir() and not (other / "acms_fmu" / "bridge").exists():
-            # acms_fmu.bridge lives in the top-level bridge/ (the install maps it); from PYTHONPATH
-            # the editable install's mapping would import this checkout's bridge instead
-            (other / "acms_fmu" / "bridge").symlink_to(other / "bridge", target_is_directory=True)
-        try:
-            sides = {"other": (other, base_env | {"PYTHONPATH": str(other)}, Path(tmp) / "fmus-other"),
-                     "this": (REPO, base_env, Path(tmp) / "fmus-this")}
-            for name, (tree, env, fmus) in sides.items():
-                print(f"building the FMUs of {name} ({tree})", file=sys.stderr, flush=True)
-                run(tree, env, ["-c", f"from acms_fmu.cli import main; raise SystemExit(main(['build-fmus', '--out', "
-                                      f"{str(fmus)!r}]))"], 900)
-            for bench in args.only:
-                outputs: dict[str, list] = {"other": [], "this": []}
-                for k in range(args.rounds):
-                    for name, (tree, env, fmus) in sides.items():
-                        print(f"{bench}: round {k + 1}, {name}", file=sys.stderr, flush=True)
-                        cmd = [a.format(fmus=fmus) for a in BENCHMARKS[bench]]
-                        outputs[name].append(parse(run(tree, env, [f"benchmarks/{cmd[0]}", *cmd[1:]], 1800)))
-                print(f"\n== {bench} ({args.rounds} rounds each; this / {args.revision})")
-                for key in outputs["this"][0]:
-                    if key not in outputs["other"][0]:
-                        continue
-                    new, old = best(outputs["this"], key), best(outputs["other"], key)
-                    changed = [(n, o) for n, o in zip(new, old) if n != o]  # the line's constants drop out
-                    if changed:
-                        shown = ", ".join(f"{n:g}/{o:g} = {n / o:.3f}" if o else f"{n:g}/0" for n, o in changed)
-                        print(f"  {key[:80]:80s}  {shown}")
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(other)], cwd=REPO, capture_output=True)
+    with tempfile.TemporaryDirectory(prefix="acms_compare_") as tmp, other_checkout(args.revision, Path(tmp)) as (
+            other, other_env):
+        sides = {"other": (other, other_env, Path(tmp) / "fmus-other"),
+                 "this": (REPO, base_env(), Path(tmp) / "fmus-this")}
+        for name, (tree, env, fmus) in sides.items():
+            print(f"building the FMUs of {name} ({tree})", file=sys.stderr, flush=True)
+            run(tree, env, ["-c", f"from acms_fmu.cli import main; raise SystemExit(main(['build-fmus', '--out', "
+                                  f"{str(fmus)!r}]))"], 900)
+        for bench in args.only:
+            outputs: dict[str, list] = {"other": [], "this": []}
+            for k in range(args.rounds):
+                for name, (tree, env, fmus) in sides.items():
+                    print(f"{bench}: round {k + 1}, {name}", file=sys.stderr, flush=True)
+                    cmd = [a.format(fmus=fmus) for a in BENCHMARKS[bench]]
+                    outputs[name].append(parse(run(tree, env, [f"benchmarks/{cmd[0]}", *cmd[1:]], 1800)))
+            print(f"\n== {bench} ({args.rounds} rounds each; this / {args.revision})")
+            for key in outputs["this"][0]:
+                if key not in outputs["other"][0]:
+                    continue
+                new, old = best(outputs["this"], key), best(outputs["other"], key)
+                changed = [(n, o) for n, o in zip(new, old) if n != o]  # the line's constants drop out
+                if changed:
+                    shown = ", ".join(f"{n:g}/{o:g} = {n / o:.3f}" if o else f"{n:g}/0" for n, o in changed)
+                    print(f"  {key[:80]:80s}  {shown}")
     return 0
 
 

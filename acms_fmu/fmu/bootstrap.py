@@ -39,7 +39,7 @@ RUNTIME_FILES = (
     "model/__init__.py", "model/kernels.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
     "model/actuation.py", "model/integrators.py", "model/plant.py",
     "model/arm_modes.py", "model/modal_kernels.py", "model/modal_dynamics.py", "model/compiled_cache.py",
-    "model/toml_format.py",
+    "model/toml_format.py", "model/stops.py",
     "control/__init__.py", "control/allocation.py", "control/asmc.py", "control/trajectories.py",
     "control/interfaces.py",
     "fmu/__init__.py", "fmu/base.py", "fmu/variables.py", "fmu/parameters.py", "fmu/plant.py", "fmu/controller.py",

@@ -17,18 +17,17 @@ Two compiled integrators:
   model (``arm.modes > 1`` or disk routing) only; there ``rk4`` runs too, with its sub-steps
   also capped at the stable step of the stiffest mode.
 
-The first two are compiled in ``kernels`` with the model itself (numba keys its on-disk
-cache on each function's own file: compiled code calling another file's compiled code needs
+The first two are compiled in ``kernels`` with the model itself, ros2 in ``modal_kernels``;
+a step of the plant (its checks and stop codes, ``stops``) is ``kernels.plant_step`` or
+``modal_kernels.modal_plant_step`` (numba keys its on-disk cache on each function's own
+file: compiled code calling another file's compiled code needs
 ``compiled_cache.flush_when_changed``, as ``modal_kernels`` does).
 """
 from __future__ import annotations
 
-from .kernels import dopri5_advance, rk4_advance
-
 from .params import ParameterError
 
-__all__ = ["INTEGRATORS", "IntegrationError", "check_method", "default_method", "dopri5_advance", "rk4_advance"]
-
+#: the methods; a method's index here is its code in the compiled plant steps
 INTEGRATORS = ("rk4", "dopri5", "ros2")
 
 

@@ -29,6 +29,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .stops import Stop
+
 # --- layouts: the model constants, the held inputs, the allocation constants --------------
 
 #: Positions in the model-constants tuple (see :func:`acms_fmu.model.dynamics.model_constants`).
@@ -1336,6 +1338,27 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
     return y, h, accepted
 
 
+@njit(cache=True)
+def plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, bending_limit, model):
+    """One step of the one-section plant by dt (s) under the held inputs inp, as ``Plant``,
+    the compiled loop and the plant FMU take it: refused when it needs more than
+    max_substeps internal steps of at most max_step (s), ends non-finite or bends the arm past
+    bending_limit (rad, |u|). method is ``integrators.INTEGRATORS.index``'s (0 rk4, 1 dopri5);
+    h (s) is dopri5's step suggestion. Returns (stops.Stop, the new or refused y, the next h);
+    dopri5's ValueError propagates."""
+    if dt / max_step > max_substeps:  # in floating point: no integer overflow
+        return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
+    if method == 0:
+        y_new = rk4_advance(y, inp, dt, max_step, model)
+    else:
+        y_new, h, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h, max_substeps, model)
+    if not all_finite(y_new):
+        return Stop.NON_FINITE, y_new, h
+    if math.hypot(y_new[6], y_new[7]) > bending_limit:
+        return Stop.BENT_TOO_FAR, y_new, h
+    return Stop.STEPPED, y_new, h
+
+
 # --- bounded thrust allocation: the inverse of eq. 30 (see allocation.py) -------------------
 
 _EPS = 2.220446049250313e-16
@@ -1619,3 +1642,14 @@ def allocate_thrusts(w, rotors):
     for i in range(6):
         square += (delivered[i] - ww[i]) ** 2
     return T, False, math.sqrt(square)
+
+
+def _flush_stale_cache() -> None:
+    """plant_step compiles in the stop codes."""
+    from . import stops
+    from .compiled_cache import flush_when_changed
+
+    flush_when_changed([plant_step], [stops], "kernels")
+
+
+_flush_stale_cache()

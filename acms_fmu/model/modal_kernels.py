@@ -46,7 +46,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernels import cholesky_solve, curvature_functions, ground_forces, stop_dissipation
+from .kernels import all_finite, cholesky_solve, curvature_functions, ground_forces, stop_dissipation
+from .stops import Stop
 
 # --- layouts: the model constants and the held inputs ---------------------------------------
 
@@ -945,6 +946,25 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
 
 
 @njit(cache=True)
+def modal_plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, bending_limit, model):
+    """``kernels.plant_step`` of the modal plant (the same arguments and checks, its bending the
+    backbone's total turning): method is ``integrators.INTEGRATORS.index``'s (0 rk4, 2 ros2;
+    max_step already within rk4's stability limit); rtol, atol and h are not used (h is
+    returned as it came). Returns (stops.Stop, the new or refused y, h)."""
+    if dt / max_step > max_substeps:
+        return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
+    if method == 0:
+        y_new = modal_rk4_advance(y, inp, dt, max_step, model)
+    else:
+        y_new = modal_ros2_advance(y, inp, dt, max_step, model)
+    if not all_finite(y_new):
+        return Stop.NON_FINITE, y_new, h
+    if modal_total_turning(y_new[6:y.size // 2], model[MODAL_COEF]) > bending_limit:
+        return Stop.BENT_TOO_FAR, y_new, h
+    return Stop.STEPPED, y_new, h
+
+
+@njit(cache=True)
 def modal_tip(y, model):
     """World position (m) and velocity (m/s) of the arm tip in the modal state y = [xi,
     xi_dot] (2 n): the chain's point at the tip body, placed and moved by the UAV's pose,
@@ -1021,14 +1041,14 @@ def modal_bending_angle(q, coef):
 
 def _flush_stale_cache() -> None:
     """These kernels link in compiled code of ``kernels`` (curvature_functions,
-    cholesky_solve, ground_forces)."""
+    cholesky_solve, ground_forces, all_finite) and compile in the stop codes."""
     from numba.core.registry import CPUDispatcher
 
-    from . import kernels
+    from . import kernels, stops
     from .compiled_cache import flush_when_changed
 
     own = [v for v in globals().values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == __name__]
-    flush_when_changed(own, [kernels], "modal_kernels")
+    flush_when_changed(own, [kernels, stops], "modal_kernels")
 
 
 _flush_stale_cache()

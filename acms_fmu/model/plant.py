@@ -11,11 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import all_finite
+from . import kernels
 from .actuation import Actuation
 from .dynamics import ACMSModel
-from .integrators import INTEGRATORS, IntegrationError, check_method, default_method, dopri5_advance, rk4_advance
+from .integrators import INTEGRATORS, IntegrationError, check_method, default_method
 from .params import ParameterError
+from .stops import BENDING_GUARD, Stop, refusal
 
 
 @dataclass(frozen=True)
@@ -47,21 +48,6 @@ class IntegratorSettings:
 #: about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
 GROUND_MAX_STEP = 1e-3
 
-#: How far (rad) past arm.max_bending a step is still computed: the end stop holds the arm
-#: within hundredths of a radian of its limit, so a state a whole radian past it means that
-#: something drives the arm harder than any tendon can (the stop then holds 2.6 N m, 12 times
-#: the 14 N tendon's torque), and the backbone there (pi + 1 rad: 1.2 GPa) is past spring
-#: steel's yield, outside the elastic model. Such a step is refused.
-BENDING_GUARD = 1.0
-
-
-def bent_too_far(bending: float, t: float, max_bending: float) -> str:
-    """Why a step that bends the arm past ``Plant.bending_limit`` is refused."""
-    return (f"the arm would bend to {bending:.4g} rad by t = {t:.6f} s, more than {BENDING_GUARD:g} rad past its "
-            f"end stop at arm.max_bending = {max_bending:.4g} rad: its drive overpowers the stop, and the model "
-            f"does not hold there (the step is refused)")
-
-
 class Plant:
     """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
 
@@ -72,10 +58,12 @@ class Plant:
 
     With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
     ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
-    ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``); a step
-    that would need more than ``max_substeps`` internal steps, that ends non-finite, or that
-    would bend the arm ``BENDING_GUARD`` past ``arm.max_bending`` (``bending_limit``) is
-    refused (IntegrationError, state kept).
+    ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``). A step
+    is one compiled call (``kernels.plant_step``, ``modal_kernels.modal_plant_step``: the
+    compiled loops take it too); a step that would need more than ``max_substeps`` internal
+    steps, that ends non-finite, or that would bend the arm ``BENDING_GUARD`` past
+    ``arm.max_bending`` (``bending_limit``) is refused (IntegrationError with the wording of
+    ``stops.refusal``, state kept).
     """
 
     def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
@@ -88,10 +76,12 @@ class Plant:
         self._n = self.model.n_coordinates
         self._modal = self.model.modal
         check_method(self.integrator.method, self._modal)
+        self._method = INTEGRATORS.index(self.integrator.method)  # the compiled step's method code
         if self._modal:
             self._setup_modal()
         else:
             self.actuation = Actuation(self.model.params)
+            self._step = kernels.plant_step
             if self.integrator.method == "rk4":  # sub-steps within the end stop's stability limit
                 self.max_step = min(self.max_step, self.model.stable_rk4_step())
         #: rad, the bending a step may not pass (the model is not trusted there: ``BENDING_GUARD``)
@@ -103,19 +93,16 @@ class Plant:
         self.reset(xi0, xi_dot0)
 
     def _setup_modal(self) -> None:
-        """The modal model's actuation and advance (imported only for it: issue #10's cold start)."""
+        """The modal model's actuation and step (imported only for it: issue #10's cold start)."""
         from . import modal_kernels
         from .modal_dynamics import ModalActuation
 
-        method = self.integrator.method
         self.actuation = ModalActuation(self.model)
         self._bending_angle, self._coef = modal_kernels.modal_total_turning, \
             self.model.constants[modal_kernels.MODAL_COEF]
-        if method == "rk4":  # sub-steps within the stiffest mode's stability limit
+        self._step = modal_kernels.modal_plant_step
+        if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
-            self._advance = modal_kernels.modal_rk4_advance
-        else:
-            self._advance = modal_kernels.modal_ros2_advance
 
     def bending(self, y) -> float:
         """The arm's bending (rad) in the state y, as the end stop at ``arm.max_bending`` measures
@@ -203,27 +190,14 @@ class Plant:
             raise ValueError(f"the input vector has {len(inp)} values; this plant's layout has {self._input_size} "
                              f"(arm.modes = {self.model.params.arm.modes})")
         s = self.integrator
-        if dt / self.max_step > s.max_substeps:  # in floating point: no integer overflow
-            raise IntegrationError(f"a step of {dt!r} s at internal steps of at most {self.max_step!r} s needs more "
-                                   f"than integrator.max_substeps = {s.max_substeps} of them: shorten the step "
-                                   f"or lengthen integrator.max_step")
-        try:
-            if self._modal:
-                y = self._advance(self._y, inp, dt, self.max_step, self.model.constants)
-                h = self._h
-            elif s.method == "rk4":
-                y = rk4_advance(self._y, inp, dt, self.max_step, self.model.constants)
-                h = self._h
-            else:
-                y, h, _ = dopri5_advance(self._y, inp, dt, self.max_step, s.rtol, s.atol, self._h, s.max_substeps,
-                                         self.model.constants)
+        try:  # kernels.plant_step / modal_kernels.modal_plant_step: its checks, the messages of stops.refusal
+            code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), self._method, float(s.rtol),
+                                    float(s.atol), self._h, s.max_substeps, self.bending_limit, self.model.constants)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
-        if not all_finite(y):
-            raise IntegrationError(f"state became non-finite at t = {self.time:.6f} s")
-        bending = self.bending(y)
-        if bending > self.bending_limit:
-            raise IntegrationError(bent_too_far(bending, self.time + dt, self.model.params.arm.max_bending))
+        if code != Stop.STEPPED:
+            raise IntegrationError(refusal(code, self.time, dt, self.max_step, s.max_substeps, self.bending(y),
+                                           self.model.params.arm.max_bending))
         self._y = y
         self._h = h
         self.time += dt

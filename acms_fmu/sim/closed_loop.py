@@ -12,7 +12,7 @@ in arrays between chunks), so a long run shows progress and stops on Ctrl-C betw
 chunks; the chunk length does not change the result.
 
 Numba's on-disk cache is checked per source file: a cached loop compiled against an older
-``kernels.py`` or ``trajectories.py`` would be stale. :func:`_flush_stale_cache` keeps
+``kernels.py``, ``stops.py``, ``control_step.py`` or ``trajectories.py`` would be stale. :func:`_flush_stale_cache` keeps
 a hash of their sources beside the cache and clears this module's cache when it changes.
 """
 from __future__ import annotations
@@ -22,54 +22,20 @@ import math
 import numpy as np
 from numba import njit
 
-from ..control.trajectories import COMPILED_CODES, reference_rows
-from ..model import kernels
+from ..control.trajectories import COMPILED_CODES
+from ..model import kernels, stops
 from ..model.compiled_cache import flush_when_changed
-from ..model.plant import bent_too_far
+from ..model.integrators import INTEGRATORS
+from ..model.kernels import arm_section, pack_inputs, plant_step
+from ..model.stops import Stop, refusal
+from .control_step import control_step
 from .report import raw_columns, raw_layout
-from ..model.kernels import adapt_estimate, all_finite, arm_section, asmc_command, dopri5_advance, pack_inputs, \
-    rk4_advance
 
-METHOD_CODES = {"rk4": 0, "dopri5": 1}
-
-#: what a chunk returns besides the rows: still running (or done), or why it stopped
-RUNNING, NON_FINITE, BENT_TOO_FAR, TOO_MANY_SUBSTEPS, NON_FINITE_COMMAND = 0, 1, 2, 3, 4
+#: a chunk's code while the run goes on (simulate.py's name for Stop.STEPPED)
+RUNNING = Stop.STEPPED
 
 #: steps per compiled call: about 50 ms of wall time for the helix (progress, Ctrl-C)
 CHUNK_STEPS = 2000
-
-
-@njit(cache=True)
-def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation, controller, layout, ref):
-    """Step k's reference, ASMC command and record (every column of the row but the tip's),
-    then the adaptation of delta (in place). The controller's model has one section: it reads
-    xi = y[0:8], xi_dot = y[n:n+8] of the state y (2 n; a modal plant's pose and mode 0).
-    Returns (thrusts, tensions, row)."""
-    o_t, o_xi, o_xi_dot, o_tip, o_xi_d, o_thrust, o_tension, o_delta, o_saturated, o_clipped = layout
-    sliding_gains, k_pi, delta_max = gains
-    model, rotors, tendons = controller
-    n = y.size // 2
-    t = k * dt
-    reference_rows(kind, prm, t, ref)
-    xi = y[0:8].copy()
-    xi_dot = y[n:n + 8].copy()
-    # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
-    u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
-        xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
-    row = rows[k - k0]
-    row[o_t] = t
-    row[o_xi:o_xi + 8] = xi
-    row[o_xi_dot:o_xi_dot + 8] = xi_dot
-    row[o_xi_d:o_xi_d + 8] = ref[0]
-    row[o_thrust:o_thrust + thrusts.size] = thrusts
-    row[o_tension:o_tension + 3] = tensions
-    row[o_delta:o_delta + 8] = delta
-    row[o_saturated] = 0.0 if feasible else 1.0
-    row[o_clipped] = 1.0 if clipped else 0.0
-    count[0] += 1
-    if adaptation:
-        delta[:] = adapt_estimate(delta, k_pi, S, dt, not feasible, clipped, delta_max)
-    return thrusts, tensions, row
 
 
 @njit(cache=True)
@@ -78,9 +44,10 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
-    updated in place. Returns RUNNING, or the code of the check that stopped the run (the
-    state is then the last one accepted, the refused one in rejected (16,)). A failing integrator (dopri5's ValueError)
-    propagates with count[0] telling the rows recorded.
+    updated in place. Each step is ``kernels.plant_step`` (method: ``INTEGRATORS.index``).
+    Returns Stop.STEPPED, or the stops.Stop that ended the run (the state is then the last
+    one accepted, the refused one in rejected (16,)). A failing integrator (dopri5's
+    ValueError) propagates with count[0] telling the rows recorded.
 
     gains = ((lam, kp, kv), k_pi, delta_max); controller = asmc_command's (model, rotors,
     tendons) constants; arm = (length, base_offset) in m; layout = the row's offsets
@@ -104,23 +71,15 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         block[n:n + 3] = tensions
         inp, bad = pack_inputs(block, A, D_ten, math.inf, math.inf)
         if bad:
-            return NON_FINITE_COMMAND
-        if dt / max_step > max_substeps:
-            return TOO_MANY_SUBSTEPS
-        if method == 0:
-            y_new = rk4_advance(y, inp, dt, max_step, plant_model)
-            h_new = h[0]
-        else:
-            y_new, h_new, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h[0], max_substeps, plant_model)
-        if not all_finite(y_new):
+            return Stop.NON_FINITE_COMMAND
+        code, y_new, h_new = plant_step(y, inp, dt, max_step, method, rtol, atol, h[0], max_substeps, bending_limit,
+                                        plant_model)
+        if code != Stop.STEPPED:
             rejected[:] = y_new
-            return NON_FINITE
-        if math.hypot(y_new[6], y_new[7]) > bending_limit:  # Plant.bending_limit: far past the end stop
-            rejected[:] = y_new
-            return BENT_TOO_FAR
+            return code
         y[:] = y_new
         h[0] = h_new
-    return RUNNING
+    return Stop.STEPPED
 
 
 def supports(scenario) -> bool:
@@ -166,18 +125,19 @@ class CompiledLoop:
         self.k = 0  # next step
         self._bending = plant.bending  # of a refused state, for the failure's message
         common = (self.steps, self.dt, self.y, self.delta)
+        method = INTEGRATORS.index(s.method)
         controls = (self.kind, self.prm, self.gains, self.adaptation, self.controller_args, self.plant_model, self.A)
         if plant.model.modal:  # its own compiled loop, imported only for it (issue #10's cold start)
             from . import modal_loop
 
-            tail = (modal_loop.METHOD_CODES[s.method], self.max_step, self.max_substeps, self.bending_limit,
+            tail = (method, self.max_step, self.max_substeps, self.bending_limit,
                     self.layout, len(raw_columns(self.A.shape[1])))
             self._run = lambda k0, k1, rows: modal_loop.run_modal_chunk(
                 k0, k1, *common, self.rejected, rows, self.count, *controls, *tail)
         else:
             arm = plant.model.params.arm
             h = np.zeros(1)  # dopri5's step suggestion, carried between chunks
-            tail = (np.ascontiguousarray(act.D_ten), METHOD_CODES[s.method], self.max_step, float(s.rtol),
+            tail = (np.ascontiguousarray(act.D_ten), method, self.max_step, float(s.rtol),
                     float(s.atol), self.max_substeps, self.bending_limit, (float(arm.length), float(arm.base_offset)),
                     self.layout)
             self._run = lambda k0, k1, rows: run_chunk(k0, k1, *common, h, self.rejected, rows, self.count,
@@ -199,25 +159,19 @@ class CompiledLoop:
     def time(self) -> float:
         return (self.count[0] - 1) * self.dt if self.count[0] else 0.0
 
-    def failure(self, code: int) -> str:
+    def failure(self, code: Stop) -> str:
         """The reason of a stop code, worded as the Plant's IntegrationError."""
-        t = self.time()
-        if code == TOO_MANY_SUBSTEPS:
-            return (f"a step of {self.dt!r} s at internal steps of at most {self.max_step!r} s needs more than "
-                    f"integrator.max_substeps = {self.max_substeps} of them: shorten the step or lengthen "
-                    f"integrator.max_step")
-        if code == BENT_TOO_FAR:
-            return bent_too_far(self._bending(self.rejected), t + self.dt, self.max_bending)
-        if code == NON_FINITE_COMMAND:
-            return f"the controller commanded a non-finite thrust or tension at t = {t:.6f} s"
-        return f"state became non-finite at t = {t:.6f} s"
+        return refusal(code, self.time(), self.dt, self.max_step, self.max_substeps, self._bending(self.rejected),
+                       self.max_bending)
 
 
 def _flush_stale_cache() -> None:
-    """The compiled loop links in the kernels and the trajectories' formulas."""
+    """The compiled loop links in the kernels (with the stop codes), the control step and the
+    trajectories' formulas."""
     from ..control import trajectories
+    from . import control_step as control
 
-    flush_when_changed([control_step, run_chunk], [kernels, trajectories], "closed_loop")
+    flush_when_changed([run_chunk], [kernels, stops, control, trajectories], "closed_loop")
 
 
 _flush_stale_cache()

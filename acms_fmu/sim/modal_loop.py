@@ -1,7 +1,7 @@
 """The compiled closed loop (:mod:`acms_fmu.sim.closed_loop`) over a modal plant (the arm in
 curvature modes: ``plant.arm.modes > 1`` or tendons through the disks).
 
-The reference and the controller are the one-section loop's (``closed_loop.control_step``:
+The reference and the controller are the one-section loop's (``control_step``:
 the controller's model has one section and reads the pose and mode 0 of the modal state);
 the plant is the modal model's (``modal_kernels``: the tensions themselves held, ros2 or
 rk4), the arm tip is the modal chain's, and the higher modes are recorded. It is a module of
@@ -13,21 +13,19 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..model import kernels, modal_kernels as MK
+from ..model import kernels, modal_kernels as MK, stops
 from ..model.compiled_cache import flush_when_changed
-from .closed_loop import BENT_TOO_FAR, NON_FINITE, NON_FINITE_COMMAND, RUNNING, TOO_MANY_SUBSTEPS, control_step
-
-#: integrator.method of a modal plant -> the code run_modal_chunk takes
-METHOD_CODES = {"ros2": 0, "rk4": 1}
+from ..model.stops import Stop
+from .control_step import control_step
 
 
 @njit(cache=True)
 def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
                     plant_model, A, method, max_step, max_substeps, bending_limit, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
-    (2 n) in place, method 0 ros2 or 1 rk4 (max_step already within rk4's stability limit),
-    the bending checked against ``Plant.bending_limit`` as ``Plant.bending`` measures it (the backbone's total
-    turning); the higher modes ux1, uy1, ... and their rates recorded from column
+    (2 n) in place, each step ``modal_kernels.modal_plant_step`` (method:
+    ``INTEGRATORS.index``, rk4's max_step already within its stability limit); the higher
+    modes ux1, uy1, ... and their rates recorded from column
     higher_modes of each row (report.raw_columns(n_rotors, modes))."""
     o_tip = layout[3]
     n = y.size // 2
@@ -44,36 +42,29 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
             break
         # the held inputs (ModalActuation.input_vector: the rotors' body wrench, the tensions)
         if not (kernels.all_finite(thrusts) and kernels.all_finite(tensions)):
-            return NON_FINITE_COMMAND
+            return Stop.NON_FINITE_COMMAND
         for r in range(6):
             s = 0.0
             for j in range(thrusts.size):
                 s += A[r, j] * thrusts[j]
             inp[MK.MODAL_INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
         inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
-        if dt / max_step > max_substeps:
-            return TOO_MANY_SUBSTEPS
-        if method == 0:
-            y_new = MK.modal_ros2_advance(y, inp, dt, max_step, plant_model)
-        else:
-            y_new = MK.modal_rk4_advance(y, inp, dt, max_step, plant_model)
-        if not kernels.all_finite(y_new):
+        code, y_new, _ = MK.modal_plant_step(y, inp, dt, max_step, method, 0.0, 0.0, 0.0, max_substeps,
+                                             bending_limit, plant_model)
+        if code != Stop.STEPPED:
             rejected[:] = y_new
-            return NON_FINITE
-        if MK.modal_total_turning(y_new[6:n], plant_model[MK.MODAL_COEF]) > bending_limit:
-            rejected[:] = y_new
-            return BENT_TOO_FAR
+            return code
         y[:] = y_new
-    return RUNNING
+    return Stop.STEPPED
 
 
 def _flush_stale_cache() -> None:
-    """The modal loop links in the kernels, the modal kernels, the trajectories' formulas and
-    the one-section loop's control step."""
+    """The modal loop links in the kernels, the modal kernels (with the stop codes), the
+    trajectories' formulas and the control step."""
     from ..control import trajectories
-    from . import closed_loop
+    from . import control_step as control
 
-    flush_when_changed([run_modal_chunk], [kernels, MK, trajectories, closed_loop], "modal_loop")
+    flush_when_changed([run_modal_chunk], [kernels, MK, stops, trajectories, control], "modal_loop")
 
 
 _flush_stale_cache()

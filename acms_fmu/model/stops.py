@@ -1,0 +1,45 @@
+"""Why a plant step is refused: the stop codes of the compiled plant steps
+(``kernels.plant_step``, ``modal_kernels.modal_plant_step``, the compiled loops) and the one
+wording of each (``Plant``'s IntegrationError, ``CompiledLoop.failure``).
+
+The compiled code returns these codes (numba compiles an IntEnum member to its integer);
+a module whose compiled code uses them lists this one among its
+``compiled_cache.flush_when_changed`` dependencies.
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+
+#: How far (rad) past arm.max_bending a step is still computed: the end stop holds the arm
+#: within hundredths of a radian of its limit, so a state a whole radian past it means that
+#: something drives the arm harder than any tendon can (the stop then holds 2.6 N m, 12 times
+#: the 14 N tendon's torque), and the backbone there (pi + 1 rad: 1.2 GPa) is past spring
+#: steel's yield, outside the elastic model. Such a step is refused.
+BENDING_GUARD = 1.0
+
+
+class Stop(IntEnum):
+    """The outcome of a plant step (or of a compiled loop's chunk of steps)."""
+
+    STEPPED = 0  # the step was taken (a loop: still running, or done)
+    NON_FINITE = 1  # the integrated state has a NaN or an infinity
+    BENT_TOO_FAR = 2  # the arm would bend past Plant.bending_limit
+    TOO_MANY_SUBSTEPS = 3  # dt / max_step > integrator.max_substeps
+    NON_FINITE_COMMAND = 4  # a compiled loop's controller commanded a non-finite thrust or tension
+
+
+def refusal(code: Stop, t: float, dt: float, max_step: float, max_substeps: int, bending: float,
+            max_bending: float) -> str:
+    """The reason of a refused step from time ``t`` (s) by ``dt`` (s) at internal steps of at
+    most ``max_step`` (s); ``bending`` (rad) is that of the refused state."""
+    if code == Stop.TOO_MANY_SUBSTEPS:
+        return (f"a step of {dt!r} s at internal steps of at most {max_step!r} s needs more than "
+                f"integrator.max_substeps = {max_substeps} of them: shorten the step or lengthen "
+                f"integrator.max_step")
+    if code == Stop.BENT_TOO_FAR:
+        return (f"the arm would bend to {bending:.4g} rad by t = {t + dt:.6f} s, more than {BENDING_GUARD:g} rad "
+                f"past its end stop at arm.max_bending = {max_bending:.4g} rad: its drive overpowers the stop, and "
+                f"the model does not hold there (the step is refused)")
+    if code == Stop.NON_FINITE_COMMAND:
+        return f"the controller commanded a non-finite thrust or tension at t = {t:.6f} s"
+    return f"state became non-finite at t = {t:.6f} s"
