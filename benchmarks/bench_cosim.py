@@ -100,7 +100,7 @@ def saturated_allocation_us(count: int = 2000) -> tuple[float, float]:
     """Median and maximum time (us) of one compiled thrust allocation on random wrenches
     the rotors cannot deliver (the bounded least-squares path)."""
     import numpy as np
-    from acms_fmu.model.kernels import allocate_thrusts
+    from acms_fmu.control.allocation_kernels import allocate_thrusts
     from acms_fmu.control.allocation import RotorAllocator
     from acms_fmu.model.params import ACMSParams
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from acms_fmu.control.allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
 from acms_fmu.model.dynamics import ACMSModel
-from acms_fmu.model.kernels import wrap_angle
+from acms_fmu.model.kernels.attitude import wrap_angle
 from acms_fmu.model.kinematics import angles_from_bending
 from acms_fmu.model.params import ACMSParams, ParameterError
 

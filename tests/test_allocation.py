@@ -134,7 +134,7 @@ def _kkt_violation(A, b, x, lo, hi):
 def test_bounded_least_squares_kernels_match_scipy(seed):
     # the compiled active-set solvers against scipy's, on random (also rank-deficient) problems
     from scipy.optimize import nnls as scipy_nnls
-    from acms_fmu.model.kernels import bvls, nnls
+    from acms_fmu.control.allocation_kernels import bvls, nnls
     rng = np.random.default_rng(seed)
     m, n = int(rng.integers(2, 9)), int(rng.integers(2, 12))
     M = rng.normal(size=(m, n))
@@ -194,7 +194,7 @@ def test_saturated_split_is_the_least_norm_optimum_and_continuous(seed):
 
 def test_bounded_solvers_are_scale_free_and_handle_degenerate_boxes():
     from scipy.optimize import nnls as scipy_nnls
-    from acms_fmu.model.kernels import bvls, nnls
+    from acms_fmu.control.allocation_kernels import bvls, nnls
     # a variable that starts on its bound with z - x = 0 (once a division by zero)
     M = 0.1 * np.eye(2)
     b = np.array([0.3 / 7, -0.1 / 7])

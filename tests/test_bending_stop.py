@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, Actuation, Plant
-from acms_fmu.model import kernels as K
-from acms_fmu.model import modal_kernels as MK
+from acms_fmu.model.kernels import layout, outputs
+from acms_fmu.model.kernels import modal as MK
 from acms_fmu.model.integrators import IntegrationError
 from acms_fmu.model.modal_dynamics import ModalActuation
 
@@ -43,8 +43,8 @@ def stop_scalars(model) -> tuple[float, float]:
     if model.modal:
         s = model.constants[MK.MODAL_SCALARS]
         return s[MK.MODAL_SCALAR_STOP_STIFFNESS], s[MK.MODAL_SCALAR_STOP_DAMPING]
-    s = model.constants[K.MODEL_SCALARS]
-    return s[K.SCALAR_STOP_STIFFNESS], s[K.SCALAR_STOP_DAMPING]
+    s = model.constants[layout.MODEL_SCALARS]
+    return s[layout.SCALAR_STOP_STIFFNESS], s[layout.SCALAR_STOP_DAMPING]
 
 
 def generalized_forces(model, xi, thrusts, tensions) -> np.ndarray:
@@ -72,7 +72,7 @@ def test_short_of_the_limit_the_stop_changes_nothing_bit_for_bit(modes):
     if modes == 1:  # and the plant's outputs (the FMU's and the bridge's sensors)
         inp = Actuation(PARAMS).input_vector(thrusts=thrusts, tensions=tensions)
         y = np.concatenate(bent(with_stop, LIMIT - 1e-9, 0.3, rng))
-        assert np.array_equal(K.plant_outputs(y, inp, with_stop.constants), K.plant_outputs(y, inp, without.constants))
+        assert np.array_equal(outputs.plant_outputs(y, inp, with_stop.constants), outputs.plant_outputs(y, inp, without.constants))
 
 
 @pytest.mark.parametrize("modes", MODES)

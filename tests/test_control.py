@@ -111,7 +111,7 @@ def test_bad_settings_are_refused_by_name(capsys):
 def test_model_terms_of_eq39_equal_the_model_matrices(seed):
     # model_force computes B xr_ddot + C xr_dot + G + D xr_dot without forming B or C;
     # compare with the model's own mass_matrix, coriolis_matrix, gravity_vector, damping
-    from acms_fmu.model.kernels import model_force
+    from acms_fmu.control.asmc_kernels import model_force
     from acms_fmu.model.dynamics import ACMSModel
     model = ACMSModel()
     rng = np.random.default_rng(seed)

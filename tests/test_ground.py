@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, Plant
-from acms_fmu.model.kernels import OUT_SPECIFIC_FORCE, plant_outputs
+from acms_fmu.model.kernels.outputs import OUT_SPECIFIC_FORCE, plant_outputs
 from acms_fmu.bridge.sensors import SensorSuite
 
 GROUNDED = ACMSParams().replace(**{"environment.ground": True})

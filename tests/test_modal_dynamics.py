@@ -1,5 +1,5 @@
 """The coupled model with the arm in curvature modes (acms_fmu/model/modal_dynamics.py and
-modal_kernels.py): the model-check list for 1, 2 and 3 modes, one mode against today's
+kernels/modal.py): the model-check list for 1, 2 and 3 modes, one mode against today's
 constant-curvature kernels, the hovering vehicle against the Kirchhoff rod reference, the
 plant stepping it.
 
@@ -18,7 +18,7 @@ import pytest
 from scipy.optimize import root
 
 from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant
-from acms_fmu.model import modal_kernels as MK
+from acms_fmu.model.kernels import modal as MK
 from acms_fmu.model.dynamics import model_constants
 from acms_fmu.model.kinematics import euler_rate_matrix, rotation_matrix
 from acms_fmu.model.modal_dynamics import ModalACMSModel, ModalActuation, coordinate_names

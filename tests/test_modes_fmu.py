@@ -140,8 +140,8 @@ def test_a_modal_fmu_state_round_trips(fmus):
 
 def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):
     """arm.modes = 1 (the default) and integrator.method auto: today's rk4 run of the held
-    inputs the slave packs (kernels.pack_inputs), exactly."""
-    from acms_fmu.model.kernels import pack_inputs
+    inputs the slave packs (kernels.forces.pack_inputs), exactly."""
+    from acms_fmu.model.kernels.forces import pack_inputs
 
     s = Slave(fmus / "ACMSPlant.fmu", "one", {"initial.xi[7]": 0.2})
     ref = Plant(ACMSModel(), np.array([0, 0, 0, 0, 0, 0, 0.2, 0.0]), integrator=IntegratorSettings("rk4"))

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from acms_fmu import ACMSModel, Plant
-from acms_fmu.model.kernels import OUT_BODY_RATE, OUT_QUATERNION, OUT_SPECIFIC_FORCE, plant_outputs
+from acms_fmu.model.kernels.outputs import OUT_BODY_RATE, OUT_QUATERNION, OUT_SPECIFIC_FORCE, plant_outputs
 from acms_fmu.model.params import ParameterError
 from acms_fmu.bridge.geomagnetic import earth_field
 from acms_fmu.bridge.sensors import NO_NOISE, RateGate, SensorNoise, SensorParams, SensorSuite, isa, pressure_altitude

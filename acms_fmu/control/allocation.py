@@ -16,7 +16,7 @@ Rotors. The body wrench w = [F; tau] comes from (u_pos, u_att) by inverting eqs.
   shortfall is reported.
 
 Both are finite active-set methods that end on the Kuhn-Tucker conditions: exact to
-round-off, deterministic, compiled (``kernels.allocate_thrusts``, a few to tens of
+round-off, deterministic, compiled (``allocation_kernels.allocate_thrusts``, a few to tens of
 microseconds). Their pass limits (3n and 4n + 10) are far above what these problems
 take; a limit reached returns the feasible point reached so far.
 
@@ -33,8 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.actuation import allocation_matrix, tendon_matrix
-from ..model.kernels import allocate_thrusts, body_wrench, tendon_tensions
+from ..model.kernels.forces import body_wrench
 from ..model.params import ACMSParams, ParameterError
+from .allocation_kernels import allocate_thrusts, tendon_tensions
 
 TENDON_RULES = ("force-sector", "table2")
 
@@ -71,7 +72,7 @@ class RotorAllocator:
         self.null = np.ascontiguousarray(vt[6:].T)  # (n, n - 6), orthonormal columns
         self.weights = np.array([1, 1, 1, *(3 * [1.0 / params.rotors.radius])])
         self.weighted_A = np.ascontiguousarray(self.weights[:, None] * self.A)
-        #: What :func:`kernels.allocate_thrusts` takes, in the order of ``kernels.ROTOR_*``.
+        #: What :func:`allocation_kernels.allocate_thrusts` takes, in the order of its ``ROTOR_*``.
         self.constants = (self.A, self.pinv, self.null, self.weighted_A, self.weights, float(self.t_max))
 
     def solve(self, wrench) -> RotorAllocationResult:
@@ -91,7 +92,7 @@ class TendonAllocator:
         self.f_max = params.tendons.max_tension
         self.angles = np.radians(np.asarray(params.tendons.angles_deg, dtype=float)) % (2 * math.pi)
         self.order = np.argsort(self.angles)  # tendons counter-clockwise from X_q
-        #: What :func:`kernels.tendon_tensions` takes, in the order of ``kernels.TENDON_*``.
+        #: What :func:`allocation_kernels.tendon_tensions` takes, in the order of its ``TENDON_*``.
         self.constants = (self.rule_index, self.D_ten, self.order, self.angles, float(self.f_max))
 
     def solve(self, u_arm, q2: float = 0.0) -> TendonAllocationResult:

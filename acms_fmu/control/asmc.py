@@ -32,10 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.kernels import MODEL_SCALARS, SCALAR_GRAVITY, adapt_estimate, asmc_command, model_force
-from .allocation import RotorAllocator, TendonAllocator
 from ..model.dynamics import ACMSModel
+from ..model.kernels.layout import MODEL_SCALARS, SCALAR_GRAVITY
 from ..model.params import ACMSParams, ParameterError
+from .allocation import RotorAllocator, TendonAllocator
+from .asmc_kernels import adapt_estimate, asmc_command, model_force
 
 #: Default closed-loop bandwidths (rad/s) per generalized coordinate.
 DEFAULT_BANDWIDTH = (4.0, 4.0, 4.0, 12.0, 12.0, 12.0, 6.0, 6.0)

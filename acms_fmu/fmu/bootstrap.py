@@ -36,11 +36,15 @@ UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are
 # slaves. The CLI, master, reporting and build code stay out (they need matplotlib, fmpy).
 RUNTIME_FILES = (
     "__init__.py",
-    "model/__init__.py", "model/kernels.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
+    "model/__init__.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
     "model/actuation.py", "model/integrators.py", "model/plant.py",
-    "model/arm_modes.py", "model/modal_kernels.py", "model/modal_dynamics.py", "model/compiled_cache.py",
+    "model/arm_modes.py", "model/modal_dynamics.py", "model/compiled_cache.py",
     "model/toml_format.py", "model/stops.py",
-    "control/__init__.py", "control/allocation.py", "control/asmc.py", "control/trajectories.py",
+    "model/kernels/__init__.py", "model/kernels/layout.py", "model/kernels/linalg.py", "model/kernels/attitude.py",
+    "model/kernels/section.py", "model/kernels/rigid.py", "model/kernels/forces.py", "model/kernels/step.py",
+    "model/kernels/outputs.py", "model/kernels/modal.py",
+    "control/__init__.py", "control/allocation.py", "control/allocation_kernels.py", "control/asmc_kernels.py",
+    "control/asmc.py", "control/trajectories.py",
     "control/interfaces.py",
     "fmu/__init__.py", "fmu/base.py", "fmu/variables.py", "fmu/parameters.py", "fmu/plant.py", "fmu/controller.py",
     "fmu/reference.py", "fmu/bootstrap.py", "fmu/plugin.py",

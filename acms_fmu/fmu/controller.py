@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..model.kernels import all_finite
+from ..model.kernels.linalg import all_finite
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..model.params import ACMSParams
 from .base import FeedthroughSlave

@@ -20,7 +20,8 @@ import math
 
 import numpy as np
 
-from ..model.kernels import INPUT_SIZE, OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, pack_inputs, plant_output_block
+from ..model.kernels.forces import INPUT_SIZE, pack_inputs
+from ..model.kernels.outputs import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, plant_output_block
 from ..model.dynamics import ACMSModel
 from ..model.integrators import IntegrationError, default_method
 from ..model.kinematics import rotation_matrix
@@ -31,11 +32,11 @@ from .parameters import read_parameters, register_parameters
 from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variables
 
 #: Longest plant state (2 n, n = 6 + 2 MAX_MODES) and held-input vector an FMU state holds:
-#: the modal arm's, ``modal_kernels.modal_input_size(n)`` = 15 + n (not imported here: a
+#: the modal arm's, ``kernels.modal.modal_input_size(n)`` = 15 + n (not imported here: a
 #: one-section plant loads nothing modal; the slave checks the size it gets).
 STATE_MAX = 2 * (6 + 2 * MAX_MODES)
 HELD_INPUTS_MAX = 15 + STATE_MAX // 2
-#: Each quantity's slice of the compiled output block (``kernels.OUTPUT_BLOCK``).
+#: Each quantity's slice of the compiled output block (``kernels.outputs.OUTPUT_BLOCK``).
 BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
          in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
 
@@ -119,7 +120,7 @@ class ACMSPlant(VectorSlave):
         self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
         self.n_coordinates = n
         if modal:  # the modal arm only (module docstring)
-            from ..model.modal_kernels import MODAL_GROUND, modal_state_derivative, modal_tip
+            from ..model.kernels.modal import MODAL_GROUND, modal_state_derivative, modal_tip
             self._modal_derivative, self._modal_tip = modal_state_derivative, modal_tip
             self._pose_constants = self.model.constants[MODAL_GROUND]  # one-section constants, same parameters
         self.r[self.vr_modes_u] = 0.0

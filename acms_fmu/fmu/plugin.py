@@ -28,7 +28,7 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from ..control.interfaces import make_controller
-from ..model.kernels import all_finite
+from ..model.kernels.linalg import all_finite
 from ..model.params import ACMSParams
 from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..control.trajectories import TRAJECTORIES, by_code
-from ..model.kernels import all_finite
+from ..model.kernels.linalg import all_finite
 from ..model.params import ParameterError
 from .base import VectorSlave
 from .variables import reference_variables

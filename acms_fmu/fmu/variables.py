@@ -48,7 +48,7 @@ HIGHER_MODE_NAMES = higher_mode_names(MAX_MODES)
 #: Backbone points the plant FMU outputs (arm.backbone), as fractions of the arm length.
 BACKBONE_FRACTIONS = (0.25, 0.5, 0.75)
 
-#: The plant FMU's output of each quantity of the kernels' output block (kernels.OUTPUT_BLOCK,
+#: The plant FMU's output of each quantity of the kernels' output block (kernels.outputs.OUTPUT_BLOCK,
 #: physical names) that is not named alike: the kernels know no FMU variable names.
 OUTPUT_BLOCK_VARIABLES = {"q1": "arm.q1", "q2": "arm.q2", "tip_position": "arm.tip_position",
                           "tip_velocity": "arm.tip_velocity", "specific_force": "imu.specific_force"}

@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from .dynamics import model_constants
-from .kernels import (INPUT_BODY_FORCE, INPUT_SIZE, INPUT_TIP_FORCE, INPUT_U, INPUT_U_ARM, INPUT_WORLD_TORQUE,
-                      input_forces)
+from .kernels.forces import (INPUT_BODY_FORCE, INPUT_SIZE, INPUT_TIP_FORCE, INPUT_U, INPUT_U_ARM, INPUT_WORLD_TORQUE,
+                             input_forces)
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, RotorParams, TendonParams
 
@@ -71,7 +71,7 @@ def tip_jacobian(params: ACMSParams, xi) -> np.ndarray:
 class Actuation:
     """Maps actuator commands and external loads to generalized forces.
 
-    The mapping itself is the compiled ``kernels.input_forces`` (the plant's integrator
+    The mapping itself is the compiled ``kernels.forces.input_forces`` (the plant's integrator
     calls it at every stage, so that body-fixed thrusts turn with the UAV within a
     step); this class packs the held input vector and evaluates it at a state.
     """
@@ -92,7 +92,7 @@ class Actuation:
 
     def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
                      tip_force=None) -> np.ndarray:
-        """Held inputs in the layout of ``kernels.input_forces``.
+        """Held inputs in the layout of ``kernels.forces.input_forces``.
 
         u: generalized forces (8,); thrusts: rotor thrusts (N, n); tensions: tendon
         tensions (N, 3); force, torque: on the UAV in the world frame (N, N m);

@@ -51,10 +51,10 @@ C = sum m J_p^T J_p_dot + J_o^T (I J_o_dot + skew(omega) I J_o) (B_dot - 2 C ske
 Stiffness of the modes: the basis's highest mode is fast and Kelvin-Voigt damping grows with
 K (3 modes with disks: 1.9, 10.6 and 46 Hz, and a damped eigenvalue of -1180 1/s); an explicit
 step of 0.01 s needs sub-steps, or an implicit treatment of the elastic and damping terms as the
-coupled model's ROS2 integrator does (``modal_kernels``; ``benchmarks/bench_arm_modes.py``
+coupled model's ROS2 integrator does (``kernels.modal``; ``benchmarks/bench_arm_modes.py``
 prints the eigenvalues).
 
-The compiled chain lives in ``modal_kernels`` with the coupled model that calls it (numba's
+The compiled chain lives in ``kernels.modal`` with the coupled model that calls it (numba's
 cache is invalidated per file).
 """
 from __future__ import annotations
@@ -64,7 +64,7 @@ import math
 import numpy as np
 from numpy.polynomial import legendre
 
-from .modal_kernels import _arm_terms, _chain, _routed_tendons
+from .kernels.modal import _arm_terms, _chain, _routed_tendons
 from .params import ROUTINGS, ACMSParams
 
 # pieces of the backbone chain: their own error (second order) in the static tip deflection

@@ -11,6 +11,13 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from numba.core.registry import CPUDispatcher
+
+
+def compiled(module) -> list:
+    """The compiled functions defined in ``module`` (not those it imports)."""
+    return [v for v in vars(module).values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == module.__name__]
+
 
 def flush_when_changed(dispatchers, dependencies, name: str) -> None:
     """Clear the cache of ``dispatchers`` (compiled functions of one module) when the source

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels as K
+from .kernels import forces, layout, rigid
 from .kinematics import arm_section, rotation_matrix, section_rotation
 from .params import ACMSParams
 
@@ -41,11 +41,11 @@ def stop_dynamics(arm, B, direction) -> tuple[float, float]:
 
 
 def model_constants(params: ACMSParams) -> tuple:
-    """The model constants every kernel takes, laid out as ``kernels.MODEL_*`` say.
+    """The model constants every kernel takes, laid out as ``kernels.layout.MODEL_*`` say.
 
     The arm's bodies: the backbone at Gauss-Legendre nodes on [0, l] (the backbone integrals
     of eq. 19), mass rho A w_i and section inertia rho I_s w_i diag(1, 1, 2), then the disks,
-    thin disks at s = j l / n (eq. 17); the scalars at their ``kernels.SCALAR_*`` positions.
+    thin disks at s = j l / n (eq. 17); the scalars at their ``kernels.layout.SCALAR_*`` positions.
     Six C-contiguous float64 arrays, so that the kernels are compiled for one tuple type.
     """
     arm, env, uav = params.arm, params.environment, params.uav
@@ -55,17 +55,17 @@ def model_constants(params: ACMSParams) -> tuple:
     rot_density = arm.density * arm.second_moment  # section inertia per length, kg m
     nd = arm.disk_count
     disk_t = 0.25 * arm.disk_mass * arm.disk_radius**2
-    scalars = np.zeros(K.SCALAR_COUNT)
-    for index, value in ((K.SCALAR_ARM_LENGTH, arm.length), (K.SCALAR_BASE_OFFSET, arm.base_offset),
-                         (K.SCALAR_UAV_MASS, uav.mass), (K.SCALAR_GRAVITY, env.gravity),
-                         (K.SCALAR_BENDING_STIFFNESS, arm.bending_stiffness),
-                         (K.SCALAR_BENDING_DAMPING, arm.bending_damping),
-                         (K.SCALAR_GROUND_ON, 1.0 if env.ground else 0.0), (K.SCALAR_GROUND_HEIGHT, env.ground_height),
-                         (K.SCALAR_GROUND_STIFFNESS, env.ground_stiffness),
-                         (K.SCALAR_GROUND_DAMPING, env.ground_damping), (K.SCALAR_GROUND_FRICTION, env.ground_friction),
-                         (K.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed), (K.SCALAR_GEAR_HEIGHT, uav.gear_height),
-                         (K.SCALAR_GEAR_RADIUS, uav.gear_radius), (K.SCALAR_STOP_ANGLE, arm.max_bending),
-                         (K.SCALAR_STOP_STIFFNESS, arm.stop_stiffness)):
+    scalars = np.zeros(layout.SCALAR_COUNT)
+    for index, value in ((layout.SCALAR_ARM_LENGTH, arm.length), (layout.SCALAR_BASE_OFFSET, arm.base_offset),
+                         (layout.SCALAR_UAV_MASS, uav.mass), (layout.SCALAR_GRAVITY, env.gravity),
+                         (layout.SCALAR_BENDING_STIFFNESS, arm.bending_stiffness),
+                         (layout.SCALAR_BENDING_DAMPING, arm.bending_damping),
+                         (layout.SCALAR_GROUND_ON, 1.0 if env.ground else 0.0), (layout.SCALAR_GROUND_HEIGHT, env.ground_height),
+                         (layout.SCALAR_GROUND_STIFFNESS, env.ground_stiffness),
+                         (layout.SCALAR_GROUND_DAMPING, env.ground_damping), (layout.SCALAR_GROUND_FRICTION, env.ground_friction),
+                         (layout.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed), (layout.SCALAR_GEAR_HEIGHT, uav.gear_height),
+                         (layout.SCALAR_GEAR_RADIUS, uav.gear_radius), (layout.SCALAR_STOP_ANGLE, arm.max_bending),
+                         (layout.SCALAR_STOP_STIFFNESS, arm.stop_stiffness)):
         scalars[index] = value
     c = (np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
          np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)]),
@@ -74,8 +74,8 @@ def model_constants(params: ACMSParams) -> tuple:
          np.diag(np.asarray(uav.inertia, dtype=float)),
          scalars)
     constants = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
-    scalars = constants[K.MODEL_SCALARS]
-    scalars[K.SCALAR_STOP_DAMPING] = stop_dynamics(arm, *_stop_inertia(constants))[0]
+    scalars = constants[layout.MODEL_SCALARS]
+    scalars[layout.SCALAR_STOP_DAMPING] = stop_dynamics(arm, *_stop_inertia(constants))[0]
     return constants
 
 
@@ -83,8 +83,8 @@ def _stop_inertia(constants) -> tuple[np.ndarray, np.ndarray]:
     """(B, g): the mass matrix with the arm at its end stop (bent in x, the UAV level) and the
     stop's direction there, e_ux."""
     xi = np.zeros(N_COORDINATES)
-    xi[6] = constants[K.MODEL_SCALARS][K.SCALAR_STOP_ANGLE]
-    return K.dynamics_terms(xi, np.zeros(N_COORDINATES), constants)[0], np.eye(N_COORDINATES)[6]
+    xi[6] = constants[layout.MODEL_SCALARS][layout.SCALAR_STOP_ANGLE]
+    return rigid.dynamics_terms(xi, np.zeros(N_COORDINATES), constants)[0], np.eye(N_COORDINATES)[6]
 
 
 class ACMSModel:
@@ -98,7 +98,7 @@ class ACMSModel:
     #: Generalized coordinates (6 + 2 arm.modes; the modal model sets its own).
     n_coordinates = N_COORDINATES
     coordinate_names = COORDINATE_NAMES
-    #: True for the modal model (its kernels, input layout and integrators are ``modal_kernels``').
+    #: True for the modal model (its kernels, input layout and integrators are ``kernels.modal``').
     modal = False
 
     def __new__(cls, params: ACMSParams | None = None, *args, **kwargs):
@@ -114,8 +114,8 @@ class ACMSModel:
         #: What the kernels take (see :func:`model_constants`); Pinocchio's "Model" part:
         #: constant, while the kernels' workspace is their own.
         self.constants = model_constants(self.params)
-        self.body_sigma = self.constants[K.MODEL_BODY_SIGMA]
-        self.body_mass = self.constants[K.MODEL_BODY_MASS]
+        self.body_sigma = self.constants[layout.MODEL_BODY_SIGMA]
+        self.body_mass = self.constants[layout.MODEL_BODY_MASS]
 
     def _vec(self, v) -> np.ndarray:
         return _vec(v)
@@ -133,19 +133,19 @@ class ACMSModel:
     # --- dynamics -------------------------------------------------------------------
     def mass_matrix(self, xi) -> np.ndarray:
         """B(xi), eq. 19 (8x8, symmetric positive definite)."""
-        return K.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[0]
+        return rigid.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[0]
 
     def coriolis_matrix(self, xi, xi_dot) -> np.ndarray:
         """C(xi, xi_dot), eq. 26 up to a factorization with B_dot - 2C skew-symmetric."""
-        return K.coriolis_matrix(_vec(xi), _vec(xi_dot), self.constants)
+        return rigid.coriolis_matrix(_vec(xi), _vec(xi_dot), self.constants)
 
     def coriolis_vector(self, xi, xi_dot) -> np.ndarray:
         """C(xi, xi_dot) xi_dot, computed without forming C."""
-        return K.dynamics_terms(_vec(xi), _vec(xi_dot), self.constants)[1]
+        return rigid.dynamics_terms(_vec(xi), _vec(xi_dot), self.constants)[1]
 
     def gravity_vector(self, xi) -> np.ndarray:
         """G(xi) = dU/dxi, eqs. 20-25 with the corrected elastic term."""
-        return K.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[2]
+        return rigid.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[2]
 
     def damping_force(self, xi_dot) -> np.ndarray:
         """dD/dxi_dot for D = mu_b |u_dot|^2 / 2 (eq. 12 corrected)."""
@@ -155,17 +155,17 @@ class ACMSModel:
 
     def ground_force(self, xi, xi_dot) -> np.ndarray:
         """Generalized force of the ground on the landing gear (zero when the ground is off)."""
-        return K.ground_forces(_vec(xi), _vec(xi_dot), self.constants)
+        return forces.ground_forces(_vec(xi), _vec(xi_dot), self.constants)
 
     def acceleration(self, xi, xi_dot, u) -> np.ndarray:
         """xi_ddot solving eq. 24 for the generalized forces u (8,)."""
-        return K.acceleration(_vec(xi), _vec(xi_dot), _vec(u), self.constants)
+        return rigid.acceleration(_vec(xi), _vec(xi_dot), _vec(u), self.constants)
 
     def energy(self, xi, xi_dot) -> tuple[float, float]:
         """(kinetic, potential) energy in J; potential includes gravity, bending and the end
         stop's spring past arm.max_bending."""
         xi, xi_dot = _vec(xi), _vec(xi_dot)
-        B, _, _, U = K.dynamics_terms(xi, xi_dot, self.constants)
+        B, _, _, U = rigid.dynamics_terms(xi, xi_dot, self.constants)
         return 0.5 * float(xi_dot @ B @ xi_dot), float(U)
 
     def stable_rk4_step(self) -> float:

@@ -1,7 +1,7 @@
 """Time integration of the ACMS state y = [xi, xi_dot] under held inputs.
 
 The inputs ``inp`` are held over a step; their layout is that of
-``kernels.input_forces`` (generalized forces, body-fixed rotor wrench, world torque,
+``kernels.forces.input_forces`` (generalized forces, body-fixed rotor wrench, world torque,
 tip force), so rotor thrusts turn with the UAV within a step.
 
 Two compiled integrators:
@@ -12,16 +12,16 @@ Two compiled integrators:
   0.01 s) with per-component error control ``atol + rtol |y|``, first-same-as-last, and
   a maximum internal step. It lands exactly on the end of the communication step.
 
-- ``ros2``: the linearly implicit Rosenbrock W-method of ``modal_kernels`` (second order,
+- ``ros2``: the linearly implicit Rosenbrock W-method of ``kernels.modal`` (second order,
   implicit in the stiff elastic and damping forces of the curvature modes), for the modal
   model (``arm.modes > 1`` or disk routing) only; there ``rk4`` runs too, with its sub-steps
   also capped at the stable step of the stiffest mode.
 
-The first two are compiled in ``kernels`` with the model itself, ros2 in ``modal_kernels``;
-a step of the plant (its checks and stop codes, ``stops``) is ``kernels.plant_step`` or
-``modal_kernels.modal_plant_step`` (numba keys its on-disk cache on each function's own
+The first two are compiled in ``kernels.step``, ros2 in ``kernels.modal``; a step of the
+plant (its checks and stop codes, ``stops``) is ``kernels.step.plant_step`` or
+``kernels.modal.modal_plant_step`` (numba keys its on-disk cache on each function's own
 file: compiled code calling another file's compiled code needs
-``compiled_cache.flush_when_changed``, as ``modal_kernels`` does).
+``compiled_cache.flush_when_changed``, as the ``kernels`` package does).
 """
 from __future__ import annotations
 

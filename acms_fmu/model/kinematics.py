@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .kernels import MAX_BENDING, STRAIGHT_ARM as STRAIGHT, arm_section, curvature_functions, section_rotation
+from .kernels.section import MAX_BENDING, STRAIGHT_ARM as STRAIGHT, arm_section, curvature_functions, section_rotation
 
 __all__ = ["MAX_BENDING", "STRAIGHT", "arm_section", "curvature_functions", "section_rotation", "rotation_matrix",
            "euler_rate_matrix", "world_rate_matrix", "bending_from_angles", "angles_from_bending"]

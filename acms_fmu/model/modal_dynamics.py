@@ -3,7 +3,7 @@
 :class:`ModalACMSModel` is what ``ACMSModel(params)`` builds when ``params.arm.modes > 1`` or
 ``params.arm.routing == "disks"``: the same Pinocchio-style interface over
 n = 6 + 2 modes generalized coordinates [x, y, z, roll, pitch, yaw, ux, uy, ux1, uy1, ...]
-(mode 0 keeps today's names), computed by the compiled ``modal_kernels`` over the chain of
+(mode 0 keeps today's names), computed by the compiled ``kernels.modal`` over the chain of
 ``arm_modes``. With one mode and continuous routing it is today's model (tests compare them);
 ``ACMSModel`` keeps today's kernels for that case, and this module is not imported (nor its
 kernels compiled) by a process that never asks for modes.
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import modal_kernels as MK
+from .kernels import modal as MK
 from .actuation import Actuation, _finite
 from .arm_modes import ModalArm
 from .dynamics import RK4_STABILITY, ACMSModel, model_constants, stop_dynamics
@@ -31,7 +31,7 @@ def coordinate_names(modes: int) -> tuple[str, ...]:
 
 
 def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None) -> tuple:
-    """The modal kernels' constants (``modal_kernels.MODAL_*`` layout) for ``params``.
+    """The modal kernels' constants (``kernels.modal.MODAL_*`` layout) for ``params``.
 
     ``bodies``: (s (m), mass (kg), transverse inertia (kg m^2)) of point bodies along the
     backbone (axial inertia twice the transverse); None for :func:`lumped_bodies`. Other sets
@@ -79,7 +79,7 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
 def _stop_inertia(constants) -> tuple[np.ndarray, np.ndarray]:
     """(B, g): the mass matrix with the arm at its end stop (mode 0 bent in x to the stop's
     total turning, the higher modes straight, the UAV level) and the stop's direction there,
-    the gradient of the total turning (``modal_kernels.modal_total_turning_gradient``)."""
+    the gradient of the total turning (``kernels.modal.modal_total_turning_gradient``)."""
     n = 6 + constants[MK.MODAL_STIFFNESS].size
     xi = np.zeros(n)
     xi[6] = constants[MK.MODAL_SCALARS][MK.MODAL_SCALAR_STOP_ANGLE]
@@ -215,7 +215,7 @@ class ModalActuation(Actuation):
 
     def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
                      tip_force=None) -> np.ndarray:
-        """Held inputs in the layout of ``modal_kernels.modal_input_forces``: as
+        """Held inputs in the layout of ``kernels.modal.modal_input_forces``: as
         ``Actuation.input_vector`` with u of n = 6 + 2 modes generalized forces."""
         n = self.n_coordinates
         inp = np.zeros(MK.modal_input_size(n))

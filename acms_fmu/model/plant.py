@@ -11,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, check_method, default_method
+from .kernels.step import plant_step
 from .params import ParameterError
 from .stops import BENDING_GUARD, Stop, refusal
 
@@ -59,7 +59,7 @@ class Plant:
     With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
     ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
     ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``). A step
-    is one compiled call (``kernels.plant_step``, ``modal_kernels.modal_plant_step``: the
+    is one compiled call (``kernels.step.plant_step``, ``kernels.modal.modal_plant_step``: the
     compiled loops take it too); a step that would need more than ``max_substeps`` internal
     steps, that ends non-finite, or that would bend the arm ``BENDING_GUARD`` past
     ``arm.max_bending`` (``bending_limit``) is refused (IntegrationError with the wording of
@@ -81,7 +81,7 @@ class Plant:
             self._setup_modal()
         else:
             self.actuation = Actuation(self.model.params)
-            self._step = kernels.plant_step
+            self._step = plant_step
             if self.integrator.method == "rk4":  # sub-steps within the end stop's stability limit
                 self.max_step = min(self.max_step, self.model.stable_rk4_step())
         #: rad, the bending a step may not pass (the model is not trusted there: ``BENDING_GUARD``)
@@ -94,20 +94,20 @@ class Plant:
 
     def _setup_modal(self) -> None:
         """The modal model's actuation and step (imported only for it: issue #10's cold start)."""
-        from . import modal_kernels
+        from .kernels import modal
         from .modal_dynamics import ModalActuation
 
         self.actuation = ModalActuation(self.model)
-        self._bending_angle, self._coef = modal_kernels.modal_total_turning, \
-            self.model.constants[modal_kernels.MODAL_COEF]
-        self._step = modal_kernels.modal_plant_step
+        self._bending_angle, self._coef = modal.modal_total_turning, \
+            self.model.constants[modal.MODAL_COEF]
+        self._step = modal.modal_plant_step
         if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
 
     def bending(self, y) -> float:
         """The arm's bending (rad) in the state y, as the end stop at ``arm.max_bending`` measures
         it: |u| of the one section, else the backbone's total turning
-        (``modal_kernels.modal_total_turning``)."""
+        (``kernels.modal.modal_total_turning``)."""
         if self._modal:
             return self._bending_angle(y[6:self._n], self._coef)
         return math.hypot(y[6], y[7])
@@ -190,7 +190,7 @@ class Plant:
             raise ValueError(f"the input vector has {len(inp)} values; this plant's layout has {self._input_size} "
                              f"(arm.modes = {self.model.params.arm.modes})")
         s = self.integrator
-        try:  # kernels.plant_step / modal_kernels.modal_plant_step: its checks, the messages of stops.refusal
+        try:  # step.plant_step / modal.modal_plant_step: its checks, the messages of stops.refusal
             code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), self._method, float(s.rtol),
                                     float(s.atol), self._h, s.max_substeps, self.bending_limit, self.model.constants)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:

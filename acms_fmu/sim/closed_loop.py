@@ -12,7 +12,7 @@ in arrays between chunks), so a long run shows progress and stops on Ctrl-C betw
 chunks; the chunk length does not change the result.
 
 Numba's on-disk cache is checked per source file: a cached loop compiled against an older
-``kernels.py``, ``stops.py``, ``control_step.py`` or ``trajectories.py`` would be stale. :func:`_flush_stale_cache` keeps
+kernels, ``stops.py``, ``control_step.py`` or ``trajectories.py`` would be stale. :func:`_flush_stale_cache` keeps
 a hash of their sources beside the cache and clears this module's cache when it changes.
 """
 from __future__ import annotations
@@ -26,7 +26,10 @@ from ..control.trajectories import COMPILED_CODES
 from ..model import kernels, stops
 from ..model.compiled_cache import flush_when_changed
 from ..model.integrators import INTEGRATORS
-from ..model.kernels import arm_section, pack_inputs, plant_step
+from ..model.kernels.attitude import _euler
+from ..model.kernels.forces import pack_inputs
+from ..model.kernels.section import arm_section
+from ..model.kernels.step import plant_step
 from ..model.stops import Stop, refusal
 from .control_step import control_step
 from .report import raw_columns, raw_layout
@@ -44,7 +47,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
-    updated in place. Each step is ``kernels.plant_step`` (method: ``INTEGRATORS.index``).
+    updated in place. Each step is ``kernels.step.plant_step`` (method: ``INTEGRATORS.index``).
     Returns Stop.STEPPED, or the stops.Stop that ended the run (the state is then the last
     one accepted, the refused one in rejected (16,)). A failing integrator (dopri5's
     ValueError) propagates with count[0] telling the rows recorded.
@@ -61,7 +64,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         thrusts, tensions, row = control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
                                               controller, layout, ref)
         p = arm_section(y[6], y[7], 1.0, arm[0], arm[1])[0]
-        R = kernels._euler(y, y[8:16])[0]
+        R = _euler(y, y[8:16])[0]
         for i in range(3):
             row[o_tip + i] = y[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         if k == steps:
@@ -166,12 +169,13 @@ class CompiledLoop:
 
 
 def _flush_stale_cache() -> None:
-    """The compiled loop links in the kernels (with the stop codes), the control step and the
-    trajectories' formulas."""
-    from ..control import trajectories
+    """The compiled loop links in the kernels (with the stop codes), the control step (with
+    the controller's kernels) and the trajectories' formulas."""
+    from ..control import allocation_kernels, asmc_kernels, trajectories
     from . import control_step as control
 
-    flush_when_changed([run_chunk], [kernels, stops, control, trajectories], "closed_loop")
+    flush_when_changed([run_chunk], [*kernels.MODULES, stops, asmc_kernels, allocation_kernels, control, trajectories],
+                       "closed_loop")
 
 
 _flush_stale_cache()

@@ -3,16 +3,16 @@
 
 Numba's on-disk cache is checked per source file: the loops list this module among their
 ``compiled_cache.flush_when_changed`` dependencies, and this one flushes its own cache when
-the kernels or the trajectories' formulas it links in change.
+the kernels (the model's, the controller's) or the trajectories' formulas it links in change.
 """
 from __future__ import annotations
 
 from numba import njit
 
+from ..control.asmc_kernels import adapt_estimate, asmc_command
 from ..control.trajectories import reference_rows
 from ..model import kernels
 from ..model.compiled_cache import flush_when_changed
-from ..model.kernels import adapt_estimate, asmc_command
 
 
 @njit(cache=True)
@@ -29,7 +29,7 @@ def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
     reference_rows(kind, prm, t, ref)
     xi = y[0:8].copy()
     xi_dot = y[n:n + 8].copy()
-    # eqs. 36-39 and the allocation (kernels.asmc_command, its argument order)
+    # eqs. 36-39 and the allocation (asmc_kernels.asmc_command, its argument order)
     u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
         xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
     row = rows[k - k0]
@@ -49,9 +49,10 @@ def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
 
 
 def _flush_stale_cache() -> None:
-    from ..control import trajectories
+    from ..control import allocation_kernels, asmc_kernels, trajectories
 
-    flush_when_changed([control_step], [kernels, trajectories], "control_step")
+    flush_when_changed([control_step], [*kernels.MODULES, asmc_kernels, allocation_kernels, trajectories],
+                       "control_step")
 
 
 _flush_stale_cache()

@@ -3,7 +3,7 @@ curvature modes: ``plant.arm.modes > 1`` or tendons through the disks).
 
 The reference and the controller are the one-section loop's (``control_step``:
 the controller's model has one section and reads the pose and mode 0 of the modal state);
-the plant is the modal model's (``modal_kernels``: the tensions themselves held, ros2 or
+the plant is the modal model's (``kernels.modal``: the tensions themselves held, ros2 or
 rk4), the arm tip is the modal chain's, and the higher modes are recorded. It is a module of
 its own so that a one-section run neither imports nor compiles the modal kernels (the
 plant's cold start, issue #10).
@@ -13,7 +13,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..model import kernels, modal_kernels as MK, stops
+from ..model import kernels, stops
+from ..model.kernels import modal as MK
+from ..model.kernels.linalg import all_finite
 from ..model.compiled_cache import flush_when_changed
 from ..model.stops import Stop
 from .control_step import control_step
@@ -23,7 +25,7 @@ from .control_step import control_step
 def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
                     plant_model, A, method, max_step, max_substeps, bending_limit, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
-    (2 n) in place, each step ``modal_kernels.modal_plant_step`` (method:
+    (2 n) in place, each step ``kernels.modal.modal_plant_step`` (method:
     ``INTEGRATORS.index``, rk4's max_step already within its stability limit); the higher
     modes ux1, uy1, ... and their rates recorded from column
     higher_modes of each row (report.raw_columns(n_rotors, modes))."""
@@ -41,7 +43,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
         if k == steps:
             break
         # the held inputs (ModalActuation.input_vector: the rotors' body wrench, the tensions)
-        if not (kernels.all_finite(thrusts) and kernels.all_finite(tensions)):
+        if not (all_finite(thrusts) and all_finite(tensions)):
             return Stop.NON_FINITE_COMMAND
         for r in range(6):
             s = 0.0
@@ -61,10 +63,11 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
 def _flush_stale_cache() -> None:
     """The modal loop links in the kernels, the modal kernels (with the stop codes), the
     trajectories' formulas and the control step."""
-    from ..control import trajectories
+    from ..control import allocation_kernels, asmc_kernels, trajectories
     from . import control_step as control
 
-    flush_when_changed([run_modal_chunk], [kernels, MK, stops, trajectories, control], "modal_loop")
+    flush_when_changed([run_modal_chunk], [*kernels.MODULES, MK, stops, asmc_kernels, allocation_kernels, trajectories,
+                                           control], "modal_loop")
 
 
 _flush_stale_cache()

@@ -233,9 +233,9 @@ def kernels_cached() -> bool:
     from ..model import kernels
     custom = os.environ.get("NUMBA_CACHE_DIR")
     if custom:
-        return any(Path(custom).rglob("kernels.*.nbi"))
+        return any(Path(custom).rglob("step.*.nbi"))  # the plant step links in the rest
     cache = Path(kernels.__file__).parent / "__pycache__"
-    return any(cache.glob("kernels.*.nbi"))
+    return any(cache.glob("step.*.nbi"))
 
 
 def compiling_notice(warm_up, stream=None) -> None:

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..model.dynamics import COORDINATE_NAMES
-from ..model.kernels import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
+from ..model.kernels.attitude import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
 from ..model.params import higher_mode_names
 from .output import Rows, new_figure, save, write_csv, write_json

@@ -3,7 +3,7 @@
 Generalized coordinates xi = [x, y, z, roll, pitch, yaw, q] with q = [ux_0, uy_0, ux_1,
 uy_1, ...] the arm's modal coordinates (``arm_modes``: shifted-Legendre curvature modes on a
 chain of constant-curvature pieces), n = 6 + 2 modes of them. The model is the one of
-``kernels`` (eqs. 19, 24-26) with the arm's bodies carried through the modal chain: each body
+``rigid`` (eqs. 19, 24-26) with the arm's bodies carried through the modal chain: each body
 b (backbone nodes, disks) at p_b in F_q with the chain's exact J_p, J_o (3 x 2 modes) and
 their rates, the local Jacobians L = [I, -skew(p), J_p], L_w = [0, I, J_o] in the local
 velocities nu = W xi_dot, W = blkdiag(R_q^T, Q, I), and
@@ -14,16 +14,17 @@ velocities nu = W xi_dot, W = blkdiag(R_q^T, Q, I), and
 
 the Kane factorization (C xi_dot is the Christoffel form, B_dot - 2 C is skew), w = Q phi_dot
 the UAV's body rates, w_b the body's. C xi_dot (the bias) is summed per body without forming
-C, as ``kernels`` does. G adds the weight's W^T sum m L^T g_q to the elastic K q of the
+C, as ``rigid`` does. G adds the weight's W^T sum m L^T g_q to the elastic K q of the
 modes (diagonal, ``ModalArm.stiffness_matrix``); the damping is Kelvin-Voigt, D q_dot with D
 diagonal (``ModalArm.damping_matrix``). Every formula is regular at the straight arm q = 0.
 
 The model constants are one plain tuple laid out as the ``MODAL_*`` positions say (built by
 :func:`acms_fmu.model.modal_dynamics.modal_constants`); the held inputs as the
-``MODAL_INPUT_*`` offsets say. Compiled code calling compiled code lives in this one file,
-except the public kernels ``curvature_functions``, ``cholesky_solve`` and ``ground_forces``
-of ``kernels``: numba keys its cache on each function's own file, so this module flushes its
-cache when ``kernels.py`` changes (``compiled_cache.flush_when_changed``, at the end).
+``MODAL_INPUT_*`` offsets say. It calls the one-section kernels ``curvature_functions``
+(``section``), ``cholesky_solve``, ``all_finite`` (``linalg``) and ``ground_forces``
+(``forces``): numba keys its cache on each function's own file, so this module flushes its
+cache when any of the package's ``MODULES`` changes (``compiled_cache.flush_when_changed``, at
+the end). Its ``modal_plant_step`` is ``step.plant_step`` for the modal plant.
 
 Integration: the modes make the state stiff (3 modes with disks: 1.9, 10.6 and 46 Hz, and
 Kelvin-Voigt damping over-damps the top mode into an eigenvalue of about -1180 1/s). Classical
@@ -46,8 +47,10 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernels import all_finite, cholesky_solve, curvature_functions, ground_forces, stop_dissipation
-from .stops import Stop
+from ..stops import Stop
+from .forces import ground_forces
+from .linalg import all_finite, cholesky_solve
+from .section import curvature_functions, stop_dissipation
 
 # --- layouts: the model constants and the held inputs ---------------------------------------
 
@@ -59,7 +62,7 @@ from .stops import Stop
 #: (tendons, 3), the continuous-routing generalized force per tension (2 modes, tendons).
 #: The modes' stiffness and damping diagonals (2 modes,), the UAV's inertia (3x3, F_q), the
 #: scalars (``MODAL_SCALAR_*``), and the constant-curvature model's own constants tuple (for
-#: ``kernels.ground_forces``, which reads the pose only).
+#: ``forces.ground_forces``, which reads the pose only).
 (MODAL_COEF, MODAL_PIECE_LENGTHS, MODAL_BODY_SEG, MODAL_BODY_SIGMA, MODAL_BODY_MASS, MODAL_BODY_INERTIA,
  MODAL_DISK_BODY, MODAL_HOLES, MODAL_BASE_HOLES, MODAL_CONTINUOUS_TENDONS, MODAL_STIFFNESS, MODAL_DAMPING,
  MODAL_UAV_INERTIA, MODAL_SCALARS, MODAL_GROUND) = range(15)
@@ -791,7 +794,7 @@ def modal_input_forces(xi, inp, model):
 
 @njit(cache=True)
 def modal_ground_forces(xi, xi_dot, model):
-    """The landing gear on the ground: ``kernels.ground_forces`` on the pose (the feet are on
+    """The landing gear on the ground: ``forces.ground_forces`` on the pose (the feet are on
     the UAV; the arm does not touch the ground there either)."""
     u = np.zeros(xi.size)
     g = ground_forces(xi[0:8], xi_dot[0:8], model[MODAL_GROUND])
@@ -812,7 +815,7 @@ def _stop_penetration(xi, model):
 @njit(cache=True)
 def _subtract_damping(xi, xi_dot, model, rhs):
     """rhs[6:] -= the Kelvin-Voigt D q_dot and the end stop's dissipative part
-    (``kernels.stop_dissipation``; its spring is in G); nothing from the stop short of it."""
+    (``section.stop_dissipation``; its spring is in G); nothing from the stop short of it."""
     D = model[MODAL_DAMPING]
     for c in range(xi.size - 6):
         rhs[6 + c] -= D[c] * xi_dot[6 + c]
@@ -947,7 +950,7 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
 
 @njit(cache=True)
 def modal_plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, bending_limit, model):
-    """``kernels.plant_step`` of the modal plant (the same arguments and checks, its bending the
+    """``step.plant_step`` of the modal plant (the same arguments and checks, its bending the
     backbone's total turning): method is ``integrators.INTEGRATORS.index``'s (0 rk4, 2 ros2;
     max_step already within rk4's stability limit); rtol, atol and h are not used (h is
     returned as it came). Returns (stops.Stop, the new or refused y, h)."""
@@ -1040,15 +1043,15 @@ def modal_bending_angle(q, coef):
 
 
 def _flush_stale_cache() -> None:
-    """These kernels link in compiled code of ``kernels`` (curvature_functions,
+    """These kernels link in compiled code of the one-section kernels (curvature_functions,
     cholesky_solve, ground_forces, all_finite) and compile in the stop codes."""
-    from numba.core.registry import CPUDispatcher
+    import sys
 
-    from . import kernels, stops
-    from .compiled_cache import flush_when_changed
+    from .. import stops
+    from ..compiled_cache import compiled, flush_when_changed
+    from . import MODULES
 
-    own = [v for v in globals().values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == __name__]
-    flush_when_changed(own, [kernels, stops], "modal_kernels")
+    flush_when_changed(compiled(sys.modules[__name__]), [*MODULES, stops], "modal")
 
 
 _flush_stale_cache()

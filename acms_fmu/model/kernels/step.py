@@ -1,0 +1,153 @@
+"""Integration of eq. 24 under held inputs (see ``integrators``; the paper's sec. 6 used a
+5th-order RK at 0.01 s) and the one step of the one-section plant (``plant_step``: its
+checks and stop codes, ``stops``) that ``Plant``, the compiled loop and the plant FMU take."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..stops import Stop
+from .forces import ground_forces, input_forces
+from .linalg import _put, all_finite
+from .rigid import acceleration
+
+
+@njit(cache=True)
+def state_derivative(y, inp, model):
+    """d/dt [xi, xi_dot] (eq. 24 as a first-order system) for the held inputs ``inp`` (see
+    :func:`input_forces`) and the ground."""
+    xi = y[0:8]
+    xi_dot = y[8:16]
+    out = np.empty(16)
+    _put(out, 0, xi_dot, 0, 8)
+    u = input_forces(xi, inp, model)
+    ground = ground_forces(xi, xi_dot, model)
+    for i in range(8):
+        u[i] += ground[i]
+    _put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
+    return out
+
+
+@njit(cache=True)
+def rk4_advance(y, inp, dt, max_step, model):
+    """Advance y by dt with RK4 sub-steps no longer than max_step. Returns the new y."""
+    n = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    h = dt / n
+    y = y.copy()
+    for _ in range(n):
+        k1 = state_derivative(y, inp, model)
+        k2 = state_derivative(_stage(y, 0.5 * h, k1), inp, model)
+        k3 = state_derivative(_stage(y, 0.5 * h, k2), inp, model)
+        k4 = state_derivative(_stage(y, h, k3), inp, model)
+        for i in range(y.shape[0]):
+            y[i] = y[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return y
+
+
+@njit(cache=True)
+def _stage(y, h, k):
+    """y + h k, a new array (a loop: numba compiles every array expression apart)."""
+    out = np.empty(y.shape[0])
+    for i in range(y.shape[0]):
+        out[i] = y[i] + h * k[i]
+    return out
+
+
+# Dormand-Prince 5(4) tableau (Hairer, Norsett, Wanner, "Solving ODEs I", table 5.2)
+_A21 = 1.0 / 5.0
+_A31, _A32 = 3.0 / 40.0, 9.0 / 40.0
+_A41, _A42, _A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+_A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+_A61, _A62, _A63, _A64, _A65 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0
+_B1, _B3, _B4, _B5, _B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+# difference between the 5th- and 4th-order weights
+_E1, _E3, _E4, _E5, _E6, _E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0,
+                                -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0)
+
+
+@njit(cache=True)
+def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
+    """Advance y by dt adaptively. Returns (y, suggested next step, accepted steps).
+
+    Raises if the step size underflows or more than max_tries steps (accepted or rejected)
+    are tried (the state is then not changed by the caller).
+    """
+    t = 0.0
+    y = y.copy()
+    h = min(h0 if h0 > 0.0 else max_step, max_step, dt)
+    k1 = state_derivative(y, inp, model)
+    accepted = 0
+    tries = 0
+    while t < dt * (1.0 - 1e-12):
+        tries += 1
+        if tries > max_tries:
+            raise ValueError("dopri5: more internal steps than integrator.max_substeps")
+        last = False
+        if t + h >= dt * (1.0 - 1e-12):
+            h = dt - t
+            last = True
+        # the stages as loops, as in rk4_advance
+        n = y.shape[0]
+        stage = np.empty(n)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A21 * k1[i])
+        k2 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A31 * k1[i] + _A32 * k2[i])
+        k3 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+        k4 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
+        k5 = state_derivative(stage, inp, model)
+        for i in range(n):
+            stage[i] = y[i] + h * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
+        k6 = state_derivative(stage, inp, model)
+        y5 = np.empty(n)
+        for i in range(n):
+            y5[i] = y[i] + h * (_B1 * k1[i] + _B3 * k3[i] + _B4 * k4[i] + _B5 * k5[i] + _B6 * k6[i])
+        k7 = state_derivative(y5, inp, model)
+        err = 0.0
+        for i in range(n):
+            sc = atol + rtol * max(abs(y[i]), abs(y5[i]))
+            err_i = h * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
+            err += (err_i / sc) ** 2
+        err = math.sqrt(err / y.shape[0])
+        if not math.isfinite(err):
+            err = 1e10
+        if err <= 1.0:
+            t = dt if last else t + h
+            y = y5
+            k1 = k7
+            accepted += 1
+            fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+        else:
+            fac = max(0.2, 0.9 * err ** -0.2)
+        h = min(h * fac, max_step)
+        if h < 1e-14 * max(dt, 1.0):
+            raise ValueError("dopri5: step size underflow")
+    return y, h, accepted
+
+
+@njit(cache=True)
+def plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, bending_limit, model):
+    """One step of the one-section plant by dt (s) under the held inputs inp, as ``Plant``,
+    the compiled loop and the plant FMU take it: refused when it needs more than
+    max_substeps internal steps of at most max_step (s), ends non-finite or bends the arm past
+    bending_limit (rad, |u|). method is ``integrators.INTEGRATORS.index``'s (0 rk4, 1 dopri5);
+    h (s) is dopri5's step suggestion. Returns (stops.Stop, the new or refused y, the next h);
+    dopri5's ValueError propagates."""
+    if dt / max_step > max_substeps:  # in floating point: no integer overflow
+        return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
+    if method == 0:
+        y_new = rk4_advance(y, inp, dt, max_step, model)
+    else:
+        y_new, h, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h, max_substeps, model)
+    if not all_finite(y_new):
+        return Stop.NON_FINITE, y_new, h
+    if math.hypot(y_new[6], y_new[7]) > bending_limit:
+        return Stop.BENT_TOO_FAR, y_new, h
+    return Stop.STEPPED, y_new, h
