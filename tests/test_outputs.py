@@ -114,7 +114,7 @@ def test_cold_start_says_it_compiles(tmp_path, monkeypatch):
     assert calls == [1] and "compiling the model's kernels (first run only" in err.getvalue()
     assert err.getvalue().rstrip().endswith(" s")
     (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "step.rk4_advance-1.py311.nbi").write_bytes(b"")  # what numba leaves
+    (tmp_path / "sub" / "step.rk4_advance-1.py311.1.nbc").write_bytes(b"")  # what numba leaves
     err = io.StringIO()
     compiling_notice(lambda: calls.append(2), stream=err)
     assert calls == [1, 2] and err.getvalue() == ""  # once: a warm cache says nothing

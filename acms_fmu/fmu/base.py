@@ -407,7 +407,7 @@ class VectorSlave(Fmi2Slave):
         from ..model import kernels
 
         cache = Path(kernels.__file__).parent / "__pycache__"
-        cold = not any(cache.glob("step.*.nbi"))  # the plant step links in the rest
+        cold = not any(cache.glob("step.*.nbc"))  # compiled code (an index .nbi may be a flush's)
         if cold:
             self.log(f"{self.instance_name}: compiling {what} for this machine (once per source version; "
                      f"cached in {cache})", Fmi2Status.ok)

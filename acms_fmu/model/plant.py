@@ -14,7 +14,7 @@ import numpy as np
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, check_method, default_method
-from .kernels.step import plant_step
+from .kernels.step import STEPS
 from .params import ParameterError
 from .stops import BENDING_GUARD, Stop, refusal
 
@@ -59,8 +59,8 @@ class Plant:
     With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
     ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
     ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``). A step
-    is one compiled call (``kernels.step.plant_step``, ``kernels.modal.modal_plant_step``: the
-    compiled loops take it too); a step that would need more than ``max_substeps`` internal
+    is one compiled call (``kernels.step.plant_step``, ``kernels.modal.modal_plant_step``, the
+    compiled loops' too; here its method's own, ``STEPS``, ``MODAL_STEPS``); a step that would need more than ``max_substeps`` internal
     steps, that ends non-finite, or that would bend the arm ``BENDING_GUARD`` past
     ``arm.max_bending`` (``bending_limit``) is refused (IntegrationError with the wording of
     ``stops.refusal``, state kept).
@@ -76,12 +76,11 @@ class Plant:
         self._n = self.model.n_coordinates
         self._modal = self.model.modal
         check_method(self.integrator.method, self._modal)
-        self._method = INTEGRATORS.index(self.integrator.method)  # the compiled step's method code
         if self._modal:
             self._setup_modal()
         else:
             self.actuation = Actuation(self.model.params)
-            self._step = plant_step
+            self._step = STEPS[INTEGRATORS.index(self.integrator.method)]
             if self.integrator.method == "rk4":  # sub-steps within the end stop's stability limit
                 self.max_step = min(self.max_step, self.model.stable_rk4_step())
         #: rad, the bending a step may not pass (the model is not trusted there: ``BENDING_GUARD``)
@@ -100,7 +99,7 @@ class Plant:
         self.actuation = ModalActuation(self.model)
         self._bending_angle, self._coef = modal.modal_total_turning, \
             self.model.constants[modal.MODAL_COEF]
-        self._step = modal.modal_plant_step
+        self._step = modal.MODAL_STEPS[INTEGRATORS.index(self.integrator.method)]
         if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
 
@@ -191,8 +190,8 @@ class Plant:
                              f"(arm.modes = {self.model.params.arm.modes})")
         s = self.integrator
         try:  # step.plant_step / modal.modal_plant_step: its checks, the messages of stops.refusal
-            code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), self._method, float(s.rtol),
-                                    float(s.atol), self._h, s.max_substeps, self.bending_limit, self.model.constants)
+            code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), float(s.rtol), float(s.atol),
+                                    self._h, s.max_substeps, self.bending_limit, self.model.constants)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if code != Stop.STEPPED:

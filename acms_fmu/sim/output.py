@@ -233,9 +233,9 @@ def kernels_cached() -> bool:
     from ..model import kernels
     custom = os.environ.get("NUMBA_CACHE_DIR")
     if custom:
-        return any(Path(custom).rglob("step.*.nbi"))  # the plant step links in the rest
+        return any(Path(custom).rglob("step.*.nbc"))  # compiled code (an index .nbi may be a flush's)
     cache = Path(kernels.__file__).parent / "__pycache__"
-    return any(cache.glob("step.*.nbi"))
+    return any(cache.glob("step.*.nbc"))
 
 
 def compiling_notice(warm_up, stream=None) -> None:

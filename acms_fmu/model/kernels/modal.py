@@ -953,18 +953,41 @@ def modal_plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, 
     """``step.plant_step`` of the modal plant (the same arguments and checks, its bending the
     backbone's total turning): method is ``integrators.INTEGRATORS.index``'s (0 rk4, 2 ros2;
     max_step already within rk4's stability limit); rtol, atol and h are not used (h is
-    returned as it came). Returns (stops.Stop, the new or refused y, h)."""
+    returned as it came). Returns (stops.Stop, the new or refused y, h). ``Plant`` calls the
+    method's own step (``MODAL_STEPS``)."""
+    if method == 0:
+        return modal_rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model)
+    return modal_ros2_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model)
+
+
+@njit(cache=True)
+def modal_rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model):
+    """:func:`modal_plant_step` by rk4."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    if method == 0:
-        y_new = modal_rk4_advance(y, inp, dt, max_step, model)
-    else:
-        y_new = modal_ros2_advance(y, inp, dt, max_step, model)
+    return _modal_checked(modal_rk4_advance(y, inp, dt, max_step, model), h, bending_limit, model)
+
+
+@njit(cache=True)
+def modal_ros2_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model):
+    """:func:`modal_plant_step` by ros2."""
+    if dt / max_step > max_substeps:
+        return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
+    return _modal_checked(modal_ros2_advance(y, inp, dt, max_step, model), h, bending_limit, model)
+
+
+@njit(cache=True)
+def _modal_checked(y_new, h, bending_limit, model):
+    """``step._checked`` with the bending as the backbone's total turning."""
     if not all_finite(y_new):
         return Stop.NON_FINITE, y_new, h
-    if modal_total_turning(y_new[6:y.size // 2], model[MODAL_COEF]) > bending_limit:
+    if modal_total_turning(y_new[6:y_new.size // 2], model[MODAL_COEF]) > bending_limit:
         return Stop.BENT_TOO_FAR, y_new, h
     return Stop.STEPPED, y_new, h
+
+
+#: The modal plant step of each integrator, by ``INTEGRATORS.index`` (dopri5 is refused).
+MODAL_STEPS = {0: modal_rk4_step, 2: modal_ros2_step}
 
 
 @njit(cache=True)

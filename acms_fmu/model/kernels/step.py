@@ -139,15 +139,39 @@ def plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, bendin
     max_substeps internal steps of at most max_step (s), ends non-finite or bends the arm past
     bending_limit (rad, |u|). method is ``integrators.INTEGRATORS.index``'s (0 rk4, 1 dopri5);
     h (s) is dopri5's step suggestion. Returns (stops.Stop, the new or refused y, the next h);
-    dopri5's ValueError propagates."""
+    dopri5's ValueError propagates. ``Plant`` calls the method's own step (``STEPS``): a
+    plant FMU compiles only its integrator on a cold cache."""
+    if method == 0:
+        return rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model)
+    return dopri5_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model)
+
+
+@njit(cache=True)
+def rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model):
+    """:func:`plant_step` by rk4 (rtol, atol unused, h returned as it came)."""
     if dt / max_step > max_substeps:  # in floating point: no integer overflow
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    if method == 0:
-        y_new = rk4_advance(y, inp, dt, max_step, model)
-    else:
-        y_new, h, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h, max_substeps, model)
+    return _checked(rk4_advance(y, inp, dt, max_step, model), h, bending_limit)
+
+
+@njit(cache=True)
+def dopri5_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model):
+    """:func:`plant_step` by dopri5."""
+    if dt / max_step > max_substeps:
+        return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
+    y_new, h, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h, max_substeps, model)
+    return _checked(y_new, h, bending_limit)
+
+
+@njit(cache=True)
+def _checked(y_new, h, bending_limit):
+    """(the stop code of a step that ended in y_new, y_new, h): non-finite, or bent past bending_limit."""
     if not all_finite(y_new):
         return Stop.NON_FINITE, y_new, h
     if math.hypot(y_new[6], y_new[7]) > bending_limit:
         return Stop.BENT_TOO_FAR, y_new, h
     return Stop.STEPPED, y_new, h
+
+
+#: The plant step of each integrator, by ``INTEGRATORS.index`` (ros2 is the modal arm's).
+STEPS = (rk4_step, dopri5_step)
