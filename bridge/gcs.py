@@ -63,7 +63,7 @@ from .encoding import REBOOT_AUTOPILOT, fix_global_int, global_int, velocity_ned
 from .frames import enu_to_ned, euler_enu_flu_to_ned_frd, geodetic_from_enu
 from .mapping import ARMED, ActuatorMapping
 from .sensors import RateGate, SensorParams
-from .vehicle import HostStats, VehicleHost
+from .vehicle import AS_FAST_AS_POSSIBLE, SPEED_MAX, SPEED_MIN, HostStats, VehicleHost, check_speed
 from .wire import SEND_TIMEOUT_S, addressed_to, centidegrees, message_id, parse_datagram
 
 log = logging.getLogger("acms.bridge.gcs")
@@ -89,8 +89,6 @@ STOP_STREAM_US, DEFAULT_INTERVAL_US = -1.0, 0.0
 # pacing: times wall-clock time, 0 = as fast as possible. At the slowest a 4 ms step takes
 # 0.4 s and the 50 Hz attitude comes at 0.5 Hz; slower paces are refused (by the link, its
 # ACMS_SPEED parameter and --speed) rather than stretched into a link that seems dead.
-SPEED_MIN, SPEED_MAX = 0.01, 100.0
-AS_FAST_AS_POSSIBLE = 0.0
 # the longest the loop waits in one go (s, wall-clock time): it then looks at the pace,
 # the heartbeat and the stop request again
 MAX_WAIT_S = 0.05
@@ -194,13 +192,6 @@ class Parameter:
     @property
     def valid_range(self) -> str:
         return f"[{self.low:g}, {self.high:g}]" + "".join(f" or {v:g}" for v in self.also)
-
-
-def check_speed(option: str, value: float) -> None:
-    """Refuse a pace that is not 0 (as fast as possible) or in [SPEED_MIN, SPEED_MAX]."""
-    if not (value == AS_FAST_AS_POSSIBLE or (math.isfinite(value) and SPEED_MIN <= value <= SPEED_MAX)):
-        raise ValueError(f"{option} {value!r} is invalid: must be 0 (as fast as possible) or in "
-                         f"[{SPEED_MIN:g}, {SPEED_MAX:g}] (times wall-clock time)")
 
 
 def ipv4_endpoint(label: str, host: str, port: int) -> tuple[str, int]:

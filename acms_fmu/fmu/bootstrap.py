@@ -45,7 +45,7 @@ RUNTIME_FILES = (
     "model/kernels/outputs.py", "model/kernels/modal.py",
     "control/__init__.py", "control/allocation.py", "control/allocation_kernels.py", "control/asmc_kernels.py",
     "control/asmc.py", "control/trajectories.py",
-    "control/interfaces.py",
+    "control/interfaces.py", "control/watchdog.py",
     "fmu/__init__.py", "fmu/base.py", "fmu/variables.py", "fmu/parameters.py", "fmu/plant.py", "fmu/controller.py",
     "fmu/reference.py", "fmu/bootstrap.py", "fmu/plugin.py",
 )

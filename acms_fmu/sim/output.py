@@ -3,21 +3,51 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 
-def write_csv(path: Path, names: Sequence[str], rows: np.ndarray) -> Path:
-    """CSV with a header row; one row per sample, full double precision."""
-    rows = np.asarray(rows, dtype=float)
-    if rows.ndim != 2 or rows.shape[1] != len(names):
-        raise ValueError(f"{rows.shape} rows do not match {len(names)} column names")
-    np.savetxt(path, rows, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+def replace_atomically(path: Path, write) -> Path:
+    """``write(tmp)`` to a temporary name beside path, then renamed onto path (os.replace):
+    a reader sees the old file or the whole new one, never half of it. The temporary name
+    keeps path's suffix (matplotlib picks the format by it); it is removed if write fails."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
+
+
+def write_text(path: Path, text: str) -> Path:
+    """text (UTF-8) into path, atomically (:func:`replace_atomically`)."""
+    return replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def write_csv(path: Path, names: Sequence[str], rows) -> Path:
+    """CSV with a header row; one row per sample, full double precision; written atomically.
+    rows: an (n, len(names)) array, or an iterable of such blocks (a long run's chunks, the
+    same text as one array of them all: savetxt formats row by row)."""
+    blocks = rows if isinstance(rows, Iterator) else [rows]
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as f:
+            f.write(",".join(names) + "\n")
+            for block in blocks:
+                block = np.asarray(block, dtype=float)
+                if block.ndim != 2 or block.shape[1] != len(names):
+                    raise ValueError(f"{block.shape} rows do not match {len(names)} column names")
+                np.savetxt(f, block, delimiter=",", fmt="%.17g")
+
+    return replace_atomically(path, write)
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -27,8 +57,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def write_json(path: Path, data: dict) -> Path:
-    path.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
-    return path
+    return write_text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
 
 
 def _jsonable(v):
@@ -81,8 +110,7 @@ def new_figure(**kwargs):
 def save(fig, path: Path) -> Path:
     """PNG of fig; its title (the suptitle) is also the PNG's Title text chunk."""
     title = fig._suptitle.get_text() if fig._suptitle is not None else ""
-    fig.savefig(path, dpi=110, metadata={"Title": title} if title else None)
-    return path
+    return replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, metadata={"Title": title} if title else None))
 
 
 class Rows:
@@ -125,6 +153,11 @@ class Rows:
         """The rows added so far (a view)."""
         return self._a[: self.n]
 
+    def clear(self) -> None:
+        """Forget the rows (their allocation is kept for the next ones, refilled with NaN)."""
+        self._a[: self.n] = np.nan
+        self.n = 0
+
 
 # --- how a run ended -------------------------------------------------------------------
 
@@ -158,17 +191,22 @@ class RunEnd:
     While the block runs (in the main thread), SIGINT and SIGTERM only set :attr:`signal`
     (a handler that raised could do so inside an FMU's Python code, which the FMU would
     report as fatal): the loop polls :attr:`stop` once a step and breaks, and the run is
-    ``interrupted``. A KeyboardInterrupt raised anyway (another thread's signal setup) is
-    treated alike, and an exception of ``diverge`` (a failed step) makes it ``diverged``;
-    both are swallowed so that the caller writes what was simulated. The progress bar, if
-    given, is closed in every case.
+    ``interrupted``. A KeyboardInterrupt raised anyway (another thread's signal setup, a
+    watchdog that gave up a user's call on a stop: control.watchdog) is treated alike, and
+    an exception of ``diverge`` (a failed step; by default also a user's controller code
+    that raised or did not return in time) makes it ``diverged``; both are swallowed so
+    that the caller writes what was simulated. ``reason`` is the exception's first line,
+    ``traceback`` the user's traceback when the exception carries one (UserCodeError,
+    CosimError). The progress bar, if given, is closed in every case.
     """
 
     def __init__(self, bar: "Progress | None" = None, diverge: tuple = ()):
+        from ..control.watchdog import UserCodeError
         from ..model.integrators import IntegrationError
         self.bar = bar
-        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError)
-        self.status, self.reason = COMPLETED, ""
+        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError,
+                                   UserCodeError)
+        self.status, self.reason, self.traceback = COMPLETED, "", ""
         self.signal: int | None = None
         self._previous: dict = {}
 
@@ -197,21 +235,29 @@ class RunEnd:
             self.bar.close()
         if typ is None:
             if self.signal is not None:
-                self.status = INTERRUPTED
-                self.reason = "SIGTERM" if self.signal == signal.SIGTERM else "SIGINT (Ctrl-C)"
+                self.status, self.reason = INTERRUPTED, signal_name(self.signal)
             return False
         if issubclass(typ, KeyboardInterrupt):
-            self.status, self.reason = INTERRUPTED, interruption_name(exc)
+            self.status = INTERRUPTED
+            self.reason = signal_name(self.signal) if self.signal is not None else interruption_name(exc)
             return True
         if issubclass(typ, self.diverge):
             self.status, self.reason = DIVERGED, (str(exc).splitlines() or [typ.__name__])[0]
+            self.traceback = getattr(exc, "traceback", "") or ""
             return True
         return False
 
 
-def run_status(status: str, time_reached: float, reason: str = "") -> dict:
-    """The metrics' record of how a run ended."""
-    return {"status": status, "time_reached_s": float(time_reached), **({"reason": reason} if reason else {})}
+def signal_name(signum: int) -> str:
+    """A stop signal as a run's reason: SIGTERM, or SIGINT (Ctrl-C)."""
+    import signal
+    return "SIGTERM" if signum == signal.SIGTERM else "SIGINT (Ctrl-C)"
+
+
+def run_status(status: str, time_reached: float, reason: str = "", traceback: str = "") -> dict:
+    """The metrics' record of how a run ended (``traceback``: the user's code's, if it failed)."""
+    return {"status": status, "time_reached_s": float(time_reached), **({"reason": reason} if reason else {}),
+            **({"traceback": traceback} if traceback else {})}
 
 
 def package_version() -> str:

@@ -42,8 +42,9 @@ import numpy as np
 from ..control.allocation import TENDON_RULES
 from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
+from ..control.watchdog import DEFAULT_TIME_LIMIT_S, Watchdog
 from ..model import toml_format
-from ..model.params import ACMSParams, ParameterError
+from ..model.params import MAX_INITIAL_DISTANCE_M, ACMSParams, ParameterError
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
@@ -54,6 +55,9 @@ _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "i
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
+#: the most control steps a run may take: 1e9 steps are 116 days at the paper's 0.01 s; more
+#: overflowed the compiled loop's step counter (duration 1e300 s) or divided by zero (step 5e-324 s)
+MAX_STEPS = 10**9
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
@@ -108,6 +112,9 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("controller.class", "", '"" (the built-in ASMC)',
      'your controller, "package.module:Class" (acms_fmu.control.interfaces); the keys above then do not apply'),
     ("controller.options", "", "{}", "keyword arguments of that class: Class(nominal, **options)"),
+    ("controller.time_limit", "s", toml_format.toml_value(DEFAULT_TIME_LIMIT_S),
+     "longest one call of that class's code may take (its constructor, update), in process and in its FMU "
+     "(acms build-controller-fmu); a call that takes longer ends the run at the last good step, > 0"),
     ("trajectory.class", "", '"" (trajectory.kind)',
      'your trajectory, "package.module:Class"; trajectory.kind and its keys then do not apply'),
     ("trajectory.options", "", "{}", "keyword arguments of that class: Class(**options)"),
@@ -143,6 +150,7 @@ class Scenario:
     controller_options: dict = field(default_factory=dict)  # its keyword arguments
     trajectory_class: str = ""  # "package.module:Class" of a user's trajectory, "" for trajectory.kind
     trajectory_options: dict = field(default_factory=dict)
+    controller_time_limit: float = DEFAULT_TIME_LIMIT_S  # s, per call of a user's controller code
 
     @property
     def steps(self) -> int:
@@ -160,7 +168,8 @@ class Scenario:
         if not self.controller_class:
             return AdaptiveSlidingModeController(self.nominal_params(), self.gains, self.tendon_rule)
         cls = load_controller_class(self.controller_class, "controller.class")
-        return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class")
+        return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class",
+                               Watchdog(self.controller_time_limit, "controller.time_limit"))
 
     def nominal_params(self) -> ACMSParams:
         """The controller's model: the plant's parameters scaled by the uncertainty, with the
@@ -188,6 +197,8 @@ class Scenario:
             controller = {"class": self.controller_class, "options": dict(self.controller_options)}
         else:
             controller = {**dataclasses.asdict(self.gains), "tendon_rule": self.tendon_rule}
+        if self.controller_class or self.controller_time_limit != DEFAULT_TIME_LIMIT_S:
+            controller["time_limit"] = self.controller_time_limit  # (the built-in runs no user code)
         return {
             "name": self.name, "description": self.description, "duration": self.duration, "step": self.step,
             "transient": self.transient,
@@ -229,6 +240,8 @@ def parse_assignment(text: str, option: str = "--set") -> tuple[str, Any]:
         return key, tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         return key, value.strip()
+    except RecursionError:  # tomllib recurses per nesting level
+        raise ParameterError(f"{option} {key}: the value's arrays or tables are nested too deeply") from None
 
 
 def apply_settings(data: dict, assignments: list[str]) -> dict:
@@ -332,6 +345,9 @@ def build_scenario(data: dict) -> Scenario:
     transient = _number("transient", data.get("transient", 0.0), positive=False)
     if step > duration:
         raise ParameterError(f"step = {step} is invalid: must not exceed duration = {duration}")
+    if duration / step > MAX_STEPS:
+        raise ParameterError(f"duration / step = {duration:g} / {step:g} s is {duration / step:.3g} steps, more than "
+                             f"{MAX_STEPS:.0e}: give a shorter duration or a longer step")
     tables = {t: _table(data, t) for t in _TABLES}
     traj = tables["trajectory"] or {"kind": "hover"}
     traj_class, traj_options = _user_class(traj, "trajectory")
@@ -348,6 +364,9 @@ def build_scenario(data: dict) -> Scenario:
     if bad:
         raise ParameterError(f"unknown initial setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_INITIAL))}")
     pos = _reals("initial.position", init.get("position", [0.0, 0.0, 0.0]), 3)
+    if max(map(abs, pos)) > MAX_INITIAL_DISTANCE_M:
+        raise ParameterError(f"initial.position = {_show(list(pos))} is invalid: each coordinate must be within "
+                             f"+-{MAX_INITIAL_DISTANCE_M:.0e} m (the world frame is a flat local tangent plane)")
     att = _reals("initial.attitude", init.get("attitude", [0.0, 0.0, 0.0]), 3)
     q1, q2 = _real("initial.q1", init.get("q1", 0.0)), _real("initial.q2", init.get("q2", 0.0))
     plant_data = data.get("plant", {})
@@ -372,6 +391,7 @@ def build_scenario(data: dict) -> Scenario:
     check_method(integrator.method, plant.arm.modal)  # when the scenario loads, not when it runs
     ctrl = tables["controller"]
     ctrl_class, ctrl_options = _user_class(ctrl, "controller")
+    time_limit = _number("controller.time_limit", ctrl.pop("time_limit", DEFAULT_TIME_LIMIT_S))
     if ctrl_class:
         cls = load_controller_class(ctrl_class, "controller.class")  # built at the run, from the nominal parameters
         check_options(cls, ctrl_options, "controller.options", None)
@@ -382,7 +402,7 @@ def build_scenario(data: dict) -> Scenario:
     bad = set(ctrl) - known
     if bad:
         raise ParameterError(f"unknown controller setting(s) {', '.join(sorted(bad))}; known: "
-                             f"{', '.join(sorted(known | {'tendon_rule'}))}")
+                             f"{', '.join(sorted(known | {'tendon_rule', 'time_limit'}))}")
     for k, v in ctrl.items():
         ctrl[k] = _boolean(f"controller.{k}", v) if k == "adaptation" else \
             _reals(f"controller.{k}", v, 8, allow_empty=k in ("lam", "kp", "kv", "k_pi"))
@@ -398,7 +418,7 @@ def build_scenario(data: dict) -> Scenario:
                     tendon_rule=rule, uncertainty=unc, description=description,
                     source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
                     controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
-                    trajectory_options=traj_options)
+                    trajectory_options=traj_options, controller_time_limit=time_limit)
 
 
 def _user_class(table: dict, name: str) -> tuple[str, dict]:
@@ -410,4 +430,21 @@ def _user_class(table: dict, name: str) -> tuple[str, dict]:
                              f"([{name}.options] with key = value lines)")
     if options and not spec:
         raise ParameterError(f"{name}.options is given without {name}.class: options are for your own class")
+    for key, value in options.items():
+        _plain_option(f"{name}.options.{key}", value)
     return spec, dict(options)
+
+
+def _plain_option(name: str, v) -> None:
+    """An option is a boolean, number or string, or a list or table of them: what metrics.json,
+    the record and a controller FMU's parameters can carry (a TOML date failed half-way
+    through writing a run's outputs)."""
+    if isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            _plain_option(f"{name}[{i + 1}]", x)
+    elif isinstance(v, dict):
+        for k, x in v.items():
+            _plain_option(f"{name}.{k}", x)
+    elif not isinstance(v, (bool, int, float, str)):
+        raise ParameterError(f"{name} = {_show(v)} is invalid: an option must be a boolean, a number or a string "
+                             "(or a list or table of them)")
