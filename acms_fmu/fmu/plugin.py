@@ -38,7 +38,7 @@ from pythonfmu.enums import Fmi2Status
 
 from ..control.interfaces import make_controller
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S, UserCodeError, Watchdog
-from ..model.kernels import all_finite
+from ..model.kernels.linalg import all_finite
 from ..model.params import ACMSParams
 from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
