@@ -182,6 +182,17 @@ class Process:
         self._log.close()
 
 
+def _started(process, ready: str, taken: str) -> None:
+    """Wait for the process's ready line; InstanceTaken if it says another run holds the
+    instance (the line holding ``taken``), the timeout otherwise."""
+    try:
+        process.wait_for(ready, START_TIMEOUT_S)
+    except TimeoutError:
+        if any(taken in line for line in process.lines):
+            raise InstanceTaken from None
+        raise
+
+
 class Sitl:
     """The bridge and PX4 on one instance, in a folder of their own (root: the unpacked
     archive, where PX4 runs and writes its log; record: the bridge's CSV of the plant's truth)."""
@@ -217,20 +228,10 @@ class Sitl:
                                "--no-state-vectors", "--record", str(self.record), *bridge_args],
                               self.workdir / "bridge.log")
         self.px4 = None
-        try:
-            self.bridge.wait_for(r"waiting for PX4 on", START_TIMEOUT_S)
-        except TimeoutError:
-            if any("in use" in line for line in self.bridge.lines):
-                raise InstanceTaken from None
-            raise
+        _started(self.bridge, r"waiting for PX4 on", "in use")
         env = {**os.environ, **AIRFRAME_ENV, **(px4_env or {})}
         self.px4 = Process(["./bin/px4", "-d", "-i", str(instance)], self.workdir / "px4.log", cwd=self.root, env=env)
-        try:
-            self.px4.wait_for(r"Simulator connected", START_TIMEOUT_S)
-        except TimeoutError:
-            if any("already running" in line for line in self.px4.lines):
-                raise InstanceTaken from None
-            raise
+        _started(self.px4, r"Simulator connected", "already running")
 
     def shell(self, command: str, *args: str) -> str:
         """A PX4 shell command through its client link (bin/px4-<command>), its output."""
