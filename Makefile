@@ -34,13 +34,17 @@ fmus: $(FMUS)
 demo: $(FMUS)
 	$(BIN)/acms cosim helix --fmus fmus --out $(OUT)/helix
 
+# test processes (pytest-xdist): one per core of the 2-core machine the suite is sized for;
+# a module's tests stay in one process (--dist loadfile), so its fixtures are made once
+JOBS ?= 2
+
 # the full suite, what CI runs; the slowest tests are listed at the end
 test: $(STAMP) $(MAVPROXY_STAMP)
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q -n $(JOBS) --dist loadfile --durations=15
 
 # the fast tier for the edit-test loop: no slow, real-PX4 or browser tests (tests/conftest.py)
 check: $(STAMP)
-	$(BIN)/python -m pytest -q -x -m "not slow and not px4 and not browser"
+	$(BIN)/python -m pytest -q -x -n $(JOBS) --dist loadfile -m "not slow and not px4 and not browser"
 
 bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_model.py

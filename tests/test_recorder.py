@@ -61,19 +61,37 @@ def test_metrics_by_blocks(transient):
         assert by_blocks[key] == pytest.approx(at_once[key], rel=1e-12, abs=0), key
 
 
-def test_figures_of_a_long_run_are_decimated(monkeypatch):
-    monkeypatch.setattr(Recorder, "FIGURE_ROWS", 100)
-    rec = Recorder(8, memory_rows=64)
+def test_figures_of_a_long_run_show_its_envelope(monkeypatch):
+    """A long run's figures: per bin of rows, each column's min and max (at the bin's
+    first and last time), NaN only where a whole bin is; the 3-D path every k-th row."""
+    monkeypatch.setattr(Recorder, "FIGURE_BINS", 100)
+    monkeypatch.setattr(Recorder, "FIGURE_SAMPLES", 100)
+    rec = Recorder(8, memory_rows=64)  # blocks of 64 rows: bins of 11 rows straddle them
     rows = _rows(1001, len(rec.raw_names))
+    rows[0:11, 1] = np.nan  # a whole bin: a gap
+    rows[11, 1] = np.nan  # one row of a bin: ignored
     rec.add_rows(rows)
     tab = rec.figure_table()
-    stride = 11  # ceil(1001 / 100)
-    expected = np.r_[rows[::stride, 0], rows[-1, 0]]
-    assert np.array_equal(tab["t"], expected) and len(tab["t"]) <= 101
-    assert np.array_equal(tab["x"], np.r_[rows[::stride, 1], rows[-1, 1]])
-    short = Recorder(8, memory_rows=2000)
-    short.add_rows(rows)
-    assert np.array_equal(short.figure_table()["t"], rows[:, 0])  # in memory: every row
+    n = 11  # rows a bin: ceil(1001 / 100)
+    bins = [rows[i:i + n] for i in range(0, 1001, n)]
+    assert len(tab["t"]) == 2 * len(bins) == 2 * 91
+    assert np.array_equal(tab["t"], np.ravel([(b[0, 0], b[-1, 0]) for b in bins]))
+    x = np.ravel([(np.nanmin(b[:, 1]), np.nanmax(b[:, 1])) if np.isfinite(b[:, 1]).any() else (np.nan, np.nan)
+                  for b in bins])
+    assert np.array_equal(tab["x"], x, equal_nan=True) and np.isnan(tab["x"][:2]).all()
+    assert np.array_equal(tab.samples["t"], rows[::n, 0])
+    short = Recorder(8, memory_rows=64)
+    short.add_rows(rows[:100])
+    assert np.array_equal(short.figure_table()["t"], rows[:100, 0])  # at most FIGURE_SAMPLES rows: every row
+
+
+def test_envelope_figures_of_a_long_run_are_drawn(tmp_path, monkeypatch):
+    from acms_fmu.sim.report import plot_all
+    monkeypatch.setattr(Recorder, "FIGURE_SAMPLES", 1000)
+    rec = Recorder(8, memory_rows=500)
+    rec.add_rows(_rows(5000, len(rec.raw_names)))
+    paths = plot_all(rec.figure_table(), tmp_path, "long", transient=1.0)
+    assert [p.name for p in paths] == list(FIGURES) and all(p.stat().st_size > 10_000 for p in paths)
 
 
 def test_spool_holds_memory_bounded():

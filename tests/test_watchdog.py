@@ -53,7 +53,12 @@ def _wait_for(proc, text, timeout):
     raise AssertionError(f"no {text!r} on stderr within {timeout} s: {''.join(seen)}")
 
 
-def _stopped_by(sig, args, after_s=2.0, timeout=30.0):
+#: a stopped run ends (its outputs written) well within its 600 s time limit: the bound
+#: is a fifth of it, so that a loaded machine (the suite runs two test processes) passes
+STOPPED_WITHIN_S = 120.0
+
+
+def _stopped_by(sig, args, after_s=2.0, timeout=300.0):
     """Start acms with args, send sig ``after_s`` after stepping began; (return code,
     stderr, seconds from the signal to the end)."""
     proc = subprocess.Popen(ACMS + args, cwd=TESTS, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -167,7 +172,8 @@ def test_a_signal_stops_a_blocking_update_in_process(tmp_path, sig, code, name):
     assert returncode == code, err
     m = _outputs(out, GOOD_UPDATES)
     assert m["status"] == "interrupted" and m["reason"].startswith(name)
-    assert seconds < 20.0  # the outputs' time; the 600 s limit is not waited for
+    # the outputs' time (a few s; tens on a loaded machine): the 600 s limit is not waited for
+    assert seconds < STOPPED_WITHIN_S
 
 
 # --- in its FMU: acms build-controller-fmu, acms cosim --controller-fmu ----------------------
@@ -228,7 +234,7 @@ def test_a_signal_stops_a_blocking_update_in_its_fmu(fmus, failing_fmus, tmp_pat
     m = _outputs(out, GOOD_UPDATES)  # the exchange at 0.03 s, which read the controller's outputs, did not return
     assert m["status"] == "interrupted" and m["time_reached_s"] == pytest.approx(0.02)
     assert m["reason"] == "SIGTERM; the exchange of values from t = 0.03 s had not returned 2 s after it"
-    assert GRACE_S <= seconds < GRACE_S + 20.0
+    assert GRACE_S <= seconds < GRACE_S + STOPPED_WITHIN_S
     assert (out / "ACMS.ssp").is_file()
 
 

@@ -102,10 +102,14 @@ class Recorder:
     ``modes`` > 1: a modal plant's run, its higher modes recorded too (:func:`higher_modes`).
     """
 
-    #: rows held in memory (8 rotors, one mode: 49 columns, 12.8 MB); the rest is spooled
-    MEMORY_ROWS = 1 << 15
-    #: rows at most in the figures of a spooled run (every k-th row; 1320 px wide figures)
-    FIGURE_ROWS = 20_000
+    #: rows held in memory (8 rotors, one mode: 49 columns, 3.2 MB); the rest is spooled
+    MEMORY_ROWS = 1 << 13
+    #: bins of a long run's figures (:meth:`figure_table`): about two a pixel of a 1320 px
+    #: wide figure
+    FIGURE_BINS = 2_000
+    #: rows at most drawn as they are; a longer run's figures are envelopes, its 3-D path
+    #: every k-th row, drawn as dots
+    FIGURE_SAMPLES = 20_000
 
     def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1, memory_rows: int | None = None,
                  spool_dir: Path | None = None):
@@ -231,23 +235,55 @@ class Recorder:
         return {n: tab[n] for n in self.names}
 
     def figure_table(self) -> dict[str, np.ndarray]:
-        """The table the figures are drawn from: every row of a run held in memory, else
-        every k-th row (at most about :attr:`FIGURE_ROWS`, and the last), so that figures of
-        any run take bounded memory."""
-        if not self._spooled:
+        """The table the figures are drawn from: every row of a run of at most
+        :attr:`FIGURE_SAMPLES` rows; for a longer one, the envelope of each column over
+        :attr:`FIGURE_BINS` bins of rows (its minimum at the bin's first time, its maximum at
+        its last: :class:`EnvelopeTable`). Every k-th row of a long run would alias its
+        oscillations into noise, and a noisy line of many points costs the rasteriser
+        hundreds of MB; an envelope shows every excursion and takes bounded memory."""
+        if self.k <= self.FIGURE_SAMPLES:
             return self.table()
-        stride = -(-self.k // self.FIGURE_ROWS)
-        picked, start = [], 0  # start: index of the block's first row in the run
+        rows_per_bin = -(-self.k // self.FIGURE_BINS)
+        stride = -(-self.k // self.FIGURE_SAMPLES)
+        low, high, first, last, samples = {}, {}, [], [], []
+        start = 0  # index of the block's first row in the run
         for raw in self.raw_blocks():
-            picked.append(raw[(-start) % stride::stride].copy())  # a copy: a view would keep the block
+            tab = self._table(raw)
+            index = start + np.arange(len(raw))
+            cuts = np.flatnonzero(np.diff(index // rows_per_bin)) + 1
+            edges = np.r_[0, cuts]
+            joins = bool(first) and index[0] % rows_per_bin != 0  # the block goes on with the last bin
+            for n, col in tab.items():
+                lo, hi = np.fmin.reduceat(col, edges), np.fmax.reduceat(col, edges)  # fmin/fmax: NaN only if all are
+                if joins:
+                    low[n][-1], high[n][-1] = np.fmin(low[n][-1], lo[0]), np.fmax(high[n][-1], hi[0])
+                    lo, hi = lo[1:], hi[1:]
+                low.setdefault(n, []).extend(lo)
+                high.setdefault(n, []).extend(hi)
+            ends = np.r_[cuts, len(raw)] - 1
+            if joins:
+                last[-1] = tab["t"][ends[0]]
+                edges, ends = edges[1:], ends[1:]
+            first.extend(tab["t"][edges])
+            last.extend(tab["t"][ends])
+            samples.append(raw[(-start) % stride::stride].copy())  # a copy: a view would keep the block
             start += len(raw)
-        if (self.k - 1) % stride:
-            picked.append(self.last[None, :])
-        return self._table(np.concatenate(picked))
+        envelope = EnvelopeTable({n: np.column_stack([low[n], high[n]]).ravel() for n in low})
+        envelope["t"] = np.column_stack([first, last]).ravel()
+        envelope.samples = self._table(np.concatenate(samples))
+        return envelope
 
     def write(self, path: Path) -> Path:
         """timeseries.csv (:func:`columns`), block by block (the same text as at once)."""
         return write_csv(path, self.names, (np.column_stack([tab[n] for n in self.names]) for tab in self.tables()))
+
+
+class EnvelopeTable(dict):
+    """A long run's figure table (:meth:`Recorder.figure_table`): each column holds, bin by
+    bin, its minimum then its maximum ("t" the bin's first then last time), and
+    :attr:`samples` every k-th row of the run (the 3-D path)."""
+
+    samples: dict[str, np.ndarray]
 
 
 def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time: float, duration: float) -> dict:
@@ -361,23 +397,44 @@ def _mark_transient(ax, transient: float) -> None:
 
 def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
              subtitle: str = "") -> list[Path]:
-    """The figures of :func:`figures` as out_dir/NAME.png."""
-    return [save(fig, Path(out_dir) / f"{name}.png") for name, fig in figures(tab, title, transient, subtitle).items()]
+    """The figures of :func:`figures` as out_dir/NAME.png, drawn and saved one at a time (a
+    figure's canvas is freed before the next is drawn: bounded memory for the outputs)."""
+    transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
+    return [save(draw(tab, title, transient, subtitle), Path(out_dir) / f"{name}.png") for name, draw in FIGURES.items()]
 
 
 def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "") -> dict:
     """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
     Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded."""
+    transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
+    return {name: draw(tab, title, transient, subtitle) for name, draw in FIGURES.items()}
+
+
+def _envelope_note(tab: dict[str, np.ndarray], subtitle: str) -> str:
+    """The subtitle, saying so when the figures show a long run's envelopes."""
+    if not isinstance(tab, EnvelopeTable):
+        return subtitle
+    note = f"curves: min-max envelopes over {len(tab['t']) // 2} bins, path: {len(tab.samples['t'])} samples"
+    return f"{subtitle}; {note}" if subtitle else note
+
+
+def _shaded_transient(tab: dict[str, np.ndarray], transient: float) -> float:
+    """A transient longer than the run shades the run, not 1e308 s of axis."""
     t = tab["t"]
-    if len(t):  # a transient longer than the run shades the run, not 1e308 s of axis
-        transient = min(transient, float(t[-1]))
-    out = {}
-    # Fig. 4: 3-D path, axes to scale (1 m is as long on every axis)
+    return min(transient, float(t[-1])) if len(t) else transient
+
+
+def _path3d_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
+    """Fig. 4: 3-D path, axes to scale (1 m is as long on every axis)."""
     fig = new_figure(figsize=(7, 6), layout="constrained")
     ax = fig.add_subplot(projection="3d")
-    ax.plot(tab["x_ref"], tab["y_ref"], tab["z_ref"], "r--", lw=1.2, label="reference")
-    ax.plot(tab["x"], tab["y"], tab["z"], "b", lw=1.2, label="UAV")
-    ax.plot(tab["tip_x"], tab["tip_y"], tab["tip_z"], "g", lw=0.8, alpha=0.7, label="arm tip")
+    dots = isinstance(tab, EnvelopeTable)  # a long run: every k-th row, as dots (lines between them would be noise)
+    if dots:
+        tab = tab.samples
+    style = {"ls": "none", "marker": ".", "ms": 1.0} if dots else {}
+    ax.plot(tab["x_ref"], tab["y_ref"], tab["z_ref"], "r" if dots else "r--", lw=1.2, label="reference", **style)
+    ax.plot(tab["x"], tab["y"], tab["z"], "b", lw=1.2, label="UAV", **style)
+    ax.plot(tab["tip_x"], tab["tip_y"], tab["tip_z"], "g", lw=0.8, alpha=0.7, label="arm tip", **style)
     ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
     pts = np.column_stack([np.r_[tab[f"{a}_ref"], tab[a], tab[f"tip_{a}"]] for a in "xyz"])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -392,8 +449,12 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
             ax.locator_params(axis=axis, nbins=max(2, int(round(6 * n / span.max()))))
     ax.legend(loc="upper left")
     _suptitle(fig, title, "path (axes to scale)", subtitle)
-    out["path3d"] = fig
-    # Fig. 5 / 9: states vs reference
+    return fig
+
+
+def _states_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
+    """Fig. 5 / 9: states vs reference."""
+    t = tab["t"]
     fig = new_figure(figsize=(12, 8), layout="constrained")
     axes = fig.subplots(4, 2, sharex=True)
     names = [("x", "m"), ("y", "m"), ("z", "m"), ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"),
@@ -410,9 +471,13 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     _suptitle(fig, title, "states (reference red, q2 unwrapped)", subtitle)
-    out["states"] = fig
-    # Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
-    # transient shaded); bottom: |error| on a log scale over the whole run
+    return fig
+
+
+def _errors_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
+    """Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
+    transient shaded); bottom: |error| on a log scale over the whole run"""
+    t = tab["t"]
     errs = [[(n, tab[f"e_{n}"]) for n in "xyz"],
             [(n, wrap(tab[f"e_{n}"])) for n in ("roll", "pitch", "yaw")],
             [("q1", tab["q1"] - tab["q1_ref"]), ("q2", wrap(tab["q2"] - tab["q2_ref"]))]]
@@ -440,8 +505,12 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
             ax.grid(True, alpha=0.3)
         top.legend(fontsize=8, loc="upper right")
     _suptitle(fig, title, "tracking errors", subtitle)
-    out["errors"] = fig
-    # Fig. 7 / 11: thrusts
+    return fig
+
+
+def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
+    """Fig. 7 / 11: thrusts."""
+    t = tab["t"]
     fig = new_figure(figsize=(10, 5), layout="constrained")
     ax = fig.add_subplot()
     for n in [c for c in tab if c.startswith("thrust_") and c[7:].isdigit()]:
@@ -451,8 +520,12 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
     ax.grid(True, alpha=0.3)
     _suptitle(fig, title, "rotor thrusts", subtitle)
     ax.legend(ncol=4, fontsize=8)
-    out["thrusts"] = fig
-    # Fig. 8 / 12: tensions
+    return fig
+
+
+def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
+    """Fig. 8 / 12: tensions."""
+    t = tab["t"]
     fig = new_figure(figsize=(10, 4), layout="constrained")
     ax = fig.add_subplot()
     for i in range(1, 4):
@@ -462,5 +535,9 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
     ax.grid(True, alpha=0.3)
     _suptitle(fig, title, "tendon tensions", subtitle)
     ax.legend(fontsize=8)
-    out["tensions"] = fig
-    return out
+    return fig
+
+
+#: the figures of a run by name, in the order they are written
+FIGURES = {"path3d": _path3d_figure, "states": _states_figure, "errors": _errors_figure, "thrusts": _thrusts_figure,
+           "tensions": _tensions_figure}
