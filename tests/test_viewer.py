@@ -17,7 +17,7 @@ from acms_fmu.sim.output import read_csv
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import simulate
 from acms_fmu.sim.output import write_csv
-from acms_fmu.viewer import (DISPLAY_RATE_HZ, REPLAY_NAME, arm_geometry, data_block, frame_rows, replay_data,
+from acms_fmu.viewer import (DISPLAY_RATE_HZ, MAX_FRAMES, REPLAY_NAME, arm_geometry, data_block, frame_rows, replay_data,
                              replay_html, write_replay)
 from acms_fmu.viewer.browser import find_chromium, page_dom, screenshot, viewer_state
 
@@ -111,6 +111,37 @@ def test_frames_are_rows_at_the_display_rate():
     rows = frame_rows(t, DISPLAY_RATE_HZ)
     assert rows[0] == 0 and rows[-1] == t.size - 1
     assert abs(np.median(np.diff(t[rows])) - 1 / DISPLAY_RATE_HZ) < 0.01
+
+
+def test_a_long_run_replays_as_a_time_lapse_of_at_most_max_frames():
+    t = np.arange(0, 36_000.0 + 1e-9, 0.01)  # 10 h at 0.01 s
+    rows = frame_rows(t, DISPLAY_RATE_HZ)
+    assert rows[0] == 0 and rows[-1] == t.size - 1 and rows.size <= MAX_FRAMES + 1
+    assert np.ptp(np.diff(rows)[:-1]) == 0  # a regular stride
+
+
+def test_the_replay_of_a_long_run_reads_only_its_frames(helix_run, tmp_path, monkeypatch):
+    """write_replay picks the frames from the time column, then parses only their rows: the
+    page is the one built from the whole table."""
+    import acms_fmu.viewer as viewer
+    run = tmp_path / "long"
+    run.mkdir()
+    tab = read_csv(helix_run / "timeseries.csv")
+    names = list(tab)
+    n = 5 * len(tab["t"])
+    rows = np.column_stack([np.resize(tab[k], n) for k in names])
+    rows[:, 0] = np.arange(n) * 0.01
+    write_csv(run / "timeseries.csv", names, rows)
+    (run / "scenario.toml").write_text((helix_run / "scenario.toml").read_text())
+    monkeypatch.setattr(viewer, "MAX_FRAMES", 200)
+    parsed = []
+    real = viewer.read_csv
+    monkeypatch.setattr(viewer, "read_csv", lambda path, rows=None: parsed.append(len(rows)) or real(path, rows))
+    page = write_replay(run).read_text()
+    whole = {k: rows[:, i] for i, k in enumerate(names)}
+    scenario = load_scenario(str(run / "scenario.toml"))
+    assert page == replay_html(whole, scenario.plant, "long", description=scenario.description)
+    assert parsed and parsed[0] <= 201 < n
 
 
 def test_a_50_s_replay_stays_small(helix_run):

@@ -50,10 +50,38 @@ def write_csv(path: Path, names: Sequence[str], rows) -> Path:
     return replace_atomically(path, write)
 
 
-def read_csv(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a CSV written by :func:`write_csv`, by name."""
-    data = np.genfromtxt(path, delimiter=",", names=True)
-    return {n: np.asarray(data[n]) for n in data.dtype.names}
+def read_csv(path: Path, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Columns of a CSV written by :func:`write_csv`, by name: every row, or only the data
+    rows at the sorted indices ``rows`` (the others are skipped unparsed, so a long run's
+    file is read in the memory of the rows kept)."""
+    import itertools
+    with open(path) as f:
+        header = f.readline()
+        lines = f if rows is None else _lines_at(f, np.asarray(rows, dtype=np.int64))
+        data = np.genfromtxt(itertools.chain([header], lines), delimiter=",", names=True, ndmin=1)
+    return {n: np.atleast_1d(data[n]) for n in data.dtype.names}
+
+
+def _lines_at(lines, rows: np.ndarray):
+    """The lines at the sorted indices rows."""
+    wanted = iter(rows.tolist())
+    next_row = next(wanted, None)
+    for i, line in enumerate(lines):
+        if next_row is None:
+            return
+        if i == next_row:
+            yield line
+            next_row = next(wanted, None)
+
+
+def read_csv_column(path: Path, name: str) -> np.ndarray:
+    """One column of a CSV written by :func:`write_csv` (a long run's time axis: parsed in
+    C, one float a row in memory)."""
+    with open(path) as f:
+        names = f.readline().strip().split(",")
+    if name not in names:
+        raise ValueError(f"{path}: no column {name!r}")
+    return np.atleast_1d(np.loadtxt(path, delimiter=",", skiprows=1, usecols=names.index(name), ndmin=1))
 
 
 def write_json(path: Path, data: dict) -> Path:

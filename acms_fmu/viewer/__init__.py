@@ -35,14 +35,17 @@ import numpy as np
 
 from ..model.actuation import rotor_axes, rotor_positions
 from ..model.kinematics import arm_section, section_rotation
-from ..sim.output import read_csv, write_text
+from ..sim.output import read_csv, read_csv_column, write_text
 from ..model.params import ACMSParams, higher_mode_names
 
-__all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
+__all__ = ["DISPLAY_RATE_HZ", "MAX_FRAMES", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
            "replay_data", "replay_html", "run_scenario", "write_replay"]
 
 #: frames per second of simulated time kept in the file (a browser animates at about 60)
 DISPLAY_RATE_HZ = 30.0
+#: frames at most in a page (20 min of simulated time at DISPLAY_RATE_HZ; about 25 MB of
+#: page): a longer run replays as a time lapse
+MAX_FRAMES = 36_000
 #: backbone samples per disk spacing: 33 points for 8 disks, under 6 degrees of bending
 #: per segment even at theta = pi
 SAMPLES_PER_DISK = 4
@@ -63,10 +66,14 @@ def _b64(a: np.ndarray, dtype) -> str:
 VEHICLE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "tension_1", "tension_2", "tension_3")
 
 
-def frame_rows(t: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Indices of the rows kept at rate_hz (s^-1): a regular stride, plus the last row."""
+def frame_rows(t: np.ndarray, rate_hz: float | None) -> np.ndarray:
+    """Indices of the rows kept at rate_hz (s^-1), at most about :data:`MAX_FRAMES` of them
+    (a longer run replays as a time lapse): a regular stride, plus the last row. None:
+    every row (a table of frames already chosen)."""
+    if rate_hz is None:
+        return np.arange(t.size)
     step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    stride = max(1, int(round(1.0 / (rate_hz * step))))
+    stride = max(1, int(round(1.0 / (rate_hz * step))), -(-t.size // MAX_FRAMES))
     rows = np.arange(0, t.size, stride)
     return rows if rows[-1] == t.size - 1 else np.append(rows, t.size - 1)
 
@@ -101,8 +108,8 @@ def arm_geometry(params: ACMSParams, ux: float, uy: float, higher=(), modal_arm=
 
 
 def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float = DISPLAY_RATE_HZ, description: str = "") -> dict:
-    """What the page replays: the rows at rate_hz, the arm's geometry at each, and the
+                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "") -> dict:
+    """What the page replays: the rows at rate_hz (:func:`frame_rows`), the arm's geometry at each, and the
     vehicle (``valid``: 1 where it has finite values; rows without a finite time are left
     out, as they have no place on the time axis)."""
     n_rotors = params.rotors.count
@@ -190,7 +197,7 @@ def content_security_policy(page: str) -> str:
 
 
 def replay_html(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float = DISPLAY_RATE_HZ, description: str = "") -> str:
+                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "") -> str:
     """The page: template, three.js and the data, inlined (in one pass: text put in is
     not searched for placeholders again)."""
     three = _asset("three.module.min.js")
@@ -222,12 +229,17 @@ def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | No
                  title: str | None = None, open_browser: bool = False) -> Path:
     """Write ``replay.html`` (or out) for the run in run_dir; returns its path."""
     run_dir = Path(run_dir)
-    tab = read_csv(run_dir / "timeseries.csv")
+    csv = run_dir / "timeseries.csv"
+    t = read_csv_column(csv, "t")  # the frames are chosen first: a long run's file is not read whole
+    timed = np.flatnonzero(np.isfinite(t))
+    if not timed.size:
+        raise ValueError("the run has no row with a finite time t")
+    tab = read_csv(csv, timed[frame_rows(t[timed], DISPLAY_RATE_HZ)])
     scenario = run_scenario(run_dir)
     if params is None:
         params = scenario.plant if scenario is not None else ACMSParams()
     out = Path(out) if out is not None else run_dir / REPLAY_NAME
-    page = replay_html(tab, params, title if title is not None else run_dir.name,
+    page = replay_html(tab, params, title if title is not None else run_dir.name, rate_hz=None,  # tab: the frames
                        description=scenario.description if scenario is not None else "")
     write_text(out, page)  # atomically: a reader never sees half a page
     if open_browser:
