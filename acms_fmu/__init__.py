@@ -24,7 +24,7 @@ from importlib import import_module
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "ACMSModel": ".model.dynamics", "ACMSParams": ".model.params", "Actuation": ".model.actuation",
+    "ACMSModel": ".model.dynamics", "make_model": ".model.factory", "ACMSParams": ".model.params", "Actuation": ".model.actuation",
     "IntegratorSettings": ".model.plant", "ParameterError": ".model.params", "Plant": ".model.plant",
 }
 __all__ = sorted(_EXPORTS)

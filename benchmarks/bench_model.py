@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant
+from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant, make_model
 
 XI = np.array([0.3, -0.2, 1.0, 0.1, -0.05, 0.4, 1.1, 0.6])
 XI_DOT = np.array([0.5, 0.2, -0.1, 0.3, -0.2, 0.1, 0.8, -0.5])
@@ -175,7 +175,7 @@ def static_arm(model, act, inp, guess: float):
 
 def mode_accuracy(params: ACMSParams) -> tuple[float, float]:
     """(tip deflection (m) under MODE_TIP_FORCE, bending angle (rad) under MODE_TENSIONS)."""
-    model = ACMSModel(params)
+    model = make_model(params)
     act = Plant(model, integrator=IntegratorSettings("ros2" if model.modal else "rk4")).actuation
     tip = model.tip_position(static_arm(model, act, act.input_vector(tip_force=MODE_TIP_FORCE), 0.0))[0]
     xi = static_arm(model, act, act.input_vector(tensions=MODE_TENSIONS), 0.3)
@@ -184,7 +184,7 @@ def mode_accuracy(params: ACMSParams) -> tuple[float, float]:
 
 def mode_speed(params: ACMSParams, method: str, quick: bool) -> tuple[float, float]:
     """(real-time factor, internal step in s) of the plant at 0.01 s, hovering with 2 N on tendon 1."""
-    model = ACMSModel(params)
+    model = make_model(params)
     plant = Plant(model, integrator=IntegratorSettings(method))
     hover = np.full(params.rotors.count, model.total_mass * model.gravity
                     / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg))))

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from acms_fmu import ACMSModel, ACMSParams, Actuation, Plant
+from acms_fmu import ACMSParams, Actuation, Plant, make_model
 from acms_fmu.model.kernels import layout, outputs
 from acms_fmu.model.kernels import modal as MK
 from acms_fmu.model.integrators import IntegrationError
@@ -58,7 +58,7 @@ def generalized_forces(model, xi, thrusts, tensions) -> np.ndarray:
 def test_short_of_the_limit_the_stop_changes_nothing_bit_for_bit(modes):
     """Bent up to 1e-9 rad short of the limit, every kernel result is the one of a model
     without a stop (stiffness 0), to the last bit: the paper's runs are unchanged."""
-    with_stop, without = ACMSModel(params(modes)), ACMSModel(params(modes, **{"arm.stop_stiffness": 0.0}))
+    with_stop, without = make_model(params(modes)), make_model(params(modes, **{"arm.stop_stiffness": 0.0}))
     assert stop_scalars(with_stop)[0] == K_STOP and stop_scalars(without) == (0.0, 0.0)
     rng = np.random.default_rng(3)
     thrusts, tensions = rng.uniform(0, 15, 8), (14.0, 3.0, 0.0)
@@ -80,7 +80,7 @@ def test_past_the_limit_the_stop_pushes_back_from_its_potential(modes):
     """At rest 0.05 rad past the limit, in any direction: the stop's generalized force is
     k_s d along the bending direction (for the modal arm along the gradient of the total
     turning, which for a pure mode 0 is mode 0's direction) and its energy k_s d^2 / 2."""
-    with_stop, without = ACMSModel(params(modes)), ACMSModel(params(modes, **{"arm.stop_stiffness": 0.0}))
+    with_stop, without = make_model(params(modes)), make_model(params(modes, **{"arm.stop_stiffness": 0.0}))
     rng = np.random.default_rng(5)
     d = 0.05
     for direction in (0.0, 2.0, -2.5):
@@ -112,7 +112,7 @@ def test_power_balance_past_the_limit_with_the_stops_dissipation(modes, rate):
     inputs' power minus the arm's damping minus the stop's damper c_s rate^2; moving out
     faster than the spring returns (k_s d + c_s rate < 0) the stop lets go, as a stop that
     cannot pull: its damper then takes exactly what the spring gives back, -k_s d rate."""
-    model = ACMSModel(params(modes))
+    model = make_model(params(modes))
     k_s, c_s = stop_scalars(model)
     assert c_s > 0
     rng = np.random.default_rng(11)
@@ -133,7 +133,7 @@ def pull(modes: int, tension: float, seconds: float, **changes):
     """Tendon 1 held at `tension` (N) from rest (no thrust: the vehicle falls freely, so the
     arm bends as if weightless): (plant, bending each 0.01 s step, E - W each step) with
     E - W = K + U - tau . q the energy less the tendon's (constant) generalized force's work."""
-    plant = Plant(ACMSModel(params(modes, **changes)))
+    plant = Plant(make_model(params(modes, **changes)))
     model = plant.model
     zero = np.zeros(model.n_coordinates)
     tau = generalized_forces(model, zero, np.zeros(8), (tension, 0.0, 0.0))  # constant with continuous routing
@@ -167,7 +167,7 @@ def test_a_full_pull_in_hover_meets_the_stop_and_the_run_goes_on(modes):
     """From hover (every rotor at the hover thrust, open loop) tendon 1 at the full 14 N for
     2 s: the arm swings into the stop (gravity on it now), no step is refused, and it never
     goes 0.2 rad past the limit while the uncontrolled vehicle tilts under it."""
-    plant = Plant(ACMSModel(params(modes)))
+    plant = Plant(make_model(params(modes)))
     hover = plant.model.total_mass * PARAMS.environment.gravity / (8 * math.cos(math.radians(PARAMS.rotors.cant_deg)))
     peak = 0.0
     for _ in range(200):
@@ -191,7 +191,7 @@ def test_a_pull_stronger_than_the_stop_holds_rests_just_past_it():
 def test_a_step_a_radian_past_the_stop_is_refused_with_the_state_kept():
     """With the stop off (stiffness 0) a 40 N pull winds the arm on past pi + 1 rad, where the
     model is not trusted (Plant.bending_limit): that step is refused by name, the state kept."""
-    plant = Plant(ACMSModel(params(1, **{"arm.stop_stiffness": 0.0, "tendons.max_tension": 40.0})))
+    plant = Plant(make_model(params(1, **{"arm.stop_stiffness": 0.0, "tendons.max_tension": 40.0})))
     assert plant.bending_limit == LIMIT + 1.0
     with pytest.raises(IntegrationError, match="more than 1 rad past its end stop at arm.max_bending") as refused:
         for _ in range(300):

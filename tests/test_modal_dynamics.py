@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy.optimize import root
 
-from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant
+from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant, make_model
 from acms_fmu.model.kernels import modal as MK
 from acms_fmu.model.dynamics import model_constants
 from acms_fmu.model.kinematics import euler_rate_matrix, rotation_matrix
@@ -102,12 +102,14 @@ def kinetic_energy(model, xi, xi_dot):
 
 def test_modes_and_routing_parameters():
     assert PARAMS.arm.modes == 1 and PARAMS.arm.routing == "continuous"
-    assert type(ACMSModel(PARAMS)) is ACMSModel  # one section: today's kernels
-    assert ACMSModel(PARAMS).n_coordinates == 8
+    assert type(make_model(PARAMS)) is ACMSModel  # one section: today's kernels
+    assert make_model(PARAMS).n_coordinates == 8
     for changes in ({"arm.modes": 3}, {"arm.routing": "disks"}):
-        model = ACMSModel(PARAMS.replace(**changes))
+        model = make_model(PARAMS.replace(**changes))
         assert isinstance(model, ModalACMSModel)
-    model = ACMSModel(PARAMS.replace(**{"arm.modes": 3}))
+        with pytest.raises(ValueError, match="make_model"):
+            ACMSModel(PARAMS.replace(**changes))  # the one-section model refuses a modal arm
+    model = make_model(PARAMS.replace(**{"arm.modes": 3}))
     assert model.n_coordinates == 12
     assert model.coordinate_names == ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "ux1", "uy1", "ux2", "uy2")
     assert coordinate_names(1) == ACMSModel(PARAMS).coordinate_names
@@ -387,7 +389,7 @@ def test_plant_refusals_name_what_is_wrong():
     and input vectors of another size refused by name; the controller's model one section."""
     from acms_fmu.control.asmc import AdaptiveSlidingModeController
 
-    model = ACMSModel(modal_params(2))
+    model = make_model(modal_params(2))
     plant = Plant(model)
     assert plant.integrator.method == "ros2" and Plant(ACMSModel(PARAMS)).integrator.method == "rk4"
     xi = np.zeros(model.n_coordinates)
@@ -410,7 +412,7 @@ def test_plant_refusals_name_what_is_wrong():
 def test_plant_steps_the_modal_model():
     """Hovering thrusts and 2 N on tendon 1 for 0.3 s: RK4 on sub-steps within the stiffest
     mode's limit, and ROS2 at the plant's 0.01 s, converging to it at second order."""
-    model = ACMSModel(modal_params(3))
+    model = make_model(modal_params(3))
     hover = model.total_mass * model.gravity / (8 * math.cos(math.radians(PARAMS.rotors.cant_deg)))
 
     def run(method, max_step=0.01):

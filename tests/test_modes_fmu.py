@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acms_fmu import ACMSModel, IntegratorSettings, Plant
+from acms_fmu import ACMSModel, IntegratorSettings, Plant, make_model
 from acms_fmu.fmu.variables import BACKBONE_FRACTIONS, fmu_variables
 from acms_fmu.model.params import ACMSParams
 from acms_fmu.sim.simulate import state_history
@@ -23,7 +23,7 @@ HOVER = ACMSParams().total_mass * 9.80665 / (8 * math.cos(math.radians(25)))
 
 def modal_plant(integrator="ros2"):
     params = ACMSParams().replace(**{"arm.modes": 3, "arm.routing": "disks"})
-    return Plant(ACMSModel(params), integrator=IntegratorSettings(integrator))
+    return Plant(make_model(params), integrator=IntegratorSettings(integrator))
 
 
 def test_the_modal_fmu_steps_as_the_in_process_modal_plant(fmus):
@@ -198,7 +198,7 @@ def test_cosim_helix_with_a_three_mode_plant_tracks(fmus):
     nominal = sc.nominal_params()
     assert (nominal.arm.modes, nominal.arm.routing) == (1, "continuous")  # the controller's model: one section
     ctrl = AdaptiveSlidingModeController(nominal, sc.gains, sc.tendon_rule)
-    model = ACMSModel(sc.plant)
+    model = make_model(sc.plant)
     assert len(sc.initial_xi) == model.n_coordinates and not np.any(sc.initial_xi[8:])  # higher modes straight
     plant, traj = Plant(model, sc.initial_xi, None, sc.integrator), sc.make_trajectory()
     for k, row in enumerate(fmu_run):

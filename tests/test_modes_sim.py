@@ -89,8 +89,9 @@ def test_modal_csv_columns_and_true_tip(modal_runs, tmp_path):
     # the tip column is the modal chain's tip (compiled), checked against the model's own
     # backbone (arm_modes, in Python) for the full modal state
     from acms_fmu.model.dynamics import ACMSModel
+    from acms_fmu.model.factory import make_model
 
-    model = ACMSModel(scenario.plant)
+    model = make_model(scenario.plant)
     tab = rec.table()
     for k in (0, len(tab["t"]) // 2, len(tab["t"]) - 1):
         xi = np.array([tab[n][k] for n in STATE] + [tab[n][k] for n in higher[:4]])

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..model.kernels.forces import INPUT_SIZE, pack_inputs
 from ..model.kernels.outputs import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, plant_output_block
-from ..model.dynamics import ACMSModel
+from ..model.factory import make_model
 from ..model.integrators import IntegrationError, default_method
 from ..model.kinematics import rotation_matrix
 from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, ACMSParams, ParameterError
@@ -110,7 +110,7 @@ class ACMSPlant(VectorSlave):
     def _build(self, params, xi0, xi_dot0, method, settings):
         """The model and plant of ``params``; xi0, xi_dot0: pose and mode 0 (8 each), the
         higher modes start at 0; ``method`` a label of integrator.method (auto resolved here)."""
-        self.model = ACMSModel(params)
+        self.model = make_model(params)
         modal = self.model.modal
         settings = IntegratorSettings(default_method(modal) if method == "auto" else method, *settings)
         n = self.model.n_coordinates

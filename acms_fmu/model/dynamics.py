@@ -8,8 +8,9 @@ Generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] (m, rad); see
 with damping(xi_dot) = dD/dxi_dot of the Rayleigh damping D = mu_b |u_dot|^2 / 2 (eq. 12
 corrected) and u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
 the compiled kernels of ``kernels``; this class holds the parameters and gives the
-Pinocchio-style names. With ``arm.modes > 1`` (or ``arm.routing = "disks"``) ``ACMSModel(params)``
-is a :class:`~acms_fmu.model.modal_dynamics.ModalACMSModel`: the arm in curvature modes, with
+Pinocchio-style names. It is the one-section model; ``factory.make_model(params)`` builds it or,
+with ``arm.modes > 1`` (or ``arm.routing = "disks"``), the
+:class:`~acms_fmu.model.modal_dynamics.ModalACMSModel`: the arm in curvature modes, with
 ``n_coordinates`` = 6 + 2 modes.
 """
 from __future__ import annotations
@@ -101,16 +102,11 @@ class ACMSModel:
     #: True for the modal model (its kernels, input layout and integrators are ``kernels.modal``').
     modal = False
 
-    def __new__(cls, params: ACMSParams | None = None, *args, **kwargs):
-        # arm.modes > 1 (or tendons through the disks) is the modal model; imported only then,
-        # so that a one-section process never loads (or compiles) its kernels
-        if cls is ACMSModel and params is not None and params.arm.modal:
-            from .modal_dynamics import ModalACMSModel
-            return super().__new__(ModalACMSModel)
-        return super().__new__(cls)
-
     def __init__(self, params: ACMSParams | None = None):
         self.params = params if params is not None else ACMSParams()
+        if self.params.arm.modal:
+            raise ValueError(f"ACMSModel is the one-section model; arm.modes = {self.params.arm.modes}, "
+                             f"arm.routing = {self.params.arm.routing!r} is the modal model: make_model(params)")
         #: What the kernels take (see :func:`model_constants`); Pinocchio's "Model" part:
         #: constant, while the kernels' workspace is their own.
         self.constants = model_constants(self.params)

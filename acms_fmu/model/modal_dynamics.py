@@ -1,11 +1,11 @@
 """The coupled model with the arm in curvature modes (``arm.modes``, issue #14).
 
-:class:`ModalACMSModel` is what ``ACMSModel(params)`` builds when ``params.arm.modes > 1`` or
+:class:`ModalACMSModel` is what ``make_model(params)`` (``factory``) builds when ``params.arm.modes > 1`` or
 ``params.arm.routing == "disks"``: the same Pinocchio-style interface over
 n = 6 + 2 modes generalized coordinates [x, y, z, roll, pitch, yaw, ux, uy, ux1, uy1, ...]
 (mode 0 keeps today's names), computed by the compiled ``kernels.modal`` over the chain of
 ``arm_modes``. With one mode and continuous routing it is today's model (tests compare them);
-``ACMSModel`` keeps today's kernels for that case, and this module is not imported (nor its
+``make_model`` keeps ``ACMSModel`` and today's kernels for that case, and this module is not imported (nor its
 kernels compiled) by a process that never asks for modes.
 """
 from __future__ import annotations
@@ -107,7 +107,7 @@ def lumped_bodies(arm: ModalArm):
 class ModalACMSModel(ACMSModel):
     """Dynamics of the ACMS with the arm in ``params.arm.modes`` curvature modes.
 
-    >>> model = ACMSModel(ACMSParams().replace(**{"arm.modes": 3}))   # a ModalACMSModel
+    >>> model = ModalACMSModel(ACMSParams().replace(**{"arm.modes": 3}))
     >>> xi = np.zeros(model.n_coordinates)
     >>> acc = model.acceleration(xi, xi, model.gravity_vector(xi))  # hover: xi_ddot = 0
     """

@@ -256,7 +256,7 @@ class ArmParams:
     @property
     def modal(self) -> bool:
         """Whether the arm is in curvature modes (more than the paper's one section, or the
-        tendons routed through the disks): then ``ACMSModel`` builds the modal model."""
+        tendons routed through the disks): then ``make_model`` builds the modal model."""
         return self.modes > 1 or self.routing == "disks"
 
     @property

@@ -90,9 +90,9 @@ def write_or_print(text: str, path: str | None) -> int:
 # --- runs -----------------------------------------------------------------------------
 def _cmd_demo(args) -> int:
     from .demo import run_open_loop
-    from ..model.dynamics import ACMSModel
+    from ..model.factory import make_model
 
-    model = ACMSModel(load_params(args.params))
+    model = make_model(load_params(args.params))
     out = Path(args.out)
     m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
                       progress=None if not args.quiet else False,

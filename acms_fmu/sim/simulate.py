@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.dynamics import ACMSModel
+from ..model.factory import make_model
 from ..model.integrators import IntegrationError
 from . import closed_loop
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
@@ -36,7 +37,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     ``metrics["traceback"]`` holding the user's traceback; a stop while it runs is honoured
     within :data:`acms_fmu.control.watchdog.POLL_S`.
     """
-    model = ACMSModel(scenario.plant)
+    model = make_model(scenario.plant)
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
     ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
     dt, steps = scenario.step, scenario.steps
