@@ -38,7 +38,7 @@ def model():
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
     """The three FMUs and the SSP, built once per test session."""
-    from acms_fmu.fmu.build import build_fmus
+    from acms_fmu.packaging.build import build_fmus
     d = tmp_path_factory.mktemp("fmus")
     build_fmus(d)
     return d

@@ -119,7 +119,7 @@ ALLOWED_LAYERS = {
 
 
 #: the FMU build writes the SSP and the variable document too (not bundled into the FMUs)
-BUILD_FILES = {"fmu/build.py", "fmu/plugin_build.py"}
+BUILD_FILES = {"packaging/build.py", "packaging/plugin_build.py"}
 
 
 def test_each_layer_imports_only_the_layers_below_it():

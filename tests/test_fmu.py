@@ -14,7 +14,7 @@ from acms_fmu import ACMSModel, IntegratorSettings, Plant
 from acms_fmu.cosim.master import Master
 from acms_fmu.cosim.run import run_cosim
 from acms_fmu.cosim.system import scenario_system
-from acms_fmu.fmu.build import build_fmus
+from acms_fmu.packaging.build import build_fmus
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop, state_history
 from acms_fmu.cosim.ssp import read_ssp
@@ -342,7 +342,7 @@ def test_the_runtime_files_hold_every_module_they_import_at_module_level():
     # level must name a runtime file (imports inside functions may reach build-time modules)
     import ast
     from acms_fmu.fmu import bootstrap
-    from acms_fmu.fmu.build import PACKAGE_DIR
+    from acms_fmu.packaging.build import PACKAGE_DIR
     runtime = set(bootstrap.RUNTIME_FILES)
     missing = {}
     for rel in runtime:
@@ -368,7 +368,7 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
     import shutil
     import zipfile
     from acms_fmu.fmu import bootstrap
-    from acms_fmu.fmu.build import PACKAGE_DIR, source_hash
+    from acms_fmu.packaging.build import PACKAGE_DIR, source_hash
     digest = source_hash()
     package = bootstrap.bundle_package(digest)
     with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
@@ -376,7 +376,7 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
                          if n.startswith(f"resources/{package}/"))
     assert bundled == sorted(bootstrap.RUNTIME_FILES)
     assert not {"cli.py", "cosim/master.py", "cosim/run.py", "cosim/system.py", "cosim/ports.py", "sim/report.py",
-                "fmu/build.py", "cosim/ssp.py"} & set(bundled)
+                "packaging/build.py", "cosim/ssp.py"} & set(bundled)
     copy = tmp_path / "acms_fmu"
     shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "cli.py").write_text("# not part of the runtime\n")

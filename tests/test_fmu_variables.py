@@ -10,7 +10,7 @@ import pytest
 from acms_fmu.control.trajectories import TRAJECTORIES, _Trajectory, parameter, reference_table, register
 from acms_fmu.cosim.ssp import NS, system_structure
 from acms_fmu.cosim.system import closed_loop_connections, scenario_parameters, System
-from acms_fmu.fmu.build import variables_markdown
+from acms_fmu.packaging.build import variables_markdown
 from acms_fmu.fmu.variables import MODELS, fmu_variables
 from acms_fmu.model.params import ACMSParams, ParameterError
 from acms_fmu.sim.scenario import load_scenario, trajectory_keys
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_committed_variable_document_is_current():
     doc = ROOT / "docs" / "fmu-variables.md"
     assert doc.read_text() == variables_markdown(), \
-        "docs/fmu-variables.md is out of date: python -c 'from acms_fmu.fmu.build import " \
+        "docs/fmu-variables.md is out of date: python -c 'from acms_fmu.packaging.build import " \
         "write_variables_markdown as w; w()'"
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from acms_fmu.fmu.build import source_hash
+from acms_fmu.packaging.build import source_hash
 
 REPO = Path(__file__).resolve().parents[1]
 MARK = "\n# built by tests/test_packaging.py: the installed sources differ from the checkout's\n"
@@ -63,7 +63,7 @@ def test_the_wheel_holds_every_subpackage(installed):
     bin_dir, work, _ = installed
     probe = ("import importlib, json, sys, pathlib, acms_fmu; "
              "names = json.loads(sys.argv[1]); mods = [importlib.import_module(n) for n in names]; "
-             "import acms_fmu.fmu.build, acms_fmu.fmu.bootstrap, acms_fmu.bridge.px4, acms_fmu.bridge.gcs; "
+             "import acms_fmu.packaging.build, acms_fmu.fmu.bootstrap, acms_fmu.bridge.px4, acms_fmu.bridge.gcs; "
              "print(json.dumps([[m.__file__ for m in mods], sorted(p.name for p in "
              "pathlib.Path(acms_fmu.__file__).parent.joinpath('sim', 'scenarios').glob('*.toml'))]))")
     packages = source_packages()

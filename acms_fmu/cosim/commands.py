@@ -19,7 +19,7 @@ FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 
 def build_fmus_into(out: Path) -> None:
     """The three FMUs and ACMS.ssp in out, each file written listed."""
-    from ..fmu.build import build_fmus
+    from ..packaging.build import build_fmus
 
     for p in build_fmus(Path(out)):
         print(f"  wrote {p}")
@@ -31,7 +31,7 @@ def _cmd_build_fmus(args) -> int:
 
 
 def _cmd_build_controller_fmu(args) -> int:
-    from ..fmu.plugin_build import build_controller_fmu
+    from ..packaging.plugin_build import build_controller_fmu
 
     from ..sim.scenario import parse_assignment
 
@@ -126,7 +126,7 @@ def register_runs(sub) -> None:
 
 
 def _cmd_fmu_env(args) -> int:
-    from ..fmu.env import describe
+    from ..packaging.env import describe
 
     print(describe(shell=args.shell))
     return 0

@@ -31,6 +31,22 @@ ORDERINGS = ("gauss-seidel", "jacobi")
 DEFAULT_ORDER = ("reference", "controller", "plant")
 
 
+def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
+    """Drop sys.path entries under root (pythonfmu's builder and FMU instances add their
+    folders and leave them), the named entry modules, and stale import caches: a later
+    FMU instance must import its entry script from its own resources, not a deleted folder."""
+    import importlib
+    import sys
+
+    root = str(Path(root).resolve())
+    sys.path[:] = [p for p in sys.path if not str(Path(p).resolve()).startswith(root)]
+    for key in [k for k in sys.path_importer_cache if k and str(Path(k).resolve()).startswith(root)]:
+        del sys.path_importer_cache[key]
+    for m in modules:
+        sys.modules.pop(m, None)
+    importlib.invalidate_caches()
+
+
 class Master:
     """Loads a :class:`System`, initializes its FMUs and steps them at a fixed step."""
 
@@ -213,8 +229,6 @@ class Master:
     def _free(self) -> None:
         """Terminate and free every live instance, each once (a second fmi2FreeInstance of
         one instance is a use after free: a segfault)."""
-        from ..fmu.build import forget_import_paths
-
         if not self._live:
             return
         while self._live:

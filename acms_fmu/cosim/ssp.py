@@ -47,7 +47,7 @@ def _connector_type(tables: dict, comp: str, connector: str, value=None) -> tupl
 
 
 def system_structure(system: System) -> bytes:
-    from ..fmu.build import UNIT_DEFINITIONS
+    from ..names import UNIT_DEFINITIONS
 
     tables = _declared(system)
     used_units: set[str] = set()

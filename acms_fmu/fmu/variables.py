@@ -5,7 +5,7 @@ name, causality, variability, type, unit, description, start value, and for an I
 enumeration its codes (code i means ``codes[i]``). The slaves register their variables
 from it (:meth:`~acms_fmu.fmu.base.VectorSlave.register`), the master and the SSP writer
 take names, codes and units from it, and ``docs/fmu-variables.md`` is generated from it
-(``fmu.build.variables_markdown``): that document is the variable interface of each FMU.
+(``packaging.build.variables_markdown``): that document is the variable interface of each FMU.
 
 Physical parameters come from the fields of :class:`~acms_fmu.model.params.ACMSParams`
 (unit and description in their metadata), trajectory parameters from the trajectory

@@ -32,25 +32,14 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import bootstrap
+from ..cosim.master import forget_import_paths
+from ..fmu import bootstrap
+from ..names import UNIT_DEFINITIONS
 
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 _CLASSES = {"ACMSPlant": "fmu.plant", "ACMSController": "fmu.controller", "ACMSReference": "fmu.reference"}
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
-
-# unit -> (SI base unit exponents, factor)
-UNIT_DEFINITIONS = {
-    "1": ({}, 1.0), "kg": ({"kg": 1}, 1.0), "m": ({"m": 1}, 1.0), "s": ({"s": 1}, 1.0),
-    "N": ({"kg": 1, "m": 1, "s": -2}, 1.0), "N.m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
-    "J": ({"kg": 1, "m": 2, "s": -2}, 1.0), "Pa": ({"kg": 1, "m": -1, "s": -2}, 1.0),
-    "kg/m3": ({"kg": 1, "m": -3}, 1.0), "kg.m2": ({"kg": 1, "m": 2}, 1.0),
-    "m/s": ({"m": 1, "s": -1}, 1.0), "m/s2": ({"m": 1, "s": -2}, 1.0),
-    "rad": ({"rad": 1}, 1.0), "rad/s": ({"rad": 1, "s": -1}, 1.0), "rad/s2": ({"rad": 1, "s": -2}, 1.0),
-    "deg": ({"rad": 1}, math.pi / 180.0), "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
-    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, 1.0),
-    "N/m": ({"kg": 1, "s": -2}, 1.0), "N.s/m": ({"kg": 1, "s": -1}, 1.0),
-}
 
 ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit).
 
@@ -80,7 +69,7 @@ def source_hash() -> str:
 def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str | None = None,
               resources: dict | None = None, slave=None, guid_key: str | None = None, fmu_state: bool = True) -> Path:
     """Build one FMU into dest; returns its path. A user's controller FMU
-    (``fmu.plugin_build``) gives the expression of its slave class in the entry script,
+    (``packaging.plugin_build``) gives the expression of its slave class in the entry script,
     more files for the resources ({path in resources: source file}), a slave instance to
     document, the key its GUID derives from and whether it can get and set its state."""
     from pythonfmu.builder import FmuBuilder
@@ -150,22 +139,6 @@ def _patchelf() -> str:
     if not found:
         raise RuntimeError("patchelf not found: pip install patchelf (a dependency of acms-fmu on Linux)")
     return found
-
-
-def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
-    """Drop sys.path entries under root (pythonfmu's builder and FMU instances add their
-    folders and leave them), the named entry modules, and stale import caches: a later
-    FMU instance must import its entry script from its own resources, not a deleted folder."""
-    import importlib
-    import sys
-
-    root = str(Path(root).resolve())
-    sys.path[:] = [p for p in sys.path if not str(Path(p).resolve()).startswith(root)]
-    for key in [k for k in sys.path_importer_cache if k and str(Path(k).resolve()).startswith(root)]:
-        del sys.path_importer_cache[key]
-    for m in modules:
-        sys.modules.pop(m, None)
-    importlib.invalidate_caches()
 
 
 def _slave(name: str):
@@ -308,7 +281,7 @@ def variables_markdown() -> str:
     (:mod:`acms_fmu.fmu.variables`); ``tests/test_fmu_variables.py`` checks the committed copy."""
     from ..cosim.run import recorded_variables
     from ..cosim.system import closed_loop_connections
-    from .variables import MODELS, XI_NAMES, fmu_variables
+    from ..fmu.variables import MODELS, XI_NAMES, fmu_variables
 
     def arrays(names) -> str:  # thrust[1], thrust[2], xi[1] -> `thrust[1..2]`, `xi[1]`
         sizes: dict[str, int] = {}
@@ -326,7 +299,7 @@ def variables_markdown() -> str:
         "# FMU variables",
         "",
         "Generated from `acms_fmu/fmu/variables.py` (do not edit; regenerate with",
-        "`python -c \"from acms_fmu.fmu.build import write_variables_markdown as w; w()\"`).",
+        "`python -c \"from acms_fmu.packaging.build import write_variables_markdown as w; w()\"`).",
         "These tables are the variable interface of each FMU. Arrays are FMI structured names",
         "`name[1]` .. `name[n]`; an Integer enumeration lists its codes in its description.",
         "Units are SI (`N.m` newton metre, `m/s2` metre per second squared, `1` a ratio); an",

@@ -62,7 +62,7 @@ def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: 
     digest = source_hash()
     module_file = f"{MODULE_DIR}/{source.name}"
     guid_key = hashlib.sha256(f"{digest}\0{spec}\0{options_json}\0".encode() + source.read_bytes()).hexdigest()[:16]
-    from .plugin import controller_slave
+    from ..fmu.plugin import controller_slave
     out = Path(out)
     slave = controller_slave(name, str(source.parent / "_"), source.name, qualname, spec, options)(instance_name="build")
     with tempfile.TemporaryDirectory(prefix="acms_ctrl_fmu_") as tmp:
