@@ -62,7 +62,7 @@ def campaign(workers: int, spec_path: Path, out: Path) -> tuple[float, float, in
     of `workers`."""
     from distributed import Client, LocalCluster
 
-    from acms_fmu.sim.campaign import load_spec, run_campaign, warm_up_worker
+    from acms_fmu.studies.campaign import load_spec, run_campaign, warm_up_worker
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None) as cluster, Client(cluster) as client:

@@ -1,4 +1,5 @@
-"""MAVLink bridge over the plant FMU (MAVLink 2, pymavlink).
+"""MAVLink bridge over the plant FMU (MAVLink 2, pymavlink); its commands are ``acms_fmu.cli.bridge``.
+May import cosim, viewer, sim, fmu, control, model, names and validation.
 
 - ``px4``: PX4's simulator API, TCP server, lockstep (``acms bridge px4``)
 - ``gcs``: ground-station / external-controller link on UDP (``acms bridge gcs``)
@@ -10,5 +11,4 @@
 - ``mapping``: normalized actuator controls to thrusts and tensions
 - ``plant_host``: the plant FMU hosted through fmpy
 - ``sensors``, ``frames``, ``geomagnetic``: what the autopilot's sensors read, in MAVLink's frames
-- ``cli``: the ``acms bridge`` and ``acms autopilot`` commands
 """

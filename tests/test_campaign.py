@@ -13,7 +13,7 @@ import pytest
 
 from acms_fmu.cli import main
 from acms_fmu.model.params import ParameterError
-from acms_fmu.sim.campaign import (FINAL_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, assignments, expand,
+from acms_fmu.studies.campaign import (FINAL_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, assignments, expand,
                                    flatten_metrics, load_spec, run_campaign, warm_up_worker)
 from acms_fmu.sim.output import read_csv
 from acms_fmu.sim.scenario import load_scenario
@@ -58,7 +58,7 @@ def write(tmp_path, text, name="spec.toml") -> Path:
 
 
 def table(out: Path) -> list[dict]:
-    from acms_fmu.sim.campaign import _parse
+    from acms_fmu.studies.campaign import _parse
     with open(out / "runs.csv", newline="") as fh:
         return [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
@@ -144,7 +144,7 @@ def test_a_run_that_raises_is_a_failed_row_and_the_batch_goes_on():
     # what a worker does with a run whose scenario raises (here one the driver would have
     # refused: expand checks every scenario before anything runs, and mode = "fmu" with
     # missing FMUs is refused before the first run)
-    from acms_fmu.sim.campaign import run_batch
+    from acms_fmu.studies.campaign import run_batch
     good = load_scenario("helix", ["duration=0.05"]).resolved()
     bad = {**good, "duration": -1.0}
     (row_bad, _), (row_good, _) = run_batch([("bad", bad, False), ("good", good, False)], "in-process", "fmus")
@@ -242,7 +242,7 @@ def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
 
 
 def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
-    from acms_fmu.sim.campaign import EXAMPLE_GAINS, EXAMPLE_ROBUSTNESS, design, design_size
+    from acms_fmu.studies.campaign import EXAMPLE_GAINS, EXAMPLE_ROBUSTNESS, design, design_size
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     with pytest.raises(SystemExit):
         main(["campaign", "--help"])
@@ -275,7 +275,7 @@ duration = 0.2
     rows = {r["run_id"]: r for r in table(tmp_path / "out")}
     assert result["ran"] == 3 and all(r["status"] == "completed" for r in rows.values())
     with Client(scheduler) as client:  # three runs, one task: one Master, extracted once, reset per run
-        counts = client.run(lambda: len(__import__("acms_fmu.sim.campaign", fromlist=["_MASTERS"])._MASTERS))
+        counts = client.run(lambda: len(__import__("acms_fmu.studies.campaign", fromlist=["_MASTERS"])._MASTERS))
     assert sorted(counts.values()) == [0, 1]
     for run in expand(spec):  # a fresh master per run (acms cosim) gives the same rows
         rec, metrics = run_cosim(scenario_system(run.scenario, fmus), run.scenario.step, run.scenario.transient,
@@ -320,13 +320,13 @@ duration = 20.0
 
 
 def test_the_final_state_columns_follow_the_recorders_state_names():
-    from acms_fmu.sim.campaign import STATE_NAMES
+    from acms_fmu.studies.campaign import STATE_NAMES
     from acms_fmu.sim.report import STATE
     assert tuple(STATE_NAMES) == tuple(STATE)
 
 
 def test_a_large_design_runs_when_max_runs_allows_it():
-    from acms_fmu.sim.campaign import CampaignSpec, Factor, design, design_size
+    from acms_fmu.studies.campaign import CampaignSpec, Factor, design, design_size
     spec = CampaignSpec(path=Path("big.toml"), scenario="helix", max_runs=200_000, samples=10, factors=(
         Factor("trajectory.radius", "linspace", (0.5, 1.5, 20_000)), Factor("uncertainty.uav_mass_scale", "uniform",
                                                                              (0.5, 1.5))))
@@ -340,7 +340,7 @@ def _row(run_id: str) -> dict:
 
 
 def test_resume_keeps_run_ids_as_text_and_drops_foreign_and_repeated_rows(tmp_path):
-    from acms_fmu.sim.campaign import ResultTable
+    from acms_fmu.studies.campaign import ResultTable
     # a hash that reads as a number: 1e51234567890123 parsed as a float is inf, and the run ran again
     ids = ["1e51234567890123", "00000000000000aa", "0123456789abcdef"]
     t0 = ResultTable(tmp_path, [], ids, log=lambda *a: None)
@@ -362,7 +362,7 @@ def test_resume_keeps_run_ids_as_text_and_drops_foreign_and_repeated_rows(tmp_pa
 
 
 def test_a_runs_csv_that_cannot_be_read_runs_again_with_a_warning(tmp_path):
-    from acms_fmu.sim.campaign import ResultTable
+    from acms_fmu.studies.campaign import ResultTable
     (tmp_path / "runs.csv").write_text("run_id,status\n" + "x" * (2 << 20) + ",completed\n")  # a 2 MB cell
     warnings = []
     t = ResultTable(tmp_path, [], ["0123456789abcdef"], log=warnings.append)
@@ -379,7 +379,7 @@ def test_fmu_mode_with_missing_fmus_is_refused_before_anything_runs(tmp_path, ca
 
 
 def test_a_finished_campaign_starts_no_cluster(tmp_path, scheduler, monkeypatch):
-    import acms_fmu.sim.campaign as campaign
+    import acms_fmu.studies.campaign as campaign
     spec = load_spec(write(tmp_path, SMALL.replace("samples = 6", "samples = 1")))
     out = tmp_path / "out"
     assert run_campaign(spec, out, scheduler=scheduler, progress=False, log=lambda *a: None, figures=False)["ran"] == 4
@@ -402,8 +402,8 @@ def test_the_heat_map_marks_failed_cells_instead_of_dropping_them(tmp_path):
     # a grid column where every run diverged vanished from heatmap.png
     from matplotlib.image import imread
 
-    from acms_fmu.sim.campaign import CampaignSpec, Factor
-    from acms_fmu.sim.campaign_report import write_report
+    from acms_fmu.studies.campaign import CampaignSpec, Factor
+    from acms_fmu.studies.campaign_report import write_report
     spec = CampaignSpec(path=tmp_path / "gains.toml", scenario="helix", factors=(
         Factor("controller.bandwidth_scale", "values", (0.5, 1.0, 4.0)), Factor("uncertainty.uav_mass_scale", "values",
                                                                                 (1.0, 1.2))))

@@ -143,7 +143,7 @@ def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_debug_prints_it(monk
     # bare traceback, or (a RuntimeError) escape main
     import re
 
-    import acms_fmu.sim.commands as commands
+    import acms_fmu.cli.sim as commands
 
     def broken(*args, **kwargs):
         raise KeyError("a bug")

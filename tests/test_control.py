@@ -6,7 +6,7 @@ import pytest
 
 from acms_fmu.cli import main
 from acms_fmu.sim.output import read_csv
-from acms_fmu.sim.reproduce import UNCERTAIN
+from acms_fmu.studies.reproduce import UNCERTAIN
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop
 

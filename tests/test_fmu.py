@@ -375,11 +375,11 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
         bundled = sorted(n.split(f"resources/{package}/", 1)[1] for n in z.namelist()
                          if n.startswith(f"resources/{package}/"))
     assert bundled == sorted(bootstrap.RUNTIME_FILES)
-    assert not {"cli.py", "cosim/master.py", "cosim/run.py", "cosim/system.py", "cosim/ports.py", "sim/report.py",
+    assert not {"cli/__init__.py", "cosim/master.py", "cosim/run.py", "cosim/system.py", "cosim/ports.py", "sim/report.py",
                 "packaging/build.py", "cosim/ssp.py"} & set(bundled)
     copy = tmp_path / "acms_fmu"
     shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    (copy / "cli.py").write_text("# not part of the runtime\n")
+    (copy / "cli" / "__init__.py").write_text("# not part of the runtime\n")
     assert bootstrap.runtime_hash(copy) == digest
     with open(copy / "model" / "params.py", "a") as f:
         f.write("# part of the runtime\n")

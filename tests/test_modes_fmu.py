@@ -238,7 +238,7 @@ def test_a_px4_bridge_flies_a_modal_plant(fmus):
 
 
 def test_bridge_cli_takes_plant_parameters():
-    from acms_fmu.bridge.cli import _plant_params
+    from acms_fmu.cli.bridge import _plant_params
     from acms_fmu.cli import build_parser
     from acms_fmu.model.params import ParameterError
 

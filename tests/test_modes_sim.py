@@ -152,7 +152,7 @@ def test_reproduce_refuses_a_one_mode_plant_option():
 
 
 def test_reproduce_summary_puts_the_modal_rows_beside_the_one_section_ones(modal_runs):
-    from acms_fmu.sim.reproduce import modal_plant_settings, summary_table
+    from acms_fmu.studies.reproduce import modal_plant_settings, summary_table
 
     _, (_, modal), _ = modal_runs
     _, one = run_closed_loop(load_scenario("helix", ["duration=6", "step=0.002"]), progress=False)
@@ -167,7 +167,7 @@ def test_reproduce_summary_puts_the_modal_rows_beside_the_one_section_ones(modal
 def test_modal_scenario_round_trips_and_a_campaign_keeps_its_series(modal_runs, tmp_path):
     import tomllib
 
-    from acms_fmu.sim.campaign import Run, _write_series
+    from acms_fmu.studies.campaign import Run, _write_series
     from acms_fmu.sim.scenario import build_scenario
 
     scenario, (rec, _), _ = modal_runs

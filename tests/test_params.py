@@ -87,7 +87,7 @@ def test_flat_body_inertia_is_accepted_to_round_off():
 def test_non_physical_inertia_is_refused_wherever_it_enters(tmp_path, capsys):
     """Parameter files, scenario --set, campaign factors and the CLI all build UAVParams."""
     from acms_fmu.cli import main
-    from acms_fmu.sim.campaign import expand, load_spec
+    from acms_fmu.studies.campaign import expand, load_spec
     from acms_fmu.sim.scenario import load_scenario
     bad = "[0.06, 0.065, 0.13]"
     params = tmp_path / "p.toml"

@@ -119,7 +119,7 @@ def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
 
 
 def test_reproduce_summary_names_a_diverged_run():
-    from acms_fmu.sim.reproduce import summary_table
+    from acms_fmu.studies.reproduce import summary_table
     table = summary_table({"helix-nominal": {"status": "diverged", "time_reached_s": 1.5, "reason": "boom"}})
     assert "Not completed: helix-nominal diverged at t = 1.5 s (boom)" in table
 

@@ -3,8 +3,7 @@
 
 Registering them imports nothing heavy (no fmpy, no numba, no pymavlink): the links load
 inside the handlers, when a command runs. The registration adds to subparsers of
-``acms_fmu.cli.CommandParser`` (epilogs printed as written); nothing here imports
-``acms_fmu.cli``.
+``acms_fmu.cli.CommandParser`` (epilogs printed as written).
 """
 from __future__ import annotations
 
@@ -16,9 +15,9 @@ import socket
 import sys
 from pathlib import Path
 
-from acms_fmu.cosim.commands import FMU_DIR, build_fmus_into
+from .cosim import FMU_DIR, build_fmus_into
 from acms_fmu.model.params import ACMSParams, ParameterError, check_seconds
-from acms_fmu.sim.commands import QUIET_HELP, load_params, summary_line, write_or_print
+from .sim import QUIET_HELP, load_params, summary_line, write_or_print
 
 PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
 DEFAULT_HOME = "47.397742,8.545594,488.0"  # PX4's default SITL home (Zurich)
@@ -93,8 +92,8 @@ def _home(text: str) -> tuple[float, float, float]:
 
 def _bridge_options(args):
     """(params, mapping, sensors) from --params, --set, --tendon-channels and --home."""
-    from .mapping import ActuatorMapping
-    from .sensors import SensorParams
+    from ..bridge.mapping import ActuatorMapping
+    from ..bridge.sensors import SensorParams
 
     lat, lon, alt = _home(args.home)
     params = _plant_params(args)
@@ -140,9 +139,9 @@ def _log_to_stderr() -> None:
 
 
 def _cmd_bridge_px4(args) -> int:
-    from .px4 import PX4Bridge
-    from .sensors import SensorNoise
-    from .vehicle import check_speed
+    from ..bridge.px4 import PX4Bridge
+    from ..bridge.sensors import SensorNoise
+    from ..bridge.vehicle import check_speed
 
     # refuse bad options before any work (the FMU takes seconds to load)
     if args.lockstep_timeout is not None:
@@ -210,9 +209,9 @@ def _udp_target(text: str) -> tuple[str, int]:
 
 
 def _cmd_bridge_gcs(args) -> int:
-    from .gcs import (GCSLink, SETPOINT_TIMEOUT_MAX_S, SETPOINT_TIMEOUT_MIN_S, ipv4_endpoint,
+    from ..bridge.gcs import (GCSLink, SETPOINT_TIMEOUT_MAX_S, SETPOINT_TIMEOUT_MIN_S, ipv4_endpoint,
                       open_link_socket)
-    from .vehicle import check_speed
+    from ..bridge.vehicle import check_speed
 
     # refuse bad options before any work (the FMU takes seconds to load)
     check_speed("--speed", args.speed)
@@ -243,13 +242,13 @@ def _cmd_bridge_gcs(args) -> int:
 
 
 def _cmd_bridge_airframe(args) -> int:
-    from .airframe import px4_airframe
+    from ..bridge.airframe import px4_airframe
 
     return write_or_print(px4_airframe(load_params(args.params)), args.out)
 
 
 def _cmd_autopilot(args) -> int:
-    from acms_fmu.sim.commands import finish
+    from .sim import finish
     from acms_fmu.sim.report import write_outputs
     from acms_fmu.sim.scenario import load_scenario
 
@@ -257,7 +256,7 @@ def _cmd_autopilot(args) -> int:
     port = _port_plus_instance(args)
     scenario = load_scenario(args.scenario, list(args.set or []))
 
-    from .autopilot import MAVLinkAutopilot
+    from ..bridge.autopilot import MAVLinkAutopilot
 
     ap = MAVLinkAutopilot(scenario, host=args.host, port=port)
     try:

@@ -240,7 +240,7 @@ def _factor(key: str, value) -> Factor:
 
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read and check a spec; every run's scenario is checked by :func:`expand`."""
-    from .scenario import read_toml  # numba: not at parser build
+    from ..sim.scenario import read_toml  # numba: not at parser build
     path = Path(path)
     data = read_toml(path, "campaign spec")
     unknown = set(data) - _SPEC_KEYS
@@ -248,7 +248,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raise _bad(", ".join(sorted(unknown)), f"unknown key(s); known: {', '.join(sorted(_SPEC_KEYS))}")
     if "scenario" not in data or not isinstance(data["scenario"], str):
         raise _bad("scenario", "required: a packaged scenario name (helix, infinity) or a scenario file")
-    from .scenario import SCENARIOS
+    from ..sim.scenario import SCENARIOS
     scenario = data["scenario"]
     if scenario not in SCENARIOS:
         file = Path(scenario).expanduser()
@@ -362,7 +362,7 @@ def design(spec: CampaignSpec):
 def expand(spec: CampaignSpec) -> list[Run]:
     """Every run with its scenario, checked: a setting a scenario refuses is a ParameterError
     naming the factor or setting (before anything runs). Identical runs are kept once."""
-    from .scenario import load_scenario  # numba: not at parser build
+    from ..sim.scenario import load_scenario  # numba: not at parser build
     runs: list[Run] = []
     seen: set[str] = set()
     for values in design(spec):
@@ -404,7 +404,7 @@ def _fmu_master(fmu_dir: str, system):
 def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> tuple[dict, Any]:
     """One run of a resolved scenario: (metrics as acms simulate writes them, the
     recorder: its rows are the time series)."""
-    from .scenario import build_scenario
+    from ..sim.scenario import build_scenario
 
     scenario = build_scenario(resolved)
     if mode == "fmu":
@@ -414,7 +414,7 @@ def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> 
         rec, metrics = run_cosim(system, scenario.step, scenario.transient, progress=False,
                                  master=_fmu_master(str(fmu_dir), system))
     else:
-        from .simulate import run_closed_loop
+        from ..sim.simulate import run_closed_loop
         rec, metrics = run_closed_loop(scenario, progress=False)
     return metrics, rec
 
@@ -453,8 +453,8 @@ def run_batch(batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str) -> l
 
 def warm_up_worker() -> str:
     """Load (on a cold cache: compile) the compiled loop in this process; returns the pid."""
-    from .scenario import load_scenario  # numba: not at parser build
-    from .simulate import run_closed_loop
+    from ..sim.scenario import load_scenario  # numba: not at parser build
+    from ..sim.simulate import run_closed_loop
 
     run_closed_loop(load_scenario("helix", ["duration=0.02"]), progress=False)
     return str(os.getpid())
@@ -727,8 +727,8 @@ def _run_tasks(client, todo, by_id, spec, table, out_dir, keep_all, size, progre
 
 def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     """runs/RUN_ID/: timeseries.csv, the row as metrics.json and the scenario as run."""
-    from .output import write_json
-    from .report import Recorder
+    from ..sim.output import write_json
+    from ..sim.report import Recorder
 
     d = out_dir / "runs" / run.run_id
     d.mkdir(parents=True, exist_ok=True)

@@ -1,11 +1,12 @@
-"""The ``acms`` command line: dispatch only.
+"""The ``acms`` command line, the top layer: dispatch, and one module per command group.
+May import every other package (nothing imports it).
 
-Each layer registers its own commands (``acms_fmu.sim.commands``, ``acms_fmu.cosim.commands``,
-``acms_fmu.bridge.cli``) and holds their bodies; this module assembles the parser from
-those registrations, runs the chosen command and turns a user error into one line on
-stderr and a non-zero status. Any other exception is a bug: one line on stderr naming it and
-a file with its traceback (``--debug`` prints the traceback instead), status 70
-(EX_SOFTWARE). Building the parser imports no numba, fmpy or pymavlink.
+The groups register their commands and hold their bodies (``sim``: the in-process runs,
+studies, view and settings; ``cosim``: the FMUs and the co-simulation; ``bridge``: the MAVLink
+links); this module assembles the parser from those registrations, runs the chosen command and
+turns a user error into one line on stderr and a non-zero status. Any other exception is a bug:
+one line on stderr naming it and a file with its traceback (``--debug`` prints the traceback
+instead), status 70 (EX_SOFTWARE). Building the parser imports no numba, fmpy or pymavlink.
 """
 from __future__ import annotations
 
@@ -16,10 +17,8 @@ import tempfile
 import time
 import traceback
 
-from .bridge import cli as bridge
-from .cosim import commands as cosim
-from .model.params import ParameterError
-from .sim import commands as sim
+from ..model.params import ParameterError
+from . import bridge, cosim, sim
 
 EXAMPLES = """\
 examples:
@@ -83,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run a command; a user error is one line on stderr (no traceback) and a non-zero status."""
     import zipfile
 
-    from .sim.output import Terminated, terminate_as_interrupt
+    from ..sim.output import Terminated, terminate_as_interrupt
 
     import signal
 
@@ -104,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
         return 1
     except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call); a user's code failed
-        from .control.watchdog import UserCodeError
-        from .cosim.ports import CosimError
+        from ..control.watchdog import UserCodeError
+        from ..cosim.ports import CosimError
         if not isinstance(exc, (CosimError, UserCodeError)):
             return _internal_error(exc, args.debug, argv)
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
@@ -143,6 +142,3 @@ def _one_line(exc: BaseException) -> str:
         text = f"{exc.filename}: {exc.strerror}"
     return " | ".join(line.strip() for line in text.splitlines() if line.strip())
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,5 +1,5 @@
-"""The ``acms`` commands of the FMU and co-simulation layers: ``build-fmus``, ``cosim`` and
-``fmu-env``.
+"""The ``acms`` commands of the FMUs and the co-simulation: ``build-fmus``, ``build-controller-fmu``,
+``cosim`` and ``fmu-env``.
 
 Registering a command imports nothing heavy: fmpy, pythonfmu and the master load inside
 the handlers, when a command runs. The registrations add to subparsers of
@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
-from ..sim.commands import NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, replays, run_title, summary_line
+from .sim import NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, replays, run_title, summary_line
 
 FMU_DIR = "fmus"  # where build-fmus writes and cosim looks by default
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
@@ -43,7 +43,7 @@ def _cmd_build_controller_fmu(args) -> int:
 
 
 def _cmd_cosim(args) -> int:
-    from .run import cosim
+    from ..cosim.run import cosim
 
     sets = list(args.set or [])
     fmu_dir = Path(args.fmus)

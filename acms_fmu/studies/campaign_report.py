@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model import toml_format
-from .output import new_figure, save
+from ..sim.output import new_figure, save
 
 PERCENTILES = (50, 90, 99)
 #: (column, label with unit) of the metrics summarised

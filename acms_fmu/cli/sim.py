@@ -1,7 +1,7 @@
-"""The ``acms`` commands of the simulation layer, and the helpers every command that runs a
-flight shares (the end-of-run report, the start notice, titles, the replay).
+"""The ``acms`` commands of the in-process runs and studies, and the helpers every command that
+runs a flight shares (the end-of-run report, the start notice, titles, the replay).
 
-- runs: ``demo``, ``simulate``, ``reproduce``
+- runs: ``demo``, ``simulate``, ``reproduce``; ``campaign`` (its parser lives with the campaign)
 - the replay: ``view``
 - settings files: ``scenario``, ``params``
 
@@ -89,7 +89,7 @@ def write_or_print(text: str, path: str | None) -> int:
 
 # --- runs -----------------------------------------------------------------------------
 def _cmd_demo(args) -> int:
-    from .demo import run_open_loop
+    from ..sim.demo import run_open_loop
     from ..model.factory import make_model
 
     model = make_model(load_params(args.params))
@@ -105,8 +105,8 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from .scenario import load_scenario
-    from .simulate import simulate
+    from ..sim.scenario import load_scenario
+    from ..sim.simulate import simulate
 
     sets = list(args.set or [])
     if args.duration is not None:
@@ -128,7 +128,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from ..studies.reproduce import reproduce
 
     check_seconds("--duration", args.duration)
     if args.plant_modes is not None and not 2 <= args.plant_modes <= MAX_MODES:
@@ -222,7 +222,7 @@ def register_view(sub) -> None:
 
 # --- settings files -------------------------------------------------------------------
 def _cmd_scenario(args) -> int:
-    from .scenario import load_scenario
+    from ..sim.scenario import load_scenario
 
     sys.stdout.write(load_scenario(args.scenario, list(args.set or []), args.params).to_toml())
     return 0
@@ -239,7 +239,7 @@ def _cmd_params(args) -> int:
 def _scenario_epilog() -> str:
     """The scenario keys (the scenario module loads the controller and so numba: called
     only when the help is printed)."""
-    from .scenario import keys_text
+    from ..sim.scenario import keys_text
 
     return ("scenario file keys (TOML; --set KEY=VALUE with the same dotted keys):\n" + keys_text()
             + "\n\nexamples:\n  acms scenario helix > my.toml\n"
@@ -268,5 +268,5 @@ def register_settings(sub) -> None:
 
 def register_campaign(sub) -> None:
     """``acms campaign`` (its parser lives with the campaign; it imports no numba or dask)."""
-    from .campaign import add_parser
+    from ..studies.campaign import add_parser
     add_parser(sub)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .output import COMPLETED, INTERRUPTED, write_json
-from .scenario import load_scenario
-from .simulate import simulate
+from ..sim.output import COMPLETED, INTERRUPTED, write_json
+from ..sim.scenario import load_scenario
+from ..sim.simulate import simulate
 
 UNCERTAIN = ["uncertainty.uav_mass_scale=1.2", "uncertainty.uav_inertia_scale=0.8",
              "uncertainty.arm_mass_scale=1.5"]
