@@ -1,8 +1,27 @@
-"""Names and units shared by every layer: no imports from acms_fmu (any module may import this one).
+"""Names and units shared by every layer: the generalized coordinates and the FMI unit table.
+Imports nothing from acms_fmu (any module may import this one, and it loads no numba).
 
 The units are FMI's (``N.m`` newton metre, ``m/s2`` metre per second squared, ``1`` a ratio).
 """
 import math
+
+#: The one-section model's generalized coordinates xi (paper sec. 2): the UAV's position in the
+#: world frame, its Euler angles (ZYX) and the arm's bending vector (ux, uy) = theta (cos phi, sin phi).
+COORDINATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
+COORDINATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "rad", "rad")
+#: The Euler angles among them (wrapped to (-pi, pi] wherever an error is taken)
+ATTITUDE_NAMES = COORDINATE_NAMES[3:6]
+
+
+def higher_mode_names(modes: int) -> tuple[str, ...]:
+    """Names of the curvature modes beyond mode 0 (which keeps the paper's ux, uy): ux1, uy1,
+    ux2, uy2, ... for ``modes`` modes per bending direction (none for one)."""
+    return tuple(f"{axis}{k}" for k in range(1, modes) for axis in ("ux", "uy"))
+
+
+def coordinate_names(modes: int) -> tuple[str, ...]:
+    """x .. yaw, then ux, uy (mode 0, today's names) and ux1, uy1, ... for the higher modes."""
+    return (*COORDINATE_NAMES, *higher_mode_names(modes))
 
 # unit -> (SI base unit exponents, factor)
 UNIT_DEFINITIONS = {

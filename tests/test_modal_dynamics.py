@@ -21,7 +21,8 @@ from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant
 from acms_fmu.model.kernels import modal as MK
 from acms_fmu.model.dynamics import model_constants
 from acms_fmu.model.kinematics import euler_rate_matrix, rotation_matrix
-from acms_fmu.model.modal_dynamics import ModalACMSModel, ModalActuation, coordinate_names
+from acms_fmu.model.modal_dynamics import ModalACMSModel, ModalActuation
+from acms_fmu.names import coordinate_names
 from acms_fmu.model.params import ParameterError
 import reference as ref
 from rod_reference import RodArm, hover_equilibrium

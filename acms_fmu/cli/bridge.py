@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 
 from .cosim import FMU_DIR, build_fmus_into
-from acms_fmu.model.params import ACMSParams, ParameterError, check_seconds
+from acms_fmu.model.params import ACMSParams, ParameterError
+from acms_fmu.validation import check_number, check_seconds
 from .sim import QUIET_HELP, load_params, summary_line, write_or_print
 
 PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
@@ -107,12 +108,6 @@ def _bridge_options(args):
     return params, mapping, SensorParams(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
 
 
-def _check_number(option: str, value, low: float, high: float, unit: str) -> None:
-    """Refuse a numeric option (when given) that is not finite and in [low, high]."""
-    if value is not None and not (math.isfinite(value) and low <= value <= high):
-        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number in [{low:g}, {high:g}] {unit}")
-
-
 def _serve_until_interrupted(serve, close, summary) -> None:
     """Run serve(stop_event) until it returns or Ctrl-C / SIGTERM, then close and print
     summary(). The signals only set the event, which the serve loops poll: an interruption
@@ -146,7 +141,7 @@ def _cmd_bridge_px4(args) -> int:
     # refuse bad options before any work (the FMU takes seconds to load)
     if args.lockstep_timeout is not None:
         check_seconds("--lockstep-timeout", args.lockstep_timeout)
-    _check_number("--sensor-noise", args.sensor_noise, 0.0, math.inf, "(times the realistic levels)")
+    check_number("--sensor-noise", args.sensor_noise, 0.0, math.inf, "(times the realistic levels)")
     check_speed("--speed", args.speed)
     params, mapping, sensors = _bridge_options(args)
     port = _port_plus_instance(args, listening=True)
@@ -215,7 +210,7 @@ def _cmd_bridge_gcs(args) -> int:
 
     # refuse bad options before any work (the FMU takes seconds to load)
     check_speed("--speed", args.speed)
-    _check_number("--setpoint-timeout", args.setpoint_timeout, SETPOINT_TIMEOUT_MIN_S, SETPOINT_TIMEOUT_MAX_S, "s")
+    check_number("--setpoint-timeout", args.setpoint_timeout, SETPOINT_TIMEOUT_MIN_S, SETPOINT_TIMEOUT_MAX_S, "s")
     check_seconds("--duration", args.duration)
     params, mapping, sensors = _bridge_options(args)
     host, port = _udp_target(args.udp)

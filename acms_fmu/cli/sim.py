@@ -14,7 +14,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..model.params import MAX_MODES, ACMSParams, ParameterError, check_seconds
+from ..model.params import MAX_MODES, ACMSParams, ParameterError
+from ..validation import check_seconds
 
 PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), replacing the scenario's [plant]; "
                "--set plant.* still applies")

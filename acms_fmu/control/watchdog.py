@@ -32,7 +32,7 @@ import time
 import traceback
 from typing import Any, Callable
 
-from ..model.params import check_seconds
+from ..validation import check_seconds
 
 #: The default per-call limit (s): generous, as an update takes microseconds to milliseconds;
 #: the scenario key controller.time_limit changes it.

@@ -11,13 +11,14 @@ import time
 import numpy as np
 from pathlib import Path
 
-from ..model.params import MAX_MODES, ACMSParams, ParameterError, check_seconds
+from ..model.params import MAX_MODES, ACMSParams, ParameterError
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
 from ..sim.report import STATE, Recorder, compute_metrics, higher_modes, write_outputs
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 from .deadline import DEADLINE_MARGIN_S, NO_GUARD, CallGuard
 from .master import ORDERINGS, Master
+from ..validation import check_seconds
 from .ports import CosimError
 from .system import COMPONENTS, System, rotor_count, scenario_system, ssp_system, use_controller_fmu
 

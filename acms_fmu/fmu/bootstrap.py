@@ -35,7 +35,7 @@ UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are
 # The package files an FMU bundles: the model, actuation, control, trajectories and the
 # slaves. The CLI, master, reporting and build code stay out (they need matplotlib, fmpy).
 RUNTIME_FILES = (
-    "__init__.py",
+    "__init__.py", "names.py", "validation.py",
     "model/__init__.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
     "model/actuation.py", "model/integrators.py", "model/plant.py",
     "model/arm_modes.py", "model/modal_dynamics.py", "model/compiled_cache.py",

@@ -23,11 +23,10 @@ from ..control.allocation import TENDON_RULES
 from ..control.asmc import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX
 from ..control.trajectories import TRAJECTORIES
 from ..model.integrators import INTEGRATORS
-from ..model.params import MAX_MODES, ROUTINGS, ACMSParams, ParameterError, higher_mode_names
+from ..model.params import MAX_MODES, ROUTINGS, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings
+from ..names import COORDINATE_NAMES as XI_NAMES, COORDINATE_UNITS as XI_UNITS, higher_mode_names
 
-XI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
-XI_UNITS = ("m", "m", "m", "rad", "rad", "rad", "rad", "rad")
 XI_DOT_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s", "rad/s", "rad/s")
 XI_DDOT_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2", "rad/s2", "rad/s2", "rad/s2")
 U_UNITS = ("N", "N", "N", "N.m", "N.m", "N.m", "N.m", "N.m")

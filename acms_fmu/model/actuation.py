@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..validation import finite_vector as _finite
 from .dynamics import model_constants
 from .kernels.forces import (INPUT_BODY_FORCE, INPUT_SIZE, INPUT_TIP_FORCE, INPUT_U, INPUT_U_ARM, INPUT_WORLD_TORQUE,
                              input_forces)
@@ -130,9 +131,3 @@ class Actuation:
         """u (8,) of a world force (N) and torque (N m) on the UAV and a world force at the tip."""
         return self.forces(xi, self.input_vector(force=force, torque=torque, tip_force=tip_force))
 
-
-def _finite(name: str, v, n: int) -> np.ndarray:
-    a = np.asarray(v, dtype=np.float64).reshape(-1)
-    if a.shape != (n,) or not np.isfinite(a).all():
-        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
-    return a

@@ -19,10 +19,10 @@ import numpy as np
 
 from .kernels import forces, layout, rigid
 from .kinematics import arm_section, rotation_matrix, section_rotation
+from ..names import COORDINATE_NAMES
 from .params import ACMSParams
 
 N_COORDINATES = 8
-COORDINATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
 #: RK4 is stable for |lambda h| below 2.78 on the negative real axis and 2.83 on the imaginary
 #: axis; sub-steps are sized for |lambda|max h = 2.5 (a 10 % margin: B changes with the shape).
 RK4_STABILITY = 2.5

@@ -13,21 +13,18 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels import modal as MK
-from .actuation import Actuation, _finite
+from ..names import coordinate_names
+from ..validation import finite_vector as _finite
+from .actuation import Actuation
 from .arm_modes import ModalArm
 from .dynamics import RK4_STABILITY, ACMSModel, model_constants, stop_dynamics
 from .kinematics import rotation_matrix
-from .params import ACMSParams, higher_mode_names
+from .params import ACMSParams
 
 #: Pieces of the plant's backbone chain. Their own (second-order) error in the static tip
 #: deflection is 0.17 % at 16 (arm_modes), a tenth of issue #14's 2 % bound, at half the cost
 #: of 32 per evaluation.
 PLANT_PIECES = 16
-
-
-def coordinate_names(modes: int) -> tuple[str, ...]:
-    """x .. yaw, then ux, uy (mode 0, today's names) and ux1, uy1, ... for the higher modes."""
-    return ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", *higher_mode_names(modes))
 
 
 def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None) -> tuple:

@@ -19,11 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..validation import ParameterError
 from . import toml_format
-
-
-class ParameterError(ValueError):
-    """An invalid parameter value; the message names the parameter and the rule."""
 
 
 def doc(unit: str, description: str, structural: bool = False) -> dict[str, Any]:
@@ -31,23 +28,6 @@ def doc(unit: str, description: str, structural: bool = False) -> dict[str, Any]
     ratios), a one-line description, and whether it is structural (fixed when an FMU is
     built: it sizes the FMU's variables). The FMU variable table reads these."""
     return {"unit": unit, "description": description, "structural": structural}
-
-
-def higher_mode_names(modes: int) -> tuple[str, ...]:
-    """Names of the curvature modes beyond mode 0 (which keeps the paper's ux, uy): ux1, uy1,
-    ux2, uy2, ... for ``modes`` modes per bending direction (none for one)."""
-    return tuple(f"{axis}{k}" for k in range(1, modes) for axis in ("ux", "uy"))
-
-
-def check_seconds(option: str, value: Any, positive: bool = True) -> None:
-    """Refuse a time option (``--duration``, ``--step``, ...) that is given (not None) but
-    is not a finite number > 0 (or >= 0 with ``positive`` False), naming the option."""
-    if value is None:
-        return
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
-        and (value > 0 if positive else value >= 0)
-    if not ok:
-        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
 
 
 def _check(section: str, name: str, value: Any, ok: bool, rule: str) -> None:

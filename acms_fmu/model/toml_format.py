@@ -109,7 +109,7 @@ def shown(v: Any) -> str:
 
 def load_file(path: str | Path, what: str = "TOML") -> dict:
     """A TOML file as a dict; ``what`` names the kind of file in errors ("scenario", ...)."""
-    from .params import ParameterError  # params imports this module
+    from ..validation import ParameterError
 
     path = Path(path)
     try:

@@ -20,8 +20,9 @@ from .output import (COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_fi
                      save, write_csv, write_json)
 from ..model.params import ParameterError
 from ..model.plant import Plant
+from ..names import ATTITUDE_NAMES, COORDINATE_NAMES
 
-COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "q1", "q2",
+COLUMNS = ("t", *COORDINATE_NAMES, "q1", "q2",
            "tip_x", "tip_y", "tip_z", "kinetic", "potential")
 
 
@@ -109,7 +110,7 @@ def _plot(rows: np.ndarray, path: Path, title: str) -> Path:
     for i, n in enumerate("xyz"):
         axes[0, 0].plot(t, rows[:, 1 + i], label=n)
     axes[0, 0].set(title="UAV position", xlabel="t [s]", ylabel="m")
-    for i, n in enumerate(("roll", "pitch", "yaw")):
+    for i, n in enumerate(ATTITUDE_NAMES):
         axes[0, 1].plot(t, np.degrees(rows[:, 4 + i]), label=n)
     axes[0, 1].set(title="UAV attitude", xlabel="t [s]", ylabel="deg")
     axes[1, 0].plot(t, np.degrees(rows[:, 9]), label="q1 (bending)")

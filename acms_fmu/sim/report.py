@@ -7,10 +7,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..model.dynamics import COORDINATE_NAMES
 from ..model.kernels.attitude import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
-from ..model.params import higher_mode_names
+from ..names import ATTITUDE_NAMES, COORDINATE_NAMES, higher_mode_names
 from .output import Rows, new_figure, save, write_csv, write_json, write_text
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
@@ -227,7 +226,7 @@ class Recorder:
         tab = dict(raw, q1=q1, q2=q2, q1_ref=q1r, q2_ref=q2r)
         for n in STATE:  # e = xi - xi_d, Euler angles wrapped to (-pi, pi] as the controller does
             e = raw[n] - raw[f"{n}_ref"]
-            tab[f"e_{n}"] = wrap(e) if n in ("roll", "pitch", "yaw") else e
+            tab[f"e_{n}"] = wrap(e) if n in ATTITUDE_NAMES else e
         return {n: tab[n] for n in self.names}
 
     def figure_table(self) -> dict[str, np.ndarray]:
@@ -304,7 +303,7 @@ class _Window:
         t = tab["t"]
         w = t >= transient - 1e-9
         errors = {"position": np.column_stack([tab[f"e_{n}"][w] for n in "xyz"]),
-                  "attitude": np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ("roll", "pitch", "yaw")]),
+                  "attitude": np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ATTITUDE_NAMES]),
                   "arm": np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])])}
         thrusts = np.column_stack([tab[n] for n in tab if n.startswith("thrust_") and n[7:].isdigit()])
         tensions = np.column_stack([tab[f"tension_{i}"] for i in range(1, 4)])
@@ -414,7 +413,7 @@ def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subt
     # Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
     # transient shaded); bottom: |error| on a log scale over the whole run
     errs = [[(n, tab[f"e_{n}"]) for n in "xyz"],
-            [(n, wrap(tab[f"e_{n}"])) for n in ("roll", "pitch", "yaw")],
+            [(n, wrap(tab[f"e_{n}"])) for n in ATTITUDE_NAMES],
             [("q1", tab["q1"] - tab["q1_ref"]), ("q2", wrap(tab["q2"] - tab["q2_ref"]))]]
     after = t >= transient - 1e-9
     if not np.any(after):

@@ -46,6 +46,7 @@ import numpy as np
 
 from ..model import toml_format
 from ..model.params import ParameterError
+from ..names import COORDINATE_NAMES
 
 GRID = ("values", "linspace")
 RANDOM = ("uniform", "normal", "loguniform", "choice")
@@ -72,8 +73,7 @@ _METRIC_KEYS = ["position_rms_m", "position_max_m", "attitude_rms_rad", "attitud
                 "tension_clip_time_s", "wall_time_s", "realtime_factor"]
 _NORMS = {"position_rms_norm_m": "position_rms_m", "position_max_norm_m": "position_max_m",
           "attitude_rms_norm_rad": "attitude_rms_rad", "arm_rms_norm_rad": "arm_rms_rad"}
-# report.STATE, written out: importing report loads numba, and acms --help builds this parser
-STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
+STATE_NAMES = COORDINATE_NAMES  # report.STATE (importing report loads numba; acms --help builds this parser)
 FINAL_COLUMNS = [f"final_{n}" for n in STATE_NAMES] + [f"final_{n}_dot" for n in STATE_NAMES]
 #: timings: they differ between runs of the same scenario (not part of a run's result)
 TIMING_COLUMNS = ("wall_time_s", "realtime_factor", "worker")

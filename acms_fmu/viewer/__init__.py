@@ -36,7 +36,8 @@ import numpy as np
 from ..model.actuation import rotor_axes, rotor_positions
 from ..model.kinematics import arm_section, section_rotation
 from ..sim.output import read_csv, write_text
-from ..model.params import ACMSParams, higher_mode_names
+from ..model.params import ACMSParams
+from ..names import COORDINATE_NAMES, higher_mode_names
 
 __all__ = ["DISPLAY_RATE_HZ", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
            "replay_data", "replay_html", "run_scenario", "write_replay"]
@@ -60,7 +61,7 @@ def _b64(a: np.ndarray, dtype) -> str:
 
 #: the vehicle's columns besides the rotors' thrusts and higher modes: a row with any of them
 #: not finite has no vehicle to draw
-VEHICLE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "tension_1", "tension_2", "tension_3")
+VEHICLE_COLUMNS = (*COORDINATE_NAMES, "tension_1", "tension_2", "tension_3")
 
 
 def frame_rows(t: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -151,7 +152,7 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
         "arm": {"length": params.arm.length, "disk_count": params.arm.disk_count,
                 "disk_radius": params.arm.disk_radius, "max_tension": params.tendons.max_tension},
         "float64": {"t": _b64(tab["t"][rows], np.float64),
-                    "pose": _b64(vehicle(pick("x", "y", "z", "roll", "pitch", "yaw")), np.float64)},
+                    "pose": _b64(vehicle(pick(*COORDINATE_NAMES[:6])), np.float64)},
         "float32": {"backbone": _b64(backbone, np.float32), "tendons": _b64(tendons, np.float32),
                     "tip": _b64(pick("tip_x", "tip_y", "tip_z"), np.float32),
                     "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),

@@ -1,0 +1,37 @@
+"""The checks shared across layers, each refusing a value in one message that names it.
+Imports nothing from acms_fmu (any module may import this one); parameter rules live beside their fields in model.params."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+class ParameterError(ValueError):
+    """An invalid parameter value; the message names the parameter and the rule."""
+
+
+def check_seconds(option: str, value: Any, positive: bool = True) -> None:
+    """Refuse a time option (``--duration``, ``--step``, ...) that is given (not None) but
+    is not a finite number > 0 (or >= 0 with ``positive`` False), naming the option."""
+    if value is None:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+        and (value > 0 if positive else value >= 0)
+    if not ok:
+        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+
+
+def check_number(option: str, value, low: float, high: float, unit: str) -> None:
+    """Refuse a numeric option (when given) that is not finite and in [low, high]."""
+    if value is not None and not (math.isfinite(value) and low <= value <= high):
+        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number in [{low:g}, {high:g}] {unit}")
+
+
+def finite_vector(name: str, v, n: int) -> np.ndarray:
+    """v as n finite float64 numbers; a ValueError naming it otherwise."""
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,) or not np.isfinite(a).all():
+        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
+    return a
