@@ -123,3 +123,20 @@ def test_tip_frame_is_the_uav_rotation_times_the_section_frame(theta, phi, roll,
     xi = np.array([0, 0, 0, roll, pitch, yaw, theta * math.cos(phi), theta * math.sin(phi)])
     expected = ref.uav_rotation(xi) @ ref.cc_rotation(theta, phi, 0.5, 0.5)
     np.testing.assert_allclose(model.tip_frame(xi), expected, atol=1e-13)
+
+
+def test_rotation_quaternion_against_scipy_in_every_branch():
+    """The one rotation-to-quaternion conversion (attitude and tip outputs) against scipy's,
+    for random rotations and for half-turns about x, y and z (the three branches without a
+    positive trace)."""
+    from scipy.spatial.transform import Rotation
+
+    from acms_fmu.model.kernels.attitude import rotation_quaternion
+
+    rotations = list(Rotation.random(200, random_state=7)) + [Rotation.from_rotvec(0.999 * math.pi * np.eye(3)[i])
+                                                               for i in range(3)]
+    for r in rotations:
+        q = np.array(rotation_quaternion(np.ascontiguousarray(r.as_matrix())))
+        x, y, z, w = r.as_quat()
+        expected = np.array([w, x, y, z]) * (1.0 if w >= 0 else -1.0)
+        assert q[0] >= 0.0 and np.max(np.abs(q - expected)) < 1e-14

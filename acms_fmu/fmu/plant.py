@@ -16,10 +16,10 @@ come from the modal backbone.
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 
+from ..model.kernels.attitude import rotation_quaternion
 from ..model.kernels.forces import INPUT_SIZE, pack_inputs
 from ..model.kernels.outputs import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, plant_output_block
 from ..model.factory import make_model
@@ -39,24 +39,6 @@ HELD_INPUTS_MAX = 15 + STATE_MAX // 2
 #: Each quantity's slice of the compiled output block (``kernels.outputs.OUTPUT_BLOCK``).
 BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
          in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
-
-
-def quaternion_from_rotation(R) -> np.ndarray:
-    """Unit quaternion [w, x, y, z] (w >= 0) of the rotation matrix R (Shepperd's method:
-    from the largest of the four squared components, for accuracy at any angle)."""
-    t = np.trace(R)
-    squares = np.array([1.0 + t, 1.0 + 2.0 * R[0, 0] - t, 1.0 + 2.0 * R[1, 1] - t, 1.0 + 2.0 * R[2, 2] - t])
-    k = int(np.argmax(squares))
-    q = np.empty(4)
-    q[k] = 0.5 * math.sqrt(squares[k])
-    f = 0.25 / q[k]
-    pairs = {0: ((1, R[2, 1] - R[1, 2]), (2, R[0, 2] - R[2, 0]), (3, R[1, 0] - R[0, 1])),
-             1: ((0, R[2, 1] - R[1, 2]), (2, R[0, 1] + R[1, 0]), (3, R[0, 2] + R[2, 0])),
-             2: ((0, R[0, 2] - R[2, 0]), (1, R[0, 1] + R[1, 0]), (3, R[1, 2] + R[2, 1])),
-             3: ((0, R[1, 0] - R[0, 1]), (1, R[0, 2] + R[2, 0]), (2, R[1, 2] + R[2, 1]))}[k]
-    for i, v in pairs:
-        q[i] = f * v
-    return q if q[0] >= 0.0 else -q
 
 
 class ACMSPlant(VectorSlave):
@@ -229,7 +211,7 @@ class ACMSPlant(VectorSlave):
         """Tip orientation and backbone points (world) from the model's arm geometry."""
         xi = self.plant.xi
         length = self.model.params.arm.length
-        self.r[self.vr_tip_quaternion] = quaternion_from_rotation(self.model.tip_frame(xi))
+        self.r[self.vr_tip_quaternion] = rotation_quaternion(np.ascontiguousarray(self.model.tip_frame(xi)))
         self.r[self.vr_backbone] = self.model.arm_points(xi, [f * length for f in BACKBONE_FRACTIONS]).ravel()
 
     def before_get(self, index) -> None:

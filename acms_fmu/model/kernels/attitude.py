@@ -1,5 +1,5 @@
-"""The multirotor's attitude (eqs. 1-3): R_q, Q and Q_dot of the Euler angles, and the one
-angle-wrapping convention of the package."""
+"""The multirotor's attitude (eqs. 1-3): R_q, Q and Q_dot of the Euler angles, the one
+rotation-to-quaternion conversion and the one angle-wrapping convention of the package."""
 from __future__ import annotations
 
 import math
@@ -40,6 +40,29 @@ def _euler(xi, xi_dot):
     Qd[2, 1] = -cr * rd
     Qd[2, 2] = -sr * cp * rd - cr * sp * pd
     return R, Q, Qd
+
+
+@njit(cache=True)
+def rotation_quaternion(R):
+    """The unit quaternion (w, x, y, z), w >= 0, of the rotation matrix R (3, 3): Shepperd's
+    method, from the trace when it is positive, else from the largest diagonal term (no division
+    by a small number at any angle). The plant's attitude and its arm tip's orientation."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        qw, qx, qy, qz = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        qw, qx, qy, qz = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        qw, qx, qy, qz = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        qw, qx, qy, qz = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    if qw < 0.0:
+        return -qw, -qx, -qy, -qz
+    return qw, qx, qy, qz
 
 
 @njit(cache=True)

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import _euler
+from .attitude import _euler, rotation_quaternion
 from .forces import ground_forces, input_forces
 from .layout import MODEL_SCALARS, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GRAVITY
 from .linalg import _add, _comb, _cross, _matvec3, _put, cholesky_solve
@@ -34,22 +34,7 @@ def _kinematic_outputs(xi, xi_dot, model, out):
     R, Q, _ = _euler(xi, xi_dot)
     wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     out[OUT_BODY_RATE], out[OUT_BODY_RATE + 1], out[OUT_BODY_RATE + 2] = wb
-    # rotation matrix -> quaternion (Shepperd's method, w >= 0)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        qw, qx, qy, qz = 0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        qw, qx, qy, qz = (R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        qw, qx, qy, qz = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        qw, qx, qy, qz = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s
-    if qw < 0.0:
-        qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    qw, qx, qy, qz = rotation_quaternion(R)
     out[OUT_QUATERNION], out[OUT_QUATERNION + 1], out[OUT_QUATERNION + 2], out[OUT_QUATERNION + 3] = qw, qx, qy, qz
     p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
     vrel = _add(_cross(wb, p), _comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
