@@ -1,20 +1,10 @@
 """acms-fmu: the coupled Euler-Lagrange model of an aerial continuum manipulation system.
+May import model, on first use of a name below; the layers are pyproject.toml's [tool.importlinter].
 
 >>> from acms_fmu import ACMSModel
 >>> model = ACMSModel()            # default parameters (see acms_fmu.model.params)
 >>> round(model.total_mass, 3)
 3.497
-
-The layers, each a subpackage that imports only the ones above it:
-
-- ``acms_fmu.model``: parameters, compiled kernels, kinematics, dynamics, actuation, the plant
-- ``acms_fmu.control``: thrust and tendon allocation, the adaptive sliding mode controller,
-  reference trajectories, and the interfaces your own controller or trajectory implements
-- ``acms_fmu.fmu``: the FMI slaves over model and control, and the FMU build
-- ``acms_fmu.cosim``: the fmpy co-simulation master and the SSP
-- ``acms_fmu.sim``: scenarios, in-process simulation, reproduction of the paper, reports
-- ``acms_fmu.bridge``: MAVLink (PX4's simulator API, a ground-station link)
-- ``acms_fmu.cli``: the ``acms`` command
 
 Importing this package loads nothing else: the names below are imported on first use, so
 ``import acms_fmu`` neither compiles nor loads numba.

@@ -75,69 +75,6 @@ def test_import_acms_fmu_loads_nothing_heavy_until_a_name_is_used():
     assert r.returncode == 0 and r.stdout.split() == ["False", "True"], r.stdout + r.stderr
 
 
-def _imported_modules(path: Path, package: str) -> set[str]:
-    """Absolute names of the modules a source file imports (relative imports resolved
-    against package, the file's own package)."""
-    import ast
-
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            names |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
-            module = ".".join(base + ([node.module] if node.module else []))
-            names |= {module} | {f"{module}.{a.name}" for a in node.names}
-    return names
-
-
-def test_layers_import_no_cycle():
-    """The bridge never imports the command line (which imports the bridge's
-    registration); model, control and the FMU runtime never import the bridge."""
-    root = Path(__file__).resolve().parents[1]
-    for path in (root / "bridge").glob("*.py"):
-        imported = _imported_modules(path, "acms_fmu.bridge")
-        assert not {m for m in imported if m == "acms_fmu.cli" or m.startswith("acms_fmu.cli.")}, path
-    for layer in ("model", "control", "fmu"):
-        for path in (root / "acms_fmu" / layer).glob("*.py"):
-            imported = _imported_modules(path, f"acms_fmu.{layer}")
-            assert not {m for m in imported if m.startswith("acms_fmu.bridge") or m.split(".")[0] == "bridge"}, path
-
-
-#: which layers each layer may import (README, Layout): the physics knows nothing above it
-ALLOWED_LAYERS = {
-    "model": {"model"},
-    "control": {"model", "control"},
-    "fmu": {"model", "control", "fmu"},  # the FMU runtime; its build tooling: BUILD_FILES
-    # sim and cosim are peers (a co-simulation writes a simulation's outputs, a campaign runs
-    # either), with the replay written beside their figures
-    "cosim": {"model", "control", "fmu", "cosim", "sim", "viewer"},
-    "sim": {"model", "control", "fmu", "cosim", "sim", "viewer"},
-    "viewer": {"model", "control", "sim", "viewer"},
-    "bridge": {"model", "control", "fmu", "cosim", "sim", "bridge"},
-}
-
-
-#: the FMU build writes the SSP and the variable document too (not bundled into the FMUs)
-BUILD_FILES = {"packaging/build.py", "packaging/plugin_build.py"}
-
-
-def test_each_layer_imports_only_the_layers_below_it():
-    from acms_fmu.fmu.bootstrap import RUNTIME_FILES
-
-    root = Path(__file__).resolve().parents[1]
-    assert not BUILD_FILES & set(RUNTIME_FILES)
-    for layer, allowed in ALLOWED_LAYERS.items():
-        folder = root / "bridge" if layer == "bridge" else root / "acms_fmu" / layer
-        for path in folder.glob("*.py"):
-            may = ALLOWED_LAYERS["cosim"] if f"{layer}/{path.name}" in BUILD_FILES else allowed
-            package = f"acms_fmu.{layer}"
-            used = {m.split(".")[1] for m in _imported_modules(path, package)
-                    if m.startswith("acms_fmu.") and m.count(".") >= 1}
-            used &= set(ALLOWED_LAYERS) | {"cli"}
-            assert used <= may, f"{path.relative_to(root)} imports {sorted(used - may)}"
-
-
 def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_debug_prints_it(monkeypatch, capsys):
     # a failure that is not a user's error (here injected into acms params) used to end in a
     # bare traceback, or (a RuntimeError) escape main

@@ -1,2 +1,2 @@
-"""Control: thrust and tendon allocation, the paper's adaptive sliding mode controller and
-the reference trajectories (over ``acms_fmu.model``; no I/O, no FMI)."""
+"""Control: thrust and tendon allocation, the paper's adaptive sliding mode controller, the trajectories.
+May import model, names and validation (no I/O, no FMI)."""

@@ -1,2 +1,2 @@
-"""Co-simulation: the fmpy-based master that steps the FMUs, and the SSP that describes the
-system to other FMI tools."""
+"""Co-simulation: the fmpy master that steps the FMUs, and the SSP that describes the system to other tools.
+May import sim, fmu, control, model, names and validation."""

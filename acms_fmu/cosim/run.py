@@ -20,7 +20,8 @@ from .deadline import DEADLINE_MARGIN_S, NO_GUARD, CallGuard
 from .master import ORDERINGS, Master
 from ..validation import check_seconds
 from .ports import CosimError
-from .system import COMPONENTS, System, rotor_count, scenario_system, ssp_system, use_controller_fmu
+from .ssp import ssp_system
+from .system import COMPONENTS, System, rotor_count, scenario_system, use_controller_fmu
 
 
 def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, str]]:

@@ -10,7 +10,7 @@ from xml.etree import ElementTree as ET
 
 from ..fmu.variables import Variable, fmu_variables
 from ..sim.output import replace_atomically
-from .system import COMPONENTS, System
+from .system import COMPONENTS, System, check_fmu
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -199,3 +199,11 @@ def _system(root, extract_to: Path, path: Path) -> System:
     except ValueError as exc:
         raise SSPError(f"{path}: DefaultExperiment: {exc}") from None
     return System(components, connections, parameters, start, stop, root.get("name", "ACMS"))
+
+
+def ssp_system(path: Path, extract_to: Path) -> System:
+    """The system an SSP file describes, unpacked into ``extract_to``; each FMU checked."""
+    system = read_ssp(Path(path), Path(extract_to))
+    for comp, fmu in system.components.items():
+        check_fmu(fmu, f"{path}: component {comp!r} ({Path(fmu).relative_to(extract_to)})")
+    return system

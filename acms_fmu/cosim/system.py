@@ -144,16 +144,6 @@ def rotor_count(system: System) -> int:
     return sum(1 for c in system.connections if c[0] == "controller" and c[1].startswith("thrust["))
 
 
-def ssp_system(path: Path, extract_to: Path) -> System:
-    """The system an SSP file describes, unpacked into ``extract_to``; each FMU checked."""
-    from .ssp import read_ssp
-
-    system = read_ssp(Path(path), Path(extract_to))
-    for comp, fmu in system.components.items():
-        check_fmu(fmu, f"{path}: component {comp!r} ({Path(fmu).relative_to(extract_to)})")
-    return system
-
-
 def check_fmu(path: Path, label: str | None = None) -> None:
     """Refuse, in one line naming it, a file that is not a readable FMU (corrupt, truncated,
     not a zip, no modelDescription.xml, or a description fmpy cannot read)."""

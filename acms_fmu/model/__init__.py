@@ -1,5 +1,2 @@
-"""The physics: parameters, compiled kernels, kinematics, dynamics, actuation and the plant.
-
-Pure: no I/O, no FMI, no sockets. Everything above (control, FMUs, co-simulation, the
-bridge) is an adapter over these modules.
-"""
+"""The physics: parameters, compiled kernels, kinematics, dynamics, actuation and the plant (pure: no I/O, no FMI).
+May import names and validation only; everything above (control, FMUs, co-simulation, the bridge) adapts it."""

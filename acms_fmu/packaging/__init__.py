@@ -1,2 +1,2 @@
 """Packaging: builds the FMUs, the SSP, a user's controller FMU and the generated variable document.
-May import cosim, sim, fmu, control, model and names (it sits above cosim); nothing below imports it."""
+May import cosim, viewer, sim, fmu, control, model, names and validation."""

@@ -1,4 +1,5 @@
 """3-D replay of a run in one self-contained HTML file (``acms view``).
+May import sim, model, names and validation.
 
 An adapter: it reads a run's ``timeseries.csv``, evaluates the model's own kinematics
 (:func:`acms_fmu.kinematics.arm_section`, :func:`~acms_fmu.kinematics.section_rotation`,

@@ -1,4 +1,5 @@
 """The compiled (numba) core of the coupled Euler-Lagrange model, one module per concept.
+May import numpy, numba and, of model, only stops (the stop codes) and compiled_cache.
 
 - ``layout``: the model constants' layout (``MODEL_*``, ``SCALAR_*``)
 - ``linalg``: small dense helpers, the Cholesky solve of eq. 24

@@ -1,0 +1,77 @@
+"""The layer order and the absence of import circles, as import-linter contracts.
+
+The contracts are in pyproject.toml ([tool.importlinter]), the one place the layer order is
+written; this test runs them over a copy of the tree in which ``bridge/`` sits where it is
+imported, ``acms_fmu/bridge`` (the install maps it there; import-linter reads folders). Every
+import counts, also one inside a function.
+"""
+from __future__ import annotations
+
+import ast
+import re
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"]
+
+
+def packages() -> list[str]:
+    """Every package of the tree by import name (bridge/ is acms_fmu.bridge)."""
+    names = [".".join(p.parent.relative_to(REPO).parts) for p in sorted((REPO / "acms_fmu").rglob("__init__.py"))]
+    return sorted(names + ["acms_fmu.bridge"])
+
+
+def test_the_import_contracts_hold(tmp_path):
+    lint = Path(sys.executable).with_name("lint-imports")
+    assert lint.exists(), "import-linter is not installed (the test extra: pip install -e '.[test]')"
+    tree = tmp_path / "tree"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    shutil.copytree(REPO / "acms_fmu", tree / "acms_fmu", ignore=ignore)
+    shutil.copytree(REPO / "bridge", tree / "acms_fmu" / "bridge", ignore=ignore)
+    r = subprocess.run([str(lint), "--no-cache", str(REPO / "pyproject.toml")], cwd=tree, capture_output=True,
+                       text=True, timeout=300, env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "0 broken" in r.stdout and "ignored" not in r.stdout.lower(), r.stdout
+
+
+def test_the_contracts_have_no_exemptions_and_every_package_has_a_layer():
+    contracts = CONFIG["contracts"]
+    assert not [c["name"] for c in contracts if c.get("ignore_imports") or c.get("skip_descendants")]
+    layers = next(c for c in contracts if c["type"] == "layers")["layers"]
+    placed = {name.strip() for layer in layers for name in layer.split("|")}
+    top = {".".join(p.split(".")[:2]) for p in packages() if p != "acms_fmu"}
+    modules = {f"acms_fmu.{p.stem}" for p in (REPO / "acms_fmu").glob("*.py") if p.name != "__init__.py"}
+    assert top | modules == placed, f"not in a layer: {sorted((top | modules) - placed)}; " \
+                                    f"no such package: {sorted(placed - top - modules)}"
+    acyclic = [c for c in contracts if c["type"] == "acyclic_siblings"]
+    assert acyclic and acyclic[0]["ancestors"] == ["acms_fmu"]
+
+
+def test_each_package_says_what_it_is_for_and_what_it_may_import():
+    for package in packages():
+        init = (REPO / "bridge" if package == "acms_fmu.bridge" else REPO.joinpath(*package.split("."))) / "__init__.py"
+        lines = (ast.get_docstring(ast.parse(init.read_text())) or "").splitlines()
+        assert len(lines) >= 2 and lines[1].startswith("May import"), f"{init.relative_to(REPO)}: {lines[:2]}"
+
+
+def test_the_readme_layout_names_every_module_of_the_tree():
+    text = (REPO / "README.md").read_text()
+    section = re.search(r"### Layout\n(.*?)\n##", text, re.S).group(1)
+    block = "".join(re.findall(r"```\n(.*?)```", section, re.S))
+    words = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", block))
+    missing = []
+    for folder in (REPO / "acms_fmu", REPO / "bridge"):
+        for path in folder.rglob("*.py"):
+            if "__pycache__" in path.parts or path.name in ("__init__.py", "__main__.py"):
+                continue
+            if path.stem not in words:
+                missing.append(str(path.relative_to(REPO)))
+        for sub in folder.rglob("__init__.py"):
+            if sub.parent.name not in words:
+                missing.append(str(sub.parent.relative_to(REPO)) + "/")
+    assert not missing, f"README's layout does not name {missing}"
