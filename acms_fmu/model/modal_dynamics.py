@@ -1,11 +1,11 @@
 """The coupled model with the arm in curvature modes (``arm.modes``, issue #14).
 
-:class:`ModalACMSModel` is what ``ACMSModel(params)`` builds when ``params.arm.modes > 1`` or
+:class:`ModalACMSModel` is what ``make_model(params)`` (``factory``) builds when ``params.arm.modes > 1`` or
 ``params.arm.routing == "disks"``: the same Pinocchio-style interface over
 n = 6 + 2 modes generalized coordinates [x, y, z, roll, pitch, yaw, ux, uy, ux1, uy1, ...]
 (mode 0 keeps today's names), computed by the compiled ``kernels.modal`` over the chain of
 ``arm_modes``. With one mode and continuous routing it is today's model (tests compare them);
-``ACMSModel`` keeps today's kernels for that case, and this module is not imported (nor its
+``make_model`` keeps ``ACMSModel`` and today's kernels for that case, and this module is not imported (nor its
 kernels compiled) by a process that never asks for modes.
 """
 from __future__ import annotations
@@ -13,21 +13,18 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels import modal as MK
-from .actuation import Actuation, _finite
+from ..names import coordinate_names
+from ..validation import finite_vector as _finite
+from .actuation import Actuation
 from .arm_modes import ModalArm
 from .dynamics import RK4_STABILITY, ACMSModel, model_constants, stop_dynamics
 from .kinematics import rotation_matrix
-from .params import ACMSParams, higher_mode_names
+from .params import ACMSParams
 
 #: Pieces of the plant's backbone chain. Their own (second-order) error in the static tip
 #: deflection is 0.17 % at 16 (arm_modes), a tenth of issue #14's 2 % bound, at half the cost
 #: of 32 per evaluation.
 PLANT_PIECES = 16
-
-
-def coordinate_names(modes: int) -> tuple[str, ...]:
-    """x .. yaw, then ux, uy (mode 0, today's names) and ux1, uy1, ... for the higher modes."""
-    return ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", *higher_mode_names(modes))
 
 
 def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None) -> tuple:
@@ -107,7 +104,7 @@ def lumped_bodies(arm: ModalArm):
 class ModalACMSModel(ACMSModel):
     """Dynamics of the ACMS with the arm in ``params.arm.modes`` curvature modes.
 
-    >>> model = ACMSModel(ACMSParams().replace(**{"arm.modes": 3}))   # a ModalACMSModel
+    >>> model = ModalACMSModel(ACMSParams().replace(**{"arm.modes": 3}))
     >>> xi = np.zeros(model.n_coordinates)
     >>> acc = model.acceleration(xi, xi, model.gravity_vector(xi))  # hover: xi_ddot = 0
     """
