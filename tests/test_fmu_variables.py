@@ -62,9 +62,9 @@ def test_scenario_codes_come_from_the_table():
     assert p["reference"]["infinity.arm_period"] == 17.0
     method = fmu_variables("ACMSPlant")["integrator.method"]
     assert method.label(1) == "dopri5"
-    with pytest.raises(ParameterError, match=r"integrator.method = 4 is invalid: must be 0 \(rk4\), 1 \(dopri5\), "
-                                             r"2 \(ros2\), 3 \(auto\)"):
-        method.label(4)
+    with pytest.raises(ParameterError, match=r"integrator.method = 5 is invalid: must be 0 \(rk4\), 1 \(dopri5\), "
+                                             r"2 \(ros2\), 3 \(genalpha\), 4 \(auto\)"):
+        method.label(5)
 
 
 def test_connections_join_outputs_to_inputs_of_the_same_name():

@@ -382,14 +382,14 @@ def test_hovering_vehicle_with_a_pulled_tendon_meets_the_rod():
 # --- the plant -----------------------------------------------------------------------------
 
 def test_plant_refusals_name_what_is_wrong():
-    """A modal Plant: ros2 unless told otherwise; the bending limit on the total turning (a
+    """A modal Plant: genalpha unless told otherwise; the bending limit on the total turning (a
     curl past pi reads more, not less: the angle between the tangents would wrap); states
     and input vectors of another size refused by name; the controller's model one section."""
     from acms_fmu.control.asmc import AdaptiveSlidingModeController
 
     model = ACMSModel(modal_params(2))
     plant = Plant(model)
-    assert plant.integrator.method == "ros2" and Plant(ACMSModel(PARAMS)).integrator.method == "rk4"
+    assert plant.integrator.method == "genalpha" and Plant(ACMSModel(PARAMS)).integrator.method == "rk4"
     xi = np.zeros(model.n_coordinates)
     xi[6] = 3.0
     assert plant.bending(np.r_[xi, xi * 0]) == pytest.approx(3.0, rel=1e-12)  # pure mode 0: theta

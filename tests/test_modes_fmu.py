@@ -21,17 +21,17 @@ MODAL = {"arm.modes": 3, "arm.routing": 1}  # 3 modes, tendons through the disks
 HOVER = ACMSParams().total_mass * 9.80665 / (8 * math.cos(math.radians(25)))
 
 
-def modal_plant(integrator="ros2"):
+def modal_plant(integrator="genalpha"):
     params = ACMSParams().replace(**{"arm.modes": 3, "arm.routing": "disks"})
     return Plant(ACMSModel(params), integrator=IntegratorSettings(integrator))
 
 
 def test_the_modal_fmu_steps_as_the_in_process_modal_plant(fmus):
-    """ros2 by default ("auto"); hover thrust holds the altitude, a tendon bends the arm,
+    """genalpha by default ("auto"); hover thrust holds the altitude, a tendon bends the arm,
     the higher modes move, and every step equals the in-process Plant's."""
     s = Slave(fmus / "ACMSPlant.fmu", "m", dict(MODAL))
     assert s.init_status == 0, s.messages
-    ref = modal_plant("ros2")
+    ref = modal_plant("genalpha")
     thrusts, tensions = [HOVER] * 8, [2.0, 0.0, 0.0]
     s.set(thrust=thrusts, tension=tensions)
     for _ in range(100):

@@ -2,9 +2,12 @@
 controller's model one section (it measures the pose and mode 0).
 
 One process compiles the modal loop once (about 40 s on a cold numba cache); the runs are
-short. Measured here: the 3-mode helix (disks) at a 2 ms control step tracks to 1.6e-6 m,
-4.8e-7 rad and (mode 0) 7e-4 rad RMS over t >= 5 s, its higher modes reaching 0.53 rad; the
-compiled and the Python loop agree to 1e-10 (bounds below leave margin).
+short. Measured here: the 3-mode helix (disks) at a 2 ms control step, the plant integrated by
+genalpha (its default), holds the position (5e-6 m RMS) but not the arm: mode 0 misses its
+reference by 0.5-0.8 rad RMS over t >= 5 s with the tensions clipped most of the time. The
+one-section ASMC appeared to track there (7e-4 rad) only while the plant was integrated by
+ros2 or rk4 at the 2 ms step, whose damping of the fast modes hid it: rk4 at 0.2 ms sub-steps
+misses by 1.8 rad too (issue #23). The compiled and the Python loop agree to 1e-7.
 """
 import subprocess
 import sys
@@ -35,7 +38,7 @@ def modal_runs():
 
 def test_modal_scenario_settings():
     scenario = load_scenario("helix", MODAL)
-    assert scenario.integrator.method == "ros2"  # the default for a modal plant
+    assert scenario.integrator.method == "genalpha"  # the default for a modal plant
     assert scenario.initial_xi.shape == (12,)
     assert np.array_equal(scenario.initial_xi[8:], np.zeros(4))  # the higher modes start straight
     nominal = scenario.nominal_params()
@@ -60,13 +63,13 @@ def test_ros2_refused_for_a_one_section_plant_and_dopri5_for_a_modal_one():
         load_scenario("helix", MODAL + ['integrator.method="dopri5"'])
 
 
-def test_modal_helix_tracks(modal_runs):
+def test_one_section_controller_holds_the_vehicle_but_not_the_modal_arm(modal_runs):
+    """The finding of issue #23 (module docstring): the vehicle is held, the arm is not."""
     scenario, (rec, metrics), _ = modal_runs
     assert metrics["status"] == "completed"
-    assert max(metrics["position_rms_m"]) < 1e-4  # m (measured 1.6e-6)
-    assert max(metrics["attitude_rms_rad"]) < 1e-3
-    assert max(metrics["arm_rms_rad"]) < 0.01  # mode 0 against the reference (measured 7e-4)
-    assert metrics["tension_clip_time_s"] == 0.0
+    assert max(metrics["position_rms_m"]) < 1e-4  # m (measured 5e-6)
+    assert max(metrics["arm_rms_rad"]) > 0.1  # mode 0 against the reference (measured 0.5-0.8)
+    assert metrics["tension_clip_time_s"] > 1.0  # of 6 s (measured 5.9)
     tab = rec.table()
     higher = np.abs(np.column_stack([tab[n] for n in ("ux1", "uy1", "ux2", "uy2")]))
     assert higher.max() > 0.1  # the plant's higher modes did move (the arm is not one section)
@@ -158,7 +161,7 @@ def test_reproduce_summary_puts_the_modal_rows_beside_the_one_section_ones(modal
     table = summary_table({"helix-nominal": one, "helix-nominal-3modes": modal}, plant_modes=3)
     rows = [line.split(" | ")[0] for line in table.splitlines() if line.startswith("| helix")]
     assert rows == ["| helix-nominal", "| helix-nominal-3modes"]
-    assert "helix-nominal-3modes 0.0" in table  # its tension-clip time, in the note
+    assert f"helix-nominal-3modes {modal['tension_clip_time_s']:.1f}" in table  # its tension-clip time, in the note
     assert "NAME-3modes" not in summary_table({"helix-nominal": one})  # the default table: no note
     assert load_scenario("helix", modal_plant_settings(3)).plant.arm.modes == 3
 
@@ -183,8 +186,8 @@ def test_the_bending_guard_refuses_the_same_modal_step_in_both_loops():
     """The compiled modal loop checks Plant.bending_limit (1 rad past arm.max_bending) as
     Plant.bending measures it (the backbone's total turning), and words the refusal as the
     Plant's IntegrationError. With the end stop off (stiffness 0) the helix, which bends the
-    arm to 1.33 rad, passes 0.2 + 1 rad."""
-    scenario = load_scenario("helix", ["duration=1", "plant.arm.max_bending=0.2", "plant.arm.stop_stiffness=0"]
+    arm's mode 0 to 1.8 rad by 1.5 s, passes 0.2 + 1 rad."""
+    scenario = load_scenario("helix", ["duration=2", "plant.arm.max_bending=0.2", "plant.arm.stop_stiffness=0"]
                              + MODAL)
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)

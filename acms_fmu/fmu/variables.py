@@ -40,7 +40,7 @@ PARAMETER_CODES = {"arm.routing": ROUTINGS}
 #: (the paper's one constant-curvature section whatever the plant has).
 ARM_SHAPE_PARAMETERS = ("arm.modes", "arm.routing")
 #: The integrator.method of the plant FMU: the plant's integrators and "auto" (its start):
-#: rk4 for the one-section arm, ros2 for the modal arm.
+#: rk4 for the one-section arm, genalpha for the modal arm.
 PLANT_METHODS = (*INTEGRATORS, "auto")
 #: Coordinates of the higher curvature modes the plant FMU outputs (arm.modes_u): two per
 #: mode beyond mode 0, for the most modes; zeros beyond arm.modes.
@@ -179,8 +179,9 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("integrator.method", "parameter", "Integer", PLANT_METHODS.index("auto"), "",
                  ", ".join(f"{i} = {m}" for i, m in enumerate(PLANT_METHODS))
                  + " (rk4: fixed step, on the modes' stable sub-steps for the modal arm; dopri5: Dormand-Prince "
-                   "5(4), one section only; ros2: linearly implicit, the modal arm only; auto: rk4 for one "
-                   "section, ros2 for the modal arm)", 0, PLANT_METHODS),
+                   "5(4), one section only; ros2: linearly implicit, the modal arm only; genalpha: "
+                   "generalized-alpha (rho_inf 0.5), the modal arm only; auto: rk4 for one section, genalpha for "
+                   "the modal arm)", 0, PLANT_METHODS),
         _parameter("integrator.max_step", s.max_step, "s", "longest internal step (RK4 sub-step)"),
         _parameter("integrator.rtol", s.rtol, "1", "dopri5 relative tolerance"),
         _parameter("integrator.atol", s.atol, "1", "dopri5 absolute tolerance"),

@@ -16,8 +16,13 @@ Two compiled integrators:
   implicit in the stiff elastic and damping forces of the curvature modes), for the modal
   model (``arm.modes > 1`` or disk routing) only; there ``rk4`` runs too, with its sub-steps
   also capped at the stable step of the stiffest mode.
+- ``genalpha``: the generalized-alpha method of Chung and Hulbert (``kernels.genalpha``:
+  second order, Newton iterations on the model's residual, high-frequency dissipation set by
+  ``rho_inf``), the modal model's default: its sub-steps resolve every mode but the top one
+  of the modal basis (``ModalACMSModel.genalpha_step``), which it damps numerically.
 
-The first two are compiled in ``kernels.step``, ros2 in ``kernels.modal``; a step of the
+The first two are compiled in ``kernels.step``, ros2 in ``kernels.modal``, genalpha in
+``kernels.genalpha``; a step of the
 plant (its checks and stop codes, ``stops``) is ``kernels.step.plant_step`` or
 ``kernels.modal.modal_plant_step`` (numba keys its on-disk cache on each function's own
 file: compiled code calling another file's compiled code needs
@@ -28,24 +33,25 @@ from __future__ import annotations
 from .params import ParameterError
 
 #: the methods; a method's index here is its code in the compiled plant steps
-INTEGRATORS = ("rk4", "dopri5", "ros2")
+INTEGRATORS = ("rk4", "dopri5", "ros2", "genalpha")
 
 
 def default_method(modal: bool) -> str:
-    """The integrator a plant gets unless told otherwise: rk4 for the one-section arm, ros2
-    for the modal arm (its stiff modes need no sub-steps there)."""
-    return "ros2" if modal else "rk4"
+    """The integrator a plant gets unless told otherwise: rk4 for the one-section arm (the
+    paper's results), genalpha for the modal arm (its modes resolved at the plant's step, the
+    top one damped: ``kernels.genalpha``)."""
+    return "genalpha" if modal else "rk4"
 
 
 def check_method(method: str, modal: bool) -> None:
-    """Refuse an integrator the arm cannot take: ros2 is the modal arm's, dopri5 the
-    one-section arm's (``arm.modal``)."""
-    if method == "ros2" and not modal:
-        raise ParameterError("integrator.method = 'ros2' is for the modal arm (arm.modes > 1 or "
+    """Refuse an integrator the arm cannot take: ros2 and genalpha are the modal arm's, dopri5
+    the one-section arm's (``arm.modal``)."""
+    if method in ("ros2", "genalpha") and not modal:
+        raise ParameterError(f"integrator.method = {method!r} is for the modal arm (arm.modes > 1 or "
                              "arm.routing = \"disks\"); this arm has one section: use rk4 or dopri5")
     if method == "dopri5" and modal:
         raise ParameterError("integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
-                             "arm.routing = \"disks\"): use ros2 (implicit in the stiff modes) or rk4")
+                             "arm.routing = \"disks\"): use genalpha or ros2 (implicit in the stiff modes) or rk4")
 
 
 class IntegrationError(RuntimeError):

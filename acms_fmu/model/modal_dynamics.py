@@ -170,6 +170,31 @@ class ModalACMSModel(ACMSModel):
         B, _, _, U = MK.modal_dynamics_terms(xi, xi_dot, self.constants)
         return 0.5 * float(xi_dot @ B @ xi_dot), float(U)
 
+    def arm_frequencies(self) -> np.ndarray:
+        """Undamped natural frequencies (rad/s, ascending) of the arm's modes about the hanging
+        straight arm, base held: the arm blocks of B and of the Hessian of U (elastic K and the
+        weight's geometric stiffness, by central differences of G)."""
+        n = self.n_coordinates
+        xi = np.zeros(n)
+        eps = 1e-6
+        stiffness = np.array([(self.gravity_vector(xi + eps * e) - self.gravity_vector(xi - eps * e))[6:] / (2 * eps)
+                              for e in np.eye(n)[6:]]).T
+        stiffness = 0.5 * (stiffness + stiffness.T)
+        mass = self.mass_matrix(xi)[6:, 6:]
+        return np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real))
+
+    def genalpha_step(self) -> float:
+        """Longest generalized-alpha sub-step (s) that resolves the arm's modes but the top one
+        of the modal basis, ``genalpha.RESOLVED_PHASE`` rad of its fastest resolved one
+        (:meth:`arm_frequencies`; each mode comes in two planes). The top mode is the basis'
+        least accurate (3 modes, bare: 123 Hz against the beam's third at 68 Hz) and is left
+        to the scheme's dissipation; with one mode, that mode is resolved."""
+        from .kernels.genalpha import RESOLVED_PHASE
+
+        omega = self.arm_frequencies()
+        resolved = omega[-3] if omega.size > 2 else omega[-1]
+        return RESOLVED_PHASE / resolved
+
     def stable_rk4_step(self) -> float:
         """Longest RK4 step (s) stable for the arm's modes, from the linearisation about the
         hovering straight arm (B, the Hessian of U and the damping; ``RK4_STABILITY``), and for

@@ -23,10 +23,18 @@ from .stops import BENDING_GUARD, Stop, refusal
 class IntegratorSettings:
     """How the plant integrates one communication step."""
 
-    method: str = "rk4"  # "rk4", "dopri5" or (the modal model only) "ros2"
+    method: str = "rk4"  # "rk4", "dopri5" or (the modal model only) "ros2", "genalpha"
     max_step: float = 0.01  # s, longest internal step (RK4 sub-step length)
     rtol: float = 1e-8  # dopri5 only
     atol: float = 1e-10  # dopri5 only
+    # genalpha only (kernels.genalpha): the spectral radius at infinite frequency, 1 for no
+    # numerical dissipation, 0 for the most; 0.5 damps the modal basis' top mode within a few
+    # sub-steps while the resolved modes lose below 1 % of their amplitude per period
+    # (Chung & Hulbert 1993, fig. 2)
+    rho_inf: float = 0.5
+    # genalpha only: Newton's tolerance on a sub-step's position increment, relative; the
+    # time step's own error is far larger (the iteration gains about three digits per pass)
+    newton_tol: float = 1e-6
     # internal steps one call may take: the plant FMU's doStep of one RK4 sub-step takes
     # about 20 us (benchmarks/bench_cosim.py), so a call is refused rather than run past
     # about two seconds
@@ -35,10 +43,14 @@ class IntegratorSettings:
     def __post_init__(self) -> None:
         if self.method not in INTEGRATORS:
             raise ParameterError(f"integrator.method = {self.method!r} is invalid: must be one of {INTEGRATORS}")
-        for name in ("max_step", "rtol", "atol"):
+        for name in ("max_step", "rtol", "atol", "newton_tol"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
+        v = self.rho_inf
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
+            raise ParameterError(f"integrator.rho_inf = {v!r} is invalid: must be a number in [0, 1] (the "
+                                 "generalized-alpha spectral radius at infinite frequency; 1: no numerical dissipation)")
         n = self.max_substeps
         if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
             raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")
@@ -53,8 +65,9 @@ class Plant:
 
     With the arm in curvature modes (a ``ModalACMSModel``: ``arm.modes > 1`` or disk routing)
     the state has 2 n = 2 (6 + 2 modes) entries, the held inputs are ``ModalActuation``'s, and
-    the integrator is ``ros2`` (linearly implicit in the stiff modes, stable at 0.01 s) or
-    ``rk4`` on sub-steps also capped at ``model.stable_rk4_step()``; ``dopri5`` is refused.
+    the integrator is ``genalpha`` (sub-steps also capped at ``model.genalpha_step()``),
+    ``ros2`` (linearly implicit in the stiff modes, stable at 0.01 s) or ``rk4`` on sub-steps
+    also capped at ``model.stable_rk4_step()``; ``dopri5`` is refused.
 
     With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
     ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
@@ -76,6 +89,8 @@ class Plant:
         self._n = self.model.n_coordinates
         self._modal = self.model.modal
         check_method(self.integrator.method, self._modal)
+        # the step's 5th and 6th arguments: dopri5's tolerances, or the modal genalpha's scheme
+        self._scheme = (float(self.integrator.rtol), float(self.integrator.atol))
         if self._modal:
             self._setup_modal()
         else:
@@ -100,8 +115,11 @@ class Plant:
         self._bending_angle, self._coef = modal.modal_total_turning, \
             self.model.constants[modal.MODAL_COEF]
         self._step = modal.MODAL_STEPS[INTEGRATORS.index(self.integrator.method)]
+        self._scheme = (float(self.integrator.rho_inf), float(self.integrator.newton_tol))
         if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
+        elif self.integrator.method == "genalpha":  # sub-steps that resolve all modes but the top one
+            self.max_step = min(self.max_step, self.model.genalpha_step())
 
     def bending(self, y) -> float:
         """The arm's bending (rad) in the state y, as the end stop at ``arm.max_bending`` measures
@@ -190,7 +208,7 @@ class Plant:
                              f"(arm.modes = {self.model.params.arm.modes})")
         s = self.integrator
         try:  # step.plant_step / modal.modal_plant_step: its checks, the messages of stops.refusal
-            code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), float(s.rtol), float(s.atol),
+            code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), *self._scheme,
                                     self._h, s.max_substeps, self.bending_limit, self.model.constants)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc

@@ -133,7 +133,8 @@ class CompiledLoop:
         if plant.model.modal:  # its own compiled loop, imported only for it (issue #10's cold start)
             from . import modal_loop
 
-            tail = (method, self.max_step, self.max_substeps, self.bending_limit,
+            tail = (method, (float(s.rho_inf), float(s.newton_tol)), self.max_step, self.max_substeps,
+                    self.bending_limit,
                     self.layout, len(raw_columns(self.A.shape[1])))
             self._run = lambda k0, k1, rows: modal_loop.run_modal_chunk(
                 k0, k1, *common, self.rejected, rows, self.count, *controls, *tail)

@@ -3,8 +3,8 @@ curvature modes: ``plant.arm.modes > 1`` or tendons through the disks).
 
 The reference and the controller are the one-section loop's (``control_step``:
 the controller's model has one section and reads the pose and mode 0 of the modal state);
-the plant is the modal model's (``kernels.modal``: the tensions themselves held, ros2 or
-rk4), the arm tip is the modal chain's, and the higher modes are recorded. It is a module of
+the plant is the modal model's (``kernels.modal``: the tensions themselves held, genalpha,
+ros2 or rk4), the arm tip is the modal chain's, and the higher modes are recorded. It is a module of
 its own so that a one-section run neither imports nor compiles the modal kernels (the
 plant's cold start, issue #10).
 """
@@ -23,10 +23,11 @@ from .control_step import control_step
 
 @njit(cache=True)
 def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
-                    plant_model, A, method, max_step, max_substeps, bending_limit, layout, higher_modes):
+                    plant_model, A, method, scheme, max_step, max_substeps, bending_limit, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
     (2 n) in place, each step ``kernels.modal.modal_plant_step`` (method:
-    ``INTEGRATORS.index``, rk4's max_step already within its stability limit); the higher
+    ``INTEGRATORS.index``, rk4's max_step already within its stability limit, or genalpha's
+    resolution; scheme: genalpha's (rho_inf, newton_tol)); the higher
     modes ux1, uy1, ... and their rates recorded from column
     higher_modes of each row (report.raw_columns(n_rotors, modes))."""
     o_tip = layout[3]
@@ -51,7 +52,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
                 s += A[r, j] * thrusts[j]
             inp[MK.MODAL_INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
         inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
-        code, y_new, _ = MK.modal_plant_step(y, inp, dt, max_step, method, 0.0, 0.0, 0.0, max_substeps,
+        code, y_new, _ = MK.modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], 0.0, max_substeps,
                                              bending_limit, plant_model)
         if code != Stop.STEPPED:
             rejected[:] = y_new
@@ -66,7 +67,7 @@ def _flush_stale_cache() -> None:
     from ..control import allocation_kernels, asmc_kernels, trajectories
     from . import control_step as control
 
-    flush_when_changed([run_modal_chunk], [*kernels.MODULES, MK, stops, asmc_kernels, allocation_kernels, trajectories,
+    flush_when_changed([run_modal_chunk], [*kernels.MODULES, MK, MK.genalpha, stops, asmc_kernels, allocation_kernels, trajectories,
                                            control], "modal_loop")
 
 

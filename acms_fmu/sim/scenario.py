@@ -13,7 +13,8 @@ A scenario file looks like::
                         # or class = "package.module:Class" and [trajectory.options]
     [initial]           # position (m), attitude (rad), q1, q2 (rad); at rest
     [plant]             # or: overrides of the physical parameters, by section
-    [integrator]        # method = rk4 | dopri5 | ros2, max_step, rtol, atol, max_substeps
+    [integrator]        # method = rk4 | dopri5 | ros2 | genalpha, max_step, rtol, atol, max_substeps,
+                        # rho_inf, newton_tol (genalpha)
     [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule;
                         # or class = "package.module:Class" and [controller.options]
     [uncertainty]       # the controller's model relative to the plant:
@@ -95,11 +96,15 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("initial.position", "m", "[0, 0, 0]", "UAV position at t = 0 (at rest)"),
     ("initial.attitude", "rad", "[0, 0, 0]", "roll, pitch, yaw at t = 0"),
     ("initial.q1, initial.q2", "rad", "0, 0", "arm bending angle and direction at t = 0"),
-    ("integrator.method", "", '"rk4"; "ros2" for a modal plant',
-     "rk4 | dopri5 | ros2; ros2 only for a modal plant (plant.arm.modes > 1 or plant.arm.routing = \"disks\"), "
-     "dopri5 only for a one-section plant"),
+    ("integrator.method", "", '"rk4"; "genalpha" for a modal plant',
+     "rk4 | dopri5 | ros2 | genalpha; ros2 and genalpha only for a modal plant (plant.arm.modes > 1 or "
+     "plant.arm.routing = \"disks\"), dopri5 only for a one-section plant"),
     ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
     ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
+    ("integrator.rho_inf", "", "0.5", "genalpha: spectral radius at infinite frequency, in [0, 1] (1: no "
+     "numerical dissipation)"),
+    ("integrator.newton_tol", "", "1e-6", "genalpha: Newton tolerance, relative to a sub-step's position "
+     "increment, > 0"),
     ("integrator.max_substeps", "", "100000", "internal steps one communication step may take (more: refused), >= 1"),
     ("controller.bandwidth", "rad/s", "[4, 4, 4, 12, 12, 12, 6, 6]", f"closed-loop bandwidths, {_EIGHT}, > 0"),
     ("controller.lam", "1/s", "[] (from bandwidth)", f"Lambda of eq. 37, {_EIGHT}, > 0, or []"),
@@ -384,7 +389,7 @@ def build_scenario(data: dict) -> Scenario:
         raise ParameterError(f"unknown integrator setting(s) {', '.join(sorted(bad))}; known: {', '.join(known)}")
     if "method" in integ:
         _string("integrator.method", integ["method"])
-    for k in ("max_step", "rtol", "atol"):
+    for k in ("max_step", "rtol", "atol", "rho_inf", "newton_tol"):
         if k in integ:
             _real(f"integrator.{k}", integ[k])
     integrator = IntegratorSettings(**{"method": default_method(plant.arm.modal), **integ})

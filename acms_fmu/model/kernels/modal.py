@@ -949,28 +949,32 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
 
 
 @njit(cache=True)
-def modal_plant_step(y, inp, dt, max_step, method, rtol, atol, h, max_substeps, bending_limit, model):
-    """``step.plant_step`` of the modal plant (the same arguments and checks, its bending the
-    backbone's total turning): method is ``integrators.INTEGRATORS.index``'s (0 rk4, 2 ros2;
-    max_step already within rk4's stability limit); rtol, atol and h are not used (h is
-    returned as it came). Returns (stops.Stop, the new or refused y, h). ``Plant`` calls the
-    method's own step (``MODAL_STEPS``)."""
+def modal_plant_step(y, inp, dt, max_step, method, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
+    """``step.plant_step`` of the modal plant (the same checks, its bending the backbone's total
+    turning): method is ``integrators.INTEGRATORS.index``'s (0 rk4, 2 ros2, 3 genalpha;
+    max_step already within rk4's stability limit, or genalpha's resolution); rho_inf and
+    newton_tol (in the places of the one-section step's rtol and atol) are genalpha's
+    (``genalpha``); h is returned as it came. Returns (stops.Stop, the new or refused y, h).
+    ``Plant`` calls the method's own step (``MODAL_STEPS``)."""
     if method == 0:
-        return modal_rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model)
-    return modal_ros2_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model)
+        return modal_rk4_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model)
+    if method == 2:
+        return modal_ros2_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model)
+    return genalpha.modal_genalpha_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit,
+                                        model)
 
 
 @njit(cache=True)
-def modal_rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model):
-    """:func:`modal_plant_step` by rk4."""
+def modal_rk4_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
+    """:func:`modal_plant_step` by rk4 (rho_inf, newton_tol unused)."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
     return _modal_checked(modal_rk4_advance(y, inp, dt, max_step, model), h, bending_limit, model)
 
 
 @njit(cache=True)
-def modal_ros2_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, model):
-    """:func:`modal_plant_step` by ros2."""
+def modal_ros2_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
+    """:func:`modal_plant_step` by ros2 (rho_inf, newton_tol unused)."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
     return _modal_checked(modal_ros2_advance(y, inp, dt, max_step, model), h, bending_limit, model)
@@ -986,8 +990,6 @@ def _modal_checked(y_new, h, bending_limit, model):
     return Stop.STEPPED, y_new, h
 
 
-#: The modal plant step of each integrator, by ``INTEGRATORS.index`` (dopri5 is refused).
-MODAL_STEPS = {0: modal_rk4_step, 2: modal_ros2_step}
 
 
 @njit(cache=True)
@@ -1065,16 +1067,23 @@ def modal_bending_angle(q, coef):
     return math.atan2(math.hypot(f0, f1), f2)
 
 
+# the generalized-alpha integrator (its own module) builds on this one: imported last
+from . import genalpha  # noqa: E402
+
+#: The modal plant step of each integrator, by ``INTEGRATORS.index`` (dopri5 is refused).
+MODAL_STEPS = {0: modal_rk4_step, 2: modal_ros2_step, 3: genalpha.modal_genalpha_step}
+
+
 def _flush_stale_cache() -> None:
     """These kernels link in compiled code of the one-section kernels (curvature_functions,
-    cholesky_solve, ground_forces, all_finite) and compile in the stop codes."""
+    cholesky_solve, ground_forces, all_finite) and of ``genalpha``, and compile in the stop codes."""
     import sys
 
     from .. import stops
     from ..compiled_cache import compiled, flush_when_changed
     from . import MODULES
 
-    flush_when_changed(compiled(sys.modules[__name__]), [*MODULES, stops], "modal")
+    flush_when_changed(compiled(sys.modules[__name__]), [*MODULES, stops, genalpha], "modal")
 
 
 _flush_stale_cache()
