@@ -3,6 +3,7 @@
     python benchmarks/bench_model.py            # or: make bench
     python benchmarks/bench_model.py --quick    # fewer repetitions
     python benchmarks/bench_model.py --mujoco   # only the MuJoCo elastic-cable table (MuJoCo 3.x)
+    python benchmarks/bench_model.py --shipped  # only the shipped modal plant: genalpha beside ros2
 
 Prints microseconds per ``acceleration()`` call (compiled, and the same kernel run by the
 Python interpreter for the ratio), microseconds per 0.01 s plant step with each
@@ -20,6 +21,10 @@ small tip load, and prints both tip deflections and the speed ratio. With MuJoCo
 (the same extra; ``--mujoco``: that table alone) it runs the tip step on the arm as MuJoCo's
 elastic cable (20 and 40 links, bare and with the disks, at the largest stable time step) and
 prints its peak, static deflection and real-time factor beside the beam and the modal plant.
+The shipped modal plant (``--shipped``: that table alone; 3 modes, 0.01 s steps, a 1e9 kg base as
+the references' clamp, ``tests/test_genalpha.py``) with its default generalized-alpha beside
+ROS2, in one run: the tip steps' first peaks against the beam, the damped tendon step against
+MuJoCo's (issue #23), the undamped energy drift over 10 s, and each one's real-time factor.
 """
 from __future__ import annotations
 
@@ -176,7 +181,7 @@ def static_arm(model, act, inp, guess: float):
 def mode_accuracy(params: ACMSParams) -> tuple[float, float]:
     """(tip deflection (m) under MODE_TIP_FORCE, bending angle (rad) under MODE_TENSIONS)."""
     model = ACMSModel(params)
-    act = Plant(model, integrator=IntegratorSettings("ros2" if model.modal else "rk4")).actuation
+    act = Plant(model).actuation
     tip = model.tip_position(static_arm(model, act, act.input_vector(tip_force=MODE_TIP_FORCE), 0.0))[0]
     xi = static_arm(model, act, act.input_vector(tensions=MODE_TENSIONS), 0.3)
     return tip, model.bending_angle(xi) if model.modal else math.hypot(xi[6], xi[7])
@@ -268,7 +273,7 @@ def bench_modes(quick: bool) -> None:
     print("    tip step: peak mm (ratio) bare undamped, disks undamped, disks damped; static mm (ratio) bare, disks")
     rows = [("1 section, continuous (paper)", base, ("rk4",))]
     rows += [(f"{m} mode{'s' if m > 1 else ''}, disks", base.replace(**{"arm.modes": m, "arm.routing": "disks"}),
-              ("ros2", "rk4")) for m in (1, 2, 3, 4)]
+              ("genalpha", "ros2", "rk4")) for m in (1, 2, 3, 4)]
     for label, params, methods in rows:
         tip, bend = mode_accuracy(params)
         speeds = []
@@ -278,6 +283,41 @@ def bench_modes(quick: bool) -> None:
         print(f"  {label:<28} {tip * 1e3:.4f} ({tip / ref_tip:.4f})   {bend:.5f} ({bend / ref_bend:.4f})  | "
               + ", ".join(speeds), flush=True)
         print(f"    tip step: {tip_step_row(params, step_ref)}", flush=True)
+
+
+def bench_shipped(quick: bool) -> None:
+    """The shipped 3-mode plant at 0.01 s, genalpha (its default) beside ros2 (the former one)."""
+    import pathlib
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    from beam_reference import HangingBeam
+    from test_genalpha import ELEMENTS, MUJOCO_TENDON_PEAK, THREE, TIP_STEP, UNDAMPED, clamped_plant, hold, \
+        tip_step_peak
+
+    disks = THREE.replace(**{"arm.routing": "disks"})
+    methods = ("genalpha", "ros2")
+    print("shipped modal plant, 3 modes, 0.01 s steps, base of 1e9 kg held (tests/test_genalpha.py): "
+          "error against the reference, and the plant's real-time factor (hovering, 2 N on tendon 1)")
+    print("  case                                 reference            " + "  ".join(f"{m:>10}" for m in methods))
+    for label, params, has_disks in (("bare tip step, first peak", UNDAMPED.replace(**{"arm.disk_count": 0}), False),
+                                     ("disks tip step, first peak", UNDAMPED, True)):
+        beam = HangingBeam.from_params(params, disks=has_disks, damped=False).step_response(TIP_STEP, ELEMENTS)
+        period = 1.0 / beam.frequencies[0]
+        ref = beam.peak(period)[0]
+        cells = [f"{tip_step_peak(params, period, method=m) / ref - 1:+10.2%}" for m in methods]
+        print(f"  {label:<36} beam {ref * 1e3:.3f} mm      " + "  ".join(cells), flush=True)
+    cells = []
+    for m in methods:
+        plant = clamped_plant(disks, method=m)
+        peak = max(plant.model.bending_angle(plant.step(0.01, force=hold(plant), tensions=(1.0, 0.0, 0.0))[:12])
+                   for _ in range(35))
+        cells.append(f"{peak / MUJOCO_TENDON_PEAK - 1:+10.2%}")
+    print(f"  {'damped 1 N tendon step, peak':<36} MuJoCo {MUJOCO_TENDON_PEAK} rad " + "  ".join(cells), flush=True)
+    rtf = []
+    for m in methods:
+        r, h = mode_speed(disks, m, quick)
+        rtf.append(f"{r:6.0f} ({h * 1e3:.2g} ms)")
+    print(f"  {'real-time factor (internal step)':<36} {'':<20} " + "  ".join(rtf), flush=True)
 
 
 def bench_cosserat() -> None:
@@ -395,7 +435,7 @@ def bench_mujoco(quick: bool) -> None:
     modal = base.replace(**{"arm.modes": 3, "arm.routing": "disks"})
     from test_tip_step import modal_static, modal_tip_step
 
-    plant_rtf, plant_h = mode_speed(modal, "ros2", quick)
+    plant_rtf, plant_h = mode_speed(modal, "genalpha", quick)
     cases = {"bare": tip_step_cases(base)["bare undamped"], "disks": tip_step_cases(modal)["disks undamped"]}
     mujoco.set_mju_user_warning(lambda _message: None)  # divergence is detected from data.warning
     print(f"MuJoCo {mujoco.__version__} elastic cable (plugin mujoco.elasticity.cable; no material damping, so "
@@ -410,7 +450,7 @@ def bench_mujoco(quick: bool) -> None:
               f"{static_ref * 1e3:6.4f}")
         peak, static = modal_tip_step(params, 3, period)[1].max(), modal_static(params, 3)
         print(f"  {case:<6} modal, 3 modes (ModalArm) {'':<24}  {peak * 1e3:6.3f} ({peak / peak_ref:.4f})   "
-              f"{static * 1e3:6.4f} ({static / static_ref:.4f})   plant (ros2, {plant_h * 1e3:.2g} ms step) "
+              f"{static * 1e3:6.4f} ({static / static_ref:.4f})   plant (genalpha, {plant_h * 1e3:.2g} ms sub-step) "
               f"{plant_rtf:.0f}", flush=True)
         for links in MUJOCO_LINKS:
             unstable = []
@@ -437,12 +477,16 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--modes-only", action="store_true", help="only the curvature-mode table")
     ap.add_argument("--mujoco", action="store_true", help="only the MuJoCo elastic-cable comparison")
+    ap.add_argument("--shipped", action="store_true", help="only the shipped modal plant, genalpha beside ros2")
     args = ap.parse_args(argv)
     if args.modes_only:
         bench_modes(args.quick)
         return 0
     if args.mujoco:
         bench_mujoco(args.quick)
+        return 0
+    if args.shipped:
+        bench_shipped(args.quick)
         return 0
 
     r = bench_model(args.quick)
@@ -456,6 +500,7 @@ def main(argv=None) -> int:
     print("  paper's MATLAB code:                               real-time factor      0.5")
     print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
     bench_modes(args.quick)
+    bench_shipped(args.quick)
     bench_cosserat()
     bench_mujoco(args.quick)
     return 0

@@ -2,12 +2,15 @@
 controller's model one section (it measures the pose and mode 0).
 
 One process compiles the modal loop once (about 40 s on a cold numba cache); the runs are
-short. Measured here: the 3-mode helix (disks) at a 2 ms control step, the plant integrated by
-genalpha (its default), holds the position (5e-6 m RMS) but not the arm: mode 0 misses its
-reference by 0.5-0.8 rad RMS over t >= 5 s with the tensions clipped most of the time. The
-one-section ASMC appeared to track there (7e-4 rad) only while the plant was integrated by
-ros2 or rk4 at the 2 ms step, whose damping of the fast modes hid it: rk4 at 0.2 ms sub-steps
-misses by 1.8 rad too (issue #23). The compiled and the Python loop agree to 1e-7.
+short. Measured here, the 3-mode helix (disks) at the paper's 0.01 s control step, the plant
+integrated by genalpha (its default): with the modal plant's controller gains (the scenario's
+default for it, ``asmc.MODAL_PLANT_GAINS``) it tracks to 6.6e-6 m and (mode 0) 3e-4 rad RMS
+over t >= 5 s of 30 s, no tension clipped. With the one-section plant's gains it holds the
+position but not the arm: 0.5-0.8 rad RMS, the tensions clipped most of the time, at 0.01 s
+and even at 2 ms. (That controller appeared to track at 2 ms, 7e-4 rad, only while the plant
+was integrated by ros2 or rk4 at the 2 ms step, whose damping of the fast modes hid it: rk4 at
+0.2 ms sub-steps misses by 1.8 rad too; issue #23.) The compiled and the Python loop agree to
+1e-7.
 """
 import subprocess
 import sys
@@ -22,9 +25,10 @@ from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop
 
 MODAL = ["plant.arm.modes=3", 'plant.arm.routing="disks"']
-#: the 3-mode helix at a 2 ms control step (at the paper's 10 ms the one-section controller
-#: excites the fast modes: README, "Curvature modes in flight")
-FLIGHT = ["duration=6", "step=0.002"] + MODAL  # the metrics over t >= 5 s (the transient)
+#: the 3-mode helix at the paper's 0.01 s step, the modal plant's gains
+FLIGHT = ["duration=6"] + MODAL  # the metrics over t >= 5 s (the transient)
+#: the one-section plant's controller gains (``asmc.ControllerGains``' defaults)
+ONE_SECTION_GAINS = ["controller.arm_stiffness_at_reference=false", "controller.bandwidth=[4, 4, 4, 12, 12, 12, 6, 6]"]
 
 
 @pytest.fixture(scope="module")
@@ -63,13 +67,28 @@ def test_ros2_refused_for_a_one_section_plant_and_dopri5_for_a_modal_one():
         load_scenario("helix", MODAL + ['integrator.method="dopri5"'])
 
 
-def test_one_section_controller_holds_the_vehicle_but_not_the_modal_arm(modal_runs):
+def test_modal_helix_tracks_at_the_paper_step():
+    """Issue #23's targets, the whole helix: arm RMS <= 0.01 rad after the transient, the
+    tensions clipped <= 5 % of the time, position RMS <= 0.1 mm."""
+    scenario = load_scenario("helix", MODAL)
+    assert scenario.gains.arm_stiffness_at_reference and scenario.gains.bandwidth[6:] == (3.0, 3.0)
+    _, metrics = run_closed_loop(scenario, progress=False)
+    assert metrics["status"] == "completed"
+    assert max(metrics["arm_rms_rad"]) <= 0.01  # measured 3e-4
+    assert metrics["tension_clip_time_s"] <= 0.05 * scenario.duration  # measured 0
+    assert max(metrics["position_rms_m"]) <= 1e-4  # measured 6.6e-6
+    assert not load_scenario("helix").gains.arm_stiffness_at_reference  # the paper's controller: unchanged
+
+
+@pytest.mark.parametrize("step", [0.01, 0.002])
+def test_one_section_gains_hold_the_vehicle_but_not_the_modal_arm(step):
     """The finding of issue #23 (module docstring): the vehicle is held, the arm is not."""
-    scenario, (rec, metrics), _ = modal_runs
+    scenario = load_scenario("helix", ["duration=6", f"step={step}"] + MODAL + ONE_SECTION_GAINS)
+    rec, metrics = run_closed_loop(scenario, progress=False)
     assert metrics["status"] == "completed"
     assert max(metrics["position_rms_m"]) < 1e-4  # m (measured 5e-6)
     assert max(metrics["arm_rms_rad"]) > 0.1  # mode 0 against the reference (measured 0.5-0.8)
-    assert metrics["tension_clip_time_s"] > 1.0  # of 6 s (measured 5.9)
+    assert metrics["tension_clip_time_s"] > 0.5  # of 6 s (measured 5.9)
     tab = rec.table()
     higher = np.abs(np.column_stack([tab[n] for n in ("ux1", "uy1", "ux2", "uy2")]))
     assert higher.max() > 0.1  # the plant's higher modes did move (the arm is not one section)
@@ -157,7 +176,7 @@ def test_reproduce_summary_puts_the_modal_rows_beside_the_one_section_ones(modal
     from acms_fmu.sim.reproduce import modal_plant_settings, summary_table
 
     _, (_, modal), _ = modal_runs
-    _, one = run_closed_loop(load_scenario("helix", ["duration=6", "step=0.002"]), progress=False)
+    _, one = run_closed_loop(load_scenario("helix", ["duration=6"]), progress=False)
     table = summary_table({"helix-nominal": one, "helix-nominal-3modes": modal}, plant_modes=3)
     rows = [line.split(" | ")[0] for line in table.splitlines() if line.startswith("| helix")]
     assert rows == ["| helix-nominal", "| helix-nominal-3modes"]

@@ -21,6 +21,19 @@ bandwidths omega are 4 rad/s for position (well inside the thrust margin), 12 ra
 attitude and 6 rad/s for the arm (below its 10 rad/s bending mode, far below the
 100 Hz control rate).
 
+The arm's stiffness at the reference (``ControllerGains.arm_stiffness_at_reference``, for a
+plant arm the one-section model does not match, such as the arm in curvature modes). Eq. 39
+cancels the arm's elastic force k_el xi at the measured state, so the arm axis is held only by
+k_p = 2 b omega^2 (b = 4e-4 kg m^2: 0.03 N m/rad, against k_el = 0.068): a plant whose arm is
+softer than the nominal one by more than k_p (the modal arm bent by tendons through the
+disks) then runs away to its end stop with the tensions at their limit. With k_el xi_d
+instead, the arm's own stiffness stays in the loop, b e_ddot + (b Lambda + k_v) e_dot +
+(k_el + k_p) e = Delta^ - mismatch, and the adaptation needs k_Pi of order k_el to remove a
+mismatch in the time 2 / omega: k_Pi = b omega^2 + k_el places the slow pole at about
+-omega / 2 and the arm's pair at sqrt(2 k_el / b), damping ratio 3 omega / (2 sqrt(2 k_el / b)).
+docs/model.md argues the bandwidth (the velocity gain b Lambda + k_v is bounded by the control
+step).
+
 Adaptation is bounded: Delta^ is clamped to +-``delta_max`` and is frozen on the UAV
 axes while the thrust allocation saturates and on the arm axes while a tension is
 clipped (no wind-up).
@@ -42,6 +55,12 @@ from .asmc_kernels import adapt_estimate, asmc_command, model_force
 DEFAULT_BANDWIDTH = (4.0, 4.0, 4.0, 12.0, 12.0, 12.0, 6.0, 6.0)
 #: Default adaptation bounds: about half the weight (N), 2 N m, 0.1 N m on the arm.
 DEFAULT_DELTA_MAX = (17.0, 17.0, 17.0, 2.0, 2.0, 2.0, 0.1, 0.1)
+#: The gains a scenario gives the controller of a modal plant unless told otherwise (issue #23,
+#: docs/model.md): the arm's stiffness kept in the loop, and the arm's bandwidth halved to
+#: 3 rad/s, which bounds its velocity gain b Lambda + k_v = 3 b omega (at 6 rad/s and the
+#: 0.01 s step the arm's faster modes make that loop oscillate at the sampling rate; 4 rad/s
+#: still tracks).
+MODAL_PLANT_GAINS = {"arm_stiffness_at_reference": True, "bandwidth": (4.0, 4.0, 4.0, 12.0, 12.0, 12.0, 3.0, 3.0)}
 
 
 def _eight(name: str, v) -> tuple[float, ...]:
@@ -62,6 +81,11 @@ class ControllerGains:
     k_pi: tuple[float, ...] = ()  # adaptation gain of eq. 40
     delta_max: tuple[float, ...] = DEFAULT_DELTA_MAX  # N, N m
     adaptation: bool = True
+    # the arm's elastic term of eq. 39's G at the reference (k_el xi_d) rather than at the
+    # measured state (the paper's k_el xi), and, unless k_pi is given, the arm's k_Pi raised by
+    # k_el: for a plant whose arm the one-section model does not match (the modal arm, issue
+    # #23): the module docstring
+    arm_stiffness_at_reference: bool = False
 
     def __post_init__(self):
         _eight("bandwidth", self.bandwidth)
@@ -75,6 +99,8 @@ class ControllerGains:
         b = rest_inertia(model)
         w = np.asarray(self.bandwidth)
         derived = {"lam": w, "kv": 2 * b * w, "kp": 2 * b * w**2, "k_pi": b * w**2}
+        if self.arm_stiffness_at_reference:
+            derived["k_pi"][6:] += model.params.arm.bending_stiffness
         out = {k: np.asarray(getattr(self, k)) if getattr(self, k) else v for k, v in derived.items()}
         out["delta_max"] = np.asarray(self.delta_max)
         return out
@@ -135,7 +161,8 @@ class AdaptiveSlidingModeController:
         self.rotors = RotorAllocator(self.params)
         self.tendons = TendonAllocator(self.params, tendon_rule)
         self.delta = np.zeros(8)
-        self._gains = (self.lam, self.kp, self.kv)  # asmc_command's gains tuple
+        # asmc_command's gains tuple
+        self._gains = (self.lam, self.kp, self.kv, bool(self.gains.arm_stiffness_at_reference))
 
     def reset(self) -> None:
         self.delta = np.zeros(8)

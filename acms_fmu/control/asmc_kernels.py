@@ -47,10 +47,12 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
 def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model):
     """Eqs. 36-39 (eq. 37 corrected): returns u, the body wrench it asks for, e and S.
 
-    ``gains`` = (lam, kp, kv), each (8,) (eqs. 37, 39); ``delta`` the adaptation estimate
-    (8,). Euler-angle errors are wrapped by :func:`wrap_angle`.
+    ``gains`` = (lam, kp, kv, stiffness_at_reference): lam, kp, kv each (8,) (eqs. 37, 39);
+    with stiffness_at_reference (a bool) the arm's elastic term of G is k_el xi_d rather than
+    k_el xi (``asmc.ControllerGains.arm_stiffness_at_reference``). ``delta`` the adaptation
+    estimate (8,). Euler-angle errors are wrapped by :func:`wrap_angle`.
     """
-    lam, kp, kv = gains
+    lam, kp, kv, stiffness_at_reference = gains
     e, e_dot, xr_dot, xr_ddot, S = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
     for i in range(8):  # loops, not array expressions: numba compiles each of those apart
         e[i] = wrap_angle(xi[i] - xi_d[i]) if 3 <= i < 6 else xi[i] - xi_d[i]
@@ -59,6 +61,10 @@ def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, mode
         xr_ddot[i] = xi_d_ddot[i] - lam[i] * e_dot[i]
         S[i] = e_dot[i] + lam[i] * e[i]  # eq. 38
     u = model_force(xi, xi_dot, xr_dot, xr_ddot, model)
+    if stiffness_at_reference:  # the arm's own stiffness stays in the loop: k_el xi_d, not k_el xi
+        k_el = model[MODEL_SCALARS][SCALAR_BENDING_STIFFNESS]
+        u[6] += k_el * (xi_d[6] - xi[6])
+        u[7] += k_el * (xi_d[7] - xi[7])
     for i in range(8):
         u[i] = u[i] - kv[i] * e_dot[i] - kp[i] * e[i] + delta[i]  # eq. 39
     return u, body_wrench(xi, u), e, S
@@ -68,7 +74,7 @@ def sliding_mode_force(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, mode
 def asmc_command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model, rotors, tendons):
     """Eqs. 36-39 and the allocation (inverse of eqs. 30 and 35) in one pass.
 
-    ``gains`` = (lam, kp, kv) (see :func:`sliding_mode_force`), ``delta`` the adaptation
+    ``gains`` = (lam, kp, kv, stiffness_at_reference) (see :func:`sliding_mode_force`), ``delta`` the adaptation
     estimate, ``model`` the model constants, ``rotors`` and ``tendons`` the allocation
     constants of :func:`allocate_thrusts` and :func:`tendon_tensions`.
     Returns (u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped): u is the

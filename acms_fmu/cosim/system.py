@@ -80,7 +80,7 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     g = scenario.gains
     if builtin_controller and (g.lam or g.kp or g.kv or g.k_pi):
         raise ValueError("the controller FMU takes gains as bandwidths: explicit lam/kp/kv/k_pi are in-process only")
-    for k in ("bandwidth", "delta_max", "adaptation"):
+    for k in ("bandwidth", "delta_max", "adaptation", "arm_stiffness_at_reference"):
         ctrl.update(_values(ctrl_vars[f"gains.{k}"], getattr(g, k)))
     rule = ctrl_vars["tendon_rule"]
     ctrl.update(_values(rule, rule.code(scenario.tendon_rule)))

@@ -29,8 +29,9 @@ class ACMSController(FeedthroughSlave):
         self.built = p
         table = {v.name: v for v in controller_variables(p)}
         self.p_refs = register_parameters(self, p, prefix="nominal.", arm_shape=False)
-        self.vr_bw, self.vr_dmax, self.vr_adapt = (self.register(table[f"gains.{k}"])
-                                                   for k in ("bandwidth", "delta_max", "adaptation"))
+        self.vr_bw, self.vr_dmax, self.vr_adapt, self.vr_stiff = (
+            self.register(table[f"gains.{k}"]) for k in ("bandwidth", "delta_max", "adaptation",
+                                                         "arm_stiffness_at_reference"))
         self.rule = table["tendon_rule"]
         self.vr_rule = self.register(self.rule)
         # inputs back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
@@ -51,7 +52,8 @@ class ACMSController(FeedthroughSlave):
         nominal = read_parameters(self, self.p_refs, self.built)
         rule = self.rule.label(int(self.r[self.vr_rule]))
         gains = ControllerGains(bandwidth=tuple(self.r[self.vr_bw].tolist()),
-                                delta_max=tuple(self.r[self.vr_dmax].tolist()), adaptation=bool(self.r[self.vr_adapt]))
+                                delta_max=tuple(self.r[self.vr_dmax].tolist()), adaptation=bool(self.r[self.vr_adapt]),
+                                arm_stiffness_at_reference=bool(self.r[self.vr_stiff]))
         self.ctrl = AdaptiveSlidingModeController(nominal, gains, rule)
         self.load_compiled(self.ctrl.warm_up, "the controller's kernels")  # here, not in the first step
         self.dirty = True

@@ -238,6 +238,9 @@ def controller_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("gains.delta_max", "parameter", "Real", DEFAULT_DELTA_MAX, U_UNITS,
                  tuple(f"adaptation bound, {a}" for a in axes), 8),
         Variable("gains.adaptation", "parameter", "Boolean", True, "", "adaptation law eq. 40 on"),
+        Variable("gains.arm_stiffness_at_reference", "parameter", "Boolean", False, "",
+                 "the arm's elastic term of eq. 39 at the reference, its k_pi raised by the stiffness (for a "
+                 "modal plant: docs/model.md)"),
         Variable("tendon_rule", "parameter", "Integer", 0, "",
                  ", ".join(f"{i} = {r}" for i, r in enumerate(TENDON_RULES))
                  + " (force-sector rule; the paper's Table 2)", 0, TENDON_RULES),

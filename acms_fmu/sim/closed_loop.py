@@ -52,7 +52,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     one accepted, the refused one in rejected (16,)). A failing integrator (dopri5's
     ValueError) propagates with count[0] telling the rows recorded.
 
-    gains = ((lam, kp, kv), k_pi, delta_max); controller = asmc_command's (model, rotors,
+    gains = ((lam, kp, kv, stiffness_at_reference), k_pi, delta_max); controller = asmc_command's (model, rotors,
     tendons) constants; arm = (length, base_offset) in m; layout = the row's offsets
     (tuple(report.raw_layout(n)): t, xi, xi_dot, tip, xi_d, thrust, tension, delta, flags).
     """
@@ -110,7 +110,7 @@ class CompiledLoop:
         self.dt, self.steps = float(scenario.step), int(scenario.steps)
         self.kind, self.prm = trajectory_parameters(scenario)
         c = controller
-        self.gains = ((c.lam, c.kp, c.kv), c.k_pi, c.delta_max)
+        self.gains = (c._gains, c.k_pi, c.delta_max)
         self.adaptation = bool(c.gains.adaptation)
         self.controller_args = (c.model.constants, c.rotors.constants, c.tendons.constants)
         act = Actuation(plant.model.params)

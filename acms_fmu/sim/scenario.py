@@ -15,7 +15,8 @@ A scenario file looks like::
     [plant]             # or: overrides of the physical parameters, by section
     [integrator]        # method = rk4 | dopri5 | ros2 | genalpha, max_step, rtol, atol, max_substeps,
                         # rho_inf, newton_tol (genalpha)
-    [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule;
+    [controller]        # bandwidth, lam, kp, kv, k_pi, delta_max, adaptation, tendon_rule,
+                        # arm_stiffness_at_reference;
                         # or class = "package.module:Class" and [controller.options]
     [uncertainty]       # the controller's model relative to the plant:
                         # uav_mass_scale, uav_inertia_scale, arm_mass_scale
@@ -41,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from ..control.allocation import TENDON_RULES
-from ..control.asmc import AdaptiveSlidingModeController, ControllerGains
+from ..control.asmc import MODAL_PLANT_GAINS, AdaptiveSlidingModeController, ControllerGains
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S, Watchdog
 from ..model import toml_format
@@ -106,13 +107,16 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("integrator.newton_tol", "", "1e-6", "genalpha: Newton tolerance, relative to a sub-step's position "
      "increment, > 0"),
     ("integrator.max_substeps", "", "100000", "internal steps one communication step may take (more: refused), >= 1"),
-    ("controller.bandwidth", "rad/s", "[4, 4, 4, 12, 12, 12, 6, 6]", f"closed-loop bandwidths, {_EIGHT}, > 0"),
+    ("controller.bandwidth", "rad/s", "[4, 4, 4, 12, 12, 12, 6, 6]; arm 3, 3 for a modal plant", f"closed-loop bandwidths, {_EIGHT}, > 0"),
     ("controller.lam", "1/s", "[] (from bandwidth)", f"Lambda of eq. 37, {_EIGHT}, > 0, or []"),
     ("controller.kp", "N/m, N m/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
     ("controller.kv", "N s/m, N m s/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
     ("controller.k_pi", "", "[] (from bandwidth)", f"adaptation gain of eq. 40, {_EIGHT}, > 0, or []"),
     ("controller.delta_max", "N, N m", "[17, 17, 17, 2, 2, 2, 0.1, 0.1]", f"adaptation bounds, {_EIGHT}, > 0"),
     ("controller.adaptation", "", "true", "true | false (TOML booleans exactly)"),
+    ("controller.arm_stiffness_at_reference", "", "false; true for a modal plant",
+     "true: the arm's elastic term of eq. 39 at the reference and the arm's k_pi raised by its stiffness "
+     "(docs/model.md); a modal plant's controller also gets the arm bandwidth 3 rad/s unless bandwidth is set"),
     ("controller.tendon_rule", "", '"force-sector"', "force-sector | table2"),
     ("controller.class", "", '"" (the built-in ASMC)',
      'your controller, "package.module:Class" (acms_fmu.control.interfaces); the keys above then do not apply'),
@@ -409,8 +413,10 @@ def build_scenario(data: dict) -> Scenario:
         raise ParameterError(f"unknown controller setting(s) {', '.join(sorted(bad))}; known: "
                              f"{', '.join(sorted(known | {'tendon_rule', 'time_limit'}))}")
     for k, v in ctrl.items():
-        ctrl[k] = _boolean(f"controller.{k}", v) if k == "adaptation" else \
+        ctrl[k] = _boolean(f"controller.{k}", v) if k in ("adaptation", "arm_stiffness_at_reference") else \
             _reals(f"controller.{k}", v, 8, allow_empty=k in ("lam", "kp", "kv", "k_pi"))
+    if plant.arm.modal:  # the modal plant's controller (asmc.MODAL_PLANT_GAINS), unless told otherwise
+        ctrl = {**MODAL_PLANT_GAINS, **ctrl}
     gains = ControllerGains(**ctrl)
     unc = tables["uncertainty"]
     bad = set(unc) - _UNCERTAINTY
