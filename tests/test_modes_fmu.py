@@ -181,18 +181,21 @@ def test_arm_shape_parameters_reach_the_plant_not_the_controller():
 
 def test_cosim_helix_with_a_three_mode_plant_tracks(fmus):
     """The closed loop of FMUs, the plant in 3 modes through the disks, the controller's
-    nominal model one section reading xi[:8]: the same run as the in-process loop of that
-    controller and the modal Plant, and the UAV tracks as with the one-section plant."""
+    nominal model one section reading xi[:8], with the modal plant's gains (the scenario's
+    default, ``asmc.MODAL_PLANT_GAINS``, passed to the controller FMU): the same run as the
+    in-process loop of that controller and the modal Plant (genalpha), the UAV tracks as with
+    the one-section plant and the arm to issue #23's 0.01 rad (measured 3e-4 over t >= 5 s)."""
     from acms_fmu.control.asmc import AdaptiveSlidingModeController
     from acms_fmu.cosim.run import run_cosim
     from acms_fmu.cosim.system import scenario_system
     from acms_fmu.sim.scenario import load_scenario
 
-    settings = ["duration=2", "plant.arm.modes=3", 'plant.arm.routing="disks"', 'integrator.method="ros2"']
+    settings = ["duration=6", "plant.arm.modes=3", 'plant.arm.routing="disks"']
     sc = load_scenario("helix", settings)
+    assert sc.gains.arm_stiffness_at_reference and sc.integrator.method == "genalpha"
     system = scenario_system(sc, fmus)
     assert system.parameters["plant"]["arm.modes"] == 3 and "nominal.arm.modes" not in system.parameters["controller"]
-    rec, metrics = run_cosim(system, 0.01, 0.5)
+    rec, metrics = run_cosim(system, 0.01, sc.transient)
     fmu_run = state_history(rec)
     # in process: the one-section controller on the modal plant, stepped as the master does
     nominal = sc.nominal_params()
@@ -211,8 +214,9 @@ def test_cosim_helix_with_a_three_mode_plant_tracks(fmus):
     np.testing.assert_allclose(tab["ux2"][-1], last[0][10], rtol=0, atol=1e-9)
     np.testing.assert_allclose(tab["uy1_dot"][-1], last[1][9], rtol=0, atol=1e-9)
     assert np.max(np.abs(tab["ux1"])) > 0 and "ux3" not in tab  # 3 modes: ux1, uy1, ux2, uy2
-    one_section = run_cosim(scenario_system(load_scenario("helix", ["duration=2"]), fmus), 0.01, 0.5)[1]
-    assert max(metrics["position_rms_m"]) < 0.15
+    one_section = run_cosim(scenario_system(load_scenario("helix", ["duration=6"]), fmus), 0.01, sc.transient)[1]
+    assert max(metrics["position_rms_m"]) < 1e-4
+    assert max(metrics["arm_rms_rad"]) <= 0.01 and metrics["tension_clip_time_s"] <= 0.05 * sc.duration
     np.testing.assert_allclose(metrics["position_rms_m"], one_section["position_rms_m"], rtol=0.1)
 
 
