@@ -50,6 +50,7 @@ UNIT_DEFINITIONS = {
     "deg": ({"rad": 1}, math.pi / 180.0), "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
     "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, 1.0),
     "N/m": ({"kg": 1, "s": -2}, 1.0), "N.s/m": ({"kg": 1, "s": -1}, 1.0),
+    "m2": ({"m": 2}, 1.0), "kg/rad": ({"kg": 1, "rad": -1}, 1.0),
 }
 
 ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit).

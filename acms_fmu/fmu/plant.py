@@ -1,7 +1,8 @@
 """ACMSPlant: the coupled ACMS model as an FMI 2.0 co-simulation slave.
 
 Inputs (held over a communication step): rotor thrusts, tendon tensions, a world force
-and torque on the UAV, a world force at the arm tip. Outputs: pose (Euler angles and
+and torque on the UAV, a world force at the arm tip, the wind velocity (world: an
+environment FMU or tool drives it; the air's forces need drag coefficients, ``kernels.aero``). Outputs: pose (Euler angles and
 quaternion), velocities, generalized coordinates, the arm's q1/q2 and tip, IMU
 quantities, energy, the higher curvature modes and the backbone's shape. Parameters:
 every physical parameter (``arm.modes`` and ``arm.routing`` among them), the initial
@@ -20,22 +21,23 @@ import math
 
 import numpy as np
 
-from ..model.kernels.forces import INPUT_SIZE, pack_inputs
+from ..model.kernels.forces import INPUT_SIZE, MAX_EXTERNAL_LOAD, MAX_WIND_SPEED, pack_inputs
 from ..model.kernels.outputs import OUTPUT_BLOCK, OUTPUT_BLOCK_DYNAMIC, plant_output_block
 from ..model.dynamics import ACMSModel
 from ..model.integrators import IntegrationError, default_method
 from ..model.kinematics import rotation_matrix
-from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, ACMSParams, ParameterError
+from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, MAX_ROTORS, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variables
 
-#: Longest plant state (2 n, n = 6 + 2 MAX_MODES) and held-input vector an FMU state holds:
-#: the modal arm's, ``kernels.modal.modal_input_size(n)`` = 15 + n (not imported here: a
-#: one-section plant loads nothing modal; the slave checks the size it gets).
-STATE_MAX = 2 * (6 + 2 * MAX_MODES)
-HELD_INPUTS_MAX = 15 + STATE_MAX // 2
+#: Longest plant state and held-input vector an FMU state holds: the modal arm's 2 n
+#: (n = 6 + 2 MAX_MODES) or the one section's 16 and its rotors' speeds (MAX_ROTORS); the
+#: modal arm's ``kernels.modal.modal_input_size(n)`` = 15 + n (not imported here: a
+#: one-section plant loads nothing modal; the slave checks the size it gets) or INPUT_SIZE.
+STATE_MAX = max(2 * (6 + 2 * MAX_MODES), 16 + MAX_ROTORS)
+HELD_INPUTS_MAX = max(15 + 6 + 2 * MAX_MODES, INPUT_SIZE)
 #: Each quantity's slice of the compiled output block (``kernels.outputs.OUTPUT_BLOCK``).
 BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
          in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
@@ -78,8 +80,9 @@ class ACMSPlant(VectorSlave):
         self.vr_max_step, self.vr_rtol, self.vr_atol = (self.register(table[f"integrator.{k}"])
                                                         for k in ("max_step", "rtol", "atol"))
         # inputs, registered back to back: one vectorized check covers them all
-        inputs = [table[k] for k in ("thrust", "tension", "force", "torque", "tip_force")]
-        self.vr_thrust, self.vr_tension, self.vr_force, self.vr_torque, self.vr_tip_force = map(self.register, inputs)
+        inputs = [table[k] for k in ("thrust", "tension", "force", "torque", "tip_force", "wind")]
+        (self.vr_thrust, self.vr_tension, self.vr_force, self.vr_torque, self.vr_tip_force,
+         self.vr_wind) = map(self.register, inputs)
         # outputs, registered in the order of the compiled output block (one assignment per step)
         first = self.n_values
         for quantity, size in OUTPUT_BLOCK:  # the table's sizes must be the block's
@@ -99,7 +102,7 @@ class ACMSPlant(VectorSlave):
                              (self.vr_tip_quaternion.start, self.vr_backbone.stop, self._publish_shape))
         self.lazy_stale = [False] * len(self.lazy_outputs)
         self._wants: dict[int, tuple] = {}  # id(index) -> (index, which lazy outputs it reads)
-        self.inputs = slice(self.vr_thrust.start, self.vr_tip_force.stop)
+        self.inputs = slice(self.vr_thrust.start, self.vr_wind.stop)
         self.input_names = [name for v in inputs for name in v.names]
         self.plant: Plant | None = None
         self.inp = np.zeros(INPUT_SIZE)
@@ -119,10 +122,13 @@ class ACMSPlant(VectorSlave):
         self.plant = Plant(self.model, start, start_dot, settings)
         self.limits = (params.rotors.max_thrust, params.tendons.max_tension)
         self.n_coordinates = n
+        self.state_size = self.plant.state.size
         if modal:  # the modal arm only (module docstring)
             from ..model.kernels.modal import MODAL_GROUND, modal_state_derivative, modal_tip
             self._modal_derivative, self._modal_tip = modal_state_derivative, modal_tip
             self._pose_constants = self.model.constants[MODAL_GROUND]  # one-section constants, same parameters
+        #: the constants the input packing reads (the rotors'): the one-section model's
+        self._pack_constants = self._pose_constants if modal else self.model.constants
         self.r[self.vr_modes_u] = 0.0
         self.r[self.vr_modes_u_dot] = 0.0
         self.inp, _ = self._inputs()
@@ -157,11 +163,12 @@ class ACMSPlant(VectorSlave):
         """(held input vector, problem or None) from the input block, checked in one pass."""
         act = self.plant.actuation
         block = self.r[self.inputs]
-        inp, bad = pack_inputs(block, act.A, act.D_ten, *self.limits)
+        inp, bad = pack_inputs(block, act.D_ten, *self.limits, self._pack_constants)
         if bad:
             name, value = self.input_names[bad - 1], block[bad - 1]
-            limit = {"thrust": f"[0, {self.limits[0]}]", "tension": f"[0, {self.limits[1]}]"}.get(
-                name.split("[")[0], "finite")
+            limit = {"thrust": f"[0, {self.limits[0]}]", "tension": f"[0, {self.limits[1]}]",
+                     "wind": f"finite and within +-{MAX_WIND_SPEED:g} m/s"}.get(
+                name.split("[")[0], f"finite and within +-{MAX_EXTERNAL_LOAD:g}")
             return inp, f"input {name} = {value!r} is outside {limit}"
         if self.model.modal:  # the modal layout holds the tensions themselves
             n = self.n_rotors
@@ -263,6 +270,6 @@ class ACMSPlant(VectorSlave):
         return {"y": state, "t": np.array([t, h]), "inp": held}
 
     def restore_arrays(self, a):
-        self.plant.restore((a["y"][:2 * self.n_coordinates], a["t"][0], a["t"][1]))
+        self.plant.restore((a["y"][:self.state_size], a["t"][0], a["t"][1]))
         self.inp = a["inp"][:self.inp.size].copy()
         self._publish()

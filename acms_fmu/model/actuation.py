@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from .dynamics import model_constants
-from .kernels.forces import (INPUT_BODY_FORCE, INPUT_SIZE, INPUT_TIP_FORCE, INPUT_U, INPUT_U_ARM, INPUT_WORLD_TORQUE,
-                             input_forces)
+from .kernels.forces import (INPUT_BLOCK, INPUT_U, MAX_EXTERNAL_LOAD, MAX_WIND_SPEED, input_block_names,
+                             input_forces, pack_inputs)
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, RotorParams, TendonParams
 
@@ -80,7 +80,7 @@ class Actuation:
         self.params = params if params is not None else ACMSParams()
         self.A = allocation_matrix(self.params.rotors)
         self.D_ten = tendon_matrix(self.params.tendons)
-        self._model = model_constants(self.params)  # input_forces reads the arm's length and base offset
+        self._model = model_constants(self.params)  # the packing and input_forces read the rotors and the arm
 
     @property
     def n_rotors(self) -> int:
@@ -91,27 +91,33 @@ class Actuation:
         return self.A @ np.asarray(thrusts, dtype=float)
 
     def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
-                     tip_force=None) -> np.ndarray:
-        """Held inputs in the layout of ``kernels.forces.input_forces``.
+                     tip_force=None, wind=None) -> np.ndarray:
+        """Held inputs in the layout of ``kernels.forces.input_forces``, packed by the one
+        packing every caller uses (``kernels.forces.pack_inputs``).
 
-        u: generalized forces (8,); thrusts: rotor thrusts (N, n); tensions: tendon
-        tensions (N, 3); force, torque: on the UAV in the world frame (N, N m);
-        tip_force: at the arm tip in the world frame (N). Omitted ones are zero.
-        Raises ValueError for a wrong size or a non-finite value, naming the input.
+        u: generalized forces (8,); thrusts: rotor thrusts (N, n; limited to the rotors' speed
+        range); tensions: tendon tensions (N, 3); force, torque: on the UAV in the world frame
+        (N, N m); tip_force: at the arm tip in the world frame (N); wind: the air's velocity
+        (m/s, world). Omitted ones are zero.
+        Raises ValueError for a wrong size, a non-finite value, a negative thrust or tension,
+        or a load or wind beyond ``MAX_EXTERNAL_LOAD`` / ``MAX_WIND_SPEED``, naming the input.
         """
-        inp = np.zeros(INPUT_SIZE)
+        block = np.zeros(self.n_rotors + 15)
+        start = 0
+        given = {"thrusts": thrusts, "tensions": tensions, "force": force, "torque": torque, "tip_force": tip_force,
+                 "wind": wind}
+        for (_, size), (keyword, value) in zip(INPUT_BLOCK, given.items()):
+            size = size or self.n_rotors
+            if value is not None:
+                block[start:start + size] = _finite(keyword, value, size)
+            start += size
+        inp, bad = pack_inputs(block, self.D_ten, math.inf, math.inf, self._model)
+        if bad:
+            name = input_block_names(self.n_rotors)[bad - 1]
+            raise ValueError(f"input {name} = {block[bad - 1]!r} is invalid: thrusts and tensions must be >= 0, "
+                             f"loads within +-{MAX_EXTERNAL_LOAD:g} (N, N m), the wind within +-{MAX_WIND_SPEED:g} m/s")
         if u is not None:
-            inp[INPUT_U:INPUT_U + 8] = _finite("u", u, 8)
-        if thrusts is not None:  # the body force, then the body torque
-            inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = self.A @ _finite("thrusts", thrusts, self.n_rotors)
-        if tensions is not None:
-            inp[INPUT_U_ARM:INPUT_U_ARM + 2] += self.D_ten @ _finite("tensions", tensions, 3)
-        if force is not None:  # a world force on the UAV is its generalized force u_pos
-            inp[INPUT_U:INPUT_U + 3] += _finite("force", force, 3)
-        if torque is not None:
-            inp[INPUT_WORLD_TORQUE:INPUT_WORLD_TORQUE + 3] = _finite("torque", torque, 3)
-        if tip_force is not None:
-            inp[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = _finite("tip_force", tip_force, 3)
+            inp[INPUT_U:INPUT_U + 8] += _finite("u", u, 8)
         return inp
 
     def forces(self, xi, inp) -> np.ndarray:

@@ -46,7 +46,9 @@ def model_constants(params: ACMSParams) -> tuple:
     The arm's bodies: the backbone at Gauss-Legendre nodes on [0, l] (the backbone integrals
     of eq. 19), mass rho A w_i and section inertia rho I_s w_i diag(1, 1, 2), then the disks,
     thin disks at s = j l / n (eq. 17); the scalars at their ``kernels.layout.SCALAR_*`` positions.
-    Six C-contiguous float64 arrays, so that the kernels are compiled for one tuple type.
+    Then the rotors (``rotor_table``) and the backbone nodes' drag factors rho/2 C_d d w_i
+    (``kernels.aero``; the disks' 0). Eight C-contiguous float64 arrays, so that the kernels
+    are compiled for one tuple type.
     """
     arm, env, uav = params.arm, params.environment, params.uav
     x, wts = np.polynomial.legendre.leggauss(arm.quadrature_nodes)
@@ -67,16 +69,44 @@ def model_constants(params: ACMSParams) -> tuple:
                          (layout.SCALAR_GEAR_RADIUS, uav.gear_radius), (layout.SCALAR_STOP_ANGLE, arm.max_bending),
                          (layout.SCALAR_STOP_STIFFNESS, arm.stop_stiffness)):
         scalars[index] = value
+    half_rho = 0.5 * env.air_density
+    body_drag = half_rho * uav.drag_coefficient * np.asarray(uav.frontal_area, dtype=float)
+    backbone_drag = half_rho * arm.drag_coefficient * 2.0 * arm.backbone_radius * seg  # per node, kg/m
+    rotors = params.rotors
+    for index, value in ((layout.SCALAR_ROTOR_TIME_CONSTANT, rotors.time_constant),
+                         (layout.SCALAR_THRUST_COEFFICIENT, rotors.thrust_coefficient),
+                         (layout.SCALAR_ROTOR_MIN_SPEED, rotors.min_speed),
+                         (layout.SCALAR_ROTOR_MAX_SPEED, rotors.max_speed),
+                         (layout.SCALAR_MAX_THRUST, rotors.max_thrust),
+                         (layout.SCALAR_ROTOR_DRAG, rotors.drag_coefficient),
+                         (layout.SCALAR_ROTOR_INFLOW, rotors.inflow_coefficient),
+                         (layout.SCALAR_AERO_ON, 1.0 if params.aerodynamic else 0.0)):
+        scalars[index] = value
+    scalars[layout.SCALAR_BODY_DRAG:layout.SCALAR_BODY_DRAG + 3] = body_drag
     c = (np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
          np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)]),
          np.concatenate([rot_density * seg, np.full(nd, disk_t)]),
          np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)]),
          np.diag(np.asarray(uav.inertia, dtype=float)),
-         scalars)
+         scalars,
+         rotor_table(rotors),
+         np.concatenate([backbone_drag, np.zeros(nd)]))
     constants = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
     scalars = constants[layout.MODEL_SCALARS]
     scalars[layout.SCALAR_STOP_DAMPING] = stop_dynamics(arm, *_stop_inertia(constants))[0]
     return constants
+
+
+def rotor_table(rotors) -> np.ndarray:
+    """model[MODEL_ROTORS]: per rotor its column of eq. 30's A, its hub and its thrust axis
+    (F_q), as the ``kernels.layout.ROTOR_*`` columns say."""
+    from .actuation import allocation_matrix, rotor_axes, rotor_positions  # actuation imports this module
+
+    table = np.zeros((rotors.count, layout.ROTOR_COLUMNS))
+    table[:, layout.ROTOR_WRENCH:layout.ROTOR_WRENCH + 6] = allocation_matrix(rotors).T
+    table[:, layout.ROTOR_POSITION:layout.ROTOR_POSITION + 3] = rotor_positions(rotors)
+    table[:, layout.ROTOR_AXIS:layout.ROTOR_AXIS + 3] = rotor_axes(rotors)
+    return table
 
 
 def _stop_inertia(constants) -> tuple[np.ndarray, np.ndarray]:
@@ -170,9 +200,12 @@ class ACMSModel:
 
     def stable_rk4_step(self) -> float:
         """Longest RK4 step (s) stable for the bending end stop (its rate at the limit,
-        :func:`stop_dynamics`; ``RK4_STABILITY``); infinite without a stop. The rigid-body and
-        elastic rates of the one section are far slower."""
+        :func:`stop_dynamics`; ``RK4_STABILITY``) and for the rotors' speed lag (rate 1 / tau);
+        infinite without either. The rigid-body and elastic rates of the one section are far slower."""
         rate = stop_dynamics(self.params.arm, *_stop_inertia(self.constants))[1]
+        tau = self.params.rotors.time_constant
+        if tau > 0.0:
+            rate = max(rate, 1.0 / tau)
         return RK4_STABILITY / rate if rate > 0.0 else np.inf
 
     # --- geometry -------------------------------------------------------------------

@@ -119,9 +119,21 @@ class UAVParams:
     # gear_radius from the z axis; 0.6 m clears the 0.5 m arm hanging straight
     gear_height: float = field(default=0.6, metadata=doc("m", "landing-gear feet below the centre of mass"))  # m
     gear_radius: float = field(default=0.3, metadata=doc("m", "feet distance from the z axis"))  # m
+    # m^2, the body's frontal area seen along its x, y, z axes for the quadratic body drag
+    # F = -rho/2 |v_a| diag(C_d A) v_a (body frame, v_a the airspeed; rotorpy's parasitic drag,
+    # docs/model.md "Aerodynamics"). 0: no body drag (the paper's vacuum). For this octarotor
+    # about (0.04, 0.04, 0.12): the hub, battery and arms side-on, and the frame from above.
+    frontal_area: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0),
+        metadata=doc("m2", "frontal area along body x, y, z for body drag (0: none)"))
+    # 1, a bluff body's drag coefficient (a cube face-on 1.05, Hoerner, Fluid-Dynamic Drag, 1965, ch. 3)
+    drag_coefficient: float = field(default=1.05, metadata=doc("1", "body drag coefficient C_d"))
 
     def __post_init__(self) -> None:
         _positive("uav", self, "mass", "gear_height", "gear_radius")
+        _non_negative("uav", self, "drag_coefficient")
+        a = self.frontal_area
+        _check("uav", "frontal_area", a, len(a) == 3 and all(_finite(v) and v >= 0 for v in a),
+               "three finite numbers >= 0 (m^2 along body x, y, z)")
         i = self.inertia
         ok = len(i) == 3 and all(_finite(v) and v > 0 for v in i)
         _check("uav", "inertia", i, ok, "three finite numbers > 0 (Ixx, Iyy, Izz)")
@@ -154,11 +166,34 @@ class RotorParams:
     # Gamma_i of eq. 30; empty means the paper's pattern (+1 even, -1 odd rotor number)
     spin_signs: tuple[int, ...] = field(default=(),
         metadata=doc("", "rotor spin signs Gamma_i (structural; empty: +1 even, -1 odd rotor number)", structural=True))
+    # s, tau of each rotor's speed lag w_dot = (w_cmd - w) / tau (docs/model.md "Rotors"). 0 is
+    # the paper's ideal actuator (thrust = command, bit for bit). Recommended 0.02: RotorS'
+    # motor model of the firefly (the source of torque_ratio above) spins up with 0.0125 s and
+    # down with 0.025 s; a 10" propeller on a 350-400 KV motor measures 0.02-0.05 s.
+    time_constant: float = field(default=0.0,
+        metadata=doc("s", "rotor speed time constant tau (0: ideal, thrust follows the command)"))
+    # rad/s, the speed at max_thrust: a 10" x 4.7" propeller's static thrust coefficient
+    # C_T = 0.11 (UIUC propeller data, Brandt and Selig, AIAA 2011-1255) gives
+    # T = C_T rho n^2 D^4 = 15 N at n = 164 rev/s (1030 rad/s) at sea level. It sets
+    # k_f = max_thrust / max_speed^2 (N s^2) and k_m = torque_ratio k_f.
+    max_speed: float = field(default=1030.0, metadata=doc("rad/s", "rotor speed at max_thrust (sets k_f)"))
+    # rad/s, the idle speed a spinning rotor does not go below (0: may stop)
+    min_speed: float = field(default=0.0, metadata=doc("rad/s", "lowest rotor speed"))
+    # kg/rad, k_d of the rotor drag (H-force) H = -k_d w v_inplane at each hub (rotorpy's
+    # rotor drag; its AscTec Hummingbird 1.19e-4 with 8" propellers). 0: none.
+    drag_coefficient: float = field(default=0.0, metadata=doc("kg/rad", "rotor drag (H-force) coefficient k_d"))
+    # kg/rad, k_z of the induced-inflow drag along the rotor axis, -k_z w v_axial (rotorpy's;
+    # its Hummingbird 2.32e-4). 0: none.
+    inflow_coefficient: float = field(default=0.0,
+        metadata=doc("kg/rad", "rotor axial inflow drag coefficient k_z"))
 
     def __post_init__(self) -> None:
         _integer("rotors", "count", self.count, 4, MAX_ROTORS)
-        _positive("rotors", self, "radius", "max_thrust")
-        _non_negative("rotors", self, "torque_ratio")
+        _positive("rotors", self, "radius", "max_thrust", "max_speed")
+        _non_negative("rotors", self, "torque_ratio", "time_constant", "min_speed", "drag_coefficient",
+                      "inflow_coefficient")
+        _check("rotors", "min_speed", self.min_speed, self.min_speed < self.max_speed,
+               f"below rotors.max_speed = {self.max_speed!r}")
         c = self.cant_deg
         _check("rotors", "cant_deg", c, _finite(c) and 0.0 <= c < 90.0, "in [0, 90) degrees")
         s = self.spin_signs
@@ -171,6 +206,11 @@ class RotorParams:
         if self.spin_signs:
             return tuple(self.spin_signs)
         return tuple(1 if i % 2 == 0 else -1 for i in range(1, self.count + 1))
+
+    @property
+    def thrust_coefficient(self) -> float:
+        """k_f (N s^2 / rad^2): thrust T = k_f w^2, from max_thrust at max_speed."""
+        return self.max_thrust / self.max_speed**2
 
 
 #: Most curvature modes per bending direction (``ArmParams.modes``): 4 modes already
@@ -235,6 +275,10 @@ class ArmParams:
     # disk holes, as built (1.6 % more bending at 2 N, tests/test_rod_reference.py)
     routing: str = field(default="continuous", metadata=doc("", "tendon routing: \"continuous\" (paper) or "
                                                                "\"disks\" (straight between disk holes)"))
+    # 1, C_d of the backbone as a circular cylinder in cross-flow: its drag per unit length is
+    # -rho/2 C_d d |v_n| v_n with d = 2 backbone_radius (docs/model.md "Aerodynamics"); a
+    # cylinder at Re 1e2..1e5 has about 1.2 (Hoerner, Fluid-Dynamic Drag, 1965, ch. 3). 0: none.
+    drag_coefficient: float = field(default=0.0, metadata=doc("1", "backbone cross-flow drag coefficient C_d"))
 
     def __post_init__(self) -> None:
         _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
@@ -242,7 +286,7 @@ class ArmParams:
         _check("arm", "max_bending", m, _finite(m) and 0.0 < m <= 2.0 * math.pi,
                "in (0, 2 pi] rad (past 2 pi the constant-curvature arm closes on itself)")
         _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset",
-                      "stop_stiffness", "stop_damping_ratio")
+                      "stop_stiffness", "stop_damping_ratio", "drag_coefficient")
         _integer("arm", "disk_count", self.disk_count, 0, MAX_DISKS)
         _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1, MAX_QUADRATURE_NODES)
         ok = isinstance(self.modes, int) and not isinstance(self.modes, bool) and 1 <= self.modes <= MAX_MODES
@@ -327,9 +371,11 @@ class EnvironmentParams:
     # slip speed below which friction is regularized: friction at the feet, 0.6 m below the
     # centre of mass, damps pitch and roll at about 1000 1/s with this value
     ground_slip_speed: float = field(default=0.1, metadata=doc("m/s", "slip speed below which friction is regularized"))
+    # kg/m^3, ISA sea level (ISO 2533): the air the drag of the body, rotors' inflow and arm is in
+    air_density: float = field(default=1.225, metadata=doc("kg/m3", "air density"))
 
     def __post_init__(self) -> None:
-        _non_negative("environment", self, "gravity", "ground_damping", "ground_friction")
+        _non_negative("environment", self, "gravity", "ground_damping", "ground_friction", "air_density")
         _positive("environment", self, "ground_stiffness", "ground_slip_speed")
         _check("environment", "ground", self.ground, isinstance(self.ground, bool), "true or false")
         _check("environment", "ground_height", self.ground_height, _finite(self.ground_height), "a finite number")
@@ -353,6 +399,26 @@ class ACMSParams:
     arm: ArmParams = field(default_factory=ArmParams)
     tendons: TendonParams = field(default_factory=TendonParams)
     environment: EnvironmentParams = field(default_factory=EnvironmentParams)
+
+    def __post_init__(self) -> None:
+        # the world's physics (rotor lag, drag) is compiled for the one-section arm only
+        if self.arm.modal:
+            for key, value in (("rotors.time_constant", self.rotors.time_constant),
+                               ("rotors.drag_coefficient", self.rotors.drag_coefficient),
+                               ("rotors.inflow_coefficient", self.rotors.inflow_coefficient),
+                               ("uav.frontal_area", max(self.uav.frontal_area)),
+                               ("arm.drag_coefficient", self.arm.drag_coefficient)):
+                if value != 0.0:
+                    raise ParameterError(f"{key} = {value!r} is invalid with the modal arm (arm.modes > 1 or "
+                                         f"arm.routing = \"disks\"): rotor lag and drag are modelled for the "
+                                         f"one-section arm only; must be 0")
+
+    @property
+    def aerodynamic(self) -> bool:
+        """Whether any drag acts (a body, rotor or arm drag coefficient and the air's density > 0)."""
+        return self.environment.air_density > 0.0 and (
+            max(self.uav.frontal_area) * self.uav.drag_coefficient > 0.0 or self.arm.drag_coefficient > 0.0) \
+            or self.rotors.drag_coefficient > 0.0 or self.rotors.inflow_coefficient > 0.0
 
     @property
     def total_mass(self) -> float:

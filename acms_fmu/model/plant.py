@@ -14,6 +14,7 @@ import numpy as np
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, check_method, default_method
+from .kernels.rotors import initial_rotor_speeds
 from .kernels.step import STEPS
 from .params import ParameterError
 from .stops import BENDING_GUARD, Stop, refusal
@@ -81,8 +82,10 @@ class Plant:
         else:
             self.actuation = Actuation(self.model.params)
             self._step = STEPS[INTEGRATORS.index(self.integrator.method)]
-            if self.integrator.method == "rk4":  # sub-steps within the end stop's stability limit
+            if self.integrator.method == "rk4":  # sub-steps within the end stop's and the rotors' stability limits
                 self.max_step = min(self.max_step, self.model.stable_rk4_step())
+        #: the rotors' speeds in the state after [xi, xi_dot] (rotors.time_constant > 0), else none
+        self.n_rotor_states = self.model.params.rotors.count if self.model.params.rotors.time_constant > 0 else 0
         #: rad, the bending a step may not pass (the model is not trusted there: ``BENDING_GUARD``)
         self.bending_limit = self.model.params.arm.max_bending + BENDING_GUARD
         self._input_size = self.actuation.input_vector().size
@@ -112,8 +115,10 @@ class Plant:
         return math.hypot(y[6], y[7])
 
     def reset(self, xi0=None, xi_dot0=None, time: float = 0.0) -> None:
+        """Start at xi0, xi_dot0 (zeros if None) and time; rotors with a speed lag start at
+        their first command (``kernels.rotors``)."""
         n = self._n
-        y = np.zeros(2 * n)
+        y = np.concatenate([np.zeros(2 * n), initial_rotor_speeds(self.n_rotor_states)])
         for name, value, part in (("xi0", xi0, slice(0, n)), ("xi_dot0", xi_dot0, slice(n, 2 * n))):
             if value is None:
                 continue
@@ -138,18 +143,25 @@ class Plant:
 
     @property
     def xi_dot(self) -> np.ndarray:
-        return self._y[self._n:].copy()
+        return self._y[self._n:2 * self._n].copy()
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """The rotors' speeds in the state (rad/s; empty for ideal rotors, < 0 before the first step)."""
+        return self._y[2 * self._n:].copy()
 
     @property
     def state(self) -> np.ndarray:
-        """[xi, xi_dot] (2 n: 16 for the one-section arm), a copy."""
+        """[xi, xi_dot] (2 n: 16 for the one-section arm), then the rotors' speeds with a
+        speed lag (``n_rotor_states``), a copy."""
         return self._y.copy()
 
     @state.setter
     def state(self, y) -> None:
         y = np.array(y, dtype=float)
-        if y.shape != (2 * self._n,) or not np.all(np.isfinite(y)):
-            raise ValueError(f"state must be {2 * self._n} finite numbers [xi, xi_dot]")
+        size = 2 * self._n + self.n_rotor_states
+        if y.shape != (size,) or not np.all(np.isfinite(y)):
+            raise ValueError(f"state must be {size} finite numbers [xi, xi_dot{', rotor speeds' if size > 2 * self._n else ''}]")
         self._y = y
 
     def snapshot(self) -> tuple[np.ndarray, float, float]:

@@ -43,7 +43,7 @@ CHUNK_STEPS = 2000
 
 @njit(cache=True)
 def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller, plant_model,
-              A, D_ten, method, max_step, rtol, atol, max_substeps, bending_limit, arm, layout):
+              A, D_ten, method, max_step, rtol, atol, max_substeps, bending_limit, arm, layout, wind):
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
@@ -54,14 +54,16 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
 
     gains = ((lam, kp, kv), k_pi, delta_max); controller = asmc_command's (model, rotors,
     tendons) constants; arm = (length, base_offset) in m; layout = the row's offsets
-    (tuple(report.raw_layout(n)): t, xi, xi_dot, tip, xi_d, thrust, tension, delta, flags).
+    (tuple(report.raw_layout(n)): t, xi, xi_dot, tip, xi_d, thrust, tension, delta, flags);
+    wind[k - k0] the wind velocity (m/s, world) held over step k.
     """
     o_tip = layout[3]
     n = A.shape[1]
     ref = np.empty((3, 8))
-    block = np.zeros(n + 12)  # thrusts, tensions, world force, torque, tip force
+    block = np.zeros(n + 15)  # thrusts, tensions, world force, torque, tip force, wind
     for k in range(k0, k1):
-        thrusts, tensions, row = control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
+        # the controller reads [xi, xi_dot] (the rotors' speeds, with a lag, follow them)
+        thrusts, tensions, row = control_step(k, k0, dt, y[0:16], delta, rows, count, kind, prm, gains, adaptation,
                                               controller, layout, ref)
         p = arm_section(y[6], y[7], 1.0, arm[0], arm[1])[0]
         R = _euler(y, y[8:16])[0]
@@ -72,7 +74,8 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         # the held inputs (as the plant FMU packs its input block; no external loads)
         block[0:n] = thrusts
         block[n:n + 3] = tensions
-        inp, bad = pack_inputs(block, A, D_ten, math.inf, math.inf)
+        block[n + 12:n + 15] = wind[k - k0]
+        inp, bad = pack_inputs(block, D_ten, math.inf, math.inf, plant_model)
         if bad:
             return Stop.NON_FINITE_COMMAND
         code, y_new, h_new = plant_step(y, inp, dt, max_step, method, rtol, atol, h[0], max_substeps, bending_limit,
@@ -104,7 +107,8 @@ class CompiledLoop:
     def __init__(self, scenario, plant, controller):
         """plant: a :class:`~acms_fmu.model.plant.Plant` at the initial state; controller:
         the :class:`~acms_fmu.control.asmc.AdaptiveSlidingModeController` (its gains, model
-        and allocation are used; its state is not)."""
+        and allocation are used; its state is not). The wind of the scenario's ``wind``
+        (``acms_fmu.model.wind``) is held over each step."""
         from ..model.actuation import Actuation
 
         self.dt, self.steps = float(scenario.step), int(scenario.steps)
@@ -126,6 +130,7 @@ class CompiledLoop:
         self.count = np.zeros(1, dtype=np.int64)
         self.layout = tuple(raw_layout(self.A.shape[1]))
         self.k = 0  # next step
+        self.wind = scenario.wind_field(self.dt).steps  # wind(k0, k1): (k1 - k0, 3) m/s
         self._bending = plant.bending  # of a refused state, for the failure's message
         common = (self.steps, self.dt, self.y, self.delta)
         method = INTEGRATORS.index(s.method)
@@ -144,7 +149,7 @@ class CompiledLoop:
                     float(s.atol), self.max_substeps, self.bending_limit, (float(arm.length), float(arm.base_offset)),
                     self.layout)
             self._run = lambda k0, k1, rows: run_chunk(k0, k1, *common, h, self.rejected, rows, self.count,
-                                                       *controls, *tail)
+                                                       *controls, *tail, self.wind(k0, k1))
 
     @property
     def done(self) -> bool:

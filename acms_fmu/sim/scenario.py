@@ -18,6 +18,8 @@ A scenario file looks like::
                         # or class = "package.module:Class" and [controller.options]
     [uncertainty]       # the controller's model relative to the plant:
                         # uav_mass_scale, uav_inertia_scale, arm_mass_scale
+    [wind]              # mean (m/s, world); [wind.gust] amplitude, start, rise, hold;
+                        # [wind.turbulence] intensity, height, airspeed, seed (Dryden)
 
 Every key, its unit and default: :data:`KEYS` (``acms scenario --help``, README).
 Any value can be changed from the command line with ``--set key=value`` (dotted keys,
@@ -47,11 +49,12 @@ from ..model import toml_format
 from ..model.params import MAX_INITIAL_DISTANCE_M, ACMSParams, ParameterError
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
+from ..model.wind import WindField, WindSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
 
 SCENARIOS = ("helix", "infinity")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
-        "controller", "uncertainty"}
+        "controller", "uncertainty", "wind"}
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
@@ -121,6 +124,19 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("uncertainty.uav_mass_scale", "", "1.0", "controller's UAV mass / the plant's, > 0"),
     ("uncertainty.uav_inertia_scale", "", "1.0", "controller's UAV inertia / the plant's, > 0"),
     ("uncertainty.arm_mass_scale", "", "1.0", "controller's arm mass / the plant's, > 0"),
+    ("wind.mean", "m/s", "[0, 0, 0]", "constant wind velocity, world x y z (east, north, up), each within +-100; "
+     "the air's forces need drag coefficients (plant.uav.frontal_area, plant.rotors.drag_coefficient, "
+     "plant.arm.drag_coefficient)"),
+    ("wind.gust.amplitude", "m/s", "[0, 0, 0]", "1-cosine gust's peak (MIL-F-8785C), world x y z"),
+    ("wind.gust.start, wind.gust.rise, wind.gust.hold", "s", "0, 1, 0",
+     "when the gust starts, how long it rises (1 - cos) / 2 to its peak, and how long it holds before it falls as "
+     "it rose; >= 0 (rise > 0)"),
+    ("wind.turbulence.intensity", "m/s", "0 (none)", "Dryden turbulence (MIL-HDBK-1797), rms of the horizontal "
+     "components sigma_u = sigma_v (the vertical's from the height), 0..100"),
+    ("wind.turbulence.height", "m", "10", "height that sets the scale lengths and sigma_w, 3.05..304.8"),
+    ("wind.turbulence.airspeed", "m/s", "0 (the mean wind's speed)", "speed that carries the turbulence past the "
+     "vehicle (frozen turbulence); > 0 or a mean wind is needed with turbulence"),
+    ("wind.turbulence.seed", "", "0", "seed of the turbulence, an integer >= 0"),
 ]
 
 
@@ -151,6 +167,11 @@ class Scenario:
     trajectory_class: str = ""  # "package.module:Class" of a user's trajectory, "" for trajectory.kind
     trajectory_options: dict = field(default_factory=dict)
     controller_time_limit: float = DEFAULT_TIME_LIMIT_S  # s, per call of a user's controller code
+    wind: WindSettings = field(default_factory=WindSettings)
+
+    def wind_field(self, dt: float) -> WindField:
+        """The scenario's wind held over steps of dt (s) (``acms_fmu.model.wind``)."""
+        return WindField(self.wind, dt)
 
     @property
     def steps(self) -> int:
@@ -209,6 +230,7 @@ class Scenario:
             "uncertainty": {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0,
                             **self.uncertainty},
             "plant": self.plant.to_dict(),
+            **({} if self.wind == WindSettings() else {"wind": wind_table(self.wind)}),
         }
 
     def to_toml(self) -> str:
@@ -413,12 +435,63 @@ def build_scenario(data: dict) -> Scenario:
         raise ParameterError(f"unknown uncertainty setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_UNCERTAINTY))}")
     for k, v in unc.items():
         unc[k] = _number(f"uncertainty.{k}", v)
+    wind = build_wind(data.get("wind", {}))
     return Scenario(name=name, duration=duration, step=step, transient=transient,
                     trajectory=traj, initial_xi=xi0, plant=plant, integrator=integrator, gains=gains,
                     tendon_rule=rule, uncertainty=unc, description=description,
                     source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
                     controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
-                    trajectory_options=traj_options, controller_time_limit=time_limit)
+                    trajectory_options=traj_options, controller_time_limit=time_limit, wind=wind)
+
+
+#: the [wind] table's keys: (key, WindSettings field) by sub-table
+_WIND = {"": {"mean": "mean"},
+         "gust": {"amplitude": "gust_amplitude", "start": "gust_start", "rise": "gust_rise", "hold": "gust_hold"},
+         "turbulence": {"intensity": "turbulence_intensity", "height": "turbulence_height",
+                        "airspeed": "turbulence_airspeed", "seed": "seed"}}
+
+
+def build_wind(table) -> WindSettings:
+    """WindSettings of a scenario's [wind] table (keys refused by name)."""
+    if not isinstance(table, dict):
+        raise ParameterError(f"wind = {_show(table)} is invalid: must be a table [wind]")
+    kwargs = {}
+    for sub, keys in _WIND.items():
+        values = table if not sub else table.get(sub, {})
+        prefix = f"wind.{sub}." if sub else "wind."
+        if not isinstance(values, dict):
+            raise ParameterError(f"{prefix.rstrip('.')} = {_show(values)} is invalid: must be a table [{prefix.rstrip('.')}]")
+        known = set(keys) | ({"gust", "turbulence"} if not sub else set())
+        bad = set(values) - known
+        if bad:
+            raise ParameterError(f"unknown wind setting(s) {', '.join(prefix + b for b in sorted(bad))}; known: "
+                                 f"{', '.join(prefix + k for k in sorted(known))}")
+        for key, name in keys.items():
+            if key not in values:
+                continue
+            v = values[key]
+            if name in ("mean", "gust_amplitude"):
+                kwargs[name] = _reals(prefix + key, v, 3)
+            elif name == "seed":
+                if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63):
+                    raise ParameterError(f"{prefix}{key} = {_show(v)} is invalid: must be an integer >= 0")
+                kwargs[name] = v
+            else:
+                kwargs[name] = _real(prefix + key, v)
+    return WindSettings(**kwargs)
+
+
+def wind_table(w: WindSettings) -> dict:
+    """The [wind] table of WindSettings (what :func:`build_wind` reads back)."""
+    table: dict = {}
+    for sub, keys in _WIND.items():
+        values = {key: (list(getattr(w, name)) if isinstance(getattr(w, name), tuple) else getattr(w, name))
+                  for key, name in keys.items()}
+        if sub:
+            table[sub] = values
+        else:
+            table.update(values)
+    return table
 
 
 def _user_class(table: dict, name: str) -> tuple[str, dict]:

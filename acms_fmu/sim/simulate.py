@@ -92,6 +92,8 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
     pose and mode 0, see ``Scenario.nominal_params``)."""
     traj = scenario.make_trajectory()
     dt, steps = scenario.step, scenario.steps
+    wind = scenario.wind_field(dt)
+    windy = not wind.settings.still
     watchdog = getattr(ctrl, "watchdog", None)  # a user's controller: a stop ends a call it is waiting for
     if watchdog is not None:
         watchdog.stop = lambda: end.stop
@@ -106,7 +108,7 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
                 out.thrust_saturated, out.tension_clipped)
         if k == steps:
             break
-        plant.step(dt, thrusts=out.thrusts, tensions=out.tensions)
+        plant.step(dt, thrusts=out.thrusts, tensions=out.tensions, wind=wind.at(k) if windy else None)
         bar.update(t + dt)
 
 

@@ -1,7 +1,8 @@
 """The held inputs of the one-section plant: their layout (``INPUT_*``), their generalized
 forces (eqs. 27-29; eq. 28 corrected: u_att = Q^T tau) and its inverse for the rotors'
 wrench (``body_wrench``), the ground's forces, and the one packing of an input block
-(thrusts, tensions, external loads) into them (eqs. 30, 35)."""
+(thrusts, tensions, external loads, wind) into them (eqs. 30, 35) that every caller uses
+(``pack_inputs``: the plant FMU, the compiled loop, ``Actuation.input_vector``)."""
 from __future__ import annotations
 
 import math
@@ -10,19 +11,33 @@ import numpy as np
 from numba import njit
 
 from .attitude import _euler
-from .layout import (MODEL_SCALARS, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS,
+from ..params import MAX_ROTORS
+from .layout import (MODEL_ROTORS, MODEL_SCALARS, ROTOR_WRENCH, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS,
                      SCALAR_GROUND_DAMPING, SCALAR_GROUND_FRICTION, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_ON,
-                     SCALAR_GROUND_SLIP_SPEED, SCALAR_GROUND_STIFFNESS)
+                     SCALAR_GROUND_SLIP_SPEED, SCALAR_GROUND_STIFFNESS, SCALAR_MAX_THRUST, SCALAR_ROTOR_MAX_SPEED,
+                     SCALAR_ROTOR_MIN_SPEED, SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT)
 from .linalg import _add, _cross, _dot, _matvec3, _put
 from .section import _tip_position
 
 
 #: Offsets in the held input vector of :func:`input_forces` (sizes in the comments):
 #: generalized forces u_gen (8; its arm part, 2, from INPUT_U_ARM), the rotors' body force F (3)
-#: and torque tau (3) in F_q, a world torque on the UAV (3) and a world force at the arm tip (3).
-INPUT_U, INPUT_BODY_FORCE, INPUT_BODY_TORQUE, INPUT_WORLD_TORQUE, INPUT_TIP_FORCE = 0, 8, 11, 14, 17
+#: and torque tau (3) in F_q (the ideal rotors' only: with a speed lag the state's speeds make
+#: it, ``rotors``), a world torque on the UAV (3), a world force at the arm tip (3), the wind
+#: velocity (3, world, m/s) and the rotors' commanded speeds (rad/s, MAX_ROTORS places).
+(INPUT_U, INPUT_BODY_FORCE, INPUT_BODY_TORQUE, INPUT_WORLD_TORQUE, INPUT_TIP_FORCE, INPUT_WIND,
+ INPUT_ROTOR_SPEED) = 0, 8, 11, 14, 17, 20, 23
 INPUT_U_ARM = 6
-INPUT_SIZE = INPUT_TIP_FORCE + 3
+INPUT_SIZE = INPUT_ROTOR_SPEED + MAX_ROTORS
+
+#: The input block of :func:`pack_inputs` (the plant FMU's inputs, in the order it declares
+#: them): (name, size) with None for the rotor count n.
+INPUT_BLOCK = (("thrust", None), ("tension", 3), ("force", 3), ("torque", 3), ("tip_force", 3), ("wind", 3))
+#: N and N m, the largest external force or torque component an input may ask (far beyond any
+#: load on a 3.5 kg vehicle; 1e308 N overflowed the state), and m/s the largest wind component
+#: (twice the fastest gust measured at the ground, 113 m/s, Barrow Island 1996, WMO)
+MAX_EXTERNAL_LOAD = 1e6
+MAX_WIND_SPEED = 250.0
 
 
 @njit(cache=True)
@@ -124,31 +139,55 @@ def ground_forces(xi, xi_dot, model):
     return u
 
 
+def input_block_names(n_rotors: int) -> list[str]:
+    """The names of the input block's values (``thrust[1]`` ..., as the plant FMU's variables)."""
+    return [f"{name}[{i + 1}]" for name, size in INPUT_BLOCK for i in range(size or n_rotors)]
+
+
 @njit(cache=True)
-def pack_inputs(block, A, D_ten, t_max, f_max):
-    """Held input vector from the plant FMU's input block [thrust (n), tension (3), force (3),
-    torque (3), tip force (3)]: body wrench A T (eq. 30), u_arm = D_ten F_ten (eqs. 29, 35).
-    Returns (inp, 0) or (inp, index of the first bad value + 1)."""
-    n = A.shape[1]
-    tension, force, torque, tip_force = n, n + 3, n + 6, n + 9  # offsets in the block
+def pack_inputs(block, D_ten, t_max, f_max, model):
+    """Held input vector from an input block [thrust (n), tension (3), force (3), torque (3),
+    tip force (3), wind (3)] (``INPUT_BLOCK``; thrusts in N): each thrust limited to the
+    rotors' speed range, k_f [w_min^2, w_max^2], and its speed command w = sqrt(T / k_f); the
+    ideal rotors' (rotors.time_constant = 0) body wrench A T (eq. 30); u_arm = D_ten F_ten
+    (eqs. 29, 35); the loads and the wind. Returns (inp, 0) or (inp, index + 1 of the first
+    value refused: non-finite, a thrust outside [0, t_max], a tension outside [0, f_max], a
+    load beyond MAX_EXTERNAL_LOAD or a wind beyond MAX_WIND_SPEED)."""
+    rotors, scalars = model[MODEL_ROTORS], model[MODEL_SCALARS]
+    n = rotors.shape[0]
+    tension, force, torque, tip_force, wind = n, n + 3, n + 6, n + 9, n + 12  # offsets in the block
     for i in range(block.shape[0]):
         v = block[i]
         if not math.isfinite(v):
             return np.zeros(INPUT_SIZE), i + 1
-        if i < tension and (v < 0.0 or v > t_max):
-            return np.zeros(INPUT_SIZE), i + 1
-        if tension <= i < force and (v < 0.0 or v > f_max):
+        if i < tension:
+            if v < 0.0 or v > t_max:
+                return np.zeros(INPUT_SIZE), i + 1
+        elif i < force:
+            if v < 0.0 or v > f_max:
+                return np.zeros(INPUT_SIZE), i + 1
+        elif abs(v) > (MAX_EXTERNAL_LOAD if i < wind else MAX_WIND_SPEED):
             return np.zeros(INPUT_SIZE), i + 1
     inp = np.zeros(INPUT_SIZE)
-    for r in range(6):
-        s = 0.0
-        for j in range(n):
-            s += A[r, j] * block[j]
-        inp[INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
+    k_f = scalars[SCALAR_THRUST_COEFFICIENT]
+    w_min = scalars[SCALAR_ROTOR_MIN_SPEED]
+    t_min, t_top = k_f * w_min * w_min, scalars[SCALAR_MAX_THRUST]
+    thrust = np.empty(n)
+    for j in range(n):
+        t = min(max(block[j], t_min), t_top)  # a thrust in range stays as it is, bit for bit
+        thrust[j] = t
+        inp[INPUT_ROTOR_SPEED + j] = min(max(math.sqrt(t / k_f), w_min), scalars[SCALAR_ROTOR_MAX_SPEED])
+    if scalars[SCALAR_ROTOR_TIME_CONSTANT] == 0.0:  # ideal rotors: the thrust is the command
+        for r in range(6):
+            s = 0.0
+            for j in range(n):
+                s += rotors[j, ROTOR_WRENCH + r] * thrust[j]
+            inp[INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
     for r in range(2):
         inp[INPUT_U_ARM + r] = (D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1]
                                 + D_ten[r, 2] * block[tension + 2])
     _put(inp, INPUT_U, block, force, 3)
     _put(inp, INPUT_WORLD_TORQUE, block, torque, 3)
     _put(inp, INPUT_TIP_FORCE, block, tip_force, 3)
+    _put(inp, INPUT_WIND, block, wind, 3)
     return inp, 0

@@ -1,6 +1,6 @@
 """The layout of the model constants every compiled kernel of the one-section model takes.
 
-The constants are one argument ``model``: a plain tuple of six arrays laid out as the
+The constants are one argument ``model``: a plain tuple of eight arrays laid out as the
 ``MODEL_*`` and ``SCALAR_*`` index constants below say, built once per parameter set by
 :func:`acms_fmu.model.dynamics.model_constants`. (Not a ``typing.NamedTuple``: numba types a
 NamedTuple argument in Python at every call from Python, about 3 us, a plain tuple in C.)
@@ -13,18 +13,31 @@ from __future__ import annotations
 
 #: Positions in the model-constants tuple (see :func:`acms_fmu.model.dynamics.model_constants`).
 #: Per arm body (backbone quadrature nodes, then disks): its s / l, mass (kg), transverse
-#: and axial inertia (kg m^2) about its own axes; then the UAV's 3x3 inertia (kg m^2, F_q)
-#: and the scalars (one float64 array: numba passes six arrays in a tuple faster than 19 items).
+#: and axial inertia (kg m^2) about its own axes; then the UAV's 3x3 inertia (kg m^2, F_q),
+#: the scalars (one float64 array: numba passes a few arrays in a tuple faster than 30 items),
+#: the rotors (n x ROTOR_COLUMNS, see ``ROTOR_*``) and per arm body its cross-flow drag
+#: factor rho/2 C_d d w (kg/m^2 times m: the backbone's length it stands for; 0 for disks).
 (MODEL_BODY_SIGMA, MODEL_BODY_MASS, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_INERTIA_AXIAL, MODEL_UAV_INERTIA,
- MODEL_SCALARS) = range(6)
+ MODEL_SCALARS, MODEL_ROTORS, MODEL_BODY_DRAG) = range(8)
 #: Positions in model[MODEL_SCALARS]: arm length l (m), arm base below the UAV centre (m), UAV
 #: mass (kg), gravity (m/s^2), bending stiffness k_el (N m/rad, eq. 22 corrected), bending
 #: damping mu_b (N m s/rad, eq. 12 corrected), ground plane on (1) or off (0), its height (m),
 #: stiffness (N/m), damping (N s/m), friction coefficient (-), slip speed (m/s), landing-gear
 #: height and radius (m), the bending end stop's angle (rad), stiffness (N m/rad) and damping
-#: (N m s/rad: critical times arm.stop_damping_ratio, see ``dynamics.stop_damping``).
+#: (N m s/rad: critical times arm.stop_damping_ratio, see ``dynamics.stop_damping``); the rotors'
+#: speed time constant (s, 0: ideal), thrust coefficient k_f (N s^2), lowest and highest speed
+#: (rad/s), the thrust at the highest (N, rotors.max_thrust itself), rotor drag k_d and inflow k_z (kg/rad); the body drag factors rho/2 C_d A along
+#: body x, y, z (kg/m); aerodynamics on (1: any drag factor above is not 0) or off (0).
 (SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_UAV_MASS, SCALAR_GRAVITY, SCALAR_BENDING_STIFFNESS,
  SCALAR_BENDING_DAMPING, SCALAR_GROUND_ON, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_STIFFNESS, SCALAR_GROUND_DAMPING,
  SCALAR_GROUND_FRICTION, SCALAR_GROUND_SLIP_SPEED, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS, SCALAR_STOP_ANGLE,
- SCALAR_STOP_STIFFNESS, SCALAR_STOP_DAMPING) = range(17)
-SCALAR_COUNT = SCALAR_STOP_DAMPING + 1
+ SCALAR_STOP_STIFFNESS, SCALAR_STOP_DAMPING, SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT,
+ SCALAR_ROTOR_MIN_SPEED, SCALAR_ROTOR_MAX_SPEED, SCALAR_MAX_THRUST, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW, SCALAR_BODY_DRAG,
+ _SCALAR_BODY_DRAG_Y, _SCALAR_BODY_DRAG_Z, SCALAR_AERO_ON) = range(28)
+SCALAR_COUNT = SCALAR_AERO_ON + 1
+
+#: Columns of model[MODEL_ROTORS], one row per rotor: its column of the allocation matrix A
+#: (eq. 30: body force and torque per newton of thrust, 6), its hub r_i (m, F_q, 3) and its
+#: unit thrust axis n_i (F_q, 3).
+ROTOR_WRENCH, ROTOR_POSITION, ROTOR_AXIS = 0, 6, 9
+ROTOR_COLUMNS = ROTOR_AXIS + 3

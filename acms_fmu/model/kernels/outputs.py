@@ -11,11 +11,11 @@ import numpy as np
 from numba import njit
 
 from .attitude import _euler
-from .forces import ground_forces, input_forces
 from .layout import MODEL_SCALARS, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GRAVITY
 from .linalg import _add, _comb, _cross, _matvec3, _put, cholesky_solve
 from .rigid import _subtract_damping, dynamics_terms
 from .section import STRAIGHT_ARM, _tip_position
+from .step import applied_forces
 
 
 #: Offsets in the output vector of :func:`plant_outputs` (sizes in the comments): xi_ddot (8),
@@ -72,10 +72,9 @@ def plant_outputs(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     B, h, G, U = dynamics_terms(xi, xi_dot, model)
-    rhs = input_forces(xi, inp, model)
-    ground = ground_forces(xi, xi_dot, model)
+    rhs = applied_forces(y, inp, model, np.empty(y.shape[0]))
     for i in range(8):
-        rhs[i] = rhs[i] + ground[i] - h[i] - G[i]
+        rhs[i] = rhs[i] - h[i] - G[i]
     _subtract_damping(xi, xi_dot, scalars, rhs)
     acc = cholesky_solve(B, rhs)
     out = np.empty(OUTPUT_SIZE)

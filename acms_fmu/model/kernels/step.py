@@ -9,23 +9,42 @@ import numpy as np
 from numba import njit
 
 from ..stops import Stop
+from .aero import aero_forces
 from .forces import ground_forces, input_forces
+from .layout import MODEL_SCALARS, SCALAR_AERO_ON
 from .linalg import _put, all_finite
 from .rigid import acceleration
+from .rotors import RIGID_STATE, rotor_lag, rotor_speeds, settle_rotors, start_rotors
+
+
+@njit(cache=True)
+def applied_forces(y, inp, model, out):
+    """Generalized forces (8,) on the state y = [xi, xi_dot(, w)]: the held inputs' (see
+    :func:`input_forces`; with the rotors' speeds in the state, their wrench, and their rates
+    into out[16:], ``rotors.rotor_lag``), the ground's and the air's (``aero``)."""
+    xi = y[0:8]
+    xi_dot = y[8:16]
+    held = rotor_lag(y, inp, model, out) if y.shape[0] > RIGID_STATE else inp
+    u = input_forces(xi, held, model)
+    ground = ground_forces(xi, xi_dot, model)
+    for i in range(8):
+        u[i] += ground[i]
+    if model[MODEL_SCALARS][SCALAR_AERO_ON] != 0.0:
+        air = aero_forces(xi, xi_dot, inp, rotor_speeds(y, inp, model), model)
+        for i in range(8):
+            u[i] += air[i]
+    return u
 
 
 @njit(cache=True)
 def state_derivative(y, inp, model):
-    """d/dt [xi, xi_dot] (eq. 24 as a first-order system) for the held inputs ``inp`` (see
-    :func:`input_forces`) and the ground."""
+    """d/dt [xi, xi_dot(, w)] (eq. 24 as a first-order system, and the rotors' lag) for the
+    held inputs ``inp`` (see :func:`applied_forces`)."""
     xi = y[0:8]
     xi_dot = y[8:16]
-    out = np.empty(16)
+    out = np.empty(y.shape[0])
     _put(out, 0, xi_dot, 0, 8)
-    u = input_forces(xi, inp, model)
-    ground = ground_forces(xi, xi_dot, model)
-    for i in range(8):
-        u[i] += ground[i]
+    u = applied_forces(y, inp, model, out)
     _put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
     return out
 
@@ -41,8 +60,10 @@ def rk4_advance(y, inp, dt, max_step, model):
         k2 = state_derivative(_stage(y, 0.5 * h, k1), inp, model)
         k3 = state_derivative(_stage(y, 0.5 * h, k2), inp, model)
         k4 = state_derivative(_stage(y, h, k3), inp, model)
+        y_start = y.copy() if y.shape[0] > RIGID_STATE else y
         for i in range(y.shape[0]):
             y[i] = y[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        settle_rotors(y_start, y, inp, h, model)
     return y
 
 
@@ -120,6 +141,7 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
             err = 1e10
         if err <= 1.0:
             t = dt if last else t + h
+            settle_rotors(y, y5, inp, h, model)
             y = y5
             k1 = k7
             accepted += 1
@@ -151,7 +173,7 @@ def rk4_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit, m
     """:func:`plant_step` by rk4 (rtol, atol unused, h returned as it came)."""
     if dt / max_step > max_substeps:  # in floating point: no integer overflow
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    return _checked(rk4_advance(y, inp, dt, max_step, model), h, bending_limit)
+    return _checked(rk4_advance(start_rotors(y, inp), inp, dt, max_step, model), h, bending_limit)
 
 
 @njit(cache=True)
@@ -159,7 +181,7 @@ def dopri5_step(y, inp, dt, max_step, rtol, atol, h, max_substeps, bending_limit
     """:func:`plant_step` by dopri5."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    y_new, h, _ = dopri5_advance(y, inp, dt, max_step, rtol, atol, h, max_substeps, model)
+    y_new, h, _ = dopri5_advance(start_rotors(y, inp), inp, dt, max_step, rtol, atol, h, max_substeps, model)
     return _checked(y_new, h, bending_limit)
 
 

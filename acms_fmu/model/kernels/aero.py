@@ -1,0 +1,79 @@
+"""Aerodynamic forces relative to the air (an addition to the paper, docs/model.md
+"Aerodynamics"): with v_a = R_q^T (p_q_dot - v_wind) the UAV's airspeed in F_q and
+omega^q its body rate,
+
+- body drag at the centre of mass, F = -|v_a| diag(c_x, c_y, c_z) v_a, c = rho/2 C_d A per
+  body axis (rotorpy's parasitic drag);
+- rotor drag at each hub r_i, with the hub's airspeed v_i = v_a + omega^q x r_i split along the
+  rotor's axis n_i: H_i = -w_i (k_d (v_i - (v_i . n_i) n_i) + k_z (v_i . n_i) n_i) (rotorpy's
+  H-force and induced inflow, there for n_i = e3), with its moment r_i x H_i;
+- the backbone's cross-flow drag, per unit length -rho/2 C_d d |v_n| v_n with v_n the part of
+  the backbone's airspeed normal to its tangent t, integrated at the Gauss-Legendre nodes
+  (``layout.MODEL_BODY_DRAG``: rho/2 C_d d w_i) and mapped by each node's Jacobian.
+
+The wind is uniform over the vehicle (one velocity held over a step, ``forces.INPUT_WIND``).
+All forces enter as J^T F, the power u . xi_dot of their generalized force being
+sum F . v over the points they act at.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .attitude import _euler
+from .forces import INPUT_WIND
+from .layout import (MODEL_BODY_DRAG, MODEL_BODY_SIGMA, MODEL_ROTORS, MODEL_SCALARS, ROTOR_AXIS, ROTOR_POSITION,
+                     SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BODY_DRAG, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW)
+from .linalg import _add, _comb, _cross, _dot, _matvec3
+from .rigid import _add_body_force, _to_xi_rows
+from .section import _section
+
+
+@njit(cache=True)
+def aero_forces(xi, xi_dot, inp, speeds, model):
+    """Generalized forces (8,) of the air at the state (xi, xi_dot), for the held wind
+    (``inp``) and the rotor speeds ``speeds`` (rad/s)."""
+    scalars, rotors, drag = model[MODEL_SCALARS], model[MODEL_ROTORS], model[MODEL_BODY_DRAG]
+    R, Q, _ = _euler(xi, xi_dot)
+    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    rel = (xi_dot[0] - inp[INPUT_WIND], xi_dot[1] - inp[INPUT_WIND + 1], xi_dot[2] - inp[INPUT_WIND + 2])
+    va = (R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
+          R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
+          R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2])
+    nu = np.zeros(8)  # F_q force, torque and the arm's two, then W^T
+    speed = math.sqrt(_dot(va, va))
+    for i in range(3):
+        nu[i] -= speed * scalars[SCALAR_BODY_DRAG + i] * va[i]
+    k_d, k_z = scalars[SCALAR_ROTOR_DRAG], scalars[SCALAR_ROTOR_INFLOW]
+    if k_d != 0.0 or k_z != 0.0:
+        for j in range(rotors.shape[0]):
+            r = (rotors[j, ROTOR_POSITION], rotors[j, ROTOR_POSITION + 1], rotors[j, ROTOR_POSITION + 2])
+            a = (rotors[j, ROTOR_AXIS], rotors[j, ROTOR_AXIS + 1], rotors[j, ROTOR_AXIS + 2])
+            v = _add(va, _cross(wb, r))
+            axial = _dot(v, a)
+            w = speeds[j]
+            h = (-w * (k_d * (v[0] - axial * a[0]) + k_z * axial * a[0]),
+                 -w * (k_d * (v[1] - axial * a[1]) + k_z * axial * a[1]),
+                 -w * (k_d * (v[2] - axial * a[2]) + k_z * axial * a[2]))
+            m = _cross(r, h)
+            for i in range(3):
+                nu[i] += h[i]
+                nu[3 + i] += m[i]
+    length, offset = scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
+    sigma = model[MODEL_BODY_SIGMA]
+    zero = (0.0, 0.0, 0.0)
+    for b in range(drag.shape[0]):
+        c = drag[b]
+        if c == 0.0:
+            continue
+        p, t, jp0, jp1, jo0, jo1, _, _, _, _ = _section(xi[6], xi[7], xi_dot[6], xi_dot[7], sigma[b], length, offset)
+        v = _add(_add(va, _cross(wb, p)), _comb(xi_dot[6], jp0, xi_dot[7], jp1))
+        along = _dot(v, t)
+        vn = (v[0] - along * t[0], v[1] - along * t[1], v[2] - along * t[2])
+        s = -c * math.sqrt(_dot(vn, vn))
+        _add_body_force(nu, p, jp0, jp1, jo0, jo1, (s * vn[0], s * vn[1], s * vn[2]), zero)
+    u = np.empty(8)
+    _to_xi_rows(R, Q, nu, u)
+    return u
