@@ -63,6 +63,36 @@ def bench_model(quick: bool) -> dict:
     return out
 
 
+#: the world of issue 21 on: the recommended rotor lag, every drag, 3 m/s turbulence in a 5 m/s wind
+WORLD = {"rotors.time_constant": 0.02, "uav.frontal_area": [0.04, 0.04, 0.12], "arm.drag_coefficient": 1.2,
+         "rotors.drag_coefficient": 1.2e-4, "rotors.inflow_coefficient": 2.3e-4}
+
+
+def bench_world(quick: bool) -> dict:
+    """us per 0.01 s plant step (rk4, hover thrusts, inputs packed each step) of today's ideal
+    plant in still air and of the plant with WORLD's rotor lag and drag in Dryden turbulence
+    (the wind of each step made beforehand, as a run's chunk is), side by side."""
+    from acms_fmu.model.wind import WindField, WindSettings
+
+    n = 500 if quick else 3000
+    wind = WindField(WindSettings(mean=(5.0, 0.0, 0.0), turbulence_intensity=3.0), 0.01).steps(0, 5 * n + 10)
+    out = {}
+    for name, params in (("ideal", ACMSParams()), ("world", ACMSParams().replace(**WORLD))):
+        model = ACMSModel(params)
+        plant = Plant(model, XI, XI_DOT)
+        act = plant.actuation
+        hover = np.full(8, model.total_mass * model.gravity / (8 * math.cos(math.radians(25.0))))
+        k = [0]
+
+        def step():
+            w = wind[k[0]] if name == "world" else None
+            k[0] += 1
+            plant.step_inputs(0.01, act.input_vector(thrusts=hover, wind=w))
+        plant.step_inputs(0.01, act.input_vector(thrusts=hover))  # compiled, rotors started
+        out[name] = per_call(step, n)
+    return out
+
+
 def interpreted_acceleration_us() -> float:
     """The same kernels run by the Python interpreter (NUMBA_DISABLE_JIT=1), us per call."""
     code = ("import time, numpy as np; from acms_fmu import ACMSModel; m = ACMSModel(); "
@@ -454,6 +484,10 @@ def main(argv=None) -> int:
         print(f"  0.01 s plant step, {method:<7}      {r[f'step_{method}_us']:9.2f} us/step  "
               f"real-time factor {r[f'realtime_factor_{method}']:8.0f}")
     print("  paper's MATLAB code:                               real-time factor      0.5")
+    w = bench_world(args.quick)
+    print(f"  0.01 s plant step, rk4, packed:  ideal rotors, still air {w['ideal']:7.2f} us (real-time factor "
+          f"{1e4 / w['ideal']:.0f}); rotor lag 20 ms, drag, 3 m/s Dryden {w['world']:7.2f} us "
+          f"({1e4 / w['world']:.0f}): {w['ideal'] / w['world']:.0%} of the ideal's real-time factor")
     print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
     bench_modes(args.quick)
     bench_cosserat()

@@ -20,6 +20,10 @@ CASES = [
     ("helix", ["duration=8", "uncertainty.uav_mass_scale=1.3", "uncertainty.arm_mass_scale=0.6"]),
     ("infinity", ["duration=4", 'integrator.method="dopri5"', "uncertainty.uav_inertia_scale=1.4"]),
     ("helix", ["duration=2", "plant.environment.ground=true", "controller.adaptation=false"]),  # diverges
+    # the world of issue 21: rotor lag, drag, a gust and turbulence held over each step in both loops
+    ("helix", ["duration=3", "plant.rotors.time_constant=0.02", "plant.uav.frontal_area=[0.04, 0.04, 0.12]",
+               "plant.arm.drag_coefficient=1.2", "plant.rotors.drag_coefficient=1.2e-4", "wind.mean=[3, 0, 0]",
+               "wind.gust.amplitude=[0, 2, 0]", "wind.gust.start=1", "wind.turbulence.intensity=1.5"]),
 ]
 
 

@@ -219,6 +219,36 @@ def test_fmu_state_restores_the_run_exactly(fmus):
     other.close()
 
 
+def test_plant_fmu_with_rotor_lag_drag_and_wind_is_the_plant_and_restores(fmus):
+    """The plant FMU with a rotor lag and drag, driven by its wind inputs, steps as the
+    in-process Plant (bit for bit), and its FMU state carries the rotors' speeds."""
+    world = {"rotors.time_constant": 0.02, "uav.frontal_area[1]": 0.04, "uav.frontal_area[2]": 0.04,
+             "uav.frontal_area[3]": 0.12, "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4}
+    s = Slave(fmus / "ACMSPlant.fmu", "w", world)
+    params = ACMSModel().params.replace(**{"rotors.time_constant": 0.02, "uav.frontal_area": [0.04, 0.04, 0.12],
+                                           "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4})
+    plant = Plant(ACMSModel(params))
+    thrusts, wind = np.linspace(4.0, 6.0, 8), np.array([3.0, -1.0, 0.5])
+    s.set(thrust=thrusts, wind=wind)
+    for k in range(20):
+        assert s.step() == 0
+        plant.step(0.01, thrusts=thrusts * (1.2 if k >= 10 else 1.0), wind=wind)
+        if k == 9:
+            s.set(thrust=thrusts * 1.2)
+    np.testing.assert_array_equal(s.get("xi", 8), plant.xi)
+    np.testing.assert_array_equal(s.get("xi_dot", 8), plant.xi_dot)
+    state, t_saved = s.fmu.getFMUstate(), s.t
+    for _ in range(10):
+        s.step()
+    after = s.get("xi_dot", 8)
+    s.fmu.setFMUstate(state)
+    s.t = t_saved
+    for _ in range(10):
+        s.step()
+    np.testing.assert_array_equal(s.get("xi_dot", 8), after)  # the rotors' speeds came back too
+    s.close()
+
+
 def test_controller_state_restores_adaptation(fmus):
     c = Slave(fmus / "ACMSController.fmu", "c")
     xi = np.array([0.1, -0.2, 0.3, 0.05, 0, 0, 0.2, 0.1])
@@ -239,7 +269,8 @@ def test_controller_state_restores_adaptation(fmus):
 
 
 @pytest.mark.parametrize("bad", [{"thrust": [math.nan] + [5.0] * 7}, {"thrust": [20.0] * 8},
-                                 {"tension": [-1.0, 0, 0]}, {"tip_force": [math.inf, 0, 0]}])
+                                 {"tension": [-1.0, 0, 0]}, {"tip_force": [math.inf, 0, 0]},
+                                 {"force": [0, 1e308, 0]}, {"wind": [0, 0, math.nan]}, {"wind": [400.0, 0, 0]}])
 def test_bad_plant_input_is_refused_and_state_kept(fmus, bad):
     s = Slave(fmus / "ACMSPlant.fmu", "bad")
     s.set(thrust=[5.0] * 8)
@@ -250,7 +281,7 @@ def test_bad_plant_input_is_refused_and_state_kept(fmus, bad):
     np.testing.assert_array_equal(s.get("xi_dot", 8), before)
     name = next(iter(bad))
     assert any(name in m and "refused" in m for m in s.messages), s.messages
-    s.set(thrust=[5.0] * 8, tension=[0, 0, 0], tip_force=[0, 0, 0])
+    s.set(thrust=[5.0] * 8, tension=[0, 0, 0], tip_force=[0, 0, 0], force=[0, 0, 0], wind=[0, 0, 0])
     assert s.step() == 0  # recovers
     s.close()
 

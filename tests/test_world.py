@@ -209,6 +209,18 @@ def test_dryden_spectrum_and_variance():
             assert measured == pytest.approx(spec, rel=0.10), (axis, lo)
 
 
+def test_wind_does_not_depend_on_how_it_is_asked():
+    """Chunks of any size (the compiled loop's) or one step at a time (the Python loop's), or
+    out of order: the same seeded wind."""
+    settings = WindSettings(mean=(3.0, 1.0, 0.0), gust_amplitude=(0, 2, 0), turbulence_intensity=1.0, seed=5)
+    whole = WindField(settings, 0.01).steps(0, 500)
+    field = WindField(settings, 0.01)
+    parts = [field.steps(0, 1), field.steps(1, 38), *(field.steps(k, k + 1) for k in range(38, 100)),
+             field.steps(100, 500)]
+    np.testing.assert_array_equal(np.vstack(parts), whole)
+    np.testing.assert_array_equal(WindField(settings, 0.01).steps(250, 260), whole[250:260])
+
+
 def test_dryden_scales_follow_the_handbook():
     """L_w = h, L_u = 2 L_v = h / (0.177 + 0.000823 h)^1.2, sigma_w / sigma_u = (0.177 + 0.000823 h)^0.4
     (h in ft): at 100 ft, L_u = 100 / 0.2593^1.2 = 505 ft."""

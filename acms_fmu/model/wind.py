@@ -136,21 +136,21 @@ class Turbulence:
     def __init__(self, settings: WindSettings, dt: float):
         V = settings.airspeed
         scales, sigmas = dryden_scales(settings.turbulence_height, settings.turbulence_intensity)
-        self.rng = np.random.default_rng(settings.seed)
         self.filters = []
-        for axis in range(3):
+        # one generator per axis: the samples do not depend on how many are asked at a time
+        for axis, seed in enumerate(np.random.SeedSequence(settings.seed).spawn(3)):
+            rng = np.random.default_rng(seed)
             A, B, C = _forming_filter(axis, scales[axis], sigmas[axis], V)
             Ad, Qd = _sampled(A, B, dt)
             P = solve_continuous_lyapunov(A, -B @ B.T)  # the stationary state covariance
-            x = cholesky(P, lower=True) @ self.rng.standard_normal(A.shape[0])
-            self.filters.append([Ad, cholesky(0.5 * (Qd + Qd.T), lower=True), C[0], x])
+            x = cholesky(P, lower=True) @ rng.standard_normal(A.shape[0])
+            self.filters.append([Ad, cholesky(0.5 * (Qd + Qd.T), lower=True), C[0], x, rng])
 
     def next(self, n: int) -> np.ndarray:
         out = np.empty((n, 3))
         for axis, f in enumerate(self.filters):
-            Ad, Lq, C, x = f
-            noise = self.rng.standard_normal((n, x.size)) @ Lq.T
-            f[3] = _filter(Ad, C, x, noise, out[:, axis])
+            Ad, Lq, C, x, rng = f
+            f[3] = _filter(Ad, Lq, C, x, rng.standard_normal((n, x.size)), out[:, axis])
         return out
 
 
@@ -187,7 +187,7 @@ class WindField:
                 self._restart()
                 if k0 > 0:
                     self._turbulence.next(k0)
-            out += self._turbulence.next(k1 - k0) @ self._axes.T
+            _to_world(self._axes, self._turbulence.next(k1 - k0), out)
             self._next = k1
         return out
 
@@ -197,8 +197,9 @@ class WindField:
 
 
 @njit(cache=True)
-def _filter(Ad, C, x, noise, out):
-    """out[k] = C x_k with x_{k+1} = Ad x_k + noise[k]; returns the state after the last."""
+def _filter(Ad, Lq, C, x, white, out):
+    """out[k] = C x_k with x_{k+1} = Ad x_k + Lq white[k]; returns the state after the last
+    (loops, so that a sample does not depend on how many are made at once)."""
     x = x.copy()
     n = x.size
     nxt = np.empty(n)
@@ -208,12 +209,20 @@ def _filter(Ad, C, x, noise, out):
             y += C[i] * x[i]
         out[k] = y
         for i in range(n):
-            s = noise[k, i]
+            s = 0.0
             for j in range(n):
-                s += Ad[i, j] * x[j]
+                s += Ad[i, j] * x[j] + Lq[i, j] * white[k, j]
             nxt[i] = s
         x[:] = nxt
     return x
+
+
+@njit(cache=True)
+def _to_world(axes, uvw, out):
+    """out[k] += axes uvw[k] for each row k."""
+    for k in range(uvw.shape[0]):
+        for i in range(3):
+            out[k, i] += axes[i, 0] * uvw[k, 0] + axes[i, 1] * uvw[k, 1] + axes[i, 2] * uvw[k, 2]
 
 
 def gust_shape(t, start: float, rise: float, hold: float):
