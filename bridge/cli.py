@@ -78,6 +78,18 @@ def _plant_params(args) -> ACMSParams:
     return params.replace(**changes) if changes else params
 
 
+def _wind(args):
+    """WindSettings of the --wind KEY=VALUE options, the keys of a scenario's [wind] table
+    (mean=[3,0,0], gust.amplitude=[0,2,0], turbulence.intensity=1.5, ...; acms scenario --help);
+    None without any."""
+    from acms_fmu.sim.scenario import apply_settings, build_wind
+
+    if not args.wind:
+        return None
+    table = apply_settings({}, [f"wind.{text}" for text in args.wind]).get("wind", {})
+    return build_wind(table)
+
+
 def _home(text: str) -> tuple[float, float, float]:
     """--home LAT,LON,ALT: latitude in (-90, 90), longitude in [-180, 180] (deg), a finite
     altitude (m MSL); refused in one line otherwise."""
@@ -150,6 +162,7 @@ def _cmd_bridge_px4(args) -> int:
     _check_number("--sensor-noise", args.sensor_noise, 0.0, math.inf, "(times the realistic levels)")
     check_speed("--speed", args.speed)
     params, mapping, sensors = _bridge_options(args)
+    wind = _wind(args)
     port = _port_plus_instance(args, listening=True)
     if port:
         _check_port_free(args, port)
@@ -163,6 +176,7 @@ def _cmd_bridge_px4(args) -> int:
     b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, params=params, mapping=mapping,
                   sensors=sensors, reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground,
                   initial_xi=initial, record=args.record, speed=args.speed, state_vectors=not args.no_state_vectors,
+                  wind=wind,
                   **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
     try:
         _serve_until_interrupted(b.serve, b.close, lambda: (
@@ -219,6 +233,7 @@ def _cmd_bridge_gcs(args) -> int:
     _check_number("--setpoint-timeout", args.setpoint_timeout, SETPOINT_TIMEOUT_MIN_S, SETPOINT_TIMEOUT_MAX_S, "s")
     check_seconds("--duration", args.duration)
     params, mapping, sensors = _bridge_options(args)
+    wind = _wind(args)
     host, port = _udp_target(args.udp)
     try:
         target = ipv4_endpoint(f"--udp {args.udp}", host, port)
@@ -232,7 +247,8 @@ def _cmd_bridge_gcs(args) -> int:
     _log_to_stderr()
     fmu = _plant_fmu(args.fmu)
     link = GCSLink(fmu, target=target, bind=bind, speed=args.speed, ground=not args.no_ground,
-                   setpoint_timeout_s=args.setpoint_timeout, params=params, mapping=mapping, sensors=sensors)
+                   setpoint_timeout_s=args.setpoint_timeout, params=params, mapping=mapping, sensors=sensors,
+                   wind=wind)
     print(f"vehicle on UDP, telemetry to {target[0]}:{target[1]} from "
           f"{link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
     _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (
@@ -281,6 +297,10 @@ def _add_channels_and_home(q) -> None:
     q.add_argument("--tendon-channels", default=DEFAULT_TENDON_CHANNELS,
                    help="actuator channels of tendons 1-3 (default: %(default)s)")
     q.add_argument("--home", default=DEFAULT_HOME, help=HOME_HELP)
+    q.add_argument("--wind", action="append", metavar="KEY=VALUE",
+                   help="the wind, as a scenario's [wind] keys: mean=[3,0,0], gust.amplitude=[0,2,0], gust.start=5, "
+                        "turbulence.intensity=1.5 (m/s, s; repeatable; acms scenario --help); the air's forces need "
+                        "drag coefficients (--set plant.uav.frontal_area=[0.04,0.04,0.12], ...)")
     q._negative_number_matcher = NEGATIVE_NUMBERS  # --home -33.8,151.2,50 is a value, not an option
 
 

@@ -254,7 +254,7 @@ class GCSLink(VehicleHost):
     def __init__(self, fmu: Path, target: tuple[str, int] = ("127.0.0.1", 14550), bind: tuple[str, int] = ("127.0.0.1", 0),
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
                  mapping: ActuatorMapping | None = None, step_s: float = 0.004, speed: float = 1.0,
-                 setpoint_timeout_s: float = 0.5, ground: bool = True, initial_xi=None):
+                 setpoint_timeout_s: float = 0.5, ground: bool = True, initial_xi=None, wind=None):
         """target: where telemetry goes; bind: the socket's address (port 0: any);
         step_s: simulation step (s); speed: times wall-clock time, 0 = as fast as possible,
         else in [SPEED_MIN, SPEED_MAX]; setpoint_timeout_s: rotor setpoints older than this
@@ -268,7 +268,7 @@ class GCSLink(VehicleHost):
         self.sock.settimeout(SEND_TIMEOUT_S)  # for sends: every receive waits in select first
         try:
             super().__init__(fmu, float(step_s), GCSStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping,
-                             ground, initial_xi)
+                             ground, initial_xi, wind)
         except BaseException:
             self.sock.close()
             raise

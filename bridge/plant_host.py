@@ -1,7 +1,8 @@
 """The plant FMU hosted through fmpy, as the bridge flies it: the very FMU users ship.
 
 A thin wrapper over the co-simulation master with one component and no connections:
-set thrusts and tensions, step, read the outputs the sensors need.
+set thrusts and tensions (and the wind of step k, from a ``WindField``), step, read the
+outputs the sensors need.
 
 A step the plant refuses (or one whose outputs are not finite) does not end a bridge: it
 is logged once with the plant's reason, and the vehicle is held at its last accepted state
@@ -32,15 +33,21 @@ OUTPUTS = (["position[1]", "position[2]", "position[3]", "velocity[1]", "velocit
 class FMUPlant:
     """The ACMSPlant FMU with held actuator inputs, stepped by a fixed step."""
 
-    def __init__(self, fmu: Path, step: float, parameters: dict | None = None, n_rotors: int = 8):
+    def __init__(self, fmu: Path, step: float, parameters: dict | None = None, n_rotors: int = 8, wind=None):
+        """wind: a :class:`~acms_fmu.model.wind.WindSettings` held over each step (None: still air)."""
+        from acms_fmu.model.wind import WindField
+
         self.fmu, self.step_size, self.n_rotors = Path(fmu), float(step), n_rotors
+        self.wind = WindField(wind, self.step_size)
         self.parameters = dict(parameters or {})
         system = System({"plant": self.fmu}, [], {"plant": self.parameters}, 0.0, 1e9, "bridge")
         self.master = Master(system, self.step_size)
         self._ports()
 
     def _ports(self) -> None:
-        names = [f"thrust[{i}]" for i in range(1, self.n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
+        names = ([f"thrust[{i}]" for i in range(1, self.n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
+                 + [f"wind[{i}]" for i in (1, 2, 3)])
+        self.steps = 0  # steps taken since the start: the wind's step
         self._inputs = self.master.port("plant", names)
         self._outputs = self.master.port("plant", OUTPUTS)
         self.refusal: str | None = None  # why the plant is held, None while it steps
@@ -61,8 +68,9 @@ class FMUPlant:
         if self.refusal is not None:
             return False
         try:
-            self._inputs.set(list(thrusts) + list(tensions))
+            self._inputs.set(list(thrusts) + list(tensions) + list(self.wind.at(self.steps)))
             self.master.do_step()
+            self.steps += 1
             self.read()
         except CosimError as exc:
             self.refusal = str(exc)

@@ -105,7 +105,7 @@ class PX4Bridge(VehicleHost):
                  mapping: ActuatorMapping | None = None,
                  reset_on_reconnect: bool = True, lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
                  ground: bool = True, initial_xi=None, state_vectors: bool = True, record: Path | None = None,
-                 speed: float = 0.0):
+                 speed: float = 0.0, wind=None):
         """sensors: None gives the realistic noise (:class:`SensorNoise`) at PX4's default home;
         lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0);
         record: a CSV file for the plant's truth, one row per step (:mod:`bridge.record`);
@@ -121,7 +121,7 @@ class PX4Bridge(VehicleHost):
         # one HIL_SENSOR per IMU sample (250 Hz: PX4's 4 ms) is one simulation step
         step_us = int(round(1e6 / sensors.imu_rate_hz))
         super().__init__(fmu, step_us * 1e-6, BridgeStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping,
-                         ground, initial_xi)
+                         ground, initial_xi, wind)
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
         self.state_vectors, self.speed = state_vectors, speed

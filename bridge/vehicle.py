@@ -59,17 +59,17 @@ class VehicleHost:
 
     def __init__(self, fmu: Path, step_s: float, stats: HostStats, system: int, component: int,
                  params: ACMSParams | None = None, sensors: SensorParams | None = None,
-                 mapping: ActuatorMapping | None = None, ground: bool = True, initial_xi=None):
+                 mapping: ActuatorMapping | None = None, ground: bool = True, initial_xi=None, wind=None):
         """step_s: the simulation step (s); system, component: the link's MAVLink address;
         sensors None: :class:`SensorParams`' defaults (no noise); ground: the ground plane
         on; initial_xi: the plant's initial generalized coordinates (default: at rest on
-        the gear, or at the origin without ground)."""
+        the gear, or at the origin without ground); wind: ``WindSettings`` (None: still air)."""
         self.params = params or ACMSParams()
         self.mapping = mapping or ActuatorMapping.from_params(self.params)
         self.sensor_params = sensors or SensorParams()
         self.step_us = int(round(step_s * 1e6))
         self.plant = FMUPlant(Path(fmu), step_s, bridge_plant_parameters(self.params, ground, initial_xi),
-                              self.params.rotors.count)
+                              self.params.rotors.count, wind)
         self.stats = stats
         self.mav = endpoint(system, component)
         self.outbox = Outbox(self.mav, stats.sent)

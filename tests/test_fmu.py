@@ -143,6 +143,42 @@ def test_closed_loop_of_fmus_equals_in_process(fmus):
     assert max(m_fmu["position_rms_m"]) < 0.05
 
 
+def test_closed_loop_of_fmus_in_wind_equals_in_process(fmus):
+    """The helix through the three FMUs with a 20 ms rotor lag, drag and 1.5 m/s Dryden
+    turbulence (the master sets the plant's wind inputs each step) flies as in process
+    (measured: to 2e-8, as the calm helix)."""
+    sc = load_scenario("helix", ["duration=4", "plant.rotors.time_constant=0.02",
+                                 "plant.uav.frontal_area=[0.04, 0.04, 0.12]", "plant.arm.drag_coefficient=1.2",
+                                 "plant.rotors.drag_coefficient=1.2e-4", "wind.mean=[2, 0, 0]",
+                                 "wind.turbulence.intensity=1.5"])
+    rec_fmu, m_fmu = run_cosim(scenario_system(sc, fmus), 0.01, 1.0)
+    rec, m = run_closed_loop(sc, progress=False)
+    assert m_fmu["status"] == m["status"] == "completed"
+    assert np.max(np.abs(state_history(rec_fmu) - state_history(rec))) < 1e-6
+    calm, _ = run_closed_loop(load_scenario("helix", ["duration=4"]), progress=False)
+    assert np.max(np.abs(state_history(rec) - state_history(calm))) > 1e-3  # the wind did push
+
+
+def test_bridge_plant_flies_in_the_wind_it_is_given(fmus):
+    """The bridge's plant (bridge --wind): the wind of each step reaches the plant FMU's
+    inputs, as Plant.step(wind=) takes it."""
+    from acms_fmu.model.wind import WindField, WindSettings
+    from bridge.plant_host import FMUPlant, bridge_plant_parameters
+
+    params = ACMSModel().params.replace(**{"uav.frontal_area": [0.04, 0.04, 0.12]})
+    settings = WindSettings(mean=(4.0, 0.0, 0.0), turbulence_intensity=1.0)
+    host = FMUPlant(fmus / "ACMSPlant.fmu", 0.01, bridge_plant_parameters(params, False), wind=settings)
+    plant = Plant(ACMSModel(params), integrator=IntegratorSettings(max_step=1e-3))
+    wind = WindField(settings, 0.01)
+    thrusts = np.full(8, 4.0)
+    for k in range(30):
+        assert host.step(thrusts, np.zeros(3))
+        plant.step(0.01, thrusts=thrusts, wind=wind.at(k))
+    np.testing.assert_array_equal(host.xi_dot, plant.xi_dot)
+    assert host.velocity[0] > 0.01  # blown downwind
+    host.close()
+
+
 def _importer_available(name: str) -> bool:
     probe = {"libcosim": "import libcosimpy.CosimExecution", "ecospy": "import ecospy; ecospy.EcosLib"}[name]
     return subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=60).returncode == 0

@@ -124,6 +124,9 @@ class _Trajectory:
             v = getattr(self, name)
             if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in np.atleast_1d(v).tolist()):
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be finite")
+            if np.ndim(v) != np.ndim(f.default):  # a list for a number, or a number for a list
+                raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be "
+                                     + ("a number" if np.ndim(f.default) == 0 else f"{len(f.default)} numbers"))
             if f.metadata.get("positive") and not v > 0:
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be > 0")
 

@@ -12,6 +12,7 @@ import numpy as np
 from pathlib import Path
 
 from ..model.params import MAX_MODES, ACMSParams, ParameterError, check_seconds
+from ..model.wind import WindField
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
 from ..sim.report import STATE, Recorder, compute_metrics, higher_modes, write_outputs
@@ -93,6 +94,8 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
         for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
             if " compiled in " in line:
                 print(f"acms: {line}", file=sys.stderr)
+        wind = WindField(system.wind, step)
+        wind_port = None if wind.settings.still else m.port("plant", [f"wind[{i}]" for i in (1, 2, 3)])
         if started:
             started()
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
@@ -119,6 +122,8 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
                 rec.add_columns(system.start_time + k * step, blocks)
                 if k == steps:
                     break
+                if wind_port is not None:  # the wind held over this step (the scenario's)
+                    wind_port.set(list(wind.at(k)))
                 calls.calling("a doStep", m.time)
                 try:
                     m.do_step()

@@ -26,6 +26,9 @@ class System:
     start_time: float = 0.0
     stop_time: float = 30.0
     name: str = "ACMS"
+    #: the wind (``acms_fmu.model.wind.WindSettings``) the master sets on the plant's wind
+    #: inputs before each step (None: still air); not carried in an SSP
+    wind: object = None
 
 
 def closed_loop_connections(n_rotors: int = 8) -> list[tuple[str, str, str, str]]:
@@ -118,7 +121,7 @@ def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | No
         check_fmu(p)
     system = System(comps, closed_loop_connections(scenario.plant.rotors.count),
                     scenario_parameters(scenario, builtin_controller=controller_fmu is None), 0.0, scenario.duration,
-                    scenario.name)
+                    scenario.name, scenario.wind)
     if controller_fmu is not None:
         use_controller_fmu(system, controller_fmu)
     return system

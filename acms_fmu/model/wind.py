@@ -33,6 +33,9 @@ from .params import ParameterError
 FT = 0.3048  # m per ft
 #: ft, the heights MIL-HDBK-1797's low-altitude model holds for
 LOW_ALTITUDE_FT = (10.0, 1000.0)
+#: m/s, the slowest airspeed that carries frozen turbulence past the vehicle: the filters'
+#: time constants L / V (up to 300 m / V) stay below 10 minutes
+MIN_AIRSPEED = 0.5
 
 
 @dataclass(frozen=True)
@@ -69,9 +72,13 @@ class WindSettings:
         if not (math.isfinite(h) and lo <= h <= hi):
             raise ParameterError(f"wind.turbulence.height = {h!r} is invalid: must be within {lo:.3g}..{hi:.4g} m "
                                  "(MIL-HDBK-1797's low-altitude model)")
-        if self.turbulence_intensity > 0 and self.airspeed <= 0:
-            raise ParameterError("wind.turbulence needs an airspeed to carry it past the vehicle: a wind.mean or "
-                                 "wind.turbulence.airspeed > 0 (m/s)")
+        if self.turbulence_airspeed > 100.0:
+            raise ParameterError(f"wind.turbulence.airspeed = {self.turbulence_airspeed!r} is invalid: must be "
+                                 "within 0..100 m/s")
+        if self.turbulence_intensity > 0 and self.airspeed < MIN_AIRSPEED:
+            raise ParameterError(f"wind.turbulence needs an airspeed of at least {MIN_AIRSPEED:g} m/s to carry it "
+                                 f"past the vehicle (frozen turbulence): a wind.mean or wind.turbulence.airspeed; "
+                                 f"it is {self.airspeed:.3g} m/s")
         if self.turbulence_intensity > 100.0:
             raise ParameterError(f"wind.turbulence.intensity = {self.turbulence_intensity!r} is invalid: must be "
                                  "within 0..100 m/s")

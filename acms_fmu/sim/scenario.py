@@ -52,7 +52,7 @@ from ..model.plant import IntegratorSettings
 from ..model.wind import WindField, WindSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
 
-SCENARIOS = ("helix", "infinity")
+SCENARIOS = ("helix", "infinity", "hover-gust")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
         "controller", "uncertainty", "wind"}
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
