@@ -145,10 +145,11 @@ def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):
 
     s = Slave(fmus / "ACMSPlant.fmu", "one", {"initial.xi[7]": 0.2})
     ref = Plant(ACMSModel(), np.array([0, 0, 0, 0, 0, 0, 0.2, 0.0]), integrator=IntegratorSettings("rk4"))
-    block = np.r_[[HOVER] * 8, 1.0, 0.0, 0.0, np.zeros(9)]
+    block = np.r_[[HOVER] * 8, 1.0, 0.0, 0.0, np.zeros(12)]  # thrusts, tensions, loads, wind
     s.set(thrust=block[:8], tension=block[8:11])
     act = ref.actuation
-    inp = pack_inputs(block, act.A, act.D_ten, ref.model.params.rotors.max_thrust, ref.model.params.tendons.max_tension)[0]
+    inp = pack_inputs(block, act.D_ten, ref.model.params.rotors.max_thrust, ref.model.params.tendons.max_tension,
+                      ref.model.constants)[0]
     for _ in range(50):
         assert s.step() == 0
         ref.step_inputs(0.01, inp)
