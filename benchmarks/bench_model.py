@@ -71,26 +71,31 @@ WORLD = {"rotors.time_constant": 0.02, "uav.frontal_area": [0.04, 0.04, 0.12], "
 def bench_world(quick: bool) -> dict:
     """us per 0.01 s plant step (rk4, hover thrusts, inputs packed each step) of today's ideal
     plant in still air and of the plant with WORLD's rotor lag and drag in Dryden turbulence
-    (the wind of each step made beforehand, as a run's chunk is), side by side."""
+    (the wind of each step made beforehand, as a run's chunk is), side by side: the two
+    alternate, best of 9 rounds each (this machine's load drifts within seconds)."""
     from acms_fmu.model.wind import WindField, WindSettings
 
-    n = 500 if quick else 3000
-    wind = WindField(WindSettings(mean=(5.0, 0.0, 0.0), turbulence_intensity=3.0), 0.01).steps(0, 5 * n + 10)
-    out = {}
+    n = 300 if quick else 2000
+    wind = WindField(WindSettings(mean=(5.0, 0.0, 0.0), turbulence_intensity=3.0), 0.01).steps(0, n)
+    steppers = {}
     for name, params in (("ideal", ACMSParams()), ("world", ACMSParams().replace(**WORLD))):
         model = ACMSModel(params)
         plant = Plant(model, XI, XI_DOT)
-        act = plant.actuation
         hover = np.full(8, model.total_mass * model.gravity / (8 * math.cos(math.radians(25.0))))
-        k = [0]
+        plant.step_inputs(0.01, plant.actuation.input_vector(thrusts=hover))  # compiled, rotors started
 
-        def step():
-            w = wind[k[0]] if name == "world" else None
-            k[0] += 1
-            plant.step_inputs(0.01, act.input_vector(thrusts=hover, wind=w))
-        plant.step_inputs(0.01, act.input_vector(thrusts=hover))  # compiled, rotors started
-        out[name] = per_call(step, n)
-    return out
+        def steps(plant=plant, hover=hover, windy=name == "world"):
+            pack, step = plant.actuation.input_vector, plant.step_inputs
+            for k in range(n):
+                step(0.01, pack(thrusts=hover, wind=wind[k] if windy else None))
+        steppers[name] = steps
+    best = {name: math.inf for name in steppers}
+    for _ in range(9):
+        for name, steps in steppers.items():
+            t0 = time.perf_counter()
+            steps()
+            best[name] = min(best[name], (time.perf_counter() - t0) / n * 1e6)
+    return best
 
 
 def interpreted_acceleration_us() -> float:

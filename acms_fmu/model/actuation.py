@@ -81,6 +81,7 @@ class Actuation:
         self.A = allocation_matrix(self.params.rotors)
         self.D_ten = tendon_matrix(self.params.tendons)
         self._model = model_constants(self.params)  # the packing and input_forces read the rotors and the arm
+        self._idle = self._pack(np.zeros(self.n_rotors + 15))  # no input given
 
     @property
     def n_rotors(self) -> int:
@@ -102,22 +103,30 @@ class Actuation:
         Raises ValueError for a wrong size, a non-finite value, a negative thrust or tension,
         or a load or wind beyond ``MAX_EXTERNAL_LOAD`` / ``MAX_WIND_SPEED``, naming the input.
         """
-        block = np.zeros(self.n_rotors + 15)
-        start = 0
-        given = {"thrusts": thrusts, "tensions": tensions, "force": force, "torque": torque, "tip_force": tip_force,
-                 "wind": wind}
-        for (_, size), (keyword, value) in zip(INPUT_BLOCK, given.items()):
-            size = size or self.n_rotors
-            if value is not None:
-                block[start:start + size] = _finite(keyword, value, size)
-            start += size
+        given = (thrusts, tensions, force, torque, tip_force, wind)
+        if all(v is None for v in given):  # the packing of an all-zero block, made once
+            inp = self._idle.copy()
+        else:
+            block = np.zeros(self.n_rotors + 15)
+            start = 0
+            for (_, size), keyword, value in zip(INPUT_BLOCK, _KEYWORDS, given):
+                size = size or self.n_rotors
+                if value is not None:
+                    block[start:start + size] = _sized(keyword, value, size)  # pack_inputs checks the values
+                start += size
+            inp = self._pack(block)
+        if u is not None:
+            inp[INPUT_U:INPUT_U + 8] += _finite("u", u, 8)
+        return inp
+
+    def _pack(self, block) -> np.ndarray:
+        """``pack_inputs`` of an input block, its refusal a ValueError naming the input."""
         inp, bad = pack_inputs(block, self.D_ten, math.inf, math.inf, self._model)
         if bad:
             name = input_block_names(self.n_rotors)[bad - 1]
-            raise ValueError(f"input {name} = {block[bad - 1]!r} is invalid: thrusts and tensions must be >= 0, "
-                             f"loads within +-{MAX_EXTERNAL_LOAD:g} (N, N m), the wind within +-{MAX_WIND_SPEED:g} m/s")
-        if u is not None:
-            inp[INPUT_U:INPUT_U + 8] += _finite("u", u, 8)
+            raise ValueError(f"input {name} = {block[bad - 1]!r} is invalid: must be finite, thrusts and tensions "
+                             f">= 0, loads within +-{MAX_EXTERNAL_LOAD:g} (N, N m), the wind within "
+                             f"+-{MAX_WIND_SPEED:g} m/s")
         return inp
 
     def forces(self, xi, inp) -> np.ndarray:
@@ -135,6 +144,17 @@ class Actuation:
     def external_forces(self, xi, force=(0, 0, 0), torque=(0, 0, 0), tip_force=(0, 0, 0)) -> np.ndarray:
         """u (8,) of a world force (N) and torque (N m) on the UAV and a world force at the tip."""
         return self.forces(xi, self.input_vector(force=force, torque=torque, tip_force=tip_force))
+
+
+#: input_vector's keywords of the INPUT_BLOCK entries
+_KEYWORDS = ("thrusts", "tensions", "force", "torque", "tip_force", "wind")
+
+
+def _sized(name: str, v, n: int) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
+    return a
 
 
 def _finite(name: str, v, n: int) -> np.ndarray:

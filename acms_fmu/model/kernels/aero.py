@@ -27,8 +27,8 @@ from .forces import INPUT_WIND
 from .layout import (MODEL_BODY_DRAG, MODEL_BODY_SIGMA, MODEL_ROTORS, MODEL_SCALARS, ROTOR_AXIS, ROTOR_POSITION,
                      SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BODY_DRAG, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW)
 from .linalg import _add, _comb, _cross, _dot, _matvec3
-from .rigid import _add_body_force, _to_xi_rows
-from .section import _section
+from .rigid import _to_xi_rows
+from .section import _section_position, curvature_functions
 
 
 @njit(cache=True)
@@ -63,17 +63,28 @@ def aero_forces(xi, xi_dot, inp, speeds, model):
                 nu[3 + i] += m[i]
     length, offset = scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
     sigma = model[MODEL_BODY_SIGMA]
-    zero = (0.0, 0.0, 0.0)
+    ux, uy = xi[6], xi[7]
     for b in range(drag.shape[0]):
         c = drag[b]
         if c == 0.0:
             continue
-        p, t, jp0, jp1, jo0, jo1, _, _, _, _ = _section(xi[6], xi[7], xi_dot[6], xi_dot[7], sigma[b], length, offset)
+        # the section's point, tangent and J_p (eqs. 6-8; a force needs no J_o)
+        a = sigma[b]
+        w = a * a * (ux * ux + uy * uy)
+        c1, c1p, _, c2, c2p, _, _, _, _ = curvature_functions(w)
+        p, jp0, jp1 = _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p)
+        t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
         v = _add(_add(va, _cross(wb, p)), _comb(xi_dot[6], jp0, xi_dot[7], jp1))
         along = _dot(v, t)
         vn = (v[0] - along * t[0], v[1] - along * t[1], v[2] - along * t[2])
         s = -c * math.sqrt(_dot(vn, vn))
-        _add_body_force(nu, p, jp0, jp1, jo0, jo1, (s * vn[0], s * vn[1], s * vn[2]), zero)
+        f = (s * vn[0], s * vn[1], s * vn[2])
+        m = _cross(p, f)
+        for i in range(3):
+            nu[i] += f[i]
+            nu[3 + i] += m[i]
+        nu[6] += _dot(jp0, f)
+        nu[7] += _dot(jp1, f)
     u = np.empty(8)
     _to_xi_rows(R, Q, nu, u)
     return u
