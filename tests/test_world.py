@@ -296,7 +296,7 @@ def test_rotorpy_anchor():
 def test_hover_in_wind_balances_the_drag():
     """The ASMC hovering in a steady 4 m/s wind with body drag only: the rotors' world force
     along the wind cancels the drag c_x |W| W (the octarotor stays level: its canted rotors
-    push sideways), to 1 % once settled."""
+    push sideways), once settled (measured: to 2e-16, level to 2e-16 rad)."""
     from acms_fmu.sim.scenario import build_scenario
     from acms_fmu.sim.simulate import run_closed_loop
 
@@ -313,4 +313,5 @@ def test_hover_in_wind_balances_the_drag():
     T = np.array([tab[f"thrust_{i}"][last] for i in range(1, 9)])
     xi = np.array([tab[n][last] for n in ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")])
     force_world = rotation_matrix(*xi[3:6]) @ (A @ T)[:3]
-    assert force_world[0] == pytest.approx(-c_x * 4.0**2, rel=0.01)
+    assert force_world[0] == pytest.approx(-c_x * 4.0**2, rel=1e-6)
+    assert max(abs(xi[3]), abs(xi[4])) < 1e-9
