@@ -29,6 +29,15 @@ def check_number(option: str, value, low: float, high: float, unit: str) -> None
         raise ParameterError(f"{option} {value!r} is invalid: must be a finite number in [{low:g}, {high:g}] {unit}")
 
 
+def sized_vector(name: str, v, n: int) -> np.ndarray:
+    """v as n float64 numbers (any values: a check of them comes later); a ValueError naming
+    it otherwise."""
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
+    return a
+
+
 def finite_vector(name: str, v, n: int) -> np.ndarray:
     """v as n finite float64 numbers; a ValueError naming it otherwise."""
     a = np.asarray(v, dtype=np.float64).reshape(-1)

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 
-from ..validation import finite_vector as _finite
+from ..validation import finite_vector as _finite, sized_vector as _sized
 from .dynamics import model_constants
-from .kernels.forces import (INPUT_BODY_FORCE, INPUT_SIZE, INPUT_TIP_FORCE, INPUT_U, INPUT_U_ARM, INPUT_WORLD_TORQUE,
-                             input_forces)
+from .kernels.forces import (INPUT_BLOCK, INPUT_U, MAX_EXTERNAL_LOAD, MAX_WIND_SPEED, input_block_names,
+                             input_forces, pack_inputs)
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, RotorParams, TendonParams
 
@@ -81,7 +81,8 @@ class Actuation:
         self.params = params if params is not None else ACMSParams()
         self.A = allocation_matrix(self.params.rotors)
         self.D_ten = tendon_matrix(self.params.tendons)
-        self._model = model_constants(self.params)  # input_forces reads the arm's length and base offset
+        self._model = model_constants(self.params)  # the packing and input_forces read the rotors and the arm
+        self._idle = self._pack(np.zeros(self.n_rotors + 15))  # no input given
 
     @property
     def n_rotors(self) -> int:
@@ -92,27 +93,41 @@ class Actuation:
         return self.A @ np.asarray(thrusts, dtype=float)
 
     def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
-                     tip_force=None) -> np.ndarray:
-        """Held inputs in the layout of ``kernels.forces.input_forces``.
+                     tip_force=None, wind=None) -> np.ndarray:
+        """Held inputs in the layout of ``kernels.forces.input_forces``, packed by the one
+        packing every caller uses (``kernels.forces.pack_inputs``).
 
-        u: generalized forces (8,); thrusts: rotor thrusts (N, n); tensions: tendon
-        tensions (N, 3); force, torque: on the UAV in the world frame (N, N m);
-        tip_force: at the arm tip in the world frame (N). Omitted ones are zero.
-        Raises ValueError for a wrong size or a non-finite value, naming the input.
+        u: generalized forces (8,); thrusts: rotor thrusts (N, n; limited to the rotors' speed
+        range); tensions: tendon tensions (N, 3); force, torque: on the UAV in the world frame
+        (N, N m); tip_force: at the arm tip in the world frame (N); wind: the air's velocity
+        (m/s, world). Omitted ones are zero.
+        Raises ValueError for a wrong size, a non-finite value, a negative thrust or tension,
+        or a load or wind beyond ``MAX_EXTERNAL_LOAD`` / ``MAX_WIND_SPEED``, naming the input.
         """
-        inp = np.zeros(INPUT_SIZE)
+        given = (thrusts, tensions, force, torque, tip_force, wind)
+        if all(v is None for v in given):  # the packing of an all-zero block, made once
+            inp = self._idle.copy()
+        else:
+            block = np.zeros(self.n_rotors + 15)
+            start = 0
+            for (_, size), keyword, value in zip(INPUT_BLOCK, _KEYWORDS, given):
+                size = size or self.n_rotors
+                if value is not None:
+                    block[start:start + size] = _sized(keyword, value, size)  # pack_inputs checks the values
+                start += size
+            inp = self._pack(block)
         if u is not None:
-            inp[INPUT_U:INPUT_U + 8] = _finite("u", u, 8)
-        if thrusts is not None:  # the body force, then the body torque
-            inp[INPUT_BODY_FORCE:INPUT_BODY_FORCE + 6] = self.A @ _finite("thrusts", thrusts, self.n_rotors)
-        if tensions is not None:
-            inp[INPUT_U_ARM:INPUT_U_ARM + 2] += self.D_ten @ _finite("tensions", tensions, 3)
-        if force is not None:  # a world force on the UAV is its generalized force u_pos
-            inp[INPUT_U:INPUT_U + 3] += _finite("force", force, 3)
-        if torque is not None:
-            inp[INPUT_WORLD_TORQUE:INPUT_WORLD_TORQUE + 3] = _finite("torque", torque, 3)
-        if tip_force is not None:
-            inp[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = _finite("tip_force", tip_force, 3)
+            inp[INPUT_U:INPUT_U + 8] += _finite("u", u, 8)
+        return inp
+
+    def _pack(self, block) -> np.ndarray:
+        """``pack_inputs`` of an input block, its refusal a ValueError naming the input."""
+        inp, bad = pack_inputs(block, self.D_ten, math.inf, math.inf, self._model)
+        if bad:
+            name = input_block_names(self.n_rotors)[bad - 1]
+            raise ValueError(f"input {name} = {block[bad - 1]!r} is invalid: must be finite, thrusts and tensions "
+                             f">= 0, loads within +-{MAX_EXTERNAL_LOAD:g} (N, N m), the wind within "
+                             f"+-{MAX_WIND_SPEED:g} m/s")
         return inp
 
     def forces(self, xi, inp) -> np.ndarray:
@@ -131,3 +146,6 @@ class Actuation:
         """u (8,) of a world force (N) and torque (N m) on the UAV and a world force at the tip."""
         return self.forces(xi, self.input_vector(force=force, torque=torque, tip_force=tip_force))
 
+
+#: input_vector's keywords of the INPUT_BLOCK entries
+_KEYWORDS = ("thrusts", "tensions", "force", "torque", "tip_force", "wind")
