@@ -77,7 +77,7 @@ def test_genalpha_is_the_modal_default_with_its_sub_steps():
     with pytest.raises(ParameterError, match="integrator.newton_tol"):
         IntegratorSettings("genalpha", newton_tol=0.0)
     with pytest.raises(ParameterError, match="'genalpha' is for the modal arm"):
-        Plant(ACMSModel(ACMSParams()), integrator=IntegratorSettings("genalpha"))
+        Plant(make_model(ACMSParams()), integrator=IntegratorSettings("genalpha"))
 
 
 @pytest.mark.parametrize("disks", [False, True], ids=["bare", "disks"])
