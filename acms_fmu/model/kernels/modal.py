@@ -38,7 +38,9 @@ damped rather than resolved (the top one is over-damped physically anyway); the 
 by the accuracy of the slow motion: it runs at the plant's 0.01 s, two model evaluations and
 three n x n solves a step, and converges at second order (tests/test_modal_dynamics.py: 8e-3
 rad in the second mode after 0.3 s at 0.01 s, 1.8e-3 at 5 ms). Everything non-stiff (the UAV,
-gravity, Coriolis, inputs) is integrated as by Heun's second-order method.
+gravity, Coriolis, inputs) is integrated as by Heun's second-order method. ROS2's damping of
+the modes it does not resolve costs accuracy (the bare arm's 24 Hz mode: its tip step's first
+peak 5 % low): the modal plant's default is the generalized-alpha method of ``genalpha``.
 """
 from __future__ import annotations
 
