@@ -24,7 +24,7 @@ Two compiled integrators:
 The first two are compiled in ``kernels.step``, ros2 in ``kernels.modal``, genalpha in
 ``kernels.genalpha``; a step of the
 plant (its checks and stop codes, ``stops``) is ``kernels.step.plant_step`` or
-``kernels.modal.modal_plant_step`` (numba keys its on-disk cache on each function's own
+``kernels.modal_step.modal_plant_step`` (numba keys its on-disk cache on each function's own
 file: compiled code calling another file's compiled code needs
 ``compiled_cache.flush_when_changed``, as the ``kernels`` package does).
 """

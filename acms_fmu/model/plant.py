@@ -73,7 +73,7 @@ class Plant:
     With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
     ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
     ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``). A step
-    is one compiled call (``kernels.step.plant_step``, ``kernels.modal.modal_plant_step``, the
+    is one compiled call (``kernels.step.plant_step``, ``kernels.modal_step.modal_plant_step``, the
     compiled loops' too; here its method's own, ``STEPS``, ``MODAL_STEPS``); a step that would need more than ``max_substeps`` internal
     steps, that ends non-finite, or that would bend the arm ``BENDING_GUARD`` past
     ``arm.max_bending`` (``bending_limit``) is refused (IntegrationError with the wording of
@@ -111,13 +111,13 @@ class Plant:
 
     def _setup_modal(self) -> None:
         """The modal model's actuation and step (imported only for it: issue #10's cold start)."""
-        from .kernels import modal
+        from .kernels import modal, modal_step
         from .modal_dynamics import ModalActuation
 
         self.actuation = ModalActuation(self.model)
         self._bending_angle, self._coef = modal.modal_total_turning, \
             self.model.constants[modal.MODAL_COEF]
-        self._step = modal.MODAL_STEPS[INTEGRATORS.index(self.integrator.method)]
+        self._step = modal_step.MODAL_STEPS[INTEGRATORS.index(self.integrator.method)]
         self._scheme = (float(self.integrator.rho_inf), float(self.integrator.newton_tol))
         if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
@@ -219,7 +219,7 @@ class Plant:
             raise ValueError(f"the input vector has {len(inp)} values; this plant's layout has {self._input_size} "
                              f"(arm.modes = {self.model.params.arm.modes})")
         s = self.integrator
-        try:  # step.plant_step / modal.modal_plant_step: its checks, the messages of stops.refusal
+        try:  # step.plant_step / modal_step.modal_plant_step: its checks, the messages of stops.refusal
             code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), *self._scheme,
                                     self._h, s.max_substeps, self.bending_limit, self.model.constants)
         except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:

@@ -1,5 +1,5 @@
 """Why a plant step is refused: the stop codes of the compiled plant steps
-(``kernels.step.plant_step``, ``kernels.modal.modal_plant_step``, the compiled loops) and the one
+(``kernels.step.plant_step``, ``kernels.modal_step.modal_plant_step``, the compiled loops) and the one
 wording of each (``Plant``'s IntegrationError, ``CompiledLoop.failure``).
 
 The compiled code returns these codes (numba compiles an IntEnum member to its integer);

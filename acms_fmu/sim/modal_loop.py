@@ -15,6 +15,8 @@ from numba import njit
 
 from ..model import kernels, stops
 from ..model.kernels import modal as MK
+from ..model.kernels import genalpha, modal_step
+from ..model.kernels.modal_step import modal_plant_step
 from ..model.kernels.linalg import all_finite
 from ..model.compiled_cache import flush_when_changed
 from ..model.stops import Stop
@@ -25,7 +27,7 @@ from .control_step import control_step
 def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
                     plant_model, A, method, scheme, max_step, max_substeps, bending_limit, layout, higher_modes):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
-    (2 n) in place, each step ``kernels.modal.modal_plant_step`` (method:
+    (2 n) in place, each step ``kernels.modal_step.modal_plant_step`` (method:
     ``INTEGRATORS.index``, rk4's max_step already within its stability limit, or genalpha's
     resolution; scheme: genalpha's (rho_inf, newton_tol)); the higher
     modes ux1, uy1, ... and their rates recorded from column
@@ -52,7 +54,7 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
                 s += A[r, j] * thrusts[j]
             inp[MK.MODAL_INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
         inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
-        code, y_new, _ = MK.modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], 0.0, max_substeps,
+        code, y_new, _ = modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], 0.0, max_substeps,
                                              bending_limit, plant_model)
         if code != Stop.STEPPED:
             rejected[:] = y_new
@@ -67,7 +69,7 @@ def _flush_stale_cache() -> None:
     from ..control import allocation_kernels, asmc_kernels, trajectories
     from . import control_step as control
 
-    flush_when_changed([run_modal_chunk], [*kernels.MODULES, MK, MK.genalpha, stops, asmc_kernels, allocation_kernels, trajectories,
+    flush_when_changed([run_modal_chunk], [*kernels.MODULES, MK, genalpha, modal_step, stops, asmc_kernels, allocation_kernels, trajectories,
                                            control], "modal_loop")
 
 

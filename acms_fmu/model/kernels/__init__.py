@@ -12,7 +12,8 @@ May import numpy, numba and, of model, only stops (the stop codes) and compiled_
 - ``step``: the integrators (rk4, dopri5) and the one plant step with its checks
 - ``outputs``: what the plant reports, and the plant FMU's output block
 - ``modal``: the arm in curvature modes (``arm.modes > 1`` or disk routing), imported only for it
-- ``genalpha``: the modal plant's generalized-alpha integrator (imported with ``modal``)
+- ``genalpha``: the modal plant's generalized-alpha integrator (over ``modal``)
+- ``modal_step``: the modal plant's one step (rk4, ros2 or generalized-alpha)
 
 The controller's law and allocation are compiled in ``acms_fmu.control.asmc_kernels`` and
 ``acms_fmu.control.allocation_kernels``.

@@ -50,6 +50,7 @@ import numpy as np
 from numba import njit
 
 from ..stops import Stop
+from . import modal as MK
 from .linalg import all_finite, cholesky_solve
 
 #: Relative size of the time increment of the jerk's directional difference (s per s of the
@@ -89,7 +90,7 @@ def _iteration_matrix(B, xi, xi_dot, c_v, c_q, model):
     S = B.copy()
     for c in range(n - 6):
         S[6 + c, 6 + c] += c_v * D[c] + c_q * K[c]
-    d, g = MK._stop_penetration(xi, model)
+    d, g = MK.stop_penetration(xi, model)
     rate = 0.0
     for c in range(n - 6):
         rate += g[c] * xi_dot[6 + c]
@@ -112,7 +113,7 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     modes' linear first-order system), which is jerk for the slow motion and bounded where
     h |lambda| >> 1."""
     n = y.size // 2
-    B, F = MK._forces(y, inp, model)
+    B, F = MK.modal_forces(y, inp, model)
     acc = cholesky_solve(B, F)
     a = acc.copy()
     delta = alpha_m - alpha_f
@@ -123,7 +124,7 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     for i in range(n):
         y_e[i] = y[i] + eps * y[n + i]
         y_e[n + i] = y[n + i] + eps * acc[i]
-    B_e, F_e = MK._forces(y_e, inp, model)
+    B_e, F_e = MK.modal_forces(y_e, inp, model)
     acc_e = cholesky_solve(B_e, F_e)
     rhs = np.zeros(n)
     for i in range(n):
@@ -165,7 +166,7 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, mod
                 a1[i] = w * x[i] + (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
                 y1[i] = q[i] + h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a1[i])
                 y1[n + i] = v[i] + h * ((1.0 - gamma) * a[i] + gamma * a1[i])
-            B, F = MK._forces(y1, inp, model)
+            B, F = MK.modal_forces(y1, inp, model)
             for i in range(n):  # F becomes the residual's negative, F - B x
                 for j in range(n):
                     F[i] -= B[i, j] * x[j]
@@ -216,7 +217,7 @@ def modal_genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_subste
 
 @njit(cache=True)
 def modal_genalpha_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
-    """``modal.modal_plant_step`` by generalized-alpha (rho_inf and newton_tol in the places
+    """``modal_step.modal_plant_step`` by generalized-alpha (rho_inf and newton_tol in the places
     of the one-section step's rtol and atol; h returned as it came). A step whose Newton
     iterations do not converge within max_substeps sub-steps is refused as non-finite."""
     if dt / max_step > max_substeps:
@@ -224,17 +225,14 @@ def modal_genalpha_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_subste
     converged, y_new = modal_genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, model)
     if not converged:
         y_new[0] = math.nan  # refused as non-finite, with the state it reached
-    return MK._modal_checked(y_new, h, bending_limit, model)
+    return MK.modal_checked(y_new, h, bending_limit, model)
 
 
-# the modal model, imported last: ``modal`` imports this module at its own end for its plant
-# step, and either may be imported first (numba resolves MK when it compiles, at the first call)
-from . import modal as MK  # noqa: E402
 
 
 def _flush_stale_cache() -> None:
     """These kernels call the modal model's (and through it the one-section kernels' and the
-    stop codes'); the modal plant step calls these."""
+    stop codes')."""
     import sys
 
     from .. import stops

@@ -24,7 +24,8 @@ The model constants are one plain tuple laid out as the ``MODAL_*`` positions sa
 (``section``), ``cholesky_solve``, ``all_finite`` (``linalg``) and ``ground_forces``
 (``forces``): numba keys its cache on each function's own file, so this module flushes its
 cache when any of the package's ``MODULES`` changes (``compiled_cache.flush_when_changed``, at
-the end). Its ``modal_plant_step`` is ``step.plant_step`` for the modal plant.
+the end). Its plant steps by rk4 and ros2 (and ``genalpha``'s) are ``step.plant_step`` for the modal plant,
+dispatched by ``modal_step``.
 
 Integration: the modes make the state stiff (3 modes with disks: 1.9, 10.6 and 46 Hz, and
 Kelvin-Voigt damping over-damps the top mode into an eigenvalue of about -1180 1/s). Classical
@@ -704,7 +705,7 @@ def _xi_terms(xi, xi_dot, model, chain):
     for c in range(n - 6):
         G[6 + c] += K[c] * xi[6 + c]
         U += 0.5 * K[c] * xi[6 + c] ** 2
-    d, grad = _stop_penetration(xi, model)
+    d, grad = stop_penetration(xi, model)
     if d > 0.0:  # the end stop's spring, k_s d^2 / 2 past the limit, its gradient k_s d grad
         k_s = scalars[MODAL_SCALAR_STOP_STIFFNESS]
         for c in range(n - 6):
@@ -807,7 +808,7 @@ def modal_ground_forces(xi, xi_dot, model):
 # --- equations of motion and integrators --------------------------------------------------
 
 @njit(cache=True)
-def _stop_penetration(xi, model):
+def stop_penetration(xi, model):
     """(d, grad): how far (rad) the backbone's total turning is past the end stop (<= 0 short
     of it) and its gradient over the modes (2 modes,): the direction the stop pushes back."""
     theta, grad = modal_total_turning_gradient(xi[6:], model[MODAL_COEF])
@@ -821,7 +822,7 @@ def _subtract_damping(xi, xi_dot, model, rhs):
     D = model[MODAL_DAMPING]
     for c in range(xi.size - 6):
         rhs[6 + c] -= D[c] * xi_dot[6 + c]
-    d, grad = _stop_penetration(xi, model)
+    d, grad = stop_penetration(xi, model)
     if d > 0.0:
         rate = 0.0
         for c in range(xi.size - 6):
@@ -833,7 +834,7 @@ def _subtract_damping(xi, xi_dot, model, rhs):
 
 
 @njit(cache=True)
-def _forces(y, inp, model):
+def modal_forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
@@ -858,7 +859,7 @@ def modal_acceleration(xi, xi_dot, u, model):
 def modal_state_derivative(y, inp, model):
     """d/dt [xi, xi_dot] for the held inputs and the ground."""
     n = y.size // 2
-    B, rhs = _forces(y, inp, model)
+    B, rhs = modal_forces(y, inp, model)
     out = np.empty(2 * n)
     out[:n] = y[n:]
     out[n:] = cholesky_solve(B, rhs)
@@ -923,11 +924,11 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
     gh = ROS2_GAMMA * h
     y = y.copy()
     for _ in range(steps):
-        B0, F0 = _forces(y, inp, model)
+        B0, F0 = modal_forces(y, inp, model)
         S = B0.copy()
         for c in range(n - 6):
             S[6 + c, 6 + c] += gh * D[c] + gh * gh * K[c]
-        d, g = _stop_penetration(y[:n], model)
+        d, g = stop_penetration(y[:n], model)
         rate = 0.0
         for c in range(n - 6):
             rate += g[c] * y[n + 6 + c]
@@ -942,7 +943,7 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
         y2 = y.copy()
         y2[:n] += h * k1x
         y2[n:] += h * k1v
-        B2, F2 = _forces(y2, inp, model)
+        B2, F2 = modal_forces(y2, inp, model)
         a2 = cholesky_solve(B2, F2)
         k2x, k2v = _ros2_solve(S, B0, y2[n:] - 2.0 * k1x, _mv(B0, a2 - 2.0 * k1v, False), gh, K, k_s, g)
         y[:n] += h * (1.5 * k1x + 0.5 * k2x)
@@ -951,39 +952,23 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
 
 
 @njit(cache=True)
-def modal_plant_step(y, inp, dt, max_step, method, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
-    """``step.plant_step`` of the modal plant (the same checks, its bending the backbone's total
-    turning): method is ``integrators.INTEGRATORS.index``'s (0 rk4, 2 ros2, 3 genalpha;
-    max_step already within rk4's stability limit, or genalpha's resolution); rho_inf and
-    newton_tol (in the places of the one-section step's rtol and atol) are genalpha's
-    (``genalpha``); h is returned as it came. Returns (stops.Stop, the new or refused y, h).
-    ``Plant`` calls the method's own step (``MODAL_STEPS``)."""
-    if method == 0:
-        return modal_rk4_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model)
-    if method == 2:
-        return modal_ros2_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model)
-    return genalpha.modal_genalpha_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit,
-                                        model)
-
-
-@njit(cache=True)
 def modal_rk4_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
-    """:func:`modal_plant_step` by rk4 (rho_inf, newton_tol unused)."""
+    """:func:`modal_step.modal_plant_step` by rk4 (rho_inf, newton_tol unused)."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    return _modal_checked(modal_rk4_advance(y, inp, dt, max_step, model), h, bending_limit, model)
+    return modal_checked(modal_rk4_advance(y, inp, dt, max_step, model), h, bending_limit, model)
 
 
 @njit(cache=True)
 def modal_ros2_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
-    """:func:`modal_plant_step` by ros2 (rho_inf, newton_tol unused)."""
+    """:func:`modal_step.modal_plant_step` by ros2 (rho_inf, newton_tol unused)."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    return _modal_checked(modal_ros2_advance(y, inp, dt, max_step, model), h, bending_limit, model)
+    return modal_checked(modal_ros2_advance(y, inp, dt, max_step, model), h, bending_limit, model)
 
 
 @njit(cache=True)
-def _modal_checked(y_new, h, bending_limit, model):
+def modal_checked(y_new, h, bending_limit, model):
     """``step._checked`` with the bending as the backbone's total turning."""
     if not all_finite(y_new):
         return Stop.NON_FINITE, y_new, h
@@ -1069,23 +1054,16 @@ def modal_bending_angle(q, coef):
     return math.atan2(math.hypot(f0, f1), f2)
 
 
-# the generalized-alpha integrator (its own module) builds on this one: imported last
-from . import genalpha  # noqa: E402
-
-#: The modal plant step of each integrator, by ``INTEGRATORS.index`` (dopri5 is refused).
-MODAL_STEPS = {0: modal_rk4_step, 2: modal_ros2_step, 3: genalpha.modal_genalpha_step}
-
-
 def _flush_stale_cache() -> None:
     """These kernels link in compiled code of the one-section kernels (curvature_functions,
-    cholesky_solve, ground_forces, all_finite) and of ``genalpha``, and compile in the stop codes."""
+    cholesky_solve, ground_forces, all_finite), and compile in the stop codes."""
     import sys
 
     from .. import stops
     from ..compiled_cache import compiled, flush_when_changed
     from . import MODULES
 
-    flush_when_changed(compiled(sys.modules[__name__]), [*MODULES, stops, genalpha], "modal")
+    flush_when_changed(compiled(sys.modules[__name__]), [*MODULES, stops], "modal")
 
 
 _flush_stale_cache()
