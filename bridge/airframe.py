@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acms_fmu.model.actuation import allocation_matrix, rotor_axes, rotor_positions
+from acms_fmu.model.rotor_geometry import allocation_matrix, rotor_axes, rotor_positions
 from acms_fmu.model.params import ACMSParams
 
 from .frames import flu_to_frd

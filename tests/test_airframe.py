@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSParams
-from acms_fmu.model.actuation import allocation_matrix, rotor_axes, rotor_positions
+from acms_fmu.model.rotor_geometry import allocation_matrix, rotor_axes, rotor_positions
 from acms_fmu.bridge.frames import flu_to_frd
 from acms_fmu.bridge.airframe import AIRFRAME_ID, AIRFRAME_NAME, effectiveness as airframe_effectiveness, px4_airframe
 from acms_fmu.bridge.mapping import ActuatorMapping

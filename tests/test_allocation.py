@@ -6,7 +6,8 @@ from hypothesis import given, strategies as st
 from scipy.optimize import lsq_linear, minimize
 
 from acms_fmu import ACMSParams
-from acms_fmu.model.actuation import allocation_matrix, tendon_matrix
+from acms_fmu.model.actuation import tendon_matrix
+from acms_fmu.model.rotor_geometry import allocation_matrix
 from acms_fmu.control.allocation import RotorAllocator, TendonAllocator, body_wrench_from_generalized
 
 PARAMS = ACMSParams()

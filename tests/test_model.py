@@ -11,7 +11,7 @@ from hypothesis import given, strategies as st
 import reference as ref
 from conftest import states
 from acms_fmu import ACMSModel, ACMSParams, Actuation, IntegratorSettings, Plant
-from acms_fmu.model.actuation import allocation_matrix
+from acms_fmu.model.rotor_geometry import allocation_matrix
 from acms_fmu.model.kinematics import euler_rate_matrix
 
 G0 = 9.80665

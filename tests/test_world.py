@@ -13,7 +13,8 @@ import pytest
 from scipy.signal import welch
 
 import rotorpy_reference as rp
-from acms_fmu.model.actuation import Actuation, rotor_positions
+from acms_fmu.model.actuation import Actuation
+from acms_fmu.model.rotor_geometry import rotor_positions
 from acms_fmu.model.dynamics import ACMSModel
 from acms_fmu.model.kernels import aero, forces, step
 from acms_fmu.model.kinematics import rotation_matrix
@@ -101,7 +102,7 @@ def drag_power(params, xi, xi_dot, wind, speeds):
     c = 0.5 * rho * params.uav.drag_coefficient * np.asarray(params.uav.frontal_area)
     power = (R @ (-np.linalg.norm(va) * c * va)) @ v
     rot = params.rotors
-    from acms_fmu.model.actuation import rotor_axes
+    from acms_fmu.model.rotor_geometry import rotor_axes
     for r, n, w in zip(rotor_positions(rot), rotor_axes(rot), speeds):
         hub_v = _point_velocity(lambda x: x[:3] + rotation_matrix(*x[3:6]) @ r, xi, xi_dot)
         vb = R.T @ (hub_v - wind)

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.actuation import allocation_matrix, tendon_matrix
+from ..model.actuation import tendon_matrix
+from ..model.rotor_geometry import allocation_matrix
 from ..model.kernels.forces import body_wrench
 from ..model.params import ACMSParams, ParameterError
 from .allocation_kernels import allocate_thrusts, tendon_tensions

@@ -21,6 +21,7 @@ from .kernels import forces, layout, rigid
 from .kinematics import arm_section, rotation_matrix, section_rotation
 from ..names import COORDINATE_NAMES
 from .params import ACMSParams
+from .rotor_geometry import allocation_matrix, rotor_axes, rotor_positions
 
 N_COORDINATES = 8
 #: RK4 is stable for |lambda h| below 2.78 on the negative real axis and 2.83 on the imaginary
@@ -101,8 +102,6 @@ def model_constants(params: ACMSParams) -> tuple:
 def rotor_table(rotors) -> np.ndarray:
     """model[MODEL_ROTORS]: per rotor its column of eq. 30's A, its hub and its thrust axis
     (F_q), as the ``kernels.layout.ROTOR_*`` columns say."""
-    from .actuation import allocation_matrix, rotor_axes, rotor_positions  # actuation imports this module
-
     table = np.zeros((rotors.count, layout.ROTOR_COLUMNS))
     table[:, layout.ROTOR_WRENCH:layout.ROTOR_WRENCH + 6] = allocation_matrix(rotors).T
     table[:, layout.ROTOR_POSITION:layout.ROTOR_POSITION + 3] = rotor_positions(rotors)

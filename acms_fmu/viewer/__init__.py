@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.actuation import rotor_axes, rotor_positions
+from ..model.rotor_geometry import rotor_axes, rotor_positions
 from ..model.kinematics import arm_section, section_rotation
 from ..sim.output import read_csv, read_csv_column, write_text
 from ..model.params import ACMSParams
