@@ -37,7 +37,7 @@ UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are
 RUNTIME_FILES = (
     "__init__.py", "names.py", "validation.py",
     "model/__init__.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
-    "model/actuation.py", "model/integrators.py", "model/plant.py",
+    "model/actuation.py", "model/rotor_geometry.py", "model/integrators.py", "model/plant.py",
     "model/arm_modes.py", "model/modal_dynamics.py", "model/compiled_cache.py",
     "model/toml_format.py", "model/stops.py", "model/factory.py",
     "model/kernels/__init__.py", "model/kernels/layout.py", "model/kernels/linalg.py", "model/kernels/attitude.py",
