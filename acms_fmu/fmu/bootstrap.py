@@ -42,7 +42,7 @@ RUNTIME_FILES = (
     "model/toml_format.py", "model/stops.py",
     "model/kernels/__init__.py", "model/kernels/layout.py", "model/kernels/linalg.py", "model/kernels/attitude.py",
     "model/kernels/section.py", "model/kernels/rigid.py", "model/kernels/forces.py", "model/kernels/rotors.py",
-    "model/kernels/aero.py", "model/kernels/step.py",
+    "model/kernels/aero.py", "model/kernels/contact.py", "model/kernels/step.py",
     "model/kernels/outputs.py", "model/kernels/modal.py",
     "control/__init__.py", "control/allocation.py", "control/allocation_kernels.py", "control/asmc_kernels.py",
     "control/asmc.py", "control/trajectories.py",

@@ -14,11 +14,13 @@ is a :class:`~acms_fmu.model.modal_dynamics.ModalACMSModel`: the arm in curvatur
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .kernels import forces, layout, rigid
+from .kernels import contact, forces, layout, rigid
 from .kinematics import arm_section, rotation_matrix, section_rotation
-from .params import ACMSParams
+from .params import SURFACE_KINDS, ACMSParams, ParameterError
 
 N_COORDINATES = 8
 COORDINATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")
@@ -47,7 +49,7 @@ def model_constants(params: ACMSParams) -> tuple:
     of eq. 19), mass rho A w_i and section inertia rho I_s w_i diag(1, 1, 2), then the disks,
     thin disks at s = j l / n (eq. 17); the scalars at their ``kernels.layout.SCALAR_*`` positions.
     Then the rotors (``rotor_table``) and the backbone nodes' drag factors rho/2 C_d d w_i
-    (``kernels.aero``; the disks' 0). Eight C-contiguous float64 arrays, so that the kernels
+    (``kernels.aero``; the disks' 0), and the contact surfaces (``surface_table``). Nine C-contiguous float64 arrays, so that the kernels
     are compiled for one tuple type.
     """
     arm, env, uav = params.arm, params.environment, params.uav
@@ -90,11 +92,29 @@ def model_constants(params: ACMSParams) -> tuple:
          np.diag(np.asarray(uav.inertia, dtype=float)),
          scalars,
          rotor_table(rotors),
-         np.concatenate([backbone_drag, np.zeros(nd)]))
+         np.concatenate([backbone_drag, np.zeros(nd)]),
+         surface_table(params.contact))
     constants = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
     scalars = constants[layout.MODEL_SCALARS]
     scalars[layout.SCALAR_STOP_DAMPING] = stop_dynamics(arm, *_stop_inertia(constants))[0]
     return constants
+
+
+def surface_table(contact) -> np.ndarray:
+    """The contact surfaces as ``kernels.layout.SURFACE_*`` rows (0 rows: no contact)."""
+    table = np.zeros((len(contact.surfaces), layout.SURFACE_COLUMNS))
+    for row, s in zip(table, contact.surfaces):
+        row[layout.SURFACE_KIND] = SURFACE_KINDS.index(s.kind)
+        row[layout.SURFACE_CENTER:layout.SURFACE_CENTER + 3] = s.center
+        direction = np.asarray(s.normal if s.kind == "plane" else s.axis, dtype=float)
+        row[layout.SURFACE_DIRECTION:layout.SURFACE_DIRECTION + 3] = direction / np.linalg.norm(direction)
+        row[layout.SURFACE_HALF_SIZE:layout.SURFACE_HALF_SIZE + 3] = 0.5 * np.asarray(s.size, dtype=float)
+        row[layout.SURFACE_RADIUS], row[layout.SURFACE_HALF_LENGTH] = s.radius, 0.5 * s.length
+        for column, value in ((layout.SURFACE_STIFFNESS, contact.stiffness), (layout.SURFACE_EXPONENT, contact.exponent),
+                              (layout.SURFACE_DISSIPATION, contact.dissipation),
+                              (layout.SURFACE_FRICTION, contact.friction), (layout.SURFACE_SLIP_SPEED, contact.slip_speed)):
+            row[column] = value
+    return table
 
 
 def rotor_table(rotors) -> np.ndarray:
@@ -146,9 +166,28 @@ class ACMSModel:
         self.constants = model_constants(self.params)
         self.body_sigma = self.constants[layout.MODEL_BODY_SIGMA]
         self.body_mass = self.constants[layout.MODEL_BODY_MASS]
+        #: the body at the tip (the last disk, at s = l; None without disks): a payload's
+        self.tip_body = self.body_mass.size - 1 if self.params.arm.disk_count else None
+        self._hold_payload()
 
     def _vec(self, v) -> np.ndarray:
         return _vec(v)
+
+    def _hold_payload(self) -> None:
+        """No payload yet; the tip body's own mass, to which a grasped one is added."""
+        self.payload = 0.0  # kg
+        self._tip_mass = None if self.tip_body is None else float(self.body_mass[self.tip_body])
+
+    def grasp(self, mass: float) -> None:
+        """Carry a point mass (kg) at the arm tip from now on; 0 releases it. Its weight and
+        inertia enter eq. 19-25 as the tip body's: the kernels read the constants' body
+        masses, changed here in place (so the plant, its compiled loop and outputs see it)."""
+        if not (isinstance(mass, (int, float)) and not isinstance(mass, bool) and math.isfinite(mass) and mass >= 0):
+            raise ParameterError(f"grasp = {mass!r} is invalid: must be a payload mass >= 0 (kg)")
+        if self.tip_body is None:
+            raise ParameterError("grasp: arm.disk_count = 0 leaves no body at the tip to carry a payload")
+        self.body_mass[self.tip_body] = self._tip_mass + mass
+        self.payload = float(mass)
 
     # --- scalar facts ---------------------------------------------------------------
     @property
@@ -176,6 +215,12 @@ class ACMSModel:
     def gravity_vector(self, xi) -> np.ndarray:
         """G(xi) = dU/dxi, eqs. 20-25 with the corrected elastic term."""
         return rigid.dynamics_terms(_vec(xi), np.zeros(8), self.constants)[2]
+
+    def contact(self, xi, xi_dot) -> tuple[np.ndarray, np.ndarray]:
+        """(generalized force (8,), ``contact.CONTACT_*`` array: world force, penetration,
+        slip speed) of the tip's contact with the surfaces (``params.contact``)."""
+        u = np.zeros(8)
+        return u, contact.section_tip_contact(_vec(xi), _vec(xi_dot), self.constants, u)
 
     def damping_force(self, xi_dot) -> np.ndarray:
         """dD/dxi_dot for D = mu_b |u_dot|^2 / 2 (eq. 12 corrected)."""

@@ -125,6 +125,8 @@ class ModalACMSModel(ACMSModel):
             + self.constants[MK.MODAL_BODY_SIGMA] * self.arm.piece_lengths[self.constants[MK.MODAL_BODY_SEG]]
         self.body_sigma = s / self.arm.length
         self.body_mass = self.constants[MK.MODAL_BODY_MASS]
+        self.tip_body = int(self.constants[MK.MODAL_SCALARS][MK.MODAL_SCALAR_TIP_BODY])  # a payload's (ACMSModel.grasp)
+        self._hold_payload()
 
     def _vec(self, v) -> np.ndarray:
         a = np.asarray(v, dtype=np.float64)
@@ -159,6 +161,14 @@ class ModalACMSModel(ACMSModel):
     def ground_force(self, xi, xi_dot) -> np.ndarray:
         """Generalized force of the ground on the landing gear (zero when the ground is off)."""
         return MK.modal_ground_forces(self._vec(xi), self._vec(xi_dot), self.constants)
+
+    def contact(self, xi, xi_dot) -> tuple[np.ndarray, np.ndarray]:
+        """(generalized force (n,), ``contact.CONTACT_*`` array: world force, penetration,
+        slip speed) of the tip's contact with the surfaces (``params.contact``)."""
+        xi, xi_dot = self._vec(xi), self._vec(xi_dot)
+        u = np.zeros(self.n_coordinates)
+        state = MK.modal_tip_contact(xi, xi_dot, self.constants, MK._body_chain(xi, xi_dot, self.constants, False), u)
+        return u, state
 
     def acceleration(self, xi, xi_dot, u) -> np.ndarray:
         """xi_ddot for the generalized forces u (n,): B xi_ddot = u - C xi_dot - G - D q_dot."""

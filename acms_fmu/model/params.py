@@ -381,12 +381,102 @@ class EnvironmentParams:
         _check("environment", "ground_height", self.ground_height, _finite(self.ground_height), "a finite number")
 
 
+#: the exponent of Hertz's law f = k d^n for a sphere on a flat (Johnson 1985, ch. 4)
+HERTZ_EXPONENT = 1.5
+#: the kinds of contact surface (``kernels.contact``: their code is the index here)
+SURFACE_KINDS = ("plane", "box", "cylinder")
+
+
+@dataclass(frozen=True)
+class Surface:
+    """One rigid surface the arm tip can touch (``[[contact.surfaces]]``; in a scenario
+    ``[[world.surfaces]]``). A plane through ``center`` with outward unit ``normal``; an
+    axis-aligned box of full edge lengths ``size`` around ``center``; a cylinder (a pipe) of
+    ``radius`` and ``length`` along the unit ``axis`` through ``center``."""
+
+    kind: str = field(default="plane", metadata=doc("", "plane, box or cylinder"))
+    center: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=doc("m", "a point of the plane, the box's or cylinder's centre, world"))
+    normal: tuple[float, float, float] = field(default=(0.0, 0.0, 1.0), metadata=doc("1", "plane: outward normal, world"))
+    size: tuple[float, float, float] = field(default=(1.0, 1.0, 1.0), metadata=doc("m", "box: edge lengths along world x, y, z"))
+    axis: tuple[float, float, float] = field(default=(0.0, 0.0, 1.0), metadata=doc("1", "cylinder: axis direction, world"))
+    radius: float = field(default=0.1, metadata=doc("m", "cylinder: radius"))
+    length: float = field(default=1.0, metadata=doc("m", "cylinder: length along its axis"))
+
+    def check(self, name: str) -> None:
+        """Refuse a bad surface, naming it (``name``, e.g. ``contact.surfaces[1]``)."""
+        _check(name, "kind", self.kind, self.kind in SURFACE_KINDS, f"one of {', '.join(SURFACE_KINDS)}")
+        for key in ("center", "normal", "size", "axis"):
+            v = getattr(self, key)
+            _check(name, key, v, len(v) == 3 and all(_finite(x) for x in v), "three finite numbers")
+        for key in ("normal", "axis"):
+            v = getattr(self, key)
+            _check(name, key, v, math.hypot(*v) > 0.0, "a direction (not zero)")
+        _check(name, "size", self.size, all(x > 0 for x in self.size), "three lengths > 0")
+        _positive(name, self, "radius", "length")
+
+
+def _surface(name: str, value: Any) -> Surface:
+    """A Surface of a table (``{kind = "plane", ...}``), its keys and values refused by name."""
+    if isinstance(value, Surface):
+        value.check(name)
+        return value
+    if not isinstance(value, dict):
+        raise ParameterError(f"{name} = {toml_format.shown(value)} is invalid: must be a table (kind, center, ...)")
+    types = {f.name: str(f.type) for f in dataclasses.fields(Surface)}
+    unknown = set(value) - set(types)
+    if unknown:
+        raise ParameterError(f"unknown surface key(s) {', '.join(f'{name}.{u}' for u in sorted(unknown))}; "
+                             f"known: {', '.join(types)}")
+    surface = Surface(**{k: _typed(f"{name}.{k}", types[k], v) for k, v in value.items()})
+    surface.check(name)
+    return surface
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Contact of the arm tip with rigid surfaces (none by default: the paper's free flight).
+
+    Normal force Hunt-Crossley, f_n = k d^n (1 + 3/2 alpha d_dot) (Hunt & Crossley, J. Appl.
+    Mech. 42, 1975; the 3/2 alpha form of Marhefka & Orin, IEEE T-SMC A 29, 1999), with the
+    Hertz exponent n = 3/2 and k = 4/3 E* sqrt(R) of a sphere on a flat (Johnson, Contact
+    Mechanics, 1985, ch. 4); friction regularized Coulomb (``kernels.contact``)."""
+
+    surfaces: tuple[Surface, ...] = field(default=(), metadata=doc("", "the surfaces ([[contact.surfaces]])", structural=True))
+    # a silicone-rubber hemispherical tip (E = 1 MPa, nu = 0.5: E* = E / (1 - nu^2) = 1.33 MPa,
+    # R = 10 mm) on a rigid (steel or concrete) surface: k = 4/3 E* sqrt(R) = 1.78e5 N/m^1.5
+    modulus: float = field(default=1.0e6 / (1.0 - 0.5 ** 2), metadata=doc("Pa", "effective modulus E* of the tip on the surface"))
+    tip_radius: float = field(default=0.01, metadata=doc("m", "radius of the tip's hemisphere (Hertz)"))
+    # s/m: Marhefka & Orin (1999) report alpha 0.08-0.32 s/m; rubber's restitution e ~ 1 - alpha v
+    dissipation: float = field(default=0.2, metadata=doc("s/m", "Hunt-Crossley damping factor alpha"))
+    # rubber on dry concrete, commonly tabulated 0.6-0.85 (engineering friction tables): the low end
+    friction: float = field(default=0.6, metadata=doc("1", "Coulomb friction coefficient mu"))
+    # m/s, the slip speed below which friction is regularized (sticks as a viscous creep)
+    slip_speed: float = field(default=1e-3, metadata=doc("m/s", "slip speed of the regularized friction"))
+
+    @property
+    def stiffness(self) -> float:
+        """Hertz's k = 4/3 E* sqrt(R) of a sphere on a flat (N/m^1.5)."""
+        return 4.0 / 3.0 * self.modulus * math.sqrt(self.tip_radius)
+
+    @property
+    def exponent(self) -> float:
+        """Hertz's exponent n = 3/2 of the normal law k d^n."""
+        return HERTZ_EXPONENT
+
+    def __post_init__(self) -> None:
+        _positive("contact", self, "modulus", "tip_radius", "slip_speed")
+        _non_negative("contact", self, "dissipation", "friction")
+        object.__setattr__(self, "surfaces", tuple(_surface(f"contact.surfaces[{i + 1}]", s)
+                                                   for i, s in enumerate(self.surfaces)))
+
+
 _SECTIONS = {
     "uav": UAVParams,
     "rotors": RotorParams,
     "arm": ArmParams,
     "tendons": TendonParams,
     "environment": EnvironmentParams,
+    "contact": ContactParams,
 }
 
 
@@ -399,6 +489,7 @@ class ACMSParams:
     arm: ArmParams = field(default_factory=ArmParams)
     tendons: TendonParams = field(default_factory=TendonParams)
     environment: EnvironmentParams = field(default_factory=EnvironmentParams)
+    contact: ContactParams = field(default_factory=ContactParams)
 
     def __post_init__(self) -> None:
         # the world's physics (rotor lag, drag) is compiled for the one-section arm only
@@ -502,6 +593,10 @@ def _typed(name: str, annotation: str, value: Any) -> Any:
         if not isinstance(value, str):
             refuse("a string")
         return value
+    if annotation == "tuple[Surface, ...]":
+        if not isinstance(value, (list, tuple)):
+            refuse("a list of surface tables ([[contact.surfaces]])")
+        return tuple(_surface(f"{name}[{i + 1}]", v) for i, v in enumerate(value))
     if annotation.startswith("tuple["):
         inner = "int" if annotation.startswith("tuple[int") else "float"
         ok = _is_int if inner == "int" else _is_number
@@ -528,5 +623,7 @@ def _build_section(key: str, values: dict[str, Any], prefix: str = ""):
 
 
 def _plain(v: Any) -> Any:
-    return list(v) if isinstance(v, tuple) else v
+    if isinstance(v, Surface):
+        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    return [_plain(x) for x in v] if isinstance(v, tuple) else v
 

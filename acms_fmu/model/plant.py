@@ -48,6 +48,8 @@ class IntegratorSettings:
 #: Longest internal step (s) while the ground plane is on: contact and friction modes reach
 #: about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
 GROUND_MAX_STEP = 1e-3
+#: Longest internal step (s) with contact surfaces: the tip's contact is resolved explicitly.
+CONTACT_MAX_STEP = 1e-3
 
 class Plant:
     """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
@@ -74,6 +76,8 @@ class Plant:
         self.max_step = self.integrator.max_step
         if self.model.params.environment.ground:
             self.max_step = min(self.max_step, GROUND_MAX_STEP)
+        if self.model.params.contact.surfaces:
+            self.max_step = min(self.max_step, CONTACT_MAX_STEP)
         self._n = self.model.n_coordinates
         self._modal = self.model.modal
         check_method(self.integrator.method, self._modal)
@@ -105,6 +109,11 @@ class Plant:
         self._step = modal.MODAL_STEPS[INTEGRATORS.index(self.integrator.method)]
         if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
             self.max_step = min(self.max_step, self.model.stable_rk4_step())
+
+    def grasp(self, mass: float) -> None:
+        """The arm tip carries a payload of mass kg from the next step on (0 releases it):
+        ``ACMSModel.grasp``."""
+        self.model.grasp(mass)
 
     def bending(self, y) -> float:
         """The arm's bending (rad) in the state y, as the end stop at ``arm.max_bending`` measures

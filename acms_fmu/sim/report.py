@@ -48,6 +48,11 @@ def columns(n_rotors: int, modes: int = 1) -> list[str]:
             + ["thrust_saturated", "tension_clipped"] + higher_modes(modes))
 
 
+#: the tip's contact columns (world force, N; penetration, m; slip speed, m/s: ``kernels.contact``),
+#: derived from the recorded state when the plant has contact surfaces
+CONTACT_COLUMNS = ("contact_fx", "contact_fy", "contact_fz", "contact_penetration", "contact_slip")
+
+
 def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(q1, q2) of bending vectors u (..., 2); q2 = 0 on a straight arm."""
     q1 = np.hypot(u[..., 0], u[..., 1])
@@ -108,8 +113,11 @@ class Recorder:
     FIGURE_ROWS = 20_000
 
     def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1, memory_rows: int | None = None,
-                 spool_dir: Path | None = None):
-        self.names = columns(n_rotors, modes)
+                 spool_dir: Path | None = None, contact=None):
+        #: the model's ``contact(xi, xi_dot)`` when the plant has surfaces: CONTACT_COLUMNS derived from the state
+        self.contact = contact
+        self.names = columns(n_rotors, modes) + (list(CONTACT_COLUMNS) if contact is not None else [])
+        self._coordinates = list(STATE) + list(higher_mode_names(modes))
         self.raw_names = raw_columns(n_rotors, modes)
         self.memory_rows = int(memory_rows or self.MEMORY_ROWS)
         self._rows = Rows(len(self.raw_names), None if steps is None else min(steps + 1, self.memory_rows))
@@ -228,6 +236,11 @@ class Recorder:
         for n in STATE:  # e = xi - xi_d, Euler angles wrapped to (-pi, pi] as the controller does
             e = raw[n] - raw[f"{n}_ref"]
             tab[f"e_{n}"] = wrap(e) if n in ("roll", "pitch", "yaw") else e
+        if self.contact is not None:
+            xi = np.column_stack([raw[n] for n in self._coordinates])
+            xi_dot = np.column_stack([raw[f"{n}_dot"] for n in self._coordinates])
+            state = np.array([self.contact(a, b)[1] for a, b in zip(xi, xi_dot)]).reshape(-1, len(CONTACT_COLUMNS))
+            tab.update(zip(CONTACT_COLUMNS, state.T))
         return {n: tab[n] for n in self.names}
 
     def figure_table(self) -> dict[str, np.ndarray]:

@@ -54,7 +54,7 @@ from ..control.trajectories import TRAJECTORIES, make_trajectory
 
 SCENARIOS = ("helix", "infinity", "hover-gust")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
-        "controller", "uncertainty", "wind"}
+        "controller", "uncertainty", "wind", "world", "events"}
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
@@ -124,6 +124,11 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("uncertainty.uav_mass_scale", "", "1.0", "controller's UAV mass / the plant's, > 0"),
     ("uncertainty.uav_inertia_scale", "", "1.0", "controller's UAV inertia / the plant's, > 0"),
     ("uncertainty.arm_mass_scale", "", "1.0", "controller's arm mass / the plant's, > 0"),
+    ("world.surfaces", "", "[] (none)", "[[world.surfaces]] tables the arm tip touches: kind = plane, box or "
+     "cylinder, center (m, world), normal (plane), size (box edges along x y z, m), axis, radius, length "
+     "(cylinder, m); the contact law is plant.contact.* (docs/model.md 5.8)"),
+    ("events", "", "[] (none)", "[[events]] at = t (s), grasp = m (kg): from the first step at or after t the "
+     "arm tip carries a payload of m kg (0 releases it)"),
     ("wind.mean", "m/s", "[0, 0, 0]", "constant wind velocity, world x y z (east, north, up), each within +-100; "
      "the air's forces need drag coefficients (plant.uav.frontal_area, plant.rotors.drag_coefficient, "
      "plant.arm.drag_coefficient)"),
@@ -168,6 +173,9 @@ class Scenario:
     trajectory_options: dict = field(default_factory=dict)
     controller_time_limit: float = DEFAULT_TIME_LIMIT_S  # s, per call of a user's controller code
     wind: WindSettings = field(default_factory=WindSettings)
+    #: run-time events, (step index k, payload mass kg) in time order: before the step from
+    #: t_k the tip grasps that payload (0 releases it; ``ACMSModel.grasp``)
+    events: tuple = ()
 
     def wind_field(self, dt: float) -> WindField:
         """The scenario's wind held over steps of dt (s) (``acms_fmu.model.wind``)."""
@@ -231,6 +239,7 @@ class Scenario:
                             **self.uncertainty},
             "plant": self.plant.to_dict(),
             **({} if self.wind == WindSettings() else {"wind": wind_table(self.wind)}),
+            **({"events": [{"at": k * self.step, "grasp": m} for k, m in self.events]} if self.events else {}),
         }
 
     def to_toml(self) -> str:
@@ -395,7 +404,7 @@ def build_scenario(data: dict) -> Scenario:
     if not isinstance(plant_data, dict):
         raise ParameterError(f"plant = {_show(plant_data)} is invalid: must be a parameter file name or a table "
                              "[plant.SECTION] of parameters")
-    plant = ACMSParams.from_dict(plant_data, prefix="plant.")
+    plant = ACMSParams.from_dict(with_world(plant_data, data.get("world", {})), prefix="plant.")
     # q1, q2 set mode 0 (the arm's mean curvature times its length: the tip angle of a planar
     # bend, as in the one-section model); a modal plant's higher modes start at zero
     xi0 = np.concatenate([pos, att, [q1 * math.cos(q2), q1 * math.sin(q2)], np.zeros(2 * plant.arm.modes - 2)])
@@ -436,12 +445,50 @@ def build_scenario(data: dict) -> Scenario:
     for k, v in unc.items():
         unc[k] = _number(f"uncertainty.{k}", v)
     wind = build_wind(data.get("wind", {}))
+    events = build_events(data.get("events", []), duration, step)
+    if events and plant.arm.disk_count == 0 and not plant.arm.modal:
+        raise ParameterError("events: a grasp needs a body at the tip (plant.arm.disk_count > 0)")
     return Scenario(name=name, duration=duration, step=step, transient=transient,
                     trajectory=traj, initial_xi=xi0, plant=plant, integrator=integrator, gains=gains,
                     tendon_rule=rule, uncertainty=unc, description=description,
                     source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
                     controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
-                    trajectory_options=traj_options, controller_time_limit=time_limit, wind=wind)
+                    trajectory_options=traj_options, controller_time_limit=time_limit, wind=wind, events=events)
+
+
+def build_events(table, duration: float, step: float) -> tuple:
+    """((step index, payload kg), ...) of a scenario's ``[[events]]`` (at = s, grasp = kg),
+    refused by name; an event acts at the first step at or after its time."""
+    if not isinstance(table, list) or not all(isinstance(e, dict) for e in table):
+        raise ParameterError(f"events = {_show(table)} is invalid: must be [[events]] tables (at = s, grasp = kg)")
+    out = []
+    for i, event in enumerate(table, 1):
+        name = f"events[{i}]"
+        bad = set(event) - {"at", "grasp"}
+        if bad or "at" not in event or "grasp" not in event:
+            raise ParameterError(f"{name} = {_show(event)} is invalid: must have exactly at (s) and grasp (kg)")
+        at = _number(f"{name}.at", event["at"], positive=False)
+        if at > duration:
+            raise ParameterError(f"{name}.at = {at} is invalid: must be within the duration ({duration} s)")
+        mass = _number(f"{name}.grasp", event["grasp"], positive=False)
+        out.append((int(math.ceil(at / step - 1e-9)), mass))
+    return tuple(sorted(out, key=lambda e: e[0]))
+
+
+def with_world(plant_data: dict, world) -> dict:
+    """The plant's parameters with the scenario's [world] in them: ``[[world.surfaces]]``
+    becomes ``plant.contact.surfaces`` (``params.Surface``; refused by name there)."""
+    if not isinstance(world, dict):
+        raise ParameterError(f"world = {_show(world)} is invalid: must be a table [world]")
+    bad = set(world) - {"surfaces"}
+    if bad:
+        raise ParameterError(f"unknown world setting(s) {', '.join('world.' + b for b in sorted(bad))}; known: world.surfaces")
+    if "surfaces" not in world:
+        return plant_data
+    contact = plant_data.get("contact", {})
+    if not isinstance(contact, dict) or "surfaces" in contact:
+        raise ParameterError("world.surfaces and plant.contact.surfaces are the same list: give one of them")
+    return {**plant_data, "contact": {**contact, "surfaces": world["surfaces"]}}
 
 
 #: the [wind] table's keys: (key, WindSettings field) by sub-table

@@ -40,7 +40,8 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
     ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
     dt, steps = scenario.step, scenario.steps
-    rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2)
+    rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
+                   contact=model.contact if model.params.contact.surfaces else None)
     compiled = closed_loop.supports(scenario) and not python_loop
 
     def warm_up():  # compiled code loads before the clock starts
@@ -57,7 +58,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     wall = time.perf_counter()
     with RunEnd(bar) as end:
         if compiled:
-            _compiled_loop(closed_loop.CompiledLoop(scenario, plant, ctrl), rec, bar, end)
+            _compiled_loop(closed_loop.CompiledLoop(scenario, plant, ctrl), rec, bar, end, model, scenario.events)
         else:
             _python_loop(scenario, model, plant, ctrl, rec, bar, end)
     status, reason = end.status, end.reason
@@ -71,13 +72,18 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     return rec, metrics
 
 
-def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress, end: RunEnd) -> None:
-    """Chunks of the compiled loop into rec until the end, a stop request or a failed step."""
+def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress, end: RunEnd, model=None,
+                   events=()) -> None:
+    """Chunks of the compiled loop into rec until the end, a stop request or a failed step;
+    the scenario's events (``Scenario.events``) applied to the model between chunks."""
     rows = np.empty((min(closed_loop.CHUNK_STEPS, loop.steps + 1), len(rec.raw_names)))
+    events = list(events)
     while not loop.done and not end.stop:
+        while events and events[0][0] <= loop.k:
+            model.grasp(events.pop(0)[1])
         before = int(loop.count[0])
         try:
-            code = loop.advance(rows, len(rows))
+            code = loop.advance(rows, min(len(rows), events[0][0] - loop.k) if events else len(rows))
         finally:  # also when the integrator raised: keep the rows it recorded
             rec.add_rows(rows[:int(loop.count[0]) - before])
         if code != closed_loop.RUNNING:
@@ -97,9 +103,12 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
     watchdog = getattr(ctrl, "watchdog", None)  # a user's controller: a stop ends a call it is waiting for
     if watchdog is not None:
         watchdog.stop = lambda: end.stop
+    events = list(scenario.events)
     for k in range(steps + 1):
         if end.stop:
             break
+        while events and events[0][0] <= k:
+            model.grasp(events.pop(0)[1])
         t = k * dt
         xi_d, xi_d_dot, xi_d_ddot = traj(t)
         xi, xi_dot = plant.xi, plant.xi_dot

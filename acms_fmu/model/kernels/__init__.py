@@ -8,6 +8,7 @@
 - ``forces``: the held inputs' layout and generalized forces (eqs. 27-29), the ground, input packing
 - ``rotors``: the rotors' speed lag and the wrench of their speeds
 - ``aero``: body, rotor and backbone drag relative to the air (the wind)
+- ``contact``: the arm tip's contact with the world's surfaces (Hunt-Crossley, regularized Coulomb)
 - ``step``: the integrators (rk4, dopri5) and the one plant step with its checks
 - ``outputs``: what the plant reports, and the plant FMU's output block
 - ``modal``: the arm in curvature modes (``arm.modes > 1`` or disk routing), imported only for it
@@ -24,9 +25,9 @@ from __future__ import annotations
 
 from .. import stops
 from ..compiled_cache import compiled, flush_when_changed
-from . import aero, attitude, forces, layout, linalg, outputs, rigid, rotors, section, step
+from . import aero, attitude, contact, forces, layout, linalg, outputs, rigid, rotors, section, step
 
 #: the one-section model's kernel modules (``modal`` is not among them: it is imported on demand)
-MODULES = (layout, linalg, attitude, section, rigid, forces, rotors, aero, step, outputs)
+MODULES = (layout, linalg, attitude, section, rigid, forces, rotors, aero, contact, step, outputs)
 
 flush_when_changed([fn for m in MODULES for fn in compiled(m)], [*MODULES, stops], "kernels")

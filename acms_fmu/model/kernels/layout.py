@@ -16,9 +16,10 @@ from __future__ import annotations
 #: and axial inertia (kg m^2) about its own axes; then the UAV's 3x3 inertia (kg m^2, F_q),
 #: the scalars (one float64 array: numba passes a few arrays in a tuple faster than 30 items),
 #: the rotors (n x ROTOR_COLUMNS, see ``ROTOR_*``) and per arm body its cross-flow drag
-#: factor rho/2 C_d d w (kg/m^2 times m: the backbone's length it stands for; 0 for disks).
+#: factor rho/2 C_d d w (kg/m^2 times m: the backbone's length it stands for; 0 for disks);
+#: the contact surfaces (one row each, ``SURFACE_*`` columns; none: no contact, ``kernels.contact``).
 (MODEL_BODY_SIGMA, MODEL_BODY_MASS, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_INERTIA_AXIAL, MODEL_UAV_INERTIA,
- MODEL_SCALARS, MODEL_ROTORS, MODEL_BODY_DRAG) = range(8)
+ MODEL_SCALARS, MODEL_ROTORS, MODEL_BODY_DRAG, MODEL_SURFACES) = range(9)
 #: Positions in model[MODEL_SCALARS]: arm length l (m), arm base below the UAV centre (m), UAV
 #: mass (kg), gravity (m/s^2), bending stiffness k_el (N m/rad, eq. 22 corrected), bending
 #: damping mu_b (N m s/rad, eq. 12 corrected), ground plane on (1) or off (0), its height (m),
@@ -41,3 +42,13 @@ SCALAR_COUNT = SCALAR_AERO_ON + 1
 #: unit thrust axis n_i (F_q, 3).
 ROTOR_WRENCH, ROTOR_POSITION, ROTOR_AXIS = 0, 6, 9
 ROTOR_COLUMNS = ROTOR_AXIS + 3
+
+#: Columns of model[MODEL_SURFACES], one row per surface: its kind (the index in
+#: ``params.SURFACE_KINDS``), centre (m, world, 3), unit direction (a plane's normal, a
+#: cylinder's axis; 3), the box's half edges (m, 3), the cylinder's radius and half length (m),
+#: then the tip's contact law: Hunt-Crossley stiffness k (N/m^n), exponent n, damping factor
+#: alpha (s/m), friction coefficient mu, slip speed (m/s).
+(SURFACE_KIND, SURFACE_CENTER, SURFACE_DIRECTION, SURFACE_HALF_SIZE, SURFACE_RADIUS, SURFACE_HALF_LENGTH,
+ SURFACE_STIFFNESS, SURFACE_EXPONENT, SURFACE_DISSIPATION, SURFACE_FRICTION, SURFACE_SLIP_SPEED) = \
+    0, 1, 4, 7, 10, 11, 12, 13, 14, 15, 16
+SURFACE_COLUMNS = SURFACE_SLIP_SPEED + 1

@@ -48,7 +48,9 @@ import numpy as np
 from numba import njit
 
 from ..stops import Stop
+from .contact import CONTACT_SIZE, tip_contact
 from .forces import ground_forces
+from .layout import MODEL_SURFACES
 from .linalg import all_finite, cholesky_solve
 from .section import curvature_functions, stop_dissipation
 
@@ -802,6 +804,18 @@ def modal_ground_forces(xi, xi_dot, model):
     return u
 
 
+@njit(cache=True)
+def modal_tip_contact(xi, xi_dot, model, chain, u):
+    """The tip's contact with the surfaces (``contact.tip_contact`` through the chain's exact
+    tip Jacobian), added to u; the ``contact.CONTACT_*`` array (zeros without surfaces)."""
+    surfaces = model[MODAL_GROUND][MODEL_SURFACES]
+    if surfaces.shape[0] == 0:
+        return np.zeros(CONTACT_SIZE)
+    tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
+    R, Q, _ = _attitude(xi, xi_dot)
+    return tip_contact(xi, xi_dot, R, Q, chain[0][tip].copy(), chain[2][tip].copy(), surfaces, u)
+
+
 # --- equations of motion and integrators --------------------------------------------------
 
 @njit(cache=True)
@@ -838,6 +852,7 @@ def _forces(y, inp, model):
     chain = _body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
+    modal_tip_contact(xi, xi_dot, model, chain, rhs)
     _subtract_damping(xi, xi_dot, model, rhs)
     return B, rhs
 

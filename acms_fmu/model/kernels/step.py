@@ -10,8 +10,9 @@ from numba import njit
 
 from ..stops import Stop
 from .aero import aero_forces
+from .contact import section_tip_contact
 from .forces import ground_forces, input_forces
-from .layout import MODEL_SCALARS, SCALAR_AERO_ON
+from .layout import MODEL_SCALARS, MODEL_SURFACES, SCALAR_AERO_ON
 from .linalg import _put, all_finite
 from .rigid import acceleration
 from .rotors import RIGID_STATE, rotor_lag, rotor_speeds, settle_rotors, start_rotors
@@ -21,7 +22,8 @@ from .rotors import RIGID_STATE, rotor_lag, rotor_speeds, settle_rotors, start_r
 def applied_forces(y, inp, model, out):
     """Generalized forces (8,) on the state y = [xi, xi_dot(, w)]: the held inputs' (see
     :func:`input_forces`; with the rotors' speeds in the state, their wrench, and their rates
-    into out[16:], ``rotors.rotor_lag``), the ground's and the air's (``aero``)."""
+    into out[16:], ``rotors.rotor_lag``), the ground's, the tip's contact (``contact``) and
+    the air's (``aero``)."""
     xi = y[0:8]
     xi_dot = y[8:16]
     held = rotor_lag(y, inp, model, out) if y.shape[0] > RIGID_STATE else inp
@@ -29,6 +31,8 @@ def applied_forces(y, inp, model, out):
     ground = ground_forces(xi, xi_dot, model)
     for i in range(8):
         u[i] += ground[i]
+    if model[MODEL_SURFACES].shape[0] > 0:
+        section_tip_contact(xi, xi_dot, model, u)
     if model[MODEL_SCALARS][SCALAR_AERO_ON] != 0.0:
         air = aero_forces(xi, xi_dot, inp, rotor_speeds(y, inp, model), model)
         for i in range(8):
