@@ -148,7 +148,8 @@ def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):
     block = np.r_[[HOVER] * 8, 1.0, 0.0, 0.0, np.zeros(9)]
     s.set(thrust=block[:8], tension=block[8:11])
     act = ref.actuation
-    inp = pack_inputs(block, act.A, act.D_ten, ref.model.params.rotors.max_thrust, ref.model.params.tendons.max_tension)[0]
+    inp = pack_inputs(block, act.D_ten, ref.model.params.rotors.max_thrust, ref.model.params.tendons.max_tension,
+                      act._model)[0]
     for _ in range(50):
         assert s.step() == 0
         ref.step_inputs(0.01, inp)
