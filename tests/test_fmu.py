@@ -21,7 +21,7 @@ from acms_fmu.cosim.ssp import read_ssp
 
 NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 ROOT = Path(__file__).resolve().parents[1]
-FMI2_FATAL = 4
+FMI2_ERROR = 3
 
 
 class Slave:
@@ -49,7 +49,7 @@ class Slave:
             else:
                 self.fmu.setReal([self.vr[k]], [v])
         self.fmu.enterInitializationMode()
-        # raw status: fmi2Fatal (4) when the parameters are refused, see fmu/base.py
+        # raw status: fmi2Error (3) when the parameters are refused (packaging/fmi2_shim.c)
         self.init_status = self.fmu.dll.fmi2ExitInitializationMode(self.fmu.component)
         self.t = 0.0
 
@@ -274,7 +274,7 @@ def test_bad_controller_input_is_refused(fmus):
 ])
 def test_invalid_parameters_are_refused_at_initialization(fmus, fmu, params, name):
     s = Slave(fmus / f"{fmu}.fmu", "p", params)
-    assert s.init_status == FMI2_FATAL  # pythonfmu 0.7's only status other than OK here (fmu/base.py)
+    assert s.init_status == FMI2_ERROR  # the FMI 2.0 layer (packaging/fmi2_shim.c): an error, not Fatal
     assert any("initialization refused" in m and name in m for m in s.messages), s.messages
     assert s.step() != 0  # and it never steps
     s.close()

@@ -2,10 +2,13 @@
 so a crash shows as an exit code: the process must survive, every call must return the
 status documented in acms_fmu/fmu/base.py, and every refusal must leave a log line.
 
-pythonfmu 0.7 gives fmi2OK from every callback but doStep unless Python raises, and turns
-a raised exception into fmi2Fatal: so a refused get/set/state call returns fmi2OK with a
-log line at fmi2Error and puts the instance in the error state (the next doStep returns
-fmi2Discard, naming the refused call); a refused initialization returns fmi2Fatal.
+The FMUs' binary is the FMI 2.0 layer (acms_fmu/packaging/fmi2_shim.c) in front of
+pythonfmu: a refused get/set/state call returns fmi2Error with a log line naming it and
+puts the instance in the error state (the next doStep returns fmi2Error, naming the
+refused call); a step that cannot complete returns fmi2Discard; a refused initialization
+returns fmi2Error with the parameter's message. (pythonfmu alone returns fmi2OK for the
+refused calls and fmi2Fatal for the refused initialization: tests/test_fmi2_layer.py
+builds such an FMU.)
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ import pytest
 from acms_fmu import ACMSParams
 
 HARNESS = Path(__file__).parent / "fmu_calls.py"
-OK, DISCARD, FATAL = 0, 2, 4
+OK, DISCARD, ERROR = 0, 2, 3
 H = 0.01  # s, communication step
 SECONDS = 120  # bound on one subprocess (the FMUs load in about a second)
 
@@ -77,10 +80,10 @@ def test_bad_value_references_and_types_are_refused_by_name(fmus):
              ["p", "doStep", 0.0, H],  # refused: the instance is in the error state
              ["p", "setFMUstate", "p", 0], ["p", "doStep", 0.0, H]]  # a valid state ends it
     results, messages = run(fmus, calls)
-    assert [r[0] for r in results[2:15]] == [OK] * 13  # pythonfmu 0.7 has no other status for these
+    assert [r[0] for r in results[2:14]] == [ERROR] * 12 and results[14][0] == OK
     assert math.isnan(results[2][1][0])  # NaN, not the number of some other variable
     assert math.isfinite(results[14][1][1])  # good references still read
-    assert results[15][0] == DISCARD and results[16][0] == OK and results[17][0] == OK
+    assert results[15][0] == ERROR and results[16][0] == OK and results[17][0] == OK
     for words in (("fmi2GetReal", "1000", "not a variable"), ("fmi2GetBoolean", "1000"),
                   ("fmi2GetInteger", "1000"), ("fmi2GetReal", "integrator.method", "Integer, not Real"),
                   ("fmi2GetBoolean", "xi[1]", "Real, not Boolean"), ("fmi2SetReal", "xi[1]", "not an input"),
@@ -102,10 +105,10 @@ def test_state_machine_and_fixed_parameters(fmus):
              ["r", "new", "ACMSPlant"], ["r", "terminate"], ["r", "doStep", 0.0, H]]
     results, messages = run(fmus, calls)
     st = [r[0] if r else None for r in results]
-    assert st[1] == DISCARD and st[2] == OK and st[3] == DISCARD and st[4] == OK and st[5] == OK and st[6] == DISCARD
+    assert st[1] == ERROR and st[2] == OK and st[3] == ERROR and st[4] == OK and st[5] == ERROR and st[6] == ERROR
     assert results[7] == [OK, OK] and st[8] == OK and st[9] == DISCARD and st[10] == OK
-    assert st[11] == OK and results[12][1] == [pytest.approx(ACMSParams().uav.mass)] and st[13] == DISCARD
-    assert st[15] == OK and st[16] == DISCARD
+    assert st[11] == ERROR and results[12][1] == [pytest.approx(ACMSParams().uav.mass)] and st[13] == ERROR
+    assert st[15] == OK and st[16] == ERROR
     for words in (("not allowed in instantiated",), ("not allowed in initialization mode",),
                   ("fmi2ExitInitializationMode", "not allowed in stepping"),
                   ("currentCommunicationPoint 5.0", "0.01"), ("fixed parameters", "stepping"),
@@ -127,11 +130,12 @@ def test_state_machine_and_fixed_parameters(fmus):
     ("ACMSReference", {"kind": 2, "infinity.arm_period": -1.0}, "arm_period"),
     ("ACMSReference", {"kind": 0, "hover.position[2]": math.nan}, "position"),
 ])
-def test_refused_initialization_returns_fatal_and_the_instance_stays_usable(fmus, model, params, name):
+def test_refused_initialization_returns_error_and_the_instance_stays_usable(fmus, model, params, name):
     calls = [["a", "new", model, params], ["a", "doStep", 0.0, H], ["a", "getReal", [0]], ["a", "terminate"]]
     results, messages = run(fmus, calls)
-    assert results[0] == [OK, FATAL]  # pythonfmu 0.7's only status other than OK here
-    assert results[1][0] == DISCARD and results[2][0] == OK and results[3][0] == OK
+    assert results[0] == [OK, ERROR]
+    reads_an_integer = model == "ACMSReference"  # its value reference 0 is the Integer kind: getReal refused
+    assert results[1][0] == ERROR and results[2][0] == (ERROR if reads_an_integer else OK) and results[3][0] == OK
     assert logged(messages, "initialization refused", name), messages
 
 
@@ -150,10 +154,11 @@ def test_set_fmu_state_is_all_or_nothing(fmus):
               ["p", "doStep", 2 * H, H],  # refused: error state
               ["p", "roundTrip", "p", 0], ["p", "setFMUstate", "p", 6], ["p", "doStep", 2 * H, H]]
     results, messages = run(fmus, calls)
-    assert all(r[0] == OK for r in results[2:19])  # pythonfmu 0.7 has no other status for these
+    refused = (7, 9, 11, 13, 15)  # the five setFMUstate calls
+    assert [r[0] for r in results[2:19]] == [ERROR if i in refused else OK for i in range(2, 19)]
     assert results[17][1] == results[18][1]  # the state after five refusals is the one before, byte for byte
-    assert results[19][0] == DISCARD and [r[0] for r in results[20:23]] == [OK, OK, OK]
-    for words in (("fmi2SetFMUstate", "a state of ACMSController"), ("fmi2SetFMUstate", "cannot be read"),
+    assert results[19][0] == ERROR and [r[0] for r in results[20:23]] == [OK, OK, OK]
+    for words in (("fmi2SetFMUstate", "not a state of this instance"), ("fmi2SetFMUstate", "cannot be read"),
                   ("fmi2SetFMUstate", "parameter initial.xi[1] = nan is not finite"), ("fmi2SetFMUstate", "internal array y"),
                   ("fmi2SetFMUstate", "parameters are refused", "uav.mass")):
         assert logged(messages, *words), (words, messages)

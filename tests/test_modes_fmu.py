@@ -14,7 +14,7 @@ from acms_fmu import ACMSModel, IntegratorSettings, Plant, make_model
 from acms_fmu.fmu.variables import BACKBONE_FRACTIONS, fmu_variables
 from acms_fmu.model.params import ACMSParams
 from acms_fmu.sim.simulate import state_history
-from test_fmu import FMI2_FATAL, Slave
+from test_fmu import FMI2_ERROR, Slave
 
 ROOT = Path(__file__).resolve().parents[1]
 MODAL = {"arm.modes": 3, "arm.routing": 1}  # 3 modes, tendons through the disks
@@ -81,7 +81,7 @@ def test_the_modal_fmu_falls_without_thrust_and_reads_its_imu(fmus):
                                           ({"integrator.method": 2}, "integrator.method")])
 def test_bad_mode_settings_are_refused_at_initialization_by_name(fmus, params, name):
     s = Slave(fmus / "ACMSPlant.fmu", "bad", params)
-    assert s.init_status == FMI2_FATAL
+    assert s.init_status == FMI2_ERROR
     assert any("initialization refused" in m and name in m for m in s.messages), s.messages
     assert s.step() != 0
     s.close()

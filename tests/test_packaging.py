@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -84,6 +85,10 @@ def test_acms_builds_the_fmus_and_flies_the_helix_outside_the_tree(installed):
     assert r.returncode == 0, r.stdout + r.stderr
     assert {p.name for p in (work / "fmus").iterdir()} >= {"ACMSPlant.fmu", "ACMSController.fmu",
                                                           "ACMSReference.fmu", "ACMS.ssp"}
+    # the FMI 2.0 layer's source came with the wheel and was compiled in (not the fallback)
+    with zipfile.ZipFile(work / "fmus" / "ACMSPlant.fmu") as z:
+        assert "binaries/linux64/pythonfmu-export.so" in z.namelist()
+    assert "no C compiler" not in r.stderr
     r = subprocess.run([str(bin_dir / "acms"), "cosim", "helix", "--fmus", "fmus", "--duration", "1",
                         "--out", "out"], cwd=work, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stdout + r.stderr

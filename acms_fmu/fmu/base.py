@@ -24,7 +24,9 @@ state or the host resets the instance. The one deliberate exception is a refused
 initialization: ``exitInitializationMode`` must not return fmi2OK then, and fmi2Fatal is
 the only other status pythonfmu gives it; the three references pythonfmu releases are
 taken first (:func:`_raise_to_host`), so the instance stays valid for the host's
-terminate and free.
+terminate and free. An FMU built with the FMI 2.0 layer (``fmi_status_layer``,
+acms_fmu/packaging/fmi2_shim.c) returns every logged fmi2Error as the call's status, so
+there the refused initialization is only logged: fmi2Error with the parameter's message.
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ import math
 import sys
 import time
 import traceback
+import zipfile
 import zlib
 from pathlib import Path
 from typing import Any
@@ -53,6 +56,13 @@ VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunabl
 
 # FMI 2.0 co-simulation states (standard, sec. 4.2.4) this base class tells apart
 INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initialization mode", "stepping", "terminated"
+
+#: The largest serialized FMU state read, in bytes (as given, and inflated): an ACMS
+#: state is a few kB; anything larger is refused before it is inflated.
+MAX_STATE_BYTES = 1 << 20
+_STATE_DTYPES = (np.dtype(np.float64), np.dtype(np.uint8))
+#: fmi2Integer is a C int (FMI 2.0, fmi2TypesPlatform.h)
+FMI2_INTEGER_MIN, FMI2_INTEGER_MAX = -(2 ** 31), 2 ** 31 - 1
 
 #: Relative tolerance on a doStep's currentCommunicationPoint against the FMU's time: the
 #: master's t + h and the FMU's may differ by a rounding of the sum, nothing more.
@@ -119,6 +129,9 @@ class VectorSlave(Fmi2Slave):
     version = __version__
     license = "MIT"
     stop_time = 10.0  # s, the DefaultExperiment's; a 0.01 s communication step
+    #: set by the FMU's entry script when its binary is the FMI 2.0 layer
+    #: (acms_fmu/packaging/fmi2_shim.c), which returns a call's logged fmi2Error as its status
+    fmi_status_layer = False
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -355,7 +368,8 @@ class VectorSlave(Fmi2Slave):
             return
         if self.failed:
             self.log(self.failed, Fmi2Status.error)
-            _raise_to_host(self, self.failed)
+            if not self.fmi_status_layer:
+                _raise_to_host(self, self.failed)
 
     @_guarded(_none)
     def terminate(self):
@@ -477,6 +491,14 @@ class VectorSlave(Fmi2Slave):
         bad = [self.names[vr] for vr, k in enumerate(self.settable) if k == "fixed" and not math.isfinite(values[vr])]
         if bad:
             raise CallRefused(f"parameter {bad[0]} = {float(values[self.vr[bad[0]]])!r} is not finite")
+        # an Integer must fit FMI's 32-bit fmi2Integer (3e9 would wrap), a Boolean be 0 or 1
+        bad = [vr for vr, kind in enumerate(self.kinds)
+               if (kind is Integer and not (math.isfinite(values[vr]) and values[vr] == math.floor(values[vr])
+                                            and FMI2_INTEGER_MIN <= values[vr] <= FMI2_INTEGER_MAX))
+               or (kind is Boolean and values[vr] not in (0.0, 1.0))]
+        if bad:
+            raise CallRefused(f"{self.names[bad[0]]} = {float(values[bad[0]])!r} is not a {self.kinds[bad[0]].__name__}"
+                              " FMI 2.0 can hold")
         if not (isinstance(state["time"], float) and math.isfinite(state["time"])):
             raise CallRefused(f"time {state['time']!r} is not finite")
         if not (state["failed"] is None or isinstance(state["failed"], str)):
@@ -520,15 +542,48 @@ class VectorSlave(Fmi2Slave):
     def _fmu_state_from_bytes(data: bytes):
         """The state in ``data``, or a marker that setFMUstate refuses with the reason."""
         try:
-            with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as z:
-                text = lambda k: bytes(z[k]).decode()
-                if "invalid" in z.files:
-                    return {"invalid": text("invalid")}
-                return {"model": text("model"), "mode": text("mode"), "values": np.array(z["values"]),
-                        "time": float(z["time"][0]), "failed": text("failed") or None,
-                        "arrays": {k[2:]: np.array(z[k]) for k in z.files if k.startswith("a_")}}
+            z = _read_state_arrays(bytes(data))
+            text = lambda k: bytes(z[k]).decode()
+            if "invalid" in z:
+                return {"invalid": text("invalid")}
+            return {"model": text("model"), "mode": text("mode"), "values": z["values"],
+                    "time": float(z["time"][0]), "failed": text("failed") or None,
+                    "arrays": {k[2:]: v for k, v in z.items() if k.startswith("a_")}}
         except Exception as exc:  # noqa: BLE001 - a static callback: refused at setFMUstate
             return {"invalid": f"the serialized state cannot be read: {exc!r}"}
+
+
+def _read_state_arrays(data: bytes) -> dict[str, np.ndarray]:
+    """The arrays of a serialized state (an .npz of :meth:`VectorSlave._fmu_state_to_bytes`),
+    bounded before anything is inflated or allocated: at most MAX_STATE_BYTES in, at most
+    MAX_STATE_BYTES declared by its entries together (an entry inflates no further than it
+    declares), each a float64 or uint8 array whose header's shape matches its bytes."""
+    if len(data) > MAX_STATE_BYTES:
+        raise ValueError(f"{len(data)} bytes, more than the {MAX_STATE_BYTES} of a state")
+    out: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(io.BytesIO(data)) as container:
+        entries = container.infolist()
+        declared = sum(e.file_size for e in entries)
+        if declared > MAX_STATE_BYTES:
+            raise ValueError(f"its arrays declare {declared} bytes, more than the {MAX_STATE_BYTES} of a state")
+        for entry in entries:
+            if not entry.filename.endswith(".npy"):
+                raise ValueError(f"entry {entry.filename!r} is not an array")
+            with container.open(entry) as f:
+                raw = f.read(entry.file_size + 1)
+            buf = io.BytesIO(raw)
+            version = np.lib.format.read_magic(buf)
+            read_header = {(1, 0): np.lib.format.read_array_header_1_0,
+                           (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            if read_header is None:
+                raise ValueError(f"array {entry.filename!r}: .npy version {version}")
+            shape, fortran, dtype = read_header(buf)
+            count = math.prod(shape)
+            if dtype not in _STATE_DTYPES or count * dtype.itemsize != len(raw) - buf.tell():
+                raise ValueError(f"array {entry.filename!r}: {dtype} {shape} does not match its {len(raw)} bytes")
+            out[entry.filename[:-4]] = np.frombuffer(raw, dtype, count, buf.tell()).reshape(
+                shape, order="F" if fortran else "C").copy()
+    return out
 
 
 def _raise_to_host(slave: VectorSlave, message: str):

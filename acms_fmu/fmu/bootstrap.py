@@ -173,6 +173,11 @@ def check_packages(model: str, python: str) -> None:
             f"{' '.join(missing)}; or point PYTHONPATH at a site-packages that has it (acms fmu-env prints one).")
 
 
+#: pythonfmu's binary inside an FMU built with the FMI 2.0 layer (acms_fmu/packaging/fmi2_shim.c,
+#: which opens it by this name): the layer is ``<model>.so``, pythonfmu's library lies beside it
+PYTHONFMU_LIBRARY = "pythonfmu-export.so"
+
+
 def defuse_exit_crash(model: str) -> bool:
     """pythonfmu 0.7's binary keeps its interpreter state in a static shared_ptr that a
     static destructor frees at exit or unload, after which the library's unload hook
@@ -180,14 +185,15 @@ def defuse_exit_crash(model: str) -> bool:
     unsorted chunks``). Registering that same function with ``__cxa_atexit`` now, after the
     library's static constructors, makes it run first; the library is pinned
     (RTLD_NODELETE) so the registered function stays mapped until exit, and a host that
-    unloads and reloads the FMU keeps one interpreter. Once per loaded binary."""
+    unloads and reloads the FMU keeps one interpreter. Once per loaded binary (``<model>.so``,
+    or :data:`PYTHONFMU_LIBRARY` behind the FMI 2.0 layer)."""
     if not sys.platform.startswith("linux"):
         return False  # Windows finalizes in DllMain, before the static destructors
     import ctypes
 
     done = _registered_binaries()
     for path in _mapped_files():
-        if os.path.basename(path) != f"{model}.so" or path in done:
+        if os.path.basename(path) not in (f"{model}.so", PYTHONFMU_LIBRARY) or path in done:
             continue
         try:
             lib = ctypes.CDLL(path, mode=os.RTLD_NOW | os.RTLD_NOLOAD | os.RTLD_NODELETE)

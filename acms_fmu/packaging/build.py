@@ -7,6 +7,9 @@ pythonfmu builds each FMU; this module then rewrites it:
 - ``model.png`` and ``documentation/index.html`` are added;
 - the Linux binary gets libpython as a dependency, with the build's library directory
   as its search path (patchelf), so that a C host can load it;
+- with a C compiler, the Linux binary becomes the FMI 2.0 layer of ``fmi2_shim.c``
+  (:mod:`.shim`: the statuses FMI prescribes, arguments checked), pythonfmu's binary
+  beside it as ``pythonfmu-export.so``; without one it stays pythonfmu's (logged);
 - the archive is written with sorted entries and fixed timestamps, so the same sources
   give byte-identical FMUs.
 
@@ -35,6 +38,7 @@ from xml.etree import ElementTree as ET
 from ..cosim.master import forget_import_paths
 from ..fmu import bootstrap
 from ..names import UNIT_DEFINITIONS
+from . import shim
 
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 _CLASSES = {"ACMSPlant": "fmu.plant", "ACMSController": "fmu.controller", "ACMSReference": "fmu.reference"}
@@ -54,6 +58,7 @@ _package, _report = _boot.start(__file__, "{name}", "{digest}")
 {name} = {slave}
 {name}.startup_report = _report
 {name}.entry_module = __name__
+{name}.fmi_status_layer = {status_layer}  # fmi2_shim.c in front: a logged fmi2Error is the call's status
 # pythonfmu 0.7 releases a borrowed reference to this module's dict once per instantiation
 # (Py_DECREF after PyModule_GetDict in findClass); each slave instance takes one back
 # (VectorSlave.__init__) and this cushion covers the moment before it does.
@@ -80,9 +85,10 @@ def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str
     with tempfile.TemporaryDirectory(prefix="acms_fmu_build_") as tmp:
         tmp = Path(tmp)
         key = guid_key or digest
+        layer = shim.compile_shim(fmu_guid(name, key))
         script = tmp / entry_module_name(name, key)
         slave_class = slave_class or f'importlib.import_module(_package + ".{_CLASSES[name]}").{name}'
-        script.write_text(ENTRY.format(name=name, slave=slave_class, digest=digest))
+        script.write_text(ENTRY.format(name=name, slave=slave_class, digest=digest, status_layer=layer is not None))
         package = tmp / bootstrap.bundle_package(digest)
         for rel in bootstrap.RUNTIME_FILES:
             target = package / rel
@@ -105,7 +111,7 @@ def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str
                                        documentation_folder=doc, canGetAndSetFMUstate=fmu_state,
                                        canSerializeFMUstate=fmu_state)
             out = dest / f"{name}.fmu"
-            _repackage(Path(raw), out, slave, name, key)
+            _repackage(Path(raw), out, slave, name, key, layer)
         finally:
             forget_import_paths(tmp, [script.stem])
     return out
@@ -147,12 +153,21 @@ def _slave(name: str):
     return cls(instance_name="build")
 
 
-def _repackage(raw: Path, out: Path, slave, name: str, digest: str) -> None:
+def fmu_guid(name: str, key: str) -> str:
+    """The GUID of an FMU (modelDescription.xml, and written into its FMI layer): from its
+    name and build key."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"acms-fmu/{name}/{key}")) + "}"
+
+
+def _repackage(raw: Path, out: Path, slave, name: str, digest: str, layer: bytes | None = None) -> None:
     with zipfile.ZipFile(raw) as z:
         entries = {i.filename: z.read(i.filename) for i in z.infolist() if not i.is_dir()}
     entries["modelDescription.xml"] = _model_description(entries["modelDescription.xml"], slave, name, digest)
     linux = f"binaries/linux64/{name}.so"
     entries[linux] = link_libpython(entries[linux])
+    if layer is not None:
+        entries[f"binaries/linux64/{shim.PYTHONFMU_LIBRARY}"] = entries[linux]
+        entries[linux] = layer
     entries["model.png"] = model_png(name)
     tmp = out.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -166,7 +181,7 @@ def _repackage(raw: Path, out: Path, slave, name: str, digest: str) -> None:
 
 def _model_description(xml: bytes, slave, name: str, digest: str) -> bytes:
     root = ET.fromstring(xml)
-    root.set("guid", "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"acms-fmu/{name}/{digest}")) + "}")
+    root.set("guid", fmu_guid(name, digest))
     root.attrib.pop("generationDateAndTime", None)
     root.set("generationTool", f"acms-fmu build-fmus (pythonfmu {root.get('generationTool', '').split()[-1]})")
     used = set(slave.units.values())
