@@ -40,7 +40,8 @@ JOBS ?= 2
 
 # the full suite, what CI runs; the slowest tests are listed at the end
 test: $(STAMP) $(MAVPROXY_STAMP)
-	$(BIN)/python -m pytest -q -n $(JOBS) --dist loadfile --durations=15
+	$(BIN)/python -m pytest -q -n $(JOBS) --dist loadfile --durations=15 -m "not px4"
+	$(BIN)/python -m pytest -q --durations=5 -m px4  # real PX4 in lockstep: alone on the machine
 
 # the fast tier for the edit-test loop: no slow, real-PX4 or browser tests (tests/conftest.py)
 check: $(STAMP)

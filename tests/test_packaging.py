@@ -74,7 +74,7 @@ def test_the_wheel_holds_every_subpackage(installed):
     assert r.returncode == 0, r.stderr
     where, scenarios = json.loads(r.stdout)
     assert all("site-packages" in w and str(REPO) not in w for w in where), where
-    assert scenarios == ["helix.toml", "infinity.toml"]
+    assert scenarios == sorted(p.name for p in (REPO / "acms_fmu" / "sim" / "scenarios").glob("*.toml"))  # every one
 
 
 def test_acms_builds_the_fmus_and_flies_the_helix_outside_the_tree(installed):

@@ -202,10 +202,11 @@ def test_a_raising_update_in_its_fmu_reaches_the_reason(fmus, failing_fmus, tmp_
     out = tmp_path / "run"
     done, _ = _acms(_cosim(fmus, failing_fmus / "Raising.fmu", out) + ["--quiet"], timeout=STARTUP_S + 30)
     assert done.returncode == 3, done.stderr
-    # the failed step's row is recorded: the state at t = 0.03 s, the commands NaN
-    m = _outputs(out, GOOD_UPDATES + 1)
-    assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.03)
-    assert m["reason"].startswith("controller: doStep from t = 0.03 s refused (status 2): ")
+    # the controller FMU runs the update when its outputs are read: the read at t = 0.03 s is
+    # refused with fmi2Error (FMI 2.0), and the rows are those before it
+    m = _outputs(out, GOOD_UPDATES)
+    assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.02)
+    assert m["reason"].startswith("controller: fmi2GetReal failed at t = 0.03 s: ")
     assert m["reason"].endswith("Raising.update() raised ZeroDivisionError: float division by zero")
     assert "return 1.0 / 0.0" in m["traceback"] and "return 1.0 / 0.0" in done.stderr
 
@@ -215,8 +216,8 @@ def test_a_blocking_update_in_its_fmu_ends_by_the_time_limit(fmus, failing_fmus,
     done, seconds = _acms(_cosim(fmus, failing_fmus / "Stalling.fmu", out, "controller.time_limit=1") + ["--quiet"],
                           timeout=STARTUP_S + 30)
     assert done.returncode == 3, done.stderr
-    m = _outputs(out, GOOD_UPDATES + 1)
-    assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.03)
+    m = _outputs(out, GOOD_UPDATES)  # the read at t = 0.03 s, which runs the update, is refused
+    assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.02)
     assert m["reason"].endswith("Stalling.update() did not return within time_limit (controller.time_limit) = 1 s")
     assert "time.sleep(3600)" in m["traceback"]  # where it was stuck, from the FMU's log
     assert (out / "ACMS.ssp").is_file()

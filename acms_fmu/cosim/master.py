@@ -182,7 +182,10 @@ class Master:
                             s.name, d.name) for s, d in self._link_list]
 
     def _failed(self, call: str, comp: str) -> CosimError:
-        return CosimError(f"{comp}: {call} failed at t = {self.time:g} s{self._last_messages(comp)}")
+        """comp's call refused (an FMU that computes its outputs when they are read refuses
+        the read: its reason and the user's traceback, as for doStep)."""
+        why, traceback = self._refusal(comp)
+        return CosimError(f"{comp}: {call} failed at t = {self.time:g} s{why}{self._last_messages(comp)}", traceback)
 
     def exchange(self) -> None:
         """Propagate connected values at the current communication point."""

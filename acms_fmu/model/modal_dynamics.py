@@ -246,9 +246,13 @@ class ModalActuation(Actuation):
         self._model = model.constants
 
     def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
-                     tip_force=None) -> np.ndarray:
+                     tip_force=None, wind=None) -> np.ndarray:
         """Held inputs in the layout of ``kernels.modal.modal_input_forces``: as
-        ``Actuation.input_vector`` with u of n = 6 + 2 modes generalized forces."""
+        ``Actuation.input_vector`` with u of n = 6 + 2 modes generalized forces. The modal arm
+        has no drag: a wind other than still air is refused (None or zeros: still air)."""
+        if wind is not None and np.any(_finite("wind", wind, 3)):
+            raise ValueError(f"wind {list(wind)!r}: the modal arm (arm.modes > 1 or disk routing) has no drag "
+                             "model; wind acts on the one-section plant only")
         n = self.n_coordinates
         inp = np.zeros(MK.modal_input_size(n))
         if u is not None:
