@@ -80,7 +80,7 @@ class FMUPlant:
 
     def read(self) -> None:
         o = self._outputs.array()
-        if not np.all(np.isfinite(o)):  # keeps the last finite outputs
+        if not np.isfinite(o).all():  # keeps the last finite outputs
             raise CosimError(f"plant: outputs not finite at t = {self.time:g} s: "
                              + ", ".join(n for n, v in zip(OUTPUTS, o) if not np.isfinite(v)))
         self.position, self.velocity = o[0:3], o[3:6]
@@ -96,9 +96,9 @@ class FMUPlant:
 def bridge_plant_parameters(params, ground: bool, initial_xi=None) -> dict:
     """Plant FMU parameters for a bridge: the physical parameters of ``params`` (the arm's
     modes and routing too), ground on or off, resting on the gear unless an initial state
-    is given, and the 1 ms internal step the ground needs."""
+    is given (the plant takes the ground's short internal steps near it)."""
     out = plant_parameter_values(params)
-    out.update({"environment.ground": bool(ground), "integrator.max_step": 1e-3})
+    out["environment.ground"] = bool(ground)
     if initial_xi is not None:
         # the pose and mode 0 (a modal plant FMU starts its higher modes straight)
         out.update({f"initial.xi[{i + 1}]": float(v) for i, v in enumerate(initial_xi[:8])})

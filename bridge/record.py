@@ -34,14 +34,17 @@ class StateRecorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("w", newline="")
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(columns(n_rotors))
+        header = columns(n_rotors)
+        csv.writer(self._file).writerow(header)
+        # one format for the row (a per-value f-string costs more than the plant's step); "%.6g"
+        # prints as format(v, ".6g") does, csv's row ends in "\r\n"
+        self._row = "%.3f," + "%.6g," * (len(header) - 2) + "%d\r\n"
         self._flushed_s = -float("inf")
 
     def write(self, time_s: float, plant, thrusts, tensions) -> None:
         """One row: plant is the hosted plant (``plant_host.FMUPlant``) after its step."""
         values = np.concatenate([plant.position, plant.velocity, plant.quaternion, plant.tip, thrusts, tensions])
-        self._writer.writerow([f"{time_s:.3f}"] + [f"{v:.6g}" for v in values] + [int(plant.refusal is not None)])
+        self._file.write(self._row % (time_s, *values.tolist(), plant.refusal is not None))
         if time_s - self._flushed_s >= FLUSH_INTERVAL_S:
             self._file.flush()
             self._flushed_s = time_s

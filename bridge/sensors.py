@@ -153,6 +153,7 @@ class SensorSuite:
         self._normals, self._cursor = np.empty(0), 0
         self.accel_std = n.accel_density * math.sqrt(p.imu_rate_hz)
         self.gyro_std = n.gyro_density * math.sqrt(p.imu_rate_hz)
+        self.accel_bias, self.gyro_bias = np.asarray(p.accel_bias, dtype=float), np.asarray(p.gyro_bias, dtype=float)
         self.mag_std = n.mag_density * math.sqrt(p.mag_rate_hz)
         self.gps_position_std = np.array([n.gps_horizontal_m, n.gps_horizontal_m, n.gps_vertical_m])  # E, N, U
         self.gps_velocity_std = np.asarray(n.gps_velocity_ms, dtype=float)  # N, E, D
@@ -167,7 +168,7 @@ class SensorSuite:
 
     def _noise(self, std, n: int = 3):
         """n samples of zero-mean white noise of standard deviation std (scalar or (n,))."""
-        if not np.any(std):
+        if (std == 0.0) if isinstance(std, (int, float)) else not std.any():  # no np.any: this runs 3 times a step
             return np.zeros(n)
         if self._cursor + n > self._normals.size:  # drawn in blocks: one generator call per block
             self._normals, self._cursor = self.rng.standard_normal(NORMAL_BLOCK), 0
@@ -176,11 +177,11 @@ class SensorSuite:
 
     def accelerometer(self, specific_force_flu) -> np.ndarray:
         """m/s^2, body FRD; a level vehicle at rest reads z = -g."""
-        return flu_to_frd(specific_force_flu) + np.asarray(self.params.accel_bias) + self._noise(self.accel_std)
+        return flu_to_frd(specific_force_flu) + self.accel_bias + self._noise(self.accel_std)
 
     def gyroscope(self, body_rate_flu) -> np.ndarray:
         """rad/s, body FRD."""
-        return flu_to_frd(body_rate_flu) + np.asarray(self.params.gyro_bias) + self._noise(self.gyro_std)
+        return flu_to_frd(body_rate_flu) + self.gyro_bias + self._noise(self.gyro_std)
 
     def magnetometer(self, quaternion_enu_flu) -> np.ndarray:
         """gauss, body FRD: the earth field rotated into the body."""

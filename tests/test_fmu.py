@@ -168,7 +168,7 @@ def test_bridge_plant_flies_in_the_wind_it_is_given(fmus):
     params = ACMSModel().params.replace(**{"uav.frontal_area": [0.04, 0.04, 0.12]})
     settings = WindSettings(mean=(4.0, 0.0, 0.0), turbulence_intensity=1.0)
     host = FMUPlant(fmus / "ACMSPlant.fmu", 0.01, bridge_plant_parameters(params, False), wind=settings)
-    plant = Plant(ACMSModel(params), integrator=IntegratorSettings(max_step=1e-3))
+    plant = Plant(ACMSModel(params))  # the bridge plant's internal step: the default, as here
     wind = WindField(settings, 0.01)
     thrusts = np.full(8, 4.0)
     for k in range(30):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from acms_fmu import ACMSModel, ACMSParams, Plant
+from acms_fmu.model.plant import IntegratorSettings
 from acms_fmu.model.kernels.outputs import OUT_SPECIFIC_FORCE, plant_outputs
 from acms_fmu.bridge.sensors import SensorSuite
 
@@ -72,3 +73,25 @@ def test_ground_force_does_work_only_against_motion():
     xi_dot = np.array([0.2, 0, -0.3, 0, 0, 0, 0, 0])
     u = model.ground_force(xi, xi_dot)
     assert u[2] > 0 and u @ xi_dot < 0
+
+
+@pytest.mark.parametrize("height, sink_rate", [(1.0, 0.0), (0.3, 12.0)])
+def test_short_steps_only_near_the_ground_change_no_landing(height, sink_rate):
+    """The one-section rk4 plant takes the ground's 1 ms sub-steps only while a foot is within
+    reach of it (kernels.forces.ground_within_reach): a drop onto the gear, free fall at
+    4 ms sub-steps then contact at 1 ms, lands as a plant held to 1 ms throughout does (RK4
+    is exact for the free fall's parabola). Were the reach too short, the fast drop would
+    meet the ground in a 4 ms sub-step (unstable at k = 4e4 N/m per foot) and differ."""
+    model = ACMSModel(GROUNDED)
+    xi0 = np.array([0, 0, GROUNDED.uav.gear_height + height, 0, 0, 0, 0.3, 0])
+    v0 = np.array([0, 0, -sink_rate, 0, 0, 0, 0, 0])
+    adaptive, held = Plant(model, xi0, v0), Plant(model, xi0, v0, integrator=IntegratorSettings("rk4", max_step=1e-3))
+    assert adaptive.max_step > 1e-3 == held.max_step
+    zs = []
+    for _ in range(500):  # 2 s at the PX4 bridge's 4 ms step
+        adaptive.step(0.004, thrusts=[0.0] * 8)
+        held.step(0.004, thrusts=[0.0] * 8)
+        zs.append(adaptive.xi[2])
+    assert min(zs) < GROUNDED.uav.gear_height  # it landed
+    np.testing.assert_allclose(adaptive.xi, held.xi, atol=2e-4)
+    np.testing.assert_allclose(adaptive.xi_dot, held.xi_dot, atol=2e-3)

@@ -14,6 +14,7 @@ import numpy as np
 from .actuation import Actuation
 from .dynamics import ACMSModel
 from .integrators import INTEGRATORS, IntegrationError, check_method, default_method
+from .kernels.forces import GROUND_MAX_STEP
 from .kernels.rotors import initial_rotor_speeds
 from .kernels.step import STEPS
 from .params import ParameterError
@@ -57,9 +58,6 @@ class IntegratorSettings:
             raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")
 
 
-#: Longest internal step (s) while the ground plane is on: contact and friction modes reach
-#: about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
-GROUND_MAX_STEP = 1e-3
 #: Longest internal step (s) with contact surfaces: the tip's contact is resolved explicitly.
 CONTACT_MAX_STEP = 1e-3
 
@@ -72,7 +70,8 @@ class Plant:
     ``ros2`` (linearly implicit in the stiff modes, stable at 0.01 s) or ``rk4`` on sub-steps
     also capped at ``model.stable_rk4_step()``; ``dopri5`` is refused.
 
-    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP``; with
+    With the ground plane on, the internal step is capped at ``GROUND_MAX_STEP`` (the
+    one-section rk4 step only while a foot is within reach of it, ``rk4_advance``); with
     ``rk4`` also at ``model.stable_rk4_step()`` (the one section's end stop). At
     ``arm.max_bending`` the arm meets its end stop (a force in the model, ``kernels``). A step
     is one compiled call (``kernels.step.plant_step``, ``kernels.modal_step.modal_plant_step``, the
@@ -87,8 +86,8 @@ class Plant:
         self.model = model if model is not None else ACMSModel()
         self.integrator = integrator if integrator is not None else IntegratorSettings(default_method(self.model.modal))
         self.max_step = self.integrator.max_step
-        if self.model.params.environment.ground:
-            self.max_step = min(self.max_step, GROUND_MAX_STEP)
+        if self.model.params.environment.ground and (self.model.modal or self.integrator.method != "rk4"):
+            self.max_step = min(self.max_step, GROUND_MAX_STEP)  # one-section rk4: near the ground only
         if self.model.params.contact.surfaces:
             self.max_step = min(self.max_step, CONTACT_MAX_STEP)
         self._n = self.model.n_coordinates

@@ -139,6 +139,34 @@ def ground_forces(xi, xi_dot, model):
     return u
 
 
+#: Longest internal step (s) while a landing-gear foot may touch the ground: contact and
+#: friction modes reach about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
+GROUND_MAX_STEP = 1e-3
+#: m, clearance beyond a step's reach of the feet within which the ground's step applies
+#: (covers the feet's acceleration over a step: 0.05 m is 6 g over 0.01 s, 160 g over 1 ms)
+GROUND_BAND = 0.05
+
+
+@njit(cache=True)
+def ground_within_reach(xi, xi_dot, dt, model):
+    """True when the ground is on and a landing-gear foot may touch it within dt (s): its
+    lowest foot is nearer the ground than the distance any foot can travel in dt at the
+    present speeds (|v| + |w| r_foot) plus ``GROUND_BAND``. Far from it the ground exerts no
+    force and its step limit (``GROUND_MAX_STEP``) need not apply."""
+    scalars = model[MODEL_SCALARS]
+    if scalars[SCALAR_GROUND_ON] == 0.0:
+        return False
+    h, rg = scalars[SCALAR_GEAR_HEIGHT], scalars[SCALAR_GEAR_RADIUS]
+    R, Q, _ = _euler(xi, xi_dot)
+    a = rg / math.sqrt(2.0)
+    lowest = math.inf
+    for sx, sy in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
+        lowest = min(lowest, xi[2] + _matvec3(R, (sx * a, sy * a, -h))[2])
+    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    speed = math.sqrt(_dot(xi_dot[0:3], xi_dot[0:3])) + math.sqrt(_dot(wb, wb)) * math.sqrt(rg * rg + h * h)
+    return lowest - scalars[SCALAR_GROUND_HEIGHT] < speed * dt + GROUND_BAND
+
+
 def input_block_names(n_rotors: int) -> list[str]:
     """The names of the input block's values (``thrust[1]`` ..., as the plant FMU's variables)."""
     return [f"{name}[{i + 1}]" for name, size in INPUT_BLOCK for i in range(size or n_rotors)]

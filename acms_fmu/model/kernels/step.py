@@ -11,7 +11,7 @@ from numba import njit
 from ..stops import Stop
 from .aero import aero_forces
 from .contact import section_tip_contact
-from .forces import ground_forces, input_forces
+from .forces import GROUND_MAX_STEP, ground_forces, ground_within_reach, input_forces
 from .layout import MODEL_SCALARS, MODEL_SURFACES, SCALAR_AERO_ON
 from .linalg import _put, all_finite
 from .rigid import acceleration
@@ -55,7 +55,11 @@ def state_derivative(y, inp, model):
 
 @njit(cache=True)
 def rk4_advance(y, inp, dt, max_step, model):
-    """Advance y by dt with RK4 sub-steps no longer than max_step. Returns the new y."""
+    """Advance y by dt with RK4 sub-steps no longer than max_step, and no longer than
+    ``GROUND_MAX_STEP`` while the ground is within reach (``ground_within_reach``: in flight
+    the ground's stiffness does not limit the step). Returns the new y."""
+    if ground_within_reach(y[0:8], y[8:16], dt, model):
+        max_step = min(max_step, GROUND_MAX_STEP)
     n = max(1, int(math.ceil(dt / max_step - 1e-9)))
     h = dt / n
     y = y.copy()
