@@ -1,4 +1,4 @@
-"""Random and hostile MAVLink to both bridges for a bounded, seeded time (issue 11): random
+"""Random and hostile MAVLink to both bridges, a seeded sequence of bounded length (issue 11): random
 bytes, truncated frames, and valid frames of every message the bridges handle with
 hostile field values (NaN, inf, huge, negative, extreme integers, wrong target ids). Then
 each bridge must still run, have raised in no handler, keep lockstep (PX4: one step per
@@ -24,7 +24,8 @@ from test_bridge_gcs import Peer, Running as RunningLink
 from test_bridge_px4 import AIRFRAME, STEP_US, Running
 
 SEED = 11
-FUZZ_S = 3.0  # seconds of hostile traffic per bridge
+FUZZ_ITEMS = 3000  # hostile items per bridge: the same seeded sequence however loaded the machine is
+FUZZ_MAX_S = 60.0  # a bound on sending them
 FUZZ_PERIOD_S = 2e-4  # between items: the bridge keeps up (about 5000 items a second)
 QUIET_S = 0.3  # no message for this long: the bridge has answered everything sent
 MAX_FRAME = 280  # bytes: the longest MAVLink 2 frame (header, 255 payload, checksum, signature)
@@ -132,8 +133,8 @@ def test_px4_bridge_survives_fuzz_and_still_locksteps(fmus):
         stop = threading.Event()
         reader = threading.Thread(target=drain, args=(px4.sock, stop), daemon=True)
         reader.start()
-        end = time.monotonic() + FUZZ_S
-        while time.monotonic() < end:
+        end = time.monotonic() + FUZZ_MAX_S
+        while fuzz.total < FUZZ_ITEMS and time.monotonic() < end:
             px4.sock.sendall(fuzz.item())
             time.sleep(FUZZ_PERIOD_S)
         px4.sock.sendall(bytes(MAX_FRAME + 20))  # zeros complete any frame left open: the stream resyncs
@@ -168,7 +169,7 @@ def test_px4_bridge_survives_fuzz_and_still_locksteps(fmus):
         px4.close()
     finally:
         run.close()
-    assert fuzz.total > 1000 and fuzz.kinds >= {"HIL_ACTUATOR_CONTROLS", "COMMAND_LONG", "HEARTBEAT"}
+    assert fuzz.total == FUZZ_ITEMS and fuzz.kinds >= {"HIL_ACTUATOR_CONTROLS", "COMMAND_LONG", "HEARTBEAT"}
     print(f"PX4 bridge: {fuzz.total} fuzz cases {fuzz.counts}, bad data {b.stats.bad_data}")
 
 
@@ -180,8 +181,8 @@ def test_gcs_link_survives_fuzz_and_reports_the_plant(fmus):
     try:
         assert peer.wait("HEARTBEAT") is not None
         senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]  # any sender
-        end = time.monotonic() + FUZZ_S
-        while time.monotonic() < end:
+        end = time.monotonic() + FUZZ_MAX_S
+        while fuzz.total < FUZZ_ITEMS and time.monotonic() < end:
             fuzz.rng.choice(senders).sendto(fuzz.item(), peer.remote)
             time.sleep(FUZZ_PERIOD_S)
         for s in senders:
@@ -219,5 +220,5 @@ def test_gcs_link_survives_fuzz_and_reports_the_plant(fmus):
         assert run.thread.is_alive() and link.stats.handler_errors == 0 and link.plant.refusal is None
     finally:
         run.close()
-    assert fuzz.total > 1000 and fuzz.kinds >= set(GCSLink.HANDLERS) | GCSLink.IGNORED
+    assert fuzz.total == FUZZ_ITEMS and fuzz.kinds >= set(GCSLink.HANDLERS) | GCSLink.IGNORED
     print(f"GCS link: {fuzz.total} fuzz cases {fuzz.counts}, bad data {link.stats.bad_data}")
