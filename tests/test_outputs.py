@@ -11,7 +11,7 @@ from PIL import Image
 from acms_fmu import ACMSParams
 from acms_fmu.cli import main
 from acms_fmu.sim.output import compiling_notice, package_version
-from acms_fmu.sim.report import figures
+from acms_fmu.sim.figures import figures
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop
 

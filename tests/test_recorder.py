@@ -86,7 +86,7 @@ def test_figures_of_a_long_run_show_its_envelope(monkeypatch):
 
 
 def test_envelope_figures_of_a_long_run_are_drawn(tmp_path, monkeypatch):
-    from acms_fmu.sim.report import plot_all
+    from acms_fmu.sim.figures import plot_all
     monkeypatch.setattr(Recorder, "FIGURE_SAMPLES", 1000)
     rec = Recorder(8, memory_rows=500)
     rec.add_rows(_rows(5000, len(rec.raw_names)))

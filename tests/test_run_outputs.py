@@ -9,7 +9,8 @@ import pytest
 
 from acms_fmu.cli import main
 from acms_fmu.sim.output import read_csv, replace_atomically
-from acms_fmu.sim.report import FIGURE_NAMES, RUN_OUTPUTS, figures
+from acms_fmu.sim.figures import FIGURE_NAMES, figures
+from acms_fmu.sim.report import RUN_OUTPUTS
 
 FIGURES = [f"{n}.png" for n in FIGURE_NAMES]
 

@@ -39,7 +39,7 @@ RUNTIME_FILES = (
     "model/__init__.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
     "model/actuation.py", "model/rotor_geometry.py", "model/integrators.py", "model/plant.py",
     "model/arm_modes.py", "model/modal_dynamics.py", "model/compiled_cache.py",
-    "model/toml_format.py", "model/stops.py", "model/factory.py",
+    "model/toml_format.py", "model/stops.py", "model/factory.py", "model/angles.py",
     "model/kernels/__init__.py", "model/kernels/layout.py", "model/kernels/linalg.py", "model/kernels/attitude.py",
     "model/kernels/section.py", "model/kernels/rigid.py", "model/kernels/forces.py", "model/kernels/rotors.py",
     "model/kernels/aero.py", "model/kernels/contact.py", "model/kernels/step.py", "model/kernels/outputs.py",

@@ -2,6 +2,7 @@
 mirror the paper's Figures 4-12. Shared by the in-process runner and the FMU master."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import NamedTuple
 
@@ -10,12 +11,11 @@ import numpy as np
 from ..model.kernels.attitude import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
 from ..names import ATTITUDE_NAMES, COORDINATE_NAMES, higher_mode_names
-from .output import Rows, new_figure, save, write_csv, write_json, write_text
+from .figures import FIGURE_NAMES, EnvelopeTable, save_table
+from .output import Rows, write_csv, write_json, write_text
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
 
-#: the figures of a run (:func:`figures`), each written as NAME.png
-FIGURE_NAMES = ("path3d", "states", "errors", "thrusts", "tensions")
 #: every file a run writes into its output folder (replay.html: the viewer's, ACMS.ssp: a
 #: cosim run with another controller FMU); an earlier run's are removed before a run writes
 RUN_OUTPUTS = ("timeseries.csv", "metrics.json", "scenario.toml", *(f"{n}.png" for n in FIGURE_NAMES),
@@ -290,14 +290,6 @@ class Recorder:
         return write_csv(path, self.names, (np.column_stack([tab[n] for n in self.names]) for tab in self.tables()))
 
 
-class EnvelopeTable(dict):
-    """A long run's figure table (:meth:`Recorder.figure_table`): each column holds, bin by
-    bin, its minimum then its maximum ("t" the bin's first then last time), and
-    :attr:`samples` every k-th row of the run (the 3-D path)."""
-
-    samples: dict[str, np.ndarray]
-
-
 def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time: float, duration: float) -> dict:
     """Tracking and actuation figures over the window t >= transient. tab: a run's table
     (:meth:`Recorder.table`) or its :class:`Recorder`, read block by block
@@ -393,163 +385,32 @@ def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, 
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
             subtitle = f"{subtitle}; {note}" if subtitle else note
         window = metrics.get("window_s", [0.0])[0] if transient is None else transient
-        paths += plot_all(recorder.figure_table(), out_dir, title, transient=window, subtitle=subtitle)
+        paths += draw_figures_apart(recorder.figure_table(), out_dir, title, window, subtitle)
     return paths
 
 
-def _suptitle(fig, title: str, what: str, subtitle: str) -> None:
-    fig.suptitle(f"{title}: {what}" + (f"\n{subtitle}" if subtitle else ""), fontsize=11)
+def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float,
+                       subtitle: str) -> list[Path]:
+    """:func:`figures.plot_all` in a child process (``python -m acms_fmu.sim.figures``), so
+    that matplotlib's import and its rasteriser's memory never join the simulation's: the
+    process that simulated stays in its own memory, however long the run. The table goes
+    to the child as a temporary .npz beside the outputs; the child's error, if any, is
+    raised here with its last line."""
+    import subprocess
+    import sys
+
+    out_dir = Path(out_dir)
+    table = out_dir / f".figure-table.{os.getpid()}.npz"
+    try:
+        save_table(tab, table)
+        done = subprocess.run([sys.executable, "-m", "acms_fmu.sim.figures", str(table), str(out_dir), "--title", title,
+                               "--transient", repr(float(transient)), "--subtitle", subtitle],
+                              capture_output=True, text=True)
+    finally:
+        table.unlink(missing_ok=True)
+    if done.returncode != 0:
+        lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+        raise RuntimeError(f"drawing the figures failed: {lines[-1] if lines else f'exit {done.returncode}'}")
+    return [out_dir / f"{name}.png" for name in FIGURE_NAMES]
 
 
-def _mark_transient(ax, transient: float) -> None:
-    if transient > 0:
-        ax.axvspan(0.0, transient, color="0.85", alpha=0.6, lw=0, zorder=0,
-                   label=f"transient (t < {transient:g} s)")
-
-
-def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
-             subtitle: str = "") -> list[Path]:
-    """The figures of :func:`figures` as out_dir/NAME.png, drawn and saved one at a time (a
-    figure's canvas is freed before the next is drawn: bounded memory for the outputs)."""
-    transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    return [save(draw(tab, title, transient, subtitle), Path(out_dir) / f"{name}.png") for name, draw in FIGURES.items()]
-
-
-def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "") -> dict:
-    """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
-    Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded."""
-    transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    return {name: draw(tab, title, transient, subtitle) for name, draw in FIGURES.items()}
-
-
-def _envelope_note(tab: dict[str, np.ndarray], subtitle: str) -> str:
-    """The subtitle, saying so when the figures show a long run's envelopes."""
-    if not isinstance(tab, EnvelopeTable):
-        return subtitle
-    note = f"curves: min-max envelopes over {len(tab['t']) // 2} bins, path: {len(tab.samples['t'])} samples"
-    return f"{subtitle}; {note}" if subtitle else note
-
-
-def _shaded_transient(tab: dict[str, np.ndarray], transient: float) -> float:
-    """A transient longer than the run shades the run, not 1e308 s of axis."""
-    t = tab["t"]
-    return min(transient, float(t[-1])) if len(t) else transient
-
-
-def _path3d_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 4: 3-D path, axes to scale (1 m is as long on every axis)."""
-    fig = new_figure(figsize=(7, 6), layout="constrained")
-    ax = fig.add_subplot(projection="3d")
-    dots = isinstance(tab, EnvelopeTable)  # a long run: every k-th row, as dots (lines between them would be noise)
-    if dots:
-        tab = tab.samples
-    style = {"ls": "none", "marker": ".", "ms": 1.0} if dots else {}
-    ax.plot(tab["x_ref"], tab["y_ref"], tab["z_ref"], "r" if dots else "r--", lw=1.2, label="reference", **style)
-    ax.plot(tab["x"], tab["y"], tab["z"], "b", lw=1.2, label="UAV", **style)
-    ax.plot(tab["tip_x"], tab["tip_y"], tab["tip_z"], "g", lw=0.8, alpha=0.7, label="arm tip", **style)
-    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
-    pts = np.column_stack([np.r_[tab[f"{a}_ref"], tab[a], tab[f"tip_{a}"]] for a in "xyz"])
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    if len(pts):
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        span = np.maximum(hi - lo, 0.05 * max(float(np.max(hi - lo)), 1e-3))
-        mid = (lo + hi) / 2
-        ax.set(xlim=(mid[0] - span[0] / 2, mid[0] + span[0] / 2), ylim=(mid[1] - span[1] / 2, mid[1] + span[1] / 2),
-               zlim=(mid[2] - span[2] / 2, mid[2] + span[2] / 2))
-        ax.set_box_aspect(tuple(span))
-        for axis, n in zip("xyz", span):  # short axes get fewer ticks (no overlapping labels)
-            ax.locator_params(axis=axis, nbins=max(2, int(round(6 * n / span.max()))))
-    ax.legend(loc="upper left")
-    _suptitle(fig, title, "path (axes to scale)", subtitle)
-    return fig
-
-
-def _states_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 5 / 9: states vs reference."""
-    t = tab["t"]
-    fig = new_figure(figsize=(12, 8), layout="constrained")
-    axes = fig.subplots(4, 2, sharex=True)
-    names = [("x", "m"), ("y", "m"), ("z", "m"), ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"),
-             ("q1", "rad"), ("q2", "rad")]
-    for ax, (n, unit) in zip(axes.T.flat, names):
-        ref = tab[f"{n}_ref"] if n != "q2" else np.unwrap(tab["q2_ref"])
-        val = tab[n] if n != "q2" else np.unwrap(tab["q2"])  # direction of bending, unwrapped
-        ax.plot(t, ref, "r", lw=1.5, label="reference")
-        ax.plot(t, val, "b", lw=1.0, label="state")
-        ax.set_ylabel(f"{n} [{unit}]")
-        ax.grid(True, alpha=0.3)
-        _mark_transient(ax, transient)
-    axes[0, 0].legend(fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    _suptitle(fig, title, "states (reference red, q2 unwrapped)", subtitle)
-    return fig
-
-
-def _errors_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
-    transient shaded); bottom: |error| on a log scale over the whole run"""
-    t = tab["t"]
-    errs = [[(n, tab[f"e_{n}"]) for n in "xyz"],
-            [(n, wrap(tab[f"e_{n}"])) for n in ATTITUDE_NAMES],
-            [("q1", tab["q1"] - tab["q1_ref"]), ("q2", wrap(tab["q2"] - tab["q2_ref"]))]]
-    after = t >= transient - 1e-9
-    if not np.any(after):
-        after = np.ones_like(t, bool)
-    fig = new_figure(figsize=(13, 7.5), layout="constrained")
-    axes = fig.subplots(2, 3, sharex=True)
-    for col, (series, (lab, unit)) in enumerate(zip(errs, [("position error", "m"), ("attitude error", "rad"),
-                                                           ("arm error", "rad")])):
-        top, bottom = axes[0, col], axes[1, col]
-        peak = 0.0
-        for n, e in series:
-            top.plot(t, e, lw=1.0, label=n)
-            bottom.semilogy(t, np.maximum(np.abs(e), 1e-12), lw=0.9, label=n)
-            w = e[after][np.isfinite(e[after])]
-            peak = max(peak, float(np.max(np.abs(w))) if len(w) else 0.0)
-        if peak > 0:
-            top.set_ylim(-1.15 * peak, 1.15 * peak)
-        top.set_title(f"{lab} (scaled to t >= {t[after][0]:g} s)", pad=12)  # pad: room for the 1e-5 offset
-        top.set_ylabel(unit)
-        bottom.set(title=f"|{lab}|, log scale", xlabel="t [s]", ylabel=unit)
-        for ax in (top, bottom):
-            _mark_transient(ax, transient)
-            ax.grid(True, alpha=0.3)
-        top.legend(fontsize=8, loc="upper right")
-    _suptitle(fig, title, "tracking errors", subtitle)
-    return fig
-
-
-def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 7 / 11: thrusts."""
-    t = tab["t"]
-    fig = new_figure(figsize=(10, 5), layout="constrained")
-    ax = fig.add_subplot()
-    for n in [c for c in tab if c.startswith("thrust_") and c[7:].isdigit()]:
-        ax.plot(t, tab[n], lw=0.9, label=f"rotor {n[7:]}")
-    ax.set(xlabel="t [s]", ylabel="N")
-    _mark_transient(ax, transient)
-    ax.grid(True, alpha=0.3)
-    _suptitle(fig, title, "rotor thrusts", subtitle)
-    ax.legend(ncol=4, fontsize=8)
-    return fig
-
-
-def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 8 / 12: tensions."""
-    t = tab["t"]
-    fig = new_figure(figsize=(10, 4), layout="constrained")
-    ax = fig.add_subplot()
-    for i in range(1, 4):
-        ax.plot(t, tab[f"tension_{i}"], label=f"tendon {i}")
-    ax.set(xlabel="t [s]", ylabel="N")
-    _mark_transient(ax, transient)
-    ax.grid(True, alpha=0.3)
-    _suptitle(fig, title, "tendon tensions", subtitle)
-    ax.legend(fontsize=8)
-    return fig
-
-
-#: the figures of a run by name, in the order they are written
-FIGURES = {"path3d": _path3d_figure, "states": _states_figure, "errors": _errors_figure, "thrusts": _thrusts_figure,
-           "tensions": _tensions_figure}

@@ -7,6 +7,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import angles
+
 
 @njit(cache=True, inline="always")
 def _euler(xi, xi_dot):
@@ -65,8 +67,6 @@ def rotation_quaternion(R):
     return qw, qx, qy, qz
 
 
-@njit(cache=True)
-def wrap_angle(a):
-    """An angle (rad; a float or an array) wrapped to (-pi, pi], the range of atan2: the one
-    wrapping convention of the package (controller errors, reports)."""
-    return -((-a + math.pi) % (2.0 * math.pi) - math.pi)
+#: An angle (rad; a float or an array) wrapped to (-pi, pi], the range of atan2: the one
+#: wrapping convention of the package (controller errors, reports), compiled
+wrap_angle = njit(cache=True)(angles.wrap_angle)
