@@ -22,7 +22,7 @@ FIGURE_NAMES = ("path3d", "states", "errors", "thrusts", "tensions")
 class EnvelopeTable(dict):
     """A long run's figure table (:meth:`Recorder.figure_table`): each column holds, bin by
     bin, its minimum then its maximum ("t" the bin's first then last time), and
-    :attr:`samples` every k-th row of the run (the 3-D path)."""
+    :attr:`samples` the 3-D path's columns (``report.PATH_COLUMNS``) every k-th row of the run."""
 
     samples: dict[str, np.ndarray]
 

@@ -91,6 +91,10 @@ def raw_layout(n_rotors: int) -> RawLayout:
     return RawLayout(*(names.index(n) for n in first))
 
 
+#: the columns of a long run's 3-D path, every k-th row (``EnvelopeTable.samples``)
+PATH_COLUMNS = ("t", "x", "y", "z", "x_ref", "y_ref", "z_ref", "tip_x", "tip_y", "tip_z")
+
+
 class Recorder:
     """Rows of one closed-loop run, one per communication step, in bounded memory.
 
@@ -257,32 +261,31 @@ class Recorder:
             return self.table()
         rows_per_bin = -(-self.k // self.FIGURE_BINS)
         stride = -(-self.k // self.FIGURE_SAMPLES)
-        low, high, first, last, samples = {}, {}, [], [], []
+        n_bins = -(-self.k // rows_per_bin)
+        # arrays of the bins, filled block by block (NaN: nothing yet; fmin/fmax keep the other)
+        low, high = {}, {}
+        first, last = np.full(n_bins, np.nan), np.full(n_bins, np.nan)
+        samples = []
         start = 0  # index of the block's first row in the run
         for raw in self.raw_blocks():
             tab = self._table(raw)
-            index = start + np.arange(len(raw))
-            cuts = np.flatnonzero(np.diff(index // rows_per_bin)) + 1
-            edges = np.r_[0, cuts]
-            joins = bool(first) and index[0] % rows_per_bin != 0  # the block goes on with the last bin
+            bins = (start + np.arange(len(raw))) // rows_per_bin
+            edges = np.r_[0, np.flatnonzero(np.diff(bins)) + 1]  # each bin's first row in the block
+            at = bins[edges]  # the bins the block touches; the first may go on from the last block
             for n, col in tab.items():
-                lo, hi = np.fmin.reduceat(col, edges), np.fmax.reduceat(col, edges)  # fmin/fmax: NaN only if all are
-                if joins:
-                    low[n][-1], high[n][-1] = np.fmin(low[n][-1], lo[0]), np.fmax(high[n][-1], hi[0])
-                    lo, hi = lo[1:], hi[1:]
-                low.setdefault(n, []).extend(lo)
-                high.setdefault(n, []).extend(hi)
-            ends = np.r_[cuts, len(raw)] - 1
-            if joins:
-                last[-1] = tab["t"][ends[0]]
-                edges, ends = edges[1:], ends[1:]
-            first.extend(tab["t"][edges])
-            last.extend(tab["t"][ends])
-            samples.append(raw[(-start) % stride::stride].copy())  # a copy: a view would keep the block
+                if n not in low:
+                    low[n], high[n] = np.full(n_bins, np.nan), np.full(n_bins, np.nan)
+                # fmin/fmax: NaN only where a whole bin is
+                low[n][at] = np.fmin(low[n][at], np.fmin.reduceat(col, edges))
+                high[n][at] = np.fmax(high[n][at], np.fmax.reduceat(col, edges))
+            first[at] = np.where(np.isnan(first[at]), tab["t"][edges], first[at])
+            last[at] = tab["t"][np.r_[edges[1:], len(raw)] - 1]
+            every = slice((-start) % stride, None, stride)
+            samples.append({n: tab[n][every].copy() for n in PATH_COLUMNS})  # copies: views would keep the block
             start += len(raw)
         envelope = EnvelopeTable({n: np.column_stack([low[n], high[n]]).ravel() for n in low})
         envelope["t"] = np.column_stack([first, last]).ravel()
-        envelope.samples = self._table(np.concatenate(samples))
+        envelope.samples = {n: np.concatenate([b[n] for b in samples]) for n in PATH_COLUMNS}
         return envelope
 
     def write(self, path: Path) -> Path:
