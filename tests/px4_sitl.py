@@ -451,12 +451,12 @@ POSITION_ONLY = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_T
 
 
 class SetpointStream:
-    """SET_POSITION_TARGET_LOCAL_NED to `target` (x, y, z NED, m) every period_s of PX4's
-    simulated time (its clock from the link's messages), as a companion computer streams
-    them, from a thread until stopped."""
+    """SET_POSITION_TARGET_LOCAL_NED to `target` (x, y, z NED, m; or a function of PX4's
+    simulated time, s, giving them) every period_s of PX4's simulated time (its clock from
+    the link's messages), as a companion computer streams them, from a thread until stopped."""
 
     def __init__(self, link: Link, target, period_s: float):
-        self.link, self.target, self.period_s = link, tuple(target), period_s
+        self.link, self.target, self.period_s = link, target if callable(target) else tuple(target), period_s
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -474,7 +474,7 @@ class SetpointStream:
             now = self.link.boot_s
             self.link.conn.mav.set_position_target_local_ned_send(
                 int(now * 1e3), self.link.target, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_FRAME_LOCAL_NED,
-                POSITION_ONLY, *self.target, 0, 0, 0, 0, 0, 0, 0, 0)
+                POSITION_ONLY, *(self.target(now) if callable(self.target) else self.target), 0, 0, 0, 0, 0, 0, 0, 0)
             self.sent += 1
             due = max(due + self.period_s, now)
 

@@ -143,20 +143,19 @@ def test_closed_loop_of_fmus_equals_in_process(fmus):
     assert max(m_fmu["position_rms_m"]) < 0.05
 
 
-def test_closed_loop_of_fmus_in_wind_equals_in_process(fmus):
-    """The helix through the three FMUs with a 20 ms rotor lag, drag and 1.5 m/s Dryden
-    turbulence (the master sets the plant's wind inputs each step) flies as in process
-    (measured: to 2e-8, as the calm helix)."""
-    sc = load_scenario("helix", ["duration=4", "plant.rotors.time_constant=0.02",
-                                 "plant.uav.frontal_area=[0.04, 0.04, 0.12]", "plant.arm.drag_coefficient=1.2",
-                                 "plant.rotors.drag_coefficient=1.2e-4", "wind.mean=[2, 0, 0]",
-                                 "wind.turbulence.intensity=1.5"])
-    rec_fmu, m_fmu = run_cosim(scenario_system(sc, fmus), 0.01, 1.0)
+def test_closed_loop_of_fmus_in_turbulence_flies_as_in_process(fmus):
+    """Issue 21's flight: the shipped helix-turbulence (20 ms rotor lag, drag, 3 m/s Dryden
+    turbulence on a 2 m/s wind) through the three FMUs (the master sets the plant's wind
+    inputs each step), all 30 s: it flies, to the millimetres of the calm helix, and as in
+    process (measured: equal to 1e-14)."""
+    sc = load_scenario("helix-turbulence")
+    rec_fmu, m_fmu = run_cosim(scenario_system(sc, fmus), 0.01, sc.transient)
     rec, m = run_closed_loop(sc, progress=False)
     assert m_fmu["status"] == m["status"] == "completed"
     assert np.max(np.abs(state_history(rec_fmu) - state_history(rec))) < 1e-6
+    assert max(m_fmu["position_rms_m"]) < 0.01  # measured 2.9 mm
     calm, _ = run_closed_loop(load_scenario("helix", ["duration=4"]), progress=False)
-    assert np.max(np.abs(state_history(rec) - state_history(calm))) > 1e-3  # the wind did push
+    assert np.max(np.abs(state_history(rec)[:400] - state_history(calm)[:400])) > 1e-3  # the wind did push
 
 
 def test_bridge_plant_flies_in_the_wind_it_is_given(fmus):

@@ -42,6 +42,12 @@ CORNER_HOLD_S = 5.0  # s (simulated) at each corner of the offboard square
 # m: the truth's distance to a corner at the end of its hold; PX4 flies its estimate, whose
 # horizontal error (the GPS noise, up to ESTIMATE_TOLERANCE) enters at the start and at the corner
 CORNER_TOLERANCE = 0.4
+# issue 21's world for PX4: the helix-turbulence scenario's rotor lag, drag and wind
+WORLD_ARGS = ["--set", "plant.rotors.time_constant=0.02", "--set", "plant.rotors.drag_coefficient=1.2e-4",
+              "--set", "plant.uav.frontal_area=[0.04,0.04,0.12]", "--set", "plant.arm.drag_coefficient=1.2",
+              "--wind", "mean=[2,0,0]", "--wind", "turbulence.intensity=3"]
+HELIX = {"radius": 4.0, "period": 15.0, "climb": 0.2}  # m, s, m/s: the paper's helix, one turn
+HELIX_TOLERANCE = 1.0  # m: the truth's largest distance to the helix (PX4's position loop lags a moving setpoint; measured 0.59)
 MISSION_SIDE = 4.0  # m: the mission's square of four waypoints
 ACCEPTANCE_RADIUS = 0.5  # m: each waypoint's (MISSION_ITEM_INT param2)
 MISSION_CROSS_TRACK = 1.0  # m: the base's horizontal distance to the waypoint path
@@ -243,6 +249,68 @@ def test_mission_of_four_waypoints(sitl, gcs):
           assert_estimate_follows_truth(truth, topics, gcs.ready_s))
     print(f"PX4 heading vs truth in the mission: {assert_heading_follows_truth(truth, topics, gcs.ready_s):.2f} deg at most")
     assert_px4_healthy(sitl, topics, gcs)
+
+
+def test_helix_in_turbulence(tmp_path, fmus):
+    """Issue 21 through PX4: the plant with a 20 ms rotor lag, body, rotor and backbone drag
+    in 3 m/s Dryden turbulence on a 2 m/s wind (the bridge's --wind), PX4 flies one turn of
+    the paper's helix from offboard setpoints at 20 Hz, then lands: it still flies (the base
+    within HELIX_TOLERANCE of the helix), with no failsafe and no estimator fault."""
+    world = px4_sitl.Sitl(px4_sitl.archive(), tmp_path, fmus / "ACMSPlant.fmu", bridge_args=WORLD_ARGS,
+                          px4_env={"PX4_SIM_SPEED_FACTOR": SPEED_FACTOR})
+    try:
+        ready_line = world.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
+        gcs = world.gcs()
+        try:
+            gcs.wait(lambda l: "HEARTBEAT" in l.newest and l.local_position(), px4_sitl.WALL_TIMEOUT_S, "telemetry")
+            gcs.ready_s, gcs.ready_line = gcs.boot_s, ready_line
+            _fly_helix(world, gcs)
+        finally:
+            gcs.close()
+    finally:
+        world.stop()
+
+
+def _fly_helix(world, gcs) -> None:
+    px4_sitl.take_off(world, gcs, TAKEOFF_HEIGHT - HEIGHT_TOLERANCE)
+    px4_sitl.hold(gcs, SETTLE_S)
+    offboard = world.offboard()
+    try:
+        offboard.wait(lambda l: l.local_position(), px4_sitl.WALL_TIMEOUT_S, "the offboard link's telemetry")
+        x0, y0, z0 = offboard.local_position()  # NED
+        r, period, climb = HELIX["radius"], HELIX["period"], HELIX["climb"]
+        start = {}
+
+        def helix_ned(now):  # the paper's p_d (ENU: 4 cos - 4, 4 sin, 0.2 t) from where offboard began
+            t = now - start.setdefault("t", now) if "go" in start else 0.0
+            east, north = r * math.cos(2 * math.pi * t / period) - r, r * math.sin(2 * math.pi * t / period)
+            return x0 + north, y0 + east, z0 - climb * t
+
+        stream = px4_sitl.SetpointStream(offboard, helix_ned, SETPOINT_PERIOD_S)
+        try:
+            px4_sitl.hold(offboard, 1.0)  # PX4 enters OFFBOARD only with setpoints already coming
+            assert offboard.set_mode("OFFBOARD") == mavlink.MAV_RESULT_ACCEPTED
+            offboard.wait(lambda l: l.in_mode("OFFBOARD"), px4_sitl.WALL_TIMEOUT_S, "OFFBOARD mode")
+            truth0 = world.truth()
+            base0 = np.array([truth0[f"position_{a}"][-1] for a in "xyz"])  # ENU
+            start["go"] = True
+            px4_sitl.hold(offboard, period)
+            t_go = start["t"]
+            truth = px4_sitl.truth_until(world, offboard, t_go + period)
+            px4_sitl.land(world, gcs)  # with the setpoints still coming
+        finally:
+            stream.stop()
+    finally:
+        offboard.close()
+    s = np.linspace(0.0, period, 3000)
+    path = base0 + np.column_stack([r * np.cos(2 * np.pi * s / period) - r, r * np.sin(2 * np.pi * s / period), climb * s])
+    sel = (truth["time_s"] >= t_go) & (truth["time_s"] <= t_go + period)
+    base = np.column_stack([truth[f"position_{a}"][sel] for a in "xyz"])
+    error = np.min(np.linalg.norm(base[:, None, :] - path[None, ::10, :], axis=2), axis=1)
+    print(f"helix in turbulence through PX4: base to helix max {error.max():.3f} m, rms "
+          f"{np.sqrt(np.mean(error ** 2)):.3f} m over {sel.sum()} steps")
+    assert sel.sum() > 0.9 * period / 0.004 and error.max() < HELIX_TOLERANCE
+    assert_px4_healthy(world, px4_topics(world, *HEALTH_TOPICS), gcs)
 
 
 def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:

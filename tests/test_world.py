@@ -316,3 +316,21 @@ def test_hover_in_wind_balances_the_drag():
     force_world = rotation_matrix(*xi[3:6]) @ (A @ T)[:3]
     assert force_world[0] == pytest.approx(-c_x * 4.0**2, rel=1e-6)
     assert max(abs(xi[3]), abs(xi[4])) < 1e-9
+
+
+def test_helix_in_turbulence_flies_every_seed():
+    """The shipped helix-turbulence (20 ms rotor lag, drag, 3 m/s Dryden turbulence on a
+    2 m/s wind) over five turbulence seeds: every flight completes and tracks to a few mm
+    (measured 1.5-3.6 mm rms per axis over seeds 0-9). With the paper's 12 rad/s attitude
+    bandwidth, seed 0 is lost at t = 25.2 s (the scenario's comment): that flight is the
+    control that shows the test can fail."""
+    from acms_fmu.sim.scenario import load_scenario
+    from acms_fmu.sim.simulate import run_closed_loop
+
+    for seed in range(5):
+        _, m = run_closed_loop(load_scenario("helix-turbulence", [f"wind.turbulence.seed={seed}"]), progress=False)
+        assert m["status"] == "completed", (seed, m.get("reason"))
+        assert max(m["position_rms_m"]) < 0.01 and max(m["arm_rms_rad"]) < 0.02, seed
+    _, paper = run_closed_loop(load_scenario("helix-turbulence", ["controller.bandwidth=[4, 4, 4, 12, 12, 12, 6, 6]"]),
+                               progress=False)
+    assert paper["status"] == "diverged"
