@@ -1,6 +1,7 @@
 """A long run records in bounded memory (issue "Hostile inputs, round two", item 1): the
 peak RSS of ``acms simulate helix`` for 2000 s (200 001 rows, spooled) is that of a 200 s
-run (20 001 rows, held in memory) within a margin (measured: 282 and 292 MB); before the
+run (20 001 rows, held in memory) within a margin (measured before the figures moved to a
+child process: 282 and 292 MB; 10 h since: 194 MB); before the
 spool every row was held (raw rows, their table and the CSV's copy: 740 MB at 2000 s,
 1.16 GB at 3600 s). Measured by benchmarks/bench_memory.py."""
 import json
