@@ -316,3 +316,28 @@ def test_non_finite_rows_render_without_errors(chromium, helix_run, tmp_path, t)
     assert state["rendered"] and state["vehicle_shown"] == (not 1.0 <= t < 1.5)
     if t > 2.5:  # (at 2.3 s the CSV's tip is NaN; the vehicle is drawn from its pose and curvature)
         _assert_state_matches_csv(run, state)
+
+
+def test_the_wind_is_an_arrow_at_the_vehicle(chromium, tmp_path):
+    """A run with wind records it (wind_x, wind_y, wind_z: the wind held over each step) and
+    the page draws it as an arrow above the vehicle, downwind, its length the speed times
+    WIND_ARROW_PER_MS; a calm run has neither the columns nor the arrow."""
+    out = tmp_path / "gust"
+    simulate(load_scenario("hover-gust", ["duration=7"]), out, progress=False)
+    write_replay(out)
+    tab = read_csv(out / "timeseries.csv")
+    k = _row(tab, 6.0)  # the gust's peak: 4 m/s north across the 2 m/s east
+    wind = np.array([tab[f"wind_{a}"][k] for a in "xyz"])
+    np.testing.assert_allclose(wind, [2.0, 4.0, 0.0], atol=1e-12)
+    state = viewer_state(out / REPLAY_NAME, chromium=chromium, t=6.0)
+    arrow = state["wind_arrow"]
+    height = float(re.search(r"WIND_ARROW_HEIGHT = ([0-9.]+)", (out / REPLAY_NAME).read_text()).group(1))
+    np.testing.assert_allclose(arrow["origin"], np.add(state["uav_position"], [0, 0, height]), atol=1e-6)
+    np.testing.assert_allclose(arrow["direction"], wind / np.linalg.norm(wind), atol=1e-6)
+    per_ms = float(re.search(r"WIND_ARROW_PER_MS = ([0-9.]+)", (out / REPLAY_NAME).read_text()).group(1))
+    assert arrow["length"] == pytest.approx(per_ms * np.linalg.norm(wind), rel=1e-5)
+    calm = tmp_path / "calm"
+    simulate(load_scenario("helix", ["duration=0.5"]), calm, progress=False)
+    write_replay(calm)
+    assert "wind_x" not in read_csv(calm / "timeseries.csv")
+    assert viewer_state(calm / REPLAY_NAME, chromium=chromium, t=0.5)["wind_arrow"] is None

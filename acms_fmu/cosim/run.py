@@ -77,7 +77,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     if not (isinstance(modes, int) and not isinstance(modes, bool) and 1 <= modes <= MAX_MODES):
         raise ParameterError(f"plant arm.modes = {modes!r} is invalid: must be an integer in 1..{MAX_MODES}")
     recorded = recorded_variables(n_rotors, modes)
-    rec = Recorder(n_rotors, steps, modes)
+    rec = Recorder(n_rotors, steps, modes, wind=WindField(system.wind, step))
     if set(recorded) != set(rec.raw_names[1:]):
         raise RuntimeError(f"recorded variables do not match the recorder's columns: "
                            f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")

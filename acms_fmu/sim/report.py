@@ -50,6 +50,8 @@ def columns(n_rotors: int, modes: int = 1) -> list[str]:
 #: the tip's contact columns (world force, N; penetration, m; slip speed, m/s: ``kernels.contact``),
 #: derived from the recorded state when the plant has contact surfaces
 CONTACT_COLUMNS = ("contact_fx", "contact_fy", "contact_fz", "contact_penetration", "contact_slip")
+#: the wind held over each step (world ENU, m/s: ``model.wind.WindField``), recorded when a run has wind
+WIND_COLUMNS = ("wind_x", "wind_y", "wind_z")
 
 
 def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,10 +122,14 @@ class Recorder:
     FIGURE_SAMPLES = 20_000
 
     def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1, memory_rows: int | None = None,
-                 spool_dir: Path | None = None, contact=None):
+                 spool_dir: Path | None = None, contact=None, wind=None):
         #: the model's ``contact(xi, xi_dot)`` when the plant has surfaces: CONTACT_COLUMNS derived from the state
         self.contact = contact
-        self.names = columns(n_rotors, modes) + (list(CONTACT_COLUMNS) if contact is not None else [])
+        #: the run's ``WindField`` when it has wind: WIND_COLUMNS, the wind of each row's step (made again
+        #: from its seed, not stored: a row's step is its time over the field's dt)
+        self.wind = wind if wind is not None and not wind.settings.still else None
+        self.names = (columns(n_rotors, modes) + (list(CONTACT_COLUMNS) if contact is not None else [])
+                      + (list(WIND_COLUMNS) if self.wind is not None else []))
         self._coordinates = list(STATE) + list(higher_mode_names(modes))
         self.raw_names = raw_columns(n_rotors, modes)
         self.memory_rows = int(memory_rows or self.MEMORY_ROWS)
@@ -248,6 +254,9 @@ class Recorder:
             xi_dot = np.column_stack([raw[f"{n}_dot"] for n in self._coordinates])
             state = np.array([self.contact(a, b)[1] for a, b in zip(xi, xi_dot)]).reshape(-1, len(CONTACT_COLUMNS))
             tab.update(zip(CONTACT_COLUMNS, state.T))
+        if self.wind is not None and len(rows):
+            k0 = int(round(raw["t"][0] / self.wind.dt))
+            tab.update(zip(WIND_COLUMNS, self.wind.steps(k0, k0 + len(rows)).T))
         return {n: tab[n] for n in self.names}
 
     def figure_table(self) -> dict[str, np.ndarray]:

@@ -42,7 +42,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
     dt, steps = scenario.step, scenario.steps
     rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
-                   contact=model.contact if model.params.contact.surfaces else None)
+                   contact=model.contact if model.params.contact.surfaces else None, wind=scenario.wind_field(scenario.step))
     compiled = closed_loop.supports(scenario) and not python_loop
 
     def warm_up():  # compiled code loads before the clock starts

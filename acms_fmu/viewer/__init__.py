@@ -66,6 +66,8 @@ def _b64(a: np.ndarray, dtype) -> str:
 #: the vehicle's columns besides the rotors' thrusts and higher modes: a row with any of them
 #: not finite has no vehicle to draw
 VEHICLE_COLUMNS = (*COORDINATE_NAMES, "tension_1", "tension_2", "tension_3")
+#: a windy run's wind at the vehicle (world ENU, m/s), as sim.report records it
+WIND_COLUMNS = ("wind_x", "wind_y", "wind_z")
 
 
 def frame_rows(t: np.ndarray, rate_hz: float | None) -> np.ndarray:
@@ -147,6 +149,10 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
     vehicle = lambda a: np.where(valid[:, None], a, 0.0)  # (frames, k): zeros where no vehicle, no NaN
     e_pos = np.linalg.norm(pick("e_x", "e_y", "e_z"), axis=1)
     theta = np.hypot(tab["ux"][rows], tab["uy"][rows])
+    wind = {}
+    if all(n in tab for n in WIND_COLUMNS):  # a run with wind (sim.report.WIND_COLUMNS): its arrow
+        w = pick(*WIND_COLUMNS)
+        wind = {"wind": _b64(np.where(np.isfinite(w), w, 0.0), np.float32)}
     return {
         "title": title,
         "description": description,
@@ -166,7 +172,7 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
                     "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),
                     "thrust": _b64(vehicle(pick(*thrusts)), np.float32),
                     "tension": _b64(vehicle(pick("tension_1", "tension_2", "tension_3")), np.float32),
-                    "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32)},
+                    "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32), **wind},
     }
 
 
