@@ -44,6 +44,14 @@ def fmus(tmp_path_factory):
     return d
 
 
+@pytest.fixture(scope="session")
+def fmus3(fmus):
+    """The FMI 3.0 FMUs and their SSP, built with the FMI 2.0 ones (fmus/fmi3)."""
+    d = fmus / "fmi3"
+    assert (d / "ACMSPlant.fmu").is_file(), "build_fmus wrote no FMI 3.0 FMUs (no C compiler?)"
+    return d
+
+
 # --- tiers -------------------------------------------------------------------------------
 # `make check` runs the fast tier (-m "not slow and not px4 and not browser"); `make test`
 # runs everything. A module is slow when its tests start processes, environments or real

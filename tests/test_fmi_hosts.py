@@ -12,7 +12,9 @@ its program is not given.
 Facts about the hosts that the tests rely on: FCC writes one row per step from t = 0 and
 re-applies every column of its input file before each step (so its input file holds
 inputs only; it has no start-value option); fmusim takes ``--start-value NAME VALUE`` and
-writes a row per output interval, both ending at the stop time.
+writes a row per output interval, both ending at the stop time. fmusim also runs the FMI 3.0
+FMUs (``fmus/fmi3``; FCC reads FMI 1.0 and 2.0 only): an array is one CSV cell of its
+elements separated by spaces, in its input and output files and in ``--start-value``.
 """
 from __future__ import annotations
 
@@ -75,18 +77,30 @@ def run_fcc(fmu: Path, work: Path, inputs: Path | None = None) -> tuple[dict[str
 
 
 def run_fmusim(fmu: Path, work: Path, inputs: Path | None = None,
-               start: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+               start: dict[str, float | str] | None = None, read=_read_csv) -> dict[str, np.ndarray]:
     program = _program("ACMS_FMUSIM", "fmusim of the Modelica Reference-FMUs")
     out = work / f"{fmu.stem}.fmusim.csv"
     args = [str(program), "--interface-type", "cs", "--stop-time", repr(STOP), "--output-interval", repr(STEP),
             "--log-level", "warning", "--output-file", str(out)]
     for name, value in (start or {}).items():
-        args += ["--start-value", name, repr(value)]
+        args += ["--start-value", name, value if isinstance(value, str) else repr(value)]
     if inputs:
         args += ["--input-file", str(inputs)]
     r = subprocess.run([*args, str(fmu)], env=CLEAN_ENV, cwd=work, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, f"fmusim exit {r.returncode}\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
-    return _read_csv(out)
+    return read(out)
+
+
+def _read_csv3(path: Path) -> dict[str, np.ndarray]:
+    """fmusim's CSV of an FMI 3.0 FMU: an array's cell holds its elements, space-separated
+    (a column of rows of elements; a scalar's a column of numbers)."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    out = {}
+    for i, name in enumerate(rows[0]):
+        cells = np.array([[float(x) for x in r[i].split()] for r in rows[1:]])
+        out[name] = cells[:, 0] if cells.shape[1] == 1 else cells
+    return out
 
 
 def _fmpy(fmu: Path, start: dict[str, float] | None = None) -> dict[str, np.ndarray]:
@@ -127,3 +141,31 @@ def test_controller_and_reference_give_fmpys_values_in_both_hosts(fmus, tmp_path
     for host, got in (("fmuCheck", run_fcc(fmu, tmp_path)[0]), ("fmusim", run_fmusim(fmu, tmp_path))):
         for n in outputs:
             np.testing.assert_allclose(got[n][-1], want[n][-1], rtol=1e-12, atol=1e-12, err_msg=f"{host}: {n}")
+
+
+def test_the_fmi3_plant_falls_freely_in_fmusim(fmus3, tmp_path):
+    inputs = tmp_path / "in3.csv"  # every rotor at zero thrust for the whole run
+    zeros = " ".join(["0"] * len(THRUSTS))
+    inputs.write_text('"time","thrust"\n' + "".join(f'{t},"{zeros}"\n' for t in (0.0, STOP)))
+    start = " ".join(["0", "0", repr(FALL_HEIGHT)] + ["0"] * 5)
+    out = run_fmusim(fmus3 / "ACMSPlant.fmu", tmp_path, inputs, start={"initial.xi": start}, read=_read_csv3)
+    g = ACMSParams().environment.gravity
+    t = out["time"]
+    assert t[-1] == pytest.approx(STOP)
+    np.testing.assert_allclose(out["position"][:, 2], FALL_HEIGHT - g * t**2 / 2, rtol=0, atol=1e-11)
+    assert np.max(np.abs(out["position"][:, 0])) < 1e-12
+
+
+@pytest.mark.parametrize("name", ["ACMSController", "ACMSReference"])
+def test_the_fmi3_controller_and_reference_give_fmpys_fmi2_values_in_fmusim(fmus, fmus3, tmp_path, name):
+    want = _fmpy(fmus / f"{name}.fmu")
+    got = run_fmusim(fmus3 / f"{name}.fmu", tmp_path, read=_read_csv3)
+    compared = 0
+    for n, column in got.items():
+        if n == "time":
+            continue
+        last = np.atleast_1d(column[-1])
+        expected = [want[n][-1]] if last.size == 1 else [want[f"{n}[{i}]"][-1] for i in range(1, last.size + 1)]
+        np.testing.assert_allclose(last, expected, rtol=1e-12, atol=1e-12, err_msg=n)
+        compared += int(np.any(np.abs(expected) > 1e-3))
+    assert compared, "the comparison is not between zeros"

@@ -101,7 +101,9 @@ def test_build_is_reproducible(fmus, tmp_path):
     build_fmus(tmp_path)
     for name in NAMES + ("ACMS",):
         ext = ".ssp" if name == "ACMS" else ".fmu"
-        assert (tmp_path / f"{name}{ext}").read_bytes() == (fmus / f"{name}{ext}").read_bytes(), name
+        for sub in (".", "fmi3"):  # the FMI 2.0 FMUs and their FMI 3.0 twins
+            assert (tmp_path / sub / f"{name}{ext}").read_bytes() == (fmus / sub / f"{name}{ext}").read_bytes(), \
+                f"{sub}/{name}"
 
 
 def test_simulate_fmu_with_input_table_matches_the_plant(fmus):

@@ -1,4 +1,5 @@
-"""The co-simulation master: the three FMUs stepped by fmpy's ``FMU2Slave``.
+"""The co-simulation master: the three FMUs stepped by fmpy's ``FMU2Slave``, or its
+``FMU3Slave`` for FMI 3.0 FMUs (``acms build-fmus`` writes them to ``fmus/fmi3``).
 
 Ordering of one communication step from t_k to t_k+1 (``ordering``):
 
@@ -12,7 +13,9 @@ Ordering of one communication step from t_k to t_k+1 (``ordering``):
   what libcosim's fixed-step algorithm does.
 
 Values cross with preallocated ctypes arrays (one fmi2GetReal / fmi2SetReal per
-component pair and step).
+component pair and step; fmi3GetFloat64 / fmi3SetFloat64 of whole array variables for
+FMI 3.0). Variables are named as in the FMI 2.0 FMUs (``xi[3]``, the SSP's connectors): of
+an FMI 3.0 FMU ``xi[3]`` is the third element of its array variable ``xi``.
 """
 from __future__ import annotations
 
@@ -24,11 +27,47 @@ from pathlib import Path
 
 import numpy as np
 
-from .ports import CosimError, Port, callback_functions, release_callbacks
+from .ports import CosimError, Port, Port3, callback_functions, fmi3_logger, release_callbacks
 from .system import System
 
 ORDERINGS = ("gauss-seidel", "jacobi")
 DEFAULT_ORDER = ("reference", "controller", "plant")
+#: the FMI 3.0 types of the FMUs' variables, as the FMI 2.0 types the master names them by
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}
+
+
+def is_fmi3(md) -> bool:
+    """Whether fmpy's model description is of an FMI 3.0 FMU."""
+    return md.fmiVersion.startswith("3.")
+
+
+def variable_refs(md) -> dict[str, tuple]:
+    """{name: (reference, FMI 2.0 type)} of a model description: for FMI 2.0 the value
+    reference; for FMI 3.0 (value reference, element index, size) of each scalar and of
+    each element ``name[i]`` of an array (the independent variable and types the FMUs do
+    not use left out)."""
+    if not is_fmi3(md):
+        return {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+    out = {}
+    for v in md.modelVariables:
+        typ = FMI3_TYPES.get(v.type)
+        if typ is None or v.causality == "independent":
+            continue
+        if not v.dimensions:
+            out[v.name] = ((v.valueReference, 0, 1), typ)
+            continue
+        size = math.prod(int(d.start) for d in v.dimensions)
+        for i in range(size):
+            out[f"{v.name}[{i + 1}]"] = ((v.valueReference, i, size), typ)
+    return out
+
+
+def _start_values(v, typ: str) -> list:
+    """The start values of an FMI 3.0 variable (fmpy keeps the attribute's text)."""
+    words = str(v.start).split()
+    if typ == "Boolean":
+        return [w in ("true", "1") for w in words]
+    return [int(w) for w in words] if typ == "Integer" else [float(w) for w in words]
 
 
 def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
@@ -71,7 +110,7 @@ class Master:
                 md = read_model_description(str(path))
                 self._unzipped[name] = extract(str(path), unzipdir=str(Path(self._tmp) / name))
                 self.md[name] = md
-                self.vr[name] = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+                self.vr[name] = variable_refs(md)
             self._start()
         except BaseException:
             self.close()  # a half-made Master frees what it instantiated and its extraction
@@ -80,10 +119,12 @@ class Master:
     def _start(self) -> None:
         """Instantiate and initialize every FMU from its extracted directory at the start time."""
         from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
 
         for name, md in self.md.items():
-            self.fmus[name] = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[name],
-                                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            slave = FMU3Slave if is_fmi3(md) else FMU2Slave
+            self.fmus[name] = slave(guid=md.guid, unzipDirectory=self._unzipped[name],
+                                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.time = self.system.start_time
         # batched transfers: for each destination, per source the connected (from, to) pairs
         self.links: dict[str, list[tuple[Port, Port]]] = {name: [] for name in self.order}
@@ -92,7 +133,21 @@ class Master:
             by_pair.setdefault((a, b), []).append((self._ref(a, ca), self._ref(b, cb)))
         self._pairs = by_pair
         self._initialize()
-        self._steppers = [(n, self.fmus[n].dll.fmi2DoStep, self.fmus[n].component) for n in self.order]
+        self._steppers = [(n, *self._stepper(n)) for n in self.order]
+
+    def _stepper(self, name: str) -> tuple:
+        """(doStep C function, its arguments after the step's three): fmi3DoStep's
+        out-arguments are preallocated."""
+        fmu = self.fmus[name]
+        if not is_fmi3(self.md[name]):
+            return fmu.dll.fmi2DoStep, fmu.component, ()
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+        outs = (fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64())  # (a byref keeps its object)
+        return fmu.dll.fmi3DoStep, fmu.component, tuple(ctypes.byref(x) for x in outs)
+
+    def _port(self, comp: str, refs: list) -> Port:
+        return (Port3 if is_fmi3(self.md[comp]) else Port)(comp, self.fmus[comp], refs)
 
     def _ref(self, comp: str, var: str) -> int:
         try:
@@ -108,6 +163,9 @@ class Master:
             self._cb = self._callbacks()
         for name in self.order:
             fmu = self.fmus[name]
+            if is_fmi3(self.md[name]):
+                self._initialize_fmi3(name, fmu)
+                continue
             self._call(name, "instantiate", fmu.instantiate, loggingOn=True, callbacks=self._cb)
             self._live[name] = fmu
             self._call(name, "setupExperiment", fmu.setupExperiment, startTime=self.time)
@@ -121,8 +179,8 @@ class Master:
         # the components exist now: wire the ports, then propagate initial values in
         # Initialization Mode (reference -> controller -> plant, twice for chains)
         for (a, b), pairs in self._pairs.items():
-            src = Port(a, self.fmus[a], [p[0] for p in pairs])
-            dst = Port(b, self.fmus[b], [p[1] for p in pairs])
+            src = self._port(a, [p[0] for p in pairs])
+            dst = self._port(b, [p[1] for p in pairs])
             self.links[b].append((src, dst))
         self._link_list = [link for dest in self.order for link in self.links[dest]]
         self._watch_only: list[Port] = []
@@ -139,6 +197,27 @@ class Master:
         if refused:
             raise CosimError("\n".join(refused))
 
+    def _initialize_fmi3(self, name: str, fmu) -> None:
+        """Instantiate an FMI 3.0 FMU, set its parameters (an array's elements given set on
+        its start values, one set per variable) and enter Initialization Mode at the start."""
+        self._call(name, "instantiate", fmu.instantiate, loggingOn=True,
+                   logMessage=fmi3_logger(self.messages, name))
+        self._live[name] = fmu
+        by_var: dict[int, tuple[str, str, list]] = {}
+        starts = {v.valueReference: v for v in self.md[name].modelVariables}
+        for var, value in self.system.parameters.get(name, {}).items():
+            ref, typ = self.vr[name].get(var, (None, None))
+            if ref is None:
+                raise ValueError(f"{name} has no parameter {var!r}")
+            vr, i, _ = ref
+            if vr not in by_var:
+                by_var[vr] = (starts[vr].name, typ, _start_values(starts[vr], typ))
+            by_var[vr][2][i] = value
+        for vr, (var, typ, values) in by_var.items():
+            setter = {"Real": fmu.setFloat64, "Integer": fmu.setInt32, "Boolean": fmu.setBoolean}[typ]
+            self._call(name, f"set {var}", setter, [vr], values)
+        self._call(name, "enterInitializationMode", fmu.enterInitializationMode, startTime=self.time)
+
     def _call(self, comp, what, fn, *args, **kwargs):
         try:
             return fn(*args, **kwargs)
@@ -151,7 +230,7 @@ class Master:
 
     def port(self, comp: str, names: list[str]) -> Port:
         """A batched reader/writer of named real variables of one component."""
-        return Port(comp, self.fmus[comp], [self._ref(comp, n) for n in names])
+        return self._port(comp, [self._ref(comp, n) for n in names])
 
     def watch(self, comp: str, names: list[str]) -> np.ndarray:
         """A view of named real variables of ``comp`` as :meth:`exchange` leaves them.
@@ -168,18 +247,17 @@ class Master:
         for i, (src, dst) in enumerate(self._link_list):
             if src.name == comp:
                 start = src.n
-                grown = Port(comp, self.fmus[comp], list(src.vrs) + vrs)
+                grown = self._port(comp, src.refs + vrs)
                 self._link_list[i] = (grown, dst)
                 self._plan()
                 return np.frombuffer(grown.buf, dtype=np.float64)[start:]
-        port = Port(comp, self.fmus[comp], vrs)
+        port = self._port(comp, vrs)
         self._watch_only.append(port)
         return np.frombuffer(port.buf, dtype=np.float64)
 
     def _plan(self) -> None:
         """The exchange as flat tuples: one step of the loop touches no attribute."""
-        self._transfers = [(s._get, s.component, s.vrs, s.n, s.buf, d._set, d.component, d.vrs, d.n, d.buf, 8 * d.n,
-                            s.name, d.name) for s, d in self._link_list]
+        self._transfers = [(*s.read, s.buf, *d.write, d.buf, 8 * d.n, s, d) for s, d in self._link_list]
 
     def _failed(self, call: str, comp: str) -> CosimError:
         """comp's call refused (an FMU that computes its outputs when they are read refuses
@@ -191,27 +269,27 @@ class Master:
         """Propagate connected values at the current communication point."""
         memmove = ctypes.memmove
         if self.ordering == "gauss-seidel":
-            for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
-                if get(sc, svr, sn, sbuf) > 1:
-                    raise self._failed("fmi2GetReal", sname)
+            for get, gargs, sbuf, put, pargs, dbuf, nbytes, src, dst in self._transfers:
+                if get(*gargs) > 1:
+                    raise self._failed(src.get_call, src.name)
                 memmove(dbuf, sbuf, nbytes)
-                if put(dc, dvr, dn, dbuf) > 1:
-                    raise self._failed("fmi2SetReal", dname)
+                if put(*pargs) > 1:
+                    raise self._failed(dst.set_call, dst.name)
         else:  # every source is read before any destination is written
-            for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
-                if get(sc, svr, sn, sbuf) > 1:
-                    raise self._failed("fmi2GetReal", sname)
-            for get, sc, svr, sn, sbuf, put, dc, dvr, dn, dbuf, nbytes, sname, dname in self._transfers:
+            for get, gargs, sbuf, put, pargs, dbuf, nbytes, src, dst in self._transfers:
+                if get(*gargs) > 1:
+                    raise self._failed(src.get_call, src.name)
+            for get, gargs, sbuf, put, pargs, dbuf, nbytes, src, dst in self._transfers:
                 memmove(dbuf, sbuf, nbytes)
-                if put(dc, dvr, dn, dbuf) > 1:
-                    raise self._failed("fmi2SetReal", dname)
+                if put(*pargs) > 1:
+                    raise self._failed(dst.set_call, dst.name)
         for port in self._watch_only:
             port.get()
 
     def do_step(self) -> None:
         t, h = self.time, self.step
-        for name, do_step, component in self._steppers:
-            status = do_step(component, t, h, 1)
+        for name, do_step, component, outs in self._steppers:
+            status = do_step(component, t, h, 1, *outs)
             if status != 0:
                 why, traceback = self._refusal(name)
                 raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){why}"

@@ -1,6 +1,8 @@
 """The ctypes layer between the master and its FMUs: the fmi2 callbacks (logger,
 allocator) handed to every instance, and :class:`Port`, a batch of real variables read
-or written with one fmi2GetReal / fmi2SetReal into a preallocated ctypes array."""
+or written with one fmi2GetReal / fmi2SetReal into a preallocated ctypes array; for an
+FMI 3.0 FMU the logger of :func:`fmi3_logger` and :class:`Port3`, the same batch of array
+elements read or written with one fmi3GetFloat64 / fmi3SetFloat64 of their variables."""
 from __future__ import annotations
 
 import ctypes
@@ -64,25 +66,45 @@ def release_callbacks(cb) -> None:
     _SINKS.pop(cb.componentEnvironment, None)
 
 
+_FMI3_LOGGERS: list = []  # FMI 3.0 log callbacks, alive as long as the process (as _CALLBACKS)
+
+
+def fmi3_logger(messages: list, instance: str):
+    """An FMI 3.0 log callback (fmpy's FMU3Slave.instantiate wraps it) that appends to
+    ``messages`` as the fmi2 logger does, ``[instance] message``: FMI 3.0's callback is not
+    told the instance, so there is one per instance."""
+    def log(env, status, category, message) -> None:
+        text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+        messages.append(f"[{instance}] {text}")
+    _FMI3_LOGGERS.append(log)
+    return log
+
+
 class Port:
     """A batch of real variables of one FMU, read or written with one call.
 
     Calls the FMU's fmi2GetReal / fmi2SetReal directly (fmpy's checked wrappers cost
-    about 5 us a call, as much as the transfer) and checks the status itself.
+    about 5 us a call, as much as the transfer) and checks the status itself. ``refs``:
+    the value references; ``read`` / ``write``: (C function, its arguments) of the call
+    that fills or sends ``buf`` (the master's exchange calls them as they are).
     """
+
+    get_call, set_call = "fmi2GetReal", "fmi2SetReal"
 
     def __init__(self, name: str, fmu, vrs):
         n = len(vrs)
-        self.name, self.n = name, n
+        self.name, self.n, self.refs = name, n, list(vrs)
         self.component = fmu.component
-        self._get, self._set = fmu.dll.fmi2GetReal, fmu.dll.fmi2SetReal
         self.vrs = (ctypes.c_uint * n)(*vrs)
         self.buf = (ctypes.c_double * n)()
+        self.read = (fmu.dll.fmi2GetReal, (self.component, self.vrs, n, self.buf))
+        self.write = (fmu.dll.fmi2SetReal, (self.component, self.vrs, n, self.buf))
 
     def get(self) -> ctypes.Array:
-        status = self._get(self.component, self.vrs, self.n, self.buf)
+        fn, args = self.read
+        status = fn(*args)
         if status > 1:
-            raise CosimError(f"{self.name}: fmi2GetReal returned status {status}")
+            raise CosimError(f"{self.name}: {self.get_call} returned status {status}")
         return self.buf
 
     def set(self, values) -> None:
@@ -90,13 +112,61 @@ class Port:
         self.push()
 
     def push(self) -> None:
-        """fmi2SetReal of the buffer as it is."""
-        status = self._set(self.component, self.vrs, self.n, self.buf)
+        """The set of the buffer as it is."""
+        fn, args = self.write
+        status = fn(*args)
         if status > 1:
-            raise CosimError(f"{self.name}: fmi2SetReal returned status {status}")
+            raise CosimError(f"{self.name}: {self.set_call} returned status {status}")
 
     def copy_from(self, src: "Port") -> None:
         ctypes.memmove(self.buf, src.buf, 8 * self.n)
 
     def array(self) -> np.ndarray:
         return np.frombuffer(self.get(), dtype=np.float64).copy()
+
+
+class Port3(Port):
+    """:class:`Port` of an FMI 3.0 FMU: ``refs`` are array elements (value reference of the
+    variable, index of the element, the variable's size), read or written with one
+    fmi3GetFloat64 / fmi3SetFloat64 of the variables they belong to. When the elements are
+    whole variables in order (the closed loop's ports) the call fills ``buf`` itself;
+    otherwise the variables pass through a buffer of their own, gathered into ``buf`` after a
+    read and, for a write, read first and scattered into (the other elements kept)."""
+
+    get_call, set_call = "fmi3GetFloat64", "fmi3SetFloat64"
+
+    def __init__(self, name: str, fmu, refs):
+        self.name, self.n, self.refs = name, len(refs), list(refs)
+        self.component = fmu.component
+        sizes: dict[int, int] = {}
+        for vr, _, size in self.refs:
+            sizes.setdefault(vr, size)
+        offsets = dict(zip(sizes, itertools.accumulate([0, *sizes.values()])))
+        n_values = sum(sizes.values())
+        self.vrs = (ctypes.c_uint * len(sizes))(*sizes)
+        self.buf = (ctypes.c_double * self.n)()
+        get, put = fmu.dll.fmi3GetFloat64, fmu.dll.fmi3SetFloat64
+        index = [offsets[vr] + i for vr, i, _ in self.refs]
+        if index == list(range(n_values)):
+            self.read = (get, (self.component, self.vrs, len(sizes), self.buf, self.n))
+            self.write = (put, (self.component, self.vrs, len(sizes), self.buf, self.n))
+            return
+        values = (ctypes.c_double * n_values)()
+        whole = np.frombuffer(values, dtype=np.float64)
+        mine = np.frombuffer(self.buf, dtype=np.float64)
+        index = np.array(index, dtype=np.intp)
+        args = (self.component, self.vrs, len(sizes), values, n_values)
+
+        def read() -> int:
+            status = get(*args)
+            mine[:] = whole[index]
+            return status
+
+        def write() -> int:
+            status = get(*args)
+            if status > 1:
+                return status
+            whole[index] = mine
+            return put(*args)
+
+        self.read, self.write = (read, ()), (write, ())

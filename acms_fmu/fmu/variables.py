@@ -301,3 +301,17 @@ def fmu_variables(model: str, params: ACMSParams | None = None) -> dict[str, Var
     else:
         raise ValueError(f"no FMU {model!r}: one of {', '.join(MODELS)}")
     return {v.name: v for v in table}
+
+
+def common_description(descriptions: list[str]) -> str:
+    """One description of an array's elements: ``generalized coordinate x`` .. ``uy`` as
+    ``generalized coordinate (x .. uy)`` (the variable table's per-element descriptions)."""
+    heads = {d.rsplit(" ", 1)[0] for d in descriptions}
+    if len(heads) == 1 and [d.rsplit(" ", 1)[1] for d in descriptions] == list(XI_NAMES):
+        return f"{heads.pop()} (x, y, z, roll, pitch, yaw, ux, uy)"
+    if all(d.startswith("generalized velocity") for d in descriptions):
+        return "generalized velocity (x_dot .. uy_dot)"
+    heads = {d.rsplit(", ", 1)[0] for d in descriptions}
+    if len(heads) == 1:
+        return f"{heads.pop()}, per axis (x .. uy)"
+    return "; ".join(descriptions)

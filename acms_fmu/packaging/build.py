@@ -39,11 +39,11 @@ from ..cosim.master import forget_import_paths
 from ..fmu import bootstrap
 from ..names import UNIT_DEFINITIONS
 from . import shim
+from .archive import write_archive
 
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 _CLASSES = {"ACMSPlant": "fmu.plant", "ACMSController": "fmu.controller", "ACMSReference": "fmu.reference"}
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
-_FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 
 ENTRY = '''"""pythonfmu entry point of the {name} FMU (written by acms build-fmus; do not edit).
 
@@ -169,14 +169,7 @@ def _repackage(raw: Path, out: Path, slave, name: str, digest: str, layer: bytes
         entries[f"binaries/linux64/{shim.PYTHONFMU_LIBRARY}"] = entries[linux]
         entries[linux] = layer
     entries["model.png"] = model_png(name)
-    tmp = out.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        for fname in sorted(entries):
-            info = zipfile.ZipInfo(fname, date_time=_FIXED_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = (0o755 if fname.startswith("binaries/") else 0o644) << 16
-            z.writestr(info, entries[fname])
-    tmp.replace(out)
+    write_archive(out, entries)
 
 
 def _model_description(xml: bytes, slave, name: str, digest: str) -> bytes:
@@ -279,15 +272,21 @@ def build_all(dest: Path) -> list[Path]:
 
 
 def build_fmus(dest: Path) -> list[Path]:
-    """The three FMUs and ACMS.ssp (the helix scenario's parameters) in dest."""
+    """The three FMUs and ACMS.ssp (the helix scenario's parameters) in dest, and their FMI 3.0
+    twins with an ACMS.ssp of theirs in dest/fmi3 (with a C compiler: :mod:`.fmi3`)."""
+    from .fmi3 import FMI3_DIR, build_fmi3_fmu
     from ..cosim.ssp import write_ssp
     from ..cosim.system import scenario_system
     from ..sim.scenario import load_scenario
 
     dest = Path(dest)
     paths = build_all(dest)
-    system = scenario_system(load_scenario("helix"), dest)
-    paths.append(write_ssp(dest / "ACMS.ssp", system))
+    scenario = load_scenario("helix")
+    paths.append(write_ssp(dest / "ACMS.ssp", scenario_system(scenario, dest)))
+    fmi3 = [build_fmi3_fmu(p, dest / FMI3_DIR) for p in paths[:len(FMU_NAMES)]]
+    if all(fmi3):  # None: no C compiler, logged
+        paths += fmi3
+        paths.append(write_ssp(dest / FMI3_DIR / "ACMS.ssp", scenario_system(scenario, dest / FMI3_DIR)))
     return paths
 
 
@@ -296,7 +295,7 @@ def variables_markdown() -> str:
     (:mod:`acms_fmu.fmu.variables`); ``tests/test_fmu_variables.py`` checks the committed copy."""
     from ..cosim.run import recorded_variables
     from ..cosim.system import closed_loop_connections
-    from ..fmu.variables import MODELS, XI_NAMES, fmu_variables
+    from ..fmu.variables import MODELS, common_description, fmu_variables
 
     def arrays(names) -> str:  # thrust[1], thrust[2], xi[1] -> `thrust[1..2]`, `xi[1]`
         sizes: dict[str, int] = {}
@@ -353,7 +352,7 @@ def variables_markdown() -> str:
             units = v.units if len(set(v.units)) > 1 else v.units[:1]
             starts = v.starts
             start = _shown(starts[0]) if len(set(starts)) == 1 else "[" + ", ".join(_shown(x) for x in starts) + "]"
-            desc = v.description if isinstance(v.description, str) else _common(v.descriptions, XI_NAMES)
+            desc = v.description if isinstance(v.description, str) else common_description(v.descriptions)
             lines.append(f"| `{name}` | {v.causality} | {v.variability or 'continuous'} | {v.type} | "
                          f"{', '.join(units)} | {start} | {desc} |")
     return "\n".join(lines) + "\n"
@@ -363,19 +362,6 @@ def _shown(x) -> str:
     if isinstance(x, bool):
         return "true" if x else "false"
     return repr(x) if isinstance(x, float) else str(x)
-
-
-def _common(descriptions: list[str], axes: tuple[str, ...]) -> str:
-    """``generalized coordinate x`` .. ``uy`` as ``generalized coordinate (x .. uy)``."""
-    heads = {d.rsplit(" ", 1)[0] for d in descriptions}
-    if len(heads) == 1 and [d.rsplit(" ", 1)[1] for d in descriptions] == list(axes):
-        return f"{heads.pop()} (x, y, z, roll, pitch, yaw, ux, uy)"
-    if all(d.startswith("generalized velocity") for d in descriptions):
-        return "generalized velocity (x_dot .. uy_dot)"
-    heads = {d.rsplit(", ", 1)[0] for d in descriptions}
-    if len(heads) == 1:
-        return f"{heads.pop()}, per axis (x .. uy)"
-    return "; ".join(descriptions)
 
 
 def write_variables_markdown(path: Path | None = None) -> Path:

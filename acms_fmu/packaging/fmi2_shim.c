@@ -65,7 +65,12 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
+#ifdef ACMS_FMI3
+/* included by fmi3_shim.c: the FMI 2.0 functions are that layer's internals, not exported */
+#define EXPORT static __attribute__((unused))
+#else
 #define EXPORT __attribute__((visibility("default")))
+#endif
 
 /* --- pythonfmu's functions, looked up once -------------------------------------------- */
 typedef fmi2Component (*InstantiateFn)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
@@ -181,6 +186,7 @@ typedef struct State {
     uint32_t magic;
     fmi2FMUstate inner;
     struct State *next;
+    double time; /* the FMI 3.0 layer's independent variable when the state was taken (fmi3_shim.c) */
 } State;
 
 typedef struct {
