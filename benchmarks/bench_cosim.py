@@ -4,7 +4,7 @@
 
 Prints the real-time factor of: the plant FMU alone stepped by fmpy at 0.01 s with held
 inputs; the three-FMU closed loop (helix) under the fmpy master; the same closed loop in
-process. The four runs go round by round and each figure is the best of --repeat rounds,
+process; the same loop of the FMI 3.0 FMUs (``<fmus>/fmi3``) when they are built. The runs go round by round and each figure is the best of --repeat rounds,
 with the range of the runs beside it: on this shared 2-core machine the same run varies by
 a factor of up to 1.7 from minute to minute. Then: where a step of the Gauss-Seidel loop
 goes, per FMI call; the compiled thrust allocation when the rotors saturate; and the warm
@@ -76,7 +76,7 @@ def step_breakdown(system, step: float, steps: int, skip: int = 300) -> list[tup
     clock = time.perf_counter
     with Master(system, step) as m:
         names = [f"get {s.name} -> {d.name}" for s, d in m._link_list] + \
-                [f"set {s.name} -> {d.name}" for s, d in m._link_list] + [f"doStep {n}" for n, _, _ in m._steppers]
+                [f"set {s.name} -> {d.name}" for s, d in m._link_list] + [f"doStep {n}" for n, *_ in m._steppers]
         t = np.empty((steps, len(names)))
         for k in range(steps):
             row = t[k]
@@ -87,9 +87,9 @@ def step_breakdown(system, step: float, steps: int, skip: int = 300) -> list[tup
                 dst.copy_from(src)
                 dst.push()
                 row[i], row[len(m._link_list) + i] = t1 - t0, clock() - t1
-            for i, (name, do_step, component) in enumerate(m._steppers):
+            for i, (name, do_step, component, outs) in enumerate(m._steppers):
                 t0 = clock()
-                if do_step(component, m.time, m.step, 1) != 0:
+                if do_step(component, m.time, m.step, 1, *outs) != 0:
                     raise RuntimeError(f"{name}: doStep refused at t = {m.time}")
                 row[2 * len(m._link_list) + i] = clock() - t0
             m.time += m.step
@@ -137,12 +137,16 @@ def main(argv=None) -> int:
 
     scenario = load_scenario("helix", [f"duration={args.duration}"])
     system = scenario_system(scenario, fmus)
+    fmi3 = fmus / "fmi3"  # the FMI 3.0 twins (acms build-fmus writes them with a C compiler)
+    system3 = scenario_system(scenario, fmi3) if all((fmi3 / f"{n}.fmu").is_file() for n in NAMES) else None
     runs = {
         "plant": lambda: plant_alone(fmus / "ACMSPlant.fmu", args.duration),
         "gs": lambda: run_cosim(system, scenario.step, scenario.transient)[1]["realtime_factor"],
         "jacobi": lambda: run_cosim(system, scenario.step, scenario.transient, ordering="jacobi")[1]["realtime_factor"],
         "in-process": lambda: run_closed_loop(scenario, progress=False)[1]["realtime_factor"],
     }
+    if system3 is not None:
+        runs["gs3"] = lambda: run_cosim(system3, scenario.step, scenario.transient)[1]["realtime_factor"]
     # rounds of all four, so that a slow spell of the machine hits every figure alike
     seen: dict[str, list[float]] = {k: [] for k in runs}
     for r in range(args.repeat):
@@ -157,9 +161,13 @@ def main(argv=None) -> int:
     print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {best['gs']:7.0f}   target >= 100  {spread('gs')}")
     print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {best['jacobi']:7.0f}                  "
           f"{spread('jacobi')}")
+    if "gs3" in best:
+        print(f"  the same, FMI 3.0 FMUs (fmus/fmi3), Gauss-Seidel   {best['gs3']:7.0f}                  "
+              f"{spread('gs3')}")
     print(f"  the same closed loop in process (acms simulate)    {best['in-process']:7.0f}                  "
           f"{spread('in-process')}")
-    print(f"  FMU overhead on the closed loop: x{best['in-process'] / best['gs']:.2f}")
+    print(f"  FMU overhead on the closed loop: x{best['in-process'] / best['gs']:.2f} (Gauss-Seidel / in process "
+          f"{best['gs'] / best['in-process']:.2f})")
     parts = step_breakdown(system, scenario.step, int(round(args.duration / scenario.step)))
     print(f"per step of the Gauss-Seidel loop after the first 3 s, median us (sum {sum(v for _, v in parts):.0f})")
     for name, v in parts:

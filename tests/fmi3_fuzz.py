@@ -54,7 +54,7 @@ class FMU:
         f.fmi3EnterInitializationMode.argtypes = [C.c_void_p, B, C.c_double, C.c_double, B, C.c_double]
         for name in ("ExitInitializationMode", "Terminate", "EnterEventMode", "EnterStepMode"):
             getattr(f, "fmi3" + name).argtypes = [C.c_void_p]
-        for name in ("GetFloat64", "SetFloat64", "GetInt32", "SetInt32", "GetFloat32", "GetString"):
+        for name in ("GetFloat64", "SetFloat64", "GetInt32", "SetInt32", "GetFloat32", "GetString", "SetBoolean"):
             getattr(f, "fmi3" + name).argtypes = [C.c_void_p, C.c_void_p, C.c_size_t, C.c_void_p, C.c_size_t]
         f.fmi3DoStep.argtypes = [C.c_void_p, C.c_double, C.c_double, B, C.c_void_p, C.c_void_p, C.c_void_p,
                                  C.c_void_p]
@@ -158,6 +158,8 @@ def main(reference_dir: str) -> tuple[dict[str, int], dict[str, object]]:
     out["get Int32"] = f.fmi3GetInt32(c, ref.refs("kind"), 1, (C.c_int32 * 1)(), 1)
     out["get Float32 of a variable"] = f.fmi3GetFloat32(c, ref.refs("xi_d"), 1, (C.c_float * 8)(), 8)
     out["get String none"] = f.fmi3GetString(c, None, 0, None, 0)
+    out["get Float64 none"] = f.fmi3GetFloat64(c, None, 0, None, 0)
+    out["set Boolean none"] = f.fmi3SetBoolean(c, None, 0, None, 0)
     out["NULL instance get"] = f.fmi3GetFloat64(None, ref.refs("time"), 1, (C.c_double * 1)(), 1)
     # --- fmi3DoStep
     flags = [B(), B(), B()]

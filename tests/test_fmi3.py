@@ -107,6 +107,17 @@ def test_the_closed_loop_through_them_is_the_fmi2_loop(fmus, fmus3):
     np.testing.assert_array_equal(state_history(rec3), state_history(rec2))
 
 
+def test_an_fmi3_controller_fmu_takes_the_fmi2_controllers_place(fmus, fmus3):
+    # --controller-fmu: checked for the controller interface by element names, and mixed
+    # with the FMI 2.0 plant and reference the loop is the FMI 2.0 loop
+    sc = load_scenario("helix", ["duration=0.5"])
+    rec2, _ = run_cosim(scenario_system(sc, fmus), 0.01, 0.2)
+    mixed = scenario_system(sc, fmus, controller_fmu=fmus3 / "ACMSController.fmu")
+    rec, metrics = run_cosim(mixed, 0.01, 0.2)
+    assert metrics["status"] == "completed"
+    np.testing.assert_array_equal(state_history(rec), state_history(rec2))
+
+
 def test_the_ssp_of_the_fmi3_fmus_runs_the_same_loop(fmus3, tmp_path):
     from acms_fmu.cosim.ssp import read_ssp
 
@@ -126,6 +137,7 @@ EXPECTED = {
         "non-UTF-8 resources", "event mode", "intermediate variables", "Model Exchange")},
     **{case: OK for case in (
         "exit initialization", "get time", "get array", "get array and time", "get Int32", "get String none",
+        "get Float64 none", "set Boolean none",
         "doStep", "getFMUState", "serialize", "setFMUState own", "doStep after setFMUState", "deserialize+set own",
         "freeFMUState", "deserialize+set own after crafted", "terminate", "terminate after bad parameter")},
     "doStep wrong time": DISCARD,

@@ -22,6 +22,9 @@ from pathlib import Path
 from ..fmu.variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables
 
 
+REAL_TYPES = ("Real", "Float64")  # FMI 2.0's and FMI 3.0's
+
+
 class ControllerFMUError(ValueError):
     """An FMU that lacks the controller interface; the message names the variable."""
 
@@ -31,10 +34,13 @@ def check_controller_fmu(path: Path, n_rotors: int, label: str = "--controller-f
     interface for n_rotors rotors; returns its variables."""
     from fmpy import read_model_description
 
+    from .ports import element_variables
+
     md = read_model_description(str(path))
     if md.coSimulation is None:
         raise ControllerFMUError(f"{label} {path}: not a co-simulation FMU (no CoSimulation element)")
-    variables = {v.name: v for v in md.modelVariables}
+    # by the interface's names: of an FMI 3.0 FMU, xi[3] is the third element of its array xi
+    variables = {name: v for name, (v, _, _) in element_variables(md).items()}
     table = interface_variables(n_rotors)
     for causality, signals in (("input", CONTROLLER_INPUTS), ("output", CONTROLLER_OUTPUTS)):
         for name in (n for signal in signals for n in table[signal].names):
@@ -43,11 +49,11 @@ def check_controller_fmu(path: Path, n_rotors: int, label: str = "--controller-f
                 needed = ", ".join(_signal(table[x]) for x in signals)
                 raise ControllerFMUError(f"{label} {path}: no {causality} variable {name!r} (a controller FMU needs "
                                          f"{needed}; see docs/fmu-variables.md, Controller interface)")
-            if v.causality != causality or v.type != "Real":
+            if v.causality != causality or v.type not in REAL_TYPES:
                 raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real {causality}")
     for name in (n for signal in CONTROLLER_OPTIONAL_OUTPUTS for n in table[signal].names):
         v = variables.get(name)
-        if v is not None and (v.causality != "output" or v.type != "Real"):
+        if v is not None and (v.causality != "output" or v.type not in REAL_TYPES):
             raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real output")
     return variables
 

@@ -27,39 +27,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .ports import CosimError, Port, Port3, callback_functions, fmi3_logger, release_callbacks
+from .ports import (FMI3_TYPES, CosimError, Port, Port3, callback_functions, element_variables, fmi3_logger,
+                    is_fmi3, release_callbacks)
 from .system import System
 
 ORDERINGS = ("gauss-seidel", "jacobi")
 DEFAULT_ORDER = ("reference", "controller", "plant")
-#: the FMI 3.0 types of the FMUs' variables, as the FMI 2.0 types the master names them by
-FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}
-
-
-def is_fmi3(md) -> bool:
-    """Whether fmpy's model description is of an FMI 3.0 FMU."""
-    return md.fmiVersion.startswith("3.")
-
-
 def variable_refs(md) -> dict[str, tuple]:
-    """{name: (reference, FMI 2.0 type)} of a model description: for FMI 2.0 the value
-    reference; for FMI 3.0 (value reference, element index, size) of each scalar and of
-    each element ``name[i]`` of an array (the independent variable and types the FMUs do
-    not use left out)."""
+    """{name: (reference, FMI 2.0 type)} of :func:`element_variables`: for FMI 2.0 the value
+    reference, for FMI 3.0 (value reference, element index, size)."""
     if not is_fmi3(md):
         return {v.name: (v.valueReference, v.type) for v in md.modelVariables}
-    out = {}
-    for v in md.modelVariables:
-        typ = FMI3_TYPES.get(v.type)
-        if typ is None or v.causality == "independent":
-            continue
-        if not v.dimensions:
-            out[v.name] = ((v.valueReference, 0, 1), typ)
-            continue
-        size = math.prod(int(d.start) for d in v.dimensions)
-        for i in range(size):
-            out[f"{v.name}[{i + 1}]"] = ((v.valueReference, i, size), typ)
-    return out
+    return {name: ((v.valueReference, i, size), FMI3_TYPES[v.type])
+            for name, (v, i, size) in element_variables(md).items()}
 
 
 def _start_values(v, typ: str) -> list:

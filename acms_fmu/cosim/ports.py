@@ -8,6 +8,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import itertools
+import math
 
 import numpy as np
 
@@ -64,6 +65,34 @@ def callback_functions(messages: list) -> object:
 def release_callbacks(cb) -> None:
     """Stop collecting messages for ``cb`` (the structure itself stays alive)."""
     _SINKS.pop(cb.componentEnvironment, None)
+
+
+#: the FMI 3.0 types of the FMUs' variables, as the FMI 2.0 types the master names them by
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}
+
+
+def is_fmi3(md) -> bool:
+    """Whether fmpy's model description is of an FMI 3.0 FMU."""
+    return md.fmiVersion.startswith("3.")
+
+
+def element_variables(md) -> dict[str, tuple]:
+    """{name: (fmpy's variable, element index, size)} of a model description, named as the
+    FMI 2.0 FMUs name them: of FMI 3.0, each scalar and each element ``name[i]`` of an array
+    (the independent variable and types the FMUs do not use left out)."""
+    if not is_fmi3(md):
+        return {v.name: (v, 0, 1) for v in md.modelVariables}
+    out = {}
+    for v in md.modelVariables:
+        if v.type not in FMI3_TYPES or v.causality == "independent":
+            continue
+        if not v.dimensions:
+            out[v.name] = (v, 0, 1)
+            continue
+        size = math.prod(int(d.start) for d in v.dimensions)
+        for i in range(size):
+            out[f"{v.name}[{i + 1}]"] = (v, i, size)
+    return out
 
 
 _FMI3_LOGGERS: list = []  # FMI 3.0 log callbacks, alive as long as the process (as _CALLBACKS)

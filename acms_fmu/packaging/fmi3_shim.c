@@ -204,6 +204,11 @@ static const fmi2ValueReference *expand(Instance3 *inst, const char *call, char 
         log3f(inst, fmi3Error, "%s: nValues is %zu, the %zu value references hold %zu values", call, nValues, nvr, n);
         return NULL;
     }
+    static const fmi2ValueReference none[1] = {0};
+    if (n == 0) { /* nothing asked: not a refusal */
+        *total = 0;
+        return none;
+    }
     if (n > inst->capacity) {
         fmi2ValueReference *grown = realloc(inst->elements, n * sizeof *grown);
         if (!grown) {
