@@ -6,6 +6,7 @@ API answers bad arguments with the statuses FMI 3.0 prescribes (tests/fmi3_fuzz.
 subprocess so that a crash fails the test). fmusim runs them: tests/test_fmi_hosts.py."""
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import subprocess
@@ -97,6 +98,55 @@ def test_the_plant_falls_and_hovers_as_the_in_process_plant(fmus3, case):
         assert xi[2] == pytest.approx(height - p.environment.gravity * t**2 / 2, abs=1e-11)
     else:
         assert abs(xi[2]) < 1e-9
+
+
+def test_a_plant_state_restores_the_run_and_a_bad_input_is_refused(fmus3, tmp_path):
+    # fmpy's FMU3Slave, as an FMI 3.0 host: a state taken at t restores the run exactly, also
+    # serialized into a second instance (the time with it); a NaN thrust discards the step
+    # and leaves the state as it was
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+
+    path = fmus3 / "ACMSPlant.fmu"
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzipped = extract(str(path), unzipdir=str(tmp_path / "plant"))
+    hover = ACMSModel().total_mass * ACMSParams().environment.gravity / (8 * math.cos(math.radians(25)))
+
+    def started(name):
+        s = FMU3Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="ACMSPlant", instanceName=name)
+        s.instantiate()
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        return s
+
+    def run(s, t, steps, tension):
+        s.setFloat64([vr["thrust"]], [hover] * 8)
+        s.setFloat64([vr["tension"]], [tension, 0.0, 0.0])
+        for k in range(steps):
+            s.doStep(t + 0.01 * k, 0.01)
+        return s.getFloat64([vr["xi"], vr["time"]], 9)
+
+    a = started("a")
+    run(a, 0.0, 20, 2.0)
+    state = a.getFMUState()
+    data = a.serializeFMUState(state)
+    first = run(a, 0.2, 20, 1.0)
+    a.setFMUState(state)
+    assert a.getFloat64([vr["time"]]) == pytest.approx([0.2])
+    assert run(a, 0.2, 20, 1.0) == first
+    b = started("b")
+    b.setFMUState(b.deserializeFMUState(data))
+    assert run(b, 0.2, 20, 1.0) == first and first[-1] == pytest.approx(0.4)
+    before = b.getFloat64([vr["xi"]], 8)
+    b.setFloat64([vr["thrust"]], [math.nan] + [hover] * 7)
+    flags, last = [ctypes.c_bool() for _ in range(3)], ctypes.c_double()
+    status = b.dll.fmi3DoStep(b.component, 0.4, 0.01, True, *map(ctypes.byref, flags), ctypes.byref(last))
+    assert status == DISCARD and last.value == pytest.approx(0.4)
+    assert b.getFloat64([vr["xi"]], 8) == before
+    for s in (a, b):
+        s.terminate()
+        s.freeInstance()
 
 
 def test_the_closed_loop_through_them_is_the_fmi2_loop(fmus, fmus3):

@@ -316,6 +316,8 @@ def variables_markdown() -> str:
         "`python -c \"from acms_fmu.packaging.build import write_variables_markdown as w; w()\"`).",
         "These tables are the variable interface of each FMU. Arrays are FMI structured names",
         "`name[1]` .. `name[n]`; an Integer enumeration lists its codes in its description.",
+        "The FMI 3.0 FMUs (`fmus/fmi3`, docs/fmi.md) declare each array as one array variable",
+        "`name` of n elements (Real is Float64, Integer Int32), its value reference `name[1]`'s.",
         "Units are SI (`N.m` newton metre, `m/s2` metre per second squared, `1` a ratio); an",
         "array whose elements differ in unit lists one per element. Parameters are fixed: set",
         "them before `fmi2ExitInitializationMode`; invalid values are refused then, by name.",
