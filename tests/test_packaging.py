@@ -88,7 +88,9 @@ def test_acms_builds_the_fmus_and_flies_the_helix_outside_the_tree(installed):
     # the FMI 2.0 layer's source came with the wheel and was compiled in (not the fallback)
     with zipfile.ZipFile(work / "fmus" / "ACMSPlant.fmu") as z:
         assert "binaries/linux64/pythonfmu-export.so" in z.namelist()
-    assert "no C compiler" not in r.stderr
+    assert "no C compiler" not in r.stderr and "C compiler" not in r.stderr
+    # and so did the FMI 3.0 layer's: the FMI 3.0 twins are there
+    assert {p.name for p in (work / "fmus" / "fmi3").iterdir()} >= {"ACMSPlant.fmu", "ACMS.ssp"}
     r = subprocess.run([str(bin_dir / "acms"), "cosim", "helix", "--fmus", "fmus", "--duration", "1",
                         "--out", "out"], cwd=work, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -18,7 +18,8 @@ FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
 
 
 def build_fmus_into(out: Path) -> None:
-    """The three FMUs and ACMS.ssp in out, each file written listed."""
+    """The three FMUs and ACMS.ssp in out (and their FMI 3.0 twins in out/fmi3), each file
+    written listed."""
     from ..packaging.build import build_fmus
 
     for p in build_fmus(Path(out)):
@@ -73,8 +74,10 @@ def _cmd_cosim(args) -> int:
 
 def register_runs(sub) -> None:
     """``build-fmus``, ``cosim``."""
-    p = sub.add_parser("build-fmus", help="build the plant, controller and reference FMUs and ACMS.ssp",
-                       epilog="example:\n  acms build-fmus --out fmus")
+    p = sub.add_parser("build-fmus", help="build the plant, controller and reference FMUs and ACMS.ssp "
+                                          "(FMI 2.0; their FMI 3.0 twins in OUT/fmi3)",
+                       epilog="example:\n  acms build-fmus --out fmus\n"
+                              "  acms cosim helix --fmus fmus/fmi3     # the FMI 3.0 FMUs")
     p.add_argument("--out", default=FMU_DIR, help="output directory (default: %(default)s)")
     p.set_defaults(func=_cmd_build_fmus)
 

@@ -169,6 +169,16 @@ def _array_descriptions(model: str) -> dict[str, str]:
     return out
 
 
+def _fmi3_words(text: str) -> str:
+    """The FMI 2.0 FMU's documentation page for its FMI 3.0 twin."""
+    for old, new in (("FMI 2.0 co-simulation FMU built by acms-fmu with pythonfmu",
+                      "FMI 3.0 co-simulation FMU built by acms-fmu (pythonfmu behind an FMI 3.0 layer; arrays "
+                      "are FMI 3.0 array variables)"),
+                     ("fmi2Discard", "fmi3Discard"), ("fmi2Instantiate", "fmi3InstantiateCoSimulation")):
+        text = text.replace(old, new)
+    return text
+
+
 def build_fmi3_fmu(fmu2: Path, dest: Path) -> Path | None:
     """The FMI 3.0 FMU of the FMI 2.0 FMU ``fmu2`` (built with the FMI 2.0 layer) in
     ``dest``; None (logged) when that FMU has no layer or there is no C compiler."""
@@ -189,6 +199,9 @@ def build_fmi3_fmu(fmu2: Path, dest: Path) -> Path | None:
         return None
     out_entries = {k: v for k, v in entries.items() if not k.startswith("binaries/") and k != "model.png"}
     out_entries["modelDescription.xml"] = xml
+    doc = "documentation/index.html"
+    if doc in out_entries:  # the FMI 2.0 FMU's page, in FMI 3.0's words
+        out_entries[doc] = _fmi3_words(out_entries[doc].decode()).encode()
     out_entries[f"binaries/{PLATFORM}/{name}.so"] = layer
     out_entries[f"binaries/{PLATFORM}/{shim.PYTHONFMU_LIBRARY}"] = entries[library]
     if "model.png" in entries:
