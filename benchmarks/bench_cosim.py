@@ -75,23 +75,29 @@ def step_breakdown(system, step: float, steps: int, skip: int = 300) -> list[tup
 
     clock = time.perf_counter
     with Master(system, step) as m:
-        names = [f"get {s.name} -> {d.name}" for s, d in m._link_list] + \
-                [f"set {s.name} -> {d.name}" for s, d in m._link_list] + [f"doStep {n}" for n, *_ in m._steppers]
+        links = m._link_list
+        sets = [link for link in links if link.last]  # one set per destination
+        names = [f"get {link.src.name} -> {link.dst.name}" for link in links] + \
+                [f"set {link.dst.name}" for link in sets] + [f"doStep {n}" for n, *_ in m._steppers]
         t = np.empty((steps, len(names)))
         for k in range(steps):
             row = t[k]
-            for i, (src, dst) in enumerate(m._link_list):
+            j = len(links)
+            for i, (get, gargs, sbuf, put, pargs, daddr, nbytes, _, _) in enumerate(m._transfers):
                 t0 = clock()
-                src.get()
+                get(*gargs)
                 t1 = clock()
-                dst.copy_from(src)
-                dst.push()
-                row[i], row[len(m._link_list) + i] = t1 - t0, clock() - t1
+                ctypes.memmove(daddr, sbuf, nbytes)
+                row[i] = t1 - t0
+                if put is not None:
+                    put(*pargs)
+                    row[j] = clock() - t1
+                    j += 1
             for i, (name, do_step, component, outs) in enumerate(m._steppers):
                 t0 = clock()
                 if do_step(component, m.time, m.step, 1, *outs) != 0:
                     raise RuntimeError(f"{name}: doStep refused at t = {m.time}")
-                row[2 * len(m._link_list) + i] = clock() - t0
+                row[j + i] = clock() - t0
             m.time += m.step
     return list(zip(names, 1e6 * np.median(t[skip:], axis=0)))
 

@@ -12,8 +12,9 @@ Ordering of one communication step from t_k to t_k+1 (``ordering``):
   every FMU steps: a feedthrough output reaches its destination one step later. This is
   what libcosim's fixed-step algorithm does.
 
-Values cross with preallocated ctypes arrays (one fmi2GetReal / fmi2SetReal per
-component pair and step; fmi3GetFloat64 / fmi3SetFloat64 of whole array variables for
+Values cross with preallocated ctypes arrays: one fmi2GetReal per source and one
+fmi2SetReal per destination and step (the controller's inputs from the reference and the
+plant are set together; fmi3GetFloat64 / fmi3SetFloat64 of whole array variables for
 FMI 3.0). Variables are named as in the FMI 2.0 FMUs (``xi[3]``, the SSP's connectors): of
 an FMI 3.0 FMU ``xi[3]`` is the third element of its array variable ``xi``.
 """
@@ -24,6 +25,7 @@ import math
 import shutil
 import tempfile
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -64,6 +66,18 @@ def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
     for m in modules:
         sys.modules.pop(m, None)
     importlib.invalidate_caches()
+
+
+class Link(NamedTuple):
+    """One source's connected outputs into its destination's port: the ``n`` values from
+    ``offset`` of ``dst``'s buffer; ``last``: the last source of that destination (its set
+    follows this source's get)."""
+
+    src: Port
+    dst: Port
+    offset: int
+    n: int
+    last: bool
 
 
 class Master:
@@ -107,7 +121,6 @@ class Master:
                                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.time = self.system.start_time
         # batched transfers: for each destination, per source the connected (from, to) pairs
-        self.links: dict[str, list[tuple[Port, Port]]] = {name: [] for name in self.order}
         by_pair: dict[tuple[str, str], list[tuple[int, int]]] = {}
         for a, ca, b, cb in self.system.connections:
             by_pair.setdefault((a, b), []).append((self._ref(a, ca), self._ref(b, cb)))
@@ -158,24 +171,37 @@ class Master:
             self._call(name, "enterInitializationMode", fmu.enterInitializationMode)
         # the components exist now: wire the ports, then propagate initial values in
         # Initialization Mode (reference -> controller -> plant, twice for chains)
-        for (a, b), pairs in self._pairs.items():
-            src = self._port(a, [p[0] for p in pairs])
-            dst = self._port(b, [p[1] for p in pairs])
-            self.links[b].append((src, dst))
-        self._link_list = [link for dest in self.order for link in self.links[dest]]
+        self._link_list = self._links()
         self._watch_only: list[Port] = []
         self._watched: set[str] = set()
         self._plan()
         for _ in range(2):
-            for src, dst in self._link_list:
-                src.get()
-                dst.copy_from(src)
-                dst.push()
+            self._gauss_seidel()
         for name in self.order:
             self._call(name, "exitInitializationMode", self.fmus[name].exitInitializationMode)
         refused = [m for m in self.messages if "initialization refused" in m]
         if refused:
             raise CosimError("\n".join(refused))
+
+    def _links(self) -> list[Link]:
+        """The transfers in the ordering's order of destinations: each destination's sources
+        into one port of its own (one set per destination), ordered by the references they
+        set (the controller's xi .. xi_dot then xi_d ..: one run of value references)."""
+        feeds: dict[str, list[tuple[str, list]]] = {}
+        for (a, b), pairs in self._pairs.items():
+            feeds.setdefault(b, []).append((a, pairs))
+        links = []
+        for b in self.order:
+            sources = sorted(feeds.get(b, []), key=lambda f: min(p[1] for p in f[1]))
+            if not sources:
+                continue
+            dst = self._port(b, [p[1] for _, pairs in sources for p in pairs])
+            offset = 0
+            for k, (a, pairs) in enumerate(sources):
+                links.append(Link(self._port(a, [p[0] for p in pairs]), dst, offset, len(pairs),
+                                  k == len(sources) - 1))
+                offset += len(pairs)
+        return links
 
     def _initialize_fmi3(self, name: str, fmu) -> None:
         """Instantiate an FMI 3.0 FMU, set its parameters (an array's elements given set on
@@ -224,11 +250,11 @@ class Master:
             raise ValueError(f"{comp} is already watched: watch all its variables in one call")
         self._watched.add(comp)
         vrs = [self._ref(comp, n) for n in names]
-        for i, (src, dst) in enumerate(self._link_list):
-            if src.name == comp:
-                start = src.n
-                grown = self._port(comp, src.refs + vrs)
-                self._link_list[i] = (grown, dst)
+        for i, link in enumerate(self._link_list):
+            if link.src.name == comp:
+                start = link.src.n
+                grown = self._port(comp, link.src.refs + vrs)
+                self._link_list[i] = link._replace(src=grown)
                 self._plan()
                 return np.frombuffer(grown.buf, dtype=np.float64)[start:]
         port = self._port(comp, vrs)
@@ -237,7 +263,9 @@ class Master:
 
     def _plan(self) -> None:
         """The exchange as flat tuples: one step of the loop touches no attribute."""
-        self._transfers = [(*s.read, s.buf, *d.write, d.buf, 8 * d.n, s, d) for s, d in self._link_list]
+        self._transfers = [(*link.src.read, link.src.buf, *(link.dst.write if link.last else (None, ())),
+                            ctypes.addressof(link.dst.buf) + 8 * link.offset, 8 * link.n, link.src, link.dst)
+                           for link in self._link_list]
 
     def _failed(self, call: str, comp: str) -> CosimError:
         """comp's call refused (an FMU that computes its outputs when they are read refuses
@@ -247,24 +275,29 @@ class Master:
 
     def exchange(self) -> None:
         """Propagate connected values at the current communication point."""
-        memmove = ctypes.memmove
         if self.ordering == "gauss-seidel":
-            for get, gargs, sbuf, put, pargs, dbuf, nbytes, src, dst in self._transfers:
-                if get(*gargs) > 1:
-                    raise self._failed(src.get_call, src.name)
-                memmove(dbuf, sbuf, nbytes)
-                if put(*pargs) > 1:
-                    raise self._failed(dst.set_call, dst.name)
+            self._gauss_seidel()
         else:  # every source is read before any destination is written
-            for get, gargs, sbuf, put, pargs, dbuf, nbytes, src, dst in self._transfers:
+            memmove = ctypes.memmove
+            for get, gargs, sbuf, put, pargs, daddr, nbytes, src, dst in self._transfers:
                 if get(*gargs) > 1:
                     raise self._failed(src.get_call, src.name)
-            for get, gargs, sbuf, put, pargs, dbuf, nbytes, src, dst in self._transfers:
-                memmove(dbuf, sbuf, nbytes)
-                if put(*pargs) > 1:
+            for get, gargs, sbuf, put, pargs, daddr, nbytes, src, dst in self._transfers:
+                memmove(daddr, sbuf, nbytes)
+                if put is not None and put(*pargs) > 1:
                     raise self._failed(dst.set_call, dst.name)
         for port in self._watch_only:
             port.get()
+
+    def _gauss_seidel(self) -> None:
+        """Each destination's sources read, then the destination set, in the ordering's order."""
+        memmove = ctypes.memmove
+        for get, gargs, sbuf, put, pargs, daddr, nbytes, src, dst in self._transfers:
+            if get(*gargs) > 1:
+                raise self._failed(src.get_call, src.name)
+            memmove(daddr, sbuf, nbytes)
+            if put is not None and put(*pargs) > 1:
+                raise self._failed(dst.set_call, dst.name)
 
     def do_step(self) -> None:
         t, h = self.time, self.step

@@ -147,9 +147,6 @@ class Port:
         if status > 1:
             raise CosimError(f"{self.name}: {self.set_call} returned status {status}")
 
-    def copy_from(self, src: "Port") -> None:
-        ctypes.memmove(self.buf, src.buf, 8 * self.n)
-
     def array(self) -> np.ndarray:
         return np.frombuffer(self.get(), dtype=np.float64).copy()
 
