@@ -71,11 +71,13 @@ def test_controller_and_reference_give_the_fmi2_fmus_values(fmus, fmus3):
 
 
 def _plant_run(path: Path, thrust: float, steps: int, height: float) -> tuple[np.ndarray, np.ndarray]:
-    """The FMI 3.0 plant alone under the master at a constant thrust: (xi, the same read
-    element by element through a port of parts of arrays) at the end."""
+    """The FMI 3.0 plant alone under the master at a constant thrust, set half by half
+    (ports of parts of an array: the other elements kept): (xi, the same read element by
+    element through a port of parts of arrays) at the end."""
     system = System({"plant": path}, [], {"plant": {"initial.xi[3]": height}})
     with Master(system, 0.01) as m:
-        m.port("plant", THRUSTS).set([thrust] * 8)
+        m.port("plant", THRUSTS[:4]).set([thrust] * 4)
+        m.port("plant", THRUSTS[4:]).set([thrust] * 4)
         for _ in range(steps):
             m.do_step()
         mixed = m.port("plant", ["xi[3]", "energy", "xi[1]"]).array()

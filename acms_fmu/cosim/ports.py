@@ -155,32 +155,34 @@ class Port3(Port):
     """:class:`Port` of an FMI 3.0 FMU: ``refs`` are array elements (value reference of the
     variable, index of the element, the variable's size), read or written with one
     fmi3GetFloat64 / fmi3SetFloat64 of the variables they belong to. When the elements are
-    whole variables in order (the closed loop's ports) the call fills ``buf`` itself;
-    otherwise the variables pass through a buffer of their own, gathered into ``buf`` after a
-    read and, for a write, read first and scattered into (the other elements kept)."""
+    whole variables, each in its order (the closed loop's ports, and those a watch grows,
+    which may name a variable twice), the call fills ``buf`` itself; otherwise the variables
+    pass through a buffer of their own, gathered into ``buf`` after a read and, for a write,
+    read first and scattered into (the other elements kept)."""
 
     get_call, set_call = "fmi3GetFloat64", "fmi3SetFloat64"
 
     def __init__(self, name: str, fmu, refs):
         self.name, self.n, self.refs = name, len(refs), list(refs)
         self.component = fmu.component
+        self.buf = (ctypes.c_double * self.n)()
+        get, put = fmu.dll.fmi3GetFloat64, fmu.dll.fmi3SetFloat64
+        runs = _whole_variables(self.refs)
+        if runs is not None:
+            self.vrs = (ctypes.c_uint * len(runs))(*runs)
+            self.read = (get, (self.component, self.vrs, len(runs), self.buf, self.n))
+            self.write = (put, (self.component, self.vrs, len(runs), self.buf, self.n))
+            return
         sizes: dict[int, int] = {}
         for vr, _, size in self.refs:
             sizes.setdefault(vr, size)
         offsets = dict(zip(sizes, itertools.accumulate([0, *sizes.values()])))
         n_values = sum(sizes.values())
         self.vrs = (ctypes.c_uint * len(sizes))(*sizes)
-        self.buf = (ctypes.c_double * self.n)()
-        get, put = fmu.dll.fmi3GetFloat64, fmu.dll.fmi3SetFloat64
-        index = [offsets[vr] + i for vr, i, _ in self.refs]
-        if index == list(range(n_values)):
-            self.read = (get, (self.component, self.vrs, len(sizes), self.buf, self.n))
-            self.write = (put, (self.component, self.vrs, len(sizes), self.buf, self.n))
-            return
         values = (ctypes.c_double * n_values)()
         whole = np.frombuffer(values, dtype=np.float64)
         mine = np.frombuffer(self.buf, dtype=np.float64)
-        index = np.array(index, dtype=np.intp)
+        index = np.array([offsets[vr] + i for vr, i, _ in self.refs], dtype=np.intp)
         args = (self.component, self.vrs, len(sizes), values, n_values)
 
         def read() -> int:
@@ -196,3 +198,16 @@ class Port3(Port):
             return put(*args)
 
         self.read, self.write = (read, ()), (write, ())
+
+
+def _whole_variables(refs: list) -> list[int] | None:
+    """The value references of ``refs`` when they are whole variables one after the other
+    (each element of a variable, in order; a variable may come again), else None."""
+    runs, k = [], 0
+    while k < len(refs):
+        vr, i, size = refs[k]
+        if i != 0 or refs[k:k + size] != [(vr, j, size) for j in range(size)]:
+            return None
+        runs.append(vr)
+        k += size
+    return runs
