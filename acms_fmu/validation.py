@@ -39,8 +39,11 @@ def sized_vector(name: str, v, n: int) -> np.ndarray:
 
 
 def finite_vector(name: str, v, n: int) -> np.ndarray:
-    """v as n finite float64 numbers; a ValueError naming it otherwise."""
+    """v as n finite float64 numbers; a ValueError naming it otherwise. (All are finite when
+    their sum is, as an inf or NaN makes the sum one; the sum of finite numbers overflows only
+    past 1e308, and is checked one by one then: the plant's inputs pass here every step, and
+    numpy's isfinite and all cost ten times the sum of a short vector's list.)"""
     a = np.asarray(v, dtype=np.float64).reshape(-1)
-    if a.shape != (n,) or not np.isfinite(a).all():
+    if a.shape != (n,) or not (math.isfinite(sum(a.tolist())) or np.isfinite(a).all()):
         raise ValueError(f"{name} must be {n} finite numbers, got {v!r}")
     return a

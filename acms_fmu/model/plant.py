@@ -110,7 +110,7 @@ class Plant:
         self._input_size = self.actuation.input_vector().size
         self.time = 0.0
         self._y = np.zeros(2 * self._n)
-        self._h = 0.0  # dopri5's step suggestion carried between calls
+        self._h = 0.0  # integrator memory carried between calls: dopri5's step suggestion, genalpha's Newton contraction
         self.reset(xi0, xi_dot0)
 
     def _setup_modal(self) -> None:

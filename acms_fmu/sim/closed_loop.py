@@ -135,6 +135,7 @@ class CompiledLoop:
         common = (self.steps, self.dt, self.y, self.delta)
         method = INTEGRATORS.index(s.method)
         controls = (self.kind, self.prm, self.gains, self.adaptation, self.controller_args, self.plant_model, self.A)
+        h = np.zeros(1)  # carried between chunks: dopri5's step suggestion, genalpha's Newton contraction
         if plant.model.modal:  # its own compiled loop, imported only for it (issue #10's cold start)
             from . import modal_loop
 
@@ -142,10 +143,9 @@ class CompiledLoop:
                     self.bending_limit,
                     self.layout, len(raw_columns(self.A.shape[1])))
             self._run = lambda k0, k1, rows: modal_loop.run_modal_chunk(
-                k0, k1, *common, self.rejected, rows, self.count, *controls, *tail)
+                k0, k1, *common, h, self.rejected, rows, self.count, *controls, *tail)
         else:
             arm = plant.model.params.arm
-            h = np.zeros(1)  # dopri5's step suggestion, carried between chunks
             tail = (np.ascontiguousarray(act.D_ten), method, self.max_step, float(s.rtol),
                     float(s.atol), self.max_substeps, self.bending_limit, (float(arm.length), float(arm.base_offset)),
                     self.layout)

@@ -24,10 +24,11 @@ from .control_step import control_step
 
 
 @njit(cache=True)
-def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, prm, gains, adaptation, controller,
+def run_modal_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller,
                     plant_model, A, method, scheme, max_step, max_substeps, bending_limit, layout, higher_modes):
-    """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes) and rejected
-    (2 n) in place, each step ``kernels.modal_step.modal_plant_step`` (method:
+    """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes), h (1: the
+    integrator's memory, genalpha's Newton contraction, carried from step to step as
+    ``Plant`` carries it) and rejected (2 n) in place, each step ``kernels.modal_step.modal_plant_step`` (method:
     ``INTEGRATORS.index``, rk4's max_step already within its stability limit, or genalpha's
     resolution; scheme: genalpha's (rho_inf, newton_tol)); the higher
     modes ux1, uy1, ... and their rates recorded from column
@@ -54,12 +55,13 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, rejected, rows, count, kind, pr
                 s += A[r, j] * thrusts[j]
             inp[MK.MODAL_INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
         inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
-        code, y_new, _ = modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], 0.0, max_substeps,
-                                             bending_limit, plant_model)
+        code, y_new, h_new = modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], h[0], max_substeps,
+                                              bending_limit, plant_model)
         if code != Stop.STEPPED:
             rejected[:] = y_new
             return code
         y[:] = y_new
+        h[0] = h_new
     return Stop.STEPPED
 
 

@@ -56,8 +56,9 @@ from .linalg import all_finite, cholesky_solve
 #: Relative size of the time increment of the jerk's directional difference (s per s of the
 #: sub-step); its truncation error is O(this h), its round-off eps / (this h) relative.
 JERK_FRACTION = 1e-4
-USE_JERK = True
-KAPPA = 2.0
+#: Growth of a carried Newton contraction theta at each update accepted on it alone
+#: (theta -> theta^0.8: Hairer and Wanner's eta_0 = max(eta_old, uround)^0.8, ``genalpha_substeps``)
+THETA_GROWTH = 0.8
 #: Newton iterations per sub-step before the sub-steps are halved (the modified iteration
 #: converges by about three orders of magnitude per iteration at the plant's sub-steps)
 NEWTON_MAX_ITERATIONS = 8
@@ -140,12 +141,19 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
 
 
 @njit(cache=True)
-def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, model):
-    """(iterations, y after ``steps`` generalized-alpha steps of h (s) from y), iterations the
-    model evaluations of the Newton iterations, or -1 when one of them did not converge within
-    max_iterations: converged when the position error left after an update, estimated from the
-    update and the iteration's contraction, is within newton_tol times the sub-step's position
-    increment (plus NEWTON_POSITION_SCALE), component by component."""
+def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, theta, model):
+    """(iterations, y after ``steps`` generalized-alpha steps of h (s) from y, theta),
+    iterations the model evaluations of the Newton iterations, or -1 when one of them did not
+    converge within max_iterations: converged when the position error left after an update,
+    estimated from the update and the iteration's contraction theta, is within newton_tol
+    times the sub-step's position increment (plus NEWTON_POSITION_SCALE), component by
+    component. theta (in [0, 1); 0: unknown) is the contraction observed last, carried from
+    sub-step to sub-step and, by the caller, from step to step: with it the first update
+    can already be accepted (Hairer and Wanner, Solving ODEs II, IV.8: eta = max(eta_old,
+    uround)^0.8, our ``THETA_GROWTH``, so that a run of first-update acceptances is checked
+    again). The predictor of each sub-step's acceleration is its linear extrapolation from
+    the last two (the first sub-step: acc_0 + h z, z the start's jerk, or acc_0 at rho_inf =
+    1)."""
     n = y.size // 2
     alpha_m, alpha_f, gamma, beta = genalpha_parameters(rho_inf)
     w = (1.0 - alpha_f) / (1.0 - alpha_m)  # d a_{n+1} / d acc_{n+1}
@@ -153,11 +161,14 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, mod
     q = y[:n].copy()
     v = y[n:].copy()
     acc, a = _start(y, inp, h, alpha_m, alpha_f, model)
+    x = np.empty(n)
+    delta = alpha_m - alpha_f
+    for i in range(n):  # the first predictor: acc_0 + h z (a_0 = acc_0 + delta h z)
+        x[i] = acc[i] + (a[i] - acc[i]) / delta if delta != 0.0 else acc[i]
     y1 = np.empty(2 * n)
     a1 = np.empty(n)
     iterations = 0
-    for _ in range(steps):
-        x = acc.copy()  # the predictor: the acceleration held
+    for s in range(steps):
         converged = False
         previous = 0.0
         for k in range(max_iterations):
@@ -180,54 +191,74 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, mod
                 ratio = max(ratio, abs(c_q * dx[i]) / (newton_tol * (abs(y1[i] - q[i]) + NEWTON_POSITION_SCALE)))
             if not ratio == ratio:  # NaN
                 break
-            theta = ratio / previous if k > 0 else 0.0
-            if ratio <= 1.0 if k == 0 else (theta < 1.0 and theta / (1.0 - theta) * ratio <= 1.0):
-                converged = True
+            if k == 0:
+                if ratio <= 1.0:
+                    converged = True
+                elif 0.0 < theta < 1.0 and theta / (1.0 - theta) * ratio <= 1.0:
+                    converged = True
+                    theta = theta ** THETA_GROWTH  # accepted on the carried contraction alone
+            else:
+                theta = ratio / previous
+                converged = theta < 1.0 and theta / (1.0 - theta) * ratio <= 1.0
+            if converged:
                 break
             previous = ratio
         if not converged:
-            return -1, y.copy()
+            return -1, y.copy(), 0.0
         for i in range(n):  # the step's end with the converged acceleration
             a_new = w * x[i] + (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
             q[i] += h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a_new)
             v[i] += h * ((1.0 - gamma) * a[i] + gamma * a_new)
             a[i] = a_new
+            extrapolated = 2.0 * x[i] - acc[i]  # the next sub-step's predictor
             acc[i] = x[i]
+            x[i] = extrapolated
     out = np.empty(2 * n)
     out[:n] = q
     out[n:] = v
-    return iterations, out
+    return iterations, out, theta if 0.0 < theta < 1.0 else 0.0
+
+
+@njit(cache=True)
+def genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, theta, model):
+    """(converged, y advanced by dt with generalized-alpha sub-steps no longer than max_step,
+    the Newton contraction to carry on), the sub-steps halved while a Newton iteration does
+    not converge or the state turns non-finite, up to max_substeps of them; theta: the
+    contraction carried in (0: unknown, ``genalpha_substeps``)."""
+    steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    if not 0.0 <= theta < 1.0:
+        theta = 0.0
+    while True:
+        iterations, y_new, theta_new = genalpha_substeps(y, inp, steps, dt / steps, rho_inf, newton_tol,
+                                                         NEWTON_MAX_ITERATIONS, theta, model)
+        if iterations >= 0 and all_finite(y_new):
+            return True, y_new, theta_new
+        theta = 0.0  # checked again from the first update on
+        steps *= 2
+        if steps > max_substeps:
+            return False, y_new, 0.0
 
 
 @njit(cache=True)
 def modal_genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, model):
-    """(converged, y advanced by dt with generalized-alpha sub-steps no longer than max_step),
-    the sub-steps halved while a Newton iteration does not converge or the state turns
-    non-finite, up to max_substeps of them."""
-    steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
-    while True:
-        iterations, y_new = genalpha_substeps(y, inp, steps, dt / steps, rho_inf, newton_tol, NEWTON_MAX_ITERATIONS,
-                                              model)
-        if iterations >= 0 and all_finite(y_new):
-            return True, y_new
-        steps *= 2
-        if steps > max_substeps:
-            return False, y_new
+    """(converged, y advanced by dt): :func:`genalpha_advance` from an unknown contraction."""
+    converged, y_new, _ = genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, 0.0, model)
+    return converged, y_new
 
 
 @njit(cache=True)
 def modal_genalpha_step(y, inp, dt, max_step, rho_inf, newton_tol, h, max_substeps, bending_limit, model):
     """``modal_step.modal_plant_step`` by generalized-alpha (rho_inf and newton_tol in the places
-    of the one-section step's rtol and atol; h returned as it came). A step whose Newton
-    iterations do not converge within max_substeps sub-steps is refused as non-finite."""
+    of the one-section step's rtol and atol). In the place of dopri5's step suggestion h, the
+    Newton iteration's last contraction is carried from step to step (in [0, 1), 0 unknown:
+    ``genalpha_substeps``). A step whose Newton iterations do not converge within
+    max_substeps sub-steps is refused as non-finite."""
     if dt / max_step > max_substeps:
         return Stop.TOO_MANY_SUBSTEPS, y.copy(), h
-    converged, y_new = modal_genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, model)
+    converged, y_new, theta = genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, h, model)
     if not converged:
         y_new[0] = math.nan  # refused as non-finite, with the state it reached
-    return MK.modal_checked(y_new, h, bending_limit, model)
-
-
+    return MK.modal_checked(y_new, theta, bending_limit, model)
 
 
 def _flush_stale_cache() -> None:

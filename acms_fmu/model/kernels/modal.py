@@ -232,6 +232,22 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
             om[i] = 0.0
             for c in range(n2):
                 om[i] += Jo[i, c] * qd[c]
+        while k < npts and pt_seg[k] == j and pt_sigma[k] == 0.0:
+            # a point at the piece's start (the chain's bodies are there) takes the start's
+            # values: the piece at fraction 0 is the identity (ps, J_s and their rates 0, E = I)
+            for i in range(3):
+                pos[k, i] = p[i]
+                ap[k, i] = ap_run[i]
+                ao[k, i] = ao_run[i]
+                for c in range(3):
+                    rot[k, i, c] = R[i, c]
+                for c in range(n2):
+                    jp[k, i, c] = Jp[i, c]
+                    jo[k, i, c] = Jo[i, c]
+                for c in range(nr):
+                    jpd[k, i, c] = Jpd[i, c]
+                    jod[k, i, c] = Jod[i, c]
+            k += 1
         while True:
             # points at the piece's end (the disks) take the end's values, computed once
             last = not (k < npts and pt_seg[k] == j and pt_sigma[k] < 1.0)
@@ -366,6 +382,13 @@ def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, i
 def _routed_tendons(pos, rot, jp, jo, holes, base):
     """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
     successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
+    return _routed_tendons_at(pos, rot, jp, jo, np.arange(pos.shape[0]), holes, base)
+
+
+@njit(cache=True)
+def _routed_tendons_at(pos, rot, jp, jo, disks, holes, base):
+    """:func:`_routed_tendons` through the points disks (indices into pos, rot, jp, jo, in
+    order) of a chain: no copies of the disks' rows."""
     nt = holes.shape[0]
     n2 = jp.shape[2]
     lengths = np.zeros(nt)
@@ -378,7 +401,7 @@ def _routed_tendons(pos, rot, jp, jo, holes, base):
     for t in range(nt):
         prev[:] = base[t]
         prev_j[:, :] = 0.0  # the base plate does not move with q
-        for j in range(pos.shape[0]):
+        for j in disks:
             for i in range(3):
                 rd[i] = rot[j, i, 0] * holes[t, 0] + rot[j, i, 1] * holes[t, 1] + rot[j, i, 2] * holes[t, 2]
                 h[i] = pos[j, i] + rd[i]
@@ -758,7 +781,7 @@ def _tendon_forces(tensions, model, chain):
         return out
     pos, rot, jp, jo = chain[0], chain[1], chain[2], chain[3]
     d = model[MODAL_DISK_BODY]
-    _, grads = _routed_tendons(pos[d], rot[d], jp[d], jo[d], model[MODAL_HOLES], model[MODAL_BASE_HOLES])
+    _, grads = _routed_tendons_at(pos, rot, jp, jo, d, model[MODAL_HOLES], model[MODAL_BASE_HOLES])
     for c in range(n2):
         out[c] = -(grads[0, c] * tensions[0] + grads[1, c] * tensions[1] + grads[2, c] * tensions[2])
     return out
