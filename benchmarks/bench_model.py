@@ -4,6 +4,7 @@
     python benchmarks/bench_model.py --quick    # fewer repetitions
     python benchmarks/bench_model.py --mujoco   # only the MuJoCo elastic-cable table (MuJoCo 3.x)
     python benchmarks/bench_model.py --shipped  # only the shipped modal plant: genalpha beside ros2
+    python benchmarks/bench_model.py --shipped --speed  # only its real-time factors (no references)
 
 Prints microseconds per ``acceleration()`` call (compiled, and the same kernel run by the
 Python interpreter for the ratio), microseconds per 0.01 s plant step with each
@@ -222,14 +223,20 @@ def mode_accuracy(params: ACMSParams) -> tuple[float, float]:
     return tip, model.bending_angle(xi) if model.modal else math.hypot(xi[6], xi[7])
 
 
-def mode_speed(params: ACMSParams, method: str, quick: bool) -> tuple[float, float]:
-    """(real-time factor, internal step in s) of the plant at 0.01 s, hovering with 2 N on tendon 1."""
+def hovering_plant(params: ACMSParams, method: str):
+    """(plant, hover thrusts, snapshot) of the plant by method after one 0.01 s step hovering
+    with MODE_TENSIONS on the tendons."""
     model = make_model(params)
     plant = Plant(model, integrator=IntegratorSettings(method))
     hover = np.full(params.rotors.count, model.total_mass * model.gravity
                     / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg))))
     plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
-    snap = plant.snapshot()
+    return plant, hover, plant.snapshot()
+
+
+def mode_speed(params: ACMSParams, method: str, quick: bool) -> tuple[float, float]:
+    """(real-time factor, internal step in s) of the plant at 0.01 s, hovering with 2 N on tendon 1."""
+    plant, hover, snap = hovering_plant(params, method)
 
     def step():  # within the first second: uncontrolled, the vehicle later tips over
         if plant.time > 1.0:
@@ -348,11 +355,54 @@ def bench_shipped(quick: bool) -> None:
                    for _ in range(35))
         cells.append(f"{peak / MUJOCO_TENDON_PEAK - 1:+10.2%}")
     print(f"  {'damped 1 N tendon step, peak':<36} MuJoCo {MUJOCO_TENDON_PEAK} rad " + "  ".join(cells), flush=True)
-    rtf = []
-    for m in methods:
-        r, h = mode_speed(disks, m, quick)
-        rtf.append(f"{r:6.0f} ({h * 1e3:.2g} ms)")
-    print(f"  {'real-time factor (internal step)':<36} {'':<20} " + "  ".join(rtf), flush=True)
+    speeds = shipped_speeds(disks, quick)
+    print(f"  {'real-time factor (internal step)':<36} {'':<20} "
+          + "  ".join(f"{speeds[m][0]:6.0f} ({speeds[m][1] * 1e3:.2g} ms)" for m in methods), flush=True)
+    one = speeds["one section"][0]
+    print(f"  one run, the plants alternating (best of {SHIPPED_ROUNDS} rounds each; a loaded machine shifts all "
+          f"alike): the paper's one-section plant (rk4) {one:.0f}; genalpha / ros2 "
+          f"{speeds['genalpha'][0] / speeds['ros2'][0]:.2f}, genalpha / one section {speeds['genalpha'][0] / one:.2f}, "
+          f"ros2 / one section {speeds['ros2'][0] / one:.2f}", flush=True)
+
+
+#: rounds of the shipped plants' speed, each plant timed in turn in every round (bench_world's way)
+SHIPPED_ROUNDS = 9
+
+
+def shipped_speeds(modal: ACMSParams, quick: bool) -> dict:
+    """name -> (real-time factor, internal step s) at 0.01 s steps, hovering with 2 N on tendon
+    1 (``mode_speed``'s flight), of the modal plant by genalpha and by ros2 and of the paper's
+    one-section plant (rk4, continuous routing), measured alternately in SHIPPED_ROUNDS rounds
+    (the best of each): the machine's load drifts within seconds and shifts all of them."""
+    n = 50 if quick else 200
+    steppers = {}
+    for name, params, method in (("genalpha", modal, "genalpha"), ("ros2", modal, "ros2"),
+                                 ("one section", ACMSParams(), "rk4")):
+        plant, hover, snap = hovering_plant(params, method)
+
+        def steps(plant=plant, hover=hover, snap=snap):
+            plant.restore(snap)  # within the first second: uncontrolled, the vehicle later tips over
+            for _ in range(n):
+                plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
+        steppers[name] = (steps, plant.max_step)
+    best = {name: math.inf for name in steppers}
+    for _ in range(SHIPPED_ROUNDS):
+        for name, (steps, _) in steppers.items():
+            t0 = time.perf_counter()
+            steps()
+            best[name] = min(best[name], (time.perf_counter() - t0) / n)
+    return {name: (0.01 / best[name], steppers[name][1]) for name in steppers}
+
+
+def bench_shipped_speed(quick: bool) -> None:
+    """The real-time factors alone of ``bench_shipped`` (no references computed)."""
+    speeds = shipped_speeds(ACMSParams().replace(**{"arm.modes": 3, "arm.routing": "disks"}), quick)
+    one = speeds["one section"][0]
+    print(f"real-time factor at 0.01 s, hovering with 2 N on tendon 1, the plants alternating (best of "
+          f"{SHIPPED_ROUNDS} rounds each)")
+    for name, (rtf, h) in speeds.items():
+        print(f"  {name:<12} {rtf:7.0f}  (internal step {h * 1e3:.2g} ms; {rtf / one:.2f} of the one section's)")
+    print(f"  genalpha / ros2 {speeds['genalpha'][0] / speeds['ros2'][0]:.2f}", flush=True)
 
 
 def bench_cosserat() -> None:
@@ -513,12 +563,16 @@ def main(argv=None) -> int:
     ap.add_argument("--modes-only", action="store_true", help="only the curvature-mode table")
     ap.add_argument("--mujoco", action="store_true", help="only the MuJoCo elastic-cable comparison")
     ap.add_argument("--shipped", action="store_true", help="only the shipped modal plant, genalpha beside ros2")
+    ap.add_argument("--speed", action="store_true", help="with --shipped: only the real-time factors")
     args = ap.parse_args(argv)
     if args.modes_only:
         bench_modes(args.quick)
         return 0
     if args.mujoco:
         bench_mujoco(args.quick)
+        return 0
+    if args.shipped and args.speed:
+        bench_shipped_speed(args.quick)
         return 0
     if args.shipped:
         bench_shipped(args.quick)

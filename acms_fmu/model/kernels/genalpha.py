@@ -182,13 +182,14 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                 for j in range(n):
                     F[i] -= B[i, j] * x[j]
             dx = cholesky_solve(_iteration_matrix(B, y1[:n], y1[n:], c_v, c_q, model), F)
-            # the largest position change of this update over its tolerance, and the
+            # the position change of this update over its tolerance (RMS), and the
             # iteration's contraction from the last one: the error left after this update is
             # about theta / (1 - theta) times it (Hairer and Wanner, Solving ODEs II, IV.8)
             ratio = 0.0
             for i in range(n):
                 x[i] += dx[i]
-                ratio = max(ratio, abs(c_q * dx[i]) / (newton_tol * (abs(y1[i] - q[i]) + NEWTON_POSITION_SCALE)))
+                ratio += (c_q * dx[i] / (newton_tol * (abs(y1[i] - q[i]) + NEWTON_POSITION_SCALE))) ** 2
+            ratio = math.sqrt(ratio / n)
             if not ratio == ratio:  # NaN
                 break
             if k == 0:
