@@ -430,7 +430,9 @@ def bench_cosserat() -> None:
 
 # --- comparison with MuJoCo's elastic cable ----------------------------------------------
 
-MUJOCO_LINKS = (20, 40)
+#: (links, clamp) of the cable runs: the first link welded at the base (the arm too stiff) and
+#: straddling it (``mujoco_cable_arm``)
+MUJOCO_RUNS = ((20, "weld"), (20, "half"), (40, "half"))
 # s, tried from the largest down, the first stable one reported: the stiff, light links
 # (12.5 .. 25 mm of a 1.35 mm steel wire) need a few microseconds
 MUJOCO_STEPS = (1e-4, 5e-5, 2e-5, 1e-5, 5e-6, 2e-6, 1e-6)
@@ -439,23 +441,31 @@ MUJOCO_SAMPLE = 1e-3  # s between tip samples (the peak's sampling error is belo
 POISSON_RATIO = 0.3  # spring steel: the twist modulus G = E / (2 (1 + nu))
 
 
-def mujoco_cable_arm(params: ACMSParams, links: int, dt: float):
+def mujoco_cable_arm(params: ACMSParams, links: int, dt: float, clamp: str = "half"):
     """(model, data, tip body id, tip offset (m) along the tip body's x) of the arm as a MuJoCo
     elastic cable (the ``mujoco.elasticity.cable`` plugin of MuJoCo 3.x): ``links`` cylinders
-    of the backbone's radius and density hanging along -z from a welded base, bending modulus
+    of the backbone's radius and density hanging along -z from a base, bending modulus
     elastic_factor E, twist modulus G, gravity, contacts off; the disks (if any) as thin
-    cylinders of their mass and radius at s_j = j l / n, in the link holding s_j."""
+    cylinders of their mass and radius at s_j = j l / n, in the link holding s_j. The cable's
+    first link is welded to the base (initial="none": no joint); with clamp "weld" it starts
+    at the arm's base, so that its first hinge is a whole link down the arm (the arm too stiff:
+    -7 % at 20 links, issue #23); with "half" the cable starts half a link above the base
+    (links of l / (links - 1/2)), so that the welded link straddles the clamp and the first
+    hinge is half a link down, as a discretized rod's first node is."""
     import mujoco
 
     arm = params.arm
-    dl = arm.length / links
+    if clamp not in ("half", "weld"):
+        raise ValueError(f"clamp {clamp!r}: 'half' or 'weld'")
+    above = 0.5 if clamp == "half" else 0.0  # links of cable above the clamp
+    dl = arm.length / (links - above)
     # a base body turned +90 deg about y points the cable's x axis down; initial="none" gives the
     # first link no joint (clamped), the plugin's hinges sit at the interior vertices
     xml = f"""<mujoco>
   <option timestep="{dt}" gravity="0 0 {-params.environment.gravity}"><flag contact="disable"/></option>
   <extension><plugin plugin="mujoco.elasticity.cable"/></extension>
-  <worldbody><body name="base" quat="{math.sqrt(0.5)} 0 {math.sqrt(0.5)} 0">
-    <composite type="cable" prefix="c" count="{links + 1} 1 1" curve="s" size="{arm.length}" initial="none">
+  <worldbody><body name="base" pos="0 0 {above * dl}" quat="{math.sqrt(0.5)} 0 {math.sqrt(0.5)} 0">
+    <composite type="cable" prefix="c" count="{links + 1} 1 1" curve="s" size="{links * dl}" initial="none">
       <plugin plugin="mujoco.elasticity.cable">
         <config key="bend" value="{arm.elastic_factor * arm.youngs_modulus}"/>
         <config key="twist" value="{arm.youngs_modulus / (2 * (1 + POISSON_RATIO))}"/>
@@ -468,7 +478,7 @@ def mujoco_cable_arm(params: ACMSParams, links: int, dt: float):
     spec = mujoco.MjSpec.from_string(xml)
     names = ["cB_first"] + [f"cB_{k}" for k in range(1, links - 1)] + ["cB_last"]
     for j in range(1, arm.disk_count + 1):
-        s = j * arm.length / arm.disk_count
+        s = j * arm.length / arm.disk_count + above * dl  # along the cable
         k = min(int(s / dl + 1e-9), links - 1)  # the link starting at or before s_j (1e-9: rounding)
         spec.body(names[k]).add_geom(  # a thin disk: transverse inertia m r^2 / 4 as in the beam
             type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[arm.disk_radius, 1e-4, 0], pos=[s - k * dl, 0, 0],
@@ -477,14 +487,15 @@ def mujoco_cable_arm(params: ACMSParams, links: int, dt: float):
     return model, mujoco.MjData(model), model.body("cB_last").id, dl
 
 
-def mujoco_tip_step(params: ACMSParams, links: int, dt: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+def mujoco_tip_step(params: ACMSParams, links: int, dt: float,
+                    clamp: str = "half") -> tuple[np.ndarray, np.ndarray, float] | None:
     """(times (s), tip x (m), wall time (s)) of the tip step (MODE_TIP_FORCE in world x from
     rest, t = 0 .. MUJOCO_TIME), or None when the run diverges. The force goes on the tip body
     via xfrc_applied, with the moment that puts it at the tip point (xfrc_applied acts at the
     body's centre of mass), refreshed at every sample."""
     import mujoco
 
-    model, data, tip, offset = mujoco_cable_arm(params, links, dt)
+    model, data, tip, offset = mujoco_cable_arm(params, links, dt, clamp)
     force = np.array(MODE_TIP_FORCE)
     per_sample = max(int(round(MUJOCO_SAMPLE / dt)), 1)
     samples = int(round(MUJOCO_TIME / (per_sample * dt)))
@@ -518,41 +529,47 @@ def bench_mujoco(quick: bool) -> None:
     base = ACMSParams()
     reference = tip_step_reference(base)
     modal = base.replace(**{"arm.modes": 3, "arm.routing": "disks"})
+    from test_genalpha import tip_step_peak
     from test_tip_step import modal_static, modal_tip_step
 
     plant_rtf, plant_h = mode_speed(modal, "genalpha", quick)
     cases = {"bare": tip_step_cases(base)["bare undamped"], "disks": tip_step_cases(modal)["disks undamped"]}
     mujoco.set_mju_user_warning(lambda _message: None)  # divergence is detected from data.warning
     print(f"MuJoCo {mujoco.__version__} elastic cable (plugin mujoco.elasticity.cable; no material damping, so "
-          "against the beam's undamped case), base welded, gravity, "
+          "against the beam's undamped case), its first link welded (clamp weld: at the base; half: straddling "
+          "it, the first hinge half a link down), gravity, "
           f"{MODE_TIP_FORCE[0] * 1e3:g} mN world-x tip force from rest, {MUJOCO_TIME:g} s, Euler; "
           "peak = maximum within the beam's first period, static = mean over the last 2 periods")
     print("  case   model                  step s (larger diverges)  peak mm (ratio)   static mm (ratio)  "
-          "real-time factor  plant RTF / this RTF")
+          "real-time factor  plant RTF / this RTF (the plant: 3 modes, disks, hovering, measured in this run)")
     for case, params in cases.items():
         peak_ref, static_ref, period = reference[f"{case} undamped"]
         print(f"  {case:<6} beam, {STEP_ELEMENTS} elements        {'':<24}  {peak_ref * 1e3:6.3f}            "
               f"{static_ref * 1e3:6.4f}")
         peak, static = modal_tip_step(params, 3, period)[1].max(), modal_static(params, 3)
         print(f"  {case:<6} modal, 3 modes (ModalArm) {'':<24}  {peak * 1e3:6.3f} ({peak / peak_ref:.4f})   "
-              f"{static * 1e3:6.4f} ({static / static_ref:.4f})   plant (genalpha, {plant_h * 1e3:.2g} ms sub-step) "
-              f"{plant_rtf:.0f}", flush=True)
-        for links in MUJOCO_LINKS:
+              f"{static * 1e3:6.4f} ({static / static_ref:.4f})", flush=True)
+        shipped = tip_step_peak(params.replace(**{"arm.modes": 3}), period)  # the plant at 0.01 s, 1e9 kg base
+        print(f"  {case:<6} shipped plant, 3 modes     {'0.01 (genalpha)':<24}  {shipped * 1e3:6.3f} "
+              f"({shipped / peak_ref:.4f})                      {plant_rtf:8.3g} (with disks, hovering, "
+              f"{plant_h * 1e3:.2g} ms sub-steps)",
+              flush=True)
+        for links, clamp in MUJOCO_RUNS:
             unstable = []
             for dt in MUJOCO_STEPS:
-                run = mujoco_tip_step(params, links, dt)
+                run = mujoco_tip_step(params, links, dt, clamp)
                 if run is not None:
                     break
                 unstable.append(dt)
             if run is None:
-                print(f"  {case:<6} MuJoCo cable, {links} links: diverges at every step tried", flush=True)
+                print(f"  {case:<6} MuJoCo cable, {links} links, {clamp}: diverges at every step tried", flush=True)
                 continue
             t, x, wall = run
             peak = x[t <= period].max()
             static = x[t >= t[-1] - 2 * period].mean()
             rtf = MUJOCO_TIME / wall
             step = f"{dt:g} ({unstable[-1]:g} diverges)" if unstable else f"{dt:g}"
-            print(f"  {case:<6} MuJoCo cable, {links} links  {step:<24}  "
+            print(f"  {case:<6} MuJoCo, {links} links, {clamp:<5}  {step:<24}  "
                   f"{peak * 1e3:6.3f} ({peak / peak_ref:.4f})   {static * 1e3:6.4f} ({static / static_ref:.4f})   "
                   f"{rtf:8.3g}          {plant_rtf / rtf:8.0f}", flush=True)
 

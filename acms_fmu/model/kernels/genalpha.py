@@ -82,16 +82,16 @@ def genalpha_parameters(rho_inf):
 
 
 @njit(cache=True)
-def _iteration_matrix(B, xi, xi_dot, c_v, c_q, model):
-    """S = B + c_v (D + the stop's damper) + c_q (K + the stop's spring): the Newton matrix.
-    The end stop's rank-one terms k_s g g^T, c_s g g^T enter when the arm is past the stop or
-    could reach it within the step (its total turning plus c_v / c_q times its rate)."""
-    n = xi.size
+def _iteration_matrix(B, xi_dot, d, g, c_v, c_q, model):
+    """S = B + c_v (D + the stop's damper) + c_q (K + the stop's spring): the Newton matrix,
+    (d, g) the end stop's ``stop_penetration`` at the state. The stop's rank-one terms
+    k_s g g^T, c_s g g^T enter when the arm is past the stop or could reach it within the
+    step (its total turning plus c_v / c_q times its rate)."""
+    n = xi_dot.size
     K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
     S = B.copy()
     for c in range(n - 6):
         S[6 + c, 6 + c] += c_v * D[c] + c_q * K[c]
-    d, g = MK.stop_penetration(xi, model)
     rate = 0.0
     for c in range(n - 6):
         rate += g[c] * xi_dot[6 + c]
@@ -114,7 +114,7 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     modes' linear first-order system), which is jerk for the slow motion and bounded where
     h |lambda| >> 1."""
     n = y.size // 2
-    B, F = MK.modal_forces(y, inp, model)
+    B, F, d, g = MK.modal_forces_stop(y, inp, model)
     acc = cholesky_solve(B, F)
     a = acc.copy()
     delta = alpha_m - alpha_f
@@ -134,7 +134,7 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     K = model[MK.MODAL_STIFFNESS]
     for c in range(n - 6):
         rhs[6 + c] -= h * K[c] * acc[6 + c]
-    z = cholesky_solve(_iteration_matrix(B, y[:n], y[n:], h, h * h, model), rhs)
+    z = cholesky_solve(_iteration_matrix(B, y[n:], d, g, h, h * h, model), rhs)
     for i in range(n):
         a[i] = acc[i] + delta * h * z[i]
     return acc, a
@@ -177,11 +177,11 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                 a1[i] = w * x[i] + (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
                 y1[i] = q[i] + h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a1[i])
                 y1[n + i] = v[i] + h * ((1.0 - gamma) * a[i] + gamma * a1[i])
-            B, F = MK.modal_forces(y1, inp, model)
+            B, F, d, g = MK.modal_forces_stop(y1, inp, model)
             for i in range(n):  # F becomes the residual's negative, F - B x
                 for j in range(n):
                     F[i] -= B[i, j] * x[j]
-            dx = cholesky_solve(_iteration_matrix(B, y1[:n], y1[n:], c_v, c_q, model), F)
+            dx = cholesky_solve(_iteration_matrix(B, y1[n:], d, g, c_v, c_q, model), F)
             # the position change of this update over its tolerance (RMS), and the
             # iteration's contraction from the last one: the error left after this update is
             # about theta / (1 - theta) times it (Hairer and Wanner, Solving ODEs II, IV.8)

@@ -709,6 +709,13 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
 @njit(cache=True)
 def _xi_terms(xi, xi_dot, model, chain):
     """B (eq. 19), C xi_dot (eq. 26), G (weight and the modes' K q) and U in xi rows."""
+    d, grad = stop_penetration(xi, model)
+    return _xi_terms_at(xi, xi_dot, model, chain, d, grad)
+
+
+@njit(cache=True)
+def _xi_terms_at(xi, xi_dot, model, chain, d, grad):
+    """:func:`_xi_terms` with the end stop's ``stop_penetration`` (d, grad) at xi given."""
     M, h, Gl, first, _, R, Q, _ = _local_terms(xi, xi_dot, model, chain, False)
     scalars = model[MODAL_SCALARS]
     g = scalars[MODAL_SCALAR_GRAVITY]
@@ -730,7 +737,6 @@ def _xi_terms(xi, xi_dot, model, chain):
     for c in range(n - 6):
         G[6 + c] += K[c] * xi[6 + c]
         U += 0.5 * K[c] * xi[6 + c] ** 2
-    d, grad = stop_penetration(xi, model)
     if d > 0.0:  # the end stop's spring, k_s d^2 / 2 past the limit, its gradient k_s d grad
         k_s = scalars[MODAL_SCALAR_STOP_STIFFNESS]
         for c in range(n - 6):
@@ -856,10 +862,16 @@ def stop_penetration(xi, model):
 def _subtract_damping(xi, xi_dot, model, rhs):
     """rhs[6:] -= the Kelvin-Voigt D q_dot and the end stop's dissipative part
     (``section.stop_dissipation``; its spring is in G); nothing from the stop short of it."""
+    d, grad = stop_penetration(xi, model)
+    _subtract_damping_at(xi, xi_dot, model, rhs, d, grad)
+
+
+@njit(cache=True)
+def _subtract_damping_at(xi, xi_dot, model, rhs, d, grad):
+    """:func:`_subtract_damping` with the end stop's ``stop_penetration`` (d, grad) at xi given."""
     D = model[MODAL_DAMPING]
     for c in range(xi.size - 6):
         rhs[6 + c] -= D[c] * xi_dot[6 + c]
-    d, grad = stop_penetration(xi, model)
     if d > 0.0:
         rate = 0.0
         for c in range(xi.size - 6):
@@ -873,14 +885,23 @@ def _subtract_damping(xi, xi_dot, model, rhs):
 @njit(cache=True)
 def modal_forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
+    B, rhs, _, _ = modal_forces_stop(y, inp, model)
+    return B, rhs
+
+
+@njit(cache=True)
+def modal_forces_stop(y, inp, model):
+    """:func:`modal_forces` and the end stop's ``stop_penetration`` (d, grad) at y, computed
+    once for the model and for an integrator's iteration matrix."""
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
+    d, grad = stop_penetration(xi, model)
     chain = _body_chain(xi, xi_dot, model, False)
-    B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
+    B, h, G, _ = _xi_terms_at(xi, xi_dot, model, chain, d, grad)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
     modal_tip_contact(xi, xi_dot, model, chain, rhs)
-    _subtract_damping(xi, xi_dot, model, rhs)
-    return B, rhs
+    _subtract_damping_at(xi, xi_dot, model, rhs, d, grad)
+    return B, rhs, d, grad
 
 
 @njit(cache=True)
