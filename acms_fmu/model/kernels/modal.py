@@ -232,6 +232,22 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
             om[i] = 0.0
             for c in range(n2):
                 om[i] += Jo[i, c] * qd[c]
+        while k < npts and pt_seg[k] == j and pt_sigma[k] == 0.0:
+            # a point at the piece's start (the chain's bodies are there) takes the start's
+            # values: the piece at fraction 0 is the identity (ps, J_s and their rates 0, E = I)
+            for i in range(3):
+                pos[k, i] = p[i]
+                ap[k, i] = ap_run[i]
+                ao[k, i] = ao_run[i]
+                for c in range(3):
+                    rot[k, i, c] = R[i, c]
+                for c in range(n2):
+                    jp[k, i, c] = Jp[i, c]
+                    jo[k, i, c] = Jo[i, c]
+                for c in range(nr):
+                    jpd[k, i, c] = Jpd[i, c]
+                    jod[k, i, c] = Jod[i, c]
+            k += 1
         while True:
             # points at the piece's end (the disks) take the end's values, computed once
             last = not (k < npts and pt_seg[k] == j and pt_sigma[k] < 1.0)
@@ -366,6 +382,13 @@ def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, i
 def _routed_tendons(pos, rot, jp, jo, holes, base):
     """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
     successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
+    return _routed_tendons_at(pos, rot, jp, jo, np.arange(pos.shape[0]), holes, base)
+
+
+@njit(cache=True)
+def _routed_tendons_at(pos, rot, jp, jo, disks, holes, base):
+    """:func:`_routed_tendons` through the points disks (indices into pos, rot, jp, jo, in
+    order) of a chain: no copies of the disks' rows."""
     nt = holes.shape[0]
     n2 = jp.shape[2]
     lengths = np.zeros(nt)
@@ -378,7 +401,7 @@ def _routed_tendons(pos, rot, jp, jo, holes, base):
     for t in range(nt):
         prev[:] = base[t]
         prev_j[:, :] = 0.0  # the base plate does not move with q
-        for j in range(pos.shape[0]):
+        for j in disks:
             for i in range(3):
                 rd[i] = rot[j, i, 0] * holes[t, 0] + rot[j, i, 1] * holes[t, 1] + rot[j, i, 2] * holes[t, 2]
                 h[i] = pos[j, i] + rd[i]
@@ -686,6 +709,13 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
 @njit(cache=True)
 def _xi_terms(xi, xi_dot, model, chain):
     """B (eq. 19), C xi_dot (eq. 26), G (weight and the modes' K q) and U in xi rows."""
+    d, grad = stop_penetration(xi, model)
+    return _xi_terms_at(xi, xi_dot, model, chain, d, grad)
+
+
+@njit(cache=True)
+def _xi_terms_at(xi, xi_dot, model, chain, d, grad):
+    """:func:`_xi_terms` with the end stop's ``stop_penetration`` (d, grad) at xi given."""
     M, h, Gl, first, _, R, Q, _ = _local_terms(xi, xi_dot, model, chain, False)
     scalars = model[MODAL_SCALARS]
     g = scalars[MODAL_SCALAR_GRAVITY]
@@ -707,7 +737,6 @@ def _xi_terms(xi, xi_dot, model, chain):
     for c in range(n - 6):
         G[6 + c] += K[c] * xi[6 + c]
         U += 0.5 * K[c] * xi[6 + c] ** 2
-    d, grad = stop_penetration(xi, model)
     if d > 0.0:  # the end stop's spring, k_s d^2 / 2 past the limit, its gradient k_s d grad
         k_s = scalars[MODAL_SCALAR_STOP_STIFFNESS]
         for c in range(n - 6):
@@ -758,7 +787,7 @@ def _tendon_forces(tensions, model, chain):
         return out
     pos, rot, jp, jo = chain[0], chain[1], chain[2], chain[3]
     d = model[MODAL_DISK_BODY]
-    _, grads = _routed_tendons(pos[d], rot[d], jp[d], jo[d], model[MODAL_HOLES], model[MODAL_BASE_HOLES])
+    _, grads = _routed_tendons_at(pos, rot, jp, jo, d, model[MODAL_HOLES], model[MODAL_BASE_HOLES])
     for c in range(n2):
         out[c] = -(grads[0, c] * tensions[0] + grads[1, c] * tensions[1] + grads[2, c] * tensions[2])
     return out
@@ -833,10 +862,16 @@ def stop_penetration(xi, model):
 def _subtract_damping(xi, xi_dot, model, rhs):
     """rhs[6:] -= the Kelvin-Voigt D q_dot and the end stop's dissipative part
     (``section.stop_dissipation``; its spring is in G); nothing from the stop short of it."""
+    d, grad = stop_penetration(xi, model)
+    _subtract_damping_at(xi, xi_dot, model, rhs, d, grad)
+
+
+@njit(cache=True)
+def _subtract_damping_at(xi, xi_dot, model, rhs, d, grad):
+    """:func:`_subtract_damping` with the end stop's ``stop_penetration`` (d, grad) at xi given."""
     D = model[MODAL_DAMPING]
     for c in range(xi.size - 6):
         rhs[6 + c] -= D[c] * xi_dot[6 + c]
-    d, grad = stop_penetration(xi, model)
     if d > 0.0:
         rate = 0.0
         for c in range(xi.size - 6):
@@ -850,14 +885,23 @@ def _subtract_damping(xi, xi_dot, model, rhs):
 @njit(cache=True)
 def modal_forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
+    B, rhs, _, _ = modal_forces_stop(y, inp, model)
+    return B, rhs
+
+
+@njit(cache=True)
+def modal_forces_stop(y, inp, model):
+    """:func:`modal_forces` and the end stop's ``stop_penetration`` (d, grad) at y, computed
+    once for the model and for an integrator's iteration matrix."""
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
+    d, grad = stop_penetration(xi, model)
     chain = _body_chain(xi, xi_dot, model, False)
-    B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
+    B, h, G, _ = _xi_terms_at(xi, xi_dot, model, chain, d, grad)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
     modal_tip_contact(xi, xi_dot, model, chain, rhs)
-    _subtract_damping(xi, xi_dot, model, rhs)
-    return B, rhs
+    _subtract_damping_at(xi, xi_dot, model, rhs, d, grad)
+    return B, rhs, d, grad
 
 
 @njit(cache=True)
