@@ -92,10 +92,14 @@ def test_ssp_connectors_carry_the_table_types_and_units(tmp_path):
     assert {"m", "rad", "N", "kg", "deg"} <= units
 
 
+#: the code of the test's trajectory: the next after the shipped ones
+RISE = len(TRAJECTORIES)
+
+
 @pytest.fixture
 def spiral():
     """A trajectory declared in this test only (removed from the registry after)."""
-    @register("rise", 3)
+    @register("rise", RISE)
     @dataclasses.dataclass(frozen=True)
     class Rise(_Trajectory):
         """Climb at a constant rate from the origin, arm straight."""
@@ -128,7 +132,7 @@ def test_a_trajectory_declared_once_runs_in_process_and_in_the_reference_slave(s
     assert abs(tab["z"][-1] - 0.4) < 0.1  # the controller follows it
 
     ref = scenario_parameters(sc)["reference"]
-    assert ref == {"kind": 3, "rise.rate": 0.4}
+    assert ref == {"kind": RISE, "rise.rate": 0.4}
     slave = ACMSReference(instance_name="rise")
     assert slave.vr["rise.rate"] in range(slave.n_values)
     slave.setup_experiment(0.0)
@@ -145,7 +149,7 @@ def test_registering_a_taken_name_or_code_is_refused(spiral):
     with pytest.raises(ValueError, match="already registered"):
         register("rise", 9)(type("Other", (), {}))
     with pytest.raises(ValueError, match="already registered"):
-        register("other", 3)(type("Other", (), {}))
+        register("other", RISE)(type("Other", (), {}))
 
 
 def test_a_replacement_controller_fmu_takes_the_controllers_place(fmus, tmp_path):

@@ -81,6 +81,24 @@ class Trajectory(Protocol):
         ...
 
 
+#: The measurements a controller may name in ``measures``: {keyword: the plant FMU's output}.
+MEASUREMENTS = {"contact_force": "contact.force"}
+
+
+def measurements(controller) -> tuple[str, ...]:
+    """The measurements (keywords of update) a controller (class or instance) names, refused
+    by name when unknown."""
+    names = getattr(controller, "measures", ())
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise ParameterError(f"{getattr(controller, '__name__', type(controller).__name__)}.measures = {names!r} is "
+                             f"invalid: must be a tuple of names among {', '.join(MEASUREMENTS)}")
+    bad = [n for n in names if n not in MEASUREMENTS]
+    if bad:
+        raise ParameterError(f"{getattr(controller, '__name__', type(controller).__name__)}.measures: unknown "
+                             f"measurement(s) {', '.join(bad)}; known: {', '.join(MEASUREMENTS)}")
+    return tuple(names)
+
+
 #: Optional fields of a control result and the value recorded when one is missing.
 OPTIONAL_RESULTS = {"delta": np.zeros(8), "thrust_saturated": False, "tension_clipped": False}
 
@@ -175,6 +193,8 @@ class CheckedController:
         self.controller, self.n_rotors, self.option, self.watchdog = controller, n_rotors, option, watchdog
         self.name = f"{option}: {type(controller).__qualname__}"
         self.unusable: UserCodeTimedOut | None = None  # a warm-up that did not return: every update says so
+        #: the measurements update() passes on (``measures``)
+        self.measures = measurements(controller)
 
     def __deepcopy__(self, memo) -> "CheckedController":
         twin = copy.copy(self)
@@ -202,11 +222,14 @@ class CheckedController:
                 raise
             # only a warm-up of a copy: the run's first step reports a failing update
 
-    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float) -> Commands:
+    def update(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt: float, **measured) -> Commands:
+        """The controller's update; ``measured``: the measurements it names in ``measures``
+        (others are not passed on)."""
         if self.unusable is not None:
             raise self.unusable
+        given = {k: measured[k] for k in self.measures if k in measured}
         result = self.watchdog.call(f"{self.name}.update()", self.controller.update, xi, xi_dot, xi_d, xi_d_dot,
-                                    xi_d_ddot, dt)
+                                    xi_d_ddot, dt, **given)
         try:
             thrusts = np.asarray(result.thrusts, dtype=float).reshape(-1)
             tensions = np.asarray(result.tensions, dtype=float).reshape(-1)

@@ -53,7 +53,44 @@ def reference_table(p, pd, pdd, q=(0.0, 0.0), qd=(0.0, 0.0), qdd=(0.0, 0.0)) -> 
 # The built-in trajectories' formulas, compiled: the Python classes below and the compiled
 # closed loop (acms_fmu.sim.closed_loop) evaluate the same code. prm holds a trajectory's
 # fields flattened in declaration order (``_Trajectory.flat``).
-HOVER, HELIX, INFINITY = 0, 1, 2  # registry codes (the reference FMU's ``kind``)
+HOVER, HELIX, INFINITY, WAYPOINTS = 0, 1, 2, 3  # registry codes (the reference FMU's ``kind``)
+#: the most waypoints of a ``waypoints`` trajectory (its fields are arrays of this size)
+MAX_WAYPOINTS = 8
+
+
+@njit(cache=True)
+def _blend(tau):
+    """The minimum-jerk blend s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 on [0, 1] and its first
+    two derivatives (Flash & Hogan, J. Neurosci. 5, 1985): rest to rest, zero acceleration at both ends."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0
+    t2 = tau * tau
+    return t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau)), 30.0 * t2 * (1.0 - tau) ** 2, \
+        60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+
+
+@njit(cache=True)
+def _waypoints(prm, t, out):
+    """The ``waypoints`` trajectory (prm: count, then times, x, y, z, q1, q2, MAX_WAYPOINTS
+    each): held at the first before its time and at the last after its time, a minimum-jerk
+    blend between consecutive ones."""
+    m = MAX_WAYPOINTS
+    count = int(prm[0])
+    i = 0
+    while i < count - 2 and t >= prm[1 + i + 1]:
+        i += 1
+    j = min(i + 1, count - 1)
+    t0, t1 = prm[1 + i], prm[1 + j]
+    s, sd, sdd = (0.0, 0.0, 0.0) if j == i else _blend((t - t0) / (t1 - t0))
+    rate = 0.0 if j == i else 1.0 / (t1 - t0)
+    v = np.empty((5, 3))  # x y z q1 q2: value, rate, acceleration
+    for c in range(5):
+        a, b = prm[1 + (c + 1) * m + i], prm[1 + (c + 1) * m + j]
+        v[c, 0], v[c, 1], v[c, 2] = a + (b - a) * s, (b - a) * sd * rate, (b - a) * sdd * rate * rate
+    _pack(out, (v[0, 0], v[1, 0], v[2, 0]), (v[0, 1], v[1, 1], v[2, 1]), (v[0, 2], v[1, 2], v[2, 2]),
+          (v[3, 0], v[4, 0]), (v[3, 1], v[4, 1]), (v[3, 2], v[4, 2]))
 
 
 @njit(cache=True)
@@ -75,12 +112,14 @@ def reference_rows(code, prm, t, out):
               (a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0),
               (-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0),
               (prm[3], wq * t), (0.0, wq), z2)
+    elif code == WAYPOINTS:
+        _waypoints(prm, t, out)
     else:
         out[:] = math.nan
 
 
 #: codes :func:`reference_rows` evaluates (a trajectory registered elsewhere has its own table)
-COMPILED_CODES = (HOVER, HELIX, INFINITY)
+COMPILED_CODES = (HOVER, HELIX, INFINITY, WAYPOINTS)
 
 
 #: name -> trajectory class, in the order of registration
@@ -124,7 +163,7 @@ class _Trajectory:
             v = getattr(self, name)
             if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in np.atleast_1d(v).tolist()):
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be finite")
-            if np.ndim(v) != np.ndim(f.default):  # a list for a number, or a number for a list
+            if np.ndim(v) != np.ndim(f.default) or np.size(v) != np.size(f.default):  # a list for a number, ...
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be "
                                      + ("a number" if np.ndim(f.default) == 0 else f"{len(f.default)} numbers"))
             if f.metadata.get("positive") and not v > 0:
@@ -187,6 +226,45 @@ class Infinity(_Trajectory):
     q1: float = parameter(math.pi / 2, "rad", "arm bending angle held")
     arm_period: float = parameter(17.0, "s", "time per revolution of q2 (q2 = 2 pi t / arm_period), > 0",
                                   positive=True)
+
+
+_NO_WAYPOINTS = (0.0,) * MAX_WAYPOINTS
+
+
+@register("waypoints", WAYPOINTS)
+@dataclass(frozen=True)
+class Waypoints(_Trajectory):
+    """Rest to rest through up to 8 waypoints (position, q1, q2 at given times): a minimum-jerk
+    blend between consecutive ones, held before the first and after the last. Each field
+    lists the waypoints in order; entries beyond ``count`` are not used (give fewer: the
+    rest is filled with the last)."""
+
+    count: int = parameter(1, "", "number of waypoints used (1..8)")
+    times: tuple[float, ...] = parameter(_NO_WAYPOINTS, "s", "time of each waypoint, increasing")
+    x: tuple[float, ...] = parameter(_NO_WAYPOINTS, "m", "x of each waypoint")
+    y: tuple[float, ...] = parameter(_NO_WAYPOINTS, "m", "y of each waypoint")
+    z: tuple[float, ...] = parameter(_NO_WAYPOINTS, "m", "z of each waypoint")
+    q1: tuple[float, ...] = parameter(_NO_WAYPOINTS, "rad", "arm bending angle at each waypoint")
+    q2: tuple[float, ...] = parameter(_NO_WAYPOINTS, "rad", "arm bending direction at each waypoint")
+
+    def __post_init__(self):
+        m = MAX_WAYPOINTS
+        count = self.count
+        if isinstance(count, bool) or not isinstance(count, (int, float)) or count != int(count) \
+                or not 1 <= count <= m:
+            raise ParameterError(f"trajectory.count = {count!r} is invalid: must be an integer in 1..{m}")
+        object.__setattr__(self, "count", int(count))
+        for name in ("times", "x", "y", "z", "q1", "q2"):  # fewer than 8: filled with the last
+            v = getattr(self, name)
+            if isinstance(v, (list, tuple)) and 1 <= len(v) < m:
+                object.__setattr__(self, name, tuple(v) + (v[-1],) * (m - len(v)))
+            elif not isinstance(v, (list, tuple)) or len(v) != m:
+                raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be 1 to {m} numbers")
+        super().__post_init__()
+        times = self.times[:self.count]
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ParameterError(f"trajectory.times = {list(self.times)!r} is invalid: the first count = {self.count} "
+                                 "must increase")
 
 
 def make_trajectory(kind: str, **kwargs):

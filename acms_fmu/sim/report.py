@@ -331,6 +331,24 @@ def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time:
     }
 
 
+def force_metrics(tab: dict[str, np.ndarray], task, transient: float) -> dict:
+    """How a force task was held (``control.force.force_task``: normal, setpoint times and
+    forces) over t >= transient where the setpoint F_d > 0: the RMS and largest error of the
+    measured normal force n . f_c (N) and the time with no contact there (s, n . f_c <= 0:
+    contact lost). ``tab`` needs the contact columns (:data:`CONTACT_COLUMNS`)."""
+    normal, times, forces = task
+    t = tab["t"]
+    lam = normal[0] * tab["contact_fx"] + normal[1] * tab["contact_fy"] + normal[2] * tab["contact_fz"]
+    f_d = np.interp(t, times, forces)
+    window = (t >= transient) & (f_d > 0.0)
+    if not np.any(window):
+        return {"force_rms_error_n": None, "force_max_error_n": None, "contact_lost_s": None}
+    error = lam[window] - f_d[window]
+    step = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    return {"force_rms_error_n": float(np.sqrt(np.mean(error ** 2))), "force_max_error_n": float(np.max(np.abs(error))),
+            "contact_lost_s": float(np.count_nonzero(lam[window] <= 0.0) * step)}
+
+
 class _Window:
     """What :func:`compute_metrics` reports, summed up over the blocks of a run's table:
     ``n`` rows in the window t >= transient, per error kind (position, attitude, arm) the
@@ -374,6 +392,14 @@ class _Window:
 
 def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None = None,
                   scenario=None, subtitle: str = "") -> list[Path]:
+    """See :func:`_write_outputs`; a scenario's force task (``Scenario.force_task``) adds the
+    contact figure's setpoint."""
+    task = scenario.force_task() if scenario is not None else None
+    return _write_outputs(out_dir, recorder, metrics, title, transient, scenario, subtitle, task)
+
+
+def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None,
+                   scenario, subtitle: str, task) -> list[Path]:
     """timeseries.csv, metrics.json (with the package version), the resolved scenario.toml
     (when a scenario is given) and the figures; a run that recorded no row gets its CSV
     header and metrics only. An earlier run's outputs in out_dir are removed first
@@ -393,7 +419,11 @@ def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, 
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
             subtitle = f"{subtitle}; {note}" if subtitle else note
         window = metrics.get("window_s", [0.0])[0] if transient is None else transient
-        paths += plot_all(recorder.figure_table(), out_dir, title, transient=window, subtitle=subtitle)
+        table = recorder.figure_table()
+        paths += plot_all(table, out_dir, title, transient=window, subtitle=subtitle)
+        if "contact_fx" in table:
+            paths.append(save(_contact_figure(table, title, _shaded_transient(table, window),
+                                              _envelope_note(table, subtitle), task), out_dir / "contact.png"))
     return paths
 
 
@@ -547,6 +577,44 @@ def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, s
     ax.grid(True, alpha=0.3)
     _suptitle(fig, title, "tendon tensions", subtitle)
     ax.legend(fontsize=8)
+    return fig
+
+
+def _contact_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str, task=None):
+    """The tip's contact: the normal force against the setpoint (a force task's, else the
+    force's magnitude alone), the penetration and slip speed, and the tip's path seen along y."""
+    t = tab["t"]
+    fig = new_figure(figsize=(12, 7), layout="constrained")
+    grid = fig.add_gridspec(2, 2)
+    ax = fig.add_subplot(grid[0, 0])
+    force = np.column_stack([tab["contact_fx"], tab["contact_fy"], tab["contact_fz"]])
+    if task is not None:
+        normal, times, forces = task
+        ax.plot(t, force @ normal, "b", lw=1.0, label="normal force n . f")
+        ax.plot(t, np.interp(t, times, forces), "r--", lw=1.0, label="setpoint F_d")
+    else:
+        ax.plot(t, np.linalg.norm(force, axis=1), "b", lw=1.0, label="|f|")
+    ax.set(xlabel="t [s]", ylabel="N", title="contact force")
+    _mark_transient(ax, transient)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(grid[1, 0])
+    ax.plot(t, 1e3 * tab["contact_penetration"], "g", lw=1.0, label="penetration [mm]")
+    ax.plot(t, 1e3 * tab["contact_slip"], "m", lw=0.8, label="slip speed [mm/s]")
+    ax.set(xlabel="t [s]", title="penetration and slip")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(grid[:, 1])
+    path = tab.samples if isinstance(tab, EnvelopeTable) else tab
+    ax.plot(path["tip_x"], path["tip_z"], "g", lw=1.0, label="arm tip")
+    ax.plot(path["x"], path["z"], "b", lw=1.0, label="UAV")
+    touching = path["contact_penetration"] > 0
+    ax.plot(path["tip_x"][touching], path["tip_z"][touching], "r.", ms=2, label="tip in contact")
+    ax.set(xlabel="x [m]", ylabel="z [m]", title="path seen along y")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _suptitle(fig, title, "tip contact", subtitle)
     return fig
 
 

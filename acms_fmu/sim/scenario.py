@@ -9,7 +9,7 @@ A scenario file looks like::
     step = 0.01         # s, control and communication step
     transient = 5.0     # s left out of the metrics
     plant = "my-params.toml"   # optional: physical parameters from a file (acms params)
-    [trajectory]        # kind = hover | helix | infinity, and its parameters;
+    [trajectory]        # kind = hover | helix | infinity | waypoints, and its parameters;
                         # or class = "package.module:Class" and [trajectory.options]
     [initial]           # position (m), attitude (rad), q1, q2 (rad); at rest
     [plant]             # or: overrides of the physical parameters, by section
@@ -54,7 +54,7 @@ from ..model.plant import IntegratorSettings
 from ..model.wind import WindField, WindSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
 
-SCENARIOS = ("helix", "infinity", "hover-gust")
+SCENARIOS = ("helix", "infinity", "hover-gust", "wall-push")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
         "controller", "uncertainty", "wind", "world", "events"}
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
@@ -208,6 +208,13 @@ class Scenario:
         cls = load_controller_class(self.controller_class, "controller.class")
         return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class",
                                Watchdog(self.controller_time_limit, "controller.time_limit"))
+
+    def force_task(self):
+        """(normal, setpoint times s, forces N) of a contact-force controller's task
+        (``control.force.force_task``), None for any other controller."""
+        from ..control import force
+
+        return force.force_task(self.controller_options) if self.controller_class == force.SPEC else None
 
     def nominal_params(self) -> ACMSParams:
         """The controller's model: the plant's parameters scaled by the uncertainty, with the
@@ -397,7 +404,8 @@ def build_scenario(data: dict) -> Scenario:
     _string("trajectory.kind", traj["kind"])
     for k, v in traj.items():
         if k != "kind":
-            traj[k] = list(_reals(f"trajectory.{k}", v, 3)) if isinstance(v, list) else _real(f"trajectory.{k}", v)
+            # a list's length is the trajectory's to check (3 for a position, up to 8 waypoints)
+            traj[k] = list(_reals(f"trajectory.{k}", v, None)) if isinstance(v, list) else _real(f"trajectory.{k}", v)
     make_trajectory(traj["kind"], **{k: v for k, v in traj.items() if k != "kind"})  # validates
     init = tables["initial"]
     bad = set(init) - _INITIAL

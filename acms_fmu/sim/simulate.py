@@ -17,7 +17,7 @@ from ..model.integrators import IntegrationError
 from . import closed_loop
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..model.plant import Plant
-from .report import Recorder, compute_metrics, write_outputs
+from .report import Recorder, compute_metrics, force_metrics, write_outputs
 from .scenario import Scenario
 
 
@@ -70,6 +70,9 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     if rec.k:
         metrics.update(compute_metrics(rec, scenario.transient, dt, model.params.rotors.max_thrust, wall,
                                        scenario.duration if status == COMPLETED else reached))
+        task = scenario.force_task()
+        if task is not None and rec.contact is not None:  # how the contact force was held
+            metrics.update(force_metrics(rec.table(), task, scenario.transient))
     return rec, metrics
 
 
@@ -105,6 +108,9 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
     if watchdog is not None:
         watchdog.stop = lambda: end.stop
     events = list(scenario.events)
+    # the contact force at t_k for a controller that measures it (interfaces.MEASUREMENTS)
+    touching = "contact_force" in getattr(ctrl, "measures", ()) and bool(model.params.contact.surfaces)
+    no_contact = np.zeros(3)
     for k in range(steps + 1):
         if end.stop:
             break
@@ -113,13 +119,24 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
         t = k * dt
         xi_d, xi_d_dot, xi_d_ddot = traj(t)
         xi, xi_dot = plant.xi, plant.xi_dot
-        out = ctrl.update(xi[:8], xi_dot[:8], xi_d, xi_d_dot, xi_d_ddot, dt)
+        measured = {}
+        if "contact_force" in getattr(ctrl, "measures", ()):
+            measured["contact_force"] = contact_force(model, xi, xi_dot) if touching else no_contact
+        out = ctrl.update(xi[:8], xi_dot[:8], xi_d, xi_d_dot, xi_d_ddot, dt, **measured)
         rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
                 out.thrust_saturated, out.tension_clipped)
         if k == steps:
             break
         plant.step(dt, thrusts=out.thrusts, tensions=out.tensions, wind=wind.at(k) if windy else None)
         bar.update(t + dt)
+
+
+def contact_force(model: ACMSModel, xi, xi_dot) -> np.ndarray:
+    """The world's surfaces' force on the arm tip (world, N) at the state (``ACMSModel.contact``):
+    what the plant FMU outputs as ``contact.force``."""
+    from ..model.kernels.contact import CONTACT_FORCE
+
+    return model.contact(xi, xi_dot)[1][CONTACT_FORCE:CONTACT_FORCE + 3].copy()
 
 
 def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None,
