@@ -51,7 +51,7 @@ def fmus(tmp_path_factory):
 SLOW_MODULES = {"test_packaging", "test_fmi_hosts", "test_fmu_c_host", "test_master_lifecycle", "test_mavproxy",
                 "test_run_end", "test_outputs", "test_campaign", "test_autopilot", "test_watchdog", "test_plugins",
                 "test_bridge_robustness", "test_bridge_fuzz", "test_tip_step", "test_modes_sim", "test_gcs_connect",
-                "test_recorder_memory"}
+                "test_recorder_memory", "test_force_fmu"}
 
 
 def pytest_collection_modifyitems(config, items):

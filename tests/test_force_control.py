@@ -106,3 +106,24 @@ def test_waypoints_blend_rest_to_rest_with_consistent_derivatives():
                          ({"x": tuple(range(9))}, "x")):
         with pytest.raises(ParameterError, match=name):
             make_trajectory("waypoints", **kwargs)
+
+
+def test_pick_and_place_carries_the_payload_one_metre():
+    """pick-and-place (the built-in ASMC, compiled loop): the tip rests on the bench at the pick
+    and at the place, carries the 50 g between them, and the bench never pushes more than 2 N
+    (measured 1.39 N; the tip 0.3 mm into the rubber at most)."""
+    scenario = load_scenario("pick-and-place")
+    assert [(k * scenario.step, m) for k, m in scenario.events] == [(4.0, 0.05), (17.0, 0.0)]
+    rec, m = run_closed_loop(scenario, progress=False)
+    tab = rec.table()
+    assert m["status"] == "completed"
+    t = tab["t"]
+    force = np.linalg.norm(np.column_stack([tab["contact_fx"], tab["contact_fy"], tab["contact_fz"]]), axis=1)
+    for at, x in ((4.0, 0.0), (17.0, 1.0)):  # grasp and release with the tip on the bench top (z = 0.8 m)
+        i = np.searchsorted(t, at - 1e-9)
+        assert force[i] > 0.0 and tab["tip_z"][i] == pytest.approx(0.8, abs=1e-3)
+        assert tab["tip_x"][i] == pytest.approx(x, abs=5e-3)
+    carrying = (t > 8.0) & (t < 13.0)  # up and across: no contact, the arm swinging 5.3 mm at most
+    assert np.all(force[carrying] == 0.0)
+    assert np.max(np.abs(tab["tip_x"][carrying] - tab["x"][carrying])) < 1e-2
+    assert 0.5 < np.max(force) < 2.0

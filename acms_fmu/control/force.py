@@ -38,12 +38,13 @@ import math
 
 import numpy as np
 
-from ..model.kernels.forces import INPUT_SIZE, INPUT_TIP_FORCE, body_wrench, input_forces
-from ..model.kernels.section import STRAIGHT_ARM
-from ..model.params import ACMSParams, ParameterError
-from .allocation_kernels import allocate_thrusts, tendon_tensions
-from .asmc import AdaptiveSlidingModeController, ControlOutput, ControllerGains
-from .asmc_kernels import adapt_estimate, sliding_mode_force
+# absolute imports: ``acms build-controller-fmu`` bundles this file alone, beside the FMU's runtime
+from acms_fmu.control.allocation_kernels import allocate_thrusts, tendon_tensions
+from acms_fmu.control.asmc import AdaptiveSlidingModeController, ControlOutput, ControllerGains
+from acms_fmu.control.asmc_kernels import adapt_estimate, sliding_mode_force
+from acms_fmu.model.kernels.forces import INPUT_SIZE, INPUT_TIP_FORCE, body_wrench, input_forces
+from acms_fmu.model.kernels.section import STRAIGHT_ARM
+from acms_fmu.model.params import ACMSParams, ParameterError
 
 #: 1/s, the force integral's rate k_F: with the model's statics exact lambda follows lambda_c
 #: at once, so the integral's loop is first order, dlambda/dt = k_F (F_d - lambda): a time
@@ -179,7 +180,7 @@ class ContactForceController:
 
 
 #: the scenario's controller.class of this controller
-SPEC = f"{__name__}:{ContactForceController.__name__}"
+SPEC = "acms_fmu.control.force:ContactForceController"
 
 
 def force_task(options: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -15,7 +15,7 @@ from ..model.params import MAX_MODES, ACMSParams, ParameterError
 from ..model.wind import WindField
 from ..sim.output import COMPLETED, Progress, RunEnd, run_status
 from ..fmu.variables import fmu_variables
-from ..sim.report import STATE, Recorder, compute_metrics, higher_modes, write_outputs
+from ..sim.report import STATE, Recorder, compute_metrics, force_metrics, higher_modes, write_outputs
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 from .deadline import DEADLINE_MARGIN_S, NO_GUARD, CallGuard
 from .master import ORDERINGS, Master
@@ -51,7 +51,7 @@ def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, st
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
               progress: bool | None = None, duration: float | None = None, started=None,
-              master: Master | None = None, rescue=None) -> tuple[Recorder, dict]:
+              master: Master | None = None, rescue=None, scenario=None) -> tuple[Recorder, dict]:
     """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
 
     ``master``: a Master of the same FMUs to reuse (campaigns: no extraction per run); it is
@@ -66,6 +66,10 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     rows so far and their metrics (from another thread), and the process ends with the
     status it returns.
 
+    ``scenario`` (the run's, when it has one): with contact surfaces the recorder derives the
+    contact columns from the recorded state (as ``acms simulate`` does), and a force task
+    (``Scenario.force_task``) adds its force metrics.
+
     Each row holds the values the exchange at t_k transferred: under Jacobi the thrusts
     and tensions are those the plant integrates over [t_k, t_k+1], computed from the
     controller's inputs of t_k-1.
@@ -77,7 +81,11 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     if not (isinstance(modes, int) and not isinstance(modes, bool) and 1 <= modes <= MAX_MODES):
         raise ParameterError(f"plant arm.modes = {modes!r} is invalid: must be an integer in 1..{MAX_MODES}")
     recorded = recorded_variables(n_rotors, modes)
-    rec = Recorder(n_rotors, steps, modes)
+    contact, task = None, None
+    if scenario is not None and scenario.plant.contact.surfaces:
+        from ..model.factory import make_model
+        contact, task = make_model(scenario.plant).contact, scenario.force_task()
+    rec = Recorder(n_rotors, steps, modes, contact=contact)
     if set(recorded) != set(rec.raw_names[1:]):
         raise RuntimeError(f"recorded variables do not match the recorder's columns: "
                            f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")
@@ -103,7 +111,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
         wall = time.perf_counter()
         ended = lambda status, reason, traceback="": _metrics(system, ordering, rec, status, reason, traceback,
-                                                              transient, step, stop, time.perf_counter() - wall)
+                                                              transient, step, stop, time.perf_counter() - wall, task)
         if rescue is None:
             guard = contextlib.nullcontext(NO_GUARD)
         else:
@@ -136,7 +144,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
 
 
 def _metrics(system: System, ordering: str, rec: Recorder, status: str, reason: str, traceback: str,
-             transient: float, step: float, stop: float, wall: float) -> dict:
+             transient: float, step: float, stop: float, wall: float, task=None) -> dict:
     """A run's metrics.json: how it ended and, if it recorded rows, the tracking metrics."""
     # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
     t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
@@ -146,6 +154,8 @@ def _metrics(system: System, ordering: str, rec: Recorder, status: str, reason: 
     if rec.k:
         metrics.update(compute_metrics(rec, transient, step, t_max, wall,
                                        stop - system.start_time if status == COMPLETED else reached))
+        if task is not None:  # how the contact force was held (as acms simulate reports it)
+            metrics.update(force_metrics(rec.table(), task, transient))
     return metrics
 
 
@@ -209,7 +219,7 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             return finished(metrics, paths)
 
         rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started,
-                                 rescue=rescue if finished is not None else None)
+                                 rescue=rescue if finished is not None else None, scenario=scenario)
         return metrics, written(rec, metrics)
     finally:
         if tmp:

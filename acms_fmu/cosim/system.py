@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..fmu.variables import Variable, fmu_variables, physical_parameters
+from ..fmu.variables import Variable, fmu_variables, measurement_variables, physical_parameters, surface_variables
 from ..model.params import ACMSParams, ParameterError
 from .ports import CosimError
 
@@ -60,8 +60,9 @@ def _starts(variables: list[Variable]) -> dict[str, float | int | bool]:
 
 def plant_parameter_values(params: ACMSParams) -> dict[str, float | int | bool]:
     """{FMI name: value} of the plant FMU's physical parameters for ``params`` (arm.modes
-    and arm.routing among them, the routing by its code)."""
-    return _starts(physical_parameters(params))
+    and arm.routing among them, the routing by its code), its contact surfaces in the slots
+    ``contact.surface<i>.*`` (``variables.surface_variables``)."""
+    return _starts(physical_parameters(params) + surface_variables(params))
 
 
 def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> dict[str, dict]:
@@ -89,11 +90,12 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     ctrl.update(_values(rule, rule.code(scenario.tendon_rule)))
     if not builtin_controller:  # the FMU of a user's class runs its code under this limit (fmu.plugin)
         ctrl["time_limit"] = scenario.controller_time_limit
-    traj = dict(scenario.trajectory)
-    kind = traj.pop("kind")
+    kind = scenario.trajectory["kind"]
+    traj = scenario.make_trajectory()  # its fields as the trajectory completed them (waypoints: to 8)
     ref = _values(ref_vars["kind"], ref_vars["kind"].code(kind))
-    for k, v in traj.items():
-        ref.update(_values(ref_vars[f"{kind}.{k}"], v))
+    for k in scenario.trajectory:
+        if k != "kind":
+            ref.update(_values(ref_vars[f"{kind}.{k}"], getattr(traj, k)))
     return {"reference": ref, "controller": ctrl, "plant": plant}
 
 
@@ -139,6 +141,13 @@ def use_controller_fmu(system: System, controller_fmu: Path) -> None:
     check_fmu(path, f"--controller-fmu {path}")
     variables = check_controller_fmu(path, rotor_count(system))
     system.components["controller"] = path
+    # the measurements it takes (its inputs named as the plant's outputs: contact.force)
+    taken = {(a, ca, b, cb) for a, ca, b, cb in system.connections}
+    for var in measurement_variables().values():
+        for name in var.names:
+            link = ("plant", name, "controller", name)
+            if name in variables and variables[name].causality == "input" and link not in taken:
+                system.connections.append(link)
     system.parameters["controller"] = declared_parameters(system.parameters.get("controller", {}), variables)
 
 

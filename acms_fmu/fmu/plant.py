@@ -30,7 +30,8 @@ from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, 
 from ..model.plant import IntegratorSettings, Plant
 from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
-from .variables import BACKBONE_FRACTIONS, OUTPUT_BLOCK_VARIABLES, plant_variables
+from .variables import (BACKBONE_FRACTIONS, CONTACT_OUTPUTS, OUTPUT_BLOCK_VARIABLES, plant_variables, surface_variables,
+                        surfaces_of)
 
 #: Longest plant state and held-input vector an FMU state holds: the modal arm's 2 n
 #: (n = 6 + 2 MAX_MODES) or the one section's 16 and its rotors' speeds (MAX_ROTORS); the
@@ -55,6 +56,9 @@ class ACMSPlant(VectorSlave):
         self.n_rotors = n
         table = {v.name: v for v in plant_variables(p)}
         self.p_refs = register_parameters(self, p)
+        self.surface_vars = surface_variables(p)  # contact.surface<i>.*
+        for v in self.surface_vars:
+            self.register(v)
         self.vr_xi0 = self.register(table["initial.xi"])
         self.vr_xi_dot0 = self.register(table["initial.xi_dot"])
         self.method = table["integrator.method"]
@@ -77,6 +81,11 @@ class ACMSPlant(VectorSlave):
         self.vr_modes_u, self.vr_modes_u_dot = (self.register(table[k]) for k in ("arm.modes_u", "arm.modes_u_dot"))
         self.vr_tip_quaternion, self.vr_backbone = (self.register(table[k])
                                                     for k in ("arm.tip_quaternion", "arm.backbone"))
+        # the tip's contact (kernels.contact.CONTACT_*: force, penetration, slip), back to back
+        first_contact = self.n_values
+        for name in CONTACT_OUTPUTS:
+            self.register(table[name])
+        self.vr_contact = slice(first_contact, self.n_values)
         self.check_registered(table.values())
         # outputs computed when first read after a step: those that need a model evaluation
         # (specific force, energies) and the backbone's shape
@@ -113,12 +122,22 @@ class ACMSPlant(VectorSlave):
         self._pack_constants = self._pose_constants if modal else self.model.constants
         self.r[self.vr_modes_u] = 0.0
         self.r[self.vr_modes_u_dot] = 0.0
+        self.r[self.vr_contact] = 0.0
         self.inp, _ = self._inputs()
         if self.inp.size > HELD_INPUTS_MAX:  # a layout change the FMU state would truncate
             raise RuntimeError(f"{self.inp.size} held inputs exceed HELD_INPUTS_MAX = {HELD_INPUTS_MAX}")
 
+    def _surfaces(self) -> list[dict]:
+        """The contact surfaces as set on the slots (``variables.surfaces_of``)."""
+        return surfaces_of({n: self.r[self.vr[n]] for v in self.surface_vars for n in v.names})
+
     def initialize(self) -> None:
         params = read_parameters(self, self.p_refs, self.built)
+        surfaces = self._surfaces()
+        if surfaces:
+            data = params.to_dict()
+            data["contact"]["surfaces"] = surfaces
+            params = ACMSParams.from_dict(data)
         r = self.r
         method = self.method.label(int(r[self.vr_method]))
         settings = tuple(float(r[vr]) for vr in (self.vr_max_step, self.vr_rtol, self.vr_atol))
@@ -182,6 +201,9 @@ class ACMSPlant(VectorSlave):
             self._publish_modal(y)
         else:
             self.r[self.outputs] = plant_output_block(y, self.inp, self.model.constants, False)
+        if self.model.params.contact.surfaces:  # the contact at this state (zeros without surfaces, from _build)
+            n = self.n_coordinates
+            self.r[self.vr_contact] = self.model.contact(y[:n], y[n:2 * n])[1]
         self.lazy_stale = [True] * len(self.lazy_outputs)
 
     def _publish_modal(self, y) -> None:

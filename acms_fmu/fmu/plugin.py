@@ -15,6 +15,10 @@ dt assumed), so the controller's state advances exactly once per step, with the 
 the step was given. The controller's state is a Python object: this FMU cannot get, set
 or serialize its FMU state.
 
+A class that takes measurements (its ``measures``, :data:`~acms_fmu.control.interfaces.MEASUREMENTS`)
+has them as inputs after the interface's, named as the plant's outputs (``contact.force[1..3]``:
+the master connects them, ``cosim.system.use_controller_fmu``).
+
 The class's code runs under a watchdog (:mod:`acms_fmu.control.watchdog`; the parameter
 ``time_limit``, s, which the master sets from the scenario's ``controller.time_limit``):
 pythonfmu calls the slave in the host's thread, and a host blocked in fmi2DoStep cannot
@@ -36,14 +40,14 @@ import sys
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-from ..control.interfaces import make_controller
+from ..control.interfaces import make_controller, measurements
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S, UserCodeError, Watchdog
 from ..model.kernels.linalg import all_finite
 from ..model.params import ACMSParams
 from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
 from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables, \
-    plugin_controller_variables
+    measurement_variables, plugin_controller_variables
 
 #: The communication step assumed for the first update, before any doStep (s).
 FIRST_STEP = 0.01
@@ -67,6 +71,14 @@ class PluginController(FeedthroughSlave):
         first = self.n_values
         for name in CONTROLLER_INPUTS:  # back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
             self.register(table[name])
+        # then the measurements the class takes (interfaces.MEASUREMENTS: contact.force[1..3])
+        self.measured = []  # (update() keyword, slice of the input block, FMU variable)
+        variables = measurement_variables()
+        for keyword in measurements(type(self).controller_class):
+            start = self.n_values - first
+            var = variables[keyword]
+            self.register(var)
+            self.measured.append((keyword, slice(start, self.n_values - first), var))
         self.inputs = slice(first, self.n_values)
         first = self.n_values
         for name in CONTROLLER_OUTPUTS + CONTROLLER_OPTIONAL_OUTPUTS:  # thrust, tension, delta, flags
@@ -112,11 +124,16 @@ class PluginController(FeedthroughSlave):
         return self.problem
 
     def _command(self, v) -> str | None:
-        problem = self.input_problem(v, CONTROLLER_INPUTS)
+        problem = self.input_problem(v[:40], CONTROLLER_INPUTS)
         if problem:
             return problem
+        measured = {}
+        for keyword, part, var in self.measured:
+            if not np.isfinite(v[part]).all():
+                return f"input {var.name} has a non-finite value {v[part].tolist()}"
+            measured[keyword] = v[part].copy()
         try:
-            out = self.ctrl.update(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40], self.h)
+            out = self.ctrl.update(v[0:8], v[8:16], v[16:24], v[24:32], v[32:40], self.h, **measured)
         except UserCodeError as exc:  # raised or did not return in time: the reason, then the user's traceback
             return f"{exc}\n{exc.traceback}".rstrip()
         except Exception as exc:  # noqa: BLE001 - a result refused (interfaces.CheckedController names it)

@@ -23,7 +23,7 @@ from ..control.allocation import TENDON_RULES
 from ..control.asmc import DEFAULT_BANDWIDTH, DEFAULT_DELTA_MAX
 from ..control.trajectories import TRAJECTORIES
 from ..model.integrators import INTEGRATORS
-from ..model.params import MAX_MODES, ROUTINGS, ACMSParams, ParameterError
+from ..model.params import MAX_MODES, ROUTINGS, SURFACE_KINDS, ACMSParams, ParameterError, Surface
 from ..model.plant import IntegratorSettings
 from ..names import COORDINATE_NAMES as XI_NAMES, COORDINATE_UNITS as XI_UNITS, higher_mode_names
 
@@ -164,13 +164,85 @@ def trajectory_parameters() -> list[Variable]:
     return out
 
 
+#: The contact surfaces a plant FMU can hold (``contact.surfaces``, structural in the
+#: parameters): slots ``contact.surface<i>.*``, i = 1..MAX_SURFACES, a slot of kind 0 unused.
+MAX_SURFACES = 4
+#: the slots' kind codes: 0 = none, then ``params.SURFACE_KINDS``
+SURFACE_SLOT_KINDS = ("none", *SURFACE_KINDS)
+#: a surface's fields as slot parameters (``params.Surface``'s, after its kind)
+SURFACE_FIELDS = tuple(f.name for f in dataclasses.fields(Surface) if f.name != "kind")
+
+
+def surface_variables(params: ACMSParams) -> list[Variable]:
+    """The plant FMU's contact surfaces as parameters: per slot i its kind (an enumeration)
+    and the fields of :class:`~acms_fmu.model.params.Surface` (unit and description from
+    their metadata), the starts those of ``params.contact.surfaces`` (unused slots: kind 0
+    and the defaults)."""
+    surfaces = params.contact.surfaces
+    if len(surfaces) > MAX_SURFACES:
+        raise ParameterError(f"contact.surfaces: {len(surfaces)} surfaces, the plant FMU holds at most {MAX_SURFACES}")
+    out = []
+    fields = {f.name: f for f in dataclasses.fields(Surface)}
+    known = ", ".join(f"{i} = {k}" for i, k in enumerate(SURFACE_SLOT_KINDS))
+    for i in range(1, MAX_SURFACES + 1):
+        used = surfaces[i - 1] if i <= len(surfaces) else None
+        kind = SURFACE_SLOT_KINDS.index(used.kind) if used is not None else 0
+        out.append(Variable(f"contact.surface{i}.kind", "parameter", "Integer", kind, "",
+                            f"contact surface {i}: {known}", 0, SURFACE_SLOT_KINDS))
+        for name in SURFACE_FIELDS:
+            f = fields[name]
+            value = getattr(used, name) if used is not None else f.default
+            out.append(_parameter(f"contact.surface{i}.{name}", list(value) if isinstance(value, tuple) else value,
+                                  f.metadata["unit"], f"contact surface {i}: {f.metadata['description']}"))
+    return out
+
+
+def surfaces_of(values: dict) -> list[dict]:
+    """The surfaces (``contact.surfaces`` tables) of surface slot values {FMI name: value}
+    (:func:`surface_variables`' names, arrays element by element; kind by code)."""
+    out = []
+    for i in range(1, MAX_SURFACES + 1):
+        code = int(values[f"contact.surface{i}.kind"])
+        if not 0 <= code < len(SURFACE_SLOT_KINDS):
+            raise ParameterError(f"contact.surface{i}.kind = {code} is invalid: must be "
+                                 + ", ".join(f"{j} ({k})" for j, k in enumerate(SURFACE_SLOT_KINDS)))
+        if code == 0:
+            continue
+        table = {"kind": SURFACE_SLOT_KINDS[code]}
+        for name in SURFACE_FIELDS:
+            key = f"contact.surface{i}.{name}"
+            table[name] = [float(values[f"{key}[{j}]"]) for j in (1, 2, 3)] if f"{key}[1]" in values \
+                else float(values[key])
+        out.append(table)
+    return out
+
+
+#: the plant FMU's contact outputs (``kernels.contact.CONTACT_*``, in that order)
+CONTACT_OUTPUTS = ("contact.force", "contact.penetration", "contact.slip")
+
+
+def contact_variables() -> list[Variable]:
+    """The plant FMU's contact outputs and, as a controller FMU's input of the same name, the
+    measured contact force (``control.interfaces.MEASUREMENTS``)."""
+    return [Variable("contact.force", "output", "Real", 0.0, "N", "force of the surfaces on the arm tip, world", 3),
+            Variable("contact.penetration", "output", "Real", 0.0, "m", "the tip's deepest penetration of a surface"),
+            Variable("contact.slip", "output", "Real", 0.0, "m/s", "the tip's tangential speed on that surface")]
+
+
+def measurement_variables() -> dict[str, Variable]:
+    """{update() keyword: the controller FMU's input} of the measurements a controller may
+    take (``control.interfaces.MEASUREMENTS``), each named as the plant's output."""
+    return {"contact_force": Variable("contact.force", "input", "Real", 0.0, "N",
+                                      "measured force of the surfaces on the arm tip, world", 3)}
+
+
 def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
     """ACMSPlant: physical parameters, initial state, integrator; inputs; outputs."""
     p = params or ACMSParams()
     n = p.rotors.count
     s = IntegratorSettings()
     hover = p.total_mass * p.environment.gravity / (n * math.cos(math.radians(p.rotors.cant_deg)))
-    out = physical_parameters(p)
+    out = physical_parameters(p) + surface_variables(p)
     out += [
         Variable("initial.xi", "parameter", "Real", 0.0, XI_UNITS, tuple(f"initial {c}" for c in XI_NAMES), 8),
         Variable("initial.xi_dot", "parameter", "Real", 0.0, XI_DOT_UNITS,
@@ -223,7 +295,7 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("arm.backbone", "output", "Real", 0.0, "m",
                  tuple(f"backbone {c} at s = {f:g} l, world" for f in BACKBONE_FRACTIONS for c in "xyz"),
                  3 * len(BACKBONE_FRACTIONS)),
-    ]
+    ] + contact_variables()
     return out
 
 

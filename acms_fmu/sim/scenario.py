@@ -54,7 +54,7 @@ from ..model.plant import IntegratorSettings
 from ..model.wind import WindField, WindSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
 
-SCENARIOS = ("helix", "infinity", "hover-gust", "wall-push")
+SCENARIOS = ("helix", "infinity", "hover-gust", "wall-push", "pick-and-place")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
         "controller", "uncertainty", "wind", "world", "events"}
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")

@@ -412,7 +412,7 @@ def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> 
         from ..cosim.system import scenario_system
         system = scenario_system(scenario, Path(fmu_dir), check=str(fmu_dir) not in _MASTERS)
         rec, metrics = run_cosim(system, scenario.step, scenario.transient, progress=False,
-                                 master=_fmu_master(str(fmu_dir), system))
+                                 master=_fmu_master(str(fmu_dir), system), scenario=scenario)
     else:
         from ..sim.simulate import run_closed_loop
         rec, metrics = run_closed_loop(scenario, progress=False)
