@@ -34,7 +34,6 @@ def test_wall_push_holds_one_newton_within_a_tenth_rms(wall_push):
     assert m["force_rms_error_n"] < 0.1
     assert m["force_max_error_n"] < 0.1
     assert m["contact_lost_s"] == 0.0
-    normal, times, forces = scenario.force_task()
     t = tab["t"]
     lam = -tab["contact_fx"]  # n = -x
     hold = t >= 9.0
@@ -83,8 +82,8 @@ def test_force_controller_options_are_refused_by_name():
                           ({"gains": {"bandwidth": [1.0]}}, "bandwidth"), ({"gains": {"nope": 1}}, "gains")):
         with pytest.raises(ParameterError, match=name):
             ContactForceController(ACMSParams(), **options)
-    normal, times, forces = force_task({"normal": [-2.0, 0.0, 0.0], "setpoint": [[0.0, 0.0], [1.0, 2.0]]})
-    assert normal.tolist() == [-1.0, 0.0, 0.0] and forces.tolist() == [0.0, 2.0]
+    task = force_task({"normal": [-2.0, 0.0, 0.0], "setpoint": [[0.0, 0.0], [1.0, 2.0]]})
+    assert task.normal.tolist() == [-1.0, 0.0, 0.0] and task.forces.tolist() == [0.0, 2.0] and task.touch_force == 0.1
     assert load_scenario("wall-push").controller_class == SPEC
 
 

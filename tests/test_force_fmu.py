@@ -50,3 +50,17 @@ def test_wall_push_through_the_fmus_equals_the_in_process_run(runs):
     for m in (fmu_metrics, metrics):
         assert m["force_rms_error_n"] < 0.1 and m["contact_lost_s"] == 0.0
     assert fmu_metrics["force_rms_error_n"] == pytest.approx(metrics["force_rms_error_n"], abs=1e-9)
+
+
+def test_pick_and_place_through_the_fmus_grasps_as_in_process(fmus):
+    """The scenario's grasps reach the plant FMU as its payload input (from the step of each on):
+    the run equals the in-process one (measured 1.3e-11 N, 8e-14 m; the 50 g ignored would move
+    the contact force by about 0.5 N)."""
+    scenario = load_scenario("pick-and-place", ["duration=18"])  # the grasp at 4 s and the release at 17 s
+    rec, metrics = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient, progress=False,
+                             scenario=scenario)
+    fmu_tab = rec.table()
+    tab = run_closed_loop(scenario, progress=False)[0].table()
+    assert metrics["status"] == "completed"
+    for name in ("x", "z", "ux", "uy", "thrust_1", "tension_1", "contact_fz"):
+        assert np.max(np.abs(fmu_tab[name] - tab[name])) < 1e-9, name

@@ -35,6 +35,7 @@ the contact's damping and the arm's are physical.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -183,12 +184,20 @@ class ContactForceController:
 SPEC = "acms_fmu.control.force:ContactForceController"
 
 
-def force_task(options: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(normal, setpoint times s, setpoint forces N) of a ContactForceController's options
-    (its defaults where not given): what a run's force metrics and figure compare with."""
+class ForceTask(NamedTuple):
+    """What a run's force metrics and figure compare with (``force_task``)."""
+
+    normal: np.ndarray  # the surface's outward unit normal, world
+    times: np.ndarray  # s, the setpoint's breakpoints
+    forces: np.ndarray  # N, the setpoint there
+    touch_force: float  # N, the normal force the controller takes for contact
+
+
+def force_task(options: dict) -> ForceTask:
+    """The task of a ContactForceController's options (its defaults where not given)."""
     import inspect
 
     defaults = inspect.signature(ContactForceController).parameters
-    normal = options.get("normal", defaults["normal"].default)
-    times, forces = _schedule(options.get("setpoint", defaults["setpoint"].default))
-    return _vector3("normal", normal), times, forces
+    get = lambda key: options.get(key, defaults[key].default)
+    times, forces = _schedule(get("setpoint"))
+    return ForceTask(_vector3("normal", get("normal")), times, forces, _positive("touch_force", get("touch_force")))

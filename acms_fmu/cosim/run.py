@@ -106,6 +106,9 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
                 print(f"acms: {line}", file=sys.stderr)
         wind = WindField(system.wind, step)
         wind_port = None if wind.settings.still else m.port("plant", [f"wind[{i}]" for i in (1, 2, 3)])
+        # the scenario's grasps: the plant's payload input from the step of each on (as in process)
+        events = list(scenario.events) if scenario is not None else []
+        payload_port = m.port("plant", ["payload"]) if events else None
         if started:
             started()
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
@@ -134,6 +137,10 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
                     break
                 if wind_port is not None:  # the wind held over this step (the scenario's)
                     wind_port.set(list(wind.at(k)))
+                if payload_port is not None and events and events[0][0] <= k:
+                    while events and events[0][0] <= k:
+                        mass = events.pop(0)[1]
+                    payload_port.set([mass])
                 calls.calling("a doStep", m.time)
                 try:
                     m.do_step()

@@ -1,7 +1,7 @@
 """ACMSPlant: the coupled ACMS model as an FMI 2.0 co-simulation slave.
 
 Inputs (held over a communication step): rotor thrusts, tendon tensions, a world force
-and torque on the UAV, a world force at the arm tip, the wind velocity (world: an
+and torque on the UAV, a world force at the arm tip, the wind velocity, the payload at the tip (kg) (world: an
 environment FMU or tool drives it; the air's forces need drag coefficients, ``kernels.aero``). Outputs: pose (Euler angles and
 quaternion), velocities, generalized coordinates, the arm's q1/q2 and tip, IMU
 quantities, energy, the higher curvature modes and the backbone's shape. Parameters:
@@ -86,6 +86,7 @@ class ACMSPlant(VectorSlave):
         for name in CONTACT_OUTPUTS:
             self.register(table[name])
         self.vr_contact = slice(first_contact, self.n_values)
+        self.vr_payload = self.register(table["payload"])  # not in the packed input block: the tip body's mass
         self.check_registered(table.values())
         # outputs computed when first read after a step: those that need a model evaluation
         # (specific force, energies) and the backbone's shape
@@ -180,8 +181,21 @@ class ACMSPlant(VectorSlave):
     def _check_inputs(self) -> str | None:
         return self._inputs()[1]
 
+    def _grasp(self) -> str | None:
+        """The payload input applied to the model when it changed (``ACMSModel.grasp``); why
+        not, if it cannot be."""
+        mass = float(self.r[self.vr_payload])
+        if mass == self.model.payload:
+            return None
+        try:
+            self.plant.grasp(mass)
+        except ParameterError as exc:
+            return f"input payload: {exc}"
+        return None
+
     def step(self, t: float, dt: float) -> str | None:
         inp, problem = self._inputs()
+        problem = problem or self._grasp()
         if problem:
             return problem
         try:
@@ -271,9 +285,11 @@ class ACMSPlant(VectorSlave):
         held[:self.inp.size] = self.inp
         state = np.zeros(STATE_MAX)
         state[:y.size] = y
-        return {"y": state, "t": np.array([t, h]), "inp": held}
+        return {"y": state, "t": np.array([t, h]), "inp": held, "payload": np.array([self.model.payload])}
 
     def restore_arrays(self, a):
         self.plant.restore((a["y"][:self.state_size], a["t"][0], a["t"][1]))
         self.inp = a["inp"][:self.inp.size].copy()
+        if "payload" in a and float(a["payload"][0]) != self.model.payload:  # (checked when it was grasped)
+            self.plant.grasp(float(a["payload"][0]))
         self._publish()

@@ -263,6 +263,8 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("torque", "input", "Real", 0.0, "N.m", "external torque on the UAV, world", 3),
         Variable("tip_force", "input", "Real", 0.0, "N", "external force at the arm tip, world", 3),
         Variable("wind", "input", "Real", 0.0, "m/s", "wind velocity, world ENU (uniform over the vehicle)", 3),
+        Variable("payload", "input", "Real", 0.0, "kg",
+                 "mass carried at the arm tip from this step on (a grasp; 0 releases it: ACMSModel.grasp)"),
         # outputs
         Variable("position", "output", "Real", 0.0, "m", "UAV position, world ENU", 3),
         Variable("euler", "output", "Real", 0.0, "rad", "roll, pitch, yaw (R = Rz Ry Rx)", 3),

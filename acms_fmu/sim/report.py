@@ -332,11 +332,13 @@ def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time:
 
 
 def force_metrics(tab: dict[str, np.ndarray], task, transient: float) -> dict:
-    """How a force task was held (``control.force.force_task``: normal, setpoint times and
-    forces) over t >= transient where the setpoint F_d > 0: the RMS and largest error of the
-    measured normal force n . f_c (N) and the time with no contact there (s, n . f_c <= 0:
-    contact lost). ``tab`` needs the contact columns (:data:`CONTACT_COLUMNS`)."""
-    normal, times, forces = task
+    """How a force task was held (``control.force.ForceTask``: normal, setpoint times and
+    forces, touch force) over t >= transient where the setpoint F_d > 0: the RMS and largest
+    error of the measured normal force n . f_c (N), and the time (s) with no contact
+    (n . f_c <= 0) where F_d exceeds the touch force (contact lost; below it, at the end of a
+    ramp to 0, a vanishing force is not a loss). ``tab`` needs the contact columns
+    (:data:`CONTACT_COLUMNS`)."""
+    normal, times, forces, touch = task
     t = tab["t"]
     lam = normal[0] * tab["contact_fx"] + normal[1] * tab["contact_fy"] + normal[2] * tab["contact_fz"]
     f_d = np.interp(t, times, forces)
@@ -346,7 +348,7 @@ def force_metrics(tab: dict[str, np.ndarray], task, transient: float) -> dict:
     error = lam[window] - f_d[window]
     step = float(t[1] - t[0]) if len(t) > 1 else 0.0
     return {"force_rms_error_n": float(np.sqrt(np.mean(error ** 2))), "force_max_error_n": float(np.max(np.abs(error))),
-            "contact_lost_s": float(np.count_nonzero(lam[window] <= 0.0) * step)}
+            "contact_lost_s": float(np.count_nonzero((lam <= 0.0) & window & (f_d > touch)) * step)}
 
 
 class _Window:
@@ -589,7 +591,7 @@ def _contact_figure(tab: dict[str, np.ndarray], title: str, transient: float, su
     ax = fig.add_subplot(grid[0, 0])
     force = np.column_stack([tab["contact_fx"], tab["contact_fy"], tab["contact_fz"]])
     if task is not None:
-        normal, times, forces = task
+        normal, times, forces, _ = task
         ax.plot(t, force @ normal, "b", lw=1.0, label="normal force n . f")
         ax.plot(t, np.interp(t, times, forces), "r--", lw=1.0, label="setpoint F_d")
     else:

@@ -405,7 +405,8 @@ def build_scenario(data: dict) -> Scenario:
     for k, v in traj.items():
         if k != "kind":
             # a list's length is the trajectory's to check (3 for a position, up to 8 waypoints)
-            traj[k] = list(_reals(f"trajectory.{k}", v, None)) if isinstance(v, list) else _real(f"trajectory.{k}", v)
+            traj[k] = list(_reals(f"trajectory.{k}", v, None)) if isinstance(v, (list, tuple)) \
+                else _real(f"trajectory.{k}", v)
     make_trajectory(traj["kind"], **{k: v for k, v in traj.items() if k != "kind"})  # validates
     init = tables["initial"]
     bad = set(init) - _INITIAL

@@ -70,7 +70,12 @@ RUN_COLUMNS = ["run_id", "index", "status", "reason", "time_reached_s"]
 _AXES = {"position": ("x", "y", "z"), "attitude": ("roll", "pitch", "yaw"), "arm": ("q1", "q2")}
 _METRIC_KEYS = ["position_rms_m", "position_max_m", "attitude_rms_rad", "attitude_max_rad", "arm_rms_rad",
                 "arm_max_rad", "thrust_range_window_n", "tension_range_window_n", "thrust_saturation_time_s",
-                "tension_clip_time_s", "wall_time_s", "realtime_factor"]
+                "tension_clip_time_s", "wall_time_s", "realtime_factor",
+                # a force task's (report.force_metrics; None for other runs)
+                "force_rms_error_n", "force_max_error_n", "contact_lost_s"]
+#: the metrics that are one number (the others are per axis or a range)
+_SCALAR_METRICS = ("thrust_saturation_time_s", "tension_clip_time_s", "wall_time_s", "realtime_factor",
+                   "force_rms_error_n", "force_max_error_n", "contact_lost_s")
 _NORMS = {"position_rms_norm_m": "position_rms_m", "position_max_norm_m": "position_max_m",
           "attitude_rms_norm_rad": "attitude_rms_rad", "arm_rms_norm_rad": "arm_rms_rad"}
 STATE_NAMES = COORDINATE_NAMES  # report.STATE (importing report loads numba; acms --help builds this parser)
@@ -95,7 +100,7 @@ def metric_columns() -> list[str]:
     sizes = {"position": 3, "attitude": 3, "arm": 2}
     for key in _METRIC_KEYS:
         kind = key.split("_")[0]
-        if key in ("thrust_saturation_time_s", "tension_clip_time_s", "wall_time_s", "realtime_factor"):
+        if key in _SCALAR_METRICS:
             cols.append(key)
         else:
             cols += _metric_names(key, 2 if "range" in key else sizes[kind])
