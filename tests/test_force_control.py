@@ -126,3 +126,16 @@ def test_pick_and_place_carries_the_payload_one_metre():
     assert np.all(force[carrying] == 0.0)
     assert np.max(np.abs(tab["tip_x"][carrying] - tab["x"][carrying])) < 1e-2
     assert 0.5 < np.max(force) < 2.0
+
+
+def test_the_wall_push_campaign_spec_expands_to_200_runs():
+    """examples/campaign_wall_push.toml (docs/results.md's table): 8 distances x 5 stiffnesses x 5 setpoints."""
+    from pathlib import Path
+
+    from acms_fmu.studies.campaign import expand, load_spec
+
+    runs = expand(load_spec(Path(__file__).resolve().parents[1] / "examples" / "campaign_wall_push.toml"))
+    assert len(runs) == 200
+    holds = {r.scenario.make_trajectory().x[2] for r in runs}
+    assert len(holds) == 8 and len({r.scenario.plant.contact.modulus for r in runs}) == 5
+    assert sorted({float(r.scenario.force_task().forces.max()) for r in runs}) == [0.25, 0.5, 1.0, 1.5, 2.0]

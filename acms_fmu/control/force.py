@@ -167,6 +167,8 @@ class ContactForceController:
         q1 = math.hypot(xi[6], xi[7])
         q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
         tensions, clipped = tendon_tensions(u[6], u[7], q2, c.tendons.constants)
+        # u_delivered is u as asked (not re-evaluated from the allocation: the loops read the
+        # thrusts, tensions, delta and flags)
         out = ControlOutput(thrusts, tensions, u, u, c.delta.copy(), e, S, not feasible, clipped, shortfall)
         if c.gains.adaptation:
             c.delta = adapt_estimate(c.delta, c.k_pi, S, float(dt), not feasible, clipped, c.delta_max)
