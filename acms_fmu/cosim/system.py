@@ -110,9 +110,11 @@ def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | No
         raise ParameterError(f"trajectory.class = {scenario.trajectory_class!r} runs in process only (acms simulate): "
                              "the reference FMU flies trajectory.kind")
     if scenario.controller_class and controller_fmu is None:
+        from ..model import toml_format
+        options = "".join(f" --option '{k}={toml_format.toml_value(v)}'" for k, v in scenario.controller_options.items())
         raise ParameterError(f"controller.class = {scenario.controller_class!r} runs in process only (acms simulate); "
-                             f"through the FMUs: acms build-controller-fmu {scenario.controller_class} --out c.fmu, "
-                             "then --controller-fmu c.fmu")
+                             f"through the FMUs: acms build-controller-fmu {scenario.controller_class}{options} "
+                             "--out c.fmu, then --controller-fmu c.fmu")
     fmu_dir = Path(fmu_dir)
     comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()
              if controller_fmu is None or name != "controller"}
