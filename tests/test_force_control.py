@@ -101,8 +101,8 @@ def test_waypoints_blend_rest_to_rest_with_consistent_derivatives():
         assert np.abs((traj(t + h)[1] - traj(t - h)[1]) / (2 * h) - traj(t)[2]).max() < 1e-7
     q1 = math.hypot(*traj(2.0)[0][6:8])
     assert q1 == pytest.approx(0.75, abs=1e-15)  # (q1, q2) blended, then in the (ux, uy) chart
-    for kwargs, name in (({"count": 9}, "count"), ({"count": 2, "times": (1.0, 1.0)}, "times"),
-                         ({"x": tuple(range(9))}, "x")):
+    for kwargs, name in (({"count": 13}, "count"), ({"count": 2, "times": (1.0, 1.0)}, "times"),
+                         ({"x": tuple(range(13))}, "x")):
         with pytest.raises(ParameterError, match=name):
             make_trajectory("waypoints", **kwargs)
 
@@ -110,15 +110,15 @@ def test_waypoints_blend_rest_to_rest_with_consistent_derivatives():
 def test_pick_and_place_carries_the_payload_one_metre():
     """pick-and-place (the built-in ASMC, compiled loop): the tip rests on the bench at the pick
     and at the place, carries the 50 g between them, and the bench never pushes more than 2 N
-    (measured 1.39 N; the tip 0.3 mm into the rubber at most)."""
+    (measured 1.11 N, just after the grasp: the bench carries the payload until the lift)."""
     scenario = load_scenario("pick-and-place")
-    assert [(k * scenario.step, m) for k, m in scenario.events] == [(4.0, 0.05), (17.0, 0.0)]
+    assert [(k * scenario.step, m) for k, m in scenario.events] == [(5.0, 0.05), (18.0, 0.0)]
     rec, m = run_closed_loop(scenario, progress=False)
     tab = rec.table()
     assert m["status"] == "completed"
     t = tab["t"]
     force = np.linalg.norm(np.column_stack([tab["contact_fx"], tab["contact_fy"], tab["contact_fz"]]), axis=1)
-    for at, x in ((4.0, 0.0), (17.0, 1.0)):  # grasp and release with the tip on the bench top (z = 0.8 m)
+    for at, x in ((5.0, 0.0), (18.0, 1.0)):  # grasp and release with the tip on the bench top (z = 0.8 m)
         i = np.searchsorted(t, at - 1e-9)
         assert force[i] > 0.0 and tab["tip_z"][i] == pytest.approx(0.8, abs=1e-3)
         assert tab["tip_x"][i] == pytest.approx(x, abs=5e-3)

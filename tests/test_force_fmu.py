@@ -56,7 +56,7 @@ def test_pick_and_place_through_the_fmus_grasps_as_in_process(fmus):
     """The scenario's grasps reach the plant FMU as its payload input (from the step of each on):
     the run equals the in-process one (measured 1.3e-11 N, 8e-14 m; the 50 g ignored would move
     the contact force by about 0.5 N)."""
-    scenario = load_scenario("pick-and-place", ["duration=18"])  # the grasp at 4 s and the release at 17 s
+    scenario = load_scenario("pick-and-place", ["duration=19"])  # the grasp at 5 s and the release at 18 s
     rec, metrics = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient, progress=False,
                              scenario=scenario)
     fmu_tab = rec.table()

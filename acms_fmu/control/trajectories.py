@@ -55,7 +55,7 @@ def reference_table(p, pd, pdd, q=(0.0, 0.0), qd=(0.0, 0.0), qdd=(0.0, 0.0)) -> 
 # fields flattened in declaration order (``_Trajectory.flat``).
 HOVER, HELIX, INFINITY, WAYPOINTS = 0, 1, 2, 3  # registry codes (the reference FMU's ``kind``)
 #: the most waypoints of a ``waypoints`` trajectory (its fields are arrays of this size)
-MAX_WAYPOINTS = 8
+MAX_WAYPOINTS = 12
 
 
 @njit(cache=True)
@@ -234,12 +234,12 @@ _NO_WAYPOINTS = (0.0,) * MAX_WAYPOINTS
 @register("waypoints", WAYPOINTS)
 @dataclass(frozen=True)
 class Waypoints(_Trajectory):
-    """Rest to rest through up to 8 waypoints (position, q1, q2 at given times): a minimum-jerk
+    """Rest to rest through up to 12 waypoints (position, q1, q2 at given times): a minimum-jerk
     blend between consecutive ones, held before the first and after the last. Each field
     lists the waypoints in order; entries beyond ``count`` are not used (give fewer: the
     rest is filled with the last)."""
 
-    count: int = parameter(1, "", "number of waypoints used (1..8)")
+    count: int = parameter(1, "", "number of waypoints used (1..12)")
     times: tuple[float, ...] = parameter(_NO_WAYPOINTS, "s", "time of each waypoint, increasing")
     x: tuple[float, ...] = parameter(_NO_WAYPOINTS, "m", "x of each waypoint")
     y: tuple[float, ...] = parameter(_NO_WAYPOINTS, "m", "y of each waypoint")
@@ -254,7 +254,7 @@ class Waypoints(_Trajectory):
                 or not 1 <= count <= m:
             raise ParameterError(f"trajectory.count = {count!r} is invalid: must be an integer in 1..{m}")
         object.__setattr__(self, "count", int(count))
-        for name in ("times", "x", "y", "z", "q1", "q2"):  # fewer than 8: filled with the last
+        for name in ("times", "x", "y", "z", "q1", "q2"):  # fewer: filled with the last
             v = getattr(self, name)
             if isinstance(v, (list, tuple)) and 1 <= len(v) < m:
                 object.__setattr__(self, name, tuple(v) + (v[-1],) * (m - len(v)))

@@ -91,7 +91,7 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     if not builtin_controller:  # the FMU of a user's class runs its code under this limit (fmu.plugin)
         ctrl["time_limit"] = scenario.controller_time_limit
     kind = scenario.trajectory["kind"]
-    traj = scenario.make_trajectory()  # its fields as the trajectory completed them (waypoints: to 8)
+    traj = scenario.make_trajectory()  # its fields as the trajectory completed them (waypoints: to MAX_WAYPOINTS)
     ref = _values(ref_vars["kind"], ref_vars["kind"].code(kind))
     for k in scenario.trajectory:
         if k != "kind":

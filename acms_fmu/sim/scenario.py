@@ -404,7 +404,7 @@ def build_scenario(data: dict) -> Scenario:
     _string("trajectory.kind", traj["kind"])
     for k, v in traj.items():
         if k != "kind":
-            # a list's length is the trajectory's to check (3 for a position, up to 8 waypoints)
+            # a list's length is the trajectory's to check (3 for a position, up to 12 waypoints)
             traj[k] = list(_reals(f"trajectory.{k}", v, None)) if isinstance(v, (list, tuple)) \
                 else _real(f"trajectory.{k}", v)
     make_trajectory(traj["kind"], **{k: v for k, v in traj.items() if k != "kind"})  # validates
