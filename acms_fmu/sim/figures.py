@@ -17,6 +17,10 @@ from .output import new_figure, save
 
 #: the figures of a run (:func:`figures`), each written as NAME.png
 FIGURE_NAMES = ("path3d", "states", "errors", "thrusts", "tensions")
+#: a run with contact surfaces (its contact_* columns) also gets CONTACT_FIGURE.png
+CONTACT_FIGURE = "contact"
+#: a force task's fields as saved with a table (``control.force.ForceTask``)
+TASK_FIELDS = ("normal", "times", "forces", "touch")
 
 
 class EnvelopeTable(dict):
@@ -27,26 +31,32 @@ class EnvelopeTable(dict):
     samples: dict[str, np.ndarray]
 
 
-def save_table(tab: dict[str, np.ndarray], path: Path) -> None:
-    """A figure table as .npz (an envelope's samples under ``samples/NAME``), read back by
-    :func:`load_table`."""
+def save_table(tab: dict[str, np.ndarray], path: Path, task=None) -> None:
+    """A figure table as .npz (an envelope's samples under ``samples/NAME``), and a force
+    task's setpoint (``control.force.ForceTask``: normal, times, forces, touch) under
+    ``task/...``, read back by :func:`load_table`."""
     arrays = {f"col/{n}": np.asarray(v) for n, v in tab.items()}
     if isinstance(tab, EnvelopeTable):
         arrays.update({f"samples/{n}": np.asarray(v) for n, v in tab.samples.items()})
+    if task is not None:
+        arrays.update({f"task/{k}": np.asarray(v, dtype=float) for k, v in zip(TASK_FIELDS, task)})
     with open(path, "wb") as f:
         np.savez(f, **arrays)
 
 
-def load_table(path: Path) -> dict[str, np.ndarray]:
-    """The figure table :func:`save_table` wrote."""
+def load_table(path: Path) -> tuple[dict[str, np.ndarray], tuple | None]:
+    """(the figure table, the force task or None) that :func:`save_table` wrote."""
     with np.load(path, allow_pickle=False) as z:
         cols = {k[4:]: z[k] for k in z.files if k.startswith("col/")}
         samples = {k[8:]: z[k] for k in z.files if k.startswith("samples/")}
+        task = tuple(z[f"task/{k}"] for k in TASK_FIELDS) if "task/normal" in z.files else None
+    if task is not None:
+        task = (task[0], task[1], task[2], float(task[3]))
     if not samples:
-        return cols
+        return cols, task
     tab = EnvelopeTable(cols)
     tab.samples = samples
-    return tab
+    return tab, task
 
 
 def _suptitle(fig, title: str, what: str, subtitle: str) -> None:
@@ -59,12 +69,22 @@ def _mark_transient(ax, transient: float) -> None:
                    label=f"transient (t < {transient:g} s)")
 
 
+def figure_names(tab: dict[str, np.ndarray]) -> list[str]:
+    """The figures :func:`plot_all` writes for this table: FIGURE_NAMES, and CONTACT_FIGURE
+    when it has the contact columns."""
+    return list(FIGURE_NAMES) + ([CONTACT_FIGURE] if "contact_fx" in tab else [])
+
+
 def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
-             subtitle: str = "") -> list[Path]:
+             subtitle: str = "", task=None) -> list[Path]:
     """The figures of :func:`figures` as out_dir/NAME.png, drawn and saved one at a time (a
-    figure's canvas is freed before the next is drawn: bounded memory for the outputs)."""
+    figure's canvas is freed before the next is drawn: bounded memory for the outputs); a
+    table with contact columns also gets contact.png (with a force task's setpoint, when given)."""
     transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    return [save(draw(tab, title, transient, subtitle), Path(out_dir) / f"{name}.png") for name, draw in FIGURES.items()]
+    paths = [save(draw(tab, title, transient, subtitle), Path(out_dir) / f"{name}.png") for name, draw in FIGURES.items()]
+    if CONTACT_FIGURE in figure_names(tab):
+        paths.append(save(_contact_figure(tab, title, transient, subtitle, task), Path(out_dir) / f"{CONTACT_FIGURE}.png"))
+    return paths
 
 
 def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "") -> dict:
@@ -202,6 +222,47 @@ def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, s
     return fig
 
 
+def _contact_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str, task=None):
+    """The tip's contact: the normal force against the setpoint (a force task's, else the
+    force's magnitude alone), the penetration and slip speed, and the tip's path seen along y."""
+    t = tab["t"]
+    fig = new_figure(figsize=(12, 7), layout="constrained")
+    grid = fig.add_gridspec(2, 2)
+    ax = fig.add_subplot(grid[0, 0])
+    force = np.column_stack([tab["contact_fx"], tab["contact_fy"], tab["contact_fz"]])
+    if task is not None:
+        normal, times, forces, _ = task
+        ax.plot(t, force @ normal, "b", lw=1.0, label="normal force n . f")
+        ax.plot(t, np.interp(t, times, forces), "r--", lw=1.0, label="setpoint F_d")
+    else:
+        ax.plot(t, np.linalg.norm(force, axis=1), "b", lw=1.0, label="|f|")
+    ax.set(xlabel="t [s]", ylabel="N", title="contact force")
+    _mark_transient(ax, transient)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(grid[1, 0])
+    ax.plot(t, 1e3 * tab["contact_penetration"], "g", lw=1.0, label="penetration [mm]")
+    ax.plot(t, 1e3 * tab["contact_slip"], "m", lw=0.8, label="slip speed [mm/s]")
+    ax.set(xlabel="t [s]", title="penetration and slip")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(grid[:, 1])
+    path = tab.samples if isinstance(tab, EnvelopeTable) else tab
+    ax.plot(path["tip_x"], path["tip_z"], "g", lw=1.0, label="arm tip")
+    ax.plot(path["x"], path["z"], "b", lw=1.0, label="UAV")
+    touching = path["contact_penetration"] > 0
+    ax.plot(path["tip_x"][touching], path["tip_z"][touching], "r.", ms=2, label="tip in contact")
+    ax.set(xlabel="x [m]", ylabel="z [m]", title="path seen along y")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _suptitle(fig, title, "tip contact", subtitle)
+    return fig
+
+
+#: the figures of a run by name, in the order they are written
+
+
 #: the figures of a run by name, in the order they are written
 FIGURES = dict(zip(FIGURE_NAMES, (_path3d_figure, _states_figure, _errors_figure, _thrusts_figure, _tensions_figure)))
 
@@ -214,7 +275,8 @@ def main(argv=None) -> int:
     ap.add_argument("--transient", type=float, default=0.0, help="s shaded at the start")
     ap.add_argument("--subtitle", default="")
     args = ap.parse_args(argv)
-    plot_all(load_table(args.table), args.out_dir, args.title, args.transient, args.subtitle)
+    tab, task = load_table(args.table)
+    plot_all(tab, args.out_dir, args.title, args.transient, args.subtitle, task)
     return 0
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from ..model.kernels.attitude import wrap_angle as wrap  # angles to (-pi, pi], as the controller wraps them
 from ..model.kinematics import STRAIGHT
 from ..names import ATTITUDE_NAMES, COORDINATE_NAMES, higher_mode_names
-from .figures import FIGURE_NAMES, EnvelopeTable, save_table
+from .figures import CONTACT_FIGURE, FIGURE_NAMES, EnvelopeTable, figure_names, save_table
 from .output import Rows, write_csv, write_json, write_text
 
 STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
@@ -19,7 +19,7 @@ STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
 #: every file a run writes into its output folder (replay.html: the viewer's, ACMS.ssp: a
 #: cosim run with another controller FMU); an earlier run's are removed before a run writes
 RUN_OUTPUTS = ("timeseries.csv", "metrics.json", "scenario.toml", *(f"{n}.png" for n in FIGURE_NAMES),
-               "replay.html", "ACMS.ssp")
+               f"{CONTACT_FIGURE}.png", "replay.html", "ACMS.ssp")
 
 
 def clear_outputs(out_dir: Path) -> None:
@@ -271,6 +271,8 @@ class Recorder:
         rows_per_bin = -(-self.k // self.FIGURE_BINS)
         stride = -(-self.k // self.FIGURE_SAMPLES)
         n_bins = -(-self.k // rows_per_bin)
+        # the 3-D path's columns, and where the tip touched (the contact figure's path)
+        path_columns = PATH_COLUMNS + (("contact_penetration",) if self.contact is not None else ())
         # arrays of the bins, filled block by block (NaN: nothing yet; fmin/fmax keep the other)
         low, high = {}, {}
         first, last = np.full(n_bins, np.nan), np.full(n_bins, np.nan)
@@ -290,11 +292,11 @@ class Recorder:
             first[at] = np.where(np.isnan(first[at]), tab["t"][edges], first[at])
             last[at] = tab["t"][np.r_[edges[1:], len(raw)] - 1]
             every = slice((-start) % stride, None, stride)
-            samples.append({n: tab[n][every].copy() for n in PATH_COLUMNS})  # copies: views would keep the block
+            samples.append({n: tab[n][every].copy() for n in path_columns})  # copies: views would keep the block
             start += len(raw)
         envelope = EnvelopeTable({n: np.column_stack([low[n], high[n]]).ravel() for n in low})
         envelope["t"] = np.column_stack([first, last]).ravel()
-        envelope.samples = {n: np.concatenate([b[n] for b in samples]) for n in PATH_COLUMNS}
+        envelope.samples = {n: np.concatenate([b[n] for b in samples]) for n in path_columns}
         return envelope
 
     def write(self, path: Path) -> Path:
@@ -333,6 +335,26 @@ def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time:
         "wall_time_s": float(wall_time),
         "realtime_factor": float(duration / wall_time) if wall_time > 0 else None,
     }
+
+
+def force_metrics(tab: dict[str, np.ndarray], task, transient: float) -> dict:
+    """How a force task was held (``control.force.ForceTask``: normal, setpoint times and
+    forces, touch force) over t >= transient where the setpoint F_d > 0: the RMS and largest
+    error of the measured normal force n . f_c (N), and the time (s) with no contact
+    (n . f_c <= 0) where F_d exceeds the touch force (contact lost; below it, at the end of a
+    ramp to 0, a vanishing force is not a loss). ``tab`` needs the contact columns
+    (:data:`CONTACT_COLUMNS`)."""
+    normal, times, forces, touch = task
+    t = tab["t"]
+    lam = normal[0] * tab["contact_fx"] + normal[1] * tab["contact_fy"] + normal[2] * tab["contact_fz"]
+    f_d = np.interp(t, times, forces)
+    window = (t >= transient) & (f_d > 0.0)
+    if not np.any(window):
+        return {"force_rms_error_n": None, "force_max_error_n": None, "contact_lost_s": None}
+    error = lam[window] - f_d[window]
+    step = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    return {"force_rms_error_n": float(np.sqrt(np.mean(error ** 2))), "force_max_error_n": float(np.max(np.abs(error))),
+            "contact_lost_s": float(np.count_nonzero((lam <= 0.0) & window & (f_d > touch)) * step)}
 
 
 class _Window:
@@ -378,6 +400,14 @@ class _Window:
 
 def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None = None,
                   scenario=None, subtitle: str = "") -> list[Path]:
+    """See :func:`_write_outputs`; a scenario's force task (``Scenario.force_task``) adds the
+    contact figure's setpoint."""
+    task = scenario.force_task() if scenario is not None else None
+    return _write_outputs(out_dir, recorder, metrics, title, transient, scenario, subtitle, task)
+
+
+def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None,
+                   scenario, subtitle: str, task) -> list[Path]:
     """timeseries.csv, metrics.json (with the package version), the resolved scenario.toml
     (when a scenario is given) and the figures; a run that recorded no row gets its CSV
     header and metrics only. An earlier run's outputs in out_dir are removed first
@@ -397,24 +427,25 @@ def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, 
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
             subtitle = f"{subtitle}; {note}" if subtitle else note
         window = metrics.get("window_s", [0.0])[0] if transient is None else transient
-        paths += draw_figures_apart(recorder.figure_table(), out_dir, title, window, subtitle)
+        paths += draw_figures_apart(recorder.figure_table(), out_dir, title, window, subtitle, task)
     return paths
 
 
 def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float,
-                       subtitle: str) -> list[Path]:
+                       subtitle: str, task=None) -> list[Path]:
     """:func:`figures.plot_all` in a child process (``python -m acms_fmu.sim.figures``), so
     that matplotlib's import and its rasteriser's memory never join the simulation's: the
     process that simulated stays in its own memory, however long the run. The table goes
-    to the child as a temporary .npz beside the outputs; the child's error, if any, is
-    raised here with its last line."""
+    to the child as a temporary .npz beside the outputs (with a force task's setpoint for the
+    contact figure: ``figures.plot_all``); the child's error, if any, is raised here with
+    its last line."""
     import subprocess
     import sys
 
     out_dir = Path(out_dir)
     table = out_dir / f".figure-table.{os.getpid()}.npz"
     try:
-        save_table(tab, table)
+        save_table(tab, table, task)
         done = subprocess.run([sys.executable, "-m", "acms_fmu.sim.figures", str(table), str(out_dir), "--title", title,
                                "--transient", repr(float(transient)), "--subtitle", subtitle],
                               capture_output=True, text=True)
@@ -423,6 +454,6 @@ def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, tr
     if done.returncode != 0:
         lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
         raise RuntimeError(f"drawing the figures failed: {lines[-1] if lines else f'exit {done.returncode}'}")
-    return [out_dir / f"{name}.png" for name in FIGURE_NAMES]
+    return [out_dir / f"{name}.png" for name in figure_names(tab)]
 
 
