@@ -39,3 +39,35 @@ def test_rotorpy_tight_agrees_to_integrator_precision():
     assert d["speeds"] < 1e-9 and d["thrust"] < 1e-9
     assert d["drag"] < 1e-5 and d["force"] < 1e-5
     assert d["position"] < 1e-5 and d["velocity"] < 1e-5 and d["attitude"] < 1e-5
+
+
+def test_rotorpy_wrench_at_one_state():
+    """At one moving, tilted, spinning state in the wind, rotorpy's ``compute_body_wrench``
+    and this plant's force kernels give the same body force and moment (thrust, rotor drag,
+    body drag and the rotors' torques) and the same body drag alone, to 1e-9."""
+    import numpy as np
+    from rotorpy.vehicles.hummingbird_params import quad_params
+    from rotorpy.vehicles.multirotor import Multirotor
+
+    from acms_fmu.model.dynamics import ACMSModel
+    from acms_fmu.model.kernels import aero, forces, step
+    from acms_fmu.model.kinematics import euler_rate_matrix, rotation_matrix
+    from acms_fmu.model.plant import Plant
+
+    params = anchor.plant_params(quad_params)
+    vehicle = Multirotor(anchor.rotorpy_params(quad_params, params), aero=True)
+    plant = Plant(ACMSModel(params))
+    k = params.rotors.thrust_coefficient
+    xi = np.array([0.0, 0.0, 1.0, 0.1, -0.2, 0.3, 0.0, 0.0])
+    xi_dot = np.array([2.0, -1.0, 0.5, 0.4, -0.3, 0.2, 0.0, 0.0])
+    speeds = np.array([900.0, 950.0, 1000.0, 1050.0])
+    y = np.concatenate([xi, xi_dot, speeds])
+    inp = plant.actuation.input_vector(thrusts=k * np.full(4, 800.0) ** 2, wind=anchor.WIND)
+    wrench = forces.body_wrench(xi, step.applied_forces(y, inp, plant.model.constants, np.empty(y.size)))
+    rates = euler_rate_matrix(xi[3], xi[4]) @ xi_dot[3:6]
+    airspeed = rotation_matrix(*xi[3:6]).T @ (xi_dot[:3] - anchor.WIND)
+    F, M = vehicle.compute_body_wrench(rates, speeds, airspeed)
+    assert np.allclose(wrench[:3], F, rtol=1e-9, atol=1e-12)
+    assert np.allclose(wrench[3:], M, rtol=1e-9, atol=1e-12)
+    drag = forces.body_wrench(xi, aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants))[:3]
+    assert np.allclose(drag, vehicle.compute_body_wrench(rates, np.zeros(4), airspeed)[0], rtol=1e-9, atol=1e-15)
