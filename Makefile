@@ -8,11 +8,11 @@ OUT    ?= out
 FMUS   := fmus/ACMSPlant.fmu fmus/ACMSController.fmu fmus/ACMSReference.fmu fmus/ACMS.ssp
 SOURCES := $(shell find acms_fmu -name '*.py' -o -name '*.toml')
 
-.PHONY: demo test check bench fmus install clean
+.PHONY: demo test check bench fmus install clean docs
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,docs]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -46,6 +46,11 @@ test: $(STAMP) $(MAVPROXY_STAMP)
 # the fast tier for the edit-test loop: no slow, real-PX4 or browser tests (tests/conftest.py)
 check: $(STAMP)
 	$(BIN)/python -m pytest -q -x -n $(JOBS) --dist loadfile -m "not slow and not px4 and not browser"
+
+# the documentation site into $(OUT)/docs (open $(OUT)/docs/index.html): warnings are errors and
+# every cross-reference must resolve, as in tests/test_docs.py
+docs: $(STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -n -q -b html docs $(OUT)/docs
 
 bench: $(FMUS)
 	$(BIN)/python benchmarks/bench_model.py

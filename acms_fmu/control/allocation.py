@@ -8,7 +8,7 @@ Rotors. The body wrench w = [F; tau] comes from (u_pos, u_att) by inverting eqs.
   bounds cut a polytope in z, and the least-norm point of it is a least-distance
   problem solved exactly by NNLS (Lawson & Hanson, "Solving Least Squares Problems",
   ch. 23).
-- infeasible wrench: the bounded least-squares compromise min |W (A T - w)| (BVLS,
+- infeasible wrench: the bounded least-squares compromise ``min |W (A T - w)|`` (BVLS,
   Stark & Parker 1995), with torques weighted by 1/d so that a newton and a newton-metre
   at the rotor radius count alike. With more rotors than six the optimum is a set, all
   delivering the same wrench; of those the least-norm one is taken (the feasible
@@ -73,7 +73,7 @@ class RotorAllocator:
         self.null = np.ascontiguousarray(vt[6:].T)  # (n, n - 6), orthonormal columns
         self.weights = np.array([1, 1, 1, *(3 * [1.0 / params.rotors.radius])])
         self.weighted_A = np.ascontiguousarray(self.weights[:, None] * self.A)
-        #: What :func:`allocation_kernels.allocate_thrusts` takes, in the order of its ``ROTOR_*``.
+        #: What ``allocation_kernels.allocate_thrusts`` takes, in the order of its ``ROTOR_*``.
         self.constants = (self.A, self.pinv, self.null, self.weighted_A, self.weights, float(self.t_max))
 
     def solve(self, wrench) -> RotorAllocationResult:
@@ -93,7 +93,7 @@ class TendonAllocator:
         self.f_max = params.tendons.max_tension
         self.angles = np.radians(np.asarray(params.tendons.angles_deg, dtype=float)) % (2 * math.pi)
         self.order = np.argsort(self.angles)  # tendons counter-clockwise from X_q
-        #: What :func:`allocation_kernels.tendon_tensions` takes, in the order of its ``TENDON_*``.
+        #: What ``allocation_kernels.tendon_tensions`` takes, in the order of its ``TENDON_*``.
         self.constants = (self.rule_index, self.D_ten, self.order, self.angles, float(self.f_max))
 
     def solve(self, u_arm, q2: float = 0.0) -> TendonAllocationResult:

@@ -130,7 +130,7 @@ class Watchdog:
         self._worker: threading.Thread | None = None
 
     def call(self, what: str, fn, *args, **kwargs) -> Any:
-        """fn(*args, **kwargs) in the worker: its result, or UserCodeRaised ("WHAT raised
+        """``fn(*args, **kwargs)`` in the worker: its result, or UserCodeRaised ("WHAT raised
         TYPE: MESSAGE", the traceback kept), UserCodeTimedOut ("WHAT did not return within
         KEY = LIMIT s", numba's compile time not counted) or StopRequested."""
         if self._calls is None:

@@ -48,7 +48,7 @@ def forget_import_paths(root: Path, modules: list[str] = ()) -> None:
 
 
 class Master:
-    """Loads a :class:`System`, initializes its FMUs and steps them at a fixed step."""
+    """Loads a :class:`~acms_fmu.cosim.system.System`, initializes its FMUs and steps them at a fixed step."""
 
     def __init__(self, system: System, step: float, ordering: str = "gauss-seidel",
                  order: tuple[str, ...] = DEFAULT_ORDER):

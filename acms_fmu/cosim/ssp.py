@@ -105,7 +105,7 @@ def system_structure(system: System) -> bytes:
 
 
 def write_ssp(path: Path, system: System) -> Path:
-    """SystemStructure.ssd plus resources/*.fmu, with fixed timestamps (reproducible)."""
+    """SystemStructure.ssd plus ``resources/*.fmu``, with fixed timestamps (reproducible)."""
     path = Path(path)
     entries = {"SystemStructure.ssd": system_structure(system)}
     for fmu in system.components.values():

@@ -3,7 +3,7 @@
 Every variable of ACMSPlant, ACMSController and ACMSReference is declared here once:
 name, causality, variability, type, unit, description, start value, and for an Integer
 enumeration its codes (code i means ``codes[i]``). The slaves register their variables
-from it (:meth:`~acms_fmu.fmu.base.VectorSlave.register`), the master and the SSP writer
+from it (``acms_fmu.fmu.base.VectorSlave.register``), the master and the SSP writer
 take names, codes and units from it, and ``docs/fmu-variables.md`` is generated from it
 (``packaging.build.variables_markdown``): that document is the variable interface of each FMU.
 

@@ -29,7 +29,7 @@ planar bend is exact at any piece count (the mean curvatures sum to the integral
 
 Energy and forces (all in the arm's base frame F_q, the base clamped):
 
-- elastic: (E I / 2) int |u / l|^2 ds = sum_k k_el |q_k|^2 / (2 (2k + 1)), k_el = E I / l
+- elastic: ``(E I / 2) int |u / l|^2 ds = sum_k k_el |q_k|^2 / (2 (2k + 1))``, k_el = E I / l
   (``ArmParams.bending_stiffness``). Legendre orthogonality makes the stiffness diagonal,
   K = k_el diag(1 / (2k + 1)); at one mode it is today's k_el theta^2 / 2.
 - gravity: the backbone by Gauss-Legendre quadrature on every piece, the disks as point
@@ -206,7 +206,7 @@ class ModalArm:
 
     # --- energy and generalized forces ---------------------------------------------------
     def elastic_energy(self, q) -> float:
-        """(E I / 2) int |u / l|^2 ds = q^T K q / 2 (J)."""
+        """``(E I / 2) int |u / l|^2 ds = q^T K q / 2`` (J)."""
         q = self._q(q)
         return 0.5 * float(q @ self.stiffness_matrix @ q)
 

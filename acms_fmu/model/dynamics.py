@@ -5,7 +5,7 @@ Generalized coordinates xi = [x, y, z, roll, pitch, yaw, ux, uy] (m, rad); see
 
     B(xi) xi_ddot + C(xi, xi_dot) xi_dot + G(xi) + damping(xi_dot) = u,
 
-with damping(xi_dot) = dD/dxi_dot of the Rayleigh damping D = mu_b |u_dot|^2 / 2 (eq. 12
+with damping(xi_dot) = dD/dxi_dot of the Rayleigh damping ``D = mu_b |u_dot|^2 / 2`` (eq. 12
 corrected) and u the generalized forces (``actuation.generalized_forces``). The heavy lifting is in
 the compiled kernels of ``kernels``; this class holds the parameters and gives the
 Pinocchio-style names. It is the one-section model; ``factory.make_model(params)`` builds it or,
@@ -26,8 +26,8 @@ from .params import SURFACE_KINDS, ACMSParams, ParameterError
 from .rotor_geometry import allocation_matrix, rotor_axes, rotor_positions
 
 N_COORDINATES = 8
-#: RK4 is stable for |lambda h| below 2.78 on the negative real axis and 2.83 on the imaginary
-#: axis; sub-steps are sized for |lambda|max h = 2.5 (a 10 % margin: B changes with the shape).
+#: RK4 is stable for ``|lambda h|`` below 2.78 on the negative real axis and 2.83 on the imaginary
+#: axis; sub-steps are sized for ``|lambda|max h = 2.5`` (a 10 % margin: B changes with the shape).
 RK4_STABILITY = 2.5
 
 
@@ -35,7 +35,7 @@ def stop_dynamics(arm, B, direction) -> tuple[float, float]:
     """(c_s, rate) of the bending end stop (``arm.stop_stiffness`` k_s) meeting the effective
     inertia m = 1 / (g^T B^-1 g) (kg m^2) that the mass matrix B at the limit shows along the
     stop's direction g (d theta / d xi): the damping c_s = zeta 2 sqrt(k_s m) (N m s/rad,
-    zeta = ``arm.stop_damping_ratio``) and the largest rate |lambda| (1/s) of m d'' + c_s d' +
+    zeta = ``arm.stop_damping_ratio``) and the largest rate ``|lambda|`` (1/s) of m d'' + c_s d' +
     k_s d = 0, sqrt(k_s / m) (zeta + sqrt(zeta^2 - 1) when over-damped), which sizes RK4 steps."""
     g = np.asarray(direction, dtype=float)
     m = 1.0 / float(g @ np.linalg.solve(B, g))
@@ -218,7 +218,7 @@ class ACMSModel:
         return u, contact.section_tip_contact(_vec(xi), _vec(xi_dot), self.constants, u)
 
     def damping_force(self, xi_dot) -> np.ndarray:
-        """dD/dxi_dot for D = mu_b |u_dot|^2 / 2 (eq. 12 corrected)."""
+        """dD/dxi_dot for ``D = mu_b |u_dot|^2 / 2`` (eq. 12 corrected)."""
         out = np.zeros(8)
         out[6:8] = self.params.arm.bending_damping * _vec(xi_dot)[6:8]
         return out

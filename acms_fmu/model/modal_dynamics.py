@@ -236,7 +236,7 @@ class ModalACMSModel(ACMSModel):
 
 
 class ModalActuation(Actuation):
-    """:class:`Actuation` for the modal model: the held inputs in the ``MODAL_INPUT_*`` layout,
+    """:class:`~acms_fmu.model.actuation.Actuation` for the modal model: the held inputs in the ``MODAL_INPUT_*`` layout,
     with the tendon tensions themselves held (through the disks their generalized force
     depends on the shape)."""
 

@@ -8,7 +8,7 @@ lists them). Every value can be overridden from a TOML file::
     [arm]
     length = 0.6
 
-Validation happens at construction: a refused value raises :class:`ParameterError`
+Validation happens at construction: a refused value raises :class:`~acms_fmu.validation.ParameterError`
 whose message names the parameter (``section.name``), its value and the rule.
 """
 from __future__ import annotations

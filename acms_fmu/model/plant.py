@@ -58,7 +58,7 @@ class IntegratorSettings:
 
 
 #: Longest internal step (s) while the ground plane is on: contact and friction modes reach
-#: about 1000 1/s, and RK4 is stable for |lambda h| < 2.8.
+#: about 1000 1/s, and RK4 is stable for ``|lambda h| < 2.8``.
 GROUND_MAX_STEP = 1e-3
 #: Longest internal step (s) with contact surfaces: the tip's contact is resolved explicitly.
 CONTACT_MAX_STEP = 1e-3
@@ -135,7 +135,7 @@ class Plant:
 
     def bending(self, y) -> float:
         """The arm's bending (rad) in the state y, as the end stop at ``arm.max_bending`` measures
-        it: |u| of the one section, else the backbone's total turning
+        it: ``|u|`` of the one section, else the backbone's total turning
         (``kernels.modal.modal_total_turning``)."""
         if self._modal:
             return self._bending_angle(y[6:self._n], self._coef)

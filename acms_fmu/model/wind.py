@@ -137,7 +137,7 @@ def _sampled(A, B, dt):
 
 
 class Turbulence:
-    """Dryden turbulence sampled every dt (s): :meth:`next` gives the next n samples (n, 3),
+    """Dryden turbulence sampled every dt (s): ``next(n)`` gives the next n samples (n, 3),
     (u, v, w) in the turbulence axes, from a seeded generator, stationary from the first."""
 
     def __init__(self, settings: WindSettings, dt: float):
@@ -162,7 +162,7 @@ class Turbulence:
 
 
 class WindField:
-    """The wind held over each step k (at t = k dt) of a run: :meth:`steps` (k0, k1) gives
+    """The wind held over each step k (at t = k dt) of a run: ``steps(k0, k1)`` gives
     rows k0..k1-1 (m/s, world). Asked in order (as a run steps), the turbulence goes on;
     asked out of order it starts again from its seed."""
 

@@ -1,7 +1,7 @@
 """The built-in closed loop compiled: reference, controller and plant stepped inside one
 numba function that records into a preallocated array.
 
-It is the loop of :func:`acms_fmu.sim.simulate.run_python_loop` (same ordering: at t_k the
+It is the loop of ``acms_fmu.sim.simulate._python_loop`` (same ordering: at t_k the
 reference is evaluated, the controller reads the state at t_k, the plant integrates to
 t_k+1 with the commands held) without the Python between the kernels, so ``acms
 simulate`` and every campaign run use it for the built-in controller and trajectories;
@@ -12,7 +12,7 @@ in arrays between chunks), so a long run shows progress and stops on Ctrl-C betw
 chunks; the chunk length does not change the result.
 
 Numba's on-disk cache is checked per source file: a cached loop compiled against an older
-kernels, ``stops.py``, ``control_step.py`` or ``trajectories.py`` would be stale. :func:`_flush_stale_cache` keeps
+kernels, ``stops.py``, ``control_step.py`` or ``trajectories.py`` would be stale. ``_flush_stale_cache`` keeps
 a hash of their sources beside the cache and clears this module's cache when it changes.
 """
 from __future__ import annotations

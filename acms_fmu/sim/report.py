@@ -95,7 +95,7 @@ class Recorder:
     """Rows of one closed-loop run, one per communication step, in bounded memory.
 
     A step stores only what the runner measured (:func:`raw_columns`, in that order) into an
-    array that grows by chunks (:class:`~acms_fmu.output.Rows`; ``steps`` only sizes the
+    array that grows by chunks (:class:`~acms_fmu.sim.output.Rows`; ``steps`` only sizes the
     first chunk, so a long or interrupted run holds only the rows it reached). At most
     ``memory_rows`` rows (default :attr:`MEMORY_ROWS`) are held in memory: when they are
     full they are appended, as raw float64, to an anonymous spool file (in ``spool_dir``,
@@ -293,7 +293,7 @@ class Recorder:
 class EnvelopeTable(dict):
     """A long run's figure table (:meth:`Recorder.figure_table`): each column holds, bin by
     bin, its minimum then its maximum ("t" the bin's first then last time), and
-    :attr:`samples` every k-th row of the run (the 3-D path)."""
+    ``samples``, every k-th row of the run (the 3-D path)."""
 
     samples: dict[str, np.ndarray]
 

@@ -29,7 +29,7 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     The built-in controller and trajectories step in the compiled loop
     (:mod:`acms_fmu.sim.closed_loop`), anything else (or everything, with ``python_loop``:
     comparisons and benchmarks) in the Python loop below.
-    Ctrl-C (or SIGTERM, see :func:`acms_fmu.output.terminate_as_interrupt`) and a failed
+    Ctrl-C (or SIGTERM, see :func:`acms_fmu.sim.output.terminate_as_interrupt`) and a failed
     step end the run early: the rows up to then are kept and ``metrics["status"]`` says
     ``"interrupted"`` or ``"diverged"`` with the time reached (``"completed"`` otherwise).
     A user's controller runs under its watchdog (``controller.time_limit``): an update that

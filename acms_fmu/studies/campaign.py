@@ -65,7 +65,7 @@ STATUSES = ("completed", "diverged", "failed")
 #: the largest cell runs.csv is read with (a reason with a traceback stays far below it)
 CSV_CELL_LIMIT = 1 << 20
 
-#: the first columns of the table; then the factors, then :data:`METRIC_COLUMNS`, then the final state
+#: the first columns of the table; then the factors, then ``METRIC_COLUMNS``, then the final state
 RUN_COLUMNS = ["run_id", "index", "status", "reason", "time_reached_s"]
 _AXES = {"position": ("x", "y", "z"), "attitude": ("roll", "pitch", "yaw"), "arm": ("q1", "q2")}
 _METRIC_KEYS = ["position_rms_m", "position_max_m", "attitude_rms_rad", "attitude_max_rad", "arm_rms_rad",

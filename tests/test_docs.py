@@ -1,0 +1,31 @@
+"""The documentation site (docs/, Sphinx + MyST) builds with warnings as errors.
+
+Nitpicky: every cross-reference of the pages and of the docstrings the API reference is
+generated from (autodoc) must resolve, and a page outside every table of contents, a broken
+link between pages or malformed reStructuredText in a docstring fails the build. The same
+command as ``make docs``, into a temporary folder.
+"""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# about 35 s on the 2-core machine (autodoc imports every documented module)
+pytestmark = pytest.mark.slow
+
+
+def test_the_site_builds_with_warnings_as_errors(tmp_path):
+    pytest.importorskip("sphinx", reason="the docs extra: pip install -e '.[docs]' (make install does)")
+    pytest.importorskip("myst_parser", reason="the docs extra: pip install -e '.[docs]' (make install does)")
+    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-n", "-q", "-b", "html",
+                          "-d", str(tmp_path / "doctrees"), str(ROOT / "docs"), str(tmp_path / "html")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    index = (tmp_path / "html" / "index.html").read_text()
+    assert "acms-fmu" in index
+    # the API reference is there, generated from the docstrings
+    api = (tmp_path / "html" / "api" / "model.html").read_text()
+    assert "ACMSParams" in api and "mass_matrix" in api
