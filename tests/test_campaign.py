@@ -241,9 +241,9 @@ def test_a_campaign_on_a_separately_started_dask_scheduler_and_worker(tmp_path):
                 p.wait(timeout=10)
 
 
-def test_help_and_readme_show_two_complete_specs_that_load(tmp_path, capsys):
+def test_help_and_docs_show_two_complete_specs_that_load(tmp_path, capsys):
     from acms_fmu.studies.campaign import EXAMPLE_GAINS, EXAMPLE_ROBUSTNESS, design, design_size
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "campaigns.md").read_text()
     with pytest.raises(SystemExit):
         main(["campaign", "--help"])
     shown = capsys.readouterr().out

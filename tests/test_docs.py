@@ -29,3 +29,22 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path):
     # the API reference is there, generated from the docstrings
     api = (tmp_path / "html" / "api" / "model.html").read_text()
     assert "ACMSParams" in api and "mass_matrix" in api
+
+
+def test_the_readme_is_short_and_its_python_example_runs():
+    import re
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 1
+    namespace = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)
+    assert namespace["plant"].time == 0.01
+
+
+def test_the_readme_links_to_pages_that_exist():
+    import re
+    text = (ROOT / "README.md").read_text()
+    targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in t}
+    missing = [t for t in sorted(targets) if not (ROOT / t).exists()]
+    assert not missing, missing

@@ -59,9 +59,9 @@ def test_each_package_says_what_it_is_for_and_what_it_may_import():
         assert len(lines) >= 2 and lines[1].startswith("May import"), f"{init.relative_to(REPO)}: {lines[:2]}"
 
 
-def test_the_readme_layout_names_every_module_of_the_tree():
-    text = (REPO / "README.md").read_text()
-    section = re.search(r"### Layout\n(.*?)\n##", text, re.S).group(1)
+def test_the_documented_layout_names_every_module_of_the_tree():
+    text = (REPO / "docs" / "development.md").read_text()
+    section = re.search(r"\n## Layout\n(.*?)\n##", text, re.S).group(1)
     block = "".join(re.findall(r"```\n(.*?)```", section, re.S))
     words = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", block))
     missing = []
@@ -74,4 +74,4 @@ def test_the_readme_layout_names_every_module_of_the_tree():
         for sub in folder.rglob("__init__.py"):
             if sub.parent.name not in words:
                 missing.append(str(sub.parent.relative_to(REPO)) + "/")
-    assert not missing, f"README's layout does not name {missing}"
+    assert not missing, f"the layout in docs/development.md does not name {missing}"
