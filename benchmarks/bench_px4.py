@@ -1,7 +1,7 @@
 """Lockstep real-time factor with the real PX4 SITL, and where the wall-clock time goes.
 
     python benchmarks/bench_px4.py                       # archive from ACMS_PX4_SITL
-    python benchmarks/bench_px4.py --px4 ~/px4-sitl.tar.gz    # an archive of bin/px4 and etc/ (see the README)
+    python benchmarks/bench_px4.py --px4 ~/px4-sitl.tar.gz    # an archive of bin/px4 and etc/ (see docs/px4.md)
     python benchmarks/bench_px4.py --hover 20 --fmu fmus/ACMSPlant.fmu
 
 For each pacing, one run (tests/px4_sitl.py: the archive unpacked, the airframe of `acms

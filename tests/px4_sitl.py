@@ -5,7 +5,7 @@ shell clients (``bin/px4-<command> --instance i``), read its flight log (ULog), 
 processes within a bounded time.
 
 The archive is PX4-Autopilot's ``px4_sitl_default`` build unpacked to ``px4-sitl/`` with
-``bin/px4`` and ``etc/`` (see README "PX4 SITL"); ``ACMS_PX4_SITL`` names it.
+``bin/px4`` and ``etc/`` (see docs/px4.md, "PX4 SITL"); ``ACMS_PX4_SITL`` names it.
 
 Instance i uses TCP 4560 + i (the bridge), UDP 18570 + i (PX4's GCS link), UDP 14580 + i
 (its offboard link) and the machine-wide /tmp/px4_lock-i and /tmp/px4-sock-i: an instance is
@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 ARCHIVE_ENV = "ACMS_PX4_SITL"
 HOW_TO_GET = (f"set {ARCHIVE_ENV} to a PX4 SITL archive (px4-sitl/bin/px4 and px4-sitl/etc of PX4-Autopilot's "
-              "px4_sitl_default build; README 'PX4 SITL' says how to build one)")
+              "px4_sitl_default build; docs/px4.md, 'PX4 SITL', says how to build one)")
 AIRFRAME_FILE = "etc/init.d-posix/airframes/22001_none_acms_octa"
 AIRFRAME_ENV = {"PX4_SYS_AUTOSTART": "22001", "PX4_SIM_MODEL": "none_acms_octa", "PX4_SIM_HOSTNAME": "127.0.0.1"}
 SIM_PORT, GCS_PORT, OFFBOARD_PORT = 4560, 18570, 14580  # + instance (etc/init.d-posix/px4-rc.mavlink)

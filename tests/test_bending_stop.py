@@ -147,7 +147,7 @@ def pull(modes: int, tension: float, seconds: float, **changes):
 
 @pytest.mark.parametrize("modes, seconds", [(1, 5.0), (3, 3.0)])
 def test_a_full_pull_from_rest_meets_the_stop_and_the_run_goes_on(modes, seconds):
-    """The issue's case (tendon command (0.5, -1, -1) or the README's (1, -1, -1): tendon 1 at
+    """The issue's case (tendon command (0.5, -1, -1) or docs/px4.md's (1, -1, -1): tendon 1 at
     the full 14 N, the others slack): the arm overshoots into the stop (no step refused), the
     critically damped stop does not throw it back past its rest, and it settles where 14 N
     holds it, F r / k_el = 3.11 rad, just short of the limit; the energy budget only falls."""

@@ -297,7 +297,7 @@ def test_a_px4_user_pulls_a_tendon_with_do_set_actuator(fmus):
 
 
 def test_a_full_tendon_pull_in_hover_meets_the_end_stop_and_the_sensors_go_on(fmus):
-    """The issue's case, measured with a real PX4: DO_SET_ACTUATOR (1, -1, -1), the README's
+    """The issue's case, measured with a real PX4: DO_SET_ACTUATOR (1, -1, -1), docs/px4.md's
     example (tendon 1 at the full 14 N), in hover. The arm overshoots into its end stop at
     arm.max_bending and rests just short of it (14 N hold 3.11 rad); no step is refused and
     every HIL_SENSOR carries the IMU, for 1.5 s."""

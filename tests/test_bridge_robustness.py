@@ -228,7 +228,7 @@ def test_gcs_ignores_commands_addressed_to_others(fmus):
 
 
 def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
-    """The README's tendon command (1, -1, -1) with the arm's end stop off: the step that
+    """docs/px4.md's tendon command (1, -1, -1) with the arm's end stop off: the step that
     winds it 1 rad past its limit is refused; the ground station is told (STATUSTEXT, an
     EMERGENCY heartbeat, no sensor healthy in SYS_STATUS) until a reboot resets it."""
     run, peer = linked(fmus, ground=False, speed=0.0, params=UNSTOPPED)

@@ -37,7 +37,7 @@ def _program(variable: str, name: str) -> Path:
     path = os.environ.get(variable)
     if not path:
         pytest.skip(f"{variable} is not set: point it at {name} to run the FMUs in it "
-                    "(see the README's 'FMI tools' section for how to build it)")
+                    "(see docs/fmus.md for how to build it)")
     if not os.access(path, os.X_OK):
         pytest.fail(f"{variable}={path} is not an executable program")
     return Path(path)

@@ -1,4 +1,4 @@
-"""The checks a correct model passes (the README's "Verification" table).
+"""The checks a correct model passes (docs/results.md, "Verification").
 
 Numbers in comments are the check numbers of that table.
 """

@@ -23,7 +23,7 @@ from acms_fmu.viewer.browser import find_chromium, page_dom, screenshot, viewer_
 
 TIP_TOLERANCE_M = 1e-3  # the bound; float32 storage gives about 1e-7 m
 ATTITUDE_TOLERANCE_RAD = 1e-6
-MAX_50S_REPLAY_BYTES = 3_000_000  # "reasonable" for the paper's 50 s runs, see README
+MAX_50S_REPLAY_BYTES = 3_000_000  # "reasonable" for the paper's 50 s runs, see docs/replay.md
 
 
 def _run(tmp_path_factory, name, *sets):

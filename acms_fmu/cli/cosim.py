@@ -81,7 +81,7 @@ def register_runs(sub) -> None:
     p = sub.add_parser("build-controller-fmu", help="your controller class as a controller FMU (for cosim --controller-fmu)",
                        description="Build an FMI 2.0 co-simulation FMU of a controller class (the interface of "
                                    "acms_fmu.control.interfaces): its module file is bundled, the FMU has the "
-                                   "variables of the controller FMU interface (README: Your own controller).",
+                                   "variables of the controller FMU interface (docs/controllers.md).",
                        epilog="examples:\n  acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu\n"
                               "  acms build-controller-fmu examples.pd_controller:PDController --out pd-soft.fmu "
                               "--option damping_ratio=0.7\n"
@@ -105,7 +105,7 @@ def register_runs(sub) -> None:
                               "  acms cosim helix --controller-fmu pd.fmu     # your controller FMU; writes "
                               "out/cosim-helix/ACMS.ssp too\n"
                               "  acms cosim fmus/ACMS.ssp --controller-fmu pd.fmu\n"
-                              "(the variables a controller FMU must have: README, Your own controller)")
+                              "(the variables a controller FMU must have: docs/controllers.md)")
     p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
     p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
     p.add_argument("--fmus", default=FMU_DIR, help="directory of the FMUs for a scenario (default: %(default)s, "

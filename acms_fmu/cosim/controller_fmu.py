@@ -1,7 +1,7 @@
 """A controller FMU of your own in the closed loop: the interface it must have, checked at load.
 
 The interface (the variable names of ACMSController, so either FMU can take the other's
-place; ``acms_fmu.fmu.plugin`` defines it, the README lists it under "Your own controller"):
+place; ``acms_fmu.fmu.plugin`` defines it, docs/controllers.md lists it):
 
 - inputs, Real: ``xi[1..8]`` (m, rad), ``xi_dot[1..8]`` (m/s, rad/s), ``xi_d[1..8]``,
   ``xi_d_dot[1..8]``, ``xi_d_ddot[1..8]`` (m/s2, rad/s2), in the order

@@ -1,6 +1,6 @@
 """Kinematics of the UAV (Euler angles) and of the constant-curvature arm.
 
-Conventions (README, "Conventions"): world ENU, body FLU,
+Conventions (docs/options.md, "Conventions"): world ENU, body FLU,
 R_q = Rz(yaw) Ry(pitch) Rx(roll); body rates omega^q = Q phi_dot (eq. 3).
 
 The arm is described in the bending-vector chart u = (ux, uy) = theta (cos phi, sin phi),

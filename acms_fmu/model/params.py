@@ -1,6 +1,6 @@
 """Physical parameters of the ACMS as typed, validated dataclasses.
 
-Every default cites its source in a comment (the README's "Parameters" table
+Every default cites its source in a comment (docs/options.md, "Parameters",
 lists them). Every value can be overridden from a TOML file::
 
     [uav]

@@ -23,7 +23,7 @@ A scenario file looks like::
     [wind]              # mean (m/s, world); [wind.gust] amplitude, start, rise, hold;
                         # [wind.turbulence] intensity, height, airspeed, seed (Dryden)
 
-Every key, its unit and default: :data:`KEYS` (``acms scenario --help``, README).
+Every key, its unit and default: :data:`KEYS` (``acms scenario --help``, docs/scenarios.md).
 Any value can be changed from the command line with ``--set key=value`` (dotted keys,
 TOML values): ``--set duration=10 --set uncertainty.uav_mass_scale=1.2
 --set plant.arm.length=0.6 --set controller.adaptation=false``. Booleans are TOML's
@@ -86,7 +86,7 @@ def trajectory_keys() -> list[tuple[str, str, str, str]]:
 
 
 _EIGHT = "8 numbers, one per coordinate x y z roll pitch yaw ux uy"
-#: Every scenario key: (key, unit, default, meaning). The README's table is this one.
+#: Every scenario key: (key, unit, default, meaning). docs/scenarios.md's table is this one.
 KEYS: list[tuple[str, str, str, str]] = [
     ("name", "", '"scenario"', "names the run and its default output directory out/NAME; letters, digits, . _ -"),
     ("description", "", '""', "free text"),
