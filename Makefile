@@ -47,9 +47,11 @@ test: $(STAMP) $(MAVPROXY_STAMP)
 check: $(STAMP)
 	$(BIN)/python -m pytest -q -x -n $(JOBS) --dist loadfile -m "not slow and not px4 and not browser"
 
-# the documentation site into $(OUT)/docs (open $(OUT)/docs/index.html): warnings are errors and
-# every cross-reference must resolve, as in tests/test_docs.py
+# the documentation site into $(OUT)/docs (open $(OUT)/docs/index.html): the generated tables must
+# be current (python docs/generate.py rewrites them), warnings are errors and every
+# cross-reference must resolve, as in tests/test_docs.py
 docs: $(STAMP)
+	$(BIN)/python docs/generate.py --check
 	$(BIN)/python -m sphinx -W --keep-going -n -q -b html docs $(OUT)/docs
 
 bench: $(FMUS)

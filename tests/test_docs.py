@@ -48,3 +48,31 @@ def test_the_readme_links_to_pages_that_exist():
     targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in t}
     missing = [t for t in sorted(targets) if not (ROOT / t).exists()]
     assert not missing, missing
+
+
+def _generator():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("docs_generate", ROOT / "docs" / "generate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_generated_tables_are_the_codes():
+    generate = _generator()
+    assert generate.stale() == [], "run python docs/generate.py"
+
+
+def test_the_parameter_table_has_every_field_with_its_unit():
+    import dataclasses
+
+    from acms_fmu.model.params import ACMSParams
+    text = (ROOT / "docs" / "parameters.md").read_text()
+    params = ACMSParams()
+    for section in dataclasses.fields(ACMSParams):
+        for f in dataclasses.fields(getattr(params, section.name)):
+            row = next((line for line in text.splitlines() if line.startswith(f"| `{section.name}.{f.name}` |")), None)
+            assert row is not None, f"{section.name}.{f.name}"
+            assert row.split(" | ")[1] == f.metadata["unit"], row
+    # shown as a reader writes it, not as its last binary digit
+    assert "| `uav.mass` | kg | 3.473 |" in text

@@ -231,7 +231,7 @@ def test_cosim_params_file(tmp_path, fmus, capsys):
 
 
 def test_every_scenario_key_is_documented():
-    readme = (Path(__file__).parent.parent / "docs" / "scenarios.md").read_text()
+    readme = (Path(__file__).parent.parent / "docs" / "scenario-keys.md").read_text()
     from acms_fmu.cli import build_parser
     helptext = build_parser()._subparsers._group_actions[0].choices["scenario"].format_help()
     for key, unit, default, meaning in KEYS:
