@@ -30,9 +30,10 @@ $(FMUS) &: $(STAMP) $(SOURCES)
 
 fmus: $(FMUS)
 
-# the paper's helix through the three FMUs under the fmpy master
+# the paper's helix through the three FMUs under the fmpy master, into out/cosim-helix (a fresh
+# out/cosim-helix-2, -3, ... when an earlier demo is there: it prints where)
 demo: $(FMUS)
-	$(BIN)/acms cosim helix --fmus fmus --out $(OUT)/helix
+	$(BIN)/acms cosim helix --fmus fmus
 
 # test processes (pytest-xdist): one per core of the 2-core machine the suite is sized for;
 # a module's tests stay in one process (--dist loadfile), so its fixtures are made once

@@ -1,9 +1,12 @@
 """A run's outputs are its own (issue "Hostile inputs, round two", item 2): a run into a
-folder that holds an earlier run's files removes those first (a failed run leaves no other
-run's figures or replay beside its CSV), never anything else, and each file is written to a
-temporary name and renamed into place."""
+folder that holds an earlier run's files (``--force``) removes those first (a failed run
+leaves no other run's figures or replay beside its CSV), never anything else, and each file
+is written to a temporary name and renamed into place. And no run replaces an earlier one
+unless told (issue #24): without ``--out`` it goes to a fresh folder beside it, and an
+``--out`` that holds a run is refused without ``--force``."""
 import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -29,7 +32,7 @@ def test_failed_simulate_leaves_no_earlier_outputs(tmp_path, capsys):
     assert main(["simulate", "helix", "--out", str(out), "--quiet"]) == 0
     assert all((out / n).is_file() for n in FIGURES + ["replay.html", "timeseries.csv"])
     _user_file(out)
-    assert main(["simulate", "helix", "--out", str(out), "--quiet", "--controller",
+    assert main(["simulate", "helix", "--out", str(out), "--quiet", "--force", "--controller",
                  "plugin_controllers:RaisingAtOnce"]) == 3
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "diverged" and m["time_reached_s"] == 0.0 and "ZeroDivisionError" in m["reason"]
@@ -45,10 +48,34 @@ def test_failed_cosim_leaves_no_earlier_replay(tmp_path, fmus, capsys):
     _user_file(out)
     diverging = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--set", "plant.arm.stop_stiffness=0",
                  "--duration", "20"]
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--out", str(out), "--quiet"] + diverging) == 3
+    assert main(["cosim", "helix", "--fmus", str(fmus), "--out", str(out), "--quiet", "--force"] + diverging) == 3
     assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"
     assert not (out / "replay.html").exists() and all((out / n).is_file() for n in FIGURES)
     _user_files_kept(out)
+
+
+def _files(folder):
+    return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(folder.iterdir())}
+
+
+def test_a_second_simulate_does_not_touch_the_first_runs_files(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    run = ["simulate", "helix", "--duration", "0.2", "--quiet", "--no-replay"]
+    assert main(run) == 0
+    first = tmp_path / "out" / "helix"
+    before = _files(first)
+    assert {"timeseries.csv", "metrics.json", "scenario.toml", "states.png"} <= set(before)
+    capsys.readouterr()
+    assert main(run + ["--set", "controller.adaptation=false"]) == 0
+    assert _files(first) == before
+    second = tmp_path / "out" / "helix-2"
+    assert set(_files(second)) == set(before)
+    assert f"out/helix holds an earlier run, kept; this run's outputs are in {Path('out/helix-2')}" \
+        in capsys.readouterr().out
+    # a folder named by --out that holds a run: refused, naming --force, nothing written
+    assert main(run + ["--out", str(first)]) == 2
+    assert "--force" in capsys.readouterr().err and _files(first) == before
+    # (--force replaces it: test_failed_simulate_leaves_no_earlier_outputs)
 
 
 def test_run_outputs_name_every_figure():

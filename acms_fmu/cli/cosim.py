@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
-from .sim import NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, replays, run_title, summary_line
+from .sim import (FORCE_HELP, NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, output_folder, replays,
+                  run_title, summary_line)
 
 FMU_DIR = "fmus"  # where build-fmus writes and cosim looks by default
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
@@ -47,6 +48,8 @@ def _cmd_cosim(args) -> int:
 
     sets = list(args.set or [])
     fmu_dir = Path(args.fmus)
+    stem = Path(args.target).stem
+    out, notice = output_folder(args, f"out/cosim-{stem}")  # refused here, before any FMU is built
     if args.target.endswith(".ssp"):
         if not Path(args.target).is_file():
             raise FileNotFoundError(f"{args.target}: no such SSP file (acms build-fmus writes fmus/ACMS.ssp)")
@@ -56,19 +59,17 @@ def _cmd_cosim(args) -> int:
                                     f"(build them: acms build-fmus --out {args.fmus})")
         print(f"FMUs missing in {fmu_dir}: building them", file=sys.stderr)
         build_fmus_into(fmu_dir)
-    stem = Path(args.target).stem
-    out = Path(args.out or f"out/cosim-{stem}")
     title, subtitle = run_title(stem, out, sets, args.params)
     metrics, paths = cosim(args.target, out, fmu_dir, sets, args.ordering, args.step, args.transient, args.duration,
                            progress=None if not args.quiet else False, params=args.params,
                            title=f"{title} (FMUs)", started=announce(args, f"{args.target} through the FMUs"),
                            controller_fmu=Path(args.controller_fmu) if args.controller_fmu else None,
-                           finished=lambda m, written: finish(m, written, f"cosim {stem}", out))
+                           finished=lambda m, written: finish(m, written, f"cosim {stem}", out, notice))
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out)
     if "position_rms_m" in metrics:
         print(summary_line(metrics) + f" [{metrics['mode']}]")
-    return finish(metrics, paths, f"cosim {stem}", out)
+    return finish(metrics, paths, f"cosim {stem}", out, notice)
 
 
 def register_runs(sub) -> None:
@@ -108,6 +109,7 @@ def register_runs(sub) -> None:
                               "(the variables a controller FMU must have: docs/controllers.md)")
     p.add_argument("target", help="helix, infinity, a scenario TOML file, or an SSP file")
     p.add_argument("--out", help="output directory (default: out/cosim-NAME)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--fmus", default=FMU_DIR, help="directory of the FMUs for a scenario (default: %(default)s, "
                                                     "built if missing; any other directory must hold them)")
     p.add_argument("--ordering", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",

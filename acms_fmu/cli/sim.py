@@ -21,16 +21,30 @@ PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), repla
                "--set plant.* still applies")
 QUIET_HELP = "no progress bar"
 NO_REPLAY_HELP = "no replay.html (3-D replay, see acms view)"
+FORCE_HELP = ("replace the earlier run in --out (without it such a folder is refused; with no --out a run "
+              "that would land on an earlier one goes to out/NAME-2, -3, ...)")
 
 
 # --- shared by the commands that run a flight ----------------------------------------
+def output_folder(args, default: str) -> tuple[Path, str]:
+    """The run's folder (:func:`acms_fmu.sim.output.run_folder`): ``--out``, else ``default``
+    or a fresh one beside it; and the notice that says so, printed (:func:`finish`) once the
+    run has written there."""
+    from ..sim.output import run_folder
+
+    return run_folder(args.out, default, args.force)
+
+
 def load_params(path: str | None) -> ACMSParams:
     return ACMSParams.from_toml(path) if path else ACMSParams()
 
 
-def finish(metrics: dict, paths, label: str, out: Path) -> int:
-    """List what was written; a run that did not complete gets one line on stderr and a
-    non-zero status (130 SIGINT, 143 SIGTERM, 3 diverged)."""
+def finish(metrics: dict, paths, label: str, out: Path, notice: str = "") -> int:
+    """List what was written (after the notice of :func:`output_folder`, if any); a run that
+    did not complete gets one line on stderr and a non-zero status (130 SIGINT, 143 SIGTERM,
+    3 diverged)."""
+    if notice:
+        print(notice)
     for p in paths:
         print(f"  wrote {p}")
     status = metrics.get("status", "completed")
@@ -94,7 +108,7 @@ def _cmd_demo(args) -> int:
     from ..model.factory import make_model
 
     model = make_model(load_params(args.params))
-    out = Path(args.out)
+    out, notice = output_folder(args, "out/demo")
     m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
                       progress=None if not args.quiet else False,
                       started=announce(args, f"open loop, {args.duration:g} s"))
@@ -102,7 +116,7 @@ def _cmd_demo(args) -> int:
         print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
               f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
     names = ["timeseries.csv", "metrics.json", "params.toml"] + (["openloop.png"] if m["final_q1_rad"] is not None else [])
-    return finish(m, [out / n for n in names], "demo", out)
+    return finish(m, [out / n for n in names], "demo", out, notice)
 
 
 def _cmd_simulate(args) -> int:
@@ -117,7 +131,7 @@ def _cmd_simulate(args) -> int:
         load_controller_class(args.controller, "--controller")  # refused here by the option's name
         sets.append(f"controller.class={args.controller}")
     scenario = load_scenario(args.scenario, sets, args.params)
-    out = Path(args.out or f"out/{scenario.name}")
+    out, notice = output_folder(args, f"out/{scenario.name}")
     title, subtitle = run_title(scenario.name, out, sets, args.params)
     metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False, title=title,
                               subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
@@ -125,7 +139,7 @@ def _cmd_simulate(args) -> int:
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:
         print(summary_line(metrics))
-    return finish(metrics, paths, scenario.name, out)
+    return finish(metrics, paths, scenario.name, out, notice)
 
 
 def _cmd_reproduce(args) -> int:
@@ -151,7 +165,8 @@ def register_runs(sub) -> None:
     """``demo``, ``simulate``, ``reproduce``."""
     p = sub.add_parser("demo", help="open-loop simulation: hover thrust, one tendon pulled",
                        epilog="example:\n  acms demo --duration 3 --tension 4 --out out/demo")
-    p.add_argument("--out", default="out/demo", help="output directory (default: %(default)s)")
+    p.add_argument("--out", help="output directory (default: out/demo)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--duration", type=float, default=3.0, help="simulated time in s (default: %(default)s)")
     p.add_argument("--tension", type=float, default=4.0, help="tension on tendon 1 in N (default: %(default)s)")
     p.add_argument("--params", help="TOML parameter file (defaults: acms params)")
@@ -170,6 +185,7 @@ def register_runs(sub) -> None:
                               "beside it; the working directory is searched for its module)")
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
     p.add_argument("--out", help="output directory (default: out/NAME)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
     p.add_argument("--controller", metavar="MODULE:CLASS",
                    help="your controller class instead of the built-in one (as --set controller.class=...; "

@@ -27,6 +27,44 @@ def replace_atomically(path: Path, write) -> Path:
     return path
 
 
+#: the files that mark a folder as holding a run (every run writes both, a failed one too)
+RUN_MARKERS = ("metrics.json", "timeseries.csv")
+
+
+def holds_a_run(folder: Path) -> bool:
+    """Whether folder holds an earlier run's outputs (one of :data:`RUN_MARKERS`)."""
+    return any((Path(folder) / name).is_file() for name in RUN_MARKERS)
+
+
+def run_folder(out: str | Path | None, default: str | Path, force: bool = False) -> tuple[Path, str]:
+    """The folder a run writes to, never over an earlier run without being told, and a notice
+    to print ("" when there is nothing to say).
+
+    - ``out`` None (no ``--out``): ``default`` (``out/NAME``), or the first of
+      ``out/NAME-2``, ``out/NAME-3``, ... that holds no run when it does;
+    - ``out`` given: that folder; one that holds an earlier run is refused
+      (:class:`~acms_fmu.validation.ParameterError` naming ``--out`` and ``--force``) unless
+      ``force``, and then the earlier run's files are replaced (the user's others are kept).
+    """
+    from ..validation import ParameterError
+
+    if out is not None:
+        folder = Path(out)
+        if holds_a_run(folder) and not force:
+            marker = next(name for name in RUN_MARKERS if (folder / name).is_file())
+            raise ParameterError(f"--out {folder} holds an earlier run ({marker}): name another folder, "
+                                 f"or give --force to replace it")
+        return folder, ""
+    folder = Path(default)
+    if not holds_a_run(folder):
+        return folder, ""
+    n = 2
+    while holds_a_run(folder.with_name(f"{folder.name}-{n}")):
+        n += 1
+    fresh = folder.with_name(f"{folder.name}-{n}")
+    return fresh, f"acms: {folder} holds an earlier run, kept; this run's outputs are in {fresh}"
+
+
 def write_text(path: Path, text: str) -> Path:
     """text (UTF-8) into path, atomically (:func:`replace_atomically`)."""
     return replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
