@@ -1,5 +1,5 @@
 """acms-fmu: the coupled Euler-Lagrange model of an aerial continuum manipulation system.
-May import model, on first use of a name below; the layers are pyproject.toml's [tool.importlinter].
+May import model and sim, on first use of a name below; the layers are pyproject.toml's [tool.importlinter].
 
 >>> from acms_fmu import ACMSModel
 >>> model = ACMSModel()            # default parameters (see acms_fmu.model.params)
@@ -16,6 +16,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "ACMSModel": ".model.dynamics", "make_model": ".model.factory", "ACMSParams": ".model.params", "Actuation": ".model.actuation",
     "IntegratorSettings": ".model.plant", "ParameterError": ".model.params", "Plant": ".model.plant",
+    "run": ".sim.runs", "load_run": ".sim.runs", "Run": ".sim.runs",
 }
 __all__ = sorted(_EXPORTS)
 

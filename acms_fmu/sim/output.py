@@ -36,15 +36,17 @@ def holds_a_run(folder: Path) -> bool:
     return any((Path(folder) / name).is_file() for name in RUN_MARKERS)
 
 
-def run_folder(out: str | Path | None, default: str | Path, force: bool = False) -> tuple[Path, str]:
+def run_folder(out: str | Path | None, default: str | Path, force: bool = False,
+               names: tuple[str, str] = ("--out", "--force")) -> tuple[Path, str]:
     """The folder a run writes to, never over an earlier run without being told, and a notice
     to print ("" when there is nothing to say).
 
     - ``out`` None (no ``--out``): ``default`` (``out/NAME``), or the first of
       ``out/NAME-2``, ``out/NAME-3``, ... that holds no run when it does;
     - ``out`` given: that folder; one that holds an earlier run is refused
-      (:class:`~acms_fmu.validation.ParameterError` naming ``--out`` and ``--force``) unless
-      ``force``, and then the earlier run's files are replaced (the user's others are kept).
+      (:class:`~acms_fmu.validation.ParameterError` naming ``--out`` and ``--force``, or the
+      ``names`` given) unless ``force``, and then the earlier run's files are replaced (the
+      user's others are kept).
     """
     from ..validation import ParameterError
 
@@ -52,8 +54,8 @@ def run_folder(out: str | Path | None, default: str | Path, force: bool = False)
         folder = Path(out)
         if holds_a_run(folder) and not force:
             marker = next(name for name in RUN_MARKERS if (folder / name).is_file())
-            raise ParameterError(f"--out {folder} holds an earlier run ({marker}): name another folder, "
-                                 f"or give --force to replace it")
+            raise ParameterError(f"{names[0]} {folder} holds an earlier run ({marker}): name another folder, "
+                                 f"or give {names[1]} to replace it")
         return folder, ""
     folder = Path(default)
     if not holds_a_run(folder):

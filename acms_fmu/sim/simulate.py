@@ -22,9 +22,11 @@ from .scenario import Scenario
 
 
 def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=None,
-                    python_loop: bool = False) -> tuple[Recorder, dict]:
+                    python_loop: bool = False, controller=None) -> tuple[Recorder, dict]:
     """Simulate the scenario; returns the recorded rows and the metrics. ``started()``, if
-    given, is called when the compiled code is loaded and stepping begins.
+    given, is called when the compiled code is loaded and stepping begins. ``controller``, if
+    given, replaces the scenario's (an instance already built, checked as
+    :class:`~acms_fmu.control.interfaces.CheckedController` does: :func:`acms_fmu.sim.runs.run`).
 
     The built-in controller and trajectories step in the compiled loop
     (:mod:`acms_fmu.sim.closed_loop`), anything else (or everything, with ``python_loop``:
@@ -39,11 +41,12 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     """
     model = make_model(scenario.plant)
     plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
-    ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
+    # the ASMC, or controller.class (interfaces.CheckedController), or the caller's
+    ctrl = scenario.make_controller() if controller is None else controller
     dt, steps = scenario.step, scenario.steps
     rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
                    contact=model.contact if model.params.contact.surfaces else None)
-    compiled = closed_loop.supports(scenario) and not python_loop
+    compiled = closed_loop.supports(scenario) and not python_loop and controller is None
 
     def warm_up():  # compiled code loads before the clock starts
         if compiled:
