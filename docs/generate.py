@@ -76,7 +76,7 @@ def parameters_markdown() -> str:
     lines = [HEADER.format(source="the fields of acms_fmu/model/params.py") + "# Parameters", "",
              "Every physical parameter, its unit (FMI's unit names: `N.m` newton metre, `m/s2` metre per",
              "second squared, `1` a ratio, empty for counts and switches), default and meaning.",
-             "`acms params` prints them as TOML; a parameter file (`--params FILE`, or a scenario's",
+             "`acms params` prints them as TOML, each under a comment with its unit; a parameter file (`--params FILE`, or a scenario's",
              "`plant` table, `--set plant.SECTION.NAME=VALUE`) sets any subset. Every value is",
              "validated at construction and a refused one is named with its value and rule.",
              "Where each default comes from: [Parameters and their sources](options.md#parameters).",

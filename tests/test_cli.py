@@ -1,4 +1,5 @@
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -38,7 +39,13 @@ def test_params_round_trip_and_bad_file(tmp_path, capsys):
     path = tmp_path / "p.toml"
     assert main(["params", "--write", str(path)]) == 0
     assert main(["params", "--check", str(path)]) == 0
-    path.write_text(path.read_text().replace("count = 8\nradius", "count = 2\nradius"))
+    from acms_fmu.model.params import ACMSParams
+    assert ACMSParams.from_toml(path) == ACMSParams()  # the defaults, bit for bit
+    text = path.read_text()
+    # every value under its unit and meaning (a count has no unit)
+    assert "# kg: UAV mass without the arm\nmass = " in text and "\n# N: maximum thrust per rotor\n" in text
+    assert "\n# number of rotors" in text
+    path.write_text(re.sub(r"^count = 8$", "count = 2", text, count=1, flags=re.M))
     assert main(["params", "--check", str(path)]) == 2
     assert "rotors.count = 2" in capsys.readouterr().err
 

@@ -245,12 +245,31 @@ def _cmd_scenario(args) -> int:
     return 0
 
 
+def params_with_units(params: ACMSParams) -> str:
+    """The parameters as TOML (:meth:`ACMSParams.to_toml`), each value under a comment with its
+    unit and meaning (the fields' metadata): the file ``acms params > my.toml`` writes."""
+    import dataclasses
+
+    notes = {f"{section.name}.{f.name}": f.metadata for section in dataclasses.fields(params)
+             for f in dataclasses.fields(getattr(params, section.name))}
+    lines, table = [], ""
+    for line in params.to_toml().splitlines():
+        if line.startswith("["):
+            table = line.strip("[]")
+        elif " = " in line and f"{table}.{line.split(' = ', 1)[0]}" in notes:
+            meta = notes[f"{table}.{line.split(' = ', 1)[0]}"]
+            unit = f"{meta['unit']}: " if meta.get("unit") else ""
+            lines.append(f"# {unit}{meta.get('description', '')}")
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def _cmd_params(args) -> int:
     if args.check:
         p = ACMSParams.from_toml(args.check)
         print(f"{args.check}: valid (total mass {p.total_mass:.4f} kg)")
         return 0
-    return write_or_print(ACMSParams().to_toml(), args.write)
+    return write_or_print(params_with_units(ACMSParams()), args.write)
 
 
 def _scenario_epilog() -> str:
