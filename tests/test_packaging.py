@@ -34,7 +34,7 @@ def installed(tmp_path_factory):
     root = tmp_path_factory.mktemp("fresh")
     src = root / "src"
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
-        ".git", ".venv*", "out", "fmus", "docs", "tests", "benchmarks", "examples", "build", "*.egg-info",
+        ".git", ".venv*", "out", "fmus", "docs", "tests", "benchmarks", "build", "*.egg-info",
         "__pycache__", ".pytest_cache", ".hypothesis"))
     with open(src / "acms_fmu" / "model" / "params.py", "a") as f:
         f.write(MARK)
@@ -52,8 +52,9 @@ def installed(tmp_path_factory):
 
 
 def source_packages() -> list[str]:
-    """Every package of the checkout, by import name (bridge/ is acms_fmu.bridge)."""
-    names = []
+    """Every package of the checkout, by import name (bridge/ is acms_fmu.bridge, examples/
+    acms_fmu.examples)."""
+    names = ["acms_fmu.examples"]
     for init in sorted((REPO / "acms_fmu").rglob("__init__.py")) + sorted((REPO / "bridge").rglob("__init__.py")):
         rel = init.parent.relative_to(REPO).parts
         names.append(".".join(("acms_fmu",) + rel if rel[0] == "bridge" else rel))
@@ -129,3 +130,42 @@ print(json.dumps({{"log": m.messages, "out": out, "host": acms_fmu.__file__,
     assert str(REPO) in result["host"]
     assert any(f"sources {theirs[0]}: this FMU's bundle" in line for line in result["log"]), result["log"]
     assert all(x == x for x in result["out"])  # finite reference outputs from the bundle's code
+
+
+def test_an_installed_example_the_notebook_and_run_outside_the_tree(installed):
+    """The must-show of issue #24, as a user of the wheel: the examples copied by acms examples,
+    the copied PD controller flown from there, the notebook's cells run in order, and run()
+    from Python giving the DataFrame of acms simulate's CSV. One process after the copy: the
+    in-process kernels compile once in the fresh environment (most of this test's time)."""
+    bin_dir, work, cache = installed
+    env = clean_env(ACMS_FMU_CACHE=str(cache), MPLBACKEND="Agg")
+    r = subprocess.run([str(bin_dir / "acms"), "examples", "--copy", "ex"], cwd=work, capture_output=True,
+                       text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    probe = """
+import json, os, pathlib
+import pandas as pd
+import acms_fmu
+from acms_fmu.cli import main
+os.chdir("ex")  # the copied controller, found in the working directory as the command says
+assert main(["simulate", "helix", "--duration", "0.3", "--controller", "pd_controller:PDController",
+             "--quiet", "--no-replay", "--out", "pd"]) == 0
+os.chdir("..")
+assert main(["simulate", "helix", "--duration", "0.3", "--quiet", "--no-replay", "--out", "cli"]) == 0
+notebook = json.loads(pathlib.Path("ex/first_flight.ipynb").read_text())
+namespace = {"__name__": "__main__"}
+for cell in notebook["cells"]:
+    if cell["cell_type"] == "code":
+        exec("".join(cell["source"]), namespace)
+flight = acms_fmu.run("helix", duration=0.3)
+csv = pd.read_csv("cli/timeseries.csv", float_precision="round_trip")
+pd.testing.assert_frame_equal(flight.series, csv, check_exact=True, check_dtype=False)
+print(json.dumps({"where": acms_fmu.__file__, "notebook": namespace["pd"].completed, "rows": len(flight.series),
+                  "pd": json.loads(pathlib.Path("ex/pd/metrics.json").read_text())["controller"]}))
+"""
+    r = subprocess.run([str(bin_dir / "python"), "-c", probe], cwd=work, capture_output=True, text=True,
+                       timeout=900, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    result = json.loads(r.stdout.splitlines()[-1])
+    assert "site-packages" in result["where"] and result["notebook"] and result["rows"] == 31
+    assert result["pd"] == "pd_controller:PDController"

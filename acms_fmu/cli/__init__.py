@@ -32,6 +32,7 @@ examples:
   acms cosim helix                  the helix through the three FMUs (fmpy master), outputs in out/cosim-helix
   acms cosim fmus/ACMS.ssp --ordering jacobi
   acms campaign robustness.toml     many runs over grids and random samples on Dask; --help shows two specs
+  acms examples --copy my-examples  the examples installed with the package (a controller, a notebook), to edit
   acms simulate helix --controller examples.pd_controller:PDController   your own controller class
   acms build-controller-fmu examples.pd_controller:PDController --out pd.fmu
   acms cosim helix --controller-fmu pd.fmu   your controller FMU in place of ACMSController

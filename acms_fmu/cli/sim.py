@@ -272,6 +272,64 @@ def _cmd_params(args) -> int:
     return write_or_print(params_with_units(ACMSParams()), args.write)
 
 
+def examples_folder() -> Path:
+    """Where the examples are: the installed ``acms_fmu.examples`` (a clone's ``examples/``
+    through the editable install), else the source tree's ``examples/``."""
+    from importlib import resources
+
+    try:
+        return Path(str(resources.files("acms_fmu.examples")))
+    except ModuleNotFoundError:  # the source tree on sys.path, not installed
+        return Path(__file__).resolve().parents[2] / "examples"
+
+
+def example_files() -> dict[str, str]:
+    """Each example's file name and its first line of description (a module's docstring, a
+    spec's first comment, a notebook's title)."""
+    import ast
+    import itertools
+    import json
+
+    found = {}
+    for path in sorted(examples_folder().iterdir()):
+        if path.name.startswith(("_", ".")) or path.suffix not in (".py", ".toml", ".ipynb"):
+            continue
+        text = path.read_text()
+        if path.suffix == ".py":
+            line = (ast.get_docstring(ast.parse(text)) or "").splitlines()[:1]
+        elif path.suffix == ".toml":
+            lead = [ln.lstrip("# ") for ln in itertools.takewhile(lambda ln: ln.startswith("#"), text.splitlines())]
+            line = [" ".join(lead)] if lead else []
+        else:
+            cells = [c for c in json.loads(text)["cells"] if c["cell_type"] == "markdown"]
+            line = ["".join(cells[0]["source"]).splitlines()[0].lstrip("# ")] if cells else []
+        found[path.name] = line[0] if line else ""
+    return found
+
+
+def _cmd_examples(args) -> int:
+    import shutil
+
+    files = example_files()
+    if not args.copy:
+        width = max(map(len, files))
+        for name, what in files.items():
+            print(f"  {name:<{width}}  {what}")
+        print(f"(in {examples_folder()}; acms examples --copy DIR copies them there)")
+        return 0
+    dest = Path(args.copy)
+    there = [name for name in files if (dest / name).exists()]
+    if there and not args.force:
+        raise ParameterError(f"--copy {dest}: {', '.join(there)} already there; name another folder, or give "
+                             f"--force to replace them")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in files:
+        shutil.copyfile(examples_folder() / name, dest / name)
+        print(f"  wrote {dest / name}")
+    print(f"then, in {dest}: acms simulate helix --controller pd_controller:PDController")
+    return 0
+
+
 def _scenario_epilog() -> str:
     """The scenario keys (the scenario module loads the controller and so numba: called
     only when the help is printed)."""
@@ -284,7 +342,8 @@ def _scenario_epilog() -> str:
 
 
 def register_settings(sub) -> None:
-    """``scenario`` (its epilog a function: the keys need the scenario module), ``params``."""
+    """``scenario`` (its epilog a function: the keys need the scenario module), ``examples``,
+    ``params``."""
     p = sub.add_parser("scenario", help="print a scenario as it would run (every key, after --set); the file format",
                        description="Print a scenario with every setting resolved (defaults filled in, --set and "
                                    "--params applied), as TOML that acms simulate accepts.",
@@ -293,6 +352,13 @@ def register_settings(sub) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a setting (repeatable)")
     p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file")
     p.set_defaults(func=_cmd_scenario)
+
+    p = sub.add_parser("examples", help="list the examples installed with the package, or copy them",
+                       epilog="examples:\n  acms examples\n  acms examples --copy my-examples\n"
+                              "  acms simulate helix --controller acms_fmu.examples.pd_controller:PDController")
+    p.add_argument("--copy", metavar="DIR", help="copy every example into DIR (created if missing)")
+    p.add_argument("--force", action="store_true", help="with --copy: replace files of the same names in DIR")
+    p.set_defaults(func=_cmd_examples)
 
     p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
                        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml")
