@@ -111,10 +111,23 @@ def test_cold_start_says_it_compiles(tmp_path, monkeypatch):
     err = io.StringIO()
     calls = []
     compiling_notice(lambda: calls.append(1), stream=err)
-    assert calls == [1] and "compiling the model's kernels (first run only" in err.getvalue()
+    assert calls == [1] and "compiling the model's kernels for this machine (first run only" in err.getvalue()
     assert err.getvalue().rstrip().endswith(" s")
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "step.rk4_advance-1.py311.1.nbc").write_bytes(b"")  # what numba leaves
     err = io.StringIO()
     compiling_notice(lambda: calls.append(2), stream=err)
     assert calls == [1, 2] and err.getvalue() == ""  # once: a warm cache says nothing
+
+
+def test_a_cold_start_puts_dots_while_it_compiles_and_returns_what_was_built(tmp_path, monkeypatch):
+    import time
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    err = io.StringIO()
+    built = compiling_notice(lambda: time.sleep(0.35) or "model", stream=err, tick=0.1)
+    assert built == "model"
+    text = err.getvalue()
+    assert text.startswith("acms: compiling the model's kernels for this machine") and text.endswith(" s\n")
+    assert 2 <= text.count(".", text.index("...") + 3) <= 4  # a dot per tick while it ran
+    quiet = io.StringIO()
+    assert compiling_notice(lambda: 7, stream=quiet, enabled=False) == 7 and quiet.getvalue() == ""

@@ -352,18 +352,37 @@ def kernels_cached() -> bool:
     return any(cache.glob("step.*.nbc"))
 
 
-def compiling_notice(warm_up, stream=None) -> None:
-    """Run warm_up(); on a cold cache say first that the model is being compiled, and how
-    long it took (once: later runs load the cache)."""
+#: s between the dots that show a cold start's compilation is going on
+COMPILING_TICK_S = 10.0
+
+
+def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabled: bool = True):
+    """Run warm_up() and return what it returns; on a cold cache say first that the model's
+    kernels are being compiled, put a dot every ``tick`` seconds while they are, and say how
+    long it took (once: later runs load the cache). ``warm_up`` should build the model too:
+    building it compiles kernels, and the notice must come before. ``enabled`` False (a
+    quiet run) says nothing."""
+    import threading
+
     stream = sys.stderr if stream is None else stream
-    if kernels_cached():
-        warm_up()
-        return
-    stream.write("acms: compiling the model's kernels (first run only; cached for later runs) ...")
+    if not enabled or kernels_cached():
+        return warm_up()
+    stream.write("acms: compiling the model's kernels for this machine (first run only, a few minutes on "
+                 "2 cores; cached for later runs) ...")
     stream.flush()
     t0 = time.perf_counter()
+    done = threading.Event()
+
+    def dots():
+        while not done.wait(tick):
+            stream.write(".")
+            stream.flush()
+    ticker = threading.Thread(target=dots, daemon=True)
+    ticker.start()
     try:
-        warm_up()
+        return warm_up()
     finally:
+        done.set()
+        ticker.join()
         stream.write(f" {time.perf_counter() - t0:.0f} s\n")
         stream.flush()

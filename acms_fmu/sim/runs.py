@@ -135,7 +135,8 @@ def _controller_setting(controller) -> tuple[dict[str, Any], Any]:
 
 
 def run(scenario: str | Path = "helix", *, controller=None, plant=None, settings: dict | None = None,
-        out: str | Path | None = None, force: bool = False, progress: bool = False, **overrides: Any) -> Run:
+        out: str | Path | None = None, force: bool = False, progress: bool | None = None,
+        **overrides: Any) -> Run:
     """Fly a scenario in process (the compiled loop for the built-in controller, the Python
     loop for one of yours) and return its :class:`Run`.
 
@@ -154,6 +155,8 @@ def run(scenario: str | Path = "helix", *, controller=None, plant=None, settings
       arrays).
     - ``out``: a folder for the run's files, as ``acms simulate --out`` writes them (one that
       holds an earlier run is refused unless ``force``); None writes nothing.
+    - ``progress``: a progress bar (None: on a terminal only); False also keeps quiet the
+      notice of a first run that compiles the model's kernels.
 
     A refused value raises :class:`~acms_fmu.validation.ParameterError` naming it. A run that
     diverged or was interrupted is returned too: ``Run.completed`` and

@@ -39,23 +39,24 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     ``metrics["traceback"]`` holding the user's traceback; a stop while it runs is honoured
     within :data:`acms_fmu.control.watchdog.POLL_S`.
     """
-    model = make_model(scenario.plant)
-    plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
-    # the ASMC, or controller.class (interfaces.CheckedController), or the caller's
-    ctrl = scenario.make_controller() if controller is None else controller
     dt, steps = scenario.step, scenario.steps
-    rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
-                   contact=model.contact if model.params.contact.surfaces else None)
     compiled = closed_loop.supports(scenario) and not python_loop and controller is None
 
-    def warm_up():  # compiled code loads before the clock starts
+    def build_and_warm_up():  # compiled code loads before the clock starts (building the model compiles too)
+        model = make_model(scenario.plant)
+        plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
+        # the ASMC, or controller.class (interfaces.CheckedController), or the caller's
+        ctrl = scenario.make_controller() if controller is None else controller
+        rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
+                       contact=model.contact if model.params.contact.surfaces else None)
         if compiled:
             closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
         else:
             plant.warm_up()
             ctrl.warm_up()
+        return model, plant, ctrl, rec
 
-    compiling_notice(warm_up)
+    model, plant, ctrl, rec = compiling_notice(build_and_warm_up, enabled=progress is not False)
     if started:
         started()
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
