@@ -4,7 +4,6 @@ The pages are Markdown (MyST), the API reference is generated from the docstring
 the build runs with warnings as errors and nitpicky cross-references (make docs, and
 tests/test_docs.py), so a broken link or a cross-reference to nothing fails it.
 """
-import re
 import sys
 from pathlib import Path
 

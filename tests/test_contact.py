@@ -7,7 +7,6 @@ import tomllib
 
 import numpy as np
 import pytest
-from scipy.integrate import cumulative_simpson
 from scipy.optimize import fsolve
 
 from acms_fmu.model.factory import make_model

@@ -12,7 +12,7 @@ from .rotor_geometry import allocation_matrix
 from .kernels.forces import (INPUT_BLOCK, INPUT_U, MAX_EXTERNAL_LOAD, MAX_WIND_SPEED, input_block_names,
                              input_forces, pack_inputs)
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
-from .params import ACMSParams, RotorParams, TendonParams
+from .params import ACMSParams, TendonParams
 
 
 def tendon_matrix(tendons: TendonParams) -> np.ndarray:

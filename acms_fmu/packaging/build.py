@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import html
 import io
-import math
 import shutil
 import subprocess
 import sys
