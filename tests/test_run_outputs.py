@@ -99,3 +99,14 @@ def test_a_failed_write_keeps_the_old_file(tmp_path):
     assert path.read_text() == "old" and os.listdir(tmp_path) == ["metrics.json"]
     replace_atomically(path, lambda tmp: tmp.write_text("new"))
     assert path.read_text() == "new" and os.listdir(tmp_path) == ["metrics.json"]
+
+
+def test_thrust_and_tension_figures_draw_the_actuators_limits():
+    import numpy as np
+    from acms_fmu.sim.report import columns
+    tab = {n: np.linspace(0.0, 1.0, 5) for n in columns(8)}
+    drawn = figures(tab, "t", limits={"thrusts": 15.0, "tensions": 14.0})
+    labels = {name: [line.get_label() for line in drawn[name].axes[0].get_lines()] for name in ("thrusts", "tensions")}
+    assert "max_thrust 15 N" in labels["thrusts"] and "max_tension 14 N" in labels["tensions"]
+    plain = figures(tab, "t")
+    assert not [line for line in plain["thrusts"].axes[0].get_lines() if "max_" in line.get_label()]

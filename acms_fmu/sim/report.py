@@ -393,7 +393,10 @@ def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, 
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
             subtitle = f"{subtitle}; {note}" if subtitle else note
         window = metrics.get("window_s", [0.0])[0] if transient is None else transient
-        paths += plot_all(recorder.figure_table(), out_dir, title, transient=window, subtitle=subtitle)
+        limits = {"thrusts": metrics.get("thrust_limit_n")}
+        if scenario is not None:
+            limits = {"thrusts": scenario.plant.rotors.max_thrust, "tensions": scenario.plant.tendons.max_tension}
+        paths += plot_all(recorder.figure_table(), out_dir, title, transient=window, subtitle=subtitle, limits=limits)
     return paths
 
 
@@ -407,19 +410,28 @@ def _mark_transient(ax, transient: float) -> None:
                    label=f"transient (t < {transient:g} s)")
 
 
+def _drawn(name: str, draw, tab, title: str, transient: float, subtitle: str, limits: dict | None):
+    limit = (limits or {}).get(name)
+    return draw(tab, title, transient, subtitle, limit=limit) if limit is not None else draw(tab, title, transient, subtitle)
+
+
 def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
-             subtitle: str = "") -> list[Path]:
+             subtitle: str = "", limits: dict | None = None) -> list[Path]:
     """The figures of :func:`figures` as out_dir/NAME.png, drawn and saved one at a time (a
     figure's canvas is freed before the next is drawn: bounded memory for the outputs)."""
     transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    return [save(draw(tab, title, transient, subtitle), Path(out_dir) / f"{name}.png") for name, draw in FIGURES.items()]
+    return [save(_drawn(name, draw, tab, title, transient, subtitle, limits), Path(out_dir) / f"{name}.png")
+            for name, draw in FIGURES.items()]
 
 
-def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "") -> dict:
+def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "",
+            limits: dict | None = None) -> dict:
     """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
-    Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded."""
+    Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded;
+    ``limits`` {"thrusts": N, "tensions": N} draws the actuators' limits (``rotors.max_thrust``,
+    ``tendons.max_tension``) on their figures."""
     transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    return {name: draw(tab, title, transient, subtitle) for name, draw in FIGURES.items()}
+    return {name: _drawn(name, draw, tab, title, transient, subtitle, limits) for name, draw in FIGURES.items()}
 
 
 def _envelope_note(tab: dict[str, np.ndarray], subtitle: str) -> str:
@@ -520,13 +532,22 @@ def _errors_figure(tab: dict[str, np.ndarray], title: str, transient: float, sub
     return fig
 
 
-def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 7 / 11: thrusts."""
+def _mark_limit(ax, limit: float | None, what: str) -> None:
+    """The actuators' limit as a dashed line (they saturate there), and zero (they only pull or push one way)."""
+    if limit is not None:
+        ax.axhline(limit, color="0.25", ls="--", lw=0.9, label=f"{what} {limit:g} N")
+        ax.axhline(0.0, color="0.25", ls=":", lw=0.8)
+
+
+def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str,
+                    limit: float | None = None):
+    """Fig. 7 / 11: thrusts, and the rotors' limit (``rotors.max_thrust``) when given."""
     t = tab["t"]
     fig = new_figure(figsize=(10, 5), layout="constrained")
     ax = fig.add_subplot()
     for n in [c for c in tab if c.startswith("thrust_") and c[7:].isdigit()]:
         ax.plot(t, tab[n], lw=0.9, label=f"rotor {n[7:]}")
+    _mark_limit(ax, limit, "max_thrust")
     ax.set(xlabel="t [s]", ylabel="N")
     _mark_transient(ax, transient)
     ax.grid(True, alpha=0.3)
@@ -535,13 +556,15 @@ def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, su
     return fig
 
 
-def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 8 / 12: tensions."""
+def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str,
+                     limit: float | None = None):
+    """Fig. 8 / 12: tensions, and the tendons' limit (``tendons.max_tension``) when given."""
     t = tab["t"]
     fig = new_figure(figsize=(10, 4), layout="constrained")
     ax = fig.add_subplot()
     for i in range(1, 4):
         ax.plot(t, tab[f"tension_{i}"], label=f"tendon {i}")
+    _mark_limit(ax, limit, "max_tension")
     ax.set(xlabel="t [s]", ylabel="N")
     _mark_transient(ax, transient)
     ax.grid(True, alpha=0.3)
