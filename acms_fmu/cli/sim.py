@@ -120,8 +120,8 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
+    from ..sim.runs import run
     from ..sim.scenario import load_scenario
-    from ..sim.simulate import simulate
 
     sets = list(args.set or [])
     if args.duration is not None:
@@ -133,8 +133,10 @@ def _cmd_simulate(args) -> int:
     scenario = load_scenario(args.scenario, sets, args.params)
     out, notice = output_folder(args, f"out/{scenario.name}")
     title, subtitle = run_title(scenario.name, out, sets, args.params)
-    metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False, title=title,
-                              subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
+    # the folder was checked above (output_folder): run() writes there
+    flight = run(scenario, out=out, force=True, progress=None if not args.quiet else False, title=title,
+                 subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
+    metrics, paths = flight.metrics, list(flight.files)
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:

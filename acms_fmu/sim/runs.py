@@ -2,17 +2,19 @@
 folder; both give a :class:`Run` (the time series as a pandas DataFrame, the metrics, the
 scenario as it ran, a plot).
 
-``acms simulate`` and :func:`run` build the scenario with the same reader
-(:func:`~acms_fmu.sim.scenario.load_scenario`), fly it with the same loop
-(:func:`~acms_fmu.sim.simulate.run_closed_loop`) and write the same files
-(:func:`~acms_fmu.sim.report.write_outputs`): ``run("helix", out=DIR).series`` equals
+``acms simulate`` is built on :func:`run` (it reads the scenario with the same reader,
+:func:`~acms_fmu.sim.scenario.load_scenario`, from its command line's strings, and passes it
+on), which flies it with :func:`~acms_fmu.sim.simulate.run_closed_loop` and writes the files
+with :func:`~acms_fmu.sim.report.write_outputs`: ``run("helix", out=DIR).series`` equals
 ``acms simulate helix --out DIR``'s ``timeseries.csv``, and so does ``load_run(DIR).series``.
 """
 from __future__ import annotations
 
+import functools
 import inspect
 import json
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +27,7 @@ from ..model.params import ACMSParams
 from ..validation import ParameterError
 from .output import read_csv, run_folder
 from .report import write_outputs
-from .scenario import load_scenario
+from .scenario import Scenario, load_scenario
 from .simulate import run_closed_loop
 
 
@@ -33,16 +35,25 @@ from .simulate import run_closed_loop
 class Run:
     """One flight's results.
 
-    ``columns``: the time series by column name (numpy arrays; SI units, the columns of
-    ``timeseries.csv``: t, x .. uy, their rates, references, errors, thrusts, tensions, ...);
     ``metrics``: ``metrics.json`` as a dict (errors after the transient, actuator ranges, how
     the run ended); ``scenario``: the scenario as it ran, every key resolved, as TOML text;
-    ``folder``: where its files are (None for a run that wrote none)."""
+    ``folder``: where its files are (None for a run that wrote none), ``files`` those files;
+    :attr:`columns` and :attr:`series`: the time series, made on first use (a long run's
+    table is not built unless asked for)."""
 
-    columns: dict[str, np.ndarray]
     metrics: dict
     scenario: str = ""
     folder: Path | None = None
+    #: the files written into ``folder``, in the order written
+    files: list[Path] = field(default_factory=list)
+    #: makes :attr:`columns` when first asked for
+    table: Callable[[], dict[str, np.ndarray]] | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def columns(self) -> dict[str, np.ndarray]:
+        """The time series by column name (numpy arrays; SI units, the columns of
+        ``timeseries.csv``: t, x .. uy, their rates, references, errors, thrusts, tensions, ...)."""
+        return self.table() if self.table is not None else {}
 
     @property
     def series(self):
@@ -134,14 +145,16 @@ def _controller_setting(controller) -> tuple[dict[str, Any], Any]:
                          f"update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)) or \"module:Class\"")
 
 
-def run(scenario: str | Path = "helix", *, controller=None, plant=None, settings: dict | None = None,
+def run(scenario: str | Path | Scenario = "helix", *, controller=None, plant=None, settings: dict | None = None,
         out: str | Path | None = None, force: bool = False, progress: bool | None = None,
-        **overrides: Any) -> Run:
+        title: str | None = None, subtitle: str = "", started=None, **overrides: Any) -> Run:
     """Fly a scenario in process (the compiled loop for the built-in controller, the Python
     loop for one of yours) and return its :class:`Run`.
 
-    - ``scenario``: a packaged scenario's name (``helix``, ``infinity``, ``hover``, ...;
-      ``acms scenario --help``) or a scenario file.
+    - ``scenario``: a packaged scenario's name (``helix``, ``infinity``, ``hover-gust``;
+      ``acms scenario --help``), a scenario file, or a
+      :class:`~acms_fmu.sim.scenario.Scenario` already built (then flown as it is: no
+      settings, ``plant`` or ``controller`` class apply; ``acms simulate`` passes one).
     - ``controller``: the scenario's (None), ``"module:Class"``, a controller class (built as
       ``Class(nominal, **controller.options)``, as ``controller.class`` is) or an instance,
       flown as it is (it was built for its own model; ``controller.options`` do not apply).
@@ -157,6 +170,8 @@ def run(scenario: str | Path = "helix", *, controller=None, plant=None, settings
       holds an earlier run is refused unless ``force``); None writes nothing.
     - ``progress``: a progress bar (None: on a terminal only); False also keeps quiet the
       notice of a first run that compiles the model's kernels.
+    - ``title``, ``subtitle``: the figures' (default: the scenario's name); ``started()``,
+      if given, is called when stepping begins.
 
     A refused value raises :class:`~acms_fmu.validation.ParameterError` naming it. A run that
     diverged or was interrupted is returned too: ``Run.completed`` and
@@ -168,8 +183,14 @@ def run(scenario: str | Path = "helix", *, controller=None, plant=None, settings
     controller_values, instance = _controller_setting(controller)
     values.update(plant_values)
     values.update(controller_values)
-    built = load_scenario(str(scenario), [f"{key}={_toml(value, key)}" for key, value in values.items()],
-                          params_file)
+    if isinstance(scenario, Scenario):
+        if values or params_file is not None:
+            raise ParameterError(f"scenario = {scenario.name!r} is already built: settings, plant and a controller "
+                                 f"class apply to a scenario by name or file")
+        built = scenario
+    else:
+        built = load_scenario(str(scenario), [f"{key}={_toml(value, key)}" for key, value in values.items()],
+                              params_file)
     checked = None
     if instance is not None:
         label = f"{type(instance).__module__}:{type(instance).__qualname__}"
@@ -179,11 +200,12 @@ def run(scenario: str | Path = "helix", *, controller=None, plant=None, settings
     folder = None
     if out is not None:
         folder, _ = run_folder(out, out, force, names=("out =", "force=True"))
-    rec, metrics = run_closed_loop(built, progress=progress, controller=checked)
+    rec, metrics = run_closed_loop(built, progress=progress, started=started, controller=checked)
+    files = []
     if folder is not None:
-        write_outputs(folder, rec, metrics, built.name, transient=built.transient, scenario=built)
-    table = rec.table()
-    return Run({name: table[name] for name in rec.names}, metrics, built.to_toml(), folder)
+        files = write_outputs(folder, rec, metrics, title or built.name, transient=built.transient, scenario=built,
+                              subtitle=subtitle)
+    return Run(metrics, built.to_toml(), folder, files, table=rec.table)
 
 
 def load_run(folder: str | Path) -> Run:
@@ -196,7 +218,8 @@ def load_run(folder: str | Path) -> Run:
     metrics_file, scenario_file = folder / "metrics.json", folder / "scenario.toml"
     metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
     scenario = scenario_file.read_text() if scenario_file.is_file() else ""
-    return Run(read_csv(csv), metrics, scenario, folder)
+    return Run(metrics, scenario, folder, sorted(p for p in folder.iterdir() if p.is_file()),
+               table=lambda: read_csv(csv))
 
 
 __all__ = ["Run", "load_run", "run"]
