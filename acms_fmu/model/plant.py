@@ -17,7 +17,7 @@ from .integrators import INTEGRATORS, IntegrationError, check_method, default_me
 from .kernels.rotors import initial_rotor_speeds
 from .kernels.step import STEPS
 from .params import ParameterError
-from .stops import BENDING_GUARD, Stop, refusal
+from .stops import BENDING_GUARD, Stop, indefinite_mass_matrix, refusal
 
 
 @dataclass(frozen=True)
@@ -231,7 +231,10 @@ class Plant:
         try:  # step.plant_step / modal_step.modal_plant_step: its checks, the messages of stops.refusal
             code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), *self._scheme,
                                     self._h, s.max_substeps, self.bending_limit, self.model.constants)
-        except (ValueError, np.linalg.LinAlgError, ZeroDivisionError) as exc:
+        except np.linalg.LinAlgError as exc:  # B(xi) not positive definite: say which limit the state reached
+            raise IntegrationError(indefinite_mass_matrix(self.time, float(self._y[4]), self.bending(self._y),
+                                                          self.model.params.arm.max_bending)) from exc
+        except (ValueError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if code != Stop.STEPPED:
             raise IntegrationError(refusal(code, self.time, dt, self.max_step, s.max_substeps, self.bending(y),

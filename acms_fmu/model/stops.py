@@ -8,6 +8,7 @@ a module whose compiled code uses them lists this one among its
 """
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 
 #: How far (rad) past arm.max_bending a step is still computed: the end stop holds the arm
@@ -16,6 +17,10 @@ from enum import IntEnum
 #: the 14 N tendon's torque), and the backbone there (pi + 1 rad: 1.2 GPa) is past spring
 #: steel's yield, outside the elastic model. Such a step is refused.
 BENDING_GUARD = 1.0
+
+#: |cos(pitch)| below which a pitch counts as near +-pi/2 (within about 11.5 deg), where the
+#: roll-pitch-yaw angles' rate map, and so the mass matrix in these coordinates, is singular
+NEAR_GIMBAL_LOCK_COS = 0.2
 
 
 class Stop(IntEnum):
@@ -43,3 +48,21 @@ def refusal(code: Stop, t: float, dt: float, max_step: float, max_substeps: int,
     if code == Stop.NON_FINITE_COMMAND:
         return f"the controller commanded a non-finite thrust or tension at t = {t:.6f} s"
     return f"state became non-finite at t = {t:.6f} s"
+
+
+def indefinite_mass_matrix(t: float, pitch: float, bending: float, max_bending: float) -> str:
+    """The reason of a step in which the mass matrix B(xi) stopped being positive definite (its
+    Cholesky factorization failed), named by the limit of the model that the state at the
+    step's start, ``pitch`` and ``bending`` (rad), had reached."""
+    where = (f"the mass matrix B(xi) stopped being positive definite in the step from t = {t:.6f} s "
+             f"(pitch {pitch:.4g} rad, arm bending {bending:.4g} rad)")
+    if abs(math.cos(pitch)) < NEAR_GIMBAL_LOCK_COS:
+        cause = ("the pitch is near +-pi/2, where the roll-pitch-yaw angles' rates are singular (gimbal lock): "
+                 "the vehicle tipped onto its side, its controller or thrust did not hold the attitude")
+    elif bending > max_bending:
+        cause = (f"the arm is bent past its end stop (arm.max_bending = {max_bending:.4g} rad): its drive "
+                 f"overpowers the stop")
+    else:
+        cause = ("the state left the model's range within the step (a divergence): a shorter step "
+                 "(integrator.max_step) or gains the vehicle can follow")
+    return f"{where}: {cause}"

@@ -6,6 +6,7 @@ tensions, and the plant integrates to t_k+1 with them held.
 """
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from ..model.integrators import IntegrationError
 from . import closed_loop
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..model.plant import Plant
+from ..model.stops import indefinite_mass_matrix
 from .report import Recorder, compute_metrics, write_outputs
 from .scenario import Scenario
 
@@ -50,7 +52,10 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
         rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
                        contact=model.contact if model.params.contact.surfaces else None)
         if compiled:
-            closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
+            try:
+                closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
+            except np.linalg.LinAlgError:  # compiled by then; the run's own first step ends it, with the reason
+                pass
         else:
             plant.warm_up()
             ctrl.warm_up()
@@ -87,13 +92,25 @@ def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress,
         while events and events[0][0] <= loop.k:
             model.grasp(events.pop(0)[1])
         before = int(loop.count[0])
+        indefinite = None
         try:
             code = loop.advance(rows, min(len(rows), events[0][0] - loop.k) if events else len(rows))
+        except np.linalg.LinAlgError as exc:  # B(xi) not positive definite
+            indefinite = exc
         finally:  # also when the integrator raised: keep the rows it recorded
             rec.add_rows(rows[:int(loop.count[0]) - before])
+        if indefinite is not None:  # named by the limit the last state reached
+            raise IntegrationError(_indefinite(rec, model)) from indefinite
         if code != closed_loop.RUNNING:
             raise IntegrationError(loop.failure(code))
         bar.update(loop.time())
+
+
+def _indefinite(rec: Recorder, model) -> str:
+    """:func:`acms_fmu.model.stops.indefinite_mass_matrix` of the last recorded state."""
+    row = dict(zip(rec.raw_names, rec.last)) if rec.k else {"t": 0.0, "pitch": 0.0, "ux": 0.0, "uy": 0.0}
+    return indefinite_mass_matrix(float(row["t"]), float(row["pitch"]), math.hypot(row["ux"], row["uy"]),
+                                  model.params.arm.max_bending)
 
 
 def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: Recorder, bar: Progress,
