@@ -18,7 +18,7 @@ from pathlib import Path
 from .cosim import FMU_DIR, build_fmus_into
 from acms_fmu.model.params import ACMSParams, ParameterError
 from acms_fmu.validation import check_number, check_seconds
-from .sim import QUIET_HELP, load_params, summary_line, write_or_print
+from .sim import FORCE_HELP, QUIET_HELP, load_params, summary_line, write_or_print
 
 PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
 DEFAULT_HOME = "47.397742,8.545594,488.0"  # PX4's default SITL home (Zurich)
@@ -259,13 +259,14 @@ def _cmd_bridge_airframe(args) -> int:
 
 
 def _cmd_autopilot(args) -> int:
-    from .sim import finish
+    from .sim import finish, output_folder
     from acms_fmu.sim.report import write_outputs
     from acms_fmu.sim.scenario import load_scenario
 
     check_seconds("--duration", args.duration)  # refuse bad options before any work
     port = _port_plus_instance(args)
     scenario = load_scenario(args.scenario, list(args.set or []))
+    out, notice = output_folder(args, f"out/autopilot-{scenario.name}")  # refused here, before the flight
 
     from ..bridge.autopilot import MAVLinkAutopilot
 
@@ -276,11 +277,10 @@ def _cmd_autopilot(args) -> int:
         raise OSError(f"no bridge at {args.host}:{port} ({exc.strerror or exc or 'timed out'}): start one first, "
                       f"e.g. acms bridge px4 --no-ground --scenario-start {args.scenario} --lockstep-timeout 10"
                       + (f" --instance {args.instance}" if args.instance else "")) from None
-    out = Path(args.out or f"out/autopilot-{scenario.name}")
     paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
     if rec.k:
         print(summary_line(metrics) + " [mavlink-autopilot]")
-    return finish(metrics, paths, "autopilot", out)
+    return finish(metrics, paths, "autopilot", out, notice)
 
 
 def _add_channels_and_home(q) -> None:
@@ -373,6 +373,7 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, help="seconds to fly, > 0 (default: the scenario's)")
     p.add_argument("--out", help="output directory (default: out/autopilot-NAME; written also when the run "
                                  "ends early)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a scenario setting (repeatable)")
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.set_defaults(func=_cmd_autopilot)
