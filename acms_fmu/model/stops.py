@@ -18,7 +18,7 @@ from enum import IntEnum
 #: steel's yield, outside the elastic model. Such a step is refused.
 BENDING_GUARD = 1.0
 
-#: |cos(pitch)| below which a pitch counts as near +-pi/2 (within about 11.5 deg), where the
+#: ``|cos(pitch)|`` below which a pitch counts as near +-pi/2 (within about 11.5 deg), where the
 #: roll-pitch-yaw angles' rate map, and so the mass matrix in these coordinates, is singular
 NEAR_GIMBAL_LOCK_COS = 0.2
 
