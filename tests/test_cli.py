@@ -104,3 +104,12 @@ def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_debug_prints_it(monk
         log.unlink()
     with pytest.raises(KeyError, match="a bug"):
         main(["--debug", "params"])
+
+
+def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, capsys):
+    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "short"), "--quiet",
+                 "--no-replay"]) == 0
+    assert "not longer than its 5 s transient: these metrics are over the whole run" in capsys.readouterr().out
+    assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
+                 "--quiet", "--no-replay"]) == 0
+    assert "transient" not in capsys.readouterr().out

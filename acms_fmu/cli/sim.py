@@ -141,6 +141,9 @@ def _cmd_simulate(args) -> int:
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:
         print(summary_line(metrics))
+        if scenario.transient >= scenario.duration:  # compute_metrics then measures every step
+            print(f"  (the run is not longer than its {scenario.transient:g} s transient: these metrics are over "
+                  f"the whole run, the transient included; set transient or duration)")
     return finish(metrics, paths, scenario.name, out, notice)
 
 
