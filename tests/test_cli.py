@@ -113,3 +113,8 @@ def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, 
     assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
                  "--quiet", "--no-replay"]) == 0
     assert "transient" not in capsys.readouterr().out
+
+
+def test_real_time_factors_below_one_are_not_shown_as_zero():
+    from acms_fmu.cli.sim import realtime_factor
+    assert [realtime_factor(v) for v in (508.3, 12.0, 0.4, 0.0123, None)] == ["508", "12", "0.4", "0.012", "unmeasured"]

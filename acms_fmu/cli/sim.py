@@ -77,12 +77,20 @@ def run_title(name: str, out: Path, sets: list[str], params: str | None) -> tupl
     return title, ", ".join(changed)
 
 
+def realtime_factor(value: float | None) -> str:
+    """A real-time factor as read: whole numbers from 10 up, two digits below (a lockstep
+    flight at 0.4 is not "0"), "unmeasured" when the run took no time."""
+    if value is None:
+        return "unmeasured"
+    return f"{value:.0f}" if value >= 10 else f"{value:.2g}"
+
+
 def summary_line(m: dict) -> str:
     pr = ", ".join(f"{v * 1e3:.3g}" for v in m["position_rms_m"])
     return (f"{m['scenario']}: position RMS [{pr}] mm, attitude RMS {max(m['attitude_rms_rad']):.2g} rad, "
             f"arm RMS [{', '.join(f'{v:.2g}' for v in m['arm_rms_rad'])}] rad, "
             f"thrust {m['thrust_range_n'][0]:.2f}..{m['thrust_range_n'][1]:.2f} N, "
-            f"real-time factor {m['realtime_factor']:.0f}")
+            f"real-time factor {realtime_factor(m['realtime_factor'])}")
 
 
 def replays(args, *run_dirs, params=None) -> list[Path]:
