@@ -1,8 +1,10 @@
 """The examples are installed with the package (acms_fmu.examples): acms examples lists and
 copies them, the copied PD controller flies from the folder it was copied to, and the
-notebook's cells run in order (issue #24)."""
+notebook runs in a Jupyter kernel (issue #24)."""
 import json
 from pathlib import Path
+
+import pytest
 
 from acms_fmu.cli import main
 
@@ -38,16 +40,16 @@ def test_the_installed_pd_controller_is_found_by_its_package_name():
     assert cls.__name__ == "PDController"
 
 
-def test_the_notebook_runs_cell_by_cell():
-    """Its code cells in order in one namespace, as a kernel would run them (no Jupyter
-    kernel here: nbclient and ipykernel are not dependencies)."""
-    notebook = json.loads((ROOT / "examples" / "first_flight.ipynb").read_text())
-    assert notebook["nbformat"] == 4
-    namespace = {"__name__": "__main__"}
-    cells = [c for c in notebook["cells"] if c["cell_type"] == "code"]
-    assert len(cells) >= 3
-    for i, cell in enumerate(cells):
-        exec(compile("".join(cell["source"]), f"first_flight.ipynb, cell {i + 1}", "exec"), namespace)
-    assert namespace["nominal"].completed and namespace["pd"].completed
-    import matplotlib.pyplot as plt
-    plt.close("all")
+def test_the_notebook_runs_in_a_jupyter_kernel(tmp_path):
+    """nbclient executes it in an IPython kernel (over IPC: nothing listens on a port), every
+    cell without an error; its last cell flies the installed PD controller."""
+    nbformat = pytest.importorskip("nbformat", reason="the test extra: pip install -e '.[test]'")
+    nbclient = pytest.importorskip("nbclient", reason="the test extra: pip install -e '.[test]'")
+    from jupyter_client import KernelManager
+    notebook = nbformat.read(ROOT / "examples" / "first_flight.ipynb", as_version=4)
+    nbformat.validate(notebook)
+    kernel = KernelManager(kernel_name="python3", transport="ipc", ip=str(tmp_path / "kernel"))
+    nbclient.NotebookClient(notebook, km=kernel, timeout=600, resources={"metadata": {"path": str(tmp_path)}}).execute()
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert outputs[-1].data["text/plain"].startswith("(True, [")  # pd.completed, its position errors
