@@ -1,4 +1,5 @@
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -38,7 +39,13 @@ def test_params_round_trip_and_bad_file(tmp_path, capsys):
     path = tmp_path / "p.toml"
     assert main(["params", "--write", str(path)]) == 0
     assert main(["params", "--check", str(path)]) == 0
-    path.write_text(path.read_text().replace("count = 8\nradius", "count = 2\nradius"))
+    from acms_fmu.model.params import ACMSParams
+    assert ACMSParams.from_toml(path) == ACMSParams()  # the defaults, bit for bit
+    text = path.read_text()
+    # every value under its unit and meaning (a count has no unit)
+    assert "# kg: UAV mass without the arm\nmass = " in text and "\n# N: maximum thrust per rotor\n" in text
+    assert "\n# number of rotors" in text
+    path.write_text(re.sub(r"^count = 8$", "count = 2", text, count=1, flags=re.M))
     assert main(["params", "--check", str(path)]) == 2
     assert "rotors.count = 2" in capsys.readouterr().err
 
@@ -97,3 +104,17 @@ def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_debug_prints_it(monk
         log.unlink()
     with pytest.raises(KeyError, match="a bug"):
         main(["--debug", "params"])
+
+
+def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, capsys):
+    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "short"), "--quiet",
+                 "--no-replay"]) == 0
+    assert "not longer than its 5 s transient: these metrics are over the whole run" in capsys.readouterr().out
+    assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
+                 "--quiet", "--no-replay"]) == 0
+    assert "transient" not in capsys.readouterr().out
+
+
+def test_real_time_factors_below_one_are_not_shown_as_zero():
+    from acms_fmu.cli.sim import realtime_factor
+    assert [realtime_factor(v) for v in (508.3, 12.0, 0.4, 0.0123, None)] == ["508", "12", "0.4", "0.012", "unmeasured"]

@@ -1,9 +1,12 @@
 """A run's outputs are its own (issue "Hostile inputs, round two", item 2): a run into a
-folder that holds an earlier run's files removes those first (a failed run leaves no other
-run's figures or replay beside its CSV), never anything else, and each file is written to a
-temporary name and renamed into place."""
+folder that holds an earlier run's files (``--force``) removes those first (a failed run
+leaves no other run's figures or replay beside its CSV), never anything else, and each file
+is written to a temporary name and renamed into place. And no run replaces an earlier one
+unless told (issue #24): without ``--out`` it goes to a fresh folder beside it, and an
+``--out`` that holds a run is refused without ``--force``."""
 import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -30,7 +33,7 @@ def test_failed_simulate_leaves_no_earlier_outputs(tmp_path, capsys):
     assert main(["simulate", "helix", "--out", str(out), "--quiet"]) == 0
     assert all((out / n).is_file() for n in FIGURES + ["replay.html", "timeseries.csv"])
     _user_file(out)
-    assert main(["simulate", "helix", "--out", str(out), "--quiet", "--controller",
+    assert main(["simulate", "helix", "--out", str(out), "--quiet", "--force", "--controller",
                  "plugin_controllers:RaisingAtOnce"]) == 3
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "diverged" and m["time_reached_s"] == 0.0 and "ZeroDivisionError" in m["reason"]
@@ -46,10 +49,34 @@ def test_failed_cosim_leaves_no_earlier_replay(tmp_path, fmus, capsys):
     _user_file(out)
     diverging = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--set", "plant.arm.stop_stiffness=0",
                  "--duration", "20"]
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--out", str(out), "--quiet"] + diverging) == 3
+    assert main(["cosim", "helix", "--fmus", str(fmus), "--out", str(out), "--quiet", "--force"] + diverging) == 3
     assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"
     assert not (out / "replay.html").exists() and all((out / n).is_file() for n in FIGURES)
     _user_files_kept(out)
+
+
+def _files(folder):
+    return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(folder.iterdir())}
+
+
+def test_a_second_simulate_does_not_touch_the_first_runs_files(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    run = ["simulate", "helix", "--duration", "0.2", "--quiet", "--no-replay"]
+    assert main(run) == 0
+    first = tmp_path / "out" / "helix"
+    before = _files(first)
+    assert {"timeseries.csv", "metrics.json", "scenario.toml", "states.png"} <= set(before)
+    capsys.readouterr()
+    assert main(run + ["--set", "controller.adaptation=false"]) == 0
+    assert _files(first) == before
+    second = tmp_path / "out" / "helix-2"
+    assert set(_files(second)) == set(before)
+    assert f"out/helix holds an earlier run, kept; this run's outputs are in {Path('out/helix-2')}" \
+        in capsys.readouterr().out
+    # a folder named by --out that holds a run: refused, naming --force, nothing written
+    assert main(run + ["--out", str(first)]) == 2
+    assert "--force" in capsys.readouterr().err and _files(first) == before
+    # (--force replaces it: test_failed_simulate_leaves_no_earlier_outputs)
 
 
 def test_run_outputs_name_every_figure():
@@ -73,3 +100,14 @@ def test_a_failed_write_keeps_the_old_file(tmp_path):
     assert path.read_text() == "old" and os.listdir(tmp_path) == ["metrics.json"]
     replace_atomically(path, lambda tmp: tmp.write_text("new"))
     assert path.read_text() == "new" and os.listdir(tmp_path) == ["metrics.json"]
+
+
+def test_thrust_and_tension_figures_draw_the_actuators_limits():
+    import numpy as np
+    from acms_fmu.sim.report import columns
+    tab = {n: np.linspace(0.0, 1.0, 5) for n in columns(8)}
+    drawn = figures(tab, "t", limits={"thrusts": 15.0, "tensions": 14.0})
+    labels = {name: [line.get_label() for line in drawn[name].axes[0].get_lines()] for name in ("thrusts", "tensions")}
+    assert "max_thrust 15 N" in labels["thrusts"] and "max_tension 14 N" in labels["tensions"]
+    plain = figures(tab, "t")
+    assert not [line for line in plain["thrusts"].axes[0].get_lines() if "max_" in line.get_label()]

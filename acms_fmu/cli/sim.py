@@ -21,16 +21,30 @@ PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), repla
                "--set plant.* still applies")
 QUIET_HELP = "no progress bar"
 NO_REPLAY_HELP = "no replay.html (3-D replay, see acms view)"
+FORCE_HELP = ("replace the earlier run in --out (without it such a folder is refused; with no --out a run "
+              "that would land on an earlier one goes to out/NAME-2, -3, ...)")
 
 
 # --- shared by the commands that run a flight ----------------------------------------
+def output_folder(args, default: str) -> tuple[Path, str]:
+    """The run's folder (:func:`acms_fmu.sim.output.run_folder`): ``--out``, else ``default``
+    or a fresh one beside it; and the notice that says so, printed (:func:`finish`) once the
+    run has written there."""
+    from ..sim.output import run_folder
+
+    return run_folder(args.out, default, args.force)
+
+
 def load_params(path: str | None) -> ACMSParams:
     return ACMSParams.from_toml(path) if path else ACMSParams()
 
 
-def finish(metrics: dict, paths, label: str, out: Path) -> int:
-    """List what was written; a run that did not complete gets one line on stderr and a
-    non-zero status (130 SIGINT, 143 SIGTERM, 3 diverged)."""
+def finish(metrics: dict, paths, label: str, out: Path, notice: str = "") -> int:
+    """List what was written (after the notice of :func:`output_folder`, if any); a run that
+    did not complete gets one line on stderr and a non-zero status (130 SIGINT, 143 SIGTERM,
+    3 diverged)."""
+    if notice:
+        print(notice)
     for p in paths:
         print(f"  wrote {p}")
     status = metrics.get("status", "completed")
@@ -63,12 +77,20 @@ def run_title(name: str, out: Path, sets: list[str], params: str | None) -> tupl
     return title, ", ".join(changed)
 
 
+def realtime_factor(value: float | None) -> str:
+    """A real-time factor as read: whole numbers from 10 up, two digits below (a lockstep
+    flight at 0.4 is not "0"), "unmeasured" when the run took no time."""
+    if value is None:
+        return "unmeasured"
+    return f"{value:.0f}" if value >= 10 else f"{value:.2g}"
+
+
 def summary_line(m: dict) -> str:
     pr = ", ".join(f"{v * 1e3:.3g}" for v in m["position_rms_m"])
     return (f"{m['scenario']}: position RMS [{pr}] mm, attitude RMS {max(m['attitude_rms_rad']):.2g} rad, "
             f"arm RMS [{', '.join(f'{v:.2g}' for v in m['arm_rms_rad'])}] rad, "
             f"thrust {m['thrust_range_n'][0]:.2f}..{m['thrust_range_n'][1]:.2f} N, "
-            f"real-time factor {m['realtime_factor']:.0f}")
+            f"real-time factor {realtime_factor(m['realtime_factor'])}")
 
 
 def replays(args, *run_dirs, params=None) -> list[Path]:
@@ -94,7 +116,7 @@ def _cmd_demo(args) -> int:
     from ..model.factory import make_model
 
     model = make_model(load_params(args.params))
-    out = Path(args.out)
+    out, notice = output_folder(args, "out/demo")
     m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
                       progress=None if not args.quiet else False,
                       started=announce(args, f"open loop, {args.duration:g} s"))
@@ -102,12 +124,12 @@ def _cmd_demo(args) -> int:
         print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
               f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
     names = ["timeseries.csv", "metrics.json", "params.toml"] + (["openloop.png"] if m["final_q1_rad"] is not None else [])
-    return finish(m, [out / n for n in names], "demo", out)
+    return finish(m, [out / n for n in names], "demo", out, notice)
 
 
 def _cmd_simulate(args) -> int:
+    from ..sim.runs import run
     from ..sim.scenario import load_scenario
-    from ..sim.simulate import simulate
 
     sets = list(args.set or [])
     if args.duration is not None:
@@ -117,15 +139,20 @@ def _cmd_simulate(args) -> int:
         load_controller_class(args.controller, "--controller")  # refused here by the option's name
         sets.append(f"controller.class={args.controller}")
     scenario = load_scenario(args.scenario, sets, args.params)
-    out = Path(args.out or f"out/{scenario.name}")
+    out, notice = output_folder(args, f"out/{scenario.name}")
     title, subtitle = run_title(scenario.name, out, sets, args.params)
-    metrics, paths = simulate(scenario, out, progress=None if not args.quiet else False, title=title,
-                              subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
+    # the folder was checked above (output_folder): run() writes there
+    flight = run(scenario, out=out, force=True, progress=None if not args.quiet else False, title=title,
+                 subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
+    metrics, paths = flight.metrics, list(flight.files)
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:
         print(summary_line(metrics))
-    return finish(metrics, paths, scenario.name, out)
+        if scenario.transient >= scenario.duration:  # compute_metrics then measures every step
+            print(f"  (the run is not longer than its {scenario.transient:g} s transient: these metrics are over "
+                  f"the whole run, the transient included; set transient or duration)")
+    return finish(metrics, paths, scenario.name, out, notice)
 
 
 def _cmd_reproduce(args) -> int:
@@ -151,7 +178,8 @@ def register_runs(sub) -> None:
     """``demo``, ``simulate``, ``reproduce``."""
     p = sub.add_parser("demo", help="open-loop simulation: hover thrust, one tendon pulled",
                        epilog="example:\n  acms demo --duration 3 --tension 4 --out out/demo")
-    p.add_argument("--out", default="out/demo", help="output directory (default: %(default)s)")
+    p.add_argument("--out", help="output directory (default: out/demo)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--duration", type=float, default=3.0, help="simulated time in s (default: %(default)s)")
     p.add_argument("--tension", type=float, default=4.0, help="tension on tendon 1 in N (default: %(default)s)")
     p.add_argument("--params", help="TOML parameter file (defaults: acms params)")
@@ -170,6 +198,7 @@ def register_runs(sub) -> None:
                               "beside it; the working directory is searched for its module)")
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
     p.add_argument("--out", help="output directory (default: out/NAME)")
+    p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
     p.add_argument("--controller", metavar="MODULE:CLASS",
                    help="your controller class instead of the built-in one (as --set controller.class=...; "
@@ -229,12 +258,89 @@ def _cmd_scenario(args) -> int:
     return 0
 
 
+def params_with_units(params: ACMSParams) -> str:
+    """The parameters as TOML (:meth:`ACMSParams.to_toml`), each value under a comment with its
+    unit and meaning (the fields' metadata): the file ``acms params > my.toml`` writes."""
+    import dataclasses
+
+    notes = {f"{section.name}.{f.name}": f.metadata for section in dataclasses.fields(params)
+             for f in dataclasses.fields(getattr(params, section.name))}
+    lines, table = [], ""
+    for line in params.to_toml().splitlines():
+        if line.startswith("["):
+            table = line.strip("[]")
+        elif " = " in line and f"{table}.{line.split(' = ', 1)[0]}" in notes:
+            meta = notes[f"{table}.{line.split(' = ', 1)[0]}"]
+            unit = f"{meta['unit']}: " if meta.get("unit") else ""
+            lines.append(f"# {unit}{meta.get('description', '')}")
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def _cmd_params(args) -> int:
     if args.check:
         p = ACMSParams.from_toml(args.check)
         print(f"{args.check}: valid (total mass {p.total_mass:.4f} kg)")
         return 0
-    return write_or_print(ACMSParams().to_toml(), args.write)
+    return write_or_print(params_with_units(ACMSParams()), args.write)
+
+
+def examples_folder() -> Path:
+    """Where the examples are: the installed ``acms_fmu.examples`` (a clone's ``examples/``
+    through the editable install), else the source tree's ``examples/``."""
+    from importlib import resources
+
+    try:
+        return Path(str(resources.files("acms_fmu.examples")))
+    except ModuleNotFoundError:  # the source tree on sys.path, not installed
+        return Path(__file__).resolve().parents[2] / "examples"
+
+
+def example_files() -> dict[str, str]:
+    """Each example's file name and its first line of description (a module's docstring, a
+    spec's first comment, a notebook's title)."""
+    import ast
+    import itertools
+    import json
+
+    found = {}
+    for path in sorted(examples_folder().iterdir()):
+        if path.name.startswith(("_", ".")) or path.suffix not in (".py", ".toml", ".ipynb"):
+            continue
+        text = path.read_text()
+        if path.suffix == ".py":
+            line = (ast.get_docstring(ast.parse(text)) or "").splitlines()[:1]
+        elif path.suffix == ".toml":
+            lead = [ln.lstrip("# ") for ln in itertools.takewhile(lambda ln: ln.startswith("#"), text.splitlines())]
+            line = [" ".join(lead)] if lead else []
+        else:
+            cells = [c for c in json.loads(text)["cells"] if c["cell_type"] == "markdown"]
+            line = ["".join(cells[0]["source"]).splitlines()[0].lstrip("# ")] if cells else []
+        found[path.name] = line[0] if line else ""
+    return found
+
+
+def _cmd_examples(args) -> int:
+    import shutil
+
+    files = example_files()
+    if not args.copy:
+        width = max(map(len, files))
+        for name, what in files.items():
+            print(f"  {name:<{width}}  {what}")
+        print(f"(in {examples_folder()}; acms examples --copy DIR copies them there)")
+        return 0
+    dest = Path(args.copy)
+    there = [name for name in files if (dest / name).exists()]
+    if there and not args.force:
+        raise ParameterError(f"--copy {dest}: {', '.join(there)} already there; name another folder, or give "
+                             f"--force to replace them")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in files:
+        shutil.copyfile(examples_folder() / name, dest / name)
+        print(f"  wrote {dest / name}")
+    print(f"then, in {dest}: acms simulate helix --controller pd_controller:PDController")
+    return 0
 
 
 def _scenario_epilog() -> str:
@@ -249,7 +355,8 @@ def _scenario_epilog() -> str:
 
 
 def register_settings(sub) -> None:
-    """``scenario`` (its epilog a function: the keys need the scenario module), ``params``."""
+    """``scenario`` (its epilog a function: the keys need the scenario module), ``examples``,
+    ``params``."""
     p = sub.add_parser("scenario", help="print a scenario as it would run (every key, after --set); the file format",
                        description="Print a scenario with every setting resolved (defaults filled in, --set and "
                                    "--params applied), as TOML that acms simulate accepts.",
@@ -258,6 +365,13 @@ def register_settings(sub) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a setting (repeatable)")
     p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file")
     p.set_defaults(func=_cmd_scenario)
+
+    p = sub.add_parser("examples", help="list the examples installed with the package, or copy them",
+                       epilog="examples:\n  acms examples\n  acms examples --copy my-examples\n"
+                              "  acms simulate helix --controller acms_fmu.examples.pd_controller:PDController")
+    p.add_argument("--copy", metavar="DIR", help="copy every example into DIR (created if missing)")
+    p.add_argument("--force", action="store_true", help="with --copy: replace files of the same names in DIR")
+    p.set_defaults(func=_cmd_examples)
 
     p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
                        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml")

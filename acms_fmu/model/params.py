@@ -1,6 +1,6 @@
 """Physical parameters of the ACMS as typed, validated dataclasses.
 
-Every default cites its source in a comment (the README's "Parameters" table
+Every default cites its source in a comment (docs/options.md, "Parameters",
 lists them). Every value can be overridden from a TOML file::
 
     [uav]
@@ -8,7 +8,7 @@ lists them). Every value can be overridden from a TOML file::
     [arm]
     length = 0.6
 
-Validation happens at construction: a refused value raises :class:`ParameterError`
+Validation happens at construction: a refused value raises :class:`~acms_fmu.validation.ParameterError`
 whose message names the parameter (``section.name``), its value and the rule.
 """
 from __future__ import annotations

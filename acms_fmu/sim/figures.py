@@ -26,7 +26,7 @@ TASK_FIELDS = ("normal", "times", "forces", "touch")
 class EnvelopeTable(dict):
     """A long run's figure table (:meth:`Recorder.figure_table`): each column holds, bin by
     bin, its minimum then its maximum ("t" the bin's first then last time), and
-    :attr:`samples` the 3-D path's columns (``report.PATH_COLUMNS``) every k-th row of the run."""
+    ``samples``, the 3-D path's columns (``report.PATH_COLUMNS``) every k-th row of the run."""
 
     samples: dict[str, np.ndarray]
 
@@ -75,23 +75,32 @@ def figure_names(tab: dict[str, np.ndarray]) -> list[str]:
     return list(FIGURE_NAMES) + ([CONTACT_FIGURE] if "contact_fx" in tab else [])
 
 
+def _drawn(name: str, draw, tab, title: str, transient: float, subtitle: str, limits: dict | None):
+    limit = (limits or {}).get(name)
+    return draw(tab, title, transient, subtitle, limit=limit) if limit is not None else draw(tab, title, transient, subtitle)
+
+
 def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
-             subtitle: str = "", task=None) -> list[Path]:
+             subtitle: str = "", task=None, limits: dict | None = None) -> list[Path]:
     """The figures of :func:`figures` as out_dir/NAME.png, drawn and saved one at a time (a
     figure's canvas is freed before the next is drawn: bounded memory for the outputs); a
     table with contact columns also gets contact.png (with a force task's setpoint, when given)."""
     transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    paths = [save(draw(tab, title, transient, subtitle), Path(out_dir) / f"{name}.png") for name, draw in FIGURES.items()]
+    paths = [save(_drawn(name, draw, tab, title, transient, subtitle, limits), Path(out_dir) / f"{name}.png")
+             for name, draw in FIGURES.items()]
     if CONTACT_FIGURE in figure_names(tab):
         paths.append(save(_contact_figure(tab, title, transient, subtitle, task), Path(out_dir) / f"{CONTACT_FIGURE}.png"))
     return paths
 
 
-def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "") -> dict:
+def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "",
+            limits: dict | None = None) -> dict:
     """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
-    Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded."""
+    Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded;
+    ``limits`` {"thrusts": N, "tensions": N} draws the actuators' limits (``rotors.max_thrust``,
+    ``tendons.max_tension``) on their figures."""
     transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    return {name: draw(tab, title, transient, subtitle) for name, draw in FIGURES.items()}
+    return {name: _drawn(name, draw, tab, title, transient, subtitle, limits) for name, draw in FIGURES.items()}
 
 
 def _envelope_note(tab: dict[str, np.ndarray], subtitle: str) -> str:
@@ -192,13 +201,22 @@ def _errors_figure(tab: dict[str, np.ndarray], title: str, transient: float, sub
     return fig
 
 
-def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 7 / 11: thrusts."""
+def _mark_limit(ax, limit: float | None, what: str) -> None:
+    """The actuators' limit as a dashed line (they saturate there), and zero (they only pull or push one way)."""
+    if limit is not None:
+        ax.axhline(limit, color="0.25", ls="--", lw=0.9, label=f"{what} {limit:g} N")
+        ax.axhline(0.0, color="0.25", ls=":", lw=0.8)
+
+
+def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str,
+                    limit: float | None = None):
+    """Fig. 7 / 11: thrusts, and the rotors' limit (``rotors.max_thrust``) when given."""
     t = tab["t"]
     fig = new_figure(figsize=(10, 5), layout="constrained")
     ax = fig.add_subplot()
     for n in [c for c in tab if c.startswith("thrust_") and c[7:].isdigit()]:
         ax.plot(t, tab[n], lw=0.9, label=f"rotor {n[7:]}")
+    _mark_limit(ax, limit, "max_thrust")
     ax.set(xlabel="t [s]", ylabel="N")
     _mark_transient(ax, transient)
     ax.grid(True, alpha=0.3)
@@ -207,13 +225,15 @@ def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, su
     return fig
 
 
-def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str):
-    """Fig. 8 / 12: tensions."""
+def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str,
+                     limit: float | None = None):
+    """Fig. 8 / 12: tensions, and the tendons' limit (``tendons.max_tension``) when given."""
     t = tab["t"]
     fig = new_figure(figsize=(10, 4), layout="constrained")
     ax = fig.add_subplot()
     for i in range(1, 4):
         ax.plot(t, tab[f"tension_{i}"], label=f"tendon {i}")
+    _mark_limit(ax, limit, "max_tension")
     ax.set(xlabel="t [s]", ylabel="N")
     _mark_transient(ax, transient)
     ax.grid(True, alpha=0.3)
@@ -274,9 +294,12 @@ def main(argv=None) -> int:
     ap.add_argument("--title", default="")
     ap.add_argument("--transient", type=float, default=0.0, help="s shaded at the start")
     ap.add_argument("--subtitle", default="")
+    ap.add_argument("--limit", action="append", default=[], metavar="FIGURE=N",
+                    help="an actuator limit drawn on a figure, e.g. thrusts=15 (repeatable)")
     args = ap.parse_args(argv)
+    limits = {k: float(v) for k, v in (item.split("=", 1) for item in args.limit)}
     tab, task = load_table(args.table)
-    plot_all(tab, args.out_dir, args.title, args.transient, args.subtitle, task)
+    plot_all(tab, args.out_dir, args.title, args.transient, args.subtitle, task, limits)
     return 0
 
 

@@ -27,6 +27,46 @@ def replace_atomically(path: Path, write) -> Path:
     return path
 
 
+#: the files that mark a folder as holding a run (every run writes both, a failed one too)
+RUN_MARKERS = ("metrics.json", "timeseries.csv")
+
+
+def holds_a_run(folder: Path) -> bool:
+    """Whether folder holds an earlier run's outputs (one of :data:`RUN_MARKERS`)."""
+    return any((Path(folder) / name).is_file() for name in RUN_MARKERS)
+
+
+def run_folder(out: str | Path | None, default: str | Path, force: bool = False,
+               names: tuple[str, str] = ("--out", "--force")) -> tuple[Path, str]:
+    """The folder a run writes to, never over an earlier run without being told, and a notice
+    to print ("" when there is nothing to say).
+
+    - ``out`` None (no ``--out``): ``default`` (``out/NAME``), or the first of
+      ``out/NAME-2``, ``out/NAME-3``, ... that holds no run when it does;
+    - ``out`` given: that folder; one that holds an earlier run is refused
+      (:class:`~acms_fmu.validation.ParameterError` naming ``--out`` and ``--force``, or the
+      ``names`` given) unless ``force``, and then the earlier run's files are replaced (the
+      user's others are kept).
+    """
+    from ..validation import ParameterError
+
+    if out is not None:
+        folder = Path(out)
+        if holds_a_run(folder) and not force:
+            marker = next(name for name in RUN_MARKERS if (folder / name).is_file())
+            raise ParameterError(f"{names[0]} {folder} holds an earlier run ({marker}): name another folder, "
+                                 f"or give {names[1]} to replace it")
+        return folder, ""
+    folder = Path(default)
+    if not holds_a_run(folder):
+        return folder, ""
+    n = 2
+    while holds_a_run(folder.with_name(f"{folder.name}-{n}")):
+        n += 1
+    fresh = folder.with_name(f"{folder.name}-{n}")
+    return fresh, f"acms: {folder} holds an earlier run, kept; this run's outputs are in {fresh}"
+
+
 def write_text(path: Path, text: str) -> Path:
     """text (UTF-8) into path, atomically (:func:`replace_atomically`)."""
     return replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
@@ -312,18 +352,37 @@ def kernels_cached() -> bool:
     return any(cache.glob("step.*.nbc"))
 
 
-def compiling_notice(warm_up, stream=None) -> None:
-    """Run warm_up(); on a cold cache say first that the model is being compiled, and how
-    long it took (once: later runs load the cache)."""
+#: s between the dots that show a cold start's compilation is going on
+COMPILING_TICK_S = 10.0
+
+
+def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabled: bool = True):
+    """Run warm_up() and return what it returns; on a cold cache say first that the model's
+    kernels are being compiled, put a dot every ``tick`` seconds while they are, and say how
+    long it took (once: later runs load the cache). ``warm_up`` should build the model too:
+    building it compiles kernels, and the notice must come before. ``enabled`` False (a
+    quiet run) says nothing."""
+    import threading
+
     stream = sys.stderr if stream is None else stream
-    if kernels_cached():
-        warm_up()
-        return
-    stream.write("acms: compiling the model's kernels (first run only; cached for later runs) ...")
+    if not enabled or kernels_cached():
+        return warm_up()
+    stream.write("acms: compiling the model's kernels for this machine (first run only, a few minutes on "
+                 "2 cores; cached for later runs) ...")
     stream.flush()
     t0 = time.perf_counter()
+    done = threading.Event()
+
+    def dots():
+        while not done.wait(tick):
+            stream.write(".")
+            stream.flush()
+    ticker = threading.Thread(target=dots, daemon=True)
+    ticker.start()
     try:
-        warm_up()
+        return warm_up()
     finally:
+        done.set()
+        ticker.join()
         stream.write(f" {time.perf_counter() - t0:.0f} s\n")
         stream.flush()

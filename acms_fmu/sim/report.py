@@ -101,7 +101,7 @@ class Recorder:
     """Rows of one closed-loop run, one per communication step, in bounded memory.
 
     A step stores only what the runner measured (:func:`raw_columns`, in that order) into an
-    array that grows by chunks (:class:`~acms_fmu.output.Rows`; ``steps`` only sizes the
+    array that grows by chunks (:class:`~acms_fmu.sim.output.Rows`; ``steps`` only sizes the
     first chunk, so a long or interrupted run holds only the rows it reached). At most
     ``memory_rows`` rows (default :attr:`MEMORY_ROWS`) are held in memory: when they are
     full they are appended, as raw float64, to an anonymous spool file (in ``spool_dir``,
@@ -427,18 +427,21 @@ def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str,
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
             subtitle = f"{subtitle}; {note}" if subtitle else note
         window = metrics.get("window_s", [0.0])[0] if transient is None else transient
-        paths += draw_figures_apart(recorder.figure_table(), out_dir, title, window, subtitle, task)
+        limits = {"thrusts": metrics.get("thrust_limit_n")}
+        if scenario is not None:
+            limits = {"thrusts": scenario.plant.rotors.max_thrust, "tensions": scenario.plant.tendons.max_tension}
+        paths += draw_figures_apart(recorder.figure_table(), out_dir, title, window, subtitle, task, limits)
     return paths
 
 
 def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float,
-                       subtitle: str, task=None) -> list[Path]:
+                       subtitle: str, task=None, limits: dict | None = None) -> list[Path]:
     """:func:`figures.plot_all` in a child process (``python -m acms_fmu.sim.figures``), so
     that matplotlib's import and its rasteriser's memory never join the simulation's: the
     process that simulated stays in its own memory, however long the run. The table goes
     to the child as a temporary .npz beside the outputs (with a force task's setpoint for the
-    contact figure: ``figures.plot_all``); the child's error, if any, is raised here with
-    its last line."""
+    contact figure, and the actuators' ``limits``: ``figures.plot_all``); the child's error,
+    if any, is raised here with its last line."""
     import subprocess
     import sys
 
@@ -447,7 +450,9 @@ def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, tr
     try:
         save_table(tab, table, task)
         done = subprocess.run([sys.executable, "-m", "acms_fmu.sim.figures", str(table), str(out_dir), "--title", title,
-                               "--transient", repr(float(transient)), "--subtitle", subtitle],
+                               "--transient", repr(float(transient)), "--subtitle", subtitle,
+                               *(a for name, v in (limits or {}).items() if v is not None
+                                 for a in ("--limit", f"{name}={float(v)!r}"))],
                               capture_output=True, text=True)
     finally:
         table.unlink(missing_ok=True)

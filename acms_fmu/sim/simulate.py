@@ -6,6 +6,7 @@ tensions, and the plant integrates to t_k+1 with them held.
 """
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -17,19 +18,22 @@ from ..model.integrators import IntegrationError
 from . import closed_loop
 from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..model.plant import Plant
+from ..model.stops import indefinite_mass_matrix
 from .report import Recorder, compute_metrics, force_metrics, write_outputs
 from .scenario import Scenario
 
 
 def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=None,
-                    python_loop: bool = False) -> tuple[Recorder, dict]:
+                    python_loop: bool = False, controller=None) -> tuple[Recorder, dict]:
     """Simulate the scenario; returns the recorded rows and the metrics. ``started()``, if
-    given, is called when the compiled code is loaded and stepping begins.
+    given, is called when the compiled code is loaded and stepping begins. ``controller``, if
+    given, replaces the scenario's (an instance already built, checked as
+    :class:`~acms_fmu.control.interfaces.CheckedController` does: :func:`acms_fmu.sim.runs.run`).
 
     The built-in controller and trajectories step in the compiled loop
     (:mod:`acms_fmu.sim.closed_loop`), anything else (or everything, with ``python_loop``:
     comparisons and benchmarks) in the Python loop below.
-    Ctrl-C (or SIGTERM, see :func:`acms_fmu.output.terminate_as_interrupt`) and a failed
+    Ctrl-C (or SIGTERM, see :func:`acms_fmu.sim.output.terminate_as_interrupt`) and a failed
     step end the run early: the rows up to then are kept and ``metrics["status"]`` says
     ``"interrupted"`` or ``"diverged"`` with the time reached (``"completed"`` otherwise).
     A user's controller runs under its watchdog (``controller.time_limit``): an update that
@@ -37,22 +41,28 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     ``metrics["traceback"]`` holding the user's traceback; a stop while it runs is honoured
     within :data:`acms_fmu.control.watchdog.POLL_S`.
     """
-    model = make_model(scenario.plant)
-    plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
-    ctrl = scenario.make_controller()  # the ASMC, or controller.class (interfaces.CheckedController)
     dt, steps = scenario.step, scenario.steps
-    rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
-                   contact=model.contact if model.params.contact.surfaces else None, wind=scenario.wind_field(scenario.step))
-    compiled = closed_loop.supports(scenario) and not python_loop
+    compiled = closed_loop.supports(scenario) and not python_loop and controller is None
 
-    def warm_up():  # compiled code loads before the clock starts
+    def build_and_warm_up():  # compiled code loads before the clock starts (building the model compiles too)
+        model = make_model(scenario.plant)
+        plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
+        # the ASMC, or controller.class (interfaces.CheckedController), or the caller's
+        ctrl = scenario.make_controller() if controller is None else controller
+        rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
+                       contact=model.contact if model.params.contact.surfaces else None,
+                       wind=scenario.wind_field(scenario.step))
         if compiled:
-            closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
+            try:
+                closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
+            except np.linalg.LinAlgError:  # compiled by then; the run's own first step ends it, with the reason
+                pass
         else:
             plant.warm_up()
             ctrl.warm_up()
+        return model, plant, ctrl, rec
 
-    compiling_notice(warm_up)
+    model, plant, ctrl, rec = compiling_notice(build_and_warm_up, enabled=progress is not False)
     if started:
         started()
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
@@ -86,13 +96,25 @@ def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress,
         while events and events[0][0] <= loop.k:
             model.grasp(events.pop(0)[1])
         before = int(loop.count[0])
+        indefinite = None
         try:
             code = loop.advance(rows, min(len(rows), events[0][0] - loop.k) if events else len(rows))
+        except np.linalg.LinAlgError as exc:  # B(xi) not positive definite
+            indefinite = exc
         finally:  # also when the integrator raised: keep the rows it recorded
             rec.add_rows(rows[:int(loop.count[0]) - before])
+        if indefinite is not None:  # named by the limit the last state reached
+            raise IntegrationError(_indefinite(rec, model)) from indefinite
         if code != closed_loop.RUNNING:
             raise IntegrationError(loop.failure(code))
         bar.update(loop.time())
+
+
+def _indefinite(rec: Recorder, model) -> str:
+    """:func:`acms_fmu.model.stops.indefinite_mass_matrix` of the last recorded state."""
+    row = dict(zip(rec.raw_names, rec.last)) if rec.k else {"t": 0.0, "pitch": 0.0, "ux": 0.0, "uy": 0.0}
+    return indefinite_mass_matrix(float(row["t"]), float(row["pitch"]), math.hypot(row["ux"], row["uy"]),
+                                  model.params.arm.max_bending)
 
 
 def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: Recorder, bar: Progress,
