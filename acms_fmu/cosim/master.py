@@ -36,7 +36,7 @@ from .system import System
 ORDERINGS = ("gauss-seidel", "jacobi")
 DEFAULT_ORDER = ("reference", "controller", "plant")
 def variable_refs(md) -> dict[str, tuple]:
-    """{name: (reference, FMI 2.0 type)} of :func:`element_variables`: for FMI 2.0 the value
+    """{name: (reference, FMI 2.0 type)} of :func:`~acms_fmu.cosim.ports.element_variables`: for FMI 2.0 the value
     reference, for FMI 3.0 (value reference, element index, size)."""
     if not is_fmi3(md):
         return {v.name: (v.valueReference, v.type) for v in md.modelVariables}

@@ -24,7 +24,7 @@ TASK_FIELDS = ("normal", "times", "forces", "touch")
 
 
 class EnvelopeTable(dict):
-    """A long run's figure table (:meth:`Recorder.figure_table`): each column holds, bin by
+    """A long run's figure table (:meth:`~acms_fmu.sim.report.Recorder.figure_table`): each column holds, bin by
     bin, its minimum then its maximum ("t" the bin's first then last time), and
     ``samples``, the 3-D path's columns (``report.PATH_COLUMNS``) every k-th row of the run."""
 

@@ -263,7 +263,7 @@ class Recorder:
         """The table the figures are drawn from: every row of a run of at most
         :attr:`FIGURE_SAMPLES` rows; for a longer one, the envelope of each column over
         :attr:`FIGURE_BINS` bins of rows (its minimum at the bin's first time, its maximum at
-        its last: :class:`EnvelopeTable`). Every k-th row of a long run would alias its
+        its last: :class:`~acms_fmu.sim.figures.EnvelopeTable`). Every k-th row of a long run would alias its
         oscillations into noise, and a noisy line of many points costs the rasteriser
         hundreds of MB; an envelope shows every excursion and takes bounded memory."""
         if self.k <= self.FIGURE_SAMPLES:
@@ -400,7 +400,7 @@ class _Window:
 
 def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None = None,
                   scenario=None, subtitle: str = "") -> list[Path]:
-    """See :func:`_write_outputs`; a scenario's force task (``Scenario.force_task``) adds the
+    """See ``_write_outputs``; a scenario's force task (``Scenario.force_task``) adds the
     contact figure's setpoint."""
     task = scenario.force_task() if scenario is not None else None
     return _write_outputs(out_dir, recorder, metrics, title, transient, scenario, subtitle, task)
@@ -436,7 +436,7 @@ def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str,
 
 def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float,
                        subtitle: str, task=None, limits: dict | None = None) -> list[Path]:
-    """:func:`figures.plot_all` in a child process (``python -m acms_fmu.sim.figures``), so
+    """:func:`~acms_fmu.sim.figures.plot_all` in a child process (``python -m acms_fmu.sim.figures``), so
     that matplotlib's import and its rasteriser's memory never join the simulation's: the
     process that simulated stays in its own memory, however long the run. The table goes
     to the child as a temporary .npz beside the outputs (with a force task's setpoint for the
