@@ -101,3 +101,13 @@ def test_spool_holds_memory_bounded():
         rec.add_rows(block)
     assert rec.k == 3000 and rec._rows.capacity <= 256
     assert all(len(b) <= 256 for b in rec.raw_blocks())
+
+
+def test_figures_drawn_apart_take_any_title(tmp_path):
+    """The figures' child process gets the run's title and subtitle as they are: one that
+    starts with "-" (a folder named so) is not taken for an option of its command line."""
+    from acms_fmu.sim.report import draw_figures_apart
+    rec = Recorder(8, memory_rows=64)
+    rec.add_rows(_rows(200, len(rec.raw_names)))
+    paths = draw_figures_apart(rec.figure_table(), tmp_path, "-x", 0.5, "--subtitle", limits={"thrusts": 15.0})
+    assert [p.name for p in paths] == list(FIGURES) and all(p.stat().st_size > 10_000 for p in paths)

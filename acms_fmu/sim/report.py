@@ -449,8 +449,9 @@ def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, tr
     table = out_dir / f".figure-table.{os.getpid()}.npz"
     try:
         save_table(tab, table, task)
-        done = subprocess.run([sys.executable, "-m", "acms_fmu.sim.figures", str(table), str(out_dir), "--title", title,
-                               "--transient", repr(float(transient)), "--subtitle", subtitle,
+        # --opt=value: a title or subtitle that starts with "-" is not taken for an option
+        done = subprocess.run([sys.executable, "-m", "acms_fmu.sim.figures", str(table), str(out_dir), f"--title={title}",
+                               f"--transient={float(transient)!r}", f"--subtitle={subtitle}",
                                *(a for name, v in (limits or {}).items() if v is not None
                                  for a in ("--limit", f"{name}={float(v)!r}"))],
                               capture_output=True, text=True)
