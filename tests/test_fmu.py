@@ -257,12 +257,13 @@ def test_fmu_state_restores_the_run_exactly(fmus):
 
 
 def test_plant_fmu_with_rotor_lag_drag_and_wind_is_the_plant_and_restores(fmus):
-    """The plant FMU with a rotor lag and drag, driven by its wind inputs, steps as the
-    in-process Plant (bit for bit), and its FMU state carries the rotors' speeds."""
-    world = {"rotors.time_constant": 0.02, "uav.frontal_area[1]": 0.04, "uav.frontal_area[2]": 0.04,
+    """The plant FMU with a rotor lag, rotor inertia and drag, driven by its wind inputs, steps
+    as the in-process Plant (bit for bit), and its FMU state carries the rotors' speeds."""
+    world = {"rotors.time_constant": 0.02, "rotors.inertia": 1e-4, "uav.frontal_area[1]": 0.04, "uav.frontal_area[2]": 0.04,
              "uav.frontal_area[3]": 0.12, "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4}
     s = Slave(fmus / "ACMSPlant.fmu", "w", world)
-    params = ACMSModel().params.replace(**{"rotors.time_constant": 0.02, "uav.frontal_area": [0.04, 0.04, 0.12],
+    params = ACMSModel().params.replace(**{"rotors.time_constant": 0.02, "rotors.inertia": 1e-4,
+                                           "uav.frontal_area": [0.04, 0.04, 0.12],
                                            "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4})
     plant = Plant(ACMSModel(params))
     thrusts, wind = np.linspace(4.0, 6.0, 8), np.array([3.0, -1.0, 0.5])

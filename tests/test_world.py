@@ -56,6 +56,65 @@ def test_rotor_step_response_is_first_order(method):
         assert np.abs(plant.rotor_speeds - expected).max() < 1e-11 * w0
 
 
+
+#: a free-floating vehicle whose rotors spin one way and push with a negligible thrust: no
+#: external torque on it but the thrusts' 1e-9 N, so its total angular momentum is conserved
+SPINNING = {"rotors.inertia": 1e-4, "rotors.spin_signs": [1] * 8, "rotors.torque_ratio": 0.0,
+            "rotors.max_thrust": 1e-9, "environment.gravity": 0.0}
+
+
+def total_angular_momentum(model, plant, thrusts):
+    """The world angular momentum about the origin (kg m^2/s) of the UAV, the arm and the
+    rotors' spin, from the generalized momentum B xi_dot: its position rows are the linear
+    momentum P (world), its Euler-angle rows Q^T L_c (L_c about the UAV's centre, F_q), so
+    L = p x P + R_q (L_c + J_r sum_i w_i s_i) with s_i = -Gamma_i n_i (an independent sum
+    of this project's rotor geometry; the speeds the state's, or the commanded ones of ideal
+    rotors)."""
+    from acms_fmu.model.kinematics import euler_rate_matrix
+    from acms_fmu.model.rotor_geometry import rotor_axes
+    xi, xi_dot = plant.xi, plant.xi_dot
+    momentum = model.mass_matrix(xi) @ xi_dot
+    R = rotation_matrix(*xi[3:6])
+    L_c = np.linalg.solve(euler_rate_matrix(*xi[3:5]).T, momentum[3:6])
+    rotors = model.params.rotors
+    spin = -np.asarray(rotors.gamma, dtype=float)[:, None] * rotor_axes(rotors)
+    speeds = plant.rotor_speeds if plant.rotor_speeds.size else np.sqrt(thrusts / rotors.thrust_coefficient)
+    h = rotors.inertia * (speeds[:, None] * spin).sum(axis=0)
+    return np.cross(xi[0:3], momentum[0:3]) + R @ (L_c + h), R @ h
+
+
+def angular_momentum_drift(lag, max_step):
+    """(|L(2 s) - L(0)|, |h(2 s) - h(0)|) / |h(0)| of a tumbling SPINNING vehicle, with rotors
+    ideal (lag 0) or spinning down to half speed with the lag (s)."""
+    params = ACMSParams().replace(**SPINNING, **{"rotors.time_constant": lag})
+    model = ACMSModel(params)
+    xi_dot0 = np.zeros(8)
+    xi_dot0[3:6] = (0.6, -0.4, 0.3)  # rad/s
+    plant = Plant(model, xi_dot0=xi_dot0, integrator=IntegratorSettings("rk4", max_step=max_step))
+    full = np.full(8, params.rotors.max_thrust)
+    plant.step(0.01, thrusts=full)  # the rotors start at their first command
+    L0, h0 = total_angular_momentum(model, plant, full)
+    command = 0.25 * full if lag else full
+    for _ in range(200):
+        plant.step(0.01, thrusts=command)
+    L1, h1 = total_angular_momentum(model, plant, command)
+    size = np.linalg.norm(h0)  # J_r w_max 8 cos(cant) = 0.75 kg m^2/s
+    return np.linalg.norm(L1 - L0) / size, np.linalg.norm(h1 - h0) / size
+
+
+def test_rotor_spin_momentum_conserves_angular_momentum():
+    """Rotors with spin inertia on a tumbling vehicle: the gyroscopic torque, and with a lag the
+    spin-down's reaction, keep the total angular momentum of vehicle and rotors constant while
+    the rotors' own momentum turns with the UAV (ideal rotors: by 2.4 %) or halves (the lag):
+    without either torque nothing would take the difference. Ideal rotors conserve it to the
+    thrusts' own 1e-9 N torques (3e-9); with the lag the body's share of the reaction is RK4's
+    (4th order: the speeds themselves are exact), 7e-6 at 0.01 s, 16x less at half the step."""
+    drift, turned = angular_momentum_drift(0.0, 0.01)
+    assert turned > 0.01 and drift < 1e-7
+    drift, turned = angular_momentum_drift(0.05, 0.01)
+    assert turned > 0.4 and drift < 3e-5
+    assert angular_momentum_drift(0.05, 0.005)[0] < drift / 8.0
+
 def test_lagged_thrust_is_kf_w2_and_ideal_rotors_have_no_state():
     """After many time constants the lagged rotors' force equals the ideal rotors' (thrust
     k_f w^2, torque k k_f w^2); ideal rotors keep the paper's 16-entry state."""

@@ -84,7 +84,8 @@ def model_constants(params: ACMSParams) -> tuple:
                          (layout.SCALAR_MAX_THRUST, rotors.max_thrust),
                          (layout.SCALAR_ROTOR_DRAG, rotors.drag_coefficient),
                          (layout.SCALAR_ROTOR_INFLOW, rotors.inflow_coefficient),
-                         (layout.SCALAR_AERO_ON, 1.0 if params.aerodynamic else 0.0)):
+                         (layout.SCALAR_AERO_ON, 1.0 if params.aerodynamic else 0.0),
+                         (layout.SCALAR_ROTOR_INERTIA, rotors.inertia)):
         scalars[index] = value
     scalars[layout.SCALAR_BODY_DRAG:layout.SCALAR_BODY_DRAG + 3] = body_drag
     c = (np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
@@ -120,12 +121,14 @@ def surface_table(contact) -> np.ndarray:
 
 
 def rotor_table(rotors) -> np.ndarray:
-    """model[MODEL_ROTORS]: per rotor its column of eq. 30's A, its hub and its thrust axis
-    (F_q), as the ``kernels.layout.ROTOR_*`` columns say."""
+    """model[MODEL_ROTORS]: per rotor its column of eq. 30's A, its hub, its thrust axis and
+    its spin axis (F_q), as the ``kernels.layout.ROTOR_*`` columns say."""
     table = np.zeros((rotors.count, layout.ROTOR_COLUMNS))
     table[:, layout.ROTOR_WRENCH:layout.ROTOR_WRENCH + 6] = allocation_matrix(rotors).T
     table[:, layout.ROTOR_POSITION:layout.ROTOR_POSITION + 3] = rotor_positions(rotors)
-    table[:, layout.ROTOR_AXIS:layout.ROTOR_AXIS + 3] = rotor_axes(rotors)
+    axes = rotor_axes(rotors)
+    table[:, layout.ROTOR_AXIS:layout.ROTOR_AXIS + 3] = axes
+    table[:, layout.ROTOR_SPIN:layout.ROTOR_SPIN + 3] = -np.asarray(rotors.gamma, dtype=float)[:, None] * axes
     return table
 
 

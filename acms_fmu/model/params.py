@@ -166,12 +166,17 @@ class RotorParams:
     # its Hummingbird 2.32e-4). 0: none.
     inflow_coefficient: float = field(default=0.0,
         metadata=doc("kg/rad", "rotor axial inflow drag coefficient k_z"))
+    # kg m^2, J_r of each rotor (propeller and motor bell) about its spin axis: its spin
+    # momentum's gyroscopic torque and spin-up reaction on the UAV (docs/model.md "Rotors").
+    # 0: none (the paper). About 1e-4 for this class: a 10" propeller of 18 g as a slender rod,
+    # m D^2 / 12 = 9.7e-5, plus a 350-400 KV motor's bell, 30 g at 20 mm, 1.2e-5.
+    inertia: float = field(default=0.0, metadata=doc("kg.m2", "rotor spin inertia J_r (0: no gyroscopic torque)"))
 
     def __post_init__(self) -> None:
         _integer("rotors", "count", self.count, 4, MAX_ROTORS)
         _positive("rotors", self, "radius", "max_thrust", "max_speed")
         _non_negative("rotors", self, "torque_ratio", "time_constant", "min_speed", "drag_coefficient",
-                      "inflow_coefficient")
+                      "inflow_coefficient", "inertia")
         _check("rotors", "min_speed", self.min_speed, self.min_speed < self.max_speed,
                f"below rotors.max_speed = {self.max_speed!r}")
         c = self.cant_deg
@@ -475,13 +480,14 @@ class ACMSParams:
         # the world's physics (rotor lag, drag) is compiled for the one-section arm only
         if self.arm.modal:
             for key, value in (("rotors.time_constant", self.rotors.time_constant),
+                               ("rotors.inertia", self.rotors.inertia),
                                ("rotors.drag_coefficient", self.rotors.drag_coefficient),
                                ("rotors.inflow_coefficient", self.rotors.inflow_coefficient),
                                ("uav.frontal_area", max(self.uav.frontal_area)),
                                ("arm.drag_coefficient", self.arm.drag_coefficient)):
                 if value != 0.0:
                     raise ParameterError(f"{key} = {value!r} is invalid with the modal arm (arm.modes > 1 or "
-                                         f"arm.routing = \"disks\"): rotor lag and drag are modelled for the "
+                                         f"arm.routing = \"disks\"): rotor lag, rotor inertia and drag are modelled for the "
                                          f"one-section arm only; must be 0")
 
     @property

@@ -28,20 +28,23 @@ from __future__ import annotations
 #: (N m s/rad: critical times arm.stop_damping_ratio, see ``dynamics.stop_damping``); the rotors'
 #: speed time constant (s, 0: ideal), thrust coefficient k_f (N s^2), lowest and highest speed
 #: (rad/s), the thrust at the highest (N, rotors.max_thrust itself), rotor drag k_d and inflow k_z (kg/rad); the body drag factors rho/2 C_d A along
-#: body x, y, z (kg/m); aerodynamics on (1: any drag factor above is not 0) or off (0).
+#: body x, y, z (kg/m); aerodynamics on (1: any drag factor above is not 0) or off (0); the
+#: rotors' spin inertia J_r (kg m^2, 0: no gyroscopic torque).
 (SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_UAV_MASS, SCALAR_GRAVITY, SCALAR_BENDING_STIFFNESS,
  SCALAR_BENDING_DAMPING, SCALAR_GROUND_ON, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_STIFFNESS, SCALAR_GROUND_DAMPING,
  SCALAR_GROUND_FRICTION, SCALAR_GROUND_SLIP_SPEED, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS, SCALAR_STOP_ANGLE,
  SCALAR_STOP_STIFFNESS, SCALAR_STOP_DAMPING, SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT,
  SCALAR_ROTOR_MIN_SPEED, SCALAR_ROTOR_MAX_SPEED, SCALAR_MAX_THRUST, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW, SCALAR_BODY_DRAG,
- _SCALAR_BODY_DRAG_Y, _SCALAR_BODY_DRAG_Z, SCALAR_AERO_ON) = range(28)
-SCALAR_COUNT = SCALAR_AERO_ON + 1
+ _SCALAR_BODY_DRAG_Y, _SCALAR_BODY_DRAG_Z, SCALAR_AERO_ON, SCALAR_ROTOR_INERTIA) = range(29)
+SCALAR_COUNT = SCALAR_ROTOR_INERTIA + 1
 
 #: Columns of model[MODEL_ROTORS], one row per rotor: its column of the allocation matrix A
-#: (eq. 30: body force and torque per newton of thrust, 6), its hub r_i (m, F_q, 3) and its
-#: unit thrust axis n_i (F_q, 3).
-ROTOR_WRENCH, ROTOR_POSITION, ROTOR_AXIS = 0, 6, 9
-ROTOR_COLUMNS = ROTOR_AXIS + 3
+#: (eq. 30: body force and torque per newton of thrust, 6), its hub r_i (m, F_q, 3), its
+#: unit thrust axis n_i (F_q, 3) and its spin axis s_i = -Gamma_i n_i (F_q, 3: the rotor's
+#: angular velocity relative to the UAV per rad/s of speed; its drag torque Gamma_i k f_i
+#: opposes the spin).
+ROTOR_WRENCH, ROTOR_POSITION, ROTOR_AXIS, ROTOR_SPIN = 0, 6, 9, 12
+ROTOR_COLUMNS = ROTOR_SPIN + 3
 
 #: Columns of model[MODEL_SURFACES], one row per surface: its kind (the index in
 #: ``params.SURFACE_KINDS``), centre (m, world, 3), unit direction (a plane's normal, a

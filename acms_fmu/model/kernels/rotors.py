@@ -8,6 +8,12 @@ tau = 0 (the paper's ideal actuators) they are not, and the held inputs carry th
 the commanded thrusts themselves (``forces.pack_inputs``). A speed below zero in the state is
 a rotor not started: the first step starts it at its command (``start_rotors``), so that a
 flight that begins in trim begins with its rotors at trim speed.
+
+With a spin inertia J_r (``rotors.inertia``) each rotor carries the angular momentum
+h_i = J_r w_i s_i relative to the UAV (s_i = -Gamma_i n_i, ``layout.ROTOR_SPIN``), and the
+UAV feels minus its rate in the inertial frame, tau_i = -J_r (w_dot_i s_i + w_i omega^q x s_i):
+the spin-up reaction and the gyroscopic torque (Mahony, Kumar, Corke, IEEE RAM 2012, eq. 7's
+rotor term), ``rotor_inertia_forces``.
 """
 from __future__ import annotations
 
@@ -16,8 +22,10 @@ import math
 import numpy as np
 from numba import njit
 
+from .attitude import _euler
 from .forces import INPUT_BODY_FORCE, INPUT_ROTOR_SPEED
-from .layout import MODEL_ROTORS, MODEL_SCALARS, ROTOR_WRENCH, SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT
+from .layout import (MODEL_ROTORS, MODEL_SCALARS, ROTOR_SPIN, ROTOR_WRENCH, SCALAR_ROTOR_INERTIA,
+                     SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT)
 
 #: entries of the rigid state [xi, xi_dot] before the rotor speeds
 RIGID_STATE = 16
@@ -49,6 +57,30 @@ def rotor_lag(y, inp, model, out):
         for r in range(6):
             held[INPUT_BODY_FORCE + r] += rotors[j, ROTOR_WRENCH + r] * thrust
     return held
+
+
+@njit(cache=True)
+def rotor_inertia_forces(xi, xi_dot, speeds, rates, model, u):
+    """Adds to u (8,) the generalized force of the rotors' spin momentum on the UAV: the torque
+    -J_r sum_i (w_dot_i s_i + w_i omega^q x s_i) in F_q (see the module), mapped by Q^T to the
+    Euler-angle rows. ``speeds`` (rad/s) as ``rotor_speeds`` gives them, ``rates`` (rad/s^2)
+    their rates, or an empty array for ideal rotors (a speed held over a step has none)."""
+    rotors = model[MODEL_ROTORS]
+    j_r = model[MODEL_SCALARS][SCALAR_ROTOR_INERTIA]
+    _, Q, _ = _euler(xi, xi_dot)
+    wx = Q[0, 0] * xi_dot[3] + Q[0, 1] * xi_dot[4] + Q[0, 2] * xi_dot[5]
+    wy = Q[1, 0] * xi_dot[3] + Q[1, 1] * xi_dot[4] + Q[1, 2] * xi_dot[5]
+    wz = Q[2, 0] * xi_dot[3] + Q[2, 1] * xi_dot[4] + Q[2, 2] * xi_dot[5]
+    tx = ty = tz = 0.0
+    for j in range(rotors.shape[0]):
+        sx, sy, sz = rotors[j, ROTOR_SPIN], rotors[j, ROTOR_SPIN + 1], rotors[j, ROTOR_SPIN + 2]
+        w = speeds[j]
+        rate = rates[j] if rates.shape[0] > 0 else 0.0
+        tx -= rate * sx + w * (wy * sz - wz * sy)
+        ty -= rate * sy + w * (wz * sx - wx * sz)
+        tz -= rate * sz + w * (wx * sy - wy * sx)
+    for i in range(3):
+        u[3 + i] += j_r * (Q[0, i] * tx + Q[1, i] * ty + Q[2, i] * tz)
 
 
 @njit(cache=True)

@@ -12,18 +12,18 @@ from ..stops import Stop
 from .aero import aero_forces
 from .contact import section_tip_contact
 from .forces import GROUND_MAX_STEP, ground_forces, ground_within_reach, input_forces
-from .layout import MODEL_SCALARS, MODEL_SURFACES, SCALAR_AERO_ON
+from .layout import MODEL_SCALARS, MODEL_SURFACES, SCALAR_AERO_ON, SCALAR_ROTOR_INERTIA
 from .linalg import _put, all_finite
 from .rigid import acceleration
-from .rotors import RIGID_STATE, rotor_lag, rotor_speeds, settle_rotors, start_rotors
+from .rotors import RIGID_STATE, rotor_inertia_forces, rotor_lag, rotor_speeds, settle_rotors, start_rotors
 
 
 @njit(cache=True)
 def applied_forces(y, inp, model, out):
     """Generalized forces (8,) on the state y = [xi, xi_dot(, w)]: the held inputs' (see
     :func:`input_forces`; with the rotors' speeds in the state, their wrench, and their rates
-    into out[16:], ``rotors.rotor_lag``), the ground's, the tip's contact (``contact``) and
-    the air's (``aero``)."""
+    into out[16:], ``rotors.rotor_lag``), the ground's, the tip's contact (``contact``), the
+    air's (``aero``) and the rotors' spin momentum's (``rotors.rotor_inertia_forces``)."""
     xi = y[0:8]
     xi_dot = y[8:16]
     held = rotor_lag(y, inp, model, out) if y.shape[0] > RIGID_STATE else inp
@@ -37,6 +37,8 @@ def applied_forces(y, inp, model, out):
         air = aero_forces(xi, xi_dot, inp, rotor_speeds(y, inp, model), model)
         for i in range(8):
             u[i] += air[i]
+    if model[MODEL_SCALARS][SCALAR_ROTOR_INERTIA] != 0.0:
+        rotor_inertia_forces(xi, xi_dot, rotor_speeds(y, inp, model), out[RIGID_STATE:], model, u)
     return u
 
 
