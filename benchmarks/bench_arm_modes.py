@@ -98,7 +98,7 @@ def main(argv=None) -> int:
             bare = arm_modes.ModalArm(BARE, modes, pieces=pieces)
             ratios = static_ratios(arm, bare, reference)
             q = np.full(2 * modes, 0.1)
-            chain = per_call(lambda: arm_modes._chain(q, q, arm.coef, arm.piece_lengths, arm._body_seg,
+            chain = per_call(lambda: arm_modes.arm_chain(q, q, arm.coef, arm.piece_lengths, arm._body_seg,
                                                       arm._body_sigma, 0.0), n)
             gravity = per_call(lambda: arm.gravity_vector(q, GRAVITY), n)
             tendons = per_call(lambda: arm.tendon_forces(q, TENDON_PULL), n)

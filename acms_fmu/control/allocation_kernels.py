@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..model.kernels.linalg import _abs_max, _clip, _in_box, _matvec, _min, all_finite
+from ..model.kernels.linalg import abs_max, vector_clip, in_box, matvec, vector_min, all_finite
 
 
 #: Positions in the rotor-allocation tuple of :func:`allocate_thrusts` (``RotorAllocator.constants``):
@@ -23,10 +23,10 @@ TENDON_RULE, TENDON_D_TEN, TENDON_ORDER, TENDON_ANGLES, TENDON_F_MAX = range(5)
 
 @njit(cache=True)
 def _gradient(A, b, x):
-    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (loops, as in :func:`_matvec`:
+    """A^T (b - A x): minus the gradient of |A x - b|^2 / 2 (loops, as in :func:`matvec`:
     no array arithmetic, no transposed layout to compile)."""
     m, n = A.shape
-    r = _matvec(A, x)
+    r = matvec(A, x)
     g = np.zeros(n)
     for i in range(m):
         r[i] = b[i] - r[i]
@@ -128,7 +128,7 @@ def _lstsq_columns(A, b, cols, k):
         for i in range(m):
             sq += U[i, j] * U[i, j]
         norms[j] = math.sqrt(sq)
-    cut = 1e-12 * _abs_max(norms)
+    cut = 1e-12 * abs_max(norms)
     x = np.zeros(k)
     for j in range(k):
         if norms[j] > cut:
@@ -161,7 +161,7 @@ def nnls(A, b):
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x), in its own units (scale-free)
-    tol = 10.0 * _EPS * max(m, n) * _abs_max(A) * _abs_max(b)
+    tol = 10.0 * _EPS * max(m, n) * abs_max(A) * abs_max(b)
     for _ in range(3 * n):
         w = _gradient(A, b, x)
         j_new, w_max = -1, tol
@@ -184,7 +184,7 @@ def nnls(A, b):
                 passive[j_new] = False  # round-off: the new variable would not grow; skip it
                 blocked[j_new] = True
                 break
-            if _min(z) > 0.0:
+            if vector_min(z) > 0.0:
                 for i in range(k):
                     x[cols[i]] = z[i]
                 blocked[:] = False
@@ -224,9 +224,9 @@ def bvls(A, b, lo, hi):
     blocked = np.zeros(n, dtype=np.bool_)
     cols = np.empty(n, dtype=np.int64)
     # round-off level of the gradient A^T (b - A x) over the box, in its own units
-    a_max = _abs_max(A)
-    x_max = max(_abs_max(lo), _abs_max(hi))
-    tol = 10.0 * _EPS * max(m, n) * a_max * (_abs_max(b) + a_max * x_max)
+    a_max = abs_max(A)
+    x_max = max(abs_max(lo), abs_max(hi))
+    tol = 10.0 * _EPS * max(m, n) * a_max * (abs_max(b) + a_max * x_max)
     for _ in range(4 * n + 10):
         w = _gradient(A, b, x)
         j_new, w_max = -1, tol
@@ -295,8 +295,8 @@ def _least_norm_in_box(t, null, t_max):
     n, k = null.shape
     tol = 1e-9 * t_max
     if k == 0:
-        if _in_box(t, -tol, t_max + tol):
-            return _clip(t, 0.0, t_max), True
+        if in_box(t, -tol, t_max + tol):
+            return vector_clip(t, 0.0, t_max), True
         return t, False
     # |T|^2 = |t|^2 + |z|^2: least-distance programming min |z| s.t. G z >= h with
     # G = [N; -N], h = [-t; t - t_max], solved by NNLS on E = [G^T; h^T], f = e_{k+1}
@@ -310,11 +310,11 @@ def _least_norm_in_box(t, null, t_max):
         E[k, n + j] = t[j] - t_max
     f = np.zeros(k + 1)
     f[k] = 1.0
-    r = _matvec(E, nnls(E, f)) - f
+    r = matvec(E, nnls(E, f)) - f
     if abs(r[k]) >= 1e-12:
-        T = t - _matvec(null, r[:k] / r[k])
-        if _in_box(T, -1e-6 * t_max, t_max * (1.0 + 1e-6)):
-            return _clip(T, 0.0, t_max), True
+        T = t - matvec(null, r[:k] / r[k])
+        if in_box(T, -1e-6 * t_max, t_max * (1.0 + 1e-6)):
+            return vector_clip(T, 0.0, t_max), True
     return t, False
 
 
@@ -335,8 +335,8 @@ def allocate_thrusts(w, rotors):
     n = A.shape[1]
     if not all_finite(w):
         return np.full(n, np.nan), False, np.inf
-    t = _matvec(pinv, w)
-    if _in_box(t, 0.0, t_max):  # the common case: the least-norm solution is inside
+    t = matvec(pinv, w)
+    if in_box(t, 0.0, t_max):  # the common case: the least-norm solution is inside
         return t, True, 0.0
     T, found = _least_norm_in_box(t, null, t_max)
     if found:
@@ -345,11 +345,11 @@ def allocate_thrusts(w, rotors):
     ww = np.empty(6)
     for i in range(6):
         ww[i] = weights[i] * w[i]
-    T = _clip(bvls(WA, ww, np.zeros(n), np.full(n, t_max)), 0.0, t_max)
-    unique, found = _least_norm_in_box(_matvec(pinv, _matvec(A, T)), null, t_max)
+    T = vector_clip(bvls(WA, ww, np.zeros(n), np.full(n, t_max)), 0.0, t_max)
+    unique, found = _least_norm_in_box(matvec(pinv, matvec(A, T)), null, t_max)
     if found:
         T = unique
-    delivered = _matvec(WA, T)
+    delivered = matvec(WA, T)
     square = 0.0
     for i in range(6):
         square += (delivered[i] - ww[i]) ** 2

@@ -11,8 +11,8 @@ from numba import njit
 from ..model.kernels.attitude import wrap_angle
 from ..model.kernels.forces import INPUT_BODY_FORCE, INPUT_SIZE, INPUT_U_ARM, body_wrench, input_forces
 from ..model.kernels.layout import MODEL_SCALARS, SCALAR_BENDING_DAMPING, SCALAR_BENDING_STIFFNESS
-from ..model.kernels.linalg import _matvec, _put
-from ..model.kernels.rigid import _mass_gravity_coriolis_times, _to_xi_rows
+from ..model.kernels.linalg import matvec, put
+from ..model.kernels.rigid import mass_gravity_coriolis_times, to_xi_rows
 from ..model.kernels.section import STRAIGHT_ARM
 from .allocation_kernels import ROTOR_A, TENDON_D_TEN, allocate_thrusts, tendon_tensions
 
@@ -26,7 +26,7 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
     C_half xr_dot without forming C_half.
     """
     scalars = model[MODEL_SCALARS]
-    M, G, cv, R, Q = _mass_gravity_coriolis_times(xi, xi_dot, model, xr_dot)
+    M, G, cv, R, Q = mass_gravity_coriolis_times(xi, xi_dot, model, xr_dot)
     # W xr_ddot = [R^T a_pos, Q a_att, a_arm]
     v = np.empty(8)
     for i in range(3):
@@ -34,9 +34,9 @@ def model_force(xi, xi_dot, xr_dot, xr_ddot, model):
         v[3 + i] = Q[i, 0] * xr_ddot[3] + Q[i, 1] * xr_ddot[4] + Q[i, 2] * xr_ddot[5]
     v[6] = xr_ddot[6]
     v[7] = xr_ddot[7]
-    f = _matvec(M, v) + cv + G
+    f = matvec(M, v) + cv + G
     out = np.empty(8)
-    _to_xi_rows(R, Q, f, out)
+    to_xi_rows(R, Q, f, out)
     k_el, mu_b = scalars[SCALAR_BENDING_STIFFNESS], scalars[SCALAR_BENDING_DAMPING]
     out[6] += k_el * xi[6] + mu_b * xr_dot[6]
     out[7] += k_el * xi[7] + mu_b * xr_dot[7]
@@ -87,8 +87,8 @@ def asmc_command(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, gains, delta, model, rot
     q2 = math.atan2(xi[7], xi[6]) if q1 >= STRAIGHT_ARM else 0.0
     f, clipped = tendon_tensions(u[6], u[7], q2, tendons)
     inp = np.zeros(INPUT_SIZE)
-    _put(inp, INPUT_U_ARM, _matvec(tendons[TENDON_D_TEN], f), 0, 2)
-    _put(inp, INPUT_BODY_FORCE, _matvec(rotors[ROTOR_A], thrusts), 0, 6)  # body force, then torque
+    put(inp, INPUT_U_ARM, matvec(tendons[TENDON_D_TEN], f), 0, 2)
+    put(inp, INPUT_BODY_FORCE, matvec(rotors[ROTOR_A], thrusts), 0, 6)  # body force, then torque
     delivered = input_forces(xi, inp, model)
     return u, delivered, e, S, thrusts, feasible, shortfall, f, clipped
 

@@ -64,7 +64,7 @@ import math
 import numpy as np
 from numpy.polynomial import legendre
 
-from .kernels.modal import _arm_terms, _chain, _routed_tendons
+from .kernels.modal import arm_terms, arm_chain, routed_tendons
 from .params import ROUTINGS, ACMSParams
 
 # pieces of the backbone chain: their own error (second order) in the static tip deflection
@@ -185,7 +185,7 @@ class ModalArm:
     def _frames(self, q, q_dot, s):
         seg, sigma = self._locate(s)
         order = np.lexsort((sigma, seg))
-        out = _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, seg[order], sigma[order],
+        out = arm_chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, seg[order], sigma[order],
                      self.offset)
         back = np.empty_like(order)
         back[order] = np.arange(order.size)
@@ -216,13 +216,13 @@ class ModalArm:
         rho A w, transverse inertias rho I_s w) and the disks (``body_mass`` kg, ``body_inertia``
         kg m^2 transverse; axial twice that). The rates are zero without q_dot."""
         q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
-        return _chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma,
+        return arm_chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma,
                       self.offset)
 
     def _terms(self, q, q_dot, gravity):
         q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
         g = np.zeros(3) if gravity is None else np.ascontiguousarray(gravity, dtype=np.float64)
-        return _arm_terms(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg,
+        return arm_terms(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg,
                           self._body_sigma, self.offset, self.body_mass, self.body_inertia, g)
 
     def potential_energy(self, q, gravity) -> float:
@@ -252,7 +252,7 @@ class ModalArm:
         if not self.disk_positions.size:
             raise ValueError("routing='disks' needs disks to route the tendons through")
         pos, rot, jp, jo = self.frames(q, self.disk_positions)
-        return _routed_tendons(pos, rot, jp, jo, self.hole_offsets, self.base_holes)
+        return routed_tendons(pos, rot, jp, jo, self.hole_offsets, self.base_holes)
 
     def tendon_forces(self, q, tensions, routing: str = "disks") -> np.ndarray:
         """Generalized force (2 modes,) of tendon tensions (N): -(dL/dq)^T F."""

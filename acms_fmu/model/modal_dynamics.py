@@ -164,7 +164,7 @@ class ModalACMSModel(ACMSModel):
         slip speed) of the tip's contact with the surfaces (``params.contact``)."""
         xi, xi_dot = self._vec(xi), self._vec(xi_dot)
         u = np.zeros(self.n_coordinates)
-        state = MK.modal_tip_contact(xi, xi_dot, self.constants, MK._body_chain(xi, xi_dot, self.constants, False), u)
+        state = MK.modal_tip_contact(xi, xi_dot, self.constants, MK.body_chain(xi, xi_dot, self.constants, False), u)
         return u, state
 
     def acceleration(self, xi, xi_dot, u) -> np.ndarray:

@@ -26,7 +26,7 @@ from ..control.trajectories import COMPILED_CODES
 from ..model import kernels, stops
 from ..model.compiled_cache import flush_when_changed
 from ..model.integrators import INTEGRATORS
-from ..model.kernels.attitude import _euler
+from ..model.kernels.attitude import euler_frames
 from ..model.kernels.forces import pack_inputs
 from ..model.kernels.section import arm_section
 from ..model.kernels.step import plant_step
@@ -66,7 +66,7 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
         thrusts, tensions, row = control_step(k, k0, dt, y[0:16], delta, rows, count, kind, prm, gains, adaptation,
                                               controller, layout, ref)
         p = arm_section(y[6], y[7], 1.0, arm[0], arm[1])[0]
-        R = _euler(y, y[8:16])[0]
+        R = euler_frames(y, y[8:16])[0]
         for i in range(3):
             row[o_tip + i] = y[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         if k == steps:

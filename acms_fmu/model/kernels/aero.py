@@ -22,13 +22,13 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import _euler
+from .attitude import euler_frames
 from .forces import INPUT_WIND
 from .layout import (MODEL_BODY_DRAG, MODEL_BODY_SIGMA, MODEL_ROTORS, MODEL_SCALARS, ROTOR_AXIS, ROTOR_POSITION,
                      SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BODY_DRAG, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW)
-from .linalg import _add, _comb, _cross, _dot, _matvec3
-from .rigid import _to_xi_rows
-from .section import _section_position, curvature_functions
+from .linalg import add, comb, cross, dot, matvec3
+from .rigid import to_xi_rows
+from .section import section_position_jacobian, curvature_functions
 
 
 @njit(cache=True)
@@ -36,14 +36,14 @@ def aero_forces(xi, xi_dot, inp, speeds, model):
     """Generalized forces (8,) of the air at the state (xi, xi_dot), for the held wind
     (``inp``) and the rotor speeds ``speeds`` (rad/s)."""
     scalars, rotors, drag = model[MODEL_SCALARS], model[MODEL_ROTORS], model[MODEL_BODY_DRAG]
-    R, Q, _ = _euler(xi, xi_dot)
-    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    R, Q, _ = euler_frames(xi, xi_dot)
+    wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     rel = (xi_dot[0] - inp[INPUT_WIND], xi_dot[1] - inp[INPUT_WIND + 1], xi_dot[2] - inp[INPUT_WIND + 2])
     va = (R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
           R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
           R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2])
     nu = np.zeros(8)  # F_q force, torque and the arm's two, then W^T
-    speed = math.sqrt(_dot(va, va))
+    speed = math.sqrt(dot(va, va))
     for i in range(3):
         nu[i] -= speed * scalars[SCALAR_BODY_DRAG + i] * va[i]
     k_d, k_z = scalars[SCALAR_ROTOR_DRAG], scalars[SCALAR_ROTOR_INFLOW]
@@ -51,13 +51,13 @@ def aero_forces(xi, xi_dot, inp, speeds, model):
         for j in range(rotors.shape[0]):
             r = (rotors[j, ROTOR_POSITION], rotors[j, ROTOR_POSITION + 1], rotors[j, ROTOR_POSITION + 2])
             a = (rotors[j, ROTOR_AXIS], rotors[j, ROTOR_AXIS + 1], rotors[j, ROTOR_AXIS + 2])
-            v = _add(va, _cross(wb, r))
-            axial = _dot(v, a)
+            v = add(va, cross(wb, r))
+            axial = dot(v, a)
             w = speeds[j]
             h = (-w * (k_d * (v[0] - axial * a[0]) + k_z * axial * a[0]),
                  -w * (k_d * (v[1] - axial * a[1]) + k_z * axial * a[1]),
                  -w * (k_d * (v[2] - axial * a[2]) + k_z * axial * a[2]))
-            m = _cross(r, h)
+            m = cross(r, h)
             for i in range(3):
                 nu[i] += h[i]
                 nu[3 + i] += m[i]
@@ -72,19 +72,19 @@ def aero_forces(xi, xi_dot, inp, speeds, model):
         a = sigma[b]
         w = a * a * (ux * ux + uy * uy)
         c1, c1p, _, c2, c2p, _, _, _, _ = curvature_functions(w)
-        p, jp0, jp1 = _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p)
+        p, jp0, jp1 = section_position_jacobian(ux, uy, a, length, offset, c1, c1p, c2, c2p)
         t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
-        v = _add(_add(va, _cross(wb, p)), _comb(xi_dot[6], jp0, xi_dot[7], jp1))
-        along = _dot(v, t)
+        v = add(add(va, cross(wb, p)), comb(xi_dot[6], jp0, xi_dot[7], jp1))
+        along = dot(v, t)
         vn = (v[0] - along * t[0], v[1] - along * t[1], v[2] - along * t[2])
-        s = -c * math.sqrt(_dot(vn, vn))
+        s = -c * math.sqrt(dot(vn, vn))
         f = (s * vn[0], s * vn[1], s * vn[2])
-        m = _cross(p, f)
+        m = cross(p, f)
         for i in range(3):
             nu[i] += f[i]
             nu[3 + i] += m[i]
-        nu[6] += _dot(jp0, f)
-        nu[7] += _dot(jp1, f)
+        nu[6] += dot(jp0, f)
+        nu[7] += dot(jp1, f)
     u = np.empty(8)
-    _to_xi_rows(R, Q, nu, u)
+    to_xi_rows(R, Q, nu, u)
     return u

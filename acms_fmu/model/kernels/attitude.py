@@ -11,7 +11,7 @@ from .. import angles
 
 
 @njit(cache=True, inline="always")
-def _euler(xi, xi_dot):
+def euler_frames(xi, xi_dot):
     """R_q, Q, omega^q = Q phi_dot and Q_dot phi_dot, Q_dot."""
     r, p, y = xi[3], xi[4], xi[5]
     rd, pd = xi_dot[3], xi_dot[4]

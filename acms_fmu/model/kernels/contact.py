@@ -26,11 +26,11 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import _euler
+from .attitude import euler_frames
 from .layout import (MODEL_SCALARS, MODEL_SURFACES, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SURFACE_CENTER, SURFACE_DIRECTION, SURFACE_DISSIPATION, SURFACE_EXPONENT, SURFACE_FRICTION,
                      SURFACE_HALF_LENGTH, SURFACE_HALF_SIZE, SURFACE_KIND, SURFACE_RADIUS, SURFACE_SLIP_SPEED,
                      SURFACE_STIFFNESS)
-from .section import _tip_position
+from .section import tip_position_jacobian
 
 #: the surface kinds' codes (``params.SURFACE_KINDS``' order)
 PLANE, BOX, CYLINDER = 0.0, 1.0, 2.0
@@ -163,9 +163,9 @@ def section_tip_contact(xi, xi_dot, model, u):
     """:func:`tip_contact` of the one-section arm (its tip p, J_p: ``section._tip_position``)
     on the model's surfaces; adds to u (8,), returns the ``CONTACT_*`` array."""
     scalars = model[MODEL_SCALARS]
-    p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
+    p, jp0, jp1 = tip_position_jacobian(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
     jp = np.empty((3, 2))
     for i in range(3):
         jp[i, 0], jp[i, 1] = jp0[i], jp1[i]
-    R, Q, _ = _euler(xi, xi_dot)
+    R, Q, _ = euler_frames(xi, xi_dot)
     return tip_contact(xi, xi_dot, R, Q, np.array(p), jp, model[MODEL_SURFACES], u)

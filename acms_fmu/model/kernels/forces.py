@@ -10,14 +10,14 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import _euler
+from .attitude import euler_frames
 from ..params import MAX_ROTORS
 from .layout import (MODEL_ROTORS, MODEL_SCALARS, ROTOR_WRENCH, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS,
                      SCALAR_GROUND_DAMPING, SCALAR_GROUND_FRICTION, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_ON,
                      SCALAR_GROUND_SLIP_SPEED, SCALAR_GROUND_STIFFNESS, SCALAR_MAX_THRUST, SCALAR_ROTOR_MAX_SPEED,
                      SCALAR_ROTOR_MIN_SPEED, SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT)
-from .linalg import _add, _cross, _dot, _matvec3, _put
-from .section import _tip_position
+from .linalg import add, cross, dot, matvec3, put
+from .section import tip_position_jacobian
 
 
 #: Offsets in the held input vector of :func:`input_forces` (sizes in the comments):
@@ -51,7 +51,7 @@ def input_forces(xi, inp, model):
     tip force as J_tip^T f.
     """
     scalars = model[MODEL_SCALARS]
-    R, Q, _ = _euler(xi, np.zeros(8))
+    R, Q, _ = euler_frames(xi, np.zeros(8))
     u = inp[INPUT_U:INPUT_U + 8].copy()
     F = (inp[INPUT_BODY_FORCE], inp[INPUT_BODY_FORCE + 1], inp[INPUT_BODY_FORCE + 2])
     tw = (inp[INPUT_WORLD_TORQUE], inp[INPUT_WORLD_TORQUE + 1], inp[INPUT_WORLD_TORQUE + 2])
@@ -65,11 +65,11 @@ def input_forces(xi, inp, model):
         ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
                R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
                R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
-        p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
-        F = _add(F, ftb)
-        tau = _add(tau, _cross(p, ftb))
-        u[6] += _dot(jp0, ftb)
-        u[7] += _dot(jp1, ftb)
+        p, jp0, jp1 = tip_position_jacobian(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
+        F = add(F, ftb)
+        tau = add(tau, cross(p, ftb))
+        u[6] += dot(jp0, ftb)
+        u[7] += dot(jp1, ftb)
     for i in range(3):
         u[i] += R[i, 0] * F[0] + R[i, 1] * F[1] + R[i, 2] * F[2]
         u[3 + i] += Q[0, i] * tau[0] + Q[1, i] * tau[1] + Q[2, i] * tau[2]
@@ -79,7 +79,7 @@ def input_forces(xi, inp, model):
 @njit(cache=True)
 def body_wrench(xi, u):
     """Invert eqs. 27-28: [F; tau] = [R_q^T u_pos; Q^-T u_att] (Q singular at pitch = +-90 deg)."""
-    R, _, _ = _euler(xi, np.zeros(8))
+    R, _, _ = euler_frames(xi, np.zeros(8))
     cr, sr = math.cos(xi[3]), math.sin(xi[3])
     cp, sp = math.cos(xi[4]), math.sin(xi[4])
     w = np.empty(6)
@@ -109,17 +109,17 @@ def ground_forces(xi, xi_dot, model):
     z0, k, c = scalars[SCALAR_GROUND_HEIGHT], scalars[SCALAR_GROUND_STIFFNESS], scalars[SCALAR_GROUND_DAMPING]
     mu, vs = scalars[SCALAR_GROUND_FRICTION], scalars[SCALAR_GROUND_SLIP_SPEED]
     h, rg = scalars[SCALAR_GEAR_HEIGHT], scalars[SCALAR_GEAR_RADIUS]
-    R, Q, _ = _euler(xi, xi_dot)
-    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    R, Q, _ = euler_frames(xi, xi_dot)
+    wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     a = rg / math.sqrt(2.0)
     for sx, sy in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
         b = (sx * a, sy * a, -h)
-        rb = _matvec3(R, b)
+        rb = matvec3(R, b)
         pz = xi[2] + rb[2]
         d = z0 - pz
         if d <= 0.0:
             continue
-        vb = _matvec3(R, _cross(wb, b))
+        vb = matvec3(R, cross(wb, b))
         vx, vy, vz = xi_dot[0] + vb[0], xi_dot[1] + vb[1], xi_dot[2] + vb[2]
         n = k * d - c * vz
         if n <= 0.0:
@@ -133,7 +133,7 @@ def ground_forces(xi, xi_dot, model):
         Fb = (R[0, 0] * F[0] + R[1, 0] * F[1] + R[2, 0] * F[2],
               R[0, 1] * F[0] + R[1, 1] * F[1] + R[2, 1] * F[2],
               R[0, 2] * F[0] + R[1, 2] * F[1] + R[2, 2] * F[2])
-        tq = _cross(b, Fb)
+        tq = cross(b, Fb)
         for i in range(3):
             u[3 + i] += Q[0, i] * tq[0] + Q[1, i] * tq[1] + Q[2, i] * tq[2]
     return u
@@ -157,13 +157,13 @@ def ground_within_reach(xi, xi_dot, dt, model):
     if scalars[SCALAR_GROUND_ON] == 0.0:
         return False
     h, rg = scalars[SCALAR_GEAR_HEIGHT], scalars[SCALAR_GEAR_RADIUS]
-    R, Q, _ = _euler(xi, xi_dot)
+    R, Q, _ = euler_frames(xi, xi_dot)
     a = rg / math.sqrt(2.0)
     lowest = math.inf
     for sx, sy in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
-        lowest = min(lowest, xi[2] + _matvec3(R, (sx * a, sy * a, -h))[2])
-    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
-    speed = math.sqrt(_dot(xi_dot[0:3], xi_dot[0:3])) + math.sqrt(_dot(wb, wb)) * math.sqrt(rg * rg + h * h)
+        lowest = min(lowest, xi[2] + matvec3(R, (sx * a, sy * a, -h))[2])
+    wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    speed = math.sqrt(dot(xi_dot[0:3], xi_dot[0:3])) + math.sqrt(dot(wb, wb)) * math.sqrt(rg * rg + h * h)
     return lowest - scalars[SCALAR_GROUND_HEIGHT] < speed * dt + GROUND_BAND
 
 
@@ -214,8 +214,8 @@ def pack_inputs(block, D_ten, t_max, f_max, model):
     for r in range(2):
         inp[INPUT_U_ARM + r] = (D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1]
                                 + D_ten[r, 2] * block[tension + 2])
-    _put(inp, INPUT_U, block, force, 3)
-    _put(inp, INPUT_WORLD_TORQUE, block, torque, 3)
-    _put(inp, INPUT_TIP_FORCE, block, tip_force, 3)
-    _put(inp, INPUT_WIND, block, wind, 3)
+    put(inp, INPUT_U, block, force, 3)
+    put(inp, INPUT_WORLD_TORQUE, block, torque, 3)
+    put(inp, INPUT_TIP_FORCE, block, tip_force, 3)
+    put(inp, INPUT_WIND, block, wind, 3)
     return inp, 0

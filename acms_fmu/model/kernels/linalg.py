@@ -11,51 +11,55 @@ from numba import njit
 # The small 3-vector helpers are plain compiled functions: LLVM inlines them into every
 # caller anyway, while numba's own inlining (inline="always") typed and lowered them again
 # at every call site, about a third of the plant's compile time. Only the large per-body
-# pieces that LLVM would leave as calls (_euler, _section, _arm_body, ...) are inlined by
+# pieces that LLVM would leave as calls (euler_frames, section_kinematics, _arm_body, ...) are inlined by
 # numba: as calls returning many tuples they made a model evaluation about 40 % slower.
 
 @njit(cache=True)
-def _cross(a, b):
+def cross(a, b):
+    """a x b for 3-tuples (or 3-vectors), as a tuple."""
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 @njit(cache=True)
-def _dot(a, b):
+def dot(a, b):
+    """a . b for 3-tuples (or 3-vectors)."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @njit(cache=True)
-def _axpy(alpha, x, y):
+def axpy(alpha, x, y):
     """alpha x + y for 3-tuples."""
     return (alpha * x[0] + y[0], alpha * x[1] + y[1], alpha * x[2] + y[2])
 
 
 @njit(cache=True)
-def _add(x, y):
+def add(x, y):
+    """x + y for 3-tuples."""
     return (x[0] + y[0], x[1] + y[1], x[2] + y[2])
 
 
 @njit(cache=True)
-def _comb(a, x, b, y):
+def comb(a, x, b, y):
     """a x + b y for 2-column combinations such as J u_dot."""
     return (a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2])
 
 
 @njit(cache=True)
-def _inertia_mul(it, di, t, x):
+def inertia_mul(it, di, t, x):
     """(it I + di t t^T) x: the inertia of an axisymmetric body about its axis t."""
-    return _axpy(di * _dot(t, x), t, (it * x[0], it * x[1], it * x[2]))
+    return axpy(di * dot(t, x), t, (it * x[0], it * x[1], it * x[2]))
 
 
 @njit(cache=True)
-def _matvec3(A, x):
+def matvec3(A, x):
+    """A x for a 3x3 matrix and a 3-tuple, as a tuple."""
     return (A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
             A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
             A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2])
 
 
 @njit(cache=True)
-def _matvec(A, x):
+def matvec(A, x):
     """A x for a small dense matrix. Loops rather than numba's BLAS-backed ``@``, which costs
     far more to compile (per operand layout) and, at these sizes, more per call."""
     m, n = A.shape
@@ -69,7 +73,7 @@ def _matvec(A, x):
 
 
 @njit(cache=True)
-def _put(dst, at, src, start, n):
+def put(dst, at, src, start, n):
     """dst[at:at + n] = src[start:start + n] as a loop: numba's slice assignment links in the
     string formatting of its shape-mismatch error, seconds of compiling per caller."""
     for i in range(n):
@@ -81,7 +85,7 @@ def _put(dst, at, src, start, n):
 # seconds in all on a cold cache.
 
 @njit(cache=True)
-def _abs_max(a):
+def abs_max(a):
     """max |a| over the elements of a (a non-empty array); NaN if any is NaN (as numpy's)."""
     m = 0.0
     for v in a.flat:
@@ -92,7 +96,7 @@ def _abs_max(a):
 
 
 @njit(cache=True)
-def _in_box(x, lo, hi):
+def in_box(x, lo, hi):
     """True if lo <= x_i <= hi for every element (False for NaN)."""
     for v in x:
         if not (v >= lo and v <= hi):
@@ -101,7 +105,7 @@ def _in_box(x, lo, hi):
 
 
 @njit(cache=True)
-def _min(x):
+def vector_min(x):
     """The smallest element of a non-empty vector (NaN if one is NaN, as x.min())."""
     m = x[0]
     for v in x:
@@ -111,7 +115,7 @@ def _min(x):
 
 
 @njit(cache=True)
-def _clip(x, lo, hi):
+def vector_clip(x, lo, hi):
     """x clipped to [lo, hi] elementwise, a new array (as np.minimum(np.maximum(x, lo), hi))."""
     out = np.empty(x.shape[0])
     for i in range(x.shape[0]):

@@ -159,7 +159,7 @@ def _piece(bx, by, bxd, byd, a, h, ps, E, jps, jos, jpsd, josd):
 
 
 @njit(cache=True)
-def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
+def arm_chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
     """Positions (P, 3), rotations (P, 3, 3), J_p, J_o (P, 3, 2 modes) of the points (piece
     pt_seg[k], fraction pt_sigma[k] of it; sorted by piece), and J_p_dot, J_o_dot for the
     rates qd."""
@@ -168,7 +168,7 @@ def _chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
 
 @njit(cache=True)
 def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rates):
-    """:func:`_chain`'s (positions, rotations, J_p, J_o, J_p_dot, J_o_dot) and the bias
+    """:func:`arm_chain`'s (positions, rotations, J_p, J_o, J_p_dot, J_o_dot) and the bias
     accelerations a_p = J_p_dot qd, a_o = J_o_dot qd (P, 3), carried through the chain as
     vectors: a_p+ = a_p - p_dot_s x omega - p_s x a_o + (F J_s)_dot b_dot. Without
     ``full_rates`` the J_dot matrices are not formed (no columns): the equations of motion
@@ -341,10 +341,10 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
 
 
 @njit(cache=True)
-def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, inertia, gravity):
+def arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, inertia, gravity):
     """Kane's sums over the bodies, base fixed: B, C (2 modes)^2, the weight's generalized force
     dV/dq and its potential V = -sum m g . p. Each body has the inertia I = I_t (1 + t t^T)."""
-    pos, rot, jp, jo, jpd, jod = _chain(q, qd, coef, piece_lengths, body_seg, body_sigma, offset)
+    pos, rot, jp, jo, jpd, jod = arm_chain(q, qd, coef, piece_lengths, body_seg, body_sigma, offset)
     n2 = q.size
     B = np.zeros((n2, n2))
     C = np.zeros((n2, n2))
@@ -379,7 +379,7 @@ def _arm_terms(q, qd, coef, piece_lengths, body_seg, body_sigma, offset, mass, i
 
 
 @njit(cache=True)
-def _routed_tendons(pos, rot, jp, jo, holes, base):
+def routed_tendons(pos, rot, jp, jo, holes, base):
     """Lengths (tendons,) and dL/dq (tendons, 2 modes) of tendons in straight segments between
     successive holes: base[i] in the base plate, then pos[j] + rot[j] holes[i] at each disk."""
     return _routed_tendons_at(pos, rot, jp, jo, np.arange(pos.shape[0]), holes, base)
@@ -387,7 +387,7 @@ def _routed_tendons(pos, rot, jp, jo, holes, base):
 
 @njit(cache=True)
 def _routed_tendons_at(pos, rot, jp, jo, disks, holes, base):
-    """:func:`_routed_tendons` through the points disks (indices into pos, rot, jp, jo, in
+    """:func:`routed_tendons` through the points disks (indices into pos, rot, jp, jo, in
     order) of a chain: no copies of the disks' rows."""
     nt = holes.shape[0]
     n2 = jp.shape[2]
@@ -505,7 +505,7 @@ def _to_xi_vector(v, R, Q):
 
 
 @njit(cache=True)
-def _body_chain(xi, xi_dot, model, full_rates):
+def body_chain(xi, xi_dot, model, full_rates):
     """The chain at every body (:func:`_chain_rates`, F_q)."""
     scalars = model[MODAL_SCALARS]
     return _chain_rates(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], model[MODAL_BODY_SEG],
@@ -748,13 +748,13 @@ def _xi_terms_at(xi, xi_dot, model, chain, d, grad):
 @njit(cache=True)
 def modal_dynamics_terms(xi, xi_dot, model):
     """(B, C xi_dot, G, U) at (xi, xi_dot): eqs. 19, 26, 25 and 20 over the modal chain."""
-    return _xi_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model, False))
+    return _xi_terms(xi, xi_dot, model, body_chain(xi, xi_dot, model, False))
 
 
 @njit(cache=True)
 def modal_coriolis_matrix(xi, xi_dot, model):
     """C(xi, xi_dot) = W^T (A W + M_nu W_dot) (Kane factorization: B_dot - 2 C skew)."""
-    M, _, _, _, A, R, Q, Qd = _local_terms(xi, xi_dot, model, _body_chain(xi, xi_dot, model, True), True)
+    M, _, _, _, A, R, Q, Qd = _local_terms(xi, xi_dot, model, body_chain(xi, xi_dot, model, True), True)
     n = xi.size
     wb = _mv(Q, xi_dot[3:6], False)
     # W_dot = blkdiag(-skew(w) R^T, Q_dot, 0)
@@ -823,7 +823,7 @@ def _input_forces(xi, inp, model, chain):
 def modal_input_forces(xi, inp, model):
     """Generalized forces (n,) of the held inputs (``MODAL_INPUT_*`` layout) at xi: u_gen, R_q F,
     Q^T tau (body and world torques), J_tip^T f at the tip, the tendons as routed."""
-    return _input_forces(xi, inp, model, _body_chain(xi, np.zeros(xi.size), model, False))
+    return _input_forces(xi, inp, model, body_chain(xi, np.zeros(xi.size), model, False))
 
 
 @njit(cache=True)
@@ -896,7 +896,7 @@ def modal_forces_stop(y, inp, model):
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
     d, grad = stop_penetration(xi, model)
-    chain = _body_chain(xi, xi_dot, model, False)
+    chain = body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms_at(xi, xi_dot, model, chain, d, grad)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
     modal_tip_contact(xi, xi_dot, model, chain, rhs)
@@ -907,7 +907,7 @@ def modal_forces_stop(y, inp, model):
 @njit(cache=True)
 def modal_acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24 for generalized forces u: B xi_ddot = u - C xi_dot - G - D q_dot."""
-    chain = _body_chain(xi, xi_dot, model, False)
+    chain = body_chain(xi, xi_dot, model, False)
     B, h, G, _ = _xi_terms(xi, xi_dot, model, chain)
     rhs = u - h - G
     _subtract_damping(xi, xi_dot, model, rhs)

@@ -10,11 +10,11 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import _euler, rotation_quaternion
+from .attitude import euler_frames, rotation_quaternion
 from .layout import MODEL_SCALARS, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GRAVITY
-from .linalg import _add, _comb, _cross, _matvec3, _put, cholesky_solve
-from .rigid import _subtract_damping, dynamics_terms
-from .section import STRAIGHT_ARM, _tip_position
+from .linalg import add, comb, cross, matvec3, put, cholesky_solve
+from .rigid import subtract_damping, dynamics_terms
+from .section import STRAIGHT_ARM, tip_position_jacobian
 from .step import applied_forces
 
 
@@ -31,13 +31,13 @@ def _kinematic_outputs(xi, xi_dot, model, out):
     """The outputs that need no model evaluation: body rates, quaternion, tip position and
     velocity into out (at their ``OUT_*`` offsets). Returns R_q."""
     scalars = model[MODEL_SCALARS]
-    R, Q, _ = _euler(xi, xi_dot)
-    wb = _matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
+    R, Q, _ = euler_frames(xi, xi_dot)
+    wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     out[OUT_BODY_RATE], out[OUT_BODY_RATE + 1], out[OUT_BODY_RATE + 2] = wb
     qw, qx, qy, qz = rotation_quaternion(R)
     out[OUT_QUATERNION], out[OUT_QUATERNION + 1], out[OUT_QUATERNION + 2], out[OUT_QUATERNION + 3] = qw, qx, qy, qz
-    p, jp0, jp1 = _tip_position(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
-    vrel = _add(_cross(wb, p), _comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
+    p, jp0, jp1 = tip_position_jacobian(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
+    vrel = add(cross(wb, p), comb(xi_dot[6], jp0, xi_dot[7], jp1))  # F_q components
     for i in range(3):
         out[OUT_TIP_POSITION + i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         out[OUT_TIP_VELOCITY + i] = xi_dot[i] + R[i, 0] * vrel[0] + R[i, 1] * vrel[1] + R[i, 2] * vrel[2]
@@ -60,10 +60,10 @@ def plant_outputs(y, inp, model):
     rhs = applied_forces(y, inp, model, np.empty(y.shape[0]))
     for i in range(8):
         rhs[i] = rhs[i] - h[i] - G[i]
-    _subtract_damping(xi, xi_dot, scalars, rhs)
+    subtract_damping(xi, xi_dot, scalars, rhs)
     acc = cholesky_solve(B, rhs)
     out = np.empty(OUTPUT_SIZE)
-    _put(out, OUT_XI_DDOT, acc, 0, 8)
+    put(out, OUT_XI_DDOT, acc, 0, 8)
     k = 0.0
     for i in range(8):
         for j in range(8):
@@ -105,19 +105,19 @@ def plant_output_block(y, inp, model, dynamic):
         o = np.full(OUTPUT_SIZE, np.nan)
         _kinematic_outputs(y[0:8], y[8:16], model, o)
     b = np.empty(OUTPUT_BLOCK_SIZE)
-    _put(b, BLOCK_POSITION, y, 0, 3)
-    _put(b, BLOCK_EULER, y, 3, 3)
-    _put(b, BLOCK_QUATERNION, o, OUT_QUATERNION, 4)
-    _put(b, BLOCK_VELOCITY, y, 8, 3)
-    _put(b, BLOCK_BODY_RATE, o, OUT_BODY_RATE, 3)
-    _put(b, BLOCK_XI, y, 0, 8)
-    _put(b, BLOCK_XI_DOT, y, 8, 8)
+    put(b, BLOCK_POSITION, y, 0, 3)
+    put(b, BLOCK_EULER, y, 3, 3)
+    put(b, BLOCK_QUATERNION, o, OUT_QUATERNION, 4)
+    put(b, BLOCK_VELOCITY, y, 8, 3)
+    put(b, BLOCK_BODY_RATE, o, OUT_BODY_RATE, 3)
+    put(b, BLOCK_XI, y, 0, 8)
+    put(b, BLOCK_XI_DOT, y, 8, 8)
     q1 = math.hypot(y[6], y[7])
     b[BLOCK_Q1] = q1
     b[BLOCK_Q2] = math.atan2(y[7], y[6]) if q1 >= STRAIGHT_ARM else 0.0
-    _put(b, BLOCK_TIP_POSITION, o, OUT_TIP_POSITION, 3)
-    _put(b, BLOCK_TIP_VELOCITY, o, OUT_TIP_VELOCITY, 3)
-    _put(b, BLOCK_SPECIFIC_FORCE, o, OUT_SPECIFIC_FORCE, 3)
+    put(b, BLOCK_TIP_POSITION, o, OUT_TIP_POSITION, 3)
+    put(b, BLOCK_TIP_VELOCITY, o, OUT_TIP_VELOCITY, 3)
+    put(b, BLOCK_SPECIFIC_FORCE, o, OUT_SPECIFIC_FORCE, 3)
     b[BLOCK_ENERGY] = o[OUT_KINETIC] + o[OUT_POTENTIAL]
     b[BLOCK_KINETIC_ENERGY] = o[OUT_KINETIC]
     b[BLOCK_POTENTIAL_ENERGY] = o[OUT_POTENTIAL]

@@ -19,30 +19,30 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .attitude import _euler
+from .attitude import euler_frames
 from .layout import (MODEL_BODY_INERTIA_AXIAL, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_MASS, MODEL_BODY_SIGMA,
                      MODEL_SCALARS, MODEL_UAV_INERTIA, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BENDING_DAMPING,
                      SCALAR_BENDING_STIFFNESS, SCALAR_GRAVITY, SCALAR_STOP_ANGLE, SCALAR_STOP_DAMPING,
                      SCALAR_STOP_STIFFNESS, SCALAR_UAV_MASS)
-from .linalg import _add, _axpy, _comb, _cross, _dot, _inertia_mul, _matvec3, cholesky_solve
-from .section import _section, stop_dissipation, stop_penetration
+from .linalg import add, axpy, comb, cross, dot, inertia_mul, matvec3, cholesky_solve
+from .section import section_kinematics, stop_dissipation, stop_penetration
 
 
 @njit(cache=True)
 def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
     """out += L^T f + L_w^T tau (nu coordinates) for a force f and torque tau on an arm body
     at p, with L = [I, -skew(p), J_p] and L_w = [0, I, J_o] (F_q components)."""
-    pxf = _cross(p, f)
+    pxf = cross(p, f)
     for i in range(3):
         out[i] += f[i]
         out[3 + i] += pxf[i] + tau[i]
-    out[6] += _dot(jp0, f) + _dot(jo0, tau)
-    out[7] += _dot(jp1, f) + _dot(jo1, tau)
+    out[6] += dot(jp0, f) + dot(jo0, tau)
+    out[7] += dot(jp1, f) + dot(jo1, tau)
 
 
 # Three sums over the same bodies, one per use, so that each FMU compiles only the one it
 # calls (the plant the bias, the controller the product C_half v; each takes seconds to
-# compile on a cold cache): :func:`_mass_bias_gravity`, :func:`_mass_gravity_coriolis_times`
+# compile on a cold cache): :func:`_mass_bias_gravity`, :func:`mass_gravity_coriolis_times`
 # and :func:`_coriolis_half`. All sums are in F_q components and nu coordinates.
 
 @njit(cache=True, inline="always")
@@ -50,26 +50,26 @@ def _frame_rates(xi, xi_dot, model):
     """R_q, Q, Q_dot, the body rates omega^q = Q phi_dot, Q_dot phi_dot and gravity in F_q
     (R_q^T g e3): what every body sum starts from."""
     g = model[MODEL_SCALARS][SCALAR_GRAVITY]
-    R, Q, Qd = _euler(xi, xi_dot)
+    R, Q, Qd = euler_frames(xi, xi_dot)
     phid = (xi_dot[3], xi_dot[4], xi_dot[5])
     gb = (g * R[2, 0], g * R[2, 1], g * R[2, 2])
-    return R, Q, Qd, _matvec3(Q, phid), _matvec3(Qd, phid), gb
+    return R, Q, Qd, matvec3(Q, phid), matvec3(Qd, phid), gb
 
 
 @njit(cache=True, inline="always")
 def _arm_body(model, b, xi, xi_dot, wb):
     """Arm body b: its mass m, transverse inertia ti, axial minus transverse inertia di, its
-    section (see :func:`_section`) and its velocity pd, arm and total angular velocity wr, ws."""
+    section (see :func:`section_kinematics`) and its velocity pd, arm and total angular velocity wr, ws."""
     scalars = model[MODEL_SCALARS]
     m, ti = model[MODEL_BODY_MASS][b], model[MODEL_BODY_INERTIA_TRANSVERSE][b]
     di = model[MODEL_BODY_INERTIA_AXIAL][b] - ti
     uxd, uyd = xi_dot[6], xi_dot[7]
-    sec = _section(xi[6], xi[7], uxd, uyd, model[MODEL_BODY_SIGMA][b], scalars[SCALAR_ARM_LENGTH],
+    sec = section_kinematics(xi[6], xi[7], uxd, uyd, model[MODEL_BODY_SIGMA][b], scalars[SCALAR_ARM_LENGTH],
                    scalars[SCALAR_BASE_OFFSET])
     _, _, jp0, jp1, jo0, jo1, _, _, _, _ = sec
-    pd = _comb(uxd, jp0, uyd, jp1)
-    wr = _comb(uxd, jo0, uyd, jo1)
-    return m, ti, di, sec, pd, wr, _add(wb, wr)
+    pd = comb(uxd, jp0, uyd, jp1)
+    wr = comb(uxd, jo0, uyd, jo1)
+    return m, ti, di, sec, pd, wr, add(wb, wr)
 
 
 @njit(cache=True, inline="always")
@@ -90,28 +90,28 @@ def _uav_mass_gravity(model, gb):
 def _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb):
     """Adds one arm body's rotational and arm blocks to M_b (upper triangle) and its gravity
     moments to G_nu; the translational blocks wait for :func:`_add_arm_translation`."""
-    pxg = _cross(p, gb)
+    pxg = cross(p, gb)
     for i in range(3):
         G[3 + i] += m * pxg[i]
-    G[6] += m * _dot(jp0, gb)
-    G[7] += m * _dot(jp1, gb)
-    pp = _dot(p, p)
+    G[6] += m * dot(jp0, gb)
+    G[7] += m * dot(jp1, gb)
+    pp = dot(p, p)
     for i in range(3):
         for j in range(i, 3):
             M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
                 + (ti if i == j else 0.0)
-    ibjo0 = _inertia_mul(ti, di, t, jo0)
-    ibjo1 = _inertia_mul(ti, di, t, jo1)
-    pxj0 = _cross(p, jp0)
-    pxj1 = _cross(p, jp1)
+    ibjo0 = inertia_mul(ti, di, t, jo0)
+    ibjo1 = inertia_mul(ti, di, t, jo1)
+    pxj0 = cross(p, jp0)
+    pxj1 = cross(p, jp1)
     for i in range(3):
         M[i, 6] += m * jp0[i]
         M[i, 7] += m * jp1[i]
         M[3 + i, 6] += m * pxj0[i] + ibjo0[i]
         M[3 + i, 7] += m * pxj1[i] + ibjo1[i]
-    M[6, 6] += m * _dot(jp0, jp0) + _dot(jo0, ibjo0)
-    M[6, 7] += m * _dot(jp0, jp1) + _dot(jo0, ibjo1)
-    M[7, 7] += m * _dot(jp1, jp1) + _dot(jo1, ibjo1)
+    M[6, 6] += m * dot(jp0, jp0) + dot(jo0, ibjo0)
+    M[6, 7] += m * dot(jp0, jp1) + dot(jo0, ibjo1)
+    M[7, 7] += m * dot(jp1, jp1) + dot(jo1, ibjo1)
 
 
 @njit(cache=True, inline="always")
@@ -140,7 +140,7 @@ def _mass_bias_gravity(xi, xi_dot, model):
     Iq = model[MODEL_UAV_INERTIA]
     M, G = _uav_mass_gravity(model, gb)
     h = np.zeros(8)
-    hq = _add(_matvec3(Iq, qdp), _cross(wb, _matvec3(Iq, wb)))
+    hq = add(matvec3(Iq, qdp), cross(wb, matvec3(Iq, wb)))
     for i in range(3):
         h[3 + i] += hq[i]
     uxd, uyd = xi_dot[6], xi_dot[7]
@@ -150,21 +150,21 @@ def _mass_bias_gravity(xi, xi_dot, model):
         m, ti, di, sec, pd, wr, ws = _arm_body(model, b, xi, xi_dot, wb)
         p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
         # bias accelerations (the J_dot xi_dot terms), F_q components
-        bl = _add(_add(_cross(wb, _cross(wb, p)), _axpy(2.0, _cross(wb, pd), _cross(qdp, p))),
-                  _comb(uxd, jpd0, uyd, jpd1))
-        ba = _add(_add(qdp, _comb(uxd, jod0, uyd, jod1)), _cross(wb, wr))
+        bl = add(add(cross(wb, cross(wb, p)), axpy(2.0, cross(wb, pd), cross(qdp, p))),
+                  comb(uxd, jpd0, uyd, jpd1))
+        ba = add(add(qdp, comb(uxd, jod0, uyd, jod1)), cross(wb, wr))
         fl = (m * bl[0], m * bl[1], m * bl[2])
-        fa = _add(_inertia_mul(ti, di, t, ba), _cross(ws, _inertia_mul(ti, di, t, ws)))
+        fa = add(inertia_mul(ti, di, t, ba), cross(ws, inertia_mul(ti, di, t, ws)))
         _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
         _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
         m_arm += m
-        first = _axpy(m, p, first)
+        first = axpy(m, p, first)
     _add_arm_translation(M, G, m_arm, first, gb)
     return M, h, G, first, R, Q
 
 
 @njit(cache=True)
-def _mass_gravity_coriolis_times(xi, xi_dot, model, v):
+def mass_gravity_coriolis_times(xi, xi_dot, model, v):
     """M_b (8x8), G_nu and C_half v (8,) for a vector v in xi coordinates, with C = W^T C_half
     (eq. 39 needs C xr_dot; the product costs a fifth of the matrix); and R_q, Q."""
     R, Q, Qd, wb, _, gb = _frame_rates(xi, xi_dot, model)
@@ -173,8 +173,8 @@ def _mass_gravity_coriolis_times(xi, xi_dot, model, v):
     cv = np.zeros(8)
     # the attitude part of v as its F_q images Q v_att, Q_dot v_att
     v_att = (v[3], v[4], v[5])
-    e_v, ed_v = _matvec3(Q, v_att), _matvec3(Qd, v_att)
-    col = _add(_matvec3(Iq, _add(ed_v, _cross(wb, e_v))), _cross(wb, _matvec3(Iq, e_v)))
+    e_v, ed_v = matvec3(Q, v_att), matvec3(Qd, v_att)
+    col = add(matvec3(Iq, add(ed_v, cross(wb, e_v))), cross(wb, matvec3(Iq, e_v)))
     for i in range(3):
         cv[3 + i] += col[i]
     m_arm = 0.0
@@ -184,7 +184,7 @@ def _mass_gravity_coriolis_times(xi, xi_dot, model, v):
         p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
         _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
         m_arm += m
-        first = _axpy(m, p, first)
+        first = axpy(m, p, first)
         _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
                              jpd1, jod0, jod1)
     _add_arm_translation(M, G, m_arm, first, gb)
@@ -201,7 +201,7 @@ def _coriolis_half(xi, xi_dot, model):
     for j in range(3):
         e = (Q[0, j], Q[1, j], Q[2, j])
         ed = (Qd[0, j], Qd[1, j], Qd[2, j])
-        col = _add(_matvec3(Iq, _add(ed, _cross(wb, e))), _cross(wb, _matvec3(Iq, e)))
+        col = add(matvec3(Iq, add(ed, cross(wb, e))), cross(wb, matvec3(Iq, e)))
         for i in range(3):
             C[3 + i, 3 + j] += col[i]
     for b in range(model[MODEL_BODY_SIGMA].shape[0]):
@@ -219,24 +219,24 @@ def _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jp
         if j < 3:
             e = (Q[0, j], Q[1, j], Q[2, j])
             ed = (Qd[0, j], Qd[1, j], Qd[2, j])
-            colA = _add(_add(_cross(e, pd), _cross(ed, p)), _cross(_cross(p, e), wb))
-            colW = _add(ed, _cross(wb, e))
+            colA = add(add(cross(e, pd), cross(ed, p)), cross(cross(p, e), wb))
+            colW = add(ed, cross(wb, e))
             jw = e
         else:
             jpk, jok = (jp0, jo0) if j == 3 else (jp1, jo1)
             jpdk, jodk = (jpd0, jod0) if j == 3 else (jpd1, jod1)
-            colA = _add(jpdk, _cross(wb, jpk))
-            colW = _add(jodk, _cross(wb, jok))
+            colA = add(jpdk, cross(wb, jpk))
+            colW = add(jodk, cross(wb, jok))
             jw = jok
         mA = (m * colA[0], m * colA[1], m * colA[2])
-        Y = _add(_inertia_mul(ti, di, t, colW), _cross(ws, _inertia_mul(ti, di, t, jw)))
-        pxa = _cross(p, mA)
+        Y = add(inertia_mul(ti, di, t, colW), cross(ws, inertia_mul(ti, di, t, jw)))
+        pxa = cross(p, mA)
         col = 3 + j
         for i in range(3):
             C[i, col] += mA[i]
             C[3 + i, col] += pxa[i] + Y[i]
-        C[6, col] += _dot(jp0, mA) + _dot(jo0, Y)
-        C[7, col] += _dot(jp1, mA) + _dot(jo1, Y)
+        C[6, col] += dot(jp0, mA) + dot(jo0, Y)
+        C[7, col] += dot(jp1, mA) + dot(jo1, Y)
 
 
 @njit(cache=True)
@@ -245,19 +245,19 @@ def _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0
     """Adds one arm body's C_half v to cv: :func:`_coriolis_body`'s columns are linear in
     the column's direction, so their combination with the weights v is one column built
     from the combined directions (e_v = Q v_att, ed_v = Q_dot v_att and v6, v7 on the arm)."""
-    jp_v, jo_v = _comb(v6, jp0, v7, jp1), _comb(v6, jo0, v7, jo1)
-    jpd_v, jod_v = _comb(v6, jpd0, v7, jpd1), _comb(v6, jod0, v7, jod1)
-    colA = _add(_add(_add(_cross(e_v, pd), _cross(ed_v, p)), _cross(_cross(p, e_v), wb)),
-                _add(jpd_v, _cross(wb, jp_v)))
-    colW = _add(_add(ed_v, _cross(wb, e_v)), _add(jod_v, _cross(wb, jo_v)))
-    jw = _add(e_v, jo_v)
+    jp_v, jo_v = comb(v6, jp0, v7, jp1), comb(v6, jo0, v7, jo1)
+    jpd_v, jod_v = comb(v6, jpd0, v7, jpd1), comb(v6, jod0, v7, jod1)
+    colA = add(add(add(cross(e_v, pd), cross(ed_v, p)), cross(cross(p, e_v), wb)),
+                add(jpd_v, cross(wb, jp_v)))
+    colW = add(add(ed_v, cross(wb, e_v)), add(jod_v, cross(wb, jo_v)))
+    jw = add(e_v, jo_v)
     mA = (m * colA[0], m * colA[1], m * colA[2])
-    Y = _add(_inertia_mul(ti, di, t, colW), _cross(ws, _inertia_mul(ti, di, t, jw)))
+    Y = add(inertia_mul(ti, di, t, colW), cross(ws, inertia_mul(ti, di, t, jw)))
     _add_body_force(cv, p, jp0, jp1, jo0, jo1, mA, Y)
 
 
 @njit(cache=True)
-def _to_xi_rows(R, Q, v, out):
+def to_xi_rows(R, Q, v, out):
     """out = W^T v, W = blkdiag(R_q^T, Q, I_2): from F_q (nu) components to xi rows."""
     for i in range(3):
         out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
@@ -283,16 +283,16 @@ def dynamics_terms(xi, xi_dot, model):
     B = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
-        _to_xi_rows(R, Q, T[:, j], col)
+        to_xi_rows(R, Q, T[:, j], col)
         for i in range(j + 1):
             B[i, j] = col[i]
     for i in range(8):  # exact symmetry
         for j in range(i):
             B[i, j] = B[j, i]
     hx = np.empty(8)
-    _to_xi_rows(R, Q, h, hx)
+    to_xi_rows(R, Q, h, hx)
     Gx = np.empty(8)
-    _to_xi_rows(R, Q, G, Gx)
+    to_xi_rows(R, Q, G, Gx)
     # the translational blocks are exact without the rotation round trip R (m I) R^T
     m_arm = 0.0
     for m in model[MODEL_BODY_MASS]:  # a loop, as in _mass_bias_gravity (no numpy reduction)
@@ -327,14 +327,14 @@ def coriolis_matrix(xi, xi_dot, model):
     out = np.empty((8, 8))
     col = np.empty(8)
     for j in range(8):
-        _to_xi_rows(R, Q, C[:, j], col)
+        to_xi_rows(R, Q, C[:, j], col)
         for i in range(8):
             out[i, j] = col[i]
     return out
 
 
 @njit(cache=True, inline="always")
-def _subtract_damping(xi, xi_dot, scalars, rhs):
+def subtract_damping(xi, xi_dot, scalars, rhs):
     """rhs[6:8] -= dD/du_dot (eq. 12 corrected: mu_b u_dot) and the end stop's dissipative
     part (its spring is in G); the stop adds nothing short of the limit."""
     mu_b = scalars[SCALAR_BENDING_DAMPING]
@@ -356,5 +356,5 @@ def acceleration(xi, xi_dot, u, model):
     rhs = np.empty(8)
     for i in range(8):
         rhs[i] = u[i] - h[i] - G[i]
-    _subtract_damping(xi, xi_dot, scalars, rhs)
+    subtract_damping(xi, xi_dot, scalars, rhs)
     return cholesky_solve(B, rhs)

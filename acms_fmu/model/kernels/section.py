@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .linalg import _cross
+from .linalg import cross
 
 
 #: Bending angle (rad) below which the arm counts as straight and q2 is reported as 0.
@@ -127,7 +127,7 @@ def section_rotation(ux, uy, sigma):
 
 
 @njit(cache=True, inline="always")
-def _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p):
+def section_position_jacobian(ux, uy, a, length, offset, c1, c1p, c2, c2p):
     """p and the columns of J_p of the section s = a l (F_q, 3-tuples), from the curvature
     functions c1, c2 and their derivatives at w = a^2 |u|^2."""
     a2 = a * a
@@ -142,15 +142,15 @@ def _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p):
 
 
 @njit(cache=True)
-def _tip_position(ux, uy, length, offset):
+def tip_position_jacobian(ux, uy, length, offset):
     """Tip position p and the columns of J_p (the section s = l, F_q 3-tuples): all that the
-    tip force and the tip outputs need of :func:`_section`."""
+    tip force and the tip outputs need of :func:`section_kinematics`."""
     c1, c1p, _, c2, c2p, _, _, _, _ = curvature_functions(ux * ux + uy * uy)
-    return _section_position(ux, uy, 1.0, length, offset, c1, c1p, c2, c2p)
+    return section_position_jacobian(ux, uy, 1.0, length, offset, c1, c1p, c2, c2p)
 
 
 @njit(cache=True, inline="always")
-def _section(ux, uy, uxd, uyd, a, length, offset):
+def section_kinematics(ux, uy, uxd, uyd, a, length, offset):
     """Arm section at s = a l, all in F_q, as 3-tuples: p, t, the columns of J_p, J_o and
     of their time derivatives J_p_dot, J_o_dot (the constant-curvature formulas)."""
     a2 = a * a
@@ -159,7 +159,7 @@ def _section(ux, uy, uxd, uyd, a, length, offset):
     c1, c1p, c1pp, c2, c2p, c2pp, c5, c5p, _ = curvature_functions(w)
     wd = 2.0 * a2 * d
     la2 = length * a2
-    p, jp0, jp1 = _section_position(ux, uy, a, length, offset, c1, c1p, c2, c2p)
+    p, jp0, jp1 = section_position_jacobian(ux, uy, a, length, offset, c1, c1p, c2, c2p)
     t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
     # time derivatives (w_dot = 2 a^2 u.u_dot)
     g1 = 2.0 * a2 * la2
@@ -185,14 +185,14 @@ def _section(ux, uy, uxd, uyd, a, length, offset):
 
 @njit(cache=True)
 def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
-    vy = _cross(v, y)
-    vvy = _cross(v, vy)
-    vdy = _cross(vd, y)
+    vy = cross(v, y)
+    vvy = cross(v, vy)
+    vdy = cross(vd, y)
     col = (a * (y[0] + c1 * vy[0] + c5 * vvy[0]),
            a * (y[1] + c1 * vy[1] + c5 * vvy[1]),
            a * (y[2] + c1 * vy[2] + c5 * vvy[2]))
-    s1 = _cross(vd, vy)
-    s2 = _cross(v, vdy)
+    s1 = cross(vd, vy)
+    s2 = cross(v, vdy)
     cold = (a * (c1d * vy[0] + c1 * vdy[0] + c5d * vvy[0] + c5 * (s1[0] + s2[0])),
             a * (c1d * vy[1] + c1 * vdy[1] + c5d * vvy[1] + c5 * (s1[1] + s2[1])),
             a * (c1d * vy[2] + c1 * vdy[2] + c5d * vvy[2] + c5 * (s1[2] + s2[2])))

@@ -13,7 +13,7 @@ from .aero import aero_forces
 from .contact import section_tip_contact
 from .forces import GROUND_MAX_STEP, ground_forces, ground_within_reach, input_forces
 from .layout import MODEL_SCALARS, MODEL_SURFACES, SCALAR_AERO_ON
-from .linalg import _put, all_finite
+from .linalg import put, all_finite
 from .rigid import acceleration
 from .rotors import RIGID_STATE, rotor_lag, rotor_speeds, settle_rotors, start_rotors
 
@@ -47,9 +47,9 @@ def state_derivative(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     out = np.empty(y.shape[0])
-    _put(out, 0, xi_dot, 0, 8)
+    put(out, 0, xi_dot, 0, 8)
     u = applied_forces(y, inp, model, out)
-    _put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
+    put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
     return out
 
 
