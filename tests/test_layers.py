@@ -75,3 +75,40 @@ def test_the_documented_layout_names_every_module_of_the_tree():
             if sub.parent.name not in words:
                 missing.append(str(sub.parent.relative_to(REPO)) + "/")
     assert not missing, f"the layout in docs/development.md does not name {missing}"
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def test_no_module_uses_another_modules_private_names():
+    """A name with a leading underscore belongs to its module: no module of acms_fmu/ or bridge/
+    imports one from another project module (``from .x import _y``) or reads one off an
+    imported project module or object (``x._y``, ``x`` bound by an import). What another module
+    needs is public and documented where it is defined. Private names of the standard library or
+    of other packages are not checked (``os._exit`` has no public twin), and tests are exempt:
+    they may check a module's private helpers."""
+    found = []
+    for path in sorted([*(REPO / "acms_fmu").rglob("*.py"), *(REPO / "bridge").rglob("*.py")]):
+        tree = ast.parse(path.read_text(), str(path))
+        imported = set()  # local names bound to project modules or to names imported from them
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] in
+                                                     ("acms_fmu", "bridge")):
+                for alias in node.names:
+                    if _private(alias.name):
+                        found.append(f"{path.relative_to(REPO)}:{node.lineno}: imports {alias.name}")
+                    imported.add(alias.asname or alias.name)
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    if alias.name.split(".")[0] in ("acms_fmu", "bridge"):
+                        imported.add(alias.asname or alias.name.split(".")[0])
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and _private(node.attr):
+                root = node.value
+                while isinstance(root, ast.Attribute):
+                    root = root.value
+                if isinstance(root, ast.Name) and root.id in imported:
+                    found.append(f"{path.relative_to(REPO)}:{node.lineno}: reads {ast.unparse(node)}")
+    assert not found, "private names used across modules (make them public where they are defined):\n" + \
+        "\n".join(found)
