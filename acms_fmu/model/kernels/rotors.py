@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import _euler
+from .attitude import euler_frames
 from .forces import INPUT_BODY_FORCE, INPUT_ROTOR_SPEED
 from .layout import (MODEL_ROTORS, MODEL_SCALARS, ROTOR_SPIN, ROTOR_WRENCH, SCALAR_ROTOR_INERTIA,
                      SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT)
@@ -67,7 +67,7 @@ def rotor_inertia_forces(xi, xi_dot, speeds, rates, model, u):
     their rates, or an empty array for ideal rotors (a speed held over a step has none)."""
     rotors = model[MODEL_ROTORS]
     j_r = model[MODEL_SCALARS][SCALAR_ROTOR_INERTIA]
-    _, Q, _ = _euler(xi, xi_dot)
+    _, Q, _ = euler_frames(xi, xi_dot)
     wx = Q[0, 0] * xi_dot[3] + Q[0, 1] * xi_dot[4] + Q[0, 2] * xi_dot[5]
     wy = Q[1, 0] * xi_dot[3] + Q[1, 1] * xi_dot[4] + Q[1, 2] * xi_dot[5]
     wz = Q[2, 0] * xi_dot[3] + Q[2, 1] * xi_dot[4] + Q[2, 2] * xi_dot[5]
