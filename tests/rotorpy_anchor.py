@@ -174,11 +174,11 @@ def fly_plant(duration: float, dt: float, integrator: IntegratorSettings, wind=W
         inp = plant.actuation.input_vector(thrusts=k * w_cmd**2, wind=wind)
         y = plant.step_inputs(dt, inp)
         xi, xi_dot, speeds = y[0:8], y[8:16], y[16:]
-        wrench = forces.body_wrench(xi, step.applied_forces(y, inp, plant.model.constants, np.empty(y.size)))
+        wrench = forces.body_wrench(xi, step.applied_forces(y, inp, plant.model.constants, np.empty(y.size), True))
         rec["speeds"][i], rec["force"][i], rec["moment"][i] = speeds, wrench[:3], wrench[3:]
         rec["thrust"][i] = k * np.sum(speeds**2)
         rec["drag"][i] = forces.body_wrench(xi, aero.aero_forces(xi, xi_dot, inp, np.zeros(4),
-                                                                 plant.model.constants))[:3]
+                                                                 plant.model.constants, True))[:3]
         rec["x"][i], rec["v"][i], rec["R"][i] = xi[0:3], xi_dot[0:3], rotation_matrix(*xi[3:6])
     return rec
 

@@ -63,11 +63,11 @@ def test_rotorpy_wrench_at_one_state():
     speeds = np.array([900.0, 950.0, 1000.0, 1050.0])
     y = np.concatenate([xi, xi_dot, speeds])
     inp = plant.actuation.input_vector(thrusts=k * np.full(4, 800.0) ** 2, wind=anchor.WIND)
-    wrench = forces.body_wrench(xi, step.applied_forces(y, inp, plant.model.constants, np.empty(y.size)))
+    wrench = forces.body_wrench(xi, step.applied_forces(y, inp, plant.model.constants, np.empty(y.size), True))
     rates = euler_rate_matrix(xi[3], xi[4]) @ xi_dot[3:6]
     airspeed = rotation_matrix(*xi[3:6]).T @ (xi_dot[:3] - anchor.WIND)
     F, M = vehicle.compute_body_wrench(rates, speeds, airspeed)
     assert np.allclose(wrench[:3], F, rtol=1e-9, atol=1e-12)
     assert np.allclose(wrench[3:], M, rtol=1e-9, atol=1e-12)
-    drag = forces.body_wrench(xi, aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants))[:3]
+    drag = forces.body_wrench(xi, aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants, True))[:3]
     assert np.allclose(drag, vehicle.compute_body_wrench(rates, np.zeros(4), airspeed)[0], rtol=1e-9, atol=1e-15)

@@ -125,7 +125,7 @@ def test_lagged_thrust_is_kf_w2_and_ideal_rotors_have_no_state():
     lagged.step(0.5, thrusts=T * 1.1)  # 25 tau: settled
     y = lagged.state
     u_lag = step.applied_forces(y, lagged.actuation.input_vector(thrusts=T * 1.1), lagged.model.constants,
-                                np.empty(24))
+                                np.empty(24), True)
     u_ideal = Actuation().forces(y[:8], Actuation().input_vector(thrusts=T * 1.1))
     assert np.allclose(u_lag, u_ideal, rtol=1e-9, atol=1e-9)
 
@@ -184,7 +184,9 @@ def drag_power(params, xi, xi_dot, wind, speeds):
 
 def test_drag_power_is_sum_of_force_dot_velocity(model):
     """u_aero . xi_dot equals sum F . v over the body, the rotor hubs and the backbone nodes
-    (their velocities from finite differences of the Python kinematics), in wind."""
+    (their velocities from finite differences of the Python kinematics), in wind; and the
+    plant's step, which adds the backbone's drag inside the body sums, accelerates as these
+    forces say (without the backbone's share it would not)."""
     params = ACMSParams().replace(**DRAG)
     m = ACMSModel(params)
     act = Actuation(params)
@@ -196,9 +198,17 @@ def test_drag_power_is_sum_of_force_dot_velocity(model):
         T = rng.uniform(1, 10, 8)
         inp = act.input_vector(thrusts=T, wind=wind)
         speeds = inp[forces.INPUT_ROTOR_SPEED:forces.INPUT_ROTOR_SPEED + 8]
-        u = aero.aero_forces(xi, xi_dot, inp, speeds, m.constants)
+        u = aero.aero_forces(xi, xi_dot, inp, speeds, m.constants, True)
         expected = drag_power(params, xi, xi_dot, wind, speeds)
         assert u @ xi_dot == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        # the plant's step takes the backbone's drag in the body sums: the same acceleration
+        # (to the rounding of a solve with B, whose condition number is about 1e4)
+        y = np.concatenate([xi, xi_dot])
+        fused = step.state_derivative(y, inp, m.constants)[8:16]
+        apart = m.acceleration(xi, xi_dot, step.applied_forces(y, inp, m.constants, np.empty(16), True))
+        np.testing.assert_allclose(fused, apart, rtol=0, atol=1e-10 * np.abs(apart).max())
+        assert np.abs(fused - m.acceleration(xi, xi_dot, step.applied_forces(y, inp, m.constants, np.empty(16),
+                                                                              False))).max() > 1e-6
 
 
 def test_energy_lost_is_drag_work():
@@ -214,12 +224,12 @@ def test_energy_lost_is_drag_work():
     drag, thrust, energy = [], [], []
     for _ in range(500):
         y = plant.state
-        drag.append(aero.aero_forces(y[:8], y[8:], inp, speeds, c) @ y[8:])
+        drag.append(aero.aero_forces(y[:8], y[8:], inp, speeds, c, True) @ y[8:])
         thrust.append(plant.actuation.forces(y[:8], inp) @ y[8:])
         energy.append(sum(plant.model.energy(y[:8], y[8:])))
         plant.step_inputs(1e-3, inp)
     y = plant.state
-    drag.append(aero.aero_forces(y[:8], y[8:], inp, speeds, c) @ y[8:])
+    drag.append(aero.aero_forces(y[:8], y[8:], inp, speeds, c, True) @ y[8:])
     thrust.append(plant.actuation.forces(y[:8], inp) @ y[8:])
     energy.append(sum(plant.model.energy(y[:8], y[8:])))
     work = np.trapezoid(np.add(drag, thrust), dx=1e-3)
@@ -338,7 +348,7 @@ def test_rotorpy_anchor():
     xi_dot = np.array([2.0, -1.0, 0.5, 0.4, -0.3, 0.2, 0.0, 0.0])
     y = np.concatenate([xi, xi_dot, plant.rotor_speeds])
     inp = plant.actuation.input_vector(thrusts=k_f * w_cmd**2, wind=wind)
-    u = step.applied_forces(y, inp, plant.model.constants, np.empty(y.size))
+    u = step.applied_forces(y, inp, plant.model.constants, np.empty(y.size), True)
     wrench = forces.body_wrench(xi, u)
     R = rotation_matrix(*xi[3:6])
     from acms_fmu.model.kinematics import euler_rate_matrix
@@ -348,7 +358,7 @@ def test_rotorpy_anchor():
                              R.T @ (xi_dot[:3] - wind))
     assert np.allclose(wrench[:3], F, rtol=1e-9, atol=1e-12)
     assert np.allclose(wrench[3:], M, rtol=1e-9, atol=1e-12)
-    body_only = aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants)  # rotors at rest: no H
+    body_only = aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants, True)  # rotors at rest: no H
     assert np.allclose(forces.body_wrench(xi, body_only)[:3], D, rtol=1e-9)
 
 

@@ -28,13 +28,14 @@ from .layout import (MODEL_BODY_DRAG, MODEL_BODY_SIGMA, MODEL_ROTORS, MODEL_SCAL
                      SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BODY_DRAG, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW)
 from .linalg import add, comb, cross, dot, matvec3
 from .rigid import to_xi_rows
-from .section import section_position_jacobian, curvature_functions
+from .section import cross_flow_drag, curvature_functions, section_position_jacobian
 
 
 @njit(cache=True)
-def aero_forces(xi, xi_dot, inp, speeds, model):
+def aero_forces(xi, xi_dot, inp, speeds, model, backbone):
     """Generalized forces (8,) of the air at the state (xi, xi_dot), for the held wind
-    (``inp``) and the rotor speeds ``speeds`` (rad/s)."""
+    (``inp``) and the rotor speeds ``speeds`` (rad/s); the backbone's drag too if ``backbone``
+    (the plant's step takes it in the body sums instead, ``rigid.acceleration_in_air``)."""
     scalars, rotors, drag = model[MODEL_SCALARS], model[MODEL_ROTORS], model[MODEL_BODY_DRAG]
     R, Q, _ = euler_frames(xi, xi_dot)
     wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
@@ -64,7 +65,7 @@ def aero_forces(xi, xi_dot, inp, speeds, model):
     length, offset = scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
     sigma = model[MODEL_BODY_SIGMA]
     ux, uy = xi[6], xi[7]
-    for b in range(drag.shape[0]):
+    for b in range(drag.shape[0] if backbone else 0):
         c = drag[b]
         if c == 0.0:
             continue
@@ -74,11 +75,7 @@ def aero_forces(xi, xi_dot, inp, speeds, model):
         c1, c1p, _, c2, c2p, _, _, _, _ = curvature_functions(w)
         p, jp0, jp1 = section_position_jacobian(ux, uy, a, length, offset, c1, c1p, c2, c2p)
         t = (a * c2 * ux, a * c2 * uy, -(1.0 - w * c1))
-        v = add(add(va, cross(wb, p)), comb(xi_dot[6], jp0, xi_dot[7], jp1))
-        along = dot(v, t)
-        vn = (v[0] - along * t[0], v[1] - along * t[1], v[2] - along * t[2])
-        s = -c * math.sqrt(dot(vn, vn))
-        f = (s * vn[0], s * vn[1], s * vn[2])
+        f = cross_flow_drag(c, add(add(va, cross(wb, p)), comb(xi_dot[6], jp0, xi_dot[7], jp1)), t)
         m = cross(p, f)
         for i in range(3):
             nu[i] += f[i]

@@ -57,7 +57,7 @@ def plant_outputs(y, inp, model):
     xi = y[0:8]
     xi_dot = y[8:16]
     B, h, G, U = dynamics_terms(xi, xi_dot, model)
-    rhs = applied_forces(y, inp, model, np.empty(y.shape[0]))
+    rhs = applied_forces(y, inp, model, np.empty(y.shape[0]), True)
     for i in range(8):
         rhs[i] = rhs[i] - h[i] - G[i]
     subtract_damping(xi, xi_dot, scalars, rhs)

@@ -20,12 +20,12 @@ import numpy as np
 from numba import njit
 
 from .attitude import euler_frames
-from .layout import (MODEL_BODY_INERTIA_AXIAL, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_MASS, MODEL_BODY_SIGMA,
+from .layout import (MODEL_BODY_DRAG, MODEL_BODY_INERTIA_AXIAL, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_MASS, MODEL_BODY_SIGMA,
                      MODEL_SCALARS, MODEL_UAV_INERTIA, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BENDING_DAMPING,
                      SCALAR_BENDING_STIFFNESS, SCALAR_GRAVITY, SCALAR_STOP_ANGLE, SCALAR_STOP_DAMPING,
                      SCALAR_STOP_STIFFNESS, SCALAR_UAV_MASS)
 from .linalg import add, axpy, comb, cross, dot, inertia_mul, matvec3, cholesky_solve
-from .section import section_kinematics, stop_dissipation, stop_penetration
+from .section import cross_flow_drag, section_kinematics, stop_dissipation, stop_penetration
 
 
 @njit(cache=True)
@@ -133,10 +133,17 @@ def _add_arm_translation(M, G, m_arm, first, gb):
 
 
 @njit(cache=True)
-def _mass_bias_gravity(xi, xi_dot, model):
+def _mass_bias_gravity(xi, xi_dot, model, wind, in_air):
     """M_b (8x8), the bias h_nu = C xi_dot (Kane: the J_dot xi_dot terms), G_nu and the
-    arm's first moment (kg m, F_q); and R_q, Q."""
+    arm's first moment (kg m, F_q); and R_q, Q. ``in_air``: minus the backbone's cross-flow
+    drag in the wind (world, m/s, 3-tuple) joins the bias, computed here because this loop
+    has each body's kinematics (``aero`` would compute them again: a fifth of a world step)."""
     R, Q, Qd, wb, qdp, gb = _frame_rates(xi, xi_dot, model)
+    drag = model[MODEL_BODY_DRAG]
+    rel = (xi_dot[0] - wind[0], xi_dot[1] - wind[1], xi_dot[2] - wind[2])
+    va = (R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
+          R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
+          R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2])  # the UAV's airspeed, F_q
     Iq = model[MODEL_UAV_INERTIA]
     M, G = _uav_mass_gravity(model, gb)
     h = np.zeros(8)
@@ -156,6 +163,9 @@ def _mass_bias_gravity(xi, xi_dot, model):
         fl = (m * bl[0], m * bl[1], m * bl[2])
         fa = add(inertia_mul(ti, di, t, ba), cross(ws, inertia_mul(ti, di, t, ws)))
         _add_body_force(h, p, jp0, jp1, jo0, jo1, fl, fa)
+        if in_air and drag[b] != 0.0:
+            f = cross_flow_drag(drag[b], add(add(va, cross(wb, p)), pd), t)
+            _add_body_force(h, p, jp0, jp1, jo0, jo1, (-f[0], -f[1], -f[2]), (0.0, 0.0, 0.0))
         _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
         m_arm += m
         first = axpy(m, p, first)
@@ -270,8 +280,15 @@ def to_xi_rows(R, Q, v, out):
 def dynamics_terms(xi, xi_dot, model):
     """B (eq. 19), C xi_dot (eq. 26), G (eq. 25 with eq. 22's elastic term corrected:
     k_el u) and U (eq. 20)."""
+    return dynamics_terms_in_air(xi, xi_dot, model, (0.0, 0.0, 0.0), False)
+
+
+@njit(cache=True)
+def dynamics_terms_in_air(xi, xi_dot, model, wind, in_air):
+    """:func:`dynamics_terms`; with ``in_air``, minus the backbone's drag in the wind (world,
+    m/s, 3-tuple; ``aero``) in the bias C xi_dot."""
     scalars = model[MODEL_SCALARS]
-    M, h, G, first, R, Q = _mass_bias_gravity(xi, xi_dot, model)
+    M, h, G, first, R, Q = _mass_bias_gravity(xi, xi_dot, model, wind, in_air)
     # B = W^T M W, W = blkdiag(R^T, Q, I): columns first (T = M W), then rows (W^T T)
     T = np.empty((8, 8))
     for i in range(8):
@@ -351,8 +368,15 @@ def subtract_damping(xi, xi_dot, scalars, rhs):
 @njit(cache=True)
 def acceleration(xi, xi_dot, u, model):
     """xi_ddot from eq. 24: B xi_ddot = u - C xi_dot - G - dD/dxi_dot (eq. 12 damping)."""
+    return acceleration_in_air(xi, xi_dot, u, model, (0.0, 0.0, 0.0), False)
+
+
+@njit(cache=True)
+def acceleration_in_air(xi, xi_dot, u, model, wind, in_air):
+    """:func:`acceleration` with, for ``in_air``, the backbone's drag in the wind (world, m/s,
+    3-tuple) added to u (see :func:`dynamics_terms_in_air`)."""
     scalars = model[MODEL_SCALARS]
-    B, h, G, _ = dynamics_terms(xi, xi_dot, model)
+    B, h, G, _ = dynamics_terms_in_air(xi, xi_dot, model, wind, in_air)
     rhs = np.empty(8)
     for i in range(8):
         rhs[i] = u[i] - h[i] - G[i]

@@ -141,6 +141,17 @@ def section_position_jacobian(ux, uy, a, length, offset, c1, c1p, c2, c2p):
     return p, jp0, jp1
 
 
+@njit(cache=True, inline="always")
+def cross_flow_drag(c, v, t):
+    """The drag (N, 3-tuple) on a piece of backbone with tangent t moving at v relative to the
+    air: -c |v_n| v_n with v_n the part of v normal to t and c = rho/2 C_d d w (kg/m: the
+    piece's length w, ``layout.MODEL_BODY_DRAG``); a cylinder in cross-flow (docs/model.md 5.6)."""
+    along = v[0] * t[0] + v[1] * t[1] + v[2] * t[2]
+    vn = (v[0] - along * t[0], v[1] - along * t[1], v[2] - along * t[2])
+    s = -c * math.sqrt(vn[0] * vn[0] + vn[1] * vn[1] + vn[2] * vn[2])
+    return s * vn[0], s * vn[1], s * vn[2]
+
+
 @njit(cache=True)
 def tip_position_jacobian(ux, uy, length, offset):
     """Tip position p and the columns of J_p (the section s = l, F_q 3-tuples): all that the

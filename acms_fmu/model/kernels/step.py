@@ -11,19 +11,20 @@ from numba import njit
 from ..stops import Stop
 from .aero import aero_forces
 from .contact import section_tip_contact
-from .forces import GROUND_MAX_STEP, ground_forces, ground_within_reach, input_forces
+from .forces import GROUND_MAX_STEP, INPUT_WIND, ground_forces, ground_within_reach, input_forces
 from .layout import MODEL_SCALARS, MODEL_SURFACES, SCALAR_AERO_ON, SCALAR_ROTOR_INERTIA
 from .linalg import put, all_finite
-from .rigid import acceleration
+from .rigid import acceleration_in_air
 from .rotors import RIGID_STATE, rotor_inertia_forces, rotor_lag, rotor_speeds, settle_rotors, start_rotors
 
 
 @njit(cache=True)
-def applied_forces(y, inp, model, out):
+def applied_forces(y, inp, model, out, backbone_drag):
     """Generalized forces (8,) on the state y = [xi, xi_dot(, w)]: the held inputs' (see
     :func:`input_forces`; with the rotors' speeds in the state, their wrench, and their rates
     into out[16:], ``rotors.rotor_lag``), the ground's, the tip's contact (``contact``), the
-    air's (``aero``) and the rotors' spin momentum's (``rotors.rotor_inertia_forces``)."""
+    air's (``aero``; on the backbone only with ``backbone_drag``: :func:`state_derivative` takes
+    that in the body sums) and the rotors' spin momentum's (``rotors.rotor_inertia_forces``)."""
     xi = y[0:8]
     xi_dot = y[8:16]
     held = rotor_lag(y, inp, model, out) if y.shape[0] > RIGID_STATE else inp
@@ -34,7 +35,7 @@ def applied_forces(y, inp, model, out):
     if model[MODEL_SURFACES].shape[0] > 0:
         section_tip_contact(xi, xi_dot, model, u)
     if model[MODEL_SCALARS][SCALAR_AERO_ON] != 0.0:
-        air = aero_forces(xi, xi_dot, inp, rotor_speeds(y, inp, model), model)
+        air = aero_forces(xi, xi_dot, inp, rotor_speeds(y, inp, model), model, backbone_drag)
         for i in range(8):
             u[i] += air[i]
     if model[MODEL_SCALARS][SCALAR_ROTOR_INERTIA] != 0.0:
@@ -50,8 +51,10 @@ def state_derivative(y, inp, model):
     xi_dot = y[8:16]
     out = np.empty(y.shape[0])
     put(out, 0, xi_dot, 0, 8)
-    u = applied_forces(y, inp, model, out)
-    put(out, 8, acceleration(xi, xi_dot, u, model), 0, 8)
+    u = applied_forces(y, inp, model, out, False)
+    wind = (inp[INPUT_WIND], inp[INPUT_WIND + 1], inp[INPUT_WIND + 2])
+    in_air = model[MODEL_SCALARS][SCALAR_AERO_ON] != 0.0
+    put(out, 8, acceleration_in_air(xi, xi_dot, u, model, wind, in_air), 0, 8)
     return out
 
 
