@@ -341,3 +341,67 @@ def test_the_wind_is_an_arrow_at_the_vehicle(chromium, tmp_path):
     write_replay(calm)
     assert "wind_x" not in read_csv(calm / "timeseries.csv")
     assert viewer_state(calm / REPLAY_NAME, chromium=chromium, t=0.5)["wind_arrow"] is None
+
+
+#: a short helix with a grasp at 0.5 s and one surface of each kind, clear of the flight (no
+#: contact in the run itself: the test writes the contact force into its CSV)
+CONTACT_SETS = ["duration=1", "events=[{at = 0.5, grasp = 0.05}]",
+                'world.surfaces=[{kind = "plane", center = [0.0, 0.0, -2.0], normal = [0.0, 0.6, 0.8]}, '
+                '{kind = "box", center = [1.5, -0.5, 0.4], size = [0.4, 0.3, 0.8]}, '
+                '{kind = "cylinder", center = [-1.0, 1.0, 1.0], axis = [1.0, 1.0, 0.0], radius = 0.05, length = 1.2}]']
+
+
+def _rotated(quaternion, v):
+    """v turned by three.js's quaternion [x, y, z, w]."""
+    q, w = np.asarray(quaternion[:3]), quaternion[3]
+    return v + 2 * w * np.cross(q, v) + 2 * np.cross(q, np.cross(q, v))
+
+
+def _page_constant(page, name):
+    return float(re.search(rf"{name} = ([0-9.]+)", page).group(1))
+
+
+def test_the_contact_surfaces_force_and_payload_are_drawn(chromium, tmp_path):
+    """The scenario's surfaces stand in the scene at their pose and size, see-through; the
+    recorded contact force is an arrow from the tip along it, CONTACT_ARROW_PER_N long per N,
+    hidden where the force is 0; the grasped payload is a ball around the tip from its grasp on."""
+    from acms_fmu.viewer import PAYLOAD_DENSITY, PLANE_PATCH_M
+    out = tmp_path / "contact"
+    simulate(load_scenario("helix", CONTACT_SETS), out, progress=False)
+    tab = read_csv(out / "timeseries.csv")
+    names = list(tab)
+    rows = np.column_stack([tab[n] for n in names])
+    t = tab["t"]
+    force = np.where((t >= 0.4)[:, None], np.column_stack([0.5 + t, -0.3 * t, 1.2 - t]), 0.0)  # N: none before 0.4 s
+    for i, a in enumerate("xyz"):
+        rows[:, names.index(f"contact_f{a}")] = force[:, i]
+    write_csv(out / "timeseries.csv", names, rows)
+    page = write_replay(out).read_text()
+    later = viewer_state(out / REPLAY_NAME, chromium=chromium, t=0.8)
+    k = _row(tab, later["t"])
+    f = force[k]
+    arrow = later["contact_arrow"]
+    np.testing.assert_allclose(arrow["origin"], later["tip"], atol=1e-9)
+    np.testing.assert_allclose(arrow["direction"], f / np.linalg.norm(f), atol=1e-6)
+    assert arrow["length"] == pytest.approx(_page_constant(page, "CONTACT_ARROW_PER_N") * np.linalg.norm(f), rel=1e-5)
+    radius = _page_constant(page, "TIP_RADIUS") + (3 * 0.05 / (4 * math.pi * PAYLOAD_DENSITY)) ** (1 / 3)
+    assert later["payload"]["radius"] == pytest.approx(radius, rel=1e-6)
+    np.testing.assert_allclose(later["payload"]["position"], later["tip"], atol=1e-9)
+    plane, box, cylinder = later["surfaces"]
+    assert [s["kind"] for s in later["surfaces"]] == ["plane", "box", "cylinder"]
+    assert all(0 < s["opacity"] < 1 for s in later["surfaces"])
+    normal = np.array([0.0, 0.6, 0.8])
+    np.testing.assert_allclose(_rotated(plane["quaternion"], np.array([0, 0, 1.0])), normal, atol=1e-6)
+    assert abs(normal @ (np.array(plane["position"]) - [0.0, 0.0, -2.0])) < 1e-9  # on the plane
+    assert plane["geometry"]["width"] == plane["geometry"]["height"] == PLANE_PATCH_M
+    assert [box["geometry"][k] for k in ("width", "height", "depth")] == [0.4, 0.3, 0.8]
+    np.testing.assert_allclose(box["position"], [1.5, -0.5, 0.4], atol=1e-12)
+    assert box["quaternion"] == [0, 0, 0, 1]  # axis-aligned
+    assert cylinder["geometry"]["radiusTop"] == cylinder["geometry"]["radiusBottom"] == 0.05
+    assert cylinder["geometry"]["height"] == 1.2
+    np.testing.assert_allclose(cylinder["position"], [-1.0, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(_rotated(cylinder["quaternion"], np.array([0, 1.0, 0])),
+                               np.array([1.0, 1.0, 0.0]) / math.sqrt(2), atol=1e-6)
+    early = viewer_state(out / REPLAY_NAME, chromium=chromium, t=0.3)  # no force, no payload yet
+    assert early["vehicle_shown"] and early["contact_arrow"] is None and early["payload"] is None
+    assert len(early["surfaces"]) == 3

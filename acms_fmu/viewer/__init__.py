@@ -20,6 +20,12 @@ hash) and the three.js it imports from a ``blob:`` URL run: an inline handler or
 that got in anyway does not run. A row whose vehicle values (pose, curvatures, thrusts,
 tensions) are not finite is a frame without a vehicle, and the paths and the plot have a
 gap there; no NaN reaches three.js.
+
+A run with contact surfaces (``plant.contact.surfaces``, a scenario's ``[[world.surfaces]]``)
+shows them at their pose and size, semi-transparent (a plane as a square patch of
+:data:`PLANE_PATCH_M` around the flight), and the recorded contact force on the tip
+(:data:`~acms_fmu.sim.report.CONTACT_COLUMNS`) as an arrow at the tip; a run with grasp
+events (``[[events]]``) shows the payload at the tip while it is carried.
 """
 from __future__ import annotations
 
@@ -40,8 +46,8 @@ from ..sim.output import read_csv, read_csv_column, write_text
 from ..model.params import ACMSParams
 from ..names import COORDINATE_NAMES, higher_mode_names
 
-__all__ = ["DISPLAY_RATE_HZ", "MAX_FRAMES", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
-           "replay_data", "replay_html", "run_scenario", "write_replay"]
+__all__ = ["DISPLAY_RATE_HZ", "MAX_FRAMES", "PAYLOAD_DENSITY", "PLANE_PATCH_M", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
+           "payload_at_frames", "replay_data", "replay_html", "run_scenario", "surface_data", "write_replay"]
 
 #: frames per second of simulated time kept in the file (a browser animates at about 60)
 DISPLAY_RATE_HZ = 30.0
@@ -68,6 +74,13 @@ def _b64(a: np.ndarray, dtype) -> str:
 VEHICLE_COLUMNS = (*COORDINATE_NAMES, "tension_1", "tension_2", "tension_3")
 #: a windy run's wind at the vehicle (world ENU, m/s), as sim.report records it
 WIND_COLUMNS = ("wind_x", "wind_y", "wind_z")
+#: the tip's contact force on it (world, N), as sim.report records it for a plant with surfaces
+CONTACT_FORCE_COLUMNS = ("contact_fx", "contact_fy", "contact_fz")
+#: edge of the square a plane is drawn as (m), centred where the flight is nearest to it
+PLANE_PATCH_M = 3.0
+#: a carried payload is drawn as a sphere of its mass at this density (kg/m^3, water's):
+#: 50 g is 23 mm across
+PAYLOAD_DENSITY = 1000.0
 
 
 def frame_rows(t: np.ndarray, rate_hz: float | None) -> np.ndarray:
@@ -111,11 +124,32 @@ def arm_geometry(params: ACMSParams, ux: float, uy: float, higher=(), modal_arm=
     return backbone, routed
 
 
+def surface_data(params: ACMSParams) -> list[dict]:
+    """The contact surfaces as the page draws them (``params.Surface``'s fields, SI units, world
+    ENU; the directions made unit): planes, axis-aligned boxes, cylinders."""
+    unit = lambda v: (np.asarray(v, dtype=float) / np.linalg.norm(v)).tolist()
+    return [{"kind": s.kind, "center": [float(x) for x in s.center], "normal": unit(s.normal),
+             "size": [float(x) for x in s.size], "axis": unit(s.axis), "radius": float(s.radius),
+             "length": float(s.length)} for s in params.contact.surfaces]
+
+
+def payload_at_frames(t: np.ndarray, grasps) -> np.ndarray:
+    """The payload (kg) the tip carries at each time t (s): grasps are (time s, mass kg) in
+    time order, each from its time on (``Scenario.events``: from the step at that time);
+    0 before the first and after a release."""
+    mass = np.zeros(np.shape(t))
+    for at, m in grasps:
+        mass[np.asarray(t) >= at - 1e-9] = m
+    return mass
+
+
 def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "") -> dict:
+                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "", grasps=()) -> dict:
     """What the page replays: the rows at rate_hz (:func:`frame_rows`), the arm's geometry at each, and the
     vehicle (``valid``: 1 where it has finite values; rows without a finite time are left
-    out, as they have no place on the time axis)."""
+    out, as they have no place on the time axis). With contact surfaces, the surfaces and
+    the recorded contact force; with ``grasps`` ((time s, mass kg), ...: the scenario's
+    events), the payload carried at each frame (:func:`payload_at_frames`)."""
     n_rotors = params.rotors.count
     recorded = sum(1 for name in tab if name.startswith("thrust_") and name[7:].isdigit())
     if recorded != n_rotors:
@@ -149,10 +183,15 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
     vehicle = lambda a: np.where(valid[:, None], a, 0.0)  # (frames, k): zeros where no vehicle, no NaN
     e_pos = np.linalg.norm(pick("e_x", "e_y", "e_z"), axis=1)
     theta = np.hypot(tab["ux"][rows], tab["uy"][rows])
-    wind = {}
+    extra = {}  # the float32 arrays of a run with wind, contact or payload
     if all(n in tab for n in WIND_COLUMNS):  # a run with wind (sim.report.WIND_COLUMNS): its arrow
         w = pick(*WIND_COLUMNS)
-        wind = {"wind": _b64(np.where(np.isfinite(w), w, 0.0), np.float32)}
+        extra["wind"] = _b64(np.where(np.isfinite(w), w, 0.0), np.float32)
+    if all(n in tab for n in CONTACT_FORCE_COLUMNS):  # a run with surfaces: the force on the tip (0: no arrow)
+        f = pick(*CONTACT_FORCE_COLUMNS)
+        extra["contact_force"] = _b64(vehicle(np.where(np.isfinite(f), f, 0.0)), np.float32)
+    if len(grasps):
+        extra["payload"] = _b64(np.where(valid, payload_at_frames(tab["t"][rows], grasps), 0.0), np.float32)
     return {
         "title": title,
         "description": description,
@@ -165,6 +204,7 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
                    "radius": params.rotors.radius},
         "arm": {"length": params.arm.length, "disk_count": params.arm.disk_count,
                 "disk_radius": params.arm.disk_radius, "max_tension": params.tendons.max_tension},
+        "surfaces": surface_data(params), "plane_patch": PLANE_PATCH_M, "payload_density": PAYLOAD_DENSITY,
         "float64": {"t": _b64(tab["t"][rows], np.float64),
                     "pose": _b64(vehicle(pick(*COORDINATE_NAMES[:6])), np.float64)},
         "float32": {"backbone": _b64(backbone, np.float32), "tendons": _b64(tendons, np.float32),
@@ -172,7 +212,7 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
                     "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),
                     "thrust": _b64(vehicle(pick(*thrusts)), np.float32),
                     "tension": _b64(vehicle(pick("tension_1", "tension_2", "tension_3")), np.float32),
-                    "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32), **wind},
+                    "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32), **extra},
     }
 
 
@@ -205,15 +245,15 @@ def content_security_policy(page: str) -> str:
 
 
 def replay_html(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "") -> str:
-    """The page: template, three.js and the data, inlined (in one pass: text put in is
-    not searched for placeholders again)."""
+                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "", grasps=()) -> str:
+    """The page: template, three.js and the data (:func:`replay_data`), inlined (in one pass:
+    text put in is not searched for placeholders again)."""
     three = _asset("three.module.min.js")
     if "</script" in three.lower() or "<!--" in three:  # would end or confuse the inline script element
         raise ValueError("three.module.min.js cannot be inlined in a script element")
     page = _asset("replay.html")
     values = {"TITLE": html.escape(title or "ACMS replay"), "CSP": content_security_policy(page), "THREE_JS": three,
-              "REPLAY_DATA": data_block(replay_data(tab, params, title, rate_hz, description))}
+              "REPLAY_DATA": data_block(replay_data(tab, params, title, rate_hz, description, grasps))}
     return _PLACEHOLDER.sub(lambda m: values[m.group(1)], page)
 
 
@@ -247,8 +287,9 @@ def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | No
     if params is None:
         params = scenario.plant if scenario is not None else ACMSParams()
     out = Path(out) if out is not None else run_dir / REPLAY_NAME
+    grasps = [(k * scenario.step, m) for k, m in scenario.events] if scenario is not None else []
     page = replay_html(tab, params, title if title is not None else run_dir.name, rate_hz=None,  # tab: the frames
-                       description=scenario.description if scenario is not None else "")
+                       description=scenario.description if scenario is not None else "", grasps=grasps)
     write_text(out, page)  # atomically: a reader never sees half a page
     if open_browser:
         webbrowser.open(out.resolve().as_uri())
