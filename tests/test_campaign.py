@@ -13,8 +13,8 @@ import pytest
 
 from acms_fmu.cli import main
 from acms_fmu.model.params import ParameterError
-from acms_fmu.studies.campaign import (FINAL_COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, assignments, expand,
-                                   flatten_metrics, load_spec, run_campaign, warm_up_worker)
+from acms_fmu.studies.campaign import (CONTROLLER_FMU_DIR, FINAL_COLUMNS, METRIC_COLUMNS, MODES, TIMING_COLUMNS,
+                                      assignments, expand, flatten_metrics, load_spec, run_campaign, warm_up_worker)
 from acms_fmu.sim.output import read_csv
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop
@@ -419,3 +419,56 @@ def test_the_heat_map_marks_failed_cells_instead_of_dropping_them(tmp_path):
     grey = np.all(np.abs(px - 0.85) < 0.02, axis=-1)
     crimson = (px[..., 0] > 0.7) & (px[..., 1] < 0.3) & (px[..., 2] < 0.35)
     assert grey.sum() > 500 and crimson.sum() > 20  # the failed cells drawn grey and labelled
+
+
+OWN_CONTROLLER = """\
+scenario = "helix"
+mode = "{mode}"
+fmus = "{fmus}"
+batch = 2                       # one task: both option values' FMUs in one worker process
+[set]
+duration = 0.5
+"controller.class" = "examples.pd_controller:PDController"
+[factors]
+"controller.options.damping_ratio" = {{ values = [0.7, 1.0] }}
+"""
+
+
+def test_a_controller_class_of_ones_own_runs_in_process_and_as_its_fmu(tmp_path, scheduler, fmus):
+    """A spec naming a user's controller class, one of its options a factor: in process it runs
+    as acms simulate does; in FMU mode the campaign builds one controller FMU per option value
+    (acms build-controller-fmu) and the master drives it with the plant and reference FMUs
+    (both FMUs in one worker process, a master each). The rows agree within the issue's FMU bound 1e-9,
+    and the option reaches each FMU (the two values give other rows)."""
+    rows = {}
+    for mode in MODES:
+        spec = load_spec(write(tmp_path, OWN_CONTROLLER.format(mode=mode, fmus=fmus), f"{mode}.toml"))
+        result = run_campaign(spec, tmp_path / mode, scheduler=scheduler, progress=False, log=lambda *a: None,
+                              figures=False)
+        assert result["ran"] == 2 and result["failed"] == 0
+        rows[mode] = {r["controller.options.damping_ratio"]: r for r in table(tmp_path / mode)}
+    built = sorted(p.name for p in (tmp_path / "fmu" / CONTROLLER_FMU_DIR).iterdir())
+    assert len(built) == 2 and all(name.startswith("pd_controller.PDController-") for name in built)
+    assert not (tmp_path / "in-process" / CONTROLLER_FMU_DIR).exists()
+    for ratio in (0.7, 1.0):
+        fmu, own = comparable(rows["fmu"][ratio]), comparable(rows["in-process"][ratio])
+        assert [k for k, v in fmu.items() if v is None] == [k for k, v in own.items() if v is None]
+        worst = max(abs(fmu[k] - own[k]) for k in own if own[k] is not None)
+        assert worst < 1e-9, (ratio, worst)
+    a, b = (comparable(rows["fmu"][r]) for r in (0.7, 1.0))
+    assert abs(a["position_rms_norm_m"] - b["position_rms_norm_m"]) > 1e-3 * a["position_rms_norm_m"]
+
+
+def test_a_kept_series_has_the_columns_simulate_writes(tmp_path):
+    """A run with contact surfaces keeps its contact columns (derived from the state, as
+    acms simulate derives them), equal to simulate's."""
+    from acms_fmu.studies.campaign import _write_series, run_batch
+    spec = load_spec(write(tmp_path, 'scenario = "helix"\nkeep = "all"\n[set]\nduration = 0.2\n'
+                                     '"world.surfaces" = [{ kind = "plane", center = [0.0, 0.0, -2.0], '
+                                     'normal = [0.0, 0.0, 1.0] }]  # clear of the tip\n'))
+    run, = expand(spec)
+    (row, raw), = run_batch([(run.run_id, run.resolved, True)], "in-process", "fmus")
+    series = read_csv(_write_series(tmp_path, run, row, raw) / "timeseries.csv")
+    simulated_table = run_closed_loop(run.scenario, progress=False)[0].table()
+    assert list(series) == list(simulated_table) and "contact_fz" in series
+    assert all(np.array_equal(series[k], simulated_table[k]) for k in series)

@@ -26,6 +26,14 @@ A run is identified by a hash of its resolved scenario (every setting as run) an
 the table ``runs.csv`` / ``runs.parquet`` in the output directory gains rows as tasks
 finish, and running the same spec into the same directory again runs only the missing
 ones. A run that diverges or fails is a row with its status and reason.
+
+A scenario with a controller class of one's own (``controller.class = "package.module:Class"``
+and its ``[controller.options]``, factors among them) runs in process as ``acms simulate``
+runs it, and with ``mode = "fmu"`` through the FMU of that class: the campaign builds one
+controller FMU per distinct class and options (``acms build-controller-fmu``, into
+``controller-fmus/`` of the output directory, again at every call that has runs to do: the
+class's source may have changed), and the cosim master drives it with the plant and
+reference FMUs of ``fmus``.
 """
 from __future__ import annotations
 
@@ -82,6 +90,11 @@ STATE_NAMES = COORDINATE_NAMES  # report.STATE (importing report loads numba; ac
 FINAL_COLUMNS = [f"final_{n}" for n in STATE_NAMES] + [f"final_{n}_dot" for n in STATE_NAMES]
 #: timings: they differ between runs of the same scenario (not part of a run's result)
 TIMING_COLUMNS = ("wall_time_s", "realtime_factor", "worker")
+#: where a campaign in FMU mode builds the controller FMUs of its runs' controller classes
+CONTROLLER_FMU_DIR = "controller-fmus"
+#: FMU masters a worker keeps open (one per controller FMU): a campaign over many controller
+#: options does not hold every FMU instantiated
+MAX_MASTERS = 4
 
 
 def _metric_names(key: str, n: int) -> list[str]:
@@ -378,8 +391,8 @@ def expand(spec: CampaignSpec) -> list[Run]:
             raise ParameterError(f"campaign spec {spec.path}: with {what}: {exc}") from None
         if spec.mode == "fmu":
             from ..cosim.system import scenario_parameters
-            try:
-                scenario_parameters(scenario)
+            try:  # (a class of one's own takes the gains it declares: not checked as ACMSController's)
+                scenario_parameters(scenario, builtin_controller=not scenario.controller_class)
             except ValueError as exc:
                 raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
         resolved = scenario.resolved()
@@ -393,31 +406,39 @@ def expand(spec: CampaignSpec) -> list[Run]:
 
 # --- what a worker does ----------------------------------------------------------------
 
-_MASTERS: dict[str, Any] = {}  # per worker process: one FMU master per FMU directory, reset per run
+#: per worker process: one FMU master per FMU directory and controller FMU (None: the
+#: built-in ACMSController), reset per run; at most MAX_MASTERS, the oldest closed first
+_MASTERS: dict[tuple[str, str | None], Any] = {}
 
 
-def _fmu_master(fmu_dir: str, system):
+def _fmu_master(key: tuple[str, str | None], system):
     """A Master for these FMUs, extracted once per worker process and reset per run."""
     from ..cosim.master import Master
 
-    m = _MASTERS.get(fmu_dir)
+    m = _MASTERS.get(key)
     if m is None:
-        m = _MASTERS[fmu_dir] = Master(system, 0.01)
+        while len(_MASTERS) >= MAX_MASTERS:
+            _MASTERS.pop(next(iter(_MASTERS))).close()
+        m = _MASTERS[key] = Master(system, 0.01)
     return m
 
 
-def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus") -> tuple[dict, Any]:
+def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus",
+            controller_fmu: str | None = None) -> tuple[dict, Any]:
     """One run of a resolved scenario: (metrics as acms simulate writes them, the
-    recorder: its rows are the time series)."""
+    recorder: its rows are the time series). In FMU mode a scenario's controller class runs
+    as ``controller_fmu`` (:func:`build_controller_fmus`)."""
     from ..sim.scenario import build_scenario
 
     scenario = build_scenario(resolved)
     if mode == "fmu":
         from ..cosim.run import run_cosim
         from ..cosim.system import scenario_system
-        system = scenario_system(scenario, Path(fmu_dir), check=str(fmu_dir) not in _MASTERS)
+        key = (str(fmu_dir), controller_fmu)
+        system = scenario_system(scenario, Path(fmu_dir), None if controller_fmu is None else Path(controller_fmu),
+                                 check=key not in _MASTERS)
         rec, metrics = run_cosim(system, scenario.step, scenario.transient, progress=False,
-                                 master=_fmu_master(str(fmu_dir), system), scenario=scenario)
+                                 master=_fmu_master(key, system), scenario=scenario)
     else:
         from ..sim.simulate import run_closed_loop
         rec, metrics = run_closed_loop(scenario, progress=False)
@@ -435,17 +456,19 @@ def result_row(run_id: str, metrics: dict, rec) -> dict[str, Any]:
     return row
 
 
-def run_batch(batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str) -> list[tuple[dict, Any]]:
+def run_batch(batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str,
+              controller_fmus: dict[str, str] | None = None) -> list[tuple[dict, Any]]:
     """A Dask task: several runs (run_id, resolved scenario, keep its time series); returns
     per run (row, raw time-series rows or None). A run that raises is a row with status
-    "failed" and the error; the other runs of the batch go on."""
+    "failed" and the error; the other runs of the batch go on. ``controller_fmus``: {run_id:
+    controller FMU} of the runs with a controller class in FMU mode."""
     import socket
 
     worker = f"{socket.gethostname()}:{os.getpid()}"
     out = []
     for run_id, resolved, keep in batch:
         try:
-            metrics, rec = run_one(resolved, mode, fmu_dir)
+            metrics, rec = run_one(resolved, mode, fmu_dir, (controller_fmus or {}).get(run_id))
             row = result_row(run_id, metrics, rec)
             series = rec.raw.copy() if keep and rec.k else None
         except Exception as exc:  # a failed run is a row, never the end of the campaign
@@ -454,6 +477,36 @@ def run_batch(batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str) -> l
         row["worker"] = worker
         out.append((row, series))
     return out
+
+
+def controller_identity(scenario) -> str:
+    """The hash naming a scenario's controller FMU: its class and options."""
+    text = json.dumps({"class": scenario.controller_class, "options": scenario.controller_options}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def build_controller_fmus(runs: list[Run], out_dir: Path, log=print) -> dict[str, str]:
+    """{run_id: controller FMU} of the runs whose scenario has a controller class: one FMU per
+    distinct class and options (``acms build-controller-fmu``: the options are written into
+    the FMU), in out_dir/CONTROLLER_FMU_DIR, named by the class and :func:`controller_identity`."""
+    from ..packaging.plugin_build import build_controller_fmu
+
+    built: dict[str, str] = {}
+    paths: dict[str, str] = {}
+    for run in runs:
+        s = run.scenario
+        if not s.controller_class:
+            continue
+        key = controller_identity(s)
+        if key not in built:
+            path = Path(out_dir) / CONTROLLER_FMU_DIR / f"{s.controller_class.rpartition('.')[2].replace(':', '.')}-{key}.fmu"
+            build_controller_fmu(s.controller_class, path, option="controller.class",
+                                 options=s.controller_options, time_limit=s.controller_time_limit)
+            built[key] = str(path)
+        paths[run.run_id] = built[key]
+    if built:
+        log(f"built {len(built)} controller FMU(s) in {Path(out_dir) / CONTROLLER_FMU_DIR}")
+    return paths
 
 
 def warm_up_worker() -> str:
@@ -663,12 +716,8 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
 
     out_dir = Path(out_dir)
     runs = expand(spec)  # every scenario checked before anything runs
-    if spec.mode == "fmu" and runs:
-        from ..cosim.system import CosimError, scenario_system
-        try:  # the FMUs exist and load, or nothing runs (not a table of failed rows)
-            scenario_system(runs[0].scenario, spec.fmus)
-        except (FileNotFoundError, ValueError, CosimError) as exc:
-            raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
+    if spec.mode == "fmu" and runs and not runs[0].scenario.controller_class:
+        _check_fmus(spec, runs[0])  # (a controller class's run: once its FMU is built)
     out_dir.mkdir(parents=True, exist_ok=True)
     factor_keys = [f.key for f in spec.factors]
     table = ResultTable(out_dir, factor_keys, [r.run_id for r in runs], log=log)
@@ -680,7 +729,13 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
         f"{len(todo)} to run ({spec.mode})")
     elapsed = 0.0
     # a finished campaign starts no cluster (it took 30 s to say there was nothing to do)
-    if todo or (keep_n and _worst_without_series(spec, table, by_id, out_dir, keep_n)):
+    worst = _worst_without_series(spec, table, by_id, out_dir, keep_n) if keep_n else []
+    if todo or worst:
+        controllers: dict[str, str] = {}
+        if spec.mode == "fmu":  # the controller FMUs of the runs to do, then the system of one of them checked
+            controllers = build_controller_fmus(todo + worst, out_dir, log)
+            first = (todo + worst)[0]
+            _check_fmus(spec, first, controllers.get(first.run_id))
         if scheduler is None and spec.mode == "in-process":
             warm_up_worker()  # compile once here: the workers load the cache
         client, cluster = start_client(workers, scheduler, dashboard)
@@ -690,10 +745,10 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
                 log(f"Dask dashboard: {client.dashboard_link}")
             t0 = time.perf_counter()
             _run_tasks(client, todo, by_id, spec, table, out_dir, keep_n is None,
-                       batch_size(len(todo), n_workers, spec.batch), progress)
+                       batch_size(len(todo), n_workers, spec.batch), progress, controllers)
             elapsed = time.perf_counter() - t0
             if keep_n:
-                _keep_worst(client, spec, table, by_id, out_dir, keep_n)
+                _keep_worst(client, spec, table, by_id, out_dir, keep_n, controllers)
         finally:
             client.close()
             if cluster is not None:
@@ -706,12 +761,26 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
             "table": [table.csv_path, table.parquet_path], "report": report}
 
 
-def _run_tasks(client, todo, by_id, spec, table, out_dir, keep_all, size, progress) -> None:
+def _check_fmus(spec: CampaignSpec, run: Run, controller_fmu: str | None = None) -> None:
+    """The FMUs of a run exist and load, or nothing runs (not a table of failed rows)."""
+    from ..cosim.system import CosimError, scenario_system
+    try:
+        scenario_system(run.scenario, spec.fmus, None if controller_fmu is None else Path(controller_fmu))
+    except (FileNotFoundError, ValueError, CosimError) as exc:
+        raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
+
+
+def _of_batch(controllers: dict[str, str], batch) -> dict[str, str]:
+    """The controller FMUs of a batch's runs (what its task needs to know)."""
+    return {item[0]: controllers[item[0]] for item in batch if item[0] in controllers}
+
+
+def _run_tasks(client, todo, by_id, spec, table, out_dir, keep_all, size, progress, controllers) -> None:
     from distributed import as_completed
 
     bar = CampaignProgress(len(todo), progress)
-    futures = [client.submit(run_batch, b, spec.mode, str(spec.fmus), pure=False) for b in
-               _batches(todo, keep_all, size)]
+    futures = [client.submit(run_batch, b, spec.mode, str(spec.fmus), _of_batch(controllers, b), pure=False)
+               for b in _batches(todo, keep_all, size)]
     try:
         for fut in as_completed(futures):
             results = fut.result()
@@ -732,13 +801,17 @@ def _run_tasks(client, todo, by_id, spec, table, out_dir, keep_all, size, progre
 
 def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     """runs/RUN_ID/: timeseries.csv, the row as metrics.json and the scenario as run."""
+    from ..model.factory import make_model
     from ..sim.output import write_json
     from ..sim.report import Recorder
 
     d = out_dir / "runs" / run.run_id
     d.mkdir(parents=True, exist_ok=True)
-    plant = run.resolved["plant"]
-    rec = Recorder(plant["rotors"]["count"], len(raw), modes=plant["arm"]["modes"])
+    scenario = run.scenario
+    model = make_model(scenario.plant)  # the columns acms simulate writes: contact and wind ones too
+    rec = Recorder(model.params.rotors.count, len(raw), modes=(model.n_coordinates - 6) // 2,
+                   contact=model.contact if model.params.contact.surfaces else None,
+                   wind=scenario.wind_field(scenario.step))
     rec.add_rows(raw)
     rec.write(d / "timeseries.csv")
     write_json(d / "metrics.json", {k: v for k, v in row.items()})
@@ -753,13 +826,16 @@ def _worst_without_series(spec, table, by_id, out_dir, n) -> list[Run]:
     return [by_id[r["run_id"]] for r in ranked[:n] if not (out_dir / "runs" / r["run_id"] / "timeseries.csv").is_file()]
 
 
-def _keep_worst(client, spec, table, by_id, out_dir, n) -> None:
+def _keep_worst(client, spec, table, by_id, out_dir, n, controllers) -> None:
     """Time series of the n runs ranking worst by spec.rank (re-run: runs are deterministic)."""
     want = _worst_without_series(spec, table, by_id, out_dir, n)
     if not want:
         return
-    fut = client.submit(run_batch, [(r.run_id, r.resolved, True) for r in want], spec.mode, str(spec.fmus),
-                        pure=False)
+    missing = [r for r in want if r.scenario.controller_class and r.run_id not in controllers]
+    if spec.mode == "fmu" and missing:  # ranked worst only now, among the runs just done
+        controllers = {**controllers, **build_controller_fmus(missing, out_dir, lambda *a: None)}
+    batch = [(r.run_id, r.resolved, True) for r in want]
+    fut = client.submit(run_batch, batch, spec.mode, str(spec.fmus), _of_batch(controllers, batch), pure=False)
     for row, series in fut.result():
         if series is not None:
             _write_series(out_dir, by_id[row["run_id"]], dict(table.rows[row["run_id"]]), series)
