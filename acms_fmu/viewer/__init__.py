@@ -24,7 +24,7 @@ gap there; no NaN reaches three.js.
 A run with contact surfaces (``plant.contact.surfaces``, a scenario's ``[[world.surfaces]]``)
 shows them at their pose and size, semi-transparent (a plane as a square patch of
 :data:`PLANE_PATCH_M` around the flight), and the recorded contact force on the tip
-(:data:`~acms_fmu.sim.report.CONTACT_COLUMNS`) as an arrow at the tip; a run with grasp
+(``contact_fx``, ``contact_fy``, ``contact_fz``) as an arrow at the tip; a run with grasp
 events (``[[events]]``) shows the payload at the tip while it is carried.
 """
 from __future__ import annotations
