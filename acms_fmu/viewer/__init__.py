@@ -79,7 +79,7 @@ CONTACT_FORCE_COLUMNS = ("contact_fx", "contact_fy", "contact_fz")
 #: edge of the square a plane is drawn as (m), centred where the flight is nearest to it
 PLANE_PATCH_M = 3.0
 #: a carried payload is drawn as a sphere of its mass at this density (kg/m^3, water's):
-#: 50 g is 23 mm across
+#: 50 g has a radius of 23 mm
 PAYLOAD_DENSITY = 1000.0
 
 
