@@ -31,7 +31,7 @@ from ..model.kernels.forces import pack_inputs
 from ..model.kernels.section import arm_section
 from ..model.kernels.step import plant_step
 from ..model.stops import Stop, refusal
-from .control_step import control_step
+from .control_step import control_step, kept_step
 from .report import raw_columns, raw_layout
 
 #: a chunk's code while the run goes on (simulate.py's name for Stop.STEPPED)
@@ -80,11 +80,8 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
             return Stop.NON_FINITE_COMMAND
         code, y_new, h_new = plant_step(y, inp, dt, max_step, method, rtol, atol, h[0], max_substeps, bending_limit,
                                         plant_model)
-        if code != Stop.STEPPED:
-            rejected[:] = y_new
+        if not kept_step(code, y_new, h_new, y, h, rejected):
             return code
-        y[:] = y_new
-        h[0] = h_new
     return Stop.STEPPED
 
 

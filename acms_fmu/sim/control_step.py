@@ -1,5 +1,6 @@
 """The compiled loops' control step (:mod:`closed_loop` over the one-section plant,
-:mod:`modal_loop` over the modal one): step k's reference, ASMC command and recorded row.
+:mod:`modal_loop` over the modal one): step k's reference, ASMC command and recorded row, and
+what a loop keeps of its plant step (``kept_step``).
 
 Numba's on-disk cache is checked per source file: the loops list this module among their
 ``compiled_cache.flush_when_changed`` dependencies, and this one flushes its own cache when
@@ -12,7 +13,9 @@ from numba import njit
 from ..control.asmc_kernels import adapt_estimate, asmc_command
 from ..control.trajectories import reference_rows
 from ..model import kernels
+from ..model import stops
 from ..model.compiled_cache import flush_when_changed
+from ..model.stops import Stop
 
 
 @njit(cache=True)
@@ -48,11 +51,23 @@ def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
     return thrusts, tensions, row
 
 
+@njit(cache=True)
+def kept_step(code, y_new, h_new, y, h, rejected):
+    """Keep a plant step's result (``stops.Stop`` code, new state, next step suggestion): y and
+    h[0] take it when the step was taken (True), else rejected takes the refused state (False)."""
+    if code != Stop.STEPPED:
+        rejected[:] = y_new
+        return False
+    y[:] = y_new
+    h[0] = h_new
+    return True
+
+
 def _flush_stale_cache() -> None:
     from ..control import allocation_kernels, asmc_kernels, trajectories
 
-    flush_when_changed([control_step], [*kernels.MODULES, asmc_kernels, allocation_kernels, trajectories],
-                       "control_step")
+    flush_when_changed([control_step, kept_step],
+                       [*kernels.MODULES, stops, asmc_kernels, allocation_kernels, trajectories], "control_step")
 
 
 _flush_stale_cache()

@@ -20,7 +20,7 @@ from ..model.kernels.modal_step import modal_plant_step
 from ..model.kernels.linalg import all_finite
 from ..model.compiled_cache import flush_when_changed
 from ..model.stops import Stop
-from .control_step import control_step
+from .control_step import control_step, kept_step
 
 
 @njit(cache=True)
@@ -57,11 +57,8 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind,
         inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
         code, y_new, h_new = modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], h[0], max_substeps,
                                               bending_limit, plant_model)
-        if code != Stop.STEPPED:
-            rejected[:] = y_new
+        if not kept_step(code, y_new, h_new, y, h, rejected):
             return code
-        y[:] = y_new
-        h[0] = h_new
     return Stop.STEPPED
 
 
