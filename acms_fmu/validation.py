@@ -1,5 +1,12 @@
 """The checks shared across layers, each refusing a value in one message that names it.
-Imports nothing from acms_fmu (any module may import this one); parameter rules live beside their fields in model.params."""
+Imports nothing from acms_fmu (any module may import this one); parameter rules live beside their fields in model.params.
+
+The split: what a value must be in general (a number that is no boolean, finite, a time > 0, a
+vector of n finite numbers) is here, once, and every layer's checks use it; what a parameter
+must be (its range, its unit, the reason) stays beside its field or option (``model.params``'
+dataclasses, ``Integrator``, a scenario key, a CLI option), where the reader of the field
+finds its rule.
+"""
 from __future__ import annotations
 
 import math
@@ -12,20 +19,33 @@ class ParameterError(ValueError):
     """An invalid parameter value; the message names the parameter and the rule."""
 
 
+def is_number(value: Any) -> bool:
+    """An int or a float, not a bool (``True`` is no number here), finite or not."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def is_integer(value: Any) -> bool:
+    """An int, not a bool."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def is_finite_number(value: Any) -> bool:
+    """A finite int or float, not a bool."""
+    return is_number(value) and math.isfinite(value)
+
+
 def check_seconds(option: str, value: Any, positive: bool = True) -> None:
     """Refuse a time option (``--duration``, ``--step``, ...) that is given (not None) but
     is not a finite number > 0 (or >= 0 with ``positive`` False), naming the option."""
     if value is None:
         return
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
-        and (value > 0 if positive else value >= 0)
-    if not ok:
+    if not (is_finite_number(value) and (value > 0 if positive else value >= 0)):
         raise ParameterError(f"{option} {value!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
 
 
 def check_number(option: str, value, low: float, high: float, unit: str) -> None:
-    """Refuse a numeric option (when given) that is not finite and in [low, high]."""
-    if value is not None and not (math.isfinite(value) and low <= value <= high):
+    """Refuse a numeric option (when given) that is not a finite number in [low, high]."""
+    if value is not None and not (is_finite_number(value) and low <= value <= high):
         raise ParameterError(f"{option} {value!r} is invalid: must be a finite number in [{low:g}, {high:g}] {unit}")
 
 

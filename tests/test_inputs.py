@@ -106,7 +106,7 @@ def test_toml_syntax_errors_name_the_file(tmp_path, capsys):
     (["cosim", "helix", "--step", "5", "--duration", "1"], "--step 5 is invalid: must not exceed"),
     (["demo", "--duration", "0"], "--duration 0.0 is invalid"),
     (["demo", "--duration", "inf"], "--duration inf is invalid"),
-    (["demo", "--tension", "60"], f"--tension 60.0 is invalid: must be in [0, {ACMSParams().tendons.max_tension:g}] N"),
+    (["demo", "--tension", "60"], f"--tension 60.0 is invalid: must be a finite number in [0, {ACMSParams().tendons.max_tension:g}] N"),
     (["demo", "--tension", "-1"], "--tension -1.0 is invalid"),
     (["reproduce", "--duration", "0"], "--duration 0.0 is invalid"),
 ])

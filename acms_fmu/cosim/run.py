@@ -19,7 +19,7 @@ from ..sim.report import STATE, Recorder, compute_metrics, force_metrics, higher
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 from .deadline import DEADLINE_MARGIN_S, NO_GUARD, CallGuard
 from .master import ORDERINGS, Master
-from ..validation import check_seconds
+from ..validation import check_seconds, is_integer
 from .ports import CosimError
 from .ssp import ssp_system
 from .system import COMPONENTS, System, rotor_count, scenario_system, use_controller_fmu
@@ -78,7 +78,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     steps = int(round((stop - system.start_time) / step))
     n_rotors = rotor_count(system)
     modes = system.parameters.get("plant", {}).get("arm.modes", 1)
-    if not (isinstance(modes, int) and not isinstance(modes, bool) and 1 <= modes <= MAX_MODES):
+    if not (is_integer(modes) and 1 <= modes <= MAX_MODES):
         raise ParameterError(f"plant arm.modes = {modes!r} is invalid: must be an integer in 1..{MAX_MODES}")
     recorded = recorded_variables(n_rotors, modes)
     contact, task = None, None

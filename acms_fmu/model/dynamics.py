@@ -15,13 +15,12 @@ with ``arm.modes > 1`` (or ``arm.routing = "disks"``), the
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .kernels import contact, forces, layout, rigid
 from .kinematics import arm_section, rotation_matrix, section_rotation
 from ..names import COORDINATE_NAMES
+from ..validation import is_finite_number
 from .params import SURFACE_KINDS, ACMSParams, ParameterError
 from .rotor_geometry import allocation_matrix, rotor_axes, rotor_positions
 
@@ -177,7 +176,7 @@ class ACMSModel:
         """Carry a point mass (kg) at the arm tip from now on; 0 releases it. Its weight and
         inertia enter eq. 19-25 as the tip body's: the kernels read the constants' body
         masses, changed here in place (so the plant, its compiled loop and outputs see it)."""
-        if not (isinstance(mass, (int, float)) and not isinstance(mass, bool) and math.isfinite(mass) and mass >= 0):
+        if not (is_finite_number(mass) and mass >= 0):
             raise ParameterError(f"grasp = {mass!r} is invalid: must be a payload mass >= 0 (kg)")
         if self.tip_body is None:
             raise ParameterError("grasp: arm.disk_count = 0 leaves no body at the tip to carry a payload")

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..validation import ParameterError
+from ..validation import ParameterError, is_integer, is_number
 from . import toml_format
 
 
@@ -56,7 +56,7 @@ def _non_negative(section: str, obj: Any, *names: str) -> None:
 
 def _integer(section: str, name: str, v: Any, minimum: int, maximum: int) -> None:
     """An integer count in [minimum, maximum]: every count here sizes memory or work per step."""
-    ok = isinstance(v, int) and not isinstance(v, bool) and minimum <= v <= maximum
+    ok = is_integer(v) and minimum <= v <= maximum
     _check(section, name, v, ok, f"an integer in {minimum}..{maximum}")
 
 
@@ -543,14 +543,6 @@ class ACMSParams:
         return ACMSParams.from_dict(data)
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
 def _typed(name: str, annotation: str, value: Any) -> Any:
     """value checked against a field's annotation (float, int, bool, tuple[...] of them):
     booleans are never numbers, numbers never booleans, strings neither."""
@@ -562,11 +554,11 @@ def _typed(name: str, annotation: str, value: Any) -> Any:
             refuse("true or false (TOML booleans, lower case)")
         return value
     if annotation == "int":
-        if not _is_int(value):
+        if not is_integer(value):
             refuse("an integer")
         return value
     if annotation == "float":
-        if not _is_number(value):
+        if not is_number(value):
             refuse("a number")
         return float(value)
     if annotation == "str":
@@ -579,7 +571,7 @@ def _typed(name: str, annotation: str, value: Any) -> Any:
         return tuple(_surface(f"{name}[{i + 1}]", v) for i, v in enumerate(value))
     if annotation.startswith("tuple["):
         inner = "int" if annotation.startswith("tuple[int") else "float"
-        ok = _is_int if inner == "int" else _is_number
+        ok = is_integer if inner == "int" else is_number
         if not isinstance(value, (list, tuple)) or not all(ok(v) for v in value):
             refuse(f"a list of {'integers' if inner == 'int' else 'numbers'}")
         return tuple(value)

@@ -18,6 +18,7 @@ from .kernels.forces import GROUND_MAX_STEP
 from .kernels.rotors import initial_rotor_speeds
 from .kernels.step import STEPS
 from .params import ParameterError
+from ..validation import is_finite_number, is_integer, is_number
 from .stops import BENDING_GUARD, Stop, indefinite_mass_matrix, refusal
 
 
@@ -47,14 +48,14 @@ class IntegratorSettings:
             raise ParameterError(f"integrator.method = {self.method!r} is invalid: must be one of {INTEGRATORS}")
         for name in ("max_step", "rtol", "atol", "newton_tol"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+            if not (is_finite_number(v) and v > 0):
                 raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
         v = self.rho_inf
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
+        if not (is_number(v) and 0.0 <= v <= 1.0):
             raise ParameterError(f"integrator.rho_inf = {v!r} is invalid: must be a number in [0, 1] (the "
                                  "generalized-alpha spectral radius at infinite frequency; 1: no numerical dissipation)")
         n = self.max_substeps
-        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        if not (is_integer(n) and n >= 1):
             raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")
 
 

@@ -21,6 +21,7 @@ from .output import (COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_fi
 from ..model.params import ParameterError
 from ..model.plant import Plant
 from ..names import ATTITUDE_NAMES, COORDINATE_NAMES
+from ..validation import check_number, check_seconds
 
 COLUMNS = ("t", *COORDINATE_NAMES, "q1", "q2",
            "tip_x", "tip_y", "tip_z", "kinetic", "potential")
@@ -28,16 +29,12 @@ COLUMNS = ("t", *COORDINATE_NAMES, "q1", "q2",
 
 def check_options(duration: float, dt: float, tension: float, model: ACMSModel) -> None:
     """Refuse, naming the option, what ``acms simulate`` would refuse in a scenario."""
-    for name, v in (("--duration", duration), ("--step", dt)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-            raise ParameterError(f"{name} {v!r} is invalid: must be a finite number > 0 (s)")
+    check_seconds("--duration", duration)
+    check_seconds("--step", dt)
     if dt > duration:
         raise ParameterError(f"--step {dt:g} is invalid: must not exceed --duration {duration:g} s")
-    limit = model.params.tendons.max_tension
-    if isinstance(tension, bool) or not isinstance(tension, (int, float)) or not (math.isfinite(tension)
-                                                                                  and 0 <= tension <= limit):
-        raise ParameterError(f"--tension {tension!r} is invalid: must be in [0, {limit:g}] N "
-                             "(tendons.max_tension of the parameters)")
+    check_number("--tension", tension, 0.0, model.params.tendons.max_tension,
+                 "N (tendons.max_tension of the parameters)")
 
 
 def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tension: float = 4.0,

@@ -53,6 +53,7 @@ from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
 from ..model.wind import WindField, WindSettings
 from ..control.trajectories import TRAJECTORIES, make_trajectory
+from ..validation import is_finite_number, is_integer
 
 SCENARIOS = ("helix", "infinity", "hover-gust", "helix-turbulence", "wall-push", "pick-and-place")
 _TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
@@ -334,15 +335,14 @@ def load_scenario(name_or_path: str, assignments: list[str] | None = None, param
 
 
 def _number(name: str, v, positive: bool = True) -> float:
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (v > 0 or not positive)
-    if not ok or (not positive and v < 0):
+    if not (is_finite_number(v) and (v > 0 or (not positive and v >= 0))):
         raise ParameterError(f"{name} = {v!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'}")
     return float(v)
 
 
 def _real(name: str, v) -> float:
     """A finite number (not a boolean, not a string)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if not is_finite_number(v):
         raise ParameterError(f"{name} = {_show(v)} is invalid: must be a finite number")
     return float(v)
 
@@ -540,7 +540,7 @@ def build_wind(table) -> WindSettings:
             if name in ("mean", "gust_amplitude"):
                 kwargs[name] = _reals(prefix + key, v, 3)
             elif name == "seed":
-                if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63):
+                if not (is_integer(v) and 0 <= v < 2**63):
                     raise ParameterError(f"{prefix}{key} = {_show(v)} is invalid: must be an integer >= 0")
                 kwargs[name] = v
             else:

@@ -47,6 +47,7 @@ import numpy as np
 from ..model import toml_format
 from ..model.params import ParameterError
 from ..names import COORDINATE_NAMES
+from ..validation import is_finite_number
 
 GRID = ("values", "linspace")
 RANDOM = ("uniform", "normal", "loguniform", "choice")
@@ -192,10 +193,6 @@ def _bad(key: str, why: str) -> ParameterError:
     return ParameterError(f"campaign spec: {key}: {why}")
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def _flatten(table: dict, prefix: str, is_leaf, where: str) -> dict[str, Any]:
     """Nested TOML tables to dotted keys (``[factors.uncertainty.uav_mass_scale]`` and
     ``"uncertainty.uav_mass_scale" = {...}`` alike); is_leaf(value) stops the descent, and
@@ -227,11 +224,11 @@ def _factor(key: str, value) -> Factor:
     if dist in ("values", "choice"):
         return Factor(key, dist, tuple(args))
     if dist == "linspace":
-        if len(args) != 3 or not all(_is_number(x) for x in args[:2]) or not isinstance(args[2], int) \
+        if len(args) != 3 or not all(is_finite_number(x) for x in args[:2]) or not isinstance(args[2], int) \
                 or isinstance(args[2], bool) or args[2] < 1:
             raise _bad(where, "must be [start, stop, count] with finite numbers and an integer count >= 1")
         return Factor(key, dist, tuple(args))
-    if len(args) != 2 or not all(_is_number(x) for x in args):
+    if len(args) != 2 or not all(is_finite_number(x) for x in args):
         raise _bad(where, "must be two finite numbers")
     lo, hi = float(args[0]), float(args[1])
     if dist == "normal" and hi < 0:

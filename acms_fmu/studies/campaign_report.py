@@ -11,6 +11,7 @@ import numpy as np
 
 from ..model import toml_format
 from ..sim.output import new_figure, save
+from ..validation import is_number
 
 PERCENTILES = (50, 90, 99)
 #: (column, label with unit) of the metrics summarised
@@ -23,18 +24,14 @@ METRICS = [("position_rms_norm_m", "position RMS error (m)"),
 MAX_LEVELS = 6
 
 
-def _numeric(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def _values(rows: list[dict], key: str) -> np.ndarray:
-    return np.array([r[key] if _numeric(r.get(key)) else np.nan for r in rows], dtype=float)
+    return np.array([r[key] if is_number(r.get(key)) else np.nan for r in rows], dtype=float)
 
 
 def _label(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    return f"{v:g}" if _numeric(v) else str(v)
+    return f"{v:g}" if is_number(v) else str(v)
 
 
 def _same(a, b) -> bool:
@@ -44,7 +41,7 @@ def _same(a, b) -> bool:
 
 def _ordered(levels: list) -> list:
     """Numeric levels ascending, others as they came."""
-    return sorted(levels) if all(_numeric(v) for v in levels) else levels
+    return sorted(levels) if all(is_number(v) for v in levels) else levels
 
 
 def _levels(rows: list[dict], key: str) -> list:
@@ -180,7 +177,7 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
                     ax.set_yscale("log")
                 for name, sub in groups:
                     x = [r.get(key) for r in sub]
-                    numeric = all(_numeric(v) for v in x)
+                    numeric = all(is_number(v) for v in x)
                     levels = _levels(rows, key)
                     xs = np.array(x, dtype=float) if numeric else np.array([levels.index(v) for v in x], float)
                     ax.plot(xs, _values(sub, col), ".", ms=3, alpha=0.6, label=name)
@@ -229,7 +226,7 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
 
 def _failures(out_dir: Path, rows: list[dict], spec, factors: list[str]) -> list[Path]:
     """failures.png: the fraction of runs that did not complete, per bin of each numeric factor."""
-    numeric = [k for k in factors if all(_numeric(r.get(k)) for r in rows) and len(_levels(rows, k)) > 1]
+    numeric = [k for k in factors if all(is_number(r.get(k)) for r in rows) and len(_levels(rows, k)) > 1]
     if not numeric:
         return []
     fig = new_figure(figsize=(3.6 * len(numeric), 3.0), layout="constrained")
