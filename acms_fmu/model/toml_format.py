@@ -1,5 +1,6 @@
 """TOML files and text: the one reader of the project's files (parameters, scenarios,
-campaign specs) and the one writer (parameters, scenarios and campaign records).
+campaign specs) and the one writer (parameters, scenarios and campaign records), and the one
+spelling of a value in a message (:func:`shown`) and in a table cell (:func:`cell_text`).
 
 Reading: a file is read only if it is a regular file below :data:`MAX_FILE_BYTES` (a
 parameter file named ``/dev/zero`` read to the end of memory, a named pipe blocked); a
@@ -105,6 +106,16 @@ def shown(v: Any) -> str:
         return toml_value(v)
     except (TypeError, ValueError):
         return repr(v)
+
+
+def cell_text(v: Any) -> str:
+    """A value as a cell of a CSV file or a Markdown table: booleans, floats and lists as TOML
+    spells them, strings bare, None empty, anything else as ``str``."""
+    if v is None:
+        return ""
+    if isinstance(v, (bool, float, list, tuple)):
+        return toml_value(list(v) if isinstance(v, tuple) else v)
+    return str(v)
 
 
 def load_file(path: str | Path, what: str = "TOML") -> dict:

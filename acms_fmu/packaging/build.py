@@ -36,6 +36,7 @@ from xml.etree import ElementTree as ET
 
 from ..cosim.master import forget_import_paths
 from ..fmu import bootstrap
+from ..model.toml_format import cell_text
 from ..names import UNIT_DEFINITIONS
 from . import shim
 from .archive import write_archive
@@ -357,17 +358,11 @@ def variables_markdown() -> str:
             name = v.name if not v.size else f"{v.name}[1..{v.size}]"
             units = v.units if len(set(v.units)) > 1 else v.units[:1]
             starts = v.starts
-            start = _shown(starts[0]) if len(set(starts)) == 1 else "[" + ", ".join(_shown(x) for x in starts) + "]"
+            start = cell_text(starts[0]) if len(set(starts)) == 1 else "[" + ", ".join(cell_text(x) for x in starts) + "]"
             desc = v.description if isinstance(v.description, str) else common_description(v.descriptions)
             lines.append(f"| `{name}` | {v.causality} | {v.variability or 'continuous'} | {v.type} | "
                          f"{', '.join(units)} | {start} | {desc} |")
     return "\n".join(lines) + "\n"
-
-
-def _shown(x) -> str:
-    if isinstance(x, bool):
-        return "true" if x else "false"
-    return repr(x) if isinstance(x, float) else str(x)
 
 
 def write_variables_markdown(path: Path | None = None) -> Path:

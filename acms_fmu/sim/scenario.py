@@ -48,6 +48,7 @@ from ..control.asmc import MODAL_PLANT_GAINS, AdaptiveSlidingModeController, Con
 from ..control.interfaces import check_options, load_controller_class, load_trajectory, make_controller
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S, Watchdog
 from ..model import toml_format
+from ..model.toml_format import shown
 from ..model.params import MAX_INITIAL_DISTANCE_M, ACMSParams, ParameterError
 from ..model.integrators import check_method, default_method
 from ..model.plant import IntegratorSettings
@@ -74,7 +75,7 @@ def _shown(v) -> str:
         k = math.pi / v
         if math.isclose(k, round(k)) and 1 <= round(k) <= 8:
             return "pi" if round(k) == 1 else f"pi/{round(k)}"
-    return toml_format.shown(v)
+    return shown(v)
 
 
 def trajectory_keys() -> list[tuple[str, str, str, str]]:
@@ -343,38 +344,34 @@ def _number(name: str, v, positive: bool = True) -> float:
 def _real(name: str, v) -> float:
     """A finite number (not a boolean, not a string)."""
     if not is_finite_number(v):
-        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a finite number")
+        raise ParameterError(f"{name} = {shown(v)} is invalid: must be a finite number")
     return float(v)
 
 
 def _reals(name: str, v, n: int | None, allow_empty: bool = False) -> tuple[float, ...]:
     count = f"{n} numbers" if n else "numbers"
     if not isinstance(v, (list, tuple)) or (n is not None and len(v) != n and not (allow_empty and len(v) == 0)):
-        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a list of {count}"
+        raise ParameterError(f"{name} = {shown(v)} is invalid: must be a list of {count}"
                              + (" (or [] for the default)" if allow_empty else ""))
     return tuple(_real(f"{name}[{i + 1}]", x) for i, x in enumerate(v))
 
 
 def _boolean(name: str, v) -> bool:
     if not isinstance(v, bool):
-        raise ParameterError(f"{name} = {_show(v)} is invalid: must be true or false (TOML booleans, lower case)")
+        raise ParameterError(f"{name} = {shown(v)} is invalid: must be true or false (TOML booleans, lower case)")
     return v
 
 
 def _string(name: str, v) -> str:
     if not isinstance(v, str):
-        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a string")
+        raise ParameterError(f"{name} = {shown(v)} is invalid: must be a string")
     return v
-
-
-def _show(v) -> str:
-    return toml_format.shown(v)
 
 
 def _table(data: dict, name: str) -> dict:
     v = data.get(name, {})
     if not isinstance(v, dict):
-        raise ParameterError(f"{name} = {_show(v)} is invalid: must be a table ([{name}] with key = value lines)")
+        raise ParameterError(f"{name} = {shown(v)} is invalid: must be a table ([{name}] with key = value lines)")
     return dict(v)
 
 
@@ -414,13 +411,13 @@ def build_scenario(data: dict) -> Scenario:
         raise ParameterError(f"unknown initial setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_INITIAL))}")
     pos = _reals("initial.position", init.get("position", [0.0, 0.0, 0.0]), 3)
     if max(map(abs, pos)) > MAX_INITIAL_DISTANCE_M:
-        raise ParameterError(f"initial.position = {_show(list(pos))} is invalid: each coordinate must be within "
+        raise ParameterError(f"initial.position = {shown(list(pos))} is invalid: each coordinate must be within "
                              f"+-{MAX_INITIAL_DISTANCE_M:.0e} m (the world frame is a flat local tangent plane)")
     att = _reals("initial.attitude", init.get("attitude", [0.0, 0.0, 0.0]), 3)
     q1, q2 = _real("initial.q1", init.get("q1", 0.0)), _real("initial.q2", init.get("q2", 0.0))
     plant_data = data.get("plant", {})
     if not isinstance(plant_data, dict):
-        raise ParameterError(f"plant = {_show(plant_data)} is invalid: must be a parameter file name or a table "
+        raise ParameterError(f"plant = {shown(plant_data)} is invalid: must be a parameter file name or a table "
                              "[plant.SECTION] of parameters")
     plant = ACMSParams.from_dict(with_world(plant_data, data.get("world", {})), prefix="plant.")
     # q1, q2 set mode 0 (the arm's mean curvature times its length: the tip angle of a planar
@@ -480,13 +477,13 @@ def build_events(table, duration: float, step: float) -> tuple:
     """((step index, payload kg), ...) of a scenario's ``[[events]]`` (at = s, grasp = kg),
     refused by name; an event acts at the first step at or after its time."""
     if not isinstance(table, list) or not all(isinstance(e, dict) for e in table):
-        raise ParameterError(f"events = {_show(table)} is invalid: must be [[events]] tables (at = s, grasp = kg)")
+        raise ParameterError(f"events = {shown(table)} is invalid: must be [[events]] tables (at = s, grasp = kg)")
     out = []
     for i, event in enumerate(table, 1):
         name = f"events[{i}]"
         bad = set(event) - {"at", "grasp"}
         if bad or "at" not in event or "grasp" not in event:
-            raise ParameterError(f"{name} = {_show(event)} is invalid: must have exactly at (s) and grasp (kg)")
+            raise ParameterError(f"{name} = {shown(event)} is invalid: must have exactly at (s) and grasp (kg)")
         at = _number(f"{name}.at", event["at"], positive=False)
         if at > duration:
             raise ParameterError(f"{name}.at = {at} is invalid: must be within the duration ({duration} s)")
@@ -499,7 +496,7 @@ def with_world(plant_data: dict, world) -> dict:
     """The plant's parameters with the scenario's [world] in them: ``[[world.surfaces]]``
     becomes ``plant.contact.surfaces`` (``params.Surface``; refused by name there)."""
     if not isinstance(world, dict):
-        raise ParameterError(f"world = {_show(world)} is invalid: must be a table [world]")
+        raise ParameterError(f"world = {shown(world)} is invalid: must be a table [world]")
     bad = set(world) - {"surfaces"}
     if bad:
         raise ParameterError(f"unknown world setting(s) {', '.join('world.' + b for b in sorted(bad))}; known: world.surfaces")
@@ -521,13 +518,13 @@ _WIND = {"": {"mean": "mean"},
 def build_wind(table) -> WindSettings:
     """WindSettings of a scenario's [wind] table (keys refused by name)."""
     if not isinstance(table, dict):
-        raise ParameterError(f"wind = {_show(table)} is invalid: must be a table [wind]")
+        raise ParameterError(f"wind = {shown(table)} is invalid: must be a table [wind]")
     kwargs = {}
     for sub, keys in _WIND.items():
         values = table if not sub else table.get(sub, {})
         prefix = f"wind.{sub}." if sub else "wind."
         if not isinstance(values, dict):
-            raise ParameterError(f"{prefix.rstrip('.')} = {_show(values)} is invalid: must be a table [{prefix.rstrip('.')}]")
+            raise ParameterError(f"{prefix.rstrip('.')} = {shown(values)} is invalid: must be a table [{prefix.rstrip('.')}]")
         known = set(keys) | ({"gust", "turbulence"} if not sub else set())
         bad = set(values) - known
         if bad:
@@ -541,7 +538,7 @@ def build_wind(table) -> WindSettings:
                 kwargs[name] = _reals(prefix + key, v, 3)
             elif name == "seed":
                 if not (is_integer(v) and 0 <= v < 2**63):
-                    raise ParameterError(f"{prefix}{key} = {_show(v)} is invalid: must be an integer >= 0")
+                    raise ParameterError(f"{prefix}{key} = {shown(v)} is invalid: must be an integer >= 0")
                 kwargs[name] = v
             else:
                 kwargs[name] = _real(prefix + key, v)
@@ -566,7 +563,7 @@ def _user_class(table: dict, name: str) -> tuple[str, dict]:
     spec = _string(f"{name}.class", table.pop("class", ""))
     options = table.pop("options", {})
     if not isinstance(options, dict):
-        raise ParameterError(f"{name}.options = {_show(options)} is invalid: must be a table "
+        raise ParameterError(f"{name}.options = {shown(options)} is invalid: must be a table "
                              f"([{name}.options] with key = value lines)")
     if options and not spec:
         raise ParameterError(f"{name}.options is given without {name}.class: options are for your own class")
@@ -586,5 +583,5 @@ def _plain_option(name: str, v) -> None:
         for k, x in v.items():
             _plain_option(f"{name}.{k}", x)
     elif not isinstance(v, (bool, int, float, str)):
-        raise ParameterError(f"{name} = {_show(v)} is invalid: an option must be a boolean, a number or a string "
+        raise ParameterError(f"{name} = {shown(v)} is invalid: an option must be a boolean, a number or a string "
                              "(or a list or table of them)")

@@ -518,7 +518,7 @@ class ResultTable:
             w = csv.DictWriter(fh, self.columns, extrasaction="ignore")
             w.writeheader()
             for row in self.rows.values():
-                w.writerow({k: _show(row.get(k)) for k in self.columns})
+                w.writerow({k: toml_format.cell_text(row.get(k)) for k in self.columns})
         os.replace(tmp, self.csv_path)
 
     def done(self) -> set[str]:
@@ -531,7 +531,7 @@ class ResultTable:
             if new:
                 w.writeheader()
             for row in rows:
-                w.writerow({k: _show(row.get(k)) for k in self.columns})
+                w.writerow({k: toml_format.cell_text(row.get(k)) for k in self.columns})
                 self.rows[row["run_id"]] = row
             fh.flush()
         if time.monotonic() - self._written >= self._every:
@@ -553,18 +553,6 @@ class ResultTable:
         os.replace(tmp, self.parquet_path)
         self._written = time.monotonic()
         return self.parquet_path
-
-
-def _show(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, (list, tuple)):
-        return toml_format.toml_value(list(v))
-    return str(v)
 
 
 def _parse(text: str):
