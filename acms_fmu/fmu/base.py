@@ -119,6 +119,16 @@ _false_list = lambda vrs, *rest: [False] * len(vrs)
 _empty_list = lambda vrs, *rest: [""] * len(vrs)
 
 
+def _is_integer_value(v) -> bool:
+    """An FMI Integer a host may set: a Python or numpy integer, not a bool."""
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_boolean_value(v) -> bool:
+    """An FMI Boolean a host may set: a Python or numpy bool."""
+    return isinstance(v, (bool, np.bool_))
+
+
 class VectorSlave(Fmi2Slave):
     """Base of the ACMS FMUs. Subclasses register the variables of their table
     (:mod:`~acms_fmu.fmu.variables`) in ``__init__`` with :meth:`register` (built on
@@ -271,33 +281,38 @@ class VectorSlave(Fmi2Slave):
         self.r[self._set_index(vrs, Real, values)] = values
         self._after_set()
 
+    def _get_index(self, vrs, kind: type):
+        """The index of ``self.r`` of value references of type ``kind`` to read (the outputs
+        brought up to date first in Initialization Mode)."""
+        index, _ = self._index(vrs, kind, False)
+        self._before_get(index)
+        return index
+
+    def _checked_set_index(self, vrs, kind: type, values, accepts, what: str):
+        """:meth:`_set_index`, and CallRefused naming the first of ``values`` that ``accepts``
+        refuses (``what`` says what it must be)."""
+        index = self._set_index(vrs, kind, values)
+        bad = [v for v in values if not accepts(v)]
+        if bad:
+            raise CallRefused(f"{bad[0]!r} is not {what}")
+        return index
+
     @_guarded(_zero_list)
     def get_integer(self, vrs):
-        index, _ = self._index(vrs, Integer, False)
-        self._before_get(index)
-        return [int(v) for v in self.r[index]]
+        return [int(v) for v in self.r[self._get_index(vrs, Integer)]]
 
     @_guarded(_none)
     def set_integer(self, vrs, values):
-        index = self._set_index(vrs, Integer, values)
-        bad = [v for v in values if not isinstance(v, (int, np.integer)) or isinstance(v, bool)]
-        if bad:
-            raise CallRefused(f"{bad[0]!r} is not an integer")
-        self.r[index] = values
+        self.r[self._checked_set_index(vrs, Integer, values, _is_integer_value, "an integer")] = values
         self._after_set()
 
     @_guarded(_false_list)
     def get_boolean(self, vrs):
-        index, _ = self._index(vrs, Boolean, False)
-        self._before_get(index)
-        return [bool(v) for v in self.r[index]]
+        return [bool(v) for v in self.r[self._get_index(vrs, Boolean)]]
 
     @_guarded(_none)
     def set_boolean(self, vrs, values):
-        index = self._set_index(vrs, Boolean, values)
-        bad = [v for v in values if not isinstance(v, (bool, np.bool_))]
-        if bad:
-            raise CallRefused(f"{bad[0]!r} is not a boolean")
+        index = self._checked_set_index(vrs, Boolean, values, _is_boolean_value, "a boolean")
         self.r[index] = [1.0 if v else 0.0 for v in values]
         self._after_set()
 
