@@ -1,5 +1,5 @@
 """The compiled (numba) core of the coupled Euler-Lagrange model, one module per concept.
-May import numpy, numba and, of model, only stops (the stop codes) and compiled_cache.
+May import numpy, numba and, of model, only stops (the stop codes), compiled_cache, angles and params' limits.
 
 - ``layout``: the model constants' layout (``MODEL_*``, ``SCALAR_*``)
 - ``linalg``: small dense helpers, the Cholesky solve of eq. 24
