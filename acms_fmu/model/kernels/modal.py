@@ -166,6 +166,24 @@ def arm_chain(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset):
     return _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, True)[:6]
 
 
+@njit(cache=True, inline="always")
+def _store_point(k, x, R, Jp, Jo, Jpd, Jod, a_p, a_o, pos, rot, jp, jo, jpd, jod, ap, ao):
+    """Point k of :func:`_chain_rates`' outputs takes position x, rotation R, the Jacobians and
+    their rates (as many columns as the outputs have) and the bias accelerations a_p, a_o."""
+    for i in range(3):
+        pos[k, i] = x[i]
+        ap[k, i] = a_p[i]
+        ao[k, i] = a_o[i]
+        for c in range(3):
+            rot[k, i, c] = R[i, c]
+        for c in range(jp.shape[2]):
+            jp[k, i, c] = Jp[i, c]
+            jo[k, i, c] = Jo[i, c]
+        for c in range(jpd.shape[2]):
+            jpd[k, i, c] = Jpd[i, c]
+            jod[k, i, c] = Jod[i, c]
+
+
 @njit(cache=True)
 def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rates):
     """:func:`arm_chain`'s (positions, rotations, J_p, J_o, J_p_dot, J_o_dot) and the bias
@@ -205,6 +223,7 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
     jpsd = np.empty((3, 2))
     josd = np.empty((3, 2))
     dp = np.empty(3)
+    pn = np.empty(3)  # p + dp: the piece's end
     dpd = np.empty(3)
     om = np.empty(3)
     fjp = np.empty((3, 2))
@@ -235,18 +254,7 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
         while k < npts and pt_seg[k] == j and pt_sigma[k] == 0.0:
             # a point at the piece's start (the chain's bodies are there) takes the start's
             # values: the piece at fraction 0 is the identity (ps, J_s and their rates 0, E = I)
-            for i in range(3):
-                pos[k, i] = p[i]
-                ap[k, i] = ap_run[i]
-                ao[k, i] = ao_run[i]
-                for c in range(3):
-                    rot[k, i, c] = R[i, c]
-                for c in range(n2):
-                    jp[k, i, c] = Jp[i, c]
-                    jo[k, i, c] = Jo[i, c]
-                for c in range(nr):
-                    jpd[k, i, c] = Jpd[i, c]
-                    jod[k, i, c] = Jod[i, c]
+            _store_point(k, p, R, Jp, Jo, Jpd, Jod, ap_run, ao_run, pos, rot, jp, jo, jpd, jod, ap, ao)
             k += 1
         while True:
             # points at the piece's end (the disks) take the end's values, computed once
@@ -307,19 +315,10 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
                         Jpdn[i, 2 * m + 1] += fjpd[i, 1] * cm
                         Jodn[i, 2 * m] += fjod[i, 0] * cm
                         Jodn[i, 2 * m + 1] += fjod[i, 1] * cm
+            for i in range(3):
+                pn[i] = p[i] + dp[i]
             while k < npts and pt_seg[k] == j and (last or pt_sigma[k] < 1.0):
-                for i in range(3):
-                    pos[k, i] = p[i] + dp[i]
-                    ap[k, i] = apn[i]
-                    ao[k, i] = aon[i]
-                    for c in range(3):
-                        rot[k, i, c] = Rn[i, c]
-                    for c in range(n2):
-                        jp[k, i, c] = Jpn[i, c]
-                        jo[k, i, c] = Jon[i, c]
-                    for c in range(nr):
-                        jpd[k, i, c] = Jpdn[i, c]
-                        jod[k, i, c] = Jodn[i, c]
+                _store_point(k, pn, Rn, Jpn, Jon, Jpdn, Jodn, apn, aon, pos, rot, jp, jo, jpd, jod, ap, ao)
                 k += 1
                 if not last:
                     break
