@@ -1,8 +1,11 @@
 """Drive an FMU's FMI 2.0 C API with bad arguments through ctypes (tests/test_fmi2_layer.py).
 
 usage: python fmi2_fuzz.py REFERENCE_DIR   (the unzipped FMU)
+       python fmi2_fuzz.py --direct CONTROLLER_DIR
 
 Runs every case on the ACMSReference FMU's binary (the cheapest to instantiate) and prints one JSON object {case: status returned}; a crash ends the process without it.
+With --direct: the values the layer serves from the slave's array (fmi2_shim.c, DirectValues) on
+the ACMSController, whose outputs follow its inputs: statuses and the values read.
 No Python FMU tooling: ctypes on binaries/linux64/<model>.so, as a C host calls it.
 """
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import ctypes as C
 import io
 import json
+import math
 import sys
 import zipfile
 from pathlib import Path
@@ -72,14 +76,15 @@ class FMU:
     def uri(self) -> bytes:
         return (self.root / "resources").as_uri().encode()
 
-    def instantiate(self, name=b"fuzz", kind=1, guid=None, uri=None, callbacks=True):
+    def instantiate(self, name=b"fuzz", kind=1, guid=None, uri=None, callbacks=True, logging=0):
         return self.lib.fmi2Instantiate(name, kind, self.guid if guid is None else guid,
                                         self.uri if uri is None else uri,
-                                        C.byref(CALLBACKS) if callbacks else None, 0, 0)
+                                        C.byref(CALLBACKS) if callbacks else None, 0, logging)
 
-    def stepping(self, sets: dict | None = None) -> tuple[int, int]:
-        """An instance in Step Mode (or the exitInitializationMode status with ``sets``)."""
-        c = self.instantiate()
+    def stepping(self, sets: dict | None = None, c=None) -> tuple[int, int]:
+        """An instance in Step Mode (or the exitInitializationMode status with ``sets``);
+        ``c``: an instance just reset."""
+        c = c or self.instantiate()
         assert c, LOG[-3:]
         f = self.lib
         assert f.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == 0
@@ -94,6 +99,14 @@ class FMU:
     def get_real(self, c, name) -> tuple[int, float]:
         out = C.c_double()
         return self.lib.fmi2GetReal(c, C.byref(VR(self.vr[name])), 1, C.byref(out)), out.value
+
+    def set_reals(self, c, names, values) -> int:
+        vrs = (VR * len(names))(*[self.vr[n] for n in names])
+        return self.lib.fmi2SetReal(c, vrs, len(names), (C.c_double * len(names))(*values))
+
+    def get_reals(self, c, names) -> tuple[int, list[float]]:
+        vrs, out = (VR * len(names))(*[self.vr[n] for n in names]), (C.c_double * len(names))()
+        return self.lib.fmi2GetReal(c, vrs, len(names), out), list(out)
 
     def serialize(self, c, state) -> bytes:
         size = C.c_size_t()
@@ -230,6 +243,39 @@ def main(reference_dir: str) -> dict[str, int]:
     return out
 
 
+def direct(controller_dir: str) -> dict:
+    """The controller's values through the layer's direct path: {case: status or values}."""
+    ctl = FMU(Path(controller_dir))
+    f = ctl.lib
+    out: dict = {}
+    c = ctl.instantiate(logging=1)
+    c, out["exit initialization"] = ctl.stepping(c=c)
+    inputs = [f"{k}[{i}]" for k in ("xi", "xi_dot", "xi_d", "xi_d_dot", "xi_d_ddot") for i in range(1, 9)]
+    thrust = [f"thrust[{i}]" for i in range(1, 9)]
+    hover = [0.0] * 40
+    hover[2] = hover[18] = 1.0  # at 1 m, asked to stay there
+    out["set inputs"] = ctl.set_reals(c, inputs, hover)
+    out["get thrust"], out["thrust"] = ctl.get_reals(c, thrust)
+    out["get thrust again"], out["thrust again"] = ctl.get_reals(c, thrust)
+    out["set a NaN input"] = ctl.set_reals(c, ["xi[1]"], [math.nan])
+    out["get thrust of a NaN input"], out["thrust of a NaN input"] = ctl.get_reals(c, thrust)
+    out["set inputs again"] = ctl.set_reals(c, inputs, hover)
+    out["get thrust after the NaN"], out["thrust after the NaN"] = ctl.get_reals(c, thrust)
+    out["setReal on an output"] = ctl.set_reals(c, thrust[:1], [1.0])
+    out["setReal inputs and an output"] = ctl.set_reals(c, inputs[:1] + thrust[:1], [0.0, 1.0])
+    out["getReal unknown value reference"] = f.fmi2GetReal(c, C.byref(VR(99999)), 1, C.byref(C.c_double()))
+    out["doStep in the error state"] = f.fmi2DoStep(c, 0.0, 0.01, 1)
+    out["reset"] = f.fmi2Reset(c)
+    c, out["exit initialization after reset"] = ctl.stepping(c=c)
+    out["set inputs after reset"] = ctl.set_reals(c, inputs, hover)
+    out["get thrust after reset"], out["thrust after reset"] = ctl.get_reals(c, thrust)
+    out["doStep"] = f.fmi2DoStep(c, 0.0, 0.01, 1)
+    out["terminate"] = f.fmi2Terminate(c)
+    out["set inputs after terminate"] = ctl.set_reals(c, inputs, hover)
+    f.fmi2FreeInstance(c)
+    return out
+
+
 if __name__ == "__main__":
-    result = main(sys.argv[1])
+    result = direct(sys.argv[2]) if sys.argv[1] == "--direct" else main(sys.argv[1])
     print(json.dumps({"status": result, "log": [m for m in LOG]}))

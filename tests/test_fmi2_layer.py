@@ -69,6 +69,35 @@ def test_fuzz_the_c_api(fmus, tmp_path):
     assert any("more than the 1048576 of a state" in m for m in messages)
 
 
+def test_the_layer_serves_the_values_and_python_still_refuses(fmus, tmp_path):
+    """Stepping, the layer reads and writes the slave's values itself (fmu/base.py,
+    hand_values): a NaN input still makes the read an fmi2Error with NaN commands and the
+    reason, a set of an output or an unknown reference is still Python's fmi2Error, and a
+    reset instance hands its new values again."""
+    from acms_fmu.fmu.base import DIRECT_NOTICE
+
+    root = _unzipped(fmus / "ACMSController.fmu", tmp_path / "ctl")
+    run = subprocess.run([sys.executable, str(Path(__file__).with_name("fmi2_fuzz.py")), "--direct", str(root)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    result = json.loads(run.stdout)
+    out, messages = result["status"], [m for _, m in result["log"]]
+    assert sum(DIRECT_NOTICE in m for m in messages) == 2  # handed at each initialization
+    statuses = {k: v for k, v in out.items() if isinstance(v, int)}
+    assert statuses == {
+        "exit initialization": OK, "set inputs": OK, "get thrust": OK, "get thrust again": OK,
+        "set a NaN input": OK, "get thrust of a NaN input": ERROR, "set inputs again": OK,
+        "get thrust after the NaN": OK, "setReal on an output": ERROR, "setReal inputs and an output": ERROR,
+        "getReal unknown value reference": ERROR, "doStep in the error state": ERROR, "reset": OK,
+        "exit initialization after reset": OK, "set inputs after reset": OK, "get thrust after reset": OK,
+        "doStep": OK, "terminate": OK, "set inputs after terminate": OK}
+    hover = out["thrust"]
+    assert all(math.isfinite(x) and x > 0 for x in hover)
+    assert out["thrust again"] == hover == out["thrust after the NaN"] == out["thrust after reset"]
+    assert all(math.isnan(x) for x in out["thrust of a NaN input"])
+    assert any("xi" in m and "non-finite" in m for m in messages)
+
+
 def test_without_a_compiler_the_fmu_is_built_as_pythonfmu_makes_it(tmp_path, monkeypatch, caplog):
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave

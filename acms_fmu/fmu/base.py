@@ -34,6 +34,7 @@ import ctypes
 import functools
 import io
 import math
+import os
 import sys
 import time
 import traceback
@@ -67,6 +68,23 @@ FMI2_INTEGER_MIN, FMI2_INTEGER_MAX = -(2 ** 31), 2 ** 31 - 1
 #: Relative tolerance on a doStep's currentCommunicationPoint against the FMU's time: the
 #: master's t + h and the FMU's may differ by a rounding of the sum, nothing more.
 TIME_TOLERANCE = 1e-9
+
+
+# How the FMI 2.0 layer may serve a value reference's fmi2GetReal from ``VectorSlave.r``
+# (fmi2_shim.c, DirectValues): not (Python answers), directly, or once the outputs are fresh.
+DIRECT_NO, DIRECT_YES, DIRECT_FRESH = 0, 1, 2
+#: logged (fmi2OK) when the layer took the values
+DIRECT_NOTICE = "the FMI 2.0 layer serves fmi2GetReal and fmi2SetReal from the slave's values while stepping"
+_DIRECT_MAGIC = 0x44495231  # fmi2_shim.c's DIRECT_MAGIC: the layout below
+_REFRESH = ctypes.CFUNCTYPE(ctypes.c_int32)
+
+
+class _DirectValues(ctypes.Structure):
+    """fmi2_shim.c's DirectValues: the slave's values as the FMI 2.0 layer reads and writes them."""
+
+    _fields_ = [("magic", ctypes.c_uint32), ("n", ctypes.c_uint32), ("values", ctypes.POINTER(ctypes.c_double)),
+                ("get", ctypes.POINTER(ctypes.c_uint8)), ("set", ctypes.POINTER(ctypes.c_uint8)),
+                ("flags", ctypes.POINTER(ctypes.c_int32)), ("refresh", _REFRESH)]
 
 
 def _run(vrs) -> slice | None:
@@ -150,6 +168,9 @@ class VectorSlave(Fmi2Slave):
         self._indices: dict[tuple, tuple[list, Any, bool]] = {}  # see _index
         self.failed: str | None = None  # reason the instance refuses to step (its parameters)
         self.error: str | None = None  # an earlier call was refused: FMI's error state
+        # shared with the FMI 2.0 layer (DirectValues.flags): [0] stepping, [1] outputs fresh
+        self.direct_flags = np.zeros(2, dtype=np.int32)
+        self._direct: tuple | None = None  # what the layer points into, kept alive (hand_values)
         self.mode = INSTANTIATED
         self.time = 0.0
         self.stale = True  # parameters changed since the last initialize()
@@ -157,6 +178,69 @@ class VectorSlave(Fmi2Slave):
         # at the first call: pythonfmu flushes messages queued in the constructor only at
         # fmi2FreeInstance, after it has deleted the logger (Fmi2Component's member order)
         self.startup_pending = getattr(type(self), "startup_report", None)
+
+    @property
+    def mode(self) -> str:
+        """The FMI 2.0 state (INSTANTIATED, ...); the layer serves values directly only while stepping."""
+        return self._mode
+
+    @mode.setter
+    def mode(self, value: str) -> None:
+        self._mode = value
+        self.direct_flags[0] = value == STEPPING
+
+    # --- values served by the FMI 2.0 layer ----------------------------------------------
+    def direct_gets(self) -> np.ndarray | None:
+        """Per value reference, how the layer may serve its fmi2GetReal (DIRECT_*); None:
+        never (a subclass whose reads compute something it does not describe here)."""
+        if type(self).before_get is not VectorSlave.before_get:
+            return None
+        return self.direct_reals(DIRECT_YES)
+
+    def direct_reals(self, how: int) -> np.ndarray:
+        """``how`` for every Real variable, DIRECT_NO for the others (the layer's fmi2GetReal
+        of an Integer or Boolean is Python's refusal)."""
+        return np.array([how if kind is Real else DIRECT_NO for kind in self.kinds], dtype=np.uint8)
+
+    def direct_refresh(self) -> int:
+        """The layer's call before it reads DIRECT_FRESH outputs: 0 when they are fresh."""
+        return 1
+
+    def hand_values(self) -> bool:
+        """Hand ``self.r`` to the FMI 2.0 layer (fmi2_shim.c, ``acms_fmu_direct_values``):
+        its fmi2GetReal and fmi2SetReal then read and write the array without calling
+        Python while stepping (Real inputs set; outputs as :meth:`direct_gets` says). Only
+        from inside a call of the layer (it takes the array for the instance whose call is
+        running); True when it took them. ``self.r`` is never replaced afterwards (states
+        are copied into it)."""
+        gets = self.direct_gets()
+        if not self.fmi_status_layer or gets is None or not self.resources:
+            return False
+        sets = np.array([kind is Real and settable == "input" for kind, settable in zip(self.kinds, self.settable)],
+                        dtype=np.uint8)
+        if type(self).after_set not in (VectorSlave.after_set, FeedthroughSlave.after_set):
+            sets[:] = 0  # a set must reach a hook this layer does not know
+        refresh = _REFRESH(self._direct_refresh)
+        direct = _DirectValues(_DIRECT_MAGIC, self.n_values, self.r.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+                               gets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
+                               sets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
+                               self.direct_flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)), refresh)
+        for binary in sorted(Path(self.resources).parent.glob("binaries/*/*.so")):
+            try:  # the layer the host loaded, never a second copy of it
+                take = ctypes.CDLL(str(binary), mode=os.RTLD_NOLOAD | os.RTLD_NOW).acms_fmu_direct_values
+            except (OSError, AttributeError):
+                continue
+            take.argtypes, take.restype = [ctypes.POINTER(_DirectValues)], ctypes.c_int
+            if take(ctypes.byref(direct)) == 0:
+                self._direct = (self.r, gets, sets, refresh)
+                return True
+        return False
+
+    def _direct_refresh(self) -> int:
+        try:
+            return self.direct_refresh()
+        except BaseException:  # noqa: BLE001 - nothing may reach ctypes: Python answers the read instead
+            return 1
 
     # --- registration ----------------------------------------------------------------
     def _register(self, cls, name: str, start, causality: str, variability: str | None, unit: str | None,
@@ -370,6 +454,8 @@ class VectorSlave(Fmi2Slave):
             self.log(self.failed, Fmi2Status.error)
             if not self.fmi_status_layer:
                 _raise_to_host(self, self.failed)
+        if self._direct is None and self.hand_values():
+            self.log(f"{self.instance_name}: {DIRECT_NOTICE}", Fmi2Status.ok)
 
     @_guarded(_none)
     def terminate(self):
@@ -510,7 +596,7 @@ class VectorSlave(Fmi2Slave):
                 raise CallRefused(f"internal array {k} is not {mine[k].size} finite numbers")
 
     def _apply_state(self, state) -> None:
-        self.r = np.array(state["values"], dtype=np.float64)
+        self.r[:] = state["values"]  # in place: the FMI 2.0 layer may hold the array (hand_values)
         self.time = state["time"]
         self.mode = state["mode"]
         failed = state["failed"]
@@ -600,10 +686,29 @@ class FeedthroughSlave(VectorSlave):
     set marks the outputs stale, the next read recomputes them by :meth:`_refresh`, which
     returns why they could not be computed (they then read NaN and the log says why)."""
 
-    dirty = True
+    @property
+    def dirty(self) -> bool:
+        """The outputs do not follow the inputs yet (the FMI 2.0 layer's flag: its direct
+        set of an input clears it, ``direct_flags[1]``)."""
+        return not self.direct_flags[1]
+
+    @dirty.setter
+    def dirty(self, value: bool) -> None:
+        self.direct_flags[1] = not value
 
     def after_set(self) -> None:
         self.dirty = True
+
+    def direct_gets(self) -> np.ndarray | None:
+        if type(self).before_get is not FeedthroughSlave.before_get:
+            return None
+        return self.direct_reals(DIRECT_FRESH)
+
+    def direct_refresh(self) -> int:
+        if self.dirty and self._refresh():
+            self.dirty = True  # Python's read recomputes them, logs why and refuses (before_get)
+            return 1
+        return 0
 
     def before_get(self, index) -> None:
         if self.dirty and self._refresh():

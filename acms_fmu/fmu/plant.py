@@ -28,7 +28,7 @@ from ..model.integrators import IntegrationError, default_method
 from ..model.kinematics import rotation_matrix
 from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, MAX_ROTORS, ACMSParams, ParameterError
 from ..model.plant import IntegratorSettings, Plant
-from .base import VectorSlave
+from .base import DIRECT_NO, DIRECT_YES, VectorSlave
 from .parameters import read_parameters, register_parameters
 from .variables import (BACKBONE_FRACTIONS, CONTACT_OUTPUTS, OUTPUT_BLOCK_VARIABLES, plant_variables, surface_variables,
                         surfaces_of)
@@ -274,6 +274,13 @@ class ACMSPlant(VectorSlave):
             if wanted[i] and self.lazy_stale[i]:
                 publish()
                 self.lazy_stale[i] = False
+
+    def direct_gets(self) -> np.ndarray:
+        """The FMI 2.0 layer reads every Real output itself but those computed when read."""
+        gets = self.direct_reals(DIRECT_YES)
+        for lo, hi, _ in self.lazy_outputs:
+            gets[lo:hi] = DIRECT_NO
+        return gets
 
     # --- state --------------------------------------------------------------------------
     def state_arrays(self):

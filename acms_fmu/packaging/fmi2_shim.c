@@ -189,6 +189,29 @@ typedef struct State {
     double time; /* the FMI 3.0 layer's independent variable when the state was taken (fmi3_shim.c) */
 } State;
 
+/* --- values served from the slave's own array ---------------------------------------
+ * A pythonfmu call costs a few microseconds of argument lists and conversions each way;
+ * a co-simulation step of the closed loop makes five gets and sets. The slave
+ * (acms_fmu/fmu/base.py, VectorSlave) keeps every value by value reference in one
+ * array of doubles and hands this layer, once it is stepping, a description of it
+ * (acms_fmu_direct_values, called from its Python through ctypes during one of its own
+ * calls). fmi2GetReal and fmi2SetReal then read and write that array here when every
+ * value reference of the call allows it, and go to Python otherwise (refusals, logging,
+ * any mode but stepping, outputs computed on demand). Same doubles, so the same bits. */
+#define DIRECT_MAGIC 0x44495231u /* "DIR1": this layout */
+enum { DIRECT_NO = 0, DIRECT_YES = 1, DIRECT_FRESH = 2 };
+typedef struct {
+    uint32_t magic;
+    uint32_t n;                /* values (value references 0 .. n-1) */
+    double *values;            /* the slave's array, by value reference */
+    const uint8_t *get;        /* per value reference: DIRECT_NO (Python), DIRECT_YES, or DIRECT_FRESH
+                                  (direct once the slave's outputs are fresh, flags[1]) */
+    const uint8_t *set;        /* per value reference: 1 when a set may write it here (a Real input) */
+    volatile int32_t *flags;   /* [0] the slave is stepping (direct access allowed); [1] its outputs
+                                  are fresh; a direct set clears [1] (they follow the inputs) */
+    int32_t (*refresh)(void);  /* Python (ctypes): make the outputs fresh; 0 when they are */
+} DirectValues;
+
 typedef struct {
     uint32_t magic;
     fmi2Component inner;
@@ -201,7 +224,12 @@ typedef struct {
     fmi2Status worst;              /* the worst status logged during the current call */
     int fatal;
     State *states;
+    DirectValues direct;           /* the slave's values, when it handed them (acms_fmu_direct_values) */
+    int direct_on;
 } Instance;
+
+/* the instance whose call is running on this thread (the slave's Python hands its values to it) */
+static __thread Instance *calling;
 
 static int is_utf8(const char *s)
 {
@@ -302,7 +330,55 @@ static Instance *begin(fmi2Component c, fmi2Status *refused)
         return NULL;
     }
     inst->worst = fmi2OK;
+    calling = inst;
     return inst;
+}
+
+/* The slave's values, handed by its Python during one of its calls; 0 when taken, -1 when
+ * no call of this layer is running on this thread or the layout is not this one's. */
+__attribute__((visibility("default"))) int acms_fmu_direct_values(const DirectValues *direct)
+{
+    Instance *inst = calling;
+    if (!inst || inst->magic != INSTANCE_MAGIC || !direct || direct->magic != DIRECT_MAGIC || !direct->values ||
+        !direct->get || !direct->set || !direct->flags || !direct->refresh)
+        return -1;
+    inst->direct = *direct;
+    inst->direct_on = 1;
+    return 0;
+}
+
+/* fmi2GetReal served from the slave's array: 1 when done, 0 when Python must answer */
+static int direct_get(Instance *inst, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    const DirectValues *d = &inst->direct;
+    if (!inst->direct_on || !d->flags[0])
+        return 0;
+    int fresh = 0;
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] >= d->n || d->get[vr[i]] == DIRECT_NO)
+            return 0;
+        fresh |= d->get[vr[i]] == DIRECT_FRESH;
+    }
+    if (fresh && !d->flags[1] && (d->refresh() != 0 || !d->flags[1]))
+        return 0; /* the outputs cannot be computed: Python says why */
+    for (size_t i = 0; i < nvr; i++)
+        value[i] = d->values[vr[i]];
+    return 1;
+}
+
+/* fmi2SetReal into the slave's array: 1 when done, 0 when Python must answer */
+static int direct_set(Instance *inst, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    const DirectValues *d = &inst->direct;
+    if (!inst->direct_on || !d->flags[0])
+        return 0;
+    for (size_t i = 0; i < nvr; i++)
+        if (vr[i] >= d->n || !d->set[vr[i]])
+            return 0;
+    for (size_t i = 0; i < nvr; i++)
+        d->values[vr[i]] = value[i];
+    d->flags[1] = 0;
+    return 1;
 }
 
 /* the call's status: pythonfmu's, or worse when its Python side logged worse */
@@ -462,6 +538,9 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     if (!inst || inst->magic != INSTANCE_MAGIC)
         return;
     free_states(inst);
+    inst->direct_on = 0;
+    if (calling == inst)
+        calling = NULL;
     py.free_instance(inst->inner);
     inst->magic = 0;
     for (size_t i = 0; i < inst->n_categories; i++)
@@ -510,7 +589,13 @@ EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefi
 FORWARD_VOID(fmi2EnterInitializationMode, enter_initialization)
 FORWARD_VOID(fmi2ExitInitializationMode, exit_initialization)
 FORWARD_VOID(fmi2Terminate, terminate)
-FORWARD_VOID(fmi2Reset, reset)
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    BEGIN(c)
+    inst->direct_on = 0; /* pythonfmu makes a new slave: the old one's values go with it */
+    return finish(inst, py.reset(inst->inner), 0);
+}
 FORWARD_VOID(fmi2CancelStep, cancel_step)
 
 /* --- values ------------------------------------------------------------------------------ */
@@ -521,11 +606,26 @@ FORWARD_VOID(fmi2CancelStep, cancel_step)
         ARRAYS(#fn, vr, nvr, value)                                                                \
         return finish(inst, py.field(inst->inner, vr, nvr, value), 0);                             \
     }
-FORWARD_VALUES(fmi2GetReal, get_real, fmi2Real)
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    BEGIN(c)
+    ARRAYS("fmi2GetReal", vr, nvr, value)
+    if (nvr > 0 && direct_get(inst, vr, nvr, value))
+        return fmi2OK;
+    return finish(inst, py.get_real(inst->inner, vr, nvr, value), 0);
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    BEGIN(c)
+    ARRAYS("fmi2SetReal", vr, nvr, value)
+    if (nvr > 0 && direct_set(inst, vr, nvr, value))
+        return fmi2OK;
+    return finish(inst, py.set_real(inst->inner, vr, nvr, value), 0);
+}
 FORWARD_VALUES(fmi2GetInteger, get_integer, fmi2Integer)
 FORWARD_VALUES(fmi2GetBoolean, get_boolean, fmi2Boolean)
 FORWARD_VALUES(fmi2GetString, get_string, fmi2String)
-FORWARD_VALUES(fmi2SetReal, set_real, const fmi2Real)
 FORWARD_VALUES(fmi2SetInteger, set_integer, const fmi2Integer)
 FORWARD_VALUES(fmi2SetBoolean, set_boolean, const fmi2Boolean)
 
