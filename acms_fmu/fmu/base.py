@@ -74,9 +74,13 @@ TIME_TOLERANCE = 1e-9
 # (fmi2_shim.c, DirectValues): not (Python answers), directly, or once the outputs are fresh.
 DIRECT_NO, DIRECT_YES, DIRECT_FRESH = 0, 1, 2
 #: logged (fmi2OK) when the layer took the values
-DIRECT_NOTICE = "the FMI 2.0 layer serves fmi2GetReal and fmi2SetReal from the slave's values while stepping"
-_DIRECT_MAGIC = 0x44495231  # fmi2_shim.c's DIRECT_MAGIC: the layout below
+DIRECT_NOTICE = ("the FMI 2.0 layer serves fmi2GetReal and fmi2SetReal from the slave's values while stepping "
+                 "and calls its do_step without pythonfmu")
+_DIRECT_MAGIC = 0x44495232  # fmi2_shim.c's DIRECT_MAGIC: the layout below
 _REFRESH = ctypes.CFUNCTYPE(ctypes.c_int32)
+_STEP = ctypes.CFUNCTYPE(ctypes.c_int32, ctypes.c_double, ctypes.c_double)
+# the step callback's answer (fmi2_shim.c): stepped or refused, or'ed with "messages queued"
+_DIRECT_STEPPED, _DIRECT_REFUSED, _DIRECT_LOGGED = 0, 1, 4
 
 
 class _DirectValues(ctypes.Structure):
@@ -84,7 +88,7 @@ class _DirectValues(ctypes.Structure):
 
     _fields_ = [("magic", ctypes.c_uint32), ("n", ctypes.c_uint32), ("values", ctypes.POINTER(ctypes.c_double)),
                 ("get", ctypes.POINTER(ctypes.c_uint8)), ("set", ctypes.POINTER(ctypes.c_uint8)),
-                ("flags", ctypes.POINTER(ctypes.c_int32)), ("refresh", _REFRESH)]
+                ("flags", ctypes.POINTER(ctypes.c_int32)), ("refresh", _REFRESH), ("step", _STEP)]
 
 
 def _run(vrs) -> slice | None:
@@ -209,7 +213,8 @@ class VectorSlave(Fmi2Slave):
     def hand_values(self) -> bool:
         """Hand ``self.r`` to the FMI 2.0 layer (fmi2_shim.c, ``acms_fmu_direct_values``):
         its fmi2GetReal and fmi2SetReal then read and write the array without calling
-        Python while stepping (Real inputs set; outputs as :meth:`direct_gets` says). Only
+        Python while stepping (Real inputs set; outputs as :meth:`direct_gets` says), and
+        its fmi2DoStep calls :meth:`do_step` through ctypes, not pythonfmu. Only
         from inside a call of the layer (it takes the array for the instance whose call is
         running); True when it took them. ``self.r`` is never replaced afterwards (states
         are copied into it)."""
@@ -220,11 +225,11 @@ class VectorSlave(Fmi2Slave):
                         dtype=np.uint8)
         if type(self).after_set not in (VectorSlave.after_set, FeedthroughSlave.after_set):
             sets[:] = 0  # a set must reach a hook this layer does not know
-        refresh = _REFRESH(self._direct_refresh)
+        refresh, step = _REFRESH(self._direct_refresh), _STEP(self._direct_step)
         direct = _DirectValues(_DIRECT_MAGIC, self.n_values, self.r.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
                                gets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
                                sets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
-                               self.direct_flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)), refresh)
+                               self.direct_flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)), refresh, step)
         for binary in sorted(Path(self.resources).parent.glob("binaries/*/*.so")):
             try:  # the layer the host loaded, never a second copy of it
                 take = ctypes.CDLL(str(binary), mode=os.RTLD_NOLOAD | os.RTLD_NOW).acms_fmu_direct_values
@@ -232,9 +237,17 @@ class VectorSlave(Fmi2Slave):
                 continue
             take.argtypes, take.restype = [ctypes.POINTER(_DirectValues)], ctypes.c_int
             if take(ctypes.byref(direct)) == 0:
-                self._direct = (self.r, gets, sets, refresh)
+                self._direct = (self.r, gets, sets, refresh, step)
                 return True
         return False
+
+    def _direct_step(self, t: float, h: float) -> int:
+        """fmi2DoStep through the layer: :meth:`do_step` and whether it logged."""
+        try:
+            answer = _DIRECT_STEPPED if self.do_step(t, h) else _DIRECT_REFUSED
+        except BaseException:  # noqa: BLE001 - nothing may reach ctypes (do_step logs its own failures)
+            answer = _DIRECT_REFUSED
+        return answer | _DIRECT_LOGGED if self.log_queue else answer
 
     def _direct_refresh(self) -> int:
         try:

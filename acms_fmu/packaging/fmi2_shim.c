@@ -198,8 +198,11 @@ typedef struct State {
  * calls). fmi2GetReal and fmi2SetReal then read and write that array here when every
  * value reference of the call allows it, and go to Python otherwise (refusals, logging,
  * any mode but stepping, outputs computed on demand). Same doubles, so the same bits. */
-#define DIRECT_MAGIC 0x44495231u /* "DIR1": this layout */
+#define DIRECT_MAGIC 0x44495232u /* "DIR2": this layout */
 enum { DIRECT_NO = 0, DIRECT_YES = 1, DIRECT_FRESH = 2 };
+/* the step callback's answer: stepped, or not (fmi2Discard, or worse as logged); or'ed with
+ * DIRECT_LOGGED when the slave queued log messages (pythonfmu passes them on at its next call) */
+enum { DIRECT_STEPPED = 0, DIRECT_REFUSED = 1, DIRECT_LOGGED = 4 };
 typedef struct {
     uint32_t magic;
     uint32_t n;                /* values (value references 0 .. n-1) */
@@ -210,6 +213,7 @@ typedef struct {
     volatile int32_t *flags;   /* [0] the slave is stepping (direct access allowed); [1] its outputs
                                   are fresh; a direct set clears [1] (they follow the inputs) */
     int32_t (*refresh)(void);  /* Python (ctypes): make the outputs fresh; 0 when they are */
+    int32_t (*step)(double, double); /* Python (ctypes): the slave's do_step(t, h), DIRECT_* above */
 } DirectValues;
 
 typedef struct {
@@ -340,7 +344,7 @@ __attribute__((visibility("default"))) int acms_fmu_direct_values(const DirectVa
 {
     Instance *inst = calling;
     if (!inst || inst->magic != INSTANCE_MAGIC || !direct || direct->magic != DIRECT_MAGIC || !direct->values ||
-        !direct->get || !direct->set || !direct->flags || !direct->refresh)
+        !direct->get || !direct->set || !direct->flags || !direct->refresh || !direct->step)
         return -1;
     inst->direct = *direct;
     inst->direct_on = 1;
@@ -644,6 +648,15 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
                              fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     BEGIN(c)
+    if (inst->direct_on) { /* the slave's do_step called once, without pythonfmu's argument handling */
+        int32_t answer = inst->direct.step(currentCommunicationPoint, communicationStepSize);
+        if (answer & DIRECT_LOGGED) { /* a call of pythonfmu's with no values passes the messages on */
+            fmi2ValueReference none = 0;
+            fmi2String nothing = NULL;
+            py.get_string(inst->inner, &none, 0, &nothing);
+        }
+        return finish(inst, answer & DIRECT_REFUSED ? fmi2Discard : fmi2OK, 1);
+    }
     return finish(inst, py.do_step(inst->inner, currentCommunicationPoint, communicationStepSize,
                                    noSetFMUStatePriorToCurrentPoint), 1);
 }
