@@ -391,6 +391,29 @@ def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
     assert len(staged) == 1 and (staged[0] / f"acms_fmu_{staged[0].name}" / "__init__.py").is_file()
 
 
+def test_a_first_instantiation_loads_the_kernels_the_fmu_ships(fmus, tmp_path):
+    # the build compiled the kernels (packaging/build.py, ship_compiled_code): with an empty
+    # cache the plant's first instantiation and initialization stage them with the sources
+    # and numba loads them: it writes no compiled file and no index entry of its own
+    import os
+    cache = tmp_path / "cache"
+    probe = ("import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
+             "p = sys.argv[1]; md = read_model_description(p); "
+             "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
+             "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
+             "s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); "
+             "s.exitInitializationMode(); s.terminate(); s.freeInstance(); print('ok')")
+    r = subprocess.run([sys.executable, "-c", probe, str(fmus / "ACMSPlant.fmu")], capture_output=True,
+                       text=True, timeout=300, env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
+        shipped = {n.split("/", 1)[1]: z.read(n) for n in z.namelist() if "/__pycache__/" in n}
+    (staged,) = [d for d in cache.iterdir() if d.is_dir()]
+    found = {p.relative_to(staged).as_posix(): p.read_bytes() for p in staged.rglob("__pycache__/*")
+             if p.suffix in (".nbi", ".nbc")}
+    assert found and found == {k: v for k, v in shipped.items() if k.endswith((".nbi", ".nbc"))}
+
+
 def test_watched_variables_follow_every_exchange(fmus):
     sc = load_scenario("helix", ["duration=1"])
     with Master(scenario_system(sc, fmus), 0.01) as m:
@@ -436,13 +459,15 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
     import shutil
     import zipfile
     from acms_fmu.fmu import bootstrap
-    from acms_fmu.packaging.build import PACKAGE_DIR, source_hash
+    from acms_fmu.packaging.build import COMPILED_FILES, PACKAGE_DIR, source_hash
     digest = source_hash()
     package = bootstrap.bundle_package(digest)
     with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
         bundled = sorted(n.split(f"resources/{package}/", 1)[1] for n in z.namelist()
-                         if n.startswith(f"resources/{package}/"))
+                         if n.startswith(f"resources/{package}/") and "/__pycache__/" not in n)
+        compiled = [n for n in z.namelist() if "/__pycache__/" in n]
     assert bundled == sorted(bootstrap.RUNTIME_FILES)
+    assert compiled and all(n.endswith(COMPILED_FILES) for n in compiled)  # numba's cache only (build.py)
     assert not {"cli/__init__.py", "cosim/master.py", "cosim/run.py", "cosim/system.py", "cosim/ports.py", "sim/report.py",
                 "packaging/build.py", "cosim/ssp.py"} & set(bundled)
     copy = tmp_path / "acms_fmu"

@@ -31,6 +31,11 @@ import sys
 PYTHON_ENV_FILE = "python_env.txt"  # written into resources/ by the build: key=value lines
 REQUIRED_PACKAGES = ("numpy", "scipy", "numba")  # what the model imports besides the stdlib
 UNUSED_DAYS = 30  # staged bundles of other source versions unused this long are removed
+#: The modification time of every staged source file (1980-01-01, the zip format's epoch).
+#: numba keys its cache index on the source file's (mtime, size), not its path: with one
+#: fixed time the compiled code an FMU ships (``resources/<bundle>/**/__pycache__``,
+#: compiled by the build in a staging of its own) is valid in every staging of that bundle.
+BUNDLE_MTIME = 315532800
 
 # The package files an FMU bundles: the model, actuation, control, trajectories and the
 # slaves. The CLI, master, reporting and build code stay out (they need matplotlib, fmpy).
@@ -217,13 +222,15 @@ def stage_bundle(resources, digest: str):
     from pathlib import Path
 
     package = bundle_package(digest)
-    cache = Path(os.environ.get("ACMS_FMU_CACHE", Path.home() / ".cache" / "acms-fmu"))
+    cache = cache_root()
     root = cache / digest
     try:
         if not (root / package / "__init__.py").is_file():
             tmp = cache / f"{digest}.tmp{os.getpid()}"
             shutil.rmtree(tmp, ignore_errors=True)
             shutil.copytree(resources / package, tmp / package)
+            for source in (tmp / package).rglob("*.py"):
+                os.utime(source, (BUNDLE_MTIME, BUNDLE_MTIME))
             try:
                 tmp.rename(root)
             except OSError:  # another process staged it first
@@ -236,6 +243,13 @@ def stage_bundle(resources, digest: str):
     except OSError:
         pass  # a shared, read-only cache: it is not ours to tidy
     return root
+
+
+def cache_root():
+    """Where bundles are staged: ``$ACMS_FMU_CACHE``, default ``~/.cache/acms-fmu``."""
+    from pathlib import Path
+
+    return Path(os.environ.get("ACMS_FMU_CACHE", Path.home() / ".cache" / "acms-fmu"))
 
 
 def start(entry_file: str, model: str, digest: str) -> tuple[str, str]:

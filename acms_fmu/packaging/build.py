@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import html
 import io
+import logging
+import os
 import shutil
 import subprocess
 import sys
@@ -267,7 +269,64 @@ def model_png(name: str) -> bytes:
 
 def build_all(dest: Path) -> list[Path]:
     digest = source_hash()
-    return [build_fmu(n, dest, digest) for n in FMU_NAMES]
+    paths = [build_fmu(n, dest, digest) for n in FMU_NAMES]
+    ship_compiled_code(paths, digest)
+    return paths
+
+
+log = logging.getLogger(__name__)
+#: A fresh process instantiates and initializes the built FMUs (argv): their kernels compile,
+#: or load, in the build's own staging of the bundle (bootstrap.stage_bundle).
+WARM_UP = """
+import sys, tempfile
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+with tempfile.TemporaryDirectory(prefix="acms_fmu_warm_", ignore_cleanup_errors=True) as tmp:
+    for i, path in enumerate(sys.argv[1:]):
+        md = read_model_description(path)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, unzipdir=f"{tmp}/{i}"),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="build")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.terminate()
+        fmu.freeInstance()
+"""
+#: numba's cache files (index, compiled code) and compiled_cache's dependency markers
+COMPILED_FILES = (".nbi", ".nbc", ".dependencies-sha256")
+
+
+def ship_compiled_code(paths: list[Path], digest: str) -> int:
+    """Put the machine code of the FMUs' kernels into them: the FMUs are instantiated once
+    in a fresh process whose bundle staging is the build's own (``$ACMS_FMU_CACHE/build``,
+    kept, so a rebuild of the same sources compiles nothing), and numba's cache of that
+    staging goes into every FMU's bundle. On a machine with this CPU and numba a first
+    instantiation then loads the kernels instead of compiling them (seconds, not tens of
+    seconds); elsewhere numba compiles as before (its index is keyed on the CPU). Returns
+    the number of files shipped (0, logged, when the warm-up fails)."""
+    cache = bootstrap.cache_root() / "build"
+    try:
+        subprocess.run([sys.executable, "-c", WARM_UP, *map(str, paths)], check=True, capture_output=True, text=True,
+                       timeout=1200, env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
+    except (OSError, subprocess.SubprocessError) as exc:
+        detail = getattr(exc, "stderr", "") or exc
+        log.warning("the FMUs' kernels were not compiled at build time (%s): a first instantiation compiles them",
+                    str(detail)[-2000:])
+        return 0
+    package = bootstrap.bundle_package(digest)
+    root = cache / digest / package
+    compiled = {f"resources/{package}/{f.relative_to(root).as_posix()}": f.read_bytes()
+                for f in sorted(root.rglob("__pycache__/*")) if f.name.endswith(COMPILED_FILES)}
+    if not compiled:
+        log.warning("no compiled kernels in %s (a read-only cache?): a first instantiation compiles them", root)
+        return 0
+    for path in paths:
+        with zipfile.ZipFile(path) as z:
+            entries = {i.filename: z.read(i.filename) for i in z.infolist() if not i.is_dir()}
+        entries.update(compiled)
+        write_archive(path, entries)
+    return len(compiled)
 
 
 def build_fmus(dest: Path) -> list[Path]:
