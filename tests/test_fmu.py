@@ -366,6 +366,21 @@ def test_plant_fmu_ground_parameter(fmus):
     s.close()
 
 
+def _instantiate_in_a_fresh_process(fmu: Path, cache: Path, initialize: bool = False) -> None:
+    """fmpy instantiates ``fmu`` (and initializes it) in a new process with ACMS_FMU_CACHE=cache."""
+    import os
+    init = ("s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode(); "
+            "s.terminate(); " if initialize else "")
+    probe = ("import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
+             "p = sys.argv[1]; md = read_model_description(p); "
+             "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
+             "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
+             f"s.instantiate(); {init}s.freeInstance(); print('ok')")
+    r = subprocess.run([sys.executable, "-c", probe, str(fmu)], capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+
+
 def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
     # an FMU loaded by a host without acms_fmu stages its bundle under ACMS_FMU_CACHE and
     # removes other versions' bundles unused for 30 days; anything else there is left alone
@@ -378,14 +393,7 @@ def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
     long_ago = time.time() - 40 * 86400
     for d in (old, foreign):
         os.utime(d, (long_ago, long_ago))
-    probe = ("import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
-             "p = sys.argv[1]; md = read_model_description(p); "
-             "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
-             "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
-             "s.instantiate(); s.freeInstance(); print('ok')")
-    r = subprocess.run([sys.executable, "-c", probe, str(fmus / "ACMSReference.fmu")], capture_output=True,
-                       text=True, timeout=120, env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
-    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    _instantiate_in_a_fresh_process(fmus / "ACMSReference.fmu", cache)
     assert not old.exists() and recent.exists() and foreign.exists()
     staged = [d for d in cache.iterdir() if d not in (recent, foreign)]
     assert len(staged) == 1 and (staged[0] / f"acms_fmu_{staged[0].name}" / "__init__.py").is_file()
@@ -395,17 +403,8 @@ def test_a_first_instantiation_loads_the_kernels_the_fmu_ships(fmus, tmp_path):
     # the build compiled the kernels (packaging/build.py, ship_compiled_code): with an empty
     # cache the plant's first instantiation and initialization stage them with the sources
     # and numba loads them: it writes no compiled file and no index entry of its own
-    import os
     cache = tmp_path / "cache"
-    probe = ("import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
-             "p = sys.argv[1]; md = read_model_description(p); "
-             "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
-             "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
-             "s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); "
-             "s.exitInitializationMode(); s.terminate(); s.freeInstance(); print('ok')")
-    r = subprocess.run([sys.executable, "-c", probe, str(fmus / "ACMSPlant.fmu")], capture_output=True,
-                       text=True, timeout=300, env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
-    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    _instantiate_in_a_fresh_process(fmus / "ACMSPlant.fmu", cache, initialize=True)
     with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
         shipped = {n.split("/", 1)[1]: z.read(n) for n in z.namelist() if "/__pycache__/" in n}
     (staged,) = [d for d in cache.iterdir() if d.is_dir()]
