@@ -62,10 +62,11 @@ def _zero_thrust_inputs(path: Path) -> Path:
     return path
 
 
-def run_fcc(fmu: Path, work: Path, inputs: Path | None = None) -> tuple[dict[str, np.ndarray], str]:
+def run_fcc(fmu: Path, work: Path, inputs: Path | None = None, stop: float = STOP,
+            read=lambda path: _read_csv(path)) -> tuple[dict[str, np.ndarray], str]:
     program = _program("ACMS_FMU_CHECK", "the FMU Compliance Checker (fmuCheck.linux64)")
     out, log = work / f"{fmu.stem}.fcc.csv", work / f"{fmu.stem}.fcc.log"
-    args = [str(program), "-h", repr(STEP), "-s", repr(STOP), "-l", "4", "-o", str(out), "-e", str(log)]
+    args = [str(program), "-h", repr(STEP), "-s", repr(stop), "-l", "4", "-o", str(out), "-e", str(log)]
     if inputs:
         args += ["-i", str(inputs)]
     r = subprocess.run([*args, str(fmu)], env=CLEAN_ENV, cwd=work, capture_output=True, text=True, timeout=300)
@@ -73,14 +74,14 @@ def run_fcc(fmu: Path, work: Path, inputs: Path | None = None) -> tuple[dict[str
     assert r.returncode == 0, f"fmuCheck exit {r.returncode}\n{r.stdout[-2000:]}\n{text[-2000:]}"
     # FCC's summary: the FMU's non-OK log lines and its own findings
     assert "0 warning(s) and error(s)" in text and "0 Error(s)" in text, text[-2000:]
-    return _read_csv(out), text
+    return read(out), text
 
 
 def run_fmusim(fmu: Path, work: Path, inputs: Path | None = None,
-               start: dict[str, float | str] | None = None, read=_read_csv) -> dict[str, np.ndarray]:
+               start: dict[str, float | str] | None = None, read=_read_csv, stop: float = STOP) -> dict[str, np.ndarray]:
     program = _program("ACMS_FMUSIM", "fmusim of the Modelica Reference-FMUs")
     out = work / f"{fmu.stem}.fmusim.csv"
-    args = [str(program), "--interface-type", "cs", "--stop-time", repr(STOP), "--output-interval", repr(STEP),
+    args = [str(program), "--interface-type", "cs", "--stop-time", repr(stop), "--output-interval", repr(STEP),
             "--log-level", "warning", "--output-file", str(out)]
     for name, value in (start or {}).items():
         args += ["--start-value", name, value if isinstance(value, str) else repr(value)]
@@ -169,3 +170,30 @@ def test_the_fmi3_controller_and_reference_give_fmpys_fmi2_values_in_fmusim(fmus
         np.testing.assert_allclose(last, expected, rtol=1e-12, atol=1e-12, err_msg=n)
         compared += int(np.any(np.abs(expected) > 1e-3))
     assert compared, "the comparison is not between zeros"
+
+
+#: Runs in a row of each FMU in each host, and their simulated time (s): five steps, since a
+#: run's cost is the host's start and the FMU's instantiation (about 1 s of CPU each with the
+#: kernels the FMU ships, packaging/build.py), not its steps.
+REPEATS, SHORT_STOP = 10, 0.05
+
+
+@pytest.mark.parametrize("host, version, name", [
+    (host, version, name) for host, version in (("fmuCheck", "2.0"), ("fmusim", "2.0"), ("fmusim", "3.0"))
+    for name in ("ACMSPlant", "ACMSController", "ACMSReference")])
+def test_ten_runs_in_a_row_exit_0_with_the_same_bytes(fmus, tmp_path, host, version, name):
+    # every FMU, FMI 2.0 and 3.0, in an empty environment (CLEAN_ENV), REPEATS times: rc 0
+    # (asserted by run_fcc / run_fmusim, FCC's summary clean too) and the same output file
+    fmu = (fmus / name if version == "2.0" else fmus / "fmi3" / name).with_suffix(".fmu")
+    assert fmu.is_file(), f"{fmu} was not built (no C compiler?)"
+    raw = lambda path: path.read_bytes()
+    outputs = []
+    for k in range(REPEATS):
+        work = tmp_path / str(k)
+        work.mkdir()
+        if host == "fmuCheck":
+            outputs.append(run_fcc(fmu, work, stop=SHORT_STOP, read=raw)[0])
+        else:
+            outputs.append(run_fmusim(fmu, work, stop=SHORT_STOP, read=raw))
+    assert outputs[0].count(b"\n") >= 5  # a header and the steps
+    assert all(out == outputs[0] for out in outputs), [k for k, out in enumerate(outputs) if out != outputs[0]]
