@@ -197,3 +197,17 @@ def test_ten_runs_in_a_row_exit_0_with_the_same_bytes(fmus, tmp_path, host, vers
             outputs.append(run_fmusim(fmu, work, stop=SHORT_STOP, read=raw))
     assert outputs[0].count(b"\n") >= 5  # a header and the steps
     assert all(out == outputs[0] for out in outputs), [k for k, out in enumerate(outputs) if out != outputs[0]]
+
+
+def test_a_users_controller_built_as_fmi3_runs_in_fmusim_as_its_fmi2_build_in_fmpy(tmp_path):
+    # acms build-controller-fmu --fmi-version 3.0: the FMI 3.0 layer in front of the same
+    # slave; fmusim (empty environment) steps it as fmpy steps the FMI 2.0 build
+    from acms_fmu.packaging.plugin_build import build_controller_fmu
+    spec = "examples.pd_controller:PDController"
+    fmu2 = build_controller_fmu(spec, tmp_path / "pd2" / "PD.fmu", "PD")
+    fmu3 = build_controller_fmu(spec, tmp_path / "pd3" / "PD.fmu", "PD", fmi_version="3.0")
+    want = simulate_fmu(str(fmu2), stop_time=SHORT_STOP, output_interval=STEP)
+    got = run_fmusim(fmu3, tmp_path, read=_read_csv3, stop=SHORT_STOP)
+    thrust, want_thrust = got["thrust"][-1], [want[f"thrust[{i}]"][-1] for i in range(1, 9)]
+    assert np.all(np.abs(want_thrust) > 1e-3), "the comparison is not between zeros"
+    np.testing.assert_allclose(thrust, want_thrust, rtol=1e-12, atol=1e-12)

@@ -39,7 +39,7 @@ def _cmd_build_controller_fmu(args) -> int:
 
     options = dict(parse_assignment(text, "--option") for text in args.option or [])
     path = build_controller_fmu(args.controller, Path(args.out), args.name, options=options,
-                                time_limit=args.time_limit)
+                                time_limit=args.time_limit, fmi_version=args.fmi_version)
     print(f"  wrote {path}")
     return 0
 
@@ -100,6 +100,9 @@ def register_runs(sub) -> None:
     p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT_S, metavar="S",
                    help="longest the check of the class (its constructor, one update) may take, in s (default: "
                         "%(default)s; in a run: the scenario's controller.time_limit)")
+    p.add_argument("--fmi-version", choices=("2.0", "3.0"), default="2.0",
+                   help="FMI version of the FMU (default: %(default)s; 3.0 needs a C compiler and makes the vectors "
+                        "array variables, for cosim --fmus fmus/fmi3)")
     p.set_defaults(func=_cmd_build_controller_fmu)
 
     p = sub.add_parser("cosim", help="closed loop of the three FMUs under the fmpy master",

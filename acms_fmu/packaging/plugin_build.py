@@ -25,12 +25,16 @@ from ..model.params import ACMSParams, ParameterError
 from .build import build_fmu, source_hash
 
 MODULE_DIR = "controller_module"  # in the FMU's resources
+FMI_VERSIONS = ("2.0", "3.0")
 
 
 def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: str = "CONTROLLER",
-                         options: dict | None = None, time_limit: float = DEFAULT_TIME_LIMIT_S) -> Path:
+                         options: dict | None = None, time_limit: float = DEFAULT_TIME_LIMIT_S,
+                         fmi_version: str = "2.0") -> Path:
     """Build the controller FMU of class ``spec`` ("package.module:Class") as file ``out``;
-    every instance builds the class as ``cls(nominal, **options)``.
+    every instance builds the class as ``cls(nominal, **options)``. ``fmi_version`` "3.0":
+    the FMI 3.0 FMU of it (:func:`~acms_fmu.packaging.fmi3.build_fmi3_fmu`, arrays for the
+    vectors; it needs a C compiler).
 
     The class is built from the default parameters and its update run once on the level
     vehicle at rest, each within ``time_limit`` (s, the option ``--time-limit``), so that a
@@ -38,6 +42,8 @@ def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: 
     options it refuses; a constructor or update that raises or does not return in time is
     named with the limit). ``name`` (default: the class's name) is the FMU's model
     identifier."""
+    if fmi_version not in FMI_VERSIONS:
+        raise ParameterError(f"--fmi-version {fmi_version!r} is invalid: must be one of {', '.join(FMI_VERSIONS)}")
     watchdog = Watchdog(time_limit, "--time-limit")
     cls = load_controller_class(spec, option)
     options = dict(options or {})
@@ -73,6 +79,12 @@ def build_controller_fmu(spec: str, out: Path, name: str | None = None, option: 
                       f'importlib.import_module("json").loads({options_json!r}))')
         built = build_fmu(name, Path(tmp), digest, slave_class=expression, resources={module_file: source},
                           slave=slave, guid_key=guid_key, fmu_state=False)
+        if fmi_version == "3.0":
+            from .fmi3 import build_fmi3_fmu
+            built = build_fmi3_fmu(built, Path(tmp) / "fmi3")
+            if built is None:
+                raise ParameterError("--fmi-version 3.0 needs a C compiler ($CC, gcc or cc) for the FMI 3.0 layer: "
+                                     "none works here (the log says why); --fmi-version 2.0 builds without one")
         out.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(built), out)
     return out
