@@ -219,7 +219,6 @@ def stage_bundle(resources, digest: str):
     outlives the FMU's extraction; the FMU's resources themselves where that is not
     writable."""
     import shutil
-    from pathlib import Path
 
     package = bundle_package(digest)
     cache = cache_root()
