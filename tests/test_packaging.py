@@ -81,8 +81,9 @@ def test_the_wheel_holds_every_subpackage(installed):
 def test_acms_builds_the_fmus_and_flies_the_helix_outside_the_tree(installed):
     bin_dir, work, cache = installed
     env = clean_env(ACMS_FMU_CACHE=str(cache))
+    # (build-fmus compiles the kernels it ships: numba's cold compile is the build's now)
     r = subprocess.run([str(bin_dir / "acms"), "build-fmus", "--out", "fmus"], cwd=work, capture_output=True,
-                       text=True, timeout=300, env=env)
+                       text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     assert {p.name for p in (work / "fmus").iterdir()} >= {"ACMSPlant.fmu", "ACMSController.fmu",
                                                           "ACMSReference.fmu", "ACMS.ssp"}
@@ -106,7 +107,7 @@ def test_an_fmu_built_there_runs_its_own_bundle_beside_this_checkouts_acms_fmu(i
     fmu = work / "fmus" / "ACMSReference.fmu"
     if not fmu.exists():
         r = subprocess.run([str(bin_dir / "acms"), "build-fmus", "--out", "fmus"], cwd=work, capture_output=True,
-                           text=True, timeout=300, env=clean_env(ACMS_FMU_CACHE=str(cache)))
+                           text=True, timeout=600, env=clean_env(ACMS_FMU_CACHE=str(cache)))
         assert r.returncode == 0, r.stderr
     # this checkout's Python, with this checkout's acms_fmu imported, hosts the FMU
     probe = f"""
