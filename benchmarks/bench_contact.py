@@ -7,9 +7,11 @@
 Each case holds the vehicle (a base of 1e5 kg at 2 m, held by a world force equal to its weight, so the state stays
 put over every round) with the arm bent toward a wall it presses with about 1 N (wall-push's force; the
 tendon's statics of the one section, so the modal arm's force differs a little) and steps the plant by 0.01 s (the control step) with that
-held input, the default integrator (rk4 for one section, genalpha for modes; with surfaces the
-plant caps its internal step at ``plant.CONTACT_MAX_STEP``). "off" is the same plant and state
-with no surface. The two alternate, best round each: this machine's load drifts within seconds.
+held input, the default integrator (rk4 for one section, capped at ``plant.CONTACT_MAX_STEP``
+with surfaces; genalpha for modes, the contact in its Newton iterations at the arm's
+sub-steps). "off" is the same plant and state with no surface. The two alternate, best round
+each: this machine's load drifts within seconds. Real-time factors in wall time and, beside
+them, in the process's CPU time (``time.process_time``: less moved by other processes).
 """
 from __future__ import annotations
 
@@ -60,24 +62,28 @@ def plant_case(modes: int, wall: bool):
 def bench(quick: bool) -> None:
     n = 100 if quick else 500
     print(f"plant real-time factor, {STEP:g} s steps, tip pressed on a wall vs no surface "
-          f"(contact step cap {CONTACT_MAX_STEP:g} s; best of 9 alternating rounds of {n} steps)")
-    print(f"  {'arm':<22} {'integrator':<10} {'contact force':>13} {'RTF contact':>12} {'RTF off':>9} {'ratio':>7}")
+          f"(rk4's contact step cap {CONTACT_MAX_STEP:g} s; best of 9 alternating rounds of {n} steps; "
+          "wall time, CPU time in brackets)")
+    print(f"  {'arm':<22} {'integrator':<10} {'contact force':>13} {'RTF contact':>16} {'RTF off':>14} {'ratio':>7}")
     for modes in (1, 3):
         cases = {wall: plant_case(modes, wall) for wall in (True, False)}
         best = {wall: math.inf for wall in cases}
+        cpu = {wall: math.inf for wall in cases}
         for _ in range(9):
             for wall, (plant, inp) in cases.items():
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 for _ in range(n):
                     plant.step_inputs(STEP, inp)
                 best[wall] = min(best[wall], (time.perf_counter() - t0) / n)
+                cpu[wall] = min(cpu[wall], (time.process_time() - c0) / n)
         plant = cases[True][0]
         m = plant.model.n_coordinates
         force = np.linalg.norm(plant.model.contact(plant.state[:m], plant.state[m:2 * m])[1][:3])
         rtf = {wall: STEP / best[wall] for wall in best}
+        rtf_cpu = {wall: STEP / cpu[wall] for wall in cpu}
         label = "one section" if modes == 1 else f"{modes} modes, disks"
-        print(f"  {label:<22} {plant.integrator.method:<10} {force:>11.3f} N {rtf[True]:>12.0f} {rtf[False]:>9.0f} "
-              f"{rtf[True] / rtf[False]:>7.2f}")
+        print(f"  {label:<22} {plant.integrator.method:<10} {force:>11.3f} N {rtf[True]:>9.0f} ({rtf_cpu[True]:>4.0f}) "
+              f"{rtf[False]:>7.0f} ({rtf_cpu[False]:>4.0f}) {rtf[True] / rtf[False]:>7.2f}")
 
 
 def main(argv=None) -> int:

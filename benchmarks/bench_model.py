@@ -370,10 +370,11 @@ SHIPPED_ROUNDS = 9
 
 
 def shipped_speeds(modal: ACMSParams, quick: bool) -> dict:
-    """name -> (real-time factor, internal step s) at 0.01 s steps, hovering with 2 N on tendon
-    1 (``mode_speed``'s flight), of the modal plant by genalpha and by ros2 and of the paper's
-    one-section plant (rk4, continuous routing), measured alternately in SHIPPED_ROUNDS rounds
-    (the best of each): the machine's load drifts within seconds and shifts all of them."""
+    """name -> (real-time factor, internal step s, real-time factor in CPU time) at 0.01 s steps,
+    hovering with 2 N on tendon 1 (``mode_speed``'s flight), of the modal plant by genalpha and
+    by ros2 and of the paper's one-section plant (rk4, continuous routing), measured alternately
+    in SHIPPED_ROUNDS rounds (the best of each): the machine's load drifts within seconds and
+    shifts all of them; the process's CPU time (``time.process_time``) less."""
     n = 50 if quick else 200
     steppers = {}
     for name, params, method in (("genalpha", modal, "genalpha"), ("ros2", modal, "ros2"),
@@ -386,23 +387,28 @@ def shipped_speeds(modal: ACMSParams, quick: bool) -> dict:
                 plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
         steppers[name] = (steps, plant.max_step)
     best = {name: math.inf for name in steppers}
+    cpu = {name: math.inf for name in steppers}
     for _ in range(SHIPPED_ROUNDS):
         for name, (steps, _) in steppers.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             steps()
             best[name] = min(best[name], (time.perf_counter() - t0) / n)
-    return {name: (0.01 / best[name], steppers[name][1]) for name in steppers}
+            cpu[name] = min(cpu[name], (time.process_time() - c0) / n)
+    return {name: (0.01 / best[name], steppers[name][1], 0.01 / cpu[name]) for name in steppers}
 
 
 def bench_shipped_speed(quick: bool) -> None:
     """The real-time factors alone of ``bench_shipped`` (no references computed)."""
     speeds = shipped_speeds(ACMSParams().replace(**{"arm.modes": 3, "arm.routing": "disks"}), quick)
     one = speeds["one section"][0]
+    one_cpu = speeds["one section"][2]
     print(f"real-time factor at 0.01 s, hovering with 2 N on tendon 1, the plants alternating (best of "
-          f"{SHIPPED_ROUNDS} rounds each)")
-    for name, (rtf, h) in speeds.items():
-        print(f"  {name:<12} {rtf:7.0f}  (internal step {h * 1e3:.2g} ms; {rtf / one:.2f} of the one section's)")
-    print(f"  genalpha / ros2 {speeds['genalpha'][0] / speeds['ros2'][0]:.2f}", flush=True)
+          f"{SHIPPED_ROUNDS} rounds each; wall time, and CPU time)")
+    for name, (rtf, h, rtf_cpu) in speeds.items():
+        print(f"  {name:<12} {rtf:7.0f} wall, {rtf_cpu:7.0f} CPU  (internal step {h * 1e3:.2g} ms; "
+              f"{rtf / one:.2f} / {rtf_cpu / one_cpu:.2f} of the one section's)")
+    print(f"  genalpha / ros2 {speeds['genalpha'][0] / speeds['ros2'][0]:.2f} wall, "
+          f"{speeds['genalpha'][2] / speeds['ros2'][2]:.2f} CPU", flush=True)
 
 
 def bench_cosserat() -> None:

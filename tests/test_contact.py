@@ -56,6 +56,31 @@ def test_static_tip_on_a_wall_meets_the_rod_at_three_modes():
     assert 0.01 < force[0] < 0.1  # N: the arm is soft against the rubber tip (0.02 N here)
 
 
+def test_genalpha_presses_the_tip_at_the_arms_sub_steps():
+    """The 3-mode plant's generalized-alpha takes the contact into its Newton iterations (issue
+    #22): with the tip on the wall it keeps the arm's sub-steps (no 1 ms cap), with the default
+    1 mm/s friction slip speed. Released 0.01 rad off its statics the arm swings into the wall
+    and the vehicle, held against its weight only, is pushed off it slowly: from 0.3 s on the
+    contact force is that of the same plant at 1 ms sub-steps (measured 4e-4 of the peak; the
+    first touch, an impact the arm's sub-steps do not resolve, differs)."""
+    model = wall_model(3)
+    xi0 = static_arm(model)
+    xi0[6] += 0.01  # rad: the tip off the wall
+    forces = []
+    for max_step in (0.01, 1e-3):
+        plant = Plant(model, xi0=xi0, integrator=IntegratorSettings(method="genalpha", max_step=max_step))
+        inp = plant.actuation.input_vector(force=(0.0, 0.0, model.total_mass * model.gravity))
+        force = []
+        for _ in range(100):
+            plant.step_inputs(0.01, inp)
+            force.append(model.contact(plant.xi, plant.xi_dot)[1][CK.CONTACT_FORCE])
+        forces.append(np.array(force[30:]))
+        if max_step == 0.01:
+            assert plant.max_step == pytest.approx(model.genalpha_step())  # the arm's, not 1 ms
+    assert forces[0].min() > 0.0  # in contact throughout
+    assert np.abs(forces[0] - forces[1]).max() < 0.01 * forces[1].max()
+
+
 @pytest.mark.parametrize("modes", [1, 3])
 def test_the_contact_force_acts_through_the_exact_tip_jacobian(modes):
     """Its generalized force is the one of a held tip-force input equal to the contact's world force."""

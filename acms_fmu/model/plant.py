@@ -58,7 +58,8 @@ class IntegratorSettings:
             raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")
 
 
-#: Longest internal step (s) with contact surfaces: the tip's contact is resolved explicitly.
+#: Longest internal step (s) with contact surfaces: the tip's contact is resolved explicitly
+#: (rk4, ros2; the modal genalpha takes it into its Newton iterations, ``kernels.genalpha``).
 CONTACT_MAX_STEP = 1e-3
 
 class Plant:
@@ -88,8 +89,8 @@ class Plant:
         self.max_step = self.integrator.max_step
         if self.model.params.environment.ground and (self.model.modal or self.integrator.method != "rk4"):
             self.max_step = min(self.max_step, GROUND_MAX_STEP)  # one-section rk4: near the ground only
-        if self.model.params.contact.surfaces:
-            self.max_step = min(self.max_step, CONTACT_MAX_STEP)
+        if self.model.params.contact.surfaces and not (self.model.modal and self.integrator.method == "genalpha"):
+            self.max_step = min(self.max_step, CONTACT_MAX_STEP)  # genalpha: contact in its Newton matrix
         self._n = self.model.n_coordinates
         self._modal = self.model.modal
         check_method(self.integrator.method, self._modal)

@@ -95,18 +95,27 @@ def surface_gap(p, row):
 
 
 @njit(cache=True)
+def _penetration(p, v, row):
+    """(depth, n, v . n, k depth^e) of the point at p moving at v in the surface of the
+    ``SURFACE_*`` row (depth <= 0 and the rest unused out of contact)."""
+    phi, n = surface_gap(p, row)
+    if phi >= 0.0:
+        return -phi, n, 0.0, 0.0
+    depth = -phi
+    vn = v[0] * n[0] + v[1] * n[1] + v[2] * n[2]
+    return depth, n, vn, row[SURFACE_STIFFNESS] * depth ** row[SURFACE_EXPONENT]
+
+
+@njit(cache=True)
 def point_contact(p, v, surfaces):
     """The contact of a point at p (m, world) moving at v (m/s) with the surfaces (rows):
     an array laid out as ``CONTACT_*`` (world force, deepest penetration, its slip speed)."""
     out = np.zeros(CONTACT_SIZE)
     for j in range(surfaces.shape[0]):
         row = surfaces[j]
-        phi, n = surface_gap(p, row)
-        if phi >= 0.0:
+        depth, n, vn, spring = _penetration(p, v, row)
+        if depth <= 0.0:
             continue
-        depth = -phi
-        vn = v[0] * n[0] + v[1] * n[1] + v[2] * n[2]
-        spring = row[SURFACE_STIFFNESS] * depth ** row[SURFACE_EXPONENT]
         fn = max(spring * (1.0 - 1.5 * row[SURFACE_DISSIPATION] * vn), 0.0)
         vt = np.empty(3)
         for i in range(3):
@@ -123,10 +132,9 @@ def point_contact(p, v, surfaces):
 
 
 @njit(cache=True)
-def tip_contact(xi, xi_dot, R, Q, p, jp, surfaces, u):
-    """The tip's contact (``point_contact``; R = R_q, Q of eq. 3 at xi, p (3,) and J_p
-    (3, arm coordinates) the tip's in F_q). Adds J_tip^T f to the generalized forces u (n,)
-    and returns the ``CONTACT_*`` array."""
+def _tip_motion(xi, xi_dot, R, Q, p, jp):
+    """The tip's world position and velocity x_dot + R (omega x p + J_p q_dot), omega = Q phi_dot
+    (R = R_q, Q of eq. 3 at xi, p (3,) and J_p (3, arm coordinates) the tip's in F_q)."""
     m = jp.shape[1]
     local = np.empty(3)  # omega x p + J_p q_dot, F_q
     w = (Q[0, 0] * xi_dot[3] + Q[0, 1] * xi_dot[4] + Q[0, 2] * xi_dot[5],
@@ -142,6 +150,16 @@ def tip_contact(xi, xi_dot, R, Q, p, jp, surfaces, u):
     for i in range(3):
         pos[i] = xi[i] + R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2]
         vel[i] = xi_dot[i] + R[i, 0] * local[0] + R[i, 1] * local[1] + R[i, 2] * local[2]
+    return pos, vel
+
+
+@njit(cache=True)
+def tip_contact(xi, xi_dot, R, Q, p, jp, surfaces, u):
+    """The tip's contact (``point_contact``; R = R_q, Q of eq. 3 at xi, p (3,) and J_p
+    (3, arm coordinates) the tip's in F_q). Adds J_tip^T f to the generalized forces u (n,)
+    and returns the ``CONTACT_*`` array."""
+    m = jp.shape[1]
+    pos, vel = _tip_motion(xi, xi_dot, R, Q, p, jp)
     out = point_contact(pos, vel, surfaces)
     f = out[CONTACT_FORCE:CONTACT_FORCE + 3]
     if f[0] == 0.0 and f[1] == 0.0 and f[2] == 0.0:
@@ -159,6 +177,41 @@ def tip_contact(xi, xi_dot, R, Q, p, jp, surfaces, u):
 
 
 @njit(cache=True)
+def tip_contact_matrices(xi, xi_dot, R, Q, p, jp, surfaces):
+    """(K, D): J^T K_c J and J^T D_c J (n x n), the tip contact's stiffness and damping
+    (``point_contact_matrices``) in the generalized coordinates, through the exact tip
+    Jacobian J = [I, -R skew(p) Q, R J_p] (the tip's velocity J xi_dot, ``tip_contact``'s
+    arguments); zeros out of contact."""
+    m = jp.shape[1]
+    n = 6 + m
+    K = np.zeros((n, n))
+    D = np.zeros((n, n))
+    pos, vel = _tip_motion(xi, xi_dot, R, Q, p, jp)
+    K_c, D_c = point_contact_matrices(pos, vel, surfaces)
+    if K_c[0, 0] + K_c[1, 1] + K_c[2, 2] + D_c[0, 0] + D_c[1, 1] + D_c[2, 2] == 0.0:
+        return K, D
+    J = np.zeros((3, n))
+    for i in range(3):
+        J[i, i] = 1.0
+        for c in range(3):  # -R skew(p) Q
+            s0 = p[1] * Q[2, c] - p[2] * Q[1, c]
+            s1 = p[2] * Q[0, c] - p[0] * Q[2, c]
+            s2 = p[0] * Q[1, c] - p[1] * Q[0, c]
+            J[i, 3 + c] = -(R[i, 0] * s0 + R[i, 1] * s1 + R[i, 2] * s2)
+        for c in range(m):
+            J[i, 6 + c] = R[i, 0] * jp[0, c] + R[i, 1] * jp[1, c] + R[i, 2] * jp[2, c]
+    for M, W in ((K, K_c), (D, D_c)):
+        for r in range(n):
+            for c in range(n):
+                s = 0.0
+                for a in range(3):
+                    for b in range(3):
+                        s += J[a, r] * W[a, b] * J[b, c]
+                M[r, c] = s
+    return K, D
+
+
+@njit(cache=True)
 def section_tip_contact(xi, xi_dot, model, u):
     """:func:`tip_contact` of the one-section arm (its tip p, J_p: ``section._tip_position``)
     on the model's surfaces; adds to u (8,), returns the ``CONTACT_*`` array."""
@@ -169,3 +222,59 @@ def section_tip_contact(xi, xi_dot, model, u):
         jp[i, 0], jp[i, 1] = jp0[i], jp1[i]
     R, Q, _ = _euler(xi, xi_dot)
     return tip_contact(xi, xi_dot, R, Q, np.array(p), jp, model[MODEL_SURFACES], u)
+
+
+@njit(cache=True)
+def point_contact_matrices(p, v, surfaces):
+    """(K_c, D_c): the stiffness -df/dp and damping -df/dv (3 x 3, N/m and N s/m, world) of the
+    contact force f of :func:`point_contact` at the point p moving at v, in their symmetric
+    positive semi-definite part, for an implicit integrator's Newton matrix
+    (``genalpha``): the Hunt-Crossley force's d f_n/d depth and 3/2 alpha k d^e along n n^T,
+    the regularized friction's mu f_n / s (P - v_t v_t^T / s^2), s = sqrt(|v_t|^2 + v_s^2),
+    P = I - n n^T (its exact velocity Jacobian at a fixed f_n). Left out: the friction's change
+    with f_n (mu v_t / s times d f_n, not symmetric) and the turning of n on a box's edge or a
+    cylinder (the normal's curvature). Zeros out of contact."""
+    K = np.zeros((3, 3))
+    D = np.zeros((3, 3))
+    for j in range(surfaces.shape[0]):
+        row = surfaces[j]
+        depth, n, vn, spring = _penetration(p, v, row)
+        if depth <= 0.0:
+            continue
+        e = row[SURFACE_EXPONENT]
+        damping = 1.0 - 1.5 * row[SURFACE_DISSIPATION] * vn
+        fn = spring * damping
+        if fn <= 0.0:
+            continue
+        kn = max(e * spring / depth * damping, 0.0)  # d f_n / d depth
+        dn = 1.5 * row[SURFACE_DISSIPATION] * spring  # -d f_n / d (v . n)
+        vt = np.empty(3)
+        for i in range(3):
+            vt[i] = v[i] - vn * n[i]
+        vs = row[SURFACE_SLIP_SPEED]
+        s2 = vt[0] ** 2 + vt[1] ** 2 + vt[2] ** 2 + vs * vs
+        c = row[SURFACE_FRICTION] * fn / math.sqrt(s2)
+        for a in range(3):
+            for b in range(3):
+                nn = n[a] * n[b]
+                K[a, b] += kn * nn
+                D[a, b] += dn * nn + c * ((1.0 if a == b else 0.0) - nn - vt[a] * vt[b] / s2)
+    return K, D
+
+
+@njit(cache=True)
+def approach_speed(p, v, reach, surfaces):
+    """m/s: how fast the point at p moving at v (world) closes on the surfaces it touches or
+    can reach within ``reach`` seconds: its speed along the normal into a surface it touches, or
+    its whole speed toward one it is within |v| reach of (outside a box or a cylinder the
+    normal is not known); 0 away from all of them. An implicit integrator's step-size control
+    (``genalpha``: the penetration's change in a sub-step bounded)."""
+    speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+    out = 0.0
+    for j in range(surfaces.shape[0]):
+        phi, n = surface_gap(p, surfaces[j])
+        if phi < 0.0:
+            out = max(out, abs(v[0] * n[0] + v[1] * n[1] + v[2] * n[2]))
+        elif phi < speed * reach:
+            out = max(out, speed)
+    return out

@@ -51,7 +51,9 @@ from numba import njit
 
 from ..stops import Stop
 from . import modal as MK
-from .linalg import all_finite, cholesky_solve
+from .contact import approach_speed
+from .layout import MODEL_SURFACES
+from .linalg import _matvec, all_finite, cholesky_solve
 
 #: Relative size of the time increment of the jerk's directional difference (s per s of the
 #: sub-step); its truncation error is O(this h), its round-off eps / (this h) relative.
@@ -68,6 +70,11 @@ NEWTON_POSITION_SCALE = 1e-6
 #: rad: the phase per sub-step of the fastest resolved mode (``ModalACMSModel.genalpha_step``);
 #: the top mode of the truncated modal basis is left to the numerical dissipation
 RESOLVED_PHASE = 0.5
+#: m: the most the tip may close on a surface it touches (or can reach) in one sub-step: the
+#: trapezoidal average of the stiff, nonlinear contact force over a sub-step is its work only
+#: while the penetration changes little in it (about a tenth of the 0.3 mm under 1 N of the
+#: default Hertz contact, ``params.ContactParams``); a tip pressed at rest keeps the arm's sub-steps
+CONTACT_TRAVEL = 3e-5
 
 
 @njit(cache=True)
@@ -82,44 +89,54 @@ def genalpha_parameters(rho_inf):
 
 
 @njit(cache=True)
-def _iteration_matrix(B, xi_dot, d, g, c_v, c_q, model):
-    """S = B + c_v (D + the stop's damper) + c_q (K + the stop's spring): the Newton matrix,
-    (d, g) the end stop's ``stop_penetration`` at the state. The stop's rank-one terms
-    k_s g g^T, c_s g g^T enter when the arm is past the stop or could reach it within the
-    step (its total turning plus c_v / c_q times its rate)."""
-    n = xi_dot.size
+def _iteration_matrix(B, y, d, g, K_c, D_c, c_v, c_q, model):
+    """S = B + c_v (D + the stop's damper + the contact's) + c_q (K + the stop's spring + the
+    contact's): the Newton matrix at the state y, (d, g) the end stop's ``stop_penetration``
+    there. The stop's rank-one terms k_s g g^T, c_s g g^T enter when the arm is past the stop
+    or could reach it within the step (its total turning plus c_v / c_q times its rate); the
+    tip contact's generalized stiffness K_c and damping D_c at y (``modal.modal_forces_stop``;
+    0 x 0 without surfaces) while the tip is in contact (issue #22: the contact is implicit,
+    no shorter step)."""
+    n = y.size // 2
     K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
     S = B.copy()
     for c in range(n - 6):
         S[6 + c, 6 + c] += c_v * D[c] + c_q * K[c]
     rate = 0.0
     for c in range(n - 6):
-        rate += g[c] * xi_dot[6 + c]
+        rate += g[c] * y[n + 6 + c]
     if d + 2.0 * (c_q / c_v) * max(rate, 0.0) > 0.0:
         scalars = model[MK.MODAL_SCALARS]
         w = c_v * scalars[MK.MODAL_SCALAR_STOP_DAMPING] + c_q * scalars[MK.MODAL_SCALAR_STOP_STIFFNESS]
         for a in range(n - 6):
             for b in range(n - 6):
                 S[6 + a, 6 + b] += w * g[a] * g[b]
+    if K_c.shape[0] == n:  # the tip's contact (0 x 0 without surfaces)
+        for r in range(n):
+            for c in range(n):
+                S[r, c] += c_v * D_c[r, c] + c_q * K_c[r, c]
     return S
 
 
 @njit(cache=True)
 def _start(y, inp, h, alpha_m, alpha_f, model):
-    """(acc_0, a_0) at the start y of a run of sub-steps of h (s) under the held inputs: the
-    acceleration, and the scheme's variable a_0 = acc_0 + (alpha_m - alpha_f) h z, z the jerk
-    acc_dot = d/dt acc along the motion (a directional difference of the model) filtered by
-    one implicit Euler step of h of the stiff modes (module docstring): z solves
-    (B + h D + h^2 K) z = B jerk - h K acc (the second row of (I - h A)^-1 [acc, jerk], A the
-    modes' linear first-order system), which is jerk for the slow motion and bounded where
-    h |lambda| >> 1."""
+    """(acc_0, a_0, B_0, the slow force's rate) at the start y of a run of sub-steps of h (s)
+    under the held inputs: the acceleration, the scheme's variable a_0 = acc_0 + (alpha_m -
+    alpha_f) h z, z the jerk acc_dot = d/dt acc along the motion (a directional difference of
+    the model) filtered by one implicit Euler step of h of the stiff modes (module docstring): z
+    solves (B + h D + h^2 K) z = B jerk - h K acc (the second row of (I - h A)^-1 [acc, jerk], A
+    the modes' linear first-order system), which is jerk for the slow motion and bounded where
+    h |lambda| >> 1; B_0 = B(q_0) and d/dt (B acc + K q + D q_dot) = B jerk + K q_dot + D acc
+    (B held), the rate of the forces other than the modes' own stiff ones (``_predictor``;
+    zeros at rho_inf = 1, where the jerk is not evaluated)."""
     n = y.size // 2
-    B, F, d, g = MK.modal_forces_stop(y, inp, model)
+    B, F, d, g, K_c, D_c = MK.modal_forces_stop(y, inp, model)
     acc = cholesky_solve(B, F)
     a = acc.copy()
+    rate = np.zeros(n)
     delta = alpha_m - alpha_f
     if delta == 0.0:  # rho_inf = 1: a is acc
-        return acc, a
+        return acc, a, B, rate
     eps = JERK_FRACTION * h
     y_e = np.empty(2 * n)
     for i in range(n):
@@ -131,13 +148,51 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     for i in range(n):
         for j in range(n):
             rhs[i] += B[i, j] * (acc_e[j] - acc[j]) / eps
-    K = model[MK.MODAL_STIFFNESS]
+    K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
+    for i in range(n):
+        rate[i] = rhs[i]
     for c in range(n - 6):
+        rate[6 + c] += K[c] * y[n + 6 + c] + D[c] * acc[6 + c]
         rhs[6 + c] -= h * K[c] * acc[6 + c]
-    z = cholesky_solve(_iteration_matrix(B, y[n:], d, g, h, h * h, model), rhs)
+    if K_c.shape[0] == n:  # the contact's stiffness, filtered as the modes' (issue #22)
+        for i in range(n):
+            for j in range(n):
+                rhs[i] -= h * K_c[i, j] * acc[j]
+    z = cholesky_solve(_iteration_matrix(B, y, d, g, K_c, D_c, h, h * h, model), rhs)
     for i in range(n):
         a[i] = acc[i] + delta * h * z[i]
-    return acc, a
+    return acc, a, B, rate
+
+
+@njit(cache=True)
+def _slow_force(B, acc, q, v, model):
+    """B acc + K q + D q_dot over the coordinates (K, D the modes' diagonal stiffness and
+    Kelvin-Voigt damping, zero for the vehicle's): the forces other than the modes' own stiff
+    ones at a solved point (``_predictor``)."""
+    n = acc.size
+    K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
+    out = _matvec(B, acc)
+    for c in range(n - 6):
+        out[6 + c] += K[c] * q[6 + c] + D[c] * v[6 + c]
+    return out
+
+
+@njit(cache=True)
+def _predictor(B, slow, q_base, v_base, c_v, c_q, model):
+    """The first guess x of a sub-step's acceleration acc_{n+1}: the solution of the equation of
+    motion with the modes' stiff forces linear and the rest, ``slow`` (``_slow_force``),
+    extrapolated to the sub-step's end: (B + c_v D + c_q K) x = slow - K q_base - D v_base, where
+    q_{n+1} = q_base + c_q x and v_{n+1} = v_base + c_v x. Exact for the linear modes under
+    forces that change linearly in time, it predicts the over-damped top mode, whose
+    acceleration a linear extrapolation misses by most of Newton's tolerance (issue #23)."""
+    n = slow.size
+    K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
+    S = B.copy()
+    rhs = slow.copy()
+    for c in range(n - 6):
+        S[6 + c, 6 + c] += c_v * D[c] + c_q * K[c]
+        rhs[6 + c] -= K[c] * q_base[6 + c] + D[c] * v_base[6 + c]
+    return cholesky_solve(S, rhs)
 
 
 @njit(cache=True)
@@ -160,15 +215,23 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
     c_v, c_q = gamma * h * w, beta * h * h * w
     q = y[:n].copy()
     v = y[n:].copy()
-    acc, a = _start(y, inp, h, alpha_m, alpha_f, model)
+    acc, a, B, rate = _start(y, inp, h, alpha_m, alpha_f, model)
+    slow = _slow_force(B, acc, q, v, model)
+    slow_next = np.empty(n)
+    for i in range(n):  # the slow forces at the first sub-step's end
+        slow_next[i] = slow[i] + h * rate[i]
     x = np.empty(n)
-    delta = alpha_m - alpha_f
-    for i in range(n):  # the first predictor: acc_0 + h z (a_0 = acc_0 + delta h z)
-        x[i] = acc[i] + (a[i] - acc[i]) / delta if delta != 0.0 else acc[i]
+    q_base = np.empty(n)
+    v_base = np.empty(n)
     y1 = np.empty(2 * n)
     a1 = np.empty(n)
     iterations = 0
     for s in range(steps):
+        for i in range(n):  # q_{n+1}, v_{n+1} at acc_{n+1} = 0: the predictor's base
+            a0 = (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
+            q_base[i] = q[i] + h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a0)
+            v_base[i] = v[i] + h * ((1.0 - gamma) * a[i] + gamma * a0)
+        x = _predictor(B, slow_next, q_base, v_base, c_v, c_q, model)
         converged = False
         previous = 0.0
         for k in range(max_iterations):
@@ -177,11 +240,14 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                 a1[i] = w * x[i] + (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
                 y1[i] = q[i] + h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a1[i])
                 y1[n + i] = v[i] + h * ((1.0 - gamma) * a[i] + gamma * a1[i])
-            B, F, d, g = MK.modal_forces_stop(y1, inp, model)
+            B, F, d, g, K_c, D_c = MK.modal_forces_stop(y1, inp, model)
             for i in range(n):  # F becomes the residual's negative, F - B x
                 for j in range(n):
                     F[i] -= B[i, j] * x[j]
-            dx = cholesky_solve(_iteration_matrix(B, y1[n:], d, g, c_v, c_q, model), F)
+            try:
+                dx = cholesky_solve(_iteration_matrix(B, y1, d, g, K_c, D_c, c_v, c_q, model), F)
+            except Exception:  # an iterate where B is not positive definite: diverging
+                break
             # the position change of this update over its tolerance (RMS), and the
             # iteration's contraction from the last one: the error left after this update is
             # about theta / (1 - theta) times it (Hairer and Wanner, Solving ODEs II, IV.8)
@@ -200,7 +266,9 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                     theta = theta ** THETA_GROWTH  # accepted on the carried contraction alone
             else:
                 theta = ratio / previous
-                converged = theta < 1.0 and theta / (1.0 - theta) * ratio <= 1.0
+                if theta >= 1.0:  # diverging: the sub-steps are halved (Hairer and Wanner)
+                    break
+                converged = theta / (1.0 - theta) * ratio <= 1.0
             if converged:
                 break
             previous = ratio
@@ -211,9 +279,12 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
             q[i] += h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a_new)
             v[i] += h * ((1.0 - gamma) * a[i] + gamma * a_new)
             a[i] = a_new
-            extrapolated = 2.0 * x[i] - acc[i]  # the next sub-step's predictor
             acc[i] = x[i]
-            x[i] = extrapolated
+        slow_end = _slow_force(B, acc, q, v, model)
+        for i in range(n):  # the next sub-step's slow forces: the Hermite extrapolation
+            rate[i] = 2.0 * (slow_end[i] - slow[i]) / h - rate[i]
+            slow_next[i] = slow_end[i] + h * rate[i]
+            slow[i] = slow_end[i]
     out = np.empty(2 * n)
     out[:n] = q
     out[n:] = v
@@ -227,6 +298,11 @@ def genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, th
     not converge or the state turns non-finite, up to max_substeps of them; theta: the
     contraction carried in (0: unknown, ``genalpha_substeps``)."""
     steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    surfaces = model[MK.MODAL_GROUND][MODEL_SURFACES]
+    if surfaces.shape[0] > 0:  # the tip closing on a surface: CONTACT_TRAVEL a sub-step at most
+        p, v = MK.modal_tip(y, model)
+        travel = dt * approach_speed(p, v, dt, surfaces)
+        steps = max(steps, min(int(math.ceil(travel / CONTACT_TRAVEL)), max_substeps))
     if not 0.0 <= theta < 1.0:
         theta = 0.0
     while True:

@@ -51,7 +51,7 @@ import numpy as np
 from numba import njit
 
 from ..stops import Stop
-from .contact import CONTACT_SIZE, tip_contact
+from .contact import CONTACT_SIZE, tip_contact, tip_contact_matrices
 from .forces import ground_forces
 from .layout import MODEL_SURFACES
 from .linalg import all_finite, cholesky_solve
@@ -848,6 +848,18 @@ def modal_tip_contact(xi, xi_dot, model, chain, u):
     return tip_contact(xi, xi_dot, R, Q, chain[0][tip].copy(), chain[2][tip].copy(), surfaces, u)
 
 
+@njit(cache=True)
+def modal_tip_contact_matrices(xi, xi_dot, model, chain):
+    """(K, D): the tip contact's generalized stiffness and damping (n x n; ``contact.
+    tip_contact_matrices`` through the chain's exact tip Jacobian), 0 x 0 without surfaces."""
+    surfaces = model[MODAL_GROUND][MODEL_SURFACES]
+    if surfaces.shape[0] == 0:
+        return np.zeros((0, 0)), np.zeros((0, 0))
+    tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
+    R, Q, _ = _attitude(xi, xi_dot)
+    return tip_contact_matrices(xi, xi_dot, R, Q, chain[0][tip].copy(), chain[2][tip].copy(), surfaces)
+
+
 # --- equations of motion and integrators --------------------------------------------------
 
 @njit(cache=True)
@@ -885,14 +897,15 @@ def _subtract_damping_at(xi, xi_dot, model, rhs, d, grad):
 @njit(cache=True)
 def modal_forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
-    B, rhs, _, _ = modal_forces_stop(y, inp, model)
+    B, rhs, _, _, _, _ = modal_forces_stop(y, inp, model)
     return B, rhs
 
 
 @njit(cache=True)
 def modal_forces_stop(y, inp, model):
-    """:func:`modal_forces` and the end stop's ``stop_penetration`` (d, grad) at y, computed
-    once for the model and for an integrator's iteration matrix."""
+    """:func:`modal_forces`, the end stop's ``stop_penetration`` (d, grad) and the tip
+    contact's stiffness and damping (``modal_tip_contact_matrices``) at y, computed once for
+    the model and for an integrator's iteration matrix."""
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
     d, grad = stop_penetration(xi, model)
@@ -900,8 +913,9 @@ def modal_forces_stop(y, inp, model):
     B, h, G, _ = _xi_terms_at(xi, xi_dot, model, chain, d, grad)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
     modal_tip_contact(xi, xi_dot, model, chain, rhs)
+    K_c, D_c = modal_tip_contact_matrices(xi, xi_dot, model, chain)
     _subtract_damping_at(xi, xi_dot, model, rhs, d, grad)
-    return B, rhs, d, grad
+    return B, rhs, d, grad, K_c, D_c
 
 
 @njit(cache=True)
