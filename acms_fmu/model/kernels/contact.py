@@ -200,14 +200,14 @@ def tip_contact_matrices(xi, xi_dot, R, Q, p, jp, surfaces):
             J[i, 3 + c] = -(R[i, 0] * s0 + R[i, 1] * s1 + R[i, 2] * s2)
         for c in range(m):
             J[i, 6 + c] = R[i, 0] * jp[0, c] + R[i, 1] * jp[1, c] + R[i, 2] * jp[2, c]
+    WJ = np.empty((3, n))
     for M, W in ((K, K_c), (D, D_c)):
+        for a in range(3):
+            for c in range(n):
+                WJ[a, c] = W[a, 0] * J[0, c] + W[a, 1] * J[1, c] + W[a, 2] * J[2, c]
         for r in range(n):
             for c in range(n):
-                s = 0.0
-                for a in range(3):
-                    for b in range(3):
-                        s += J[a, r] * W[a, b] * J[b, c]
-                M[r, c] = s
+                M[r, c] = J[0, r] * WJ[0, c] + J[1, r] * WJ[1, c] + J[2, r] * WJ[2, c]
     return K, D
 
 

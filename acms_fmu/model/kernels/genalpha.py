@@ -53,7 +53,7 @@ from ..stops import Stop
 from . import modal as MK
 from .contact import approach_speed
 from .layout import MODEL_SURFACES
-from .linalg import _matvec, all_finite, cholesky_solve
+from .linalg import all_finite, cholesky_solve
 
 #: Relative size of the time increment of the jerk's directional difference (s per s of the
 #: sub-step); its truncation error is O(this h), its round-off eps / (this h) relative.
@@ -120,23 +120,20 @@ def _iteration_matrix(B, y, d, g, K_c, D_c, c_v, c_q, model):
 
 @njit(cache=True)
 def _start(y, inp, h, alpha_m, alpha_f, model):
-    """(acc_0, a_0, B_0, the slow force's rate) at the start y of a run of sub-steps of h (s)
-    under the held inputs: the acceleration, the scheme's variable a_0 = acc_0 + (alpha_m -
-    alpha_f) h z, z the jerk acc_dot = d/dt acc along the motion (a directional difference of
-    the model) filtered by one implicit Euler step of h of the stiff modes (module docstring): z
-    solves (B + h D + h^2 K) z = B jerk - h K acc (the second row of (I - h A)^-1 [acc, jerk], A
-    the modes' linear first-order system), which is jerk for the slow motion and bounded where
-    h |lambda| >> 1; B_0 = B(q_0) and d/dt (B acc + K q + D q_dot) = B jerk + K q_dot + D acc
-    (B held), the rate of the forces other than the modes' own stiff ones (``_predictor``;
-    zeros at rho_inf = 1, where the jerk is not evaluated)."""
+    """(acc_0, a_0) at the start y of a run of sub-steps of h (s) under the held inputs: the
+    acceleration, and the scheme's variable a_0 = acc_0 + (alpha_m - alpha_f) h z, z the jerk
+    acc_dot = d/dt acc along the motion (a directional difference of the model) filtered by
+    one implicit Euler step of h of the stiff modes (module docstring): z solves
+    (B + h D + h^2 K) z = B jerk - h K acc (the second row of (I - h A)^-1 [acc, jerk], A the
+    modes' linear first-order system; K and D with the tip contact's, ``_iteration_matrix``),
+    which is jerk for the slow motion and bounded where h |lambda| >> 1."""
     n = y.size // 2
     B, F, d, g, K_c, D_c = MK.modal_forces_stop(y, inp, model)
     acc = cholesky_solve(B, F)
     a = acc.copy()
-    rate = np.zeros(n)
     delta = alpha_m - alpha_f
     if delta == 0.0:  # rho_inf = 1: a is acc
-        return acc, a, B, rate
+        return acc, a
     eps = JERK_FRACTION * h
     y_e = np.empty(2 * n)
     for i in range(n):
@@ -148,11 +145,8 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     for i in range(n):
         for j in range(n):
             rhs[i] += B[i, j] * (acc_e[j] - acc[j]) / eps
-    K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
-    for i in range(n):
-        rate[i] = rhs[i]
+    K = model[MK.MODAL_STIFFNESS]
     for c in range(n - 6):
-        rate[6 + c] += K[c] * y[n + 6 + c] + D[c] * acc[6 + c]
         rhs[6 + c] -= h * K[c] * acc[6 + c]
     if K_c.shape[0] == n:  # the contact's stiffness, filtered as the modes' (issue #22)
         for i in range(n):
@@ -161,38 +155,7 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     z = cholesky_solve(_iteration_matrix(B, y, d, g, K_c, D_c, h, h * h, model), rhs)
     for i in range(n):
         a[i] = acc[i] + delta * h * z[i]
-    return acc, a, B, rate
-
-
-@njit(cache=True)
-def _slow_force(B, acc, q, v, model):
-    """B acc + K q + D q_dot over the coordinates (K, D the modes' diagonal stiffness and
-    Kelvin-Voigt damping, zero for the vehicle's): the forces other than the modes' own stiff
-    ones at a solved point (``_predictor``)."""
-    n = acc.size
-    K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
-    out = _matvec(B, acc)
-    for c in range(n - 6):
-        out[6 + c] += K[c] * q[6 + c] + D[c] * v[6 + c]
-    return out
-
-
-@njit(cache=True)
-def _predictor(B, slow, q_base, v_base, c_v, c_q, model):
-    """The first guess x of a sub-step's acceleration acc_{n+1}: the solution of the equation of
-    motion with the modes' stiff forces linear and the rest, ``slow`` (``_slow_force``),
-    extrapolated to the sub-step's end: (B + c_v D + c_q K) x = slow - K q_base - D v_base, where
-    q_{n+1} = q_base + c_q x and v_{n+1} = v_base + c_v x. Exact for the linear modes under
-    forces that change linearly in time, it predicts the over-damped top mode, whose
-    acceleration a linear extrapolation misses by most of Newton's tolerance (issue #23)."""
-    n = slow.size
-    K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
-    S = B.copy()
-    rhs = slow.copy()
-    for c in range(n - 6):
-        S[6 + c, 6 + c] += c_v * D[c] + c_q * K[c]
-        rhs[6 + c] -= K[c] * q_base[6 + c] + D[c] * v_base[6 + c]
-    return cholesky_solve(S, rhs)
+    return acc, a
 
 
 @njit(cache=True)
@@ -215,23 +178,15 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
     c_v, c_q = gamma * h * w, beta * h * h * w
     q = y[:n].copy()
     v = y[n:].copy()
-    acc, a, B, rate = _start(y, inp, h, alpha_m, alpha_f, model)
-    slow = _slow_force(B, acc, q, v, model)
-    slow_next = np.empty(n)
-    for i in range(n):  # the slow forces at the first sub-step's end
-        slow_next[i] = slow[i] + h * rate[i]
+    acc, a = _start(y, inp, h, alpha_m, alpha_f, model)
     x = np.empty(n)
-    q_base = np.empty(n)
-    v_base = np.empty(n)
+    delta = alpha_m - alpha_f
+    for i in range(n):  # the first predictor: acc_0 + h z (a_0 = acc_0 + delta h z)
+        x[i] = acc[i] + (a[i] - acc[i]) / delta if delta != 0.0 else acc[i]
     y1 = np.empty(2 * n)
     a1 = np.empty(n)
     iterations = 0
     for s in range(steps):
-        for i in range(n):  # q_{n+1}, v_{n+1} at acc_{n+1} = 0: the predictor's base
-            a0 = (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
-            q_base[i] = q[i] + h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a0)
-            v_base[i] = v[i] + h * ((1.0 - gamma) * a[i] + gamma * a0)
-        x = _predictor(B, slow_next, q_base, v_base, c_v, c_q, model)
         converged = False
         previous = 0.0
         for k in range(max_iterations):
@@ -279,12 +234,9 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
             q[i] += h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a_new)
             v[i] += h * ((1.0 - gamma) * a[i] + gamma * a_new)
             a[i] = a_new
+            extrapolated = 2.0 * x[i] - acc[i]  # the next sub-step's predictor
             acc[i] = x[i]
-        slow_end = _slow_force(B, acc, q, v, model)
-        for i in range(n):  # the next sub-step's slow forces: the Hermite extrapolation
-            rate[i] = 2.0 * (slow_end[i] - slow[i]) / h - rate[i]
-            slow_next[i] = slow_end[i] + h * rate[i]
-            slow[i] = slow_end[i]
+            x[i] = extrapolated
     out = np.empty(2 * n)
     out[:n] = q
     out[n:] = v

@@ -897,7 +897,7 @@ def _subtract_damping_at(xi, xi_dot, model, rhs, d, grad):
 @njit(cache=True)
 def modal_forces(y, inp, model):
     """(B, the force side B xi_ddot = u - C xi_dot - G - D q_dot) at the state y = [xi, xi_dot]."""
-    B, rhs, _, _, _, _ = modal_forces_stop(y, inp, model)
+    B, rhs, _, _, _, _ = _forces(y, inp, model, False)
     return B, rhs
 
 
@@ -906,6 +906,12 @@ def modal_forces_stop(y, inp, model):
     """:func:`modal_forces`, the end stop's ``stop_penetration`` (d, grad) and the tip
     contact's stiffness and damping (``modal_tip_contact_matrices``) at y, computed once for
     the model and for an integrator's iteration matrix."""
+    return _forces(y, inp, model, True)
+
+
+@njit(cache=True)
+def _forces(y, inp, model, contact_matrices):
+    """:func:`modal_forces_stop`, the contact's matrices 0 x 0 unless ``contact_matrices``."""
     n = y.size // 2
     xi, xi_dot = y[:n], y[n:]
     d, grad = stop_penetration(xi, model)
@@ -913,7 +919,10 @@ def modal_forces_stop(y, inp, model):
     B, h, G, _ = _xi_terms_at(xi, xi_dot, model, chain, d, grad)
     rhs = _input_forces(xi, inp, model, chain) + modal_ground_forces(xi, xi_dot, model) - h - G
     modal_tip_contact(xi, xi_dot, model, chain, rhs)
-    K_c, D_c = modal_tip_contact_matrices(xi, xi_dot, model, chain)
+    if contact_matrices:
+        K_c, D_c = modal_tip_contact_matrices(xi, xi_dot, model, chain)
+    else:
+        K_c, D_c = np.zeros((0, 0)), np.zeros((0, 0))
     _subtract_damping_at(xi, xi_dot, model, rhs, d, grad)
     return B, rhs, d, grad, K_c, D_c
 
