@@ -51,6 +51,8 @@ from numba import njit
 
 from ..stops import Stop
 from . import modal as MK
+from .contact import approach_speed
+from .layout import MODEL_SURFACES
 from .linalg import all_finite, cholesky_solve
 
 #: Relative size of the time increment of the jerk's directional difference (s per s of the
@@ -68,6 +70,11 @@ NEWTON_POSITION_SCALE = 1e-6
 #: rad: the phase per sub-step of the fastest resolved mode (``ModalACMSModel.genalpha_step``);
 #: the top mode of the truncated modal basis is left to the numerical dissipation
 RESOLVED_PHASE = 0.5
+#: m: the most the tip may close on a surface it touches (or can reach) in one sub-step: the
+#: trapezoidal average of the stiff, nonlinear contact force over a sub-step is its work only
+#: while the penetration changes little in it (about a tenth of the 0.3 mm under 1 N of the
+#: default Hertz contact, ``params.ContactParams``); a tip pressed at rest keeps the arm's sub-steps
+CONTACT_TRAVEL = 3e-5
 
 
 @njit(cache=True)
@@ -82,25 +89,32 @@ def genalpha_parameters(rho_inf):
 
 
 @njit(cache=True)
-def _iteration_matrix(B, xi_dot, d, g, c_v, c_q, model):
-    """S = B + c_v (D + the stop's damper) + c_q (K + the stop's spring): the Newton matrix,
-    (d, g) the end stop's ``stop_penetration`` at the state. The stop's rank-one terms
-    k_s g g^T, c_s g g^T enter when the arm is past the stop or could reach it within the
-    step (its total turning plus c_v / c_q times its rate)."""
-    n = xi_dot.size
+def _iteration_matrix(B, y, d, g, K_c, D_c, c_v, c_q, model):
+    """S = B + c_v (D + the stop's damper + the contact's) + c_q (K + the stop's spring + the
+    contact's): the Newton matrix at the state y, (d, g) the end stop's ``stop_penetration``
+    there. The stop's rank-one terms k_s g g^T, c_s g g^T enter when the arm is past the stop
+    or could reach it within the step (its total turning plus c_v / c_q times its rate); the
+    tip contact's generalized stiffness K_c and damping D_c at y (``modal.modal_forces_stop``;
+    0 x 0 without surfaces) while the tip is in contact (issue #22: the contact is implicit,
+    no shorter step)."""
+    n = y.size // 2
     K, D = model[MK.MODAL_STIFFNESS], model[MK.MODAL_DAMPING]
     S = B.copy()
     for c in range(n - 6):
         S[6 + c, 6 + c] += c_v * D[c] + c_q * K[c]
     rate = 0.0
     for c in range(n - 6):
-        rate += g[c] * xi_dot[6 + c]
+        rate += g[c] * y[n + 6 + c]
     if d + 2.0 * (c_q / c_v) * max(rate, 0.0) > 0.0:
         scalars = model[MK.MODAL_SCALARS]
         w = c_v * scalars[MK.MODAL_SCALAR_STOP_DAMPING] + c_q * scalars[MK.MODAL_SCALAR_STOP_STIFFNESS]
         for a in range(n - 6):
             for b in range(n - 6):
                 S[6 + a, 6 + b] += w * g[a] * g[b]
+    if K_c.shape[0] == n:  # the tip's contact (0 x 0 without surfaces)
+        for r in range(n):
+            for c in range(n):
+                S[r, c] += c_v * D_c[r, c] + c_q * K_c[r, c]
     return S
 
 
@@ -111,10 +125,10 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     acc_dot = d/dt acc along the motion (a directional difference of the model) filtered by
     one implicit Euler step of h of the stiff modes (module docstring): z solves
     (B + h D + h^2 K) z = B jerk - h K acc (the second row of (I - h A)^-1 [acc, jerk], A the
-    modes' linear first-order system), which is jerk for the slow motion and bounded where
-    h |lambda| >> 1."""
+    modes' linear first-order system; K and D with the tip contact's, ``_iteration_matrix``),
+    which is jerk for the slow motion and bounded where h |lambda| >> 1."""
     n = y.size // 2
-    B, F, d, g = MK.modal_forces_stop(y, inp, model)
+    B, F, d, g, K_c, D_c = MK.modal_forces_stop(y, inp, model)
     acc = cholesky_solve(B, F)
     a = acc.copy()
     delta = alpha_m - alpha_f
@@ -134,7 +148,11 @@ def _start(y, inp, h, alpha_m, alpha_f, model):
     K = model[MK.MODAL_STIFFNESS]
     for c in range(n - 6):
         rhs[6 + c] -= h * K[c] * acc[6 + c]
-    z = cholesky_solve(_iteration_matrix(B, y[n:], d, g, h, h * h, model), rhs)
+    if K_c.shape[0] == n:  # the contact's stiffness, filtered as the modes' (issue #22)
+        for i in range(n):
+            for j in range(n):
+                rhs[i] -= h * K_c[i, j] * acc[j]
+    z = cholesky_solve(_iteration_matrix(B, y, d, g, K_c, D_c, h, h * h, model), rhs)
     for i in range(n):
         a[i] = acc[i] + delta * h * z[i]
     return acc, a
@@ -177,11 +195,14 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                 a1[i] = w * x[i] + (alpha_f * acc[i] - alpha_m * a[i]) / (1.0 - alpha_m)
                 y1[i] = q[i] + h * v[i] + h * h * ((0.5 - beta) * a[i] + beta * a1[i])
                 y1[n + i] = v[i] + h * ((1.0 - gamma) * a[i] + gamma * a1[i])
-            B, F, d, g = MK.modal_forces_stop(y1, inp, model)
+            B, F, d, g, K_c, D_c = MK.modal_forces_stop(y1, inp, model)
             for i in range(n):  # F becomes the residual's negative, F - B x
                 for j in range(n):
                     F[i] -= B[i, j] * x[j]
-            dx = cholesky_solve(_iteration_matrix(B, y1[n:], d, g, c_v, c_q, model), F)
+            try:
+                dx = cholesky_solve(_iteration_matrix(B, y1, d, g, K_c, D_c, c_v, c_q, model), F)
+            except Exception:  # an iterate where B is not positive definite: diverging
+                break
             # the position change of this update over its tolerance (RMS), and the
             # iteration's contraction from the last one: the error left after this update is
             # about theta / (1 - theta) times it (Hairer and Wanner, Solving ODEs II, IV.8)
@@ -200,7 +221,9 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                     theta = theta ** THETA_GROWTH  # accepted on the carried contraction alone
             else:
                 theta = ratio / previous
-                converged = theta < 1.0 and theta / (1.0 - theta) * ratio <= 1.0
+                if theta >= 1.0:  # diverging: the sub-steps are halved (Hairer and Wanner)
+                    break
+                converged = theta / (1.0 - theta) * ratio <= 1.0
             if converged:
                 break
             previous = ratio
@@ -227,6 +250,11 @@ def genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, th
     not converge or the state turns non-finite, up to max_substeps of them; theta: the
     contraction carried in (0: unknown, ``genalpha_substeps``)."""
     steps = max(1, int(math.ceil(dt / max_step - 1e-9)))
+    surfaces = model[MK.MODAL_GROUND][MODEL_SURFACES]
+    if surfaces.shape[0] > 0:  # the tip closing on a surface: CONTACT_TRAVEL a sub-step at most
+        p, v = MK.modal_tip(y, model)
+        travel = dt * approach_speed(p, v, dt, surfaces)
+        steps = max(steps, min(int(math.ceil(travel / CONTACT_TRAVEL)), max_substeps))
     if not 0.0 <= theta < 1.0:
         theta = 0.0
     while True:
