@@ -71,7 +71,7 @@ def test_genalpha_is_the_modal_default_with_its_sub_steps():
     assert omega[2] / (2 * math.pi) == pytest.approx(10.5, rel=0.02)
     assert plant.max_step == pytest.approx(GA.RESOLVED_PHASE / omega[2])  # all but the top mode resolved
     assert Plant(make_model(ACMSParams())).integrator.method == "rk4"  # the paper's plant: unchanged
-    for bad in (-0.1, 1.5, math.nan, "0.5", True):
+    for bad in (-0.1, 0.0, 0.04, 1.5, math.nan, "0.5", True):
         with pytest.raises(ParameterError, match="integrator.rho_inf"):
             IntegratorSettings("genalpha", rho_inf=bad)
     with pytest.raises(ParameterError, match="integrator.newton_tol"):
@@ -146,7 +146,7 @@ def test_undamped_energy_drift_below_half_a_percent_over_ten_seconds():
     assert ros2 > 0.02
 
 
-@pytest.mark.parametrize("rho_inf", [1.0, 0.5, 0.0])
+@pytest.mark.parametrize("rho_inf", [1.0, 0.5, 0.05])
 def test_second_order_under_restarts(rho_inf):
     """Hovering thrusts, a tendon and a tip force on the bent, moving arm for 0.2 s, one
     sub-step per step restarted at every step (as at every communication step): the error
@@ -170,3 +170,44 @@ def test_second_order_under_restarts(rho_inf):
     order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     print(f"\nrho_inf {rho_inf}: errors {np.array(errors)}, order {order}")
     assert order.min() >= 1.9
+
+
+def restarted_step_map(rho_inf, omega_h, substeps, zeta):
+    """The 2x2 map (q, v) -> (q, v) of one communication step of the plant's generalized-alpha
+    scheme on q'' = -q - 2 zeta q' (omega = 1, sub-step h = omega_h): restarted from
+    a_0 = acc_0 + (alpha_m - alpha_f) h z with the jerk filtered as ``genalpha._start`` does,
+    (1 + h c + h^2 k) z = jerk - h k acc, then ``substeps`` steps of the scheme (the module
+    docstring's equations, written out here for the linear case)."""
+    am, af, g, b = GA.genalpha_parameters(rho_inf)
+    h, k, c = omega_h, 1.0, 2.0 * zeta
+    out = np.empty((2, 2))
+    for col, (q, v) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+        acc = -k * q - c * v
+        z = (-k * v - c * acc - h * k * acc) / (1.0 + h * c + h * h * k)
+        a = acc + (am - af) * h * z
+        for _ in range(substeps):
+            q_p, v_p = q + h * v + h * h * (0.5 - b) * a, v + h * (1.0 - g) * a
+            a1 = ((1 - af) * (-k * q_p - c * v_p) + af * acc - am * a) / ((1 - am) + (1 - af) * (k * h * h * b + c * h * g))
+            q, v = q_p + h * h * b * a1, v_p + h * g * a1
+            a, acc = a1, -k * q - c * v
+        out[:, col] = q, v
+    return out
+
+
+def test_restarted_scheme_is_stable():
+    """Restarted at every communication step, the scheme amplifies nothing for the rho_inf the
+    plant takes (integrators.MIN_RHO_INF and up), 1 to 8 sub-steps, damping ratios 0 to 3 and
+    omega h up to 1000; at rho_inf = 0 two sub-steps grow an undamped mode near omega h = 5.8 by
+    1.5 % a step, which is why the plant refuses it."""
+    from acms_fmu.model.integrators import MIN_RHO_INF
+
+    omega_h = np.logspace(-1, 3, 400)
+
+    def radius(rho_inf, substeps, zeta):
+        return max(np.abs(np.linalg.eigvals(restarted_step_map(rho_inf, w, substeps, zeta))).max() for w in omega_h)
+
+    for rho_inf in (MIN_RHO_INF, 0.1, 0.5, 0.9, 1.0):
+        for substeps in range(1, 9):
+            for zeta in (0.0, 0.02, 0.2, 1.0, 3.0):
+                assert radius(rho_inf, substeps, zeta) <= 1.0 + 1e-9
+    assert radius(0.0, 2, 0.0) > 1.01

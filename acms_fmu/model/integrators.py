@@ -34,6 +34,11 @@ from .params import ParameterError
 
 #: the methods; a method's index here is its code in the compiled plant steps
 INTEGRATORS = ("rk4", "dopri5", "ros2", "genalpha")
+#: The least generalized-alpha rho_inf a plant takes: restarted at every communication step from
+#: the filtered jerk (``kernels.genalpha``'s ``_start``), two sub-steps of rho_inf = 0 amplify an
+#: undamped mode near omega h = 5.8 by 1.5 % a step (the restart's linear map,
+#: tests/test_genalpha.py); from rho_inf = 0.03 on, with any sub-steps and damping, none grows
+MIN_RHO_INF = 0.05
 
 
 def default_method(modal: bool) -> str:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .actuation import Actuation
 from .dynamics import ACMSModel
-from .integrators import INTEGRATORS, IntegrationError, check_method, default_method
+from .integrators import INTEGRATORS, MIN_RHO_INF, IntegrationError, check_method, default_method
 from .kernels.forces import GROUND_MAX_STEP
 from .kernels.rotors import initial_rotor_speeds
 from .kernels.step import STEPS
@@ -51,9 +51,10 @@ class IntegratorSettings:
             if not (is_finite_number(v) and v > 0):
                 raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
         v = self.rho_inf
-        if not (is_number(v) and 0.0 <= v <= 1.0):
-            raise ParameterError(f"integrator.rho_inf = {v!r} is invalid: must be a number in [0, 1] (the "
-                                 "generalized-alpha spectral radius at infinite frequency; 1: no numerical dissipation)")
+        if not (is_number(v) and MIN_RHO_INF <= v <= 1.0):
+            raise ParameterError(f"integrator.rho_inf = {v!r} is invalid: must be a number in [{MIN_RHO_INF:g}, 1] (the "
+                                 "generalized-alpha spectral radius at infinite frequency; 1: no numerical dissipation; "
+                                 "below, the restart at every step can amplify an undamped mode)")
         n = self.max_substeps
         if not (is_integer(n) and n >= 1):
             raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")

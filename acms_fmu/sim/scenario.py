@@ -107,7 +107,7 @@ KEYS: list[tuple[str, str, str, str]] = [
      "plant.arm.routing = \"disks\"), dopri5 only for a one-section plant"),
     ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
     ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
-    ("integrator.rho_inf", "", "0.5", "genalpha: spectral radius at infinite frequency, in [0, 1] (1: no "
+    ("integrator.rho_inf", "", "0.5", "genalpha: spectral radius at infinite frequency, in [0.05, 1] (1: no "
      "numerical dissipation)"),
     ("integrator.newton_tol", "", "1e-6", "genalpha: Newton tolerance, relative to a sub-step's position "
      "increment, > 0"),
