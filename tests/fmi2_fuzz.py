@@ -17,9 +17,10 @@ import math
 import sys
 import zipfile
 from pathlib import Path
-from xml.etree import ElementTree as ET
 
 import numpy as np
+
+from fuzz_binary import LOG, BinaryFMU, record
 
 LOGGER = C.CFUNCTYPE(None, C.c_void_p, C.c_char_p, C.c_int, C.c_char_p, C.c_char_p)
 
@@ -29,27 +30,21 @@ class Callbacks(C.Structure):
                 ("stepFinished", C.c_void_p), ("componentEnvironment", C.c_void_p)]
 
 
-LOG: list[tuple[int, str]] = []
-
-
 @LOGGER
 def _logger(env, instance, status, category, message):
-    LOG.append((status, (message or b"").decode("utf-8", "replace")))
+    record(status, message)
 
 
 CALLBACKS = Callbacks(_logger, None, None, None, None)
 VR = C.c_uint
 
 
-class FMU:
+class FMU(BinaryFMU):
     def __init__(self, root: Path):
-        self.root = root
-        md = ET.parse(root / "modelDescription.xml").getroot()
-        self.name = md.get("modelName")
-        self.guid = md.get("guid").encode()
-        self.vr = {v.get("name"): int(v.get("valueReference")) for v in md.iter("ScalarVariable")}
-        self.causality = {v.get("name"): v.get("causality") for v in md.iter("ScalarVariable")}
-        self.lib = C.CDLL(str(root / "binaries" / "linux64" / f"{self.name}.so"))
+        super().__init__(root, "linux64")
+        variables = list(self.md.iter("ScalarVariable"))
+        self.vr = {v.get("name"): int(v.get("valueReference")) for v in variables}
+        self.causality = {v.get("name"): v.get("causality") for v in variables}
         f = self.lib
         f.fmi2Instantiate.restype = C.c_void_p
         f.fmi2Instantiate.argtypes = [C.c_char_p, C.c_int, C.c_char_p, C.c_char_p, C.c_void_p, C.c_int, C.c_int]
@@ -77,7 +72,7 @@ class FMU:
         return (self.root / "resources").as_uri().encode()
 
     def instantiate(self, name=b"fuzz", kind=1, guid=None, uri=None, callbacks=True, logging=0):
-        return self.lib.fmi2Instantiate(name, kind, self.guid if guid is None else guid,
+        return self.lib.fmi2Instantiate(name, kind, self.token if guid is None else guid,
                                         self.uri if uri is None else uri,
                                         C.byref(CALLBACKS) if callbacks else None, 0, logging)
 
@@ -161,7 +156,7 @@ def main(reference_dir: str) -> dict[str, int]:
     out["instantiate wrong GUID"] = int(bool(ref.instantiate(guid=b"{00000000-0000-0000-0000-000000000000}")))
     out["instantiate empty GUID"] = int(bool(ref.instantiate(guid=b"")))
     out["instantiate Model Exchange"] = int(bool(ref.instantiate(kind=0)))
-    out["instantiate NULL resources"] = int(bool(f.fmi2Instantiate(b"fuzz", 1, ref.guid, None, C.byref(CALLBACKS), 0, 0)))
+    out["instantiate NULL resources"] = int(bool(f.fmi2Instantiate(b"fuzz", 1, ref.token, None, C.byref(CALLBACKS), 0, 0)))
     out["instantiate http resources"] = int(bool(ref.instantiate(uri=b"http://example.com/resources")))
     out["instantiate missing resources"] = int(bool(ref.instantiate(uri=b"file:///nonexistent/resources")))
     out["instantiate non-UTF-8 resources"] = int(bool(ref.instantiate(uri=b"file:///" + bad_utf8)))

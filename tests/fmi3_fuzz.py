@@ -16,33 +16,30 @@ import json
 import struct
 import sys
 from pathlib import Path
-from xml.etree import ElementTree as ET
+
+from fuzz_binary import LOG, BinaryFMU, record
 
 LOG_MESSAGE = C.CFUNCTYPE(None, C.c_void_p, C.c_int, C.c_char_p, C.c_char_p)
-LOG: list[tuple[int, str]] = []
 
 
 @LOG_MESSAGE
 def _log(env, status, category, message):
-    LOG.append((status, (message or b"").decode("utf-8", "replace")))
+    record(status, message)
 
 
 VR = C.c_uint32
 B = C.c_bool
 
 
-class FMU:
+class FMU(BinaryFMU):
     def __init__(self, root: Path):
-        self.root = root
-        md = ET.parse(root / "modelDescription.xml").getroot()
-        self.name = md.get("modelName")
-        self.token = md.get("instantiationToken").encode()
+        super().__init__(root, "x86_64-linux")
         self.vr, self.size = {}, {}
-        for v in md.find("ModelVariables"):
+        for v in self.md.find("ModelVariables"):
             self.vr[v.get("name")] = int(v.get("valueReference"))
             dim = v.find("Dimension")
             self.size[v.get("name")] = int(dim.get("start")) if dim is not None else 1
-        self.lib = f = C.CDLL(str(root / "binaries" / "x86_64-linux" / f"{self.name}.so"))
+        f = self.lib
         f.fmi3InstantiateCoSimulation.restype = C.c_void_p
         f.fmi3InstantiateCoSimulation.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, B, B, B, B, C.c_void_p,
                                                   C.c_size_t, C.c_void_p, LOG_MESSAGE, C.c_void_p]

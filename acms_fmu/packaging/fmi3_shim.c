@@ -494,16 +494,21 @@ static const fmi2ValueReference *boolean_elements(Instance3 *inst, const char *c
     return elements;
 }
 
+/* the start of fmi3Get/SetBoolean: the instance, the arrays checked, and the n 2.0 elements
+   and their value buffer b */
+#define BOOLEANS3(call)                                                                            \
+    BEGIN3(c)                                                                                      \
+    ARRAYS3(call, vr, nvr, values, nValues)                                                        \
+    size_t n = 0;                                                                                  \
+    fmi2Boolean *b = NULL;                                                                         \
+    const fmi2ValueReference *elements = boolean_elements(inst, call, vr, nvr, nValues, &n, &b);   \
+    if (!elements)                                                                                 \
+        return fmi3Error;
+
 EXPORT3 fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean values[],
                                   size_t nValues)
 {
-    BEGIN3(c)
-    ARRAYS3("fmi3GetBoolean", vr, nvr, values, nValues)
-    size_t n = 0;
-    fmi2Boolean *b = NULL;
-    const fmi2ValueReference *elements = boolean_elements(inst, "fmi3GetBoolean", vr, nvr, nValues, &n, &b);
-    if (!elements)
-        return fmi3Error;
+    BOOLEANS3("fmi3GetBoolean")
     fmi2Status status = fmi2GetBoolean(inst->inner, elements, n, b);
     for (size_t i = 0; i < n; i++)
         values[i] = status < fmi2Error && b[i] != fmi2False;
@@ -513,13 +518,7 @@ EXPORT3 fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[],
 EXPORT3 fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                   const fmi3Boolean values[], size_t nValues)
 {
-    BEGIN3(c)
-    ARRAYS3("fmi3SetBoolean", vr, nvr, values, nValues)
-    size_t n = 0;
-    fmi2Boolean *b = NULL;
-    const fmi2ValueReference *elements = boolean_elements(inst, "fmi3SetBoolean", vr, nvr, nValues, &n, &b);
-    if (!elements)
-        return fmi3Error;
+    BOOLEANS3("fmi3SetBoolean")
     for (size_t i = 0; i < n; i++) /* read as bytes: a host's byte other than 0 or 1 is true */
         b[i] = ((const uint8_t *)values)[i] ? fmi2True : fmi2False;
     return status3(fmi2SetBoolean(inst->inner, elements, n, b));
