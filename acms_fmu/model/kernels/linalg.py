@@ -73,6 +73,19 @@ def matvec(A, x):
 
 
 @njit(cache=True)
+def matvec_transposed(A, x):
+    """A^T x for a small dense matrix (loops, as :func:`matvec`)."""
+    m, n = A.shape
+    y = np.empty(n)
+    for j in range(n):
+        s = 0.0
+        for i in range(m):
+            s += A[i, j] * x[i]
+        y[j] = s
+    return y
+
+
+@njit(cache=True)
 def put(dst, at, src, start, n):
     """dst[at:at + n] = src[start:start + n] as a loop: numba's slice assignment links in the
     string formatting of its shape-mismatch error, seconds of compiling per caller."""

@@ -54,7 +54,8 @@ from ..stops import Stop
 from .contact import CONTACT_SIZE, tip_contact, tip_contact_matrices
 from .forces import ground_forces
 from .layout import MODEL_SURFACES
-from .linalg import all_finite, cholesky_solve
+from .attitude import euler_frames
+from .linalg import all_finite, cholesky_solve, matvec, matvec_transposed
 from .section import curvature_functions, stop_dissipation
 
 # --- layouts: the model constants and the held inputs ---------------------------------------
@@ -422,43 +423,6 @@ def _routed_tendons_at(pos, rot, jp, jo, disks, holes, base):
 # --- attitude and small vector helpers ----------------------------------------------------
 
 @njit(cache=True, inline="always")
-def _attitude(xi, xi_dot):
-    """R_q (eq. 1), Q (eq. 3) and Q_dot for the Euler angles xi[3:6] and their rates."""
-    cr, sr = math.cos(xi[3]), math.sin(xi[3])
-    cp, sp = math.cos(xi[4]), math.sin(xi[4])
-    cy, sy = math.cos(xi[5]), math.sin(xi[5])
-    rd, pd = xi_dot[3], xi_dot[4]
-    R = np.empty((3, 3))
-    R[0, 0], R[0, 1], R[0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-    R[1, 0], R[1, 1], R[1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-    R[2, 0], R[2, 1], R[2, 2] = -sp, cp * sr, cp * cr
-    Q = np.zeros((3, 3))
-    Q[0, 0], Q[0, 2] = 1.0, -sp
-    Q[1, 1], Q[1, 2] = cr, sr * cp
-    Q[2, 1], Q[2, 2] = -sr, cr * cp
-    Qd = np.zeros((3, 3))
-    Qd[0, 2] = -cp * pd
-    Qd[1, 1], Qd[1, 2] = -sr * rd, cr * cp * rd - sr * sp * pd
-    Qd[2, 1], Qd[2, 2] = -cr * rd, -sr * cp * rd - cr * sp * pd
-    return R, Q, Qd
-
-
-@njit(cache=True)
-def _mv(A, x, transpose):
-    """A x (or A^T x) for small dense A: loops, not numba's BLAS-backed ``@`` (slower to
-    compile and, at these sizes, to call)."""
-    rows, cols = A.shape
-    y = np.zeros(cols if transpose else rows)
-    for i in range(rows):
-        for j in range(cols):
-            if transpose:
-                y[j] += A[i, j] * x[i]
-            else:
-                y[i] += A[i, j] * x[j]
-    return y
-
-
-@njit(cache=True, inline="always")
 def _cross3(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
@@ -525,10 +489,10 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
     m_q, g = scalars[MODAL_SCALAR_UAV_MASS], scalars[MODAL_SCALAR_GRAVITY]
     mass, inertia, Iq = model[MODAL_BODY_MASS], model[MODAL_BODY_INERTIA], model[MODAL_UAV_INERTIA]
     qd = xi_dot[6:]
-    R, Q, Qd = _attitude(xi, xi_dot)
+    R, Q, Qd = euler_frames(xi, xi_dot)
     phid = xi_dot[3:6]
-    wb = _mv(Q, phid, False)  # the UAV's body rates omega^q
-    qdp = _mv(Qd, phid, False)  # its bias angular acceleration
+    wb = matvec(Q, phid)  # the UAV's body rates omega^q
+    qdp = matvec(Qd, phid)  # its bias angular acceleration
     gb = np.array([g * R[2, 0], g * R[2, 1], g * R[2, 2]])  # R^T (g e3)
     M = np.zeros((n, n))
     h = np.zeros(n)
@@ -539,8 +503,8 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
         G[i] = m_q * gb[i]
         for j in range(3):
             M[3 + i, 3 + j] = Iq[i, j]
-    iw = _mv(Iq, wb, False)
-    hq = _mv(Iq, qdp, False)
+    iw = matvec(Iq, wb)
+    hq = matvec(Iq, qdp)
     x = np.empty(3)
     _cross3(wb, iw, x)
     for i in range(3):
@@ -554,9 +518,9 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
             e[:] = 0.0
             e[j] = 1.0
             _cross3(wb, e, x)
-            y = _mv(Iq, x, False)
+            y = matvec(Iq, x)
             z = np.empty(3)
-            _cross3(wb, _mv(Iq, e, False), z)
+            _cross3(wb, matvec(Iq, e), z)
             for i in range(3):
                 A[3 + i, 3 + j] += y[i] + z[i]
     m_arm = 0.0
@@ -755,7 +719,7 @@ def modal_coriolis_matrix(xi, xi_dot, model):
     """C(xi, xi_dot) = W^T (A W + M_nu W_dot) (Kane factorization: B_dot - 2 C skew)."""
     M, _, _, _, A, R, Q, Qd = _local_terms(xi, xi_dot, model, body_chain(xi, xi_dot, model, True), True)
     n = xi.size
-    wb = _mv(Q, xi_dot[3:6], False)
+    wb = matvec(Q, xi_dot[3:6])
     # W_dot = blkdiag(-skew(w) R^T, Q_dot, 0)
     Wd = np.zeros((n, n))
     for i in range(3):
@@ -795,15 +759,15 @@ def _tendon_forces(tensions, model, chain):
 @njit(cache=True)
 def _input_forces(xi, inp, model, chain):
     n = xi.size
-    R, Q, _ = _attitude(xi, np.zeros(n))
+    R, Q, _ = euler_frames(xi, np.zeros(n))
     u = inp[MODAL_INPUT_U:MODAL_INPUT_U + n].copy()
     F = inp[MODAL_INPUT_BODY_FORCE:MODAL_INPUT_BODY_FORCE + 3].copy()
     tw = inp[MODAL_INPUT_WORLD_TORQUE:MODAL_INPUT_WORLD_TORQUE + 3]
-    tau = inp[MODAL_INPUT_BODY_TORQUE:MODAL_INPUT_BODY_TORQUE + 3] + _mv(R, tw, True)
+    tau = inp[MODAL_INPUT_BODY_TORQUE:MODAL_INPUT_BODY_TORQUE + 3] + matvec_transposed(R, tw)
     ft = inp[MODAL_INPUT_TIP_FORCE:MODAL_INPUT_TIP_FORCE + 3]
     if ft[0] != 0.0 or ft[1] != 0.0 or ft[2] != 0.0:  # J_tip^T f through the exact tip Jacobian
         tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
-        ftb = _mv(R, ft, True)
+        ftb = matvec_transposed(R, ft)
         p = chain[0][tip].copy()
         x = np.empty(3)
         _cross3(p, ftb, x)
@@ -812,8 +776,8 @@ def _input_forces(xi, inp, model, chain):
             tau[i] += x[i]
         for c in range(n - 6):
             u[6 + c] += chain[2][tip, 0, c] * ftb[0] + chain[2][tip, 1, c] * ftb[1] + chain[2][tip, 2, c] * ftb[2]
-    u[0:3] += _mv(R, F, False)  # eq. 27
-    u[3:6] += _mv(Q, tau, True)  # eq. 28 corrected
+    u[0:3] += matvec(R, F)  # eq. 27
+    u[3:6] += matvec_transposed(Q, tau)  # eq. 28 corrected
     u[6:] += _tendon_forces(inp[MODAL_INPUT_TENSIONS:MODAL_INPUT_TENSIONS + 3], model, chain)
     return u
 
@@ -843,7 +807,7 @@ def modal_tip_contact(xi, xi_dot, model, chain, u):
     if surfaces.shape[0] == 0:
         return np.zeros(CONTACT_SIZE)
     tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
-    R, Q, _ = _attitude(xi, xi_dot)
+    R, Q, _ = euler_frames(xi, xi_dot)
     return tip_contact(xi, xi_dot, R, Q, chain[0][tip].copy(), chain[2][tip].copy(), surfaces, u)
 
 
@@ -855,7 +819,7 @@ def modal_tip_contact_matrices(xi, xi_dot, model, chain):
     if surfaces.shape[0] == 0:
         return np.zeros((0, 0)), np.zeros((0, 0))
     tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
-    R, Q, _ = _attitude(xi, xi_dot)
+    R, Q, _ = euler_frames(xi, xi_dot)
     return tip_contact_matrices(xi, xi_dot, R, Q, chain[0][tip].copy(), chain[2][tip].copy(), surfaces)
 
 
@@ -1026,7 +990,7 @@ def modal_ros2_advance(y, inp, dt, max_step, model):
         y2[n:] += h * k1v
         B2, F2 = modal_forces(y2, inp, model)
         a2 = cholesky_solve(B2, F2)
-        k2x, k2v = _ros2_solve(S, B0, y2[n:] - 2.0 * k1x, _mv(B0, a2 - 2.0 * k1v, False), gh, K, k_s, g)
+        k2x, k2v = _ros2_solve(S, B0, y2[n:] - 2.0 * k1x, matvec(B0, a2 - 2.0 * k1v), gh, K, k_s, g)
         y[:n] += h * (1.5 * k1x + 0.5 * k2x)
         y[n:] += h * (1.5 * k1v + 0.5 * k2v)
     return y
@@ -1072,12 +1036,12 @@ def modal_tip(y, model):
     chain = _chain_rates(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS],
                          model[MODAL_BODY_SEG][tip:tip + 1], model[MODAL_BODY_SIGMA][tip:tip + 1],
                          scalars[MODAL_SCALAR_BASE_OFFSET], False)
-    R, Q, _ = _attitude(xi, xi_dot)
-    arm = _mv(R, chain[0][0], False)  # R p
-    omega = _mv(R, _mv(Q, xi_dot[3:6], False), False)
+    R, Q, _ = euler_frames(xi, xi_dot)
+    arm = matvec(R, chain[0][0])  # R p
+    omega = matvec(R, matvec(Q, xi_dot[3:6]))
     swing = np.empty(3)
     _cross3(omega, arm, swing)
-    velocity = xi_dot[0:3] + swing + _mv(R, _mv(chain[2][0], xi_dot[6:], False), False)
+    velocity = xi_dot[0:3] + swing + matvec(R, matvec(chain[2][0], xi_dot[6:]))
     return xi[0:3] + arm, velocity
 
 
