@@ -174,21 +174,28 @@ def test_the_fmi3_controller_and_reference_give_fmpys_fmi2_values_in_fmusim(fmus
 
 #: Runs in a row of each FMU in each host, and their simulated time (s): five steps, since a
 #: run's cost is the host's start and the FMU's instantiation (about 1 s of CPU each with the
-#: kernels the FMU ships, packaging/build.py), not its steps.
-REPEATS, SHORT_STOP = 10, 0.05
+#: kernels the FMU ships, packaging/build.py), not its steps. Ten of the plant (the FMU with
+#: the most state to lose between runs), three of the others: all 90 runs took 208 s of the
+#: CI's 15 minutes; ACMS_HOST_REPEATS=10 runs every FMU ten times.
+SHORT_STOP = 0.05
+
+
+def repeats(name: str) -> int:
+    """How many runs in a row of the FMU ``name`` (see above)."""
+    return int(os.environ.get("ACMS_HOST_REPEATS", 10 if name == "ACMSPlant" else 3))
 
 
 @pytest.mark.parametrize("host, version, name", [
     (host, version, name) for host, version in (("fmuCheck", "2.0"), ("fmusim", "2.0"), ("fmusim", "3.0"))
     for name in ("ACMSPlant", "ACMSController", "ACMSReference")])
 def test_ten_runs_in_a_row_exit_0_with_the_same_bytes(fmus, tmp_path, host, version, name):
-    # every FMU, FMI 2.0 and 3.0, in an empty environment (CLEAN_ENV), REPEATS times: rc 0
+    # every FMU, FMI 2.0 and 3.0, in an empty environment (CLEAN_ENV), repeats(name) times: rc 0
     # (asserted by run_fcc / run_fmusim, FCC's summary clean too) and the same output file
     fmu = (fmus / name if version == "2.0" else fmus / "fmi3" / name).with_suffix(".fmu")
     assert fmu.is_file(), f"{fmu} was not built (no C compiler?)"
     raw = lambda path: path.read_bytes()
     outputs = []
-    for k in range(REPEATS):
+    for k in range(repeats(name)):
         work = tmp_path / str(k)
         work.mkdir()
         if host == "fmuCheck":

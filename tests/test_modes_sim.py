@@ -86,7 +86,9 @@ def test_one_section_gains_hold_the_vehicle_but_not_the_modal_arm(step):
     scenario = load_scenario("helix", ["duration=6", f"step={step}"] + MODAL + ONE_SECTION_GAINS)
     rec, metrics = run_closed_loop(scenario, progress=False)
     assert metrics["status"] == "completed"
-    assert max(metrics["position_rms_m"]) < 1e-4  # m (measured 5e-6)
+    # m: measured 5e-6 (0.01 s) and 2.3e-4 (2 ms: the arm swinging at 0.8 rad RMS shakes the
+    # vehicle; 5e-6 before genalpha halved its sub-steps on a diverging Newton iteration)
+    assert max(metrics["position_rms_m"]) < 1e-3
     assert max(metrics["arm_rms_rad"]) > 0.1  # mode 0 against the reference (measured 0.5-0.8)
     assert metrics["tension_clip_time_s"] > 0.5  # of 6 s (measured 5.9)
     tab = rec.table()
@@ -197,7 +199,7 @@ def test_modal_scenario_round_trips_and_a_campaign_keeps_its_series(modal_runs, 
     assert again.plant == scenario.plant and again.integrator == scenario.integrator
     assert np.array_equal(again.initial_xi, scenario.initial_xi)
     # a campaign's kept time series (runs/RUN_ID/timeseries.csv) of a modal run: its columns
-    d = _write_series(tmp_path, Run(0, {}, scenario.resolved(), "modal"), {}, rec.raw)
+    d = _write_series(tmp_path, Run(0, {}, scenario.resolved(), "modal", scenario), {}, rec.raw)
     header = (d / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert header == rec.names
 

@@ -74,15 +74,8 @@ def matvec(A, x):
 
 @njit(cache=True)
 def matvec_transposed(A, x):
-    """A^T x for a small dense matrix (loops, as :func:`matvec`)."""
-    m, n = A.shape
-    y = np.empty(n)
-    for j in range(n):
-        s = 0.0
-        for i in range(m):
-            s += A[i, j] * x[i]
-        y[j] = s
-    return y
+    """A^T x for a small dense matrix (:func:`matvec` of the transposed view)."""
+    return matvec(A.T, x)
 
 
 @njit(cache=True)
