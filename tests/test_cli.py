@@ -40,8 +40,19 @@ def test_params_round_trip_and_bad_file(tmp_path, capsys):
     assert main(["params", "--write", str(path)]) == 0
     assert main(["params", "--check", str(path)]) == 0
     from acms_fmu.model.params import ACMSParams
-    assert ACMSParams.from_toml(path) == ACMSParams()  # the defaults, bit for bit
     text = path.read_text()
+    # the defaults to the 12 significant digits printed (3.2 + 3 * 0.091 reads 3.473, not
+    # 3.4730000000000003); integers, booleans and text exact
+    read, defaults = ACMSParams.from_toml(path).to_dict(), ACMSParams().to_dict()
+    assert read.keys() == defaults.keys()
+    for section, values in defaults.items():
+        for key, value in values.items():
+            if isinstance(value, float) or (isinstance(value, list) and value and isinstance(value[0], float)):
+                assert read[section][key] == pytest.approx(value, rel=5e-12, abs=0), f"{section}.{key}"
+            else:
+                assert read[section][key] == value, f"{section}.{key}"
+    assert "\nmass = 3.473\n" in text
+    assert not re.search(r"\d{13}", text), "a number printed with more than 12 digits"
     # every value under its unit and meaning (a count has no unit)
     assert "# kg: UAV mass without the arm\nmass = " in text and "\n# N: maximum thrust per rotor\n" in text
     assert "\n# number of rotors" in text

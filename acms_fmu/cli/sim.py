@@ -258,21 +258,42 @@ def _cmd_scenario(args) -> int:
     return 0
 
 
+#: significant digits of the numbers ``acms params`` prints (a default computed as 3.2 + 3 * 0.091
+#: reads 3.473, not 3.4730000000000003); a run's own params.toml keeps every value exact
+PRINTED_DIGITS = 12
+_FLOAT_TOKEN = r"-?(?:\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)"
+
+
+def readable_float(text: str) -> str:
+    """A TOML float (``text``) with at most :data:`PRINTED_DIGITS` significant digits, still a
+    TOML float (``15.0`` stays ``15.0``, ``207000000000.0`` reads ``2.07e+11``)."""
+    shown = format(float(text), f".{PRINTED_DIGITS}g")
+    return shown if any(c in shown for c in ".en") else shown + ".0"
+
+
 def params_with_units(params: ACMSParams) -> str:
     """The parameters as TOML (:meth:`ACMSParams.to_toml`), each value under a comment with its
-    unit and meaning (the fields' metadata): the file ``acms params > my.toml`` writes."""
+    unit and meaning (the fields' metadata), numbers to :data:`PRINTED_DIGITS` significant
+    digits: the file ``acms params > my.toml`` writes."""
     import dataclasses
+    import re
+
+    from .. import __version__
 
     notes = {f"{section.name}.{f.name}": f.metadata for section in dataclasses.fields(params)
              for f in dataclasses.fields(getattr(params, section.name))}
-    lines, table = [], ""
+    lines, table = [f"# acms {__version__} default parameters; numbers to {PRINTED_DIGITS} significant "
+                    "digits (a run's params.toml holds the exact values)"], ""
     for line in params.to_toml().splitlines():
         if line.startswith("["):
             table = line.strip("[]")
         elif " = " in line and f"{table}.{line.split(' = ', 1)[0]}" in notes:
-            meta = notes[f"{table}.{line.split(' = ', 1)[0]}"]
+            key, value = line.split(" = ", 1)
+            meta = notes[f"{table}.{key}"]
             unit = f"{meta['unit']}: " if meta.get("unit") else ""
             lines.append(f"# {unit}{meta.get('description', '')}")
+            if not value.startswith(("\"", "'")):  # numbers and lists of numbers (not text)
+                line = f"{key} = " + re.sub(_FLOAT_TOKEN, lambda m: readable_float(m.group()), value)
         lines.append(line)
     return "\n".join(lines) + "\n"
 
