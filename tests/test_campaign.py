@@ -339,7 +339,7 @@ def _row(run_id: str) -> dict:
     return {"run_id": run_id, "index": 0, "status": "completed", "reason": "", "position_rms_norm_m": 0.5}
 
 
-def test_resume_keeps_run_ids_as_text_and_drops_foreign_and_repeated_rows(tmp_path):
+def test_resume_keeps_run_ids_as_text_and_refuses_or_drops_foreign_rows(tmp_path):
     from acms_fmu.studies.campaign import ResultTable
     # a hash that reads as a number: 1e51234567890123 parsed as a float is inf, and the run ran again
     ids = ["1e51234567890123", "00000000000000aa", "0123456789abcdef"]
@@ -350,8 +350,14 @@ def test_resume_keeps_run_ids_as_text_and_drops_foreign_and_repeated_rows(tmp_pa
         fh.write("ffffffffffffffff,0,completed" + "," * (len(t0.columns) - 3) + "\n")  # a run of another spec
         fh.write("garbage,,,\n")  # not a row of this table
         fh.write("0123456789abcdef,0,compl")  # cut by an interruption: dropped without a word
+    # another spec's row: refused naming the folder and --force, the table untouched
+    before = (tmp_path / "runs.csv").read_bytes()
+    with pytest.raises(ParameterError, match="--force") as refused:
+        ResultTable(tmp_path, [], ids, log=lambda *a: None)
+    assert str(tmp_path) in str(refused.value) and "1 run(s)" in str(refused.value)
+    assert (tmp_path / "runs.csv").read_bytes() == before
     warnings = []
-    t = ResultTable(tmp_path, [], ids, log=warnings.append)
+    t = ResultTable(tmp_path, [], ids, log=warnings.append, force=True)
     assert t.done() == set(ids)
     assert warnings and "2 row(s) of other runs" in warnings[0] and "1 repeated row(s)" in warnings[0]
     t.write_parquet()
@@ -359,6 +365,20 @@ def test_resume_keeps_run_ids_as_text_and_drops_foreign_and_repeated_rows(tmp_pa
     with open(tmp_path / "runs.csv", newline="") as fh:
         csv_ids = [r["run_id"] for r in csv.DictReader(fh)]
     assert sorted(csv_ids) == sorted(ids) == sorted(pq.read_table(tmp_path / "runs.parquet")["run_id"].to_pylist())
+
+
+def test_a_campaign_into_another_specs_folder_is_refused_naming_force(tmp_path, capsys):
+    from acms_fmu.studies.campaign import ResultTable
+    out = tmp_path / "out"
+    out.mkdir()
+    ResultTable(out, [], ["ffffffffffffffff"], log=lambda *a: None).add([_row("ffffffffffffffff")])
+    before = (out / "runs.csv").read_bytes()
+    path = write(tmp_path, 'scenario = "helix"\n[set]\nduration = 0.1\n')
+    assert main(["campaign", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "--force" in err and "another spec" in err
+    listing = sorted(p.name for p in out.iterdir())
+    assert (out / "runs.csv").read_bytes() == before and listing == ["runs.csv", "runs.parquet"]
 
 
 def test_a_runs_csv_that_cannot_be_read_runs_again_with_a_warning(tmp_path):

@@ -472,19 +472,21 @@ class ResultTable:
     (rewritten from it, at most every ``parquet_every`` s and at the end)."""
 
     def __init__(self, out_dir: Path, factor_keys: list[str], run_ids=None, parquet_every: float = 2.0,
-                 log=print):
-        """run_ids: the spec's runs; a row of another run found on resume is dropped."""
+                 log=print, force: bool = False):
+        """run_ids: the spec's runs. A runs.csv holding rows of other runs (another spec's, or
+        an earlier version of this one) is refused with a ParameterError naming the folder and
+        ``--force``; ``force`` drops those rows instead (with a warning)."""
         self.out_dir = Path(out_dir)
         self.csv_path, self.parquet_path = self.out_dir / "runs.csv", self.out_dir / "runs.parquet"
         self.columns = RUN_COLUMNS + list(factor_keys) + METRIC_COLUMNS + FINAL_COLUMNS + ["worker"]
         self.rows: dict[str, dict] = {}
         self._every, self._written = parquet_every, 0.0
-        self._read(None if run_ids is None else set(run_ids), log)
+        self._read(None if run_ids is None else set(run_ids), log, force)
 
-    def _read(self, run_ids: set[str] | None, log) -> None:
+    def _read(self, run_ids: set[str] | None, log, force: bool = False) -> None:
         if not self.csv_path.is_file():
             return
-        cut, foreign, repeated = False, 0, 0
+        cut, foreign, repeated, others = False, 0, 0, 0
         csv.field_size_limit(CSV_CELL_LIMIT)
         try:
             with open(self.csv_path, newline="") as fh:
@@ -498,6 +500,7 @@ class ResultTable:
                     run_id = rec.get("run_id") or ""
                     if (run_ids is not None and run_id not in run_ids) or rec.get("status") not in STATUSES:
                         foreign += 1  # another spec's run, or not a row of ours at all
+                        others += rec.get("status") in STATUSES
                         continue
                     repeated += run_id in self.rows
                     # the run id stays text: a hash such as "1e50..." is not a number
@@ -506,6 +509,11 @@ class ResultTable:
             log(f"warning: {self.csv_path} cannot be read ({exc}); its runs will run again")
             self.rows.clear()
             header = []
+        if others and not force:  # never mixed, never lost: nothing is written
+            raise ParameterError(
+                f"{self.out_dir} holds the results of {others} run(s) that are not runs of this campaign spec "
+                f"(another spec's, or of an earlier version of this one: {self.csv_path}); give another --out, "
+                "or --force to drop those rows and run this spec there")
         if foreign or repeated:
             log(f"warning: {self.csv_path}: {foreign} row(s) of other runs or not rows of this table dropped, "
                 f"{repeated} repeated row(s) kept once")
@@ -656,9 +664,11 @@ def batch_size(n_runs: int, n_workers: int, requested: int = 0) -> int:
 
 
 def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, scheduler: str | None = None,
-                 progress: bool | None = None, dashboard: bool = True, log=print, figures: bool = True) -> dict:
+                 progress: bool | None = None, dashboard: bool = True, log=print, figures: bool = True,
+                 force: bool = False) -> dict:
     """Run what is missing of the spec into out_dir; returns a summary (counts, paths).
-    ``figures``: the summary's PNGs too (summary.md always)."""
+    ``figures``: the summary's PNGs too (summary.md always). An out_dir holding other runs'
+    results is refused (:class:`ResultTable`) unless ``force``."""
     from .campaign_report import write_report
 
     out_dir = Path(out_dir)
@@ -671,7 +681,7 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
             raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
     out_dir.mkdir(parents=True, exist_ok=True)
     factor_keys = [f.key for f in spec.factors]
-    table = ResultTable(out_dir, factor_keys, [r.run_id for r in runs], log=log)
+    table = ResultTable(out_dir, factor_keys, [r.run_id for r in runs], log=log, force=force)
     done = table.done()
     todo = [r for r in runs if r.run_id not in done]
     by_id = {r.run_id: r for r in runs}
@@ -818,6 +828,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: the cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true",
+                   help="run into an --out that holds other runs' results (another spec's), dropping those rows "
+                        "(without it such a folder is refused; the same spec's runs are always resumed)")
     p.set_defaults(func=cmd_campaign)
     return p
 
@@ -827,7 +840,8 @@ def cmd_campaign(args) -> int:
         raise ParameterError(f"--workers {args.workers} is invalid: must be >= 1")
     spec = load_spec(args.spec)
     out = Path(args.out or f"out/campaign-{spec.name}")
-    result = run_campaign(spec, out, args.workers, args.scheduler, progress=False if args.quiet else None)
+    result = run_campaign(spec, out, args.workers, args.scheduler, progress=False if args.quiet else None,
+                          force=args.force)
     print(f"campaign {spec.name}: {result['runs']} runs ({result['ran']} run now in {result['elapsed_s']:.1f} s), "
           f"{result['failed']} not completed")
     for p in [*result["table"], *result["report"]]:
