@@ -129,3 +129,22 @@ def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, 
 def test_real_time_factors_below_one_are_not_shown_as_zero():
     from acms_fmu.cli.sim import realtime_factor
     assert [realtime_factor(v) for v in (508.3, 12.0, 0.4, 0.0123, None)] == ["508", "12", "0.4", "0.012", "unmeasured"]
+
+
+def test_reproduce_never_writes_over_an_earlier_series(tmp_path, monkeypatch, capsys):
+    from acms_fmu.sim.output import earlier_series, run_folder
+    series = tmp_path / "out" / "reproduce"
+    (series / "helix-nominal").mkdir(parents=True)
+    (series / "helix-nominal" / "metrics.json").write_text("{}")
+    # --out an earlier series: refused before any run, naming the folder and --force, nothing touched
+    assert main(["reproduce", "--out", str(series), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(series) in err and "--force" in err and "helix-nominal/metrics.json" in err
+    assert sorted(p.name for p in series.iterdir()) == ["helix-nominal"]
+    # no --out: a fresh folder beside it
+    monkeypatch.chdir(tmp_path)
+    assert run_folder(None, "out/reproduce", earlier=earlier_series)[0] == Path("out/reproduce-2")
+    (series / "helix-nominal" / "metrics.json").unlink()
+    (series / "summary.json").write_text("{}")
+    assert run_folder(None, "out/reproduce", earlier=earlier_series)[0] == Path("out/reproduce-2")
+    assert run_folder(str(series), "out/reproduce", True, earlier=earlier_series)[0] == series

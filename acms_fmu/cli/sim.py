@@ -161,16 +161,21 @@ def _cmd_reproduce(args) -> int:
     check_seconds("--duration", args.duration)
     if args.plant_modes is not None and not 2 <= args.plant_modes <= MAX_MODES:
         raise ParameterError(f"--plant-modes {args.plant_modes} is invalid: must be an integer in 2..{MAX_MODES}")
-    table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
+    from ..sim.output import earlier_series, run_folder
+
+    out, notice = run_folder(args.out, "out/reproduce", args.force, earlier=earlier_series)
+    if notice:  # before the runs: they take minutes
+        print(notice, file=sys.stderr)
+    table, results = reproduce(out, duration=args.duration, progress=None if not args.quiet else False,
                                params=args.params, plant_modes=args.plant_modes, started=None if args.quiet else
                                lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
-    replays(args, *sorted(p.parent for p in Path(args.out).glob("*/timeseries.csv")))
+    replays(args, *sorted(p.parent for p in out.glob("*/timeseries.csv")))
     print(table)
-    print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
+    print(f"  wrote {out / 'summary.md'} and one folder per run")
     ended = [(n, m) for n, m in results.items() if m.get("status", "completed") != "completed"]
     if not ended:
         return 0
-    codes = [finish(m, [], n, Path(args.out) / n) for n, m in ended[-1:]]
+    codes = [finish(m, [], n, out / n) for n, m in ended[-1:]]
     return codes[0]
 
 
@@ -212,10 +217,13 @@ def register_runs(sub) -> None:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
-                       epilog="examples:\n  acms reproduce --out docs/results\n"
+                       epilog="examples:\n  acms reproduce --out docs/results --force\n"
                               "  acms reproduce --plant-modes 3 --out out/reproduce-modes   (each run also with "
                               "a 3-mode plant)")
-    p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
+    p.add_argument("--out", help="output directory (default: out/reproduce, or out/reproduce-2, -3, ... when an "
+                                 "earlier series is there)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the earlier series in --out (without it such a folder is refused)")
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
     p.add_argument("--plant-modes", type=int, metavar="N",
                    help=f"fly every run a second time with the plant's arm in N curvature modes (2..{MAX_MODES}), "

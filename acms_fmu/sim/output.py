@@ -33,11 +33,31 @@ RUN_MARKERS = ("metrics.json", "timeseries.csv")
 
 def holds_a_run(folder: Path) -> bool:
     """Whether folder holds an earlier run's outputs (one of :data:`RUN_MARKERS`)."""
-    return any((Path(folder) / name).is_file() for name in RUN_MARKERS)
+    return earlier_run(folder) is not None
+
+
+def earlier_run(folder: Path) -> str | None:
+    """The marker of an earlier run in folder (one of :data:`RUN_MARKERS`), or None."""
+    return next((name for name in RUN_MARKERS if (Path(folder) / name).is_file()), None)
+
+
+#: what a series of runs (``acms reproduce``) writes beside its runs' folders
+SERIES_MARKERS = ("summary.json", "summary.md")
+
+
+def earlier_series(folder: Path) -> str | None:
+    """The marker of an earlier series of runs in folder (its summary, or a run in one of its
+    sub-folders: ``NAME/metrics.json``), or None."""
+    folder = Path(folder)
+    found = next((name for name in SERIES_MARKERS if (folder / name).is_file()), None)
+    if found is None and folder.is_dir():
+        found = next((f"{d.name}/{m}" for d in sorted(folder.iterdir()) if d.is_dir() and (m := earlier_run(d))),
+                     None)
+    return found
 
 
 def run_folder(out: str | Path | None, default: str | Path, force: bool = False,
-               names: tuple[str, str] = ("--out", "--force")) -> tuple[Path, str]:
+               names: tuple[str, str] = ("--out", "--force"), earlier=earlier_run) -> tuple[Path, str]:
     """The folder a run writes to, never over an earlier run without being told, and a notice
     to print ("" when there is nothing to say).
 
@@ -47,21 +67,23 @@ def run_folder(out: str | Path | None, default: str | Path, force: bool = False,
       (:class:`~acms_fmu.validation.ParameterError` naming ``--out`` and ``--force``, or the
       ``names`` given) unless ``force``, and then the earlier run's files are replaced (the
       user's others are kept).
-    """
+
+    ``earlier`` finds an earlier run's marker in a folder (:func:`~acms_fmu.sim.output.earlier_run`; a series of
+    runs: :func:`~acms_fmu.sim.output.earlier_series`)."""
     from ..validation import ParameterError
 
     if out is not None:
         folder = Path(out)
-        if holds_a_run(folder) and not force:
-            marker = next(name for name in RUN_MARKERS if (folder / name).is_file())
+        marker = earlier(folder)
+        if marker is not None and not force:
             raise ParameterError(f"{names[0]} {folder} holds an earlier run ({marker}): name another folder, "
                                  f"or give {names[1]} to replace it")
         return folder, ""
     folder = Path(default)
-    if not holds_a_run(folder):
+    if earlier(folder) is None:
         return folder, ""
     n = 2
-    while holds_a_run(folder.with_name(f"{folder.name}-{n}")):
+    while earlier(folder.with_name(f"{folder.name}-{n}")) is not None:
         n += 1
     fresh = folder.with_name(f"{folder.name}-{n}")
     return fresh, f"acms: {folder} holds an earlier run, kept; this run's outputs are in {fresh}"
