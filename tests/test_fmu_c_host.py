@@ -103,7 +103,9 @@ def test_plant_falls_freely_in_a_c_host(host, extracted):
     assert r.values["position[3]"] == pytest.approx(10.0 - g * 1.0 ** 2 / 2, abs=1e-12)
     assert abs(r.values["position[1]"]) < 1e-12 and abs(r.values["xi[7]"]) < 1e-12
     assert "Python 3" in r.log and "of the build" in r.log  # the log says which Python ran it
-    assert "the model's kernels compiled in" in r.log or "the model's kernels loaded in" in r.log
+    # where the start-up's time went, in one line (fmu/base.py load_compiled)
+    assert "ACMSPlant: start-up " in r.log and "model build at fmi2Instantiate " in r.log
+    assert "initialization with the model's kernels " in r.log
 
 
 def test_plant_hovers_and_exits_cleanly_ten_times_in_a_row(host, extracted):

@@ -111,13 +111,34 @@ def test_cold_start_says_it_compiles(tmp_path, monkeypatch):
     err = io.StringIO()
     calls = []
     compiling_notice(lambda: calls.append(1), stream=err)
-    assert calls == [1] and "compiling the model's kernels for this machine (first run only" in err.getvalue()
+    assert calls == [1] and "compiling the model's kernels for this machine, about 70 s, once" in err.getvalue()
     assert err.getvalue().rstrip().endswith(" s")
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "step.rk4_advance-1.py311.1.nbc").write_bytes(b"")  # what numba leaves
     err = io.StringIO()
     compiling_notice(lambda: calls.append(2), stream=err)
     assert calls == [1, 2] and err.getvalue() == ""  # once: a warm cache says nothing
+
+
+def test_demo_says_it_compiles_before_it_builds_the_model(tmp_path, monkeypatch, capsys):
+    # building the model compiles kernels: the notice (with its estimate) comes first; --quiet: no notice
+    import sys
+
+    from acms_fmu.sim import demo
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "empty"))  # kernels_cached(): a cold start
+    real = demo.make_model
+
+    def build(params):
+        print("<building the model>", file=sys.stderr, flush=True)
+        return real(params)
+    monkeypatch.setattr(demo, "make_model", build)
+    assert main(["demo", "--duration", "0.02", "--out", str(tmp_path / "d")]) == 0
+    err = capsys.readouterr().err
+    notice = "acms: compiling the model's kernels for this machine, about 30 s, once"
+    assert notice in err and err.index(notice) < err.index("<building the model>"), err
+    assert main(["demo", "--duration", "0.02", "--out", str(tmp_path / "q"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "<building the model>" in err and "compiling" not in err
 
 
 def test_a_cold_start_puts_dots_while_it_compiles_and_returns_what_was_built(tmp_path, monkeypatch):

@@ -113,11 +113,9 @@ def write_or_print(text: str, path: str | None) -> int:
 # --- runs -----------------------------------------------------------------------------
 def _cmd_demo(args) -> int:
     from ..sim.demo import run_open_loop
-    from ..model.factory import make_model
 
-    model = make_model(load_params(args.params))
     out, notice = output_folder(args, "out/demo")
-    m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
+    m = run_open_loop(out, duration=args.duration, tension=args.tension, params=load_params(args.params),
                       progress=None if not args.quiet else False,
                       started=announce(args, f"open loop, {args.duration:g} s"))
     if m["final_q1_rad"] is not None and m["status"] == "completed":

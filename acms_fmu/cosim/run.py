@@ -102,7 +102,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
             if absent:  # optional outputs a controller FMU of one's own does not have
                 blocks.append((rec.column_index(absent), np.zeros(len(absent))))
         for line in m.messages:  # a cold start: the FMUs compiled their kernels (once)
-            if " compiled in " in line:
+            if ": start-up " in line and "numba compiled " in line:
                 print(f"acms: {line}", file=sys.stderr)
         wind = WindField(system.wind, step)
         wind_port = None if wind.settings.still else m.port("plant", [f"wind[{i}]" for i in (1, 2, 3)])

@@ -84,6 +84,30 @@ def _run(vrs) -> slice | None:
 _ENTRY_DICT_PINS: list = []
 
 
+_IMPORTS_LOGGED: dict[str, bool] = {}  # slave module -> its import time was logged (once per process)
+
+
+def numba_cache() -> Path:
+    """Where numba caches this package's compiled code: ``NUMBA_CACHE_DIR`` when set, else the
+    package's own folders (``__pycache__`` beside each module)."""
+    import os
+
+    custom = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(custom) if custom else Path(__file__).resolve().parents[1]
+
+
+def compiled_since(wall: float) -> int:
+    """How many compiled-code files (``*.nbc``) numba wrote into :func:`~acms_fmu.fmu.base.numba_cache` since the
+    time.time() ``wall``: functions compiled rather than loaded (a few ms for a few hundred files)."""
+    count = 0
+    for path in numba_cache().rglob("*.nbc"):
+        try:
+            count += path.stat().st_mtime >= wall
+        except OSError:  # removed meanwhile (a flush)
+            pass
+    return count
+
+
 class CallRefused(Exception):
     """A host call the FMU refuses; the message says why (logged, never raised to the host)."""
 
@@ -157,6 +181,21 @@ class VectorSlave(Fmi2Slave):
         # at the first call: pythonfmu flushes messages queued in the constructor only at
         # fmi2FreeInstance, after it has deleted the logger (Fmi2Component's member order)
         self.startup_pending = getattr(type(self), "startup_report", None)
+        # where a start-up's time goes (:meth:`startup_phase`), logged in one line by load_compiled
+        self.startup_phases: list[tuple[str, float, int]] = []
+        imported = getattr(sys.modules.get(type(self).__module__), "IMPORT_SECONDS", None)
+        if imported is not None and not _IMPORTS_LOGGED.get(type(self).__module__):
+            _IMPORTS_LOGGED[type(self).__module__] = True  # once per process: later instances import nothing
+            self.startup_phases.append(("imports", imported, 0))
+        self._phase_mark = (time.perf_counter(), time.time())
+
+    def startup_phase(self, what: str) -> None:
+        """Close a phase of the start-up begun at the last mark (the instance's construction,
+        or the previous phase): its wall time (time.perf_counter) and how many functions numba
+        compiled in it (cache files written, :func:`~acms_fmu.fmu.base.compiled_since`) rather than loaded."""
+        started, wall = self._phase_mark
+        self.startup_phases.append((what, time.perf_counter() - started, compiled_since(wall)))
+        self._phase_mark = (time.perf_counter(), time.time())
 
     # --- registration ----------------------------------------------------------------
     def _register(self, cls, name: str, start, causality: str, variability: str | None, unit: str | None,
@@ -377,6 +416,7 @@ class VectorSlave(Fmi2Slave):
 
     def _initialize_safely(self) -> None:
         try:
+            self._phase_mark = (time.perf_counter(), time.time())  # the start-up's next phase (load_compiled)
             self.initialize()
             self.failed = None
         except Exception as exc:  # invalid parameters: refuse, do not raise into the host
@@ -415,21 +455,23 @@ class VectorSlave(Fmi2Slave):
         return True
 
     def load_compiled(self, warm_up, what: str) -> None:
-        """Run ``warm_up`` (which loads compiled code) and log how long it took: on the
-        first use of these sources on a machine numba compiles the kernels (seconds),
-        afterwards it loads them from its cache (``__pycache__`` of the staged bundle)."""
-        from ..model import kernels
-
-        cache = Path(kernels.__file__).parent / "__pycache__"
-        cold = not any(cache.glob("step.*.nbc"))  # compiled code (an index .nbi may be a flush's)
-        if cold:
-            self.log(f"{self.instance_name}: compiling {what} for this machine (once per source version; "
-                     f"cached in {cache})", Fmi2Status.ok)
-        t0 = time.perf_counter()
+        """Run ``warm_up`` (which loads compiled code) and log, in one line, where the
+        start-up's time went: the imports (the first instance of a process), the model's
+        build at fmi2Instantiate and the initialization (parameters read, the model rebuilt of
+        them, this warm-up), each with how many functions numba compiled
+        in it. On the first use of these sources on a machine numba compiles (seconds to
+        minutes), afterwards it loads them from its cache (``__pycache__`` of the staged
+        bundle, or ``NUMBA_CACHE_DIR``)."""
         warm_up()
-        elapsed = time.perf_counter() - t0
-        verb = "compiled" if cold or elapsed > 1.0 else "loaded"
-        self.log(f"{self.instance_name}: {what} {verb} in {elapsed:.1f} s", Fmi2Status.ok)
+        self.startup_phase(f"initialization with {what}")  # from fmi2ExitInitializationMode's start
+        phases, self.startup_phases = self.startup_phases, []
+        compiled = sum(n for _, _, n in phases)
+        parts = ", ".join(f"{name} {seconds:.1f} s" + (f" (compiled {n})" if n else "") for name, seconds, n in phases)
+        where = numba_cache()
+        how = (f"numba compiled {compiled} function(s) for this machine, once per source version (cached in {where})"
+               if compiled else f"compiled code loaded from numba's cache ({where})")
+        self.log(f"{self.instance_name}: start-up {sum(s for _, s, _ in phases):.1f} s: {parts}; {how}",
+                 Fmi2Status.ok)
 
     # subclasses
     def initialize(self) -> None:
@@ -517,6 +559,7 @@ class VectorSlave(Fmi2Slave):
         if failed is None and self.mode in (STEPPING, TERMINATED):
             # the parameters are part of the state: rebuild from them (an instance may
             # receive a state serialized by another), then restore the internals
+            self._phase_mark = (time.perf_counter(), time.time())
             self.initialize()
             self.restore_arrays({k: np.array(v, copy=True) for k, v in state["arrays"].items()})
         self.stale = self.mode in (INSTANTIATED, INITIALIZATION)

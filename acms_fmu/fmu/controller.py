@@ -8,7 +8,11 @@ inputs it was given.
 """
 from __future__ import annotations
 
-import math
+import time
+
+_IMPORTS_STARTED = time.perf_counter()
+
+import math  # noqa: E402 - the imports below are timed (IMPORT_SECONDS)
 
 import numpy as np
 
@@ -18,6 +22,9 @@ from ..model.params import ACMSParams
 from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
 from .variables import controller_variables
+
+#: s this module's imports took (the first instance of a process logs it: base.load_compiled)
+IMPORT_SECONDS = time.perf_counter() - _IMPORTS_STARTED
 
 
 class ACMSController(FeedthroughSlave):
@@ -47,6 +54,7 @@ class ACMSController(FeedthroughSlave):
         self.dirty = True
         self.problem: str | None = None  # why the current inputs give no commands
         self._refresh()
+        self.startup_phase("controller build at fmi2Instantiate")  # logged with the warm-up (load_compiled)
 
     def initialize(self) -> None:
         nominal = read_parameters(self, self.p_refs, self.built)

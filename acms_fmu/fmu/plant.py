@@ -16,7 +16,11 @@ come from the modal backbone.
 """
 from __future__ import annotations
 
-import itertools
+import time
+
+_IMPORTS_STARTED = time.perf_counter()
+
+import itertools  # noqa: E402 - the imports below are timed (IMPORT_SECONDS)
 
 import numpy as np
 
@@ -32,6 +36,10 @@ from .base import VectorSlave
 from .parameters import read_parameters, register_parameters
 from .variables import (BACKBONE_FRACTIONS, CONTACT_OUTPUTS, OUTPUT_BLOCK_VARIABLES, plant_variables, surface_variables,
                         surfaces_of)
+
+#: s this module's imports took (numpy, numba and the model's modules, unless the host had
+#: imported them): the first instance of a process logs it with its start-up (base.load_compiled)
+IMPORT_SECONDS = time.perf_counter() - _IMPORTS_STARTED
 
 #: Longest plant state and held-input vector an FMU state holds: the modal arm's 2 n
 #: (n = 6 + 2 MAX_MODES) or the one section's 16 and its rotors' speeds (MAX_ROTORS); the
@@ -100,6 +108,7 @@ class ACMSPlant(VectorSlave):
         self.inp = np.zeros(INPUT_SIZE)
         self._build(p, np.zeros(8), np.zeros(8), "auto", ())
         self._publish()
+        self.startup_phase("model build at fmi2Instantiate")  # logged with the warm-up (load_compiled)
 
     # --- setup --------------------------------------------------------------------------
     def _build(self, params, xi0, xi_dot0, method, settings):

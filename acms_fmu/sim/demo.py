@@ -16,9 +16,10 @@ import numpy as np
 from ..model.actuation import Actuation
 from ..model.dynamics import ACMSModel
 from ..model.kinematics import angles_from_bending
-from .output import (COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_figure, package_version, run_status,
-                     save, write_csv, write_json)
-from ..model.params import ParameterError
+from .output import (COMPILE_ESTIMATE_S, COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_figure,
+                     package_version, run_status, save, write_csv, write_json)
+from ..model.factory import make_model
+from ..model.params import ACMSParams, ParameterError
 from ..model.plant import Plant
 from ..names import ATTITUDE_NAMES, COORDINATE_NAMES
 
@@ -26,14 +27,14 @@ COLUMNS = ("t", *COORDINATE_NAMES, "q1", "q2",
            "tip_x", "tip_y", "tip_z", "kinetic", "potential")
 
 
-def check_options(duration: float, dt: float, tension: float, model: ACMSModel) -> None:
+def check_options(duration: float, dt: float, tension: float, params: ACMSParams) -> None:
     """Refuse, naming the option, what ``acms simulate`` would refuse in a scenario."""
     for name, v in (("--duration", duration), ("--step", dt)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise ParameterError(f"{name} {v!r} is invalid: must be a finite number > 0 (s)")
     if dt > duration:
         raise ParameterError(f"--step {dt:g} is invalid: must not exceed --duration {duration:g} s")
-    limit = model.params.tendons.max_tension
+    limit = params.tendons.max_tension
     if isinstance(tension, bool) or not isinstance(tension, (int, float)) or not (math.isfinite(tension)
                                                                                   and 0 <= tension <= limit):
         raise ParameterError(f"--tension {tension!r} is invalid: must be in [0, {limit:g}] N "
@@ -41,28 +42,35 @@ def check_options(duration: float, dt: float, tension: float, model: ACMSModel) 
 
 
 def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tension: float = 4.0,
-                  model: ACMSModel | None = None, progress: bool | None = None, started=None) -> dict:
+                  model: ACMSModel | None = None, progress: bool | None = None, started=None,
+                  params: ACMSParams | None = None) -> dict:
     """Simulate and write ``timeseries.csv``, ``metrics.json`` and ``openloop.png`` to out_dir.
 
+    ``model``: the model to fly, else one built here of ``params`` (default: the defaults),
+    after the notice that a first run compiles the kernels (building compiles too); progress
+    False (``--quiet``): neither the notice nor the bar.
     Ctrl-C, SIGTERM (see :func:`acms_fmu.output.terminate_as_interrupt`) or a failed step end
     the run early; what was simulated is written and ``metrics["status"]`` says why."""
     out_dir = Path(out_dir)
-    model = model or ACMSModel()
-    check_options(duration, dt, tension, model)
+    params = model.params if model is not None else params if params is not None else ACMSParams()
+    check_options(duration, dt, tension, params)
     out_dir.mkdir(parents=True, exist_ok=True)
-    act = Actuation(model.params)
+
+    def build_and_warm_up():  # everything the loop calls, compiled before the clock starts
+        built = model if model is not None else make_model(params)
+        plant = Plant(built)
+        plant.warm_up()
+        built.tip_position(plant.xi)
+        built.energy(plant.xi, plant.xi_dot)
+        return built, plant, Actuation(built.params)
+
+    model, plant, act = compiling_notice(build_and_warm_up, enabled=progress is not False,
+                                         about_s=COMPILE_ESTIMATE_S["plant"])
     cant = math.radians(model.params.rotors.cant_deg)
     hover = model.total_mass * model.gravity / (act.n_rotors * math.cos(cant))
     thrusts = np.full(act.n_rotors, hover)
-    plant = Plant(model)
     steps = int(round(duration / dt))
     rows = Rows(len(COLUMNS), steps + 1)
-    def warm_up():  # everything the loop calls, compiled before the clock starts
-        plant.warm_up()
-        model.tip_position(plant.xi)
-        model.energy(plant.xi, plant.xi_dot)
-
-    compiling_notice(warm_up)
     if started:
         started()
     bar = Progress(duration, "open loop", enabled=progress)

@@ -376,11 +376,18 @@ def kernels_cached() -> bool:
 
 #: s between the dots that show a cold start's compilation is going on
 COMPILING_TICK_S = 10.0
+#: s a cold start compiles, what the notice announces: the CPU time (user + sys, /usr/bin/time -v,
+#: NUMBA_CACHE_DIR an empty folder) of ``acms demo --duration 0.5`` (24 s: the plant) and
+#: ``acms simulate helix --duration 1`` (63 s: the compiled closed loop) on the 2-core machine,
+#: rounded up; a busy machine takes longer in wall time (138 s for the second at load 5)
+COMPILE_ESTIMATE_S = {"plant": 30.0, "python loop": 40.0, "compiled loop": 70.0}
 
 
-def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabled: bool = True):
+def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabled: bool = True,
+                     about_s: float = COMPILE_ESTIMATE_S["compiled loop"]):
     """Run warm_up() and return what it returns; on a cold cache say first that the model's
-    kernels are being compiled, put a dot every ``tick`` seconds while they are, and say how
+    kernels are being compiled and about how long that takes (``about_s``,
+    :data:`~acms_fmu.sim.output.COMPILE_ESTIMATE_S`), put a dot every ``tick`` seconds while they are, and say how
     long it took (once: later runs load the cache). ``warm_up`` should build the model too:
     building it compiles kernels, and the notice must come before. ``enabled`` False (a
     quiet run) says nothing."""
@@ -389,8 +396,8 @@ def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabl
     stream = sys.stderr if stream is None else stream
     if not enabled or kernels_cached():
         return warm_up()
-    stream.write("acms: compiling the model's kernels for this machine (first run only, a few minutes on "
-                 "2 cores; cached for later runs) ...")
+    stream.write(f"acms: compiling the model's kernels for this machine, about {about_s:.0f} s, once "
+                 "(cached for later runs) ...")
     stream.flush()
     t0 = time.perf_counter()
     done = threading.Event()

@@ -16,7 +16,7 @@ from ..model.dynamics import ACMSModel
 from ..model.factory import make_model
 from ..model.integrators import IntegrationError
 from . import closed_loop
-from .output import COMPLETED, Progress, RunEnd, compiling_notice, run_status
+from .output import COMPILE_ESTIMATE_S, COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..model.plant import Plant
 from ..model.stops import indefinite_mass_matrix
 from .report import Recorder, compute_metrics, force_metrics, write_outputs
@@ -62,7 +62,8 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
             ctrl.warm_up()
         return model, plant, ctrl, rec
 
-    model, plant, ctrl, rec = compiling_notice(build_and_warm_up, enabled=progress is not False)
+    model, plant, ctrl, rec = compiling_notice(build_and_warm_up, enabled=progress is not False,
+                                               about_s=COMPILE_ESTIMATE_S["compiled loop" if compiled else "python loop"])
     if started:
         started()
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
