@@ -62,11 +62,17 @@ SLOW_MODULES = {"test_packaging", "test_fmi_hosts", "test_fmu_c_host", "test_mas
                 "test_recorder_memory", "test_force_fmu"}
 
 
+#: modules that need PyPI (a fresh environment's pip install): `-m "not network"` runs the rest offline
+NETWORK_MODULES = {"test_packaging"}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         module = item.module.__name__.rpartition(".")[2]
         if module in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
+        if module in NETWORK_MODULES:
+            item.add_marker(pytest.mark.network)
         if module == "test_px4_sitl":
             item.add_marker(pytest.mark.px4)
         if "chromium" in getattr(item, "fixturenames", ()):

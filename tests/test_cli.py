@@ -121,9 +121,12 @@ def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, 
     assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "short"), "--quiet",
                  "--no-replay"]) == 0
     assert "not longer than its 5 s transient: these metrics are over the whole run" in capsys.readouterr().out
+    # in metrics.json too, where acms cosim reads it (cli/sim.py transient_note)
+    assert json.loads((tmp_path / "short" / "metrics.json").read_text())["transient_included_s"] == 5.0
     assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
                  "--quiet", "--no-replay"]) == 0
     assert "transient" not in capsys.readouterr().out
+    assert "transient_included_s" not in json.loads((tmp_path / "ok" / "metrics.json").read_text())
 
 
 def test_real_time_factors_below_one_are_not_shown_as_zero():

@@ -43,3 +43,28 @@ def test_functions_compiled_are_the_cache_files_written_since(tmp_path, monkeypa
     (tmp_path / "new.f-2.py311.1.nbc").write_bytes(b"")
     (tmp_path / "new.f-2.py311.nbi").write_bytes(b"")  # an index, not compiled code
     assert base.compiled_since(wall) == 1
+
+
+def test_a_cosim_knows_before_instantiating_whether_the_fmus_compile(tmp_path, monkeypatch):
+    # acms cosim (make demo) says it compiles before the FMUs' silent first instantiation:
+    # an FMU's bundle compiles unless numba's cache of its staged sources holds compiled code
+    import zipfile
+
+    from acms_fmu.cosim.run import fmus_compile
+    from acms_fmu.cosim.system import System
+    digest = "0123456789abcdef"  # sources other than this checkout's
+    fmu = tmp_path / "ACMSPlant.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr(f"resources/acms_fmu_bootstrap_{digest}.py", "")
+    foreign = tmp_path / "Other.fmu"
+    with zipfile.ZipFile(foreign, "w") as z:
+        z.writestr("modelDescription.xml", "")  # not built by acms: not counted
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("ACMS_FMU_CACHE", str(tmp_path / "cache"))
+    system = System({"plant": fmu, "other": foreign}, [])
+    assert fmus_compile(system)
+    cache = tmp_path / "cache" / digest / f"acms_fmu_{digest}" / "model" / "kernels" / "__pycache__"
+    cache.mkdir(parents=True)
+    (cache / "step.rk4_advance-56.py311.1.nbc").write_bytes(b"")
+    assert not fmus_compile(system)
+    assert not fmus_compile(System({"other": foreign}, []))

@@ -18,7 +18,7 @@ from pathlib import Path
 from .cosim import FMU_DIR, build_fmus_into
 from acms_fmu.model.params import ACMSParams, ParameterError
 from acms_fmu.validation import check_number, check_seconds
-from .sim import FORCE_HELP, QUIET_HELP, load_params, summary_line, write_or_print
+from .sim import FORCE_HELP, QUIET_HELP, load_params, summary_line, transient_note, write_or_print
 
 PLANT_FMU = f"{FMU_DIR}/ACMSPlant.fmu"
 DEFAULT_HOME = "47.397742,8.545594,488.0"  # PX4's default SITL home (Zurich)
@@ -279,7 +279,7 @@ def _cmd_autopilot(args) -> int:
                       + (f" --instance {args.instance}" if args.instance else "")) from None
     paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
     if rec.k:
-        print(summary_line(metrics) + " [mavlink-autopilot]")
+        print(summary_line(metrics) + " [mavlink-autopilot]" + transient_note(metrics))
     return finish(metrics, paths, "autopilot", out, notice)
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 from .sim import (FORCE_HELP, NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, output_folder, replays,
-                  run_title, summary_line)
+                  run_title, summary_line, transient_note)
 
 FMU_DIR = "fmus"  # where build-fmus writes and cosim looks by default
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
@@ -69,7 +69,7 @@ def _cmd_cosim(args) -> int:
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out)
     if "position_rms_m" in metrics:
-        print(summary_line(metrics) + f" [{metrics['mode']}]")
+        print(summary_line(metrics) + f" [{metrics['mode']}]" + transient_note(metrics))
     return finish(metrics, paths, f"cosim {stem}", out, notice)
 
 

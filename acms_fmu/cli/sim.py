@@ -93,6 +93,15 @@ def summary_line(m: dict) -> str:
             f"real-time factor {realtime_factor(m['realtime_factor'])}")
 
 
+def transient_note(m: dict) -> str:
+    """The summary's note when a run was not longer than its transient: compute_metrics then
+    measured every step (``transient_included_s``), the transient included."""
+    if "transient_included_s" not in m:
+        return ""
+    return (f"\n  (the run is not longer than its {m['transient_included_s']:g} s transient: these metrics are over "
+            "the whole run, the transient included; set transient or duration)")
+
+
 def replays(args, *run_dirs, params=None) -> list[Path]:
     """replay.html in each run directory unless --no-replay."""
     from ..viewer import write_replay
@@ -146,10 +155,7 @@ def _cmd_simulate(args) -> int:
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:
-        print(summary_line(metrics))
-        if scenario.transient >= scenario.duration:  # compute_metrics then measures every step
-            print(f"  (the run is not longer than its {scenario.transient:g} s transient: these metrics are over "
-                  f"the whole run, the transient included; set transient or duration)")
+        print(summary_line(metrics) + transient_note(metrics))
     return finish(metrics, paths, scenario.name, out, notice)
 
 

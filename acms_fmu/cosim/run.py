@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..model.params import MAX_MODES, ACMSParams, ParameterError
 from ..model.wind import WindField
-from ..sim.output import COMPLETED, Progress, RunEnd, run_status
+from ..sim.output import COMPILE_ESTIMATE_S, COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from ..fmu.variables import fmu_variables
 from ..sim.report import STATE, Recorder, compute_metrics, force_metrics, higher_modes, write_outputs
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
@@ -47,6 +47,46 @@ def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, st
     out.update({col: ("plant", name) for col, name in zip(higher[:half], plant["arm.modes_u"].names)})
     out.update({col: ("plant", name) for col, name in zip(higher[half:], plant["arm.modes_u_dot"].names)})
     return out
+
+
+def fmus_compile(system: System) -> bool:
+    """Whether an FMU of ``system`` compiles the model's kernels when instantiated: the first
+    use of its bundled sources (``resources/acms_fmu_bootstrap_DIGEST.py``) on this machine,
+    no compiled code in the staged bundle's cache (``fmu.bootstrap.stage_bundle``), or in
+    this process's own cache where the FMU runs these identical sources. An FMU not built by
+    acms (no bootstrap) is not counted."""
+    import os
+    import re
+    import zipfile
+
+    from .. import fmu
+    from ..fmu.bootstrap import bundle_package, runtime_hash
+    from ..sim.output import kernels_cached
+
+    for path in system.components.values():
+        try:
+            with zipfile.ZipFile(path) as z:
+                found = [m.group(1) for n in z.namelist()
+                         if (m := re.fullmatch(r"resources/acms_fmu_bootstrap_([0-9a-f]+)\.py", n))]
+        except (OSError, zipfile.BadZipFile):
+            continue  # the master's own check says what is wrong with it
+        if not found:
+            continue
+        digest = found[0]
+        if runtime_hash(Path(fmu.__file__).parents[1]) == digest:  # it runs the host's acms_fmu
+            if not kernels_cached():
+                return True
+            continue
+        package = bundle_package(digest)
+        custom = os.environ.get("NUMBA_CACHE_DIR")
+        if custom:
+            cached = any(package in str(c) for c in Path(custom).rglob("step.*.nbc"))
+        else:
+            cache = Path(os.environ.get("ACMS_FMU_CACHE", Path.home() / ".cache" / "acms-fmu"))
+            cached = any((cache / digest / package / "model" / "kernels" / "__pycache__").glob("step.*.nbc"))
+        if not cached:
+            return True
+    return False
 
 
 def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
@@ -93,7 +133,11 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
                                or (master.step, master.ordering) != (float(step), ordering)):
         master.system, master.step, master.ordering = system, float(step), ordering
         master.reset()  # (a master just built for this system starts as reset would make it)
-    with contextlib.nullcontext(master) if master is not None else Master(system, step, ordering) as m:
+    given = master is not None
+    if not given:  # the FMUs' first use of their sources on this machine compiles: said before, as in process
+        master = compiling_notice(lambda: Master(system, step, ordering), enabled=progress is not False,
+                                  about_s=COMPILE_ESTIMATE_S["fmus"], cold=fmus_compile(system))
+    with contextlib.nullcontext(master) if given else master as m:
         blocks = []
         for comp in COMPONENTS:
             columns = [c for c, (owner, name) in recorded.items() if owner == comp and name in m.vr[comp]]

@@ -380,21 +380,24 @@ COMPILING_TICK_S = 10.0
 #: NUMBA_CACHE_DIR an empty folder) of ``acms demo --duration 0.5`` (24 s: the plant) and
 #: ``acms simulate helix --duration 1`` (63 s: the compiled closed loop) on the 2-core machine,
 #: rounded up; a busy machine takes longer in wall time (138 s for the second at load 5)
-COMPILE_ESTIMATE_S = {"plant": 30.0, "python loop": 40.0, "compiled loop": 70.0}
+COMPILE_ESTIMATE_S = {"plant": 30.0, "python loop": 40.0, "compiled loop": 70.0,
+                      # the plant's and the controller's FMU, first instantiations (docs/fmus.md: 14 + 17 s)
+                      "fmus": 30.0}
 
 
 def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabled: bool = True,
-                     about_s: float = COMPILE_ESTIMATE_S["compiled loop"]):
+                     about_s: float = COMPILE_ESTIMATE_S["compiled loop"], cold: bool | None = None):
     """Run warm_up() and return what it returns; on a cold cache say first that the model's
     kernels are being compiled and about how long that takes (``about_s``,
     :data:`~acms_fmu.sim.output.COMPILE_ESTIMATE_S`), put a dot every ``tick`` seconds while they are, and say how
     long it took (once: later runs load the cache). ``warm_up`` should build the model too:
     building it compiles kernels, and the notice must come before. ``enabled`` False (a
-    quiet run) says nothing."""
+    quiet run) says nothing. ``cold``: whether warm_up compiles (default: not
+    :func:`~acms_fmu.sim.output.kernels_cached`; FMUs: their own caches)."""
     import threading
 
     stream = sys.stderr if stream is None else stream
-    if not enabled or kernels_cached():
+    if not enabled or not (not kernels_cached() if cold is None else cold):
         return warm_up()
     stream.write(f"acms: compiling the model's kernels for this machine, about {about_s:.0f} s, once "
                  "(cached for later runs) ...")
