@@ -46,7 +46,7 @@ test: $(STAMP) $(MAVPROXY_STAMP)
 
 # the fast tier for the edit-test loop: no slow, real-PX4 or browser tests (tests/conftest.py)
 check: $(STAMP)
-	$(BIN)/python -m pytest -q -x -n $(JOBS) --dist loadfile -m "not slow and not px4 and not browser"
+	$(BIN)/python -m pytest -q -x -n $(JOBS) --dist loadfile --durations=15 -m "not slow and not px4 and not browser"
 
 # the documentation site into $(OUT)/docs (open $(OUT)/docs/index.html): the generated tables must
 # be current (python docs/generate.py rewrites them), warnings are errors and every
