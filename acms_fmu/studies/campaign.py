@@ -692,7 +692,10 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
     # a finished campaign starts no cluster (it took 30 s to say there was nothing to do)
     if todo or (keep_n and _worst_without_series(spec, table, by_id, out_dir, keep_n)):
         if scheduler is None and spec.mode == "in-process":
-            warm_up_worker()  # compile once here: the workers load the cache
+            from ..sim.output import COMPILE_ESTIMATE_S, compiling_notice
+            # compile once here, said first on a cold cache: the workers load the cache
+            compiling_notice(warm_up_worker, enabled=progress is not False,
+                             about_s=COMPILE_ESTIMATE_S["compiled loop"])
         client, cluster = start_client(workers, scheduler, dashboard)
         try:
             n_workers = max(1, len(client.scheduler_info().get("workers", {})))
