@@ -35,7 +35,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from acms_fmu.sim.output import COMPLETED, Progress, RunEnd, run_status
+from acms_fmu.sim.output import COMPILE_ESTIMATE_S, COMPLETED, Progress, RunEnd, compiling_notice, run_status
 from acms_fmu.sim.report import Recorder, compute_metrics
 from acms_fmu.sim.scenario import Scenario
 
@@ -133,8 +133,9 @@ class MAVLinkAutopilot:
         sc = self.scenario
         duration = sc.duration if duration is None else duration
         steps = int(round(duration / self.step_s))
-        # compiled code loads from disk on its first call (tens of ms): before connecting
-        self.ctrl.warm_up()
+        # compiled code loads from disk on its first call (tens of ms): before connecting; a
+        # cold cache compiles it, said first (as acms simulate does)
+        compiling_notice(self.ctrl.warm_up, enabled=progress is not False, about_s=COMPILE_ESTIMATE_S["python loop"])
         sock = socket.create_connection((self.host, self.port), timeout=STATE_TIMEOUT_S)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.settimeout(RECEIVE_SLICE_S)
