@@ -439,3 +439,25 @@ def test_the_heat_map_marks_failed_cells_instead_of_dropping_them(tmp_path):
     grey = np.all(np.abs(px - 0.85) < 0.02, axis=-1)
     crimson = (px[..., 0] > 0.7) & (px[..., 1] < 0.3) & (px[..., 2] < 0.35)
     assert grey.sum() > 500 and crimson.sum() > 20  # the failed cells drawn grey and labelled
+
+
+def test_the_dashboard_is_served_only_when_bokeh_is_there():
+    # without bokeh Dask's dashboard address answered 404: no dashboard, and no address printed
+    import importlib.util
+
+    import urllib.error
+    import urllib.request
+
+    from acms_fmu.studies.campaign import dashboard_link, start_client
+    client, cluster = start_client(workers=1, dashboard=True)
+    try:
+        link = dashboard_link(client, cluster)
+        assert (link is not None) == (importlib.util.find_spec("bokeh") is not None)
+        if link is not None:  # it serves the page it names
+            assert urllib.request.urlopen(link, timeout=30).status == 200
+        else:  # what the campaign printed before: the scheduler's port, 404
+            with pytest.raises(urllib.error.HTTPError, match="404"):
+                urllib.request.urlopen(client.dashboard_link, timeout=30)
+    finally:
+        client.close()
+        cluster.close()

@@ -650,6 +650,18 @@ def start_client(workers: int | None = None, scheduler: str | None = None, dashb
     return Client(cluster), cluster
 
 
+def dashboard_link(client, cluster) -> str | None:
+    """The Dask dashboard's address when it serves pages, else None: an embedded cluster's
+    (``cluster``) only with bokeh installed (without it the scheduler's HTTP port answers
+    404, though its services list a dashboard); a cluster by address (``cluster`` None):
+    what its scheduler announces."""
+    import importlib.util
+
+    if cluster is not None and importlib.util.find_spec("bokeh") is None:
+        return None
+    return client.dashboard_link if client.scheduler_info().get("services", {}).get("dashboard") else None
+
+
 def _batches(todo: list[Run], keep_all: bool, size: int) -> list[list[tuple[str, dict, bool]]]:
     items = [(r.run_id, r.resolved, keep_all) for r in todo]
     return [items[i:i + size] for i in range(0, len(items), size)]
@@ -699,8 +711,9 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
         client, cluster = start_client(workers, scheduler, dashboard)
         try:
             n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-            if dashboard and client.scheduler_info().get("services", {}).get("dashboard"):
-                log(f"Dask dashboard: {client.dashboard_link}")
+            link = dashboard_link(client, cluster) if dashboard else None
+            if link:
+                log(f"Dask dashboard: {link}")
             t0 = time.perf_counter()
             _run_tasks(client, todo, by_id, spec, table, out_dir, keep_n is None,
                        batch_size(len(todo), n_workers, spec.batch), progress)
