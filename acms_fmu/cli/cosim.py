@@ -22,8 +22,10 @@ def build_fmus_into(out: Path) -> None:
     """The three FMUs and ACMS.ssp in out (and their FMI 3.0 twins in out/fmi3), each file
     written listed."""
     from ..packaging.build import build_fmus
+    from ..sim.output import COMPILE_ESTIMATE_S, compiling_notice
 
-    for p in build_fmus(Path(out)):
+    # building instantiates each slave, which compiles the kernels on a cold cache: said first
+    for p in compiling_notice(lambda: build_fmus(Path(out)), about_s=COMPILE_ESTIMATE_S["fmus"]):
         print(f"  wrote {p}")
 
 
