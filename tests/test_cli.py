@@ -121,12 +121,11 @@ def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, 
     assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "short"), "--quiet",
                  "--no-replay"]) == 0
     assert "not longer than its 5 s transient: these metrics are over the whole run" in capsys.readouterr().out
-    # in metrics.json too, where acms cosim reads it (cli/sim.py transient_note)
-    assert json.loads((tmp_path / "short" / "metrics.json").read_text())["transient_included_s"] == 5.0
     assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
                  "--quiet", "--no-replay"]) == 0
     assert "transient" not in capsys.readouterr().out
-    assert "transient_included_s" not in json.loads((tmp_path / "ok" / "metrics.json").read_text())
+    from acms_fmu.cli.sim import transient_note  # acms cosim and autopilot print the same note
+    assert "not longer than its 5 s transient" in transient_note(2.0, 5.0) and transient_note(2.0, 1.0) == ""
 
 
 def test_real_time_factors_below_one_are_not_shown_as_zero():

@@ -279,7 +279,8 @@ def _cmd_autopilot(args) -> int:
                       + (f" --instance {args.instance}" if args.instance else "")) from None
     paths = write_outputs(out, rec, metrics, f"{scenario.name} (MAVLink autopilot)")
     if rec.k:
-        print(summary_line(metrics) + " [mavlink-autopilot]" + transient_note(metrics))
+        print(summary_line(metrics) + " [mavlink-autopilot]"
+              + transient_note(metrics["duration_s"], scenario.transient))
     return finish(metrics, paths, "autopilot", out, notice)
 
 

@@ -71,8 +71,20 @@ def _cmd_cosim(args) -> int:
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out)
     if "position_rms_m" in metrics:
-        print(summary_line(metrics) + f" [{metrics['mode']}]" + transient_note(metrics))
+        print(summary_line(metrics) + f" [{metrics['mode']}]"
+              + transient_note(metrics["duration_s"], _transient(args, sets)))
     return finish(metrics, paths, f"cosim {stem}", out, notice)
+
+
+def _transient(args, sets) -> float:
+    """The transient a cosim run left out of its metrics: --transient, else the scenario's
+    (an SSP's: cosim.run.SSP_TRANSIENT_S)."""
+    from ..cosim.run import SSP_TRANSIENT_S
+    from ..sim.scenario import load_scenario
+
+    if args.transient is not None:
+        return args.transient
+    return SSP_TRANSIENT_S if args.target.endswith(".ssp") else load_scenario(args.target, sets, args.params).transient
 
 
 def register_runs(sub) -> None:

@@ -93,12 +93,12 @@ def summary_line(m: dict) -> str:
             f"real-time factor {realtime_factor(m['realtime_factor'])}")
 
 
-def transient_note(m: dict) -> str:
-    """The summary's note when a run was not longer than its transient: compute_metrics then
-    measured every step (``transient_included_s``), the transient included."""
-    if "transient_included_s" not in m:
+def transient_note(duration: float, transient: float) -> str:
+    """The summary's note when a run (``duration`` s) is not longer than its ``transient``:
+    compute_metrics then measures every step, the transient included."""
+    if transient < duration:
         return ""
-    return (f"\n  (the run is not longer than its {m['transient_included_s']:g} s transient: these metrics are over "
+    return (f"\n  (the run is not longer than its {transient:g} s transient: these metrics are over "
             "the whole run, the transient included; set transient or duration)")
 
 
@@ -155,7 +155,7 @@ def _cmd_simulate(args) -> int:
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:
-        print(summary_line(metrics) + transient_note(metrics))
+        print(summary_line(metrics) + transient_note(scenario.duration, scenario.transient))
     return finish(metrics, paths, scenario.name, out, notice)
 
 

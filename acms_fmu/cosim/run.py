@@ -49,6 +49,10 @@ def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, st
     return out
 
 
+#: s left out of an SSP run's metrics unless --transient says otherwise (a scenario has its own)
+SSP_TRANSIENT_S = 5.0
+
+
 def fmus_compile(system: System) -> bool:
     """Whether an FMU of ``system`` compiles the model's kernels when instantiated: the first
     use of its bundled sources (``resources/acms_fmu_bootstrap_DIGEST.py``) on this machine,
@@ -243,7 +247,7 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             if controller_fmu is not None:
                 use_controller_fmu(system, controller_fmu)
             step = 0.01 if step is None else step
-            transient = 5.0 if transient is None else transient
+            transient = SSP_TRANSIENT_S if transient is None else transient
         else:
             scenario = load_scenario(target, assignments, params)
             system = scenario_system(scenario, fmu_dir, controller_fmu)

@@ -312,14 +312,12 @@ def compute_metrics(tab, transient: float, step: float, t_max: float, wall_time:
     for more (the sums' order)."""
     tables = (lambda: iter([tab])) if isinstance(tab, dict) else tab.tables
     window = _Window(tables, transient)
-    included = {}
-    if not window.n:  # a run shorter than the transient: the whole run is the window (and says so)
-        included = {"transient_included_s": float(transient)}
+    if not window.n:  # a run shorter than the transient: the whole run is the window
         transient = float(next(tables())["t"][0])
         window = _Window(tables, -np.inf)
     rms = lambda total: np.sqrt(total / window.n)
     return {
-        "window_s": [float(transient), window.t_end], **included,
+        "window_s": [float(transient), window.t_end],
         "position_rms_m": rms(window.square["position"]).tolist(),
         "position_max_m": window.peak["position"].tolist(),
         "attitude_rms_rad": rms(window.square["attitude"]).tolist(),
