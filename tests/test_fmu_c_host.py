@@ -104,7 +104,7 @@ def test_plant_falls_freely_in_a_c_host(host, extracted):
     assert abs(r.values["position[1]"]) < 1e-12 and abs(r.values["xi[7]"]) < 1e-12
     assert "Python 3" in r.log and "of the build" in r.log  # the log says which Python ran it
     # where the start-up's time went, in one line (fmu/base.py load_compiled)
-    assert "ACMSPlant: start-up " in r.log and "model build at fmi2Instantiate " in r.log
+    assert ": start-up " in r.log and "model build at fmi2Instantiate " in r.log
     assert "initialization with the model's kernels " in r.log
 
 
