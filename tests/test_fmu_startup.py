@@ -51,7 +51,6 @@ def test_a_cosim_knows_before_instantiating_whether_the_fmus_compile(tmp_path, m
     import zipfile
 
     from acms_fmu.cosim.run import fmus_compile
-    from acms_fmu.cosim.system import System
     digest = "0123456789abcdef"  # sources other than this checkout's
     fmu = tmp_path / "ACMSPlant.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
@@ -61,10 +60,9 @@ def test_a_cosim_knows_before_instantiating_whether_the_fmus_compile(tmp_path, m
         z.writestr("modelDescription.xml", "")  # not built by acms: not counted
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv("ACMS_FMU_CACHE", str(tmp_path / "cache"))
-    system = System({"plant": fmu, "other": foreign}, [])
-    assert fmus_compile(system)
+    assert fmus_compile([fmu, foreign])
     cache = tmp_path / "cache" / digest / f"acms_fmu_{digest}" / "model" / "kernels" / "__pycache__"
     cache.mkdir(parents=True)
     (cache / "step.rk4_advance-56.py311.1.nbc").write_bytes(b"")
-    assert not fmus_compile(system)
-    assert not fmus_compile(System({"other": foreign}, []))
+    assert not fmus_compile([fmu, foreign])
+    assert not fmus_compile([foreign])

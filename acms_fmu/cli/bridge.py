@@ -45,6 +45,15 @@ def _plant_fmu(path: str) -> Path:
     return fmu
 
 
+def _instantiating(fmu: Path, make):
+    """make() (a bridge, which instantiates the plant FMU), said first when the FMU's first
+    use of its sources on this machine compiles the model's kernels (as acms cosim does)."""
+    from acms_fmu.cosim.run import fmus_compile
+    from acms_fmu.sim.output import COMPILE_ESTIMATE_S, compiling_notice
+
+    return compiling_notice(make, about_s=COMPILE_ESTIMATE_S["plant"], cold=fmus_compile([fmu]))
+
+
 def _port_plus_instance(args, listening: bool = False) -> int:
     """--port + --instance, refused in one line unless a port 1..65535 (or 0 for a bridge
     that listens: the system picks a free port and the log names it)."""
@@ -167,11 +176,11 @@ def _cmd_bridge_px4(args) -> int:
     if args.scenario_start:
         from acms_fmu.sim.scenario import load_scenario
         initial = load_scenario(args.scenario_start).initial_xi
-    b = PX4Bridge(fmu, port=args.port, instance=args.instance, host=args.host, params=params, mapping=mapping,
-                  sensors=sensors, reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground,
-                  initial_xi=initial, record=args.record, speed=args.speed, state_vectors=not args.no_state_vectors,
-                  wind=wind,
-                  **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout}))
+    b = _instantiating(fmu, lambda: PX4Bridge(
+        fmu, port=args.port, instance=args.instance, host=args.host, params=params, mapping=mapping, sensors=sensors,
+        reset_on_reconnect=not args.continue_on_reconnect, ground=not args.no_ground, initial_xi=initial,
+        record=args.record, speed=args.speed, state_vectors=not args.no_state_vectors, wind=wind,
+        **({} if args.lockstep_timeout is None else {"lockstep_timeout_s": args.lockstep_timeout})))
     try:
         _serve_until_interrupted(b.serve, b.close, lambda: (
             f"steps {b.stats.steps} ({b.stats.held_steps} with held inputs), actuator messages "
@@ -240,9 +249,9 @@ def _cmd_bridge_gcs(args) -> int:
         raise ParameterError(f"--udp {args.udp} --bind {args.bind}: {exc}") from None
     _log_to_stderr()
     fmu = _plant_fmu(args.fmu)
-    link = GCSLink(fmu, target=target, bind=bind, speed=args.speed, ground=not args.no_ground,
-                   setpoint_timeout_s=args.setpoint_timeout, params=params, mapping=mapping, sensors=sensors,
-                   wind=wind)
+    link = _instantiating(fmu, lambda: GCSLink(
+        fmu, target=target, bind=bind, speed=args.speed, ground=not args.no_ground,
+        setpoint_timeout_s=args.setpoint_timeout, params=params, mapping=mapping, sensors=sensors, wind=wind))
     print(f"vehicle on UDP, telemetry to {target[0]}:{target[1]} from "
           f"{link.sock.getsockname()[0]}:{link.sock.getsockname()[1]}")
     _serve_until_interrupted(lambda stop: link.run(stop, args.duration), link.close, lambda: (

@@ -53,8 +53,8 @@ def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, st
 SSP_TRANSIENT_S = 5.0
 
 
-def fmus_compile(system: System) -> bool:
-    """Whether an FMU of ``system`` compiles the model's kernels when instantiated: the first
+def fmus_compile(fmus) -> bool:
+    """Whether one of the FMU files ``fmus`` compiles the model's kernels when instantiated: the first
     use of its bundled sources (``resources/acms_fmu_bootstrap_DIGEST.py``) on this machine,
     no compiled code in the staged bundle's cache (``fmu.bootstrap.stage_bundle``), or in
     this process's own cache where the FMU runs these identical sources. An FMU not built by
@@ -67,7 +67,7 @@ def fmus_compile(system: System) -> bool:
     from ..fmu.bootstrap import bundle_package, runtime_hash
     from ..sim.output import kernels_cached
 
-    for path in system.components.values():
+    for path in fmus:
         try:
             with zipfile.ZipFile(path) as z:
                 found = [m.group(1) for n in z.namelist()
@@ -140,7 +140,7 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     given = master is not None
     if not given:  # the FMUs' first use of their sources on this machine compiles: said before, as in process
         master = compiling_notice(lambda: Master(system, step, ordering), enabled=progress is not False,
-                                  about_s=COMPILE_ESTIMATE_S["fmus"], cold=fmus_compile(system))
+                                  about_s=COMPILE_ESTIMATE_S["fmus"], cold=fmus_compile(system.components.values()))
     with contextlib.nullcontext(master) if given else master as m:
         blocks = []
         for comp in COMPONENTS:
