@@ -40,8 +40,19 @@ def test_params_round_trip_and_bad_file(tmp_path, capsys):
     assert main(["params", "--write", str(path)]) == 0
     assert main(["params", "--check", str(path)]) == 0
     from acms_fmu.model.params import ACMSParams
-    assert ACMSParams.from_toml(path) == ACMSParams()  # the defaults, bit for bit
     text = path.read_text()
+    # the defaults to the 12 significant digits printed (3.2 + 3 * 0.091 reads 3.473, not
+    # 3.4730000000000003); integers, booleans and text exact
+    read, defaults = ACMSParams.from_toml(path).to_dict(), ACMSParams().to_dict()
+    assert read.keys() == defaults.keys()
+    for section, values in defaults.items():
+        for key, value in values.items():
+            if isinstance(value, float) or (isinstance(value, list) and value and isinstance(value[0], float)):
+                assert read[section][key] == pytest.approx(value, rel=5e-12, abs=0), f"{section}.{key}"
+            else:
+                assert read[section][key] == value, f"{section}.{key}"
+    assert "\nmass = 3.473\n" in text
+    assert not re.search(r"\d{13}", text), "a number printed with more than 12 digits"
     # every value under its unit and meaning (a count has no unit)
     assert "# kg: UAV mass without the arm\nmass = " in text and "\n# N: maximum thrust per rotor\n" in text
     assert "\n# number of rotors" in text
@@ -113,8 +124,29 @@ def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, 
     assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
                  "--quiet", "--no-replay"]) == 0
     assert "transient" not in capsys.readouterr().out
+    from acms_fmu.cli.sim import transient_note  # acms cosim and autopilot print the same note
+    assert "not longer than its 5 s transient" in transient_note(2.0, 5.0) and transient_note(2.0, 1.0) == ""
 
 
 def test_real_time_factors_below_one_are_not_shown_as_zero():
     from acms_fmu.cli.sim import realtime_factor
     assert [realtime_factor(v) for v in (508.3, 12.0, 0.4, 0.0123, None)] == ["508", "12", "0.4", "0.012", "unmeasured"]
+
+
+def test_reproduce_never_writes_over_an_earlier_series(tmp_path, monkeypatch, capsys):
+    from acms_fmu.sim.output import earlier_series, run_folder
+    series = tmp_path / "out" / "reproduce"
+    (series / "helix-nominal").mkdir(parents=True)
+    (series / "helix-nominal" / "metrics.json").write_text("{}")
+    # --out an earlier series: refused before any run, naming the folder and --force, nothing touched
+    assert main(["reproduce", "--out", str(series), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(series) in err and "--force" in err and "helix-nominal/metrics.json" in err
+    assert sorted(p.name for p in series.iterdir()) == ["helix-nominal"]
+    # no --out: a fresh folder beside it
+    monkeypatch.chdir(tmp_path)
+    assert run_folder(None, "out/reproduce", earlier=earlier_series)[0] == Path("out/reproduce-2")
+    (series / "helix-nominal" / "metrics.json").unlink()
+    (series / "summary.json").write_text("{}")
+    assert run_folder(None, "out/reproduce", earlier=earlier_series)[0] == Path("out/reproduce-2")
+    assert run_folder(str(series), "out/reproduce", True, earlier=earlier_series)[0] == series

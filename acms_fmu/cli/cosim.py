@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 from .sim import (FORCE_HELP, NO_REPLAY_HELP, PARAMS_HELP, QUIET_HELP, announce, finish, output_folder, replays,
-                  run_title, summary_line)
+                  run_title, summary_line, transient_note)
 
 FMU_DIR = "fmus"  # where build-fmus writes and cosim looks by default
 FMU_NAMES = ("ACMSPlant", "ACMSController", "ACMSReference")
@@ -22,8 +22,10 @@ def build_fmus_into(out: Path) -> None:
     """The three FMUs and ACMS.ssp in out (and their FMI 3.0 twins in out/fmi3), each file
     written listed."""
     from ..packaging.build import build_fmus
+    from ..sim.output import COMPILE_ESTIMATE_S, compiling_notice
 
-    for p in build_fmus(Path(out)):
+    # building instantiates each slave, which compiles the kernels on a cold cache: said first
+    for p in compiling_notice(lambda: build_fmus(Path(out)), about_s=COMPILE_ESTIMATE_S["fmus"]):
         print(f"  wrote {p}")
 
 
@@ -69,8 +71,20 @@ def _cmd_cosim(args) -> int:
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out)
     if "position_rms_m" in metrics:
-        print(summary_line(metrics) + f" [{metrics['mode']}]")
+        print(summary_line(metrics) + f" [{metrics['mode']}]"
+              + transient_note(metrics["duration_s"], _transient(args, sets)))
     return finish(metrics, paths, f"cosim {stem}", out, notice)
+
+
+def _transient(args, sets) -> float:
+    """The transient a cosim run left out of its metrics: --transient, else the scenario's
+    (an SSP's: cosim.run.SSP_TRANSIENT_S)."""
+    from ..cosim.run import SSP_TRANSIENT_S
+    from ..sim.scenario import load_scenario
+
+    if args.transient is not None:
+        return args.transient
+    return SSP_TRANSIENT_S if args.target.endswith(".ssp") else load_scenario(args.target, sets, args.params).transient
 
 
 def register_runs(sub) -> None:

@@ -93,6 +93,15 @@ def summary_line(m: dict) -> str:
             f"real-time factor {realtime_factor(m['realtime_factor'])}")
 
 
+def transient_note(duration: float, transient: float) -> str:
+    """The summary's note when a run (``duration`` s) is not longer than its ``transient``:
+    compute_metrics then measures every step, the transient included."""
+    if transient < duration:
+        return ""
+    return (f"\n  (the run is not longer than its {transient:g} s transient: these metrics are over "
+            "the whole run, the transient included; set transient or duration)")
+
+
 def replays(args, *run_dirs, params=None) -> list[Path]:
     """replay.html in each run directory unless --no-replay."""
     from ..viewer import write_replay
@@ -113,11 +122,9 @@ def write_or_print(text: str, path: str | None) -> int:
 # --- runs -----------------------------------------------------------------------------
 def _cmd_demo(args) -> int:
     from ..sim.demo import run_open_loop
-    from ..model.factory import make_model
 
-    model = make_model(load_params(args.params))
     out, notice = output_folder(args, "out/demo")
-    m = run_open_loop(out, duration=args.duration, tension=args.tension, model=model,
+    m = run_open_loop(out, duration=args.duration, tension=args.tension, params=load_params(args.params),
                       progress=None if not args.quiet else False,
                       started=announce(args, f"open loop, {args.duration:g} s"))
     if m["final_q1_rad"] is not None and m["status"] == "completed":
@@ -148,10 +155,7 @@ def _cmd_simulate(args) -> int:
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out, params=scenario.plant)
     if "position_rms_m" in metrics:
-        print(summary_line(metrics))
-        if scenario.transient >= scenario.duration:  # compute_metrics then measures every step
-            print(f"  (the run is not longer than its {scenario.transient:g} s transient: these metrics are over "
-                  f"the whole run, the transient included; set transient or duration)")
+        print(summary_line(metrics) + transient_note(scenario.duration, scenario.transient))
     return finish(metrics, paths, scenario.name, out, notice)
 
 
@@ -161,16 +165,21 @@ def _cmd_reproduce(args) -> int:
     check_seconds("--duration", args.duration)
     if args.plant_modes is not None and not 2 <= args.plant_modes <= MAX_MODES:
         raise ParameterError(f"--plant-modes {args.plant_modes} is invalid: must be an integer in 2..{MAX_MODES}")
-    table, results = reproduce(Path(args.out), duration=args.duration, progress=None if not args.quiet else False,
+    from ..sim.output import earlier_series, run_folder
+
+    out, notice = run_folder(args.out, "out/reproduce", args.force, earlier=earlier_series)
+    if notice:  # before the runs: they take minutes
+        print(notice, file=sys.stderr)
+    table, results = reproduce(out, duration=args.duration, progress=None if not args.quiet else False,
                                params=args.params, plant_modes=args.plant_modes, started=None if args.quiet else
                                lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
-    replays(args, *sorted(p.parent for p in Path(args.out).glob("*/timeseries.csv")))
+    replays(args, *sorted(p.parent for p in out.glob("*/timeseries.csv")))
     print(table)
-    print(f"  wrote {Path(args.out) / 'summary.md'} and one folder per run")
+    print(f"  wrote {out / 'summary.md'} and one folder per run")
     ended = [(n, m) for n, m in results.items() if m.get("status", "completed") != "completed"]
     if not ended:
         return 0
-    codes = [finish(m, [], n, Path(args.out) / n) for n, m in ended[-1:]]
+    codes = [finish(m, [], n, out / n) for n, m in ended[-1:]]
     return codes[0]
 
 
@@ -212,10 +221,13 @@ def register_runs(sub) -> None:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
-                       epilog="examples:\n  acms reproduce --out docs/results\n"
+                       epilog="examples:\n  acms reproduce --out docs/results --force\n"
                               "  acms reproduce --plant-modes 3 --out out/reproduce-modes   (each run also with "
                               "a 3-mode plant)")
-    p.add_argument("--out", default="out/reproduce", help="output directory (default: %(default)s)")
+    p.add_argument("--out", help="output directory (default: out/reproduce, or out/reproduce-2, -3, ... when an "
+                                 "earlier series is there)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the earlier series in --out (without it such a folder is refused)")
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
     p.add_argument("--plant-modes", type=int, metavar="N",
                    help=f"fly every run a second time with the plant's arm in N curvature modes (2..{MAX_MODES}), "
@@ -258,21 +270,42 @@ def _cmd_scenario(args) -> int:
     return 0
 
 
+#: significant digits of the numbers ``acms params`` prints (a default computed as 3.2 + 3 * 0.091
+#: reads 3.473, not 3.4730000000000003); a run's own params.toml keeps every value exact
+PRINTED_DIGITS = 12
+_FLOAT_TOKEN = r"-?(?:\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)"
+
+
+def readable_float(text: str) -> str:
+    """A TOML float (``text``) with at most :data:`PRINTED_DIGITS` significant digits, still a
+    TOML float (``15.0`` stays ``15.0``, ``207000000000.0`` reads ``2.07e+11``)."""
+    shown = format(float(text), f".{PRINTED_DIGITS}g")
+    return shown if any(c in shown for c in ".en") else shown + ".0"
+
+
 def params_with_units(params: ACMSParams) -> str:
     """The parameters as TOML (:meth:`ACMSParams.to_toml`), each value under a comment with its
-    unit and meaning (the fields' metadata): the file ``acms params > my.toml`` writes."""
+    unit and meaning (the fields' metadata), numbers to :data:`PRINTED_DIGITS` significant
+    digits: the file ``acms params > my.toml`` writes."""
     import dataclasses
+    import re
+
+    from .. import __version__
 
     notes = {f"{section.name}.{f.name}": f.metadata for section in dataclasses.fields(params)
              for f in dataclasses.fields(getattr(params, section.name))}
-    lines, table = [], ""
+    lines, table = [f"# acms {__version__} default parameters; numbers to {PRINTED_DIGITS} significant "
+                    "digits (a run's params.toml holds the exact values)"], ""
     for line in params.to_toml().splitlines():
         if line.startswith("["):
             table = line.strip("[]")
         elif " = " in line and f"{table}.{line.split(' = ', 1)[0]}" in notes:
-            meta = notes[f"{table}.{line.split(' = ', 1)[0]}"]
+            key, value = line.split(" = ", 1)
+            meta = notes[f"{table}.{key}"]
             unit = f"{meta['unit']}: " if meta.get("unit") else ""
             lines.append(f"# {unit}{meta.get('description', '')}")
+            if not value.startswith(("\"", "'")):  # numbers and lists of numbers (not text)
+                line = f"{key} = " + re.sub(_FLOAT_TOKEN, lambda m: readable_float(m.group()), value)
         lines.append(line)
     return "\n".join(lines) + "\n"
 
