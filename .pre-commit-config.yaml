@@ -8,6 +8,11 @@ repos:
         entry: .venv/bin/ruff check
         language: system
         types: [python]
+      - id: ruff-format
+        name: ruff format (pyproject.toml [tool.ruff.format]; rewrites the files it reformats)
+        entry: .venv/bin/ruff format
+        language: system
+        types_or: [python, jupyter]
       - id: docs-tables
         name: the generated documentation tables are current (python docs/generate.py)
         entry: .venv/bin/python docs/generate.py --check

@@ -9,14 +9,22 @@ May import model and sim, on first use of a name below; the layers are pyproject
 Importing this package loads nothing else: the names below are imported on first use, so
 ``import acms_fmu`` neither compiles nor loads numba.
 """
+
 from importlib import import_module
 
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "ACMSModel": ".model.dynamics", "make_model": ".model.factory", "ACMSParams": ".model.params", "Actuation": ".model.actuation",
-    "IntegratorSettings": ".model.plant", "ParameterError": ".model.params", "Plant": ".model.plant",
-    "run": ".sim.runs", "load_run": ".sim.runs", "Run": ".sim.runs",
+    "ACMSModel": ".model.dynamics",
+    "make_model": ".model.factory",
+    "ACMSParams": ".model.params",
+    "Actuation": ".model.actuation",
+    "IntegratorSettings": ".model.plant",
+    "ParameterError": ".model.params",
+    "Plant": ".model.plant",
+    "run": ".sim.runs",
+    "load_run": ".sim.runs",
+    "Run": ".sim.runs",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -7,6 +7,7 @@ must be (its range, its unit, the reason) stays beside its field or option (``mo
 dataclasses, ``Integrator``, a scenario key, a CLI option), where the reader of the field
 finds its rule.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,7 +41,9 @@ def check_seconds(option: str, value: Any, positive: bool = True) -> None:
     if value is None:
         return
     if not (is_finite_number(value) and (value > 0 if positive else value >= 0)):
-        raise ParameterError(f"{option} {value!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)")
+        raise ParameterError(
+            f"{option} {value!r} is invalid: must be a finite number {'> 0' if positive else '>= 0'} (s)"
+        )
 
 
 def check_number(option: str, value, low: float, high: float, unit: str) -> None:

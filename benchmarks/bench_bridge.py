@@ -8,6 +8,7 @@ realistic sensor noise on. Prints round trips per second (target >= 1000, four t
 250 Hz), best of --repeat rounds of --steps round trips (the machine's other load shows in
 the range printed beside it), and the latency of a round trip (median, 99th percentile).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -85,10 +86,14 @@ def main(argv=None) -> int:
     sock.close()
     th.join(5)
     b.close()
-    print(f"PX4 lockstep over TCP with the plant FMU stepping 4 ms per message, sensor noise on, "
-          f"{args.repeat} rounds of {args.steps} round trips ({b.stats.held_steps - held} held steps)")
-    print(f"  round trips per second  {args.steps / wall:8.0f}   target >= 1000 (PX4 runs 250); best round, "
-          f"rounds {args.steps / max(walls):.0f}-{args.steps / wall:.0f}")
+    print(
+        f"PX4 lockstep over TCP with the plant FMU stepping 4 ms per message, sensor noise on, "
+        f"{args.repeat} rounds of {args.steps} round trips ({b.stats.held_steps - held} held steps)"
+    )
+    print(
+        f"  round trips per second  {args.steps / wall:8.0f}   target >= 1000 (PX4 runs 250); best round, "
+        f"rounds {args.steps / max(walls):.0f}-{args.steps / wall:.0f}"
+    )
     print(f"  latency median          {np.median(lat) * 1e6:8.0f} us")
     print(f"  latency 99th percentile {np.percentile(lat, 99) * 1e6:8.0f} us")
     print(f"  simulated {args.steps * 0.004:.1f} s in {wall:.2f} s: real-time factor {args.steps * 0.004 / wall:.1f}")

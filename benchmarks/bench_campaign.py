@@ -15,6 +15,7 @@ Prints:
 Cluster start-up is left out (workers are started and warmed before the clock starts);
 each campaign writes its table to a temporary directory.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -64,8 +65,12 @@ def campaign(workers: int, spec_path: Path, out: Path) -> tuple[float, float, in
 
     from acms_fmu.studies.campaign import load_spec, run_campaign, warm_up_worker
 
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         client.run(warm_up_worker)
         n = 400
         t0 = time.perf_counter()
@@ -73,8 +78,15 @@ def campaign(workers: int, spec_path: Path, out: Path) -> tuple[float, float, in
         overhead = (time.perf_counter() - t0) / n
         spec = load_spec(spec_path)
         t0 = time.perf_counter()
-        result = run_campaign(spec, out, scheduler=cluster.scheduler_address, progress=False, dashboard=False,
-                              log=lambda *a: None, figures=False)
+        result = run_campaign(
+            spec,
+            out,
+            scheduler=cluster.scheduler_address,
+            progress=False,
+            dashboard=False,
+            log=lambda *a: None,
+            figures=False,
+        )
         wall = time.perf_counter() - t0
     return wall, overhead, result["runs"], result["failed"]
 
@@ -98,9 +110,11 @@ def main() -> None:
         for workers in (1, 2):
             wall, overhead, runs, failed = campaign(workers, spec, Path(tmp) / f"out{workers}")
             rates[workers] = runs / wall
-            print(f"{workers} worker(s): {runs} flights in {wall:.1f} s: {runs / wall:.1f} runs/s, aggregate "
-                  f"real-time factor {runs * args.duration / wall:.0f}; per-task overhead "
-                  f"{1e3 * overhead:.2f} ms (one run: {1e3 * run_s:.0f} ms); {failed} diverged")
+            print(
+                f"{workers} worker(s): {runs} flights in {wall:.1f} s: {runs / wall:.1f} runs/s, aggregate "
+                f"real-time factor {runs * args.duration / wall:.0f}; per-task overhead "
+                f"{1e3 * overhead:.2f} ms (one run: {1e3 * run_s:.0f} ms); {failed} diverged"
+            )
         print(f"scaling 2 workers / 1 worker: {rates[2] / rates[1]:.2f} (target >= 1.8 on 2 cores)")
         print(f"1000 flights of {args.duration:g} s at the 2-worker rate: {1000 / rates[2]:.0f} s (target <= 60 s)")
 

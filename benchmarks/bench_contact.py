@@ -13,6 +13,7 @@ sub-steps). "off" is the same plant and state with no surface. The two alternate
 each: this machine's load drifts within seconds. Real-time factors in wall time and, beside
 them, in the process's CPU time (``time.process_time``: less moved by other processes).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,13 +33,14 @@ PUSH = 1.0  # N, the tip's push on the wall (wall-push's setpoint)
 
 def plant_case(modes: int, wall: bool):
     """(plant, held input) of the pressed (or free) arm on a clamped base, settled."""
-    data = {"uav": {"mass": 1e5, "inertia": [1e5, 1e5, 1e5]}, "arm": {"modes": modes},
-            "tendons": {"max_tension": 1e6}}
+    data = {"uav": {"mass": 1e5, "inertia": [1e5, 1e5, 1e5]}, "arm": {"modes": modes}, "tendons": {"max_tension": 1e6}}
     if modes > 1:
         data["arm"]["routing"] = "disks"
     if wall:
-        data["contact"] = {"surfaces": [{"kind": "plane", "center": [WALL_X, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]}],
-                           "slip_speed": 0.05}
+        data["contact"] = {
+            "surfaces": [{"kind": "plane", "center": [WALL_X, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]}],
+            "slip_speed": 0.05,
+        }
     model = make_model(ACMSParams.from_dict(data))
     n = model.n_coordinates
     xi = np.zeros(n)
@@ -61,9 +63,11 @@ def plant_case(modes: int, wall: bool):
 
 def bench(quick: bool) -> None:
     n = 100 if quick else 500
-    print(f"plant real-time factor, {STEP:g} s steps, tip pressed on a wall vs no surface "
-          f"(rk4's contact step cap {CONTACT_MAX_STEP:g} s; best of 9 alternating rounds of {n} steps; "
-          "wall time, CPU time in brackets)")
+    print(
+        f"plant real-time factor, {STEP:g} s steps, tip pressed on a wall vs no surface "
+        f"(rk4's contact step cap {CONTACT_MAX_STEP:g} s; best of 9 alternating rounds of {n} steps; "
+        "wall time, CPU time in brackets)"
+    )
     print(f"  {'arm':<22} {'integrator':<10} {'contact force':>13} {'RTF contact':>16} {'RTF off':>14} {'ratio':>7}")
     for modes in (1, 3):
         cases = {wall: plant_case(modes, wall) for wall in (True, False)}
@@ -78,12 +82,14 @@ def bench(quick: bool) -> None:
                 cpu[wall] = min(cpu[wall], (time.process_time() - c0) / n)
         plant = cases[True][0]
         m = plant.model.n_coordinates
-        force = np.linalg.norm(plant.model.contact(plant.state[:m], plant.state[m:2 * m])[1][:3])
+        force = np.linalg.norm(plant.model.contact(plant.state[:m], plant.state[m : 2 * m])[1][:3])
         rtf = {wall: STEP / best[wall] for wall in best}
         rtf_cpu = {wall: STEP / cpu[wall] for wall in cpu}
         label = "one section" if modes == 1 else f"{modes} modes, disks"
-        print(f"  {label:<22} {plant.integrator.method:<10} {force:>11.3f} N {rtf[True]:>9.0f} ({rtf_cpu[True]:>4.0f}) "
-              f"{rtf[False]:>7.0f} ({rtf_cpu[False]:>4.0f}) {rtf[True] / rtf[False]:>7.2f}")
+        print(
+            f"  {label:<22} {plant.integrator.method:<10} {force:>11.3f} N {rtf[True]:>9.0f} ({rtf_cpu[True]:>4.0f}) "
+            f"{rtf[False]:>7.0f} ({rtf_cpu[False]:>4.0f}) {rtf[True] / rtf[False]:>7.2f}"
+        )
 
 
 def main(argv=None) -> int:

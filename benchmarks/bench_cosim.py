@@ -11,6 +11,7 @@ goes, per FMI call; the compiled thrust allocation when the rotors saturate; and
 instantiation time of each FMU (extract + instantiate + initialize, in a fresh process
 whose numba cache is warm).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,8 +30,7 @@ def plant_alone(fmu: Path, seconds: float) -> float:
 
     md = read_model_description(str(fmu))
     d = extract(str(fmu))
-    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="plant")
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="plant")
     s.instantiate()
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
@@ -56,11 +56,13 @@ def plant_alone(fmu: Path, seconds: float) -> float:
 
 
 def warm_instantiation(fmu: Path) -> float:
-    code = ("import time, sys; t0 = time.perf_counter(); from fmpy import extract, read_model_description; "
-            "from fmpy.fmi2 import FMU2Slave; p = sys.argv[1]; md = read_model_description(p); d = extract(p); "
-            "s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, "
-            "instanceName='x'); s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); "
-            "s.exitInitializationMode(); print(time.perf_counter() - t0)")
+    code = (
+        "import time, sys; t0 = time.perf_counter(); from fmpy import extract, read_model_description; "
+        "from fmpy.fmi2 import FMU2Slave; p = sys.argv[1]; md = read_model_description(p); d = extract(p); "
+        "s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, "
+        "instanceName='x'); s.instantiate(); s.setupExperiment(startTime=0.0); s.enterInitializationMode(); "
+        "s.exitInitializationMode(); print(time.perf_counter() - t0)"
+    )
     subprocess.run([sys.executable, "-c", code, str(fmu)], check=True, capture_output=True)  # warms the cache
     r = subprocess.run([sys.executable, "-c", code, str(fmu)], check=True, capture_output=True, text=True)
     return float(r.stdout.strip().splitlines()[-1])
@@ -77,8 +79,11 @@ def step_breakdown(system, step: float, steps: int, skip: int = 300) -> list[tup
     with Master(system, step) as m:
         links = m._link_list
         sets = [link for link in links if link.last]  # one set per destination
-        names = [f"get {link.src.name} -> {link.dst.name}" for link in links] + \
-                [f"set {link.dst.name}" for link in sets] + [f"doStep {n}" for n, *_ in m._steppers]
+        names = (
+            [f"get {link.src.name} -> {link.dst.name}" for link in links]
+            + [f"set {link.dst.name}" for link in sets]
+            + [f"doStep {n}" for n, *_ in m._steppers]
+        )
         t = np.empty((steps, len(names)))
         for k in range(steps):
             row = t[k]
@@ -158,22 +163,32 @@ def main(argv=None) -> int:
     for r in range(args.repeat):
         for k, f in runs.items():
             seen[k].append(f())
-        print(f"  round {r + 1}/{args.repeat}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in seen.items()),
-              file=sys.stderr)
+        print(
+            f"  round {r + 1}/{args.repeat}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in seen.items()), file=sys.stderr
+        )
     best = {k: max(v) for k, v in seen.items()}
     spread = lambda k: f"(runs {min(seen[k]):.0f}..{max(seen[k]):.0f})"
     print(f"real-time factors, {args.duration:g} s simulated at 0.01 s, one process, best of {args.repeat}")
-    print(f"  plant FMU alone (fmpy FMU2Slave, held inputs)      {best['plant']:7.0f}   target >= 200  {spread('plant')}")
+    print(
+        f"  plant FMU alone (fmpy FMU2Slave, held inputs)      {best['plant']:7.0f}   target >= 200  {spread('plant')}"
+    )
     print(f"  closed loop of 3 FMUs, fmpy master, Gauss-Seidel   {best['gs']:7.0f}   target >= 100  {spread('gs')}")
-    print(f"  closed loop of 3 FMUs, fmpy master, Jacobi         {best['jacobi']:7.0f}                  "
-          f"{spread('jacobi')}")
+    print(
+        f"  closed loop of 3 FMUs, fmpy master, Jacobi         {best['jacobi']:7.0f}                  "
+        f"{spread('jacobi')}"
+    )
     if "gs3" in best:
-        print(f"  the same, FMI 3.0 FMUs (fmus/fmi3), Gauss-Seidel   {best['gs3']:7.0f}                  "
-              f"{spread('gs3')}")
-    print(f"  the same closed loop in process (acms simulate)    {best['in-process']:7.0f}                  "
-          f"{spread('in-process')}")
-    print(f"  FMU overhead on the closed loop: x{best['in-process'] / best['gs']:.2f} (Gauss-Seidel / in process "
-          f"{best['gs'] / best['in-process']:.2f})")
+        print(
+            f"  the same, FMI 3.0 FMUs (fmus/fmi3), Gauss-Seidel   {best['gs3']:7.0f}                  {spread('gs3')}"
+        )
+    print(
+        f"  the same closed loop in process (acms simulate)    {best['in-process']:7.0f}                  "
+        f"{spread('in-process')}"
+    )
+    print(
+        f"  FMU overhead on the closed loop: x{best['in-process'] / best['gs']:.2f} (Gauss-Seidel / in process "
+        f"{best['gs'] / best['in-process']:.2f})"
+    )
     parts = step_breakdown(system, scenario.step, int(round(args.duration / scenario.step)))
     print(f"per step of the Gauss-Seidel loop after the first 3 s, median us (sum {sum(v for _, v in parts):.0f})")
     for name, v in parts:

@@ -9,6 +9,7 @@ Each run is a child process (``python -m acms_fmu.cli simulate helix --duration 
 --no-replay --quiet``, outputs in a temporary folder); its peak RSS is its own
 (os.wait4's ru_maxrss), with its wall time and the size of its timeseries.csv.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,19 @@ from pathlib import Path
 
 def run_peak_rss(duration: float, out: Path) -> dict:
     """One child run of duration s into out: peak RSS (MB), wall time (s), CSV size (MB)."""
-    cmd = [sys.executable, "-m", "acms_fmu.cli", "simulate", "helix", "--duration", f"{duration:g}", "--no-replay",
-           "--quiet", "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "acms_fmu.cli",
+        "simulate",
+        "helix",
+        "--duration",
+        f"{duration:g}",
+        "--no-replay",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     t0 = time.perf_counter()
     child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(child.pid, 0)
@@ -33,8 +45,12 @@ def run_peak_rss(duration: float, out: Path) -> dict:
     child.stderr.close()
     if child.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)}: exit {child.returncode}\n{err}")
-    return {"duration_s": duration, "peak_rss_mb": usage.ru_maxrss / 1024,  # Linux: kB
-            "wall_s": time.perf_counter() - t0, "csv_mb": (out / "timeseries.csv").stat().st_size / 1e6}
+    return {
+        "duration_s": duration,
+        "peak_rss_mb": usage.ru_maxrss / 1024,  # Linux: kB
+        "wall_s": time.perf_counter() - t0,
+        "csv_mb": (out / "timeseries.csv").stat().st_size / 1e6,
+    }
 
 
 def main(argv=None) -> int:
@@ -49,8 +65,11 @@ def main(argv=None) -> int:
             results.append(run_peak_rss(d, out))
             if not args.json:
                 r = results[-1]
-                print(f"helix {d:>8g} s: peak RSS {r['peak_rss_mb']:6.0f} MB, wall {r['wall_s']:6.1f} s, "
-                      f"timeseries.csv {r['csv_mb']:7.0f} MB", flush=True)
+                print(
+                    f"helix {d:>8g} s: peak RSS {r['peak_rss_mb']:6.0f} MB, wall {r['wall_s']:6.1f} s, "
+                    f"timeseries.csv {r['csv_mb']:7.0f} MB",
+                    flush=True,
+                )
             for p in out.iterdir():  # the 10 h CSV is 5 GB: not kept while the next runs
                 p.unlink()
     if args.json:

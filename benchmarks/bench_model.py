@@ -27,6 +27,7 @@ the references' clamp, ``tests/test_genalpha.py``) with its default generalized-
 ROS2, in one run: the tip steps' first peaks against the beam, the damped tendon step against
 MuJoCo's (issue #23), the undamped energy drift over 10 s, and each one's real-time factor.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -70,8 +71,13 @@ def bench_model(quick: bool) -> dict:
 
 
 #: the world of issue 21 on: the recommended rotor lag, every drag, 3 m/s turbulence in a 5 m/s wind
-WORLD = {"rotors.time_constant": 0.02, "uav.frontal_area": [0.04, 0.04, 0.12], "arm.drag_coefficient": 1.2,
-         "rotors.drag_coefficient": 1.2e-4, "rotors.inflow_coefficient": 2.3e-4}
+WORLD = {
+    "rotors.time_constant": 0.02,
+    "uav.frontal_area": [0.04, 0.04, 0.12],
+    "arm.drag_coefficient": 1.2,
+    "rotors.drag_coefficient": 1.2e-4,
+    "rotors.inflow_coefficient": 2.3e-4,
+}
 
 
 def bench_world(quick: bool) -> dict:
@@ -94,6 +100,7 @@ def bench_world(quick: bool) -> dict:
             pack, step = plant.actuation.input_vector, plant.step_inputs
             for k in range(n):
                 step(0.01, pack(thrusts=hover, wind=wind[k] if windy else None))
+
         steppers[name] = steps
     best = {name: math.inf for name in steppers}
     for _ in range(9):
@@ -106,11 +113,13 @@ def bench_world(quick: bool) -> dict:
 
 def interpreted_acceleration_us() -> float:
     """The same kernels run by the Python interpreter (NUMBA_DISABLE_JIT=1), us per call."""
-    code = ("import time, numpy as np; from acms_fmu import ACMSModel; m = ACMSModel(); "
-            f"xi = np.array({XI.tolist()}); xi_dot = np.array({XI_DOT.tolist()}); u = m.gravity_vector(xi); "
-            "m.acceleration(xi, xi_dot, u); t0 = time.perf_counter(); "
-            "[m.acceleration(xi, xi_dot, u) for _ in range(20)]; "
-            "print((time.perf_counter() - t0) / 20 * 1e6)")
+    code = (
+        "import time, numpy as np; from acms_fmu import ACMSModel; m = ACMSModel(); "
+        f"xi = np.array({XI.tolist()}); xi_dot = np.array({XI_DOT.tolist()}); u = m.gravity_vector(xi); "
+        "m.acceleration(xi, xi_dot, u); t0 = time.perf_counter(); "
+        "[m.acceleration(xi, xi_dot, u) for _ in range(20)]; "
+        "print((time.perf_counter() - t0) / 20 * 1e6)"
+    )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env)
     return float(r.stdout.strip())
@@ -118,9 +127,11 @@ def interpreted_acceleration_us() -> float:
 
 def warm_startup() -> float:
     """Seconds for import + ACMSModel() + first acceleration in a fresh process (cache warm)."""
-    code = ("import time; t0 = time.perf_counter(); import numpy as np; from acms_fmu import ACMSModel; "
-            "m = ACMSModel(); m.acceleration(np.zeros(8), np.zeros(8), np.zeros(8)); "
-            "print(time.perf_counter() - t0)")
+    code = (
+        "import time; t0 = time.perf_counter(); import numpy as np; from acms_fmu import ACMSModel; "
+        "m = ACMSModel(); m.acceleration(np.zeros(8), np.zeros(8), np.zeros(8)); "
+        "print(time.perf_counter() - t0)"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache
     r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return float(r.stdout.strip())
@@ -135,8 +146,9 @@ COSSERAT_DT = 1.5e-7  # s: a 0.675 mm steel rod's shear-rotation mode (2/r sqrt(
 
 def bare_backbone() -> ACMSParams:
     """The default backbone without disks or damping, on a practically fixed base."""
-    return ACMSParams().replace(**{"arm.disk_count": 0, "arm.bending_damping": 0.0,
-                                   "uav.mass": 1e9, "uav.inertia": [1e9, 1e9, 1e9]})
+    return ACMSParams().replace(
+        **{"arm.disk_count": 0, "arm.bending_damping": 0.0, "uav.mass": 1e9, "uav.inertia": [1e9, 1e9, 1e9]}
+    )
 
 
 def coupled_peak_deflection(params: ACMSParams) -> tuple[float, float]:
@@ -175,14 +187,22 @@ def cosserat_peak_deflection(params: ACMSParams, n_elem: int = 20) -> tuple[floa
 
     sim = Rod()
     rod = ea.CosseratRod.straight_rod(
-        n_elem, np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]), arm.length,
-        arm.backbone_radius, arm.density, youngs_modulus=arm.youngs_modulus,
-        shear_modulus=arm.youngs_modulus / (2 * 1.3))  # Poisson ratio 0.3
+        n_elem,
+        np.zeros(3),
+        np.array([0.0, 0.0, -1.0]),
+        np.array([1.0, 0.0, 0.0]),
+        arm.length,
+        arm.backbone_radius,
+        arm.density,
+        youngs_modulus=arm.youngs_modulus,
+        shear_modulus=arm.youngs_modulus / (2 * 1.3),
+    )  # Poisson ratio 0.3
     sim.append(rod)
     sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
     sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=np.array([0.0, 0.0, -params.environment.gravity]))
-    sim.add_forcing_to(rod).using(ea.EndpointForces, start_force=np.zeros(3),
-                                  end_force=np.array([TIP_FORCE, 0.0, 0.0]), ramp_up_time=1e-4)
+    sim.add_forcing_to(rod).using(
+        ea.EndpointForces, start_force=np.zeros(3), end_force=np.array([TIP_FORCE, 0.0, 0.0]), ramp_up_time=1e-4
+    )
     tips: list[float] = []
     sim.collect_diagnostics(rod).using(TipPeak, store=tips, step_skip=int(1e-4 / COSSERAT_DT))
     sim.finalize()
@@ -228,8 +248,10 @@ def hovering_plant(params: ACMSParams, method: str):
     with MODE_TENSIONS on the tendons."""
     model = make_model(params)
     plant = Plant(model, integrator=IntegratorSettings(method))
-    hover = np.full(params.rotors.count, model.total_mass * model.gravity
-                    / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg))))
+    hover = np.full(
+        params.rotors.count,
+        model.total_mass * model.gravity / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg))),
+    )
     plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
     return plant, hover, plant.snapshot()
 
@@ -256,8 +278,11 @@ def tip_step_cases(params: ACMSParams) -> dict:
     case), the 8 disks undamped, and the default arm with its Kelvin-Voigt damping. The
     routing is irrelevant to a tip load; the bare backbone has no disks to route through."""
     undamped = params.replace(**{"arm.bending_damping": 0.0})
-    return {"bare undamped": undamped.replace(**{"arm.disk_count": 0, "arm.routing": "continuous"}),
-            "disks undamped": undamped, "disks damped": params}
+    return {
+        "bare undamped": undamped.replace(**{"arm.disk_count": 0, "arm.routing": "continuous"}),
+        "disks undamped": undamped,
+        "disks damped": params,
+    }
 
 
 def tip_step_reference(base: ACMSParams) -> dict:
@@ -301,29 +326,47 @@ def bench_modes(quick: bool) -> None:
     ref_tip = solve_rod(rod, gravity=g, tip_force=MODE_TIP_FORCE).tip_displacement[0]
     ref_bend = solve_rod(rod, gravity=g, tensions=MODE_TENSIONS).bending_angle
     step_ref = tip_step_reference(base)
-    print(f"arm in curvature modes (plant model: 16 pieces, bodies lumped at their ends), base level and held; "
-          f"rod reference: tip {ref_tip * 1e3:.4f} mm under {MODE_TIP_FORCE[0] * 1e3:g} mN, "
-          f"bending {ref_bend:.5f} rad under {MODE_TENSIONS[0]:g} N on tendon 1")
-    print(f"  tip step ({MODE_TIP_FORCE[0] * 1e3:g} mN from rest, base clamped, gravity; ModalArm, 32 pieces, Radau; "
-          f"peak = first maximum) against a {STEP_ELEMENTS}-element beam about the hanging arm "
-          "(tests/beam_reference.py):")
-    print("    reference: peak mm bare undamped / disks undamped / disks damped; static mm bare / disks: "
-          + "  ".join(f"{step_ref[c][0] * 1e3:.3f}" for c in step_ref) + "  "
-          + "  ".join(f"{step_ref[c][1] * 1e3:.4f}" for c in ("bare undamped", "disks undamped")))
-    print("  model                      tip mm (ratio)      bending rad (ratio) | real-time factor at 0.01 s "
-          "(internal step)")
+    print(
+        f"arm in curvature modes (plant model: 16 pieces, bodies lumped at their ends), base level and held; "
+        f"rod reference: tip {ref_tip * 1e3:.4f} mm under {MODE_TIP_FORCE[0] * 1e3:g} mN, "
+        f"bending {ref_bend:.5f} rad under {MODE_TENSIONS[0]:g} N on tendon 1"
+    )
+    print(
+        f"  tip step ({MODE_TIP_FORCE[0] * 1e3:g} mN from rest, base clamped, gravity; ModalArm, 32 pieces, Radau; "
+        f"peak = first maximum) against a {STEP_ELEMENTS}-element beam about the hanging arm "
+        "(tests/beam_reference.py):"
+    )
+    print(
+        "    reference: peak mm bare undamped / disks undamped / disks damped; static mm bare / disks: "
+        + "  ".join(f"{step_ref[c][0] * 1e3:.3f}" for c in step_ref)
+        + "  "
+        + "  ".join(f"{step_ref[c][1] * 1e3:.4f}" for c in ("bare undamped", "disks undamped"))
+    )
+    print(
+        "  model                      tip mm (ratio)      bending rad (ratio) | real-time factor at 0.01 s "
+        "(internal step)"
+    )
     print("    tip step: peak mm (ratio) bare undamped, disks undamped, disks damped; static mm (ratio) bare, disks")
     rows = [("1 section, continuous (paper)", base, ("rk4",))]
-    rows += [(f"{m} mode{'s' if m > 1 else ''}, disks", base.replace(**{"arm.modes": m, "arm.routing": "disks"}),
-              ("genalpha", "ros2", "rk4")) for m in (1, 2, 3, 4)]
+    rows += [
+        (
+            f"{m} mode{'s' if m > 1 else ''}, disks",
+            base.replace(**{"arm.modes": m, "arm.routing": "disks"}),
+            ("genalpha", "ros2", "rk4"),
+        )
+        for m in (1, 2, 3, 4)
+    ]
     for label, params, methods in rows:
         tip, bend = mode_accuracy(params)
         speeds = []
         for method in methods:
             rtf, h = mode_speed(params, method, quick)
             speeds.append(f"{method} {rtf:6.0f} ({h * 1e3:.2g} ms)")
-        print(f"  {label:<28} {tip * 1e3:.4f} ({tip / ref_tip:.4f})   {bend:.5f} ({bend / ref_bend:.4f})  | "
-              + ", ".join(speeds), flush=True)
+        print(
+            f"  {label:<28} {tip * 1e3:.4f} ({tip / ref_tip:.4f})   {bend:.5f} ({bend / ref_bend:.4f})  | "
+            + ", ".join(speeds),
+            flush=True,
+        )
         print(f"    tip step: {tip_step_row(params, step_ref)}", flush=True)
 
 
@@ -333,16 +376,28 @@ def bench_shipped(quick: bool) -> None:
 
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
     from beam_reference import HangingBeam
-    from test_genalpha import ELEMENTS, MUJOCO_TENDON_PEAK, THREE, TIP_STEP, UNDAMPED, clamped_plant, hold, \
-        tip_step_peak
+    from test_genalpha import (
+        ELEMENTS,
+        MUJOCO_TENDON_PEAK,
+        THREE,
+        TIP_STEP,
+        UNDAMPED,
+        clamped_plant,
+        hold,
+        tip_step_peak,
+    )
 
     disks = THREE.replace(**{"arm.routing": "disks"})
     methods = ("genalpha", "ros2")
-    print("shipped modal plant, 3 modes, 0.01 s steps, base of 1e9 kg held (tests/test_genalpha.py): "
-          "error against the reference, and the plant's real-time factor (hovering, 2 N on tendon 1)")
+    print(
+        "shipped modal plant, 3 modes, 0.01 s steps, base of 1e9 kg held (tests/test_genalpha.py): "
+        "error against the reference, and the plant's real-time factor (hovering, 2 N on tendon 1)"
+    )
     print("  case                                 reference            " + "  ".join(f"{m:>10}" for m in methods))
-    for label, params, has_disks in (("bare tip step, first peak", UNDAMPED.replace(**{"arm.disk_count": 0}), False),
-                                     ("disks tip step, first peak", UNDAMPED, True)):
+    for label, params, has_disks in (
+        ("bare tip step, first peak", UNDAMPED.replace(**{"arm.disk_count": 0}), False),
+        ("disks tip step, first peak", UNDAMPED, True),
+    ):
         beam = HangingBeam.from_params(params, disks=has_disks, damped=False).step_response(TIP_STEP, ELEMENTS)
         period = 1.0 / beam.frequencies[0]
         ref = beam.peak(period)[0]
@@ -351,18 +406,26 @@ def bench_shipped(quick: bool) -> None:
     cells = []
     for m in methods:
         plant = clamped_plant(disks, method=m)
-        peak = max(plant.model.bending_angle(plant.step(0.01, force=hold(plant), tensions=(1.0, 0.0, 0.0))[:12])
-                   for _ in range(35))
+        peak = max(
+            plant.model.bending_angle(plant.step(0.01, force=hold(plant), tensions=(1.0, 0.0, 0.0))[:12])
+            for _ in range(35)
+        )
         cells.append(f"{peak / MUJOCO_TENDON_PEAK - 1:+10.2%}")
     print(f"  {'damped 1 N tendon step, peak':<36} MuJoCo {MUJOCO_TENDON_PEAK} rad " + "  ".join(cells), flush=True)
     speeds = shipped_speeds(disks, quick)
-    print(f"  {'real-time factor (internal step)':<36} {'':<20} "
-          + "  ".join(f"{speeds[m][0]:6.0f} ({speeds[m][1] * 1e3:.2g} ms)" for m in methods), flush=True)
+    print(
+        f"  {'real-time factor (internal step)':<36} {'':<20} "
+        + "  ".join(f"{speeds[m][0]:6.0f} ({speeds[m][1] * 1e3:.2g} ms)" for m in methods),
+        flush=True,
+    )
     one = speeds["one section"][0]
-    print(f"  one run, the plants alternating (best of {SHIPPED_ROUNDS} rounds each; a loaded machine shifts all "
-          f"alike): the paper's one-section plant (rk4) {one:.0f}; genalpha / ros2 "
-          f"{speeds['genalpha'][0] / speeds['ros2'][0]:.2f}, genalpha / one section {speeds['genalpha'][0] / one:.2f}, "
-          f"ros2 / one section {speeds['ros2'][0] / one:.2f}", flush=True)
+    print(
+        f"  one run, the plants alternating (best of {SHIPPED_ROUNDS} rounds each; a loaded machine shifts all "
+        f"alike): the paper's one-section plant (rk4) {one:.0f}; genalpha / ros2 "
+        f"{speeds['genalpha'][0] / speeds['ros2'][0]:.2f}, genalpha / one section {speeds['genalpha'][0] / one:.2f}, "
+        f"ros2 / one section {speeds['ros2'][0] / one:.2f}",
+        flush=True,
+    )
 
 
 #: rounds of the shipped plants' speed, each plant timed in turn in every round (bench_world's way)
@@ -377,14 +440,18 @@ def shipped_speeds(modal: ACMSParams, quick: bool) -> dict:
     shifts all of them; the process's CPU time (``time.process_time``) less."""
     n = 50 if quick else 200
     steppers = {}
-    for name, params, method in (("genalpha", modal, "genalpha"), ("ros2", modal, "ros2"),
-                                 ("one section", ACMSParams(), "rk4")):
+    for name, params, method in (
+        ("genalpha", modal, "genalpha"),
+        ("ros2", modal, "ros2"),
+        ("one section", ACMSParams(), "rk4"),
+    ):
         plant, hover, snap = hovering_plant(params, method)
 
         def steps(plant=plant, hover=hover, snap=snap):
             plant.restore(snap)  # within the first second: uncontrolled, the vehicle later tips over
             for _ in range(n):
                 plant.step(0.01, thrusts=hover, tensions=MODE_TENSIONS)
+
         steppers[name] = (steps, plant.max_step)
     best = {name: math.inf for name in steppers}
     cpu = {name: math.inf for name in steppers}
@@ -402,13 +469,20 @@ def bench_shipped_speed(quick: bool) -> None:
     speeds = shipped_speeds(ACMSParams().replace(**{"arm.modes": 3, "arm.routing": "disks"}), quick)
     one = speeds["one section"][0]
     one_cpu = speeds["one section"][2]
-    print(f"real-time factor at 0.01 s, hovering with 2 N on tendon 1, the plants alternating (best of "
-          f"{SHIPPED_ROUNDS} rounds each; wall time, and CPU time)")
+    print(
+        f"real-time factor at 0.01 s, hovering with 2 N on tendon 1, the plants alternating (best of "
+        f"{SHIPPED_ROUNDS} rounds each; wall time, and CPU time)"
+    )
     for name, (rtf, h, rtf_cpu) in speeds.items():
-        print(f"  {name:<12} {rtf:7.0f} wall, {rtf_cpu:7.0f} CPU  (internal step {h * 1e3:.2g} ms; "
-              f"{rtf / one:.2f} / {rtf_cpu / one_cpu:.2f} of the one section's)")
-    print(f"  genalpha / ros2 {speeds['genalpha'][0] / speeds['ros2'][0]:.2f} wall, "
-          f"{speeds['genalpha'][2] / speeds['ros2'][2]:.2f} CPU", flush=True)
+        print(
+            f"  {name:<12} {rtf:7.0f} wall, {rtf_cpu:7.0f} CPU  (internal step {h * 1e3:.2g} ms; "
+            f"{rtf / one:.2f} / {rtf_cpu / one_cpu:.2f} of the one section's)"
+        )
+    print(
+        f"  genalpha / ros2 {speeds['genalpha'][0] / speeds['ros2'][0]:.2f} wall, "
+        f"{speeds['genalpha'][2] / speeds['ros2'][2]:.2f} CPU",
+        flush=True,
+    )
 
 
 def bench_cosserat() -> None:
@@ -421,17 +495,25 @@ def bench_cosserat() -> None:
     arm = params.arm
     static = TIP_FORCE * arm.length**3 / (3 * arm.youngs_modulus * arm.second_moment)
     ours, our_wall = coupled_peak_deflection(params)
-    print(f"bare backbone, fixed base, gravity, undamped step of {TIP_FORCE * 1e3:g} mN at the tip, "
-          f"{SIM_TIME:g} s simulated (Cosserat run takes a minute)", flush=True)
+    print(
+        f"bare backbone, fixed base, gravity, undamped step of {TIP_FORCE * 1e3:g} mN at the tip, "
+        f"{SIM_TIME:g} s simulated (Cosserat run takes a minute)",
+        flush=True,
+    )
     theirs, their_wall = cosserat_peak_deflection(params)
-    print(f"  coupled model (constant curvature, RK4 0.01 s):  peak tip deflection {ours * 1e3:6.2f} mm   "
-          f"wall {our_wall:8.3f} s")
-    print(f"  Cosserat rod (PyElastica, 20 elements, dt {COSSERAT_DT:.1e} s): peak {theirs * 1e3:6.2f} mm   "
-          f"wall {their_wall:8.3f} s")
+    print(
+        f"  coupled model (constant curvature, RK4 0.01 s):  peak tip deflection {ours * 1e3:6.2f} mm   "
+        f"wall {our_wall:8.3f} s"
+    )
+    print(
+        f"  Cosserat rod (PyElastica, 20 elements, dt {COSSERAT_DT:.1e} s): peak {theirs * 1e3:6.2f} mm   "
+        f"wall {their_wall:8.3f} s"
+    )
     print(f"  (linear cantilever: static {static * 1e3:.2f} mm, undamped step peak {2 * static * 1e3:.2f} mm)")
-    print(f"  speed ratio Cosserat / coupled: x{their_wall / our_wall:.0f} "
-          f"(the paper claims x10 against its Cosserat predecessor)")
-
+    print(
+        f"  speed ratio Cosserat / coupled: x{their_wall / our_wall:.0f} "
+        f"(the paper claims x10 against its Cosserat predecessor)"
+    )
 
 
 # --- comparison with MuJoCo's elastic cable ----------------------------------------------
@@ -487,14 +569,19 @@ def mujoco_cable_arm(params: ACMSParams, links: int, dt: float, clamp: str = "ha
         s = j * arm.length / arm.disk_count + above * dl  # along the cable
         k = min(int(s / dl + 1e-9), links - 1)  # the link starting at or before s_j (1e-9: rounding)
         spec.body(names[k]).add_geom(  # a thin disk: transverse inertia m r^2 / 4 as in the beam
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[arm.disk_radius, 1e-4, 0], pos=[s - k * dl, 0, 0],
-            quat=[math.sqrt(0.5), 0, math.sqrt(0.5), 0], mass=arm.disk_mass)
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[arm.disk_radius, 1e-4, 0],
+            pos=[s - k * dl, 0, 0],
+            quat=[math.sqrt(0.5), 0, math.sqrt(0.5), 0],
+            mass=arm.disk_mass,
+        )
     model = spec.compile()
     return model, mujoco.MjData(model), model.body("cB_last").id, dl
 
 
-def mujoco_tip_step(params: ACMSParams, links: int, dt: float,
-                    clamp: str = "half") -> tuple[np.ndarray, np.ndarray, float] | None:
+def mujoco_tip_step(
+    params: ACMSParams, links: int, dt: float, clamp: str = "half"
+) -> tuple[np.ndarray, np.ndarray, float] | None:
     """(times (s), tip x (m), wall time (s)) of the tip step (MODE_TIP_FORCE in world x from
     rest, t = 0 .. MUJOCO_TIME), or None when the run diverges. The force goes on the tip body
     via xfrc_applied, with the moment that puts it at the tip point (xfrc_applied acts at the
@@ -541,25 +628,36 @@ def bench_mujoco(quick: bool) -> None:
     plant_rtf, plant_h = mode_speed(modal, "genalpha", quick)
     cases = {"bare": tip_step_cases(base)["bare undamped"], "disks": tip_step_cases(modal)["disks undamped"]}
     mujoco.set_mju_user_warning(lambda _message: None)  # divergence is detected from data.warning
-    print(f"MuJoCo {mujoco.__version__} elastic cable (plugin mujoco.elasticity.cable; no material damping, so "
-          "against the beam's undamped case), its first link welded (clamp weld: at the base; half: straddling "
-          "it, the first hinge half a link down), gravity, "
-          f"{MODE_TIP_FORCE[0] * 1e3:g} mN world-x tip force from rest, {MUJOCO_TIME:g} s, Euler; "
-          "peak = maximum within the beam's first period, static = mean over the last 2 periods")
-    print("  case   model                  step s (larger diverges)  peak mm (ratio)   static mm (ratio)  "
-          "real-time factor  plant RTF / this RTF (the plant: 3 modes, disks, hovering, measured in this run)")
+    print(
+        f"MuJoCo {mujoco.__version__} elastic cable (plugin mujoco.elasticity.cable; no material damping, so "
+        "against the beam's undamped case), its first link welded (clamp weld: at the base; half: straddling "
+        "it, the first hinge half a link down), gravity, "
+        f"{MODE_TIP_FORCE[0] * 1e3:g} mN world-x tip force from rest, {MUJOCO_TIME:g} s, Euler; "
+        "peak = maximum within the beam's first period, static = mean over the last 2 periods"
+    )
+    print(
+        "  case   model                  step s (larger diverges)  peak mm (ratio)   static mm (ratio)  "
+        "real-time factor  plant RTF / this RTF (the plant: 3 modes, disks, hovering, measured in this run)"
+    )
     for case, params in cases.items():
         peak_ref, static_ref, period = reference[f"{case} undamped"]
-        print(f"  {case:<6} beam, {STEP_ELEMENTS} elements        {'':<24}  {peak_ref * 1e3:6.3f}            "
-              f"{static_ref * 1e3:6.4f}")
+        print(
+            f"  {case:<6} beam, {STEP_ELEMENTS} elements        {'':<24}  {peak_ref * 1e3:6.3f}            "
+            f"{static_ref * 1e3:6.4f}"
+        )
         peak, static = modal_tip_step(params, 3, period)[1].max(), modal_static(params, 3)
-        print(f"  {case:<6} modal, 3 modes (ModalArm) {'':<24}  {peak * 1e3:6.3f} ({peak / peak_ref:.4f})   "
-              f"{static * 1e3:6.4f} ({static / static_ref:.4f})", flush=True)
+        print(
+            f"  {case:<6} modal, 3 modes (ModalArm) {'':<24}  {peak * 1e3:6.3f} ({peak / peak_ref:.4f})   "
+            f"{static * 1e3:6.4f} ({static / static_ref:.4f})",
+            flush=True,
+        )
         shipped = tip_step_peak(params.replace(**{"arm.modes": 3}), period)  # the plant at 0.01 s, 1e9 kg base
-        print(f"  {case:<6} shipped plant, 3 modes     {'0.01 (genalpha)':<24}  {shipped * 1e3:6.3f} "
-              f"({shipped / peak_ref:.4f})                      {plant_rtf:8.3g} (with disks, hovering, "
-              f"{plant_h * 1e3:.2g} ms sub-steps)",
-              flush=True)
+        print(
+            f"  {case:<6} shipped plant, 3 modes     {'0.01 (genalpha)':<24}  {shipped * 1e3:6.3f} "
+            f"({shipped / peak_ref:.4f})                      {plant_rtf:8.3g} (with disks, hovering, "
+            f"{plant_h * 1e3:.2g} ms sub-steps)",
+            flush=True,
+        )
         for links, clamp in MUJOCO_RUNS:
             unstable = []
             for dt in MUJOCO_STEPS:
@@ -575,9 +673,12 @@ def bench_mujoco(quick: bool) -> None:
             static = x[t >= t[-1] - 2 * period].mean()
             rtf = MUJOCO_TIME / wall
             step = f"{dt:g} ({unstable[-1]:g} diverges)" if unstable else f"{dt:g}"
-            print(f"  {case:<6} MuJoCo, {links} links, {clamp:<5}  {step:<24}  "
-                  f"{peak * 1e3:6.3f} ({peak / peak_ref:.4f})   {static * 1e3:6.4f} ({static / static_ref:.4f})   "
-                  f"{rtf:8.3g}          {plant_rtf / rtf:8.0f}", flush=True)
+            print(
+                f"  {case:<6} MuJoCo, {links} links, {clamp:<5}  {step:<24}  "
+                f"{peak * 1e3:6.3f} ({peak / peak_ref:.4f})   {static * 1e3:6.4f} ({static / static_ref:.4f})   "
+                f"{rtf:8.3g}          {plant_rtf / rtf:8.0f}",
+                flush=True,
+            )
 
 
 def main(argv=None) -> int:
@@ -603,17 +704,23 @@ def main(argv=None) -> int:
 
     r = bench_model(args.quick)
     print("coupled ACMS model (8 quadrature nodes, 8 disks), one process, best of 5")
-    print(f"  acceleration():                 {r['acceleration_us']:9.2f} us/call   "
-          f"(same code interpreted, NUMBA_DISABLE_JIT=1: "
-          f"{r['acceleration_interpreted_us']:.0f} us, x{r['acceleration_interpreted_us'] / r['acceleration_us']:.0f})")
+    print(
+        f"  acceleration():                 {r['acceleration_us']:9.2f} us/call   "
+        f"(same code interpreted, NUMBA_DISABLE_JIT=1: "
+        f"{r['acceleration_interpreted_us']:.0f} us, x{r['acceleration_interpreted_us'] / r['acceleration_us']:.0f})"
+    )
     for method in ("rk4", "dopri5"):
-        print(f"  0.01 s plant step, {method:<7}      {r[f'step_{method}_us']:9.2f} us/step  "
-              f"real-time factor {r[f'realtime_factor_{method}']:8.0f}")
+        print(
+            f"  0.01 s plant step, {method:<7}      {r[f'step_{method}_us']:9.2f} us/step  "
+            f"real-time factor {r[f'realtime_factor_{method}']:8.0f}"
+        )
     print("  paper's MATLAB code:                               real-time factor      0.5")
     w = bench_world(args.quick)
-    print(f"  0.01 s plant step, rk4, packed:  ideal rotors, still air {w['ideal']:7.2f} us (real-time factor "
-          f"{1e4 / w['ideal']:.0f}); rotor lag 20 ms, drag, 3 m/s Dryden {w['world']:7.2f} us "
-          f"({1e4 / w['world']:.0f}): {w['ideal'] / w['world']:.0%} of the ideal's real-time factor")
+    print(
+        f"  0.01 s plant step, rk4, packed:  ideal rotors, still air {w['ideal']:7.2f} us (real-time factor "
+        f"{1e4 / w['ideal']:.0f}); rotor lag 20 ms, drag, 3 m/s Dryden {w['world']:7.2f} us "
+        f"({1e4 / w['world']:.0f}): {w['ideal'] / w['world']:.0%} of the ideal's real-time factor"
+    )
     print(f"  warm start-up (import + model + first call): {warm_startup():.2f} s")
     bench_modes(args.quick)
     bench_shipped(args.quick)

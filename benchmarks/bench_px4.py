@@ -14,6 +14,7 @@ that PX4's loss timeouts allow for it). Printed side by side with the bridge's s
 lockstep time (from its log at disconnect): stepping the plant FMU, its own messages, waiting
 for PX4, pacing. Target: >= 5 as fast as possible, with nothing else running on the machine.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,10 @@ import px4_sitl  # noqa: E402
 PACINGS = (("real time", ["--speed", "1"], "1"), ("as fast as possible", ["--speed", "0"], "10"))
 TAKEOFF_REACHED_M = 2.0  # m: the hover is measured once the truth is this high
 SETTLE_S = 2.0  # s of PX4's time after reaching it
-BRIDGE_SPLIT = re.compile(r"([0-9.]+) s in lockstep: ([0-9.]+) s stepping the plant, ([0-9.]+) s waiting for PX4, "
-                          r"([0-9.]+) s pacing")
+BRIDGE_SPLIT = re.compile(
+    r"([0-9.]+) s in lockstep: ([0-9.]+) s stepping the plant, ([0-9.]+) s waiting for PX4, "
+    r"([0-9.]+) s pacing"
+)
 
 
 def px4_clock_s(sitl: px4_sitl.Sitl) -> float:
@@ -42,8 +45,9 @@ def px4_clock_s(sitl: px4_sitl.Sitl) -> float:
 
 def run(archive: Path, fmu: Path, bridge_args: list[str], speed_factor: str, hover_s: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-px4-") as workdir:
-        sitl = px4_sitl.Sitl(archive, Path(workdir), fmu, bridge_args=bridge_args,
-                             px4_env={"PX4_SIM_SPEED_FACTOR": speed_factor})
+        sitl = px4_sitl.Sitl(
+            archive, Path(workdir), fmu, bridge_args=bridge_args, px4_env={"PX4_SIM_SPEED_FACTOR": speed_factor}
+        )
         try:
             sitl.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
             gcs = sitl.gcs()
@@ -60,26 +64,41 @@ def run(archive: Path, fmu: Path, bridge_args: list[str], speed_factor: str, hov
             sitl.stop()
         split = BRIDGE_SPLIT.search(sitl.bridge.log_path.read_text())
     total, step, wait, pace = (float(v) for v in split.groups())
-    return {"rtf": (sim1 - sim0) / (wall1 - wall0), "plant": step / total, "wait": wait / total,
-            "pace": pace / total, "bridge": (total - wait - pace) / total}
+    return {
+        "rtf": (sim1 - sim0) / (wall1 - wall0),
+        "plant": step / total,
+        "wait": wait / total,
+        "pace": pace / total,
+        "bridge": (total - wait - pace) / total,
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--px4", default=os.environ.get(px4_sitl.ARCHIVE_ENV),
-                    help=f"PX4 SITL archive (default: ${px4_sitl.ARCHIVE_ENV})")
+    ap.add_argument(
+        "--px4",
+        default=os.environ.get(px4_sitl.ARCHIVE_ENV),
+        help=f"PX4 SITL archive (default: ${px4_sitl.ARCHIVE_ENV})",
+    )
     ap.add_argument("--fmu", default=str(ROOT / "fmus" / "ACMSPlant.fmu"), help="plant FMU (default: %(default)s)")
-    ap.add_argument("--hover", type=float, default=10.0, help="wall-clock seconds of hover measured (default: %(default)s)")
+    ap.add_argument(
+        "--hover", type=float, default=10.0, help="wall-clock seconds of hover measured (default: %(default)s)"
+    )
     args = ap.parse_args(argv)
     if not args.px4 or not Path(args.px4).is_file():
         ap.error(f"no PX4 SITL archive: {px4_sitl.HOW_TO_GET}, or pass --px4 ARCHIVE")
     if not Path(args.fmu).is_file():
         ap.error(f"--fmu {args.fmu}: no such FMU (make fmus)")
-    print(f"{'pacing':<22}{'real-time factor':>18}{'plant step':>12}{'bridge msgs':>13}{'waiting PX4':>13}{'pacing':>9}")
+    print(
+        f"{'pacing':<22}{'real-time factor':>18}{'plant step':>12}{'bridge msgs':>13}{'waiting PX4':>13}{'pacing':>9}"
+    )
     for name, bridge_args, speed_factor in PACINGS:
         r = run(Path(args.px4), Path(args.fmu), bridge_args, speed_factor, args.hover)
-        print(f"{name:<22}{r['rtf']:>18.2f}{r['plant']:>12.0%}{r['bridge'] - r['plant']:>13.0%}{r['wait']:>13.0%}"
-              f"{r['pace']:>9.0%}", flush=True)
+        print(
+            f"{name:<22}{r['rtf']:>18.2f}{r['plant']:>12.0%}{r['bridge'] - r['plant']:>13.0%}{r['wait']:>13.0%}"
+            f"{r['pace']:>9.0%}",
+            flush=True,
+        )
     print("shares: of the bridge's wall-clock time in lockstep (boot, takeoff and hover)")
     return 0
 

@@ -15,6 +15,7 @@ and the total body force; absolute for position, velocity and attitude. Both tig
 left is the model's difference (and the 1e-9 kg arm this plant carries); the rest is the
 integrators', shown by rotorpy's own default against its tight self.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,14 +28,24 @@ import rotorpy_anchor as anchor  # noqa: E402
 
 from acms_fmu.model.plant import IntegratorSettings  # noqa: E402
 
-ROTORPY = {"rotorpy RK45 (its default: rtol 1e-3, atol 1e-6)": None,
-           "rotorpy RK45 rtol 1e-10, atol 1e-12": {"method": "RK45", "rtol": 1e-10, "atol": 1e-12}}
-PLANT = {"plant rk4, 0.01 s (the default sub-step)": IntegratorSettings("rk4", max_step=0.01),
-         "plant rk4, 1 ms": IntegratorSettings("rk4", max_step=1e-3),
-         "plant dopri5 rtol 1e-10, atol 1e-12": IntegratorSettings("dopri5", rtol=1e-10, atol=1e-12)}
-COLUMNS = (("speeds", "rotor w", "rel"), ("thrust", "thrust", "rel"), ("drag", "body drag", "rel"),
-           ("force", "body force", "rel"), ("position", "position m", "abs"), ("velocity", "velocity m/s", "abs"),
-           ("attitude", "attitude rad", "abs"))
+ROTORPY = {
+    "rotorpy RK45 (its default: rtol 1e-3, atol 1e-6)": None,
+    "rotorpy RK45 rtol 1e-10, atol 1e-12": {"method": "RK45", "rtol": 1e-10, "atol": 1e-12},
+}
+PLANT = {
+    "plant rk4, 0.01 s (the default sub-step)": IntegratorSettings("rk4", max_step=0.01),
+    "plant rk4, 1 ms": IntegratorSettings("rk4", max_step=1e-3),
+    "plant dopri5 rtol 1e-10, atol 1e-12": IntegratorSettings("dopri5", rtol=1e-10, atol=1e-12),
+}
+COLUMNS = (
+    ("speeds", "rotor w", "rel"),
+    ("thrust", "thrust", "rel"),
+    ("drag", "body drag", "rel"),
+    ("force", "body force", "rel"),
+    ("position", "position m", "abs"),
+    ("velocity", "velocity m/s", "abs"),
+    ("attitude", "attitude rad", "abs"),
+)
 
 
 def row(label: str, d: dict) -> str:
@@ -51,8 +62,11 @@ def main(argv=None) -> int:
         return 1
     import rotorpy  # noqa: F401
     from importlib.metadata import version
-    print(f"rotorpy {version('rotorpy')}, Hummingbird, wind {tuple(float(w) for w in anchor.WIND)} m/s, {args.duration:g} s "
-          f"in steps of {args.step:g} s")
+
+    print(
+        f"rotorpy {version('rotorpy')}, Hummingbird, wind {tuple(float(w) for w in anchor.WIND)} m/s, {args.duration:g} s "
+        f"in steps of {args.step:g} s"
+    )
     flights, seconds = {}, {}
     for label, kwargs in ROTORPY.items():
         t0 = time.perf_counter()
@@ -65,8 +79,10 @@ def main(argv=None) -> int:
         seconds[label] = time.perf_counter() - t0
     ref = flights[list(ROTORPY)[1]]
     final = ref["x"][-1]
-    print(f"the flight (rotorpy tight): ends at ({final[0]:.3f}, {final[1]:.3f}, {final[2]:.3f}) m, "
-          f"body drag {abs(ref['drag']).max():.3g} N at most, thrust {ref['thrust'].min():.3f}..{ref['thrust'].max():.3f} N")
+    print(
+        f"the flight (rotorpy tight): ends at ({final[0]:.3f}, {final[1]:.3f}, {final[2]:.3f}) m, "
+        f"body drag {abs(ref['drag']).max():.3g} N at most, thrust {ref['thrust'].min():.3f}..{ref['thrust'].max():.3f} N"
+    )
     print(f"{'largest difference from':<44}" + "".join(f"{name:>13}" for _, name, _ in COLUMNS))
     for rp_label in ROTORPY:
         print(f"-- against {rp_label}")

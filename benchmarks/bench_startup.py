@@ -7,6 +7,7 @@ Python process that has not imported acms_fmu, first with an empty bundle cache
 (``ACMS_FMU_CACHE``: numba compiles the kernels, as on a fresh machine), then again
 with that cache (warm). Targets: first <= 15 s, warm <= 1 s (2 cores).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,8 +42,7 @@ def instantiation_seconds(fmu: Path, cache: Path) -> tuple[float, float]:
     process): on this shared machine the CPU time varies less than the wall time."""
     env = {"ACMS_FMU_CACHE": str(cache), "PATH": "/usr/bin:/bin"}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    r = subprocess.run([sys.executable, "-c", PROBE, str(fmu)], capture_output=True, text=True, timeout=600,
-                       env=env)
+    r = subprocess.run([sys.executable, "-c", PROBE, str(fmu)], capture_output=True, text=True, timeout=600, env=env)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"{fmu.name}: {r.stderr}")
@@ -61,8 +61,10 @@ def main() -> None:
             first, first_cpu = instantiation_seconds(args.fmus / f"{name}.fmu", Path(cache))
             warm = min(instantiation_seconds(args.fmus / f"{name}.fmu", Path(cache))[0] for _ in range(3))
             wall = time.perf_counter() - t
-        print(f"  {name:15s} first {first:6.1f} (process CPU {first_cpu:5.1f})  target <= 15    "
-              f"warm {warm:5.2f}  target <= 1   ({wall:.0f} s in all)")
+        print(
+            f"  {name:15s} first {first:6.1f} (process CPU {first_cpu:5.1f})  target <= 15    "
+            f"warm {warm:5.2f}  target <= 1   ({wall:.0f} s in all)"
+        )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ refactor of the compiled core (kernels, the plant step, the loops) shows here th
 flights (the compiled loop, its dopri5 and modal forms), the Python loop over ``Plant``, a
 refused step's message and the FMUs under the co-simulation master did not change.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,12 +29,24 @@ CASES = {
     "helix-dopri5": ["simulate", "helix", "--set", "duration=10", "--set", "integrator.method=dopri5"],
     "helix-modal": ["simulate", "helix", *MODAL],
     "helix-modal-rk4": ["simulate", "helix", "--set", "duration=5", "--set", "integrator.method=rk4", *MODAL],
-    "helix-python-loop": ["simulate", "helix", "--set", "duration=5", "--set",
-                          "controller.class=examples.pd_controller:PDController"],
-    "helix-refused": ["simulate", "helix", "--set", "integrator.max_step=0.001", "--set",
-                      "integrator.max_substeps=5"],
-    "helix-modal-refused": ["simulate", "helix", "--set", "integrator.max_step=0.001", "--set",
-                            "integrator.max_substeps=5", *MODAL],
+    "helix-python-loop": [
+        "simulate",
+        "helix",
+        "--set",
+        "duration=5",
+        "--set",
+        "controller.class=examples.pd_controller:PDController",
+    ],
+    "helix-refused": ["simulate", "helix", "--set", "integrator.max_step=0.001", "--set", "integrator.max_substeps=5"],
+    "helix-modal-refused": [
+        "simulate",
+        "helix",
+        "--set",
+        "integrator.max_step=0.001",
+        "--set",
+        "integrator.max_substeps=5",
+        *MODAL,
+    ],
     "cosim-helix": ["cosim", "helix", "--duration", "2", "--fmus", "{fmus}"],
     "cosim-helix-modal": ["cosim", "helix", "--duration", "2", "--fmus", "{fmus}", *MODAL],
 }
@@ -42,8 +55,14 @@ WALL = ("wall_time_s", "realtime_factor")
 
 def acms(tree: Path, env: dict, args: list[str]) -> int:
     """Run ``acms args`` in tree; its exit status (a run that diverges exits non-zero, its outputs written)."""
-    r = subprocess.run([sys.executable, "-c", f"from acms_fmu.cli import main; raise SystemExit(main({args!r}))"],
-                       cwd=tree, env=env, capture_output=True, text=True, timeout=3600)
+    r = subprocess.run(
+        [sys.executable, "-c", f"from acms_fmu.cli import main; raise SystemExit(main({args!r}))"],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=3600,
+    )
     out = Path(args[args.index("--out") + 1])
     if r.returncode and (args[0] == "build-fmus" or not (out / "metrics.json").is_file()):
         raise RuntimeError(f"acms {' '.join(args)} in {tree} failed:\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
@@ -70,7 +89,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="acms_bits_") as tmp:
         tmp = Path(tmp)
         if Path(args.other).is_dir():
-            sides = {"other": (Path(args.other).resolve(), base_env() | {"PYTHONPATH": str(Path(args.other).resolve())})}
+            sides = {
+                "other": (Path(args.other).resolve(), base_env() | {"PYTHONPATH": str(Path(args.other).resolve())})
+            }
             return check(args.only, sides | {"this": (REPO, base_env())}, tmp)
         with other_checkout(args.other, tmp) as side:
             return check(args.only, {"other": side, "this": (REPO, base_env())}, tmp)

@@ -12,6 +12,7 @@ is shown as this/other = ratio (the best round of each: the smallest value on a 
 measures a time, the largest otherwise; numbers equal on both sides are left out): below
 1 on a time is faster, above 1 on a rate.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,9 +25,12 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-BENCHMARKS = {"model": ["bench_model.py", "--quick"], "cosim": ["bench_cosim.py", "--fmus", "{fmus}", "--repeat", "3"],
-              "bridge": ["bench_bridge.py", "--fmu", "{fmus}/ACMSPlant.fmu", "--repeat", "3"],
-              "startup": ["bench_startup.py", "--fmus", "{fmus}"]}
+BENCHMARKS = {
+    "model": ["bench_model.py", "--quick"],
+    "cosim": ["bench_cosim.py", "--fmus", "{fmus}", "--repeat", "3"],
+    "bridge": ["bench_bridge.py", "--fmu", "{fmus}/ACMSPlant.fmu", "--repeat", "3"],
+    "startup": ["bench_startup.py", "--fmus", "{fmus}"],
+}
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 #: a number followed by one of these is a time (best = smallest); any other number is best largest
 TIME_UNIT = re.compile(r"\s*(us|µs|ms|ns|s)\b")
@@ -37,8 +41,9 @@ def other_checkout(revision: str, tmp: Path):
     """(tree, environment) of ``revision`` checked out into tmp/other, removed on exit; it runs
     with this checkout's virtual environment, its own ``acms_fmu`` first on PYTHONPATH."""
     other = tmp / "other"
-    subprocess.run(["git", "worktree", "add", "--detach", str(other), revision], cwd=REPO, check=True,
-                   capture_output=True)
+    subprocess.run(
+        ["git", "worktree", "add", "--detach", str(other), revision], cwd=REPO, check=True, capture_output=True
+    )
     if (other / "bridge").is_dir() and not (other / "acms_fmu" / "bridge").exists():
         # acms_fmu.bridge lives in the top-level bridge/ (the install maps it); from PYTHONPATH
         # the editable install's mapping would import this checkout's bridge instead
@@ -81,18 +86,34 @@ def best(rounds: list[dict], key: str) -> list[float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("revision", help="the other revision (a commit, tag or branch of this repository)")
-    ap.add_argument("--only", nargs="+", choices=sorted(BENCHMARKS), default=sorted(BENCHMARKS),
-                    help="benchmarks to run (default: all)")
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        choices=sorted(BENCHMARKS),
+        default=sorted(BENCHMARKS),
+        help="benchmarks to run (default: all)",
+    )
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds per benchmark (default: %(default)s)")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory(prefix="acms_compare_") as tmp, other_checkout(args.revision, Path(tmp)) as (
-            other, other_env):
-        sides = {"other": (other, other_env, Path(tmp) / "fmus-other"),
-                 "this": (REPO, base_env(), Path(tmp) / "fmus-this")}
+    with (
+        tempfile.TemporaryDirectory(prefix="acms_compare_") as tmp,
+        other_checkout(args.revision, Path(tmp)) as (other, other_env),
+    ):
+        sides = {
+            "other": (other, other_env, Path(tmp) / "fmus-other"),
+            "this": (REPO, base_env(), Path(tmp) / "fmus-this"),
+        }
         for name, (tree, env, fmus) in sides.items():
             print(f"building the FMUs of {name} ({tree})", file=sys.stderr, flush=True)
-            run(tree, env, ["-c", f"from acms_fmu.cli import main; raise SystemExit(main(['build-fmus', '--out', "
-                                  f"{str(fmus)!r}]))"], 900)
+            run(
+                tree,
+                env,
+                [
+                    "-c",
+                    f"from acms_fmu.cli import main; raise SystemExit(main(['build-fmus', '--out', {str(fmus)!r}]))",
+                ],
+                900,
+            )
         for bench in args.only:
             outputs: dict[str, list] = {"other": [], "this": []}
             for k in range(args.rounds):

@@ -26,6 +26,7 @@ the result depend on timing.
 A run that ends early (Ctrl-C, SIGTERM, the bridge gone, no state within
 ``STATE_TIMEOUT_S``) keeps what it flew: ``metrics["status"]`` says how it ended.
 """
+
 from __future__ import annotations
 
 import logging
@@ -57,8 +58,14 @@ class LinkLost(ConnectionError):
 
 
 class MAVLinkAutopilot:
-    def __init__(self, scenario: Scenario, host: str = "127.0.0.1", port: int = 4560,
-                 mapping: ActuatorMapping | None = None, step_s: float = 0.004):
+    def __init__(
+        self,
+        scenario: Scenario,
+        host: str = "127.0.0.1",
+        port: int = 4560,
+        mapping: ActuatorMapping | None = None,
+        step_s: float = 0.004,
+    ):
         self.scenario = scenario
         self.mapping = mapping or ActuatorMapping.from_params(scenario.plant)
         self.ctrl = scenario.make_controller()  # the ASMC, or controller.class (its results checked)
@@ -120,11 +127,26 @@ class MAVLinkAutopilot:
         """Reset the plant and end the bridge's free-run in one send (see the module's docstring)."""
         n = self.mapping.n_rotors
         rest = self.mapping.controls(np.zeros(n), np.zeros(3))  # zero thrust, slack tendons
-        self.outbox.send(sock.sendall, [
-            self.mav.heartbeat_encode(2, 12, ARMED, 0, 4),
-            self.mav.command_long_encode(BRIDGE_SYSTEM_ID, BRIDGE_COMPONENT_ID, mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
-                                         0, REBOOT_AUTOPILOT, 0, 0, 0, 0, 0, 0),
-            self.mav.hil_actuator_controls_encode(0, rest, ARMED, 1)])
+        self.outbox.send(
+            sock.sendall,
+            [
+                self.mav.heartbeat_encode(2, 12, ARMED, 0, 4),
+                self.mav.command_long_encode(
+                    BRIDGE_SYSTEM_ID,
+                    BRIDGE_COMPONENT_ID,
+                    mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+                    0,
+                    REBOOT_AUTOPILOT,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                ),
+                self.mav.hil_actuator_controls_encode(0, rest, ARMED, 1),
+            ],
+        )
 
     def fly(self, duration: float | None = None, progress: bool | None = False) -> tuple[Recorder, dict]:
         """Fly the scenario for duration s (default: the scenario's); the rows flown and the
@@ -155,14 +177,30 @@ class MAVLinkAutopilot:
             sock.close()
         wall = time.perf_counter() - wall
         if self.held_steps:
-            log.warning("the bridge stepped %d times without this autopilot's answer (its lockstep timeout): "
-                        "the result depends on timing; give the bridge a longer --lockstep-timeout", self.held_steps)
+            log.warning(
+                "the bridge stepped %d times without this autopilot's answer (its lockstep timeout): "
+                "the result depends on timing; give the bridge a longer --lockstep-timeout",
+                self.held_steps,
+            )
         reached = float(rec.last[0]) if rec.k else 0.0
-        metrics = {"scenario": sc.name, "mode": "mavlink-autopilot", **run_status(status, reached, reason),
-                   "duration_s": duration, "held_steps": self.held_steps}
+        metrics = {
+            "scenario": sc.name,
+            "mode": "mavlink-autopilot",
+            **run_status(status, reached, reason),
+            "duration_s": duration,
+            "held_steps": self.held_steps,
+        }
         if rec.k:
-            metrics.update(compute_metrics(rec, sc.transient, self.step_s, sc.plant.rotors.max_thrust, wall,
-                                           duration if status == COMPLETED else reached))
+            metrics.update(
+                compute_metrics(
+                    rec,
+                    sc.transient,
+                    self.step_s,
+                    sc.plant.rotors.max_thrust,
+                    wall,
+                    duration if status == COMPLETED else reached,
+                )
+            )
         return rec, metrics
 
     def _fly_steps(self, sock, end: RunEnd, rec: Recorder, bar: Progress, steps: int) -> None:
@@ -184,8 +222,18 @@ class MAVLinkAutopilot:
             t = (t_us - t0_us) * 1e-6
             ref = self.traj(t)
             out = self.ctrl.update(xi, xi_dot, *ref, self.step_s)  # commands, then the adaptation step
-            rec.add(t, xi, xi_dot, ref[0], np.full(3, np.nan), out.thrusts, out.tensions, out.delta,
-                    out.thrust_saturated, out.tension_clipped)
+            rec.add(
+                t,
+                xi,
+                xi_dot,
+                ref[0],
+                np.full(3, np.nan),
+                out.thrusts,
+                out.tensions,
+                out.delta,
+                out.thrust_saturated,
+                out.tension_clipped,
+            )
             bar.update(t)
             if k == steps:
                 return

@@ -3,6 +3,7 @@ component, sends packed with every field saturated (``wire.pack``) and counted b
 message type, the integer units MAVLink fixes for positions and velocities, and the state
 vectors the PX4 link sends and the external autopilot reads.
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -62,8 +63,13 @@ def velocity_ned_cm_s(velocity_enu) -> np.ndarray:
 def state_vector_messages(mav: mavlink.MAVLink, time_us: int, xi, xi_dot, q1: float, q2: float) -> list:
     """[xi, xi_dot] with the arm's angles q1, q2 (rad) as the six DEBUG_VECT of
     :data:`STATE_VECTOR_NAMES`, float32, stamped time_us."""
-    return [mav.debug_vect_encode(name.encode(), time_us, *v) for name, v in zip(STATE_VECTOR_NAMES, (
-        xi[0:3], xi[3:6], (xi[6], xi[7], q1), xi_dot[0:3], xi_dot[3:6], (xi_dot[6], xi_dot[7], q2)))]
+    return [
+        mav.debug_vect_encode(name.encode(), time_us, *v)
+        for name, v in zip(
+            STATE_VECTOR_NAMES,
+            (xi[0:3], xi[3:6], (xi[6], xi[7], q1), xi_dot[0:3], xi_dot[3:6], (xi_dot[6], xi_dot[7], q2)),
+        )
+    ]
 
 
 def state_from_vectors(vectors: dict) -> tuple[np.ndarray, np.ndarray]:

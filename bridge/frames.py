@@ -7,6 +7,7 @@ NED, body FRD). All conversions are rotations by 180 degrees, so each is its own
                        q_ned_frd = q_enu_to_ned * q_enu_flu * q_flu_to_frd^-1
     Euler angles       roll stays, pitch changes sign, yaw_ned = pi/2 - yaw_enu
 """
+
 from __future__ import annotations
 
 import math
@@ -43,10 +44,14 @@ def quat_multiply(a, b) -> np.ndarray:
     """Hamilton product of quaternions [w, x, y, z]."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw])
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 def quat_conjugate(q) -> np.ndarray:
@@ -71,8 +76,15 @@ def euler_enu_flu_to_ned_frd(roll: float, pitch: float, yaw: float) -> tuple[flo
     return roll, -pitch, math.atan2(math.sin(yaw_ned), math.cos(yaw_ned))
 
 
-def geodetic_from_enu(east: float, north: float, up: float, lat0_deg: float, lon0_deg: float, alt0_m: float,
-                      earth_radius: float = 6371000.0) -> tuple[float, float, float]:
+def geodetic_from_enu(
+    east: float,
+    north: float,
+    up: float,
+    lat0_deg: float,
+    lon0_deg: float,
+    alt0_m: float,
+    earth_radius: float = 6371000.0,
+) -> tuple[float, float, float]:
     """Flat-earth latitude, longitude (deg) and altitude (m) around a home point."""
     lat = lat0_deg + math.degrees(north / earth_radius)
     lon = lon0_deg + math.degrees(east / (earth_radius * math.cos(math.radians(lat0_deg))))

@@ -37,6 +37,7 @@ Every datagram is parsed on its own and every field sent is saturated to its MAV
 says MAV_STATE_EMERGENCY, SYS_STATUS no sensor healthy, one STATUSTEXT says why) until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 with param1 = 1 resets the plant (disarmed, every setpoint off).
 """
+
 from __future__ import annotations
 
 import errno
@@ -75,10 +76,21 @@ SYSTEM_ID, COMPONENT_ID = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
 # HOME_POSITION streams as PX4 streams it: MAVSDK requests it once on connect
 # (TelemetryImpl::enable, cpp/src/mavsdk/plugins/telemetry/telemetry_impl.cpp), so its
 # telemetry.home() subscription yields only on a HOME_POSITION that comes after that.
-STREAM_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 50.0,
-                   "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 10.0,
-                   "GPS_RAW_INT": 5.0, "NAMED_VALUE_FLOAT": 10.0, "DEBUG_VECT": 10.0, "HOME_POSITION": 1.0,
-                   "AUTOPILOT_VERSION": 0.0, "PROTOCOL_VERSION": 0.0}
+STREAM_RATES_HZ = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "ATTITUDE": 50.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "GPS_RAW_INT": 5.0,
+    "NAMED_VALUE_FLOAT": 10.0,
+    "DEBUG_VECT": 10.0,
+    "HOME_POSITION": 1.0,
+    "AUTOPILOT_VERSION": 0.0,
+    "PROTOCOL_VERSION": 0.0,
+}
 HEARTBEAT_PERIOD_S = 1.0 / STREAM_RATES_HZ["HEARTBEAT"]  # wall-clock time
 # SET_MESSAGE_INTERVAL param2: -1 stops a stream, 0 restores its default; a positive interval
 # at most this (us; a minute: slower than that is no stream) and at least one step (faster is
@@ -97,9 +109,14 @@ DATAGRAMS_PER_WAIT = 64  # handled at most between two looks at the clock (a flo
 # What the vehicle does, for AUTOPILOT_VERSION.capabilities: MAVLink 2, COMMAND_INT, the
 # mission protocol with MISSION_ITEM_INT for mission, fence and rally, float parameters.
 # Not FTP (answered with a NAK), not attitude or position targets, not terrain.
-CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+)
 
 # SYS_STATUS: the sensors the plant's state stands for (gyro, accelerometer, magnetometer,
 # barometer, GPS), the attitude and position estimate (AHRS), the motor outputs and the
@@ -112,10 +129,16 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_
 # or enabled, and its health bit says "no breach": MAVProxy 1.8.74 says "fence breach" when
 # that bit is clear, present or not (MAVProxy/modules/mavproxy_fence.py, handle_sys_status).
 # No battery is modelled.
-SENSORS_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                   | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS
-                   | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+SENSORS_PRESENT = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+)
 NO_FENCE_BREACH = mavlink.MAV_SYS_STATUS_GEOFENCE
 COG_UNKNOWN = 65535  # GPS_RAW_INT.cog: "If unknown, set to: UINT16_MAX" (common.xml)
 UINT16_MAX = 65535  # also voltage_battery's "not known"
@@ -159,8 +182,12 @@ class ProtocolVersionMessage(mavlink.MAVLink_message):
         return self._pack(mav, self.crc_extra, body, force_mavlink1=force_mavlink1)
 
 
-MESSAGE_NAMES = {ProtocolVersionMessage.id if name == ProtocolVersionMessage.msgname
-                 else getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in STREAM_RATES_HZ}  # id -> name
+MESSAGE_NAMES = {
+    ProtocolVersionMessage.id
+    if name == ProtocolVersionMessage.msgname
+    else getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name
+    for name in STREAM_RATES_HZ
+}  # id -> name
 
 
 def software_version() -> int:
@@ -228,8 +255,10 @@ def open_link_socket(target: tuple[str, int], bind: tuple[str, int]) -> socket.s
             probe.bind((bind[0], 0))
             probe.connect(target)
         except OSError as exc:
-            raise ValueError(f"telemetry target {target[0]}:{target[1]} is not reachable from the bind address "
-                             f"{bind[0]}: {exc.strerror or exc}") from None
+            raise ValueError(
+                f"telemetry target {target[0]}:{target[1]} is not reachable from the bind address "
+                f"{bind[0]}: {exc.strerror or exc}"
+            ) from None
         finally:
             probe.close()
     except BaseException:
@@ -251,24 +280,50 @@ class GCSStats(HostStats):
 class GCSLink(VehicleHost):
     log = log  # the module's logger, for what the host logs
 
-    def __init__(self, fmu: Path, target: tuple[str, int] = ("127.0.0.1", 14550), bind: tuple[str, int] = ("127.0.0.1", 0),
-                 params: ACMSParams | None = None, sensors: SensorParams | None = None,
-                 mapping: ActuatorMapping | None = None, step_s: float = 0.004, speed: float = 1.0,
-                 setpoint_timeout_s: float = 0.5, ground: bool = True, initial_xi=None, wind=None):
+    def __init__(
+        self,
+        fmu: Path,
+        target: tuple[str, int] = ("127.0.0.1", 14550),
+        bind: tuple[str, int] = ("127.0.0.1", 0),
+        params: ACMSParams | None = None,
+        sensors: SensorParams | None = None,
+        mapping: ActuatorMapping | None = None,
+        step_s: float = 0.004,
+        speed: float = 1.0,
+        setpoint_timeout_s: float = 0.5,
+        ground: bool = True,
+        initial_xi=None,
+        wind=None,
+    ):
         """target: where telemetry goes; bind: the socket's address (port 0: any);
         step_s: simulation step (s); speed: times wall-clock time, 0 = as fast as possible,
         else in [SPEED_MIN, SPEED_MAX]; setpoint_timeout_s: rotor setpoints older than this
         (s) fall back to zero thrust. Bad values and an unreachable target are refused
         (ValueError) before the plant FMU loads."""
         check_speed("speed", float(speed))
-        if not (math.isfinite(setpoint_timeout_s) and SETPOINT_TIMEOUT_MIN_S <= setpoint_timeout_s <= SETPOINT_TIMEOUT_MAX_S):
-            raise ValueError(f"setpoint timeout {setpoint_timeout_s!r} s is invalid: must be in "
-                             f"[{SETPOINT_TIMEOUT_MIN_S:g}, {SETPOINT_TIMEOUT_MAX_S:g}] s")
+        if not (
+            math.isfinite(setpoint_timeout_s) and SETPOINT_TIMEOUT_MIN_S <= setpoint_timeout_s <= SETPOINT_TIMEOUT_MAX_S
+        ):
+            raise ValueError(
+                f"setpoint timeout {setpoint_timeout_s!r} s is invalid: must be in "
+                f"[{SETPOINT_TIMEOUT_MIN_S:g}, {SETPOINT_TIMEOUT_MAX_S:g}] s"
+            )
         self.sock = open_link_socket(target, bind)
         self.sock.settimeout(SEND_TIMEOUT_S)  # for sends: every receive waits in select first
         try:
-            super().__init__(fmu, float(step_s), GCSStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping,
-                             ground, initial_xi, wind)
+            super().__init__(
+                fmu,
+                float(step_s),
+                GCSStats(),
+                SYSTEM_ID,
+                COMPONENT_ID,
+                params,
+                sensors,
+                mapping,
+                ground,
+                initial_xi,
+                wind,
+            )
         except BaseException:
             self.sock.close()
             raise
@@ -294,18 +349,31 @@ class GCSLink(VehicleHost):
             Parameter("ACMS_T_MAX", lambda: self.mapping.max_thrust),  # N per rotor at control 1
             Parameter("ACMS_F_MAX", lambda: self.mapping.max_tension),  # N per tendon at control 1
             # s: rotor setpoints older than this fall back to zero thrust
-            Parameter("ACMS_SP_TIMEOUT", lambda: self.setpoint_timeout_s, self._set_setpoint_timeout,
-                      SETPOINT_TIMEOUT_MIN_S, SETPOINT_TIMEOUT_MAX_S),
+            Parameter(
+                "ACMS_SP_TIMEOUT",
+                lambda: self.setpoint_timeout_s,
+                self._set_setpoint_timeout,
+                SETPOINT_TIMEOUT_MIN_S,
+                SETPOINT_TIMEOUT_MAX_S,
+            ),
             # times wall-clock time, 0 = as fast as possible
             Parameter("ACMS_SPEED", lambda: self.speed, self._set_speed, SPEED_MIN, SPEED_MAX, (AS_FAST_AS_POSSIBLE,)),
         ]
-        self.builders = {"HEARTBEAT": self._heartbeat, "SYS_STATUS": self._sys_status,
-                         "EXTENDED_SYS_STATE": self._extended_sys_state, "ATTITUDE": self._attitude,
-                         "ATTITUDE_QUATERNION": self._attitude_quaternion,
-                         "LOCAL_POSITION_NED": self._local_position, "GLOBAL_POSITION_INT": self._global_position,
-                         "GPS_RAW_INT": self._gps_raw, "NAMED_VALUE_FLOAT": self._arm_angles,
-                         "DEBUG_VECT": self._arm_tip, "HOME_POSITION": self._home_position,
-                         "AUTOPILOT_VERSION": self._autopilot_version, "PROTOCOL_VERSION": self._protocol_version}
+        self.builders = {
+            "HEARTBEAT": self._heartbeat,
+            "SYS_STATUS": self._sys_status,
+            "EXTENDED_SYS_STATE": self._extended_sys_state,
+            "ATTITUDE": self._attitude,
+            "ATTITUDE_QUATERNION": self._attitude_quaternion,
+            "LOCAL_POSITION_NED": self._local_position,
+            "GLOBAL_POSITION_INT": self._global_position,
+            "GPS_RAW_INT": self._gps_raw,
+            "NAMED_VALUE_FLOAT": self._arm_angles,
+            "DEBUG_VECT": self._arm_tip,
+            "HOME_POSITION": self._home_position,
+            "AUTOPILOT_VERSION": self._autopilot_version,
+            "PROTOCOL_VERSION": self._protocol_version,
+        }
 
     # --- parameters -------------------------------------------------------------------
     def _set_setpoint_timeout(self, value: float) -> None:
@@ -318,8 +386,9 @@ class GCSLink(VehicleHost):
 
     def _param_value(self, index: int):
         prm = self.parameters[index]
-        return self.mav.param_value_encode(prm.name.encode(), float(prm.read()), mavlink.MAV_PARAM_TYPE_REAL32,
-                                           len(self.parameters), index)
+        return self.mav.param_value_encode(
+            prm.name.encode(), float(prm.read()), mavlink.MAV_PARAM_TYPE_REAL32, len(self.parameters), index
+        )
 
     def _param_index(self, name) -> int | None:
         name = name.decode(errors="replace") if isinstance(name, bytes) else name
@@ -332,8 +401,12 @@ class GCSLink(VehicleHost):
             return []
         prm, value = self.parameters[i], float(msg.param_value)
         if prm.write is None or not prm.accepts(value):
-            log.warning("PARAM_SET %s = %g refused (%s)", prm.name, value,
-                        "read-only" if prm.write is None else f"outside {prm.valid_range}")
+            log.warning(
+                "PARAM_SET %s = %g refused (%s)",
+                prm.name,
+                value,
+                "read-only" if prm.write is None else f"outside {prm.valid_range}",
+            )
         else:
             prm.write(value)
         return [self._param_value(i)]
@@ -503,8 +576,12 @@ class GCSLink(VehicleHost):
         return [self._param_value(i)]
 
     def _mission_ack(self, msg, result: int):
-        return self.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                           getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION))
+        return self.mav.mission_ack_encode(
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+            result,
+            getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION),
+        )
 
     def _on_mission_request_list(self, msg) -> list:
         # every plan (mission, fence, rally) is empty
@@ -530,21 +607,33 @@ class GCSLink(VehicleHost):
         return [self.mav.timesync_encode(max(self.time_us * 1000, 1), msg.ts1)]
 
     def _on_file_transfer(self, msg) -> list:
-        seq, session, opcode, *_ = FTP_HEADER.unpack(bytes(msg.payload[:FTP_HEADER.size]))
+        seq, session, opcode, *_ = FTP_HEADER.unpack(bytes(msg.payload[: FTP_HEADER.size]))
         body = FTP_HEADER.pack((seq + 1) & 0xFFFF, session, FTP_OPCODE_NAK, 1, opcode, 0, 0)
         body += bytes([FTP_ERROR_UNKNOWN_COMMAND])
-        return [self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                                       list(body.ljust(FTP_PAYLOAD_BYTES, b"\0")))]
+        return [
+            self.mav.file_transfer_protocol_encode(
+                0, msg.get_srcSystem(), msg.get_srcComponent(), list(body.ljust(FTP_PAYLOAD_BYTES, b"\0"))
+            )
+        ]
 
-    HANDLERS = {"HIL_ACTUATOR_CONTROLS": _on_hil_actuator_controls,
-                "SET_ACTUATOR_CONTROL_TARGET": _on_set_actuator_control_target,
-                "COMMAND_LONG": _on_command, "COMMAND_INT": _on_command,
-                "PARAM_REQUEST_LIST": _on_param_request_list, "PARAM_REQUEST_READ": _on_param_request_read,
-                "PARAM_SET": _on_param_set, "MISSION_REQUEST_LIST": _on_mission_request_list,
-                "MISSION_COUNT": _on_mission_upload, "MISSION_ITEM": _on_mission_upload,
-                "MISSION_ITEM_INT": _on_mission_upload, "MISSION_CLEAR_ALL": _on_mission_clear_all,
-                "MISSION_REQUEST": _on_mission_request, "MISSION_REQUEST_INT": _on_mission_request,
-                "TIMESYNC": _on_timesync, "FILE_TRANSFER_PROTOCOL": _on_file_transfer}
+    HANDLERS = {
+        "HIL_ACTUATOR_CONTROLS": _on_hil_actuator_controls,
+        "SET_ACTUATOR_CONTROL_TARGET": _on_set_actuator_control_target,
+        "COMMAND_LONG": _on_command,
+        "COMMAND_INT": _on_command,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
+        "MISSION_REQUEST_LIST": _on_mission_request_list,
+        "MISSION_COUNT": _on_mission_upload,
+        "MISSION_ITEM": _on_mission_upload,
+        "MISSION_ITEM_INT": _on_mission_upload,
+        "MISSION_CLEAR_ALL": _on_mission_clear_all,
+        "MISSION_REQUEST": _on_mission_request,
+        "MISSION_REQUEST_INT": _on_mission_request,
+        "TIMESYNC": _on_timesync,
+        "FILE_TRANSFER_PROTOCOL": _on_file_transfer,
+    }
     # known and needing no answer: the ground station's own heartbeat and clock, the end of
     # a mission download, the deprecated stream request (rates: MAV_CMD_SET_MESSAGE_INTERVAL)
     IGNORED = frozenset({"HEARTBEAT", "SYSTEM_TIME", "MISSION_ACK", "REQUEST_DATA_STREAM"})
@@ -582,8 +671,13 @@ class GCSLink(VehicleHost):
             if kind not in self._send_errors_logged:
                 self._send_errors_logged.add(kind)
                 hint = " (nobody listening there yet?)" if exc.errno == errno.ECONNREFUSED else ""
-                log.warning("send to %s:%d failed: %s%s; further failures of this kind are counted, not logged",
-                            to[0], to[1], exc.strerror or exc, hint)
+                log.warning(
+                    "send to %s:%d failed: %s%s; further failures of this kind are counted, not logged",
+                    to[0],
+                    to[1],
+                    exc.strerror or exc,
+                    hint,
+                )
             return
         self.stats.datagrams += 1
 
@@ -617,8 +711,9 @@ class GCSLink(VehicleHost):
         # a held plant (a refused step; its outputs were not finite or it failed) reports
         # nothing true any more: every sensor unhealthy, the pre-arm check failing
         health = (SENSORS_PRESENT if self.plant.refusal is None else 0) | NO_FENCE_BREACH
-        return [self.mav.sys_status_encode(SENSORS_PRESENT, enabled, health, load, UINT16_MAX, -1, -1,
-                                           0, 0, 0, 0, 0, 0)]
+        return [
+            self.mav.sys_status_encode(SENSORS_PRESENT, enabled, health, load, UINT16_MAX, -1, -1, 0, 0, 0, 0, 0, 0)
+        ]
 
     def landed(self) -> bool:
         """On the ground plane: the gear within a tolerance of it, at rest vertically."""
@@ -626,8 +721,9 @@ class GCSLink(VehicleHost):
             return False
         p, pl = self.params, self.plant
         rest_z = p.environment.ground_height + p.uav.gear_height
-        return bool(pl.position[2] - rest_z < LANDED_HEIGHT_TOLERANCE_M
-                    and abs(pl.velocity[2]) < LANDED_SPEED_TOLERANCE_MS)
+        return bool(
+            pl.position[2] - rest_z < LANDED_HEIGHT_TOLERANCE_M and abs(pl.velocity[2]) < LANDED_SPEED_TOLERANCE_MS
+        )
 
     def _extended_sys_state(self) -> list:
         landed = mavlink.MAV_LANDED_STATE_ON_GROUND if self.landed() else mavlink.MAV_LANDED_STATE_IN_AIR
@@ -638,8 +734,11 @@ class GCSLink(VehicleHost):
         return [self.mav.attitude_encode(self._ms, roll, pitch, yaw, *self.body_rate_frd)]
 
     def _attitude_quaternion(self) -> list:
-        return [self.mav.attitude_quaternion_encode(self._ms, *self.quaternion_ned_frd, *self.body_rate_frd,
-                                                    [1.0, 0.0, 0.0, 0.0])]
+        return [
+            self.mav.attitude_quaternion_encode(
+                self._ms, *self.quaternion_ned_frd, *self.body_rate_frd, [1.0, 0.0, 0.0, 0.0]
+            )
+        ]
 
     def _local_position(self) -> list:
         return [self.mav.local_position_ned_encode(self._ms, *enu_to_ned(self.plant.position), *self.velocity_ned)]
@@ -649,20 +748,37 @@ class GCSLink(VehicleHost):
         fix = self.gps_fix()
         yaw = euler_enu_flu_to_ned_frd(*pl.xi[3:6])[2]
         # degE7, mm, cm/s (int16: saturated beyond 327 m/s), cdeg
-        return [self.mav.global_position_int_encode(
-            self._ms, *fix_global_int(fix), pl.position[2] * 1e3, *velocity_ned_cm_s(pl.velocity),
-            centidegrees(math.degrees(yaw)))]
+        return [
+            self.mav.global_position_int_encode(
+                self._ms,
+                *fix_global_int(fix),
+                pl.position[2] * 1e3,
+                *velocity_ned_cm_s(pl.velocity),
+                centidegrees(math.degrees(yaw)),
+            )
+        ]
 
     def _gps_raw(self) -> list:
         fix = self.gps_fix()
         cog = centidegrees(fix["course_deg"]) if fix["course_known"] else COG_UNKNOWN  # at rest: no course
-        return [self.mav.gps_raw_int_encode(
-            self.time_us, mavlink.GPS_FIX_TYPE_3D_FIX, *fix_global_int(fix),
-            30, 40, fix["ground_speed"] * 100, cog, 12)]
+        return [
+            self.mav.gps_raw_int_encode(
+                self.time_us,
+                mavlink.GPS_FIX_TYPE_3D_FIX,
+                *fix_global_int(fix),
+                30,
+                40,
+                fix["ground_speed"] * 100,
+                cog,
+                12,
+            )
+        ]
 
     def _arm_angles(self) -> list:
-        return [self.mav.named_value_float_encode(self._ms, b"ARM_Q1", float(self.plant.q1)),
-                self.mav.named_value_float_encode(self._ms, b"ARM_Q2", float(self.plant.q2))]
+        return [
+            self.mav.named_value_float_encode(self._ms, b"ARM_Q1", float(self.plant.q1)),
+            self.mav.named_value_float_encode(self._ms, b"ARM_Q2", float(self.plant.q2)),
+        ]
 
     def _arm_tip(self) -> list:
         return [self.mav.debug_vect_encode(b"ARM_TIP", self.time_us, *enu_to_ned(self.plant.tip))]
@@ -671,12 +787,18 @@ class GCSLink(VehicleHost):
         """Home: at ``--home``, the origin of the local frame (LOCAL_POSITION_NED and
         GLOBAL_POSITION_INT.relative_alt are relative to that origin), until
         MAV_CMD_DO_SET_HOME puts it where the vehicle is (x, y, z: local NED, m)."""
-        return [self.mav.home_position_encode(*global_int(*self.home_geodetic), *self.home_ned,
-                                              [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_us)]
+        return [
+            self.mav.home_position_encode(
+                *global_int(*self.home_geodetic), *self.home_ned, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_us
+            )
+        ]
 
     def _autopilot_version(self) -> list:
-        return [self.mav.autopilot_version_encode(CAPABILITIES, software_version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                  0, 0, 0)]
+        return [
+            self.mav.autopilot_version_encode(
+                CAPABILITIES, software_version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
+            )
+        ]
 
     def _protocol_version(self) -> list:
         return [ProtocolVersionMessage(200, 200, 200)]  # it speaks MAVLink 2 only

@@ -9,6 +9,7 @@ body, wherever the vehicle is homed. PX4 builds the NED field as
 east = F cos I sin D, down = F sin I, so the down component is positive in the northern
 hemisphere.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -51,5 +52,6 @@ def earth_field(lat_deg: float, lon_deg: float, alt_m: float, year: float | None
     model = wmm_calc()
     model.setup_env(lat_deg, lon_deg, alt_m, unit="m", msl=True)
     model.setup_time(dyear=year)
-    return EarthField(float(model.get_Bdec()[0]), float(model.get_Binc()[0]),
-                      float(model.get_Bf()[0]) / NANOTESLA_PER_GAUSS)
+    return EarthField(
+        float(model.get_Bdec()[0]), float(model.get_Binc()[0]), float(model.get_Bf()[0]) / NANOTESLA_PER_GAUSS
+    )

@@ -16,6 +16,7 @@ function to [-1, 1] (``src/modules/simulation/pwm_out_sim/PWMSim.cpp``).
 Everything is zero while the vehicle is disarmed (mode without bit 128); a NaN control
 counts as 0 and an out-of-range one as its nearest valid value.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,8 +40,10 @@ class ActuatorMapping:
     def __post_init__(self):
         used = list(range(self.n_rotors)) + list(self.tendon_channels)
         if len(set(used)) != len(used) or max(used) >= N_CONTROLS or min(used) < 0:
-            raise ValueError(f"bridge mapping: tendon channels {self.tendon_channels} must be distinct, "
-                             f"in 0..{N_CONTROLS - 1} and not among the rotor channels 0..{self.n_rotors - 1}")
+            raise ValueError(
+                f"bridge mapping: tendon channels {self.tendon_channels} must be distinct, "
+                f"in 0..{N_CONTROLS - 1} and not among the rotor channels 0..{self.n_rotors - 1}"
+            )
 
     @classmethod
     def from_params(cls, params: ACMSParams, tendon_channels: tuple[int, int, int] | None = None) -> "ActuatorMapping":

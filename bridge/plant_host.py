@@ -10,6 +10,7 @@ is logged once with the plant's reason, and the vehicle is held at its last acce
 the link's: the PX4 link stops the sensors (``bridge.px4``), the ground-station link reports
 an emergency with unhealthy sensors (``bridge.gcs``).
 """
+
 from __future__ import annotations
 
 import logging
@@ -23,11 +24,16 @@ from acms_fmu.cosim.system import System, plant_parameter_values
 
 log = logging.getLogger("acms.bridge.plant")
 
-OUTPUTS = (["position[1]", "position[2]", "position[3]", "velocity[1]", "velocity[2]", "velocity[3]"]
-           + [f"quaternion[{i}]" for i in range(1, 5)] + [f"body_rate[{i}]" for i in (1, 2, 3)]
-           + [f"imu.specific_force[{i}]" for i in (1, 2, 3)] + [f"xi[{i}]" for i in range(1, 9)]
-           + ["arm.q1", "arm.q2"] + [f"arm.tip_position[{i}]" for i in (1, 2, 3)]
-           + [f"xi_dot[{i}]" for i in range(1, 9)])
+OUTPUTS = (
+    ["position[1]", "position[2]", "position[3]", "velocity[1]", "velocity[2]", "velocity[3]"]
+    + [f"quaternion[{i}]" for i in range(1, 5)]
+    + [f"body_rate[{i}]" for i in (1, 2, 3)]
+    + [f"imu.specific_force[{i}]" for i in (1, 2, 3)]
+    + [f"xi[{i}]" for i in range(1, 9)]
+    + ["arm.q1", "arm.q2"]
+    + [f"arm.tip_position[{i}]" for i in (1, 2, 3)]
+    + [f"xi_dot[{i}]" for i in range(1, 9)]
+)
 
 
 class FMUPlant:
@@ -45,8 +51,11 @@ class FMUPlant:
         self._ports()
 
     def _ports(self) -> None:
-        names = ([f"thrust[{i}]" for i in range(1, self.n_rotors + 1)] + [f"tension[{i}]" for i in (1, 2, 3)]
-                 + [f"wind[{i}]" for i in (1, 2, 3)])
+        names = (
+            [f"thrust[{i}]" for i in range(1, self.n_rotors + 1)]
+            + [f"tension[{i}]" for i in (1, 2, 3)]
+            + [f"wind[{i}]" for i in (1, 2, 3)]
+        )
         self.steps = 0  # steps taken since the start: the wind's step
         self._inputs = self.master.port("plant", names)
         self._outputs = self.master.port("plant", OUTPUTS)
@@ -81,8 +90,10 @@ class FMUPlant:
     def read(self) -> None:
         o = self._outputs.array()
         if not np.isfinite(o).all():  # keeps the last finite outputs
-            raise CosimError(f"plant: outputs not finite at t = {self.time:g} s: "
-                             + ", ".join(n for n, v in zip(OUTPUTS, o) if not np.isfinite(v)))
+            raise CosimError(
+                f"plant: outputs not finite at t = {self.time:g} s: "
+                + ", ".join(n for n, v in zip(OUTPUTS, o) if not np.isfinite(v))
+            )
         self.position, self.velocity = o[0:3], o[3:6]
         self.quaternion, self.body_rate, self.specific_force = o[6:10], o[10:13], o[13:16]
         self.xi = o[16:24]

@@ -46,6 +46,7 @@ sensor set computed after it: every set before the ACK predates the reset, so a 
 (``acms autopilot``) starts its flight at a state that does not depend on how long the
 bridge free-ran before its first answer.
 """
+
 from __future__ import annotations
 
 import logging
@@ -100,12 +101,24 @@ class PX4Bridge(VehicleHost):
 
     log = log  # the module's logger, for what the host logs
 
-    def __init__(self, fmu: Path, port: int = 4560, instance: int = 0, host: str = "127.0.0.1",
-                 params: ACMSParams | None = None, sensors: SensorParams | None = None,
-                 mapping: ActuatorMapping | None = None,
-                 reset_on_reconnect: bool = True, lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
-                 ground: bool = True, initial_xi=None, state_vectors: bool = True, record: Path | None = None,
-                 speed: float = 0.0, wind=None):
+    def __init__(
+        self,
+        fmu: Path,
+        port: int = 4560,
+        instance: int = 0,
+        host: str = "127.0.0.1",
+        params: ACMSParams | None = None,
+        sensors: SensorParams | None = None,
+        mapping: ActuatorMapping | None = None,
+        reset_on_reconnect: bool = True,
+        lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S,
+        ground: bool = True,
+        initial_xi=None,
+        state_vectors: bool = True,
+        record: Path | None = None,
+        speed: float = 0.0,
+        wind=None,
+    ):
         """sensors: None gives the realistic noise (:class:`SensorNoise`) at PX4's default home;
         lockstep_timeout_s: seconds to wait for PX4's actuators before a held step (> 0);
         record: a CSV file for the plant's truth, one row per step (:mod:`bridge.record`);
@@ -116,12 +129,25 @@ class PX4Bridge(VehicleHost):
             raise ValueError(f"lockstep timeout {lockstep_timeout_s!r} s is invalid: must be a finite number > 0")
         sensors = sensors or SensorParams(noise=SensorNoise())
         if sensors.noise.is_off:
-            log.warning("sensor noise is off: PX4's DataValidator flags readings that repeat more than 100 times "
-                        "as stale and its preflight checks will refuse to arm")
+            log.warning(
+                "sensor noise is off: PX4's DataValidator flags readings that repeat more than 100 times "
+                "as stale and its preflight checks will refuse to arm"
+            )
         # one HIL_SENSOR per IMU sample (250 Hz: PX4's 4 ms) is one simulation step
         step_us = int(round(1e6 / sensors.imu_rate_hz))
-        super().__init__(fmu, step_us * 1e-6, BridgeStats(), SYSTEM_ID, COMPONENT_ID, params, sensors, mapping,
-                         ground, initial_xi, wind)
+        super().__init__(
+            fmu,
+            step_us * 1e-6,
+            BridgeStats(),
+            SYSTEM_ID,
+            COMPONENT_ID,
+            params,
+            sensors,
+            mapping,
+            ground,
+            initial_xi,
+            wind,
+        )
         self.fmu, self.host, self.port = Path(fmu), host, port + instance
         self.reset_on_reconnect, self.lockstep_timeout_s = reset_on_reconnect, lockstep_timeout_s
         self.state_vectors, self.speed = state_vectors, speed
@@ -142,8 +168,11 @@ class PX4Bridge(VehicleHost):
         self._pace_origin: tuple[float, int] | None = None  # (wall clock s, time_us) when lockstep began
         self.actuators_off()
         self.sensors = SensorSuite(self.sensor_params)
-        self.gates = {"mag": RateGate(self.sensor_params.mag_rate_hz), "baro": RateGate(self.sensor_params.baro_rate_hz),
-                      "gps": RateGate(self.sensor_params.gps_rate_hz)}
+        self.gates = {
+            "mag": RateGate(self.sensor_params.mag_rate_hz),
+            "baro": RateGate(self.sensor_params.baro_rate_hz),
+            "gps": RateGate(self.sensor_params.gps_rate_hz),
+        }
         self.state_gate: RateGate | None = None
 
     def sensor_messages(self) -> list:
@@ -169,9 +198,21 @@ class PX4Bridge(VehicleHost):
             fix = self.gps_fix()
             cog = centidegrees(fix["course_deg"]) if fix["course_known"] else COG_UNKNOWN
             # degE7, mm, cm, cm/s: rounded and saturated to their integer types when sent
-            msgs.append(self.mav.hil_gps_encode(
-                self.utc_start_us + t, 3, *fix_global_int(fix), fix["eph_m"] * 100, fix["epv_m"] * 100, fix["ground_speed"] * 100,
-                *(fix["vel_ned"] * 100), cog, 12, 0, 0))
+            msgs.append(
+                self.mav.hil_gps_encode(
+                    self.utc_start_us + t,
+                    3,
+                    *fix_global_int(fix),
+                    fix["eph_m"] * 100,
+                    fix["epv_m"] * 100,
+                    fix["ground_speed"] * 100,
+                    *(fix["vel_ned"] * 100),
+                    cog,
+                    12,
+                    0,
+                    0,
+                )
+            )
         if self.state_gate is not None and self.state_gate.due(t):
             msgs.append(self.state_message())
         if self.state_vectors:  # [xi, xi_dot] for an external autopilot that flies the arm (PX4 ignores them)
@@ -184,9 +225,13 @@ class PX4Bridge(VehicleHost):
         The first one after a refusal logs that the sensors stopped, and why."""
         if not self._sensors_stopped:
             self._sensors_stopped = True
-            log.error("sensors stopped at t = %.3f s (HIL_SENSOR carries the clock only, no HIL_GPS): the plant "
-                      "refused its step (%s); a reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) or a new connection resets "
-                      "it", self.time_us * 1e-6, self.plant.refusal)
+            log.error(
+                "sensors stopped at t = %.3f s (HIL_SENSOR carries the clock only, no HIL_GPS): the plant "
+                "refused its step (%s); a reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) or a new connection resets "
+                "it",
+                self.time_us * 1e-6,
+                self.plant.refusal,
+            )
         return self.mav.hil_sensor_encode(self.time_us, *([0.0] * 13), 0, 0)
 
     def state_message(self):
@@ -199,8 +244,15 @@ class PX4Bridge(VehicleHost):
         acc_ned = enu_to_ned(quat_to_matrix(pl.quaternion) @ pl.specific_force + gravity_enu)
         # degE7, mm, cm/s, mm/s^2 (int16: saturated beyond 32.767 m/s^2, when sent)
         return self.mav.hil_state_quaternion_encode(
-            self.time_us, list(self.quaternion_ned_frd), *self.body_rate_frd, *global_int(*geodetic),
-            *velocity_ned_cm_s(pl.velocity), 0, 0, *(acc_ned * 1000.0))
+            self.time_us,
+            list(self.quaternion_ned_frd),
+            *self.body_rate_frd,
+            *global_int(*geodetic),
+            *velocity_ned_cm_s(pl.velocity),
+            0,
+            0,
+            *(acc_ned * 1000.0),
+        )
 
     # --- messages in ------------------------------------------------------------------
     def handle(self, msg) -> bool:
@@ -238,8 +290,11 @@ class PX4Bridge(VehicleHost):
         elif msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.param1 == REBOOT_AUTOPILOT:
             log.info("reboot requested: the plant restarts from its initial state (the clock goes on)")
             self.plant.reset()
-            self.replies.append(self.mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
-                                                            msg.get_srcSystem(), msg.get_srcComponent()))
+            self.replies.append(
+                self.mav.command_ack_encode(
+                    msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
 
     def _set_state_interval(self, interval_us: float) -> None:
         """HIL_STATE_QUATERNION every interval_us (at most once a step); 0, negative or
@@ -280,8 +335,15 @@ class PX4Bridge(VehicleHost):
                 st = self.stats
                 if self.lockstep:
                     st.lockstep_s += time.perf_counter() - self._lockstep_since
-                log.info("PX4 disconnected after %d steps; %.2f s in lockstep: %.2f s stepping the plant, %.2f s "
-                         "waiting for PX4, %.2f s pacing", st.steps, st.lockstep_s, st.step_s, st.wait_s, st.pace_s)
+                log.info(
+                    "PX4 disconnected after %d steps; %.2f s in lockstep: %.2f s stepping the plant, %.2f s "
+                    "waiting for PX4, %.2f s pacing",
+                    st.steps,
+                    st.lockstep_s,
+                    st.step_s,
+                    st.wait_s,
+                    st.pace_s,
+                )
                 if self.reset_on_reconnect:
                     self.plant.reset()
                     self._new_run()
@@ -385,12 +447,21 @@ class PX4Bridge(VehicleHost):
         now = time.monotonic()
         if now - self._last_warning >= WARNING_INTERVAL_S:
             self._last_warning = now
-            log.warning("no HIL_ACTUATOR_CONTROLS for t = %.3f s within %.3f s: stepped with the held inputs "
-                        "(%d held steps so far)", self.time_us * 1e-6, self.lockstep_timeout_s, self.stats.held_steps)
+            log.warning(
+                "no HIL_ACTUATOR_CONTROLS for t = %.3f s within %.3f s: stepped with the held inputs "
+                "(%d held steps so far)",
+                self.time_us * 1e-6,
+                self.lockstep_timeout_s,
+                self.stats.held_steps,
+            )
         self.advance()
 
 
 def hover_control(params: ACMSParams, mapping: ActuatorMapping) -> float:
     """The normalized control that holds the vehicle's weight."""
-    hover = params.total_mass * params.environment.gravity / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg)))
+    hover = (
+        params.total_mass
+        * params.environment.gravity
+        / (params.rotors.count * math.cos(math.radians(params.rotors.cant_deg)))
+    )
     return mapping.control_for_thrust(hover)

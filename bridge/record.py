@@ -6,6 +6,7 @@ position and velocity (world ENU, m and m/s), its attitude (quaternion w, x, y, 
 the tip's position (world ENU, m), the rotor thrusts and tendon tensions applied in that
 step (N), and ``refused`` (1 while the plant is held after a refused step).
 """
+
 from __future__ import annotations
 
 import csv
@@ -21,9 +22,16 @@ FLUSH_INTERVAL_S = 0.1
 
 def columns(n_rotors: int) -> list[str]:
     """The CSV header for a vehicle with n_rotors rotors."""
-    return (["time_s"] + [f"position_{a}" for a in ENU_AXES] + [f"velocity_{a}" for a in ENU_AXES]
-            + [f"quaternion_{c}" for c in "wxyz"] + [f"tip_{a}" for a in ENU_AXES]
-            + [f"thrust_{i}" for i in range(1, n_rotors + 1)] + [f"tension_{i}" for i in (1, 2, 3)] + ["refused"])
+    return (
+        ["time_s"]
+        + [f"position_{a}" for a in ENU_AXES]
+        + [f"velocity_{a}" for a in ENU_AXES]
+        + [f"quaternion_{c}" for c in "wxyz"]
+        + [f"tip_{a}" for a in ENU_AXES]
+        + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
+        + [f"tension_{i}" for i in (1, 2, 3)]
+        + ["refused"]
+    )
 
 
 class StateRecorder:

@@ -6,6 +6,7 @@ realistic levels from PX4's simulators) and a constant bias; the magnetometer re
 World Magnetic Model's field at home. Values are SI except where MAVLink fixes otherwise
 (gauss, hPa, degC).
 """
+
 from __future__ import annotations
 
 import math
@@ -45,9 +46,13 @@ def pressure_altitude(pressure_hpa: float) -> float:
 def quat_to_matrix(q) -> np.ndarray:
     """Rotation matrix of a unit quaternion [w, x, y, z]."""
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -67,10 +72,15 @@ class SensorNoise:
     gps_velocity_ms: tuple[float, float, float] = (0.06, 0.077, 0.158)  # north, east, down
 
     def __post_init__(self):
-        for name, v in (("accel_density", self.accel_density), ("gyro_density", self.gyro_density),
-                        ("mag_density", self.mag_density), ("baro_hpa", self.baro_hpa),
-                        ("gps_horizontal_m", self.gps_horizontal_m), ("gps_vertical_m", self.gps_vertical_m),
-                        *((f"gps_velocity_ms[{i}]", x) for i, x in enumerate(self.gps_velocity_ms))):
+        for name, v in (
+            ("accel_density", self.accel_density),
+            ("gyro_density", self.gyro_density),
+            ("mag_density", self.mag_density),
+            ("baro_hpa", self.baro_hpa),
+            ("gps_horizontal_m", self.gps_horizontal_m),
+            ("gps_vertical_m", self.gps_vertical_m),
+            *((f"gps_velocity_ms[{i}]", x) for i, x in enumerate(self.gps_velocity_ms)),
+        ):
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f"sensors.noise.{name} = {v!r} is invalid: must be a finite number >= 0")
 
@@ -78,9 +88,15 @@ class SensorNoise:
         """Every level times factor (0: no noise)."""
         if not (math.isfinite(factor) and factor >= 0):
             raise ParameterError(f"sensor noise scale {factor!r} is invalid: must be a finite number >= 0")
-        return SensorNoise(self.accel_density * factor, self.gyro_density * factor, self.mag_density * factor,
-                           self.baro_hpa * factor, self.gps_horizontal_m * factor, self.gps_vertical_m * factor,
-                           tuple(v * factor for v in self.gps_velocity_ms))
+        return SensorNoise(
+            self.accel_density * factor,
+            self.gyro_density * factor,
+            self.mag_density * factor,
+            self.baro_hpa * factor,
+            self.gps_horizontal_m * factor,
+            self.gps_vertical_m * factor,
+            tuple(v * factor for v in self.gps_velocity_ms),
+        )
 
     @property
     def is_off(self) -> bool:
@@ -173,7 +189,7 @@ class SensorSuite:
         if self._cursor + n > self._normals.size:  # drawn in blocks: one generator call per block
             self._normals, self._cursor = self.rng.standard_normal(NORMAL_BLOCK), 0
         self._cursor += n
-        return self._normals[self._cursor - n:self._cursor] * std
+        return self._normals[self._cursor - n : self._cursor] * std
 
     def accelerometer(self, specific_force_flu) -> np.ndarray:
         """m/s^2, body FRD; a level vehicle at rest reads z = -g."""
@@ -203,8 +219,14 @@ class SensorSuite:
         lat, lon, alt = geodetic_from_enu(e, n, u, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
         vel_ned = enu_to_ned(velocity_enu) + self._noise(self.gps_velocity_std)
         speed = float(math.hypot(vel_ned[0], vel_ned[1]))
-        return {"lat_deg": lat, "lon_deg": lon, "alt_m": alt, "vel_ned": vel_ned, "ground_speed": speed,
-                "course_deg": float(math.degrees(math.atan2(vel_ned[1], vel_ned[0])) % 360.0),
-                "course_known": speed >= self.course_min_speed,
-                "eph_m": max(float(self.gps_position_std[0]), GPS_POSITION_RESOLUTION),
-                "epv_m": max(float(self.gps_position_std[2]), GPS_POSITION_RESOLUTION)}
+        return {
+            "lat_deg": lat,
+            "lon_deg": lon,
+            "alt_m": alt,
+            "vel_ned": vel_ned,
+            "ground_speed": speed,
+            "course_deg": float(math.degrees(math.atan2(vel_ned[1], vel_ned[0])) % 360.0),
+            "course_known": speed >= self.course_min_speed,
+            "eph_m": max(float(self.gps_position_std[0]), GPS_POSITION_RESOLUTION),
+            "epv_m": max(float(self.gps_position_std[2]), GPS_POSITION_RESOLUTION),
+        }

@@ -5,6 +5,7 @@ MAVLink's frames (world NED, body FRD), and sends with per-type counters.
 
 A link subclasses :class:`VehicleHost` and adds its transport and its messages.
 """
+
 from __future__ import annotations
 
 import logging
@@ -32,8 +33,10 @@ AS_FAST_AS_POSSIBLE = 0.0
 def check_speed(option: str, value: float) -> None:
     """Refuse a pace that is not 0 (as fast as possible) or in [SPEED_MIN, SPEED_MAX]."""
     if not (value == AS_FAST_AS_POSSIBLE or (math.isfinite(value) and SPEED_MIN <= value <= SPEED_MAX)):
-        raise ParameterError(f"{option} {value!r} is invalid: must be 0 (as fast as possible) or in "
-                         f"[{SPEED_MIN:g}, {SPEED_MAX:g}] (times wall-clock time)")
+        raise ParameterError(
+            f"{option} {value!r} is invalid: must be 0 (as fast as possible) or in "
+            f"[{SPEED_MIN:g}, {SPEED_MAX:g}] (times wall-clock time)"
+        )
 
 
 @dataclass
@@ -57,9 +60,20 @@ class VehicleHost:
 
     log = logging.getLogger("acms.bridge")  # each link names its own
 
-    def __init__(self, fmu: Path, step_s: float, stats: HostStats, system: int, component: int,
-                 params: ACMSParams | None = None, sensors: SensorParams | None = None,
-                 mapping: ActuatorMapping | None = None, ground: bool = True, initial_xi=None, wind=None):
+    def __init__(
+        self,
+        fmu: Path,
+        step_s: float,
+        stats: HostStats,
+        system: int,
+        component: int,
+        params: ACMSParams | None = None,
+        sensors: SensorParams | None = None,
+        mapping: ActuatorMapping | None = None,
+        ground: bool = True,
+        initial_xi=None,
+        wind=None,
+    ):
         """step_s: the simulation step (s); system, component: the link's MAVLink address;
         sensors None: :class:`SensorParams`' defaults (no noise); ground: the ground plane
         on; initial_xi: the plant's initial generalized coordinates (default: at rest on
@@ -68,8 +82,9 @@ class VehicleHost:
         self.mapping = mapping or ActuatorMapping.from_params(self.params)
         self.sensor_params = sensors or SensorParams()
         self.step_us = int(round(step_s * 1e6))
-        self.plant = FMUPlant(Path(fmu), step_s, bridge_plant_parameters(self.params, ground, initial_xi),
-                              self.params.rotors.count, wind)
+        self.plant = FMUPlant(
+            Path(fmu), step_s, bridge_plant_parameters(self.params, ground, initial_xi), self.params.rotors.count, wind
+        )
         self.stats = stats
         self.mav = endpoint(system, component)
         self.outbox = Outbox(self.mav, stats.sent)

@@ -8,6 +8,7 @@ in a flip), so values are saturated instead: integers are rounded and clipped to
 range (NaN, which no integer can hold, becomes 0), finite floats beyond float32 are
 clipped to its largest value, NaN is kept (MAVLink's "unknown").
 """
+
 from __future__ import annotations
 
 import functools
@@ -16,8 +17,11 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-INTEGER_RANGES = {f"{sign}int{bits}_t": ((0, 2**bits - 1) if sign else (-2 ** (bits - 1), 2 ** (bits - 1) - 1))
-                  for sign in ("", "u") for bits in (8, 16, 32, 64)}
+INTEGER_RANGES = {
+    f"{sign}int{bits}_t": ((0, 2**bits - 1) if sign else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1))
+    for sign in ("", "u")
+    for bits in (8, 16, 32, 64)
+}
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 MAX_MESSAGE_ID = 2**24 - 1  # MAVLink 2's message id has 24 bits
 CENTIDEGREES = 36000  # headings and courses in cdeg: 0 .. 35999
@@ -91,7 +95,7 @@ def parse_datagram(data: bytes) -> list:
     parser.robust_parsing = True
     msgs = parser.parse_buffer(data) or []
     if parser.buf_len():  # a frame that the datagram ends before: dropped with it
-        msgs.append(mavlink.MAVLink_bad_data(data[len(data) - parser.buf_len():], "truncated frame"))
+        msgs.append(mavlink.MAVLink_bad_data(data[len(data) - parser.buf_len() :], "truncated frame"))
     return msgs
 
 

@@ -4,6 +4,7 @@ The pages are Markdown (MyST), the API reference is generated from the docstring
 the build runs with warnings as errors and nitpicky cross-references (make docs, and
 tests/test_docs.py), so a broken link or a cross-reference to nothing fails it.
 """
+
 import sys
 from pathlib import Path
 
@@ -37,12 +38,18 @@ nitpicky = True
 # third-party packages, and type-hint spellings (numpy.typing, builtins)
 nitpick_ignore_regex = [
     (r"py:.*", r"(np|numpy|npt|scipy|fmpy|pythonfmu|dask|distributed|pyarrow|pymavlink|numba|matplotlib)(\..*)?"),
-    (r"py:.*", r"(typing|collections|pathlib|os|io|threading|subprocess|argparse|dataclasses|enum|copy|"
-               r"signal|socket|zipfile|json|abc|types|concurrent|contextlib|functools|tomllib|ctypes)(\..*)?"),
-    (r"py:class", r"(Path|Callable|Iterable|Iterator|Sequence|Mapping|Any|Self|NDArray|ArrayLike|IntEnum|"
-                  r"Enum|Protocol|TextIO|BinaryIO|Generator|Hashable|optional|callable|array|ndarray|"
-                  r"array-like|sequence|mapping|iterable|default|float|int|str|bool|dict|list|tuple|"
-                  r"type|object|bytes|None)"),
+    (
+        r"py:.*",
+        r"(typing|collections|pathlib|os|io|threading|subprocess|argparse|dataclasses|enum|copy|"
+        r"signal|socket|zipfile|json|abc|types|concurrent|contextlib|functools|tomllib|ctypes)(\..*)?",
+    ),
+    (
+        r"py:class",
+        r"(Path|Callable|Iterable|Iterator|Sequence|Mapping|Any|Self|NDArray|ArrayLike|IntEnum|"
+        r"Enum|Protocol|TextIO|BinaryIO|Generator|Hashable|optional|callable|array|ndarray|"
+        r"array-like|sequence|mapping|iterable|default|float|int|str|bool|dict|list|tuple|"
+        r"type|object|bytes|None)",
+    ),
     # the trajectories' private base class, named by the public classes' signatures
     (r"py:class", r"acms_fmu\.control\.trajectories\._Trajectory"),
 ]

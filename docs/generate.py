@@ -9,6 +9,7 @@
 ``python docs/generate.py`` writes them; ``python docs/generate.py --check`` names the
 stale ones and exits 1 (``make docs`` runs it; ``tests/test_docs.py`` checks the same).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,14 +36,18 @@ def scenario_keys_markdown() -> str:
     """``docs/scenario-keys.md``: the table of every scenario key."""
     from acms_fmu.sim.scenario import KEYS
 
-    lines = [HEADER.format(source="acms_fmu/sim/scenario.py (KEYS)") + "# Scenario keys", "",
-             "Every key a scenario file accepts, its unit and default; `acms scenario --help` prints the",
-             "same list, `acms scenario NAME` a scenario with every key resolved, and",
-             "`--set KEY=VALUE` sets one on the command line. The physical parameters",
-             "(`plant.SECTION.NAME`) are in [Parameters](parameters.md).", "",
-             _row("key", "unit", "default", "meaning"), "|---|---|---|---|"]
-    lines += [_row(f"`{key}`", unit, default, meaning)
-              for key, unit, default, meaning in KEYS]
+    lines = [
+        HEADER.format(source="acms_fmu/sim/scenario.py (KEYS)") + "# Scenario keys",
+        "",
+        "Every key a scenario file accepts, its unit and default; `acms scenario --help` prints the",
+        "same list, `acms scenario NAME` a scenario with every key resolved, and",
+        "`--set KEY=VALUE` sets one on the command line. The physical parameters",
+        "(`plant.SECTION.NAME`) are in [Parameters](parameters.md).",
+        "",
+        _row("key", "unit", "default", "meaning"),
+        "|---|---|---|---|",
+    ]
+    lines += [_row(f"`{key}`", unit, default, meaning) for key, unit, default, meaning in KEYS]
     return "\n".join(lines) + "\n"
 
 
@@ -66,6 +71,7 @@ def _default(f: dataclasses.Field) -> str:
         if isinstance(v, (tuple, list)):
             return "[" + ", ".join(shown(x) for x in v) + "]"
         return str(v)
+
     return shown(value)
 
 
@@ -73,14 +79,17 @@ def parameters_markdown() -> str:
     """``docs/parameters.md``: one table per parameter section, from the dataclasses' fields."""
     from acms_fmu.model.params import ACMSParams, Surface
 
-    lines = [HEADER.format(source="the fields of acms_fmu/model/params.py") + "# Parameters", "",
-             "Every physical parameter, its unit (FMI's unit names: `N.m` newton metre, `m/s2` metre per",
-             "second squared, `1` a ratio, empty for counts and switches), default and meaning.",
-             "`acms params` prints them as TOML, each under a comment with its unit; a parameter file (`--params FILE`, or a scenario's",
-             "`plant` table, `--set plant.SECTION.NAME=VALUE`) sets any subset. Every value is",
-             "validated at construction and a refused one is named with its value and rule.",
-             "Where each default comes from: [Parameters and their sources](options.md#parameters).",
-             "A structural parameter sizes the FMU's variables: it is fixed when the plant FMU is built."]
+    lines = [
+        HEADER.format(source="the fields of acms_fmu/model/params.py") + "# Parameters",
+        "",
+        "Every physical parameter, its unit (FMI's unit names: `N.m` newton metre, `m/s2` metre per",
+        "second squared, `1` a ratio, empty for counts and switches), default and meaning.",
+        "`acms params` prints them as TOML, each under a comment with its unit; a parameter file (`--params FILE`, or a scenario's",
+        "`plant` table, `--set plant.SECTION.NAME=VALUE`) sets any subset. Every value is",
+        "validated at construction and a refused one is named with its value and rule.",
+        "Where each default comes from: [Parameters and their sources](options.md#parameters).",
+        "A structural parameter sizes the FMU's variables: it is fixed when the plant FMU is built.",
+    ]
 
     def table(prefix: str, cls) -> list[str]:
         out = ["", _row("parameter", "unit", "default", "meaning"), "|---|---|---|---|"]
@@ -94,8 +103,13 @@ def parameters_markdown() -> str:
         cls = type(section.default_factory())
         lines += ["", f"## `{section.name}`", "", (cls.__doc__ or "").strip().splitlines()[0]]
         lines += table(f"{section.name}.", cls)
-    lines += ["", "## `contact.surfaces`", "", "Each surface of `[[contact.surfaces]]` (in a scenario "
-              "`[[world.surfaces]]`): " + (Surface.__doc__ or "").strip().splitlines()[0]]
+    lines += [
+        "",
+        "## `contact.surfaces`",
+        "",
+        "Each surface of `[[contact.surfaces]]` (in a scenario "
+        "`[[world.surfaces]]`): " + (Surface.__doc__ or "").strip().splitlines()[0],
+    ]
     lines += table("contact.surfaces[].", Surface)
     return "\n".join(lines) + "\n"
 
@@ -104,9 +118,11 @@ def tables() -> dict[Path, str]:
     """Every generated page and its text as the code gives it now."""
     from acms_fmu.packaging.build import variables_markdown
 
-    return {DOCS / "scenario-keys.md": scenario_keys_markdown(),
-            DOCS / "parameters.md": parameters_markdown(),
-            DOCS / "fmu-variables.md": variables_markdown()}
+    return {
+        DOCS / "scenario-keys.md": scenario_keys_markdown(),
+        DOCS / "parameters.md": parameters_markdown(),
+        DOCS / "fmu-variables.md": variables_markdown(),
+    }
 
 
 def stale() -> list[str]:

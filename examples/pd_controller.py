@@ -25,6 +25,7 @@ the arm's part to the tendon tensions (acms_fmu.control.allocation).
 Options (``[controller.options]`` in a scenario, or ``--set controller.options.KEY=V``):
 ``bandwidth`` (8 numbers, rad/s), ``damping_ratio``, ``feedforward``, ``tendon_rule``.
 """
+
 from __future__ import annotations
 
 import math
@@ -55,8 +56,14 @@ class PDCommands:
 class PDController:
     """u = G^(xi) + B^(xi) xi_d_ddot - K_p e - K_d e_dot, allocated to thrusts and tensions."""
 
-    def __init__(self, nominal: ACMSParams, bandwidth=BANDWIDTH, damping_ratio: float = 1.0,
-                 feedforward: bool = True, tendon_rule: str = "force-sector"):
+    def __init__(
+        self,
+        nominal: ACMSParams,
+        bandwidth=BANDWIDTH,
+        damping_ratio: float = 1.0,
+        feedforward: bool = True,
+        tendon_rule: str = "force-sector",
+    ):
         w = np.asarray(bandwidth, dtype=float)
         if w.shape != (8,) or not np.all(np.isfinite(w) & (w > 0)):
             raise ParameterError(f"controller.options.bandwidth = {bandwidth!r} is invalid: 8 numbers > 0 (rad/s)")

@@ -8,6 +8,7 @@ A cell: the force's RMS error (N) over the hold (t >= 9 s while F_d > 0), the wo
 stiffnesses, then "lost" when contact was never made or lost at some stiffness (the number of
 stiffnesses where it was), "clip" when a tension was clipped, "div" when a run diverged.
 """
+
 from __future__ import annotations
 
 import ast
@@ -43,8 +44,10 @@ def table(path: str) -> str:
         cells[(round(WALL_X - hold, 4), force)].append(r)
     distances = sorted({d for d, _ in cells})
     forces = sorted({f for _, f in cells})
-    out = ["| wall distance d (m) | " + " | ".join(f"F_d = {f:g} N" for f in forces) + " |",
-           "|---|" + "---|" * len(forces)]
+    out = [
+        "| wall distance d (m) | " + " | ".join(f"F_d = {f:g} N" for f in forces) + " |",
+        "|---|" + "---|" * len(forces),
+    ]
     for d in distances:
         out.append(f"| {d:g} | " + " | ".join(cell(cells[(d, f)]) for f in forces) + " |")
     return "\n".join(out)

@@ -28,6 +28,7 @@ exact, by the eigenvectors of the first-order system x' = A x + b (in the undamp
 scaled; ``step_response``), x(t) = V diag((exp(lambda t) - 1) / lambda) V^-1 b; the peak is
 located on a fine time grid and refined by a bounded scalar search.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,8 +60,7 @@ class HangingBeam:
     damping_ratio: float  # beta (s): C = beta K_el
 
     @classmethod
-    def from_params(cls, params: ACMSParams | None = None, *, disks: bool = True,
-                    damped: bool = True) -> "HangingBeam":
+    def from_params(cls, params: ACMSParams | None = None, *, disks: bool = True, damped: bool = True) -> "HangingBeam":
         """The default (or given) arm; ``disks=False`` for the bare backbone, ``damped=False``
         without its bending damping."""
         p = params if params is not None else ACMSParams()
@@ -68,8 +68,11 @@ class HangingBeam:
         n = arm.disk_count if disks else 0
         e_i = arm.elastic_factor * arm.youngs_modulus * arm.second_moment
         return cls(
-            length=arm.length, bending_stiffness=e_i, line_density=arm.density * arm.area,
-            section_inertia=arm.density * arm.second_moment, disk_count=n,
+            length=arm.length,
+            bending_stiffness=e_i,
+            line_density=arm.density * arm.area,
+            section_inertia=arm.density * arm.second_moment,
+            disk_count=n,
             disk_mass=arm.disk_mass if n else 0.0,
             disk_inertia=0.25 * arm.disk_mass * arm.disk_radius**2 if n else 0.0,
             gravity=p.environment.gravity,
@@ -86,20 +89,29 @@ class HangingBeam:
     def matrices(self, elements: int = DEFAULT_ELEMENTS):
         """(M, K_el, K_g) over the free DOFs (w, w_s) of nodes 1..elements (node 0 clamped)."""
         if not isinstance(elements, int) or elements < 1 or (self.disk_count and elements % self.disk_count):
-            raise ValueError(f"elements must be a positive multiple of the disk count {self.disk_count}, "
-                             f"got {elements!r}")
+            raise ValueError(
+                f"elements must be a positive multiple of the disk count {self.disk_count}, got {elements!r}"
+            )
         h = self.length / elements
         x, wq = np.polynomial.legendre.leggauss(GAUSS_POINTS)
         xi = 0.5 * (x + 1.0)  # in [0, 1]
         # cubic Hermite shape functions on [0, h] for (w_a, w_s,a, w_b, w_s,b) and their s-derivatives
-        n0 = np.stack([1 - 3 * xi**2 + 2 * xi**3, h * (xi - 2 * xi**2 + xi**3), 3 * xi**2 - 2 * xi**3,
-                       h * (xi**3 - xi**2)], axis=1)
-        n1 = np.stack([-6 * xi + 6 * xi**2, h * (1 - 4 * xi + 3 * xi**2), 6 * xi - 6 * xi**2,
-                       h * (3 * xi**2 - 2 * xi)], axis=1) / h
+        n0 = np.stack(
+            [1 - 3 * xi**2 + 2 * xi**3, h * (xi - 2 * xi**2 + xi**3), 3 * xi**2 - 2 * xi**3, h * (xi**3 - xi**2)],
+            axis=1,
+        )
+        n1 = (
+            np.stack(
+                [-6 * xi + 6 * xi**2, h * (1 - 4 * xi + 3 * xi**2), 6 * xi - 6 * xi**2, h * (3 * xi**2 - 2 * xi)],
+                axis=1,
+            )
+            / h
+        )
         n2 = np.stack([-6 + 12 * xi, h * (-4 + 6 * xi), 6 - 12 * xi, h * (6 * xi - 2)], axis=1) / h**2
         w = 0.5 * h * wq
-        me = self.line_density * np.einsum("g,gi,gj->ij", w, n0, n0) + \
-            self.section_inertia * np.einsum("g,gi,gj->ij", w, n1, n1)
+        me = self.line_density * np.einsum("g,gi,gj->ij", w, n0, n0) + self.section_inertia * np.einsum(
+            "g,gi,gj->ij", w, n1, n1
+        )
         ke = self.bending_stiffness * np.einsum("g,gi,gj->ij", w, n2, n2)
         size = 2 * (elements + 1)
         M, K, G = (np.zeros((size, size)) for _ in range(3))
@@ -139,8 +151,12 @@ class HangingBeam:
         lam, V = eig(A)
         tip = np.concatenate([phi[-2] / omega, np.zeros(n)])  # w_tip = Phi_tip eta = Phi_tip y / Omega
         coef = (tip @ V) * np.linalg.solve(V, b)
-        return StepResponse(eigenvalues=lam, coefficients=coef, static=self.static_tip_deflection(force, elements),
-                            frequencies=omega / (2 * math.pi))
+        return StepResponse(
+            eigenvalues=lam,
+            coefficients=coef,
+            static=self.static_tip_deflection(force, elements),
+            frequencies=omega / (2 * math.pi),
+        )
 
 
 @dataclass
@@ -163,6 +179,5 @@ class StepResponse:
         w = self(t)
         i = int(np.argmax(w))
         lo, hi = t[max(i - 1, 0)], t[min(i + 1, t.size - 1)]
-        best = minimize_scalar(lambda x: -self(x)[0], bounds=(lo, hi), method="bounded",
-                               options={"xatol": 1e-10})
+        best = minimize_scalar(lambda x: -self(x)[0], bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
         return (float(-best.fun), float(best.x)) if -best.fun >= w[i] else (float(w[i]), float(t[i]))

@@ -14,8 +14,7 @@ settings.register_profile("acms", max_examples=30, deadline=None, derandomize=Tr
 settings.load_profile("acms")
 
 # bending angles the checks must cover: exactly straight, nearly straight, ordinary, nearly pi
-BENDING = st.one_of(st.just(0.0), st.just(1e-9), st.floats(1e-6, 1e-2), st.floats(0.01, 2.5),
-                    st.floats(3.0, 3.14159))
+BENDING = st.one_of(st.just(0.0), st.just(1e-9), st.floats(1e-6, 1e-2), st.floats(0.01, 2.5), st.floats(3.0, 3.14159))
 
 
 @st.composite
@@ -39,6 +38,7 @@ def model():
 def fmus(tmp_path_factory):
     """The three FMUs and the SSP, built once per test session."""
     from acms_fmu.packaging.build import build_fmus
+
     d = tmp_path_factory.mktemp("fmus")
     build_fmus(d)
     return d
@@ -56,10 +56,26 @@ def fmus3(fmus):
 # `make check` runs the fast tier (-m "not slow and not px4 and not browser"); `make test`
 # runs everything. A module is slow when its tests start processes, environments or real
 # clocks that take tens of seconds (the durations `make test` prints say which).
-SLOW_MODULES = {"test_packaging", "test_fmi_hosts", "test_fmu_c_host", "test_master_lifecycle", "test_mavproxy",
-                "test_run_end", "test_outputs", "test_campaign", "test_autopilot", "test_watchdog", "test_plugins",
-                "test_bridge_robustness", "test_bridge_fuzz", "test_tip_step", "test_modes_sim", "test_gcs_connect",
-                "test_recorder_memory", "test_force_fmu"}
+SLOW_MODULES = {
+    "test_packaging",
+    "test_fmi_hosts",
+    "test_fmu_c_host",
+    "test_master_lifecycle",
+    "test_mavproxy",
+    "test_run_end",
+    "test_outputs",
+    "test_campaign",
+    "test_autopilot",
+    "test_watchdog",
+    "test_plugins",
+    "test_bridge_robustness",
+    "test_bridge_fuzz",
+    "test_tip_step",
+    "test_modes_sim",
+    "test_gcs_connect",
+    "test_recorder_memory",
+    "test_force_fmu",
+}
 
 
 #: modules that need PyPI (a fresh environment's pip install): `-m "not network"` runs the rest offline

@@ -8,6 +8,7 @@ With --direct: the values the layer serves from the slave's array (fmi2_shim.c, 
 the ACMSController, whose outputs follow its inputs: statuses and the values read.
 No Python FMU tooling: ctypes on binaries/linux64/<model>.so, as a C host calls it.
 """
+
 from __future__ import annotations
 
 import ctypes as C
@@ -26,8 +27,13 @@ LOGGER = C.CFUNCTYPE(None, C.c_void_p, C.c_char_p, C.c_int, C.c_char_p, C.c_char
 
 
 class Callbacks(C.Structure):
-    _fields_ = [("logger", LOGGER), ("allocateMemory", C.c_void_p), ("freeMemory", C.c_void_p),
-                ("stepFinished", C.c_void_p), ("componentEnvironment", C.c_void_p)]
+    _fields_ = [
+        ("logger", LOGGER),
+        ("allocateMemory", C.c_void_p),
+        ("freeMemory", C.c_void_p),
+        ("stepFinished", C.c_void_p),
+        ("componentEnvironment", C.c_void_p),
+    ]
 
 
 @LOGGER
@@ -53,8 +59,16 @@ class FMU(BinaryFMU):
         for name in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset"):
             getattr(f, name).argtypes = [C.c_void_p]
         f.fmi2SetupExperiment.argtypes = [C.c_void_p, C.c_int, C.c_double, C.c_double, C.c_int, C.c_double]
-        for name in ("GetReal", "SetReal", "GetInteger", "SetInteger", "GetBoolean", "SetBoolean",
-                     "GetString", "SetString"):
+        for name in (
+            "GetReal",
+            "SetReal",
+            "GetInteger",
+            "SetInteger",
+            "GetBoolean",
+            "SetBoolean",
+            "GetString",
+            "SetString",
+        ):
             getattr(f, "fmi2" + name).argtypes = [C.c_void_p, C.c_void_p, C.c_size_t, C.c_void_p]
         f.fmi2DoStep.argtypes = [C.c_void_p, C.c_double, C.c_double, C.c_int]
         f.fmi2GetFMUstate.argtypes = [C.c_void_p, C.c_void_p]
@@ -72,9 +86,15 @@ class FMU(BinaryFMU):
         return (self.root / "resources").as_uri().encode()
 
     def instantiate(self, name=b"fuzz", kind=1, guid=None, uri=None, callbacks=True, logging=0):
-        return self.lib.fmi2Instantiate(name, kind, self.token if guid is None else guid,
-                                        self.uri if uri is None else uri,
-                                        C.byref(CALLBACKS) if callbacks else None, 0, logging)
+        return self.lib.fmi2Instantiate(
+            name,
+            kind,
+            self.token if guid is None else guid,
+            self.uri if uri is None else uri,
+            C.byref(CALLBACKS) if callbacks else None,
+            0,
+            logging,
+        )
 
     def stepping(self, sets: dict | None = None, c=None) -> tuple[int, int]:
         """An instance in Step Mode (or the exitInitializationMode status with ``sets``);
@@ -156,7 +176,9 @@ def main(reference_dir: str) -> dict[str, int]:
     out["instantiate wrong GUID"] = int(bool(ref.instantiate(guid=b"{00000000-0000-0000-0000-000000000000}")))
     out["instantiate empty GUID"] = int(bool(ref.instantiate(guid=b"")))
     out["instantiate Model Exchange"] = int(bool(ref.instantiate(kind=0)))
-    out["instantiate NULL resources"] = int(bool(f.fmi2Instantiate(b"fuzz", 1, ref.token, None, C.byref(CALLBACKS), 0, 0)))
+    out["instantiate NULL resources"] = int(
+        bool(f.fmi2Instantiate(b"fuzz", 1, ref.token, None, C.byref(CALLBACKS), 0, 0))
+    )
     out["instantiate http resources"] = int(bool(ref.instantiate(uri=b"http://example.com/resources")))
     out["instantiate missing resources"] = int(bool(ref.instantiate(uri=b"file:///nonexistent/resources")))
     out["instantiate non-UTF-8 resources"] = int(bool(ref.instantiate(uri=b"file:///" + bad_utf8)))
@@ -199,7 +221,7 @@ def main(reference_dir: str) -> dict[str, int]:
     freed = state.value
     out["freeFMUstate"] = f.fmi2FreeFMUstate(c, C.byref(state))
     out["setFMUstate freed"] = f.fmi2SetFMUstate(c, freed)
-    out["setFMUstate garbage pointer"] = f.fmi2SetFMUstate(c, C.c_void_p(0xdeadbeef))
+    out["setFMUstate garbage pointer"] = f.fmi2SetFMUstate(c, C.c_void_p(0xDEADBEEF))
     out["serialize NULL state"] = f.fmi2SerializedFMUstateSize(c, None, C.byref(C.c_size_t()))
     out["deserialize NULL bytes"] = f.fmi2DeSerializeFMUstate(c, None, 16, C.byref(C.c_void_p()))
     out["deserialize+set own"] = max(ref.deserialize_and_set(c, good))

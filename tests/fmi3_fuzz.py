@@ -9,6 +9,7 @@ array variables and nValues, the independent variable, fmi3DoStep's out-argument
 with their time, what the FMU does not offer); the FMI 2.0 layer behind it has its own
 fuzz (fmi2_fuzz.py). No Python FMU tooling: ctypes on binaries/x86_64-linux/<model>.so.
 """
+
 from __future__ import annotations
 
 import ctypes as C
@@ -41,8 +42,20 @@ class FMU(BinaryFMU):
             self.size[v.get("name")] = int(dim.get("start")) if dim is not None else 1
         f = self.lib
         f.fmi3InstantiateCoSimulation.restype = C.c_void_p
-        f.fmi3InstantiateCoSimulation.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, B, B, B, B, C.c_void_p,
-                                                  C.c_size_t, C.c_void_p, LOG_MESSAGE, C.c_void_p]
+        f.fmi3InstantiateCoSimulation.argtypes = [
+            C.c_char_p,
+            C.c_char_p,
+            C.c_char_p,
+            B,
+            B,
+            B,
+            B,
+            C.c_void_p,
+            C.c_size_t,
+            C.c_void_p,
+            LOG_MESSAGE,
+            C.c_void_p,
+        ]
         for kind in ("ModelExchange", "ScheduledExecution"):
             getattr(f, f"fmi3Instantiate{kind}").restype = C.c_void_p
         f.fmi3InstantiateModelExchange.argtypes = [C.c_char_p, C.c_char_p, C.c_char_p, B, B, C.c_void_p, LOG_MESSAGE]
@@ -53,8 +66,7 @@ class FMU(BinaryFMU):
             getattr(f, "fmi3" + name).argtypes = [C.c_void_p]
         for name in ("GetFloat64", "SetFloat64", "GetInt32", "SetInt32", "GetFloat32", "GetString", "SetBoolean"):
             getattr(f, "fmi3" + name).argtypes = [C.c_void_p, C.c_void_p, C.c_size_t, C.c_void_p, C.c_size_t]
-        f.fmi3DoStep.argtypes = [C.c_void_p, C.c_double, C.c_double, B, C.c_void_p, C.c_void_p, C.c_void_p,
-                                 C.c_void_p]
+        f.fmi3DoStep.argtypes = [C.c_void_p, C.c_double, C.c_double, B, C.c_void_p, C.c_void_p, C.c_void_p, C.c_void_p]
         f.fmi3SetTime.argtypes = [C.c_void_p, C.c_double]
         f.fmi3GetFMUState.argtypes = [C.c_void_p, C.c_void_p]
         f.fmi3SetFMUState.argtypes = [C.c_void_p, C.c_void_p]
@@ -69,10 +81,20 @@ class FMU(BinaryFMU):
 
     def instantiate(self, name=b"fuzz", token=None, path=None, event_mode=False, required=0, log=True):
         needed = (VR * max(required, 1))(0)
-        return self.lib.fmi3InstantiateCoSimulation(name, self.token if token is None else token,
-                                                    self.resources if path is None else path, False, True,
-                                                    event_mode, False, needed if required else None, required,
-                                                    None, _log if log else LOG_MESSAGE(), None)
+        return self.lib.fmi3InstantiateCoSimulation(
+            name,
+            self.token if token is None else token,
+            self.resources if path is None else path,
+            False,
+            True,
+            event_mode,
+            False,
+            needed if required else None,
+            required,
+            None,
+            _log if log else LOG_MESSAGE(),
+            None,
+        )
 
     def stepping(self, sets: dict | None = None) -> tuple[int, int]:
         """An instance in Step Mode at t = 0, and the status of its exitInitializationMode."""
@@ -130,15 +152,21 @@ def main(reference_dir: str) -> tuple[dict[str, int], dict[str, object]]:
     f.fmi3FreeInstance(c)
     out["instantiate NULL name"] = int(bool(ref.instantiate(name=None)))
     out["instantiate wrong token"] = int(bool(ref.instantiate(token=b"{00000000-0000-0000-0000-000000000000}")))
-    out["instantiate NULL resources"] = int(bool(f.fmi3InstantiateCoSimulation(
-        b"fuzz", ref.token, None, False, False, False, False, None, 0, None, _log, None)))
+    out["instantiate NULL resources"] = int(
+        bool(
+            f.fmi3InstantiateCoSimulation(
+                b"fuzz", ref.token, None, False, False, False, False, None, 0, None, _log, None
+            )
+        )
+    )
     out["instantiate relative resources"] = int(bool(ref.instantiate(path=b"resources/")))
     out["instantiate missing resources"] = int(bool(ref.instantiate(path=b"/nonexistent/resources/")))
     out["instantiate non-UTF-8 resources"] = int(bool(ref.instantiate(path=b"/" + bad_utf8 + b"/")))
     out["instantiate event mode"] = int(bool(ref.instantiate(event_mode=True)))
     out["instantiate intermediate variables"] = int(bool(ref.instantiate(required=1)))
-    out["instantiate Model Exchange"] = int(bool(f.fmi3InstantiateModelExchange(
-        b"fuzz", ref.token, ref.resources, False, False, None, _log)))
+    out["instantiate Model Exchange"] = int(
+        bool(f.fmi3InstantiateModelExchange(b"fuzz", ref.token, ref.resources, False, False, None, _log))
+    )
     # --- array variables, nValues, the independent variable
     c, status = ref.stepping()
     out["exit initialization"] = status
@@ -164,8 +192,9 @@ def main(reference_dir: str) -> tuple[dict[str, int], dict[str, object]]:
     out["doStep"], values["lastSuccessfulTime"] = ref.step(c, 0.0)
     values["time after a step"] = ref.get(c, "time")[1]
     out["doStep wrong time"], values["lastSuccessfulTime of a discarded step"] = ref.step(c, 5.0)
-    out["NULL instance doStep"] = f.fmi3DoStep(None, 0.0, 0.01, True, *(C.byref(x) for x in flags),
-                                              C.byref(C.c_double()))
+    out["NULL instance doStep"] = f.fmi3DoStep(
+        None, 0.0, 0.01, True, *(C.byref(x) for x in flags), C.byref(C.c_double())
+    )
     # --- what this FMU does not offer
     out["enterEventMode"] = f.fmi3EnterEventMode(c)
     out["enterStepMode"] = f.fmi3EnterStepMode(c)
@@ -183,7 +212,7 @@ def main(reference_dir: str) -> tuple[dict[str, int], dict[str, object]]:
     values["time after deserialize"] = ref.get(c, "time")[1]
     out["freeFMUState"] = f.fmi3FreeFMUState(c, C.byref(state))
     out["setFMUState NULL"] = f.fmi3SetFMUState(c, None)
-    out["setFMUState garbage pointer"] = f.fmi3SetFMUState(c, C.c_void_p(0xdeadbeef))
+    out["setFMUState garbage pointer"] = f.fmi3SetFMUState(c, C.c_void_p(0xDEADBEEF))
     out["serialize into 4 bytes"] = f.fmi3SerializeFMUState(c, None, C.create_string_buffer(4), 4)
     out["deserialize 4 bytes"] = ref.deserialize_and_set(c, b"\x00" * 4)
     out["deserialize NaN time"] = ref.deserialize_and_set(c, struct.pack("<d", float("nan")) + good[8:])

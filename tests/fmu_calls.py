@@ -9,6 +9,7 @@ instantiates, sets up and initializes (``"init": false`` among the parameters le
 instance instantiated, ``"setup": false`` makes no call at all). Prints one JSON object: per call its fmi2Status (and values read),
 and every log message; then frees every instance and exits 0.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -29,8 +30,12 @@ class Instance:
     def __init__(self, fmu_dir: Path, model: str, name: str, messages: list, callbacks):
         md = read_model_description(str(fmu_dir / f"{model}.fmu"))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu_dir / f"{model}.fmu")),
-                             modelIdentifier=model, instanceName=name)
+        self.fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=extract(str(fmu_dir / f"{model}.fmu")),
+            modelIdentifier=model,
+            instanceName=name,
+        )
         self.fmu.instantiate(loggingOn=True, callbacks=callbacks)
         self.dll, self.c = self.fmu.dll, self.fmu.component
         self.states: list = []
@@ -123,8 +128,9 @@ def main() -> None:
                 kind = "setBoolean" if isinstance(v, bool) else "setInteger" if isinstance(v, int) else "setReal"
                 call(inst, kind, [k], [v])
             if init:
-                results.append([inst.dll.fmi2EnterInitializationMode(inst.c),
-                                inst.dll.fmi2ExitInitializationMode(inst.c)])
+                results.append(
+                    [inst.dll.fmi2EnterInitializationMode(inst.c), inst.dll.fmi2ExitInitializationMode(inst.c)]
+                )
             else:
                 results.append([])
             continue

@@ -1,6 +1,7 @@
 """What the C-API fuzz scripts (fmi2_fuzz.py, fmi3_fuzz.py) share: an unzipped FMU's model
 description and its binary, opened with ctypes as a C host opens it, and the log its
 callback collects."""
+
 from __future__ import annotations
 
 import ctypes as C

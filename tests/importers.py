@@ -9,6 +9,7 @@ the FMUs and the SSP run outside our own master. Each runs in a process of its o
 importer owns its process' FMU state). Each row holds the plant's [xi, xi_dot] after a
 step (t = (k + 1) dt).
 """
+
 from __future__ import annotations
 
 import argparse

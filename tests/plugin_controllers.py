@@ -1,4 +1,5 @@
 """Controller classes for tests/test_plugins.py (bundled into FMUs there: one file)."""
+
 from __future__ import annotations
 
 import time
@@ -61,7 +62,6 @@ class NotAController:
 
     def __init__(self, nominal):
         self.nominal = nominal
-
 
 
 class FailingAfter(MyController):

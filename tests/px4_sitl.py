@@ -12,6 +12,7 @@ Instance i uses TCP 4560 + i (the bridge), UDP 18570 + i (PX4's GCS link), UDP 1
 taken only when all are free. The MAVLink clients send from an ephemeral port to PX4's
 local port; PX4 answers to where its link last heard from, so nothing here binds 14550.
 """
+
 from __future__ import annotations
 
 import csv
@@ -33,8 +34,10 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 ARCHIVE_ENV = "ACMS_PX4_SITL"
-HOW_TO_GET = (f"set {ARCHIVE_ENV} to a PX4 SITL archive (px4-sitl/bin/px4 and px4-sitl/etc of PX4-Autopilot's "
-              "px4_sitl_default build; docs/px4.md, 'PX4 SITL', says how to build one)")
+HOW_TO_GET = (
+    f"set {ARCHIVE_ENV} to a PX4 SITL archive (px4-sitl/bin/px4 and px4-sitl/etc of PX4-Autopilot's "
+    "px4_sitl_default build; docs/px4.md, 'PX4 SITL', says how to build one)"
+)
 AIRFRAME_FILE = "etc/init.d-posix/airframes/22001_none_acms_octa"
 AIRFRAME_ENV = {"PX4_SYS_AUTOSTART": "22001", "PX4_SIM_MODEL": "none_acms_octa", "PX4_SIM_HOSTNAME": "127.0.0.1"}
 SIM_PORT, GCS_PORT, OFFBOARD_PORT = 4560, 18570, 14580  # + instance (etc/init.d-posix/px4-rc.mavlink)
@@ -51,11 +54,25 @@ MAIN_MODE = {"POSCTL": 3, "AUTO": 4, "OFFBOARD": 6}
 AUTO_SUB_MODE = {"TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "LAND": 6}
 # the failsafe_flags fields that say the vehicle cannot fly safely (msg/FailsafeFlags.msg);
 # the absent RC, the GCS or offboard link before it exists and the mode requirements are not among them
-UNSAFE_FAILSAFE_FLAGS = ("angular_velocity_invalid", "attitude_invalid", "local_altitude_invalid",
-                         "local_position_invalid", "local_velocity_invalid", "global_position_invalid",
-                         "fd_critical_failure", "fd_esc_arming_failure", "fd_imbalanced_prop", "fd_motor_failure",
-                         "battery_unhealthy", "geofence_breached", "mission_failure", "vtol_fixed_wing_system_failure",
-                         "wind_limit_exceeded", "flight_time_limit_exceeded", "navigator_failure")
+UNSAFE_FAILSAFE_FLAGS = (
+    "angular_velocity_invalid",
+    "attitude_invalid",
+    "local_altitude_invalid",
+    "local_position_invalid",
+    "local_velocity_invalid",
+    "global_position_invalid",
+    "fd_critical_failure",
+    "fd_esc_arming_failure",
+    "fd_imbalanced_prop",
+    "fd_motor_failure",
+    "battery_unhealthy",
+    "geofence_breached",
+    "mission_failure",
+    "vtol_fixed_wing_system_failure",
+    "wind_limit_exceeded",
+    "flight_time_limit_exceeded",
+    "navigator_failure",
+)
 # what PX4 prints when it fails safe or finds a fault (commander, failsafe framework, EKF2, the
 # health checks: after "Ready for takeoff" a failed check is a fault, before it the estimator converging)
 FAULT_LINE = re.compile(r"\b(failsafe|failure|fault|emergency|critical|land now)\b|preflight fail", re.IGNORECASE)
@@ -96,8 +113,12 @@ def _lock_free(path: str) -> bool:
 
 
 def instance_is_free(i: int) -> bool:
-    return (_port_free(SIM_PORT + i, socket.SOCK_STREAM) and _port_free(GCS_PORT + i, socket.SOCK_DGRAM)
-            and _port_free(OFFBOARD_PORT + i, socket.SOCK_DGRAM) and _lock_free(f"/tmp/px4_lock-{i}"))
+    return (
+        _port_free(SIM_PORT + i, socket.SOCK_STREAM)
+        and _port_free(GCS_PORT + i, socket.SOCK_DGRAM)
+        and _port_free(OFFBOARD_PORT + i, socket.SOCK_DGRAM)
+        and _lock_free(f"/tmp/px4_lock-{i}")
+    )
 
 
 class InstanceTaken(Exception):
@@ -135,9 +156,17 @@ class Process:
         self._log = log_path.open("w")
         self.lines: list[str] = []
         self._new_line = threading.Condition()
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     text=True, errors="replace", start_new_session=True,
-                                     preexec_fn=_die_with_parent if sys.platform == "linux" else None, **popen)
+        self.proc = subprocess.Popen(
+            args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            errors="replace",
+            start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+            **popen,
+        )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -162,8 +191,10 @@ class Process:
                 seen = len(self.lines)
                 left = deadline - time.monotonic()
                 if left <= 0 or self.proc.poll() is not None:
-                    raise TimeoutError(f"{self.log_path.name}: no line matching {pattern!r} within {timeout} s "
-                                       f"(exit code {self.proc.poll()}); last lines:\n" + "\n".join(self.lines[-15:]))
+                    raise TimeoutError(
+                        f"{self.log_path.name}: no line matching {pattern!r} within {timeout} s "
+                        f"(exit code {self.proc.poll()}); last lines:\n" + "\n".join(self.lines[-15:])
+                    )
                 self._new_line.wait(min(left, 0.5))
 
     def stop(self) -> None:
@@ -197,13 +228,21 @@ class Sitl:
     """The bridge and PX4 on one instance, in a folder of their own (root: the unpacked
     archive, where PX4 runs and writes its log; record: the bridge's CSV of the plant's truth)."""
 
-    def __init__(self, archive_path: Path, workdir: Path, fmu: Path, instance: int | None = None,
-                 bridge_args=(), px4_env: dict | None = None):
+    def __init__(
+        self,
+        archive_path: Path,
+        workdir: Path,
+        fmu: Path,
+        instance: int | None = None,
+        bridge_args=(),
+        px4_env: dict | None = None,
+    ):
         self.workdir = Path(workdir)
         self.root = unpack(archive_path, self.workdir)
         acms = str(Path(sys.executable).parent / "acms")
-        subprocess.run([acms, "bridge", "airframe", "--out", str(self.root / AIRFRAME_FILE)], check=True,
-                       timeout=START_TIMEOUT_S)
+        subprocess.run(
+            [acms, "bridge", "airframe", "--out", str(self.root / AIRFRAME_FILE)], check=True, timeout=START_TIMEOUT_S
+        )
         self.record = self.workdir / "truth.csv"
         self.bridge: Process | None = None
         self.px4: Process | None = None
@@ -224,9 +263,22 @@ class Sitl:
     def _start(self, acms: str, fmu: Path, instance: int, bridge_args, px4_env) -> None:
         self.instance = instance
         # PX4 ignores the state vectors (they are for acms autopilot)
-        self.bridge = Process([acms, "bridge", "px4", "--instance", str(instance), "--fmu", str(fmu),
-                               "--no-state-vectors", "--record", str(self.record), *bridge_args],
-                              self.workdir / "bridge.log")
+        self.bridge = Process(
+            [
+                acms,
+                "bridge",
+                "px4",
+                "--instance",
+                str(instance),
+                "--fmu",
+                str(fmu),
+                "--no-state-vectors",
+                "--record",
+                str(self.record),
+                *bridge_args,
+            ],
+            self.workdir / "bridge.log",
+        )
         self.px4 = None
         _started(self.bridge, r"waiting for PX4 on", "in use")
         env = {**os.environ, **AIRFRAME_ENV, **(px4_env or {})}
@@ -235,8 +287,13 @@ class Sitl:
 
     def shell(self, command: str, *args: str) -> str:
         """A PX4 shell command through its client link (bin/px4-<command>), its output."""
-        out = subprocess.run([f"./bin/px4-{command}", "--instance", str(self.instance), *args], cwd=self.root,
-                             capture_output=True, text=True, timeout=SHELL_TIMEOUT_S)
+        out = subprocess.run(
+            [f"./bin/px4-{command}", "--instance", str(self.instance), *args],
+            cwd=self.root,
+            capture_output=True,
+            text=True,
+            timeout=SHELL_TIMEOUT_S,
+        )
         return out.stdout + out.stderr
 
     def params(self, pattern: str) -> dict[str, float]:
@@ -292,8 +349,11 @@ def truth_height(sitl: Sitl) -> tuple:
 def truth_until(sitl: Sitl, link: "Link", t_end: float) -> dict:
     """The bridge's record once it reaches simulated time t_end (s): the file is flushed every
     record.FLUSH_INTERVAL_S and read whole, so it trails PX4's own messages a little."""
-    return link.wait(lambda l: (lambda t: t if t["time_s"][-1] >= t_end else None)(sitl.truth()), WALL_TIMEOUT_S,
-                     f"the bridge's record to reach t = {t_end:.1f} s")
+    return link.wait(
+        lambda l: (lambda t: t if t["time_s"][-1] >= t_end else None)(sitl.truth()),
+        WALL_TIMEOUT_S,
+        f"the bridge's record to reach t = {t_end:.1f} s",
+    )
 
 
 def take_off(sitl: Sitl, link: "Link", reached_m: float) -> float:
@@ -331,8 +391,9 @@ class Link:
 
     def __init__(self, port: int, target_system: int):
         self.target = target_system
-        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=GCS_SYSTEM_ID,
-                                               source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=GCS_SYSTEM_ID, source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER
+        )
         self.newest: dict = {}
         self.received: list = []
         self._changed = threading.Condition()
@@ -371,14 +432,20 @@ class Link:
 
     def message(self, kind: str, timeout: float, since: int = 0, where=lambda m: True):
         """The first message of this type received at index `since` or later that satisfies where."""
-        return self.wait(lambda link: next((m for m in link.received[since:]
-                                            if m.get_type() == kind and where(m)), None), timeout, kind)
+        return self.wait(
+            lambda link: next((m for m in link.received[since:] if m.get_type() == kind and where(m)), None),
+            timeout,
+            kind,
+        )
 
     @property
     def boot_s(self) -> float:
         """PX4's time since boot (its simulated clock) from its newest time-stamped message, s."""
-        times = [m.time_boot_ms for k, m in list(self.newest.items())
-                 if k in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")]
+        times = [
+            m.time_boot_ms
+            for k, m in list(self.newest.items())
+            if k in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
+        ]
         return max(times) * 1e-3 if times else 0.0
 
     def local_position(self):
@@ -399,8 +466,12 @@ class Link:
         raise TimeoutError(f"no COMMAND_ACK for command {command} after {attempts} attempts")
 
     def set_mode(self, main: str, sub: str | None = None) -> int:
-        return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                            MAIN_MODE[main], AUTO_SUB_MODE[sub] if sub else 0)
+        return self.command(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            MAIN_MODE[main],
+            AUTO_SUB_MODE[sub] if sub else 0,
+        )
 
     def arm(self, on: bool = True) -> int:
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if on else 0.0)
@@ -421,21 +492,41 @@ class Link:
         MISSION_ITEM_INT per MISSION_REQUEST_INT (or MISSION_REQUEST), until MISSION_ACK;
         returns the ACK's type. items: command, x, y (degE7), z (m), frame, params 1-4."""
         since = len(self.received)
-        self.conn.mav.mission_count_send(self.target, mavlink.MAV_COMP_ID_AUTOPILOT1, len(items),
-                                         mavlink.MAV_MISSION_TYPE_MISSION)
+        self.conn.mav.mission_count_send(
+            self.target, mavlink.MAV_COMP_ID_AUTOPILOT1, len(items), mavlink.MAV_MISSION_TYPE_MISSION
+        )
         deadline = time.monotonic() + timeout
         while True:
-            msg = self.wait(lambda link: next((m for m in link.received[since:] if m.get_type() in
-                                               ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")), None),
-                            max(0.0, deadline - time.monotonic()), "the mission handshake")
+            msg = self.wait(
+                lambda link: next(
+                    (
+                        m
+                        for m in link.received[since:]
+                        if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+                    ),
+                    None,
+                ),
+                max(0.0, deadline - time.monotonic()),
+                "the mission handshake",
+            )
             since = self.received.index(msg) + 1
             if msg.get_type() == "MISSION_ACK":
                 return msg.type
             it = items[msg.seq]
             self.conn.mav.mission_item_int_send(
-                self.target, mavlink.MAV_COMP_ID_AUTOPILOT1, msg.seq, it["frame"], it["command"],
-                0, 1, *it.get("params", (0.0, 0.0, 0.0, math.nan)), it["x"], it["y"], it["z"],
-                mavlink.MAV_MISSION_TYPE_MISSION)
+                self.target,
+                mavlink.MAV_COMP_ID_AUTOPILOT1,
+                msg.seq,
+                it["frame"],
+                it["command"],
+                0,
+                1,
+                *it.get("params", (0.0, 0.0, 0.0, math.nan)),
+                it["x"],
+                it["y"],
+                it["z"],
+                mavlink.MAV_MISSION_TYPE_MISSION,
+            )
 
     def close(self) -> None:
         self._stop.set()
@@ -444,10 +535,16 @@ class Link:
         self.conn.close()
 
 
-POSITION_ONLY = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                 | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                 | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+POSITION_ONLY = (
+    mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
 
 
 class SetpointStream:
@@ -473,8 +570,21 @@ class SetpointStream:
                 return
             now = self.link.boot_s
             self.link.conn.mav.set_position_target_local_ned_send(
-                int(now * 1e3), self.link.target, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_FRAME_LOCAL_NED,
-                POSITION_ONLY, *(self.target(now) if callable(self.target) else self.target), 0, 0, 0, 0, 0, 0, 0, 0)
+                int(now * 1e3),
+                self.link.target,
+                mavlink.MAV_COMP_ID_AUTOPILOT1,
+                mavlink.MAV_FRAME_LOCAL_NED,
+                POSITION_ONLY,
+                *(self.target(now) if callable(self.target) else self.target),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
             self.sent += 1
             due = max(due + self.period_s, now)
 

@@ -14,6 +14,7 @@ from the PX4-Autopilot file named beside it (never from our own idea of PX4):
   :class:`DataValidator`, on the values PX4 holds (:func:`fifo` for the IMU);
 - the magnetic field EKF2 expects (``src/lib/world_magnetic_model``): :func:`px4_wmm`.
 """
+
 from __future__ import annotations
 
 import math
@@ -30,10 +31,15 @@ N_SIM_OUTPUTS = 16  # pwm_out_sim/module_sim.yaml: num_channels 16; SimulatorMav
 PX4_SITL_PARAMETERS = {
     "CA_AIRFRAME": "src/modules/control_allocator/module.yaml",
     "CA_ROTOR_COUNT": "src/modules/control_allocator/module.yaml",
-    **{f"CA_ROTOR{i}_{k}": "src/modules/control_allocator/module.yaml"
-       for i in range(N_ROTORS_MAX) for k in ("PX", "PY", "PZ", "AX", "AY", "AZ", "CT", "KM")},
-    **{f"PWM_MAIN_FUNC{i}": "src/modules/simulation/pwm_out_sim/module_sim.yaml (param_prefix PWM_MAIN)"
-       for i in range(1, N_SIM_OUTPUTS + 1)},
+    **{
+        f"CA_ROTOR{i}_{k}": "src/modules/control_allocator/module.yaml"
+        for i in range(N_ROTORS_MAX)
+        for k in ("PX", "PY", "PZ", "AX", "AY", "AZ", "CT", "KM")
+    },
+    **{
+        f"PWM_MAIN_FUNC{i}": "src/modules/simulation/pwm_out_sim/module_sim.yaml (param_prefix PWM_MAIN)"
+        for i in range(1, N_SIM_OUTPUTS + 1)
+    },
     "THR_MDL_FAC": "src/lib/mixer_module/motor_params.yaml",
     "MPC_THR_HOVER": "src/modules/mc_pos_control/multicopter_position_control_params.yaml",
     "MAV_TYPE": "src/modules/mavlink/mavlink_params.yaml",
@@ -101,8 +107,9 @@ def sim_output(value: float, motor: bool) -> float:
     return (pwm - (PWM_MAX + PWM_MIN) / 2.0) / ((PWM_MAX - PWM_MIN) / 2.0)
 
 
-def px4_controls(p: dict, thrust_z: float, torque=(0.0, 0.0, 0.0), actuator_set=(math.nan,) * 6,
-                 armed: bool = True) -> list[float]:
+def px4_controls(
+    p: dict, thrust_z: float, torque=(0.0, 0.0, 0.0), actuator_set=(math.nan,) * 6, armed: bool = True
+) -> list[float]:
     """The 16 HIL_ACTUATOR_CONTROLS values PX4 SITL sends for a normalized collective thrust
     command (vehicle_thrust_setpoint z = -thrust_z), a torque command and the values of the
     last MAV_CMD_DO_SET_ACTUATOR (param1-6, NaN = never set)."""
@@ -166,10 +173,16 @@ class DataValidator:
 # (WMM-2020 at 2023.5698, 10 deg grid): the four corners (SW, SE, NW, NE) of two homes'
 # cells; declination and inclination in 1e-4 rad, strength in 1e-4 gauss.
 WMM_TABLE_CELLS = {
-    (40, 0): {"declination": (217, 579, 156, 659), "inclination": (9581, 9745, 11387, 11493),
-              "strength": (4512, 4593, 4860, 4911)},
-    (-40, 150): {"declination": (2645, 3304, 1914, 2429), "inclination": (-12203, -11916, -10611, -10330),
-                 "strength": (6031, 5849, 5511, 5331)},
+    (40, 0): {
+        "declination": (217, 579, 156, 659),
+        "inclination": (9581, 9745, 11387, 11493),
+        "strength": (4512, 4593, 4860, 4911),
+    },
+    (-40, 150): {
+        "declination": (2645, 3304, 1914, 2429),
+        "inclination": (-12203, -11916, -10611, -10330),
+        "strength": (6031, 5849, 5511, 5331),
+    },
 }
 WMM_TABLE_RESOLUTION = 10.0  # deg: SAMPLING_RES
 
@@ -187,8 +200,11 @@ def px4_wmm(lat: float, lon: float) -> tuple[float, float, float]:
         low, high = sw + fx * (se - sw), nw + fx * (ne - nw)
         return (low + fy * (high - low)) * 1e-4
 
-    return (math.degrees(interp(cell["declination"])), math.degrees(interp(cell["inclination"])),
-            interp(cell["strength"]))
+    return (
+        math.degrees(interp(cell["declination"])),
+        math.degrees(interp(cell["inclination"])),
+        interp(cell["strength"]),
+    )
 
 
 # --- the link -------------------------------------------------------------------------
@@ -204,8 +220,21 @@ class PX4StandIn:
         self.queue: list = []
         self.clock_us = 0  # PX4's clock: the last HIL_SENSOR time
         self.send(self.mav.heartbeat_encode(0, 12, 0, 0, 0))
-        self.send(self.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                               mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 5000, 0, 0, 0, 0, 0))
+        self.send(
+            self.mav.command_long_encode(
+                0,
+                0,
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                5000,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
 
     def send(self, msg) -> None:
         self.sock.sendall(msg.pack(self.mav))
@@ -241,8 +270,9 @@ class PX4StandIn:
     def actuators(self, controls, armed: bool = True):
         """HIL_ACTUATOR_CONTROLS as SimulatorMavlink::actuator_controls_from_outputs fills it."""
         values = list(controls) if armed else [0.0] * N_SIM_OUTPUTS
-        return self.mav.hil_actuator_controls_encode(self.clock_us, values, MODE_CUSTOM | (MODE_ARMED if armed else 0),
-                                                     FLAG_LOCKSTEP)
+        return self.mav.hil_actuator_controls_encode(
+            self.clock_us, values, MODE_CUSTOM | (MODE_ARMED if armed else 0), FLAG_LOCKSTEP
+        )
 
     def start_lockstep(self) -> None:
         """Answer the free-running bridge once (PX4 answers only after its clock is set and

@@ -5,6 +5,7 @@ constant-curvature formulas in (theta, phi), rotations from scipy, velocities fr
 finite differences of positions and orientations, and the arm's bodies from our own
 Gauss-Legendre quadrature.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,8 +54,9 @@ def bodies(params: ACMSParams):
     seg = 0.5 * arm.length * w
     area = math.pi * arm.backbone_radius**2
     i_area = math.pi * arm.backbone_radius**4 / 4
-    out = [(si, arm.density * area * wi, arm.density * i_area * wi * np.array([1.0, 1.0, 2.0]))
-           for si, wi in zip(s, seg)]
+    out = [
+        (si, arm.density * area * wi, arm.density * i_area * wi * np.array([1.0, 1.0, 2.0])) for si, wi in zip(s, seg)
+    ]
     for j in range(1, arm.disk_count + 1):
         i_t = arm.disk_mass * arm.disk_radius**2 / 4
         out.append((j * arm.length / arm.disk_count, arm.disk_mass, np.array([i_t, i_t, 2 * i_t])))

@@ -48,6 +48,7 @@ the shape-dependent tendon loads are part of that same solve. The rotation is ca
 9 components; its departure from orthogonality measures the integration error
 (``RodShape.orthogonality_error``).
 """
+
 from __future__ import annotations
 
 import math
@@ -188,9 +189,18 @@ def _check_inputs(arm: RodArm, tensions, routing: str, steps, samples) -> np.nda
     return tensions
 
 
-def solve_rod(arm: RodArm, *, gravity=(0.0, 0.0, -STANDARD_GRAVITY), tip_force=(0.0, 0.0, 0.0),
-              tip_moment=(0.0, 0.0, 0.0), tensions=None, routing: str = "disks",
-              samples: int = 101, steps: int = DEFAULT_STEPS, initial: RodShape | None = None) -> RodShape:
+def solve_rod(
+    arm: RodArm,
+    *,
+    gravity=(0.0, 0.0, -STANDARD_GRAVITY),
+    tip_force=(0.0, 0.0, 0.0),
+    tip_moment=(0.0, 0.0, 0.0),
+    tensions=None,
+    routing: str = "disks",
+    samples: int = 101,
+    steps: int = DEFAULT_STEPS,
+    initial: RodShape | None = None,
+) -> RodShape:
     """Static equilibrium of the clamped rod.
 
     gravity: the gravity vector in F_q (m/s^2; (0, 0, -g) for a level base);
@@ -284,8 +294,9 @@ def solve_rod(arm: RodArm, *, gravity=(0.0, 0.0, -STANDARD_GRAVITY), tip_force=(
             damping *= 0.5
         z, swept, r = trial, swept_trial, r_trial
     else:
-        raise RuntimeError(f"rod solve did not converge in {NEWTON_ITERATIONS} Newton steps "
-                           f"(scaled residual {np.abs(r).max():.2e})")
+        raise RuntimeError(
+            f"rod solve did not converge in {NEWTON_ITERATIONS} Newton steps (scaled residual {np.abs(r).max():.2e})"
+        )
 
     def evaluate(s, side="right"):
         """States (len(s), 18) at arc lengths s; at a disk, just beyond it (side="right") or
@@ -296,8 +307,15 @@ def solve_rod(arm: RodArm, *, gravity=(0.0, 0.0, -STANDARD_GRAVITY), tip_force=(
 
     s = np.linspace(0.0, arm.length, samples)
     Y = evaluate(s)
-    return RodShape(arm=arm, s=s, positions=Y[:, 0:3], rotations=Y[:, 3:12].reshape(-1, 3, 3),
-                    forces=Y[:, 12:15], moments=Y[:, 15:18], evaluate=evaluate)
+    return RodShape(
+        arm=arm,
+        s=s,
+        positions=Y[:, 0:3],
+        rotations=Y[:, 3:12].reshape(-1, 3, 3),
+        forces=Y[:, 12:15],
+        moments=Y[:, 15:18],
+        evaluate=evaluate,
+    )
 
 
 def _newton_jacobian(residual_of_ends, r, ends, swept, delta, scale, loaded):
@@ -333,13 +351,16 @@ def _newton_jacobian(residual_of_ends, r, ends, swept, delta, scale, loaded):
 def _shooting_nodes(arm: RodArm) -> np.ndarray:
     """0, the disks, l, and enough nodes between them that no interval exceeds l / 16."""
     edges = _breakpoints(arm)
-    parts = [np.linspace(a, b, max(1, math.ceil((b - a) / (arm.length * MAX_INTERVAL) - 1e-9)) + 1)[:-1]
-             for a, b in zip(edges[:-1], edges[1:])]
+    parts = [
+        np.linspace(a, b, max(1, math.ceil((b - a) / (arm.length * MAX_INTERVAL) - 1e-9)) + 1)[:-1]
+        for a, b in zip(edges[:-1], edges[1:])
+    ]
     return np.concatenate(parts + [[arm.length]])
 
 
 def _rod_equations(stiff, weight):
     """d/ds of the states (..., 18): the Kirchhoff rod of the module docstring."""
+
     def rhs(y):
         R = y[..., 3:12].reshape(y.shape[:-1] + (3, 3))
         n, m = y[..., 12:15], y[..., 15:18]
@@ -347,8 +368,10 @@ def _rod_equations(stiff, weight):
         c0, c1, c2 = R[..., 0], R[..., 1], R[..., 2]
         u1, u2, u3 = u[..., 0:1], u[..., 1:2], u[..., 2:3]
         dR = np.stack([u3 * c1 - u2 * c2, u1 * c2 - u3 * c0, u2 * c0 - u1 * c1], axis=-1)  # R skew(u)
-        return np.concatenate([c2, dR.reshape(y.shape[:-1] + (9,)), np.broadcast_to(-weight, n.shape),
-                               -_cross(c2, n)], axis=-1)
+        return np.concatenate(
+            [c2, dR.reshape(y.shape[:-1] + (9,)), np.broadcast_to(-weight, n.shape), -_cross(c2, n)], axis=-1
+        )
+
     return rhs
 
 
@@ -366,8 +389,14 @@ def _integrate(rhs, y, span, steps):
 
 def _cross(a, b):
     """a x b along the last axis (numpy's cross is slow for the small arrays of the boundary conditions)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
 
 
 def _initial_guess(arm, s, g, f_tip, m_tip, tensions, holes, stiff):
@@ -377,8 +406,9 @@ def _initial_guess(arm, s, g, f_tip, m_tip, tensions, holes, stiff):
     u0 = moment_body / stiff
     fine = np.linspace(0.0, arm.length, 2001)
     t_fine = (R0 @ Rotation.from_rotvec(np.outer(fine, u0)).as_matrix())[:, :, 2]
-    p_fine = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (t_fine[1:] + t_fine[:-1]) * np.diff(fine)[:, None],
-                                                         axis=0)])
+    p_fine = np.concatenate(
+        [np.zeros((1, 3)), np.cumsum(0.5 * (t_fine[1:] + t_fine[:-1]) * np.diff(fine)[:, None], axis=0)]
+    )
     p = np.column_stack([np.interp(s, fine, p_fine[:, i]) for i in range(3)])
     R = R0 @ Rotation.from_rotvec(np.outer(s, u0)).as_matrix()
     disks = np.asarray(arm.disk_positions)
@@ -388,8 +418,9 @@ def _initial_guess(arm, s, g, f_tip, m_tip, tensions, holes, stiff):
     return np.concatenate([p, R.reshape(-1, 9), n, m], axis=1)
 
 
-def hover_equilibrium(arm: RodArm, *, tensions, routing: str = "disks", gravity: float = STANDARD_GRAVITY,
-                      steps: int = DEFAULT_STEPS):
+def hover_equilibrium(
+    arm: RodArm, *, tensions, routing: str = "disks", gravity: float = STANDARD_GRAVITY, steps: int = DEFAULT_STEPS
+):
     """Attitude of a hovering vehicle that exerts no torque: returns (roll, pitch, shape),
     the shape in F_q.
 
@@ -402,8 +433,14 @@ def hover_equilibrium(arm: RodArm, *, tensions, routing: str = "disks", gravity:
 
     def residual(angles):
         Rq = Rotation.from_euler("ZYX", [0.0, angles[1], angles[0]]).as_matrix()
-        shape = solve_rod(arm, gravity=Rq.T @ np.array([0.0, 0.0, -gravity]), tensions=tensions,
-                          routing=routing, steps=steps, initial=state["shape"])
+        shape = solve_rod(
+            arm,
+            gravity=Rq.T @ np.array([0.0, 0.0, -gravity]),
+            tensions=tensions,
+            routing=routing,
+            steps=steps,
+            initial=state["shape"],
+        )
         state["shape"] = shape
         return (Rq @ shape.center_of_mass())[0:2]
 

@@ -27,6 +27,7 @@ What differs from rotorpy's shipped Hummingbird, and why (the nearest this model
   no disks, its stiffness and damping scaled so that its own mode stays slow and damped for
   the integrators), so that its pull on the UAV (of order 1e-5 N) is far below what is compared.
 """
+
 from __future__ import annotations
 
 import copy
@@ -66,21 +67,32 @@ def plant_params(qp: dict) -> ACMSParams:
     length = arm.length
     inertia = ARM_MASS * length**2 / 3.0  # a thin rod about its base, kg m^2
     stiffness = inertia * ARM_OMEGA**2  # N m/rad
-    return base.replace(**{
-        "rotors.count": 4, "rotors.radius": _arm_length(qp),
-        "rotors.cant_deg": 0.0, "rotors.spin_signs": tuple(int(s) for s in qp["rotor_directions"]),
-        "rotors.torque_ratio": qp["k_m"] / qp["k_eta"], "rotors.max_speed": float(qp["rotor_speed_max"]),
-        "rotors.min_speed": float(qp["rotor_speed_min"]),
-        "rotors.max_thrust": qp["k_eta"] * qp["rotor_speed_max"] ** 2, "rotors.time_constant": qp["tau_m"],
-        "rotors.drag_coefficient": qp["k_d"], "rotors.inflow_coefficient": qp["k_z"],
-        "uav.mass": qp["mass"], "uav.inertia": [qp["Ixx"], qp["Iyy"], qp["Izz"]], "uav.drag_coefficient": 1.0,
-        # rotorpy's D = -|v_a| diag(c_D) v_a is this model's rho/2 C_d A |v_a| v_a with C_d = 1
-        "uav.frontal_area": [2.0 * qp[f"c_D{a}"] / rho for a in "xyz"],
-        "environment.gravity": 9.81,  # rotorpy's Multirotor.g
-        "arm.disk_count": 0, "arm.density": ARM_MASS / (arm.area * length),
-        "arm.elastic_factor": stiffness / (arm.youngs_modulus * arm.second_moment / length),
-        "arm.bending_damping": 2.0 * math.sqrt(stiffness * inertia),  # critical
-        "arm.stop_stiffness": 0.0})
+    return base.replace(
+        **{
+            "rotors.count": 4,
+            "rotors.radius": _arm_length(qp),
+            "rotors.cant_deg": 0.0,
+            "rotors.spin_signs": tuple(int(s) for s in qp["rotor_directions"]),
+            "rotors.torque_ratio": qp["k_m"] / qp["k_eta"],
+            "rotors.max_speed": float(qp["rotor_speed_max"]),
+            "rotors.min_speed": float(qp["rotor_speed_min"]),
+            "rotors.max_thrust": qp["k_eta"] * qp["rotor_speed_max"] ** 2,
+            "rotors.time_constant": qp["tau_m"],
+            "rotors.drag_coefficient": qp["k_d"],
+            "rotors.inflow_coefficient": qp["k_z"],
+            "uav.mass": qp["mass"],
+            "uav.inertia": [qp["Ixx"], qp["Iyy"], qp["Izz"]],
+            "uav.drag_coefficient": 1.0,
+            # rotorpy's D = -|v_a| diag(c_D) v_a is this model's rho/2 C_d A |v_a| v_a with C_d = 1
+            "uav.frontal_area": [2.0 * qp[f"c_D{a}"] / rho for a in "xyz"],
+            "environment.gravity": 9.81,  # rotorpy's Multirotor.g
+            "arm.disk_count": 0,
+            "arm.density": ARM_MASS / (arm.area * length),
+            "arm.elastic_factor": stiffness / (arm.youngs_modulus * arm.second_moment / length),
+            "arm.bending_damping": 2.0 * math.sqrt(stiffness * inertia),  # critical
+            "arm.stop_stiffness": 0.0,
+        }
+    )
 
 
 def _arm_length(qp: dict) -> float:
@@ -134,10 +146,22 @@ def fly_rotorpy(duration: float, dt: float, integrator_kwargs: dict | None = Non
     qp = rotorpy_params(quad_params, plant_params(quad_params))
     hover = hover_speed(qp)
     wind = np.asarray(wind, dtype=float)
-    state = {"x": np.zeros(3), "v": np.zeros(3), "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3),
-             "wind": wind.copy(), "rotor_speeds": np.full(4, hover)}
-    vehicle = Multirotor(qp, initial_state=copy.deepcopy(state), control_abstraction="cmd_motor_speeds",
-                         aero=True, enable_ground=False, integrator_kwargs=integrator_kwargs)
+    state = {
+        "x": np.zeros(3),
+        "v": np.zeros(3),
+        "q": np.array([0.0, 0.0, 0.0, 1.0]),
+        "w": np.zeros(3),
+        "wind": wind.copy(),
+        "rotor_speeds": np.full(4, hover),
+    }
+    vehicle = Multirotor(
+        qp,
+        initial_state=copy.deepcopy(state),
+        control_abstraction="cmd_motor_speeds",
+        aero=True,
+        enable_ground=False,
+        integrator_kwargs=integrator_kwargs,
+    )
     n = int(round(duration / dt))
     rec = _records(n)
     for i in range(n):
@@ -177,8 +201,9 @@ def fly_plant(duration: float, dt: float, integrator: IntegratorSettings, wind=W
         wrench = forces.body_wrench(xi, step.applied_forces(y, inp, plant.model.constants, np.empty(y.size), True))
         rec["speeds"][i], rec["force"][i], rec["moment"][i] = speeds, wrench[:3], wrench[3:]
         rec["thrust"][i] = k * np.sum(speeds**2)
-        rec["drag"][i] = forces.body_wrench(xi, aero.aero_forces(xi, xi_dot, inp, np.zeros(4),
-                                                                 plant.model.constants, True))[:3]
+        rec["drag"][i] = forces.body_wrench(
+            xi, aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants, True)
+        )[:3]
         rec["x"][i], rec["v"][i], rec["R"][i] = xi[0:3], xi_dot[0:3], rotation_matrix(*xi[3:6])
     return rec
 
@@ -194,8 +219,12 @@ def differences(a: dict, b: dict) -> dict:
         return float(np.max(d / np.linalg.norm(b[name].reshape(n, -1), axis=1)))
 
     cos = (np.einsum("nij,nij->n", a["R"], b["R"]) - 1.0) / 2.0
-    return {"speeds": float(np.max(np.abs(a["speeds"] - b["speeds"]) / b["speeds"])), "thrust": rel("thrust"),
-            "drag": rel("drag"), "force": rel("force"),
-            "position": float(np.max(np.linalg.norm(a["x"] - b["x"], axis=1))),
-            "velocity": float(np.max(np.linalg.norm(a["v"] - b["v"], axis=1))),
-            "attitude": float(np.max(np.arccos(np.clip(cos, -1.0, 1.0))))}
+    return {
+        "speeds": float(np.max(np.abs(a["speeds"] - b["speeds"]) / b["speeds"])),
+        "thrust": rel("thrust"),
+        "drag": rel("drag"),
+        "force": rel("force"),
+        "position": float(np.max(np.linalg.norm(a["x"] - b["x"], axis=1))),
+        "velocity": float(np.max(np.linalg.norm(a["v"] - b["v"], axis=1))),
+        "attitude": float(np.max(np.arccos(np.clip(cos, -1.0, 1.0)))),
+    }

@@ -8,16 +8,28 @@ line by line in numpy, with its AscTec Hummingbird parameters (``hummingbird_par
 Not transcribed: the translational lift k_h and the flapping moment k_flap (this project does
 not model them; the comparison sets them to 0, as rotorpy's ``aero = False`` would not).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 #: rotorpy 3.0 hummingbird_params.quad_params, the entries the wrench and rotors use
 HUMMINGBIRD = {
-    "mass": 0.500, "Ixx": 3.65e-3, "Iyy": 3.68e-3, "Izz": 7.03e-3, "arm_length": 0.17,
-    "c_Dx": 0.5e-2, "c_Dy": 0.5e-2, "c_Dz": 1e-2,  # N/(m/s)^2
-    "k_eta": 5.57e-06, "k_m": 1.36e-07, "k_d": 1.19e-04, "k_z": 2.32e-04,
-    "tau_m": 0.005, "rotor_speed_min": 0.0, "rotor_speed_max": 1500.0,
+    "mass": 0.500,
+    "Ixx": 3.65e-3,
+    "Iyy": 3.68e-3,
+    "Izz": 7.03e-3,
+    "arm_length": 0.17,
+    "c_Dx": 0.5e-2,
+    "c_Dy": 0.5e-2,
+    "c_Dz": 1e-2,  # N/(m/s)^2
+    "k_eta": 5.57e-06,
+    "k_m": 1.36e-07,
+    "k_d": 1.19e-04,
+    "k_z": 2.32e-04,
+    "tau_m": 0.005,
+    "rotor_speed_min": 0.0,
+    "rotor_speed_max": 1500.0,
 }
 
 
@@ -39,7 +51,7 @@ def body_wrench(p, rotor_geometry, rotor_dir, body_rates, rotor_speeds, body_air
     rotor_drag_matrix = np.diag([p["k_d"], p["k_d"], p["k_z"]])
     D = -np.linalg.norm(body_airspeed) * drag_matrix @ body_airspeed
     H = -rotor_speeds * (rotor_drag_matrix @ local_airspeeds)
-    M_force = -np.einsum('ijk, ik->j', hat(rotor_geometry), T + H)
+    M_force = -np.einsum("ijk, ik->j", hat(rotor_geometry), T + H)
     M_yaw = rotor_dir * (np.array([0, 0, p["k_m"]])[:, np.newaxis] * rotor_speeds**2)
     FtotB = np.sum(T + H, axis=1) + D
     MtotB = M_force + np.sum(M_yaw, axis=1)

@@ -28,8 +28,7 @@ def test_external_loads_do_their_virtual_work(model, state, loads):
     power = f @ xi_dot[0:3] + tau @ omega_world + f_tip @ v_tip
     assert abs(u @ xi_dot - power) <= 1e-7 * (1 + abs(power))
     # the numpy tip Jacobian agrees with the compiled path
-    np.testing.assert_allclose(act.external_forces(xi, tip_force=f_tip), tip_jacobian(params, xi).T @ f_tip,
-                               atol=1e-12)
+    np.testing.assert_allclose(act.external_forces(xi, tip_force=f_tip), tip_jacobian(params, xi).T @ f_tip, atol=1e-12)
 
 
 def test_body_fixed_thrust_turns_with_the_uav(model):

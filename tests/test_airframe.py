@@ -1,6 +1,7 @@
 """The generated PX4 airframe against PX4's rules (tests/px4_standin.py names the PX4 file
 of each): parameter names PX4 SITL has, a complete SITL airframe file, and PX4's own
 allocation and thrust model applied to its hover command giving our plant's hover thrust."""
+
 import math
 import re
 
@@ -12,9 +13,18 @@ from acms_fmu.model.rotor_geometry import allocation_matrix, rotor_axes, rotor_p
 from acms_fmu.bridge.frames import flu_to_frd
 from acms_fmu.bridge.airframe import AIRFRAME_ID, AIRFRAME_NAME, effectiveness as airframe_effectiveness, px4_airframe
 from acms_fmu.bridge.mapping import ActuatorMapping
-from px4_standin import (CA_AIRFRAME_MULTIROTOR, FUNCTION_ACTUATOR_SET1, FUNCTION_MOTOR1, MAV_TYPE_OCTOROTOR,
-                         MPC_THR_HOVER_RANGE, PX4_SITL_PARAMETERS, allocation, effectiveness, parse_airframe,
-                         px4_controls)
+from px4_standin import (
+    CA_AIRFRAME_MULTIROTOR,
+    FUNCTION_ACTUATOR_SET1,
+    FUNCTION_MOTOR1,
+    MAV_TYPE_OCTOROTOR,
+    MPC_THR_HOVER_RANGE,
+    PX4_SITL_PARAMETERS,
+    allocation,
+    effectiveness,
+    parse_airframe,
+    px4_controls,
+)
 
 PARAMS = ACMSParams()
 TEXT = px4_airframe(PARAMS)
@@ -50,8 +60,9 @@ def test_file_is_complete_as_px4s_sitl_airframes():
     assert AIRFRAME["CA_ROTOR_COUNT"] == 8 and AIRFRAME["THR_MDL_FAC"] == 1.0
     assert MPC_THR_HOVER_RANGE[0] <= AIRFRAME["MPC_THR_HOVER"] <= MPC_THR_HOVER_RANGE[1]
     assert [AIRFRAME[f"PWM_MAIN_FUNC{i}"] for i in range(1, 9)] == [FUNCTION_MOTOR1 + i for i in range(8)]
-    assert [AIRFRAME[f"PWM_MAIN_FUNC{ch + 1}"] for ch in MAPPING.tendon_channels] == \
-        [FUNCTION_ACTUATOR_SET1 + j for j in range(3)]
+    assert [AIRFRAME[f"PWM_MAIN_FUNC{ch + 1}"] for ch in MAPPING.tendon_channels] == [
+        FUNCTION_ACTUATOR_SET1 + j for j in range(3)
+    ]
     assert f"{AIRFRAME_ID}_{AIRFRAME_NAME}" == "22001_none_acms_octa"
 
 
@@ -124,7 +135,9 @@ def test_each_rotor_against_the_plants_parameters():
     r = PARAMS.rotors
     cant = math.radians(r.cant_deg)
     hubs, axes = flu_to_frd(rotor_positions(r)), flu_to_frd(rotor_axes(r))
-    comments = re.findall(r"^# rotor (\d+): hub \(([^)]*)\) m, real axis \(([^)]*)\), spin ([+-]1)$", TEXT, re.MULTILINE)
+    comments = re.findall(
+        r"^# rotor (\d+): hub \(([^)]*)\) m, real axis \(([^)]*)\), spin ([+-]1)$", TEXT, re.MULTILINE
+    )
     assert [int(c[0]) for c in comments] == list(range(r.count))
     for i, (_, hub, axis, spin) in enumerate(comments):
         np.testing.assert_allclose([float(v) for v in hub.split(",")], hubs[i], atol=1e-6)
@@ -145,7 +158,9 @@ def test_hover_thrust_and_outputs_from_the_plants_parameters():
     PWM_MAIN_FUNC 1-8 are the motors and the tendon channels Offboard Actuator Set 1-3."""
     r = PARAMS.rotors
     weight = PARAMS.total_mass * PARAMS.environment.gravity
-    assert AIRFRAME["MPC_THR_HOVER"] == pytest.approx(weight / (r.count * r.max_thrust * math.cos(math.radians(r.cant_deg))), abs=1e-4)
+    assert AIRFRAME["MPC_THR_HOVER"] == pytest.approx(
+        weight / (r.count * r.max_thrust * math.cos(math.radians(r.cant_deg))), abs=1e-4
+    )
     assert AIRFRAME["THR_MDL_FAC"] == 1.0
     assert MAPPING.control_for_thrust(r.max_thrust / 4) == pytest.approx(0.5)  # the bridge's rotors: T ~ u^2
     assert [AIRFRAME[f"PWM_MAIN_FUNC{ch + 1}"] for ch in MAPPING.tendon_channels] == [301, 302, 303]

@@ -32,9 +32,15 @@ def test_least_norm_matches_a_general_solver(seed):
     rng = np.random.default_rng(seed)
     w = A @ rng.uniform(0, TMAX, 8)
     r = ALLOC.solve(w)
-    ref = minimize(lambda t: t @ t, np.full(8, TMAX / 2), jac=lambda t: 2 * t, method="SLSQP",
-                   bounds=[(0, TMAX)] * 8, constraints=[{"type": "eq", "fun": lambda t: A @ t - w}],
-                   options={"ftol": 1e-14, "maxiter": 500})
+    ref = minimize(
+        lambda t: t @ t,
+        np.full(8, TMAX / 2),
+        jac=lambda t: 2 * t,
+        method="SLSQP",
+        bounds=[(0, TMAX)] * 8,
+        constraints=[{"type": "eq", "fun": lambda t: A @ t - w}],
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
     assert ref.success
     np.testing.assert_allclose(r.thrusts, ref.x, atol=1e-5)
 
@@ -46,12 +52,15 @@ def test_hover_wrench_gives_equal_thrusts():
     assert r.thrusts[0] == pytest.approx(w[2] / (8 * math.cos(math.radians(25))))
 
 
-@pytest.mark.parametrize("w", [
-    [0, 0, 200.0, 0, 0, 0],          # more than 8 x 15 N can lift
-    [0, 0, -10.0, 0, 0, 0],          # pulling down: thrust is one-sided
-    [30.0, 0, 35.0, 0, 0, 0],        # too much side force
-    [0, 0, 35.0, 0, 0, 8.0],         # too much yaw torque
-])
+@pytest.mark.parametrize(
+    "w",
+    [
+        [0, 0, 200.0, 0, 0, 0],  # more than 8 x 15 N can lift
+        [0, 0, -10.0, 0, 0, 0],  # pulling down: thrust is one-sided
+        [30.0, 0, 35.0, 0, 0, 0],  # too much side force
+        [0, 0, 35.0, 0, 0, 8.0],  # too much yaw torque
+    ],
+)
 def test_infeasible_wrench_degrades_gracefully(w):
     w = np.asarray(w)
     r = ALLOC.solve(w)
@@ -111,6 +120,7 @@ def test_tension_above_maximum_is_clipped():
 
 def test_body_wrench_inverts_generalized_forces():
     from acms_fmu import Actuation
+
     rng = np.random.default_rng(3)
     act = Actuation(PARAMS)
     for _ in range(10):
@@ -136,6 +146,7 @@ def test_bounded_least_squares_kernels_match_scipy(seed):
     # the compiled active-set solvers against scipy's, on random (also rank-deficient) problems
     from scipy.optimize import nnls as scipy_nnls
     from acms_fmu.control.allocation_kernels import bvls, nnls
+
     rng = np.random.default_rng(seed)
     m, n = int(rng.integers(2, 9)), int(rng.integers(2, 12))
     M = rng.normal(size=(m, n))
@@ -185,9 +196,15 @@ def test_saturated_split_is_the_least_norm_optimum_and_continuous(seed):
         best = lsq_linear(W[:, None] * A, W * w, bounds=(0, TMAX), method="bvls", tol=1e-14).x
         target = A @ best  # the wrench every optimum delivers
         np.testing.assert_allclose(A @ r.thrusts, target, atol=1e-8)
-        ref = minimize(lambda t: t @ t, best, jac=lambda t: 2 * t, method="SLSQP", bounds=[(0, TMAX)] * 8,
-                       constraints=[{"type": "eq", "fun": lambda t: A @ t - target}],
-                       options={"ftol": 1e-15, "maxiter": 500})
+        ref = minimize(
+            lambda t: t @ t,
+            best,
+            jac=lambda t: 2 * t,
+            method="SLSQP",
+            bounds=[(0, TMAX)] * 8,
+            constraints=[{"type": "eq", "fun": lambda t: A @ t - target}],
+            options={"ftol": 1e-15, "maxiter": 500},
+        )
         assert r.thrusts @ r.thrusts <= ref.x @ ref.x + 1e-6
         nudged = ALLOC.solve(w * (1 + 1e-12 * rng.normal(size=6)))
         assert np.abs(nudged.thrusts - r.thrusts).max() < 1e-8
@@ -196,6 +213,7 @@ def test_saturated_split_is_the_least_norm_optimum_and_continuous(seed):
 def test_bounded_solvers_are_scale_free_and_handle_degenerate_boxes():
     from scipy.optimize import nnls as scipy_nnls
     from acms_fmu.control.allocation_kernels import bvls, nnls
+
     # a variable that starts on its bound with z - x = 0 (once a division by zero)
     M = 0.1 * np.eye(2)
     b = np.array([0.3 / 7, -0.1 / 7])

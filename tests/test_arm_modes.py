@@ -12,6 +12,7 @@ Findings (default arm, 32 pieces; rod reference: 4.858 mm with disks, 5.867 mm b
 Two modes (a linear curvature) already remove the CC section's 20-24 % stiffness; what is
 left (-0.05 %) is mostly the pieces' second-order error (-0.02 % at 128 pieces).
 """
+
 from __future__ import annotations
 
 import math
@@ -57,6 +58,7 @@ def finite_difference_frames(arm: ModalArm, q, s, eps=1e-6):
 
 
 # --- kinematics ------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("modes", MODES)
 @pytest.mark.parametrize("scale", [0.0, 1e-9, 0.3, 1.5])
@@ -128,6 +130,7 @@ def test_curvature_field_and_its_piece_means():
 
 # --- energy and forces --------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("modes", MODES)
 def test_stiffness_is_diagonal_and_is_the_bending_energy(modes):
     arm = ModalArm(PARAMS, modes)
@@ -146,8 +149,12 @@ def test_gravity_vector_is_the_gradient_of_the_potential(modes):
     q = sample_q(modes, 0.6, seed=20 + modes)
     g = np.array([1.0, -2.0, -9.0])  # tilted base: a general gravity vector in F_q
     eps = 1e-6
-    fd = np.array([(arm.potential_energy(q + eps * e, g) - arm.potential_energy(q - eps * e, g)) / (2 * eps)
-                   for e in np.eye(q.size)])
+    fd = np.array(
+        [
+            (arm.potential_energy(q + eps * e, g) - arm.potential_energy(q - eps * e, g)) / (2 * eps)
+            for e in np.eye(q.size)
+        ]
+    )
     assert np.abs(arm.gravity_vector(q, g) - fd).max() < 1e-8 * np.abs(fd).max()
 
 
@@ -157,16 +164,18 @@ def test_tendon_forces_are_minus_the_length_gradient(modes):
     q = sample_q(modes, 0.4, seed=30 + modes)
     lengths, grad = arm.tendon_lengths(q, "disks")
     eps = 1e-6
-    fd = np.array([(arm.tendon_lengths(q + eps * e)[0] - arm.tendon_lengths(q - eps * e)[0]) / (2 * eps)
-                   for e in np.eye(q.size)]).T
+    fd = np.array(
+        [(arm.tendon_lengths(q + eps * e)[0] - arm.tendon_lengths(q - eps * e)[0]) / (2 * eps) for e in np.eye(q.size)]
+    ).T
     assert np.abs(grad - fd).max() < 1e-9
     assert np.allclose(arm.tendon_lengths(np.zeros(2 * modes))[0], L)  # straight: the holes line up
     tensions = np.array([2.0, 0.5, 1.0])
     assert np.allclose(arm.tendon_forces(q, tensions), -grad.T @ tensions)
     # tip force: virtual work of the tip's displacement
     f = np.array([0.1, -0.2, 0.3])
-    fd_tip = np.array([(arm.tip_position(q + eps * e) - arm.tip_position(q - eps * e)) @ f / (2 * eps)
-                       for e in np.eye(q.size)])
+    fd_tip = np.array(
+        [(arm.tip_position(q + eps * e) - arm.tip_position(q - eps * e)) @ f / (2 * eps) for e in np.eye(q.size)]
+    )
     assert np.abs(arm.tip_force(q, f) - fd_tip).max() < 1e-10
 
 
@@ -187,20 +196,25 @@ def test_continuous_tendon_drives_the_first_mode_only_as_d_ten(modes):
 
 # --- statics against the rod reference ------------------------------------------------------
 
+
 def reference_values():
     bare, disks = RodArm.from_params(PARAMS, disks=False), RodArm.from_params(PARAMS)
-    return (solve_rod(disks, gravity=GRAVITY, tip_force=TIP_STEP).tip_displacement[0],
-            solve_rod(bare, gravity=GRAVITY, tip_force=TIP_STEP).tip_displacement[0],
-            solve_rod(disks, gravity=GRAVITY, tensions=TENDON_PULL).bending_angle)
+    return (
+        solve_rod(disks, gravity=GRAVITY, tip_force=TIP_STEP).tip_displacement[0],
+        solve_rod(bare, gravity=GRAVITY, tip_force=TIP_STEP).tip_displacement[0],
+        solve_rod(disks, gravity=GRAVITY, tensions=TENDON_PULL).bending_angle,
+    )
 
 
 def modal_values(modes: int):
     """(tip deflection with disks, bare, tendon bending through the disks, continuous) (m, rad)."""
     arm, bare = ModalArm(PARAMS, modes), ModalArm(BARE, modes)
-    return (arm.tip_position(arm.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0],
-            bare.tip_position(bare.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0],
-            arm.bending_angle(arm.static_equilibrium(GRAVITY, tensions=TENDON_PULL)),
-            arm.bending_angle(arm.static_equilibrium(GRAVITY, tensions=TENDON_PULL, routing="continuous")))
+    return (
+        arm.tip_position(arm.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0],
+        bare.tip_position(bare.static_equilibrium(GRAVITY, tip_force=TIP_STEP))[0],
+        arm.bending_angle(arm.static_equilibrium(GRAVITY, tensions=TENDON_PULL)),
+        arm.bending_angle(arm.static_equilibrium(GRAVITY, tensions=TENDON_PULL, routing="continuous")),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -209,9 +223,11 @@ def accuracy_table():
     table = {modes: modal_values(modes) for modes in MODES}
     print("\nmodes  tip 8 disks (ratio)    tip bare (ratio)       tendon, disks (ratio)   continuous")
     for modes, v in table.items():
-        print(f"{modes:5d}  {v[0] * 1e3:.4f} mm ({v[0] / reference[0]:.4f})  "
-              f"{v[1] * 1e3:.4f} mm ({v[1] / reference[1]:.4f})  {v[2]:.5f} rad ({v[2] / reference[2]:.4f})  "
-              f"{v[3]:.5f} rad")
+        print(
+            f"{modes:5d}  {v[0] * 1e3:.4f} mm ({v[0] / reference[0]:.4f})  "
+            f"{v[1] * 1e3:.4f} mm ({v[1] / reference[1]:.4f})  {v[2]:.5f} rad ({v[2] / reference[2]:.4f})  "
+            f"{v[3]:.5f} rad"
+        )
     print(f"  rod  {reference[0] * 1e3:.4f} mm           {reference[1] * 1e3:.4f} mm           {reference[2]:.5f} rad")
     return reference, table
 
@@ -261,6 +277,7 @@ def test_pieces_converge_at_second_order():
 
 
 # --- inertia -------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("modes", MODES)
 def test_mass_matrix_is_the_kinetic_energy_of_the_bodies(modes):
@@ -330,8 +347,9 @@ def test_jacobian_rates_and_coriolis_are_consistent(modes, scale):
     assert np.abs(jpd - (plus[2] - minus[2]) / (2 * eps)).max() < 1e-7 * L
     assert np.abs(jod - (plus[3] - minus[3]) / (2 * eps)).max() < 1e-7
     C = arm.coriolis_matrix(q, qd)
-    dB = np.array([(arm.mass_matrix(q + eps * e) - arm.mass_matrix(q - eps * e)) / (2 * eps)
-                   for e in np.eye(q.size)])  # dB[k] = dB / dq_k
+    dB = np.array(
+        [(arm.mass_matrix(q + eps * e) - arm.mass_matrix(q - eps * e)) / (2 * eps) for e in np.eye(q.size)]
+    )  # dB[k] = dB / dq_k
     christoffel = np.einsum("kij,j,k->i", dB, qd, qd) - 0.5 * np.einsum("ijk,j,k->i", dB, qd, qd)
     scale_c = np.abs(christoffel).max() + np.abs(np.einsum("kij,k->ij", dB, qd)).max() * np.abs(qd).max()
     assert np.abs(C @ qd - christoffel).max() <= 1e-7 * scale_c  # both vanish at the straight arm (B is even)
@@ -358,7 +376,7 @@ def test_free_vibration_conserves_energy_at_fourth_order(modes):
     arm.damping_matrix = np.zeros_like(arm.damping_matrix)
 
     def energy(y):
-        q, qd = y[: 2 * modes], y[2 * modes:]
+        q, qd = y[: 2 * modes], y[2 * modes :]
         return 0.5 * qd @ arm.mass_matrix(q) @ qd + arm.potential_energy(q, GRAVITY)
 
     def drift(dt, duration=0.06):
@@ -366,7 +384,7 @@ def test_free_vibration_conserves_energy_at_fourth_order(modes):
         e0 = energy(y)
 
         def f(y):
-            return np.concatenate([y[2 * modes:], arm.acceleration(y[: 2 * modes], y[2 * modes:], GRAVITY)])
+            return np.concatenate([y[2 * modes :], arm.acceleration(y[: 2 * modes], y[2 * modes :], GRAVITY)])
 
         for _ in range(round(duration / dt)):
             k1 = f(y)

@@ -1,5 +1,6 @@
 """The paper's helix over MAVLink: our controller as an external autopilot of the bridge's
 PX4 simulator API, the plant FMU flying. All on 127.0.0.1, bounded in time."""
+
 import json
 import os
 import signal
@@ -33,8 +34,13 @@ class ServedBridge:
     """A PX4 bridge serving on 127.0.0.1 (any free port) in a thread, for the scenario."""
 
     def __init__(self, fmus, sc, lockstep_timeout_s=PATIENT_LOCKSTEP_S):
-        self.bridge = PX4Bridge(fmus / "ACMSPlant.fmu", port=0, ground=False, initial_xi=sc.initial_xi,
-                                lockstep_timeout_s=lockstep_timeout_s)
+        self.bridge = PX4Bridge(
+            fmus / "ACMSPlant.fmu",
+            port=0,
+            ground=False,
+            initial_xi=sc.initial_xi,
+            lockstep_timeout_s=lockstep_timeout_s,
+        )
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.bridge.serve, args=(self.stop,), daemon=True)
         self.thread.start()
@@ -132,16 +138,32 @@ def test_a_run_the_bridge_ends_keeps_what_it_flew(fmus):
     assert "position_rms_m" in m
 
 
-@pytest.mark.parametrize("sig, code, reason", [(signal.SIGINT, 130, "SIGINT (Ctrl-C)"), (signal.SIGTERM, 143, "SIGTERM")])
+@pytest.mark.parametrize(
+    "sig, code, reason", [(signal.SIGINT, 130, "SIGINT (Ctrl-C)"), (signal.SIGTERM, 143, "SIGTERM")]
+)
 def test_an_interrupted_autopilot_writes_its_outputs(fmus, tmp_path, sig, code, reason):
     sc = load_scenario("helix")
     served = ServedBridge(fmus, sc)
     out = tmp_path / "run"
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "acms_fmu.cli", "autopilot", "helix", "--quiet",
-                                 "--port", str(served.bridge.port), "--out", str(out)],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "acms_fmu.cli",
+                "autopilot",
+                "helix",
+                "--quiet",
+                "--port",
+                str(served.bridge.port),
+                "--out",
+                str(out),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         deadline = time.monotonic() + 120
         while served.bridge.stats.actuator_messages < 100 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)

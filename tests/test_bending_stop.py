@@ -4,6 +4,7 @@ kernels of both arm models. Short of the limit it adds exactly nothing; past it 
 back, conserves energy in its spring and dissipates in its damper; a full tendon pull from
 rest ends at (or, pulled harder than the default 14 N, just past) the limit and the run goes
 on; only a state a whole radian past the stop is refused."""
+
 from __future__ import annotations
 
 import math
@@ -65,14 +66,18 @@ def test_short_of_the_limit_the_stop_changes_nothing_bit_for_bit(modes):
     for theta in (0.0, 1.0, 3.0, LIMIT - 1e-9):
         xi, xi_dot = bent(with_stop, theta, rng.uniform(0, 2 * math.pi), rng)
         u = generalized_forces(with_stop, xi, thrusts, tensions)
-        for a, b in ((with_stop.acceleration(xi, xi_dot, u), without.acceleration(xi, xi_dot, u)),
-                     (with_stop.gravity_vector(xi), without.gravity_vector(xi)),
-                     (with_stop.energy(xi, xi_dot), without.energy(xi, xi_dot))):
+        for a, b in (
+            (with_stop.acceleration(xi, xi_dot, u), without.acceleration(xi, xi_dot, u)),
+            (with_stop.gravity_vector(xi), without.gravity_vector(xi)),
+            (with_stop.energy(xi, xi_dot), without.energy(xi, xi_dot)),
+        ):
             assert np.array_equal(a, b)
     if modes == 1:  # and the plant's outputs (the FMU's and the bridge's sensors)
         inp = Actuation(PARAMS).input_vector(thrusts=thrusts, tensions=tensions)
         y = np.concatenate(bent(with_stop, LIMIT - 1e-9, 0.3, rng))
-        assert np.array_equal(outputs.plant_outputs(y, inp, with_stop.constants), outputs.plant_outputs(y, inp, without.constants))
+        assert np.array_equal(
+            outputs.plant_outputs(y, inp, with_stop.constants), outputs.plant_outputs(y, inp, without.constants)
+        )
 
 
 @pytest.mark.parametrize("modes", MODES)
@@ -100,8 +105,10 @@ def test_past_the_limit_the_stop_pushes_back_from_its_potential(modes):
 def energy_rate(model, xi, xi_dot, acc, h=1e-6):
     """dE/dt along the motion, by central differences of E = K + U (the stop's spring in U); their
     error falls as h^2 (5e-5 W at 1e-5 s for the 3-mode arm moving out at 20 rad/s, 6e-7 at 1e-6)."""
+
     def energy(t):
         return sum(model.energy(xi + t * xi_dot + 0.5 * t * t * acc, xi_dot + t * acc))
+
     return (energy(h) - energy(-h)) / (2 * h)
 
 

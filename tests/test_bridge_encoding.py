@@ -1,11 +1,19 @@
 """What the links share: MAVLink encoding (endpoints, counted sends, units, state vectors)
 and the actuator mapping both ways."""
+
 import numpy as np
 import pytest
 
 from acms_fmu import ACMSParams
-from acms_fmu.bridge.encoding import (STATE_VECTOR_NAMES, Outbox, endpoint, global_int, state_from_vectors,
-                                      state_vector_messages, velocity_ned_cm_s)
+from acms_fmu.bridge.encoding import (
+    STATE_VECTOR_NAMES,
+    Outbox,
+    endpoint,
+    global_int,
+    state_from_vectors,
+    state_vector_messages,
+    velocity_ned_cm_s,
+)
 from acms_fmu.bridge.mapping import ARMED, ActuatorMapping
 from acms_fmu.bridge.wire import parse_datagram
 
@@ -29,8 +37,10 @@ def test_every_message_sent_takes_the_next_sequence_number():
     mav = endpoint(1, 1)
     box, frames = Outbox(mav), []
     for _ in range(100):  # 300 messages: past the wrap
-        box.send(frames.append, [mav.heartbeat_encode(2, 12, 0, 0, 4), mav.system_time_encode(1, 2),
-                                 mav.heartbeat_encode(2, 12, 0, 0, 4)])
+        box.send(
+            frames.append,
+            [mav.heartbeat_encode(2, 12, 0, 0, 4), mav.system_time_encode(1, 2), mav.heartbeat_encode(2, 12, 0, 0, 4)],
+        )
     seqs = [m.get_seq() for frame in frames for m in parse_datagram(frame)]
     assert seqs == [k % 256 for k in range(300)]
 
@@ -39,8 +49,10 @@ def test_outbox_counts_only_what_the_transport_took():
     mav = endpoint(1, 1)
     box = Outbox(mav)
     frames = []
-    box.send(frames.append, [mav.heartbeat_encode(2, 12, 0, 0, 4), mav.heartbeat_encode(2, 12, 0, 0, 4),
-                             mav.system_time_encode(1, 2)])
+    box.send(
+        frames.append,
+        [mav.heartbeat_encode(2, 12, 0, 0, 4), mav.heartbeat_encode(2, 12, 0, 0, 4), mav.system_time_encode(1, 2)],
+    )
     assert box.sent == {"HEARTBEAT": 2, "SYSTEM_TIME": 1}
     assert [m.get_type() for m in parse_datagram(frames[0])] == ["HEARTBEAT", "HEARTBEAT", "SYSTEM_TIME"]
 
@@ -56,8 +68,9 @@ def test_outbox_saturates_what_it_packs():
     mav = endpoint(1, 1)
     frames = []
     # vx in cm/s is an int16: 500 m/s does not fit and is sent as its largest value
-    Outbox(mav).send(frames.append, [mav.global_position_int_encode(0, 0, 0, 0, 0, *velocity_ned_cm_s([0.0, 500.0, 0.0]),
-                                                                     0)])
+    Outbox(mav).send(
+        frames.append, [mav.global_position_int_encode(0, 0, 0, 0, 0, *velocity_ned_cm_s([0.0, 500.0, 0.0]), 0)]
+    )
     (msg,) = parse_datagram(frames[0])
     assert (msg.vx, msg.vy, msg.vz) == (32767, 0, 0)
 
@@ -70,8 +83,11 @@ def test_units():
 def test_controls_invert_the_mapping():
     p = ACMSParams()
     mapping = ActuatorMapping.from_params(p, (10, 11, 12))
-    assert (mapping.n_rotors, mapping.max_thrust, mapping.max_tension) == (p.rotors.count, p.rotors.max_thrust,
-                                                                           p.tendons.max_tension)
+    assert (mapping.n_rotors, mapping.max_thrust, mapping.max_tension) == (
+        p.rotors.count,
+        p.rotors.max_thrust,
+        p.tendons.max_tension,
+    )
     thrusts = np.linspace(0.0, p.rotors.max_thrust, p.rotors.count)
     tensions = np.array([0.0, 0.5, 1.0]) * p.tendons.max_tension
     controls = mapping.controls(thrusts, tensions)

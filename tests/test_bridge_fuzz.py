@@ -4,6 +4,7 @@ hostile field values (NaN, inf, huge, negative, extreme integers, wrong target i
 each bridge must still run, have raised in no handler, keep lockstep (PX4: one step per
 actuator message) and report the plant's state correctly (after a reboot: at rest on the
 ground at home, as the frame conversion puts it). On 127.0.0.1; every wait bounded."""
+
 import math
 import random
 import socket
@@ -32,14 +33,41 @@ MAX_FRAME = 280  # bytes: the longest MAVLink 2 frame (header, 255 payload, chec
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 3.4e38, -3.4e38, 1e-45, -1.0, 0.0, 1.0, 1e9, -1e9, 115.0, 5000.0)
 TARGETS = (0, 1, 7, 255)  # broadcast, ours, and others'
 # what either bridge handles or knowingly ignores (PX4 link: actuators, commands, heartbeat)
-MESSAGES = ("HIL_ACTUATOR_CONTROLS", "SET_ACTUATOR_CONTROL_TARGET", "COMMAND_LONG", "COMMAND_INT",
-            "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_REQUEST_LIST", "MISSION_COUNT",
-            "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_CLEAR_ALL", "MISSION_REQUEST", "MISSION_REQUEST_INT",
-            "TIMESYNC", "FILE_TRANSFER_PROTOCOL", "HEARTBEAT", "SYSTEM_TIME", "MISSION_ACK", "REQUEST_DATA_STREAM")
-COMMANDS = (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE,
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_ACTUATOR,
-            mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-            mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, mavlink.MAV_CMD_GET_HOME_POSITION, 0, 65535)
+MESSAGES = (
+    "HIL_ACTUATOR_CONTROLS",
+    "SET_ACTUATOR_CONTROL_TARGET",
+    "COMMAND_LONG",
+    "COMMAND_INT",
+    "PARAM_REQUEST_LIST",
+    "PARAM_REQUEST_READ",
+    "PARAM_SET",
+    "MISSION_REQUEST_LIST",
+    "MISSION_COUNT",
+    "MISSION_ITEM",
+    "MISSION_ITEM_INT",
+    "MISSION_CLEAR_ALL",
+    "MISSION_REQUEST",
+    "MISSION_REQUEST_INT",
+    "TIMESYNC",
+    "FILE_TRANSFER_PROTOCOL",
+    "HEARTBEAT",
+    "SYSTEM_TIME",
+    "MISSION_ACK",
+    "REQUEST_DATA_STREAM",
+)
+COMMANDS = (
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+    mavlink.MAV_CMD_REQUEST_MESSAGE,
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+    mavlink.MAV_CMD_DO_SET_ACTUATOR,
+    mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+    mavlink.MAV_CMD_GET_HOME_POSITION,
+    0,
+    65535,
+)
 P = ACMSParams()
 HOME = SensorParams()
 REST_UP_M = P.environment.ground_height + P.uav.gear_height  # the plant's initial height on the ground
@@ -145,8 +173,21 @@ def test_px4_bridge_survives_fuzz_and_still_locksteps(fmus):
         assert b.stats.handler_errors == 0
         # back to PX4's own traffic on the same connection: reset the plant, ask for the state
         px4.send(px4.mav.command_long_encode(1, 0, mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0))
-        px4.send(px4.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                             mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, STEP_US, 0, 0, 0, 0, 0))
+        px4.send(
+            px4.mav.command_long_encode(
+                0,
+                0,
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                STEP_US,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
         while px4.next(timeout=QUIET_S) is not None:  # the clock: the newest HIL_SENSOR
             pass
         px4.cycle([0.0] * N_SIM_OUTPUTS, armed=False)
@@ -157,8 +198,9 @@ def test_px4_bridge_survives_fuzz_and_still_locksteps(fmus):
             state = px4.next("HIL_STATE_QUATERNION", timeout=1.0)
             assert state is not None and state.time_usec == sensors[-1].time_usec
             # the state sent is the plant's, through the frame conversion
-            np.testing.assert_allclose(state.attitude_quaternion, quat_enu_flu_to_ned_frd(b.plant.quaternion),
-                                       atol=1e-6)
+            np.testing.assert_allclose(
+                state.attitude_quaternion, quat_enu_flu_to_ned_frd(b.plant.quaternion), atol=1e-6
+            )
             lat, lon, alt = geodetic_from_enu(*b.plant.position, HOME.home_lat_deg, HOME.home_lon_deg, HOME.home_alt_m)
             assert (state.lat, state.lon, state.alt) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1e3))
             np.testing.assert_allclose([state.vx, state.vy, state.vz], enu_to_ned(b.plant.velocity) * 100, atol=0.5)

@@ -1,5 +1,6 @@
 """The ground-station link against real clients on 127.0.0.1: MAVSDK (telemetry) and a
 pymavlink peer (setpoints, commands, parameters, garbage). Every wait is bounded."""
+
 import asyncio
 import math
 import socket
@@ -47,6 +48,7 @@ def mavsdk_telemetry(fmus, *subscriptions, **link_options):
     last one read in those 10 s)."""
     mavsdk = pytest.importorskip("mavsdk.asyncio")
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
     port = free_udp_port()
 
     async def read():
@@ -82,7 +84,8 @@ def test_mavsdk_reads_position_and_attitude(fmus):
     home = SensorParams()
     assert pos.latitude_deg == pytest.approx(home.home_lat_deg + math.degrees(-2.0 / 6371000.0), abs=2e-7)
     assert pos.longitude_deg == pytest.approx(
-        home.home_lon_deg + math.degrees(3.0 / (6371000.0 * math.cos(math.radians(home.home_lat_deg)))), abs=2e-7)
+        home.home_lon_deg + math.degrees(3.0 / (6371000.0 * math.cos(math.radians(home.home_lat_deg)))), abs=2e-7
+    )
     roll, pitch, yaw = (math.degrees(a) for a in euler_enu_flu_to_ned_frd(*XI0[3:6]))
     assert att.roll_deg == pytest.approx(roll, abs=1e-3)
     assert att.pitch_deg == pytest.approx(pitch, abs=1e-3)
@@ -180,7 +183,9 @@ def test_setpoints_commands_and_timeout(linked):
         time.sleep(0.02)
     assert link.stats.timeouts >= 1 and not np.any(link.thrusts)
     # tendons by MAV_CMD_DO_SET_ACTUATOR, acknowledged; NaN leaves a value unchanged
-    peer.send(peer.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, 0.2, float("nan"), 0.5, 0, 0, 0, 0))
+    peer.send(
+        peer.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, 0.2, float("nan"), 0.5, 0, 0, 0, 0)
+    )
     ack = peer.wait("COMMAND_ACK")
     assert ack.command == mavlink.MAV_CMD_DO_SET_ACTUATOR and ack.result == mavlink.MAV_RESULT_ACCEPTED
     f_max = link.mapping.max_tension
@@ -240,9 +245,13 @@ def test_arming_gates_setpoints_and_shows_in_the_heartbeat(linked):
     status = peer.wait("SYS_STATUS", 2.0)
     assert status.onboard_control_sensors_enabled & mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), float("nan"))
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.tensions[0] == pytest.approx(0.75 * link.mapping.max_tension)  # (0.5 + 1) / 2 F_max
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and link.tensions[0] == pytest.approx(
+        0.75 * link.mapping.max_tension
+    )  # (0.5 + 1) / 2 F_max
     ack, _ = peer.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.9, 0, 0, 0, 0, 0, 1)  # actuator set 1: none
-    assert ack.result == mavlink.MAV_RESULT_DENIED and link.tensions[0] == pytest.approx(0.75 * link.mapping.max_tension)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and link.tensions[0] == pytest.approx(
+        0.75 * link.mapping.max_tension
+    )
     # disarming zeroes every output
     ack, _ = peer.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and not link.armed and not np.any(link.tensions)
@@ -348,8 +357,9 @@ def test_timesync_ftp_and_landed_state(linked):
     assert int.from_bytes(nak[0:2], "little") == 8 and nak[3] == 129 and nak[5] == 4 and nak[12] == 7
     state = peer.wait("EXTENDED_SYS_STATE", 2.0)
     assert state.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND  # resting on its gear
-    home = peer.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) and \
-        peer.wait("HOME_POSITION", 2.0)
+    home = peer.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) and peer.wait(
+        "HOME_POSITION", 2.0
+    )
     assert home is not None and home.latitude == round(SensorParams().home_lat_deg * 1e7)
 
 
@@ -370,6 +380,7 @@ def test_mavsdk_arms_reads_parameters_plans_and_pulls_a_tendon(fmus):
     from mavsdk.asyncio.plugins.info import InfoAsync
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
+
     port = free_udp_port()
 
     async def session(link):
@@ -409,9 +420,13 @@ def test_mavsdk_arms_reads_parameters_plans_and_pulls_a_tendon(fmus):
 def test_commands_with_odd_parameters_are_answered_and_do_not_stop_the_link(linked):
     link, peer = linked
     odd = (float("nan"), float("inf"), -float("inf"), 1e-30, 1e30, -1.0, 0.5, 70000.0)
-    commands = (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                mavlink.MAV_CMD_DO_SET_ACTUATOR)
+    commands = (
+        mavlink.MAV_CMD_REQUEST_MESSAGE,
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+        mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+        mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+        mavlink.MAV_CMD_DO_SET_ACTUATOR,
+    )
     for command in commands:
         for a in odd:
             for b in (float("nan"), 1e-9, 30.0):
@@ -425,6 +440,7 @@ def test_commands_with_odd_parameters_are_answered_and_do_not_stop_the_link(link
 
 # --- the link's bounds, its heartbeat, home and health ("Real PX4 in the loop", items 4, 5) ---
 
+
 def test_acms_speed_is_bounded_and_a_slow_pace_never_freezes_the_link(linked):
     """A PARAM_SET of ACMS_SPEED outside 0 or [SPEED_MIN, SPEED_MAX] is answered with the
     old value (a tiny speed once overflowed select's timeout and killed the link); the
@@ -436,6 +452,7 @@ def test_acms_speed_is_bounded_and_a_slow_pace_never_freezes_the_link(linked):
         v = peer.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "ACMS_SPEED")
         assert v is not None and v.param_value == 1.0 and link.speed == 1.0, bad
     from acms_fmu.bridge.gcs import SPEED_MAX, SPEED_MIN
+
     peer.send(peer.mav.param_set_encode(1, 1, b"ACMS_SPEED", SPEED_MIN, mavlink.MAV_PARAM_TYPE_REAL32))
     assert peer.wait("PARAM_VALUE", 2.0).param_value == pytest.approx(SPEED_MIN)
     time.sleep(0.5)  # the loop now waits 0.4 s of wall-clock time per step
@@ -472,6 +489,7 @@ def test_message_intervals_are_bounded_and_the_heartbeat_cannot_be_changed(linke
         assert ack.result == mavlink.MAV_RESULT_DENIED, interval
     assert link.gates["LOCAL_POSITION_NED"].period_us == period  # unchanged
     from acms_fmu.bridge.gcs import MAX_INTERVAL_US
+
     ack, _ = peer.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, position, MAX_INTERVAL_US)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
 
@@ -501,8 +519,7 @@ def test_mavsdk_gets_home_and_a_healthy_armable_vehicle(fmus):
     cpp/src/mavsdk/plugins/telemetry/telemetry_impl.cpp): gyro, accelerometer and
     magnetometer ok when present and healthy in SYS_STATUS, global and local position when
     GPS is, armable when MAV_SYS_STATUS_PREARM_CHECK is healthy."""
-    home, health, all_ok = mavsdk_telemetry(fmus, "home", ("health", lambda h: h.is_armable),
-                                            ("health_all_ok", bool))
+    home, health, all_ok = mavsdk_telemetry(fmus, "home", ("health", lambda h: h.is_armable), ("health_all_ok", bool))
     s = SensorParams()
     assert home.latitude_deg == pytest.approx(s.home_lat_deg, abs=1e-7)
     assert home.absolute_altitude_m == pytest.approx(s.home_alt_m, abs=1e-3)
@@ -514,10 +531,16 @@ def test_mavsdk_gets_home_and_a_healthy_armable_vehicle(fmus):
 def test_sys_status_and_gps_course_as_the_clients_read_them(linked):
     link, peer = linked
     status = peer.wait("SYS_STATUS", 2.0)
-    expected = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS
-                | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+    expected = (
+        mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+        | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        | mavlink.MAV_SYS_STATUS_AHRS
+        | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    )
     fence = mavlink.MAV_SYS_STATUS_GEOFENCE
     assert status.onboard_control_sensors_present == expected  # no geofence claimed
     assert status.onboard_control_sensors_enabled == expected & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -559,6 +582,7 @@ def test_an_unreachable_or_invalid_target_is_refused_before_the_plant_loads(tmp_
     """open_link_socket checks the route from the bind address (connect on a probe: nothing
     is sent); the FMU path does not even exist, so any later check would fail differently."""
     from acms_fmu.bridge.gcs import open_link_socket
+
     missing = tmp_path / "none.fmu"
     with pytest.raises(ValueError, match="not reachable from the bind address 127.0.0.1"):
         GCSLink(missing, target=("255.255.255.255", 14550))

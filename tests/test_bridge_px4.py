@@ -4,6 +4,7 @@ ground-truth interval as SimulatorMavlink does, flies with the outputs PX4 compu
 the generated airframe, applies DataValidator's stale rule to every sensor axis, checks the
 magnetic field against the geomagnetic model, drops and duplicates actuator messages.
 Everything on 127.0.0.1, every wait bounded."""
+
 import csv
 import logging
 import math
@@ -19,8 +20,17 @@ from acms_fmu.bridge.geomagnetic import earth_field
 from acms_fmu.bridge.sensors import SensorNoise, SensorParams, isa, quat_to_matrix
 from acms_fmu.bridge.airframe import px4_airframe
 from acms_fmu.bridge.px4 import COG_UNKNOWN, PX4Bridge
-from px4_standin import (ACCEL_FIFO_SCALE, GYRO_FIFO_SCALE, MAG_EQUAL_COUNT, N_SIM_OUTPUTS, DataValidator,
-                         PX4StandIn, fifo, parse_airframe, px4_wmm)
+from px4_standin import (
+    ACCEL_FIFO_SCALE,
+    GYRO_FIFO_SCALE,
+    MAG_EQUAL_COUNT,
+    N_SIM_OUTPUTS,
+    DataValidator,
+    PX4StandIn,
+    fifo,
+    parse_airframe,
+    px4_wmm,
+)
 
 AIRFRAME = parse_airframe(px4_airframe())
 HOVER = AIRFRAME["MPC_THR_HOVER"]
@@ -135,7 +145,9 @@ def test_vehicle_at_rest_reads_gravity_baro_gps_and_ground_truth(running):
     gps = px4.next("HIL_GPS")
     assert gps.fix_type == 3 and gps.cog == COG_UNKNOWN  # stationary: course unknown
     assert (gps.eph, gps.epv) == (round(NOISE.gps_horizontal_m * 100), round(NOISE.gps_vertical_m * 100))
-    assert gps.lat == pytest.approx(home.home_lat_deg * 1e7, abs=100) and gps.lon == pytest.approx(home.home_lon_deg * 1e7, abs=150)
+    assert gps.lat == pytest.approx(home.home_lat_deg * 1e7, abs=100) and gps.lon == pytest.approx(
+        home.home_lon_deg * 1e7, abs=150
+    )
     state = px4.latest("HIL_STATE_QUATERNION")
     assert state.attitude_quaternion[0] == pytest.approx(math.sqrt(0.5), abs=1e-6)  # ENU yaw 0 = facing east
     assert max(abs(state.xacc), abs(state.yacc), abs(state.zacc)) <= 20  # at rest: none (mm/s^2)
@@ -169,8 +181,12 @@ def test_record_writes_the_plants_truth_per_step(fmus, tmp_path):
         px4.start_lockstep()
         px4.fly(100, HOVER)
         # the step that answered the last actuator message (the bridge now waits for the next)
-        steps, position, tip, thrust = (r.bridge.stats.steps, r.bridge.plant.position.copy(),
-                                        r.bridge.plant.tip.copy(), r.bridge.thrusts[0])
+        steps, position, tip, thrust = (
+            r.bridge.stats.steps,
+            r.bridge.plant.position.copy(),
+            r.bridge.plant.tip.copy(),
+            r.bridge.thrusts[0],
+        )
         px4.close()
     finally:
         r.close()
@@ -207,6 +223,7 @@ def test_every_sensor_axis_passes_px4s_stale_rule(fmus, ground):
     airframe), on the values PX4 holds (the IMU through its int16 FIFO): never more than 100
     equal consecutive values (1000 for the magnetometer) with the default noise, while
     noiseless sensors fail it."""
+
     def validators(bridge_kwargs, cycles):
         r = Running(fmus, ground=ground, **bridge_kwargs)
         try:
@@ -216,10 +233,12 @@ def test_every_sensor_axis_passes_px4s_stale_rule(fmus, ground):
             px4.close()
         finally:
             r.close()
-        checks = {"accel": (ACC_FIELDS, ("xacc", "yacc", "zacc"), ACCEL_FIFO_SCALE, DataValidator()),
-                  "gyro": (GYRO_FIELDS, ("xgyro", "ygyro", "zgyro"), GYRO_FIFO_SCALE, DataValidator()),
-                  "mag": (MAG_FIELDS, ("xmag", "ymag", "zmag"), None, DataValidator(MAG_EQUAL_COUNT)),
-                  "baro": (BARO_FIELDS, ("abs_pressure",), None, DataValidator())}
+        checks = {
+            "accel": (ACC_FIELDS, ("xacc", "yacc", "zacc"), ACCEL_FIFO_SCALE, DataValidator()),
+            "gyro": (GYRO_FIELDS, ("xgyro", "ygyro", "zgyro"), GYRO_FIFO_SCALE, DataValidator()),
+            "mag": (MAG_FIELDS, ("xmag", "ymag", "zmag"), None, DataValidator(MAG_EQUAL_COUNT)),
+            "baro": (BARO_FIELDS, ("abs_pressure",), None, DataValidator()),
+        }
         for bits, names, scale, v in checks.values():
             for row in axes(sensors, bits, *names):
                 v.put(row if scale is None else fifo(row, scale))

@@ -3,6 +3,7 @@
 refuses, a client that never reads, a truncated datagram, Ctrl-C right after a disconnect.
 Everything on 127.0.0.1, every wait bounded; where a crash would end the process, the
 bridge runs in one of its own."""
+
 import logging
 import math
 import signal
@@ -39,14 +40,18 @@ GPS_PERIOD_STEPS = 30  # HIL_GPS at 10 Hz: at least one in 0.12 s
 
 def test_saturate_fits_every_field_to_its_type():
     mav = mavlink.MAVLink(None)
-    m = mavlink.MAVLink_global_position_int_message(math.nan, 1e30, -1e30, math.inf, -math.inf, 40000.7, -40000,
-                                                    math.nan, 1e9)
+    m = mavlink.MAVLink_global_position_int_message(
+        math.nan, 1e30, -1e30, math.inf, -math.inf, 40000.7, -40000, math.nan, 1e9
+    )
     saturate(m)
-    assert (m.time_boot_ms, m.lat, m.lon, m.alt, m.relative_alt) == (0, 2**31 - 1, -2**31, 2**31 - 1, -2**31)
+    assert (m.time_boot_ms, m.lat, m.lon, m.alt, m.relative_alt) == (0, 2**31 - 1, -(2**31), 2**31 - 1, -(2**31))
     assert (m.vx, m.vy, m.vz, m.hdg) == (INT16_MAX, INT16_MIN, 0, 2**16 - 1)
     m.pack(mav)  # struct accepts every field
-    q = saturate(mavlink.MAVLink_attitude_quaternion_message(2**40, math.nan, 1e39, -1e39, 1.0, 0, 0, 0,
-                                                             [1e39, math.nan, 0.0, -math.inf]))
+    q = saturate(
+        mavlink.MAVLink_attitude_quaternion_message(
+            2**40, math.nan, 1e39, -1e39, 1.0, 0, 0, 0, [1e39, math.nan, 0.0, -math.inf]
+        )
+    )
     assert q.time_boot_ms == 2**32 - 1 and math.isnan(q.q1) and (q.q2, q.q3) == (FLOAT32_MAX, -FLOAT32_MAX)
     assert q.repr_offset_q[0] == FLOAT32_MAX and math.isnan(q.repr_offset_q[1]) and q.repr_offset_q[3] == -FLOAT32_MAX
     q.pack(mav)
@@ -62,15 +67,27 @@ def test_each_datagram_is_parsed_on_its_own():
 
 
 # --- the PX4 link ---------------------------------------------------------------------
-@pytest.mark.parametrize("param1, param2", [(math.nan, 5000), (115, math.nan), (math.inf, 5000), (115, math.inf),
-                                            (115, 0.1), (115, -1e30), (1e30, 1.0), (-115, 5000)])
+@pytest.mark.parametrize(
+    "param1, param2",
+    [
+        (math.nan, 5000),
+        (115, math.nan),
+        (math.inf, 5000),
+        (115, math.inf),
+        (115, 0.1),
+        (115, -1e30),
+        (1e30, 1.0),
+        (-115, 5000),
+    ],
+)
 def test_px4_survives_hostile_message_intervals(fmus, param1, param2):
     run = Running(fmus)
     try:
         px4 = PX4StandIn(run.bridge.port, AIRFRAME)
         px4.start_lockstep()
-        px4.send(px4.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, param1, param2,
-                                             0, 0, 0, 0, 0))
+        px4.send(
+            px4.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, param1, param2, 0, 0, 0, 0, 0)
+        )
         times = [m.time_usec for m in px4.fly(20)]
         assert np.all(np.diff(times) == STEP_US) and run.thread.is_alive()
         assert run.bridge.stats.handler_errors == 0
@@ -172,10 +189,25 @@ def test_ctrl_c_right_after_a_disconnect_exits_cleanly(fmus):
     """Ctrl-C while the bridge resets after PX4 left (it closed the plant twice: SIGSEGV).
     The lockstep timeout is longer than the stand-in's wait for the free-run to drain."""
     for delay_s in (0.0, 0.03):
-        proc = subprocess.Popen([sys.executable, "-m", "acms_fmu.cli", "bridge", "px4", "--port", "0",
-                                 "--fmu", str(fmus / "ACMSPlant.fmu"),
-                                 "--lockstep-timeout", "1.0"], cwd=REPO, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "acms_fmu.cli",
+                "bridge",
+                "px4",
+                "--port",
+                "0",
+                "--fmu",
+                str(fmus / "ACMSPlant.fmu"),
+                "--lockstep-timeout",
+                "1.0",
+            ],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         try:
             port = None
             for line in proc.stdout:
@@ -245,7 +277,9 @@ def test_gcs_holds_a_refused_step_and_resets_on_reboot(fmus):
             text = peer.wait("STATUSTEXT", 0.05)
         assert text is not None and "refused" in text.text and text.severity == mavlink.MAV_SEVERITY_ERROR
         assert peer.wait("HEARTBEAT", 3.0, lambda m: m.system_status == mavlink.MAV_STATE_EMERGENCY)
-        assert peer.wait("SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health & ~mavlink.MAV_SYS_STATUS_GEOFENCE == 0)
+        assert peer.wait(
+            "SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health & ~mavlink.MAV_SYS_STATUS_GEOFENCE == 0
+        )
         assert run.thread.is_alive() and link.stats.refused_steps > 0
         # held, the vehicle reports no healthy sensor and fails its pre-arm check (not armable)
         status = peer.wait("SYS_STATUS", 3.0)

@@ -40,6 +40,7 @@ def test_params_round_trip_and_bad_file(tmp_path, capsys):
     assert main(["params", "--write", str(path)]) == 0
     assert main(["params", "--check", str(path)]) == 0
     from acms_fmu.model.params import ACMSParams
+
     text = path.read_text()
     # the defaults to the 12 significant digits printed (3.2 + 3 * 0.091 reads 3.473, not
     # 3.4730000000000003); integers, booleans and text exact
@@ -76,19 +77,24 @@ def test_bridge_options_are_validated(capsys):
 def test_parser_builds_without_heavy_imports():
     """Each layer registers its commands without loading numba, fmpy, pythonfmu or
     pymavlink (they load in the handlers); the scenario keys still reach the help."""
-    code = ("import sys; from acms_fmu.cli import build_parser; p = build_parser(); "
-            "print(sorted(m for m in ('numba', 'fmpy', 'pythonfmu', 'pymavlink', 'acms_fmu.sim.scenario') "
-            "if m in sys.modules))")
+    code = (
+        "import sys; from acms_fmu.cli import build_parser; p = build_parser(); "
+        "print(sorted(m for m in ('numba', 'fmpy', 'pythonfmu', 'pymavlink', 'acms_fmu.sim.scenario') "
+        "if m in sys.modules))"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
-    r = subprocess.run([sys.executable, "-m", "acms_fmu.cli", "scenario", "--help"], capture_output=True, text=True,
-                       timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "acms_fmu.cli", "scenario", "--help"], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0 and "scenario file keys" in r.stdout and "uncertainty.uav_mass_scale" in r.stdout
 
 
 def test_import_acms_fmu_loads_nothing_heavy_until_a_name_is_used():
-    code = ("import sys, acms_fmu; before = 'numba' in sys.modules; acms_fmu.ACMSModel; "
-            "print(before, 'numba' in sys.modules)")
+    code = (
+        "import sys, acms_fmu; before = 'numba' in sys.modules; acms_fmu.ACMSModel; "
+        "print(before, 'numba' in sys.modules)"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.split() == ["False", "True"], r.stdout + r.stderr
 
@@ -118,23 +124,43 @@ def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_debug_prints_it(monk
 
 
 def test_a_run_shorter_than_its_transient_says_its_metrics_include_it(tmp_path, capsys):
-    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "short"), "--quiet",
-                 "--no-replay"]) == 0
+    assert (
+        main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "short"), "--quiet", "--no-replay"])
+        == 0
+    )
     assert "not longer than its 5 s transient: these metrics are over the whole run" in capsys.readouterr().out
-    assert main(["simulate", "helix", "--duration", "0.2", "--set", "transient=0.1", "--out", str(tmp_path / "ok"),
-                 "--quiet", "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                "0.2",
+                "--set",
+                "transient=0.1",
+                "--out",
+                str(tmp_path / "ok"),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     assert "transient" not in capsys.readouterr().out
     from acms_fmu.cli.sim import transient_note  # acms cosim and autopilot print the same note
+
     assert "not longer than its 5 s transient" in transient_note(2.0, 5.0) and transient_note(2.0, 1.0) == ""
 
 
 def test_real_time_factors_below_one_are_not_shown_as_zero():
     from acms_fmu.cli.sim import realtime_factor
+
     assert [realtime_factor(v) for v in (508.3, 12.0, 0.4, 0.0123, None)] == ["508", "12", "0.4", "0.012", "unmeasured"]
 
 
 def test_reproduce_never_writes_over_an_earlier_series(tmp_path, monkeypatch, capsys):
     from acms_fmu.sim.output import earlier_series, run_folder
+
     series = tmp_path / "out" / "reproduce"
     (series / "helix-nominal").mkdir(parents=True)
     (series / "helix-nominal" / "metrics.json").write_text("{}")

@@ -3,6 +3,7 @@ given hostile values, and hostile files: each ends in 0 or a one-line refusal (s
 2), never a traceback or an internal error (hostile inputs, round two). ``acms scenario``
 resolves a scenario as a run would (every check) without flying it, so hundreds of cases
 take seconds; a few cases fly (``acms simulate`` for 0.05 s)."""
+
 from __future__ import annotations
 
 import random
@@ -14,17 +15,46 @@ from acms_fmu.cli import main
 from acms_fmu.sim.scenario import KEYS
 
 SEED, CASES, FLIGHTS = 2026, 400, 6
-HOSTILE = ["nan", "inf", "-inf", "-1", "0", "1e308", "-1e308", "5e-324", "1e300", "2147483648", "9" * 30, "true",
-           '""', '"x"', '"../../etc"', "[]", "[nan]", "[1, 2]", "[1, 2, 3]", "[[1]]", "{}", "{a = 1}",
-           "1979-05-27", "1979-05-27T07:32:00Z", '"\\u0000"', "[" * 200 + "]" * 200, '"' + "a" * 5000 + '"']
+HOSTILE = [
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "1e308",
+    "-1e308",
+    "5e-324",
+    "1e300",
+    "2147483648",
+    "9" * 30,
+    "true",
+    '""',
+    '"x"',
+    '"../../etc"',
+    "[]",
+    "[nan]",
+    "[1, 2]",
+    "[1, 2, 3]",
+    "[[1]]",
+    "{}",
+    "{a = 1}",
+    "1979-05-27",
+    "1979-05-27T07:32:00Z",
+    '"\\u0000"',
+    "[" * 200 + "]" * 200,
+    '"' + "a" * 5000 + '"',
+]
 
 
 def _keys() -> list[str]:
     keys = []
     for key, *_ in KEYS:
-        keys += [k.strip() if k.strip().count(".") or k.strip() in ("name", "description", "duration", "step",
-                                                                     "transient") else key
-                 for k in key.split(",")]
+        keys += [
+            k.strip()
+            if k.strip().count(".") or k.strip() in ("name", "description", "duration", "step", "transient")
+            else key
+            for k in key.split(",")
+        ]
     params = ACMSParams().to_dict()
     keys += [f"plant.{s}.{n}" for s, names in params.items() for n in names]
     return sorted(set(keys))
@@ -55,8 +85,19 @@ def test_scenario_keys_with_hostile_values(capsys):
 
 def test_hostile_files_as_scenarios_and_parameters(capsys, tmp_path):
     rng = random.Random(SEED + 1)
-    bodies = ["", "\x00\x01\x02", "\xff\xfe", "[plant]\n", "duration = ", "[[a]]\nb = 1", "a = 1\na = 2",
-              "[uav]\nmass = nan", "[arm]\ndisk_count = 1e9", "plant = \"/dev/zero\"", "x" * 100_000]
+    bodies = [
+        "",
+        "\x00\x01\x02",
+        "\xff\xfe",
+        "[plant]\n",
+        "duration = ",
+        "[[a]]\nb = 1",
+        "a = 1\na = 2",
+        "[uav]\nmass = nan",
+        "[arm]\ndisk_count = 1e9",
+        'plant = "/dev/zero"',
+        "x" * 100_000,
+    ]
     bodies += ["".join(rng.choice('[]{}=" \n.abc1e') for _ in range(rng.randint(1, 200))) for _ in range(40)]
     for i, body in enumerate(bodies):
         path = tmp_path / f"f{i}.toml"

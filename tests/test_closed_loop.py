@@ -5,6 +5,7 @@ Measured on the scenarios below: state histories agree to 1.6e-13 (m, rad, m/s, 
 and every recorded column (thrusts and tensions in N included) to 1.7e-12; the bounds
 asserted leave a thousandfold margin for other CPUs and libm versions.
 """
+
 import numpy as np
 import pytest
 
@@ -21,9 +22,20 @@ CASES = [
     ("infinity", ["duration=4", 'integrator.method="dopri5"', "uncertainty.uav_inertia_scale=1.4"]),
     ("helix", ["duration=2", "plant.environment.ground=true", "controller.adaptation=false"]),  # diverges
     # the world of issue 21: rotor lag, drag, a gust and turbulence held over each step in both loops
-    ("helix", ["duration=3", "plant.rotors.time_constant=0.02", "plant.uav.frontal_area=[0.04, 0.04, 0.12]",
-               "plant.arm.drag_coefficient=1.2", "plant.rotors.drag_coefficient=1.2e-4", "wind.mean=[3, 0, 0]",
-               "wind.gust.amplitude=[0, 2, 0]", "wind.gust.start=1", "wind.turbulence.intensity=1.5"]),
+    (
+        "helix",
+        [
+            "duration=3",
+            "plant.rotors.time_constant=0.02",
+            "plant.uav.frontal_area=[0.04, 0.04, 0.12]",
+            "plant.arm.drag_coefficient=1.2",
+            "plant.rotors.drag_coefficient=1.2e-4",
+            "wind.mean=[3, 0, 0]",
+            "wind.gust.amplitude=[0, 2, 0]",
+            "wind.gust.start=1",
+            "wind.turbulence.intensity=1.5",
+        ],
+    ),
 ]
 
 
@@ -33,8 +45,11 @@ def test_compiled_loop_matches_python_loop(name, sets):
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
     assert rc.raw.shape == rp.raw.shape
-    assert (mc["status"], mc["time_reached_s"], mc.get("reason")) == (mp["status"], mp["time_reached_s"],
-                                                                       mp.get("reason"))
+    assert (mc["status"], mc["time_reached_s"], mc.get("reason")) == (
+        mp["status"],
+        mp["time_reached_s"],
+        mp.get("reason"),
+    )
     assert np.max(np.abs(state_history(rc) - state_history(rp))) < STATE_TOL
     assert np.max(np.abs(rc.raw - rp.raw)) < ROW_TOL
     assert np.array_equal(rc.raw[:, -2:], rp.raw[:, -2:])  # saturation and clipping flags exactly
@@ -42,8 +57,15 @@ def test_compiled_loop_matches_python_loop(name, sets):
 
 def test_diverging_gain_diverges_in_both_loops_at_the_same_step():
     # the end stop off, so that the flailing arm passes the bending guard (1 rad past 2 rad)
-    scenario = load_scenario("helix", ["duration=1.0", "controller.bandwidth=[4,4,4,1000,1000,1000,6,6]",
-                                       "plant.arm.stop_stiffness=0", "plant.arm.max_bending=2"])
+    scenario = load_scenario(
+        "helix",
+        [
+            "duration=1.0",
+            "controller.bandwidth=[4,4,4,1000,1000,1000,6,6]",
+            "plant.arm.stop_stiffness=0",
+            "plant.arm.max_bending=2",
+        ],
+    )
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
     assert mc["status"] == mp["status"] == "diverged"
@@ -73,9 +95,14 @@ q2 = -1.1
 """
 
 
-@pytest.mark.parametrize("name,sets", [("hover", []),
-                                       ("helix", ["trajectory.radius=2.5", "trajectory.climb_rate=-0.3"]),
-                                       ("infinity", ["trajectory.arm_period=9.0", "trajectory.rate=0.4"])])
+@pytest.mark.parametrize(
+    "name,sets",
+    [
+        ("hover", []),
+        ("helix", ["trajectory.radius=2.5", "trajectory.climb_rate=-0.3"]),
+        ("infinity", ["trajectory.arm_period=9.0", "trajectory.rate=0.4"]),
+    ],
+)
 def test_compiled_references_are_the_trajectories(tmp_path, name, sets):
     """The references the compiled loop records are the trajectory's (its parameters reach
     the compiled formulas in the right order), and the hover flown in both loops."""

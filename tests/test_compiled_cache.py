@@ -1,6 +1,7 @@
 """numba caches a compiled function by its own source file only; a module whose compiled
 code calls another module's is flushed by acms_fmu.model.compiled_cache when that module
 changes (the compiled closed loop and the modal kernels rely on it)."""
+
 import os
 import subprocess
 import sys
@@ -25,8 +26,14 @@ USER = textwrap.dedent("""
 
 
 def _run(tmp_path) -> int:
-    r = subprocess.run([sys.executable, "user.py"], cwd=tmp_path, capture_output=True, text=True, timeout=120,
-                       env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    r = subprocess.run(
+        [sys.executable, "user.py"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+    )
     assert r.returncode == 0, r.stderr
     return int(r.stdout.split()[-1])
 

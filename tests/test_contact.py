@@ -1,5 +1,6 @@
 """Tip contact with the world's surfaces (issue #22): statics against the rod, the friction law,
 energy, the surfaces' geometry and their parameters."""
+
 from __future__ import annotations
 
 import math
@@ -45,11 +46,11 @@ def test_static_tip_on_a_wall_meets_the_rod_at_three_modes():
     model = wall_model(3)
     xi = static_arm(model)
     _, state = model.contact(xi, np.zeros(model.n_coordinates))
-    force, depth = state[CK.CONTACT_FORCE:CK.CONTACT_FORCE + 3], state[CK.CONTACT_PENETRATION]
+    force, depth = state[CK.CONTACT_FORCE : CK.CONTACT_FORCE + 3], state[CK.CONTACT_PENETRATION]
     tip = model.tip_position(xi)
     c = model.params.contact
     assert depth == pytest.approx(WALL - tip[0], abs=1e-12)
-    assert force[0] == pytest.approx(c.stiffness * depth ** c.exponent, rel=1e-12)  # Hunt-Crossley at rest
+    assert force[0] == pytest.approx(c.stiffness * depth**c.exponent, rel=1e-12)  # Hunt-Crossley at rest
     assert abs(force[1]) + abs(force[2]) == 0.0  # no friction at rest
     rod = solve_rod(RodArm.from_params(model.params), gravity=GRAVITY, tip_force=tuple(force))
     assert tip[0] == pytest.approx(rod.tip_displacement[0], rel=0.02)
@@ -93,14 +94,18 @@ def test_the_contact_force_acts_through_the_exact_tip_jacobian(modes):
     u, state = model.contact(xi, xi_dot)
     assert state[CK.CONTACT_PENETRATION] > 0.0
     plant = Plant(model)
-    force = state[CK.CONTACT_FORCE:CK.CONTACT_FORCE + 3]
-    expected = plant.actuation.forces(xi, plant.actuation.input_vector(tip_force=force)) if modes > 1 else \
-        model_input_forces(model, xi, plant.actuation.input_vector(tip_force=force))
+    force = state[CK.CONTACT_FORCE : CK.CONTACT_FORCE + 3]
+    expected = (
+        plant.actuation.forces(xi, plant.actuation.input_vector(tip_force=force))
+        if modes > 1
+        else model_input_forces(model, xi, plant.actuation.input_vector(tip_force=force))
+    )
     assert np.allclose(u, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
 
 def model_input_forces(model, xi, inp):
     from acms_fmu.model.kernels.forces import input_forces
+
     return input_forces(np.asarray(xi, float), inp, model.constants)
 
 
@@ -139,11 +144,11 @@ def slide(surfaces, normal, tangential, duration, mass=0.1, dt=1e-4):
     ``normal`` (N) and pulled along x by ``tangential`` (N), from rest at its static depth
     (semi-implicit Euler on the contact law)."""
     c = ACMSParams().contact
-    p = np.array([0.0, 0.0, -(normal / c.stiffness) ** (1.0 / c.exponent)])
+    p = np.array([0.0, 0.0, -((normal / c.stiffness) ** (1.0 / c.exponent))])
     v = np.zeros(3)
     load = np.array([tangential, 0.0, -normal])
     for _ in range(int(round(duration / dt))):
-        f = CK.point_contact(p, v, surfaces)[CK.CONTACT_FORCE:CK.CONTACT_FORCE + 3]
+        f = CK.point_contact(p, v, surfaces)[CK.CONTACT_FORCE : CK.CONTACT_FORCE + 3]
         v = v + dt * (f + load) / mass
         p = p + dt * v
     return float(v[0])
@@ -154,10 +159,16 @@ def swing(dissipation, friction, modes=1, duration=0.5, dt=2.5e-4):
     it, the UAV held up by a constant world force equal to the weight (no bending damping): the
     mechanical energy E = K + U - F z, the contact's potential k d^(n+1) / (n+1), and the work
     of the contact force (Simpson's rule on u_contact . xi_dot)."""
-    params = ACMSParams.from_dict({
-        "arm": {"modes": modes, "bending_damping": 0.0},
-        "contact": {"surfaces": [{"kind": "plane", "center": [0.03, 0, 0.0], "normal": [-1, 0, 0]}],
-                    "dissipation": dissipation, "friction": friction}})
+    params = ACMSParams.from_dict(
+        {
+            "arm": {"modes": modes, "bending_damping": 0.0},
+            "contact": {
+                "surfaces": [{"kind": "plane", "center": [0.03, 0, 0.0], "normal": [-1, 0, 0]}],
+                "dissipation": dissipation,
+                "friction": friction,
+            },
+        }
+    )
     model = make_model(params)
     n = model.n_coordinates
     xi0 = np.r_[HOVER, np.zeros(n - 6)]
@@ -176,7 +187,9 @@ def swing(dissipation, friction, modes=1, duration=0.5, dt=2.5e-4):
         kinetic, potential = model.energy(xi, xi_dot)
         depth = state[CK.CONTACT_PENETRATION]
         deepest = max(deepest, depth)
-        energy.append((kinetic + potential - lift[2] * xi[2], c.stiffness * depth ** (c.exponent + 1) / (c.exponent + 1)))
+        energy.append(
+            (kinetic + potential - lift[2] * xi[2], c.stiffness * depth ** (c.exponent + 1) / (c.exponent + 1))
+        )
         power.append(float(u @ xi_dot))
         times.append(plant.time)
     energy, power = np.array(energy), np.array(power)
@@ -203,15 +216,26 @@ def test_damping_dissipates_what_the_power_balance_says():
     assert lost > 0.3 * scale  # the impact lost energy to damping and friction
 
 
-@pytest.mark.parametrize("surface, point, depth, normal", [
-    ({"kind": "plane", "center": [0, 0, 1], "normal": [0, 0, 2]}, [0.3, 0.2, 0.99], 0.01, [0, 0, 1]),
-    ({"kind": "box", "center": [1, 0, 0], "size": [0.2, 0.4, 0.6]}, [0.91, 0.05, 0.0], 0.01, [-1, 0, 0]),
-    ({"kind": "box", "center": [1, 0, 0], "size": [0.2, 0.4, 0.6]}, [1.0, 0.05, 0.28], 0.02, [0, 0, 1]),
-    ({"kind": "cylinder", "center": [0, 0, 0], "axis": [0, 1, 0], "radius": 0.1, "length": 2.0},
-     [0.06, 0.3, 0.0], 0.04, [1, 0, 0]),
-    ({"kind": "cylinder", "center": [0, 0, 0], "axis": [0, 1, 0], "radius": 0.1, "length": 2.0},
-     [0.0, -0.995, 0.01], 0.005, [0, -1, 0]),
-])
+@pytest.mark.parametrize(
+    "surface, point, depth, normal",
+    [
+        ({"kind": "plane", "center": [0, 0, 1], "normal": [0, 0, 2]}, [0.3, 0.2, 0.99], 0.01, [0, 0, 1]),
+        ({"kind": "box", "center": [1, 0, 0], "size": [0.2, 0.4, 0.6]}, [0.91, 0.05, 0.0], 0.01, [-1, 0, 0]),
+        ({"kind": "box", "center": [1, 0, 0], "size": [0.2, 0.4, 0.6]}, [1.0, 0.05, 0.28], 0.02, [0, 0, 1]),
+        (
+            {"kind": "cylinder", "center": [0, 0, 0], "axis": [0, 1, 0], "radius": 0.1, "length": 2.0},
+            [0.06, 0.3, 0.0],
+            0.04,
+            [1, 0, 0],
+        ),
+        (
+            {"kind": "cylinder", "center": [0, 0, 0], "axis": [0, 1, 0], "radius": 0.1, "length": 2.0},
+            [0.0, -0.995, 0.01],
+            0.005,
+            [0, -1, 0],
+        ),
+    ],
+)
 def test_surface_geometry(surface, point, depth, normal):
     row = surfaces_of(params_with([surface]))[0]
     phi, n = CK.surface_gap(np.array(point, float), row)
@@ -220,21 +244,30 @@ def test_surface_geometry(surface, point, depth, normal):
 
 
 def test_outside_a_box_or_cylinder_no_contact():
-    rows = surfaces_of(params_with([{"kind": "box", "center": [1, 0, 0], "size": [0.2, 0.4, 0.6]},
-                                    {"kind": "cylinder", "center": [0, 0, 0], "axis": [0, 0, 1], "radius": 0.1}]))
+    rows = surfaces_of(
+        params_with(
+            [
+                {"kind": "box", "center": [1, 0, 0], "size": [0.2, 0.4, 0.6]},
+                {"kind": "cylinder", "center": [0, 0, 0], "axis": [0, 0, 1], "radius": 0.1},
+            ]
+        )
+    )
     state = CK.point_contact(np.array([0.5, 0.5, 0.0]), np.ones(3), rows)
     assert not state.any()
     assert CK.surface_gap(np.array([1.3, 0.0, 0.0]), rows[0])[0] == pytest.approx(0.2)
 
 
-@pytest.mark.parametrize("surface, message", [
-    ({"kind": "sphere"}, "contact.surfaces[1].kind"),
-    ({"kind": "plane", "normal": [0, 0, 0]}, "contact.surfaces[1].normal"),
-    ({"kind": "box", "size": [1, -1, 1]}, "contact.surfaces[1].size"),
-    ({"kind": "cylinder", "radius": 0.0}, "contact.surfaces[1].radius"),
-    ({"kind": "plane", "color": "red"}, "contact.surfaces[1].color"),
-    ({"kind": "plane", "center": [0, "a", 0]}, "contact.surfaces[1].center"),
-])
+@pytest.mark.parametrize(
+    "surface, message",
+    [
+        ({"kind": "sphere"}, "contact.surfaces[1].kind"),
+        ({"kind": "plane", "normal": [0, 0, 0]}, "contact.surfaces[1].normal"),
+        ({"kind": "box", "size": [1, -1, 1]}, "contact.surfaces[1].size"),
+        ({"kind": "cylinder", "radius": 0.0}, "contact.surfaces[1].radius"),
+        ({"kind": "plane", "color": "red"}, "contact.surfaces[1].color"),
+        ({"kind": "plane", "center": [0, "a", 0]}, "contact.surfaces[1].center"),
+    ],
+)
 def test_bad_surfaces_are_refused_by_name(surface, message):
     with pytest.raises(ParameterError, match=message.replace("[", r"\[").replace("]", r"\]")):
         params_with([surface])
@@ -260,10 +293,16 @@ def test_world_surfaces_in_a_scenario_are_recorded():
     columns are the model's contact of the recorded state (in process, compiled loop)."""
     from acms_fmu.sim.scenario import build_scenario
     from acms_fmu.sim.simulate import run_closed_loop
+
     tip_z = make_model(ACMSParams()).tip_position(np.r_[HOVER, 0.0, 0.0])[2]
-    data = {"name": "table", "duration": 0.3, "step": 0.01,
-            "trajectory": {"kind": "hover", "position": HOVER[:3]}, "initial": {"position": HOVER[:3]},
-            "world": {"surfaces": [{"kind": "box", "center": [0.0, 0.0, tip_z - 0.5 + 3e-4], "size": [1.0, 1.0, 1.0]}]}}
+    data = {
+        "name": "table",
+        "duration": 0.3,
+        "step": 0.01,
+        "trajectory": {"kind": "hover", "position": HOVER[:3]},
+        "initial": {"position": HOVER[:3]},
+        "world": {"surfaces": [{"kind": "box", "center": [0.0, 0.0, tip_z - 0.5 + 3e-4], "size": [1.0, 1.0, 1.0]}]},
+    }
     scenario = build_scenario(data)
     assert scenario.plant.contact.surfaces[0].kind == "box"
     rec, metrics = run_closed_loop(scenario, progress=False)
@@ -275,8 +314,9 @@ def test_world_surfaces_in_a_scenario_are_recorded():
     xi = np.array([tab[n][k] for n in ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")])
     xi_dot = np.array([tab[f"{n}_dot"][k] for n in ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy")])
     expected = model.contact(xi, xi_dot)[1]
-    assert [tab[c][k] for c in ("contact_fx", "contact_fy", "contact_fz", "contact_penetration", "contact_slip")] \
-        == list(expected)
+    assert [
+        tab[c][k] for c in ("contact_fx", "contact_fy", "contact_fz", "contact_penetration", "contact_slip")
+    ] == list(expected)
     with pytest.raises(ParameterError, match="world.colour"):
         build_scenario({**data, "world": {"colour": 1}})
     with pytest.raises(ParameterError, match=r"plant.contact.surfaces\[1\].kind"):

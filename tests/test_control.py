@@ -1,4 +1,5 @@
 """Closed-loop flights, shortened: the paper's two scenarios with the issue's bounds."""
+
 import json
 
 import numpy as np
@@ -82,17 +83,60 @@ def test_adaptation_is_bounded_and_frozen_in_saturation():
 
 
 def test_cli_simulate_writes_the_outputs(tmp_path, capsys):
-    assert main(["simulate", "helix", "--duration", "6", "--out", str(tmp_path), "--quiet",
-                 "--set", "uncertainty.uav_mass_scale=1.1"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                "6",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--set",
+                "uncertainty.uav_mass_scale=1.1",
+            ]
+        )
+        == 0
+    )
     assert "position RMS" in capsys.readouterr().out
     cols = read_csv(tmp_path / "timeseries.csv")
-    for c in ["t", "x", "y", "z", "roll", "pitch", "yaw", "q1", "q2", "x_ref", "q1_ref", "q2_ref", "tip_x",
-              "tip_y", "tip_z", "thrust_1", "thrust_8", "tension_1", "tension_3", "delta_z"]:
+    for c in [
+        "t",
+        "x",
+        "y",
+        "z",
+        "roll",
+        "pitch",
+        "yaw",
+        "q1",
+        "q2",
+        "x_ref",
+        "q1_ref",
+        "q2_ref",
+        "tip_x",
+        "tip_y",
+        "tip_z",
+        "thrust_1",
+        "thrust_8",
+        "tension_1",
+        "tension_3",
+        "delta_z",
+    ]:
         assert c in cols, c
     assert len(cols["t"]) == 601
     m = json.loads((tmp_path / "metrics.json").read_text())
-    for key in ("position_rms_m", "position_max_m", "attitude_rms_rad", "arm_rms_rad", "thrust_range_n",
-                "tension_range_n", "thrust_saturation_time_s", "wall_time_s", "realtime_factor"):
+    for key in (
+        "position_rms_m",
+        "position_max_m",
+        "attitude_rms_rad",
+        "arm_rms_rad",
+        "thrust_range_n",
+        "tension_range_n",
+        "thrust_saturation_time_s",
+        "wall_time_s",
+        "realtime_factor",
+    ):
         assert key in m
     assert len(m["position_rms_m"]) == 3 and len(m["arm_rms_rad"]) == 2
     for png in ("path3d", "states", "errors", "thrusts", "tensions"):
@@ -113,20 +157,26 @@ def test_model_terms_of_eq39_equal_the_model_matrices(seed):
     # compare with the model's own mass_matrix, coriolis_matrix, gravity_vector, damping
     from acms_fmu.control.asmc_kernels import model_force
     from acms_fmu.model.dynamics import ACMSModel
+
     model = ACMSModel()
     rng = np.random.default_rng(seed)
     xi = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3), rng.uniform(-2, 2, 2)])
     if seed == 0:
         xi[6:8] = 0.0  # straight arm
     xi_dot, xr_dot, xr_ddot = rng.normal(size=8), rng.normal(size=8), rng.normal(size=8)
-    expected = (model.mass_matrix(xi) @ xr_ddot + model.coriolis_matrix(xi, xi_dot) @ xr_dot
-                + model.gravity_vector(xi) + model.damping_force(xr_dot))
+    expected = (
+        model.mass_matrix(xi) @ xr_ddot
+        + model.coriolis_matrix(xi, xi_dot) @ xr_dot
+        + model.gravity_vector(xi)
+        + model.damping_force(xr_dot)
+    )
     got = model_force(xi, xi_dot, xr_dot, xr_ddot, model.constants)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
 
 def test_warm_up_leaves_the_adaptation_estimate_alone():
     from acms_fmu.control.asmc import AdaptiveSlidingModeController
+
     ctrl = AdaptiveSlidingModeController()
     ctrl.delta = np.linspace(-0.05, 0.05, 8)
     before = ctrl.delta.copy()

@@ -1,5 +1,6 @@
 """A run that diverges says why in terms a controls researcher can act on (issue #24): a mass
 matrix that is no longer positive definite is named by the model's limit the state reached."""
+
 import math
 
 import numpy as np

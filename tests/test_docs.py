@@ -5,6 +5,7 @@ generated from (autodoc) must resolve, and a page outside every table of content
 link between pages or malformed reStructuredText in a docstring fails the build. The same
 command as ``make docs``, into a temporary folder.
 """
+
 import subprocess
 import sys
 from pathlib import Path
@@ -20,9 +21,26 @@ pytestmark = pytest.mark.slow
 def test_the_site_builds_with_warnings_as_errors(tmp_path):
     pytest.importorskip("sphinx", reason="the docs extra: pip install -e '.[docs]' (make install does)")
     pytest.importorskip("myst_parser", reason="the docs extra: pip install -e '.[docs]' (make install does)")
-    run = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-n", "-q", "-b", "html",
-                          "-d", str(tmp_path / "doctrees"), str(ROOT / "docs"), str(tmp_path / "html")],
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sphinx",
+            "-W",
+            "--keep-going",
+            "-n",
+            "-q",
+            "-b",
+            "html",
+            "-d",
+            str(tmp_path / "doctrees"),
+            str(ROOT / "docs"),
+            str(tmp_path / "html"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stdout + run.stderr
     index = (tmp_path / "html" / "index.html").read_text()
     assert "acms-fmu" in index
@@ -33,6 +51,7 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path):
 
 def test_the_readme_is_short_and_its_python_example_runs():
     import re
+
     text = (ROOT / "README.md").read_text()
     assert len(text.splitlines()) <= 250
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
@@ -44,6 +63,7 @@ def test_the_readme_is_short_and_its_python_example_runs():
 
 def test_the_readme_links_to_pages_that_exist():
     import re
+
     text = (ROOT / "README.md").read_text()
     targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in t}
     missing = [t for t in sorted(targets) if not (ROOT / t).exists()]
@@ -52,6 +72,7 @@ def test_the_readme_links_to_pages_that_exist():
 
 def _generator():
     import importlib.util
+
     spec = importlib.util.spec_from_file_location("docs_generate", ROOT / "docs" / "generate.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -67,6 +88,7 @@ def test_the_parameter_table_has_every_field_with_its_unit():
     import dataclasses
 
     from acms_fmu.model.params import ACMSParams
+
     text = (ROOT / "docs" / "parameters.md").read_text()
     params = ACMSParams()
     for section in dataclasses.fields(ACMSParams):

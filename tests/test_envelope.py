@@ -1,5 +1,6 @@
 """The plant's operating envelope: the arm's bending limit (its end stop), the default maximum
 tension that fits it, and a bounded amount of work per step (issue 11, items 6 and 7)."""
+
 from __future__ import annotations
 
 import math
@@ -60,8 +61,9 @@ def test_a_start_far_past_the_limit_and_an_invalid_limit_are_refused():
             ACMSParams.from_dict({"arm": {"max_bending": bad}})
 
 
-@pytest.mark.parametrize("dt, max_step, method", [(1e6, 0.01, "rk4"), (0.01, 1e-9, "rk4"), (0.01, 1e-9, "dopri5"),
-                                                  (0.01, 5e-324, "rk4")])
+@pytest.mark.parametrize(
+    "dt, max_step, method", [(1e6, 0.01, "rk4"), (0.01, 1e-9, "rk4"), (0.01, 1e-9, "dopri5"), (0.01, 5e-324, "rk4")]
+)
 def test_a_step_that_needs_too_many_internal_steps_is_refused_at_once(dt, max_step, method):
     plant = Plant(ACMSModel(P), integrator=IntegratorSettings(method, max_step))
     t0 = time.perf_counter()
@@ -73,8 +75,7 @@ def test_a_step_that_needs_too_many_internal_steps_is_refused_at_once(dt, max_st
 
 def test_dopri5_stops_at_the_internal_step_limit():
     # a tight tolerance shrinks dopri5's steps below max_step: the try count is capped too
-    plant = Plant(ACMSModel(P), integrator=IntegratorSettings("dopri5", 0.01, rtol=1e-14, atol=1e-16,
-                                                              max_substeps=3))
+    plant = Plant(ACMSModel(P), integrator=IntegratorSettings("dopri5", 0.01, rtol=1e-14, atol=1e-16, max_substeps=3))
     with pytest.raises(IntegrationError, match="max_substeps"):
         plant.step(0.01, thrusts=[HOVER + 1.0] * 8, tensions=[5.0, 0, 0])
     assert plant.time == 0.0

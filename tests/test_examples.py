@@ -1,6 +1,7 @@
 """The examples are installed with the package (acms_fmu.examples): acms examples lists and
 copies them, the copied PD controller flies from the folder it was copied to, and the
 notebook runs in a Jupyter kernel (issue #24)."""
+
 import json
 from pathlib import Path
 
@@ -9,8 +10,11 @@ import pytest
 from acms_fmu.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = sorted(p.name for p in (ROOT / "examples").iterdir()
-                 if p.suffix in (".py", ".toml", ".ipynb") and not p.name.startswith("_"))
+SHIPPED = sorted(
+    p.name
+    for p in (ROOT / "examples").iterdir()
+    if p.suffix in (".py", ".toml", ".ipynb") and not p.name.startswith("_")
+)
 
 
 def test_acms_examples_lists_and_copies_every_example(tmp_path, monkeypatch, capsys):
@@ -25,17 +29,35 @@ def test_acms_examples_lists_and_copies_every_example(tmp_path, monkeypatch, cap
     assert "--force" in capsys.readouterr().err
     assert (tmp_path / "mine" / "pd_controller.py").read_text() == "# my edits\n"
     assert main(["examples", "--copy", str(tmp_path / "mine"), "--force"]) == 0
-    assert (tmp_path / "mine" / "pd_controller.py").read_bytes() == (ROOT / "examples" / "pd_controller.py").read_bytes()
+    assert (tmp_path / "mine" / "pd_controller.py").read_bytes() == (
+        ROOT / "examples" / "pd_controller.py"
+    ).read_bytes()
     # the copied controller flies from where it was copied, as the command says
     monkeypatch.chdir(tmp_path / "mine")
-    assert main(["simulate", "helix", "--duration", "0.2", "--controller", "pd_controller:PDController",
-                 "--quiet", "--no-replay"]) == 0
-    assert json.loads((tmp_path / "mine" / "out" / "helix" / "metrics.json").read_text())["controller"] == \
-        "pd_controller:PDController"
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                "0.2",
+                "--controller",
+                "pd_controller:PDController",
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
+    assert (
+        json.loads((tmp_path / "mine" / "out" / "helix" / "metrics.json").read_text())["controller"]
+        == "pd_controller:PDController"
+    )
 
 
 def test_the_installed_pd_controller_is_found_by_its_package_name():
     from acms_fmu.control.interfaces import load_controller_class
+
     cls = load_controller_class("acms_fmu.examples.pd_controller:PDController")
     assert cls.__name__ == "PDController"
 
@@ -46,6 +68,7 @@ def test_the_notebook_runs_in_a_jupyter_kernel(tmp_path):
     nbformat = pytest.importorskip("nbformat", reason="the test extra: pip install -e '.[test]'")
     nbclient = pytest.importorskip("nbclient", reason="the test extra: pip install -e '.[test]'")
     from jupyter_client import KernelManager
+
     notebook = nbformat.read(ROOT / "examples" / "first_flight.ipynb", as_version=4)
     nbformat.validate(notebook)
     kernel = KernelManager(kernel_name="python3", transport="ipc", ip=str(tmp_path / "kernel"))

@@ -4,6 +4,7 @@ are arrays, the controller and reference give the FMI 2.0 FMUs' values, the plan
 hovers as the in-process plant, the closed loop through them is the FMI 2.0 loop, and the C
 API answers bad arguments with the statuses FMI 3.0 prescribes (tests/fmi3_fuzz.py, in a
 subprocess so that a crash fails the test). fmusim runs them: tests/test_fmi_hosts.py."""
+
 from __future__ import annotations
 
 import ctypes
@@ -51,8 +52,12 @@ def test_fmpy_validates_them_and_the_commands_are_arrays(fmus3):
         assert md.fmiVersion == "3.0"
         for array, size in (("thrust", 8), ("tension", 3)):
             v = variables[array]
-            assert (v.type, v.causality, [int(d.start) for d in v.dimensions], v.unit) == \
-                ("Float64", causality, [size], "N")
+            assert (v.type, v.causality, [int(d.start) for d in v.dimensions], v.unit) == (
+                "Float64",
+                causality,
+                [size],
+                "N",
+            )
         assert variables["time"].causality == "independent"
 
 
@@ -183,42 +188,104 @@ def test_the_ssp_of_the_fmi3_fmus_runs_the_same_loop(fmus3, tmp_path):
 
 
 EXPECTED = {
-    "instantiate ok": 1, "instantiate without a log callback": 1,
-    **{f"instantiate {case}": 0 for case in (
-        "NULL name", "wrong token", "NULL resources", "relative resources", "missing resources",
-        "non-UTF-8 resources", "event mode", "intermediate variables", "Model Exchange")},
-    **{case: OK for case in (
-        "exit initialization", "get time", "get array", "get array and time", "get Int32", "get String none",
-        "get Float64 none", "set Boolean none",
-        "doStep", "getFMUState", "serialize", "setFMUState own", "doStep after setFMUState", "deserialize+set own",
-        "freeFMUState", "deserialize+set own after crafted", "terminate", "terminate after bad parameter")},
+    "instantiate ok": 1,
+    "instantiate without a log callback": 1,
+    **{
+        f"instantiate {case}": 0
+        for case in (
+            "NULL name",
+            "wrong token",
+            "NULL resources",
+            "relative resources",
+            "missing resources",
+            "non-UTF-8 resources",
+            "event mode",
+            "intermediate variables",
+            "Model Exchange",
+        )
+    },
+    **{
+        case: OK
+        for case in (
+            "exit initialization",
+            "get time",
+            "get array",
+            "get array and time",
+            "get Int32",
+            "get String none",
+            "get Float64 none",
+            "set Boolean none",
+            "doStep",
+            "getFMUState",
+            "serialize",
+            "setFMUState own",
+            "doStep after setFMUState",
+            "deserialize+set own",
+            "freeFMUState",
+            "deserialize+set own after crafted",
+            "terminate",
+            "terminate after bad parameter",
+        )
+    },
     "doStep wrong time": DISCARD,
-    **{case: ERROR for case in (
-        "get array short nValues", "get array long nValues", "get array and time short nValues",
-        "get unknown value reference", "get Int32 variable as Float64", "get NULL arrays",
-        "get Float32 of a variable", "NULL instance get", "doStep NULL out-arguments", "NULL instance doStep",
-        "enterEventMode", "enterStepMode", "setTime (Model Exchange)", "setFMUState NULL",
-        "setFMUState garbage pointer", "serialize into 4 bytes", "deserialize 4 bytes", "deserialize NaN time",
-        "deserialize+set garbage after the time", "set the independent variable", "set an output",
-        "set array short", "set fixed parameter after initialization", "doStep in the error state",
-        "exit initialization bad parameter", "doStep after bad parameter")},
+    **{
+        case: ERROR
+        for case in (
+            "get array short nValues",
+            "get array long nValues",
+            "get array and time short nValues",
+            "get unknown value reference",
+            "get Int32 variable as Float64",
+            "get NULL arrays",
+            "get Float32 of a variable",
+            "NULL instance get",
+            "doStep NULL out-arguments",
+            "NULL instance doStep",
+            "enterEventMode",
+            "enterStepMode",
+            "setTime (Model Exchange)",
+            "setFMUState NULL",
+            "setFMUState garbage pointer",
+            "serialize into 4 bytes",
+            "deserialize 4 bytes",
+            "deserialize NaN time",
+            "deserialize+set garbage after the time",
+            "set the independent variable",
+            "set an output",
+            "set array short",
+            "set fixed parameter after initialization",
+            "doStep in the error state",
+            "exit initialization bad parameter",
+            "doStep after bad parameter",
+        )
+    },
 }
 
 
 def test_fuzz_the_fmi3_c_api(fmus3, tmp_path):
     with zipfile.ZipFile(fmus3 / "ACMSReference.fmu") as z:
         z.extractall(tmp_path / "ref")
-    run = subprocess.run([sys.executable, str(Path(__file__).with_name("fmi3_fuzz.py")), str(tmp_path / "ref")],
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, str(Path(__file__).with_name("fmi3_fuzz.py")), str(tmp_path / "ref")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr[-3000:]  # the process survived every case
     result = json.loads(run.stdout)
     assert result["status"] == EXPECTED
     # the independent variable: startTime, then each step's end, kept with a state; a
     # discarded step reports the FMU's time as lastSuccessfulTime
     assert result["values"] == {
-        "time at start": [0.0], "array and time agree": True, "lastSuccessfulTime": 0.01,
-        "time after a step": [0.01], "lastSuccessfulTime of a discarded step": 0.01, "serialized time": 0.01,
-        "time after setFMUState": [0.01], "time after deserialize": [0.01]}
+        "time at start": [0.0],
+        "array and time agree": True,
+        "lastSuccessfulTime": 0.01,
+        "time after a step": [0.01],
+        "lastSuccessfulTime of a discarded step": 0.01,
+        "serialized time": 0.01,
+        "time after setFMUState": [0.01],
+        "time after deserialize": [0.01],
+    }
     messages = [m for _, m in result["log"]]
     assert any("trajectory.period = -1.0 is invalid" in m for m in messages)
     assert any("wrong instantiationToken" in m for m in messages) and any("co-simulation only" in m for m in messages)

@@ -16,6 +16,7 @@ writes a row per output interval, both ending at the stop time. fmusim also runs
 FMUs (``fmus/fmi3``; FCC reads FMI 1.0 and 2.0 only): an array is one CSV cell of its
 elements separated by spaces, in its input and output files and in ``--start-value``.
 """
+
 from __future__ import annotations
 
 import csv
@@ -38,8 +39,9 @@ THRUSTS = [f"thrust[{i}]" for i in range(1, 9)]
 def _program(variable: str, name: str) -> Path:
     path = os.environ.get(variable)
     if not path:
-        pytest.skip(f"{variable} is not set: point it at {name} to run the FMUs in it "
-                    "(see docs/fmus.md for how to build it)")
+        pytest.skip(
+            f"{variable} is not set: point it at {name} to run the FMUs in it (see docs/fmus.md for how to build it)"
+        )
     if not os.access(path, os.X_OK):
         pytest.fail(f"{variable}={path} is not an executable program")
     return Path(path)
@@ -62,8 +64,9 @@ def _zero_thrust_inputs(path: Path) -> Path:
     return path
 
 
-def run_fcc(fmu: Path, work: Path, inputs: Path | None = None, stop: float = STOP,
-            read=lambda path: _read_csv(path)) -> tuple[dict[str, np.ndarray], str]:
+def run_fcc(
+    fmu: Path, work: Path, inputs: Path | None = None, stop: float = STOP, read=lambda path: _read_csv(path)
+) -> tuple[dict[str, np.ndarray], str]:
     program = _program("ACMS_FMU_CHECK", "the FMU Compliance Checker (fmuCheck.linux64)")
     out, log = work / f"{fmu.stem}.fcc.csv", work / f"{fmu.stem}.fcc.log"
     args = [str(program), "-h", repr(STEP), "-s", repr(stop), "-l", "4", "-o", str(out), "-e", str(log)]
@@ -77,12 +80,29 @@ def run_fcc(fmu: Path, work: Path, inputs: Path | None = None, stop: float = STO
     return read(out), text
 
 
-def run_fmusim(fmu: Path, work: Path, inputs: Path | None = None,
-               start: dict[str, float | str] | None = None, read=_read_csv, stop: float = STOP) -> dict[str, np.ndarray]:
+def run_fmusim(
+    fmu: Path,
+    work: Path,
+    inputs: Path | None = None,
+    start: dict[str, float | str] | None = None,
+    read=_read_csv,
+    stop: float = STOP,
+) -> dict[str, np.ndarray]:
     program = _program("ACMS_FMUSIM", "fmusim of the Modelica Reference-FMUs")
     out = work / f"{fmu.stem}.fmusim.csv"
-    args = [str(program), "--interface-type", "cs", "--stop-time", repr(stop), "--output-interval", repr(STEP),
-            "--log-level", "warning", "--output-file", str(out)]
+    args = [
+        str(program),
+        "--interface-type",
+        "cs",
+        "--stop-time",
+        repr(stop),
+        "--output-interval",
+        repr(STEP),
+        "--log-level",
+        "warning",
+        "--output-file",
+        str(out),
+    ]
     for name, value in (start or {}).items():
         args += ["--start-value", name, value if isinstance(value, str) else repr(value)]
     if inputs:
@@ -121,8 +141,9 @@ def test_the_plant_falls_freely_in_the_compliance_checker(fmus, tmp_path):
 
 
 def test_the_plant_falls_freely_in_fmusim(fmus, tmp_path):
-    out = run_fmusim(fmus / "ACMSPlant.fmu", tmp_path, _zero_thrust_inputs(tmp_path / "in.csv"),
-                     start={"initial.xi[3]": FALL_HEIGHT})
+    out = run_fmusim(
+        fmus / "ACMSPlant.fmu", tmp_path, _zero_thrust_inputs(tmp_path / "in.csv"), start={"initial.xi[3]": FALL_HEIGHT}
+    )
     g = ACMSParams().environment.gravity
     t = out["time"]
     assert t[-1] == pytest.approx(STOP)
@@ -185,9 +206,14 @@ def repeats(name: str) -> int:
     return int(os.environ.get("ACMS_HOST_REPEATS", 10 if name == "ACMSPlant" else 3))
 
 
-@pytest.mark.parametrize("host, version, name", [
-    (host, version, name) for host, version in (("fmuCheck", "2.0"), ("fmusim", "2.0"), ("fmusim", "3.0"))
-    for name in ("ACMSPlant", "ACMSController", "ACMSReference")])
+@pytest.mark.parametrize(
+    "host, version, name",
+    [
+        (host, version, name)
+        for host, version in (("fmuCheck", "2.0"), ("fmusim", "2.0"), ("fmusim", "3.0"))
+        for name in ("ACMSPlant", "ACMSController", "ACMSReference")
+    ],
+)
 def test_ten_runs_in_a_row_exit_0_with_the_same_bytes(fmus, tmp_path, host, version, name):
     # every FMU, FMI 2.0 and 3.0, in an empty environment (CLEAN_ENV), repeats(name) times: rc 0
     # (asserted by run_fcc / run_fmusim, FCC's summary clean too) and the same output file
@@ -210,6 +236,7 @@ def test_a_users_controller_built_as_fmi3_runs_in_fmusim_as_its_fmi2_build_in_fm
     # acms build-controller-fmu --fmi-version 3.0: the FMI 3.0 layer in front of the same
     # slave; fmusim (empty environment) steps it as fmpy steps the FMI 2.0 build
     from acms_fmu.packaging.plugin_build import build_controller_fmu
+
     spec = "examples.pd_controller:PDController"
     fmu2 = build_controller_fmu(spec, tmp_path / "pd2" / "PD.fmu", "PD")
     fmu3 = build_controller_fmu(spec, tmp_path / "pd3" / "PD.fmu", "PD", fmi_version="3.0")

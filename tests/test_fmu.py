@@ -1,4 +1,5 @@
 """The FMUs through real importers: fmpy (validation, simulate_fmu, FMU2Slave), libcosim and ecospy."""
+
 import math
 import subprocess
 import sys
@@ -30,11 +31,16 @@ class Slave:
     def __init__(self, path, name="x", params=None):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
+
         self.md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.dir = extract(str(path))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
         self.messages = []
         m = Master.__new__(Master)  # reuse the master's logger callbacks
         m.messages = self.messages
@@ -76,6 +82,7 @@ class Slave:
 
 def test_fmus_validate_clean_and_carry_what_users_expect(fmus):
     from fmpy.validation import validate_fmu
+
     for name in NAMES:
         path = fmus / f"{name}.fmu"
         assert validate_fmu(str(path)) == []
@@ -102,20 +109,27 @@ def test_build_is_reproducible(fmus, tmp_path):
     for name in NAMES + ("ACMS",):
         ext = ".ssp" if name == "ACMS" else ".fmu"
         for sub in (".", "fmi3"):  # the FMI 2.0 FMUs and their FMI 3.0 twins
-            assert (tmp_path / sub / f"{name}{ext}").read_bytes() == (fmus / sub / f"{name}{ext}").read_bytes(), \
+            assert (tmp_path / sub / f"{name}{ext}").read_bytes() == (fmus / sub / f"{name}{ext}").read_bytes(), (
                 f"{sub}/{name}"
+            )
 
 
 def test_simulate_fmu_with_input_table_matches_the_plant(fmus):
     from fmpy import simulate_fmu
+
     n = 8
     hover = ACMSModel().total_mass * 9.80665 / (n * math.cos(math.radians(25)))
     dtype = [("time", float)] + [(f"thrust[{i}]", float) for i in range(1, n + 1)] + [("tension[1]", float)]
     # a step of tendon 1 at 0.5 s: fmpy's input tables mark a discontinuity by a repeated time
     rows = [(tt, *([hover] * n), f) for tt, f in ((0.0, 0.0), (0.5, 0.0), (0.5, 3.0), (1.0, 3.0))]
     signals = np.array(rows, dtype=dtype)
-    res = simulate_fmu(str(fmus / "ACMSPlant.fmu"), stop_time=1.0, output_interval=0.01, input=signals,
-                       output=["position[3]", "arm.q1", "xi[7]", "energy"])
+    res = simulate_fmu(
+        str(fmus / "ACMSPlant.fmu"),
+        stop_time=1.0,
+        output_interval=0.01,
+        input=signals,
+        output=["position[3]", "arm.q1", "xi[7]", "energy"],
+    )
     assert abs(res["position[3]"][-1]) < 1e-3  # hover thrust holds the altitude
     assert res["arm.q1"][-1] > 0.1  # tendon 1 bends the arm from 0.5 s
     # the same inputs held on the in-process plant
@@ -129,8 +143,18 @@ def test_simulate_fmu_with_input_table_matches_the_plant(fmus):
 
 
 def test_example_script_runs(fmus, tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "examples" / "simulate_plant.py"), str(fmus / "ACMSPlant.fmu"),
-                        "--out", str(tmp_path / "plant.png")], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "simulate_plant.py"),
+            str(fmus / "ACMSPlant.fmu"),
+            "--out",
+            str(tmp_path / "plant.png"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert "final altitude" in r.stdout
     assert (tmp_path / "plant.png").read_bytes()[:4] == b"\x89PNG"
@@ -193,14 +217,27 @@ def test_other_importers_run_the_ssp_like_the_fmpy_master(fmus, tmp_path, import
         pytest.skip("ecospy needs the Debian package libtbb12")
     steps = 200
     out = tmp_path / "states.npy"
-    r = subprocess.run([sys.executable, str(Path(__file__).parent / "importers.py"), importer, str(fmus / "ACMS.ssp"),
-                        "--steps", str(steps), "--out", str(out)], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(Path(__file__).parent / "importers.py"),
+            importer,
+            str(fmus / "ACMS.ssp"),
+            "--steps",
+            str(steps),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     other = np.load(out)
     with tempfile.TemporaryDirectory() as d:
         system = read_ssp(fmus / "ACMS.ssp", Path(d))
         fm = state_history(run_cosim(system, 0.01, 0.0, ordering="jacobi", duration=steps * 0.01)[0])
-    assert np.max(np.abs(other - fm[1:steps + 1])) < 1e-6
+    assert np.max(np.abs(other - fm[1 : steps + 1])) < 1e-6
     # the SSP's parameter bindings were applied: the arm starts at q1 = q2 = pi/18, not straight
     assert other[0, 6] == pytest.approx(math.pi / 18 * math.cos(math.pi / 18), abs=0.02)
 
@@ -227,8 +264,9 @@ def test_fmu_state_restores_the_run_exactly(fmus):
     s.set(thrust=[5.2] * 8, tension=[2.0, 0.5, 0])
     for _ in range(30):
         s.step()
-    outputs = lambda sl: np.concatenate([sl.get("xi", 8), sl.get("arm.tip_position", 3),
-                                         sl.get("imu.specific_force", 3), sl.get("energy")])
+    outputs = lambda sl: np.concatenate(
+        [sl.get("xi", 8), sl.get("arm.tip_position", 3), sl.get("imu.specific_force", 3), sl.get("energy")]
+    )
     at_save = outputs(s)
     state = s.fmu.getFMUstate()
     blob = s.fmu.serializeFMUstate(state)
@@ -259,12 +297,25 @@ def test_fmu_state_restores_the_run_exactly(fmus):
 def test_plant_fmu_with_rotor_lag_drag_and_wind_is_the_plant_and_restores(fmus):
     """The plant FMU with a rotor lag, rotor inertia and drag, driven by its wind inputs, steps
     as the in-process Plant (bit for bit), and its FMU state carries the rotors' speeds."""
-    world = {"rotors.time_constant": 0.02, "rotors.inertia": 1e-4, "uav.frontal_area[1]": 0.04, "uav.frontal_area[2]": 0.04,
-             "uav.frontal_area[3]": 0.12, "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4}
+    world = {
+        "rotors.time_constant": 0.02,
+        "rotors.inertia": 1e-4,
+        "uav.frontal_area[1]": 0.04,
+        "uav.frontal_area[2]": 0.04,
+        "uav.frontal_area[3]": 0.12,
+        "arm.drag_coefficient": 1.2,
+        "rotors.drag_coefficient": 1.2e-4,
+    }
     s = Slave(fmus / "ACMSPlant.fmu", "w", world)
-    params = ACMSModel().params.replace(**{"rotors.time_constant": 0.02, "rotors.inertia": 1e-4,
-                                           "uav.frontal_area": [0.04, 0.04, 0.12],
-                                           "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4})
+    params = ACMSModel().params.replace(
+        **{
+            "rotors.time_constant": 0.02,
+            "rotors.inertia": 1e-4,
+            "uav.frontal_area": [0.04, 0.04, 0.12],
+            "arm.drag_coefficient": 1.2,
+            "rotors.drag_coefficient": 1.2e-4,
+        }
+    )
     plant = Plant(ACMSModel(params))
     thrusts, wind = np.linspace(4.0, 6.0, 8), np.array([3.0, -1.0, 0.5])
     s.set(thrust=thrusts, wind=wind)
@@ -306,9 +357,18 @@ def test_controller_state_restores_adaptation(fmus):
     c.close()
 
 
-@pytest.mark.parametrize("bad", [{"thrust": [math.nan] + [5.0] * 7}, {"thrust": [20.0] * 8},
-                                 {"tension": [-1.0, 0, 0]}, {"tip_force": [math.inf, 0, 0]},
-                                 {"force": [0, 1e308, 0]}, {"wind": [0, 0, math.nan]}, {"wind": [400.0, 0, 0]}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"thrust": [math.nan] + [5.0] * 7},
+        {"thrust": [20.0] * 8},
+        {"tension": [-1.0, 0, 0]},
+        {"tip_force": [math.inf, 0, 0]},
+        {"force": [0, 1e308, 0]},
+        {"wind": [0, 0, math.nan]},
+        {"wind": [400.0, 0, 0]},
+    ],
+)
 def test_bad_plant_input_is_refused_and_state_kept(fmus, bad):
     s = Slave(fmus / "ACMSPlant.fmu", "bad")
     s.set(thrust=[5.0] * 8)
@@ -332,15 +392,18 @@ def test_bad_controller_input_is_refused(fmus):
     c.close()
 
 
-@pytest.mark.parametrize("fmu, params, name", [
-    ("ACMSPlant", {"uav.mass": -1.0}, "uav.mass"),
-    ("ACMSPlant", {"rotors.cant_deg": 95.0}, "rotors.cant_deg"),
-    ("ACMSPlant", {"integrator.method": 7}, "integrator.method"),
-    ("ACMSPlant", {"uav.inertia[3]": 0.2}, "uav.inertia"),  # Izz > Ixx + Iyy: not a rigid body
-    ("ACMSController", {"nominal.arm.length": 0.0}, "arm.length"),
-    ("ACMSController", {"nominal.uav.inertia[1]": 0.3}, "uav.inertia"),
-    ("ACMSReference", {"kind": 9}, "kind"),
-])
+@pytest.mark.parametrize(
+    "fmu, params, name",
+    [
+        ("ACMSPlant", {"uav.mass": -1.0}, "uav.mass"),
+        ("ACMSPlant", {"rotors.cant_deg": 95.0}, "rotors.cant_deg"),
+        ("ACMSPlant", {"integrator.method": 7}, "integrator.method"),
+        ("ACMSPlant", {"uav.inertia[3]": 0.2}, "uav.inertia"),  # Izz > Ixx + Iyy: not a rigid body
+        ("ACMSController", {"nominal.arm.length": 0.0}, "arm.length"),
+        ("ACMSController", {"nominal.uav.inertia[1]": 0.3}, "uav.inertia"),
+        ("ACMSReference", {"kind": 9}, "kind"),
+    ],
+)
 def test_invalid_parameters_are_refused_at_initialization(fmus, fmu, params, name):
     s = Slave(fmus / f"{fmu}.fmu", "p", params)
     assert s.init_status == FMI2_ERROR  # the FMI 2.0 layer (packaging/fmi2_shim.c): an error, not Fatal
@@ -351,6 +414,7 @@ def test_invalid_parameters_are_refused_at_initialization(fmus, fmu, params, nam
 
 def test_cosim_cli_runs_the_ssp(fmus, tmp_path, capsys):
     from acms_fmu.cli import main
+
     assert main(["cosim", str(fmus / "ACMS.ssp"), "--duration", "6", "--out", str(tmp_path), "--quiet"]) == 0
     assert "fmu-gauss-seidel" in capsys.readouterr().out
     assert (tmp_path / "metrics.json").is_file() and (tmp_path / "states.png").is_file()
@@ -370,15 +434,26 @@ def test_plant_fmu_ground_parameter(fmus):
 def _instantiate_in_a_fresh_process(fmu: Path, cache: Path, initialize: bool = False) -> None:
     """fmpy instantiates ``fmu`` (and initializes it) in a new process with ACMS_FMU_CACHE=cache."""
     import os
-    init = ("s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode(); "
-            "s.terminate(); " if initialize else "")
-    probe = ("import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
-             "p = sys.argv[1]; md = read_model_description(p); "
-             "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
-             "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
-             f"s.instantiate(); {init}s.freeInstance(); print('ok')")
-    r = subprocess.run([sys.executable, "-c", probe, str(fmu)], capture_output=True, text=True, timeout=300,
-                       env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
+
+    init = (
+        "s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode(); s.terminate(); "
+        if initialize
+        else ""
+    )
+    probe = (
+        "import sys; from fmpy import extract, read_model_description; from fmpy.fmi2 import FMU2Slave; "
+        "p = sys.argv[1]; md = read_model_description(p); "
+        "s = FMU2Slave(guid=md.guid, unzipDirectory=extract(p), "
+        "modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x'); "
+        f"s.instantiate(); {init}s.freeInstance(); print('ok')"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", probe, str(fmu)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "ACMS_FMU_CACHE": str(cache)},
+    )
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
 
 
@@ -387,6 +462,7 @@ def test_staged_bundles_of_other_versions_are_pruned(fmus, tmp_path):
     # removes other versions' bundles unused for 30 days; anything else there is left alone
     import os
     import time
+
     cache = tmp_path / "cache"
     old, recent, foreign = cache / "0123456789abcdef", cache / "fedcba9876543210", cache / "notes"
     for d in (old, recent, foreign):
@@ -409,8 +485,11 @@ def test_a_first_instantiation_loads_the_kernels_the_fmu_ships(fmus, tmp_path):
     with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
         shipped = {n.split("/", 1)[1]: z.read(n) for n in z.namelist() if "/__pycache__/" in n}
     (staged,) = [d for d in cache.iterdir() if d.is_dir()]
-    found = {p.relative_to(staged).as_posix(): p.read_bytes() for p in staged.rglob("__pycache__/*")
-             if p.suffix in (".nbi", ".nbc")}
+    found = {
+        p.relative_to(staged).as_posix(): p.read_bytes()
+        for p in staged.rglob("__pycache__/*")
+        if p.suffix in (".nbi", ".nbc")
+    }
     assert found and found == {k: v for k, v in shipped.items() if k.endswith((".nbi", ".nbc"))}
 
 
@@ -434,6 +513,7 @@ def test_the_runtime_files_hold_every_module_they_import_at_module_level():
     import ast
     from acms_fmu.fmu import bootstrap
     from acms_fmu.packaging.build import PACKAGE_DIR
+
     runtime = set(bootstrap.RUNTIME_FILES)
     missing = {}
     for rel in runtime:
@@ -460,16 +540,28 @@ def test_the_bundle_holds_the_runtime_only_and_its_hash_covers_only_that(fmus, t
     import zipfile
     from acms_fmu.fmu import bootstrap
     from acms_fmu.packaging.build import COMPILED_FILES, PACKAGE_DIR, source_hash
+
     digest = source_hash()
     package = bootstrap.bundle_package(digest)
     with zipfile.ZipFile(fmus / "ACMSPlant.fmu") as z:
-        bundled = sorted(n.split(f"resources/{package}/", 1)[1] for n in z.namelist()
-                         if n.startswith(f"resources/{package}/") and "/__pycache__/" not in n)
+        bundled = sorted(
+            n.split(f"resources/{package}/", 1)[1]
+            for n in z.namelist()
+            if n.startswith(f"resources/{package}/") and "/__pycache__/" not in n
+        )
         compiled = [n for n in z.namelist() if "/__pycache__/" in n]
     assert bundled == sorted(bootstrap.RUNTIME_FILES)
     assert compiled and all(n.endswith(COMPILED_FILES) for n in compiled)  # numba's cache only (build.py)
-    assert not {"cli/__init__.py", "cosim/master.py", "cosim/run.py", "cosim/system.py", "cosim/ports.py", "sim/report.py",
-                "packaging/build.py", "cosim/ssp.py"} & set(bundled)
+    assert not {
+        "cli/__init__.py",
+        "cosim/master.py",
+        "cosim/run.py",
+        "cosim/system.py",
+        "cosim/ports.py",
+        "sim/report.py",
+        "packaging/build.py",
+        "cosim/ssp.py",
+    } & set(bundled)
     copy = tmp_path / "acms_fmu"
     shutil.copytree(PACKAGE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     (copy / "cli" / "__init__.py").write_text("# not part of the runtime\n")

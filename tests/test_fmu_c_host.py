@@ -7,6 +7,7 @@ with hover thrust, return fmi2OK from every call and exit 0, ten times in a row;
 controller and reference must give fmpy's values; a Python without numba must make
 fmi2Instantiate return NULL with a log line naming numba.
 """
+
 from __future__ import annotations
 
 import os
@@ -31,12 +32,16 @@ INSTANTIATION_NULL = 3  # the host's exit code when fmi2Instantiate returns NULL
 @pytest.fixture(scope="module")
 def host(tmp_path_factory) -> Path:
     import fmpy
+
     gcc = shutil.which("gcc") or shutil.which("cc")
     assert gcc, "a C compiler (gcc) is needed to build the test host"
     out = tmp_path_factory.mktemp("c_host") / "fmi2_host"
     headers = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run([gcc, "-O1", "-Wall", "-Werror", "-o", str(out), str(HOST_SOURCE), f"-I{headers}", "-ldl"],
-                   check=True, timeout=60)
+    subprocess.run(
+        [gcc, "-O1", "-Wall", "-Werror", "-o", str(out), str(HOST_SOURCE), f"-I{headers}", "-ldl"],
+        check=True,
+        timeout=60,
+    )
     return out
 
 
@@ -57,8 +62,15 @@ class CHostRun:
         self.returncode, self.values, self.log = returncode, values, log
 
 
-def run_in_c_host(host: Path, fmu_dir: Path, sets: dict[str, float], gets: list[str], steps: int,
-                  step: float = 0.01, env: dict | None = None) -> CHostRun:
+def run_in_c_host(
+    host: Path,
+    fmu_dir: Path,
+    sets: dict[str, float],
+    gets: list[str],
+    steps: int,
+    step: float = 0.01,
+    env: dict | None = None,
+) -> CHostRun:
     md = read_model_description(str(fmu_dir))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     binary = fmu_dir / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
@@ -75,8 +87,9 @@ def run_in_c_host(host: Path, fmu_dir: Path, sets: dict[str, float], gets: list[
 def run_in_fmpy(fmu_dir: Path, sets: dict[str, float], gets: list[str], steps: int, step: float = 0.01) -> dict:
     md = read_model_description(str(fmu_dir))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(fmu_dir), modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="fmpy")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=str(fmu_dir), modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fmpy"
+    )
     fmu.instantiate()
     try:
         fmu.setupExperiment(startTime=0.0)
@@ -100,7 +113,7 @@ def test_plant_falls_freely_in_a_c_host(host, extracted):
     r = run_in_c_host(host, extracted["ACMSPlant"], sets, ["position[1]", "position[3]", "xi[7]"], steps=100)
     assert r.returncode == 0, r.log
     g = ACMSParams().environment.gravity
-    assert r.values["position[3]"] == pytest.approx(10.0 - g * 1.0 ** 2 / 2, abs=1e-12)
+    assert r.values["position[3]"] == pytest.approx(10.0 - g * 1.0**2 / 2, abs=1e-12)
     assert abs(r.values["position[1]"]) < 1e-12 and abs(r.values["xi[7]"]) < 1e-12
     assert "Python 3" in r.log and "of the build" in r.log  # the log says which Python ran it
     # where the start-up's time went, in one line (fmu/base.py load_compiled)
@@ -113,8 +126,13 @@ def test_plant_hovers_and_exits_cleanly_ten_times_in_a_row(host, extracted):
     # fmi2OK (the host exits 2 otherwise) and the process exits 0 (pythonfmu's exit crash
     # aborted every run before the bootstrap's fix)
     for run in range(10):
-        r = run_in_c_host(host, extracted["ACMSPlant"], {"initial.xi[3]": 2.0},
-                          ["position[3]", "velocity[3]", "euler[1]", "euler[2]"], steps=50)
+        r = run_in_c_host(
+            host,
+            extracted["ACMSPlant"],
+            {"initial.xi[3]": 2.0},
+            ["position[3]", "velocity[3]", "euler[1]", "euler[2]"],
+            steps=50,
+        )
         assert r.returncode == 0, f"run {run}: exit {r.returncode}\n{r.log[-2000:]}"
         assert r.values["position[3]"] == pytest.approx(2.0, abs=1e-9)
         assert abs(r.values["velocity[3]"]) < 1e-9
@@ -124,13 +142,27 @@ def test_plant_hovers_and_exits_cleanly_ten_times_in_a_row(host, extracted):
 def test_controller_and_reference_give_fmpys_values(host, extracted):
     # a tracking error on every axis, so that every output is non-trivial
     xi = [0.1, -0.2, 0.9, 0.05, -0.04, 0.3, 0.2, -0.1]
-    sets = {f"xi[{i + 1}]": v for i, v in enumerate(xi)} | {f"xi_d[{i}]": 0.0 for i in range(1, 9)} | {
-        "xi_d[3]": 1.0, "xi_dot[1]": 0.3, "xi_d_ddot[2]": 0.1}
-    outputs = [f"thrust[{i}]" for i in range(1, 9)] + [f"tension[{i}]" for i in (1, 2, 3)] + [
-        f"u[{i}]" for i in range(1, 9)] + [f"delta[{i}]" for i in range(1, 9)]
-    for name, sets_, gets in (("ACMSController", sets, outputs),
-                              ("ACMSReference", {}, [f"xi_d[{i}]" for i in range(1, 9)] + [
-                                  f"xi_d_dot[{i}]" for i in range(1, 9)] + [f"xi_d_ddot[{i}]" for i in range(1, 9)])):
+    sets = (
+        {f"xi[{i + 1}]": v for i, v in enumerate(xi)}
+        | {f"xi_d[{i}]": 0.0 for i in range(1, 9)}
+        | {"xi_d[3]": 1.0, "xi_dot[1]": 0.3, "xi_d_ddot[2]": 0.1}
+    )
+    outputs = (
+        [f"thrust[{i}]" for i in range(1, 9)]
+        + [f"tension[{i}]" for i in (1, 2, 3)]
+        + [f"u[{i}]" for i in range(1, 9)]
+        + [f"delta[{i}]" for i in range(1, 9)]
+    )
+    for name, sets_, gets in (
+        ("ACMSController", sets, outputs),
+        (
+            "ACMSReference",
+            {},
+            [f"xi_d[{i}]" for i in range(1, 9)]
+            + [f"xi_d_dot[{i}]" for i in range(1, 9)]
+            + [f"xi_d_ddot[{i}]" for i in range(1, 9)],
+        ),
+    ):
         r = run_in_c_host(host, extracted[name], sets_, gets, steps=25)
         assert r.returncode == 0, r.log
         expected = run_in_fmpy(extracted[name], sets_, gets, steps=25)
@@ -167,8 +199,11 @@ def test_without_the_builds_python_the_host_machines_python_is_used_and_named(ho
     shutil.copytree(extracted["ACMSPlant"], fmu)
     env_file = fmu / "resources" / bootstrap.PYTHON_ENV_FILE
     record = bootstrap.parse_record(env_file.read_text())
-    record |= {"stdlib": ["/nonexistent/lib/python3.11"], "site_packages": ["/nonexistent/site-packages"],
-               "executable": "/nonexistent/bin/python3"}
+    record |= {
+        "stdlib": ["/nonexistent/lib/python3.11"],
+        "site_packages": ["/nonexistent/site-packages"],
+        "executable": "/nonexistent/bin/python3",
+    }
     env_file.write_text(bootstrap.format_record(record))
     r = run_in_c_host(host, fmu, {}, ["position[3]"], steps=5)
     assert r.returncode in (0, INSTANTIATION_NULL), r.log

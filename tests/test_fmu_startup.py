@@ -1,6 +1,7 @@
 """The plant FMU's log says where its start-up's time went (acms_fmu/fmu/base.py
 load_compiled): one line with the imports, the build at fmi2Instantiate and the
 initialization, each timed inside the slave, and whether numba compiled or loaded."""
+
 import re
 import time
 
@@ -51,6 +52,7 @@ def test_a_cosim_knows_before_instantiating_whether_the_fmus_compile(tmp_path, m
     import zipfile
 
     from acms_fmu.cosim.run import fmus_compile
+
     digest = "0123456789abcdef"  # sources other than this checkout's
     fmu = tmp_path / "ACMSPlant.fmu"
     with zipfile.ZipFile(fmu, "w") as z:

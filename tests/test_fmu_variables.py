@@ -1,5 +1,6 @@
 """The FMU variable table: the FMUs declare what it says, the master and the SSP take
 names and codes from it, its document is current, and a trajectory is declared once."""
+
 import dataclasses
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -20,13 +21,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_the_committed_variable_document_is_current():
     doc = ROOT / "docs" / "fmu-variables.md"
-    assert doc.read_text() == variables_markdown(), \
-        "docs/fmu-variables.md is out of date: python -c 'from acms_fmu.packaging.build import " \
+    assert doc.read_text() == variables_markdown(), (
+        "docs/fmu-variables.md is out of date: python -c 'from acms_fmu.packaging.build import "
         "write_variables_markdown as w; w()'"
+    )
 
 
 def test_every_fmu_declares_exactly_its_table(fmus):
     from fmpy import read_model_description
+
     for model in MODELS:
         md = read_model_description(str(fmus / f"{model}.fmu"))
         declared = {v.name: v for v in md.modelVariables}
@@ -62,8 +65,11 @@ def test_scenario_codes_come_from_the_table():
     assert p["reference"]["infinity.arm_period"] == 17.0
     method = fmu_variables("ACMSPlant")["integrator.method"]
     assert method.label(1) == "dopri5"
-    with pytest.raises(ParameterError, match=r"integrator.method = 5 is invalid: must be 0 \(rk4\), 1 \(dopri5\), "
-                                             r"2 \(ros2\), 3 \(genalpha\), 4 \(auto\)"):
+    with pytest.raises(
+        ParameterError,
+        match=r"integrator.method = 5 is invalid: must be 0 \(rk4\), 1 \(dopri5\), "
+        r"2 \(ros2\), 3 \(genalpha\), 4 \(auto\)",
+    ):
         method.label(5)
 
 
@@ -71,18 +77,26 @@ def test_connections_join_outputs_to_inputs_of_the_same_name():
     c = closed_loop_connections(6)
     assert ("reference", "xi_d_ddot[8]", "controller", "xi_d_ddot[8]") in c
     assert ("plant", "xi_dot[1]", "controller", "xi_dot[1]") in c
-    assert [x[1] for x in c if x[0] == "controller"] == [f"thrust[{i}]" for i in range(1, 7)] + \
-        ["tension[1]", "tension[2]", "tension[3]"]
+    assert [x[1] for x in c if x[0] == "controller"] == [f"thrust[{i}]" for i in range(1, 7)] + [
+        "tension[1]",
+        "tension[2]",
+        "tension[3]",
+    ]
     assert len(c) == 40 + 6 + 3
 
 
 def test_ssp_connectors_carry_the_table_types_and_units(tmp_path):
     sc = load_scenario("helix")
-    comps = {n: tmp_path / f"{m}.fmu" for n, m in (("reference", "ACMSReference"), ("controller", "ACMSController"),
-                                                     ("plant", "ACMSPlant"))}
+    comps = {
+        n: tmp_path / f"{m}.fmu"
+        for n, m in (("reference", "ACMSReference"), ("controller", "ACMSController"), ("plant", "ACMSPlant"))
+    }
     root = ET.fromstring(system_structure(System(comps, closed_loop_connections(), scenario_parameters(sc))))
-    conns = {(c.get("name"), comp.get("name")): c for comp in root.iter(f"{{{NS['ssd']}}}Component")
-             for c in comp.iter(f"{{{NS['ssd']}}}Connector")}
+    conns = {
+        (c.get("name"), comp.get("name")): c
+        for comp in root.iter(f"{{{NS['ssd']}}}Component")
+        for c in comp.iter(f"{{{NS['ssd']}}}Connector")
+    }
     real = lambda key: conns[key].find("ssc:Real", NS)
     assert real(("xi[4]", "plant")).get("unit") == "rad" and real(("xi[1]", "controller")).get("unit") == "m"
     assert real(("thrust[1]", "plant")).get("unit") == "N"
@@ -99,6 +113,7 @@ RISE = len(TRAJECTORIES)
 @pytest.fixture
 def spiral():
     """A trajectory declared in this test only (removed from the registry after)."""
+
     @register("rise", RISE)
     @dataclasses.dataclass(frozen=True)
     class Rise(_Trajectory):
@@ -122,7 +137,7 @@ def test_a_trajectory_declared_once_runs_in_process_and_in_the_reference_slave(s
     from acms_fmu.fmu.reference import ACMSReference
     from acms_fmu.sim.simulate import run_closed_loop
 
-    sc = load_scenario("helix", ["trajectory={kind = \"rise\", rate = 0.4}", "duration=1.0"])
+    sc = load_scenario("helix", ['trajectory={kind = "rise", rate = 0.4}', "duration=1.0"])
     assert sc.make_trajectory() == spiral(rate=0.4)
     assert ("trajectory.rate", "m/s", "0.5", "rise: climb rate") in trajectory_keys()
     rec, metrics = run_closed_loop(sc, progress=False)

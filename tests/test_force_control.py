@@ -1,5 +1,6 @@
 """Force control of the tip in contact (issue 22): the hybrid force/position controller holds a
 normal force on a wall (wall-push, shortened), the waypoints reference, the measurement interface."""
+
 from __future__ import annotations
 
 import math
@@ -56,8 +57,9 @@ def test_the_controller_measures_the_contact_force_and_only_that():
 
     with pytest.raises(ParameterError, match="wind_speed"):
         measurements(Bad)
-    ctrl = CheckedController(ContactForceController(ACMSParams(), setpoint=[[0.0, 1.0]]), 8, "controller.class",
-                             Watchdog())
+    ctrl = CheckedController(
+        ContactForceController(ACMSParams(), setpoint=[[0.0, 1.0]]), 8, "controller.class", Watchdog()
+    )
     z = np.zeros(8)
     xi = np.r_[0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.5, 0.0]
     ctrl.update(xi, z, xi, z, z, 0.01, contact_force=np.zeros(3), other=1.0)  # others are not passed on
@@ -70,16 +72,23 @@ def test_the_controller_measures_the_contact_force_and_only_that():
     u_free = free.update(xi, z, xi, z, z, 0.0, contact_force=np.zeros(3)).u_command
     u_push = pushing.update(xi, z, xi, z, z, 0.0, contact_force=np.array([-1.0, 0.0, 0.0])).u_command
     h = 1e-6
-    dx = (pushing.asmc.model.tip_position(xi + h * np.eye(8)[6])[0]
-          - pushing.asmc.model.tip_position(xi - h * np.eye(8)[6])[0]) / (2 * h)
+    dx = (
+        pushing.asmc.model.tip_position(xi + h * np.eye(8)[6])[0]
+        - pushing.asmc.model.tip_position(xi - h * np.eye(8)[6])[0]
+    ) / (2 * h)
     assert u_push[6] - u_free[6] == pytest.approx(dx, rel=1e-8)
     assert u_push[0] - u_free[0] == pytest.approx(1.0, rel=1e-12)  # the wall's reaction on the vehicle, fed forward
 
 
 def test_force_controller_options_are_refused_by_name():
-    for options, name in (({"normal": [0.0, 0.0, 0.0]}, "normal"), ({"setpoint": [[1.0, 1.0], [0.5, 1.0]]}, "setpoint"),
-                          ({"setpoint": [[0.0, -1.0]]}, "setpoint"), ({"touch_force": 0.0}, "touch_force"),
-                          ({"gains": {"bandwidth": [1.0]}}, "bandwidth"), ({"gains": {"nope": 1}}, "gains")):
+    for options, name in (
+        ({"normal": [0.0, 0.0, 0.0]}, "normal"),
+        ({"setpoint": [[1.0, 1.0], [0.5, 1.0]]}, "setpoint"),
+        ({"setpoint": [[0.0, -1.0]]}, "setpoint"),
+        ({"touch_force": 0.0}, "touch_force"),
+        ({"gains": {"bandwidth": [1.0]}}, "bandwidth"),
+        ({"gains": {"nope": 1}}, "gains"),
+    ):
         with pytest.raises(ParameterError, match=name):
             ContactForceController(ACMSParams(), **options)
     task = force_task({"normal": [-2.0, 0.0, 0.0], "setpoint": [[0.0, 0.0], [1.0, 2.0]]})
@@ -88,8 +97,15 @@ def test_force_controller_options_are_refused_by_name():
 
 
 def test_waypoints_blend_rest_to_rest_with_consistent_derivatives():
-    traj = make_trajectory("waypoints", count=3, times=(1.0, 3.0, 4.0), x=(0.0, 1.0, 1.0), z=(2.0, 2.0, 1.0),
-                           q1=(0.5, 1.0, 1.0), q2=(0.0, 0.5, 0.5))
+    traj = make_trajectory(
+        "waypoints",
+        count=3,
+        times=(1.0, 3.0, 4.0),
+        x=(0.0, 1.0, 1.0),
+        z=(2.0, 2.0, 1.0),
+        q1=(0.5, 1.0, 1.0),
+        q2=(0.0, 0.5, 0.5),
+    )
     for t, x, z in ((0.0, 0.0, 2.0), (1.0, 0.0, 2.0), (2.0, 0.5, 2.0), (3.0, 1.0, 2.0), (9.0, 1.0, 1.0)):
         xi_d, xi_d_dot, xi_d_ddot = traj(t)
         assert (xi_d[0], xi_d[2]) == pytest.approx((x, z), abs=1e-15)
@@ -101,8 +117,11 @@ def test_waypoints_blend_rest_to_rest_with_consistent_derivatives():
         assert np.abs((traj(t + h)[1] - traj(t - h)[1]) / (2 * h) - traj(t)[2]).max() < 1e-7
     q1 = math.hypot(*traj(2.0)[0][6:8])
     assert q1 == pytest.approx(0.75, abs=1e-15)  # (q1, q2) blended, then in the (ux, uy) chart
-    for kwargs, name in (({"count": 13}, "count"), ({"count": 2, "times": (1.0, 1.0)}, "times"),
-                         ({"x": tuple(range(13))}, "x")):
+    for kwargs, name in (
+        ({"count": 13}, "count"),
+        ({"count": 2, "times": (1.0, 1.0)}, "times"),
+        ({"x": tuple(range(13))}, "x"),
+    ):
         with pytest.raises(ParameterError, match=name):
             make_trajectory("waypoints", **kwargs)
 

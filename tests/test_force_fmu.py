@@ -1,6 +1,7 @@
 """wall-push through the FMUs (issue 22): the plant FMU with the scenario's wall, the FMU of the
 built-in ContactForceController (acms build-controller-fmu), the reference FMU's waypoints,
 the measured contact force connected plant -> controller; equal to the in-process run."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,8 +21,9 @@ SHORT = ["duration=11"]
 @pytest.fixture(scope="module")
 def runs(fmus, tmp_path_factory):
     scenario = load_scenario("wall-push", SHORT)
-    controller = build_controller_fmu(SPEC, tmp_path_factory.mktemp("force") / "force.fmu",
-                                      options=scenario.controller_options)
+    controller = build_controller_fmu(
+        SPEC, tmp_path_factory.mktemp("force") / "force.fmu", options=scenario.controller_options
+    )
     system = scenario_system(scenario, fmus, controller)
     fmu_rec, fmu_metrics = run_cosim(system, scenario.step, scenario.transient, progress=False, scenario=scenario)
     rec, metrics = run_closed_loop(scenario, progress=False)
@@ -30,8 +32,9 @@ def runs(fmus, tmp_path_factory):
 
 def test_the_measured_contact_force_is_connected(runs):
     system = runs[0]
-    assert [c for c in system.connections if c[1].startswith("contact.")] == \
-        [("plant", f"contact.force[{i}]", "controller", f"contact.force[{i}]") for i in (1, 2, 3)]
+    assert [c for c in system.connections if c[1].startswith("contact.")] == [
+        ("plant", f"contact.force[{i}]", "controller", f"contact.force[{i}]") for i in (1, 2, 3)
+    ]
     assert system.parameters["plant"]["contact.surface1.kind"] == 1  # the wall, a plane
     assert system.parameters["plant"]["contact.surface1.center[1]"] == 0.45
     assert system.parameters["plant"]["contact.surface2.kind"] == 0  # unused slot
@@ -44,8 +47,26 @@ def test_wall_push_through_the_fmus_equals_the_in_process_run(runs):
     _, (fmu_tab, fmu_metrics), (tab, metrics) = runs
     assert fmu_metrics["status"] == metrics["status"] == "completed"
     assert len(fmu_tab["t"]) == len(tab["t"]) == 1101
-    for name in ("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy", "x_dot", "ux_dot", "thrust_1", "thrust_8",
-                 "tension_1", "tension_2", "contact_fx", "contact_fy", "contact_fz", "contact_penetration"):
+    for name in (
+        "x",
+        "y",
+        "z",
+        "roll",
+        "pitch",
+        "yaw",
+        "ux",
+        "uy",
+        "x_dot",
+        "ux_dot",
+        "thrust_1",
+        "thrust_8",
+        "tension_1",
+        "tension_2",
+        "contact_fx",
+        "contact_fy",
+        "contact_fz",
+        "contact_penetration",
+    ):
         assert np.max(np.abs(fmu_tab[name] - tab[name])) < 1e-9, name
     for m in (fmu_metrics, metrics):
         assert m["force_rms_error_n"] < 0.1 and m["contact_lost_s"] == 0.0
@@ -57,8 +78,9 @@ def test_pick_and_place_through_the_fmus_grasps_as_in_process(fmus):
     the run equals the in-process one (measured 1.3e-11 N, 8e-14 m; the 50 g ignored would move
     the contact force by about 0.5 N)."""
     scenario = load_scenario("pick-and-place", ["duration=19"])  # the grasp at 5 s and the release at 18 s
-    rec, metrics = run_cosim(scenario_system(scenario, fmus), scenario.step, scenario.transient, progress=False,
-                             scenario=scenario)
+    rec, metrics = run_cosim(
+        scenario_system(scenario, fmus), scenario.step, scenario.transient, progress=False, scenario=scenario
+    )
     fmu_tab = rec.table()
     tab = run_closed_loop(scenario, progress=False)[0].table()
     assert metrics["status"] == "completed"

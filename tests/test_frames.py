@@ -1,12 +1,22 @@
 """Frame conversions against independent rotation arithmetic (scipy)."""
+
 import math
 
 import numpy as np
 from hypothesis import given, strategies as st
 from scipy.spatial.transform import Rotation
 
-from acms_fmu.bridge.frames import (M_FRD_FLU, M_NED_ENU, enu_to_ned, euler_enu_flu_to_ned_frd, flu_to_frd,
-                             geodetic_from_enu, ned_to_enu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu)
+from acms_fmu.bridge.frames import (
+    M_FRD_FLU,
+    M_NED_ENU,
+    enu_to_ned,
+    euler_enu_flu_to_ned_frd,
+    flu_to_frd,
+    geodetic_from_enu,
+    ned_to_enu,
+    quat_enu_flu_to_ned_frd,
+    quat_ned_frd_to_enu_flu,
+)
 
 angles = st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi))
 
@@ -41,8 +51,7 @@ def test_vectors_and_involutions():
     np.testing.assert_array_equal(ned_to_enu(enu_to_ned(v)), v)
     # level, facing east in ENU (yaw 0) is facing east in NED: yaw_ned = 90 deg
     assert euler_enu_flu_to_ned_frd(0.0, 0.0, 0.0)[2] == math.pi / 2
-    np.testing.assert_allclose(quat_enu_flu_to_ned_frd([1, 0, 0, 0]),
-                               scipy_quat(M_NED_ENU @ M_FRD_FLU.T), atol=1e-15)
+    np.testing.assert_allclose(quat_enu_flu_to_ned_frd([1, 0, 0, 0]), scipy_quat(M_NED_ENU @ M_FRD_FLU.T), atol=1e-15)
 
 
 def test_geodetic_flat_earth():

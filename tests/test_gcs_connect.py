@@ -21,6 +21,7 @@ And MAVSDK's src/mavsdk/core/timesync.cpp: a TIMESYNC round trip above 10 ms
 (_MAX_RTT_SAMPLE_MS) is discarded.
 Here each answer must come on the first try, well inside these limits.
 """
+
 import importlib.util
 import time
 
@@ -163,26 +164,46 @@ def test_qgroundcontrol_connect_sequence(fmus, protocol_version_dialect):
         qgc.latency["PARAM_REQUEST_LIST all"] = time.monotonic() - t0
         assert count and sorted(values) == list(range(count))
         name, value = values[count - 1]
-        m = qgc.timed("PARAM_REQUEST_READ by index", qgc.mav.param_request_read_encode(1, 1, b"", count - 1),
-                      "PARAM_VALUE", PARAM_READ_WRITE_TIMEOUT_S)
+        m = qgc.timed(
+            "PARAM_REQUEST_READ by index",
+            qgc.mav.param_request_read_encode(1, 1, b"", count - 1),
+            "PARAM_VALUE",
+            PARAM_READ_WRITE_TIMEOUT_S,
+        )
         assert (m.param_id, m.param_value) == (name, value)
-        m = qgc.timed("PARAM_REQUEST_READ by name", qgc.mav.param_request_read_encode(1, 1, name.encode(), -1),
-                      "PARAM_VALUE", PARAM_READ_WRITE_TIMEOUT_S)
+        m = qgc.timed(
+            "PARAM_REQUEST_READ by name",
+            qgc.mav.param_request_read_encode(1, 1, name.encode(), -1),
+            "PARAM_VALUE",
+            PARAM_READ_WRITE_TIMEOUT_S,
+        )
         assert m.param_index == count - 1
-        m = qgc.timed("PARAM_SET", qgc.mav.param_set_encode(1, 1, b"ACMS_SP_TIMEOUT", 1.5,
-                                                              mavlink.MAV_PARAM_TYPE_REAL32),
-                      "PARAM_VALUE", PARAM_READ_WRITE_TIMEOUT_S, lambda m: m.param_id == "ACMS_SP_TIMEOUT")
+        m = qgc.timed(
+            "PARAM_SET",
+            qgc.mav.param_set_encode(1, 1, b"ACMS_SP_TIMEOUT", 1.5, mavlink.MAV_PARAM_TYPE_REAL32),
+            "PARAM_VALUE",
+            PARAM_READ_WRITE_TIMEOUT_S,
+            lambda m: m.param_id == "ACMS_SP_TIMEOUT",
+        )
         assert m.param_value == 1.5 and run.link.setpoint_timeout_s == 1.5
 
         # 6.-8. mission, geofence, rally points: empty plans; QGC acknowledges the count
         for plan in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
-            m = qgc.timed(f"MISSION_REQUEST_LIST type {plan}", qgc.mav.mission_request_list_encode(1, 1, plan),
-                          "MISSION_COUNT", MISSION_ACK_TIMEOUT_S)
+            m = qgc.timed(
+                f"MISSION_REQUEST_LIST type {plan}",
+                qgc.mav.mission_request_list_encode(1, 1, plan),
+                "MISSION_COUNT",
+                MISSION_ACK_TIMEOUT_S,
+            )
             assert m.count == 0 and m.mission_type == plan
             qgc.send(qgc.mav.mission_ack_encode(1, 1, mavlink.MAV_MISSION_ACCEPTED, plan))
             # an upload (QGC's "Upload" button) gets a proper refusal
-            m = qgc.timed(f"MISSION_COUNT upload type {plan}", qgc.mav.mission_count_encode(1, 1, 2, plan),
-                          "MISSION_ACK", MISSION_ACK_TIMEOUT_S)
+            m = qgc.timed(
+                f"MISSION_COUNT upload type {plan}",
+                qgc.mav.mission_count_encode(1, 1, 2, plan),
+                "MISSION_ACK",
+                MISSION_ACK_TIMEOUT_S,
+            )
             assert m.type == mavlink.MAV_MISSION_NO_SPACE and m.mission_type == plan
 
         # after the connect: home, time, status, the fly view's buttons
@@ -200,7 +221,8 @@ def test_qgroundcontrol_connect_sequence(fmus, protocol_version_dialect):
         assert status.onboard_control_sensors_present & mavlink.MAV_SYS_STATUS_SENSOR_GPS
         assert status.voltage_battery == 65535  # no battery modelled: "not sent"
         ack, qgc.latency["SET_MESSAGE_INTERVAL ack"] = qgc.command(
-            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 200_000)
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 200_000
+        )
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED and run.link.gates["ATTITUDE"].period_us == 200_000
         ack, qgc.latency["ARM ack"] = qgc.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
@@ -218,6 +240,7 @@ def test_qgroundcontrol_connect_sequence(fmus, protocol_version_dialect):
 def test_protocol_version_encoder_matches_the_mavlink_definition(protocol_version_dialect):
     """The bridge's hand-written PROTOCOL_VERSION frame decodes with mavgen's dialect."""
     from acms_fmu.bridge.gcs import ProtocolVersionMessage
+
     generated = protocol_version_dialect.MAVLink_protocol_version_message
     assert ProtocolVersionMessage.crc_extra == generated.crc_extra
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -14,6 +14,7 @@ force, so that the arm's reaction moves it by about 1e-13 m. Measured (this file
 
 The peaks are the largest of the 0.01 s samples (the beam's peak is its continuous maximum).
 """
+
 from __future__ import annotations
 
 import math
@@ -89,7 +90,9 @@ def test_tip_step_first_peak_within_one_percent_of_the_beam(disks):
     period = 1.0 / beam.frequencies[0]
     reference = beam.peak(period)[0]
     peak = tip_step_peak(params, period)
-    print(f"\n{'disks' if disks else 'bare'}: genalpha {peak / reference - 1:+.2%} of the beam's {reference * 1e3:.3f} mm")
+    print(
+        f"\n{'disks' if disks else 'bare'}: genalpha {peak / reference - 1:+.2%} of the beam's {reference * 1e3:.3f} mm"
+    )
     assert peak == pytest.approx(reference, rel=0.01)  # measured -0.22 % bare, -0.30 % disks
     if not disks:
         assert tip_step_peak(params, period, method="ros2") < 0.96 * reference  # measured -5.1 %
@@ -103,8 +106,11 @@ def test_damped_tendon_step_within_one_percent_of_mujoco():
 
     def peak(**integrator):
         plant = clamped_plant(params, **integrator)
-        return max(plant.model.bending_angle(plant.step(STEP, force=hold(plant), tensions=(1.0, 0.0, 0.0))[:12])
-                   for _ in range(35))  # the peak is at 0.27 s
+        return max(
+            plant.model.bending_angle(plant.step(STEP, force=hold(plant), tensions=(1.0, 0.0, 0.0))[:12])
+            for _ in range(35)
+        )  # the peak is at 0.27 s
+
     ours, fine = peak(), peak(method="rk4", max_step=1e-4)
     print(f"\ntendon step: genalpha {ours:.5f} rad, rk4 at 0.1 ms {fine:.5f}, MuJoCo {MUJOCO_TENDON_PEAK}")
     assert ours == pytest.approx(MUJOCO_TENDON_PEAK, rel=0.01)  # measured +0.05 %
@@ -187,7 +193,9 @@ def restarted_step_map(rho_inf, omega_h, substeps, zeta):
         a = acc + (am - af) * h * z
         for _ in range(substeps):
             q_p, v_p = q + h * v + h * h * (0.5 - b) * a, v + h * (1.0 - g) * a
-            a1 = ((1 - af) * (-k * q_p - c * v_p) + af * acc - am * a) / ((1 - am) + (1 - af) * (k * h * h * b + c * h * g))
+            a1 = ((1 - af) * (-k * q_p - c * v_p) + af * acc - am * a) / (
+                (1 - am) + (1 - af) * (k * h * h * b + c * h * g)
+            )
             q, v = q_p + h * h * b * a1, v_p + h * g * a1
             a, acc = a1, -k * q - c * v
         out[:, col] = q, v

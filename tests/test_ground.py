@@ -1,4 +1,5 @@
 """The optional ground plane: the vehicle rests on its landing gear, reads -g, lifts off."""
+
 import math
 
 import numpy as np
@@ -40,7 +41,7 @@ def test_vehicle_rests_still_and_reads_minus_g():
     assert np.max(np.abs(plant.xi_dot)) < 1e-5
     np.testing.assert_allclose(plant.xi[3:6], 0, atol=1e-9)
     o = plant_outputs(plant.state, plant.actuation.input_vector(thrusts=[0] * 8), model.constants)
-    acc = SensorSuite().accelerometer(o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3])
+    acc = SensorSuite().accelerometer(o[OUT_SPECIFIC_FORCE : OUT_SPECIFIC_FORCE + 3])
     assert acc[2] == pytest.approx(-9.80665, abs=1e-4)
     np.testing.assert_allclose(acc[0:2], 0, atol=1e-6)
 

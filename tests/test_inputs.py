@@ -1,4 +1,5 @@
 """Inputs are read as written or refused in one line (issue 11, items 11-13)."""
+
 import shutil
 import socket
 import zipfile
@@ -25,6 +26,7 @@ def _one_line_error(capsys, argv, code=None, *needles):
 
 # --- item 11: booleans are booleans, numbers are numbers ----------------------------------
 
+
 @pytest.mark.parametrize("value", ["False", "True", "no", "yes", "off", "0", "1", '"false"', '"true"'])
 def test_adaptation_takes_only_toml_booleans(value):
     with pytest.raises(ParameterError, match=r"controller\.adaptation = .* must be true or false"):
@@ -36,11 +38,19 @@ def test_adaptation_false_switches_it_off():
     assert load_scenario("helix", ["controller.adaptation=true"]).gains.adaptation is True
 
 
-@pytest.mark.parametrize("section, name, value", [
-    ("uav", "mass", "true"), ("arm", "length", "false"), ("rotors", "count", "true"), ("uav", "mass", '"3.5"'),
-    ("uav", "inertia", "[0.1, true, 0.1]"), ("environment", "ground", '"false"'), ("environment", "ground", "1"),
-    ("arm", "disk_count", "8.0"),
-])
+@pytest.mark.parametrize(
+    "section, name, value",
+    [
+        ("uav", "mass", "true"),
+        ("arm", "length", "false"),
+        ("rotors", "count", "true"),
+        ("uav", "mass", '"3.5"'),
+        ("uav", "inertia", "[0.1, true, 0.1]"),
+        ("environment", "ground", '"false"'),
+        ("environment", "ground", "1"),
+        ("arm", "disk_count", "8.0"),
+    ],
+)
 def test_parameter_files_refuse_wrong_types(tmp_path, section, name, value):
     p = tmp_path / "p.toml"
     p.write_text(f"[{section}]\n{name} = {value}\n")
@@ -55,12 +65,18 @@ def test_numbers_still_accept_integers(tmp_path):
     assert params.uav.mass == 4.0 and isinstance(params.uav.mass, float) and params.environment.ground is True
 
 
-@pytest.mark.parametrize("setting, name", [
-    ("plant.uav.mass=true", "plant.uav.mass"), ("duration=true", "duration"), ("initial.q1=true", "initial.q1"),
-    ("integrator.max_step=true", "integrator.max_step"), ("trajectory.radius=true", "trajectory.radius"),
-    ("uncertainty.uav_mass_scale=true", "uncertainty.uav_mass_scale"), ("initial.position=[0, true, 0]",
-                                                                       "initial.position[2]"),
-])
+@pytest.mark.parametrize(
+    "setting, name",
+    [
+        ("plant.uav.mass=true", "plant.uav.mass"),
+        ("duration=true", "duration"),
+        ("initial.q1=true", "initial.q1"),
+        ("integrator.max_step=true", "integrator.max_step"),
+        ("trajectory.radius=true", "trajectory.radius"),
+        ("uncertainty.uav_mass_scale=true", "uncertainty.uav_mass_scale"),
+        ("initial.position=[0, true, 0]", "initial.position[2]"),
+    ],
+)
 def test_scenario_numbers_refuse_booleans(setting, name):
     with pytest.raises(ParameterError, match=name.replace(".", r"\.").replace("[", r"\[")):
         load_scenario("helix", [setting])
@@ -68,15 +84,19 @@ def test_scenario_numbers_refuse_booleans(setting, name):
 
 # --- item 12: one line naming what is wrong ------------------------------------------------
 
-@pytest.mark.parametrize("setting, needle", [
-    ("trajectory=5", "trajectory = 5 is invalid: must be a table"),
-    ("controller=1", "controller = 1 is invalid: must be a table"),
-    ("plant=3", "plant = 3 is invalid"),
-    ("controller.bandwidth=5", "controller.bandwidth = 5 is invalid: must be a list of 8 numbers"),
-    ("controller.delta_max=[1, 2]", "controller.delta_max"),
-    ("name=../../escape", "name = '../../escape' is invalid"),
-    ("name=/tmp/abs", "name = '/tmp/abs' is invalid"),
-])
+
+@pytest.mark.parametrize(
+    "setting, needle",
+    [
+        ("trajectory=5", "trajectory = 5 is invalid: must be a table"),
+        ("controller=1", "controller = 1 is invalid: must be a table"),
+        ("plant=3", "plant = 3 is invalid"),
+        ("controller.bandwidth=5", "controller.bandwidth = 5 is invalid: must be a list of 8 numbers"),
+        ("controller.delta_max=[1, 2]", "controller.delta_max"),
+        ("name=../../escape", "name = '../../escape' is invalid"),
+        ("name=/tmp/abs", "name = '/tmp/abs' is invalid"),
+    ],
+)
 def test_scenario_type_errors_are_one_line(capsys, tmp_path, setting, needle):
     _one_line_error(capsys, ["simulate", "helix", "--set", setting, "--out", str(tmp_path / "o")], 2, needle)
     assert not (tmp_path / "o").exists()
@@ -98,18 +118,24 @@ def test_toml_syntax_errors_name_the_file(tmp_path, capsys):
     _one_line_error(capsys, ["simulate", "helix", "--params", str(tmp_path / "none.toml")], 2, "none.toml")
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["cosim", "helix", "--step", "0"], "--step 0.0 is invalid"),
-    (["cosim", "helix", "--step", "nan"], "--step nan is invalid"),
-    (["cosim", "helix", "--duration", "-1"], "--duration -1.0 is invalid"),
-    (["cosim", "helix", "--transient", "-1"], "--transient -1.0 is invalid"),
-    (["cosim", "helix", "--step", "5", "--duration", "1"], "--step 5 is invalid: must not exceed"),
-    (["demo", "--duration", "0"], "--duration 0.0 is invalid"),
-    (["demo", "--duration", "inf"], "--duration inf is invalid"),
-    (["demo", "--tension", "60"], f"--tension 60.0 is invalid: must be a finite number in [0, {ACMSParams().tendons.max_tension:g}] N"),
-    (["demo", "--tension", "-1"], "--tension -1.0 is invalid"),
-    (["reproduce", "--duration", "0"], "--duration 0.0 is invalid"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["cosim", "helix", "--step", "0"], "--step 0.0 is invalid"),
+        (["cosim", "helix", "--step", "nan"], "--step nan is invalid"),
+        (["cosim", "helix", "--duration", "-1"], "--duration -1.0 is invalid"),
+        (["cosim", "helix", "--transient", "-1"], "--transient -1.0 is invalid"),
+        (["cosim", "helix", "--step", "5", "--duration", "1"], "--step 5 is invalid: must not exceed"),
+        (["demo", "--duration", "0"], "--duration 0.0 is invalid"),
+        (["demo", "--duration", "inf"], "--duration inf is invalid"),
+        (
+            ["demo", "--tension", "60"],
+            f"--tension 60.0 is invalid: must be a finite number in [0, {ACMSParams().tendons.max_tension:g}] N",
+        ),
+        (["demo", "--tension", "-1"], "--tension -1.0 is invalid"),
+        (["reproduce", "--duration", "0"], "--duration 0.0 is invalid"),
+    ],
+)
 def test_cosim_and_demo_validate_like_simulate(capsys, tmp_path, fmus, argv, needle):
     argv = argv + (["--fmus", str(fmus)] if argv[0] == "cosim" else []) + ["--out", str(tmp_path / "o")]
     _one_line_error(capsys, argv, 2, needle)
@@ -118,8 +144,12 @@ def test_cosim_and_demo_validate_like_simulate(capsys, tmp_path, fmus, argv, nee
 
 def test_mistyped_fmu_paths_are_errors_not_builds(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    _one_line_error(capsys, ["bridge", "px4", "--fmu", "fmu/ACMSPlant.fmu", "--port", "1"], 1,
-                    "--fmu fmu/ACMSPlant.fmu: no such FMU")
+    _one_line_error(
+        capsys,
+        ["bridge", "px4", "--fmu", "fmu/ACMSPlant.fmu", "--port", "1"],
+        1,
+        "--fmu fmu/ACMSPlant.fmu: no such FMU",
+    )
     _one_line_error(capsys, ["bridge", "gcs", "--fmu", "fmus/ACMSPlnt.fmu"], 1, "--fmu fmus/ACMSPlnt.fmu")
     _one_line_error(capsys, ["cosim", "helix", "--fmus", "fmsu"], 1, "--fmus fmsu: no ACMSPlant.fmu")
     assert list(tmp_path.iterdir()) == []  # nothing built anywhere
@@ -128,24 +158,36 @@ def test_mistyped_fmu_paths_are_errors_not_builds(capsys, tmp_path, monkeypatch)
 def test_ports_are_checked(capsys, fmus):
     plant = str(fmus / "ACMSPlant.fmu")
     _one_line_error(capsys, ["bridge", "px4", "--port", "70000", "--fmu", plant], 2, "--port 70000", "0..65535")
-    _one_line_error(capsys, ["bridge", "px4", "--port", "65535", "--instance", "1", "--fmu", plant], 2,
-                    "65536", "1..65535")
+    _one_line_error(
+        capsys, ["bridge", "px4", "--port", "65535", "--instance", "1", "--fmu", plant], 2, "65536", "1..65535"
+    )
     _one_line_error(capsys, ["bridge", "gcs", "--udp", "127.0.0.1:99999", "--fmu", plant], 2, "--udp 127.0.0.1:99999")
     _one_line_error(capsys, ["autopilot", "helix", "--port", "0"], 2, "--port 0")
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        _one_line_error(capsys, ["bridge", "px4", "--port", str(port), "--fmu", plant], 1,
-                        f"TCP port {port}", "in use", "--instance")
+        _one_line_error(
+            capsys,
+            ["bridge", "px4", "--port", str(port), "--fmu", plant],
+            1,
+            f"TCP port {port}",
+            "in use",
+            "--instance",
+        )
 
 
 def test_autopilot_without_a_bridge(capsys):
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    _one_line_error(capsys, ["autopilot", "helix", "--port", str(port), "--quiet"], 1,
-                    f"no bridge at 127.0.0.1:{port}", "acms bridge px4")
+    _one_line_error(
+        capsys,
+        ["autopilot", "helix", "--port", str(port), "--quiet"],
+        1,
+        f"no bridge at 127.0.0.1:{port}",
+        "acms bridge px4",
+    )
 
 
 def _ssd(fmus: Path) -> bytes:
@@ -171,19 +213,32 @@ def test_broken_ssp_and_fmu_files_are_named(capsys, tmp_path, fmus):
         for name in src.namelist():
             blob = src.read(name)
             z.writestr(name, blob[:1000] if name.endswith("ACMSPlant.fmu") else blob)
-    line = _one_line_error(capsys, ["cosim", str(corrupt_member)], 1, str(corrupt_member), "'plant'",
-                           "resources/ACMSPlant.fmu", "not an FMU")
+    line = _one_line_error(
+        capsys,
+        ["cosim", str(corrupt_member)],
+        1,
+        str(corrupt_member),
+        "'plant'",
+        "resources/ACMSPlant.fmu",
+        "not an FMU",
+    )
     assert "acms_ssp_" not in line
     broken = tmp_path / "fmus"
     shutil.copytree(fmus, broken)
     blob = (broken / "ACMSPlant.fmu").read_bytes()
     (broken / "ACMSPlant.fmu").write_bytes(blob[:-4000])
     _one_line_error(capsys, ["cosim", "helix", "--fmus", str(broken)], 1, str(broken / "ACMSPlant.fmu"))
-    _one_line_error(capsys, ["bridge", "px4", "--fmu", str(broken / "ACMSPlant.fmu"), "--port", "1"], 1,
-                    "ACMSPlant.fmu", "not an FMU")
+    _one_line_error(
+        capsys,
+        ["bridge", "px4", "--fmu", str(broken / "ACMSPlant.fmu"), "--port", "1"],
+        1,
+        "ACMSPlant.fmu",
+        "not an FMU",
+    )
 
 
 # --- item 13: parameter files everywhere ----------------------------------------------------
+
 
 def _params_file(tmp_path) -> Path:
     p = tmp_path / "long-arm.toml"
@@ -205,24 +260,56 @@ def test_scenario_plant_file_is_relative_to_the_scenario(tmp_path):
 
 def _resolved(out: Path) -> dict:
     import tomllib
+
     return tomllib.loads((out / "scenario.toml").read_text())
 
 
 def test_simulate_params_file(tmp_path, capsys):
     out = tmp_path / "o"
-    assert main(["simulate", "helix", "--duration", "0.05", "--params", str(_params_file(tmp_path)), "--out",
-                 str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                "0.05",
+                "--params",
+                str(_params_file(tmp_path)),
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     plant = _resolved(out)["plant"]
     assert plant["arm"]["length"] == 0.6 and plant["uav"]["mass"] == 3.6
 
 
 def test_cosim_params_file(tmp_path, fmus, capsys):
     out = tmp_path / "o"
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "0.05", "--params",
-                 str(_params_file(tmp_path)), "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "0.05",
+                "--params",
+                str(_params_file(tmp_path)),
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert _resolved(out)["plant"]["arm"]["length"] == 0.6
     # the FMUs ran with it: the tip, bent 10 degrees, hangs about 0.6 m below the UAV (0.5 m by default)
     from acms_fmu.sim.output import read_csv
+
     tab = read_csv(out / "timeseries.csv")
     assert 0.58 < tab["z"][0] - tab["tip_z"][0] < 0.6
 
@@ -233,6 +320,7 @@ def test_cosim_params_file(tmp_path, fmus, capsys):
 def test_every_scenario_key_is_documented():
     readme = (Path(__file__).parent.parent / "docs" / "scenario-keys.md").read_text()
     from acms_fmu.cli import build_parser
+
     helptext = build_parser()._subparsers._group_actions[0].choices["scenario"].format_help()
     for key, unit, default, meaning in KEYS:
         assert f"`{key}`" in readme, key
@@ -252,19 +340,29 @@ def test_scenario_command_prints_what_would_run(capsys):
     assert main(["scenario", "helix", "--set", "controller.adaptation=false", "--set", "duration=7"]) == 0
     text = capsys.readouterr().out
     import tomllib
+
     data = tomllib.loads(text)
     assert data["duration"] == 7.0 and data["controller"]["adaptation"] is False
-    assert build_scenario(data).resolved() == load_scenario("helix", ["controller.adaptation=false",
-                                                                      "duration=7"]).resolved()
+    assert (
+        build_scenario(data).resolved()
+        == load_scenario("helix", ["controller.adaptation=false", "duration=7"]).resolved()
+    )
 
 
 # --- hostile inputs, round two: a small input must not cost unbounded memory or time -------
 
-@pytest.mark.parametrize("setting, needle", [
-    ("plant.rotors.count=100000", "rotors.count = 100000 is invalid: must be an integer in 4..12"),
-    ("plant.arm.disk_count=2147483648", "arm.disk_count = 2147483648 is invalid: must be an integer in 0..100"),
-    ("plant.arm.quadrature_nodes=100000000", "arm.quadrature_nodes = 100000000 is invalid: must be an integer in 1..64"),
-])
+
+@pytest.mark.parametrize(
+    "setting, needle",
+    [
+        ("plant.rotors.count=100000", "rotors.count = 100000 is invalid: must be an integer in 4..12"),
+        ("plant.arm.disk_count=2147483648", "arm.disk_count = 2147483648 is invalid: must be an integer in 0..100"),
+        (
+            "plant.arm.quadrature_nodes=100000000",
+            "arm.quadrature_nodes = 100000000 is invalid: must be an integer in 1..64",
+        ),
+    ],
+)
 def test_counts_that_size_memory_are_bounded_by_name(setting, needle):
     # each ran out of memory (MemoryError traceback) or never ended
     with pytest.raises(ParameterError, match=needle.replace(".", r"\.")):
@@ -279,8 +377,11 @@ def test_a_parameter_file_that_is_a_device_a_pipe_or_huge_is_refused(tmp_path, c
     os.mkfifo(pipe)
     huge = tmp_path / "huge.toml"
     huge.write_text("# padding\n" * 200_000)  # 2 MB of comments: valid TOML, but no parameter file
-    for path, needle in (("/dev/zero", "not a regular file"), (str(pipe), "not a regular file"),
-                         (str(huge), "larger than 1024 kB")):
+    for path, needle in (
+        ("/dev/zero", "not a regular file"),
+        (str(pipe), "not a regular file"),
+        (str(huge), "larger than 1024 kB"),
+    ):
         done = threading.Event()
         result = {}
 
@@ -298,14 +399,24 @@ def test_a_parameter_file_that_is_a_device_a_pipe_or_huge_is_refused(tmp_path, c
         _one_line_error(capsys, ["simulate", path, "--out", str(tmp_path / "out")], None, path)
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--duration", "1e300"], "more than 1e+09"),  # numba: "Int value is too large"
-    (["--set", "step=5e-324"], "more than 1e+09"),  # OverflowError: float infinity to integer
-    (["--set", "initial.position=[1e308, 0, 0]"], "initial.position"),  # matplotlib OverflowError
-    (["--set", "controller.class=plugin_controllers:CountingController", "--set",
-      "controller.options.when=1979-05-27"], "controller.options.when = 1979-05-27"),  # TypeError mid-write
-    (["--set", "trajectory.center=" + "[" * 1000 + "]" * 1000], "nested too deeply"),  # RecursionError
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--duration", "1e300"], "more than 1e+09"),  # numba: "Int value is too large"
+        (["--set", "step=5e-324"], "more than 1e+09"),  # OverflowError: float infinity to integer
+        (["--set", "initial.position=[1e308, 0, 0]"], "initial.position"),  # matplotlib OverflowError
+        (
+            [
+                "--set",
+                "controller.class=plugin_controllers:CountingController",
+                "--set",
+                "controller.options.when=1979-05-27",
+            ],
+            "controller.options.when = 1979-05-27",
+        ),  # TypeError mid-write
+        (["--set", "trajectory.center=" + "[" * 1000 + "]" * 1000], "nested too deeply"),  # RecursionError
+    ],
+)
 def test_values_that_raised_tracebacks_are_one_line_refusals(capsys, tmp_path, argv, needle):
     _one_line_error(capsys, ["simulate", "helix", "--quiet", "--out", str(tmp_path / "run"), *argv], 2, needle)
     assert not (tmp_path / "run").exists()  # refused before anything was written

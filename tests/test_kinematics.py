@@ -6,9 +6,17 @@ from hypothesis import given, strategies as st
 
 import reference as ref
 from conftest import BENDING
-from acms_fmu.model.kinematics import (MAX_BENDING, angles_from_bending, arm_section, bending_from_angles,
-                                 curvature_functions, euler_rate_matrix, rotation_matrix, section_rotation,
-                                 world_rate_matrix)
+from acms_fmu.model.kinematics import (
+    MAX_BENDING,
+    angles_from_bending,
+    arm_section,
+    bending_from_angles,
+    curvature_functions,
+    euler_rate_matrix,
+    rotation_matrix,
+    section_rotation,
+    world_rate_matrix,
+)
 
 
 @pytest.mark.parametrize("x", [1e-3, 1e-2, 0.1, 0.5, 1.0, 2.0, math.pi, 5.0, 2 * math.pi, MAX_BENDING])
@@ -96,8 +104,9 @@ def test_euler_matrices(roll, pitch, yaw):
     np.testing.assert_allclose(world_rate_matrix(roll, pitch, yaw), R @ Q, atol=1e-15)
 
 
-@given(st.floats(1e-3, 3.0), st.floats(-3.1, 3.1), st.floats(-2, 2), st.floats(-2, 2), st.floats(-5, 5),
-       st.floats(-5, 5))
+@given(
+    st.floats(1e-3, 3.0), st.floats(-3.1, 3.1), st.floats(-2, 2), st.floats(-2, 2), st.floats(-5, 5), st.floats(-5, 5)
+)
 def test_chart_conversions(q1, q2, q1d, q2d, q1dd, q2dd):
     u, ud, udd = bending_from_angles(q1, q2, q1d, q2d, q1dd, q2dd)
     back = angles_from_bending(u[0], u[1], ud[0], ud[1])
@@ -106,6 +115,7 @@ def test_chart_conversions(q1, q2, q1d, q2d, q1dd, q2dd):
     # derivatives along the path q(t) = q + t q_dot + t^2/2 q_ddot
     def path(t):
         return bending_from_angles(q1 + t * q1d + 0.5 * t * t * q1dd, q2 + t * q2d + 0.5 * t * t * q2dd)[0]
+
     np.testing.assert_allclose(ref.fd4(path, 1e-3), ud, atol=1e-8)
     np.testing.assert_allclose((path(1e-3) - 2 * path(0) + path(-1e-3)) / 1e-6, udd, atol=1e-4)
 
@@ -119,6 +129,7 @@ def test_straight_arm_conversion_is_defined():
 @given(BENDING, st.floats(-math.pi, math.pi), st.floats(-1.2, 1.2), st.floats(-1.2, 1.2), st.floats(-3, 3))
 def test_tip_frame_is_the_uav_rotation_times_the_section_frame(theta, phi, roll, pitch, yaw):
     from acms_fmu import ACMSModel
+
     model = ACMSModel()
     xi = np.array([0, 0, 0, roll, pitch, yaw, theta * math.cos(phi), theta * math.sin(phi)])
     expected = ref.uav_rotation(xi) @ ref.cc_rotation(theta, phi, 0.5, 0.5)
@@ -133,8 +144,9 @@ def test_rotation_quaternion_against_scipy_in_every_branch():
 
     from acms_fmu.model.kernels.attitude import rotation_quaternion
 
-    rotations = list(Rotation.random(200, random_state=7)) + [Rotation.from_rotvec(0.999 * math.pi * np.eye(3)[i])
-                                                               for i in range(3)]
+    rotations = list(Rotation.random(200, random_state=7)) + [
+        Rotation.from_rotvec(0.999 * math.pi * np.eye(3)[i]) for i in range(3)
+    ]
     for r in rotations:
         q = np.array(rotation_quaternion(np.ascontiguousarray(r.as_matrix())))
         x, y, z, w = r.as_quat()

@@ -5,6 +5,7 @@ written; this test runs them over a copy of the tree in which ``bridge/`` sits w
 imported, ``acms_fmu/bridge`` (the install maps it there; import-linter reads folders). Every
 import counts, also one inside a function.
 """
+
 from __future__ import annotations
 
 import ast
@@ -33,8 +34,14 @@ def test_the_import_contracts_hold(tmp_path):
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     shutil.copytree(REPO / "acms_fmu", tree / "acms_fmu", ignore=ignore)
     shutil.copytree(REPO / "bridge", tree / "acms_fmu" / "bridge", ignore=ignore)
-    r = subprocess.run([str(lint), "--no-cache", str(REPO / "pyproject.toml")], cwd=tree, capture_output=True,
-                       text=True, timeout=300, env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
+    r = subprocess.run(
+        [str(lint), "--no-cache", str(REPO / "pyproject.toml")],
+        cwd=tree,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"},
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "0 broken" in r.stdout and "ignored" not in r.stdout.lower(), r.stdout
 
@@ -46,8 +53,9 @@ def test_the_contracts_have_no_exemptions_and_every_package_has_a_layer():
     placed = {name.strip() for layer in layers for name in layer.split("|")}
     top = {".".join(p.split(".")[:2]) for p in packages() if p != "acms_fmu"}
     modules = {f"acms_fmu.{p.stem}" for p in (REPO / "acms_fmu").glob("*.py") if p.name != "__init__.py"}
-    assert top | modules == placed, f"not in a layer: {sorted((top | modules) - placed)}; " \
-                                    f"no such package: {sorted(placed - top - modules)}"
+    assert top | modules == placed, (
+        f"not in a layer: {sorted((top | modules) - placed)}; no such package: {sorted(placed - top - modules)}"
+    )
     acyclic = [c for c in contracts if c["type"] == "acyclic_siblings"]
     assert acyclic and acyclic[0]["ancestors"] == ["acms_fmu"]
 
@@ -93,8 +101,9 @@ def test_no_module_uses_another_modules_private_names():
         tree = ast.parse(path.read_text(), str(path))
         imported = set()  # local names bound to project modules or to names imported from them
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] in
-                                                     ("acms_fmu", "bridge")):
+            if isinstance(node, ast.ImportFrom) and (
+                node.level or (node.module or "").split(".")[0] in ("acms_fmu", "bridge")
+            ):
                 for alias in node.names:
                     if _private(alias.name):
                         found.append(f"{path.relative_to(REPO)}:{node.lineno}: imports {alias.name}")
@@ -110,5 +119,6 @@ def test_no_module_uses_another_modules_private_names():
                     root = root.value
                 if isinstance(root, ast.Name) and root.id in imported:
                     found.append(f"{path.relative_to(REPO)}:{node.lineno}: reads {ast.unparse(node)}")
-    assert not found, "private names used across modules (make them public where they are defined):\n" + \
-        "\n".join(found)
+    assert not found, "private names used across modules (make them public where they are defined):\n" + "\n".join(
+        found
+    )

@@ -2,6 +2,7 @@
 idempotent and safe after a failed construction, a reset reuses the extracted FMU and
 leaks nothing. Each case runs in a subprocess, since the failures it guards against are
 segfaults and memory growth of the process."""
+
 import subprocess
 import sys
 import textwrap
@@ -20,8 +21,9 @@ RSS_GROWTH_BOUND_KB = 10 * RESETS
 
 
 def run_python(code: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=REPO, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], cwd=REPO, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_close_twice_and_after_a_step_does_not_crash(fmus):
@@ -58,7 +60,8 @@ def test_failed_construction_frees_its_instances_and_extraction(fmus, tmp_path):
 
 
 def test_memory_is_flat_over_hundreds_of_resets(fmus):
-    r = run_python(f"""
+    r = run_python(
+        f"""
         from acms_fmu.bridge.plant_host import FMUPlant
 
         def rss_kb():
@@ -73,7 +76,9 @@ def test_memory_is_flat_over_hundreds_of_resets(fmus):
             p.reset()
         p.step([1.0] * 8, [0.0] * 3)  # the last instances work
         print(rss_kb() - base)
-    """, timeout=600)
+    """,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     growth_kb = int(r.stdout.split()[-1])
     assert growth_kb < RSS_GROWTH_BOUND_KB, f"RSS grew by {growth_kb} kB over {RESETS} resets"

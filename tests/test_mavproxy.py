@@ -13,6 +13,7 @@ MAVProxy runs from its own environment, .venv-mavproxy, which `make test` create
 - MAVProxy/modules/mavproxy_misc.py: `repeat add PERIOD CMD` runs a command periodically
   (the only way to type commands into --non-interactive MAVProxy after it connected).
 """
+
 import os
 import re
 import signal
@@ -54,19 +55,48 @@ def mavproxy_run(fmus, tmp_path_factory):
         pytest.skip(message)
     state = tmp_path_factory.mktemp("mavproxy")
     port = free_udp_port()
-    bridge = subprocess.Popen([sys.executable, "-m", "acms_fmu.cli", "bridge", "gcs", "--udp", f"127.0.0.1:{port}",
-                               "--fmu", str(fmus / "ACMSPlant.fmu"), "--duration", str(CONNECT_TIMEOUT_S + SETTLE_S + WINDOW_S + 10)],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "acms_fmu.cli",
+            "bridge",
+            "gcs",
+            "--udp",
+            f"127.0.0.1:{port}",
+            "--fmu",
+            str(fmus / "ACMSPlant.fmu"),
+            "--duration",
+            str(CONNECT_TIMEOUT_S + SETTLE_S + WINDOW_S + 10),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     commands = "repeat add 2 wp list;repeat add 2 param fetch ACMS_MASS"
-    proxy = subprocess.Popen([str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}", "--non-interactive",
-                              f"--state-basedir={state}", f"--cmd={commands}"], cwd=state,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proxy = subprocess.Popen(
+        [
+            str(MAVPROXY),
+            f"--master=udpin:127.0.0.1:{port}",
+            "--non-interactive",
+            f"--state-basedir={state}",
+            f"--cmd={commands}",
+        ],
+        cwd=state,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         # the window is timed from MAVProxy's first heartbeat, however long the start took
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
-        while not first_heartbeat(state / "mav.tlog") and time.monotonic() < deadline \
-                and proxy.poll() is None and bridge.poll() is None:
+        while (
+            not first_heartbeat(state / "mav.tlog")
+            and time.monotonic() < deadline
+            and proxy.poll() is None
+            and bridge.poll() is None
+        ):
             time.sleep(0.2)
         time.sleep(SETTLE_S + WINDOW_S + TAIL_S)
     finally:

@@ -7,6 +7,7 @@ Independent parts: body velocities and momenta by finite differences of the chai
 (the chain itself is checked against finite differences in test_arm_modes.py), the
 Christoffel form from finite differences of B, the rod of tests/rod_reference.py.
 """
+
 from __future__ import annotations
 
 import math
@@ -57,14 +58,21 @@ def body_poses(model, xi):
     """World positions, rotations, masses and transverse inertias of the arm's bodies."""
     R = rotation_matrix(*xi[3:6])
     pos, rot, _, _ = model.arm.frames(xi[6:], model.body_sigma * model.arm.length)
-    return xi[0:3] + pos @ R.T, np.einsum("ij,bjk->bik", R, rot), model.body_mass, model.constants[MK.MODAL_BODY_INERTIA]
+    return (
+        xi[0:3] + pos @ R.T,
+        np.einsum("ij,bjk->bik", R, rot),
+        model.body_mass,
+        model.constants[MK.MODAL_BODY_INERTIA],
+    )
 
 
 def momenta(model, xi, xi_dot):
     """World linear momentum and angular momentum about the world origin, from the bodies'
     poses differentiated along xi_dot (the UAV as a rigid body of its own)."""
+
     def poses(t):
         return body_poses(model, xi + t * xi_dot)
+
     r, Rb, m, it = poses(0.0)
     v = fd(lambda t: poses(t)[0])
     Rd = fd(lambda t: poses(t)[1])
@@ -86,6 +94,7 @@ def momenta(model, xi, xi_dot):
 def kinetic_energy(model, xi, xi_dot):
     def poses(t):
         return body_poses(model, xi + t * xi_dot)
+
     r, Rb, m, it = poses(0.0)
     v = fd(lambda t: poses(t)[0])
     Rd = fd(lambda t: poses(t)[1])
@@ -95,11 +104,15 @@ def kinetic_energy(model, xi, xi_dot):
         omega = np.array([w[2, 1], w[0, 2], w[1, 0]])
         k += 0.5 * it[j] * (omega @ omega + (Rb[j][:, 2] @ omega) ** 2)
     omega_q = euler_rate_matrix(xi[3], xi[4]) @ xi_dot[3:6]
-    return k + 0.5 * model.params.uav.mass * xi_dot[0:3] @ xi_dot[0:3] \
+    return (
+        k
+        + 0.5 * model.params.uav.mass * xi_dot[0:3] @ xi_dot[0:3]
         + 0.5 * omega_q @ np.diag(model.params.uav.inertia) @ omega_q
+    )
 
 
 # --- parameters, names, dispatch ----------------------------------------------------------
+
 
 def test_modes_and_routing_parameters():
     assert PARAMS.arm.modes == 1 and PARAMS.arm.routing == "continuous"
@@ -127,8 +140,10 @@ def test_modes_and_routing_parameters():
 
 def test_a_one_section_process_never_loads_the_modal_kernels():
     """Issue #10's cold start: ACMSModel and Plant at arm.modes = 1 import nothing modal."""
-    code = ("import sys, numpy as np; from acms_fmu import ACMSModel, Plant; Plant(ACMSModel()).step(0.01); "
-            "print(sorted(m for m in sys.modules if 'modal' in m or 'arm_modes' in m))")
+    code = (
+        "import sys, numpy as np; from acms_fmu import ACMSModel, Plant; Plant(ACMSModel()).step(0.01); "
+        "print(sorted(m for m in sys.modules if 'modal' in m or 'arm_modes' in m))"
+    )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300)
     assert out.stdout.strip() == "[]"
 
@@ -146,6 +161,7 @@ def test_modes_load_from_toml(tmp_path):
 
 # --- the model-check list, 1, 2 and 3 modes -------------------------------------------------
 
+
 def test_mass_matrix_is_the_kinetic_energy_and_regular_when_straight(model):
     for seed, bend in ((1, 0.4), (2, 0.0)):
         xi, xi_dot = random_state(model, seed, bend)
@@ -158,8 +174,10 @@ def test_mass_matrix_is_the_kinetic_energy_and_regular_when_straight(model):
         xi[6:] = tiny
         terms = [model.mass_matrix(xi), model.coriolis_matrix(xi, np.ones_like(xi)), model.gravity_vector(xi)]
         assert all(np.isfinite(t).all() for t in terms)
-        assert np.linalg.eigvalsh(terms[0]).min() > 0.5 * np.linalg.eigvalsh(model.mass_matrix(random_state(
-            model, 3)[0])).min()
+        assert (
+            np.linalg.eigvalsh(terms[0]).min()
+            > 0.5 * np.linalg.eigvalsh(model.mass_matrix(random_state(model, 3)[0])).min()
+        )
         assert model.bending_angle(xi) == pytest.approx(model.arm.bending_angle(xi[6:]), abs=1e-15)
     xi, _ = random_state(model, 3, bend=1.0)
     assert model.bending_angle(xi) == pytest.approx(model.arm.bending_angle(xi[6:]), rel=1e-13)
@@ -197,14 +215,16 @@ def test_power_balance_with_every_input(model):
     xi, xi_dot = random_state(model, 6)
     act = ModalActuation(model)
     rng = np.random.default_rng(7)
-    inp = act.input_vector(thrusts=rng.uniform(0, 15, 8), tensions=(2.0, 0.5, 1.0), torque=(0.1, -0.2, 0.05),
-                           tip_force=(0.3, -0.1, 0.2))
+    inp = act.input_vector(
+        thrusts=rng.uniform(0, 15, 8), tensions=(2.0, 0.5, 1.0), torque=(0.1, -0.2, 0.05), tip_force=(0.3, -0.1, 0.2)
+    )
     u = act.forces(xi, inp)
     acc = model.acceleration(xi, xi_dot, u)
 
     def energy(t):
         k, p = model.energy(xi + t * xi_dot + 0.5 * t * t * acc, xi_dot + t * acc)
         return k + p
+
     dissipation = xi_dot[6:] @ model.damping_force(xi_dot)[6:]
     power = xi_dot @ u - dissipation
     assert fd(energy, 1e-4) == pytest.approx(power, rel=1e-7, abs=1e-9)
@@ -213,12 +233,13 @@ def test_power_balance_with_every_input(model):
     tip_v = fd(lambda t: model.tip_position(xi + t * xi_dot))
     tendon_rate = fd(lambda t: model.arm.tendon_lengths(xi[6:] + t * xi_dot[6:], "disks")[0])
     only = act.forces(xi, act.input_vector(tensions=(2.0, 0.5, 1.0), tip_force=(0.3, -0.1, 0.2)))
-    assert xi_dot @ only == pytest.approx(np.array([0.3, -0.1, 0.2]) @ tip_v - np.array([2.0, 0.5, 1.0]) @ tendon_rate,
-                                          rel=1e-8)
+    assert xi_dot @ only == pytest.approx(
+        np.array([0.3, -0.1, 0.2]) @ tip_v - np.array([2.0, 0.5, 1.0]) @ tendon_rate, rel=1e-8
+    )
     # the state derivative is the same equation
     y = np.concatenate([xi, xi_dot])
     d = MK.modal_state_derivative(y, inp, model.constants)
-    assert np.abs(d[model.n_coordinates:] - acc).max() < 1e-10 * np.abs(acc).max()
+    assert np.abs(d[model.n_coordinates :] - acc).max() < 1e-10 * np.abs(acc).max()
 
 
 @pytest.mark.parametrize("modes", MODES)
@@ -253,8 +274,9 @@ def test_momentum_is_conserved_without_gravity(model):
     P0, H0 = momenta(free, xi, xi_dot)
     np.testing.assert_allclose(free.mass_matrix(xi)[0:3] @ xi_dot, P0, rtol=1e-9)  # conjugate to position
     n = free.n_coordinates
-    y = MK.modal_rk4_advance(np.concatenate([xi, xi_dot]), ModalActuation(free).input_vector(), 0.02, 2.5e-4,
-                             free.constants)
+    y = MK.modal_rk4_advance(
+        np.concatenate([xi, xi_dot]), ModalActuation(free).input_vector(), 0.02, 2.5e-4, free.constants
+    )
     P1, H1 = momenta(free, y[:n], y[n:])
     np.testing.assert_allclose(P1, P0, atol=1e-9 * np.linalg.norm(P0))
     np.testing.assert_allclose(H1, H0, atol=1e-7 * np.linalg.norm(H0))
@@ -291,8 +313,10 @@ def test_locked_arm_is_a_composite_rigid_body(model):
     S = m @ (r - pq)
     d = r - pq
     Ic = R @ np.diag(model.params.uav.inertia) @ R.T + sum(
-        m[k] * (d[k] @ d[k] * np.eye(3) - np.outer(d[k], d[k])) + it[k] * (np.eye(3) + np.outer(Rb[k][:, 2], Rb[k][:, 2]))
-        for k in range(m.size))
+        m[k] * (d[k] @ d[k] * np.eye(3) - np.outer(d[k], d[k]))
+        + it[k] * (np.eye(3) + np.outer(Rb[k][:, 2], Rb[k][:, 2]))
+        for k in range(m.size)
+    )
     T = R @ euler_rate_matrix(xi[3], xi[4])
     skew = np.array([[0, -S[2], S[1]], [S[2], 0, -S[0]], [-S[1], S[0], 0]])
     B = model.mass_matrix(xi)
@@ -318,6 +342,7 @@ def test_landing_gear_on_the_ground_as_today(model):
 
 # --- one mode is today's model ------------------------------------------------------------
 
+
 def test_one_mode_with_continuous_tendons_is_todays_model():
     """Given the constant-curvature model's own bodies, the modal kernels at one mode give its
     B, C, G, U, input forces and accelerations."""
@@ -336,8 +361,13 @@ def test_one_mode_with_continuous_tendons_is_todays_model():
             a, b = getattr(modal, name)(xi, xi_dot), getattr(cc, name)(xi, xi_dot)
             assert np.abs(a - b).max() < 1e-10 * np.abs(b).max(), name
         assert modal.energy(xi, xi_dot) == pytest.approx(cc.energy(xi, xi_dot), rel=1e-12)
-        loads = dict(thrusts=rng.uniform(0, 15, 8), tensions=(2.0, 0.0, 1.5), torque=(0.1, 0.2, -0.1),
-                     tip_force=(0.2, -0.3, 0.1), force=(1.0, 0.0, -2.0))
+        loads = dict(
+            thrusts=rng.uniform(0, 15, 8),
+            tensions=(2.0, 0.0, 1.5),
+            torque=(0.1, 0.2, -0.1),
+            tip_force=(0.2, -0.3, 0.1),
+            force=(1.0, 0.0, -2.0),
+        )
         u = act.forces(xi, act.input_vector(**loads))
         assert np.abs(modal_act.forces(xi, modal_act.input_vector(**loads)) - u).max() < 1e-12 * np.abs(u).max()
         a, b = modal.acceleration(xi, xi_dot, u), cc.acceleration(xi, xi_dot, u)
@@ -348,6 +378,7 @@ def test_one_mode_with_continuous_tendons_is_todays_model():
 
 
 # --- against the rod: the hovering vehicle --------------------------------------------------
+
 
 def test_hovering_vehicle_with_a_pulled_tendon_meets_the_rod():
     """Torque-free hover with 2 N on tendon 1 routed through the disks (issue #14: the rod's
@@ -375,14 +406,17 @@ def test_hovering_vehicle_with_a_pulled_tendon_meets_the_rod():
     roll, pitch = sol.x[0:2]
     bending = model.bending_angle(state(sol.x))
     rod_roll, rod_pitch, rod_shape = hover_equilibrium(RodArm.from_params(PARAMS), tensions=(2.0, 0.0, 0.0))
-    print(f"\nhover, 3 modes: bending {bending:.5f} rad (rod {rod_shape.bending_angle:.5f}), "
-          f"pitch {pitch:.5f} rad (rod {rod_pitch:.5f})")
+    print(
+        f"\nhover, 3 modes: bending {bending:.5f} rad (rod {rod_shape.bending_angle:.5f}), "
+        f"pitch {pitch:.5f} rad (rod {rod_pitch:.5f})"
+    )
     assert bending == pytest.approx(rod_shape.bending_angle, rel=1e-3)  # found: -0.03 %
     assert pitch == pytest.approx(rod_pitch, rel=1e-3)  # found: -0.01 %
     assert abs(roll) < 1e-9
 
 
 # --- the plant -----------------------------------------------------------------------------
+
 
 def test_plant_refusals_name_what_is_wrong():
     """A modal Plant: genalpha unless told otherwise; the bending limit on the total turning (a

@@ -2,6 +2,7 @@
 
 Numbers in comments are the check numbers of that table.
 """
+
 import math
 
 import numpy as np
@@ -36,8 +37,10 @@ def test_mass_matrix_symmetric_positive_definite(model, state):
 
 def test_mass_matrix_stays_regular_at_straight_arm(model):
     """In the paper's (q1, q2) chart the q2 row scales with q1^2; in (ux, uy) it must not."""
+
     def lam_min(theta):
         return np.linalg.eigvalsh(model.mass_matrix([0, 0, 0, 0.2, -0.1, 0.3, theta, 0]))[0]
+
     base = lam_min(0.3)
     for theta in (1e-2, 1e-5, 1e-9, 0.0):
         assert lam_min(theta) > 0.5 * base
@@ -67,8 +70,7 @@ def test_coriolis_skew_symmetry_and_christoffel_vector(model, state):
     assert np.max(np.abs(N + N.T)) <= 1e-7 * np.max(np.abs(Bd)) + floor
     # C xi_dot = B_dot xi_dot - 1/2 grad(xi_dot^T B xi_dot)
     h = 1e-4
-    grad = np.array([ref.fd4(lambda t: xi_dot @ model.mass_matrix(xi + t * e) @ xi_dot, h)
-                     for e in np.eye(8)])
+    grad = np.array([ref.fd4(lambda t: xi_dot @ model.mass_matrix(xi + t * e) @ xi_dot, h) for e in np.eye(8)])
     expected = Bd @ xi_dot - 0.5 * grad
     tol = 1e-7 * np.max(np.abs(expected)) + floor * (1 + np.max(np.abs(xi_dot))) ** 2
     assert np.max(np.abs(C @ xi_dot - expected)) <= tol
@@ -227,8 +229,10 @@ def test_massless_arm_reduces_to_newton_euler():
         w_dot = np.linalg.solve(I, tau - np.cross(w, I @ w))
         # omega = Q phi_dot  =>  phi_ddot = Q^-1 (omega_dot - Q_dot phi_dot)
         Q = np.column_stack([ref.body_rates(xi, e) for e in np.eye(8)[3:6]])
-        Qd_phid = ref.fd4(lambda t: np.column_stack([ref.body_rates(xi + t * xi_dot, e) for e in np.eye(8)[3:6]]),
-                          1e-3) @ xi_dot[3:6]
+        Qd_phid = (
+            ref.fd4(lambda t: np.column_stack([ref.body_rates(xi + t * xi_dot, e) for e in np.eye(8)[3:6]]), 1e-3)
+            @ xi_dot[3:6]
+        )
         phi_dd = np.linalg.solve(Q, w_dot - Qd_phid)
         np.testing.assert_allclose(acc_uav[0:3], p_dd, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(acc_uav[3:6], phi_dd, rtol=1e-6, atol=1e-6)
@@ -242,8 +246,10 @@ def test_locked_arm_is_composite_rigid_body(model, state):
     pq, R = xi[0:3], ref.uav_rotation(xi)
     M = sum(m for _, _, m, _ in poses)
     S = sum(m * (r - pq) for r, _, m, _ in poses)  # first moment about the UAV origin, world
-    Ic = sum(m * ((r - pq) @ (r - pq) * np.eye(3) - np.outer(r - pq, r - pq)) + Rb @ np.diag(I) @ Rb.T
-             for r, Rb, m, I in poses)
+    Ic = sum(
+        m * ((r - pq) @ (r - pq) * np.eye(3) - np.outer(r - pq, r - pq)) + Rb @ np.diag(I) @ Rb.T
+        for r, Rb, m, I in poses
+    )
     T = np.column_stack([R @ ref.body_rates(xi, e) for e in np.eye(8)[3:6]])  # world rates per phi_dot
     skew = np.array([[0, -S[2], S[1]], [S[2], 0, -S[0]], [-S[1], S[0], 0]])
     B = model.mass_matrix(xi)
@@ -255,8 +261,9 @@ def test_locked_arm_is_composite_rigid_body(model, state):
 # 10 ------------------------------------------------------------------------------
 @pytest.mark.parametrize("factor", [1.0, 4.0])
 def test_static_tendon_pull(factor):
-    params = ACMSParams().replace(**{"environment.gravity": 0.0, "arm.elastic_factor": factor,
-                                     "arm.bending_damping": 0.013})  # about critical
+    params = ACMSParams().replace(
+        **{"environment.gravity": 0.0, "arm.elastic_factor": factor, "arm.bending_damping": 0.013}
+    )  # about critical
     model = ACMSModel(params)
     act = Actuation(params)
     F = 2.0
@@ -268,17 +275,25 @@ def test_static_tendon_pull(factor):
     u = act.generalized_forces(xi, np.zeros(8), [F, 0, 0])
     dt = 0.002
     for _ in range(4000):
+
         def arm_acc(q, qd):
-            x = xi.copy(); x[6:8] = q
-            v = np.zeros(8); v[6:8] = qd
+            x = xi.copy()
+            x[6:8] = q
+            v = np.zeros(8)
+            v[6:8] = qd
             B = model.mass_matrix(x)
             rhs = u - model.coriolis_vector(x, v) - model.gravity_vector(x) - model.damping_force(v)
             return np.linalg.solve(B[6:8, 6:8], rhs[6:8])
+
         q, qd = xi[6:8].copy(), xi_dot[6:8].copy()
-        k1 = arm_acc(q, qd); l1 = qd
-        k2 = arm_acc(q + dt / 2 * l1, qd + dt / 2 * k1); l2 = qd + dt / 2 * k1
-        k3 = arm_acc(q + dt / 2 * l2, qd + dt / 2 * k2); l3 = qd + dt / 2 * k2
-        k4 = arm_acc(q + dt * l3, qd + dt * k3); l4 = qd + dt * k3
+        k1 = arm_acc(q, qd)
+        l1 = qd
+        k2 = arm_acc(q + dt / 2 * l1, qd + dt / 2 * k1)
+        l2 = qd + dt / 2 * k1
+        k3 = arm_acc(q + dt / 2 * l2, qd + dt / 2 * k2)
+        l3 = qd + dt / 2 * k2
+        k4 = arm_acc(q + dt * l3, qd + dt * k3)
+        l4 = qd + dt * k3
         xi[6:8] = q + dt / 6 * (l1 + 2 * l2 + 2 * l3 + l4)
         xi_dot[6:8] = qd + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     assert np.linalg.norm(xi_dot[6:8]) < 1e-6
@@ -299,9 +314,13 @@ def test_allocation_columns_and_rank():
         np.testing.assert_allclose(A[0:3, i - 1], f, atol=1e-15)
         np.testing.assert_allclose(A[3:6, i - 1], np.cross(r, f) + gam * k * f, atol=1e-15)
         # eq. 30 with the lost d restored
-        tau30 = np.array([math.sin(th) * (d * math.cos(c) - k * math.sin(c)),
-                          math.cos(th) * (-d * math.cos(c) + k * math.sin(c)),
-                          gam * (d * math.sin(c) + k * math.cos(c))])
+        tau30 = np.array(
+            [
+                math.sin(th) * (d * math.cos(c) - k * math.sin(c)),
+                math.cos(th) * (-d * math.cos(c) + k * math.sin(c)),
+                gam * (d * math.sin(c) + k * math.cos(c)),
+            ]
+        )
         np.testing.assert_allclose(A[3:6, i - 1], tau30, atol=1e-15)
     w = A @ np.full(n, 5.0)
     np.testing.assert_allclose(w[[0, 1, 3, 4, 5]], 0, atol=1e-12)

@@ -2,6 +2,7 @@
 ordinary parameters; the modal FMU steps as the in-process modal Plant, refuses a bad mode
 count by name, round-trips its state; every plant FMU outputs the backbone's shape; the
 closed loop flies a 3-mode plant through the FMUs."""
+
 import math
 import subprocess
 import sys
@@ -45,11 +46,16 @@ def test_the_modal_fmu_steps_as_the_in_process_modal_plant(fmus):
     assert abs(s.get("position", 3)[2]) < 2e-3  # hover: the arm's swing moves the UAV little
     assert s.get("arm.q1")[0] > 0.1  # tendon 1 bends the arm
     assert np.abs(s.get("arm.modes_u", 4)).max() > 1e-4  # and the higher modes take part
-    np.testing.assert_allclose(s.get("arm.tip_position", 3), model.arm_points(xi, [model.params.arm.length])[0],
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        s.get("arm.tip_position", 3), model.arm_points(xi, [model.params.arm.length])[0], rtol=0, atol=1e-12
+    )
     length = model.params.arm.length
-    np.testing.assert_allclose(s.get("arm.backbone", 9).reshape(3, 3),
-                               model.arm_points(xi, [f * length for f in BACKBONE_FRACTIONS]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        s.get("arm.backbone", 9).reshape(3, 3),
+        model.arm_points(xi, [f * length for f in BACKBONE_FRACTIONS]),
+        rtol=0,
+        atol=1e-12,
+    )
     kinetic, potential = model.energy(ref.xi, ref.xi_dot)
     assert s.get("energy")[0] == pytest.approx(kinetic + potential, abs=1e-12)
     # the tip velocity: the tip position's time derivative
@@ -57,7 +63,9 @@ def test_the_modal_fmu_steps_as_the_in_process_modal_plant(fmus):
     v_tip = s.get("arm.tip_velocity", 3)
     h = 1e-4
     s.step(h)
-    np.testing.assert_allclose((s.get("arm.tip_position", 3) - tip0) / h, v_tip, atol=2e-3 * max(1, np.abs(v_tip).max()))
+    np.testing.assert_allclose(
+        (s.get("arm.tip_position", 3) - tip0) / h, v_tip, atol=2e-3 * max(1, np.abs(v_tip).max())
+    )
     s.close()
 
 
@@ -75,10 +83,16 @@ def test_the_modal_fmu_falls_without_thrust_and_reads_its_imu(fmus):
     s.close()
 
 
-@pytest.mark.parametrize("params, name", [({"arm.modes": 7}, "arm.modes"), ({"arm.modes": 0}, "arm.modes"),
-                                          ({"arm.routing": 2}, "arm.routing"),
-                                          ({**MODAL, "integrator.method": 1}, "integrator.method"),
-                                          ({"integrator.method": 2}, "integrator.method")])
+@pytest.mark.parametrize(
+    "params, name",
+    [
+        ({"arm.modes": 7}, "arm.modes"),
+        ({"arm.modes": 0}, "arm.modes"),
+        ({"arm.routing": 2}, "arm.routing"),
+        ({**MODAL, "integrator.method": 1}, "integrator.method"),
+        ({"integrator.method": 2}, "integrator.method"),
+    ],
+)
 def test_bad_mode_settings_are_refused_at_initialization_by_name(fmus, params, name):
     s = Slave(fmus / "ACMSPlant.fmu", "bad", params)
     assert s.init_status == FMI2_ERROR
@@ -88,8 +102,11 @@ def test_bad_mode_settings_are_refused_at_initialization_by_name(fmus, params, n
 
 
 def test_the_shape_outputs_of_the_one_section_plant_are_its_model_geometry(fmus):
-    s = Slave(fmus / "ACMSPlant.fmu", "shape", {"initial.xi[4]": 0.2, "initial.xi[6]": 0.5, "initial.xi[7]": 0.6,
-                                                "initial.xi[8]": -0.3})
+    s = Slave(
+        fmus / "ACMSPlant.fmu",
+        "shape",
+        {"initial.xi[4]": 0.2, "initial.xi[6]": 0.5, "initial.xi[7]": 0.6, "initial.xi[8]": -0.3},
+    )
     s.set(thrust=[HOVER] * 8, tension=[0.0, 1.0, 0.0])
     for _ in range(5):
         assert s.step() == 0
@@ -100,9 +117,13 @@ def test_the_shape_outputs_of_the_one_section_plant_are_its_model_geometry(fmus)
     np.testing.assert_allclose(s.get("arm.backbone", 9).reshape(3, 3), points, rtol=0, atol=1e-12)
     q = s.get("arm.tip_quaternion", 4)
     w, x, y, z = q
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     np.testing.assert_allclose(R, model.tip_frame(xi), rtol=0, atol=1e-12)
     assert q[0] >= 0 and np.linalg.norm(q) == pytest.approx(1.0, abs=1e-14)
     np.testing.assert_array_equal(s.get("arm.modes_u", 6), 0.0)  # one section: no higher modes
@@ -122,8 +143,15 @@ def test_a_modal_fmu_state_round_trips(fmus):
         slave.t = t
         for _ in range(20):
             assert slave.step() == 0
-        return np.concatenate([slave.get("xi", 8), slave.get("arm.modes_u", 6), slave.get("arm.modes_u_dot", 6),
-                               slave.get("arm.backbone", 9), slave.get("energy")])
+        return np.concatenate(
+            [
+                slave.get("xi", 8),
+                slave.get("arm.modes_u", 6),
+                slave.get("arm.modes_u_dot", 6),
+                slave.get("arm.backbone", 9),
+                slave.get("energy"),
+            ]
+        )
 
     state = s.fmu.getFMUstate()
     blob = s.fmu.serializeFMUstate(state)
@@ -148,8 +176,9 @@ def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):
     block = np.r_[[HOVER] * 8, 1.0, 0.0, 0.0, np.zeros(12)]  # thrusts, tensions, loads, wind
     s.set(thrust=block[:8], tension=block[8:11])
     act = ref.actuation
-    inp = pack_inputs(block, act.D_ten, ref.model.params.rotors.max_thrust, ref.model.params.tendons.max_tension,
-                      ref.model.constants)[0]
+    inp = pack_inputs(
+        block, act.D_ten, ref.model.params.rotors.max_thrust, ref.model.params.tendons.max_tension, ref.model.constants
+    )[0]
     for _ in range(50):
         assert s.step() == 0
         ref.step_inputs(0.01, inp)
@@ -160,12 +189,15 @@ def test_the_one_section_plant_fmu_is_the_one_section_plant_bit_for_bit(fmus):
 def test_a_one_section_plant_fmu_imports_nothing_modal(fmus):
     """Issue #10's cold start: stepping a one-section plant FMU and reading every output
     (the shape's too) loads no modal module."""
-    code = ("import sys; sys.path.insert(0, 'tests'); from test_fmu import Slave; "
-            f"s = Slave({str(fmus / 'ACMSPlant.fmu')!r}, 'cold'); s.set(thrust=[5.0] * 8); s.step(); "
-            "s.get('arm.backbone', 9); s.get('energy'); "
-            "print(sorted(m for m in sys.modules if 'modal' in m or 'arm_modes' in m)); s.close()")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300,
-                         cwd=ROOT)
+    code = (
+        "import sys; sys.path.insert(0, 'tests'); from test_fmu import Slave; "
+        f"s = Slave({str(fmus / 'ACMSPlant.fmu')!r}, 'cold'); s.set(thrust=[5.0] * 8); s.step(); "
+        "s.get('arm.backbone', 9); s.get('energy'); "
+        "print(sorted(m for m in sys.modules if 'modal' in m or 'arm_modes' in m)); s.close()"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
     assert out.stdout.strip().splitlines()[-1] == "[]"
 
 
@@ -248,8 +280,9 @@ def test_bridge_cli_takes_plant_parameters():
     from acms_fmu.model.params import ParameterError
 
     for link in ("px4", "gcs"):
-        args = build_parser().parse_args(["bridge", link, "--set", "plant.arm.modes=3", "--set",
-                                          "plant.arm.routing=disks"])
+        args = build_parser().parse_args(
+            ["bridge", link, "--set", "plant.arm.modes=3", "--set", "plant.arm.routing=disks"]
+        )
         p = _plant_params(args)
         assert (p.arm.modes, p.arm.routing) == (3, "disks")
     with pytest.raises(ParameterError, match="arm.modes"):

@@ -12,6 +12,7 @@ was integrated by ros2 or rk4 at the 2 ms step, whose damping of the fast modes 
 0.2 ms sub-steps misses by 1.8 rad too; issue #23.) The compiled and the Python loop agree to
 1e-7.
 """
+
 import subprocess
 import sys
 
@@ -143,8 +144,9 @@ class ShapeRecordingController(MyController):
 
 
 def test_controller_gets_the_pose_and_mode_0():
-    scenario = load_scenario("helix", ["duration=0.1", "controller.class=test_modes_sim:ShapeRecordingController"]
-                             + MODAL)
+    scenario = load_scenario(
+        "helix", ["duration=0.1", "controller.class=test_modes_sim:ShapeRecordingController"] + MODAL
+    )
     _, metrics = run_closed_loop(scenario, progress=False)
     assert metrics["status"] == "completed"
     assert ShapeRecordingController.seen == {(8, 8)}
@@ -209,8 +211,7 @@ def test_the_bending_guard_refuses_the_same_modal_step_in_both_loops():
     Plant.bending measures it (the backbone's total turning), and words the refusal as the
     Plant's IntegrationError. With the end stop off (stiffness 0) the helix, which bends the
     arm's mode 0 to 1.8 rad by 1.5 s, passes 0.2 + 1 rad."""
-    scenario = load_scenario("helix", ["duration=2", "plant.arm.max_bending=0.2", "plant.arm.stop_stiffness=0"]
-                             + MODAL)
+    scenario = load_scenario("helix", ["duration=2", "plant.arm.max_bending=0.2", "plant.arm.stop_stiffness=0"] + MODAL)
     rc, mc = run_closed_loop(scenario, progress=False)
     rp, mp = run_closed_loop(scenario, progress=False, python_loop=True)
     assert mc["status"] == mp["status"] == "diverged"

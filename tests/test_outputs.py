@@ -1,6 +1,7 @@
 """Outputs describe themselves (issue 11, item 14): the resolved scenario and the version
 beside the results, figures titled with the run, errors after the transient visible, q2
 unwrapped, the 3-D path to scale, and a cold start that says it compiles."""
+
 import io
 import json
 
@@ -15,8 +16,14 @@ from acms_fmu.sim.figures import figures
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import run_closed_loop
 
-SETS = ["--set", "uncertainty.uav_mass_scale=1.2", "--set", "controller.adaptation=false", "--set",
-        "plant.arm.length=0.55"]
+SETS = [
+    "--set",
+    "uncertainty.uav_mass_scale=1.2",
+    "--set",
+    "controller.adaptation=false",
+    "--set",
+    "plant.arm.length=0.55",
+]
 
 
 def _title(png) -> str:
@@ -52,14 +59,33 @@ def test_reproduce_titles_name_each_run(tmp_path, capsys):
 
 
 def test_cosim_and_demo_write_version_and_settings(tmp_path, fmus, capsys):
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "0.05", "--out", str(tmp_path / "c"),
-                 "--quiet", "--set", "controller.adaptation=false"]) == 0
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "0.05",
+                "--out",
+                str(tmp_path / "c"),
+                "--quiet",
+                "--set",
+                "controller.adaptation=false",
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "c" / "metrics.json").read_text())["acms_version"] == package_version()
     assert load_scenario(str(tmp_path / "c" / "scenario.toml")).gains.adaptation is False
     assert "(FMUs)" in _title(tmp_path / "c" / "states.png")
     assert main(["demo", "--duration", "0.6", "--tension", "3", "--out", str(tmp_path / "d"), "--quiet"]) == 0
     m = json.loads((tmp_path / "d" / "metrics.json").read_text())
-    assert m["acms_version"] == package_version() and m["params"]["tendons"]["max_tension"] == ACMSParams().tendons.max_tension
+    assert (
+        m["acms_version"] == package_version()
+        and m["params"]["tendons"]["max_tension"] == ACMSParams().tendons.max_tension
+    )
     assert "[arm]" in (tmp_path / "d" / "params.toml").read_text()
     assert "3 N" in _title(tmp_path / "d" / "openloop.png")
 
@@ -94,7 +120,7 @@ def test_q2_is_unwrapped(infinity_run):
     ax = [a for a in fig.axes if a.get_ylabel() == "q2 [rad]"][0]
     for line in ax.get_lines():
         y = line.get_ydata()
-        assert np.max(y) > 2 * np.pi and np.max(np.abs(np.diff(y[tab["t"][:len(y)] > 1.0]))) < 0.1
+        assert np.max(y) > 2 * np.pi and np.max(np.abs(np.diff(y[tab["t"][: len(y)] > 1.0]))) < 0.1
 
 
 def test_path_axes_are_to_scale(infinity_run):
@@ -125,12 +151,14 @@ def test_demo_says_it_compiles_before_it_builds_the_model(tmp_path, monkeypatch,
     import sys
 
     from acms_fmu.sim import demo
+
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "empty"))  # kernels_cached(): a cold start
     real = demo.make_model
 
     def build(params):
         print("<building the model>", file=sys.stderr, flush=True)
         return real(params)
+
     monkeypatch.setattr(demo, "make_model", build)
     assert main(["demo", "--duration", "0.02", "--out", str(tmp_path / "d")]) == 0
     err = capsys.readouterr().err
@@ -143,6 +171,7 @@ def test_demo_says_it_compiles_before_it_builds_the_model(tmp_path, monkeypatch,
 
 def test_a_cold_start_puts_dots_while_it_compiles_and_returns_what_was_built(tmp_path, monkeypatch):
     import time
+
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     err = io.StringIO()
     built = compiling_notice(lambda: time.sleep(0.35) or "model", stream=err, tick=0.1)

@@ -18,24 +18,27 @@ def test_defaults_are_model_md():
     assert p.environment.gravity == 9.80665
 
 
-@pytest.mark.parametrize("build, name", [
-    (lambda: UAVParams(mass=-1.0), "uav.mass"),
-    (lambda: UAVParams(mass=float("nan")), "uav.mass"),
-    (lambda: UAVParams(inertia=(0.1, 0.0, 0.1)), "uav.inertia"),
-    (lambda: UAVParams(inertia=(0.06, 0.065, 0.13)), "uav.inertia"),
-    (lambda: RotorParams(count=3), "rotors.count"),
-    (lambda: RotorParams(cant_deg=90.0), "rotors.cant_deg"),
-    (lambda: RotorParams(cant_deg=-1.0), "rotors.cant_deg"),
-    (lambda: RotorParams(max_thrust=0.0), "rotors.max_thrust"),
-    (lambda: RotorParams(spin_signs=(1, -1)), "rotors.spin_signs"),
-    (lambda: ArmParams(length=0.0), "arm.length"),
-    (lambda: ArmParams(youngs_modulus=-2.0), "arm.youngs_modulus"),
-    (lambda: ArmParams(quadrature_nodes=0), "arm.quadrature_nodes"),
-    (lambda: ArmParams(disk_count=2.5), "arm.disk_count"),
-    (lambda: ArmParams(density=0.0, disk_mass=0.0), "arm.density"),
-    (lambda: TendonParams(offset=0.0), "tendons.offset"),
-    (lambda: TendonParams(angles_deg=(0.0, 10.0, 20.0)), "tendons.angles_deg"),
-])
+@pytest.mark.parametrize(
+    "build, name",
+    [
+        (lambda: UAVParams(mass=-1.0), "uav.mass"),
+        (lambda: UAVParams(mass=float("nan")), "uav.mass"),
+        (lambda: UAVParams(inertia=(0.1, 0.0, 0.1)), "uav.inertia"),
+        (lambda: UAVParams(inertia=(0.06, 0.065, 0.13)), "uav.inertia"),
+        (lambda: RotorParams(count=3), "rotors.count"),
+        (lambda: RotorParams(cant_deg=90.0), "rotors.cant_deg"),
+        (lambda: RotorParams(cant_deg=-1.0), "rotors.cant_deg"),
+        (lambda: RotorParams(max_thrust=0.0), "rotors.max_thrust"),
+        (lambda: RotorParams(spin_signs=(1, -1)), "rotors.spin_signs"),
+        (lambda: ArmParams(length=0.0), "arm.length"),
+        (lambda: ArmParams(youngs_modulus=-2.0), "arm.youngs_modulus"),
+        (lambda: ArmParams(quadrature_nodes=0), "arm.quadrature_nodes"),
+        (lambda: ArmParams(disk_count=2.5), "arm.disk_count"),
+        (lambda: ArmParams(density=0.0, disk_mass=0.0), "arm.density"),
+        (lambda: TendonParams(offset=0.0), "tendons.offset"),
+        (lambda: TendonParams(angles_deg=(0.0, 10.0, 20.0)), "tendons.angles_deg"),
+    ],
+)
 def test_invalid_values_name_the_parameter(build, name):
     with pytest.raises(ParameterError, match=name.replace(".", r"\.")):
         build()
@@ -63,12 +66,15 @@ def test_default_inertia_is_the_octarotor_estimate_and_physical():
     assert i[2] > 0.9 * (i[0] + i[1])  # nearly flat, as a multirotor is
 
 
-@pytest.mark.parametrize("inertia, axis, rest", [
-    ((0.06, 0.065, 0.13), "Izz", "Ixx + Iyy = 0.125"),  # RotorS neo11, the old default
-    ((0.2, 0.05, 0.1), "Ixx", "Iyy + Izz = 0.15"),
-    ((0.05, 0.2, 0.1), "Iyy", "Ixx + Izz = 0.15"),
-    ((0.1, 0.2, 0.3 * (1 + 1e-9)), "Izz", "Ixx + Iyy = 0.3"),  # past the round-off tolerance
-])
+@pytest.mark.parametrize(
+    "inertia, axis, rest",
+    [
+        ((0.06, 0.065, 0.13), "Izz", "Ixx + Iyy = 0.125"),  # RotorS neo11, the old default
+        ((0.2, 0.05, 0.1), "Ixx", "Iyy + Izz = 0.15"),
+        ((0.05, 0.2, 0.1), "Iyy", "Ixx + Izz = 0.15"),
+        ((0.1, 0.2, 0.3 * (1 + 1e-9)), "Izz", "Ixx + Iyy = 0.3"),  # past the round-off tolerance
+    ],
+)
 def test_non_physical_inertia_is_refused_by_the_triangle_rule(inertia, axis, rest):
     with pytest.raises(ParameterError, match=r"uav\.inertia = .*triangle inequality") as err:
         UAVParams(inertia=inertia)
@@ -89,6 +95,7 @@ def test_non_physical_inertia_is_refused_wherever_it_enters(tmp_path, capsys):
     from acms_fmu.cli import main
     from acms_fmu.studies.campaign import expand, load_spec
     from acms_fmu.sim.scenario import load_scenario
+
     bad = "[0.06, 0.065, 0.13]"
     params = tmp_path / "p.toml"
     params.write_text(f"[uav]\ninertia = {bad}\n")
@@ -97,8 +104,10 @@ def test_non_physical_inertia_is_refused_wherever_it_enters(tmp_path, capsys):
     with pytest.raises(ParameterError, match=r"plant\.uav\.inertia = .*triangle inequality"):
         load_scenario("helix", [f"plant.uav.inertia={bad}"])
     spec = tmp_path / "c.toml"
-    spec.write_text(f'scenario = "helix"\nsamples = 4\nseed = 1\n[factors]\n'
-                    f'"plant.uav.inertia" = {{ choice = [[0.069, 0.07, 0.13], {bad}] }}\n')
+    spec.write_text(
+        f'scenario = "helix"\nsamples = 4\nseed = 1\n[factors]\n'
+        f'"plant.uav.inertia" = {{ choice = [[0.069, 0.07, 0.13], {bad}] }}\n'
+    )
     with pytest.raises(ParameterError, match=r"plant\.uav\.inertia = .*triangle inequality"):
         expand(load_spec(spec))  # the spec is refused before any run starts
     assert main(["campaign", str(spec), "--out", str(tmp_path / "out")]) == 2

@@ -1,5 +1,6 @@
 """A payload grasped and released at the arm tip at run time (issue #22): its weight and
 inertia in the coupled dynamics, the scenario's [[events]], the hover thrust it costs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,9 +48,14 @@ def test_grasp_refused_by_name():
 
 
 def hover_thrust(events, python_loop=False):
-    data = {"name": "payload", "duration": 24.0, "step": 0.01,
-            "trajectory": {"kind": "hover", "position": HOVER}, "initial": {"position": HOVER},
-            "events": events}
+    data = {
+        "name": "payload",
+        "duration": 24.0,
+        "step": 0.01,
+        "trajectory": {"kind": "hover", "position": HOVER},
+        "initial": {"position": HOVER},
+        "events": events,
+    }
     rec, metrics = run_closed_loop(build_scenario(data), progress=False, python_loop=python_loop)
     assert metrics["status"] == "completed"
     tab = rec.table()
@@ -74,9 +80,11 @@ def test_a_dropped_payload_changes_the_hover_thrust_by_m_g():
 
 def test_events_refused_by_name():
     base = {"name": "e", "duration": 1.0, "step": 0.01}
-    for events, message in (([{"at": 2.0, "grasp": 0.1}], r"events\[1\].at"),
-                            ([{"at": 0.5, "grasp": -1}], r"events\[1\].grasp"),
-                            ([{"at": 0.5}], r"events\[1\]"),
-                            ({"at": 0.5}, "events")):
+    for events, message in (
+        ([{"at": 2.0, "grasp": 0.1}], r"events\[1\].at"),
+        ([{"at": 0.5, "grasp": -1}], r"events\[1\].grasp"),
+        ([{"at": 0.5}], r"events\[1\]"),
+        ({"at": 0.5}, "events"),
+    ):
         with pytest.raises(ParameterError, match=message):
             build_scenario({**base, "events": events})

@@ -71,11 +71,9 @@ def test_integrator_settings_are_validated():
         IntegratorSettings(max_step=0.0)
 
 
-
 def test_warm_up_changes_nothing(model):
     for method in ("rk4", "dopri5"):
-        plant = Plant(model, xi0=[0.1, 0.2, 0.3, 0.1, -0.1, 0.2, 0.5, -0.3],
-                      integrator=IntegratorSettings(method))
+        plant = Plant(model, xi0=[0.1, 0.2, 0.3, 0.1, -0.1, 0.2, 0.5, -0.3], integrator=IntegratorSettings(method))
         plant.step(0.01, thrusts=[5.0] * 8)
         before = plant.snapshot()
         plant.warm_up()

@@ -1,6 +1,7 @@
 """Your own controller and trajectory: the interfaces, loading by name, the templates, the
 PD example flying the helix in process (acms simulate --controller) and through its FMU
 (acms build-controller-fmu, acms cosim --controller-fmu)."""
+
 from __future__ import annotations
 
 import json
@@ -45,18 +46,31 @@ def test_builtin_controller_and_trajectories_conform():
 
 def test_templates_run_through_the_loop():
     # the controller template cancels gravity and the arm's elasticity: from rest it holds
-    s = build_scenario({"duration": 1.0, "initial": {"q1": 0.4, "q2": 0.3},
-                        "controller": {"class": "acms_fmu.control.controller_template:MyController"}})
+    s = build_scenario(
+        {
+            "duration": 1.0,
+            "initial": {"q1": 0.4, "q2": 0.3},
+            "controller": {"class": "acms_fmu.control.controller_template:MyController"},
+        }
+    )
     rec, m = run_closed_loop(s, progress=False)
     assert m["status"] == "completed" and rec.k == 101
     tab = rec.table()
-    drift = max(np.max(np.abs(tab[n] - x0)) for n, x0 in zip(("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy"),
-                                                             s.initial_xi))
+    drift = max(
+        np.max(np.abs(tab[n] - x0)) for n, x0 in zip(("x", "y", "z", "roll", "pitch", "yaw", "ux", "uy"), s.initial_xi)
+    )
     assert drift < 1e-6
     assert not np.any(tab["delta_x"]) and not np.any(tab["thrust_saturated"])  # optional fields: zero
     # the trajectory template, flown by the built-in controller
-    s = build_scenario({"duration": 2.0, "trajectory": {"class": "acms_fmu.control.trajectory_template:MyTrajectory",
-                                                        "options": {"height": 1.0, "rise_time": 4.0, "q1": 0.0}}})
+    s = build_scenario(
+        {
+            "duration": 2.0,
+            "trajectory": {
+                "class": "acms_fmu.control.trajectory_template:MyTrajectory",
+                "options": {"height": 1.0, "rise_time": 4.0, "q1": 0.0},
+            },
+        }
+    )
     rec, m = run_closed_loop(s, progress=False)
     tab = rec.table()
     assert m["status"] == "completed"
@@ -65,10 +79,13 @@ def test_templates_run_through_the_loop():
 
 
 def test_loading_errors_name_the_option_or_key(in_repo):
-    cases = [("nosuch.module:X", "no module 'nosuch'"), ("examples.pd_controller:Nope", "has no 'Nope'"),
-             ("examples.pd_controller", "must be \"package.module:Class\""),
-             ("plugin_controllers:NotAController", "is not a controller"),
-             ("examples.pd_controller:BANDWIDTH", "not a class")]
+    cases = [
+        ("nosuch.module:X", "no module 'nosuch'"),
+        ("examples.pd_controller:Nope", "has no 'Nope'"),
+        ("examples.pd_controller", 'must be "package.module:Class"'),
+        ("plugin_controllers:NotAController", "is not a controller"),
+        ("examples.pd_controller:BANDWIDTH", "not a class"),
+    ]
     for spec, what in cases:
         with pytest.raises(ParameterError, match="--controller") as exc:
             load_controller_class(spec)
@@ -96,8 +113,10 @@ def test_a_result_of_the_wrong_shape_ends_the_run_naming_the_key():
 
 
 def test_scenario_shows_the_class_and_round_trips(in_repo, tmp_path, capsys):
-    assert main(["scenario", "helix", "--set", f"controller.class={PD}", "--set",
-                 "controller.options.damping_ratio=0.9"]) == 0
+    assert (
+        main(["scenario", "helix", "--set", f"controller.class={PD}", "--set", "controller.options.damping_ratio=0.9"])
+        == 0
+    )
     text = capsys.readouterr().out
     assert f'class = "{PD}"' in text and "damping_ratio = 0.9" in text
     assert "bandwidth" not in text  # the built-in controller's keys do not apply
@@ -116,8 +135,23 @@ def pd_in_process(tmp_path_factory):
     out = tmp_path_factory.mktemp("pd")
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(ROOT)
-        assert main(["simulate", "helix", "--duration", "10", "--controller", PD, "--out", str(out), "--quiet",
-                     "--no-replay"]) == 0
+        assert (
+            main(
+                [
+                    "simulate",
+                    "helix",
+                    "--duration",
+                    "10",
+                    "--controller",
+                    PD,
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    "--no-replay",
+                ]
+            )
+            == 0
+        )
     return out
 
 
@@ -145,11 +179,31 @@ def pd_fmu(tmp_path_factory):
 
 def test_pd_flies_the_helix_through_its_fmu(fmus, pd_fmu, pd_in_process, tmp_path):
     out = tmp_path / "cosim"
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "10", "--controller-fmu", str(pd_fmu),
-                 "--out", str(out), "--quiet", "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "10",
+                "--controller-fmu",
+                str(pd_fmu),
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     import zipfile
+
     with zipfile.ZipFile(pd_fmu) as z:  # the user's module travels in the FMU
-        assert z.read("resources/controller_module/pd_controller.py") == (ROOT / "examples/pd_controller.py").read_bytes()
+        assert (
+            z.read("resources/controller_module/pd_controller.py") == (ROOT / "examples/pd_controller.py").read_bytes()
+        )
         assert 'canGetAndSetFMUstate="false"' in z.read("modelDescription.xml").decode()
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "completed" and m["mode"] == "fmu-gauss-seidel" and m["controller"] == "pd.fmu"
@@ -164,6 +218,7 @@ def test_pd_flies_the_helix_through_its_fmu(fmus, pd_fmu, pd_in_process, tmp_pat
         assert np.max(np.abs(fmu_tab[name] - py_tab[name])) < 1e-9, name
     # the system as run, with the user's controller in it, as an SSP
     from acms_fmu.cosim.ssp import read_ssp
+
     system = read_ssp(out / "ACMS.ssp", tmp_path / "ssp")
     assert system.components["controller"].name == "pd.fmu"
     assert "gains.adaptation" not in system.parameters["controller"]  # ACMSController's, not the PD's
@@ -172,33 +227,103 @@ def test_pd_flies_the_helix_through_its_fmu(fmus, pd_fmu, pd_in_process, tmp_pat
 
 def test_the_ssp_written_by_the_run_runs_again(fmus, pd_fmu, tmp_path):
     first = tmp_path / "first"
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "0.5", "--controller-fmu", str(pd_fmu),
-                 "--out", str(first), "--quiet", "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "0.5",
+                "--controller-fmu",
+                str(pd_fmu),
+                "--out",
+                str(first),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     again = tmp_path / "again"
-    assert main(["cosim", str(first / "ACMS.ssp"), "--duration", "0.5", "--out", str(again), "--quiet",
-                 "--no-replay"]) == 0
+    assert (
+        main(["cosim", str(first / "ACMS.ssp"), "--duration", "0.5", "--out", str(again), "--quiet", "--no-replay"])
+        == 0
+    )
     a, b = read_csv(first / "timeseries.csv"), read_csv(again / "timeseries.csv")
     assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["thrust_1"], b["thrust_1"])
 
 
 def test_a_controller_fmu_without_the_interface_is_refused_naming_the_variable(fmus, capsys, tmp_path):
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--controller-fmu", str(fmus / "ACMSReference.fmu"),
-                 "--out", str(tmp_path)]) == 1
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--controller-fmu",
+                str(fmus / "ACMSReference.fmu"),
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 1
+    )
     assert "no input variable 'xi[1]'" in capsys.readouterr().err
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--controller-fmu", str(fmus / "ACMSPlant.fmu"),
-                 "--out", str(tmp_path)]) == 1
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--controller-fmu",
+                str(fmus / "ACMSPlant.fmu"),
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 1
+    )
     assert "xi[1] is a Real output, not a Real input" in capsys.readouterr().err
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--controller-fmu", str(tmp_path / "none.fmu"),
-                 "--out", str(tmp_path)]) == 1
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--controller-fmu",
+                str(tmp_path / "none.fmu"),
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 1
+    )
     assert "none.fmu: no such FMU" in capsys.readouterr().err
 
 
 def test_cosim_refuses_classes_that_run_in_process_only(fmus, in_repo, capsys, tmp_path):
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--set", f"controller.class={PD}", "--out",
-                 str(tmp_path)]) == 2
+    assert main(["cosim", "helix", "--fmus", str(fmus), "--set", f"controller.class={PD}", "--out", str(tmp_path)]) == 2
     assert "acms build-controller-fmu examples.pd_controller:PDController" in capsys.readouterr().err
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--set",
-                 "trajectory.class=acms_fmu.control.trajectory_template:MyTrajectory", "--out", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--set",
+                "trajectory.class=acms_fmu.control.trajectory_template:MyTrajectory",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     assert "trajectory.class" in capsys.readouterr().err
 
 
@@ -208,8 +333,25 @@ def test_the_fmu_updates_a_stateful_controller_once_per_step(fmus, tmp_path):
     fmu = tmp_path / "counting.fmu"
     assert main(["build-controller-fmu", COUNTING, "--out", str(fmu)]) == 0
     out = tmp_path / "cosim"
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(fmu),
-                 "--out", str(out), "--quiet", "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "1",
+                "--controller-fmu",
+                str(fmu),
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     tab = read_csv(out / "timeseries.csv")
     s = load_scenario("helix", ["duration=1", f"controller.class={COUNTING}"])
     rec, _ = run_closed_loop(s, progress=False)
@@ -218,17 +360,35 @@ def test_the_fmu_updates_a_stateful_controller_once_per_step(fmus, tmp_path):
     assert np.allclose(tab["delta_y"], 0.01 * np.arange(1, 102), rtol=0, atol=1e-12)
 
 
-def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_fmu, pd_in_process, tmp_path, in_repo,
-                                                               capsys):
+def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_fmu, pd_in_process, tmp_path, in_repo, capsys):
     """--option damping_ratio=0.5: the FMU builds the class with it and flies as acms
     simulate with controller.options.damping_ratio = 0.5."""
     fmu = tmp_path / "pd-soft.fmu"
     assert main(["build-controller-fmu", PD, "--out", str(fmu), "--option", "damping_ratio=0.5"]) == 0
     out = tmp_path / "cosim"
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(fmu),
-                 "--out", str(out), "--quiet", "--no-replay"]) == 0
-    rec, _ = run_closed_loop(load_scenario("helix", ["duration=1", f"controller.class={PD}",
-                                                     "controller.options.damping_ratio=0.5"]), progress=False)
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "1",
+                "--controller-fmu",
+                str(fmu),
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
+    rec, _ = run_closed_loop(
+        load_scenario("helix", ["duration=1", f"controller.class={PD}", "controller.options.damping_ratio=0.5"]),
+        progress=False,
+    )
     fmu_tab, py_tab, default = read_csv(out / "timeseries.csv"), rec.table(), read_csv(pd_in_process / "timeseries.csv")
     for name in ("x", "z", "pitch", "ux", "thrust_1", "tension_1"):
         assert np.max(np.abs(fmu_tab[name] - py_tab[name])) < 1e-9, name
@@ -236,8 +396,25 @@ def test_options_built_into_a_controller_fmu_fly_as_in_process(fmus, pd_fmu, pd_
     # the default-options FMU of the same model identifier, in this same process after it:
     # it runs its own entry module and options (Python would serve the first one's by name)
     again = tmp_path / "again"
-    assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(pd_fmu),
-                 "--out", str(again), "--quiet", "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "cosim",
+                "helix",
+                "--fmus",
+                str(fmus),
+                "--duration",
+                "1",
+                "--controller-fmu",
+                str(pd_fmu),
+                "--out",
+                str(again),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     assert np.max(np.abs(read_csv(again / "timeseries.csv")["thrust_1"] - default["thrust_1"][:101])) < 1e-9
     capsys.readouterr()
     assert main(["build-controller-fmu", PD, "--out", str(tmp_path / "bad.fmu"), "--option", "bogus=1"]) == 2
@@ -258,8 +435,26 @@ def test_our_controller_fmu_swapped_in_by_hand_flies_as_the_default(fmus, tmp_pa
     runs, flown = {}, {}
     for label, extra in (("default", []), ("swapped", ["--controller-fmu", str(mine)])):
         out = tmp_path / label
-        assert main(["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--set",
-                     "uncertainty.uav_mass_scale=1.2", "--out", str(out), "--quiet", "--no-replay", *extra]) == 0
+        assert (
+            main(
+                [
+                    "cosim",
+                    "helix",
+                    "--fmus",
+                    str(fmus),
+                    "--duration",
+                    "1",
+                    "--set",
+                    "uncertainty.uav_mass_scale=1.2",
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    "--no-replay",
+                    *extra,
+                ]
+            )
+            == 0
+        )
         runs[label] = read_csv(out / "timeseries.csv")
         flown[label] = json.loads((out / "metrics.json").read_text())["controller"]
     assert flown == {"default": "ACMSController.fmu", "swapped": "Mine.fmu"}

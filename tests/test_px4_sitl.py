@@ -6,6 +6,7 @@ flight log) against the plant's truth (the bridge's --record) and stops both pro
 
 Times are PX4's simulated clock (the lockstep runs as fast as both sides can); wall-clock
 timeouts only bound a hung run. Skipped without the PX4 SITL archive (ACMS_PX4_SITL)."""
+
 import math
 import time
 
@@ -43,11 +44,24 @@ CORNER_HOLD_S = 5.0  # s (simulated) at each corner of the offboard square
 # horizontal error (the GPS noise, up to ESTIMATE_TOLERANCE) enters at the start and at the corner
 CORNER_TOLERANCE = 0.4
 # issue 21's world for PX4: the helix-turbulence scenario's rotor lag, drag and wind
-WORLD_ARGS = ["--set", "plant.rotors.time_constant=0.02", "--set", "plant.rotors.drag_coefficient=1.2e-4",
-              "--set", "plant.uav.frontal_area=[0.04,0.04,0.12]", "--set", "plant.arm.drag_coefficient=1.2",
-              "--wind", "mean=[2,0,0]", "--wind", "turbulence.intensity=3"]
+WORLD_ARGS = [
+    "--set",
+    "plant.rotors.time_constant=0.02",
+    "--set",
+    "plant.rotors.drag_coefficient=1.2e-4",
+    "--set",
+    "plant.uav.frontal_area=[0.04,0.04,0.12]",
+    "--set",
+    "plant.arm.drag_coefficient=1.2",
+    "--wind",
+    "mean=[2,0,0]",
+    "--wind",
+    "turbulence.intensity=3",
+]
 HELIX = {"radius": 4.0, "period": 15.0, "climb": 0.2}  # m, s, m/s: the paper's helix, one turn
-HELIX_TOLERANCE = 1.0  # m: the truth's largest distance to the helix (PX4's position loop lags a moving setpoint; measured 0.59)
+HELIX_TOLERANCE = (
+    1.0  # m: the truth's largest distance to the helix (PX4's position loop lags a moving setpoint; measured 0.59)
+)
 MISSION_SIDE = 4.0  # m: the mission's square of four waypoints
 ACCEPTANCE_RADIUS = 0.5  # m: each waypoint's (MISSION_ITEM_INT param2)
 MISSION_CROSS_TRACK = 1.0  # m: the base's horizontal distance to the waypoint path
@@ -67,8 +81,9 @@ HEADING_TOLERANCE_DEG = 5.0
 
 @pytest.fixture()
 def sitl(tmp_path, fmus):
-    s = px4_sitl.Sitl(px4_sitl.archive(), tmp_path, fmus / "ACMSPlant.fmu",
-                      px4_env={"PX4_SIM_SPEED_FACTOR": SPEED_FACTOR})
+    s = px4_sitl.Sitl(
+        px4_sitl.archive(), tmp_path, fmus / "ACMSPlant.fmu", px4_env={"PX4_SIM_SPEED_FACTOR": SPEED_FACTOR}
+    )
     yield s
     s.stop()
 
@@ -104,6 +119,7 @@ def px4_topics(sitl, *topics):
 def assert_px4_healthy(sitl, topics: dict, gcs) -> None:
     """From ready for takeoff on (before, the estimator is still converging): no unsafe
     failsafe flag and no EKF2 fault in PX4's log, and no fault line on its console."""
+
     def after(topic):
         data = topics[topic]
         sel = data["timestamp"] * 1e-6 >= gcs.ready_s
@@ -121,8 +137,13 @@ def assert_px4_healthy(sitl, topics: dict, gcs) -> None:
     assert not faults, faults
 
 
-HEALTH_TOPICS = ("failsafe_flags", "estimator_status_flags", "estimator_status", "vehicle_local_position",
-                 "vehicle_attitude")
+HEALTH_TOPICS = (
+    "failsafe_flags",
+    "estimator_status_flags",
+    "estimator_status",
+    "vehicle_local_position",
+    "vehicle_attitude",
+)
 
 
 def assert_estimate_follows_truth(truth, topics, since: float) -> dict:
@@ -154,7 +175,9 @@ def assert_heading_follows_truth(truth, topics, since: float) -> float:
     sel = (t > since) & (t < truth["time_s"][-1])
     px4 = yaw_deg(*(att[f"q[{k}]"][sel] for k in range(4)))
     rows = np.searchsorted(truth["time_s"], t[sel]).clip(0, len(truth["time_s"]) - 1)
-    q = np.array([quat_enu_flu_to_ned_frd(r) for r in np.column_stack([truth[f"quaternion_{c}"][rows] for c in "wxyz"])]).T
+    q = np.array(
+        [quat_enu_flu_to_ned_frd(r) for r in np.column_stack([truth[f"quaternion_{c}"][rows] for c in "wxyz"])]
+    ).T
     error = (px4 - yaw_deg(*q) + 180.0) % 360.0 - 180.0
     largest = float(np.max(np.abs(error)))
     assert largest < HEADING_TOLERANCE_DEG, f"heading {largest:.2f} deg off the truth"
@@ -169,11 +192,17 @@ def test_boot_preflight_and_estimator(sitl, gcs):
     status = sitl.shell("ekf2", "status")
     assert "healthy" in status and "attitude: 1, local position: 1, global position: 1" in status, status
     flags = sitl.shell("listener", "estimator_status_flags")
-    assert "fs_" in flags and not [line for line in flags.splitlines() if line.strip().startswith("fs_")
-                                   and line.strip().endswith("True")], flags
+    assert "fs_" in flags and not [
+        line for line in flags.splitlines() if line.strip().startswith("fs_") and line.strip().endswith("True")
+    ], flags
     airframe = parse_airframe(px4_airframe(PARAMS))
-    held = {**sitl.params("CA_*"), **sitl.params("THR_MDL_FAC"), **sitl.params("MPC_THR_HOVER"),
-            **sitl.params("PWM_MAIN_FUNC*"), **sitl.params("MAV_TYPE")}
+    held = {
+        **sitl.params("CA_*"),
+        **sitl.params("THR_MDL_FAC"),
+        **sitl.params("MPC_THR_HOVER"),
+        **sitl.params("PWM_MAIN_FUNC*"),
+        **sitl.params("MAV_TYPE"),
+    }
     differ = {k: (v, held.get(k)) for k, v in airframe.items() if held.get(k) != pytest.approx(v, abs=1e-4)}
     assert not differ, f"airframe value vs PX4's: {differ}"
 
@@ -214,8 +243,14 @@ def test_mission_of_four_waypoints(sitl, gcs):
 
     def item(command, north, east, params=(0.0, 0.0, 0.0, math.nan)):
         lat, lon, _ = geodetic_from_enu(start[0] + east, start[1] + north, 0.0, *HOME)
-        return {"command": command, "frame": rel, "x": round(lat * 1e7), "y": round(lon * 1e7),
-                "z": TAKEOFF_HEIGHT, "params": params}
+        return {
+            "command": command,
+            "frame": rel,
+            "x": round(lat * 1e7),
+            "y": round(lon * 1e7),
+            "z": TAKEOFF_HEIGHT,
+            "params": params,
+        }
 
     items = [item(mavlink.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0)]
     items += [item(mavlink.MAV_CMD_NAV_WAYPOINT, n, e, (0.0, ACCEPTANCE_RADIUS, 0.0, math.nan)) for n, e in corners]
@@ -237,17 +272,23 @@ def test_mission_of_four_waypoints(sitl, gcs):
     base = np.column_stack([truth["position_x"][sel], truth["position_y"][sel]])
     tip = np.column_stack([truth["tip_x"][sel], truth["tip_y"][sel]])
     base_error, tip_error = distance_to_path(base, path), distance_to_path(tip, path)
-    print(f"mission: base cross-track max {base_error.max():.3f} m, rms {np.sqrt(np.mean(base_error ** 2)):.3f} m; "
-          f"tip max {tip_error.max():.3f} m, rms {np.sqrt(np.mean(tip_error ** 2)):.3f} m; "
-          f"waypoints reached at {[round(v, 1) for v in reached.values()]} s")
+    print(
+        f"mission: base cross-track max {base_error.max():.3f} m, rms {np.sqrt(np.mean(base_error**2)):.3f} m; "
+        f"tip max {tip_error.max():.3f} m, rms {np.sqrt(np.mean(tip_error**2)):.3f} m; "
+        f"waypoints reached at {[round(v, 1) for v in reached.values()]} s"
+    )
     for k, (x, y) in enumerate(path):  # PX4 accepts a waypoint by its estimate, off the truth by up to its error
         closest = np.min(np.hypot(truth["position_x"] - x, truth["position_y"] - y))
         assert closest < ACCEPTANCE_RADIUS + ESTIMATE_TOLERANCE["x"], f"waypoint {k + 1}: {closest:.2f} m"
     assert base_error.max() < MISSION_CROSS_TRACK
     topics = px4_topics(sitl, *HEALTH_TOPICS)
-    print("PX4 estimate vs truth in the mission, largest errors (m):",
-          assert_estimate_follows_truth(truth, topics, gcs.ready_s))
-    print(f"PX4 heading vs truth in the mission: {assert_heading_follows_truth(truth, topics, gcs.ready_s):.2f} deg at most")
+    print(
+        "PX4 estimate vs truth in the mission, largest errors (m):",
+        assert_estimate_follows_truth(truth, topics, gcs.ready_s),
+    )
+    print(
+        f"PX4 heading vs truth in the mission: {assert_heading_follows_truth(truth, topics, gcs.ready_s):.2f} deg at most"
+    )
     assert_px4_healthy(sitl, topics, gcs)
 
 
@@ -256,8 +297,13 @@ def test_helix_in_turbulence(tmp_path, fmus):
     in 3 m/s Dryden turbulence on a 2 m/s wind (the bridge's --wind), PX4 flies one turn of
     the paper's helix from offboard setpoints at 20 Hz, then lands: it still flies (the base
     within HELIX_TOLERANCE of the helix), with no failsafe and no estimator fault."""
-    world = px4_sitl.Sitl(px4_sitl.archive(), tmp_path, fmus / "ACMSPlant.fmu", bridge_args=WORLD_ARGS,
-                          px4_env={"PX4_SIM_SPEED_FACTOR": SPEED_FACTOR})
+    world = px4_sitl.Sitl(
+        px4_sitl.archive(),
+        tmp_path,
+        fmus / "ACMSPlant.fmu",
+        bridge_args=WORLD_ARGS,
+        px4_env={"PX4_SIM_SPEED_FACTOR": SPEED_FACTOR},
+    )
     try:
         ready_line = world.px4.wait_for(r"Ready for takeoff", px4_sitl.START_TIMEOUT_S)
         gcs = world.gcs()
@@ -303,12 +349,16 @@ def _fly_helix(world, gcs) -> None:
     finally:
         offboard.close()
     s = np.linspace(0.0, period, 3000)
-    path = base0 + np.column_stack([r * np.cos(2 * np.pi * s / period) - r, r * np.sin(2 * np.pi * s / period), climb * s])
+    path = base0 + np.column_stack(
+        [r * np.cos(2 * np.pi * s / period) - r, r * np.sin(2 * np.pi * s / period), climb * s]
+    )
     sel = (truth["time_s"] >= t_go) & (truth["time_s"] <= t_go + period)
     base = np.column_stack([truth[f"position_{a}"][sel] for a in "xyz"])
     error = np.min(np.linalg.norm(base[:, None, :] - path[None, ::10, :], axis=2), axis=1)
-    print(f"helix in turbulence through PX4: base to helix max {error.max():.3f} m, rms "
-          f"{np.sqrt(np.mean(error ** 2)):.3f} m over {sel.sum()} steps")
+    print(
+        f"helix in turbulence through PX4: base to helix max {error.max():.3f} m, rms "
+        f"{np.sqrt(np.mean(error**2)):.3f} m over {sel.sum()} steps"
+    )
     assert sel.sum() > 0.9 * period / 0.004 and error.max() < HELIX_TOLERANCE
     assert_px4_healthy(world, px4_topics(world, *HEALTH_TOPICS), gcs)
 
@@ -359,8 +409,10 @@ def test_tendon_commands_while_hovering(sitl, gcs):
     during = window(t, height, start, gcs.boot_s)
     sel = t >= start
     drift = np.hypot(truth["position_x"][sel] - hover_at[0], truth["position_y"][sel] - hover_at[1])
-    print(f"tendon commands: drift max {drift.max():.3f} m, height {during.min():.2f}..{during.max():.2f} m "
-          f"(takeoff reached at {reached:.1f} s)")
+    print(
+        f"tendon commands: drift max {drift.max():.3f} m, height {during.min():.2f}..{during.max():.2f} m "
+        f"(takeoff reached at {reached:.1f} s)"
+    )
     assert drift.max() < POSITION_HOLD and np.all(np.abs(during - TAKEOFF_HEIGHT) < HEIGHT_TOLERANCE + HOVER_STD)
     px4_sitl.land(sitl, gcs)
     assert_px4_healthy(sitl, px4_topics(sitl, *HEALTH_TOPICS), gcs)
@@ -390,8 +442,7 @@ def test_offboard_square(sitl, gcs):
                 truth = sitl.truth()
                 at = np.array([truth["position_y"][-1], truth["position_x"][-1]]) - start
                 errors.append(float(np.hypot(*(at - (n, e)))))
-            print(f"offboard square: corner errors {[round(v, 3) for v in errors]} m, "
-                  f"setpoints sent {stream.sent}")
+            print(f"offboard square: corner errors {[round(v, 3) for v in errors]} m, setpoints sent {stream.sent}")
             assert max(errors) < CORNER_TOLERANCE
             px4_sitl.land(sitl, gcs)  # with the setpoints still coming: leaving OFFBOARD is no signal loss
         finally:

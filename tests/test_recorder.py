@@ -2,6 +2,7 @@
 Recorder.MEMORY_ROWS rows go to a spool file, and the CSV, the metrics and the figures
 read them back block by block: the same CSV and figures as a run held in memory, the same
 metrics (to the last bits of the sums)."""
+
 import json
 
 import numpy as np
@@ -12,9 +13,19 @@ from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import simulate
 
 FIGURES = ("path3d.png", "states.png", "errors.png", "thrusts.png", "tensions.png")
-EXACT = ("window_s", "position_max_m", "attitude_max_rad", "arm_max_rad", "thrust_range_n", "thrust_range_window_n",
-         "tension_range_n", "tension_range_window_n", "tendons_active", "thrust_saturation_time_s",
-         "tension_clip_time_s")
+EXACT = (
+    "window_s",
+    "position_max_m",
+    "attitude_max_rad",
+    "arm_max_rad",
+    "thrust_range_n",
+    "thrust_range_window_n",
+    "tension_range_n",
+    "tension_range_window_n",
+    "tendons_active",
+    "thrust_saturation_time_s",
+    "tension_clip_time_s",
+)
 
 
 def _rows(n: int, width: int, seed: int = 0) -> np.ndarray:
@@ -73,11 +84,12 @@ def test_figures_of_a_long_run_show_its_envelope(monkeypatch):
     rec.add_rows(rows)
     tab = rec.figure_table()
     n = 11  # rows a bin: ceil(1001 / 100)
-    bins = [rows[i:i + n] for i in range(0, 1001, n)]
+    bins = [rows[i : i + n] for i in range(0, 1001, n)]
     assert len(tab["t"]) == 2 * len(bins) == 2 * 91
     assert np.array_equal(tab["t"], np.ravel([(b[0, 0], b[-1, 0]) for b in bins]))
-    x = np.ravel([(np.nanmin(b[:, 1]), np.nanmax(b[:, 1])) if np.isfinite(b[:, 1]).any() else (np.nan, np.nan)
-                  for b in bins])
+    x = np.ravel(
+        [(np.nanmin(b[:, 1]), np.nanmax(b[:, 1])) if np.isfinite(b[:, 1]).any() else (np.nan, np.nan) for b in bins]
+    )
     assert np.array_equal(tab["x"], x, equal_nan=True) and np.isnan(tab["x"][:2]).all()
     assert np.array_equal(tab.samples["t"], rows[::n, 0])
     short = Recorder(8, memory_rows=64)
@@ -87,6 +99,7 @@ def test_figures_of_a_long_run_show_its_envelope(monkeypatch):
 
 def test_envelope_figures_of_a_long_run_are_drawn(tmp_path, monkeypatch):
     from acms_fmu.sim.figures import plot_all
+
     monkeypatch.setattr(Recorder, "FIGURE_SAMPLES", 1000)
     rec = Recorder(8, memory_rows=500)
     rec.add_rows(_rows(5000, len(rec.raw_names)))
@@ -107,6 +120,7 @@ def test_figures_drawn_apart_take_any_title(tmp_path):
     """The figures' child process gets the run's title and subtitle as they are: one that
     starts with "-" (a folder named so) is not taken for an option of its command line."""
     from acms_fmu.sim.report import draw_figures_apart
+
     rec = Recorder(8, memory_rows=64)
     rec.add_rows(_rows(200, len(rec.raw_names)))
     paths = draw_figures_apart(rec.figure_table(), tmp_path, "-x", 0.5, "--subtitle", limits={"thrusts": 15.0})

@@ -33,6 +33,7 @@ the vehicle exerting no torque: the base pitches until the arm's centre of mass 
 it (the issue's 0.4270 is 0.1 % above the rod's 0.4266). The issue's peak (dynamic) values
 are outside this static reference.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -74,6 +75,7 @@ def arc(s, theta, phi):
 
 # --- the rod on its own ---------------------------------------------------------------
 
+
 def test_small_tip_force_gives_euler_bernoulli():
     shape = solve_rod(BARE, gravity=NO_GRAVITY, tip_force=(TIP_STEP, 0.0, 0.0))
     assert shape.tip_displacement[0] == pytest.approx(TIP_STEP * L**3 / (3 * EI), rel=5e-3)
@@ -88,10 +90,12 @@ def elastica(alpha: float):
         sqrt(2 alpha) = I0 = int_0^theta_0 d theta / sqrt(sin theta_0 - sin theta),
         y / l = I1 / I0 with sin theta in the numerator,  x / l = 2 sqrt(sin theta_0) / I0.
     """
+
     def integral(theta0, numerator):
         # 1 / sqrt(sin t0 - sin t) = (t0 - t)^-1/2 / sqrt(cos((t0 + t) / 2) sinc((t0 - t) / 2))
         def smooth(t):
             return numerator(t) / math.sqrt(math.cos(0.5 * (theta0 + t)) * np.sinc((theta0 - t) / (2 * math.pi)))
+
         return quad(smooth, 0.0, theta0, weight="alg", wvar=(0.0, -0.5), epsabs=1e-13, epsrel=1e-12)[0]
 
     def one(t):
@@ -195,6 +199,7 @@ def test_bad_input_is_refused_by_name():
 
 # --- the default arm: the issue's reference figures -------------------------------------
 
+
 def rod_tip_deflection(arm: RodArm) -> float:
     return float(solve_rod(arm, gravity=GRAVITY, tip_force=(TIP_STEP, 0.0, 0.0)).tip_displacement[0])
 
@@ -223,6 +228,7 @@ def test_rod_reproduces_the_reference_hover_equilibrium():
 
 
 # --- today's single CC section against the reference: the baseline to beat -------------
+
 
 def cc_static_arm(params: ACMSParams, arm_force, guess) -> np.ndarray:
     """xi of the CC model's static equilibrium with the UAV level and held at the origin:

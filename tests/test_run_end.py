@@ -5,6 +5,7 @@ begun, send SIGINT or SIGTERM, and then look at what is on disk: the CSV holds e
 up to the time reached, metrics.json says ``interrupted`` with that time, the figures are
 there, and the process ended with one line on stderr and 128 + the signal number.
 """
+
 import json
 import os
 import signal
@@ -26,8 +27,13 @@ FIGURES = ("path3d.png", "states.png", "errors.png", "thrusts.png", "tensions.pn
 
 def _interrupt(args, sig, out: Path, after: float = 0.5, timeout: float = 240):
     """Run acms with args, send sig `after` seconds after it reports that stepping began."""
-    proc = subprocess.Popen(ACMS + args + ["--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    proc = subprocess.Popen(
+        ACMS + args + ["--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     deadline = time.monotonic() + timeout
     err = []
     try:
@@ -76,8 +82,9 @@ def test_simulate_interrupted_keeps_its_data(tmp_path, sig):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_cosim_interrupted_keeps_its_data(tmp_path, fmus, sig):
-    rc, stdout, stderr = _interrupt(["cosim", "helix", "--fmus", str(fmus), "--duration", "100000"], sig,
-                                    tmp_path / "run")
+    rc, stdout, stderr = _interrupt(
+        ["cosim", "helix", "--fmus", str(fmus), "--duration", "100000"], sig, tmp_path / "run"
+    )
     m = _check_partial(tmp_path / "run", stderr, rc, sig)
     assert m["mode"] == "fmu-gauss-seidel"
 
@@ -100,8 +107,16 @@ def test_reproduce_interrupted_keeps_the_runs_so_far(tmp_path):
 
 # RK4 at 0.1 s is unstable; with the arm's end stop the plant sub-steps within its rate
 # (Plant: model.stable_rk4_step), so the stop is off here
-DIVERGING = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--set", "plant.arm.stop_stiffness=0",
-             "--duration", "20"]
+DIVERGING = [
+    "--set",
+    "step=0.1",
+    "--set",
+    "integrator.max_step=0.1",
+    "--set",
+    "plant.arm.stop_stiffness=0",
+    "--duration",
+    "20",
+]
 
 
 def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
@@ -115,11 +130,13 @@ def test_simulate_diverged_keeps_its_data(tmp_path, capsys):
     assert t[-1] == m["time_reached_s"] and len(t) == round(m["time_reached_s"] / 0.1) + 1
     assert all((out / f).is_file() for f in FIGURES)
     from PIL import Image
+
     assert f"diverged at t = {m['time_reached_s']:g} s" in Image.open(out / "errors.png").text["Title"]
 
 
 def test_reproduce_summary_names_a_diverged_run():
     from acms_fmu.studies.reproduce import summary_table
+
     table = summary_table({"helix-nominal": {"status": "diverged", "time_reached_s": 1.5, "reason": "boom"}})
     assert "Not completed: helix-nominal diverged at t = 1.5 s (boom)" in table
 
@@ -129,8 +146,18 @@ def test_records_grow_in_chunks():
     assert rec._rows.capacity <= Rows.CHUNK
     n = 3 * Rows.CHUNK + 5
     for k in range(n):
-        rec.add(k * 0.01, np.zeros(8), np.zeros(8), np.zeros(8), np.zeros(3), np.full(8, 3.0), np.zeros(3),
-                np.zeros(8), False, False)
+        rec.add(
+            k * 0.01,
+            np.zeros(8),
+            np.zeros(8),
+            np.zeros(8),
+            np.zeros(3),
+            np.full(8, 3.0),
+            np.zeros(3),
+            np.zeros(8),
+            False,
+            False,
+        )
     tab = rec.table()
     assert rec.k == n and len(tab["t"]) == n and tab["t"][-1] == pytest.approx((n - 1) * 0.01)
     assert np.all(tab["thrust_8"] == 3.0)

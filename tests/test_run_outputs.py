@@ -4,6 +4,7 @@ leaves no other run's figures or replay beside its CSV), never anything else, an
 is written to a temporary name and renamed into place. And no run replaces an earlier one
 unless told (issue #24): without ``--out`` it goes to a fresh folder beside it, and an
 ``--out`` that holds a run is refused without ``--force``."""
+
 import json
 import os
 from pathlib import Path
@@ -33,8 +34,21 @@ def test_failed_simulate_leaves_no_earlier_outputs(tmp_path, capsys):
     assert main(["simulate", "helix", "--out", str(out), "--quiet"]) == 0
     assert all((out / n).is_file() for n in FIGURES + ["replay.html", "timeseries.csv"])
     _user_file(out)
-    assert main(["simulate", "helix", "--out", str(out), "--quiet", "--force", "--controller",
-                 "plugin_controllers:RaisingAtOnce"]) == 3
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--out",
+                str(out),
+                "--quiet",
+                "--force",
+                "--controller",
+                "plugin_controllers:RaisingAtOnce",
+            ]
+        )
+        == 3
+    )
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "diverged" and m["time_reached_s"] == 0.0 and "ZeroDivisionError" in m["reason"]
     assert len(read_csv(out / "timeseries.csv")["t"]) == 0 and (out / "scenario.toml").is_file()
@@ -47,8 +61,16 @@ def test_failed_cosim_leaves_no_earlier_replay(tmp_path, fmus, capsys):
     assert main(["cosim", "helix", "--fmus", str(fmus), "--out", str(out), "--quiet", "--duration", "0.5"]) == 0
     assert (out / "replay.html").is_file()
     _user_file(out)
-    diverging = ["--set", "step=0.1", "--set", "integrator.max_step=0.1", "--set", "plant.arm.stop_stiffness=0",
-                 "--duration", "20"]
+    diverging = [
+        "--set",
+        "step=0.1",
+        "--set",
+        "integrator.max_step=0.1",
+        "--set",
+        "plant.arm.stop_stiffness=0",
+        "--duration",
+        "20",
+    ]
     assert main(["cosim", "helix", "--fmus", str(fmus), "--out", str(out), "--quiet", "--force"] + diverging) == 3
     assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"
     assert not (out / "replay.html").exists() and all((out / n).is_file() for n in FIGURES)
@@ -71,8 +93,10 @@ def test_a_second_simulate_does_not_touch_the_first_runs_files(tmp_path, monkeyp
     assert _files(first) == before
     second = tmp_path / "out" / "helix-2"
     assert set(_files(second)) == set(before)
-    assert f"out/helix holds an earlier run, kept; this run's outputs are in {Path('out/helix-2')}" \
+    assert (
+        f"out/helix holds an earlier run, kept; this run's outputs are in {Path('out/helix-2')}"
         in capsys.readouterr().out
+    )
     # a folder named by --out that holds a run: refused, naming --force, nothing written
     assert main(run + ["--out", str(first)]) == 2
     assert "--force" in capsys.readouterr().err and _files(first) == before
@@ -82,6 +106,7 @@ def test_a_second_simulate_does_not_touch_the_first_runs_files(tmp_path, monkeyp
 def test_run_outputs_name_every_figure():
     import numpy as np
     from acms_fmu.sim.report import columns
+
     tab = {n: np.linspace(0.0, 1.0, 5) for n in columns(8)}
     assert tuple(figures(tab, "t")) == FIGURE_NAMES
     assert {"timeseries.csv", "metrics.json", "scenario.toml", "replay.html"} <= set(RUN_OUTPUTS)
@@ -105,6 +130,7 @@ def test_a_failed_write_keeps_the_old_file(tmp_path):
 def test_thrust_and_tension_figures_draw_the_actuators_limits():
     import numpy as np
     from acms_fmu.sim.report import columns
+
     tab = {n: np.linspace(0.0, 1.0, 5) for n in columns(8)}
     drawn = figures(tab, "t", limits={"thrusts": 15.0, "tensions": 14.0})
     labels = {name: [line.get_label() for line in drawn[name].axes[0].get_lines()] for name in ("thrusts", "tensions")}

@@ -1,5 +1,6 @@
 """The Python API: acms_fmu.run flies a scenario as acms simulate does, load_run reads a run's
 folder; settings, parameters and controllers as Python values (issue #24)."""
+
 import sys
 from pathlib import Path
 
@@ -16,11 +17,29 @@ SHORT = 0.2  # s: the series' equality does not need a long flight
 
 
 def test_run_gives_the_series_acms_simulate_writes(tmp_path, capsys):
-    assert main(["simulate", "helix", "--duration", str(SHORT), "--set", "controller.adaptation=false",
-                 "--set", "plant.arm.length=0.55", "--out", str(tmp_path / "cli"), "--quiet", "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                str(SHORT),
+                "--set",
+                "controller.adaptation=false",
+                "--set",
+                "plant.arm.length=0.55",
+                "--out",
+                str(tmp_path / "cli"),
+                "--quiet",
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     from_cli = acms_fmu.load_run(tmp_path / "cli")
-    flown = acms_fmu.run("helix", duration=SHORT, controller__adaptation=False, plant={"arm": {"length": 0.55}},
-                         out=tmp_path / "py")
+    flown = acms_fmu.run(
+        "helix", duration=SHORT, controller__adaptation=False, plant={"arm": {"length": 0.55}}, out=tmp_path / "py"
+    )
     assert isinstance(flown.series, pd.DataFrame) and flown.completed
     pd.testing.assert_frame_equal(flown.series, from_cli.series, check_exact=True)
     pd.testing.assert_frame_equal(acms_fmu.load_run(tmp_path / "py").series, flown.series, check_exact=True)
@@ -28,8 +47,12 @@ def test_run_gives_the_series_acms_simulate_writes(tmp_path, capsys):
     assert flown.scenario == from_cli.scenario.split("\n", 1)[1]  # less the header comment line
     assert len(flown.series) == round(SHORT / 0.01) + 1 and flown.series.columns[0] == "t"
     # the same settings by dotted name, and the parameters as ACMSParams
-    again = acms_fmu.run("helix", duration=SHORT, settings={"controller.adaptation": False},
-                         plant=ACMSParams().replace(**{"arm.length": 0.55}))
+    again = acms_fmu.run(
+        "helix",
+        duration=SHORT,
+        settings={"controller.adaptation": False},
+        plant=ACMSParams().replace(**{"arm.length": 0.55}),
+    )
     pd.testing.assert_frame_equal(again.series, flown.series, check_exact=True)
     assert again.folder is None
 
@@ -37,6 +60,7 @@ def test_run_gives_the_series_acms_simulate_writes(tmp_path, capsys):
 def test_a_controller_as_a_class_or_an_instance(monkeypatch):
     monkeypatch.syspath_prepend(str(ROOT))
     from examples.pd_controller import PDController
+
     by_class = acms_fmu.run("helix", duration=SHORT, controller=PDController)
     by_name = acms_fmu.run("helix", duration=SHORT, controller="examples.pd_controller:PDController")
     by_instance = acms_fmu.run("helix", duration=SHORT, controller=PDController(ACMSParams()))
@@ -58,7 +82,9 @@ def test_refusals_name_the_argument(tmp_path):
 
             def update(self, *args):
                 pass
+
         return Hidden
+
     with pytest.raises(ParameterError, match="pass an instance"):
         acms_fmu.run("helix", duration=SHORT, controller=local())
     with pytest.raises(ParameterError, match="controller = 3"):

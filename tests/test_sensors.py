@@ -13,8 +13,11 @@ from acms_fmu.bridge.sensors import NO_NOISE, RateGate, SensorNoise, SensorParam
 
 def outputs(plant):
     o = plant_outputs(plant.state, plant.actuation.input_vector(thrusts=[0] * 8), plant.model.constants)
-    return {"quaternion": o[OUT_QUATERNION:OUT_QUATERNION + 4], "body_rate": o[OUT_BODY_RATE:OUT_BODY_RATE + 3],
-            "specific_force": o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3]}
+    return {
+        "quaternion": o[OUT_QUATERNION : OUT_QUATERNION + 4],
+        "body_rate": o[OUT_BODY_RATE : OUT_BODY_RATE + 3],
+        "specific_force": o[OUT_SPECIFIC_FORCE : OUT_SPECIFIC_FORCE + 3],
+    }
 
 
 def test_level_vehicle_at_rest_reads_minus_g_on_z():
@@ -23,9 +26,9 @@ def test_level_vehicle_at_rest_reads_minus_g_on_z():
     plant = Plant(model)
     inp = plant.actuation.input_vector(force=[0, 0, model.total_mass * model.gravity])
     o = plant_outputs(plant.state, inp, model.constants)
-    acc = SensorSuite().accelerometer(o[OUT_SPECIFIC_FORCE:OUT_SPECIFIC_FORCE + 3])
+    acc = SensorSuite().accelerometer(o[OUT_SPECIFIC_FORCE : OUT_SPECIFIC_FORCE + 3])
     np.testing.assert_allclose(acc, [0, 0, -9.80665], atol=1e-12)
-    assert np.allclose(SensorSuite().gyroscope(o[OUT_BODY_RATE:OUT_BODY_RATE + 3]), 0)
+    assert np.allclose(SensorSuite().gyroscope(o[OUT_BODY_RATE : OUT_BODY_RATE + 3]), 0)
 
 
 def test_free_fall_reads_zero():

@@ -24,6 +24,7 @@ are not: they are the undamped deflection at 0.2 s, the end of the window it sim
 before the first peak (at 0.26 s with the disks' 1.86 Hz fundamental); the beam gives
 8.068 there and the one-section model 7.578.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -46,8 +47,9 @@ ISSUE_WINDOW = 0.2  # s: the issue's disk "peaks" are the deflection at the end 
 STEP_RTOL = 1e-6  # Radau: peaks agree with rtol 1e-8 to 1e-6 relative
 
 
-def modal_tip_step(params: ACMSParams, modes: int, duration: float, force: float = TIP_STEP,
-                   samples: int = 2001) -> tuple[np.ndarray, np.ndarray]:
+def modal_tip_step(
+    params: ACMSParams, modes: int, duration: float, force: float = TIP_STEP, samples: int = 2001
+) -> tuple[np.ndarray, np.ndarray]:
     """(times (s), tip deflection along X_q (m)) of the modal arm on a fixed base, gravity on,
     from rest hanging straight, under a horizontal tip force (N) from t = 0.
 
@@ -62,8 +64,9 @@ def modal_tip_step(params: ACMSParams, modes: int, duration: float, force: float
         q, q_dot = x[:n], x[n:]
         return np.concatenate([q_dot, arm.acceleration(q, q_dot, g, arm.tip_force(q, f))])
 
-    sol = solve_ivp(rhs, (0.0, duration), np.zeros(2 * n), method="Radau", rtol=STEP_RTOL,
-                    atol=STEP_RTOL * 1e-4, dense_output=True)
+    sol = solve_ivp(
+        rhs, (0.0, duration), np.zeros(2 * n), method="Radau", rtol=STEP_RTOL, atol=STEP_RTOL * 1e-4, dense_output=True
+    )
     if not sol.success:
         raise RuntimeError(f"tip step integration failed: {sol.message}")
     t = np.linspace(0.0, duration, samples)
@@ -85,8 +88,11 @@ def first_period(params: ACMSParams) -> float:
 @pytest.fixture(scope="module")
 def beams():
     """Step responses of the beam: (disks, damped) -> StepResponse."""
-    return {(disks, damped): HangingBeam.from_params(disks=disks, damped=damped).step_response(TIP_STEP, ELEMENTS)
-            for disks in (False, True) for damped in (False, True)}
+    return {
+        (disks, damped): HangingBeam.from_params(disks=disks, damped=damped).step_response(TIP_STEP, ELEMENTS)
+        for disks in (False, True)
+        for damped in (False, True)
+    }
 
 
 def test_beam_static_matches_rod(beams):

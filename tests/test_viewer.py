@@ -1,5 +1,6 @@
 """The 3-D replay (acms_fmu.viewer): its data against the model, and the page in a real
 headless Chromium (the Debian package; .ci/run installs it as root)."""
+
 import base64
 import html
 import json
@@ -17,8 +18,17 @@ from acms_fmu.sim.output import read_csv
 from acms_fmu.sim.scenario import load_scenario
 from acms_fmu.sim.simulate import simulate
 from acms_fmu.sim.output import write_csv
-from acms_fmu.viewer import (DISPLAY_RATE_HZ, MAX_FRAMES, REPLAY_NAME, arm_geometry, data_block, frame_rows, replay_data,
-                             replay_html, write_replay)
+from acms_fmu.viewer import (
+    DISPLAY_RATE_HZ,
+    MAX_FRAMES,
+    REPLAY_NAME,
+    arm_geometry,
+    data_block,
+    frame_rows,
+    replay_data,
+    replay_html,
+    write_replay,
+)
 from acms_fmu.viewer.browser import find_chromium, page_dom, screenshot, viewer_state
 
 TIP_TOLERANCE_M = 1e-3  # the issue's bound; float32 storage gives about 1e-7 m
@@ -68,6 +78,7 @@ def _assert_state_matches_csv(run_dir, state):
 
 # --- the embedded data is the model's -----------------------------------------------
 
+
 def test_arm_geometry_is_the_models_curve(model):
     """Backbone end + pose = the model's tip; tendons at offset r from the backbone."""
     p = model.params
@@ -77,7 +88,7 @@ def test_arm_geometry_is_the_models_curve(model):
         assert backbone.shape == (p.arm.disk_count * 4 + 1, 3)
         world = xi[:3] + rotation_matrix(*xi[3:6]) @ backbone[-1]
         assert np.allclose(world, model.tip_position(xi), atol=1e-12)
-        stations = backbone[:: 4]  # disks at s = j l / n, every 4th sample
+        stations = backbone[::4]  # disks at s = j l / n, every 4th sample
         assert np.allclose(np.linalg.norm(tendons - stations[None], axis=2), p.tendons.offset)
         # the holes of one disk lie in the plane normal to the backbone's tangent
         for j in range(tendons.shape[1]):
@@ -124,6 +135,7 @@ def test_the_replay_of_a_long_run_reads_only_its_frames(helix_run, tmp_path, mon
     """write_replay picks the frames from the time column, then parses only their rows: the
     page is the one built from the whole table."""
     import acms_fmu.viewer as viewer
+
     run = tmp_path / "long"
     run.mkdir()
     tab = read_csv(helix_run / "timeseries.csv")
@@ -155,6 +167,7 @@ def test_a_50_s_replay_stays_small(helix_run):
 
 
 # --- in the browser ----------------------------------------------------------------
+
 
 @pytest.mark.parametrize("t", [1.0, 2.5])
 def test_viewer_state_matches_the_run(chromium, helix_run, t):
@@ -188,6 +201,7 @@ def test_extreme_bending_renders(chromium, tmp_path_factory, q1):
 
 # --- the command line ----------------------------------------------------------------
 
+
 def test_cli_view_writes_the_file(helix_run, tmp_path, capsys):
     out = tmp_path / "r.html"
     assert main(["view", str(helix_run), "--out", str(out)]) == 0
@@ -207,16 +221,32 @@ def test_cli_view_writes_the_file(helix_run, tmp_path, capsys):
 def test_cli_simulate_writes_the_replay_unless_told_not_to(tmp_path, capsys):
     assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "on"), "--quiet"]) == 0
     assert f"wrote {tmp_path / 'on' / REPLAY_NAME}" in capsys.readouterr().out
-    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "off"), "--quiet",
-                 "--no-replay"]) == 0
+    assert (
+        main(["simulate", "helix", "--duration", "0.2", "--out", str(tmp_path / "off"), "--quiet", "--no-replay"]) == 0
+    )
     assert not (tmp_path / "off" / REPLAY_NAME).exists() and (tmp_path / "off" / "timeseries.csv").is_file()
 
 
 def test_acms_view_takes_the_geometry_the_run_used(tmp_path):
     # the run's scenario.toml (after --set) gives the arm length; no --params needed
     run = tmp_path / "long-arm"
-    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(run), "--quiet", "--no-replay",
-                 "--set", "plant.arm.length=0.7"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                "0.2",
+                "--out",
+                str(run),
+                "--quiet",
+                "--no-replay",
+                "--set",
+                "plant.arm.length=0.7",
+            ]
+        )
+        == 0
+    )
     assert main(["view", str(run), "--out", str(tmp_path / "r.html")]) == 0
     page = (tmp_path / "r.html").read_text()
     data = json.loads(page.split('<script id="replay-data" type="application/json">')[1].split("</script>")[0])
@@ -228,8 +258,10 @@ def test_acms_view_takes_the_geometry_the_run_used(tmp_path):
 #: a run folder's name (no "/": a name) and a scenario's description that would run script
 #: if the page put them in as markup; each payload marks <body> with data-pwned
 HOSTILE_NAME = "<img src=x onerror=document.body.dataset.pwned=1>"
-HOSTILE_DESCRIPTION = ('</script><script>document.body.dataset.pwned=2</script> <!--<script> '
-                       '<img src=x onerror="document.body.dataset.pwned=3"> & {{REPLAY_DATA}} {{TITLE}}')
+HOSTILE_DESCRIPTION = (
+    "</script><script>document.body.dataset.pwned=2</script> <!--<script> "
+    '<img src=x onerror="document.body.dataset.pwned=3"> & {{REPLAY_DATA}} {{TITLE}}'
+)
 _PWNED = re.compile(r"<body[^>]*data-pwned", re.I)
 
 
@@ -249,8 +281,22 @@ def test_hostile_folder_name_and_description_show_as_text(chromium, tmp_path):
     """acms simulate --out <a folder named as markup> with a description of markup: the
     page shows both literally and runs none of it."""
     run = tmp_path / HOSTILE_NAME
-    assert main(["simulate", "helix", "--duration", "0.2", "--out", str(run), "--quiet",
-                 "--set", f"description={json.dumps(HOSTILE_DESCRIPTION)}"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "helix",
+                "--duration",
+                "0.2",
+                "--out",
+                str(run),
+                "--quiet",
+                "--set",
+                f"description={json.dumps(HOSTILE_DESCRIPTION)}",
+            ]
+        )
+        == 0
+    )
     page = (run / REPLAY_NAME).read_text()
     assert page.count("</script>") == 3  # three.js, the data, the page's script: nothing ended early
     dom = page_dom(run / REPLAY_NAME, chromium=chromium, t=0.1)
@@ -265,8 +311,10 @@ def test_the_pages_policy_blocks_injected_handlers_and_scripts(chromium, helix_r
     """Markup that got into the page anyway (as if an escape were missing): its inline
     handler and inline script do not run, and the page's own script still does."""
     page = (helix_run / REPLAY_NAME).read_text()
-    injected = ('<img src=x onerror="document.body.dataset.pwned=\'handler\'">'
-                '<script>document.body.dataset.pwned="script"</script>')
+    injected = (
+        "<img src=x onerror=\"document.body.dataset.pwned='handler'\">"
+        '<script>document.body.dataset.pwned="script"</script>'
+    )
     assert page.count("<body>") == 1
     path = tmp_path / "injected.html"
     path.write_text(page.replace("<body>", "<body>" + injected), encoding="utf-8")
@@ -345,10 +393,13 @@ def test_the_wind_is_an_arrow_at_the_vehicle(chromium, tmp_path):
 
 #: a short helix with a grasp at 0.5 s and one surface of each kind, clear of the flight (no
 #: contact in the run itself: the test writes the contact force into its CSV)
-CONTACT_SETS = ["duration=1", "events=[{at = 0.5, grasp = 0.05}]",
-                'world.surfaces=[{kind = "plane", center = [0.0, 0.0, -2.0], normal = [0.0, 0.6, 0.8]}, '
-                '{kind = "box", center = [1.5, -0.5, 0.4], size = [0.4, 0.3, 0.8]}, '
-                '{kind = "cylinder", center = [-1.0, 1.0, 1.0], axis = [1.0, 1.0, 0.0], radius = 0.05, length = 1.2}]']
+CONTACT_SETS = [
+    "duration=1",
+    "events=[{at = 0.5, grasp = 0.05}]",
+    'world.surfaces=[{kind = "plane", center = [0.0, 0.0, -2.0], normal = [0.0, 0.6, 0.8]}, '
+    '{kind = "box", center = [1.5, -0.5, 0.4], size = [0.4, 0.3, 0.8]}, '
+    '{kind = "cylinder", center = [-1.0, 1.0, 1.0], axis = [1.0, 1.0, 0.0], radius = 0.05, length = 1.2}]',
+]
 
 
 def _rotated(quaternion, v):
@@ -366,6 +417,7 @@ def test_the_contact_surfaces_force_and_payload_are_drawn(chromium, tmp_path):
     recorded contact force is an arrow from the tip along it, CONTACT_ARROW_PER_N long per N,
     hidden where the force is 0; the grasped payload is a ball around the tip from its grasp on."""
     from acms_fmu.viewer import PAYLOAD_DENSITY, PLANE_PATCH_M
+
     out = tmp_path / "contact"
     simulate(load_scenario("helix", CONTACT_SETS), out, progress=False)
     tab = read_csv(out / "timeseries.csv")
@@ -400,8 +452,9 @@ def test_the_contact_surfaces_force_and_payload_are_drawn(chromium, tmp_path):
     assert cylinder["geometry"]["radiusTop"] == cylinder["geometry"]["radiusBottom"] == 0.05
     assert cylinder["geometry"]["height"] == 1.2
     np.testing.assert_allclose(cylinder["position"], [-1.0, 1.0, 1.0], atol=1e-12)
-    np.testing.assert_allclose(_rotated(cylinder["quaternion"], np.array([0, 1.0, 0])),
-                               np.array([1.0, 1.0, 0.0]) / math.sqrt(2), atol=1e-6)
+    np.testing.assert_allclose(
+        _rotated(cylinder["quaternion"], np.array([0, 1.0, 0])), np.array([1.0, 1.0, 0.0]) / math.sqrt(2), atol=1e-6
+    )
     early = viewer_state(out / REPLAY_NAME, chromium=chromium, t=0.3)  # no force, no payload yet
     assert early["vehicle_shown"] and early["contact_arrow"] is None and early["payload"] is None
     assert len(early["surfaces"]) == 3

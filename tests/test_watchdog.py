@@ -2,6 +2,7 @@
 FMU (acms build-controller-fmu, acms cosim --controller-fmu): the run ends by the time
 limit or on SIGINT/SIGTERM, at the last good step, with its outputs and the user's
 exception in the reason. Every run here is a real ``acms`` process, bounded in time."""
+
 from __future__ import annotations
 
 import json
@@ -85,6 +86,7 @@ def _outputs(out, rows):
 
 # --- the scenario key ---------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("value", ["0", "-1", "inf", "nan", "true", '"ten"'])
 def test_the_time_limit_is_refused_by_its_key(value):
     with pytest.raises(ParameterError, match="controller.time_limit"):
@@ -94,12 +96,12 @@ def test_the_time_limit_is_refused_by_its_key(value):
 def test_a_normal_run_says_nothing_new():
     """The built-in controller runs no user code: its scenario shows no time_limit."""
     assert "time_limit" not in load_scenario("helix").to_toml()
-    s = load_scenario("helix", ["controller.class=plugin_controllers:CountingController",
-                                "controller.time_limit=2.5"])
+    s = load_scenario("helix", ["controller.class=plugin_controllers:CountingController", "controller.time_limit=2.5"])
     assert s.controller_time_limit == 2.5 and "time_limit = 2.5" in s.to_toml()
 
 
 # --- the watchdog itself -----------------------------------------------------------------------
+
 
 def test_numbas_compile_time_is_not_counted():
     """A first call that compiles (a controller on this package's kernels, on a fresh
@@ -138,11 +140,26 @@ def test_an_idle_worker_ends_with_its_watchdog():
 
 # --- in process: acms simulate --------------------------------------------------------------
 
+
 def test_a_blocking_update_in_process_ends_by_the_time_limit(tmp_path):
     out = tmp_path / "run"
-    done, seconds = _acms(["simulate", "helix", "--duration", "1", "--controller", "plugin_controllers:Stalling",
-                           "--set", "controller.time_limit=1", "--out", str(out), "--quiet", "--no-replay"],
-                          timeout=STARTUP_S + 30)
+    done, seconds = _acms(
+        [
+            "simulate",
+            "helix",
+            "--duration",
+            "1",
+            "--controller",
+            "plugin_controllers:Stalling",
+            "--set",
+            "controller.time_limit=1",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-replay",
+        ],
+        timeout=STARTUP_S + 30,
+    )
     assert done.returncode == 3, done.stderr
     m = _outputs(out, GOOD_UPDATES)
     assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.02)
@@ -155,8 +172,21 @@ def test_a_blocking_update_in_process_ends_by_the_time_limit(tmp_path):
 
 def test_a_raising_update_in_process_reports_the_users_exception(tmp_path):
     out = tmp_path / "run"
-    done, _ = _acms(["simulate", "helix", "--duration", "1", "--controller", "plugin_controllers:Raising",
-                     "--out", str(out), "--quiet", "--no-replay"], timeout=STARTUP_S + 30)
+    done, _ = _acms(
+        [
+            "simulate",
+            "helix",
+            "--duration",
+            "1",
+            "--controller",
+            "plugin_controllers:Raising",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-replay",
+        ],
+        timeout=STARTUP_S + 30,
+    )
     assert done.returncode == 3, done.stderr
     m = _outputs(out, GOOD_UPDATES)
     assert m["reason"] == "controller.class: Raising.update() raised ZeroDivisionError: float division by zero"
@@ -166,9 +196,22 @@ def test_a_raising_update_in_process_reports_the_users_exception(tmp_path):
 @pytest.mark.parametrize("sig, code, name", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "SIGINT")])
 def test_a_signal_stops_a_blocking_update_in_process(tmp_path, sig, code, name):
     out = tmp_path / "run"
-    returncode, err, seconds = _stopped_by(sig, ["simulate", "helix", "--duration", "1", "--controller",
-                                                 "plugin_controllers:Stalling", "--set", "controller.time_limit=600",
-                                                 "--out", str(out), "--no-replay"])
+    returncode, err, seconds = _stopped_by(
+        sig,
+        [
+            "simulate",
+            "helix",
+            "--duration",
+            "1",
+            "--controller",
+            "plugin_controllers:Stalling",
+            "--set",
+            "controller.time_limit=600",
+            "--out",
+            str(out),
+            "--no-replay",
+        ],
+    )
     assert returncode == code, err
     m = _outputs(out, GOOD_UPDATES)
     assert m["status"] == "interrupted" and m["reason"].startswith(name)
@@ -177,6 +220,7 @@ def test_a_signal_stops_a_blocking_update_in_process(tmp_path, sig, code, name):
 
 
 # --- in its FMU: acms build-controller-fmu, acms cosim --controller-fmu ----------------------
+
 
 @pytest.fixture(scope="module")
 def failing_fmus(tmp_path_factory):
@@ -191,8 +235,19 @@ def failing_fmus(tmp_path_factory):
 
 
 def _cosim(fmus, controller_fmu, out, *sets):
-    args = ["cosim", "helix", "--fmus", str(fmus), "--duration", "1", "--controller-fmu", str(controller_fmu),
-            "--out", str(out), "--no-replay"]
+    args = [
+        "cosim",
+        "helix",
+        "--fmus",
+        str(fmus),
+        "--duration",
+        "1",
+        "--controller-fmu",
+        str(controller_fmu),
+        "--out",
+        str(out),
+        "--no-replay",
+    ]
     for s in sets:
         args += ["--set", s]
     return args
@@ -213,8 +268,10 @@ def test_a_raising_update_in_its_fmu_reaches_the_reason(fmus, failing_fmus, tmp_
 
 def test_a_blocking_update_in_its_fmu_ends_by_the_time_limit(fmus, failing_fmus, tmp_path):
     out = tmp_path / "run"
-    done, seconds = _acms(_cosim(fmus, failing_fmus / "Stalling.fmu", out, "controller.time_limit=1") + ["--quiet"],
-                          timeout=STARTUP_S + 30)
+    done, seconds = _acms(
+        _cosim(fmus, failing_fmus / "Stalling.fmu", out, "controller.time_limit=1") + ["--quiet"],
+        timeout=STARTUP_S + 30,
+    )
     assert done.returncode == 3, done.stderr
     m = _outputs(out, GOOD_UPDATES)  # the read at t = 0.03 s, which runs the update, is refused
     assert m["status"] == "diverged" and m["time_reached_s"] == pytest.approx(0.02)
@@ -229,8 +286,9 @@ def test_a_signal_stops_a_blocking_update_in_its_fmu(fmus, failing_fmus, tmp_pat
     from acms_fmu.cosim.deadline import GRACE_S
 
     out = tmp_path / "run"
-    returncode, err, seconds = _stopped_by(signal.SIGTERM, _cosim(fmus, failing_fmus / "Stalling.fmu", out,
-                                                                  "controller.time_limit=600"))
+    returncode, err, seconds = _stopped_by(
+        signal.SIGTERM, _cosim(fmus, failing_fmus / "Stalling.fmu", out, "controller.time_limit=600")
+    )
     assert returncode == 143, err
     m = _outputs(out, GOOD_UPDATES)  # the exchange at 0.03 s, which read the controller's outputs, did not return
     assert m["status"] == "interrupted" and m["time_reached_s"] == pytest.approx(0.02)
@@ -241,17 +299,20 @@ def test_a_signal_stops_a_blocking_update_in_its_fmu(fmus, failing_fmus, tmp_pat
 
 def test_a_blocking_constructor_fails_the_build_by_the_time_limit(tmp_path):
     fmu = tmp_path / "c.fmu"
-    done, seconds = _acms(["build-controller-fmu", "plugin_controllers:StallingConstructor", "--out", str(fmu),
-                           "--time-limit", "1"], timeout=STARTUP_S + 30)
+    done, seconds = _acms(
+        ["build-controller-fmu", "plugin_controllers:StallingConstructor", "--out", str(fmu), "--time-limit", "1"],
+        timeout=STARTUP_S + 30,
+    )
     assert done.returncode == 2, done.stderr
-    assert ("CONTROLLER: plugin_controllers.StallingConstructor(nominal, **{}) did not return within "
-            "--time-limit = 1 s") in done.stderr
+    assert (
+        "CONTROLLER: plugin_controllers.StallingConstructor(nominal, **{}) did not return within --time-limit = 1 s"
+    ) in done.stderr
     assert not fmu.exists()
 
 
 # --- the master's guard on its own ----------------------------------------------------------
 
-GUARDED = textwrap.dedent('''
+GUARDED = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     from acms_fmu.cosim.deadline import CallGuard
@@ -265,14 +326,19 @@ GUARDED = textwrap.dedent('''
         time.sleep(float(sys.argv[3]))  # the call
         guard.returned()
     print("returned")
-''')
+""")
 
 
 @pytest.mark.parametrize("call_s, code", [(60.0, 7), (0.1, 0)], ids=["hangs", "returns"])
 def test_the_guard_gives_up_a_call_past_its_deadline(tmp_path, call_s, code):
     note = tmp_path / "rescued"
-    done = subprocess.run([sys.executable, "-c", GUARDED, str(note), "0.5", str(call_s)], capture_output=True,
-                          text=True, timeout=30, env={**os.environ, "PYTHONPATH": str(TESTS.parent)})
+    done = subprocess.run(
+        [sys.executable, "-c", GUARDED, str(note), "0.5", str(call_s)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env={**os.environ, "PYTHONPATH": str(TESTS.parent)},
+    )
     assert done.returncode == code, done.stderr
     if code:
         assert note.read_text() == "diverged: a call from t = 1.5 s did not return within 0.5 s"

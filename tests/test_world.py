@@ -3,6 +3,7 @@ against an independent computation: the analytic first-order response, the close
 terminal velocity, the power of the drag forces at the points they act at (finite differences
 of this project's Python kinematics), MIL-HDBK-1797's Dryden spectra (scipy's Welch), and
 rotorpy's equations (tests/rotorpy_reference.py)."""
+
 from __future__ import annotations
 
 import math
@@ -25,8 +26,12 @@ from acms_fmu.model.wind import WindField, WindSettings, dryden_psd, dryden_scal
 TAU = 0.02
 LAGGED = ACMSParams().replace(**{"rotors.time_constant": TAU})
 #: every drag on (the docs' recommended values for this octarotor)
-DRAG = {"uav.frontal_area": [0.04, 0.05, 0.12], "arm.drag_coefficient": 1.2, "rotors.drag_coefficient": 1.2e-4,
-        "rotors.inflow_coefficient": 2.3e-4}
+DRAG = {
+    "uav.frontal_area": [0.04, 0.05, 0.12],
+    "arm.drag_coefficient": 1.2,
+    "rotors.drag_coefficient": 1.2e-4,
+    "rotors.inflow_coefficient": 2.3e-4,
+}
 
 
 def hover_thrust(model):
@@ -56,11 +61,15 @@ def test_rotor_step_response_is_first_order(method):
         assert np.abs(plant.rotor_speeds - expected).max() < 1e-11 * w0
 
 
-
 #: a free-floating vehicle whose rotors spin one way and push with a negligible thrust: no
 #: external torque on it but the thrusts' 1e-9 N, so its total angular momentum is conserved
-SPINNING = {"rotors.inertia": 1e-4, "rotors.spin_signs": [1] * 8, "rotors.torque_ratio": 0.0,
-            "rotors.max_thrust": 1e-9, "environment.gravity": 0.0}
+SPINNING = {
+    "rotors.inertia": 1e-4,
+    "rotors.spin_signs": [1] * 8,
+    "rotors.torque_ratio": 0.0,
+    "rotors.max_thrust": 1e-9,
+    "environment.gravity": 0.0,
+}
 
 
 def total_angular_momentum(model, plant, thrusts):
@@ -72,6 +81,7 @@ def total_angular_momentum(model, plant, thrusts):
     rotors)."""
     from acms_fmu.model.kinematics import euler_rate_matrix
     from acms_fmu.model.rotor_geometry import rotor_axes
+
     xi, xi_dot = plant.xi, plant.xi_dot
     momentum = model.mass_matrix(xi) @ xi_dot
     R = rotation_matrix(*xi[3:6])
@@ -115,6 +125,7 @@ def test_rotor_spin_momentum_conserves_angular_momentum():
     assert turned > 0.4 and drift < 3e-5
     assert angular_momentum_drift(0.05, 0.005)[0] < drift / 8.0
 
+
 def test_lagged_thrust_is_kf_w2_and_ideal_rotors_have_no_state():
     """After many time constants the lagged rotors' force equals the ideal rotors' (thrust
     k_f w^2, torque k k_f w^2); ideal rotors keep the paper's 16-entry state."""
@@ -124,8 +135,9 @@ def test_lagged_thrust_is_kf_w2_and_ideal_rotors_have_no_state():
     lagged.step(0.01, thrusts=T)
     lagged.step(0.5, thrusts=T * 1.1)  # 25 tau: settled
     y = lagged.state
-    u_lag = step.applied_forces(y, lagged.actuation.input_vector(thrusts=T * 1.1), lagged.model.constants,
-                                np.empty(24), True)
+    u_lag = step.applied_forces(
+        y, lagged.actuation.input_vector(thrusts=T * 1.1), lagged.model.constants, np.empty(24), True
+    )
     u_ideal = Actuation().forces(y[:8], Actuation().input_vector(thrusts=T * 1.1))
     assert np.allclose(u_lag, u_ideal, rtol=1e-9, atol=1e-9)
 
@@ -162,6 +174,7 @@ def drag_power(params, xi, xi_dot, wind, speeds):
     power = (R @ (-np.linalg.norm(va) * c * va)) @ v
     rot = params.rotors
     from acms_fmu.model.rotor_geometry import rotor_axes
+
     for r, n, w in zip(rotor_positions(rot), rotor_axes(rot), speeds):
         hub_v = _point_velocity(lambda x: x[:3] + rotation_matrix(*x[3:6]) @ r, xi, xi_dot)
         vb = R.T @ (hub_v - wind)
@@ -197,7 +210,7 @@ def test_drag_power_is_sum_of_force_dot_velocity(model):
         wind = rng.uniform(-5, 5, 3)
         T = rng.uniform(1, 10, 8)
         inp = act.input_vector(thrusts=T, wind=wind)
-        speeds = inp[forces.INPUT_ROTOR_SPEED:forces.INPUT_ROTOR_SPEED + 8]
+        speeds = inp[forces.INPUT_ROTOR_SPEED : forces.INPUT_ROTOR_SPEED + 8]
         u = aero.aero_forces(xi, xi_dot, inp, speeds, m.constants, True)
         expected = drag_power(params, xi, xi_dot, wind, speeds)
         assert u @ xi_dot == pytest.approx(expected, rel=1e-6, abs=1e-9)
@@ -207,20 +220,27 @@ def test_drag_power_is_sum_of_force_dot_velocity(model):
         fused = step.state_derivative(y, inp, m.constants)[8:16]
         apart = m.acceleration(xi, xi_dot, step.applied_forces(y, inp, m.constants, np.empty(16), True))
         np.testing.assert_allclose(fused, apart, rtol=0, atol=1e-10 * np.abs(apart).max())
-        assert np.abs(fused - m.acceleration(xi, xi_dot, step.applied_forces(y, inp, m.constants, np.empty(16),
-                                                                              False))).max() > 1e-6
+        assert (
+            np.abs(
+                fused - m.acceleration(xi, xi_dot, step.applied_forces(y, inp, m.constants, np.empty(16), False))
+            ).max()
+            > 1e-6
+        )
 
 
 def test_energy_lost_is_drag_work():
     """A tumbling, falling vehicle in still air without damping: E(t) - E(0) = int u_aero .
     xi_dot dt = -int sum c |v|^3 (trapezoid over fine steps), the drag being all that works."""
     params = ACMSParams().replace(**{**DRAG, "arm.bending_damping": 0.0})
-    plant = Plant(ACMSModel(params), np.array([0, 0, 0, 0.2, -0.1, 0, 0.3, -0.2]),
-                  np.array([1.0, -2.0, 0.5, 1.0, -0.5, 2.0, 3.0, -1.0]),
-                  IntegratorSettings(max_step=1e-3))
+    plant = Plant(
+        ACMSModel(params),
+        np.array([0, 0, 0, 0.2, -0.1, 0, 0.3, -0.2]),
+        np.array([1.0, -2.0, 0.5, 1.0, -0.5, 2.0, 3.0, -1.0]),
+        IntegratorSettings(max_step=1e-3),
+    )
     inp = plant.actuation.input_vector(thrusts=np.full(8, 3.0))
     c = plant.model.constants
-    speeds = inp[forces.INPUT_ROTOR_SPEED:forces.INPUT_ROTOR_SPEED + 8]
+    speeds = inp[forces.INPUT_ROTOR_SPEED : forces.INPUT_ROTOR_SPEED + 8]
     drag, thrust, energy = [], [], []
     for _ in range(500):
         y = plant.state
@@ -249,11 +269,16 @@ def test_drag_off_changes_nothing():
 
 
 # --- inputs ------------------------------------------------------------------------------
-@pytest.mark.parametrize("key, value, name", [("force", [0, 1e308, 0], "force[2]"),
-                                              ("wind", [0, 0, np.nan], "wind[3]"),
-                                              ("wind", [300.0, 0, 0], "wind[1]"),
-                                              ("thrusts", [-1.0] + [1.0] * 7, "thrust[1]"),
-                                              ("tip_force", [0, 0, -2e6], "tip_force[3]")])
+@pytest.mark.parametrize(
+    "key, value, name",
+    [
+        ("force", [0, 1e308, 0], "force[2]"),
+        ("wind", [0, 0, np.nan], "wind[3]"),
+        ("wind", [300.0, 0, 0], "wind[1]"),
+        ("thrusts", [-1.0] + [1.0] * 7, "thrust[1]"),
+        ("tip_force", [0, 0, -2e6], "tip_force[3]"),
+    ],
+)
 def test_input_packing_refuses_absurd_inputs_by_name(key, value, name):
     with pytest.raises(ValueError, match=rf"input {re.escape(name)} =|{name.split('[')[0]} must be"):
         Actuation().input_vector(**{key: value})
@@ -285,8 +310,12 @@ def test_wind_does_not_depend_on_how_it_is_asked():
     settings = WindSettings(mean=(3.0, 1.0, 0.0), gust_amplitude=(0, 2, 0), turbulence_intensity=1.0, seed=5)
     whole = WindField(settings, 0.01).steps(0, 500)
     field = WindField(settings, 0.01)
-    parts = [field.steps(0, 1), field.steps(1, 38), *(field.steps(k, k + 1) for k in range(38, 100)),
-             field.steps(100, 500)]
+    parts = [
+        field.steps(0, 1),
+        field.steps(1, 38),
+        *(field.steps(k, k + 1) for k in range(38, 100)),
+        field.steps(100, 500),
+    ]
     np.testing.assert_array_equal(np.vstack(parts), whole)
     np.testing.assert_array_equal(WindField(settings, 0.01).steps(250, 260), whole[250:260])
 
@@ -316,13 +345,23 @@ def hummingbird() -> ACMSParams:
     wrench of the rotors and the air on the UAV does not depend on it)."""
     p = rp.HUMMINGBIRD
     rho = ACMSParams().environment.air_density
-    return ACMSParams().replace(**{
-        "rotors.count": 4, "rotors.radius": p["arm_length"], "rotors.cant_deg": 0.0,
-        "rotors.torque_ratio": p["k_m"] / p["k_eta"], "rotors.max_speed": p["rotor_speed_max"],
-        "rotors.max_thrust": p["k_eta"] * p["rotor_speed_max"] ** 2, "rotors.time_constant": p["tau_m"],
-        "rotors.drag_coefficient": p["k_d"], "rotors.inflow_coefficient": p["k_z"],
-        "uav.mass": p["mass"], "uav.inertia": [p["Ixx"], p["Iyy"], p["Izz"]], "uav.drag_coefficient": 1.0,
-        "uav.frontal_area": [2 * p[f"c_D{a}"] / rho for a in "xyz"]})
+    return ACMSParams().replace(
+        **{
+            "rotors.count": 4,
+            "rotors.radius": p["arm_length"],
+            "rotors.cant_deg": 0.0,
+            "rotors.torque_ratio": p["k_m"] / p["k_eta"],
+            "rotors.max_speed": p["rotor_speed_max"],
+            "rotors.max_thrust": p["k_eta"] * p["rotor_speed_max"] ** 2,
+            "rotors.time_constant": p["tau_m"],
+            "rotors.drag_coefficient": p["k_d"],
+            "rotors.inflow_coefficient": p["k_z"],
+            "uav.mass": p["mass"],
+            "uav.inertia": [p["Ixx"], p["Iyy"], p["Izz"]],
+            "uav.drag_coefficient": 1.0,
+            "uav.frontal_area": [2 * p[f"c_D{a}"] / rho for a in "xyz"],
+        }
+    )
 
 
 def test_rotorpy_anchor():
@@ -352,10 +391,12 @@ def test_rotorpy_anchor():
     wrench = forces.body_wrench(xi, u)
     R = rotation_matrix(*xi[3:6])
     from acms_fmu.model.kinematics import euler_rate_matrix
+
     rates = euler_rate_matrix(xi[3], xi[4]) @ xi_dot[3:6]
     gamma = np.asarray(params.rotors.gamma, dtype=float)
-    F, M, D = rp.body_wrench(p, rotor_positions(params.rotors), gamma, rates, plant.rotor_speeds,
-                             R.T @ (xi_dot[:3] - wind))
+    F, M, D = rp.body_wrench(
+        p, rotor_positions(params.rotors), gamma, rates, plant.rotor_speeds, R.T @ (xi_dot[:3] - wind)
+    )
     assert np.allclose(wrench[:3], F, rtol=1e-9, atol=1e-12)
     assert np.allclose(wrench[3:], M, rtol=1e-9, atol=1e-12)
     body_only = aero.aero_forces(xi, xi_dot, inp, np.zeros(4), plant.model.constants, True)  # rotors at rest: no H
@@ -370,9 +411,15 @@ def test_hover_in_wind_balances_the_drag():
     from acms_fmu.sim.scenario import build_scenario
     from acms_fmu.sim.simulate import run_closed_loop
 
-    scenario = build_scenario({"name": "hover-wind", "duration": 12.0, "step": 0.01,
-                               "plant": {"uav": {"frontal_area": [0.05, 0.05, 0.12]}},
-                               "wind": {"mean": [4.0, 0.0, 0.0]}})
+    scenario = build_scenario(
+        {
+            "name": "hover-wind",
+            "duration": 12.0,
+            "step": 0.01,
+            "plant": {"uav": {"frontal_area": [0.05, 0.05, 0.12]}},
+            "wind": {"mean": [4.0, 0.0, 0.0]},
+        }
+    )
     rec, metrics = run_closed_loop(scenario, False)
     assert metrics["status"] == "completed"
     tab = rec.table()
@@ -400,6 +447,7 @@ def test_helix_in_turbulence_flies_every_seed():
         _, m = run_closed_loop(load_scenario("helix-turbulence", [f"wind.turbulence.seed={seed}"]), progress=False)
         assert m["status"] == "completed", (seed, m.get("reason"))
         assert max(m["position_rms_m"]) < 0.01 and max(m["arm_rms_rad"]) < 0.02, seed
-    _, paper = run_closed_loop(load_scenario("helix-turbulence", ["controller.bandwidth=[4, 4, 4, 12, 12, 12, 6, 6]"]),
-                               progress=False)
+    _, paper = run_closed_loop(
+        load_scenario("helix-turbulence", ["controller.bandwidth=[4, 4, 4, 12, 12, 12, 6, 6]"]), progress=False
+    )
     assert paper["status"] == "diverged"

@@ -8,6 +8,7 @@ turns a user error into one line on stderr and a non-zero status. Any other exce
 one line on stderr naming it and a file with its traceback (``--debug`` prints the traceback
 instead), status 70 (EX_SOFTWARE). Building the parser imports no numba, fmpy or pymavlink.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -67,14 +68,27 @@ class CommandParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="acms", description="Aerial continuum manipulation system: coupled model, simulation and tools.",
-        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--debug", action="store_true",
-                        help="print the traceback of a failure that is not a user's error (else it goes to a file)")
+        prog="acms",
+        description="Aerial continuum manipulation system: coupled model, simulation and tools.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="print the traceback of a failure that is not a user's error (else it goes to a file)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CommandParser)
     # each layer adds its own commands; acms --help lists them in this order
-    for register in (sim.register_runs, cosim.register_runs, sim.register_campaign, sim.register_view, bridge.register,
-                     cosim.register_fmu_env, sim.register_settings):
+    for register in (
+        sim.register_runs,
+        cosim.register_runs,
+        sim.register_campaign,
+        sim.register_view,
+        bridge.register,
+        cosim.register_fmu_env,
+        sim.register_settings,
+    ):
         register(sub)
     return parser
 
@@ -106,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:  # CosimError: an FMU refused a call (names it and the call); a user's code failed
         from ..control.watchdog import UserCodeError
         from ..cosim.ports import CosimError
+
         if not isinstance(exc, (CosimError, UserCodeError)):
             return _internal_error(exc, args.debug, argv)
         print(f"acms: {_one_line(exc)}", file=sys.stderr)
@@ -132,8 +147,11 @@ def _internal_error(exc: BaseException, debug: bool, argv: list[str] | None) -> 
         where = f"the traceback is in {path}"
     except OSError:
         where = "the traceback could not be written to a file"
-    print(f"acms: internal error: {type(exc).__name__}: {_one_line(exc)} ({where}; acms --debug ... prints it; "
-          "please report it)", file=sys.stderr)
+    print(
+        f"acms: internal error: {type(exc).__name__}: {_one_line(exc)} ({where}; acms --debug ... prints it; "
+        "please report it)",
+        file=sys.stderr,
+    )
     return EX_SOFTWARE
 
 
@@ -142,4 +160,3 @@ def _one_line(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.filename and exc.strerror:
         text = f"{exc.filename}: {exc.strerror}"
     return " | ".join(line.strip() for line in text.splitlines() if line.strip())
-

@@ -1,4 +1,5 @@
 """``python -m acms_fmu.cli``: the ``acms`` command."""
+
 import sys
 
 from . import main

@@ -9,6 +9,7 @@ Registering a command imports nothing heavy: models, numba and the viewer load i
 handlers, when a command runs. The registrations add to subparsers of
 ``acms_fmu.cli.CommandParser`` (epilogs printed as written, or computed on --help).
 """
+
 from __future__ import annotations
 
 import sys
@@ -17,12 +18,16 @@ from pathlib import Path
 from ..model.params import MAX_MODES, ACMSParams, ParameterError
 from ..validation import check_seconds
 
-PARAMS_HELP = ("physical parameters from a TOML file (acms params > FILE), replacing the scenario's [plant]; "
-               "--set plant.* still applies")
+PARAMS_HELP = (
+    "physical parameters from a TOML file (acms params > FILE), replacing the scenario's [plant]; "
+    "--set plant.* still applies"
+)
 QUIET_HELP = "no progress bar"
 NO_REPLAY_HELP = "no replay.html (3-D replay, see acms view)"
-FORCE_HELP = ("replace the earlier run in --out (without it such a folder is refused; with no --out a run "
-              "that would land on an earlier one goes to out/NAME-2, -3, ...)")
+FORCE_HELP = (
+    "replace the earlier run in --out (without it such a folder is refused; with no --out a run "
+    "that would land on an earlier one goes to out/NAME-2, -3, ...)"
+)
 
 
 # --- shared by the commands that run a flight ----------------------------------------
@@ -51,8 +56,11 @@ def finish(metrics: dict, paths, label: str, out: Path, notice: str = "") -> int
     if status == "completed":
         return 0
     reason = metrics.get("reason", "")
-    print(f"acms: {label} {status} at t = {metrics['time_reached_s']:g} s of {metrics['duration_s']:g} s"
-          f"{f' ({reason})' if reason else ''}; what was simulated is in {out}", file=sys.stderr)
+    print(
+        f"acms: {label} {status} at t = {metrics['time_reached_s']:g} s of {metrics['duration_s']:g} s"
+        f"{f' ({reason})' if reason else ''}; what was simulated is in {out}",
+        file=sys.stderr,
+    )
     if metrics.get("traceback"):  # the user's code failed: its traceback (also in metrics.json)
         print(metrics["traceback"].rstrip(), file=sys.stderr)
     if status == "interrupted":
@@ -87,10 +95,12 @@ def realtime_factor(value: float | None) -> str:
 
 def summary_line(m: dict) -> str:
     pr = ", ".join(f"{v * 1e3:.3g}" for v in m["position_rms_m"])
-    return (f"{m['scenario']}: position RMS [{pr}] mm, attitude RMS {max(m['attitude_rms_rad']):.2g} rad, "
-            f"arm RMS [{', '.join(f'{v:.2g}' for v in m['arm_rms_rad'])}] rad, "
-            f"thrust {m['thrust_range_n'][0]:.2f}..{m['thrust_range_n'][1]:.2f} N, "
-            f"real-time factor {realtime_factor(m['realtime_factor'])}")
+    return (
+        f"{m['scenario']}: position RMS [{pr}] mm, attitude RMS {max(m['attitude_rms_rad']):.2g} rad, "
+        f"arm RMS [{', '.join(f'{v:.2g}' for v in m['arm_rms_rad'])}] rad, "
+        f"thrust {m['thrust_range_n'][0]:.2f}..{m['thrust_range_n'][1]:.2f} N, "
+        f"real-time factor {realtime_factor(m['realtime_factor'])}"
+    )
 
 
 def transient_note(duration: float, transient: float) -> str:
@@ -98,8 +108,10 @@ def transient_note(duration: float, transient: float) -> str:
     compute_metrics then measures every step, the transient included."""
     if transient < duration:
         return ""
-    return (f"\n  (the run is not longer than its {transient:g} s transient: these metrics are over "
-            "the whole run, the transient included; set transient or duration)")
+    return (
+        f"\n  (the run is not longer than its {transient:g} s transient: these metrics are over "
+        "the whole run, the transient included; set transient or duration)"
+    )
 
 
 def replays(args, *run_dirs, params=None) -> list[Path]:
@@ -124,13 +136,22 @@ def _cmd_demo(args) -> int:
     from ..sim.demo import run_open_loop
 
     out, notice = output_folder(args, "out/demo")
-    m = run_open_loop(out, duration=args.duration, tension=args.tension, params=load_params(args.params),
-                      progress=None if not args.quiet else False,
-                      started=announce(args, f"open loop, {args.duration:g} s"))
+    m = run_open_loop(
+        out,
+        duration=args.duration,
+        tension=args.tension,
+        params=load_params(args.params),
+        progress=None if not args.quiet else False,
+        started=announce(args, f"open loop, {args.duration:g} s"),
+    )
     if m["final_q1_rad"] is not None and m["status"] == "completed":
-        print(f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
-              f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad")
-    names = ["timeseries.csv", "metrics.json", "params.toml"] + (["openloop.png"] if m["final_q1_rad"] is not None else [])
+        print(
+            f"open-loop run of {m['duration_s']:g} s (real-time factor {m['realtime_factor']:.0f}): "
+            f"arm bent to {m['final_q1_rad']:.3f} rad, UAV pitched to {m['final_pitch_rad']:.3f} rad"
+        )
+    names = ["timeseries.csv", "metrics.json", "params.toml"] + (
+        ["openloop.png"] if m["final_q1_rad"] is not None else []
+    )
     return finish(m, [out / n for n in names], "demo", out, notice)
 
 
@@ -143,14 +164,22 @@ def _cmd_simulate(args) -> int:
         sets.append(f"duration={args.duration}")
     if args.controller:
         from ..control.interfaces import load_controller_class
+
         load_controller_class(args.controller, "--controller")  # refused here by the option's name
         sets.append(f"controller.class={args.controller}")
     scenario = load_scenario(args.scenario, sets, args.params)
     out, notice = output_folder(args, f"out/{scenario.name}")
     title, subtitle = run_title(scenario.name, out, sets, args.params)
     # the folder was checked above (output_folder): run() writes there
-    flight = run(scenario, out=out, force=True, progress=None if not args.quiet else False, title=title,
-                 subtitle=subtitle, started=announce(args, f"{scenario.name}, {scenario.duration:g} s"))
+    flight = run(
+        scenario,
+        out=out,
+        force=True,
+        progress=None if not args.quiet else False,
+        title=title,
+        subtitle=subtitle,
+        started=announce(args, f"{scenario.name}, {scenario.duration:g} s"),
+    )
     metrics, paths = flight.metrics, list(flight.files)
     if metrics.get("status", "completed") == "completed":
         paths += replays(args, out, params=scenario.plant)
@@ -170,9 +199,14 @@ def _cmd_reproduce(args) -> int:
     out, notice = run_folder(args.out, "out/reproduce", args.force, earlier=earlier_series)
     if notice:  # before the runs: they take minutes
         print(notice, file=sys.stderr)
-    table, results = reproduce(out, duration=args.duration, progress=None if not args.quiet else False,
-                               params=args.params, plant_modes=args.plant_modes, started=None if args.quiet else
-                               lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True))
+    table, results = reproduce(
+        out,
+        duration=args.duration,
+        progress=None if not args.quiet else False,
+        params=args.params,
+        plant_modes=args.plant_modes,
+        started=None if args.quiet else lambda name: print(f"acms: running {name}", file=sys.stderr, flush=True),
+    )
     replays(args, *sorted(p.parent for p in out.glob("*/timeseries.csv")))
     print(table)
     print(f"  wrote {out / 'summary.md'} and one folder per run")
@@ -185,8 +219,11 @@ def _cmd_reproduce(args) -> int:
 
 def register_runs(sub) -> None:
     """``demo``, ``simulate``, ``reproduce``."""
-    p = sub.add_parser("demo", help="open-loop simulation: hover thrust, one tendon pulled",
-                       epilog="example:\n  acms demo --duration 3 --tension 4 --out out/demo")
+    p = sub.add_parser(
+        "demo",
+        help="open-loop simulation: hover thrust, one tendon pulled",
+        epilog="example:\n  acms demo --duration 3 --tension 4 --out out/demo",
+    )
     p.add_argument("--out", help="output directory (default: out/demo)")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--duration", type=float, default=3.0, help="simulated time in s (default: %(default)s)")
@@ -195,43 +232,62 @@ def register_runs(sub) -> None:
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.set_defaults(func=_cmd_demo)
 
-    p = sub.add_parser("simulate", help="closed-loop flight of a scenario, in process",
-                       epilog="examples:\n  acms simulate helix\n  acms simulate infinity --out /tmp/inf "
-                              "--set controller.tendon_rule=table2\n  acms simulate my_scenario.toml "
-                              "--set plant.arm.length=0.6\n"
-                              "  acms simulate helix --controller examples.pd_controller:PDController\n"
-                              "  acms simulate helix --controller my_ctrl:MyController "
-                              "--set controller.options.gain=2.0\n"
-                              "  acms simulate helix --set trajectory.class=my_traj:MyTrajectory\n"
-                              "(your own controller or trajectory: acms_fmu/control/interfaces.py and the templates "
-                              "beside it; the working directory is searched for its module)")
+    p = sub.add_parser(
+        "simulate",
+        help="closed-loop flight of a scenario, in process",
+        epilog="examples:\n  acms simulate helix\n  acms simulate infinity --out /tmp/inf "
+        "--set controller.tendon_rule=table2\n  acms simulate my_scenario.toml "
+        "--set plant.arm.length=0.6\n"
+        "  acms simulate helix --controller examples.pd_controller:PDController\n"
+        "  acms simulate helix --controller my_ctrl:MyController "
+        "--set controller.options.gain=2.0\n"
+        "  acms simulate helix --set trajectory.class=my_traj:MyTrajectory\n"
+        "(your own controller or trajectory: acms_fmu/control/interfaces.py and the templates "
+        "beside it; the working directory is searched for its module)",
+    )
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
     p.add_argument("--out", help="output directory (default: out/NAME)")
     p.add_argument("--force", action="store_true", help=FORCE_HELP)
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
-    p.add_argument("--controller", metavar="MODULE:CLASS",
-                   help="your controller class instead of the built-in one (as --set controller.class=...; "
-                        "its options: --set controller.options.KEY=VALUE)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable; keys: "
-                        "acms scenario --help)")
+    p.add_argument(
+        "--controller",
+        metavar="MODULE:CLASS",
+        help="your controller class instead of the built-in one (as --set controller.class=...; "
+        "its options: --set controller.options.KEY=VALUE)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change a scenario setting, e.g. uncertainty.uav_mass_scale=1.2 (repeatable; keys: acms scenario --help)",
+    )
     p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("reproduce", help="the paper's section 6: both flights, robustness, adaptation off",
-                       epilog="examples:\n  acms reproduce --out docs/results --force\n"
-                              "  acms reproduce --plant-modes 3 --out out/reproduce-modes   (each run also with "
-                              "a 3-mode plant)")
-    p.add_argument("--out", help="output directory (default: out/reproduce, or out/reproduce-2, -3, ... when an "
-                                 "earlier series is there)")
-    p.add_argument("--force", action="store_true",
-                   help="replace the earlier series in --out (without it such a folder is refused)")
+    p = sub.add_parser(
+        "reproduce",
+        help="the paper's section 6: both flights, robustness, adaptation off",
+        epilog="examples:\n  acms reproduce --out docs/results --force\n"
+        "  acms reproduce --plant-modes 3 --out out/reproduce-modes   (each run also with "
+        "a 3-mode plant)",
+    )
+    p.add_argument(
+        "--out",
+        help="output directory (default: out/reproduce, or out/reproduce-2, -3, ... when an earlier series is there)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace the earlier series in --out (without it such a folder is refused)"
+    )
     p.add_argument("--duration", type=float, help="shorten every run to this many seconds")
-    p.add_argument("--plant-modes", type=int, metavar="N",
-                   help=f"fly every run a second time with the plant's arm in N curvature modes (2..{MAX_MODES}), "
-                        "tendons through the disks, the controller unchanged (one section); rows NAME-Nmodes")
+    p.add_argument(
+        "--plant-modes",
+        type=int,
+        metavar="N",
+        help=f"fly every run a second time with the plant's arm in N curvature modes (2..{MAX_MODES}), "
+        "tendons through the disks, the controller unchanged (one section); rows NAME-Nmodes",
+    )
     p.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
     p.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     p.add_argument("--no-replay", action="store_true", help=NO_REPLAY_HELP)
@@ -242,19 +298,26 @@ def register_runs(sub) -> None:
 def _cmd_view(args) -> int:
     from ..viewer import write_replay
 
-    path = write_replay(Path(args.run_dir), load_params(args.params) if args.params else None,
-                        Path(args.out) if args.out else None, open_browser=args.open)
+    path = write_replay(
+        Path(args.run_dir),
+        load_params(args.params) if args.params else None,
+        Path(args.out) if args.out else None,
+        open_browser=args.open,
+    )
     print(f"  wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
 def register_view(sub) -> None:
     """``view``."""
-    p = sub.add_parser("view", help="3-D replay of a run as one self-contained HTML file",
-                       epilog="examples:\n  acms view out/helix                   # out/helix/replay.html\n"
-                              "  acms view out/helix --out /tmp/h.html --open\n"
-                              "  acms view /tmp/run --params my.toml   # a run with changed geometry\n"
-                              "  (in the page: drag to turn, wheel to zoom; file.html#t=12.5 opens at 12.5 s)")
+    p = sub.add_parser(
+        "view",
+        help="3-D replay of a run as one self-contained HTML file",
+        epilog="examples:\n  acms view out/helix                   # out/helix/replay.html\n"
+        "  acms view out/helix --out /tmp/h.html --open\n"
+        "  acms view /tmp/run --params my.toml   # a run with changed geometry\n"
+        "  (in the page: drag to turn, wheel to zoom; file.html#t=12.5 opens at 12.5 s)",
+    )
     p.add_argument("run_dir", help="run directory with timeseries.csv (and metrics.json)")
     p.add_argument("--out", help="HTML file to write (default: RUN_DIR/replay.html)")
     p.add_argument("--open", action="store_true", help="open it in the default web browser")
@@ -292,10 +355,18 @@ def params_with_units(params: ACMSParams) -> str:
 
     from .. import __version__
 
-    notes = {f"{section.name}.{f.name}": f.metadata for section in dataclasses.fields(params)
-             for f in dataclasses.fields(getattr(params, section.name))}
-    lines, table = [f"# acms {__version__} default parameters; numbers to {PRINTED_DIGITS} significant "
-                    "digits (a run's params.toml holds the exact values)"], ""
+    notes = {
+        f"{section.name}.{f.name}": f.metadata
+        for section in dataclasses.fields(params)
+        for f in dataclasses.fields(getattr(params, section.name))
+    }
+    lines, table = (
+        [
+            f"# acms {__version__} default parameters; numbers to {PRINTED_DIGITS} significant "
+            "digits (a run's params.toml holds the exact values)"
+        ],
+        "",
+    )
     for line in params.to_toml().splitlines():
         if line.startswith("["):
             table = line.strip("[]")
@@ -304,7 +375,7 @@ def params_with_units(params: ACMSParams) -> str:
             meta = notes[f"{table}.{key}"]
             unit = f"{meta['unit']}: " if meta.get("unit") else ""
             lines.append(f"# {unit}{meta.get('description', '')}")
-            if not value.startswith(("\"", "'")):  # numbers and lists of numbers (not text)
+            if not value.startswith(('"', "'")):  # numbers and lists of numbers (not text)
                 line = f"{key} = " + re.sub(_FLOAT_TOKEN, lambda m: readable_float(m.group()), value)
         lines.append(line)
     return "\n".join(lines) + "\n"
@@ -366,8 +437,9 @@ def _cmd_examples(args) -> int:
     dest = Path(args.copy)
     there = [name for name in files if (dest / name).exists()]
     if there and not args.force:
-        raise ParameterError(f"--copy {dest}: {', '.join(there)} already there; name another folder, or give "
-                             f"--force to replace them")
+        raise ParameterError(
+            f"--copy {dest}: {', '.join(there)} already there; name another folder, or give --force to replace them"
+        )
     dest.mkdir(parents=True, exist_ok=True)
     for name in files:
         shutil.copyfile(examples_folder() / name, dest / name)
@@ -381,33 +453,45 @@ def _scenario_epilog() -> str:
     only when the help is printed)."""
     from ..sim.scenario import keys_text
 
-    return ("scenario file keys (TOML; --set KEY=VALUE with the same dotted keys):\n" + keys_text()
-            + "\n\nexamples:\n  acms scenario helix > my.toml\n"
-            "  acms scenario helix --set controller.adaptation=false\n"
-            "  acms simulate my.toml")
+    return (
+        "scenario file keys (TOML; --set KEY=VALUE with the same dotted keys):\n"
+        + keys_text()
+        + "\n\nexamples:\n  acms scenario helix > my.toml\n"
+        "  acms scenario helix --set controller.adaptation=false\n"
+        "  acms simulate my.toml"
+    )
 
 
 def register_settings(sub) -> None:
     """``scenario`` (its epilog a function: the keys need the scenario module), ``examples``,
     ``params``."""
-    p = sub.add_parser("scenario", help="print a scenario as it would run (every key, after --set); the file format",
-                       description="Print a scenario with every setting resolved (defaults filled in, --set and "
-                                   "--params applied), as TOML that acms simulate accepts.",
-                       epilog=_scenario_epilog)
+    p = sub.add_parser(
+        "scenario",
+        help="print a scenario as it would run (every key, after --set); the file format",
+        description="Print a scenario with every setting resolved (defaults filled in, --set and "
+        "--params applied), as TOML that acms simulate accepts.",
+        epilog=_scenario_epilog,
+    )
     p.add_argument("scenario", help="helix, infinity, or a scenario TOML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change a setting (repeatable)")
     p.add_argument("--params", metavar="FILE", help="physical parameters from a TOML file")
     p.set_defaults(func=_cmd_scenario)
 
-    p = sub.add_parser("examples", help="list the examples installed with the package, or copy them",
-                       epilog="examples:\n  acms examples\n  acms examples --copy my-examples\n"
-                              "  acms simulate helix --controller acms_fmu.examples.pd_controller:PDController")
+    p = sub.add_parser(
+        "examples",
+        help="list the examples installed with the package, or copy them",
+        epilog="examples:\n  acms examples\n  acms examples --copy my-examples\n"
+        "  acms simulate helix --controller acms_fmu.examples.pd_controller:PDController",
+    )
     p.add_argument("--copy", metavar="DIR", help="copy every example into DIR (created if missing)")
     p.add_argument("--force", action="store_true", help="with --copy: replace files of the same names in DIR")
     p.set_defaults(func=_cmd_examples)
 
-    p = sub.add_parser("params", help="print, write or check physical parameters (TOML)",
-                       epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml")
+    p = sub.add_parser(
+        "params",
+        help="print, write or check physical parameters (TOML)",
+        epilog="examples:\n  acms params > my.toml\n  acms params --check my.toml",
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--write", metavar="FILE", help="write the defaults to FILE")
     g.add_argument("--check", metavar="FILE", help="validate FILE and report")
@@ -417,4 +501,5 @@ def register_settings(sub) -> None:
 def register_campaign(sub) -> None:
     """``acms campaign`` (its parser lives with the campaign; it imports no numba or dask)."""
     from ..studies.campaign import add_parser
+
     add_parser(sub)

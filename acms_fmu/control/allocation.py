@@ -25,6 +25,7 @@ two tendons whose directions enclose the direction of u_arm, so both tensions co
 non-negative; the paper's Table 2 rule picks the pair by the arm's bending direction q2
 and clips negative tensions. Tensions above the maximum are clipped and reported.
 """
+
 from __future__ import annotations
 
 import math
@@ -64,8 +65,10 @@ class RotorAllocator:
         self.n = self.A.shape[1]
         self.t_max = params.rotors.max_thrust
         if np.linalg.matrix_rank(self.A) < 6:
-            raise ParameterError(f"rotors: the {self.n}-rotor layout (cant_deg = {params.rotors.cant_deg}) "
-                                 "is not fully actuated (allocation matrix rank < 6)")
+            raise ParameterError(
+                f"rotors: the {self.n}-rotor layout (cant_deg = {params.rotors.cant_deg}) "
+                "is not fully actuated (allocation matrix rank < 6)"
+            )
         vt = np.linalg.svd(self.A)[2]
         # every matrix C-contiguous: the compiled allocator is then compiled for one layout
         self.A = np.ascontiguousarray(self.A)

@@ -1,6 +1,7 @@
 """Compiled allocation of the controller's command (see ``allocation``): bounded rotor
 thrusts, the inverse of eq. 30 (least norm in the box, else NNLS / BVLS), and tendon
 tensions >= 0, the inverse of eq. 35 (force-sector or Table 2)."""
+
 from __future__ import annotations
 
 import math

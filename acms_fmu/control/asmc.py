@@ -38,6 +38,7 @@ Adaptation is bounded: Delta^ is clamped to +-``delta_max`` and is frozen on the
 axes while the thrust allocation saturates and on the arm axes while a tension is
 clipped (no wind-up).
 """
+
 from __future__ import annotations
 
 import math
@@ -146,18 +147,20 @@ class ControlOutput:
 class AdaptiveSlidingModeController:
     """Eqs. 36-40 with allocation to rotor thrusts and tendon tensions."""
 
-    def __init__(self, nominal: ACMSParams | None = None, gains: ControllerGains | None = None,
-                 tendon_rule: str = "force-sector"):
+    def __init__(
+        self, nominal: ACMSParams | None = None, gains: ControllerGains | None = None, tendon_rule: str = "force-sector"
+    ):
         self.params = nominal if nominal is not None else ACMSParams()
         if self.params.arm.modal:
-            raise ParameterError(f"the controller's nominal model has arm.modes = {self.params.arm.modes}, "
-                                 f"arm.routing = {self.params.arm.routing!r}: its model is the paper's one section "
-                                 "(arm.modes = 1, arm.routing = \"continuous\"; the plant may have more)")
+            raise ParameterError(
+                f"the controller's nominal model has arm.modes = {self.params.arm.modes}, "
+                f"arm.routing = {self.params.arm.routing!r}: its model is the paper's one section "
+                '(arm.modes = 1, arm.routing = "continuous"; the plant may have more)'
+            )
         self.model = ACMSModel(self.params)
         self.gains = gains if gains is not None else ControllerGains()
         g = self.gains.resolve(self.model)
-        self.lam, self.kp, self.kv, self.k_pi, self.delta_max = (g[k] for k in ("lam", "kp", "kv", "k_pi",
-                                                                                  "delta_max"))
+        self.lam, self.kp, self.kv, self.k_pi, self.delta_max = (g[k] for k in ("lam", "kp", "kv", "k_pi", "delta_max"))
         self.rotors = RotorAllocator(self.params)
         self.tendons = TendonAllocator(self.params, tendon_rule)
         self.delta = np.zeros(8)
@@ -187,15 +190,23 @@ class AdaptiveSlidingModeController:
         """
         c = np.ascontiguousarray
         u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
-            c(xi, dtype=np.float64), c(xi_dot, dtype=np.float64), c(xi_d, dtype=np.float64),
-            c(xi_d_dot, dtype=np.float64), c(xi_d_ddot, dtype=np.float64), self._gains, self.delta,
-            self.model.constants, self.rotors.constants, self.tendons.constants)
-        return ControlOutput(thrusts, tensions, u, delivered, self.delta.copy(), e, S, not feasible, clipped,
-                             shortfall)
+            c(xi, dtype=np.float64),
+            c(xi_dot, dtype=np.float64),
+            c(xi_d, dtype=np.float64),
+            c(xi_d_dot, dtype=np.float64),
+            c(xi_d_ddot, dtype=np.float64),
+            self._gains,
+            self.delta,
+            self.model.constants,
+            self.rotors.constants,
+            self.tendons.constants,
+        )
+        return ControlOutput(thrusts, tensions, u, delivered, self.delta.copy(), e, S, not feasible, clipped, shortfall)
 
     def adapt(self, out: ControlOutput, dt: float) -> None:
         """Eq. 40 over dt (forward Euler), bounded and frozen on saturated axes."""
         if not self.gains.adaptation:
             return
-        self.delta = adapt_estimate(self.delta, self.k_pi, out.sliding, float(dt), out.thrust_saturated,
-                                    out.tension_clipped, self.delta_max)
+        self.delta = adapt_estimate(
+            self.delta, self.k_pi, out.sliding, float(dt), out.thrust_saturated, out.tension_clipped, self.delta_max
+        )

@@ -1,6 +1,7 @@
 """The compiled adaptive sliding mode controller (eqs. 36-40; eq. 37 corrected; see ``asmc``):
 the model terms of eq. 39, the sliding-mode force, one controller step with its allocation,
 and the adaptation of eq. 40."""
+
 from __future__ import annotations
 
 import math

@@ -9,6 +9,7 @@ your law. The contract (units, what ``update`` returns, which fields are optiona
 :mod:`acms_fmu.control.interfaces`. The same class becomes an FMU with
 ``acms build-controller-fmu my_controller:MyController --out my.fmu``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

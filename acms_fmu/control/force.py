@@ -32,6 +32,7 @@ its steps dt). The controller runs at the control step and never acts on the con
 fast mode (a 100 Hz loop could not damp it): the normal channel has no velocity feedback;
 the contact's damping and the arm's are physical.
 """
+
 from __future__ import annotations
 
 import math
@@ -70,18 +71,33 @@ def _schedule(v) -> tuple[np.ndarray, np.ndarray]:
         a = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
         a = np.array([])
-    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1 or not np.all(np.isfinite(a)) \
-            or np.any(np.diff(a[:, 0]) <= 0) or np.any(a[:, 1] < 0):
-        raise ParameterError(f"controller.options.setpoint = {v!r} is invalid: must be [[t, F], ...] pairs, times "
-                             "(s) increasing, forces (N) >= 0")
+    if (
+        a.ndim != 2
+        or a.shape[1] != 2
+        or a.shape[0] < 1
+        or not np.all(np.isfinite(a))
+        or np.any(np.diff(a[:, 0]) <= 0)
+        or np.any(a[:, 1] < 0)
+    ):
+        raise ParameterError(
+            f"controller.options.setpoint = {v!r} is invalid: must be [[t, F], ...] pairs, times "
+            "(s) increasing, forces (N) >= 0"
+        )
     return a[:, 0].copy(), a[:, 1].copy()
 
 
 def _positive(name: str, v, allow_zero: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
-            or (v == 0 and not allow_zero):
-        raise ParameterError(f"controller.options.{name} = {v!r} is invalid: must be a finite number "
-                             + (">= 0" if allow_zero else "> 0"))
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or not math.isfinite(v)
+        or v < 0
+        or (v == 0 and not allow_zero)
+    ):
+        raise ParameterError(
+            f"controller.options.{name} = {v!r} is invalid: must be a finite number "
+            + (">= 0" if allow_zero else "> 0")
+        )
     return float(v)
 
 
@@ -94,13 +110,22 @@ class ContactForceController:
     #: the measurements update() takes beyond the state (acms_fmu.control.interfaces)
     measures = ("contact_force",)
 
-    def __init__(self, nominal: ACMSParams | None = None, normal=(-1.0, 0.0, 0.0), setpoint=((0.0, 0.0),),
-                 force_rate: float = DEFAULT_FORCE_RATE, touch_force: float = DEFAULT_TOUCH_FORCE,
-                 integral_limit: float = DEFAULT_INTEGRAL_LIMIT, gains: dict | None = None,
-                 tendon_rule: str = "force-sector"):
+    def __init__(
+        self,
+        nominal: ACMSParams | None = None,
+        normal=(-1.0, 0.0, 0.0),
+        setpoint=((0.0, 0.0),),
+        force_rate: float = DEFAULT_FORCE_RATE,
+        touch_force: float = DEFAULT_TOUCH_FORCE,
+        integral_limit: float = DEFAULT_INTEGRAL_LIMIT,
+        gains: dict | None = None,
+        tendon_rule: str = "force-sector",
+    ):
         if gains is not None and not isinstance(gains, dict):
-            raise ParameterError(f"controller.options.gains = {gains!r} is invalid: must be a table of "
-                                 "ControllerGains fields (bandwidth, delta_max, adaptation, ...)")
+            raise ParameterError(
+                f"controller.options.gains = {gains!r} is invalid: must be a table of "
+                "ControllerGains fields (bandwidth, delta_max, adaptation, ...)"
+            )
         try:
             g = ControllerGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in (gains or {}).items()})
         except TypeError as exc:
@@ -112,7 +137,7 @@ class ContactForceController:
         self.touch_force = _positive("touch_force", touch_force)
         self.integral_limit = _positive("integral_limit", integral_limit, allow_zero=True)
         self._tip_normal = np.zeros(INPUT_SIZE)
-        self._tip_normal[INPUT_TIP_FORCE:INPUT_TIP_FORCE + 3] = self.normal
+        self._tip_normal[INPUT_TIP_FORCE : INPUT_TIP_FORCE + 3] = self.normal
         self.reset()
 
     def reset(self) -> None:
@@ -175,8 +200,10 @@ class ContactForceController:
         if along_arm is not None:  # no estimate along the constrained direction: none is applied there
             c.delta[6:8] -= float(along_arm @ c.delta[6:8]) * along_arm
         if self.in_contact and lam > 0.0 and not clipped:  # anti-windup: in contact, tensions not clipped
-            self.integral = min(max(self.integral + self.force_rate * (f_d - lam) * float(dt), -self.integral_limit),
-                                self.integral_limit)
+            self.integral = min(
+                max(self.integral + self.force_rate * (f_d - lam) * float(dt), -self.integral_limit),
+                self.integral_limit,
+            )
         self.last = (f_d, lam, push)
         self.time += float(dt)
         return out

@@ -35,6 +35,7 @@ per-call time limit (:mod:`acms_fmu.control.watchdog`; the scenario key
 ``controller.time_limit``, 10 s by default): one that blocks or raises ends the run at the
 last good step, with its outputs and the reason (the user's exception and traceback).
 """
+
 from __future__ import annotations
 
 import copy
@@ -64,8 +65,15 @@ class ControlResult(Protocol):
 class Controller(Protocol):
     """A controller of the ACMS: ``Controller(nominal: ACMSParams, **options)``."""
 
-    def update(self, xi: np.ndarray, xi_dot: np.ndarray, xi_d: np.ndarray, xi_d_dot: np.ndarray,
-               xi_d_ddot: np.ndarray, dt: float) -> ControlResult:
+    def update(
+        self,
+        xi: np.ndarray,
+        xi_dot: np.ndarray,
+        xi_d: np.ndarray,
+        xi_d_dot: np.ndarray,
+        xi_d_ddot: np.ndarray,
+        dt: float,
+    ) -> ControlResult:
         """Commands for the state (xi in m, rad; xi_dot in m/s, rad/s) and the reference
         (xi_d, xi_d_dot, xi_d_ddot: m, rad and their first and second derivatives) at
         one control step; dt (s) is the step the commands are held for."""
@@ -90,12 +98,16 @@ def measurements(controller) -> tuple[str, ...]:
     by name when unknown."""
     names = getattr(controller, "measures", ())
     if isinstance(names, str) or not all(isinstance(n, str) for n in names):
-        raise ParameterError(f"{getattr(controller, '__name__', type(controller).__name__)}.measures = {names!r} is "
-                             f"invalid: must be a tuple of names among {', '.join(MEASUREMENTS)}")
+        raise ParameterError(
+            f"{getattr(controller, '__name__', type(controller).__name__)}.measures = {names!r} is "
+            f"invalid: must be a tuple of names among {', '.join(MEASUREMENTS)}"
+        )
     bad = [n for n in names if n not in MEASUREMENTS]
     if bad:
-        raise ParameterError(f"{getattr(controller, '__name__', type(controller).__name__)}.measures: unknown "
-                             f"measurement(s) {', '.join(bad)}; known: {', '.join(MEASUREMENTS)}")
+        raise ParameterError(
+            f"{getattr(controller, '__name__', type(controller).__name__)}.measures: unknown "
+            f"measurement(s) {', '.join(bad)}; known: {', '.join(MEASUREMENTS)}"
+        )
     return tuple(names)
 
 
@@ -109,7 +121,7 @@ def load_class(spec: Any, option: str):
     ``examples.pd_controller:PDController`` works from the repository. Any failure is a
     ParameterError naming ``option`` (the command-line option or scenario key)."""
     if not isinstance(spec, str) or spec.count(":") != 1 or not all(spec.partition(":")[::2]):
-        raise ParameterError(f"{option} = {spec!r} is invalid: must be \"package.module:Class\"")
+        raise ParameterError(f'{option} = {spec!r} is invalid: must be "package.module:Class"')
     module_name, _, attr = spec.partition(":")
     cwd = str(Path.cwd())
     if cwd not in sys.path and "" not in sys.path:
@@ -117,11 +129,13 @@ def load_class(spec: Any, option: str):
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
-        raise ParameterError(f"{option} = {spec!r}: no module {exc.name!r} (searched the working directory "
-                             "and the installed packages)") from None
+        raise ParameterError(
+            f"{option} = {spec!r}: no module {exc.name!r} (searched the working directory and the installed packages)"
+        ) from None
     except Exception as exc:  # noqa: BLE001 - the user's module failed while importing: say so, by name
-        raise ParameterError(f"{option} = {spec!r}: importing {module_name} failed: "
-                             f"{type(exc).__name__}: {exc}") from None
+        raise ParameterError(
+            f"{option} = {spec!r}: importing {module_name} failed: {type(exc).__name__}: {exc}"
+        ) from None
     obj = module
     for part in attr.split("."):
         if not hasattr(obj, part):
@@ -136,8 +150,10 @@ def load_controller_class(spec: Any, option: str = "--controller"):
     """A controller class by name; refused by ``option`` unless it has ``update``."""
     cls = load_class(spec, option)
     if not callable(getattr(cls, "update", None)):
-        raise ParameterError(f"{option} = {spec!r}: {cls.__name__} is not a controller: it has no "
-                             "update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt) method (see acms_fmu.control.interfaces)")
+        raise ParameterError(
+            f"{option} = {spec!r}: {cls.__name__} is not a controller: it has no "
+            "update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt) method (see acms_fmu.control.interfaces)"
+        )
     return cls
 
 
@@ -147,14 +163,16 @@ def check_options(cls, options: dict, option: str, *leading) -> None:
     try:
         inspect.signature(cls).bind(*leading, **options)
     except TypeError as exc:
-        raise ParameterError(f"{option} = {options!r} is refused by {cls.__module__}.{cls.__qualname__}: {exc}") \
-            from None
+        raise ParameterError(
+            f"{option} = {options!r} is refused by {cls.__module__}.{cls.__qualname__}: {exc}"
+        ) from None
     except ValueError:  # no signature to check (a builtin): the constructor will say
         pass
 
 
-def make_controller(cls, nominal: ACMSParams, options: dict, option: str,
-                    watchdog: Watchdog | None = None) -> "CheckedController":
+def make_controller(
+    cls, nominal: ACMSParams, options: dict, option: str, watchdog: Watchdog | None = None
+) -> "CheckedController":
     """``cls(nominal, **options)`` built, and later called, under ``watchdog`` (default: the
     default time limit), its results checked. A constructor that refuses the options is a
     ParameterError naming ``option``; one that raises otherwise or does not return in time
@@ -198,8 +216,9 @@ class CheckedController:
 
     def __deepcopy__(self, memo) -> "CheckedController":
         twin = copy.copy(self)
-        twin.controller = self.watchdog.call(f"{self.name}: copying it (copy.deepcopy)", copy.deepcopy,
-                                             self.controller, memo)
+        twin.controller = self.watchdog.call(
+            f"{self.name}: copying it (copy.deepcopy)", copy.deepcopy, self.controller, memo
+        )
         return twin
 
     def warm_up(self) -> None:
@@ -213,8 +232,10 @@ class CheckedController:
             if callable(warm_up):
                 self.watchdog.call(f"{self.name}.warm_up()", warm_up)
             else:
-                self.watchdog.call(f"{self.name}.update() of a copy, as a warm-up",
-                                   lambda: copy.deepcopy(self.controller).update(z, z, z, z, z, 0.0))
+                self.watchdog.call(
+                    f"{self.name}.update() of a copy, as a warm-up",
+                    lambda: copy.deepcopy(self.controller).update(z, z, z, z, z, 0.0),
+                )
         except UserCodeTimedOut as exc:
             self.unusable = exc
         except UserCodeRaised:
@@ -228,19 +249,24 @@ class CheckedController:
         if self.unusable is not None:
             raise self.unusable
         given = {k: measured[k] for k in self.measures if k in measured}
-        result = self.watchdog.call(f"{self.name}.update()", self.controller.update, xi, xi_dot, xi_d, xi_d_dot,
-                                    xi_d_ddot, dt, **given)
+        result = self.watchdog.call(
+            f"{self.name}.update()", self.controller.update, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt, **given
+        )
         try:
             thrusts = np.asarray(result.thrusts, dtype=float).reshape(-1)
             tensions = np.asarray(result.tensions, dtype=float).reshape(-1)
             get = lambda k: getattr(result, k, OPTIONAL_RESULTS[k])
             delta = np.asarray(get("delta"), dtype=float).reshape(8)
         except (AttributeError, TypeError, ValueError) as exc:
-            raise ParameterError(f"{self.option}: update() must return an object with thrusts and tensions "
-                                 f"(arrays, N) and optionally delta (8 numbers): {exc}") from None
+            raise ParameterError(
+                f"{self.option}: update() must return an object with thrusts and tensions "
+                f"(arrays, N) and optionally delta (8 numbers): {exc}"
+            ) from None
         if thrusts.shape != (self.n_rotors,) or tensions.shape != (3,):
-            raise ParameterError(f"{self.option}: update() returned {thrusts.size} thrusts and {tensions.size} "
-                                 f"tensions; this vehicle has {self.n_rotors} rotors and 3 tendons")
+            raise ParameterError(
+                f"{self.option}: update() returned {thrusts.size} thrusts and {tensions.size} "
+                f"tensions; this vehicle has {self.n_rotors} rotors and 3 tendons"
+            )
         return Commands(thrusts, tensions, delta, bool(get("thrust_saturated")), bool(get("tension_clipped")))
 
 

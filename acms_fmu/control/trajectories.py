@@ -10,6 +10,7 @@ unit, description). Scenario loading, the reference FMU (one parameter
 ``<name>.<field>`` per field) and the master read the registry, so a new trajectory
 touches this file only (the FMUs bundle it: rebuild them to use it there).
 """
+
 from __future__ import annotations
 
 import math
@@ -67,8 +68,11 @@ def _blend(tau):
     if tau >= 1.0:
         return 1.0, 0.0, 0.0
     t2 = tau * tau
-    return t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau)), 30.0 * t2 * (1.0 - tau) ** 2, \
-        60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    return (
+        t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau)),
+        30.0 * t2 * (1.0 - tau) ** 2,
+        60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau),
+    )
 
 
 @njit(cache=True)
@@ -89,8 +93,15 @@ def _waypoints(prm, t, out):
     for c in range(5):
         a, b = prm[1 + (c + 1) * m + i], prm[1 + (c + 1) * m + j]
         v[c, 0], v[c, 1], v[c, 2] = a + (b - a) * s, (b - a) * sd * rate, (b - a) * sdd * rate * rate
-    _pack(out, (v[0, 0], v[1, 0], v[2, 0]), (v[0, 1], v[1, 1], v[2, 1]), (v[0, 2], v[1, 2], v[2, 2]),
-          (v[3, 0], v[4, 0]), (v[3, 1], v[4, 1]), (v[3, 2], v[4, 2]))
+    _pack(
+        out,
+        (v[0, 0], v[1, 0], v[2, 0]),
+        (v[0, 1], v[1, 1], v[2, 1]),
+        (v[0, 2], v[1, 2], v[2, 2]),
+        (v[3, 0], v[4, 0]),
+        (v[3, 1], v[4, 1]),
+        (v[3, 2], v[4, 2]),
+    )
 
 
 @njit(cache=True)
@@ -103,15 +114,27 @@ def reference_rows(code, prm, t, out):
     elif code == HELIX:  # radius, period, climb_rate, q1, q2
         r, w, climb = prm[0], 2 * math.pi / prm[1], prm[2]
         c, s = math.cos(w * t), math.sin(w * t)
-        _pack(out, (r * c - r, r * s, climb * t), (-r * w * s, r * w * c, climb), (-r * w * w * c, -r * w * w * s, 0.0),
-              (prm[3], prm[4]), z2, z2)
+        _pack(
+            out,
+            (r * c - r, r * s, climb * t),
+            (-r * w * s, r * w * c, climb),
+            (-r * w * w * c, -r * w * w * s, 0.0),
+            (prm[3], prm[4]),
+            z2,
+            z2,
+        )
     elif code == INFINITY:  # amplitude, height, rate, q1, arm_period
         a, h, w = prm[0], prm[1], prm[2]
         wq = 2 * math.pi / prm[4]
-        _pack(out, (a * math.sin(w * t), a * math.sin(2 * w * t), h),
-              (a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0),
-              (-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0),
-              (prm[3], wq * t), (0.0, wq), z2)
+        _pack(
+            out,
+            (a * math.sin(w * t), a * math.sin(2 * w * t), h),
+            (a * w * math.cos(w * t), 2 * a * w * math.cos(2 * w * t), 0.0),
+            (-a * w * w * math.sin(w * t), -4 * a * w * w * math.sin(2 * w * t), 0.0),
+            (prm[3], wq * t),
+            (0.0, wq),
+            z2,
+        )
     elif code == WAYPOINTS:
         _waypoints(prm, t, out)
     else:
@@ -135,6 +158,7 @@ def parameter(default, unit: str, description: str, positive: bool = False):
 def register(name: str, code: int):
     """Class decorator: a trajectory under its scenario name and its reference-FMU code
     (codes run 0, 1, 2, ... without gaps: the FMU's ``kind`` is an enumeration)."""
+
     def add(cls):
         taken = {c.code: n for n, c in TRAJECTORIES.items()}
         if name in TRAJECTORIES or code in taken:
@@ -142,6 +166,7 @@ def register(name: str, code: int):
         cls.kind, cls.code = name, code
         TRAJECTORIES[name] = cls
         return cls
+
     return add
 
 
@@ -164,16 +189,19 @@ class _Trajectory:
             if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in np.atleast_1d(v).tolist()):
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be finite")
             if np.ndim(v) != np.ndim(f.default) or np.size(v) != np.size(f.default):  # a list for a number, ...
-                raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be "
-                                     + ("a number" if np.ndim(f.default) == 0 else f"{len(f.default)} numbers"))
+                raise ParameterError(
+                    f"trajectory.{name} = {v!r} is invalid: must be "
+                    + ("a number" if np.ndim(f.default) == 0 else f"{len(f.default)} numbers")
+                )
             if f.metadata.get("positive") and not v > 0:
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be > 0")
 
     @property
     def flat(self) -> np.ndarray:
         """The fields, flattened in declaration order (:func:`reference_rows`' prm)."""
-        return np.array([float(x) for name in self.__dataclass_fields__
-                         for x in np.atleast_1d(getattr(self, name)).tolist()])
+        return np.array(
+            [float(x) for name in self.__dataclass_fields__ for x in np.atleast_1d(getattr(self, name)).tolist()]
+        )
 
     def table(self, t: float) -> np.ndarray:
         """[xi_d; xi_d_dot; xi_d_ddot] at t (s), shape (3, 8) (a trajectory registered with
@@ -224,8 +252,7 @@ class Infinity(_Trajectory):
     height: float = parameter(2.0, "m", "altitude h")
     rate: float = parameter(0.25, "rad/s", "rate w of the x term (y at twice it)")
     q1: float = parameter(math.pi / 2, "rad", "arm bending angle held")
-    arm_period: float = parameter(17.0, "s", "time per revolution of q2 (q2 = 2 pi t / arm_period), > 0",
-                                  positive=True)
+    arm_period: float = parameter(17.0, "s", "time per revolution of q2 (q2 = 2 pi t / arm_period), > 0", positive=True)
 
 
 _NO_WAYPOINTS = (0.0,) * MAX_WAYPOINTS
@@ -250,8 +277,7 @@ class Waypoints(_Trajectory):
     def __post_init__(self):
         m = MAX_WAYPOINTS
         count = self.count
-        if isinstance(count, bool) or not isinstance(count, (int, float)) or count != int(count) \
-                or not 1 <= count <= m:
+        if isinstance(count, bool) or not isinstance(count, (int, float)) or count != int(count) or not 1 <= count <= m:
             raise ParameterError(f"trajectory.count = {count!r} is invalid: must be an integer in 1..{m}")
         object.__setattr__(self, "count", int(count))
         for name in ("times", "x", "y", "z", "q1", "q2"):  # fewer: filled with the last
@@ -261,10 +287,11 @@ class Waypoints(_Trajectory):
             elif not isinstance(v, (list, tuple)) or len(v) != m:
                 raise ParameterError(f"trajectory.{name} = {v!r} is invalid: must be 1 to {m} numbers")
         super().__post_init__()
-        times = self.times[:self.count]
+        times = self.times[: self.count]
         if any(b <= a for a, b in zip(times, times[1:])):
-            raise ParameterError(f"trajectory.times = {list(self.times)!r} is invalid: the first count = {self.count} "
-                                 "must increase")
+            raise ParameterError(
+                f"trajectory.times = {list(self.times)!r} is invalid: the first count = {self.count} must increase"
+            )
 
 
 def make_trajectory(kind: str, **kwargs):
@@ -275,7 +302,8 @@ def make_trajectory(kind: str, **kwargs):
     fields = cls.__dataclass_fields__
     unknown = set(kwargs) - set(fields)
     if unknown:
-        raise ParameterError(f"unknown trajectory parameter(s) for {kind}: {', '.join(sorted(unknown))}; "
-                             f"known: {', '.join(fields)}")
+        raise ParameterError(
+            f"unknown trajectory parameter(s) for {kind}: {', '.join(sorted(unknown))}; known: {', '.join(fields)}"
+        )
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
     return cls(**kwargs)

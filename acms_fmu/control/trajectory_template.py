@@ -7,6 +7,7 @@ As it stands: a smooth climb to ``height`` over ``rise_time`` (a half cosine, so
 velocity starts and ends at zero) with the arm bent to ``q1`` toward ``q2``, then a
 hold. Units and the contract are in :mod:`acms_fmu.control.interfaces`.
 """
+
 from __future__ import annotations
 
 import math

@@ -23,6 +23,7 @@ process does not handle (SIGKILL) ends it then. The user's code runs in another 
 than the caller's: per-thread state it sets (``signal.signal``, thread-locals) is the
 worker's.
 """
+
 from __future__ import annotations
 
 import queue
@@ -160,7 +161,7 @@ class Watchdog:
         frame = sys._current_frames().get(self._worker.ident)
         stack = traceback.extract_stack(frame) if frame is not None else []
         ours = [i for i, f in enumerate(stack) if f.name == _serve.__name__ and f.filename == __file__]
-        stack = stack[ours[-1] + 1:] if ours else stack  # the user's frames, below _serve's
+        stack = stack[ours[-1] + 1 :] if ours else stack  # the user's frames, below _serve's
         self._calls.put(None)
         self._calls = None
         if not stack:

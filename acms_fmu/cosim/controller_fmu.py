@@ -15,6 +15,7 @@ place; ``acms_fmu.fmu.plugin`` defines it, docs/controllers.md lists it):
   ``time_limit``, s: the scenario's controller.time_limit, which the FMU of a user's class
   declares), each set to the scenario's value where the FMU declares it.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -47,8 +48,10 @@ def check_controller_fmu(path: Path, n_rotors: int, label: str = "--controller-f
             v = variables.get(name)
             if v is None:
                 needed = ", ".join(_signal(table[x]) for x in signals)
-                raise ControllerFMUError(f"{label} {path}: no {causality} variable {name!r} (a controller FMU needs "
-                                         f"{needed}; see docs/fmu-variables.md, Controller interface)")
+                raise ControllerFMUError(
+                    f"{label} {path}: no {causality} variable {name!r} (a controller FMU needs "
+                    f"{needed}; see docs/fmu-variables.md, Controller interface)"
+                )
             if v.causality != causality or v.type not in REAL_TYPES:
                 raise ControllerFMUError(f"{label} {path}: {name} is a {v.type} {v.causality}, not a Real {causality}")
     for name in (n for signal in CONTROLLER_OPTIONAL_OUTPUTS for n in table[signal].names):

@@ -30,6 +30,7 @@ interrupted from Python, and a blocked Python thread cannot be killed, so:
 What is left: FMU code that holds the GIL while it blocks stops the monitor thread too;
 only SIGKILL ends such a process.
 """
+
 from __future__ import annotations
 
 import os
@@ -115,8 +116,7 @@ class CallGuard:
             what, t, since, compiling = call
             if self._signal is not None and now - max(self._signal[1], since) >= GRACE_S:
                 name = "SIGTERM" if self._signal[0] == signal.SIGTERM else "SIGINT (Ctrl-C)"
-                self._give_up("interrupted", f"{name}; {what} from t = {t:g} s had not returned {GRACE_S:g} s "
-                                             "after it")
+                self._give_up("interrupted", f"{name}; {what} from t = {t:g} s had not returned {GRACE_S:g} s after it")
             elif now - since - (compile_seconds() - compiling) >= self.deadline_s:
                 self._give_up("diverged", f"{what} from t = {t:g} s did not return within {self.deadline_s:g} s")
 

@@ -18,6 +18,7 @@ plant are set together; fmi3GetFloat64 / fmi3SetFloat64 of whole array variables
 FMI 3.0). Variables are named as in the FMI 2.0 FMUs (``xi[3]``, the SSP's connectors): of
 an FMI 3.0 FMU ``xi[3]`` is the third element of its array variable ``xi``.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -29,19 +30,31 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .ports import (FMI3_TYPES, CosimError, Port, Port3, callback_functions, element_variables, fmi3_logger,
-                    is_fmi3, release_callbacks)
+from .ports import (
+    FMI3_TYPES,
+    CosimError,
+    Port,
+    Port3,
+    callback_functions,
+    element_variables,
+    fmi3_logger,
+    is_fmi3,
+    release_callbacks,
+)
 from .system import System
 
 ORDERINGS = ("gauss-seidel", "jacobi")
 DEFAULT_ORDER = ("reference", "controller", "plant")
+
+
 def variable_refs(md) -> dict[str, tuple]:
     """{name: (reference, FMI 2.0 type)} of :func:`~acms_fmu.cosim.ports.element_variables`: for FMI 2.0 the value
     reference, for FMI 3.0 (value reference, element index, size)."""
     if not is_fmi3(md):
         return {v.name: (v.valueReference, v.type) for v in md.modelVariables}
-    return {name: ((v.valueReference, i, size), FMI3_TYPES[v.type])
-            for name, (v, i, size) in element_variables(md).items()}
+    return {
+        name: ((v.valueReference, i, size), FMI3_TYPES[v.type]) for name, (v, i, size) in element_variables(md).items()
+    }
 
 
 def _start_values(v, typ: str) -> list:
@@ -83,8 +96,9 @@ class Link(NamedTuple):
 class Master:
     """Loads a :class:`~acms_fmu.cosim.system.System`, initializes its FMUs and steps them at a fixed step."""
 
-    def __init__(self, system: System, step: float, ordering: str = "gauss-seidel",
-                 order: tuple[str, ...] = DEFAULT_ORDER):
+    def __init__(
+        self, system: System, step: float, ordering: str = "gauss-seidel", order: tuple[str, ...] = DEFAULT_ORDER
+    ):
         from fmpy import extract, read_model_description
 
         if ordering not in ORDERINGS:
@@ -92,8 +106,7 @@ class Master:
         if not (step > 0 and math.isfinite(step)):
             raise ValueError(f"step = {step!r} must be a finite number > 0")
         self.system, self.step, self.ordering = system, float(step), ordering
-        self.order = [c for c in order if c in system.components] + \
-            [c for c in system.components if c not in order]
+        self.order = [c for c in order if c in system.components] + [c for c in system.components if c not in order]
         self._tmp = tempfile.mkdtemp(prefix="acms_cosim_")
         self.md, self.fmus, self.vr, self._unzipped = {}, {}, {}, {}
         self._live: dict = {}  # instantiated and not yet freed: what close() frees, once
@@ -117,8 +130,12 @@ class Master:
 
         for name, md in self.md.items():
             slave = FMU3Slave if is_fmi3(md) else FMU2Slave
-            self.fmus[name] = slave(guid=md.guid, unzipDirectory=self._unzipped[name],
-                                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            self.fmus[name] = slave(
+                guid=md.guid,
+                unzipDirectory=self._unzipped[name],
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=name,
+            )
         self.time = self.system.start_time
         # batched transfers: for each destination, per source the connected (from, to) pairs
         by_pair: dict[tuple[str, str], list[tuple[int, int]]] = {}
@@ -198,16 +215,14 @@ class Master:
             dst = self._port(b, [p[1] for _, pairs in sources for p in pairs])
             offset = 0
             for k, (a, pairs) in enumerate(sources):
-                links.append(Link(self._port(a, [p[0] for p in pairs]), dst, offset, len(pairs),
-                                  k == len(sources) - 1))
+                links.append(Link(self._port(a, [p[0] for p in pairs]), dst, offset, len(pairs), k == len(sources) - 1))
                 offset += len(pairs)
         return links
 
     def _initialize_fmi3(self, name: str, fmu) -> None:
         """Instantiate an FMI 3.0 FMU, set its parameters (an array's elements given set on
         its start values, one set per variable) and enter Initialization Mode at the start."""
-        self._call(name, "instantiate", fmu.instantiate, loggingOn=True,
-                   logMessage=fmi3_logger(self.messages, name))
+        self._call(name, "instantiate", fmu.instantiate, loggingOn=True, logMessage=fmi3_logger(self.messages, name))
         self._live[name] = fmu
         by_var: dict[int, tuple[str, str, list]] = {}
         starts = {v.valueReference: v for v in self.md[name].modelVariables}
@@ -263,9 +278,18 @@ class Master:
 
     def _plan(self) -> None:
         """The exchange as flat tuples: one step of the loop touches no attribute."""
-        self._transfers = [(*link.src.read, link.src.buf, *(link.dst.write if link.last else (None, ())),
-                            ctypes.addressof(link.dst.buf) + 8 * link.offset, 8 * link.n, link.src, link.dst)
-                           for link in self._link_list]
+        self._transfers = [
+            (
+                *link.src.read,
+                link.src.buf,
+                *(link.dst.write if link.last else (None, ())),
+                ctypes.addressof(link.dst.buf) + 8 * link.offset,
+                8 * link.n,
+                link.src,
+                link.dst,
+            )
+            for link in self._link_list
+        ]
 
     def _failed(self, call: str, comp: str) -> CosimError:
         """comp's call refused (an FMU that computes its outputs when they are read refuses
@@ -305,8 +329,10 @@ class Master:
             status = do_step(component, t, h, 1, *outs)
             if status != 0:
                 why, traceback = self._refusal(name)
-                raise CosimError(f"{name}: doStep from t = {t:g} s refused (status {status}){why}"
-                                 f"{self._last_messages(name)}", traceback)
+                raise CosimError(
+                    f"{name}: doStep from t = {t:g} s refused (status {status}){why}{self._last_messages(name)}",
+                    traceback,
+                )
         self.time = t + h
 
     def _refusal(self, comp: str) -> tuple[str, str]:
@@ -317,7 +343,7 @@ class Master:
         mine = [m for m in self.messages if m.startswith(tag)]
         if not mine:
             return "", ""
-        first, _, rest = mine[-1][len(tag):].partition("\n")
+        first, _, rest = mine[-1][len(tag) :].partition("\n")
         return f": {first}", rest
 
     def _free(self) -> None:

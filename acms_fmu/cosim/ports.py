@@ -3,6 +3,7 @@ allocator) handed to every instance, and :class:`Port`, a batch of real variable
 or written with one fmi2GetReal / fmi2SetReal into a preallocated ctypes array; for an
 FMI 3.0 FMU the logger of :func:`fmi3_logger` and :class:`Port3`, the same batch of array
 elements read or written with one fmi3GetFloat64 / fmi3SetFloat64 of their variables."""
+
 from __future__ import annotations
 
 import ctypes
@@ -46,14 +47,15 @@ def _functions() -> tuple:
     """The logger, allocator and deallocator as C function pointers, made once."""
     from fmpy import calloc, free
     from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE
-    return (fmi2CallbackLoggerTYPE(_log), fmi2CallbackAllocateMemoryTYPE(calloc),
-            fmi2CallbackFreeMemoryTYPE(free))
+
+    return (fmi2CallbackLoggerTYPE(_log), fmi2CallbackAllocateMemoryTYPE(calloc), fmi2CallbackFreeMemoryTYPE(free))
 
 
 def callback_functions(messages: list) -> object:
     """An fmi2CallbackFunctions whose logger appends to ``messages`` (until
     :func:`release_callbacks`); it lives as long as the process (see above)."""
     from fmpy.fmi2 import fmi2CallbackFunctions
+
     cb = fmi2CallbackFunctions()
     cb.logger, cb.allocateMemory, cb.freeMemory = _functions()
     cb.componentEnvironment = next(_SINK_KEYS)
@@ -102,9 +104,11 @@ def fmi3_logger(messages: list, instance: str):
     """An FMI 3.0 log callback (fmpy's FMU3Slave.instantiate wraps it) that appends to
     ``messages`` as the fmi2 logger does, ``[instance] message``: FMI 3.0's callback is not
     told the instance, so there is one per instance."""
+
     def log(env, status, category, message) -> None:
         text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
         messages.append(f"[{instance}] {text}")
+
     _FMI3_LOGGERS.append(log)
     return log
 
@@ -206,7 +210,7 @@ def _whole_variables(refs: list) -> list[int] | None:
     runs, k = [], 0
     while k < len(refs):
         vr, i, size = refs[k]
-        if i != 0 or refs[k:k + size] != [(vr, j, size) for j in range(size)]:
+        if i != 0 or refs[k : k + size] != [(vr, j, size) for j in range(size)]:
             return None
         runs.append(vr)
         k += size

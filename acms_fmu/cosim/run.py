@@ -1,4 +1,5 @@
 """``acms cosim``: a scenario or SSP run through the master, recorded and reported."""
+
 from __future__ import annotations
 
 import contextlib
@@ -33,14 +34,16 @@ def recorded_variables(n_rotors: int, modes: int = 1) -> dict[str, tuple[str, st
     plant, ref, ctrl = (fmu_variables(COMPONENTS[c], params) for c in ("plant", "reference", "controller"))
     out = {}
     for comp, var, columns in (
-            ("plant", plant["xi"], STATE), ("plant", plant["xi_dot"], [f"{n}_dot" for n in STATE]),
-            ("plant", plant["arm.tip_position"], ("tip_x", "tip_y", "tip_z")),
-            ("reference", ref["xi_d"], [f"{n}_ref" for n in STATE]),
-            ("controller", ctrl["thrust"], [f"thrust_{i}" for i in range(1, n_rotors + 1)]),
-            ("controller", ctrl["tension"], ("tension_1", "tension_2", "tension_3")),
-            ("controller", ctrl["delta"], [f"delta_{n}" for n in STATE]),
-            ("controller", ctrl["thrust_saturated"], ("thrust_saturated",)),
-            ("controller", ctrl["tension_clipped"], ("tension_clipped",))):
+        ("plant", plant["xi"], STATE),
+        ("plant", plant["xi_dot"], [f"{n}_dot" for n in STATE]),
+        ("plant", plant["arm.tip_position"], ("tip_x", "tip_y", "tip_z")),
+        ("reference", ref["xi_d"], [f"{n}_ref" for n in STATE]),
+        ("controller", ctrl["thrust"], [f"thrust_{i}" for i in range(1, n_rotors + 1)]),
+        ("controller", ctrl["tension"], ("tension_1", "tension_2", "tension_3")),
+        ("controller", ctrl["delta"], [f"delta_{n}" for n in STATE]),
+        ("controller", ctrl["thrust_saturated"], ("thrust_saturated",)),
+        ("controller", ctrl["tension_clipped"], ("tension_clipped",)),
+    ):
         out.update({col: (comp, name) for col, name in zip(columns, var.names, strict=True)})
     higher = higher_modes(modes)  # ux1, uy1, ..., then their rates
     half = len(higher) // 2
@@ -70,8 +73,11 @@ def fmus_compile(fmus) -> bool:
     for path in fmus:
         try:
             with zipfile.ZipFile(path) as z:
-                found = [m.group(1) for n in z.namelist()
-                         if (m := re.fullmatch(r"resources/acms_fmu_bootstrap_([0-9a-f]+)\.py", n))]
+                found = [
+                    m.group(1)
+                    for n in z.namelist()
+                    if (m := re.fullmatch(r"resources/acms_fmu_bootstrap_([0-9a-f]+)\.py", n))
+                ]
         except (OSError, zipfile.BadZipFile):
             continue  # the master's own check says what is wrong with it
         if not found:
@@ -93,9 +99,18 @@ def fmus_compile(fmus) -> bool:
     return False
 
 
-def run_cosim(system: System, step: float, transient: float, ordering: str = "gauss-seidel",
-              progress: bool | None = None, duration: float | None = None, started=None,
-              master: Master | None = None, rescue=None, scenario=None) -> tuple[Recorder, dict]:
+def run_cosim(
+    system: System,
+    step: float,
+    transient: float,
+    ordering: str = "gauss-seidel",
+    progress: bool | None = None,
+    duration: float | None = None,
+    started=None,
+    master: Master | None = None,
+    rescue=None,
+    scenario=None,
+) -> tuple[Recorder, dict]:
     """Run the closed loop of FMUs; returns the recorded rows and metrics (as ``acms simulate``).
 
     ``master``: a Master of the same FMUs to reuse (campaigns: no extraction per run); it is
@@ -128,19 +143,28 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
     contact, task = None, None
     if scenario is not None and scenario.plant.contact.surfaces:
         from ..model.factory import make_model
+
         contact, task = make_model(scenario.plant).contact, scenario.force_task()
     rec = Recorder(n_rotors, steps, modes, contact=contact, wind=WindField(system.wind, step))
     if set(recorded) != set(rec.raw_names[1:]):
-        raise RuntimeError(f"recorded variables do not match the recorder's columns: "
-                           f"{sorted(set(recorded) ^ set(rec.raw_names[1:]))}")
-    if master is not None and (master.system is not system or master.time != system.start_time
-                               or (master.step, master.ordering) != (float(step), ordering)):
+        raise RuntimeError(
+            f"recorded variables do not match the recorder's columns: {sorted(set(recorded) ^ set(rec.raw_names[1:]))}"
+        )
+    if master is not None and (
+        master.system is not system
+        or master.time != system.start_time
+        or (master.step, master.ordering) != (float(step), ordering)
+    ):
         master.system, master.step, master.ordering = system, float(step), ordering
         master.reset()  # (a master just built for this system starts as reset would make it)
     given = master is not None
     if not given:  # the FMUs' first use of their sources on this machine compiles: said before, as in process
-        master = compiling_notice(lambda: Master(system, step, ordering), enabled=progress is not False,
-                                  about_s=COMPILE_ESTIMATE_S["fmus"], cold=fmus_compile(system.components.values()))
+        master = compiling_notice(
+            lambda: Master(system, step, ordering),
+            enabled=progress is not False,
+            about_s=COMPILE_ESTIMATE_S["fmus"],
+            cold=fmus_compile(system.components.values()),
+        )
     with contextlib.nullcontext(master) if given else master as m:
         blocks = []
         for comp in COMPONENTS:
@@ -161,14 +185,17 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
             started()
         bar = Progress(stop - system.start_time, f"cosim {system.name}", enabled=progress)
         wall = time.perf_counter()
-        ended = lambda status, reason, traceback="": _metrics(system, ordering, rec, status, reason, traceback,
-                                                              transient, step, stop, time.perf_counter() - wall, task)
+        ended = lambda status, reason, traceback="": _metrics(
+            system, ordering, rec, status, reason, traceback, transient, step, stop, time.perf_counter() - wall, task
+        )
         if rescue is None:
             guard = contextlib.nullcontext(NO_GUARD)
         else:
+
             def given_up(status, reason):
                 m.remove_extraction()  # (the process ends without closing the master)
                 return rescue(rec, ended(status, reason))
+
             limit = system.parameters.get("controller", {}).get("time_limit", DEFAULT_TIME_LIMIT_S)
             guard = CallGuard(limit + DEADLINE_MARGIN_S, given_up)
         with RunEnd(bar, diverge=(CosimError,)) as end, guard as calls:  # an FMU refused a step: diverged
@@ -198,27 +225,57 @@ def run_cosim(system: System, step: float, transient: float, ordering: str = "ga
         return rec, ended(end.status, end.reason, end.traceback)
 
 
-def _metrics(system: System, ordering: str, rec: Recorder, status: str, reason: str, traceback: str,
-             transient: float, step: float, stop: float, wall: float, task=None) -> dict:
+def _metrics(
+    system: System,
+    ordering: str,
+    rec: Recorder,
+    status: str,
+    reason: str,
+    traceback: str,
+    transient: float,
+    step: float,
+    stop: float,
+    wall: float,
+    task=None,
+) -> dict:
     """A run's metrics.json: how it ended and, if it recorded rows, the tracking metrics."""
     # the plant's limit: as the system sets it, else the FMU's default (the parameters' own)
     t_max = float(system.parameters.get("plant", {}).get("rotors.max_thrust", ACMSParams().rotors.max_thrust))
     reached = float(rec.last[0]) - system.start_time if rec.k else 0.0
-    metrics = {"scenario": system.name, "mode": f"fmu-{ordering}", **run_status(status, reached, reason, traceback),
-               "duration_s": stop - system.start_time, "controller": Path(system.components["controller"]).name}
+    metrics = {
+        "scenario": system.name,
+        "mode": f"fmu-{ordering}",
+        **run_status(status, reached, reason, traceback),
+        "duration_s": stop - system.start_time,
+        "controller": Path(system.components["controller"]).name,
+    }
     if rec.k:
-        metrics.update(compute_metrics(rec, transient, step, t_max, wall,
-                                       stop - system.start_time if status == COMPLETED else reached))
+        metrics.update(
+            compute_metrics(
+                rec, transient, step, t_max, wall, stop - system.start_time if status == COMPLETED else reached
+            )
+        )
         if task is not None:  # how the contact force was held (as acms simulate reports it)
             metrics.update(force_metrics(rec.table(), task, transient))
     return metrics
 
 
-def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments: list[str] | None = None,
-          ordering: str = "gauss-seidel", step: float | None = None, transient: float | None = None,
-          duration: float | None = None, progress: bool | None = None, params: str | Path | None = None,
-          title: str | None = None, started=None, controller_fmu: Path | None = None,
-          finished=None) -> tuple[dict, list[Path]]:
+def cosim(
+    target: str,
+    out_dir: Path,
+    fmu_dir: Path = Path("fmus"),
+    assignments: list[str] | None = None,
+    ordering: str = "gauss-seidel",
+    step: float | None = None,
+    transient: float | None = None,
+    duration: float | None = None,
+    progress: bool | None = None,
+    params: str | Path | None = None,
+    title: str | None = None,
+    started=None,
+    controller_fmu: Path | None = None,
+    finished=None,
+) -> tuple[dict, list[Path]]:
     """``acms cosim``: a scenario name or file (FMUs from fmu_dir), or an SSP file. An
     interrupted or diverged run writes what it reached (``metrics["status"]``).
 
@@ -260,10 +317,12 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
             raise ParameterError(f"--step {step:g} is invalid: must not exceed the duration {length:g} s")
 
         def written(rec: Recorder, metrics: dict) -> list[Path]:
-            paths = write_outputs(Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient,
-                                  scenario=scenario)
+            paths = write_outputs(
+                Path(out_dir), rec, metrics, title or f"{system.name} (FMUs)", transient=transient, scenario=scenario
+            )
             if controller_fmu is not None:
                 from .ssp import write_ssp
+
                 paths.append(write_ssp(Path(out_dir) / "ACMS.ssp", system))
             return paths
 
@@ -273,8 +332,17 @@ def cosim(target: str, out_dir: Path, fmu_dir: Path = Path("fmus"), assignments:
                 shutil.rmtree(tmp, ignore_errors=True)
             return finished(metrics, paths)
 
-        rec, metrics = run_cosim(system, step, transient, ordering, progress, duration, started,
-                                 rescue=rescue if finished is not None else None, scenario=scenario)
+        rec, metrics = run_cosim(
+            system,
+            step,
+            transient,
+            ordering,
+            progress,
+            duration,
+            started,
+            rescue=rescue if finished is not None else None,
+            scenario=scenario,
+        )
         return metrics, written(rec, metrics)
     finally:
         if tmp:

@@ -1,6 +1,7 @@
 """SSP 1.0 system structure of the closed loop: the three FMUs, their connections and
 parameter values (inline ParameterBindings), read and written without extra packages.
 Connector types and units come from the FMU variable table (:mod:`acms_fmu.fmu.variables`)."""
+
 from __future__ import annotations
 
 import zipfile
@@ -12,11 +13,14 @@ from ..fmu.variables import Variable, fmu_variables
 from ..sim.output import replace_atomically
 from .system import COMPONENTS, System, check_fmu
 
-NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
+
 
 def _q(tag: str) -> str:
     p, t = tag.split(":")
@@ -68,8 +72,13 @@ def system_structure(system: System) -> bytes:
         kinds[(a, ca)] = "output"
         kinds[(b, cb)] = "input"
     for name, fmu in system.components.items():
-        comp = ET.SubElement(elements, _q("ssd:Component"), name=name, type="application/x-fmu-sharedlibrary",
-                             source=f"resources/{Path(fmu).name}")
+        comp = ET.SubElement(
+            elements,
+            _q("ssd:Component"),
+            name=name,
+            type="application/x-fmu-sharedlibrary",
+            source=f"resources/{Path(fmu).name}",
+        )
         conns = ET.SubElement(comp, _q("ssd:Connectors"))
         params = system.parameters.get(name, {})
         for conn_name, value in params.items():
@@ -94,12 +103,14 @@ def system_structure(system: System) -> bytes:
         units = ET.SubElement(root, _q("ssd:Units"))
         for u in sorted(used_units):
             exponents, factor = UNIT_DEFINITIONS[u]
-            base = ET.SubElement(ET.SubElement(units, _q("ssc:Unit"), name=u), _q("ssc:BaseUnit"),
-                                 {k: str(v) for k, v in exponents.items()})
+            base = ET.SubElement(
+                ET.SubElement(units, _q("ssc:Unit"), name=u),
+                _q("ssc:BaseUnit"),
+                {k: str(v) for k, v in exponents.items()},
+            )
             if factor != 1.0:
                 base.set("factor", repr(factor))
-    ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(system.start_time),
-                  stopTime=repr(system.stop_time))
+    ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(system.start_time), stopTime=repr(system.stop_time))
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
@@ -154,8 +165,9 @@ def read_ssp(path: Path, extract_to: Path) -> System:
     except SSPError:
         raise
     except (AttributeError, IndexError, TypeError, ValueError) as exc:
-        raise SSPError(f"{path}: SystemStructure.ssd is not an SSP 1.0 system of this tool ({type(exc).__name__}: "
-                       f"{exc})") from None
+        raise SSPError(
+            f"{path}: SystemStructure.ssd is not an SSP 1.0 system of this tool ({type(exc).__name__}: {exc})"
+        ) from None
 
 
 def _system(root, extract_to: Path, path: Path) -> System:
@@ -173,22 +185,28 @@ def _system(root, extract_to: Path, path: Path) -> System:
             raise SSPError(f"{path}: component {name!r} refers to {source!r}, which the SSP does not contain")
         components[name] = fmu
         values = {}
-        for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
-                               "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
+        for p in comp.iterfind(
+            "ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
+            "ssv:ParameterSet/ssv:Parameters/ssv:Parameter",
+            NS,
+        ):
             v = list(p)[0]
             tag = v.tag.split("}")[1]
             raw = v.get("value")
             if tag == "Boolean" and raw not in ("true", "false"):
                 raise SSPError(f"{path}: {name}.{p.get('name')} = {raw!r} is invalid: a Boolean is true or false")
             try:
-                values[p.get("name")] = (raw == "true" if tag == "Boolean" else int(raw) if tag == "Integer"
-                                         else float(raw))
+                values[p.get("name")] = (
+                    raw == "true" if tag == "Boolean" else int(raw) if tag == "Integer" else float(raw)
+                )
             except (TypeError, ValueError):
                 raise SSPError(f"{path}: {name}.{p.get('name')} = {raw!r} is not a valid {tag}") from None
         parameters[name] = values
     conns = sysel.find("ssd:Connections", NS)
-    connections = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
-                   for c in (conns.findall("ssd:Connection", NS) if conns is not None else [])]
+    connections = [
+        (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+        for c in (conns.findall("ssd:Connection", NS) if conns is not None else [])
+    ]
     for c in connections:
         if c[0] not in components or c[2] not in components:
             raise SSPError(f"{path}: connection {c[0]}.{c[1]} -> {c[2]}.{c[3]} names a component the SSP lacks")

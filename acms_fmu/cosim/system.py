@@ -1,5 +1,6 @@
 """The closed loop as a :class:`System` (components, connections, parameter values):
 from a scenario (its FMU parameters) or from an SSP file; FMU files checked on the way."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -40,8 +41,12 @@ def closed_loop_connections(n_rotors: int = 8) -> list[tuple[str, str, str, str]
 
     def feeds(src: str, dst: str) -> list[tuple[str, str, str, str]]:
         outputs = {v.name for v in tables[src].values() if v.causality == "output"}
-        return [(src, n, dst, n) for v in tables[dst].values() if v.causality == "input" and v.name in outputs
-                for n in v.names]
+        return [
+            (src, n, dst, n)
+            for v in tables[dst].values()
+            if v.causality == "input" and v.name in outputs
+            for n in v.names
+        ]
 
     return feeds("reference", "controller") + feeds("plant", "controller") + feeds("controller", "plant")
 
@@ -99,33 +104,50 @@ def scenario_parameters(scenario: Scenario, builtin_controller: bool = True) -> 
     return {"reference": ref, "controller": ctrl, "plant": plant}
 
 
-def scenario_system(scenario: Scenario, fmu_dir: Path, controller_fmu: Path | None = None,
-                    check: bool = True) -> System:
+def scenario_system(
+    scenario: Scenario, fmu_dir: Path, controller_fmu: Path | None = None, check: bool = True
+) -> System:
     """The closed loop of a scenario: the three FMUs of ``fmu_dir`` (each checked), their
     connections and the scenario's parameter values. ``controller_fmu`` (an FMU with the
     controller's variable interface, docs/fmu-variables.md) replaces ACMSController:
     :func:`use_controller_fmu`. ``check=False`` skips :func:`check_fmu` on files this
     process has checked and loaded before."""
     if scenario.trajectory_class:
-        raise ParameterError(f"trajectory.class = {scenario.trajectory_class!r} runs in process only (acms simulate): "
-                             "the reference FMU flies trajectory.kind")
+        raise ParameterError(
+            f"trajectory.class = {scenario.trajectory_class!r} runs in process only (acms simulate): "
+            "the reference FMU flies trajectory.kind"
+        )
     if scenario.controller_class and controller_fmu is None:
         from ..model import toml_format
-        options = "".join(f" --option '{k}={toml_format.toml_value(v)}'" for k, v in scenario.controller_options.items())
-        raise ParameterError(f"controller.class = {scenario.controller_class!r} runs in process only (acms simulate); "
-                             f"through the FMUs: acms build-controller-fmu {scenario.controller_class}{options} "
-                             "--out c.fmu, then --controller-fmu c.fmu")
+
+        options = "".join(
+            f" --option '{k}={toml_format.toml_value(v)}'" for k, v in scenario.controller_options.items()
+        )
+        raise ParameterError(
+            f"controller.class = {scenario.controller_class!r} runs in process only (acms simulate); "
+            f"through the FMUs: acms build-controller-fmu {scenario.controller_class}{options} "
+            "--out c.fmu, then --controller-fmu c.fmu"
+        )
     fmu_dir = Path(fmu_dir)
-    comps = {name: fmu_dir / f"{cls}.fmu" for name, cls in COMPONENTS.items()
-             if controller_fmu is None or name != "controller"}
+    comps = {
+        name: fmu_dir / f"{cls}.fmu"
+        for name, cls in COMPONENTS.items()
+        if controller_fmu is None or name != "controller"
+    }
     missing = [str(p) for p in comps.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"FMUs not built: {', '.join(missing)} (run: acms build-fmus --out {fmu_dir})")
     for p in comps.values() if check else ():  # check=False: files checked already (a campaign worker)
         check_fmu(p)
-    system = System(comps, closed_loop_connections(scenario.plant.rotors.count),
-                    scenario_parameters(scenario, builtin_controller=controller_fmu is None), 0.0, scenario.duration,
-                    scenario.name, scenario.wind)
+    system = System(
+        comps,
+        closed_loop_connections(scenario.plant.rotors.count),
+        scenario_parameters(scenario, builtin_controller=controller_fmu is None),
+        0.0,
+        scenario.duration,
+        scenario.name,
+        scenario.wind,
+    )
     if controller_fmu is not None:
         use_controller_fmu(system, controller_fmu)
     return system
@@ -179,5 +201,6 @@ def check_fmu(path: Path, label: str | None = None) -> None:
     except CosimError:
         raise
     except Exception as exc:  # zlib errors, XML errors, fmpy's validation
-        raise CosimError(f"{label}: unreadable FMU: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") \
-            from None
+        raise CosimError(
+            f"{label}: unreadable FMU: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+        ) from None

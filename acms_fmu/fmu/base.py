@@ -28,6 +28,7 @@ terminate and free. An FMU built with the FMI 2.0 layer (``fmi_status_layer``,
 acms_fmu/packaging/fmi2_shim.c) returns every logged fmi2Error as the call's status, so
 there the refused initialization is only logged: fmi2Error with the parameter's message.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -50,10 +51,18 @@ from pythonfmu.variables import Boolean, Integer, Real
 
 from .. import __version__
 
-CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output,
-             "local": Fmi2Causality.local}
-VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunable,
-               "continuous": Fmi2Variability.continuous, "discrete": Fmi2Variability.discrete}
+CAUSALITY = {
+    "parameter": Fmi2Causality.parameter,
+    "input": Fmi2Causality.input,
+    "output": Fmi2Causality.output,
+    "local": Fmi2Causality.local,
+}
+VARIABILITY = {
+    "fixed": Fmi2Variability.fixed,
+    "tunable": Fmi2Variability.tunable,
+    "continuous": Fmi2Variability.continuous,
+    "discrete": Fmi2Variability.discrete,
+}
 
 # FMI 2.0 co-simulation states (standard, sec. 4.2.4) this base class tells apart
 INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initialization mode", "stepping", "terminated"
@@ -63,7 +72,7 @@ INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializa
 MAX_STATE_BYTES = 1 << 20
 _STATE_DTYPES = (np.dtype(np.float64), np.dtype(np.uint8))
 #: fmi2Integer is a C int (FMI 2.0, fmi2TypesPlatform.h)
-FMI2_INTEGER_MIN, FMI2_INTEGER_MAX = -(2 ** 31), 2 ** 31 - 1
+FMI2_INTEGER_MIN, FMI2_INTEGER_MAX = -(2**31), 2**31 - 1
 
 #: Relative tolerance on a doStep's currentCommunicationPoint against the FMU's time: the
 #: master's t + h and the FMU's may differ by a rounding of the sum, nothing more.
@@ -74,8 +83,10 @@ TIME_TOLERANCE = 1e-9
 # (fmi2_shim.c, DirectValues): not (Python answers), directly, or once the outputs are fresh.
 DIRECT_NO, DIRECT_YES, DIRECT_FRESH = 0, 1, 2
 #: logged (fmi2OK) when the layer took the values
-DIRECT_NOTICE = ("the FMI 2.0 layer serves fmi2GetReal and fmi2SetReal from the slave's values while stepping "
-                 "and calls its do_step without pythonfmu")
+DIRECT_NOTICE = (
+    "the FMI 2.0 layer serves fmi2GetReal and fmi2SetReal from the slave's values while stepping "
+    "and calls its do_step without pythonfmu"
+)
 _DIRECT_MAGIC = 0x44495232  # fmi2_shim.c's DIRECT_MAGIC: the layout below
 _REFRESH = ctypes.CFUNCTYPE(ctypes.c_int32)
 _STEP = ctypes.CFUNCTYPE(ctypes.c_int32, ctypes.c_double, ctypes.c_double)
@@ -86,9 +97,16 @@ _DIRECT_STEPPED, _DIRECT_REFUSED, _DIRECT_LOGGED = 0, 1, 4
 class _DirectValues(ctypes.Structure):
     """fmi2_shim.c's DirectValues: the slave's values as the FMI 2.0 layer reads and writes them."""
 
-    _fields_ = [("magic", ctypes.c_uint32), ("n", ctypes.c_uint32), ("values", ctypes.POINTER(ctypes.c_double)),
-                ("get", ctypes.POINTER(ctypes.c_uint8)), ("set", ctypes.POINTER(ctypes.c_uint8)),
-                ("flags", ctypes.POINTER(ctypes.c_int32)), ("refresh", _REFRESH), ("step", _STEP)]
+    _fields_ = [
+        ("magic", ctypes.c_uint32),
+        ("n", ctypes.c_uint32),
+        ("values", ctypes.POINTER(ctypes.c_double)),
+        ("get", ctypes.POINTER(ctypes.c_uint8)),
+        ("set", ctypes.POINTER(ctypes.c_uint8)),
+        ("flags", ctypes.POINTER(ctypes.c_int32)),
+        ("refresh", _REFRESH),
+        ("step", _STEP),
+    ]
 
 
 def _run(vrs) -> slice | None:
@@ -137,6 +155,7 @@ class CallRefused(Exception):
 def _guarded(fallback):
     """Make a callback safe for pythonfmu: an exception is logged at fmi2Error by call name,
     puts the instance in the error state and the callback returns ``fallback(*args)``."""
+
     def wrap(fn):
         @functools.wraps(fn)
         def call(self, *args):
@@ -148,16 +167,28 @@ def _guarded(fallback):
             except Exception as exc:  # noqa: BLE001 - nothing may reach pythonfmu (module docstring)
                 self.refuse_call(FMI_NAMES[fn.__name__], exc)
                 return fallback(*args)
+
         return call
+
     return wrap
 
 
-FMI_NAMES = {"get_real": "fmi2GetReal", "set_real": "fmi2SetReal", "get_integer": "fmi2GetInteger",
-             "set_integer": "fmi2SetInteger", "get_boolean": "fmi2GetBoolean", "set_boolean": "fmi2SetBoolean",
-             "get_string": "fmi2GetString", "set_string": "fmi2SetString", "setup_experiment": "fmi2SetupExperiment",
-             "enter_initialization_mode": "fmi2EnterInitializationMode",
-             "exit_initialization_mode": "fmi2ExitInitializationMode", "terminate": "fmi2Terminate",
-             "_get_fmu_state": "fmi2GetFMUstate", "_set_fmu_state": "fmi2SetFMUstate"}
+FMI_NAMES = {
+    "get_real": "fmi2GetReal",
+    "set_real": "fmi2SetReal",
+    "get_integer": "fmi2GetInteger",
+    "set_integer": "fmi2SetInteger",
+    "get_boolean": "fmi2GetBoolean",
+    "set_boolean": "fmi2SetBoolean",
+    "get_string": "fmi2GetString",
+    "set_string": "fmi2SetString",
+    "setup_experiment": "fmi2SetupExperiment",
+    "enter_initialization_mode": "fmi2EnterInitializationMode",
+    "exit_initialization_mode": "fmi2ExitInitializationMode",
+    "terminate": "fmi2Terminate",
+    "_get_fmu_state": "fmi2GetFMUstate",
+    "_set_fmu_state": "fmi2SetFMUstate",
+}
 _none = lambda *args: None
 _nan_list = lambda vrs, *rest: [math.nan] * len(vrs)
 _zero_list = lambda vrs, *rest: [0] * len(vrs)
@@ -192,6 +223,7 @@ class VectorSlave(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         from pythonfmu import DefaultExperiment
+
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=self.stop_time, step_size=0.01)
         entry = sys.modules.get(getattr(type(self), "entry_module", ""))  # the FMU's entry script (build.ENTRY)
         if entry is not None:
@@ -270,15 +302,22 @@ class VectorSlave(Fmi2Slave):
         gets = self.direct_gets()
         if not self.fmi_status_layer or gets is None or not self.resources:
             return False
-        sets = np.array([kind is Real and settable == "input" for kind, settable in zip(self.kinds, self.settable)],
-                        dtype=np.uint8)
+        sets = np.array(
+            [kind is Real and settable == "input" for kind, settable in zip(self.kinds, self.settable)], dtype=np.uint8
+        )
         if type(self).after_set not in (VectorSlave.after_set, FeedthroughSlave.after_set):
             sets[:] = 0  # a set must reach a hook this layer does not know
         refresh, step = _REFRESH(self._direct_refresh), _STEP(self._direct_step)
-        direct = _DirectValues(_DIRECT_MAGIC, self.n_values, self.r.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
-                               gets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
-                               sets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
-                               self.direct_flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)), refresh, step)
+        direct = _DirectValues(
+            _DIRECT_MAGIC,
+            self.n_values,
+            self.r.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+            gets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
+            sets.ctypes.data_as(ctypes.POINTER(ctypes.c_uint8)),
+            self.direct_flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)),
+            refresh,
+            step,
+        )
         for binary in sorted(Path(self.resources).parent.glob("binaries/*/*.so")):
             try:  # the layer the host loaded, never a second copy of it
                 take = ctypes.CDLL(str(binary), mode=os.RTLD_NOLOAD | os.RTLD_NOW).acms_fmu_direct_values
@@ -305,8 +344,17 @@ class VectorSlave(Fmi2Slave):
             return 1
 
     # --- registration ----------------------------------------------------------------
-    def _register(self, cls, name: str, start, causality: str, variability: str | None, unit: str | None,
-                  description: str, initial: str | None = None) -> int:
+    def _register(
+        self,
+        cls,
+        name: str,
+        start,
+        causality: str,
+        variability: str | None,
+        unit: str | None,
+        description: str,
+        initial: str | None = None,
+    ) -> int:
         vr = self.n_values
         if vr >= self.r.size:
             self.r = np.concatenate([self.r, np.zeros(self.r.size)])
@@ -329,20 +377,36 @@ class VectorSlave(Fmi2Slave):
             self.units[name] = unit
         return vr
 
-    def real(self, name, start=0.0, causality="local", variability=None, unit=None, description="",
-             initial=None) -> int:
+    def real(
+        self, name, start=0.0, causality="local", variability=None, unit=None, description="", initial=None
+    ) -> int:
         if causality == "output" and initial is None:
             initial = "exact"  # outputs are set at initialization (no InitialUnknowns needed)
         return self._register(Real, name, float(start), causality, variability, unit, description, initial)
 
-    def reals(self, name, starts, causality="local", variability=None, unit=None, description="",
-              units=None, descriptions=None) -> slice:
+    def reals(
+        self,
+        name,
+        starts,
+        causality="local",
+        variability=None,
+        unit=None,
+        description="",
+        units=None,
+        descriptions=None,
+    ) -> slice:
         """Array-style variables name[1] .. name[n] (structured naming); returns their slice
         of ``self.r``. ``units`` / ``descriptions`` give one per element."""
         first = self.n_values
         for i, s in enumerate(starts):
-            self.real(f"{name}[{i + 1}]", s, causality, variability, units[i] if units else unit,
-                      descriptions[i] if descriptions else f"{description} ({i + 1})")
+            self.real(
+                f"{name}[{i + 1}]",
+                s,
+                causality,
+                variability,
+                units[i] if units else unit,
+                descriptions[i] if descriptions else f"{description} ({i + 1})",
+            )
         return slice(first, self.n_values)
 
     def register(self, var) -> int | slice:
@@ -353,8 +417,9 @@ class VectorSlave(Fmi2Slave):
         if var.type == "Boolean":
             return self.boolean(var.name, var.start, var.causality, var.variability, var.description)
         if var.size:
-            return self.reals(var.name, var.starts, var.causality, var.variability, units=var.units,
-                              descriptions=var.descriptions)
+            return self.reals(
+                var.name, var.starts, var.causality, var.variability, units=var.units, descriptions=var.descriptions
+            )
         return self.real(var.name, var.start, var.causality, var.variability, var.unit or None, var.description)
 
     def check_registered(self, table) -> None:
@@ -362,8 +427,10 @@ class VectorSlave(Fmi2Slave):
         out, or adds one, would differ from its documented interface)."""
         declared = {n for v in table for n in v.names}
         if declared != set(self.names):
-            raise RuntimeError(f"{type(self).__name__}: variables differ from the table: missing "
-                               f"{sorted(declared - set(self.names))}, extra {sorted(set(self.names) - declared)}")
+            raise RuntimeError(
+                f"{type(self).__name__}: variables differ from the table: missing "
+                f"{sorted(declared - set(self.names))}, extra {sorted(set(self.names) - declared)}"
+            )
 
     def integer(self, name, start=0, causality="parameter", variability="fixed", description="") -> int:
         return self._register(Integer, name, int(start), causality, variability, None, description)
@@ -387,8 +454,9 @@ class VectorSlave(Fmi2Slave):
             if not (isinstance(vr, int) and 0 <= vr < self.n_values):
                 raise CallRefused(f"value reference {vr!r} is not a variable of {type(self).__name__}")
             if self.kinds[vr] is not kind:
-                raise CallRefused(f"value reference {vr} ({self.names[vr]}) is {self.kinds[vr].__name__}, "
-                                  f"not {kind.__name__}")
+                raise CallRefused(
+                    f"value reference {vr} ({self.names[vr]}) is {self.kinds[vr].__name__}, not {kind.__name__}"
+                )
             if setting and self.settable[vr] is None:
                 raise CallRefused(f"{self.names[vr]} (value reference {vr}) is not an input or a parameter")
         fixed = setting and any(self.settable[vr] == "fixed" for vr in vrs)
@@ -541,8 +609,10 @@ class VectorSlave(Fmi2Slave):
         try:
             return self._do_step(current_time, step_size)
         except Exception as exc:  # noqa: BLE001 - never into the host: log and discard the step
-            self.log(f"{self.instance_name}: step at t = {current_time} failed: {exc!r}\n"
-                     f"{traceback.format_exc(limit=3)}", Fmi2Status.discard)
+            self.log(
+                f"{self.instance_name}: step at t = {current_time} failed: {exc!r}\n{traceback.format_exc(limit=3)}",
+                Fmi2Status.discard,
+            )
             return False
 
     def _do_step(self, current_time: float, step_size: float) -> bool:
@@ -556,8 +626,13 @@ class VectorSlave(Fmi2Slave):
         elif not (math.isfinite(step_size) and step_size > 0):
             refuse = f"step size {step_size!r} refused", Fmi2Status.discard
         elif not math.isclose(current_time, self.time, rel_tol=TIME_TOLERANCE, abs_tol=TIME_TOLERANCE):
-            refuse = (f"currentCommunicationPoint {current_time!r} s is not the FMU's time {self.time!r} s "
-                      f"(the previous step's end, or the time of the state set last)"), Fmi2Status.discard
+            refuse = (
+                (
+                    f"currentCommunicationPoint {current_time!r} s is not the FMU's time {self.time!r} s "
+                    f"(the previous step's end, or the time of the state set last)"
+                ),
+                Fmi2Status.discard,
+            )
         if refuse is not None:
             self.log(f"{self.instance_name}: step at t = {current_time} refused: {refuse[0]}", refuse[1])
             return False
@@ -582,10 +657,12 @@ class VectorSlave(Fmi2Slave):
         compiled = sum(n for _, _, n in phases)
         parts = ", ".join(f"{name} {seconds:.1f} s" + (f" (compiled {n})" if n else "") for name, seconds, n in phases)
         where = numba_cache()
-        how = (f"numba compiled {compiled} function(s) for this machine, once per source version (cached in {where})"
-               if compiled else f"compiled code loaded from numba's cache ({where})")
-        self.log(f"{self.instance_name}: start-up {sum(s for _, s, _ in phases):.1f} s: {parts}; {how}",
-                 Fmi2Status.ok)
+        how = (
+            f"numba compiled {compiled} function(s) for this machine, once per source version (cached in {where})"
+            if compiled
+            else f"compiled code loaded from numba's cache ({where})"
+        )
+        self.log(f"{self.instance_name}: start-up {sum(s for _, s, _ in phases):.1f} s: {parts}; {how}", Fmi2Status.ok)
 
     # subclasses
     def initialize(self) -> None:
@@ -613,9 +690,14 @@ class VectorSlave(Fmi2Slave):
         return self._state()
 
     def _state(self):
-        return {"model": self.identity, "mode": self.mode, "values": self.r.copy(), "time": self.time,
-                "failed": self.failed,
-                "arrays": {k: np.array(v, copy=True) for k, v in self.state_arrays().items()}}
+        return {
+            "model": self.identity,
+            "mode": self.mode,
+            "values": self.r.copy(),
+            "time": self.time,
+            "failed": self.failed,
+            "arrays": {k: np.array(v, copy=True) for k, v in self.state_arrays().items()},
+        }
 
     @_guarded(_none)
     def _set_fmu_state(self, state):
@@ -648,13 +730,24 @@ class VectorSlave(Fmi2Slave):
         if bad:
             raise CallRefused(f"parameter {bad[0]} = {float(values[self.vr[bad[0]]])!r} is not finite")
         # an Integer must fit FMI's 32-bit fmi2Integer (3e9 would wrap), a Boolean be 0 or 1
-        bad = [vr for vr, kind in enumerate(self.kinds)
-               if (kind is Integer and not (math.isfinite(values[vr]) and values[vr] == math.floor(values[vr])
-                                            and FMI2_INTEGER_MIN <= values[vr] <= FMI2_INTEGER_MAX))
-               or (kind is Boolean and values[vr] not in (0.0, 1.0))]
+        bad = [
+            vr
+            for vr, kind in enumerate(self.kinds)
+            if (
+                kind is Integer
+                and not (
+                    math.isfinite(values[vr])
+                    and values[vr] == math.floor(values[vr])
+                    and FMI2_INTEGER_MIN <= values[vr] <= FMI2_INTEGER_MAX
+                )
+            )
+            or (kind is Boolean and values[vr] not in (0.0, 1.0))
+        ]
         if bad:
-            raise CallRefused(f"{self.names[bad[0]]} = {float(values[bad[0]])!r} is not a {self.kinds[bad[0]].__name__}"
-                              " FMI 2.0 can hold")
+            raise CallRefused(
+                f"{self.names[bad[0]]} = {float(values[bad[0]])!r} is not a {self.kinds[bad[0]].__name__}"
+                " FMI 2.0 can hold"
+            )
         if not (isinstance(state["time"], float) and math.isfinite(state["time"])):
             raise CallRefused(f"time {state['time']!r} is not finite")
         if not (state["failed"] is None or isinstance(state["failed"], str)):
@@ -686,8 +779,13 @@ class VectorSlave(Fmi2Slave):
         buf = io.BytesIO()
         text = lambda s: np.frombuffer(s.encode(), dtype=np.uint8)
         try:
-            arrays = {"model": text(state["model"]), "mode": text(state["mode"]), "values": state["values"],
-                      "time": np.array([state["time"]]), "failed": text(state["failed"] or "")}
+            arrays = {
+                "model": text(state["model"]),
+                "mode": text(state["mode"]),
+                "values": state["values"],
+                "time": np.array([state["time"]]),
+                "failed": text(state["failed"] or ""),
+            }
             arrays.update({f"a_{k}": v for k, v in state["arrays"].items()})
             np.savez(buf, **arrays)
         except Exception:  # noqa: BLE001 - a static callback: no instance to log to (see setFMUstate)
@@ -703,9 +801,14 @@ class VectorSlave(Fmi2Slave):
             text = lambda k: bytes(z[k]).decode()
             if "invalid" in z:
                 return {"invalid": text("invalid")}
-            return {"model": text("model"), "mode": text("mode"), "values": z["values"],
-                    "time": float(z["time"][0]), "failed": text("failed") or None,
-                    "arrays": {k[2:]: v for k, v in z.items() if k.startswith("a_")}}
+            return {
+                "model": text("model"),
+                "mode": text("mode"),
+                "values": z["values"],
+                "time": float(z["time"][0]),
+                "failed": text("failed") or None,
+                "arrays": {k[2:]: v for k, v in z.items() if k.startswith("a_")},
+            }
         except Exception as exc:  # noqa: BLE001 - a static callback: refused at setFMUstate
             return {"invalid": f"the serialized state cannot be read: {exc!r}"}
 
@@ -730,16 +833,19 @@ def _read_state_arrays(data: bytes) -> dict[str, np.ndarray]:
                 raw = f.read(entry.file_size + 1)
             buf = io.BytesIO(raw)
             version = np.lib.format.read_magic(buf)
-            read_header = {(1, 0): np.lib.format.read_array_header_1_0,
-                           (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            read_header = {
+                (1, 0): np.lib.format.read_array_header_1_0,
+                (2, 0): np.lib.format.read_array_header_2_0,
+            }.get(version)
             if read_header is None:
                 raise ValueError(f"array {entry.filename!r}: .npy version {version}")
             shape, fortran, dtype = read_header(buf)
             count = math.prod(shape)
             if dtype not in _STATE_DTYPES or count * dtype.itemsize != len(raw) - buf.tell():
                 raise ValueError(f"array {entry.filename!r}: {dtype} {shape} does not match its {len(raw)} bytes")
-            out[entry.filename[:-4]] = np.frombuffer(raw, dtype, count, buf.tell()).reshape(
-                shape, order="F" if fortran else "C").copy()
+            out[entry.filename[:-4]] = (
+                np.frombuffer(raw, dtype, count, buf.tell()).reshape(shape, order="F" if fortran else "C").copy()
+            )
     return out
 
 
@@ -795,7 +901,7 @@ class FeedthroughSlave(VectorSlave):
         if np.isfinite(v).all():
             return None
         for i, name in enumerate(names):
-            block = v[8 * i:8 * i + 8]
+            block = v[8 * i : 8 * i + 8]
             if not np.isfinite(block).all():
                 return f"input {name} has a non-finite value {block.tolist()}"
         return None

@@ -21,6 +21,7 @@ tool: no Python of its own, the FMU binary loaded with ``RTLD_LOCAL``) leaves to
 In a Python host (fmpy, libcosimpy, ecospy) steps 1 and 2 do nothing: the host's
 interpreter and packages are the host's business.
 """
+
 from __future__ import annotations
 
 # Only builtin modules at the top: until select_python() has run, an import may come
@@ -40,20 +41,56 @@ BUNDLE_MTIME = 315532800
 # The package files an FMU bundles: the model, actuation, control, trajectories and the
 # slaves. The CLI, master, reporting and build code stay out (they need matplotlib, fmpy).
 RUNTIME_FILES = (
-    "__init__.py", "names.py", "validation.py",
-    "model/__init__.py", "model/params.py", "model/kinematics.py", "model/dynamics.py",
-    "model/actuation.py", "model/rotor_geometry.py", "model/integrators.py", "model/plant.py",
-    "model/arm_modes.py", "model/modal_dynamics.py", "model/compiled_cache.py",
-    "model/toml_format.py", "model/stops.py", "model/factory.py", "model/angles.py",
-    "model/kernels/__init__.py", "model/kernels/layout.py", "model/kernels/linalg.py", "model/kernels/attitude.py",
-    "model/kernels/section.py", "model/kernels/rigid.py", "model/kernels/forces.py", "model/kernels/rotors.py",
-    "model/kernels/aero.py", "model/kernels/contact.py", "model/kernels/step.py", "model/kernels/outputs.py",
-    "model/kernels/modal.py", "model/kernels/genalpha.py", "model/kernels/modal_step.py",
-    "control/__init__.py", "control/allocation.py", "control/allocation_kernels.py", "control/asmc_kernels.py",
-    "control/asmc.py", "control/trajectories.py",
-    "control/interfaces.py", "control/watchdog.py",
-    "fmu/__init__.py", "fmu/base.py", "fmu/variables.py", "fmu/parameters.py", "fmu/plant.py", "fmu/controller.py",
-    "fmu/reference.py", "fmu/bootstrap.py", "fmu/plugin.py",
+    "__init__.py",
+    "names.py",
+    "validation.py",
+    "model/__init__.py",
+    "model/params.py",
+    "model/kinematics.py",
+    "model/dynamics.py",
+    "model/actuation.py",
+    "model/rotor_geometry.py",
+    "model/integrators.py",
+    "model/plant.py",
+    "model/arm_modes.py",
+    "model/modal_dynamics.py",
+    "model/compiled_cache.py",
+    "model/toml_format.py",
+    "model/stops.py",
+    "model/factory.py",
+    "model/angles.py",
+    "model/kernels/__init__.py",
+    "model/kernels/layout.py",
+    "model/kernels/linalg.py",
+    "model/kernels/attitude.py",
+    "model/kernels/section.py",
+    "model/kernels/rigid.py",
+    "model/kernels/forces.py",
+    "model/kernels/rotors.py",
+    "model/kernels/aero.py",
+    "model/kernels/contact.py",
+    "model/kernels/step.py",
+    "model/kernels/outputs.py",
+    "model/kernels/modal.py",
+    "model/kernels/genalpha.py",
+    "model/kernels/modal_step.py",
+    "control/__init__.py",
+    "control/allocation.py",
+    "control/allocation_kernels.py",
+    "control/asmc_kernels.py",
+    "control/asmc.py",
+    "control/trajectories.py",
+    "control/interfaces.py",
+    "control/watchdog.py",
+    "fmu/__init__.py",
+    "fmu/base.py",
+    "fmu/variables.py",
+    "fmu/parameters.py",
+    "fmu/plant.py",
+    "fmu/controller.py",
+    "fmu/reference.py",
+    "fmu/bootstrap.py",
+    "fmu/plugin.py",
 )
 
 
@@ -156,14 +193,17 @@ def select_python(record: dict) -> str:
         front = [p for p in rest if p.endswith("resources")]
         sys.path[:] = front + dirs + [p for p in rest if p not in front]
         import site
+
         for sp in record.get("site_packages", []):
             if os.path.isdir(sp):
                 site.addsitedir(sp)  # .pth files (the directory itself is already in place)
         sys.prefix, sys.exec_prefix = record["prefix"], record["prefix"]
         sys.base_prefix, sys.base_exec_prefix = record["base_prefix"], record["base_prefix"]
         return f"Python {sys.version.split()[0]} of the build ({record['executable']})"
-    return (f"Python {sys.version.split()[0]} at {sys.prefix} (the build's, {record.get('executable')}, "
-            "is not on this machine)")
+    return (
+        f"Python {sys.version.split()[0]} at {sys.prefix} (the build's, {record.get('executable')}, "
+        "is not on this machine)"
+    )
 
 
 def check_packages(model: str, python: str) -> None:
@@ -176,7 +216,8 @@ def check_packages(model: str, python: str) -> None:
         raise StartupError(
             f"{model} needs {', '.join(missing)}, which {python} cannot import (sys.path: {os.pathsep.join(sys.path)}). "
             f"Install it into that Python: python{sys.version_info.major}.{sys.version_info.minor} -m pip install "
-            f"{' '.join(missing)}; or point PYTHONPATH at a site-packages that has it (acms fmu-env prints one).")
+            f"{' '.join(missing)}; or point PYTHONPATH at a site-packages that has it (acms fmu-env prints one)."
+        )
 
 
 #: pythonfmu's binary inside an FMU built with the FMI 2.0 layer (acms_fmu/packaging/fmi2_shim.c,

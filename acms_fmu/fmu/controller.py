@@ -6,6 +6,7 @@ an output recomputes the commands with the current adaptation estimate. ``doStep
 advances the adaptation (eq. 40) over the communication step with the commands of the
 inputs it was given.
 """
+
 from __future__ import annotations
 
 import time
@@ -37,8 +38,9 @@ class ACMSController(FeedthroughSlave):
         table = {v.name: v for v in controller_variables(p)}
         self.p_refs = register_parameters(self, p, prefix="nominal.", arm_shape=False)
         self.vr_bw, self.vr_dmax, self.vr_adapt, self.vr_stiff = (
-            self.register(table[f"gains.{k}"]) for k in ("bandwidth", "delta_max", "adaptation",
-                                                         "arm_stiffness_at_reference"))
+            self.register(table[f"gains.{k}"])
+            for k in ("bandwidth", "delta_max", "adaptation", "arm_stiffness_at_reference")
+        )
         self.rule = table["tendon_rule"]
         self.vr_rule = self.register(self.rule)
         # inputs back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
@@ -46,7 +48,8 @@ class ACMSController(FeedthroughSlave):
         self.vr_xi, self.vr_xi_dot, self.vr_ref, self.vr_refd, self.vr_refdd = map(self.register, self.input_vars)
         self.inputs = slice(self.vr_xi.start, self.vr_refdd.stop)
         self.vr_thrust, self.vr_tension, self.vr_u, self.vr_delta, self.vr_sat, self.vr_clip = (
-            self.register(table[k]) for k in ("thrust", "tension", "u", "delta", "thrust_saturated", "tension_clipped"))
+            self.register(table[k]) for k in ("thrust", "tension", "u", "delta", "thrust_saturated", "tension_clipped")
+        )
         self.outputs = slice(self.vr_thrust.start, self.vr_clip + 1)
         self.check_registered(table.values())
         self.ctrl = AdaptiveSlidingModeController(p)
@@ -59,9 +62,12 @@ class ACMSController(FeedthroughSlave):
     def initialize(self) -> None:
         nominal = read_parameters(self, self.p_refs, self.built)
         rule = self.rule.label(int(self.r[self.vr_rule]))
-        gains = ControllerGains(bandwidth=tuple(self.r[self.vr_bw].tolist()),
-                                delta_max=tuple(self.r[self.vr_dmax].tolist()), adaptation=bool(self.r[self.vr_adapt]),
-                                arm_stiffness_at_reference=bool(self.r[self.vr_stiff]))
+        gains = ControllerGains(
+            bandwidth=tuple(self.r[self.vr_bw].tolist()),
+            delta_max=tuple(self.r[self.vr_dmax].tolist()),
+            adaptation=bool(self.r[self.vr_adapt]),
+            arm_stiffness_at_reference=bool(self.r[self.vr_stiff]),
+        )
         self.ctrl = AdaptiveSlidingModeController(nominal, gains, rule)
         self.load_compiled(self.ctrl.warm_up, "the controller's kernels")  # here, not in the first step
         self.dirty = True

@@ -4,6 +4,7 @@
 parameter's field metadata; the structural ``rotors.count`` and ``rotors.spin_signs``
 stay as built; ``arm.routing`` is coded as an Integer).
 """
+
 from __future__ import annotations
 
 from ..model.params import ACMSParams
@@ -13,7 +14,7 @@ from .variables import physical_parameters
 def register_parameters(slave, params: ACMSParams, prefix: str = "", arm_shape: bool = True) -> dict:
     """Declare every parameter of ``params`` on the slave (``arm_shape``: see
     :func:`~acms_fmu.fmu.variables.physical_parameters`); returns {dotted: (vr or slice, variable)}."""
-    return {v.name[len(prefix):]: (slave.register(v), v) for v in physical_parameters(params, prefix, arm_shape)}
+    return {v.name[len(prefix) :]: (slave.register(v), v) for v in physical_parameters(params, prefix, arm_shape)}
 
 
 def read_parameters(slave, refs: dict, built: ACMSParams) -> ACMSParams:
@@ -33,4 +34,3 @@ def read_parameters(slave, refs: dict, built: ACMSParams) -> ACMSParams:
         else:
             data[section][name] = float(slave.r[ref])
     return ACMSParams.from_dict(data)
-

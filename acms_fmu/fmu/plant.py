@@ -14,6 +14,7 @@ never compiles it). ``xi`` and ``xi_dot`` stay the pose and mode 0 (what the con
 reads), the higher modes are ``arm.modes_u`` / ``arm.modes_u_dot``, and the tip outputs
 come from the modal backbone.
 """
+
 from __future__ import annotations
 
 import time
@@ -34,8 +35,14 @@ from ..model.params import MAX_INITIAL_DISTANCE_M, MAX_INITIAL_RATE, MAX_MODES, 
 from ..model.plant import IntegratorSettings, Plant
 from .base import DIRECT_NO, DIRECT_YES, VectorSlave
 from .parameters import read_parameters, register_parameters
-from .variables import (BACKBONE_FRACTIONS, CONTACT_OUTPUTS, OUTPUT_BLOCK_VARIABLES, plant_variables, surface_variables,
-                        surfaces_of)
+from .variables import (
+    BACKBONE_FRACTIONS,
+    CONTACT_OUTPUTS,
+    OUTPUT_BLOCK_VARIABLES,
+    plant_variables,
+    surface_variables,
+    surfaces_of,
+)
 
 #: s this module's imports took (numpy, numba and the model's modules, unless the host had
 #: imported them): the first instance of a process logs it with its start-up (base.load_compiled)
@@ -48,13 +55,19 @@ IMPORT_SECONDS = time.perf_counter() - _IMPORTS_STARTED
 STATE_MAX = max(2 * (6 + 2 * MAX_MODES), 16 + MAX_ROTORS)
 HELD_INPUTS_MAX = max(15 + 6 + 2 * MAX_MODES, INPUT_SIZE)
 #: Each quantity's slice of the compiled output block (``kernels.outputs.OUTPUT_BLOCK``).
-BLOCK = {quantity: slice(start, start + size) for (quantity, size), start
-         in zip(OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))}
+BLOCK = {
+    quantity: slice(start, start + size)
+    for (quantity, size), start in zip(
+        OUTPUT_BLOCK, itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0)
+    )
+}
 
 
 class ACMSPlant(VectorSlave):
-    description = ("Aerial continuum manipulation system: tilted-rotor multirotor with a tendon-driven "
-                   "continuum arm, coupled Euler-Lagrange model (Samadikhoshkho et al. 2021, corrected)")
+    description = (
+        "Aerial continuum manipulation system: tilted-rotor multirotor with a tendon-driven "
+        "continuum arm, coupled Euler-Lagrange model (Samadikhoshkho et al. 2021, corrected)"
+    )
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -71,24 +84,28 @@ class ACMSPlant(VectorSlave):
         self.vr_xi_dot0 = self.register(table["initial.xi_dot"])
         self.method = table["integrator.method"]
         self.vr_method = self.register(self.method)
-        self.vr_max_step, self.vr_rtol, self.vr_atol = (self.register(table[f"integrator.{k}"])
-                                                        for k in ("max_step", "rtol", "atol"))
+        self.vr_max_step, self.vr_rtol, self.vr_atol = (
+            self.register(table[f"integrator.{k}"]) for k in ("max_step", "rtol", "atol")
+        )
         # inputs, registered back to back: one vectorized check covers them all
         inputs = [table[k] for k in ("thrust", "tension", "force", "torque", "tip_force", "wind")]
-        (self.vr_thrust, self.vr_tension, self.vr_force, self.vr_torque, self.vr_tip_force,
-         self.vr_wind) = map(self.register, inputs)
+        (self.vr_thrust, self.vr_tension, self.vr_force, self.vr_torque, self.vr_tip_force, self.vr_wind) = map(
+            self.register, inputs
+        )
         # outputs, registered in the order of the compiled output block (one assignment per step)
         first = self.n_values
         for quantity, size in OUTPUT_BLOCK:  # the table's sizes must be the block's
             name = OUTPUT_BLOCK_VARIABLES.get(quantity, quantity)
             if len(table[name].names) != size:
-                raise RuntimeError(f"output {name}: {len(table[name].names)} variables in the table, "
-                                   f"{size} in the block")
+                raise RuntimeError(
+                    f"output {name}: {len(table[name].names)} variables in the table, {size} in the block"
+                )
             self.register(table[name])
         self.outputs = slice(first, self.n_values)
         self.vr_modes_u, self.vr_modes_u_dot = (self.register(table[k]) for k in ("arm.modes_u", "arm.modes_u_dot"))
-        self.vr_tip_quaternion, self.vr_backbone = (self.register(table[k])
-                                                    for k in ("arm.tip_quaternion", "arm.backbone"))
+        self.vr_tip_quaternion, self.vr_backbone = (
+            self.register(table[k]) for k in ("arm.tip_quaternion", "arm.backbone")
+        )
         # the tip's contact (kernels.contact.CONTACT_*: force, penetration, slip), back to back
         first_contact = self.n_values
         for name in CONTACT_OUTPUTS:
@@ -98,8 +115,10 @@ class ACMSPlant(VectorSlave):
         self.check_registered(table.values())
         # outputs computed when first read after a step: those that need a model evaluation
         # (specific force, energies) and the backbone's shape
-        self.lazy_outputs = ((first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1], self._publish_dynamic),
-                             (self.vr_tip_quaternion.start, self.vr_backbone.stop, self._publish_shape))
+        self.lazy_outputs = (
+            (first + OUTPUT_BLOCK_DYNAMIC[0], first + OUTPUT_BLOCK_DYNAMIC[1], self._publish_dynamic),
+            (self.vr_tip_quaternion.start, self.vr_backbone.stop, self._publish_shape),
+        )
         self.lazy_stale = [False] * len(self.lazy_outputs)
         self._wants: dict[int, tuple] = {}  # id(index) -> (index, which lazy outputs it reads)
         self.inputs = slice(self.vr_thrust.start, self.vr_wind.stop)
@@ -126,6 +145,7 @@ class ACMSPlant(VectorSlave):
         self.state_size = self.plant.state.size
         if modal:  # the modal arm only (module docstring)
             from ..model.kernels.modal import MODAL_GROUND, modal_state_derivative, modal_tip
+
             self._modal_derivative, self._modal_tip = modal_state_derivative, modal_tip
             self._pose_constants = self.model.constants[MODAL_GROUND]  # one-section constants, same parameters
         #: the constants the input packing reads (the rotors'): the one-section model's
@@ -156,11 +176,15 @@ class ACMSPlant(VectorSlave):
             if not np.isfinite(v).all():
                 raise ParameterError(f"{name} = {v.tolist()} is invalid: must be finite")
         if np.max(np.abs(xi0[:3])) > MAX_INITIAL_DISTANCE_M:
-            raise ParameterError(f"initial.xi[1..3] = {xi0[:3].tolist()} is invalid: each coordinate must be within "
-                                 f"+-{MAX_INITIAL_DISTANCE_M:.0e} m")
+            raise ParameterError(
+                f"initial.xi[1..3] = {xi0[:3].tolist()} is invalid: each coordinate must be within "
+                f"+-{MAX_INITIAL_DISTANCE_M:.0e} m"
+            )
         if np.max(np.abs(xi_dot0)) > MAX_INITIAL_RATE:
-            raise ParameterError(f"initial.xi_dot = {xi_dot0.tolist()} is invalid: each rate must be within "
-                                 f"+-{MAX_INITIAL_RATE:.0e} (m/s, rad/s)")
+            raise ParameterError(
+                f"initial.xi_dot = {xi_dot0.tolist()} is invalid: each rate must be within "
+                f"+-{MAX_INITIAL_RATE:.0e} (m/s, rad/s)"
+            )
         self._build(params, xi0, xi_dot0, method, settings)
         self.load_compiled(self.plant.warm_up, "the model's kernels")  # here, not in the first doStep
         problem = self._check_inputs()
@@ -177,14 +201,21 @@ class ACMSPlant(VectorSlave):
         inp, bad = pack_inputs(block, act.D_ten, *self.limits, self._pack_constants)
         if bad:
             name, value = self.input_names[bad - 1], block[bad - 1]
-            limit = {"thrust": f"[0, {self.limits[0]}]", "tension": f"[0, {self.limits[1]}]",
-                     "wind": f"finite and within +-{MAX_WIND_SPEED:g} m/s"}.get(
-                name.split("[")[0], f"finite and within +-{MAX_EXTERNAL_LOAD:g}")
+            limit = {
+                "thrust": f"[0, {self.limits[0]}]",
+                "tension": f"[0, {self.limits[1]}]",
+                "wind": f"finite and within +-{MAX_WIND_SPEED:g} m/s",
+            }.get(name.split("[")[0], f"finite and within +-{MAX_EXTERNAL_LOAD:g}")
             return inp, f"input {name} = {value!r} is outside {limit}"
         if self.model.modal:  # the modal layout holds the tensions themselves
             n = self.n_rotors
-            inp = act.input_vector(thrusts=block[:n], tensions=block[n:n + 3], force=block[n + 3:n + 6],
-                                   torque=block[n + 6:n + 9], tip_force=block[n + 9:n + 12])
+            inp = act.input_vector(
+                thrusts=block[:n],
+                tensions=block[n : n + 3],
+                force=block[n + 3 : n + 6],
+                torque=block[n + 6 : n + 9],
+                tip_force=block[n + 9 : n + 12],
+            )
         return inp, None
 
     def _check_inputs(self) -> str | None:
@@ -226,7 +257,7 @@ class ACMSPlant(VectorSlave):
             self.r[self.outputs] = plant_output_block(y, self.inp, self.model.constants, False)
         if self.model.params.contact.surfaces:  # the contact at this state (zeros without surfaces, from _build)
             n = self.n_coordinates
-            self.r[self.vr_contact] = self.model.contact(y[:n], y[n:2 * n])[1]
+            self.r[self.vr_contact] = self.model.contact(y[:n], y[n : 2 * n])[1]
         self.lazy_stale = [True] * len(self.lazy_outputs)
 
     def _publish_modal(self, y) -> None:
@@ -234,12 +265,13 @@ class ACMSPlant(VectorSlave):
         kinematic part reads only those), the tip from the modal backbone, the higher modes."""
         n, model = self.n_coordinates, self.model
         xi, xi_dot = y[:n], y[n:]
-        block = plant_output_block(np.concatenate([xi[:8], xi_dot[:8]]), np.zeros(INPUT_SIZE), self._pose_constants,
-                                   False)
+        block = plant_output_block(
+            np.concatenate([xi[:8], xi_dot[:8]]), np.zeros(INPUT_SIZE), self._pose_constants, False
+        )
         block[BLOCK["tip_position"]], block[BLOCK["tip_velocity"]] = self._modal_tip(y, model.constants)
         self.r[self.outputs] = block
-        self.r[self.vr_modes_u.start:self.vr_modes_u.start + n - 8] = xi[8:]  # the rest stays 0 (_build)
-        self.r[self.vr_modes_u_dot.start:self.vr_modes_u_dot.start + n - 8] = xi_dot[8:]
+        self.r[self.vr_modes_u.start : self.vr_modes_u.start + n - 8] = xi[8:]  # the rest stays 0 (_build)
+        self.r[self.vr_modes_u_dot.start : self.vr_modes_u_dot.start + n - 8] = xi_dot[8:]
 
     def _publish_dynamic(self) -> None:
         """Specific force and energies (a model evaluation)."""
@@ -249,7 +281,7 @@ class ACMSPlant(VectorSlave):
             return
         n = self.n_coordinates
         xi, xi_dot = y[:n], y[n:]
-        acc = self._modal_derivative(y, self.inp, self.model.constants)[n:n + 3]
+        acc = self._modal_derivative(y, self.inp, self.model.constants)[n : n + 3]
         gravity = self.model.params.environment.gravity
         R = rotation_matrix(*xi[3:6])
         kinetic, potential = self.model.energy(xi, xi_dot)
@@ -298,14 +330,14 @@ class ACMSPlant(VectorSlave):
         state's parameters first, VectorSlave._apply_state)."""
         y, t, h = self.plant.snapshot()
         held = np.zeros(HELD_INPUTS_MAX)
-        held[:self.inp.size] = self.inp
+        held[: self.inp.size] = self.inp
         state = np.zeros(STATE_MAX)
-        state[:y.size] = y
+        state[: y.size] = y
         return {"y": state, "t": np.array([t, h]), "inp": held, "payload": np.array([self.model.payload])}
 
     def restore_arrays(self, a):
-        self.plant.restore((a["y"][:self.state_size], a["t"][0], a["t"][1]))
-        self.inp = a["inp"][:self.inp.size].copy()
+        self.plant.restore((a["y"][: self.state_size], a["t"][0], a["t"][1]))
+        self.inp = a["inp"][: self.inp.size].copy()
         if "payload" in a and float(a["payload"][0]) != self.model.payload:  # (checked when it was grasped)
             self.plant.grasp(float(a["payload"][0]))
         self._publish()

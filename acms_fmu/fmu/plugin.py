@@ -28,6 +28,7 @@ logged through the FMI logger with the user's exception type and message on its 
 line and the traceback on the lines after: the master (acms_fmu.cosim.master) puts the
 first line in the run's reason and the rest in its metrics.
 """
+
 from __future__ import annotations
 
 import copy
@@ -46,8 +47,14 @@ from ..model.kernels.linalg import all_finite
 from ..model.params import ACMSParams
 from .base import FeedthroughSlave
 from .parameters import read_parameters, register_parameters
-from .variables import CONTROLLER_INPUTS, CONTROLLER_OPTIONAL_OUTPUTS, CONTROLLER_OUTPUTS, controller_variables, \
-    measurement_variables, plugin_controller_variables
+from .variables import (
+    CONTROLLER_INPUTS,
+    CONTROLLER_OPTIONAL_OUTPUTS,
+    CONTROLLER_OUTPUTS,
+    controller_variables,
+    measurement_variables,
+    plugin_controller_variables,
+)
 
 #: The communication step assumed for the first update, before any doStep (s).
 FIRST_STEP = 0.01
@@ -91,8 +98,7 @@ class PluginController(FeedthroughSlave):
 
     def _build(self, nominal: ACMSParams, time_limit: float) -> None:
         watchdog = Watchdog(time_limit, "time_limit (controller.time_limit)")
-        self.ctrl = make_controller(type(self).controller_class, nominal, dict(type(self).options), self.spec,
-                                    watchdog)
+        self.ctrl = make_controller(type(self).controller_class, nominal, dict(type(self).options), self.spec, watchdog)
         self.before = None  # the controller before this step's update (None: not updated yet)
         self.used = None  # (inputs, dt) of that update
         self.problem: str | None = None
@@ -102,8 +108,11 @@ class PluginController(FeedthroughSlave):
         self._build(read_parameters(self, self.p_refs, self.built), float(self.r[self.vr_time_limit]))
         cls = type(self).controller_class
         runtime = sys.modules.get("acms_fmu")
-        self.log(f"{self.instance_name}: {self.spec} from {sys.modules[cls.__module__].__file__} (its acms_fmu: "
-                 f"{os.path.dirname(runtime.__file__) if runtime else 'not imported'})", Fmi2Status.ok)
+        self.log(
+            f"{self.instance_name}: {self.spec} from {sys.modules[cls.__module__].__file__} (its acms_fmu: "
+            f"{os.path.dirname(runtime.__file__) if runtime else 'not imported'})",
+            Fmi2Status.ok,
+        )
         self.load_compiled(self.ctrl.warm_up, f"{self.spec}'s compiled code")
 
     def _refresh(self) -> str | None:
@@ -138,8 +147,9 @@ class PluginController(FeedthroughSlave):
             return f"{exc}\n{exc.traceback}".rstrip()
         except Exception as exc:  # noqa: BLE001 - a result refused (interfaces.CheckedController names it)
             return str(exc)
-        values = np.concatenate([out.thrusts, out.tensions, out.delta,
-                                 [float(out.thrust_saturated), float(out.tension_clipped)]])
+        values = np.concatenate(
+            [out.thrusts, out.tensions, out.delta, [float(out.thrust_saturated), float(out.tension_clipped)]]
+        )
         if not all_finite(values):
             return f"{self.spec}: the commands for these inputs are not finite"
         self.r[self.outputs] = values
@@ -156,8 +166,9 @@ class PluginController(FeedthroughSlave):
         return None
 
 
-def controller_slave(name: str, entry_file: str, module_file: str, qualname: str, spec: str,
-                     options: dict | None = None) -> type:
+def controller_slave(
+    name: str, entry_file: str, module_file: str, qualname: str, spec: str, options: dict | None = None
+) -> type:
     """The slave class ``name`` around ``qualname`` of the bundled module ``module_file``
     (relative to the FMU's resources, where the entry script ``entry_file`` is), built with
     the keyword ``options``."""
@@ -176,8 +187,11 @@ def controller_slave(name: str, entry_file: str, module_file: str, qualname: str
     cls = module
     for part in qualname.split("."):
         cls = getattr(cls, part)
-    return type(name, (PluginController,), {"controller_class": cls, "spec": spec, "options": dict(options or {}),
-                                            "__module__": name})
+    return type(
+        name,
+        (PluginController,),
+        {"controller_class": cls, "spec": spec, "options": dict(options or {}), "__module__": name},
+    )
 
 
 def _runtime_as_acms_fmu() -> None:
@@ -188,4 +202,4 @@ def _runtime_as_acms_fmu() -> None:
         return
     for key, module in list(sys.modules.items()):
         if key == root or key.startswith(root + "."):
-            sys.modules["acms_fmu" + key[len(root):]] = module
+            sys.modules["acms_fmu" + key[len(root) :]] = module

@@ -12,6 +12,7 @@ Physical parameters come from the fields of :class:`~acms_fmu.model.params.ACMSP
 registry (:mod:`acms_fmu.control.trajectories`). Array variables are FMI structured
 names ``name[1]`` .. ``name[n]``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -49,8 +50,13 @@ BACKBONE_FRACTIONS = (0.25, 0.5, 0.75)
 
 #: The plant FMU's output of each quantity of the kernels' output block (kernels.outputs.OUTPUT_BLOCK,
 #: physical names) that is not named alike: the kernels know no FMU variable names.
-OUTPUT_BLOCK_VARIABLES = {"q1": "arm.q1", "q2": "arm.q2", "tip_position": "arm.tip_position",
-                          "tip_velocity": "arm.tip_velocity", "specific_force": "imu.specific_force"}
+OUTPUT_BLOCK_VARIABLES = {
+    "q1": "arm.q1",
+    "q2": "arm.q2",
+    "tip_position": "arm.tip_position",
+    "tip_velocity": "arm.tip_velocity",
+    "specific_force": "imu.specific_force",
+}
 
 
 @dataclass(frozen=True)
@@ -143,8 +149,18 @@ def physical_parameters(params: ACMSParams, prefix: str = "", arm_shape: bool = 
                 out.append(_parameter(name, values[f.name], f.metadata["unit"], description))
             else:
                 known = ", ".join(f"{i} = {c}" for i, c in enumerate(codes))
-                out.append(Variable(name, "parameter", "Integer", codes.index(values[f.name]), "",
-                                    f"{description}: {known}", 0, codes))
+                out.append(
+                    Variable(
+                        name,
+                        "parameter",
+                        "Integer",
+                        codes.index(values[f.name]),
+                        "",
+                        f"{description}: {known}",
+                        0,
+                        codes,
+                    )
+                )
     return out
 
 
@@ -155,8 +171,16 @@ def trajectory_parameters() -> list[Variable]:
     if [c.code for c in ordered] != list(range(len(ordered))):
         raise ValueError(f"trajectory codes must be 0 .. n-1: {[c.code for c in ordered]}")
     labels = tuple(c.kind for c in ordered)
-    kind = Variable("kind", "parameter", "Integer", TRAJECTORIES["helix"].code, "",
-                    "trajectory: " + ", ".join(f"{i} = {k}" for i, k in enumerate(labels)), 0, labels)
+    kind = Variable(
+        "kind",
+        "parameter",
+        "Integer",
+        TRAJECTORIES["helix"].code,
+        "",
+        "trajectory: " + ", ".join(f"{i} = {k}" for i, k in enumerate(labels)),
+        0,
+        labels,
+    )
     out = [kind]
     for cls in ordered:
         for f in dataclasses.fields(cls):
@@ -187,13 +211,29 @@ def surface_variables(params: ACMSParams) -> list[Variable]:
     for i in range(1, MAX_SURFACES + 1):
         used = surfaces[i - 1] if i <= len(surfaces) else None
         kind = SURFACE_SLOT_KINDS.index(used.kind) if used is not None else 0
-        out.append(Variable(f"contact.surface{i}.kind", "parameter", "Integer", kind, "",
-                            f"contact surface {i}: {known}", 0, SURFACE_SLOT_KINDS))
+        out.append(
+            Variable(
+                f"contact.surface{i}.kind",
+                "parameter",
+                "Integer",
+                kind,
+                "",
+                f"contact surface {i}: {known}",
+                0,
+                SURFACE_SLOT_KINDS,
+            )
+        )
         for name in SURFACE_FIELDS:
             f = fields[name]
             value = getattr(used, name) if used is not None else f.default
-            out.append(_parameter(f"contact.surface{i}.{name}", list(value) if isinstance(value, tuple) else value,
-                                  f.metadata["unit"], f"contact surface {i}: {f.metadata['description']}"))
+            out.append(
+                _parameter(
+                    f"contact.surface{i}.{name}",
+                    list(value) if isinstance(value, tuple) else value,
+                    f.metadata["unit"],
+                    f"contact surface {i}: {f.metadata['description']}",
+                )
+            )
     return out
 
 
@@ -204,15 +244,18 @@ def surfaces_of(values: dict) -> list[dict]:
     for i in range(1, MAX_SURFACES + 1):
         code = int(values[f"contact.surface{i}.kind"])
         if not 0 <= code < len(SURFACE_SLOT_KINDS):
-            raise ParameterError(f"contact.surface{i}.kind = {code} is invalid: must be "
-                                 + ", ".join(f"{j} ({k})" for j, k in enumerate(SURFACE_SLOT_KINDS)))
+            raise ParameterError(
+                f"contact.surface{i}.kind = {code} is invalid: must be "
+                + ", ".join(f"{j} ({k})" for j, k in enumerate(SURFACE_SLOT_KINDS))
+            )
         if code == 0:
             continue
         table = {"kind": SURFACE_SLOT_KINDS[code]}
         for name in SURFACE_FIELDS:
             key = f"contact.surface{i}.{name}"
-            table[name] = [float(values[f"{key}[{j}]"]) for j in (1, 2, 3)] if f"{key}[1]" in values \
-                else float(values[key])
+            table[name] = (
+                [float(values[f"{key}[{j}]"]) for j in (1, 2, 3)] if f"{key}[1]" in values else float(values[key])
+            )
         out.append(table)
     return out
 
@@ -224,16 +267,21 @@ CONTACT_OUTPUTS = ("contact.force", "contact.penetration", "contact.slip")
 def contact_variables() -> list[Variable]:
     """The plant FMU's contact outputs and, as a controller FMU's input of the same name, the
     measured contact force (``control.interfaces.MEASUREMENTS``)."""
-    return [Variable("contact.force", "output", "Real", 0.0, "N", "force of the surfaces on the arm tip, world", 3),
-            Variable("contact.penetration", "output", "Real", 0.0, "m", "the tip's deepest penetration of a surface"),
-            Variable("contact.slip", "output", "Real", 0.0, "m/s", "the tip's tangential speed on that surface")]
+    return [
+        Variable("contact.force", "output", "Real", 0.0, "N", "force of the surfaces on the arm tip, world", 3),
+        Variable("contact.penetration", "output", "Real", 0.0, "m", "the tip's deepest penetration of a surface"),
+        Variable("contact.slip", "output", "Real", 0.0, "m/s", "the tip's tangential speed on that surface"),
+    ]
 
 
 def measurement_variables() -> dict[str, Variable]:
     """{update() keyword: the controller FMU's input} of the measurements a controller may
     take (``control.interfaces.MEASUREMENTS``), each named as the plant's output."""
-    return {"contact_force": Variable("contact.force", "input", "Real", 0.0, "N",
-                                      "measured force of the surfaces on the arm tip, world", 3)}
+    return {
+        "contact_force": Variable(
+            "contact.force", "input", "Real", 0.0, "N", "measured force of the surfaces on the arm tip, world", 3
+        )
+    }
 
 
 def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
@@ -245,14 +293,23 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
     out = physical_parameters(p) + surface_variables(p)
     out += [
         Variable("initial.xi", "parameter", "Real", 0.0, XI_UNITS, tuple(f"initial {c}" for c in XI_NAMES), 8),
-        Variable("initial.xi_dot", "parameter", "Real", 0.0, XI_DOT_UNITS,
-                 tuple(f"initial rate of {c}" for c in XI_NAMES), 8),
-        Variable("integrator.method", "parameter", "Integer", PLANT_METHODS.index("auto"), "",
-                 ", ".join(f"{i} = {m}" for i, m in enumerate(PLANT_METHODS))
-                 + " (rk4: fixed step, on the modes' stable sub-steps for the modal arm; dopri5: Dormand-Prince "
-                   "5(4), one section only; ros2: linearly implicit, the modal arm only; genalpha: "
-                   "generalized-alpha (rho_inf 0.5), the modal arm only; auto: rk4 for one section, genalpha for "
-                   "the modal arm)", 0, PLANT_METHODS),
+        Variable(
+            "initial.xi_dot", "parameter", "Real", 0.0, XI_DOT_UNITS, tuple(f"initial rate of {c}" for c in XI_NAMES), 8
+        ),
+        Variable(
+            "integrator.method",
+            "parameter",
+            "Integer",
+            PLANT_METHODS.index("auto"),
+            "",
+            ", ".join(f"{i} = {m}" for i, m in enumerate(PLANT_METHODS))
+            + " (rk4: fixed step, on the modes' stable sub-steps for the modal arm; dopri5: Dormand-Prince "
+            "5(4), one section only; ros2: linearly implicit, the modal arm only; genalpha: "
+            "generalized-alpha (rho_inf 0.5), the modal arm only; auto: rk4 for one section, genalpha for "
+            "the modal arm)",
+            0,
+            PLANT_METHODS,
+        ),
         _parameter("integrator.max_step", s.max_step, "s", "longest internal step (RK4 sub-step)"),
         _parameter("integrator.rtol", s.rtol, "1", "dopri5 relative tolerance"),
         _parameter("integrator.atol", s.atol, "1", "dopri5 absolute tolerance"),
@@ -263,40 +320,78 @@ def plant_variables(params: ACMSParams | None = None) -> list[Variable]:
         Variable("torque", "input", "Real", 0.0, "N.m", "external torque on the UAV, world", 3),
         Variable("tip_force", "input", "Real", 0.0, "N", "external force at the arm tip, world", 3),
         Variable("wind", "input", "Real", 0.0, "m/s", "wind velocity, world ENU (uniform over the vehicle)", 3),
-        Variable("payload", "input", "Real", 0.0, "kg",
-                 "mass carried at the arm tip from this step on (a grasp; 0 releases it: ACMSModel.grasp)"),
+        Variable(
+            "payload",
+            "input",
+            "Real",
+            0.0,
+            "kg",
+            "mass carried at the arm tip from this step on (a grasp; 0 releases it: ACMSModel.grasp)",
+        ),
         # outputs
         Variable("position", "output", "Real", 0.0, "m", "UAV position, world ENU", 3),
         Variable("euler", "output", "Real", 0.0, "rad", "roll, pitch, yaw (R = Rz Ry Rx)", 3),
-        Variable("quaternion", "output", "Real", 0.0, "1", "attitude quaternion w, x, y, z (body FLU to world ENU)",
-                 4),
+        Variable("quaternion", "output", "Real", 0.0, "1", "attitude quaternion w, x, y, z (body FLU to world ENU)", 4),
         Variable("velocity", "output", "Real", 0.0, "m/s", "UAV velocity, world", 3),
         Variable("body_rate", "output", "Real", 0.0, "rad/s", "UAV angular rate, body FLU (gyroscope)", 3),
         _coordinates("xi", "output", XI_UNITS, "generalized coordinate"),
-        Variable("xi_dot", "output", "Real", 0.0, XI_DOT_UNITS,
-                 tuple(f"generalized velocity {c}_dot" for c in XI_NAMES), 8),
+        Variable(
+            "xi_dot", "output", "Real", 0.0, XI_DOT_UNITS, tuple(f"generalized velocity {c}_dot" for c in XI_NAMES), 8
+        ),
         Variable("arm.q1", "output", "Real", 0.0, "rad", "arm bending angle theta (modal arm: of mode 0)"),
-        Variable("arm.q2", "output", "Real", 0.0, "rad",
-                 "arm bending direction phi from X_q (0 when straight; modal arm: of mode 0)"),
+        Variable(
+            "arm.q2",
+            "output",
+            "Real",
+            0.0,
+            "rad",
+            "arm bending direction phi from X_q (0 when straight; modal arm: of mode 0)",
+        ),
         Variable("arm.tip_position", "output", "Real", 0.0, "m", "arm tip position, world", 3),
         Variable("arm.tip_velocity", "output", "Real", 0.0, "m/s", "arm tip velocity, world", 3),
-        Variable("imu.specific_force", "output", "Real", 0.0, "m/s2",
-                 "specific force at the UAV centre of mass, body FLU", 3),
+        Variable(
+            "imu.specific_force", "output", "Real", 0.0, "m/s2", "specific force at the UAV centre of mass, body FLU", 3
+        ),
         Variable("energy", "output", "Real", 0.0, "J", "total energy (kinetic + gravity + bending)"),
         Variable("kinetic_energy", "output", "Real", 0.0, "J", "kinetic energy"),
         Variable("potential_energy", "output", "Real", 0.0, "J", "potential energy"),
         # the arm's shape beyond the block above (the modal arm's higher modes; any arm's backbone)
-        Variable("arm.modes_u", "output", "Real", 0.0, "rad",
-                 tuple(f"higher curvature mode coordinate {c} (0 beyond arm.modes)" for c in HIGHER_MODE_NAMES),
-                 len(HIGHER_MODE_NAMES)),
-        Variable("arm.modes_u_dot", "output", "Real", 0.0, "rad/s",
-                 tuple(f"rate of {c}_dot (0 beyond arm.modes)" for c in HIGHER_MODE_NAMES), len(HIGHER_MODE_NAMES)),
-        Variable("arm.tip_quaternion", "output", "Real", 0.0, "1",
-                 tuple(f"arm tip orientation quaternion {c} (tip section frame n, b, t to world ENU)"
-                       for c in "wxyz"), 4),
-        Variable("arm.backbone", "output", "Real", 0.0, "m",
-                 tuple(f"backbone {c} at s = {f:g} l, world" for f in BACKBONE_FRACTIONS for c in "xyz"),
-                 3 * len(BACKBONE_FRACTIONS)),
+        Variable(
+            "arm.modes_u",
+            "output",
+            "Real",
+            0.0,
+            "rad",
+            tuple(f"higher curvature mode coordinate {c} (0 beyond arm.modes)" for c in HIGHER_MODE_NAMES),
+            len(HIGHER_MODE_NAMES),
+        ),
+        Variable(
+            "arm.modes_u_dot",
+            "output",
+            "Real",
+            0.0,
+            "rad/s",
+            tuple(f"rate of {c}_dot (0 beyond arm.modes)" for c in HIGHER_MODE_NAMES),
+            len(HIGHER_MODE_NAMES),
+        ),
+        Variable(
+            "arm.tip_quaternion",
+            "output",
+            "Real",
+            0.0,
+            "1",
+            tuple(f"arm tip orientation quaternion {c} (tip section frame n, b, t to world ENU)" for c in "wxyz"),
+            4,
+        ),
+        Variable(
+            "arm.backbone",
+            "output",
+            "Real",
+            0.0,
+            "m",
+            tuple(f"backbone {c} at s = {f:g} l, world" for f in BACKBONE_FRACTIONS for c in "xyz"),
+            3 * len(BACKBONE_FRACTIONS),
+        ),
     ] + contact_variables()
     return out
 
@@ -307,17 +402,44 @@ def controller_variables(params: ACMSParams | None = None) -> list[Variable]:
     p = params or ACMSParams()
     axes = tuple(f"{c} axis" for c in XI_NAMES)
     return physical_parameters(p, "nominal.", arm_shape=False) + [
-        Variable("gains.bandwidth", "parameter", "Real", DEFAULT_BANDWIDTH, "rad/s",
-                 tuple(f"closed-loop bandwidth, {a}" for a in axes), 8),
-        Variable("gains.delta_max", "parameter", "Real", DEFAULT_DELTA_MAX, U_UNITS,
-                 tuple(f"adaptation bound, {a}" for a in axes), 8),
+        Variable(
+            "gains.bandwidth",
+            "parameter",
+            "Real",
+            DEFAULT_BANDWIDTH,
+            "rad/s",
+            tuple(f"closed-loop bandwidth, {a}" for a in axes),
+            8,
+        ),
+        Variable(
+            "gains.delta_max",
+            "parameter",
+            "Real",
+            DEFAULT_DELTA_MAX,
+            U_UNITS,
+            tuple(f"adaptation bound, {a}" for a in axes),
+            8,
+        ),
         Variable("gains.adaptation", "parameter", "Boolean", True, "", "adaptation law eq. 40 on"),
-        Variable("gains.arm_stiffness_at_reference", "parameter", "Boolean", False, "",
-                 "the arm's elastic term of eq. 39 at the reference, its k_pi raised by the stiffness (for a "
-                 "modal plant: docs/model.md)"),
-        Variable("tendon_rule", "parameter", "Integer", 0, "",
-                 ", ".join(f"{i} = {r}" for i, r in enumerate(TENDON_RULES))
-                 + " (force-sector rule; the paper's Table 2)", 0, TENDON_RULES),
+        Variable(
+            "gains.arm_stiffness_at_reference",
+            "parameter",
+            "Boolean",
+            False,
+            "",
+            "the arm's elastic term of eq. 39 at the reference, its k_pi raised by the stiffness (for a "
+            "modal plant: docs/model.md)",
+        ),
+        Variable(
+            "tendon_rule",
+            "parameter",
+            "Integer",
+            0,
+            "",
+            ", ".join(f"{i} = {r}" for i, r in enumerate(TENDON_RULES)) + " (force-sector rule; the paper's Table 2)",
+            0,
+            TENDON_RULES,
+        ),
         # inputs, back to back: [xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot]
         _coordinates("xi", "input", XI_UNITS, "measured"),
         _coordinates("xi_dot", "input", XI_DOT_UNITS, "measured rate of"),
@@ -339,9 +461,17 @@ def plugin_controller_variables() -> list[Variable]:
     besides the controller interface and ``nominal.*``: the time limit of its user code."""
     from ..control.watchdog import DEFAULT_TIME_LIMIT_S
 
-    return [Variable("time_limit", "parameter", "Real", DEFAULT_TIME_LIMIT_S, "s",
-                     "longest one call of the class's code may take (the scenario's controller.time_limit); "
-                     "a call that takes longer refuses the step, naming the limit")]
+    return [
+        Variable(
+            "time_limit",
+            "parameter",
+            "Real",
+            DEFAULT_TIME_LIMIT_S,
+            "s",
+            "longest one call of the class's code may take (the scenario's controller.time_limit); "
+            "a call that takes longer refuses the step, naming the limit",
+        )
+    ]
 
 
 #: The controller interface: what an FMU must declare to take ACMSController's place in the

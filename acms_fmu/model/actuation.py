@@ -1,5 +1,6 @@
 """Actuation model: tilted rotors (eq. 30 corrected), tendons (eqs. 31-35), and the
 generalized forces they produce (eqs. 27-29 with u_att = Q^T tau)."""
+
 from __future__ import annotations
 
 import math
@@ -9,8 +10,15 @@ import numpy as np
 from ..validation import finite_vector as _finite, sized_vector as _sized
 from .dynamics import model_constants
 from .rotor_geometry import allocation_matrix
-from .kernels.forces import (INPUT_BLOCK, INPUT_U, MAX_EXTERNAL_LOAD, MAX_WIND_SPEED, input_block_names,
-                             input_forces, pack_inputs)
+from .kernels.forces import (
+    INPUT_BLOCK,
+    INPUT_U,
+    MAX_EXTERNAL_LOAD,
+    MAX_WIND_SPEED,
+    input_block_names,
+    input_forces,
+    pack_inputs,
+)
 from .kinematics import arm_section, euler_rate_matrix, rotation_matrix
 from .params import ACMSParams, TendonParams
 
@@ -60,8 +68,9 @@ class Actuation:
         """[F; tau] in F_q (N, N m) for rotor thrusts T (N)."""
         return self.A @ np.asarray(thrusts, dtype=float)
 
-    def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
-                     tip_force=None, wind=None) -> np.ndarray:
+    def input_vector(
+        self, u=None, *, thrusts=None, tensions=None, force=None, torque=None, tip_force=None, wind=None
+    ) -> np.ndarray:
         """Held inputs in the layout of ``kernels.forces.input_forces``, packed by the one
         packing every caller uses (``kernels.forces.pack_inputs``).
 
@@ -81,11 +90,11 @@ class Actuation:
             for (_, size), keyword, value in zip(INPUT_BLOCK, _KEYWORDS, given):
                 size = size or self.n_rotors
                 if value is not None:
-                    block[start:start + size] = _sized(keyword, value, size)  # pack_inputs checks the values
+                    block[start : start + size] = _sized(keyword, value, size)  # pack_inputs checks the values
                 start += size
             inp = self._pack(block)
         if u is not None:
-            inp[INPUT_U:INPUT_U + 8] += _finite("u", u, 8)
+            inp[INPUT_U : INPUT_U + 8] += _finite("u", u, 8)
         return inp
 
     def _pack(self, block) -> np.ndarray:
@@ -93,9 +102,11 @@ class Actuation:
         inp, bad = pack_inputs(block, self.D_ten, math.inf, math.inf, self._model)
         if bad:
             name = input_block_names(self.n_rotors)[bad - 1]
-            raise ValueError(f"input {name} = {block[bad - 1]!r} is invalid: must be finite, thrusts and tensions "
-                             f">= 0, loads within +-{MAX_EXTERNAL_LOAD:g} (N, N m), the wind within "
-                             f"+-{MAX_WIND_SPEED:g} m/s")
+            raise ValueError(
+                f"input {name} = {block[bad - 1]!r} is invalid: must be finite, thrusts and tensions "
+                f">= 0, loads within +-{MAX_EXTERNAL_LOAD:g} (N, N m), the wind within "
+                f"+-{MAX_WIND_SPEED:g} m/s"
+            )
         return inp
 
     def forces(self, xi, inp) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The package's one angle-wrapping convention, in plain Python (numpy arrays or floats):
 compiled by ``kernels.attitude`` for the physics and the controller, and used as it is
 where nothing may load the compiler (the figures' child process, ``sim.figures``)."""
+
 from __future__ import annotations
 
 import math

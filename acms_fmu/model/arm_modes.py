@@ -57,6 +57,7 @@ prints the eigenvalues).
 The compiled chain lives in ``kernels.modal`` with the coupled model that calls it (numba's
 cache is invalidated per file).
 """
+
 from __future__ import annotations
 
 import math
@@ -116,15 +117,23 @@ class ModalArm:
         self.tendon_offset = ten.offset
         self.tendon_angles = b
         # pieces: equal ones, refined so that every disk sits on a piece end
-        bounds = np.unique(np.round(np.concatenate([np.linspace(0.0, arm.length, pieces + 1),
-                                                    self.disk_positions]) / arm.length, 12)) * arm.length
+        bounds = (
+            np.unique(
+                np.round(
+                    np.concatenate([np.linspace(0.0, arm.length, pieces + 1), self.disk_positions]) / arm.length, 12
+                )
+            )
+            * arm.length
+        )
         self.bounds = bounds
         self.piece_lengths = np.diff(bounds)
         self.coef = _legendre_means(bounds, arm.length, modes)
         x, w = legendre.leggauss(GAUSS_PER_PIECE)
         self._quad_seg = np.repeat(np.arange(self.piece_lengths.size), GAUSS_PER_PIECE)
         self._quad_sigma = np.tile(0.5 * (x + 1.0), self.piece_lengths.size)
-        self.quadrature_weights = np.repeat(0.5 * self.piece_lengths, GAUSS_PER_PIECE) * np.tile(w, self.piece_lengths.size)
+        self.quadrature_weights = np.repeat(0.5 * self.piece_lengths, GAUSS_PER_PIECE) * np.tile(
+            w, self.piece_lengths.size
+        )
         # disks: at the end of their piece
         d_seg = np.searchsorted(bounds, self.disk_positions - 1e-12 * arm.length) - 1
         self._disk_seg, self._disk_sigma = d_seg.astype(np.int64), np.ones(nd)
@@ -185,8 +194,9 @@ class ModalArm:
     def _frames(self, q, q_dot, s):
         seg, sigma = self._locate(s)
         order = np.lexsort((sigma, seg))
-        out = arm_chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, seg[order], sigma[order],
-                     self.offset)
+        out = arm_chain(
+            self._q(q), self._q(q_dot), self.coef, self.piece_lengths, seg[order], sigma[order], self.offset
+        )
         back = np.empty_like(order)
         back[order] = np.arange(order.size)
         return tuple(a[back] for a in out)
@@ -216,14 +226,25 @@ class ModalArm:
         rho A w, transverse inertias rho I_s w) and the disks (``body_mass`` kg, ``body_inertia``
         kg m^2 transverse; axial twice that). The rates are zero without q_dot."""
         q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
-        return arm_chain(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma,
-                      self.offset)
+        return arm_chain(
+            self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg, self._body_sigma, self.offset
+        )
 
     def _terms(self, q, q_dot, gravity):
         q_dot = np.zeros(self.n_coordinates) if q_dot is None else q_dot
         g = np.zeros(3) if gravity is None else np.ascontiguousarray(gravity, dtype=np.float64)
-        return arm_terms(self._q(q), self._q(q_dot), self.coef, self.piece_lengths, self._body_seg,
-                          self._body_sigma, self.offset, self.body_mass, self.body_inertia, g)
+        return arm_terms(
+            self._q(q),
+            self._q(q_dot),
+            self.coef,
+            self.piece_lengths,
+            self._body_seg,
+            self._body_sigma,
+            self.offset,
+            self.body_mass,
+            self.body_inertia,
+            g,
+        )
 
     def potential_energy(self, q, gravity) -> float:
         """Elastic plus gravitational energy (J) for the gravity vector in F_q (m/s^2)."""
@@ -262,8 +283,9 @@ class ModalArm:
         return -self.tendon_lengths(q, routing)[1].T @ t
 
     # --- statics ---------------------------------------------------------------------
-    def static_equilibrium(self, gravity=None, tip_force=(0.0, 0.0, 0.0), tensions=None,
-                           routing: str = "disks", guess=None) -> np.ndarray:
+    def static_equilibrium(
+        self, gravity=None, tip_force=(0.0, 0.0, 0.0), tensions=None, routing: str = "disks", guess=None
+    ) -> np.ndarray:
         """q of the clamped arm at rest: dU/dq = Q_tip + Q_tendons. gravity in F_q (m/s^2;
         default (0, 0, -g), a level base), tip_force (N, F_q), tensions (N)."""
         from scipy.optimize import root

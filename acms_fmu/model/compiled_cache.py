@@ -6,6 +6,7 @@ changes. A module whose compiled code calls into others calls :func:`flush_when_
 once at import: its cache is cleared when any of those modules' sources changed since it
 was compiled (a marker file beside the cache holds their hash).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -16,7 +17,9 @@ from numba.core.registry import CPUDispatcher
 
 def compiled(module) -> list:
     """The compiled functions defined in ``module`` (not those it imports)."""
-    return [v for v in vars(module).values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == module.__name__]
+    return [
+        v for v in vars(module).values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == module.__name__
+    ]
 
 
 def flush_when_changed(dispatchers, dependencies, name: str) -> None:

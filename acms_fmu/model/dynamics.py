@@ -13,6 +13,7 @@ with ``arm.modes > 1`` (or ``arm.routing = "disks"``), the
 :class:`~acms_fmu.model.modal_dynamics.ModalACMSModel`: the arm in curvature modes, with
 ``n_coordinates`` = 6 + 2 modes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -61,41 +62,53 @@ def model_constants(params: ACMSParams) -> tuple:
     nd = arm.disk_count
     disk_t = 0.25 * arm.disk_mass * arm.disk_radius**2
     scalars = np.zeros(layout.SCALAR_COUNT)
-    for index, value in ((layout.SCALAR_ARM_LENGTH, arm.length), (layout.SCALAR_BASE_OFFSET, arm.base_offset),
-                         (layout.SCALAR_UAV_MASS, uav.mass), (layout.SCALAR_GRAVITY, env.gravity),
-                         (layout.SCALAR_BENDING_STIFFNESS, arm.bending_stiffness),
-                         (layout.SCALAR_BENDING_DAMPING, arm.bending_damping),
-                         (layout.SCALAR_GROUND_ON, 1.0 if env.ground else 0.0), (layout.SCALAR_GROUND_HEIGHT, env.ground_height),
-                         (layout.SCALAR_GROUND_STIFFNESS, env.ground_stiffness),
-                         (layout.SCALAR_GROUND_DAMPING, env.ground_damping), (layout.SCALAR_GROUND_FRICTION, env.ground_friction),
-                         (layout.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed), (layout.SCALAR_GEAR_HEIGHT, uav.gear_height),
-                         (layout.SCALAR_GEAR_RADIUS, uav.gear_radius), (layout.SCALAR_STOP_ANGLE, arm.max_bending),
-                         (layout.SCALAR_STOP_STIFFNESS, arm.stop_stiffness)):
+    for index, value in (
+        (layout.SCALAR_ARM_LENGTH, arm.length),
+        (layout.SCALAR_BASE_OFFSET, arm.base_offset),
+        (layout.SCALAR_UAV_MASS, uav.mass),
+        (layout.SCALAR_GRAVITY, env.gravity),
+        (layout.SCALAR_BENDING_STIFFNESS, arm.bending_stiffness),
+        (layout.SCALAR_BENDING_DAMPING, arm.bending_damping),
+        (layout.SCALAR_GROUND_ON, 1.0 if env.ground else 0.0),
+        (layout.SCALAR_GROUND_HEIGHT, env.ground_height),
+        (layout.SCALAR_GROUND_STIFFNESS, env.ground_stiffness),
+        (layout.SCALAR_GROUND_DAMPING, env.ground_damping),
+        (layout.SCALAR_GROUND_FRICTION, env.ground_friction),
+        (layout.SCALAR_GROUND_SLIP_SPEED, env.ground_slip_speed),
+        (layout.SCALAR_GEAR_HEIGHT, uav.gear_height),
+        (layout.SCALAR_GEAR_RADIUS, uav.gear_radius),
+        (layout.SCALAR_STOP_ANGLE, arm.max_bending),
+        (layout.SCALAR_STOP_STIFFNESS, arm.stop_stiffness),
+    ):
         scalars[index] = value
     half_rho = 0.5 * env.air_density
     body_drag = half_rho * uav.drag_coefficient * np.asarray(uav.frontal_area, dtype=float)
     backbone_drag = half_rho * arm.drag_coefficient * 2.0 * arm.backbone_radius * seg  # per node, kg/m
     rotors = params.rotors
-    for index, value in ((layout.SCALAR_ROTOR_TIME_CONSTANT, rotors.time_constant),
-                         (layout.SCALAR_THRUST_COEFFICIENT, rotors.thrust_coefficient),
-                         (layout.SCALAR_ROTOR_MIN_SPEED, rotors.min_speed),
-                         (layout.SCALAR_ROTOR_MAX_SPEED, rotors.max_speed),
-                         (layout.SCALAR_MAX_THRUST, rotors.max_thrust),
-                         (layout.SCALAR_ROTOR_DRAG, rotors.drag_coefficient),
-                         (layout.SCALAR_ROTOR_INFLOW, rotors.inflow_coefficient),
-                         (layout.SCALAR_AERO_ON, 1.0 if params.aerodynamic else 0.0),
-                         (layout.SCALAR_ROTOR_INERTIA, rotors.inertia)):
+    for index, value in (
+        (layout.SCALAR_ROTOR_TIME_CONSTANT, rotors.time_constant),
+        (layout.SCALAR_THRUST_COEFFICIENT, rotors.thrust_coefficient),
+        (layout.SCALAR_ROTOR_MIN_SPEED, rotors.min_speed),
+        (layout.SCALAR_ROTOR_MAX_SPEED, rotors.max_speed),
+        (layout.SCALAR_MAX_THRUST, rotors.max_thrust),
+        (layout.SCALAR_ROTOR_DRAG, rotors.drag_coefficient),
+        (layout.SCALAR_ROTOR_INFLOW, rotors.inflow_coefficient),
+        (layout.SCALAR_AERO_ON, 1.0 if params.aerodynamic else 0.0),
+        (layout.SCALAR_ROTOR_INERTIA, rotors.inertia),
+    ):
         scalars[index] = value
-    scalars[layout.SCALAR_BODY_DRAG:layout.SCALAR_BODY_DRAG + 3] = body_drag
-    c = (np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
-         np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)]),
-         np.concatenate([rot_density * seg, np.full(nd, disk_t)]),
-         np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)]),
-         np.diag(np.asarray(uav.inertia, dtype=float)),
-         scalars,
-         rotor_table(rotors),
-         np.concatenate([backbone_drag, np.zeros(nd)]),
-         surface_table(params.contact))
+    scalars[layout.SCALAR_BODY_DRAG : layout.SCALAR_BODY_DRAG + 3] = body_drag
+    c = (
+        np.concatenate([0.5 * (x + 1.0), np.arange(1, nd + 1) / nd if nd else np.zeros(0)]),  # MODEL_* order
+        np.concatenate([lin_density * seg, np.full(nd, arm.disk_mass)]),
+        np.concatenate([rot_density * seg, np.full(nd, disk_t)]),
+        np.concatenate([2.0 * rot_density * seg, np.full(nd, 2.0 * disk_t)]),
+        np.diag(np.asarray(uav.inertia, dtype=float)),
+        scalars,
+        rotor_table(rotors),
+        np.concatenate([backbone_drag, np.zeros(nd)]),
+        surface_table(params.contact),
+    )
     constants = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in c)
     scalars = constants[layout.MODEL_SCALARS]
     scalars[layout.SCALAR_STOP_DAMPING] = stop_dynamics(arm, *_stop_inertia(constants))[0]
@@ -107,14 +120,18 @@ def surface_table(contact) -> np.ndarray:
     table = np.zeros((len(contact.surfaces), layout.SURFACE_COLUMNS))
     for row, s in zip(table, contact.surfaces):
         row[layout.SURFACE_KIND] = SURFACE_KINDS.index(s.kind)
-        row[layout.SURFACE_CENTER:layout.SURFACE_CENTER + 3] = s.center
+        row[layout.SURFACE_CENTER : layout.SURFACE_CENTER + 3] = s.center
         direction = np.asarray(s.normal if s.kind == "plane" else s.axis, dtype=float)
-        row[layout.SURFACE_DIRECTION:layout.SURFACE_DIRECTION + 3] = direction / np.linalg.norm(direction)
-        row[layout.SURFACE_HALF_SIZE:layout.SURFACE_HALF_SIZE + 3] = 0.5 * np.asarray(s.size, dtype=float)
+        row[layout.SURFACE_DIRECTION : layout.SURFACE_DIRECTION + 3] = direction / np.linalg.norm(direction)
+        row[layout.SURFACE_HALF_SIZE : layout.SURFACE_HALF_SIZE + 3] = 0.5 * np.asarray(s.size, dtype=float)
         row[layout.SURFACE_RADIUS], row[layout.SURFACE_HALF_LENGTH] = s.radius, 0.5 * s.length
-        for column, value in ((layout.SURFACE_STIFFNESS, contact.stiffness), (layout.SURFACE_EXPONENT, contact.exponent),
-                              (layout.SURFACE_DISSIPATION, contact.dissipation),
-                              (layout.SURFACE_FRICTION, contact.friction), (layout.SURFACE_SLIP_SPEED, contact.slip_speed)):
+        for column, value in (
+            (layout.SURFACE_STIFFNESS, contact.stiffness),
+            (layout.SURFACE_EXPONENT, contact.exponent),
+            (layout.SURFACE_DISSIPATION, contact.dissipation),
+            (layout.SURFACE_FRICTION, contact.friction),
+            (layout.SURFACE_SLIP_SPEED, contact.slip_speed),
+        ):
             row[column] = value
     return table
 
@@ -123,11 +140,11 @@ def rotor_table(rotors) -> np.ndarray:
     """model[MODEL_ROTORS]: per rotor its column of eq. 30's A, its hub, its thrust axis and
     its spin axis (F_q), as the ``kernels.layout.ROTOR_*`` columns say."""
     table = np.zeros((rotors.count, layout.ROTOR_COLUMNS))
-    table[:, layout.ROTOR_WRENCH:layout.ROTOR_WRENCH + 6] = allocation_matrix(rotors).T
-    table[:, layout.ROTOR_POSITION:layout.ROTOR_POSITION + 3] = rotor_positions(rotors)
+    table[:, layout.ROTOR_WRENCH : layout.ROTOR_WRENCH + 6] = allocation_matrix(rotors).T
+    table[:, layout.ROTOR_POSITION : layout.ROTOR_POSITION + 3] = rotor_positions(rotors)
     axes = rotor_axes(rotors)
-    table[:, layout.ROTOR_AXIS:layout.ROTOR_AXIS + 3] = axes
-    table[:, layout.ROTOR_SPIN:layout.ROTOR_SPIN + 3] = -np.asarray(rotors.gamma, dtype=float)[:, None] * axes
+    table[:, layout.ROTOR_AXIS : layout.ROTOR_AXIS + 3] = axes
+    table[:, layout.ROTOR_SPIN : layout.ROTOR_SPIN + 3] = -np.asarray(rotors.gamma, dtype=float)[:, None] * axes
     return table
 
 
@@ -156,8 +173,10 @@ class ACMSModel:
     def __init__(self, params: ACMSParams | None = None):
         self.params = params if params is not None else ACMSParams()
         if self.params.arm.modal:
-            raise ValueError(f"ACMSModel is the one-section model; arm.modes = {self.params.arm.modes}, "
-                             f"arm.routing = {self.params.arm.routing!r} is the modal model: make_model(params)")
+            raise ValueError(
+                f"ACMSModel is the one-section model; arm.modes = {self.params.arm.modes}, "
+                f"arm.routing = {self.params.arm.routing!r} is the modal model: make_model(params)"
+            )
         #: What the kernels take (see :func:`model_constants`); Pinocchio's "Model" part:
         #: constant, while the kernels' workspace is their own.
         self.constants = model_constants(self.params)

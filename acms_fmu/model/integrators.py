@@ -28,6 +28,7 @@ plant (its checks and stop codes, ``stops``) is ``kernels.step.plant_step`` or
 file: compiled code calling another file's compiled code needs
 ``compiled_cache.flush_when_changed``, as the ``kernels`` package does).
 """
+
 from __future__ import annotations
 
 from .params import ParameterError
@@ -52,11 +53,15 @@ def check_method(method: str, modal: bool) -> None:
     """Refuse an integrator the arm cannot take: ros2 and genalpha are the modal arm's, dopri5
     the one-section arm's (``arm.modal``)."""
     if method in ("ros2", "genalpha") and not modal:
-        raise ParameterError(f"integrator.method = {method!r} is for the modal arm (arm.modes > 1 or "
-                             "arm.routing = \"disks\"); this arm has one section: use rk4 or dopri5")
+        raise ParameterError(
+            f"integrator.method = {method!r} is for the modal arm (arm.modes > 1 or "
+            'arm.routing = "disks"); this arm has one section: use rk4 or dopri5'
+        )
     if method == "dopri5" and modal:
-        raise ParameterError("integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
-                             "arm.routing = \"disks\"): use genalpha or ros2 (implicit in the stiff modes) or rk4")
+        raise ParameterError(
+            "integrator.method = 'dopri5' is not available for the modal arm (arm.modes > 1 or "
+            'arm.routing = "disks"): use genalpha or ros2 (implicit in the stiff modes) or rk4'
+        )
 
 
 class IntegrationError(RuntimeError):

@@ -18,6 +18,7 @@ so there is no branch and no division at theta = 0:
 (the functions often called c3 and c4 are 2 dc1/dw and 2 dc2/dw). The series are summed to machine
 precision for bending angles up to ``MAX_BENDING`` (3 pi).
 """
+
 from __future__ import annotations
 
 import math
@@ -26,22 +27,35 @@ import numpy as np
 
 from .kernels.section import MAX_BENDING, STRAIGHT_ARM as STRAIGHT, arm_section, curvature_functions, section_rotation
 
-__all__ = ["MAX_BENDING", "STRAIGHT", "arm_section", "curvature_functions", "section_rotation", "rotation_matrix",
-           "euler_rate_matrix", "world_rate_matrix", "bending_from_angles", "angles_from_bending"]
+__all__ = [
+    "MAX_BENDING",
+    "STRAIGHT",
+    "arm_section",
+    "curvature_functions",
+    "section_rotation",
+    "rotation_matrix",
+    "euler_rate_matrix",
+    "world_rate_matrix",
+    "bending_from_angles",
+    "angles_from_bending",
+]
 
 
 # --- UAV attitude (numpy; the compiled dynamics has its own inline copies) --------------
+
 
 def rotation_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """R_q = Rz(yaw) Ry(pitch) Rx(roll): body FLU to world ENU."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
@@ -57,6 +71,7 @@ def world_rate_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 # --- chart conversions ----------------------------------------------------------------
+
 
 def bending_from_angles(q1, q2, q1_dot=0.0, q2_dot=0.0, q1_ddot=0.0, q2_ddot=0.0):
     """Paper's (q1 = theta, q2 = phi) and derivatives -> (u, u_dot, u_ddot), each (2,)."""

@@ -8,6 +8,7 @@ n = 6 + 2 modes generalized coordinates [x, y, z, roll, pitch, yaw, ux, uy, ux1,
 ``make_model`` keeps ``ACMSModel`` and today's kernels for that case, and this module is not imported (nor its
 kernels compiled) by a process that never asks for modes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,7 +48,10 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
     if missing.size:
         m_seg, m_sigma = arm._locate(missing)
         seg, sigma = np.concatenate([seg, m_seg]), np.concatenate([sigma, m_sigma])
-        mass, inertia = np.concatenate([mass, np.zeros(missing.size)]), np.concatenate([inertia, np.zeros(missing.size)])
+        mass, inertia = (
+            np.concatenate([mass, np.zeros(missing.size)]),
+            np.concatenate([inertia, np.zeros(missing.size)]),
+        )
         s_of = arm.bounds[seg] + sigma * arm.piece_lengths[seg]
     order = np.lexsort((sigma, seg))
     seg, sigma, mass, inertia, s_of = seg[order], sigma[order], mass[order], inertia[order], s_of[order]
@@ -61,9 +65,22 @@ def modal_constants(params: ACMSParams, pieces: int = PLANT_PIECES, bodies=None)
     scalars[MK.MODAL_SCALAR_TIP_BODY] = index[-1]
     scalars[MK.MODAL_SCALAR_STOP_ANGLE] = arm_p.max_bending
     scalars[MK.MODAL_SCALAR_STOP_STIFFNESS] = arm_p.stop_stiffness
-    floats = (arm.coef, arm.piece_lengths, None, sigma, mass, inertia, None, arm.hole_offsets, arm.base_holes, continuous,
-              np.diag(arm.stiffness_matrix), np.diag(arm.damping_matrix), np.diag(np.asarray(uav.inertia, float)),
-              scalars)
+    floats = (
+        arm.coef,
+        arm.piece_lengths,
+        None,
+        sigma,
+        mass,
+        inertia,
+        None,
+        arm.hole_offsets,
+        arm.base_holes,
+        continuous,
+        np.diag(arm.stiffness_matrix),
+        np.diag(arm.damping_matrix),
+        np.diag(np.asarray(uav.inertia, float)),
+        scalars,
+    )
     c = [None if a is None else np.ascontiguousarray(a, dtype=np.float64) for a in floats]
     c[MK.MODAL_BODY_SEG] = np.ascontiguousarray(seg, dtype=np.int64)
     c[MK.MODAL_DISK_BODY] = np.array(index[:-1], dtype=np.int64)
@@ -118,8 +135,10 @@ class ModalACMSModel(ACMSModel):
         self.constants = modal_constants(self.params, pieces, bodies)
         self.n_coordinates = 6 + 2 * self.modes
         self.coordinate_names = coordinate_names(self.modes)
-        s = self.arm.bounds[self.constants[MK.MODAL_BODY_SEG]] \
+        s = (
+            self.arm.bounds[self.constants[MK.MODAL_BODY_SEG]]
             + self.constants[MK.MODAL_BODY_SIGMA] * self.arm.piece_lengths[self.constants[MK.MODAL_BODY_SEG]]
+        )
         self.body_sigma = s / self.arm.length
         self.body_mass = self.constants[MK.MODAL_BODY_MASS]
         self.tip_body = int(self.constants[MK.MODAL_SCALARS][MK.MODAL_SCALAR_TIP_BODY])  # a payload's (ACMSModel.grasp)
@@ -128,8 +147,10 @@ class ModalACMSModel(ACMSModel):
     def _vec(self, v) -> np.ndarray:
         a = np.asarray(v, dtype=np.float64)
         if a.shape != (self.n_coordinates,):
-            raise ValueError(f"expected a vector of {self.n_coordinates} generalized coordinates "
-                             f"(arm.modes = {self.modes}), got shape {a.shape}")
+            raise ValueError(
+                f"expected a vector of {self.n_coordinates} generalized coordinates "
+                f"(arm.modes = {self.modes}), got shape {a.shape}"
+            )
         return np.ascontiguousarray(a)
 
     # --- dynamics -------------------------------------------------------------------
@@ -184,8 +205,12 @@ class ModalACMSModel(ACMSModel):
         n = self.n_coordinates
         xi = np.zeros(n)
         eps = 1e-6
-        stiffness = np.array([(self.gravity_vector(xi + eps * e) - self.gravity_vector(xi - eps * e))[6:] / (2 * eps)
-                              for e in np.eye(n)[6:]]).T
+        stiffness = np.array(
+            [
+                (self.gravity_vector(xi + eps * e) - self.gravity_vector(xi - eps * e))[6:] / (2 * eps)
+                for e in np.eye(n)[6:]
+            ]
+        ).T
         stiffness = 0.5 * (stiffness + stiffness.T)
         mass = self.mass_matrix(xi)[6:, 6:]
         return np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real))
@@ -210,11 +235,11 @@ class ModalACMSModel(ACMSModel):
         xi = np.zeros(n)
         B = self.mass_matrix(xi)
         eps = 1e-6
-        stiffness = np.array([(self.gravity_vector(xi + eps * e) - self.gravity_vector(xi - eps * e)) / (2 * eps)
-                              for e in np.eye(n)]).T
+        stiffness = np.array(
+            [(self.gravity_vector(xi + eps * e) - self.gravity_vector(xi - eps * e)) / (2 * eps) for e in np.eye(n)]
+        ).T
         damping = np.diag(np.concatenate([np.zeros(6), self.constants[MK.MODAL_DAMPING]]))
-        A = np.block([[np.zeros((n, n)), np.eye(n)],
-                      [-np.linalg.solve(B, stiffness), -np.linalg.solve(B, damping)]])
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(B, stiffness), -np.linalg.solve(B, damping)]])
         stop_rate = stop_dynamics(self.params.arm, *_stop_inertia(self.constants))[1]
         fastest = max(float(np.abs(np.linalg.eigvals(A)).max()), stop_rate)
         return RK4_STABILITY / fastest
@@ -245,29 +270,33 @@ class ModalActuation(Actuation):
         self.n_coordinates = model.n_coordinates
         self._model = model.constants
 
-    def input_vector(self, u=None, *, thrusts=None, tensions=None, force=None, torque=None,
-                     tip_force=None, wind=None) -> np.ndarray:
+    def input_vector(
+        self, u=None, *, thrusts=None, tensions=None, force=None, torque=None, tip_force=None, wind=None
+    ) -> np.ndarray:
         """Held inputs in the layout of ``kernels.modal.modal_input_forces``: as
         ``Actuation.input_vector`` with u of n = 6 + 2 modes generalized forces. The modal arm
         has no drag: a wind other than still air is refused (None or zeros: still air)."""
         if wind is not None and np.any(_finite("wind", wind, 3)):
-            raise ValueError(f"wind {list(wind)!r}: the modal arm (arm.modes > 1 or disk routing) has no drag "
-                             "model; wind acts on the one-section plant only")
+            raise ValueError(
+                f"wind {list(wind)!r}: the modal arm (arm.modes > 1 or disk routing) has no drag "
+                "model; wind acts on the one-section plant only"
+            )
         n = self.n_coordinates
         inp = np.zeros(MK.modal_input_size(n))
         if u is not None:
-            inp[MK.MODAL_INPUT_U:MK.MODAL_INPUT_U + n] = _finite("u", u, n)
+            inp[MK.MODAL_INPUT_U : MK.MODAL_INPUT_U + n] = _finite("u", u, n)
         if thrusts is not None:  # the body force, then the body torque
-            inp[MK.MODAL_INPUT_BODY_FORCE:MK.MODAL_INPUT_BODY_FORCE + 6] = \
-                self.A @ _finite("thrusts", thrusts, self.n_rotors)
+            inp[MK.MODAL_INPUT_BODY_FORCE : MK.MODAL_INPUT_BODY_FORCE + 6] = self.A @ _finite(
+                "thrusts", thrusts, self.n_rotors
+            )
         if tensions is not None:
-            inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = _finite("tensions", tensions, 3)
+            inp[MK.MODAL_INPUT_TENSIONS : MK.MODAL_INPUT_TENSIONS + 3] = _finite("tensions", tensions, 3)
         if force is not None:  # a world force on the UAV is its generalized force u_pos
-            inp[MK.MODAL_INPUT_U:MK.MODAL_INPUT_U + 3] += _finite("force", force, 3)
+            inp[MK.MODAL_INPUT_U : MK.MODAL_INPUT_U + 3] += _finite("force", force, 3)
         if torque is not None:
-            inp[MK.MODAL_INPUT_WORLD_TORQUE:MK.MODAL_INPUT_WORLD_TORQUE + 3] = _finite("torque", torque, 3)
+            inp[MK.MODAL_INPUT_WORLD_TORQUE : MK.MODAL_INPUT_WORLD_TORQUE + 3] = _finite("torque", torque, 3)
         if tip_force is not None:
-            inp[MK.MODAL_INPUT_TIP_FORCE:MK.MODAL_INPUT_TIP_FORCE + 3] = _finite("tip_force", tip_force, 3)
+            inp[MK.MODAL_INPUT_TIP_FORCE : MK.MODAL_INPUT_TIP_FORCE + 3] = _finite("tip_force", tip_force, 3)
         return inp
 
     def forces(self, xi, inp) -> np.ndarray:

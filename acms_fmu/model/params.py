@@ -11,6 +11,7 @@ lists them). Every value can be overridden from a TOML file::
 Validation happens at construction: a refused value raises :class:`~acms_fmu.validation.ParameterError`
 whose message names the parameter (``section.name``), its value and the rule.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -93,8 +94,9 @@ class UAVParams:
     # tubes of 30 g, a 0.75 kg battery 40 mm above and the servos below the centre of mass
     # and a 1.33 kg hub add the rest. Izz = 0.93 (Ixx + Iyy): nearly flat. RotorS' neo11
     # (0.06, 0.065, 0.13), used before, breaks the triangle inequality (0.13 > 0.125).
-    inertia: tuple[float, float, float] = field(default=(0.069, 0.070, 0.13),
-        metadata=doc("kg.m2", "UAV principal inertia"))
+    inertia: tuple[float, float, float] = field(
+        default=(0.069, 0.070, 0.13), metadata=doc("kg.m2", "UAV principal inertia")
+    )
     # landing gear: four feet at this depth below the centre of mass, on the diagonals at
     # gear_radius from the z axis; 0.6 m clears the 0.5 m arm hanging straight
     gear_height: float = field(default=0.6, metadata=doc("m", "landing-gear feet below the centre of mass"))  # m
@@ -103,8 +105,9 @@ class UAVParams:
     # F = -rho/2 |v_a| diag(C_d A) v_a (body frame, v_a the airspeed; rotorpy's parasitic drag,
     # docs/model.md "Aerodynamics"). 0: no body drag (the paper's vacuum). For this octarotor
     # about (0.04, 0.04, 0.12): the hub, battery and arms side-on, and the frame from above.
-    frontal_area: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0),
-        metadata=doc("m2", "frontal area along body x, y, z for body drag (0: none)"))
+    frontal_area: tuple[float, float, float] = field(
+        default=(0.0, 0.0, 0.0), metadata=doc("m2", "frontal area along body x, y, z for body drag (0: none)")
+    )
     # 1, a bluff body's drag coefficient (a cube face-on 1.05, Hoerner, Fluid-Dynamic Drag, 1965, ch. 3)
     drag_coefficient: float = field(default=1.05, metadata=doc("1", "body drag coefficient C_d"))
 
@@ -112,8 +115,13 @@ class UAVParams:
         _positive("uav", self, "mass", "gear_height", "gear_radius")
         _non_negative("uav", self, "drag_coefficient")
         a = self.frontal_area
-        _check("uav", "frontal_area", a, len(a) == 3 and all(_finite(v) and v >= 0 for v in a),
-               "three finite numbers >= 0 (m^2 along body x, y, z)")
+        _check(
+            "uav",
+            "frontal_area",
+            a,
+            len(a) == 3 and all(_finite(v) and v >= 0 for v in a),
+            "three finite numbers >= 0 (m^2 along body x, y, z)",
+        )
         i = self.inertia
         ok = len(i) == 3 and all(_finite(v) and v > 0 for v in i)
         _check("uav", "inertia", i, ok, "three finite numbers > 0 (Ixx, Iyy, Izz)")
@@ -124,9 +132,14 @@ class UAVParams:
         for k in range(3):
             rest = sum(i) - i[k]
             others = " + ".join(a for j, a in enumerate(axes) if j != k)
-            _check("uav", "inertia", i, i[k] <= rest * (1.0 + INERTIA_RTOL),
-                   f"physical: each principal moment <= the sum of the other two (triangle inequality), "
-                   f"but {axes[k]} = {i[k]:g} > {others} = {rest:g}")
+            _check(
+                "uav",
+                "inertia",
+                i,
+                i[k] <= rest * (1.0 + INERTIA_RTOL),
+                f"physical: each principal moment <= the sum of the other two (triangle inequality), "
+                f"but {axes[k]} = {i[k]:g} > {others} = {rest:g}",
+            )
 
 
 @dataclass(frozen=True)
@@ -134,8 +147,10 @@ class RotorParams:
     """Tilted-rotor layout of eq. 30 (rotor i at angle i*2pi/n, rotor n on +X_q)."""
 
     # paper sec. 6: octarotor
-    count: int = field(default=8,
-        metadata=doc("", "number of rotors (structural: fixes the number of thrust variables)", structural=True))
+    count: int = field(
+        default=8,
+        metadata=doc("", "number of rotors (structural: fixes the number of thrust variables)", structural=True),
+    )
     # m, d: propeller clearance for 10" props on 8 arms
     radius: float = field(default=0.35, metadata=doc("m", "rotor distance d from the centre"))
     cant_deg: float = field(default=25.0, metadata=doc("deg", "rotor cant angle"))  # deg, paper sec. 6
@@ -144,14 +159,17 @@ class RotorParams:
     # N per rotor: typical 10" prop, about 2x hover thrust
     max_thrust: float = field(default=15.0, metadata=doc("N", "maximum thrust per rotor"))
     # Gamma_i of eq. 30; empty means the paper's pattern (+1 even, -1 odd rotor number)
-    spin_signs: tuple[int, ...] = field(default=(),
-        metadata=doc("", "rotor spin signs Gamma_i (structural; empty: +1 even, -1 odd rotor number)", structural=True))
+    spin_signs: tuple[int, ...] = field(
+        default=(),
+        metadata=doc("", "rotor spin signs Gamma_i (structural; empty: +1 even, -1 odd rotor number)", structural=True),
+    )
     # s, tau of each rotor's speed lag w_dot = (w_cmd - w) / tau (docs/model.md "Rotors"). 0 is
     # the paper's ideal actuator (thrust = command, bit for bit). Recommended 0.02: RotorS'
     # motor model of the firefly (the source of torque_ratio above) spins up with 0.0125 s and
     # down with 0.025 s; a 10" propeller on a 350-400 KV motor measures 0.02-0.05 s.
-    time_constant: float = field(default=0.0,
-        metadata=doc("s", "rotor speed time constant tau (0: ideal, thrust follows the command)"))
+    time_constant: float = field(
+        default=0.0, metadata=doc("s", "rotor speed time constant tau (0: ideal, thrust follows the command)")
+    )
     # rad/s, the speed at max_thrust: a 10" x 4.7" propeller's static thrust coefficient
     # C_T = 0.11 (UIUC propeller data, Brandt and Selig, AIAA 2011-1255) gives
     # T = C_T rho n^2 D^4 = 15 N at n = 164 rev/s (1030 rad/s) at sea level. It sets
@@ -164,8 +182,7 @@ class RotorParams:
     drag_coefficient: float = field(default=0.0, metadata=doc("kg/rad", "rotor drag (H-force) coefficient k_d"))
     # kg/rad, k_z of the induced-inflow drag along the rotor axis, -k_z w v_axial (rotorpy's;
     # its Hummingbird 2.32e-4). 0: none.
-    inflow_coefficient: float = field(default=0.0,
-        metadata=doc("kg/rad", "rotor axial inflow drag coefficient k_z"))
+    inflow_coefficient: float = field(default=0.0, metadata=doc("kg/rad", "rotor axial inflow drag coefficient k_z"))
     # kg m^2, J_r of each rotor (propeller and motor bell) about its spin axis: its spin
     # momentum's gyroscopic torque and spin-up reaction on the UAV (docs/model.md "Rotors").
     # 0: none (the paper). About 1e-4 for this class: a 10" propeller of 18 g as a slender rod,
@@ -175,10 +192,23 @@ class RotorParams:
     def __post_init__(self) -> None:
         _integer("rotors", "count", self.count, 4, MAX_ROTORS)
         _positive("rotors", self, "radius", "max_thrust", "max_speed")
-        _non_negative("rotors", self, "torque_ratio", "time_constant", "min_speed", "drag_coefficient",
-                      "inflow_coefficient", "inertia")
-        _check("rotors", "min_speed", self.min_speed, self.min_speed < self.max_speed,
-               f"below rotors.max_speed = {self.max_speed!r}")
+        _non_negative(
+            "rotors",
+            self,
+            "torque_ratio",
+            "time_constant",
+            "min_speed",
+            "drag_coefficient",
+            "inflow_coefficient",
+            "inertia",
+        )
+        _check(
+            "rotors",
+            "min_speed",
+            self.min_speed,
+            self.min_speed < self.max_speed,
+            f"below rotors.max_speed = {self.max_speed!r}",
+        )
         c = self.cant_deg
         _check("rotors", "cant_deg", c, _finite(c) and 0.0 <= c < 90.0, "in [0, 90) degrees")
         s = self.spin_signs
@@ -233,9 +263,12 @@ class ArmParams:
     # sweep 0.22 .. 0.48 m from the centre (rotors.radius 0.35 m). The backbone's bending
     # stress there, E r_b theta / l = 0.88 GPa, is still below spring steel's yield (above
     # 1 GPa), so the elastic model holds up to the limit (and a little past it).
-    max_bending: float = field(default=math.pi,
-        metadata=doc("rad", "bending angle theta (with curvature modes: the backbone's total turning) where the "
-                            "end stop engages"))
+    max_bending: float = field(
+        default=math.pi,
+        metadata=doc(
+            "rad", "bending angle theta (with curvature modes: the backbone's total turning) where the end stop engages"
+        ),
+    )
     # N m/rad, the end stop at max_bending: the tendon drive's travel limit (the servo's angle
     # limit, set where the spool has wound the tendon to theta = max_bending) seen through the
     # taut tendon, a penalty on theta - max_bending (docs/model.md, "The bending end stop").
@@ -247,19 +280,26 @@ class ArmParams:
     # 1, the stop's damping as a fraction of critical for the arm's effective inertia at the
     # limit (computed per model): critical, so that the arm meets the stop as a plastic impact
     # (restitution 0, a tendon against a stopped spool does not throw the arm back)
-    stop_damping_ratio: float = field(default=1.0,
-        metadata=doc("1", "bending end stop damping as a fraction of critical"))
+    stop_damping_ratio: float = field(
+        default=1.0, metadata=doc("1", "bending end stop damping as a fraction of critical")
+    )
     # curvature modes per bending direction (Legendre polynomials in s, issue #14): 1 is the
     # paper's single constant-curvature section; 2 already meets the Kirchhoff rod reference
     # within 0.1 % statically (tests/test_arm_modes.py), each mode adds two coordinates
     # an ordinary plant FMU parameter: the FMU's modal outputs are sized for MAX_MODES
-    modes: int = field(default=1, metadata=doc("", f"curvature modes per bending direction, 1..{MAX_MODES} (1 = the "
-                                                   "paper's constant-curvature section)"))
+    modes: int = field(
+        default=1,
+        metadata=doc(
+            "", f"curvature modes per bending direction, 1..{MAX_MODES} (1 = the paper's constant-curvature section)"
+        ),
+    )
     # how the tendons pull: "continuous" is the paper's idealisation (eqs. 31-35, today's
     # D_ten, felt by the first mode only); "disks" runs them in straight segments between the
     # disk holes, as built (1.6 % more bending at 2 N, tests/test_rod_reference.py)
-    routing: str = field(default="continuous", metadata=doc("", "tendon routing: \"continuous\" (paper) or "
-                                                               "\"disks\" (straight between disk holes)"))
+    routing: str = field(
+        default="continuous",
+        metadata=doc("", 'tendon routing: "continuous" (paper) or "disks" (straight between disk holes)'),
+    )
     # 1, C_d of the backbone as a circular cylinder in cross-flow: its drag per unit length is
     # -rho/2 C_d d |v_n| v_n with d = 2 backbone_radius (docs/model.md "Aerodynamics"); a
     # cylinder at Re 1e2..1e5 has about 1.2 (Hoerner, Fluid-Dynamic Drag, 1965, ch. 3). 0: none.
@@ -268,19 +308,44 @@ class ArmParams:
     def __post_init__(self) -> None:
         _positive("arm", self, "length", "youngs_modulus", "backbone_radius", "elastic_factor")
         m = self.max_bending
-        _check("arm", "max_bending", m, _finite(m) and 0.0 < m <= 2.0 * math.pi,
-               "in (0, 2 pi] rad (past 2 pi the constant-curvature arm closes on itself)")
-        _non_negative("arm", self, "density", "disk_mass", "disk_radius", "bending_damping", "base_offset",
-                      "stop_stiffness", "stop_damping_ratio", "drag_coefficient")
+        _check(
+            "arm",
+            "max_bending",
+            m,
+            _finite(m) and 0.0 < m <= 2.0 * math.pi,
+            "in (0, 2 pi] rad (past 2 pi the constant-curvature arm closes on itself)",
+        )
+        _non_negative(
+            "arm",
+            self,
+            "density",
+            "disk_mass",
+            "disk_radius",
+            "bending_damping",
+            "base_offset",
+            "stop_stiffness",
+            "stop_damping_ratio",
+            "drag_coefficient",
+        )
         _integer("arm", "disk_count", self.disk_count, 0, MAX_DISKS)
         _integer("arm", "quadrature_nodes", self.quadrature_nodes, 1, MAX_QUADRATURE_NODES)
         ok = isinstance(self.modes, int) and not isinstance(self.modes, bool) and 1 <= self.modes <= MAX_MODES
         _check("arm", "modes", self.modes, ok, f"an integer in 1..{MAX_MODES}")
         _check("arm", "routing", self.routing, self.routing in ROUTINGS, f"one of {', '.join(map(repr, ROUTINGS))}")
-        _check("arm", "routing", self.routing, self.routing != "disks" or self.disk_count > 0,
-               "\"continuous\" when the arm has no disks (arm.disk_count = 0) to route the tendons through")
-        _check("arm", "density", self.density, self.density > 0 or (self.disk_count > 0 and self.disk_mass > 0),
-               "> 0 unless the disks carry mass (the arm needs inertia)")
+        _check(
+            "arm",
+            "routing",
+            self.routing,
+            self.routing != "disks" or self.disk_count > 0,
+            '"continuous" when the arm has no disks (arm.disk_count = 0) to route the tendons through',
+        )
+        _check(
+            "arm",
+            "density",
+            self.density,
+            self.density > 0 or (self.disk_count > 0 and self.disk_mass > 0),
+            "> 0 unless the disks carry mass (the arm needs inertia)",
+        )
 
     @property
     def modal(self) -> bool:
@@ -316,8 +381,9 @@ class TendonParams:
     # m, r: Till, Aloi, Rucker, IJRR 2019
     offset: float = field(default=0.015, metadata=doc("m", "tendon distance r from the backbone"))
     # deg from X_q, paper sec. 4
-    angles_deg: tuple[float, float, float] = field(default=(0.0, 120.0, -120.0),
-        metadata=doc("deg", "tendon angles from X_q"))
+    angles_deg: tuple[float, float, float] = field(
+        default=(0.0, 120.0, -120.0), metadata=doc("deg", "tendon angles from X_q")
+    )
     # N: what holds the default arm at arm.max_bending = pi, F r = k_el theta with
     # k_el = E I / l = 0.0675 N m/rad: 0.0675 pi / 0.015 = 14.1 N (the MX-28's 2.5 N m stall
     # torque on a 25 mm spool could pull 100 N, which would bend this arm to 22 rad). The
@@ -334,8 +400,13 @@ class TendonParams:
             # the three tendon directions must not all lie in one half plane
             gaps = sorted(math.radians(v) % (2 * math.pi) for v in a)
             spacing = [gaps[1] - gaps[0], gaps[2] - gaps[1], 2 * math.pi - gaps[2] + gaps[0]]
-            _check("tendons", "angles_deg", a, max(spacing) < math.pi,
-                   "spread so that no gap between neighbours reaches 180 degrees")
+            _check(
+                "tendons",
+                "angles_deg",
+                a,
+                max(spacing) < math.pi,
+                "spread so that no gap between neighbours reaches 180 degrees",
+            )
 
 
 @dataclass(frozen=True)
@@ -345,8 +416,9 @@ class EnvironmentParams:
     # m/s^2, standard gravity (world ENU: gravity is -g e3)
     gravity: float = field(default=9.80665, metadata=doc("m/s2", "gravitational acceleration"))
     # ground plane z = ground_height under the landing-gear feet (off: the paper's free flight)
-    ground: bool = field(default=False,
-        metadata=doc("", "ground plane under the landing gear on (off for free flight)"))
+    ground: bool = field(
+        default=False, metadata=doc("", "ground plane under the landing gear on (off for free flight)")
+    )
     ground_height: float = field(default=0.0, metadata=doc("m", "height of the ground plane"))  # m
     # per foot: 2 mm static deflection under a quarter of the 34 N weight
     ground_stiffness: float = field(default=4300.0, metadata=doc("N/m", "contact stiffness per foot"))  # N/m
@@ -380,10 +452,18 @@ class Surface:
     ``radius`` and ``length`` along the unit ``axis`` through ``center``."""
 
     kind: str = field(default="plane", metadata=doc("", "plane, box or cylinder"))
-    center: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=doc("m", "a point of the plane, the box's or cylinder's centre, world"))
-    normal: tuple[float, float, float] = field(default=(0.0, 0.0, 1.0), metadata=doc("1", "plane: outward normal, world"))
-    size: tuple[float, float, float] = field(default=(1.0, 1.0, 1.0), metadata=doc("m", "box: edge lengths along world x, y, z"))
-    axis: tuple[float, float, float] = field(default=(0.0, 0.0, 1.0), metadata=doc("1", "cylinder: axis direction, world"))
+    center: tuple[float, float, float] = field(
+        default=(0.0, 0.0, 0.0), metadata=doc("m", "a point of the plane, the box's or cylinder's centre, world")
+    )
+    normal: tuple[float, float, float] = field(
+        default=(0.0, 0.0, 1.0), metadata=doc("1", "plane: outward normal, world")
+    )
+    size: tuple[float, float, float] = field(
+        default=(1.0, 1.0, 1.0), metadata=doc("m", "box: edge lengths along world x, y, z")
+    )
+    axis: tuple[float, float, float] = field(
+        default=(0.0, 0.0, 1.0), metadata=doc("1", "cylinder: axis direction, world")
+    )
     radius: float = field(default=0.1, metadata=doc("m", "cylinder: radius"))
     length: float = field(default=1.0, metadata=doc("m", "cylinder: length along its axis"))
 
@@ -410,8 +490,9 @@ def _surface(name: str, value: Any) -> Surface:
     types = {f.name: str(f.type) for f in dataclasses.fields(Surface)}
     unknown = set(value) - set(types)
     if unknown:
-        raise ParameterError(f"unknown surface key(s) {', '.join(f'{name}.{u}' for u in sorted(unknown))}; "
-                             f"known: {', '.join(types)}")
+        raise ParameterError(
+            f"unknown surface key(s) {', '.join(f'{name}.{u}' for u in sorted(unknown))}; known: {', '.join(types)}"
+        )
     surface = Surface(**{k: _typed(f"{name}.{k}", types[k], v) for k, v in value.items()})
     surface.check(name)
     return surface
@@ -426,10 +507,14 @@ class ContactParams:
     Hertz exponent n = 3/2 and k = 4/3 E* sqrt(R) of a sphere on a flat (Johnson, Contact
     Mechanics, 1985, ch. 4); friction regularized Coulomb (``kernels.contact``)."""
 
-    surfaces: tuple[Surface, ...] = field(default=(), metadata=doc("", "the surfaces ([[contact.surfaces]])", structural=True))
+    surfaces: tuple[Surface, ...] = field(
+        default=(), metadata=doc("", "the surfaces ([[contact.surfaces]])", structural=True)
+    )
     # a silicone-rubber hemispherical tip (E = 1 MPa, nu = 0.5: E* = E / (1 - nu^2) = 1.33 MPa,
     # R = 10 mm) on a rigid (steel or concrete) surface: k = 4/3 E* sqrt(R) = 1.78e5 N/m^1.5
-    modulus: float = field(default=1.0e6 / (1.0 - 0.5 ** 2), metadata=doc("Pa", "effective modulus E* of the tip on the surface"))
+    modulus: float = field(
+        default=1.0e6 / (1.0 - 0.5**2), metadata=doc("Pa", "effective modulus E* of the tip on the surface")
+    )
     tip_radius: float = field(default=0.01, metadata=doc("m", "radius of the tip's hemisphere (Hertz)"))
     # s/m: Marhefka & Orin (1999) report alpha 0.08-0.32 s/m; rubber's restitution e ~ 1 - alpha v
     dissipation: float = field(default=0.2, metadata=doc("s/m", "Hunt-Crossley damping factor alpha"))
@@ -451,8 +536,9 @@ class ContactParams:
     def __post_init__(self) -> None:
         _positive("contact", self, "modulus", "tip_radius", "slip_speed")
         _non_negative("contact", self, "dissipation", "friction")
-        object.__setattr__(self, "surfaces", tuple(_surface(f"contact.surfaces[{i + 1}]", s)
-                                                   for i, s in enumerate(self.surfaces)))
+        object.__setattr__(
+            self, "surfaces", tuple(_surface(f"contact.surfaces[{i + 1}]", s) for i, s in enumerate(self.surfaces))
+        )
 
 
 _SECTIONS = {
@@ -479,23 +565,30 @@ class ACMSParams:
     def __post_init__(self) -> None:
         # the world's physics (rotor lag, drag) is compiled for the one-section arm only
         if self.arm.modal:
-            for key, value in (("rotors.time_constant", self.rotors.time_constant),
-                               ("rotors.inertia", self.rotors.inertia),
-                               ("rotors.drag_coefficient", self.rotors.drag_coefficient),
-                               ("rotors.inflow_coefficient", self.rotors.inflow_coefficient),
-                               ("uav.frontal_area", max(self.uav.frontal_area)),
-                               ("arm.drag_coefficient", self.arm.drag_coefficient)):
+            for key, value in (
+                ("rotors.time_constant", self.rotors.time_constant),
+                ("rotors.inertia", self.rotors.inertia),
+                ("rotors.drag_coefficient", self.rotors.drag_coefficient),
+                ("rotors.inflow_coefficient", self.rotors.inflow_coefficient),
+                ("uav.frontal_area", max(self.uav.frontal_area)),
+                ("arm.drag_coefficient", self.arm.drag_coefficient),
+            ):
                 if value != 0.0:
-                    raise ParameterError(f"{key} = {value!r} is invalid with the modal arm (arm.modes > 1 or "
-                                         f"arm.routing = \"disks\"): rotor lag, rotor inertia and drag are modelled for the "
-                                         f"one-section arm only; must be 0")
+                    raise ParameterError(
+                        f"{key} = {value!r} is invalid with the modal arm (arm.modes > 1 or "
+                        f'arm.routing = "disks"): rotor lag, rotor inertia and drag are modelled for the '
+                        f"one-section arm only; must be 0"
+                    )
 
     @property
     def aerodynamic(self) -> bool:
         """Whether any drag acts (a body, rotor or arm drag coefficient and the air's density > 0)."""
-        return self.environment.air_density > 0.0 and (
-            max(self.uav.frontal_area) * self.uav.drag_coefficient > 0.0 or self.arm.drag_coefficient > 0.0) \
-            or self.rotors.drag_coefficient > 0.0 or self.rotors.inflow_coefficient > 0.0
+        return (
+            self.environment.air_density > 0.0
+            and (max(self.uav.frontal_area) * self.uav.drag_coefficient > 0.0 or self.arm.drag_coefficient > 0.0)
+            or self.rotors.drag_coefficient > 0.0
+            or self.rotors.inflow_coefficient > 0.0
+        )
 
     @property
     def total_mass(self) -> float:
@@ -552,6 +645,7 @@ class ACMSParams:
 def _typed(name: str, annotation: str, value: Any) -> Any:
     """value checked against a field's annotation (float, int, bool, tuple[...] of them):
     booleans are never numbers, numbers never booleans, strings neither."""
+
     def refuse(rule: str):
         raise ParameterError(f"{name} = {toml_format.shown(value)} is invalid: must be {rule}")
 
@@ -589,8 +683,10 @@ def _build_section(key: str, values: dict[str, Any], prefix: str = ""):
     types = {f.name: f.type for f in dataclasses.fields(cls)}
     unknown = set(values) - set(types)
     if unknown:
-        raise ParameterError(f"unknown parameter(s) {', '.join(f'{prefix}{key}.{u}' for u in sorted(unknown))}; "
-                             f"known in [{prefix}{key}]: {', '.join(types)}")
+        raise ParameterError(
+            f"unknown parameter(s) {', '.join(f'{prefix}{key}.{u}' for u in sorted(unknown))}; "
+            f"known in [{prefix}{key}]: {', '.join(types)}"
+        )
     kwargs = {name: _typed(f"{prefix}{key}.{name}", str(types[name]), value) for name, value in values.items()}
     try:
         return cls(**kwargs)
@@ -604,4 +700,3 @@ def _plain(v: Any) -> Any:
     if isinstance(v, Surface):
         return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
     return [_plain(x) for x in v] if isinstance(v, tuple) else v
-

@@ -4,6 +4,7 @@ A :class:`Plant` advances (xi, xi_dot) by a communication step under generalized
 held over that step (zero-order hold, as an FMU's inputs are). It is the one object the
 scenario runner, the FMUs and the MAVLink bridge step.
 """
+
 from __future__ import annotations
 
 import math
@@ -52,9 +53,11 @@ class IntegratorSettings:
                 raise ParameterError(f"integrator.{name} = {v!r} is invalid: must be a finite number > 0")
         v = self.rho_inf
         if not (is_number(v) and MIN_RHO_INF <= v <= 1.0):
-            raise ParameterError(f"integrator.rho_inf = {v!r} is invalid: must be a number in [{MIN_RHO_INF:g}, 1] (the "
-                                 "generalized-alpha spectral radius at infinite frequency; 1: no numerical dissipation; "
-                                 "below, the restart at every step can amplify an undamped mode)")
+            raise ParameterError(
+                f"integrator.rho_inf = {v!r} is invalid: must be a number in [{MIN_RHO_INF:g}, 1] (the "
+                "generalized-alpha spectral radius at infinite frequency; 1: no numerical dissipation; "
+                "below, the restart at every step can amplify an undamped mode)"
+            )
         n = self.max_substeps
         if not (is_integer(n) and n >= 1):
             raise ParameterError(f"integrator.max_substeps = {n!r} is invalid: must be an integer >= 1")
@@ -63,6 +66,7 @@ class IntegratorSettings:
 #: Longest internal step (s) with contact surfaces: the tip's contact is resolved explicitly
 #: (rk4, ros2; the modal genalpha takes it into its Newton iterations, ``kernels.genalpha``).
 CONTACT_MAX_STEP = 1e-3
+
 
 class Plant:
     """State (xi, xi_dot) of the ACMS and its time, advanced by :meth:`step`.
@@ -84,8 +88,9 @@ class Plant:
     ``stops.refusal``, state kept).
     """
 
-    def __init__(self, model: ACMSModel | None = None, xi0=None, xi_dot0=None,
-                 integrator: IntegratorSettings | None = None):
+    def __init__(
+        self, model: ACMSModel | None = None, xi0=None, xi_dot0=None, integrator: IntegratorSettings | None = None
+    ):
         self.model = model if model is not None else ACMSModel()
         self.integrator = integrator if integrator is not None else IntegratorSettings(default_method(self.model.modal))
         self.max_step = self.integrator.max_step
@@ -112,7 +117,9 @@ class Plant:
         self._input_size = self.actuation.input_vector().size
         self.time = 0.0
         self._y = np.zeros(2 * self._n)
-        self._h = 0.0  # integrator memory carried between calls: dopri5's step suggestion, genalpha's Newton contraction
+        self._h = (
+            0.0  # integrator memory carried between calls: dopri5's step suggestion, genalpha's Newton contraction
+        )
         self.reset(xi0, xi_dot0)
 
     def _setup_modal(self) -> None:
@@ -121,8 +128,7 @@ class Plant:
         from .modal_dynamics import ModalActuation
 
         self.actuation = ModalActuation(self.model)
-        self._bending_angle, self._coef = modal.modal_total_turning, \
-            self.model.constants[modal.MODAL_COEF]
+        self._bending_angle, self._coef = modal.modal_total_turning, self.model.constants[modal.MODAL_COEF]
         self._step = modal_step.MODAL_STEPS[INTEGRATORS.index(self.integrator.method)]
         self._scheme = (float(self.integrator.rho_inf), float(self.integrator.newton_tol))
         if self.integrator.method == "rk4":  # sub-steps within the stiffest mode's stability limit
@@ -140,7 +146,7 @@ class Plant:
         it: ``|u|`` of the one section, else the backbone's total turning
         (``kernels.modal.modal_total_turning``)."""
         if self._modal:
-            return self._bending_angle(y[6:self._n], self._coef)
+            return self._bending_angle(y[6 : self._n], self._coef)
         return math.hypot(y[6], y[7])
 
     def reset(self, xi0=None, xi_dot0=None, time: float = 0.0) -> None:
@@ -153,31 +159,35 @@ class Plant:
                 continue
             value = np.asarray(value, dtype=float)
             if value.shape != (n,):
-                raise ValueError(f"{name} has {value.size} values; this plant has n = {n} coordinates "
-                                 f"(6 + 2 arm.modes, arm.modes = {self.model.params.arm.modes})")
+                raise ValueError(
+                    f"{name} has {value.size} values; this plant has n = {n} coordinates "
+                    f"(6 + 2 arm.modes, arm.modes = {self.model.params.arm.modes})"
+                )
             y[part] = value
         if not np.all(np.isfinite(y)):
             raise ValueError("initial state must be finite")
         bending = self.bending(y)
         if bending > self.bending_limit:
-            raise ValueError(f"initial arm bending {bending:.6g} rad is more than {BENDING_GUARD:g} rad past "
-                             f"arm.max_bending = {self.model.params.arm.max_bending:.6g} rad")
+            raise ValueError(
+                f"initial arm bending {bending:.6g} rad is more than {BENDING_GUARD:g} rad past "
+                f"arm.max_bending = {self.model.params.arm.max_bending:.6g} rad"
+            )
         self._y = y
         self._h = 0.0
         self.time = float(time)
 
     @property
     def xi(self) -> np.ndarray:
-        return self._y[0:self._n].copy()
+        return self._y[0 : self._n].copy()
 
     @property
     def xi_dot(self) -> np.ndarray:
-        return self._y[self._n:2 * self._n].copy()
+        return self._y[self._n : 2 * self._n].copy()
 
     @property
     def rotor_speeds(self) -> np.ndarray:
         """The rotors' speeds in the state (rad/s; empty for ideal rotors, < 0 before the first step)."""
-        return self._y[2 * self._n:].copy()
+        return self._y[2 * self._n :].copy()
 
     @property
     def state(self) -> np.ndarray:
@@ -190,7 +200,9 @@ class Plant:
         y = np.array(y, dtype=float)
         size = 2 * self._n + self.n_rotor_states
         if y.shape != (size,) or not np.all(np.isfinite(y)):
-            raise ValueError(f"state must be {size} finite numbers [xi, xi_dot{', rotor speeds' if size > 2 * self._n else ''}]")
+            raise ValueError(
+                f"state must be {size} finite numbers [xi, xi_dot{', rotor speeds' if size > 2 * self._n else ''}]"
+            )
         self._y = y
 
     def snapshot(self) -> tuple[np.ndarray, float, float]:
@@ -227,22 +239,44 @@ class Plant:
         if not (isinstance(dt, (int, float)) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
         if len(inp) != self._input_size:  # the kernels do not check bounds
-            raise ValueError(f"the input vector has {len(inp)} values; this plant's layout has {self._input_size} "
-                             f"(arm.modes = {self.model.params.arm.modes})")
+            raise ValueError(
+                f"the input vector has {len(inp)} values; this plant's layout has {self._input_size} "
+                f"(arm.modes = {self.model.params.arm.modes})"
+            )
         s = self.integrator
         try:  # step.plant_step / modal_step.modal_plant_step: its checks, the messages of stops.refusal
-            code, y, h = self._step(self._y, inp, float(dt), float(self.max_step), *self._scheme,
-                                    self._h, s.max_substeps, self.bending_limit, self.model.constants)
+            code, y, h = self._step(
+                self._y,
+                inp,
+                float(dt),
+                float(self.max_step),
+                *self._scheme,
+                self._h,
+                s.max_substeps,
+                self.bending_limit,
+                self.model.constants,
+            )
         except np.linalg.LinAlgError as exc:  # B(xi) not positive definite: say which limit the state reached
-            raise IntegrationError(indefinite_mass_matrix(self.time, float(self._y[4]), self.bending(self._y),
-                                                          self.model.params.arm.max_bending)) from exc
+            raise IntegrationError(
+                indefinite_mass_matrix(
+                    self.time, float(self._y[4]), self.bending(self._y), self.model.params.arm.max_bending
+                )
+            ) from exc
         except (ValueError, ZeroDivisionError) as exc:
             raise IntegrationError(f"integration failed at t = {self.time:.6f} s: {exc}") from exc
         if code != Stop.STEPPED:
-            raise IntegrationError(refusal(code, self.time, dt, self.max_step, s.max_substeps, self.bending(y),
-                                           self.model.params.arm.max_bending))
+            raise IntegrationError(
+                refusal(
+                    code,
+                    self.time,
+                    dt,
+                    self.max_step,
+                    s.max_substeps,
+                    self.bending(y),
+                    self.model.params.arm.max_bending,
+                )
+            )
         self._y = y
         self._h = h
         self.time += dt
         return y.copy()
-

@@ -1,5 +1,6 @@
 """The rotors' geometry: hubs, thrust axes and eq. 30's allocation matrix (corrected) of the
 tilted rotors, from their parameters. Below ``dynamics`` (its rotor table) and ``actuation``."""
+
 from __future__ import annotations
 
 import math
@@ -26,8 +27,9 @@ def rotor_axes(rotors: RotorParams) -> np.ndarray:
     th = rotor_angles(rotors)
     c = math.radians(rotors.cant_deg)
     gam = np.asarray(rotors.gamma, dtype=float)
-    return np.column_stack([-gam * np.sin(th) * math.sin(c), gam * np.cos(th) * math.sin(c),
-                            np.full_like(th, math.cos(c))])
+    return np.column_stack(
+        [-gam * np.sin(th) * math.sin(c), gam * np.cos(th) * math.sin(c), np.full_like(th, math.cos(c))]
+    )
 
 
 def allocation_matrix(rotors: RotorParams) -> np.ndarray:

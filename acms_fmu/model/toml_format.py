@@ -14,6 +14,7 @@ with ``inf`` and ``nan`` as TOML spells them). A value TOML cannot hold is refus
 ``TypeError`` or ``ValueError`` naming its key: an integer outside 64 bits, a string with a
 lone surrogate (not encodable as UTF-8), ``None`` or any other type.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -39,7 +40,9 @@ def toml_string(text: str, where: str = "value") -> str:
     try:
         text.encode("utf-8")
     except UnicodeEncodeError:
-        raise ValueError(f"{where}: the string {text!r} cannot be written to TOML (it is not valid Unicode text)") from None
+        raise ValueError(
+            f"{where}: the string {text!r} cannot be written to TOML (it is not valid Unicode text)"
+        ) from None
     out = []
     for ch in text:
         if ch in _SHORT_ESCAPES:

@@ -19,6 +19,7 @@ horizontal direction (world x without one), v across it, w up. The forming filte
 and noise covariance over one step, Van Loan), from their stationary state: the samples have
 the spectra's autocorrelation at every step and their variance from the first.
 """
+
 from __future__ import annotations
 
 import math
@@ -55,33 +56,45 @@ class WindSettings:
     def __post_init__(self) -> None:
         for name in ("mean", "gust_amplitude"):
             v = getattr(self, name)
-            if len(v) != 3 or not all(isinstance(x, (int, float)) and math.isfinite(x) and abs(x) <= 100.0
-                                      for x in v):
-                raise ParameterError(f"wind.{name.replace('_', '.', 1)} = {list(v)!r} is invalid: must be 3 "
-                                     "finite numbers within +-100 m/s (world x, y, z)")
-        for name, low in (("gust_start", 0.0), ("gust_hold", 0.0), ("turbulence_intensity", 0.0),
-                          ("turbulence_airspeed", 0.0)):
+            if len(v) != 3 or not all(isinstance(x, (int, float)) and math.isfinite(x) and abs(x) <= 100.0 for x in v):
+                raise ParameterError(
+                    f"wind.{name.replace('_', '.', 1)} = {list(v)!r} is invalid: must be 3 "
+                    "finite numbers within +-100 m/s (world x, y, z)"
+                )
+        for name, low in (
+            ("gust_start", 0.0),
+            ("gust_hold", 0.0),
+            ("turbulence_intensity", 0.0),
+            ("turbulence_airspeed", 0.0),
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= low):
-                raise ParameterError(f"wind.{name.replace('_', '.', 1)} = {v!r} is invalid: must be a finite "
-                                     "number >= 0")
+                raise ParameterError(
+                    f"wind.{name.replace('_', '.', 1)} = {v!r} is invalid: must be a finite number >= 0"
+                )
         if not (math.isfinite(self.gust_rise) and self.gust_rise > 0):
             raise ParameterError(f"wind.gust.rise = {self.gust_rise!r} is invalid: must be a finite number > 0 (s)")
         h = self.turbulence_height
         lo, hi = (x * FT for x in LOW_ALTITUDE_FT)
         if not (math.isfinite(h) and lo <= h <= hi):
-            raise ParameterError(f"wind.turbulence.height = {h!r} is invalid: must be within {lo:.3g}..{hi:.4g} m "
-                                 "(MIL-HDBK-1797's low-altitude model)")
+            raise ParameterError(
+                f"wind.turbulence.height = {h!r} is invalid: must be within {lo:.3g}..{hi:.4g} m "
+                "(MIL-HDBK-1797's low-altitude model)"
+            )
         if self.turbulence_airspeed > 100.0:
-            raise ParameterError(f"wind.turbulence.airspeed = {self.turbulence_airspeed!r} is invalid: must be "
-                                 "within 0..100 m/s")
+            raise ParameterError(
+                f"wind.turbulence.airspeed = {self.turbulence_airspeed!r} is invalid: must be within 0..100 m/s"
+            )
         if self.turbulence_intensity > 0 and self.airspeed < MIN_AIRSPEED:
-            raise ParameterError(f"wind.turbulence needs an airspeed of at least {MIN_AIRSPEED:g} m/s to carry it "
-                                 f"past the vehicle (frozen turbulence): a wind.mean or wind.turbulence.airspeed; "
-                                 f"it is {self.airspeed:.3g} m/s")
+            raise ParameterError(
+                f"wind.turbulence needs an airspeed of at least {MIN_AIRSPEED:g} m/s to carry it "
+                f"past the vehicle (frozen turbulence): a wind.mean or wind.turbulence.airspeed; "
+                f"it is {self.airspeed:.3g} m/s"
+            )
         if self.turbulence_intensity > 100.0:
-            raise ParameterError(f"wind.turbulence.intensity = {self.turbulence_intensity!r} is invalid: must be "
-                                 "within 0..100 m/s")
+            raise ParameterError(
+                f"wind.turbulence.intensity = {self.turbulence_intensity!r} is invalid: must be within 0..100 m/s"
+            )
 
     @property
     def airspeed(self) -> float:
@@ -108,7 +121,7 @@ def dryden_psd(omega, axis: int, scale: float, sigma: float, airspeed: float):
     base = sigma**2 * 2.0 * scale / (math.pi * airspeed)
     if axis == 0:
         return base / (1.0 + x**2)
-    return base * (1.0 + 12.0 * x**2) / (1.0 + 4.0 * x**2)**2
+    return base * (1.0 + 12.0 * x**2) / (1.0 + 4.0 * x**2) ** 2
 
 
 def _forming_filter(axis: int, scale: float, sigma: float, airspeed: float):

@@ -1,5 +1,6 @@
 """An FMU's zip archive, written reproducibly (the FMI 2.0 FMUs of :mod:`.build`, their FMI 3.0
 twins of :mod:`.fmi3`): the same entries give the same bytes."""
+
 from __future__ import annotations
 
 import zipfile

@@ -20,6 +20,7 @@ entry script runs the bootstrap (see its docstring: how the FMU finds a Python i
 host, stages the bundle so that numba's cache outlives the extraction, and refuses a
 host that lacks numpy, scipy or numba) and imports the slave from the bundle.
 """
+
 from __future__ import annotations
 
 import html
@@ -73,8 +74,16 @@ def source_hash() -> str:
     return bootstrap.runtime_hash(PACKAGE_DIR)
 
 
-def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str | None = None,
-              resources: dict | None = None, slave=None, guid_key: str | None = None, fmu_state: bool = True) -> Path:
+def build_fmu(
+    name: str,
+    dest: Path,
+    digest: str | None = None,
+    slave_class: str | None = None,
+    resources: dict | None = None,
+    slave=None,
+    guid_key: str | None = None,
+    fmu_state: bool = True,
+) -> Path:
     """Build one FMU into dest; returns its path. A user's controller FMU
     (``packaging.plugin_build``) gives the expression of its slave class in the entry script,
     more files for the resources ({path in resources: source file}), a slave instance to
@@ -109,9 +118,14 @@ def build_fmu(name: str, dest: Path, digest: str | None = None, slave_class: str
         doc.mkdir()
         (doc / "index.html").write_text(documentation_html(name, slave, digest))
         try:
-            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw", project_files=[package, boot, env, *extra],
-                                       documentation_folder=doc, canGetAndSetFMUstate=fmu_state,
-                                       canSerializeFMUstate=fmu_state)
+            raw = FmuBuilder.build_FMU(
+                script,
+                dest=tmp / "raw",
+                project_files=[package, boot, env, *extra],
+                documentation_folder=doc,
+                canGetAndSetFMUstate=fmu_state,
+                canSerializeFMUstate=fmu_state,
+            )
             out = dest / f"{name}.fmu"
             _repackage(Path(raw), out, slave, name, key, layer)
         finally:
@@ -130,13 +144,19 @@ def link_libpython(binary: bytes) -> bytes:
     ``INSTSONAME``) and the build's library directory as its RUNPATH: pythonfmu's binary
     leaves the Python C API unresolved, which only a Python host provides. A machine
     without that directory finds libpython by the usual search (ld.so.cache)."""
-    soname = sysconfig.get_config_var("INSTSONAME") or f"libpython{sys.version_info.major}.{sys.version_info.minor}.so.1.0"
+    soname = (
+        sysconfig.get_config_var("INSTSONAME") or f"libpython{sys.version_info.major}.{sys.version_info.minor}.so.1.0"
+    )
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     with tempfile.TemporaryDirectory(prefix="acms_fmu_elf_") as tmp:
         so = Path(tmp) / "binary.so"
         so.write_bytes(binary)
-        subprocess.run([_patchelf(), "--add-needed", soname, "--set-rpath", libdir, str(so)],
-                       check=True, capture_output=True, text=True)
+        subprocess.run(
+            [_patchelf(), "--add-needed", soname, "--set-rpath", libdir, str(so)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         return so.read_bytes()
 
 
@@ -151,6 +171,7 @@ def _patchelf() -> str:
 
 def _slave(name: str):
     import importlib
+
     cls = getattr(importlib.import_module(f"acms_fmu.{_CLASSES[name]}"), name)
     return cls(instance_name="build")
 
@@ -202,9 +223,21 @@ def documentation_html(name: str, slave, digest: str) -> str:
     rows = []
     for v in slave.vars.values():
         start = v.getter()
-        rows.append("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
-            v.name, v.causality.name if v.causality else "", v.variability.name if v.variability else "",
-            slave.units.get(v.name, ""), start, v.description or "")) + "</tr>")
+        rows.append(
+            "<tr>"
+            + "".join(
+                f"<td>{html.escape(str(x))}</td>"
+                for x in (
+                    v.name,
+                    v.causality.name if v.causality else "",
+                    v.variability.name if v.variability else "",
+                    slave.units.get(v.name, ""),
+                    start,
+                    v.description or "",
+                )
+            )
+            + "</tr>"
+        )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <meta http-equiv="Content-Security-Policy" content="default-src 'none'; style-src 'unsafe-inline'">
@@ -251,13 +284,19 @@ def model_png(name: str) -> bytes:
         th = np.arange(1, 9) * np.pi / 4
         for a in th:
             ax.plot([0, 0.75 * np.cos(a)], [0.25, 0.25 + 0.3 * np.sin(a)], color="0.3", lw=2)
-            ax.add_patch(__import__("matplotlib.patches", fromlist=["Ellipse"]).Ellipse(
-                (0.75 * np.cos(a), 0.25 + 0.3 * np.sin(a)), 0.45, 0.15, color="tab:blue", alpha=0.7))
+            ax.add_patch(
+                __import__("matplotlib.patches", fromlist=["Ellipse"]).Ellipse(
+                    (0.75 * np.cos(a), 0.25 + 0.3 * np.sin(a)), 0.45, 0.15, color="tab:blue", alpha=0.7
+                )
+            )
         s = np.linspace(0, 1, 50)
         ax.plot(0.5 * (1 - np.cos(1.6 * s)) / 1.6 * 1.4, 0.2 - 1.2 * np.sin(1.6 * s) / 1.6, color="tab:orange", lw=4)
     elif name == "ACMSController":
-        ax.add_patch(__import__("matplotlib.patches", fromlist=["FancyBboxPatch"]).FancyBboxPatch(
-            (-0.9, -0.5), 1.8, 1.0, boxstyle="round,pad=0.05", color="tab:green", alpha=0.8))
+        ax.add_patch(
+            __import__("matplotlib.patches", fromlist=["FancyBboxPatch"]).FancyBboxPatch(
+                (-0.9, -0.5), 1.8, 1.0, boxstyle="round,pad=0.05", color="tab:green", alpha=0.8
+            )
+        )
         ax.text(0, 0.05, "ASMC", ha="center", va="center", fontsize=20, color="white", weight="bold")
         ax.text(0, -0.75, "u = B xr'' + C xr' + G ...", ha="center", fontsize=7)
     else:
@@ -308,17 +347,28 @@ def ship_compiled_code(paths: list[Path], digest: str) -> int:
     the number of files shipped (0, logged, when the warm-up fails)."""
     cache = bootstrap.cache_root() / "build"
     try:
-        subprocess.run([sys.executable, "-c", WARM_UP, *map(str, paths)], check=True, capture_output=True, text=True,
-                       timeout=1200, env={**os.environ, "ACMS_FMU_CACHE": str(cache)})
+        subprocess.run(
+            [sys.executable, "-c", WARM_UP, *map(str, paths)],
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=1200,
+            env={**os.environ, "ACMS_FMU_CACHE": str(cache)},
+        )
     except (OSError, subprocess.SubprocessError) as exc:
         detail = getattr(exc, "stderr", "") or exc
-        log.warning("the FMUs' kernels were not compiled at build time (%s): a first instantiation compiles them",
-                    str(detail)[-2000:])
+        log.warning(
+            "the FMUs' kernels were not compiled at build time (%s): a first instantiation compiles them",
+            str(detail)[-2000:],
+        )
         return 0
     package = bootstrap.bundle_package(digest)
     root = cache / digest / package
-    compiled = {f"resources/{package}/{f.relative_to(root).as_posix()}": f.read_bytes()
-                for f in sorted(root.rglob("__pycache__/*")) if f.name.endswith(COMPILED_FILES)}
+    compiled = {
+        f"resources/{package}/{f.relative_to(root).as_posix()}": f.read_bytes()
+        for f in sorted(root.rglob("__pycache__/*"))
+        if f.name.endswith(COMPILED_FILES)
+    }
     if not compiled:
         log.warning("no compiled kernels in %s (a read-only cache?): a first instantiation compiles them", root)
         return 0
@@ -342,7 +392,7 @@ def build_fmus(dest: Path) -> list[Path]:
     paths = build_all(dest)
     scenario = load_scenario("helix")
     paths.append(write_ssp(dest / "ACMS.ssp", scenario_system(scenario, dest)))
-    fmi3 = [build_fmi3_fmu(p, dest / FMI3_DIR) for p in paths[:len(FMU_NAMES)]]
+    fmi3 = [build_fmi3_fmu(p, dest / FMI3_DIR) for p in paths[: len(FMU_NAMES)]]
     if all(fmi3):  # None: no C compiler, logged
         paths += fmi3
         paths.append(write_ssp(dest / FMI3_DIR / "ACMS.ssp", scenario_system(scenario, dest / FMI3_DIR)))
@@ -364,15 +414,20 @@ def variables_markdown() -> str:
         return ", ".join(f"`{b}[1..{k}]`" if k else f"`{b}`" for b, k in sizes.items())
 
     connections = closed_loop_connections()
-    controller = {"inputs": arrays(c[3] for c in connections if c[2] == "controller"),
-                  "outputs": arrays(c[1] for c in connections if c[0] == "controller"),
-                  "recorded": arrays(v for comp, v in recorded_variables(8).values()
-                                     if comp == "controller" and not any(c[1] == v for c in connections))}
+    controller = {
+        "inputs": arrays(c[3] for c in connections if c[2] == "controller"),
+        "outputs": arrays(c[1] for c in connections if c[0] == "controller"),
+        "recorded": arrays(
+            v
+            for comp, v in recorded_variables(8).values()
+            if comp == "controller" and not any(c[1] == v for c in connections)
+        ),
+    }
     lines = [
         "# FMU variables",
         "",
         "Generated from `acms_fmu/fmu/variables.py` (do not edit; regenerate with",
-        "`python -c \"from acms_fmu.packaging.build import write_variables_markdown as w; w()\"`).",
+        '`python -c "from acms_fmu.packaging.build import write_variables_markdown as w; w()"`).',
         "These tables are the variable interface of each FMU. Arrays are FMI structured names",
         "`name[1]` .. `name[n]`; an Integer enumeration lists its codes in its description.",
         "The FMI 3.0 FMUs (`fmus/fmi3`, docs/fmi.md) declare each array as one array variable",
@@ -402,7 +457,7 @@ def variables_markdown() -> str:
         "",
         "It may declare the input `contact.force[1..3]` (N, world: the measured force of the",
         "surfaces on the arm tip), which the master connects to the plant's output of that name;",
-        "the FMU of a class with `measures = (\"contact_force\",)` (`acms build-controller-fmu`,",
+        'the FMU of a class with `measures = ("contact_force",)` (`acms build-controller-fmu`,',
         "e.g. `acms_fmu.control.force:ContactForceController`) declares it.",
         "",
         "Its outputs are read after its inputs are set at each communication point (a direct",
@@ -410,17 +465,25 @@ def variables_markdown() -> str:
         "the thrusts computed from its own state at the start of the step).",
     ]
     for model in MODELS:
-        lines += ["", f"## {model}", "",
-                  "| name | causality | variability | type | unit | start | description |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"## {model}",
+            "",
+            "| name | causality | variability | type | unit | start | description |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for v in fmu_variables(model).values():
             name = v.name if not v.size else f"{v.name}[1..{v.size}]"
             units = v.units if len(set(v.units)) > 1 else v.units[:1]
             starts = v.starts
-            start = cell_text(starts[0]) if len(set(starts)) == 1 else "[" + ", ".join(cell_text(x) for x in starts) + "]"
+            start = (
+                cell_text(starts[0]) if len(set(starts)) == 1 else "[" + ", ".join(cell_text(x) for x in starts) + "]"
+            )
             desc = v.description if isinstance(v.description, str) else common_description(v.descriptions)
-            lines.append(f"| `{name}` | {v.causality} | {v.variability or 'continuous'} | {v.type} | "
-                         f"{', '.join(units)} | {start} | {desc} |")
+            lines.append(
+                f"| `{name}` | {v.causality} | {v.variability or 'continuous'} | {v.type} | "
+                f"{', '.join(units)} | {start} | {desc} |"
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -4,6 +4,7 @@ The FMUs find the Python that built them by themselves (``fmu/bootstrap.py``). T
 the fallback for pointing a host at another installation: preload its libpython and
 set PYTHONHOME and PYTHONPATH to an installation that has numpy, scipy and numba.
 """
+
 from __future__ import annotations
 
 import os
@@ -31,10 +32,17 @@ def describe(shell: bool = False) -> str:
     if shell:
         return "\n".join(f"export {k}={shlex.quote(v)}" for k, v in env.items())
     lib = Path(env["LD_PRELOAD"])
-    lines = [f"Python {sys.version.split()[0]} at {sys.executable}",
-             f"  LD_PRELOAD={env['LD_PRELOAD']}" + ("" if lib.exists() else "   (not found: this Python has no shared "
-                                                                          "libpython; build one with --enable-shared)"),
-             f"  PYTHONHOME={env['PYTHONHOME']}", f"  PYTHONPATH={env['PYTHONPATH']}",
-             "Set these in the environment of the FMI tool (e.g. eval \"$(acms fmu-env --shell)\"),",
-             "then load fmus/*.fmu. Python hosts (fmpy, libcosimpy, ecospy) need none of it."]
+    lines = [
+        f"Python {sys.version.split()[0]} at {sys.executable}",
+        f"  LD_PRELOAD={env['LD_PRELOAD']}"
+        + (
+            ""
+            if lib.exists()
+            else "   (not found: this Python has no shared libpython; build one with --enable-shared)"
+        ),
+        f"  PYTHONHOME={env['PYTHONHOME']}",
+        f"  PYTHONPATH={env['PYTHONPATH']}",
+        'Set these in the environment of the FMI tool (e.g. eval "$(acms fmu-env --shell)"),',
+        "then load fmus/*.fmu. Python hosts (fmpy, libcosimpy, ecospy) need none of it.",
+    ]
     return "\n".join(lines)

@@ -10,6 +10,7 @@ independent variable ``time`` takes the value reference after the last. An array
 is its elements' when they share one; elements of different units (the generalized
 coordinates: m and rad) leave the unit out and the description lists them.
 """
+
 from __future__ import annotations
 
 import logging
@@ -45,15 +46,29 @@ def _variables(root: ET.Element) -> list[dict]:
     out: list[dict] = []
     for sv in root.iter("ScalarVariable"):
         (typed,) = [c for c in sv if c.tag in _TYPES]
-        var = {"name": sv.get("name"), "vr": int(sv.get("valueReference")), "type": typed.tag,
-               "causality": sv.get("causality", "local"), "variability": sv.get("variability"),
-               "initial": sv.get("initial"), "description": sv.get("description", ""),
-               "starts": [typed.get("start")], "units": [typed.get("unit", "")], "size": 0}
+        var = {
+            "name": sv.get("name"),
+            "vr": int(sv.get("valueReference")),
+            "type": typed.tag,
+            "causality": sv.get("causality", "local"),
+            "variability": sv.get("variability"),
+            "initial": sv.get("initial"),
+            "description": sv.get("description", ""),
+            "starts": [typed.get("start")],
+            "units": [typed.get("unit", "")],
+            "size": 0,
+        }
         m = _ELEMENT.match(var["name"])
         last = out[-1] if out else None
-        if m and last and last["size"] and last["name"] == m.group(1) and int(m.group(2)) == last["size"] + 1 \
-                and var["vr"] == last["vr"] + last["size"] and all(
-                    var[k] == last[k] for k in ("type", "causality", "variability", "initial")):
+        if (
+            m
+            and last
+            and last["size"]
+            and last["name"] == m.group(1)
+            and int(m.group(2)) == last["size"] + 1
+            and var["vr"] == last["vr"] + last["size"]
+            and all(var[k] == last[k] for k in ("type", "causality", "variability", "initial"))
+        ):
             last["size"] += 1
             last["starts"] += var["starts"]
             last["units"] += var["units"]
@@ -89,12 +104,19 @@ def model_description(xml2: bytes, token: str, descriptions: dict[str, str] | No
             attrs[k] = root2.get(k)
     attrs["variableNamingConvention"] = "structured"
     root = ET.Element("fmiModelDescription", attrs)
-    ET.SubElement(root, "CoSimulation", {
-        "modelIdentifier": cs2.get("modelIdentifier"), "needsExecutionTool": "true",
-        "canHandleVariableCommunicationStepSize": "true",
-        "canGetAndSetFMUState": cs2.get("canGetAndSetFMUstate", "false"),
-        "canSerializeFMUState": cs2.get("canSerializeFMUstate", "false"),
-        "hasEventMode": "false", "providesIntermediateUpdate": "false"})
+    ET.SubElement(
+        root,
+        "CoSimulation",
+        {
+            "modelIdentifier": cs2.get("modelIdentifier"),
+            "needsExecutionTool": "true",
+            "canHandleVariableCommunicationStepSize": "true",
+            "canGetAndSetFMUState": cs2.get("canGetAndSetFMUstate", "false"),
+            "canSerializeFMUState": cs2.get("canSerializeFMUstate", "false"),
+            "hasEventMode": "false",
+            "providesIntermediateUpdate": "false",
+        },
+    )
     units2 = root2.find("UnitDefinitions")
     units = ET.SubElement(root, "UnitDefinitions")
     known = set()
@@ -112,8 +134,16 @@ def model_description(xml2: bytes, token: str, descriptions: dict[str, str] | No
     if experiment is not None:
         root.append(experiment)
     model_variables = ET.SubElement(root, "ModelVariables")
-    ET.SubElement(model_variables, "Float64", name="time", valueReference=str(time_vr), causality="independent",
-                  variability="continuous", unit="s", description="simulation time")
+    ET.SubElement(
+        model_variables,
+        "Float64",
+        name="time",
+        valueReference=str(time_vr),
+        causality="independent",
+        variability="continuous",
+        unit="s",
+        description="simulation time",
+    )
     for v in variables:
         type3, _ = _TYPES[v["type"]]
         attrs = {"name": v["name"], "valueReference": str(v["vr"])}
@@ -155,9 +185,10 @@ def variables_header(variables: list[dict]) -> str:
         kind = "T" if v["type"] == "time" else _TYPES[v["type"]][1]
         rows.append(f"    {{{v['vr']}u, {max(v['size'], 1)}u, '{kind}'}}, /* {v['name']} */")
     (time_vr,) = [v["vr"] for v in variables if v["type"] == "time"]
-    return ("/* written by acms build-fmus (acms_fmu/packaging/fmi3.py) */\n"
-            f"#define ACMS_FMI3_TIME_VR {time_vr}u\n#define ACMS_FMI3_VARIABLES {{ \\\n"
-            + " \\\n".join(rows) + " \\\n}\n")
+    return (
+        "/* written by acms build-fmus (acms_fmu/packaging/fmi3.py) */\n"
+        f"#define ACMS_FMI3_TIME_VR {time_vr}u\n#define ACMS_FMI3_VARIABLES {{ \\\n" + " \\\n".join(rows) + " \\\n}\n"
+    )
 
 
 def _array_descriptions(model: str) -> dict[str, str]:
@@ -171,10 +202,15 @@ def _array_descriptions(model: str) -> dict[str, str]:
 
 def _fmi3_words(text: str) -> str:
     """The FMI 2.0 FMU's documentation page for its FMI 3.0 twin."""
-    for old, new in (("FMI 2.0 co-simulation FMU built by acms-fmu with pythonfmu",
-                      "FMI 3.0 co-simulation FMU built by acms-fmu (pythonfmu behind an FMI 3.0 layer; arrays "
-                      "are FMI 3.0 array variables)"),
-                     ("fmi2Discard", "fmi3Discard"), ("fmi2Instantiate", "fmi3InstantiateCoSimulation")):
+    for old, new in (
+        (
+            "FMI 2.0 co-simulation FMU built by acms-fmu with pythonfmu",
+            "FMI 3.0 co-simulation FMU built by acms-fmu (pythonfmu behind an FMI 3.0 layer; arrays "
+            "are FMI 3.0 array variables)",
+        ),
+        ("fmi2Discard", "fmi3Discard"),
+        ("fmi2Instantiate", "fmi3InstantiateCoSimulation"),
+    ):
         text = text.replace(old, new)
     return text
 

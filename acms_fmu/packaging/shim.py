@@ -8,6 +8,7 @@ as ``pythonfmu-export.so``. It is compiled here with the system C compiler (``$C
 gcc or cc), the FMU's GUID written in. Without a compiler the FMU is built as pythonfmu
 makes it, with a log line saying so.
 """
+
 from __future__ import annotations
 
 import logging
@@ -39,8 +40,9 @@ def c_compiler() -> str | None:
 def compile_shim(guid: str) -> bytes | None:
     """The layer's shared library for an FMU of this GUID, or None (logged) without a
     working C compiler."""
-    return _compile(SOURCE, guid, "the FMI 2.0 status layer (refused calls return fmi2OK, unchecked arguments "
-                                  "reach pythonfmu)")
+    return _compile(
+        SOURCE, guid, "the FMI 2.0 status layer (refused calls return fmi2OK, unchecked arguments reach pythonfmu)"
+    )
 
 
 def compile_fmi3_shim(token: str, variables_header: str) -> bytes | None:

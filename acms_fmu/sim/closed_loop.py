@@ -15,6 +15,7 @@ Numba's on-disk cache is checked per source file: a cached loop compiled against
 kernels, ``stops.py``, ``control_step.py`` or ``trajectories.py`` would be stale. ``_flush_stale_cache`` keeps
 a hash of their sources beside the cache and clears this module's cache when it changes.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,8 +43,35 @@ CHUNK_STEPS = 2000
 
 
 @njit(cache=True)
-def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller, plant_model,
-              A, D_ten, method, max_step, rtol, atol, max_substeps, bending_limit, arm, layout, wind):
+def run_chunk(
+    k0,
+    k1,
+    steps,
+    dt,
+    y,
+    delta,
+    h,
+    rejected,
+    rows,
+    count,
+    kind,
+    prm,
+    gains,
+    adaptation,
+    controller,
+    plant_model,
+    A,
+    D_ten,
+    method,
+    max_step,
+    rtol,
+    atol,
+    max_substeps,
+    bending_limit,
+    arm,
+    layout,
+    wind,
+):
     """Steps k0 .. k1-1 of the closed loop (k = steps is the last, recorded and not
     integrated). Records each step's raw row (report.raw_columns) into rows[k - k0] and
     counts it in count[0]; y (16,), delta (8,) and h (1,: dopri5's step suggestion) are
@@ -63,8 +91,9 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
     block = np.zeros(n + 15)  # thrusts, tensions, world force, torque, tip force, wind
     for k in range(k0, k1):
         # the controller reads [xi, xi_dot] (the rotors' speeds, with a lag, follow them)
-        thrusts, tensions, row = control_step(k, k0, dt, y[0:16], delta, rows, count, kind, prm, gains, adaptation,
-                                              controller, layout, ref)
+        thrusts, tensions, row = control_step(
+            k, k0, dt, y[0:16], delta, rows, count, kind, prm, gains, adaptation, controller, layout, ref
+        )
         p = arm_section(y[6], y[7], 1.0, arm[0], arm[1])[0]
         R = euler_frames(y, y[8:16])[0]
         for i in range(3):
@@ -73,13 +102,14 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
             break
         # the held inputs (as the plant FMU packs its input block; no external loads)
         block[0:n] = thrusts
-        block[n:n + 3] = tensions
-        block[n + 12:n + 15] = wind[k - k0]
+        block[n : n + 3] = tensions
+        block[n + 12 : n + 15] = wind[k - k0]
         inp, bad = pack_inputs(block, D_ten, math.inf, math.inf, plant_model)
         if bad:
             return Stop.NON_FINITE_COMMAND
-        code, y_new, h_new = plant_step(y, inp, dt, max_step, method, rtol, atol, h[0], max_substeps, bending_limit,
-                                        plant_model)
+        code, y_new, h_new = plant_step(
+            y, inp, dt, max_step, method, rtol, atol, h[0], max_substeps, bending_limit, plant_model
+        )
         if not kept_step(code, y_new, h_new, y, h, rejected):
             return code
     return Stop.STEPPED
@@ -88,8 +118,11 @@ def run_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, 
 def supports(scenario) -> bool:
     """Whether the compiled loop runs this scenario: the built-in controller and a trajectory
     kind it knows (a user's controller or trajectory class runs in the Python loop)."""
-    return (not scenario.controller_class and not scenario.trajectory_class
-            and scenario.make_trajectory().code in COMPILED_CODES)
+    return (
+        not scenario.controller_class
+        and not scenario.trajectory_class
+        and scenario.make_trajectory().code in COMPILED_CODES
+    )
 
 
 def trajectory_parameters(scenario) -> tuple[int, np.ndarray]:
@@ -136,18 +169,34 @@ class CompiledLoop:
         if plant.model.modal:  # its own compiled loop, imported only for it (issue #10's cold start)
             from . import modal_loop
 
-            tail = (method, (float(s.rho_inf), float(s.newton_tol)), self.max_step, self.max_substeps,
-                    self.bending_limit,
-                    self.layout, len(raw_columns(self.A.shape[1])))
+            tail = (
+                method,
+                (float(s.rho_inf), float(s.newton_tol)),
+                self.max_step,
+                self.max_substeps,
+                self.bending_limit,
+                self.layout,
+                len(raw_columns(self.A.shape[1])),
+            )
             self._run = lambda k0, k1, rows: modal_loop.run_modal_chunk(
-                k0, k1, *common, h, self.rejected, rows, self.count, *controls, *tail)
+                k0, k1, *common, h, self.rejected, rows, self.count, *controls, *tail
+            )
         else:
             arm = plant.model.params.arm
-            tail = (np.ascontiguousarray(act.D_ten), method, self.max_step, float(s.rtol),
-                    float(s.atol), self.max_substeps, self.bending_limit, (float(arm.length), float(arm.base_offset)),
-                    self.layout)
-            self._run = lambda k0, k1, rows: run_chunk(k0, k1, *common, h, self.rejected, rows, self.count,
-                                                       *controls, *tail, self.wind(k0, k1))
+            tail = (
+                np.ascontiguousarray(act.D_ten),
+                method,
+                self.max_step,
+                float(s.rtol),
+                float(s.atol),
+                self.max_substeps,
+                self.bending_limit,
+                (float(arm.length), float(arm.base_offset)),
+                self.layout,
+            )
+            self._run = lambda k0, k1, rows: run_chunk(
+                k0, k1, *common, h, self.rejected, rows, self.count, *controls, *tail, self.wind(k0, k1)
+            )
 
     @property
     def done(self) -> bool:
@@ -167,8 +216,9 @@ class CompiledLoop:
 
     def failure(self, code: Stop) -> str:
         """The reason of a stop code, worded as the Plant's IntegrationError."""
-        return refusal(code, self.time(), self.dt, self.max_step, self.max_substeps, self._bending(self.rejected),
-                       self.max_bending)
+        return refusal(
+            code, self.time(), self.dt, self.max_step, self.max_substeps, self._bending(self.rejected), self.max_bending
+        )
 
 
 def _flush_stale_cache() -> None:
@@ -177,8 +227,9 @@ def _flush_stale_cache() -> None:
     from ..control import allocation_kernels, asmc_kernels, trajectories
     from . import control_step as control
 
-    flush_when_changed([run_chunk], [*kernels.MODULES, stops, asmc_kernels, allocation_kernels, control, trajectories],
-                       "closed_loop")
+    flush_when_changed(
+        [run_chunk], [*kernels.MODULES, stops, asmc_kernels, allocation_kernels, control, trajectories], "closed_loop"
+    )
 
 
 _flush_stale_cache()

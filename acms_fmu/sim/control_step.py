@@ -6,6 +6,7 @@ Numba's on-disk cache is checked per source file: the loops list this module amo
 ``compiled_cache.flush_when_changed`` dependencies, and this one flushes its own cache when
 the kernels (the model's, the controller's) or the trajectories' formulas it links in change.
 """
+
 from __future__ import annotations
 
 from numba import njit
@@ -31,18 +32,19 @@ def control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
     t = k * dt
     reference_rows(kind, prm, t, ref)
     xi = y[0:8].copy()
-    xi_dot = y[n:n + 8].copy()
+    xi_dot = y[n : n + 8].copy()
     # eqs. 36-39 and the allocation (asmc_kernels.asmc_command, its argument order)
     u, delivered, e, S, thrusts, feasible, shortfall, tensions, clipped = asmc_command(
-        xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons)
+        xi, xi_dot, ref[0], ref[1], ref[2], sliding_gains, delta, model, rotors, tendons
+    )
     row = rows[k - k0]
     row[o_t] = t
-    row[o_xi:o_xi + 8] = xi
-    row[o_xi_dot:o_xi_dot + 8] = xi_dot
-    row[o_xi_d:o_xi_d + 8] = ref[0]
-    row[o_thrust:o_thrust + thrusts.size] = thrusts
-    row[o_tension:o_tension + 3] = tensions
-    row[o_delta:o_delta + 8] = delta
+    row[o_xi : o_xi + 8] = xi
+    row[o_xi_dot : o_xi_dot + 8] = xi_dot
+    row[o_xi_d : o_xi_d + 8] = ref[0]
+    row[o_thrust : o_thrust + thrusts.size] = thrusts
+    row[o_tension : o_tension + 3] = tensions
+    row[o_delta : o_delta + 8] = delta
     row[o_saturated] = 0.0 if feasible else 1.0
     row[o_clipped] = 1.0 if clipped else 0.0
     count[0] += 1
@@ -66,8 +68,11 @@ def kept_step(code, y_new, h_new, y, h, rejected):
 def _flush_stale_cache() -> None:
     from ..control import allocation_kernels, asmc_kernels, trajectories
 
-    flush_when_changed([control_step, kept_step],
-                       [*kernels.MODULES, stops, asmc_kernels, allocation_kernels, trajectories], "control_step")
+    flush_when_changed(
+        [control_step, kept_step],
+        [*kernels.MODULES, stops, asmc_kernels, allocation_kernels, trajectories],
+        "control_step",
+    )
 
 
 _flush_stale_cache()

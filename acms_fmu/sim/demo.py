@@ -5,6 +5,7 @@ tendon 1 is pulled with a constant tension from t = 0.5 s. The arm bends toward 
 its centre of mass moves forward, and the uncontrolled UAV pitches and drifts: the
 coupling that the paper's model captures and a decoupled model misses.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,16 +17,27 @@ import numpy as np
 from ..model.actuation import Actuation
 from ..model.dynamics import ACMSModel
 from ..model.kinematics import angles_from_bending
-from .output import (COMPILE_ESTIMATE_S, COMPLETED, Progress, Rows, RunEnd, compiling_notice, new_figure,
-                     package_version, run_status, save, write_csv, write_json)
+from .output import (
+    COMPILE_ESTIMATE_S,
+    COMPLETED,
+    Progress,
+    Rows,
+    RunEnd,
+    compiling_notice,
+    new_figure,
+    package_version,
+    run_status,
+    save,
+    write_csv,
+    write_json,
+)
 from ..model.factory import make_model
 from ..model.params import ACMSParams, ParameterError
 from ..model.plant import Plant
 from ..names import ATTITUDE_NAMES, COORDINATE_NAMES
 from ..validation import check_number, check_seconds
 
-COLUMNS = ("t", *COORDINATE_NAMES, "q1", "q2",
-           "tip_x", "tip_y", "tip_z", "kinetic", "potential")
+COLUMNS = ("t", *COORDINATE_NAMES, "q1", "q2", "tip_x", "tip_y", "tip_z", "kinetic", "potential")
 
 
 def check_options(duration: float, dt: float, tension: float, params: ACMSParams) -> None:
@@ -34,13 +46,19 @@ def check_options(duration: float, dt: float, tension: float, params: ACMSParams
     check_seconds("--step", dt)
     if dt > duration:
         raise ParameterError(f"--step {dt:g} is invalid: must not exceed --duration {duration:g} s")
-    check_number("--tension", tension, 0.0, params.tendons.max_tension,
-                 "N (tendons.max_tension of the parameters)")
+    check_number("--tension", tension, 0.0, params.tendons.max_tension, "N (tendons.max_tension of the parameters)")
 
 
-def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tension: float = 4.0,
-                  model: ACMSModel | None = None, progress: bool | None = None, started=None,
-                  params: ACMSParams | None = None) -> dict:
+def run_open_loop(
+    out_dir: Path,
+    duration: float = 3.0,
+    dt: float = 0.01,
+    tension: float = 4.0,
+    model: ACMSModel | None = None,
+    progress: bool | None = None,
+    started=None,
+    params: ACMSParams | None = None,
+) -> dict:
     """Simulate and write ``timeseries.csv``, ``metrics.json`` and ``openloop.png`` to out_dir.
 
     ``model``: the model to fly, else one built here of ``params`` (default: the defaults),
@@ -61,8 +79,9 @@ def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tensio
         built.energy(plant.xi, plant.xi_dot)
         return built, plant, Actuation(built.params)
 
-    model, plant, act = compiling_notice(build_and_warm_up, enabled=progress is not False,
-                                         about_s=COMPILE_ESTIMATE_S["plant"])
+    model, plant, act = compiling_notice(
+        build_and_warm_up, enabled=progress is not False, about_s=COMPILE_ESTIMATE_S["plant"]
+    )
     cant = math.radians(model.params.rotors.cant_deg)
     hover = model.total_mass * model.gravity / (act.n_rotors * math.cos(cant))
     thrusts = np.full(act.n_rotors, hover)
@@ -91,20 +110,30 @@ def run_open_loop(out_dir: Path, duration: float = 3.0, dt: float = 0.01, tensio
     write_csv(out_dir / "timeseries.csv", COLUMNS, rows)
     reached = float(rows[-1, 0]) if len(rows) else 0.0
     metrics = {
-        **run_status(status, reached, reason), "acms_version": package_version(),
-        "duration_s": duration, "step_s": dt, "hover_thrust_n": hover, "tension_n": tension,
-        "final_q1_rad": rows[-1, 9] if len(rows) else None, "final_pitch_rad": rows[-1, 5] if len(rows) else None,
-        "final_position_m": rows[-1, 1:4].tolist() if len(rows) else None, "wall_time_s": wall,
+        **run_status(status, reached, reason),
+        "acms_version": package_version(),
+        "duration_s": duration,
+        "step_s": dt,
+        "hover_thrust_n": hover,
+        "tension_n": tension,
+        "final_q1_rad": rows[-1, 9] if len(rows) else None,
+        "final_pitch_rad": rows[-1, 5] if len(rows) else None,
+        "final_position_m": rows[-1, 1:4].tolist() if len(rows) else None,
+        "wall_time_s": wall,
         "realtime_factor": (duration if status == COMPLETED else reached) / wall if wall > 0 else None,
         "params": model.params.to_dict(),
     }
     write_json(out_dir / "metrics.json", metrics)
-    (out_dir / "params.toml").write_text(f"# parameters of this run (acms {metrics['acms_version']})\n"
-                                         + model.params.to_toml())
+    (out_dir / "params.toml").write_text(
+        f"# parameters of this run (acms {metrics['acms_version']})\n" + model.params.to_toml()
+    )
     if len(rows):
         note = "" if status == COMPLETED else f" ({status} at t = {reached:g} s)"
-        _plot(rows, out_dir / "openloop.png", f"Open loop: hover thrust, tendon 1 pulled at {tension:g} N "
-                                              f"from t = 0.5 s{note}")
+        _plot(
+            rows,
+            out_dir / "openloop.png",
+            f"Open loop: hover thrust, tendon 1 pulled at {tension:g} N from t = 0.5 s{note}",
+        )
     return metrics
 
 

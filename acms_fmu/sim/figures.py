@@ -4,6 +4,7 @@
 Only numpy and matplotlib: ``report.write_outputs`` draws them in a child process,
 ``python -m acms_fmu.sim.figures TABLE.npz OUT_DIR`` (``main``), so that a simulation's
 process never holds matplotlib."""
+
 from __future__ import annotations
 
 import argparse
@@ -65,8 +66,7 @@ def _suptitle(fig, title: str, what: str, subtitle: str) -> None:
 
 def _mark_transient(ax, transient: float) -> None:
     if transient > 0:
-        ax.axvspan(0.0, transient, color="0.85", alpha=0.6, lw=0, zorder=0,
-                   label=f"transient (t < {transient:g} s)")
+        ax.axvspan(0.0, transient, color="0.85", alpha=0.6, lw=0, zorder=0, label=f"transient (t < {transient:g} s)")
 
 
 def figure_names(tab: dict[str, np.ndarray]) -> list[str]:
@@ -77,24 +77,40 @@ def figure_names(tab: dict[str, np.ndarray]) -> list[str]:
 
 def _drawn(name: str, draw, tab, title: str, transient: float, subtitle: str, limits: dict | None):
     limit = (limits or {}).get(name)
-    return draw(tab, title, transient, subtitle, limit=limit) if limit is not None else draw(tab, title, transient, subtitle)
+    return (
+        draw(tab, title, transient, subtitle, limit=limit)
+        if limit is not None
+        else draw(tab, title, transient, subtitle)
+    )
 
 
-def plot_all(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float = 0.0,
-             subtitle: str = "", task=None, limits: dict | None = None) -> list[Path]:
+def plot_all(
+    tab: dict[str, np.ndarray],
+    out_dir: Path,
+    title: str,
+    transient: float = 0.0,
+    subtitle: str = "",
+    task=None,
+    limits: dict | None = None,
+) -> list[Path]:
     """The figures of :func:`figures` as out_dir/NAME.png, drawn and saved one at a time (a
     figure's canvas is freed before the next is drawn: bounded memory for the outputs); a
     table with contact columns also gets contact.png (with a force task's setpoint, when given)."""
     transient, subtitle = _shaded_transient(tab, transient), _envelope_note(tab, subtitle)
-    paths = [save(_drawn(name, draw, tab, title, transient, subtitle, limits), Path(out_dir) / f"{name}.png")
-             for name, draw in FIGURES.items()]
+    paths = [
+        save(_drawn(name, draw, tab, title, transient, subtitle, limits), Path(out_dir) / f"{name}.png")
+        for name, draw in FIGURES.items()
+    ]
     if CONTACT_FIGURE in figure_names(tab):
-        paths.append(save(_contact_figure(tab, title, transient, subtitle, task), Path(out_dir) / f"{CONTACT_FIGURE}.png"))
+        paths.append(
+            save(_contact_figure(tab, title, transient, subtitle, task), Path(out_dir) / f"{CONTACT_FIGURE}.png")
+        )
     return paths
 
 
-def figures(tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "",
-            limits: dict | None = None) -> dict:
+def figures(
+    tab: dict[str, np.ndarray], title: str, transient: float = 0.0, subtitle: str = "", limits: dict | None = None
+) -> dict:
     """{name: Figure} of a run: path3d, states, errors, thrusts, tensions (the paper's
     Figs. 4-12), titled ``title: what`` with ``subtitle`` below, the transient shaded;
     ``limits`` {"thrusts": N, "tensions": N} draws the actuators' limits (``rotors.max_thrust``,
@@ -135,8 +151,11 @@ def _path3d_figure(tab: dict[str, np.ndarray], title: str, transient: float, sub
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         span = np.maximum(hi - lo, 0.05 * max(float(np.max(hi - lo)), 1e-3))
         mid = (lo + hi) / 2
-        ax.set(xlim=(mid[0] - span[0] / 2, mid[0] + span[0] / 2), ylim=(mid[1] - span[1] / 2, mid[1] + span[1] / 2),
-               zlim=(mid[2] - span[2] / 2, mid[2] + span[2] / 2))
+        ax.set(
+            xlim=(mid[0] - span[0] / 2, mid[0] + span[0] / 2),
+            ylim=(mid[1] - span[1] / 2, mid[1] + span[1] / 2),
+            zlim=(mid[2] - span[2] / 2, mid[2] + span[2] / 2),
+        )
         ax.set_box_aspect(tuple(span))
         for axis, n in zip("xyz", span):  # short axes get fewer ticks (no overlapping labels)
             ax.locator_params(axis=axis, nbins=max(2, int(round(6 * n / span.max()))))
@@ -150,8 +169,16 @@ def _states_figure(tab: dict[str, np.ndarray], title: str, transient: float, sub
     t = tab["t"]
     fig = new_figure(figsize=(12, 8), layout="constrained")
     axes = fig.subplots(4, 2, sharex=True)
-    names = [("x", "m"), ("y", "m"), ("z", "m"), ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"),
-             ("q1", "rad"), ("q2", "rad")]
+    names = [
+        ("x", "m"),
+        ("y", "m"),
+        ("z", "m"),
+        ("roll", "rad"),
+        ("pitch", "rad"),
+        ("yaw", "rad"),
+        ("q1", "rad"),
+        ("q2", "rad"),
+    ]
     for ax, (n, unit) in zip(axes.T.flat, names):
         ref = tab[f"{n}_ref"] if n != "q2" else np.unwrap(tab["q2_ref"])
         val = tab[n] if n != "q2" else np.unwrap(tab["q2"])  # direction of bending, unwrapped
@@ -171,16 +198,19 @@ def _errors_figure(tab: dict[str, np.ndarray], title: str, transient: float, sub
     """Fig. 6 / 10: errors; top: linear, scaled to the errors after the transient (the
     transient shaded); bottom: |error| on a log scale over the whole run"""
     t = tab["t"]
-    errs = [[(n, tab[f"e_{n}"]) for n in "xyz"],
-            [(n, wrap(tab[f"e_{n}"])) for n in ATTITUDE_NAMES],
-            [("q1", tab["q1"] - tab["q1_ref"]), ("q2", wrap(tab["q2"] - tab["q2_ref"]))]]
+    errs = [
+        [(n, tab[f"e_{n}"]) for n in "xyz"],
+        [(n, wrap(tab[f"e_{n}"])) for n in ATTITUDE_NAMES],
+        [("q1", tab["q1"] - tab["q1_ref"]), ("q2", wrap(tab["q2"] - tab["q2_ref"]))],
+    ]
     after = t >= transient - 1e-9
     if not np.any(after):
         after = np.ones_like(t, bool)
     fig = new_figure(figsize=(13, 7.5), layout="constrained")
     axes = fig.subplots(2, 3, sharex=True)
-    for col, (series, (lab, unit)) in enumerate(zip(errs, [("position error", "m"), ("attitude error", "rad"),
-                                                           ("arm error", "rad")])):
+    for col, (series, (lab, unit)) in enumerate(
+        zip(errs, [("position error", "m"), ("attitude error", "rad"), ("arm error", "rad")])
+    ):
         top, bottom = axes[0, col], axes[1, col]
         peak = 0.0
         for n, e in series:
@@ -208,8 +238,9 @@ def _mark_limit(ax, limit: float | None, what: str) -> None:
         ax.axhline(0.0, color="0.25", ls=":", lw=0.8)
 
 
-def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str,
-                    limit: float | None = None):
+def _thrusts_figure(
+    tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str, limit: float | None = None
+):
     """Fig. 7 / 11: thrusts, and the rotors' limit (``rotors.max_thrust``) when given."""
     t = tab["t"]
     fig = new_figure(figsize=(10, 5), layout="constrained")
@@ -225,8 +256,9 @@ def _thrusts_figure(tab: dict[str, np.ndarray], title: str, transient: float, su
     return fig
 
 
-def _tensions_figure(tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str,
-                     limit: float | None = None):
+def _tensions_figure(
+    tab: dict[str, np.ndarray], title: str, transient: float, subtitle: str, limit: float | None = None
+):
     """Fig. 8 / 12: tensions, and the tendons' limit (``tendons.max_tension``) when given."""
     t = tab["t"]
     fig = new_figure(figsize=(10, 4), layout="constrained")
@@ -288,14 +320,21 @@ FIGURES = dict(zip(FIGURE_NAMES, (_path3d_figure, _states_figure, _errors_figure
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="Draw a run's figures from its figure table (report.write_outputs' child).")
+    ap = argparse.ArgumentParser(
+        description="Draw a run's figures from its figure table (report.write_outputs' child)."
+    )
     ap.add_argument("table", type=Path, help=".npz written by save_table")
     ap.add_argument("out_dir", type=Path)
     ap.add_argument("--title", default="")
     ap.add_argument("--transient", type=float, default=0.0, help="s shaded at the start")
     ap.add_argument("--subtitle", default="")
-    ap.add_argument("--limit", action="append", default=[], metavar="FIGURE=N",
-                    help="an actuator limit drawn on a figure, e.g. thrusts=15 (repeatable)")
+    ap.add_argument(
+        "--limit",
+        action="append",
+        default=[],
+        metavar="FIGURE=N",
+        help="an actuator limit drawn on a figure, e.g. thrusts=15 (repeatable)",
+    )
     args = ap.parse_args(argv)
     limits = {k: float(v) for k, v in (item.split("=", 1) for item in args.limit)}
     tab, task = load_table(args.table)

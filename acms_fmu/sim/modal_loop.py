@@ -8,6 +8,7 @@ ros2 or rk4), the arm tip is the modal chain's, and the higher modes are recorde
 its own so that a one-section run neither imports nor compiles the modal kernels (the
 plant's cold start, issue #10).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,8 +25,32 @@ from .control_step import control_step, kept_step
 
 
 @njit(cache=True)
-def run_modal_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind, prm, gains, adaptation, controller,
-                    plant_model, A, method, scheme, max_step, max_substeps, bending_limit, layout, higher_modes):
+def run_modal_chunk(
+    k0,
+    k1,
+    steps,
+    dt,
+    y,
+    delta,
+    h,
+    rejected,
+    rows,
+    count,
+    kind,
+    prm,
+    gains,
+    adaptation,
+    controller,
+    plant_model,
+    A,
+    method,
+    scheme,
+    max_step,
+    max_substeps,
+    bending_limit,
+    layout,
+    higher_modes,
+):
     """``closed_loop.run_chunk`` for the modal plant: y (2 n, n = 6 + 2 modes), h (1: the
     integrator's memory, genalpha's Newton contraction, carried from step to step as
     ``Plant`` carries it) and rejected (2 n) in place, each step ``kernels.modal_step.modal_plant_step`` (method:
@@ -39,11 +64,12 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind,
     inp = np.zeros(MK.MODAL_INPUT_U + n)  # MK.modal_input_size(n)
     ref = np.empty((3, 8))
     for k in range(k0, k1):
-        thrusts, tensions, row = control_step(k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation,
-                                              controller, layout, ref)
-        row[o_tip:o_tip + 3] = MK.modal_tip(y, plant_model)[0]
-        row[higher_modes:higher_modes + extra] = y[8:n]
-        row[higher_modes + extra:higher_modes + 2 * extra] = y[n + 8:]
+        thrusts, tensions, row = control_step(
+            k, k0, dt, y, delta, rows, count, kind, prm, gains, adaptation, controller, layout, ref
+        )
+        row[o_tip : o_tip + 3] = MK.modal_tip(y, plant_model)[0]
+        row[higher_modes : higher_modes + extra] = y[8:n]
+        row[higher_modes + extra : higher_modes + 2 * extra] = y[n + 8 :]
         if k == steps:
             break
         # the held inputs (ModalActuation.input_vector: the rotors' body wrench, the tensions)
@@ -54,9 +80,10 @@ def run_modal_chunk(k0, k1, steps, dt, y, delta, h, rejected, rows, count, kind,
             for j in range(thrusts.size):
                 s += A[r, j] * thrusts[j]
             inp[MK.MODAL_INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
-        inp[MK.MODAL_INPUT_TENSIONS:MK.MODAL_INPUT_TENSIONS + 3] = tensions
-        code, y_new, h_new = modal_plant_step(y, inp, dt, max_step, method, scheme[0], scheme[1], h[0], max_substeps,
-                                              bending_limit, plant_model)
+        inp[MK.MODAL_INPUT_TENSIONS : MK.MODAL_INPUT_TENSIONS + 3] = tensions
+        code, y_new, h_new = modal_plant_step(
+            y, inp, dt, max_step, method, scheme[0], scheme[1], h[0], max_substeps, bending_limit, plant_model
+        )
         if not kept_step(code, y_new, h_new, y, h, rejected):
             return code
     return Stop.STEPPED
@@ -68,8 +95,11 @@ def _flush_stale_cache() -> None:
     from ..control import allocation_kernels, asmc_kernels, trajectories
     from . import control_step as control
 
-    flush_when_changed([run_modal_chunk], [*kernels.MODULES, MK, genalpha, modal_step, stops, asmc_kernels, allocation_kernels, trajectories,
-                                           control], "modal_loop")
+    flush_when_changed(
+        [run_modal_chunk],
+        [*kernels.MODULES, MK, genalpha, modal_step, stops, asmc_kernels, allocation_kernels, trajectories, control],
+        "modal_loop",
+    )
 
 
 _flush_stale_cache()

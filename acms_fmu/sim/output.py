@@ -1,4 +1,5 @@
 """Run outputs: CSV time series, metrics JSON, PNG plots and a terminal progress bar."""
+
 from __future__ import annotations
 
 import json
@@ -51,13 +52,17 @@ def earlier_series(folder: Path) -> str | None:
     folder = Path(folder)
     found = next((name for name in SERIES_MARKERS if (folder / name).is_file()), None)
     if found is None and folder.is_dir():
-        found = next((f"{d.name}/{m}" for d in sorted(folder.iterdir()) if d.is_dir() and (m := earlier_run(d))),
-                     None)
+        found = next((f"{d.name}/{m}" for d in sorted(folder.iterdir()) if d.is_dir() and (m := earlier_run(d))), None)
     return found
 
 
-def run_folder(out: str | Path | None, default: str | Path, force: bool = False,
-               names: tuple[str, str] = ("--out", "--force"), earlier=earlier_run) -> tuple[Path, str]:
+def run_folder(
+    out: str | Path | None,
+    default: str | Path,
+    force: bool = False,
+    names: tuple[str, str] = ("--out", "--force"),
+    earlier=earlier_run,
+) -> tuple[Path, str]:
     """The folder a run writes to, never over an earlier run without being told, and a notice
     to print ("" when there is nothing to say).
 
@@ -76,8 +81,10 @@ def run_folder(out: str | Path | None, default: str | Path, force: bool = False,
         folder = Path(out)
         marker = earlier(folder)
         if marker is not None and not force:
-            raise ParameterError(f"{names[0]} {folder} holds an earlier run ({marker}): name another folder, "
-                                 f"or give {names[1]} to replace it")
+            raise ParameterError(
+                f"{names[0]} {folder} holds an earlier run ({marker}): name another folder, "
+                f"or give {names[1]} to replace it"
+            )
         return folder, ""
     folder = Path(default)
     if earlier(folder) is None:
@@ -117,6 +124,7 @@ def read_csv(path: Path, rows: np.ndarray | None = None) -> dict[str, np.ndarray
     rows at the sorted indices ``rows`` (the others are skipped unparsed, so a long run's
     file is read in the memory of the rows kept)."""
     import itertools
+
     with open(path) as f:
         header = f.readline()
         lines = f if rows is None else _lines_at(f, np.asarray(rows, dtype=np.int64))
@@ -180,8 +188,10 @@ class Progress:
         bar = "#" * int(frac * self.width)
         elapsed = now - self._start
         rate = done / elapsed if elapsed > 0 else math.inf
-        sys.stderr.write(f"\r{self.label} [{bar:<{self.width}}] {100 * frac:5.1f}%  "
-                         f"{done:.2f}/{self.total:.2f} s sim  x{rate:.0f} real time")
+        sys.stderr.write(
+            f"\r{self.label} [{bar:<{self.width}}] {100 * frac:5.1f}%  "
+            f"{done:.2f}/{self.total:.2f} s sim  x{rate:.0f} real time"
+        )
         sys.stderr.flush()
 
     def close(self) -> None:
@@ -194,6 +204,7 @@ class Progress:
 def new_figure(**kwargs):
     """A matplotlib Figure that renders off-screen (no display, no pyplot state)."""
     from matplotlib.figure import Figure
+
     return Figure(**kwargs)
 
 
@@ -235,7 +246,7 @@ class Rows:
         """Append the rows of block (m, width)."""
         m = len(block)
         self._make_room(m)
-        self._a[self.n:self.n + m] = block
+        self._a[self.n : self.n + m] = block
         self.n += m
 
     @property
@@ -293,9 +304,9 @@ class RunEnd:
     def __init__(self, bar: "Progress | None" = None, diverge: tuple = ()):
         from ..control.watchdog import UserCodeError
         from ..model.integrators import IntegrationError
+
         self.bar = bar
-        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError,
-                                   UserCodeError)
+        self.diverge = diverge or (IntegrationError, ArithmeticError, np.linalg.LinAlgError, ValueError, UserCodeError)
         self.status, self.reason, self.traceback = COMPLETED, "", ""
         self.signal: int | None = None
         self._previous: dict = {}
@@ -310,6 +321,7 @@ class RunEnd:
 
     def __enter__(self) -> "RunEnd":
         import signal
+
         try:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._previous[sig] = signal.signal(sig, self._handler)
@@ -319,6 +331,7 @@ class RunEnd:
 
     def __exit__(self, typ, exc, tb) -> bool:
         import signal
+
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         if self.bar is not None:
@@ -341,25 +354,33 @@ class RunEnd:
 def signal_name(signum: int) -> str:
     """A stop signal as a run's reason: SIGTERM, or SIGINT (Ctrl-C)."""
     import signal
+
     return "SIGTERM" if signum == signal.SIGTERM else "SIGINT (Ctrl-C)"
 
 
 def run_status(status: str, time_reached: float, reason: str = "", traceback: str = "") -> dict:
     """The metrics' record of how a run ended (``traceback``: the user's code's, if it failed)."""
-    return {"status": status, "time_reached_s": float(time_reached), **({"reason": reason} if reason else {}),
-            **({"traceback": traceback} if traceback else {})}
+    return {
+        "status": status,
+        "time_reached_s": float(time_reached),
+        **({"reason": reason} if reason else {}),
+        **({"traceback": traceback} if traceback else {}),
+    }
 
 
 def package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
+
     try:
         return version("acms-fmu")
     except PackageNotFoundError:  # a source tree that is not installed
         from .. import __version__
+
         return __version__
 
 
 # --- first run: numba compiles the kernels ------------------------------------------------
+
 
 def kernels_cached() -> bool:
     """Whether numba's on-disk cache holds compiled kernels (the first run compiles them):
@@ -367,6 +388,7 @@ def kernels_cached() -> bool:
     import os
 
     from ..model import kernels
+
     custom = os.environ.get("NUMBA_CACHE_DIR")
     if custom:
         return any(Path(custom).rglob("step.*.nbc"))  # compiled code (an index .nbi may be a flush's)
@@ -380,13 +402,23 @@ COMPILING_TICK_S = 10.0
 #: NUMBA_CACHE_DIR an empty folder) of ``acms demo --duration 0.5`` (24 s: the plant) and
 #: ``acms simulate helix --duration 1`` (63 s: the compiled closed loop) on the 2-core machine,
 #: rounded up; a busy machine takes longer in wall time (138 s for the second at load 5)
-COMPILE_ESTIMATE_S = {"plant": 30.0, "python loop": 40.0, "compiled loop": 70.0,
-                      # the plant's and the controller's FMU, first instantiations (docs/fmus.md: 14 + 17 s)
-                      "fmus": 30.0}
+COMPILE_ESTIMATE_S = {
+    "plant": 30.0,
+    "python loop": 40.0,
+    "compiled loop": 70.0,
+    # the plant's and the controller's FMU, first instantiations (docs/fmus.md: 14 + 17 s)
+    "fmus": 30.0,
+}
 
 
-def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabled: bool = True,
-                     about_s: float = COMPILE_ESTIMATE_S["compiled loop"], cold: bool | None = None):
+def compiling_notice(
+    warm_up,
+    stream=None,
+    tick: float = COMPILING_TICK_S,
+    enabled: bool = True,
+    about_s: float = COMPILE_ESTIMATE_S["compiled loop"],
+    cold: bool | None = None,
+):
     """Run warm_up() and return what it returns; on a cold cache say first that the model's
     kernels are being compiled and about how long that takes (``about_s``,
     :data:`~acms_fmu.sim.output.COMPILE_ESTIMATE_S`), put a dot every ``tick`` seconds while they are, and say how
@@ -399,8 +431,9 @@ def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabl
     stream = sys.stderr if stream is None else stream
     if not enabled or not (not kernels_cached() if cold is None else cold):
         return warm_up()
-    stream.write(f"acms: compiling the model's kernels for this machine, about {about_s:.0f} s, once "
-                 "(cached for later runs) ...")
+    stream.write(
+        f"acms: compiling the model's kernels for this machine, about {about_s:.0f} s, once (cached for later runs) ..."
+    )
     stream.flush()
     t0 = time.perf_counter()
     done = threading.Event()
@@ -409,6 +442,7 @@ def compiling_notice(warm_up, stream=None, tick: float = COMPILING_TICK_S, enabl
         while not done.wait(tick):
             stream.write(".")
             stream.flush()
+
     ticker = threading.Thread(target=dots, daemon=True)
     ticker.start()
     try:

@@ -1,5 +1,6 @@
 """Closed-loop run records: the time-series columns, the metrics and the plots that
 mirror the paper's Figures 4-12. Shared by the in-process runner and the FMU master."""
+
 from __future__ import annotations
 
 import os
@@ -18,8 +19,15 @@ STATE = COORDINATE_NAMES  # x y z roll pitch yaw ux uy
 
 #: every file a run writes into its output folder (replay.html: the viewer's, ACMS.ssp: a
 #: cosim run with another controller FMU); an earlier run's are removed before a run writes
-RUN_OUTPUTS = ("timeseries.csv", "metrics.json", "scenario.toml", *(f"{n}.png" for n in FIGURE_NAMES),
-               f"{CONTACT_FIGURE}.png", "replay.html", "ACMS.ssp")
+RUN_OUTPUTS = (
+    "timeseries.csv",
+    "metrics.json",
+    "scenario.toml",
+    *(f"{n}.png" for n in FIGURE_NAMES),
+    f"{CONTACT_FIGURE}.png",
+    "replay.html",
+    "ACMS.ssp",
+)
 
 
 def clear_outputs(out_dir: Path) -> None:
@@ -40,11 +48,21 @@ def higher_modes(modes: int) -> list[str]:
 def columns(n_rotors: int, modes: int = 1) -> list[str]:
     """Header of ``timeseries.csv`` (SI units: m, rad, N, N m); a modal plant's higher modes
     (:func:`higher_modes`) at the end."""
-    return (["t"] + list(STATE) + [f"{n}_dot" for n in STATE] + ["q1", "q2"]
-            + [f"{n}_ref" for n in STATE] + ["q1_ref", "q2_ref"] + [f"e_{n}" for n in STATE]
-            + ["tip_x", "tip_y", "tip_z"] + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
-            + [f"tension_{i}" for i in range(1, 4)] + [f"delta_{n}" for n in STATE]
-            + ["thrust_saturated", "tension_clipped"] + higher_modes(modes))
+    return (
+        ["t"]
+        + list(STATE)
+        + [f"{n}_dot" for n in STATE]
+        + ["q1", "q2"]
+        + [f"{n}_ref" for n in STATE]
+        + ["q1_ref", "q2_ref"]
+        + [f"e_{n}" for n in STATE]
+        + ["tip_x", "tip_y", "tip_z"]
+        + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
+        + [f"tension_{i}" for i in range(1, 4)]
+        + [f"delta_{n}" for n in STATE]
+        + ["thrust_saturated", "tension_clipped"]
+        + higher_modes(modes)
+    )
 
 
 #: the tip's contact columns (world force, N; penetration, m; slip speed, m/s: ``kernels.contact``),
@@ -64,10 +82,18 @@ def arm_angles(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def raw_columns(n_rotors: int, modes: int = 1) -> list[str]:
     """What a runner records per step (the rest of :func:`columns` is derived at the end); a
     modal plant's higher modes at the end, from ``len(raw_columns(n_rotors))`` on."""
-    return (["t"] + list(STATE) + [f"{n}_dot" for n in STATE] + ["tip_x", "tip_y", "tip_z"]
-            + [f"{n}_ref" for n in STATE] + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
-            + [f"tension_{i}" for i in range(1, 4)] + [f"delta_{n}" for n in STATE]
-            + ["thrust_saturated", "tension_clipped"] + higher_modes(modes))
+    return (
+        ["t"]
+        + list(STATE)
+        + [f"{n}_dot" for n in STATE]
+        + ["tip_x", "tip_y", "tip_z"]
+        + [f"{n}_ref" for n in STATE]
+        + [f"thrust_{i}" for i in range(1, n_rotors + 1)]
+        + [f"tension_{i}" for i in range(1, 4)]
+        + [f"delta_{n}" for n in STATE]
+        + ["thrust_saturated", "tension_clipped"]
+        + higher_modes(modes)
+    )
 
 
 class RawLayout(NamedTuple):
@@ -88,8 +114,18 @@ class RawLayout(NamedTuple):
 def raw_layout(n_rotors: int) -> RawLayout:
     """The offsets of :func:`raw_columns` by quantity (read off the names: one layout)."""
     names = raw_columns(n_rotors)
-    first = ("t", "x", "x_dot", "tip_x", "x_ref", "thrust_1", "tension_1", "delta_x", "thrust_saturated",
-             "tension_clipped")
+    first = (
+        "t",
+        "x",
+        "x_dot",
+        "tip_x",
+        "x_ref",
+        "thrust_1",
+        "tension_1",
+        "delta_x",
+        "thrust_saturated",
+        "tension_clipped",
+    )
     return RawLayout(*(names.index(n) for n in first))
 
 
@@ -121,15 +157,26 @@ class Recorder:
     #: every k-th row, drawn as dots
     FIGURE_SAMPLES = 20_000
 
-    def __init__(self, n_rotors: int, steps: int | None = None, modes: int = 1, memory_rows: int | None = None,
-                 spool_dir: Path | None = None, contact=None, wind=None):
+    def __init__(
+        self,
+        n_rotors: int,
+        steps: int | None = None,
+        modes: int = 1,
+        memory_rows: int | None = None,
+        spool_dir: Path | None = None,
+        contact=None,
+        wind=None,
+    ):
         #: the model's ``contact(xi, xi_dot)`` when the plant has surfaces: CONTACT_COLUMNS derived from the state
         self.contact = contact
         #: the run's ``WindField`` when it has wind: WIND_COLUMNS, the wind of each row's step (made again
         #: from its seed, not stored: a row's step is its time over the field's dt)
         self.wind = wind if wind is not None and not wind.settings.still else None
-        self.names = (columns(n_rotors, modes) + (list(CONTACT_COLUMNS) if contact is not None else [])
-                      + (list(WIND_COLUMNS) if self.wind is not None else []))
+        self.names = (
+            columns(n_rotors, modes)
+            + (list(CONTACT_COLUMNS) if contact is not None else [])
+            + (list(WIND_COLUMNS) if self.wind is not None else [])
+        )
         self._coordinates = list(STATE) + list(higher_mode_names(modes))
         self.raw_names = raw_columns(n_rotors, modes)
         self.memory_rows = int(memory_rows or self.MEMORY_ROWS)
@@ -144,6 +191,7 @@ class Recorder:
     def _spill(self) -> None:
         """The rows in memory to the end of the spool file."""
         import tempfile
+
         if self._spool is None:
             self._spool = tempfile.TemporaryFile(prefix="acms_rows_", dir=self._spool_dir)
         self._spool.seek(0, 2)
@@ -161,12 +209,20 @@ class Recorder:
         row = self._next_row()
         o = self.layout
         row[o.t] = t
-        row[o.xi:o.xi + 8], row[o.xi_dot:o.xi_dot + 8], row[o.tip:o.tip + 3], row[o.xi_d:o.xi_d + 8] = \
-            xi[:8], xi_dot[:8], tip, xi_d
+        row[o.xi : o.xi + 8], row[o.xi_dot : o.xi_dot + 8], row[o.tip : o.tip + 3], row[o.xi_d : o.xi_d + 8] = (
+            xi[:8],
+            xi_dot[:8],
+            tip,
+            xi_d,
+        )
         extra = len(xi) - 8
-        row[self.higher_modes:self.higher_modes + extra] = xi[8:]
-        row[self.higher_modes + extra:self.higher_modes + 2 * extra] = xi_dot[8:]
-        row[o.thrust:o.tension], row[o.tension:o.delta], row[o.delta:o.thrust_saturated] = thrusts, tensions, delta
+        row[self.higher_modes : self.higher_modes + extra] = xi[8:]
+        row[self.higher_modes + extra : self.higher_modes + 2 * extra] = xi_dot[8:]
+        row[o.thrust : o.tension], row[o.tension : o.delta], row[o.delta : o.thrust_saturated] = (
+            thrusts,
+            tensions,
+            delta,
+        )
         row[o.thrust_saturated], row[o.tension_clipped] = float(saturated), float(clipped)
 
     def add_rows(self, block: np.ndarray) -> None:
@@ -353,8 +409,11 @@ def force_metrics(tab: dict[str, np.ndarray], task, transient: float) -> dict:
         return {"force_rms_error_n": None, "force_max_error_n": None, "contact_lost_s": None}
     error = lam[window] - f_d[window]
     step = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    return {"force_rms_error_n": float(np.sqrt(np.mean(error ** 2))), "force_max_error_n": float(np.max(np.abs(error))),
-            "contact_lost_s": float(np.count_nonzero((lam <= 0.0) & window & (f_d > touch)) * step)}
+    return {
+        "force_rms_error_n": float(np.sqrt(np.mean(error**2))),
+        "force_max_error_n": float(np.max(np.abs(error))),
+        "contact_lost_s": float(np.count_nonzero((lam <= 0.0) & window & (f_d > touch)) * step),
+    }
 
 
 class _Window:
@@ -377,9 +436,11 @@ class _Window:
     def _add(self, tab: dict[str, np.ndarray], transient: float) -> None:
         t = tab["t"]
         w = t >= transient - 1e-9
-        errors = {"position": np.column_stack([tab[f"e_{n}"][w] for n in "xyz"]),
-                  "attitude": np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ATTITUDE_NAMES]),
-                  "arm": np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])])}
+        errors = {
+            "position": np.column_stack([tab[f"e_{n}"][w] for n in "xyz"]),
+            "attitude": np.column_stack([wrap(tab[f"e_{n}"][w]) for n in ATTITUDE_NAMES]),
+            "arm": np.column_stack([tab["q1"][w] - tab["q1_ref"][w], wrap(tab["q2"][w] - tab["q2_ref"][w])]),
+        }
         thrusts = np.column_stack([tab[n] for n in tab if n.startswith("thrust_") and n[7:].isdigit()])
         tensions = np.column_stack([tab[f"tension_{i}"] for i in range(1, 4)])
         span = lambda old, a: (np.minimum(old[0], a.min()), np.maximum(old[1], a.max()))
@@ -388,8 +449,10 @@ class _Window:
             for kind, e in errors.items():
                 self.square[kind] = self.square.get(kind, 0.0) + np.sum(e**2, axis=0)
                 self.peak[kind] = np.maximum(self.peak.get(kind, -np.inf), np.max(np.abs(e), axis=0))
-            self.thrust_window, self.tension_window = span(self.thrust_window, thrusts[w]), span(self.tension_window,
-                                                                                                 tensions[w])
+            self.thrust_window, self.tension_window = (
+                span(self.thrust_window, thrusts[w]),
+                span(self.tension_window, tensions[w]),
+            )
             self.tension_peak = np.maximum(self.tension_peak, np.max(tensions[w], axis=0))
             self.n += int(np.count_nonzero(w))
         self.saturated += float(np.sum(tab["thrust_saturated"]))
@@ -398,16 +461,24 @@ class _Window:
         self.t_end = float(t[-1])
 
 
-def write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None = None,
-                  scenario=None, subtitle: str = "") -> list[Path]:
+def write_outputs(
+    out_dir: Path,
+    recorder: Recorder,
+    metrics: dict,
+    title: str,
+    transient: float | None = None,
+    scenario=None,
+    subtitle: str = "",
+) -> list[Path]:
     """See ``_write_outputs``; a scenario's force task (``Scenario.force_task``) adds the
     contact figure's setpoint."""
     task = scenario.force_task() if scenario is not None else None
     return _write_outputs(out_dir, recorder, metrics, title, transient, scenario, subtitle, task)
 
 
-def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None,
-                   scenario, subtitle: str, task) -> list[Path]:
+def _write_outputs(
+    out_dir: Path, recorder: Recorder, metrics: dict, title: str, transient: float | None, scenario, subtitle: str, task
+) -> list[Path]:
     """timeseries.csv, metrics.json (with the package version), the resolved scenario.toml
     (when a scenario is given) and the figures; a run that recorded no row gets its CSV
     header and metrics only. An earlier run's outputs in out_dir are removed first
@@ -420,8 +491,13 @@ def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str,
     metrics.setdefault("acms_version", package_version())
     paths = [recorder.write(out_dir / "timeseries.csv"), write_json(out_dir / "metrics.json", metrics)]
     if scenario is not None:
-        paths.append(write_text(out_dir / "scenario.toml", f"# {scenario.name} as run (acms {metrics['acms_version']}): "
-                                f"every setting, after --set\n" + scenario.to_toml()))
+        paths.append(
+            write_text(
+                out_dir / "scenario.toml",
+                f"# {scenario.name} as run (acms {metrics['acms_version']}): "
+                f"every setting, after --set\n" + scenario.to_toml(),
+            )
+        )
     if recorder.k:
         if metrics.get("status", "completed") != "completed":
             note = f"{metrics['status']} at t = {metrics['time_reached_s']:g} s"
@@ -434,8 +510,15 @@ def _write_outputs(out_dir: Path, recorder: Recorder, metrics: dict, title: str,
     return paths
 
 
-def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, transient: float,
-                       subtitle: str, task=None, limits: dict | None = None) -> list[Path]:
+def draw_figures_apart(
+    tab: dict[str, np.ndarray],
+    out_dir: Path,
+    title: str,
+    transient: float,
+    subtitle: str,
+    task=None,
+    limits: dict | None = None,
+) -> list[Path]:
     """:func:`~acms_fmu.sim.figures.plot_all` in a child process (``python -m acms_fmu.sim.figures``), so
     that matplotlib's import and its rasteriser's memory never join the simulation's: the
     process that simulated stays in its own memory, however long the run. The table goes
@@ -450,16 +533,29 @@ def draw_figures_apart(tab: dict[str, np.ndarray], out_dir: Path, title: str, tr
     try:
         save_table(tab, table, task)
         # --opt=value: a title or subtitle that starts with "-" is not taken for an option
-        done = subprocess.run([sys.executable, "-m", "acms_fmu.sim.figures", str(table), str(out_dir), f"--title={title}",
-                               f"--transient={float(transient)!r}", f"--subtitle={subtitle}",
-                               *(a for name, v in (limits or {}).items() if v is not None
-                                 for a in ("--limit", f"{name}={float(v)!r}"))],
-                              capture_output=True, text=True)
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "acms_fmu.sim.figures",
+                str(table),
+                str(out_dir),
+                f"--title={title}",
+                f"--transient={float(transient)!r}",
+                f"--subtitle={subtitle}",
+                *(
+                    a
+                    for name, v in (limits or {}).items()
+                    if v is not None
+                    for a in ("--limit", f"{name}={float(v)!r}")
+                ),
+            ],
+            capture_output=True,
+            text=True,
+        )
     finally:
         table.unlink(missing_ok=True)
     if done.returncode != 0:
         lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
         raise RuntimeError(f"drawing the figures failed: {lines[-1] if lines else f'exit {done.returncode}'}")
     return [out_dir / f"{name}.png" for name in figure_names(tab)]
-
-

@@ -8,6 +8,7 @@ on), which flies it with :func:`~acms_fmu.sim.simulate.run_closed_loop` and writ
 with :func:`~acms_fmu.sim.report.write_outputs`: ``run("helix", out=DIR).series`` equals
 ``acms simulate helix --out DIR``'s ``timeseries.csv``, and so does ``load_run(DIR).series``.
 """
+
 from __future__ import annotations
 
 import functools
@@ -74,10 +75,12 @@ class Run:
         names = names or ("e_x", "e_y", "e_z")
         missing = [n for n in names if n not in self.columns]
         if missing:
-            raise ParameterError(f"plot: no column {', '.join(map(repr, missing))}; the columns are "
-                                 f"{', '.join(self.columns)}")
+            raise ParameterError(
+                f"plot: no column {', '.join(map(repr, missing))}; the columns are {', '.join(self.columns)}"
+            )
         if ax is None:
             import matplotlib.pyplot as plt
+
             ax = plt.figure().add_subplot()
         t = self.columns["t"]
         for name in names:
@@ -117,8 +120,10 @@ def _plant_settings(plant) -> tuple[dict[str, Any], str | Path | None]:
         return _flat("plant", plant.to_dict()), None
     if isinstance(plant, dict):
         return _flat("plant", plant), None
-    raise ParameterError(f"plant = {plant!r} is invalid: must be ACMSParams, a parameter file or a dict of "
-                         f"parameters by dotted name ({{'arm.length': 0.6}})")
+    raise ParameterError(
+        f"plant = {plant!r} is invalid: must be ACMSParams, a parameter file or a dict of "
+        f"parameters by dotted name ({{'arm.length': 0.6}})"
+    )
 
 
 def _controller_setting(controller) -> tuple[dict[str, Any], Any]:
@@ -135,19 +140,34 @@ def _controller_setting(controller) -> tuple[dict[str, Any], Any]:
         except ParameterError:
             found = None
         if found is not controller:
-            raise ParameterError(f"controller = {controller!r}: the class cannot be found again by its name "
-                                 f"{spec!r} (defined inside a function?); pass an instance instead")
+            raise ParameterError(
+                f"controller = {controller!r}: the class cannot be found again by its name "
+                f"{spec!r} (defined inside a function?); pass an instance instead"
+            )
         load_controller_class(spec, "controller")
         return {"controller.class": spec}, None
     if callable(getattr(controller, "update", None)):
         return {}, controller
-    raise ParameterError(f"controller = {controller!r} is invalid: must be a controller class, an instance (with "
-                         f"update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)) or \"module:Class\"")
+    raise ParameterError(
+        f"controller = {controller!r} is invalid: must be a controller class, an instance (with "
+        f'update(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot, dt)) or "module:Class"'
+    )
 
 
-def run(scenario: str | Path | Scenario = "helix", *, controller=None, plant=None, settings: dict | None = None,
-        out: str | Path | None = None, force: bool = False, progress: bool | None = None,
-        title: str | None = None, subtitle: str = "", started=None, **overrides: Any) -> Run:
+def run(
+    scenario: str | Path | Scenario = "helix",
+    *,
+    controller=None,
+    plant=None,
+    settings: dict | None = None,
+    out: str | Path | None = None,
+    force: bool = False,
+    progress: bool | None = None,
+    title: str | None = None,
+    subtitle: str = "",
+    started=None,
+    **overrides: Any,
+) -> Run:
     """Fly a scenario in process (the compiled loop for the built-in controller, the Python
     loop for one of yours) and return its :class:`Run`.
 
@@ -185,26 +205,34 @@ def run(scenario: str | Path | Scenario = "helix", *, controller=None, plant=Non
     values.update(controller_values)
     if isinstance(scenario, Scenario):
         if values or params_file is not None:
-            raise ParameterError(f"scenario = {scenario.name!r} is already built: settings, plant and a controller "
-                                 f"class apply to a scenario by name or file")
+            raise ParameterError(
+                f"scenario = {scenario.name!r} is already built: settings, plant and a controller "
+                f"class apply to a scenario by name or file"
+            )
         built = scenario
     else:
-        built = load_scenario(str(scenario), [f"{key}={_toml(value, key)}" for key, value in values.items()],
-                              params_file)
+        built = load_scenario(
+            str(scenario), [f"{key}={_toml(value, key)}" for key, value in values.items()], params_file
+        )
     checked = None
     if instance is not None:
         label = f"{type(instance).__module__}:{type(instance).__qualname__}"
         built = replace(built, controller_class=label, controller_options={})
-        checked = CheckedController(instance, built.nominal_params().rotors.count, "controller",
-                                    Watchdog(built.controller_time_limit, "controller.time_limit"))
+        checked = CheckedController(
+            instance,
+            built.nominal_params().rotors.count,
+            "controller",
+            Watchdog(built.controller_time_limit, "controller.time_limit"),
+        )
     folder = None
     if out is not None:
         folder, _ = run_folder(out, out, force, names=("out =", "force=True"))
     rec, metrics = run_closed_loop(built, progress=progress, started=started, controller=checked)
     files = []
     if folder is not None:
-        files = write_outputs(folder, rec, metrics, title or built.name, transient=built.transient, scenario=built,
-                              subtitle=subtitle)
+        files = write_outputs(
+            folder, rec, metrics, title or built.name, transient=built.transient, scenario=built, subtitle=subtitle
+        )
     return Run(metrics, built.to_toml(), folder, files, table=rec.table)
 
 
@@ -218,8 +246,9 @@ def load_run(folder: str | Path) -> Run:
     metrics_file, scenario_file = folder / "metrics.json", folder / "scenario.toml"
     metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
     scenario = scenario_file.read_text() if scenario_file.is_file() else ""
-    return Run(metrics, scenario, folder, sorted(p for p in folder.iterdir() if p.is_file()),
-               table=lambda: read_csv(csv))
+    return Run(
+        metrics, scenario, folder, sorted(p for p in folder.iterdir() if p.is_file()), table=lambda: read_csv(csv)
+    )
 
 
 __all__ = ["Run", "load_run", "run"]

@@ -29,6 +29,7 @@ TOML values): ``--set duration=10 --set uncertainty.uav_mass_scale=1.2
 --set plant.arm.length=0.6 --set controller.adaptation=false``. Booleans are TOML's
 ``true`` and ``false`` exactly; numbers are never booleans.
 """
+
 from __future__ import annotations
 
 import copy
@@ -57,8 +58,22 @@ from ..control.trajectories import TRAJECTORIES, make_trajectory
 from ..validation import is_finite_number, is_integer
 
 SCENARIOS = ("helix", "infinity", "hover-gust", "helix-turbulence", "wall-push", "pick-and-place")
-_TOP = {"name", "description", "duration", "step", "transient", "trajectory", "initial", "plant", "integrator",
-        "controller", "uncertainty", "wind", "world", "events"}
+_TOP = {
+    "name",
+    "description",
+    "duration",
+    "step",
+    "transient",
+    "trajectory",
+    "initial",
+    "plant",
+    "integrator",
+    "controller",
+    "uncertainty",
+    "wind",
+    "world",
+    "events",
+}
 _TABLES = ("trajectory", "initial", "integrator", "controller", "uncertainty")
 _UNCERTAINTY = {"uav_mass_scale", "uav_inertia_scale", "arm_mass_scale"}
 _INITIAL = {"position", "attitude", "q1", "q2"}
@@ -66,7 +81,6 @@ _INITIAL = {"position", "attitude", "q1", "q2"}
 #: overflowed the compiled loop's step counter (duration 1e300 s) or divided by zero (step 5e-324 s)
 MAX_STEPS = 10**9
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
-
 
 
 def _shown(v) -> str:
@@ -82,8 +96,10 @@ def trajectory_keys() -> list[tuple[str, str, str, str]]:
     """The ``trajectory.*`` rows of :data:`KEYS`, from the trajectory registry."""
     rows = [("trajectory.kind", "", '"hover"', " | ".join(TRAJECTORIES))]
     for kind, cls in TRAJECTORIES.items():
-        rows += [(f"trajectory.{f.name}", f.metadata["unit"], _shown(f.default), f"{kind}: {f.metadata['description']}")
-                 for f in dataclasses.fields(cls)]
+        rows += [
+            (f"trajectory.{f.name}", f.metadata["unit"], _shown(f.default), f"{kind}: {f.metadata['description']}")
+            for f in dataclasses.fields(cls)
+        ]
     return rows
 
 
@@ -95,63 +111,129 @@ KEYS: list[tuple[str, str, str, str]] = [
     ("duration", "s", "10.0", "simulated time, > 0"),
     ("step", "s", "0.01", "control and communication step, > 0 and <= duration"),
     ("transient", "s", "0.0", "start of the run left out of the metrics, >= 0"),
-    ("plant", "", "{} (the defaults of acms params)",
-     "physical parameters: a parameter file (path relative to the scenario file) or a table "
-     "[plant.SECTION] of overrides, e.g. plant.arm.length = 0.6 (m)"),
+    (
+        "plant",
+        "",
+        "{} (the defaults of acms params)",
+        "physical parameters: a parameter file (path relative to the scenario file) or a table "
+        "[plant.SECTION] of overrides, e.g. plant.arm.length = 0.6 (m)",
+    ),
     *trajectory_keys(),
     ("initial.position", "m", "[0, 0, 0]", "UAV position at t = 0 (at rest)"),
     ("initial.attitude", "rad", "[0, 0, 0]", "roll, pitch, yaw at t = 0"),
     ("initial.q1, initial.q2", "rad", "0, 0", "arm bending angle and direction at t = 0"),
-    ("integrator.method", "", '"rk4"; "genalpha" for a modal plant',
-     "rk4 | dopri5 | ros2 | genalpha; ros2 and genalpha only for a modal plant (plant.arm.modes > 1 or "
-     "plant.arm.routing = \"disks\"), dopri5 only for a one-section plant"),
+    (
+        "integrator.method",
+        "",
+        '"rk4"; "genalpha" for a modal plant',
+        "rk4 | dopri5 | ros2 | genalpha; ros2 and genalpha only for a modal plant (plant.arm.modes > 1 or "
+        'plant.arm.routing = "disks"), dopri5 only for a one-section plant',
+    ),
     ("integrator.max_step", "s", "0.01", "longest internal step, > 0"),
     ("integrator.rtol, integrator.atol", "", "1e-8, 1e-10", "dopri5 tolerances, > 0"),
-    ("integrator.rho_inf", "", "0.5", "genalpha: spectral radius at infinite frequency, in [0.05, 1] (1: no "
-     "numerical dissipation)"),
-    ("integrator.newton_tol", "", "1e-6", "genalpha: Newton tolerance, relative to a sub-step's position "
-     "increment, > 0"),
+    (
+        "integrator.rho_inf",
+        "",
+        "0.5",
+        "genalpha: spectral radius at infinite frequency, in [0.05, 1] (1: no numerical dissipation)",
+    ),
+    (
+        "integrator.newton_tol",
+        "",
+        "1e-6",
+        "genalpha: Newton tolerance, relative to a sub-step's position increment, > 0",
+    ),
     ("integrator.max_substeps", "", "100000", "internal steps one communication step may take (more: refused), >= 1"),
-    ("controller.bandwidth", "rad/s", "[4, 4, 4, 12, 12, 12, 6, 6]; arm 3, 3 for a modal plant", f"closed-loop bandwidths, {_EIGHT}, > 0"),
+    (
+        "controller.bandwidth",
+        "rad/s",
+        "[4, 4, 4, 12, 12, 12, 6, 6]; arm 3, 3 for a modal plant",
+        f"closed-loop bandwidths, {_EIGHT}, > 0",
+    ),
     ("controller.lam", "1/s", "[] (from bandwidth)", f"Lambda of eq. 37, {_EIGHT}, > 0, or []"),
     ("controller.kp", "N/m, N m/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
     ("controller.kv", "N s/m, N m s/rad", "[] (from bandwidth)", f"{_EIGHT}, > 0, or []"),
     ("controller.k_pi", "", "[] (from bandwidth)", f"adaptation gain of eq. 40, {_EIGHT}, > 0, or []"),
     ("controller.delta_max", "N, N m", "[17, 17, 17, 2, 2, 2, 0.1, 0.1]", f"adaptation bounds, {_EIGHT}, > 0"),
     ("controller.adaptation", "", "true", "true | false (TOML booleans exactly)"),
-    ("controller.arm_stiffness_at_reference", "", "false; true for a modal plant",
-     "true: the arm's elastic term of eq. 39 at the reference and the arm's k_pi raised by its stiffness "
-     "(docs/model.md); a modal plant's controller also gets the arm bandwidth 3 rad/s unless bandwidth is set"),
+    (
+        "controller.arm_stiffness_at_reference",
+        "",
+        "false; true for a modal plant",
+        "true: the arm's elastic term of eq. 39 at the reference and the arm's k_pi raised by its stiffness "
+        "(docs/model.md); a modal plant's controller also gets the arm bandwidth 3 rad/s unless bandwidth is set",
+    ),
     ("controller.tendon_rule", "", '"force-sector"', "force-sector | table2"),
-    ("controller.class", "", '"" (the built-in ASMC)',
-     'your controller, "package.module:Class" (acms_fmu.control.interfaces); the keys above then do not apply'),
+    (
+        "controller.class",
+        "",
+        '"" (the built-in ASMC)',
+        'your controller, "package.module:Class" (acms_fmu.control.interfaces); the keys above then do not apply',
+    ),
     ("controller.options", "", "{}", "keyword arguments of that class: Class(nominal, **options)"),
-    ("controller.time_limit", "s", toml_format.toml_value(DEFAULT_TIME_LIMIT_S),
-     "longest one call of that class's code may take (its constructor, update), in process and in its FMU "
-     "(acms build-controller-fmu); a call that takes longer ends the run at the last good step, > 0"),
-    ("trajectory.class", "", '"" (trajectory.kind)',
-     'your trajectory, "package.module:Class"; trajectory.kind and its keys then do not apply'),
+    (
+        "controller.time_limit",
+        "s",
+        toml_format.toml_value(DEFAULT_TIME_LIMIT_S),
+        "longest one call of that class's code may take (its constructor, update), in process and in its FMU "
+        "(acms build-controller-fmu); a call that takes longer ends the run at the last good step, > 0",
+    ),
+    (
+        "trajectory.class",
+        "",
+        '"" (trajectory.kind)',
+        'your trajectory, "package.module:Class"; trajectory.kind and its keys then do not apply',
+    ),
     ("trajectory.options", "", "{}", "keyword arguments of that class: Class(**options)"),
     ("uncertainty.uav_mass_scale", "", "1.0", "controller's UAV mass / the plant's, > 0"),
     ("uncertainty.uav_inertia_scale", "", "1.0", "controller's UAV inertia / the plant's, > 0"),
     ("uncertainty.arm_mass_scale", "", "1.0", "controller's arm mass / the plant's, > 0"),
-    ("world.surfaces", "", "[] (none)", "[[world.surfaces]] tables the arm tip touches: kind = plane, box or "
-     "cylinder, center (m, world), normal (plane), size (box edges along x y z, m), axis, radius, length "
-     "(cylinder, m); the contact law is plant.contact.* (docs/model.md 5.8)"),
-    ("events", "", "[] (none)", "[[events]] at = t (s), grasp = m (kg): from the first step at or after t the "
-     "arm tip carries a payload of m kg (0 releases it)"),
-    ("wind.mean", "m/s", "[0, 0, 0]", "constant wind velocity, world x y z (east, north, up), each within +-100; "
-     "the air's forces need drag coefficients (plant.uav.frontal_area, plant.rotors.drag_coefficient, "
-     "plant.arm.drag_coefficient)"),
+    (
+        "world.surfaces",
+        "",
+        "[] (none)",
+        "[[world.surfaces]] tables the arm tip touches: kind = plane, box or "
+        "cylinder, center (m, world), normal (plane), size (box edges along x y z, m), axis, radius, length "
+        "(cylinder, m); the contact law is plant.contact.* (docs/model.md 5.8)",
+    ),
+    (
+        "events",
+        "",
+        "[] (none)",
+        "[[events]] at = t (s), grasp = m (kg): from the first step at or after t the "
+        "arm tip carries a payload of m kg (0 releases it)",
+    ),
+    (
+        "wind.mean",
+        "m/s",
+        "[0, 0, 0]",
+        "constant wind velocity, world x y z (east, north, up), each within +-100; "
+        "the air's forces need drag coefficients (plant.uav.frontal_area, plant.rotors.drag_coefficient, "
+        "plant.arm.drag_coefficient)",
+    ),
     ("wind.gust.amplitude", "m/s", "[0, 0, 0]", "1-cosine gust's peak (MIL-F-8785C), world x y z"),
-    ("wind.gust.start, wind.gust.rise, wind.gust.hold", "s", "0, 1, 0",
-     "when the gust starts, how long it rises (1 - cos) / 2 to its peak, and how long it holds before it falls as "
-     "it rose; >= 0 (rise > 0)"),
-    ("wind.turbulence.intensity", "m/s", "0 (none)", "Dryden turbulence (MIL-HDBK-1797), rms of the horizontal "
-     "components sigma_u = sigma_v (the vertical's from the height), 0..100"),
+    (
+        "wind.gust.start, wind.gust.rise, wind.gust.hold",
+        "s",
+        "0, 1, 0",
+        "when the gust starts, how long it rises (1 - cos) / 2 to its peak, and how long it holds before it falls as "
+        "it rose; >= 0 (rise > 0)",
+    ),
+    (
+        "wind.turbulence.intensity",
+        "m/s",
+        "0 (none)",
+        "Dryden turbulence (MIL-HDBK-1797), rms of the horizontal "
+        "components sigma_u = sigma_v (the vertical's from the height), 0..100",
+    ),
     ("wind.turbulence.height", "m", "10", "height that sets the scale lengths and sigma_w, 3.05..304.8"),
-    ("wind.turbulence.airspeed", "m/s", "0 (the mean wind's speed)", "speed that carries the turbulence past the "
-     "vehicle (frozen turbulence); > 0 or a mean wind is needed with turbulence"),
+    (
+        "wind.turbulence.airspeed",
+        "m/s",
+        "0 (the mean wind's speed)",
+        "speed that carries the turbulence past the "
+        "vehicle (frozen turbulence); > 0 or a mean wind is needed with turbulence",
+    ),
     ("wind.turbulence.seed", "", "0", "seed of the turbulence, an integer >= 0"),
 ]
 
@@ -208,8 +290,13 @@ class Scenario:
         if not self.controller_class:
             return AdaptiveSlidingModeController(self.nominal_params(), self.gains, self.tendon_rule)
         cls = load_controller_class(self.controller_class, "controller.class")
-        return make_controller(cls, self.nominal_params(), self.controller_options, "controller.class",
-                               Watchdog(self.controller_time_limit, "controller.time_limit"))
+        return make_controller(
+            cls,
+            self.nominal_params(),
+            self.controller_options,
+            "controller.class",
+            Watchdog(self.controller_time_limit, "controller.time_limit"),
+        )
 
     def force_task(self):
         """(normal, setpoint times s, forces N) of a contact-force controller's task
@@ -224,14 +311,16 @@ class Scenario:
         modal plant is of higher fidelity than the controller's model, as a real arm is."""
         u = {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0, **self.uncertainty}
         p = self.plant
-        return p.replace(**{
-            "arm.modes": 1,
-            "arm.routing": "continuous",
-            "uav.mass": p.uav.mass * u["uav_mass_scale"],
-            "uav.inertia": [i * u["uav_inertia_scale"] for i in p.uav.inertia],
-            "arm.density": p.arm.density * u["arm_mass_scale"],
-            "arm.disk_mass": p.arm.disk_mass * u["arm_mass_scale"],
-        })
+        return p.replace(
+            **{
+                "arm.modes": 1,
+                "arm.routing": "continuous",
+                "uav.mass": p.uav.mass * u["uav_mass_scale"],
+                "uav.inertia": [i * u["uav_inertia_scale"] for i in p.uav.inertia],
+                "arm.density": p.arm.density * u["arm_mass_scale"],
+                "arm.disk_mass": p.arm.disk_mass * u["arm_mass_scale"],
+            }
+        )
 
     def resolved(self) -> dict:
         """Every setting as run, defaults included: loading this gives the same scenario."""
@@ -247,14 +336,16 @@ class Scenario:
         if self.controller_class or self.controller_time_limit != DEFAULT_TIME_LIMIT_S:
             controller["time_limit"] = self.controller_time_limit  # (the built-in runs no user code)
         return {
-            "name": self.name, "description": self.description, "duration": self.duration, "step": self.step,
+            "name": self.name,
+            "description": self.description,
+            "duration": self.duration,
+            "step": self.step,
             "transient": self.transient,
             "trajectory": trajectory,
             "initial": dict(self.initial),
             "integrator": dataclasses.asdict(self.integrator),
             "controller": controller,
-            "uncertainty": {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0,
-                            **self.uncertainty},
+            "uncertainty": {"uav_mass_scale": 1.0, "uav_inertia_scale": 1.0, "arm_mass_scale": 1.0, **self.uncertainty},
             "plant": self.plant.to_dict(),
             **({} if self.wind == WindSettings() else {"wind": wind_table(self.wind)}),
             **({"events": [{"at": k * self.step, "grasp": m} for k, m in self.events]} if self.events else {}),
@@ -316,7 +407,9 @@ def _plant_file(value: str, base: Path | None) -> dict:
     return read_toml(path, "parameter")
 
 
-def load_scenario(name_or_path: str, assignments: list[str] | None = None, params: str | Path | None = None) -> Scenario:
+def load_scenario(
+    name_or_path: str, assignments: list[str] | None = None, params: str | Path | None = None
+) -> Scenario:
     """A scenario by name or file, then ``params`` (a parameter file replacing the plant
     settings, as ``plant = "FILE"`` does), then the ``--set`` assignments."""
     path = scenario_path(name_or_path)
@@ -351,8 +444,10 @@ def _real(name: str, v) -> float:
 def _reals(name: str, v, n: int | None, allow_empty: bool = False) -> tuple[float, ...]:
     count = f"{n} numbers" if n else "numbers"
     if not isinstance(v, (list, tuple)) or (n is not None and len(v) != n and not (allow_empty and len(v) == 0)):
-        raise ParameterError(f"{name} = {shown(v)} is invalid: must be a list of {count}"
-                             + (" (or [] for the default)" if allow_empty else ""))
+        raise ParameterError(
+            f"{name} = {shown(v)} is invalid: must be a list of {count}"
+            + (" (or [] for the default)" if allow_empty else "")
+        )
     return tuple(_real(f"{name}[{i + 1}]", x) for i, x in enumerate(v))
 
 
@@ -378,11 +473,15 @@ def _table(data: dict, name: str) -> dict:
 def build_scenario(data: dict) -> Scenario:
     unknown = set(data) - _TOP
     if unknown:
-        raise ParameterError(f"unknown scenario setting(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP))}")
+        raise ParameterError(
+            f"unknown scenario setting(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP))}"
+        )
     name = _string("name", data.get("name", "scenario"))
     if not _NAME.fullmatch(name):
-        raise ParameterError(f"name = {name!r} is invalid: it names the output directory, so letters, digits, "
-                             "'.', '_' and '-' only, not starting with '.' or '-'")
+        raise ParameterError(
+            f"name = {name!r} is invalid: it names the output directory, so letters, digits, "
+            "'.', '_' and '-' only, not starting with '.' or '-'"
+        )
     description = _string("description", data.get("description", ""))
     duration = _number("duration", data.get("duration", 10.0))
     step = _number("step", data.get("step", 0.01))
@@ -390,8 +489,10 @@ def build_scenario(data: dict) -> Scenario:
     if step > duration:
         raise ParameterError(f"step = {step} is invalid: must not exceed duration = {duration}")
     if duration / step > MAX_STEPS:
-        raise ParameterError(f"duration / step = {duration:g} / {step:g} s is {duration / step:.3g} steps, more than "
-                             f"{MAX_STEPS:.0e}: give a shorter duration or a longer step")
+        raise ParameterError(
+            f"duration / step = {duration:g} / {step:g} s is {duration / step:.3g} steps, more than "
+            f"{MAX_STEPS:.0e}: give a shorter duration or a longer step"
+        )
     tables = {t: _table(data, t) for t in _TABLES}
     traj = tables["trajectory"] or {"kind": "hover"}
     traj_class, traj_options = _user_class(traj, "trajectory")
@@ -402,23 +503,32 @@ def build_scenario(data: dict) -> Scenario:
     for k, v in traj.items():
         if k != "kind":
             # a list's length is the trajectory's to check (3 for a position, up to 12 waypoints)
-            traj[k] = list(_reals(f"trajectory.{k}", v, None)) if isinstance(v, (list, tuple)) \
+            traj[k] = (
+                list(_reals(f"trajectory.{k}", v, None))
+                if isinstance(v, (list, tuple))
                 else _real(f"trajectory.{k}", v)
+            )
     make_trajectory(traj["kind"], **{k: v for k, v in traj.items() if k != "kind"})  # validates
     init = tables["initial"]
     bad = set(init) - _INITIAL
     if bad:
-        raise ParameterError(f"unknown initial setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_INITIAL))}")
+        raise ParameterError(
+            f"unknown initial setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_INITIAL))}"
+        )
     pos = _reals("initial.position", init.get("position", [0.0, 0.0, 0.0]), 3)
     if max(map(abs, pos)) > MAX_INITIAL_DISTANCE_M:
-        raise ParameterError(f"initial.position = {shown(list(pos))} is invalid: each coordinate must be within "
-                             f"+-{MAX_INITIAL_DISTANCE_M:.0e} m (the world frame is a flat local tangent plane)")
+        raise ParameterError(
+            f"initial.position = {shown(list(pos))} is invalid: each coordinate must be within "
+            f"+-{MAX_INITIAL_DISTANCE_M:.0e} m (the world frame is a flat local tangent plane)"
+        )
     att = _reals("initial.attitude", init.get("attitude", [0.0, 0.0, 0.0]), 3)
     q1, q2 = _real("initial.q1", init.get("q1", 0.0)), _real("initial.q2", init.get("q2", 0.0))
     plant_data = data.get("plant", {})
     if not isinstance(plant_data, dict):
-        raise ParameterError(f"plant = {shown(plant_data)} is invalid: must be a parameter file name or a table "
-                             "[plant.SECTION] of parameters")
+        raise ParameterError(
+            f"plant = {shown(plant_data)} is invalid: must be a parameter file name or a table "
+            "[plant.SECTION] of parameters"
+        )
     plant = ACMSParams.from_dict(with_world(plant_data, data.get("world", {})), prefix="plant.")
     # q1, q2 set mode 0 (the arm's mean curvature times its length: the tip angle of a planar
     # bend, as in the one-section model); a modal plant's higher modes start at zero
@@ -447,30 +557,54 @@ def build_scenario(data: dict) -> Scenario:
     known = set(ControllerGains.__dataclass_fields__)
     bad = set(ctrl) - known
     if bad:
-        raise ParameterError(f"unknown controller setting(s) {', '.join(sorted(bad))}; known: "
-                             f"{', '.join(sorted(known | {'tendon_rule', 'time_limit'}))}")
+        raise ParameterError(
+            f"unknown controller setting(s) {', '.join(sorted(bad))}; known: "
+            f"{', '.join(sorted(known | {'tendon_rule', 'time_limit'}))}"
+        )
     for k, v in ctrl.items():
-        ctrl[k] = _boolean(f"controller.{k}", v) if k in ("adaptation", "arm_stiffness_at_reference") else \
-            _reals(f"controller.{k}", v, 8, allow_empty=k in ("lam", "kp", "kv", "k_pi"))
+        ctrl[k] = (
+            _boolean(f"controller.{k}", v)
+            if k in ("adaptation", "arm_stiffness_at_reference")
+            else _reals(f"controller.{k}", v, 8, allow_empty=k in ("lam", "kp", "kv", "k_pi"))
+        )
     if plant.arm.modal:  # the modal plant's controller (asmc.MODAL_PLANT_GAINS), unless told otherwise
         ctrl = {**MODAL_PLANT_GAINS, **ctrl}
     gains = ControllerGains(**ctrl)
     unc = tables["uncertainty"]
     bad = set(unc) - _UNCERTAINTY
     if bad:
-        raise ParameterError(f"unknown uncertainty setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_UNCERTAINTY))}")
+        raise ParameterError(
+            f"unknown uncertainty setting(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(_UNCERTAINTY))}"
+        )
     for k, v in unc.items():
         unc[k] = _number(f"uncertainty.{k}", v)
     wind = build_wind(data.get("wind", {}))
     events = build_events(data.get("events", []), duration, step)
     if events and plant.arm.disk_count == 0 and not plant.arm.modal:
         raise ParameterError("events: a grasp needs a body at the tip (plant.arm.disk_count > 0)")
-    return Scenario(name=name, duration=duration, step=step, transient=transient,
-                    trajectory=traj, initial_xi=xi0, plant=plant, integrator=integrator, gains=gains,
-                    tendon_rule=rule, uncertainty=unc, description=description,
-                    source=data, initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
-                    controller_class=ctrl_class, controller_options=ctrl_options, trajectory_class=traj_class,
-                    trajectory_options=traj_options, controller_time_limit=time_limit, wind=wind, events=events)
+    return Scenario(
+        name=name,
+        duration=duration,
+        step=step,
+        transient=transient,
+        trajectory=traj,
+        initial_xi=xi0,
+        plant=plant,
+        integrator=integrator,
+        gains=gains,
+        tendon_rule=rule,
+        uncertainty=unc,
+        description=description,
+        source=data,
+        initial={"position": list(pos), "attitude": list(att), "q1": q1, "q2": q2},
+        controller_class=ctrl_class,
+        controller_options=ctrl_options,
+        trajectory_class=traj_class,
+        trajectory_options=traj_options,
+        controller_time_limit=time_limit,
+        wind=wind,
+        events=events,
+    )
 
 
 def build_events(table, duration: float, step: float) -> tuple:
@@ -499,7 +633,9 @@ def with_world(plant_data: dict, world) -> dict:
         raise ParameterError(f"world = {shown(world)} is invalid: must be a table [world]")
     bad = set(world) - {"surfaces"}
     if bad:
-        raise ParameterError(f"unknown world setting(s) {', '.join('world.' + b for b in sorted(bad))}; known: world.surfaces")
+        raise ParameterError(
+            f"unknown world setting(s) {', '.join('world.' + b for b in sorted(bad))}; known: world.surfaces"
+        )
     if "surfaces" not in world:
         return plant_data
     contact = plant_data.get("contact", {})
@@ -509,10 +645,16 @@ def with_world(plant_data: dict, world) -> dict:
 
 
 #: the [wind] table's keys: (key, WindSettings field) by sub-table
-_WIND = {"": {"mean": "mean"},
-         "gust": {"amplitude": "gust_amplitude", "start": "gust_start", "rise": "gust_rise", "hold": "gust_hold"},
-         "turbulence": {"intensity": "turbulence_intensity", "height": "turbulence_height",
-                        "airspeed": "turbulence_airspeed", "seed": "seed"}}
+_WIND = {
+    "": {"mean": "mean"},
+    "gust": {"amplitude": "gust_amplitude", "start": "gust_start", "rise": "gust_rise", "hold": "gust_hold"},
+    "turbulence": {
+        "intensity": "turbulence_intensity",
+        "height": "turbulence_height",
+        "airspeed": "turbulence_airspeed",
+        "seed": "seed",
+    },
+}
 
 
 def build_wind(table) -> WindSettings:
@@ -524,12 +666,16 @@ def build_wind(table) -> WindSettings:
         values = table if not sub else table.get(sub, {})
         prefix = f"wind.{sub}." if sub else "wind."
         if not isinstance(values, dict):
-            raise ParameterError(f"{prefix.rstrip('.')} = {shown(values)} is invalid: must be a table [{prefix.rstrip('.')}]")
+            raise ParameterError(
+                f"{prefix.rstrip('.')} = {shown(values)} is invalid: must be a table [{prefix.rstrip('.')}]"
+            )
         known = set(keys) | ({"gust", "turbulence"} if not sub else set())
         bad = set(values) - known
         if bad:
-            raise ParameterError(f"unknown wind setting(s) {', '.join(prefix + b for b in sorted(bad))}; known: "
-                                 f"{', '.join(prefix + k for k in sorted(known))}")
+            raise ParameterError(
+                f"unknown wind setting(s) {', '.join(prefix + b for b in sorted(bad))}; known: "
+                f"{', '.join(prefix + k for k in sorted(known))}"
+            )
         for key, name in keys.items():
             if key not in values:
                 continue
@@ -549,8 +695,10 @@ def wind_table(w: WindSettings) -> dict:
     """The [wind] table of WindSettings (what :func:`build_wind` reads back)."""
     table: dict = {}
     for sub, keys in _WIND.items():
-        values = {key: (list(getattr(w, name)) if isinstance(getattr(w, name), tuple) else getattr(w, name))
-                  for key, name in keys.items()}
+        values = {
+            key: (list(getattr(w, name)) if isinstance(getattr(w, name), tuple) else getattr(w, name))
+            for key, name in keys.items()
+        }
         if sub:
             table[sub] = values
         else:
@@ -563,8 +711,9 @@ def _user_class(table: dict, name: str) -> tuple[str, dict]:
     spec = _string(f"{name}.class", table.pop("class", ""))
     options = table.pop("options", {})
     if not isinstance(options, dict):
-        raise ParameterError(f"{name}.options = {shown(options)} is invalid: must be a table "
-                             f"([{name}.options] with key = value lines)")
+        raise ParameterError(
+            f"{name}.options = {shown(options)} is invalid: must be a table ([{name}.options] with key = value lines)"
+        )
     if options and not spec:
         raise ParameterError(f"{name}.options is given without {name}.class: options are for your own class")
     for key, value in options.items():
@@ -583,5 +732,7 @@ def _plain_option(name: str, v) -> None:
         for k, x in v.items():
             _plain_option(f"{name}.{k}", x)
     elif not isinstance(v, (bool, int, float, str)):
-        raise ParameterError(f"{name} = {shown(v)} is invalid: an option must be a boolean, a number or a string "
-                             "(or a list or table of them)")
+        raise ParameterError(
+            f"{name} = {shown(v)} is invalid: an option must be a boolean, a number or a string "
+            "(or a list or table of them)"
+        )

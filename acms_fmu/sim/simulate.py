@@ -4,6 +4,7 @@ Ordering (the same as the FMU master's Gauss-Seidel default): at t_k the referen
 evaluated, the controller reads the plant's state at t_k and commands thrusts and
 tensions, and the plant integrates to t_k+1 with them held.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,9 @@ from .report import Recorder, compute_metrics, force_metrics, write_outputs
 from .scenario import Scenario
 
 
-def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=None,
-                    python_loop: bool = False, controller=None) -> tuple[Recorder, dict]:
+def run_closed_loop(
+    scenario: Scenario, progress: bool | None = None, started=None, python_loop: bool = False, controller=None
+) -> tuple[Recorder, dict]:
     """Simulate the scenario; returns the recorded rows and the metrics. ``started()``, if
     given, is called when the compiled code is loaded and stepping begins. ``controller``, if
     given, replaces the scenario's (an instance already built, checked as
@@ -49,9 +51,13 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
         plant = Plant(model, scenario.initial_xi, integrator=scenario.integrator)
         # the ASMC, or controller.class (interfaces.CheckedController), or the caller's
         ctrl = scenario.make_controller() if controller is None else controller
-        rec = Recorder(model.params.rotors.count, steps, modes=(model.n_coordinates - 6) // 2,
-                       contact=model.contact if model.params.contact.surfaces else None,
-                       wind=scenario.wind_field(scenario.step))
+        rec = Recorder(
+            model.params.rotors.count,
+            steps,
+            modes=(model.n_coordinates - 6) // 2,
+            contact=model.contact if model.params.contact.surfaces else None,
+            wind=scenario.wind_field(scenario.step),
+        )
         if compiled:
             try:
                 closed_loop.CompiledLoop(scenario, plant, ctrl).advance(np.empty((1, len(rec.raw_names))), 1)
@@ -62,8 +68,11 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
             ctrl.warm_up()
         return model, plant, ctrl, rec
 
-    model, plant, ctrl, rec = compiling_notice(build_and_warm_up, enabled=progress is not False,
-                                               about_s=COMPILE_ESTIMATE_S["compiled loop" if compiled else "python loop"])
+    model, plant, ctrl, rec = compiling_notice(
+        build_and_warm_up,
+        enabled=progress is not False,
+        about_s=COMPILE_ESTIMATE_S["compiled loop" if compiled else "python loop"],
+    )
     if started:
         started()
     bar = Progress(scenario.duration, scenario.name, enabled=progress)
@@ -76,19 +85,33 @@ def run_closed_loop(scenario: Scenario, progress: bool | None = None, started=No
     status, reason = end.status, end.reason
     wall = time.perf_counter() - wall
     reached = float(rec.last[0]) if rec.k else 0.0
-    metrics = {"scenario": scenario.name, "mode": "in-process", **run_status(status, reached, reason, end.traceback),
-               "duration_s": scenario.duration, "controller": scenario.controller_class or "built-in ASMC"}
+    metrics = {
+        "scenario": scenario.name,
+        "mode": "in-process",
+        **run_status(status, reached, reason, end.traceback),
+        "duration_s": scenario.duration,
+        "controller": scenario.controller_class or "built-in ASMC",
+    }
     if rec.k:
-        metrics.update(compute_metrics(rec, scenario.transient, dt, model.params.rotors.max_thrust, wall,
-                                       scenario.duration if status == COMPLETED else reached))
+        metrics.update(
+            compute_metrics(
+                rec,
+                scenario.transient,
+                dt,
+                model.params.rotors.max_thrust,
+                wall,
+                scenario.duration if status == COMPLETED else reached,
+            )
+        )
         task = scenario.force_task()
         if task is not None and rec.contact is not None:  # how the contact force was held
             metrics.update(force_metrics(rec.table(), task, scenario.transient))
     return rec, metrics
 
 
-def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress, end: RunEnd, model=None,
-                   events=()) -> None:
+def _compiled_loop(
+    loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress, end: RunEnd, model=None, events=()
+) -> None:
     """Chunks of the compiled loop into rec until the end, a stop request or a failed step;
     the scenario's events (``Scenario.events``) applied to the model between chunks."""
     rows = np.empty((min(closed_loop.CHUNK_STEPS, loop.steps + 1), len(rec.raw_names)))
@@ -103,7 +126,7 @@ def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress,
         except np.linalg.LinAlgError as exc:  # B(xi) not positive definite
             indefinite = exc
         finally:  # also when the integrator raised: keep the rows it recorded
-            rec.add_rows(rows[:int(loop.count[0]) - before])
+            rec.add_rows(rows[: int(loop.count[0]) - before])
         if indefinite is not None:  # named by the limit the last state reached
             raise IntegrationError(_indefinite(rec, model)) from indefinite
         if code != closed_loop.RUNNING:
@@ -114,12 +137,14 @@ def _compiled_loop(loop: closed_loop.CompiledLoop, rec: Recorder, bar: Progress,
 def _indefinite(rec: Recorder, model) -> str:
     """:func:`acms_fmu.model.stops.indefinite_mass_matrix` of the last recorded state."""
     row = dict(zip(rec.raw_names, rec.last)) if rec.k else {"t": 0.0, "pitch": 0.0, "ux": 0.0, "uy": 0.0}
-    return indefinite_mass_matrix(float(row["t"]), float(row["pitch"]), math.hypot(row["ux"], row["uy"]),
-                                  model.params.arm.max_bending)
+    return indefinite_mass_matrix(
+        float(row["t"]), float(row["pitch"]), math.hypot(row["ux"], row["uy"]), model.params.arm.max_bending
+    )
 
 
-def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: Recorder, bar: Progress,
-                 end: RunEnd) -> None:
+def _python_loop(
+    scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: Recorder, bar: Progress, end: RunEnd
+) -> None:
     """The closed loop stepped from Python (controllers and trajectories not compiled). The
     controller's model has one section: it measures xi[:8], xi_dot[:8] of a modal plant (the
     pose and mode 0, see ``Scenario.nominal_params``)."""
@@ -146,8 +171,18 @@ def _python_loop(scenario: Scenario, model: ACMSModel, plant: Plant, ctrl, rec: 
         if "contact_force" in getattr(ctrl, "measures", ()):
             measured["contact_force"] = contact_force(model, xi, xi_dot) if touching else no_contact
         out = ctrl.update(xi[:8], xi_dot[:8], xi_d, xi_d_dot, xi_d_ddot, dt, **measured)
-        rec.add(t, xi, xi_dot, xi_d, model.tip_position(xi), out.thrusts, out.tensions, out.delta,
-                out.thrust_saturated, out.tension_clipped)
+        rec.add(
+            t,
+            xi,
+            xi_dot,
+            xi_d,
+            model.tip_position(xi),
+            out.thrusts,
+            out.tensions,
+            out.delta,
+            out.thrust_saturated,
+            out.tension_clipped,
+        )
         if k == steps:
             break
         plant.step(dt, thrusts=out.thrusts, tensions=out.tensions, wind=wind.at(k) if windy else None)
@@ -159,16 +194,29 @@ def contact_force(model: ACMSModel, xi, xi_dot) -> np.ndarray:
     what the plant FMU outputs as ``contact.force``."""
     from ..model.kernels.contact import CONTACT_FORCE
 
-    return model.contact(xi, xi_dot)[1][CONTACT_FORCE:CONTACT_FORCE + 3].copy()
+    return model.contact(xi, xi_dot)[1][CONTACT_FORCE : CONTACT_FORCE + 3].copy()
 
 
-def simulate(scenario: Scenario, out_dir: Path, progress: bool | None = None,
-             title: str | None = None, subtitle: str = "", started=None) -> tuple[dict, list[Path]]:
+def simulate(
+    scenario: Scenario,
+    out_dir: Path,
+    progress: bool | None = None,
+    title: str | None = None,
+    subtitle: str = "",
+    started=None,
+) -> tuple[dict, list[Path]]:
     """Run the scenario and write its outputs to out_dir (also when interrupted or diverged);
     figures are titled ``title`` (default: the scenario's name) with ``subtitle`` below."""
     rec, metrics = run_closed_loop(scenario, progress, started)
-    paths = write_outputs(Path(out_dir), rec, metrics, title or scenario.name, transient=scenario.transient,
-                          scenario=scenario, subtitle=subtitle)
+    paths = write_outputs(
+        Path(out_dir),
+        rec,
+        metrics,
+        title or scenario.name,
+        transient=scenario.transient,
+        scenario=scenario,
+        subtitle=subtitle,
+    )
     return metrics, paths
 
 
@@ -176,4 +224,5 @@ def state_history(rec: Recorder) -> np.ndarray:
     """[xi, xi_dot] per recorded step (for comparisons between runners)."""
     tab = rec.table()
     from .report import STATE
+
     return np.column_stack([tab[n] for n in STATE] + [tab[f"{n}_dot"] for n in STATE])

@@ -35,6 +35,7 @@ controller FMU per distinct class and options (``acms build-controller-fmu``, in
 class's source may have changed), and the cosim master drives it with the plant and
 reference FMUs of ``fmus``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -61,8 +62,21 @@ GRID = ("values", "linspace")
 RANDOM = ("uniform", "normal", "loguniform", "choice")
 DISTRIBUTIONS = GRID + RANDOM
 MODES = ("in-process", "fmu")
-_SPEC_KEYS = {"name", "scenario", "mode", "fmus", "seed", "samples", "keep", "rank", "batch", "set", "factors",
-              "description", "max_runs"}
+_SPEC_KEYS = {
+    "name",
+    "scenario",
+    "mode",
+    "fmus",
+    "seed",
+    "samples",
+    "keep",
+    "rank",
+    "batch",
+    "set",
+    "factors",
+    "description",
+    "max_runs",
+}
 #: the most runs a spec may design unless it raises ``max_runs``: each run is a row and a
 #: resolved scenario held in memory while the campaign runs (about 10 kB), so 10^5 runs
 #: are about 1 GB before the first one starts
@@ -77,16 +91,40 @@ CSV_CELL_LIMIT = 1 << 20
 #: the first columns of the table; then the factors, then ``METRIC_COLUMNS``, then the final state
 RUN_COLUMNS = ["run_id", "index", "status", "reason", "time_reached_s"]
 _AXES = {"position": ("x", "y", "z"), "attitude": ("roll", "pitch", "yaw"), "arm": ("q1", "q2")}
-_METRIC_KEYS = ["position_rms_m", "position_max_m", "attitude_rms_rad", "attitude_max_rad", "arm_rms_rad",
-                "arm_max_rad", "thrust_range_window_n", "tension_range_window_n", "thrust_saturation_time_s",
-                "tension_clip_time_s", "wall_time_s", "realtime_factor",
-                # a force task's (report.force_metrics; None for other runs)
-                "force_rms_error_n", "force_max_error_n", "contact_lost_s"]
+_METRIC_KEYS = [
+    "position_rms_m",
+    "position_max_m",
+    "attitude_rms_rad",
+    "attitude_max_rad",
+    "arm_rms_rad",
+    "arm_max_rad",
+    "thrust_range_window_n",
+    "tension_range_window_n",
+    "thrust_saturation_time_s",
+    "tension_clip_time_s",
+    "wall_time_s",
+    "realtime_factor",
+    # a force task's (report.force_metrics; None for other runs)
+    "force_rms_error_n",
+    "force_max_error_n",
+    "contact_lost_s",
+]
 #: the metrics that are one number (the others are per axis or a range)
-_SCALAR_METRICS = ("thrust_saturation_time_s", "tension_clip_time_s", "wall_time_s", "realtime_factor",
-                   "force_rms_error_n", "force_max_error_n", "contact_lost_s")
-_NORMS = {"position_rms_norm_m": "position_rms_m", "position_max_norm_m": "position_max_m",
-          "attitude_rms_norm_rad": "attitude_rms_rad", "arm_rms_norm_rad": "arm_rms_rad"}
+_SCALAR_METRICS = (
+    "thrust_saturation_time_s",
+    "tension_clip_time_s",
+    "wall_time_s",
+    "realtime_factor",
+    "force_rms_error_n",
+    "force_max_error_n",
+    "contact_lost_s",
+)
+_NORMS = {
+    "position_rms_norm_m": "position_rms_m",
+    "position_max_norm_m": "position_max_m",
+    "attitude_rms_norm_rad": "attitude_rms_rad",
+    "arm_rms_norm_rad": "arm_rms_rad",
+}
 STATE_NAMES = COORDINATE_NAMES  # report.STATE (importing report loads numba; acms --help builds this parser)
 FINAL_COLUMNS = [f"final_{n}" for n in STATE_NAMES] + [f"final_{n}_dot" for n in STATE_NAMES]
 #: timings: they differ between runs of the same scenario (not part of a run's result)
@@ -142,6 +180,7 @@ def flatten_metrics(metrics: dict) -> dict[str, Any]:
 
 
 # --- the spec --------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Factor:
@@ -237,8 +276,13 @@ def _factor(key: str, value) -> Factor:
     if dist in ("values", "choice"):
         return Factor(key, dist, tuple(args))
     if dist == "linspace":
-        if len(args) != 3 or not all(is_finite_number(x) for x in args[:2]) or not isinstance(args[2], int) \
-                or isinstance(args[2], bool) or args[2] < 1:
+        if (
+            len(args) != 3
+            or not all(is_finite_number(x) for x in args[:2])
+            or not isinstance(args[2], int)
+            or isinstance(args[2], bool)
+            or args[2] < 1
+        ):
             raise _bad(where, "must be [start, stop, count] with finite numbers and an integer count >= 1")
         return Factor(key, dist, tuple(args))
     if len(args) != 2 or not all(is_finite_number(x) for x in args):
@@ -256,6 +300,7 @@ def _factor(key: str, value) -> Factor:
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read and check a spec; every run's scenario is checked by :func:`expand`."""
     from ..sim.scenario import read_toml  # numba: not at parser build
+
     path = Path(path)
     data = read_toml(path, "campaign spec")
     unknown = set(data) - _SPEC_KEYS
@@ -264,6 +309,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
     if "scenario" not in data or not isinstance(data["scenario"], str):
         raise _bad("scenario", "required: a packaged scenario name (helix, infinity) or a scenario file")
     from ..sim.scenario import SCENARIOS
+
     scenario = data["scenario"]
     if scenario not in SCENARIOS:
         file = Path(scenario).expanduser()
@@ -278,10 +324,11 @@ def load_spec(path: str | Path) -> CampaignSpec:
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise _bad(key, f"{v!r} is invalid: must be an integer >= 0")
     keep = data.get("keep", "none")
-    ok = isinstance(keep, str) and (keep in ("all", "none") or (
-        keep.startswith("worst:") and keep[6:].isdigit() and int(keep[6:]) >= 1))
+    ok = isinstance(keep, str) and (
+        keep in ("all", "none") or (keep.startswith("worst:") and keep[6:].isdigit() and int(keep[6:]) >= 1)
+    )
     if not ok:
-        raise _bad("keep", f"{keep!r} is invalid: must be \"none\", \"all\" or \"worst:N\" (N >= 1)")
+        raise _bad("keep", f'{keep!r} is invalid: must be "none", "all" or "worst:N" (N >= 1)')
     rank = data.get("rank", "position_rms_norm_m")
     if rank not in METRIC_COLUMNS:
         raise _bad("rank", f"{rank!r} is not a metric column; known: {', '.join(METRIC_COLUMNS)}")
@@ -291,9 +338,13 @@ def load_spec(path: str | Path) -> CampaignSpec:
     sets = _flatten(sets, "", lambda v: False, "set")
     factors = data.get("factors", {})
     if not isinstance(factors, dict):
-        raise _bad("factors", "must be a table ([factors] with \"key\" = { distribution = [...] } lines)")
-    factors = _flatten(factors, "", lambda v: any(k in DISTRIBUTIONS for k in v) or not all(
-        isinstance(x, dict) for x in v.values()), "factors")
+        raise _bad("factors", 'must be a table ([factors] with "key" = { distribution = [...] } lines)')
+    factors = _flatten(
+        factors,
+        "",
+        lambda v: any(k in DISTRIBUTIONS for k in v) or not all(isinstance(x, dict) for x in v.values()),
+        "factors",
+    )
     spec_factors = tuple(_factor(k, v) for k, v in factors.items())
     clash = set(sets) & set(factors)
     if clash:
@@ -306,20 +357,35 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raise _bad("samples", "is set but no factor is random (uniform, normal, loguniform, choice)")
     title = data.get("name", "")
     if not isinstance(title, str) or (title and not _SAFE_NAME.fullmatch(title)):
-        raise _bad("name", f"{title!r} is invalid: must be a name of letters, digits, '.', '_' and '-' (it names "
-                           "the output folder out/campaign-NAME)")
+        raise _bad(
+            "name",
+            f"{title!r} is invalid: must be a name of letters, digits, '.', '_' and '-' (it names "
+            "the output folder out/campaign-NAME)",
+        )
     max_runs = data.get("max_runs", DEFAULT_MAX_RUNS)
     if not isinstance(max_runs, int) or isinstance(max_runs, bool) or max_runs < 1:
         raise _bad("max_runs", f"{max_runs!r} is invalid: must be an integer >= 1")
     fmus = Path(data.get("fmus", "fmus")).expanduser()
-    return CampaignSpec(path=path, scenario=scenario, mode=mode,
-                        fmus=fmus if fmus.is_absolute() else path.parent / fmus, seed=data.get("seed", 0),
-                        samples=samples, keep=keep, rank=rank, batch=data.get("batch", 0),
-                        sets=tuple(sets.items()), factors=spec_factors,
-                        description=str(data.get("description", "")), title=title, max_runs=max_runs)
+    return CampaignSpec(
+        path=path,
+        scenario=scenario,
+        mode=mode,
+        fmus=fmus if fmus.is_absolute() else path.parent / fmus,
+        seed=data.get("seed", 0),
+        samples=samples,
+        keep=keep,
+        rank=rank,
+        batch=data.get("batch", 0),
+        sets=tuple(sets.items()),
+        factors=spec_factors,
+        description=str(data.get("description", "")),
+        title=title,
+        max_runs=max_runs,
+    )
 
 
 # --- the runs --------------------------------------------------------------------------
+
 
 @dataclass
 class Run:
@@ -358,9 +424,12 @@ def design(spec: CampaignSpec):
 
     n = design_size(spec)
     if n > spec.max_runs:
-        raise _bad("max_runs", f"the design has {n} runs, more than max_runs = {spec.max_runs}: give "
-                               f"max_runs = {n} in the spec to run them all (each run holds about 10 kB while the "
-                               "campaign runs)")
+        raise _bad(
+            "max_runs",
+            f"the design has {n} runs, more than max_runs = {spec.max_runs}: give "
+            f"max_runs = {n} in the spec to run them all (each run holds about 10 kB while the "
+            "campaign runs)",
+        )
     grid = [f for f in spec.factors if f.grid]
     random = [f for f in spec.factors if not f.grid]
     keys = [f.key for f in grid]
@@ -378,6 +447,7 @@ def expand(spec: CampaignSpec) -> list[Run]:
     """Every run with its scenario, checked: a setting a scenario refuses is a ParameterError
     naming the factor or setting (before anything runs). Identical runs are kept once."""
     from ..sim.scenario import load_scenario  # numba: not at parser build
+
     runs: list[Run] = []
     seen: set[str] = set()
     for values in design(spec):
@@ -388,10 +458,11 @@ def expand(spec: CampaignSpec) -> list[Run]:
             raise ParameterError(f"campaign spec {spec.path}: with {what}: {exc}") from None
         if spec.mode == "fmu":
             from ..cosim.system import scenario_parameters
+
             try:  # (a class of one's own takes the gains it declares: not checked as ACMSController's)
                 scenario_parameters(scenario, builtin_controller=not scenario.controller_class)
             except ValueError as exc:
-                raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
+                raise ParameterError(f'campaign spec {spec.path}: mode = "fmu": {exc}') from None
         resolved = scenario.resolved()
         rid = run_identity(resolved, spec.mode)
         if rid in seen:
@@ -420,8 +491,9 @@ def _fmu_master(key: tuple[str, str | None], system):
     return m
 
 
-def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus",
-            controller_fmu: str | None = None) -> tuple[dict, Any]:
+def run_one(
+    resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus", controller_fmu: str | None = None
+) -> tuple[dict, Any]:
     """One run of a resolved scenario: (metrics as acms simulate writes them, the
     recorder: its rows are the time series). In FMU mode a scenario's controller class runs
     as ``controller_fmu`` (:func:`build_controller_fmus`)."""
@@ -431,30 +503,44 @@ def run_one(resolved: dict, mode: str = "in-process", fmu_dir: str = "fmus",
     if mode == "fmu":
         from ..cosim.run import run_cosim
         from ..cosim.system import scenario_system
+
         key = (str(fmu_dir), controller_fmu)
-        system = scenario_system(scenario, Path(fmu_dir), None if controller_fmu is None else Path(controller_fmu),
-                                 check=key not in _MASTERS)
-        rec, metrics = run_cosim(system, scenario.step, scenario.transient, progress=False,
-                                 master=_fmu_master(key, system), scenario=scenario)
+        system = scenario_system(
+            scenario, Path(fmu_dir), None if controller_fmu is None else Path(controller_fmu), check=key not in _MASTERS
+        )
+        rec, metrics = run_cosim(
+            system,
+            scenario.step,
+            scenario.transient,
+            progress=False,
+            master=_fmu_master(key, system),
+            scenario=scenario,
+        )
     else:
         from ..sim.simulate import run_closed_loop
+
         rec, metrics = run_closed_loop(scenario, progress=False)
     return metrics, rec
 
 
 def result_row(run_id: str, metrics: dict, rec) -> dict[str, Any]:
     """A table row (without the factors) of one run's metrics and its recorder."""
-    row: dict[str, Any] = {"run_id": run_id, "status": metrics.get("status"), "reason": metrics.get("reason", ""),
-                           "time_reached_s": metrics.get("time_reached_s")}
+    row: dict[str, Any] = {
+        "run_id": run_id,
+        "status": metrics.get("status"),
+        "reason": metrics.get("reason", ""),
+        "time_reached_s": metrics.get("time_reached_s"),
+    }
     row.update(flatten_metrics(metrics))
     o = rec.layout if rec is not None else None
-    final = rec.last[o.xi:o.xi_dot + 8] if rec is not None and rec.k else [None] * 16
+    final = rec.last[o.xi : o.xi_dot + 8] if rec is not None and rec.k else [None] * 16
     row.update(zip(FINAL_COLUMNS, (None if v is None else float(v) for v in final)))
     return row
 
 
-def run_batch(batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str,
-              controller_fmus: dict[str, str] | None = None) -> list[tuple[dict, Any]]:
+def run_batch(
+    batch: list[tuple[str, dict, bool]], mode: str, fmu_dir: str, controller_fmus: dict[str, str] | None = None
+) -> list[tuple[dict, Any]]:
     """A Dask task: several runs (run_id, resolved scenario, keep its time series); returns
     per run (row, raw time-series rows or None). A run that raises is a row with status
     "failed" and the error; the other runs of the batch go on. ``controller_fmus``: {run_id:
@@ -496,9 +582,18 @@ def build_controller_fmus(runs: list[Run], out_dir: Path, log=print) -> dict[str
             continue
         key = controller_identity(s)
         if key not in built:
-            path = Path(out_dir) / CONTROLLER_FMU_DIR / f"{s.controller_class.rpartition('.')[2].replace(':', '.')}-{key}.fmu"
-            build_controller_fmu(s.controller_class, path, option="controller.class",
-                                 options=s.controller_options, time_limit=s.controller_time_limit)
+            path = (
+                Path(out_dir)
+                / CONTROLLER_FMU_DIR
+                / f"{s.controller_class.rpartition('.')[2].replace(':', '.')}-{key}.fmu"
+            )
+            build_controller_fmu(
+                s.controller_class,
+                path,
+                option="controller.class",
+                options=s.controller_options,
+                time_limit=s.controller_time_limit,
+            )
             built[key] = str(path)
         paths[run.run_id] = built[key]
     if built:
@@ -517,12 +612,20 @@ def warm_up_worker() -> str:
 
 # --- the table -------------------------------------------------------------------------
 
+
 class ResultTable:
     """runs.csv (appended as runs finish, the record resume reads) and runs.parquet
     (rewritten from it, at most every ``parquet_every`` s and at the end)."""
 
-    def __init__(self, out_dir: Path, factor_keys: list[str], run_ids=None, parquet_every: float = 2.0,
-                 log=print, force: bool = False):
+    def __init__(
+        self,
+        out_dir: Path,
+        factor_keys: list[str],
+        run_ids=None,
+        parquet_every: float = 2.0,
+        log=print,
+        force: bool = False,
+    ):
         """run_ids: the spec's runs. A runs.csv holding rows of other runs (another spec's, or
         an earlier version of this one) is refused with a ParameterError naming the folder and
         ``--force``; ``force`` drops those rows instead (with a warning)."""
@@ -563,10 +666,13 @@ class ResultTable:
             raise ParameterError(
                 f"{self.out_dir} holds the results of {others} run(s) that are not runs of this campaign spec "
                 f"(another spec's, or of an earlier version of this one: {self.csv_path}); give another --out, "
-                "or --force to drop those rows and run this spec there")
+                "or --force to drop those rows and run this spec there"
+            )
         if foreign or repeated:
-            log(f"warning: {self.csv_path}: {foreign} row(s) of other runs or not rows of this table dropped, "
-                f"{repeated} repeated row(s) kept once")
+            log(
+                f"warning: {self.csv_path}: {foreign} row(s) of other runs or not rows of this table dropped, "
+                f"{repeated} repeated row(s) kept once"
+            )
         # another spec or version wrote it, an interruption cut its last line, or rows were
         # dropped: rewrite it with the rows kept and these columns, so that appending starts
         # a new line and the CSV and the Parquet file hold the same rows
@@ -632,6 +738,7 @@ def _parse(text: str):
         pass
     if text.startswith("["):
         import tomllib
+
         try:
             return tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
@@ -640,6 +747,7 @@ def _parse(text: str):
 
 
 # --- the driver ------------------------------------------------------------------------
+
 
 class CampaignProgress:
     """One line on stderr: runs done / failed, rate and ETA."""
@@ -661,8 +769,10 @@ class CampaignProgress:
         eta = (self.total - self.done) / rate if rate > 0 else math.inf
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\rcampaign [{bar:<30}] {self.done}/{self.total} runs, {self.failed} failed, "
-                         f"{rate:.1f} runs/s, ETA {eta:.0f} s ")
+        sys.stderr.write(
+            f"\rcampaign [{bar:<30}] {self.done}/{self.total} runs, {self.failed} failed, "
+            f"{rate:.1f} runs/s, ETA {eta:.0f} s "
+        )
         sys.stderr.flush()
 
     def close(self) -> None:
@@ -683,8 +793,13 @@ def start_client(workers: int | None = None, scheduler: str | None = None, dashb
         return Client(scheduler), None
     dashboard = dashboard and importlib.util.find_spec("bokeh") is not None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address="127.0.0.1:0" if dashboard else None)
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0" if dashboard else None,
+    )
     return Client(cluster), cluster
 
 
@@ -702,7 +817,7 @@ def dashboard_link(client, cluster) -> str | None:
 
 def _batches(todo: list[Run], keep_all: bool, size: int) -> list[list[tuple[str, dict, bool]]]:
     items = [(r.run_id, r.resolved, keep_all) for r in todo]
-    return [items[i:i + size] for i in range(0, len(items), size)]
+    return [items[i : i + size] for i in range(0, len(items), size)]
 
 
 def batch_size(n_runs: int, n_workers: int, requested: int = 0) -> int:
@@ -713,9 +828,17 @@ def batch_size(n_runs: int, n_workers: int, requested: int = 0) -> int:
     return max(1, min(64, math.ceil(n_runs / (16 * max(1, n_workers)))))
 
 
-def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, scheduler: str | None = None,
-                 progress: bool | None = None, dashboard: bool = True, log=print, figures: bool = True,
-                 force: bool = False) -> dict:
+def run_campaign(
+    spec: CampaignSpec,
+    out_dir: Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool | None = None,
+    dashboard: bool = True,
+    log=print,
+    figures: bool = True,
+    force: bool = False,
+) -> dict:
     """Run what is missing of the spec into out_dir; returns a summary (counts, paths).
     ``figures``: the summary's PNGs too (summary.md always). An out_dir holding other runs'
     results is refused (:class:`ResultTable`) unless ``force``."""
@@ -732,8 +855,10 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
     todo = [r for r in runs if r.run_id not in done]
     by_id = {r.run_id: r for r in runs}
     keep_n = spec.keep_count()
-    log(f"campaign {spec.name}: {len(runs)} runs, {len(runs) - len(todo)} already in {table.csv_path}, "
-        f"{len(todo)} to run ({spec.mode})")
+    log(
+        f"campaign {spec.name}: {len(runs)} runs, {len(runs) - len(todo)} already in {table.csv_path}, "
+        f"{len(todo)} to run ({spec.mode})"
+    )
     elapsed = 0.0
     # a finished campaign starts no cluster (it took 30 s to say there was nothing to do)
     worst = _worst_without_series(spec, table, by_id, out_dir, keep_n) if keep_n else []
@@ -745,9 +870,9 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
             _check_fmus(spec, first, controllers.get(first.run_id))
         if scheduler is None and spec.mode == "in-process":
             from ..sim.output import COMPILE_ESTIMATE_S, compiling_notice
+
             # compile once here, said first on a cold cache: the workers load the cache
-            compiling_notice(warm_up_worker, enabled=progress is not False,
-                             about_s=COMPILE_ESTIMATE_S["compiled loop"])
+            compiling_notice(warm_up_worker, enabled=progress is not False, about_s=COMPILE_ESTIMATE_S["compiled loop"])
         client, cluster = start_client(workers, scheduler, dashboard)
         try:
             n_workers = max(1, len(client.scheduler_info().get("workers", {})))
@@ -755,8 +880,18 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
             if link:
                 log(f"Dask dashboard: {link}")
             t0 = time.perf_counter()
-            _run_tasks(client, todo, by_id, spec, table, out_dir, keep_n is None,
-                       batch_size(len(todo), n_workers, spec.batch), progress, controllers)
+            _run_tasks(
+                client,
+                todo,
+                by_id,
+                spec,
+                table,
+                out_dir,
+                keep_n is None,
+                batch_size(len(todo), n_workers, spec.batch),
+                progress,
+                controllers,
+            )
             elapsed = time.perf_counter() - t0
             if keep_n:
                 _keep_worst(client, spec, table, by_id, out_dir, keep_n, controllers)
@@ -768,17 +903,24 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int | None = None, 
     rows = [dict(table.rows[r.run_id], **r.values) for r in runs if r.run_id in table.rows]
     report = write_report(out_dir, rows, spec, figures)
     failed = sum(1 for r in rows if r.get("status") != "completed")
-    return {"runs": len(runs), "ran": len(todo), "failed": failed, "elapsed_s": elapsed,
-            "table": [table.csv_path, table.parquet_path], "report": report}
+    return {
+        "runs": len(runs),
+        "ran": len(todo),
+        "failed": failed,
+        "elapsed_s": elapsed,
+        "table": [table.csv_path, table.parquet_path],
+        "report": report,
+    }
 
 
 def _check_fmus(spec: CampaignSpec, run: Run, controller_fmu: str | None = None) -> None:
     """The FMUs of a run exist and load, or nothing runs (not a table of failed rows)."""
     from ..cosim.system import CosimError, scenario_system
+
     try:
         scenario_system(run.scenario, spec.fmus, None if controller_fmu is None else Path(controller_fmu))
     except (FileNotFoundError, ValueError, CosimError) as exc:
-        raise ParameterError(f"campaign spec {spec.path}: mode = \"fmu\": {exc}") from None
+        raise ParameterError(f'campaign spec {spec.path}: mode = "fmu": {exc}') from None
 
 
 def _of_batch(controllers: dict[str, str], batch) -> dict[str, str]:
@@ -790,8 +932,10 @@ def _run_tasks(client, todo, by_id, spec, table, out_dir, keep_all, size, progre
     from distributed import as_completed
 
     bar = CampaignProgress(len(todo), progress)
-    futures = [client.submit(run_batch, b, spec.mode, str(spec.fmus), _of_batch(controllers, b), pure=False)
-               for b in _batches(todo, keep_all, size)]
+    futures = [
+        client.submit(run_batch, b, spec.mode, str(spec.fmus), _of_batch(controllers, b), pure=False)
+        for b in _batches(todo, keep_all, size)
+    ]
     try:
         for fut in as_completed(futures):
             results = fut.result()
@@ -820,9 +964,13 @@ def _write_series(out_dir: Path, run: Run, row: dict, raw: np.ndarray) -> Path:
     d.mkdir(parents=True, exist_ok=True)
     scenario = run.scenario
     model = make_model(scenario.plant)  # the columns acms simulate writes: contact and wind ones too
-    rec = Recorder(model.params.rotors.count, len(raw), modes=(model.n_coordinates - 6) // 2,
-                   contact=model.contact if model.params.contact.surfaces else None,
-                   wind=scenario.wind_field(scenario.step))
+    rec = Recorder(
+        model.params.rotors.count,
+        len(raw),
+        modes=(model.n_coordinates - 6) // 2,
+        contact=model.contact if model.params.contact.surfaces else None,
+        wind=scenario.wind_field(scenario.step),
+    )
     rec.add_rows(raw)
     rec.write(d / "timeseries.csv")
     write_json(d / "metrics.json", {k: v for k, v in row.items()})
@@ -854,7 +1002,7 @@ def _keep_worst(client, spec, table, by_id, out_dir, n, controllers) -> None:
 
 # --- the command -----------------------------------------------------------------------
 
-EXAMPLE_ROBUSTNESS = '''\
+EXAMPLE_ROBUSTNESS = """\
 # robustness: the helix with the controller's model wrong by up to +-50 %, adaptation on and off
 scenario = "helix"
 seed = 2026
@@ -867,9 +1015,9 @@ duration = 30.0
 "uncertainty.uav_mass_scale" = { uniform = [0.5, 1.5] }
 "uncertainty.uav_inertia_scale" = { uniform = [0.5, 1.5] }
 "uncertainty.arm_mass_scale" = { uniform = [0.5, 1.5] }
-'''
+"""
 
-EXAMPLE_GAINS = '''\
+EXAMPLE_GAINS = """\
 # gain sweep: position and attitude bandwidths on a grid, 20 % heavier UAV than modelled
 scenario = "helix"
 keep = "none"
@@ -880,34 +1028,42 @@ duration = 20.0
 "controller.bandwidth" = { values = [[2, 2, 2, 12, 12, 12, 6, 6], [4, 4, 4, 12, 12, 12, 6, 6],
                                      [6, 6, 6, 12, 12, 12, 6, 6]] }
 "integrator.max_step" = { values = [0.01, 0.005] }
-'''
+"""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The ``acms campaign`` subcommand."""
     p = subparsers.add_parser(
-        "campaign", help="many runs of a scenario over grids and random samples, on Dask",
+        "campaign",
+        help="many runs of a scenario over grids and random samples, on Dask",
         description="Run a campaign: a base scenario with factors over scenario keys (the keys --set "
-                    "accepts), each run a row of runs.csv / runs.parquet in --out, with summary.md and "
-                    "figures. Runs in an embedded Dask LocalCluster on 127.0.0.1 (--workers) or on a Dask "
-                    "cluster by address (--scheduler). Running again resumes: only missing runs run.",
+        "accepts), each run a row of runs.csv / runs.parquet in --out, with summary.md and "
+        "figures. Runs in an embedded Dask LocalCluster on 127.0.0.1 (--workers) or on a Dask "
+        "cluster by address (--scheduler). Running again resumes: only missing runs run.",
         epilog="spec keys: name, description, scenario, mode (in-process | fmu), fmus, seed, samples, keep (none | all | worst:N), "
-               "rank, batch, max_runs (default 100000), [set], [factors] with one of: values = [...], linspace = [start, stop, count], "
-               "uniform = [lo, hi], normal = [mean, std], loguniform = [lo, hi], choice = [...]\n\n"
-               "example spec 1, robustness.toml:\n" + EXAMPLE_ROBUSTNESS + "\nexample spec 2, gains.toml:\n"
-               + EXAMPLE_GAINS + "\nexamples:\n  acms campaign robustness.toml --out out/robustness\n"
-               "  acms campaign gains.toml --workers 2\n"
-               "  dask scheduler --host 127.0.0.1 &  dask worker tcp://127.0.0.1:8786 --nthreads 1 &\n"
-               "  acms campaign robustness.toml --scheduler tcp://127.0.0.1:8786",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        "rank, batch, max_runs (default 100000), [set], [factors] with one of: values = [...], linspace = [start, stop, count], "
+        "uniform = [lo, hi], normal = [mean, std], loguniform = [lo, hi], choice = [...]\n\n"
+        "example spec 1, robustness.toml:\n"
+        + EXAMPLE_ROBUSTNESS
+        + "\nexample spec 2, gains.toml:\n"
+        + EXAMPLE_GAINS
+        + "\nexamples:\n  acms campaign robustness.toml --out out/robustness\n"
+        "  acms campaign gains.toml --workers 2\n"
+        "  dask scheduler --host 127.0.0.1 &  dask worker tcp://127.0.0.1:8786 --nthreads 1 &\n"
+        "  acms campaign robustness.toml --scheduler tcp://127.0.0.1:8786",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("spec", help="campaign spec (TOML)")
     p.add_argument("--out", help="output directory (default: out/campaign-SPEC)")
     p.add_argument("--workers", type=int, help="worker processes of the embedded cluster (default: the cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--force", action="store_true",
-                   help="run into an --out that holds other runs' results (another spec's), dropping those rows "
-                        "(without it such a folder is refused; the same spec's runs are always resumed)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="run into an --out that holds other runs' results (another spec's), dropping those rows "
+        "(without it such a folder is refused; the same spec's runs are always resumed)",
+    )
     p.set_defaults(func=cmd_campaign)
     return p
 
@@ -917,10 +1073,13 @@ def cmd_campaign(args) -> int:
         raise ParameterError(f"--workers {args.workers} is invalid: must be >= 1")
     spec = load_spec(args.spec)
     out = Path(args.out or f"out/campaign-{spec.name}")
-    result = run_campaign(spec, out, args.workers, args.scheduler, progress=False if args.quiet else None,
-                          force=args.force)
-    print(f"campaign {spec.name}: {result['runs']} runs ({result['ran']} run now in {result['elapsed_s']:.1f} s), "
-          f"{result['failed']} not completed")
+    result = run_campaign(
+        spec, out, args.workers, args.scheduler, progress=False if args.quiet else None, force=args.force
+    )
+    print(
+        f"campaign {spec.name}: {result['runs']} runs ({result['ran']} run now in {result['elapsed_s']:.1f} s), "
+        f"{result['failed']} not completed"
+    )
     for p in [*result["table"], *result["report"]]:
         print(f"  wrote {p}")
     return 0

@@ -2,6 +2,7 @@
 each error metric, over all runs and per level of each grid factor) and PNG figures:
 histogram and empirical CDF per metric, each metric against each factor, and a heat map
 of the median per cell when the grid has two factors."""
+
 from __future__ import annotations
 
 import math
@@ -15,11 +16,13 @@ from ..validation import is_number
 
 PERCENTILES = (50, 90, 99)
 #: (column, label with unit) of the metrics summarised
-METRICS = [("position_rms_norm_m", "position RMS error (m)"),
-           ("position_max_norm_m", "position max error (m)"),
-           ("attitude_rms_norm_rad", "attitude RMS error (rad)"),
-           ("arm_rms_norm_rad", "arm RMS error (rad)"),
-           ("thrust_saturation_time_s", "thrust saturation time (s)")]
+METRICS = [
+    ("position_rms_norm_m", "position RMS error (m)"),
+    ("position_max_norm_m", "position max error (m)"),
+    ("attitude_rms_norm_rad", "attitude RMS error (rad)"),
+    ("arm_rms_norm_rad", "arm RMS error (rad)"),
+    ("thrust_saturation_time_s", "thrust saturation time (s)"),
+]
 #: levels up to which a factor's values are groups (colours, per-level percentiles)
 MAX_LEVELS = 6
 
@@ -54,7 +57,7 @@ def _levels(rows: list[dict], key: str) -> list:
 
 
 def _counts(rows: list[dict]) -> str:
-    """"N runs: a completed, b diverged"."""
+    """ "N runs: a completed, b diverged"."""
     by_status: dict[str, int] = {}
     for r in rows:
         by_status[str(r.get("status"))] = by_status.get(str(r.get("status")), 0) + 1
@@ -82,12 +85,21 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
     lines = [f"# Campaign {spec.name}", ""]
     if spec.description:
         lines += [spec.description, ""]
-    lines += [f"Base scenario `{Path(spec.scenario).name}`, mode {spec.mode}; {_counts(rows)}.", "",
-              "Factors: " + (", ".join(f"`{f.key}` ({f.distribution} {toml_format.toml_value(list(f.args))})" for f in spec.factors)
-                             or "none") + (f"; {spec.samples} random samples, seed {spec.seed}" if spec.samples
-                                           else "") + ".", "",
-              "Percentiles over the completed runs (error norms over x y z, roll pitch yaw, q1 q2; metric "
-              "window after the scenario's transient):", ""]
+    lines += [
+        f"Base scenario `{Path(spec.scenario).name}`, mode {spec.mode}; {_counts(rows)}.",
+        "",
+        "Factors: "
+        + (
+            ", ".join(f"`{f.key}` ({f.distribution} {toml_format.toml_value(list(f.args))})" for f in spec.factors)
+            or "none"
+        )
+        + (f"; {spec.samples} random samples, seed {spec.seed}" if spec.samples else "")
+        + ".",
+        "",
+        "Percentiles over the completed runs (error norms over x y z, roll pitch yaw, q1 q2; metric "
+        "window after the scenario's transient):",
+        "",
+    ]
     lines += percentile_table(completed)
     for key in grid:
         levels = _levels(rows, key)
@@ -99,11 +111,19 @@ def write_report(out_dir: Path, rows: list[dict], spec, figures: bool = True) ->
             lines += percentile_table([r for r in sub if r.get("status") == "completed"])
     failed = [r for r in rows if r.get("status") != "completed"]
     if failed:
-        lines += ["", f"Runs not completed ({len(failed)}; the first 10):", "", "| run | status | reason | factors |",
-                  "|---|---|---|---|"]
+        lines += [
+            "",
+            f"Runs not completed ({len(failed)}; the first 10):",
+            "",
+            "| run | status | reason | factors |",
+            "|---|---|---|---|",
+        ]
         for r in failed[:10]:
-            lines.append(f"| {r['run_id']} | {r.get('status')} | {r.get('reason') or ''} | "
-                         + ", ".join(f"{k} = {_label(r.get(k))}" for k in factors) + " |")
+            lines.append(
+                f"| {r['run_id']} | {r.get('status')} | {r.get('reason') or ''} | "
+                + ", ".join(f"{k} = {_label(r.get(k))}" for k in factors)
+                + " |"
+            )
     paths = [out_dir / "summary.md"]
     pngs = _figures(out_dir, completed, spec, grid, factors, rows) if figures else []
     if figures and failed:
@@ -127,16 +147,20 @@ def _group_key(rows, grid) -> str | None:
     return None
 
 
-def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: list[str],
-             every_run: list[dict]) -> list[Path]:
+def _figures(
+    out_dir: Path, rows: list[dict], spec, grid: list[str], factors: list[str], every_run: list[dict]
+) -> list[Path]:
     """The figures of the completed runs (rows); the heat map's cells are every run's
     (every_run), so that a cell where runs failed is marked, not dropped."""
     if not rows:
         return []
     paths = []
     group = _group_key(rows, grid)
-    groups = [(f"{group} = {_label(v)}", [r for r in rows if _same(r.get(group), v)])
-              for v in _levels(rows, group)] if group else [("all runs", rows)]
+    groups = (
+        [(f"{group} = {_label(v)}", [r for r in rows if _same(r.get(group), v)]) for v in _levels(rows, group)]
+        if group
+        else [("all runs", rows)]
+    )
     metrics = [(c, l) for c, l in METRICS if np.isfinite(_values(rows, c)).any()]
     # distributions: histogram and empirical CDF per metric
     fig = new_figure(figsize=(10, 2.6 * len(metrics)), layout="constrained")
@@ -197,8 +221,11 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
         lx, ly = (_ordered(_levels(every_run, k)) for k in grid)
         fig = new_figure(figsize=(max(6.0, 4.2 * len(metrics)), 3.6), layout="constrained")
         axes = fig.subplots(1, len(metrics), squeeze=False)[0]
-        cells = {(a, b): [r for r in every_run if _same(r.get(kx), vx) and _same(r.get(ky), vy)]
-                 for a, vx in enumerate(lx) for b, vy in enumerate(ly)}
+        cells = {
+            (a, b): [r for r in every_run if _same(r.get(kx), vx) and _same(r.get(ky), vy)]
+            for a, vx in enumerate(lx)
+            for b, vy in enumerate(ly)
+        }
         for ax, (col, label) in zip(axes, metrics):
             z = np.full((len(ly), len(lx)), np.nan)
             for (a, b), cell in cells.items():
@@ -206,13 +233,22 @@ def _figures(out_dir: Path, rows: list[dict], spec, grid: list[str], factors: li
                 v = v[np.isfinite(v)]
                 z[b, a] = np.median(v) if v.size else math.nan
             from matplotlib import colormaps
+
             cmap = colormaps["viridis"].with_extremes(bad="0.85")  # no completed run: grey, marked below
             im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", cmap=cmap)
             for (a, b), cell in cells.items():
                 failed = sum(r.get("status") != "completed" for r in cell)
                 if failed:  # the runs that diverged or failed, in their cell
-                    ax.text(a, b, f"{failed}/{len(cell)}\nfailed", ha="center", va="center", fontsize=6,
-                            color="crimson", fontweight="bold")
+                    ax.text(
+                        a,
+                        b,
+                        f"{failed}/{len(cell)}\nfailed",
+                        ha="center",
+                        va="center",
+                        fontsize=6,
+                        color="crimson",
+                        fontweight="bold",
+                    )
             ax.set_xticks(range(len(lx)), [_label(v)[:12] for v in lx], fontsize=7)
             ax.set_yticks(range(len(ly)), [_label(v)[:12] for v in ly], fontsize=7)
             ax.set_xlabel(kx, fontsize=8)

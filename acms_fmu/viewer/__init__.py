@@ -27,6 +27,7 @@ shows them at their pose and size, semi-transparent (a plane as a square patch o
 (``contact_fx``, ``contact_fy``, ``contact_fz``) as an arrow at the tip; a run with grasp
 events (``[[events]]``) shows the payload at the tip while it is carried.
 """
+
 from __future__ import annotations
 
 import base64
@@ -46,8 +47,23 @@ from ..sim.output import read_csv, read_csv_column, write_text
 from ..model.params import ACMSParams
 from ..names import COORDINATE_NAMES, higher_mode_names
 
-__all__ = ["DISPLAY_RATE_HZ", "MAX_FRAMES", "PAYLOAD_DENSITY", "PLANE_PATCH_M", "REPLAY_NAME", "arm_geometry", "content_security_policy", "data_block", "frame_rows",
-           "payload_at_frames", "replay_data", "replay_html", "run_scenario", "surface_data", "write_replay"]
+__all__ = [
+    "DISPLAY_RATE_HZ",
+    "MAX_FRAMES",
+    "PAYLOAD_DENSITY",
+    "PLANE_PATCH_M",
+    "REPLAY_NAME",
+    "arm_geometry",
+    "content_security_policy",
+    "data_block",
+    "frame_rows",
+    "payload_at_frames",
+    "replay_data",
+    "replay_html",
+    "run_scenario",
+    "surface_data",
+    "write_replay",
+]
 
 #: frames per second of simulated time kept in the file (a browser animates at about 60)
 DISPLAY_RATE_HZ = 30.0
@@ -116,8 +132,9 @@ def arm_geometry(params: ACMSParams, ux: float, uy: float, higher=(), modal_arm=
         for j in range(stations.size):
             routed[:, j] = points[j] + holes @ (rotations[j] @ BASE_SECTION).T  # as below: relative to the base
         return backbone, routed
-    backbone = np.array([arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
-                         for s in np.linspace(0.0, 1.0, samples)])
+    backbone = np.array(
+        [arm_section(ux, uy, s, arm.length, arm.base_offset)[0] for s in np.linspace(0.0, 1.0, samples)]
+    )
     for j, s in enumerate(stations):
         p = arm_section(ux, uy, s, arm.length, arm.base_offset)[0]
         routed[:, j] = p + holes @ (section_rotation(ux, uy, s) @ BASE_SECTION).T
@@ -128,9 +145,18 @@ def surface_data(params: ACMSParams) -> list[dict]:
     """The contact surfaces as the page draws them (``params.Surface``'s fields, SI units, world
     ENU; the directions made unit): planes, axis-aligned boxes, cylinders."""
     unit = lambda v: (np.asarray(v, dtype=float) / np.linalg.norm(v)).tolist()
-    return [{"kind": s.kind, "center": [float(x) for x in s.center], "normal": unit(s.normal),
-             "size": [float(x) for x in s.size], "axis": unit(s.axis), "radius": float(s.radius),
-             "length": float(s.length)} for s in params.contact.surfaces]
+    return [
+        {
+            "kind": s.kind,
+            "center": [float(x) for x in s.center],
+            "normal": unit(s.normal),
+            "size": [float(x) for x in s.size],
+            "axis": unit(s.axis),
+            "radius": float(s.radius),
+            "length": float(s.length),
+        }
+        for s in params.contact.surfaces
+    ]
 
 
 def payload_at_frames(t: np.ndarray, grasps) -> np.ndarray:
@@ -143,8 +169,14 @@ def payload_at_frames(t: np.ndarray, grasps) -> np.ndarray:
     return mass
 
 
-def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "", grasps=()) -> dict:
+def replay_data(
+    tab: dict[str, np.ndarray],
+    params: ACMSParams,
+    title: str = "",
+    rate_hz: float | None = DISPLAY_RATE_HZ,
+    description: str = "",
+    grasps=(),
+) -> dict:
     """What the page replays: the rows at rate_hz (:func:`frame_rows`), the arm's geometry at each, and the
     vehicle (``valid``: 1 where it has finite values; rows without a finite time are left
     out, as they have no place on the time axis). With contact surfaces, the surfaces and
@@ -153,8 +185,10 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
     n_rotors = params.rotors.count
     recorded = sum(1 for name in tab if name.startswith("thrust_") and name[7:].isdigit())
     if recorded != n_rotors:
-        raise ValueError(f"the run has {recorded} rotor thrusts, the parameters {n_rotors} rotors: "
-                         "give the run's parameters (acms view --params)")
+        raise ValueError(
+            f"the run has {recorded} rotor thrusts, the parameters {n_rotors} rotors: "
+            "give the run's parameters (acms view --params)"
+        )
     timed = np.isfinite(tab["t"])
     if not timed.any():
         raise ValueError("the run has no row with a finite time t")
@@ -163,20 +197,27 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
     higher = higher_mode_names(params.arm.modes)  # the run's CSV columns
     missing = [n for n in higher if n not in tab]
     if missing:
-        raise ValueError(f"the run has no columns {', '.join(missing)} for arm.modes = {params.arm.modes}: "
-                         "give the run's parameters (acms view --params)")
+        raise ValueError(
+            f"the run has no columns {', '.join(missing)} for arm.modes = {params.arm.modes}: "
+            "give the run's parameters (acms view --params)"
+        )
     if f"ux{params.arm.modes}" in tab:  # a modal run drawn with parameters of fewer modes
-        raise ValueError(f"the run has curvature modes beyond arm.modes = {params.arm.modes} (column "
-                         f"ux{params.arm.modes}): give the run's parameters (acms view --params)")
+        raise ValueError(
+            f"the run has curvature modes beyond arm.modes = {params.arm.modes} (column "
+            f"ux{params.arm.modes}): give the run's parameters (acms view --params)"
+        )
     modal_arm = None
     if higher:  # the arm's shape from the plant's modal chain (imported only for it)
         from ..model.modal_dynamics import ModalACMSModel
+
         modal_arm = ModalACMSModel(params).arm
     thrusts = [f"thrust_{i}" for i in range(1, n_rotors + 1)]
     valid = np.all([np.isfinite(tab[n][rows]) for n in (*VEHICLE_COLUMNS, *thrusts, *higher)], axis=0)
     nothing = [np.zeros_like(g) for g in arm_geometry(params, 0.0, 0.0, np.zeros(len(higher)), modal_arm)]
-    geometry = [arm_geometry(params, tab["ux"][k], tab["uy"][k], [tab[n][k] for n in higher], modal_arm) if ok
-                else nothing for k, ok in zip(rows, valid)]
+    geometry = [
+        arm_geometry(params, tab["ux"][k], tab["uy"][k], [tab[n][k] for n in higher], modal_arm) if ok else nothing
+        for k, ok in zip(rows, valid)
+    ]
     backbone = np.stack([g[0] for g in geometry])
     tendons = np.stack([g[1] for g in geometry])
     pick = lambda *names: np.column_stack([tab[n][rows] for n in names])
@@ -199,20 +240,37 @@ def replay_data(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
         "valid": base64.b64encode(valid.astype(np.uint8).tobytes()).decode(),
         "backbone_samples": int(backbone.shape[1]),
         "tendon_stations": int(tendons.shape[2]),
-        "rotors": {"count": n_rotors, "positions": rotor_positions(params.rotors).tolist(),
-                   "axes": rotor_axes(params.rotors).tolist(), "max_thrust": params.rotors.max_thrust,
-                   "radius": params.rotors.radius},
-        "arm": {"length": params.arm.length, "disk_count": params.arm.disk_count,
-                "disk_radius": params.arm.disk_radius, "max_tension": params.tendons.max_tension},
-        "surfaces": surface_data(params), "plane_patch": PLANE_PATCH_M, "payload_density": PAYLOAD_DENSITY,
-        "float64": {"t": _b64(tab["t"][rows], np.float64),
-                    "pose": _b64(vehicle(pick(*COORDINATE_NAMES[:6])), np.float64)},
-        "float32": {"backbone": _b64(backbone, np.float32), "tendons": _b64(tendons, np.float32),
-                    "tip": _b64(pick("tip_x", "tip_y", "tip_z"), np.float32),
-                    "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),
-                    "thrust": _b64(vehicle(pick(*thrusts)), np.float32),
-                    "tension": _b64(vehicle(pick("tension_1", "tension_2", "tension_3")), np.float32),
-                    "position_error": _b64(e_pos, np.float32), "theta": _b64(theta, np.float32), **extra},
+        "rotors": {
+            "count": n_rotors,
+            "positions": rotor_positions(params.rotors).tolist(),
+            "axes": rotor_axes(params.rotors).tolist(),
+            "max_thrust": params.rotors.max_thrust,
+            "radius": params.rotors.radius,
+        },
+        "arm": {
+            "length": params.arm.length,
+            "disk_count": params.arm.disk_count,
+            "disk_radius": params.arm.disk_radius,
+            "max_tension": params.tendons.max_tension,
+        },
+        "surfaces": surface_data(params),
+        "plane_patch": PLANE_PATCH_M,
+        "payload_density": PAYLOAD_DENSITY,
+        "float64": {
+            "t": _b64(tab["t"][rows], np.float64),
+            "pose": _b64(vehicle(pick(*COORDINATE_NAMES[:6])), np.float64),
+        },
+        "float32": {
+            "backbone": _b64(backbone, np.float32),
+            "tendons": _b64(tendons, np.float32),
+            "tip": _b64(pick("tip_x", "tip_y", "tip_z"), np.float32),
+            "reference": _b64(pick("x_ref", "y_ref", "z_ref"), np.float32),
+            "thrust": _b64(vehicle(pick(*thrusts)), np.float32),
+            "tension": _b64(vehicle(pick("tension_1", "tension_2", "tension_3")), np.float32),
+            "position_error": _b64(e_pos, np.float32),
+            "theta": _b64(theta, np.float32),
+            **extra,
+        },
     }
 
 
@@ -240,20 +298,32 @@ def content_security_policy(page: str) -> str:
     script makes, nothing from anywhere else (no network, no forms, no base URL)."""
     digest = lambda text: "'sha256-" + base64.b64encode(hashlib.sha256(text.encode("utf-8")).digest()).decode() + "'"
     (script,), (style,) = _MODULE_SCRIPT.findall(page), _STYLE.findall(page)
-    return (f"default-src 'none'; script-src {digest(script)} blob:; style-src {digest(style)}; "
-            "base-uri 'none'; form-action 'none'")
+    return (
+        f"default-src 'none'; script-src {digest(script)} blob:; style-src {digest(style)}; "
+        "base-uri 'none'; form-action 'none'"
+    )
 
 
-def replay_html(tab: dict[str, np.ndarray], params: ACMSParams, title: str = "",
-                rate_hz: float | None = DISPLAY_RATE_HZ, description: str = "", grasps=()) -> str:
+def replay_html(
+    tab: dict[str, np.ndarray],
+    params: ACMSParams,
+    title: str = "",
+    rate_hz: float | None = DISPLAY_RATE_HZ,
+    description: str = "",
+    grasps=(),
+) -> str:
     """The page: template, three.js and the data (:func:`replay_data`), inlined (in one pass:
     text put in is not searched for placeholders again)."""
     three = _asset("three.module.min.js")
     if "</script" in three.lower() or "<!--" in three:  # would end or confuse the inline script element
         raise ValueError("three.module.min.js cannot be inlined in a script element")
     page = _asset("replay.html")
-    values = {"TITLE": html.escape(title or "ACMS replay"), "CSP": content_security_policy(page), "THREE_JS": three,
-              "REPLAY_DATA": data_block(replay_data(tab, params, title, rate_hz, description, grasps))}
+    values = {
+        "TITLE": html.escape(title or "ACMS replay"),
+        "CSP": content_security_policy(page),
+        "THREE_JS": three,
+        "REPLAY_DATA": data_block(replay_data(tab, params, title, rate_hz, description, grasps)),
+    }
     return _PLACEHOLDER.sub(lambda m: values[m.group(1)], page)
 
 
@@ -273,8 +343,13 @@ def run_scenario(run_dir: Path):
         return None
 
 
-def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | None = None,
-                 title: str | None = None, open_browser: bool = False) -> Path:
+def write_replay(
+    run_dir: Path,
+    params: ACMSParams | None = None,
+    out: Path | None = None,
+    title: str | None = None,
+    open_browser: bool = False,
+) -> Path:
     """Write ``replay.html`` (or out) for the run in run_dir; returns its path."""
     run_dir = Path(run_dir)
     csv = run_dir / "timeseries.csv"
@@ -288,8 +363,14 @@ def write_replay(run_dir: Path, params: ACMSParams | None = None, out: Path | No
         params = scenario.plant if scenario is not None else ACMSParams()
     out = Path(out) if out is not None else run_dir / REPLAY_NAME
     grasps = [(k * scenario.step, m) for k, m in scenario.events] if scenario is not None else []
-    page = replay_html(tab, params, title if title is not None else run_dir.name, rate_hz=None,  # tab: the frames
-                       description=scenario.description if scenario is not None else "", grasps=grasps)
+    page = replay_html(
+        tab,
+        params,
+        title if title is not None else run_dir.name,
+        rate_hz=None,  # tab: the frames
+        description=scenario.description if scenario is not None else "",
+        grasps=grasps,
+    )
     write_text(out, page)  # atomically: a reader never sees half a page
     if open_browser:
         webbrowser.open(out.resolve().as_uri())

@@ -5,6 +5,7 @@ bounded virtual time, then writes a PNG (``--screenshot``) or the final DOM
 (``--dump-dom``), from which :func:`viewer_state` reads the JSON the page keeps in
 ``<pre id="viewer-state">`` (see replay.html).
 """
+
 from __future__ import annotations
 
 import html
@@ -45,9 +46,20 @@ def _run(url: str, mode: list[str], size: tuple[int, int], chromium: str | None)
     if exe is None:
         raise BrowserError("no Chromium on PATH (Debian: apt-get install chromium)")
     with tempfile.TemporaryDirectory(prefix="acms-chromium-") as profile:
-        args = [exe, "--headless", "--no-first-run", "--disable-extensions", "--disable-dev-shm-usage",
-                f"--user-data-dir={profile}", f"--window-size={size[0]},{size[1]}", "--hide-scrollbars",
-                f"--virtual-time-budget={PAGE_BUDGET_MS}", *SOFTWARE_GL, *mode, url]
+        args = [
+            exe,
+            "--headless",
+            "--no-first-run",
+            "--disable-extensions",
+            "--disable-dev-shm-usage",
+            f"--user-data-dir={profile}",
+            f"--window-size={size[0]},{size[1]}",
+            "--hide-scrollbars",
+            f"--virtual-time-budget={PAGE_BUDGET_MS}",
+            *SOFTWARE_GL,
+            *mode,
+            url,
+        ]
         if hasattr(os, "geteuid") and os.geteuid() == 0:
             args.insert(1, "--no-sandbox")  # Chromium refuses to start as root with its sandbox
         try:
@@ -65,8 +77,9 @@ def page_url(path: Path, **fragment) -> str:
     return Path(path).resolve().as_uri() + (f"#{frag}" if frag else "")
 
 
-def screenshot(path: Path, png: Path, size: tuple[int, int] = (1280, 800), chromium: str | None = None,
-               **fragment) -> Path:
+def screenshot(
+    path: Path, png: Path, size: tuple[int, int] = (1280, 800), chromium: str | None = None, **fragment
+) -> Path:
     """PNG of the replay at path as the viewer shows it with fragment (e.g. t=12.5)."""
     png = Path(png).resolve()
     _run(page_url(path, **fragment), [f"--screenshot={png}"], size, chromium)
@@ -75,8 +88,9 @@ def screenshot(path: Path, png: Path, size: tuple[int, int] = (1280, 800), chrom
     return png
 
 
-def page_dom(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None,
-             png: Path | None = None, **fragment) -> str:
+def page_dom(
+    path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None, png: Path | None = None, **fragment
+) -> str:
     """The page's DOM (HTML) after it ran with fragment (e.g. t=12.5); with ``png``, the
     same page's screenshot too (one browser run)."""
     mode = ["--dump-dom"] + ([f"--screenshot={Path(png).resolve()}"] if png is not None else [])
@@ -86,8 +100,14 @@ def page_dom(path: Path, size: tuple[int, int] = (800, 600), chromium: str | Non
     return dom
 
 
-def viewer_state(path: Path, size: tuple[int, int] = (800, 600), chromium: str | None = None,
-                 png: Path | None = None, dom: str | None = None, **fragment) -> dict:
+def viewer_state(
+    path: Path,
+    size: tuple[int, int] = (800, 600),
+    chromium: str | None = None,
+    png: Path | None = None,
+    dom: str | None = None,
+    **fragment,
+) -> dict:
     """The viewer's state (JSON of <pre id="viewer-state">) after it drew the frame at
     fragment's t (or in ``dom``, a :func:`page_dom` of it); with ``png``, the same page's
     screenshot too (one browser run). An error the page reported is a BrowserError."""

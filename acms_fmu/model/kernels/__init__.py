@@ -24,6 +24,7 @@ other's compiled code: the cache of all of them (``MODULES``) is flushed when an
 sources, or the stop codes compiled into ``step``, changed (``compiled_cache``). A module
 elsewhere whose compiled code calls these lists ``MODULES`` among its dependencies.
 """
+
 from __future__ import annotations
 
 from .. import stops

@@ -15,6 +15,7 @@ The wind is uniform over the vehicle (one velocity held over a step, ``forces.IN
 All forces enter as J^T F, the power u . xi_dot of their generalized force being
 sum F . v over the points they act at.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,8 +25,19 @@ from numba import njit
 
 from .attitude import euler_frames
 from .forces import INPUT_WIND
-from .layout import (MODEL_BODY_DRAG, MODEL_BODY_SIGMA, MODEL_ROTORS, MODEL_SCALARS, ROTOR_AXIS, ROTOR_POSITION,
-                     SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BODY_DRAG, SCALAR_ROTOR_DRAG, SCALAR_ROTOR_INFLOW)
+from .layout import (
+    MODEL_BODY_DRAG,
+    MODEL_BODY_SIGMA,
+    MODEL_ROTORS,
+    MODEL_SCALARS,
+    ROTOR_AXIS,
+    ROTOR_POSITION,
+    SCALAR_ARM_LENGTH,
+    SCALAR_BASE_OFFSET,
+    SCALAR_BODY_DRAG,
+    SCALAR_ROTOR_DRAG,
+    SCALAR_ROTOR_INFLOW,
+)
 from .linalg import add, comb, cross, dot, matvec3
 from .rigid import to_xi_rows
 from .section import cross_flow_drag, curvature_functions, section_position_jacobian
@@ -40,9 +52,11 @@ def aero_forces(xi, xi_dot, inp, speeds, model, backbone):
     R, Q, _ = euler_frames(xi, xi_dot)
     wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
     rel = (xi_dot[0] - inp[INPUT_WIND], xi_dot[1] - inp[INPUT_WIND + 1], xi_dot[2] - inp[INPUT_WIND + 2])
-    va = (R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
-          R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
-          R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2])
+    va = (
+        R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
+        R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
+        R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2],
+    )
     nu = np.zeros(8)  # F_q force, torque and the arm's two, then W^T
     speed = math.sqrt(dot(va, va))
     for i in range(3):
@@ -55,9 +69,11 @@ def aero_forces(xi, xi_dot, inp, speeds, model, backbone):
             v = add(va, cross(wb, r))
             axial = dot(v, a)
             w = speeds[j]
-            h = (-w * (k_d * (v[0] - axial * a[0]) + k_z * axial * a[0]),
-                 -w * (k_d * (v[1] - axial * a[1]) + k_z * axial * a[1]),
-                 -w * (k_d * (v[2] - axial * a[2]) + k_z * axial * a[2]))
+            h = (
+                -w * (k_d * (v[0] - axial * a[0]) + k_z * axial * a[0]),
+                -w * (k_d * (v[1] - axial * a[1]) + k_z * axial * a[1]),
+                -w * (k_d * (v[2] - axial * a[2]) + k_z * axial * a[2]),
+            )
             m = cross(r, h)
             for i in range(3):
                 nu[i] += h[i]

@@ -1,5 +1,6 @@
 """The multirotor's attitude (eqs. 1-3): R_q, Q and Q_dot of the Euler angles, the one
 rotation-to-quaternion conversion and the one angle-wrapping convention of the package."""
+
 from __future__ import annotations
 
 import math

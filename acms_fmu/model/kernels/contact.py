@@ -19,6 +19,7 @@ tip at x + R p and moving at x_dot + R (omega x p + J_p q_dot), omega = Q phi_do
 rates; p and J_p (F_q, 3 x arm coordinates) are the one section's (``section``) or the modal
 chain's (``modal``).
 """
+
 from __future__ import annotations
 
 import math
@@ -27,9 +28,23 @@ import numpy as np
 from numba import njit
 
 from .attitude import euler_frames
-from .layout import (MODEL_SCALARS, MODEL_SURFACES, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SURFACE_CENTER, SURFACE_DIRECTION, SURFACE_DISSIPATION, SURFACE_EXPONENT, SURFACE_FRICTION,
-                     SURFACE_HALF_LENGTH, SURFACE_HALF_SIZE, SURFACE_KIND, SURFACE_RADIUS, SURFACE_SLIP_SPEED,
-                     SURFACE_STIFFNESS)
+from .layout import (
+    MODEL_SCALARS,
+    MODEL_SURFACES,
+    SCALAR_ARM_LENGTH,
+    SCALAR_BASE_OFFSET,
+    SURFACE_CENTER,
+    SURFACE_DIRECTION,
+    SURFACE_DISSIPATION,
+    SURFACE_EXPONENT,
+    SURFACE_FRICTION,
+    SURFACE_HALF_LENGTH,
+    SURFACE_HALF_SIZE,
+    SURFACE_KIND,
+    SURFACE_RADIUS,
+    SURFACE_SLIP_SPEED,
+    SURFACE_STIFFNESS,
+)
 from .section import tip_position_jacobian
 
 #: the surface kinds' codes (``params.SURFACE_KINDS``' order)
@@ -45,8 +60,8 @@ def surface_gap(p, row):
     """(phi, n): the signed distance (m, < 0 inside) of the world point p from the surface of
     the ``SURFACE_*`` row, and the outward unit normal (3,) of the nearest face (inside only)."""
     kind = row[SURFACE_KIND]
-    c = row[SURFACE_CENTER:SURFACE_CENTER + 3]
-    a = row[SURFACE_DIRECTION:SURFACE_DIRECTION + 3]
+    c = row[SURFACE_CENTER : SURFACE_CENTER + 3]
+    a = row[SURFACE_DIRECTION : SURFACE_DIRECTION + 3]
     d = np.empty(3)
     for i in range(3):
         d[i] = p[i] - c[i]
@@ -56,7 +71,7 @@ def surface_gap(p, row):
             n[i] = a[i]
         return d[0] * a[0] + d[1] * a[1] + d[2] * a[2], n
     if kind == BOX:
-        h = row[SURFACE_HALF_SIZE:SURFACE_HALF_SIZE + 3]
+        h = row[SURFACE_HALF_SIZE : SURFACE_HALF_SIZE + 3]
         face, phi, outside = 0, -math.inf, 0.0
         for i in range(3):
             q = abs(d[i]) - h[i]
@@ -137,9 +152,11 @@ def _tip_motion(xi, xi_dot, R, Q, p, jp):
     (R = R_q, Q of eq. 3 at xi, p (3,) and J_p (3, arm coordinates) the tip's in F_q)."""
     m = jp.shape[1]
     local = np.empty(3)  # omega x p + J_p q_dot, F_q
-    w = (Q[0, 0] * xi_dot[3] + Q[0, 1] * xi_dot[4] + Q[0, 2] * xi_dot[5],
-         Q[1, 0] * xi_dot[3] + Q[1, 1] * xi_dot[4] + Q[1, 2] * xi_dot[5],
-         Q[2, 0] * xi_dot[3] + Q[2, 1] * xi_dot[4] + Q[2, 2] * xi_dot[5])
+    w = (
+        Q[0, 0] * xi_dot[3] + Q[0, 1] * xi_dot[4] + Q[0, 2] * xi_dot[5],
+        Q[1, 0] * xi_dot[3] + Q[1, 1] * xi_dot[4] + Q[1, 2] * xi_dot[5],
+        Q[2, 0] * xi_dot[3] + Q[2, 1] * xi_dot[4] + Q[2, 2] * xi_dot[5],
+    )
     local[0] = w[1] * p[2] - w[2] * p[1]
     local[1] = w[2] * p[0] - w[0] * p[2]
     local[2] = w[0] * p[1] - w[1] * p[0]
@@ -161,7 +178,7 @@ def tip_contact(xi, xi_dot, R, Q, p, jp, surfaces, u):
     m = jp.shape[1]
     pos, vel = _tip_motion(xi, xi_dot, R, Q, p, jp)
     out = point_contact(pos, vel, surfaces)
-    f = out[CONTACT_FORCE:CONTACT_FORCE + 3]
+    f = out[CONTACT_FORCE : CONTACT_FORCE + 3]
     if f[0] == 0.0 and f[1] == 0.0 and f[2] == 0.0:
         return out
     fb = np.empty(3)  # R^T f

@@ -3,6 +3,7 @@ forces (eqs. 27-29; eq. 28 corrected: u_att = Q^T tau) and its inverse for the r
 wrench (``body_wrench``), the ground's forces, and the one packing of an input block
 (thrusts, tensions, external loads, wind) into them (eqs. 30, 35) that every caller uses
 (``pack_inputs``: the plant FMU, the compiled loop, ``Actuation.input_vector``)."""
+
 from __future__ import annotations
 
 import math
@@ -12,10 +13,26 @@ from numba import njit
 
 from .attitude import euler_frames
 from ..params import MAX_ROTORS
-from .layout import (MODEL_ROTORS, MODEL_SCALARS, ROTOR_WRENCH, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_GEAR_HEIGHT, SCALAR_GEAR_RADIUS,
-                     SCALAR_GROUND_DAMPING, SCALAR_GROUND_FRICTION, SCALAR_GROUND_HEIGHT, SCALAR_GROUND_ON,
-                     SCALAR_GROUND_SLIP_SPEED, SCALAR_GROUND_STIFFNESS, SCALAR_MAX_THRUST, SCALAR_ROTOR_MAX_SPEED,
-                     SCALAR_ROTOR_MIN_SPEED, SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT)
+from .layout import (
+    MODEL_ROTORS,
+    MODEL_SCALARS,
+    ROTOR_WRENCH,
+    SCALAR_ARM_LENGTH,
+    SCALAR_BASE_OFFSET,
+    SCALAR_GEAR_HEIGHT,
+    SCALAR_GEAR_RADIUS,
+    SCALAR_GROUND_DAMPING,
+    SCALAR_GROUND_FRICTION,
+    SCALAR_GROUND_HEIGHT,
+    SCALAR_GROUND_ON,
+    SCALAR_GROUND_SLIP_SPEED,
+    SCALAR_GROUND_STIFFNESS,
+    SCALAR_MAX_THRUST,
+    SCALAR_ROTOR_MAX_SPEED,
+    SCALAR_ROTOR_MIN_SPEED,
+    SCALAR_ROTOR_TIME_CONSTANT,
+    SCALAR_THRUST_COEFFICIENT,
+)
 from .linalg import add, cross, dot, matvec3, put
 from .section import tip_position_jacobian
 
@@ -25,8 +42,15 @@ from .section import tip_position_jacobian
 #: and torque tau (3) in F_q (the ideal rotors' only: with a speed lag the state's speeds make
 #: it, ``rotors``), a world torque on the UAV (3), a world force at the arm tip (3), the wind
 #: velocity (3, world, m/s) and the rotors' commanded speeds (rad/s, MAX_ROTORS places).
-(INPUT_U, INPUT_BODY_FORCE, INPUT_BODY_TORQUE, INPUT_WORLD_TORQUE, INPUT_TIP_FORCE, INPUT_WIND,
- INPUT_ROTOR_SPEED) = 0, 8, 11, 14, 17, 20, 23
+(INPUT_U, INPUT_BODY_FORCE, INPUT_BODY_TORQUE, INPUT_WORLD_TORQUE, INPUT_TIP_FORCE, INPUT_WIND, INPUT_ROTOR_SPEED) = (
+    0,
+    8,
+    11,
+    14,
+    17,
+    20,
+    23,
+)
 INPUT_U_ARM = 6
 INPUT_SIZE = INPUT_ROTOR_SPEED + MAX_ROTORS
 
@@ -52,19 +76,23 @@ def input_forces(xi, inp, model):
     """
     scalars = model[MODEL_SCALARS]
     R, Q, _ = euler_frames(xi, np.zeros(8))
-    u = inp[INPUT_U:INPUT_U + 8].copy()
+    u = inp[INPUT_U : INPUT_U + 8].copy()
     F = (inp[INPUT_BODY_FORCE], inp[INPUT_BODY_FORCE + 1], inp[INPUT_BODY_FORCE + 2])
     tw = (inp[INPUT_WORLD_TORQUE], inp[INPUT_WORLD_TORQUE + 1], inp[INPUT_WORLD_TORQUE + 2])
     ft = (inp[INPUT_TIP_FORCE], inp[INPUT_TIP_FORCE + 1], inp[INPUT_TIP_FORCE + 2])
     # world vectors to F_q: R^T x
-    twb = (R[0, 0] * tw[0] + R[1, 0] * tw[1] + R[2, 0] * tw[2],
-           R[0, 1] * tw[0] + R[1, 1] * tw[1] + R[2, 1] * tw[2],
-           R[0, 2] * tw[0] + R[1, 2] * tw[1] + R[2, 2] * tw[2])
+    twb = (
+        R[0, 0] * tw[0] + R[1, 0] * tw[1] + R[2, 0] * tw[2],
+        R[0, 1] * tw[0] + R[1, 1] * tw[1] + R[2, 1] * tw[2],
+        R[0, 2] * tw[0] + R[1, 2] * tw[1] + R[2, 2] * tw[2],
+    )
     tau = (inp[INPUT_BODY_TORQUE] + twb[0], inp[INPUT_BODY_TORQUE + 1] + twb[1], inp[INPUT_BODY_TORQUE + 2] + twb[2])
     if ft[0] != 0.0 or ft[1] != 0.0 or ft[2] != 0.0:
-        ftb = (R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
-               R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
-               R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2])
+        ftb = (
+            R[0, 0] * ft[0] + R[1, 0] * ft[1] + R[2, 0] * ft[2],
+            R[0, 1] * ft[0] + R[1, 1] * ft[1] + R[2, 1] * ft[2],
+            R[0, 2] * ft[0] + R[1, 2] * ft[1] + R[2, 2] * ft[2],
+        )
         p, jp0, jp1 = tip_position_jacobian(xi[6], xi[7], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET])
         F = add(F, ftb)
         tau = add(tau, cross(p, ftb))
@@ -130,9 +158,11 @@ def ground_forces(xi, xi_dot, model):
         u[1] += F[1]
         u[2] += F[2]
         # body torque b x (R^T F), generalized by Q^T
-        Fb = (R[0, 0] * F[0] + R[1, 0] * F[1] + R[2, 0] * F[2],
-              R[0, 1] * F[0] + R[1, 1] * F[1] + R[2, 1] * F[2],
-              R[0, 2] * F[0] + R[1, 2] * F[1] + R[2, 2] * F[2])
+        Fb = (
+            R[0, 0] * F[0] + R[1, 0] * F[1] + R[2, 0] * F[2],
+            R[0, 1] * F[0] + R[1, 1] * F[1] + R[2, 1] * F[2],
+            R[0, 2] * F[0] + R[1, 2] * F[1] + R[2, 2] * F[2],
+        )
         tq = cross(b, Fb)
         for i in range(3):
             u[3 + i] += Q[0, i] * tq[0] + Q[1, i] * tq[1] + Q[2, i] * tq[2]
@@ -212,8 +242,9 @@ def pack_inputs(block, D_ten, t_max, f_max, model):
                 s += rotors[j, ROTOR_WRENCH + r] * thrust[j]
             inp[INPUT_BODY_FORCE + r] = s  # the body torque follows the body force
     for r in range(2):
-        inp[INPUT_U_ARM + r] = (D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1]
-                                + D_ten[r, 2] * block[tension + 2])
+        inp[INPUT_U_ARM + r] = (
+            D_ten[r, 0] * block[tension] + D_ten[r, 1] * block[tension + 1] + D_ten[r, 2] * block[tension + 2]
+        )
     put(inp, INPUT_U, block, force, 3)
     put(inp, INPUT_WORLD_TORQUE, block, torque, 3)
     put(inp, INPUT_TIP_FORCE, block, tip_force, 3)

@@ -42,6 +42,7 @@ a_0 = acc_0 + (alpha_m - alpha_f) h jerk_0, the jerk d(acc)/dt at the start by a
 difference of the acceleration along the motion (one model evaluation more per communication
 step; none at rho_inf = 1, where alpha_m = alpha_f).
 """
+
 from __future__ import annotations
 
 import math
@@ -218,7 +219,7 @@ def genalpha_substeps(y, inp, steps, h, rho_inf, newton_tol, max_iterations, the
                     converged = True
                 elif 0.0 < theta < 1.0 and theta / (1.0 - theta) * ratio <= 1.0:
                     converged = True
-                    theta = theta ** THETA_GROWTH  # accepted on the carried contraction alone
+                    theta = theta**THETA_GROWTH  # accepted on the carried contraction alone
             else:
                 theta = ratio / previous
                 if theta >= 1.0:  # diverging: the sub-steps are halved (Hairer and Wanner)
@@ -258,8 +259,9 @@ def genalpha_advance(y, inp, dt, max_step, rho_inf, newton_tol, max_substeps, th
     if not 0.0 <= theta < 1.0:
         theta = 0.0
     while True:
-        iterations, y_new, theta_new = genalpha_substeps(y, inp, steps, dt / steps, rho_inf, newton_tol,
-                                                         NEWTON_MAX_ITERATIONS, theta, model)
+        iterations, y_new, theta_new = genalpha_substeps(
+            y, inp, steps, dt / steps, rho_inf, newton_tol, NEWTON_MAX_ITERATIONS, theta, model
+        )
         if iterations >= 0 and all_finite(y_new):
             return True, y_new, theta_new
         theta = 0.0  # checked again from the first update on

@@ -1,5 +1,6 @@
 """Small dense helpers of the compiled model: 3-vector sums and products, matrix-vector
 products, the Cholesky solve of eq. 24 (B xi_ddot = rhs) and a finiteness test."""
+
 from __future__ import annotations
 
 import math
@@ -13,6 +14,7 @@ from numba import njit
 # at every call site, about a third of the plant's compile time. Only the large per-body
 # pieces that LLVM would leave as calls (euler_frames, section_kinematics, _arm_body, ...) are inlined by
 # numba: as calls returning many tuples they made a model evaluation about 40 % slower.
+
 
 @njit(cache=True)
 def cross(a, b):
@@ -53,9 +55,11 @@ def inertia_mul(it, di, t, x):
 @njit(cache=True)
 def matvec3(A, x):
     """A x for a 3x3 matrix and a 3-tuple, as a tuple."""
-    return (A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
-            A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
-            A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2])
+    return (
+        A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2],
+        A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
+        A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2],
+    )
 
 
 @njit(cache=True)
@@ -89,6 +93,7 @@ def put(dst, at, src, start, n):
 # The allocation's array helpers are loops: numpy's reductions and ufuncs (abs, min, max,
 # minimum, maximum) each compile their own machinery into every kernel that uses them,
 # seconds in all on a cold cache.
+
 
 @njit(cache=True)
 def abs_max(a):

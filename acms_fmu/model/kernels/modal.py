@@ -43,6 +43,7 @@ gravity, Coriolis, inputs) is integrated as by Heun's second-order method. ROS2'
 the modes it does not resolve costs accuracy (the bare arm's 24 Hz mode: its tip step's first
 peak 5 % low): the modal plant's default is the generalized-alpha method of ``genalpha``.
 """
+
 from __future__ import annotations
 
 import math
@@ -69,14 +70,36 @@ from .section import curvature_functions, stop_dissipation
 #: The modes' stiffness and damping diagonals (2 modes,), the UAV's inertia (3x3, F_q), the
 #: scalars (``MODAL_SCALAR_*``), and the constant-curvature model's own constants tuple (for
 #: ``forces.ground_forces``, which reads the pose only).
-(MODAL_COEF, MODAL_PIECE_LENGTHS, MODAL_BODY_SEG, MODAL_BODY_SIGMA, MODAL_BODY_MASS, MODAL_BODY_INERTIA,
- MODAL_DISK_BODY, MODAL_HOLES, MODAL_BASE_HOLES, MODAL_CONTINUOUS_TENDONS, MODAL_STIFFNESS, MODAL_DAMPING,
- MODAL_UAV_INERTIA, MODAL_SCALARS, MODAL_GROUND) = range(15)
+(
+    MODAL_COEF,
+    MODAL_PIECE_LENGTHS,
+    MODAL_BODY_SEG,
+    MODAL_BODY_SIGMA,
+    MODAL_BODY_MASS,
+    MODAL_BODY_INERTIA,
+    MODAL_DISK_BODY,
+    MODAL_HOLES,
+    MODAL_BASE_HOLES,
+    MODAL_CONTINUOUS_TENDONS,
+    MODAL_STIFFNESS,
+    MODAL_DAMPING,
+    MODAL_UAV_INERTIA,
+    MODAL_SCALARS,
+    MODAL_GROUND,
+) = range(15)
 #: Positions in model[MODAL_SCALARS]: UAV mass (kg), gravity (m/s^2), arm base below the UAV
 #: centre (m), routing (0 continuous, 1 through the disks), the tip's body index, the bending
 #: end stop's total turning (rad), stiffness (N m/rad) and damping (N m s/rad).
-(MODAL_SCALAR_UAV_MASS, MODAL_SCALAR_GRAVITY, MODAL_SCALAR_BASE_OFFSET, MODAL_SCALAR_ROUTING,
- MODAL_SCALAR_TIP_BODY, MODAL_SCALAR_STOP_ANGLE, MODAL_SCALAR_STOP_STIFFNESS, MODAL_SCALAR_STOP_DAMPING) = range(8)
+(
+    MODAL_SCALAR_UAV_MASS,
+    MODAL_SCALAR_GRAVITY,
+    MODAL_SCALAR_BASE_OFFSET,
+    MODAL_SCALAR_ROUTING,
+    MODAL_SCALAR_TIP_BODY,
+    MODAL_SCALAR_STOP_ANGLE,
+    MODAL_SCALAR_STOP_STIFFNESS,
+    MODAL_SCALAR_STOP_DAMPING,
+) = range(8)
 MODAL_SCALAR_COUNT = MODAL_SCALAR_STOP_DAMPING + 1
 ROUTING_CONTINUOUS, ROUTING_DISKS = 0.0, 1.0
 
@@ -84,8 +107,14 @@ ROUTING_CONTINUOUS, ROUTING_DISKS = 0.0, 1.0
 #: and torque (3) in F_q, a world torque on the UAV (3), a world force at the arm tip (3), the
 #: three tendon tensions (3, N: with disk routing their generalized force depends on the shape,
 #: so the tensions themselves are held), then generalized forces u_gen (n = 6 + 2 modes).
-(MODAL_INPUT_BODY_FORCE, MODAL_INPUT_BODY_TORQUE, MODAL_INPUT_WORLD_TORQUE, MODAL_INPUT_TIP_FORCE,
- MODAL_INPUT_TENSIONS, MODAL_INPUT_U) = 0, 3, 6, 9, 12, 15
+(
+    MODAL_INPUT_BODY_FORCE,
+    MODAL_INPUT_BODY_TORQUE,
+    MODAL_INPUT_WORLD_TORQUE,
+    MODAL_INPUT_TIP_FORCE,
+    MODAL_INPUT_TENSIONS,
+    MODAL_INPUT_U,
+) = 0, 3, 6, 9, 12, 15
 
 
 def modal_input_size(n: int) -> int:
@@ -98,6 +127,7 @@ ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 
 # --- the modal chain (arm_modes): pieces of constant curvature with exact Jacobians ----------
+
 
 @njit(cache=True, inline="always")
 def _rotation_factor(v0, v1, w, c1, c2, E):
@@ -299,9 +329,15 @@ def _chain_rates(q, qd, coef, piece_lengths, pt_seg, pt_sigma, offset, full_rate
                 for i in range(3):
                     Jon[i, c] = Jo[i, c]
             for c in range(nr):
-                Jpdn[0, c] = Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
-                Jpdn[1, c] = Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
-                Jpdn[2, c] = Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
+                Jpdn[0, c] = (
+                    Jpd[0, c] - (dpd[1] * Jo[2, c] - dpd[2] * Jo[1, c]) - (dp[1] * Jod[2, c] - dp[2] * Jod[1, c])
+                )
+                Jpdn[1, c] = (
+                    Jpd[1, c] - (dpd[2] * Jo[0, c] - dpd[0] * Jo[2, c]) - (dp[2] * Jod[0, c] - dp[0] * Jod[2, c])
+                )
+                Jpdn[2, c] = (
+                    Jpd[2, c] - (dpd[0] * Jo[1, c] - dpd[1] * Jo[0, c]) - (dp[0] * Jod[1, c] - dp[1] * Jod[0, c])
+                )
                 for i in range(3):
                     Jodn[i, c] = Jod[i, c]
             for m in range(modes):
@@ -413,14 +449,16 @@ def _routed_tendons_at(pos, rot, jp, jo, disks, holes, base):
             norm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
             lengths[t] += norm
             for c in range(n2):
-                grads[t, c] += (e0 * (jh[0, c] - prev_j[0, c]) + e1 * (jh[1, c] - prev_j[1, c])
-                                + e2 * (jh[2, c] - prev_j[2, c])) / norm
+                grads[t, c] += (
+                    e0 * (jh[0, c] - prev_j[0, c]) + e1 * (jh[1, c] - prev_j[1, c]) + e2 * (jh[2, c] - prev_j[2, c])
+                ) / norm
             prev[:] = h
             prev_j[:, :] = jh
     return lengths, grads
 
 
 # --- attitude and small vector helpers ----------------------------------------------------
+
 
 @njit(cache=True, inline="always")
 def _cross3(a, b, out):
@@ -471,11 +509,20 @@ def _to_xi_vector(v, R, Q):
 def body_chain(xi, xi_dot, model, full_rates):
     """The chain at every body (:func:`_chain_rates`, F_q)."""
     scalars = model[MODAL_SCALARS]
-    return _chain_rates(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS], model[MODAL_BODY_SEG],
-                        model[MODAL_BODY_SIGMA], scalars[MODAL_SCALAR_BASE_OFFSET], full_rates)
+    return _chain_rates(
+        xi[6:],
+        xi_dot[6:],
+        model[MODAL_COEF],
+        model[MODAL_PIECE_LENGTHS],
+        model[MODAL_BODY_SEG],
+        model[MODAL_BODY_SIGMA],
+        scalars[MODAL_SCALAR_BASE_OFFSET],
+        full_rates,
+    )
 
 
 # --- eq. 19 and eq. 26 over the modal chain's bodies ------------------------------------------
+
 
 @njit(cache=True)
 def _local_terms(xi, xi_dot, model, chain, want_c):
@@ -526,8 +573,20 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
     m_arm = 0.0
     first = np.zeros(3)
     work = np.empty((12, 3))  # 3-vectors: position, axis, rates, bias accelerations, forces, scratch
-    p, t, pd, wr, ws, bl, ba, fl, fa, tmp, tmp2, col = (work[0], work[1], work[2], work[3], work[4], work[5],
-                                                         work[6], work[7], work[8], work[9], work[10], work[11])
+    p, t, pd, wr, ws, bl, ba, fl, fa, tmp, tmp2, col = (
+        work[0],
+        work[1],
+        work[2],
+        work[3],
+        work[4],
+        work[5],
+        work[6],
+        work[7],
+        work[8],
+        work[9],
+        work[10],
+        work[11],
+    )
     ijo = np.empty((3, n2))
     X = np.empty((3, n))
     Y = np.empty((3, n))
@@ -587,8 +646,9 @@ def _local_terms(xi, xi_dot, model, chain, want_c):
         pp = p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
         for i in range(3):
             for j in range(3):
-                M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + it * ((1.0 if i == j else 0.0)
-                                                                                      + t[i] * t[j])
+                M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + it * (
+                    (1.0 if i == j else 0.0) + t[i] * t[j]
+                )
         for c in range(n2):
             for i in range(3):
                 tmp[i] = jo[b, i, c]
@@ -736,6 +796,7 @@ def modal_coriolis_matrix(xi, xi_dot, model):
 
 # --- generalized forces of the inputs (eqs. 27-29), the tendons, the ground ------------------
 
+
 @njit(cache=True)
 def _tendon_forces(tensions, model, chain):
     """Generalized arm forces (2 modes,) of the tendon tensions (N) as routed."""
@@ -760,11 +821,11 @@ def _tendon_forces(tensions, model, chain):
 def _input_forces(xi, inp, model, chain):
     n = xi.size
     R, Q, _ = euler_frames(xi, np.zeros(n))
-    u = inp[MODAL_INPUT_U:MODAL_INPUT_U + n].copy()
-    F = inp[MODAL_INPUT_BODY_FORCE:MODAL_INPUT_BODY_FORCE + 3].copy()
-    tw = inp[MODAL_INPUT_WORLD_TORQUE:MODAL_INPUT_WORLD_TORQUE + 3]
-    tau = inp[MODAL_INPUT_BODY_TORQUE:MODAL_INPUT_BODY_TORQUE + 3] + matvec_transposed(R, tw)
-    ft = inp[MODAL_INPUT_TIP_FORCE:MODAL_INPUT_TIP_FORCE + 3]
+    u = inp[MODAL_INPUT_U : MODAL_INPUT_U + n].copy()
+    F = inp[MODAL_INPUT_BODY_FORCE : MODAL_INPUT_BODY_FORCE + 3].copy()
+    tw = inp[MODAL_INPUT_WORLD_TORQUE : MODAL_INPUT_WORLD_TORQUE + 3]
+    tau = inp[MODAL_INPUT_BODY_TORQUE : MODAL_INPUT_BODY_TORQUE + 3] + matvec_transposed(R, tw)
+    ft = inp[MODAL_INPUT_TIP_FORCE : MODAL_INPUT_TIP_FORCE + 3]
     if ft[0] != 0.0 or ft[1] != 0.0 or ft[2] != 0.0:  # J_tip^T f through the exact tip Jacobian
         tip = int(model[MODAL_SCALARS][MODAL_SCALAR_TIP_BODY])
         ftb = matvec_transposed(R, ft)
@@ -778,7 +839,7 @@ def _input_forces(xi, inp, model, chain):
             u[6 + c] += chain[2][tip, 0, c] * ftb[0] + chain[2][tip, 1, c] * ftb[1] + chain[2][tip, 2, c] * ftb[2]
     u[0:3] += matvec(R, F)  # eq. 27
     u[3:6] += matvec_transposed(Q, tau)  # eq. 28 corrected
-    u[6:] += _tendon_forces(inp[MODAL_INPUT_TENSIONS:MODAL_INPUT_TENSIONS + 3], model, chain)
+    u[6:] += _tendon_forces(inp[MODAL_INPUT_TENSIONS : MODAL_INPUT_TENSIONS + 3], model, chain)
     return u
 
 
@@ -824,6 +885,7 @@ def modal_tip_contact_matrices(xi, xi_dot, model, chain):
 
 
 # --- equations of motion and integrators --------------------------------------------------
+
 
 @njit(cache=True)
 def stop_penetration(xi, model):
@@ -1017,11 +1079,9 @@ def modal_checked(y_new, h, bending_limit, model):
     """``step._checked`` with the bending as the backbone's total turning."""
     if not all_finite(y_new):
         return Stop.NON_FINITE, y_new, h
-    if modal_total_turning(y_new[6:y_new.size // 2], model[MODAL_COEF]) > bending_limit:
+    if modal_total_turning(y_new[6 : y_new.size // 2], model[MODAL_COEF]) > bending_limit:
         return Stop.BENT_TOO_FAR, y_new, h
     return Stop.STEPPED, y_new, h
-
-
 
 
 @njit(cache=True)
@@ -1033,9 +1093,16 @@ def modal_tip(y, model):
     xi, xi_dot = y[:n], y[n:]
     scalars = model[MODAL_SCALARS]
     tip = int(scalars[MODAL_SCALAR_TIP_BODY])
-    chain = _chain_rates(xi[6:], xi_dot[6:], model[MODAL_COEF], model[MODAL_PIECE_LENGTHS],
-                         model[MODAL_BODY_SEG][tip:tip + 1], model[MODAL_BODY_SIGMA][tip:tip + 1],
-                         scalars[MODAL_SCALAR_BASE_OFFSET], False)
+    chain = _chain_rates(
+        xi[6:],
+        xi_dot[6:],
+        model[MODAL_COEF],
+        model[MODAL_PIECE_LENGTHS],
+        model[MODAL_BODY_SEG][tip : tip + 1],
+        model[MODAL_BODY_SIGMA][tip : tip + 1],
+        scalars[MODAL_SCALAR_BASE_OFFSET],
+        False,
+    )
     R, Q, _ = euler_frames(xi, xi_dot)
     arm = matvec(R, chain[0][0])  # R p
     omega = matvec(R, matvec(Q, xi_dot[3:6]))
@@ -1094,8 +1161,11 @@ def modal_bending_angle(q, coef):
         w = bx * bx + by * by
         c1, _, _, c2, _, _, _, _, _ = curvature_functions(w)
         _rotation_factor(by, -bx, w, c1, c2, E)
-        f0, f1, f2 = (E[0, 0] * f0 + E[0, 1] * f1 + E[0, 2] * f2, E[1, 0] * f0 + E[1, 1] * f1 + E[1, 2] * f2,
-                      E[2, 0] * f0 + E[2, 1] * f1 + E[2, 2] * f2)
+        f0, f1, f2 = (
+            E[0, 0] * f0 + E[0, 1] * f1 + E[0, 2] * f2,
+            E[1, 0] * f0 + E[1, 1] * f1 + E[1, 2] * f2,
+            E[2, 0] * f0 + E[2, 1] * f1 + E[2, 2] * f2,
+        )
     return math.atan2(math.hypot(f0, f1), f2)
 
 

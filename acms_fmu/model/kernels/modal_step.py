@@ -1,6 +1,7 @@
 """The one plant step of the modal plant (``step.plant_step``'s counterpart): the integrator
 chosen by its index in ``integrators.INTEGRATORS``, rk4 and ros2 from ``modal``, generalized-alpha
 from ``genalpha`` (its own module, which builds on ``modal``)."""
+
 from __future__ import annotations
 
 from numba import njit
@@ -37,8 +38,9 @@ def _flush_stale_cache() -> None:
     from ..compiled_cache import compiled, flush_when_changed
     from . import MODULES, genalpha, modal
 
-    flush_when_changed(compiled(sys.modules[__name__]), [*MODULES, stops, modal, genalpha, sys.modules[__name__]],
-                       "modal_step")
+    flush_when_changed(
+        compiled(sys.modules[__name__]), [*MODULES, stops, modal, genalpha, sys.modules[__name__]], "modal_step"
+    )
 
 
 _flush_stale_cache()

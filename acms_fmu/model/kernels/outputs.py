@@ -2,6 +2,7 @@
 energies (K of eq. 19, U of eq. 20), the body rates (eq. 3), the attitude quaternion, the tip
 position (eq. 5) and velocity (eq. 9) and the specific force; and the plant FMU's output
 block (:func:`plant_output_block`)."""
+
 from __future__ import annotations
 
 import itertools
@@ -21,8 +22,16 @@ from .step import applied_forces
 #: Offsets in the output vector of :func:`plant_outputs` (sizes in the comments): xi_ddot (8),
 #: kinetic and potential energy (1 each), body rates (3), quaternion (4), tip position (3) and
 #: velocity (3), specific force (3).
-(OUT_XI_DDOT, OUT_KINETIC, OUT_POTENTIAL, OUT_BODY_RATE, OUT_QUATERNION, OUT_TIP_POSITION, OUT_TIP_VELOCITY,
- OUT_SPECIFIC_FORCE) = 0, 8, 9, 10, 13, 17, 20, 23
+(
+    OUT_XI_DDOT,
+    OUT_KINETIC,
+    OUT_POTENTIAL,
+    OUT_BODY_RATE,
+    OUT_QUATERNION,
+    OUT_TIP_POSITION,
+    OUT_TIP_VELOCITY,
+    OUT_SPECIFIC_FORCE,
+) = 0, 8, 9, 10, 13, 17, 20, 23
 OUTPUT_SIZE = OUT_SPECIFIC_FORCE + 3
 
 
@@ -79,14 +88,42 @@ def plant_outputs(y, inp, model):
 
 #: The plant's output block (:func:`plant_output_block`): (physical quantity, size) in order.
 #: Which FMU variable shows which quantity is the FMU layer's business, not the kernels'.
-OUTPUT_BLOCK = (("position", 3), ("euler", 3), ("quaternion", 4), ("velocity", 3), ("body_rate", 3),
-                ("xi", 8), ("xi_dot", 8), ("q1", 1), ("q2", 1), ("tip_position", 3), ("tip_velocity", 3),
-                ("specific_force", 3), ("energy", 1), ("kinetic_energy", 1), ("potential_energy", 1))
+OUTPUT_BLOCK = (
+    ("position", 3),
+    ("euler", 3),
+    ("quaternion", 4),
+    ("velocity", 3),
+    ("body_rate", 3),
+    ("xi", 8),
+    ("xi_dot", 8),
+    ("q1", 1),
+    ("q2", 1),
+    ("tip_position", 3),
+    ("tip_velocity", 3),
+    ("specific_force", 3),
+    ("energy", 1),
+    ("kinetic_energy", 1),
+    ("potential_energy", 1),
+)
 #: Offsets of those quantities in the block (running sums of the sizes above).
 _BLOCK_OFFSETS = tuple(itertools.accumulate((size for _, size in OUTPUT_BLOCK), initial=0))
-(BLOCK_POSITION, BLOCK_EULER, BLOCK_QUATERNION, BLOCK_VELOCITY, BLOCK_BODY_RATE, BLOCK_XI, BLOCK_XI_DOT, BLOCK_Q1,
- BLOCK_Q2, BLOCK_TIP_POSITION, BLOCK_TIP_VELOCITY, BLOCK_SPECIFIC_FORCE, BLOCK_ENERGY, BLOCK_KINETIC_ENERGY,
- BLOCK_POTENTIAL_ENERGY) = _BLOCK_OFFSETS[:-1]
+(
+    BLOCK_POSITION,
+    BLOCK_EULER,
+    BLOCK_QUATERNION,
+    BLOCK_VELOCITY,
+    BLOCK_BODY_RATE,
+    BLOCK_XI,
+    BLOCK_XI_DOT,
+    BLOCK_Q1,
+    BLOCK_Q2,
+    BLOCK_TIP_POSITION,
+    BLOCK_TIP_VELOCITY,
+    BLOCK_SPECIFIC_FORCE,
+    BLOCK_ENERGY,
+    BLOCK_KINETIC_ENERGY,
+    BLOCK_POTENTIAL_ENERGY,
+) = _BLOCK_OFFSETS[:-1]
 OUTPUT_BLOCK_SIZE = _BLOCK_OFFSETS[-1]
 #: The part of the block that needs a model evaluation (specific force and energies), [start, stop).
 OUTPUT_BLOCK_DYNAMIC = (BLOCK_SPECIFIC_FORCE, OUTPUT_BLOCK_SIZE)

@@ -14,16 +14,31 @@ the Christoffel form of eq. 26 and B_dot - 2C is skew-symmetric. All body quanti
 taken in F_q components; with W = blkdiag(R_q^T, Q, I_2) the local Jacobians are
 L = [I, -skew(p), J_p] and L_w = [0, I, J_o], and J = R_q L W.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
 from .attitude import euler_frames
-from .layout import (MODEL_BODY_DRAG, MODEL_BODY_INERTIA_AXIAL, MODEL_BODY_INERTIA_TRANSVERSE, MODEL_BODY_MASS, MODEL_BODY_SIGMA,
-                     MODEL_SCALARS, MODEL_UAV_INERTIA, SCALAR_ARM_LENGTH, SCALAR_BASE_OFFSET, SCALAR_BENDING_DAMPING,
-                     SCALAR_BENDING_STIFFNESS, SCALAR_GRAVITY, SCALAR_STOP_ANGLE, SCALAR_STOP_DAMPING,
-                     SCALAR_STOP_STIFFNESS, SCALAR_UAV_MASS)
+from .layout import (
+    MODEL_BODY_DRAG,
+    MODEL_BODY_INERTIA_AXIAL,
+    MODEL_BODY_INERTIA_TRANSVERSE,
+    MODEL_BODY_MASS,
+    MODEL_BODY_SIGMA,
+    MODEL_SCALARS,
+    MODEL_UAV_INERTIA,
+    SCALAR_ARM_LENGTH,
+    SCALAR_BASE_OFFSET,
+    SCALAR_BENDING_DAMPING,
+    SCALAR_BENDING_STIFFNESS,
+    SCALAR_GRAVITY,
+    SCALAR_STOP_ANGLE,
+    SCALAR_STOP_DAMPING,
+    SCALAR_STOP_STIFFNESS,
+    SCALAR_UAV_MASS,
+)
 from .linalg import add, axpy, comb, cross, dot, inertia_mul, matvec3, cholesky_solve
 from .section import cross_flow_drag, section_kinematics, stop_dissipation, stop_penetration
 
@@ -45,6 +60,7 @@ def _add_body_force(out, p, jp0, jp1, jo0, jo1, f, tau):
 # compile on a cold cache): :func:`_mass_bias_gravity`, :func:`mass_gravity_coriolis_times`
 # and :func:`_coriolis_half`. All sums are in F_q components and nu coordinates.
 
+
 @njit(cache=True, inline="always")
 def _frame_rates(xi, xi_dot, model):
     """R_q, Q, Q_dot, the body rates omega^q = Q phi_dot, Q_dot phi_dot and gravity in F_q
@@ -64,8 +80,9 @@ def _arm_body(model, b, xi, xi_dot, wb):
     m, ti = model[MODEL_BODY_MASS][b], model[MODEL_BODY_INERTIA_TRANSVERSE][b]
     di = model[MODEL_BODY_INERTIA_AXIAL][b] - ti
     uxd, uyd = xi_dot[6], xi_dot[7]
-    sec = section_kinematics(xi[6], xi[7], uxd, uyd, model[MODEL_BODY_SIGMA][b], scalars[SCALAR_ARM_LENGTH],
-                   scalars[SCALAR_BASE_OFFSET])
+    sec = section_kinematics(
+        xi[6], xi[7], uxd, uyd, model[MODEL_BODY_SIGMA][b], scalars[SCALAR_ARM_LENGTH], scalars[SCALAR_BASE_OFFSET]
+    )
     _, _, jp0, jp1, jo0, jo1, _, _, _, _ = sec
     pd = comb(uxd, jp0, uyd, jp1)
     wr = comb(uxd, jo0, uyd, jo1)
@@ -98,8 +115,7 @@ def _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb):
     pp = dot(p, p)
     for i in range(3):
         for j in range(i, 3):
-            M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] \
-                + (ti if i == j else 0.0)
+            M[3 + i, 3 + j] += m * ((pp if i == j else 0.0) - p[i] * p[j]) + di * t[i] * t[j] + (ti if i == j else 0.0)
     ibjo0 = inertia_mul(ti, di, t, jo0)
     ibjo1 = inertia_mul(ti, di, t, jo1)
     pxj0 = cross(p, jp0)
@@ -141,9 +157,11 @@ def _mass_bias_gravity(xi, xi_dot, model, wind, in_air):
     R, Q, Qd, wb, qdp, gb = _frame_rates(xi, xi_dot, model)
     drag = model[MODEL_BODY_DRAG]
     rel = (xi_dot[0] - wind[0], xi_dot[1] - wind[1], xi_dot[2] - wind[2])
-    va = (R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
-          R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
-          R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2])  # the UAV's airspeed, F_q
+    va = (
+        R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
+        R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
+        R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2],
+    )  # the UAV's airspeed, F_q
     Iq = model[MODEL_UAV_INERTIA]
     M, G = _uav_mass_gravity(model, gb)
     h = np.zeros(8)
@@ -157,8 +175,7 @@ def _mass_bias_gravity(xi, xi_dot, model, wind, in_air):
         m, ti, di, sec, pd, wr, ws = _arm_body(model, b, xi, xi_dot, wb)
         p, t, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1 = sec
         # bias accelerations (the J_dot xi_dot terms), F_q components
-        bl = add(add(cross(wb, cross(wb, p)), axpy(2.0, cross(wb, pd), cross(qdp, p))),
-                  comb(uxd, jpd0, uyd, jpd1))
+        bl = add(add(cross(wb, cross(wb, p)), axpy(2.0, cross(wb, pd), cross(qdp, p))), comb(uxd, jpd0, uyd, jpd1))
         ba = add(add(qdp, comb(uxd, jod0, uyd, jod1)), cross(wb, wr))
         fl = (m * bl[0], m * bl[1], m * bl[2])
         fa = add(inertia_mul(ti, di, t, ba), cross(ws, inertia_mul(ti, di, t, ws)))
@@ -195,8 +212,9 @@ def mass_gravity_coriolis_times(xi, xi_dot, model, v):
         _add_body_mass_gravity(M, G, m, ti, di, p, t, jp0, jp1, jo0, jo1, gb)
         m_arm += m
         first = axpy(m, p, first)
-        _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0,
-                             jpd1, jod0, jod1)
+        _coriolis_body_times(
+            cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v[6], v[7], jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1
+        )
     _add_arm_translation(M, G, m_arm, first, gb)
     return M, G, cv, R, Q
 
@@ -250,15 +268,15 @@ def _coriolis_body(C, m, ti, di, t, p, pd, wb, ws, Q, Qd, jp0, jp1, jo0, jo1, jp
 
 
 @njit(cache=True)
-def _coriolis_body_times(cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0,
-                         jod1):
+def _coriolis_body_times(
+    cv, m, ti, di, t, p, pd, wb, ws, e_v, ed_v, v6, v7, jp0, jp1, jo0, jo1, jpd0, jpd1, jod0, jod1
+):
     """Adds one arm body's C_half v to cv: :func:`_coriolis_body`'s columns are linear in
     the column's direction, so their combination with the weights v is one column built
     from the combined directions (e_v = Q v_att, ed_v = Q_dot v_att and v6, v7 on the arm)."""
     jp_v, jo_v = comb(v6, jp0, v7, jp1), comb(v6, jo0, v7, jo1)
     jpd_v, jod_v = comb(v6, jpd0, v7, jpd1), comb(v6, jod0, v7, jod1)
-    colA = add(add(add(cross(e_v, pd), cross(ed_v, p)), cross(cross(p, e_v), wb)),
-                add(jpd_v, cross(wb, jp_v)))
+    colA = add(add(add(cross(e_v, pd), cross(ed_v, p)), cross(cross(p, e_v), wb)), add(jpd_v, cross(wb, jp_v)))
     colW = add(add(ed_v, cross(wb, e_v)), add(jod_v, cross(wb, jo_v)))
     jw = add(e_v, jo_v)
     mA = (m * colA[0], m * colA[1], m * colA[2])
@@ -326,8 +344,9 @@ def dynamics_terms_in_air(xi, xi_dot, model, wind, in_air):
     Gx[6] += k_el * xi[6]
     Gx[7] += k_el * xi[7]
     # U = g e3 . (m_tot p_q + R_q first) + k_el theta^2 / 2
-    U = g * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2]) \
-        + 0.5 * k_el * (xi[6] ** 2 + xi[7] ** 2)
+    U = g * (m_tot * xi[2] + R[2, 0] * first[0] + R[2, 1] * first[1] + R[2, 2] * first[2]) + 0.5 * k_el * (
+        xi[6] ** 2 + xi[7] ** 2
+    )
     d, nx, ny = stop_penetration(xi[6], xi[7], scalars[SCALAR_STOP_ANGLE])
     if d > 0.0:  # the end stop's spring, k_s d^2 / 2 past the limit (nothing below it)
         k_s = scalars[SCALAR_STOP_STIFFNESS]
@@ -359,8 +378,9 @@ def subtract_damping(xi, xi_dot, scalars, rhs):
     rhs[7] -= mu_b * xi_dot[7]
     d, nx, ny = stop_penetration(xi[6], xi[7], scalars[SCALAR_STOP_ANGLE])
     if d > 0.0:
-        f = stop_dissipation(d, nx * xi_dot[6] + ny * xi_dot[7], scalars[SCALAR_STOP_STIFFNESS],
-                             scalars[SCALAR_STOP_DAMPING])
+        f = stop_dissipation(
+            d, nx * xi_dot[6] + ny * xi_dot[7], scalars[SCALAR_STOP_STIFFNESS], scalars[SCALAR_STOP_DAMPING]
+        )
         rhs[6] -= f * nx
         rhs[7] -= f * ny
 

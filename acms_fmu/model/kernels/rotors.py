@@ -15,6 +15,7 @@ UAV feels minus its rate in the inertial frame, tau_i = -J_r (w_dot_i s_i + w_i 
 the spin-up reaction and the gyroscopic torque (Mahony, Kumar, Corke, IEEE RAM 2012, eq. 7's
 rotor term), ``rotor_inertia_forces``.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,8 +25,15 @@ from numba import njit
 
 from .attitude import euler_frames
 from .forces import INPUT_BODY_FORCE, INPUT_ROTOR_SPEED
-from .layout import (MODEL_ROTORS, MODEL_SCALARS, ROTOR_SPIN, ROTOR_WRENCH, SCALAR_ROTOR_INERTIA,
-                     SCALAR_ROTOR_TIME_CONSTANT, SCALAR_THRUST_COEFFICIENT)
+from .layout import (
+    MODEL_ROTORS,
+    MODEL_SCALARS,
+    ROTOR_SPIN,
+    ROTOR_WRENCH,
+    SCALAR_ROTOR_INERTIA,
+    SCALAR_ROTOR_TIME_CONSTANT,
+    SCALAR_THRUST_COEFFICIENT,
+)
 
 #: entries of the rigid state [xi, xi_dot] before the rotor speeds
 RIGID_STATE = 16
@@ -36,8 +44,8 @@ def rotor_speeds(y, inp, model):
     """The rotors' speeds (rad/s) in effect: the state's (with a lag), else the commanded."""
     n = model[MODEL_ROTORS].shape[0]
     if y.shape[0] > RIGID_STATE:
-        return y[RIGID_STATE:RIGID_STATE + n]
-    return inp[INPUT_ROTOR_SPEED:INPUT_ROTOR_SPEED + n]
+        return y[RIGID_STATE : RIGID_STATE + n]
+    return inp[INPUT_ROTOR_SPEED : INPUT_ROTOR_SPEED + n]
 
 
 @njit(cache=True)

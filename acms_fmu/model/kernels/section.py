@@ -1,6 +1,7 @@
 """The constant-curvature arm section (eqs. 6-8; eq. 8 corrected: the exact J_o; see
 ``kinematics`` for the formulas): the curvature series, a point's position, rotation and
 Jacobians at s = sigma l, and the bending end stop (at arm.max_bending) along |u|."""
+
 from __future__ import annotations
 
 import math
@@ -176,12 +177,16 @@ def section_kinematics(ux, uy, uxd, uyd, a, length, offset):
     g1 = 2.0 * a2 * la2
     e2 = 2.0 * a2 * c1pp * d
     zz = -2.0 * length * a * a2
-    jpd0 = (g1 * (c1p * d + e2 * ux * ux + c1p * 2.0 * uxd * ux),
-            g1 * (e2 * uy * ux + c1p * (uyd * ux + uy * uxd)),
-            zz * (2.0 * a2 * c2pp * d * ux + c2p * uxd))
-    jpd1 = (g1 * (e2 * ux * uy + c1p * (uxd * uy + ux * uyd)),
-            g1 * (c1p * d + e2 * uy * uy + c1p * 2.0 * uyd * uy),
-            zz * (2.0 * a2 * c2pp * d * uy + c2p * uyd))
+    jpd0 = (
+        g1 * (c1p * d + e2 * ux * ux + c1p * 2.0 * uxd * ux),
+        g1 * (e2 * uy * ux + c1p * (uyd * ux + uy * uxd)),
+        zz * (2.0 * a2 * c2pp * d * ux + c2p * uxd),
+    )
+    jpd1 = (
+        g1 * (e2 * ux * uy + c1p * (uxd * uy + ux * uyd)),
+        g1 * (c1p * d + e2 * uy * uy + c1p * 2.0 * uyd * uy),
+        zz * (2.0 * a2 * c2pp * d * uy + c2p * uyd),
+    )
     # J_o e_k = a (y + c1 v x y + c5 v x (v x y)), y = P e_k, v = a P u
     v = (a * uy, -a * ux, 0.0)
     vd = (a * uyd, -a * uxd, 0.0)
@@ -199,14 +204,18 @@ def _jo_column(a, v, vd, y, c1, c5, c1d, c5d):
     vy = cross(v, y)
     vvy = cross(v, vy)
     vdy = cross(vd, y)
-    col = (a * (y[0] + c1 * vy[0] + c5 * vvy[0]),
-           a * (y[1] + c1 * vy[1] + c5 * vvy[1]),
-           a * (y[2] + c1 * vy[2] + c5 * vvy[2]))
+    col = (
+        a * (y[0] + c1 * vy[0] + c5 * vvy[0]),
+        a * (y[1] + c1 * vy[1] + c5 * vvy[1]),
+        a * (y[2] + c1 * vy[2] + c5 * vvy[2]),
+    )
     s1 = cross(vd, vy)
     s2 = cross(v, vdy)
-    cold = (a * (c1d * vy[0] + c1 * vdy[0] + c5d * vvy[0] + c5 * (s1[0] + s2[0])),
-            a * (c1d * vy[1] + c1 * vdy[1] + c5d * vvy[1] + c5 * (s1[1] + s2[1])),
-            a * (c1d * vy[2] + c1 * vdy[2] + c5d * vvy[2] + c5 * (s1[2] + s2[2])))
+    cold = (
+        a * (c1d * vy[0] + c1 * vdy[0] + c5d * vvy[0] + c5 * (s1[0] + s2[0])),
+        a * (c1d * vy[1] + c1 * vdy[1] + c5d * vvy[1] + c5 * (s1[1] + s2[1])),
+        a * (c1d * vy[2] + c1 * vdy[2] + c5d * vvy[2] + c5 * (s1[2] + s2[2])),
+    )
     return col, cold
 
 

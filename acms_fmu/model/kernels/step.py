@@ -1,6 +1,7 @@
 """Integration of eq. 24 under held inputs (see ``integrators``; the paper's sec. 6 used a
 5th-order RK at 0.01 s) and the one step of the one-section plant (``plant_step``: its
 checks and stop codes, ``stops``) that ``Plant``, the compiled loop and the plant FMU take."""
+
 from __future__ import annotations
 
 import math
@@ -97,8 +98,14 @@ _A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, 
 _A61, _A62, _A63, _A64, _A65 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0
 _B1, _B3, _B4, _B5, _B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
 # difference between the 5th- and 4th-order weights
-_E1, _E3, _E4, _E5, _E6, _E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0,
-                                -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0)
+_E1, _E3, _E4, _E5, _E6, _E7 = (
+    71.0 / 57600.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+)
 
 
 @njit(cache=True)
@@ -158,9 +165,9 @@ def dopri5_advance(y, inp, dt, max_step, rtol, atol, h0, max_tries, model):
             y = y5
             k1 = k7
             accepted += 1
-            fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+            fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.2))
         else:
-            fac = max(0.2, 0.9 * err ** -0.2)
+            fac = max(0.2, 0.9 * err**-0.2)
         h = min(h * fac, max_step)
         if h < 1e-14 * max(dt, 1.0):
             raise ValueError("dopri5: step size underflow")
