@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+import rotorpy_reference as rp
 from acms_fmu.model.dynamics import ACMSModel
 from acms_fmu.model.kernels import aero, forces, step
 from acms_fmu.model.kinematics import rotation_matrix
@@ -69,22 +70,9 @@ def plant_params(qp: dict) -> ACMSParams:
     stiffness = inertia * ARM_OMEGA**2  # N m/rad
     return base.replace(
         **{
-            "rotors.count": 4,
-            "rotors.radius": _arm_length(qp),
-            "rotors.cant_deg": 0.0,
+            **rp.plant_overrides(qp, _arm_length(qp), rho),
             "rotors.spin_signs": tuple(int(s) for s in qp["rotor_directions"]),
-            "rotors.torque_ratio": qp["k_m"] / qp["k_eta"],
-            "rotors.max_speed": float(qp["rotor_speed_max"]),
             "rotors.min_speed": float(qp["rotor_speed_min"]),
-            "rotors.max_thrust": qp["k_eta"] * qp["rotor_speed_max"] ** 2,
-            "rotors.time_constant": qp["tau_m"],
-            "rotors.drag_coefficient": qp["k_d"],
-            "rotors.inflow_coefficient": qp["k_z"],
-            "uav.mass": qp["mass"],
-            "uav.inertia": [qp["Ixx"], qp["Iyy"], qp["Izz"]],
-            "uav.drag_coefficient": 1.0,
-            # rotorpy's D = -|v_a| diag(c_D) v_a is this model's rho/2 C_d A |v_a| v_a with C_d = 1
-            "uav.frontal_area": [2.0 * qp[f"c_D{a}"] / rho for a in "xyz"],
             "environment.gravity": 9.81,  # rotorpy's Multirotor.g
             "arm.disk_count": 0,
             "arm.density": ARM_MASS / (arm.area * length),

@@ -33,6 +33,28 @@ HUMMINGBIRD = {
 }
 
 
+def plant_overrides(p: dict, radius: float, air_density: float) -> dict:
+    """This model's parameter overrides (``ACMSParams.replace`` keys) for a rotorpy quadrotor's
+    parameters p (its ``quad_params``, or HUMMINGBIRD above): 4 uncanted rotors at radius (m),
+    its k_eta, k_m, speeds, tau_m, k_d, k_z, mass, inertia and body drag (rotorpy's
+    D = -|v_a| diag(c_D) v_a is this model's rho/2 C_d A |v_a| v_a with C_d = 1)."""
+    return {
+        "rotors.count": 4,
+        "rotors.radius": radius,
+        "rotors.cant_deg": 0.0,
+        "rotors.torque_ratio": p["k_m"] / p["k_eta"],
+        "rotors.max_speed": float(p["rotor_speed_max"]),
+        "rotors.max_thrust": p["k_eta"] * p["rotor_speed_max"] ** 2,
+        "rotors.time_constant": p["tau_m"],
+        "rotors.drag_coefficient": p["k_d"],
+        "rotors.inflow_coefficient": p["k_z"],
+        "uav.mass": p["mass"],
+        "uav.inertia": [p["Ixx"], p["Iyy"], p["Izz"]],
+        "uav.drag_coefficient": 1.0,
+        "uav.frontal_area": [2.0 * p[f"c_D{a}"] / air_density for a in "xyz"],
+    }
+
+
 def hat(s):
     """rotorpy's ``hat_map``: of (3,) a 3x3 matrix, of (N, 3) the (3, 3, N) stack."""
     if len(s.shape) > 1:

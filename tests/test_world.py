@@ -344,24 +344,7 @@ def hummingbird() -> ACMSParams:
     """rotorpy's Hummingbird as this model's 4-rotor, uncanted vehicle (its 0.5 m arm kept: the
     wrench of the rotors and the air on the UAV does not depend on it)."""
     p = rp.HUMMINGBIRD
-    rho = ACMSParams().environment.air_density
-    return ACMSParams().replace(
-        **{
-            "rotors.count": 4,
-            "rotors.radius": p["arm_length"],
-            "rotors.cant_deg": 0.0,
-            "rotors.torque_ratio": p["k_m"] / p["k_eta"],
-            "rotors.max_speed": p["rotor_speed_max"],
-            "rotors.max_thrust": p["k_eta"] * p["rotor_speed_max"] ** 2,
-            "rotors.time_constant": p["tau_m"],
-            "rotors.drag_coefficient": p["k_d"],
-            "rotors.inflow_coefficient": p["k_z"],
-            "uav.mass": p["mass"],
-            "uav.inertia": [p["Ixx"], p["Iyy"], p["Izz"]],
-            "uav.drag_coefficient": 1.0,
-            "uav.frontal_area": [2 * p[f"c_D{a}"] / rho for a in "xyz"],
-        }
-    )
+    return ACMSParams().replace(**rp.plant_overrides(p, p["arm_length"], ACMSParams().environment.air_density))
 
 
 def test_rotorpy_anchor():
