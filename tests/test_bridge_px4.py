@@ -423,25 +423,29 @@ def test_continue_on_reconnect_keeps_the_vehicle(fmus):
 
 
 def test_speed_paces_the_lockstep_and_counts_where_time_goes(fmus):
-    """speed = 1: simulated time never runs ahead of the wall clock (as Gazebo's real-time
-    factor paces PX4); the stats split the wall-clock time into stepping, waiting
-    for PX4 and pacing."""
+    """speed = 1: simulated time never runs ahead of the wall clock since the lockstep began
+    (as Gazebo's real-time factor paces PX4: a bridge that fell behind, on a loaded machine,
+    catches up, so a window that starts behind may run faster than the wall); the stats split
+    the wall-clock time into stepping, waiting for PX4 and pacing."""
     r = Running(fmus, speed=1.0)
     try:
         px4 = r.px4()
-        px4.start_lockstep()
-        t0 = px4.fly(10, HOVER)[-1].time_usec  # pacing starts with the lockstep
         started = time.monotonic()
+        px4.start_lockstep()
+        first = px4.fly(10, HOVER)  # pacing starts with the lockstep
+        window = time.monotonic()
         sensors = px4.fly(250, HOVER)
-        elapsed = time.monotonic() - started
+        now = time.monotonic()
+        elapsed, window = now - started, now - window
         px4.close()
     finally:
         r.close()
-    simulated = (sensors[-1].time_usec - t0) * 1e-6
-    assert simulated == pytest.approx(1.0, abs=0.01) and elapsed >= simulated - 0.01
+    assert (sensors[-1].time_usec - first[-1].time_usec) * 1e-6 == pytest.approx(1.0, abs=0.01)  # 250 steps
+    simulated = (sensors[-1].time_usec - first[0].time_usec) * 1e-6
+    assert elapsed >= simulated - 0.01
     st = r.bridge.stats
     assert st.step_s > 0 and st.wait_s > 0 and st.pace_s > 0
-    assert st.lockstep_s >= elapsed and st.step_s + st.wait_s + st.pace_s < st.lockstep_s
+    assert st.lockstep_s >= window and st.step_s + st.wait_s + st.pace_s < st.lockstep_s
 
 
 def test_speed_must_be_a_finite_number_not_below_zero(fmus):
