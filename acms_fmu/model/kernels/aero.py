@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .attitude import euler_frames
+from .attitude import body_airspeed, euler_frames
 from .forces import INPUT_WIND
 from .layout import (
     MODEL_BODY_DRAG,
@@ -51,12 +51,7 @@ def aero_forces(xi, xi_dot, inp, speeds, model, backbone):
     scalars, rotors, drag = model[MODEL_SCALARS], model[MODEL_ROTORS], model[MODEL_BODY_DRAG]
     R, Q, _ = euler_frames(xi, xi_dot)
     wb = matvec3(Q, (xi_dot[3], xi_dot[4], xi_dot[5]))
-    rel = (xi_dot[0] - inp[INPUT_WIND], xi_dot[1] - inp[INPUT_WIND + 1], xi_dot[2] - inp[INPUT_WIND + 2])
-    va = (
-        R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
-        R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
-        R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2],
-    )
+    va = body_airspeed(R, xi_dot, inp[INPUT_WIND : INPUT_WIND + 3])
     nu = np.zeros(8)  # F_q force, torque and the arm's two, then W^T
     speed = math.sqrt(dot(va, va))
     for i in range(3):

@@ -45,6 +45,18 @@ def euler_frames(xi, xi_dot):
     return R, Q, Qd
 
 
+@njit(cache=True, inline="always")
+def body_airspeed(R, xi_dot, wind):
+    """The UAV's airspeed in F_q (m/s, 3-tuple), R_q^T (p_q_dot - wind), for the wind (world,
+    m/s, 3 numbers) and R_q of ``euler_frames``."""
+    rel = (xi_dot[0] - wind[0], xi_dot[1] - wind[1], xi_dot[2] - wind[2])
+    return (
+        R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
+        R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
+        R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2],
+    )
+
+
 @njit(cache=True)
 def rotation_quaternion(R):
     """The unit quaternion (w, x, y, z), w >= 0, of the rotation matrix R (3, 3): Shepperd's

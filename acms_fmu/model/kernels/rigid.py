@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .attitude import euler_frames
+from .attitude import body_airspeed, euler_frames
 from .layout import (
     MODEL_BODY_DRAG,
     MODEL_BODY_INERTIA_AXIAL,
@@ -153,15 +153,10 @@ def _mass_bias_gravity(xi, xi_dot, model, wind, in_air):
     """M_b (8x8), the bias h_nu = C xi_dot (Kane: the J_dot xi_dot terms), G_nu and the
     arm's first moment (kg m, F_q); and R_q, Q. ``in_air``: minus the backbone's cross-flow
     drag in the wind (world, m/s, 3-tuple) joins the bias, computed here because this loop
-    has each body's kinematics (``aero`` would compute them again: a fifth of a world step)."""
+    has each body's kinematics (``aero`` would compute them again)."""
     R, Q, Qd, wb, qdp, gb = _frame_rates(xi, xi_dot, model)
     drag = model[MODEL_BODY_DRAG]
-    rel = (xi_dot[0] - wind[0], xi_dot[1] - wind[1], xi_dot[2] - wind[2])
-    va = (
-        R[0, 0] * rel[0] + R[1, 0] * rel[1] + R[2, 0] * rel[2],
-        R[0, 1] * rel[0] + R[1, 1] * rel[1] + R[2, 1] * rel[2],
-        R[0, 2] * rel[0] + R[1, 2] * rel[1] + R[2, 2] * rel[2],
-    )  # the UAV's airspeed, F_q
+    va = body_airspeed(R, xi_dot, wind) if in_air else (0.0, 0.0, 0.0)
     Iq = model[MODEL_UAV_INERTIA]
     M, G = _uav_mass_gravity(model, gb)
     h = np.zeros(8)
